@@ -1,0 +1,201 @@
+"""The ``emgpost`` command line.
+
+Errors a user can fix exit with status 2 and one message naming the file,
+option or plugin and what to do; no traceback ever reaches the terminal
+unless ``--debug`` asks for it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from emgpost import pipeline, plugins
+from emgpost.errors import EmgpostError, UsageError
+
+_HOST: plugins.Host | None = None
+
+
+def host() -> plugins.Host:
+    """The process-wide plugin host, loaded on first use."""
+    global _HOST
+    if _HOST is None:
+        _HOST = plugins.load()
+    return _HOST
+
+
+def _kv(pairs: tuple[str, ...], what: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, raw = pair.partition("=")
+        if not sep or not key:
+            raise UsageError(f"{what} must look like KEY=VALUE, got {pair!r}")
+        try:
+            out[key.strip()] = json.loads(raw)
+        except json.JSONDecodeError:
+            out[key.strip()] = raw
+    return out
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="emgpost")
+@click.option("--debug", is_flag=True, help="Show Python tracebacks for errors.")
+@click.pass_context
+def cli(ctx: click.Context, debug: bool) -> None:
+    """emgpost: smooth, verified robot trajectories from an sEMG-annotated demonstration."""
+    ctx.ensure_object(dict)
+    ctx.obj["debug"] = debug
+
+
+@cli.command()
+@click.argument("input_path", metavar="INPUT", type=click.Path(path_type=Path))
+@click.option("--out", "-o", "out", required=True, type=click.Path(path_type=Path), help="Output directory (created).")
+@click.option("--reader", help="Reader plugin name (default: chosen by the file).")
+@click.option("--constraints", "-c", help="Constraint set: box, ball, cylinder, ... (default: cylinder for 3-D, else box).")
+@click.option("--solver", "-s", help="Solver backend (default: one that takes the cones natively).")
+@click.option("--mapper", default="linear", show_default=True, help="Stiffness-to-tolerance mapper.")
+@click.option("--lambda", "lam", type=float, help="λ of eq. (5) on u in [0, 1] (paper: 1e-5).")
+@click.option("--smoothing", type=float, help="Duration-invariant μ [s³]: λ = μ·(n+1)/T³. Exclusive with --lambda.")
+@click.option("--rho-min", type=float, default=0.005, show_default=True, help="Tolerance at full stiffness σ = 1 [m].")
+@click.option("--rho-max", type=float, default=0.025, show_default=True, help="Tolerance when relaxed σ = 0 [m].")
+@click.option("--n-start", type=int, help="First N tried (N+1 control points; default 3).")
+@click.option("--n-ratio", type=float, help="Start at N = ceil(samples / ratio).")
+@click.option("--search", type=click.Choice(["fast", "linear"]), default="fast", show_default=True, help="N search: doubling+bisection, or the paper's N+1 steps.")
+@click.option("--facets", type=int, help="Facets of the inscribed polytope for QP-only solvers (default 16 in 2-D, 48 in 3-D).")
+@click.option("--exact", is_flag=True, help="Refuse the inscribed-polytope approximation of second-order cones.")
+@click.option("--export", "-e", "exporters", multiple=True, help="Exporter (repeatable; default spline-json and samples-csv).")
+@click.option("--rate", type=float, help="Sample rate [Hz] of sampled exports (default: the demonstration's).")
+@click.option("--constraint-option", multiple=True, metavar="KEY=VALUE", help="Constraint-set option, e.g. stop_speed=0.01.")
+@click.option("--solver-option", multiple=True, metavar="KEY=VALUE", help="Backend setting, e.g. max_iter=500.")
+@click.option("--json", "as_json", is_flag=True, help="Print the manifest to stdout.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress messages.")
+def run(input_path: Path, out: Path, reader: str | None, constraints: str | None, solver: str | None, mapper: str,
+        lam: float | None, smoothing: float | None, rho_min: float, rho_max: float, n_start: int | None,
+        n_ratio: float | None, search: str, facets: int | None, exact: bool, exporters: tuple[str, ...],
+        rate: float | None, constraint_option: tuple[str, ...], solver_option: tuple[str, ...], as_json: bool,
+        quiet: bool) -> None:
+    """Fit one demonstration INPUT and write its trajectory and manifest.json to --out."""
+    h = host()
+    for info in h.registry.failures():
+        click.echo(f"warning: plugin {info.name!r}: {'; '.join(info.errors)}", err=True)
+    opts = pipeline.JobOptions(
+        reader=reader, mapper=mapper, constraints=constraints, solver=solver, lam=lam, smoothing=smoothing,
+        rho_min=rho_min, rho_max=rho_max, n_start=n_start, n_ratio=n_ratio, search=search, facets=facets,
+        exact=exact, exporters=exporters or pipeline.JobOptions().exporters,
+        export_options={"*": {"rate": rate}} if rate is not None else {},
+        constraint_options=_kv(constraint_option, "--constraint-option"),
+        solver_options=_kv(solver_option, "--solver-option"),
+    )
+    say = (lambda _m: None) if quiet else (lambda m: click.echo(f"emgpost: {m}", err=True))
+    result = pipeline.run(pipeline.Job(input=input_path, out=out, options=opts), h, progress=say)
+    m = result.manifest
+    if as_json:
+        click.echo(json.dumps(m, indent=1))
+    else:
+        v = m["verification"]
+        click.echo(
+            f"{m['input']['name']}: N={m['search']['N']} {m['constraints']['set']}/{m['solver']['name']} "
+            f"J1={m['cost']['J1']:.4g} J2={m['cost']['J2']:.4g} worst margin {v['worst_margin'] * 1e3:.4f} mm "
+            f"({'verified' if v['passed'] else 'FAILED'}) -> {out}"
+        )
+
+
+@cli.command("plugins")
+@click.option("--json", "as_json", is_flag=True, help="JSON instead of a table.")
+def plugins_cmd(as_json: bool) -> None:
+    """List the plugins found through the 'emgpost' entry points and their status."""
+    infos = sorted(host().registry.plugins.values(), key=lambda p: p.name)
+    if as_json:
+        click.echo(json.dumps([p.as_dict() for p in infos], indent=1))
+        return
+    rows = [("name", "version", "status", "provides")]
+    for p in infos:
+        origin = "" if p.distribution in (None, "emgpost") else f" ({p.distribution})"
+        provides = ", ".join(p.provides) or "; ".join(p.errors)
+        rows.append((p.name + origin, p.version or "-", p.status, provides))
+    _table(rows)
+
+
+def _caps(obj: Any) -> dict[str, Any]:
+    caps = obj.capabilities
+    out = {}
+    for field in caps.__dataclass_fields__:
+        value = getattr(caps, field)
+        out[field] = sorted(value) if isinstance(value, frozenset) else (list(value) if isinstance(value, tuple) else value)
+    return out
+
+
+@cli.command()
+@click.option("--json", "as_json", is_flag=True, help="JSON instead of a table.")
+def backends(as_json: bool) -> None:
+    """List every registered reader, mapper, constraint set, solver and exporter with its capabilities."""
+    reg = host().registry
+    items = []
+    for kind in ("reader", "mapper", "constraint", "solver", "exporter"):
+        for name, obj in sorted(reg.objects[kind].items()):
+            plugin = reg.origin[(kind, name)]
+            info = reg.plugins.get(plugin)
+            items.append({"kind": kind, "name": name, "capabilities": _caps(obj), "plugin": plugin,
+                          "distribution": info.distribution if info else None, "version": info.version if info else None})
+    if as_json:
+        click.echo(json.dumps(items, indent=1))
+        return
+    rows = [("kind", "name", "capabilities", "from")]
+    for it in items:
+        caps = " ".join(f"{k}={','.join(map(str, v)) if isinstance(v, list) else v}" for k, v in it["capabilities"].items() if v not in ("", None))
+        rows.append((it["kind"], it["name"], caps, f"{it['distribution'] or it['plugin']} {it['version'] or ''}".strip()))
+    _table(rows)
+
+
+def _table(rows: list[tuple[str, ...]]) -> None:
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
+    for r in rows:
+        click.echo("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)) + "  " + r[-1])
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point: runs the CLI and turns every error into a message and an exit status."""
+    logging.basicConfig(level=logging.WARNING, format="emgpost: %(message)s")
+    debug = "--debug" in (argv if argv is not None else sys.argv[1:])
+    try:
+        try:
+            host().hook.register_commands(cli=cli)
+        except Exception as exc:  # a plugin's command must not break the CLI
+            click.echo(f"warning: a plugin's register_commands failed: {exc}", err=True)
+        rv = cli.main(args=argv, prog_name="emgpost", standalone_mode=False)
+        return int(rv) if isinstance(rv, int) else 0
+    except click.exceptions.Exit as exc:
+        return int(exc.exit_code)
+    except click.Abort:
+        click.echo("Aborted.", err=True)
+        return 130
+    except click.ClickException as exc:
+        exc.show()
+        return int(exc.exit_code)
+    except EmgpostError as exc:
+        if debug:
+            raise
+        click.echo(f"Error: {exc}", err=True)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        click.echo("Interrupted.", err=True)
+        return 130
+    except Exception as exc:
+        if debug:
+            raise
+        click.echo(f"Internal error: {type(exc).__name__}: {exc} (a bug in emgpost; rerun with --debug and report it)", err=True)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+
+def console() -> None:
+    """setuptools console-script wrapper around ``main``."""
+    sys.exit(main())

@@ -1,0 +1,110 @@
+"""The protocols a plugin's objects implement.
+
+A plugin registers *objects* (not classes) through the ``register_*`` hooks
+in ``emgpost.hookspecs``; the host checks each against the protocol here and
+names the plugin at fault when one does not fit. Capabilities are frozen
+data on the object, read by the host, the CLI and the tests.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+from emgpost.types import (
+    ConicProblem,
+    ConstraintCapabilities,
+    ConstraintRows,
+    Demonstration,
+    ExporterCapabilities,
+    FloatArray,
+    MapperCapabilities,
+    ReaderCapabilities,
+    Solution,
+    SolverCapabilities,
+    ToleranceProfile,
+)
+
+if TYPE_CHECKING:
+    from emgpost.trajectory import Trajectory
+
+
+@runtime_checkable
+class Reader(Protocol):
+    """Turns one input (file or directory) into a ``Demonstration``."""
+
+    name: str
+    capabilities: ReaderCapabilities
+
+    def can_read(self, path: Path) -> bool:
+        """Cheap check (suffix, magic bytes) whether ``path`` is for this reader."""
+        ...
+
+    def read(self, path: Path, options: Mapping[str, Any]) -> Demonstration:
+        """Read ``path``; raise ``InputError`` naming the file and line/column/topic."""
+        ...
+
+
+@runtime_checkable
+class StiffnessMapper(Protocol):
+    """Maps the stiffness index σ in [0, 1] to a tolerance ρ.
+
+    Must be monotone non-increasing in σ with ρ(1) = ρ_min and ρ(0) = ρ_max:
+    a stiffer hand asks for more precision (DESIGN.md, direction of the mapping).
+    """
+
+    name: str
+    capabilities: MapperCapabilities
+
+    def map(self, sigma: FloatArray, rho_min: float, rho_max: float, options: Mapping[str, Any]) -> FloatArray:
+        """ρ for each σ, same shape, in the units of ρ_min/ρ_max."""
+        ...
+
+
+@runtime_checkable
+class ConstraintSet(Protocol):
+    """Emits the error-space cone rows that bound each interior sample's error."""
+
+    name: str
+    capabilities: ConstraintCapabilities
+
+    def rows(
+        self, demo: Demonstration, u: FloatArray, tolerance: ToleranceProfile, options: Mapping[str, Any]
+    ) -> ConstraintRows:
+        """Cone rows for samples 1..n-1 (the end samples are interpolated exactly)."""
+        ...
+
+
+@runtime_checkable
+class SolverBackend(Protocol):
+    """Solves a ``ConicProblem`` whose cones are within ``capabilities.cones``."""
+
+    name: str
+    capabilities: SolverCapabilities
+
+    def solve(self, problem: ConicProblem, *, x0: FloatArray | None, options: Mapping[str, Any]) -> Solution:
+        """Solve; map every failure (panics included) to a Solution status or ``SolverError``."""
+        ...
+
+
+@runtime_checkable
+class Exporter(Protocol):
+    """Writes a verified trajectory to files."""
+
+    name: str
+    capabilities: ExporterCapabilities
+
+    def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
+        """Write into ``out_dir`` (a staging directory) atomically; return the paths written."""
+        ...
+
+
+KINDS: dict[str, tuple[type, type]] = {
+    "reader": (Reader, ReaderCapabilities),
+    "mapper": (StiffnessMapper, MapperCapabilities),
+    "constraint": (ConstraintSet, ConstraintCapabilities),
+    "solver": (SolverBackend, SolverCapabilities),
+    "exporter": (Exporter, ExporterCapabilities),
+}
+METHODS = {"reader": ("can_read", "read"), "mapper": ("map",), "constraint": ("rows",), "solver": ("solve",), "exporter": ("export",)}

@@ -1,0 +1,64 @@
+"""The error vocabulary of emgpost.
+
+Every error a user can cause or meet says what went wrong, where (file, line,
+column, topic, plugin) and how to fix it. The CLI prints these without a
+traceback; anything else reaching the CLI is a bug.
+"""
+
+from __future__ import annotations
+
+
+class EmgpostError(Exception):
+    """Base class of every error emgpost reports to a user.
+
+    ``exit_code`` is what the CLI exits with: 2 for bad input or usage (the
+    user can fix it), 1 for a failure while processing valid input.
+    """
+
+    exit_code = 1
+
+
+class UsageError(EmgpostError):
+    """A bad option value or combination (names the option and valid values)."""
+
+    exit_code = 2
+
+
+class ConfigError(UsageError):
+    """A job or service configuration is invalid (names the key and the choices)."""
+
+
+class InputError(UsageError):
+    """A reader could not produce a demonstration (names the file, line or column)."""
+
+
+class BackendNotFound(UsageError):
+    """No plugin of that kind has that name (lists the registered names)."""
+
+
+class PluginError(EmgpostError):
+    """A plugin registered something invalid (names the plugin and the object)."""
+
+
+class CapabilityError(UsageError):
+    """The chosen solver cannot take the cones a constraint set emits."""
+
+
+class InfeasibleError(EmgpostError):
+    """No feasible trajectory was found (reports N tried and the worst residual)."""
+
+
+class SolverError(EmgpostError):
+    """A solver backend failed (names the backend and its status)."""
+
+
+class VerificationError(EmgpostError):
+    """A solver result violates a tolerance beyond the backend's declared accuracy."""
+
+
+class ExportError(EmgpostError):
+    """An exporter could not write its output."""
+
+
+class EmgpostWarning(UserWarning):
+    """Something worth knowing that does not stop the job."""

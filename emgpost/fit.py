@@ -1,0 +1,297 @@
+"""The two-stage fit of Algorithm 1: minimal N by least squares, then the
+constrained smoothing problem on a solver backend.
+
+Notation follows the paper: n+1 samples q_j at u*_j, N+1 control points of
+which p_0 = q_0 and p_N = q_n are fixed (appendix B), cost
+J = J1 + λ J2 with J1 = Σ w_j ||s(u*_j) - q_j||² and J2 = ∫₀¹ ||s''||² du.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from emgpost import spline as bs
+from emgpost.errors import InfeasibleError, SolverError, UsageError
+from emgpost.problem import BasisRows, assemble, worst_margin
+from emgpost.types import ConeBlock, ConicProblem, FloatArray, Solution, Status
+
+MIN_N = 3  # a clamped cubic needs N+1 >= 4 control points
+
+
+def sample_parameters(t: FloatArray) -> FloatArray:
+    """u*_j = (t_j - t_0)/(t_n - t_0): eq. (20), with the real timestamps so jitter is kept."""
+    t = np.asarray(t, dtype=np.float64)
+    return (t - t[0]) / (t[-1] - t[0])
+
+
+class System:
+    """Design and normal matrices for one demonstration and one N, built once."""
+
+    def __init__(self, u: FloatArray, q: FloatArray, w: FloatArray, n: int) -> None:
+        if n < MIN_N:
+            raise UsageError(f"N must be at least {MIN_N} (N+1 control points of a cubic), got {n}")
+        self.u, self.q, self.w, self.N = u, q, w, n
+        self.knots = bs.clamped_uniform_knots(n + 1)
+        first, vals = bs.basis_values(self.knots, bs.DEGREE, u)
+        self.rows = BasisRows(first=first - 1, vals=vals, n_int=n - 1)
+        b = bs.design_matrix(self.knots, bs.DEGREE, u).tocsc()
+        self.b_int = b[:, 1:-1]
+        self.b_bnd = b[:, [0, n]]
+        self.p_bnd = np.vstack([q[0], q[-1]])
+        wb = sp.diags(w) @ self.b_int
+        self.h0 = sp.csc_matrix(self.b_int.T @ wb)
+        self.r0 = wb.T @ (q - self.b_bnd @ self.p_bnd)
+
+    @functools.cached_property
+    def gram(self) -> sp.csc_matrix:
+        """Exact Gram matrix of B''_i over all N+1 control points."""
+        return bs.gram_second_derivative(self.knots)
+
+    def hessian(self, lam: float) -> sp.csc_matrix:
+        """H = BᵀWB + λ G over the interior control points (bandwidth 3)."""
+        if lam == 0:
+            return self.h0
+        return sp.csc_matrix(self.h0 + lam * self.gram[1:-1, 1:-1])
+
+    def rhs(self, lam: float) -> FloatArray:
+        """Right-hand side of eq. (23) with the fixed end points moved over."""
+        if lam == 0:
+            return self.r0
+        return self.r0 - lam * (self.gram[1:-1][:, [0, self.N]] @ self.p_bnd)
+
+    def spline(self, p_int: FloatArray) -> bs.BSpline:
+        """The spline with these interior control points and the fixed ends."""
+        return bs.BSpline(knots=self.knots, coef=np.vstack([self.q[0], p_int, self.q[-1]]))
+
+    def solve(self, lam: float) -> FloatArray:
+        """Closed-form interior control points (eq. 23), banded Cholesky."""
+        return bs.solve_banded_spd(self.hessian(lam), self.rhs(lam), bs.DEGREE)
+
+    def errors(self, p_int: FloatArray) -> FloatArray:
+        """e_j = s(u*_j) - q_j for all samples, (n, d)."""
+        return self.b_int @ p_int + self.b_bnd @ self.p_bnd - self.q
+
+    def costs(self, p_int: FloatArray) -> tuple[float, float]:
+        """(J1, J2) for these interior control points."""
+        e = self.errors(p_int)
+        coef = np.vstack([self.q[0], p_int, self.q[-1]])
+        return float(np.sum(self.w[:, None] * e * e)), float(np.einsum("id,id->", coef, self.gram @ coef))
+
+
+# --------------------------------------------------------------------------- N search
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SearchReport:
+    """How N was found."""
+
+    method: str  # "linear" (the paper's) or "fast"
+    N: int  # the N found (N+1 control points)
+    solves: int  # least-squares solves done
+    seconds: float
+    tried: tuple[tuple[int, float], ...]  # (N, worst margin) in the order tried
+
+
+def _feasibility(
+    u: FloatArray, q: FloatArray, w: FloatArray, blocks: tuple[ConeBlock, ...]
+) -> Callable[[int], float]:
+    def margin(n: int) -> float:
+        system = System(u, q, w, n)
+        try:
+            p = system.solve(0.0)
+        except (np.linalg.LinAlgError, sla.LinAlgError):
+            return -math.inf  # too few samples per span: B has dependent columns
+        return worst_margin(blocks, system.errors(p))
+
+    return margin
+
+
+def search_n(
+    u: FloatArray,
+    q: FloatArray,
+    w: FloatArray,
+    blocks: tuple[ConeBlock, ...],
+    *,
+    n_start: int = MIN_N,
+    method: Literal["linear", "fast"] = "fast",
+    n_max: int | None = None,
+    local: int = 4,
+    progress: Callable[[int, float], None] | None = None,
+) -> SearchReport:
+    """Smallest N (from ``n_start``) whose least-squares fit meets every row of ``blocks``.
+
+    ``linear`` is Algorithm 1: N, N+1, ... until feasible. ``fast`` doubles N
+    until feasible, bisects back to the first feasible N on the assumption of
+    monotonicity, then checks the ``local`` values below it, because J1 (and so
+    feasibility) is not monotone in N (paper, Fig. 5). It finds a feasible N
+    with O(log N) solves, possibly a little larger than the linear search's.
+    """
+    n_samples = len(u)
+    n_max = min(n_max or n_samples - 1, n_samples - 1)
+    n_start = max(MIN_N, n_start)
+    if n_start > n_max:
+        raise UsageError(
+            f"N start {n_start} is above the largest useful N {n_max} for {n_samples} samples; "
+            f"use a smaller --n-start"
+        )
+    margin_of = _feasibility(u, q, w, blocks)
+    tried: list[tuple[int, float]] = []
+    cache: dict[int, float] = {}
+    t0 = time.perf_counter()
+
+    def feasible(n: int) -> bool:
+        if n not in cache:
+            cache[n] = margin_of(n)
+            tried.append((n, cache[n]))
+            if progress:
+                progress(n, cache[n])
+        return cache[n] >= 0
+
+    def done(n: int) -> SearchReport:
+        return SearchReport(method=method, N=n, solves=len(tried), seconds=time.perf_counter() - t0, tried=tuple(tried))
+
+    def fail() -> InfeasibleError:
+        best = max(tried, key=lambda it: it[1])
+        return InfeasibleError(
+            f"no N up to {n_max} gives a least-squares fit within the tolerances "
+            f"(best: N={best[0]} with worst margin {best[1]:.3g}); the tolerance is tighter than the "
+            f"sample noise allows: raise ρ_min, or check the input for jumps"
+        )
+
+    if method == "linear":
+        for n in range(n_start, n_max + 1):
+            if feasible(n):
+                return done(n)
+        raise fail()
+    if method != "fast":
+        raise UsageError(f"unknown N search {method!r}; valid: fast, linear")
+    if feasible(n_start):
+        return done(n_start)
+    lo, hi = n_start, n_start
+    while True:
+        hi = min(2 * hi, n_max)
+        if feasible(hi):
+            break
+        if hi == n_max:
+            raise fail()
+        lo = hi
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if feasible(mid):
+            hi = mid
+        else:
+            lo = mid
+    best = hi
+    for n in range(hi - 1, max(n_start, hi - local) - 1, -1):
+        if feasible(n):
+            best = n
+    return done(best)
+
+
+# --------------------------------------------------------------------------- constrained solve
+
+
+@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
+class ConstrainedFit:
+    """The result of the second stage."""
+
+    spline: bs.BSpline
+    N: int
+    lam: float
+    J1: float
+    J2: float
+    solution: Solution | None  # None when the unconstrained optimum was already feasible
+    n_constraint_rows: int
+    notes: tuple[str, ...] = ()
+    baseline: dict[str, float] = field(default_factory=dict)  # J of the LS and smoothing fits
+
+    @property
+    def J(self) -> float:
+        """J1 + λ J2."""
+        return self.J1 + self.lam * self.J2
+
+
+def solve_constrained(
+    u: FloatArray,
+    q: FloatArray,
+    w: FloatArray,
+    blocks: tuple[ConeBlock, ...],
+    n: int,
+    lam: float,
+    solver: Any,
+    *,
+    scale: float,
+    options: Mapping[str, Any] | None = None,
+) -> ConstrainedFit:
+    """Minimise J1 + λ J2 over the interior control points subject to ``blocks``.
+
+    The unknown is the deviation from the unconstrained smoothing fit P_s,
+    scaled by ``scale`` (a typical tolerance): at P_s the gradient vanishes,
+    so J(P_s + scale·Z) = J_s + scale² tr(Zᵀ H Z) and the solver sees a pure
+    quadratic of order one with constraint data of order one, instead of a
+    huge constant that would eat its relative tolerances.
+    """
+    if lam < 0:
+        raise UsageError(f"λ must be >= 0, got {lam}")
+    system = System(u, q, w, n)
+    d = q.shape[1]
+    p_ls = system.solve(0.0)
+    p_s = system.solve(lam)
+    j_ls = system.costs(p_ls)
+    j_s = system.costs(p_s)
+    baseline = {
+        "least_squares_J1": j_ls[0],
+        "least_squares_J2": j_ls[1],
+        "least_squares_J": j_ls[0] + lam * j_ls[1],
+        "smoothing_J1": j_s[0],
+        "smoothing_J2": j_s[1],
+        "smoothing_J": j_s[0] + lam * j_s[1],
+    }
+    e_s = system.errors(p_s)
+    n_rows = sum(b.G.shape[0] * b.G.shape[1] for b in blocks)
+    if lam == 0 or worst_margin(blocks, e_s) >= 0:
+        note = (
+            "λ = 0: the least-squares fit is the optimum"
+            if lam == 0
+            else "the unconstrained smoothing fit already meets every constraint; no solve needed"
+        )
+        return ConstrainedFit(
+            spline=system.spline(p_s), N=n, lam=lam, J1=j_s[0], J2=j_s[1], solution=None,
+            n_constraint_rows=n_rows, notes=(note,), baseline=baseline,
+        )
+    a, b, cones = assemble(blocks, system.rows, e_s, scale)
+    hess = system.hessian(lam)
+    p_quad = sp.kron(hess, sp.identity(d), format="csc") * (2.0 * scale * scale)
+    kappa = float(p_quad.diagonal().max())
+    problem = ConicProblem(P=sp.csc_matrix(p_quad / kappa), c=np.zeros(p_quad.shape[0]), A=a, b=b, cones=cones)
+    x0 = ((p_ls - p_s) / scale).ravel()
+    try:
+        sol = solver.solve(problem, x0=x0, options=dict(options or {}))
+    except SolverError:
+        raise
+    except Exception as exc:  # a backend bug must still name the backend
+        raise SolverError(f"solver {solver.name!r} raised {type(exc).__name__}: {exc}") from exc
+    if sol.status not in (Status.SOLVED, Status.INACCURATE) or sol.x is None:
+        raise SolverError(
+            f"solver {solver.name!r} stopped with status {sol.status_text!r} ({sol.status.value}) "
+            f"after {sol.iterations} iterations on N={n}, {problem.n_var} unknowns, "
+            f"{a.shape[0]} constraint rows; try another --solver or a larger ρ"
+        )
+    p = p_s + scale * np.asarray(sol.x).reshape(n - 1, d)
+    j1, j2 = system.costs(p)
+    notes = []
+    if sol.status is Status.INACCURATE:
+        notes.append(f"{solver.name} reported {sol.status_text}; accepted only because verification passed")
+    return ConstrainedFit(
+        spline=system.spline(p), N=n, lam=lam, J1=j1, J2=j2, solution=sol,
+        n_constraint_rows=a.shape[0], notes=tuple(notes), baseline=baseline,
+    )

@@ -1,0 +1,117 @@
+"""The plugin contract: every hook emgpost calls, with when and how.
+
+Plugins implement these with ``@emgpost.hookimpl`` in a module named by an
+entry point in the ``emgpost`` group. Registration hooks get a ``register``
+callback and call it once per object; the host validates each object against
+``emgpost.contracts`` and reports the plugin at fault. Decision hooks are
+``firstresult``: the first non-None answer wins, and the host's own defaults
+are ``trylast`` so any installed plugin can override them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import pluggy
+
+if TYPE_CHECKING:
+    import click
+
+    from emgpost.contracts import ConstraintSet, Exporter, Reader, SolverBackend, StiffnessMapper
+    from emgpost.pipeline import Job, JobResult
+
+hookspec = pluggy.HookspecMarker("emgpost")
+hookimpl = pluggy.HookimplMarker("emgpost")
+
+# ----------------------------------------------------------------- registration
+
+
+@hookspec
+def register_readers(register: Callable[[Reader], None]) -> None:
+    """Register input readers: call ``register(reader)`` for each.
+
+    Called once when the plugin manager loads. Each reader has a unique
+    ``name``, ``capabilities: ReaderCapabilities``, ``can_read(path)`` and
+    ``read(path, options) -> Demonstration``.
+    """
+
+
+@hookspec
+def register_stiffness_mappers(register: Callable[[StiffnessMapper], None]) -> None:
+    """Register σ → ρ mappers: call ``register(mapper)`` for each.
+
+    Every mapper must be monotone non-increasing in σ with ρ(0) = ρ_max and
+    ρ(1) = ρ_min; the test suite checks this for every registered mapper.
+    """
+
+
+@hookspec
+def register_constraint_sets(register: Callable[[ConstraintSet], None]) -> None:
+    """Register constraint sets: call ``register(constraint_set)`` for each.
+
+    ``capabilities.emits`` lists the cone kinds its ``rows`` may contain;
+    the host checks a solver can take them (natively or by inscribed polytopes).
+    """
+
+
+@hookspec
+def register_solvers(register: Callable[[SolverBackend], None]) -> None:
+    """Register solver backends: call ``register(solver)`` for each.
+
+    ``capabilities.cones`` says which cones it takes natively; second-order
+    cones are replaced by inscribed polytopes for a QP-only backend.
+    """
+
+
+@hookspec
+def register_exporters(register: Callable[[Exporter], None]) -> None:
+    """Register exporters: call ``register(exporter)`` for each."""
+
+
+@hookspec
+def register_commands(cli: click.Group) -> None:
+    """Add click commands to the ``emgpost`` CLI group (called when the CLI starts)."""
+
+
+# ----------------------------------------------------------------- decisions
+
+
+@hookspec(firstresult=True)
+def select_reader(path: Path, readers: Mapping[str, Reader], options: Mapping[str, Any]) -> Reader | None:
+    """Pick the reader for ``path`` when none was named. Stops at the first non-None result.
+
+    The host's default (trylast) takes the first reader, by name, whose
+    ``can_read(path)`` is true.
+    """
+
+
+@hookspec(firstresult=True)
+def select_solver(
+    cones: frozenset[str], solvers: Mapping[str, SolverBackend], options: Mapping[str, Any]
+) -> SolverBackend | None:
+    """Pick the solver for a problem with these cone kinds when none was named.
+
+    Stops at the first non-None result. The host's default (trylast) prefers a
+    backend that takes every cone natively, then, unless ``options["exact"]``,
+    a QP-only backend with inscribed polytopes; ties go by name.
+    """
+
+
+# ----------------------------------------------------------------- lifecycle
+
+
+@hookspec
+def job_started(job: Job) -> None:
+    """A job is about to read its input. Exceptions here are logged, not fatal."""
+
+
+@hookspec
+def job_finished(job: Job, result: JobResult) -> None:
+    """A job wrote its verified outputs and manifest."""
+
+
+@hookspec
+def job_failed(job: Job, error: BaseException) -> None:
+    """A job stopped with ``error``; nothing was written to its output directory."""

@@ -1,0 +1,351 @@
+"""One job, end to end: read → σ → ρ → cone rows → N search → constrained solve
+→ independent verification → exporters → manifest.
+
+Outputs are written into a staging directory next to the output directory
+and moved in only after verification passed and every exporter finished, the
+manifest last; a failed job leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import logging
+import math
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from emgpost import atomic, fit, manifest, problem
+from emgpost.errors import CapabilityError, EmgpostError, InputError, PluginError, UsageError
+from emgpost.plugins import Host
+from emgpost.trajectory import Trajectory
+from emgpost.types import ConstraintRows, Demonstration, ToleranceProfile
+from emgpost.verify import verify
+
+log = logging.getLogger("emgpost")
+
+PAPER_LAMBDA = 1e-5
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class JobOptions:
+    """Everything a job can be told; defaults are the paper's experiment 1."""
+
+    reader: str | None = None  # None: chosen by select_reader
+    mapper: str = "linear"
+    constraints: str | None = None  # None: cylinder for 3-D positions, else box
+    solver: str | None = None  # None: chosen by select_solver
+    lam: float | None = None  # λ on u in [0, 1] (paper); None: PAPER_LAMBDA unless smoothing is set
+    smoothing: float | None = None  # μ [s³], duration-invariant: λ = μ (Σw) / T³
+    rho_min: float = 0.005  # m, tolerance at σ = 1
+    rho_max: float = 0.025  # m, tolerance at σ = 0
+    n_start: int | None = None  # first N tried; None: from n_ratio, else 3
+    n_ratio: float | None = None  # samples per control point for the first N
+    search: str = "fast"  # "fast" | "linear" (the paper's)
+    facets: int | None = None  # inscribed polytope facets for QP-only backends
+    exact: bool = False  # refuse the polytope approximation
+    safety: float = 1e-6  # m (or rad): rows are shrunk by this so solver tolerance cannot leak out
+    exporters: tuple[str, ...] = ("spline-json", "samples-csv")
+    export_options: dict[str, Any] = field(default_factory=dict)
+    constraint_options: dict[str, Any] = field(default_factory=dict)
+    solver_options: dict[str, Any] = field(default_factory=dict)
+    reader_options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Job:
+    """An input, where its results go, and how to make them."""
+
+    input: Path
+    out: Path
+    options: JobOptions = JobOptions()
+
+
+@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
+class JobResult:
+    """What a finished job produced."""
+
+    manifest: dict[str, Any]
+    outputs: tuple[Path, ...]
+    trajectory: Trajectory
+
+
+def _check_options(opts: JobOptions, host: Host) -> None:
+    for name, value in (("rho_min", opts.rho_min), ("rho_max", opts.rho_max)):
+        if not (math.isfinite(value) and value > 0):
+            raise UsageError(f"{name} must be a positive length in metres, got {value}")
+    if opts.rho_min > opts.rho_max:
+        raise UsageError(f"rho_min ({opts.rho_min} m) is larger than rho_max ({opts.rho_max} m); swap them")
+    if opts.lam is not None and not (math.isfinite(opts.lam) and opts.lam >= 0):
+        raise UsageError(f"λ (--lambda) must be >= 0, got {opts.lam}")
+    if opts.smoothing is not None:
+        if opts.lam is not None:
+            raise UsageError("give either --lambda (the paper's λ) or --smoothing (duration-invariant μ), not both")
+        if not (math.isfinite(opts.smoothing) and opts.smoothing >= 0):
+            raise UsageError(f"--smoothing must be >= 0, got {opts.smoothing}")
+    if opts.n_start is not None and opts.n_start < fit.MIN_N:
+        raise UsageError(f"--n-start must be at least {fit.MIN_N}, got {opts.n_start}")
+    if opts.n_ratio is not None and not opts.n_ratio >= 1:
+        raise UsageError(f"--n-ratio must be >= 1 sample per control point, got {opts.n_ratio}")
+    if opts.search not in ("fast", "linear"):
+        raise UsageError(f"unknown N search {opts.search!r}; valid: fast, linear")
+    if opts.facets is not None and opts.facets < 3:
+        raise UsageError(f"--facets must be at least 3, got {opts.facets}")
+    if not opts.safety >= 0:
+        raise UsageError(f"safety distance must be >= 0, got {opts.safety}")
+    reg = host.registry
+    if opts.reader:
+        reg.get("reader", opts.reader)
+    reg.get("mapper", opts.mapper)
+    if opts.constraints:
+        reg.get("constraint", opts.constraints)
+    if opts.solver:
+        reg.get("solver", opts.solver)
+    for name in opts.exporters:
+        reg.get("exporter", name)
+
+
+def _read(job: Job, host: Host) -> tuple[Demonstration, str]:
+    path = job.input
+    if not path.exists():
+        raise InputError(f"{path}: no such file or directory")
+    reg = host.registry
+    if job.options.reader:
+        reader = reg.get("reader", job.options.reader)
+    else:
+        reader = host.hook.select_reader(path=path, readers=dict(reg.readers), options=job.options.reader_options)
+        if reader is None:
+            kinds = "; ".join(f"{n}: {', '.join(r.capabilities.suffixes)}" for n, r in sorted(reg.readers.items()))
+            raise InputError(f"{path}: no installed reader takes this input ({kinds or 'no readers installed'}); name one with --reader")
+    try:
+        demo = reader.read(path, job.options.reader_options)
+    except EmgpostError:
+        raise
+    except ValueError as exc:  # a Demonstration invariant: the reader produced inconsistent arrays
+        raise InputError(f"{path}: {exc}") from exc
+    if not isinstance(demo, Demonstration):
+        raise PluginError(f"reader {reader.name!r} returned {type(demo).__name__}, not a Demonstration")
+    return demo, reader.name
+
+
+def _tolerance(demo: Demonstration, opts: JobOptions, host: Host) -> ToleranceProfile:
+    if demo.sigma is None:
+        raise InputError(f"{demo.source}: no stiffness signal; this version needs a sigma column (σ in [0, 1])")
+    mapper = host.registry.get("mapper", opts.mapper)
+    rho = np.asarray(mapper.map(demo.sigma, opts.rho_min, opts.rho_max, {}), dtype=np.float64)
+    if rho.shape != demo.sigma.shape or not np.all(np.isfinite(rho)):
+        raise PluginError(f"mapper {mapper.name!r} returned {rho.shape} values (expected {demo.sigma.shape}, all finite)")
+    slack = 1e-12 * opts.rho_max
+    if rho.min() < opts.rho_min - slack or rho.max() > opts.rho_max + slack:
+        raise PluginError(f"mapper {mapper.name!r} returned ρ outside [ρ_min, ρ_max] = [{opts.rho_min}, {opts.rho_max}]")
+    return ToleranceProfile(rho=np.clip(rho, opts.rho_min, opts.rho_max), mapper=mapper.name)
+
+
+def run(job: Job, host: Host, *, progress: Callable[[str], None] | None = None) -> JobResult:
+    """Run one job; on any error nothing is written to ``job.out`` and ``job_failed`` is called."""
+    say = progress or log.info
+    host.hook.job_started(job=job)
+    try:
+        result = _run(job, host, say)
+    except BaseException as exc:
+        with contextlib.suppress(Exception):
+            host.hook.job_failed(job=job, error=exc)
+        raise
+    host.hook.job_finished(job=job, result=result)
+    return result
+
+
+def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
+    opts = job.options
+    clock: dict[str, float] = {}
+    _check_options(opts, host)
+    stamp = time.perf_counter()
+
+    def lap(name: str) -> None:
+        nonlocal stamp
+        now = time.perf_counter()
+        clock[name] = now - stamp
+        stamp = now
+
+    demo, reader_name = _read(job, host)
+    lap("read")
+    say(f"read {demo.n} samples over {demo.duration:.2f} s from {job.input.name} ({reader_name})")
+    tolerance = _tolerance(demo, opts, host)
+    u = fit.sample_parameters(demo.t)
+    w = np.ones(demo.n)
+    lam = opts.lam if opts.lam is not None else (
+        opts.smoothing * w.sum() / demo.duration**3 if opts.smoothing is not None else PAPER_LAMBDA
+    )
+    cname = opts.constraints or ("cylinder" if demo.kind == "cartesian" and demo.dim == 3 else "box")
+    cset = host.registry.get("constraint", cname)
+    if cset.capabilities.dims is not None and demo.dim not in cset.capabilities.dims:
+        raise UsageError(
+            f"constraint set {cname!r} supports {cset.capabilities.dims}-D data, the demonstration has {demo.dim} axes; "
+            f"use box or ball"
+        )
+    rows: ConstraintRows = cset.rows(demo, u, tolerance, opts.constraint_options)
+    if not rows.cones <= cset.capabilities.emits:
+        raise PluginError(f"constraint set {cname!r} emitted cones {sorted(rows.cones)} but declares {sorted(cset.capabilities.emits)}")
+    lap("constraints")
+
+    if opts.solver:
+        solver = host.registry.get("solver", opts.solver)
+    else:
+        solver = host.hook.select_solver(cones=rows.cones, solvers=dict(host.registry.solvers), options={"exact": opts.exact})
+        if solver is None:
+            raise CapabilityError(
+                f"no installed solver takes the {sorted(rows.cones)} cones of {cname!r}"
+                + (" exactly (--exact)" if opts.exact else "")
+                + f"; installed: {', '.join(sorted(host.registry.solvers)) or 'none'}"
+            )
+    solver_rows = problem.shrink(rows.blocks, opts.safety)
+    approximations: list[str] = []
+    missing = rows.cones - solver.capabilities.cones
+    if missing - {"soc"}:
+        raise CapabilityError(f"solver {solver.name!r} cannot take {sorted(missing)} cones emitted by {cname!r}")
+    if "soc" in missing:
+        if opts.exact:
+            natives = [n for n, s in sorted(host.registry.solvers.items()) if rows.cones <= s.capabilities.cones]
+            raise CapabilityError(
+                f"solver {solver.name!r} takes no second-order cones and --exact forbids the inscribed-polytope "
+                f"approximation that {cname!r} would need; use --solver {' or '.join(natives) or '(none installed)'}"
+            )
+        solver_rows, approximations = problem.inscribe(solver_rows, opts.facets)
+        for note in approximations:
+            say(f"approximation: {note}")
+
+    n_start = opts.n_start or (max(fit.MIN_N, math.ceil(demo.n / opts.n_ratio)) if opts.n_ratio else fit.MIN_N)
+    say(f"searching N ({opts.search}) from N = {n_start} against {sum(len(b.samples) for b in rows.blocks)} constrained samples")
+    search = fit.search_n(u, demo.q, w, solver_rows, n_start=n_start, method=opts.search)  # type: ignore[arg-type]
+    lap("search")
+    say(f"N = {search.N} ({search.N + 1} control points) after {search.solves} least-squares solves")
+    scale = float(np.median(tolerance.rho))
+    constrained = fit.solve_constrained(
+        u, demo.q, w, solver_rows, search.N, lam, solver, scale=scale, options=opts.solver_options
+    )
+    lap("solve")
+    sol = constrained.solution
+    if sol is not None:
+        say(f"{solver.name}: {sol.status_text} in {sol.iterations} iterations, {sol.solve_time:.3f} s")
+    tol = solver.capabilities.accuracy * scale
+    check = verify(constrained.spline, u, demo.t, demo.q, rows.blocks, tolerance=tol)
+    lap("verify")
+    say(f"verified {check.samples_checked} samples: worst margin {check.worst_margin * 1e3:.4f} mm")
+
+    info = {"source": job.input.name, "emgpost_version": manifest.version_of("emgpost") or "unknown", "job": job.input.stem}
+    traj = Trajectory(
+        spline=constrained.spline, t0=float(demo.t[0]), t1=float(demo.t[-1]), axes=demo.axes,
+        units="m" if demo.kind == "cartesian" else "rad", kind=demo.kind, demo=demo, tolerance=tolerance, u=u, info=info,
+    )
+    doc: dict[str, Any] = {
+        "$schema": manifest.SCHEMA_ID,
+        "emgpost_version": info["emgpost_version"],
+        "created_unix": time.time(),
+        "input": {
+            "path": str(job.input), "name": job.input.name, "sha256": manifest.sha256_of(job.input),
+            "reader": reader_name, "samples": demo.n, "duration_s": demo.duration, "axes": list(demo.axes),
+            "kind": demo.kind, "reader_notes": _jsonable(demo.meta),
+        },
+        "options": _jsonable(dataclasses.asdict(opts)),
+        "smoothing": {
+            "lambda": lam,
+            "source": "lambda" if opts.lam is not None else ("smoothing" if opts.smoothing is not None else "paper default"),
+            "mu_s3": lam * demo.duration**3 / w.sum(),
+            "conversion": "lambda = mu * sum(w) / T^3, T = t_n - t_0; J2 is over u in [0, 1]",
+        },
+        "tolerance": {
+            "mapper": tolerance.mapper, "rho_min_m": opts.rho_min, "rho_max_m": opts.rho_max,
+            "rho_used_min": float(tolerance.rho.min()), "rho_used_max": float(tolerance.rho.max()),
+            "rho_median": scale,
+        },
+        "constraints": {
+            "set": cname, "cones": sorted(rows.cones), "rows_per_block": {b.label: int(len(b.samples)) for b in rows.blocks},
+            "notes": list(rows.notes), "meta": _jsonable(rows.meta), "safety_shrink": opts.safety,
+        },
+        "search": {
+            "method": search.method, "N": search.N, "control_points": search.N + 1, "n_start": n_start,
+            "solves": search.solves, "seconds": search.seconds, "tried": [list(t) for t in search.tried],
+        },
+        "solver": {
+            "name": solver.name,
+            "capabilities": {"cones": sorted(solver.capabilities.cones), "warm_start": solver.capabilities.warm_start},
+            "plugin": host.registry.origin.get(("solver", solver.name)),
+            "status": sol.status.value if sol else "not-needed",
+            "status_text": sol.status_text if sol else "",
+            "iterations": sol.iterations if sol else 0,
+            "solve_time_s": sol.solve_time if sol else 0.0,
+            "warm_started": sol.warm_started if sol else False,
+            "constraint_rows": constrained.n_constraint_rows,
+            "approximation": approximations,
+            "notes": list(constrained.notes),
+        },
+        "cost": {"J1": constrained.J1, "J2": constrained.J2, "J": constrained.J, "lambda": lam, **constrained.baseline},
+        "verification": check.as_dict(),
+        "timing_s": clock,
+        "environment": manifest.environment(),
+        "outputs": [],
+    }
+    outputs = _write_outputs(job, host, traj, doc, say)
+    return JobResult(manifest=doc, outputs=outputs, trajectory=traj)
+
+
+def _write_outputs(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], say: Callable[[str], None]) -> tuple[Path, ...]:
+    out = job.out
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"output {out} exists and is not a directory")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".staging", dir=out.parent))
+    t_export = time.perf_counter()
+    try:
+        written: list[Path] = []
+        for name in job.options.exporters:
+            exporter = host.registry.get("exporter", name)
+            opts = {**job.options.export_options.get("*", {}), **job.options.export_options.get(name, {})}
+            paths = exporter.export(traj, staging, opts)
+            written.extend(Path(p) for p in paths)
+            say(f"exported {name}: {', '.join(Path(p).name for p in paths)}")
+        finals = [out / p.relative_to(staging) for p in written] + [out / "manifest.json"]
+        src = job.input.resolve()
+        for f in finals:
+            if f.resolve() == src:
+                raise UsageError(f"output {f} would overwrite the input; choose another --out")
+        doc["outputs"] = [
+            {"path": str(p.relative_to(staging)), "sha256": manifest.sha256_of(p), "bytes": p.stat().st_size} for p in written
+        ]
+        doc["timing_s"]["export"] = time.perf_counter() - t_export
+        doc["timing_s"]["total"] = sum(doc["timing_s"].values())
+        atomic.write_text(staging / "manifest.json", json.dumps(doc, indent=1, default=_default) + "\n")
+        out.mkdir(parents=True, exist_ok=True)
+        for p in written:
+            target = out / p.relative_to(staging)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(p, target)
+        os.replace(staging / "manifest.json", out / "manifest.json")
+        return (*finals,)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def _default(obj: Any) -> Any:
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    return str(obj)
+
+
+def _jsonable(obj: Any) -> Any:
+    return json.loads(json.dumps(obj, default=_default))

@@ -1,0 +1,168 @@
+"""From error-space cone rows to a solver's conic problem.
+
+Constraint sets describe the feasible set of each sample's error e_j in a
+form that does not depend on N (``ConeBlock``). This module
+
+- shrinks the rows by a safety distance so a solver's own tolerance cannot
+  put the verified result outside the true set,
+- replaces second-order cones by inscribed polytopes for QP-only backends
+  (a feasible QP point is then feasible for the true cone),
+- composes the rows with the B-spline design matrix into ``A x + s = b``.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import ConvexHull
+
+from emgpost.errors import CapabilityError
+from emgpost.types import ConeBlock, ConeSpec, ConicProblem, FloatArray, IntArray
+
+DEFAULT_FACETS = {2: 16, 3: 48}
+
+
+def shrink(blocks: tuple[ConeBlock, ...], distance: float) -> tuple[ConeBlock, ...]:
+    """Tighten every block by ``distance`` (units of q) inward."""
+    if distance <= 0:
+        return blocks
+    out = []
+    for blk in blocks:
+        h = np.array(blk.h)
+        if blk.kind == "nonneg":
+            h -= distance * np.linalg.norm(blk.G, axis=2)
+        elif blk.kind == "soc":
+            # ||v|| <= t with v = h_v - G_v e: a smaller t by distance * ||G_v|| keeps a
+            # ball of that radius (in e) around every point inside.
+            gv = np.linalg.norm(blk.G[:, 1:, :], axis=(1, 2)) / math.sqrt(max(1, blk.G.shape[1] - 1))
+            h[:, 0] -= distance * np.maximum(gv, 1.0)
+        out.append(ConeBlock(kind=blk.kind, label=blk.label, samples=blk.samples, G=blk.G, h=h))
+    return tuple(out)
+
+
+@functools.cache
+def inscribed_normals(dim: int, facets: int) -> tuple[FloatArray, float]:
+    """Unit normals a_i and the factor c with {v: a_iᵀv <= c} inside the unit ball.
+
+    2-D: the regular polygon, c = cos(π/K). 3-D: normals on a Fibonacci sphere;
+    the polytope {a_iᵀ v <= 1} is the polar of conv{a_i}, so its farthest vertex
+    is 1/min(facet offset of conv{a_i}) and c is that minimum offset. Higher
+    dimensions: the inscribed cube (c = 1/√dim).
+    """
+    if dim == 1:
+        return np.array([[1.0], [-1.0]]), 1.0
+    if dim == 2:
+        k = max(3, facets)
+        ang = 2 * np.pi * np.arange(k) / k
+        return np.column_stack([np.cos(ang), np.sin(ang)]), math.cos(math.pi / k)
+    if dim == 3:
+        k = max(8, facets)
+        i = np.arange(k) + 0.5
+        z = 1 - 2 * i / k
+        r = np.sqrt(1 - z * z)
+        phi = np.pi * (1 + 5**0.5) * i
+        a = np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+        hull = ConvexHull(a)
+        offsets = -hull.equations[:, -1]
+        return a, float(offsets.min())
+    eye = np.eye(dim)
+    return np.vstack([eye, -eye]), 1.0 / math.sqrt(dim)
+
+
+def inscribe(blocks: tuple[ConeBlock, ...], facets: int | None = None) -> tuple[tuple[ConeBlock, ...], list[str]]:
+    """Replace each second-order cone by an inscribed polytope of non-negative rows."""
+    out: list[ConeBlock] = []
+    notes: list[str] = []
+    for blk in blocks:
+        if blk.kind != "soc":
+            out.append(blk)
+            continue
+        dim = blk.rows_per_sample - 1
+        k = facets if facets is not None else DEFAULT_FACETS.get(dim, 2 * dim)
+        a, c = inscribed_normals(dim, k)
+        g = c * blk.G[:, :1, :] - np.einsum("fi,kid->kfd", a, blk.G[:, 1:, :])
+        h = c * blk.h[:, :1] - np.einsum("fi,ki->kf", a, blk.h[:, 1:])
+        out.append(ConeBlock(kind="nonneg", label=blk.label, samples=blk.samples, G=g, h=h))
+        notes.append(
+            f"{blk.label}: {dim}-D second-order cone replaced by an inscribed polytope with "
+            f"{a.shape[0]} facets (inscribed radius {c:.4f} of the tolerance)"
+        )
+    return tuple(out), notes
+
+
+def worst_margin(blocks: tuple[ConeBlock, ...], errors: FloatArray) -> float:
+    """Smallest cone margin over all blocks (>= 0 means every row is satisfied)."""
+    worst = math.inf
+    for blk in blocks:
+        if len(blk.samples):
+            worst = min(worst, float(blk.margin(errors).min()))
+    return worst
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class BasisRows:
+    """Non-zero basis values of the interior control points at each sample."""
+
+    first: IntArray  # (n,) index of the first non-zero *interior* column (may be -1)
+    vals: FloatArray  # (n, p+1) basis values
+    n_int: int  # number of interior control points, N - 1
+
+
+def assemble(
+    blocks: tuple[ConeBlock, ...], basis: BasisRows, e0: FloatArray, scale: float
+) -> tuple[sp.csc_matrix, FloatArray, tuple[ConeSpec, ...]]:
+    """Rows ``A z + s = b`` for z the scaled deviation of the interior control points.
+
+    With e_j = e0_j + scale * B_j Z (Z = z reshaped (N-1, d)), the block rows
+    ``h - G e_j in K`` become, after dividing by ``scale`` (cones are
+    invariant under positive scaling), ``(G ⊗ B_j) z + s = (h - G e0_j)/scale``.
+    """
+    d = e0.shape[1]
+    p1 = basis.vals.shape[1]
+    rows_i, cols_i, vals_i, rhs, cones = [], [], [], [], []
+    offset = 0
+    for blk in blocks:
+        k, m = blk.G.shape[0], blk.G.shape[1]
+        if k == 0:
+            continue
+        first = basis.first[blk.samples]
+        bv = basis.vals[blk.samples]
+        col = first[:, None] + np.arange(p1)[None, :]  # (k, p+1)
+        valid = (col >= 0) & (col < basis.n_int)
+        r = offset + np.arange(k)[:, None] * m + np.arange(m)[None, :]  # (k, m)
+        shape = (k, m, p1, d)
+        rr = np.broadcast_to(r[:, :, None, None], shape)
+        cc = np.broadcast_to((col[:, None, :, None] * d + np.arange(d)[None, None, None, :]), shape)
+        vv = blk.G[:, :, None, :] * bv[:, None, :, None]
+        mask = np.broadcast_to(valid[:, None, :, None], shape)
+        rows_i.append(rr[mask])
+        cols_i.append(cc[mask])
+        vals_i.append(vv[mask])
+        rhs.append(((blk.h - np.einsum("kmd,kd->km", blk.G, e0[blk.samples])) / scale).ravel())
+        if blk.kind == "soc":
+            cones.append(ConeSpec(kind="soc", dim=m, count=k))
+        else:
+            cones.append(ConeSpec(kind=blk.kind, dim=k * m))
+        offset += k * m
+    n_x = basis.n_int * d
+    if not rows_i:
+        return sp.csc_matrix((0, n_x)), np.zeros(0), ()
+    a = sp.csc_matrix(
+        (np.concatenate(vals_i), (np.concatenate(rows_i), np.concatenate(cols_i))), shape=(offset, n_x)
+    )
+    return a, np.concatenate(rhs), tuple(cones)
+
+
+def linear_rows(problem: ConicProblem) -> tuple[sp.csc_matrix, FloatArray, sp.csc_matrix, FloatArray]:
+    """(A_eq, b_eq, G, h) with A_eq x = b_eq and G x <= h, for QP-only backends."""
+    if "soc" in problem.cone_kinds:
+        raise CapabilityError("a QP backend got second-order cones; inscribe them first (emgpost.problem.inscribe)")
+    kinds = np.concatenate([np.full(c.dim * c.count, c.kind) for c in problem.cones]) if problem.cones else np.array([])
+    a = sp.csr_matrix(problem.A)
+    eq, ineq = np.flatnonzero(kinds == "zero"), np.flatnonzero(kinds == "nonneg")
+    b = np.asarray(problem.b)
+    return sp.csc_matrix(a[eq]), b[eq], sp.csc_matrix(a[ineq]), b[ineq]

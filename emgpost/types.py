@@ -1,0 +1,305 @@
+"""Value types that flow between the host and its plugins.
+
+All are frozen dataclasses over read-only numpy arrays; shapes and units are
+in the field comments. ``eq=False`` because array equality breaks the
+generated ``__eq__``. SI inside: metres, radians, seconds.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+CONE_KINDS = frozenset({"zero", "nonneg", "soc"})
+
+
+def freeze(obj: object, *names: str, dtype: type = np.float64) -> None:
+    """Replace array fields of a frozen dataclass by read-only copies."""
+    for name in names:
+        value = getattr(obj, name)
+        if value is None:
+            continue
+        arr = np.array(value, dtype=dtype, copy=True)
+        arr.setflags(write=False)
+        object.__setattr__(obj, name, arr)
+
+
+# --------------------------------------------------------------------------- inputs
+
+
+@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
+class Demonstration:
+    """One recorded demonstration on the pose clock.
+
+    A reader fills what its file holds; the host checks the invariants here so
+    every reader gets the same, clear errors.
+    """
+
+    t: FloatArray  # (n,) seconds, strictly increasing
+    q: FloatArray  # (n, d) position in metres (cartesian) or radians (joint)
+    axes: tuple[str, ...]  # (d,) names, e.g. ("x", "y", "z")
+    kind: Literal["cartesian", "joint"] = "cartesian"
+    quat: FloatArray | None = None  # (n, 4) orientation quaternion (x, y, z, w), unit
+    sigma: FloatArray | None = None  # (n,) stiffness index in [0, 1], if the file had one
+    source: Path | None = None  # the file or directory it was read from
+    meta: dict[str, Any] = field(default_factory=dict)  # reader notes for the manifest
+
+    def __post_init__(self) -> None:
+        freeze(self, "t", "q", "quat", "sigma")
+        where = f" in {self.source}" if self.source else ""
+        if self.t.ndim != 1:
+            raise ValueError(f"time must be 1-D{where}, got shape {self.t.shape}")
+        if self.q.ndim != 2 or self.q.shape[0] != self.t.shape[0]:
+            raise ValueError(f"q must have shape (n, d) with n={self.t.shape[0]}{where}, got {self.q.shape}")
+        if len(self.axes) != self.q.shape[1]:
+            raise ValueError(f"{len(self.axes)} axis names for {self.q.shape[1]} columns{where}")
+        if self.sigma is not None and self.sigma.shape != self.t.shape:
+            raise ValueError(f"sigma must have shape {self.t.shape}{where}, got {self.sigma.shape}")
+        if self.quat is not None and self.quat.shape != (self.t.shape[0], 4):
+            raise ValueError(f"quat must have shape ({self.t.shape[0]}, 4){where}, got {self.quat.shape}")
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return int(self.t.shape[0])
+
+    @property
+    def dim(self) -> int:
+        """Number of axes d."""
+        return int(self.q.shape[1])
+
+    @property
+    def duration(self) -> float:
+        """t_n - t_0 in seconds."""
+        return float(self.t[-1] - self.t[0])
+
+
+@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
+class ToleranceProfile:
+    """How far the trajectory may deviate from each sample.
+
+    ``rho`` is the scalar radius used by ball and cylinder constraints;
+    ``rho_axis`` the per-axis half-widths used by box constraints (defaults to
+    ``rho`` on every axis).
+    """
+
+    rho: FloatArray  # (n,) in units of Demonstration.q, > 0
+    rho_axis: FloatArray | None = None  # (n, d) in units of Demonstration.q, > 0
+    mapper: str = ""  # name of the mapper that produced it
+    notes: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        freeze(self, "rho", "rho_axis")
+        if self.rho.ndim != 1:
+            raise ValueError(f"rho must be 1-D, got shape {self.rho.shape}")
+        if not np.all(np.isfinite(self.rho)) or np.any(self.rho <= 0):
+            raise ValueError("rho must be finite and > 0 at every sample")
+        if self.rho_axis is not None:
+            if self.rho_axis.ndim != 2 or self.rho_axis.shape[0] != self.rho.shape[0]:
+                raise ValueError(f"rho_axis must have shape (n, d), got {self.rho_axis.shape}")
+            if not np.all(np.isfinite(self.rho_axis)) or np.any(self.rho_axis <= 0):
+                raise ValueError("rho_axis must be finite and > 0 at every sample")
+
+    def per_axis(self, d: int) -> FloatArray:
+        """Per-axis half-widths, (n, d)."""
+        if self.rho_axis is not None:
+            return self.rho_axis
+        return np.repeat(self.rho[:, None], d, axis=1)
+
+
+# --------------------------------------------------------------------------- cones
+
+
+@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
+class ConeBlock:
+    """Solver-neutral constraint rows in *error space*, one cone per sample.
+
+    For every listed sample j with error e_j = s(u*_j) - q_j (d,),
+    ``h[i] - G[i] @ e_j`` must lie in the cone: the non-negative orthant
+    (``nonneg``, m rows), the second-order cone {(t, v): ||v|| <= t}
+    (``soc``, m = 1 + dim v) or {0} (``zero``). The rows do not depend on the
+    number of control points, so one set serves the whole N search, and with
+    orthonormal rows of G the slack is a distance in the units of q.
+    """
+
+    kind: Literal["zero", "nonneg", "soc"]
+    label: str  # what the rows mean, e.g. "ball", "cylinder-radial"
+    samples: IntArray  # (k,) sample indices j, interior samples only
+    G: FloatArray  # (k, m, d)
+    h: FloatArray  # (k, m)
+
+    def __post_init__(self) -> None:
+        if self.kind not in CONE_KINDS:
+            raise ValueError(f"unknown cone kind {self.kind!r}; valid: {sorted(CONE_KINDS)}")
+        freeze(self, "G", "h")
+        freeze(self, "samples", dtype=np.int64)
+        k = self.samples.shape[0]
+        if self.G.ndim != 3 or self.G.shape[0] != k:
+            raise ValueError(f"{self.label}: G must have shape ({k}, m, d), got {self.G.shape}")
+        if self.h.shape != self.G.shape[:2]:
+            raise ValueError(f"{self.label}: h must have shape {self.G.shape[:2]}, got {self.h.shape}")
+        if self.kind == "soc" and self.G.shape[1] < 2:
+            raise ValueError(f"{self.label}: a second-order cone needs m >= 2 rows")
+
+    @property
+    def rows_per_sample(self) -> int:
+        """m, the rows (cone dimension for soc) per sample."""
+        return int(self.G.shape[1])
+
+    def slack(self, errors: FloatArray) -> FloatArray:
+        """h - G e for the block's samples; ``errors`` is (n, d) over all samples."""
+        e = errors[self.samples]
+        return self.h - np.einsum("kmd,kd->km", self.G, e)
+
+    def margin(self, errors: FloatArray) -> FloatArray:
+        """Signed distance inside the cone per sample (>= 0 is feasible), (k,)."""
+        s = self.slack(errors)
+        if self.kind == "nonneg":
+            return s.min(axis=1)
+        if self.kind == "zero":
+            return -np.abs(s).max(axis=1)
+        return s[:, 0] - np.linalg.norm(s[:, 1:], axis=1)
+
+
+@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
+class ConstraintRows:
+    """What a constraint set emits for one demonstration."""
+
+    blocks: tuple[ConeBlock, ...]
+    notes: tuple[str, ...] = ()  # e.g. "412 samples fell back to a ball (hand still)"
+    meta: dict[str, Any] = field(default_factory=dict)  # counts for the manifest
+
+    @property
+    def cones(self) -> frozenset[str]:
+        """The cone kinds used."""
+        return frozenset(b.kind for b in self.blocks)
+
+
+# --------------------------------------------------------------------------- solver
+
+
+class Status(enum.Enum):
+    """Outcome of a solve, mapped from each backend's own statuses."""
+
+    SOLVED = "solved"
+    INACCURATE = "solved-inaccurate"
+    INFEASIBLE = "infeasible"
+    MAX_ITER = "max-iterations"
+    NUMERICAL = "numerical-error"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ConeSpec:
+    """``count`` consecutive cones of one kind and dimension, in row order."""
+
+    kind: Literal["zero", "nonneg", "soc"]
+    dim: int
+    count: int = 1
+
+
+@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
+class ConicProblem:
+    """minimise ½ xᵀPx + cᵀx  subject to  A x + s = b, s in K.
+
+    K is the product of ``cones`` in row order. P is symmetric (full, not a
+    triangle); backends take the part they need.
+    """
+
+    P: sp.csc_matrix  # (n_x, n_x)
+    c: FloatArray  # (n_x,)
+    A: sp.csc_matrix  # (m, n_x)
+    b: FloatArray  # (m,)
+    cones: tuple[ConeSpec, ...]
+
+    def __post_init__(self) -> None:
+        freeze(self, "c", "b")
+        rows = sum(c.dim * c.count for c in self.cones)
+        if rows != self.A.shape[0] or self.b.shape[0] != rows:
+            raise ValueError(f"cones cover {rows} rows, A has {self.A.shape[0]}, b has {self.b.shape[0]}")
+
+    @property
+    def n_var(self) -> int:
+        """Number of unknowns."""
+        return int(self.P.shape[0])
+
+    @property
+    def cone_kinds(self) -> frozenset[str]:
+        """Cone kinds present."""
+        return frozenset(c.kind for c in self.cones if c.count and c.dim)
+
+
+@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
+class Solution:
+    """What a backend returns."""
+
+    x: FloatArray | None  # (n_x,) primal solution, None when there is none
+    status: Status
+    backend: str
+    status_text: str  # the backend's own status name
+    iterations: int
+    solve_time: float  # seconds, wall clock inside the backend
+    warm_started: bool = False
+
+    def __post_init__(self) -> None:
+        freeze(self, "x")
+
+
+# --------------------------------------------------------------------------- capabilities
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SolverCapabilities:
+    """What a solver backend can take, as data the host and tests read."""
+
+    cones: frozenset[str]  # subset of CONE_KINDS it accepts natively
+    warm_start: bool = False  # uses an initial primal guess
+    accuracy: float = 1e-7  # feasibility it promises on the scaled problem (dimensionless)
+
+    @property
+    def second_order_cones(self) -> bool:
+        """Whether it takes second-order cones natively."""
+        return "soc" in self.cones
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ConstraintCapabilities:
+    """What a constraint set emits and which dimensions it supports."""
+
+    emits: frozenset[str]  # cone kinds in its blocks
+    dims: tuple[int, ...] | None = None  # supported d; None = any
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ReaderCapabilities:
+    """Which inputs a reader takes."""
+
+    suffixes: tuple[str, ...]  # e.g. (".csv",)
+    directories: bool = False  # reads a directory (rosbag2)
+    description: str = ""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MapperCapabilities:
+    """A stiffness-to-tolerance mapper's properties."""
+
+    monotone: bool = True  # non-increasing in sigma (required)
+    description: str = ""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ExporterCapabilities:
+    """What an exporter writes."""
+
+    outputs: tuple[str, ...]  # file names or patterns it writes, e.g. ("trajectory.json",)
+    kinds: tuple[str, ...] = ("cartesian", "joint")  # demonstration kinds it accepts
+    description: str = ""

@@ -1,0 +1,64 @@
+"""PIQP backend: proximal interior point for sparse QPs (no cones beyond linear)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from emgpost.errors import SolverError
+from emgpost.hookspecs import hookimpl
+from emgpost.problem import linear_rows
+from emgpost.types import ConicProblem, FloatArray, Solution, SolverCapabilities, Status
+
+DEFAULT_OPTIONS = {"eps_abs": 1e-9, "eps_rel": 1e-10, "max_iter": 250, "verbose": False}
+
+
+class PiqpSolver:
+    """Linear equality and inequality rows; no warm start."""
+
+    name = "piqp"
+    capabilities = SolverCapabilities(cones=frozenset({"zero", "nonneg"}), warm_start=False, accuracy=1e-7)
+
+    def solve(self, problem: ConicProblem, *, x0: FloatArray | None, options: Mapping[str, Any]) -> Solution:
+        """Solve with piqp.SparseSolver (P as its upper triangle)."""
+        import piqp
+
+        a_eq, b_eq, g, h = linear_rows(problem)
+        solver = piqp.SparseSolver()
+        for key, value in {**DEFAULT_OPTIONS, **options}.items():
+            if not hasattr(solver.settings, key):
+                raise SolverError(f"piqp has no setting {key!r}")
+            setattr(solver.settings, key, value)
+        start = time.perf_counter()
+        try:
+            solver.setup(
+                sp.triu(problem.P, format="csc"), np.asarray(problem.c),
+                a_eq if a_eq.shape[0] else None, b_eq if a_eq.shape[0] else None,
+                g if g.shape[0] else None, None, h if g.shape[0] else None,
+            )
+            status = solver.solve()
+        except BaseException as exc:  # a native failure must name the backend
+            if isinstance(exc, KeyboardInterrupt | SystemExit):
+                raise
+            raise SolverError(f"piqp failed on a problem with {problem.n_var} unknowns: {type(exc).__name__}: {exc}") from exc
+        elapsed = time.perf_counter() - start
+        mapped = {
+            piqp.PIQP_SOLVED: Status.SOLVED,
+            piqp.PIQP_MAX_ITER_REACHED: Status.MAX_ITER,
+            piqp.PIQP_PRIMAL_INFEASIBLE: Status.INFEASIBLE,
+            piqp.PIQP_DUAL_INFEASIBLE: Status.INFEASIBLE,
+            piqp.PIQP_NUMERICS: Status.NUMERICAL,
+        }.get(status, Status.FAILED)
+        x = np.array(solver.result.x) if mapped is Status.SOLVED else None
+        return Solution(x=x, status=mapped, backend=self.name, status_text=str(status).split(".")[-1],
+                        iterations=int(solver.result.info.iter), solve_time=elapsed)
+
+
+@hookimpl
+def register_solvers(register: Any) -> None:
+    """Register PIQP."""
+    register(PiqpSolver())

@@ -1,0 +1,73 @@
+"""ProxSuite (ProxQP) backend: proximal augmented Lagrangian QP with warm start."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from emgpost.errors import SolverError
+from emgpost.hookspecs import hookimpl
+from emgpost.problem import linear_rows
+from emgpost.types import ConicProblem, FloatArray, Solution, SolverCapabilities, Status
+
+DEFAULT_OPTIONS = {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 10000, "verbose": False}
+
+
+class ProxsuiteSolver:
+    """Linear rows; starts from the least-squares fit (feasible) when given one."""
+
+    name = "proxsuite"
+    capabilities = SolverCapabilities(cones=frozenset({"zero", "nonneg"}), warm_start=True, accuracy=1e-7)
+
+    def solve(self, problem: ConicProblem, *, x0: FloatArray | None, options: Mapping[str, Any]) -> Solution:
+        """Solve with proxsuite.proxqp.sparse.QP, warm-started from ``x0``."""
+        import proxsuite
+
+        a_eq, b_eq, g, h = linear_rows(problem)
+        n = problem.n_var
+        qp = proxsuite.proxqp.sparse.QP(n, a_eq.shape[0], g.shape[0])
+        for key, value in {**DEFAULT_OPTIONS, **options}.items():
+            if not hasattr(qp.settings, key):
+                raise SolverError(f"proxsuite has no setting {key!r}")
+            setattr(qp.settings, key, value)
+        warm = x0 is not None
+        if warm:
+            qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
+        start = time.perf_counter()
+        try:
+            qp.init(
+                sp.csc_matrix(problem.P), np.asarray(problem.c),
+                a_eq if a_eq.shape[0] else None, b_eq if a_eq.shape[0] else None,
+                g if g.shape[0] else None, np.full(g.shape[0], -1e20) if g.shape[0] else None, h if g.shape[0] else None,
+            )
+            if warm:
+                qp.solve(np.asarray(x0, dtype=np.float64), None, None)
+            else:
+                qp.solve()
+        except BaseException as exc:  # a native failure must name the backend
+            if isinstance(exc, KeyboardInterrupt | SystemExit):
+                raise
+            raise SolverError(f"proxsuite failed on a problem with {n} unknowns: {type(exc).__name__}: {exc}") from exc
+        elapsed = time.perf_counter() - start
+        out = proxsuite.proxqp.QPSolverOutput
+        st = qp.results.info.status
+        mapped = {
+            out.PROXQP_SOLVED: Status.SOLVED,
+            out.PROXQP_MAX_ITER_REACHED: Status.MAX_ITER,
+            out.PROXQP_PRIMAL_INFEASIBLE: Status.INFEASIBLE,
+            out.PROXQP_DUAL_INFEASIBLE: Status.INFEASIBLE,
+            out.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE: Status.INFEASIBLE,
+        }.get(st, Status.FAILED)
+        x = np.array(qp.results.x) if mapped is Status.SOLVED else None
+        return Solution(x=x, status=mapped, backend=self.name, status_text=str(st).split(".")[-1],
+                        iterations=int(qp.results.info.iter), solve_time=elapsed, warm_started=warm)
+
+
+@hookimpl
+def register_solvers(register: Any) -> None:
+    """Register ProxSuite."""
+    register(ProxsuiteSolver())
