@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from emgpost.errors import SolverError
+from emgpost.errors import SolverError, UsageError
 from emgpost.hookspecs import hookimpl
 from emgpost.types import ConicProblem, FloatArray, Solution, SolverCapabilities, Status
 
@@ -30,7 +30,7 @@ class ClarabelSolver:
         settings = clarabel.DefaultSettings()
         for key, value in opts.items():
             if not hasattr(settings, key):
-                raise SolverError(f"clarabel has no setting {key!r}")
+                raise UsageError(f"clarabel has no setting {key!r} (--solver-option); see the clarabel documentation for valid settings")
             setattr(settings, key, value)
         cones: list[Any] = []
         for c in problem.cones:

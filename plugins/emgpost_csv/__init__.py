@@ -76,7 +76,7 @@ class CsvReader:
         if quat_cols and len(quat_cols) != 4:
             raise InputError(f"{path}, line {header_at + 1}: quaternion needs all of qx,qy,qz,qw (found {', '.join(quat_cols)})")
 
-        body = [(i + 1, ln) for i, ln in enumerate(lines[header_at + 1 :], start=header_at) if ln.strip() and not ln.lstrip().startswith("#")]
+        body = [(i + 1, ln) for i, ln in enumerate(lines[header_at + 1 :], start=header_at + 1) if ln.strip() and not ln.lstrip().startswith("#")]
         data = self._parse(path, header, body)
         line_no = np.array([ln for ln, _ in body])
         if len(body) < MIN_SAMPLES:
@@ -94,7 +94,7 @@ class CsvReader:
             k = int(np.argmax(dt <= 0))
             what = "duplicated" if dt[k] == 0 else "decreasing"
             raise InputError(
-                f"{path}, line {line_no[k + 1]}: {what} timestamp t = {t[k + 1]!r} after t = {t[k]!r} "
+                f"{path}, line {line_no[k + 1]}: {what} timestamp t = {float(t[k + 1])!r} after t = {float(t[k])!r} "
                 f"on line {line_no[k]}; timestamps must strictly increase"
             )
         sigma = data[:, col["sigma"]]
@@ -128,6 +128,8 @@ class CsvReader:
     @staticmethod
     def _parse(path: Path, header: list[str], body: list[tuple[int, str]]) -> np.ndarray:
         width = len(header)
+        if not body:  # header only: loadtxt would warn "input contained no data"
+            return np.empty((0, width))
         try:
             data = np.loadtxt(io.StringIO("\n".join(ln for _, ln in body)), delimiter=",", ndmin=2)
             if data.shape[1] == width or not body:

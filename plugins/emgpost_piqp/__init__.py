@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from emgpost.errors import SolverError
+from emgpost.errors import SolverError, UsageError
 from emgpost.hookspecs import hookimpl
 from emgpost.problem import linear_rows
 from emgpost.types import ConicProblem, FloatArray, Solution, SolverCapabilities, Status
@@ -31,7 +31,7 @@ class PiqpSolver:
         solver = piqp.SparseSolver()
         for key, value in {**DEFAULT_OPTIONS, **options}.items():
             if not hasattr(solver.settings, key):
-                raise SolverError(f"piqp has no setting {key!r}")
+                raise UsageError(f"piqp has no setting {key!r} (--solver-option); see the piqp documentation for valid settings")
             setattr(solver.settings, key, value)
         start = time.perf_counter()
         try:

@@ -9,12 +9,16 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from emgpost.errors import SolverError
+from emgpost.errors import SolverError, UsageError
 from emgpost.hookspecs import hookimpl
 from emgpost.problem import linear_rows
 from emgpost.types import ConicProblem, FloatArray, Solution, SolverCapabilities, Status
 
-DEFAULT_OPTIONS = {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 10000, "verbose": False}
+# The duality-gap test matters: without it ProxQP stops ~1e-5 (relative) above the optimum.
+DEFAULT_OPTIONS = {
+    "eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 10000, "verbose": False,
+    "check_duality_gap": True, "eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 0.0,
+}
 
 
 class ProxsuiteSolver:
@@ -32,7 +36,7 @@ class ProxsuiteSolver:
         qp = proxsuite.proxqp.sparse.QP(n, a_eq.shape[0], g.shape[0])
         for key, value in {**DEFAULT_OPTIONS, **options}.items():
             if not hasattr(qp.settings, key):
-                raise SolverError(f"proxsuite has no setting {key!r}")
+                raise UsageError(f"proxsuite has no setting {key!r} (--solver-option); see the proxsuite documentation for valid settings")
             setattr(qp.settings, key, value)
         warm = x0 is not None
         if warm:

@@ -1,0 +1,65 @@
+"""Shared fixtures; backend tests are parametrised over the live registry.
+
+A test that takes a ``solver``, ``constraint_set``, ``mapper``, ``reader`` or
+``exporter`` argument runs once per registered object of that kind, so a
+backend is tested the day it is installed. ``@pytest.mark.needs(**caps)``
+skips the backends whose declared capabilities differ.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from emgpost import plugins
+from emgpost.synth import experiment1_demo, write_csv
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "fixtures" / "demo_small.csv"
+SHARED = ROOT.parent / "shared"
+
+KIND_OF_ARG = {"solver": "solver", "constraint_set": "constraint", "mapper": "mapper", "reader": "reader", "exporter": "exporter"}
+
+
+@functools.cache
+def live_host() -> plugins.Host:
+    """The registry built from the installed entry points, as the CLI sees it."""
+    return plugins.load(environ={})
+
+
+def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
+    for arg, kind in KIND_OF_ARG.items():
+        if arg not in metafunc.fixturenames:
+            continue
+        needs: dict[str, object] = {}
+        for mark in metafunc.definition.iter_markers("needs"):
+            needs.update(mark.kwargs)
+        params = []
+        for name, obj in sorted(live_host().registry.objects[kind].items()):
+            missing = [k for k, v in needs.items() if getattr(obj.capabilities, k, None) != v]
+            marks = [pytest.mark.skip(reason=f"{name}: needs {', '.join(missing)}")] if missing else []
+            params.append(pytest.param(obj, id=name, marks=marks))
+        metafunc.parametrize(arg, params)
+
+
+@pytest.fixture(scope="session")
+def host() -> plugins.Host:
+    """The live host."""
+    return live_host()
+
+
+@pytest.fixture(scope="session")
+def short_demo_csv(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 6 s, 100 Hz synthetic demonstration (600 samples): small enough for every solver."""
+    path = tmp_path_factory.mktemp("demo") / "short.csv"
+    write_csv(experiment1_demo(duration=6.0, rate=100.0, seed=3), path)
+    return path
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    """A seeded generator."""
+    return np.random.default_rng(12345)

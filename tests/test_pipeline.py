@@ -1,0 +1,145 @@
+"""End to end: every constraint set × every solver on the bundled example."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+from scipy.interpolate import BSpline as ScipyBSpline
+
+from emgpost import pipeline
+from emgpost.errors import CapabilityError
+from emgpost.fit import sample_parameters
+from emgpost.plugins import Host
+
+from .conftest import EXAMPLE, ROOT
+
+SCHEMA = json.loads((ROOT / "schemas" / "manifest.schema.json").read_text())
+
+
+def run(host: Host, path: Path, out: Path, **options: object) -> pipeline.JobResult:
+    return pipeline.run(pipeline.Job(input=path, out=out, options=pipeline.JobOptions(**options)), host, progress=lambda _m: None)
+
+
+def check_manifest(out: Path) -> dict:
+    doc = json.loads((out / "manifest.json").read_text())
+    jsonschema.validate(doc, SCHEMA)
+    return doc
+
+
+def test_bundled_example_every_constraint_and_solver(host: Host, constraint_set: object, solver: object, tmp_path: Path) -> None:
+    """The issue's acceptance check, with the paper's defaults (λ = 1e-5, ρ in [5, 25] mm)."""
+    out = tmp_path / "out"
+    res = run(host, EXAMPLE, out, constraints=constraint_set.name, solver=solver.name)
+    doc = check_manifest(out)
+    assert doc["verification"]["passed"] and doc["verification"]["worst_margin"] >= 0
+    assert doc["verification"]["samples_checked"] == res.trajectory.demo.n
+    c = doc["cost"]
+    assert c["smoothing_J"] * (1 - 1e-9) <= c["J"] <= c["least_squares_J"] * (1 + 1e-9)
+    needs_soc = "soc" in constraint_set.capabilities.emits
+    approximated = needs_soc and not solver.capabilities.second_order_cones
+    assert bool(doc["solver"]["approximation"]) == approximated
+    assert doc["input"]["sha256"] and {o["path"] for o in doc["outputs"]} == {"trajectory.json", "samples.csv"}
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "samples.csv", "trajectory.json"]
+    assert not list(tmp_path.glob(".*"))  # no staging or .part left over
+
+
+@pytest.mark.parametrize("constraints", ["box", "ball", "cylinder"])
+def test_active_constraints_every_solver(host: Host, solver: object, constraints: str, short_demo_csv: Path, tmp_path: Path) -> None:
+    """With λ = 1e-3 the smoothing fit leaves the tolerance, so every backend must really solve."""
+    out = tmp_path / "o"
+    run(host, short_demo_csv, out, constraints=constraints, solver=solver.name, lam=1e-3, facets=12)
+    doc = check_manifest(out)
+    assert doc["solver"]["status"] == "solved" and doc["solver"]["iterations"] > 0
+    c = doc["cost"]
+    assert c["smoothing_J"] < c["J"] < c["least_squares_J"]
+    assert doc["verification"]["worst_margin"] >= 0
+    if not doc["solver"]["approximation"]:
+        # at least one exact constraint is active: the margin is (almost) the safety shrink
+        assert doc["verification"]["worst_margin"] < 10 * doc["constraints"]["safety_shrink"]
+
+
+def test_backends_agree_on_exact_problems(host: Host, short_demo_csv: Path, tmp_path: Path) -> None:
+    """Same optimum from every backend on box; QP-only backends' inscribed balls cost more, never less."""
+    j = {}
+    for name in host.registry.solvers:
+        for cset in ("box", "ball"):
+            j[name, cset] = run(host, short_demo_csv, tmp_path / f"{name}-{cset}", constraints=cset, solver=name, lam=1e-3, facets=12).manifest["cost"]["J"]
+    box = [j[n, "box"] for n in host.registry.solvers]
+    assert max(box) - min(box) <= 1e-6 * min(box)
+    exact = [j[n, "ball"] for n, s in host.registry.solvers.items() if s.capabilities.second_order_cones]
+    for n, s in host.registry.solvers.items():
+        if not s.capabilities.second_order_cones and exact:
+            assert j[n, "ball"] >= min(exact) * (1 - 1e-7)
+
+
+def test_spline_json_rebuilds_with_scipy(host: Host, tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    res = run(host, EXAMPLE, out, constraints="box", solver="piqp")
+    doc = json.loads((out / "trajectory.json").read_text())
+    ref = ScipyBSpline(np.array(doc["knots"]), np.array(doc["control_points"]), doc["degree"])
+    demo = res.trajectory.demo
+    tm = doc["time_mapping"]
+    u = (demo.t - tm["t0"]) / (tm["t1"] - tm["t0"])
+    np.testing.assert_allclose(u, sample_parameters(demo.t), atol=1e-15)
+    e = ref(u) - demo.q
+    rho = res.trajectory.tolerance.rho
+    assert np.all(np.abs(e) <= rho[:, None] + 1e-12)  # box: every axis within ρ at every sample
+    np.testing.assert_allclose(ref(np.array([0.0, 1.0])), demo.q[[0, -1]], atol=1e-12)
+    assert doc["units"] == "m" and doc["axes"] == ["x", "y", "z"]
+
+
+def test_samples_csv_is_consistent(host: Host, tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    res = pipeline.run(
+        pipeline.Job(input=EXAMPLE, out=out, options=pipeline.JobOptions(constraints="box", solver="piqp", export_options={"*": {"rate": 500.0}})),
+        host, progress=lambda _m: None,
+    )
+    text = (out / "samples.csv").read_text().splitlines()
+    assert text[1].startswith("# units: t s; position m;")
+    header = text[2].split(",")
+    assert header == ["t", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "rho"]
+    data = np.loadtxt(text[3:], delimiter=",")
+    t = data[:, 0]
+    assert t[0] == res.trajectory.t0 and t[-1] == pytest.approx(res.trajectory.t1)
+    np.testing.assert_allclose(np.diff(t)[:-1], 1 / 500.0, rtol=1e-6)
+    # velocity is the time derivative of position (central differences, 2 ms step)
+    vel_fd = np.gradient(data[:, 1:4], t, axis=0)[5:-5]
+    np.testing.assert_allclose(data[5:-5, 4:7], vel_fd, atol=2e-3 * np.abs(vel_fd).max())
+    acc_fd = np.gradient(data[:, 4:7], t, axis=0)[5:-5]
+    assert np.median(np.abs(data[5:-5, 7:10] - acc_fd)) < 1e-2 * np.abs(acc_fd).max()
+
+
+def test_exact_refuses_the_approximation(host: Host, tmp_path: Path) -> None:
+    qp_only = [n for n, s in host.registry.solvers.items() if not s.capabilities.second_order_cones]
+    if not qp_only:
+        pytest.skip("no QP-only solver installed")
+    with pytest.raises(CapabilityError, match=r"takes no second-order cones.*--exact"):
+        run(host, EXAMPLE, tmp_path / "o", constraints="cylinder", solver=qp_only[0], exact=True)
+    assert not (tmp_path / "o").exists()
+
+
+def test_default_solver_is_native(host: Host, tmp_path: Path) -> None:
+    res = run(host, EXAMPLE, tmp_path / "o", constraints="ball")
+    name = res.manifest["solver"]["name"]
+    assert host.registry.solvers[name].capabilities.second_order_cones
+    assert res.manifest["constraints"]["set"] == "ball"
+    assert run(host, EXAMPLE, tmp_path / "p").manifest["constraints"]["set"] == "cylinder"  # default for 3-D
+
+
+def test_cylinder_reports_stop_fallback(host: Host, tmp_path: Path) -> None:
+    doc = run(host, EXAMPLE, tmp_path / "o", constraints="cylinder", solver="clarabel").manifest
+    stops = doc["constraints"]["rows_per_block"]["stop-ball"]
+    assert stops > 0 and any("fell back to a ball" in n for n in doc["constraints"]["notes"])
+    assert doc["constraints"]["meta"]["stop_intervals_s"]
+
+
+def test_smoothing_parameter_is_duration_invariant(host: Host, tmp_path: Path) -> None:
+    res = run(host, EXAMPLE, tmp_path / "o", constraints="box", smoothing=4e-5)
+    sm = res.manifest["smoothing"]
+    n, dur = res.manifest["input"]["samples"], res.manifest["input"]["duration_s"]
+    assert sm["source"] == "smoothing" and sm["lambda"] == pytest.approx(4e-5 * n / dur**3)
+    assert sm["mu_s3"] == pytest.approx(4e-5)
