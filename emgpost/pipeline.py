@@ -80,11 +80,11 @@ class JobResult:
 
 
 def _check_options(opts: JobOptions, host: Host) -> None:
-    for name, value in (("rho_min", opts.rho_min), ("rho_max", opts.rho_max)):
+    for name, value in (("--rho-min", opts.rho_min), ("--rho-max", opts.rho_max)):
         if not (math.isfinite(value) and value > 0):
-            raise UsageError(f"{name} must be a positive length in metres, got {value}")
+            raise UsageError(f"{name} (rho_min/rho_max) must be a positive length in metres, got {value}")
     if opts.rho_min > opts.rho_max:
-        raise UsageError(f"rho_min ({opts.rho_min} m) is larger than rho_max ({opts.rho_max} m); swap them")
+        raise UsageError(f"--rho-min ({opts.rho_min} m) is larger than --rho-max ({opts.rho_max} m); swap them")
     if opts.lam is not None and not (math.isfinite(opts.lam) and opts.lam >= 0):
         raise UsageError(f"λ (--lambda) must be >= 0, got {opts.lam}")
     if opts.smoothing is not None:
@@ -179,6 +179,8 @@ def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
     demo, reader_name = _read(job, host)
     lap("read")
     say(f"read {demo.n} samples over {demo.duration:.2f} s from {job.input.name} ({reader_name})")
+    if demo.meta.get("sigma_clipped_samples"):
+        say(f"note: {demo.meta['sigma_clipped_samples']} stiffness values outside [0, 1] were clipped")
     tolerance = _tolerance(demo, opts, host)
     u = fit.sample_parameters(demo.t)
     w = np.ones(demo.n)

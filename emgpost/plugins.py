@@ -106,8 +106,7 @@ class Registry:
         choices = ", ".join(sorted(table)) or "none"
         raise BackendNotFound(
             f"no {KIND_TITLES[kind]} named {name!r} is installed (valid choices: {choices}); "
-            f"`emgpost backends` lists them, and a third-party one installs with "
-            f"`pip install emgpost-{name}` if it exists"
+            "`emgpost backends` lists them; for another one, install the plugin that provides it"
         )
 
     def failures(self) -> list[PluginInfo]:

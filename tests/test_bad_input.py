@@ -172,13 +172,13 @@ CSV_CASES: dict[str, tuple[Callable[[], str], list[str]]] = {
 # id -> (extra argv, patterns); the input is a valid CSV
 OPTION_CASES: dict[str, tuple[list[str], list[str]]] = {
     "rho-min-above-rho-max": (["--rho-min", "0.03", "--rho-max", "0.01"], [
-        r"rho_min \(0\.03 m\) is larger than rho_max \(0\.01 m\); swap them",
+        r"--rho-min \(0\.03 m\) is larger than --rho-max \(0\.01 m\); swap them",
     ]),
-    "rho-min-zero": (["--rho-min", "0"], [r"rho_min must be a positive length in metres, got 0\.0"]),
-    "rho-min-negative": (["--rho-min", "-0.01"], [r"rho_min must be a positive length in metres, got -0\.01"]),
-    "rho-max-zero": (["--rho-max", "0"], [r"rho_max must be a positive length in metres, got 0\.0"]),
-    "rho-max-negative": (["--rho-max", "-1"], [r"rho_max must be a positive length in metres, got -1\.0"]),
-    "rho-max-nan": (["--rho-max", "nan"], [r"rho_max must be a positive length in metres, got nan"]),
+    "rho-min-zero": (["--rho-min", "0"], [r"--rho-min \(rho_min/rho_max\) must be a positive length in metres, got 0\.0"]),
+    "rho-min-negative": (["--rho-min", "-0.01"], [r"--rho-min \(rho_min/rho_max\) must be a positive length in metres, got -0\.01"]),
+    "rho-max-zero": (["--rho-max", "0"], [r"--rho-max \(rho_min/rho_max\) must be a positive length in metres, got 0\.0"]),
+    "rho-max-negative": (["--rho-max", "-1"], [r"--rho-max \(rho_min/rho_max\) must be a positive length in metres, got -1\.0"]),
+    "rho-max-nan": (["--rho-max", "nan"], [r"--rho-max \(rho_min/rho_max\) must be a positive length in metres, got nan"]),
     "lambda-negative": (["--lambda", "-1"], [r"λ \(--lambda\) must be >= 0, got -1\.0"]),
     "lambda-and-smoothing": (["--lambda", "1e-5", "--smoothing", "0.1"], [
         r"give either --lambda \(the paper's λ\) or --smoothing \(duration-invariant μ\), not both",
