@@ -44,7 +44,6 @@ Everything is a deterministic function of ``(duration, rate, seed)``.
 
 from __future__ import annotations
 
-import contextlib
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -53,6 +52,8 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 from scipy import signal
+
+from emgpost import atomic
 
 __all__ = ["SyntheticDemo", "experiment1_demo", "write_csv"]
 
@@ -298,7 +299,7 @@ def write_csv(demo: SyntheticDemo, path: str | os.PathLike[str], *,
     The file starts with ``# `` comment lines (each line of ``header_comment``,
     then always one line giving the units), then the header ``t,x,y,z,sigma``.
     t and sigma have 6 decimals, positions 9 (metres). The data go to
-    ``path + ".part"`` in the same folder first and replace ``path`` only when
+    a temporary ``.part`` sibling first (emgpost.atomic) and replace ``path`` only when
     complete, so a reader never sees half a file.
 
     Parameters
@@ -308,19 +309,9 @@ def write_csv(demo: SyntheticDemo, path: str | os.PathLike[str], *,
     header_comment : str, optional
         Free text; may span several lines, each gets its own ``# `` line.
     """
-    target = os.fspath(path)
-    part = target + ".part"
     lines = [f"# {line}".rstrip() for line in (header_comment or "").splitlines()]
     lines.append("# units: t in s; x, y, z in m; sigma dimensionless in [0, 1]")
     data = np.column_stack([demo.t, demo.q, demo.sigma])
-    try:
-        with open(part, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write("\n".join(lines) + "\nt,x,y,z,sigma\n")
-            np.savetxt(fh, data, fmt=["%.6f", "%.9f", "%.9f", "%.9f", "%.6f"], delimiter=",")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(part, target)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.remove(part)
-        raise
+    with atomic.atomic_open(path, "w", encoding="utf-8", newline="\n") as fh:
+        fh.write("\n".join(lines) + "\nt,x,y,z,sigma\n")
+        np.savetxt(fh, data, fmt=["%.6f", "%.9f", "%.9f", "%.9f", "%.6f"], delimiter=",")
