@@ -223,6 +223,10 @@ class ConicProblem:
 
     def __post_init__(self) -> None:
         freeze(self, "c", "b")
+        # Checked here because some native backends crash the process on inconsistent sizes.
+        n = self.P.shape[0]
+        if self.P.shape != (n, n) or self.c.shape != (n,) or self.A.shape[1] != n:
+            raise ValueError(f"inconsistent sizes: P {self.P.shape}, c {self.c.shape}, A {self.A.shape}")
         rows = sum(c.dim * c.count for c in self.cones)
         if rows != self.A.shape[0] or self.b.shape[0] != rows:
             raise ValueError(f"cones cover {rows} rows, A has {self.A.shape[0]}, b has {self.b.shape[0]}")

@@ -31,7 +31,10 @@ class ClarabelSolver:
         for key, value in opts.items():
             if not hasattr(settings, key):
                 raise UsageError(f"clarabel has no setting {key!r} (--solver-option); see the clarabel documentation for valid settings")
-            setattr(settings, key, value)
+            try:
+                setattr(settings, key, value)
+            except (TypeError, ValueError, OverflowError) as exc:
+                raise UsageError(f"clarabel setting {key}={value!r} is invalid: {exc}") from None
         cones: list[Any] = []
         for c in problem.cones:
             if c.kind == "zero":

@@ -77,7 +77,8 @@ class CsvReader:
             raise InputError(f"{path}, line {header_at + 1}: quaternion needs all of qx,qy,qz,qw (found {', '.join(quat_cols)})")
 
         body = [(i + 1, ln) for i, ln in enumerate(lines[header_at + 1 :], start=header_at + 1) if ln.strip() and not ln.lstrip().startswith("#")]
-        data = self._parse(path, header, body)
+        known = {"t", "sigma", *POSITION, *QUATERNION}
+        data = self._parse(path, header, body, [i for i, h in enumerate(header) if h in known])
         line_no = np.array([ln for ln, _ in body])
         if len(body) < MIN_SAMPLES:
             raise InputError(f"{path}: {len(body)} data row(s); a cubic B-spline needs at least {MIN_SAMPLES} samples")
@@ -106,7 +107,6 @@ class CsvReader:
             if off.any():
                 r = int(np.argmax(off))
                 raise InputError(f"{path}, line {line_no[r]}: quaternion norm is {norm[r]:.6g}, expected 1")
-        known = {"t", "sigma", *POSITION, *QUATERNION}
         return Demonstration(
             t=t,
             q=data[:, [col[c] for c in POSITION]],
@@ -126,14 +126,17 @@ class CsvReader:
         )
 
     @staticmethod
-    def _parse(path: Path, header: list[str], body: list[tuple[int, str]]) -> np.ndarray:
+    def _parse(path: Path, header: list[str], body: list[tuple[int, str]], used: list[int]) -> np.ndarray:
+        """(rows, len(header)) floats; columns not in ``used`` are ignored (left 0)."""
         width = len(header)
+        data = np.zeros((len(body), width))
         if not body:  # header only: loadtxt would warn "input contained no data"
-            return np.empty((0, width))
+            return data
         try:
-            data = np.loadtxt(io.StringIO("\n".join(ln for _, ln in body)), delimiter=",", ndmin=2)
-            if data.shape[1] == width or not body:
-                return data.reshape(len(body), width)
+            table = np.loadtxt(io.StringIO("\n".join(ln for _, ln in body)), delimiter=",", ndmin=2, usecols=used)
+            if all(ln.count(",") == width - 1 for _, ln in body):
+                data[:, used] = table
+                return data
         except ValueError:
             pass
         # Slow path only to say exactly where the file is wrong.
@@ -141,7 +144,8 @@ class CsvReader:
             fields = ln.split(",")
             if len(fields) != width:
                 raise InputError(f"{path}, line {line_no}: {len(fields)} field(s), the header has {width} ({','.join(header)})")
-            for name, value in zip(header, fields, strict=True):
+            for i in used:
+                name, value = header[i], fields[i]
                 try:
                     float(value)
                 except ValueError:

@@ -32,7 +32,10 @@ class PiqpSolver:
         for key, value in {**DEFAULT_OPTIONS, **options}.items():
             if not hasattr(solver.settings, key):
                 raise UsageError(f"piqp has no setting {key!r} (--solver-option); see the piqp documentation for valid settings")
-            setattr(solver.settings, key, value)
+            try:
+                setattr(solver.settings, key, value)
+            except (TypeError, ValueError, OverflowError) as exc:
+                raise UsageError(f"piqp setting {key}={value!r} is invalid: {exc}") from None
         start = time.perf_counter()
         try:
             solver.setup(

@@ -37,7 +37,10 @@ class ProxsuiteSolver:
         for key, value in {**DEFAULT_OPTIONS, **options}.items():
             if not hasattr(qp.settings, key):
                 raise UsageError(f"proxsuite has no setting {key!r} (--solver-option); see the proxsuite documentation for valid settings")
-            setattr(qp.settings, key, value)
+            try:
+                setattr(qp.settings, key, value)
+            except (TypeError, ValueError, OverflowError) as exc:
+                raise UsageError(f"proxsuite setting {key}={value!r} is invalid: {exc}") from None
         warm = x0 is not None
         if warm:
             qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
