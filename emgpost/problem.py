@@ -14,13 +14,15 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import ConvexHull
 
-from emgpost.errors import CapabilityError
+from emgpost.errors import CapabilityError, UsageError
 from emgpost.types import ConeBlock, ConeSpec, ConicProblem, FloatArray, IntArray
 
 DEFAULT_FACETS = {2: 16, 3: 48}
@@ -166,3 +168,14 @@ def linear_rows(problem: ConicProblem) -> tuple[sp.csc_matrix, FloatArray, sp.cs
     eq, ineq = np.flatnonzero(kinds == "zero"), np.flatnonzero(kinds == "nonneg")
     b = np.asarray(problem.b)
     return sp.csc_matrix(a[eq]), b[eq], sp.csc_matrix(a[ineq]), b[ineq]
+
+
+def apply_settings(target: object, options: Mapping[str, Any], backend: str) -> None:
+    """Set each option as an attribute of a backend's settings object, with clear errors."""
+    for key, value in options.items():
+        if not hasattr(target, key):
+            raise UsageError(f"{backend} has no setting {key!r} (--solver-option); see the {backend} documentation for valid settings")
+        try:
+            setattr(target, key, value)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise UsageError(f"{backend} setting {key}={value!r} is invalid: {exc}") from None

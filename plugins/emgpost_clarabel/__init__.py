@@ -9,8 +9,9 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from emgpost.errors import SolverError, UsageError
+from emgpost.errors import SolverError
 from emgpost.hookspecs import hookimpl
+from emgpost.problem import apply_settings
 from emgpost.types import ConicProblem, FloatArray, Solution, SolverCapabilities, Status
 
 DEFAULT_OPTIONS = {"max_iter": 200, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9, "verbose": False}
@@ -28,13 +29,7 @@ class ClarabelSolver:
 
         opts = {**DEFAULT_OPTIONS, **options}
         settings = clarabel.DefaultSettings()
-        for key, value in opts.items():
-            if not hasattr(settings, key):
-                raise UsageError(f"clarabel has no setting {key!r} (--solver-option); see the clarabel documentation for valid settings")
-            try:
-                setattr(settings, key, value)
-            except (TypeError, ValueError, OverflowError) as exc:
-                raise UsageError(f"clarabel setting {key}={value!r} is invalid: {exc}") from None
+        apply_settings(settings, opts, "clarabel")
         cones: list[Any] = []
         for c in problem.cones:
             if c.kind == "zero":

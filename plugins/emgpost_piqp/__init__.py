@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from emgpost.errors import SolverError, UsageError
+from emgpost.errors import SolverError
 from emgpost.hookspecs import hookimpl
-from emgpost.problem import linear_rows
+from emgpost.problem import apply_settings, linear_rows
 from emgpost.types import ConicProblem, FloatArray, Solution, SolverCapabilities, Status
 
 DEFAULT_OPTIONS = {"eps_abs": 1e-9, "eps_rel": 1e-10, "max_iter": 250, "verbose": False}
@@ -29,13 +29,7 @@ class PiqpSolver:
 
         a_eq, b_eq, g, h = linear_rows(problem)
         solver = piqp.SparseSolver()
-        for key, value in {**DEFAULT_OPTIONS, **options}.items():
-            if not hasattr(solver.settings, key):
-                raise UsageError(f"piqp has no setting {key!r} (--solver-option); see the piqp documentation for valid settings")
-            try:
-                setattr(solver.settings, key, value)
-            except (TypeError, ValueError, OverflowError) as exc:
-                raise UsageError(f"piqp setting {key}={value!r} is invalid: {exc}") from None
+        apply_settings(solver.settings, {**DEFAULT_OPTIONS, **options}, "piqp")
         start = time.perf_counter()
         try:
             solver.setup(

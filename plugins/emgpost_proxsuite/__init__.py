@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from emgpost.errors import SolverError, UsageError
+from emgpost.errors import SolverError
 from emgpost.hookspecs import hookimpl
-from emgpost.problem import linear_rows
+from emgpost.problem import apply_settings, linear_rows
 from emgpost.types import ConicProblem, FloatArray, Solution, SolverCapabilities, Status
 
 # The duality-gap test matters: without it ProxQP stops ~1e-5 (relative) above the optimum.
@@ -34,13 +34,7 @@ class ProxsuiteSolver:
         a_eq, b_eq, g, h = linear_rows(problem)
         n = problem.n_var
         qp = proxsuite.proxqp.sparse.QP(n, a_eq.shape[0], g.shape[0])
-        for key, value in {**DEFAULT_OPTIONS, **options}.items():
-            if not hasattr(qp.settings, key):
-                raise UsageError(f"proxsuite has no setting {key!r} (--solver-option); see the proxsuite documentation for valid settings")
-            try:
-                setattr(qp.settings, key, value)
-            except (TypeError, ValueError, OverflowError) as exc:
-                raise UsageError(f"proxsuite setting {key}={value!r} is invalid: {exc}") from None
+        apply_settings(qp.settings, {**DEFAULT_OPTIONS, **options}, "proxsuite")
         warm = x0 is not None
         if warm:
             qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
