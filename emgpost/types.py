@@ -37,6 +37,36 @@ def freeze(obj: object, *names: str, dtype: type = np.float64) -> None:
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
+class EmgStream:
+    """Raw surface EMG as recorded, on its own clock and rate.
+
+    Timestamps are per sample (batched messages are unrolled by the reader)
+    and on the same time base as the pose they go with; gaps (packet loss)
+    show as jumps in ``t``.
+    """
+
+    t: FloatArray  # (m,) seconds, strictly increasing
+    x: FloatArray  # (m, c) raw sEMG in millivolts (unfiltered; NaN where a sample was lost)
+    channels: tuple[str, ...]  # (c,) names, e.g. ("emg0", ..., "emg7")
+    source: str = ""  # where it came from: file, topic, columns
+
+    def __post_init__(self) -> None:
+        freeze(self, "t", "x")
+        if self.t.ndim != 1 or self.x.ndim != 2 or self.x.shape[0] != self.t.shape[0]:
+            raise ValueError(f"EMG {self.source}: t must be (m,) and x (m, c); got {self.t.shape} and {self.x.shape}")
+        if len(self.channels) != self.x.shape[1]:
+            raise ValueError(f"EMG {self.source}: {len(self.channels)} channel names for {self.x.shape[1]} columns")
+        if self.t.shape[0] > 1 and not np.all(np.diff(self.t) > 0):
+            raise ValueError(f"EMG {self.source}: timestamps must strictly increase")
+
+    @property
+    def rate(self) -> float:
+        """Mean sample rate in Hz (0 for fewer than two samples)."""
+        return float((len(self.t) - 1) / (self.t[-1] - self.t[0])) if len(self.t) > 1 else 0.0
+
+
+
+@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
 class Demonstration:
     """One recorded demonstration on the pose clock.
 
@@ -50,6 +80,8 @@ class Demonstration:
     kind: Literal["cartesian", "joint"] = "cartesian"
     quat: FloatArray | None = None  # (n, 4) orientation quaternion (x, y, z, w), unit
     sigma: FloatArray | None = None  # (n,) stiffness index in [0, 1], if the file had one
+    emg: EmgStream | None = None  # raw sEMG during the demonstration, if recorded
+    mvc: EmgStream | None = None  # the MVC calibration recording (three squeezes), if recorded
     source: Path | None = None  # the file or directory it was read from
     meta: dict[str, Any] = field(default_factory=dict)  # reader notes for the manifest
 
