@@ -72,12 +72,15 @@ def cli(ctx: click.Context, debug: bool) -> None:
 @click.option("--rate", type=float, help="Sample rate [Hz] of sampled exports (default: the demonstration's).")
 @click.option("--constraint-option", multiple=True, metavar="KEY=VALUE", help="Constraint-set option, e.g. stop_speed=0.01.")
 @click.option("--solver-option", multiple=True, metavar="KEY=VALUE", help="Backend setting, e.g. max_iter=500.")
+@click.option("--reader-option", multiple=True, metavar="KEY=VALUE", help="Reader option, e.g. pose_topic=/robot/pose.")
+@click.option("--mapper-option", multiple=True, metavar="KEY=VALUE", help="Mapper option, e.g. gamma=2.")
 @click.option("--json", "as_json", is_flag=True, help="Print the manifest to stdout.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress messages.")
 def run(input_path: Path, out: Path, reader: str | None, constraints: str | None, solver: str | None, mapper: str,
         lam: float | None, smoothing: float | None, rho_min: float, rho_max: float, n_start: int | None,
         n_ratio: float | None, search: str, facets: int | None, exact: bool, exporters: tuple[str, ...],
-        rate: float | None, constraint_option: tuple[str, ...], solver_option: tuple[str, ...], as_json: bool,
+        rate: float | None, constraint_option: tuple[str, ...], solver_option: tuple[str, ...], reader_option: tuple[str, ...],
+        mapper_option: tuple[str, ...], as_json: bool,
         quiet: bool) -> None:
     """Fit one demonstration INPUT and write its trajectory and manifest.json to --out."""
     h = host()
@@ -90,6 +93,8 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
         export_options={"*": {"rate": rate}} if rate is not None else {},
         constraint_options=_kv(constraint_option, "--constraint-option"),
         solver_options=_kv(solver_option, "--solver-option"),
+        reader_options=_kv(reader_option, "--reader-option"),
+        mapper_options=_kv(mapper_option, "--mapper-option"),
     )
     say = (lambda _m: None) if quiet else (lambda m: click.echo(f"emgpost: {m}", err=True))
     result = pipeline.run(pipeline.Job(input=input_path, out=out, options=opts), h, progress=say)

@@ -59,6 +59,7 @@ class JobOptions:
     constraint_options: dict[str, Any] = field(default_factory=dict)
     solver_options: dict[str, Any] = field(default_factory=dict)
     reader_options: dict[str, Any] = field(default_factory=dict)
+    mapper_options: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -141,7 +142,7 @@ def _tolerance(demo: Demonstration, opts: JobOptions, host: Host) -> TolerancePr
     if demo.sigma is None:
         raise InputError(f"{demo.source}: no stiffness signal; this version needs a sigma column (σ in [0, 1])")
     mapper = host.registry.get("mapper", opts.mapper)
-    rho = np.asarray(mapper.map(demo.sigma, opts.rho_min, opts.rho_max, {}), dtype=np.float64)
+    rho = np.asarray(mapper.map(demo.sigma, opts.rho_min, opts.rho_max, opts.mapper_options), dtype=np.float64)
     if rho.shape != demo.sigma.shape or not np.all(np.isfinite(rho)):
         raise PluginError(f"mapper {mapper.name!r} returned {rho.shape} values (expected {demo.sigma.shape}, all finite)")
     slack = 1e-12 * opts.rho_max
