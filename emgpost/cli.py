@@ -66,6 +66,8 @@ def cli(ctx: click.Context, debug: bool) -> None:
 @click.option("--n-start", type=int, help="First N tried (N+1 control points; default 3).")
 @click.option("--n-ratio", type=float, help="Start at N = ceil(samples / ratio).")
 @click.option("--search", type=click.Choice(["fast", "linear"]), default="fast", show_default=True, help="N search: doubling+bisection, or the paper's N+1 steps.")
+@click.option("--strategy", type=click.Choice(["working-set", "full"]), default="working-set", show_default=True,
+              help="Hand the solver a working set of samples (re-solving until every sample holds) or every row at once.")
 @click.option("--facets", type=int, help="Facets of the inscribed polytope for QP-only solvers (default 16 in 2-D, 48 in 3-D).")
 @click.option("--exact", is_flag=True, help="Refuse the inscribed-polytope approximation of second-order cones.")
 @click.option("--export", "-e", "exporters", multiple=True, help="Exporter (repeatable; default spline-json and samples-csv).")
@@ -78,7 +80,7 @@ def cli(ctx: click.Context, debug: bool) -> None:
 @click.option("--quiet", "-q", is_flag=True, help="No progress messages.")
 def run(input_path: Path, out: Path, reader: str | None, constraints: str | None, solver: str | None, mapper: str,
         lam: float | None, smoothing: float | None, rho_min: float, rho_max: float, n_start: int | None,
-        n_ratio: float | None, search: str, facets: int | None, exact: bool, exporters: tuple[str, ...],
+        n_ratio: float | None, search: str, strategy: str, facets: int | None, exact: bool, exporters: tuple[str, ...],
         rate: float | None, constraint_option: tuple[str, ...], solver_option: tuple[str, ...], reader_option: tuple[str, ...],
         mapper_option: tuple[str, ...], as_json: bool,
         quiet: bool) -> None:
@@ -88,7 +90,7 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
         click.echo(f"warning: plugin {info.name!r}: {'; '.join(info.errors)}", err=True)
     opts = pipeline.JobOptions(
         reader=reader, mapper=mapper, constraints=constraints, solver=solver, lam=lam, smoothing=smoothing,
-        rho_min=rho_min, rho_max=rho_max, n_start=n_start, n_ratio=n_ratio, search=search, facets=facets,
+        rho_min=rho_min, rho_max=rho_max, n_start=n_start, n_ratio=n_ratio, search=search, strategy=strategy, facets=facets,
         exact=exact, exporters=exporters or pipeline.JobOptions().exporters,
         export_options={"*": {"rate": rate}} if rate is not None else {},
         constraint_options=_kv(constraint_option, "--constraint-option"),

@@ -8,6 +8,7 @@ J = J1 + λ J2 with J1 = Σ w_j ||s(u*_j) - q_j||² and J2 = ∫₀¹ ||s''||² 
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -213,6 +214,8 @@ class ConstrainedFit:
     n_constraint_rows: int
     notes: tuple[str, ...] = ()
     baseline: dict[str, float] = field(default_factory=dict)  # J of the LS and smoothing fits
+    strategy: str = "full"
+    rounds: tuple[dict[str, float], ...] = ()  # per solve: samples, rows, iterations, seconds
 
     @property
     def J(self) -> float:
@@ -231,6 +234,10 @@ def solve_constrained(
     *,
     scale: float,
     options: Mapping[str, Any] | None = None,
+    strategy: str = "working-set",
+    near: float = 0.1,
+    stride_per_ctrl: int = 2,
+    max_rounds: int = 30,
 ) -> ConstrainedFit:
     """Minimise J1 + λ J2 over the interior control points subject to ``blocks``.
 
@@ -239,6 +246,12 @@ def solve_constrained(
     so J(P_s + scale·Z) = J_s + scale² tr(Zᵀ H Z) and the solver sees a pure
     quadratic of order one with constraint data of order one, instead of a
     huge constant that would eat its relative tolerances.
+
+    ``strategy="working-set"`` (default) solves with the rows of a subset of
+    samples and adds the samples the solution violates until none is: the
+    subset's feasible set contains the full one, so a subset optimum that
+    meets every row is the optimum of the full problem. ``"full"`` hands
+    every row to the solver at once (the baseline).
     """
     if lam < 0:
         raise UsageError(f"λ must be >= 0, got {lam}")
@@ -268,30 +281,80 @@ def solve_constrained(
             spline=system.spline(p_s), N=n, lam=lam, J1=j_s[0], J2=j_s[1], solution=None,
             n_constraint_rows=n_rows, notes=(note,), baseline=baseline,
         )
-    a, b, cones = assemble(blocks, system.rows, e_s, scale)
     hess = system.hessian(lam)
     p_quad = sp.kron(hess, sp.identity(d), format="csc") * (2.0 * scale * scale)
-    kappa = float(p_quad.diagonal().max())
-    problem = ConicProblem(P=sp.csc_matrix(p_quad / kappa), c=np.zeros(p_quad.shape[0]), A=a, b=b, cones=cones)
+    p_quad = sp.csc_matrix(p_quad / float(p_quad.diagonal().max()))
+    tol = float(getattr(solver.capabilities, "accuracy", 1e-7)) * scale
+    n_samples = len(u)
+
+    def solve_on(sub: tuple[ConeBlock, ...], x0: FloatArray) -> tuple[Solution, FloatArray, int]:
+        a, b, cones = assemble(sub, system.rows, e_s, scale)
+        problem = ConicProblem(P=p_quad, c=np.zeros(p_quad.shape[0]), A=a, b=b, cones=cones)
+        try:
+            sol = solver.solve(problem, x0=x0, options=dict(options or {}))
+        except SolverError:
+            raise
+        except Exception as exc:  # a backend bug must still name the backend
+            raise SolverError(f"solver {solver.name!r} raised {type(exc).__name__}: {exc}") from exc
+        if sol.status not in (Status.SOLVED, Status.INACCURATE) or sol.x is None:
+            raise SolverError(
+                f"solver {solver.name!r} stopped with status {sol.status_text!r} ({sol.status.value}) "
+                f"after {sol.iterations} iterations on N={n}, {problem.n_var} unknowns, "
+                f"{a.shape[0]} constraint rows; try another --solver or a larger ρ"
+            )
+        return sol, p_s + scale * np.asarray(sol.x).reshape(n - 1, d), a.shape[0]
+
     x0 = ((p_ls - p_s) / scale).ravel()
-    try:
-        sol = solver.solve(problem, x0=x0, options=dict(options or {}))
-    except SolverError:
-        raise
-    except Exception as exc:  # a backend bug must still name the backend
-        raise SolverError(f"solver {solver.name!r} raised {type(exc).__name__}: {exc}") from exc
-    if sol.status not in (Status.SOLVED, Status.INACCURATE) or sol.x is None:
-        raise SolverError(
-            f"solver {solver.name!r} stopped with status {sol.status_text!r} ({sol.status.value}) "
-            f"after {sol.iterations} iterations on N={n}, {problem.n_var} unknowns, "
-            f"{a.shape[0]} constraint rows; try another --solver or a larger ρ"
-        )
-    p = p_s + scale * np.asarray(sol.x).reshape(n - 1, d)
+    rounds: list[dict[str, float]] = []
+    if strategy == "full":
+        sol, p, rows_used = solve_on(blocks, x0)
+        rounds.append({"samples": float(n_samples), "rows": float(rows_used), "iterations": float(sol.iterations), "seconds": sol.solve_time})
+    elif strategy == "working-set":
+        # Start from what the smoothing fit violates, what is nearly active in the
+        # least-squares fit, and a sparse sample of the rest (so the first solve is
+        # already close); then add whatever the solution still violates and re-solve.
+        active = sample_margins(blocks, e_s, n_samples) < 0
+        active |= sample_margins(blocks, system.errors(p_ls), n_samples) < near * scale
+        active[:: max(1, n_samples // max(1, stride_per_ctrl * n))] = True
+        for _ in range(max_rounds):
+            sol, p, rows_used = solve_on(restrict(blocks, active), x0)
+            margin = sample_margins(blocks, system.errors(p), n_samples)
+            violated = (margin < -tol) & ~active
+            rounds.append({"samples": float(active.sum()), "rows": float(rows_used), "iterations": float(sol.iterations),
+                           "seconds": sol.solve_time, "violated_after": float(violated.sum())})
+            if not violated.any():
+                break
+            active |= violated
+            x0 = np.asarray(sol.x)
+        else:
+            sol, p, rows_used = solve_on(blocks, x0)
+            rounds.append({"samples": float(n_samples), "rows": float(rows_used), "iterations": float(sol.iterations), "seconds": sol.solve_time})
+    else:
+        raise UsageError(f"unknown solve strategy {strategy!r}; valid: working-set, full")
+    sol = dataclasses.replace(sol, iterations=int(sum(r["iterations"] for r in rounds)), solve_time=sum(r["seconds"] for r in rounds))
     j1, j2 = system.costs(p)
     notes = []
     if sol.status is Status.INACCURATE:
         notes.append(f"{solver.name} reported {sol.status_text}; accepted only because verification passed")
     return ConstrainedFit(
         spline=system.spline(p), N=n, lam=lam, J1=j1, J2=j2, solution=sol,
-        n_constraint_rows=a.shape[0], notes=tuple(notes), baseline=baseline,
+        n_constraint_rows=n_rows, notes=tuple(notes), baseline=baseline, strategy=strategy, rounds=tuple(rounds),
     )
+
+
+def sample_margins(blocks: tuple[ConeBlock, ...], errors: FloatArray, n_samples: int) -> FloatArray:
+    """Worst margin per sample over all blocks (+inf where a sample has no rows), (n,)."""
+    out = np.full(n_samples, np.inf)
+    for blk in blocks:
+        if len(blk.samples):
+            np.minimum.at(out, blk.samples, blk.margin(errors))
+    return out
+
+
+def restrict(blocks: tuple[ConeBlock, ...], keep: np.ndarray) -> tuple[ConeBlock, ...]:
+    """The blocks' rows for the samples where ``keep`` (bool over all samples) is true."""
+    out = []
+    for blk in blocks:
+        m = keep[blk.samples]
+        out.append(ConeBlock(kind=blk.kind, label=blk.label, samples=blk.samples[m], G=blk.G[m], h=blk.h[m]))
+    return tuple(out)

@@ -51,6 +51,7 @@ class JobOptions:
     n_start: int | None = None  # first N tried; None: from n_ratio, else 3
     n_ratio: float | None = None  # samples per control point for the first N
     search: str = "fast"  # "fast" | "linear" (the paper's)
+    strategy: str = "working-set"  # "working-set" | "full": how the rows reach the solver
     facets: int | None = None  # inscribed polytope facets for QP-only backends
     exact: bool = False  # refuse the polytope approximation
     safety: float = 1e-6  # m (or rad): rows are shrunk by this so solver tolerance cannot leak out
@@ -97,6 +98,8 @@ def _check_options(opts: JobOptions, host: Host) -> None:
         raise UsageError(f"--n-start must be at least {fit.MIN_N}, got {opts.n_start}")
     if opts.n_ratio is not None and not opts.n_ratio >= 1:
         raise UsageError(f"--n-ratio must be >= 1 sample per control point, got {opts.n_ratio}")
+    if opts.strategy not in ("working-set", "full"):
+        raise UsageError(f"unknown solve strategy {opts.strategy!r}; valid: working-set, full")
     if opts.search not in ("fast", "linear"):
         raise UsageError(f"unknown N search {opts.search!r}; valid: fast, linear")
     if opts.facets is not None and opts.facets < 3:
@@ -233,7 +236,8 @@ def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
     say(f"N = {search.N} ({search.N + 1} control points) after {search.solves} least-squares solves")
     scale = float(np.median(tolerance.rho))
     constrained = fit.solve_constrained(
-        u, demo.q, w, solver_rows, search.N, lam, solver, scale=scale, options=opts.solver_options
+        u, demo.q, w, solver_rows, search.N, lam, solver, scale=scale, options=opts.solver_options,
+        strategy=opts.strategy,
     )
     lap("solve")
     sol = constrained.solution
@@ -288,6 +292,8 @@ def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
             "solve_time_s": sol.solve_time if sol else 0.0,
             "warm_started": sol.warm_started if sol else False,
             "constraint_rows": constrained.n_constraint_rows,
+            "strategy": constrained.strategy,
+            "rounds": list(constrained.rounds),
             "approximation": approximations,
             "notes": list(constrained.notes),
         },

@@ -118,10 +118,7 @@ CSV_CASES: dict[str, tuple[Callable[[], str], list[str]]] = {
         r"add a sigma column",
     ]),
     "raw-emg-no-sigma": (_raw_emg, [
-        r"{path}, line 2: missing column sigma",
-        r"raw sEMG columns \(emg0, emg1, emg2, emg3, emg4, emg5, emg6, emg7\)",
-        r"need the sEMG chain, which this version does not have yet",
-        r"add a sigma column",
+        r"{path}: no stiffness signal",
     ]),
     "nan": (lambda: _set(10, "y", "nan"), [
         rf"{{path}}, line {_line(10)}, column 'y': value is nan",

@@ -112,3 +112,29 @@ def test_inscribed_polytope_is_inside_the_ball() -> None:
         radius = c / np.max(proj, axis=1)
         assert radius.max() <= 1 + 1e-12
         assert radius.min() >= c - 1e-12  # and it contains the ball of radius c
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("cset", ["box", "ball", "cylinder"])
+def test_working_set_finds_the_full_problems_optimum(host: Host, cset: str, seed: int, tmp_path) -> None:  # noqa: ANN001
+    """The working-set solve and the full formulation reach the same optimum (issue 5)."""
+    from emgpost.synth import experiment1_demo
+    from emgpost.types import ToleranceProfile
+
+    synth = experiment1_demo(duration=8.0, rate=200.0, seed=seed)
+    from emgpost.types import Demonstration
+
+    demo = Demonstration(t=synth.t, q=synth.q, axes=("x", "y", "z"), sigma=synth.sigma)
+    u, w = fit.sample_parameters(demo.t), np.ones(demo.n)
+    rho = host.registry.mappers["linear"].map(demo.sigma, 0.005, 0.025, {})
+    blocks = problem.shrink(host.registry.constraint_sets[cset].rows(demo, u, ToleranceProfile(rho=rho), {}).blocks, 1e-6)
+    n = fit.search_n(u, demo.q, w, blocks).N
+    solver = host.registry.solvers["clarabel"]
+    ws = fit.solve_constrained(u, demo.q, w, blocks, n, 1e-2, solver, scale=0.01, strategy="working-set")
+    full = fit.solve_constrained(u, demo.q, w, blocks, n, 1e-2, solver, scale=0.01, strategy="full")
+    assert ws.solution is not None and full.solution is not None
+    assert ws.J == pytest.approx(full.J, rel=1e-6)
+    assert ws.rounds[0]["samples"] < demo.n  # it really worked on a subset
+    np.testing.assert_allclose(ws.spline.coef, full.spline.coef, atol=1e-6)
+    e = ws.spline(u) - demo.q
+    assert problem.worst_margin(blocks, e) >= -1e-9

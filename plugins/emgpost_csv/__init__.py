@@ -1,40 +1,68 @@
-"""CSV reader: one demonstration per file, one sample per line.
+"""CSV reader: one demonstration per file, one sample per line, SI units.
 
-Format (``#`` lines are comments; the first other line is the header)::
+Pose file (``#`` lines are comments; the first other line is the header)::
 
-    t,x,y,z,sigma              # required: t [s], x y z [m], sigma in [0, 1]
-    t,x,y,z,qx,qy,qz,qw,sigma  # optional unit quaternion (x, y, z, w)
+    t,x,y,z,sigma                 # t [s], x y z [m], sigma in [0, 1]
+    t,x,y,z,qx,qy,qz,qw,sigma     # optional unit quaternion (x, y, z, w)
+    t,x,y,z,emg0,...,emg7         # raw sEMG [mV] on the pose clock instead of sigma
 
+Raw sEMG at its own rate goes in a second file ``t,emg0,...,emgK`` [s, mV]:
+``<stem>.emg.csv`` beside the pose file is picked up automatically, or name
+it with the reader option ``emg=PATH``. The MVC calibration recording (three
+squeezes) is ``<stem>.mvc.csv`` or ``mvc=PATH`` in the same format. Option
+``emg_scale`` multiplies the EMG values into millivolts (e.g. ADC codes).
 Columns may come in any order; extra columns are ignored and listed in the
-manifest. Raw sEMG columns (``emg0``..) need the sEMG chain, which this
-version does not have yet: give a ``sigma`` column instead.
+manifest.
 """
 
 from __future__ import annotations
 
-import io
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from emgpost.errors import InputError
+from emgpost.errors import InputError, UsageError
 from emgpost.hookspecs import hookimpl
-from emgpost.types import Demonstration, ReaderCapabilities
+from emgpost.types import Demonstration, EmgStream, ReaderCapabilities
+from emgpost_csv.table import read_header, read_table
 
 POSITION = ("x", "y", "z")
 QUATERNION = ("qx", "qy", "qz", "qw")
+EMG_RE = re.compile(r"^emg(\d+)$")
 MIN_SAMPLES = 4  # a cubic B-spline with N >= 3 needs N + 1 <= n + 1 samples
+OPTIONS = ("emg", "mvc", "emg_scale")
+
+
+def emg_columns(header: list[str]) -> list[str]:
+    """The ``emgK`` columns in channel order."""
+    return sorted((h for h in header if EMG_RE.match(h)), key=lambda h: int(EMG_RE.match(h).group(1)))  # type: ignore[union-attr]
+
+
+def read_emg_file(path: Path, scale: float, what: str) -> EmgStream:
+    """``t,emg0..`` at the EMG's own rate."""
+    lines, header, header_at = read_header(path, "t,emg0,...,emg7")
+    chans = emg_columns(header)
+    if "t" not in header or not chans:
+        raise InputError(f"{path}, line {header_at + 1}: {what} file needs columns t [s] and emg0..emgK [mV] (found: {', '.join(header)})")
+    table = read_table(path, lines, header, header_at, ["t", *chans])
+    if len(table) < 2:
+        raise InputError(f"{path}: {len(table)} data row(s) of {what}; expected a recording")
+    table.check_finite()
+    table.check_increasing("t")
+    x = np.column_stack([table.columns[c] for c in chans]) * scale
+    return EmgStream(t=table.columns["t"], x=x, channels=tuple(chans), source=f"{path.name} ({what})")
 
 
 class CsvReader:
-    """Reads ``t,x,y,z[,qx,qy,qz,qw],sigma`` CSV files (SI units)."""
+    """Reads pose CSV files with a stiffness column or raw sEMG (SI units)."""
 
     name = "csv"
     capabilities = ReaderCapabilities(
         suffixes=(".csv",),
-        description="CSV with columns t [s], x y z [m], optional qx qy qz qw, sigma in [0, 1]",
+        description="CSV: t [s], x y z [m], optional qx qy qz qw, sigma in [0, 1] or emg0.. [mV]; <stem>.emg.csv, <stem>.mvc.csv",
     )
 
     def can_read(self, path: Path) -> bool:
@@ -43,114 +71,84 @@ class CsvReader:
 
     def read(self, path: Path, options: Mapping[str, Any]) -> Demonstration:
         """Parse, validate and return the demonstration; errors name the line and column."""
-        try:
-            text = path.read_text(encoding="utf-8-sig")
-        except FileNotFoundError:
-            raise InputError(f"{path}: no such file") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise InputError(f"{path}: cannot read as UTF-8 text ({exc})") from None
-        lines = text.splitlines()
-        header_at = next((i for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")), None)
-        if header_at is None:
-            raise InputError(f"{path}: no header line; expected columns t,x,y,z,sigma")
-        header = [h.strip().lower() for h in lines[header_at].split(",")]
-        col = {h: i for i, h in enumerate(header)}
-        if len(col) != len(header):
-            dup = sorted({h for h in header if header.count(h) > 1})
-            raise InputError(f"{path}, line {header_at + 1}: duplicated column(s) {', '.join(dup)}")
-        missing = [c for c in ("t", *POSITION) if c not in col]
+        unknown = sorted(set(options) - set(OPTIONS))
+        if unknown:
+            raise UsageError(f"csv reader: unknown option(s) {', '.join(unknown)}; valid: {', '.join(OPTIONS)}")
+        scale = float(options.get("emg_scale", 1.0))
+        lines, header, header_at = read_header(path, "t,x,y,z,sigma")
+        missing = [c for c in ("t", *POSITION) if c not in header]
         if missing:
             raise InputError(
                 f"{path}, line {header_at + 1}: missing column(s) {', '.join(missing)}; "
                 f"expected t [s], x y z [m] and sigma (found: {', '.join(header)})"
             )
-        emg = [h for h in header if h.startswith("emg")]
-        if "sigma" not in col:
-            hint = (
-                f"raw sEMG columns ({', '.join(emg)}) need the sEMG chain, which this version does not have yet; "
-                if emg
-                else ""
-            )
-            raise InputError(f"{path}, line {header_at + 1}: missing column sigma (stiffness in [0, 1]); {hint}add a sigma column")
-        quat_cols = [c for c in QUATERNION if c in col]
+        quat_cols = [c for c in QUATERNION if c in header]
         if quat_cols and len(quat_cols) != 4:
             raise InputError(f"{path}, line {header_at + 1}: quaternion needs all of qx,qy,qz,qw (found {', '.join(quat_cols)})")
-
-        body = [(i + 1, ln) for i, ln in enumerate(lines[header_at + 1 :], start=header_at + 1) if ln.strip() and not ln.lstrip().startswith("#")]
-        known = {"t", "sigma", *POSITION, *QUATERNION}
-        data = self._parse(path, header, body, [i for i, h in enumerate(header) if h in known])
-        line_no = np.array([ln for ln, _ in body])
-        if len(body) < MIN_SAMPLES:
-            raise InputError(f"{path}: {len(body)} data row(s); a cubic B-spline needs at least {MIN_SAMPLES} samples")
-        bad = ~np.isfinite(data)
-        if bad.any():
-            r, c = np.argwhere(bad)[0]
+        inline_emg = emg_columns(header)
+        emg_path = self._companion(path, options.get("emg"), "emg")
+        mvc_path = self._companion(path, options.get("mvc"), "mvc")
+        has_sigma = "sigma" in header
+        if not has_sigma and not inline_emg and emg_path is None:
             raise InputError(
-                f"{path}, line {line_no[r]}, column {header[c]!r}: value is {data[r, c]} "
-                f"({int(bad.sum())} non-finite value(s) in all); remove or repair those rows"
+                f"{path}, line {header_at + 1}: missing column sigma (stiffness in [0, 1]); add a sigma column, "
+                f"raw sEMG columns emg0..emg7 [mV], or a {path.stem}.emg.csv file beside it"
             )
-        t = data[:, col["t"]]
-        dt = np.diff(t)
-        if np.any(dt <= 0):
-            k = int(np.argmax(dt <= 0))
-            what = "duplicated" if dt[k] == 0 else "decreasing"
-            raise InputError(
-                f"{path}, line {line_no[k + 1]}: {what} timestamp t = {float(t[k + 1])!r} after t = {float(t[k])!r} "
-                f"on line {line_no[k]}; timestamps must strictly increase"
-            )
-        sigma = data[:, col["sigma"]]
-        clipped = int(np.count_nonzero((sigma < 0) | (sigma > 1)))
-        quat = data[:, [col[c] for c in QUATERNION]] if quat_cols else None
+        used = ["t", *POSITION, *quat_cols, *(["sigma"] if has_sigma else []), *inline_emg]
+        table = read_table(path, lines, header, header_at, used)
+        if len(table) < MIN_SAMPLES:
+            raise InputError(f"{path}: {len(table)} data row(s); a cubic B-spline needs at least {MIN_SAMPLES} samples")
+        table.check_finite()
+        table.check_increasing("t")
+        cols = table.columns
+        t = cols["t"]
+        quat = np.column_stack([cols[c] for c in QUATERNION]) if quat_cols else None
         if quat is not None:
             norm = np.linalg.norm(quat, axis=1)
             off = np.abs(norm - 1) > 1e-3
             if off.any():
                 r = int(np.argmax(off))
-                raise InputError(f"{path}, line {line_no[r]}: quaternion norm is {norm[r]:.6g}, expected 1")
+                raise InputError(f"{path}, line {table.line_no[r]}: quaternion norm is {norm[r]:.6g}, expected 1")
+        sigma = cols["sigma"] if has_sigma else None
+        clipped = int(np.count_nonzero((sigma < 0) | (sigma > 1))) if sigma is not None else 0
+        emg = None
+        if inline_emg:
+            emg = EmgStream(t=t, x=np.column_stack([cols[c] for c in inline_emg]) * scale, channels=tuple(inline_emg), source=f"{path.name} columns")
+        elif emg_path is not None:
+            emg = read_emg_file(emg_path, scale, "sEMG")
+        mvc = read_emg_file(mvc_path, scale, "MVC calibration") if mvc_path is not None else None
         return Demonstration(
             t=t,
-            q=data[:, [col[c] for c in POSITION]],
+            q=np.column_stack([cols[c] for c in POSITION]),
             axes=POSITION,
             kind="cartesian",
             quat=quat,
-            sigma=np.clip(sigma, 0.0, 1.0),
+            sigma=np.clip(sigma, 0.0, 1.0) if sigma is not None else None,
+            emg=emg,
+            mvc=mvc,
             source=path,
             meta={
                 "reader": self.name,
-                "rows": len(body),
+                "rows": len(table),
                 "columns": header,
-                "ignored_columns": [h for h in header if h not in known],
+                "ignored_columns": [h for h in header if h not in used],
                 "sigma_clipped_samples": clipped,
-                "units": {"t": "s", "x": "m", "y": "m", "z": "m", "sigma": "1"},
+                "emg_file": str(emg_path) if emg_path else None,
+                "mvc_file": str(mvc_path) if mvc_path else None,
+                "units": {"t": "s", "x": "m", "y": "m", "z": "m", "sigma": "1", "emg": f"mV (x {scale:g})"},
             },
         )
 
     @staticmethod
-    def _parse(path: Path, header: list[str], body: list[tuple[int, str]], used: list[int]) -> np.ndarray:
-        """(rows, len(header)) floats; columns not in ``used`` are ignored (left 0)."""
-        width = len(header)
-        data = np.zeros((len(body), width))
-        if not body:  # header only: loadtxt would warn "input contained no data"
-            return data
-        try:
-            table = np.loadtxt(io.StringIO("\n".join(ln for _, ln in body)), delimiter=",", ndmin=2, usecols=used)
-            if all(ln.count(",") == width - 1 for _, ln in body):
-                data[:, used] = table
-                return data
-        except ValueError:
-            pass
-        # Slow path only to say exactly where the file is wrong.
-        for line_no, ln in body:
-            fields = ln.split(",")
-            if len(fields) != width:
-                raise InputError(f"{path}, line {line_no}: {len(fields)} field(s), the header has {width} ({','.join(header)})")
-            for i in used:
-                name, value = header[i], fields[i]
-                try:
-                    float(value)
-                except ValueError:
-                    raise InputError(f"{path}, line {line_no}, column {name!r}: {value.strip()!r} is not a number") from None
-        raise InputError(f"{path}: could not parse the numeric table")
+    def _companion(path: Path, given: object, kind: str) -> Path | None:
+        if given is not None:
+            p = Path(str(given))
+            p = p if p.is_absolute() else path.parent / p
+            if not p.is_file():
+                raise InputError(f"{path}: the {kind} file {p} given with --reader-option {kind}= does not exist")
+            return p
+        sibling = path.with_name(f"{path.stem}.{kind}.csv")
+        return sibling if sibling.is_file() else None
 
 
 @hookimpl

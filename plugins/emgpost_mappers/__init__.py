@@ -3,11 +3,16 @@
 Direction (DESIGN.md): a stiff hand asks for precision, so σ = 1 gives ρ_min
 and σ = 0 gives ρ_max. The paper's eq. (3) as printed does the opposite of
 its own text; emgpost follows the text.
+
+Registered here: ``linear`` (the paper's map) and the nonlinear variants of
+notes A.4 in ``nonlinear.py`` (``exponential``, ``logistic``, ``power``,
+``deadband``), all ρ = ρ_max − (ρ_max − ρ_min)·g(clip(σ, 0, 1)). Any of them
+takes ``options["antichatter"]``; ``antichatter.apply_antichatter`` does the
+same on a ρ series for a host that has the time stamps.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -15,20 +20,40 @@ import numpy as np
 from emgpost.hookspecs import hookimpl
 from emgpost.types import FloatArray, MapperCapabilities
 
+from .antichatter import apply_antichatter, hold_sigma
+from .nonlinear import (
+    NONLINEAR_MAPPERS,
+    CurveMapper,
+    DeadbandMapper,
+    DeadbandParams,
+    ExponentialMapper,
+    ExponentialParams,
+    LogisticMapper,
+    LogisticParams,
+    PowerMapper,
+    PowerParams,
+)
 
-class LinearMapper:
+__all__ = [
+    "CurveMapper", "DeadbandMapper", "DeadbandParams", "ExponentialMapper", "ExponentialParams", "LinearMapper",
+    "LogisticMapper", "LogisticParams", "PowerMapper", "PowerParams", "apply_antichatter", "hold_sigma",
+]
+
+
+class LinearMapper(CurveMapper):
     """ρ = ρ_max - (ρ_max - ρ_min) σ (eq. 3 with the direction of sec. II-A's text)."""
 
     name = "linear"
     capabilities = MapperCapabilities(description="the paper's linear scaling, stiff hand = tight tolerance")
 
-    def map(self, sigma: FloatArray, rho_min: float, rho_max: float, options: Mapping[str, Any]) -> FloatArray:
-        """Linear map of clip(σ, 0, 1) onto [ρ_min, ρ_max], decreasing."""
-        s = np.clip(np.asarray(sigma, dtype=np.float64), 0.0, 1.0)
-        return rho_max - (rho_max - rho_min) * s
+    def curve(self, s: FloatArray, params: Any) -> FloatArray:
+        """g(σ) = σ."""
+        return np.asarray(s)
 
 
 @hookimpl
 def register_stiffness_mappers(register: Any) -> None:
     """Register the built-in mappers."""
     register(LinearMapper())
+    for cls in NONLINEAR_MAPPERS:
+        register(cls())

@@ -1,0 +1,104 @@
+"""A strict numeric CSV table: ``#`` comments, one header line, named columns.
+
+Errors name the file, the line and the column, and say what to do.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from emgpost.errors import InputError
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class Table:
+    """The numeric columns of a CSV file that were asked for."""
+
+    path: Path
+    header: list[str]  # all column names, lower case
+    header_line: int  # 1-based line of the header
+    columns: dict[str, np.ndarray]  # name -> (rows,) float64, only the used columns
+    line_no: np.ndarray  # (rows,) 1-based file line of each row
+
+    def __len__(self) -> int:
+        return int(self.line_no.shape[0])
+
+    def check_finite(self) -> None:
+        """InputError at the first NaN/inf, naming line and column."""
+        for name, col in self.columns.items():
+            bad = ~np.isfinite(col)
+            if bad.any():
+                r = int(np.argmax(bad))
+                total = sum(int(np.count_nonzero(~np.isfinite(c))) for c in self.columns.values())
+                raise InputError(
+                    f"{self.path}, line {self.line_no[r]}, column {name!r}: value is {col[r]} "
+                    f"({total} non-finite value(s) in all); remove or repair those rows"
+                )
+
+    def check_increasing(self, name: str = "t") -> None:
+        """InputError at the first non-increasing value of ``name``."""
+        t = self.columns[name]
+        dt = np.diff(t)
+        if np.any(dt <= 0):
+            k = int(np.argmax(dt <= 0))
+            what = "duplicated" if dt[k] == 0 else "decreasing"
+            raise InputError(
+                f"{self.path}, line {self.line_no[k + 1]}: {what} timestamp t = {float(t[k + 1])} after "
+                f"t = {float(t[k])} on line {self.line_no[k]}; timestamps must strictly increase"
+            )
+
+
+def read_header(path: Path, expected: str) -> tuple[list[str], list[str], int]:
+    """(lines, header names, header index) or InputError."""
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a directory, expected a CSV file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read as UTF-8 text ({exc})") from None
+    lines = text.splitlines()
+    header_at = next((i for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")), None)
+    if header_at is None:
+        raise InputError(f"{path}: no header line; expected columns {expected}")
+    header = [h.strip().lower() for h in lines[header_at].split(",")]
+    if len(set(header)) != len(header):
+        dup = sorted({h for h in header if header.count(h) > 1})
+        raise InputError(f"{path}, line {header_at + 1}: duplicated column(s) {', '.join(dup)}")
+    return lines, header, header_at
+
+
+def read_table(path: Path, lines: list[str], header: list[str], header_at: int, used: list[str]) -> Table:
+    """Parse the columns ``used`` (which must all be in ``header``); others may hold anything."""
+    body = [
+        (i + 1, ln)
+        for i, ln in enumerate(lines[header_at + 1 :], start=header_at + 1)
+        if ln.strip() and not ln.lstrip().startswith("#")
+    ]
+    width = len(header)
+    idx = [header.index(u) for u in used]
+    line_no = np.array([n for n, _ in body], dtype=np.int64)
+    if not body:  # header only: loadtxt would warn "input contained no data"
+        return Table(path, header, header_at + 1, {u: np.zeros(0) for u in used}, line_no)
+    try:
+        if all(ln.count(",") == width - 1 for _, ln in body):
+            table = np.loadtxt(io.StringIO("\n".join(ln for _, ln in body)), delimiter=",", ndmin=2, usecols=idx)
+            return Table(path, header, header_at + 1, {u: table[:, k].copy() for k, u in enumerate(used)}, line_no)
+    except ValueError:
+        pass
+    # Slow path only to say exactly where the file is wrong.
+    for n, ln in body:
+        fields = ln.split(",")
+        if len(fields) != width:
+            raise InputError(f"{path}, line {n}: {len(fields)} field(s), the header has {width} ({','.join(header)})")
+        for i in idx:
+            try:
+                float(fields[i])
+            except ValueError:
+                raise InputError(f"{path}, line {n}, column {header[i]!r}: {fields[i].strip()!r} is not a number") from None
+    raise InputError(f"{path}: could not parse the numeric table")
