@@ -17,6 +17,7 @@ import click
 
 from emgpost import pipeline, plugins
 from emgpost.errors import EmgpostError, UsageError
+from emgpost.stiffness import StiffnessOptions
 
 _HOST: plugins.Host | None = None
 
@@ -27,6 +28,16 @@ def host() -> plugins.Host:
     if _HOST is None:
         _HOST = plugins.load()
     return _HOST
+
+
+def _window(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    a, sep, b = text.partition(":")
+    try:
+        return float(a), float(b)
+    except ValueError:
+        raise UsageError(f"--mvc-window must look like START:END in seconds, e.g. 2:30, got {text!r}") from None
 
 
 def _kv(pairs: tuple[str, ...], what: str) -> dict[str, Any]:
@@ -74,6 +85,13 @@ def cli(ctx: click.Context, debug: bool) -> None:
 @click.option("--rate", type=float, help="Sample rate [Hz] of sampled exports (default: the demonstration's).")
 @click.option("--constraint-option", multiple=True, metavar="KEY=VALUE", help="Constraint-set option, e.g. stop_speed=0.01.")
 @click.option("--solver-option", multiple=True, metavar="KEY=VALUE", help="Backend setting, e.g. max_iter=500.")
+@click.option("--e-max", type=float, help="Known e_max [mV, summed RMS envelope] instead of an MVC recording.")
+@click.option("--calibration", type=click.Choice(["robust", "max"]), default="robust", show_default=True,
+              help="e_max from the MVC: a high percentile of the squeeze plateaus, or the paper's maximum.")
+@click.option("--mvc-window", metavar="START:END", help="The MVC squeezes are this time window [s] of the EMG recording.")
+@click.option("--mains", type=click.Choice(["50", "60", "none"]), default="50", show_default=True, help="Powerline notch [Hz].")
+@click.option("--causal-emg", is_flag=True, help="Causal sEMG chain (as a live loop sees it) instead of zero-phase.")
+@click.option("--emg-channels", type=int, default=8, show_default=True, help="Expected sEMG channel count (0: any).")
 @click.option("--reader-option", multiple=True, metavar="KEY=VALUE", help="Reader option, e.g. pose_topic=/robot/pose.")
 @click.option("--mapper-option", multiple=True, metavar="KEY=VALUE", help="Mapper option, e.g. gamma=2.")
 @click.option("--json", "as_json", is_flag=True, help="Print the manifest to stdout.")
@@ -82,7 +100,8 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
         lam: float | None, smoothing: float | None, rho_min: float, rho_max: float, n_start: int | None,
         n_ratio: float | None, search: str, strategy: str, facets: int | None, exact: bool, exporters: tuple[str, ...],
         rate: float | None, constraint_option: tuple[str, ...], solver_option: tuple[str, ...], reader_option: tuple[str, ...],
-        mapper_option: tuple[str, ...], as_json: bool,
+        mapper_option: tuple[str, ...], e_max: float | None, calibration: str, mvc_window: str | None, mains: str,
+        causal_emg: bool, emg_channels: int, as_json: bool,
         quiet: bool) -> None:
     """Fit one demonstration INPUT and write its trajectory and manifest.json to --out."""
     h = host()
@@ -97,6 +116,10 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
         solver_options=_kv(solver_option, "--solver-option"),
         reader_options=_kv(reader_option, "--reader-option"),
         mapper_options=_kv(mapper_option, "--mapper-option"),
+        emg=StiffnessOptions(
+            calibration=calibration, e_max=e_max, mvc_window=_window(mvc_window), mains_hz=None if mains == "none" else float(mains),
+            causal=causal_emg, channels=emg_channels or None,
+        ),
     )
     say = (lambda _m: None) if quiet else (lambda m: click.echo(f"emgpost: {m}", err=True))
     result = pipeline.run(pipeline.Job(input=input_path, out=out, options=opts), h, progress=say)

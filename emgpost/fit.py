@@ -42,15 +42,46 @@ class System:
             raise UsageError(f"N must be at least {MIN_N} (N+1 control points of a cubic), got {n}")
         self.u, self.q, self.w, self.N = u, q, w, n
         self.knots = bs.clamped_uniform_knots(n + 1)
-        first, vals = bs.basis_values(self.knots, bs.DEGREE, u)
+        first, vals = bs.uniform_basis_values(n + 1, u)
+        self.first, self.vals = first, vals
         self.rows = BasisRows(first=first - 1, vals=vals, n_int=n - 1)
-        b = bs.design_matrix(self.knots, bs.DEGREE, u).tocsc()
-        self.b_int = b[:, 1:-1]
-        self.b_bnd = b[:, [0, n]]
         self.p_bnd = np.vstack([q[0], q[-1]])
-        wb = sp.diags(w) @ self.b_int
-        self.h0 = sp.csc_matrix(self.b_int.T @ wb)
-        self.r0 = wb.T @ (q - self.b_bnd @ self.p_bnd)
+        # BᵀWB and BᵀW(q - boundary part) straight from the 4 non-zeros per row.
+        # u is sorted, so the samples of one span are contiguous: one reduceat
+        # sums every product per span, with no sparse matrix product.
+        m, d = n + 1, q.shape[1]
+        y = np.array(q, dtype=np.float64)  # q minus what the fixed end points contribute
+        at0, at1 = first == 0, first + 3 == n
+        y[at0] -= vals[at0, :1] * q[0]
+        y[at1] -= vals[at1, 3:] * q[-1]
+        # Rows are quantities, columns samples: reduceat along contiguous memory.
+        vt = np.ascontiguousarray(vals.T)  # (4, n)
+        wv = w[None, :] * vt
+        yt = np.ascontiguousarray(y.T)  # (d, n)
+        pairs = [(a, o) for o in range(4) for a in range(4 - o)]
+        prods = np.empty((len(pairs) + 4 * d, len(u)))
+        for i, (a, o) in enumerate(pairs):
+            np.multiply(wv[a], vt[a + o], out=prods[i])
+        for a in range(4):
+            np.multiply(wv[a][None, :], yt, out=prods[len(pairs) + a * d : len(pairs) + (a + 1) * d])
+        starts = np.flatnonzero(np.r_[True, first[1:] != first[:-1]])
+        sums = np.add.reduceat(prods, starts, axis=1)
+        spans = first[starts]
+        band = np.zeros((4, m))  # band[o, r] = (BᵀWB)[r, r + o]
+        r_full = np.zeros((m, d))
+        for i, (a, o) in enumerate(pairs):
+            band[o, spans + a] += sums[i]
+        for a in range(4):
+            r_full[spans + a] += sums[len(pairs) + a * d : len(pairs) + (a + 1) * d].T
+        self.r0 = r_full[1:n]
+        ni = n - 1
+        self.h0 = sp.csc_matrix(sp.diags(
+            [band[o, 1 : 1 + ni - o] for o in range(1, 4) if ni - o > 0][::-1]
+            + [band[0, 1:n]]
+            + [band[o, 1 : 1 + ni - o] for o in range(1, 4) if ni - o > 0],
+            [-o for o in range(1, 4) if ni - o > 0][::-1] + [0] + [o for o in range(1, 4) if ni - o > 0],
+            shape=(ni, ni),
+        ))
 
     @functools.cached_property
     def gram(self) -> sp.csc_matrix:
@@ -79,7 +110,15 @@ class System:
 
     def errors(self, p_int: FloatArray) -> FloatArray:
         """e_j = s(u*_j) - q_j for all samples, (n, d)."""
-        return self.b_int @ p_int + self.b_bnd @ self.p_bnd - self.q
+        coef = np.vstack([self.q[0], p_int, self.q[-1]])
+        return self.design @ coef - self.q
+
+    @functools.cached_property
+    def design(self) -> sp.csr_matrix:
+        """B over all N+1 control points, (n, N+1), 4 non-zeros per row."""
+        n = len(self.u)
+        cols = (self.first[:, None] + np.arange(4)[None, :]).ravel()
+        return sp.csr_matrix((self.vals.ravel(), cols, np.arange(0, 4 * n + 1, 4)), shape=(n, self.N + 1))
 
     def costs(self, p_int: FloatArray) -> tuple[float, float]:
         """(J1, J2) for these interior control points."""

@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from emgpost import atomic, fit, manifest, problem
-from emgpost.errors import CapabilityError, EmgpostError, InputError, PluginError, UsageError
+from emgpost import atomic, fit, manifest, problem, stiffness
+from emgpost.errors import CapabilityError, EmgpostError, InputError, PluginError, UsageError  # noqa: F401
 from emgpost.plugins import Host
 from emgpost.trajectory import Trajectory
 from emgpost.types import ConstraintRows, Demonstration, ToleranceProfile
@@ -61,6 +61,7 @@ class JobOptions:
     solver_options: dict[str, Any] = field(default_factory=dict)
     reader_options: dict[str, Any] = field(default_factory=dict)
     mapper_options: dict[str, Any] = field(default_factory=dict)
+    emg: stiffness.StiffnessOptions = stiffness.StiffnessOptions()  # raw sEMG → σ
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -141,17 +142,21 @@ def _read(job: Job, host: Host) -> tuple[Demonstration, str]:
     return demo, reader.name
 
 
-def _tolerance(demo: Demonstration, opts: JobOptions, host: Host) -> ToleranceProfile:
-    if demo.sigma is None:
-        raise InputError(f"{demo.source}: no stiffness signal; this version needs a sigma column (σ in [0, 1])")
+def _tolerance(sig: stiffness.Stiffness, opts: JobOptions, host: Host) -> ToleranceProfile:
     mapper = host.registry.get("mapper", opts.mapper)
-    rho = np.asarray(mapper.map(demo.sigma, opts.rho_min, opts.rho_max, opts.mapper_options), dtype=np.float64)
-    if rho.shape != demo.sigma.shape or not np.all(np.isfinite(rho)):
-        raise PluginError(f"mapper {mapper.name!r} returned {rho.shape} values (expected {demo.sigma.shape}, all finite)")
+    rho = np.asarray(mapper.map(sig.sigma, opts.rho_min, opts.rho_max, opts.mapper_options), dtype=np.float64)
+    if rho.shape != sig.sigma.shape or not np.all(np.isfinite(rho)):
+        raise PluginError(f"mapper {mapper.name!r} returned {rho.shape} values (expected {sig.sigma.shape}, all finite)")
     slack = 1e-12 * opts.rho_max
     if rho.min() < opts.rho_min - slack or rho.max() > opts.rho_max + slack:
         raise PluginError(f"mapper {mapper.name!r} returned ρ outside [ρ_min, ρ_max] = [{opts.rho_min}, {opts.rho_max}]")
-    return ToleranceProfile(rho=np.clip(rho, opts.rho_min, opts.rho_max), mapper=mapper.name)
+    rho = np.clip(rho, opts.rho_min, opts.rho_max)
+    notes: tuple[str, ...] = ()
+    if not sig.known.all():
+        # Missing data never loosens a tolerance.
+        rho[~sig.known] = opts.rho_min
+        notes = (f"{int((~sig.known).sum())} samples with unknown stiffness use the tightest tolerance ρ_min",)
+    return ToleranceProfile(rho=rho, mapper=mapper.name, notes=notes)
 
 
 def run(job: Job, host: Host, *, progress: Callable[[str], None] | None = None) -> JobResult:
@@ -185,7 +190,15 @@ def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
     say(f"read {demo.n} samples over {demo.duration:.2f} s from {job.input.name} ({reader_name})")
     if demo.meta.get("sigma_clipped_samples"):
         say(f"note: {demo.meta['sigma_clipped_samples']} stiffness values outside [0, 1] were clipped")
-    tolerance = _tolerance(demo, opts, host)
+    sig = stiffness.compute(demo, opts.emg)
+    lap("stiffness")
+    if sig.report["source"] != "sigma column":
+        cal = sig.report["calibration"]
+        say(f"σ from {len(sig.report['channels'])}-channel sEMG, e_max {cal['e_max']:.4g} ({cal['source']}); "
+            f"median σ {sig.report['sigma_median'] or float('nan'):.3f}, {sig.report['unknown_samples']} samples unknown")
+    for note in sig.report.get("notes", []):
+        say(f"note: {note}")
+    tolerance = _tolerance(sig, opts, host)
     u = fit.sample_parameters(demo.t)
     w = np.ones(demo.n)
     lam = opts.lam if opts.lam is not None else (
@@ -269,7 +282,9 @@ def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
             "mu_s3": lam * demo.duration**3 / w.sum(),
             "conversion": "lambda = mu * sum(w) / T^3, T = t_n - t_0; J2 is over u in [0, 1]",
         },
+        "stiffness": sig.report,
         "tolerance": {
+            "notes": list(tolerance.notes),
             "mapper": tolerance.mapper, "rho_min_m": opts.rho_min, "rho_max_m": opts.rho_max,
             "rho_used_min": float(tolerance.rho.min()), "rho_used_max": float(tolerance.rho.max()),
             "rho_median": scale,

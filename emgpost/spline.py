@@ -69,6 +69,31 @@ def basis_values(knots: FloatArray, degree: int, u: FloatArray) -> tuple[IntArra
     return span - degree, vals
 
 
+def uniform_basis_values(n_ctrl: int, u: FloatArray) -> tuple[IntArray, FloatArray]:
+    """``basis_values`` for the clamped uniform cubic knots, in closed form where possible.
+
+    On a span whose six surrounding knots are all distinct (every span but the
+    two at each end) the four non-zero basis functions are the uniform cubic
+    B-spline pieces in the local coordinate s in [0, 1); only the end spans
+    need the Cox-de Boor recursion. Same result to rounding, several times faster.
+    """
+    u = np.asarray(u, dtype=np.float64)
+    n_spans = n_ctrl - DEGREE
+    x = u * n_spans
+    k = np.clip(np.floor(x), 0, n_spans - 1).astype(np.int64)
+    s = x - k
+    s2, s3 = s * s, s * s * s
+    vals = np.empty((u.shape[0], 4))
+    vals[:, 0] = (1 - s) ** 3 / 6
+    vals[:, 1] = (3 * s3 - 6 * s2 + 4) / 6
+    vals[:, 2] = (-3 * s3 + 3 * s2 + 3 * s + 1) / 6
+    vals[:, 3] = s3 / 6
+    ends = (k < 2) | (k > n_spans - 3)
+    if ends.any():
+        _, vals[ends] = basis_values(clamped_uniform_knots(n_ctrl), DEGREE, u[ends])
+    return k, vals
+
+
 def design_matrix(knots: FloatArray, degree: int, u: FloatArray) -> sp.csr_matrix:
     """Sparse (len(u), n_ctrl) matrix of basis values, p+1 non-zeros per row."""
     n_ctrl = len(knots) - degree - 1

@@ -168,6 +168,7 @@ class ConeBlock:
     samples: IntArray  # (k,) sample indices j, interior samples only
     G: FloatArray  # (k, m, d)
     h: FloatArray  # (k, m)
+    _gt: FloatArray = field(init=False, repr=False, compare=False)  # (d, k, m) copy of G, for fast slacks
 
     def __post_init__(self) -> None:
         if self.kind not in CONE_KINDS:
@@ -181,6 +182,7 @@ class ConeBlock:
             raise ValueError(f"{self.label}: h must have shape {self.G.shape[:2]}, got {self.h.shape}")
         if self.kind == "soc" and self.G.shape[1] < 2:
             raise ValueError(f"{self.label}: a second-order cone needs m >= 2 rows")
+        object.__setattr__(self, "_gt", np.ascontiguousarray(np.moveaxis(self.G, 2, 0)))
 
     @property
     def rows_per_sample(self) -> int:
@@ -189,8 +191,11 @@ class ConeBlock:
 
     def slack(self, errors: FloatArray) -> FloatArray:
         """h - G e for the block's samples; ``errors`` is (n, d) over all samples."""
-        e = errors[self.samples]
-        return self.h - np.einsum("kmd,kd->km", self.G, e)
+        e = np.ascontiguousarray(errors[self.samples].T)  # (d, k)
+        s = np.array(self.h)
+        for axis in range(e.shape[0]):
+            s -= self._gt[axis] * e[axis][:, None]
+        return s
 
     def margin(self, errors: FloatArray) -> FloatArray:
         """Signed distance inside the cone per sample (>= 0 is feasible), (k,)."""

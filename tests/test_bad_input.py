@@ -118,7 +118,9 @@ CSV_CASES: dict[str, tuple[Callable[[], str], list[str]]] = {
         r"add a sigma column",
     ]),
     "raw-emg-no-sigma": (_raw_emg, [
-        r"{path}: no stiffness signal",
+        r"{path}: raw sEMG but no MVC calibration",
+        r"--mvc-window START:END",
+        r"a known --e-max",
     ]),
     "nan": (lambda: _set(10, "y", "nan"), [
         rf"{{path}}, line {_line(10)}, column 'y': value is nan",
