@@ -40,6 +40,15 @@ def _window(text: str | None) -> tuple[float, float] | None:
         raise UsageError(f"--mvc-window must look like START:END in seconds, e.g. 2:30, got {text!r}") from None
 
 
+def _floats(text: str | None, what: str) -> tuple[float, ...] | None:
+    if text is None:
+        return None
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise UsageError(f"{what} must be comma-separated numbers, e.g. 1,1,0.5, got {text!r}") from None
+
+
 def _kv(pairs: tuple[str, ...], what: str) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for pair in pairs:
@@ -85,6 +94,7 @@ def cli(ctx: click.Context, debug: bool) -> None:
 @click.option("--rate", type=float, help="Sample rate [Hz] of sampled exports (default: the demonstration's).")
 @click.option("--constraint-option", multiple=True, metavar="KEY=VALUE", help="Constraint-set option, e.g. stop_speed=0.01.")
 @click.option("--solver-option", multiple=True, metavar="KEY=VALUE", help="Backend setting, e.g. max_iter=500.")
+@click.option("--axis-scale", metavar="SX,SY,SZ", help="Box constraints: per-axis tolerance = ρ × factor, e.g. 1,1,0.5.")
 @click.option("--e-max", type=float, help="Known e_max [mV, summed RMS envelope] instead of an MVC recording.")
 @click.option("--calibration", type=click.Choice(["robust", "max"]), default="robust", show_default=True,
               help="e_max from the MVC: a high percentile of the squeeze plateaus, or the paper's maximum.")
@@ -101,7 +111,7 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
         n_ratio: float | None, search: str, strategy: str, facets: int | None, exact: bool, exporters: tuple[str, ...],
         rate: float | None, constraint_option: tuple[str, ...], solver_option: tuple[str, ...], reader_option: tuple[str, ...],
         mapper_option: tuple[str, ...], e_max: float | None, calibration: str, mvc_window: str | None, mains: str,
-        causal_emg: bool, emg_channels: int, as_json: bool,
+        causal_emg: bool, emg_channels: int, axis_scale: str | None, as_json: bool,
         quiet: bool) -> None:
     """Fit one demonstration INPUT and write its trajectory and manifest.json to --out."""
     h = host()
@@ -116,6 +126,7 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
         solver_options=_kv(solver_option, "--solver-option"),
         reader_options=_kv(reader_option, "--reader-option"),
         mapper_options=_kv(mapper_option, "--mapper-option"),
+        axis_scale=_floats(axis_scale, "--axis-scale"),
         emg=StiffnessOptions(
             calibration=calibration, e_max=e_max, mvc_window=_window(mvc_window), mains_hz=None if mains == "none" else float(mains),
             causal=causal_emg, channels=emg_channels or None,

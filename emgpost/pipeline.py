@@ -62,6 +62,7 @@ class JobOptions:
     reader_options: dict[str, Any] = field(default_factory=dict)
     mapper_options: dict[str, Any] = field(default_factory=dict)
     emg: stiffness.StiffnessOptions = stiffness.StiffnessOptions()  # raw sEMG → σ
+    axis_scale: tuple[float, ...] | None = None  # box: per-axis tolerance = ρ × factor
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -142,9 +143,13 @@ def _read(job: Job, host: Host) -> tuple[Demonstration, str]:
     return demo, reader.name
 
 
-def _tolerance(sig: stiffness.Stiffness, opts: JobOptions, host: Host) -> ToleranceProfile:
+def _tolerance(sig: stiffness.Stiffness, demo: Demonstration, opts: JobOptions, host: Host) -> ToleranceProfile:
     mapper = host.registry.get("mapper", opts.mapper)
-    rho = np.asarray(mapper.map(sig.sigma, opts.rho_min, opts.rho_max, opts.mapper_options), dtype=np.float64)
+    mopts = dict(opts.mapper_options)
+    ac = mopts.get("antichatter")
+    if isinstance(ac, dict) and "t" not in ac:
+        mopts["antichatter"] = {**ac, "t": np.asarray(demo.t)}  # rate limits need the pose clock
+    rho = np.asarray(mapper.map(sig.sigma, opts.rho_min, opts.rho_max, mopts), dtype=np.float64)
     if rho.shape != sig.sigma.shape or not np.all(np.isfinite(rho)):
         raise PluginError(f"mapper {mapper.name!r} returned {rho.shape} values (expected {sig.sigma.shape}, all finite)")
     slack = 1e-12 * opts.rho_max
@@ -156,7 +161,15 @@ def _tolerance(sig: stiffness.Stiffness, opts: JobOptions, host: Host) -> Tolera
         # Missing data never loosens a tolerance.
         rho[~sig.known] = opts.rho_min
         notes = (f"{int((~sig.known).sum())} samples with unknown stiffness use the tightest tolerance ρ_min",)
-    return ToleranceProfile(rho=rho, mapper=mapper.name, notes=notes)
+    rho_axis = None
+    if opts.axis_scale is not None:
+        scale = np.asarray(opts.axis_scale, dtype=np.float64)
+        if scale.shape != (demo.dim,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
+            raise UsageError(
+                f"--axis-scale needs {demo.dim} positive factors (one per axis {', '.join(demo.axes)}), got {list(opts.axis_scale)}"
+            )
+        rho_axis = rho[:, None] * scale[None, :]
+    return ToleranceProfile(rho=rho, rho_axis=rho_axis, mapper=mapper.name, notes=notes)
 
 
 def run(job: Job, host: Host, *, progress: Callable[[str], None] | None = None) -> JobResult:
@@ -198,7 +211,7 @@ def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
             f"median σ {sig.report['sigma_median'] or float('nan'):.3f}, {sig.report['unknown_samples']} samples unknown")
     for note in sig.report.get("notes", []):
         say(f"note: {note}")
-    tolerance = _tolerance(sig, opts, host)
+    tolerance = _tolerance(sig, demo, opts, host)
     u = fit.sample_parameters(demo.t)
     w = np.ones(demo.n)
     lam = opts.lam if opts.lam is not None else (

@@ -100,3 +100,18 @@ def test_wrong_channel_count_is_named(emg_demo: dict[str, Path], tmp_path: Path,
     assert cli.main(["run", str(pose), "-o", str(tmp_path / "o"), "-q"]) == 2
     err = capsys.readouterr().err
     assert "6" in err and "8" in err and "Traceback" not in err
+
+
+def test_nan_emg_samples_are_lost_samples_not_errors(host: Host, emg_demo: dict[str, Path], tmp_path: Path) -> None:
+    data = np.loadtxt(emg_demo["emg"], delimiter=",", comments="#", skiprows=3)
+    data[5000:5012, 3] = np.nan  # 12 ms of one channel lost: bridged
+    data[9000:11000, 1:] = np.nan  # 2 s of everything lost: unknown
+    pose = tmp_path / "nan.csv"
+    pose.write_bytes(emg_demo["pose"].read_bytes())
+    write_emg_csv(tmp_path / "nan.emg.csv", data[:, 0], data[:, 1:])
+    (tmp_path / "nan.mvc.csv").write_bytes(emg_demo["mvc"].read_bytes())
+    res = run(host, pose, tmp_path / "o", constraints="box")
+    t, rho = res.trajectory.demo.t, res.trajectory.tolerance.rho
+    lost = (t > data[9100, 0]) & (t < data[10900, 0])
+    assert np.all(rho[lost] == 0.005) and res.manifest["stiffness"]["unknown_samples"] >= lost.sum()
+    assert res.manifest["verification"]["passed"]

@@ -143,3 +143,21 @@ def test_smoothing_parameter_is_duration_invariant(host: Host, tmp_path: Path) -
     n, dur = res.manifest["input"]["samples"], res.manifest["input"]["duration_s"]
     assert sm["source"] == "smoothing" and sm["lambda"] == pytest.approx(4e-5 * n / dur**3)
     assert sm["mu_s3"] == pytest.approx(4e-5)
+
+
+def test_per_axis_box_tolerance(host: Host, tmp_path: Path) -> None:
+    res = run(host, EXAMPLE, tmp_path / "o", constraints="box", axis_scale=(1.0, 1.0, 0.25), lam=1e-3)
+    e = res.trajectory.position(res.trajectory.demo.t) - res.trajectory.demo.q
+    rho = res.trajectory.tolerance.rho
+    assert np.all(np.abs(e[:, 2]) <= 0.25 * rho + 1e-12) and np.all(np.abs(e[:, :2]) <= rho[:, None] + 1e-12)
+    assert np.abs(e[:, 2]).max() < 0.3 * rho.max() < np.abs(e[:, :2]).max()  # z really is tighter
+
+
+def test_antichatter_through_mapper_options(host: Host, tmp_path: Path) -> None:
+    plain = run(host, EXAMPLE, tmp_path / "a", constraints="box").trajectory.tolerance.rho
+    smooth = run(host, EXAMPLE, tmp_path / "b", constraints="box",
+                 mapper_options={"antichatter": {"mode": "rate", "loosen_per_s": 0.005}}).trajectory.tolerance.rho
+    t = np.asarray(run(host, EXAMPLE, tmp_path / "c", constraints="box").trajectory.demo.t)
+    assert np.all(smooth <= plain + 1e-15)  # never looser than asked
+    assert np.max(np.diff(smooth) / np.diff(t)) <= 0.005 + 1e-9  # loosens at most 5 mm/s
+    assert np.any(smooth < plain - 1e-4)

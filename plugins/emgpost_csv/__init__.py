@@ -11,6 +11,9 @@ Raw sEMG at its own rate goes in a second file ``t,emg0,...,emgK`` [s, mV]:
 it with the reader option ``emg=PATH``. The MVC calibration recording (three
 squeezes) is ``<stem>.mvc.csv`` or ``mvc=PATH`` in the same format. Option
 ``emg_scale`` multiplies the EMG values into millivolts (e.g. ADC codes).
+An empty or ``nan`` EMG value is a lost sample: short runs are bridged, long
+ones make σ unknown there (the tightest tolerance is used and the manifest
+says where).
 Columns may come in any order; extra columns are ignored and listed in the
 manifest.
 """
@@ -50,7 +53,7 @@ def read_emg_file(path: Path, scale: float, what: str) -> EmgStream:
     table = read_table(path, lines, header, header_at, ["t", *chans])
     if len(table) < 2:
         raise InputError(f"{path}: {len(table)} data row(s) of {what}; expected a recording")
-    table.check_finite()
+    table.check_finite(nan_ok=tuple(chans))  # NaN = a lost sample; the sEMG chain bridges or flags it
     table.check_increasing("t")
     x = np.column_stack([table.columns[c] for c in chans]) * scale
     return EmgStream(t=table.columns["t"], x=x, channels=tuple(chans), source=f"{path.name} ({what})")
@@ -98,7 +101,7 @@ class CsvReader:
         table = read_table(path, lines, header, header_at, used)
         if len(table) < MIN_SAMPLES:
             raise InputError(f"{path}: {len(table)} data row(s); a cubic B-spline needs at least {MIN_SAMPLES} samples")
-        table.check_finite()
+        table.check_finite(nan_ok=tuple(inline_emg))
         table.check_increasing("t")
         cols = table.columns
         t = cols["t"]

@@ -27,13 +27,13 @@ class Table:
     def __len__(self) -> int:
         return int(self.line_no.shape[0])
 
-    def check_finite(self) -> None:
-        """InputError at the first NaN/inf, naming line and column."""
+    def check_finite(self, nan_ok: tuple[str, ...] = ()) -> None:
+        """InputError at the first NaN/inf, naming line and column (NaN allowed in ``nan_ok``)."""
         for name, col in self.columns.items():
-            bad = ~np.isfinite(col)
+            bad = np.isinf(col) if name in nan_ok else ~np.isfinite(col)
             if bad.any():
                 r = int(np.argmax(bad))
-                total = sum(int(np.count_nonzero(~np.isfinite(c))) for c in self.columns.values())
+                total = sum(int(np.count_nonzero(~np.isfinite(c))) for n, c in self.columns.items() if n not in nan_ok)
                 raise InputError(
                     f"{self.path}, line {self.line_no[r]}, column {name!r}: value is {col[r]} "
                     f"({total} non-finite value(s) in all); remove or repair those rows"
