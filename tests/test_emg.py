@@ -7,7 +7,6 @@ folder is absent.
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -189,20 +188,15 @@ def test_offline_is_not_late_and_causal_lags_by_its_latency(demo_emg, cal_robust
     assert lag_cau == pytest.approx(lat, abs=0.015)
 
 
-def test_sixty_seconds_of_eight_channels_is_fast():
+def test_sixty_seconds_of_eight_channels():
+    """Shapes and sanity at the real size; the speed is measured by bench/emg_bench.py, not here."""
     x = _noise(60_000)
     t = np.arange(60_000) / 1000.0
     tp = np.arange(6000) / 100.0
-    emg.stiffness(x[:2000], t[:2000], tp[:200], 1.0)  # warm-up
-    t0 = time.perf_counter()
     env = emg.envelope(x, 1000.0)
-    t_env = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    emg.stiffness(x, t, tp, 10.0)
-    t_all = time.perf_counter() - t0
-    print(f"envelope {t_env * 1e3:.0f} ms, stiffness with checks {t_all * 1e3:.0f} ms")
-    assert env.shape == (60_000, 8)
-    assert t_env < 0.5 and t_all < 0.5
+    res = emg.stiffness(x, t, tp, 10.0)
+    assert env.shape == (60_000, 8) and np.all(env >= 0)
+    assert res.sigma.shape == (6000,) and res.known.all()
 
 
 # --------------------------------------------------------------------------- bad input
