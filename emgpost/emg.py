@@ -812,7 +812,7 @@ def detect_mains(x: npt.ArrayLike, fs: float, *, threshold: float = 5.0) -> Main
     if fs / 2.0 <= 62.0:
         raise UsageError(f"a {fs} Hz recording cannot show 60 Hz mains (Nyquist {fs / 2} Hz)")
     nper = min(x.shape[0], int(round(2.0 * fs)))  # 0.5 Hz bins
-    f, p = signal.welch(x, fs=fs, nperseg=nper, axis=0, detrend="linear")
+    f, p = signal.welch(x, fs=fs, nperseg=nper, axis=0, detrend="constant")  # "linear" costs a least-squares fit per segment (0.8 s for 60 s x 8 ch)
     floor_band = (f >= 35.0) & (f <= 75.0)
     floor = np.median(p[floor_band], axis=0)
     floor = np.where(floor > 0, floor, np.finfo(float).tiny)
