@@ -90,7 +90,7 @@ def cli(ctx: click.Context, debug: bool) -> None:
               help="Hand the solver a working set of samples (re-solving until every sample holds) or every row at once.")
 @click.option("--facets", type=int, help="Facets of the inscribed polytope for QP-only solvers (default 16 in 2-D, 48 in 3-D).")
 @click.option("--exact", is_flag=True, help="Refuse the inscribed-polytope approximation of second-order cones.")
-@click.option("--export", "-e", "exporters", multiple=True, help="Exporter (repeatable; default spline-json and samples-csv).")
+@click.option("--export", "-e", "exporters", multiple=True, help="Exporters, comma-separated or repeated (default spline-json,samples-csv).")
 @click.option("--rate", type=float, help="Sample rate [Hz] of sampled exports (default: the demonstration's).")
 @click.option("--constraint-option", multiple=True, metavar="KEY=VALUE", help="Constraint-set option, e.g. stop_speed=0.01.")
 @click.option("--solver-option", multiple=True, metavar="KEY=VALUE", help="Backend setting, e.g. max_iter=500.")
@@ -120,7 +120,7 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
     opts = pipeline.JobOptions(
         reader=reader, mapper=mapper, constraints=constraints, solver=solver, lam=lam, smoothing=smoothing,
         rho_min=rho_min, rho_max=rho_max, n_start=n_start, n_ratio=n_ratio, search=search, strategy=strategy, facets=facets,
-        exact=exact, exporters=exporters or pipeline.JobOptions().exporters,
+        exact=exact, exporters=tuple(e.strip() for x in exporters for e in x.split(",") if e.strip()) or pipeline.JobOptions().exporters,
         export_options={"*": {"rate": rate}} if rate is not None else {},
         constraint_options=_kv(constraint_option, "--constraint-option"),
         solver_options=_kv(solver_option, "--solver-option"),
