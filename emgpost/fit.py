@@ -352,18 +352,36 @@ def solve_constrained(
         # Start from what the smoothing fit violates, what is nearly active in the
         # least-squares fit, and a sparse sample of the rest (so the first solve is
         # already close); then add whatever the solution still violates and re-solve.
-        active = sample_margins(blocks, e_s, n_samples) < 0
-        active |= sample_margins(blocks, system.errors(p_ls), n_samples) < near * scale
-        active[:: max(1, n_samples // max(1, stride_per_ctrl * n))] = True
+        # Non-negative rows are chosen one by one (an inscribed polytope has dozens
+        # per sample and few are ever near active); cones sample by sample.
+        e_ls = system.errors(p_ls)
+        stride = np.zeros(n_samples, bool)
+        stride[:: max(1, n_samples // max(1, stride_per_ctrl * n))] = True
+        masks = []
+        for blk in blocks:
+            if blk.kind == "nonneg":
+                s_s, s_ls = blk.slack(e_s), blk.slack(e_ls)
+                mask = (s_s < 0) | (s_ls < near * scale)
+                pick = stride[blk.samples]
+                mask[pick, np.argmin(s_s[pick], axis=1)] = True
+            else:
+                mask = (blk.margin(e_s) < 0) | (blk.margin(e_ls) < near * scale) | stride[blk.samples]
+            masks.append(mask)
         for _ in range(max_rounds):
-            sol, p, rows_used = solve_on(restrict(blocks, active), x0)
-            margin = sample_margins(blocks, system.errors(p), n_samples)
-            violated = (margin < -tol) & ~active
-            rounds.append({"samples": float(active.sum()), "rows": float(rows_used), "iterations": float(sol.iterations),
-                           "seconds": sol.solve_time, "violated_after": float(violated.sum())})
-            if not violated.any():
+            sol, p, rows_used = solve_on(restrict_rows(blocks, masks), x0)
+            e = system.errors(p)
+            added = 0
+            for blk, mask in zip(blocks, masks, strict=True):
+                bad = ((blk.slack(e) < -tol) if blk.kind == "nonneg" else (blk.margin(e) < -tol)) & ~mask
+                added += int(bad.sum())
+                mask |= bad
+            used = np.zeros(n_samples, bool)
+            for blk, mask in zip(blocks, masks, strict=True):
+                used[blk.samples[mask.any(axis=1) if mask.ndim == 2 else mask]] = True
+            rounds.append({"samples": float(used.sum()), "rows": float(rows_used), "iterations": float(sol.iterations),
+                           "seconds": sol.solve_time, "violated_after": float(added)})
+            if not added:
                 break
-            active |= violated
             x0 = np.asarray(sol.x)
         else:
             sol, p, rows_used = solve_on(blocks, x0)
@@ -388,6 +406,19 @@ def sample_margins(blocks: tuple[ConeBlock, ...], errors: FloatArray, n_samples:
         if len(blk.samples):
             np.minimum.at(out, blk.samples, blk.margin(errors))
     return out
+
+
+def restrict_rows(blocks: tuple[ConeBlock, ...], masks: list[np.ndarray]) -> tuple[ConeBlock, ...]:
+    """Blocks holding only the chosen rows: (k, m) masks pick single non-negative rows, (k,) masks samples."""
+    out = []
+    for blk, mask in zip(blocks, masks, strict=True):
+        if mask.ndim == 2:
+            idx = np.nonzero(mask)
+            out.append(ConeBlock(kind=blk.kind, label=blk.label, samples=blk.samples[idx[0]],
+                                 G=blk.G[idx][:, None, :], h=blk.h[idx][:, None]))
+        else:
+            out.append(ConeBlock(kind=blk.kind, label=blk.label, samples=blk.samples[mask], G=blk.G[mask], h=blk.h[mask]))
+    return tuple(out)
 
 
 def restrict(blocks: tuple[ConeBlock, ...], keep: np.ndarray) -> tuple[ConeBlock, ...]:

@@ -88,7 +88,7 @@ def inscribe(blocks: tuple[ConeBlock, ...], facets: int | None = None) -> tuple[
         a, c = inscribed_normals(dim, k)
         g = c * blk.G[:, :1, :] - np.einsum("fi,kid->kfd", a, blk.G[:, 1:, :])
         h = c * blk.h[:, :1] - np.einsum("fi,ki->kf", a, blk.h[:, 1:])
-        out.append(ConeBlock(kind="nonneg", label=blk.label, samples=blk.samples, G=g, h=h))
+        out.append(ConeBlock(kind="nonneg", label=blk.label, samples=blk.samples, G=g, h=h, parent=blk, inscribed=c))
         notes.append(
             f"{blk.label}: {dim}-D second-order cone replaced by an inscribed polytope with "
             f"{a.shape[0]} facets (inscribed radius {c:.4f} of the tolerance)"
@@ -100,8 +100,18 @@ def worst_margin(blocks: tuple[ConeBlock, ...], errors: FloatArray) -> float:
     """Smallest cone margin over all blocks (>= 0 means every row is satisfied)."""
     worst = math.inf
     for blk in blocks:
-        if len(blk.samples):
-            worst = min(worst, float(blk.margin(errors).min()))
+        if not len(blk.samples):
+            continue
+        if blk.parent is not None:
+            # A sample outside the ball is outside its inscribed polytope: one such
+            # sample decides infeasibility without evaluating every facet.
+            ps = blk.parent.slack(errors)
+            outer = ps[:, 0] - np.linalg.norm(ps[:, 1:], axis=1)
+            i = int(np.argmin(outer))
+            if outer[i] < 0:
+                worst = min(worst, float(blk.slack_at(np.array([i]), errors).min()))
+                continue
+        worst = min(worst, float(blk.margin(errors).min()))
     return worst
 
 

@@ -168,6 +168,8 @@ class ConeBlock:
     samples: IntArray  # (k,) sample indices j, interior samples only
     G: FloatArray  # (k, m, d)
     h: FloatArray  # (k, m)
+    parent: ConeBlock | None = None  # the second-order cone block this polytope was inscribed in, if any
+    inscribed: float = 1.0  # c with {a_iᵀv <= c t} inside {||v|| <= t}, for ``parent``
     _gt: FloatArray = field(init=False, repr=False, compare=False)  # (d, k, m) copy of G, for fast slacks
 
     def __post_init__(self) -> None:
@@ -197,8 +199,28 @@ class ConeBlock:
             s -= self._gt[axis] * e[axis][:, None]
         return s
 
+    def slack_at(self, idx: IntArray, errors: FloatArray) -> FloatArray:
+        """``slack`` for the block's entries ``idx`` only, (len(idx), m)."""
+        e = np.ascontiguousarray(errors[self.samples[idx]].T)
+        s = np.array(self.h[idx])
+        for axis in range(e.shape[0]):
+            s -= self._gt[axis][idx] * e[axis][:, None]
+        return s
+
     def margin(self, errors: FloatArray) -> FloatArray:
-        """Signed distance inside the cone per sample (>= 0 is feasible), (k,)."""
+        """Signed distance inside the cone per sample (>= 0 is feasible), (k,).
+
+        For an inscribed polytope the sign is exact but, where a sample lies in
+        the ball of radius c·t (so inside every facet), the value is the lower
+        bound c·t - ||v||: it spares evaluating dozens of facets per sample.
+        """
+        if self.parent is not None and self.kind == "nonneg":
+            ps = self.parent.slack(errors)
+            out = self.inscribed * ps[:, 0] - np.linalg.norm(ps[:, 1:], axis=1)
+            unsure = np.flatnonzero(out < 0)
+            if len(unsure):
+                out[unsure] = self.slack_at(unsure, errors).min(axis=1)
+            return out
         s = self.slack(errors)
         if self.kind == "nonneg":
             return s.min(axis=1)

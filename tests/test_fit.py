@@ -138,3 +138,19 @@ def test_working_set_finds_the_full_problems_optimum(host: Host, cset: str, seed
     np.testing.assert_allclose(ws.spline.coef, full.spline.coef, atol=1e-6)
     e = ws.spline(u) - demo.q
     assert problem.worst_margin(blocks, e) >= -1e-9
+
+
+def test_polytope_margin_screening_is_exact_in_sign() -> None:
+    from emgpost_constraints.ball import ball_block
+
+    rng = np.random.default_rng(3)
+    for d in (2, 3):
+        j = np.arange(2000)
+        blk = ball_block(j, np.full(2000, 0.01), d, "ball")
+        (poly,), _ = problem.inscribe((blk,), 24)
+        e = rng.normal(scale=0.007, size=(2000, d))
+        fast = poly.margin(e)
+        exact = poly.slack(e).min(axis=1)
+        assert np.array_equal(fast >= 0, exact >= 0)
+        assert np.all(fast <= exact + 1e-15)
+        np.testing.assert_array_equal(fast[exact < 0], exact[exact < 0])
