@@ -240,3 +240,9 @@ if __name__ == "__main__":
 def console() -> None:
     """setuptools console-script wrapper around ``main``."""
     sys.exit(main())
+
+
+# Service, batch and config commands live in emgpost.commands (kept out of this file).
+from emgpost import commands as _commands  # noqa: E402
+
+_commands.add_commands(cli)
