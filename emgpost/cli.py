@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -47,6 +48,13 @@ def _floats(text: str | None, what: str) -> tuple[float, ...] | None:
         return tuple(float(v) for v in text.split(","))
     except ValueError:
         raise UsageError(f"{what} must be comma-separated numbers, e.g. 1,1,0.5, got {text!r}") from None
+
+
+def _pair(text: str, what: str) -> tuple[float, float]:
+    vals = _floats(text, what) or ()
+    if len(vals) != 2:
+        raise UsageError(f"{what} must be two numbers MIN,MAX, got {text!r}")
+    return vals[0], vals[1]
 
 
 def _kv(pairs: tuple[str, ...], what: str) -> dict[str, Any]:
@@ -94,6 +102,15 @@ def cli(ctx: click.Context, debug: bool) -> None:
 @click.option("--rate", type=float, help="Sample rate [Hz] of sampled exports (default: the demonstration's).")
 @click.option("--constraint-option", multiple=True, metavar="KEY=VALUE", help="Constraint-set option, e.g. stop_speed=0.01.")
 @click.option("--solver-option", multiple=True, metavar="KEY=VALUE", help="Backend setting, e.g. max_iter=500.")
+@click.option("--time-law", type=click.Choice(["demo", "constant-speed", "time-optimal"]), default="demo", show_default=True,
+              help="Timing along the path: the demonstration's, constant speed, or time-optimal under limits.")
+@click.option("--speed", type=float, default=0.1, show_default=True, help="constant-speed: path speed [m/s].")
+@click.option("--accel", type=float, default=0.5, show_default=True, help="constant-speed: ramp acceleration [m/s²].")
+@click.option("--vmax", default="0.25", show_default=True, metavar="V[,V..]", help="time-optimal: velocity limit per axis [m/s or rad/s].")
+@click.option("--amax", default="1.0", show_default=True, metavar="A[,A..]", help="time-optimal: acceleration limit per axis [m/s² or rad/s²].")
+@click.option("--no-orientation", is_flag=True, help="Do not fit the orientation even if the input has quaternions.")
+@click.option("--orientation-tol-deg", default="0.1,1.0", show_default=True, metavar="MIN,MAX", help="Orientation tolerance at σ = 1 and σ = 0 [degrees].")
+@click.option("--joint-tol", default="0.005,0.02", show_default=True, metavar="MIN,MAX", help="Joint demonstrations: tolerance at σ = 1 and σ = 0 [rad].")
 @click.option("--axis-scale", metavar="SX,SY,SZ", help="Box constraints: per-axis tolerance = ρ × factor, e.g. 1,1,0.5.")
 @click.option("--e-max", type=float, help="Known e_max [mV, summed RMS envelope] instead of an MVC recording.")
 @click.option("--calibration", type=click.Choice(["robust", "max"]), default="robust", show_default=True,
@@ -111,7 +128,8 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
         n_ratio: float | None, search: str, strategy: str, facets: int | None, exact: bool, exporters: tuple[str, ...],
         rate: float | None, constraint_option: tuple[str, ...], solver_option: tuple[str, ...], reader_option: tuple[str, ...],
         mapper_option: tuple[str, ...], e_max: float | None, calibration: str, mvc_window: str | None, mains: str,
-        causal_emg: bool, emg_channels: int, axis_scale: str | None, as_json: bool,
+        causal_emg: bool, emg_channels: int, time_law: str, speed: float, accel: float, vmax: str, amax: str,
+        no_orientation: bool, orientation_tol_deg: str, joint_tol: str, axis_scale: str | None, as_json: bool,
         quiet: bool) -> None:
     """Fit one demonstration INPUT and write its trajectory and manifest.json to --out."""
     h = host()
@@ -127,6 +145,12 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
         reader_options=_kv(reader_option, "--reader-option"),
         mapper_options=_kv(mapper_option, "--mapper-option"),
         axis_scale=_floats(axis_scale, "--axis-scale"),
+        time_law=time_law, speed=speed, accel=accel,
+        vmax=_floats(vmax, "--vmax") or (), amax=_floats(amax, "--amax") or (),
+        orientation=not no_orientation,
+        orientation_rho_min=math.radians(_pair(orientation_tol_deg, "--orientation-tol-deg")[0]),
+        orientation_rho_max=math.radians(_pair(orientation_tol_deg, "--orientation-tol-deg")[1]),
+        joint_rho_min=_pair(joint_tol, "--joint-tol")[0], joint_rho_max=_pair(joint_tol, "--joint-tol")[1],
         emg=StiffnessOptions(
             calibration=calibration, e_max=e_max, mvc_window=_window(mvc_window), mains_hz=None if mains == "none" else float(mains),
             causal=causal_emg, channels=emg_channels or None,

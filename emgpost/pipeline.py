@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from emgpost import atomic, fit, manifest, problem, stiffness
+from emgpost import atomic, fit, manifest, metrics, orientation, problem, stiffness, timelaw
 from emgpost.errors import CapabilityError, EmgpostError, InputError, PluginError, UsageError  # noqa: F401
 from emgpost.plugins import Host
 from emgpost.trajectory import Trajectory
@@ -63,6 +63,16 @@ class JobOptions:
     mapper_options: dict[str, Any] = field(default_factory=dict)
     emg: stiffness.StiffnessOptions = stiffness.StiffnessOptions()  # raw sEMG → σ
     axis_scale: tuple[float, ...] | None = None  # box: per-axis tolerance = ρ × factor
+    orientation: bool = True  # fit the orientation too when the input has quaternions
+    orientation_rho_min: float = math.radians(0.1)  # rad, orientation tolerance at σ = 1 (paper: 0.1°)
+    orientation_rho_max: float = math.radians(1.0)  # rad, at σ = 0 (paper: 1°)
+    joint_rho_min: float = 0.005  # rad, joint demonstrations: tolerance at σ = 1
+    joint_rho_max: float = 0.02  # rad, at σ = 0
+    time_law: str = "demo"  # "demo" | "constant-speed" | "time-optimal"
+    speed: float = 0.1  # constant-speed: path speed [m/s, rad/s for joints]
+    accel: float = 0.5  # constant-speed: ramp acceleration [m/s²]
+    vmax: tuple[float, ...] = (0.25,)  # time-optimal: per-axis velocity limit (one value = every axis)
+    amax: tuple[float, ...] = (1.0,)  # time-optimal: per-axis acceleration limit
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -100,6 +110,15 @@ def _check_options(opts: JobOptions, host: Host) -> None:
         raise UsageError(f"--n-start must be at least {fit.MIN_N}, got {opts.n_start}")
     if opts.n_ratio is not None and not opts.n_ratio >= 1:
         raise UsageError(f"--n-ratio must be >= 1 sample per control point, got {opts.n_ratio}")
+    if opts.time_law not in timelaw.LAWS:
+        raise UsageError(f"unknown time law {opts.time_law!r}; valid: {', '.join(timelaw.LAWS)}")
+    for name, lo, hi in (("--orientation-rho-min/max", opts.orientation_rho_min, opts.orientation_rho_max),
+                         ("--joint-rho-min/max", opts.joint_rho_min, opts.joint_rho_max)):
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+            raise UsageError(f"{name} must satisfy 0 < min <= max (radians), got {lo} and {hi}")
+    for name, lim in (("--vmax", opts.vmax), ("--amax", opts.amax)):
+        if not lim or not all(math.isfinite(v) and v > 0 for v in lim):
+            raise UsageError(f"{name} must be positive limits (one value, or one per axis), got {list(lim)}")
     if opts.strategy not in ("working-set", "full"):
         raise UsageError(f"unknown solve strategy {opts.strategy!r}; valid: working-set, full")
     if opts.search not in ("fast", "linear"):
@@ -186,6 +205,86 @@ def run(job: Job, host: Host, *, progress: Callable[[str], None] | None = None) 
     return result
 
 
+@dataclass(frozen=True, eq=False, slots=True)
+class _FitResult:
+    """One fitted problem (the position, or the orientation of a 6-D demonstration)."""
+
+    search: fit.SearchReport
+    constrained: fit.ConstrainedFit
+    check: Any  # emgpost.verify.Verification
+    solver: Any
+    rows: ConstraintRows
+    approximations: list[str]
+
+    def summary(self) -> dict[str, Any]:
+        sol = self.constrained.solution
+        return {
+            "N": self.search.N, "search_solves": self.search.solves, "solver": self.solver.name,
+            "status": sol.status.value if sol else "not-needed", "iterations": sol.iterations if sol else 0,
+            "J1": self.constrained.J1, "J2": self.constrained.J2, "verification": self.check.as_dict(),
+            "approximation": self.approximations,
+        }
+
+
+def _fit(
+    label: str, demo: Demonstration, u: np.ndarray, w: np.ndarray, tolerance: ToleranceProfile, cname: str, lam: float,
+    opts: JobOptions, host: Host, say: Callable[[str], None], lap: Callable[[str], None],
+) -> _FitResult:
+    """Constraint rows → solver choice → N search → constrained solve → verification, for one problem."""
+    cset = host.registry.get("constraint", cname)
+    if cset.capabilities.dims is not None and demo.dim not in cset.capabilities.dims:
+        raise UsageError(
+            f"constraint set {cname!r} supports {cset.capabilities.dims}-D data, the {label} has {demo.dim} axes; use box or ball"
+        )
+    rows: ConstraintRows = cset.rows(demo, u, tolerance, opts.constraint_options)
+    if not rows.cones <= cset.capabilities.emits:
+        raise PluginError(f"constraint set {cname!r} emitted cones {sorted(rows.cones)} but declares {sorted(cset.capabilities.emits)}")
+    lap(f"{label}_constraints" if label != "position" else "constraints")
+    if opts.solver:
+        solver = host.registry.get("solver", opts.solver)
+    else:
+        solver = host.hook.select_solver(cones=rows.cones, solvers=dict(host.registry.solvers), options={"exact": opts.exact})
+        if solver is None:
+            raise CapabilityError(
+                f"no installed solver takes the {sorted(rows.cones)} cones of {cname!r}"
+                + (" exactly (--exact)" if opts.exact else "")
+                + f"; installed: {', '.join(sorted(host.registry.solvers)) or 'none'}"
+            )
+    solver_rows = problem.shrink(rows.blocks, opts.safety * (1.0 if label == "position" else 1e-3))
+    approximations: list[str] = []
+    missing = rows.cones - solver.capabilities.cones
+    if missing - {"soc"}:
+        raise CapabilityError(f"solver {solver.name!r} cannot take {sorted(missing)} cones emitted by {cname!r}")
+    if "soc" in missing:
+        if opts.exact:
+            natives = [n for n, s in sorted(host.registry.solvers.items()) if rows.cones <= s.capabilities.cones]
+            raise CapabilityError(
+                f"solver {solver.name!r} takes no second-order cones and --exact forbids the inscribed-polytope "
+                f"approximation that {cname!r} would need; use --solver {' or '.join(natives) or '(none installed)'}"
+            )
+        solver_rows, approximations = problem.inscribe(solver_rows, opts.facets)
+        for note in approximations:
+            say(f"approximation: {note}")
+    n_start = opts.n_start or (max(fit.MIN_N, math.ceil(demo.n / opts.n_ratio)) if opts.n_ratio else fit.MIN_N)
+    say(f"{label}: searching N ({opts.search}) from N = {n_start} against {sum(len(b.samples) for b in rows.blocks)} constrained samples")
+    search = fit.search_n(u, demo.q, w, solver_rows, n_start=n_start, method=opts.search)  # type: ignore[arg-type]
+    lap(f"{label}_search" if label != "position" else "search")
+    say(f"{label}: N = {search.N} ({search.N + 1} control points) after {search.solves} least-squares solves")
+    scale = float(np.median(tolerance.rho))
+    constrained = fit.solve_constrained(
+        u, demo.q, w, solver_rows, search.N, lam, solver, scale=scale, options=opts.solver_options, strategy=opts.strategy,
+    )
+    lap(f"{label}_solve" if label != "position" else "solve")
+    sol = constrained.solution
+    if sol is not None:
+        say(f"{label}: {solver.name}: {sol.status_text} in {sol.iterations} iterations, {sol.solve_time:.3f} s")
+    check = verify(constrained.spline, u, demo.t, demo.q, rows.blocks, tolerance=solver.capabilities.accuracy * scale)
+    lap(f"{label}_verify" if label != "position" else "verify")
+    unit = "mm" if demo.kind == "cartesian" else "mrad"
+    say(f"{label}: verified {check.samples_checked} samples: worst margin {check.worst_margin * 1e3:.4f} {unit}")
+    return _FitResult(search=search, constrained=constrained, check=check, solver=solver, rows=rows, approximations=approximations)
+
+
 def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
     opts = job.options
     clock: dict[str, float] = {}
@@ -211,74 +310,57 @@ def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
             f"median σ {sig.report['sigma_median'] or float('nan'):.3f}, {sig.report['unknown_samples']} samples unknown")
     for note in sig.report.get("notes", []):
         say(f"note: {note}")
-    tolerance = _tolerance(sig, demo, opts, host)
+    if demo.kind == "joint":
+        tolerance = _tolerance(sig, demo, dataclasses.replace(opts, rho_min=opts.joint_rho_min, rho_max=opts.joint_rho_max), host)
+    else:
+        tolerance = _tolerance(sig, demo, opts, host)
     u = fit.sample_parameters(demo.t)
     w = np.ones(demo.n)
     lam = opts.lam if opts.lam is not None else (
         opts.smoothing * w.sum() / demo.duration**3 if opts.smoothing is not None else PAPER_LAMBDA
     )
     cname = opts.constraints or ("cylinder" if demo.kind == "cartesian" and demo.dim == 3 else "box")
-    cset = host.registry.get("constraint", cname)
-    if cset.capabilities.dims is not None and demo.dim not in cset.capabilities.dims:
-        raise UsageError(
-            f"constraint set {cname!r} supports {cset.capabilities.dims}-D data, the demonstration has {demo.dim} axes; "
-            f"use box or ball"
-        )
-    rows: ConstraintRows = cset.rows(demo, u, tolerance, opts.constraint_options)
-    if not rows.cones <= cset.capabilities.emits:
-        raise PluginError(f"constraint set {cname!r} emitted cones {sorted(rows.cones)} but declares {sorted(cset.capabilities.emits)}")
-    lap("constraints")
-
-    if opts.solver:
-        solver = host.registry.get("solver", opts.solver)
-    else:
-        solver = host.hook.select_solver(cones=rows.cones, solvers=dict(host.registry.solvers), options={"exact": opts.exact})
-        if solver is None:
-            raise CapabilityError(
-                f"no installed solver takes the {sorted(rows.cones)} cones of {cname!r}"
-                + (" exactly (--exact)" if opts.exact else "")
-                + f"; installed: {', '.join(sorted(host.registry.solvers)) or 'none'}"
-            )
-    solver_rows = problem.shrink(rows.blocks, opts.safety)
-    approximations: list[str] = []
-    missing = rows.cones - solver.capabilities.cones
-    if missing - {"soc"}:
-        raise CapabilityError(f"solver {solver.name!r} cannot take {sorted(missing)} cones emitted by {cname!r}")
-    if "soc" in missing:
-        if opts.exact:
-            natives = [n for n, s in sorted(host.registry.solvers.items()) if rows.cones <= s.capabilities.cones]
-            raise CapabilityError(
-                f"solver {solver.name!r} takes no second-order cones and --exact forbids the inscribed-polytope "
-                f"approximation that {cname!r} would need; use --solver {' or '.join(natives) or '(none installed)'}"
-            )
-        solver_rows, approximations = problem.inscribe(solver_rows, opts.facets)
-        for note in approximations:
-            say(f"approximation: {note}")
-
-    n_start = opts.n_start or (max(fit.MIN_N, math.ceil(demo.n / opts.n_ratio)) if opts.n_ratio else fit.MIN_N)
-    say(f"searching N ({opts.search}) from N = {n_start} against {sum(len(b.samples) for b in rows.blocks)} constrained samples")
-    search = fit.search_n(u, demo.q, w, solver_rows, n_start=n_start, method=opts.search)  # type: ignore[arg-type]
-    lap("search")
-    say(f"N = {search.N} ({search.N + 1} control points) after {search.solves} least-squares solves")
+    pos = _fit("position", demo, u, w, tolerance, cname, lam, opts, host, say, lap)
+    search, constrained, check, solver, rows, approximations = pos.search, pos.constrained, pos.check, pos.solver, pos.rows, pos.approximations
     scale = float(np.median(tolerance.rho))
-    constrained = fit.solve_constrained(
-        u, demo.q, w, solver_rows, search.N, lam, solver, scale=scale, options=opts.solver_options,
-        strategy=opts.strategy,
-    )
-    lap("solve")
     sol = constrained.solution
-    if sol is not None:
-        say(f"{solver.name}: {sol.status_text} in {sol.iterations} iterations, {sol.solve_time:.3f} s")
-    tol = solver.capabilities.accuracy * scale
-    check = verify(constrained.spline, u, demo.t, demo.q, rows.blocks, tolerance=tol)
-    lap("verify")
-    say(f"verified {check.samples_checked} samples: worst margin {check.worst_margin * 1e3:.4f} mm")
+
+    ori: _FitResult | None = None
+    ori_doc: dict[str, Any] = {"fitted": False}
+    if demo.quat is not None and opts.orientation:
+        rpy, q_ref, ori_info = orientation.local_rpy(demo.quat, demo.t, str(job.input))
+        odemo = Demonstration(t=demo.t, q=rpy, axes=("roll", "pitch", "yaw"), kind="joint", sigma=sig.sigma, source=demo.source)
+        otol = _tolerance(sig, odemo, dataclasses.replace(opts, rho_min=opts.orientation_rho_min, rho_max=opts.orientation_rho_max,
+                                                          axis_scale=None), host)
+        ori = _fit("orientation", odemo, u, w, otol, "box", lam, dataclasses.replace(opts, constraint_options={}), host, say, lap)
+        ori_doc = {
+            "fitted": True, **ori_info, "constraints": "box", "rho_min_rad": opts.orientation_rho_min,
+            "rho_max_rad": opts.orientation_rho_max, **ori.summary(),
+        }
+    elif demo.quat is not None:
+        ori_doc = {"fitted": False, "reason": "--no-orientation"}
+
+    law = None
+    if opts.time_law != "demo":
+        if opts.time_law == "constant-speed":
+            law = timelaw.constant_speed(constrained.spline, opts.speed, opts.accel)
+        else:
+            law = timelaw.time_optimal(constrained.spline, opts.vmax, opts.amax)
+        lap("time_law")
+        say(f"time law {law.name}: {law.duration:.3f} s (demonstration {demo.duration:.3f} s)")
 
     info = {"source": job.input.name, "emgpost_version": manifest.version_of("emgpost") or "unknown", "job": job.input.stem}
     traj = Trajectory(
-        spline=constrained.spline, t0=float(demo.t[0]), t1=float(demo.t[-1]), axes=demo.axes,
-        units="m" if demo.kind == "cartesian" else "rad", kind=demo.kind, demo=demo, tolerance=tolerance, u=u, info=info,
+        spline=constrained.spline, t0=float(demo.t[0]), t1=float(demo.t[0]) + (law.duration if law else demo.duration),
+        axes=demo.axes, units="m" if demo.kind == "cartesian" else "rad", kind=demo.kind, demo=demo, tolerance=tolerance,
+        u=u, info=info, law=law, orientation=ori.constrained.spline if ori else None,
+        q_ref=q_ref if ori else None, orientation_tolerance=otol.rho if ori else None,
     )
+    rate = (demo.n - 1) / demo.duration
+    ts = traj.times(rate)
+    before = metrics.demonstration(demo.t, demo.q, demo.axes)
+    after = metrics.profile(ts, traj.position(ts), traj.velocity(ts), traj.acceleration(ts), traj.jerk(ts), demo.axes)
+    lap("metrics")
     doc: dict[str, Any] = {
         "$schema": manifest.SCHEMA_ID,
         "emgpost_version": info["emgpost_version"],
@@ -307,7 +389,7 @@ def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
             "notes": list(rows.notes), "meta": _jsonable(rows.meta), "safety_shrink": opts.safety,
         },
         "search": {
-            "method": search.method, "N": search.N, "control_points": search.N + 1, "n_start": n_start,
+            "method": search.method, "N": search.N, "control_points": search.N + 1, "n_start": search.tried[0][0],
             "solves": search.solves, "seconds": search.seconds, "tried": [[n, m if math.isfinite(m) else "singular"] for n, m in search.tried],
         },
         "solver": {
@@ -327,6 +409,12 @@ def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
         },
         "cost": {"J1": constrained.J1, "J2": constrained.J2, "J": constrained.J, "lambda": lam, **constrained.baseline},
         "verification": check.as_dict(),
+        "orientation": ori_doc,
+        "time_law": {"name": traj.time_law.name, "duration_s": traj.duration, **_jsonable(traj.time_law.info)},
+        "metrics": {
+            "units": traj.units, "sampled_at_hz": rate,
+            "before": before, "after": after, "change": metrics.reduction(before, after),
+        },
         "timing_s": clock,
         "environment": manifest.environment(),
         "outputs": [],

@@ -1,4 +1,5 @@
-"""The verified trajectory handed to exporters: a spline plus its time mapping."""
+"""The verified trajectory handed to exporters: the geometric spline, its time law,
+and (for 6-D demonstrations) the fitted orientation."""
 
 from __future__ import annotations
 
@@ -7,56 +8,98 @@ from typing import Any
 
 import numpy as np
 
+from emgpost.orientation import quaternion_from_local
 from emgpost.spline import BSpline
+from emgpost.timelaw import TimeLaw, demo_law
 from emgpost.types import Demonstration, FloatArray, ToleranceProfile, freeze
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
 class Trajectory:
-    """s(u) on u in [0, 1] with u = (t - t0)/(t1 - t0) (the demonstration's own timing).
+    """s(u) on u in [0, 1], run in time by ``law`` (default: the demonstration's timing).
 
-    ``position``, ``velocity`` and ``acceleration`` are in SI per second of
-    robot time: d/dt = (1/T) d/du with T = t1 - t0.
+    Robot time t runs from ``t0`` (the first sample's time) to ``t1`` =
+    t0 + law duration. ``position``, ``velocity``, ``acceleration`` and
+    ``jerk`` are in ``units`` per second of robot time. With the demo law,
+    u = (t - t0)/(t1 - t0) exactly as the spline JSON says.
     """
 
     spline: BSpline
     t0: float  # s, time of the first sample
-    t1: float  # s, time of the last sample
+    t1: float  # s, end of the motion (t0 + law duration)
     axes: tuple[str, ...]
     units: str  # "m" for cartesian, "rad" for joint
     kind: str  # "cartesian" | "joint"
     demo: Demonstration
     tolerance: ToleranceProfile
-    u: FloatArray  # (n,) sample parameters u*_j
+    u: FloatArray  # (n,) sample parameters u*_j of the demonstration
     info: dict[str, Any] = field(default_factory=dict)  # job id, input name, emgpost version
+    law: TimeLaw | None = None  # None: the demonstration's own timing
+    orientation: BSpline | None = None  # local roll-pitch-yaw [rad] relative to ``q_ref`` (emgpost.orientation)
+    q_ref: FloatArray | None = None  # (4,) reference quaternion (x, y, z, w)
+    orientation_tolerance: FloatArray | None = None  # (n,) rad per sample
 
     def __post_init__(self) -> None:
-        freeze(self, "u")
+        freeze(self, "u", "q_ref", "orientation_tolerance")
+        if self.law is None:
+            object.__setattr__(self, "law", demo_law(self.t1 - self.t0))
 
     @property
     def duration(self) -> float:
         """T = t1 - t0 in seconds."""
         return self.t1 - self.t0
 
-    def _u(self, t: FloatArray) -> FloatArray:
-        return np.clip((np.asarray(t, dtype=np.float64) - self.t0) / self.duration, 0.0, 1.0)
+    @property
+    def time_law(self) -> TimeLaw:
+        """The law in use."""
+        assert self.law is not None
+        return self.law
+
+    def _u(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        return self.time_law(np.atleast_1d(np.asarray(t, dtype=np.float64)) - self.t0)
 
     def position(self, t: FloatArray) -> FloatArray:
         """s(u(t)), (len(t), d) in ``units``."""
-        return self.spline(self._u(t))
+        return self.spline(self._u(t)[0])
 
     def velocity(self, t: FloatArray) -> FloatArray:
-        """ds/dt, (len(t), d) in ``units``/s."""
-        return self.spline(self._u(t), 1) / self.duration
+        """ds/dt = s'(u) u̇, (len(t), d) in ``units``/s."""
+        u, ud, _ = self._u(t)
+        return self.spline(u, 1) * ud[:, None]
 
     def acceleration(self, t: FloatArray) -> FloatArray:
-        """d²s/dt², (len(t), d) in ``units``/s²."""
-        return self.spline(self._u(t), 2) / self.duration**2
+        """d²s/dt² = s''(u) u̇² + s'(u) ü, (len(t), d) in ``units``/s²."""
+        u, ud, udd = self._u(t)
+        return self.spline(u, 2) * (ud * ud)[:, None] + self.spline(u, 1) * udd[:, None]
+
+    def jerk(self, t: FloatArray) -> FloatArray:
+        """d³s/dt³ = s''' u̇³ + 3 s'' u̇ ü (ü piecewise constant), in ``units``/s³."""
+        u, ud, udd = self._u(t)
+        return self.spline(u, 3) * (ud**3)[:, None] + 3 * self.spline(u, 2) * (ud * udd)[:, None]
+
+    def rpy(self, t: FloatArray) -> FloatArray | None:
+        """Fitted local roll-pitch-yaw [rad] at t, or None for a position-only demonstration."""
+        if self.orientation is None:
+            return None
+        return self.orientation(self._u(t)[0])
+
+    def quaternion(self, t: FloatArray) -> FloatArray | None:
+        """Fitted orientation (x, y, z, w) at t, or None for a position-only demonstration."""
+        rpy = self.rpy(t)
+        if rpy is None or self.q_ref is None:
+            return None
+        return quaternion_from_local(self.q_ref, rpy)
+
+    def tolerance_at(self, t: FloatArray) -> FloatArray:
+        """The position tolerance ρ of the demonstration sample at the same path parameter."""
+        return np.interp(self._u(t)[0], self.u, self.tolerance.rho)
 
     def times(self, rate: float | None) -> FloatArray:
-        """Sample times at ``rate`` Hz from t0 to t1 inclusive, or the demo's own times."""
+        """Sample times at ``rate`` Hz from t0 to t1 inclusive, or the demo's own times (demo law)."""
         if rate is None:
-            return np.asarray(self.demo.t)
+            if self.time_law.name == "demo":
+                return np.asarray(self.demo.t)
+            rate = (self.demo.n - 1) / float(self.demo.t[-1] - self.demo.t[0])
         n = max(2, int(np.floor(self.duration * rate + 1e-9)) + 1)
         t = self.t0 + np.arange(n) / rate
         if t[-1] < self.t1 - 1e-12:

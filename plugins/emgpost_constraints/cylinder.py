@@ -59,6 +59,8 @@ class Cylinder:
         for key, value in opts.items():
             if not (isinstance(value, int | float) and value > 0) and not (key == "stop_speed" and value == 0):
                 raise UsageError(f"cylinder option {key} must be a positive number, got {value!r}")
+        if demo.kind != "cartesian":
+            raise UsageError("the cylinder constraint is for Cartesian positions; joint and orientation data take box or ball")
         if demo.dim != 3:
             raise UsageError(f"the cylinder constraint needs 3-D positions, this demonstration has {demo.dim} axes; use box or ball")
         j = np.arange(1, demo.n - 1)

@@ -49,6 +49,8 @@ class SplineJson:
                 "time_units": "s",
             },
             "evaluate_with": "scipy.interpolate.BSpline(knots, control_points, degree)(u)",
+            "time_law": _law(trajectory),
+            "orientation": _orientation(trajectory),
             **{k: v for k, v in trajectory.info.items() if k in ("source", "emgpost_version", "job")},
         }
         path = out_dir / "trajectory.json"
@@ -71,18 +73,47 @@ class SamplesCsv:
             raise UsageError(f"samples-csv: rate must be a positive number of Hz, got {rate!r}")
         t = trajectory.times(float(rate))
         pos, vel, acc = trajectory.position(t), trajectory.velocity(t), trajectory.acceleration(t)
-        rho = np.interp(t, trajectory.demo.t, trajectory.tolerance.rho)
+        rho = trajectory.tolerance_at(t)
         u = trajectory.units
         ax = trajectory.axes
         cols = ["t", *ax, *(f"v{a}" for a in ax), *(f"a{a}" for a in ax), "rho"]
+        quat = trajectory.quaternion(t)
+        if quat is not None:
+            cols += ["qx", "qy", "qz", "qw"]
         buf = io.StringIO()
         buf.write(f"# emgpost {trajectory.info.get('emgpost_version', '')} samples of {trajectory.info.get('source', '')}\n")
-        buf.write(f"# units: t s; position {u}; velocity {u}/s; acceleration {u}/s^2; rho {u}; rate {float(rate):g} Hz\n")
+        buf.write(f"# units: t s; position {u}; velocity {u}/s; acceleration {u}/s^2; rho {u}; rate {float(rate):g} Hz; "
+                  f"time law {trajectory.time_law.name}" + ("; orientation quaternion x y z w" if quat is not None else "") + "\n")
         buf.write(",".join(cols) + "\n")
-        np.savetxt(buf, np.column_stack([t, pos, vel, acc, rho]), delimiter=",", fmt="%.9g")
+        table = [t, pos, vel, acc, rho] + ([quat] if quat is not None else [])
+        np.savetxt(buf, np.column_stack(table), delimiter=",", fmt="%.9g")
         path = out_dir / "samples.csv"
         atomic.write_text(path, buf.getvalue())
         return [path]
+
+
+def _law(trajectory: Trajectory) -> dict[str, Any]:
+    law = trajectory.time_law
+    if law.name == "demo":
+        return {"name": "demo", "u_of_t": "(t - t0) / (t1 - t0)"}
+    return {
+        "name": law.name,
+        "u_of_t": "piecewise quadratic: on [t[i], t[i+1]], u = u[i] + ud[i] (t - t0 - t[i]) + udd[i] (t - t0 - t[i])^2 / 2",
+        "t": law.t.tolist(), "u": law.u.tolist(), "ud": law.ud.tolist(), "udd": law.udd.tolist(),
+        "info": {k: v for k, v in law.info.items() if isinstance(v, int | float | str | list)},
+    }
+
+
+def _orientation(trajectory: Trajectory) -> dict[str, Any] | None:
+    if trajectory.orientation is None or trajectory.q_ref is None:
+        return None
+    from emgpost.orientation import CONVENTION
+
+    o = trajectory.orientation
+    return {
+        "degree": o.degree, "knots": o.knots.tolist(), "control_points": o.coef.tolist(), "axes": ["roll", "pitch", "yaw"],
+        "units": "rad", "convention": CONVENTION, "reference_quaternion_xyzw": trajectory.q_ref.tolist(),
+    }
 
 
 @hookimpl

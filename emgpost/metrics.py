@@ -1,0 +1,57 @@
+"""The paper's trajectory metrics, before (the demonstration) and after (the fit).
+
+Table II: peak and mean ||velocity|| and ||acceleration||; Table III: J1, J2;
+sec. VI-D: jerk MAV (mean of |jerk|) and MHAV (mean of the |jerk| values above
+Q3 + 1.5 IQR of their own distribution, the upper outliers); plus path length
+and per-axis peaks. The demonstration's derivatives are numerical
+(``np.gradient`` on its timestamps, as in the paper's Fig. 11), the fit's are
+exact.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from emgpost.types import FloatArray
+
+
+def _jerk_stats(jerk: FloatArray) -> dict[str, float]:
+    mag = np.linalg.norm(jerk, axis=1)
+    q1, q3 = np.percentile(mag, [25, 75])
+    high = mag[mag > q3 + 1.5 * (q3 - q1)]
+    return {"jerk_MAV": float(mag.mean()), "jerk_MHAV": float(high.mean()) if len(high) else 0.0,
+            "jerk_outliers": int(len(high))}
+
+
+def profile(t: FloatArray, pos: FloatArray, vel: FloatArray, acc: FloatArray, jerk: FloatArray, axes: tuple[str, ...]) -> dict[str, Any]:
+    """Metrics of one sampled trajectory."""
+    v, a = np.linalg.norm(vel, axis=1), np.linalg.norm(acc, axis=1)
+    return {
+        "duration_s": float(t[-1] - t[0]),
+        "path_length": float(np.sum(np.linalg.norm(np.diff(pos, axis=0), axis=1))),
+        "peak_speed": float(v.max()), "mean_speed": float(v.mean()),
+        "peak_acceleration": float(a.max()), "mean_acceleration": float(a.mean()),
+        **_jerk_stats(jerk),
+        "peak_velocity_per_axis": dict(zip(axes, np.abs(vel).max(axis=0).tolist(), strict=True)),
+        "peak_acceleration_per_axis": dict(zip(axes, np.abs(acc).max(axis=0).tolist(), strict=True)),
+    }
+
+
+def demonstration(t: FloatArray, q: FloatArray, axes: tuple[str, ...]) -> dict[str, Any]:
+    """Metrics of the raw demonstration by numerical differentiation."""
+    vel = np.gradient(q, t, axis=0)
+    acc = np.gradient(vel, t, axis=0)
+    jerk = np.gradient(acc, t, axis=0)
+    return profile(t, q, vel, acc, jerk, axes)
+
+
+def reduction(before: dict[str, Any], after: dict[str, Any]) -> dict[str, float]:
+    """Relative change after/before - 1 of the scalar metrics (negative = reduced)."""
+    out = {}
+    for key, b in before.items():
+        a = after.get(key)
+        if isinstance(b, float) and isinstance(a, float) and b != 0:
+            out[key] = a / b - 1.0
+    return out
