@@ -112,10 +112,10 @@ def _check_options(opts: JobOptions, host: Host) -> None:
         raise UsageError(f"--n-ratio must be >= 1 sample per control point, got {opts.n_ratio}")
     if opts.time_law not in timelaw.LAWS:
         raise UsageError(f"unknown time law {opts.time_law!r}; valid: {', '.join(timelaw.LAWS)}")
-    for name, lo, hi in (("--orientation-rho-min/max", opts.orientation_rho_min, opts.orientation_rho_max),
-                         ("--joint-rho-min/max", opts.joint_rho_min, opts.joint_rho_max)):
+    for name, lo, hi, k in (("--orientation-tol-deg", opts.orientation_rho_min, opts.orientation_rho_max, math.degrees(1)),
+                            ("--joint-tol", opts.joint_rho_min, opts.joint_rho_max, 1.0)):
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
-            raise UsageError(f"{name} must satisfy 0 < min <= max (radians), got {lo} and {hi}")
+            raise UsageError(f"{name} MIN,MAX must satisfy 0 < MIN <= MAX, got {lo * k:g},{hi * k:g}")
     for name, lim in (("--vmax", opts.vmax), ("--amax", opts.amax)):
         if not lim or not all(math.isfinite(v) and v > 0 for v in lim):
             raise UsageError(f"{name} must be positive limits (one value, or one per axis), got {list(lim)}")

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -43,6 +44,7 @@ class TimeLaw:
     ud: FloatArray  # (m,) du/dt at the grid [1/s]
     udd: FloatArray  # (m-1,) constant d²u/dt² on each interval [1/s²]
     info: dict[str, Any] = field(default_factory=dict)
+    exact: Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]] | None = None  # overrides the grid
 
     def __post_init__(self) -> None:
         freeze(self, "t", "u", "ud", "udd")
@@ -55,6 +57,8 @@ class TimeLaw:
     def __call__(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(u, u̇, ü) at times ``t`` [s from the start], clipped to the law's span."""
         tt = np.clip(np.asarray(t, dtype=np.float64), 0.0, self.duration)
+        if self.exact is not None:
+            return self.exact(tt)
         i = np.clip(np.searchsorted(self.t, tt, side="right") - 1, 0, len(self.t) - 2)
         tau = tt - self.t[i]
         a = self.udd[i]
@@ -98,19 +102,59 @@ def constant_speed(spline: BSpline, speed: float, accel: float, *, samples: int 
         raise UsageError(f"--speed must be a positive path speed in m/s (rad/s for joints), got {speed}")
     if not (math.isfinite(accel) and accel > 0):
         raise UsageError(f"--accel must be a positive path acceleration, got {accel}")
-    u, s = arc_length(spline, samples)
-    length = float(s[-1])
+    # u(t) solves arc(u) = S(t) exactly, S the trapezoidal arc length in time
+    # (closed form): Newton on each table interval with the arc length inside it
+    # by Gauss-Legendre, so u̇ = V/||s'|| and ü follow from one function even
+    # where the operator nearly stopped and ||s'(u)|| dips by orders of magnitude.
+    u_fine, s_fine = arc_length(spline, 8 * samples)
+    length = float(s_fine[-1])
     if length <= 0:
         raise InfeasibleError("constant-speed: the fitted path has zero length")
-    ramp = speed * speed / (2 * accel)
-    vmax = speed if 2 * ramp <= length else math.sqrt(accel * length)
-    # path speed as a function of arc length for the trapezoid; at s = 0 and L it is 0,
-    # which the integration cannot start from, so the ends get the speed of the first step
-    v = np.minimum(vmax, np.sqrt(2 * accel * np.minimum(s, length - s)))
-    v = np.maximum(v, np.sqrt(2 * accel * np.maximum(np.diff(s).min(), 1e-15)) * 0.5)
-    ds_du = np.gradient(s, u)
-    sd = v / np.maximum(ds_du, 1e-12)
-    return _from_grid("constant-speed", u, sd, {"speed": speed, "accel": accel, "length": length, "peak_speed": vmax})
+    gx, gw = np.polynomial.legendre.leggauss(5)
+
+    def invert(S: FloatArray) -> FloatArray:
+        k = np.clip(np.searchsorted(s_fine, S, side="right") - 1, 0, len(u_fine) - 2)
+        lo, hi = u_fine[k], u_fine[k + 1]
+        span = np.maximum(s_fine[k + 1] - s_fine[k], 1e-300)
+        u = lo + (hi - lo) * np.clip((S - s_fine[k]) / span, 0, 1)
+        for _ in range(6):
+            half = 0.5 * (u - lo)
+            nodes = (lo + half)[:, None] + half[:, None] * gx[None, :]
+            inner = (np.linalg.norm(spline(nodes.ravel(), 1), axis=1).reshape(nodes.shape) @ gw) * half
+            f = s_fine[k] + inner - S
+            d = np.maximum(np.linalg.norm(spline(u, 1), axis=1), 1e-12)
+            u = np.clip(u - f / d, lo, hi)
+        return u
+    vmax = speed if speed * speed / accel <= length else math.sqrt(accel * length)
+    t_ramp = vmax / accel
+    s_ramp = 0.5 * accel * t_ramp**2
+    total = 2 * t_ramp + (length - 2 * s_ramp) / vmax
+
+    def arc(tt: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        tt = np.asarray(tt, dtype=np.float64)
+        up, down = tt < t_ramp, tt > total - t_ramp
+        S = np.where(up, 0.5 * accel * tt**2, s_ramp + vmax * (tt - t_ramp))
+        S = np.where(down, length - 0.5 * accel * (total - tt) ** 2, S)
+        V = np.where(up, accel * tt, np.where(down, accel * (total - tt), vmax))
+        A = np.where(up, accel, np.where(down, -accel, 0.0))
+        return np.clip(S, 0.0, length), V, A
+
+    def exact(tt: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        S, V, A = arc(tt)
+        u = invert(S)
+        d1, d2 = spline(u, 1), spline(u, 2)
+        norm = np.maximum(np.linalg.norm(d1, axis=1), 1e-12)
+        ud = V / norm
+        udd = (A - ud * ud * np.einsum("ij,ij->i", d1, d2) / norm) / norm
+        return u, ud, udd
+
+    grid_t = np.linspace(0.0, total, samples + 1)
+    gu, gud, _ = exact(grid_t)
+    return TimeLaw(
+        name="constant-speed", t=grid_t, u=gu, ud=gud, udd=np.diff(gud) / np.diff(grid_t), exact=exact,
+        info={"speed": speed, "accel": accel, "length": length, "peak_speed": vmax, "duration_s": total,
+              "grid": "the t/u/ud/udd tables sample the exact arc-length law"},
+    )
 
 
 def time_optimal(
