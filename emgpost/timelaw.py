@@ -220,7 +220,8 @@ def time_optimal(
             break
         scale /= worst
     assert law is not None
-    info = {**law.info, "limit_scale": scale, "worst_limit_ratio": worst, "checked_at_hz": check_rate}
+    info = {**law.info, "limit_scale": scale, "worst_limit_ratio": worst, "checked_at_hz": check_rate,
+            "jerk": "not limited: TOPP-RA has no jerk constraint", "method": "TOPP-RA (toppra), ParametrizeConstAccel"}
     if worst > 1.0 + tolerance:
         info["warning"] = f"limits exceeded by {100 * (worst - 1):.2f} % after {max_rounds} rounds"
     return TimeLaw(name=law.name, t=law.t, u=law.u, ud=law.ud, udd=law.udd, info=info)
