@@ -21,14 +21,45 @@ from emgpost.errors import EmgpostError, UsageError
 from emgpost.stiffness import StiffnessOptions
 
 _HOST: plugins.Host | None = None
+_LOAD: dict[str, Any] = {}  # plugin-control options of this invocation (see _plugin_options)
 
 
 def host() -> plugins.Host:
     """The process-wide plugin host, loaded on first use."""
     global _HOST
     if _HOST is None:
-        _HOST = plugins.load()
+        _HOST = plugins.load(**_LOAD)
     return _HOST
+
+
+PLUGIN_FLAGS = ("--no-plugin-autoload", "--plugins", "--block-plugin", "--require-plugin")
+
+
+def _plugin_options(argv: list[str]) -> dict[str, Any]:
+    """The plugin-control options, read before click parses (plugins add commands)."""
+    out: dict[str, Any] = {}
+    blocked, required = [], []
+    it = iter(argv)
+    for arg in it:
+        if not arg.startswith("-"):
+            break  # global options come before the command
+        name, eq, value = arg.partition("=")
+        if name == "--no-plugin-autoload":
+            out["entry_points"] = False
+        elif name in ("--plugins", "--block-plugin", "--require-plugin"):
+            value = value if eq else next(it, "")
+            items = [v.strip() for v in value.split(",") if v.strip()]
+            if name == "--plugins":
+                out["only"] = items
+            elif name == "--block-plugin":
+                blocked += items
+            else:
+                required += items
+    if blocked:
+        out["blocked"] = blocked
+    if required:
+        out["required"] = required
+    return out
 
 
 def _window(text: str | None) -> tuple[float, float] | None:
@@ -73,8 +104,13 @@ def _kv(pairs: tuple[str, ...], what: str) -> dict[str, Any]:
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="emgpost")
 @click.option("--debug", is_flag=True, help="Show Python tracebacks for errors.")
+@click.option("--no-plugin-autoload", is_flag=True, help="Load no plugin entry points but those named with --plugins.")
+@click.option("--plugins", "only_plugins", metavar="NAMES", help="Load only these plugins (entry-point or distribution names).")
+@click.option("--block-plugin", multiple=True, metavar="NAME", help="Never load this plugin (repeatable).")
+@click.option("--require-plugin", multiple=True, metavar="NAME", help="Fail at start unless this plugin is loaded (repeatable).")
 @click.pass_context
-def cli(ctx: click.Context, debug: bool) -> None:
+def cli(ctx: click.Context, debug: bool, no_plugin_autoload: bool, only_plugins: str | None,
+        block_plugin: tuple[str, ...], require_plugin: tuple[str, ...]) -> None:
     """emgpost: smooth, verified robot trajectories from an sEMG-annotated demonstration."""
     ctx.ensure_object(dict)
     ctx.obj["debug"] = debug
@@ -226,10 +262,16 @@ def _table(rows: list[tuple[str, ...]]) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Console entry point: runs the CLI and turns every error into a message and an exit status."""
     logging.basicConfig(level=logging.WARNING, format="emgpost: %(message)s")
-    debug = "--debug" in (argv if argv is not None else sys.argv[1:])
+    args = list(argv if argv is not None else sys.argv[1:])
+    debug = "--debug" in args
+    global _HOST, _LOAD
+    new = _plugin_options(args)
+    if new != _LOAD:
+        _HOST, _LOAD = None, new
     try:
+        h = host()  # a required plugin that is missing stops here, with its reason
         try:
-            host().hook.register_commands(cli=cli)
+            h.hook.register_commands(cli=cli)
         except Exception as exc:  # a plugin's command must not break the CLI
             click.echo(f"warning: a plugin's register_commands failed: {exc}", err=True)
         rv = cli.main(args=argv, prog_name="emgpost", standalone_mode=False)
@@ -257,10 +299,6 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
 
-if __name__ == "__main__":
-    sys.exit(main())
-
-
 def console() -> None:
     """setuptools console-script wrapper around ``main``."""
     sys.exit(main())
@@ -270,3 +308,7 @@ def console() -> None:
 from emgpost import commands as _commands  # noqa: E402
 
 _commands.add_commands(cli)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -10,7 +10,11 @@ Control (environment, read at load time):
   named in ``EMGPOST_PLUGINS``;
 - ``EMGPOST_PLUGINS=csv,clarabel`` loads only these (entry-point or
   distribution names);
-- ``EMGPOST_BLOCK_PLUGINS=piqp`` never loads these.
+- ``EMGPOST_BLOCK_PLUGINS=piqp`` never loads these;
+- ``EMGPOST_REQUIRED_PLUGINS=emgpost-fanuc`` makes a missing or broken one fatal.
+
+The CLI's global options ``--no-plugin-autoload``, ``--plugins``,
+``--block-plugin`` and ``--require-plugin`` do the same per invocation.
 """
 
 from __future__ import annotations
@@ -199,6 +203,24 @@ def _split(value: str | None) -> set[str]:
     return {v.strip() for v in (value or "").split(",") if v.strip()}
 
 
+def check_required(host: Host, required: Iterable[str]) -> None:
+    """PluginError (exit 2) naming each required plugin that is not loaded, and why."""
+    problems = []
+    for name in required:
+        infos = [p for p in host.registry.plugins.values() if name in (p.name, p.distribution)]
+        loaded = [p for p in infos if p.status == "loaded" and not p.errors]
+        if loaded:
+            continue
+        if not infos:
+            problems.append(f"{name!r} is not installed")
+        else:
+            problems.append(f"{name!r} is {infos[0].status}" + (f": {'; '.join(infos[0].errors)}" if infos[0].errors else ""))
+    if problems:
+        err = PluginError("required plugin " + ", ".join(problems) + "; install it or drop it from the required plugins")
+        err.exit_code = 2
+        raise err
+
+
 def load(
     *,
     entry_points: bool | None = None,
@@ -206,8 +228,9 @@ def load(
     blocked: Iterable[str] = (),
     modules: Iterable[ModuleType | object] = (),
     environ: Mapping[str, str] | None = None,
+    required: Iterable[str] = (),
 ) -> Host:
-    """Build a host: entry points (subject to the environment), then ``modules``."""
+    """Build a host: entry points (subject to the environment), then ``modules``; check ``required``."""
     env = os.environ if environ is None else environ
     only_set = set(only) if only is not None else (_split(env.get("EMGPOST_PLUGINS")) or None)
     blocked_set = set(blocked) | _split(env.get("EMGPOST_BLOCK_PLUGINS"))
@@ -244,4 +267,5 @@ def load(
     for module in modules:
         mod_name = getattr(module, "__name__", type(module).__name__)
         host.add(module, PluginInfo(name=mod_name, module=mod_name, distribution=None, version=None))
+    check_required(host, [*required, *_split(env.get("EMGPOST_REQUIRED_PLUGINS"))])
     return host

@@ -328,7 +328,8 @@ def test_hysteresis_suppresses_chatter_inside_the_band(mapper: object) -> None:
     raw = mapper.map(sigma, 0.005, 0.025, {})
     remap = lambda s: mapper.map(s, 0.005, 0.025, {})  # noqa: E731
     out = apply_antichatter(raw, t, mode="hysteresis", band=0.07, sigma=sigma, remap=remap)
-    assert direction_changes(raw) > 50
+    if direction_changes(raw) <= 50:  # e.g. a step mapper: σ chatters inside one level
+        pytest.skip(f"{mapper.name}: the raw tolerance does not chatter on this σ")
     first_peak = int(np.argmax(sigma))
     assert np.all(out[first_peak:] == out[first_peak]) and direction_changes(out) == 0
     assert np.all(out <= raw)

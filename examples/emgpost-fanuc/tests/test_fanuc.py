@@ -1,0 +1,58 @@
+"""emgpost-fanuc's own tests, built on emgpost.testing (the pytest11 plugin emgpost installs)."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from emgpost import cli, pipeline
+from emgpost.testing import ExporterContract, MapperContract
+from emgpost_fanuc import FanucLsExporter, ThreeLevelMapper
+
+
+class TestFanucContract(ExporterContract):
+    exporter = FanucLsExporter()
+
+
+class TestThreeLevelContract(MapperContract):
+    mapper = ThreeLevelMapper()
+
+
+def parse_ls(text: str) -> tuple[np.ndarray, list[str]]:
+    """The /POS points (mm) and the motion terminations of the subset fanuc-ls writes."""
+    xyz = re.findall(r"X =\s*(-?[\d.]+)\s+mm,\s*Y =\s*(-?[\d.]+)\s+mm,\s*Z =\s*(-?[\d.]+)\s+mm", text)
+    terms = re.findall(r":\s+[JL] P\[\d+\] \S+ (FINE|CNT\d+) ;", text)
+    return np.array(xyz, dtype=float), terms
+
+
+def test_plugin_is_listed_with_its_version(emgpost_host: object) -> None:
+    info = emgpost_host.registry.plugins["fanuc"]
+    assert info.distribution == "emgpost-fanuc" and info.version == "0.1.0" and info.status == "loaded"
+    assert emgpost_host.registry.origin[("exporter", "fanuc-ls")] == "fanuc"
+    out = subprocess.run([sys.executable, "-m", "emgpost.cli", "plugins"], capture_output=True, text=True, check=True).stdout
+    assert re.search(r"fanuc \(emgpost-fanuc\)\s+0\.1\.0\s+loaded\s+.*exporter:fanuc-ls", out)
+
+
+def test_job_end_to_end(reference_demo_csv: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    assert cli.main(["run", str(reference_demo_csv), "-o", str(out), "--mapper", "three-level", "-e", "fanuc-ls,spline-json", "-q"]) == 0
+    ls = next(out.glob("*.LS")).read_text()
+    pts, terms = parse_ls(ls)
+    assert terms[0] == "FINE" and terms[-1] == "FINE" and all(t.startswith("CNT") for t in terms[1:-1])
+    assert ls.startswith("/PROG") and "/POS" in ls and ls.rstrip().endswith("/END") and "units: mm, deg" in ls
+    # the polyline through the via points stays within ρ of the demonstration at every sample
+    host = cli.host()
+    res = pipeline.run(pipeline.Job(input=reference_demo_csv, out=tmp_path / "again",
+                                    options=pipeline.JobOptions(mapper="three-level", exporters=())), host, progress=lambda _m: None)
+    q, rho = res.trajectory.demo.q * 1000, res.trajectory.tolerance.rho * 1000
+    seg_a, seg_b = pts[:-1], pts[1:]
+    d = seg_b - seg_a
+    rel = q[:, None, :] - seg_a[None]
+    s = np.clip(np.einsum("nkd,kd->nk", rel, d) / np.maximum(np.einsum("kd,kd->k", d, d), 1e-12), 0, 1)
+    dist = np.linalg.norm(rel - s[..., None] * d[None], axis=2).min(axis=1)
+    assert np.all(dist <= rho + 1e-6)
+    assert 5 < len(pts) < len(q) / 3  # it really reduced the path
