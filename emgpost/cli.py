@@ -243,14 +243,31 @@ def backends(as_json: bool) -> None:
             info = reg.plugins.get(plugin)
             items.append({"kind": kind, "name": name, "capabilities": _caps(obj), "plugin": plugin,
                           "distribution": info.distribution if info else None, "version": info.version if info else None})
+    defaults = []
+    h = host()
+    for cname, cset in sorted(reg.constraint_sets.items()):
+        for exact in (False, True):
+            chosen = h.hook.select_solver(cones=cset.capabilities.emits, solvers=dict(reg.solvers), options={"exact": exact})
+            if chosen is None:
+                why = "no installed solver takes these cones" + (" exactly" if exact else "")
+            elif cset.capabilities.emits <= chosen.capabilities.cones:
+                why = "takes every cone natively (" + ",".join(sorted(cset.capabilities.emits)) + "): exact, no approximation"
+            else:
+                why = "QP only: second-order cones become inscribed polytopes (feasible for the true cones)"
+            defaults.append({"constraints": cname, "exact": exact, "solver": chosen.name if chosen else None, "why": why})
+            if chosen is None or cset.capabilities.emits <= chosen.capabilities.cones:
+                break  # the exact choice is the same
     if as_json:
-        click.echo(json.dumps(items, indent=1))
+        click.echo(json.dumps({"backends": items, "defaults": defaults}, indent=1))
         return
     rows = [("kind", "name", "capabilities", "from")]
     for it in items:
         caps = " ".join(f"{k}={','.join(map(str, v)) if isinstance(v, list) else v}" for k, v in it["capabilities"].items() if v not in ("", None))
         rows.append((it["kind"], it["name"], caps, f"{it['distribution'] or it['plugin']} {it['version'] or ''}".strip()))
     _table(rows)
+    click.echo("\ndefault solver per constraint set (select_solver; --solver overrides):")
+    _table([("constraints", "solver", "why")] + [
+        (d["constraints"] + (" --exact" if d["exact"] else ""), d["solver"] or "-", d["why"]) for d in defaults])
 
 
 def _table(rows: list[tuple[str, ...]]) -> None:

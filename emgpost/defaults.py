@@ -20,11 +20,14 @@ def select_reader(path: Path, readers: Mapping[str, Any], options: Mapping[str, 
 
 @hookimpl(trylast=True)
 def select_solver(cones: frozenset[str], solvers: Mapping[str, Any], options: Mapping[str, Any]) -> Any:
-    """Native support first, then (unless exact) a QP-only backend; ties by name."""
-    native = [n for n in sorted(solvers) if cones <= solvers[n].capabilities.cones]
+    """Native support first, then (unless exact) a QP-only backend; then by declared preference, then name."""
+    def rank(name: str) -> tuple[int, str]:
+        return (getattr(solvers[name].capabilities, "preference", 100), name)
+
+    native = sorted((n for n in solvers if cones <= solvers[n].capabilities.cones), key=rank)
     if native:
         return solvers[native[0]]
     if options.get("exact"):
         return None
-    qp = [n for n in sorted(solvers) if (cones - {"soc"}) <= solvers[n].capabilities.cones]
+    qp = sorted((n for n in solvers if (cones - {"soc"}) <= solvers[n].capabilities.cones), key=rank)
     return solvers[qp[0]] if qp else None

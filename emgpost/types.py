@@ -327,6 +327,7 @@ class SolverCapabilities:
     cones: frozenset[str]  # subset of CONE_KINDS it accepts natively
     warm_start: bool = False  # uses an initial primal guess
     accuracy: float = 1e-7  # feasibility it promises on the scaled problem (dimensionless)
+    preference: int = 100  # default-choice rank among backends that fit (lower first); from bench/bench.py
 
     @property
     def second_order_cones(self) -> bool:

@@ -138,7 +138,11 @@ def test_explicit_registry_without_entry_points() -> None:
 
 def test_cli_lists_plugins_and_backends(capsys: pytest.CaptureFixture[str]) -> None:
     assert cli.main(["backends", "--json"]) == 0
-    items = json.loads(capsys.readouterr().out)
+    doc = json.loads(capsys.readouterr().out)
+    items = doc["backends"]
+    defaults = {(d["constraints"], d["exact"]): d for d in doc["defaults"]}
+    assert defaults[("box", False)]["solver"] == "piqp" and "natively" in defaults[("box", False)]["why"]
+    assert defaults[("cylinder", False)]["solver"] == "clarabel"
     by = {(i["kind"], i["name"]): i for i in items}
     assert by[("solver", "clarabel")]["capabilities"]["cones"] == ["nonneg", "soc", "zero"]
     assert by[("solver", "proxsuite")]["capabilities"]["warm_start"] is True
@@ -146,7 +150,7 @@ def test_cli_lists_plugins_and_backends(capsys: pytest.CaptureFixture[str]) -> N
     assert by[("reader", "csv")]["distribution"] == "emgpost"
     assert cli.main(["backends"]) == 0
     text = capsys.readouterr().out
-    assert "cones=nonneg,soc,zero" in text and "piqp" in text
+    assert "cones=nonneg,soc,zero" in text and "piqp" in text and "default solver per constraint set" in text
     assert cli.main(["plugins"]) == 0
     text = capsys.readouterr().out
     assert "constraint:cylinder" in text and "loaded" in text

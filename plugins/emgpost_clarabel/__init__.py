@@ -21,7 +21,7 @@ class ClarabelSolver:
     """Zero, non-negative and second-order cones; no warm start (interior point)."""
 
     name = "clarabel"
-    capabilities = SolverCapabilities(cones=frozenset({"zero", "nonneg", "soc"}), warm_start=False, accuracy=1e-7)
+    capabilities = SolverCapabilities(cones=frozenset({"zero", "nonneg", "soc"}), warm_start=False, accuracy=1e-7, preference=20)  # the only native second-order-cone backend here: exact balls and cylinders
 
     def solve(self, problem: ConicProblem, *, x0: FloatArray | None, options: Mapping[str, Any]) -> Solution:
         """Solve with clarabel.DefaultSolver; P is passed as its upper triangle."""

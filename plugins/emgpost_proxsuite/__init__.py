@@ -25,7 +25,7 @@ class ProxsuiteSolver:
     """Linear rows; starts from the least-squares fit (feasible) when given one."""
 
     name = "proxsuite"
-    capabilities = SolverCapabilities(cones=frozenset({"zero", "nonneg"}), warm_start=True, accuracy=1e-7)
+    capabilities = SolverCapabilities(cones=frozenset({"zero", "nonneg"}), warm_start=True, accuracy=1e-7, preference=30)  # slowest of the three on these problems; its strength is warm starts
 
     def solve(self, problem: ConicProblem, *, x0: FloatArray | None, options: Mapping[str, Any]) -> Solution:
         """Solve with proxsuite.proxqp.sparse.QP, warm-started from ``x0``."""
