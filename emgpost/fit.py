@@ -34,13 +34,30 @@ def sample_parameters(t: FloatArray) -> FloatArray:
     return (t - t[0]) / (t[-1] - t[0])
 
 
+class Workspace:
+    """What every N of one demonstration shares: weighted samples and a scratch buffer."""
+
+    def __init__(self, q: FloatArray, w: FloatArray) -> None:
+        self.unit_w = bool(np.all(w == 1.0))
+        self.wqt = np.ascontiguousarray((w[:, None] * q).T)  # (d, n)
+        self._buf: np.ndarray | None = None
+
+    def buffer(self, rows: int) -> np.ndarray:
+        """A reusable (rows, n) scratch array (allocating 10 MB per N costs page faults)."""
+        n = self.wqt.shape[1]
+        if self._buf is None or self._buf.shape != (rows, n):
+            self._buf = np.empty((rows, n))
+        return self._buf
+
+
 class System:
     """Design and normal matrices for one demonstration and one N, built once."""
 
-    def __init__(self, u: FloatArray, q: FloatArray, w: FloatArray, n: int) -> None:
+    def __init__(self, u: FloatArray, q: FloatArray, w: FloatArray, n: int, work: Workspace | None = None) -> None:
         if n < MIN_N:
             raise UsageError(f"N must be at least {MIN_N} (N+1 control points of a cubic), got {n}")
         self.u, self.q, self.w, self.N = u, q, w, n
+        ws = work or Workspace(q, w)
         self.knots = bs.clamped_uniform_knots(n + 1)
         first, vals = bs.uniform_basis_values(n + 1, u)
         self.first, self.vals = first, vals
@@ -48,22 +65,17 @@ class System:
         self.p_bnd = np.vstack([q[0], q[-1]])
         # BᵀWB and BᵀW(q - boundary part) straight from the 4 non-zeros per row.
         # u is sorted, so the samples of one span are contiguous: one reduceat
-        # sums every product per span, with no sparse matrix product.
+        # sums every product per span, with no sparse matrix product. Rows are
+        # quantities, columns samples, so every operation runs on contiguous memory.
         m, d = n + 1, q.shape[1]
-        y = np.array(q, dtype=np.float64)  # q minus what the fixed end points contribute
-        at0, at1 = first == 0, first + 3 == n
-        y[at0] -= vals[at0, :1] * q[0]
-        y[at1] -= vals[at1, 3:] * q[-1]
-        # Rows are quantities, columns samples: reduceat along contiguous memory.
         vt = np.ascontiguousarray(vals.T)  # (4, n)
-        wv = w[None, :] * vt
-        yt = np.ascontiguousarray(y.T)  # (d, n)
+        wv = vt if ws.unit_w else w[None, :] * vt
         pairs = [(a, o) for o in range(4) for a in range(4 - o)]
-        prods = np.empty((len(pairs) + 4 * d, len(u)))
+        prods = ws.buffer(len(pairs) + 4 * d)
         for i, (a, o) in enumerate(pairs):
             np.multiply(wv[a], vt[a + o], out=prods[i])
         for a in range(4):
-            np.multiply(wv[a][None, :], yt, out=prods[len(pairs) + a * d : len(pairs) + (a + 1) * d])
+            np.multiply(vt[a][None, :], ws.wqt, out=prods[len(pairs) + a * d : len(pairs) + (a + 1) * d])
         starts = np.flatnonzero(np.r_[True, first[1:] != first[:-1]])
         sums = np.add.reduceat(prods, starts, axis=1)
         spans = first[starts]
@@ -73,6 +85,14 @@ class System:
             band[o, spans + a] += sums[i]
         for a in range(4):
             r_full[spans + a] += sums[len(pairs) + a * d : len(pairs) + (a + 1) * d].T
+        # The fixed end points: take their part out of the right-hand side (only
+        # the samples of the first and last span see them).
+        for mask, col, point in ((first == 0, 0, q[0]), (first + 3 == n, 3, q[-1])):
+            idx = np.flatnonzero(mask)
+            if len(idx):
+                coef = w[idx] * vals[idx, col]
+                for a in range(4):
+                    np.add.at(r_full, first[idx] + a, -np.outer(coef * vals[idx, a], point))  # indices repeat
         self.r0 = r_full[1:n]
         ni = n - 1
         self.h0 = sp.csc_matrix(sp.diags(
@@ -144,8 +164,10 @@ class SearchReport:
 def _feasibility(
     u: FloatArray, q: FloatArray, w: FloatArray, blocks: tuple[ConeBlock, ...]
 ) -> Callable[[int], float]:
+    work = Workspace(q, w)
+
     def margin(n: int) -> float:
-        system = System(u, q, w, n)
+        system = System(u, q, w, n, work)
         try:
             p = system.solve(0.0)
         except (np.linalg.LinAlgError, sla.LinAlgError):

@@ -106,7 +106,7 @@ def worst_margin(blocks: tuple[ConeBlock, ...], errors: FloatArray) -> float:
             # A sample outside the ball is outside its inscribed polytope: one such
             # sample decides infeasibility without evaluating every facet.
             ps = blk.parent.slack(errors)
-            outer = ps[:, 0] - np.linalg.norm(ps[:, 1:], axis=1)
+            outer = ps[:, 0] - np.sqrt(np.einsum("km,km->k", ps[:, 1:], ps[:, 1:]))
             i = int(np.argmin(outer))
             if outer[i] < 0:
                 worst = min(worst, float(blk.slack_at(np.array([i]), errors).min()))

@@ -170,7 +170,8 @@ class ConeBlock:
     h: FloatArray  # (k, m)
     parent: ConeBlock | None = None  # the second-order cone block this polytope was inscribed in, if any
     inscribed: float = 1.0  # c with {a_iᵀv <= c t} inside {||v|| <= t}, for ``parent``
-    _gt: FloatArray = field(init=False, repr=False, compare=False)  # (d, k, m) copy of G, for fast slacks
+    _gt: FloatArray = field(init=False, repr=False, compare=False)  # (d, m, k) copy of G: rows contiguous
+    _ht: FloatArray = field(init=False, repr=False, compare=False)  # (m, k) copy of h
 
     def __post_init__(self) -> None:
         if self.kind not in CONE_KINDS:
@@ -184,28 +185,32 @@ class ConeBlock:
             raise ValueError(f"{self.label}: h must have shape {self.G.shape[:2]}, got {self.h.shape}")
         if self.kind == "soc" and self.G.shape[1] < 2:
             raise ValueError(f"{self.label}: a second-order cone needs m >= 2 rows")
-        object.__setattr__(self, "_gt", np.ascontiguousarray(np.moveaxis(self.G, 2, 0)))
+        # Slacks are computed row by row over samples (contiguous), the hot loop of the N search.
+        object.__setattr__(self, "_gt", np.ascontiguousarray(np.transpose(self.G, (2, 1, 0))))
+        object.__setattr__(self, "_ht", np.ascontiguousarray(self.h.T))
 
     @property
     def rows_per_sample(self) -> int:
         """m, the rows (cone dimension for soc) per sample."""
         return int(self.G.shape[1])
 
-    def slack(self, errors: FloatArray) -> FloatArray:
-        """h - G e for the block's samples; ``errors`` is (n, d) over all samples."""
-        e = np.ascontiguousarray(errors[self.samples].T)  # (d, k)
-        s = np.array(self.h)
+    def _slack_t(self, errors: FloatArray, idx: IntArray | None = None) -> FloatArray:
+        """(m, k) slacks, rows contiguous."""
+        rows = self.samples if idx is None else self.samples[idx]
+        e = np.ascontiguousarray(errors[rows].T)  # (d, k)
+        s = np.array(self._ht if idx is None else self._ht[:, idx])
         for axis in range(e.shape[0]):
-            s -= self._gt[axis] * e[axis][:, None]
+            g = self._gt[axis] if idx is None else self._gt[axis][:, idx]
+            s -= g * e[axis][None, :]
         return s
+
+    def slack(self, errors: FloatArray) -> FloatArray:
+        """h - G e for the block's samples, (k, m); ``errors`` is (n, d) over all samples."""
+        return self._slack_t(errors).T
 
     def slack_at(self, idx: IntArray, errors: FloatArray) -> FloatArray:
         """``slack`` for the block's entries ``idx`` only, (len(idx), m)."""
-        e = np.ascontiguousarray(errors[self.samples[idx]].T)
-        s = np.array(self.h[idx])
-        for axis in range(e.shape[0]):
-            s -= self._gt[axis][idx] * e[axis][:, None]
-        return s
+        return self._slack_t(errors, idx).T
 
     def margin(self, errors: FloatArray) -> FloatArray:
         """Signed distance inside the cone per sample (>= 0 is feasible), (k,).
@@ -215,18 +220,18 @@ class ConeBlock:
         bound c·t - ||v||: it spares evaluating dozens of facets per sample.
         """
         if self.parent is not None and self.kind == "nonneg":
-            ps = self.parent.slack(errors)
-            out = self.inscribed * ps[:, 0] - np.linalg.norm(ps[:, 1:], axis=1)
+            ps = self.parent._slack_t(errors)
+            out = self.inscribed * ps[0] - np.sqrt(np.einsum("mk,mk->k", ps[1:], ps[1:]))
             unsure = np.flatnonzero(out < 0)
             if len(unsure):
-                out[unsure] = self.slack_at(unsure, errors).min(axis=1)
+                out[unsure] = np.min(self._slack_t(errors, unsure), axis=0)
             return out
-        s = self.slack(errors)
+        s = self._slack_t(errors)
         if self.kind == "nonneg":
-            return s.min(axis=1)
+            return np.minimum.reduce(s, axis=0) if len(s) > 1 else s[0].copy()
         if self.kind == "zero":
-            return -np.abs(s).max(axis=1)
-        return s[:, 0] - np.linalg.norm(s[:, 1:], axis=1)
+            return -np.maximum.reduce(np.abs(s), axis=0)
+        return s[0] - np.sqrt(np.einsum("mk,mk->k", s[1:], s[1:]))
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
