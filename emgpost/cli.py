@@ -81,6 +81,16 @@ def _floats(text: str | None, what: str) -> tuple[float, ...] | None:
         raise UsageError(f"{what} must be comma-separated numbers, e.g. 1,1,0.5, got {text!r}") from None
 
 
+def _export_options(pairs: tuple[str, ...], rate: float | None) -> dict[str, dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {"*": {"rate": rate}} if rate is not None else {}
+    for key, value in _kv(pairs, "--export-option").items():
+        name, dot, opt = key.partition(".")
+        if not dot or not name or not opt:
+            raise UsageError(f"--export-option must look like EXPORTER.KEY=VALUE, e.g. krl.motion=lin, got {key!r}")
+        out.setdefault(name, {})[opt] = value
+    return out
+
+
 def _pair(text: str, what: str) -> tuple[float, float]:
     vals = _floats(text, what) or ()
     if len(vals) != 2:
@@ -136,6 +146,8 @@ def cli(ctx: click.Context, debug: bool, no_plugin_autoload: bool, only_plugins:
 @click.option("--exact", is_flag=True, help="Refuse the inscribed-polytope approximation of second-order cones.")
 @click.option("--export", "-e", "exporters", multiple=True, help="Exporters, comma-separated or repeated (default spline-json,samples-csv).")
 @click.option("--rate", type=float, help="Sample rate [Hz] of sampled exports (default: the demonstration's).")
+@click.option("--export-option", multiple=True, metavar="EXPORTER.KEY=VALUE",
+              help="Exporter option, e.g. krl.motion=lin or fmu2.timing=demo ('*.KEY' for all).")
 @click.option("--constraint-option", multiple=True, metavar="KEY=VALUE", help="Constraint-set option, e.g. stop_speed=0.01.")
 @click.option("--solver-option", multiple=True, metavar="KEY=VALUE", help="Backend setting, e.g. max_iter=500.")
 @click.option("--time-law", type=click.Choice(["demo", "constant-speed", "time-optimal"]), default="demo", show_default=True,
@@ -162,7 +174,7 @@ def cli(ctx: click.Context, debug: bool, no_plugin_autoload: bool, only_plugins:
 def run(input_path: Path, out: Path, reader: str | None, constraints: str | None, solver: str | None, mapper: str,
         lam: float | None, smoothing: float | None, rho_min: float, rho_max: float, n_start: int | None,
         n_ratio: float | None, search: str, strategy: str, facets: int | None, exact: bool, exporters: tuple[str, ...],
-        rate: float | None, constraint_option: tuple[str, ...], solver_option: tuple[str, ...], reader_option: tuple[str, ...],
+        rate: float | None, export_option: tuple[str, ...], constraint_option: tuple[str, ...], solver_option: tuple[str, ...], reader_option: tuple[str, ...],
         mapper_option: tuple[str, ...], e_max: float | None, calibration: str, mvc_window: str | None, mains: str,
         causal_emg: bool, emg_channels: int, time_law: str, speed: float, accel: float, vmax: str, amax: str,
         no_orientation: bool, orientation_tol_deg: str, joint_tol: str, axis_scale: str | None, as_json: bool,
@@ -175,7 +187,7 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
         reader=reader, mapper=mapper, constraints=constraints, solver=solver, lam=lam, smoothing=smoothing,
         rho_min=rho_min, rho_max=rho_max, n_start=n_start, n_ratio=n_ratio, search=search, strategy=strategy, facets=facets,
         exact=exact, exporters=tuple(e.strip() for x in exporters for e in x.split(",") if e.strip()) or pipeline.JobOptions().exporters,
-        export_options={"*": {"rate": rate}} if rate is not None else {},
+        export_options=_export_options(export_option, rate),
         constraint_options=_kv(constraint_option, "--constraint-option"),
         solver_options=_kv(solver_option, "--solver-option"),
         reader_options=_kv(reader_option, "--reader-option"),

@@ -426,9 +426,12 @@ def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
 def _write_outputs(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], say: Callable[[str], None]) -> tuple[Path, ...]:
     out = job.out
     if out.exists() and not out.is_dir():
-        raise UsageError(f"output {out} exists and is not a directory")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".staging", dir=out.parent))
+        raise UsageError(f"output {out} exists and is not a directory; choose another --out")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".staging", dir=out.parent))
+    except OSError as exc:
+        raise UsageError(f"cannot write the output directory {out}: {exc.strerror or exc}; choose another --out") from None
     t_export = time.perf_counter()
     try:
         written: list[Path] = []

@@ -1,0 +1,223 @@
+"""Options, orientation and header shared by the robot-program exporters.
+
+Options (export options of each exporter, merged over ``"*"``; unknown keys
+are ignored because ``"*"`` carries options meant for other exporters):
+
+- ``name``: program/module name (default: from the input file name);
+- ``speed``: path speed in m/s (default 0.1, at most 2.0);
+- ``approximation``: ``"tolerance"`` (default: blend radius/zone from ρ),
+  ``"none"`` (stop at every point) or a number of metres capping every blend;
+  never larger than the tolerance, whatever is asked;
+- ``chord_share``: share of ρ given to the straight chords (default 0.5; the
+  rest is what the corner blends may use);
+- ``orientation``: ``"auto"`` (default: the fitted orientation, else the
+  demonstration's quaternion at the nearest sample, else tool-down),
+  ``"demo"`` (the taught orientation is required: an error for a
+  position-only demonstration), ``"down"`` (tool z pointing down) or
+  ``[qx, qy, qz, qw]``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from emgpost.errors import UsageError
+from emgpost.trajectory import Trajectory
+from emgpost.types import FloatArray, IntArray
+from emgpost_robots import viapoints
+from emgpost_robots.files import identifier
+from emgpost_robots.viapoints import ViaPoints
+
+TOOL_DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # x, y, z, w: 180° about x, tool z along -z of the base
+MAX_SPEED = 2.0  # m/s: above any collaborative or industrial teach-mode path speed
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ProgramOptions:
+    """Validated options common to every program exporter."""
+
+    name: str
+    speed: float  # m/s
+    blend_cap: float | None  # m; None = from the tolerance only, 0 = exact stop at every point
+    chord_share: float
+    orientation: str | FloatArray  # "auto" | "demo" | "down" | (4,) quaternion x y z w
+
+
+def fmt(value: float, decimals: int) -> str:
+    """Fixed-point without a negative zero (RAPID and some diff tools trip over ``-0.000``)."""
+    text = f"{value:.{decimals}f}"
+    return text[1:] if text.startswith("-") and float(text) == 0.0 else text
+
+
+def floor_to(value: float, decimals: int) -> float:
+    """Round a blend distance down: printing must never make it looser than computed."""
+    scale = 10.0**decimals
+    return math.floor(value * scale + 1e-9) / scale
+
+
+def _number(options: Mapping[str, Any], key: str, default: float, who: str, lo: float, hi: float, unit: str) -> float:
+    value = options.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or not lo < value <= hi:
+        raise UsageError(f"{who}: option {key} must be a number in ({lo:g}, {hi:g}] {unit}, got {value!r}")
+    return float(value)
+
+
+def require_cartesian(traj: Trajectory, who: str, hint: str = "") -> None:
+    """Robot programs here are Cartesian: a joint demonstration cannot be expressed."""
+    if traj.kind != "cartesian":
+        raise UsageError(
+            f"{who} writes Cartesian tool poses, but this is a {traj.kind} demonstration "
+            f"(axes {', '.join(traj.axes)}); {hint or 'use ros2-mcap / ros2-bag (JointTrajectory) or spline-json for joint paths'}"
+        )
+    if tuple(traj.axes[:3]) != ("x", "y", "z") or len(traj.axes) != 3:
+        raise UsageError(f"{who} needs x, y, z positions in metres; this demonstration has axes {', '.join(traj.axes)}")
+
+
+def program_options(traj: Trajectory, options: Mapping[str, Any], who: str, *, max_name: int = 24) -> ProgramOptions:
+    """Parse and check the common options."""
+    name = identifier(options.get("name"), what=who, max_len=max_name, default=str(traj.info.get("job", "emgpost")))
+    law = getattr(traj, "time_law", None)
+    # a constant-speed time law already says how fast the operator wants the path run
+    default_speed = float(law.info.get("speed", 0.1)) if law is not None and law.name == "constant-speed" else 0.1
+    speed = _number(options, "speed", min(default_speed, MAX_SPEED), who, 0.0, MAX_SPEED, "m/s")
+    chord = _number(options, "chord_share", 0.5, who, 0.0, 1.0, "(fraction of the tolerance)")
+    approx = options.get("approximation", "tolerance")
+    cap: float | None
+    if approx == "tolerance":
+        cap = None
+    elif approx == "none":
+        cap = 0.0
+    elif isinstance(approx, int | float) and not isinstance(approx, bool) and math.isfinite(approx) and approx >= 0:
+        cap = float(approx)
+    else:
+        raise UsageError(f"{who}: option approximation must be 'tolerance', 'none' or a blend radius >= 0 in metres, got {approx!r}")
+    ori = options.get("orientation", "auto")
+    if isinstance(ori, str):
+        if ori not in ("auto", "demo", "down"):
+            raise UsageError(f"{who}: option orientation must be auto, demo, down or [qx, qy, qz, qw]; got {ori!r}")
+        if ori == "demo" and traj.demo.quat is None:
+            raise UsageError(
+                f"{who}: orientation=demo asks for the taught orientation, but {traj.info.get('source', 'the demonstration')} "
+                "has positions only (no qx, qy, qz, qw); use orientation=down or give a quaternion"
+            )
+        orientation: str | FloatArray = ori
+    else:
+        q = np.asarray(ori, dtype=np.float64) if isinstance(ori, list | tuple) else np.array([np.nan])
+        if q.shape != (4,) or not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1.0) > 1e-6:
+            raise UsageError(f"{who}: option orientation as a quaternion needs 4 numbers [qx, qy, qz, qw] of norm 1, got {ori!r}")
+        orientation = q / np.linalg.norm(q)
+    return ProgramOptions(name=name, speed=speed, blend_cap=cap, chord_share=chord, orientation=orientation)
+
+
+def u_of_t(traj: Trajectory, t: FloatArray) -> FloatArray:
+    """Path parameter at robot times ``t`` under the trajectory's time law (demo timing if it has none)."""
+    law = getattr(traj, "time_law", None)
+    if law is not None:
+        return np.asarray(law(np.asarray(t, dtype=np.float64) - traj.t0)[0])
+    return np.clip((np.asarray(t, dtype=np.float64) - traj.t0) / traj.duration, 0.0, 1.0)
+
+
+def fitted_orientation(traj: Trajectory, u: FloatArray) -> FloatArray | None:
+    """The fitted orientation (x, y, z, w) at path parameters ``u``, or None when the trajectory has none.
+
+    Read through ``getattr`` so the exporters work with trajectories with and
+    without the orientation fit (issue 7).
+    """
+    spline, ref = getattr(traj, "orientation", None), getattr(traj, "q_ref", None)
+    if spline is None or ref is None:
+        return None
+    from emgpost.orientation import quaternion_from_local
+
+    return np.asarray(quaternion_from_local(np.asarray(ref), spline(np.asarray(u, dtype=np.float64))))
+
+
+def orientation_tolerance(traj: Trajectory) -> FloatArray | None:
+    """Per-sample orientation tolerance [rad] of a fitted orientation, if any."""
+    tol = getattr(traj, "orientation_tolerance", None)
+    return None if tol is None or getattr(traj, "orientation", None) is None else np.asarray(tol, dtype=np.float64)
+
+
+def orientations_at(traj: Trajectory, u: FloatArray, opts: ProgramOptions) -> tuple[FloatArray, str]:
+    """Quaternion (x, y, z, w) at path parameters ``u`` and a header line saying where it came from.
+
+    In order: a constant given as option; the fitted orientation; the
+    demonstration's quaternion at the nearest sample (in u: unsmoothed, used as
+    is); tool-down for a position-only demonstration.
+    """
+    u = np.asarray(u, dtype=np.float64)
+    quat = traj.demo.quat
+    fitted = fitted_orientation(traj, u) if opts.orientation in ("auto", "demo") else None
+    if isinstance(opts.orientation, np.ndarray):
+        q = np.repeat(opts.orientation[None], len(u), axis=0)
+        note = f"orientation: constant, given as option (x y z w = {_q(opts.orientation)})"
+    elif fitted is not None:
+        q = fitted
+        note = "orientation: taught and fitted (emgpost orientation spline)"
+    elif opts.orientation in ("auto", "demo") and quat is not None:
+        su = np.asarray(traj.u)
+        k = np.clip(np.searchsorted(su, u), 1, len(su) - 1)
+        k = np.where(np.abs(su[k - 1] - u) <= np.abs(su[k] - u), k - 1, k)
+        q = np.asarray(quat, dtype=np.float64)[k]
+        q = q / np.linalg.norm(q, axis=1, keepdims=True)
+        note = "orientation: taught, the demonstration's quaternion at the nearest sample (not smoothed)"
+    else:
+        q = np.repeat(TOOL_DOWN[None], len(u), axis=0)
+        note = f"orientation: NOT TAUGHT (position-only demonstration); constant tool-down, x y z w = {_q(TOOL_DOWN)}"
+    # one hemisphere along the path: the same rotations, but no sign flips in plots and round trips
+    q = np.array(q)
+    for i in range(1, len(q)):
+        if q[i] @ q[i - 1] < 0:
+            q[i] = -q[i]
+    return q, note
+
+
+def orientations(traj: Trajectory, index: IntArray, opts: ProgramOptions) -> tuple[FloatArray, str]:
+    """``orientations_at`` the demonstration samples ``index`` (the via points)."""
+    return orientations_at(traj, np.asarray(traj.u)[np.asarray(index)], opts)
+
+
+def orientations_at_times(traj: Trajectory, t: FloatArray, opts: ProgramOptions) -> tuple[FloatArray, str]:
+    """``orientations_at`` robot times ``t`` (streams and sampled exports)."""
+    return orientations_at(traj, u_of_t(traj, t), opts)
+
+
+def via_points(traj: Trajectory, opts: ProgramOptions, model: str) -> ViaPoints:
+    """The via-point reduction with the exporter's options, orientation-aware when the orientation was fitted."""
+    quat = fitted_orientation(traj, traj.u) if opts.orientation in ("auto", "demo") else None
+    ori_tol = orientation_tolerance(traj) if quat is not None else None
+    if quat is not None:
+        for i in range(1, len(quat)):  # one hemisphere, so slerp takes the short way
+            if quat[i] @ quat[i - 1] < 0:
+                quat[i] = -quat[i]
+    return viapoints.reduce(traj, model=model, chord_share=opts.chord_share, blend_cap=opts.blend_cap,  # type: ignore[arg-type]
+                            quat=quat, ori_tol=ori_tol)
+
+
+def _q(q: FloatArray) -> str:
+    return " ".join(f"{v:g}" for v in q)
+
+
+def header(traj: Trajectory, vp: ViaPoints, opts: ProgramOptions, *, language: str, units: str, ori_note: str, model: str) -> list[str]:
+    """The lines every program starts with (without the comment marker)."""
+    rho = vp.tolerance
+    rep = vp.report()
+    src = traj.info.get("source", "?")
+    lines = [
+        f"{language} program written by emgpost {traj.info.get('emgpost_version', 'unknown')}",
+        f"demonstration: {src} ({traj.demo.n} samples, {traj.duration:.3f} s, kind {traj.kind})",
+        f"units: {units}",
+        f"via points: {rep['kept']} of {rep['samples']} samples; worst path deviation from the fitted spline "
+        f"{rep['worst_deviation_m'] * 1e3:.3f} mm ({math.floor(1000 * rep['worst_ratio']) / 10:.1f} % of the local tolerance)",
+        f"tolerance rho: {rho.min() * 1e3:.3f} .. {rho.max() * 1e3:.3f} mm; largest blend {rep['max_blend_m'] * 1e3:.3f} mm",
+        f"path model: {model}",
+        ori_note + ("" if rep["worst_orientation_deviation_rad"] is None else
+                    f"; controller interpolation within {np.degrees(rep['worst_orientation_deviation_rad']):.3f} deg of it"
+                    + ("" if rep["worst_orientation_ratio"] is None else f" ({100 * rep['worst_orientation_ratio']:.1f} % of its tolerance)")),
+        f"speed: {opts.speed:g} m/s constant along the path (the demonstration's timing is not reproduced)",
+    ]
+    return [line.replace("\n", " ") for line in lines]

@@ -1,0 +1,105 @@
+"""ABB RAPID (RobotWare 6/7): ``<name>.mod``.
+
+``robtarget`` positions in millimetres and quaternions [q1, q2, q3, q4] =
+[w, x, y, z] (scalar first, normalised, 6 decimals), in the work object
+given by option ``wobj`` (default ``wobj0``, the robot base). Configuration
+is unknown, so the chain runs under ``ConfL \\Off`` with cf values 0.
+
+Every ``MoveL`` takes a declared zone whose ``pzone_tcp`` is the blend
+radius the via-point reduction allows at that point, rounded *down* to
+0.1 mm (a predefined zone such as z0 = 0.3 mm could be looser than asked);
+where no blend fits, and at the last point, the zone is ``fine``. The other
+zone fields follow the predefined zones' proportions (z10 = [FALSE, 10, 15,
+15, 1.5, 15, 1.5]).
+
+Options: ``tool`` (tooldata name, default ``tool0``: the flange), ``wobj``
+and the common ones of :mod:`emgpost_robots.common`.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from emgpost.errors import UsageError
+from emgpost.trajectory import Trajectory
+from emgpost.types import ExporterCapabilities
+from emgpost_robots import common, files
+from emgpost_robots.common import floor_to, fmt
+
+EAX = "[9E+09,9E+09,9E+09,9E+09,9E+09,9E+09]"  # no external axes
+
+
+def _ident(options: Mapping[str, Any], key: str, default: str) -> str:
+    v = options.get(key, default)
+    if not isinstance(v, str) or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,31}", v):
+        raise UsageError(f"rapid: option {key} must be a RAPID identifier (letter, then letters/digits/_; <= 32), got {v!r}")
+    return v
+
+
+def zone_name(mm: float) -> str:
+    """``zR12_3`` for 12.3 mm."""
+    return "zR" + fmt(mm, 1).replace(".", "_")
+
+
+def zone_value(mm: float) -> str:
+    """zonedata aggregate with the predefined zones' proportions."""
+    f = mm * 1.5
+    return f"[FALSE,{fmt(mm, 1)},{fmt(f, 2)},{fmt(f, 2)},{fmt(mm * 0.15, 3)},{fmt(f, 2)},{fmt(mm * 0.15, 3)}]"
+
+
+def robtarget(p_mm: np.ndarray, q_xyzw: np.ndarray) -> str:
+    """``[[x,y,z],[q1,q2,q3,q4],[0,0,0,0],[9E+09,...]]``."""
+    q = q_xyzw / np.linalg.norm(q_xyzw)
+    w, x, y, z = q[3], q[0], q[1], q[2]
+    pos = ",".join(fmt(v, 3) for v in p_mm)
+    rot = ",".join(fmt(v, 6) for v in (w, x, y, z))
+    return f"[[{pos}],[{rot}],[0,0,0,0],{EAX}]"
+
+
+class Rapid:
+    """ABB RAPID module."""
+
+    name = "rapid"
+    capabilities = ExporterCapabilities(
+        outputs=("<name>.mod",), kinds=("cartesian",),
+        description="ABB RAPID module (MoveL, zonedata from the tolerance; mm, quaternions)",
+    )
+
+    def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
+        """Write ``<name>.mod``."""
+        files.check_out_dir(out_dir, self.name)
+        common.require_cartesian(trajectory, self.name)
+        opts = common.program_options(trajectory, options, self.name, max_name=32)
+        tool, wobj = _ident(options, "tool", "tool0"), _ident(options, "wobj", "wobj0")
+        vp = common.via_points(trajectory, opts, "linear")
+        quat, ori_note = common.orientations(trajectory, vp.index, opts)
+        head = common.header(
+            trajectory, vp, opts, language="ABB RAPID",
+            units="positions mm, orientation quaternion [w, x, y, z], speed mm/s, zones mm",
+            ori_note=ori_note,
+            model="MoveL: straight segments, corners rounded within pzone_tcp of each point (rounded down to 0.1 mm)",
+        )
+        head.append(f"frames: tool {tool}, work object {wobj}; configuration unknown (ConfL \\Off)")
+        zones: list[str] = []
+        for i in range(vp.kept):
+            mm = floor_to(float(vp.blend[i]) * 1e3, 1)
+            zones.append("fine" if i == vp.kept - 1 or mm <= 0 else zone_name(mm))
+        lines = [f"MODULE {opts.name}"]
+        lines += [f"    ! {h}" for h in head]
+        v = opts.speed * 1e3
+        lines.append(f"    CONST speeddata vEmg := [{fmt(v, 1)},500,5000,1000];")
+        for z in sorted({z for z in zones if z != "fine"}, key=lambda s: float(s[2:].replace("_", "."))):
+            lines.append(f"    CONST zonedata {z} := {zone_value(float(z[2:].replace('_', '.')))};")
+        for i in range(vp.kept):
+            lines.append(f"    CONST robtarget pEmg{i + 1} := {robtarget(vp.points[i] * 1e3, quat[i])};")
+        lines += ["", "    PROC main()", "        ConfL \\Off;"]
+        lines.append(f"        MoveJ pEmg1, v100, fine, {tool}\\WObj:={wobj};")
+        for i in range(1, vp.kept):
+            lines.append(f"        MoveL pEmg{i + 1}, vEmg, {zones[i]}, {tool}\\WObj:={wobj};")
+        lines += ["        ConfL \\On;", "    ENDPROC", "ENDMODULE"]
+        return files.write_all(out_dir, {f"{opts.name}.mod": "\n".join(lines) + "\n"}, self.name)

@@ -1,0 +1,162 @@
+"""Universal Robots URScript: ``<name>.script`` (movep) and ``<name>_servoj.script`` (500 Hz stream).
+
+Poses are ``p[x, y, z, rx, ry, rz]`` in metres and a rotation vector
+(axis·angle, rad) in the base frame; the rotation vector is kept continuous
+along the path (near 180° it has two equivalent forms). Blend radii are
+metres, rounded down to 1 µm, at most the tolerance and at most 0.45 of the
+shorter adjacent segment (UR's overlapping-blends rule), 0 at the last point.
+
+``urscript`` (movep, constant tool speed with circular blends): options
+``acceleration`` (m/s², default 0.5), ``tcp`` ([x, y, z, rx, ry, rz]; default:
+the installation's TCP is kept) and the common ones.
+
+``urscript-servoj``: one ``servoj`` per control cycle at ``servo_rate`` Hz
+(default 500, e-Series; 125 for CB3), poses from the fitted spline at each
+cycle through ``get_inverse_kin`` with the previous solution as ``qnear``;
+for a 6-axis joint demonstration the joint positions (rad) go to servoj
+directly. ``lookahead_time`` (0.03..0.2 s, default 0.1) and ``gain``
+(100..2000, default 300). The CLI's ``rate`` is not used here: UR controllers
+servo at 125 or 500 Hz whatever the other exports are sampled at.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from emgpost.errors import UsageError
+from emgpost.trajectory import Trajectory
+from emgpost.types import ExporterCapabilities, FloatArray
+from emgpost_robots import common, files
+from emgpost_robots.common import floor_to, fmt
+
+
+def rotvecs(quat: FloatArray) -> FloatArray:
+    """Rotation vectors, continuous along the path (the equivalent form closest to the previous one)."""
+    rv = Rotation.from_quat(quat).as_rotvec()
+    for i in range(1, len(rv)):
+        ang = float(np.linalg.norm(rv[i]))
+        if ang > 1e-9:
+            alt = rv[i] * (1.0 - 2.0 * math.pi / ang)  # the same rotation, the other way round
+            if np.linalg.norm(alt - rv[i - 1]) < np.linalg.norm(rv[i] - rv[i - 1]):
+                rv[i] = alt
+    return rv
+
+
+def pose(p_m: FloatArray, rv: FloatArray) -> str:
+    """``p[x,y,z,rx,ry,rz]``."""
+    return "p[" + ",".join(fmt(v, 6) for v in (*p_m, *rv)) + "]"
+
+
+def _num(options: Mapping[str, Any], key: str, default: float, lo: float, hi: float, who: str, unit: str) -> float:
+    v = options.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or not lo <= v <= hi:
+        raise UsageError(f"{who}: option {key} must be a number in [{lo:g}, {hi:g}] {unit}, got {v!r}")
+    return float(v)
+
+
+def _tcp_line(options: Mapping[str, Any], who: str) -> list[str]:
+    tcp = options.get("tcp")
+    if tcp is None:
+        return []
+    if not isinstance(tcp, list | tuple) or len(tcp) != 6 or not all(isinstance(v, int | float) and math.isfinite(v) for v in tcp):
+        raise UsageError(f"{who}: option tcp must be 6 numbers [x, y, z, rx, ry, rz] (m, rad), got {tcp!r}")
+    return [f"  set_tcp(p[{','.join(fmt(float(v), 6) for v in tcp)}])"]
+
+
+def _lines(text: list[str]) -> str:
+    return "\n".join(text) + "\n"
+
+
+class UrScript:
+    """``movep`` program with blends from the tolerance."""
+
+    name = "urscript"
+    capabilities = ExporterCapabilities(
+        outputs=("<name>.script",), kinds=("cartesian",),
+        description="Universal Robots URScript, movep with blend radius from the tolerance (m, rotation vectors)",
+    )
+
+    def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
+        """Write ``<name>.script``."""
+        files.check_out_dir(out_dir, self.name)
+        common.require_cartesian(trajectory, self.name, "use urscript-servoj for a 6-axis joint demonstration")
+        opts = common.program_options(trajectory, options, self.name, max_name=40)
+        acc = _num(options, "acceleration", 0.5, 1e-3, 5.0, self.name, "m/s^2")
+        tcp = _tcp_line(options, self.name)
+        vp = common.via_points(trajectory, opts, "linear")
+        quat, ori_note = common.orientations(trajectory, vp.index, opts)
+        rv = rotvecs(quat)
+        head = common.header(
+            trajectory, vp, opts, language="Universal Robots URScript (movep)",
+            units="poses m and rotation vector rad (base frame), a m/s^2, v m/s, blend r m",
+            ori_note=ori_note,
+            model="movep: straight segments at constant tool speed, circular blends of radius r (rounded down to 1 um)",
+        )
+        head.append("tcp: " + ("set by this program" if tcp else "the installation's TCP (option tcp not given)"))
+        body = [f"def {opts.name}():", *(f"  # {h}" for h in head), *tcp]
+        body.append(f"  movej(get_inverse_kin({pose(vp.points[0], rv[0])}), a=0.5, v=0.25)")
+        for i in range(1, vp.kept):
+            r = 0.0 if i == vp.kept - 1 else floor_to(float(vp.blend[i]), 6)
+            body.append(f"  movep({pose(vp.points[i], rv[i])}, a={fmt(acc, 3)}, v={fmt(opts.speed, 4)}, r={fmt(r, 6)})")
+        body += ["end", f"{opts.name}()"]
+        return files.write_all(out_dir, {f"{opts.name}.script": _lines(body)}, self.name)
+
+
+class UrServoj:
+    """``servoj`` stream at the controller rate."""
+
+    name = "urscript-servoj"
+    capabilities = ExporterCapabilities(
+        outputs=("<name>_servoj.script",), kinds=("cartesian", "joint"),
+        description="Universal Robots URScript, servoj stream at 500 Hz (poses via get_inverse_kin, or 6 joints)",
+    )
+
+    def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
+        """Write ``<name>_servoj.script``."""
+        who = self.name
+        files.check_out_dir(out_dir, who)
+        rate = _num(options, "servo_rate", 500.0, 0.0, 500.0, who, "Hz (125 on CB3, 500 on e-Series)")
+        if rate <= 0:
+            raise UsageError(f"{who}: option servo_rate must be > 0 Hz (125 on CB3, 500 on e-Series), got {rate:g}")
+        look = _num(options, "lookahead_time", 0.1, 0.03, 0.2, who, "s")
+        gain = _num(options, "gain", 300.0, 100.0, 2000.0, who, "")
+        joint = trajectory.kind == "joint"
+        if joint and len(trajectory.axes) != 6:
+            raise UsageError(f"{who}: a UR arm has 6 joints, this joint demonstration has {len(trajectory.axes)} ({', '.join(trajectory.axes)})")
+        if not joint:
+            common.require_cartesian(trajectory, who)
+        opts = common.program_options(trajectory, options, who, max_name=40)
+        t = trajectory.times(rate)
+        pos = trajectory.position(t)
+        dt = 1.0 / rate
+        servo = f"t={fmt(dt, 6)}, lookahead_time={fmt(look, 3)}, gain={fmt(gain, 0)}"
+        head = [
+            f"Universal Robots URScript (servoj stream) written by emgpost {trajectory.info.get('emgpost_version', 'unknown')}",
+            f"demonstration: {trajectory.info.get('source', '?')} ({trajectory.demo.n} samples, {trajectory.duration:.3f} s, kind {trajectory.kind})",
+            f"stream: {len(t)} cycles at {rate:g} Hz of the fitted spline, time law "
+            f"{getattr(getattr(trajectory, 'time_law', None), 'name', 'demo')!r} ({trajectory.duration:.3f} s)",
+        ]
+        body: list[str]
+        if joint:
+            head.append("units: joint positions rad, t s")
+            body = [f"def {opts.name}_servoj():", *(f"  # {h}" for h in head)]
+            body.append(f"  movej([{','.join(fmt(v, 6) for v in pos[0])}], a=0.5, v=0.25)")
+            body += [f"  servoj([{','.join(fmt(v, 6) for v in q)}], {servo})" for q in pos]
+        else:
+            quat, ori_note = common.orientations_at_times(trajectory, t, opts)
+            rv = rotvecs(quat)
+            head += ["units: poses m and rotation vector rad (base frame), t s", ori_note]
+            body = [f"def {opts.name}_servoj():", *(f"  # {h}" for h in head), *_tcp_line(options, who)]
+            body.append(f"  movej(get_inverse_kin({pose(pos[0], rv[0])}), a=0.5, v=0.25)")
+            body.append("  q = get_actual_joint_positions()")
+            for i in range(len(t)):
+                body.append(f"  q = get_inverse_kin({pose(pos[i], rv[i])}, qnear=q)")
+                body.append(f"  servoj(q, {servo})")
+        body += ["  stopj(2.0)", "end", f"{opts.name}_servoj()"]
+        return files.write_all(out_dir, {f"{opts.name}_servoj.script": _lines(body)}, who)
