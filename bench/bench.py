@@ -86,14 +86,18 @@ def bench_demo(duration: float, host: plugins.Host, args: argparse.Namespace) ->
             if "soc" in {b.kind for b in blocks} and not solver.capabilities.second_order_cones:
                 blocks, _ = problem.inscribe(blocks)
             t_fast, fast = median_time(lambda b=blocks: fit.search_n(u, demo.q, w, b, method="fast"), args.repeat)
-            t_lin, lin = median_time(lambda b=blocks: fit.search_n(u, demo.q, w, b, method="linear"), max(1, args.repeat // 2))
+            if args.linear_max >= duration:
+                t_lin, lin = median_time(lambda b=blocks: fit.search_n(u, demo.q, w, b, method="linear"), max(1, args.repeat // 2))
+            else:
+                t_lin, lin = None, None
             n = fast.N
             t_ws, ws = median_time(lambda b=blocks, s=solver: fit.solve_constrained(u, demo.q, w, b, n, args.lam, s, scale=scale), args.repeat)
             t_ver, check = median_time(lambda r=ws: verify(r.spline, u, demo.t, demo.q, exact, tolerance=1e-7 * scale), args.repeat)
             row: dict[str, Any] = {
                 "duration_s": duration, "samples": demo.n, "constraints": cname, "solver": sname,
                 "N_fast": fast.N, "solves_fast": fast.solves, "search_fast_s": t_fast,
-                "N_linear": lin.N, "solves_linear": lin.solves, "search_linear_s": t_lin, "N_diff": fast.N - lin.N,
+                "N_linear": lin.N if lin else None, "solves_linear": lin.solves if lin else None, "search_linear_s": t_lin,
+                "N_diff": fast.N - lin.N if lin else None,
                 "solve_ws_s": t_ws, "rounds": len(ws.rounds), "iterations": ws.solution.iterations if ws.solution else 0,
                 "verify_s": t_ver, "J1": ws.J1, "J2": ws.J2, "J": ws.J, "worst_margin_m": check.worst_margin,
                 "fit_total_s": t_fast + t_ws + t_ver,
@@ -110,6 +114,7 @@ def bench_demo(duration: float, host: plugins.Host, args: argparse.Namespace) ->
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     for r in rows:
         r["peak_rss_mb"] = peak
+    print(f"        peak resident memory after the {duration:g} s demo: {peak:.0f} MB", flush=True)
     return rows
 
 
@@ -124,7 +129,8 @@ def format_row(r: dict[str, Any]) -> str:
     full = r.get("solve_full_s")
     ratio = f"{r['speedup_vs_full']:7.1f}" if full is not None else "      -"
     jrel = f"{r['J_rel_diff']:9.1e}" if full is not None else "        -"
-    return (f"{r['duration_s']:5.0f}s {r['constraints']:<9}{r['solver']:<10}{r['N_fast']:>5}{r['N_diff']:>4}"
+    dn = f"{r['N_diff']:>4}" if r["N_diff"] is not None else "   -"
+    return (f"{r['duration_s']:5.0f}s {r['constraints']:<9}{r['solver']:<10}{r['N_fast']:>5}{dn}"
             f"{ms(r['search_fast_s'])}{ms(r['search_linear_s'])}{ms(r['solve_ws_s'])}{ms(full, 9)}{ratio}"
             f"{ms(r['verify_s'])}{ms(r['fit_total_s'])}{jrel}{r['worst_margin_m'] * 1e6:10.3f}")
 
@@ -137,6 +143,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--lam", type=float, default=1e-5)
     ap.add_argument("--full-max", type=float, default=60.0, help="run the full formulation up to this duration [s]")
+    ap.add_argument("--linear-max", type=float, default=60.0, help="run the paper's linear N search up to this duration [s]")
     ap.add_argument("--cvxpy", action="store_true", help="also time the problem written in cvxpy (if installed)")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
