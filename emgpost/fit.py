@@ -298,7 +298,7 @@ def solve_constrained(
     strategy: str = "working-set",
     near: float = 0.1,
     stride_per_ctrl: int = 2,
-    max_rounds: int = 30,
+    max_rounds: int = 60,
 ) -> ConstrainedFit:
     """Minimise J1 + λ J2 over the interior control points subject to ``blocks``.
 
@@ -379,22 +379,33 @@ def solve_constrained(
         e_ls = system.errors(p_ls)
         stride = np.zeros(n_samples, bool)
         stride[:: max(1, n_samples // max(1, stride_per_ctrl * n))] = True
+        # Violations come in runs of neighbouring samples, whose constraints are
+        # nearly the same: take the worst sample of each run and every
+        # ``spacing``-th one, not all of them (a long demo smoothed with the
+        # paper's λ violates tens of thousands of samples at P_s).
+        spacing = max(1, n_samples // max(1, 2 * n))
         masks = []
         for blk in blocks:
             if blk.kind == "nonneg":
                 s_s, s_ls = blk.slack(e_s), blk.slack(e_ls)
-                mask = (s_s < 0) | (s_ls < near * scale)
+                mask = _rows_of(_pick(s_s.min(axis=1), 0.0, spacing), s_s, 0.0)
+                mask |= _rows_of(_pick(s_ls.min(axis=1), near * scale, spacing), s_ls, near * scale)
                 pick = stride[blk.samples]
                 mask[pick, np.argmin(s_s[pick], axis=1)] = True
             else:
-                mask = (blk.margin(e_s) < 0) | (blk.margin(e_ls) < near * scale) | stride[blk.samples]
+                mask = _pick(blk.margin(e_s), 0.0, spacing) | _pick(blk.margin(e_ls), near * scale, spacing)
+                mask |= stride[blk.samples]
             masks.append(mask)
         for _ in range(max_rounds):
             sol, p, rows_used = solve_on(restrict_rows(blocks, masks), x0)
             e = system.errors(p)
             added = 0
             for blk, mask in zip(blocks, masks, strict=True):
-                bad = ((blk.slack(e) < -tol) if blk.kind == "nonneg" else (blk.margin(e) < -tol)) & ~mask
+                if blk.kind == "nonneg":
+                    sl = np.where(mask, np.inf, blk.slack(e))
+                    bad = _rows_of(_pick(sl.min(axis=1), -tol, spacing), sl, -tol)
+                else:
+                    bad = _pick(np.where(mask, np.inf, blk.margin(e)), -tol, spacing)
                 added += int(bad.sum())
                 mask |= bad
             used = np.zeros(n_samples, bool)
@@ -419,6 +430,32 @@ def solve_constrained(
         spline=system.spline(p), N=n, lam=lam, J1=j1, J2=j2, solution=sol,
         n_constraint_rows=n_rows, notes=tuple(notes), baseline=baseline, strategy=strategy, rounds=tuple(rounds),
     )
+
+
+def _pick(score: FloatArray, below: float, spacing: int) -> np.ndarray:
+    """Entries with ``score < below``: the worst of each run of neighbours, and every ``spacing``-th."""
+    bad = np.flatnonzero(score < below)
+    out = np.zeros(score.shape[0], bool)
+    if not len(bad):
+        return out
+    out[bad[::spacing]] = True
+    starts = np.flatnonzero(np.r_[True, np.diff(bad) > 1])
+    run = np.cumsum(np.r_[True, np.diff(bad) > 1]) - 1
+    order = np.lexsort((score[bad], run))  # by run, then by score: the first of each run is its worst
+    first = order[np.r_[True, np.diff(run[order]) > 0]]
+    out[bad[first]] = True
+    assert len(first) == len(starts)
+    return out
+
+
+def _rows_of(samples: np.ndarray, slack: FloatArray, below: float) -> np.ndarray:
+    """(k, m) row mask: the rows below ``below`` of the chosen samples (at least their worst row)."""
+    mask = np.zeros(slack.shape, bool)
+    idx = np.flatnonzero(samples)
+    if len(idx):
+        mask[idx] = slack[idx] < below
+        mask[idx, np.argmin(slack[idx], axis=1)] = True
+    return mask
 
 
 def sample_margins(blocks: tuple[ConeBlock, ...], errors: FloatArray, n_samples: int) -> FloatArray:
