@@ -159,6 +159,7 @@ class SearchReport:
     solves: int  # least-squares solves done
     seconds: float
     tried: tuple[tuple[int, float], ...]  # (N, worst margin) in the order tried
+    coarse_solves: int = 0  # least-squares solves on a subsample (fast search's bracketing)
 
 
 def _feasibility(
@@ -187,6 +188,7 @@ def search_n(
     method: Literal["linear", "fast"] = "fast",
     n_max: int | None = None,
     local: int = 4,
+    coarse: int = 8,
     progress: Callable[[int, float], None] | None = None,
 ) -> SearchReport:
     """Smallest N (from ``n_start``) whose least-squares fit meets every row of ``blocks``.
@@ -196,6 +198,9 @@ def search_n(
     monotonicity, then checks the ``local`` values below it, because J1 (and so
     feasibility) is not monotone in N (paper, Fig. 5). It finds a feasible N
     with O(log N) solves, possibly a little larger than the linear search's.
+    With ``coarse`` > 1 the doubling and bisection run on every ``coarse``-th
+    sample (a cheap guess), and only the guess and its neighbours are solved
+    on every sample; the N returned is always feasible on every sample.
     """
     n_samples = len(u)
     n_max = min(n_max or n_samples - 1, n_samples - 1)
@@ -238,25 +243,62 @@ def search_n(
         raise UsageError(f"unknown N search {method!r}; valid: fast, linear")
     if feasible(n_start):
         return done(n_start)
-    lo, hi = n_start, n_start
-    while True:
-        hi = min(2 * hi, n_max)
-        if feasible(hi):
-            break
-        if hi == n_max:
-            raise fail()
-        lo = hi
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if feasible(mid):
-            hi = mid
-        else:
-            lo = mid
-    best = hi
-    for n in range(hi - 1, max(n_start, hi - local) - 1, -1):
+
+    def bracket(test: Callable[[int], bool], start: int) -> int:
+        """Doubling from ``start`` (infeasible), then bisection: the first N that passes ``test``."""
+        lo, hi = start, start
+        while True:
+            hi = min(2 * hi, n_max)
+            if test(hi):
+                break
+            if hi == n_max:
+                raise fail()
+            lo = hi
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if test(mid):
+                hi = mid
+            else:
+                lo = mid
+        return hi
+
+    guess = None
+    if coarse > 1 and n_samples >= 40 * coarse:
+        # Bracket on every ``coarse``-th sample first: each probe costs 1/coarse of a
+        # full one. The guess is only a starting point; every N reported was checked
+        # on every sample below.
+        idx = np.unique(np.r_[np.arange(0, n_samples, coarse), n_samples - 1])
+        sub = subsample(blocks, idx, n_samples)
+        sub_margin = _feasibility(u[idx], q[idx], w[idx], sub)
+        sub_cache: dict[int, bool] = {}
+
+        def sub_test(n: int) -> bool:
+            if n not in sub_cache:
+                sub_cache[n] = n <= len(idx) - 1 and sub_margin(n) >= 0
+            return sub_cache[n]
+
+        try:
+            guess = bracket(sub_test, n_start)
+        except InfeasibleError:
+            guess = None
+        coarse_probes = len(sub_cache)
+    if guess is not None:
+        hi = guess
+        step = max(1, guess // 32)
+        while not feasible(hi):  # the subsample can be optimistic: walk up
+            if hi >= n_max:
+                raise fail()
+            hi = min(n_max, hi + step)
+            step *= 2
+        best = hi
+    else:
+        coarse_probes = 0
+        best = bracket(feasible, n_start)
+    for n in range(best - 1, max(n_start, best - local) - 1, -1):
         if feasible(n):
             best = n
-    return done(best)
+    report = done(best)
+    return dataclasses.replace(report, coarse_solves=coarse_probes)
 
 
 # --------------------------------------------------------------------------- constrained solve
@@ -465,6 +507,19 @@ def sample_margins(blocks: tuple[ConeBlock, ...], errors: FloatArray, n_samples:
         if len(blk.samples):
             np.minimum.at(out, blk.samples, blk.margin(errors))
     return out
+
+
+def subsample(blocks: tuple[ConeBlock, ...], idx: np.ndarray, n_samples: int) -> tuple[ConeBlock, ...]:
+    """The blocks' rows for the samples ``idx`` (sorted), renumbered to positions in ``idx``."""
+    pos = np.full(n_samples, -1)
+    pos[idx] = np.arange(len(idx))
+    out = []
+    for blk in blocks:
+        keep = pos[blk.samples] >= 0
+        out.append(ConeBlock(kind=blk.kind, label=blk.label, samples=pos[blk.samples[keep]], G=blk.G[keep], h=blk.h[keep],
+                             parent=None if blk.parent is None else subsample((blk.parent,), idx, n_samples)[0],
+                             inscribed=blk.inscribed))
+    return tuple(out)
 
 
 def restrict_rows(blocks: tuple[ConeBlock, ...], masks: list[np.ndarray]) -> tuple[ConeBlock, ...]:

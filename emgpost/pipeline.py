@@ -390,7 +390,7 @@ def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
         },
         "search": {
             "method": search.method, "N": search.N, "control_points": search.N + 1, "n_start": search.tried[0][0],
-            "solves": search.solves, "seconds": search.seconds, "tried": [[n, m if math.isfinite(m) else "singular"] for n, m in search.tried],
+            "solves": search.solves, "coarse_solves": search.coarse_solves, "seconds": search.seconds, "tried": [[n, m if math.isfinite(m) else "singular"] for n, m in search.tried],
         },
         "solver": {
             "name": solver.name,
