@@ -481,12 +481,10 @@ def _pick(score: FloatArray, below: float, spacing: int) -> np.ndarray:
     if not len(bad):
         return out
     out[bad[::spacing]] = True
-    starts = np.flatnonzero(np.r_[True, np.diff(bad) > 1])
     run = np.cumsum(np.r_[True, np.diff(bad) > 1]) - 1
     order = np.lexsort((score[bad], run))  # by run, then by score: the first of each run is its worst
     first = order[np.r_[True, np.diff(run[order]) > 0]]
     out[bad[first]] = True
-    assert len(first) == len(starts)
     return out
 
 
@@ -500,13 +498,6 @@ def _rows_of(samples: np.ndarray, slack: FloatArray, below: float) -> np.ndarray
     return mask
 
 
-def sample_margins(blocks: tuple[ConeBlock, ...], errors: FloatArray, n_samples: int) -> FloatArray:
-    """Worst margin per sample over all blocks (+inf where a sample has no rows), (n,)."""
-    out = np.full(n_samples, np.inf)
-    for blk in blocks:
-        if len(blk.samples):
-            np.minimum.at(out, blk.samples, blk.margin(errors))
-    return out
 
 
 def subsample(blocks: tuple[ConeBlock, ...], idx: np.ndarray, n_samples: int) -> tuple[ConeBlock, ...]:
@@ -534,11 +525,3 @@ def restrict_rows(blocks: tuple[ConeBlock, ...], masks: list[np.ndarray]) -> tup
             out.append(ConeBlock(kind=blk.kind, label=blk.label, samples=blk.samples[mask], G=blk.G[mask], h=blk.h[mask]))
     return tuple(out)
 
-
-def restrict(blocks: tuple[ConeBlock, ...], keep: np.ndarray) -> tuple[ConeBlock, ...]:
-    """The blocks' rows for the samples where ``keep`` (bool over all samples) is true."""
-    out = []
-    for blk in blocks:
-        m = keep[blk.samples]
-        out.append(ConeBlock(kind=blk.kind, label=blk.label, samples=blk.samples[m], G=blk.G[m], h=blk.h[m]))
-    return tuple(out)

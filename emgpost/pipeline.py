@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from emgpost import atomic, fit, manifest, metrics, orientation, problem, stiffness, timelaw
-from emgpost.errors import CapabilityError, EmgpostError, InputError, PluginError, UsageError  # noqa: F401
+from emgpost.errors import CapabilityError, EmgpostError, InputError, PluginError, UsageError
 from emgpost.plugins import Host
 from emgpost.trajectory import Trajectory
 from emgpost.types import ConstraintRows, Demonstration, ToleranceProfile

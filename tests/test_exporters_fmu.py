@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import shutil
 import subprocess
-import sys
 import zipfile
 from pathlib import Path
 
@@ -13,11 +12,11 @@ import numpy as np
 import pytest
 from scipy.interpolate import BSpline as ScipyBSpline
 
-from emgpost import pipeline, plugins
+from emgpost import pipeline
 from emgpost.errors import EmgpostWarning, ExportError
 from emgpost.trajectory import Trajectory
 
-from .conftest import EXAMPLE, ROOT
+from .conftest import EXAMPLE
 
 fmpy = pytest.importorskip("fmpy")
 from fmpy import simulate_fmu  # noqa: E402

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +12,7 @@ import pytest
 from emgpost import pipeline, plugins
 from emgpost.errors import ExportError, UsageError
 
-from .conftest import EXAMPLE, ROOT
+from .conftest import EXAMPLE
 
 import emgpost_poses  # noqa: E402
 

@@ -32,7 +32,7 @@ from emgpost.synth import experiment1_demo
 from emgpost.trajectory import Trajectory
 from emgpost.types import Demonstration, ToleranceProfile
 
-from .conftest import EXAMPLE, ROOT
+from .conftest import EXAMPLE
 
 import emgpost_robots  # noqa: E402
 from emgpost_robots import files as robot_files  # noqa: E402

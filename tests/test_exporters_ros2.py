@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +13,7 @@ from emgpost import pipeline, plugins
 from emgpost.errors import ExportError, UsageError
 from emgpost.synth import experiment1_demo
 
-from .conftest import EXAMPLE, ROOT
+from .conftest import EXAMPLE
 
 import emgpost_ros2export  # noqa: E402
 
