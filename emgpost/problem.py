@@ -97,22 +97,54 @@ def inscribe(blocks: tuple[ConeBlock, ...], facets: int | None = None) -> tuple[
 
 
 def worst_margin(blocks: tuple[ConeBlock, ...], errors: FloatArray) -> float:
-    """Smallest cone margin over all blocks (>= 0 means every row is satisfied)."""
-    worst = math.inf
-    for blk in blocks:
-        if not len(blk.samples):
-            continue
-        if blk.parent is not None:
-            # A sample outside the ball is outside its inscribed polytope: one such
-            # sample decides infeasibility without evaluating every facet.
-            ps = blk.parent.slack(errors)
-            outer = ps[:, 0] - np.sqrt(np.einsum("km,km->k", ps[:, 1:], ps[:, 1:]))
-            i = int(np.argmin(outer))
-            if outer[i] < 0:
-                worst = min(worst, float(blk.slack_at(np.array([i]), errors).min()))
+    """Smallest cone margin over all blocks (>= 0 means every row is satisfied); ``errors`` (n, d)."""
+    return MarginCheck(blocks)(errors.T)
+
+
+class MarginCheck:
+    """The worst margin of ``blocks`` on every ``step``-th sample (0, step, 2·step, ...).
+
+    Called with the errors of those samples in (d, ceil(n/step)) layout, the
+    layout the N search computes them in. The selection of each block's
+    entries is worked out once, so one call per N is only arithmetic.
+    """
+
+    def __init__(self, blocks: tuple[ConeBlock, ...], step: int = 1) -> None:
+        self.step = step
+        self._parts: list[tuple[ConeBlock, Any, Any]] = []  # (block, entries, columns)
+        for blk in blocks:
+            k = blk.samples.shape[0]
+            if not k:
                 continue
-        worst = min(worst, float(blk.margin(errors).min()))
-    return worst
+            if blk._span is not None:
+                a = blk._span[0]
+                first = (-a) % step
+                count = len(range(first, k, step))
+                if not count:
+                    continue
+                c0 = (a + first) // step
+                self._parts.append((blk, slice(first, None, step) if step > 1 else slice(None), slice(c0, c0 + count)))
+            else:
+                sel = np.flatnonzero(blk.samples % step == 0) if step > 1 else np.arange(k)
+                if len(sel):
+                    self._parts.append((blk, sel, blk.samples[sel] // step))
+
+    def __call__(self, et: FloatArray) -> float:
+        worst = math.inf
+        for blk, sel, cols in self._parts:
+            e = et[:, cols]
+            if blk.parent is not None:
+                # A sample outside the ball is outside its inscribed polytope: one such
+                # sample decides infeasibility without evaluating every facet.
+                ps = blk.parent.slack_cols(e, sel)
+                outer = ps[0] - np.sqrt(np.einsum("mk,mk->k", ps[1:], ps[1:]))
+                i = int(np.argmin(outer))
+                if outer[i] < 0:
+                    entry = np.arange(blk.samples.shape[0])[sel][i : i + 1]
+                    worst = min(worst, float(blk.slack_cols(e[:, i : i + 1], entry).min()))
+                    continue
+            worst = min(worst, float(blk.margin_cols(e, sel).min()))
+        return worst
 
 
 @dataclass(frozen=True, eq=False, slots=True)

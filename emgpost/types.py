@@ -22,11 +22,18 @@ IntArray = npt.NDArray[np.int64]
 CONE_KINDS = frozenset({"zero", "nonneg", "soc"})
 
 
-def freeze(obj: object, *names: str, dtype: type = np.float64) -> None:
-    """Replace array fields of a frozen dataclass by read-only copies."""
+def freeze(obj: object, *names: str, dtype: type = np.float64, share_readonly: bool = False) -> None:
+    """Replace array fields of a frozen dataclass by read-only copies.
+
+    With ``share_readonly`` an array that is already read-only and of the
+    right dtype is kept as it is: a broadcast view (one tolerance row for all
+    samples) then costs nothing instead of a copy per sample.
+    """
     for name in names:
         value = getattr(obj, name)
         if value is None:
+            continue
+        if share_readonly and isinstance(value, np.ndarray) and value.dtype == dtype and not value.flags.writeable:
             continue
         arr = np.array(value, dtype=dtype, copy=True)
         arr.setflags(write=False)
@@ -166,17 +173,20 @@ class ConeBlock:
     kind: Literal["zero", "nonneg", "soc"]
     label: str  # what the rows mean, e.g. "ball", "cylinder-radial"
     samples: IntArray  # (k,) sample indices j, interior samples only
-    G: FloatArray  # (k, m, d)
-    h: FloatArray  # (k, m)
+    G: FloatArray  # (k, m, d); a read-only array (e.g. np.broadcast_to of one (m, d) matrix) is not copied
+    h: FloatArray  # (k, m); likewise
     parent: ConeBlock | None = None  # the second-order cone block this polytope was inscribed in, if any
     inscribed: float = 1.0  # c with {a_iᵀv <= c t} inside {||v|| <= t}, for ``parent``
-    _gt: FloatArray = field(init=False, repr=False, compare=False)  # (d, m, k) copy of G: rows contiguous
-    _ht: FloatArray = field(init=False, repr=False, compare=False)  # (m, k) copy of h
+    # Derived once, for the hot loops (the N search evaluates every sample's slack per N):
+    _g0: FloatArray | None = field(init=False, repr=False, compare=False)  # (m, d) when every sample has the same G
+    _pairs: bool = field(init=False, repr=False, compare=False)  # rows m/2.. are minus rows ..m/2 with the same h: |g e| <= h
+    _span: tuple[int, int] | None = field(init=False, repr=False, compare=False)  # samples == range(a, b)
+    _lazy: dict[str, Any] = field(init=False, repr=False, compare=False)  # transposed copies, made on first use
 
     def __post_init__(self) -> None:
         if self.kind not in CONE_KINDS:
             raise ValueError(f"unknown cone kind {self.kind!r}; valid: {sorted(CONE_KINDS)}")
-        freeze(self, "G", "h")
+        freeze(self, "G", "h", share_readonly=True)
         freeze(self, "samples", dtype=np.int64)
         k = self.samples.shape[0]
         if self.G.ndim != 3 or self.G.shape[0] != k:
@@ -185,53 +195,94 @@ class ConeBlock:
             raise ValueError(f"{self.label}: h must have shape {self.G.shape[:2]}, got {self.h.shape}")
         if self.kind == "soc" and self.G.shape[1] < 2:
             raise ValueError(f"{self.label}: a second-order cone needs m >= 2 rows")
-        # Slacks are computed row by row over samples (contiguous), the hot loop of the N search.
-        object.__setattr__(self, "_gt", np.ascontiguousarray(np.transpose(self.G, (2, 1, 0))))
-        object.__setattr__(self, "_ht", np.ascontiguousarray(self.h.T))
+        g0 = None
+        if k and (self.G.strides[0] == 0 or bool(np.all(self.G == self.G[:1]))):
+            g0 = np.array(self.G[0])
+            g0.setflags(write=False)
+        m = self.G.shape[1]
+        pairs = (
+            self.kind == "nonneg" and m % 2 == 0 and k > 0
+            and bool(np.array_equal(self.h[:, : m // 2], self.h[:, m // 2 :]))
+            and bool(np.array_equal(self.G[:, : m // 2], -self.G[:, m // 2 :]))
+        )
+        span = None
+        if k and self.samples[-1] - self.samples[0] == k - 1 and bool(np.all(np.diff(self.samples) == 1)):
+            span = (int(self.samples[0]), int(self.samples[-1]) + 1)
+        object.__setattr__(self, "_g0", g0)
+        object.__setattr__(self, "_pairs", pairs)
+        object.__setattr__(self, "_span", span)
+        object.__setattr__(self, "_lazy", {})
 
     @property
     def rows_per_sample(self) -> int:
         """m, the rows (cone dimension for soc) per sample."""
         return int(self.G.shape[1])
 
-    def _slack_t(self, errors: FloatArray, idx: IntArray | None = None) -> FloatArray:
-        """(m, k) slacks, rows contiguous."""
-        rows = self.samples if idx is None else self.samples[idx]
-        e = np.ascontiguousarray(errors[rows].T)  # (d, k)
-        s = np.array(self._ht if idx is None else self._ht[:, idx])
-        for axis in range(e.shape[0]):
-            g = self._gt[axis] if idx is None else self._gt[axis][:, idx]
-            s -= g * e[axis][None, :]
-        return s
+    def _t(self, name: str) -> FloatArray:
+        """Row-contiguous transposed copies: h as (m, k), G as (d, m, k)."""
+        if name not in self._lazy:
+            src = self.h.T if name == "h" else np.transpose(self.G, (2, 1, 0))
+            self._lazy[name] = np.ascontiguousarray(src)
+        return self._lazy[name]
 
-    def slack(self, errors: FloatArray) -> FloatArray:
-        """h - G e for the block's samples, (k, m); ``errors`` is (n, d) over all samples."""
-        return self._slack_t(errors).T
+    def errors_of(self, et: FloatArray) -> FloatArray:
+        """The block's samples' errors from errors of all samples in (d, n) layout, (d, k)."""
+        if self._span is not None:
+            return et[:, self._span[0] : self._span[1]]
+        return et[:, self.samples]
 
-    def slack_at(self, idx: IntArray, errors: FloatArray) -> FloatArray:
-        """``slack`` for the block's entries ``idx`` only, (len(idx), m)."""
-        return self._slack_t(errors, idx).T
+    def slack_cols(self, e: FloatArray, sel: Any = slice(None)) -> FloatArray:
+        """(m, k') slacks h - G e of the entries ``sel`` (slice or indices), given their errors ``e`` (d, k')."""
+        if self._g0 is not None:
+            h = self._t("h")[:, sel] if self.h.strides[1] else self.h[sel, :1].T  # broadcast rows: one per sample
+            return h - self._g0 @ e
+        if isinstance(sel, slice) or len(e[0]) > self.samples.shape[0] // 8:
+            gt = self._t("G")
+            s = np.array(self._t("h")[:, sel])
+            for axis in range(e.shape[0]):
+                s -= gt[axis][:, sel] * e[axis][None, :]
+            return s
+        return self.h[sel].T - np.einsum("kmd,dk->mk", self.G[sel], e)  # a few entries: no transposed copy
 
-    def margin(self, errors: FloatArray) -> FloatArray:
-        """Signed distance inside the cone per sample (>= 0 is feasible), (k,).
+    def margin_cols(self, e: FloatArray, sel: Any = slice(None)) -> FloatArray:
+        """Signed distance inside the cone (>= 0 is feasible) of the entries ``sel``, (k',).
 
         For an inscribed polytope the sign is exact but, where a sample lies in
         the ball of radius c·t (so inside every facet), the value is the lower
         bound c·t - ||v||: it spares evaluating dozens of facets per sample.
         """
         if self.parent is not None and self.kind == "nonneg":
-            ps = self.parent._slack_t(errors)
+            ps = self.parent.slack_cols(e, sel)
             out = self.inscribed * ps[0] - np.sqrt(np.einsum("mk,mk->k", ps[1:], ps[1:]))
             unsure = np.flatnonzero(out < 0)
             if len(unsure):
-                out[unsure] = np.min(self._slack_t(errors, unsure), axis=0)
+                idx = np.arange(self.samples.shape[0])[sel][unsure]
+                out[unsure] = np.min(self.slack_cols(e[:, unsure], idx), axis=0)
             return out
-        s = self._slack_t(errors)
+        if self.kind == "nonneg" and self._pairs and self._g0 is not None:
+            half = self._g0.shape[0] // 2
+            h = self._t("h")[:half, sel] if self.h.strides[1] else self.h[sel, :1].T
+            s = np.abs(self._g0[:half] @ e)
+            np.subtract(h, s, out=s)
+            return np.minimum.reduce(s, axis=0) if half > 1 else s[0]
+        s = self.slack_cols(e, sel)
         if self.kind == "nonneg":
             return np.minimum.reduce(s, axis=0) if len(s) > 1 else s[0].copy()
         if self.kind == "zero":
             return -np.maximum.reduce(np.abs(s), axis=0)
         return s[0] - np.sqrt(np.einsum("mk,mk->k", s[1:], s[1:]))
+
+    def slack(self, errors: FloatArray) -> FloatArray:
+        """h - G e for the block's samples, (k, m); ``errors`` is (n, d) over all samples."""
+        return self.slack_cols(errors[self.samples].T).T
+
+    def slack_at(self, idx: IntArray, errors: FloatArray) -> FloatArray:
+        """``slack`` for the block's entries ``idx`` only, (len(idx), m)."""
+        return self.slack_cols(errors[self.samples[idx]].T, idx).T
+
+    def margin(self, errors: FloatArray) -> FloatArray:
+        """``margin_cols`` of every entry; ``errors`` is (n, d) over all samples, (k,)."""
+        return self.margin_cols(errors[self.samples].T)
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)

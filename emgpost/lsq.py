@@ -1,0 +1,171 @@
+"""Least-squares fits for the N search from span moments: a few passes over the samples per N.
+
+On the clamped uniform knots of the paper every knot span j holds four
+non-zero basis functions, each a cubic in the span's local coordinate
+τ = u·M - j in [0, 1) (M spans). So the span's block of BᵀWB is a fixed
+combination of its seven moments Σ w τ^p (p <= 6), and its part of BᵀWq one
+of Σ w τ^p q (p <= 3): the per-sample work of one N is a handful of
+multiplications and one segmented sum, with no basis matrix built at all.
+The fit itself is then evaluated per span as a cubic in τ (Horner).
+
+This is the hot loop of the N search (the paper's linear search fits every
+N from 3 up); ``fit.System`` builds the same normal equations from the
+basis values and is what the constrained solve uses. The two agree to
+rounding (tests/test_lsq.py).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import scipy.linalg as sla
+
+from emgpost import spline as bs
+from emgpost.types import FloatArray
+
+_NODES = np.array([0.125, 0.375, 0.625, 0.875])  # where each span's cubics are sampled to recover them
+_VANDER_INV = np.linalg.inv(np.vander(_NODES, 4, increasing=True))
+
+
+@functools.lru_cache(maxsize=64)
+def span_polynomials(n_spans: int) -> FloatArray:
+    """C with B_{j+a}(u) = Σ_p C[j, a, p] τ^p on span j, shape (M, 4, 4); read-only.
+
+    Recovered exactly (to rounding) from Cox-de Boor values at four points per
+    span. Only the two spans at each end differ from the uniform cubic, so for
+    large M the interior spans share the uniform table.
+    """
+    m = n_spans
+    knots = bs.clamped_uniform_knots(m + bs.DEGREE)
+    spans = np.arange(m) if m <= 8 else np.r_[0:3, m - 3 : m]
+    u = ((spans[:, None] + _NODES[None, :]) / m).ravel()
+    first, vals = bs.basis_values(knots, bs.DEGREE, u)
+    assert np.array_equal(first.reshape(-1, 4)[:, 0], spans)
+    # vals[(j, i), a] = Σ_p V[i, p] C[j, a, p]  =>  C[j] = (V⁻¹ vals_j)ᵀ
+    tables = np.einsum("pi,jia->jap", _VANDER_INV, vals.reshape(len(spans), 4, 4))
+    if m <= 8:
+        out = tables
+    else:
+        out = np.empty((m, 4, 4))
+        out[:] = tables[2]
+        out[:3], out[m - 3 :] = tables[:3], tables[3:]
+    out.setflags(write=False)
+    return out
+
+
+class MomentFit:
+    """Least-squares fits of one demonstration for any N, sharing the per-sample data.
+
+    ``u`` sorted in [0, 1], ``q`` (n, d) samples, ``w`` (n,) weights; the end
+    control points are pinned to q_0 and q_n as in appendix B.
+    """
+
+    def __init__(self, u: FloatArray, q: FloatArray, w: FloatArray) -> None:
+        self.u = np.ascontiguousarray(u, dtype=np.float64)
+        self.n, self.d = q.shape
+        d = self.d
+        self.q0, self.qn = q[0].copy(), q[-1].copy()
+        self.qt = np.ascontiguousarray(q.T)  # (d, n): every operation below runs on contiguous rows
+        w = np.asarray(w, dtype=np.float64)
+        self.w = None if np.all(w == 1.0) else np.ascontiguousarray(w)
+        # Rows summed per span: [w, w q_i (d), w τ^p (p = 1..6), w τ^p q_i (p = 1..3, d)].
+        # The first 1 + d do not depend on N and are filled once.
+        self._buf = np.empty((1 + d + 6 + 3 * d, self.n))
+        self._buf[0] = w
+        self._buf[1 : 1 + d] = self.qt * w[None, :]
+
+    def _spans(self, m: int) -> tuple[np.ndarray, np.ndarray]:
+        """(τ per sample, first sample of each span (M+1 entries, the last = n))."""
+        x = self.u * m
+        bounds = np.searchsorted(x, np.arange(m + 1))  # floor(x) >= j  <=>  x >= j, for integer j
+        last = bounds[m]  # samples at u = 1 belong to the last span, at τ = 1
+        bounds[m] = self.n
+        tau = np.subtract(x, np.floor(x), out=np.empty_like(x))
+        tau[last:] = x[last:] - (m - 1)
+        return tau, bounds
+
+    def solve(self, n: int) -> tuple[FloatArray, FloatArray, np.ndarray]:
+        """Control points (N+1, d) of the least-squares fit with N+1 control points.
+
+        Also returns τ and the span bounds, for ``errors``. Raises
+        ``LinAlgError`` when BᵀWB is singular (too few samples for N).
+        """
+        m = n - bs.DEGREE + 1  # spans
+        tau, bounds = self._spans(m)
+        d, buf = self.d, self._buf
+        pw = 1 + d  # row of w τ^1
+        if self.w is None:
+            buf[pw] = tau
+        else:
+            np.multiply(self.w, tau, out=buf[pw])
+        for p in range(2, 7):
+            np.multiply(buf[pw + p - 2], tau, out=buf[pw + p - 1])
+        rq = pw + 6
+        for i in range(d):
+            for p in range(1, 4):
+                np.multiply(buf[pw + p - 1], self.qt[i], out=buf[rq + 3 * i + p - 1])
+        counts = np.diff(bounds)
+        nonempty = counts > 0
+        sums = np.zeros((buf.shape[0], m))
+        if nonempty.all():
+            sums[:] = np.add.reduceat(buf, bounds[:-1], axis=1)
+        else:  # reduceat gives an empty segment the next element, not 0
+            sums[:, nonempty] = np.add.reduceat(buf, bounds[:-1][nonempty], axis=1)
+        mom = np.concatenate([sums[:1], sums[pw:rq]]).T  # (M, 7): Σ w τ^p
+        hank = mom[:, np.arange(4)[:, None] + np.arange(4)[None, :]]  # (M, 4, 4): Σ w τ^(p+r)
+        qmom = np.empty((m, 4, d))  # Σ w τ^p q
+        qmom[:, 0] = sums[1:pw].T
+        qmom[:, 1:] = sums[rq:].reshape(d, 3, m).transpose(2, 1, 0)
+        c = span_polynomials(m)
+        blocks = c @ hank @ c.transpose(0, 2, 1)  # (M, 4, 4): the span's block of BᵀWB
+        rhs_span = c @ qmom  # (M, 4, d): its part of BᵀWq
+        n_ctrl = m + 3
+        band = np.zeros((4, n_ctrl))  # band[o, r] = (BᵀWB)[r, r + o]
+        rhs = np.zeros((n_ctrl, d))
+        for a in range(4):
+            rhs[a : a + m] += rhs_span[:, a]
+            for o in range(4 - a):
+                band[o, a : a + m] += blocks[:, a, a + o]
+        # Pin the ends: move columns 0 and N to the right-hand side.
+        for o in range(1, 4):
+            rhs[o] -= band[o, 0] * self.q0
+            rhs[n - o] -= band[o, n - o] * self.qn
+        ni = n - 1
+        ab = np.zeros((4, ni))  # solveh_banded upper form: ab[3 - o, j] = H[j - o, j]
+        for o in range(4):
+            if ni - o > 0:
+                ab[3 - o, o:] = band[o, 1 : 1 + ni - o]
+        p = np.empty((n_ctrl, d))
+        p[0], p[-1] = self.q0, self.qn
+        p[1:-1] = sla.solveh_banded(ab, rhs[1:-1], lower=False, check_finite=False)
+        return p, tau, bounds
+
+    def errors(self, p: FloatArray, tau: FloatArray, bounds: np.ndarray, step: int = 1) -> FloatArray:
+        """e = s(u*_j) - q_j on every ``step``-th sample, (d, ceil(n/step)), rows contiguous."""
+        m = len(bounds) - 1
+        c = span_polynomials(m)
+        # Power coefficients of s on every span: S[p, i, j] = Σ_a C[j, a, p] P[j + a, i]
+        win = np.lib.stride_tricks.sliding_window_view(p, 4, axis=0)  # (M, d, 4)
+        coef = np.ascontiguousarray(np.einsum("jap,jda->pdj", c, win))  # (4, d, M)
+        counts = np.diff(bounds)
+        if step == 1:
+            t, span_of = tau, None
+        else:
+            t = tau[::step]
+            span_of = np.repeat(np.arange(m), counts)[::step]
+        out = np.empty((self.d, len(t)))
+        for i in range(self.d):
+            if span_of is None:
+                c3, c2, c1, c0 = (np.repeat(coef[k, i], counts) for k in (3, 2, 1, 0))
+            else:
+                c3, c2, c1, c0 = (coef[k, i][span_of] for k in (3, 2, 1, 0))
+            acc = out[i]
+            np.multiply(c3, t, out=acc)
+            acc += c2
+            acc *= t
+            acc += c1
+            acc *= t
+            acc += c0
+            acc -= self.qt[i, ::step]
+        return out
