@@ -30,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from emgpost import fit, plugins, problem  # noqa: E402
+from emgpost import allocator, fit, plugins, problem  # noqa: E402
 from emgpost.synth import experiment1_demo  # noqa: E402
 from emgpost.types import Demonstration, ToleranceProfile  # noqa: E402
 from emgpost.verify import verify  # noqa: E402
@@ -147,6 +147,8 @@ def main() -> None:
     ap.add_argument("--cvxpy", action="store_true", help="also time the problem written in cvxpy (if installed)")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
+    tuned = allocator.tune()
+    print(f"allocator: {'glibc thresholds raised (emgpost.allocator)' if tuned else 'system default'}")
     host = plugins.load()
     args.solvers = args.solvers or sorted(host.registry.solvers)
     print("times in ms (median); 'full' = every sample handed to the solver at once; ΔN = fast N - linear N")

@@ -16,7 +16,7 @@ from typing import Any
 
 import click
 
-from emgpost import pipeline, plugins
+from emgpost import allocator, pipeline, plugins
 from emgpost.errors import EmgpostError, UsageError
 from emgpost.stiffness import StiffnessOptions
 
@@ -330,6 +330,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def console() -> None:
     """setuptools console-script wrapper around ``main``."""
+    allocator.tune()
     sys.exit(main())
 
 
@@ -340,4 +341,4 @@ _commands.add_commands(cli)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

@@ -20,9 +20,10 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
+from emgpost import lsq
 from emgpost import spline as bs
 from emgpost.errors import InfeasibleError, SolverError, UsageError
-from emgpost.problem import BasisRows, assemble, worst_margin
+from emgpost.problem import BasisRows, MarginCheck, assemble, worst_margin
 from emgpost.types import ConeBlock, ConicProblem, FloatArray, Solution, Status
 
 MIN_N = 3  # a clamped cubic needs N+1 >= 4 control points
@@ -158,22 +159,36 @@ class SearchReport:
     N: int  # the N found (N+1 control points)
     solves: int  # least-squares solves done
     seconds: float
-    tried: tuple[tuple[int, float], ...]  # (N, worst margin) in the order tried
+    # (N, worst margin) in the order tried; for an infeasible N the margin may be that of a
+    # prescreen of every 8th sample (no better than the true one)
+    tried: tuple[tuple[int, float], ...]
     coarse_solves: int = 0  # least-squares solves on a subsample (fast search's bracketing)
 
 
 def _feasibility(
-    u: FloatArray, q: FloatArray, w: FloatArray, blocks: tuple[ConeBlock, ...]
+    u: FloatArray, q: FloatArray, w: FloatArray, blocks: tuple[ConeBlock, ...], prescreen: int = 8
 ) -> Callable[[int], float]:
-    work = Workspace(q, w)
+    """Worst margin of the least-squares fit for N, as a function of N.
+
+    Most N the search tries are infeasible, and a violation usually shows on
+    many neighbouring samples: every ``prescreen``-th sample is checked first
+    and, if one already fails, that (no better than the true) margin is
+    returned without evaluating the rest.
+    """
+    moments = lsq.MomentFit(u, q, w)
+    every = MarginCheck(blocks)
+    sparse = MarginCheck(blocks, prescreen) if prescreen > 1 and len(u) >= 40 * prescreen else None
 
     def margin(n: int) -> float:
-        system = System(u, q, w, n, work)
         try:
-            p = system.solve(0.0)
+            p, tau, bounds = moments.solve(n)
         except (np.linalg.LinAlgError, sla.LinAlgError):
             return -math.inf  # too few samples per span: B has dependent columns
-        return worst_margin(blocks, system.errors(p))
+        if sparse is not None:
+            worst = sparse(moments.errors(p, tau, bounds, prescreen))
+            if worst < 0:
+                return worst
+        return every(moments.errors(p, tau, bounds))
 
     return margin
 
@@ -506,10 +521,8 @@ def subsample(blocks: tuple[ConeBlock, ...], idx: np.ndarray, n_samples: int) ->
     pos[idx] = np.arange(len(idx))
     out = []
     for blk in blocks:
-        keep = pos[blk.samples] >= 0
-        out.append(ConeBlock(kind=blk.kind, label=blk.label, samples=pos[blk.samples[keep]], G=blk.G[keep], h=blk.h[keep],
-                             parent=None if blk.parent is None else subsample((blk.parent,), idx, n_samples)[0],
-                             inscribed=blk.inscribed))
+        keep = np.flatnonzero(pos[blk.samples] >= 0)
+        out.append(blk.take(keep, pos[blk.samples[keep]]))
     return tuple(out)
 
 

@@ -111,23 +111,24 @@ class MarginCheck:
 
     def __init__(self, blocks: tuple[ConeBlock, ...], step: int = 1) -> None:
         self.step = step
-        self._parts: list[tuple[ConeBlock, Any, Any]] = []  # (block, entries, columns)
+        self._parts: list[tuple[ConeBlock, Any, Any]] = []  # (block, entries, columns of the errors)
         for blk in blocks:
             k = blk.samples.shape[0]
             if not k:
                 continue
-            if blk._span is not None:
+            if blk._span is not None:  # entries and columns are strided slices: views, no copies
                 a = blk._span[0]
                 first = (-a) % step
                 count = len(range(first, k, step))
-                if not count:
-                    continue
-                c0 = (a + first) // step
-                self._parts.append((blk, slice(first, None, step) if step > 1 else slice(None), slice(c0, c0 + count)))
-            else:
-                sel = np.flatnonzero(blk.samples % step == 0) if step > 1 else np.arange(k)
+                if count:
+                    c0 = (a + first) // step
+                    self._parts.append((blk, slice(first, None, step), slice(c0, c0 + count)))
+            elif step == 1:
+                self._parts.append((blk, slice(None), blk.samples))
+            else:  # scattered samples: copy the selected entries once
+                sel = np.flatnonzero(blk.samples % step == 0)
                 if len(sel):
-                    self._parts.append((blk, sel, blk.samples[sel] // step))
+                    self._parts.append((blk.take(sel), slice(None), blk.samples[sel] // step))
 
     def __call__(self, et: FloatArray) -> float:
         worst = math.inf

@@ -237,11 +237,7 @@ class ConeBlock:
             h = self._t("h")[:, sel] if self.h.strides[1] else self.h[sel, :1].T  # broadcast rows: one per sample
             return h - self._g0 @ e
         if isinstance(sel, slice) or len(e[0]) > self.samples.shape[0] // 8:
-            gt = self._t("G")
-            s = np.array(self._t("h")[:, sel])
-            for axis in range(e.shape[0]):
-                s -= gt[axis][:, sel] * e[axis][None, :]
-            return s
+            return self._t("h")[:, sel] - np.einsum("dmk,dk->mk", self._t("G")[:, :, sel], e)
         return self.h[sel].T - np.einsum("kmd,dk->mk", self.G[sel], e)  # a few entries: no transposed copy
 
     def margin_cols(self, e: FloatArray, sel: Any = slice(None)) -> FloatArray:
@@ -271,6 +267,14 @@ class ConeBlock:
         if self.kind == "zero":
             return -np.maximum.reduce(np.abs(s), axis=0)
         return s[0] - np.sqrt(np.einsum("mk,mk->k", s[1:], s[1:]))
+
+    def take(self, idx: IntArray, samples: IntArray | None = None) -> ConeBlock:
+        """The block restricted to entries ``idx`` (its parent too), optionally renumbering their samples."""
+        return ConeBlock(
+            kind=self.kind, label=self.label, samples=self.samples[idx] if samples is None else samples,
+            G=self.G[idx], h=self.h[idx], parent=None if self.parent is None else self.parent.take(idx, samples),
+            inscribed=self.inscribed,
+        )
 
     def slack(self, errors: FloatArray) -> FloatArray:
         """h - G e for the block's samples, (k, m); ``errors`` is (n, d) over all samples."""
