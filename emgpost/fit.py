@@ -24,7 +24,7 @@ from emgpost import lsq
 from emgpost import spline as bs
 from emgpost.errors import InfeasibleError, SolverError, UsageError
 from emgpost.problem import BasisRows, MarginCheck, assemble, worst_margin
-from emgpost.types import ConeBlock, ConicProblem, FloatArray, Solution, Status
+from emgpost.types import ConeBlock, ConicProblem, FloatArray, IntArray, Solution, Status
 
 MIN_N = 3  # a clamped cubic needs N+1 >= 4 control points
 
@@ -373,12 +373,26 @@ def solve_constrained(
     """
     if lam < 0:
         raise UsageError(f"λ must be >= 0, got {lam}")
-    system = System(u, q, w, n)
+    if strategy not in ("working-set", "full"):
+        raise UsageError(f"unknown solve strategy {strategy!r}; valid: working-set, full")
+    if n < MIN_N:
+        raise UsageError(f"N must be at least {MIN_N} (N+1 control points of a cubic), got {n}")
+    moments = lsq.MomentFit(u, q, w)
     d = q.shape[1]
-    p_ls = system.solve(0.0)
-    p_s = system.solve(lam)
-    j_ls = system.costs(p_ls)
-    j_s = system.costs(p_s)
+    knots = bs.clamped_uniform_knots(n + 1)
+    gram = bs.gram_second_derivative(knots)
+    band_ls, rhs, tau, bounds = moments.normal(n)
+    band_s = band_ls + lam * lsq.gram_band(gram)
+    p_ls = moments.pinned_solve(band_ls, rhs)
+    p_s = moments.pinned_solve(band_s, rhs)
+    e_ls = moments.errors(p_ls, tau, bounds)  # (d, n)
+    e_s = moments.errors(p_s, tau, bounds)
+    w_or_1 = np.ones(len(u)) if moments.w is None else moments.w
+
+    def costs(p: FloatArray, e: FloatArray) -> tuple[float, float]:
+        return float(np.einsum("dk,dk,k->", e, e, w_or_1)), float(np.einsum("id,id->", p, gram @ p))
+
+    j_ls, j_s = costs(p_ls, e_ls), costs(p_s, e_s)
     baseline = {
         "least_squares_J1": j_ls[0],
         "least_squares_J2": j_ls[1],
@@ -387,26 +401,27 @@ def solve_constrained(
         "smoothing_J2": j_s[1],
         "smoothing_J": j_s[0] + lam * j_s[1],
     }
-    e_s = system.errors(p_s)
     n_rows = sum(b.G.shape[0] * b.G.shape[1] for b in blocks)
-    if lam == 0 or worst_margin(blocks, e_s) >= 0:
+    margins_s = [blk.margin_cols(blk.errors_of(e_s)) for blk in blocks]
+    if lam == 0 or all(m.min(initial=math.inf) >= 0 for m in margins_s):
         note = (
             "λ = 0: the least-squares fit is the optimum"
             if lam == 0
             else "the unconstrained smoothing fit already meets every constraint; no solve needed"
         )
         return ConstrainedFit(
-            spline=system.spline(p_s), N=n, lam=lam, J1=j_s[0], J2=j_s[1], solution=None,
+            spline=bs.BSpline(knots=knots, coef=p_s), N=n, lam=lam, J1=j_s[0], J2=j_s[1], solution=None,
             n_constraint_rows=n_rows, notes=(note,), baseline=baseline,
         )
-    hess = system.hessian(lam)
-    p_quad = sp.kron(hess, sp.identity(d), format="csc") * (2.0 * scale * scale)
+    p_quad = sp.kron(lsq.band_matrix(lsq.interior_band(band_s)), sp.identity(d), format="csc") * (2.0 * scale * scale)
     p_quad = sp.csc_matrix(p_quad / float(p_quad.diagonal().max()))
     tol = float(getattr(solver.capabilities, "accuracy", 1e-7)) * scale
     n_samples = len(u)
 
-    def solve_on(sub: tuple[ConeBlock, ...], x0: FloatArray) -> tuple[Solution, FloatArray, int]:
-        a, b, cones = assemble(sub, system.rows, e_s, scale)
+    def solve_on(sub: tuple[ConeBlock, ...], samples: IntArray, x0: FloatArray) -> tuple[Solution, FloatArray, int]:
+        first, vals = bs.uniform_basis_values(n + 1, u[samples])
+        rows = BasisRows(first=first - 1, vals=vals, n_int=n - 1)
+        a, b, cones = assemble(sub, rows, e_s[:, samples].T, scale)
         problem = ConicProblem(P=p_quad, c=np.zeros(p_quad.shape[0]), A=a, b=b, cones=cones)
         try:
             sol = solver.solve(problem, x0=x0, options=dict(options or {}))
@@ -420,73 +435,121 @@ def solve_constrained(
                 f"after {sol.iterations} iterations on N={n}, {problem.n_var} unknowns, "
                 f"{a.shape[0]} constraint rows; try another --solver or a larger ρ"
             )
-        return sol, p_s + scale * np.asarray(sol.x).reshape(n - 1, d), a.shape[0]
+        p = p_s.copy()
+        p[1:-1] += scale * np.asarray(sol.x).reshape(n - 1, d)
+        return sol, p, a.shape[0]
 
-    x0 = ((p_ls - p_s) / scale).ravel()
+    x0 = ((p_ls - p_s)[1:-1] / scale).ravel()
     rounds: list[dict[str, float]] = []
     if strategy == "full":
-        sol, p, rows_used = solve_on(blocks, x0)
+        sets = [_WorkingSet.everything(blk) for blk in blocks]
+        sub, samples = _restrict(blocks, sets)
+        sol, p, rows_used = solve_on(sub, samples, x0)
         rounds.append({"samples": float(n_samples), "rows": float(rows_used), "iterations": float(sol.iterations), "seconds": sol.solve_time})
-    elif strategy == "working-set":
+    else:
         # Start from what the smoothing fit violates, what is nearly active in the
         # least-squares fit, and a sparse sample of the rest (so the first solve is
         # already close); then add whatever the solution still violates and re-solve.
         # Non-negative rows are chosen one by one (an inscribed polytope has dozens
         # per sample and few are ever near active); cones sample by sample.
-        e_ls = system.errors(p_ls)
-        stride = np.zeros(n_samples, bool)
-        stride[:: max(1, n_samples // max(1, stride_per_ctrl * n))] = True
         # Violations come in runs of neighbouring samples, whose constraints are
         # nearly the same: take the worst sample of each run and every
         # ``spacing``-th one, not all of them (a long demo smoothed with the
         # paper's λ violates tens of thousands of samples at P_s).
+        stride = np.zeros(n_samples, bool)
+        stride[:: max(1, n_samples // max(1, stride_per_ctrl * n))] = True
         spacing = max(1, n_samples // max(1, 2 * n))
-        masks = []
-        for blk in blocks:
-            if blk.kind == "nonneg":
-                s_s, s_ls = blk.slack(e_s), blk.slack(e_ls)
-                mask = _rows_of(_pick(s_s.min(axis=1), 0.0, spacing), s_s, 0.0)
-                mask |= _rows_of(_pick(s_ls.min(axis=1), near * scale, spacing), s_ls, near * scale)
-                pick = stride[blk.samples]
-                mask[pick, np.argmin(s_s[pick], axis=1)] = True
-            else:
-                mask = _pick(blk.margin(e_s), 0.0, spacing) | _pick(blk.margin(e_ls), near * scale, spacing)
-                mask |= stride[blk.samples]
-            masks.append(mask)
+        sets = []
+        for blk, m_s in zip(blocks, margins_s, strict=True):
+            ws = _WorkingSet(blk)
+            es, els = blk.errors_of(e_s), blk.errors_of(e_ls)
+            ws.add(_pick(m_s, 0.0, spacing), es, 0.0)
+            ws.add(_pick(blk.margin_cols(els), near * scale, spacing), els, near * scale)
+            ws.add(stride[blk.samples], es, -math.inf)
+            sets.append(ws)
         for _ in range(max_rounds):
-            sol, p, rows_used = solve_on(restrict_rows(blocks, masks), x0)
-            e = system.errors(p)
+            sub, samples = _restrict(blocks, sets)
+            sol, p, rows_used = solve_on(sub, samples, x0)
+            e = moments.errors(p, tau, bounds)
             added = 0
-            for blk, mask in zip(blocks, masks, strict=True):
-                if blk.kind == "nonneg":
-                    sl = np.where(mask, np.inf, blk.slack(e))
-                    bad = _rows_of(_pick(sl.min(axis=1), -tol, spacing), sl, -tol)
-                else:
-                    bad = _pick(np.where(mask, np.inf, blk.margin(e)), -tol, spacing)
-                added += int(bad.sum())
-                mask |= bad
-            used = np.zeros(n_samples, bool)
-            for blk, mask in zip(blocks, masks, strict=True):
-                used[blk.samples[mask.any(axis=1) if mask.ndim == 2 else mask]] = True
-            rounds.append({"samples": float(used.sum()), "rows": float(rows_used), "iterations": float(sol.iterations),
+            for blk, ws in zip(blocks, sets, strict=True):
+                eb = blk.errors_of(e)
+                added += ws.add(_pick(blk.margin_cols(eb), -tol, spacing), eb, -tol)
+            rounds.append({"samples": float(len(samples)), "rows": float(rows_used), "iterations": float(sol.iterations),
                            "seconds": sol.solve_time, "violated_after": float(added)})
             if not added:
                 break
             x0 = np.asarray(sol.x)
         else:
-            sol, p, rows_used = solve_on(blocks, x0)
+            sub, samples = _restrict(blocks, [_WorkingSet.everything(blk) for blk in blocks])
+            sol, p, rows_used = solve_on(sub, samples, x0)
             rounds.append({"samples": float(n_samples), "rows": float(rows_used), "iterations": float(sol.iterations), "seconds": sol.solve_time})
-    else:
-        raise UsageError(f"unknown solve strategy {strategy!r}; valid: working-set, full")
     sol = dataclasses.replace(sol, iterations=int(sum(r["iterations"] for r in rounds)), solve_time=sum(r["seconds"] for r in rounds))
-    j1, j2 = system.costs(p)
+    j1, j2 = costs(p, moments.errors(p, tau, bounds))
     notes = []
     if sol.status is Status.INACCURATE:
         notes.append(f"{solver.name} reported {sol.status_text}; accepted only because verification passed")
     return ConstrainedFit(
-        spline=system.spline(p), N=n, lam=lam, J1=j1, J2=j2, solution=sol,
+        spline=bs.BSpline(knots=knots, coef=p), N=n, lam=lam, J1=j1, J2=j2, solution=sol,
         n_constraint_rows=n_rows, notes=tuple(notes), baseline=baseline, strategy=strategy, rounds=tuple(rounds),
     )
+
+
+class _WorkingSet:
+    """The rows of one block handed to the solver: whole cones, or single non-negative rows."""
+
+    def __init__(self, blk: ConeBlock) -> None:
+        self.blk = blk
+        self.rows = blk.kind == "nonneg" and blk.rows_per_sample > 1
+        self.entries = np.zeros(blk.samples.shape[0], bool)  # cones (or any row of the entry) chosen
+        self.flat = np.zeros(0, np.int64)  # chosen rows as entry * m + row (``rows`` only)
+
+    @classmethod
+    def everything(cls, blk: ConeBlock) -> _WorkingSet:
+        ws = cls(blk)
+        ws.entries[:] = True
+        ws.rows = False
+        return ws
+
+    def add(self, chosen: np.ndarray, e: FloatArray, below: float) -> int:
+        """Add the entries ``chosen`` (bool, (k,)): for row blocks their rows with slack < ``below``
+        and at least their worst row, given the block's errors ``e`` (d, k). Returns how many were new."""
+        idx = np.flatnonzero(chosen)
+        if not len(idx):
+            return 0
+        if not self.rows:
+            new = int(np.count_nonzero(~self.entries[idx]))
+            self.entries[idx] = True
+            return new
+        m = self.blk.rows_per_sample
+        sl = self.blk.slack_cols(e[:, idx], idx)  # (m, len(idx))
+        pick = sl < below
+        pick[np.argmin(sl, axis=0), np.arange(len(idx))] = True
+        r, c = np.nonzero(pick)
+        flat = np.unique(idx[c] * m + r)
+        before = len(self.flat)
+        self.flat = np.union1d(self.flat, flat)
+        self.entries[idx] = True
+        return len(self.flat) - before
+
+
+def _restrict(blocks: tuple[ConeBlock, ...], sets: list[_WorkingSet]) -> tuple[tuple[ConeBlock, ...], IntArray]:
+    """The chosen rows as blocks over the chosen samples, renumbered 0.. in sample order."""
+    used = []
+    for blk, ws in zip(blocks, sets, strict=True):
+        used.append(blk.samples[ws.flat // blk.rows_per_sample] if ws.rows else blk.samples[ws.entries])
+    samples = np.unique(np.concatenate(used)) if used else np.zeros(0, np.int64)
+    out = []
+    for blk, ws in zip(blocks, sets, strict=True):
+        if ws.rows:
+            m = blk.rows_per_sample
+            ent, row = ws.flat // m, ws.flat % m
+            out.append(ConeBlock(kind=blk.kind, label=blk.label, samples=np.searchsorted(samples, blk.samples[ent]),
+                                 G=blk.G[ent, row][:, None, :], h=blk.h[ent, row][:, None]))
+        else:
+            idx = np.flatnonzero(ws.entries)
+            out.append(blk.take(idx, np.searchsorted(samples, blk.samples[idx])))
+    return tuple(out), samples
 
 
 def _pick(score: FloatArray, below: float, spacing: int) -> np.ndarray:
@@ -503,18 +566,6 @@ def _pick(score: FloatArray, below: float, spacing: int) -> np.ndarray:
     return out
 
 
-def _rows_of(samples: np.ndarray, slack: FloatArray, below: float) -> np.ndarray:
-    """(k, m) row mask: the rows below ``below`` of the chosen samples (at least their worst row)."""
-    mask = np.zeros(slack.shape, bool)
-    idx = np.flatnonzero(samples)
-    if len(idx):
-        mask[idx] = slack[idx] < below
-        mask[idx, np.argmin(slack[idx], axis=1)] = True
-    return mask
-
-
-
-
 def subsample(blocks: tuple[ConeBlock, ...], idx: np.ndarray, n_samples: int) -> tuple[ConeBlock, ...]:
     """The blocks' rows for the samples ``idx`` (sorted), renumbered to positions in ``idx``."""
     pos = np.full(n_samples, -1)
@@ -524,17 +575,3 @@ def subsample(blocks: tuple[ConeBlock, ...], idx: np.ndarray, n_samples: int) ->
         keep = np.flatnonzero(pos[blk.samples] >= 0)
         out.append(blk.take(keep, pos[blk.samples[keep]]))
     return tuple(out)
-
-
-def restrict_rows(blocks: tuple[ConeBlock, ...], masks: list[np.ndarray]) -> tuple[ConeBlock, ...]:
-    """Blocks holding only the chosen rows: (k, m) masks pick single non-negative rows, (k,) masks samples."""
-    out = []
-    for blk, mask in zip(blocks, masks, strict=True):
-        if mask.ndim == 2:
-            idx = np.nonzero(mask)
-            out.append(ConeBlock(kind=blk.kind, label=blk.label, samples=blk.samples[idx[0]],
-                                 G=blk.G[idx][:, None, :], h=blk.h[idx][:, None]))
-        else:
-            out.append(ConeBlock(kind=blk.kind, label=blk.label, samples=blk.samples[mask], G=blk.G[mask], h=blk.h[mask]))
-    return tuple(out)
-

@@ -20,6 +20,7 @@ import functools
 
 import numpy as np
 import scipy.linalg as sla
+import scipy.sparse as sp
 
 from emgpost import spline as bs
 from emgpost.types import FloatArray
@@ -85,11 +86,11 @@ class MomentFit:
         tau[last:] = x[last:] - (m - 1)
         return tau, bounds
 
-    def solve(self, n: int) -> tuple[FloatArray, FloatArray, np.ndarray]:
-        """Control points (N+1, d) of the least-squares fit with N+1 control points.
+    def normal(self, n: int) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
+        """BᵀWB and BᵀWq over all N+1 control points for N, from the span moments.
 
-        Also returns τ and the span bounds, for ``errors``. Raises
-        ``LinAlgError`` when BᵀWB is singular (too few samples for N).
+        Returns ``(band, rhs, tau, bounds)``: ``band[o, r] = (BᵀWB)[r, r + o]``
+        (4, N+1), ``rhs`` (N+1, d), and τ and the span bounds for ``errors``.
         """
         m = n - bs.DEGREE + 1  # spans
         tau, bounds = self._spans(m)
@@ -120,26 +121,35 @@ class MomentFit:
         c = span_polynomials(m)
         blocks = c @ hank @ c.transpose(0, 2, 1)  # (M, 4, 4): the span's block of BᵀWB
         rhs_span = c @ qmom  # (M, 4, d): its part of BᵀWq
-        n_ctrl = m + 3
-        band = np.zeros((4, n_ctrl))  # band[o, r] = (BᵀWB)[r, r + o]
-        rhs = np.zeros((n_ctrl, d))
+        band = np.zeros((4, m + 3))
+        rhs = np.zeros((m + 3, d))
         for a in range(4):
             rhs[a : a + m] += rhs_span[:, a]
             for o in range(4 - a):
                 band[o, a : a + m] += blocks[:, a, a + o]
-        # Pin the ends: move columns 0 and N to the right-hand side.
-        for o in range(1, 4):
+        return band, rhs, tau, bounds
+
+    def pinned_solve(self, band: FloatArray, rhs: FloatArray) -> FloatArray:
+        """Control points (N+1, d) minimising with p_0 = q_0 and p_N = q_n fixed (appendix B).
+
+        ``band``/``rhs`` as from ``normal`` (plus λ times the Gram band for the
+        smoothing fit). Raises ``LinAlgError`` when the interior block is not
+        positive definite (too few samples for N).
+        """
+        n = band.shape[1] - 1
+        rhs = rhs.copy()
+        for o in range(1, 4):  # move columns 0 and N to the right-hand side
             rhs[o] -= band[o, 0] * self.q0
             rhs[n - o] -= band[o, n - o] * self.qn
-        ni = n - 1
-        ab = np.zeros((4, ni))  # solveh_banded upper form: ab[3 - o, j] = H[j - o, j]
-        for o in range(4):
-            if ni - o > 0:
-                ab[3 - o, o:] = band[o, 1 : 1 + ni - o]
-        p = np.empty((n_ctrl, d))
+        p = np.empty_like(rhs)
         p[0], p[-1] = self.q0, self.qn
-        p[1:-1] = sla.solveh_banded(ab, rhs[1:-1], lower=False, check_finite=False)
-        return p, tau, bounds
+        p[1:-1] = sla.solveh_banded(interior_band(band), rhs[1:-1], lower=False, check_finite=False)
+        return p
+
+    def solve(self, n: int) -> tuple[FloatArray, FloatArray, np.ndarray]:
+        """The least-squares fit with N+1 control points: ``(P, tau, bounds)``."""
+        band, rhs, tau, bounds = self.normal(n)
+        return self.pinned_solve(band, rhs), tau, bounds
 
     def errors(self, p: FloatArray, tau: FloatArray, bounds: np.ndarray, step: int = 1) -> FloatArray:
         """e = s(u*_j) - q_j on every ``step``-th sample, (d, ceil(n/step)), rows contiguous."""
@@ -169,3 +179,31 @@ class MomentFit:
             acc += c0
             acc -= self.qt[i, ::step]
         return out
+
+
+def interior_band(band: FloatArray) -> FloatArray:
+    """The interior rows/columns 1..N-1 of ``band`` in solveh_banded's upper form."""
+    ni = band.shape[1] - 2
+    ab = np.zeros((4, ni))  # ab[3 - o, j] = H[j - o, j]
+    for o in range(4):
+        if ni - o > 0:
+            ab[3 - o, o:] = band[o, 1 : 1 + ni - o]
+    return ab
+
+
+def band_matrix(ab: FloatArray) -> sp.csc_matrix:
+    """The symmetric sparse matrix of an upper-form band ``ab`` (4, n)."""
+    ni = ab.shape[1]
+    offs = [o for o in range(4) if ni - o > 0]
+    diags = [ab[3 - o, o:] for o in offs]
+    return sp.csc_matrix(sp.diags(diags[:0:-1] + diags, [-o for o in offs[:0:-1]] + offs, shape=(ni, ni)))
+
+
+def gram_band(gram: sp.spmatrix) -> FloatArray:
+    """``band[o, r] = G[r, r + o]`` of the (N+1)² Gram matrix, (4, N+1)."""
+    n1 = gram.shape[0]
+    band = np.zeros((4, n1))
+    for o in range(4):
+        if n1 - o > 0:
+            band[o, : n1 - o] = gram.diagonal(o)
+    return band
