@@ -354,7 +354,7 @@ def solve_constrained(
     options: Mapping[str, Any] | None = None,
     strategy: str = "working-set",
     near: float = 0.1,
-    stride_per_ctrl: int = 2,
+    stride_per_ctrl: float = 0.25,
     max_rounds: int = 60,
 ) -> ConstrainedFit:
     """Minimise J1 + λ J2 over the interior control points subject to ``blocks``.
@@ -380,9 +380,9 @@ def solve_constrained(
     moments = lsq.MomentFit(u, q, w)
     d = q.shape[1]
     knots = bs.clamped_uniform_knots(n + 1)
-    gram = bs.gram_second_derivative(knots)
+    gram = lsq.gram_band_uniform(n)
     band_ls, rhs, tau, bounds = moments.normal(n)
-    band_s = band_ls + lam * lsq.gram_band(gram)
+    band_s = band_ls + lam * gram
     p_ls = moments.pinned_solve(band_ls, rhs)
     p_s = moments.pinned_solve(band_s, rhs)
     e_ls = moments.errors(p_ls, tau, bounds)  # (d, n)
@@ -390,7 +390,7 @@ def solve_constrained(
     w_or_1 = np.ones(len(u)) if moments.w is None else moments.w
 
     def costs(p: FloatArray, e: FloatArray) -> tuple[float, float]:
-        return float(np.einsum("dk,dk,k->", e, e, w_or_1)), float(np.einsum("id,id->", p, gram @ p))
+        return float(np.einsum("dk,dk,k->", e, e, w_or_1)), lsq.band_quadratic(gram, p)
 
     j_ls, j_s = costs(p_ls, e_ls), costs(p_s, e_s)
     baseline = {
@@ -441,6 +441,7 @@ def solve_constrained(
 
     x0 = ((p_ls - p_s)[1:-1] / scale).ravel()
     rounds: list[dict[str, float]] = []
+    e = None  # errors of the last solution, when the working set computed them
     if strategy == "full":
         sets = [_WorkingSet.everything(blk) for blk in blocks]
         sub, samples = _restrict(blocks, sets)
@@ -450,6 +451,9 @@ def solve_constrained(
         # Start from what the smoothing fit violates, what is nearly active in the
         # least-squares fit, and a sparse sample of the rest (so the first solve is
         # already close); then add whatever the solution still violates and re-solve.
+        # The sparse sample is one sample per four control points: a denser one makes
+        # every interior-point solve bigger (at 60 s, 2 per control point cost Clarabel
+        # 88 ms on cylinders against 51 ms) and saves at most one round.
         # Non-negative rows are chosen one by one (an inscribed polytope has dozens
         # per sample and few are ever near active); cones sample by sample.
         # Violations come in runs of neighbouring samples, whose constraints are
@@ -457,7 +461,7 @@ def solve_constrained(
         # ``spacing``-th one, not all of them (a long demo smoothed with the
         # paper's λ violates tens of thousands of samples at P_s).
         stride = np.zeros(n_samples, bool)
-        stride[:: max(1, n_samples // max(1, stride_per_ctrl * n))] = True
+        stride[:: max(1, int(n_samples // max(1, stride_per_ctrl * n)))] = True
         spacing = max(1, n_samples // max(1, 2 * n))
         sets = []
         for blk, m_s in zip(blocks, margins_s, strict=True):
@@ -483,9 +487,10 @@ def solve_constrained(
         else:
             sub, samples = _restrict(blocks, [_WorkingSet.everything(blk) for blk in blocks])
             sol, p, rows_used = solve_on(sub, samples, x0)
+            e = None
             rounds.append({"samples": float(n_samples), "rows": float(rows_used), "iterations": float(sol.iterations), "seconds": sol.solve_time})
     sol = dataclasses.replace(sol, iterations=int(sum(r["iterations"] for r in rounds)), solve_time=sum(r["seconds"] for r in rounds))
-    j1, j2 = costs(p, moments.errors(p, tau, bounds))
+    j1, j2 = costs(p, e if e is not None else moments.errors(p, tau, bounds))
     notes = []
     if sol.status is Status.INACCURATE:
         notes.append(f"{solver.name} reported {sol.status_text}; accepted only because verification passed")

@@ -207,3 +207,36 @@ def gram_band(gram: sp.spmatrix) -> FloatArray:
         if n1 - o > 0:
             band[o, : n1 - o] = gram.diagonal(o)
     return band
+
+
+@functools.lru_cache(maxsize=16)
+def gram_band_uniform(n: int) -> FloatArray:
+    """``gram_band`` of ∫₀¹ B''_i B''_k du on the clamped uniform knots of N, in closed form.
+
+    On span j, B''_{j+a} = M² (2 C[j,a,2] + 6 C[j,a,3] τ) with du = dτ/M, so
+    each span's block is a 2x2 moment form of the linear pieces; O(N), no
+    quadrature. Agrees with ``spline.gram_second_derivative`` to rounding.
+    """
+    m = n - bs.DEGREE + 1
+    c = span_polynomials(m)
+    alpha, beta = 2.0 * m * m * c[:, :, 2], 6.0 * m * m * c[:, :, 3]  # (M, 4)
+    blocks = (
+        alpha[:, :, None] * alpha[:, None, :]
+        + 0.5 * (alpha[:, :, None] * beta[:, None, :] + beta[:, :, None] * alpha[:, None, :])
+        + beta[:, :, None] * beta[:, None, :] / 3.0
+    ) / m
+    band = np.zeros((4, m + 3))
+    for a in range(4):
+        for o in range(4 - a):
+            band[o, a : a + m] += blocks[:, a, a + o]
+    band.setflags(write=False)
+    return band
+
+
+def band_quadratic(band: FloatArray, p: FloatArray) -> float:
+    """tr(Pᵀ H P) for the symmetric H with ``band[o, r] = H[r, r + o]``; P (N+1, d)."""
+    total = float(np.einsum("r,rd,rd->", band[0], p, p))
+    for o in range(1, 4):
+        if len(p) > o:
+            total += 2.0 * float(np.einsum("r,rd,rd->", band[o, : len(p) - o], p[:-o], p[o:]))
+    return total

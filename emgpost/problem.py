@@ -86,8 +86,17 @@ def inscribe(blocks: tuple[ConeBlock, ...], facets: int | None = None) -> tuple[
         dim = blk.rows_per_sample - 1
         k = facets if facets is not None else DEFAULT_FACETS.get(dim, 2 * dim)
         a, c = inscribed_normals(dim, k)
-        g = c * blk.G[:, :1, :] - np.einsum("fi,kid->kfd", a, blk.G[:, 1:, :])
-        h = c * blk.h[:, :1] - np.einsum("fi,ki->kf", a, blk.h[:, 1:])
+        k, f = blk.samples.shape[0], a.shape[0]
+        # A ball's rows are the same for every sample and its centre offset is 0: keep
+        # the polytope as broadcast views (48 facets x 600 000 samples would be 0.9 GB).
+        if blk._g0 is not None:
+            g = np.broadcast_to(c * blk._g0[:1] - a @ blk._g0[1:], (k, f, blk.G.shape[2]))
+        else:
+            g = c * blk.G[:, :1, :] - np.einsum("fi,kid->kfd", a, blk.G[:, 1:, :])
+        if not np.any(blk.h[:, 1:]):
+            h = np.broadcast_to(c * blk.h[:, :1], (k, f))
+        else:
+            h = c * blk.h[:, :1] - np.einsum("fi,ki->kf", a, blk.h[:, 1:])
         out.append(ConeBlock(kind="nonneg", label=blk.label, samples=blk.samples, G=g, h=h, parent=blk, inscribed=c))
         notes.append(
             f"{blk.label}: {dim}-D second-order cone replaced by an inscribed polytope with "

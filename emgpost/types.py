@@ -231,14 +231,19 @@ class ConeBlock:
             return et[:, self._span[0] : self._span[1]]
         return et[:, self.samples]
 
+    def _h_cols(self, sel: Any, rows: slice = slice(None)) -> FloatArray:
+        """h of the entries ``sel`` as (m, k'): a view for slices, a gather of only those entries otherwise."""
+        if self.h.strides[1] == 0 and self.h.shape[1] > 1:  # one value per sample, broadcast over the rows
+            return self.h[sel, :1].T
+        return self._t("h")[rows, sel] if isinstance(sel, slice) else self.h[sel, rows].T
+
     def slack_cols(self, e: FloatArray, sel: Any = slice(None)) -> FloatArray:
         """(m, k') slacks h - G e of the entries ``sel`` (slice or indices), given their errors ``e`` (d, k')."""
         if self._g0 is not None:
-            h = self._t("h")[:, sel] if self.h.strides[1] else self.h[sel, :1].T  # broadcast rows: one per sample
-            return h - self._g0 @ e
-        if isinstance(sel, slice) or len(e[0]) > self.samples.shape[0] // 8:
+            return self._h_cols(sel) - self._g0 @ e
+        if isinstance(sel, slice):
             return self._t("h")[:, sel] - np.einsum("dmk,dk->mk", self._t("G")[:, :, sel], e)
-        return self.h[sel].T - np.einsum("kmd,dk->mk", self.G[sel], e)  # a few entries: no transposed copy
+        return self.h[sel].T - np.einsum("kmd,dk->mk", self.G[sel], e)
 
     def margin_cols(self, e: FloatArray, sel: Any = slice(None)) -> FloatArray:
         """Signed distance inside the cone (>= 0 is feasible) of the entries ``sel``, (k',).
@@ -257,7 +262,7 @@ class ConeBlock:
             return out
         if self.kind == "nonneg" and self._pairs and self._g0 is not None:
             half = self._g0.shape[0] // 2
-            h = self._t("h")[:half, sel] if self.h.strides[1] else self.h[sel, :1].T
+            h = self._h_cols(sel, slice(0, half))
             s = np.abs(self._g0[:half] @ e)
             np.subtract(h, s, out=s)
             return np.minimum.reduce(s, axis=0) if half > 1 else s[0]
@@ -270,9 +275,12 @@ class ConeBlock:
 
     def take(self, idx: IntArray, samples: IntArray | None = None) -> ConeBlock:
         """The block restricted to entries ``idx`` (its parent too), optionally renumbering their samples."""
+        k, m, d = len(idx), self.G.shape[1], self.G.shape[2]
+        g = np.broadcast_to(self._g0, (k, m, d)) if self._g0 is not None else self.G[idx]
+        h = np.broadcast_to(self.h[idx, :1], (k, m)) if self.h.strides[1] == 0 and m > 1 else self.h[idx]
         return ConeBlock(
             kind=self.kind, label=self.label, samples=self.samples[idx] if samples is None else samples,
-            G=self.G[idx], h=self.h[idx], parent=None if self.parent is None else self.parent.take(idx, samples),
+            G=g, h=h, parent=None if self.parent is None else self.parent.take(idx, samples),
             inscribed=self.inscribed,
         )
 
