@@ -27,6 +27,8 @@ from emgpost.types import FloatArray
 
 _NODES = np.array([0.125, 0.375, 0.625, 0.875])  # where each span's cubics are sampled to recover them
 _VANDER_INV = np.linalg.inv(np.vander(_NODES, 4, increasing=True))
+# The uniform cubic B-spline pieces (rows: B_j..B_j+3, columns: 1, τ, τ², τ³).
+UNIFORM = np.array([[1, -3, 3, -1], [4, 0, -6, 3], [1, 3, 3, -3], [0, 0, 0, 1]]) / 6.0
 
 
 @functools.lru_cache(maxsize=64)
@@ -39,7 +41,7 @@ def span_polynomials(n_spans: int) -> FloatArray:
     """
     m = n_spans
     knots = bs.clamped_uniform_knots(m + bs.DEGREE)
-    spans = np.arange(m) if m <= 8 else np.r_[0:3, m - 3 : m]
+    spans = np.arange(m) if m <= 8 else np.r_[0:2, m - 2 : m]
     u = ((spans[:, None] + _NODES[None, :]) / m).ravel()
     first, vals = bs.basis_values(knots, bs.DEGREE, u)
     assert np.array_equal(first.reshape(-1, 4)[:, 0], spans)
@@ -49,8 +51,8 @@ def span_polynomials(n_spans: int) -> FloatArray:
         out = tables
     else:
         out = np.empty((m, 4, 4))
-        out[:] = tables[2]
-        out[:3], out[m - 3 :] = tables[:3], tables[3:]
+        out[:] = UNIFORM
+        out[:2], out[m - 2 :] = tables[:2], tables[2:]
     out.setflags(write=False)
     return out
 

@@ -114,9 +114,10 @@ def test_inscribed_polytope_is_inside_the_ball() -> None:
         assert radius.min() >= c - 1e-12  # and it contains the ball of radius c
 
 
+@pytest.mark.parametrize("solver_name", ["clarabel", "piqp", "proxsuite"])
 @pytest.mark.parametrize("seed", [1, 2])
 @pytest.mark.parametrize("cset", ["box", "ball", "cylinder"])
-def test_working_set_finds_the_full_problems_optimum(host: Host, cset: str, seed: int, tmp_path) -> None:  # noqa: ANN001
+def test_working_set_finds_the_full_problems_optimum(host: Host, cset: str, seed: int, solver_name: str) -> None:
     """The working-set solve and the full formulation reach the same optimum (issue 5)."""
     from emgpost.synth import experiment1_demo
     from emgpost.types import ToleranceProfile
@@ -128,8 +129,10 @@ def test_working_set_finds_the_full_problems_optimum(host: Host, cset: str, seed
     u, w = fit.sample_parameters(demo.t), np.ones(demo.n)
     rho = host.registry.mappers["linear"].map(demo.sigma, 0.005, 0.025, {})
     blocks = problem.shrink(host.registry.constraint_sets[cset].rows(demo, u, ToleranceProfile(rho=rho), {}).blocks, 1e-6)
+    solver = host.registry.solvers[solver_name]
+    if "soc" in {b.kind for b in blocks} and not solver.capabilities.second_order_cones:
+        blocks, _ = problem.inscribe(blocks)
     n = fit.search_n(u, demo.q, w, blocks).N
-    solver = host.registry.solvers["clarabel"]
     ws = fit.solve_constrained(u, demo.q, w, blocks, n, 1e-2, solver, scale=0.01, strategy="working-set")
     full = fit.solve_constrained(u, demo.q, w, blocks, n, 1e-2, solver, scale=0.01, strategy="full")
     assert ws.solution is not None and full.solution is not None
