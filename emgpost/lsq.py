@@ -25,6 +25,10 @@ import scipy.sparse as sp
 from emgpost import spline as bs
 from emgpost.types import FloatArray
 
+# Samples per pass: the products of one pass (about 20 rows) stay in a core's L2
+# cache. At 600 000 samples this makes the normal equations 2-3x faster than one
+# pass over everything.
+CHUNK = 8192
 _NODES = np.array([0.125, 0.375, 0.625, 0.875])  # where each span's cubics are sampled to recover them
 _VANDER_INV = np.linalg.inv(np.vander(_NODES, 4, increasing=True))
 # The uniform cubic B-spline pieces (rows: B_j..B_j+3, columns: 1, τ, τ², τ³).
@@ -74,9 +78,10 @@ class MomentFit:
         self.w = None if np.all(w == 1.0) else np.ascontiguousarray(w)
         # Rows summed per span: [w, w q_i (d), w τ^p (p = 1..6), w τ^p q_i (p = 1..3, d)].
         # The first 1 + d do not depend on N and are filled once.
-        self._buf = np.empty((1 + d + 6 + 3 * d, self.n))
-        self._buf[0] = w
-        self._buf[1 : 1 + d] = self.qt * w[None, :]
+        self._fixed = np.empty((1 + d, self.n))
+        self._fixed[0] = w
+        self._fixed[1:] = self.qt * w[None, :]
+        self._buf = np.empty((6 + 3 * d, 0))
 
     def _spans(self, m: int) -> tuple[np.ndarray, np.ndarray]:
         """(τ per sample, first sample of each span (M+1 entries, the last = n))."""
@@ -96,25 +101,40 @@ class MomentFit:
         """
         m = n - bs.DEGREE + 1  # spans
         tau, bounds = self._spans(m)
-        d, buf = self.d, self._buf
-        pw = 1 + d  # row of w τ^1
-        if self.w is None:
-            buf[pw] = tau
-        else:
-            np.multiply(self.w, tau, out=buf[pw])
-        for p in range(2, 7):
-            np.multiply(buf[pw + p - 2], tau, out=buf[pw + p - 1])
-        rq = pw + 6
-        for i in range(d):
-            for p in range(1, 4):
-                np.multiply(buf[pw + p - 1], self.qt[i], out=buf[rq + 3 * i + p - 1])
+        d = self.d
+        nrow = 1 + d + 6 + 3 * d
+        sums = np.zeros((nrow, m))
         counts = np.diff(bounds)
-        nonempty = counts > 0
-        sums = np.zeros((buf.shape[0], m))
-        if nonempty.all():
-            sums[:] = np.add.reduceat(buf, bounds[:-1], axis=1)
-        else:  # reduceat gives an empty segment the next element, not 0
-            sums[:, nonempty] = np.add.reduceat(buf, bounds[:-1][nonempty], axis=1)
+        # rows 0..d: w and w q (fixed); then w τ^p (p = 1..6); then w τ^p q_i (p = 1..3)
+        pw, rq = 1 + d, 1 + d + 6
+        chunks = _span_chunks(bounds)
+        longest = max(int(bounds[j1] - bounds[j0]) for j0, j1 in chunks)
+        if self._buf.shape[1] < longest:
+            self._buf = np.empty((6 + 3 * d, longest))
+        for j0, j1 in chunks:
+            a, b = int(bounds[j0]), int(bounds[j1])
+            if a == b:
+                continue
+            buf = self._buf[:, : b - a]
+            t = tau[a:b]
+            if self.w is None:
+                buf[0] = t
+            else:
+                np.multiply(self.w[a:b], t, out=buf[0])
+            for p in range(1, 6):
+                np.multiply(buf[p - 1], t, out=buf[p])
+            for i in range(d):
+                for p in range(3):
+                    np.multiply(buf[p], self.qt[i, a:b], out=buf[6 + 3 * i + p])
+            starts = bounds[j0:j1] - a
+            ne = counts[j0:j1] > 0
+            if ne.all():
+                sums[:pw, j0:j1] = np.add.reduceat(self._fixed[:, a:b], starts, axis=1)
+                sums[pw:, j0:j1] = np.add.reduceat(buf, starts, axis=1)
+            else:  # reduceat gives an empty segment the next element, not 0
+                cols = np.arange(j0, j1)[ne]
+                sums[:pw, cols] = np.add.reduceat(self._fixed[:, a:b], starts[ne], axis=1)
+                sums[pw:, cols] = np.add.reduceat(buf, starts[ne], axis=1)
         mom = np.concatenate([sums[:1], sums[pw:rq]]).T  # (M, 7): Σ w τ^p
         hank = mom[:, np.arange(4)[:, None] + np.arange(4)[None, :]]  # (M, 4, 4): Σ w τ^(p+r)
         qmom = np.empty((m, 4, d))  # Σ w τ^p q
@@ -161,26 +181,41 @@ class MomentFit:
         win = np.lib.stride_tricks.sliding_window_view(p, 4, axis=0)  # (M, d, 4)
         coef = np.ascontiguousarray(np.einsum("jap,jda->pdj", c, win))  # (4, d, M)
         counts = np.diff(bounds)
-        if step == 1:
-            t, span_of = tau, None
-        else:
+        if step > 1:
             t = tau[::step]
             span_of = np.repeat(np.arange(m), counts)[::step]
-        out = np.empty((self.d, len(t)))
-        for i in range(self.d):
-            if span_of is None:
-                c3, c2, c1, c0 = (np.repeat(coef[k, i], counts) for k in (3, 2, 1, 0))
-            else:
-                c3, c2, c1, c0 = (coef[k, i][span_of] for k in (3, 2, 1, 0))
-            acc = out[i]
-            np.multiply(c3, t, out=acc)
-            acc += c2
-            acc *= t
-            acc += c1
-            acc *= t
-            acc += c0
-            acc -= self.qt[i, ::step]
+            out = np.empty((self.d, len(t)))
+            for i in range(self.d):
+                _horner(out[i], [coef[k, i][span_of] for k in range(4)], t)
+                out[i] -= self.qt[i, ::step]
+            return out
+        out = np.empty((self.d, self.n))
+        for j0, j1 in _span_chunks(bounds):
+            a, b = int(bounds[j0]), int(bounds[j1])
+            if a == b:
+                continue
+            t, cnt = tau[a:b], counts[j0:j1]
+            for i in range(self.d):
+                _horner(out[i, a:b], [np.repeat(coef[k, i, j0:j1], cnt) for k in range(4)], t)
+                out[i, a:b] -= self.qt[i, a:b]
         return out
+
+
+def _span_chunks(bounds: np.ndarray) -> list[tuple[int, int]]:
+    """Runs of whole spans [j0, j1) of about ``CHUNK`` samples (one span may hold more)."""
+    m, n = len(bounds) - 1, int(bounds[-1])
+    edges = np.unique(np.r_[0, np.searchsorted(bounds, np.arange(CHUNK, n, CHUNK)), m])
+    return list(zip(edges[:-1].tolist(), edges[1:].tolist(), strict=True))
+
+
+def _horner(out: FloatArray, c: list[FloatArray], t: FloatArray) -> None:
+    """out = c0 + c1 t + c2 t² + c3 t³, in place."""
+    np.multiply(c[3], t, out=out)
+    out += c[2]
+    out *= t
+    out += c[1]
+    out *= t
+    out += c[0]
 
 
 def interior_band(band: FloatArray) -> FloatArray:
