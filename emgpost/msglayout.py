@@ -48,10 +48,17 @@ def fixed_columns(raws: Sequence[bytes], msgtype: str, typestore: Any,
     n = len(raws)
     if n == 0:
         return None
-    length = len(raws[0])
-    if any(len(r) != length for r in raws):
-        return None
-    buf = np.frombuffer(b"".join(raws), dtype=np.uint8).reshape(n, length)
+    stacked = getattr(raws, "stacked", None)  # emgpost.recording.PackedRaws: no per-message bytes
+    if stacked is not None:
+        buf = stacked()
+        if buf is None:
+            return None
+        length = buf.shape[1]
+    else:
+        length = len(raws[0])
+        if any(len(r) != length for r in raws):
+            return None
+        buf = np.frombuffer(b"".join(raws), dtype=np.uint8).reshape(n, length)
     if wire == "cdr":
         if length < 4 or buf[0, 0] != 0 or buf[0, 1] not in (0, 1) or np.any(buf[:, :2] != buf[0, :2]):
             return None
@@ -87,10 +94,19 @@ class _Walker:
         self.pos = b
         return a, b
 
+    def _column(self, a: int, code: str, k: int) -> np.ndarray:
+        """(n, k) array of the ``code`` values at byte a of every row: one strided pass, not a byte-wise copy."""
+        buf = self.buf
+        if k == 0:
+            return np.zeros((buf.shape[0], 0), dtype=self.endian + code)
+        view = np.ndarray((buf.shape[0], k), dtype=self.endian + code, buffer=buf, offset=a,
+                          strides=(buf.strides[0], int(code[1])))
+        return view.copy()
+
     def _uniform_u32(self) -> int:
         self._align(4)
-        a, b = self._take(4)
-        v = np.ascontiguousarray(self.buf[:, a:b]).view(self.endian + "u4")[:, 0]
+        a, _b = self._take(4)
+        v = self._column(a, "u4", 1)[:, 0]
         if np.any(v != v[0]):
             raise _NotFixed
         return int(v[0])
@@ -103,9 +119,9 @@ class _Walker:
         k = 1 if count is None else count
         if k:
             self._align(size)
-        a, b = self._take(size * k)
-        col = np.ascontiguousarray(self.buf[:, a:b]).view(self.endian + code)
-        self.out[path] = col[:, 0] if count is None else col.reshape(-1, k)
+        a, _b = self._take(size * k)
+        col = self._column(a, code, k)
+        self.out[path] = col[:, 0] if count is None else col
 
     def _string(self, path: str) -> None:
         k = self._uniform_u32()

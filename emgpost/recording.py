@@ -138,6 +138,44 @@ class TopicInfo:
     encoding: str  # ros1, cdr, json, protobuf, or what the file says
 
 
+class PackedRaws(Sequence[bytes]):
+    """Message payloads as (start, length) slices of one shared byte buffer.
+
+    A bulk reader fills one buffer per file; making 10⁵ ``bytes`` objects
+    only for the numpy fast path to join them again would cost more than the
+    read. Indexing gives ``bytes``, so per-message decoders still work.
+    """
+
+    def __init__(self, buf: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> None:
+        self.buf = buf  # (m,) uint8
+        self.starts = np.asarray(starts, dtype=np.int64)
+        self.lengths = np.asarray(lengths, dtype=np.int64)
+
+    def __len__(self) -> int:
+        return int(self.starts.size)
+
+    def __getitem__(self, i: Any) -> Any:
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self)))]
+        a = int(self.starts[i])
+        return self.buf[a:a + int(self.lengths[i])].tobytes()
+
+    def __iter__(self) -> Iterator[bytes]:
+        buf = self.buf
+        for a, n in zip(self.starts.tolist(), self.lengths.tolist(), strict=True):
+            yield buf[a:a + n].tobytes()
+
+    def stacked(self) -> np.ndarray | None:
+        """(n, length) uint8 copy of the payloads, or None when their lengths differ."""
+        n = len(self)
+        if n == 0 or np.any(self.lengths != self.lengths[0]):
+            return None
+        length = int(self.lengths[0])
+        if length == 0:
+            return np.zeros((n, 0), dtype=np.uint8)
+        return np.lib.stride_tricks.sliding_window_view(self.buf, length)[self.starts]
+
+
 @dataclass
 class MessageSet:
     """The messages of one topic in log-time order."""
@@ -145,7 +183,7 @@ class MessageSet:
     topic: str
     msgtype: str
     log_ns: np.ndarray  # (n,) int64
-    raws: list[bytes]
+    raws: Sequence[bytes]  # a list, or PackedRaws from a bulk reader
     decode: Callable[[bytes], Any]  # raw -> message object (dataclass, dict, protobuf)
     wire: Literal["ros1", "cdr"] | None = None  # ROS wire format: the fast path may apply
     typestore: Any = None

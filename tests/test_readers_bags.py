@@ -117,6 +117,33 @@ def test_fast_path_gives_the_arrays_per_message_decoding_gives(fmt: str, files: 
         np.testing.assert_array_equal(getattr(fast, name).t, getattr(slow, name).t)
 
 
+def _collected(path: Path, bulk: bool, monkeypatch: pytest.MonkeyPatch) -> dict[str, Any] | str:
+    """What RosbagSource.collect gives for every topic (or the error), with or without emgpost_rosbag.bulk."""
+    monkeypatch.setattr(emgpost_rosbag, "FAST_READ", bulk)
+    try:
+        with emgpost_rosbag.RosbagSource(path) as source:
+            topics = sorted(source.topics())
+            sets = source.collect(topics)
+            notes = list(source.notes)
+    except InputError as exc:
+        return str(exc)
+    return {"notes": notes, **{t: (ms.msgtype, ms.log_ns.tolist(), list(ms.raws), ms.wire, ms.typename) for t, ms in sets.items()}}
+
+
+@pytest.mark.parametrize("compression", [None, "zstd"])
+def test_bulk_mcap_read_gives_what_rosbags_iterator_gives(compression: str | None, tmp_path: Path, demo: SyntheticDemo,
+                                                          emg: EmgStream, monkeypatch: pytest.MonkeyPatch) -> None:
+    mvc = bf.synthetic_emg(demo, rate=500.0, channels=8, seed=12)
+    path = bf.write_demo(demo, tmp_path / "b", "ros2-mcap", emg=emg, mvc=mvc, compression=compression)
+    fast, slow = _collected(path, True, monkeypatch), _collected(path, False, monkeypatch)
+    assert isinstance(fast, dict) and fast == slow
+    storage = next(path.glob("*.mcap"))
+    assert _collected(storage, True, monkeypatch) == _collected(storage, False, monkeypatch)
+    monkeypatch.setattr(emgpost_rosbag, "FAST_READ", True)
+    with emgpost_rosbag.RosbagSource(path) as source:
+        assert isinstance(source.collect([bf.POSE_TOPIC])[bf.POSE_TOPIC].raws, extract.PackedRaws)
+
+
 @pytest.mark.parametrize(("fmt", "compression"), [("ros1", "lz4"), ("ros1", "bz2"), ("ros2-mcap", "zstd"),
                                                   ("mcap-json", "zstd"), ("mcap-ros1", "lz4")])
 def test_compressed_files_read_the_same(fmt: str, compression: str, tmp_path: Path, demo: SyntheticDemo,
@@ -371,6 +398,13 @@ def test_real_bag(name: str) -> None:
         opts, pattern = want["also"]
         with pytest.raises(InputError, match=pattern):
             ROSBAG.read(path, opts)
+
+
+@needs_shared
+@pytest.mark.parametrize("name", sorted(n for n in ROS_BAGS if "mcap" in n))
+def test_bulk_mcap_read_of_real_bags(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    path = ROSBAGS / name
+    assert _collected(path, True, monkeypatch) == _collected(path, False, monkeypatch)
 
 
 @needs_shared

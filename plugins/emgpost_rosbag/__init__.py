@@ -18,6 +18,7 @@ are described in :mod:`emgpost.recording`.
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,7 @@ from emgpost.types import Demonstration, ReaderCapabilities
 
 from emgpost.recording import (
     MessageSet,
+    PackedRaws,
     TopicInfo,
     build,
     canonical_type,
@@ -40,6 +42,7 @@ from emgpost.recording import (
 )
 
 STORAGE_SUFFIXES = (".db3", ".mcap")
+FAST_READ = True  # emgpost_rosbag.bulk for MCAP storage; tests switch it off to compare with rosbags' iterator
 
 
 @functools.cache
@@ -47,6 +50,29 @@ def _bundled(ros2: bool) -> Any:
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_HUMBLE if ros2 else Stores.ROS1_NOETIC)
+
+
+@functools.lru_cache(maxsize=64)
+def _typestore(msg: bool, data: str, typename: str) -> Any:
+    """A typestore of one stored definition; shared by the topics (and files) that carry the same text.
+
+    rosbags generates a deserialiser per typestore on its first message (5-8 ms a type), so the EMG and
+    the MVC topic of one type, and the files of a batch, share one. Nothing registers into it later.
+    """
+    from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+
+    if msg:
+        types = get_types_from_msg(data, typename)
+    else:
+        types = {}
+        sep = "=" * 80 + "\n"
+        parts = data.split(sep)[1:] if data.startswith(f"{sep}IDL: ") else [data]
+        for part in parts:
+            idl = part.split("\n", 1)[1] if part.startswith("IDL: ") else part
+            types.update(get_types_from_idl(idl))
+    ts = get_typestore(Stores.EMPTY)
+    ts.register(types)
+    return ts
 
 
 def _storage_files(folder: Path) -> list[Path]:
@@ -156,23 +182,31 @@ class RosbagSource:
 
     # -- messages -------------------------------------------------------------------
 
-    def _gather(self, readers: Sequence[Any], topics: Sequence[str]) -> tuple[dict[str, list[Any]], dict[str, int]]:
-        got: dict[str, list[Any]] = {t: [] for t in topics}
+    def _gather(self, readers: Sequence[Any], topics: Sequence[str]) -> tuple[dict[str, _Messages], dict[str, int]]:
         expected = dict.fromkeys(topics, 0)
         with library_errors(self.path, f"cannot read the messages of the {self.label}"):
             for r in readers:
+                for c in r.connections:
+                    if c.topic in expected:
+                        expected[c.topic] += int(c.msgcount)
+            if FAST_READ and self.mode != "ros1":
+                from emgpost_rosbag import bulk
+
+                packed = bulk.collect(readers, topics)
+                if packed is not None:
+                    return {t: _Messages(*packed[t]) for t in topics}, expected
+            got: dict[str, list[Any]] = {t: [] for t in topics}
+            for r in readers:
                 conns = [c for c in r.connections if c.topic in got]
-                for c in conns:
-                    expected[c.topic] += int(c.msgcount)
                 if not conns:
                     continue
                 for conn, t, raw in r.messages(connections=conns):
                     got[conn.topic].append((t, raw, conn))
-        return got, expected
+        return {t: _Messages.of(self.path, t, items) for t, items in got.items()}, expected
 
     def collect(self, topics: Sequence[str]) -> dict[str, MessageSet]:
         got, expected = self._gather(self.readers, topics)
-        short = {t: (len(got[t]), expected[t]) for t in topics if len(got[t]) < expected[t]}
+        short = {t: (got[t].n, expected[t]) for t in topics if got[t].n < expected[t]}
         if short and self.mode == "dir" and (files := _storage_files(self.path)):
             readers = []
             with library_errors(self.path, "cannot open the storage files directly"):
@@ -182,7 +216,7 @@ class RosbagSource:
             finally:
                 for r in readers:
                     r.close()
-            if all(len(got2[t]) >= expected[t] for t in topics):
+            if all(got2[t].n >= expected[t] for t in topics):
                 desc = ", ".join(f"{t}: {a} of {b}" for t, (a, b) in short.items())
                 self.notes.append(f"metadata.yaml yielded only ({desc}) messages (its QoS or connections differ from the "
                                   f"storage files'); read the storage files {', '.join(f.name for f in files)} directly")
@@ -193,23 +227,25 @@ class RosbagSource:
                              f"the file is truncated or damaged")
         return {t: self._message_set(t, got[t]) for t in topics}
 
-    def _message_set(self, topic: str, items: list[Any]) -> MessageSet:
-        if not items:
+    def _message_set(self, topic: str, got: _Messages) -> MessageSet:
+        if not got.n:
             conns = [c for r in self.readers for c in r.connections if c.topic == topic]
             mt = canonical_type(conns[0].msgtype) if conns else ""
             return MessageSet(topic, mt, np.zeros(0, dtype=np.int64), [], lambda raw: None)
-        log = log_times(self.path, topic, [i[0] for i in items])
+        log, raws, conn_of = got.log, got.raws, got.conn_of
         if np.any(np.diff(log) < 0):  # several storage files: merge by time, stable
             order = np.argsort(log, kind="stable")
-            items = [items[k] for k in order]
-            log = log[order]
-        conns = {id(i[2]): i[2] for i in items}
+            log, conn_of = log[order], conn_of[order]
+            raws = PackedRaws(raws.buf, raws.starts[order], raws.lengths[order]) if isinstance(raws, PackedRaws) \
+                else [raws[k] for k in order]
+        # Connections in the order their first message comes, as the per-message path met them.
+        _u, first = np.unique(conn_of, return_index=True)
+        conns = {id(c): c for c in (got.conns[int(conn_of[k])] for k in np.sort(first))}
         defs = {(canonical_type(c.msgtype), c.msgdef.data) for c in conns.values()}
         if len(defs) > 1:
             raise InputError(f"{self.path}: topic {topic} mixes {len(defs)} message types/definitions across connections "
                              f"({', '.join(sorted({d[0] for d in defs}))}); emgpost reads one type per topic")
         conn = next(iter(conns.values()))
-        raws = [i[1] for i in items]
         try:
             ts, deser, typename = self._decoder(topic, conn)
         except InputError as exc:  # the messages are there; decoding them fails when (if) they are needed
@@ -219,7 +255,6 @@ class RosbagSource:
 
     def _decoder(self, topic: str, conn: Any) -> tuple[Any, Any, str]:
         from rosbags.interfaces import MessageDefinitionFormat
-        from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
         ros2 = self.mode != "ros1"
         typename = canonical_type(conn.msgtype)
@@ -236,20 +271,39 @@ class RosbagSource:
                               f"{'ROS 2 Humble' if ros2 else 'ROS 1 Noetic'} definition of {typename}")
         else:
             with library_errors(self.path, f"topic {topic}: cannot parse the definition of {typename}"):
-                if fmt == MessageDefinitionFormat.MSG:
-                    types = get_types_from_msg(data, typename)
-                else:
-                    types = {}
-                    sep = "=" * 80 + "\n"
-                    parts = data.split(sep)[1:] if data.startswith(f"{sep}IDL: ") else [data]
-                    for part in parts:
-                        idl = part.split("\n", 1)[1] if part.startswith("IDL: ") else part
-                        types.update(get_types_from_idl(idl))
-                ts = get_typestore(Stores.EMPTY)
-                ts.register(types)
+                ts = _typestore(fmt == MessageDefinitionFormat.MSG, data, typename)
             if typename not in ts.fielddefs:
                 raise InputError(f"{self.path}: topic {topic}: the definition stored in the file does not define {typename}")
         return ts, (ts.deserialize_ros1 if not ros2 else ts.deserialize_cdr), typename
+
+
+@dataclass
+class _Messages:
+    """One topic's messages as read: log times, payloads, and which connection each came on."""
+
+    log: np.ndarray  # (n,) int64 ns
+    raws: Sequence[bytes]  # list or PackedRaws
+    conn_of: np.ndarray  # (n,) index into conns
+    conns: list[Any]
+
+    @property
+    def n(self) -> int:
+        return len(self.raws)
+
+    @classmethod
+    def of(cls, path: Path, topic: str, items: list[Any]) -> _Messages:
+        """From rosbags' (log time, raw, connection) tuples."""
+        log = log_times(path, topic, [i[0] for i in items])
+        where: dict[int, int] = {}
+        conns: list[Any] = []
+        conn_of = np.empty(len(items), dtype=np.int64)
+        for k, i in enumerate(items):
+            j = where.get(id(i[2]))
+            if j is None:
+                j = where[id(i[2])] = len(conns)
+                conns.append(i[2])
+            conn_of[k] = j
+        return cls(log, [i[1] for i in items], conn_of, conns)
 
 
 def open_source(path: Path) -> Any:
