@@ -35,12 +35,13 @@ def shrink(blocks: tuple[ConeBlock, ...], distance: float) -> tuple[ConeBlock, .
     out = []
     for blk in blocks:
         h = np.array(blk.h)
+        g = blk.G if blk._g0 is None else blk._g0[None]  # shared rows: one norm, not one per sample
         if blk.kind == "nonneg":
-            h -= distance * np.linalg.norm(blk.G, axis=2)
+            h -= distance * np.linalg.norm(g, axis=2)
         elif blk.kind == "soc":
             # ||v|| <= t with v = h_v - G_v e: a smaller t by distance * ||G_v|| keeps a
             # ball of that radius (in e) around every point inside.
-            gv = np.linalg.norm(blk.G[:, 1:, :], axis=(1, 2)) / math.sqrt(max(1, blk.G.shape[1] - 1))
+            gv = np.linalg.norm(g[:, 1:, :], axis=(1, 2)) / math.sqrt(max(1, g.shape[1] - 1))
             h[:, 0] -= distance * np.maximum(gv, 1.0)
         out.append(ConeBlock(kind=blk.kind, label=blk.label, samples=blk.samples, G=blk.G, h=h))
     return tuple(out)

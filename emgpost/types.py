@@ -200,11 +200,12 @@ class ConeBlock:
             g0 = np.array(self.G[0])
             g0.setflags(write=False)
         m = self.G.shape[1]
-        pairs = (
-            self.kind == "nonneg" and m % 2 == 0 and k > 0
-            and bool(np.array_equal(self.h[:, : m // 2], self.h[:, m // 2 :]))
-            and bool(np.array_equal(self.G[:, : m // 2], -self.G[:, m // 2 :]))
-        )
+        pairs = self.kind == "nonneg" and m % 2 == 0 and k > 0
+        if pairs:  # on the shared rows where there are some: no per-sample temporaries
+            g = self.G if g0 is None else g0[None]
+            pairs = bool(np.array_equal(g[:, : m // 2], -g[:, m // 2 :]))
+            if pairs and not (self.h.strides[1] == 0 and m > 1):
+                pairs = bool(np.array_equal(self.h[:, : m // 2], self.h[:, m // 2 :]))
         span = None
         if k and self.samples[-1] - self.samples[0] == k - 1 and bool(np.all(np.diff(self.samples) == 1)):
             span = (int(self.samples[0]), int(self.samples[-1]) + 1)
