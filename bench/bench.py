@@ -1,18 +1,25 @@
 """Fit benchmark: N search, constrained solve, verification — emgpost vs the baselines.
 
-    python bench/bench.py                    # 1 s, 10 s, 60 s demos at 1 kHz
-    python bench/bench.py --durations 600    # the 10 min demo
-    python bench/bench.py --json out.json    # also write the figures
+    python bench/bench.py                      # 1 s, 10 s, 60 s demos at 1 kHz, then `emgpost run` on 60 s
+    python bench/bench.py --durations 600      # the 10 min demo (no full formulation, no linear search)
+    python bench/bench.py --json out.json      # also write every figure
 
 For each demo × constraint set × solver it prints the median of ``--repeat``
-runs of: the default (fast) N search and the paper's linear search (N found,
-solves, seconds), the working-set constrained solve, the full formulation (all
-samples handed to the solver at once) on the same backend, their ratio, the
-verification of every sample, J1, J2, the relative J difference between the
-two formulations and the worst margin. cvxpy is used as a further baseline
-when installed (it is not a dependency). Peak memory is the process's peak
-resident set size after each demo (ru_maxrss). Every ratio is measured in the
-same run.
+runs of: the default N search and the paper's linear one (N found, solves,
+seconds), the working-set constrained solve (rounds, solver iterations), the
+verification of every sample, and their sum (the fit); then, once each, the
+full formulation (every sample's rows handed to the same backend) and the
+same problem written in cvxpy (solved by Clarabel), the ratios of their time
+to the fit's, and the relative J differences, all measured in the same run.
+Each demo runs in its own process, so the peak resident memory reported is
+that demo's. The smoothing is duration-invariant by default (``--smoothing``
+μ in s³, λ = μ n / T³: the same trade-off per second of motion; μ = 3.6e-5
+is λ = 1e-5 at 60 s); ``--lam`` fixes the paper's λ instead.
+
+Last, ``emgpost run`` is timed as a user runs it (a new process) on the 60 s
+demo as a ROS 2 MCAP bag with 8-channel raw EMG at 1 kHz, exporting the
+spline JSON and the sampled CSV, next to the start-up and import time of
+the same interpreter, with the stage times from the manifest.
 """
 
 from __future__ import annotations
@@ -21,18 +28,22 @@ import argparse
 import json
 import resource
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.interpolate import BSpline as SciBSpline
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from emgpost import allocator, fit, plugins, problem  # noqa: E402
+from emgpost import spline as bs  # noqa: E402
 from emgpost.synth import experiment1_demo  # noqa: E402
-from emgpost.types import Demonstration, ToleranceProfile  # noqa: E402
+from emgpost.types import ConeBlock, Demonstration, ToleranceProfile  # noqa: E402
 from emgpost.verify import verify  # noqa: E402
 
 
@@ -45,44 +56,56 @@ def median_time(fn: Any, repeat: int) -> tuple[float, Any]:
     return statistics.median(times), out
 
 
-def cvxpy_solve(u: np.ndarray, q: np.ndarray, blocks: tuple, n: int, lam: float) -> float | None:
+def cvxpy_solve(u: np.ndarray, q: np.ndarray, blocks: tuple[ConeBlock, ...], n: int, lam: float) -> tuple[float, float] | None:
+    """The problem as a user would write it in cvxpy (sparse B; exact J2 by 2-point Gauss per span); (seconds, J)."""
     try:
         import cvxpy as cp
     except ImportError:
         return None
-    system = fit.System(u, q, np.ones(len(u)), n)
-    b = system.design.toarray()
-    g = system.gram.toarray()
-    p = cp.Variable((n + 1, q.shape[1]))
-    cons = [p[0] == q[0], p[n] == q[-1]]
-    e = b @ p - q
-    for blk in blocks:
-        if blk.kind == "nonneg":
-            for r in range(blk.G.shape[1]):
-                cons.append(cp.sum(cp.multiply(blk.G[:, r, :], e[blk.samples]), axis=1) <= blk.h[:, r])
-        else:
-            v = cp.hstack([cp.reshape(cp.sum(cp.multiply(blk.G[:, r, :], e[blk.samples]), axis=1), (len(blk.samples), 1), order="C") for r in range(1, blk.G.shape[1])])
-            cons.append(cp.SOC(blk.h[:, 0], -v + blk.h[:, 1:], axis=1))
-    chol = np.linalg.cholesky(g + 1e-12 * np.eye(n + 1))
-    obj = cp.sum_squares(e) + lam * cp.sum_squares(chol.T @ p)
     t0 = time.perf_counter()
-    cp.Problem(cp.Minimize(obj), cons).solve(solver="CLARABEL")
-    return time.perf_counter() - t0
+    knots = bs.clamped_uniform_knots(n + 1)
+    design = bs.design_matrix(knots, 3, u)
+    # s'' is linear on each span: 2-point Gauss-Legendre is exact for ∫ ||s''||²
+    edges = np.linspace(0.0, 1.0, n - 1)
+    mid, half = (edges[1:] + edges[:-1]) / 2, (edges[1:] - edges[:-1]) / 2
+    gauss = np.concatenate([mid - half / np.sqrt(3), mid + half / np.sqrt(3)])
+    weights = np.concatenate([half, half])
+    d2 = np.sqrt(weights)[:, None] * SciBSpline(knots, np.eye(n + 1), 3).derivative(2)(gauss)
+    p = cp.Variable((n + 1, q.shape[1]))
+    e = design @ p - q
+    cons = [p[0] == q[0], p[n] == q[-1]]
+    for blk in blocks:
+        es = e[blk.samples]
+        lin = [cp.sum(cp.multiply(np.asarray(blk.G[:, r, :]), es), axis=1) for r in range(blk.G.shape[1])]
+        if blk.kind == "nonneg":
+            cons += [lin[r] <= np.asarray(blk.h[:, r]) for r in range(len(lin))]
+        elif blk.kind == "zero":
+            cons += [lin[r] == np.asarray(blk.h[:, r]) for r in range(len(lin))]
+        else:
+            v = cp.vstack([np.asarray(blk.h[:, r]) - lin[r] for r in range(1, len(lin))]).T
+            cons.append(cp.SOC(np.asarray(blk.h[:, 0]) - lin[0], v, axis=1))
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(e) + lam * cp.sum_squares(d2 @ p)), cons)
+    prob.solve(solver="CLARABEL")
+    return time.perf_counter() - t0, float(prob.value)
 
 
 def bench_demo(duration: float, host: plugins.Host, args: argparse.Namespace) -> list[dict[str, Any]]:
     synth = experiment1_demo(duration=duration, rate=1000.0, seed=11)
     demo = Demonstration(t=synth.t, q=synth.q, axes=("x", "y", "z"), sigma=synth.sigma)
+    del synth
     u, w = fit.sample_parameters(demo.t), np.ones(demo.n)
+    lam = args.lam if args.lam is not None else args.smoothing * demo.n / demo.duration**3
     rho = host.registry.mappers["linear"].map(demo.sigma, 0.005, 0.025, {})
     tol = ToleranceProfile(rho=rho)
     scale = float(np.median(rho))
+    print(f"        {duration:g} s demo: {demo.n} samples, λ = {lam:.3g}", file=sys.stderr, flush=True)
     rows = []
     for cname in args.constraints:
         exact = host.registry.constraint_sets[cname].rows(demo, u, tol, {}).blocks
+        shrunk = problem.shrink(exact, 1e-6)
         for sname in args.solvers:
             solver = host.registry.solvers[sname]
-            blocks = problem.shrink(exact, 1e-6)
+            blocks = shrunk
             if "soc" in {b.kind for b in blocks} and not solver.capabilities.second_order_cones:
                 blocks, _ = problem.inscribe(blocks)
             t_fast, fast = median_time(lambda b=blocks: fit.search_n(u, demo.q, w, b, method="fast"), args.repeat)
@@ -91,35 +114,36 @@ def bench_demo(duration: float, host: plugins.Host, args: argparse.Namespace) ->
             else:
                 t_lin, lin = None, None
             n = fast.N
-            t_ws, ws = median_time(lambda b=blocks, s=solver: fit.solve_constrained(u, demo.q, w, b, n, args.lam, s, scale=scale), args.repeat)
+            t_ws, ws = median_time(lambda b=blocks, s=solver: fit.solve_constrained(u, demo.q, w, b, n, lam, s, scale=scale), args.repeat)
             t_ver, check = median_time(lambda r=ws: verify(r.spline, u, demo.t, demo.q, exact, tolerance=1e-7 * scale), args.repeat)
             row: dict[str, Any] = {
-                "duration_s": duration, "samples": demo.n, "constraints": cname, "solver": sname,
-                "N_fast": fast.N, "solves_fast": fast.solves, "search_fast_s": t_fast,
+                "duration_s": duration, "samples": demo.n, "lambda": lam, "constraints": cname, "solver": sname,
+                "N_fast": fast.N, "solves_fast": fast.solves, "coarse_solves_fast": fast.coarse_solves, "search_fast_s": t_fast,
                 "N_linear": lin.N if lin else None, "solves_linear": lin.solves if lin else None, "search_linear_s": t_lin,
                 "N_diff": fast.N - lin.N if lin else None,
                 "solve_ws_s": t_ws, "rounds": len(ws.rounds), "iterations": ws.solution.iterations if ws.solution else 0,
+                "working_set_samples": int(ws.rounds[-1]["samples"]) if ws.rounds else 0,
                 "verify_s": t_ver, "J1": ws.J1, "J2": ws.J2, "J": ws.J, "worst_margin_m": check.worst_margin,
-                "fit_total_s": t_fast + t_ws + t_ver,
+                "verified": bool(check.passed), "fit_total_s": t_fast + t_ws + t_ver,
             }
             if duration <= args.full_max:
-                t_full, full = median_time(lambda b=blocks, s=solver: fit.solve_constrained(u, demo.q, w, b, n, args.lam, s, scale=scale, strategy="full"), 1)
+                t_full, full = median_time(lambda b=blocks, s=solver: fit.solve_constrained(u, demo.q, w, b, n, lam, s, scale=scale, strategy="full"), 1)
                 row.update(solve_full_s=t_full, speedup_vs_full=t_full / t_ws, J_rel_diff=abs(full.J - ws.J) / full.J)
-            if args.cvxpy and duration <= args.full_max and sname == args.solvers[0]:
-                t_cvx = cvxpy_solve(u, demo.q, exact, n, args.lam)
-                if t_cvx is not None:
-                    row.update(cvxpy_s=t_cvx, speedup_vs_cvxpy=t_cvx / (t_fast + t_ws + t_ver))
+            if args.cvxpy_max >= duration and sname == "clarabel":
+                got = cvxpy_solve(u, demo.q, shrunk, n, lam)
+                if got is not None:
+                    row.update(cvxpy_s=got[0], speedup_vs_cvxpy=got[0] / row["fit_total_s"], J_rel_diff_cvxpy=abs(got[1] - ws.J) / got[1])
             rows.append(row)
-            print(format_row(row), flush=True)
+            print(format_row(row), file=sys.stderr, flush=True)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     for r in rows:
         r["peak_rss_mb"] = peak
-    print(f"        peak resident memory after the {duration:g} s demo: {peak:.0f} MB", flush=True)
+    print(f"        peak resident memory of the {duration:g} s demo's process: {peak:.0f} MB", file=sys.stderr, flush=True)
     return rows
 
 
-HEADER = (f"{'demo':>6} {'set':<9}{'solver':<10}{'N':>5}{'ΔN':>4}{'search':>8}{'linear':>8}{'solve':>8}"
-          f"{'full':>9}{'×full':>7}{'verify':>8}{'fit':>8}{'J rel':>9}{'margin µm':>10}")
+HEADER = (f"{'demo':>6} {'set':<9}{'solver':<10}{'N':>5}{'ΔN':>4}{'search':>8}{'linear':>8}{'solve':>8}{'rnd':>4}"
+          f"{'verify':>8}{'fit':>8}{'full':>9}{'×full':>7}{'cvxpy':>9}{'×cvx':>6}{'J rel':>9}{'margin µm':>10}")
 
 
 def format_row(r: dict[str, Any]) -> str:
@@ -128,11 +152,76 @@ def format_row(r: dict[str, Any]) -> str:
 
     full = r.get("solve_full_s")
     ratio = f"{r['speedup_vs_full']:7.1f}" if full is not None else "      -"
-    jrel = f"{r['J_rel_diff']:9.1e}" if full is not None else "        -"
+    cvx = r.get("cvxpy_s")
+    cratio = f"{r['speedup_vs_cvxpy']:6.0f}" if cvx is not None else "     -"
+    jrel = max([r[k] for k in ("J_rel_diff", "J_rel_diff_cvxpy") if k in r], default=None)
+    jrel_s = f"{jrel:9.1e}" if jrel is not None else "        -"
     dn = f"{r['N_diff']:>4}" if r["N_diff"] is not None else "   -"
     return (f"{r['duration_s']:5.0f}s {r['constraints']:<9}{r['solver']:<10}{r['N_fast']:>5}{dn}"
-            f"{ms(r['search_fast_s'])}{ms(r['search_linear_s'])}{ms(r['solve_ws_s'])}{ms(full, 9)}{ratio}"
-            f"{ms(r['verify_s'])}{ms(r['fit_total_s'])}{jrel}{r['worst_margin_m'] * 1e6:10.3f}")
+            f"{ms(r['search_fast_s'])}{ms(r['search_linear_s'])}{ms(r['solve_ws_s'])}{r['rounds']:>4}"
+            f"{ms(r['verify_s'])}{ms(r['fit_total_s'])}{ms(full, 9)}{ratio}{ms(cvx, 9)}{cratio}{jrel_s}"
+            f"{r['worst_margin_m'] * 1e6:10.3f}")
+
+
+def emgpost_command() -> list[str]:
+    script = Path(sys.executable).with_name("emgpost")
+    return [str(script)] if script.exists() else [sys.executable, "-c", "from emgpost.cli import console; console()"]
+
+
+def bench_run(repeat: int) -> dict[str, Any]:
+    """`emgpost run` in a new process on the 60 s MCAP demo with raw EMG, spline JSON + CSV out."""
+    from emgpost import bagfixtures
+
+    with tempfile.TemporaryDirectory(prefix="emgpost-bench-") as tmp:
+        demo = experiment1_demo(duration=60.0, rate=1000.0, seed=11)
+        emg = bagfixtures.synthetic_emg(demo, rate=1000.0, channels=8, seed=11)
+        mvc = bagfixtures.synthetic_emg(demo, rate=1000.0, channels=8, seed=12)
+        bag = bagfixtures.write_demo(demo, Path(tmp) / "demo60", "ros2-mcap", emg=emg, mvc=mvc)
+        startup = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-c", "import emgpost.cli, emgpost.pipeline; from emgpost import plugins; plugins.load()"], check=True)
+            startup.append(time.perf_counter() - t0)
+        walls, stages = [], []
+        for i in range(repeat):
+            out = Path(tmp) / f"out{i}"
+            t0 = time.perf_counter()
+            subprocess.run([*emgpost_command(), "run", "--quiet", str(bag), "--out", str(out), "--export", "spline-json,samples-csv"],
+                           check=True, capture_output=True)
+            walls.append(time.perf_counter() - t0)
+            stages.append(json.loads((out / "manifest.json").read_text())["timing_s"])
+        stage = {k: statistics.median(s[k] for s in stages) for k in stages[0]}
+        return {"wall_s": statistics.median(walls), "startup_imports_s": statistics.median(startup),
+                "beyond_startup_s": statistics.median(walls) - statistics.median(startup), "stages_s": stage,
+                "samples": demo.t.size, "emg_channels": 8, "exports": ["spline-json", "samples-csv"]}
+
+
+def summary(rows: list[dict[str, Any]]) -> list[str]:
+    out = []
+    diffs = [r["N_diff"] for r in rows if r["N_diff"] is not None]
+    if diffs:
+        nz = [d for d in diffs if d]
+        out.append(f"fast vs linear N search: same N in {len(diffs) - len(nz)} of {len(diffs)} cases; "
+                   f"otherwise fast N is above by {min(nz)}..{max(nz)} (median {statistics.median(nz):g})" if nz
+                   else f"fast vs linear N search: same N in all {len(diffs)} cases")
+    by = {(r["duration_s"], r["constraints"], r["solver"]): r for r in rows}
+    durations = sorted({r["duration_s"] for r in rows})
+    if 60.0 in durations and len(durations) > 1 and max(durations) > 60.0:
+        long = max(durations)
+        for (dur, c, s), r in sorted(by.items()):
+            if dur == long and (60.0, c, s) in by:
+                out.append(f"{long:g} s / 60 s fit time, {c} on {s}: {r['fit_total_s'] / by[(60.0, c, s)]['fit_total_s']:.1f}x "
+                           f"for {long / 60:g}x the samples")
+    jr = [r["J_rel_diff"] for r in rows if "J_rel_diff" in r]
+    if jr:
+        out.append(f"working set vs full formulation: J within {max(jr):.1e} relative in {len(jr)} cases; "
+                   f"speed-up {min(r['speedup_vs_full'] for r in rows if 'J_rel_diff' in r):.0f}x.."
+                   f"{max(r['speedup_vs_full'] for r in rows if 'J_rel_diff' in r):.0f}x")
+    jc = [r for r in rows if "J_rel_diff_cvxpy" in r]
+    if jc:
+        out.append(f"fit vs cvxpy (Clarabel): J within {max(r['J_rel_diff_cvxpy'] for r in jc):.1e} relative; "
+                   f"speed-up {min(r['speedup_vs_cvxpy'] for r in jc):.0f}x..{max(r['speedup_vs_cvxpy'] for r in jc):.0f}x")
+    return out
 
 
 def main() -> None:
@@ -141,22 +230,66 @@ def main() -> None:
     ap.add_argument("--constraints", nargs="+", default=["box", "ball", "cylinder"])
     ap.add_argument("--solvers", nargs="+", default=None)
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--lam", type=float, default=1e-5)
+    ap.add_argument("--smoothing", type=float, default=3.6e-5, help="μ [s³]: λ = μ n / T³ (default: λ = 1e-5 at 60 s)")
+    ap.add_argument("--lam", type=float, default=None, help="a fixed λ on u in [0, 1] instead of --smoothing")
     ap.add_argument("--full-max", type=float, default=60.0, help="run the full formulation up to this duration [s]")
     ap.add_argument("--linear-max", type=float, default=60.0, help="run the paper's linear N search up to this duration [s]")
-    ap.add_argument("--cvxpy", action="store_true", help="also time the problem written in cvxpy (if installed)")
+    ap.add_argument("--cvxpy-max", type=float, default=60.0, help="run the cvxpy baseline (if installed) up to this duration [s]")
+    ap.add_argument("--no-run", action="store_true", help="skip timing `emgpost run` on the 60 s MCAP demo")
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--worker", type=float, help=argparse.SUPPRESS)  # one demo, in this process; rows as JSON on stdout
     args = ap.parse_args()
     tuned = allocator.tune()
-    print(f"allocator: {'glibc thresholds raised (emgpost.allocator)' if tuned else 'system default'}")
     host = plugins.load()
     args.solvers = args.solvers or sorted(host.registry.solvers)
-    print("times in ms (median); 'full' = every sample handed to the solver at once; ΔN = fast N - linear N")
-    print(HEADER)
-    rows = [r for d in args.durations for r in bench_demo(d, host, args)]
+    if args.worker is not None:
+        print(json.dumps(bench_demo(args.worker, host, args)))
+        return
+    try:
+        import cvxpy  # noqa: F401
+
+        has_cvxpy = True
+    except ImportError:
+        has_cvxpy = False
+    print(f"allocator: {'glibc thresholds raised (emgpost.allocator)' if tuned else 'system default'}; "
+          f"cvxpy baseline: {'yes' if has_cvxpy else 'not installed (pip install -e .[bench])'}")
+    print("times in ms (median); fit = search + solve + verify; full = every sample's rows handed to the same backend;")
+    print("cvxpy = the same problem in cvxpy on Clarabel (clarabel rows); ΔN = default N - linear N")
+    print(HEADER, flush=True)
+    rows: list[dict[str, Any]] = []
+    for d in args.durations:
+        cmd = [sys.executable, __file__, *_strip(sys.argv[1:], "--json"), "--worker", str(d)]
+        proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=True)
+        rows += json.loads(proc.stdout)
+    for line in summary(rows):
+        print(line)
+    report: dict[str, Any] = {"rows": rows}
+    if not args.no_run:
+        run = bench_run(max(3, args.repeat // 2 + 1))
+        report["emgpost_run"] = run
+        stages = ", ".join(f"{k} {v * 1e3:.0f}" for k, v in run["stages_s"].items() if k != "total")
+        print(f"emgpost run, 60 s MCAP with 8-channel raw EMG -> spline JSON + CSV: {run['wall_s']:.2f} s wall, "
+              f"{run['startup_imports_s']:.2f} s start-up and imports, {run['beyond_startup_s']:.2f} s beyond")
+        print(f"  stages (ms, median): {stages}; total {run['stages_s']['total'] * 1e3:.0f}")
     if args.json:
-        args.json.write_text(json.dumps(rows, indent=1))
+        args.json.write_text(json.dumps(report, indent=1))
         print(f"wrote {args.json}")
+
+
+def _strip(argv: list[str], flag: str) -> list[str]:
+    """argv without ``flag`` and its value."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+            continue
+        if a == flag:
+            skip = True
+            continue
+        if a.startswith(flag + "="):
+            continue
+        out.append(a)
+    return out
 
 
 if __name__ == "__main__":
