@@ -31,6 +31,7 @@ ADC codes all work, because σ is a ratio against an e_max in the same units).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -125,13 +126,18 @@ def _check_fs(fs: float, what: str = "fs") -> float:
 
 
 def chain_sos(fs: float, options: EmgChainOptions = _DEFAULT) -> FloatArray:
-    """Second-order sections of notch(es) + high-pass at ``fs``, shape (k, 6).
+    """Second-order sections of notch(es) + high-pass at ``fs``, shape (k, 6) (a fresh copy).
 
     Raises UsageError if the high-pass or the mains frequency is at or above
     the Nyquist frequency (e.g. a 200 Hz Myo with a 20 Hz high-pass is fine,
     a 100 Hz stream with a 60 Hz notch is not).
     """
-    fs = _check_fs(fs)
+    return _chain_sos(_check_fs(fs), options).copy()
+
+
+@functools.lru_cache(maxsize=32)
+def _chain_sos(fs: float, options: EmgChainOptions) -> FloatArray:
+    # scipy's filter design costs ~2 ms; one job designs the same chain for the MVC, the demo and the pad length.
     nyq = fs / 2.0
     if options.highpass_hz >= nyq:
         raise UsageError(f"high-pass {options.highpass_hz} Hz is not below the Nyquist frequency "
@@ -158,27 +164,43 @@ def chain_sos(fs: float, options: EmgChainOptions = _DEFAULT) -> FloatArray:
 # --------------------------------------------------------------------------- envelope
 
 
-def _moving_mean(v: FloatArray, m: FloatArray, w: int, causal: bool) -> FloatArray:
-    """Mean of ``v`` over the present samples (mask ``m``) in a window of ``w``, per column.
+def _moving_mean(v: FloatArray, m: FloatArray | None, w: int, causal: bool) -> FloatArray:
+    """Mean of ``v`` over the present samples (mask ``m``, None: all present) in a window of ``w``, per column.
 
     Centred: [i - h, i + h]; trailing: [i - w + 1, i]. Near the ends the window is
     truncated and the mean taken over what is there, so the edges are not biased low.
     """
     n = v.shape[0]
     c = np.zeros((n + 1,) + v.shape[1:])
-    np.cumsum(v * m, axis=0, out=c[1:])
-    cm = np.zeros((n + 1,) + v.shape[1:])
-    np.cumsum(m, axis=0, out=cm[1:])
-    i = np.arange(n)
+    np.cumsum(v if m is None else v * m, axis=0, out=c[1:])
     if causal:
-        lo, hi = np.maximum(i - w + 1, 0), i + 1
+        lo_off, hi_off = -w + 1, 1
     else:
         h = (w - 1) // 2
-        lo, hi = np.maximum(i - h, 0), np.minimum(i + h + 1, n)
-    s, k = c[hi] - c[lo], cm[hi] - cm[lo]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.where(k > 0, s / np.where(k > 0, k, 1.0), np.nan)
-    return np.maximum(out, 0.0)  # cumsum cancellation can leave -1e-18
+        lo_off, hi_off = -h, h + 1
+    # Window sums c[hi] - c[lo] with hi = min(i + hi_off, n), lo = max(i + lo_off, 0): slices where
+    # neither bound is clipped, indices only at the ends; the same subtractions as one gather.
+    a, b = min(max(-lo_off, 0), n), max(min(n - hi_off + 1, n), 0)
+    a = min(a, b)
+    i_end = np.concatenate([np.arange(a), np.arange(b, n)])
+    lo_e, hi_e = np.maximum(i_end + lo_off, 0), np.minimum(i_end + hi_off, n)
+    s = np.empty_like(c[1:])
+    s[a:b] = c[a + hi_off:b + hi_off] - c[a + lo_off:b + lo_off]
+    s[i_end] = c[hi_e] - c[lo_e]
+    if m is None:
+        k = np.empty(n)
+        k[a:b] = hi_off - lo_off
+        k[i_end] = hi_e - lo_e
+        out = s / k.reshape((n,) + (1,) * (v.ndim - 1))
+    else:
+        cm = np.zeros((n + 1,) + v.shape[1:])
+        np.cumsum(m, axis=0, out=cm[1:])
+        k = np.empty_like(s)
+        k[a:b] = cm[a + hi_off:b + hi_off] - cm[a + lo_off:b + lo_off]
+        k[i_end] = cm[hi_e] - cm[lo_e]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = np.where(k > 0, s / np.where(k > 0, k, 1.0), np.nan)
+    return np.maximum(out, 0.0, out=out)  # cumsum cancellation can leave -1e-18
 
 
 def _filter(x: FloatArray, sos: FloatArray, causal: bool) -> FloatArray:
@@ -188,7 +210,8 @@ def _filter(x: FloatArray, sos: FloatArray, causal: bool) -> FloatArray:
         zi = signal.sosfilt_zi(sos)[:, :, None] * x[0][None, None, :]
         y, _ = signal.sosfilt(sos, x, axis=0, zi=zi)
         return y
-    return signal.sosfiltfilt(sos, x, axis=0)
+    # Channel-major and contiguous: scipy filters along the last axis and would transpose for each pass.
+    return signal.sosfiltfilt(sos, np.ascontiguousarray(x.T), axis=-1).T
 
 
 def envelope(x: npt.ArrayLike, fs: float, options: EmgChainOptions = _DEFAULT, *,
@@ -217,11 +240,16 @@ def envelope(x: npt.ArrayLike, fs: float, options: EmgChainOptions = _DEFAULT, *
         x = x[:, None]
     if x.ndim != 2:
         raise InputError(f"EMG must be (n,) or (n, channels), got shape {x.shape}")
-    m = np.ones(x.shape) if mask is None else np.asarray(mask, dtype=np.float64).reshape(x.shape)
-    xs = np.where(m > 0, x, 0.0)
-    if mask is not None and np.any(m > 0):  # zero-fill around the mean, not around 0 codes
-        mean = np.sum(xs, axis=0) / np.maximum(np.sum(m, axis=0), 1.0)
-        xs = np.where(m > 0, x, mean)
+    mb = None if mask is None else np.asarray(mask, dtype=bool).reshape(x.shape)
+    if mb is not None and mb.all():
+        mb = None  # nothing missing: the mask changes nothing below
+    m = None if mb is None else mb.astype(np.float64)
+    xs = x
+    if mb is not None:
+        xs = np.where(mb, x, 0.0)
+        if mb.any():  # zero-fill around the mean, not around 0 codes
+            mean = np.sum(xs, axis=0) / np.maximum(np.sum(m, axis=0), 1.0)
+            xs = np.where(mb, x, mean)
     if not np.all(np.isfinite(xs)):
         raise InputError("EMG has NaN or infinite samples; pass them as missing through stiffness() "
                          "or mask them")
@@ -395,7 +423,7 @@ def calibrate(
     # Detect on a smoothed envelope: the raw RMS fluctuates ~5 % at MVC and
     # would split one squeeze into many above a fixed threshold.
     ws = max(1, int(round(smooth_s * fs)))
-    sm = _moving_mean(s[:, None], np.ones((s.size, 1)), ws | 1, False)[:, 0]
+    sm = _moving_mean(s[:, None], None, ws | 1, False)[:, 0]
     rest = float(np.percentile(sm, 5.0)) if rest_level is None else float(rest_level)
     # The peak is the 95th percentile, not the max: one onset spike must not
     # set the detection threshold (squeezes fill far more than 5 % of an MVC).
@@ -522,47 +550,61 @@ def _flag_channels(x: FloatArray, present: npt.NDArray[np.bool_], tg: FloatArray
     k = x.shape[0]
     if k < w:
         return flags
-    m = present.astype(np.float64)
+    nc = x.shape[1]
+    whole = bool(present.all())  # the usual case: no masks to apply, every window full
     # Remove each channel's offset first: running sums of raw codes around 2048
     # would lose the small variances to cancellation.
-    off = np.array([np.median(x[present[:, ch], ch]) if present[:, ch].any() else 0.0
-                    for ch in range(x.shape[1])])
-    xs = np.where(present, x - off, 0.0)
-    c1 = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(xs, axis=0)])
-    c2 = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(xs * xs, axis=0)])
-    cn = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(m, axis=0)])
-    n_w = cn[w:] - cn[:-w]
+    if whole:
+        off = np.median(x, axis=0)
+        xs = x - off
+    else:
+        off = np.array([np.median(x[present[:, ch], ch]) if present[:, ch].any() else 0.0 for ch in range(nc)])
+        xs = np.where(present, x - off, 0.0)
+    c1 = np.zeros((k + 1, nc))
+    np.cumsum(xs, axis=0, out=c1[1:])
+    c2 = np.zeros((k + 1, nc))
+    np.cumsum(xs * xs, axis=0, out=c2[1:])
+    if whole:
+        n_w = np.float64(w)  # the window counts are exact integers either way
+    else:
+        cn = np.zeros((k + 1, nc))
+        np.cumsum(present, axis=0, out=cn[1:])
+        n_w = cn[w:] - cn[:-w]
     with np.errstate(invalid="ignore", divide="ignore"):
         mu = (c1[w:] - c1[:-w]) / n_w
         var = np.maximum((c2[w:] - c2[:-w]) / n_w - mu * mu, 0.0)
-    full = n_w >= 0.9 * w  # judge only windows that are (nearly) all present
-    sd = np.sqrt(var[full])
+    full = np.ones(var.shape, dtype=bool) if whole else n_w >= 0.9 * w  # judge only (nearly) complete windows
+    sd = np.sqrt(var.ravel() if whole else var[full])
     ref = float(np.median(sd)) if sd.size else float("nan")
     # Flat relative to the armband's typical spread; an exact zero is flat whatever the scale.
     scale = np.abs(xs).max() if np.isfinite(ref) and ref == 0 else ref
     thr = (flat_rel * scale) ** 2 if np.isfinite(scale) else 0.0
     flat_win = full & (var <= thr + 1e-30 * (1.0 + mu * mu))
-    # A flagged window [i, i + w) flags all w samples it covers: sample j is
-    # covered if any window starting in [j - w + 1, j] is flagged.
-    cw = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(flat_win, axis=0)])
-    j = np.arange(k)
-    hi_i, lo_i = np.minimum(j, flat_win.shape[0] - 1) + 1, np.maximum(j - w + 1, 0)
-    covered = (cw[hi_i] - cw[np.minimum(lo_i, hi_i)]) > 0.5
-    for ch in range(x.shape[1]):
-        for a, b in _runs(covered[:, ch] & present[:, ch]):
-            flags.append(ChannelFlag(channel=ch, kind="flat", start=float(tg[a]), end=float(tg[b - 1]),
-                                     samples=b - a))
-    for ch in range(x.shape[1]):
-        v = x[present[:, ch], ch]
+    if flat_win.any():
+        # A flagged window [i, i + w) flags all w samples it covers: sample j is
+        # covered if any window starting in [j - w + 1, j] is flagged.
+        cw = np.concatenate([np.zeros((1, nc)), np.cumsum(flat_win, axis=0)])
+        j = np.arange(k)
+        hi_i, lo_i = np.minimum(j, flat_win.shape[0] - 1) + 1, np.maximum(j - w + 1, 0)
+        covered = (cw[hi_i] - cw[np.minimum(lo_i, hi_i)]) > 0.5
+        for ch in range(nc):
+            for a, b in _runs(covered[:, ch] & present[:, ch]):
+                flags.append(ChannelFlag(channel=ch, kind="flat", start=float(tg[a]), end=float(tg[b - 1]),
+                                         samples=b - a))
+    # Sorted samples per channel give the range and the code step (smallest gap between distinct values).
+    srt = np.sort(np.ascontiguousarray(x.T), axis=-1) if whole else None
+    for ch in range(nc):
+        v = srt[ch] if srt is not None else np.sort(x[present[:, ch], ch])
         if v.size == 0:
             continue
-        lo, hi = (float(v.min()), float(v.max())) if full_scale is None else full_scale
+        lo, hi = (float(v[0]), float(v[-1])) if full_scale is None else full_scale
         if lo == hi:
             continue  # constant: flat, not clipped
-        u = np.unique(v)
-        step = float(np.min(np.diff(u))) if u.size > 1 else 1.0  # the code step (LSB)
+        dv = np.diff(v)
+        dv = dv[dv > 0]
+        step = float(dv.min()) if dv.size else 1.0  # the code step (LSB)
         tol = 1e-9 * max(abs(lo), abs(hi), 1.0)
-        col = np.where(present[:, ch], x[:, ch], np.nan)
+        col = x[:, ch] if whole else np.where(present[:, ch], x[:, ch], np.nan)
         hit = np.zeros(k, dtype=bool)
         for edge, inward in ((hi, -1.0), (lo, 1.0)):
             at = np.abs(col - edge) <= tol
@@ -738,7 +780,7 @@ def stiffness(
         # A 50 Hz notch on a 60 Hz recording leaves the mains in Σe: say so.
         a, b = max(segments, key=lambda ab: ab[1] - ab[0])
         if b - a >= int(2 * fs):
-            seg = np.where(present[a:b], grid[a:b], np.median(grid[a:b], axis=0))
+            seg = grid[a:b] if present[a:b].all() else np.where(present[a:b], grid[a:b], np.median(grid[a:b], axis=0))
             rep = detect_mains(seg, fs)
             if rep.frequency is not None and rep.frequency != opts.mains_hz:
                 ratio, chan = ((rep.ratio_60, rep.channel_60) if rep.frequency == 60.0
@@ -812,7 +854,8 @@ def detect_mains(x: npt.ArrayLike, fs: float, *, threshold: float = 5.0) -> Main
     if fs / 2.0 <= 62.0:
         raise UsageError(f"a {fs} Hz recording cannot show 60 Hz mains (Nyquist {fs / 2} Hz)")
     nper = min(x.shape[0], int(round(2.0 * fs)))  # 0.5 Hz bins
-    f, p = signal.welch(x, fs=fs, nperseg=nper, axis=0, detrend="constant")  # "linear" costs a least-squares fit per segment (0.8 s for 60 s x 8 ch)
+    f, p = signal.welch(np.ascontiguousarray(x.T), fs=fs, nperseg=nper, axis=-1, detrend="constant")
+    p = p.T  # "linear" costs a least-squares fit per segment (0.8 s for 60 s x 8 ch)
     floor_band = (f >= 35.0) & (f <= 75.0)
     floor = np.median(p[floor_band], axis=0)
     floor = np.where(floor > 0, floor, np.finfo(float).tiny)
