@@ -11,8 +11,8 @@ verification of every sample, and their sum (the fit); then, once each, the
 full formulation (every sample's rows handed to the same backend) and the
 same problem written in cvxpy (solved by Clarabel), the ratios of their time
 to the fit's, and the relative J differences, all measured in the same run.
-Each demo runs in its own process, so the peak resident memory reported is
-that demo's. The smoothing is duration-invariant by default (``--smoothing``
+Each demo × set × solver runs in its own process, so the peak resident
+memory reported is that combination's (demo, rows, search, solve, baselines). The smoothing is duration-invariant by default (``--smoothing``
 μ in s³, λ = μ n / T³: the same trade-off per second of motion; μ = 3.6e-5
 is λ = 1e-5 at 60 s); ``--lam`` fixes the paper's λ instead.
 
@@ -138,7 +138,8 @@ def bench_demo(duration: float, host: plugins.Host, args: argparse.Namespace) ->
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     for r in rows:
         r["peak_rss_mb"] = peak
-    print(f"        peak resident memory of the {duration:g} s demo's process: {peak:.0f} MB", file=sys.stderr, flush=True)
+    print(f"        peak resident memory of this process ({duration:g} s demo, {', '.join(args.constraints)} on "
+          f"{', '.join(args.solvers)}): {peak:.0f} MB", file=sys.stderr, flush=True)
     return rows
 
 
@@ -257,10 +258,13 @@ def main() -> None:
     print("cvxpy = the same problem in cvxpy on Clarabel (clarabel rows); ΔN = default N - linear N")
     print(HEADER, flush=True)
     rows: list[dict[str, Any]] = []
+    base = _strip(_strip(_strip(sys.argv[1:], "--json"), "--constraints"), "--solvers")
     for d in args.durations:
-        cmd = [sys.executable, __file__, *_strip(sys.argv[1:], "--json"), "--worker", str(d)]
-        proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=True)
-        rows += json.loads(proc.stdout)
+        for c in args.constraints:
+            for s in args.solvers:
+                cmd = [sys.executable, __file__, *base, "--constraints", c, "--solvers", s, "--worker", str(d)]
+                proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=True)
+                rows += json.loads(proc.stdout)
     for line in summary(rows):
         print(line)
     report: dict[str, Any] = {"rows": rows}
@@ -277,12 +281,12 @@ def main() -> None:
 
 
 def _strip(argv: list[str], flag: str) -> list[str]:
-    """argv without ``flag`` and its value."""
+    """argv without ``flag`` and its values (up to the next option)."""
     out, skip = [], False
     for a in argv:
-        if skip:
-            skip = False
+        if skip and not a.startswith("--"):
             continue
+        skip = False
         if a == flag:
             skip = True
             continue

@@ -18,7 +18,7 @@ import sys
 M_TRIM_THRESHOLD = -1
 M_MMAP_THRESHOLD = -3
 MMAP_THRESHOLD = 64 << 20  # arrays above this still go straight to mmap
-TRIM_THRESHOLD = 256 << 20  # free heap kept for reuse before it is returned
+TRIM_THRESHOLD = 32 << 20  # free heap kept for reuse before it is returned (counts as resident)
 
 _tuned: bool | None = None
 

@@ -8,6 +8,7 @@ generated ``__eq__``. SI inside: metres, radians, seconds.
 from __future__ import annotations
 
 import enum
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -20,6 +21,7 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
 CONE_KINDS = frozenset({"zero", "nonneg", "soc"})
+_G_T: dict[int, tuple[weakref.ref[np.ndarray], np.ndarray]] = {}  # id(G) -> (G, its (d, m, k) copy)
 
 
 def freeze(obj: object, *names: str, dtype: type = np.float64, share_readonly: bool = False) -> None:
@@ -220,10 +222,23 @@ class ConeBlock:
         return int(self.G.shape[1])
 
     def _t(self, name: str) -> FloatArray:
-        """Row-contiguous transposed copies: h as (m, k), G as (d, m, k)."""
+        """Row-contiguous transposed copies: h as (m, k), G as (d, m, k).
+
+        G's copy is shared by every block holding the same G array (``shrink``
+        keeps G and makes a new h), so the exact and the shrunk rows of a
+        constraint set do not pay for it twice.
+        """
         if name not in self._lazy:
-            src = self.h.T if name == "h" else np.transpose(self.G, (2, 1, 0))
-            self._lazy[name] = np.ascontiguousarray(src)
+            if name == "h":
+                self._lazy[name] = np.ascontiguousarray(self.h.T)
+            else:
+                hit = _G_T.get(id(self.G))
+                gt = hit[1] if hit is not None and hit[0]() is self.G else None
+                if gt is None:
+                    gt = np.ascontiguousarray(np.transpose(self.G, (2, 1, 0)))
+                    _G_T[id(self.G)] = (weakref.ref(self.G), gt)
+                    weakref.finalize(self.G, _G_T.pop, id(self.G), None)
+                self._lazy[name] = gt
         return self._lazy[name]
 
     def errors_of(self, et: FloatArray) -> FloatArray:

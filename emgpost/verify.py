@@ -50,6 +50,21 @@ def errors_of(spline: BSpline, u: FloatArray, q: FloatArray) -> FloatArray:
     return np.asarray(ref(u)) - q
 
 
+def plain_margin(blk: ConeBlock, e: FloatArray) -> FloatArray:
+    """The cone margin of every entry from h - G e, with none of the fit's shortcuts.
+
+    The fit screens polytopes through their ball, uses shared rows and ± row
+    pairs (``ConeBlock.margin_cols``); the check of what is written out does
+    not reuse any of that, so a mistake there cannot hide a violation here.
+    """
+    s = np.asarray(blk.h) - np.einsum("kmd,kd->km", blk.G, e[blk.samples])
+    if blk.kind == "nonneg":
+        return s.min(axis=1)
+    if blk.kind == "zero":
+        return -np.abs(s).max(axis=1)
+    return s[:, 0] - np.sqrt(np.einsum("km,km->k", s[:, 1:], s[:, 1:]))
+
+
 def verify(
     spline: BSpline,
     u: FloatArray,
@@ -68,7 +83,7 @@ def verify(
     for blk in blocks:
         if not len(blk.samples):
             continue
-        m = blk.margin(e)
+        m = plain_margin(blk, e)
         i = int(np.argmin(m))
         entry = {"margin": float(m[i]), "sample": int(blk.samples[i]), "t": float(t[blk.samples[i]])}
         if blk.label not in worst or entry["margin"] < worst[blk.label]["margin"]:
