@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import json
 from collections.abc import Mapping
 from pathlib import Path
@@ -80,17 +79,16 @@ class SamplesCsv:
         quat = trajectory.quaternion(t)
         if quat is not None:
             cols += ["qx", "qy", "qz", "qw"]
-        buf = io.StringIO()
-        buf.write(f"# emgpost {trajectory.info.get('emgpost_version', '')} samples of {trajectory.info.get('source', '')}\n")
-        buf.write(f"# units: t s; position {u}; velocity {u}/s; acceleration {u}/s^2; rho {u}; rate {float(rate):g} Hz; "
-                  f"time law {trajectory.time_law.name}" + ("; orientation quaternion x y z w" if quat is not None else "") + "\n")
-        buf.write(",".join(cols) + "\n")
+        head = (f"# emgpost {trajectory.info.get('emgpost_version', '')} samples of {trajectory.info.get('source', '')}\n"
+                f"# units: t s; position {u}; velocity {u}/s; acceleration {u}/s^2; rho {u}; rate {float(rate):g} Hz; "
+                f"time law {trajectory.time_law.name}" + ("; orientation quaternion x y z w" if quat is not None else "") + "\n"
+                + ",".join(cols) + "\n")
         table = np.column_stack([t, pos, vel, acc, rho] + ([quat] if quat is not None else []))
-        # one %-format over the whole table: a third faster than np.savetxt's per-row loop
-        row = ",".join(["%.9g"] * table.shape[1]) + "\n"
-        buf.write((row * len(table)) % tuple(table.ravel()))
+        from emgpost_spline.gformat import format_table  # its tables cost a few ms: not at plugin load
+
+        # %.9g of every value, the bytes Python's % operator writes, formatted in numpy (see gformat)
         path = out_dir / "samples.csv"
-        atomic.write_text(path, buf.getvalue())
+        atomic.write_bytes(path, head.encode("utf-8") + format_table(table, 9))
         return [path]
 
 

@@ -1,0 +1,150 @@
+"""``'%.9g'`` text of a whole float table in numpy, byte for byte what Python's ``%`` operator writes.
+
+Python formats a float in about 250 ns; a 60 s table at 1 kHz has 840 000 of
+them (0.26 s). Here every value is rounded to ``P`` significant digits in
+float64 (``|x|·10^(P-1-e)``; the product is within 3e-16 relative of the exact
+value, so the nearest integer is the correctly rounded one unless the fraction
+is within ``_TIE`` of one half), its digits come from a 1000-entry table, and
+the values of one shape (sign, exponent, digits kept) are written as a block
+into their places in the output. Values this cannot do exactly (near a
+rounding tie, NaN, infinities, beyond 1e±280) are formatted by Python itself.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_TIE = 1e-6  # in units of the last kept digit; the float64 rounding error is < 1e-6 there for P <= 9
+_KMAX = 300
+# Correctly rounded powers (10.0 ** k is not, for large k); below 1e-22 a division by 10^-k is inexact anyway.
+_POW10 = np.array([float(f"1e{k}") for k in range(-_KMAX, _KMAX + 1)])
+# Four digit characters of 0..9999 packed into one uint32 (memory order = text order), and their trailing zeros.
+_NUM4 = np.arange(10_000)
+_DIG4 = np.ascontiguousarray((np.stack([_NUM4 // 1000, _NUM4 // 100 % 10, _NUM4 // 10 % 10, _NUM4 % 10], axis=1)
+                              + ord("0")).astype(np.uint8)).view(np.uint32)[:, 0].copy()
+_DIG1 = np.frombuffer("".join(f"\0\0\0{i}" for i in range(10)).encode(), dtype=np.uint32).copy()  # digit in byte 3
+_TZ4 = 4 - np.count_nonzero(np.cumprod(np.stack([_NUM4 % 10 == 0, _NUM4 // 10 % 10 == 0, _NUM4 // 100 % 10 == 0,
+                                                  _NUM4 // 1000 == 0], axis=1), axis=1) == 0, axis=1)
+
+
+def _scaled(a: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """a · 10^k: one rounding after an exact power, or a correctly rounded power times a (two roundings)."""
+    s = a * _POW10[k + _KMAX]
+    big = np.flatnonzero(k < 0)  # |x| >= 10^P: divide by the exact 10^-k (one rounding) where there is one
+    if big.size:
+        kb = k[big]
+        exact = kb >= -22
+        s[big[exact]] = a[big[exact]] / _POW10[_KMAX - kb[exact]]
+    return s
+
+
+def format_table(table: np.ndarray, precision: int = 9) -> bytes:
+    """``((",".join(["%.Pg"] * c) + "\\n") * n) % tuple(table.ravel())`` for an (n, c) float array, encoded."""
+    if not 1 <= precision <= 9:
+        raise ValueError(f"precision must be 1..9, got {precision}")
+    table = np.asarray(table, dtype=np.float64)
+    if table.ndim != 2:
+        raise ValueError(f"expected an (n, c) table, got shape {table.shape}")
+    n, c = table.shape
+    x = table.ravel()
+    N = x.size
+    if N == 0:
+        return b""
+    P = precision
+    lo, hi = 10 ** (P - 1), 10**P
+    a = np.abs(x)
+    main = (a >= 1e-280) & (a <= 1e280)  # False for 0, NaN, inf
+    am = np.where(main, a, 1.0)
+    e = np.floor(np.log10(am)).astype(np.int32)
+    s = _scaled(am, (P - 1) - e)
+    # log10 can be one off next to a power of ten; one correction each way settles it.
+    for fix, cond in ((-1, s < lo), (1, s >= hi)):
+        i = np.flatnonzero(cond)
+        if i.size:
+            e[i] += fix
+            s[i] = _scaled(am[i], (P - 1) - e[i])
+    main &= (s >= lo) & (s < hi)
+    main &= np.abs(s - np.floor(s) - 0.5) >= _TIE  # near a tie the exact binary value decides: Python's job
+    m = np.rint(np.where(main, s, lo)).astype(np.int32)
+    up = np.flatnonzero(m == hi)
+    m[up] = lo
+    e[up] += 1
+
+    # Digits of m left-aligned in 9 places (P < 9 pads with zeros that are never written): d0, then two groups of 4.
+    m9 = m * np.int32(10 ** (9 - P)) if P < 9 else m
+    d0 = m9 // 100_000_000
+    hi4 = (m9 // 10_000) % 10_000
+    lo4 = m9 % 10_000
+    tz = _TZ4[lo4]
+    z = np.flatnonzero(lo4 == 0)
+    tz[z] += _TZ4[hi4[z]]  # d0 is never 0: at most 8 trailing zeros
+    nd = 9 - tz  # significant digits written (trailing zeros of the fraction are dropped)
+
+    # Shape of each value: kind 0 fixed, 1 exponent, 2 zero, 3 Python's own; sign; exponent; digits.
+    fixed = (e >= -4) & (e < P)
+    kind = np.where(main, 1 - fixed, np.where(a == 0, 2, 3))
+    key = (kind * 2 + np.signbit(x)) * 10240 + np.where(main, (e + 512) * 10 + nd, 0)
+    # Group by shape: a radix sort on dense ids (a few dozen shapes occur).
+    present = np.flatnonzero(np.bincount(key))
+    lut = np.zeros(int(present[-1]) + 1, dtype=np.int16)
+    lut[present] = np.arange(present.size, dtype=np.int16)
+    dense = lut[key]
+    order = np.argsort(dense, kind="stable")
+    bounds = np.concatenate([[0], np.cumsum(np.bincount(dense, minlength=present.size))]).tolist()
+
+    length = np.empty(N, dtype=np.int64)
+    shapes = []
+    literal = {}
+    for j, kk in enumerate(present.tolist()):
+        idx = order[bounds[j]:bounds[j + 1]]
+        negk, kindk, rest = (kk // 10240) % 2, kk // 20480, kk % 10240
+        ek, ndk = rest // 10 - 512, rest % 10
+        cols: list[int | str]
+        if kindk == 2:
+            cols = ["0"]
+        elif kindk == 0 and ek >= 0:
+            cols = list(range(ek + 1))  # integer digits (zeros of m past nd included)
+            if ndk > ek + 1:
+                cols += [".", *range(ek + 1, ndk)]
+        elif kindk == 0:
+            cols = ["0", "."] + ["0"] * (-ek - 1) + list(range(ndk))
+        elif kindk == 1:
+            cols = [0] + ([".", *range(1, ndk)] if ndk > 1 else []) + ["e", "-" if ek < 0 else "+", *f"{abs(ek):02d}"]
+        if negk and kindk != 3:
+            cols = ["-", *cols]
+        if kindk == 3 or len(cols) > 15:  # NaN, inf, beyond 1e±280, near a tie, or too long for one 16-byte slot
+            for i in idx.tolist():
+                literal[i] = (f"%.{P}g" % x[i]).encode()
+                length[i] = len(literal[i])
+            continue
+        length[idx] = len(cols)
+        shapes.append((j, cols))
+
+    ends = np.cumsum(length + 1)  # each value is followed by ',' or '\n'
+    out = np.empty(int(ends[-1]), dtype=np.uint8)
+    sep = np.full(c, ord(","), dtype=np.uint8)
+    sep[-1] = ord("\n")
+    out[ends - 1] = np.tile(sep, n)
+    pos = ends - length - 1
+    for j, cols in shapes:
+        idx = order[bounds[j]:bounds[j + 1]]
+        L = len(cols)
+        block = np.empty((idx.size, L), dtype=np.uint8)
+        digits = None
+        for jj, col in enumerate(cols):
+            if isinstance(col, int):
+                if digits is None:  # 12 bytes a value, digit j at byte 3 + j: three word stores, no byte loops
+                    words = np.empty((idx.size, 3), dtype=np.uint32)
+                    words[:, 0] = _DIG1[d0[idx]]
+                    words[:, 1] = _DIG4[hi4[idx]]
+                    words[:, 2] = _DIG4[lo4[idx]]
+                    digits = words.view(np.uint8)
+                block[:, jj] = digits[:, 3 + col]
+            else:
+                block[:, jj] = ord(col)
+        # Item p of this view is the L bytes out[p:p + L]: one L-byte copy per value.
+        view = np.ndarray((out.size - L + 1,), dtype=f"V{L}", buffer=out, strides=(1,))
+        view[pos[idx]] = block.view(f"V{L}")[:, 0]
+    for i, text in literal.items():
+        out[pos[i]:pos[i] + len(text)] = np.frombuffer(text, dtype=np.uint8)
+    return out.tobytes()
