@@ -17,8 +17,23 @@ import numpy as np
 from emgpost.types import FloatArray
 
 
+def _norm(x: FloatArray) -> FloatArray:
+    """Row norms, the same bits as ``np.linalg.norm(x, axis=1)`` (its sum over a row is sequential).
+
+    Column by column: numpy's reduction along a 3-long axis costs ~5 ms on 60 000 rows, these a tenth.
+    """
+    s = x[:, 0] * x[:, 0]
+    for k in range(1, x.shape[1]):
+        s += x[:, k] * x[:, k]
+    return np.sqrt(s, out=s)
+
+
+def _peaks(x: FloatArray) -> list[float]:
+    return [float(np.abs(x[:, k]).max()) for k in range(x.shape[1])]
+
+
 def _jerk_stats(jerk: FloatArray) -> dict[str, float]:
-    mag = np.linalg.norm(jerk, axis=1)
+    mag = _norm(jerk)
     q1, q3 = np.percentile(mag, [25, 75])
     high = mag[mag > q3 + 1.5 * (q3 - q1)]
     return {"jerk_MAV": float(mag.mean()), "jerk_MHAV": float(high.mean()) if len(high) else 0.0,
@@ -27,15 +42,15 @@ def _jerk_stats(jerk: FloatArray) -> dict[str, float]:
 
 def profile(t: FloatArray, pos: FloatArray, vel: FloatArray, acc: FloatArray, jerk: FloatArray, axes: tuple[str, ...]) -> dict[str, Any]:
     """Metrics of one sampled trajectory."""
-    v, a = np.linalg.norm(vel, axis=1), np.linalg.norm(acc, axis=1)
+    v, a = _norm(vel), _norm(acc)
     return {
         "duration_s": float(t[-1] - t[0]),
-        "path_length": float(np.sum(np.linalg.norm(np.diff(pos, axis=0), axis=1))),
+        "path_length": float(np.sum(_norm(np.diff(pos, axis=0)))),
         "peak_speed": float(v.max()), "mean_speed": float(v.mean()),
         "peak_acceleration": float(a.max()), "mean_acceleration": float(a.mean()),
         **_jerk_stats(jerk),
-        "peak_velocity_per_axis": dict(zip(axes, np.abs(vel).max(axis=0).tolist(), strict=True)),
-        "peak_acceleration_per_axis": dict(zip(axes, np.abs(acc).max(axis=0).tolist(), strict=True)),
+        "peak_velocity_per_axis": dict(zip(axes, _peaks(vel), strict=True)),
+        "peak_acceleration_per_axis": dict(zip(axes, _peaks(acc), strict=True)),
     }
 
 
