@@ -114,10 +114,12 @@ class RosbagSource:
     # -- opening --------------------------------------------------------------------
 
     def _make(self, paths: Sequence[Path]) -> list[Any]:
-        from rosbags.rosbag1 import Reader as Reader1
-        from rosbags.rosbag2 import Reader as Reader2
+        if self.mode == "ros1":  # each rosbags reader module costs ~20 ms to import: only the one needed
+            from rosbags.rosbag1 import Reader
+        else:
+            from rosbags.rosbag2 import Reader
 
-        readers = [Reader1(p) if self.mode == "ros1" else Reader2(p) for p in paths]
+        readers = [Reader(p) for p in paths]
         opened = []
         try:
             for r in readers:
