@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import resource
 import statistics
 import subprocess
@@ -54,6 +55,26 @@ def median_time(fn: Any, repeat: int) -> tuple[float, Any]:
         out = fn()
         times.append(time.perf_counter() - t0)
     return statistics.median(times), out
+
+
+def _timed_j(fn: Any) -> tuple[float, float]:
+    t0 = time.perf_counter()
+    res = fn()
+    return time.perf_counter() - t0, float(res.J)
+
+
+def in_child(fn: Any, timeout: float) -> Any:
+    """``fn()`` in a forked process, or None if it is still running after ``timeout`` s (it is then killed)."""
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.SimpleQueue()
+    proc = ctx.Process(target=lambda: queue.put(fn()), daemon=True)
+    proc.start()
+    proc.join(timeout)
+    if proc.is_alive():
+        proc.kill()
+        proc.join()
+        return None
+    return queue.get() if not queue.empty() else None
 
 
 def cvxpy_solve(u: np.ndarray, q: np.ndarray, blocks: tuple[ConeBlock, ...], n: int, lam: float) -> tuple[float, float] | None:
@@ -127,10 +148,14 @@ def bench_demo(duration: float, host: plugins.Host, args: argparse.Namespace) ->
                 "verified": bool(check.passed), "fit_total_s": t_fast + t_ws + t_ver,
             }
             if duration <= args.full_max:
-                t_full, full = median_time(lambda b=blocks, s=solver: fit.solve_constrained(u, demo.q, w, b, n, lam, s, scale=scale, strategy="full"), 1)
-                row.update(solve_full_s=t_full, speedup_vs_full=t_full / t_ws, J_rel_diff=abs(full.J - ws.J) / full.J)
+                got = in_child(lambda b=blocks, s=solver: _timed_j(lambda: fit.solve_constrained(
+                    u, demo.q, w, b, n, lam, s, scale=scale, strategy="full")), args.full_timeout)
+                if got is None:  # still running at the time limit: the ratio is a lower bound
+                    row.update(solve_full_s=None, full_timeout_s=args.full_timeout, speedup_vs_full=args.full_timeout / t_ws)
+                else:
+                    row.update(solve_full_s=got[0], speedup_vs_full=got[0] / t_ws, J_rel_diff=abs(got[1] - ws.J) / got[1])
             if args.cvxpy_max >= duration and sname == "clarabel":
-                got = cvxpy_solve(u, demo.q, shrunk, n, lam)
+                got = in_child(lambda: cvxpy_solve(u, demo.q, shrunk, n, lam), args.full_timeout)
                 if got is not None:
                     row.update(cvxpy_s=got[0], speedup_vs_cvxpy=got[0] / row["fit_total_s"], J_rel_diff_cvxpy=abs(got[1] - ws.J) / got[1])
             rows.append(row)
@@ -152,7 +177,7 @@ def format_row(r: dict[str, Any]) -> str:
         return f"{x * 1e3:{width}.1f}" if x is not None else " " * (width - 1) + "-"
 
     full = r.get("solve_full_s")
-    ratio = f"{r['speedup_vs_full']:7.1f}" if full is not None else "      -"
+    ratio = f"{r['speedup_vs_full']:7.1f}" if full is not None else (f">{r['speedup_vs_full']:6.0f}" if "full_timeout_s" in r else "      -")
     cvx = r.get("cvxpy_s")
     cratio = f"{r['speedup_vs_cvxpy']:6.0f}" if cvx is not None else "     -"
     jrel = max([r[k] for k in ("J_rel_diff", "J_rel_diff_cvxpy") if k in r], default=None)
@@ -213,10 +238,14 @@ def summary(rows: list[dict[str, Any]]) -> list[str]:
             if dur == long and (60.0, c, s) in by:
                 out.append(f"{long:g} s / 60 s fit time, {c} on {s}: {r['fit_total_s'] / by[(60.0, c, s)]['fit_total_s']:.1f}x "
                            f"for {long / 60:g}x the samples")
+    timed_out = [r for r in rows if "full_timeout_s" in r]
+    for r in timed_out:
+        out.append(f"full formulation of {r['duration_s']:g} s {r['constraints']} on {r['solver']} still running after "
+                   f"{r['full_timeout_s']:g} s: speed-up > {r['speedup_vs_full']:.0f}x")
     jr = [r["J_rel_diff"] for r in rows if "J_rel_diff" in r]
     if jr:
         out.append(f"working set vs full formulation: J within {max(jr):.1e} relative in {len(jr)} cases; "
-                   f"speed-up {min(r['speedup_vs_full'] for r in rows if 'J_rel_diff' in r):.0f}x.."
+                   f"speed-up {min(r['speedup_vs_full'] for r in rows if 'speedup_vs_full' in r):.0f}x.."
                    f"{max(r['speedup_vs_full'] for r in rows if 'J_rel_diff' in r):.0f}x")
     jc = [r for r in rows if "J_rel_diff_cvxpy" in r]
     if jc:
@@ -235,6 +264,7 @@ def main() -> None:
     ap.add_argument("--lam", type=float, default=None, help="a fixed λ on u in [0, 1] instead of --smoothing")
     ap.add_argument("--full-max", type=float, default=60.0, help="run the full formulation up to this duration [s]")
     ap.add_argument("--linear-max", type=float, default=60.0, help="run the paper's linear N search up to this duration [s]")
+    ap.add_argument("--full-timeout", type=float, default=120.0, help="stop a baseline solve after this long [s] (ratio then a lower bound)")
     ap.add_argument("--cvxpy-max", type=float, default=60.0, help="run the cvxpy baseline (if installed) up to this duration [s]")
     ap.add_argument("--no-run", action="store_true", help="skip timing `emgpost run` on the 60 s MCAP demo")
     ap.add_argument("--json", type=Path)
