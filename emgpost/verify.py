@@ -57,7 +57,10 @@ def plain_margin(blk: ConeBlock, e: FloatArray) -> FloatArray:
     pairs (``ConeBlock.margin_cols``); the check of what is written out does
     not reuse any of that, so a mistake there cannot hide a violation here.
     """
-    s = np.asarray(blk.h) - np.einsum("kmd,kd->km", blk.G, e[blk.samples])
+    es = e[blk.samples]
+    s = np.array(blk.h)
+    for axis in range(es.shape[1]):
+        s -= blk.G[:, :, axis] * es[:, axis, None]
     if blk.kind == "nonneg":
         return s.min(axis=1)
     if blk.kind == "zero":
