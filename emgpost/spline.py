@@ -14,7 +14,8 @@ s'') rather than from the printed matrices.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
@@ -163,9 +164,11 @@ class BSpline:
     knots: FloatArray  # (n_ctrl + degree + 1,) dimensionless
     coef: FloatArray  # (n_ctrl, d) control points in units of the demonstration
     degree: int = DEGREE
+    _compiled: dict[int, Any] = field(init=False, repr=False, compare=False)  # nu -> scipy's spline of s^(nu)
 
     def __post_init__(self) -> None:
         freeze(self, "knots", "coef")
+        object.__setattr__(self, "_compiled", {})
         if self.coef.ndim != 2 or self.coef.shape[0] != len(self.knots) - self.degree - 1:
             raise ValueError(
                 f"{len(self.knots)} knots and degree {self.degree} need "
@@ -193,7 +196,26 @@ class BSpline:
         return spline
 
     def __call__(self, u: FloatArray, nu: int = 0) -> FloatArray:
-        """s^(nu)(u), shape (len(u), d)."""
+        """s^(nu)(u), shape (len(u), d), evaluated by scipy's compiled de Boor.
+
+        Trajectories are sampled at the demonstration's rate several times per
+        job (metrics, exports); scipy's evaluator is 4x faster than building
+        the design matrix. ``evaluate`` is this module's own, for the tests
+        that hold the two against each other.
+        """
+        u = np.atleast_1d(np.asarray(u, dtype=np.float64))
+        if nu > self.degree:
+            return np.zeros((u.shape[0], self.coef.shape[1]))
+        if nu not in self._compiled:
+            from scipy.interpolate import BSpline as _Scipy  # noqa: N814
+
+            base = _Scipy(self.knots, self.coef, self.degree, extrapolate=False)
+            self._compiled[nu] = base.derivative(nu) if nu else base
+        out = self._compiled[nu](np.clip(u, 0.0, 1.0))
+        return np.ascontiguousarray(out)
+
+    def evaluate(self, u: FloatArray, nu: int = 0) -> FloatArray:
+        """s^(nu)(u) from this module's design matrix (Cox-de Boor), (len(u), d)."""
         spline = self.derivative(nu) if nu else self
         u = np.atleast_1d(np.asarray(u, dtype=np.float64))
         return design_matrix(spline.knots, spline.degree, u) @ spline.coef

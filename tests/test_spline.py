@@ -19,8 +19,9 @@ def test_evaluation_matches_scipy(n: int, nu: int, rng: np.random.Generator) -> 
     s = bs.BSpline.uniform(coef)
     ref = ScipyBSpline(s.knots, coef, 3)
     u = np.concatenate([np.linspace(0, 1, 2001), rng.uniform(0, 1, 500), s.knots])
-    got, want = s(u, nu), ref(u, nu)
-    assert np.abs(got - want).max() <= 1e-12 * max(1.0, np.abs(want).max())
+    for got in (s.evaluate(u, nu), s(u, nu)):  # this module's Cox-de Boor, and what __call__ uses
+        want = ref(u, nu)
+        assert np.abs(got - want).max() <= 1e-12 * max(1.0, np.abs(want).max())
 
 
 def test_knots_are_the_papers() -> None:
