@@ -194,31 +194,61 @@ def emgpost_command() -> list[str]:
     return [str(script)] if script.exists() else [sys.executable, "-c", "from emgpost.cli import console; console()"]
 
 
+_MODULES_OF_A_RUN = """
+import json, sys
+from emgpost.cli import main
+try:
+    main(sys.argv[2:])
+except SystemExit:
+    pass
+open(sys.argv[1], "w").write(json.dumps(sorted(sys.modules)))
+"""
+
+_IMPORT_ALL = """
+import importlib, json, sys
+for name in json.load(open(sys.argv[1])):
+    try:
+        importlib.import_module(name)
+    except Exception:
+        pass
+from emgpost import plugins
+plugins.load()
+"""
+
+
 def bench_run(repeat: int) -> dict[str, Any]:
-    """`emgpost run` in a new process on the 60 s MCAP demo with raw EMG, spline JSON + CSV out."""
+    """`emgpost run` in a new process on the 60 s MCAP demo with raw EMG, spline JSON + CSV out.
+
+    "Start-up and imports" is a new interpreter importing every module such a
+    run ends up with (lazy imports included) and loading the plugins; the
+    run's wall time beyond that is what the work costs.
+    """
     from emgpost import bagfixtures
 
     with tempfile.TemporaryDirectory(prefix="emgpost-bench-") as tmp:
         demo = experiment1_demo(duration=60.0, rate=1000.0, seed=11)
         emg = bagfixtures.synthetic_emg(demo, rate=1000.0, channels=8, seed=11)
         mvc = bagfixtures.synthetic_emg(demo, rate=1000.0, channels=8, seed=12)
-        bag = bagfixtures.write_demo(demo, Path(tmp) / "demo60", "ros2-mcap", emg=emg, mvc=mvc)
-        startup = []
-        for _ in range(repeat):
-            t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-c", "import emgpost.cli, emgpost.pipeline; from emgpost import plugins; plugins.load()"], check=True)
-            startup.append(time.perf_counter() - t0)
-        walls, stages = [], []
+        # no σ topic: the run must compute σ from the raw EMG (calibrated on the MVC recording)
+        bag = bagfixtures.write_demo(demo, Path(tmp) / "demo60", "ros2-mcap", emg=emg, mvc=mvc, sigma_type="none")
+        args = ["run", "--quiet", str(bag), "--export", "spline-json,samples-csv"]
+        mods = Path(tmp) / "modules.json"
+        subprocess.run([sys.executable, "-c", _MODULES_OF_A_RUN, str(mods), *args, "--out", str(Path(tmp) / "warm")],
+                       check=True, capture_output=True)
+        startup, walls, stages = [], [], []
         for i in range(repeat):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-c", _IMPORT_ALL, str(mods)], check=True)
+            startup.append(time.perf_counter() - t0)
             out = Path(tmp) / f"out{i}"
             t0 = time.perf_counter()
-            subprocess.run([*emgpost_command(), "run", "--quiet", str(bag), "--out", str(out), "--export", "spline-json,samples-csv"],
-                           check=True, capture_output=True)
+            subprocess.run([*emgpost_command(), *args, "--out", str(out)], check=True, capture_output=True)
             walls.append(time.perf_counter() - t0)
             stages.append(json.loads((out / "manifest.json").read_text())["timing_s"])
         stage = {k: statistics.median(s[k] for s in stages) for k in stages[0]}
         return {"wall_s": statistics.median(walls), "startup_imports_s": statistics.median(startup),
                 "beyond_startup_s": statistics.median(walls) - statistics.median(startup), "stages_s": stage,
+                "modules_imported": len(json.loads(mods.read_text())),
                 "samples": demo.t.size, "emg_channels": 8, "exports": ["spline-json", "samples-csv"]}
 
 
