@@ -183,6 +183,7 @@ class ConeBlock:
     _g0: FloatArray | None = field(init=False, repr=False, compare=False)  # (m, d) when every sample has the same G
     _pairs: bool = field(init=False, repr=False, compare=False)  # rows m/2.. are minus rows ..m/2 with the same h: |g e| <= h
     _span: tuple[int, int] | None = field(init=False, repr=False, compare=False)  # samples == range(a, b)
+    _zero_first: bool = field(init=False, repr=False, compare=False)  # soc whose t row of G is 0 (t = h_0)
     _lazy: dict[str, Any] = field(init=False, repr=False, compare=False)  # transposed copies, made on first use
 
     def __post_init__(self) -> None:
@@ -211,8 +212,10 @@ class ConeBlock:
         span = None
         if k and self.samples[-1] - self.samples[0] == k - 1 and bool(np.all(np.diff(self.samples) == 1)):
             span = (int(self.samples[0]), int(self.samples[-1]) + 1)
+        zero_first = self.kind == "soc" and k > 0 and g0 is None and not bool(np.any(self.G[:, 0, :]))
         object.__setattr__(self, "_g0", g0)
         object.__setattr__(self, "_pairs", pairs)
+        object.__setattr__(self, "_zero_first", zero_first)
         object.__setattr__(self, "_span", span)
         object.__setattr__(self, "_lazy", {})
 
@@ -253,13 +256,23 @@ class ConeBlock:
             return self.h[sel, :1].T
         return self._t("h")[rows, sel] if isinstance(sel, slice) else self.h[sel, rows].T
 
+    def _ge(self, e: FloatArray, sel: Any, rows: slice = slice(None)) -> FloatArray:
+        """G e of the entries ``sel`` and ``rows``, (m', k')."""
+        if self._g0 is not None:
+            return self._g0[rows] @ e
+        if isinstance(sel, slice):
+            return np.einsum("dmk,dk->mk", self._t("G")[:, rows, sel], e)
+        return np.einsum("kmd,dk->mk", self.G[sel, rows], e)
+
     def slack_cols(self, e: FloatArray, sel: Any = slice(None)) -> FloatArray:
         """(m, k') slacks h - G e of the entries ``sel`` (slice or indices), given their errors ``e`` (d, k')."""
-        if self._g0 is not None:
-            return self._h_cols(sel) - self._g0 @ e
-        if isinstance(sel, slice):
-            return self._t("h")[:, sel] - np.einsum("dmk,dk->mk", self._t("G")[:, :, sel], e)
-        return self.h[sel].T - np.einsum("kmd,dk->mk", self.G[sel], e)
+        if self._zero_first:  # a cone whose t row of G is zero: t = h_0, no product needed
+            h = self._h_cols(sel)
+            s = np.empty((h.shape[0], e.shape[1]))
+            s[0] = h[0]
+            s[1:] = h[1:] - self._ge(e, sel, slice(1, None))
+            return s
+        return self._h_cols(sel) - self._ge(e, sel)
 
     def margin_cols(self, e: FloatArray, sel: Any = slice(None)) -> FloatArray:
         """Signed distance inside the cone (>= 0 is feasible) of the entries ``sel``, (k',).
@@ -276,11 +289,10 @@ class ConeBlock:
                 idx = np.arange(self.samples.shape[0])[sel][unsure]
                 out[unsure] = np.min(self.slack_cols(e[:, unsure], idx), axis=0)
             return out
-        if self.kind == "nonneg" and self._pairs and self._g0 is not None:
-            half = self._g0.shape[0] // 2
-            h = self._h_cols(sel, slice(0, half))
-            s = np.abs(self._g0[:half] @ e)
-            np.subtract(h, s, out=s)
+        if self.kind == "nonneg" and self._pairs:  # min(h - g e, h + g e) = h - |g e|: half the rows
+            half = self.G.shape[1] // 2
+            s = np.abs(self._ge(e, sel, slice(0, half)))
+            np.subtract(self._h_cols(sel, slice(0, half)), s, out=s)
             return np.minimum.reduce(s, axis=0) if half > 1 else s[0]
         s = self.slack_cols(e, sel)
         if self.kind == "nonneg":

@@ -112,8 +112,18 @@ def test_shared_rows_and_pairs_are_detected_and_exact() -> None:
     g = rng.normal(size=(k, 4, d))
     scattered = ConeBlock(kind="nonneg", label="scattered", samples=np.arange(0, 2 * k, 2), G=g, h=rng.uniform(size=(k, 4)))
     assert scattered._g0 is None and not scattered._pairs and scattered._span is None
+    t_hat = rng.normal(size=(k, d))
+    t_hat /= np.linalg.norm(t_hat, axis=1)[:, None]
+    slab = ConeBlock(kind="nonneg", label="slab", samples=np.arange(0, 2 * k, 2), G=np.stack([t_hat, -t_hat], axis=1),
+                     h=np.column_stack([rho[:, 0], rho[:, 0]]))  # per-sample ± pairs, like a cylinder's axial rows
+    assert slab._g0 is None and slab._pairs
+    disc_g = np.zeros((k, 3, d))
+    disc_g[:, 1:] = rng.normal(size=(k, 2, d))
+    disc = ConeBlock(kind="soc", label="disc", samples=np.arange(1, k + 1), G=disc_g,
+                     h=np.column_stack([rho[:, 1], np.zeros((k, 2))]))  # t does not depend on e, like the radial rows
+    assert disc._zero_first
     e = rng.normal(scale=0.005, size=(2 * k + 2, d))
-    for blk in (box, scattered):
+    for blk in (box, scattered, slab, disc):
         np.testing.assert_allclose(blk.margin(e), _slow_margin(blk, e), atol=1e-15)
         idx = np.array([3, 7, 100])
         np.testing.assert_allclose(blk.slack_at(idx, e), (blk.h - np.einsum("kmd,kd->km", blk.G, e[blk.samples]))[idx], atol=1e-15)
