@@ -92,8 +92,13 @@ def inscribe(blocks: tuple[ConeBlock, ...], facets: int | None = None) -> tuple[
         # the polytope as broadcast views (48 facets x 600 000 samples would be 0.9 GB).
         if blk._g0 is not None:
             g = np.broadcast_to(c * blk._g0[:1] - a @ blk._g0[1:], (k, f, blk.G.shape[2]))
-        else:
-            g = c * blk.G[:, :1, :] - np.einsum("fi,kid->kfd", a, blk.G[:, 1:, :])
+        else:  # built sample-minor, the layout ConeBlock stores, so it is not copied again
+            gt = np.transpose(blk.G, (2, 1, 0))  # (d, m, k)
+            gt_poly = np.einsum("fi,dik->dfk", -a, gt[:, 1:, :])
+            if np.any(blk.G[:, 0, :]):
+                gt_poly += c * gt[:, :1, :]
+            gt_poly.setflags(write=False)
+            g = np.transpose(gt_poly, (2, 1, 0))
         if not np.any(blk.h[:, 1:]):
             h = np.broadcast_to(c * blk.h[:, :1], (k, f))
         else:

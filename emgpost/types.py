@@ -8,7 +8,6 @@ generated ``__eq__``. SI inside: metres, radians, seconds.
 from __future__ import annotations
 
 import enum
-import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -21,21 +20,13 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
 CONE_KINDS = frozenset({"zero", "nonneg", "soc"})
-_G_T: dict[int, tuple[weakref.ref[np.ndarray], np.ndarray]] = {}  # id(G) -> (G, its (d, m, k) copy)
 
 
-def freeze(obj: object, *names: str, dtype: type = np.float64, share_readonly: bool = False) -> None:
-    """Replace array fields of a frozen dataclass by read-only copies.
-
-    With ``share_readonly`` an array that is already read-only and of the
-    right dtype is kept as it is: a broadcast view (one tolerance row for all
-    samples) then costs nothing instead of a copy per sample.
-    """
+def freeze(obj: object, *names: str, dtype: type = np.float64) -> None:
+    """Replace array fields of a frozen dataclass by read-only copies."""
     for name in names:
         value = getattr(obj, name)
         if value is None:
-            continue
-        if share_readonly and isinstance(value, np.ndarray) and value.dtype == dtype and not value.flags.writeable:
             continue
         arr = np.array(value, dtype=dtype, copy=True)
         arr.setflags(write=False)
@@ -175,7 +166,7 @@ class ConeBlock:
     kind: Literal["zero", "nonneg", "soc"]
     label: str  # what the rows mean, e.g. "ball", "cylinder-radial"
     samples: IntArray  # (k,) sample indices j, interior samples only
-    G: FloatArray  # (k, m, d); a read-only array (e.g. np.broadcast_to of one (m, d) matrix) is not copied
+    G: FloatArray  # (k, m, d); copied once, unless read-only (e.g. np.broadcast_to of one (m, d) matrix)
     h: FloatArray  # (k, m); likewise
     parent: ConeBlock | None = None  # the second-order cone block this polytope was inscribed in, if any
     inscribed: float = 1.0  # c with {a_iᵀv <= c t} inside {||v|| <= t}, for ``parent``
@@ -189,7 +180,15 @@ class ConeBlock:
     def __post_init__(self) -> None:
         if self.kind not in CONE_KINDS:
             raise ValueError(f"unknown cone kind {self.kind!r}; valid: {sorted(CONE_KINDS)}")
-        freeze(self, "G", "h", share_readonly=True)
+        # One read-only copy each, stored sample-minor ((d, m, k) and (m, k)) because the
+        # hot loops run over samples; G and h are (k, m, d) and (k, m) views of it.
+        for name, axes in (("G", (2, 1, 0)), ("h", (1, 0))):
+            value = getattr(self, name)
+            if isinstance(value, np.ndarray) and value.dtype == np.float64 and not value.flags.writeable:
+                continue  # read-only already (e.g. a broadcast of one row for all samples): kept as given
+            store = np.ascontiguousarray(np.transpose(np.asarray(value, dtype=np.float64), axes))
+            store.setflags(write=False)
+            object.__setattr__(self, name, np.transpose(store, axes))
         freeze(self, "samples", dtype=np.int64)
         k = self.samples.shape[0]
         if self.G.ndim != 3 or self.G.shape[0] != k:
@@ -225,23 +224,10 @@ class ConeBlock:
         return int(self.G.shape[1])
 
     def _t(self, name: str) -> FloatArray:
-        """Row-contiguous transposed copies: h as (m, k), G as (d, m, k).
-
-        G's copy is shared by every block holding the same G array (``shrink``
-        keeps G and makes a new h), so the exact and the shrunk rows of a
-        constraint set do not pay for it twice.
-        """
+        """Sample-minor, row-contiguous layouts: h as (m, k), G as (d, m, k); views where G and h are stored so."""
         if name not in self._lazy:
-            if name == "h":
-                self._lazy[name] = np.ascontiguousarray(self.h.T)
-            else:
-                hit = _G_T.get(id(self.G))
-                gt = hit[1] if hit is not None and hit[0]() is self.G else None
-                if gt is None:
-                    gt = np.ascontiguousarray(np.transpose(self.G, (2, 1, 0)))
-                    _G_T[id(self.G)] = (weakref.ref(self.G), gt)
-                    weakref.finalize(self.G, _G_T.pop, id(self.G), None)
-                self._lazy[name] = gt
+            arr = self.h.T if name == "h" else np.transpose(self.G, (2, 1, 0))
+            self._lazy[name] = arr if arr.flags.c_contiguous else np.ascontiguousarray(arr)
         return self._lazy[name]
 
     def errors_of(self, et: FloatArray) -> FloatArray:
