@@ -18,6 +18,7 @@ import shutil
 import tempfile
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -286,6 +287,17 @@ def _fit(
 
 
 def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
+    # The input's hash and the environment's versions go in the manifest but do not
+    # depend on the fit: a worker thread works them out meanwhile (hashlib and file
+    # reads release the GIL), about 25 ms off a one-minute demo.
+    background = ThreadPoolExecutor(max_workers=1, thread_name_prefix="emgpost-manifest")
+    try:
+        return _run_job(job, host, say, background.submit(manifest.sha256_of, job.input), background.submit(manifest.environment))
+    finally:
+        background.shutdown(wait=False, cancel_futures=True)
+
+
+def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future[str], env: Future[dict[str, Any]]) -> JobResult:
     opts = job.options
     clock: dict[str, float] = {}
     _check_options(opts, host)
@@ -366,7 +378,7 @@ def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
         "emgpost_version": info["emgpost_version"],
         "created_unix": time.time(),
         "input": {
-            "path": str(job.input), "name": job.input.name, "sha256": manifest.sha256_of(job.input),
+            "path": str(job.input), "name": job.input.name, "sha256": input_sha.result(),
             "reader": reader_name, "samples": demo.n, "duration_s": demo.duration, "axes": list(demo.axes),
             "kind": demo.kind, "reader_notes": _jsonable(demo.meta),
         },
@@ -416,7 +428,7 @@ def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
             "before": before, "after": after, "change": metrics.reduction(before, after),
         },
         "timing_s": clock,
-        "environment": manifest.environment(),
+        "environment": env.result(),
         "outputs": [],
     }
     outputs = _write_outputs(job, host, traj, doc, say)
