@@ -39,6 +39,7 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
+from scipy import fft as _fft
 from scipy import signal
 
 from emgpost.errors import InputError, UsageError
@@ -162,17 +163,23 @@ def _chain_sos(fs: float, options: EmgChainOptions) -> FloatArray:
 
 
 # --------------------------------------------------------------------------- envelope
+#
+# The chain works channel-major, (c, n) with time along the last, contiguous
+# axis: scipy filters and transforms along the last axis, and running sums along
+# a contiguous axis are twice as fast as down the columns of an (n, c) array.
+# Every step is element-wise or a sum along time, so the layout changes no bit.
 
 
 def _moving_mean(v: FloatArray, m: FloatArray | None, w: int, causal: bool) -> FloatArray:
-    """Mean of ``v`` over the present samples (mask ``m``, None: all present) in a window of ``w``, per column.
+    """Mean of ``v`` over the present samples (mask ``m``, None: all present) in a window of ``w``, along the last axis.
 
     Centred: [i - h, i + h]; trailing: [i - w + 1, i]. Near the ends the window is
     truncated and the mean taken over what is there, so the edges are not biased low.
     """
-    n = v.shape[0]
-    c = np.zeros((n + 1,) + v.shape[1:])
-    np.cumsum(v if m is None else v * m, axis=0, out=c[1:])
+    n = v.shape[-1]
+    lead = v.shape[:-1]
+    c = np.zeros(lead + (n + 1,))
+    np.cumsum(v if m is None else v * m, axis=-1, out=c[..., 1:])
     if causal:
         lo_off, hi_off = -w + 1, 1
     else:
@@ -184,34 +191,80 @@ def _moving_mean(v: FloatArray, m: FloatArray | None, w: int, causal: bool) -> F
     a = min(a, b)
     i_end = np.concatenate([np.arange(a), np.arange(b, n)])
     lo_e, hi_e = np.maximum(i_end + lo_off, 0), np.minimum(i_end + hi_off, n)
-    s = np.empty_like(c[1:])
-    s[a:b] = c[a + hi_off:b + hi_off] - c[a + lo_off:b + lo_off]
-    s[i_end] = c[hi_e] - c[lo_e]
+    s = np.empty(lead + (n,))
+    np.subtract(c[..., a + hi_off:b + hi_off], c[..., a + lo_off:b + lo_off], out=s[..., a:b])
+    s[..., i_end] = c[..., hi_e] - c[..., lo_e]
     if m is None:
         k = np.empty(n)
         k[a:b] = hi_off - lo_off
         k[i_end] = hi_e - lo_e
-        out = s / k.reshape((n,) + (1,) * (v.ndim - 1))
+        out = np.divide(s, k, out=s)
     else:
-        cm = np.zeros((n + 1,) + v.shape[1:])
-        np.cumsum(m, axis=0, out=cm[1:])
+        cm = np.zeros(lead + (n + 1,))
+        np.cumsum(m, axis=-1, out=cm[..., 1:])
         k = np.empty_like(s)
-        k[a:b] = cm[a + hi_off:b + hi_off] - cm[a + lo_off:b + lo_off]
-        k[i_end] = cm[hi_e] - cm[lo_e]
+        k[..., a:b] = cm[..., a + hi_off:b + hi_off] - cm[..., a + lo_off:b + lo_off]
+        k[..., i_end] = cm[..., hi_e] - cm[..., lo_e]
         with np.errstate(invalid="ignore", divide="ignore"):
             out = np.where(k > 0, s / np.where(k > 0, k, 1.0), np.nan)
     return np.maximum(out, 0.0, out=out)  # cumsum cancellation can leave -1e-18
 
 
-def _filter(x: FloatArray, sos: FloatArray, causal: bool) -> FloatArray:
+def _filter(xT: FloatArray, sos: FloatArray, causal: bool) -> FloatArray:
+    """The notch/high-pass chain along the last axis of a channel-major (c, n) array."""
     if causal:
         # Start from the steady state of the first sample: a raw code offset
         # (e.g. 2048) would otherwise ring through the high-pass for ~50 ms.
-        zi = signal.sosfilt_zi(sos)[:, :, None] * x[0][None, None, :]
-        y, _ = signal.sosfilt(sos, x, axis=0, zi=zi)
+        zi = signal.sosfilt_zi(sos)[:, None, :] * xT[:, 0][None, :, None]
+        y, _ = signal.sosfilt(sos, xT, axis=-1, zi=zi)
         return y
-    # Channel-major and contiguous: scipy filters along the last axis and would transpose for each pass.
-    return signal.sosfiltfilt(sos, np.ascontiguousarray(x.T), axis=-1).T
+    return signal.sosfiltfilt(sos, xT, axis=-1)
+
+
+def _envelope_cm(xT: FloatArray, fs: float, options: EmgChainOptions, x: FloatArray | None = None,
+                 mb: npt.NDArray[np.bool_] | None = None) -> FloatArray:
+    """RMS envelope, channel-major (c, n), of the channel-major raw EMG ``xT``.
+
+    With a mask ``mb`` ((n, c), False: missing) the time-major ``x`` it belongs to
+    is needed too: the fill mean is summed down its columns, in the order the
+    results have always had.
+    """
+    m = None
+    xs = xT
+    if mb is not None:
+        m = mb.astype(np.float64)
+        xs_t = np.where(mb, x, 0.0)
+        if mb.any():  # zero-fill around the mean, not around 0 codes
+            mean = np.sum(xs_t, axis=0) / np.maximum(np.sum(m, axis=0), 1.0)
+            xs_t = np.where(mb, x, mean)
+        xs = np.ascontiguousarray(xs_t.T)
+        m = np.ascontiguousarray(m.T)
+    if not np.isfinite(xs).all():
+        raise InputError("EMG has NaN or infinite samples; pass them as missing through stiffness() "
+                         "or mask them")
+    sos = _chain_sos(fs, options)
+    pad_needed = 3 * (2 * len(sos) + 1)
+    if not options.causal and xs.shape[-1] <= pad_needed:
+        raise InputError(f"EMG segment of {xs.shape[-1]} samples is too short for the zero-phase "
+                         f"filters (needs > {pad_needed}); record longer or use causal=True")
+    y = _filter(xs, sos, options.causal)
+    y2 = np.multiply(y, y)
+    e = _moving_mean(y2, m, options.window_samples(fs), options.causal)
+    return np.sqrt(e, out=e)
+
+
+def _as_emg(x: npt.ArrayLike) -> FloatArray:
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[:, None]
+    if x.ndim != 2:
+        raise InputError(f"EMG must be (n,) or (n, channels), got shape {x.shape}")
+    return x
+
+
+def _mask(mask: npt.ArrayLike | None, shape: tuple[int, ...]) -> npt.NDArray[np.bool_] | None:
+    mb = None if mask is None else np.asarray(mask, dtype=bool).reshape(shape)
+    return None if mb is None or mb.all() else mb  # nothing missing: the mask changes nothing
 
 
 def envelope(x: npt.ArrayLike, fs: float, options: EmgChainOptions = _DEFAULT, *,
@@ -235,36 +288,63 @@ def envelope(x: npt.ArrayLike, fs: float, options: EmgChainOptions = _DEFAULT, *
     (n, c) float array, same units as ``x`` (1-D input gives (n, 1)).
     """
     fs = _check_fs(fs)
-    x = np.asarray(x, dtype=np.float64)
-    if x.ndim == 1:
-        x = x[:, None]
-    if x.ndim != 2:
-        raise InputError(f"EMG must be (n,) or (n, channels), got shape {x.shape}")
-    mb = None if mask is None else np.asarray(mask, dtype=bool).reshape(x.shape)
-    if mb is not None and mb.all():
-        mb = None  # nothing missing: the mask changes nothing below
-    m = None if mb is None else mb.astype(np.float64)
-    xs = x
-    if mb is not None:
-        xs = np.where(mb, x, 0.0)
-        if mb.any():  # zero-fill around the mean, not around 0 codes
-            mean = np.sum(xs, axis=0) / np.maximum(np.sum(m, axis=0), 1.0)
-            xs = np.where(mb, x, mean)
-    if not np.all(np.isfinite(xs)):
-        raise InputError("EMG has NaN or infinite samples; pass them as missing through stiffness() "
-                         "or mask them")
-    sos = chain_sos(fs, options)
-    pad_needed = 3 * (2 * len(sos) + 1)
-    if not options.causal and x.shape[0] <= pad_needed:
-        raise InputError(f"EMG segment of {x.shape[0]} samples is too short for the zero-phase "
-                         f"filters (needs > {pad_needed}); record longer or use causal=True")
-    y = _filter(xs, sos, options.causal)
-    return np.sqrt(_moving_mean(y * y, m, options.window_samples(fs), options.causal))
+    x = _as_emg(x)
+    e = _envelope_cm(np.ascontiguousarray(x.T), fs, options, x, _mask(mask, x.shape))
+    return np.ascontiguousarray(e.T)
+
+
+def _channel_sum_numpy(e: FloatArray) -> FloatArray:
+    return np.ascontiguousarray(e.T).sum(axis=1)
+
+
+def _channel_sum_rows(e: FloatArray) -> FloatArray:
+    c = e.shape[0]
+    if c < 8:
+        s = e[0].copy()
+        for i in range(1, c):
+            s += e[i]
+        return s
+    r = e[:8].copy()
+    for i in range(8, c - c % 8, 8):
+        r += e[i:i + 8]
+    s = (r[0] + r[1]) + (r[2] + r[3])
+    s += (r[4] + r[5]) + (r[6] + r[7])
+    for i in range(c - c % 8, c):
+        s += e[i]
+    return s
+
+
+def _channel_sum_probe() -> bool:
+    rng = np.random.default_rng(5)
+    for c in (1, 2, 7, 8, 9, 16, 19):
+        e = rng.random((c, 64)) * 10.0 ** rng.integers(-3, 4, (c, 1))
+        if not np.array_equal(_channel_sum_rows(e), _channel_sum_numpy(e)):
+            return False
+    return True
+
+
+def _channel_sum(e: FloatArray) -> FloatArray:
+    """Σ over channels of a channel-major (c, n) envelope, bit for bit the row sums of its (n, c) form.
+
+    The row sums of an (n, c) array run left to right for c < 8 and in numpy's
+    pairwise order (8 partial sums, then a fixed tree) above; the same order on
+    whole channel rows saves the transposed copy and n tiny reductions
+    (~2 ms for 60 s x 8 ch). A numpy with another order is caught at import
+    and gets the plain transposed sum.
+    """
+    if _CHANNEL_SUM_ROWS and e.shape[0] <= 128:
+        return _channel_sum_rows(e)
+    return _channel_sum_numpy(e)
+
+
+_CHANNEL_SUM_ROWS = _channel_sum_probe()
 
 
 def summed_envelope(x: npt.ArrayLike, fs: float, options: EmgChainOptions = _DEFAULT) -> FloatArray:
     """Σ_i e_i(k), the numerator of eq. (2), shape (n,)."""
-    return envelope(x, fs, options).sum(axis=1)
+    fs = _check_fs(fs)
+    x = _as_emg(x)
+    return _channel_sum(_envelope_cm(np.ascontiguousarray(x.T), fs, options))
 
 
 def _group_delay(sos: FloatArray, f: FloatArray, fs: float) -> tuple[FloatArray, FloatArray]:
@@ -417,13 +497,14 @@ def calibrate(
         raise UsageError(f"unknown e_max method {method!r}; valid: 'max', 'robust'")
     if not 50.0 <= percentile <= 100.0:
         raise UsageError(f"percentile must be in [50, 100], got {percentile!r}")
-    s = summed_envelope(x, fs, options)
+    xT = np.ascontiguousarray(x.T)
+    s = _channel_sum(_envelope_cm(xT, fs, options))
     env_max = float(np.max(s))
 
     # Detect on a smoothed envelope: the raw RMS fluctuates ~5 % at MVC and
     # would split one squeeze into many above a fixed threshold.
     ws = max(1, int(round(smooth_s * fs)))
-    sm = _moving_mean(s[:, None], None, ws | 1, False)[:, 0]
+    sm = _moving_mean(s, None, ws | 1, False)
     rest = float(np.percentile(sm, 5.0)) if rest_level is None else float(rest_level)
     # The peak is the 95th percentile, not the max: one onset spike must not
     # set the detection threshold (squeezes fill far more than 5 % of an MVC).
@@ -462,7 +543,7 @@ def calibrate(
                      f"{expected_squeezes} (at " + ", ".join(f"{q.start:.1f}–{q.end:.1f} s" for q in squeezes)
                      + "); check the recording")
     if fs / 2.0 > 62.0 and x.shape[0] >= int(2 * fs):
-        rep = detect_mains(x, fs)
+        rep = _mains(xT, fs)
         if rep.frequency is not None and rep.frequency != options.mains_hz:
             notes.append(f"the MVC recording carries {rep.frequency:.0f} Hz mains but the notch is at "
                          f"{options.mains_hz} Hz: e_max reads high; calibrate with "
@@ -541,70 +622,168 @@ def _fmt(iv: Sequence[tuple[float, float]], limit: int = 6) -> str:
     return s + (f" and {len(iv) - limit} more" if len(iv) > limit else "")
 
 
-def _flag_channels(x: FloatArray, present: npt.NDArray[np.bool_], tg: FloatArray, fs: float,
+def _median(v: FloatArray) -> float:
+    """``np.median`` of a 1-D array, reordering ``v`` in place.
+
+    One selection instead of the two numpy does for an even count (numpy's
+    two-point partition is ~4x slower than a one-point one); the upper middle
+    value is the least of what lies above the lower one. NaN propagates as in numpy.
+    """
+    n = v.size
+    if n == 0:
+        return float("nan")
+    h = n // 2
+    if n % 2:
+        v.partition(h)
+        return float(v[h:].min())  # == v[h] unless a NaN sits above it
+    v.partition(h - 1)
+    lo, hi = v[h - 1], v[h:].min()
+    return float(np.mean(np.array([lo, hi])))
+
+
+def _median_sorted(v: FloatArray) -> float:
+    """``np.median`` of an already sorted, finite 1-D array."""
+    h = v.size // 2
+    return float(v[h]) if v.size % 2 else float(np.mean(v[h - 1:h + 1]))
+
+
+def _edge_counts(v: FloatArray, edge: float, inward: float, tol: float, step: float) -> tuple[int, int, int]:
+    """(#at, #near, #inner) of the clip test for one edge, from the channel's sorted values ``v``.
+
+    Samples at, near and just inside an edge all lie within ``reach`` of it, at
+    one end of the sorted values: only that end is evaluated, with the test's
+    own expressions. The first sample left out is checked to be beyond reach
+    (d is monotone in v, so then every other one is too); else all of ``v``.
+    """
+    reach = max(tol, 5.5 * step)
+    if inward < 0:
+        i0 = int(np.searchsorted(v, edge - 2.0 * reach, side="left"))
+        if i0 > 0 and not (v[i0 - 1] - edge) * inward > reach:
+            i0 = 0
+        part = v[i0:]
+    else:
+        i1 = int(np.searchsorted(v, edge + 2.0 * reach, side="right"))
+        if i1 < v.size and not (v[i1] - edge) * inward > reach:
+            i1 = v.size
+        part = v[:i1]
+    d = (part - edge) * inward
+    at = int(np.count_nonzero(np.abs(part - edge) <= tol))
+    near = int(np.count_nonzero((d >= -tol) & (d <= 1.5 * step)))
+    inner = int(np.count_nonzero((d > 1.5 * step) & (d <= 5.5 * step)))
+    return at, near, inner
+
+
+def _flag_channels(xT: FloatArray, presT: npt.NDArray[np.bool_] | None, tg: FloatArray, fs: float,
                    flat_s: float, flat_rel: float, clip_run: int, clip_count: int,
                    full_scale: tuple[float, float] | None) -> list[ChannelFlag]:
-    """Flat (near-zero variance over >= flat_s) and clipped (runs at the extreme code) channels."""
+    """Flat (near-zero variance over >= flat_s) and clipped (runs at the extreme code) channels.
+
+    ``xT`` is the channel-major (c, k) grid, ``presT`` its presence mask (None: all present).
+    """
     flags: list[ChannelFlag] = []
     w = max(2, int(round(flat_s * fs)))
-    k = x.shape[0]
+    nc, k = xT.shape
     if k < w:
         return flags
-    nc = x.shape[1]
-    whole = bool(present.all())  # the usual case: no masks to apply, every window full
+    whole = presT is None or bool(presT.all())  # the usual case: no masks to apply, every window full
+    # One sort per channel gives the median offset, the range and the code step.
+    if whole:
+        srt = np.sort(xT, axis=-1)
+        vals = list(srt)
+        off = np.array([_median_sorted(v) for v in vals])
+    else:
+        vals = [np.sort(xT[ch][presT[ch]]) for ch in range(nc)]
+        off = np.array([_median_sorted(v) if v.size else 0.0 for v in vals])
     # Remove each channel's offset first: running sums of raw codes around 2048
     # would lose the small variances to cancellation.
-    if whole:
-        off = np.median(x, axis=0)
-        xs = x - off
-    else:
-        off = np.array([np.median(x[present[:, ch], ch]) if present[:, ch].any() else 0.0 for ch in range(nc)])
-        xs = np.where(present, x - off, 0.0)
-    c1 = np.zeros((k + 1, nc))
-    np.cumsum(xs, axis=0, out=c1[1:])
-    c2 = np.zeros((k + 1, nc))
-    np.cumsum(xs * xs, axis=0, out=c2[1:])
+    xs = xT - off[:, None]
+    if not whole:
+        xs = np.where(presT, xs, 0.0)
+    c1 = np.zeros((nc, k + 1))
+    np.cumsum(xs, axis=-1, out=c1[:, 1:])
+    c2 = np.zeros((nc, k + 1))
+    np.cumsum(np.multiply(xs, xs), axis=-1, out=c2[:, 1:])
     if whole:
         n_w = np.float64(w)  # the window counts are exact integers either way
     else:
-        cn = np.zeros((k + 1, nc))
-        np.cumsum(present, axis=0, out=cn[1:])
-        n_w = cn[w:] - cn[:-w]
+        cn = np.zeros((nc, k + 1))
+        np.cumsum(presT, axis=-1, out=cn[:, 1:])
+        n_w = cn[:, w:] - cn[:, :-w]
     with np.errstate(invalid="ignore", divide="ignore"):
-        mu = (c1[w:] - c1[:-w]) / n_w
-        var = np.maximum((c2[w:] - c2[:-w]) / n_w - mu * mu, 0.0)
-    full = np.ones(var.shape, dtype=bool) if whole else n_w >= 0.9 * w  # judge only (nearly) complete windows
-    sd = np.sqrt(var.ravel() if whole else var[full])
-    ref = float(np.median(sd)) if sd.size else float("nan")
+        mu = np.subtract(c1[:, w:], c1[:, :-w])
+        mu /= n_w
+        var = np.subtract(c2[:, w:], c2[:, :-w])
+        var /= n_w
+        var -= mu * mu
+        np.maximum(var, 0.0, out=var)
+    full = None if whole else n_w >= 0.9 * w  # judge only (nearly) complete windows
+    # The median spread: sqrt is monotone, so the median of sqrt(var) comes from
+    # the middle values of var (np.median of the square roots, bit for bit).
+    vv = var.ravel().copy() if full is None else var[full]
+    if vv.size == 0:
+        ref = float("nan")
+    elif vv.size % 2:
+        ref = math.sqrt(_median(vv))
+    else:
+        h = vv.size // 2
+        vv.partition(h - 1)
+        ref = float(np.mean(np.sqrt(np.array([vv[h - 1], vv[h:].min()]))))
     # Flat relative to the armband's typical spread; an exact zero is flat whatever the scale.
     scale = np.abs(xs).max() if np.isfinite(ref) and ref == 0 else ref
     thr = (flat_rel * scale) ** 2 if np.isfinite(scale) else 0.0
-    flat_win = full & (var <= thr + 1e-30 * (1.0 + mu * mu))
-    if flat_win.any():
+    # The bound thr + 1e-30 (1 + mu²) grows with mu², so if no window's variance
+    # reaches it at the largest mu², none is flat (the usual case, one pass less).
+    mu_hi, mu_lo = float(np.max(mu)), float(np.min(mu))
+    mu2_max = max(mu_hi * mu_hi, mu_lo * mu_lo)
+    if float(np.min(var)) > thr + 1e-30 * (1.0 + mu2_max):
+        flat_win = None
+    else:
+        flat_win = var <= thr + 1e-30 * (1.0 + mu * mu)
+        if full is not None:
+            flat_win &= full
+    if flat_win is not None and flat_win.any():
         # A flagged window [i, i + w) flags all w samples it covers: sample j is
         # covered if any window starting in [j - w + 1, j] is flagged.
-        cw = np.concatenate([np.zeros((1, nc)), np.cumsum(flat_win, axis=0)])
+        cw = np.concatenate([np.zeros((nc, 1)), np.cumsum(flat_win, axis=-1)], axis=-1)
         j = np.arange(k)
-        hi_i, lo_i = np.minimum(j, flat_win.shape[0] - 1) + 1, np.maximum(j - w + 1, 0)
-        covered = (cw[hi_i] - cw[np.minimum(lo_i, hi_i)]) > 0.5
+        hi_i, lo_i = np.minimum(j, flat_win.shape[-1] - 1) + 1, np.maximum(j - w + 1, 0)
+        covered = (cw[:, hi_i] - cw[:, np.minimum(lo_i, hi_i)]) > 0.5
         for ch in range(nc):
-            for a, b in _runs(covered[:, ch] & present[:, ch]):
+            cov = covered[ch] if presT is None else covered[ch] & presT[ch]
+            for a, b in _runs(cov):
                 flags.append(ChannelFlag(channel=ch, kind="flat", start=float(tg[a]), end=float(tg[b - 1]),
                                          samples=b - a))
-    # Sorted samples per channel give the range and the code step (smallest gap between distinct values).
-    srt = np.sort(np.ascontiguousarray(x.T), axis=-1) if whole else None
     for ch in range(nc):
-        v = srt[ch] if srt is not None else np.sort(x[present[:, ch], ch])
+        v = vals[ch]
         if v.size == 0:
             continue
         lo, hi = (float(v[0]), float(v[-1])) if full_scale is None else full_scale
         if lo == hi:
             continue  # constant: flat, not clipped
+        tol = 1e-9 * max(abs(lo), abs(hi), 1.0)
+        # The code step (LSB) is the smallest gap between distinct values. The
+        # gaps next to the extremes bound it from above, and a larger step only
+        # widens "near": if even then no edge can have a run or a pile-up, the
+        # channel is clean without the exact step (the usual case).
+        gaps = []
+        j_top = int(np.searchsorted(v, v[-1], side="left"))
+        if j_top > 0:
+            gaps.append(float(v[j_top] - v[j_top - 1]))
+        j_bot = int(np.searchsorted(v, v[0], side="right"))
+        if j_bot < v.size:
+            gaps.append(float(v[j_bot] - v[j_bot - 1]))
+        step_up = min(gaps) if gaps else 1.0
+        maybe = False
+        for edge, inward in ((hi, -1.0), (lo, 1.0)):
+            n_at, n_near, _ = _edge_counts(v, edge, inward, tol, step_up)
+            if (n_at > 0 and n_at >= clip_run) or n_near >= clip_count:
+                maybe = True
+        if not maybe:
+            continue
         dv = np.diff(v)
         dv = dv[dv > 0]
-        step = float(dv.min()) if dv.size else 1.0  # the code step (LSB)
-        tol = 1e-9 * max(abs(lo), abs(hi), 1.0)
-        col = x[:, ch] if whole else np.where(present[:, ch], x[:, ch], np.nan)
+        step = float(dv.min()) if dv.size else 1.0
+        col = xT[ch] if whole else np.where(presT[ch], xT[ch], np.nan)
         hit = np.zeros(k, dtype=bool)
         for edge, inward in ((hi, -1.0), (lo, 1.0)):
             at = np.abs(col - edge) <= tol
@@ -711,8 +890,9 @@ def stiffness(
     # from the whole span so rounding does not drift over a long recording.
     # Count samples step by step (1 per normal step, more across a gap) so a
     # rate a little off the median step (1000.3 Hz stamped to 1 µs) cannot drift.
-    dt = float(np.median(np.diff(te)))
-    steps = np.maximum(1, np.round(np.diff(te) / dt)).astype(np.int64)
+    dte = np.diff(te)
+    dt = _median(dte.copy())
+    steps = np.maximum(1, np.round(dte / dt)).astype(np.int64)
     k = np.concatenate([[0], np.cumsum(steps)])
     fs = float(k[-1] / (te[-1] - te[0])) if k[-1] > 0 else 1.0 / dt
     k = np.round((te - te[0]) * fs).astype(np.int64)
@@ -722,36 +902,47 @@ def stiffness(
     K = int(k[-1]) + 1
     tg = te[0] + np.arange(K) / fs
     c = x.shape[1]
-    grid = np.zeros((K, c))
-    present = np.zeros((K, c), dtype=bool)
     finite = np.isfinite(x)
-    grid[k] = np.where(finite, x, 0.0)
-    present[k] = finite
+    finite_ch = finite.all(axis=0)
+    # No lost sample (k is 0..K-1) and nothing NaN, the usual case: the grid is x itself.
+    all_present = K == x.shape[0] and bool(finite_ch.all())
+    if all_present:
+        grid, present = x, None
+    elif K == x.shape[0]:
+        grid, present = np.where(finite, x, 0.0), finite
+    else:
+        grid = np.zeros((K, c))
+        present = np.zeros((K, c), dtype=bool)
+        grid[k] = np.where(finite, x, 0.0)
+        present[k] = finite
+    # One channel-major copy serves the checks, the mains test and the filters.
+    xT = np.ascontiguousarray(grid.T)
+    presT = None if present is None else np.ascontiguousarray(present.T)
 
     flags: list[ChannelFlag] = []
-    for ch in range(c):
-        if not finite[:, ch].all():
-            bad = np.flatnonzero(~finite[:, ch])
-            flags.append(ChannelFlag(channel=ch, kind="nan", start=float(te[bad[0]]),
-                                     end=float(te[bad[-1]]), samples=int(bad.size)))
-            notes.append(f"channel {ch}: {bad.size} NaN/inf samples between {te[bad[0]]:.3f} and "
-                         f"{te[bad[-1]]:.3f} s, treated as missing")
+    for ch in np.flatnonzero(~finite_ch).tolist():
+        bad = np.flatnonzero(~finite[:, ch])
+        flags.append(ChannelFlag(channel=ch, kind="nan", start=float(te[bad[0]]),
+                                 end=float(te[bad[-1]]), samples=int(bad.size)))
+        notes.append(f"channel {ch}: {bad.size} NaN/inf samples between {te[bad[0]]:.3f} and "
+                     f"{te[bad[-1]]:.3f} s, treated as missing")
 
     # Missing runs: short ones are bridged (mean-filled for the filters and left
     # out of the RMS mean); long ones on any channel make σ unknown there.
     max_bridge = max(0, int(math.floor(max_bridge_s * fs + 1e-9)))
-    any_missing = ~present.all(axis=1)
     long_missing = np.zeros(K, dtype=bool)
     bridged, long_iv = [], []
-    for ch in range(c):
-        for a, b in _runs(~present[:, ch]):
-            if b - a > max_bridge:
-                long_missing[a:b] = True
-    for a, b in _runs(any_missing):
-        if long_missing[a:b].any():
-            long_iv.append((float(tg[max(a - 1, 0)]), float(tg[min(b, K - 1)])))
-        else:
-            bridged.append((a, b))
+    if presT is not None:
+        any_missing = ~presT.all(axis=0)
+        for ch in range(c):
+            for a, b in _runs(~presT[ch]):
+                if b - a > max_bridge:
+                    long_missing[a:b] = True
+        for a, b in _runs(any_missing):
+            if long_missing[a:b].any():
+                long_iv.append((float(tg[max(a - 1, 0)]), float(tg[min(b, K - 1)])))
+            else:
+                bridged.append((a, b))
     if bridged:
         ms = sum(b - a for a, b in bridged) / fs * 1e3
         notes.append(f"{len(bridged)} short EMG gaps (≤ {max_bridge_s * 1e3:.0f} ms, {ms:.0f} ms in all) "
@@ -760,11 +951,12 @@ def stiffness(
         notes.append(f"EMG missing for more than {max_bridge_s * 1e3:.0f} ms at {_fmt(long_iv)} "
                      "(EMG clock): σ unknown there")
 
-    flags += _flag_channels(grid, present, tg, fs, flat_s, flat_rel, clip_run, clip_count, full_scale)
+    flags += _flag_channels(xT, presT, tg, fs, flat_s, flat_rel, clip_run, clip_count, full_scale)
     for ch in sorted({f.channel for f in flags if f.kind == "flat"}):
         iv = [(f.start, f.end) for f in flags if f.kind == "flat" and f.channel == ch]
         n_flat = sum(f.samples for f in flags if f.kind == "flat" and f.channel == ch)
-        what = "the whole recording" if n_flat >= 0.99 * present[:, ch].sum() else _fmt(iv)
+        n_present = K if presT is None else int(presT[ch].sum())
+        what = "the whole recording" if n_flat >= 0.99 * n_present else _fmt(iv)
         notes.append(f"channel {ch} is flat over {what} (disconnected or lifted electrode?): it adds "
                      "nothing to Σe, so σ reads low there")
     for f in flags:
@@ -774,14 +966,19 @@ def stiffness(
 
     # Envelope per segment between long gaps (filters must not ring across them).
     summed = np.full(K, np.nan)
-    pad_needed = 3 * (2 * len(chain_sos(fs, opts)) + 1) + 1
+    pad_needed = 3 * (2 * len(_chain_sos(fs, opts)) + 1) + 1
     segments = _runs(~long_missing)
+
+    def whole(a: int, b: int) -> bool:
+        return presT is None or bool(presT[:, a:b].all())
+
     if segments and fs / 2.0 > 62.0:
         # A 50 Hz notch on a 60 Hz recording leaves the mains in Σe: say so.
         a, b = max(segments, key=lambda ab: ab[1] - ab[0])
         if b - a >= int(2 * fs):
-            seg = grid[a:b] if present[a:b].all() else np.where(present[a:b], grid[a:b], np.median(grid[a:b], axis=0))
-            rep = detect_mains(seg, fs)
+            seg = xT[:, a:b] if whole(a, b) else \
+                np.where(presT[:, a:b], xT[:, a:b], np.median(grid[a:b], axis=0)[:, None])
+            rep = _mains(seg, fs)
             if rep.frequency is not None and rep.frequency != opts.mains_hz:
                 ratio, chan = ((rep.ratio_60, rep.channel_60) if rep.frequency == 60.0
                                else (rep.ratio_50, rep.channel_50))
@@ -792,8 +989,11 @@ def stiffness(
         if b - a <= pad_needed:
             notes.append(f"EMG segment {tg[a]:.3f}–{tg[b - 1]:.3f} s is too short to filter: σ unknown there")
             continue
-        e = envelope(grid[a:b], fs, opts, mask=present[a:b])
-        summed[a:b] = e.sum(axis=1)
+        if whole(a, b):
+            e = _envelope_cm(xT[:, a:b], fs, opts)
+        else:
+            e = _envelope_cm(xT[:, a:b], fs, opts, grid[a:b], present[a:b])
+        summed[a:b] = _channel_sum(e)
     known_g = np.isfinite(summed)
 
     # Linear interpolation at the pose times; known only if both neighbours are.
@@ -851,13 +1051,64 @@ def detect_mains(x: npt.ArrayLike, fs: float, *, threshold: float = 5.0) -> Main
         x = x[:, None]
     if x.ndim != 2 or not np.all(np.isfinite(x)):
         raise InputError(f"detect_mains needs a finite (n,) or (n, c) array, got shape {x.shape}")
+    return _mains(np.ascontiguousarray(x.T), fs, threshold)
+
+
+_FLOOR_BAND = (35.0, 75.0)  # Hz: the local floor; both mains lines (±1.5 Hz) lie inside it
+
+
+@functools.lru_cache(maxsize=8)
+def _welch_window(nper: int, fs: float) -> tuple[FloatArray, FloatArray] | None:
+    # scipy's welch (via ShortTimeFFT, scipy >= 1.12) windows each segment with
+    # the PSD-scaled periodic Hann window; taking it from ShortTimeFFT keeps its bits.
+    if not hasattr(signal, "ShortTimeFFT"):
+        return None
+    win = signal.get_window("hann_periodic", nper)
+    sft = signal.ShortTimeFFT(win, nper - nper // 2, fs, fft_mode="onesided", mfft=nper,
+                              scale_to="psd", phase_shift=None)
+    return np.array(sft.win), np.array(sft.f)
+
+
+def _welch_band(xT: FloatArray, fs: float, nper: int) -> tuple[FloatArray, FloatArray]:
+    """Welch PSD ((c, f) with its f) of the channel rows of ``xT``, in the floor band only.
+
+    The same numbers as ``signal.welch(xT, fs, nperseg=nper, detrend="constant")``
+    at those frequencies: all segments of all channels go through one rfft, and
+    only the ~80 bins the mains test reads are squared and averaged, in scipy's
+    order (segment mean, window, rfft, |.|², one-sided doubling, mean over
+    segments along a contiguous axis). scipy loops over segments in Python.
+    """
+    n = xT.shape[-1]
+    w = _welch_window(nper, fs) if n >= 16 else None
+    if w is None:
+        f, p = signal.welch(xT, fs=fs, nperseg=nper, axis=-1, detrend="constant")
+        band = (f >= _FLOOR_BAND[0]) & (f <= _FLOOR_BAND[1])
+        return f[band], p[:, band]
+    win, f = w
+    hop = nper - nper // 2
+    n_seg = (n - nper // 2) // hop
+    seg = np.lib.stride_tricks.sliding_window_view(xT, nper, axis=-1)[..., :n_seg * hop:hop, :]
+    d = np.subtract(seg, np.mean(seg, axis=-1, keepdims=True))
+    d *= win
+    spec = _fft.rfft(d, n=nper, axis=-1)
+    band = np.flatnonzero((f >= _FLOOR_BAND[0]) & (f <= _FLOOR_BAND[1]))
+    sb = spec[..., band[0]:band[-1] + 1] if band.size else spec[..., :0]
+    p = sb.real ** 2 + sb.imag ** 2
+    interior = (band >= 1) & (band < (f.size - 1 if nper % 2 == 0 else f.size))
+    p[..., interior] *= 2
+    p = np.ascontiguousarray(np.swapaxes(p, -1, -2))  # (c, f, segments): scipy averages along a contiguous axis
+    return f[band], p.mean(axis=-1)
+
+
+def _mains(xT: FloatArray, fs: float, threshold: float = 5.0) -> MainsReport:
+    """detect_mains on a finite channel-major (c, n) array."""
     if fs / 2.0 <= 62.0:
         raise UsageError(f"a {fs} Hz recording cannot show 60 Hz mains (Nyquist {fs / 2} Hz)")
-    nper = min(x.shape[0], int(round(2.0 * fs)))  # 0.5 Hz bins
-    f, p = signal.welch(np.ascontiguousarray(x.T), fs=fs, nperseg=nper, axis=-1, detrend="constant")
-    p = p.T  # "linear" costs a least-squares fit per segment (0.8 s for 60 s x 8 ch)
-    floor_band = (f >= 35.0) & (f <= 75.0)
-    floor = np.median(p[floor_band], axis=0)
+    nper = min(xT.shape[-1], int(round(2.0 * fs)))  # 0.5 Hz bins
+    # "constant" detrend: "linear" costs a least-squares fit per segment (0.8 s for 60 s x 8 ch)
+    f, p = _welch_band(xT, fs, nper)
+    p = p.T
+    floor = np.median(p, axis=0)
     floor = np.where(floor > 0, floor, np.finfo(float).tiny)
 
     def ratio(f0: float) -> tuple[float, int]:
