@@ -222,12 +222,12 @@ def _filter(xT: FloatArray, sos: FloatArray, causal: bool) -> FloatArray:
 
 
 def _envelope_cm(xT: FloatArray, fs: float, options: EmgChainOptions, x: FloatArray | None = None,
-                 mb: npt.NDArray[np.bool_] | None = None) -> FloatArray:
+                 mb: npt.NDArray[np.bool_] | None = None, *, finite: bool = False) -> FloatArray:
     """RMS envelope, channel-major (c, n), of the channel-major raw EMG ``xT``.
 
     With a mask ``mb`` ((n, c), False: missing) the time-major ``x`` it belongs to
     is needed too: the fill mean is summed down its columns, in the order the
-    results have always had.
+    results have always had. ``finite``: the caller has checked the samples.
     """
     m = None
     xs = xT
@@ -239,7 +239,7 @@ def _envelope_cm(xT: FloatArray, fs: float, options: EmgChainOptions, x: FloatAr
             xs_t = np.where(mb, x, mean)
         xs = np.ascontiguousarray(xs_t.T)
         m = np.ascontiguousarray(m.T)
-    if not np.isfinite(xs).all():
+    if not finite and not np.isfinite(xs).all():
         raise InputError("EMG has NaN or infinite samples; pass them as missing through stiffness() "
                          "or mask them")
     sos = _chain_sos(fs, options)
@@ -304,9 +304,11 @@ def _channel_sum_rows(e: FloatArray) -> FloatArray:
         for i in range(1, c):
             s += e[i]
         return s
-    r = e[:8].copy()
-    for i in range(8, c - c % 8, 8):
-        r += e[i:i + 8]
+    r = e[:8]
+    if c >= 16:
+        r = r + e[8:16]
+        for i in range(16, c - c % 8, 8):
+            r += e[i:i + 8]
     s = (r[0] + r[1]) + (r[2] + r[3])
     s += (r[4] + r[5]) + (r[6] + r[7])
     for i in range(c - c % 8, c):
@@ -498,7 +500,7 @@ def calibrate(
     if not 50.0 <= percentile <= 100.0:
         raise UsageError(f"percentile must be in [50, 100], got {percentile!r}")
     xT = np.ascontiguousarray(x.T)
-    s = _channel_sum(_envelope_cm(xT, fs, options))
+    s = _channel_sum(_envelope_cm(xT, fs, options, finite=True))
     env_max = float(np.max(s))
 
     # Detect on a smoothed envelope: the raw RMS fluctuates ~5 % at MVC and
@@ -717,6 +719,18 @@ def _flag_channels(xT: FloatArray, presT: npt.NDArray[np.bool_] | None, tg: Floa
         var -= mu * mu
         np.maximum(var, 0.0, out=var)
     full = None if whole else n_w >= 0.9 * w  # judge only (nearly) complete windows
+    # A window is flat if var <= thr + 1e-30 (1 + mu²), thr from the median spread
+    # below. That bound grows with mu² and with the median, which is at most the
+    # largest spread: if even the loosest bound (with a margin for rounding) is
+    # under every window's variance, nothing is flat, and the median (a selection
+    # over all windows) is not needed. The usual case for a working armband.
+    mu_hi, mu_lo = float(np.max(mu)), float(np.min(mu))
+    mu2_max = max(mu_hi * mu_hi, mu_lo * mu_lo)
+    var_lo = float(np.min(var))
+    if whole:
+        loose = (flat_rel * math.sqrt(float(np.max(var)))) ** 2 + 1e-30 * (1.0 + mu2_max)
+        if math.isfinite(loose) and var_lo > loose * (1.0 + 1e-9):
+            return flags + _clip_flags(xT, presT, vals, whole, tg, clip_run, clip_count, full_scale)
     # The median spread: sqrt is monotone, so the median of sqrt(var) comes from
     # the middle values of var (np.median of the square roots, bit for bit).
     vv = var.ravel().copy() if full is None else var[full]
@@ -731,11 +745,9 @@ def _flag_channels(xT: FloatArray, presT: npt.NDArray[np.bool_] | None, tg: Floa
     # Flat relative to the armband's typical spread; an exact zero is flat whatever the scale.
     scale = np.abs(xs).max() if np.isfinite(ref) and ref == 0 else ref
     thr = (flat_rel * scale) ** 2 if np.isfinite(scale) else 0.0
-    # The bound thr + 1e-30 (1 + mu²) grows with mu², so if no window's variance
-    # reaches it at the largest mu², none is flat (the usual case, one pass less).
-    mu_hi, mu_lo = float(np.max(mu)), float(np.min(mu))
-    mu2_max = max(mu_hi * mu_hi, mu_lo * mu_lo)
-    if float(np.min(var)) > thr + 1e-30 * (1.0 + mu2_max):
+    # The bound grows with mu², so if no window's variance reaches it at the
+    # largest mu², none is flat (one pass instead of four).
+    if var_lo > thr + 1e-30 * (1.0 + mu2_max):
         flat_win = None
     else:
         flat_win = var <= thr + 1e-30 * (1.0 + mu * mu)
@@ -753,6 +765,15 @@ def _flag_channels(xT: FloatArray, presT: npt.NDArray[np.bool_] | None, tg: Floa
             for a, b in _runs(cov):
                 flags.append(ChannelFlag(channel=ch, kind="flat", start=float(tg[a]), end=float(tg[b - 1]),
                                          samples=b - a))
+    return flags + _clip_flags(xT, presT, vals, whole, tg, clip_run, clip_count, full_scale)
+
+
+def _clip_flags(xT: FloatArray, presT: npt.NDArray[np.bool_] | None, vals: list[FloatArray], whole: bool,
+                tg: FloatArray, clip_run: int, clip_count: int,
+                full_scale: tuple[float, float] | None) -> list[ChannelFlag]:
+    """Clipped channels: runs at an extreme code or a pile-up next to it (``vals``: sorted present samples)."""
+    flags: list[ChannelFlag] = []
+    nc, k = xT.shape
     for ch in range(nc):
         v = vals[ch]
         if v.size == 0:
@@ -903,7 +924,7 @@ def stiffness(
     tg = te[0] + np.arange(K) / fs
     c = x.shape[1]
     finite = np.isfinite(x)
-    finite_ch = finite.all(axis=0)
+    finite_ch = np.ones(x.shape[1], dtype=bool) if finite.all() else finite.all(axis=0)
     # No lost sample (k is 0..K-1) and nothing NaN, the usual case: the grid is x itself.
     all_present = K == x.shape[0] and bool(finite_ch.all())
     if all_present:
@@ -990,9 +1011,9 @@ def stiffness(
             notes.append(f"EMG segment {tg[a]:.3f}–{tg[b - 1]:.3f} s is too short to filter: σ unknown there")
             continue
         if whole(a, b):
-            e = _envelope_cm(xT[:, a:b], fs, opts)
+            e = _envelope_cm(xT[:, a:b], fs, opts, finite=True)
         else:
-            e = _envelope_cm(xT[:, a:b], fs, opts, grid[a:b], present[a:b])
+            e = _envelope_cm(xT[:, a:b], fs, opts, grid[a:b], present[a:b], finite=True)
         summed[a:b] = _channel_sum(e)
     known_g = np.isfinite(summed)
 
@@ -1001,7 +1022,9 @@ def stiffness(
     j = np.clip(np.searchsorted(tg, tp, side="right") - 1, 0, K - 2)
     frac = np.clip((tp - tg[j]) / (tg[j + 1] - tg[j]), 0.0, 1.0)
     both = known_g[j] & (known_g[j + 1] | (frac == 0.0))
-    s_lo, s_hi = np.nan_to_num(summed[j]), np.nan_to_num(summed[j + 1])
+    s_lo, s_hi = summed[j], summed[j + 1]
+    if not known_g.all():
+        s_lo, s_hi = np.nan_to_num(s_lo), np.nan_to_num(s_hi)
     s_p = s_lo + frac * (s_hi - s_lo)
     known = inside & both
     sigma = np.where(known, np.clip(s_p / cal.e_max, 0.0, 1.0), 1.0)
