@@ -253,6 +253,41 @@ def _envelope_cm(xT: FloatArray, fs: float, options: EmgChainOptions, x: FloatAr
     return np.sqrt(e, out=e)
 
 
+def _channel_major(x: FloatArray) -> FloatArray:
+    """``np.ascontiguousarray(x.T)`` for an (n, c) array, in blocks of rows.
+
+    A block's rows stay in cache while they are scattered into the c output
+    rows: 0.4 ms instead of 1.3 ms for 60 000 x 8 samples.
+    """
+    n, c = x.shape
+    if n < 8192 or not x.flags.c_contiguous:
+        return np.ascontiguousarray(x.T)
+    out = np.empty((c, n))
+    step = 4096
+    for a in range(0, n, step):
+        out[:, a:a + step] = x[a:a + step].T
+    return out
+
+
+def _grid_index(tg: FloatArray, fs: float, t: FloatArray) -> IntArray:
+    """``np.searchsorted(tg, t, side="right") - 1`` on the uniform grid ``tg`` (step 1/fs).
+
+    Computed from the grid step, then checked against tg itself
+    (tg[i] <= t < tg[i + 1] has one solution); only the samples that fail are
+    searched. Half the time of the search for 60 000 pose samples.
+    """
+    K = tg.size
+    r = np.floor((t - tg[0]) * fs)
+    np.clip(r, -1, K - 1, out=r)
+    i = r.astype(np.int64)
+    ok = (tg[np.maximum(i, 0)] <= t) | (i < 0)
+    ok &= (tg[np.minimum(i + 1, K - 1)] > t) | (i >= K - 1)
+    if not ok.all():
+        bad = ~ok
+        i[bad] = np.searchsorted(tg, t[bad], side="right") - 1
+    return i
+
+
 def _as_emg(x: npt.ArrayLike) -> FloatArray:
     x = np.asarray(x, dtype=np.float64)
     if x.ndim == 1:
@@ -499,7 +534,7 @@ def calibrate(
         raise UsageError(f"unknown e_max method {method!r}; valid: 'max', 'robust'")
     if not 50.0 <= percentile <= 100.0:
         raise UsageError(f"percentile must be in [50, 100], got {percentile!r}")
-    xT = np.ascontiguousarray(x.T)
+    xT = _channel_major(x)
     s = _channel_sum(_envelope_cm(xT, fs, options, finite=True))
     env_max = float(np.max(s))
 
@@ -937,7 +972,7 @@ def stiffness(
         grid[k] = np.where(finite, x, 0.0)
         present[k] = finite
     # One channel-major copy serves the checks, the mains test and the filters.
-    xT = np.ascontiguousarray(grid.T)
+    xT = _channel_major(grid)
     presT = None if present is None else np.ascontiguousarray(present.T)
 
     flags: list[ChannelFlag] = []
@@ -1019,7 +1054,7 @@ def stiffness(
 
     # Linear interpolation at the pose times; known only if both neighbours are.
     inside = (tp >= tg[0]) & (tp <= tg[-1])
-    j = np.clip(np.searchsorted(tg, tp, side="right") - 1, 0, K - 2)
+    j = np.clip(_grid_index(tg, fs, tp), 0, K - 2)
     frac = np.clip((tp - tg[j]) / (tg[j + 1] - tg[j]), 0.0, 1.0)
     both = known_g[j] & (known_g[j + 1] | (frac == 0.0))
     s_lo, s_hi = summed[j], summed[j + 1]
