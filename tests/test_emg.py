@@ -481,3 +481,56 @@ def test_wrong_notch_frequency_is_noted():
     assert any("60 Hz mains" in n and "mains_hz=60" in n for n in r50.notes), r50.notes
     r60 = emg.stiffness(x.codes, x.t, t[::10], 1000.0, options=emg.EmgChainOptions(mains_hz=60.0))
     assert not r60.notes
+
+
+# --------------------------------------------------------------------------- fast paths held to numpy/scipy
+
+
+@pytest.mark.parametrize("n,c", [(60_000, 8), (32_646, 8), (5000, 1), (2345, 2), (2000, 3), (1500, 4), (20, 2)])
+def test_batched_welch_band_matches_scipy(n, c):
+    x = np.random.default_rng(n).standard_normal((c, n)) * 50.0 + 2048.0
+    nper = min(n, 2000)
+    f, p = signal.welch(x, fs=1000.0, nperseg=nper, axis=-1, detrend="constant")
+    band = (f >= 35.0) & (f <= 75.0)
+    fb, pb = emg._welch_band(np.ascontiguousarray(x), 1000.0, nper)
+    assert np.array_equal(fb, f[band])
+    np.testing.assert_allclose(pb, p[:, band], rtol=1e-12, atol=0)
+    # a view with strided rows, as the stiffness stage passes a segment of its grid
+    fv, pv = emg._welch_band(np.ascontiguousarray(np.hstack([x, x]))[:, :n], 1000.0, nper)
+    assert np.array_equal(pv, pb)
+
+
+@pytest.mark.parametrize("c", [1, 2, 7, 8, 9, 16, 17, 130])
+def test_channel_sum_is_numpys_row_sum(c):
+    e = np.abs(np.random.default_rng(c).standard_normal((c, 3000))) * np.logspace(-3, 3, c)[:, None]
+    assert np.array_equal(emg._channel_sum(e), np.ascontiguousarray(e.T).sum(axis=1))
+
+
+def test_median_and_grid_helpers_match_numpy():
+    rng = np.random.default_rng(4)
+    for n in (1, 2, 3, 10, 11, 60_000, 60_001):
+        v = rng.standard_normal(n)
+        assert emg._median(v.copy()) == np.median(v)
+        assert emg._median_sorted(np.sort(v)) == np.median(v)
+    v = rng.standard_normal(101)
+    v[7] = np.nan
+    assert np.isnan(emg._median(v.copy())) and np.isnan(np.median(v))
+    x = rng.standard_normal((20_000, 8))
+    assert np.array_equal(emg._channel_major(x), np.ascontiguousarray(x.T))
+    fs = 1000.3
+    tg = -0.5 + np.arange(21_000) / fs
+    t = np.concatenate([[-1.0, tg[0], tg[-1], 30.0], tg[::7], np.sort(rng.uniform(-1.0, 21.0, 5000))])
+    assert np.array_equal(emg._grid_index(tg, fs, t), np.searchsorted(tg, t, side="right") - 1)
+
+
+def test_quantised_rails_and_piles_still_flagged():
+    # Codes with many repeats at the extremes: the clip check cannot settle them from the sorted ends.
+    rng = np.random.default_rng(8)
+    n = 10_000
+    x = np.round(rng.standard_normal((n, 8)) * 300.0 + 2048.0)
+    x[:, 2] = np.clip(x[:, 2], 1700, 2400)  # rails reached often, no long runs needed
+    x[4000:4010, 5] = x[:, 5].max()  # one run of 10 at the top code
+    t = np.arange(n) / 1000.0
+    r = emg.stiffness(x, t, t[::10], 1e4)
+    assert 2 in r.channels("clipped") and 5 in r.channels("clipped")
+    assert not set(r.channels("clipped")) - {2, 5}
