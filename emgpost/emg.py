@@ -170,6 +170,14 @@ def _chain_sos(fs: float, options: EmgChainOptions) -> FloatArray:
 # Every step is element-wise or a sum along time, so the layout changes no bit.
 
 
+def _cumsum0(v: npt.NDArray[np.float64] | npt.NDArray[np.bool_]) -> FloatArray:
+    """Running sums along the last axis with a leading 0: (..., n) -> (..., n + 1)."""
+    c = np.empty(v.shape[:-1] + (v.shape[-1] + 1,))
+    c[..., 0] = 0.0
+    np.cumsum(v, axis=-1, out=c[..., 1:])
+    return c
+
+
 def _moving_mean(v: FloatArray, m: FloatArray | None, w: int, causal: bool) -> FloatArray:
     """Mean of ``v`` over the present samples (mask ``m``, None: all present) in a window of ``w``, along the last axis.
 
@@ -178,8 +186,7 @@ def _moving_mean(v: FloatArray, m: FloatArray | None, w: int, causal: bool) -> F
     """
     n = v.shape[-1]
     lead = v.shape[:-1]
-    c = np.zeros(lead + (n + 1,))
-    np.cumsum(v if m is None else v * m, axis=-1, out=c[..., 1:])
+    c = _cumsum0(v if m is None else v * m)
     if causal:
         lo_off, hi_off = -w + 1, 1
     else:
@@ -200,8 +207,7 @@ def _moving_mean(v: FloatArray, m: FloatArray | None, w: int, causal: bool) -> F
         k[i_end] = hi_e - lo_e
         out = np.divide(s, k, out=s)
     else:
-        cm = np.zeros(lead + (n + 1,))
-        np.cumsum(m, axis=-1, out=cm[..., 1:])
+        cm = _cumsum0(m)
         k = np.empty_like(s)
         k[..., a:b] = cm[..., a + hi_off:b + hi_off] - cm[..., a + lo_off:b + lo_off]
         k[..., i_end] = cm[..., hi_e] - cm[..., lo_e]
@@ -269,6 +275,18 @@ def _channel_major(x: FloatArray) -> FloatArray:
     return out
 
 
+def _time_major(e: FloatArray) -> FloatArray:
+    """``np.ascontiguousarray(e.T)`` for a (c, n) array, in blocks of columns (see _channel_major)."""
+    c, n = e.shape
+    if n < 8192:
+        return np.ascontiguousarray(e.T)
+    out = np.empty((n, c))
+    step = 4096
+    for a in range(0, n, step):
+        out[a:a + step] = e[:, a:a + step].T
+    return out
+
+
 def _grid_index(tg: FloatArray, fs: float, t: FloatArray) -> IntArray:
     """``np.searchsorted(tg, t, side="right") - 1`` on the uniform grid ``tg`` (step 1/fs).
 
@@ -324,12 +342,12 @@ def envelope(x: npt.ArrayLike, fs: float, options: EmgChainOptions = _DEFAULT, *
     """
     fs = _check_fs(fs)
     x = _as_emg(x)
-    e = _envelope_cm(np.ascontiguousarray(x.T), fs, options, x, _mask(mask, x.shape))
-    return np.ascontiguousarray(e.T)
+    e = _envelope_cm(_channel_major(x), fs, options, x, _mask(mask, x.shape))
+    return _time_major(e)
 
 
 def _channel_sum_numpy(e: FloatArray) -> FloatArray:
-    return np.ascontiguousarray(e.T).sum(axis=1)
+    return _time_major(e).sum(axis=1)
 
 
 def _channel_sum_rows(e: FloatArray) -> FloatArray:
@@ -381,7 +399,7 @@ def summed_envelope(x: npt.ArrayLike, fs: float, options: EmgChainOptions = _DEF
     """Σ_i e_i(k), the numerator of eq. (2), shape (n,)."""
     fs = _check_fs(fs)
     x = _as_emg(x)
-    return _channel_sum(_envelope_cm(np.ascontiguousarray(x.T), fs, options))
+    return _channel_sum(_envelope_cm(_channel_major(x), fs, options))
 
 
 def _group_delay(sos: FloatArray, f: FloatArray, fs: float) -> tuple[FloatArray, FloatArray]:
@@ -736,10 +754,8 @@ def _flag_channels(xT: FloatArray, presT: npt.NDArray[np.bool_] | None, tg: Floa
     xs = xT - off[:, None]
     if not whole:
         xs = np.where(presT, xs, 0.0)
-    c1 = np.zeros((nc, k + 1))
-    np.cumsum(xs, axis=-1, out=c1[:, 1:])
-    c2 = np.zeros((nc, k + 1))
-    np.cumsum(np.multiply(xs, xs), axis=-1, out=c2[:, 1:])
+    c1 = _cumsum0(xs)
+    c2 = _cumsum0(np.multiply(xs, xs))
     if whole:
         n_w = np.float64(w)  # the window counts are exact integers either way
     else:
@@ -1109,7 +1125,7 @@ def detect_mains(x: npt.ArrayLike, fs: float, *, threshold: float = 5.0) -> Main
         x = x[:, None]
     if x.ndim != 2 or not np.all(np.isfinite(x)):
         raise InputError(f"detect_mains needs a finite (n,) or (n, c) array, got shape {x.shape}")
-    return _mains(np.ascontiguousarray(x.T), fs, threshold)
+    return _mains(_channel_major(x), fs, threshold)
 
 
 _FLOOR_BAND = (35.0, 75.0)  # Hz: the local floor; both mains lines (±1.5 Hz) lie inside it
