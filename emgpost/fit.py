@@ -23,7 +23,7 @@ import scipy.sparse as sp
 from emgpost import lsq
 from emgpost import spline as bs
 from emgpost.errors import InfeasibleError, SolverError, UsageError
-from emgpost.problem import BasisRows, MarginCheck, assemble, worst_margin
+from emgpost.problem import BasisRows, MarginCheck, assemble, gather_errors, sample_groups
 from emgpost.types import ConeBlock, ConicProblem, FloatArray, IntArray, Solution, Status
 
 MIN_N = 3  # a clamped cubic needs N+1 >= 4 control points
@@ -402,7 +402,9 @@ def solve_constrained(
         "smoothing_J": j_s[0] + lam * j_s[1],
     }
     n_rows = sum(b.G.shape[0] * b.G.shape[1] for b in blocks)
-    margins_s = [blk.margin_cols(blk.errors_of(e_s)) for blk in blocks]
+    groups = sample_groups(blocks)
+    es_b = gather_errors(blocks, e_s, groups)
+    margins_s = [blk.margin_cols(eb) for blk, eb in zip(blocks, es_b, strict=True)]
     if lam == 0 or all(m.min(initial=math.inf) >= 0 for m in margins_s):
         note = (
             "λ = 0: the least-squares fit is the optimum"
@@ -464,9 +466,9 @@ def solve_constrained(
         stride[:: max(1, int(n_samples // max(1, stride_per_ctrl * n)))] = True
         spacing = max(1, n_samples // max(1, 2 * n))
         sets = []
-        for blk, m_s in zip(blocks, margins_s, strict=True):
+        els_b = gather_errors(blocks, e_ls, groups)
+        for blk, m_s, es, els in zip(blocks, margins_s, es_b, els_b, strict=True):
             ws = _WorkingSet(blk)
-            es, els = blk.errors_of(e_s), blk.errors_of(e_ls)
             ws.add(_pick(m_s, 0.0, spacing), es, 0.0)
             ws.add(_pick(blk.margin_cols(els), near * scale, spacing), els, near * scale)
             ws.add(stride[blk.samples], es, -math.inf)
@@ -476,8 +478,7 @@ def solve_constrained(
             sol, p, rows_used = solve_on(sub, samples, x0)
             e = moments.errors(p, tau, bounds)
             added = 0
-            for blk, ws in zip(blocks, sets, strict=True):
-                eb = blk.errors_of(e)
+            for blk, ws, eb in zip(blocks, sets, gather_errors(blocks, e, groups), strict=True):
                 added += ws.add(_pick(blk.margin_cols(eb), -tol, spacing), eb, -tol)
             rounds.append({"samples": float(len(samples)), "rows": float(rows_used), "iterations": float(sol.iterations),
                            "seconds": sol.solve_time, "violated_after": float(added)})

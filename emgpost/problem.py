@@ -116,6 +116,38 @@ def worst_margin(blocks: tuple[ConeBlock, ...], errors: FloatArray) -> float:
     return MarginCheck(blocks)(errors.T)
 
 
+def _same_columns(cols: list[Any]) -> list[int]:
+    """A group id per entry: entries selecting the same columns (equal slices or equal index arrays) share one."""
+    groups: list[int] = []
+    for i, c in enumerate(cols):
+        for j in range(i):
+            d = cols[j]
+            same = c == d if isinstance(c, slice) and isinstance(d, slice) else (
+                not isinstance(c, slice) and not isinstance(d, slice) and c.shape == d.shape and bool(np.array_equal(c, d)))
+            if same:
+                groups.append(groups[j])
+                break
+        else:
+            groups.append(i)
+    return groups
+
+
+def gather_errors(blocks: tuple[ConeBlock, ...], et: FloatArray, groups: list[int]) -> list[FloatArray]:
+    """Each block's errors (d, k) from errors of all samples (d, n), one gather per group of ``sample_groups``."""
+    done: dict[int, FloatArray] = {}
+    out = []
+    for blk, g in zip(blocks, groups, strict=True):
+        if g not in done:
+            done[g] = blk.errors_of(et)
+        out.append(done[g])
+    return out
+
+
+def sample_groups(blocks: tuple[ConeBlock, ...]) -> list[int]:
+    """``gather_errors``'s grouping of ``blocks``, worked out once."""
+    return _same_columns([slice(*b._span) if b._span is not None else b.samples for b in blocks])
+
+
 class MarginCheck:
     """The worst margin of ``blocks`` on every ``step``-th sample (0, step, 2·step, ...).
 
@@ -145,10 +177,15 @@ class MarginCheck:
                 if len(sel):
                     self._parts.append((blk.take(sel), slice(None), blk.samples[sel] // step))
 
+        self._group = _same_columns([cols for _, _, cols in self._parts])
+
     def __call__(self, et: FloatArray) -> float:
         worst = math.inf
-        for blk, sel, cols in self._parts:
-            e = et[:, cols]
+        gathered: dict[int, FloatArray] = {}
+        for (blk, sel, cols), g in zip(self._parts, self._group, strict=True):
+            if g not in gathered:  # blocks on the same samples (a cylinder's slab and disc) share one gather
+                gathered[g] = et[:, cols]
+            e = gathered[g]
             if blk.parent is not None:
                 # A sample outside the ball is outside its inscribed polytope: one such
                 # sample decides infeasibility without evaluating every facet.
