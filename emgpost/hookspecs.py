@@ -53,6 +53,9 @@ def register_constraint_sets(register: Callable[[ConstraintSet], None]) -> None:
 
     ``capabilities.emits`` lists the cone kinds its ``rows`` may contain;
     the host checks a solver can take them (natively or by inscribed polytopes).
+    Rows that are the same for every sample (a box's ±I, a ball's) are best
+    given as ``np.broadcast_to`` of one (m, d) matrix: a read-only array is
+    kept as given, not copied per sample, and is evaluated as one product.
     """
 
 
