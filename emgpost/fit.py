@@ -52,7 +52,12 @@ class Workspace:
 
 
 class System:
-    """Design and normal matrices for one demonstration and one N, built once."""
+    """Design and normal matrices for one demonstration and one N, from the basis values.
+
+    The reference formulation: the search and the solve use ``lsq.MomentFit``,
+    which builds the same normal equations from span moments; the tests hold
+    the two together.
+    """
 
     def __init__(self, u: FloatArray, q: FloatArray, w: FloatArray, n: int, work: Workspace | None = None) -> None:
         if n < MIN_N:
