@@ -168,7 +168,7 @@ def bench_demo(duration: float, host: plugins.Host, args: argparse.Namespace) ->
     return rows
 
 
-HEADER = (f"{'demo':>6} {'set':<9}{'solver':<10}{'N':>5}{'ΔN':>4}{'search':>8}{'linear':>8}{'solve':>8}{'rnd':>4}"
+HEADER = (f"{'demo':>6} {'set':<9}{'solver':<10}{'N':>5}{'ΔN':>4}{'search':>8}{'linear':>8}{'solve':>8}{'rnd':>4}{'it':>4}"
           f"{'verify':>8}{'fit':>8}{'full':>9}{'×full':>7}{'cvxpy':>9}{'×cvx':>6}{'J rel':>9}{'margin µm':>10}")
 
 
@@ -184,7 +184,7 @@ def format_row(r: dict[str, Any]) -> str:
     jrel_s = f"{jrel:9.1e}" if jrel is not None else "        -"
     dn = f"{r['N_diff']:>4}" if r["N_diff"] is not None else "   -"
     return (f"{r['duration_s']:5.0f}s {r['constraints']:<9}{r['solver']:<10}{r['N_fast']:>5}{dn}"
-            f"{ms(r['search_fast_s'])}{ms(r['search_linear_s'])}{ms(r['solve_ws_s'])}{r['rounds']:>4}"
+            f"{ms(r['search_fast_s'])}{ms(r['search_linear_s'])}{ms(r['solve_ws_s'])}{r['rounds']:>4}{r['iterations']:>4}"
             f"{ms(r['verify_s'])}{ms(r['fit_total_s'])}{ms(full, 9)}{ratio}{ms(cvx, 9)}{cratio}{jrel_s}"
             f"{r['worst_margin_m'] * 1e6:10.3f}")
 
@@ -315,7 +315,8 @@ def main() -> None:
     print(f"allocator: {'glibc thresholds raised (emgpost.allocator)' if tuned else 'system default'}; "
           f"cvxpy baseline: {'yes' if has_cvxpy else 'not installed (pip install -e .[bench])'}")
     print("times in ms (median); fit = search + solve + verify; full = every sample's rows handed to the same backend;")
-    print("cvxpy = the same problem in cvxpy on Clarabel (clarabel rows); ΔN = default N - linear N")
+    print("cvxpy = the same problem in cvxpy on Clarabel (clarabel rows); ΔN = default N - linear N;")
+    print("rnd/it = working-set rounds / solver iterations in all; J1, J2 and peak memory per case are in --json")
     print(HEADER, flush=True)
     rows: list[dict[str, Any]] = []
     base = _strip(_strip(_strip(sys.argv[1:], "--json"), "--constraints"), "--solvers")
