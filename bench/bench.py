@@ -41,7 +41,7 @@ from scipy.interpolate import BSpline as SciBSpline
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from emgpost import allocator, fit, plugins, problem  # noqa: E402
+from emgpost import allocator, atomic, fit, plugins, problem  # noqa: E402
 from emgpost import spline as bs  # noqa: E402
 from emgpost.synth import experiment1_demo  # noqa: E402
 from emgpost.types import ConeBlock, Demonstration, ToleranceProfile  # noqa: E402
@@ -337,7 +337,7 @@ def main() -> None:
               f"{run['startup_imports_s']:.2f} s start-up and imports, {run['beyond_startup_s']:.2f} s beyond")
         print(f"  stages (ms, median): {stages}; total {run['stages_s']['total'] * 1e3:.0f}")
     if args.json:
-        args.json.write_text(json.dumps(report, indent=1))
+        atomic.write_text(args.json, json.dumps(report, indent=1))
         print(f"wrote {args.json}")
 
 

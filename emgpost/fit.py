@@ -392,10 +392,9 @@ def solve_constrained(
     p_s = moments.pinned_solve(band_s, rhs)
     e_ls = moments.errors(p_ls, tau, bounds)  # (d, n)
     e_s = moments.errors(p_s, tau, bounds)
-    w_or_1 = np.ones(len(u)) if moments.w is None else moments.w
-
     def costs(p: FloatArray, e: FloatArray) -> tuple[float, float]:
-        return float(np.einsum("dk,dk,k->", e, e, w_or_1)), lsq.band_quadratic(gram, p)
+        j1 = np.einsum("dk,dk->", e, e) if moments.w is None else np.einsum("dk,dk,k->", e, e, moments.w)
+        return float(j1), lsq.band_quadratic(gram, p)
 
     j_ls, j_s = costs(p_ls, e_ls), costs(p_s, e_s)
     baseline = {

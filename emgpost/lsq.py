@@ -236,16 +236,6 @@ def band_matrix(ab: FloatArray) -> sp.csc_matrix:
     return sp.csc_matrix(sp.diags(diags[:0:-1] + diags, [-o for o in offs[:0:-1]] + offs, shape=(ni, ni)))
 
 
-def gram_band(gram: sp.spmatrix) -> FloatArray:
-    """``band[o, r] = G[r, r + o]`` of the (N+1)² Gram matrix, (4, N+1)."""
-    n1 = gram.shape[0]
-    band = np.zeros((4, n1))
-    for o in range(4):
-        if n1 - o > 0:
-            band[o, : n1 - o] = gram.diagonal(o)
-    return band
-
-
 @functools.lru_cache(maxsize=16)
 def gram_band_uniform(n: int) -> FloatArray:
     """``gram_band`` of ∫₀¹ B''_i B''_k du on the clamped uniform knots of N, in closed form.
@@ -253,6 +243,7 @@ def gram_band_uniform(n: int) -> FloatArray:
     On span j, B''_{j+a} = M² (2 C[j,a,2] + 6 C[j,a,3] τ) with du = dτ/M, so
     each span's block is a 2x2 moment form of the linear pieces; O(N), no
     quadrature. Agrees with ``spline.gram_second_derivative`` to rounding.
+    ``band[o, r] = G[r, r + o]`` over all N+1 control points, (4, N+1).
     """
     m = n - bs.DEGREE + 1
     c = span_polynomials(m)

@@ -43,7 +43,8 @@ def test_moment_fit_matches_the_design_matrix_fit(demo: Demonstration, n: int, w
 def test_closed_form_gram_band(n: int) -> None:
     gram = bs.gram_second_derivative(bs.clamped_uniform_knots(n + 1))
     band = lsq.gram_band_uniform(n)
-    np.testing.assert_allclose(band, lsq.gram_band(gram), rtol=0, atol=1e-12 * np.abs(band).max())
+    diagonals = np.array([np.r_[gram.diagonal(o), np.zeros(o)] for o in range(4)])  # band[o, r] = G[r, r + o]
+    np.testing.assert_allclose(band, diagonals, rtol=0, atol=1e-12 * np.abs(band).max())
     p = np.random.default_rng(n).normal(size=(n + 1, 3))
     assert lsq.band_quadratic(band, p) == pytest.approx(float(np.einsum("id,id->", p, gram @ p)), rel=1e-12)
 
