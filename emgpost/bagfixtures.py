@@ -110,6 +110,8 @@ def write_demo(
     emg_batch: int = 1,
     compression: str | None = None,
     start_ns: int = START_NS,
+    sigma_t: np.ndarray | None = None,
+    sigma_values: np.ndarray | None = None,
 ) -> Path:
     """Write ``demo`` (and optional raw ``emg`` / ``mvc``) to ``path`` in format ``fmt``.
 
@@ -117,6 +119,9 @@ def write_demo(
     ``ros2-*`` a rosbag2 directory, ``mcap-*`` a file (``*.mcap``).
     ``compression``: ``ros1`` ``"lz4"``/``"bz2"``; ``ros2-mcap`` ``"zstd"``
     (storage chunks); ``mcap-*`` ``"zstd"``/``"lz4"``; ``None`` for none.
+    ``sigma_t`` / ``sigma_values`` put the σ topic on its own clock (seconds
+    from the first pose; gaps, an early end) with its own values (NaN and
+    out-of-range allowed; NaN is not valid JSON, so not for ``mcap-json``).
     Returns the path written.
     """
     if fmt not in FORMATS:
@@ -126,7 +131,7 @@ def write_demo(
     path = Path(path)
     if path.exists():
         raise FileExistsError(f"{path} exists; write_demo never overwrites")
-    streams = _streams(demo, emg, mvc, sigma_type, emg_batch, start_ns)
+    streams = _streams(demo, emg, mvc, sigma_type, emg_batch, start_ns, sigma_t, sigma_values)
     if fmt == "ros1":
         _write_ros1(path, streams, compression)
     elif fmt in ("ros2-sqlite3", "ros2-mcap"):
@@ -144,14 +149,19 @@ def write_demo(
 
 
 def _streams(demo: SyntheticDemo, emg: EmgStream | None, mvc: EmgStream | None, sigma_type: str,
-             emg_batch: int, start_ns: int) -> dict[str, dict[str, Any]]:
+             emg_batch: int, start_ns: int, sigma_t: np.ndarray | None = None,
+             sigma_values: np.ndarray | None = None) -> dict[str, dict[str, Any]]:
     """Per topic: type and arrays (stamps in ns, values), independent of the format."""
     stamp = start_ns + np.round(demo.t * 1e9).astype(np.int64)
     out: dict[str, dict[str, Any]] = {
         POSE_TOPIC: {"type": _POSE, "stamp": stamp, "log": stamp + LOG_LATENCY_NS,
                      "q": np.asarray(demo.q, dtype=np.float64), "quat": demo_quaternion(demo.t)},
     }
-    sigma = np.asarray(demo.sigma, dtype=np.float32)
+    sigma = np.asarray(demo.sigma if sigma_values is None else sigma_values, dtype=np.float32)
+    if sigma_t is not None:
+        stamp = start_ns + np.round(np.asarray(sigma_t, dtype=np.float64) * 1e9).astype(np.int64)
+    if sigma.shape != stamp.shape:
+        raise ValueError(f"{sigma.shape[0]} sigma values for {stamp.shape[0]} sigma times")
     if sigma_type == "stamped":
         out[SIGMA_TOPIC] = {"type": STIFFNESS_TYPE, "stamp": stamp, "log": stamp + LOG_LATENCY_NS, "value": sigma}
     elif sigma_type == "float32":

@@ -203,7 +203,7 @@ def from_mapping(doc: Mapping[str, Any], *, host: Any = None, source: str = "job
         raise ConfigError(f"{source}: {exc}") from None
     kw: dict[str, Any] = {}
     simple = ("reader", "mapper", "constraints", "solver", "smoothing", "rho_min", "rho_max", "n_start", "n_ratio", "search",
-              "strategy", "facets", "exact", "safety", "orientation", "time_law", "speed", "accel")
+              "strategy", "facets", "exact", "safety", "orientation", "time_law", "speed", "accel", "allow_loosen")
     for k in simple:
         if k in doc:
             kw[k] = doc[k]
@@ -283,6 +283,8 @@ def to_mapping(cfg: JobConfig) -> dict[str, Any]:
     doc["exporters"] = list(o.exporters)
     if o.axis_scale is not None:
         doc["axis_scale"] = list(o.axis_scale)
+    if getattr(o, "allow_loosen", False):
+        doc["allow_loosen"] = True
     for k in ("orientation", "time_law", "speed", "accel"):
         if hasattr(o, k):
             doc[k] = getattr(o, k)

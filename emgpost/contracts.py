@@ -27,6 +27,7 @@ from emgpost.types import (
 )
 
 if TYPE_CHECKING:
+    from emgpost.bounds import ToleranceBound
     from emgpost.trajectory import Trajectory
 
 
@@ -73,6 +74,23 @@ class ConstraintSet(Protocol):
         self, demo: Demonstration, u: FloatArray, tolerance: ToleranceProfile, options: Mapping[str, Any]
     ) -> ConstraintRows:
         """Cone rows for samples 1..n-1 (the end samples are interpolated exactly)."""
+        ...
+
+
+@runtime_checkable
+class DescribesBound(Protocol):
+    """Optional for a ``ConstraintSet``: what its tolerance means as a straight-line distance.
+
+    The host calls it (when present) before the fit, records the answer in the
+    manifest (``tolerance.meaning`` …) and in ``Trajectory.info`` for the
+    exporters, and refuses settings it lists as ``loosened`` unless the job
+    has ``allow_loosen``. A set without it is reported as "bound unknown".
+    Build the answer with ``emgpost.bounds`` (``ToleranceBound``,
+    ``box_bound``, ``ball_bound``, ``cylinder_bound``).
+    """
+
+    def straight_line_bound(self, tolerance: ToleranceProfile, dim: int, options: Mapping[str, Any]) -> ToleranceBound:
+        """Per sample j, a bound on ||e_j|| that every error meeting ``rows`` satisfies, with a one-line description."""
         ...
 
 

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from emgpost import atomic, fit, manifest, metrics, orientation, problem, stiffness, timelaw
+from emgpost import atomic, bounds, fit, manifest, metrics, orientation, problem, stiffness, timelaw
 from emgpost.errors import CapabilityError, EmgpostError, InputError, PluginError, UsageError
 from emgpost.plugins import Host
 from emgpost.trajectory import Trajectory
@@ -64,6 +64,7 @@ class JobOptions:
     mapper_options: dict[str, Any] = field(default_factory=dict)
     emg: stiffness.StiffnessOptions = stiffness.StiffnessOptions()  # raw sEMG → σ
     axis_scale: tuple[float, ...] | None = None  # box: per-axis tolerance = ρ × factor
+    allow_loosen: bool = False  # accept scale factors > 1 (axis_scale, epsilon_scale, delta_scale) that widen past ρ_max
     orientation: bool = True  # fit the orientation too when the input has quaternions
     orientation_rho_min: float = math.radians(0.1)  # rad, orientation tolerance at σ = 1 (paper: 0.1°)
     orientation_rho_max: float = math.radians(1.0)  # rad, at σ = 0 (paper: 1°)
@@ -192,6 +193,21 @@ def _tolerance(sig: stiffness.Stiffness, demo: Demonstration, opts: JobOptions, 
     return ToleranceProfile(rho=rho, rho_axis=rho_axis, mapper=mapper.name, notes=notes)
 
 
+def _bound(cname: str, demo: Demonstration, tolerance: ToleranceProfile, opts: JobOptions, host: Host) -> bounds.ToleranceBound:
+    """The straight-line meaning of the tolerance; widening past ρ_max needs ``allow_loosen``."""
+    cset = host.registry.get("constraint", cname)
+    bound = bounds.straight_line_bound(cname, tolerance, opts.constraint_options, dim=demo.dim, constraint_set=cset)
+    rho_max = opts.joint_rho_max if demo.kind == "joint" else opts.rho_max
+    top = bound.largest_max
+    above = top is not None and top > rho_max * (1 + 1e-9)
+    if (bound.loosened or above) and not opts.allow_loosen:
+        what = (f"{' and '.join(bound.loosened)} loosens the {cname} tolerance past ρ" if bound.loosened
+                else f"the {cname} tolerance goes past ρ")
+        used = f"largest tolerance used {top:.6g}, ρ_max = {rho_max:g}" if top is not None else f"ρ_max = {rho_max:g}"
+        raise UsageError(f"{what} ({used}); pass --allow-loosen (job file: allow_loosen = true) to accept it, or use factors <= 1")
+    return bound
+
+
 def run(job: Job, host: Host, *, progress: Callable[[str], None] | None = None) -> JobResult:
     """Run one job; on any error nothing is written to ``job.out`` and ``job_failed`` is called."""
     say = progress or log.info
@@ -312,11 +328,12 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
     demo, reader_name = _read(job, host)
     lap("read")
     say(f"read {demo.n} samples over {demo.duration:.2f} s from {job.input.name} ({reader_name})")
-    if demo.meta.get("sigma_clipped_samples"):
-        say(f"note: {demo.meta['sigma_clipped_samples']} stiffness values outside [0, 1] were clipped")
     sig = stiffness.compute(demo, opts.emg)
     lap("stiffness")
-    if sig.report["source"] != "sigma column":
+    bad = sum(iv["samples"] for iv in sig.report.get("unknown_intervals", []) if iv["reason"] == "out-of-range")
+    if bad:
+        say(f"note: {bad} stiffness values outside [0, 1] were treated as unknown (tolerance ρ_min there)")
+    if sig.report["source"] == "sEMG chain":
         cal = sig.report["calibration"]
         say(f"σ from {len(sig.report['channels'])}-channel sEMG, e_max {cal['e_max']:.4g} ({cal['source']}); "
             f"median σ {sig.report['sigma_median'] or float('nan'):.3f}, {sig.report['unknown_samples']} samples unknown")
@@ -332,6 +349,7 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
         opts.smoothing * w.sum() / demo.duration**3 if opts.smoothing is not None else PAPER_LAMBDA
     )
     cname = opts.constraints or ("cylinder" if demo.kind == "cartesian" and demo.dim == 3 else "box")
+    bound = _bound(cname, demo, tolerance, opts, host)
     pos = _fit("position", demo, u, w, tolerance, cname, lam, opts, host, say, lap)
     search, constrained, check, solver, rows, approximations = pos.search, pos.constrained, pos.check, pos.solver, pos.rows, pos.approximations
     scale = float(np.median(tolerance.rho))
@@ -361,7 +379,9 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
         lap("time_law")
         say(f"time law {law.name}: {law.duration:.3f} s (demonstration {demo.duration:.3f} s)")
 
-    info = {"source": job.input.name, "emgpost_version": manifest.version_of("emgpost") or "unknown", "job": job.input.stem}
+    info = {"source": job.input.name, "emgpost_version": manifest.version_of("emgpost") or "unknown", "job": job.input.stem,
+            "tolerance_meaning": bound.description, "straight_line_bound_max_m": bound.bound_max,
+            "largest_tolerance_used_m": bound.largest_max}
     traj = Trajectory(
         spline=constrained.spline, t0=float(demo.t[0]), t1=float(demo.t[0]) + (law.duration if law else demo.duration),
         axes=demo.axes, units="m" if demo.kind == "cartesian" else "rad", kind=demo.kind, demo=demo, tolerance=tolerance,
@@ -395,6 +415,7 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
             "mapper": tolerance.mapper, "rho_min_m": opts.rho_min, "rho_max_m": opts.rho_max,
             "rho_used_min": float(tolerance.rho.min()), "rho_used_max": float(tolerance.rho.max()),
             "rho_median": scale,
+            **bound.as_dict(), "allow_loosen": opts.allow_loosen,
         },
         "constraints": {
             "set": cname, "cones": sorted(rows.cones), "rows_per_block": {b.label: int(len(b.samples)) for b in rows.blocks},

@@ -34,7 +34,15 @@ Options (all optional; CLI ``--reader-option KEY=VALUE``):
 ``sigma_topic``, ``sigma_field``
     Stiffness index in [0, 1]; resampled linearly onto the pose times.
     Automatic: the single topic whose name contains ``sigma`` or
-    ``stiffness``. ``none`` disables.
+    ``stiffness``. ``none`` disables. σ is *unknown* (the tolerance there is
+    the tightest, ρ_min; the manifest's ``stiffness.unknown_intervals`` say
+    where and why) at pose samples before the first or after the last σ
+    message, inside gaps of the σ topic longer than ``sigma_bridge``, and
+    where a σ message it is made from is NaN or outside [0, 1]. Nothing is
+    held at an end value, interpolated over a long gap or clipped.
+``sigma_bridge``
+    Seconds (default 0.1, :data:`emgpost.sigma.SIGMA_BRIDGE_S`): the
+    longest gap between two σ messages that is interpolated over.
 ``constant_sigma``
     A float in [0, 1] used at every pose sample (e.g. for a recording
     without sEMG); overrides any sigma topic.
@@ -65,6 +73,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from emgpost.errors import InputError
+from emgpost.sigma import SIGMA_BRIDGE_S, reader_meta, sigma_on_pose_clock
 from emgpost.types import Demonstration, EmgStream
 
 from emgpost.msglayout import fixed_columns
@@ -76,7 +85,7 @@ FAST_PATH = True  # the numpy decoder of fixed-layout topics; tests and the benc
 
 OPTION_KEYS = frozenset({
     "pose_topic", "pose_field", "tf_child_frame", "tf_parent_frame", "joints", "time_source",
-    "sigma_topic", "sigma_field", "constant_sigma",
+    "sigma_topic", "sigma_field", "constant_sigma", "sigma_bridge",
     "emg_topic", "emg_field", "emg_channels", "emg_samples_per_message", "emg_rate", "emg_layout",
     "emg_stamp", "emg_scale", "emg_time_source", "mvc_topic", "mvc",
 })
@@ -442,6 +451,7 @@ class Options:
     sigma_topic: str | None = None  # "" = disabled
     sigma_field: str | None = None
     constant_sigma: float | None = None
+    sigma_bridge: float = SIGMA_BRIDGE_S
     emg: dict[str, Any] = field(default_factory=dict)
     emg_topic: str | None = None
     mvc_topic: str | None = None
@@ -490,6 +500,9 @@ def parse_options(path: Path, options: Mapping[str, Any]) -> Options:
         raise InputError(f"{path}: reader option time_source={o.time_source!r}; valid: header, log")
     o.sigma_topic, o.sigma_field = optional_topic("sigma_topic"), text("sigma_field")
     o.constant_sigma = number("constant_sigma", float, 0.0, 1.0)
+    bridge = number("sigma_bridge", float, 0.0, None)
+    if bridge is not None:
+        o.sigma_bridge = bridge
     o.emg_topic, o.mvc_topic = optional_topic("emg_topic"), optional_topic("mvc_topic")
     o.mvc_file = text("mvc") or None
     o.emg_time_source = text("emg_time_source")
@@ -962,6 +975,7 @@ def build(source: Source, options: Mapping[str, Any], reader: str,
     if o.constant_sigma is not None:
         sigma = np.full(t.shape, o.constant_sigma)
         notes.append(f"sigma = {o.constant_sigma} at every sample (reader option constant_sigma)")
+        meta["sigma"] = {"source": f"constant sigma {o.constant_sigma:g} (reader option constant_sigma)"}
     elif sigma_topic:
         sms = sets[sigma_topic]
         if len(sms.raws) == 0:
@@ -970,21 +984,24 @@ def build(source: Source, options: Mapping[str, Any], reader: str,
         ts_ns, sv, sfield, ssrc, snotes = scalar_series(path, scols, o.sigma_field, o, "sigma")
         notes += snotes
         check_increasing(path, sigma_topic, ts_ns, ssrc, t0)
-        if not np.all(np.isfinite(sv)):
-            i = int(np.argmax(~np.isfinite(sv)))
-            raise InputError(f"{path}: topic {sigma_topic}: non-finite sigma at message {i + 1}")
+        if np.any(np.isinf(sv)):  # NaN is a missing value (σ unknown there); inf is a broken stream
+            i = int(np.argmax(np.isinf(sv)))
+            raise InputError(f"{path}: topic {sigma_topic}: infinite sigma at message {i + 1}")
         ts = (ts_ns - t0) / 1e9
         if ts[-1] < t[0] or ts[0] > t[-1]:
             raise InputError(f"{path}: sigma topic {sigma_topic} ({ts[0]:.3f}..{ts[-1]:.3f} s) and pose topic "
                              f"{pose_topic} (0..{t[-1]:.3f} s) do not overlap in time")
-        outside = int(np.count_nonzero((t < ts[0]) | (t > ts[-1])))
-        if outside:
-            notes.append(f"sigma covers {ts[0]:.3f}..{ts[-1]:.3f} s; held at its end values for {outside} pose samples outside")
         same = ts.shape == t.shape and np.array_equal(ts_ns, pose.t_ns)
-        raw_sigma = sv if same else np.interp(t, ts, sv)
-        clipped = int(np.count_nonzero((raw_sigma < 0) | (raw_sigma > 1)))
-        sigma = np.clip(raw_sigma, 0.0, 1.0)
-        meta["sigma_clipped_samples"] = clipped
+        what = f"sigma topic {sigma_topic}"
+        on = sigma_on_pose_clock(t, sv, None if same else ts, bridge_s=o.sigma_bridge, what=what)
+        sigma = on.sigma  # NaN where unknown
+        meta["sigma"] = reader_meta(on, what)
+        if not same:
+            meta["sigma"]["stream_s"] = [float(ts[0]), float(ts[-1])]
+        k = int(np.count_nonzero(np.isnan(sigma)))
+        if k:
+            notes.append(f"sigma unknown at {k} pose samples (outside the sigma topic's {ts[0]:.3f}..{ts[-1]:.3f} s, "
+                         f"gaps longer than {o.sigma_bridge:g} s, NaN or outside [0, 1]): tolerance ρ_min there")
         meta["topics"]["sigma"] = {"topic": sigma_topic, "type": sms.msgtype, "field": sfield, "time_source": ssrc,
                                    "messages": len(sms.raws), "resampled": not same, "decoder": scols.decoder}
     else:

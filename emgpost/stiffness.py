@@ -3,6 +3,14 @@
 Missing data never loosens a tolerance: where σ is unknown (long EMG gaps,
 pose samples outside the EMG recording) the caller gets ``known = False``
 and uses the tightest tolerance there; the manifest says where and why.
+
+The same rule holds for a σ signal a reader hands over (a CSV ``sigma``
+column, a σ topic of a bag / MCAP file; :func:`sigma_on_pose_clock`): σ is
+unknown at pose samples outside the σ stream's time span, inside a gap of
+the σ stream longer than the bridge (:data:`SIGMA_BRIDGE_S`, reader option
+``sigma_bridge``), and where σ is NaN (an empty CSV field) or outside
+[0, 1]. Nothing is held, interpolated over a long gap or clipped into range:
+a bad value means "unknown", and unknown means ρ_min.
 """
 
 from __future__ import annotations
@@ -14,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from emgpost import emg
+from emgpost.sigma import interval_notes, unknown_intervals
 from emgpost.errors import InputError, UsageError
 from emgpost.types import Demonstration, EmgStream, FloatArray
 
@@ -56,8 +65,7 @@ def _window(stream: EmgStream, window: tuple[float, float]) -> EmgStream:
 def compute(demo: Demonstration, opts: StiffnessOptions) -> Stiffness:
     """σ for ``demo``: its σ column if it has one, else the sEMG chain (paper eqs. 1-2)."""
     if demo.sigma is not None:
-        note = ["the input has both a sigma column and raw sEMG; the sigma column was used"] if demo.emg is not None else []
-        return Stiffness(sigma=demo.sigma, known=np.ones(demo.n, bool), report={"source": "sigma column", "notes": note})
+        return _from_sigma(demo)
     if demo.emg is None:
         raise InputError(
             f"{demo.source}: no stiffness signal: give a sigma column (σ in [0, 1]) or raw sEMG "
@@ -96,6 +104,9 @@ def compute(demo: Demonstration, opts: StiffnessOptions) -> Stiffness:
     except InputError as exc:
         raise InputError(f"{stream.source}: {exc}") from None
     known = np.asarray(res.known, dtype=bool)
+    tp = np.asarray(demo.t)
+    inside = (tp >= stream.t[0]) & (tp <= stream.t[-1])
+    why = np.where(known, "", np.where(inside, "emg-missing", "outside-emg")).astype(object)
     report: dict[str, Any] = {
         "source": "sEMG chain",
         "emg": stream.source,
@@ -114,8 +125,42 @@ def compute(demo: Demonstration, opts: StiffnessOptions) -> Stiffness:
             "causal": chain.causal, "latency_s": emg.causal_latency(res.fs_emg, chain) if chain.causal else 0.0,
         },
         "unknown_samples": int((~known).sum()),
+        "unknown_intervals": unknown_intervals(tp, why),
         "channel_flags": [{"channel": f.channel, "kind": f.kind, "start_s": f.start, "end_s": f.end, "samples": f.samples} for f in res.channel_flags],
         "notes": list(res.notes),
         "sigma_median": float(np.median(res.sigma[known])) if known.any() else None,
     }
     return Stiffness(sigma=np.asarray(res.sigma), known=known, report=report)
+
+
+def _from_sigma(demo: Demonstration) -> Stiffness:
+    """σ handed over by the reader (a column, a topic, a constant): unknown where the reader says or the value is bad."""
+    assert demo.sigma is not None
+    t = np.asarray(demo.t)
+    s = np.asarray(demo.sigma, dtype=np.float64)
+    info = demo.meta.get("sigma") if isinstance(demo.meta.get("sigma"), dict) else {}
+    source = str(info.get("source") or "sigma column")
+    reason = np.full(demo.n, "", dtype=object)
+    for iv in info.get("unknown_intervals") or ():  # the reader's reasons: outside the stream, long gaps, bad values
+        reason[int(iv["start_sample"]): int(iv["end_sample"]) + 1] = str(iv["reason"])
+    # A reader that did not check: NaN and values outside [0, 1] are unknown too, never clipped.
+    reason[(reason == "") & np.isnan(s)] = "nan"
+    reason[(reason == "") & ~np.isnan(s) & ((s < 0) | (s > 1))] = "out-of-range"
+    known = reason == ""
+    given = {(iv["start_sample"], iv["end_sample"], iv["reason"]): iv for iv in info.get("unknown_intervals") or ()}
+    intervals = [{**given.get((iv["start_sample"], iv["end_sample"], iv["reason"]), {}), **iv}
+                 for iv in unknown_intervals(t, reason)]  # keeps what the reader added (e.g. CSV lines)
+    notes = interval_notes(intervals, source) + [str(n) for n in info.get("notes") or ()]
+    if demo.emg is not None:
+        notes.append(f"the input has both a {source} and raw sEMG; the {source} was used")
+    report: dict[str, Any] = {
+        "source": source,
+        "unknown_samples": int((~known).sum()),
+        "unknown_intervals": intervals,
+        "bridge_s": info.get("bridge_s"),
+        "bridged_gaps": int(info.get("bridged_gaps") or 0),
+        "notes": notes,
+        "sigma_median": float(np.median(s[known])) if known.any() else None,
+    }
+    return Stiffness(sigma=np.where(known, s, 1.0), known=np.asarray(known, dtype=bool), report=report)
+

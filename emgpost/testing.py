@@ -178,6 +178,32 @@ class ConstraintSetContract:
         far = np.full((demo.n, demo.dim), 0.1)  # 10 cm off everywhere is outside
         assert min(float(b.margin(far).min()) for b in rows.blocks if len(b.samples)) < 0
 
+    def test_straight_line_bound_holds(self, reference_demo: Demonstration) -> None:
+        """Optional ``straight_line_bound``: an error longer than the stated bound is outside the rows."""
+        from emgpost.bounds import ToleranceBound
+        from emgpost.fit import sample_parameters
+
+        method = getattr(self.constraint_set, "straight_line_bound", None)
+        if not callable(method):
+            pytest.skip("the constraint set states no straight-line bound (optional)")
+        demo = reference_demo
+        tol = ToleranceProfile(rho=0.025 - 0.02 * demo.sigma)
+        bound = method(tol, demo.dim, {})
+        assert isinstance(bound, ToleranceBound) and bound.description
+        if bound.bound is None:
+            return
+        assert bound.bound.shape == tol.rho.shape
+        rows = self.constraint_set.rows(demo, sample_parameters(demo.t), tol, {})
+        rng = np.random.default_rng(7)
+        for _ in range(8):
+            v = rng.normal(size=(demo.n, demo.dim))
+            e = v / np.linalg.norm(v, axis=1)[:, None] * bound.bound[:, None] * (1 + 1e-6)
+            worst = np.full(demo.n, np.inf)
+            for blk in rows.blocks:
+                if len(blk.samples):
+                    np.minimum.at(worst, blk.samples, blk.margin(e))
+            assert np.all(worst[1:-1] < 0), "a point beyond the stated straight-line bound meets the rows"
+
 
 class SolverContract:
     """Set ``solver``; checks known optima, the declared cones and the failure statuses."""

@@ -207,6 +207,14 @@ OPTION_CASES: dict[str, tuple[list[str], list[str]]] = {
     "cylinder-n-start-2": (["--constraints", "cylinder", "--n-start", "2"], [
         r"--n-start must be at least 3, got 2",
     ]),
+    "epsilon-scale-above-1-needs-allow-loosen": (["--constraint-option", "epsilon_scale=1.5"], [
+        r"constraint option epsilon_scale = 1\.5 > 1 loosens the cylinder tolerance past ρ",
+        r"pass --allow-loosen \(job file: allow_loosen = true\)",
+    ]),
+    "axis-scale-above-1-needs-allow-loosen": (["--constraints", "box", "--axis-scale", "1,2,1"], [
+        r"--axis-scale \(axis_scale\) factor 2 > 1 loosens the box tolerance past ρ",
+        r"pass --allow-loosen",
+    ]),
 }
 
 

@@ -16,14 +16,17 @@ def write(tmp_path: Path, header: str, rows: list[str]) -> Path:
     return path
 
 
-def test_column_order_extra_text_columns_and_clipping(tmp_path: Path) -> None:
+def test_column_order_extra_text_columns_and_out_of_range_sigma(tmp_path: Path) -> None:
     rows = [f"{s:.2f},{0.1 * i},{i / 10:.1f},label{i},0,1" for i, s in enumerate([-0.2, 0.3, 0.5, 1.4, 0.9])]
     demo = CsvReader().read(write(tmp_path, "sigma,x,t,note,y,z", rows), {})
     np.testing.assert_allclose(demo.t, [0, 0.1, 0.2, 0.3, 0.4])
     np.testing.assert_allclose(demo.q[:, 0], [0, 0.1, 0.2, 0.3, 0.4])
     np.testing.assert_allclose(demo.q[:, 2], 1.0)
-    np.testing.assert_allclose(demo.sigma, [0.0, 0.3, 0.5, 1.0, 0.9])
-    assert demo.meta["ignored_columns"] == ["note"] and demo.meta["sigma_clipped_samples"] == 2
+    # Outside [0, 1] is unknown (NaN; the pipeline uses ρ_min there), never clipped.
+    np.testing.assert_allclose(demo.sigma, [np.nan, 0.3, 0.5, np.nan, 0.9])
+    assert demo.meta["ignored_columns"] == ["note"]
+    assert [(iv["start_sample"], iv["reason"], iv["lines"]) for iv in demo.meta["sigma"]["unknown_intervals"]] == [
+        (0, "out-of-range", [3, 3]), (3, "out-of-range", [6, 6])]
     assert demo.axes == ("x", "y", "z") and demo.kind == "cartesian"
 
 

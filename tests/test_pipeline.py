@@ -100,9 +100,10 @@ def test_samples_csv_is_consistent(host: Host, tmp_path: Path) -> None:
     )
     text = (out / "samples.csv").read_text().splitlines()
     assert text[1].startswith("# units: t s; position m;")
-    header = text[2].split(",")
+    assert text[2].startswith("# tolerance: box: |e| ≤ ρ on each of the 3 axes")
+    header = text[3].split(",")
     assert header == ["t", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "rho"]
-    data = np.loadtxt(text[3:], delimiter=",")
+    data = np.loadtxt(text[4:], delimiter=",")
     t = data[:, 0]
     assert t[0] == res.trajectory.t0 and t[-1] == pytest.approx(res.trajectory.t1)
     np.testing.assert_allclose(np.diff(t)[:-1], 1 / 500.0, rtol=1e-6)

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from emgpost.bounds import ToleranceBound, ball_bound
 from emgpost.types import ConeBlock, ConstraintCapabilities, ConstraintRows, Demonstration, FloatArray, ToleranceProfile
 
 
@@ -24,6 +25,10 @@ class Ball:
 
     name = "ball"
     capabilities = ConstraintCapabilities(emits=frozenset({"soc"}))
+
+    def straight_line_bound(self, tolerance: ToleranceProfile, dim: int, options: Mapping[str, Any]) -> ToleranceBound:
+        """||e|| ≤ ρ: the ball's radius is the straight-line bound."""
+        return ball_bound(tolerance, self.name)
 
     def rows(self, demo: Demonstration, u: FloatArray, tolerance: ToleranceProfile, options: Mapping[str, Any]) -> ConstraintRows:
         """d+1 rows per interior sample."""

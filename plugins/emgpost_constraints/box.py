@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from emgpost.bounds import ToleranceBound, box_bound
 from emgpost.types import ConeBlock, ConstraintCapabilities, ConstraintRows, Demonstration, FloatArray, ToleranceProfile
 
 
@@ -15,6 +16,10 @@ class Box:
 
     name = "box"
     capabilities = ConstraintCapabilities(emits=frozenset({"nonneg"}))
+
+    def straight_line_bound(self, tolerance: ToleranceProfile, dim: int, options: Mapping[str, Any]) -> ToleranceBound:
+        """|e_k| ≤ ρ_k per axis, so ||e|| ≤ ||ρ_axis|| (ρ·√d when every axis has ρ)."""
+        return box_bound(tolerance, dim, self.name)
 
     def rows(self, demo: Demonstration, u: FloatArray, tolerance: ToleranceProfile, options: Mapping[str, Any]) -> ConstraintRows:
         """2d non-negative rows per interior sample: ρ - e >= 0 and ρ + e >= 0."""

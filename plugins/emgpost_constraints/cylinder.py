@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
+from emgpost.bounds import ToleranceBound, cylinder_bound
 from emgpost.errors import UsageError
 from emgpost.types import ConeBlock, ConstraintCapabilities, ConstraintRows, Demonstration, FloatArray, ToleranceProfile
 from emgpost_constraints.ball import ball_block
@@ -53,12 +54,14 @@ class Cylinder:
     name = "cylinder"
     capabilities = ConstraintCapabilities(emits=frozenset({"nonneg", "soc"}), dims=(3,))
 
+    def straight_line_bound(self, tolerance: ToleranceProfile, dim: int, options: Mapping[str, Any]) -> ToleranceBound:
+        """||e_j|| ≤ √(ε_j² + δ_j²); the stop-ball's min(ε, δ) is inside it."""
+        opts = _options(options)
+        return cylinder_bound(tolerance, float(opts["epsilon_scale"]), float(opts["delta_scale"]), self.name)
+
     def rows(self, demo: Demonstration, u: FloatArray, tolerance: ToleranceProfile, options: Mapping[str, Any]) -> ConstraintRows:
         """Axial (2 non-negative rows), radial (3-row SOC) or stop-ball (4-row SOC) per sample."""
-        opts = {**DEFAULTS, **{k: v for k, v in options.items() if k in DEFAULTS}}
-        for key, value in opts.items():
-            if not (isinstance(value, int | float) and value > 0) and not (key == "stop_speed" and value == 0):
-                raise UsageError(f"cylinder option {key} must be a positive number, got {value!r}")
+        opts = _options(options)
         if demo.kind != "cartesian":
             raise UsageError("the cylinder constraint is for Cartesian positions; joint and orientation data take box or ball")
         if demo.dim != 3:
@@ -96,6 +99,15 @@ class Cylinder:
             notes=notes,
             meta={"options": opts, "stop_samples": int(len(js)), "stop_intervals_s": [[a, b] for a, b in spans]},
         )
+
+
+def _options(options: Mapping[str, Any]) -> dict[str, Any]:
+    """The cylinder's options over its defaults, checked: ε = epsilon_scale·ρ, δ = delta_scale·ρ."""
+    opts = {**DEFAULTS, **{k: v for k, v in options.items() if k in DEFAULTS}}
+    for key, value in opts.items():
+        if not (isinstance(value, int | float) and value > 0) and not (key == "stop_speed" and value == 0):
+            raise UsageError(f"cylinder option {key} must be a positive number, got {value!r}")
+    return opts
 
 
 def _runs(samples: np.ndarray, t: FloatArray) -> list[tuple[float, float]]:

@@ -2,7 +2,7 @@
 
 Pose file (``#`` lines are comments; the first other line is the header)::
 
-    t,x,y,z,sigma                 # t [s], x y z [m], sigma in [0, 1]
+    t,x,y,z,sigma                 # t [s], x y z [m], sigma in [0, 1] (empty/nan: unknown)
     t,x,y,z,qx,qy,qz,qw,sigma     # optional unit quaternion (x, y, z, w)
     t,x,y,z,emg0,...,emg7         # raw sEMG [mV] on the pose clock instead of sigma
 
@@ -14,6 +14,11 @@ squeezes) is ``<stem>.mvc.csv`` or ``mvc=PATH`` in the same format. Option
 An empty or ``nan`` EMG value is a lost sample: short runs are bridged, long
 ones make σ unknown there (the tightest tolerance is used and the manifest
 says where).
+A ``sigma`` value that is empty, ``nan`` or outside [0, 1] is not clipped:
+σ is unknown at that sample, the tolerance there is the tightest (ρ_min),
+and the manifest's ``stiffness.unknown_intervals`` name the rows' times and
+the reason (``inf`` is an error). The column is on the pose clock, so there
+are no σ gaps to bridge.
 Columns may come in any order; extra columns are ignored and listed in the
 manifest.
 """
@@ -29,6 +34,7 @@ import numpy as np
 
 from emgpost.errors import InputError, UsageError
 from emgpost.hookspecs import hookimpl
+from emgpost.sigma import reader_meta, sigma_on_pose_clock
 from emgpost.types import Demonstration, EmgStream, ReaderCapabilities
 from emgpost_csv.table import read_header, read_table
 
@@ -50,7 +56,7 @@ def read_emg_file(path: Path, scale: float, what: str) -> EmgStream:
     chans = emg_columns(header)
     if "t" not in header or not chans:
         raise InputError(f"{path}, line {header_at + 1}: {what} file needs columns t [s] and emg0..emgK [mV] (found: {', '.join(header)})")
-    table = read_table(path, lines, header, header_at, ["t", *chans])
+    table = read_table(path, lines, header, header_at, ["t", *chans], empty_ok=tuple(chans))
     if len(table) < 2:
         raise InputError(f"{path}: {len(table)} data row(s) of {what}; expected a recording")
     table.check_finite(nan_ok=tuple(chans))  # NaN = a lost sample; the sEMG chain bridges or flags it
@@ -98,10 +104,11 @@ class CsvReader:
                 f"raw sEMG columns emg0..emg7 [mV], or a {path.stem}.emg.csv file beside it"
             )
         used = ["t", *POSITION, *quat_cols, *(["sigma"] if has_sigma else []), *inline_emg]
-        table = read_table(path, lines, header, header_at, used)
+        nan_ok = (*(["sigma"] if has_sigma else []), *inline_emg)  # missing values: σ unknown / a lost EMG sample
+        table = read_table(path, lines, header, header_at, used, empty_ok=nan_ok)
         if len(table) < MIN_SAMPLES:
             raise InputError(f"{path}: {len(table)} data row(s); a cubic B-spline needs at least {MIN_SAMPLES} samples")
-        table.check_finite(nan_ok=tuple(inline_emg))
+        table.check_finite(nan_ok=nan_ok)
         table.check_increasing("t")
         cols = table.columns
         t = cols["t"]
@@ -112,8 +119,14 @@ class CsvReader:
             if off.any():
                 r = int(np.argmax(off))
                 raise InputError(f"{path}, line {table.line_no[r]}: quaternion norm is {norm[r]:.6g}, expected 1")
-        sigma = cols["sigma"] if has_sigma else None
-        clipped = int(np.count_nonzero((sigma < 0) | (sigma > 1))) if sigma is not None else 0
+        sigma = None
+        sigma_meta: dict[str, Any] | None = None
+        if has_sigma:
+            # Per row, on the pose clock: NaN / empty and values outside [0, 1] are unknown (ρ_min), not clipped.
+            on = sigma_on_pose_clock(t, cols["sigma"], None, what="sigma column")
+            sigma, sigma_meta = on.sigma, reader_meta(on, "sigma column")
+            for iv in sigma_meta["unknown_intervals"]:
+                iv["lines"] = [int(table.line_no[iv["start_sample"]]), int(table.line_no[iv["end_sample"]])]
         emg = None
         if inline_emg:
             emg = EmgStream(t=t, x=np.column_stack([cols[c] for c in inline_emg]) * scale, channels=tuple(inline_emg), source=f"{path.name} columns")
@@ -126,7 +139,7 @@ class CsvReader:
             axes=POSITION,
             kind="cartesian",
             quat=quat,
-            sigma=np.clip(sigma, 0.0, 1.0) if sigma is not None else None,
+            sigma=sigma,
             emg=emg,
             mvc=mvc,
             source=path,
@@ -135,7 +148,7 @@ class CsvReader:
                 "rows": len(table),
                 "columns": header,
                 "ignored_columns": [h for h in header if h not in used],
-                "sigma_clipped_samples": clipped,
+                **({"sigma": sigma_meta} if sigma_meta is not None else {}),
                 "emg_file": str(emg_path) if emg_path else None,
                 "mvc_file": str(mvc_path) if mvc_path else None,
                 "units": {"t": "s", "x": "m", "y": "m", "z": "m", "sigma": "1", "emg": f"mV (x {scale:g})"},

@@ -73,8 +73,12 @@ def read_header(path: Path, expected: str) -> tuple[list[str], list[str], int]:
     return lines, header, header_at
 
 
-def read_table(path: Path, lines: list[str], header: list[str], header_at: int, used: list[str]) -> Table:
-    """Parse the columns ``used`` (which must all be in ``header``); others may hold anything."""
+def read_table(path: Path, lines: list[str], header: list[str], header_at: int, used: list[str],
+               empty_ok: tuple[str, ...] = ()) -> Table:
+    """Parse the columns ``used`` (which must all be in ``header``); others may hold anything.
+
+    An empty field of a column in ``empty_ok`` reads as NaN (a missing value); elsewhere it is an error.
+    """
     body = [
         (i + 1, ln)
         for i, ln in enumerate(lines[header_at + 1 :], start=header_at + 1)
@@ -91,14 +95,19 @@ def read_table(path: Path, lines: list[str], header: list[str], header_at: int, 
             return Table(path, header, header_at + 1, {u: table[:, k].copy() for k, u in enumerate(used)}, line_no)
     except ValueError:
         pass
-    # Slow path only to say exactly where the file is wrong.
-    for n, ln in body:
+    # Slow path: say exactly where the file is wrong, or read empty fields of ``empty_ok`` columns as NaN.
+    out = np.empty((len(body), len(idx)))
+    for r, (n, ln) in enumerate(body):
         fields = ln.split(",")
         if len(fields) != width:
             raise InputError(f"{path}, line {n}: {len(fields)} field(s), the header has {width} ({','.join(header)})")
-        for i in idx:
+        for k, i in enumerate(idx):
+            f = fields[i].strip()
+            if not f and header[i] in empty_ok:
+                out[r, k] = np.nan
+                continue
             try:
-                float(fields[i])
+                out[r, k] = float(f)
             except ValueError:
-                raise InputError(f"{path}, line {n}, column {header[i]!r}: {fields[i].strip()!r} is not a number") from None
-    raise InputError(f"{path}: could not parse the numeric table")
+                raise InputError(f"{path}, line {n}, column {header[i]!r}: {f!r} is not a number") from None
+    return Table(path, header, header_at + 1, {u: out[:, k].copy() for k, u in enumerate(used)}, line_no)

@@ -82,7 +82,7 @@ class SamplesCsv:
         head = (f"# emgpost {trajectory.info.get('emgpost_version', '')} samples of {trajectory.info.get('source', '')}\n"
                 f"# units: t s; position {u}; velocity {u}/s; acceleration {u}/s^2; rho {u}; rate {float(rate):g} Hz; "
                 f"time law {trajectory.time_law.name}" + ("; orientation quaternion x y z w" if quat is not None else "") + "\n"
-                + ",".join(cols) + "\n")
+                + _tolerance_line(trajectory) + ",".join(cols) + "\n")
         table = np.column_stack([t, pos, vel, acc, rho] + ([quat] if quat is not None else []))
         from emgpost_spline.gformat import format_table  # its tables cost a few ms: not at plugin load
 
@@ -90,6 +90,23 @@ class SamplesCsv:
         path = out_dir / "samples.csv"
         atomic.write_bytes(path, head.encode("utf-8") + format_table(table, 9))
         return [path]
+
+
+def _tolerance_line(trajectory: Trajectory) -> str:
+    """``# tolerance: …``: the straight-line meaning of ρ and the largest tolerance used (older trajectories: empty)."""
+    info = trajectory.info
+    meaning = info.get("tolerance_meaning")
+    if not meaning:
+        return ""
+    u = trajectory.units
+    parts = [str(meaning).replace("\n", " ")]
+    bound = info.get("straight_line_bound_max_m")
+    if isinstance(bound, int | float):
+        parts.append(f"largest straight-line bound {bound:.6g} {u}")
+    top = info.get("largest_tolerance_used_m")
+    if isinstance(top, int | float):
+        parts.append(f"largest tolerance used after any scale {top:.6g} {u}")
+    return "# tolerance: " + "; ".join(parts) + "\n"
 
 
 def _law(trajectory: Trajectory) -> dict[str, Any]:
