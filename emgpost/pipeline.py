@@ -35,6 +35,8 @@ from emgpost.verify import verify
 log = logging.getLogger("emgpost")
 
 PAPER_LAMBDA = 1e-5
+CERTIFICATE_SUFFIX = ".certificate.json"  # a program exporter's check of its own file (emgpost.export)
+PROGRAM_SHARE = 0.1  # default β when a program exporter is asked for (docs/exporters.md, "Budget")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -57,6 +59,7 @@ class JobOptions:
     exact: bool = False  # refuse the polytope approximation
     safety: float = 1e-6  # m (or rad): rows are shrunk by this so solver tolerance cannot leak out
     exporters: tuple[str, ...] = ("spline-json", "samples-csv")
+    program_share: float | None = None  # β: with a program exporter the fit keeps (1 - β) ρ, the program's path the rest; None: PROGRAM_SHARE
     export_options: dict[str, Any] = field(default_factory=dict)
     constraint_options: dict[str, Any] = field(default_factory=dict)
     solver_options: dict[str, Any] = field(default_factory=dict)
@@ -127,6 +130,8 @@ def _check_options(opts: JobOptions, host: Host) -> None:
         raise UsageError(f"unknown N search {opts.search!r}; valid: fast, linear")
     if opts.facets is not None and opts.facets < 3:
         raise UsageError(f"--facets must be at least 3, got {opts.facets}")
+    if opts.program_share is not None and not (math.isfinite(opts.program_share) and 0 <= opts.program_share < 1):
+        raise UsageError(f"--program-share must be a share of the tolerance in [0, 1), got {opts.program_share}")
     if not opts.safety >= 0:
         raise UsageError(f"safety distance must be >= 0, got {opts.safety}")
     reg = host.registry
@@ -191,6 +196,21 @@ def _tolerance(sig: stiffness.Stiffness, demo: Demonstration, opts: JobOptions, 
             )
         rho_axis = rho[:, None] * scale[None, :]
     return ToleranceProfile(rho=rho, rho_axis=rho_axis, mapper=mapper.name, notes=notes)
+
+
+def _program_share(opts: JobOptions, host: Host) -> float:
+    """β when a requested exporter writes a controller path, else 0 (the fit keeps the whole tolerance)."""
+    programs = [n for n in opts.exporters if getattr(host.registry.get("exporter", n).capabilities, "controller_path", False)]
+    if not programs:
+        return 0.0
+    return PROGRAM_SHARE if opts.program_share is None else float(opts.program_share)
+
+
+def _scaled(tol: ToleranceProfile, factor: float) -> ToleranceProfile:
+    if factor == 1.0:
+        return tol
+    return ToleranceProfile(rho=tol.rho * factor, rho_axis=None if tol.rho_axis is None else tol.rho_axis * factor,
+                            mapper=tol.mapper, notes=(*tol.notes, f"fit held to {factor:g} of each tolerance (program share)"))
 
 
 def _bound(cname: str, demo: Demonstration, tolerance: ToleranceProfile, opts: JobOptions, host: Host) -> bounds.ToleranceBound:
@@ -350,19 +370,28 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
     )
     cname = opts.constraints or ("cylinder" if demo.kind == "cartesian" and demo.dim == 3 else "box")
     bound = _bound(cname, demo, tolerance, opts, host)
-    pos = _fit("position", demo, u, w, tolerance, cname, lam, opts, host, say, lap)
+    share = _program_share(opts, host)
+    if share > 0:
+        say(f"program exporters: the fit keeps {100 * (1 - share):g} % of every tolerance, their paths get the rest (--program-share)")
+    pos = _fit("position", demo, u, w, _scaled(tolerance, 1.0 - share), cname, lam, opts, host, say, lap)
+    # Programs are held to the job's exact rows at the full tolerance, against the demonstrated samples.
+    exact_rows = pos.rows.blocks if share == 0 else host.registry.get("constraint", cname).rows(
+        demo, u, tolerance, opts.constraint_options).blocks
     search, constrained, check, solver, rows, approximations = pos.search, pos.constrained, pos.check, pos.solver, pos.rows, pos.approximations
     scale = float(np.median(tolerance.rho))
     sol = constrained.solution
 
     ori: _FitResult | None = None
+    ori_exact: tuple[Any, ...] = ()
     ori_doc: dict[str, Any] = {"fitted": False}
     if demo.quat is not None and opts.orientation:
         rpy, q_ref, ori_info = orientation.local_rpy(demo.quat, demo.t, str(job.input))
         odemo = Demonstration(t=demo.t, q=rpy, axes=("roll", "pitch", "yaw"), kind="joint", sigma=sig.sigma, source=demo.source)
         otol = _tolerance(sig, odemo, dataclasses.replace(opts, rho_min=opts.orientation_rho_min, rho_max=opts.orientation_rho_max,
                                                           axis_scale=None), host)
-        ori = _fit("orientation", odemo, u, w, otol, "box", lam, dataclasses.replace(opts, constraint_options={}), host, say, lap)
+        ori = _fit("orientation", odemo, u, w, _scaled(otol, 1.0 - share), "box", lam, dataclasses.replace(opts, constraint_options={}),
+                   host, say, lap)
+        ori_exact = ori.rows.blocks if share == 0 else host.registry.get("constraint", "box").rows(odemo, u, otol, {}).blocks
         ori_doc = {
             "fitted": True, **ori_info, "constraints": "box", "rho_min_rad": opts.orientation_rho_min,
             "rho_max_rad": opts.orientation_rho_max, **ori.summary(),
@@ -387,6 +416,8 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
         axes=demo.axes, units="m" if demo.kind == "cartesian" else "rad", kind=demo.kind, demo=demo, tolerance=tolerance,
         u=u, info=info, law=law, orientation=ori.constrained.spline if ori else None,
         q_ref=q_ref if ori else None, orientation_tolerance=otol.rho if ori else None,
+        constraints=exact_rows, safety=opts.safety, orientation_constraints=ori_exact if ori else (),
+        orientation_target=rpy if ori else None, program_share=share,
     )
     rate = (demo.n - 1) / demo.duration
     ts = traj.times(rate)
@@ -442,6 +473,12 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
         },
         "cost": {"J1": constrained.J1, "J2": constrained.J2, "J": constrained.J, "lambda": lam, **constrained.baseline},
         "verification": check.as_dict(),
+        "programs": {
+            "program_share": share, "fit_tolerance_scale": 1.0 - share,
+            "rule": "every program's controller path, re-read from the written file, keeps every demonstrated sample "
+                    "inside its own constraint; the fit was held to (1 - program_share) of each tolerance",
+            "certificates": {},
+        },
         "orientation": ori_doc,
         "time_law": {"name": traj.time_law.name, "duration_s": traj.duration, **_jsonable(traj.time_law.info)},
         "metrics": {
@@ -473,6 +510,9 @@ def _write_outputs(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], 
             opts = {**job.options.export_options.get("*", {}), **job.options.export_options.get(name, {})}
             paths = exporter.export(traj, staging, opts)
             written.extend(Path(p) for p in paths)
+            for p in paths:
+                if Path(p).name.endswith(CERTIFICATE_SUFFIX):
+                    doc["programs"]["certificates"][name] = json.loads(Path(p).read_text())
             say(f"exported {name}: {', '.join(Path(p).name for p in paths)}")
         finals = [out / p.relative_to(staging) for p in written] + [out / "manifest.json"]
         src = job.input.resolve()

@@ -11,7 +11,7 @@ import numpy as np
 from emgpost.orientation import quaternion_from_local
 from emgpost.spline import BSpline
 from emgpost.timelaw import TimeLaw, demo_law
-from emgpost.types import Demonstration, FloatArray, ToleranceProfile, freeze
+from emgpost.types import ConeBlock, Demonstration, FloatArray, ToleranceProfile, freeze
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
@@ -38,9 +38,16 @@ class Trajectory:
     orientation: BSpline | None = None  # local roll-pitch-yaw [rad] relative to ``q_ref`` (emgpost.orientation)
     q_ref: FloatArray | None = None  # (4,) reference quaternion (x, y, z, w)
     orientation_tolerance: FloatArray | None = None  # (n,) rad per sample
+    # What programs are held to (emgpost.export): the job's exact rows against demo.q, before the
+    # fit's safety shrink and before any inscribed polytope, and the fit's safety distance.
+    constraints: tuple[ConeBlock, ...] = ()
+    safety: float = 0.0  # units of q
+    orientation_constraints: tuple[ConeBlock, ...] = ()  # box rows of the local RPY, against orientation_target
+    orientation_target: FloatArray | None = None  # (n, 3) the demonstration's local roll-pitch-yaw [rad]
+    program_share: float = 0.0  # β: the fit was held to (1 - β) of every tolerance, the programs get the rest
 
     def __post_init__(self) -> None:
-        freeze(self, "u", "q_ref", "orientation_tolerance")
+        freeze(self, "u", "q_ref", "orientation_tolerance", "orientation_target")
         if self.law is None:
             object.__setattr__(self, "law", demo_law(self.t1 - self.t0))
 

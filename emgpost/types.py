@@ -449,3 +449,6 @@ class ExporterCapabilities:
     outputs: tuple[str, ...]  # file names or patterns it writes, e.g. ("trajectory.json",)
     kinds: tuple[str, ...] = ("cartesian", "joint")  # demonstration kinds it accepts
     description: str = ""
+    # Writes a program the controller interpolates itself (points, blends): the job then keeps a share of
+    # each tolerance for that path (JobOptions.program_share) and the exporter certifies its file.
+    controller_path: bool = False

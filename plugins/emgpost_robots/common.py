@@ -19,21 +19,31 @@ are ignored because ``"*"`` carries options meant for other exporters):
 
 from __future__ import annotations
 
+import contextlib
+import json
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from emgpost.errors import UsageError
+from emgpost import atomic
+from emgpost.errors import ExportError, UsageError
+from emgpost.export import program
+from emgpost.export.paths import Certificate, ProgramPath
+from emgpost.export.viapoints import ViaPoints
 from emgpost.trajectory import Trajectory
 from emgpost.types import FloatArray, IntArray
-from emgpost_robots import viapoints
+from emgpost_robots import files
 from emgpost_robots.files import identifier
-from emgpost_robots.viapoints import ViaPoints
+
+CERTIFICATE_SUFFIX = ".certificate.json"  # read by the pipeline into manifest["programs"]["certificates"]
+RESOLUTION = 1e-6  # m: every program here prints positions to 1 µm (0.001 mm, or 6 decimals of metres)
 
 TOOL_DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # x, y, z, w: 180° about x, tool z along -z of the base
+CHORD_SHARE = 0.5  # share of each sample's slack the straight chords may use; blends get the rest
 MAX_SPEED = 2.0  # m/s: above any collaborative or industrial teach-mode path speed
 
 
@@ -85,7 +95,7 @@ def program_options(traj: Trajectory, options: Mapping[str, Any], who: str, *, m
     # a constant-speed time law already says how fast the operator wants the path run
     default_speed = float(law.info.get("speed", 0.1)) if law is not None and law.name == "constant-speed" else 0.1
     speed = _number(options, "speed", min(default_speed, MAX_SPEED), who, 0.0, MAX_SPEED, "m/s")
-    chord = _number(options, "chord_share", 0.5, who, 0.0, 1.0, "(fraction of the tolerance)")
+    chord = _number(options, "chord_share", CHORD_SHARE, who, 0.0, 1.0, "(fraction of the tolerance)")
     approx = options.get("approximation", "tolerance")
     cap: float | None
     if approx == "tolerance":
@@ -187,15 +197,43 @@ def orientations_at_times(traj: Trajectory, t: FloatArray, opts: ProgramOptions)
 
 
 def via_points(traj: Trajectory, opts: ProgramOptions, model: str) -> ViaPoints:
-    """The via-point reduction with the exporter's options, orientation-aware when the orientation was fitted."""
+    """The via-point reduction with the exporter's options, held to the job's constraints against the demonstration.
+
+    ``model`` is "linear" (blended lines) or "interpolating". With a fitted
+    orientation (and orientation auto/demo) the controller's slerp along each
+    chord is held to the orientation's own rows too.
+    """
     quat = fitted_orientation(traj, traj.u) if opts.orientation in ("auto", "demo") else None
-    ori_tol = orientation_tolerance(traj) if quat is not None else None
-    if quat is not None:
-        for i in range(1, len(quat)):  # one hemisphere, so slerp takes the short way
-            if quat[i] @ quat[i - 1] < 0:
-                quat[i] = -quat[i]
-    return viapoints.reduce(traj, model=model, chord_share=opts.chord_share, blend_cap=opts.blend_cap,  # type: ignore[arg-type]
-                            quat=quat, ori_tol=ori_tol)
+    return program.plan(traj, model="blended-lines" if model == "linear" else model, chord_share=opts.chord_share,
+                        blend_cap=opts.blend_cap, resolution=RESOLUTION, quat=quat)
+
+
+def write_certified(
+    traj: Trajectory, out_dir: Path, texts: Mapping[str, str], who: str, name: str, *,
+    parse: Callable[[Mapping[str, str]], ProgramPath], assumptions: str, extra: Mapping[str, Any] | None = None,
+    check_orientation: bool = True,
+) -> list[Path]:
+    """Write the program files, read them back, rebuild the path from the numbers as printed and check every sample.
+
+    A violation removes the files and raises ExportError. The certificate is
+    written beside the program as ``<name>.<exporter>.certificate.json``.
+    """
+    cert_name = f"{name}.{who}{CERTIFICATE_SUFFIX}"
+    files.check_free(out_dir, [cert_name], who)
+    written = files.write_all(out_dir, texts, who)
+    try:
+        back = {p.name: p.read_bytes().decode("utf-8") for p in written}
+        path = parse(back)
+        cert: Certificate = program.certify(traj, path, exporter=who, files=tuple(p.name for p in written),
+                                            assumptions=assumptions, check_orientation=check_orientation, extra=dict(extra or {}))
+        doc = cert.as_dict()
+        atomic.write_text(out_dir / cert_name, json.dumps(doc, indent=1) + "\n")
+    except BaseException:
+        for p in written:
+            with contextlib.suppress(OSError):
+                p.unlink()
+        raise
+    return [*written, out_dir / cert_name]
 
 
 def _q(q: FloatArray) -> str:
@@ -203,21 +241,37 @@ def _q(q: FloatArray) -> str:
 
 
 def header(traj: Trajectory, vp: ViaPoints, opts: ProgramOptions, *, language: str, units: str, ori_note: str, model: str) -> list[str]:
-    """The lines every program starts with (without the comment marker)."""
-    rho = vp.tolerance
+    """The lines every program starts with (without the comment marker); free text reduced to one printable line."""
     rep = vp.report()
+    rho = np.asarray(traj.tolerance.rho)
     src = traj.info.get("source", "?")
+    share = float(getattr(traj, "program_share", 0.0) or 0.0)
+    unit = "mm" if traj.kind == "cartesian" else "mrad"
     lines = [
         f"{language} program written by emgpost {traj.info.get('emgpost_version', 'unknown')}",
         f"demonstration: {src} ({traj.demo.n} samples, {traj.duration:.3f} s, kind {traj.kind})",
         f"units: {units}",
-        f"via points: {rep['kept']} of {rep['samples']} samples; worst path deviation from the fitted spline "
-        f"{rep['worst_deviation_m'] * 1e3:.3f} mm ({math.floor(1000 * rep['worst_ratio']) / 10:.1f} % of the local tolerance)",
-        f"tolerance rho: {rho.min() * 1e3:.3f} .. {rho.max() * 1e3:.3f} mm; largest blend {rep['max_blend_m'] * 1e3:.3f} mm",
+        f"via points: {rep['kept']} of {rep['samples']} samples; the path model keeps every demonstrated sample inside its own "
+        f"tolerance, worst margin {rep['worst_margin_m'] * 1e3:.4f} {unit} (checked again on this file as printed)",
+        f"tolerance rho: {rho.min() * 1e3:.3f} .. {rho.max() * 1e3:.3f} mm; "
+        + str(traj.info.get("tolerance_meaning", "straight-line bound: see the manifest")),
+        f"program share: the fit kept {100 * (1 - share):g} % of each tolerance, this path may use the rest; largest blend "
+        f"{rep['max_blend_m'] * 1e3:.3f} mm",
         f"path model: {model}",
-        ori_note + ("" if rep["worst_orientation_deviation_rad"] is None else
-                    f"; controller interpolation within {np.degrees(rep['worst_orientation_deviation_rad']):.3f} deg of it"
-                    + ("" if rep["worst_orientation_ratio"] is None else f" ({100 * rep['worst_orientation_ratio']:.1f} % of its tolerance)")),
+        ori_note + ("" if rep["worst_orientation_margin_rad"] is None else
+                    f"; controller interpolation inside the orientation tolerance, worst margin "
+                    f"{np.degrees(rep['worst_orientation_margin_rad']):.4f} deg"),
         f"speed: {opts.speed:g} m/s constant along the path (the demonstration's timing is not reproduced)",
     ]
-    return [line.replace("\n", " ") for line in lines]
+    return [printable(line) for line in lines]
+
+
+def printable(text: str) -> str:
+    """One line of printable ASCII: no line breaks, carriage returns or control characters reach a program."""
+    text = str(text).translate(_ASCII)
+    return "".join(ch if " " <= ch <= "~" else "?" for ch in text)
+
+
+_ASCII = str.maketrans({"ρ": "rho", "ε": "eps", "δ": "delta", "σ": "sigma", "β": "beta", "λ": "lambda", "μ": "mu",
+                        "√": "sqrt", "≤": "<=", "≥": ">=", "²": "^2", "·": "*", "×": "x", "°": " deg", "–": "-", "—": "-",
+                        "…": "...", "µ": "u"})

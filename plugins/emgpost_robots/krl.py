@@ -22,14 +22,17 @@ common ones of :mod:`emgpost_robots.common`.
 
 from __future__ import annotations
 
+import re
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from scipy.spatial.transform import Rotation
 
-from emgpost.errors import UsageError
+from emgpost.errors import ExportError, UsageError
+from emgpost.export.paths import ProgramPath
 from emgpost.trajectory import Trajectory
 from emgpost.types import ExporterCapabilities, FloatArray
 from emgpost_robots import common, files
@@ -58,17 +61,62 @@ def _int_option(options: Mapping[str, Any], key: str, default: int, lo: int, hi:
     return v
 
 
+NUM = r"-?\d+(?:\.\d+)?"
+_E6POS = re.compile(rf"DECL E6POS (XP\d+)=\{{X ({NUM}),Y ({NUM}),Z ({NUM}),A ({NUM}),B ({NUM}),C ({NUM})\}}")
+ASSUMPTIONS = {
+    "spl": "SPLINE blocks pass through every point; between points the path is modelled as the chord-length natural "
+           "cubic through the block's points (KUKA's planner is not published: verify on KUKA.OfficeLite); a block ends "
+           "with an exact stop",
+    "lin": "LIN segments are straight; with C_DIS the approximate positioning leaves the segment at most $APO.CDIS "
+           "before the point and joins the next one at most $APO.CDIS after it, inside the triangle of those two "
+           "points and the corner",
+}
+
+
+def parse(texts: Mapping[str, str], index: Any) -> ProgramPath:
+    """The path of an emgpost ``.src``/``.dat`` pair, from the numbers as printed (m, quaternions x y z w)."""
+    src = next(v for k, v in texts.items() if k.endswith(".src"))
+    dat = next(v for k, v in texts.items() if k.endswith(".dat"))
+    pts: dict[str, FloatArray] = {}
+    for m in _E6POS.finditer(dat):
+        pts[m.group(1)] = np.array([float(x) for x in m.groups()[1:]])
+    order: list[str] = []
+    blend: list[float] = []
+    stops: list[bool] = []
+    cdis, spl, model = 0.0, False, "blended-lines"
+    for line in src.split("\r\n"):
+        if m := re.fullmatch(rf"\$APO\.CDIS = ({NUM})", line):
+            cdis = float(m.group(1)) * 1e-3
+        elif line == "SPLINE":
+            spl, model = True, "interpolating"
+        elif line == "ENDSPLINE":
+            spl = False
+            if stops:
+                stops[-1] = True
+        elif m := re.fullmatch(r"(PTP|LIN|SPL) (XP\d+)( C_DIS)?", line):
+            order.append(m.group(2))
+            blend.append(cdis if m.group(3) else 0.0)
+            stops.append(False)
+    if not order or any(n not in pts for n in order):
+        raise ExportError("krl: the written program could not be read back (points missing from the .dat)")
+    arr = np.array([pts[n] for n in order])
+    return ProgramPath(
+        model=model, points=arr[:, :3] * 1e-3, index=np.asarray(index), quat=Rotation.from_euler("ZYX", arr[:, 3:], degrees=True).as_quat(),
+        blend=np.array(blend) if model == "blended-lines" else None, stops=np.array(stops) if model == "interpolating" else None,
+    )
+
+
 class Krl:
     """KUKA KRL ``.src`` + ``.dat``."""
 
     name = "krl"
     capabilities = ExporterCapabilities(
-        outputs=("<name>.src", "<name>.dat"), kinds=("cartesian",),
-        description="KUKA KRL program (SPLINE/SPL or LIN C_DIS; mm, A B C deg)",
+        outputs=("<name>.src", "<name>.dat", "<name>.krl.certificate.json"), kinds=("cartesian",),
+        description="KUKA KRL program (SPLINE/SPL or LIN C_DIS; mm, A B C deg)", controller_path=True,
     )
 
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
-        """Write ``<name>.src`` and ``<name>.dat``."""
+        """Write ``<name>.src`` and ``<name>.dat``, and the certificate of the path they describe."""
         files.check_out_dir(out_dir, self.name)
         common.require_cartesian(trajectory, self.name)
         opts = common.program_options(trajectory, options, self.name, max_name=24)
@@ -109,7 +157,7 @@ class Krl:
             src.append("SPLINE")
             for i in range(1, vp.kept):
                 src.append(f"SPL {names[i]}")
-                if i < vp.kept - 1 and vp.stop is not None and vp.stop[i]:
+                if i < vp.kept - 1 and vp.stop[i]:
                     src += ["ENDSPLINE", "SPLINE"]
             src.append("ENDSPLINE")
         else:
@@ -121,5 +169,7 @@ class Krl:
                     src.append(f"LIN {names[i]}")  # exact stop: the last point, or no room for a blend
         src.append("END")
         out = {f"{opts.name}.src": "\r\n".join(src) + "\r\n", f"{opts.name}.dat": "\r\n".join(dat) + "\r\n"}
-        return files.write_all(out_dir, out, self.name)
-
+        return common.write_certified(
+            trajectory, out_dir, out, self.name, opts.name, parse=lambda texts: parse(texts, vp.index),
+            assumptions=ASSUMPTIONS[motion], check_orientation=vp.path.quat is not None, extra={"motion": motion},
+        )

@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from emgpost.errors import UsageError
+from emgpost.errors import ExportError, UsageError
+from emgpost.export.paths import ProgramPath
 from emgpost.trajectory import Trajectory
 from emgpost.types import ExporterCapabilities
 from emgpost_robots import common, files
@@ -61,17 +62,46 @@ def robtarget(p_mm: np.ndarray, q_xyzw: np.ndarray) -> str:
     return f"[[{pos}],[{rot}],[0,0,0,0],{EAX}]"
 
 
+ASSUMPTIONS = (
+    "MoveL segments are straight; a zone leaves the segment at most pzone_tcp before the point and joins the next one "
+    "at most pzone_tcp after it, inside the triangle of those two points and the corner (a controller that shrinks "
+    "the zone, as RAPID does when segments are short, stays inside it); fine = exact stop"
+)
+_NUM = r"-?\d+(?:\.\d+)?(?:E[+-]?\d+)?"
+_ROBT = re.compile(rf"CONST robtarget (pEmg\d+) := \[\[({_NUM}),({_NUM}),({_NUM})\],\[({_NUM}),({_NUM}),({_NUM}),({_NUM})\]")
+_ZONE = re.compile(rf"CONST zonedata (zR[0-9_]+) := \[FALSE,({_NUM}),")
+_MOVE = re.compile(r"^\s*Move([LJ]) (pEmg\d+), \w+, (\w+), ")
+
+
+def parse(texts: Mapping[str, str], index: Any) -> ProgramPath:
+    """The path of an emgpost ``.mod``, from the numbers as printed (m, quaternions x y z w)."""
+    mod = next(iter(texts.values()))
+    targets = {m.group(1): np.array([float(x) for x in m.groups()[1:]]) for m in _ROBT.finditer(mod)}
+    zones = {m.group(1): float(m.group(2)) * 1e-3 for m in _ZONE.finditer(mod)}
+    order, blend = [], []
+    for line in mod.split("\n"):
+        if m := _MOVE.match(line):
+            order.append(m.group(2))
+            blend.append(0.0 if m.group(3) == "fine" else zones[m.group(3)])
+    if not order or any(n not in targets for n in order):
+        raise ExportError("rapid: the written module could not be read back (targets missing)")
+    arr = np.array([targets[n] for n in order])
+    quat = np.column_stack([arr[:, 4:7], arr[:, 3]])  # [w, x, y, z] -> x y z w
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    return ProgramPath(model="blended-lines", points=arr[:, :3] * 1e-3, index=np.asarray(index), blend=np.array(blend), quat=quat)
+
+
 class Rapid:
     """ABB RAPID module."""
 
     name = "rapid"
     capabilities = ExporterCapabilities(
-        outputs=("<name>.mod",), kinds=("cartesian",),
-        description="ABB RAPID module (MoveL, zonedata from the tolerance; mm, quaternions)",
+        outputs=("<name>.mod", "<name>.rapid.certificate.json"), kinds=("cartesian",),
+        description="ABB RAPID module (MoveL, zonedata from the tolerance; mm, quaternions)", controller_path=True,
     )
 
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
-        """Write ``<name>.mod``."""
+        """Write ``<name>.mod`` and the certificate of the path it describes."""
         files.check_out_dir(out_dir, self.name)
         common.require_cartesian(trajectory, self.name)
         opts = common.program_options(trajectory, options, self.name, max_name=32)
@@ -102,4 +132,7 @@ class Rapid:
         for i in range(1, vp.kept):
             lines.append(f"        MoveL pEmg{i + 1}, vEmg, {zones[i]}, {tool}\\WObj:={wobj};")
         lines += ["        ConfL \\On;", "    ENDPROC", "ENDMODULE"]
-        return files.write_all(out_dir, {f"{opts.name}.mod": "\n".join(lines) + "\n"}, self.name)
+        return common.write_certified(
+            trajectory, out_dir, {f"{opts.name}.mod": "\n".join(lines) + "\n"}, self.name, opts.name,
+            parse=lambda texts: parse(texts, vp.index), assumptions=ASSUMPTIONS, check_orientation=vp.path.quat is not None,
+        )

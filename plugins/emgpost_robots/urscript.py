@@ -22,6 +22,7 @@ servo at 125 or 500 Hz whatever the other exports are sampled at.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -29,7 +30,8 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from emgpost.errors import UsageError
+from emgpost.errors import ExportError, UsageError
+from emgpost.export.paths import ProgramPath
 from emgpost.trajectory import Trajectory
 from emgpost.types import ExporterCapabilities, FloatArray
 from emgpost_robots import common, files
@@ -73,13 +75,72 @@ def _lines(text: list[str]) -> str:
     return "\n".join(text) + "\n"
 
 
+MOVEP_ASSUMPTIONS = (
+    "movep runs straight segments at constant tool speed; a blend of radius r is a circular arc tangent to both "
+    "segments, from r before the point to r after it, inside the triangle of those two points and the corner"
+)
+SERVOJ_ASSUMPTIONS = (
+    "servoj targets are reached one per control cycle; between two targets the tool moves along the straight line "
+    "joining them (in joint space for a joint demonstration)"
+)
+_P = re.compile(r"p\[(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[\d.]+)\]")
+
+
+def _pose_of(m: re.Match[str]) -> tuple[FloatArray, FloatArray]:
+    v = np.array([float(x) for x in m.groups()])
+    return v[:3], Rotation.from_rotvec(v[3:]).as_quat()
+
+
+def parse_movep(texts: Mapping[str, str], index: Any) -> ProgramPath:
+    """The path of an emgpost movep program, from the numbers as printed (m, quaternions x y z w)."""
+    text = next(iter(texts.values()))
+    pts, quats, blend = [], [], []
+    for line in text.split("\n"):
+        line = line.strip()
+        if line.startswith("movej(get_inverse_kin(p[") or line.startswith("movep(p["):
+            m = _P.search(line)
+            r = re.search(r", r=(-?[\d.]+)\)$", line)
+            if m is None:
+                raise ExportError("urscript: the written program could not be read back")
+            p, q = _pose_of(m)
+            pts.append(p)
+            quats.append(q)
+            blend.append(float(r.group(1)) if r else 0.0)
+    if not pts:
+        raise ExportError("urscript: the written program has no motion")
+    return ProgramPath(model="blended-lines", points=np.array(pts), index=np.asarray(index), blend=np.array(blend), quat=np.array(quats))
+
+
+def parse_servoj(texts: Mapping[str, str], u: FloatArray, joint: bool) -> ProgramPath:
+    """The targets of an emgpost servoj stream, in order, at the path parameters they were sampled at."""
+    text = next(iter(texts.values()))
+    pts, quats = [], []
+    for line in text.split("\n"):
+        line = line.strip()
+        if joint and line.startswith("servoj(["):
+            inner = line[len("servoj(["):line.index("]")]
+            pts.append([float(x) for x in inner.split(",")])
+        elif not joint and line.startswith("q = get_inverse_kin(p["):
+            m = _P.search(line)
+            if m is None:
+                raise ExportError("urscript-servoj: the written program could not be read back")
+            p, q = _pose_of(m)
+            pts.append(p)
+            quats.append(q)
+    if len(pts) != len(u):
+        raise ExportError(f"urscript-servoj: the written program holds {len(pts)} targets, {len(u)} were written")
+    return ProgramPath(model="polyline", points=np.array(pts, dtype=np.float64), index=np.zeros(0, np.int64), u=np.asarray(u),
+                       quat=None if joint else np.array(quats))
+
+
 class UrScript:
     """``movep`` program with blends from the tolerance."""
 
     name = "urscript"
     capabilities = ExporterCapabilities(
-        outputs=("<name>.script",), kinds=("cartesian",),
+        outputs=("<name>.script", "<name>.urscript.certificate.json"), kinds=("cartesian",),
         description="Universal Robots URScript, movep with blend radius from the tolerance (m, rotation vectors)",
+        controller_path=True,
     )
 
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
@@ -105,7 +166,11 @@ class UrScript:
             r = 0.0 if i == vp.kept - 1 else floor_to(float(vp.blend[i]), 6)
             body.append(f"  movep({pose(vp.points[i], rv[i])}, a={fmt(acc, 3)}, v={fmt(opts.speed, 4)}, r={fmt(r, 6)})")
         body += ["end", f"{opts.name}()"]
-        return files.write_all(out_dir, {f"{opts.name}.script": _lines(body)}, self.name)
+        return common.write_certified(
+            trajectory, out_dir, {f"{opts.name}.script": _lines(body)}, self.name, opts.name,
+            parse=lambda texts: parse_movep(texts, vp.index), assumptions=MOVEP_ASSUMPTIONS,
+            check_orientation=vp.path.quat is not None,
+        )
 
 
 class UrServoj:
@@ -113,8 +178,9 @@ class UrServoj:
 
     name = "urscript-servoj"
     capabilities = ExporterCapabilities(
-        outputs=("<name>_servoj.script",), kinds=("cartesian", "joint"),
+        outputs=("<name>_servoj.script", "<name>.urscript-servoj.certificate.json"), kinds=("cartesian", "joint"),
         description="Universal Robots URScript, servoj stream at 500 Hz (poses via get_inverse_kin, or 6 joints)",
+        controller_path=True,
     )
 
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
@@ -159,4 +225,10 @@ class UrServoj:
                 body.append(f"  q = get_inverse_kin({pose(pos[i], rv[i])}, qnear=q)")
                 body.append(f"  servoj(q, {servo})")
         body += ["  stopj(2.0)", "end", f"{opts.name}_servoj()"]
-        return files.write_all(out_dir, {f"{opts.name}_servoj.script": _lines(body)}, who)
+        u = common.u_of_t(trajectory, t)
+        fitted = not joint and common.fitted_orientation(trajectory, u[:1]) is not None and opts.orientation in ("auto", "demo")
+        return common.write_certified(
+            trajectory, out_dir, {f"{opts.name}_servoj.script": _lines(body)}, who, opts.name,
+            parse=lambda texts: parse_servoj(texts, u, joint), assumptions=SERVOJ_ASSUMPTIONS, check_orientation=fitted,
+            extra={"servo_rate_hz": rate},
+        )

@@ -1,0 +1,103 @@
+"""Each demonstrated sample's own constraint, evaluated at any point a program path puts there.
+
+The fit is held to the constraint rows of the job's set (box, ball,
+cylinder, or a third party's), per sample and in that sample's own frame,
+against the demonstrated sample q_j. A robot program is held to the same
+rows: for sample j and a point p of the controller path, the margin is that
+of e = p - q_j in the exact rows (before the fit's safety shrink and before
+any inscribed polytope), computed plainly from h - G e as
+:mod:`emgpost.verify` does. A margin >= 0 means p lies in sample j's
+tolerance region; the rows are orthonormal, so a margin is a distance in
+the units of q (metres, radians).
+
+The rows are stored over every sample, sample-minor ((d, m, n) and (m, n),
+zero where a block has no row for a sample), so the reduction's checks of a
+run of consecutive samples read slices, not gathered copies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from emgpost.types import ConeBlock, FloatArray, IntArray
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class _Rows:
+    kind: str
+    has: np.ndarray  # (n,) bool: the block constrains sample j
+    gt: FloatArray  # (d, m, n), or (d, m, 1) when every sample has the same rows
+    ht: FloatArray  # (m, n)
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class SampleConstraints:
+    """The exact rows of every sample, for margins at arbitrary points."""
+
+    target: FloatArray  # (n, d) q_j the errors are taken against
+    rows: tuple[_Rows, ...]
+    labels: tuple[str, ...]
+
+    @classmethod
+    def of(cls, blocks: tuple[ConeBlock, ...], target: FloatArray) -> SampleConstraints:
+        """Index ``blocks`` by sample for a demonstration with targets ``target`` (n, d)."""
+        target = np.ascontiguousarray(target, dtype=np.float64)
+        n, d = target.shape
+        out = []
+        for blk in blocks:
+            s = np.asarray(blk.samples, dtype=np.int64)
+            m = blk.G.shape[1]
+            has = np.zeros(n, bool)
+            has[s] = True
+            g0 = blk._g0
+            if g0 is not None:
+                gt = np.ascontiguousarray(np.asarray(g0).T[:, :, None])  # (d, m, 1)
+            else:
+                gt = np.zeros((d, m, n))
+                gt[:, :, s] = np.transpose(blk.G, (2, 1, 0))
+            ht = np.zeros((m, n))
+            ht[:, s] = np.asarray(blk.h).T
+            out.append(_Rows(kind=blk.kind, has=has, gt=gt, ht=ht))
+        return cls(target, tuple(out), tuple(b.label for b in blocks))
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return int(self.target.shape[0])
+
+    def margin(self, j: IntArray | slice, p: FloatArray) -> FloatArray:
+        """Worst margin of each point ``p[..., i, :]`` against sample ``j[i]``'s rows; +inf where a sample has none.
+
+        ``j`` is an index array or a slice of consecutive samples; ``p`` may
+        have leading batch axes: (..., len(j), d) gives (..., len(j)).
+        """
+        if not isinstance(j, slice):
+            j = np.asarray(j, dtype=np.int64)
+            if j.size and j.ndim == 1 and int(j[-1]) - int(j[0]) == j.size - 1 and np.all(np.diff(j) == 1):
+                j = slice(int(j[0]), int(j[-1]) + 1)
+        p = np.asarray(p, dtype=np.float64)
+        e = p - self.target[j]
+        out = np.full(e.shape[:-1], np.inf)
+        d = e.shape[-1]
+        for r in self.rows:
+            has = r.has[j]
+            if not has.any():
+                continue
+            ht = r.ht[:, j]
+            gt = r.gt if r.gt.shape[2] == 1 else r.gt[:, :, j]
+            m = ht.shape[0]
+            s = [ht[i] - sum(gt[k, i] * e[..., k] for k in range(d)) for i in range(m)]
+            if r.kind == "nonneg":
+                mm = np.minimum.reduce(s) if m > 1 else s[0]
+            elif r.kind == "zero":
+                mm = -np.maximum.reduce([np.abs(x) for x in s])
+            else:
+                mm = s[0] - np.sqrt(sum(x * x for x in s[1:]))
+            out = np.where(has, np.minimum(out, mm), out)
+        return out
+
+    def all_margins(self, p: FloatArray) -> FloatArray:
+        """``margin`` of point p[j] against sample j, for every sample (p is (n, d))."""
+        return self.margin(slice(0, self.n), p)

@@ -1,0 +1,299 @@
+"""Controller path models of robot programs, and the check of every demonstrated sample against them.
+
+A program does not replay the B-spline: the controller makes its own path
+between the programmed points. Three models cover the exporters here; each
+gives every demonstrated sample j a point of the path (its *image*) and the
+check is that the image lies in sample j's own tolerance region
+(:class:`~emgpost.export.margins.SampleConstraints`), position and, where
+it was fitted, orientation.
+
+``"blended-lines"`` (KRL LIN … C_DIS, RAPID MoveL with zones, URScript movep, Fanuc CR)
+    Straight segments between the points. Around an interior point V_i with
+    blend distance r_i > 0 the controller leaves the incoming segment at
+    A_i (r_i before V_i) and joins the outgoing one at B_i (r_i after it);
+    the blend curve in between lies in the triangle A_i V_i B_i. That holds
+    for UR's circular blends, RAPID's corner paths and KUKA's approximate
+    positioning, which are convex combinations of the corner's points, and
+    it still holds when a controller shrinks a blend (the smaller triangle
+    is inside the larger one). A sample's image is the foot of its spline
+    point on its segment; when that foot lies inside a blend zone the
+    whole triangle must lie in the sample's region (the regions are convex,
+    so then every blend curve does).
+``"interpolating"`` (KRL SPLINE/SPL)
+    A curve through every point; modelled per SPLINE block as the
+    chord-length natural cubic through the block's points (KUKA's planner is
+    not published). A sample's image is the point of its segment's cubic
+    nearest to its spline point (found on a fine grid, then evaluated on the
+    cubic itself, so it is a point of the model).
+``"polyline"`` (URScript servoj streams)
+    Straight lines between consecutive targets, each target at a known path
+    parameter u_k; a sample's image is the point at its own u between the
+    two targets around it.
+
+Orientation: along a segment the controller interpolates the orientation by
+slerp in proportion to the progress along it; the image's orientation is
+that slerp at the image (in blend zones, at the foot: the vendors' blending
+of orientation is not modelled).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.spatial import cKDTree
+
+from emgpost.export.margins import SampleConstraints
+from emgpost.orientation import quat_conj, quat_mul, quat_to_rpy
+from emgpost.types import FloatArray, IntArray
+
+Model = Literal["blended-lines", "interpolating", "polyline"]
+MODELS: tuple[str, ...] = ("blended-lines", "interpolating", "polyline")
+FINE = 32  # grid points per segment for the interpolating model's nearest-point search (at least)
+
+
+@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
+class ProgramPath:
+    """A program's path as the controller is modelled to run it, in SI units (m, rad)."""
+
+    model: Model
+    points: FloatArray  # (k, d) the programmed points, as printed, converted to SI
+    index: IntArray  # (k,) demonstration sample of each point (blended-lines, interpolating), first and last included
+    blend: FloatArray | None = None  # (k,) blend distance r_i [m] (blended-lines), 0 = exact stop
+    stops: FloatArray | None = None  # (k,) bool: a SPLINE block ends here (interpolating)
+    quat: FloatArray | None = None  # (k, 4) orientation x y z w at each point, as printed
+    u: FloatArray | None = None  # (k,) path parameter of each target (polyline)
+
+    @property
+    def kept(self) -> int:
+        """Number of programmed points."""
+        return int(self.points.shape[0])
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PathCheck:
+    """Margins of every demonstrated sample against its image on a program path."""
+
+    position: FloatArray  # (n,) m (units of q); +inf where a sample has no constraint
+    orientation: FloatArray | None  # (n,) rad
+    position_safety: float
+    orientation_safety: float
+
+    @property
+    def worst(self) -> float:
+        """Worst position margin."""
+        finite = self.position[np.isfinite(self.position)]
+        return float(finite.min()) if finite.size else float("inf")
+
+    @property
+    def worst_orientation(self) -> float | None:
+        """Worst orientation margin, if orientation is checked."""
+        if self.orientation is None:
+            return None
+        finite = self.orientation[np.isfinite(self.orientation)]
+        return float(finite.min()) if finite.size else None
+
+    @property
+    def passed(self) -> bool:
+        """Every sample's image inside its region (margin >= 0)."""
+        w = self.worst_orientation
+        return self.worst >= 0.0 and (w is None or w >= 0.0)
+
+
+@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
+class OrientationConstraints:
+    """The fitted orientation's exact rows: local roll-pitch-yaw relative to ``q_ref``."""
+
+    constraints: SampleConstraints  # targets: the demonstration's local RPY (n, 3)
+    q_ref: FloatArray  # (4,) x y z w
+
+
+def local_rpy_near(q_ref: FloatArray, quat: FloatArray, near: FloatArray) -> FloatArray:
+    """Local RPY of ``quat`` relative to ``q_ref``, each angle moved by 2π to lie nearest ``near``."""
+    local = quat_mul(quat_conj(np.asarray(q_ref))[None, :], np.asarray(quat))
+    rpy = quat_to_rpy(local)
+    return rpy + 2 * np.pi * np.round((near - rpy) / (2 * np.pi))
+
+
+def slerp(qa: FloatArray, qb: FloatArray, f: FloatArray) -> FloatArray:
+    """Row-wise slerp from qa[i] to qb[i] by f[i] (the short way)."""
+    qa, qb = np.asarray(qa, dtype=np.float64), np.array(qb, dtype=np.float64)
+    dot = np.einsum("ij,ij->i", qa, qb)
+    qb[dot < 0] *= -1
+    dot = np.abs(dot)
+    theta = np.arccos(np.clip(dot, -1.0, 1.0))
+    small = theta < 1e-9
+    st = np.where(small, 1.0, np.sin(theta))
+    wa = np.where(small, 1.0 - f, np.sin((1.0 - f) * theta) / st)
+    wb = np.where(small, f, np.sin(f * theta) / st)
+    q = wa[:, None] * qa + wb[:, None] * qb
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def segment_of(index: IntArray, j: IntArray) -> IntArray:
+    """Segment c (index[c] <= j <= index[c+1]) of each sample; a via sample belongs to the segment it starts."""
+    return np.clip(np.searchsorted(index, j, side="right") - 1, 0, len(index) - 2)
+
+
+def feet(a: FloatArray, b: FloatArray, p: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Fraction along [a_i, b_i] of the foot of p_i (clipped to 0..1), and the foot."""
+    ab = b - a
+    L2 = np.einsum("ij,ij->i", ab, ab)
+    f = np.where(L2 > 0, np.einsum("ij,ij->i", p - a, ab) / np.where(L2 > 0, L2, 1.0), 0.0)
+    f = np.clip(f, 0.0, 1.0)
+    return f, a + f[:, None] * ab
+
+
+def _orientation_margin(ocons: OrientationConstraints | None, j: IntArray, q: FloatArray | None) -> FloatArray | None:
+    if ocons is None or q is None:
+        return None
+    rpy = local_rpy_near(ocons.q_ref, q, ocons.constraints.target[j])
+    return ocons.constraints.margin(j, rpy)
+
+
+def blended_images(path: ProgramPath, spline_pts: FloatArray) -> tuple[FloatArray, FloatArray, IntArray, FloatArray]:
+    """Per sample: foot on its segment, fraction along it, segment, and the blend zone it falls in (-1: none)."""
+    n = spline_pts.shape[0]
+    j = np.arange(n)
+    c = segment_of(path.index, j)
+    f, foot = feet(path.points[c], path.points[c + 1], spline_pts)
+    L = np.linalg.norm(path.points[c + 1] - path.points[c], axis=1)
+    r = np.zeros(path.kept) if path.blend is None else np.asarray(path.blend)
+    zone = np.full(n, -1, dtype=np.int64)
+    near_end = (1.0 - f) * L <= r[c + 1]
+    near_start = f * L <= r[c]
+    interior_end = (c + 1 >= 1) & (c + 1 <= path.kept - 2)
+    interior_start = c >= 1
+    zone[near_start & interior_start & (r[c] > 0)] = c[near_start & interior_start & (r[c] > 0)]
+    m_end = near_end & interior_end & (r[c + 1] > 0)
+    zone[m_end] = c[m_end] + 1
+    return foot, f, c, zone
+
+
+def blend_triangle(path: ProgramPath, i: IntArray, r: FloatArray | None = None) -> FloatArray:
+    """(3, len(i), d): entry point A, corner V and exit point B of the blends at points ``i``."""
+    rr = (np.asarray(path.blend)[i] if r is None else np.asarray(r))[:, None]
+    v = path.points[i]
+    din = v - path.points[i - 1]
+    dout = path.points[i + 1] - v
+    din = din / np.maximum(np.linalg.norm(din, axis=1, keepdims=True), 1e-300)
+    dout = dout / np.maximum(np.linalg.norm(dout, axis=1, keepdims=True), 1e-300)
+    return np.stack([v - rr * din, v, v + rr * dout])
+
+
+def _block_cubics(path: ProgramPath) -> list[tuple[int, int, CubicSpline | None, FloatArray]]:
+    """(first point, last point, cubic in chord length or None for a straight piece, chord parameters) per block."""
+    stops = np.zeros(path.kept, bool) if path.stops is None else np.asarray(path.stops, bool)
+    bounds = [0, *[i for i in range(1, path.kept - 1) if stops[i]], path.kept - 1]
+    out = []
+    for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+        pts = path.points[lo : hi + 1]
+        chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+        if hi - lo < 2 or np.any(np.diff(chord) <= 0):
+            out.append((lo, hi, None, chord))
+        else:
+            out.append((lo, hi, CubicSpline(chord, pts, bc_type="natural"), chord))
+    return out
+
+
+def interpolating_images(path: ProgramPath, spline_pts: FloatArray) -> tuple[FloatArray, FloatArray, IntArray]:
+    """Per sample: its image on the model (a point of the cubic), fraction along its segment's parameter, segment."""
+    n = spline_pts.shape[0]
+    c = segment_of(path.index, np.arange(n))
+    image = np.empty_like(spline_pts)
+    frac = np.zeros(n)
+    for lo, hi, cs, chord in _block_cubics(path):
+        for s in range(lo, hi):
+            mask = c == s
+            if not mask.any():
+                continue
+            p = spline_pts[mask]
+            if cs is None:
+                f, foot = feet(np.repeat(path.points[s][None], len(p), 0), np.repeat(path.points[s + 1][None], len(p), 0), p)
+                image[mask], frac[mask] = foot, f
+                continue
+            a, b = chord[s - lo], chord[s - lo + 1]
+            m = max(FINE, 2 * int(mask.sum()))
+            grid = np.linspace(a, b, m + 1)
+            # nearest grid point per sample, then the cubic itself at that parameter (a true model point)
+            _, k = cKDTree(cs(grid)).query(p)
+            par = grid[k]
+            image[mask] = cs(par)
+            frac[mask] = (par - a) / (b - a)
+    return image, frac, c
+
+
+def polyline_images(path: ProgramPath, u: FloatArray) -> tuple[FloatArray, FloatArray, IntArray]:
+    """Per sample at path parameter u_j: the point between the targets around it, the fraction, the segment."""
+    assert path.u is not None
+    tu = np.asarray(path.u)
+    c = np.clip(np.searchsorted(tu, u, side="right") - 1, 0, len(tu) - 2)
+    span = tu[c + 1] - tu[c]
+    f = np.clip(np.where(span > 0, (u - tu[c]) / np.where(span > 0, span, 1.0), 0.0), 0.0, 1.0)
+    return path.points[c] + f[:, None] * (path.points[c + 1] - path.points[c]), f, c
+
+
+def check(
+    path: ProgramPath,
+    cons: SampleConstraints,
+    spline_pts: FloatArray,
+    u: FloatArray,
+    ocons: OrientationConstraints | None = None,
+    *,
+    position_safety: float = 0.0,
+    orientation_safety: float = 0.0,
+) -> PathCheck:
+    """Margins of every demonstrated sample's image on ``path`` (position, and orientation when both are given)."""
+    n = cons.n
+    j = np.arange(n)
+    quat = None
+    if path.model == "blended-lines":
+        foot, f, c, zone = blended_images(path, spline_pts)
+        pos = cons.margin(j, foot)
+        z = zone >= 0
+        if z.any():
+            tri = blend_triangle(path, zone[z])
+            pos[z] = np.minimum(pos[z], cons.margin(j[z], tri).min(axis=0))
+    elif path.model == "interpolating":
+        image, f, c = interpolating_images(path, spline_pts)
+        pos = cons.margin(j, image)
+    else:
+        image, f, c = polyline_images(path, u)
+        pos = cons.margin(j, image)
+    if path.quat is not None and ocons is not None:
+        q = np.array(path.quat)
+        quat = slerp(q[c], q[c + 1], f)
+    ori = _orientation_margin(ocons, j, quat)
+    return PathCheck(position=pos, orientation=ori, position_safety=position_safety, orientation_safety=orientation_safety)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Certificate:
+    """What the check of a written program found, for its header and the manifest."""
+
+    exporter: str
+    files: tuple[str, ...]
+    model: str
+    assumptions: str
+    points_kept: int
+    samples_checked: int
+    worst_margin_m: float
+    worst_sample: int
+    worst_t: float
+    worst_orientation_margin_rad: float | None
+    passed: bool
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready form for the manifest."""
+        return {
+            "exporter": self.exporter, "files": list(self.files), "path_model": self.model, "assumptions": self.assumptions,
+            "points_kept": self.points_kept, "samples_checked": self.samples_checked,
+            "worst_margin": self.worst_margin_m, "worst_sample": self.worst_sample, "worst_t": self.worst_t,
+            "worst_orientation_margin_rad": self.worst_orientation_margin_rad, "passed": self.passed,
+            "method": "re-read from the written file (numbers as printed), path model rebuilt, every demonstrated sample "
+                      "checked against its own exact constraint rows (plain h - G e)",
+            **self.extra,
+        }

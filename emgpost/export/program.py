@@ -1,0 +1,121 @@
+"""From a verified trajectory to a program's points, and the certificate of the written program.
+
+An exporter calls :func:`plan` for its points and blends, writes its file,
+parses it back with its own reader into a :class:`~emgpost.export.paths.ProgramPath`
+of the numbers as printed, and calls :func:`certify`: every demonstrated
+sample is checked against its own exact constraint on that path; a
+violation raises :class:`~emgpost.errors.ExportError` (the exporter then
+removes what it wrote).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from emgpost.errors import ExportError
+from emgpost.export import paths
+from emgpost.export.margins import SampleConstraints
+from emgpost.export.paths import Certificate, OrientationConstraints, ProgramPath
+from emgpost.export.viapoints import ViaPoints, demands, reduce
+from emgpost.trajectory import Trajectory
+from emgpost.types import ConeBlock, FloatArray
+
+ORIENTATION_SAFETY_SHARE = 1e-3  # the fit shrinks orientation rows by safety x 1e-3 (rad per m)
+
+
+def _ball_rows(traj: Trajectory) -> tuple[ConeBlock, ...]:
+    """Fallback for a trajectory built without its job's rows: a ball of ρ_j (or the tightest box half-width)."""
+    rho = np.asarray(traj.tolerance.rho, dtype=np.float64)
+    if traj.tolerance.rho_axis is not None:
+        rho = np.minimum(rho, np.asarray(traj.tolerance.rho_axis).min(axis=1))
+    n, d = traj.demo.q.shape
+    inner = np.arange(1, n - 1)
+    g = np.zeros((d + 1, d))
+    g[1:] = -np.eye(d)
+    h = np.zeros((len(inner), d + 1))
+    h[:, 0] = rho[inner]
+    return (ConeBlock(kind="soc", label="ball", samples=inner, G=np.broadcast_to(g, (len(inner), d + 1, d)), h=h),)
+
+
+def sample_constraints(traj: Trajectory) -> SampleConstraints:
+    """The job's exact position rows against the demonstrated samples (a ball of ρ if the trajectory has none)."""
+    blocks = tuple(getattr(traj, "constraints", ()) or ()) or _ball_rows(traj)
+    return SampleConstraints.of(blocks, np.asarray(traj.demo.q, dtype=np.float64))
+
+
+def orientation_constraints(traj: Trajectory) -> OrientationConstraints | None:
+    """The fitted orientation's exact rows against the demonstration's local RPY, if there are any."""
+    blocks = tuple(getattr(traj, "orientation_constraints", ()) or ())
+    target = getattr(traj, "orientation_target", None)
+    if not blocks or target is None or traj.q_ref is None:
+        return None
+    return OrientationConstraints(constraints=SampleConstraints.of(blocks, np.asarray(target)), q_ref=np.asarray(traj.q_ref))
+
+
+def safety(traj: Trajectory) -> float:
+    """The fit's safety distance [units of q]."""
+    return float(getattr(traj, "safety", 0.0) or 0.0)
+
+
+def resolution_bound(step: float, dim: int) -> float:
+    """Largest distance a point moves when each of ``dim`` coordinates is rounded to ``step``."""
+    return 0.5 * step * math.sqrt(dim) + 1e-12
+
+
+def plan(
+    traj: Trajectory, *, model: str, chord_share: float, blend_cap: float | None, resolution: float,
+    quat: FloatArray | None = None, orientation_resolution: float = 5e-6, progress: Any = None,
+) -> ViaPoints:
+    """Points and blends (or SPLINE blocks) for ``model`` ("blended-lines" or "interpolating").
+
+    ``resolution`` is the position step the program prints [m]; ``quat`` the
+    orientation printed at each sample (x y z w), checked against the fitted
+    orientation's rows when the trajectory has them.
+    """
+    pos = np.asarray(traj.spline(traj.u), dtype=np.float64)
+    cons = sample_constraints(traj)
+    ocons = orientation_constraints(traj) if quat is not None else None
+    dm = demands(
+        pos, np.asarray(traj.u), cons, safety=safety(traj), resolution=resolution_bound(resolution, pos.shape[1]),
+        chord_share=chord_share, quat=quat, ocons=ocons, orientation_safety=safety(traj) * ORIENTATION_SAFETY_SHARE,
+        orientation_resolution=orientation_resolution,
+    )
+    return reduce(dm, model=model, blend_cap=blend_cap, progress=progress)
+
+
+def certify(
+    traj: Trajectory, path: ProgramPath, *, exporter: str, files: tuple[str, ...], assumptions: str,
+    check_orientation: bool = True, extra: dict[str, Any] | None = None,
+) -> Certificate:
+    """Check every demonstrated sample on ``path`` (the numbers as printed); raise ExportError on a violation."""
+    cons = sample_constraints(traj)
+    ocons = orientation_constraints(traj) if check_orientation and path.quat is not None else None
+    pos = np.asarray(traj.spline(traj.u), dtype=np.float64)
+    chk = paths.check(path, cons, pos, np.asarray(traj.u), ocons)
+    finite = np.isfinite(chk.position)
+    worst_j = int(np.flatnonzero(finite)[np.argmin(chk.position[finite])]) if finite.any() else 0
+    t = np.asarray(traj.demo.t)
+    cert = Certificate(
+        exporter=exporter, files=files, model=path.model, assumptions=assumptions, points_kept=path.kept,
+        samples_checked=cons.n, worst_margin_m=chk.worst if finite.any() else 0.0, worst_sample=worst_j,
+        worst_t=float(t[worst_j]), worst_orientation_margin_rad=chk.worst_orientation, passed=chk.passed,
+        extra={"safety": safety(traj), **(extra or {})},
+    )
+    if not chk.passed:
+        unit = "mm" if traj.kind == "cartesian" else "mrad"
+        if chk.worst < 0:
+            where = f"sample {worst_j} (t = {t[worst_j]:.3f} s) lies {-chk.worst * 1e3:.4f} {unit} outside its tolerance"
+        else:
+            o = chk.orientation
+            assert o is not None
+            k = int(np.nanargmin(np.where(np.isfinite(o), o, np.nan)))
+            where = f"the orientation at sample {k} (t = {t[k]:.3f} s) is {np.degrees(-o[k]):.4f} deg outside its tolerance"
+        raise ExportError(
+            f"{exporter}: the program as written leaves the demonstration's tolerance ({path.model} path model): {where}; "
+            "no file was kept. Give the program more of the tolerance (--program-share, e.g. 0.2) or use "
+            "approximation=none"
+        )
+    return cert
