@@ -401,9 +401,10 @@ def figures(result: Any, host: Any = None) -> list[Figure]:
     scale, su = (1e3, "mm") if unit == "m" else (1.0, unit)
     sigma = np.asarray(demo.sigma) if demo.sigma is not None else None
     rho = np.asarray(traj.tolerance.rho)
-    if sigma is None:  # from sEMG: show the stiffness the tolerance came from
+    if sigma is None or np.isnan(sigma).any():  # from sEMG, or σ unknown somewhere: the stiffness the tolerance came from
         lo, hi = result.manifest["tolerance"]["rho_min_m"], result.manifest["tolerance"]["rho_max_m"]
-        sigma = np.clip((hi - rho) / (hi - lo), 0, 1) if hi > lo else np.zeros_like(rho)
+        used = np.clip((hi - rho) / (hi - lo), 0, 1) if hi > lo else np.zeros_like(rho)
+        sigma = used if sigma is None else np.where(np.isnan(sigma), used, sigma)
     m_pts = min(4000, max(200, 4 * len(t)))
     ug = np.linspace(0.0, 1.0, m_pts)
     s_u = np.asarray(traj.spline(ug))  # the path, whatever the time law
