@@ -402,9 +402,9 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
     law = None
     if opts.time_law != "demo":
         if opts.time_law == "constant-speed":
-            law = timelaw.constant_speed(constrained.spline, opts.speed, opts.accel)
+            law = timelaw.constant_speed(constrained.spline, opts.speed, opts.accel, demo_time=(float(demo.t[0]), demo.duration))
         else:
-            law = timelaw.time_optimal(constrained.spline, opts.vmax, opts.amax)
+            law = timelaw.time_optimal(constrained.spline, opts.vmax, opts.amax, demo_time=(float(demo.t[0]), demo.duration))
         lap("time_law")
         say(f"time law {law.name}: {law.duration:.3f} s (demonstration {demo.duration:.3f} s)")
 

@@ -89,8 +89,8 @@ def test_time_optimal_respects_limits_and_is_faster(host: Host, tmp_path: Path) 
     traj = res.trajectory
     assert traj.duration < traj.demo.duration
     t = np.arange(traj.t0, traj.t1, 1e-3)
-    assert np.all(np.abs(traj.velocity(t)) <= np.array(vmax) * 1.01)
-    assert np.all(np.abs(traj.acceleration(t)) <= np.array(amax) * 1.01)
+    assert np.all(np.abs(traj.velocity(t)) <= np.array(vmax))  # no allowance (emgpost.timelaw)
+    assert np.all(np.abs(traj.acceleration(t)) <= np.array(amax))
     # some limit is reached: it is time-optimal, not just slow
     assert max(np.max(np.abs(traj.velocity(t)) / vmax), np.max(np.abs(traj.acceleration(t)) / amax)) > 0.98
     # the geometry is the same spline whatever the timing
@@ -100,14 +100,15 @@ def test_time_optimal_respects_limits_and_is_faster(host: Host, tmp_path: Path) 
 
 def test_constant_speed_is_constant(host: Host, tmp_path: Path) -> None:
     res = run(host, EXAMPLE, tmp_path / "o", constraints="box", time_law="constant-speed", speed=0.08, accel=0.4)
-    traj = res.trajectory
+    traj, info = res.trajectory, res.manifest["time_law"]
     t = np.arange(traj.t0, traj.t1, 1e-3)
     v = np.linalg.norm(traj.velocity(t), axis=1)
-    ramp = 0.08 / 0.4 + 0.05
-    mid = (t > traj.t0 + ramp) & (t < traj.t1 - ramp)
-    assert np.all(np.abs(v[mid] / 0.08 - 1) < 0.01)
+    assert v.max() <= 0.08
+    # cruising wherever the path allows it: the slowdowns are where it curves (timelaw: ‖a‖ <= accel)
+    cruise = np.abs(v / 0.08 - 1) < 0.01
+    assert np.sum(v[cruise]) * 1e-3 / info["length"] > 0.75 and 0 < info["speed_limited_fraction"] < 0.25
     # the metrics sum chords at 100 Hz, a little short of the arc length at the sharp stops
-    assert res.manifest["time_law"]["length"] == pytest.approx(res.manifest["metrics"]["after"]["path_length"], rel=5e-3)
+    assert info["length"] == pytest.approx(res.manifest["metrics"]["after"]["path_length"], rel=5e-3)
 
 
 def test_bundled_example_metrics(host: Host, tmp_path: Path) -> None:
