@@ -10,6 +10,7 @@ removes what it wrote).
 
 from __future__ import annotations
 
+import hashlib
 import math
 from typing import Any
 
@@ -23,6 +24,7 @@ from emgpost.export.viapoints import ViaPoints, demands, reduce
 from emgpost.trajectory import Trajectory
 from emgpost.types import ConeBlock, FloatArray
 
+_PLANS: dict[tuple[Any, ...], tuple[Trajectory, ViaPoints]] = {}
 ORIENTATION_SAFETY_SHARE = 1e-3  # the fit shrinks orientation rows by safety x 1e-3 (rad per m)
 
 
@@ -75,6 +77,11 @@ def plan(
     orientation printed at each sample (x y z w), checked against the fitted
     orientation's rows when the trajectory has them.
     """
+    key = (model, chord_share, blend_cap, resolution, orientation_resolution,
+           None if quat is None else hashlib.sha1(np.ascontiguousarray(quat, dtype=np.float64).tobytes()).hexdigest())
+    hit = _PLANS.get(key)
+    if hit is not None and hit[0] is traj:
+        return hit[1]
     pos = np.asarray(traj.spline(traj.u), dtype=np.float64)
     cons = sample_constraints(traj)
     ocons = orientation_constraints(traj) if quat is not None else None
@@ -83,7 +90,11 @@ def plan(
         chord_share=chord_share, quat=quat, ocons=ocons, orientation_safety=safety(traj) * ORIENTATION_SAFETY_SHARE,
         orientation_resolution=orientation_resolution,
     )
-    return reduce(dm, model=model, blend_cap=blend_cap, progress=progress)
+    vp = reduce(dm, model=model, blend_cap=blend_cap, progress=progress)
+    if len(_PLANS) >= 8 or any(t is not traj for t, _ in _PLANS.values()):
+        _PLANS.clear()  # one job's trajectory at a time: krl, rapid and urscript of one job share their plans
+    _PLANS[key] = (traj, vp)
+    return vp
 
 
 def certify(

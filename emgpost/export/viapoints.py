@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from emgpost.export import paths
 from emgpost.export.margins import SampleConstraints
@@ -43,7 +44,9 @@ from emgpost.types import FloatArray, IntArray
 
 BLEND_SHARE = 0.45  # r <= 0.45 x the shorter adjacent segment (UR's overlap rule, RoboDK uses 0.4)
 BREAK_ANGLE_DEG = 90.0  # a turn sharper than this ends an interpolating spline block
-BISECT_STEPS = 16
+BISECT_STEPS = 14
+BLEND_RESOLUTION = 2e-5  # m: blends are found to 20 µm or 2 %, whichever is larger (they print to 0.1 mm)
+BLEND_PRECISION = 0.02
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
@@ -133,91 +136,147 @@ def demands(
     return Demands(pos=pos, u=u, cons=cons, need=need, req=req, quat=quat, ocons=ocons, need_o=need_o, req_o=req_o)
 
 
-def _chord_fits(dm: Demands, a: int, b: int) -> bool:
-    if b - a < 2:
-        return True
-    j = np.arange(a + 1, b)
-    pa, pb = dm.pos[a], dm.pos[b]
-    f, foot = paths.feet(np.broadcast_to(pa, (len(j), pa.shape[0])), np.broadcast_to(pb, (len(j), pb.shape[0])), dm.pos[j])
-    if np.any(dm.cons.margin(j, foot) < dm.need[j]):
-        return False
+def _ranges(A: IntArray, B: IntArray) -> tuple[IntArray, IntArray]:
+    """Concatenated interior samples of the segments (A[s], B[s]) and the segment of each."""
+    lens = np.maximum(B - A - 1, 0)
+    seg = np.repeat(np.arange(len(A)), lens)
+    start = np.repeat(A + 1 - np.concatenate([[0], np.cumsum(lens)[:-1]]), lens)
+    return start + np.arange(int(lens.sum())), seg
+
+
+def _shortfall(dm: Demands, A: IntArray, B: IntArray, j: IntArray, seg: IntArray) -> FloatArray:
+    """How far each listed sample's foot on its segment's chord falls short of its margin (> 0: too far)."""
+    if not len(j):
+        return np.zeros(0)
+    pa, pb = dm.pos[A[seg]], dm.pos[B[seg]]
+    f, foot = paths.feet(pa, pb, dm.pos[j])
+    short = dm.need[j] - dm.cons.margin(j, foot)
     if dm.quat is not None and dm.ocons is not None and dm.need_o is not None:
-        q = paths.slerp(np.broadcast_to(dm.quat[a], (len(j), 4)), np.broadcast_to(dm.quat[b], (len(j), 4)), f)
+        q = paths.slerp(dm.quat[A[seg]], dm.quat[B[seg]], f)
         rpy = paths.local_rpy_near(dm.ocons.q_ref, q, dm.ocons.constraints.target[j])
-        if np.any(dm.ocons.constraints.margin(j, rpy) < dm.need_o[j]):
-            return False
-    return True
+        short = np.maximum(short, dm.need_o[j] - dm.ocons.constraints.margin(j, rpy))
+    return short
+
+
+def _worst(short: FloatArray, j: IntArray, seg: IntArray, count: int) -> tuple[FloatArray, IntArray]:
+    """Per segment (seg sorted): the largest shortfall (-inf if none) and its sample (-1 if none)."""
+    big = np.full(count, -np.inf)
+    at = np.full(count, -1, dtype=np.int64)
+    if len(j):
+        starts = np.flatnonzero(np.r_[True, seg[1:] != seg[:-1]])
+        s = seg[starts]
+        big[s] = np.maximum.reduceat(short, starts)
+        hit = np.flatnonzero(short == big[seg])
+        first = hit[np.r_[True, seg[hit][1:] != seg[hit][:-1]]]
+        at[seg[first]] = j[first]
+    return big, at
+
+
+PRESCREEN = 8  # every 8th sample first: most chords tried while splitting fail there already
+
+
+def _fits(dm: Demands, A: IntArray, B: IntArray) -> tuple[npt.NDArray[np.bool_], IntArray]:
+    """Per segment: whether its chord fits, and its worst interior sample (-1 if it has none)."""
+    j, seg = _ranges(A, B)
+    sub = slice(None, None, PRESCREEN)
+    big, at = _worst(_shortfall(dm, A, B, j[sub], seg[sub]), j[sub], seg[sub], len(A))
+    fail = big > 0
+    rest = ~fail[seg]
+    if rest.any():
+        jr, sr = j[rest], seg[rest]
+        big_r, at_r = _worst(_shortfall(dm, A, B, jr, sr), jr, sr, len(A))
+        take = ~fail
+        big[take], at[take] = big_r[take], at_r[take]
+    return ~(big > 0), at
 
 
 def chords(dm: Demands, progress: Any = None) -> list[int]:
-    """Greedy farthest-reach chords by galloping search, O(n log n) margin evaluations."""
+    """Split, then merge: the chords every sample's foot keeps its margin on, few of them, O(n log n).
+
+    Split: every chord that does not fit is split at its worst sample, all
+    chords of a level in one batched evaluation (about log2(n / chord)
+    levels). Merge: points whose two neighbours' chord fits are dropped,
+    alternate points at a time so no two removals interact, until none can
+    go. Greedy farthest reach keeps a few points fewer, but needs a
+    sequential search per chord.
+    """
     n = dm.pos.shape[0]
-    keep = [0]
-    a = 0
-    while a < n - 1:
-        good, step, bad = a + 1, 2, None
-        while good < n - 1:
-            b = min(a + step, n - 1)
-            if _chord_fits(dm, a, b):
-                good, step = b, 2 * step
-            else:
-                bad = b
-                break
-        if bad is not None:
-            lo, hi = good, bad  # fits at lo, not at hi
-            while hi - lo > 1:
-                mid = (lo + hi) // 2
-                if _chord_fits(dm, a, mid):
-                    lo = mid
-                else:
-                    hi = mid
-            good = lo
-        keep.append(good)
-        a = good
+    done: list[int] = [0, n - 1]
+    A, B = np.array([0]), np.array([n - 1])
+    while len(A):
+        ok, worst = _fits(dm, A, B)
+        bad = ~ok & (worst >= 0)
+        w = worst[bad]
+        done.extend(w.tolist())
+        A, B = np.concatenate([A[bad], w]), np.concatenate([w, B[bad]])
         if progress is not None:
-            progress(a / (n - 1))
-    return keep
+            progress(0.5 * (1.0 - len(A) / max(len(done), 1)))
+    keep = np.unique(np.asarray(done, dtype=np.int64))
+    for _ in range(8):
+        removed = False
+        for parity in (1, 0):
+            if len(keep) < 3:
+                break
+            i = np.arange(1, len(keep) - 1)
+            i = i[i % 2 == parity]
+            if not len(i):
+                continue
+            ok, _ = _fits(dm, keep[i - 1], keep[i + 1])
+            if ok.any():
+                keep = np.delete(keep, i[ok])
+                removed = True
+        if not removed:
+            break
+    if progress is not None:
+        progress(1.0)
+    return keep.tolist()
 
 
 def blends(dm: Demands, path: ProgramPath, cap: float | None, zone_slack: float = 1e-5) -> FloatArray:
-    """Largest safe blend distance per point (0 at the ends), by bisection on a monotone test."""
+    """Largest safe blend distance per point (0 at the ends), by bisection on a monotone test, all points at once."""
     k = path.kept
     r_out = np.zeros(k)
     if k < 3:
         return r_out
-    idx = path.index
-    pts = path.points
-    for i in range(1, k - 1):
-        h, v, w = int(idx[i - 1]), int(idx[i]), int(idx[i + 1])
-        L_in, L_out = float(np.linalg.norm(pts[i] - pts[i - 1])), float(np.linalg.norm(pts[i + 1] - pts[i]))
-        r_max = min(BLEND_SHARE * min(L_in, L_out), np.inf if cap is None else cap)
-        if r_max <= 0:
-            continue
-        j_in = np.arange(h + 1, v + 1)
-        j_out = np.arange(v, w)
-        f_in, _ = paths.feet(np.broadcast_to(pts[i - 1], (len(j_in), pts.shape[1])), np.broadcast_to(pts[i], (len(j_in), pts.shape[1])), dm.pos[j_in])
-        f_out, _ = paths.feet(np.broadcast_to(pts[i], (len(j_out), pts.shape[1])), np.broadcast_to(pts[i + 1], (len(j_out), pts.shape[1])), dm.pos[j_out])
-        d_in, d_out = (1.0 - f_in) * L_in, f_out * L_out
+    pts, idx = path.points, np.asarray(path.index)
+    i = np.arange(1, k - 1)
+    L = np.linalg.norm(np.diff(pts, axis=0), axis=1)  # (k-1,)
+    r_max = np.minimum(BLEND_SHARE * np.minimum(L[i - 1], L[i]), np.inf if cap is None else cap)
+    # the samples each blend can reach: the two segments around its point
+    j_in, s_in = _ranges(idx[i - 1], idx[i] + 1)  # h+1 .. v
+    j_out, s_out = _ranges(idx[i] - 1, idx[i + 1])  # v .. w-1
+    j = np.concatenate([j_in, j_out])
+    b = np.concatenate([s_in, s_out])  # which blend (0-based over i)
+    f_in, _ = paths.feet(pts[i - 1][s_in], pts[i][s_in], dm.pos[j_in])
+    f_out, _ = paths.feet(pts[i][s_out], pts[i + 1][s_out], dm.pos[j_out])
+    dist = np.concatenate([(1.0 - f_in) * L[i - 1][s_in], f_out * L[i][s_out]])
+    reach = dist <= r_max[b] + zone_slack  # no blend reaches farther
+    j, b, dist = j[reach], b[reach], dist[reach]
 
-        def fits(r: float) -> bool:
-            # samples just outside the zone count too: printing can move a foot across its edge
-            j = np.concatenate([j_in[d_in <= r + zone_slack], j_out[d_out <= r + zone_slack]])
-            if not len(j):
-                return True
-            tri = paths.blend_triangle(path, np.full(len(j), i), np.full(len(j), r))
-            return bool(np.all(dm.cons.margin(j, tri).min(axis=0) >= dm.req[j]))
+    def failing(r: FloatArray, only: npt.NDArray[np.bool_] | None = None) -> npt.NDArray[np.bool_]:
+        inside = dist <= r[b] + zone_slack  # printing can move a foot across the zone's edge
+        if only is not None:
+            inside &= only[b]
+        jj, bb = j[inside], b[inside]
+        bad = np.zeros(len(i), bool)
+        if len(jj):
+            tri = paths.blend_triangle(path, i[bb], r[bb])
+            short = dm.cons.margin(jj, tri).min(axis=0) < dm.req[jj]
+            bad[np.unique(bb[short])] = True
+        return bad
 
-        if fits(r_max):
-            r_out[i] = r_max
-            continue
-        lo, hi = 0.0, r_max
-        for _ in range(BISECT_STEPS):
-            mid = 0.5 * (lo + hi)
-            if fits(mid):
-                lo = mid
-            else:
-                hi = mid
-        r_out[i] = lo if lo > 1e-7 else 0.0
+    lo, hi = np.zeros(len(i)), np.array(r_max)
+    fail = failing(hi)
+    lo[~fail] = hi[~fail]
+    for _ in range(BISECT_STEPS):
+        open_ = fail & (hi - lo > np.maximum(BLEND_RESOLUTION, BLEND_PRECISION * hi))
+        if not open_.any():
+            break
+        mid = np.where(open_, 0.5 * (lo + hi), lo)
+        f = failing(mid, open_)
+        hi = np.where(open_ & f, mid, hi)
+        lo = np.where(open_ & ~f, mid, lo)
+    r_out[i] = np.where(lo > 1e-7, lo, 0.0)
     return r_out
 
 

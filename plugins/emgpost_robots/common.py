@@ -64,6 +64,13 @@ def fmt(value: float, decimals: int) -> str:
     return text[1:] if text.startswith("-") and float(text) == 0.0 else text
 
 
+def fmt_rows(values: FloatArray, decimals: int) -> list[str]:
+    """Rows of fixed-point numbers joined by commas, as ``fmt`` prints each (no negative zero), for long streams."""
+    a = np.round(np.asarray(values, dtype=np.float64), decimals) + 0.0  # -0.0 + 0.0 is +0.0
+    line = ",".join([f"%.{decimals}f"] * a.shape[1])
+    return [line % tuple(r) for r in a.tolist()]
+
+
 def floor_to(value: float, decimals: int) -> float:
     """Round a blend distance down: printing must never make it looser than computed."""
     scale = 10.0**decimals

@@ -41,13 +41,20 @@ from emgpost_robots.common import floor_to, fmt
 def rotvecs(quat: FloatArray) -> FloatArray:
     """Rotation vectors, continuous along the path (the equivalent form closest to the previous one)."""
     rv = Rotation.from_quat(quat).as_rotvec()
-    for i in range(1, len(rv)):
-        ang = float(np.linalg.norm(rv[i]))
-        if ang > 1e-9:
-            alt = rv[i] * (1.0 - 2.0 * math.pi / ang)  # the same rotation, the other way round
-            if np.linalg.norm(alt - rv[i - 1]) < np.linalg.norm(rv[i] - rv[i - 1]):
-                rv[i] = alt
-    return rv
+    ang = np.linalg.norm(rv, axis=1)
+    alt = (rv * np.where(ang > 1e-9, 1.0 - 2.0 * math.pi / np.where(ang > 1e-9, ang, 1.0), 1.0)[:, None]).tolist()
+    out = rv.tolist()
+    for i in range(1, len(out)):  # sequential: each choice depends on the previous one
+        if ang[i] > 1e-9:
+            p, a, b = out[i - 1], out[i], alt[i]
+            if (b[0] - p[0]) ** 2 + (b[1] - p[1]) ** 2 + (b[2] - p[2]) ** 2 < (a[0] - p[0]) ** 2 + (a[1] - p[1]) ** 2 + (a[2] - p[2]) ** 2:
+                out[i] = b
+    return np.array(out, dtype=np.float64).reshape(rv.shape)
+
+
+def poses(p_m: FloatArray, rv: FloatArray) -> list[str]:
+    """``p[x,y,z,rx,ry,rz]`` for every row, 6 decimals, no negative zero."""
+    return ["p[" + r + "]" for r in common.fmt_rows(np.column_stack([p_m, rv]), 6)]
 
 
 def pose(p_m: FloatArray, rv: FloatArray) -> str:
@@ -114,23 +121,17 @@ def parse_movep(texts: Mapping[str, str], index: Any) -> ProgramPath:
 def parse_servoj(texts: Mapping[str, str], u: FloatArray, joint: bool) -> ProgramPath:
     """The targets of an emgpost servoj stream, in order, at the path parameters they were sampled at."""
     text = next(iter(texts.values()))
-    pts, quats = [], []
-    for line in text.split("\n"):
-        line = line.strip()
-        if joint and line.startswith("servoj(["):
-            inner = line[len("servoj(["):line.index("]")]
-            pts.append([float(x) for x in inner.split(",")])
-        elif not joint and line.startswith("q = get_inverse_kin(p["):
-            m = _P.search(line)
-            if m is None:
-                raise ExportError("urscript-servoj: the written program could not be read back")
-            p, q = _pose_of(m)
-            pts.append(p)
-            quats.append(q)
-    if len(pts) != len(u):
-        raise ExportError(f"urscript-servoj: the written program holds {len(pts)} targets, {len(u)} were written")
-    return ProgramPath(model="polyline", points=np.array(pts, dtype=np.float64), index=np.zeros(0, np.int64), u=np.asarray(u),
-                       quat=None if joint else np.array(quats))
+    if joint:
+        rows = re.findall(r"^  servoj\(\[([^\]]*)\]", text, flags=re.M)
+    else:
+        rows = re.findall(r"^  q = get_inverse_kin\(p\[([^\]]*)\]", text, flags=re.M)
+    if len(rows) != len(u):
+        raise ExportError(f"urscript-servoj: the written program holds {len(rows)} targets, {len(u)} were written")
+    vals = np.array([[float(x) for x in r.split(",")] for r in rows], dtype=np.float64)
+    if joint:
+        return ProgramPath(model="polyline", points=vals, index=np.zeros(0, np.int64), u=np.asarray(u))
+    return ProgramPath(model="polyline", points=vals[:, :3], index=np.zeros(0, np.int64), u=np.asarray(u),
+                       quat=Rotation.from_rotvec(vals[:, 3:]).as_quat())
 
 
 class UrScript:
@@ -211,19 +212,20 @@ class UrServoj:
         body: list[str]
         if joint:
             head.append("units: joint positions rad, t s")
-            body = [f"def {opts.name}_servoj():", *(f"  # {h}" for h in head)]
-            body.append(f"  movej([{','.join(fmt(v, 6) for v in pos[0])}], a=0.5, v=0.25)")
-            body += [f"  servoj([{','.join(fmt(v, 6) for v in q)}], {servo})" for q in pos]
+            body = [f"def {opts.name}_servoj():", *(f"  # {common.printable(h)}" for h in head)]
+            rows = common.fmt_rows(pos, 6)
+            body.append(f"  movej([{rows[0]}], a=0.5, v=0.25)")
+            body += [f"  servoj([{r}], {servo})" for r in rows]
         else:
             quat, ori_note = common.orientations_at_times(trajectory, t, opts)
             rv = rotvecs(quat)
             head += ["units: poses m and rotation vector rad (base frame), t s", ori_note]
-            body = [f"def {opts.name}_servoj():", *(f"  # {h}" for h in head), *_tcp_line(options, who)]
-            body.append(f"  movej(get_inverse_kin({pose(pos[0], rv[0])}), a=0.5, v=0.25)")
+            body = [f"def {opts.name}_servoj():", *(f"  # {common.printable(h)}" for h in head), *_tcp_line(options, who)]
+            ps = poses(pos, rv)
+            body.append(f"  movej(get_inverse_kin({ps[0]}), a=0.5, v=0.25)")
             body.append("  q = get_actual_joint_positions()")
-            for i in range(len(t)):
-                body.append(f"  q = get_inverse_kin({pose(pos[i], rv[i])}, qnear=q)")
-                body.append(f"  servoj(q, {servo})")
+            step = f"\n  servoj(q, {servo})"
+            body += [f"  q = get_inverse_kin({p}, qnear=q){step}" for p in ps]
         body += ["  stopj(2.0)", "end", f"{opts.name}_servoj()"]
         u = common.u_of_t(trajectory, t)
         fitted = not joint and common.fitted_orientation(trajectory, u[:1]) is not None and opts.orientation in ("auto", "demo")
