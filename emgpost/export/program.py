@@ -10,14 +10,19 @@ removes what it wrote).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import json
 import math
+from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from emgpost import atomic
 from emgpost.errors import ExportError
-from emgpost.export import paths
+from emgpost.export import files, paths
 from emgpost.export.margins import SampleConstraints
 from emgpost.export.paths import Certificate, OrientationConstraints, ProgramPath
 from emgpost.export.viapoints import ViaPoints, demands, reduce
@@ -25,6 +30,7 @@ from emgpost.trajectory import Trajectory
 from emgpost.types import ConeBlock, FloatArray
 
 _PLANS: dict[tuple[Any, ...], tuple[Trajectory, ViaPoints]] = {}
+CERTIFICATE_SUFFIX = ".certificate.json"  # the pipeline reads these into manifest["programs"]["certificates"]
 ORIENTATION_SAFETY_SHARE = 1e-3  # the fit shrinks orientation rows by safety x 1e-3 (rad per m)
 
 
@@ -130,3 +136,31 @@ def certify(
             "approximation=none"
         )
     return cert
+
+
+def write_certified(
+    traj: Trajectory, out_dir: Path, texts: Mapping[str, str], who: str, name: str, *,
+    parse: Callable[[Mapping[str, str]], ProgramPath], assumptions: str, extra: Mapping[str, Any] | None = None,
+    check_orientation: bool = True,
+) -> list[Path]:
+    """Write the program files, read them back, rebuild the path from the numbers as printed and check every sample.
+
+    A violation removes the files and raises ExportError. The certificate is
+    written beside the program as ``<name>.<exporter>.certificate.json``.
+    """
+    cert_name = f"{name}.{who}{CERTIFICATE_SUFFIX}"
+    files.check_free(out_dir, [cert_name], who)
+    written = files.write_all(out_dir, texts, who)
+    try:
+        back = {p.name: p.read_bytes().decode("utf-8") for p in written}
+        path = parse(back)
+        cert: Certificate = certify(traj, path, exporter=who, files=tuple(p.name for p in written),
+                                            assumptions=assumptions, check_orientation=check_orientation, extra=dict(extra or {}))
+        doc = cert.as_dict()
+        atomic.write_text(out_dir / cert_name, json.dumps(doc, indent=1) + "\n")
+    except BaseException:
+        for p in written:
+            with contextlib.suppress(OSError):
+                p.unlink()
+        raise
+    return [*written, out_dir / cert_name]

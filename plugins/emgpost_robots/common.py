@@ -36,10 +36,9 @@ from emgpost.export.paths import Certificate, ProgramPath
 from emgpost.export.viapoints import ViaPoints
 from emgpost.trajectory import Trajectory
 from emgpost.types import FloatArray, IntArray
-from emgpost_robots import files
-from emgpost_robots.files import identifier
+from emgpost.export.files import identifier
+from emgpost.export.program import write_certified  # noqa: F401 - the exporters call it as common.write_certified
 
-CERTIFICATE_SUFFIX = ".certificate.json"  # read by the pipeline into manifest["programs"]["certificates"]
 RESOLUTION = 1e-6  # m: every program here prints positions to 1 µm (0.001 mm, or 6 decimals of metres)
 
 TOOL_DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # x, y, z, w: 180° about x, tool z along -z of the base
@@ -213,34 +212,6 @@ def via_points(traj: Trajectory, opts: ProgramOptions, model: str) -> ViaPoints:
     quat = fitted_orientation(traj, traj.u) if opts.orientation in ("auto", "demo") else None
     return program.plan(traj, model="blended-lines" if model == "linear" else model, chord_share=opts.chord_share,
                         blend_cap=opts.blend_cap, resolution=RESOLUTION, quat=quat)
-
-
-def write_certified(
-    traj: Trajectory, out_dir: Path, texts: Mapping[str, str], who: str, name: str, *,
-    parse: Callable[[Mapping[str, str]], ProgramPath], assumptions: str, extra: Mapping[str, Any] | None = None,
-    check_orientation: bool = True,
-) -> list[Path]:
-    """Write the program files, read them back, rebuild the path from the numbers as printed and check every sample.
-
-    A violation removes the files and raises ExportError. The certificate is
-    written beside the program as ``<name>.<exporter>.certificate.json``.
-    """
-    cert_name = f"{name}.{who}{CERTIFICATE_SUFFIX}"
-    files.check_free(out_dir, [cert_name], who)
-    written = files.write_all(out_dir, texts, who)
-    try:
-        back = {p.name: p.read_bytes().decode("utf-8") for p in written}
-        path = parse(back)
-        cert: Certificate = program.certify(traj, path, exporter=who, files=tuple(p.name for p in written),
-                                            assumptions=assumptions, check_orientation=check_orientation, extra=dict(extra or {}))
-        doc = cert.as_dict()
-        atomic.write_text(out_dir / cert_name, json.dumps(doc, indent=1) + "\n")
-    except BaseException:
-        for p in written:
-            with contextlib.suppress(OSError):
-                p.unlink()
-        raise
-    return [*written, out_dir / cert_name]
 
 
 def _q(q: FloatArray) -> str:

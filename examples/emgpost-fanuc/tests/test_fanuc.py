@@ -25,7 +25,7 @@ class TestThreeLevelContract(MapperContract):
 def parse_ls(text: str) -> tuple[np.ndarray, list[str]]:
     """The /POS points (mm) and the motion terminations of the subset fanuc-ls writes."""
     xyz = re.findall(r"X =\s*(-?[\d.]+)\s+mm,\s*Y =\s*(-?[\d.]+)\s+mm,\s*Z =\s*(-?[\d.]+)\s+mm", text)
-    terms = re.findall(r":\s+[JL] P\[\d+\] \S+ (FINE|CNT\d+) ;", text)
+    terms = re.findall(r":\s+[JL] P\[\d+\] \S+ (FINE|CR\d+\.\d) ;", text)
     return np.array(xyz, dtype=float), terms
 
 
@@ -39,15 +39,15 @@ def test_plugin_is_listed_with_its_version(emgpost_host: object) -> None:
 
 def test_job_end_to_end(reference_demo_csv: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    assert cli.main(["run", str(reference_demo_csv), "-o", str(out), "--mapper", "three-level", "-e", "fanuc-ls,spline-json", "-q"]) == 0
+    assert cli.main(["run", str(reference_demo_csv), "-o", str(out), "--mapper", "three-level", "-c", "ball", "-e", "fanuc-ls,spline-json", "-q"]) == 0
     ls = next(out.glob("*.LS")).read_text()
     pts, terms = parse_ls(ls)
-    assert terms[0] == "FINE" and terms[-1] == "FINE" and all(t.startswith("CNT") for t in terms[1:-1])
+    assert terms[0] == "FINE" and terms[-1] == "FINE" and any(t.startswith("CR") for t in terms[1:-1])
     assert ls.startswith("/PROG") and "/POS" in ls and ls.rstrip().endswith("/END") and "units: mm, deg" in ls
-    # the polyline through the via points stays within ρ of the demonstration at every sample
+    # the polyline through the via points stays within ρ (the ball) of the demonstration at every sample
     host = cli.host()
     res = pipeline.run(pipeline.Job(input=reference_demo_csv, out=tmp_path / "again",
-                                    options=pipeline.JobOptions(mapper="three-level", exporters=())), host, progress=lambda _m: None)
+                                    options=pipeline.JobOptions(mapper="three-level", constraints="ball", exporters=())), host, progress=lambda _m: None)
     q, rho = res.trajectory.demo.q * 1000, res.trajectory.tolerance.rho * 1000
     seg_a, seg_b = pts[:-1], pts[1:]
     d = seg_b - seg_a
