@@ -158,7 +158,7 @@ class ArcPath:
         logn = np.log(np.maximum(n, 1e-300 + 1e-12 * float(n.max())))
         self.log_variation = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(logn)))])
         d2 = spline(self.u_tab, 2)
-        g = np.einsum("ij,ij->i", d1, d2) / np.maximum(n, 1e-300) ** 3  # d log‖s'‖ / dS
+        g = np.einsum("ij,ij->i", d1, d2) / np.maximum(n**3, 1e-300)  # d log‖s'‖ / dS
         self.log_slope = g
         self.peak_u, self.peak_kappa = self._refine_peaks()
         self.peak_s = np.interp(self.peak_u, self.u_tab, self.s_tab)
@@ -318,8 +318,9 @@ def constant_speed(
         if np.any(vsum <= 0):
             k = int(np.argmax(vsum <= 0))
             raise InfeasibleError(
-                f"constant-speed: the path's curvature is unbounded at {path.where(float(S[k]), demo_time)} "
-                "(s' = 0 with a change of direction): no finite time passes it with ‖a‖ <= --accel")
+                f"constant-speed: the path has a cusp at {path.where(float(S[k]), demo_time)} (s' = 0 where it "
+                "turns back, unbounded curvature): the speed cap sqrt(accel/κ) is zero on a whole planning interval "
+                "there; smooth the fit more (--lambda / --smoothing)")
         dt = 2 * ds / vsum
         tk = np.concatenate([[0.0], np.cumsum(dt)])
         at = (V[1:] ** 2 - V[:-1] ** 2) / (2 * ds)
@@ -407,10 +408,12 @@ def _axis_limits(name: str, lim: Any, d: int) -> FloatArray:
     return out
 
 
+MAX_TABLE = 500_000  # rows of a time-optimal u(t) table
 SUBTOL = (0.05, 0.1, 0.01)  # per u-table step: turning [rad], change of log‖s'‖, change of apparent accel / amax
 
 
-def _subdivide(path: ArcPath, grid: FloatArray, x: FloatArray, amin: float, tol: tuple[float, float, float]) -> tuple[FloatArray, ...]:
+def _subdivide(path: ArcPath, grid: FloatArray, x: FloatArray, amin: float, tol: tuple[float, float, float],
+               demo_time: tuple[float, float] | None = None) -> tuple[FloatArray, ...]:
     """The u table: each TOPP-RA interval cut so that the constant-ü law through exact (u, u̇) samples tracks
     TOPP-RA's constant-S̈ law: the path turns by <= tol[0] rad, log ‖s'‖ changes by <= tol[1], and the
     apparent acceleration (d log‖s'‖/dS) Ṡ² that ü carries changes by <= tol[2] x amax per step."""
@@ -418,6 +421,11 @@ def _subdivide(path: ArcPath, grid: FloatArray, x: FloatArray, amin: float, tol:
     xt = np.interp(path.s_tab, grid, x)  # Ṡ² (linear in S per interval)
     h = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(path.log_slope * xt)))])
     cost = path.turning / tol[0] + path.log_variation / tol[1] + h / (tol[2] * amin)
+    if not cost[-1] <= MAX_TABLE:
+        worst = float(path.s_tab[int(np.nanargmax(np.diff(np.nan_to_num(cost, nan=np.inf))))])
+        raise InfeasibleError(
+            f"time-optimal: the path has a cusp at {path.where(worst, demo_time)} (‖s'‖ vanishes where it turns "
+            f"back): u(t) would need more than {MAX_TABLE} table rows to follow it; smooth the fit more")
     levels = np.arange(1.0, cost[-1])
     extra = np.interp(levels, cost, path.s_tab)
     fine_S = np.unique(np.concatenate([grid, extra]))
@@ -492,7 +500,7 @@ def time_optimal(
                 f"(path curvature {kap:.4g} per unit length); raise --amax or smooth the fit more")
         x = np.maximum(np.asarray(sd, dtype=np.float64), 0.0) ** 2  # Ṡ² at the grid
         sdd = np.diff(x) / (2 * np.diff(grid))  # TOPP-RA's constant S̈ per interval
-        fine_S, fine_u, fine_norm, owner = _subdivide(path, grid, x, float(amax.min()), SUBTOL)
+        fine_S, fine_u, fine_norm, owner = _subdivide(path, grid, x, float(amax.min()), SUBTOL, demo_time)
         fine_x = np.maximum(x[owner] + 2 * sdd[owner] * (fine_S - grid[owner]), 0.0)
         fine_x[-1] = x[-1]
         fine_ud = np.sqrt(fine_x) / np.maximum(fine_norm, 1e-300)

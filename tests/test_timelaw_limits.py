@@ -217,3 +217,17 @@ def test_time_optimal_law_is_a_table_the_fmu_can_embed(tmp_path: Path) -> None:
     dt = np.diff(law.t)
     np.testing.assert_allclose(law.ud[:-1] + law.udd * dt, law.ud[1:], atol=1e-9 * law.ud.max())
     np.testing.assert_allclose(law.u[:-1] + law.ud[:-1] * dt + 0.5 * law.udd * dt**2, law.u[1:], atol=1e-12)
+
+
+@pytest.mark.parametrize("law", ["constant-speed", "time-optimal"])
+def test_an_exact_cusp_is_a_clear_error_naming_the_place(law: str) -> None:
+    from emgpost.errors import InfeasibleError
+    from emgpost.spline import BSpline, clamped_uniform_knots
+
+    # a triple control point: s' = 0 at u = 0.5 and the path turns straight back (non-generic for a fit)
+    pts = np.array([[0, 0, 0], [0.05, 0.01, 0], [0.1, 0, 0], [0.1, 0, 0], [0.1, 0, 0], [0.05, -0.01, 0], [0, 0.02, 0]])
+    spline = BSpline(knots=clamped_uniform_knots(len(pts)), coef=pts.astype(float))
+    fn = timelaw.constant_speed if law == "constant-speed" else timelaw.time_optimal
+    args = (0.1, 0.5) if law == "constant-speed" else (0.25, 1.0)
+    with pytest.raises(InfeasibleError, match=rf"{law}: the path has a cusp at arc length 0.1009 .*u = 0.5000, demonstration t = 5.00 s"):
+        fn(spline, *args, demo_time=(0.0, 10.0))
