@@ -162,6 +162,9 @@ def cli(ctx: click.Context, debug: bool, no_plugin_autoload: bool, only_plugins:
 @click.option("--axis-scale", metavar="SX,SY,SZ", help="Box constraints: per-axis tolerance = ρ × factor, e.g. 1,1,0.5.")
 @click.option("--allow-loosen", is_flag=True,
               help="Accept --axis-scale / epsilon_scale / delta_scale factors > 1, which widen a tolerance past ρ_max.")
+@click.option("--program-share", type=float, metavar="BETA",
+              help="With a program exporter (krl, rapid, urscript, ...): the fit keeps (1 - BETA) of each tolerance and the "
+                   "program's controller path gets the rest [0..1), default 0.1.")
 @click.option("--e-max", type=float, help="Known e_max [mV, summed RMS envelope] instead of an MVC recording.")
 @click.option("--calibration", type=click.Choice(["robust", "max"]), default="robust", show_default=True,
               help="e_max from the MVC: a high percentile of the squeeze plateaus, or the paper's maximum.")
@@ -179,7 +182,7 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
         rate: float | None, export_option: tuple[str, ...], constraint_option: tuple[str, ...], solver_option: tuple[str, ...], reader_option: tuple[str, ...],
         mapper_option: tuple[str, ...], e_max: float | None, calibration: str, mvc_window: str | None, mains: str,
         causal_emg: bool, emg_channels: int, time_law: str, speed: float, accel: float, vmax: str, amax: str,
-        no_orientation: bool, orientation_tol_deg: str, joint_tol: str, axis_scale: str | None, allow_loosen: bool, as_json: bool,
+        no_orientation: bool, orientation_tol_deg: str, joint_tol: str, axis_scale: str | None, allow_loosen: bool, program_share: float | None, as_json: bool,
         quiet: bool) -> None:
     """Fit one demonstration INPUT and write its trajectory and manifest.json to --out."""
     h = host()
@@ -195,7 +198,7 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
         reader_options=_kv(reader_option, "--reader-option"),
         mapper_options=_kv(mapper_option, "--mapper-option"),
         axis_scale=_floats(axis_scale, "--axis-scale"),
-        allow_loosen=allow_loosen,
+        allow_loosen=allow_loosen, program_share=program_share,
         time_law=time_law, speed=speed, accel=accel,
         vmax=_floats(vmax, "--vmax") or (), amax=_floats(amax, "--amax") or (),
         orientation=not no_orientation,

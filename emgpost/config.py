@@ -203,11 +203,12 @@ def from_mapping(doc: Mapping[str, Any], *, host: Any = None, source: str = "job
         raise ConfigError(f"{source}: {exc}") from None
     kw: dict[str, Any] = {}
     simple = ("reader", "mapper", "constraints", "solver", "smoothing", "rho_min", "rho_max", "n_start", "n_ratio", "search",
-              "strategy", "facets", "exact", "safety", "orientation", "time_law", "speed", "accel", "allow_loosen")
+              "strategy", "facets", "exact", "safety", "orientation", "time_law", "speed", "accel", "allow_loosen",
+              "program_share")
     for k in simple:
         if k in doc:
             kw[k] = doc[k]
-    for k in ("smoothing", "rho_min", "rho_max", "n_ratio", "safety", "speed", "accel"):
+    for k in ("smoothing", "rho_min", "rho_max", "n_ratio", "safety", "speed", "accel", "program_share"):
         if k in kw:
             kw[k] = float(kw[k])
     if "lambda" in doc:
@@ -285,6 +286,8 @@ def to_mapping(cfg: JobConfig) -> dict[str, Any]:
         doc["axis_scale"] = list(o.axis_scale)
     if getattr(o, "allow_loosen", False):
         doc["allow_loosen"] = True
+    if getattr(o, "program_share", None) is not None:
+        doc["program_share"] = o.program_share
     for k in ("orientation", "time_law", "speed", "accel"):
         if hasattr(o, k):
             doc[k] = getattr(o, k)

@@ -31,11 +31,12 @@ from emgpost.spline import BSpline
 from emgpost.synth import experiment1_demo
 from emgpost.trajectory import Trajectory
 from emgpost.types import Demonstration, ToleranceProfile
+from emgpost.verify import plain_margin
 
 from .conftest import EXAMPLE
 
 import emgpost_robots  # noqa: E402
-from emgpost_robots import files as robot_files  # noqa: E402
+from emgpost.export import files as robot_files  # noqa: E402
 from emgpost_robots import viapoints  # noqa: E402
 
 ALL = ("krl", "rapid", "urscript", "urscript-servoj")
@@ -263,16 +264,27 @@ def densify(poly: np.ndarray, step: float = 5e-4) -> np.ndarray:
     return np.concatenate(res)
 
 
-def check_path(traj: Trajectory, path: np.ndarray) -> float:
-    """Both directions within each sample's tolerance; returns the worst ratio."""
-    spline = traj.spline(traj.u)
-    rho = np.asarray(traj.tolerance.rho)
-    fwd = seg_dist(spline, path)  # every spline sample is near the controller path
-    assert np.all(fwd <= rho + 1e-9), f"spline sample {np.argmax(fwd / rho)} is {fwd.max() * 1e3:.3f} mm from the path"
-    rev = seg_dist(path, spline)  # every path point is near the spline
-    tol = rho[cKDTree(spline).query(path)[1]]  # ... within the tolerance of the nearest sample
-    assert np.all(rev <= tol + 1e-9), f"path point {np.argmax(rev / tol)} is {rev.max() * 1e3:.3f} mm from the spline"
-    return float(max((fwd / rho).max(), (rev / tol).max()))
+def check_path(traj: Trajectory, path: np.ndarray, k: int = 64) -> float:
+    """Every demonstrated sample has a point of the rebuilt path inside its own constraint; returns the worst best margin.
+
+    The constraint is the job's exact rows (``traj.constraints``, against the
+    demonstrated q_j), evaluated plainly with ``emgpost.verify.plain_margin``
+    at the ``k`` path points nearest to each sample.
+    """
+    q = np.asarray(traj.demo.q)
+    assert traj.constraints, "the trajectory carries the job's rows"
+    k = min(k, len(path))
+    _, nn = cKDTree(path).query(q, k=k)
+    best = np.full(len(q), -np.inf)
+    for c in range(k):
+        e = path[nn[:, c]] - q
+        m = np.full(len(q), np.inf)
+        for blk in traj.constraints:
+            m[blk.samples] = np.minimum(m[blk.samples], plain_margin(blk, e))
+        best = np.maximum(best, m)
+    j = int(np.argmin(best))
+    assert best[j] >= 0, f"demonstrated sample {j} (t = {traj.demo.t[j]:.3f} s) is {-best[j] * 1e3:.4f} mm outside its tolerance"
+    return float(best[np.isfinite(best)].min())
 
 
 def via_samples(traj: Trajectory, pts_m: np.ndarray) -> np.ndarray:
@@ -306,25 +318,23 @@ def check_orientation(traj: Trajectory, idx: np.ndarray, rot: Rotation) -> None:
 # ------------------------------------------------------------------ tests
 
 
-def test_viapoint_reduction_reports_and_respects_the_tolerance(oriented: tuple) -> None:
+def test_viapoint_reduction_keeps_every_demonstrated_sample(oriented: tuple) -> None:
     traj = oriented[0].trajectory
     vp = viapoints.reduce(traj)
     assert 2 < vp.kept < traj.demo.n / 10
-    assert vp.worst_ratio <= 1.0 and vp.worst_deviation <= traj.tolerance.rho.max()
-    rho = viapoints.sample_tolerance(traj)
-    assert np.all(vp.blend <= rho[vp.index]) and vp.blend[0] == vp.blend[-1] == 0  # never looser than asked
-    tighter = viapoints.reduce(traj, scale=0.3)
-    assert tighter.kept > vp.kept and tighter.worst_deviation <= 0.3 * rho.max()
+    assert vp.check.passed and vp.check.worst >= traj.safety  # the fit's safety margin, against q_j itself
+    assert np.all(vp.blend <= traj.tolerance.rho[vp.index]) and vp.blend[0] == vp.blend[-1] == 0  # never looser than asked
     stops = viapoints.reduce(traj, blend_cap=0.0)
-    assert np.all(stops.blend == 0)
+    assert np.all(stops.blend == 0) and stops.check.passed
     spl = viapoints.reduce(traj, model="interpolating")
-    assert spl.worst_ratio <= 1.0 and not spl.notes
+    assert spl.check.passed and not spl.notes
     rep = vp.report()
     assert rep["kept"] == vp.kept and rep["samples"] == traj.demo.n
     opts = emgpost_robots.common.program_options(traj, {}, "test")
     with_ori = emgpost_robots.common.via_points(traj, opts, "linear")
-    if with_ori.ori_tolerance is not None:  # orientation fitted: the slerp along each chord stays within half its tolerance
-        assert np.all(with_ori.ori_deviation <= 0.5 * with_ori.ori_tolerance + 1e-12) and with_ori.kept >= vp.kept
+    # orientation fitted: the controller's slerp along each chord keeps the demonstrated orientation's box too
+    assert with_ori.check.worst_orientation is not None and with_ori.check.worst_orientation >= 0
+    assert with_ori.kept >= vp.kept
 
 
 def test_krl_spline_parses_and_stays_in_tolerance(oriented: tuple) -> None:
@@ -462,10 +472,11 @@ def test_no_approximation_means_exact_stops(rhost: plugins.Host, tmp_path: Path)
 
 def joint_trajectory(n_axes: int = 6) -> Trajectory:
     t = np.linspace(0.0, 2.0, 201)
-    q = np.column_stack([0.3 * np.sin(t + k) for k in range(n_axes)])
-    demo = Demonstration(t=t, q=q, axes=tuple(f"joint{k + 1}" for k in range(n_axes)), kind="joint")
     coef = np.column_stack([0.3 * np.sin(np.linspace(0, 2, 12) + k) for k in range(n_axes)])
-    return Trajectory(spline=BSpline.uniform(coef), t0=0.0, t1=2.0, axes=demo.axes, units="rad", kind="joint",
+    spline = BSpline.uniform(coef)
+    q = spline(t / 2.0) + 0.002 * np.sin(40 * t)[:, None]  # the demonstration within 2 mrad of the path
+    demo = Demonstration(t=t, q=q, axes=tuple(f"joint{k + 1}" for k in range(n_axes)), kind="joint")
+    return Trajectory(spline=spline, t0=0.0, t1=2.0, axes=demo.axes, units="rad", kind="joint",
                       demo=demo, tolerance=ToleranceProfile(rho=np.full(len(t), 0.01)), u=t / 2.0,
                       info={"source": "joints.csv", "emgpost_version": "test", "job": "joints"})
 
@@ -480,7 +491,8 @@ def test_joint_demo_to_cartesian_language_is_refused(name: str, tmp_path: Path) 
 
 def test_servoj_takes_a_six_axis_joint_demo(tmp_path: Path) -> None:
     traj = joint_trajectory()
-    (path,) = emgpost_robots.UrServoj().export(traj, tmp_path, {"servo_rate": 125})
+    path, cert = emgpost_robots.UrServoj().export(traj, tmp_path, {"servo_rate": 125})
+    assert cert.name == "joints.urscript-servoj.certificate.json"
     calls = parse_urscript(path.read_text())["calls"]
     q = np.array([c[1][0] for c in calls if c[0] == "servoj"])
     np.testing.assert_allclose(q, traj.position(traj.times(125.0)), atol=6e-7)
@@ -531,7 +543,7 @@ def test_name_clash_is_an_error_and_nothing_is_overwritten(oriented: tuple, tmp_
     before = {p: p.read_bytes() for p in first}
     with pytest.raises(ExportError, match="same.src, same.dat already exists"):
         emgpost_robots.Krl().export(traj, tmp_path, {"name": "same", "motion": "lin"})
-    assert {p: p.read_bytes() for p in first} == before and sorted(p.name for p in tmp_path.iterdir()) == ["same.dat", "same.src"]
+    assert {p: p.read_bytes() for p in first} == before and sorted(p.name for p in tmp_path.iterdir()) == ["same.dat", "same.krl.certificate.json", "same.src"]
 
 
 def test_pipeline_name_clash_leaves_nothing(rhost: plugins.Host, tmp_path: Path) -> None:

@@ -149,6 +149,7 @@ def write_certified(
     written beside the program as ``<name>.<exporter>.certificate.json``.
     """
     cert_name = f"{name}.{who}{CERTIFICATE_SUFFIX}"
+    files.check_free(out_dir, list(texts), who)
     files.check_free(out_dir, [cert_name], who)
     written = files.write_all(out_dir, texts, who)
     try:
