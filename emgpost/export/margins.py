@@ -30,6 +30,7 @@ class _Rows:
     has: np.ndarray  # (n,) bool: the block constrains sample j
     gt: FloatArray  # (d, m, n), or (d, m, 1) when every sample has the same rows
     ht: FloatArray  # (m, n)
+    pairs: bool  # nonneg rows k and k + m/2 are g and -g with the same h (a slab: |g e| <= h)
 
 
 @dataclass(frozen=True, eq=False, slots=True)
@@ -59,7 +60,10 @@ class SampleConstraints:
                 gt[:, :, s] = np.transpose(blk.G, (2, 1, 0))
             ht = np.zeros((m, n))
             ht[:, s] = np.asarray(blk.h).T
-            out.append(_Rows(kind=blk.kind, has=has, gt=gt, ht=ht))
+            half = m // 2
+            pairs = (blk.kind == "nonneg" and m % 2 == 0 and m > 0 and np.array_equal(gt[:, :half], -gt[:, half:])
+                     and np.array_equal(ht[:half], ht[half:]))
+            out.append(_Rows(kind=blk.kind, has=has, gt=gt, ht=ht, pairs=bool(pairs)))
         return cls(target, tuple(out), tuple(b.label for b in blocks))
 
     @property
@@ -87,15 +91,69 @@ class SampleConstraints:
                 continue
             ht = r.ht[:, j]
             gt = r.gt if r.gt.shape[2] == 1 else r.gt[:, :, j]
+            es = e
             m = ht.shape[0]
-            s = [ht[i] - sum(gt[k, i] * e[..., k] for k in range(d)) for i in range(m)]
-            if r.kind == "nonneg":
-                mm = np.minimum.reduce(s) if m > 1 else s[0]
-            elif r.kind == "zero":
-                mm = -np.maximum.reduce([np.abs(x) for x in s])
+            if r.pairs:  # rows k and k + m/2 are g and -g with the same h: their worse one is h - |g e|
+                half = m // 2
+                mm = np.minimum.reduce([ht[i] - np.abs(sum(gt[k, i] * es[..., k] for k in range(d))) for i in range(half)]) \
+                    if half > 1 else ht[0] - np.abs(sum(gt[k, 0] * es[..., k] for k in range(d)))
             else:
-                mm = s[0] - np.sqrt(sum(x * x for x in s[1:]))
-            out = np.where(has, np.minimum(out, mm), out)
+                s = [ht[i] - sum(gt[k, i] * es[..., k] for k in range(d)) for i in range(m)]
+                if r.kind == "nonneg":
+                    mm = np.minimum.reduce(s) if m > 1 else s[0]
+                elif r.kind == "zero":
+                    mm = -np.maximum.reduce([np.abs(x) for x in s])
+                else:
+                    mm = s[0] - np.sqrt(sum(x * x for x in s[1:]))
+            out = np.minimum(out, mm) if has.all() else np.where(has, np.minimum(out, mm), out)
+        return out
+
+    def reach(self, j: IntArray, origin: FloatArray, direction: FloatArray, req: FloatArray) -> FloatArray:
+        """Largest t >= 0 with margin_j(origin_i + t direction_i) >= req_i, per row i (inf: unbounded; -inf: not even t = 0).
+
+        ``direction`` may be (k, len(j), d): the reach along each of k directions
+        from the same origins, (k, len(j)).
+
+        Exact for every cone kind: a non-negative row is affine in t, a
+        second-order cone gives a quadratic whose first positive root ends
+        the (convex) feasible interval that starts at t = 0.
+        """
+        j = np.asarray(j, dtype=np.int64)
+        o = np.asarray(origin, dtype=np.float64) - self.target[j]
+        u = np.asarray(direction, dtype=np.float64)
+        req = np.asarray(req, dtype=np.float64)
+        out = np.full(u.shape[:-1], np.inf)
+        out[..., self.margin(j, np.asarray(origin)) < req] = -np.inf
+        d = o.shape[-1]
+        for r in self.rows:
+            has = r.has[j]
+            if not has.any():
+                continue
+            ht = r.ht[:, j]
+            gt = r.gt if r.gt.shape[2] == 1 else r.gt[:, :, j]
+            m = ht.shape[0]
+            s0 = np.array([ht[i] - sum(gt[k, i] * o[:, k] for k in range(d)) for i in range(m)])  # (m, L) slack at t = 0
+            w = np.array([sum(gt[k, i] * u[..., k] for k in range(d)) for i in range(m)])  # (m, ..., L): slack lost per unit t
+            s0 = s0.reshape((m,) + (1,) * (w.ndim - 2) + s0.shape[1:])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                if r.kind == "nonneg":
+                    t = np.where(w > 0, (s0 - req) / np.where(w > 0, w, 1.0), np.inf).min(axis=0)
+                elif r.kind == "zero":
+                    t = np.zeros(w.shape[1:])
+                else:
+                    a0, b0, a, b = s0[0] - req, w[0], s0[1:], w[1:]
+                    A = b0 * b0 - (b * b).sum(axis=0)
+                    B = -2.0 * (a0 * b0 - (a * b).sum(axis=0))
+                    C = a0 * a0 - (a * a).sum(axis=0)
+                    disc = B * B - 4 * A * C
+                    sq = np.sqrt(np.maximum(disc, 0.0))
+                    r1 = np.where(A != 0, (-B - sq) / (2 * A), np.where(B != 0, -C / B, np.inf))
+                    r2 = np.where(A != 0, (-B + sq) / (2 * A), np.inf)
+                    roots = np.stack([r1, r2])
+                    roots = np.where((roots > 0) & np.isfinite(roots) & (disc >= 0)[None] | ((A == 0)[None] & (roots > 0)), roots, np.inf)
+                    t = roots.min(axis=0)
+                    t = np.minimum(t, np.where(b0 > 0, a0 / np.where(b0 > 0, b0, 1.0), np.inf))
+            out = np.where(has & (out > -np.inf), np.minimum(out, np.maximum(t, 0.0)), out)
         return out
 
     def all_margins(self, p: FloatArray) -> FloatArray:

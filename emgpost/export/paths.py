@@ -43,7 +43,6 @@ from typing import Any, Literal
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.spatial import cKDTree
 
 from emgpost.export.margins import SampleConstraints
 from emgpost.orientation import quat_conj, quat_mul, quat_to_rpy
@@ -51,7 +50,7 @@ from emgpost.types import FloatArray, IntArray
 
 Model = Literal["blended-lines", "interpolating", "polyline"]
 MODELS: tuple[str, ...] = ("blended-lines", "interpolating", "polyline")
-FINE = 32  # grid points per segment for the interpolating model's nearest-point search (at least)
+NEWTON_STEPS = 4  # nearest point on the interpolating model's cubic
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
@@ -199,29 +198,36 @@ def _block_cubics(path: ProgramPath) -> list[tuple[int, int, CubicSpline | None,
 
 
 def interpolating_images(path: ProgramPath, spline_pts: FloatArray) -> tuple[FloatArray, FloatArray, IntArray]:
-    """Per sample: its image on the model (a point of the cubic), fraction along its segment's parameter, segment."""
+    """Per sample: its image on the model (a point of the cubic), fraction along its segment's parameter, segment.
+
+    The image is the point of its segment's cubic nearest to the sample's
+    spline point, by Newton on the squared distance from the chord foot's
+    parameter, kept inside the segment: whatever the iteration converges to,
+    it is a point of the model, which is all the check needs.
+    """
     n = spline_pts.shape[0]
-    c = segment_of(path.index, np.arange(n))
-    image = np.empty_like(spline_pts)
-    frac = np.zeros(n)
+    idx = np.asarray(path.index)
+    c = segment_of(idx, np.arange(n))
+    f, image = feet(path.points[c], path.points[c + 1], spline_pts)  # straight pieces: the foot is the image
+    frac = f.copy()
     for lo, hi, cs, chord in _block_cubics(path):
-        for s in range(lo, hi):
-            mask = c == s
-            if not mask.any():
-                continue
-            p = spline_pts[mask]
-            if cs is None:
-                f, foot = feet(np.repeat(path.points[s][None], len(p), 0), np.repeat(path.points[s + 1][None], len(p), 0), p)
-                image[mask], frac[mask] = foot, f
-                continue
-            a, b = chord[s - lo], chord[s - lo + 1]
-            m = max(FINE, 2 * int(mask.sum()))
-            grid = np.linspace(a, b, m + 1)
-            # nearest grid point per sample, then the cubic itself at that parameter (a true model point)
-            _, k = cKDTree(cs(grid)).query(p)
-            par = grid[k]
-            image[mask] = cs(par)
-            frac[mask] = (par - a) / (b - a)
+        if cs is None:
+            continue
+        a_j, b_j = int(idx[lo]), (int(idx[hi]) if hi < path.kept - 1 else n)
+        sl = slice(a_j, b_j)
+        seg = c[sl] - lo
+        a, b = chord[seg], chord[seg + 1]
+        p = spline_pts[sl]
+        par = a + f[sl] * (b - a)
+        d1, d2 = cs.derivative(1), cs.derivative(2)
+        for _ in range(NEWTON_STEPS):
+            r = cs(par) - p
+            g1, g2 = d1(par), d2(par)
+            num = np.einsum("ij,ij->i", r, g1)
+            den = np.einsum("ij,ij->i", g1, g1) + np.einsum("ij,ij->i", r, g2)
+            par = np.clip(par - num / np.where(den > 1e-300, den, np.inf), a, b)
+        image[sl] = cs(par)
+        frac[sl] = np.where(b > a, (par - a) / np.where(b > a, b - a, 1.0), 0.0)
     return image, frac, c
 
 

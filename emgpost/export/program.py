@@ -30,6 +30,7 @@ from emgpost.trajectory import Trajectory
 from emgpost.types import ConeBlock, FloatArray
 
 _PLANS: dict[tuple[Any, ...], tuple[Trajectory, ViaPoints]] = {}
+_CONSTRAINTS: dict[str, tuple[Trajectory, SampleConstraints]] = {}
 CERTIFICATE_SUFFIX = ".certificate.json"  # the pipeline reads these into manifest["programs"]["certificates"]
 ORIENTATION_SAFETY_SHARE = 1e-3  # the fit shrinks orientation rows by safety x 1e-3 (rad per m)
 
@@ -50,8 +51,13 @@ def _ball_rows(traj: Trajectory) -> tuple[ConeBlock, ...]:
 
 def sample_constraints(traj: Trajectory) -> SampleConstraints:
     """The job's exact position rows against the demonstrated samples (a ball of ρ if the trajectory has none)."""
+    hit = _CONSTRAINTS.get("position")
+    if hit is not None and hit[0] is traj:
+        return hit[1]
     blocks = tuple(getattr(traj, "constraints", ()) or ()) or _ball_rows(traj)
-    return SampleConstraints.of(blocks, np.asarray(traj.demo.q, dtype=np.float64))
+    cons = SampleConstraints.of(blocks, np.asarray(traj.demo.q, dtype=np.float64))
+    _CONSTRAINTS["position"] = (traj, cons)  # one trajectory at a time: its exporters share it
+    return cons
 
 
 def orientation_constraints(traj: Trajectory) -> OrientationConstraints | None:

@@ -54,8 +54,17 @@ class ViaPoints:
     """The kept points, their blends, and the margins the path model gives every sample."""
 
     path: ProgramPath
-    check: PathCheck
+    demands: Demands
     notes: tuple[str, ...] = field(default=())
+    _check: PathCheck | None = field(default=None, repr=False)
+
+    @property
+    def check(self) -> PathCheck:
+        """Margins of every sample on the unrounded path (computed on first use: the certificate of the file is what counts)."""
+        if self._check is None:
+            object.__setattr__(self, "_check", _check(self.demands, self.path))
+        assert self._check is not None
+        return self._check
 
     @property
     def index(self) -> IntArray:
@@ -94,8 +103,7 @@ class ViaPoints:
     def report(self) -> dict[str, Any]:
         """For program headers and tests."""
         return {
-            "kept": self.kept, "samples": int(self.check.position.shape[0]), "model": self.model,
-            "worst_margin_m": self.check.worst, "worst_orientation_margin_rad": self.check.worst_orientation,
+            "kept": self.kept, "samples": int(self.demands.pos.shape[0]), "model": self.model,
             "max_blend_m": float(self.blend.max()) if self.kept else 0.0,
         }
 
@@ -172,7 +180,7 @@ def _worst(short: FloatArray, j: IntArray, seg: IntArray, count: int) -> tuple[F
     return big, at
 
 
-PRESCREEN = 8  # every 8th sample first: most chords tried while splitting fail there already
+PRESCREEN = 16  # every 16th sample first: most chords tried while splitting fail there already
 
 
 def _fits(dm: Demands, A: IntArray, B: IntArray) -> tuple[npt.NDArray[np.bool_], IntArray]:
@@ -242,6 +250,15 @@ def blends(dm: Demands, path: ProgramPath, cap: float | None, zone_slack: float 
     i = np.arange(1, k - 1)
     L = np.linalg.norm(np.diff(pts, axis=0), axis=1)  # (k-1,)
     r_max = np.minimum(BLEND_SHARE * np.minimum(L[i - 1], L[i]), np.inf if cap is None else cap)
+    # The via sample's own reach along both chords bounds r first (few rows), so that far fewer samples
+    # are within reach of the exact step below.
+    v0 = idx[i]
+    e_in = pts[i] - pts[i - 1]
+    e_out = pts[i + 1] - pts[i]
+    e_in /= np.maximum(np.linalg.norm(e_in, axis=1, keepdims=True), 1e-300)
+    e_out /= np.maximum(np.linalg.norm(e_out, axis=1, keepdims=True), 1e-300)
+    own = dm.cons.reach(v0, pts[i], np.stack([-e_in, e_out]), dm.req[v0]).min(axis=0)
+    r_max = np.minimum(r_max, np.maximum(own, 0.0))
     # the samples each blend can reach: the two segments around its point
     j_in, s_in = _ranges(idx[i - 1], idx[i] + 1)  # h+1 .. v
     j_out, s_out = _ranges(idx[i] - 1, idx[i + 1])  # v .. w-1
@@ -265,9 +282,24 @@ def blends(dm: Demands, path: ProgramPath, cap: float | None, zone_slack: float 
             bad[np.unique(bb[short])] = True
         return bad
 
+    # Exactly: sample j is in the zone once r >= dist_j (less the slack), and then needs the triangle's entry
+    # and exit points within its region, i.e. r <= c_j, its reach from the corner along both chords (the
+    # regions are convex: a margin along a ray is concave, so the reach is where it first drops below req).
+    v = pts[i][b]
+    din = v - pts[i - 1][b]
+    dout = pts[i + 1][b] - v
+    din /= np.maximum(np.linalg.norm(din, axis=1, keepdims=True), 1e-300)
+    dout /= np.maximum(np.linalg.norm(dout, axis=1, keepdims=True), 1e-300)
+    c = dm.cons.reach(j, v, np.stack([-din, dout]), dm.req[j]).min(axis=0)
+    bound = np.maximum(c, dist - zone_slack - 1e-12)
+    r_star = np.array(r_max)
+    if len(b):
+        np.minimum.at(r_star, b, bound)
+    r_star = np.maximum(r_star, 0.0) * (1.0 - 1e-9)
     lo, hi = np.zeros(len(i)), np.array(r_max)
-    fail = failing(hi)
-    lo[~fail] = hi[~fail]
+    fail = failing(r_star)  # confirms the exact bound; a blend it rejects (round-off) is bisected below it
+    lo[~fail] = r_star[~fail]
+    hi[fail] = r_star[fail]
     for _ in range(BISECT_STEPS):
         open_ = fail & (hi - lo > np.maximum(BLEND_RESOLUTION, BLEND_PRECISION * hi))
         if not open_.any():
@@ -320,7 +352,7 @@ def reduce(dm: Demands, *, model: str = "blended-lines", blend_cap: float | None
                            quat=None if quat is None else quat[keep])
         r = blends(dm, path, blend_cap)
         path = ProgramPath(model="blended-lines", points=path.points, index=path.index, blend=r, quat=path.quat)
-        chk = _check(dm, path)
+        chk = None
     else:
         breaks = set(_breaks(dm.pos, keep))
         for _ in range(200):
@@ -345,4 +377,4 @@ def reduce(dm: Demands, *, model: str = "blended-lines", blend_cap: float | None
                 notes.append("the interpolating model leaves the tolerance between adjacent samples; use motion=lin")
                 break
             keep = sorted({*keep, *add})
-    return ViaPoints(path=path, check=chk, notes=tuple(notes))
+    return ViaPoints(path=path, demands=dm, notes=tuple(notes), _check=chk)

@@ -34,6 +34,7 @@ from emgpost.errors import ExportError, UsageError
 from emgpost.export import program
 from emgpost.export.paths import Certificate, ProgramPath
 from emgpost.export.viapoints import ViaPoints
+from emgpost.orientation import make_continuous
 from emgpost.trajectory import Trajectory
 from emgpost.types import FloatArray, IntArray
 from emgpost.export.files import identifier
@@ -185,10 +186,7 @@ def orientations_at(traj: Trajectory, u: FloatArray, opts: ProgramOptions) -> tu
         q = np.repeat(TOOL_DOWN[None], len(u), axis=0)
         note = f"orientation: NOT TAUGHT (position-only demonstration); constant tool-down, x y z w = {_q(TOOL_DOWN)}"
     # one hemisphere along the path: the same rotations, but no sign flips in plots and round trips
-    q = np.array(q)
-    for i in range(1, len(q)):
-        if q[i] @ q[i - 1] < 0:
-            q[i] = -q[i]
+    q, _ = make_continuous(np.array(q))
     return q, note
 
 
@@ -218,7 +216,8 @@ def _q(q: FloatArray) -> str:
     return " ".join(f"{v:g}" for v in q)
 
 
-def header(traj: Trajectory, vp: ViaPoints, opts: ProgramOptions, *, language: str, units: str, ori_note: str, model: str) -> list[str]:
+def header(traj: Trajectory, vp: ViaPoints, opts: ProgramOptions, *, language: str, units: str, ori_note: str, model: str,
+           certificate: str = "") -> list[str]:
     """The lines every program starts with (without the comment marker); free text reduced to one printable line."""
     rep = vp.report()
     rho = np.asarray(traj.tolerance.rho)
@@ -229,16 +228,15 @@ def header(traj: Trajectory, vp: ViaPoints, opts: ProgramOptions, *, language: s
         f"{language} program written by emgpost {traj.info.get('emgpost_version', 'unknown')}",
         f"demonstration: {src} ({traj.demo.n} samples, {traj.duration:.3f} s, kind {traj.kind})",
         f"units: {units}",
-        f"via points: {rep['kept']} of {rep['samples']} samples; the path model keeps every demonstrated sample inside its own "
-        f"tolerance, worst margin {rep['worst_margin_m'] * 1e3:.4f} {unit} (checked again on this file as printed)",
+        f"via points: {rep['kept']} of {rep['samples']} samples; every demonstrated sample is checked against its own "
+        f"tolerance on the controller path of this file as printed ({certificate or 'the certificate'} beside it, and the manifest)",
         f"tolerance rho: {rho.min() * 1e3:.3f} .. {rho.max() * 1e3:.3f} mm; "
         + str(traj.info.get("tolerance_meaning", "straight-line bound: see the manifest")),
         f"program share: the fit kept {100 * (1 - share):g} % of each tolerance, this path may use the rest; largest blend "
         f"{rep['max_blend_m'] * 1e3:.3f} mm",
         f"path model: {model}",
-        ori_note + ("" if rep["worst_orientation_margin_rad"] is None else
-                    f"; controller interpolation inside the orientation tolerance, worst margin "
-                    f"{np.degrees(rep['worst_orientation_margin_rad']):.4f} deg"),
+        ori_note + ("; the controller's interpolation of it is checked against the orientation tolerance too"
+                    if vp.path.quat is not None else ""),
         f"speed: {opts.speed:g} m/s constant along the path (the demonstration's timing is not reproduced)",
     ]
     return [printable(line) for line in lines]

@@ -140,7 +140,7 @@ class Krl:
         head = common.header(
             trajectory, vp, opts, language="KUKA KRL (KSS 8.x)",
             units="positions mm, A B C degrees (R = Rz(A) Ry(B) Rx(C)), $VEL.CP m/s, $APO.CDIS mm",
-            ori_note=ori_note, model=model_text,
+            certificate=f"{opts.name}.{self.name}.certificate.json", ori_note=ori_note, model=model_text,
         )
         head.append(f"frames: $TOOL = TOOL_DATA[{tool}], $BASE = {'$NULLFRAME (robot base)' if base == 0 else f'BASE_DATA[{base}]'}")
         comments = [f"; {line}" for line in head]

@@ -111,7 +111,7 @@ class Rapid:
         head = common.header(
             trajectory, vp, opts, language="ABB RAPID",
             units="positions mm, orientation quaternion [w, x, y, z], speed mm/s, zones mm",
-            ori_note=ori_note,
+            certificate=f"{opts.name}.{self.name}.certificate.json", ori_note=ori_note,
             model="MoveL: straight segments, corners rounded within pzone_tcp of each point (rounded down to 0.1 mm)",
         )
         head.append(f"frames: tool {tool}, work object {wobj}; configuration unknown (ConfL \\Off)")

@@ -32,6 +32,7 @@ from scipy.spatial.transform import Rotation
 
 from emgpost.errors import ExportError, UsageError
 from emgpost.export.paths import ProgramPath
+from emgpost.orientation import make_continuous
 from emgpost.trajectory import Trajectory
 from emgpost.types import ExporterCapabilities, FloatArray
 from emgpost_robots import common, files
@@ -39,17 +40,21 @@ from emgpost_robots.common import floor_to, fmt
 
 
 def rotvecs(quat: FloatArray) -> FloatArray:
-    """Rotation vectors, continuous along the path (the equivalent form closest to the previous one)."""
-    rv = Rotation.from_quat(quat).as_rotvec()
-    ang = np.linalg.norm(rv, axis=1)
-    alt = (rv * np.where(ang > 1e-9, 1.0 - 2.0 * math.pi / np.where(ang > 1e-9, ang, 1.0), 1.0)[:, None]).tolist()
-    out = rv.tolist()
-    for i in range(1, len(out)):  # sequential: each choice depends on the previous one
-        if ang[i] > 1e-9:
-            p, a, b = out[i - 1], out[i], alt[i]
-            if (b[0] - p[0]) ** 2 + (b[1] - p[1]) ** 2 + (b[2] - p[2]) ** 2 < (a[0] - p[0]) ** 2 + (a[1] - p[1]) ** 2 + (a[2] - p[2]) ** 2:
-                out[i] = b
-    return np.array(out, dtype=np.float64).reshape(rv.shape)
+    """Rotation vectors, continuous along the path.
+
+    Near 180° a rotation has two rotation vectors (θ n and (θ - 2π) n); taken
+    from quaternions kept in one hemisphere, without folding w >= 0, the
+    vector 2 atan2(|v|, w) v/|v| varies continuously (its angle may pass π),
+    which is the form closest to the previous one that URScript interpolates.
+    """
+    q, _ = make_continuous(np.asarray(quat, dtype=np.float64))
+    if len(q) and q[0, 3] < 0:
+        q = -q
+    v = q[:, :3]
+    s = np.linalg.norm(v, axis=1)
+    ang = 2.0 * np.arctan2(s, q[:, 3])
+    scale = np.where(s > 1e-12, ang / np.where(s > 1e-12, s, 1.0), 2.0 / np.where(np.abs(q[:, 3]) > 0, q[:, 3], 1.0))
+    return v * scale[:, None]
 
 
 def poses(p_m: FloatArray, rv: FloatArray) -> list[str]:
@@ -127,7 +132,7 @@ def parse_servoj(texts: Mapping[str, str], u: FloatArray, joint: bool) -> Progra
         rows = re.findall(r"^  q = get_inverse_kin\(p\[([^\]]*)\]", text, flags=re.M)
     if len(rows) != len(u):
         raise ExportError(f"urscript-servoj: the written program holds {len(rows)} targets, {len(u)} were written")
-    vals = np.array([[float(x) for x in r.split(",")] for r in rows], dtype=np.float64)
+    vals = np.fromstring(",".join(rows), dtype=np.float64, sep=",").reshape(len(rows), -1) if rows else np.zeros((0, 6))
     if joint:
         return ProgramPath(model="polyline", points=vals, index=np.zeros(0, np.int64), u=np.asarray(u))
     return ProgramPath(model="polyline", points=vals[:, :3], index=np.zeros(0, np.int64), u=np.asarray(u),
@@ -157,7 +162,7 @@ class UrScript:
         head = common.header(
             trajectory, vp, opts, language="Universal Robots URScript (movep)",
             units="poses m and rotation vector rad (base frame), a m/s^2, v m/s, blend r m",
-            ori_note=ori_note,
+            certificate=f"{opts.name}.{self.name}.certificate.json", ori_note=ori_note,
             model="movep: straight segments at constant tool speed, circular blends of radius r (rounded down to 1 um)",
         )
         head.append("tcp: " + ("set by this program" if tcp else "the installation's TCP (option tcp not given)"))
@@ -221,11 +226,12 @@ class UrServoj:
             rv = rotvecs(quat)
             head += ["units: poses m and rotation vector rad (base frame), t s", ori_note]
             body = [f"def {opts.name}_servoj():", *(f"  # {common.printable(h)}" for h in head), *_tcp_line(options, who)]
-            ps = poses(pos, rv)
-            body.append(f"  movej(get_inverse_kin({ps[0]}), a=0.5, v=0.25)")
+            vals = np.column_stack([pos, rv])
+            body.append(f"  movej(get_inverse_kin(p[{common.fmt_rows(vals[:1], 6)[0]}]), a=0.5, v=0.25)")
             body.append("  q = get_actual_joint_positions()")
-            step = f"\n  servoj(q, {servo})"
-            body += [f"  q = get_inverse_kin({p}, qnear=q){step}" for p in ps]
+            # one formatting call for the whole stream (30 000 cycles a minute at 500 Hz)
+            cycle = "  q = get_inverse_kin(p[" + ",".join(["%.6f"] * 6) + f"], qnear=q)\n  servoj(q, {servo})"
+            body.append("\n".join([cycle] * len(vals)) % tuple((np.round(vals, 6) + 0.0).ravel().tolist()))
         body += ["  stopj(2.0)", "end", f"{opts.name}_servoj()"]
         u = common.u_of_t(trajectory, t)
         fitted = not joint and common.fitted_orientation(trajectory, u[:1]) is not None and opts.orientation in ("auto", "demo")
