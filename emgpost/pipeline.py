@@ -27,6 +27,7 @@ import numpy as np
 
 from emgpost import atomic, bounds, fit, manifest, metrics, orientation, problem, stiffness, timelaw
 from emgpost.errors import CapabilityError, EmgpostError, InputError, PluginError, UsageError
+from emgpost.export import program as export_program
 from emgpost.plugins import Host
 from emgpost.trajectory import Trajectory
 from emgpost.types import ConstraintRows, Demonstration, ToleranceProfile
@@ -508,7 +509,11 @@ def _write_outputs(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], 
         for name in job.options.exporters:
             exporter = host.registry.get("exporter", name)
             opts = {**job.options.export_options.get("*", {}), **job.options.export_options.get(name, {})}
-            paths = exporter.export(traj, staging, opts)
+            token = export_program.PROGRESS.set(lambda m, name=name: say(f"{name}: {m}"))
+            try:
+                paths = exporter.export(traj, staging, opts)
+            finally:
+                export_program.PROGRESS.reset(token)
             written.extend(Path(p) for p in paths)
             for p in paths:
                 if Path(p).name.endswith(CERTIFICATE_SUFFIX):

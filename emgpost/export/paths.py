@@ -50,7 +50,7 @@ from emgpost.types import FloatArray, IntArray
 
 Model = Literal["blended-lines", "interpolating", "polyline"]
 MODELS: tuple[str, ...] = ("blended-lines", "interpolating", "polyline")
-NEWTON_STEPS = 4  # nearest point on the interpolating model's cubic
+NEWTON_STEPS = 2  # nearest point on the interpolating model's cubic
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
@@ -197,13 +197,14 @@ def _block_cubics(path: ProgramPath) -> list[tuple[int, int, CubicSpline | None,
     return out
 
 
-def interpolating_images(path: ProgramPath, spline_pts: FloatArray) -> tuple[FloatArray, FloatArray, IntArray]:
+def interpolating_images(path: ProgramPath, spline_pts: FloatArray, only: FloatArray | None = None) -> tuple[FloatArray, FloatArray, IntArray]:
     """Per sample: its image on the model (a point of the cubic), fraction along its segment's parameter, segment.
 
     The image is the point of its segment's cubic nearest to the sample's
     spline point, by Newton on the squared distance from the chord foot's
     parameter, kept inside the segment: whatever the iteration converges to,
-    it is a point of the model, which is all the check needs.
+    it is a point of the model, which is all the check needs. With ``only``
+    (a sample mask) blocks holding none of those samples are skipped.
     """
     n = spline_pts.shape[0]
     idx = np.asarray(path.index)
@@ -214,6 +215,8 @@ def interpolating_images(path: ProgramPath, spline_pts: FloatArray) -> tuple[Flo
         if cs is None:
             continue
         a_j, b_j = int(idx[lo]), (int(idx[hi]) if hi < path.kept - 1 else n)
+        if only is not None and not np.any(only[a_j:b_j]):
+            continue
         sl = slice(a_j, b_j)
         seg = c[sl] - lo
         a, b = chord[seg], chord[seg + 1]
@@ -250,8 +253,12 @@ def check(
     *,
     position_safety: float = 0.0,
     orientation_safety: float = 0.0,
+    only: FloatArray | None = None,
 ) -> PathCheck:
-    """Margins of every demonstrated sample's image on ``path`` (position, and orientation when both are given)."""
+    """Margins of every demonstrated sample's image on ``path`` (position, and orientation when both are given).
+
+    ``only`` (interpolating model): a sample mask; blocks without any of them are not evaluated (NaN).
+    """
     n = cons.n
     j = np.arange(n)
     quat = None
@@ -263,15 +270,26 @@ def check(
             tri = blend_triangle(path, zone[z])
             pos[z] = np.minimum(pos[z], cons.margin(j[z], tri).min(axis=0))
     elif path.model == "interpolating":
-        image, f, c = interpolating_images(path, spline_pts)
-        pos = cons.margin(j, image)
+        image, f, c = interpolating_images(path, spline_pts, only)
+        if only is None:
+            pos = cons.margin(j, image)
+        else:  # a re-check of the blocks that changed: the other samples are left NaN
+            pos = np.full(n, np.nan)
+            pos[only] = cons.margin(j[only], image[only])
     else:
         image, f, c = polyline_images(path, u)
         pos = cons.margin(j, image)
     if path.quat is not None and ocons is not None:
         q = np.array(path.quat)
-        quat = slerp(q[c], q[c + 1], f)
-    ori = _orientation_margin(ocons, j, quat)
+        sel = j if only is None else j[only]
+        quat = slerp(q[c[sel]], q[c[sel] + 1], f[sel])
+        ori = _orientation_margin(ocons, sel, quat)
+        if only is not None and ori is not None:
+            full = np.full(n, np.nan)
+            full[only] = ori
+            ori = full
+    else:
+        ori = None
     return PathCheck(position=pos, orientation=ori, position_safety=position_safety, orientation_safety=orientation_safety)
 
 

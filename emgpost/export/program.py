@@ -11,6 +11,8 @@ removes what it wrote).
 from __future__ import annotations
 
 import contextlib
+import contextvars
+import time
 import hashlib
 import json
 import math
@@ -29,6 +31,9 @@ from emgpost.export.viapoints import ViaPoints, demands, reduce
 from emgpost.trajectory import Trajectory
 from emgpost.types import ConeBlock, FloatArray
 
+#: Where a long export says how far it is: the pipeline sets it around each exporter (a line on stderr in the CLI).
+PROGRESS: contextvars.ContextVar[Callable[[str], None] | None] = contextvars.ContextVar("emgpost_export_progress", default=None)
+LONG = 100_000  # samples: from here on an export reports its stages
 _PLANS: dict[tuple[Any, ...], tuple[Trajectory, ViaPoints]] = {}
 _CONSTRAINTS: dict[str, tuple[Trajectory, SampleConstraints]] = {}
 CERTIFICATE_SUFFIX = ".certificate.json"  # the pipeline reads these into manifest["programs"]["certificates"]
@@ -69,6 +74,29 @@ def orientation_constraints(traj: Trajectory) -> OrientationConstraints | None:
     return OrientationConstraints(constraints=SampleConstraints.of(blocks, np.asarray(target)), q_ref=np.asarray(traj.q_ref))
 
 
+def say(n: int, text: str) -> None:
+    """Report a stage of a long export (``n`` samples) to whoever listens (``PROGRESS``)."""
+    cb = PROGRESS.get()
+    if cb is not None and n >= LONG:
+        cb(text)
+
+
+def _fraction_reporter(n: int, what: str) -> Callable[[float], None] | None:
+    if PROGRESS.get() is None or n < LONG:
+        return None
+    start, last = time.perf_counter(), [0.0]
+
+    def report(f: float) -> None:
+        now = time.perf_counter()
+        if now - last[0] >= 1.0 or f >= 1.0:
+            last[0] = now
+            el = now - start
+            eta = f" (ETA {el * (1 - f) / f:.1f} s)" if 0 < f < 1 else ""
+            say(n, f"{what} {100 * f:.0f} %{eta}")
+
+    return report
+
+
 def safety(traj: Trajectory) -> float:
     """The fit's safety distance [units of q]."""
     return float(getattr(traj, "safety", 0.0) or 0.0)
@@ -102,7 +130,10 @@ def plan(
         chord_share=chord_share, quat=quat, ocons=ocons, orientation_safety=safety(traj) * ORIENTATION_SAFETY_SHARE,
         orientation_resolution=orientation_resolution,
     )
-    vp = reduce(dm, model=model, blend_cap=blend_cap, progress=progress)
+    n = pos.shape[0]
+    say(n, f"choosing {model} via points for {n} samples")
+    vp = reduce(dm, model=model, blend_cap=blend_cap, progress=progress or _fraction_reporter(n, "via points"))
+    say(n, f"{vp.kept} via points")
     if len(_PLANS) >= 8 or any(t is not traj for t, _ in _PLANS.values()):
         _PLANS.clear()  # one job's trajectory at a time: krl, rapid and urscript of one job share their plans
     _PLANS[key] = (traj, vp)
@@ -117,6 +148,7 @@ def certify(
     cons = sample_constraints(traj)
     ocons = orientation_constraints(traj) if check_orientation and path.quat is not None else None
     pos = np.asarray(traj.spline(traj.u), dtype=np.float64)
+    say(cons.n, f"checking every demonstrated sample on the written program ({path.kept} points, {path.model})")
     chk = paths.check(path, cons, pos, np.asarray(traj.u), ocons)
     finite = np.isfinite(chk.position)
     worst_j = int(np.flatnonzero(finite)[np.argmin(chk.position[finite])]) if finite.any() else 0

@@ -144,12 +144,13 @@ def demands(
     return Demands(pos=pos, u=u, cons=cons, need=need, req=req, quat=quat, ocons=ocons, need_o=need_o, req_o=req_o)
 
 
-def _ranges(A: IntArray, B: IntArray) -> tuple[IntArray, IntArray]:
-    """Concatenated interior samples of the segments (A[s], B[s]) and the segment of each."""
-    lens = np.maximum(B - A - 1, 0)
+def _ranges(A: IntArray, B: IntArray, step: int = 1) -> tuple[IntArray, IntArray]:
+    """Concatenated interior samples of the segments (A[s], B[s]) (every ``step``-th) and the segment of each."""
+    lens = np.maximum((B - A - 1 + step - 1) // step, 0)
     seg = np.repeat(np.arange(len(A)), lens)
-    start = np.repeat(A + 1 - np.concatenate([[0], np.cumsum(lens)[:-1]]), lens)
-    return start + np.arange(int(lens.sum())), seg
+    first = np.concatenate([[0], np.cumsum(lens)[:-1]]) if len(lens) else np.zeros(0, np.int64)
+    offs = np.arange(int(lens.sum())) - np.repeat(first, lens)
+    return np.repeat(A + 1, lens) + step * offs, seg
 
 
 def _shortfall(dm: Demands, A: IntArray, B: IntArray, j: IntArray, seg: IntArray) -> FloatArray:
@@ -180,18 +181,33 @@ def _worst(short: FloatArray, j: IntArray, seg: IntArray, count: int) -> tuple[F
     return big, at
 
 
-PRESCREEN = 16  # every 16th sample first: most chords tried while splitting fail there already
+MERGE_ENOUGH = 0.01  # stop merging when a round drops at most 1 % of the points
+PRESCREEN = (256, 16)  # every 256th, then every 16th sample first: most chords tried while splitting fail there already
 
 
-def _fits(dm: Demands, A: IntArray, B: IntArray) -> tuple[npt.NDArray[np.bool_], IntArray]:
-    """Per segment: whether its chord fits, and its worst interior sample (-1 if it has none)."""
-    j, seg = _ranges(A, B)
-    sub = slice(None, None, PRESCREEN)
-    big, at = _worst(_shortfall(dm, A, B, j[sub], seg[sub]), j[sub], seg[sub], len(A))
-    fail = big > 0
-    rest = ~fail[seg]
-    if rest.any():
-        jr, sr = j[rest], seg[rest]
+def _fits(dm: Demands, A: IntArray, B: IntArray, *, split: bool = True) -> tuple[npt.NDArray[np.bool_], IntArray]:
+    """Per segment: whether its chord fits, and where to split it (-1 if it has no interior sample).
+
+    ``split``: the split point is the worst sample on the every-16th grid at
+    least (a better split keeps fewer points); without it only fits matter.
+    """
+    big = np.full(len(A), -np.inf)
+    at = np.full(len(A), -1, dtype=np.int64)
+    fail = np.zeros(len(A), bool)
+    for step in PRESCREEN if not split else PRESCREEN[-1:]:  # coarse to fine: a chord that fails on a few samples needs no more
+        live = np.flatnonzero(~fail)
+        if not len(live):
+            break
+        js, ss = _ranges(A[live], B[live], step)
+        ss = live[ss]
+        b_s, a_s = _worst(_shortfall(dm, A, B, js, ss), js, ss, len(A))
+        now = (b_s > 0) & ~fail
+        big[now], at[now] = b_s[now], a_s[now]
+        fail |= now
+    if not fail.all():
+        keep = np.flatnonzero(~fail)
+        jr, sr = _ranges(A[keep], B[keep])
+        sr = keep[sr]
         big_r, at_r = _worst(_shortfall(dm, A, B, jr, sr), jr, sr, len(A))
         take = ~fail
         big[take], at[take] = big_r[take], at_r[take]
@@ -221,7 +237,8 @@ def chords(dm: Demands, progress: Any = None) -> list[int]:
             progress(0.5 * (1.0 - len(A) / max(len(done), 1)))
     keep = np.unique(np.asarray(done, dtype=np.int64))
     for _ in range(8):
-        removed = False
+        removed = 0
+        before = len(keep)
         for parity in (1, 0):
             if len(keep) < 3:
                 break
@@ -229,11 +246,11 @@ def chords(dm: Demands, progress: Any = None) -> list[int]:
             i = i[i % 2 == parity]
             if not len(i):
                 continue
-            ok, _ = _fits(dm, keep[i - 1], keep[i + 1])
+            ok, _ = _fits(dm, keep[i - 1], keep[i + 1], split=False)
             if ok.any():
                 keep = np.delete(keep, i[ok])
-                removed = True
-        if not removed:
+                removed += int(ok.sum())
+        if removed <= MERGE_ENOUGH * before:  # another round would save a few points at the cost of a full pass
             break
     if progress is not None:
         progress(1.0)
@@ -259,14 +276,16 @@ def blends(dm: Demands, path: ProgramPath, cap: float | None, zone_slack: float 
     e_out /= np.maximum(np.linalg.norm(e_out, axis=1, keepdims=True), 1e-300)
     own = dm.cons.reach(v0, pts[i], np.stack([-e_in, e_out]), dm.req[v0]).min(axis=0)
     r_max = np.minimum(r_max, np.maximum(own, 0.0))
-    # the samples each blend can reach: the two segments around its point
-    j_in, s_in = _ranges(idx[i - 1], idx[i] + 1)  # h+1 .. v
-    j_out, s_out = _ranges(idx[i] - 1, idx[i + 1])  # v .. w-1
-    j = np.concatenate([j_in, j_out])
-    b = np.concatenate([s_in, s_out])  # which blend (0-based over i)
-    f_in, _ = paths.feet(pts[i - 1][s_in], pts[i][s_in], dm.pos[j_in])
-    f_out, _ = paths.feet(pts[i][s_out], pts[i + 1][s_out], dm.pos[j_out])
-    dist = np.concatenate([(1.0 - f_in) * L[i - 1][s_in], f_out * L[i][s_out]])
+    # the samples each blend can reach: those of the two segments around its point, with their feet's distance
+    _, f, c, _ = paths.blended_images(ProgramPath(model="blended-lines", points=pts, index=idx), dm.pos)
+    n = len(f)
+    jj = np.arange(n)
+    end_b, start_b = c, c - 1  # blend (0-based over i) at the end of segment c is point c + 1, i.e. b = c
+    m_end = (end_b >= 0) & (end_b < len(i))
+    m_start = (start_b >= 0) & (start_b < len(i))
+    j = np.concatenate([jj[m_end], jj[m_start]])
+    b = np.concatenate([end_b[m_end], start_b[m_start]])
+    dist = np.concatenate([((1.0 - f) * L[c])[m_end], (f * L[c])[m_start]])
     reach = dist <= r_max[b] + zone_slack  # no blend reaches farther
     j, b, dist = j[reach], b[reach], dist[reach]
 
@@ -355,10 +374,19 @@ def reduce(dm: Demands, *, model: str = "blended-lines", blend_cap: float | None
         chk = None
     else:
         breaks = set(_breaks(dm.pos, keep))
+        ends = np.array(sorted({keep[0], *breaks, keep[-1]}))  # block boundaries (samples): inserting never moves them
+        only = None
         for _ in range(200):
             path = ProgramPath(model="interpolating", points=dm.pos[keep], index=np.asarray(keep, dtype=np.int64),
                                stops=np.isin(keep, list(breaks)), quat=None if quat is None else quat[keep])
-            chk = _check(dm, path)
+            if only is None:
+                chk = _check(dm, path)
+            else:  # a block's cubic changes with any of its points: re-check the blocks that got one
+                part = paths.check(path, dm.cons, dm.pos, dm.u, dm.ocons, only=only)
+                pos_m = np.where(np.isnan(part.position), chk.position, part.position)
+                ori_m = None if chk.orientation is None or part.orientation is None else \
+                    np.where(np.isnan(part.orientation), chk.orientation, part.orientation)
+                chk = PathCheck(position=pos_m, orientation=ori_m, position_safety=0.0, orientation_safety=0.0)
             bad = _failing(dm, chk)
             if not bad.any():
                 break
@@ -377,4 +405,8 @@ def reduce(dm: Demands, *, model: str = "blended-lines", blend_cap: float | None
                 notes.append("the interpolating model leaves the tolerance between adjacent samples; use motion=lin")
                 break
             keep = sorted({*keep, *add})
+            only = np.zeros(len(dm.pos), bool)
+            for a in add:
+                k = int(np.searchsorted(ends, a, side="right"))
+                only[ends[max(k - 1, 0)] : ends[min(k, len(ends) - 1)] + 1] = True
     return ViaPoints(path=path, demands=dm, notes=tuple(notes), _check=chk)
