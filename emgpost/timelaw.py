@@ -388,7 +388,13 @@ def constant_speed(
         "grid": "the t/u/ud/udd tables sample the exact arc-length law",
     }
     if peak < speed * (1 - 1e-6):
-        info["note"] = f"--speed {speed:g} is not reached: the path allows at most {peak:.4g}"
+        # Asked for a speed the path never reaches: the operator's number would be a promise the robot breaks.
+        where = int(np.argmax(V))
+        raise UsageError(
+            f"constant-speed: --speed {speed:g} is never reached on this path within --accel {accel:g} "
+            f"(path length {length:.4g}, curvature included): the fastest it allows is {peak:.4g}, at arc length "
+            f"{S[where]:.4g}; lower --speed to at most {math.floor(peak * 1e4) / 1e4:g} or raise --accel"
+        )
     return TimeLaw(
         name="constant-speed", t=grid_t, u=gu, ud=gud, udd=np.diff(gud) / np.diff(grid_t), exact=exact, info=info,
     )

@@ -190,3 +190,27 @@ def test_a_violating_program_is_refused_and_leaves_nothing(tmp_path: Path, monke
     with pytest.raises(ExportError, match=r"rapid: the program as written leaves the demonstration's tolerance .* outside its tolerance"):
         pipeline.run(pipeline.Job(input=EXAMPLE, out=tmp_path / "o", options=opts), HOST, progress=lambda _m: None)
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("program", ["krl", "rapid", "urscript"])
+def test_a_point_budget_too_small_is_refused(program: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from emgpost import cli
+
+    code = cli.main(["run", str(EXAMPLE), "-o", str(tmp_path / "o"), "-q", "-e", program, "--export-option", f"{program}.max_points=4"])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err and not (tmp_path / "o").exists()
+    m = re.search(r"needs (\d+) points, more than the budget max_points = 4", err)
+    assert m and int(m.group(1)) > 4 and "raise max_points" in err
+    # the budget it asked for is enough
+    assert cli.main(["run", str(EXAMPLE), "-o", str(tmp_path / "p"), "-q", "-e", program,
+                     "--export-option", f"{program}.max_points={m.group(1)}"]) == 0
+
+
+def test_program_header_states_the_tolerance_meaning(tmp_path: Path) -> None:
+    res = run_case("bundled", "rapid", {}, tmp_path)
+    head = [ln for ln in next((tmp_path / "out").glob("*.mod")).read_text().splitlines() if ln.strip().startswith("!")]
+    text = "\n".join(head)
+    assert "straight-line deviation <= sqrt(eps^2+delta^2) = 1.414 rho" in text  # the default cylinder's bound
+    assert f"largest straight-line deviation allowed {res.manifest['tolerance']['straight_line_bound_max_m'] * 1e3:.3f} mm" in text
+    assert "program share: the fit kept 90 % of each tolerance" in text
+    assert all(" " <= ch <= "~" for ch in text.replace("\n", ""))  # printable ASCII only

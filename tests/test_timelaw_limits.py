@@ -11,6 +11,7 @@ samples.csv's 9 significant digits, bounded explicitly.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -198,11 +199,17 @@ def test_bad_limits_are_usage_errors(option: str, value: str, tmp_path: Path, ca
         assert option in capsys.readouterr().err
 
 
-def test_a_speed_the_path_cannot_reach(tmp_path: Path) -> None:
-    m, cols = run_cli(EXAMPLE, tmp_path / "o", "--time-law", "constant-speed", "--speed", "50", "--accel", "0.5")
-    law = assert_constant_speed_limits(m, cols, 50.0, 0.5)
-    assert law["peak_speed"] < 1.0 and law["speed_ratio"] < 0.02 and "not reached" in law["note"]
-    assert law["accel_ratio"] > 0.97  # it is the acceleration that limits, everywhere
+def test_a_speed_the_path_cannot_reach(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A cruise speed the path never reaches within --accel is refused (exit 2, no output), with the speed it allows."""
+    code = cli.main(["run", str(EXAMPLE), "--out", str(tmp_path / "o"), "-q", "--time-law", "constant-speed",
+                     "--speed", "50", "--accel", "0.5"])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err and not (tmp_path / "o").exists()
+    assert "--speed 50 is never reached on this path within --accel 0.5" in err and "lower --speed to at most" in err
+    allowed = float(re.search(r"lower --speed to at most ([\d.]+)", err).group(1))
+    m, cols = run_cli(EXAMPLE, tmp_path / "p", "--time-law", "constant-speed", "--speed", f"{allowed:g}", "--accel", "0.5")
+    law = assert_constant_speed_limits(m, cols, allowed, 0.5)
+    assert law["accel_ratio"] > 0.97  # at that speed it is the acceleration that limits
 
 
 def test_time_optimal_law_is_a_table_the_fmu_can_embed(tmp_path: Path) -> None:

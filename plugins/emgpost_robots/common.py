@@ -56,6 +56,7 @@ class ProgramOptions:
     blend_cap: float | None  # m; None = from the tolerance only, 0 = exact stop at every point
     chord_share: float
     orientation: str | FloatArray  # "auto" | "demo" | "down" | (4,) quaternion x y z w
+    max_points: int | None = None  # point budget: more needed is an error, never a looser path
 
 
 def fmt(value: float, decimals: int) -> str:
@@ -128,7 +129,10 @@ def program_options(traj: Trajectory, options: Mapping[str, Any], who: str, *, m
         if q.shape != (4,) or not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1.0) > 1e-6:
             raise UsageError(f"{who}: option orientation as a quaternion needs 4 numbers [qx, qy, qz, qw] of norm 1, got {ori!r}")
         orientation = q / np.linalg.norm(q)
-    return ProgramOptions(name=name, speed=speed, blend_cap=cap, chord_share=chord, orientation=orientation)
+    budget = options.get("max_points")
+    if budget is not None and (isinstance(budget, bool) or not isinstance(budget, int) or budget < 2):
+        raise UsageError(f"{who}: option max_points must be an integer >= 2 (the most points the program may have), got {budget!r}")
+    return ProgramOptions(name=name, speed=speed, blend_cap=cap, chord_share=chord, orientation=orientation, max_points=budget)
 
 
 def u_of_t(traj: Trajectory, t: FloatArray) -> FloatArray:
@@ -208,8 +212,15 @@ def via_points(traj: Trajectory, opts: ProgramOptions, model: str) -> ViaPoints:
     chord is held to the orientation's own rows too.
     """
     quat = fitted_orientation(traj, traj.u) if opts.orientation in ("auto", "demo") else None
-    return program.plan(traj, model="blended-lines" if model == "linear" else model, chord_share=opts.chord_share,
-                        blend_cap=opts.blend_cap, resolution=RESOLUTION, quat=quat)
+    vp = program.plan(traj, model="blended-lines" if model == "linear" else model, chord_share=opts.chord_share,
+                      blend_cap=opts.blend_cap, resolution=RESOLUTION, quat=quat)
+    if opts.max_points is not None and vp.kept > opts.max_points:
+        raise UsageError(
+            f"{opts.name}: keeping every demonstrated sample inside its tolerance needs {vp.kept} points, more than the "
+            f"budget max_points = {opts.max_points} ({vp.model} path model over {traj.demo.n} samples); raise max_points, "
+            "give the program more of the tolerance (--program-share), or loosen the tolerance (--rho-min/--rho-max)"
+        )
+    return vp
 
 
 def _q(q: FloatArray) -> str:
@@ -230,8 +241,9 @@ def header(traj: Trajectory, vp: ViaPoints, opts: ProgramOptions, *, language: s
         f"units: {units}",
         f"via points: {rep['kept']} of {rep['samples']} samples; every demonstrated sample is checked against its own "
         f"tolerance on the controller path of this file as printed ({certificate or 'the certificate'} beside it, and the manifest)",
-        f"tolerance rho: {rho.min() * 1e3:.3f} .. {rho.max() * 1e3:.3f} mm; "
+        f"tolerance rho: {rho.min() * 1e3:.3f} .. {rho.max() * 1e3:.3f} {unit}; "
         + str(traj.info.get("tolerance_meaning", "straight-line bound: see the manifest")),
+        _largest(traj, unit),
         f"program share: the fit kept {100 * (1 - share):g} % of each tolerance, this path may use the rest; largest blend "
         f"{rep['max_blend_m'] * 1e3:.3f} mm",
         f"path model: {model}",
@@ -240,6 +252,17 @@ def header(traj: Trajectory, vp: ViaPoints, opts: ProgramOptions, *, language: s
         f"speed: {opts.speed:g} m/s constant along the path (the demonstration's timing is not reproduced)",
     ]
     return [printable(line) for line in lines]
+
+
+def _largest(traj: Trajectory, unit: str) -> str:
+    line = traj.info.get("straight_line_bound_max_m")
+    used = traj.info.get("largest_tolerance_used_m")
+    parts = []
+    if isinstance(used, int | float):
+        parts.append(f"largest tolerance used after any scale {used * 1e3:.3f} {unit}")
+    if isinstance(line, int | float):
+        parts.append(f"largest straight-line deviation allowed {line * 1e3:.3f} {unit}")
+    return "; ".join(parts) or "straight-line bound not stated by this constraint set"
 
 
 def printable(text: str) -> str:
