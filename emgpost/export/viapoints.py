@@ -304,16 +304,23 @@ def blends(dm: Demands, path: ProgramPath, cap: float | None, zone_slack: float 
     # Exactly: sample j is in the zone once r >= dist_j (less the slack), and then needs the triangle's entry
     # and exit points within its region, i.e. r <= c_j, its reach from the corner along both chords (the
     # regions are convex: a margin along a ray is concave, so the reach is where it first drops below req).
-    v = pts[i][b]
-    din = v - pts[i - 1][b]
-    dout = pts[i + 1][b] - v
-    din /= np.maximum(np.linalg.norm(din, axis=1, keepdims=True), 1e-300)
-    dout /= np.maximum(np.linalg.norm(dout, axis=1, keepdims=True), 1e-300)
-    c = dm.cons.reach(j, v, np.stack([-din, dout]), dm.req[j]).min(axis=0)
-    bound = np.maximum(c, dist - zone_slack - 1e-12)
-    r_star = np.array(r_max)
-    if len(b):
-        np.minimum.at(r_star, b, bound)
+    # Two passes, both exact: every 8th sample first gives an upper bound r_sub; a sample farther than
+    # r_sub (plus the slack) along its chord cannot bound r below r_sub, so only the nearer ones are needed.
+    def bounds(sel: IntArray) -> FloatArray:
+        bb = b[sel]
+        v = pts[i][bb]
+        din = v - pts[i - 1][bb]
+        dout = pts[i + 1][bb] - v
+        din /= np.maximum(np.linalg.norm(din, axis=1, keepdims=True), 1e-300)
+        dout /= np.maximum(np.linalg.norm(dout, axis=1, keepdims=True), 1e-300)
+        c = dm.cons.reach(j[sel], v, np.stack([-din, dout]), dm.req[j[sel]]).min(axis=0)
+        out = np.array(r_max)
+        if len(sel):
+            np.minimum.at(out, bb, np.maximum(c, dist[sel] - zone_slack - 1e-12))
+        return out
+
+    r_sub = bounds(np.arange(0, len(j), 8))
+    r_star = np.minimum(r_sub, bounds(np.flatnonzero(dist <= r_sub[b] + zone_slack)))
     r_star = np.maximum(r_star, 0.0) * (1.0 - 1e-9)
     lo, hi = np.zeros(len(i)), np.array(r_max)
     fail = failing(r_star)  # confirms the exact bound; a blend it rejects (round-off) is bisected below it
