@@ -182,19 +182,20 @@ def blend_triangle(path: ProgramPath, i: IntArray, r: FloatArray | None = None) 
     return np.stack([v - rr * din, v, v + rr * dout])
 
 
-def _block_cubics(path: ProgramPath) -> list[tuple[int, int, CubicSpline | None, FloatArray]]:
-    """(first point, last point, cubic in chord length or None for a straight piece, chord parameters) per block."""
+def _blocks(path: ProgramPath) -> list[tuple[int, int]]:
+    """(first point, last point) of each SPLINE block."""
     stops = np.zeros(path.kept, bool) if path.stops is None else np.asarray(path.stops, bool)
-    bounds = [0, *[i for i in range(1, path.kept - 1) if stops[i]], path.kept - 1]
-    out = []
-    for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
-        pts = path.points[lo : hi + 1]
-        chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-        if hi - lo < 2 or np.any(np.diff(chord) <= 0):
-            out.append((lo, hi, None, chord))
-        else:
-            out.append((lo, hi, CubicSpline(chord, pts, bc_type="natural"), chord))
-    return out
+    bounds = [0, *np.flatnonzero(stops[1 : path.kept - 1]).__add__(1).tolist(), path.kept - 1]
+    return list(zip(bounds[:-1], bounds[1:], strict=True))
+
+
+def block_cubic(path: ProgramPath, lo: int, hi: int) -> tuple[CubicSpline | None, FloatArray]:
+    """The chord-length natural cubic through points lo..hi (None for a straight piece) and its chord parameters."""
+    pts = path.points[lo : hi + 1]
+    chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    if hi - lo < 2 or np.any(np.diff(chord) <= 0):
+        return None, chord
+    return CubicSpline(chord, pts, bc_type="natural"), chord
 
 
 def interpolating_images(path: ProgramPath, spline_pts: FloatArray, only: FloatArray | None = None) -> tuple[FloatArray, FloatArray, IntArray]:
@@ -211,11 +212,12 @@ def interpolating_images(path: ProgramPath, spline_pts: FloatArray, only: FloatA
     c = segment_of(idx, np.arange(n))
     f, image = feet(path.points[c], path.points[c + 1], spline_pts)  # straight pieces: the foot is the image
     frac = f.copy()
-    for lo, hi, cs, chord in _block_cubics(path):
-        if cs is None:
-            continue
+    for lo, hi in _blocks(path):
         a_j, b_j = int(idx[lo]), (int(idx[hi]) if hi < path.kept - 1 else n)
         if only is not None and not np.any(only[a_j:b_j]):
+            continue
+        cs, chord = block_cubic(path, lo, hi)
+        if cs is None:
             continue
         sl = slice(a_j, b_j)
         seg = c[sl] - lo
