@@ -50,7 +50,7 @@ from emgpost.types import FloatArray, IntArray
 
 Model = Literal["blended-lines", "interpolating", "polyline"]
 MODELS: tuple[str, ...] = ("blended-lines", "interpolating", "polyline")
-NEWTON_STEPS = 2  # nearest point on the interpolating model's cubic
+NEWTON_STEPS = 1  # nearest point on the interpolating model's cubic
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
