@@ -42,11 +42,14 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
+import numpy.typing as npt
 from scipy.interpolate import CubicSpline
 
 from emgpost.export.margins import SampleConstraints
 from emgpost.orientation import quat_conj, quat_mul, quat_to_rpy
 from emgpost.types import FloatArray, IntArray
+
+BoolArray = npt.NDArray[np.bool_]
 
 Model = Literal["blended-lines", "interpolating", "polyline"]
 MODELS: tuple[str, ...] = ("blended-lines", "interpolating", "polyline")
@@ -61,7 +64,7 @@ class ProgramPath:
     points: FloatArray  # (k, d) the programmed points, as printed, converted to SI
     index: IntArray  # (k,) demonstration sample of each point (blended-lines, interpolating), first and last included
     blend: FloatArray | None = None  # (k,) blend distance r_i [m] (blended-lines), 0 = exact stop
-    stops: FloatArray | None = None  # (k,) bool: a SPLINE block ends here (interpolating)
+    stops: BoolArray | None = None  # (k,) a SPLINE block ends here (interpolating)
     quat: FloatArray | None = None  # (k, 4) orientation x y z w at each point, as printed
     u: FloatArray | None = None  # (k,) path parameter of each target (polyline)
 
@@ -152,7 +155,7 @@ def _orientation_margin(ocons: OrientationConstraints | None, j: IntArray, q: Fl
     return ocons.constraints.margin(j, rpy)
 
 
-def blended_images(path: ProgramPath, spline_pts: FloatArray) -> tuple[FloatArray, FloatArray, IntArray, FloatArray]:
+def blended_images(path: ProgramPath, spline_pts: FloatArray) -> tuple[FloatArray, FloatArray, IntArray, IntArray]:
     """Per sample: foot on its segment, fraction along it, segment, and the blend zone it falls in (-1: none)."""
     n = spline_pts.shape[0]
     j = np.arange(n)
@@ -198,7 +201,7 @@ def block_cubic(path: ProgramPath, lo: int, hi: int) -> tuple[CubicSpline | None
     return CubicSpline(chord, pts, bc_type="natural"), chord
 
 
-def interpolating_images(path: ProgramPath, spline_pts: FloatArray, only: FloatArray | None = None) -> tuple[FloatArray, FloatArray, IntArray]:
+def interpolating_images(path: ProgramPath, spline_pts: FloatArray, only: BoolArray | None = None) -> tuple[FloatArray, FloatArray, IntArray]:
     """Per sample: its image on the model (a point of the cubic), fraction along its segment's parameter, segment.
 
     The image is the point of its segment's cubic nearest to the sample's
@@ -255,7 +258,7 @@ def check(
     *,
     position_safety: float = 0.0,
     orientation_safety: float = 0.0,
-    only: FloatArray | None = None,
+    only: BoolArray | None = None,
 ) -> PathCheck:
     """Margins of every demonstrated sample's image on ``path`` (position, and orientation when both are given).
 

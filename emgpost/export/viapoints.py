@@ -82,7 +82,7 @@ class ViaPoints:
         return np.zeros(self.path.kept) if self.path.blend is None else self.path.blend
 
     @property
-    def stop(self) -> FloatArray:
+    def stop(self) -> npt.NDArray[np.bool_]:
         """(k,) bool: the controller stops exactly here."""
         if self.path.model == "interpolating":
             s = np.zeros(self.path.kept, bool) if self.path.stops is None else np.array(self.path.stops, bool)
@@ -327,13 +327,13 @@ def blends(dm: Demands, path: ProgramPath, cap: float | None, zone_slack: float 
     lo[~fail] = r_star[~fail]
     hi[fail] = r_star[fail]
     for _ in range(BISECT_STEPS):
-        open_ = fail & (hi - lo > np.maximum(BLEND_RESOLUTION, BLEND_PRECISION * hi))
+        open_: npt.NDArray[np.bool_] = fail & (hi - lo > np.maximum(BLEND_RESOLUTION, BLEND_PRECISION * hi))
         if not open_.any():
             break
         mid = np.where(open_, 0.5 * (lo + hi), lo)
-        f = failing(mid, open_)
-        hi = np.where(open_ & f, mid, hi)
-        lo = np.where(open_ & ~f, mid, lo)
+        bad_mid = failing(mid, open_)
+        hi = np.where(open_ & bad_mid, mid, hi)
+        lo = np.where(open_ & ~bad_mid, mid, lo)
     r_out[i] = np.where(lo > 1e-7, lo, 0.0)
     return r_out
 
@@ -359,7 +359,7 @@ def _check(dm: Demands, path: ProgramPath) -> PathCheck:
     return paths.check(path, dm.cons, dm.pos, dm.u, dm.ocons)
 
 
-def _failing(dm: Demands, chk: PathCheck) -> FloatArray:
+def _failing(dm: Demands, chk: PathCheck) -> npt.NDArray[np.bool_]:
     bad = chk.position < dm.req
     if chk.orientation is not None and dm.req_o is not None:
         bad |= chk.orientation < dm.req_o
@@ -373,20 +373,20 @@ def reduce(dm: Demands, *, model: str = "blended-lines", blend_cap: float | None
     keep = chords(dm, progress)
     notes: list[str] = []
     quat = None if dm.quat is None else dm.quat
+    chk: PathCheck | None = None  # blended-lines: computed when asked (the certificate of the file is what counts)
     if model == "blended-lines":
         path = ProgramPath(model="blended-lines", points=dm.pos[keep], index=np.asarray(keep, dtype=np.int64),
                            quat=None if quat is None else quat[keep])
         r = blends(dm, path, blend_cap)
         path = ProgramPath(model="blended-lines", points=path.points, index=path.index, blend=r, quat=path.quat)
-        chk = None
     else:
         breaks = set(_breaks(dm.pos, keep))
         ends = np.array(sorted({keep[0], *breaks, keep[-1]}))  # block boundaries (samples): inserting never moves them
-        only = None
+        only: npt.NDArray[np.bool_] | None = None
         for _ in range(200):
             path = ProgramPath(model="interpolating", points=dm.pos[keep], index=np.asarray(keep, dtype=np.int64),
                                stops=np.isin(keep, list(breaks)), quat=None if quat is None else quat[keep])
-            if only is None:
+            if only is None or chk is None:
                 chk = _check(dm, path)
             else:  # a block's cubic changes with any of its points: re-check the blocks that got one
                 part = paths.check(path, dm.cons, dm.pos, dm.u, dm.ocons, only=only)
