@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
-import time
 import hashlib
 import json
 import math
@@ -81,22 +80,6 @@ def say(n: int, text: str) -> None:
         cb(text)
 
 
-def _fraction_reporter(n: int, what: str) -> Callable[[float], None] | None:
-    if PROGRESS.get() is None or n < LONG:
-        return None
-    start, last = time.perf_counter(), [0.0]
-
-    def report(f: float) -> None:
-        now = time.perf_counter()
-        if now - last[0] >= 1.0 or f >= 1.0:
-            last[0] = now
-            el = now - start
-            eta = f" (ETA {el * (1 - f) / f:.1f} s)" if 0 < f < 1 else ""
-            say(n, f"{what} {100 * f:.0f} %{eta}")
-
-    return report
-
-
 def safety(traj: Trajectory) -> float:
     """The fit's safety distance [units of q]."""
     return float(getattr(traj, "safety", 0.0) or 0.0)
@@ -132,7 +115,7 @@ def plan(
     )
     n = pos.shape[0]
     say(n, f"choosing {model} via points for {n} samples")
-    vp = reduce(dm, model=model, blend_cap=blend_cap, progress=progress or _fraction_reporter(n, "via points"))
+    vp = reduce(dm, model=model, blend_cap=blend_cap, progress=progress)
     say(n, f"{vp.kept} via points")
     if len(_PLANS) >= 8 or any(t is not traj for t, _ in _PLANS.values()):
         _PLANS.clear()  # one job's trajectory at a time: krl, rapid and urscript of one job share their plans
