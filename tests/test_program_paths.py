@@ -214,3 +214,16 @@ def test_program_header_states_the_tolerance_meaning(tmp_path: Path) -> None:
     assert f"largest straight-line deviation allowed {res.manifest['tolerance']['straight_line_bound_max_m'] * 1e3:.3f} mm" in text
     assert "program share: the fit kept 90 % of each tolerance" in text
     assert all(" " <= ch <= "~" for ch in text.replace("\n", ""))  # printable ASCII only
+
+
+def test_long_exports_report_their_stages(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from emgpost.export import program
+
+    monkeypatch.setattr(program, "LONG", 1000)  # the bundled example's 2000 samples count as long here
+    lines: list[str] = []
+    opts = pipeline.JobOptions(exporters=("rapid",))
+    pipeline.run(pipeline.Job(input=EXAMPLE, out=tmp_path / "o", options=opts), HOST, progress=lines.append)
+    stages = [ln for ln in lines if ln.startswith("rapid: ")]
+    assert stages[0] == "rapid: choosing blended-lines via points for 2000 samples"
+    assert any(re.fullmatch(r"rapid: \d+ via points", ln) for ln in stages)
+    assert stages[-1].startswith("rapid: checking every demonstrated sample on the written program")
