@@ -2,6 +2,11 @@
 
 A reader of the output directory never sees a partial file, and a crash
 leaves at most a ``.*.part`` file that the next run ignores.
+
+Files are created ``0666 & ~umask`` (directories from :func:`mkdtemp`
+``0777 & ~umask``), like ``open()`` and ``mkdir`` would make them: ``mkstemp``
+alone makes every output 0600, which a web server or a colleague's account
+cannot read.
 """
 
 from __future__ import annotations
@@ -9,9 +14,48 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
+
+_UMASK: int | None = None
+_UMASK_LOCK = threading.Lock()
+
+
+def _read_umask() -> int:
+    try:  # Linux: read it without changing it (no window where another thread sees umask 0)
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    old = os.umask(0o077)  # the brief window is at its safest value, not 0
+    os.umask(old)
+    return old
+
+
+def umask() -> int:
+    """The process umask, read once per process (under a lock)."""
+    global _UMASK
+    if _UMASK is None:
+        with _UMASK_LOCK:
+            if _UMASK is None:
+                _UMASK = _read_umask()
+    return _UMASK
+
+
+def file_mode() -> int:
+    """The mode a new output file gets: ``0o666 & ~umask``."""
+    return 0o666 & ~umask()
+
+
+def mkdtemp(prefix: str, suffix: str, dir: str | os.PathLike[str]) -> str:  # noqa: A002 - tempfile's name
+    """``tempfile.mkdtemp`` whose directory is ``0o777 & ~umask`` (mkdtemp's own is 0700)."""
+    path = tempfile.mkdtemp(prefix=prefix, suffix=suffix, dir=dir)
+    os.chmod(path, 0o777 & ~umask())
+    return path
 
 
 @contextlib.contextmanager
@@ -21,6 +65,7 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "w", **kwargs: object)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
     try:
         with os.fdopen(fd, mode, **kwargs) as fh:  # type: ignore[call-overload]
+            os.fchmod(fh.fileno(), file_mode())
             yield fh
             fh.flush()
             os.fsync(fh.fileno())

@@ -327,6 +327,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         click.echo("Interrupted.", err=True)
         return 130
+    except MemoryError:
+        if debug:
+            raise
+        # Not a bug and not "Internal error": the job (within the option bounds) needed more memory than there is.
+        click.echo("Error: out of memory; reduce --rate (sampled exports), --facets, --n-start or the length of the input "
+                   "(split the recording), or run on a machine with more memory", err=True)
+        return 1
     except Exception as exc:
         if debug:
             raise

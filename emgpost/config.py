@@ -126,6 +126,31 @@ def validate(doc: Any, sch: Mapping[str, Any], where: str = "") -> None:
                 validate(value, extra, sub)
 
 
+# Keys that would name a program to run. A job file (or a service client's job
+# request) chooses options, never an executable: a C compiler comes from $CC
+# in the environment of whoever runs emgpost.
+EXECUTABLE_KEYS = frozenset({
+    "cc", "cxx", "compiler", "c_compiler", "cxx_compiler", "exe", "executable", "command", "cmd", "program_path",
+    "linker", "ld", "shell", "interpreter",
+})
+
+
+def check_no_executables(doc: Any, where: str = "") -> None:
+    """ConfigError for any key, at any depth, that names an executable (``export_options.fmu.cc`` …)."""
+    if isinstance(doc, Mapping):
+        for name, value in doc.items():
+            sub = f"{where}.{name}" if where else str(name)
+            if str(name).strip().lower().replace("-", "_") in EXECUTABLE_KEYS:
+                raise ConfigError(
+                    f"key {sub!r}: a job file does not choose programs to run; remove it "
+                    "(for the FMU exporter's C compiler set $CC in the environment of emgpost)"
+                )
+            check_no_executables(value, sub)
+    elif isinstance(doc, (list, tuple)):
+        for i, item in enumerate(doc):
+            check_no_executables(item, f"{where}[{i}]")
+
+
 def check_plugins(doc: Mapping[str, Any], host: Any) -> None:
     """Plugin names in ``doc`` must be installed; the error names the key and the registered choices."""
     reg = host.registry
@@ -192,6 +217,7 @@ def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
 def from_mapping(doc: Mapping[str, Any], *, host: Any = None, source: str = "job file") -> JobConfig:
     """Validate ``doc`` (schema, then plugin names if ``host`` is given) and build the ``JobConfig``."""
     try:
+        check_no_executables(doc)
         validate(dict(doc), schema())
         if host is not None:
             check_plugins(doc, host)

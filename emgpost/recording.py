@@ -439,6 +439,49 @@ class Columns:
 
 # --------------------------------------------------------------------------- options
 
+# Reader options whose value is a file (the CSV reader's emg= and mvc=, the bag readers' mvc=).
+FILE_OPTIONS = ("emg", "mvc")
+
+
+def input_folder(path: Path) -> Path:
+    """The folder a file-valued reader option must stay inside: the input's own folder."""
+    return Path(path).absolute().parent.resolve()
+
+
+def inside_input_folder(path: Path, candidate: Path) -> bool:
+    """True when ``candidate`` (symlinks resolved) lies inside the input's folder."""
+    try:
+        return Path(candidate).resolve().is_relative_to(input_folder(path))
+    except (OSError, RuntimeError):  # a symlink loop
+        return False
+
+
+def option_file(path: Path, given: object, key: str) -> Path:
+    """The file a reader option ``key=given`` names, confined to the input's folder.
+
+    Relative names are taken relative to the input's folder; an absolute name,
+    a ``..`` or a symlink that leaves that folder is a UsageError (exit 2)
+    naming the option. Returns the resolved path (InputError when it does not exist).
+    """
+    from emgpost.errors import UsageError
+
+    text = str(given).strip()
+    if not text or "\x00" in text:
+        raise UsageError(f"reader option {key}= needs a file name beside the input {Path(path).name}")
+    folder = input_folder(path)
+    p = Path(text)
+    p = p if p.is_absolute() else Path(path).absolute().parent / p
+    if not inside_input_folder(path, p):
+        raise UsageError(
+            f"reader option {key}={text!r} names a file outside the input's folder {folder}; "
+            f"put the file beside {Path(path).name} and give its name (symlinks are followed before this check)"
+        )
+    resolved = p.resolve()
+    if not resolved.is_file():
+        raise InputError(f"{path}: the {key.upper() if key == 'mvc' else key} file {p} given with --reader-option {key}= does not exist")
+    return resolved
+
+
 
 @dataclass
 class Options:
@@ -896,10 +939,7 @@ def survey(source: Source) -> dict[str, TopicSurvey]:
 
 
 def _mvc_from_file(path: Path, o: Options, opener: Callable[[Path], Any] | None) -> tuple[EmgStream, dict[str, Any]]:
-    p = Path(o.mvc_file or "")
-    p = p if p.is_absolute() else path.parent / p
-    if not p.exists():
-        raise InputError(f"{path}: the MVC file {p} given with --reader-option mvc= does not exist")
+    p = option_file(path, o.mvc_file or "", "mvc")
     if p.suffix.lower() == ".csv":
         from emgpost_csv import read_emg_file
 
@@ -912,7 +952,8 @@ def _mvc_from_file(path: Path, o: Options, opener: Callable[[Path], Any] | None)
             select_optional(p, topics, None, "mvc_topic", lambda t: "mvc" in t, [])
             or select_optional(p, topics, None, "emg_topic", lambda t: "emg" in t and "sigma" not in t, []))
         if not name:
-            raise InputError(f"{p}: no MVC or EMG topic in the MVC file (topics: {describe_topics(topics)}); set mvc_topic=TOPIC")
+            # Not the input: its topic names are not echoed (errors quote only the input's contents).
+            raise InputError(f"{p}: no MVC or EMG topic in the MVC file ({len(topics)} topic(s)); set mvc_topic=TOPIC")
         ms = src.collect([name])[name]
         if not ms.raws:
             raise InputError(f"{p}: MVC topic {name} has no messages")

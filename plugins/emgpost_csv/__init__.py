@@ -34,6 +34,7 @@ import numpy as np
 
 from emgpost.errors import InputError, UsageError
 from emgpost.hookspecs import hookimpl
+from emgpost.recording import inside_input_folder, option_file
 from emgpost.sigma import reader_meta, sigma_on_pose_clock
 from emgpost.types import Demonstration, EmgStream, ReaderCapabilities
 from emgpost_csv.table import read_header, read_table
@@ -51,12 +52,18 @@ def emg_columns(header: list[str]) -> list[str]:
 
 
 def read_emg_file(path: Path, scale: float, what: str) -> EmgStream:
-    """``t,emg0..`` at the EMG's own rate."""
-    lines, header, header_at = read_header(path, "t,emg0,...,emg7")
+    """``t,emg0..`` at the EMG's own rate.
+
+    The file is not the job's input, so its errors never quote its contents
+    (only line numbers, the columns it lacks and counts).
+    """
+    lines, header, header_at = read_header(path, "t,emg0,...,emg7", quote=False)
     chans = emg_columns(header)
     if "t" not in header or not chans:
-        raise InputError(f"{path}, line {header_at + 1}: {what} file needs columns t [s] and emg0..emgK [mV] (found: {', '.join(header)})")
-    table = read_table(path, lines, header, header_at, ["t", *chans], empty_ok=tuple(chans))
+        lacks = " and ".join(w for w, miss in (("t [s]", "t" not in header), ("emg0..emgK [mV]", not chans)) if miss)
+        raise InputError(f"{path}, line {header_at + 1}: {what} file needs columns t [s] and emg0..emgK [mV]; "
+                         f"its first non-comment line ({len(header)} field(s)) has no {lacks} column")
+    table = read_table(path, lines, header, header_at, ["t", *chans], empty_ok=tuple(chans), quote=False)
     if len(table) < 2:
         raise InputError(f"{path}: {len(table)} data row(s) of {what}; expected a recording")
     table.check_finite(nan_ok=tuple(chans))  # NaN = a lost sample; the sEMG chain bridges or flags it
@@ -157,14 +164,16 @@ class CsvReader:
 
     @staticmethod
     def _companion(path: Path, given: object, kind: str) -> Path | None:
+        """The ``emg=`` / ``mvc=`` file, or ``<stem>.<kind>.csv`` beside the input: always inside the input's folder."""
         if given is not None:
-            p = Path(str(given))
-            p = p if p.is_absolute() else path.parent / p
-            if not p.is_file():
-                raise InputError(f"{path}: the {kind} file {p} given with --reader-option {kind}= does not exist")
-            return p
+            return option_file(path, given, kind)  # UsageError (exit 2) when it leaves the folder
         sibling = path.with_name(f"{path.stem}.{kind}.csv")
-        return sibling if sibling.is_file() else None
+        if not sibling.is_file():
+            return None
+        if not inside_input_folder(path, sibling):  # a symlink out of the folder is not a companion
+            raise UsageError(f"{sibling.name}: the {kind} companion of {path.name} is a symlink to a file outside the "
+                             f"input's folder; copy the file in, or remove the link")
+        return sibling
 
 
 @hookimpl

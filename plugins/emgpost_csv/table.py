@@ -1,6 +1,9 @@
 """A strict numeric CSV table: ``#`` comments, one header line, named columns.
 
-Errors name the file, the line and the column, and say what to do.
+Errors name the file, the line and the column, and say what to do. With
+``quote=False`` (a file that is not the job's input: an ``emg=`` / ``mvc=``
+companion) they never quote the file's contents: no header names, field
+text or values, only line numbers, column positions and counts.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ class Table:
     header_line: int  # 1-based line of the header
     columns: dict[str, np.ndarray]  # name -> (rows,) float64, only the used columns
     line_no: np.ndarray  # (rows,) 1-based file line of each row
+    quote: bool = True  # errors may quote the file's contents (False for companions of the input)
 
     def __len__(self) -> int:
         return int(self.line_no.shape[0])
@@ -34,6 +38,8 @@ class Table:
             if bad.any():
                 r = int(np.argmax(bad))
                 total = sum(int(np.count_nonzero(~np.isfinite(c))) for n, c in self.columns.items() if n not in nan_ok)
+                if not self.quote:
+                    raise InputError(f"{self.path}, line {self.line_no[r]}, column {name!r}: a non-finite value; remove or repair that row")
                 raise InputError(
                     f"{self.path}, line {self.line_no[r]}, column {name!r}: value is {col[r]} "
                     f"({total} non-finite value(s) in all); remove or repair those rows"
@@ -46,14 +52,17 @@ class Table:
         if np.any(dt <= 0):
             k = int(np.argmax(dt <= 0))
             what = "duplicated" if dt[k] == 0 else "decreasing"
+            if not self.quote:
+                raise InputError(f"{self.path}, line {self.line_no[k + 1]}: {what} timestamp after line {self.line_no[k]}; "
+                                 "timestamps must strictly increase")
             raise InputError(
                 f"{self.path}, line {self.line_no[k + 1]}: {what} timestamp t = {float(t[k + 1])} after "
                 f"t = {float(t[k])} on line {self.line_no[k]}; timestamps must strictly increase"
             )
 
 
-def read_header(path: Path, expected: str) -> tuple[list[str], list[str], int]:
-    """(lines, header names, header index) or InputError."""
+def read_header(path: Path, expected: str, quote: bool = True) -> tuple[list[str], list[str], int]:
+    """(lines, header names, header index) or InputError (quoting nothing of the file unless ``quote``)."""
     try:
         text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
@@ -61,7 +70,7 @@ def read_header(path: Path, expected: str) -> tuple[list[str], list[str], int]:
     except IsADirectoryError:
         raise InputError(f"{path}: is a directory, expected a CSV file") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read as UTF-8 text ({exc})") from None
+        raise InputError(f"{path}: cannot read as UTF-8 text" + (f" ({exc})" if quote else "")) from None
     lines = text.splitlines()
     header_at = next((i for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")), None)
     if header_at is None:
@@ -69,12 +78,14 @@ def read_header(path: Path, expected: str) -> tuple[list[str], list[str], int]:
     header = [h.strip().lower() for h in lines[header_at].split(",")]
     if len(set(header)) != len(header):
         dup = sorted({h for h in header if header.count(h) > 1})
+        if not quote:
+            raise InputError(f"{path}, line {header_at + 1}: duplicated column name(s) in the header")
         raise InputError(f"{path}, line {header_at + 1}: duplicated column(s) {', '.join(dup)}")
     return lines, header, header_at
 
 
 def read_table(path: Path, lines: list[str], header: list[str], header_at: int, used: list[str],
-               empty_ok: tuple[str, ...] = ()) -> Table:
+               empty_ok: tuple[str, ...] = (), quote: bool = True) -> Table:
     """Parse the columns ``used`` (which must all be in ``header``); others may hold anything.
 
     An empty field of a column in ``empty_ok`` reads as NaN (a missing value); elsewhere it is an error.
@@ -88,11 +99,11 @@ def read_table(path: Path, lines: list[str], header: list[str], header_at: int, 
     idx = [header.index(u) for u in used]
     line_no = np.array([n for n, _ in body], dtype=np.int64)
     if not body:  # header only: loadtxt would warn "input contained no data"
-        return Table(path, header, header_at + 1, {u: np.zeros(0) for u in used}, line_no)
+        return Table(path, header, header_at + 1, {u: np.zeros(0) for u in used}, line_no, quote)
     try:
         if all(ln.count(",") == width - 1 for _, ln in body):
             table = np.loadtxt(io.StringIO("\n".join(ln for _, ln in body)), delimiter=",", ndmin=2, usecols=idx)
-            return Table(path, header, header_at + 1, {u: table[:, k].copy() for k, u in enumerate(used)}, line_no)
+            return Table(path, header, header_at + 1, {u: table[:, k].copy() for k, u in enumerate(used)}, line_no, quote)
     except ValueError:
         pass
     # Slow path: say exactly where the file is wrong, or read empty fields of ``empty_ok`` columns as NaN.
@@ -100,6 +111,8 @@ def read_table(path: Path, lines: list[str], header: list[str], header_at: int, 
     for r, (n, ln) in enumerate(body):
         fields = ln.split(",")
         if len(fields) != width:
+            if not quote:
+                raise InputError(f"{path}, line {n}: {len(fields)} field(s), the header has {width}")
             raise InputError(f"{path}, line {n}: {len(fields)} field(s), the header has {width} ({','.join(header)})")
         for k, i in enumerate(idx):
             f = fields[i].strip()
@@ -109,5 +122,7 @@ def read_table(path: Path, lines: list[str], header: list[str], header_at: int, 
             try:
                 out[r, k] = float(f)
             except ValueError:
+                if not quote:
+                    raise InputError(f"{path}, line {n}, column {header[i]!r}: not a number") from None
                 raise InputError(f"{path}, line {n}, column {header[i]!r}: {f!r} is not a number") from None
-    return Table(path, header, header_at + 1, {u: out[:, k].copy() for k, u in enumerate(used)}, line_no)
+    return Table(path, header, header_at + 1, {u: out[:, k].copy() for k, u in enumerate(used)}, line_no, quote)
