@@ -127,10 +127,13 @@ def test_time_scale_zero_is_rejected_by_the_fmu(fmus: tuple, version: int) -> No
 
 
 @pytest.mark.parametrize("cls", [emgpost_fmu.Fmu2, emgpost_fmu.Fmu3])
-def test_no_compiler_writes_a_source_fmu_that_builds_elsewhere(fmus: tuple, cls: type, tmp_path: Path) -> None:
+def test_no_compiler_writes_a_source_fmu_that_builds_elsewhere(fmus: tuple, cls: type, tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch) -> None:
     traj = fmus[0].trajectory
+    monkeypatch.setenv("CC", "/nonexistent/cc")  # the compiler comes from the environment only (issue 14)
     with pytest.warns(EmgpostWarning, match="no C compiler.*source-only FMU"):
-        (fmu,) = cls().export(traj, tmp_path, {"cc": "/nonexistent/cc", "name": "src_only"})
+        (fmu,) = cls().export(traj, tmp_path, {"name": "src_only"})
+    monkeypatch.delenv("CC")
     names = zipfile.ZipFile(fmu).namelist()
     assert not any(n.startswith("binaries/") for n in names) and any(n.startswith("sources/") for n in names)
     assert validate_fmu(str(fmu)) == []
@@ -222,10 +225,11 @@ def test_fmu_bad_output_and_clash(fmus: tuple, tmp_path: Path) -> None:
     assert (tmp_path / "x_fmi2.fmu").read_bytes() == b"keep" and sorted(p.name for p in tmp_path.iterdir()) == ["x_fmi2.fmu"]
 
 
-def test_compile_failure_is_an_export_error(fmus: tuple, tmp_path: Path) -> None:
+def test_compile_failure_is_an_export_error(fmus: tuple, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     fake = tmp_path / "badcc"
     fake.write_text("#!/bin/sh\necho 'fatal: simulated compiler failure' >&2\nexit 1\n")
     fake.chmod(0o755)
+    monkeypatch.setenv("CC", str(fake))
     with pytest.raises(ExportError, match="simulated compiler failure"):
-        emgpost_fmu.Fmu3().export(fmus[0].trajectory, tmp_path, {"cc": str(fake)})
+        emgpost_fmu.Fmu3().export(fmus[0].trajectory, tmp_path, {})
     assert sorted(p.name for p in tmp_path.iterdir()) == ["badcc"]

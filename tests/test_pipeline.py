@@ -100,7 +100,7 @@ def test_samples_csv_is_consistent(host: Host, tmp_path: Path) -> None:
     )
     text = (out / "samples.csv").read_text().splitlines()
     assert text[1].startswith("# units: t s; position m;")
-    assert text[2].startswith("# tolerance: box: |e| ≤ ρ on each of the 3 axes")
+    assert text[2].startswith("# tolerance: box: |e| <= rho on each of the 3 axes")  # printable ASCII (issue 14)
     header = text[3].split(",")
     assert header == ["t", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "rho"]
     data = np.loadtxt(text[4:], delimiter=",")

@@ -10,33 +10,32 @@ from __future__ import annotations
 
 import contextlib
 import os
-import re
 from collections.abc import Mapping
 from pathlib import Path
 
 from emgpost import atomic
 from emgpost.errors import ExportError, UsageError
+from emgpost.export import escape
 
-_IDENT = re.compile(r"[^A-Za-z0-9_]")
-
-
-def identifier(raw: object, *, what: str, max_len: int, default: str) -> str:
-    """A program/module identifier valid in KRL, RAPID, URScript and C.
+def identifier(raw: object, *, what: str, max_len: int, default: str, lang: str | tuple[str, ...] | None = None) -> str:
+    """A program/module identifier valid in KRL, RAPID, URScript and C (see :mod:`emgpost.export.escape`).
 
     An explicit ``name`` option must already be valid (a silent rename would
-    surprise the operator looking for the file); the default, built from the
-    input file name, is sanitised.
+    surprise the operator looking for the file): ``[A-Za-z][A-Za-z0-9_]*``, at
+    most ``max_len`` characters, not a reserved word of ``lang``. The default,
+    built from the input file name, is input text: it is made into an
+    identifier by :func:`emgpost.export.escape.identifier` (invalid characters
+    become ``_``, a reserved word gets a ``_``), so nothing of it is ever code.
     """
     if raw is None:
-        name = _IDENT.sub("_", default or "emgpost")
-        if not name[:1].isalpha():
-            name = "p" + name
-        return name[:max_len]
-    if not isinstance(raw, str) or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", raw) or len(raw) > max_len:
+        return escape.identifier(default, max_len=max_len, lang=lang)
+    if not escape.is_identifier(raw, max_len=max_len, lang=lang):
+        reserved = isinstance(raw, str) and escape.IDENTIFIER.fullmatch(raw) is not None and len(raw) <= max_len
         raise UsageError(
-            f"{what}: option name must be a letter followed by letters, digits or '_', at most {max_len} characters; got {raw!r}"
+            f"{what}: option name must be a letter followed by letters, digits or '_', at most {max_len} characters"
+            + (", and not a reserved word of the language" if reserved else "") + f"; got {raw!r}"
         )
-    return raw
+    return str(raw)
 
 
 def check_out_dir(out_dir: Path, who: str) -> None:

@@ -10,9 +10,20 @@ FMI headers FMPy ships and packaged with ``sources/`` so other platforms can
 build it (``fmpy compile X.fmu``). Without a compiler (or on a platform this
 does not build for) the FMU is written source-only and a warning says so.
 
-Options: ``name`` (model identifier stem; default from the input file),
-``cc`` (compiler; default ``$CC`` or ``gcc``), ``timing`` (``trajectory``,
-default, or ``demo``: the demonstration's timing whatever the job's law).
+Options: ``name`` (model identifier stem; default from the input file) and
+``timing`` (``trajectory``, default, or ``demo``: the demonstration's timing
+whatever the job's law).
+
+The compiler is ``$CC`` from the environment of whoever runs emgpost, else
+``gcc``; it is never an export option: ``cc`` given as one is refused
+(UsageError), because the exporter cannot tell a command line from a job file
+or a service request, and those must not choose a program to run.
+
+Nothing from the input is C: the generated sources hold numbers and fixed
+text only. Axis names, the source file and the job live in
+modelDescription.xml, written with ElementTree; an axis name that is not an
+identifier (``[A-Za-z][A-Za-z0-9_]*``, see :mod:`emgpost.export.escape`) gets
+the variable name ``axis<i>`` and the variable's description names the axis.
 """
 
 from __future__ import annotations
@@ -31,11 +42,12 @@ import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
-from xml.sax.saxutils import quoteattr
+import xml.etree.ElementTree as ET  # noqa: N817
 
 import numpy as np
 
 from emgpost.errors import EmgpostWarning, ExportError, UsageError
+from emgpost.export import escape
 from emgpost.hookspecs import hookimpl
 from emgpost.trajectory import Trajectory
 from emgpost.types import ExporterCapabilities
@@ -97,83 +109,105 @@ def _units(kind: str) -> tuple[str, str, str]:
     return ("m", "m/s", "m/s2") if kind == "cartesian" else ("rad", "rad/s", "rad/s2")
 
 
-UNIT_DEFS = {"m": 'm="1"', "m/s": 'm="1" s="-1"', "m/s2": 'm="1" s="-2"', "rad": 'rad="1"', "rad/s": 'rad="1" s="-1"',
-             "rad/s2": 'rad="1" s="-2"', "s": 's="1"'}
+UNIT_DEFS = {"m": {"m": "1"}, "m/s": {"m": "1", "s": "-1"}, "m/s2": {"m": "1", "s": "-2"}, "rad": {"rad": "1"},
+             "rad/s": {"rad": "1", "s": "-1"}, "rad/s2": {"rad": "1", "s": "-2"}, "s": {"s": "1"}}
 
 
-def _axis_names(traj: Trajectory) -> list[str]:
-    names = [files.identifier(None, what="fmu", max_len=64, default=a) for a in traj.axes]
-    if len(set(names)) != len(names):
-        names = [f"axis{i}" for i in range(len(names))]  # two axes sanitised to one name
-    return names
+def _axis_names(traj: Trajectory) -> escape.Names:
+    """The FMU's variable-name stems: each axis name that is an identifier, else ``axis<i>`` (the mapping is returned)."""
+    return escape.axis_names(traj.axes, max_len=64)
+
+
+def _xml(root: ET.Element) -> str:
+    ET.indent(root, space="  ")
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def _sub(parent: ET.Element, tag: str, **attrs: str) -> ET.Element:
+    return ET.SubElement(parent, tag, {k: str(v) for k, v in attrs.items()})
 
 
 def model_description(traj: Trajectory, ident: str, guid: str, version: int, sources: list[str],
                       grid: tuple[np.ndarray, ...], timing: str) -> str:
-    """modelDescription.xml for FMI 2.0 or 3.0."""
+    """modelDescription.xml for FMI 2.0 or 3.0, written with ElementTree: input text is attribute data, never markup.
+
+    Axis names that are not identifiers get generated variable names; the
+    description of each such variable states the axis name it stands for.
+    """
     law_name = "demo" if timing == "demo" else getattr(getattr(traj, "time_law", None), "name", "demo")
     duration = float(grid[0][-1])
     units = _units(traj.kind)
     used = {*units, "s"}
+    version_text = str(traj.info.get("emgpost_version", "unknown"))
     desc = (f"B-spline playback of {traj.info.get('source', 'a demonstration')} ({duration:.6g} s, {traj.kind} axes in {traj.units}), "
-            f"emgpost {traj.info.get('emgpost_version', 'unknown')}; time law {law_name!r} run at time_scale*(time - start_time)")
-    tool = f"emgpost {traj.info.get('emgpost_version', 'unknown')}"
-    unit_xml = "".join(f'<Unit name="{u}"><BaseUnit {UNIT_DEFS[u]}/></Unit>' for u in sorted(used))
-    outs = [(f"{a}.{w}", 10 + 3 * i + j, units[j], txt)
-            for i, a in enumerate(_axis_names(traj)) for j, (w, txt) in enumerate((("pos", "position"), ("vel", "velocity"), ("acc", "acceleration")))]
-    stop = f'<DefaultExperiment startTime="0" stopTime="{duration:.17g}" stepSize="{min(0.01, duration / 100):.6g}"/>'
+            f"emgpost {version_text}; time law {law_name!r} run at time_scale*(time - start_time)")
+    names = _axis_names(traj)
+    outs = []
+    for i, (a, raw) in enumerate(zip(names.names, traj.axes, strict=True)):
+        of = "" if a == raw else f" of axis {escape.printable(repr(str(raw)), 200)}"
+        for j, (w, txt) in enumerate((("pos", "position"), ("vel", "velocity"), ("acc", "acceleration"))):
+            outs.append((f"{a}.{w}", 10 + 3 * i + j, units[j], txt + of))
     ts_desc = "playback speed: 1 = the demonstration's own timing, 2 = twice as fast"
+    st_desc = "time at which the playback starts"
+    top = {"fmiVersion": f"{version}.0", "modelName": ident}
+    top["guid" if version == 2 else "instantiationToken"] = guid
+    top.update(description=escape.printable(desc, 2000), generationTool=escape.printable(f"emgpost {version_text}", 200),
+               variableNamingConvention="structured")
     if version == 2:
-        svars = [
-            f'<ScalarVariable name="time_scale" valueReference="1" causality="parameter" variability="fixed" initial="exact" description="{ts_desc}"><Real start="1"/></ScalarVariable>',
-            '<ScalarVariable name="start_time" valueReference="2" causality="parameter" variability="fixed" initial="exact" description="time at which the playback starts"><Real unit="s" start="0"/></ScalarVariable>',
-        ]
-        svars += [f'<ScalarVariable name="{n}" valueReference="{vr}" causality="output" variability="continuous" initial="calculated" '
-                  f'description="{txt}"><Real unit="{u}"/></ScalarVariable>' for n, vr, u, txt in outs]
-        idx = "".join(f'<Unknown index="{3 + k}" dependencies=""/>' for k in range(len(outs)))
-        src = "".join(f'<File name="{s}"/>' for s in sources)
-        return (
-            '<?xml version="1.0" encoding="UTF-8"?>\n'
-            f'<fmiModelDescription fmiVersion="2.0" modelName={quoteattr(ident)} guid="{guid}" description={quoteattr(desc)} '
-            f'generationTool={quoteattr(tool)} variableNamingConvention="structured" numberOfEventIndicators="0">\n'
-            f'  <CoSimulation modelIdentifier="{ident}" canHandleVariableCommunicationStepSize="true" '
-            f'canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="false" canSerializeFMUstate="false">'
-            f'<SourceFiles>{src}</SourceFiles></CoSimulation>\n'
-            f'  <UnitDefinitions>{unit_xml}</UnitDefinitions>\n  {stop}\n'
-            '  <ModelVariables>\n    ' + "\n    ".join(svars) + '\n  </ModelVariables>\n'
-            f'  <ModelStructure><Outputs>{idx}</Outputs><InitialUnknowns>{idx}</InitialUnknowns></ModelStructure>\n'
-            '</fmiModelDescription>\n'
-        )
-    fvars = [
-        '<Float64 name="time" valueReference="0" causality="independent" variability="continuous" unit="s"/>',
-        f'<Float64 name="time_scale" valueReference="1" causality="parameter" variability="fixed" start="1" description="{ts_desc}"/>',
-        '<Float64 name="start_time" valueReference="2" causality="parameter" variability="fixed" unit="s" start="0" description="time at which the playback starts"/>',
-    ]
-    fvars += [f'<Float64 name="{n}" valueReference="{vr}" causality="output" variability="continuous" initial="calculated" unit="{u}" description="{txt}"/>'
-              for n, vr, u, txt in outs]
-    struct = "".join(f'<Output valueReference="{vr}" dependencies=""/>' for _, vr, _, _ in outs)
-    struct += "".join(f'<InitialUnknown valueReference="{vr}" dependencies=""/>' for _, vr, _, _ in outs)
-    return (
-        '<?xml version="1.0" encoding="UTF-8"?>\n'
-        f'<fmiModelDescription fmiVersion="3.0" modelName={quoteattr(ident)} instantiationToken="{guid}" description={quoteattr(desc)} '
-        f'generationTool={quoteattr(tool)} variableNamingConvention="structured">\n'
-        f'  <CoSimulation modelIdentifier="{ident}" canHandleVariableCommunicationStepSize="true" '
-        'canGetAndSetFMUState="false" canSerializeFMUState="false" providesIntermediateUpdate="false" hasEventMode="false"/>\n'
-        f'  <UnitDefinitions>{unit_xml}</UnitDefinitions>\n  {stop}\n'
-        '  <ModelVariables>\n    ' + "\n    ".join(fvars) + '\n  </ModelVariables>\n'
-        f'  <ModelStructure>{struct}</ModelStructure>\n'
-        '</fmiModelDescription>\n'
-    )
+        top["numberOfEventIndicators"] = "0"
+    root = ET.Element("fmiModelDescription", top)
+    cs_attrs = {"modelIdentifier": ident, "canHandleVariableCommunicationStepSize": "true"}
+    if version == 2:
+        cs_attrs.update(canNotUseMemoryManagementFunctions="true", canGetAndSetFMUstate="false", canSerializeFMUstate="false")
+        cs = _sub(root, "CoSimulation", **cs_attrs)
+        files_el = _sub(cs, "SourceFiles")
+        for src in sources:
+            _sub(files_el, "File", name=src)
+    else:
+        cs_attrs.update(canGetAndSetFMUState="false", canSerializeFMUState="false", providesIntermediateUpdate="false",
+                        hasEventMode="false")
+        _sub(root, "CoSimulation", **cs_attrs)
+    unit_defs = _sub(root, "UnitDefinitions")
+    for u in sorted(used):
+        _sub(_sub(unit_defs, "Unit", name=u), "BaseUnit", **UNIT_DEFS[u])
+    _sub(root, "DefaultExperiment", startTime="0", stopTime=f"{duration:.17g}", stepSize=f"{min(0.01, duration / 100):.6g}")
+    mv = _sub(root, "ModelVariables")
+    ms = _sub(root, "ModelStructure")
+    if version == 2:
+        def scalar(name: str, vr: int, real: dict[str, str], **attrs: str) -> None:
+            _sub(_sub(mv, "ScalarVariable", name=name, valueReference=str(vr), **attrs), "Real", **real)
+
+        scalar("time_scale", 1, {"start": "1"}, causality="parameter", variability="fixed", initial="exact", description=ts_desc)
+        scalar("start_time", 2, {"unit": "s", "start": "0"}, causality="parameter", variability="fixed", initial="exact",
+               description=st_desc)
+        for n, vr, u, txt in outs:
+            scalar(n, vr, {"unit": u}, causality="output", variability="continuous", initial="calculated", description=txt)
+        for tag in ("Outputs", "InitialUnknowns"):
+            el = _sub(ms, tag)
+            for k in range(len(outs)):
+                _sub(el, "Unknown", index=str(3 + k), dependencies="")
+    else:
+        _sub(mv, "Float64", name="time", valueReference="0", causality="independent", variability="continuous", unit="s")
+        _sub(mv, "Float64", name="time_scale", valueReference="1", causality="parameter", variability="fixed", start="1",
+             description=ts_desc)
+        _sub(mv, "Float64", name="start_time", valueReference="2", causality="parameter", variability="fixed", unit="s",
+             start="0", description=st_desc)
+        for n, vr, u, txt in outs:
+            _sub(mv, "Float64", name=n, valueReference=str(vr), causality="output", variability="continuous",
+                 initial="calculated", unit=u, description=txt)
+        for tag in ("Output", "InitialUnknown"):
+            for _, vr, _, _ in outs:
+                _sub(ms, tag, valueReference=str(vr), dependencies="")
+    return _xml(root)
 
 
 def build_description(ident: str, sources: list[str]) -> str:
     """sources/buildDescription.xml (FMI 3.0)."""
-    files_xml = "".join(f'<SourceFile name="{s}"/>' for s in sources)
-    return (
-        '<?xml version="1.0" encoding="UTF-8"?>\n<fmiBuildDescription fmiVersion="3.0">\n'
-        f'  <BuildConfiguration modelIdentifier="{ident}"><SourceFileSet language="C99">{files_xml}</SourceFileSet></BuildConfiguration>\n'
-        '</fmiBuildDescription>\n'
-    )
+    root = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
+    fset = _sub(_sub(root, "BuildConfiguration", modelIdentifier=ident), "SourceFileSet", language="C99")
+    for src in sources:
+        _sub(fset, "SourceFile", name=src)
+    return _xml(root)
 
 
 class _Fmu:
@@ -184,6 +218,11 @@ class _Fmu:
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
         """Write ``<name>_fmi<version>.fmu``."""
         files.check_out_dir(out_dir, self.name)
+        if "cc" in options:
+            raise UsageError(
+                f"{self.name}: export option cc is refused (an export option, e.g. [export_options.{self.name}] in a job "
+                "file, must not choose a program to run); set $CC in the environment instead"
+            )
         stem = files.identifier(options.get("name"), what=self.name, max_len=48, default=str(trajectory.info.get("job", "emgpost")))
         ident = f"{stem}_fmi{self.version}"
         fname = f"{ident}.fmu"
@@ -197,8 +236,9 @@ class _Fmu:
         digest = hashlib.sha256(b"".join(np.ascontiguousarray(x).tobytes() for x in (s.knots, s.coef, *grid))
                                 + repr((trajectory.axes, self.version)).encode())
         guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=5)) + "}"
-        comment = (f"emgpost {trajectory.info.get('emgpost_version', 'unknown')}: FMI {self.version}.0 CS playback of "
-                   f"{trajectory.info.get('source', '?')}; axes {', '.join(trajectory.axes)} in {trajectory.units}").replace("*/", "")
+        # no input text in the C sources: names, units and the source file are in modelDescription.xml (ElementTree)
+        comment = (f"emgpost {trajectory.info.get('emgpost_version', 'unknown')}: FMI {self.version}.0 CS playback of a "
+                   f"B-spline, {len(trajectory.axes)} axes; names, units and source in modelDescription.xml")
         model_c = csource.model_source(s, grid, guid, self.version, comment)
         types_h = (hdr / f"fmi{self.version}FunctionTypes.h").read_text()
         stubs_c = f'#include <stddef.h>\n#include "fmi{self.version}Functions.h"\n' + csource.stubs(types_h, csource.implemented(model_c), self.version)
@@ -225,7 +265,7 @@ class _Fmu:
     def _compile(self, ident: str, sources: dict[str, str], hdr: Path, options: Mapping[str, Any]) -> tuple[str, bytes] | None:
         """(zip member, shared library) or None (source-only FMU, with a warning saying why)."""
         plat = _platform(self.version)
-        cc = options.get("cc") or os.environ.get("CC") or "gcc"
+        cc = os.environ.get("CC") or "gcc"  # never from an option: see the module docstring
         exe = shutil.which(str(cc))
         if plat is None or exe is None:
             why = (f"no C compiler {cc!r} found" if exe is None else f"emgpost does not build binaries for {platform.system()} {platform.machine()}")

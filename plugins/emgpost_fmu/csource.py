@@ -24,6 +24,7 @@ import re
 
 import numpy as np
 
+from emgpost.export import escape
 from emgpost.spline import BSpline
 
 EVAL = r"""
@@ -325,7 +326,7 @@ def model_source(spline: BSpline, law: tuple[np.ndarray, np.ndarray, np.ndarray,
     d0, d1, d2 = spline, spline.derivative(1), spline.derivative(2)
     dim = spline.coef.shape[1]
     parts = [
-        f"/* {header_comment} */",
+        f"/* {escape.c_comment(header_comment)} */",  # fixed text from the exporter; escaped all the same
         "#include <stdlib.h>", "#include <string.h>",
         f'#include "fmi{version}Functions.h"',
         f'#define GUID "{guid}"',

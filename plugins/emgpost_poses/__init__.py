@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from emgpost.errors import ExportError, UsageError
+from emgpost.export import escape
 from emgpost.hookspecs import hookimpl
 from emgpost.trajectory import Trajectory
 from emgpost.types import ExporterCapabilities, FloatArray
@@ -90,15 +91,20 @@ class PosesCsv:
         """Write the CSV."""
         files.check_out_dir(out_dir, self.name)
         s = sample(trajectory, options, self.name)
-        ax = trajectory.axes
+        names = escape.axis_names(trajectory.axes)  # input text: column names are identifiers, the rest comments
+        ax = names.names
         cols = ["t", *ax, *(["qx", "qy", "qz", "qw"] if s["quat"] is not None else []), *(f"v{a}" for a in ax), *(f"a{a}" for a in ax), "rho"]
         u = trajectory.units
         buf = io.StringIO()
-        buf.write(f"# emgpost {trajectory.info.get('emgpost_version', 'unknown')} poses of {trajectory.info.get('source', '?')} at {s['rate']:g} Hz\n")
-        buf.write(f"# units: t s; position {u}; quaternion x y z w; velocity {u}/s; acceleration {u}/s^2; rho {u}\n")
-        buf.write(f"# {s['note']}\n")
-        buf.write("# peaks: " + ", ".join(f"{k} {v:.6g}" for k, v in s["peaks"].items()) + f" ({u}/s, {u}/s^2, {u}/s^3)\n")
-        buf.write(",".join(cols) + "\n")
+        preamble = [
+            f"emgpost {trajectory.info.get('emgpost_version', 'unknown')} poses of {trajectory.info.get('source', '?')} at {s['rate']:g} Hz",
+            f"units: t s; position {u}; quaternion x y z w; velocity {u}/s; acceleration {u}/s^2; rho {u}",
+            str(s["note"]),
+            "peaks: " + ", ".join(f"{k} {v:.6g}" for k, v in s["peaks"].items()) + f" ({u}/s, {u}/s^2, {u}/s^3)",
+            *names.notes("column"),
+        ]
+        buf.writelines(escape.csv_comment(line) + "\n" for line in preamble)
+        buf.write(",".join(map(escape.csv_cell, cols)) + "\n")
         parts = [s["t"][:, None], s["pos"], *([s["quat"]] if s["quat"] is not None else []), s["vel"], s["acc"], s["rho"][:, None]]
         np.savetxt(buf, np.hstack(parts), delimiter=",", fmt="%.17g")
         return files.write_all(out_dir, {f"{s['name']}_poses.csv": buf.getvalue()}, self.name)

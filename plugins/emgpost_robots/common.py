@@ -31,7 +31,7 @@ import numpy as np
 
 from emgpost import atomic
 from emgpost.errors import ExportError, UsageError
-from emgpost.export import program
+from emgpost.export import escape, program
 from emgpost.export.paths import Certificate, ProgramPath
 from emgpost.export.viapoints import ViaPoints
 from emgpost.orientation import make_continuous
@@ -57,6 +57,7 @@ class ProgramOptions:
     chord_share: float
     orientation: str | FloatArray  # "auto" | "demo" | "down" | (4,) quaternion x y z w
     max_points: int | None = None  # point budget: more needed is an error, never a looser path
+    name_from: str | None = None  # the input name (job/file) the program name was generated from, when it differs
 
 
 def fmt(value: float, decimals: int) -> str:
@@ -98,7 +99,10 @@ def require_cartesian(traj: Trajectory, who: str, hint: str = "") -> None:
 
 def program_options(traj: Trajectory, options: Mapping[str, Any], who: str, *, max_name: int = 24) -> ProgramOptions:
     """Parse and check the common options."""
-    name = identifier(options.get("name"), what=who, max_len=max_name, default=str(traj.info.get("job", "emgpost")))
+    job = str(traj.info.get("job", "emgpost"))
+    lang = "urscript" if who.startswith("urscript") else who if who in escape.RESERVED else None
+    name = identifier(options.get("name"), what=who, max_len=max_name, default=job, lang=lang)
+    name_from = job if options.get("name") is None and name != job else None
     law = getattr(traj, "time_law", None)
     # a constant-speed time law already says how fast the operator wants the path run
     default_speed = float(law.info.get("speed", 0.1)) if law is not None and law.name == "constant-speed" else 0.1
@@ -132,7 +136,8 @@ def program_options(traj: Trajectory, options: Mapping[str, Any], who: str, *, m
     budget = options.get("max_points")
     if budget is not None and (isinstance(budget, bool) or not isinstance(budget, int) or budget < 2):
         raise UsageError(f"{who}: option max_points must be an integer >= 2 (the most points the program may have), got {budget!r}")
-    return ProgramOptions(name=name, speed=speed, blend_cap=cap, chord_share=chord, orientation=orientation, max_points=budget)
+    return ProgramOptions(name=name, speed=speed, blend_cap=cap, chord_share=chord, orientation=orientation, max_points=budget,
+                          name_from=name_from)
 
 
 def u_of_t(traj: Trajectory, t: FloatArray) -> FloatArray:
@@ -251,7 +256,14 @@ def header(traj: Trajectory, vp: ViaPoints, opts: ProgramOptions, *, language: s
                     if vp.path.quat is not None else ""),
         f"speed: {opts.speed:g} m/s constant along the path (the demonstration's timing is not reproduced)",
     ]
+    if opts.name_from is not None:
+        lines.append(name_note(opts))
     return [printable(line) for line in lines]
+
+
+def name_note(opts: ProgramOptions) -> str:
+    """The header line saying which input name a generated program name stands for."""
+    return escape.printable(f"program name {opts.name} generated from the input name {opts.name_from!r}", 200)
 
 
 def _largest(traj: Trajectory, unit: str) -> str:
@@ -266,11 +278,8 @@ def _largest(traj: Trajectory, unit: str) -> str:
 
 
 def printable(text: str) -> str:
-    """One line of printable ASCII: no line breaks, carriage returns or control characters reach a program."""
-    text = str(text).translate(_ASCII)
-    return "".join(ch if " " <= ch <= "~" else "?" for ch in text)
+    """One line of printable ASCII: no line breaks, carriage returns or control characters reach a program.
 
-
-_ASCII = str.maketrans({"ρ": "rho", "ε": "eps", "δ": "delta", "σ": "sigma", "β": "beta", "λ": "lambda", "μ": "mu",
-                        "√": "sqrt", "≤": "<=", "≥": ">=", "²": "^2", "·": "*", "×": "x", "°": " deg", "–": "-", "—": "-",
-                        "…": "...", "µ": "u"})
+    The one implementation is :func:`emgpost.export.escape.printable`.
+    """
+    return escape.printable(text)

@@ -32,6 +32,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from emgpost.errors import ExportError, UsageError
+from emgpost.export import escape
 from emgpost.export.paths import ProgramPath
 from emgpost.trajectory import Trajectory
 from emgpost.types import ExporterCapabilities, FloatArray
@@ -143,7 +144,7 @@ class Krl:
             certificate=f"{opts.name}.{self.name}.certificate.json", ori_note=ori_note, model=model_text,
         )
         head.append(f"frames: $TOOL = TOOL_DATA[{tool}], $BASE = {'$NULLFRAME (robot base)' if base == 0 else f'BASE_DATA[{base}]'}")
-        comments = [f"; {line}" for line in head]
+        comments = [escape.krl_comment(line) for line in head]  # input text reaches the program only here
         names = [f"XP{i + 1}" for i in range(vp.kept)]
         dat = ["&ACCESS RVP", "&REL 1", f"DEFDAT {opts.name} PUBLIC", *comments]
         dat += [f"DECL E6POS {n}={e6pos(mm[i], abc[i])}" for i, n in enumerate(names)]

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from emgpost.errors import ExportError, UsageError
+from emgpost.export import escape
 from emgpost.export.paths import ProgramPath
 from emgpost.trajectory import Trajectory
 from emgpost.types import ExporterCapabilities
@@ -120,7 +121,7 @@ class Rapid:
             mm = floor_to(float(vp.blend[i]) * 1e3, 1)
             zones.append("fine" if i == vp.kept - 1 or mm <= 0 else zone_name(mm))
         lines = [f"MODULE {opts.name}"]
-        lines += [f"    ! {h}" for h in head]
+        lines += [escape.rapid_comment(h, "    ") for h in head]  # input text reaches the module only here
         v = opts.speed * 1e3
         lines.append(f"    CONST speeddata vEmg := [{fmt(v, 1)},500,5000,1000];")
         for z in sorted({z for z in zones if z != "fine"}, key=lambda s: float(s[2:].replace("_", "."))):

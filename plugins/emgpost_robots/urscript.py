@@ -31,6 +31,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from emgpost.errors import ExportError, UsageError
+from emgpost.export import escape
 from emgpost.export.paths import ProgramPath
 from emgpost.orientation import make_continuous
 from emgpost.trajectory import Trajectory
@@ -166,7 +167,7 @@ class UrScript:
             model="movep: straight segments at constant tool speed, circular blends of radius r (rounded down to 1 um)",
         )
         head.append("tcp: " + ("set by this program" if tcp else "the installation's TCP (option tcp not given)"))
-        body = [f"def {opts.name}():", *(f"  # {h}" for h in head), *tcp]
+        body = [f"def {opts.name}():", *(escape.urscript_comment(h, "  ") for h in head), *tcp]
         body.append(f"  movej(get_inverse_kin({pose(vp.points[0], rv[0])}), a=0.5, v=0.25)")
         for i in range(1, vp.kept):
             r = 0.0 if i == vp.kept - 1 else floor_to(float(vp.blend[i]), 6)
@@ -214,10 +215,12 @@ class UrServoj:
             f"stream: {len(t)} cycles at {rate:g} Hz of the fitted spline, time law "
             f"{getattr(getattr(trajectory, 'time_law', None), 'name', 'demo')!r} ({trajectory.duration:.3f} s)",
         ]
+        if opts.name_from is not None:
+            head.append(common.name_note(opts))
         body: list[str]
         if joint:
             head.append("units: joint positions rad, t s")
-            body = [f"def {opts.name}_servoj():", *(f"  # {common.printable(h)}" for h in head)]
+            body = [f"def {opts.name}_servoj():", *(escape.urscript_comment(h, "  ") for h in head)]
             rows = common.fmt_rows(pos, 6)
             body.append(f"  movej([{rows[0]}], a=0.5, v=0.25)")
             body += [f"  servoj([{r}], {servo})" for r in rows]
@@ -225,7 +228,7 @@ class UrServoj:
             quat, ori_note = common.orientations_at_times(trajectory, t, opts)
             rv = rotvecs(quat)
             head += ["units: poses m and rotation vector rad (base frame), t s", ori_note]
-            body = [f"def {opts.name}_servoj():", *(f"  # {common.printable(h)}" for h in head), *_tcp_line(options, who)]
+            body = [f"def {opts.name}_servoj():", *(escape.urscript_comment(h, "  ") for h in head), *_tcp_line(options, who)]
             vals = np.column_stack([pos, rv])
             body.append(f"  movej(get_inverse_kin(p[{common.fmt_rows(vals[:1], 6)[0]}]), a=0.5, v=0.25)")
             body.append("  q = get_actual_joint_positions()")

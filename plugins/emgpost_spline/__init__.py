@@ -11,6 +11,7 @@ import numpy as np
 
 from emgpost import atomic
 from emgpost.errors import UsageError
+from emgpost.export import escape
 from emgpost.hookspecs import hookimpl
 from emgpost.trajectory import Trajectory
 from emgpost.types import ExporterCapabilities
@@ -74,15 +75,19 @@ class SamplesCsv:
         pos, vel, acc = trajectory.position(t), trajectory.velocity(t), trajectory.acceleration(t)
         rho = trajectory.tolerance_at(t)
         u = trajectory.units
-        ax = trajectory.axes
+        names = escape.axis_names(trajectory.axes)  # input text: column names are identifiers, the rest comments
+        ax = names.names
         cols = ["t", *ax, *(f"v{a}" for a in ax), *(f"a{a}" for a in ax), "rho"]
         quat = trajectory.quaternion(t)
         if quat is not None:
             cols += ["qx", "qy", "qz", "qw"]
-        head = (f"# emgpost {trajectory.info.get('emgpost_version', '')} samples of {trajectory.info.get('source', '')}\n"
-                f"# units: t s; position {u}; velocity {u}/s; acceleration {u}/s^2; rho {u}; rate {float(rate):g} Hz; "
-                f"time law {trajectory.time_law.name}" + ("; orientation quaternion x y z w" if quat is not None else "") + "\n"
-                + _tolerance_line(trajectory) + ",".join(cols) + "\n")
+        preamble = [
+            f"emgpost {trajectory.info.get('emgpost_version', '')} samples of {trajectory.info.get('source', '')}",
+            f"units: t s; position {u}; velocity {u}/s; acceleration {u}/s^2; rho {u}; rate {float(rate):g} Hz; "
+            f"time law {trajectory.time_law.name}" + ("; orientation quaternion x y z w" if quat is not None else ""),
+            *_tolerance_line(trajectory), *names.notes("column"),
+        ]
+        head = "".join(escape.csv_comment(line) + "\n" for line in preamble) + ",".join(map(escape.csv_cell, cols)) + "\n"
         table = np.column_stack([t, pos, vel, acc, rho] + ([quat] if quat is not None else []))
         from emgpost_spline.gformat import format_table  # its tables cost a few ms: not at plugin load
 
@@ -92,12 +97,12 @@ class SamplesCsv:
         return [path]
 
 
-def _tolerance_line(trajectory: Trajectory) -> str:
-    """``# tolerance: …``: the straight-line meaning of ρ and the largest tolerance used (older trajectories: empty)."""
+def _tolerance_line(trajectory: Trajectory) -> list[str]:
+    """``tolerance: …``: the straight-line meaning of ρ and the largest tolerance used (older trajectories: none)."""
     info = trajectory.info
     meaning = info.get("tolerance_meaning")
     if not meaning:
-        return ""
+        return []
     u = trajectory.units
     parts = [str(meaning).replace("\n", " ")]
     bound = info.get("straight_line_bound_max_m")
@@ -106,7 +111,7 @@ def _tolerance_line(trajectory: Trajectory) -> str:
     top = info.get("largest_tolerance_used_m")
     if isinstance(top, int | float):
         parts.append(f"largest tolerance used after any scale {top:.6g} {u}")
-    return "# tolerance: " + "; ".join(parts) + "\n"
+    return ["tolerance: " + "; ".join(parts)]
 
 
 def _law(trajectory: Trajectory) -> dict[str, Any]:
