@@ -192,7 +192,7 @@ def test_option_strings_are_refused_or_valid(name: str, options: list[str], cart
             continue
         if key == "name" and escape.is_identifier(value, max_len=MAX_NAME[name], lang="urscript" if name.startswith("urscript") else name):
             continue
-        if key in ("tool", "wobj") and re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,31}", value):
+        if key in ("tool", "wobj") and (value == f"{key}0" or escape.is_identifier(value, max_len=32, lang="rapid")):
             continue
         with pytest.raises(UsageError):
             _refused(EXPORTERS[name](), cart, {key: value})
@@ -206,6 +206,12 @@ def _refused(exporter: Any, traj: Trajectory, options: dict[str, Any]) -> None:
             assert not os.listdir(tmp), "a refused option left files behind"
 
 
+def test_rapid_tool_and_wobj_are_not_keywords(cart: Trajectory) -> None:
+    for key, value in (("tool", "MoveL"), ("wobj", "ENDPROC"), ("tool", "fine")):
+        with pytest.raises(UsageError, match="not a RAPID"):
+            _refused(emgpost_robots.Rapid(), cart, {key: value})
+
+
 def test_reserved_program_names_are_not_code(cart: Trajectory) -> None:
     """A demo named movep.csv must not define a URScript function movep that its own motion calls."""
     for name, job in (("urscript", "movep"), ("krl", "END"), ("rapid", "MODULE"), ("urscript", "end")):
@@ -214,6 +220,8 @@ def test_reserved_program_names_are_not_code(cart: Trajectory) -> None:
         assert prog.lower() != job.lower()
         head = "\n".join(texts[next(k for k in texts if k.endswith(EXT[name][0]))].splitlines()[:30])
         assert "generated from the input name" in head
+        (cert,) = [json.loads(v) for k, v in texts.items() if k.endswith(".certificate.json")]
+        assert cert["generated_names"]["program"] == {"name": prog, "input": job}
 
 
 # ------------------------------------------------------------------ CSV

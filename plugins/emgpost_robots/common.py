@@ -261,6 +261,11 @@ def header(traj: Trajectory, vp: ViaPoints, opts: ProgramOptions, *, language: s
     return [printable(line) for line in lines]
 
 
+def name_record(opts: ProgramOptions) -> dict[str, Any]:
+    """Certificate entry recording a generated program name and the input name it stands for (empty when none was generated)."""
+    return {} if opts.name_from is None else {"generated_names": {"program": {"name": opts.name, "input": opts.name_from}}}
+
+
 def name_note(opts: ProgramOptions) -> str:
     """The header line saying which input name a generated program name stands for."""
     return escape.printable(f"program name {opts.name} generated from the input name {opts.name_from!r}", 200)

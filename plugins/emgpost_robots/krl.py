@@ -172,5 +172,5 @@ class Krl:
         out = {f"{opts.name}.src": "\r\n".join(src) + "\r\n", f"{opts.name}.dat": "\r\n".join(dat) + "\r\n"}
         return common.write_certified(
             trajectory, out_dir, out, self.name, opts.name, parse=lambda texts: parse(texts, vp.index),
-            assumptions=ASSUMPTIONS[motion], check_orientation=vp.path.quat is not None, extra={"motion": motion},
+            assumptions=ASSUMPTIONS[motion], check_orientation=vp.path.quat is not None, extra={"motion": motion, **common.name_record(opts)},
         )

@@ -38,8 +38,10 @@ EAX = "[9E+09,9E+09,9E+09,9E+09,9E+09,9E+09]"  # no external axes
 
 def _ident(options: Mapping[str, Any], key: str, default: str) -> str:
     v = options.get(key, default)
-    if not isinstance(v, str) or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,31}", v):
-        raise UsageError(f"rapid: option {key} must be a RAPID identifier (letter, then letters/digits/_; <= 32), got {v!r}")
+    if not isinstance(v, str) or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,31}", v) or (
+            v != default and not escape.is_identifier(v, max_len=32, lang="rapid")):
+        raise UsageError(f"rapid: option {key} must be a RAPID identifier (letter, then letters/digits/_; <= 32; not a RAPID "
+                         f"keyword or a name the module uses), got {v!r}")
     return v
 
 
@@ -136,4 +138,5 @@ class Rapid:
         return common.write_certified(
             trajectory, out_dir, {f"{opts.name}.mod": "\n".join(lines) + "\n"}, self.name, opts.name,
             parse=lambda texts: parse(texts, vp.index), assumptions=ASSUMPTIONS, check_orientation=vp.path.quat is not None,
+            extra=common.name_record(opts),
         )

@@ -176,7 +176,7 @@ class UrScript:
         return common.write_certified(
             trajectory, out_dir, {f"{opts.name}.script": _lines(body)}, self.name, opts.name,
             parse=lambda texts: parse_movep(texts, vp.index), assumptions=MOVEP_ASSUMPTIONS,
-            check_orientation=vp.path.quat is not None,
+            check_orientation=vp.path.quat is not None, extra=common.name_record(opts),
         )
 
 
@@ -241,5 +241,5 @@ class UrServoj:
         return common.write_certified(
             trajectory, out_dir, {f"{opts.name}_servoj.script": _lines(body)}, who, opts.name,
             parse=lambda texts: parse_servoj(texts, u, joint), assumptions=SERVOJ_ASSUMPTIONS, check_orientation=fitted,
-            extra={"servo_rate_hz": rate},
+            extra={"servo_rate_hz": rate, **common.name_record(opts)},
         )
