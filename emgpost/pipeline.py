@@ -109,7 +109,7 @@ MAX_RATE_HZ = 100_000.0  # sampled exports
 MAX_FACETS = 4096  # inscribed polytope facets
 MAX_N_START = 10_000_000  # before the read; after it, at most the number of samples
 MAX_AXES = 64  # entries of --vmax/--amax/--axis-scale
-EXPORT_FLOATS_PER_SAMPLE = 30  # float64 values a sampled exporter holds per output sample (t, pos, quat, vel, acc, ρ, …)
+EXPORT_FLOATS_PER_SAMPLE = 64  # bytes/8 a sampled export holds per output sample (measured ~60: spline-json + samples-csv arrays and text)
 FACET_FLOATS = 4  # float64 values per (sample, facet) row of an inscribed polytope (G row entries and h)
 _BOUNDS: dict[str, tuple[str, float, float, bool]] = {
     # JobOptions field: (option as the user names it, low, high, low is exclusive)
@@ -162,6 +162,18 @@ def _export_rates(opts: JobOptions) -> list[tuple[str, float]]:
     return out
 
 
+def _output_duration(opts: JobOptions, demo: Demonstration) -> tuple[float, str]:
+    """An estimate of the trajectory's duration (s) under its time law, and what it is."""
+    duration = max(float(demo.duration), 0.0)
+    if opts.time_law == "demo" or demo.n < 2:
+        return duration, "demonstration"
+    q = np.asarray(demo.q, dtype=np.float64)
+    length = float(np.sum(np.linalg.norm(np.diff(q, axis=0), axis=1)))  # the fit stays within ρ of this path
+    if opts.time_law == "constant-speed":
+        return length / opts.speed + opts.speed / opts.accel, "constant-speed trajectory (estimate)"
+    return max(length / min(opts.vmax), 2.0 * math.sqrt(length / min(opts.amax))), "time-optimal trajectory (estimate)"
+
+
 def _check_sizes(opts: JobOptions, demo: Demonstration) -> None:
     """Refuse options whose arrays for this input would pass the memory limit (exit 2, with the estimate)."""
     limit = memory_limit()
@@ -174,13 +186,17 @@ def _check_sizes(opts: JobOptions, demo: Demonstration) -> None:
 
     if opts.n_start is not None and opts.n_start > demo.n:
         raise UsageError(f"--n-start (n_start) must be at most the number of samples ({demo.n}), got {opts.n_start}")
-    duration = max(float(demo.duration), 0.0)
-    for name, rate in _export_rates(opts):
+    duration, span = _output_duration(opts, demo)
+    rates = _export_rates(opts)
+    if not rates and opts.time_law != "demo" and demo.duration > 0:  # sampled exports default to the demonstration's rate
+        rates = [(f"--time-law {opts.time_law} (--speed/--accel/--vmax/--amax)", (demo.n - 1) / float(demo.duration))]
+    for name, rate in rates:
         need = duration * rate * EXPORT_FLOATS_PER_SAMPLE * 8.0
         if need > limit:
             most = limit / (max(duration, 1e-9) * EXPORT_FLOATS_PER_SAMPLE * 8.0)
-            refuse(name, need, f"{rate:g} Hz over the {duration:.4g} s demonstration ({duration * rate:.3g} samples)",
-                   f"use a rate of at most {most:.4g} Hz")
+            fix = (f"use a rate of at most {most:.4g} Hz" if name.startswith(("--rate", "export option"))
+                   else "use faster limits or --rate to sample less often")
+            refuse(name, need, f"{rate:g} Hz over the {duration:.4g} s {span} ({duration * rate:.3g} samples)", fix)
     if opts.facets is not None:
         need = float(demo.n) * opts.facets * FACET_FLOATS * 8.0
         if need > limit:
@@ -281,7 +297,7 @@ def _read(job: Job, host: Host) -> tuple[Demonstration, str]:
 
     for key in recording.FILE_OPTIONS:
         if job.options.reader_options.get(key) not in (None, ""):
-            recording.option_file(path, job.options.reader_options[key], key)
+            recording.option_file(path, job.options.reader_options[key], key, must_exist=False)
     try:
         demo = reader.read(path, job.options.reader_options)
     except EmgpostError:

@@ -456,7 +456,7 @@ def inside_input_folder(path: Path, candidate: Path) -> bool:
         return False
 
 
-def option_file(path: Path, given: object, key: str) -> Path:
+def option_file(path: Path, given: object, key: str, *, must_exist: bool = True) -> Path:
     """The file a reader option ``key=given`` names, confined to the input's folder.
 
     Relative names are taken relative to the input's folder; an absolute name,
@@ -477,7 +477,7 @@ def option_file(path: Path, given: object, key: str) -> Path:
             f"put the file beside {Path(path).name} and give its name (symlinks are followed before this check)"
         )
     resolved = p.resolve()
-    if not resolved.is_file():
+    if must_exist and not resolved.is_file():
         raise InputError(f"{path}: the {key.upper() if key == 'mvc' else key} file {p} given with --reader-option {key}= does not exist")
     return resolved
 
@@ -948,9 +948,15 @@ def _mvc_from_file(path: Path, o: Options, opener: Callable[[Path], Any] | None)
         raise InputError(f"{path}: the MVC file {p} must be a CSV for this reader")
     with contextlib.closing(opener(p)) as src:
         topics = src.topics()
-        name = o.mvc_topic if o.mvc_topic and o.mvc_topic in topics else (
-            select_optional(p, topics, None, "mvc_topic", lambda t: "mvc" in t, [])
-            or select_optional(p, topics, None, "emg_topic", lambda t: "emg" in t and "sigma" not in t, []))
+        name = o.mvc_topic if o.mvc_topic and o.mvc_topic in topics else None
+        for option, match in (("mvc_topic", lambda t: "mvc" in t), ("emg_topic", lambda t: "emg" in t and "sigma" not in t)):
+            if name:
+                break
+            found = sorted(t for t in topics if match(t.lower()))
+            if len(found) > 1:  # the topic names of a file that is not the input are not listed
+                raise InputError(f"{p}: {len(found)} candidate topics for {option.removesuffix('_topic')} in the MVC file; "
+                                 "set the reader option mvc_topic=TOPIC")
+            name = found[0] if found else None
         if not name:
             # Not the input: its topic names are not echoed (errors quote only the input's contents).
             raise InputError(f"{p}: no MVC or EMG topic in the MVC file ({len(topics)} topic(s)); set mvc_topic=TOPIC")

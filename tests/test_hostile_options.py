@@ -228,9 +228,9 @@ def test_numeric_bounds(extra: list[str], names: list[str], tmp_path: Path, caps
 
 def test_memory_estimate_refuses_before_allocating(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("EMGPOST_MEMORY_LIMIT_GB", "0.001")  # 1 MB: the 0.49 s demo at 10 kHz needs 1.2 MB
+    monkeypatch.setenv("EMGPOST_MEMORY_LIMIT_GB", "0.001")  # 1 MB: the 0.49 s demo at 10 kHz needs 2.5 MB
     text = _refused(capsys, tmp_path, ["--rate", "1e4"], "--rate", "GB", "EMGPOST_MEMORY_LIMIT_GB", "at most")
-    assert "would need about 0.00118 GB" in text
+    assert "would need about 0.00251 GB" in text
     text = _refused(capsys, tmp_path, ["--facets", "4096"], "--facets", "GB", "use at most")
     monkeypatch.setenv("EMGPOST_MEMORY_LIMIT_GB", "lots")
     _refused(capsys, tmp_path, [], "EMGPOST_MEMORY_LIMIT_GB")
@@ -263,3 +263,12 @@ def test_memory_error_is_a_clean_error(tmp_path: Path, capsys: pytest.CaptureFix
     text = _refused(capsys, tmp_path, [], "out of memory", "reduce --rate", rc_want=1)
     assert "Internal error" not in text and "MemoryError" not in text
     assert len(text.strip().splitlines()) == 1
+
+
+def test_a_slow_time_law_is_estimated_too(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # 50 samples at 100 Hz over ~0.06 m of path: at 1 nm/s the constant-speed trajectory lasts ~6e7 s.
+    text = _refused(capsys, tmp_path, ["--time-law", "constant-speed", "--speed", "1e-9"], "--time-law constant-speed",
+                    "constant-speed trajectory (estimate)", "GB")
+    assert "--speed" in text
+    text = _refused(capsys, tmp_path, ["--time-law", "constant-speed", "--speed", "1e-7", "--rate", "100"], "--rate",
+                    "at most")
