@@ -51,7 +51,7 @@ def file_mode() -> int:
     return 0o666 & ~umask()
 
 
-def mkdtemp(prefix: str, suffix: str, dir: str | os.PathLike[str]) -> str:  # noqa: A002 - tempfile's name
+def mkdtemp(prefix: str, suffix: str, dir: str | os.PathLike[str]) -> str:
     """``tempfile.mkdtemp`` whose directory is ``0o777 & ~umask`` (mkdtemp's own is 0700)."""
     path = tempfile.mkdtemp(prefix=prefix, suffix=suffix, dir=dir)
     os.chmod(path, 0o777 & ~umask())
