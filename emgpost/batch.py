@@ -9,16 +9,24 @@ a hidden sibling directory and renamed into place only when whole, so OUT
 never holds a partial output set; re-running skips inputs whose output set
 is complete and current (same input hash, same config).
 
+Only regular files are read (``inputs.refusal``: FIFOs, devices, sockets and
+symlinks leading out of DIR are refused unopened); each real path is taken
+once; every input gets its own output folder; each job runs in a worker
+process that dies with its parent and is killed past ``timeout`` seconds.
+
 ``convert`` is the one-job building block the watch service uses too.
 """
 
 from __future__ import annotations
 
-import concurrent.futures as cf
+import errno
 import hashlib
 import json
 import os
 import shutil
+import signal
+import stat
+import sys
 import tempfile
 import time
 import traceback
@@ -27,13 +35,30 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from emgpost import atomic, config, manifest, pipeline, plugins
+from emgpost import atomic, config, inputs, manifest, pipeline, plugins
 from emgpost.errors import EmgpostError, UsageError
 
 BATCH_FILE = "emgpost-batch.json"
 COMPANIONS = (".emg", ".mvc")  # <stem>.emg.csv, <stem>.mvc.csv travel with <stem>.csv
 TEMP_SUFFIXES = (".part", ".tmp", ".partial", ".crdownload", ".swp", "~")
 EXECUTORS = ("process", "dask", "ray")
+DEFAULT_TIMEOUT = 600.0  # s a job may run before it is killed and recorded as a timeout
+STARTUP_TIMEOUT = 120.0  # s a worker process may take to import emgpost and load the plugins (not part of a job's time)
+TRANSIENT_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.ENOMEM, errno.EAGAIN, errno.EINTR, errno.EMFILE, errno.ENFILE, errno.EIO}
+
+
+class Refused(EmgpostError):
+    """An entry that is not a regular file (a FIFO, a device, a socket, a symlink leading out): never opened."""
+
+    exit_code = 2
+
+
+class JobTimeout(Exception):
+    """A job ran past its time limit and was killed."""
+
+
+class WorkerLost(Exception):
+    """The worker process running a job died (killed, out of memory)."""
 
 
 @dataclass(slots=True, kw_only=True)
@@ -75,16 +100,39 @@ def companions_of(path: Path) -> list[Path]:
     """The companion files of ``path`` that exist."""
     if path.is_dir():
         return []
-    return [c for c in (path.with_name(f"{path.stem}{k}{path.suffix}") for k in COMPANIONS) if c.is_file()]
+    return [c for c in companion_paths(path) if _lexists(c) and inputs.refusal(c) is None]
+
+
+def companion_paths(path: Path) -> list[Path]:
+    """Where the companions of ``path`` would be (whether or not they exist)."""
+    return [path.with_name(f"{path.stem}{k}{path.suffix}") for k in COMPANIONS]
+
+
+def _lexists(p: Path) -> bool:
+    return os.path.lexists(p)
+
+
+def group_refusal(path: Path, root: Path | None = None, *, follow_inside: bool = False) -> str | None:
+    """Why ``path`` or one of its companions must not be opened (see ``inputs.refusal``), or None."""
+    why = inputs.refusal(path, root, follow_inside=follow_inside)
+    if why:
+        return why
+    if not os.path.isdir(path):
+        for c in companion_paths(path):
+            if _lexists(c):
+                why = inputs.refusal(c, root, follow_inside=follow_inside)
+                if why:
+                    return f"companion {c.name} is {why}"
+    return None
 
 
 def content_sha(path: Path) -> str:
     """sha256 of an input with its companions (what decides whether outputs are current)."""
-    own = manifest.sha256_of(path)
+    own = inputs.sha256_of(path)
     extra = companions_of(path)
     if not extra:
         return own
-    return hashlib.sha256((own + "".join(f"|{c.name}:{manifest.sha256_of(c)}" for c in extra)).encode()).hexdigest()
+    return hashlib.sha256((own + "".join(f"|{c.name}:{inputs.sha256_of(c)}" for c in extra)).encode()).hexdigest()
 
 
 def input_kinds(host: plugins.Host) -> tuple[set[str], bool]:
@@ -104,40 +152,107 @@ def is_input(path: Path, suffixes: set[str], dirs: bool) -> bool:
 
 
 def discover(root: Path, host: plugins.Host, *, exclude: Iterable[Path] = ()) -> list[Path]:
-    """Every input under ``root``, sorted; rosbag2 directories are not descended into."""
+    """Every input under ``root``, sorted; rosbag2 directories are not descended into.
+
+    Entries are looked at with ``lstat``: a symlink is followed only when it stays inside
+    ``root`` (each real file and folder is taken once, so links and loops add nothing);
+    a FIFO, device or socket with an input's suffix, or a symlink leading out of ``root``,
+    is listed so that ``process`` refuses it (without opening it). Output folders (an
+    ``emgpost-batch.json`` in them) and everything under ``exclude`` are skipped, so
+    ``batch DIR --out DIR`` does not read its own outputs back.
+    """
     root = Path(root)
     if not root.is_dir():
         raise UsageError(f"{root}: not a directory; `emgpost batch` takes a folder of recordings (use `emgpost run` for one file)")
     suffixes, dirs = input_kinds(host)
-    skip = {Path(p).resolve() for p in exclude}
+    skip = {os.path.realpath(p) for p in exclude}
+    skip.discard(os.path.realpath(root))  # --out DIR itself: its output folders are recognised by their record
     found: list[Path] = []
+    seen_real: set[str] = set()
+    visited: set[str] = {os.path.realpath(root)}
+
+    def wanted(p: Path) -> bool:
+        return p.suffix.lower() in suffixes and not is_companion(p)
 
     def walk(d: Path) -> None:
-        for p in sorted(d.iterdir()):
-            if ignored_name(p.name) or p.resolve() in skip:
+        try:
+            entries = sorted(d.iterdir())
+        except OSError:
+            return
+        for p in entries:
+            if ignored_name(p.name):
                 continue
-            if is_input(p, suffixes, dirs):
-                found.append(p)
-            elif p.is_dir():
+            real = os.path.realpath(p)
+            if real in skip or any(real.startswith(s.rstrip(os.sep) + os.sep) for s in skip):
+                continue
+            try:
+                st = os.lstat(p)
+            except OSError:
+                continue
+            link = stat_islnk(st.st_mode)
+            if link and not inputs.within(p, root):
+                if wanted(p) or os.path.isdir(p):
+                    found.append(p)  # refused by process(), never followed
+                continue
+            try:
+                target = os.stat(p) if link else st
+            except OSError:  # dangling or looping link
+                if wanted(p):
+                    found.append(p)
+                continue
+            if stat_isdir(target.st_mode):
+                if real in visited or (p / BATCH_FILE).exists():
+                    continue  # a loop, a folder already walked, or an output set
+                if dirs and (p / "metadata.yaml").is_file():
+                    if real not in seen_real:
+                        seen_real.add(real)
+                        found.append(p)
+                    continue
+                visited.add(real)
                 walk(p)
+            elif stat_isreg(target.st_mode):
+                if wanted(p) and real not in seen_real:
+                    seen_real.add(real)
+                    found.append(p)
+            elif wanted(p):
+                found.append(p)  # FIFO, device, socket: refused by process()
 
     walk(root)
     return found
 
 
-def plan_outputs(inputs: list[Path], root: Path, out: Path) -> dict[Path, Path]:
-    """OUT/<relative dir>/<stem>; stems that collide in one folder keep their suffix (``demo_csv``)."""
+stat_islnk, stat_isdir, stat_isreg = stat.S_ISLNK, stat.S_ISDIR, stat.S_ISREG
+
+
+def plan_outputs(inputs_: list[Path], root: Path, out: Path) -> dict[Path, Path]:
+    """One output folder per input, never shared: OUT/<relative dir>/<stem>.
+
+    Stems that collide in one folder keep their suffix (``demo_csv``); a name still taken
+    after that (``a.csv`` → ``a_csv`` beside ``a_csv.csv``) gets ``-2``, ``-3`` … in input order.
+    """
     targets: dict[Path, Path] = {}
+    first: dict[Path, Path] = {}
     seen: dict[Path, int] = {}
-    for p in inputs:
+    for p in inputs_:
         rel = p.relative_to(root)
-        key = out / rel.parent / (p.stem if p.is_file() else p.name)
+        key = out / rel.parent / (p.stem if not os.path.isdir(p) else p.name)
+        first[p] = key
         seen[key] = seen.get(key, 0) + 1
-    for p in inputs:
-        rel = p.relative_to(root)
-        key = out / rel.parent / (p.stem if p.is_file() else p.name)
-        targets[p] = key if seen[key] == 1 else out / rel.parent / p.name.replace(".", "_")
-    return targets
+    taken = {k for k, n in seen.items() if n == 1}
+    for p in inputs_:
+        if seen[first[p]] == 1:
+            targets[p] = first[p]
+    for p in inputs_:
+        if p in targets:
+            continue
+        base = first[p].parent / p.name.replace(".", "_")
+        cand, k = base, 1
+        while cand in taken:
+            k += 1
+            cand = base.with_name(f"{base.name}-{k}")
+        taken.add(cand)
+        targets[p] = cand
+    return {p: targets[p] for p in inputs_}
 
 
 # ------------------------------------------------------------------ one job
@@ -182,7 +297,21 @@ def blame(exc: BaseException, host: plugins.Host | None) -> str | None:
 def error_info(exc: BaseException, host: plugins.Host | None) -> dict[str, Any]:
     """type, message, plugin and exit code of a failure, for summaries and ``*.error.json``."""
     return {"type": type(exc).__name__, "message": str(exc) or repr(exc), "plugin": blame(exc, host),
-            "exit_code": getattr(exc, "exit_code", 1), "expected": isinstance(exc, EmgpostError)}
+            "exit_code": getattr(exc, "exit_code", 1), "expected": isinstance(exc, EmgpostError), "transient": transient(exc)}
+
+
+def transient(exc: BaseException) -> bool:
+    """Failures that say nothing about the input (disk full, out of memory, a kill, a timeout): worth retrying."""
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:  # a plugin may have wrapped the OSError
+        seen.add(id(e))
+        if isinstance(e, (MemoryError, JobTimeout, WorkerLost)):
+            return True
+        if isinstance(e, OSError) and e.errno in TRANSIENT_ERRNOS:
+            return True
+        e = e.__cause__ or e.__context__
+    return False
 
 
 def _pid_alive(pid: int) -> bool:
@@ -263,11 +392,19 @@ def convert(
                   seconds=time.perf_counter() - start, input_sha256=sha)
 
 
-def process(input_path: Path, out: Path, cfg: config.JobConfig, host: plugins.Host, *, force: bool = False) -> Record:
-    """``convert`` unless the output set is already current; failures become a ``failed`` record, never an exception."""
+def process(input_path: Path, out: Path, cfg: config.JobConfig, host: plugins.Host, *, force: bool = False,
+            root: Path | None = None) -> Record:
+    """``convert`` unless the output set is already current; failures become a ``failed`` record, never an exception.
+
+    An input that is not a regular file (``group_refusal``; symlinks staying inside ``root`` are
+    allowed) is refused without being opened.
+    """
     start = time.perf_counter()
     sha = None
     try:
+        why = group_refusal(input_path, root, follow_inside=True) if root is not None else group_refusal(input_path)
+        if why:
+            raise Refused(f"{input_path.name}: refused, {why}")
         sha = content_sha(input_path)
         if not force and is_current(out, sha, cfg.digest()):
             rec = read_record(out) or {}
@@ -291,9 +428,198 @@ def _worker_host() -> plugins.Host:
     return _WORKER_HOST
 
 
-def _work(args: tuple[Path, Path, config.JobConfig, bool]) -> Record:
-    input_path, out, cfg, force = args
-    return process(input_path, out, cfg, _worker_host(), force=force)
+def _work(args: tuple[Path, Path, config.JobConfig, bool] | tuple[Path, Path, config.JobConfig, bool, Path | None]) -> Record:
+    input_path, out, cfg, force, *rest = args
+    return process(input_path, out, cfg, _worker_host(), force=force, root=rest[0] if rest else None)
+
+
+def convert_job(input_path: Path, out: Path, cfg: config.JobConfig, input_sha: str | None,
+                extra: dict[str, Any] | None) -> Record:
+    """``convert`` in a worker process (the watch service's jobs when they have a time limit)."""
+    return convert(input_path, out, cfg, _worker_host(), input_sha=input_sha, extra=extra)
+
+
+def die_with_parent() -> None:
+    """Worker initializer: the kernel kills this process when its parent dies (Linux ``PR_SET_PDEATHSIG``)."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+        except (OSError, AttributeError):
+            pass
+
+
+def _worker_main(rx: Any, tx: Any, parent: int) -> None:
+    die_with_parent()
+    if os.getppid() != parent:  # the parent died before the death signal was armed
+        os._exit(0)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what a Ctrl-C means
+    _worker_host()  # plugins loaded before the first job's clock starts
+    try:
+        tx.send(("ready", os.getpid()))
+    except (OSError, ValueError):
+        os._exit(0)
+    while True:
+        try:
+            fn, args = rx.recv()
+        except (EOFError, OSError):  # the parent is gone: the pipe is the watchdog while idle
+            os._exit(0)
+        try:
+            reply: tuple[str, Any] = ("ok", fn(*args))
+        except BaseException as exc:  # noqa: BLE001 - reported to the parent, which decides
+            reply = ("error", error_info(exc, _WORKER_HOST))
+        try:
+            tx.send(reply)
+        except (OSError, ValueError):
+            os._exit(0)
+
+
+class Worker:
+    """One worker process, reused job after job; a job past its time limit kills it (the next job starts a fresh one)."""
+
+    def __init__(self) -> None:
+        self.proc: Any = None
+        self.conn: Any = None  # replies (what to wait on)
+        self.tx: Any = None  # jobs
+        self.deadline = float("inf")
+        self.item: Any = None
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.is_alive()
+
+    def _start(self) -> None:
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")  # no fork of a process that has loaded solvers and threads
+        # two one-way OS pipes, not a socketpair: the service opens no socket of any kind
+        job_rx, job_tx = ctx.Pipe(duplex=False)
+        reply_rx, reply_tx = ctx.Pipe(duplex=False)
+        self.proc = ctx.Process(target=_worker_main, args=(job_rx, reply_tx, os.getpid()), daemon=True, name="emgpost-worker")
+        self.proc.start()
+        job_rx.close()
+        reply_tx.close()
+        self.conn, self.tx = reply_rx, job_tx
+        parent = reply_rx
+        if not parent.poll(STARTUP_TIMEOUT):
+            self.kill()
+            raise WorkerLost(f"the worker process did not start within {STARTUP_TIMEOUT:g} s")
+        try:
+            parent.recv()
+        except (EOFError, OSError):
+            self.kill()
+            raise WorkerLost("the worker process died while starting") from None
+
+    def submit(self, fn: Callable[..., Any], args: tuple[Any, ...], timeout: float | None, item: Any = None) -> None:
+        if not self.alive():
+            self.kill()
+            self._start()
+        self.item = item
+        self.tx.send((fn, args))
+        self.deadline = time.monotonic() + timeout if timeout else float("inf")
+
+    def collect(self) -> tuple[str, Any]:
+        """The reply of the job in hand (call when ``conn`` is readable); ``WorkerLost`` when the worker died."""
+        try:
+            reply = self.conn.recv()
+        except (EOFError, OSError):
+            self.kill()
+            raise WorkerLost("the worker process died (killed or out of memory)") from None
+        self.deadline, self.item = float("inf"), None
+        return reply
+
+    def run(self, fn: Callable[..., Any], args: tuple[Any, ...], timeout: float | None) -> Any:
+        """Run one job and return its result; raises ``JobTimeout``, ``WorkerLost`` or ``JobFailed``.
+
+        Anything raised while waiting (a signal handler's exception) kills the worker first.
+        """
+        try:
+            self.submit(fn, args, timeout)
+            while True:
+                left = self.deadline - time.monotonic()
+                if left <= 0:
+                    self.kill()
+                    raise JobTimeout(f"the job ran past its time limit of {timeout:g} s and was killed")
+                if self.conn.poll(min(left, 1.0)):
+                    kind, value = self.collect()
+                    if kind == "ok":
+                        return value
+                    raise JobFailed(value)
+                if not self.alive():
+                    self.kill()
+                    raise WorkerLost("the worker process died (killed or out of memory)")
+        except (JobTimeout, WorkerLost, JobFailed):
+            raise
+        except BaseException:
+            self.kill()
+            raise
+
+    def kill(self) -> None:
+        if self.proc is not None:
+            if self.proc.is_alive():
+                self.proc.kill()
+            self.proc.join(5)
+            self.proc = None
+        for c in (self.conn, self.tx):
+            if c is not None:
+                c.close()
+        self.conn = self.tx = None
+        self.deadline, self.item = float("inf"), None
+
+
+class JobFailed(Exception):
+    """A job raised in a worker process; ``info`` is its ``error_info``."""
+
+    def __init__(self, info: dict[str, Any]) -> None:
+        super().__init__(info.get("message"))
+        self.info = info
+
+
+def _run_workers(work: list[tuple[Any, ...]], jobs: int, timeout: float | None) -> Iterator[Record]:
+    """``process`` every item in up to ``jobs`` worker processes, each job killed past ``timeout`` seconds."""
+    from multiprocessing.connection import wait
+
+    workers = [Worker() for _ in range(max(1, min(jobs, len(work))))]
+    pending = list(work)
+    try:
+        while pending or any(w.item is not None for w in workers):
+            for w in workers:
+                if w.item is None and pending:
+                    item = pending.pop(0)
+                    try:
+                        w.submit(_work, (item,), timeout, item=item)
+                    except WorkerLost as exc:
+                        yield Record(input=item[0], out=item[1], status="failed", error=error_info(exc, None))
+            busy = [w for w in workers if w.item is not None]
+            if not busy:
+                continue
+            left = min(w.deadline for w in busy) - time.monotonic()
+            ready = wait([w.conn for w in busy], timeout=max(0.0, min(left, 1.0)))
+            now = time.monotonic()
+            for w in busy:
+                item = w.item
+                if w.conn in ready:
+                    try:
+                        kind, value = w.collect()
+                    except WorkerLost as exc:
+                        clean_stale(Path(item[1]).parent)  # its staging folder
+                        yield Record(input=item[0], out=item[1], status="failed", error=error_info(exc, None))
+                        continue
+                    yield value if kind == "ok" else Record(input=item[0], out=item[1], status="failed", error=value)
+                elif now >= w.deadline:
+                    w.kill()
+                    clean_stale(Path(item[1]).parent)  # the killed job's staging folder
+                    late = JobTimeout(f"the job ran past its time limit of {timeout:g} s and was killed")
+                    yield Record(input=item[0], out=item[1], status="failed", error=error_info(late, None))
+                elif not w.alive():
+                    w.kill()
+                    clean_stale(Path(item[1]).parent)
+                    yield Record(input=item[0], out=item[1], status="failed",
+                                 error=error_info(WorkerLost("the worker process died (killed or out of memory)"), None))
+    finally:
+        for w in workers:
+            w.kill()
 
 
 def run_all(
@@ -305,34 +631,52 @@ def run_all(
     executor: str = "process",
     address: str | None = None,
     force: bool = False,
+    timeout: float | None = DEFAULT_TIMEOUT,
+    root: Path | None = None,
 ) -> Iterator[Record]:
-    """Process every (input, out) pair; yields records as jobs finish."""
-    work = [(i, o, cfg, force) for i, o in targets.items()]
+    """Process every (input, out) pair; yields records as jobs finish.
+
+    Paths are made absolute before they are handed to a worker (a Dask or Ray worker does not
+    share this process's working directory); records come back with the paths as given.
+    With the process executor each job runs in a worker process that dies with this one and
+    is killed past ``timeout`` seconds (None: no limit, and ``jobs=1`` runs in this process).
+    Two inputs are never given the same output folder.
+    """
     if executor not in EXECUTORS:
         raise UsageError(f"unknown executor {executor!r}; valid choices: {', '.join(EXECUTORS)}")
+    outs = [os.path.abspath(o) for o in targets.values()]
+    if len(set(outs)) != len(outs):
+        raise UsageError("two inputs were planned into the same output folder (use batch.plan_outputs)")
+    back = {Path(os.path.abspath(i)): (i, o) for i, o in targets.items()}
+    top = Path(os.path.abspath(root)) if root is not None else None
+    work = [(Path(os.path.abspath(i)), Path(os.path.abspath(o)), cfg, force, top) for i, o in targets.items()]
+
+    def restore(rec: Record) -> Record:
+        orig = back.get(Path(rec.input))
+        if orig is not None:
+            rec.input, rec.out = orig
+        if rec.status == "done":  # count only what was really written
+            doc = read_record(Path(os.path.abspath(rec.out)))
+            if not doc or doc.get("input_sha256") != rec.input_sha256:
+                rec.status, rec.error = "failed", {"type": "OutputMissing", "message": f"{rec.out}: the output set was not written",
+                                                   "plugin": None, "exit_code": 1, "expected": False, "transient": True}
+        return rec
+
     if executor == "dask":
-        yield from _run_dask(work, jobs, address)
+        yield from map(restore, _run_dask(work, jobs, address))
         return
     if executor == "ray":
-        yield from _run_ray(work, jobs, address)
+        yield from map(restore, _run_ray(work, jobs, address))
         return
     if jobs < 1:
         raise UsageError(f"-j/--jobs must be at least 1, got {jobs}")
-    if jobs == 1 or len(work) <= 1:
-        for i, o, c, f in work:
-            yield process(i, o, c, host, force=f)
+    if timeout is not None and not timeout > 0:
+        raise UsageError(f"--timeout must be > 0 seconds, got {timeout}")
+    if timeout is None and (jobs == 1 or len(work) <= 1):
+        for i, o, c, f, r in work:
+            yield restore(process(i, o, c, host, force=f, root=r))
         return
-    import multiprocessing
-
-    ctx = multiprocessing.get_context("spawn")  # no fork of a process that has loaded solvers and threads
-    with cf.ProcessPoolExecutor(max_workers=min(jobs, len(work)), mp_context=ctx) as pool:
-        futures = {pool.submit(_work, w): w for w in work}
-        for fut in cf.as_completed(futures):
-            i, o, _, _ = futures[fut]
-            try:
-                yield fut.result()
-            except Exception as exc:  # noqa: BLE001 - a worker died (killed, out of memory)
-                yield Record(input=i, out=o, status="failed", error=error_info(exc, None))
+    yield from map(restore, _run_workers(work, jobs, timeout))
 
 
 def _missing(executor: str, package: str, extra: str) -> UsageError:
@@ -340,7 +684,7 @@ def _missing(executor: str, package: str, extra: str) -> UsageError:
                       f"install it (pip install {extra}) or use --executor process")
 
 
-def _run_dask(work: list[tuple[Path, Path, config.JobConfig, bool]], jobs: int, address: str | None) -> Iterator[Record]:
+def _run_dask(work: list[tuple[Any, ...]], jobs: int, address: str | None) -> Iterator[Record]:
     try:
         import dask  # type: ignore[import-not-found]
         from dask.distributed import Client, LocalCluster, as_completed  # type: ignore[import-not-found]
@@ -362,7 +706,7 @@ def _run_dask(work: list[tuple[Path, Path, config.JobConfig, bool]], jobs: int, 
             cluster.close()
 
 
-def _run_ray(work: list[tuple[Path, Path, config.JobConfig, bool]], jobs: int, address: str | None) -> Iterator[Record]:
+def _run_ray(work: list[tuple[Any, ...]], jobs: int, address: str | None) -> Iterator[Record]:
     try:
         import ray  # type: ignore[import-not-found]
     except ImportError:

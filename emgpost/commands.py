@@ -101,10 +101,11 @@ def add_commands(cli: click.Group) -> None:
                   help="Where jobs run: local processes, or an installed Dask distributed / Ray cluster.")
     @click.option("--address", help="Scheduler address for --executor dask|ray (default: a local cluster).")
     @click.option("--force", is_flag=True, help="Convert again even when the outputs are current.")
+    @click.option("--timeout", type=float, default=600.0, show_default=True, help="Seconds a job may run before it is killed (a timeout).")
     @_job_options
     @click.pass_context
     def batch_cmd(ctx: click.Context, directory: Path, out: Path, jobs: int, executor: str, address: str | None, force: bool,
-                  config_path: Path | None, assignments: tuple[str, ...], **values: Any) -> None:
+                  timeout: float, config_path: Path | None, assignments: tuple[str, ...], **values: Any) -> None:
         """Convert every recording in DIR (files and rosbag2 folders) into OUT/<stem>/, skipping current outputs."""
         from emgpost import batch
 
@@ -121,7 +122,8 @@ def add_commands(cli: click.Group) -> None:
         err = sys.stderr
         with click.progressbar(length=len(targets), label=f"batch: {len(targets)} input(s), -j {jobs}", file=err, show_pos=True,
                                item_show_func=lambda r: r.input.name if r else "") as bar:
-            for rec in batch.run_all(targets, cfg, h, jobs=jobs, executor=executor, address=address, force=force):
+            for rec in batch.run_all(targets, cfg, h, jobs=jobs, executor=executor, address=address, force=force,
+                                     timeout=timeout, root=directory):
                 records.append(rec)
                 bar.update(1, rec)
         click.echo(batch.format_table(batch.summary_rows(records, directory)))
@@ -141,21 +143,26 @@ def add_commands(cli: click.Group) -> None:
     @click.option("--settle", type=float, default=2.0, show_default=True, help="Seconds an input must stay unchanged before it is taken.")
     @click.option("--poll", "poll_interval", type=float, default=0.5, show_default=True, help="Seconds between scans of INBOX.")
     @click.option("--log", "log_path", type=click.Path(path_type=Path, dir_okay=False), help="Append JSON-line logs here (default: stderr).")
+    @click.option("--timeout", type=float, default=600.0, show_default=True, help="Seconds a job may run before it is killed and retried.")
+    @click.option("--retries", type=int, default=3, show_default=True, help="Retries (with backoff) of a transient failure: disk full, out of memory, kill, timeout.")
     @_job_options
-    def watch_cmd(inbox: Path, outbox: Path, settle: float, poll_interval: float, log_path: Path | None, config_path: Path | None,
-                  assignments: tuple[str, ...], **values: Any) -> None:
+    def watch_cmd(inbox: Path, outbox: Path, settle: float, poll_interval: float, log_path: Path | None, timeout: float, retries: int,
+                  config_path: Path | None, assignments: tuple[str, ...], **values: Any) -> None:
         """Serve a drop folder: convert each complete input in INBOX into OUTBOX until SIGTERM/SIGINT."""
         from emgpost import service
 
         if not settle >= 0 or not poll_interval > 0:
             raise UsageError(f"--settle must be >= 0 and --poll > 0 seconds, got {settle} and {poll_interval}")
+        if not timeout > 0 or retries < 0:
+            raise UsageError(f"--timeout must be > 0 seconds and --retries >= 0, got {timeout} and {retries}")
         h = _host()
         cfg = _load_config(config_path, assignments, h, **values)
         if log_path is not None:
             log_path.parent.mkdir(parents=True, exist_ok=True)
         log = log_path.open("a", encoding="utf-8", buffering=1) if log_path is not None else sys.stderr
         try:
-            svc = service.Service(inbox, outbox, cfg, h, settle=settle, poll_interval=poll_interval, log=log)
+            svc = service.Service(inbox, outbox, cfg, h, settle=settle, poll_interval=poll_interval, log=log,
+                                  timeout=timeout, retries=retries)
             stop = threading.Event()
 
             def on_signal(signum: int, _frame: Any) -> None:

@@ -2,10 +2,14 @@
 
 Life of an input dropped into INBOX:
 
-1. **complete?** Hidden, ``.part`` and other temporary names are ignored. A
-   file is taken once its size and mtime have not changed for ``settle``
-   seconds; a rosbag2 directory once its ``metadata.yaml`` exists and no file
-   in it has changed for ``settle`` seconds. ``<stem>.emg.csv`` /
+1. **complete?** Hidden, ``.part`` and other temporary names are ignored;
+   anything that is not a regular file (symlink, FIFO, device, socket) is
+   moved to ``failed/`` unopened (``inputs.refusal``). A file is taken once
+   its size and mtime have not changed for ``settle`` seconds *and* it is
+   structurally whole (``inputs.incomplete``: a CSV's final newline, a ROS 1
+   bag's index, an MCAP footer); a rosbag2 directory once its
+   ``metadata.yaml`` and listed storage files exist and no file in it has
+   changed for ``settle`` seconds. ``<stem>.emg.csv`` /
    ``<stem>.mvc.csv`` companions are never taken alone: they go with
    ``<stem>.csv`` (and must be stable too).
 2. **claim**: an atomic rename into ``INBOX/processing/``. Whatever a crash
@@ -13,13 +17,18 @@ Life of an input dropped into INBOX:
 3. **dedupe**: the content hash (with companions) and the config hash are
    looked up in ``OUTBOX/.emgpost-watch/index.json`` (rebuilt from the
    outputs' ``emgpost-batch.json`` on start): content already converted is
-   not converted again, content that already failed is not retried.
-4. **process** with ``batch.convert``: outputs are staged in a hidden
+   not converted again, content that already failed deterministically is not
+   retried; transient failures (disk full, out of memory, kill, timeout) go
+   back to INBOX and are retried with backoff.
+4. **process** with ``batch.convert`` (in a worker process killed past
+   ``timeout`` seconds, when one is set): outputs are staged in a hidden
    directory of OUTBOX and renamed to ``OUTBOX/<stem>/`` (``<stem>-<hash>``
    when that name holds other content) only when whole.
 5. **file away**: ``INBOX/done/<name>``, or ``INBOX/failed/<name>`` with
    ``<name>.error.json`` (type, message, plugin) beside it.
 
+Content that changes after it was taken goes back to INBOX and is converted
+again as a new version; the earlier output is marked ``superseded_by``.
 ``OUTBOX/status.json`` (rewritten atomically) says what is queued, running,
 done and failed; events are JSON lines. Nothing listens on any socket.
 """
@@ -30,6 +39,7 @@ import contextlib
 import datetime as dt
 import json
 import os
+import stat
 import sys
 import threading
 import time
@@ -37,7 +47,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
-from emgpost import atomic, batch, config, plugins
+from emgpost import atomic, batch, config, inputs, plugins
 from emgpost.errors import UsageError
 
 STATE_DIR = ".emgpost-watch"
@@ -75,21 +85,30 @@ def _unique(directory: Path, name: str) -> Path:
 
 
 def signature(path: Path) -> tuple[Any, ...] | None:
-    """What must stay the same over the settle interval; None when not ready at all."""
+    """What must stay the same over the settle interval; None when not ready at all (looked at with ``lstat``)."""
     try:
-        if path.is_dir():
-            if not (path / "metadata.yaml").is_file():
+        st = os.lstat(path)
+        if stat.S_ISDIR(st.st_mode):
+            if not stat.S_ISREG(os.lstat(path / "metadata.yaml").st_mode):
                 return None
             items = []
-            for f in sorted(path.rglob("*")):
-                if f.is_file():
-                    st = f.stat()
-                    items.append((str(f.relative_to(path)), st.st_size, st.st_mtime_ns))
-            return ("dir", *items)
-        st = path.stat()
+            for top, _dirs, files in os.walk(path, followlinks=False):
+                for n in files:
+                    f = Path(top) / n
+                    fs = os.lstat(f)
+                    items.append((str(f.relative_to(path)), stat.S_IFMT(fs.st_mode), fs.st_size, fs.st_mtime_ns))
+            return ("dir", *sorted(items))
         return ("file", st.st_size, st.st_mtime_ns)
     except OSError:  # vanished or being replaced
         return None
+
+
+def _was_transient(err: dict[str, Any]) -> bool:
+    """A remembered failure that said nothing about the content (also for index entries written before ``transient``)."""
+    if "transient" in err:
+        return bool(err["transient"])
+    msg = str(err.get("message", ""))
+    return err.get("type") in ("MemoryError", "JobTimeout", "WorkerLost") or "No space left" in msg or "[Errno 28]" in msg
 
 
 class Service:
@@ -106,6 +125,11 @@ class Service:
         poll_interval: float = 0.5,
         log: IO[str] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        timeout: float | None = None,
+        retries: int = 3,
+        backoff: float = 2.0,
+        watch_after: float | None = None,
+        grace: float | None = None,
     ) -> None:
         self.inbox = Path(inbox)
         self.outbox = Path(outbox)
@@ -129,6 +153,19 @@ class Service:
         self.abandon = False  # set by ``interrupt``: whatever the job in hand raises now, it is requeued
         self._started_unix = time.time()
         self._log_lock = threading.Lock()
+        self.timeout = None if timeout is None else float(timeout)  # s; None: jobs run in this process, unlimited
+        self.retries = int(retries)  # transient failures (disk full, out of memory, kill, timeout) retried this often
+        self.backoff = float(backoff)  # s before the first retry, doubled each time
+        self._worker: batch.Worker | None = None
+        self._retry: dict[str, tuple[int, float, dict[str, Any]]] = {}  # name -> (attempts, not before, last error)
+        self._incomplete: dict[str, str] = {}  # name -> why it is not taken yet (logged once per reason)
+        # inputs filed in done/ are watched this long: content changed after it was taken is converted again
+        self.watch_after = max(30.0, 10 * self.settle) if watch_after is None else float(watch_after)
+        self._taken: dict[str, dict[str, Any]] = {}  # done/<file> -> its signature when filed, output, when
+        self._supersedes: dict[str, str] = {}  # INBOX name -> the output its new version supersedes
+        self._lock_fd: int | None = None
+        # an input still incomplete but unchanged this long is taken as it is (the reader then says what is wrong)
+        self.grace = max(10 * self.settle, 5.0) if grace is None else float(grace)
 
     # -------------------------------------------------------------- plumbing
 
@@ -190,28 +227,36 @@ class Service:
     # -------------------------------------------------------------- start
 
     def _lock(self) -> None:
-        """One service per INBOX: an exclusive lock on INBOX/.emgpost-watch.lock, released by the OS even on SIGKILL."""
+        """One service per INBOX: ``flock`` on a descriptor of the INBOX folder itself (released by the OS even on
+        SIGKILL; deleting a file cannot release it). INBOX/.emgpost-watch.lock only tells who holds it."""
         import fcntl
 
-        fh = (self.inbox / LOCK_FILE).open("a+", encoding="utf-8")
+        fd = os.open(self.inbox, os.O_RDONLY | os.O_DIRECTORY | getattr(os, "O_CLOEXEC", 0))
         try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            fh.seek(0)
-            other = fh.read().strip() or "?"
-            fh.close()
+            os.close(fd)
+            try:
+                other = (self.inbox / LOCK_FILE).read_text(encoding="utf-8").strip() or "?"
+            except OSError:
+                other = "?"
             raise UsageError(f"{self.inbox} is already served by another emgpost watch (pid {other}); stop it first") from None
-        fh.seek(0)
-        fh.truncate()
-        fh.write(f"{os.getpid()}\n")
-        fh.flush()
-        self._lock_fh = fh
+        self._lock_fd = fd
+        with contextlib.suppress(OSError):
+            atomic.write_text(self.inbox / LOCK_FILE, f"{os.getpid()}\n")
 
     def close(self) -> None:
-        """Release the INBOX lock."""
+        """Stop the worker, release the INBOX lock."""
+        if self._worker is not None:
+            self._worker.kill()
+            self._worker = None
         if self._lock_fh is not None:
             self._lock_fh.close()
             self._lock_fh = None
+        if self._lock_fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(self._lock_fd)
+            self._lock_fd = None
 
     def start(self) -> None:
         """Create the folders, requeue what a crash left in processing/, clean stale staging, load the index."""
@@ -241,7 +286,12 @@ class Service:
     # -------------------------------------------------------------- scanning
 
     def scan(self) -> list[str]:
-        """Names in INBOX that are complete (stable for ``settle`` s), oldest first; updates queued/waiting."""
+        """Names in INBOX that are complete, oldest first; updates queued/waiting.
+
+        Complete: a regular file (or a folder of regular files) whose signature has not changed
+        for ``settle`` s *and* that is structurally whole (``inputs.incomplete``). Anything else
+        that is not a regular file (symlink, FIFO, device, socket) is refused at once, never opened.
+        """
         now = self.clock()
         ready, waiting, present = [], [], set()
         try:
@@ -249,9 +299,14 @@ class Service:
         except OSError:
             return []
         names = {p.name for p in entries}
+        self._check_taken(now)
         for p in entries:
             name = p.name
             if name in AREAS or batch.ignored_name(name):
+                continue
+            why = inputs.refusal(p)
+            if why:
+                self._refuse(name, why)
                 continue
             if companion_name(name):
                 main = Path(name)
@@ -271,12 +326,72 @@ class Service:
             if sig is None or now - prev[1] < self.settle:
                 waiting.append(name)
                 continue
+            retry = self._retry.get(name)
+            if retry is not None and now < retry[1]:
+                waiting.append(name)  # a transient failure: back off
+                continue
+            why = inputs.incomplete(p) or next((f"{c.name}: {w}" for c in batch.companions_of(p) if (w := inputs.incomplete(c))), None)
+            if why and now - prev[1] < self.grace:
+                if self._incomplete.get(name) != why:
+                    self._incomplete[name] = why
+                    self.log("incomplete", input=name, reason=why, taken_anyway_after_s=self.grace)
+                waiting.append(name)
+                continue
+            if why:
+                self.log("taken-incomplete", input=name, reason=why, unchanged_s=round(now - prev[1], 3))
+            self._incomplete.pop(name, None)
             ready.append((prev[1], name))
         for gone in set(self._seen) - present:
             del self._seen[gone]
+        for gone in set(self._incomplete) - present:
+            del self._incomplete[gone]
         self._queued = [n for _, n in sorted(ready)]
         self._waiting = waiting
         return list(self._queued)
+
+    def _refuse(self, name: str, why: str) -> None:
+        """File a non-regular entry in failed/ by rename (never opened) with its reason; nothing it points to is read."""
+        src = self.inbox / name
+        failed = self.area("failed")
+        target = _unique(failed, name)
+        err = {"type": "Refused", "message": f"{name}: refused, {why}", "plugin": None, "exit_code": 2, "expected": True,
+               "transient": False}
+        try:
+            os.rename(src, target)
+        except OSError:  # vanished
+            return
+        doc = {**err, "input": name, "sha256": None, "failed": _now_iso(), "config": self.cfg.source}
+        atomic.write_text(failed / f"{target.name}.error.json", json.dumps(doc, indent=1) + "\n")
+        self._seen.pop(name, None)
+        self.counts["failed"] += 1
+        self.counts["refused"] = self.counts.get("refused", 0) + 1
+        self.log("refused", input=name, filed=target.name, reason=why)
+        self._finish("failed", name, batch.Record(input=target, out=self.outbox, status="failed", error=err))
+
+    def _check_taken(self, now: float) -> None:
+        """An input filed in done/ whose content changed since (its writer was not finished) goes back to INBOX.
+
+        It is converted again as a new version; the earlier output is then marked superseded.
+        """
+        for filed, info in list(self._taken.items()):
+            p = self.area("done") / filed
+            if now - info["when"] > self.watch_after or inputs.refusal(p):
+                del self._taken[filed]
+                continue
+            sig = signature(p)
+            if sig is None or sig == info["sig"]:
+                continue
+            if sig != info.get("changed"):  # still changing: wait until it settles
+                info["changed"], info["changed_at"] = sig, now
+                continue
+            if now - info["changed_at"] < self.settle or inputs.incomplete(p):
+                continue
+            del self._taken[filed]
+            target = _unique(self.inbox, info["input"])
+            with contextlib.suppress(OSError):
+                os.rename(p, target)
+                self._supersedes[target.name] = info["out"]
+                self.log("changed-after-taken", input=info["input"], filed=filed, back_as=target.name, out=info["out"])
 
     def poll_once(self, stop: threading.Event | None = None) -> list[batch.Record]:
         """One pass: scan, then claim and process every complete input (stopping early if ``stop`` is set)."""
@@ -333,7 +448,11 @@ class Service:
         self.write_status()
         self.log("claimed", input=name, companions=[p.name for p in claimed[1:]])
         sha = None
+        claim_sig = signature(item)
         try:
+            why = batch.group_refusal(item)  # replaced between the scan and the claim?
+            if why:
+                raise batch.Refused(f"{name}: refused, {why}")
             sha = batch.content_sha(item)
             key = f"{sha}:{self.cfg_hash}"
             seen = self._index.get(key)
@@ -354,7 +473,7 @@ class Service:
                 self.log("duplicate", input=name, sha256=sha, same_as=seen.get("input"), out=seen["out"], filed=filed[0].name)
                 return self._finish("done", name, batch.Record(input=filed[0], out=self.outbox / seen["out"], status="skipped",
                                                                  input_sha256=sha, seconds=time.perf_counter() - start))
-            if seen and seen.get("status") == "failed":
+            if seen and seen.get("status") == "failed" and not _was_transient(seen.get("error") or {}):
                 self.counts["duplicates"] += 1
                 err = {**seen["error"], "duplicate_of": seen.get("input")}
                 return self._fail(name, claimed, err, sha, start, key)
@@ -366,26 +485,86 @@ class Service:
                 self.log("already-converted", input=name, out=out.name)
                 rec = batch.Record(input=item, out=out, status="done", input_sha256=sha)
             else:
-                rec = batch.convert(item, out, self.cfg, self.host, input_sha=sha,
-                                    extra={"watch": {"name": name, "companions": [p.name for p in claimed[1:]]}})
+                extra: dict[str, Any] = {"watch": {"name": name, "companions": [p.name for p in claimed[1:]]}}
+                old = self._supersedes.get(name)
+                if old:
+                    extra["supersedes"] = old
+                rec = self._convert(item, out, sha, extra)
             self._index[key] = {"status": "done", "out": out.name, "input": name, "unix": time.time()}
             self._save_index()
             filed = self._move_group(claimed, self.area("done"))
             rec.input, rec.seconds = filed[0], time.perf_counter() - start
             self.counts["done"] += 1
+            self._retry.pop(name, None)
+            old = self._supersedes.pop(name, None)
+            if old and old != out.name:
+                self._mark_superseded(old, out.name)
+            self._taken[filed[0].name] = {"sig": claim_sig, "when": self.clock(), "out": out.name, "input": name}
             self.log("done", input=name, out=out.name, N=rec.N, worst_margin=rec.worst_margin, seconds=round(rec.seconds, 3), sha256=sha)
             return self._finish("done", name, rec)
         except (Requeue, KeyboardInterrupt):
             self._requeue(name, claimed)
             raise
+        except batch.JobFailed as jf:  # raised in the worker process: its error_info
+            return self._failed(name, claimed, jf.info, sha, start)
         except Exception as exc:  # the input (or a plugin) is bad: file it with its reason, keep serving
             if self.abandon:  # the interruption surfaced as another error (a solver wrapped it): not the input's fault
                 self._requeue(name, claimed, wrapped=f"{type(exc).__name__}: {exc}")
                 raise Requeue() from exc
-            key = f"{sha}:{self.cfg_hash}" if sha else None
-            return self._fail(name, claimed, batch.error_info(exc, self.host), sha, start, key)
+            return self._failed(name, claimed, batch.error_info(exc, self.host), sha, start)
         finally:
             self._running = None
+
+    def _convert(self, item: Path, out: Path, sha: str, extra: dict[str, Any]) -> batch.Record:
+        """``batch.convert`` here, or, with a time limit, in the worker process (killed past ``timeout``)."""
+        if self.timeout is None:
+            return batch.convert(item, out, self.cfg, self.host, input_sha=sha, extra=extra)
+        if self._worker is None:
+            self._worker = batch.Worker()
+        try:
+            return self._worker.run(batch.convert_job, (item.absolute(), out.absolute(), self.cfg, sha, extra), self.timeout)
+        except (batch.JobTimeout, batch.WorkerLost):
+            batch.clean_stale(self.outbox)  # the killed worker's staging folder
+            raise
+
+    def _failed(self, name: str, claimed: list[Path], err: dict[str, Any], sha: str | None, start: float) -> batch.Record | None:
+        """A deterministic failure is filed (and remembered); a transient one is retried with backoff."""
+        if not err.get("transient"):
+            self._retry.pop(name, None)
+            return self._fail(name, claimed, err, sha, start, f"{sha}:{self.cfg_hash}" if sha else None)
+        attempts = self._retry.get(name, (0, 0.0, {}))[0] + 1
+        if attempts > self.retries:  # give up for now; not remembered, so the same content dropped again is tried again
+            self._retry.pop(name, None)
+            return self._fail(name, claimed, {**err, "attempts": attempts}, sha, start, None)
+        delay = self.backoff * 2 ** (attempts - 1)
+        targets = []
+        for p in claimed:
+            if os.path.lexists(p):
+                t = _unique(self.inbox, p.name)
+                os.rename(p, t)
+                targets.append(t)
+        back = targets[0].name if targets else name
+        self._retry[back] = (attempts, self.clock() + delay, err)
+        if name in self._supersedes and back != name:
+            self._supersedes[back] = self._supersedes.pop(name)
+        self.counts["retried"] = self.counts.get("retried", 0) + 1
+        self.log("retry", input=name, back_as=back, attempt=attempts, of=self.retries, in_s=delay, error=err)
+        return None
+
+    def _mark_superseded(self, old: str, new: str) -> None:
+        """The earlier output of an input whose content changed after it was taken: its record says which replaced it."""
+        path = self.outbox / old
+        rec = batch.read_record(path)
+        if rec is None:
+            return
+        rec.update({"superseded_by": new, "superseded": _now_iso()})
+        with contextlib.suppress(OSError):
+            atomic.write_text(path / batch.BATCH_FILE, json.dumps(rec, indent=1) + "\n")
+        for entry in self._index.values():
+            if entry.get("out") == old:
+                entry["superseded_by"] = new
+        self._save_index()
+        self.log("superseded", out=old, by=new)
 
     def interrupt(self) -> None:
         """Abandon the job in hand (from a signal handler in the service's thread): it goes back to INBOX."""
@@ -394,8 +573,10 @@ class Service:
 
     def _requeue(self, name: str, claimed: list[Path], wrapped: str | None = None) -> None:
         for p in claimed:
-            if p.exists():
+            if os.path.lexists(p):
                 os.rename(p, _unique(self.inbox, p.name))
+        if self.timeout is not None:
+            batch.clean_stale(self.outbox)  # the killed worker's staging folder
         self.counts["requeued"] += 1
         self.log("requeued", input=name, **({"surfaced_as": wrapped} if wrapped else {}))
 
@@ -406,7 +587,7 @@ class Service:
         atomic.write_text(failed / f"{target.name}.error.json", json.dumps(doc, indent=1) + "\n")
         os.rename(claimed[0], target)
         self._move_group(claimed[1:], failed)
-        if key and "duplicate_of" not in err:
+        if key and "duplicate_of" not in err and not err.get("transient"):
             self._index[key] = {"status": "failed", "input": name, "error": err, "unix": time.time()}
             self._save_index()
         self.counts["failed"] += 1

@@ -1,0 +1,326 @@
+"""A hostile inbox (issue 14, parts 3-7 and 10): FIFOs, /dev/zero, symlinks out, slow writers, name
+collisions, symlink loops, a second watcher, a killed batch parent, transient failures.
+
+Every subprocess runs under a timeout, so a hang is a failure, never a stuck test run.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from emgpost import batch, config, inputs, pipeline, service
+from emgpost.bagfixtures import write_demo
+from emgpost.plugins import Host
+from emgpost.synth import experiment1_demo, write_csv
+
+from .conftest import EXAMPLE
+
+CLI = [sys.executable, "-c", "from emgpost.cli import console; console()"]
+SECRET = "TOP-SECRET-FIRST-LINE"
+FIGURES = {"hangs": 0, "leaks": 0, "lost": 0}
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="FIFOs, /dev/zero and prctl: Linux")
+
+
+def short_csv(path: Path, seed: int, duration: float = 2.0) -> Path:
+    write_csv(experiment1_demo(duration=duration, rate=50.0, seed=seed), path)
+    return path
+
+
+_LONG: dict[str, bytes] = {}
+
+
+def long_csv(tmp_path: Path) -> Path:
+    """A demonstration whose job takes several seconds (generated once per session)."""
+    p = tmp_path / "long-source.csv"
+    if "data" not in _LONG:
+        write_csv(experiment1_demo(duration=300.0, rate=100.0, seed=9), p)
+        _LONG["data"] = p.read_bytes()
+    elif not p.exists():
+        p.write_bytes(_LONG["data"])
+    return p
+
+
+def complete(out: Path) -> bool:
+    rec = batch.read_record(out)
+    return bool(rec) and batch.is_current(out, rec["input_sha256"], rec["config_sha256"])
+
+
+def secret(tmp_path: Path) -> Path:
+    p = tmp_path / "outside" / "secret.csv"
+    p.parent.mkdir(exist_ok=True)
+    p.write_text(f"{SECRET},x,y\n1,2,3\n")
+    return p
+
+
+def leaks(*roots: Path) -> list[Path]:
+    """Files under ``roots`` (error JSON, logs, status, outputs) that hold the outside file's content."""
+    found = []
+    for root in roots:
+        for top, _dirs, files in os.walk(root):
+            for n in files:
+                p = Path(top) / n
+                if os.path.islink(p) or not p.is_file():
+                    continue
+                if SECRET.encode() in p.read_bytes():
+                    found.append(p)
+    FIGURES["leaks"] += len(found)
+    return found
+
+
+def run(args: list[str], timeout: float) -> subprocess.CompletedProcess[str]:
+    try:
+        return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout, check=False)
+    except subprocess.TimeoutExpired:
+        FIGURES["hangs"] += 1
+        raise
+
+
+def wait_for(cond, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            FIGURES["hangs"] += 1
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.05)
+
+
+def children(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid and fields[0] != "Z":
+                out.append(int(d.name))
+    return out
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+# ------------------------------------------------------------------ the helpers
+
+
+def test_inputs_refuse_without_opening(tmp_path: Path) -> None:
+    d = tmp_path / "in"
+    d.mkdir()
+    os.mkfifo(d / "f.csv")
+    os.symlink("/dev/zero", d / "zero.csv")
+    os.symlink(secret(tmp_path), d / "out.csv")
+    short_csv(d / "a.csv", 1)
+    os.symlink("a.csv", d / "alias.csv")
+    assert "FIFO" in inputs.refusal(d / "f.csv")
+    assert "symlink" in inputs.refusal(d / "zero.csv", d, follow_inside=True)
+    assert "leading out" in inputs.refusal(d / "out.csv", d, follow_inside=True)
+    assert inputs.refusal(d / "alias.csv", d, follow_inside=True) is None and inputs.refusal(d / "alias.csv") is not None
+    with pytest.raises(OSError):
+        inputs.open_regular(d / "f.csv")  # O_NONBLOCK: returns at once instead of waiting for a writer
+    assert inputs.sha256_of(d / "a.csv") == batch.manifest.sha256_of(d / "a.csv")
+    # structurally complete inputs only
+    (d / "half.csv").write_text("t,x\n0,1\n0.1,")
+    assert "newline" in inputs.incomplete(d / "half.csv") and inputs.incomplete(d / "a.csv") is None
+    demo = experiment1_demo(duration=2.0, rate=50.0, seed=2)
+    write_demo(demo, d / "m.mcap", "mcap-json")
+    write_demo(demo, d / "r.bag", "ros1")
+    write_demo(demo, d / "bag2", "ros2-sqlite3")
+    assert inputs.incomplete(d / "m.mcap") is None and inputs.incomplete(d / "r.bag") is None and inputs.incomplete(d / "bag2") is None
+    (d / "m2.mcap").write_bytes((d / "m.mcap").read_bytes()[:-20])
+    assert "footer" in inputs.incomplete(d / "m2.mcap")
+    raw = bytearray((d / "r.bag").read_bytes())
+    i = raw.index(b"index_pos=") + len(b"index_pos=")
+    raw[i:i + 8] = bytes(8)
+    (d / "r2.bag").write_bytes(raw)
+    assert "index" in inputs.incomplete(d / "r2.bag")
+
+
+# ------------------------------------------------------------------ batch
+
+
+def test_batch_hostile_tree(tmp_path: Path) -> None:
+    src, out = tmp_path / "in", tmp_path / "out"
+    (src / "sub").mkdir(parents=True)
+    short_csv(src / "a.csv", 1)
+    short_csv(src / "a_csv.csv", 2)
+    write_demo(experiment1_demo(duration=2.0, rate=50.0, seed=3), src / "a.mcap", "mcap-json")
+    short_csv(src / "sub" / "b.csv", 4)
+    os.symlink("..", src / "sub" / "loop")  # a symlink loop
+    os.symlink(".", src / "self")
+    os.symlink("a.csv", src / "alias.csv")  # the same real file twice
+    os.mkfifo(src / "fifo.csv")
+    os.symlink("/dev/zero", src / "zero.csv")
+    os.symlink(secret(tmp_path), src / "outside.csv")
+    valid = {"a.csv", "a_csv.csv", "a.mcap", "sub/b.csv"}
+    # relative paths on purpose (the dask executor once failed every job of a relative folder)
+    r = subprocess.run([*CLI, "batch", "in", "--out", "out", "-j", "2", "--no-report"], cwd=tmp_path, capture_output=True, check=False,
+                       text=True, timeout=120)
+    assert r.returncode == 1, r.stderr
+    assert "4 converted, 0 current (skipped), 3 failed" in r.stdout, r.stdout
+    for name in ("fifo.csv", "zero.csv", "outside.csv"):
+        assert re.search(rf"^{re.escape(name)}\s+failed", r.stdout, re.MULTILINE)
+        assert f"failed: in/{name}: Refused" in r.stderr
+    outs = sorted(p.name for p in out.iterdir() if p.is_dir() and not p.name.startswith("."))
+    assert outs == ["a_csv", "a_csv-2", "a_mcap", "sub"] and complete(out / "sub" / "b")
+    written = {batch.read_record(out / n)["input_name"] for n in outs if n != "sub"} | {"sub/b.csv"}
+    assert written == valid  # one output folder per input, none lost
+    FIGURES["lost"] += len(valid - written)
+    assert not leaks(out) and SECRET not in r.stdout + r.stderr
+    # a re-run converts nothing
+    r = subprocess.run([*CLI, "batch", "in", "--out", "out", "-j", "2", "--no-report"], cwd=tmp_path, capture_output=True, check=False,
+                       text=True, timeout=120)
+    assert "0 converted, 4 current (skipped), 3 failed" in r.stdout, r.stdout
+
+
+def test_batch_into_its_own_folder_and_time_limit(tmp_path: Path) -> None:
+    src = tmp_path / "in"
+    src.mkdir()
+    short_csv(src / "a.csv", 1)
+    shutil.copy(long_csv(tmp_path), src / "long.csv")  # a job of several seconds
+    r = run(["batch", str(src), "--out", str(src), "--no-report", "--timeout", "1", "-e", "spline-json,samples-csv"], 120)
+    assert "1 converted, 0 current (skipped), 1 failed" in r.stdout, r.stdout + r.stderr
+    assert "long.csv: JobTimeout" in r.stderr and complete(src / "a")
+    assert not [p for p in src.iterdir() if p.name.startswith(".") and p.name.endswith(".job")]  # the killed job's staging is gone
+    r = run(["batch", str(src), "--out", str(src), "--no-report", "--timeout", "1"], 120)
+    assert "0 converted, 1 current (skipped), 1 failed" in r.stdout, r.stdout  # its own outputs are not read back
+
+
+def test_batch_workers_die_with_their_parent(tmp_path: Path) -> None:
+    src = tmp_path / "in"
+    src.mkdir()
+    for k in range(2):
+        shutil.copy(long_csv(tmp_path), src / f"long{k}.csv")
+    proc = subprocess.Popen([*CLI, "batch", str(src), "--out", str(tmp_path / "out"), "-j", "2", "--no-report"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        wait_for(lambda: len(list((tmp_path / "out").glob(".long*.job"))) >= 2, 60, "two jobs to be running")
+        workers = children(proc.pid)
+        assert len(workers) >= 2
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+        wait_for(lambda: not any(alive(w) for w in workers), 10, "the workers to die with their parent")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+# ------------------------------------------------------------------ watch
+
+
+def test_watch_hostile_inbox(tmp_path: Path) -> None:
+    inbox, outbox, log = tmp_path / "inbox", tmp_path / "outbox", tmp_path / "watch.log"
+    inbox.mkdir()
+    settle = 0.3
+    proc = subprocess.Popen([*CLI, "watch", str(inbox), "--out", str(outbox), "--settle", str(settle), "--poll", "0.05",
+                             "--no-report", "--log", str(log)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        wait_for(lambda: log.exists() and '"started"' in log.read_text(), 30, "start")
+        os.mkfifo(inbox / "fifo.csv")
+        os.symlink("/dev/zero", inbox / "zero.csv")
+        os.symlink(secret(tmp_path), inbox / "outside.csv")
+        shutil.copy(EXAMPLE, inbox / "a.csv")  # after the hostile ones: must not starve
+        # a slow writer: half a file (cut inside a line), a pause far longer than --settle, then the rest
+        data = short_csv(tmp_path / "slow.csv", 5).read_bytes()
+        cut = data.index(b"\n", len(data) // 2) + 5
+        with (inbox / "slow.csv").open("wb") as fh:
+            fh.write(data[:cut])
+            fh.flush()
+            time.sleep(6 * settle)
+            fh.write(data[cut:])
+        short_csv(inbox / "b.csv", 6)
+        # a second watcher, even with the lock file deleted, is refused
+        (inbox / service.LOCK_FILE).unlink()
+        second = run(["watch", str(inbox), "--out", str(tmp_path / "outbox2"), "--settle", "0.1"], 30)
+        assert second.returncode == 2 and "already served by another emgpost watch" in second.stderr
+        done = inbox / "done"
+        wait_for(lambda: all((done / n).exists() for n in ("a.csv", "slow.csv", "b.csv")), 60, "the valid inputs")
+        wait_for(lambda: all((inbox / "failed" / f"{n}.error.json").exists() for n in ("fifo.csv", "zero.csv", "outside.csv")),
+                 10, "the refusals")
+        proc.send_signal(signal.SIGTERM)  # the first SIGTERM is obeyed
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if proc.poll() is None:
+            FIGURES["hangs"] += 1
+            proc.kill()
+            proc.wait(10)
+    for n in ("fifo.csv", "zero.csv", "outside.csv"):
+        err = json.loads((inbox / "failed" / f"{n}.error.json").read_text())
+        assert err["type"] == "Refused", err
+    assert not leaks(inbox / "failed", inbox / "done", outbox, log) and (Path(secret(tmp_path)).read_text().startswith(SECRET))
+    recs = {}
+    for d in outbox.iterdir():
+        rec = batch.read_record(d)
+        if rec:
+            recs.setdefault(rec["input_name"], []).append(rec)
+    assert sorted(recs) == ["a.csv", "b.csv", "slow.csv"] and all(len(v) == 1 for v in recs.values())
+    FIGURES["lost"] += 3 - len(recs)
+    assert recs["slow.csv"][0]["input_sha256"] == batch.content_sha(inbox / "done" / "slow.csv")  # the whole file, once
+    assert complete(outbox / "slow") and not list((inbox / "processing").iterdir())
+    evs = [json.loads(line) for line in log.read_text().splitlines()]
+    assert any(e["event"] == "incomplete" and e["input"] == "slow.csv" for e in evs)
+    assert sum(e["event"] == "done" for e in evs) == 3
+    print(f"\nhostile inbox: hangs {FIGURES['hangs']}, leaks {FIGURES['leaks']}, lost {FIGURES['lost']}, "
+          f"valid inputs converted once: {len(recs)}/3 (watch)")
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_watch_retries_transient_failures(tmp_path: Path, host: Host, monkeypatch: pytest.MonkeyPatch) -> None:
+    log = (tmp_path / "log.jsonl").open("w", encoding="utf-8")
+    s = service.Service(tmp_path / "inbox", tmp_path / "outbox", config.JobConfig(report=False), host, settle=1.0, log=log,
+                        clock=Clock(), backoff=5.0)
+    try:
+        s.start()
+        short_csv(s.inbox / "a.csv", 1)
+        real = pipeline.run
+
+        def disk_full(*_a: object, **_k: object) -> None:
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        monkeypatch.setattr(pipeline, "run", disk_full)
+        s.clock.now += 1.1
+        s.poll_once()
+        s.clock.now += 1.1
+        assert s.poll_once() == []  # transient: back in INBOX, not failed
+        assert (s.inbox / "a.csv").is_file() and not list((s.inbox / "failed").iterdir())
+        s.clock.now += 1.1
+        assert s.poll_once() == []  # backing off
+        monkeypatch.setattr(pipeline, "run", real)
+        s.clock.now += 5.0
+        assert [r.status for r in s.poll_once()] == ["done"]
+        # the same content dropped again is a duplicate of the success, never of the disk-full failure
+        shutil.copy(s.inbox / "done" / "a.csv", s.inbox / "again.csv")
+        s.clock.now += 1.1
+        s.poll_once()
+        s.clock.now += 1.1
+        assert [r.status for r in s.poll_once()] == ["skipped"]
+        assert not [v for v in json.loads((s.outbox / service.STATE_DIR / "index.json").read_text()).values()
+                    if v["status"] == "failed"]
+    finally:
+        s.close()
+        log.close()
+    evs = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    assert [e["attempt"] for e in evs if e["event"] == "retry"] == [1]
