@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import io
 import json
 import os
 import re
@@ -24,13 +23,19 @@ import subprocess
 import warnings
 import xml.etree.ElementTree as ET
 import zipfile
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from tempfile import TemporaryDirectory
-from typing import Any, Iterator
+from typing import Any
 
+import emgpost_fmu
+import emgpost_poses
+import emgpost_robots
+import emgpost_spline
 import numpy as np
 import pytest
+from emgpost_fmu import csource
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
@@ -41,12 +46,6 @@ from emgpost.trajectory import Trajectory
 
 from .conftest import EXAMPLE
 from .test_exporters_robots import host_with, joint_trajectory
-
-import emgpost_fmu  # noqa: E402
-import emgpost_poses  # noqa: E402
-import emgpost_robots  # noqa: E402
-import emgpost_spline  # noqa: E402
-from emgpost_fmu import csource  # noqa: E402
 
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="no gcc")
 
@@ -67,10 +66,10 @@ FAST = settings(max_examples=20, deadline=None, database=None, phases=NO_SHRINK,
 def same_code(got: dict[str, list[str]], want: dict[str, list[str]]) -> None:
     """Equal code lines; on a difference, the first differing line only (not the whole program)."""
     assert got.keys() == want.keys()
-    for k in want:
-        for i, (a, b) in enumerate(zip(got[k], want[k])):
+    for k, lines in want.items():
+        for i, (a, b) in enumerate(zip(got[k], lines, strict=False)):
             assert a == b, f"{k} line {i}: {a[:200]!r} != {b[:200]!r}"
-        assert len(got[k]) == len(want[k]), f"{k}: {len(got[k])} code lines, {len(want[k])} for a plain name"
+        assert len(got[k]) == len(lines), f"{k}: {len(got[k])} code lines, {len(lines)} for a plain name"
 
 
 # ------------------------------------------------------------------ trajectories, built once
@@ -163,7 +162,7 @@ def test_programs_are_the_plain_program_whatever_the_names(name: str, cart: Traj
 def test_the_attacks_stay_in_comments(name: str, cart: Trajectory, plain_programs: dict) -> None:
     for source in (NEWLINE, "a\rb", BREAKOUT, INCLUDE):
         texts = export_texts(EXPORTERS[name](), named(cart, source, Path(source).stem))
-        prog, code = program(name, texts)
+        _, code = program(name, texts)
         same_code(code, plain_programs[name])
         assert "\r" not in "".join(texts.values()).replace("\r\n", "")
         for text in texts.values():
@@ -357,6 +356,9 @@ def test_escapes_never_leave_a_terminator(text: str) -> None:
     for line in (escape.krl_comment(text), escape.rapid_comment(text), escape.urscript_comment(text), escape.csv_comment(text)):
         assert all(" " <= ch <= "~" for ch in line)
     assert next(csv.reader([escape.csv_cell(text) + ",1"])) == [escape.printable(text), "1"]
+    lit = escape.rapid_string(text)
+    assert lit[0] == lit[-1] == '"' and '"' not in lit[1:-1].replace('""', "") and len(lit) <= 82 * 2
+    assert escape.c_string(text)[1:-1].replace('\\\\', "").replace('\\"', "").count('"') == 0
     ident = escape.identifier(text, max_len=24, lang=("krl", "rapid", "urscript", "c"))
     assert escape.is_identifier(ident, max_len=24, lang=("krl", "rapid", "urscript", "c"))
     assert escape.identifier(ident, max_len=24, lang=("krl", "rapid", "urscript", "c")) == ident

@@ -124,33 +124,37 @@ def csv_cell(text: object) -> str:
 
 IDENTIFIER = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 
+def _words(text: str, *, fold: bool) -> frozenset[str]:
+    return frozenset(w.lower() if fold else w for w in text.split())
+
+
 RESERVED: Mapping[str, frozenset[str]] = {
     # KRL is case-insensitive; the words the language reserves and the names the emgpost programs use
-    "krl": frozenset(w.lower() for w in (
+    "krl": _words((
         "AND ANIN ANOUT AXIS B_AND B_EXOR B_NOT B_OR BAS BOOL BRAKE C_DIS C_ORI C_PTP C_SPL C_VEL CASE CAST_FROM CAST_TO "
         "CHAR CIRC CIRC_REL CONST CONTINUE DECL DEF DEFAULT DEFDAT DEFFCT DELAY DIGIN DISTANCE DO E6AXIS E6POS ELSE END "
         "ENDDAT ENDFCT ENDFOR ENDIF ENDLOOP ENDSPLINE ENDSWITCH ENDWHILE ENUM EXIT EXOR EXT EXTFCT FALSE FOR FRAME GLOBAL "
         "GOTO HALT IF IMPORT INT INTERRUPT IS LIN LIN_REL LOOP MAXIMUM MINIMUM NOT OR POS PRIO PTP PTP_REL PUBLIC PULSE "
         "REAL REPEAT RESUME RETURN SCIRC SEC SIGNAL SLIN SPL SPLINE SPTP STEP STRUC SWITCH THEN TO TRIGGER TRUE UNTIL "
-        "WAIT WHEN WHILE").split()),
+        "WAIT WHEN WHILE"), fold=True),
     # RAPID is case-insensitive too
-    "rapid": frozenset(w.lower() for w in (
+    "rapid": _words((
         "ALIAS AND BACKWARD CASE CONNECT CONST DEFAULT DIV DO ELSE ELSEIF ENDFOR ENDFUNC ENDIF ENDMODULE ENDPROC ENDRECORD "
         "ENDTEST ENDTRAP ENDWHILE ERROR EXIT FALSE FOR FROM FUNC GOTO IF INOUT LOCAL MOD MODULE NOSTEPIN NOT NOVIEW OR "
         "PERS PROC RAISE READONLY RECORD RETRY RETURN STEP SYSMODULE TEST THEN TO TRAP TRUE TRYNEXT UNDO VAR VIEWONLY "
         "WHILE WITH XOR main MoveJ MoveL ConfL robtarget speeddata zonedata tooldata wobjdata tool0 wobj0 v100 fine vEmg"
-        ).split()),
+        ), fold=True),
     # URScript is case-sensitive; its keywords and the built-ins the emgpost programs call (a program named
     # movep would call itself)
-    "urscript": frozenset((
+    "urscript": _words((
         "and def elif else end False for global halt if in local not or pass return run thread True while xor break "
         "continue kill p q movej movel movep servoj stopj set_tcp get_inverse_kin get_actual_joint_positions textmsg "
-        "sleep sync popup").split()),
+        "sleep sync popup"), fold=False),
     # C keywords (the FMU's model identifier is a C prefix and a file name)
-    "c": frozenset((
+    "c": _words((
         "auto break case char const continue default do double else enum extern float for goto if inline int long "
         "register restrict return short signed sizeof static struct switch typedef union unsigned void volatile while "
-        "main").split()),
+        "main"), fold=False),
 }
 
 

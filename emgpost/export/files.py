@@ -17,6 +17,7 @@ from emgpost import atomic
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import escape
 
+
 def identifier(raw: object, *, what: str, max_len: int, default: str, lang: str | tuple[str, ...] | None = None) -> str:
     """A program/module identifier valid in KRL, RAPID, URScript and C (see :mod:`emgpost.export.escape`).
 
