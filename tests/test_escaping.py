@@ -333,6 +333,7 @@ def test_fmu_c_sources_hold_no_input_text(version: int, plain_fmu_c: dict, sourc
     with env(CC="/nonexistent/cc"):  # source-only: the C text is what is checked here (compiled below)
         members = fmu_members(cls, traj)
     assert c_sources(members) == plain_fmu_c[version]  # byte for byte but the GUID: no input text in C at all
+    clean_text(members["modelDescription.xml"].decode("utf-8"))  # ASCII: no control character makes the XML invalid
     md = ET.fromstring(members["modelDescription.xml"])
     names = [v.get("name") for v in md.iter() if v.tag in ("ScalarVariable", "Float64")]
     assert all(re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*(\.(pos|vel|acc))?", n or "") for n in names)
@@ -389,6 +390,14 @@ def test_comment_breakout_and_include_attacks_compile_to_the_plain_fmu(version: 
         text = "".join(got[label][1].values())
         assert "constructor" not in text and "passwd" not in text and "#include \"/" not in text
     assert got["attack"][0] == got["plain"][0]
+    fmpy_validation = pytest.importorskip("fmpy.validation")
+    fmu = tmp_path / "attack.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        for n, b in members.items():  # the attack's members (the last exported)
+            z.writestr(n, b)
+    assert fmpy_validation.validate_fmu(str(fmu)) == []
+    names = [v.get("name") for v in ET.fromstring(members["modelDescription.xml"]).iter() if v.get("causality") == "output"]
+    assert names[:3] == ["axis0.pos", "axis0.vel", "axis0.acc"] and names[-1] == "axis2.acc"
     types_h = (emgpost_fmu.fmi_headers() / f"fmi{version}FunctionTypes.h").read_text()
     declared = {name for _, name, _ in csource._TYPEDEF.findall(types_h)}
     assert {s for s in got["attack"][0] if s.startswith(f"fmi{version}")} == declared
