@@ -324,3 +324,68 @@ def test_watch_retries_transient_failures(tmp_path: Path, host: Host, monkeypatc
         log.close()
     evs = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
     assert [e["attempt"] for e in evs if e["event"] == "retry"] == [1]
+
+
+def test_watch_content_changed_after_it_was_taken(tmp_path: Path, host: Host) -> None:
+    log = (tmp_path / "log.jsonl").open("w", encoding="utf-8")
+    s = service.Service(tmp_path / "inbox", tmp_path / "outbox", config.JobConfig(report=False), host, settle=1.0, log=log,
+                        clock=Clock())
+    try:
+        s.start()
+        data = short_csv(tmp_path / "full.csv", 3, duration=3.0).read_bytes()
+        cut = data.index(b"\n", len(data) // 2) + 1  # the writer paused right after a line: looks complete
+        (s.inbox / "w.csv").write_bytes(data[:cut])
+        s.clock.now += 1.1
+        s.poll_once()
+        s.clock.now += 1.1
+        assert [r.status for r in s.poll_once()] == ["done"]
+        with (s.inbox / "done" / "w.csv").open("ab") as fh:  # the writer still held the file: the rest arrives
+            fh.write(data[cut:])
+        os.utime(s.inbox / "done" / "w.csv", ns=(time.time_ns(), time.time_ns() + 10**9))
+        for _ in range(4):
+            s.clock.now += 1.1
+            recs = s.poll_once()
+            if recs:
+                break
+        assert [r.status for r in recs] == ["done"]
+        new = recs[0].out
+        assert new.name.startswith("w-") and batch.read_record(new)["input_sha256"] == batch.content_sha(tmp_path / "full.csv")
+        assert batch.read_record(s.outbox / "w")["superseded_by"] == new.name and complete(new)
+    finally:
+        s.close()
+        log.close()
+
+
+def test_watch_time_limit_is_transient(tmp_path: Path) -> None:
+    inbox, outbox, log = tmp_path / "inbox", tmp_path / "outbox", tmp_path / "watch.log"
+    inbox.mkdir()
+    proc = subprocess.Popen([*CLI, "watch", str(inbox), "--out", str(outbox), "--settle", "0.1", "--poll", "0.05", "--no-report",
+                             "--timeout", "1", "--retries", "0", "--log", str(log)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        shutil.copy(long_csv(tmp_path), inbox / "long.part")
+        os.rename(inbox / "long.part", inbox / "long.csv")
+        short_csv(inbox / "a.csv", 1)
+        wait_for(lambda: (inbox / "failed" / "long.csv.error.json").exists() and (inbox / "done" / "a.csv").exists(), 60,
+                 "the timeout and the next job")
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if proc.poll() is None:
+            FIGURES["hangs"] += 1
+            proc.kill()
+            proc.wait(10)
+    err = json.loads((inbox / "failed" / "long.csv.error.json").read_text())
+    assert err["type"] == "JobTimeout" and err["transient"] is True
+    index = json.loads((outbox / service.STATE_DIR / "index.json").read_text())
+    assert not [v for v in index.values() if v["status"] == "failed"]  # a timeout is not remembered against the content
+    assert not [p for p in outbox.iterdir() if p.name.endswith(".job")]  # the killed job's staging folder is gone
+
+
+def test_batch_dask_relative_folder(tmp_path: Path) -> None:
+    pytest.importorskip("dask.distributed")
+    (tmp_path / "in").mkdir()
+    short_csv(tmp_path / "in" / "k.csv", 40)
+    r = subprocess.run([*CLI, "batch", "in", "--out", "out", "--executor", "dask", "--no-report"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120, check=False)
+    assert r.returncode == 0 and "1 converted" in r.stdout, r.stdout + r.stderr
+    assert complete(tmp_path / "out" / "k")
