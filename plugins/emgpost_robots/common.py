@@ -19,20 +19,15 @@ are ignored because ``"*"`` carries options meant for other exporters):
 
 from __future__ import annotations
 
-import contextlib
-import json
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from emgpost import atomic
-from emgpost.errors import ExportError, UsageError
+from emgpost.errors import UsageError
 from emgpost.export import escape, program
-from emgpost.export.paths import Certificate, ProgramPath
 from emgpost.export.viapoints import ViaPoints
 from emgpost.orientation import make_continuous
 from emgpost.trajectory import Trajectory

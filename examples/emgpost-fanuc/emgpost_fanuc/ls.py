@@ -21,6 +21,8 @@ from typing import Any
 import numpy as np
 
 from emgpost.errors import ExportError, UsageError
+from emgpost.export.escape import printable
+from emgpost.export.files import identifier
 from emgpost.export.paths import ProgramPath
 from emgpost.export.program import plan, write_certified
 from emgpost.orientation import quat_to_rpy, quaternion_from_local, rpy_to_quat
@@ -57,9 +59,9 @@ class FanucLsExporter:
         if trajectory.kind != "cartesian" or trajectory.spline.coef.shape[1] != 3:
             raise ExportError("fanuc-ls writes Cartesian 3-D paths; this trajectory is "
                               f"{trajectory.kind} with {trajectory.spline.coef.shape[1]} axes")
-        prog = str(options.get("program", re.sub(r"[^A-Z0-9_]", "_", str(trajectory.info.get("job", "EMGPOST")).upper())))[:36]
-        if not re.fullmatch(r"[A-Z][A-Z0-9_]*", prog):
-            prog = "P" + re.sub(r"[^A-Z0-9_]", "_", prog.upper())[:35]
+        # the program name is also the file name: an explicit one must be an identifier, the default is made one
+        prog = identifier(options.get("program"), what=self.name, max_len=36,
+                          default=str(trajectory.info.get("job", "EMGPOST"))).upper()
         speed = float(options.get("speed", 100.0))
         chord = float(options.get("chord", 0.5))
         uframe, utool = int(options.get("uframe", 0)), int(options.get("utool", 1))
@@ -69,7 +71,8 @@ class FanucLsExporter:
         vp = plan(trajectory, model="blended-lines", chord_share=chord, blend_cap=None, resolution=1e-6, quat=quat_all)
         pos = vp.points * 1000.0  # m -> mm
         wpr = np.degrees(quat_to_rpy(quat_all[vp.index])) if quat_all is not None else np.tile(DOWN_WPR, (vp.kept, 1))
-        mn = [f"! emgpost {trajectory.info.get('emgpost_version', '')} ;", "! units: mm, deg, mm/sec ; CR from the tolerance ;",
+        version = printable(trajectory.info.get("emgpost_version", "")).replace(";", " ")
+        mn = [f"! emgpost {version} ;", "! units: mm, deg, mm/sec ; CR from the tolerance ;",
               f"! {vp.kept} via points of {trajectory.demo.n} samples ;",
               f"UFRAME_NUM={uframe} ;", f"UTOOL_NUM={utool} ;", "J P[1] 20% FINE ;"]
         for i in range(1, vp.kept):

@@ -56,3 +56,26 @@ def test_job_end_to_end(reference_demo_csv: Path, tmp_path: Path) -> None:
     dist = np.linalg.norm(rel - s[..., None] * d[None], axis=2).min(axis=1)
     assert np.all(dist <= rho + 1e-6)
     assert 5 < len(pts) < len(q) / 3  # it really reduced the path
+
+
+def test_program_names_from_input_are_identifiers(reference_demo_csv: Path, tmp_path: Path) -> None:
+    """A hostile file name or program option never reaches the program text or leaves the output folder."""
+    import shutil
+
+    import pytest
+
+    from emgpost.errors import UsageError
+
+    hostile = tmp_path / "x\n/MN ;\n  1:  J P[1] 100% FINE ;..\\evil.csv".replace("/", "")
+    shutil.copy(reference_demo_csv, hostile)
+    out = tmp_path / "o"
+    assert cli.main(["run", str(hostile), "-o", str(out), "-c", "ball", "-e", "fanuc-ls", "-q"]) == 0
+    (ls,) = out.glob("*.LS")
+    assert ls.parent == out and re.fullmatch(r"[A-Z][A-Z0-9_]*\.LS", ls.name)
+    text = ls.read_text()
+    assert text.count("/MN") == 1 and all(" " <= ch <= "~" or ch in "\t\n" for ch in text)
+    host = cli.host()
+    res = pipeline.run(pipeline.Job(input=reference_demo_csv, out=tmp_path / "p", options=pipeline.JobOptions(
+        constraints="ball", exporters=())), host, progress=lambda _m: None)
+    with pytest.raises(UsageError, match="option name must be a letter"):
+        FanucLsExporter().export(res.trajectory, tmp_path, {"program": "../X"})
