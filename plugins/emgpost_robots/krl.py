@@ -84,14 +84,13 @@ def parse(texts: Mapping[str, str], index: Any) -> ProgramPath:
     order: list[str] = []
     blend: list[float] = []
     stops: list[bool] = []
-    cdis, spl, model = 0.0, False, "blended-lines"
+    cdis, model = 0.0, "blended-lines"
     for line in src.split("\r\n"):
         if m := re.fullmatch(rf"\$APO\.CDIS = ({NUM})", line):
             cdis = float(m.group(1)) * 1e-3
         elif line == "SPLINE":
-            spl, model = True, "interpolating"
+            model = "interpolating"
         elif line == "ENDSPLINE":
-            spl = False
             if stops:
                 stops[-1] = True
         elif m := re.fullmatch(r"(PTP|LIN|SPL) (XP\d+)( C_DIS)?", line):
