@@ -24,13 +24,13 @@ import contextlib
 import math
 import os
 import shutil
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from emgpost import atomic
 from emgpost.errors import ExportError, UsageError
 from emgpost.hookspecs import hookimpl
 from emgpost.trajectory import Trajectory
@@ -122,7 +122,7 @@ class _Bag:
         files.check_free(out_dir, [dirname], who)
         topic, msgtype, msg, log_ns = messages(trajectory, options, who)
         ts = get_typestore(Stores.ROS2_HUMBLE)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{dirname}.", suffix=".part", dir=out_dir))
+        tmp = Path(atomic.mkdtemp(prefix=f".{dirname}.", suffix=".part", dir=out_dir))  # the bag folder honours the umask
         try:
             # rosbags names the storage file after the directory, so the final name is used inside the temp dir
             bag = tmp / dirname
