@@ -158,7 +158,10 @@ def _export_rates(opts: JobOptions) -> list[tuple[str, float]]:
         if not isinstance(table, dict) or table.get("rate") is None:
             continue
         name = "--rate (rate)" if exporter == "*" else f"export option {exporter}.rate"
-        out.append((name, _in_bounds(name, table["rate"], 0.0, MAX_RATE_HZ, True, " Hz")))
+        try:
+            out.append((name, _in_bounds(name, table["rate"], 0.0, MAX_RATE_HZ, True, " Hz")))
+        except UsageError:
+            raise UsageError(f"{name}: rate must be a positive number of Hz, at most {MAX_RATE_HZ:g}; got {table['rate']!r}") from None
     return out
 
 
