@@ -485,11 +485,16 @@ class Worker:
         self.tx: Any = None  # jobs
         self.deadline = float("inf")
         self.item: Any = None
+        self.ready = False
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.is_alive()
 
-    def _start(self) -> None:
+    def start(self) -> None:
+        """Start the process without waiting for it (its imports overlap whatever the caller does next)."""
+        if self.alive():
+            return
+        self.kill()
         import multiprocessing
 
         ctx = multiprocessing.get_context("spawn")  # no fork of a process that has loaded solvers and threads
@@ -501,20 +506,24 @@ class Worker:
         job_rx.close()
         reply_tx.close()
         self.conn, self.tx = reply_rx, job_tx
-        parent = reply_rx
-        if not parent.poll(STARTUP_TIMEOUT):
+        self.ready = False
+
+    def _ready(self) -> None:
+        if self.ready:
+            return
+        if not self.conn.poll(STARTUP_TIMEOUT):
             self.kill()
             raise WorkerLost(f"the worker process did not start within {STARTUP_TIMEOUT:g} s")
         try:
-            parent.recv()
+            self.conn.recv()
         except (EOFError, OSError):
             self.kill()
             raise WorkerLost("the worker process died while starting") from None
+        self.ready = True
 
     def submit(self, fn: Callable[..., Any], args: tuple[Any, ...], timeout: float | None, item: Any = None) -> None:
-        if not self.alive():
-            self.kill()
-            self._start()
+        self.start()
+        self._ready()
         self.item = item
         self.tx.send((fn, args))
         self.deadline = time.monotonic() + timeout if timeout else float("inf")
@@ -565,7 +574,7 @@ class Worker:
             if c is not None:
                 c.close()
         self.conn = self.tx = None
-        self.deadline, self.item = float("inf"), None
+        self.deadline, self.item, self.ready = float("inf"), None, False
 
 
 class JobFailed(Exception):
@@ -583,6 +592,8 @@ def _run_workers(work: list[tuple[Any, ...]], jobs: int, timeout: float | None) 
     workers = [Worker() for _ in range(max(1, min(jobs, len(work))))]
     pending = list(work)
     try:
+        for w in workers:  # all import at once
+            w.start()
         while pending or any(w.item is not None for w in workers):
             for w in workers:
                 if w.item is None and pending:

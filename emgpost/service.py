@@ -74,12 +74,12 @@ def companion_name(name: str) -> bool:
 def _unique(directory: Path, name: str) -> Path:
     """``directory/name``, or ``name-1``, ``name-2`` … (before the suffixes) when taken."""
     target = directory / name
-    if not target.exists() and not target.is_symlink():
+    if not os.path.lexists(target):
         return target
     stem, dot, rest = name.partition(".")
     suffix = dot + rest
     k = 1
-    while (directory / f"{stem}-{k}{suffix}").exists():
+    while os.path.lexists(directory / f"{stem}-{k}{suffix}"):
         k += 1
     return directory / f"{stem}-{k}{suffix}"
 
@@ -278,6 +278,9 @@ class Service:
         for p in batch.clean_stale(self.outbox):
             self.log("cleaned", path=str(p))
         self._load_index()
+        if self.timeout is not None:  # the worker imports while the first inputs settle
+            self._worker = batch.Worker()
+            self._worker.start()
         self._started = True
         self.log("started", inbox=str(self.inbox), outbox=str(self.outbox), settle_s=self.settle, pid=os.getpid(),
                  config=self.cfg.source, config_sha256=self.cfg_hash)
