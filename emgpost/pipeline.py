@@ -161,7 +161,8 @@ def _export_rates(opts: JobOptions) -> list[tuple[str, float]]:
         try:
             out.append((name, _in_bounds(name, table["rate"], 0.0, MAX_RATE_HZ, True, " Hz")))
         except UsageError:
-            raise UsageError(f"{name}: rate must be a positive number of Hz, at most {MAX_RATE_HZ:g}; got {table['rate']!r}") from None
+            raise UsageError(f"{name}: rate must be a positive number of Hz (finite, at most {MAX_RATE_HZ:g}); "
+                             f"got {table['rate']!r}") from None
     return out
 
 
