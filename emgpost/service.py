@@ -262,6 +262,8 @@ class Service:
         """Create the folders, requeue what a crash left in processing/, clean stale staging, load the index."""
         for a in AREAS:
             self.area(a).mkdir(parents=True, exist_ok=True)
+            if os.path.islink(self.area(a)) or not self.area(a).is_dir():  # inputs are renamed into these
+                raise UsageError(f"{self.area(a)} must be a folder, not a symlink or a file; remove it and start again")
         self.outbox.mkdir(parents=True, exist_ok=True)
         self.state_dir.mkdir(exist_ok=True)
         self._lock()

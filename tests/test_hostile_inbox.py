@@ -389,3 +389,15 @@ def test_batch_dask_relative_folder(tmp_path: Path) -> None:
                        capture_output=True, text=True, timeout=120, check=False)
     assert r.returncode == 0 and "1 converted" in r.stdout, r.stdout + r.stderr
     assert complete(tmp_path / "out" / "k")
+
+
+def test_watch_refuses_symlinked_areas(tmp_path: Path, host: Host) -> None:
+    inbox = tmp_path / "inbox"
+    inbox.mkdir()
+    (tmp_path / "elsewhere").mkdir()
+    os.symlink(tmp_path / "elsewhere", inbox / "failed")
+    with (tmp_path / "log.jsonl").open("w", encoding="utf-8") as log:
+        s = service.Service(inbox, tmp_path / "outbox", config.JobConfig(report=False), host, settle=1.0, log=log)
+        with pytest.raises(service.UsageError, match="not a symlink"):
+            s.start()
+        s.close()
