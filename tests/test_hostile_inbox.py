@@ -401,3 +401,29 @@ def test_watch_refuses_symlinked_areas(tmp_path: Path, host: Host) -> None:
         with pytest.raises(service.UsageError, match="not a symlink"):
             s.start()
         s.close()
+
+
+def test_watch_killed_worker_is_retried(tmp_path: Path) -> None:
+    inbox, outbox, log = tmp_path / "inbox", tmp_path / "outbox", tmp_path / "watch.log"
+    inbox.mkdir()
+    proc = subprocess.Popen([*CLI, "watch", str(inbox), "--out", str(outbox), "--settle", "0.1", "--poll", "0.05", "--no-report",
+                             "--log", str(log)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        shutil.copy(long_csv(tmp_path), inbox / "long.part")
+        os.rename(inbox / "long.part", inbox / "long.csv")
+        wait_for(lambda: list(outbox.glob(".long.*.job")), 60, "the job to run")
+        workers = children(proc.pid)
+        assert workers
+        for w in workers:
+            os.kill(w, signal.SIGKILL)  # as the OOM killer would
+        wait_for(lambda: (inbox / "done" / "long.csv").exists() or (inbox / "failed" / "long.csv").exists(), 60, "the retry")
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if proc.poll() is None:
+            FIGURES["hangs"] += 1
+            proc.kill()
+            proc.wait(10)
+    evs = [json.loads(line) for line in log.read_text().splitlines()]
+    assert [e["error"]["type"] for e in evs if e["event"] == "retry"] == ["WorkerLost"]
+    assert (inbox / "done" / "long.csv").is_file() and complete(outbox / "long")
