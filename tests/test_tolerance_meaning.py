@@ -216,7 +216,9 @@ def test_samples_csv_header_states_the_bound(host: Host, short_demo_csv: Path, t
     res = _run(host, short_demo_csv, tmp_path / "o", exporters=("samples-csv",))
     lines = (tmp_path / "o" / "samples.csv").read_text().splitlines()
     tol = res.manifest["tolerance"]
-    assert lines[2].startswith("# tolerance: cylinder: axial ε = ρ, radial δ = ρ; straight-line deviation ≤ √(ε²+δ²) = 1.414 ρ")
+    # the preamble is printable ASCII (emgpost.export.escape): the manifest keeps the Unicode text
+    assert lines[2].startswith("# tolerance: cylinder: axial eps = rho, radial delta = rho; straight-line deviation "
+                               "<= sqrt(eps^2+delta^2) = 1.414 rho")
     assert f"largest straight-line bound {tol['straight_line_bound_max_m']:.6g} m" in lines[2]
     assert f"largest tolerance used after any scale {tol['rho_used_max']:.6g} m" in lines[2]
     assert lines[3].startswith("t,x,y,z,")
