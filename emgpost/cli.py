@@ -174,6 +174,7 @@ def cli(ctx: click.Context, debug: bool, no_plugin_autoload: bool, only_plugins:
 @click.option("--emg-channels", type=int, default=8, show_default=True, help="Expected sEMG channel count (0: any).")
 @click.option("--reader-option", multiple=True, metavar="KEY=VALUE", help="Reader option, e.g. pose_topic=/robot/pose.")
 @click.option("--mapper-option", multiple=True, metavar="KEY=VALUE", help="Mapper option, e.g. gamma=2.")
+@click.option("--force", is_flag=True, help="Replace an --out folder that emgpost did not write (a job replaces its folder whole).")
 @click.option("--json", "as_json", is_flag=True, help="Print the manifest to stdout.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress messages.")
 def run(input_path: Path, out: Path, reader: str | None, constraints: str | None, solver: str | None, mapper: str,
@@ -182,7 +183,7 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
         rate: float | None, export_option: tuple[str, ...], constraint_option: tuple[str, ...], solver_option: tuple[str, ...], reader_option: tuple[str, ...],
         mapper_option: tuple[str, ...], e_max: float | None, calibration: str, mvc_window: str | None, mains: str,
         causal_emg: bool, emg_channels: int, time_law: str, speed: float, accel: float, vmax: str, amax: str,
-        no_orientation: bool, orientation_tol_deg: str, joint_tol: str, axis_scale: str | None, allow_loosen: bool, program_share: float | None, as_json: bool,
+        no_orientation: bool, orientation_tol_deg: str, joint_tol: str, axis_scale: str | None, allow_loosen: bool, program_share: float | None, force: bool, as_json: bool,
         quiet: bool) -> None:
     """Fit one demonstration INPUT and write its trajectory and manifest.json to --out."""
     h = host()
@@ -211,7 +212,7 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
         ),
     )
     say = (lambda _m: None) if quiet else (lambda m: click.echo(f"emgpost: {m}", err=True))
-    result = pipeline.run(pipeline.Job(input=input_path, out=out, options=opts), h, progress=say)
+    result = pipeline.run(pipeline.Job(input=input_path, out=out, options=opts, force=force), h, progress=say)
     m = result.manifest
     if as_json:
         click.echo(json.dumps(m, indent=1))

@@ -88,6 +88,7 @@ class Job:
     input: Path
     out: Path
     options: JobOptions = JobOptions()
+    force: bool = False  # replace an --out folder that emgpost did not write
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
@@ -482,6 +483,7 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
     opts = job.options
     clock: dict[str, float] = {}
     _check_options(opts, host)
+    _check_out(job)
     stamp = time.perf_counter()
 
     def lap(name: str) -> None:
@@ -638,13 +640,73 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
     return JobResult(manifest=doc, outputs=outputs, trajectory=traj)
 
 
+def _written_by_emgpost(folder: Path) -> bool:
+    """A folder emgpost wrote holds its manifest (and only emgpost writes that schema id)."""
+    try:
+        doc = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(doc, dict) and doc.get("$schema") == manifest.SCHEMA_ID
+
+
+def _check_out(job: Job) -> None:
+    """--out is new, empty, or emgpost's own earlier output (replaced whole); anything else needs ``force``."""
+    out = job.out
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
+        raise UsageError(f"output {out} exists and is not a directory; choose another --out")
+    if not out.exists():
+        return
+    src, dst = job.input.resolve(), out.resolve()
+    if src == dst or dst in src.parents:
+        raise UsageError(f"the input {job.input} is inside the output folder {out}, which a job replaces whole; choose another --out")
+    try:
+        entries = next(iter(out.iterdir()), None)
+    except OSError as exc:
+        raise UsageError(f"cannot read the output folder {out}: {exc.strerror or exc}; choose another --out") from None
+    if entries is not None and not job.force and not _written_by_emgpost(out):
+        raise UsageError(
+            f"output folder {out} is not empty and holds no emgpost manifest.json, so emgpost did not write it; a job "
+            "replaces its --out folder whole: choose another --out, or pass --force to replace it"
+        )
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two directories in one step (Linux renameat2 RENAME_EXCHANGE); False where that is not available."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    AT_FDCWD, RENAME_EXCHANGE = -100, 2
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    return fn(AT_FDCWD, os.fsencode(a), AT_FDCWD, os.fsencode(b), RENAME_EXCHANGE) == 0
+
+
+def _install(staging: Path, out: Path) -> None:
+    """Put the finished staging folder at ``out``: nothing of an earlier job there remains."""
+    if not out.exists():
+        os.rename(staging, out)
+        return
+    if _exchange(staging, out):  # staging now holds the earlier output; the caller removes it
+        return
+    old = out.with_name(f".{out.name}.{os.getpid()}.{time.monotonic_ns()}.old")
+    os.rename(out, old)
+    try:
+        os.rename(staging, out)
+    except OSError:
+        os.rename(old, out)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
 def _write_outputs(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], say: Callable[[str], None]) -> tuple[Path, ...]:
     out = job.out
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"output {out} exists and is not a directory; choose another --out")
+    _check_out(job)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".staging", dir=out.parent))
+        staging = Path(atomic.mkdtemp(prefix=f".{out.name}.", suffix=".staging", dir=out.parent))
     except OSError as exc:
         raise UsageError(f"cannot write the output directory {out}: {exc.strerror or exc}; choose another --out") from None
     t_export = time.perf_counter()
@@ -674,12 +736,8 @@ def _write_outputs(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], 
         doc["timing_s"]["export"] = time.perf_counter() - t_export
         doc["timing_s"]["total"] = sum(doc["timing_s"].values())
         atomic.write_text(staging / "manifest.json", json.dumps(doc, indent=1, default=_default) + "\n")
-        out.mkdir(parents=True, exist_ok=True)
-        for p in written:
-            target = out / p.relative_to(staging)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(p, target)
-        os.replace(staging / "manifest.json", out / "manifest.json")
+        _check_out(job)  # again: the folder may have changed during the job
+        _install(staging, out)
         return (*finals,)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
