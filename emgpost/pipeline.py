@@ -468,10 +468,28 @@ def _fit(
     return _FitResult(search=search, constrained=constrained, check=check, solver=solver, rows=rows, approximations=approximations)
 
 
+def _check_input(path: Path) -> None:
+    """A regular file or a folder (rosbag2), after symlinks; FIFOs, devices and sockets are refused unopened."""
+    import stat
+
+    from emgpost.inputs import kind_of
+
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file or directory") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot be read: {exc.strerror or exc}") from None
+    if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+        raise InputError(f"{path}: is a {kind_of(mode)}, not a file; emgpost reads regular files and rosbag2 folders "
+                         "(copy the recording into a file first)")
+
+
 def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
     # The input's hash and the environment's versions go in the manifest but do not
     # depend on the fit: a worker thread works them out meanwhile (hashlib and file
     # reads release the GIL), about 25 ms off a one-minute demo.
+    _check_input(job.input)  # before anything opens it: a FIFO or a device would block the hash thread for ever
     background = ThreadPoolExecutor(max_workers=1, thread_name_prefix="emgpost-manifest")
     try:
         return _run_job(job, host, say, background.submit(manifest.sha256_of, job.input), background.submit(manifest.environment))

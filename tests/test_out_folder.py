@@ -65,3 +65,20 @@ def test_a_failed_job_leaves_the_earlier_output_intact(tmp_path: Path) -> None:
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     assert _run(EXAMPLE, out, "--rho-min", "0.03") == 2  # rho_min > rho_max: refused before anything is written
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+@pytest.mark.parametrize("kind", ["fifo", "devzero-link"])
+def test_run_on_a_fifo_or_device_fails_at_once(kind: str, tmp_path: Path) -> None:
+    import os
+    import subprocess
+    import sys
+
+    src = tmp_path / "demo.csv"
+    if kind == "fifo":
+        os.mkfifo(src)
+    else:
+        src.symlink_to("/dev/zero")
+    r = subprocess.run([sys.executable, "-m", "emgpost.cli", "run", str(src), "-o", str(tmp_path / "o"), "-q"],
+                       capture_output=True, text=True, timeout=60)  # a hang fails the test instead of CI
+    assert r.returncode == 2 and "not a file" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "o").exists()
