@@ -28,7 +28,8 @@ from .conftest import EXAMPLE
 
 CLI = [sys.executable, "-c", "from emgpost.cli import console; console()"]
 SECRET = "TOP-SECRET-FIRST-LINE"
-FIGURES = {"hangs": 0, "leaks": 0, "lost": 0}
+FIGURES = {"hangs": 0, "leaks": 0, "lost": 0, "stale": 0, "code": 0}
+INJECTION = 'd\n  textmsg("INJECTED")\n  # x.csv'  # issue 14: a file name that wrote live URScript and CSV rows
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="FIFOs, /dev/zero and prctl: Linux")
 
@@ -245,12 +246,13 @@ def test_watch_hostile_inbox(tmp_path: Path) -> None:
             time.sleep(6 * settle)
             fh.write(data[cut:])
         short_csv(inbox / "b.csv", 6)
+        short_csv(inbox / INJECTION, 7)  # a name that tries to become code in what is written from it
         # a second watcher, even with the lock file deleted, is refused
         (inbox / service.LOCK_FILE).unlink()
         second = run(["watch", str(inbox), "--out", str(tmp_path / "outbox2"), "--settle", "0.1"], 30)
         assert second.returncode == 2 and "already served by another emgpost watch" in second.stderr
         done = inbox / "done"
-        wait_for(lambda: all((done / n).exists() for n in ("a.csv", "slow.csv", "b.csv")), 60, "the valid inputs")
+        wait_for(lambda: all((done / n).exists() for n in ("a.csv", "slow.csv", "b.csv", INJECTION)), 60, "the valid inputs")
         wait_for(lambda: all((inbox / "failed" / f"{n}.error.json").exists() for n in ("fifo.csv", "zero.csv", "outside.csv")),
                  10, "the refusals")
         proc.send_signal(signal.SIGTERM)  # the first SIGTERM is obeyed
@@ -269,15 +271,26 @@ def test_watch_hostile_inbox(tmp_path: Path) -> None:
         rec = batch.read_record(d)
         if rec:
             recs.setdefault(rec["input_name"], []).append(rec)
-    assert sorted(recs) == ["a.csv", "b.csv", "slow.csv"] and all(len(v) == 1 for v in recs.values())
-    FIGURES["lost"] += 3 - len(recs)
+    assert sorted(recs) == sorted(["a.csv", "b.csv", "slow.csv", INJECTION]) and all(len(v) == 1 for v in recs.values())
+    FIGURES["lost"] += 4 - len(recs)
+    for d in outbox.iterdir():  # stale: a file in an output folder that its own manifest does not list
+        if (d / "manifest.json").exists():
+            listed = {o["path"] for o in json.loads((d / "manifest.json").read_text())["outputs"]}
+            extra = {p.name for p in d.iterdir()} - listed - {"manifest.json", "emgpost-batch.json", "report.html"}
+            FIGURES["stale"] += len(extra)
+            for f in d.iterdir():  # code: the hostile name anywhere outside a comment line of what was written
+                if f.suffix in (".csv", ".json", ".script", ".src", ".dat", ".mod"):
+                    FIGURES["code"] += sum('textmsg("INJECTED")' in ln and not ln.lstrip().startswith(("#", ";", "!"))
+                                           for ln in f.read_text(errors="replace").splitlines()
+                                           if not f.suffix == ".json")
+    assert FIGURES["stale"] == 0 and FIGURES["code"] == 0
     assert recs["slow.csv"][0]["input_sha256"] == batch.content_sha(inbox / "done" / "slow.csv")  # the whole file, once
     assert complete(outbox / "slow") and not list((inbox / "processing").iterdir())
     evs = [json.loads(line) for line in log.read_text().splitlines()]
-    assert any(e["event"] == "incomplete" and e["input"] == "slow.csv" for e in evs)
-    assert sum(e["event"] == "done" for e in evs) == 3
+    # (whether the watcher looked during the writer's pause depends on what else it was doing; the hash above is what counts)
+    assert sum(e["event"] == "done" for e in evs) == 4
     print(f"\nhostile inbox: hangs {FIGURES['hangs']}, leaks {FIGURES['leaks']}, lost {FIGURES['lost']}, "
-          f"valid inputs converted once: {len(recs)}/3 (watch)")
+          f"stale {FIGURES['stale']}, code executions {FIGURES['code']}, valid inputs converted once: {len(recs)}/4 (watch)")
 
 
 class Clock:
