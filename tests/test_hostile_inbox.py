@@ -6,6 +6,7 @@ Every subprocess runs under a timeout, so a hang is a failure, never a stuck tes
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
@@ -222,6 +223,22 @@ def test_batch_workers_die_with_their_parent(tmp_path: Path) -> None:
             proc.kill()
 
 
+@contextlib.contextmanager
+def watching(inbox: Path, outbox: Path, log: Path, *args: str):  # noqa: ANN201 - a generator context manager
+    """A ``watch`` subprocess; leaving the block sends SIGTERM, which must end it with 0; one still running is a hang."""
+    proc = subprocess.Popen([*CLI, "watch", str(inbox), "--out", str(outbox), "--poll", "0.05", "--no-report", "--log", str(log),
+                             *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        yield proc
+        proc.send_signal(signal.SIGTERM)  # the first SIGTERM is obeyed
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if proc.poll() is None:
+            FIGURES["hangs"] += 1
+            proc.kill()
+            proc.wait(10)
+
+
 # ------------------------------------------------------------------ watch
 
 
@@ -229,9 +246,7 @@ def test_watch_hostile_inbox(tmp_path: Path) -> None:
     inbox, outbox, log = tmp_path / "inbox", tmp_path / "outbox", tmp_path / "watch.log"
     inbox.mkdir()
     settle = 0.3
-    proc = subprocess.Popen([*CLI, "watch", str(inbox), "--out", str(outbox), "--settle", str(settle), "--poll", "0.05",
-                             "--no-report", "--log", str(log)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
+    with watching(inbox, outbox, log, "--settle", str(settle)):
         wait_for(lambda: log.exists() and '"started"' in log.read_text(), 30, "start")
         os.mkfifo(inbox / "fifo.csv")
         os.symlink("/dev/zero", inbox / "zero.csv")
@@ -255,13 +270,6 @@ def test_watch_hostile_inbox(tmp_path: Path) -> None:
         wait_for(lambda: all((done / n).exists() for n in ("a.csv", "slow.csv", "b.csv", INJECTION)), 60, "the valid inputs")
         wait_for(lambda: all((inbox / "failed" / f"{n}.error.json").exists() for n in ("fifo.csv", "zero.csv", "outside.csv")),
                  10, "the refusals")
-        proc.send_signal(signal.SIGTERM)  # the first SIGTERM is obeyed
-        assert proc.wait(timeout=30) == 0
-    finally:
-        if proc.poll() is None:
-            FIGURES["hangs"] += 1
-            proc.kill()
-            proc.wait(10)
     for n in ("fifo.csv", "zero.csv", "outside.csv"):
         err = json.loads((inbox / "failed" / f"{n}.error.json").read_text())
         assert err["type"] == "Refused", err
@@ -372,21 +380,12 @@ def test_watch_content_changed_after_it_was_taken(tmp_path: Path, host: Host) ->
 def test_watch_time_limit_is_transient(tmp_path: Path) -> None:
     inbox, outbox, log = tmp_path / "inbox", tmp_path / "outbox", tmp_path / "watch.log"
     inbox.mkdir()
-    proc = subprocess.Popen([*CLI, "watch", str(inbox), "--out", str(outbox), "--settle", "0.1", "--poll", "0.05", "--no-report",
-                             "--timeout", "1", "--retries", "0", "--log", str(log)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
+    with watching(inbox, outbox, log, "--settle", "0.1", "--timeout", "1", "--retries", "0"):
         shutil.copy(long_csv(tmp_path), inbox / "long.part")
         os.rename(inbox / "long.part", inbox / "long.csv")
         short_csv(inbox / "a.csv", 1)
         wait_for(lambda: (inbox / "failed" / "long.csv.error.json").exists() and (inbox / "done" / "a.csv").exists(), 60,
                  "the timeout and the next job")
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=30) == 0
-    finally:
-        if proc.poll() is None:
-            FIGURES["hangs"] += 1
-            proc.kill()
-            proc.wait(10)
     err = json.loads((inbox / "failed" / "long.csv.error.json").read_text())
     assert err["type"] == "JobTimeout" and err["transient"] is True
     index = json.loads((outbox / service.STATE_DIR / "index.json").read_text())
@@ -419,9 +418,7 @@ def test_watch_refuses_symlinked_areas(tmp_path: Path, host: Host) -> None:
 def test_watch_killed_worker_is_retried(tmp_path: Path) -> None:
     inbox, outbox, log = tmp_path / "inbox", tmp_path / "outbox", tmp_path / "watch.log"
     inbox.mkdir()
-    proc = subprocess.Popen([*CLI, "watch", str(inbox), "--out", str(outbox), "--settle", "0.1", "--poll", "0.05", "--no-report",
-                             "--log", str(log)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
+    with watching(inbox, outbox, log, "--settle", "0.1") as proc:
         shutil.copy(long_csv(tmp_path), inbox / "long.part")
         os.rename(inbox / "long.part", inbox / "long.csv")
         wait_for(lambda: list(outbox.glob(".long.*.job")), 60, "the job to run")
@@ -430,13 +427,6 @@ def test_watch_killed_worker_is_retried(tmp_path: Path) -> None:
         for w in workers:
             os.kill(w, signal.SIGKILL)  # as the OOM killer would
         wait_for(lambda: (inbox / "done" / "long.csv").exists() or (inbox / "failed" / "long.csv").exists(), 60, "the retry")
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=30) == 0
-    finally:
-        if proc.poll() is None:
-            FIGURES["hangs"] += 1
-            proc.kill()
-            proc.wait(10)
     evs = [json.loads(line) for line in log.read_text().splitlines()]
     assert [e["error"]["type"] for e in evs if e["event"] == "retry"] == ["WorkerLost"]
     assert (inbox / "done" / "long.csv").is_file() and complete(outbox / "long")

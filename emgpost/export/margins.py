@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from emgpost.types import ConeBlock, FloatArray, IntArray
 
@@ -31,6 +32,18 @@ class _Rows:
     gt: FloatArray  # (d, m, n), or (d, m, 1) when every sample has the same rows
     ht: FloatArray  # (m, n)
     pairs: bool  # nonneg rows k and k + m/2 are g and -g with the same h (a slab: |g e| <= h)
+
+    def at(self, j: IntArray | slice) -> tuple[npt.NDArray[np.bool_], FloatArray, FloatArray] | None:
+        """(which of samples j the block constrains, h (m, L), G (d, m, L or 1)) there; None if it constrains none."""
+        has = self.has[j]
+        if not has.any():
+            return None
+        return has, self.ht[:, j], self.gt if self.gt.shape[2] == 1 else self.gt[:, :, j]
+
+
+def _products(gt: FloatArray, x: FloatArray) -> list[FloatArray]:
+    """Row i of G x for every row, x (..., L, d) against G (d, m, L): a multiply-add per axis (d and m are tiny)."""
+    return [sum(gt[k, i] * x[..., k] for k in range(gt.shape[0])) for i in range(gt.shape[1])]
 
 
 @dataclass(frozen=True, eq=False, slots=True)
@@ -84,23 +97,18 @@ class SampleConstraints:
         p = np.asarray(p, dtype=np.float64)
         e = p - self.target[j]
         out = np.full(e.shape[:-1], np.inf)
-        d = e.shape[-1]
         for r in self.rows:
-            has = r.has[j]
-            if not has.any():
+            at = r.at(j)
+            if at is None:
                 continue
-            ht = r.ht[:, j]
-            gt = r.gt if r.gt.shape[2] == 1 else r.gt[:, :, j]
-            es = e
-            m = ht.shape[0]
+            has, ht, gt = at
             if r.pairs:  # rows k and k + m/2 are g and -g with the same h: their worse one is h - |g e|
-                half = m // 2
-                mm = np.minimum.reduce([ht[i] - np.abs(sum(gt[k, i] * es[..., k] for k in range(d))) for i in range(half)]) \
-                    if half > 1 else ht[0] - np.abs(sum(gt[k, 0] * es[..., k] for k in range(d)))
+                half = [ht[i] - np.abs(x) for i, x in enumerate(_products(gt[:, : ht.shape[0] // 2], e))]
+                mm = half[0] if len(half) == 1 else np.minimum.reduce(half)
             else:
-                s = [ht[i] - sum(gt[k, i] * es[..., k] for k in range(d)) for i in range(m)]
+                s = [ht[i] - x for i, x in enumerate(_products(gt, e))]
                 if r.kind == "nonneg":
-                    mm = np.minimum.reduce(s) if m > 1 else s[0]
+                    mm = s[0] if len(s) == 1 else np.minimum.reduce(s)
                 elif r.kind == "zero":
                     mm = -np.maximum.reduce([np.abs(x) for x in s])
                 else:
@@ -124,16 +132,14 @@ class SampleConstraints:
         req = np.asarray(req, dtype=np.float64)
         out = np.full(u.shape[:-1], np.inf)
         out[..., self.margin(j, np.asarray(origin)) < req] = -np.inf
-        d = o.shape[-1]
         for r in self.rows:
-            has = r.has[j]
-            if not has.any():
+            at = r.at(j)
+            if at is None:
                 continue
-            ht = r.ht[:, j]
-            gt = r.gt if r.gt.shape[2] == 1 else r.gt[:, :, j]
+            has, ht, gt = at
             m = ht.shape[0]
-            s0 = np.array([ht[i] - sum(gt[k, i] * o[:, k] for k in range(d)) for i in range(m)])  # (m, L) slack at t = 0
-            w = np.array([sum(gt[k, i] * u[..., k] for k in range(d)) for i in range(m)])  # (m, ..., L): slack lost per unit t
+            s0 = ht - np.array(_products(gt, o))  # (m, L) slack at t = 0
+            w = np.array(_products(gt, u))  # (m, ..., L): slack lost per unit t
             s0 = s0.reshape((m,) + (1,) * (w.ndim - 2) + s0.shape[1:])
             with np.errstate(divide="ignore", invalid="ignore"):
                 if r.kind == "nonneg":

@@ -80,8 +80,6 @@ class PathCheck:
 
     position: FloatArray  # (n,) m (units of q); +inf where a sample has no constraint
     orientation: FloatArray | None  # (n,) rad
-    position_safety: float
-    orientation_safety: float
 
     @property
     def worst(self) -> float:
@@ -256,8 +254,6 @@ def check(
     u: FloatArray,
     ocons: OrientationConstraints | None = None,
     *,
-    position_safety: float = 0.0,
-    orientation_safety: float = 0.0,
     only: BoolArray | None = None,
 ) -> PathCheck:
     """Margins of every demonstrated sample's image on ``path`` (position, and orientation when both are given).
@@ -295,7 +291,7 @@ def check(
             ori = full
     else:
         ori = None
-    return PathCheck(position=pos, orientation=ori, position_safety=position_safety, orientation_safety=orientation_safety)
+    return PathCheck(position=pos, orientation=ori)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

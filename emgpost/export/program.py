@@ -92,7 +92,7 @@ def resolution_bound(step: float, dim: int) -> float:
 
 def plan(
     traj: Trajectory, *, model: str, chord_share: float, blend_cap: float | None, resolution: float,
-    quat: FloatArray | None = None, orientation_resolution: float = 5e-6, progress: Any = None,
+    quat: FloatArray | None = None, orientation_resolution: float = 5e-6,
 ) -> ViaPoints:
     """Points and blends (or SPLINE blocks) for ``model`` ("blended-lines" or "interpolating").
 
@@ -115,7 +115,7 @@ def plan(
     )
     n = pos.shape[0]
     say(n, f"choosing {model} via points for {n} samples")
-    vp = reduce(dm, model=model, blend_cap=blend_cap, progress=progress)
+    vp = reduce(dm, model=model, blend_cap=blend_cap)
     say(n, f"{vp.kept} via points")
     if len(_PLANS) >= 8 or any(t is not traj for t, _ in _PLANS.values()):
         _PLANS.clear()  # one job's trajectory at a time: krl, rapid and urscript of one job share their plans

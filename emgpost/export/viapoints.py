@@ -214,7 +214,7 @@ def _fits(dm: Demands, A: IntArray, B: IntArray, *, split: bool = True) -> tuple
     return ~(big > 0), at
 
 
-def chords(dm: Demands, progress: Any = None) -> list[int]:
+def chords(dm: Demands) -> list[int]:
     """Split, then merge: the chords every sample's foot keeps its margin on, few of them, O(n log n).
 
     Split: every chord that does not fit is split at its worst sample, all
@@ -233,8 +233,6 @@ def chords(dm: Demands, progress: Any = None) -> list[int]:
         w = worst[bad]
         done.extend(w.tolist())
         A, B = np.concatenate([A[bad], w]), np.concatenate([w, B[bad]])
-        if progress is not None:
-            progress(0.5 * (1.0 - len(A) / max(len(done), 1)))
     keep = np.unique(np.asarray(done, dtype=np.int64))
     for _ in range(8):
         removed = 0
@@ -252,8 +250,6 @@ def chords(dm: Demands, progress: Any = None) -> list[int]:
                 removed += int(ok.sum())
         if removed <= MERGE_ENOUGH * before:  # another round would save a few points at the cost of a full pass
             break
-    if progress is not None:
-        progress(1.0)
     return keep.tolist()
 
 
@@ -366,11 +362,11 @@ def _failing(dm: Demands, chk: PathCheck) -> npt.NDArray[np.bool_]:
     return bad
 
 
-def reduce(dm: Demands, *, model: str = "blended-lines", blend_cap: float | None = None, progress: Any = None) -> ViaPoints:
+def reduce(dm: Demands, *, model: str = "blended-lines", blend_cap: float | None = None) -> ViaPoints:
     """Choose the points, blends or SPLINE blocks for ``model``; the result is checked on the unrounded points."""
     if model not in ("blended-lines", "interpolating"):
         raise ValueError(f"unknown via-point model {model!r}")
-    keep = chords(dm, progress)
+    keep = chords(dm)
     notes: list[str] = []
     quat = None if dm.quat is None else dm.quat
     chk: PathCheck | None = None  # blended-lines: computed when asked (the certificate of the file is what counts)
@@ -393,7 +389,7 @@ def reduce(dm: Demands, *, model: str = "blended-lines", blend_cap: float | None
                 pos_m = np.where(np.isnan(part.position), chk.position, part.position)
                 ori_m = None if chk.orientation is None or part.orientation is None else \
                     np.where(np.isnan(part.orientation), chk.orientation, part.orientation)
-                chk = PathCheck(position=pos_m, orientation=ori_m, position_safety=0.0, orientation_safety=0.0)
+                chk = PathCheck(position=pos_m, orientation=ori_m)
             bad = _failing(dm, chk)
             if not bad.any():
                 break
