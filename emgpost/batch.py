@@ -44,7 +44,7 @@ TEMP_SUFFIXES = (".part", ".tmp", ".partial", ".crdownload", ".swp", "~")
 EXECUTORS = ("process", "dask", "ray")
 DEFAULT_TIMEOUT = 600.0  # s a job may run before it is killed and recorded as a timeout
 STARTUP_TIMEOUT = 120.0  # s a worker process may take to import emgpost and load the plugins (not part of a job's time)
-TRANSIENT_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.ENOMEM, errno.EAGAIN, errno.EINTR, errno.EMFILE, errno.ENFILE, errno.EIO}
+TRANSIENT_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.ENOMEM, errno.EAGAIN, errno.EINTR, errno.EMFILE, errno.ENFILE, errno.EIO}
 
 
 class Refused(EmgpostError):

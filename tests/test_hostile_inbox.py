@@ -1,5 +1,5 @@
 """A hostile inbox (issue 14, parts 3-7 and 10): FIFOs, /dev/zero, symlinks out, slow writers, name
-collisions, symlink loops, a second watcher, a killed batch parent, transient failures.
+collisions, symlink loops, a second watcher, a killed batch parent, transient failures, a disk that is really full.
 
 Every subprocess runs under a timeout, so a hang is a failure, never a stuck test run.
 """
@@ -30,6 +30,7 @@ from .conftest import EXAMPLE
 CLI = [sys.executable, "-c", "from emgpost.cli import console; console()"]
 SECRET = "TOP-SECRET-FIRST-LINE"
 FIGURES = {"hangs": 0, "leaks": 0, "lost": 0, "stale": 0, "code": 0}
+DISK_FULL: list[str] = []  # how the full disk was made, once its test passed
 INJECTION = 'd\n  textmsg("INJECTED")\n  # x.csv'  # issue 14: a file name that wrote live URScript and CSV rows
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="FIFOs, /dev/zero and prctl: Linux")
@@ -239,6 +240,95 @@ def watching(inbox: Path, outbox: Path, log: Path, *args: str):  # noqa: ANN201 
             proc.wait(10)
 
 
+# ------------------------------------------------------------------ a disk that is really full
+
+
+@contextlib.contextmanager
+def full_disk(where: Path):  # noqa: ANN201 - a generator context manager
+    """``where`` on storage that refuses writes until the yielded ``free()`` is called.
+
+    A small tmpfs filled to the last block gives the real ENOSPC where mounting is allowed (root in a
+    container); elsewhere (or with EMGPOST_TEST_NO_TMPFS=1) a file-size rlimit on the watcher (raised again with ``prlimit``) gives EFBIG
+    from the same write calls. Either way nothing is faked in emgpost's process."""
+    where.mkdir()
+    mounted = False
+    if os.geteuid() == 0 and shutil.which("mount") and not os.environ.get("EMGPOST_TEST_NO_TMPFS"):
+        mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m,mode=0755", "tmpfs", str(where)],
+                                 capture_output=True, check=False).returncode == 0
+    state: dict[str, object] = {"mounted": mounted, "pid": None}
+
+    def fill() -> None:
+        if mounted:  # unbuffered, so the last partial block is written too
+            for name, block in (("filler", 65536), ("filler-tail", 512)):
+                with contextlib.suppress(OSError), (where / name).open("wb", buffering=0) as fh:
+                    while True:
+                        fh.write(b"\0" * block)
+
+    def free() -> None:
+        if mounted:
+            for n in ("filler", "filler-tail"):
+                (where / n).unlink(missing_ok=True)
+        else:
+            import resource
+
+            todo, unlimited = [int(state["pid"])], (resource.RLIM_INFINITY, resource.RLIM_INFINITY)
+            while todo:  # the watcher and its worker processes
+                pid = todo.pop()
+                with contextlib.suppress(ProcessLookupError):
+                    resource.prlimit(pid, resource.RLIMIT_FSIZE, unlimited)
+                todo += children(pid)
+
+    def limit() -> None:  # preexec_fn of the watcher where no tmpfs could be mounted
+        if not mounted:
+            import resource
+
+            resource.setrlimit(resource.RLIMIT_FSIZE, (2048, resource.RLIM_INFINITY))
+
+    state.update(fill=fill, free=free, limit=limit)
+    try:
+        yield state
+    finally:
+        if mounted:
+            subprocess.run(["umount", "-l", str(where)], capture_output=True, check=False)
+
+
+def test_watch_retries_a_full_disk(tmp_path: Path) -> None:
+    """The outbox's storage refuses writes: the job goes back to the inbox (never failed/, never remembered), and
+    once space is freed the same file is converted, once, by the same watcher."""
+    inbox, log = tmp_path / "inbox", tmp_path / "watch.log"
+    inbox.mkdir()
+    with full_disk(tmp_path / "disk") as disk:
+        outbox = tmp_path / "disk" / "outbox"
+        with (tmp_path / "watch.err").open("wb") as err:
+            proc = subprocess.Popen([*CLI, "watch", str(inbox), "--out", str(outbox), "--poll", "0.05", "--no-report", "--log", str(log),
+                                     "--settle", "0.2"], stdout=subprocess.DEVNULL, stderr=err, preexec_fn=disk["limit"])
+        disk["pid"] = proc.pid
+        try:
+            wait_for(lambda: log.exists() and '"started"' in log.read_text(), 30, "start")
+            disk["fill"]()
+            short_csv(inbox / "a.csv", 11)
+            wait_for(lambda: '"retry"' in log.read_text(), 60, "a retry after the disk-full failure")
+            assert not (inbox / "failed" / "a.csv").exists() and not (inbox / "done" / "a.csv").exists()
+            disk["free"]()
+            wait_for(lambda: (inbox / "done" / "a.csv").exists(), 90, "the conversion once space is free")
+            proc.send_signal(signal.SIGTERM)
+            assert proc.wait(timeout=30) == 0, (tmp_path / "watch.err").read_text()
+        finally:
+            if proc.poll() is None:
+                FIGURES["hangs"] += 1
+                proc.kill()
+                proc.wait(10)
+        evs = [json.loads(line) for line in log.read_text().splitlines()]
+        retries = [e for e in evs if e["event"] == "retry"]
+        assert retries and all(e.get("transient", True) for e in retries)
+        assert any(m in json.dumps(retries) for m in ("No space left", "File too large", "ENOSPC", "EFBIG")), retries
+        assert [e["event"] for e in evs].count("done") == 1 and not list((inbox / "failed").iterdir())
+        recs = [batch.read_record(d) for d in outbox.iterdir() if batch.read_record(d)]
+        assert len(recs) == 1 and recs[0]["input_sha256"] == batch.content_sha(inbox / "done" / "a.csv")
+        FIGURES["lost"] += 1 - len(recs)
+        DISK_FULL.append("ENOSPC (tmpfs)" if disk["mounted"] else "EFBIG (rlimit)")
+
+
 # ------------------------------------------------------------------ watch
 
 
@@ -298,7 +388,8 @@ def test_watch_hostile_inbox(tmp_path: Path) -> None:
     # (whether the watcher looked during the writer's pause depends on what else it was doing; the hash above is what counts)
     assert sum(e["event"] == "done" for e in evs) == 4
     print(f"\nhostile inbox: hangs {FIGURES['hangs']}, leaks {FIGURES['leaks']}, lost {FIGURES['lost']}, "
-          f"stale {FIGURES['stale']}, code executions {FIGURES['code']}, valid inputs converted once: {len(recs)}/4 (watch)")
+          f"stale {FIGURES['stale']}, code executions {FIGURES['code']}, valid inputs converted once: {len(recs)}/4 (watch); "
+          f"disk full retried until freed: {', '.join(DISK_FULL) or 'not run'}")
 
 
 class Clock:
