@@ -644,6 +644,7 @@ def run_all(
     force: bool = False,
     timeout: float | None = DEFAULT_TIMEOUT,
     root: Path | None = None,
+    tls: DaskTLS | None = None,
 ) -> Iterator[Record]:
     """Process every (input, out) pair; yields records as jobs finish.
 
@@ -651,7 +652,8 @@ def run_all(
     share this process's working directory); records come back with the paths as given.
     With the process executor each job runs in a worker process that dies with this one and
     is killed past ``timeout`` seconds (None: no limit, and ``jobs=1`` runs in this process).
-    Two inputs are never given the same output folder.
+    Two inputs are never given the same output folder. ``tls`` secures the connection to a
+    ``tls://`` Dask scheduler; a cluster runs whatever it is sent, so it must be trusted either way.
     """
     if executor not in EXECUTORS:
         raise UsageError(f"unknown executor {executor!r}; valid choices: {', '.join(EXECUTORS)}")
@@ -673,8 +675,10 @@ def run_all(
                                                    "plugin": None, "exit_code": 1, "expected": False, "transient": True}
         return rec
 
+    if tls is not None:
+        tls.check(executor, address)
     if executor == "dask":
-        yield from map(restore, _run_dask(work, jobs, address))
+        yield from map(restore, _run_dask(work, jobs, address, tls))
         return
     if executor == "ray":
         yield from map(restore, _run_ray(work, jobs, address))
@@ -695,7 +699,35 @@ def _missing(executor: str, package: str, extra: str) -> UsageError:
                       f"install it (pip install {extra}) or use --executor process")
 
 
-def _run_dask(work: list[tuple[Any, ...]], jobs: int, address: str | None) -> Iterator[Record]:
+@dataclass(frozen=True)
+class DaskTLS:
+    """TLS for a Dask scheduler given by ``--address tls://…``: the CA that signed the scheduler's
+    certificate, and this client's certificate and key (PEM files) when the cluster wants them."""
+
+    ca_file: Path
+    cert: Path | None = None
+    key: Path | None = None
+
+    def check(self, executor: str, address: str | None) -> None:
+        """Refuse combinations that would silently fall back to plain TCP or fail only after the fit."""
+        if executor != "dask" or not address:
+            raise UsageError("--tls-ca-file, --tls-cert and --tls-key are for --executor dask with --address tls://HOST:PORT")
+        if not address.startswith("tls://"):
+            raise UsageError(f"--address {address!r}: TLS options need a tls:// address (e.g. tls://{address.split('://')[-1]})")
+        if (self.cert is None) != (self.key is None):
+            raise UsageError("give --tls-cert and --tls-key together (this client's certificate and its private key, PEM)")
+        for flag, path in (("--tls-ca-file", self.ca_file), ("--tls-cert", self.cert), ("--tls-key", self.key)):
+            if path is not None and not Path(path).is_file():
+                raise UsageError(f"{flag} {path}: not a readable file (a PEM file is expected)")
+
+    def security(self) -> Any:
+        from distributed.security import Security  # type: ignore[import-not-found]
+
+        return Security(tls_ca_file=str(self.ca_file), tls_client_cert=None if self.cert is None else str(self.cert),
+                        tls_client_key=None if self.key is None else str(self.key), require_encryption=True)
+
+
+def _run_dask(work: list[tuple[Any, ...]], jobs: int, address: str | None, tls: DaskTLS | None = None) -> Iterator[Record]:
     try:
         import dask  # type: ignore[import-not-found]
         from dask.distributed import Client, LocalCluster, as_completed  # type: ignore[import-not-found]
@@ -704,7 +736,16 @@ def _run_dask(work: list[tuple[Any, ...]], jobs: int, address: str | None) -> It
     dask.config.set({"distributed.logging.distributed": "warning"})  # its INFO lines would bury the summary
     cluster = None
     if address:
-        client = Client(address)
+        if address.startswith("tls://") and tls is None:
+            raise UsageError(f"--address {address}: a tls:// scheduler needs --tls-ca-file (and --tls-cert/--tls-key if it "
+                             "asks for a client certificate)")
+        try:
+            # Dask's own connect timeout (distributed.comm.timeouts.connect, 30 s unless configured)
+            client = Client(address, security=tls.security() if tls else None,
+                            timeout=dask.config.get("distributed.comm.timeouts.connect"))
+        except (OSError, TimeoutError) as exc:
+            hint = "check --tls-ca-file/--tls-cert/--tls-key" if tls else "check that the scheduler runs and is reachable"
+            raise UsageError(f"--address {address}: could not connect to the Dask scheduler ({exc}); {hint}") from None
     else:  # a throwaway local cluster on loopback only
         cluster = LocalCluster(n_workers=max(1, jobs), threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None)
         client = Client(cluster)

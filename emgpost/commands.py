@@ -99,16 +99,29 @@ def add_commands(cli: click.Group) -> None:
     @click.option("--jobs", "-j", type=int, default=1, show_default=True, help="Parallel worker processes.")
     @click.option("--executor", type=click.Choice(["process", "dask", "ray"]), default="process", show_default=True,
                   help="Where jobs run: local processes, or an installed Dask distributed / Ray cluster.")
-    @click.option("--address", help="Scheduler address for --executor dask|ray (default: a local cluster).")
+    @click.option("--address", help="Scheduler address for --executor dask|ray (default: a local cluster). The cluster must be trusted.")
+    @click.option("--tls-ca-file", type=click.Path(path_type=Path, dir_okay=False), help="CA (PEM) of a tls:// Dask scheduler.")
+    @click.option("--tls-cert", type=click.Path(path_type=Path, dir_okay=False), help="This client's certificate (PEM) for a tls:// Dask scheduler.")
+    @click.option("--tls-key", type=click.Path(path_type=Path, dir_okay=False), help="The private key (PEM) of --tls-cert.")
     @click.option("--force", is_flag=True, help="Convert again even when the outputs are current.")
     @click.option("--timeout", type=float, default=600.0, show_default=True, help="Seconds a job may run before it is killed (a timeout).")
     @_job_options
     @click.pass_context
-    def batch_cmd(ctx: click.Context, directory: Path, out: Path, jobs: int, executor: str, address: str | None, force: bool,
+    def batch_cmd(ctx: click.Context, directory: Path, out: Path, jobs: int, executor: str, address: str | None,
+                  tls_ca_file: Path | None, tls_cert: Path | None, tls_key: Path | None, force: bool,
                   timeout: float, config_path: Path | None, assignments: tuple[str, ...], **values: Any) -> None:
         """Convert every recording in DIR (files and rosbag2 folders) into OUT/<stem>/, skipping current outputs."""
         from emgpost import batch
 
+        tls = None
+        if tls_ca_file is not None or tls_cert is not None or tls_key is not None:
+            if tls_ca_file is None:
+                raise UsageError("--tls-cert/--tls-key need --tls-ca-file: the CA that signed the scheduler's certificate")
+            tls = batch.DaskTLS(tls_ca_file, tls_cert, tls_key)
+            tls.check(executor, address)  # before any input is read
+        elif address and executor != "process":
+            click.echo(f"batch: jobs go to the {executor} cluster at {address} without TLS; it runs what it is sent, so it "
+                       "must be trusted (docs/service.md)", err=True)
         h = _host()
         cfg = _load_config(config_path, assignments, h, **values)
         inputs = batch.discover(directory, h, exclude=[out])
@@ -123,7 +136,7 @@ def add_commands(cli: click.Group) -> None:
         with click.progressbar(length=len(targets), label=f"batch: {len(targets)} input(s), -j {jobs}", file=err, show_pos=True,
                                item_show_func=lambda r: r.input.name if r else "") as bar:
             for rec in batch.run_all(targets, cfg, h, jobs=jobs, executor=executor, address=address, force=force,
-                                     timeout=timeout, root=directory):
+                                     timeout=timeout, root=directory, tls=tls):
                 records.append(rec)
                 bar.update(1, rec)
         click.echo(batch.format_table(batch.summary_rows(records, directory)))

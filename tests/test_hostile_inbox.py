@@ -82,9 +82,10 @@ def leaks(*roots: Path) -> list[Path]:
     return found
 
 
-def run(args: list[str], timeout: float) -> subprocess.CompletedProcess[str]:
+def run(args: list[str], timeout: float, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     try:
-        return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout, check=False)
+        return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout, check=False,
+                              env=None if env is None else {**os.environ, **env})
     except subprocess.TimeoutExpired:
         FIGURES["hangs"] += 1
         raise
@@ -521,3 +522,75 @@ def test_watch_killed_worker_is_retried(tmp_path: Path) -> None:
     evs = [json.loads(line) for line in log.read_text().splitlines()]
     assert [e["error"]["type"] for e in evs if e["event"] == "retry"] == ["WorkerLost"]
     assert (inbox / "done" / "long.csv").is_file() and complete(outbox / "long")
+
+
+# ------------------------------------------------------------------ a Dask cluster over TLS
+
+SCHEDULER = """
+import sys
+from distributed import LocalCluster
+from distributed.security import Security
+d = sys.argv[1]
+pem, key = f"{d}/node.pem", f"{d}/node.key"
+sec = Security(tls_ca_file=f"{d}/ca.pem", tls_scheduler_cert=pem, tls_scheduler_key=key, tls_worker_cert=pem, tls_worker_key=key,
+               tls_client_cert=pem, tls_client_key=key, require_encryption=True)
+cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True, protocol="tls", host="127.0.0.1", security=sec,
+                       dashboard_address=None)
+print(cluster.scheduler_address, flush=True)
+sys.stdin.read()
+cluster.close()
+"""
+
+
+def _pki(d: Path) -> None:
+    """A throwaway CA and one node certificate it signed (openssl), plus a CA that signed nothing here."""
+    def ssl(*args: str) -> None:
+        subprocess.run(["openssl", *args], cwd=d, capture_output=True, check=True, timeout=60)
+
+    ssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "1", "-subj", "/CN=emgpost-test-ca")
+    ssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "other.key", "-out", "other.pem", "-days", "1", "-subj", "/CN=other")
+    ssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "node.key", "-out", "node.csr", "-subj", "/CN=localhost")
+    (d / "san.ext").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    ssl("x509", "-req", "-in", "node.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-out", "node.pem", "-days", "1",
+        "-extfile", "san.ext")
+
+
+def test_batch_dask_over_tls(tmp_path: Path) -> None:
+    """batch --executor dask --address tls://… with --tls-* reaches a real TLS-only scheduler; a tls:// address without
+    them, a CA that did not sign the scheduler, and TLS options without a dask address are clean exit-2 errors."""
+    pytest.importorskip("dask.distributed")
+    if not shutil.which("openssl"):
+        pytest.skip("openssl is needed to make the test certificates")
+    pki = tmp_path / "pki"
+    pki.mkdir()
+    _pki(pki)
+    (tmp_path / "in").mkdir()
+    short_csv(tmp_path / "in" / "t.csv", 41)
+    base = ["batch", str(tmp_path / "in"), "--no-report"]
+    r = run([*base, "--out", str(tmp_path / "o0"), "--tls-ca-file", str(pki / "ca.pem")], 60)
+    assert r.returncode == 2 and "--executor dask with --address tls://" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    with subprocess.Popen([sys.executable, "-c", SCHEDULER, str(pki)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                          stderr=subprocess.DEVNULL, text=True) as sched:
+        try:
+            assert sched.stdout is not None
+            address = sched.stdout.readline().strip()
+            assert address.startswith("tls://"), address
+            dask = ["--executor", "dask", "--address", address]
+            r = run([*base, "--out", str(tmp_path / "o1"), *dask], 90)
+            assert r.returncode == 2 and "needs --tls-ca-file" in r.stderr and "Traceback" not in r.stderr, r.stderr
+            r = run([*base, "--out", str(tmp_path / "o2"), *dask, "--tls-ca-file", str(pki / "other.pem"),
+                     "--tls-cert", str(pki / "other.pem"), "--tls-key", str(pki / "other.key")], 120,
+                    env={"DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "3s"})  # the handshake fails; do not wait 30 s
+            assert r.returncode == 2 and "could not connect" in r.stderr and "Traceback" not in r.stderr, r.stderr
+            assert not (tmp_path / "o2" / "t").exists()
+            r = run([*base, "--out", str(tmp_path / "o3"), *dask, "--tls-ca-file", str(pki / "ca.pem"),
+                     "--tls-cert", str(pki / "node.pem"), "--tls-key", str(pki / "node.key")], 120)
+            assert r.returncode == 0 and "1 converted" in r.stdout, r.stdout + r.stderr
+            assert complete(tmp_path / "o3" / "t")
+        finally:
+            if sched.stdin:
+                sched.stdin.close()
+            try:
+                sched.wait(30)
+            except subprocess.TimeoutExpired:
+                sched.kill()
