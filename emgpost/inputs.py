@@ -37,12 +37,14 @@ def within(path: str | os.PathLike[str], root: str | os.PathLike[str]) -> bool:
     return real == top or real.startswith(top.rstrip(os.sep) + os.sep)
 
 
-def refusal(path: Path, root: Path | None = None, *, follow_inside: bool = False) -> str | None:
+def refusal(path: Path, root: Path | None = None, *, follow_inside: bool = False, single_link: bool = False) -> str | None:
     """None when ``path`` may be read; otherwise why it is refused (never mentions what the entry points to).
 
     A regular file passes; a directory passes when everything in it is a regular file or a
     directory (a rosbag2 folder). A symlink passes only with ``follow_inside`` and when it
     stays inside ``root`` and leads to something that passes. FIFOs, devices and sockets never pass.
+    With ``single_link`` (a drop folder) a regular file with more than one hard link is refused too:
+    its content lives elsewhere under another name, which whoever dropped it may not be allowed to read.
     """
     try:
         st = os.lstat(path)
@@ -63,22 +65,31 @@ def refusal(path: Path, root: Path | None = None, *, follow_inside: bool = False
             return _tree_refusal(Path(os.path.realpath(path)))
         return None
     if stat.S_ISREG(st.st_mode):
-        return None
+        return _links(st, single_link)
     if stat.S_ISDIR(st.st_mode):
-        return _tree_refusal(path)
+        return _tree_refusal(path, single_link)
     return f"a {kind_of(st.st_mode)}, not a regular file"
 
 
-def _tree_refusal(d: Path) -> str | None:
+def _links(st: os.stat_result, single_link: bool) -> str | None:
+    if single_link and st.st_nlink > 1:
+        return f"a file with {st.st_nlink} hard links (its content is also elsewhere); copy or move the file in instead"
+    return None
+
+
+def _tree_refusal(d: Path, single_link: bool = False) -> str | None:
     for top, dirs, files in os.walk(d, followlinks=False):
         for n in dirs + files:
             p = os.path.join(top, n)
             try:
-                m = os.lstat(p).st_mode
+                st = os.lstat(p)
             except OSError:
                 return f"{os.path.relpath(p, d)} vanished"
-            if not (stat.S_ISREG(m) or stat.S_ISDIR(m)):
-                return f"{os.path.relpath(p, d)} is a {kind_of(m)}, not a regular file"
+            if not (stat.S_ISREG(st.st_mode) or stat.S_ISDIR(st.st_mode)):
+                return f"{os.path.relpath(p, d)} is a {kind_of(st.st_mode)}, not a regular file"
+            why = _links(st, single_link) if stat.S_ISREG(st.st_mode) else None
+            if why:
+                return f"{os.path.relpath(p, d)} is {why}"
     return None
 
 

@@ -309,7 +309,7 @@ class Service:
             name = p.name
             if name in AREAS or batch.ignored_name(name):
                 continue
-            why = inputs.refusal(p)
+            why = inputs.refusal(p, single_link=True)
             if why:
                 self._refuse(name, why)
                 continue

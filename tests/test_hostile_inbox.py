@@ -68,13 +68,15 @@ def secret(tmp_path: Path) -> Path:
 
 
 def leaks(*roots: Path) -> list[Path]:
-    """Files under ``roots`` (error JSON, logs, status, outputs) that hold the outside file's content."""
+    """Files under ``roots`` (error JSON, logs, status, outputs) that hold the outside file's content.
+
+    A refused hard link filed in failed/ is the outside file itself (same inode, same permissions), not a copy."""
     found = []
     for root in roots:
         for top, _dirs, files in os.walk(root):
             for n in files:
                 p = Path(top) / n
-                if os.path.islink(p) or not p.is_file():
+                if os.path.islink(p) or not p.is_file() or os.stat(p).st_nlink > 1:
                     continue
                 if SECRET.encode() in p.read_bytes():
                     found.append(p)
@@ -342,6 +344,7 @@ def test_watch_hostile_inbox(tmp_path: Path) -> None:
         os.mkfifo(inbox / "fifo.csv")
         os.symlink("/dev/zero", inbox / "zero.csv")
         os.symlink(secret(tmp_path), inbox / "outside.csv")
+        os.link(secret(tmp_path), inbox / "hardlink.csv")  # the outside file's content under an inbox name
         shutil.copy(EXAMPLE, inbox / "a.csv")  # after the hostile ones: must not starve
         # a slow writer: half a file (cut inside a line), a pause far longer than --settle, then the rest
         data = short_csv(tmp_path / "slow.csv", 5).read_bytes()
@@ -359,9 +362,9 @@ def test_watch_hostile_inbox(tmp_path: Path) -> None:
         assert second.returncode == 2 and "already served by another emgpost watch" in second.stderr
         done = inbox / "done"
         wait_for(lambda: all((done / n).exists() for n in ("a.csv", "slow.csv", "b.csv", INJECTION)), 60, "the valid inputs")
-        wait_for(lambda: all((inbox / "failed" / f"{n}.error.json").exists() for n in ("fifo.csv", "zero.csv", "outside.csv")),
-                 10, "the refusals")
-    for n in ("fifo.csv", "zero.csv", "outside.csv"):
+        refused = ("fifo.csv", "zero.csv", "outside.csv", "hardlink.csv")
+        wait_for(lambda: all((inbox / "failed" / f"{n}.error.json").exists() for n in refused), 10, "the refusals")
+    for n in refused:
         err = json.loads((inbox / "failed" / f"{n}.error.json").read_text())
         assert err["type"] == "Refused", err
     assert not leaks(inbox / "failed", inbox / "done", outbox, log) and (Path(secret(tmp_path)).read_text().startswith(SECRET))
