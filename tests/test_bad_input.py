@@ -336,7 +336,7 @@ def test_bundled_example_runs(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert rc == 0, out + err
     assert "Traceback" not in out + err
     assert "(verified)" in out
-    for name in ("manifest.json", "trajectory.json", "samples.csv"):
+    for name in ("manifest.json", "trajectory.json", "samples.csv", "samples.meta.json"):
         assert (out_dir / name).is_file(), name
         assert (out_dir / name).stat().st_size > 0, name
     assert _strays(tmp_path) == []

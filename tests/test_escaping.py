@@ -241,12 +241,17 @@ def csv_parts(text: str) -> tuple[list[str], list[str], np.ndarray]:
 CSVS = {"samples-csv": emgpost_spline.SamplesCsv, "poses-csv": emgpost_poses.PosesCsv}
 
 
+def csv_text(texts: dict[str, str]) -> str:
+    (text,) = [v for k, v in texts.items() if k.endswith(".csv")]
+    return text
+
+
 @pytest.fixture(scope="module")
 def plain_csv() -> dict[str, tuple[list[str], np.ndarray]]:
     traj = named(joint_trajectory(3), "plain.csv", "plain")
     out = {}
     for name, cls in CSVS.items():
-        (text,) = export_texts(cls(), traj, {"rate": 50}).values()
+        text = csv_text(export_texts(cls(), traj, {"rate": 50}))
         _, header, data = csv_parts(text)
         out[name] = (header, data)
     return out
@@ -257,9 +262,12 @@ def plain_csv() -> dict[str, tuple[list[str], np.ndarray]]:
 @given(source=TEXT, job=TEXT, axes=st.lists(TEXT, min_size=3, max_size=3))
 def test_csv_rows_are_numbers_whatever_the_names(name: str, plain_csv: dict, source: str, job: str, axes: list[str]) -> None:
     traj = named(joint_trajectory(3), source, job, tuple(axes))
-    (text,) = export_texts(CSVS[name](), traj, {"rate": 50}).values()
-    _, header, data = csv_parts(text)
+    texts = export_texts(CSVS[name](), traj, {"rate": 50})
+    _, header, data = csv_parts(csv_text(texts))
     plain_header, plain_data = plain_csv[name]
+    if "samples.meta.json" in texts:  # the names and provenance are data there, whatever they hold
+        meta = json.loads(texts["samples.meta.json"])
+        assert meta["source"] == source and [c["name"] for c in meta["columns"]] == header
     assert len(header) == len(plain_header)
     assert all(re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", h) for h in header)
     np.testing.assert_array_equal(data, plain_data)
@@ -268,10 +276,15 @@ def test_csv_rows_are_numbers_whatever_the_names(name: str, plain_csv: dict, sou
 def test_newline_file_name_gives_no_csv_rows(tmp_path: Path) -> None:
     traj = named(joint_trajectory(3), NEWLINE, "d", ("x\n1,2,3", "y", "z"))
     for cls in CSVS.values():
-        (text,) = export_texts(cls(), traj, {"rate": 50}).values()
-        comments, header, _ = csv_parts(text)
-        assert any("textmsg" in c for c in comments) and header[1] == "axis0"
-        assert any("axis0 stands for" in c for c in comments)  # the generated column name is stated
+        texts = export_texts(cls(), traj, {"rate": 50})
+        comments, header, _ = csv_parts(csv_text(texts))
+        assert header[1] == "axis0"
+        if "samples.meta.json" in texts:  # no comment lines: provenance and the renaming are in the meta file
+            meta = json.loads(texts["samples.meta.json"])
+            assert comments == [] and meta["source"] == NEWLINE and meta["axis_names"]["renamed"] == {"x\n1,2,3": "axis0"}
+        else:
+            assert any("textmsg" in c for c in comments)
+            assert any("axis0 stands for" in c for c in comments)  # the generated column name is stated
 
 
 def test_poses_json_frame_is_data(tmp_path: Path) -> None:

@@ -55,7 +55,7 @@ def test_six_dof_demo_end_to_end(host: Host, six_dof: Path, tmp_path: Path, cset
     # and the tilt the operator taught is there: ±30° at the two welding points
     roll = orientation.quat_to_rpy(orientation.quat_mul(np.array([[-1.0, 0, 0, 0]]), fitted))[:, 0]
     assert np.degrees(roll).max() == pytest.approx(30, abs=1.5) and np.degrees(roll).min() == pytest.approx(-30, abs=1.5)
-    assert (tmp_path / "o" / "samples.csv").read_text().splitlines()[3].endswith("qx,qy,qz,qw")
+    assert (tmp_path / "o" / "samples.csv").read_text().splitlines()[0].endswith("qx,qy,qz,qw")
 
 
 def test_orientation_can_be_skipped(host: Host, six_dof: Path, tmp_path: Path) -> None:

@@ -42,8 +42,8 @@ def test_bundled_example_every_constraint_and_solver(host: Host, constraint_set:
     needs_soc = "soc" in constraint_set.capabilities.emits
     approximated = needs_soc and not solver.capabilities.second_order_cones
     assert bool(doc["solver"]["approximation"]) == approximated
-    assert doc["input"]["sha256"] and {o["path"] for o in doc["outputs"]} == {"trajectory.json", "samples.csv"}
-    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "samples.csv", "trajectory.json"]
+    assert doc["input"]["sha256"] and {o["path"] for o in doc["outputs"]} == {"trajectory.json", "samples.csv", "samples.meta.json"}
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "samples.csv", "samples.meta.json", "trajectory.json"]
     assert not list(tmp_path.glob(".*"))  # no staging or .part left over
 
 
@@ -99,11 +99,13 @@ def test_samples_csv_is_consistent(host: Host, tmp_path: Path) -> None:
         host, progress=lambda _m: None,
     )
     text = (out / "samples.csv").read_text().splitlines()
-    assert text[1].startswith("# units: t s; position m;")
-    assert text[2].startswith("# tolerance: box: |e| <= rho on each of the 3 axes")  # printable ASCII (issue 14)
-    header = text[3].split(",")
+    header = text[0].split(",")
     assert header == ["t", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "rho"]
-    data = np.loadtxt(text[4:], delimiter=",")
+    meta = json.loads((out / "samples.meta.json").read_text())
+    assert [c["name"] for c in meta["columns"]] == header and meta["rate_hz"] == 500.0
+    assert [c["unit"] for c in meta["columns"]][:5] == ["s", "m", "m", "m", "m/s"] and meta["columns"][-1]["unit"] == "m"
+    assert meta["tolerance"]["meaning"].startswith("box: |e| ≤ ρ on each of the 3 axes")
+    data = np.loadtxt(text[1:], delimiter=",")
     t = data[:, 0]
     assert t[0] == res.trajectory.t0 and t[-1] == pytest.approx(res.trajectory.t1)
     np.testing.assert_allclose(np.diff(t)[:-1], 1 / 500.0, rtol=1e-6)

@@ -119,7 +119,8 @@ def test_batch_bundled_example_in_several_formats(formats_dir: Path, host: Host,
         o = out / stem
         assert re.search(rf"^{re.escape(name)}\s+done\s+\d+\s+\d\.\d{{4}} mm\s+\d+\.\d\d s$", cap.out, re.MULTILINE), cap.out
         assert complete(o)
-        assert {p.name for p in o.iterdir()} == {"manifest.json", "trajectory.json", "samples.csv", "report.html", batch.BATCH_FILE}
+        assert {p.name for p in o.iterdir()} == {"manifest.json", "trajectory.json", "samples.csv", "samples.meta.json", "report.html",
+                                                 batch.BATCH_FILE}
         ns.add(json.loads((o / "manifest.json").read_text())["search"]["N"])
         check_report_html(o / "report.html")
     assert len(ns) == 1  # the same demonstration in every format gives the same fit

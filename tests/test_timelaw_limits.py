@@ -86,10 +86,9 @@ def run_cli(src: Path, out: Path, *args: str) -> tuple[dict, dict[str, np.ndarra
     assert cli.main(["run", str(src), "--out", str(out), "--rate", f"{RATE:g}", *args]) == 0
     manifest = json.loads((out / "manifest.json").read_text())
     lines = (out / "samples.csv").read_text().splitlines()
-    head = next(i for i, line in enumerate(lines) if not line.startswith("#"))
-    assert f"rate {RATE:g} Hz" in "".join(lines[:head])
-    cols = lines[head].split(",")
-    table = np.loadtxt(lines[head + 1 :], delimiter=",")
+    assert json.loads((out / "samples.meta.json").read_text())["rate_hz"] == RATE
+    cols = lines[0].split(",")
+    table = np.loadtxt(lines[1:], delimiter=",")
     return manifest, {c: table[:, k] for k, c in enumerate(cols)}
 
 

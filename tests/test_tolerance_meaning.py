@@ -180,8 +180,8 @@ def test_loosening_with_the_flag_is_recorded(capsys: pytest.CaptureFixture[str],
     assert tol["largest_tolerance_used_m"] == pytest.approx(1.5 * tol["rho_used_max"])
     assert tol["straight_line_factor"] == pytest.approx(math.hypot(1.5, 1.0))
     assert "axial ε = 1.5 ρ" in tol["meaning"]
-    head = (out / "samples.csv").read_text().splitlines()[2]
-    assert f"largest tolerance used after any scale {1.5 * tol['rho_used_max']:.6g} m" in head
+    meta = json.loads((out / "samples.meta.json").read_text())["tolerance"]
+    assert meta["largest_tolerance_used"] == pytest.approx(1.5 * tol["rho_used_max"]) and meta["unit"] == "m"
 
 
 def test_axis_scale_with_the_flag_reports_the_scaled_tolerance(host: Host, short_demo_csv: Path, tmp_path: Path) -> None:
@@ -212,18 +212,17 @@ def test_job_file_key(tmp_path: Path) -> None:
 # ------------------------------------------------------------------ samples.csv
 
 
-def test_samples_csv_header_states_the_bound(host: Host, short_demo_csv: Path, tmp_path: Path) -> None:
+def test_samples_meta_states_the_bound(host: Host, short_demo_csv: Path, tmp_path: Path) -> None:
     res = _run(host, short_demo_csv, tmp_path / "o", exporters=("samples-csv",))
     lines = (tmp_path / "o" / "samples.csv").read_text().splitlines()
     tol = res.manifest["tolerance"]
-    # the preamble is printable ASCII (emgpost.export.escape): the manifest keeps the Unicode text
-    assert lines[2].startswith("# tolerance: cylinder: axial eps = rho, radial delta = rho; straight-line deviation "
-                               "<= sqrt(eps^2+delta^2) = 1.414 rho")
-    assert f"largest straight-line bound {tol['straight_line_bound_max_m']:.6g} m" in lines[2]
-    assert f"largest tolerance used after any scale {tol['rho_used_max']:.6g} m" in lines[2]
-    assert lines[3].startswith("t,x,y,z,")
-    # a trajectory from before these keys still exports, without the line
+    meta = json.loads((tmp_path / "o" / "samples.meta.json").read_text())["tolerance"]
+    assert meta["meaning"] == tol["meaning"] and meta["meaning"].startswith("cylinder: axial ε = ρ, radial δ = ρ")
+    assert meta["straight_line_bound_max"] == pytest.approx(tol["straight_line_bound_max_m"])
+    assert meta["largest_tolerance_used"] == pytest.approx(tol["rho_used_max"])
+    assert lines[0].startswith("t,x,y,z,")
+    # a trajectory from before these keys still exports, with no tolerance entry
     old = dataclasses.replace(res.trajectory, info={"source": "old.csv", "emgpost_version": "0.0"})
-    path = host.registry.get("exporter", "samples-csv").export(old, tmp_path, {})[0]
-    lines = path.read_text().splitlines()
-    assert not any(line.startswith("# tolerance") for line in lines) and lines[2].startswith("t,x,y,z,")
+    paths = host.registry.get("exporter", "samples-csv").export(old, tmp_path, {})
+    assert [p.name for p in paths] == ["samples.csv", "samples.meta.json"]
+    assert json.loads(paths[1].read_text())["tolerance"] == {} and paths[0].read_text().startswith("t,x,y,z,")

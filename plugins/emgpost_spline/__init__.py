@@ -59,13 +59,19 @@ class SplineJson:
 
 
 class SamplesCsv:
-    """``samples.csv``: t, position, velocity, acceleration and ρ at a chosen rate."""
+    """``samples.csv``: t, position, velocity, acceleration and ρ at a chosen rate, and ``samples.meta.json``.
+
+    The CSV is one header row and numbers only, so ``pandas.read_csv(path)`` and
+    ``np.genfromtxt(path, delimiter=",", names=True)`` take it as it is. Units,
+    provenance, the time law and the tolerance's meaning are in ``samples.meta.json``.
+    """
 
     name = "samples-csv"
-    capabilities = ExporterCapabilities(outputs=("samples.csv",), description="sampled position/velocity/acceleration (CSV, SI)")
+    capabilities = ExporterCapabilities(outputs=("samples.csv", "samples.meta.json"),
+                                        description="sampled position/velocity/acceleration (CSV, SI; units in samples.meta.json)")
 
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
-        """Write samples.csv at ``options['rate']`` Hz (default: the demonstration's mean rate)."""
+        """Write samples.csv at ``options['rate']`` Hz (default: the demonstration's mean rate), and its meta file."""
         rate = options.get("rate")
         if rate is None:
             rate = (trajectory.demo.n - 1) / trajectory.duration
@@ -75,43 +81,50 @@ class SamplesCsv:
         pos, vel, acc = trajectory.position(t), trajectory.velocity(t), trajectory.acceleration(t)
         rho = trajectory.tolerance_at(t)
         u = trajectory.units
-        names = escape.axis_names(trajectory.axes)  # input text: column names are identifiers, the rest comments
-        ax = names.names
-        cols = ["t", *ax, *(f"v{a}" for a in ax), *(f"a{a}" for a in ax), "rho"]
+        names = escape.axis_names(trajectory.axes)  # input text: column names are identifiers
+        ax, renamed = names.names, dict(names.renamed)
+        derived = {"t", "rho", "qx", "qy", "qz", "qw"} | {f"{k}{a}" for a in ax for k in "va"}
+        if derived & set(ax):  # an axis called "t", "vx", "rho"…: every column would not be unique
+            ax = tuple(f"axis{i}" for i in range(len(ax)))
+            renamed = {str(a): n for a, n in zip(trajectory.axes, ax, strict=True)}
+        columns = [("t", "s", "time since the trajectory's start")]
+        columns += [(a, u, f"position {a}") for a in ax]
+        columns += [(f"v{a}", f"{u}/s", f"velocity d{a}/dt") for a in ax]
+        columns += [(f"a{a}", f"{u}/s^2", f"acceleration d2{a}/dt2") for a in ax]
+        columns += [("rho", u, "tolerance rho at t")]
         quat = trajectory.quaternion(t)
         if quat is not None:
-            cols += ["qx", "qy", "qz", "qw"]
-        preamble = [
-            f"emgpost {trajectory.info.get('emgpost_version', '')} samples of {trajectory.info.get('source', '')}",
-            f"units: t s; position {u}; velocity {u}/s; acceleration {u}/s^2; rho {u}; rate {float(rate):g} Hz; "
-            f"time law {trajectory.time_law.name}" + ("; orientation quaternion x y z w" if quat is not None else ""),
-            *_tolerance_line(trajectory), *names.notes("column"),
-        ]
-        head = "".join(escape.csv_comment(line) + "\n" for line in preamble) + ",".join(map(escape.csv_cell, cols)) + "\n"
+            columns += [(c, "1", f"orientation quaternion {c[1]} (x y z w, unit norm)") for c in ("qx", "qy", "qz", "qw")]
+        head = ",".join(escape.csv_cell(c[0]) for c in columns) + "\n"
         table = np.column_stack([t, pos, vel, acc, rho] + ([quat] if quat is not None else []))
         from emgpost_spline.gformat import format_table  # its tables cost a few ms: not at plugin load
 
         # %.9g of every value, the bytes Python's % operator writes, formatted in numpy (see gformat)
         path = out_dir / "samples.csv"
-        atomic.write_bytes(path, head.encode("utf-8") + format_table(table, 9))
-        return [path]
+        atomic.write_bytes(path, head.encode("ascii") + format_table(table, 9))
+        meta = out_dir / "samples.meta.json"
+        atomic.write_text(meta, json.dumps(_samples_meta(trajectory, float(rate), columns, renamed), indent=1)
+                          + "\n")  # ASCII escapes: any input text, lone surrogates included, stays valid JSON
+        return [path, meta]
 
 
-def _tolerance_line(trajectory: Trajectory) -> list[str]:
-    """``tolerance: …``: the straight-line meaning of ρ and the largest tolerance used (older trajectories: none)."""
+def _samples_meta(trajectory: Trajectory, rate: float, columns: list[tuple[str, str, str]],
+                  renamed: Mapping[str, str]) -> dict[str, Any]:
+    """What the header row cannot say: units, provenance, time law, tolerance meaning (JSON: input text is data)."""
     info = trajectory.info
-    meaning = info.get("tolerance_meaning")
-    if not meaning:
-        return []
-    u = trajectory.units
-    parts = [str(meaning).replace("\n", " ")]
-    bound = info.get("straight_line_bound_max_m")
-    if isinstance(bound, int | float):
-        parts.append(f"largest straight-line bound {bound:.6g} {u}")
-    top = info.get("largest_tolerance_used_m")
-    if isinstance(top, int | float):
-        parts.append(f"largest tolerance used after any scale {top:.6g} {u}")
-    return ["tolerance: " + "; ".join(parts)]
+    tol: dict[str, Any] = {}
+    if info.get("tolerance_meaning"):
+        tol = {"meaning": str(info["tolerance_meaning"]), "unit": trajectory.units}
+        for key in ("straight_line_bound_max", "largest_tolerance_used"):  # stored in the trajectory's units
+            if isinstance(info.get(f"{key}_m"), int | float):
+                tol[key] = info[f"{key}_m"]
+    return {
+        "format": "emgpost-samples/1", "file": "samples.csv", "emgpost_version": info.get("emgpost_version", ""),
+        "source": info.get("source", ""), "rate_hz": rate, "time_law": trajectory.time_law.name, "units": trajectory.units,
+        "columns": [{"name": n, "unit": unit, "meaning": m} for n, unit, m in columns],
+        "axis_names": {"renamed": dict(renamed)} if renamed else {},
+        "tolerance": tol, "number_format": "%.9g",
+    }
 
 
 def _law(trajectory: Trajectory) -> dict[str, Any]:

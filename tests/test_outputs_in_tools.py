@@ -1,0 +1,31 @@
+"""emgpost's outputs open in the tools integrators already have, with no options (issue 17)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from emgpost import cli
+
+from .conftest import EXAMPLE
+
+
+def test_samples_csv_reads_in_pandas_and_numpy(tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    assert cli.main(["run", str(EXAMPLE), "--out", str(out), "-q", "--rate", "200"]) == 0
+    frame = pd.read_csv(out / "samples.csv")  # no options: no preamble, one header row
+    meta = json.loads((out / "samples.meta.json").read_text())
+    assert list(frame.columns) == [c["name"] for c in meta["columns"]] == ["t", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "rho"]
+    assert all(dtype == np.float64 for dtype in frame.dtypes) and len(frame) > 100
+    assert {c["name"]: c["unit"] for c in meta["columns"]}["az"] == "m/s^2" and meta["rate_hz"] == 200.0
+    arr = np.genfromtxt(out / "samples.csv", delimiter=",", names=True)
+    np.testing.assert_array_equal(arr["rho"], frame["rho"].to_numpy())
+    # the numbers are the trajectory's: the spline starts at its first control point and spans the demonstration
+    spline = json.loads((out / "trajectory.json").read_text())
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert frame["x"].iloc[0] == float(f"{spline['control_points'][0][0]:.9g}") and frame["t"].iloc[0] == 0.0
+    assert frame["t"].iloc[-1] == float(f"{manifest['input']['duration_s']:.9g}")
+    assert {"samples.csv", "samples.meta.json"} <= {o["path"] for o in manifest["outputs"]}
