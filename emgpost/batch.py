@@ -158,8 +158,9 @@ def discover(root: Path, host: plugins.Host, *, exclude: Iterable[Path] = ()) ->
     ``root`` (each real file and folder is taken once, so links and loops add nothing);
     a FIFO, device or socket with an input's suffix, or a symlink leading out of ``root``,
     is listed so that ``process`` refuses it (without opening it). Output folders (an
-    ``emgpost-batch.json`` in them) and everything under ``exclude`` are skipped, so
-    ``batch DIR --out DIR`` does not read its own outputs back.
+    ``emgpost-batch.json`` or an emgpost ``manifest.json`` in them, so ``run --out`` folders
+    too) and everything under ``exclude`` are skipped, so ``batch DIR --out DIR`` does not
+    read its own outputs back and an earlier ``samples.csv`` is never an input.
     """
     root = Path(root)
     if not root.is_dir():
@@ -201,8 +202,8 @@ def discover(root: Path, host: plugins.Host, *, exclude: Iterable[Path] = ()) ->
                     found.append(p)
                 continue
             if stat_isdir(target.st_mode):
-                if real in visited or (p / BATCH_FILE).exists():
-                    continue  # a loop, a folder already walked, or an output set
+                if real in visited or (p / BATCH_FILE).exists() or manifest.written_by_emgpost(p):
+                    continue  # a loop, a folder already walked, or an output set (of batch, watch or run)
                 if dirs and (p / "metadata.yaml").is_file():
                     if real not in seen_real:
                         seen_real.add(real)

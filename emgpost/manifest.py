@@ -45,3 +45,14 @@ def environment() -> dict[str, Any]:
         "platform": platform.platform(),
         "dependencies": {d: version_of(d) for d in DEPENDENCIES},
     }
+
+
+def written_by_emgpost(folder: Path) -> bool:
+    """A folder emgpost wrote holds its manifest (and only emgpost writes that schema id)."""
+    import json
+
+    try:
+        doc = json.loads((Path(folder) / "manifest.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(doc, dict) and doc.get("$schema") == SCHEMA_ID

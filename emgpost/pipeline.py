@@ -658,13 +658,7 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
     return JobResult(manifest=doc, outputs=outputs, trajectory=traj)
 
 
-def _written_by_emgpost(folder: Path) -> bool:
-    """A folder emgpost wrote holds its manifest (and only emgpost writes that schema id)."""
-    try:
-        doc = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return False
-    return isinstance(doc, dict) and doc.get("$schema") == manifest.SCHEMA_ID
+_written_by_emgpost = manifest.written_by_emgpost
 
 
 def _check_out(job: Job) -> None:

@@ -29,3 +29,14 @@ def test_samples_csv_reads_in_pandas_and_numpy(tmp_path: Path) -> None:
     assert frame["x"].iloc[0] == float(f"{spline['control_points'][0][0]:.9g}") and frame["t"].iloc[0] == 0.0
     assert frame["t"].iloc[-1] == float(f"{manifest['input']['duration_s']:.9g}")
     assert {"samples.csv", "samples.meta.json"} <= {o["path"] for o in manifest["outputs"]}
+
+
+def test_batch_never_takes_emgpost_outputs_as_inputs(tmp_path: Path) -> None:
+    """A `run --out` folder inside DIR (samples.csv, poses CSV) is an output set, not a demonstration."""
+    src = tmp_path / "in"
+    src.mkdir()
+    (src / "a.csv").write_bytes(EXAMPLE.read_bytes())
+    assert cli.main(["run", str(src / "a.csv"), "--out", str(src / "earlier"), "-q", "-e", "samples-csv,poses-csv"]) == 0
+    assert (src / "earlier" / "samples.csv").is_file()
+    assert cli.main(["batch", str(src), "--out", str(tmp_path / "out"), "--no-report"]) == 0
+    assert sorted(p.name for p in (tmp_path / "out").iterdir() if not p.name.startswith(".")) == ["a"]
