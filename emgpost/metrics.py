@@ -32,11 +32,12 @@ def _peaks(x: FloatArray) -> list[float]:
     return [float(np.abs(x[:, k]).max()) for k in range(x.shape[1])]
 
 
-def _jerk_stats(jerk: FloatArray) -> dict[str, float]:
+def _jerk_stats(jerk: FloatArray) -> dict[str, float | int | None]:
     mag = _norm(jerk)
     q1, q3 = np.percentile(mag, [25, 75])
     high = mag[mag > q3 + 1.5 * (q3 - q1)]
-    return {"jerk_MAV": float(mag.mean()), "jerk_MHAV": float(high.mean()) if len(high) else 0.0,
+    # No upper outliers: MHAV, a mean over none, is undefined (None, so no -100 % "reduction" is reported)
+    return {"jerk_MAV": float(mag.mean()), "jerk_MHAV": float(high.mean()) if len(high) else None,
             "jerk_outliers": int(len(high))}
 
 

@@ -67,6 +67,12 @@ def compute(demo: Demonstration, opts: StiffnessOptions) -> Stiffness:
     if demo.sigma is not None:
         return _from_sigma(demo)
     if demo.emg is None:
+        if isinstance(demo.meta.get("topics"), dict):  # a bag or MCAP recording: topics, and the reader's constant σ
+            raise InputError(
+                f"{demo.source}: no stiffness signal: no σ topic and no EMG topic was found; name one with "
+                f"--reader-option sigma_topic=/TOPIC or --reader-option emg_topic=/TOPIC, or give a constant stiffness "
+                f"with --reader-option constant_sigma=0.5 (σ in [0, 1]: 1 keeps ρ_min everywhere, 0 ρ_max)"
+            )
         raise InputError(
             f"{demo.source}: no stiffness signal: give a sigma column (σ in [0, 1]) or raw sEMG "
             f"(emg0..emg7 columns, a <name>.emg.csv file, or an EMG topic)"

@@ -1,0 +1,37 @@
+"""Issue 17's smaller defects, one test each."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from emgpost import metrics
+from emgpost.bagfixtures import write_demo
+from emgpost.synth import experiment1_demo
+
+from .test_bad_input import _run
+
+
+def test_jerk_mhav_is_null_without_outliers() -> None:
+    t = np.linspace(0.0, 1.0, 201)
+    z = np.zeros_like(t)
+    pos, vel, acc = (np.column_stack([t**k, z, z]) for k in (4, 3, 2))
+    jerk = np.column_stack([24 * t, z, z])  # |jerk| uniform over [0, 24]: no upper outliers
+    m = metrics.profile(t, pos, vel, acc, jerk, ("x", "y", "z"))
+    assert m["jerk_outliers"] == 0 and m["jerk_MHAV"] is None
+    assert "jerk_MHAV" not in metrics.reduction(m, metrics.profile(t, pos, vel, acc, 2 * jerk, ("x", "y", "z")))
+    spiky = jerk.copy()
+    spiky[100, 0] = 100.0
+    s = metrics.profile(t, pos, vel, acc, spiky, ("x", "y", "z"))
+    assert s["jerk_outliers"] == 1 and s["jerk_MHAV"] == 100.0
+
+
+def test_bag_without_sigma_names_the_reader_fix(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = write_demo(experiment1_demo(duration=3.0, rate=50.0, seed=1), tmp_path / "n.bag", "ros1", sigma_type="none")
+    rc, out, err = _run(capsys, ["run", str(bag), "--out", str(tmp_path / "o")])
+    assert rc == 2 and "no stiffness signal" in err and "constant_sigma=" in err and "sigma_topic=" in err, err
+    assert "sigma column" not in err  # the CSV wording does not fit a bag
+    rc, out, err = _run(capsys, ["run", str(bag), "--out", str(tmp_path / "o"), "--reader-option", "constant_sigma=0.5"])
+    assert rc == 0 and "(verified)" in out, err
