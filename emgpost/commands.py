@@ -65,7 +65,7 @@ def add_commands(cli: click.Group) -> None:
     """Attach the extra commands to the ``emgpost`` group."""
 
     @cli.group("config", invoke_without_command=True)
-    @click.option("--schema", is_flag=True, help="Print the job-file JSON Schema (schemas/job.schema.json).")
+    @click.option("--schema", is_flag=True, help="Print the job-file JSON Schema (emgpost/schemas/job.schema.json).")
     @click.pass_context
     def config_group(ctx: click.Context, schema: bool) -> None:
         """Job files (TOML): print the schema, or check a file."""

@@ -1,4 +1,4 @@
-"""Job files: a TOML file → ``JobOptions``, validated against ``schemas/job.schema.json``.
+"""Job files: a TOML file → ``JobOptions``, validated against ``emgpost/schemas/job.schema.json``.
 
 Every key is optional and mirrors an option of ``emgpost run`` (``lambda``
 for ``--lambda``, ``[emg]`` for the sEMG chain, ``[reader_options]`` …).
@@ -22,6 +22,7 @@ import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +30,7 @@ from emgpost import pipeline
 from emgpost.errors import ConfigError
 from emgpost.stiffness import StiffnessOptions
 
-SCHEMA_PATH = Path(__file__).resolve().parents[1] / "schemas" / "job.schema.json"
+SCHEMA_RESOURCE = "schemas/job.schema.json"  # package data of emgpost, read with importlib.resources
 PLUGIN_KEYS = {"reader": "reader", "mapper": "mapper", "constraints": "constraint", "solver": "solver"}
 
 
@@ -47,11 +48,12 @@ class JobConfig:
 
 
 def schema() -> dict[str, Any]:
-    """The job schema (``schemas/job.schema.json``)."""
+    """The job schema (``emgpost/schemas/job.schema.json``, package data)."""
+    res = resources.files("emgpost").joinpath(SCHEMA_RESOURCE)
     try:
-        return json.loads(SCHEMA_PATH.read_text(encoding="utf-8"))
-    except OSError as exc:  # an install without the schemas/ folder
-        raise ConfigError(f"the job schema {SCHEMA_PATH} is missing ({exc}); reinstall emgpost") from None
+        return json.loads(res.read_text(encoding="utf-8"))
+    except OSError as exc:  # a broken install without the package data
+        raise ConfigError(f"the job schema {res} is missing ({exc}); reinstall emgpost") from None
 
 
 def config_hash(opts: pipeline.JobOptions, *, report: bool = True) -> str:

@@ -1,6 +1,6 @@
 """manifest.json: what went in, what was chosen, what came out, and how it was checked.
 
-The schema is ``schemas/manifest.schema.json``; tests validate every manifest
+The schema is ``emgpost/schemas/manifest.schema.json`` (package data); tests validate every manifest
 they produce against it.
 """
 

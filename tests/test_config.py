@@ -62,7 +62,7 @@ def write(tmp_path: Path, text: str, name: str = "job.toml") -> Path:
 
 
 def test_schema_file_is_a_valid_json_schema() -> None:
-    sch = json.loads((ROOT / "schemas" / "job.schema.json").read_text())
+    sch = json.loads((ROOT / "emgpost" / "schemas" / "job.schema.json").read_text())
     jsonschema.Draft202012Validator.check_schema(sch)
     assert config.schema() == sch
 
@@ -175,7 +175,7 @@ KEY_OF_FIELD = {"lam": "lambda", "orientation_rho_min": "orientation_tol_deg", "
 
 
 def test_every_job_option_has_a_job_file_key() -> None:
-    """A new JobOptions field needs its key in schemas/job.schema.json and emgpost/config.py."""
+    """A new JobOptions field needs its key in emgpost/schemas/job.schema.json and emgpost/config.py."""
     import dataclasses
 
     props = config.schema()["properties"]

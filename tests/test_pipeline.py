@@ -17,7 +17,7 @@ from emgpost.plugins import Host
 
 from .conftest import EXAMPLE, ROOT
 
-SCHEMA = json.loads((ROOT / "schemas" / "manifest.schema.json").read_text())
+SCHEMA = json.loads((ROOT / "emgpost" / "schemas" / "manifest.schema.json").read_text())
 
 
 def run(host: Host, path: Path, out: Path, **options: object) -> pipeline.JobResult:

@@ -30,7 +30,7 @@ import emgpost_csv  # noqa: E402
 import emgpost_mcap  # noqa: E402
 import emgpost_rosbag  # noqa: E402
 
-SCHEMA = json.loads((ROOT / "schemas" / "manifest.schema.json").read_text())
+SCHEMA = json.loads((ROOT / "emgpost" / "schemas" / "manifest.schema.json").read_text())
 SUFFIX = {"ros1": ".bag", "ros2-sqlite3": "", "ros2-mcap": "", "mcap-json": ".mcap", "mcap-ros1": ".mcap", "mcap-protobuf": ".mcap"}
 BAG_FORMATS = ("ros1", "ros2-sqlite3", "mcap-ros1", "mcap-protobuf")  # written by rosbags (ROS 1/2) and mcap (MCAP)
 RHO_MIN, RHO_MAX = 0.005, 0.025
