@@ -16,9 +16,12 @@ from typing import Any
 
 import click
 
-from emgpost import allocator, pipeline, plugins
+from emgpost import allocator, plugins
 from emgpost.errors import EmgpostError, UsageError
-from emgpost.stiffness import StiffnessOptions
+
+# The job machinery (emgpost.pipeline: fit, verification, the sEMG chain, exporters' shared code) is imported
+# by the commands that run a job, never at start-up: `emgpost --help`, `--version` and `plugins` stay at the
+# import floor of numpy, scipy.sparse, scipy.linalg, click and pluggy (issue 15; tests/test_startup.py).
 
 _HOST: plugins.Host | None = None
 _LOAD: dict[str, Any] = {}  # plugin-control options of this invocation (see _plugin_options)
@@ -186,6 +189,9 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
         no_orientation: bool, orientation_tol_deg: str, joint_tol: str, axis_scale: str | None, allow_loosen: bool, program_share: float | None, force: bool, as_json: bool,
         quiet: bool) -> None:
     """Fit one demonstration INPUT and write its trajectory and manifest.json to --out."""
+    from emgpost import pipeline
+    from emgpost.stiffness import StiffnessOptions
+
     h = host()
     for info in h.registry.failures():
         click.echo(f"warning: plugin {info.name!r}: {'; '.join(info.errors)}", err=True)

@@ -20,7 +20,6 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.spatial import ConvexHull
 
 from emgpost.errors import CapabilityError, UsageError
 from emgpost.types import ConeBlock, ConeSpec, ConicProblem, FloatArray, IntArray
@@ -69,6 +68,8 @@ def inscribed_normals(dim: int, facets: int) -> tuple[FloatArray, float]:
         r = np.sqrt(1 - z * z)
         phi = np.pi * (1 + 5**0.5) * i
         a = np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+        from scipy.spatial import ConvexHull  # only for a 3-D inscribed polytope (QP-only solvers), not at start-up
+
         hull = ConvexHull(a)
         offsets = -hull.equations[:, -1]
         return a, float(offsets.min())

@@ -13,7 +13,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import BSpline as ScipyBSpline
 
 from emgpost.errors import VerificationError
 from emgpost.spline import BSpline
@@ -46,6 +45,8 @@ class Verification:
 
 def errors_of(spline: BSpline, u: FloatArray, q: FloatArray) -> FloatArray:
     """s(u*_j) - q_j evaluated by scipy, (n, d)."""
+    from scipy.interpolate import BSpline as ScipyBSpline  # the verification stage's own import
+
     ref = ScipyBSpline(np.asarray(spline.knots), np.asarray(spline.coef), spline.degree, extrapolate=False)
     return np.asarray(ref(u)) - q
 

@@ -39,15 +39,17 @@ of orientation is not modelled).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import numpy.typing as npt
-from scipy.interpolate import CubicSpline
 
 from emgpost.export.margins import SampleConstraints
 from emgpost.orientation import quat_conj, quat_mul, quat_to_rpy
 from emgpost.types import FloatArray, IntArray
+
+if TYPE_CHECKING:
+    from scipy.interpolate import CubicSpline  # imported where a program path is checked, not when exporters register
 
 BoolArray = npt.NDArray[np.bool_]
 
@@ -196,6 +198,8 @@ def block_cubic(path: ProgramPath, lo: int, hi: int) -> tuple[CubicSpline | None
     chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
     if hi - lo < 2 or np.any(np.diff(chord) <= 0):
         return None, chord
+    from scipy.interpolate import CubicSpline
+
     return CubicSpline(chord, pts, bc_type="natural"), chord
 
 

@@ -29,7 +29,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import escape
@@ -44,6 +43,8 @@ def abc_degrees(quat: FloatArray) -> FloatArray:
     """KUKA A, B, C [deg] from quaternions (x, y, z, w), (k, 3)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # gimbal lock at B = ±90°: scipy still returns a valid triple
+        from scipy.spatial.transform import Rotation  # at export, not when the plugin registers
+
         return Rotation.from_quat(quat).as_euler("ZYX", degrees=True)
 
 
@@ -100,6 +101,8 @@ def parse(texts: Mapping[str, str], index: Any) -> ProgramPath:
     if not order or any(n not in pts for n in order):
         raise ExportError("krl: the written program could not be read back (points missing from the .dat)")
     arr = np.array([pts[n] for n in order])
+    from scipy.spatial.transform import Rotation
+
     return ProgramPath(
         model=model, points=arr[:, :3] * 1e-3, index=np.asarray(index), quat=Rotation.from_euler("ZYX", arr[:, 3:], degrees=True).as_quat(),
         blend=np.array(blend) if model == "blended-lines" else None, stops=np.array(stops) if model == "interpolating" else None,

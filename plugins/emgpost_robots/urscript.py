@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import escape
@@ -100,6 +99,8 @@ _P = re.compile(r"p\[(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[
 
 
 def _pose_of(m: re.Match[str]) -> tuple[FloatArray, FloatArray]:
+    from scipy.spatial.transform import Rotation  # at export (read-back), not when the plugin registers
+
     v = np.array([float(x) for x in m.groups()])
     return v[:3], Rotation.from_rotvec(v[3:]).as_quat()
 
@@ -136,6 +137,8 @@ def parse_servoj(texts: Mapping[str, str], u: FloatArray, joint: bool) -> Progra
     vals = np.fromstring(",".join(rows), dtype=np.float64, sep=",").reshape(len(rows), -1) if rows else np.zeros((0, 6))
     if joint:
         return ProgramPath(model="polyline", points=vals, index=np.zeros(0, np.int64), u=np.asarray(u))
+    from scipy.spatial.transform import Rotation
+
     return ProgramPath(model="polyline", points=vals[:, :3], index=np.zeros(0, np.int64), u=np.asarray(u),
                        quat=Rotation.from_rotvec(vals[:, 3:]).as_quat())
 
