@@ -571,10 +571,13 @@ def parse_options(path: Path, options: Mapping[str, Any]) -> Options:
 
 
 def _require_topic(path: Path, topics: Mapping[str, TopicInfo], name: str, option: str) -> str:
-    if name not in topics:
-        raise InputError(f"{path}: reader option {option}={name!r}: no such topic; topics in the file: "
-                         f"{describe_topics(topics)}")
-    return name
+    if name in topics:
+        return name
+    # A relative name resolves in the root namespace, as ROS resolves it (robot/pose is /robot/pose)
+    if not name.startswith("/") and "/" + name in topics:
+        return "/" + name
+    raise InputError(f"{path}: reader option {option}={name!r}: no such topic; topics in the file: "
+                     f"{describe_topics(topics)}")
 
 
 def select_pose(path: Path, topics: Mapping[str, TopicInfo], o: Options) -> str:

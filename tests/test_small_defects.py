@@ -35,3 +35,14 @@ def test_bag_without_sigma_names_the_reader_fix(tmp_path: Path, capsys: pytest.C
     assert "sigma column" not in err  # the CSV wording does not fit a bag
     rc, out, err = _run(capsys, ["run", str(bag), "--out", str(tmp_path / "o"), "--reader-option", "constant_sigma=0.5"])
     assert rc == 0 and "(verified)" in out, err
+
+
+@pytest.mark.parametrize("fmt,name", [("ros1", "d.bag"), ("ros2-mcap", "d2"), ("mcap-json", "d.mcap")])
+def test_a_relative_topic_name_resolves_in_the_root_namespace(tmp_path: Path, capsys: pytest.CaptureFixture[str], fmt: str,
+                                                               name: str) -> None:
+    bag = write_demo(experiment1_demo(duration=3.0, rate=50.0, seed=2), tmp_path / name, fmt)
+    rc, out, err = _run(capsys, ["run", str(bag), "--out", str(tmp_path / "o"), "--reader-option", "pose_topic=robot/pose",
+                                 "--reader-option", "sigma_topic=emg/sigma"])
+    assert rc == 0 and "(verified)" in out, err
+    rc, out, err = _run(capsys, ["run", str(bag), "--out", str(tmp_path / "o2"), "--reader-option", "pose_topic=robot/nothing"])
+    assert rc == 2 and "no such topic" in err and "/robot/pose" in err
