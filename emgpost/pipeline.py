@@ -523,7 +523,7 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
         say(f"σ from {len(sig.report['channels'])}-channel sEMG, e_max {cal['e_max']:.4g} ({cal['source']}); "
             f"median σ {sig.report['sigma_median'] or float('nan'):.3f}, {sig.report['unknown_samples']} samples unknown")
     for note in sig.report.get("notes", []):
-        say(f"note: {note}")
+        say(note if note.startswith("warning: ") else f"note: {note}")
     if demo.kind == "joint":
         tolerance = _tolerance(sig, demo, dataclasses.replace(opts, rho_min=opts.joint_rho_min, rho_max=opts.joint_rho_max), host)
     else:

@@ -110,6 +110,7 @@ def compute(demo: Demonstration, opts: StiffnessOptions) -> Stiffness:
     except InputError as exc:
         raise InputError(f"{stream.source}: {exc}") from None
     known = np.asarray(res.known, dtype=bool)
+    notes = list(res.notes) + _saturation_notes(np.asarray(res.sigma)[known], cal.e_max, source)
     tp = np.asarray(demo.t)
     inside = (tp >= stream.t[0]) & (tp <= stream.t[-1])
     why = np.where(known, "", np.where(inside, "emg-missing", "outside-emg")).astype(object)
@@ -133,10 +134,30 @@ def compute(demo: Demonstration, opts: StiffnessOptions) -> Stiffness:
         "unknown_samples": int((~known).sum()),
         "unknown_intervals": unknown_intervals(tp, why),
         "channel_flags": [{"channel": f.channel, "kind": f.kind, "start_s": f.start, "end_s": f.end, "samples": f.samples} for f in res.channel_flags],
-        "notes": list(res.notes),
+        "notes": notes,
         "sigma_median": float(np.median(res.sigma[known])) if known.any() else None,
     }
     return Stiffness(sigma=np.asarray(res.sigma), known=known, report=report)
+
+
+SATURATED_SHARE = 0.5  # σ pinned at 1 (or near 0) over more than this share of the known samples is worth a warning
+LOW_SIGMA = 0.01  # "near 0": the tolerance within 1 % of ρ_max
+
+
+def _saturation_notes(sigma: FloatArray, e_max: float, source: str) -> list[str]:
+    """A calibration that leaves σ at 1 (every envelope above e_max) or at 0 teaches no stiffness at all."""
+    if sigma.size == 0:
+        return []
+    high, low = float(np.mean(sigma >= 1.0)), float(np.mean(sigma < LOW_SIGMA))
+    fix = "give a larger --e-max" if source == "given e_max" else "check the MVC recording (--mvc-window, --calibration)"
+    if high > SATURATED_SHARE:
+        return [f"warning: σ is saturated at 1 over {100 * high:.0f} % of the samples: e_max {e_max:.4g} ({source}) is below "
+                f"the demonstration's own envelope, so the tolerance is ρ_min nearly everywhere; {fix}"]
+    if low > SATURATED_SHARE:
+        fix = "give a smaller --e-max" if source == "given e_max" else "check the MVC recording (--mvc-window, --calibration)"
+        return [f"warning: σ is below {LOW_SIGMA:g} over {100 * low:.0f} % of the samples: e_max {e_max:.4g} ({source}) dwarfs the "
+                f"demonstration's envelope, so the tolerance is ρ_max nearly everywhere; {fix}"]
+    return []
 
 
 def _from_sigma(demo: Demonstration) -> Stiffness:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,7 @@ import pytest
 from emgpost import metrics
 from emgpost.bagfixtures import write_demo
 from emgpost.synth import experiment1_demo
+from emgpost.synth_emg import write_demo_with_emg
 
 from .test_bad_input import _run
 
@@ -46,3 +48,19 @@ def test_a_relative_topic_name_resolves_in_the_root_namespace(tmp_path: Path, ca
     assert rc == 0 and "(verified)" in out, err
     rc, out, err = _run(capsys, ["run", str(bag), "--out", str(tmp_path / "o2"), "--reader-option", "pose_topic=robot/nothing"])
     assert rc == 2 and "no such topic" in err and "/robot/pose" in err
+
+
+def test_an_e_max_that_pins_sigma_warns(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "d").mkdir()
+    pose = write_demo_with_emg(tmp_path / "d", duration=10.0)["pose"]
+    notes = {}
+    for e_max in ("1e-6", "1e6", None):
+        out = tmp_path / f"o{e_max}"
+        rc, _out, err = _run(capsys, ["run", str(pose), "-o", str(out), "-c", "box", *(["--e-max", e_max] if e_max else [])])
+        assert rc == 0, err
+        notes[e_max] = [n for n in json.loads((out / "manifest.json").read_text())["stiffness"]["notes"]
+                        if n.startswith("warning: σ")]
+        assert all(n in err for n in notes[e_max])
+    assert "saturated at 1" in notes["1e-6"][0] and "larger --e-max" in notes["1e-6"][0]
+    assert "σ is below 0.01" in notes["1e6"][0] and "smaller --e-max" in notes["1e6"][0]
+    assert notes[None] == []
