@@ -361,6 +361,8 @@ def solve_constrained(
     near: float = 0.1,
     stride_per_ctrl: float = 0.25,
     max_rounds: int = 60,
+    fan: float = 0.5,
+    prune: float | None = 1e-4,
 ) -> ConstrainedFit:
     """Minimise J1 + λ J2 over the interior control points subject to ``blocks``.
 
@@ -375,6 +377,17 @@ def solve_constrained(
     subset's feasible set contains the full one, so a subset optimum that
     meets every row is the optimum of the full problem. ``"full"`` hands
     every row to the solver at once (the baseline).
+
+    A backend without second-order cones (``solver.capabilities.cones``
+    lacks ``"soc"``) gets every cone of ``blocks`` as tangent planes, added
+    where the solution leaves the exact cone (``_CutSet``): each cut holds
+    on the whole cone, so every QP is a relaxation of the true problem, J
+    only grows from round to round, and the loop stops when every sample
+    meets the exact cone within the solver's accuracy: the SOCP optimum,
+    approached from outside. ``fan`` adds planes at ±(fan·√(2ε)) around each
+    new one (ε: the relative violation) so the cuts close in faster; cuts
+    with slack above ``prune``·scale at the current solution are dropped.
+    ``max_rounds`` bounds the rounds (a ``SolverError`` for cuts).
     """
     if lam < 0:
         raise UsageError(f"λ must be >= 0, got {lam}")
@@ -448,11 +461,20 @@ def solve_constrained(
     x0 = ((p_ls - p_s)[1:-1] / scale).ravel()
     rounds: list[dict[str, float]] = []
     e = None  # errors of the last solution, when the working set computed them
+    # A backend without second-order cones gets each cone as tangent planes (cuts),
+    # added where the solution leaves the exact cone: an outer approximation that
+    # never cuts off a feasible point, tightened until every sample meets the cone.
+    cuts = "soc" not in getattr(getattr(solver, "capabilities", None), "cones", {"soc"}) and any(b.kind == "soc" for b in blocks)
+    sets: list[_WorkingSet | _CutSet] = []
+    spacing = 1
     if strategy == "full":
-        sets = [_WorkingSet.everything(blk) for blk in blocks]
-        sub, samples = _restrict(blocks, sets)
-        sol, p, rows_used = solve_on(sub, samples, x0)
-        rounds.append({"samples": float(n_samples), "rows": float(rows_used), "iterations": float(sol.iterations), "seconds": sol.solve_time})
+        for blk, es in zip(blocks, es_b, strict=True):
+            if cuts and blk.kind == "soc":
+                ws: _WorkingSet | _CutSet = _CutSet(blk, fan, None if prune is None else prune * scale)
+                ws.add(np.ones(blk.samples.shape[0], bool), es, -math.inf)
+            else:
+                ws = _WorkingSet.everything(blk)
+            sets.append(ws)
     else:
         # Start from what the smoothing fit violates, what is nearly active in the
         # least-squares fit, and a sparse sample of the rest (so the first solve is
@@ -469,27 +491,42 @@ def solve_constrained(
         stride = np.zeros(n_samples, bool)
         stride[:: max(1, int(n_samples // max(1, stride_per_ctrl * n)))] = True
         spacing = max(1, n_samples // max(1, 2 * n))
-        sets = []
         els_b = gather_errors(blocks, e_ls, groups)
         for blk, m_s, es, els in zip(blocks, margins_s, es_b, els_b, strict=True):
-            ws = _WorkingSet(blk)
+            ws = _CutSet(blk, fan, None if prune is None else prune * scale) if cuts and blk.kind == "soc" else _WorkingSet(blk)
             ws.add(_pick(m_s, 0.0, spacing), es, 0.0)
             ws.add(_pick(blk.margin_cols(els), near * scale, spacing), els, near * scale)
             ws.add(stride[blk.samples], es, -math.inf)
             sets.append(ws)
+    if strategy == "full" and not cuts:
+        sub, samples = _restrict(blocks, sets)
+        sol, p, rows_used = solve_on(sub, samples, x0)
+        rounds.append({"samples": float(n_samples), "rows": float(rows_used), "iterations": float(sol.iterations), "seconds": sol.solve_time})
+    else:
+        worst = math.inf
         for _ in range(max_rounds):
             sub, samples = _restrict(blocks, sets)
             sol, p, rows_used = solve_on(sub, samples, x0)
             e = moments.errors(p, tau, bounds)
-            added = 0
+            added, worst = 0, math.inf
             for blk, ws, eb in zip(blocks, sets, gather_errors(blocks, e, groups), strict=True):
-                added += ws.add(_pick(blk.margin_cols(eb), -tol, spacing), eb, -tol)
+                mg = blk.margin_cols(eb)
+                worst = min(worst, float(mg.min(initial=math.inf)))
+                added += ws.refine(mg, eb, -tol, spacing)
             rounds.append({"samples": float(len(samples)), "rows": float(rows_used), "iterations": float(sol.iterations),
                            "seconds": sol.solve_time, "violated_after": float(added)})
+            if cuts:
+                rounds[-1]["worst_margin"] = worst if math.isfinite(worst) else 0.0
             if not added:
                 break
             x0 = np.asarray(sol.x)
         else:
+            if cuts:
+                raise SolverError(
+                    f"solver {solver.name!r}: the tangent-plane cuts for the second-order cones did not converge in "
+                    f"{max_rounds} rounds on N={n} (worst margin {worst:.3g}, tolerance {tol:.3g}); use a solver with "
+                    f"second-order cones (clarabel) or --cones inscribed"
+                )
             sub, samples = _restrict(blocks, [_WorkingSet.everything(blk) for blk in blocks])
             sol, p, rows_used = solve_on(sub, samples, x0)
             e = None
@@ -542,16 +579,123 @@ class _WorkingSet:
         self.entries[idx] = True
         return len(self.flat) - before
 
+    def refine(self, margin: FloatArray, e: FloatArray, below: float, spacing: int) -> int:
+        """Add ``_pick``'s choice of the entries with ``margin`` < ``below``."""
+        return self.add(_pick(margin, below, spacing), e, below)
 
-def _restrict(blocks: tuple[ConeBlock, ...], sets: list[_WorkingSet]) -> tuple[tuple[ConeBlock, ...], IntArray]:
+
+class _CutSet:
+    """Tangent planes of one second-order-cone block: the cone for a backend without cones.
+
+    The slack s = h - G e must satisfy ||s_v|| <= s_0 (s_v: rows 1..). For any
+    unit g, gᵀ s_v <= ||s_v||, so the cut gᵀ s_v <= s_0, one non-negative row
+    (h_0 - gᵀ h_v) - (G_0 - gᵀ G_v) e >= 0, holds on the whole cone: cuts only
+    ever remove points outside it. At a point outside the cone the cut with
+    g = s_v/||s_v|| (the tangent plane where the point's direction meets the
+    cone) removes that point.
+    """
+
+    def __init__(self, blk: ConeBlock, fan: float = 0.5, prune_above: float | None = None) -> None:
+        self.blk = blk
+        self.fan = fan
+        self.prune_above = prune_above
+        self.entries = np.zeros(blk.samples.shape[0], bool)  # entries with at least one cut
+        self.ent = np.zeros(0, np.int64)  # entry of each cut
+        self.dirs = np.zeros((0, blk.rows_per_sample - 1))  # its unit direction g
+
+    @property
+    def cut_count(self) -> int:
+        return int(self.ent.shape[0])
+
+    def add(self, chosen: np.ndarray, e: FloatArray, below: float) -> int:
+        """A cut at each entry ``chosen`` (bool, (k,)) in the direction of its slack for the errors ``e`` (d, k)."""
+        idx = np.flatnonzero(chosen)
+        if not len(idx):
+            return 0
+        sl = self.blk.slack_cols(e[:, idx], idx)
+        v = sl[1:]
+        norm = np.sqrt(np.einsum("mk,mk->k", v, v))
+        ok = norm > 0  # at the cone's axis every direction is as good: none is added
+        g = (v[:, ok] / norm[ok]).T
+        new_ent, new_dirs = [idx[ok]], [g]
+        if self.fan and len(g) and g.shape[1] > 1:
+            # The point lies in a cell of the cuts so far whose half-width angle is about
+            # sqrt(2 eps) (eps: relative violation); planes at ±beta around g as well split
+            # that cell in four, not two, so the violation falls ~16x per round, not ~4x.
+            with np.errstate(divide="ignore", invalid="ignore"):
+                eps = norm[ok] / sl[0, ok] - 1.0
+            far = np.flatnonzero(np.isfinite(eps) & (eps > 0))
+            if len(far):
+                beta = np.minimum(np.sqrt(2.0 * eps[far]) * self.fan, math.pi / 4)
+                basis = _tangent_basis(g[far])  # (k, D-1, D)
+                ring = np.concatenate([
+                    np.cos(beta)[:, None, None] * g[far][:, None, :] + sgn * np.sin(beta)[:, None, None] * basis
+                    for sgn in (1.0, -1.0)], axis=1)  # (k, 2(D-1), D)
+                new_ent.append(np.repeat(idx[ok][far], ring.shape[1]))
+                new_dirs.append(ring.reshape(-1, g.shape[1]))
+        self.ent = np.concatenate([self.ent, *new_ent])
+        self.dirs = np.concatenate([self.dirs, *new_dirs])
+        self.entries[idx] = True
+        return int(np.count_nonzero(ok))
+
+    def prune(self, e: FloatArray, above: float) -> None:
+        """Drop the cuts with slack > ``above`` for the block's errors ``e`` (d, k).
+
+        A cut inactive at the current optimum can go without moving that optimum
+        (a strictly convex cost), so J still only grows as cuts are added, and the
+        problem stays the size of what is active instead of every cut ever made.
+        """
+        if not self.cut_count or self.prune_above is None:
+            return
+        blk, ent, g = self.blk, self.ent, self.dirs
+        sl = blk.slack_cols(e[:, ent], ent)  # (m, c)
+        slack = sl[0] - np.einsum("vc,cv->c", sl[1:], g)
+        keep = slack <= above
+        self.ent, self.dirs = ent[keep], g[keep]
+
+    def refine(self, margin: FloatArray, e: FloatArray, below: float, spacing: int) -> int:
+        """Cuts where ``margin`` < ``below``: at every entry already cut, and ``_pick``'s choice of the others."""
+        if self.prune_above is not None:
+            self.prune(e, self.prune_above)
+        return self.add(_pick(margin, below, spacing) | (self.entries & (margin < below)), e, below)
+
+    def block(self, samples: IntArray) -> ConeBlock:
+        """The cuts as a non-negative block, one row per cut, samples renumbered to positions in ``samples``."""
+        blk, ent, g = self.blk, self.ent, self.dirs
+        if blk._g0 is not None:
+            rows = blk._g0[0][None, :] - g @ blk._g0[1:]  # (c, d)
+        else:
+            ga = blk.G[ent]
+            rows = ga[:, 0, :] - np.einsum("cv,cvd->cd", g, ga[:, 1:, :])
+        ha = blk.h[ent]
+        h = ha[:, 0] - np.einsum("cv,cv->c", g, ha[:, 1:])
+        return ConeBlock(kind="nonneg", label=blk.label, samples=np.searchsorted(samples, blk.samples[ent]),
+                         G=rows[:, None, :], h=h[:, None])
+
+
+def _tangent_basis(g: FloatArray) -> FloatArray:
+    """Orthonormal bases (k, D-1, D) of the complements of the unit vectors ``g`` (k, D), by Householder reflections."""
+    k, dim = g.shape
+    w = g.copy()
+    w[:, 0] += np.where(g[:, 0] >= 0, 1.0, -1.0)
+    h = np.eye(dim)[None] - 2.0 * w[:, :, None] * w[:, None, :] / np.einsum("kd,kd->k", w, w)[:, None, None]
+    return np.transpose(h[:, :, 1:], (0, 2, 1))
+
+
+def _restrict(blocks: tuple[ConeBlock, ...], sets: list[_WorkingSet | _CutSet]) -> tuple[tuple[ConeBlock, ...], IntArray]:
     """The chosen rows as blocks over the chosen samples, renumbered 0.. in sample order."""
     used = []
     for blk, ws in zip(blocks, sets, strict=True):
-        used.append(blk.samples[ws.flat // blk.rows_per_sample] if ws.rows else blk.samples[ws.entries])
+        if isinstance(ws, _CutSet):
+            used.append(blk.samples[ws.ent])
+        else:
+            used.append(blk.samples[ws.flat // blk.rows_per_sample] if ws.rows else blk.samples[ws.entries])
     samples = np.unique(np.concatenate(used)) if used else np.zeros(0, np.int64)
     out = []
     for blk, ws in zip(blocks, sets, strict=True):
-        if ws.rows:
+        if isinstance(ws, _CutSet):
+            out.append(ws.block(samples))
+        elif ws.rows:
             m = blk.rows_per_sample
             ent, row = ws.flat // m, ws.flat % m
             out.append(ConeBlock(kind=blk.kind, label=blk.label, samples=np.searchsorted(samples, blk.samples[ent]),

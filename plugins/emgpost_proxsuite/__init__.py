@@ -17,7 +17,7 @@ from emgpost.types import ConicProblem, FloatArray, Solution, SolverCapabilities
 # The duality-gap test matters: without it ProxQP stops ~1e-5 (relative) above the optimum.
 DEFAULT_OPTIONS = {
     "eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 10000, "verbose": False,
-    "check_duality_gap": True, "eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 0.0,
+    "check_duality_gap": True, "eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 0.0, "eps_primal_inf": 1e-9,
 }
 
 
