@@ -145,8 +145,11 @@ def cli(ctx: click.Context, debug: bool, no_plugin_autoload: bool, only_plugins:
 @click.option("--search", type=click.Choice(["fast", "linear"]), default="fast", show_default=True, help="N search: doubling+bisection, or the paper's N+1 steps.")
 @click.option("--strategy", type=click.Choice(["working-set", "full"]), default="working-set", show_default=True,
               help="Hand the solver a working set of samples (re-solving until every sample holds) or every row at once.")
-@click.option("--facets", type=int, help="Facets of the inscribed polytope for QP-only solvers (default 16 in 2-D, 48 in 3-D).")
-@click.option("--exact", is_flag=True, help="Refuse the inscribed-polytope approximation of second-order cones.")
+@click.option("--cones", "cones", type=click.Choice(["exact", "inscribed"]), default="exact", show_default=True,
+              help="Second-order cones on a QP-only solver: exact (tangent-plane cuts until every sample meets the true cone) "
+                   "or inscribed (a polytope inside each cone: conservative, more control points).")
+@click.option("--facets", type=int, help="Facets of the inscribed polytope with --cones inscribed (default 16 in 2-D, 48 in 3-D).")
+@click.option("--exact", is_flag=True, help="Refuse any approximation of the cones (so --cones inscribed is refused).")
 @click.option("--export", "-e", "exporters", multiple=True, help="Exporters, comma-separated or repeated (default spline-json,samples-csv).")
 @click.option("--rate", type=float, help="Sample rate [Hz] of sampled exports (default: the demonstration's).")
 @click.option("--export-option", multiple=True, metavar="EXPORTER.KEY=VALUE",
@@ -182,7 +185,7 @@ def cli(ctx: click.Context, debug: bool, no_plugin_autoload: bool, only_plugins:
 @click.option("--quiet", "-q", is_flag=True, help="No progress messages.")
 def run(input_path: Path, out: Path, reader: str | None, constraints: str | None, solver: str | None, mapper: str,
         lam: float | None, smoothing: float | None, rho_min: float, rho_max: float, n_start: int | None,
-        n_ratio: float | None, search: str, strategy: str, facets: int | None, exact: bool, exporters: tuple[str, ...],
+        n_ratio: float | None, search: str, strategy: str, cones: str, facets: int | None, exact: bool, exporters: tuple[str, ...],
         rate: float | None, export_option: tuple[str, ...], constraint_option: tuple[str, ...], solver_option: tuple[str, ...], reader_option: tuple[str, ...],
         mapper_option: tuple[str, ...], e_max: float | None, calibration: str, mvc_window: str | None, mains: str,
         causal_emg: bool, emg_channels: int, time_law: str, speed: float, accel: float, vmax: str, amax: str,
@@ -197,7 +200,7 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
         click.echo(f"warning: plugin {info.name!r}: {'; '.join(info.errors)}", err=True)
     opts = pipeline.JobOptions(
         reader=reader, mapper=mapper, constraints=constraints, solver=solver, lam=lam, smoothing=smoothing,
-        rho_min=rho_min, rho_max=rho_max, n_start=n_start, n_ratio=n_ratio, search=search, strategy=strategy, facets=facets,
+        rho_min=rho_min, rho_max=rho_max, n_start=n_start, n_ratio=n_ratio, search=search, strategy=strategy, cones=cones, facets=facets,
         exact=exact, exporters=tuple(e.strip() for x in exporters for e in x.split(",") if e.strip()) or pipeline.JobOptions().exporters,
         export_options=_export_options(export_option, rate),
         constraint_options=_kv(constraint_option, "--constraint-option"),
@@ -272,16 +275,16 @@ def backends(as_json: bool) -> None:
     h = host()
     for cname, cset in sorted(reg.constraint_sets.items()):
         for exact in (False, True):
-            chosen = h.hook.select_solver(cones=cset.capabilities.emits, solvers=dict(reg.solvers), options={"exact": exact})
+            chosen = h.hook.select_solver(cones=cset.capabilities.emits, solvers=dict(reg.solvers),
+                                          options={"exact": exact, "cones": "exact"})
             if chosen is None:
                 why = "no installed solver takes these cones" + (" exactly" if exact else "")
             elif cset.capabilities.emits <= chosen.capabilities.cones:
                 why = "takes every cone natively (" + ",".join(sorted(cset.capabilities.emits)) + "): exact, no approximation"
             else:
-                why = "QP only: second-order cones become inscribed polytopes (feasible for the true cones)"
+                why = "QP only: second-order cones as tangent-plane cuts, exact (--cones inscribed: inscribed polytopes)"
             defaults.append({"constraints": cname, "exact": exact, "solver": chosen.name if chosen else None, "why": why})
-            if chosen is None or cset.capabilities.emits <= chosen.capabilities.cones:
-                break  # the exact choice is the same
+            break  # cuts make every backend exact: the --exact choice is the same
     if as_json:
         click.echo(json.dumps({"backends": items, "defaults": defaults}, indent=1))
         return

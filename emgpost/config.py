@@ -231,7 +231,7 @@ def from_mapping(doc: Mapping[str, Any], *, host: Any = None, source: str = "job
         raise ConfigError(f"{source}: {exc}") from None
     kw: dict[str, Any] = {}
     simple = ("reader", "mapper", "constraints", "solver", "smoothing", "rho_min", "rho_max", "n_start", "n_ratio", "search",
-              "strategy", "facets", "exact", "safety", "orientation", "time_law", "speed", "accel", "allow_loosen",
+              "strategy", "cones", "facets", "exact", "safety", "orientation", "time_law", "speed", "accel", "allow_loosen",
               "program_share")
     for k in simple:
         if k in doc:
@@ -306,7 +306,7 @@ def to_mapping(cfg: JobConfig) -> dict[str, Any]:
             doc[k] = getattr(o, k)
     if o.lam is not None:
         doc["lambda"] = o.lam
-    for k in ("smoothing", "rho_min", "rho_max", "n_start", "n_ratio", "search", "strategy", "facets", "exact", "safety"):
+    for k in ("smoothing", "rho_min", "rho_max", "n_start", "n_ratio", "search", "strategy", "cones", "facets", "exact", "safety"):
         if getattr(o, k) is not None:
             doc[k] = getattr(o, k)
     doc["exporters"] = list(o.exporters)

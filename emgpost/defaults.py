@@ -20,14 +20,14 @@ def select_reader(path: Path, readers: Mapping[str, Any], options: Mapping[str, 
 
 @hookimpl(trylast=True)
 def select_solver(cones: frozenset[str], solvers: Mapping[str, Any], options: Mapping[str, Any]) -> Any:
-    """Native support first, then (unless exact) a QP-only backend; then by declared preference, then name."""
+    """Native support first, then a QP-only backend (cones as cuts, or polytopes unless exact); then by preference, then name."""
     def rank(name: str) -> tuple[int, str]:
         return (getattr(solvers[name].capabilities, "preference", 100), name)
 
     native = sorted((n for n in solvers if cones <= solvers[n].capabilities.cones), key=rank)
     if native:
         return solvers[native[0]]
-    if options.get("exact"):
-        return None
+    if options.get("exact") and options.get("cones", "inscribed") == "inscribed":
+        return None  # --exact with polytopes is refused; with tangent-plane cuts (the default) QP backends are exact
     qp = sorted((n for n in solvers if (cones - {"soc"}) <= solvers[n].capabilities.cones), key=rank)
     return solvers[qp[0]] if qp else None

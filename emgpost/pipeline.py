@@ -56,8 +56,9 @@ class JobOptions:
     n_ratio: float | None = None  # samples per control point for the first N
     search: str = "fast"  # "fast" | "linear" (the paper's)
     strategy: str = "working-set"  # "working-set" | "full": how the rows reach the solver
-    facets: int | None = None  # inscribed polytope facets for QP-only backends
-    exact: bool = False  # refuse the polytope approximation
+    cones: str = "exact"  # QP-only backends: "exact" (tangent-plane cuts, the true cones) | "inscribed" (polytope)
+    facets: int | None = None  # inscribed polytope facets (--cones inscribed)
+    exact: bool = False  # refuse any approximation of the cones: --cones inscribed is refused
     safety: float = 1e-6  # m (or rad): rows are shrunk by this so solver tolerance cannot leak out
     exporters: tuple[str, ...] = ("spline-json", "samples-csv")
     program_share: float | None = None  # β: with a program exporter the fit keeps (1 - β) ρ, the program's path the rest; None: PROGRAM_SHARE
@@ -262,6 +263,10 @@ def _check_options(opts: JobOptions, host: Host) -> None:
         raise UsageError(f"unknown solve strategy {opts.strategy!r}; valid: working-set, full")
     if opts.search not in ("fast", "linear"):
         raise UsageError(f"unknown N search {opts.search!r}; valid: fast, linear")
+    if opts.cones not in ("exact", "inscribed"):
+        raise UsageError(f"unknown --cones {opts.cones!r}; valid: exact (tangent-plane cuts on QP-only solvers), inscribed (polytopes)")
+    if opts.exact and opts.cones == "inscribed":
+        raise UsageError("--exact refuses the inscribed-polytope approximation that --cones inscribed asks for; drop one of them")
     if opts.facets is not None:
         f = _number("--facets (facets)", opts.facets)
         if f < 3:
@@ -398,6 +403,7 @@ class _FitResult:
     solver: Any
     rows: ConstraintRows
     approximations: list[str]
+    cone_handling: str = "native second-order cones"
 
     def summary(self) -> dict[str, Any]:
         sol = self.constrained.solution
@@ -405,7 +411,7 @@ class _FitResult:
             "N": self.search.N, "search_solves": self.search.solves, "solver": self.solver.name,
             "status": sol.status.value if sol else "not-needed", "iterations": sol.iterations if sol else 0,
             "J1": self.constrained.J1, "J2": self.constrained.J2, "verification": self.check.as_dict(),
-            "approximation": self.approximations,
+            "approximation": self.approximations, "cone_handling": self.cone_handling,
         }
 
 
@@ -426,7 +432,7 @@ def _fit(
     if opts.solver:
         solver = host.registry.get("solver", opts.solver)
     else:
-        solver = host.hook.select_solver(cones=rows.cones, solvers=dict(host.registry.solvers), options={"exact": opts.exact})
+        solver = host.hook.select_solver(cones=rows.cones, solvers=dict(host.registry.solvers), options={"exact": opts.exact, "cones": opts.cones})
         if solver is None:
             raise CapabilityError(
                 f"no installed solver takes the {sorted(rows.cones)} cones of {cname!r}"
@@ -438,16 +444,18 @@ def _fit(
     missing = rows.cones - solver.capabilities.cones
     if missing - {"soc"}:
         raise CapabilityError(f"solver {solver.name!r} cannot take {sorted(missing)} cones emitted by {cname!r}")
+    # The N search always checks the rows the solve must meet: the exact cones, unless
+    # --cones inscribed replaces them by polytopes for a QP-only backend (an N feasible
+    # for the ball need not be for its polytope).
+    cone_handling = "native second-order cones" if "soc" in rows.cones else "no second-order cones"
     if "soc" in missing:
-        if opts.exact:
-            natives = [n for n, s in sorted(host.registry.solvers.items()) if rows.cones <= s.capabilities.cones]
-            raise CapabilityError(
-                f"solver {solver.name!r} takes no second-order cones and --exact forbids the inscribed-polytope "
-                f"approximation that {cname!r} would need; use --solver {' or '.join(natives) or '(none installed)'}"
-            )
-        solver_rows, approximations = problem.inscribe(solver_rows, opts.facets)
-        for note in approximations:
-            say(f"approximation: {note}")
+        if opts.cones == "inscribed":
+            solver_rows, approximations = problem.inscribe(solver_rows, opts.facets)
+            cone_handling = "inscribed polytope (conservative: N and J above the exact cones')"
+            for note in approximations:
+                say(f"approximation: {note}")
+        else:
+            cone_handling = "tangent-plane cuts (exact cones: added where the solution leaves a cone, until none does)"
     n_start = opts.n_start or (max(fit.MIN_N, math.ceil(demo.n / opts.n_ratio)) if opts.n_ratio else fit.MIN_N)
     say(f"{label}: searching N ({opts.search}) from N = {n_start} against {sum(len(b.samples) for b in rows.blocks)} constrained samples")
     search = fit.search_n(u, demo.q, w, solver_rows, n_start=n_start, method=opts.search)  # type: ignore[arg-type]
@@ -465,7 +473,8 @@ def _fit(
     lap(f"{label}_verify" if label != "position" else "verify")
     unit = "mm" if demo.kind == "cartesian" else "mrad"
     say(f"{label}: verified {check.samples_checked} samples: worst margin {check.worst_margin * 1e3:.4f} {unit}")
-    return _FitResult(search=search, constrained=constrained, check=check, solver=solver, rows=rows, approximations=approximations)
+    return _FitResult(search=search, constrained=constrained, check=check, solver=solver, rows=rows, approximations=approximations,
+                      cone_handling=cone_handling)
 
 
 def _check_input(path: Path) -> None:
@@ -634,6 +643,8 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
             "strategy": constrained.strategy,
             "rounds": list(constrained.rounds),
             "approximation": approximations,
+            "cones": opts.cones,
+            "cone_handling": pos.cone_handling,
             "notes": list(constrained.notes),
         },
         "cost": {"J1": constrained.J1, "J2": constrained.J2, "J": constrained.J, "lambda": lam, **constrained.baseline},

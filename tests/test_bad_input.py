@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from emgpost import cli, pipeline
-from emgpost.errors import CapabilityError
+from emgpost.errors import UsageError
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "fixtures" / "demo_small.csv"
@@ -200,9 +200,8 @@ OPTION_CASES: dict[str, tuple[list[str], list[str]]] = {
     "unknown-reader": (["--reader", "nosuch"], [
         r"no reader named 'nosuch' is installed \(valid choices: [^)]*\bcsv\b",
     ]),
-    "exact-ball-piqp": (["--exact", "--constraints", "ball", "--solver", "piqp"], [
-        r"solver 'piqp' takes no second-order cones and --exact forbids the inscribed-polytope approximation",
-        r"that 'ball' would need; use --solver [^;]*\bclarabel\b",
+    "exact-inscribed-ball-piqp": (["--exact", "--cones", "inscribed", "--constraints", "ball", "--solver", "piqp"], [
+        r"--exact refuses the inscribed-polytope approximation that --cones inscribed asks for",
     ]),
     "cylinder-n-start-2": (["--constraints", "cylinder", "--n-start", "2"], [
         r"--n-start must be at least 3, got 2",
@@ -276,15 +275,20 @@ def test_bad_option(case: str, tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert src.read_bytes() == before
 
 
-def test_exact_ball_piqp_is_a_capability_error(tmp_path: Path) -> None:
+def test_exact_ball_piqp_is_exact_and_inscribed_is_refused(tmp_path: Path) -> None:
+    """--exact no longer needs a cone solver (PIQP meets the exact cones by cuts); it refuses --cones inscribed."""
     src = tmp_path / "demo.csv"
     src.write_text(good_csv(), encoding="utf-8")
-    opts = pipeline.JobOptions(constraints="ball", solver="piqp", exact=True)
+    opts = pipeline.JobOptions(constraints="ball", solver="piqp", exact=True, cones="inscribed")
     job = pipeline.Job(input=src, out=tmp_path / "out", options=opts)
-    with pytest.raises(CapabilityError, match=r"use --solver [^;]*\bclarabel\b") as info:
+    with pytest.raises(UsageError, match=r"--exact refuses the inscribed-polytope approximation") as info:
         pipeline.run(job, cli.host(), progress=lambda _m: None)
     assert info.value.exit_code == 2
     assert not (tmp_path / "out").exists()
+    job = pipeline.Job(input=src, out=tmp_path / "out", options=pipeline.JobOptions(constraints="ball", solver="piqp", exact=True))
+    doc = pipeline.run(job, cli.host(), progress=lambda _m: None).manifest
+    assert doc["solver"]["cones"] == "exact" and doc["solver"]["approximation"] == []
+    assert "cuts" in doc["solver"]["cone_handling"] and doc["verification"]["passed"]
 
 
 def test_missing_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

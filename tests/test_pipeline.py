@@ -11,7 +11,7 @@ import pytest
 from scipy.interpolate import BSpline as ScipyBSpline
 
 from emgpost import pipeline
-from emgpost.errors import CapabilityError
+from emgpost.errors import UsageError
 from emgpost.fit import sample_parameters
 from emgpost.plugins import Host
 
@@ -40,8 +40,8 @@ def test_bundled_example_every_constraint_and_solver(host: Host, constraint_set:
     c = doc["cost"]
     assert c["smoothing_J"] * (1 - 1e-9) <= c["J"] <= c["least_squares_J"] * (1 + 1e-9)
     needs_soc = "soc" in constraint_set.capabilities.emits
-    approximated = needs_soc and not solver.capabilities.second_order_cones
-    assert bool(doc["solver"]["approximation"]) == approximated
+    assert doc["solver"]["approximation"] == [] and doc["solver"]["cones"] == "exact"  # cuts: exact on every backend
+    assert ("cuts" in doc["solver"]["cone_handling"]) == (needs_soc and not solver.capabilities.second_order_cones)
     assert doc["input"]["sha256"] and {o["path"] for o in doc["outputs"]} == {"trajectory.json", "samples.csv", "samples.meta.json"}
     assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "samples.csv", "samples.meta.json", "trajectory.json"]
     assert not list(tmp_path.glob(".*"))  # no staging or .part left over
@@ -63,17 +63,20 @@ def test_active_constraints_every_solver(host: Host, solver: object, constraints
 
 
 def test_backends_agree_on_exact_problems(host: Host, short_demo_csv: Path, tmp_path: Path) -> None:
-    """Same optimum from every backend on box; QP-only backends' inscribed balls cost more, never less."""
+    """Same optimum from every backend on box and, with exact cones, on ball; inscribed balls cost more, never less."""
     j = {}
     for name in host.registry.solvers:
         for cset in ("box", "ball"):
-            j[name, cset] = run(host, short_demo_csv, tmp_path / f"{name}-{cset}", constraints=cset, solver=name, lam=1e-3, facets=12).manifest["cost"]["J"]
-    box = [j[n, "box"] for n in host.registry.solvers]
-    assert max(box) - min(box) <= 1e-6 * min(box)
+            j[name, cset] = run(host, short_demo_csv, tmp_path / f"{name}-{cset}", constraints=cset, solver=name, lam=1e-3).manifest["cost"]["J"]
+        j[name, "inscribed"] = run(host, short_demo_csv, tmp_path / f"{name}-i", constraints="ball", solver=name, lam=1e-3,
+                                   cones="inscribed", facets=12).manifest["cost"]["J"]
+    for cset in ("box", "ball"):
+        js = [j[n, cset] for n in host.registry.solvers]
+        assert max(js) - min(js) <= 1e-6 * min(js), cset
     exact = [j[n, "ball"] for n, s in host.registry.solvers.items() if s.capabilities.second_order_cones]
     for n, s in host.registry.solvers.items():
         if not s.capabilities.second_order_cones and exact:
-            assert j[n, "ball"] >= min(exact) * (1 - 1e-7)
+            assert j[n, "inscribed"] >= min(exact) * (1 - 1e-7)
 
 
 def test_spline_json_rebuilds_with_scipy(host: Host, tmp_path: Path) -> None:
@@ -116,12 +119,16 @@ def test_samples_csv_is_consistent(host: Host, tmp_path: Path) -> None:
     assert np.median(np.abs(data[5:-5, 7:10] - acc_fd)) < 1e-2 * np.abs(acc_fd).max()
 
 
-def test_exact_refuses_the_approximation(host: Host, tmp_path: Path) -> None:
+def test_inscribed_cones_are_kept_as_an_option(host: Host, tmp_path: Path) -> None:
+    """--cones inscribed: today's polytope (manifest says so); --exact refuses it."""
     qp_only = [n for n, s in host.registry.solvers.items() if not s.capabilities.second_order_cones]
     if not qp_only:
         pytest.skip("no QP-only solver installed")
-    with pytest.raises(CapabilityError, match=r"takes no second-order cones.*--exact"):
-        run(host, EXAMPLE, tmp_path / "o", constraints="cylinder", solver=qp_only[0], exact=True)
+    doc = run(host, EXAMPLE, tmp_path / "i", constraints="cylinder", solver=qp_only[0], cones="inscribed").manifest
+    assert doc["solver"]["cones"] == "inscribed" and "inscribed polytope" in doc["solver"]["cone_handling"]
+    assert doc["solver"]["approximation"] and doc["options"]["cones"] == "inscribed" and doc["verification"]["passed"]
+    with pytest.raises(UsageError, match=r"--exact refuses the inscribed-polytope approximation"):
+        run(host, EXAMPLE, tmp_path / "o", constraints="cylinder", solver=qp_only[0], exact=True, cones="inscribed")
     assert not (tmp_path / "o").exists()
 
 
