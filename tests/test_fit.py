@@ -129,18 +129,22 @@ def test_working_set_finds_the_full_problems_optimum(host: Host, cset: str, seed
     u, w = fit.sample_parameters(demo.t), np.ones(demo.n)
     rho = host.registry.mappers["linear"].map(demo.sigma, 0.005, 0.025, {})
     blocks = problem.shrink(host.registry.constraint_sets[cset].rows(demo, u, ToleranceProfile(rho=rho), {}).blocks, 1e-6)
-    solver = host.registry.solvers[solver_name]
-    if "soc" in {b.kind for b in blocks} and not solver.capabilities.second_order_cones:
-        blocks, _ = problem.inscribe(blocks)
+    solver = host.registry.solvers[solver_name]  # QP-only backends: exact cones by cuts in both strategies
     n = fit.search_n(u, demo.q, w, blocks).N
     ws = fit.solve_constrained(u, demo.q, w, blocks, n, 1e-2, solver, scale=0.01, strategy="working-set")
     full = fit.solve_constrained(u, demo.q, w, blocks, n, 1e-2, solver, scale=0.01, strategy="full")
     assert ws.solution is not None and full.solution is not None
     assert ws.J == pytest.approx(full.J, rel=1e-6)
     assert ws.rounds[0]["samples"] < demo.n  # it really worked on a subset
-    np.testing.assert_allclose(ws.spline.coef, full.spline.coef, atol=1e-6)
+    # cuts stop within the solver's accuracy of the cone, on a cost that is flat along the active
+    # cones: the same J to 1e-6 can sit a few µm apart in the control points
+    cuts = "soc" in {b.kind for b in blocks} and not solver.capabilities.second_order_cones
+    np.testing.assert_allclose(ws.spline.coef, full.spline.coef, atol=1e-5 if cuts else 1e-6)
     e = ws.spline(u) - demo.q
     assert problem.worst_margin(blocks, e) >= -1e-9
+    if "soc" in {b.kind for b in blocks}:
+        clar = fit.solve_constrained(u, demo.q, w, blocks, n, 1e-2, host.registry.solvers["clarabel"], scale=0.01)
+        assert ws.J == pytest.approx(clar.J, rel=1e-6)
 
 
 def test_polytope_margin_screening_is_exact_in_sign() -> None:
