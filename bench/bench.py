@@ -12,9 +12,10 @@ full formulation (every sample's rows handed to the same backend) and the
 same problem written in cvxpy (solved by Clarabel), the ratios of their time
 to the fit's, and the relative J differences, all measured in the same run.
 Each demo × set × solver runs in its own process, so the peak resident
-memory reported is that combination's (demo, rows, search, solve, baselines). The smoothing is duration-invariant by default (``--smoothing``
-μ in s³, λ = μ n / T³: the same trade-off per second of motion; μ = 3.6e-5
-is λ = 1e-5 at 60 s); ``--lam`` fixes the paper's λ instead.
+memory reported is that combination's (demo, rows, search, solve, baselines). The smoothing is emgpost's default, duration-invariant (``--smoothing``
+μ in s⁴, λ = μ n / T⁴ as ``emgpost.pipeline.smoothing_lambda``: the same
+trade-off per second of motion; μ = 2.16e-3 is λ = 1e-5 at 60 s, 1 kHz);
+``--lam`` fixes the paper's λ instead.
 
 Last, ``emgpost run`` is timed as a user runs it (a new process) on the 60 s
 demo as a ROS 2 MCAP bag with 8-channel raw EMG at 1 kHz, exporting the
@@ -41,7 +42,7 @@ from scipy.interpolate import BSpline as SciBSpline
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from emgpost import allocator, atomic, fit, plugins, problem  # noqa: E402
+from emgpost import allocator, atomic, fit, pipeline, plugins, problem  # noqa: E402
 from emgpost import spline as bs  # noqa: E402
 from emgpost.synth import experiment1_demo  # noqa: E402
 from emgpost.types import ConeBlock, Demonstration, ToleranceProfile  # noqa: E402
@@ -115,7 +116,7 @@ def bench_demo(duration: float, host: plugins.Host, args: argparse.Namespace) ->
     demo = Demonstration(t=synth.t, q=synth.q, axes=("x", "y", "z"), sigma=synth.sigma)
     del synth
     u, w = fit.sample_parameters(demo.t), np.ones(demo.n)
-    lam = args.lam if args.lam is not None else args.smoothing * demo.n / demo.duration**3
+    lam = args.lam if args.lam is not None else pipeline.smoothing_lambda(args.smoothing, float(w.sum()), demo.duration)
     rho = host.registry.mappers["linear"].map(demo.sigma, 0.005, 0.025, {})
     tol = ToleranceProfile(rho=rho)
     scale = float(np.median(rho))
@@ -290,7 +291,8 @@ def main() -> None:
     ap.add_argument("--constraints", nargs="+", default=["box", "ball", "cylinder"])
     ap.add_argument("--solvers", nargs="+", default=None)
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--smoothing", type=float, default=3.6e-5, help="μ [s³]: λ = μ n / T³ (default: λ = 1e-5 at 60 s)")
+    ap.add_argument("--smoothing", type=float, default=pipeline.DEFAULT_SMOOTHING,
+                    help="μ [s⁴]: λ = μ n / T⁴ (default emgpost's: λ = 1e-5 at 60 s, 1 kHz)")
     ap.add_argument("--lam", type=float, default=None, help="a fixed λ on u in [0, 1] instead of --smoothing")
     ap.add_argument("--full-max", type=float, default=60.0, help="run the full formulation up to this duration [s]")
     ap.add_argument("--linear-max", type=float, default=60.0, help="run the paper's linear N search up to this duration [s]")

@@ -136,8 +136,9 @@ def cli(ctx: click.Context, debug: bool, no_plugin_autoload: bool, only_plugins:
 @click.option("--constraints", "-c", help="Constraint set: box, ball, cylinder, ... (default: cylinder for 3-D, else box).")
 @click.option("--solver", "-s", help="Solver backend (default: one that takes the cones natively).")
 @click.option("--mapper", default="linear", show_default=True, help="Stiffness-to-tolerance mapper.")
-@click.option("--lambda", "lam", type=float, help="λ of eq. (5) on u in [0, 1] (paper: 1e-5).")
-@click.option("--smoothing", type=float, help="Duration-invariant μ [s³]: λ = μ·(n+1)/T³. Exclusive with --lambda.")
+@click.option("--lambda", "lam", type=float, help="The paper's fixed λ of eq. (5) on u in [0, 1] (paper: 1e-5). Exclusive with --smoothing.")
+@click.option("--smoothing", type=float, metavar="MU",
+              help="Duration-invariant μ [s⁴]: λ = μ·n/T⁴ for n samples over T s (default 2.16e-3: λ = 1e-5 at 60 s, 1 kHz).")
 @click.option("--rho-min", type=float, default=0.005, show_default=True, help="Tolerance at full stiffness σ = 1 [m].")
 @click.option("--rho-max", type=float, default=0.025, show_default=True, help="Tolerance when relaxed σ = 0 [m].")
 @click.option("--n-start", type=int, help="First N tried (N+1 control points; default 3).")

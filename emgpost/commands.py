@@ -34,7 +34,7 @@ def _job_options(f: Callable[..., Any]) -> Callable[..., Any]:
         click.option("--solver", "-s", help="Solver backend (overrides the file)."),
         click.option("--mapper", help="Stiffness-to-tolerance mapper (overrides the file)."),
         click.option("--lambda", "lam", type=float, help="λ on u in [0, 1] (overrides the file)."),
-        click.option("--smoothing", type=float, help="Duration-invariant μ [s³] (overrides the file)."),
+        click.option("--smoothing", type=float, help="Duration-invariant μ [s⁴], λ = μ·n/T⁴ (overrides the file)."),
         click.option("--rho-min", type=float, help="Tolerance at σ = 1 [m] (overrides the file)."),
         click.option("--rho-max", type=float, help="Tolerance at σ = 0 [m] (overrides the file)."),
         click.option("--export", "-e", "exporters", multiple=True, help="Exporters, comma-separated or repeated (overrides the file)."),

@@ -35,7 +35,22 @@ from emgpost.verify import verify
 
 log = logging.getLogger("emgpost")
 
-PAPER_LAMBDA = 1e-5
+PAPER_LAMBDA = 1e-5  # the paper's λ on u ∈ [0, 1]: what --lambda 1e-5 gives on any demo
+# The default smoothing, duration- and rate-invariant (docs/math.md, "The smoothing
+# parameter"): λ = μ Σw / T⁴ with μ in s⁴. μ = 2.16e-3 s⁴ is the paper's λ = 1e-5 on a
+# 60 s demonstration at 1 kHz (Σw = 60 001 samples): 1e-5 · 60⁴ / 60 001 = 2.15996e-3.
+DEFAULT_SMOOTHING = 2.16e-3
+SMOOTHING_FORMULA = "lambda = mu * sum(w) / T^4, T = t_n - t_0 [s], mu [s^4]; J2 is over u in [0, 1]"
+
+
+def smoothing_lambda(mu: float, weight_sum: float, duration: float) -> float:
+    """λ on u ∈ [0, 1] for the duration-invariant μ [s⁴]: λ = μ Σw / T⁴."""
+    return mu * weight_sum / duration**4
+
+
+def smoothing_mu(lam: float, weight_sum: float, duration: float) -> float:
+    """The μ [s⁴] that a λ on u ∈ [0, 1] amounts to for this demonstration (inverse of smoothing_lambda)."""
+    return lam * duration**4 / weight_sum
 CERTIFICATE_SUFFIX = ".certificate.json"  # a program exporter's check of its own file (emgpost.export)
 PROGRAM_SHARE = 0.1  # default β when a program exporter is asked for (docs/exporters.md, "Budget")
 
@@ -48,8 +63,8 @@ class JobOptions:
     mapper: str = "linear"
     constraints: str | None = None  # None: cylinder for 3-D positions, else box
     solver: str | None = None  # None: chosen by select_solver
-    lam: float | None = None  # λ on u in [0, 1] (paper); None: PAPER_LAMBDA unless smoothing is set
-    smoothing: float | None = None  # μ [s³], duration-invariant: λ = μ (Σw) / T³
+    lam: float | None = None  # the paper's λ on u in [0, 1], fixed whatever the duration; None: from smoothing
+    smoothing: float | None = None  # μ [s⁴], duration-invariant: λ = μ (Σw) / T⁴; None (and no lam): DEFAULT_SMOOTHING
     rho_min: float = 0.005  # m, tolerance at σ = 1
     rho_max: float = 0.025  # m, tolerance at σ = 0
     n_start: int | None = None  # first N tried; None: from n_ratio, else 3
@@ -539,9 +554,8 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
         tolerance = _tolerance(sig, demo, opts, host)
     u = fit.sample_parameters(demo.t)
     w = np.ones(demo.n)
-    lam = opts.lam if opts.lam is not None else (
-        opts.smoothing * w.sum() / demo.duration**3 if opts.smoothing is not None else PAPER_LAMBDA
-    )
+    mu = opts.smoothing if opts.smoothing is not None else DEFAULT_SMOOTHING
+    lam = opts.lam if opts.lam is not None else smoothing_lambda(mu, float(w.sum()), demo.duration)
     cname = opts.constraints or ("cylinder" if demo.kind == "cartesian" and demo.dim == 3 else "box")
     bound = _bound(cname, demo, tolerance, opts, host)
     share = _program_share(opts, host)
@@ -610,9 +624,11 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
         "options": _jsonable(dataclasses.asdict(opts)),
         "smoothing": {
             "lambda": lam,
-            "source": "lambda" if opts.lam is not None else ("smoothing" if opts.smoothing is not None else "paper default"),
-            "mu_s3": lam * demo.duration**3 / w.sum(),
-            "conversion": "lambda = mu * sum(w) / T^3, T = t_n - t_0; J2 is over u in [0, 1]",
+            "mu_s4": smoothing_mu(lam, float(w.sum()), demo.duration),
+            "source": "lambda" if opts.lam is not None else ("smoothing" if opts.smoothing is not None else "default"),
+            "default_mu_s4": DEFAULT_SMOOTHING,
+            "conversion": SMOOTHING_FORMULA,
+            "weight_sum": float(w.sum()), "duration_s": demo.duration,
         },
         "stiffness": sig.report,
         "tolerance": {

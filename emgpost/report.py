@@ -551,7 +551,7 @@ def metrics_tables(m: dict[str, Any]) -> str:
         _table("Fit", [("constraint set", m["constraints"]["set"]), ("solver", sol["name"]), ("status", sol["status"]),
                        ("iterations", sol["iterations"]), ("strategy", sol.get("strategy")), ("N", s["N"]),
                        ("control points", s["control_points"]), ("N search", f"{s['method']}, {s['solves']} solves"),
-                       ("λ", m["smoothing"]["lambda"]), ("μ [s³]", m["smoothing"]["mu_s3"]), ("J1", c["J1"]), ("J2", c["J2"]), ("J", c["J"])]),
+                       ("λ", m["smoothing"]["lambda"]), ("μ [s⁴]", m["smoothing"]["mu_s4"]), ("J1", c["J1"]), ("J2", c["J2"]), ("J", c["J"])]),
         _table("Tolerance", [("mapper", m["tolerance"]["mapper"]), ("ρ_min [m]", m["tolerance"]["rho_min_m"]),
                              ("ρ_max [m]", m["tolerance"]["rho_max_m"]), ("ρ used", f"{m['tolerance']['rho_used_min']:.4g} … {m['tolerance']['rho_used_max']:.4g} m"),
                              ("stiffness from", m["stiffness"].get("source"))]),

@@ -31,7 +31,7 @@ def check_manifest(out: Path) -> dict:
 
 
 def test_bundled_example_every_constraint_and_solver(host: Host, constraint_set: object, solver: object, tmp_path: Path) -> None:
-    """The issue's acceptance check, with the paper's defaults (λ = 1e-5, ρ in [5, 25] mm)."""
+    """The issue's acceptance check, with the defaults (the default μ, ρ in [5, 25] mm)."""
     out = tmp_path / "out"
     res = run(host, EXAMPLE, out, constraints=constraint_set.name, solver=solver.name)
     doc = check_manifest(out)
@@ -148,11 +148,40 @@ def test_cylinder_reports_stop_fallback(host: Host, tmp_path: Path) -> None:
 
 
 def test_smoothing_parameter_is_duration_invariant(host: Host, tmp_path: Path) -> None:
-    res = run(host, EXAMPLE, tmp_path / "o", constraints="box", smoothing=4e-5)
+    res = run(host, EXAMPLE, tmp_path / "o", constraints="box", smoothing=4e-3)
     sm = res.manifest["smoothing"]
     n, dur = res.manifest["input"]["samples"], res.manifest["input"]["duration_s"]
-    assert sm["source"] == "smoothing" and sm["lambda"] == pytest.approx(4e-5 * n / dur**3)
-    assert sm["mu_s3"] == pytest.approx(4e-5)
+    assert sm["source"] == "smoothing" and sm["lambda"] == pytest.approx(4e-3 * n / dur**4)
+    assert sm["mu_s4"] == pytest.approx(4e-3) and sm["default_mu_s4"] == pipeline.DEFAULT_SMOOTHING
+
+
+def test_default_smoothing_and_the_papers_lambda(host: Host, tmp_path: Path) -> None:
+    """No option: the default μ (λ from the duration); --lambda: the paper's λ as given, μ what it amounts to."""
+    doc = run(host, EXAMPLE, tmp_path / "d", constraints="box", exporters=()).manifest
+    sm, n, dur = doc["smoothing"], doc["input"]["samples"], doc["input"]["duration_s"]
+    assert sm["source"] == "default" and sm["mu_s4"] == pytest.approx(pipeline.DEFAULT_SMOOTHING)
+    assert sm["lambda"] == pytest.approx(pipeline.DEFAULT_SMOOTHING * n / dur**4) == doc["cost"]["lambda"]
+    paper = run(host, EXAMPLE, tmp_path / "p", constraints="box", exporters=(), lam=pipeline.PAPER_LAMBDA).manifest
+    assert paper["smoothing"]["source"] == "lambda" and paper["cost"]["lambda"] == pipeline.PAPER_LAMBDA
+    assert paper["smoothing"]["mu_s4"] == pytest.approx(pipeline.PAPER_LAMBDA * dur**4 / n)
+    # the default is the paper's λ on the 60 s, 1 kHz demo the benchmark times
+    assert pipeline.smoothing_lambda(pipeline.DEFAULT_SMOOTHING, 60_001, 60.0) == pytest.approx(1e-5, rel=1e-4)
+
+
+def test_default_smoothing_is_duration_invariant() -> None:
+    """The same motion for 4x as long is smoothed the same (RMS error of the smoothing fit); a fixed λ over-smooths it."""
+    from emgpost import fit
+    from emgpost.synth import experiment1_demo
+
+    rms = {}
+    for dur in (30.0, 120.0):
+        s = experiment1_demo(duration=dur, rate=200.0, seed=11)
+        u, w = sample_parameters(s.t), np.ones(s.t.size)
+        system = fit.System(u, s.q, w, int(4 * dur))  # control points per second as the N search gives
+        for name, lam in (("mu", pipeline.smoothing_lambda(pipeline.DEFAULT_SMOOTHING, w.sum(), dur)), ("fixed", 1e-5)):
+            rms[name, dur] = np.sqrt(system.costs(system.solve(lam))[0] / w.sum())
+    assert rms["mu", 120.0] == pytest.approx(rms["mu", 30.0], rel=0.05)
+    assert rms["fixed", 120.0] > 2 * rms["fixed", 30.0]
 
 
 def test_per_axis_box_tolerance(host: Host, tmp_path: Path) -> None:
