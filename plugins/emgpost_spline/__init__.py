@@ -58,6 +58,9 @@ class SplineJson:
         return [path]
 
 
+_BLOCK = 65_536  # samples.csv rows computed and formatted at a time
+
+
 class SamplesCsv:
     """``samples.csv``: t, position, velocity, acceleration and ρ at a chosen rate, and ``samples.meta.json``.
 
@@ -78,8 +81,6 @@ class SamplesCsv:
         if not (isinstance(rate, int | float) and rate > 0):
             raise UsageError(f"samples-csv: rate must be a positive number of Hz, got {rate!r}")
         t = trajectory.times(float(rate))
-        pos, vel, acc = trajectory.position(t), trajectory.velocity(t), trajectory.acceleration(t)
-        rho = trajectory.tolerance_at(t)
         u = trajectory.units
         names = escape.axis_names(trajectory.axes)  # input text: column names are identifiers
         ax, renamed = names.names, dict(names.renamed)
@@ -92,16 +93,25 @@ class SamplesCsv:
         columns += [(f"v{a}", f"{u}/s", f"velocity d{a}/dt") for a in ax]
         columns += [(f"a{a}", f"{u}/s^2", f"acceleration d2{a}/dt2") for a in ax]
         columns += [("rho", u, "tolerance rho at t")]
-        quat = trajectory.quaternion(t)
-        if quat is not None:
+        if trajectory.quaternion(t[:1]) is not None:
             columns += [(c, "1", f"orientation quaternion {c[1]} (x y z w, unit norm)") for c in ("qx", "qy", "qz", "qw")]
         head = ",".join(escape.csv_cell(c[0]) for c in columns) + "\n"
-        table = np.column_stack([t, pos, vel, acc, rho] + ([quat] if quat is not None else []))
         from emgpost_spline.gformat import format_table  # its tables cost a few ms: not at plugin load
 
-        # %.9g of every value, the bytes Python's % operator writes, formatted in numpy (see gformat)
+        from emgpost.export import program as export_program
+
+        # %.9g of every value, the bytes Python's % operator writes, formatted in numpy (see gformat);
+        # in blocks of rows, so a long trajectory never holds its whole table and text at once
         path = out_dir / "samples.csv"
-        atomic.write_bytes(path, head.encode("ascii") + format_table(table, 9))
+        with atomic.atomic_open(path, "wb") as fh:
+            fh.write(head.encode("ascii"))
+            for i in range(0, t.size, _BLOCK):
+                tb = t[i : i + _BLOCK]
+                quat = trajectory.quaternion(tb)
+                cells = [tb, trajectory.position(tb), trajectory.velocity(tb), trajectory.acceleration(tb), trajectory.tolerance_at(tb)]
+                fh.write(format_table(np.column_stack(cells + ([quat] if quat is not None else [])), 9))
+                if i + _BLOCK < t.size:
+                    export_program.say(t.size, f"wrote {i + _BLOCK} of {t.size} rows ({100 * (i + _BLOCK) / t.size:.0f} %)")
         meta = out_dir / "samples.meta.json"
         atomic.write_text(meta, json.dumps(_samples_meta(trajectory, float(rate), columns, renamed), indent=1)
                           + "\n")  # ASCII escapes: any input text, lone surrogates included, stays valid JSON
