@@ -134,6 +134,7 @@ def program(name: str, texts: dict[str, str]) -> tuple[str, dict[str, list[str]]
         for line in lines:
             if COMMENT[name].match(line):
                 continue
+            line = re.sub(rf"\b{re.escape(prog[:28])}Path\b", "NAMEPath", line)  # RAPID's routine: PROC <name[:28]>Path
             kept.append(re.sub(rf"\b{re.escape(prog)}(?=_servoj\b|\b)", "NAME", line))
         code[Path(fname).suffix] = kept
     return prog, code

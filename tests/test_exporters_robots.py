@@ -85,12 +85,13 @@ def oriented(rhost: plugins.Host, oriented_csv: Path, tmp_path_factory: pytest.T
 # ------------------------------------------------------------------ parsers (exactly the emitted subset)
 
 NUM = r"-?\d+(?:\.\d+)?"
-E6POS = re.compile(rf"^\{{X ({NUM}),Y ({NUM}),Z ({NUM}),A ({NUM}),B ({NUM}),C ({NUM})\}}$")
+E6POS = re.compile(rf"^\{{X ({NUM}),Y ({NUM}),Z ({NUM}),A ({NUM}),B ({NUM}),C ({NUM})(?:,S ([0-7]),T (\d+))?\}}$")
 
 
 def parse_krl(src: str, dat: str) -> dict:
     """Points [mm, deg], motions [(kind, point, cdis mm)], settings."""
     points: dict[str, np.ndarray] = {}
+    config: dict[str, tuple[int, int]] = {}
     dat_lines = dat.split("\r\n")
     assert dat_lines[-1] == "" and dat_lines[:3] == ["&ACCESS RVP", "&REL 1", dat_lines[2]]
     name = re.fullmatch(r"DEFDAT (\w+) PUBLIC", dat_lines[2]).group(1)
@@ -101,7 +102,10 @@ def parse_krl(src: str, dat: str) -> dict:
         assert m, f"unexpected .dat line {line!r}"
         v = E6POS.match(m.group(2))
         assert v, f"bad E6POS {m.group(2)!r}"
-        points[m.group(1)] = np.array([float(x) for x in v.groups()])
+        points[m.group(1)] = np.array([float(x) for x in v.groups()[:6]])
+        if v.group(7) is not None:
+            assert m.group(1) == "XP1" and int(v.group(8)) <= 63  # only the first point fixes a configuration
+            config["status_turn"] = (int(v.group(7)), int(v.group(8)))
     assert dat_lines[-2] == "ENDDAT"
     lines = src.split("\r\n")
     assert lines[-1] == "" and lines[-2] == "END" and lines[2] == f"DEF {name}( )"
@@ -113,6 +117,9 @@ def parse_krl(src: str, dat: str) -> dict:
             header.append(line[2:])
         elif line in (";FOLD INI", "BAS (#INITMOV,0 )", ";ENDFOLD (INI)"):
             pass
+        elif line == "PTP $AXIS_ACT":  # the BCO move, first, and only when XP1 fixes no configuration
+            assert not motions and "status_turn" not in config
+            config["bco"] = (0, 0)
         elif m := re.fullmatch(r"\$(BASE|TOOL|VEL\.CP) = (.+)", line):
             settings[m.group(1)] = m.group(2)
         elif m := re.fullmatch(rf"\$APO\.CDIS = ({NUM})", line):
@@ -131,7 +138,9 @@ def parse_krl(src: str, dat: str) -> dict:
         else:
             raise AssertionError(f"unexpected .src line {line!r}")
     assert not in_spline and all(blocks), "every SPLINE block is closed and has points"
-    return {"points": points, "motions": motions, "settings": settings, "header": header, "name": name, "blocks": blocks}
+    assert motions[0][0] == "PTP" and ("bco" in config) != ("status_turn" in config), "a well-defined first configuration"
+    return {"points": points, "motions": motions, "settings": settings, "header": header, "name": name, "blocks": blocks,
+            **config}
 
 
 def parse_rapid(mod: str) -> dict:
@@ -155,7 +164,8 @@ def parse_rapid(mod: str) -> dict:
         elif m := re.fullmatch(rf"CONST robtarget (\w+) := \[\[({NUM}),({NUM}),({NUM})\],\[({NUM}),({NUM}),({NUM}),({NUM})\],\[0,0,0,0\],\[(?:9E\+09,){{5}}9E\+09\]\];", s):
             assert "-0.000000" not in s
             targets[m.group(1)] = np.array([float(x) for x in m.groups()[1:]])
-        elif s == "PROC main()":
+        elif m := re.fullmatch(r"PROC (\w+)\(\)", s):
+            assert m.group(1) != "main"  # a cell has its own main: ours is a named routine
             in_proc = True
         elif s in ("ConfL \\Off;", "ConfL \\On;", "ENDPROC"):
             assert in_proc
@@ -311,7 +321,9 @@ def expected_rotation(traj: Trajectory, idx: np.ndarray) -> Rotation:
 def check_orientation(traj: Trajectory, idx: np.ndarray, rot: Rotation) -> None:
     """Exactly the expected rotation (to print precision), and close to the known ground truth."""
     assert rot_error_deg(rot, expected_rotation(traj, idx)).max() < 0.005  # conventions: any mix-up is degrees off
-    slack = np.degrees(np.asarray(traj.orientation_tolerance)[idx]) if getattr(traj, "orientation_tolerance", None) is not None else 0
+    # the fit keeps each of roll, pitch and yaw within the tolerance: the rotation angle is within √3 times it
+    slack = (np.sqrt(3) * np.degrees(np.asarray(traj.orientation_tolerance)[idx])
+             if getattr(traj, "orientation_tolerance", None) is not None else 0)
     assert np.all(rot_error_deg(rot, known_rotation(traj.demo.q[idx])) <= slack + 0.05)
 
 
@@ -426,7 +438,8 @@ def test_urscript_movep_parses_and_stays_in_tolerance(oriented: tuple) -> None:
     idx = via_samples(traj, xyz)
     assert np.all(radii <= traj.tolerance.rho[idx])
     lengths = np.linalg.norm(np.diff(xyz, axis=0), axis=1)
-    assert np.all(radii[1:-1] <= 0.45 * np.minimum(lengths[:-1], lengths[1:]) + 1e-9)  # no overlapping blends
+    # no overlapping blends, on the segments as printed
+    assert np.all(radii[1:-1] <= 0.45 * np.minimum(lengths[:-1], lengths[1:]) + 1e-12)
     check_path(traj, blended_path(xyz, radii, "circular"))
     check_orientation(traj, idx, Rotation.from_rotvec(poses[:, 3:]))
     assert np.all(np.linalg.norm(np.diff(poses[:, 3:], axis=0), axis=1) < np.pi)  # continuous rotation vectors
@@ -604,7 +617,9 @@ KRLLINT = shutil.which("krllint", path=os.pathsep.join([str(Path(sys.executable)
 def test_krllint_finds_nothing(oriented: tuple, rhost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:
     """krllint (KRL style: keyword case, indentation, whitespace) on both motion styles."""
     run(rhost, oriented_csv, tmp_path / "lin", ("krl",), krl={"motion": "lin"})
-    files = [oriented[1] / "oriented.src", oriented[1] / "oriented.dat", tmp_path / "lin" / "oriented.src"]
+    run(rhost, oriented_csv, tmp_path / "st", ("krl",), krl={"status": 6, "turn": 27})
+    files = [oriented[1] / "oriented.src", oriented[1] / "oriented.dat", tmp_path / "lin" / "oriented.src",
+             tmp_path / "st" / "oriented.src", tmp_path / "st" / "oriented.dat"]
     res = subprocess.run([str(KRLLINT), *map(str, files)], capture_output=True, text=True, check=False)
     # krllint exits 0 even with findings: read its summary
     for what in ("violated conventions", "possible refactorings", "found warnings", "found errors", "fatal errors"):
@@ -620,7 +635,40 @@ def test_rapidchecker_accepts_the_module(oriented: tuple, tmp_path: Path) -> Non
     shutil.copy(oriented[1] / "oriented.mod", tmp_path / "oriented.mod")
     res = subprocess.run([sys.executable, "-m", "rapidchecker", "oriented.mod"], cwd=tmp_path, capture_output=True, text=True, check=False)
     assert res.returncode == 0, res.stdout + res.stderr
+    assert "    PROC orientedPath()" in (tmp_path / "oriented.mod").read_text().splitlines()  # a named routine, no main
     broken = (tmp_path / "oriented.mod").read_text().replace("MoveL pEmg3, vEmg", "MoveL pEmg3 vEmg")
     (tmp_path / "broken.mod").write_text(broken)
     res = subprocess.run([sys.executable, "-m", "rapidchecker", "broken.mod"], cwd=tmp_path, capture_output=True, text=True, check=False)
     assert res.returncode == 1 and "Expected ';'" in res.stdout  # the checker really checks
+
+
+# ------------------------------------------------------------------ programs that drop into a cell (issue 17)
+
+
+def test_krl_first_move_is_a_well_defined_configuration(rhost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:
+    """Without S/T: a BCO move to where the robot stands, then PTP XP1; with status/turn: XP1 carries them."""
+    plain = run(rhost, oriented_csv, tmp_path / "a", ("krl",))
+    src, dat = ((tmp_path / "a" / f"oriented.{e}").read_bytes().decode() for e in ("src", "dat"))
+    prog = parse_krl(src, dat)
+    assert "bco" in prog and "status_turn" not in prog and src.index("PTP $AXIS_ACT") < src.index("PTP XP1")
+    assert any(h.startswith("first move: BCO run") for h in prog["header"])
+    run(rhost, oriented_csv, tmp_path / "b", ("krl",), krl={"status": 6, "turn": 27})
+    src, dat = ((tmp_path / "b" / f"oriented.{e}").read_bytes().decode() for e in ("src", "dat"))
+    st = parse_krl(src, dat)
+    assert st["status_turn"] == (6, 27) and "bco" not in st and "PTP $AXIS_ACT" not in src
+    assert ",S 6,T 27}" in dat.split("\r\n")[next(i for i, ln in enumerate(dat.split("\r\n")) if ln.startswith("DECL E6POS XP1="))]
+    np.testing.assert_array_equal(np.array(list(st["points"].values())), np.array(list(prog["points"].values())))
+    assert plain.manifest["programs"]["certificates"]["krl"]["passed"]
+    for bad, why in (({"status": 6}, "together"), ({"status": 8, "turn": 1}, "0..7"), ({"status": 1, "turn": 64}, "0..63")):
+        with pytest.raises(UsageError, match=why):
+            run(rhost, oriented_csv, tmp_path / "c", ("krl",), krl=bad)
+
+
+def test_rapid_routine_is_named_and_never_main(rhost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:
+    run(rhost, oriented_csv, tmp_path / "a", ("rapid",), rapid={"proc": "Weld1"})
+    mod = (tmp_path / "a" / "oriented.mod").read_text()
+    assert "    PROC Weld1()" in mod.splitlines() and "main" not in mod.replace("cell's own main", "").replace("no main", "")
+    assert parse_rapid(mod)["motions"]
+    for bad in ("oriented", "pEmg3", "vEmg", "tool0", "1abc", "PROC"):
+        with pytest.raises(UsageError, match="proc"):
+            run(rhost, oriented_csv, tmp_path / "b", ("rapid",), rapid={"proc": bad})

@@ -3,8 +3,15 @@
 Positions are in millimetres, orientation as A, B, C in degrees with
 R = Rz(A)·Ry(B)·Rx(C) (scipy ``as_euler("ZYX")``, RoboDK's KUKA convention),
 all in the frame the demonstration was recorded in. The points live in the
-``.dat`` as ``E6POS`` without S/T (the controller keeps the current
-configuration; teach the first point if the robot has several solutions).
+``.dat`` as ``E6POS``.
+
+The first motion is a PTP to a well-defined configuration. With options
+``status`` (S, 0..7) and ``turn`` (T, 0..63) the first point carries them
+(``{X …,C …,S 6,T 27}``) and ``PTP XP1`` reaches exactly that configuration.
+Without them the program starts with a BCO move to where the robot stands,
+``PTP $AXIS_ACT``, and ``PTP XP1`` then keeps the robot's current
+configuration (a Cartesian demonstration does not say which one the
+operator's arm had). The CP motions after it take no S/T.
 
 Motion (option ``motion``):
 
@@ -16,8 +23,8 @@ Motion (option ``motion``):
   (classic motion planner, accepted by every KSS; the blend model is exact).
 
 Other options: ``tool`` (TOOL_DATA index, 1..16, default 1), ``base``
-(BASE_DATA index 1..32, or 0 = $NULLFRAME, the robot base: default) and the
-common ones of :mod:`emgpost_robots.common`.
+(BASE_DATA index 1..32, or 0 = $NULLFRAME, the robot base: default),
+``status``/``turn`` and the common ones of :mod:`emgpost_robots.common`.
 """
 
 from __future__ import annotations
@@ -48,12 +55,20 @@ def abc_degrees(quat: FloatArray) -> FloatArray:
         return Rotation.from_quat(quat).as_euler("ZYX", degrees=True)
 
 
-def e6pos(p_mm: FloatArray, abc: FloatArray) -> str:
-    """``{X …,Y …,Z …,A …,B …,C …}``."""
+def e6pos(p_mm: FloatArray, abc: FloatArray, st: tuple[int, int] | None = None) -> str:
+    """``{X …,Y …,Z …,A …,B …,C …}``, with ``,S …,T …`` when a configuration is given."""
     return (
         f"{{X {fmt(p_mm[0], 3)},Y {fmt(p_mm[1], 3)},Z {fmt(p_mm[2], 3)},"
-        f"A {fmt(abc[0], 4)},B {fmt(abc[1], 4)},C {fmt(abc[2], 4)}}}"
+        f"A {fmt(abc[0], 4)},B {fmt(abc[1], 4)},C {fmt(abc[2], 4)}" + ("" if st is None else f",S {st[0]},T {st[1]}") + "}"
     )
+
+
+def _status_turn(options: Mapping[str, Any]) -> tuple[int, int] | None:
+    if ("status" in options) != ("turn" in options):
+        raise UsageError("krl: give options status (S, 0..7) and turn (T, 0..63) together: the first point's configuration")
+    if "status" not in options:
+        return None
+    return _int_option(options, "status", 0, 0, 7), _int_option(options, "turn", 0, 0, 63)
 
 
 def _int_option(options: Mapping[str, Any], key: str, default: int, lo: int, hi: int) -> int:
@@ -64,7 +79,7 @@ def _int_option(options: Mapping[str, Any], key: str, default: int, lo: int, hi:
 
 
 NUM = r"-?\d+(?:\.\d+)?"
-_E6POS = re.compile(rf"DECL E6POS (XP\d+)=\{{X ({NUM}),Y ({NUM}),Z ({NUM}),A ({NUM}),B ({NUM}),C ({NUM})\}}")
+_E6POS = re.compile(rf"DECL E6POS (XP\d+)=\{{X ({NUM}),Y ({NUM}),Z ({NUM}),A ({NUM}),B ({NUM}),C ({NUM})(?:,S \d+,T \d+)?\}}")
 ASSUMPTIONS = {
     "spl": "SPLINE blocks pass through every point; between points the path is modelled as the chord-length natural "
            "cubic through the block's points (KUKA's planner is not published: verify on KUKA.OfficeLite); a block ends "
@@ -128,6 +143,7 @@ class Krl:
             raise UsageError(f"krl: option motion must be spl or lin, got {motion!r}")
         tool = _int_option(options, "tool", 1, 1, 16)
         base = _int_option(options, "base", 0, 0, 32)
+        st = _status_turn(options)
         model = "interpolating" if motion == "spl" else "linear"
         vp = common.via_points(trajectory, opts, model)
         quat, ori_note = common.orientations(trajectory, vp.index, opts)
@@ -146,15 +162,18 @@ class Krl:
             certificate=f"{opts.name}.{self.name}.certificate.json", ori_note=ori_note, model=model_text,
         )
         head.append(f"frames: $TOOL = TOOL_DATA[{tool}], $BASE = {'$NULLFRAME (robot base)' if base == 0 else f'BASE_DATA[{base}]'}")
+        head.append(f"first move: PTP XP1 with S {st[0]}, T {st[1]} (options status, turn)" if st is not None else
+                    "first move: BCO run to the current axis position (PTP $AXIS_ACT), then PTP XP1 keeps the robot's "
+                    "current configuration (XP1 has no S/T; give options status= and turn= to fix one)")
         comments = [escape.krl_comment(line) for line in head]  # input text reaches the program only here
         names = [f"XP{i + 1}" for i in range(vp.kept)]
         dat = ["&ACCESS RVP", "&REL 1", f"DEFDAT {opts.name} PUBLIC", *comments]
-        dat += [f"DECL E6POS {n}={e6pos(mm[i], abc[i])}" for i, n in enumerate(names)]
+        dat += [f"DECL E6POS {n}={e6pos(mm[i], abc[i], st if i == 0 else None)}" for i, n in enumerate(names)]
         dat.append("ENDDAT")
         src = ["&ACCESS RVP", "&REL 1", f"DEF {opts.name}( )", *comments]
         src += [";FOLD INI", "BAS (#INITMOV,0 )", ";ENDFOLD (INI)"]
         src += [f"$BASE = {'$NULLFRAME' if base == 0 else f'BASE_DATA[{base}]'}", f"$TOOL = TOOL_DATA[{tool}]"]
-        src += [f"$VEL.CP = {fmt(opts.speed, 4)}", f"PTP {names[0]}"]
+        src += [f"$VEL.CP = {fmt(opts.speed, 4)}", *(["PTP $AXIS_ACT"] if st is None else []), f"PTP {names[0]}"]
         if motion == "spl":
             # one SPLINE block per stretch between sharp turns: a block ends with an exact stop at its last point
             src.append("SPLINE")

@@ -12,8 +12,12 @@ where no blend fits, and at the last point, the zone is ``fine``. The other
 zone fields follow the predefined zones' proportions (z10 = [FALSE, 10, 15,
 15, 1.5, 15, 1.5]).
 
-Options: ``tool`` (tooldata name, default ``tool0``: the flange), ``wobj``
-and the common ones of :mod:`emgpost_robots.common`.
+The motion is one named routine, ``PROC <proc>()`` (option ``proc``, default
+``<name>Path``), never ``main``: a cell's own ``main`` calls it, so loading the
+module next to it clashes with nothing.
+
+Options: ``tool`` (tooldata name, default ``tool0``: the flange), ``wobj``,
+``proc`` and the common ones of :mod:`emgpost_robots.common`.
 """
 
 from __future__ import annotations
@@ -43,6 +47,18 @@ def _ident(options: Mapping[str, Any], key: str, default: str) -> str:
         raise UsageError(f"rapid: option {key} must be a RAPID identifier (letter, then letters/digits/_; <= 32; not a RAPID "
                          f"keyword or a name the module uses), got {v!r}")
     return v
+
+
+_GENERATED = re.compile(r"(?i)(vEmg|pEmg\d+|zR[0-9_]+)")  # the module's own data names
+
+
+def _proc(options: Mapping[str, Any], module: str, taken: tuple[str, ...]) -> str:
+    """The routine's name: option ``proc`` or ``<module>Path`` (cut to RAPID's 32 characters)."""
+    proc = _ident(options, "proc", module[:28] + "Path")
+    if proc.lower() in {n.lower() for n in (module, *taken)} or _GENERATED.fullmatch(proc):
+        raise UsageError(f"rapid: option proc={proc!r} is a name the module already uses (module {module}, its data "
+                         f"vEmg, pEmg<i>, zR<mm>, the tool and work object); choose another routine name")
+    return proc
 
 
 def zone_name(mm: float) -> str:
@@ -109,6 +125,7 @@ class Rapid:
         common.require_cartesian(trajectory, self.name)
         opts = common.program_options(trajectory, options, self.name, max_name=32)
         tool, wobj = _ident(options, "tool", "tool0"), _ident(options, "wobj", "wobj0")
+        proc = _proc(options, opts.name, (tool, wobj))
         vp = common.via_points(trajectory, opts, "linear")
         quat, ori_note = common.orientations(trajectory, vp.index, opts)
         head = common.header(
@@ -118,6 +135,7 @@ class Rapid:
             model="MoveL: straight segments, corners rounded within pzone_tcp of each point (rounded down to 0.1 mm)",
         )
         head.append(f"frames: tool {tool}, work object {wobj}; configuration unknown (ConfL \\Off)")
+        head.append(f"run: call {proc}; from the cell's own main (this module has no main)")
         zones: list[str] = []
         for i in range(vp.kept):
             mm = floor_to(float(vp.blend[i]) * 1e3, 1)
@@ -130,7 +148,7 @@ class Rapid:
             lines.append(f"    CONST zonedata {z} := {zone_value(float(z[2:].replace('_', '.')))};")
         for i in range(vp.kept):
             lines.append(f"    CONST robtarget pEmg{i + 1} := {robtarget(vp.points[i] * 1e3, quat[i])};")
-        lines += ["", "    PROC main()", "        ConfL \\Off;"]
+        lines += ["", f"    PROC {proc}()", "        ConfL \\Off;"]
         lines.append(f"        MoveJ pEmg1, v100, fine, {tool}\\WObj:={wobj};")
         for i in range(1, vp.kept):
             lines.append(f"        MoveL pEmg{i + 1}, vEmg, {zones[i]}, {tool}\\WObj:={wobj};")

@@ -36,6 +36,7 @@ from emgpost.orientation import make_continuous
 from emgpost.trajectory import Trajectory
 from emgpost.types import ExporterCapabilities, FloatArray
 from emgpost_robots import common, files
+from emgpost.export.viapoints import BLEND_SHARE
 from emgpost_robots.common import floor_to, fmt
 
 
@@ -172,8 +173,12 @@ class UrScript:
         head.append("tcp: " + ("set by this program" if tcp else "the installation's TCP (option tcp not given)"))
         body = [f"def {opts.name}():", *(escape.urscript_comment(h, "  ") for h in head), *tcp]
         body.append(f"  movej(get_inverse_kin({pose(vp.points[0], rv[0])}), a=0.5, v=0.25)")
+        # UR's overlap rule holds for the segments as printed (1 µm rounding), not only for the unrounded chords
+        printed = np.array([[float(fmt(float(v), 6)) for v in p] for p in vp.points])
+        seg = np.linalg.norm(np.diff(printed, axis=0), axis=1)
         for i in range(1, vp.kept):
-            r = 0.0 if i == vp.kept - 1 else floor_to(float(vp.blend[i]), 6)
+            r = 0.0 if i == vp.kept - 1 else min(floor_to(float(vp.blend[i]), 6),
+                                                  floor_to(BLEND_SHARE * min(seg[i - 1], seg[i]), 6))
             body.append(f"  movep({pose(vp.points[i], rv[i])}, a={fmt(acc, 3)}, v={fmt(opts.speed, 4)}, r={fmt(r, 6)})")
         body += ["end", f"{opts.name}()"]
         return common.write_certified(
