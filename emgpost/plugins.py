@@ -124,7 +124,9 @@ def _check(kind: str, obj: Any) -> str:
     title = KIND_TITLES[kind]
     name = getattr(obj, "name", None)
     if not isinstance(name, str) or not NAME_RE.match(name):
-        raise PluginError(f"registered a {title} without a valid name (got {name!r}; use lower-case letters, digits, '-', '_')")
+        article = "an" if title[0] in "aeiou" else "a"
+        raise PluginError(f"registered {article} {title} without a valid name (got {name!r}; use lower-case letters, digits, "
+                          "'-', '_')")
     missing = [m for m in contracts.METHODS[kind] if not callable(getattr(obj, m, None))]
     if missing:
         raise PluginError(f"{title} {name!r} does not implement {protocol.__name__} (missing: {', '.join(missing)})")

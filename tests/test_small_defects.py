@@ -64,3 +64,15 @@ def test_an_e_max_that_pins_sigma_warns(tmp_path: Path, capsys: pytest.CaptureFi
     assert "saturated at 1" in notes["1e-6"][0] and "larger --e-max" in notes["1e-6"][0]
     assert "σ is below 0.01" in notes["1e6"][0] and "smaller --e-max" in notes["1e6"][0]
     assert notes[None] == []
+
+
+@pytest.mark.parametrize("kind,article", [("exporter", "an exporter"), ("reader", "a reader"), ("solver", "a solver")])
+def test_registration_error_reads_as_english(kind: str, article: str) -> None:
+    from emgpost import plugins
+    from emgpost.errors import PluginError
+
+    class Nameless:
+        name = "Not A Name"
+
+    with pytest.raises(PluginError, match=f"^registered {article} without a valid name"):
+        plugins._check(kind, Nameless())
