@@ -185,7 +185,7 @@ class MarginCheck:
         gathered: dict[int, FloatArray] = {}
         for (blk, sel, cols), g in zip(self._parts, self._group, strict=True):
             if g not in gathered:  # blocks on the same samples (a cylinder's slab and disc) share one gather
-                gathered[g] = et[:, cols]
+                gathered[g] = et[:, cols] if isinstance(cols, slice) else np.take(et, cols, axis=1)
             e = gathered[g]
             if blk.parent is not None:
                 # A sample outside the ball is outside its inscribed polytope: one such

@@ -234,7 +234,7 @@ class ConeBlock:
         """The block's samples' errors from errors of all samples in (d, n) layout, (d, k)."""
         if self._span is not None:
             return et[:, self._span[0] : self._span[1]]
-        return et[:, self.samples]
+        return np.take(et, self.samples, axis=1)  # 4x faster than et[:, samples] on (3, 60 000)
 
     def _h_cols(self, sel: Any, rows: slice = slice(None)) -> FloatArray:
         """h of the entries ``sel`` as (m, k'): a view for slices, a gather of only those entries otherwise."""
@@ -246,8 +246,12 @@ class ConeBlock:
         """G e of the entries ``sel`` and ``rows``, (m', k')."""
         if self._g0 is not None:
             return self._g0[rows] @ e
-        if isinstance(sel, slice):
-            return np.einsum("dmk,dk->mk", self._t("G")[:, rows, sel], e)
+        if isinstance(sel, slice):  # one multiply-add per axis on contiguous rows: faster than einsum for small d
+            g = self._t("G")[:, rows, sel]
+            out = g[0] * e[0]
+            for axis in range(1, g.shape[0]):
+                out += g[axis] * e[axis]
+            return out
         return np.einsum("kmd,dk->mk", self.G[sel, rows], e)
 
     def slack_cols(self, e: FloatArray, sel: Any = slice(None)) -> FloatArray:
@@ -290,8 +294,18 @@ class ConeBlock:
     def take(self, idx: IntArray, samples: IntArray | None = None) -> ConeBlock:
         """The block restricted to entries ``idx`` (its parent too), optionally renumbering their samples."""
         k, m, d = len(idx), self.G.shape[1], self.G.shape[2]
-        g = np.broadcast_to(self._g0, (k, m, d)) if self._g0 is not None else self.G[idx]
-        h = np.broadcast_to(self.h[idx, :1], (k, m)) if self.h.strides[1] == 0 and m > 1 else self.h[idx]
+        if self._g0 is not None:
+            g = np.broadcast_to(self._g0, (k, m, d))
+        else:  # gathered in the sample-minor layout the block stores, so it is not copied again
+            gt = np.take(self._t("G"), idx, axis=2)
+            gt.setflags(write=False)
+            g = np.transpose(gt, (2, 1, 0))
+        if self.h.strides[1] == 0 and m > 1:
+            h = np.broadcast_to(self.h[idx, :1], (k, m))
+        else:
+            ht = np.take(self._t("h"), idx, axis=1)
+            ht.setflags(write=False)
+            h = ht.T
         return ConeBlock(
             kind=self.kind, label=self.label, samples=self.samples[idx] if samples is None else samples,
             G=g, h=h, parent=None if self.parent is None else self.parent.take(idx, samples),
