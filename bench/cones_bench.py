@@ -65,8 +65,10 @@ def fit_once(case: dict[str, Any], exact: tuple, blocks: tuple, solver: Any) -> 
 
 
 def best_of(fn: Any, repeat: int) -> dict[str, Any]:
-    """``fn()`` ``repeat`` times; the last result with each time the minimum over the runs."""
-    runs = [fn() for _ in range(repeat)]
+    """``fn()`` ``repeat`` times (once if a run takes over 5 s); the last result, each time the minimum over the runs."""
+    runs = [fn()]
+    while len(runs) < repeat and runs[-1]["fit_s"] < 5.0:
+        runs.append(fn())
     out = dict(runs[-1])
     for k in ("search_s", "solve_s", "verify_s", "fit_s"):
         out[k] = min(r[k] for r in runs)

@@ -361,7 +361,7 @@ def solve_constrained(
     near: float = 0.1,
     stride_per_ctrl: float = 0.25,
     max_rounds: int = 60,
-    fan: float = 0.5,
+    fan: float | None = None,
     prune: float | None = 1e-4,
 ) -> ConstrainedFit:
     """Minimise J1 + λ J2 over the interior control points subject to ``blocks``.
@@ -385,7 +385,8 @@ def solve_constrained(
     only grows from round to round, and the loop stops when every sample
     meets the exact cone within the solver's accuracy: the SOCP optimum,
     approached from outside. ``fan`` adds planes at ±(fan·√(2ε)) around each
-    new one (ε: the relative violation) so the cuts close in faster; cuts
+    new one (ε: the relative violation) so the cuts close in faster (None:
+    0.5, or 0 for a warm-started backend); cuts
     with slack above ``prune``·scale at the current solution are dropped.
     ``max_rounds`` bounds the rounds (a ``SolverError`` for cuts).
     """
@@ -464,7 +465,14 @@ def solve_constrained(
     # A backend without second-order cones gets each cone as tangent planes (cuts),
     # added where the solution leaves the exact cone: an outer approximation that
     # never cuts off a feasible point, tightened until every sample meets the cone.
-    cuts = "soc" not in getattr(getattr(solver, "capabilities", None), "cones", {"soc"}) and any(b.kind == "soc" for b in blocks)
+    caps = getattr(solver, "capabilities", None)
+    if fan is None:
+        # An interior-point backend (PIQP) pays a whole solve per round: the fan's extra planes
+        # save rounds (60 s tight ball: 10 rounds, not 23). A warm-started one (ProxSuite) resumes
+        # from the last solution but its time grows steeply with the rows: one plane per violation
+        # (there: 49 s against 152 s with the fan).
+        fan = 0.0 if getattr(caps, "warm_start", False) else 0.5
+    cuts = "soc" not in getattr(caps, "cones", {"soc"}) and any(b.kind == "soc" for b in blocks)
     sets: list[_WorkingSet | _CutSet] = []
     spacing = 1
     if strategy == "full":
