@@ -39,11 +39,13 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
-from scipy import fft as _fft
-from scipy import signal
 
+from emgpost import lazy
 from emgpost.errors import InputError, UsageError
 from emgpost.types import freeze
+
+_fft = lazy.module("scipy.fft")  # scipy.fft and scipy.signal: imported when the sEMG chain runs, not with the module
+signal = lazy.module("scipy.signal")
 
 __all__ = [
     "EmgChainOptions", "Squeeze", "Calibration", "ChannelFlag", "StiffnessResult", "MainsReport",

@@ -159,7 +159,7 @@ class Host:
         self.registry.plugins[info.name] = info
         unknown = [
             attr for attr in dir(plugin)
-            if self.pm.parse_hookimpl_opts(plugin, attr) is not None and not hasattr(hookspecs, attr)
+            if not hasattr(hookspecs, attr) and _marked(plugin, attr) and self.pm.parse_hookimpl_opts(plugin, attr) is not None
         ]
         if unknown:
             info.status = "failed"
@@ -201,6 +201,31 @@ class Host:
             info.status = "failed"
 
 
+def _marked(plugin: object, attr: str) -> bool:
+    """Cheap pre-test for ``parse_hookimpl_opts``: a routine carrying the ``@hookimpl`` mark (pluggy's own test follows)."""
+    try:
+        obj = getattr(plugin, attr)
+    except Exception:  # pluggy skips what it cannot get, too
+        return False
+    return callable(obj) and hasattr(obj, f"{GROUP}_impl")
+
+
+def _dist_name_version(dist: Any, cache: dict[Any, tuple[str | None, str | None]]) -> tuple[str | None, str | None]:
+    """(name, version) of an entry point's distribution, its METADATA parsed once per distribution.
+
+    Every ``ep.dist`` is a new object and ``.name`` / ``.version`` parse METADATA
+    (emgpost's holds the README) each time: 13 first-party entry points would
+    parse it 26 times at every start-up.
+    """
+    if dist is None:
+        return None, None
+    key = getattr(dist, "_path", None) or id(dist)
+    if key not in cache:
+        meta = dist.metadata
+        cache[key] = (meta["Name"], meta["Version"])
+    return cache[key]
+
+
 def _split(value: str | None) -> set[str]:
     return {v.strip() for v in (value or "").split(",") if v.strip()}
 
@@ -239,9 +264,10 @@ def load(
     if entry_points is None:
         entry_points = env.get("EMGPOST_DISABLE_PLUGIN_AUTOLOAD", "") not in ("1", "true", "yes")
     host = Host()
+    dists: dict[Any, tuple[str | None, str | None]] = {}
     for ep in sorted(md.entry_points(group=GROUP), key=lambda e: e.name):
-        dist = ep.dist.name if ep.dist else None
-        info = PluginInfo(name=ep.name, module=ep.value, distribution=dist, version=ep.dist.version if ep.dist else None)
+        dist, version = _dist_name_version(ep.dist, dists)
+        info = PluginInfo(name=ep.name, module=ep.value, distribution=dist, version=version)
         names = {ep.name, dist or ""}
         if names & blocked_set:
             info.status = "blocked"

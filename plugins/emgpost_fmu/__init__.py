@@ -41,18 +41,21 @@ import warnings
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
-import xml.etree.ElementTree as ET  # noqa: N817
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from emgpost.errors import EmgpostWarning, ExportError, UsageError
 from emgpost.export import escape
 from emgpost.hookspecs import hookimpl
-from emgpost.trajectory import Trajectory
 from emgpost.types import ExporterCapabilities
 from emgpost_fmu import csource
 from emgpost_robots import files
+
+if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
+    import xml.etree.ElementTree as ET  # noqa: N817 - imported by the functions that write XML
+
+    from emgpost.trajectory import Trajectory
 
 log = logging.getLogger("emgpost.fmu")
 
@@ -119,11 +122,15 @@ def _axis_names(traj: Trajectory) -> escape.Names:
 
 
 def _xml(root: ET.Element) -> str:
+    import xml.etree.ElementTree as ET  # noqa: N817
+
     ET.indent(root, space="  ")
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
 def _sub(parent: ET.Element, tag: str, **attrs: str) -> ET.Element:
+    import xml.etree.ElementTree as ET  # noqa: N817
+
     return ET.SubElement(parent, tag, {k: str(v) for k, v in attrs.items()})
 
 
@@ -134,6 +141,8 @@ def model_description(traj: Trajectory, ident: str, guid: str, version: int, sou
     Axis names that are not identifiers get generated variable names; the
     description of each such variable states the axis name it stands for.
     """
+    import xml.etree.ElementTree as ET  # noqa: N817 - at export, not when the plugin registers
+
     law_name = "demo" if timing == "demo" else getattr(getattr(traj, "time_law", None), "name", "demo")
     duration = float(grid[0][-1])
     units = _units(traj.kind)
@@ -203,6 +212,8 @@ def model_description(traj: Trajectory, ident: str, guid: str, version: int, sou
 
 def build_description(ident: str, sources: list[str]) -> str:
     """sources/buildDescription.xml (FMI 3.0)."""
+    import xml.etree.ElementTree as ET  # noqa: N817 - at export, not when the plugin registers
+
     root = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
     fset = _sub(_sub(root, "BuildConfiguration", modelIdentifier=ident), "SourceFileSet", language="C99")
     for src in sources:

@@ -22,16 +22,18 @@ import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import escape
 from emgpost.hookspecs import hookimpl
-from emgpost.trajectory import Trajectory
 from emgpost.types import ExporterCapabilities, FloatArray
 from emgpost_robots import common, files
+
+if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
+    from emgpost.trajectory import Trajectory
 
 FORMAT = "emgpost-poses/1"
 PANDA = {"speed": 1.7, "acceleration": 13.0, "jerk": 6500.0}  # m/s, m/s², m/s³ (translational)

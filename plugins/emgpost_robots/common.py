@@ -22,18 +22,26 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from emgpost.errors import UsageError
-from emgpost.export import escape, program
-from emgpost.export.viapoints import ViaPoints
-from emgpost.orientation import make_continuous
-from emgpost.trajectory import Trajectory
-from emgpost.types import FloatArray, IntArray
+from emgpost.export import escape
 from emgpost.export.files import identifier
-from emgpost.export.program import write_certified  # noqa: F401 - the exporters call it as common.write_certified
+from emgpost.orientation import make_continuous
+from emgpost.types import FloatArray, IntArray
+
+if TYPE_CHECKING:  # the program machinery (via points, path checks) is imported when a program is written
+    from emgpost.export.viapoints import ViaPoints
+    from emgpost.trajectory import Trajectory
+
+
+def write_certified(*args: Any, **kwargs: Any) -> Any:
+    """:func:`emgpost.export.program.write_certified`, imported on first use (not when the exporters register)."""
+    from emgpost.export.program import write_certified as write
+
+    return write(*args, **kwargs)
 
 RESOLUTION = 1e-6  # m: every program here prints positions to 1 µm (0.001 mm, or 6 decimals of metres)
 
@@ -212,6 +220,8 @@ def via_points(traj: Trajectory, opts: ProgramOptions, model: str) -> ViaPoints:
     chord is held to the orientation's own rows too.
     """
     quat = fitted_orientation(traj, traj.u) if opts.orientation in ("auto", "demo") else None
+    from emgpost.export import program
+
     vp = program.plan(traj, model="blended-lines" if model == "linear" else model, chord_share=opts.chord_share,
                       blend_cap=opts.blend_cap, resolution=RESOLUTION, quat=quat)
     if opts.max_points is not None and vp.kept > opts.max_points:

@@ -25,17 +25,19 @@ from __future__ import annotations
 import re
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import escape
 from emgpost.export.paths import ProgramPath
-from emgpost.trajectory import Trajectory
 from emgpost.types import ExporterCapabilities
 from emgpost_robots import common, files
 from emgpost_robots.common import floor_to, fmt
+
+if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
+    from emgpost.trajectory import Trajectory
 
 EAX = "[9E+09,9E+09,9E+09,9E+09,9E+09,9E+09]"  # no external axes
 

@@ -25,7 +25,7 @@ import math
 import re
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -33,11 +33,13 @@ from emgpost.errors import ExportError, UsageError
 from emgpost.export import escape
 from emgpost.export.paths import ProgramPath
 from emgpost.orientation import make_continuous
-from emgpost.trajectory import Trajectory
 from emgpost.types import ExporterCapabilities, FloatArray
 from emgpost_robots import common, files
 from emgpost.export.viapoints import BLEND_SHARE
 from emgpost_robots.common import floor_to, fmt
+
+if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
+    from emgpost.trajectory import Trajectory
 
 
 def rotvecs(quat: FloatArray) -> FloatArray:

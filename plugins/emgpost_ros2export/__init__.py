@@ -26,16 +26,18 @@ import os
 import shutil
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from emgpost import atomic
 from emgpost.errors import ExportError, UsageError
 from emgpost.hookspecs import hookimpl
-from emgpost.trajectory import Trajectory
 from emgpost.types import ExporterCapabilities
 from emgpost_robots import common, files
+
+if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
+    from emgpost.trajectory import Trajectory
 
 PATH_TOPIC = "/emgpost/path"
 JOINT_TOPIC = "/emgpost/joint_trajectory"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -13,8 +13,10 @@ from emgpost import atomic
 from emgpost.errors import UsageError
 from emgpost.export import escape
 from emgpost.hookspecs import hookimpl
-from emgpost.trajectory import Trajectory
 from emgpost.types import ExporterCapabilities
+
+if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
+    from emgpost.trajectory import Trajectory
 
 FORMAT = "emgpost-spline/1"
 

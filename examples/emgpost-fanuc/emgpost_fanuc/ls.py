@@ -24,7 +24,6 @@ from emgpost.errors import ExportError, UsageError
 from emgpost.export.escape import printable
 from emgpost.export.files import identifier
 from emgpost.export.paths import ProgramPath
-from emgpost.export.program import plan, write_certified
 from emgpost.orientation import quat_to_rpy, quaternion_from_local, rpy_to_quat
 from emgpost.types import ExporterCapabilities
 
@@ -56,6 +55,9 @@ class FanucLsExporter:
 
     def export(self, trajectory: Any, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
         """Write the program; options: program (name), speed (mm/sec, 100), uframe (0), utool (1), chord (0.5)."""
+        # emgpost's program machinery is imported when a program is written, not when the plugin registers
+        from emgpost.export.program import plan, write_certified
+
         if trajectory.kind != "cartesian" or trajectory.spline.coef.shape[1] != 3:
             raise ExportError("fanuc-ls writes Cartesian 3-D paths; this trajectory is "
                               f"{trajectory.kind} with {trajectory.spline.coef.shape[1]} axes")
