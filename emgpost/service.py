@@ -449,6 +449,7 @@ class Service:
         self._seen.pop(name, None)
         item = claimed[0]
         start = time.perf_counter()
+        self._queued = [n for n in self._queued if n != name]  # running now: never listed as both
         self._running = {"input": name, "since": _now_iso()}
         self.write_status()
         self.log("claimed", input=name, companions=[p.name for p in claimed[1:]])
@@ -514,7 +515,7 @@ class Service:
             return self._failed(name, claimed, jf.info, sha, start)
         except Exception as exc:  # the input (or a plugin) is bad: file it with its reason, keep serving
             if self.abandon:  # the interruption surfaced as another error (a solver wrapped it): not the input's fault
-                self._requeue(name, claimed, wrapped=f"{type(exc).__name__}: {exc}")
+                self._requeue(name, claimed)
                 raise Requeue() from exc
             return self._failed(name, claimed, batch.error_info(exc, self.host), sha, start)
         finally:
@@ -576,14 +577,16 @@ class Service:
         self.abandon = True
         raise Requeue()
 
-    def _requeue(self, name: str, claimed: list[Path], wrapped: str | None = None) -> None:
+    def _requeue(self, name: str, claimed: list[Path]) -> None:
         for p in claimed:
             if os.path.lexists(p):
                 os.rename(p, _unique(self.inbox, p.name))
         if self.timeout is not None:
             batch.clean_stale(self.outbox)  # the killed worker's staging folder
         self.counts["requeued"] += 1
-        self.log("requeued", input=name, **({"surfaced_as": wrapped} if wrapped else {}))
+        # what the operator did, not how the interruption surfaced inside a plugin (that is no one's business here)
+        self.log("requeued", input=name, reason="a second stop signal interrupted the job; the input is back in the inbox "
+                 "and is converted when the service runs again")
 
     def _fail(self, name: str, claimed: list[Path], err: dict[str, Any], sha: str | None, start: float, key: str | None) -> batch.Record:
         failed = self.area("failed")

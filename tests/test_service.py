@@ -625,6 +625,7 @@ def test_watch_sigterm_finishes_and_second_signal_requeues(tmp_path: Path) -> No
     evs = [json.loads(line) for line in log.read_text().splitlines()]
     if evs[-2]["event"] == "requeued":
         assert (inbox / "two.csv").is_file() and not (outbox / "two").exists()
+        assert set(evs[-2]) == {"ts", "event", "input", "reason"} and "second stop signal" in evs[-2]["reason"]
     else:  # the job was already past its last step when the second signal came
         assert (inbox / "done" / "two.csv").is_file() and complete(outbox / "two")
     assert not list((inbox / "failed").iterdir())  # an interrupted job is never blamed on its input

@@ -10,7 +10,7 @@ import pytest
 
 from emgpost import metrics
 from emgpost.bagfixtures import write_demo
-from emgpost.synth import experiment1_demo
+from emgpost.synth import experiment1_demo, write_csv
 from emgpost.synth_emg import write_demo_with_emg
 
 from .test_bad_input import _run
@@ -76,3 +76,64 @@ def test_registration_error_reads_as_english(kind: str, article: str) -> None:
 
     with pytest.raises(PluginError, match=f"^registered {article} without a valid name"):
         plugins._check(kind, Nameless())
+
+
+def _service(tmp_path: Path) -> tuple:
+    from emgpost import config, service
+    from emgpost.plugins import load
+
+    log = (tmp_path / "log.jsonl").open("w", encoding="utf-8")
+    s = service.Service(tmp_path / "inbox", tmp_path / "outbox", config.JobConfig(report=False), load(), settle=0.0, log=log,
+                        timeout=None)
+    s.start()
+    for i in range(3):  # three contents: the same one twice would be a duplicate, not a job
+        write_csv(experiment1_demo(duration=2.0, rate=50.0, seed=20 + i), s.inbox / f"d{i}.csv")
+    return s, log
+
+
+def test_status_never_lists_a_job_as_running_and_queued(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from emgpost import batch
+
+    s, log = _service(tmp_path)
+    seen: list[dict] = []
+    real = batch.convert
+
+    def spy(*a: object, **k: object) -> object:  # the real conversion; status.json read while it runs
+        seen.append(json.loads((s.outbox / "status.json").read_text()))
+        return real(*a, **k)
+
+    monkeypatch.setattr(batch, "convert", spy)
+    try:
+        s.poll_once()  # the first look only notes each file's signature; the next one takes the settled files
+        s.poll_once()
+    finally:
+        s.close()
+        log.close()
+    for st in seen:
+        assert st["running"]["input"] not in st["queued"], st
+    assert [st["running"]["input"] for st in seen] == ["d0.csv", "d1.csv", "d2.csv"]
+    assert seen[0]["queued"] == ["d1.csv", "d2.csv"] and seen[2]["queued"] == []
+
+
+def test_requeue_log_says_what_happened_not_the_internals(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from emgpost import batch, service
+    from emgpost.errors import SolverError
+
+    s, log = _service(tmp_path)
+
+    def interrupted(*_a: object, **_k: object) -> object:
+        s.abandon = True  # what interrupt() sets from the signal handler; a solver then wraps the interruption
+        raise SolverError("clarabel failed: Requeue()")
+
+    monkeypatch.setattr(batch, "convert", interrupted)
+    try:
+        s.poll_once()
+        with pytest.raises(service.Requeue):
+            s.poll_once()
+    finally:
+        s.close()
+        log.close()
+    evs = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    (req,) = [e for e in evs if e["event"] == "requeued"]
+    assert "second stop signal" in req["reason"] and "Requeue" not in json.dumps(req) and "SolverError" not in json.dumps(req)
+    assert (s.inbox / "d0.csv").is_file() and not list((s.inbox / "failed").iterdir())
