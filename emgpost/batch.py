@@ -69,7 +69,8 @@ class Record:
     out: Path
     status: str = "pending"  # done | skipped | failed
     N: int | None = None
-    worst_margin: float | None = None  # m
+    worst_margin: float | None = None  # m (rad for a joint demonstration: see ``kind``)
+    kind: str | None = None  # the demonstration's kind: cartesian | joint
     seconds: float = 0.0
     input_sha256: str | None = None
     error: dict[str, Any] | None = None  # type, message, plugin, exit_code
@@ -78,7 +79,8 @@ class Record:
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready form (status files, logs)."""
         return {"input": str(self.input), "out": str(self.out), "status": self.status, "N": self.N,
-                "worst_margin": self.worst_margin, "seconds": round(self.seconds, 3), "input_sha256": self.input_sha256,
+                "worst_margin": self.worst_margin, "kind": self.kind, "seconds": round(self.seconds, 3),
+                "input_sha256": self.input_sha256,
                 "error": self.error}
 
 
@@ -384,13 +386,14 @@ def convert(
         m = result.manifest
         doc = {"input": str(input_path), "input_name": input_path.name, "input_sha256": sha, "config_sha256": cfg.digest(),
                "config_source": cfg.source, "emgpost_version": m.get("emgpost_version"), "created_unix": time.time(),
-               "N": m["search"]["N"], "worst_margin": m["verification"]["worst_margin"], "files": files, **(extra or {})}
+               "N": m["search"]["N"], "worst_margin": m["verification"]["worst_margin"], "kind": m["input"].get("kind"),
+               "files": files, **(extra or {})}
         atomic.write_text(staged / BATCH_FILE, json.dumps(doc, indent=1) + "\n")
         _swap_in(staged, out)
     finally:
         shutil.rmtree(job_dir, ignore_errors=True)
     return Record(input=input_path, out=out, status="done", N=doc["N"], worst_margin=doc["worst_margin"],
-                  seconds=time.perf_counter() - start, input_sha256=sha)
+                  seconds=time.perf_counter() - start, input_sha256=sha, kind=doc["kind"])
 
 
 def process(input_path: Path, out: Path, cfg: config.JobConfig, host: plugins.Host, *, force: bool = False,
@@ -410,6 +413,7 @@ def process(input_path: Path, out: Path, cfg: config.JobConfig, host: plugins.Ho
         if not force and is_current(out, sha, cfg.digest()):
             rec = read_record(out) or {}
             return Record(input=input_path, out=out, status="skipped", N=rec.get("N"), worst_margin=rec.get("worst_margin"),
+                          kind=rec.get("kind"),
                           seconds=time.perf_counter() - start, input_sha256=sha)
         return convert(input_path, out, cfg, host, input_sha=sha)
     except Exception as exc:  # noqa: BLE001 - every failure is reported per input; the batch goes on
@@ -782,7 +786,7 @@ def _run_ray(work: list[tuple[Any, ...]], jobs: int, address: str | None) -> Ite
 
 
 def summary_rows(records: list[Record], root: Path) -> list[tuple[str, ...]]:
-    """The summary table: input, status, N, worst margin [mm], time [s]."""
+    """The summary table: input, status, N, worst margin (mm, or mrad for joint demonstrations), time [s]."""
     rows = [("input", "status", "N", "worst margin", "time")]
     for r in sorted(records, key=lambda r: str(r.input)):
         try:
@@ -790,7 +794,7 @@ def summary_rows(records: list[Record], root: Path) -> list[tuple[str, ...]]:
         except ValueError:
             name = str(r.input)
         rows.append((name, r.status, "-" if r.N is None else str(r.N),
-                     "-" if r.worst_margin is None else f"{r.worst_margin * 1e3:.4f} mm", f"{r.seconds:.2f} s"))
+                     manifest.margin_text(r.worst_margin, r.kind), f"{r.seconds:.2f} s"))
     return rows
 
 

@@ -56,3 +56,10 @@ def written_by_emgpost(folder: Path) -> bool:
     except (OSError, ValueError):
         return False
     return isinstance(doc, dict) and doc.get("$schema") == SCHEMA_ID
+
+
+def margin_text(value: float | None, kind: str | None) -> str:
+    """A worst margin as people read it: mm for Cartesian demonstrations, mrad for joint ones (whose q are radians)."""
+    if value is None:
+        return "-"
+    return f"{value * 1e3:.4f} mrad" if kind == "joint" else f"{value * 1e3:.4f} mm"

@@ -137,3 +137,19 @@ def test_requeue_log_says_what_happened_not_the_internals(tmp_path: Path, monkey
     (req,) = [e for e in evs if e["event"] == "requeued"]
     assert "second stop signal" in req["reason"] and "Requeue" not in json.dumps(req) and "SolverError" not in json.dumps(req)
     assert (s.inbox / "d0.csv").is_file() and not list((s.inbox / "failed").iterdir())
+
+
+def test_joint_margins_are_radians_not_mm(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from emgpost import manifest
+
+    from .test_program_paths import joint_bag
+
+    src = tmp_path / "in"
+    src.mkdir()
+    joint_bag(src)
+    rc, out, err = _run(capsys, ["batch", str(src), "--out", str(tmp_path / "out"), "--no-report", "--set",
+                                 "reader_options.constant_sigma=0.5"])
+    assert rc == 0, out + err
+    (row,) = [ln for ln in out.splitlines() if ln.startswith("arm_bag")]
+    assert row.split()[1] == "done" and row.split()[-3] == "mrad" and " mm" not in row
+    assert manifest.margin_text(0.0012, "joint") == "1.2000 mrad" and manifest.margin_text(0.0012, "cartesian") == "1.2000 mm"
