@@ -7,6 +7,7 @@ logic in its own module and only the click wiring here.
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 import threading
@@ -105,11 +106,14 @@ def add_commands(cli: click.Group) -> None:
     @click.option("--tls-key", type=click.Path(path_type=Path, dir_okay=False), help="The private key (PEM) of --tls-cert.")
     @click.option("--force", is_flag=True, help="Convert again even when the outputs are current.")
     @click.option("--timeout", type=float, default=600.0, show_default=True, help="Seconds a job may run before it is killed (a timeout).")
+    @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object on stdout (every input's record, the counts).")
+    @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
     @_job_options
     @click.pass_context
     def batch_cmd(ctx: click.Context, directory: Path, out: Path, jobs: int, executor: str, address: str | None,
                   tls_ca_file: Path | None, tls_cert: Path | None, tls_key: Path | None, force: bool,
-                  timeout: float, config_path: Path | None, assignments: tuple[str, ...], **values: Any) -> None:
+                  timeout: float, as_json: bool, quiet: bool, config_path: Path | None, assignments: tuple[str, ...],
+                  **values: Any) -> None:
         """Convert every recording in DIR (files and rosbag2 folders) into OUT/<stem>/, skipping current outputs."""
         from emgpost import batch
 
@@ -132,16 +136,26 @@ def add_commands(cli: click.Group) -> None:
         out.mkdir(parents=True, exist_ok=True)
         batch.clean_stale(out)
         records = []
-        err = sys.stderr
-        with click.progressbar(length=len(targets), label=f"batch: {len(targets)} input(s), -j {jobs}", file=err, show_pos=True,
-                               item_show_func=lambda r: r.input.name if r else "") as bar:
-            for rec in batch.run_all(targets, cfg, h, jobs=jobs, executor=executor, address=address, force=force,
-                                     timeout=timeout, root=directory, tls=tls):
-                records.append(rec)
-                bar.update(1, rec)
-        click.echo(batch.format_table(batch.summary_rows(records, directory)))
+        err = open(os.devnull, "w", encoding="utf-8") if quiet else sys.stderr  # noqa: SIM115 - closed below
+        try:
+            with click.progressbar(length=len(targets), label=f"batch: {len(targets)} input(s), -j {jobs}", file=err,
+                                   show_pos=True, item_show_func=lambda r: r.input.name if r else "") as bar:
+                for rec in batch.run_all(targets, cfg, h, jobs=jobs, executor=executor, address=address, force=force,
+                                         timeout=timeout, root=directory, tls=tls):
+                    records.append(rec)
+                    bar.update(1, rec)
+        finally:
+            if quiet:
+                err.close()
         counts = {s: sum(r.status == s for r in records) for s in ("done", "skipped", "failed")}
-        click.echo(f"{len(records)} input(s): {counts['done']} converted, {counts['skipped']} current (skipped), {counts['failed']} failed -> {out}")
+        if as_json:
+            doc = {"directory": str(directory), "out": str(out), "config_sha256": cfg.digest(), "counts": counts,
+                   "inputs": [r.as_dict() for r in sorted(records, key=lambda r: str(r.input))]}
+            click.echo(json.dumps(doc, indent=1))
+        else:
+            click.echo(batch.format_table(batch.summary_rows(records, directory)))
+            click.echo(f"{len(records)} input(s): {counts['done']} converted, {counts['skipped']} current (skipped), "
+                       f"{counts['failed']} failed -> {out}")
         failed = [r for r in records if r.status == "failed"]
         for r in failed:
             e = r.error or {}

@@ -40,3 +40,22 @@ def test_batch_never_takes_emgpost_outputs_as_inputs(tmp_path: Path) -> None:
     assert (src / "earlier" / "samples.csv").is_file()
     assert cli.main(["batch", str(src), "--out", str(tmp_path / "out"), "--no-report"]) == 0
     assert sorted(p.name for p in (tmp_path / "out").iterdir() if not p.name.startswith(".")) == ["a"]
+
+
+def test_batch_json_summary(tmp_path: Path, capsys) -> None:  # noqa: ANN001 - pytest fixture
+    src = tmp_path / "in"
+    src.mkdir()
+    (src / "a.csv").write_bytes(EXAMPLE.read_bytes())
+    (src / "bad.csv").write_text("t,x,y,z,sigma\n0,1,2\n")
+    capsys.readouterr()
+    rc = cli.main(["batch", str(src), "--out", str(tmp_path / "out"), "--no-report", "--json", "-q"])
+    cap = capsys.readouterr()
+    doc = json.loads(cap.out)  # stdout is the JSON object and nothing else
+    assert rc == 1 and doc["counts"] == {"done": 1, "skipped": 0, "failed": 1}
+    recs = {Path(r["input"]).name: r for r in doc["inputs"]}
+    assert recs["a.csv"]["status"] == "done" and recs["a.csv"]["N"] > 3 and recs["a.csv"]["kind"] == "cartesian"
+    assert recs["bad.csv"]["status"] == "failed" and recs["bad.csv"]["error"]["type"]
+    assert "batch:" not in cap.err  # -q: no progress bar
+    rc = cli.main(["batch", str(src), "--out", str(tmp_path / "out"), "--no-report", "--json", "-q"])
+    again = json.loads(capsys.readouterr().out)
+    assert again["counts"]["skipped"] == 1 and again["counts"]["done"] == 0
