@@ -182,8 +182,9 @@ def cli(ctx: click.Context, debug: bool, no_plugin_autoload: bool, only_plugins:
 @click.option("--reader-option", multiple=True, metavar="KEY=VALUE", help="Reader option, e.g. pose_topic=/robot/pose.")
 @click.option("--mapper-option", multiple=True, metavar="KEY=VALUE", help="Mapper option, e.g. gamma=2.")
 @click.option("--force", is_flag=True, help="Replace an --out folder that emgpost did not write (a job replaces its folder whole).")
-@click.option("--json", "as_json", is_flag=True, help="Print the manifest to stdout.")
-@click.option("--quiet", "-q", is_flag=True, help="No progress messages.")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the summary (input, N, J, worst margin, outputs, out folder, timings) as one JSON object on stdout.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress line or messages on stderr.")
 def run(input_path: Path, out: Path, reader: str | None, constraints: str | None, solver: str | None, mapper: str,
         lam: float | None, smoothing: float | None, rho_min: float, rho_max: float, n_start: int | None,
         n_ratio: float | None, search: str, strategy: str, cones: str, facets: int | None, exact: bool, exporters: tuple[str, ...],
@@ -221,11 +222,14 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
             causal=causal_emg, channels=emg_channels or None,
         ),
     )
-    say = (lambda _m: None) if quiet else (lambda m: click.echo(f"emgpost: {m}", err=True))
-    result = pipeline.run(pipeline.Job(input=input_path, out=out, options=opts, force=force), h, progress=say)
+    from emgpost import progress
+
+    # a redrawn line with an ETA on a terminal, one line per stage elsewhere (emgpost.progress)
+    with progress.Line(sys.stderr, quiet=quiet) as say:
+        result = pipeline.run(pipeline.Job(input=input_path, out=out, options=opts, force=force), h, progress=say)
     m = result.manifest
     if as_json:
-        click.echo(json.dumps(m, indent=1))
+        click.echo(json.dumps(_run_summary(m, out), allow_nan=False))
     else:
         v = m["verification"]
         click.echo(
@@ -233,6 +237,21 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
             f"J1={m['cost']['J1']:.4g} J2={m['cost']['J2']:.4g} worst margin {v['worst_margin'] * 1e3:.4f} mm "
             f"({'verified' if v['passed'] else 'FAILED'}) -> {out}"
         )
+
+
+def _run_summary(m: dict[str, Any], out: Path) -> dict[str, Any]:
+    """What ``run --json`` prints: the figures of the one-line summary, the outputs and the stage times."""
+    v, c, sm = m["verification"], m["cost"], m["smoothing"]
+    finite = lambda x: x if isinstance(x, (int, float)) and math.isfinite(x) else None  # noqa: E731 - JSON has no inf
+    return {
+        "input": m["input"]["path"], "samples": m["input"]["samples"], "duration_s": m["input"]["duration_s"],
+        "out": str(out), "manifest": str(out / "manifest.json"),
+        "N": m["search"]["N"], "constraints": m["constraints"]["set"], "solver": m["solver"]["name"],
+        "J": c["J"], "J1": c["J1"], "J2": c["J2"], "lambda": sm["lambda"], "mu_s4": sm["mu_s4"], "smoothing_source": sm["source"],
+        "worst_margin_m": finite(v["worst_margin"]), "verified": bool(v["passed"]),
+        "outputs": [o["path"] for o in m["outputs"]] + ["manifest.json"],
+        "timing_s": m["timing_s"],
+    }
 
 
 @cli.command("plugins")

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from emgpost import atomic, bounds, fit, manifest, metrics, orientation, problem, stiffness, timelaw
+from emgpost import atomic, bounds, fit, manifest, metrics, orientation, problem, progress, stiffness, timelaw
 from emgpost.errors import CapabilityError, EmgpostError, InputError, PluginError, UsageError
 from emgpost.export import program as export_program
 from emgpost.plugins import Host
@@ -473,10 +473,18 @@ def _fit(
             cone_handling = "tangent-plane cuts (exact cones: added where the solution leaves a cone, until none does)"
     n_start = opts.n_start or (max(fit.MIN_N, math.ceil(demo.n / opts.n_ratio)) if opts.n_ratio else fit.MIN_N)
     say(f"{label}: searching N ({opts.search}) from N = {n_start} against {sum(len(b.samples) for b in rows.blocks)} constrained samples")
-    search = fit.search_n(u, demo.q, w, solver_rows, n_start=n_start, method=opts.search)  # type: ignore[arg-type]
+    tried: list[tuple[int, float]] = []
+
+    def searched(n: int, margin: float) -> None:
+        tried.append((n, margin))
+        _update(say, progress.search_fraction(tried), f"{label}: searching N ({opts.search}): {len(tried)} solves, N = {n} "
+                f"{'feasible' if margin >= 0 else 'infeasible'}")
+
+    search = fit.search_n(u, demo.q, w, solver_rows, n_start=n_start, method=opts.search, progress=searched)  # type: ignore[arg-type]
     lap(f"{label}_search" if label != "position" else "search")
     say(f"{label}: N = {search.N} ({search.N + 1} control points) after {search.solves} least-squares solves")
     scale = float(np.median(tolerance.rho))
+    _update(say, None, f"{label}: solving with {solver.name} at N = {search.N} (λ = {lam:.3g})")
     constrained = fit.solve_constrained(
         u, demo.q, w, solver_rows, search.N, lam, solver, scale=scale, options=opts.solver_options, strategy=opts.strategy,
     )
@@ -484,12 +492,20 @@ def _fit(
     sol = constrained.solution
     if sol is not None:
         say(f"{label}: {solver.name}: {sol.status_text} in {sol.iterations} iterations, {sol.solve_time:.3f} s")
+    _update(say, None, f"{label}: verifying {demo.n} samples")
     check = verify(constrained.spline, u, demo.t, demo.q, rows.blocks, tolerance=solver.capabilities.accuracy * scale)
     lap(f"{label}_verify" if label != "position" else "verify")
     unit = "mm" if demo.kind == "cartesian" else "mrad"
     say(f"{label}: verified {check.samples_checked} samples: worst margin {check.worst_margin * 1e3:.4f} {unit}")
     return _FitResult(search=search, constrained=constrained, check=check, solver=solver, rows=rows, approximations=approximations,
                       cone_handling=cone_handling)
+
+
+def _update(say: Callable[[str], None], fraction: float | None, text: str | None = None) -> None:
+    """Tell a progress line (emgpost.progress.Line) how far the current stage is; plain callbacks take no fractions."""
+    update = getattr(say, "update", None)
+    if update is not None:
+        update(fraction, text)
 
 
 def _check_input(path: Path) -> None:
@@ -534,9 +550,11 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
         clock[name] = now - stamp
         stamp = now
 
+    _update(say, None, f"reading {job.input.name}")
     demo, reader_name = _read(job, host)
     lap("read")
     say(f"read {demo.n} samples over {demo.duration:.2f} s from {job.input.name} ({reader_name})")
+    _update(say, None, "stiffness σ" + (" from the sEMG" if demo.emg is not None else ""))
     sig = stiffness.compute(demo, opts.emg)
     lap("stiffness")
     bad = sum(iv["samples"] for iv in sig.report.get("unknown_intervals", []) if iv["reason"] == "out-of-range")
@@ -608,6 +626,7 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
         orientation_target=rpy if ori else None, program_share=share,
     )
     rate = (demo.n - 1) / demo.duration
+    _update(say, None, "metrics before and after")
     ts = traj.times(rate)
     before = metrics.demonstration(demo.t, demo.q, demo.axes)
     after = metrics.profile(ts, traj.position(ts), traj.velocity(ts), traj.acceleration(ts), traj.jerk(ts), demo.axes)
@@ -754,7 +773,8 @@ def _write_outputs(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], 
         for name in job.options.exporters:
             exporter = host.registry.get("exporter", name)
             opts = {**job.options.export_options.get("*", {}), **job.options.export_options.get(name, {})}
-            token = export_program.PROGRESS.set(lambda m, name=name: say(f"{name}: {m}"))
+            _update(say, None, f"exporting {name}")
+            token = export_program.PROGRESS.set(lambda m, name=name: _export_said(say, f"{name}: {m}"))
             try:
                 paths = exporter.export(traj, staging, opts)
             finally:
@@ -780,6 +800,15 @@ def _write_outputs(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], 
         return (*finals,)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def _export_said(say: Callable[[str], None], text: str) -> None:
+    """An exporter's progress: a stage message, or (``K of M …``) how far it is, drawn on a terminal only."""
+    f = progress.fraction_of(text)
+    if f is None:
+        say(text)
+    else:
+        _update(say, f, text)
 
 
 def _default(obj: Any) -> Any:
