@@ -17,10 +17,15 @@ memory reported is that combination's (demo, rows, search, solve, baselines). Th
 trade-off per second of motion; μ = 2.16e-3 is λ = 1e-5 at 60 s, 1 kHz);
 ``--lam`` fixes the paper's λ instead.
 
-Last, ``emgpost run`` is timed as a user runs it (a new process) on the 60 s
-demo as a ROS 2 MCAP bag with 8-channel raw EMG at 1 kHz, exporting the
-spline JSON and the sampled CSV, next to the start-up and import time of
-the same interpreter, with the stage times from the manifest.
+Last, ``emgpost run`` is timed as a user runs it (a new process, default
+options: the spline JSON and the sampled CSV) on the 60 s demo as a ROS 2
+MCAP bag with 8-channel raw EMG at 1 kHz, next to the start-up and import
+time of the same interpreter, with the stage times from the manifest and the
+process's peak memory; then the same end to end on the ``--long-run`` demo
+(10 min by default): its job time against the 60 s one's (issue 15: < 10x)
+and its peak memory (< 500 MB), and once with the paper's fixed λ = 1e-5 as
+the baseline; then each registered exporter's ``export`` on the 60 s demo's
+trajectory, beside that job's fit time.
 """
 
 from __future__ import annotations
@@ -41,6 +46,8 @@ import numpy as np
 from scipy.interpolate import BSpline as SciBSpline
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import math  # noqa: E402
 
 from emgpost import allocator, atomic, fit, pipeline, plugins, problem  # noqa: E402
 from emgpost import spline as bs  # noqa: E402
@@ -217,40 +224,120 @@ plugins.load()
 """
 
 
-def bench_run(repeat: int) -> dict[str, Any]:
-    """`emgpost run` in a new process on the 60 s MCAP demo with raw EMG, spline JSON + CSV out.
+_PEAK = """
+import resource, subprocess, sys
+rc = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE).returncode
+sys.stdout.write(str(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss))
+sys.exit(rc)
+"""
+
+
+def _demo_bag(duration: float, folder: Path) -> Path:
+    """The benchmark's demo as a ROS 2 MCAP bag with 8-channel raw EMG and an MVC recording, no σ topic."""
+    from emgpost import bagfixtures
+
+    demo = experiment1_demo(duration=duration, rate=1000.0, seed=11)
+    emg = bagfixtures.synthetic_emg(demo, rate=1000.0, channels=8, seed=11)
+    mvc = bagfixtures.synthetic_emg(demo, rate=1000.0, channels=8, seed=12)
+    # no σ topic: the run must compute σ from the raw EMG (calibrated on the MVC recording)
+    return bagfixtures.write_demo(demo, folder / f"demo{duration:g}", "ros2-mcap", emg=emg, mvc=mvc, sigma_type="none")
+
+
+def _timed_run(bag: Path, out: Path, extra: list[str]) -> tuple[float, float, dict[str, float], dict[str, Any]]:
+    """One `emgpost run` in a new process: (wall s, peak resident MB of that process, manifest stage times, manifest)."""
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", _PEAK, *emgpost_command(), "run", "--quiet", str(bag), "--out", str(out), *extra],
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode:
+        raise RuntimeError(f"emgpost run {bag.name} failed: {proc.stderr[-2000:]}")
+    doc = json.loads((out / "manifest.json").read_text())
+    return wall, int(proc.stdout) / 1024, doc["timing_s"], doc
+
+
+def bench_run(repeat: int, long: float = 0.0, bag: Path | None = None) -> dict[str, Any]:
+    """`emgpost run` in a new process on the 60 s MCAP demo with raw EMG, default options (spline JSON + CSV out).
 
     "Start-up and imports" is a new interpreter importing every module such a
     run ends up with (lazy imports included) and loading the plugins; the
-    run's wall time beyond that is what the work costs.
+    run's wall time beyond that is what the work costs. With ``long`` (s), the
+    same end to end on a ``long`` s demo, default options, in the same run:
+    its job time (the manifest's total) against the 60 s one's, and the peak
+    memory of each process; then once with the paper's fixed λ = 1e-5 (the
+    default before the duration-invariant μ).
     """
-    from emgpost import bagfixtures
-
     with tempfile.TemporaryDirectory(prefix="emgpost-bench-") as tmp:
-        demo = experiment1_demo(duration=60.0, rate=1000.0, seed=11)
-        emg = bagfixtures.synthetic_emg(demo, rate=1000.0, channels=8, seed=11)
-        mvc = bagfixtures.synthetic_emg(demo, rate=1000.0, channels=8, seed=12)
-        # no σ topic: the run must compute σ from the raw EMG (calibrated on the MVC recording)
-        bag = bagfixtures.write_demo(demo, Path(tmp) / "demo60", "ros2-mcap", emg=emg, mvc=mvc, sigma_type="none")
-        args = ["run", "--quiet", str(bag), "--export", "spline-json,samples-csv"]
+        bag = bag or _demo_bag(60.0, Path(tmp))
+        args = ["run", "--quiet", str(bag)]
         mods = Path(tmp) / "modules.json"
         subprocess.run([sys.executable, "-c", _MODULES_OF_A_RUN, str(mods), *args, "--out", str(Path(tmp) / "warm")],
                        check=True, capture_output=True)
-        startup, walls, stages = [], [], []
+        startup, walls, stages, peaks = [], [], [], []
         for i in range(repeat):
             t0 = time.perf_counter()
             subprocess.run([sys.executable, "-c", _IMPORT_ALL, str(mods)], check=True)
             startup.append(time.perf_counter() - t0)
-            out = Path(tmp) / f"out{i}"
-            t0 = time.perf_counter()
-            subprocess.run([*emgpost_command(), *args, "--out", str(out)], check=True, capture_output=True)
-            walls.append(time.perf_counter() - t0)
-            stages.append(json.loads((out / "manifest.json").read_text())["timing_s"])
+            wall, peak, stage, _doc = _timed_run(bag, Path(tmp) / f"out{i}", [])
+            walls.append(wall)
+            peaks.append(peak)
+            stages.append(stage)
         stage = {k: statistics.median(s[k] for s in stages) for k in stages[0]}
-        return {"wall_s": statistics.median(walls), "startup_imports_s": statistics.median(startup),
-                "beyond_startup_s": statistics.median(walls) - statistics.median(startup), "stages_s": stage,
-                "modules_imported": len(json.loads(mods.read_text())),
-                "samples": demo.t.size, "emg_channels": 8, "exports": ["spline-json", "samples-csv"]}
+        res: dict[str, Any] = {
+            "wall_s": statistics.median(walls), "startup_imports_s": statistics.median(startup),
+            "beyond_startup_s": statistics.median(walls) - statistics.median(startup), "stages_s": stage,
+            "job_s_min": min(s["total"] for s in stages), "peak_rss_mb": max(peaks),
+            "modules_imported": len(json.loads(mods.read_text())),
+            "samples": 60_001, "emg_channels": 8, "exports": ["spline-json", "samples-csv"],
+        }
+        if long > 0:
+            lbag = _demo_bag(long, Path(tmp))
+            runs = [_timed_run(lbag, Path(tmp) / f"long{i}", []) for i in range(max(1, repeat // 2))]
+            best = min(runs, key=lambda r: r[2]["total"])
+            paper = _timed_run(lbag, Path(tmp) / "long-paper", ["--lambda", "1e-5"])
+            res["long"] = {
+                "duration_s": long, "wall_s": min(r[0] for r in runs), "job_s_min": best[2]["total"], "stages_s": best[2],
+                "peak_rss_mb": max(r[1] for r in runs), "N": best[3]["search"]["N"], "lambda": best[3]["smoothing"]["lambda"],
+                "mu_s4": best[3]["smoothing"]["mu_s4"], "ratio_to_60s": best[2]["total"] / res["job_s_min"],
+                "paper_lambda": {"wall_s": paper[0], "job_s": paper[2]["total"], "stages_s": paper[2], "peak_rss_mb": paper[1]},
+            }
+        return res
+
+
+def bench_exporters(repeat: int, bag: Path | None = None) -> dict[str, Any]:
+    """Each registered exporter's ``export`` on the 60 s demo's trajectory (fitted once, with a program share), cold.
+
+    The baselines from the same run: the job's fit (search + solve + verify) and its whole time without exporters.
+    """
+    from emgpost.export import program as export_program
+
+    with tempfile.TemporaryDirectory(prefix="emgpost-bench-") as tmp:
+        bag = bag or _demo_bag(60.0, Path(tmp))
+        host = plugins.load()
+        job = pipeline.Job(input=bag, out=Path(tmp) / "fit", options=pipeline.JobOptions(exporters=("krl",)))
+        res = pipeline.run(job, host, progress=lambda _m: None)
+        clock = res.manifest["timing_s"]
+        traj = res.trajectory
+        fit_s = sum(clock.get(k, 0.0) for k in ("search", "solve", "verify"))
+        times: dict[str, Any] = {}
+        for name in sorted(host.registry.exporters):
+            exporter = host.registry.get("exporter", name)
+            best = math.inf
+            try:
+                for i in range(repeat):
+                    export_program._PLANS.clear()  # cold: no via points of an earlier program exporter
+                    export_program._CONSTRAINTS.clear()
+                    out = Path(tmp) / f"{name}-{i}"
+                    out.mkdir()
+                    t0 = time.perf_counter()
+                    exporter.export(traj, out, {})
+                    best = min(best, time.perf_counter() - t0)
+                times[name] = {"seconds": best}
+            except Exception as exc:  # noqa: BLE001 - a missing compiler or library: say so, go on
+                times[name] = {"seconds": None, "error": f"{type(exc).__name__}: {exc}"[:200]}
+            print(f"        exporter {name}: " + (f"{best * 1e3:.0f} ms" if times[name]["seconds"] else times[name]["error"]),
+                  file=sys.stderr, flush=True)
+        return {"exporters": times, "fit_s": fit_s, "job_without_export_s": clock["total"] - clock.get("export", 0.0),
+                "samples": traj.demo.n}
 
 
 def summary(rows: list[dict[str, Any]]) -> list[str]:
@@ -298,7 +385,11 @@ def main() -> None:
     ap.add_argument("--linear-max", type=float, default=60.0, help="run the paper's linear N search up to this duration [s]")
     ap.add_argument("--full-timeout", type=float, default=120.0, help="stop a baseline solve after this long [s] (ratio then a lower bound)")
     ap.add_argument("--cvxpy-max", type=float, default=60.0, help="run the cvxpy baseline (if installed) up to this duration [s]")
-    ap.add_argument("--no-run", action="store_true", help="skip timing `emgpost run` on the 60 s MCAP demo")
+    ap.add_argument("--no-run", action="store_true", help="skip timing `emgpost run` (60 s, --long-run) and the exporters")
+    ap.add_argument("--long-run", type=float, default=600.0, metavar="S",
+                    help="also time `emgpost run` end to end with default options on an S s demo against the 60 s one (0: skip)")
+    ap.add_argument("--no-exporters", action="store_true", help="skip timing each exporter on the 60 s demo")
+    ap.add_argument("--no-fit", action="store_true", help="skip the fit table (demo × constraint set × solver)")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--worker", type=float, help=argparse.SUPPRESS)  # one demo, in this process; rows as JSON on stdout
     args = ap.parse_args()
@@ -322,7 +413,7 @@ def main() -> None:
     print(HEADER, flush=True)
     rows: list[dict[str, Any]] = []
     base = _strip(_strip(_strip(sys.argv[1:], "--json"), "--constraints"), "--solvers")
-    for d in args.durations:
+    for d in ([] if args.no_fit else args.durations):
         for c in args.constraints:
             for s in args.solvers:
                 cmd = [sys.executable, __file__, *base, "--constraints", c, "--solvers", s, "--worker", str(d)]
@@ -331,13 +422,36 @@ def main() -> None:
     for line in summary(rows):
         print(line)
     report: dict[str, Any] = {"rows": rows}
+    shared = tempfile.TemporaryDirectory(prefix="emgpost-bench-")
+    bag60 = _demo_bag(60.0, Path(shared.name)) if not args.no_run else None
     if not args.no_run:
-        run = bench_run(max(3, args.repeat // 2 + 1))
+        run = bench_run(max(3, args.repeat // 2 + 1), args.long_run, bag60)
         report["emgpost_run"] = run
         stages = ", ".join(f"{k} {v * 1e3:.0f}" for k, v in run["stages_s"].items() if k != "total")
-        print(f"emgpost run, 60 s MCAP with 8-channel raw EMG -> spline JSON + CSV: {run['wall_s']:.2f} s wall, "
-              f"{run['startup_imports_s']:.2f} s start-up and imports, {run['beyond_startup_s']:.2f} s beyond")
+        print(f"emgpost run, 60 s MCAP with 8-channel raw EMG, default options (-> spline JSON + CSV): {run['wall_s']:.2f} s wall, "
+              f"{run['startup_imports_s']:.2f} s start-up and imports, {run['beyond_startup_s']:.2f} s beyond; "
+              f"job {run['job_s_min']:.2f} s (min), peak {run['peak_rss_mb']:.0f} MB")
         print(f"  stages (ms, median): {stages}; total {run['stages_s']['total'] * 1e3:.0f}")
+        if "long" in run:
+            lg, pp = run["long"], run["long"]["paper_lambda"]
+            stages = ", ".join(f"{k} {v * 1e3:.0f}" for k, v in lg["stages_s"].items() if k != "total")
+            print(f"emgpost run, {lg['duration_s']:g} s MCAP with raw EMG, default options (μ = {lg['mu_s4']:.3g} s⁴: "
+                  f"λ = {lg['lambda']:.3g}, N = {lg['N']}): job {lg['job_s_min']:.2f} s = {lg['ratio_to_60s']:.1f}x the 60 s job "
+                  f"(target < 10x) for {lg['duration_s'] / 60:g}x the samples; {lg['wall_s']:.2f} s wall; "
+                  f"peak {lg['peak_rss_mb']:.0f} MB (target < 500 MB; 60 s: {run['peak_rss_mb']:.0f} MB)")
+            print(f"  stages (ms, best run): {stages}")
+            print(f"  baseline, same demo with the paper's fixed λ = 1e-5 (the old default): job {pp['job_s']:.2f} s "
+                  f"(solve {pp['stages_s']['solve']:.2f} s against {lg['stages_s']['solve']:.2f} s), peak {pp['peak_rss_mb']:.0f} MB")
+    if not (args.no_exporters or args.no_run):
+        ex = bench_exporters(max(1, args.repeat // 2), bag60)
+        report["exporters_60s"] = ex
+        print(f"each exporter's export on the 60 s demo ({ex['samples']} samples; fitted once with program share 0.1; "
+              f"best of {max(1, args.repeat // 2)}, cold), beside the same job's fit {ex['fit_s'] * 1e3:.0f} ms "
+              f"and its time without exporters {ex['job_without_export_s'] * 1e3:.0f} ms:")
+        for name, e in ex["exporters"].items():
+            print(f"  {name:<16}" + (f"{e['seconds'] * 1e3:8.0f} ms  {e['seconds'] / ex['fit_s']:6.1f}x the fit"
+                                    if e["seconds"] is not None else f"  not run: {e['error']}"))
+    shared.cleanup()
     if args.json:
         atomic.write_text(args.json, json.dumps(report, indent=1))
         print(f"wrote {args.json}")

@@ -96,15 +96,19 @@ class Line:
         self._tick()
 
     def update(self, fraction: float | None, text: str | None = None) -> None:
-        """How far the current stage is (0..1), and optionally a new text for it; drawn on a terminal only."""
+        """On a terminal only: how far the current stage is (0..1, never going back), with a new text for it;
+        no fraction but a text starts a new stage (its clock from now) without a line of its own elsewhere."""
         if self.quiet or not self.tty:
             return
         with self._lock:
-            if fraction is not None:
-                self._fraction = min(1.0, max(0.0, float(fraction)))
+            if fraction is None and text is not None:
+                self._start, self._fraction = self.clock(), None
+            elif fraction is not None:
+                self._fraction = max(self._fraction or 0.0, min(1.0, max(0.0, float(fraction))))
             if text is not None:
                 self._stage = text
             self._draw()
+        self._tick()
 
     def close(self) -> None:
         """Stop redrawing and clear the line (a terminal); nothing elsewhere."""
