@@ -556,6 +556,8 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
     say(f"read {demo.n} samples over {demo.duration:.2f} s from {job.input.name} ({reader_name})")
     _update(say, None, "stiffness σ" + (" from the sEMG" if demo.emg is not None else ""))
     sig = stiffness.compute(demo, opts.emg)
+    if demo.emg is not None or demo.mvc is not None:  # σ is all the rest needs: 77 MB of raw 8-channel sEMG on 10 min at 1 kHz
+        demo = dataclasses.replace(demo, emg=None, mvc=None)
     lap("stiffness")
     bad = sum(iv["samples"] for iv in sig.report.get("unknown_intervals", []) if iv["reason"] == "out-of-range")
     if bad:
