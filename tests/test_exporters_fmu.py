@@ -233,3 +233,45 @@ def test_compile_failure_is_an_export_error(fmus: tuple, tmp_path: Path, monkeyp
     with pytest.raises(ExportError, match="simulated compiler failure"):
         emgpost_fmu.Fmu3().export(fmus[0].trajectory, tmp_path, {})
     assert sorted(p.name for p in tmp_path.iterdir()) == ["badcc"]
+
+
+@needs_gcc
+@pytest.mark.parametrize("version", [2, 3])
+def test_fmu_outputs_the_fitted_orientation(version: int, tmp_path: Path) -> None:
+    """A demonstration with a taught orientation: the FMU plays the fitted quaternion and its roll, pitch, yaw."""
+    from emgpost.orientation import quat_to_rpy
+
+    from .test_exporters_robots import known_rotation
+    from emgpost.synth import experiment1_demo
+
+    demo = experiment1_demo(duration=6.0, rate=100.0, seed=5)
+    src = tmp_path / "oriented.csv"
+    with src.open("w") as fh:
+        fh.write("t,x,y,z,qx,qy,qz,qw,sigma\n")
+        np.savetxt(fh, np.column_stack([demo.t, demo.q, known_rotation(demo.q).as_quat(), demo.sigma]), fmt="%.12f", delimiter=",")
+    host = host_with(emgpost_fmu)
+    res = pipeline.run(pipeline.Job(input=src, out=tmp_path / "o", options=pipeline.JobOptions(exporters=(f"fmu{version}",))),
+                       host, progress=lambda _m: None)
+    traj = res.trajectory
+    assert traj.orientation is not None
+    fmu = tmp_path / "o" / f"oriented_fmi{version}.fmu"
+    assert validate_fmu(str(fmu)) == []
+    names = [f"orientation.{c}" for c in ("qx", "qy", "qz", "qw", "roll", "pitch", "yaw")]
+    r = simulate_fmu(str(fmu), fmi_type="CoSimulation", start_time=0.0, stop_time=traj.duration, output_interval=traj.duration / 499,
+                     output=names)
+    t_robot = traj.t0 + r["time"]
+    q = traj.quaternion(t_robot)
+    got = np.column_stack([r[n] for n in names[:4]])
+    np.testing.assert_allclose(got, q, atol=1e-12)
+    rpy = np.column_stack([r[n] for n in names[4:]])
+    np.testing.assert_allclose(rpy, quat_to_rpy(q), atol=1e-11)
+    assert np.ptp(rpy[:, 2]) > 0.5  # the orientation really turns (the demo's yaw sweeps)
+    xml = zipfile.ZipFile(tmp_path / "o" / f"oriented_fmi{version}.fmu").read("modelDescription.xml").decode()
+    assert 'name="orientation.yaw"' in xml and "Rz(yaw) Ry(pitch) Rx(roll)" in xml
+
+
+@needs_gcc
+@pytest.mark.parametrize("version", [2, 3])
+def test_position_only_fmu_has_no_orientation_outputs(fmus: tuple, version: int) -> None:
+    xml = zipfile.ZipFile(fmus[1] / f"demo_small_fmi{version}.fmu").read("modelDescription.xml").decode()
+    assert "orientation." not in xml and fmus[0].trajectory.orientation is None

@@ -1,7 +1,10 @@
 """FMU exporters: ``fmu2`` (FMI 2.0 CS) and ``fmu3`` (FMI 3.0 CS) playing the spline back.
 
 Outputs per axis ``<axis>.pos``, ``<axis>.vel``, ``<axis>.acc`` (m, m/s,
-m/s² or rad, rad/s, rad/s²); parameters ``time_scale`` (playback speed, 1 =
+m/s² or rad, rad/s, rad/s²), and, when the orientation was fitted,
+``orientation.qx``/``qy``/``qz``/``qw`` (unit quaternion) and
+``orientation.roll``/``pitch``/``yaw`` (ZYX, rad: R = Rz(yaw) Ry(pitch)
+Rx(roll), the absolute orientation's angles); parameters ``time_scale`` (playback speed, 1 =
 the trajectory's own) and ``start_time`` (s). The trajectory's time law is
 played as well when it is a table (demo, time-optimal); see
 :func:`time_law_grid`. The C source with the spline
@@ -151,11 +154,19 @@ def model_description(traj: Trajectory, ident: str, guid: str, version: int, sou
     desc = (f"B-spline playback of {traj.info.get('source', 'a demonstration')} ({duration:.6g} s, {traj.kind} axes in {traj.units}), "
             f"emgpost {version_text}; time law {law_name!r} run at time_scale*(time - start_time)")
     names = _axis_names(traj)
-    outs = []
+    outs: list[tuple[str, int, str | None, str]] = []
     for i, (a, raw) in enumerate(zip(names.names, traj.axes, strict=True)):
         of = "" if a == raw else f" of axis {escape.printable(repr(str(raw)), 200)}"
         for j, (w, txt) in enumerate((("pos", "position"), ("vel", "velocity"), ("acc", "acceleration"))):
             outs.append((f"{a}.{w}", 10 + 3 * i + j, units[j], txt + of))
+    if _orientation(traj) is not None:
+        first = csource.vr_orientation(len(traj.axes))
+        for j, c in enumerate("xyzw"):
+            outs.append((f"orientation.q{c}", first + j, None, f"fitted orientation, unit quaternion component {c} (x, y, z, w)"))
+        for j, c in enumerate(("roll", "pitch", "yaw")):
+            outs.append((f"orientation.{c}", first + 4 + j, "rad",
+                         f"fitted orientation, {c} [rad]: ZYX, R = Rz(yaw) Ry(pitch) Rx(roll)"))
+        used.add("rad")
     ts_desc = "playback speed: 1 = the demonstration's own timing, 2 = twice as fast"
     st_desc = "time at which the playback starts"
     top = {"fmiVersion": f"{version}.0", "modelName": ident}
@@ -190,7 +201,8 @@ def model_description(traj: Trajectory, ident: str, guid: str, version: int, sou
         scalar("start_time", 2, {"unit": "s", "start": "0"}, causality="parameter", variability="fixed", initial="exact",
                description=st_desc)
         for n, vr, u, txt in outs:
-            scalar(n, vr, {"unit": u}, causality="output", variability="continuous", initial="calculated", description=txt)
+            scalar(n, vr, {"unit": u} if u else {}, causality="output", variability="continuous", initial="calculated",
+                   description=txt)
         for tag in ("Outputs", "InitialUnknowns"):
             el = _sub(ms, tag)
             for k in range(len(outs)):
@@ -203,11 +215,17 @@ def model_description(traj: Trajectory, ident: str, guid: str, version: int, sou
              start="0", description=st_desc)
         for n, vr, u, txt in outs:
             _sub(mv, "Float64", name=n, valueReference=str(vr), causality="output", variability="continuous",
-                 initial="calculated", unit=u, description=txt)
+                 initial="calculated", **({"unit": u} if u else {}), description=txt)
         for tag in ("Output", "InitialUnknown"):
             for _, vr, _, _ in outs:
                 _sub(ms, tag, valueReference=str(vr), dependencies="")
     return _xml(root)
+
+
+def _orientation(traj: Trajectory) -> tuple[Any, np.ndarray] | None:
+    """The fitted local roll-pitch-yaw spline and its reference quaternion, or None (position only)."""
+    o, ref = getattr(traj, "orientation", None), getattr(traj, "q_ref", None)
+    return None if o is None or ref is None else (o, np.asarray(ref, dtype=np.float64))
 
 
 def build_description(ident: str, sources: list[str]) -> str:
@@ -244,13 +262,15 @@ class _Fmu:
         if timing not in ("trajectory", "demo"):
             raise UsageError(f"{self.name}: option timing must be trajectory (its time law) or demo, got {timing!r}")
         grid = time_law_grid(trajectory, timing)
-        digest = hashlib.sha256(b"".join(np.ascontiguousarray(x).tobytes() for x in (s.knots, s.coef, *grid))
+        ori = _orientation(trajectory)
+        ori_arrays = () if ori is None else (ori[0].knots, ori[0].coef, ori[1])
+        digest = hashlib.sha256(b"".join(np.ascontiguousarray(x).tobytes() for x in (s.knots, s.coef, *grid, *ori_arrays))
                                 + repr((trajectory.axes, self.version)).encode())
         guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=5)) + "}"
         # no input text in the C sources: names, units and the source file are in modelDescription.xml (ElementTree)
         comment = (f"emgpost {trajectory.info.get('emgpost_version', 'unknown')}: FMI {self.version}.0 CS playback of a "
                    f"B-spline, {len(trajectory.axes)} axes; names, units and source in modelDescription.xml")
-        model_c = csource.model_source(s, grid, guid, self.version, comment)
+        model_c = csource.model_source(s, grid, guid, self.version, comment, ori)
         types_h = (hdr / f"fmi{self.version}FunctionTypes.h").read_text()
         stubs_c = f'#include <stddef.h>\n#include "fmi{self.version}Functions.h"\n' + csource.stubs(types_h, csource.implemented(model_c), self.version)
         sources = {f"{ident}.c": model_c, f"{ident}_stubs.c": stubs_c}

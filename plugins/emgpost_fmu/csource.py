@@ -80,7 +80,38 @@ static void time_law(double tl, double *u, double *ud, double *udd) {
     *udd = a;
 }
 
-/* value references: 1 time_scale, 2 start_time, 10 + 3a + {0 pos, 1 vel, 2 acc} */
+#if N_ORI
+/* the fitted orientation: R = R_ref R_local(roll, pitch, yaw), ZYX, as emgpost.orientation.quaternion_from_local */
+static double orientation(double u, unsigned int which) {
+    double h[3], c[3], s[3], l[4], q[4], n;
+    int i;
+    for (i = 0; i < 3; i++) {
+        h[i] = 0.5 * deboor(OKNOTS, OCOEF + i * ON_CTRL, ODEGREE, ON_CTRL, u);
+        c[i] = cos(h[i]);
+        s[i] = sin(h[i]);
+    }
+    l[0] = s[0] * c[1] * c[2] - c[0] * s[1] * s[2];
+    l[1] = c[0] * s[1] * c[2] + s[0] * c[1] * s[2];
+    l[2] = c[0] * c[1] * s[2] - s[0] * s[1] * c[2];
+    l[3] = c[0] * c[1] * c[2] + s[0] * s[1] * s[2];
+    q[0] = Q_REF[3] * l[0] + Q_REF[0] * l[3] + Q_REF[1] * l[2] - Q_REF[2] * l[1];
+    q[1] = Q_REF[3] * l[1] - Q_REF[0] * l[2] + Q_REF[1] * l[3] + Q_REF[2] * l[0];
+    q[2] = Q_REF[3] * l[2] + Q_REF[0] * l[1] - Q_REF[1] * l[0] + Q_REF[2] * l[3];
+    q[3] = Q_REF[3] * l[3] - Q_REF[0] * l[0] - Q_REF[1] * l[1] - Q_REF[2] * l[2];
+    n = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    for (i = 0; i < 4; i++) q[i] /= n;
+    if (which < 4) return q[which];
+    if (which == 4) return atan2(2 * (q[3] * q[0] + q[1] * q[2]), 1 - 2 * (q[0] * q[0] + q[1] * q[1]));
+    if (which == 5) {
+        double sp = 2 * (q[3] * q[1] - q[2] * q[0]);
+        return asin(sp > 1.0 ? 1.0 : (sp < -1.0 ? -1.0 : sp));
+    }
+    return atan2(2 * (q[3] * q[2] + q[0] * q[1]), 1 - 2 * (q[1] * q[1] + q[2] * q[2]));
+}
+#endif
+
+/* value references: 1 time_scale, 2 start_time, 10 + 3a + {0 pos, 1 vel, 2 acc},
+   then VR_ORI + {0 qx, 1 qy, 2 qz, 3 qw, 4 roll, 5 pitch, 6 yaw} when the orientation was fitted */
 static int get_value(const Instance *m, unsigned int vr, double *out) {
     double tl, u, ud, udd, k = m->time_scale;
     unsigned int a, what;
@@ -88,6 +119,13 @@ static int get_value(const Instance *m, unsigned int vr, double *out) {
     if (vr == 0) { *out = m->time; return 1; }
     if (vr == 1) { *out = m->time_scale; return 1; }
     if (vr == 2) { *out = m->start_time; return 1; }
+#if N_ORI
+    if (vr >= VR_ORI && vr < VR_ORI + 7) {
+        time_law(k * (m->time - m->start_time), &u, &ud, &udd);
+        *out = orientation(u, vr - VR_ORI);
+        return 1;
+    }
+#endif
     if (vr < 10 || vr >= 10 + 3 * N_AXES) return 0;
     a = (vr - 10) / 3;
     what = (vr - 10) % 3;
@@ -315,26 +353,41 @@ def _array(name: str, values: np.ndarray) -> str:
     return f"static const double {name}[{len(values)}] = {{\n    {body}\n}};\n"
 
 
+def vr_orientation(n_axes: int) -> int:
+    """First value reference of the orientation outputs (qx qy qz qw roll pitch yaw), after every axis's three."""
+    return 10 + 3 * n_axes
+
+
 def model_source(spline: BSpline, law: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], guid: str, version: int,
-                 header_comment: str) -> str:
+                 header_comment: str, orientation: tuple[BSpline, np.ndarray] | None = None) -> str:
     """The model file: data arrays, evaluator and the FMI functions a playback implements.
 
-    ``law`` is the time law's grid (t, u, u̇, ü per interval), m >= 2 points.
+    ``law`` is the time law's grid (t, u, u̇, ü per interval), m >= 2 points. ``orientation`` is the
+    fitted local roll-pitch-yaw spline over the same u and the reference quaternion (x, y, z, w).
     """
     if spline.degree < 2 or spline.degree > 7:
         raise ValueError(f"the FMU evaluator takes degree 2..7 splines, got {spline.degree}")
+    if orientation is not None and not (1 <= orientation[0].degree <= 7 and np.asarray(orientation[0].coef).shape[1] == 3):
+        raise ValueError("the FMU evaluator takes a 3-axis roll-pitch-yaw spline of degree 1..7")
     d0, d1, d2 = spline, spline.derivative(1), spline.derivative(2)
     dim = spline.coef.shape[1]
     parts = [
         f"/* {escape.c_comment(header_comment)} */",  # fixed text from the exporter; escaped all the same
-        "#include <stdlib.h>", "#include <string.h>",
+        "#include <math.h>", "#include <stdlib.h>", "#include <string.h>",
         f'#include "fmi{version}Functions.h"',
         f'#define GUID "{guid}"',
         f"#define N_AXES {dim}", f"#define DEGREE {spline.degree}",
         f"#define LAW_N {len(law[0])}",
         f"#define N_CTRL0 {d0.n_ctrl}", f"#define N_CTRL1 {d1.n_ctrl}", f"#define N_CTRL2 {d2.n_ctrl}",
+        f"#define N_ORI {0 if orientation is None else 1}", f"#define VR_ORI {vr_orientation(dim)}",
         "/* knots over u in [0, 1]; control points axis-major: COEFk[a * N_CTRLk + i] */",
     ]
+    if orientation is not None:
+        o, q_ref = orientation
+        parts += [f"#define ODEGREE {o.degree}", f"#define ON_CTRL {o.n_ctrl}",
+                  "/* local roll, pitch, yaw [rad] over u, axis-major; reference quaternion x, y, z, w */",
+                  _array("OKNOTS", np.asarray(o.knots)), _array("OCOEF", np.asarray(o.coef).T.ravel()),
+                  _array("Q_REF", np.asarray(q_ref, dtype=np.float64))]
     for k, s in enumerate((d0, d1, d2)):
         parts.append(_array(f"KNOTS{k}", np.asarray(s.knots)))
         parts.append(_array(f"COEF{k}", np.asarray(s.coef).T.ravel()))
