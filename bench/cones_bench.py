@@ -18,7 +18,8 @@
    cylinder on every backend, exact cones: the 100 ms target of part 5.
 
 The machine is shared and timings are noisy: each figure is the minimum
-of its repeats.
+of its repeats (a run over 5 s is not repeated); the fit times also give the
+process CPU time, which another process's load inflates less than wall time.
 """
 
 from __future__ import annotations
@@ -52,14 +53,15 @@ def demo_case(host: plugins.Host, rho_min: float, rho_max: float, smoothing: flo
 
 def fit_once(case: dict[str, Any], exact: tuple, blocks: tuple, solver: Any) -> dict[str, Any]:
     demo, u, w, scale = case["demo"], case["u"], case["w"], case["scale"]
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     search = fit.search_n(u, demo.q, w, blocks)
     t1 = time.perf_counter()
     res = fit.solve_constrained(u, demo.q, w, blocks, search.N, case["lam"], solver, scale=scale)
     t2 = time.perf_counter()
     check = verify(res.spline, u, demo.t, demo.q, exact, tolerance=solver.capabilities.accuracy * scale)
-    t3 = time.perf_counter()
+    t3, c3 = time.perf_counter(), time.process_time()
     return {"N": search.N, "J": res.J, "search_s": t1 - t0, "solve_s": t2 - t1, "verify_s": t3 - t2, "fit_s": t3 - t0,
+            "fit_cpu_s": c3 - c0,
             "rounds": len(res.rounds), "rows_last_round": int(res.rounds[-1]["rows"]) if res.rounds else 0,
             "verified": bool(check.passed), "worst_margin_m": check.worst_margin}
 
@@ -70,7 +72,7 @@ def best_of(fn: Any, repeat: int) -> dict[str, Any]:
     while len(runs) < repeat and runs[-1]["fit_s"] < 5.0:
         runs.append(fn())
     out = dict(runs[-1])
-    for k in ("search_s", "solve_s", "verify_s", "fit_s"):
+    for k in ("search_s", "solve_s", "verify_s", "fit_s", "fit_cpu_s"):
         out[k] = min(r[k] for r in runs)
     return out
 
@@ -128,7 +130,7 @@ def fit_time_rows(host: plugins.Host, args: argparse.Namespace) -> list[dict[str
     case = demo_case(host, 0.005, 0.025, args.smoothing, args.duration)
     print(f"\n{args.duration:g} s demo, rho 5-25 mm (bench/bench.py's): fit = search + solve + verify, ms, minimum of {args.fit_repeat}; "
           f"target for cylinder <= 100 ms", flush=True)
-    print(f"{'set':<9}{'solver':<10}{'N':>6}{'search':>9}{'solve':>9}{'verify':>8}{'fit':>9}{'rnd':>5}", flush=True)
+    print(f"{'set':<9}{'solver':<10}{'N':>6}{'search':>9}{'solve':>9}{'verify':>8}{'fit':>9}{'fit cpu':>9}{'rnd':>5}", flush=True)
     out = []
     for cname in args.fit_constraints:
         exact = host.registry.constraint_sets[cname].rows(case["demo"], case["u"], case["tol"], {}).blocks
@@ -139,7 +141,7 @@ def fit_time_rows(host: plugins.Host, args: argparse.Namespace) -> list[dict[str
                    **best_of(lambda s=solver: fit_once(case, exact, shrunk, s), args.fit_repeat)}
             out.append(row)
             print(f"{cname:<9}{sname:<10}{row['N']:>6}{ms(row['search_s'])}{ms(row['solve_s'])}{ms(row['verify_s'], 8)}"
-                  f"{ms(row['fit_s'])}{row['rounds']:>5}", flush=True)
+                  f"{ms(row['fit_s'])}{ms(row['fit_cpu_s'])}{row['rounds']:>5}", flush=True)
     return out
 
 
@@ -166,13 +168,17 @@ def summary(tight: list[dict[str, Any]], fits: list[dict[str, Any]], duration: f
                          and x["cones"] == "inscribed"), None)
             b = ("" if base is None else
                  f"; inscribed baseline N {base.get('N', '-')}, {'>' if 'timed_out_s' in base else ''}{base['fit_s']:.2f} s "
-                 f"({'>' if 'timed_out_s' in base else ''}{base['exact_speedup']:.1f}x the exact fit's time)")
+                 f"(baseline / exact time {'>' if 'timed_out_s' in base else ''}{base['exact_speedup']:.2f})")
             lines.append(f"tight {r['constraints']} on {r['solver']}: N {r['N']} (clarabel {ref['N']}), J rel "
                          f"{r['J_rel_vs_clarabel']:.1e}, time {r['time_vs_clarabel']:.2f}x clarabel's{b}")
     cyl = [r for r in fits if r["constraints"] == "cylinder"]
     if cyl:
-        lines.append(f"cylinder fit at {duration:g} s: " + ", ".join(f"{r['solver']} {r['fit_s'] * 1e3:.0f} ms" for r in cyl)
-                     + " (target <= 100 ms)")
+        lines.append(f"cylinder fit at {duration:g} s: " + ", ".join(
+            f"{r['solver']} {r['fit_s'] * 1e3:.0f} ms ({r['fit_cpu_s'] * 1e3:.0f} ms CPU)" for r in cyl) + " (target <= 100 ms)")
+        for cname in ("box", "ball"):
+            other = {r["solver"]: r for r in fits if r["constraints"] == cname}
+            if other:
+                lines.append(f"  same run, {cname}: " + ", ".join(f"{n} {r['fit_s'] * 1e3:.0f} ms" for n, r in other.items()))
     return lines
 
 
