@@ -193,6 +193,7 @@ def main() -> None:
     ap.add_argument("--smoothing", type=float, default=3.6e-5, help="mu [s^3]: lambda = mu n / T^3 (bench/bench.py's)")
     ap.add_argument("--baseline-timeout", type=float, default=300.0, help="stop an inscribed-polytope baseline after this long [s]")
     ap.add_argument("--no-fit-times", action="store_true")
+    ap.add_argument("--no-tight", action="store_true", help="only the fit times (e.g. to time an older checkout the same way)")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
     tuned = allocator.tune()
@@ -200,7 +201,7 @@ def main() -> None:
     names = sorted(host.registry.solvers)
     args.solvers = args.solvers or (["clarabel"] if "clarabel" in names else []) + [n for n in names if n != "clarabel"]
     print(f"allocator: {'glibc thresholds raised' if tuned else 'system default'}; solvers: {', '.join(args.solvers)}")
-    tight = tight_rows(host, args)
+    tight = [] if args.no_tight else tight_rows(host, args)
     fits = [] if args.no_fit_times else fit_time_rows(host, args)
     print()
     for line in summary(tight, fits, args.duration):
