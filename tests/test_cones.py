@@ -103,3 +103,13 @@ def test_job_manifest_says_which_cones(host: Host, tmp_path, cset: str) -> None:
     assert ins["solver"]["cones"] == "inscribed" and "inscribed polytope" in ins["solver"]["cone_handling"]
     assert ins["solver"]["approximation"] and ins["verification"]["passed"]
     assert ins["search"]["N"] >= ref["search"]["N"]  # the polytope is conservative
+
+
+def test_job_file_key() -> None:
+    from emgpost import config
+    from emgpost.errors import ConfigError
+
+    assert config.from_mapping({}).options.cones == "exact"
+    assert config.from_mapping({"cones": "inscribed", "facets": 24}).options.cones == "inscribed"
+    with pytest.raises(ConfigError, match=r"key 'cones'.*valid choices: exact, inscribed"):
+        config.from_mapping({"cones": "polytope"})
