@@ -128,20 +128,28 @@ def tight_rows(host: plugins.Host, args: argparse.Namespace) -> list[dict[str, A
 
 def fit_time_rows(host: plugins.Host, args: argparse.Namespace) -> list[dict[str, Any]]:
     case = demo_case(host, 0.005, 0.025, args.smoothing, args.duration)
-    print(f"\n{args.duration:g} s demo, rho 5-25 mm (bench/bench.py's): fit = search + solve + verify, ms, minimum of {args.fit_repeat}; "
+    print(f"\n{args.duration:g} s demo, rho 5-25 mm (bench/bench.py's): fit = search + solve + verify, ms, minimum of "
+          f"{args.fit_repeat} runs taken round-robin over every set and backend (so a burst of load hits them alike); "
           f"target for cylinder <= 100 ms", flush=True)
     print(f"{'set':<9}{'solver':<10}{'N':>6}{'search':>9}{'solve':>9}{'verify':>8}{'fit':>9}{'fit cpu':>9}{'rnd':>5}", flush=True)
-    out = []
+    combos = []
     for cname in args.fit_constraints:
         exact = host.registry.constraint_sets[cname].rows(case["demo"], case["u"], case["tol"], {}).blocks
         shrunk = problem.shrink(exact, 1e-6)
-        for sname in args.solvers:
-            solver = host.registry.solvers[sname]
-            row = {"demo": "60 s", "constraints": cname, "solver": sname, "cones": "exact",
-                   **best_of(lambda s=solver: fit_once(case, exact, shrunk, s), args.fit_repeat)}
-            out.append(row)
-            print(f"{cname:<9}{sname:<10}{row['N']:>6}{ms(row['search_s'])}{ms(row['solve_s'])}{ms(row['verify_s'], 8)}"
-                  f"{ms(row['fit_s'])}{ms(row['fit_cpu_s'])}{row['rounds']:>5}", flush=True)
+        combos += [(cname, sname, exact, shrunk) for sname in args.solvers]
+    runs: dict[tuple[str, str], list[dict[str, Any]]] = {(c, s): [] for c, s, _, _ in combos}
+    for _ in range(args.fit_repeat):
+        for cname, sname, exact, shrunk in combos:
+            runs[cname, sname].append(fit_once(case, exact, shrunk, host.registry.solvers[sname]))
+    out = []
+    for cname, sname, _, _ in combos:
+        rs = runs[cname, sname]
+        row = {"demo": f"{args.duration:g} s", "constraints": cname, "solver": sname, "cones": "exact", **rs[-1]}
+        for k in ("search_s", "solve_s", "verify_s", "fit_s", "fit_cpu_s"):
+            row[k] = min(r[k] for r in rs)
+        out.append(row)
+        print(f"{cname:<9}{sname:<10}{row['N']:>6}{ms(row['search_s'])}{ms(row['solve_s'])}{ms(row['verify_s'], 8)}"
+              f"{ms(row['fit_s'])}{ms(row['fit_cpu_s'])}{row['rounds']:>5}", flush=True)
     return out
 
 
