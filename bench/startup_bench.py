@@ -173,12 +173,15 @@ def main(argv: list[str] | None = None) -> int:
         say(f"    {'outside the stages':<22}{(w - staged) * 1e3:>8.1f} ms  (interpreter, imports, plugins, option checks, "
             f"staging swap); beyond the floor {(w - staged - floor_run) * 1e3:.1f} ms")
 
-        sig = min(wall([sys.executable, "-c", f"{FLOOR}; import scipy.signal"], tmp) for _ in range(3))
-        interp = min(wall([*emg, "run", "--quiet", str(ROOT / "fixtures" / "demo_small.csv"), "--out", str(tmp / f"csv{i}")], tmp)
-                     for i in range(3))
-        say(f"  of which importing scipy.signal (the sEMG chain, in 'stiffness'): {sig - floor_run:.3f} s beyond the floor "
-            f"(a new interpreter: floor + import scipy.signal {sig:.3f} s); for scale, the bundled 20 s CSV with σ "
-            f"(no sEMG chain): wall {interp:.3f} s, {interp - floor_run:.3f} s beyond the floor")
+        sig, flo, csv = float("inf"), float("inf"), float("inf")
+        for i in range(args.run_repeat):  # interleaved with the floor, as above
+            flo = min(flo, wall(floor_cmd, tmp))
+            sig = min(sig, wall([sys.executable, "-c", f"{FLOOR}; import scipy.signal"], tmp))
+            csv = min(csv, wall([*emg, "run", "--quiet", str(ROOT / "fixtures" / "demo_small.csv"),
+                                 "--out", str(tmp / f"csv{i}")], tmp))
+        say(f"  of which importing scipy.signal (the sEMG chain, inside 'stiffness'): {sig - flo:.3f} s beyond the floor "
+            f"(floor {flo:.3f} s, floor + import scipy.signal {sig:.3f} s); for scale, the bundled 20 s CSV with σ "
+            f"(no sEMG chain, no scipy.signal): wall {csv:.3f} s, {csv - flo:.3f} s beyond the floor")
 
         say()
         say("modules imported beyond the floor (self ms, -X importtime, one run; noisy):")
