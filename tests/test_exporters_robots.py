@@ -618,8 +618,9 @@ def test_krllint_finds_nothing(oriented: tuple, rhost: plugins.Host, oriented_cs
     """krllint (KRL style: keyword case, indentation, whitespace) on both motion styles."""
     run(rhost, oriented_csv, tmp_path / "lin", ("krl",), krl={"motion": "lin"})
     run(rhost, oriented_csv, tmp_path / "st", ("krl",), krl={"status": 6, "turn": 27})
+    run(rhost, oriented_csv, tmp_path / "demo", ("krl",), krl={"motion": "lin", "speed": "demo"})
     files = [oriented[1] / "oriented.src", oriented[1] / "oriented.dat", tmp_path / "lin" / "oriented.src",
-             tmp_path / "st" / "oriented.src", tmp_path / "st" / "oriented.dat"]
+             tmp_path / "st" / "oriented.src", tmp_path / "st" / "oriented.dat", tmp_path / "demo" / "oriented.src"]
     res = subprocess.run([str(KRLLINT), *map(str, files)], capture_output=True, text=True, check=False)
     # krllint exits 0 even with findings: read its summary
     for what in ("violated conventions", "possible refactorings", "found warnings", "found errors", "fatal errors"):
@@ -627,13 +628,17 @@ def test_krllint_finds_nothing(oriented: tuple, rhost: plugins.Host, oriented_cs
         assert counts and set(counts) == {"0"}, res.stdout
 
 
-def test_rapidchecker_accepts_the_module(oriented: tuple, tmp_path: Path) -> None:
+def test_rapidchecker_accepts_the_module(oriented: tuple, rhost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:
     """rapidchecker (a pyparsing RAPID grammar; AGPL, so only run as a CLI here)."""
     if importlib.util.find_spec("rapidchecker") is None:
         pytest.skip("rapidchecker not installed (pip install rapidchecker)")
     (tmp_path / "rapidchecker.toml").write_text("indentation_size = 4\n")  # read from the working directory
     shutil.copy(oriented[1] / "oriented.mod", tmp_path / "oriented.mod")
     res = subprocess.run([sys.executable, "-m", "rapidchecker", "oriented.mod"], cwd=tmp_path, capture_output=True, text=True, check=False)
+    assert res.returncode == 0, res.stdout + res.stderr
+    run(rhost, oriented_csv, tmp_path / "demo", ("rapid",), rapid={"speed": "demo", "proc": "Weld1"})
+    shutil.copy(tmp_path / "demo" / "oriented.mod", tmp_path / "speeds.mod")
+    res = subprocess.run([sys.executable, "-m", "rapidchecker", "speeds.mod"], cwd=tmp_path, capture_output=True, text=True, check=False)
     assert res.returncode == 0, res.stdout + res.stderr
     assert "    PROC orientedPath()" in (tmp_path / "oriented.mod").read_text().splitlines()  # a named routine, no main
     broken = (tmp_path / "oriented.mod").read_text().replace("MoveL pEmg3, vEmg", "MoveL pEmg3 vEmg")
@@ -672,3 +677,46 @@ def test_rapid_routine_is_named_and_never_main(rhost: plugins.Host, oriented_csv
     for bad in ("oriented", "pEmg3", "vEmg", "tool0", "1abc", "PROC"):
         with pytest.raises(UsageError, match="proc"):
             run(rhost, oriented_csv, tmp_path / "b", ("rapid",), rapid={"proc": bad})
+
+
+def test_speed_demo_follows_the_demonstration_segment_by_segment(rhost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:
+    """speed=demo: each segment at chord / demonstrated time between its via samples (clipped to the limits), the same
+    path (and certificate) as constant speed; KRL SPLINE refuses it."""
+    from emgpost_robots.common import MAX_SPEED, MIN_SPEED
+
+    res = run(rhost, oriented_csv, tmp_path / "d", ("urscript", "rapid", "krl"), **{"*": {"speed": "demo"}, "krl": {"motion": "lin"}})
+    traj = res.trajectory
+    for exporter in ("urscript", "rapid", "krl"):
+        assert res.manifest["programs"]["certificates"][exporter]["passed"]
+    const = run(rhost, oriented_csv, tmp_path / "c", ("urscript",))
+    # URScript: v of each movep
+    prog = parse_urscript((tmp_path / "d" / "oriented.script").read_text())
+    moves = [c for c in prog["calls"][1:] if c[0] == "movep"]
+    xyz = np.array([prog["calls"][0][1][0][1][0][1]] + [c[1][0][1] for c in moves])[:, :3]
+    idx = via_samples(traj, xyz)
+    want = np.clip(np.linalg.norm(np.diff(xyz, axis=0), axis=1) / np.diff(traj.demo.t[idx]), MIN_SPEED, MAX_SPEED)
+    got = np.array([c[2]["v"] for c in moves])
+    np.testing.assert_allclose(got, want, atol=6e-5)  # printed to 0.1 mm/s
+    assert np.ptp(got) > 0.02  # the operator slowed down and sped up
+    same = parse_urscript((tmp_path / "c" / "oriented.script").read_text())
+    # the same poses: only the timing differs
+    assert repr([c[1] for c in same["calls"]]) == repr([c[1] for c in prog["calls"]])
+    assert {c[2]["v"] for c in same["calls"][1:]} == {0.1} and const.manifest["programs"]["certificates"]["urscript"]["passed"]
+    # RAPID: one speeddata per distinct speed, each MoveL names its segment's
+    rap = parse_rapid((tmp_path / "d" / "oriented.mod").read_text())
+    speeds = dict(re.findall(r"CONST speeddata (vEmg\d+) := \[(\d+),500,5000,1000\];", (tmp_path / "d" / "oriented.mod").read_text()))
+    moved = [m for m in rap["motions"] if m[0] == "MoveL"]
+    mm_s = np.array([float(speeds[m[2]]) for m in moved])
+    np.testing.assert_allclose(mm_s, np.maximum(1, np.round(want * 1e3)), atol=0)
+    # KRL LIN: a $VEL.CP before every LIN
+    src = (tmp_path / "d" / "oriented.src").read_bytes().decode().split("\r\n")
+    vel, current = [], None
+    for ln in src:
+        if ln.startswith("$VEL.CP = "):
+            current = float(ln.split(" = ")[1])
+        elif ln.startswith("LIN "):
+            vel.append(current)
+            current = None  # each LIN has its own
+    assert len(vel) == len(moves) and np.allclose(vel, want, atol=6e-5)
+    with pytest.raises(UsageError, match="speed=demo needs motion=lin"):
+        run(rhost, oriented_csv, tmp_path / "s", ("krl",), krl={"speed": "demo"})

@@ -4,7 +4,9 @@ Options (export options of each exporter, merged over ``"*"``; unknown keys
 are ignored because ``"*"`` carries options meant for other exporters):
 
 - ``name``: program/module name (default: from the input file name);
-- ``speed``: path speed in m/s (default 0.1, at most 2.0);
+- ``speed``: path speed in m/s (default 0.1, at most 2.0), or ``"demo"``: each
+  segment at the demonstration's average speed over it (chord / time between
+  its via samples), clipped to [0.001, 2.0] m/s; the path is the same;
 - ``approximation``: ``"tolerance"`` (default: blend radius/zone from ρ),
   ``"none"`` (stop at every point) or a number of metres capping every blend;
   never larger than the tolerance, whatever is asked;
@@ -48,6 +50,7 @@ RESOLUTION = 1e-6  # m: every program here prints positions to 1 µm (0.001 mm, 
 TOOL_DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # x, y, z, w: 180° about x, tool z along -z of the base
 CHORD_SHARE = 0.5  # share of each sample's slack the straight chords may use; blends get the rest
 MAX_SPEED = 2.0  # m/s: above any collaborative or industrial teach-mode path speed
+MIN_SPEED = 0.001  # m/s: speed=demo never asks for less (a pause in the demonstration is not a crawl)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -61,6 +64,7 @@ class ProgramOptions:
     orientation: str | FloatArray  # "auto" | "demo" | "down" | (4,) quaternion x y z w
     max_points: int | None = None  # point budget: more needed is an error, never a looser path
     name_from: str | None = None  # the input name (job/file) the program name was generated from, when it differs
+    follow_demo: bool = False  # speed=demo: each segment at the demonstration's own speed there (within the limits)
 
 
 def fmt(value: float, decimals: int) -> str:
@@ -109,7 +113,9 @@ def program_options(traj: Trajectory, options: Mapping[str, Any], who: str, *, m
     law = getattr(traj, "time_law", None)
     # a constant-speed time law already says how fast the operator wants the path run
     default_speed = float(law.info.get("speed", 0.1)) if law is not None and law.name == "constant-speed" else 0.1
-    speed = _number(options, "speed", min(default_speed, MAX_SPEED), who, 0.0, MAX_SPEED, "m/s")
+    follow_demo = options.get("speed") == "demo"
+    speed = _number({} if follow_demo else options, "speed", min(default_speed, MAX_SPEED), who, 0.0, MAX_SPEED,
+                    "m/s (or speed=demo)")
     chord = _number(options, "chord_share", CHORD_SHARE, who, 0.0, 1.0, "(fraction of the tolerance)")
     approx = options.get("approximation", "tolerance")
     cap: float | None
@@ -140,7 +146,37 @@ def program_options(traj: Trajectory, options: Mapping[str, Any], who: str, *, m
     if budget is not None and (isinstance(budget, bool) or not isinstance(budget, int) or budget < 2):
         raise UsageError(f"{who}: option max_points must be an integer >= 2 (the most points the program may have), got {budget!r}")
     return ProgramOptions(name=name, speed=speed, blend_cap=cap, chord_share=chord, orientation=orientation, max_points=budget,
-                          name_from=name_from)
+                          name_from=name_from, follow_demo=follow_demo)
+
+
+@dataclass(frozen=True)
+class SegmentSpeeds:
+    """Path speed [m/s] of each segment (into via point i, i >= 1; entry 0 unused) and what was clipped."""
+
+    speed: FloatArray
+    clipped_low: int
+    clipped_high: int
+
+    def note(self) -> str:
+        return (f"speed: each segment at the demonstration's average speed over it (speed=demo), "
+                f"{float(self.speed[1:].min()):.4g}..{float(self.speed[1:].max()):.4g} m/s"
+                + (f"; {self.clipped_low} raised to {MIN_SPEED:g} m/s" if self.clipped_low else "")
+                + (f"; {self.clipped_high} lowered to {MAX_SPEED:g} m/s" if self.clipped_high else ""))
+
+
+def segment_speeds(traj: Trajectory, opts: ProgramOptions, points: FloatArray, index: FloatArray) -> SegmentSpeeds:
+    """Per-segment speeds: the constant ``speed``, or with speed=demo the chord over the demonstration's time between
+    the two via samples, clipped to [MIN_SPEED, MAX_SPEED] (the path is the same either way; only the timing differs)."""
+    k = len(points)
+    if not opts.follow_demo:
+        return SegmentSpeeds(np.full(k, opts.speed), 0, 0)
+    t = np.asarray(traj.demo.t, dtype=np.float64)[np.asarray(index, dtype=np.int64)]
+    length = np.linalg.norm(np.diff(np.asarray(points), axis=0), axis=1)
+    dt = np.maximum(np.diff(t), 1e-9)
+    raw = length / dt
+    v = np.clip(raw, MIN_SPEED, MAX_SPEED)
+    return SegmentSpeeds(np.concatenate([[v[0] if k > 1 else opts.speed], v]), int(np.sum(raw < MIN_SPEED)),
+                         int(np.sum(raw > MAX_SPEED)))
 
 
 def u_of_t(traj: Trajectory, t: FloatArray) -> FloatArray:
@@ -259,7 +295,9 @@ def header(traj: Trajectory, vp: ViaPoints, opts: ProgramOptions, *, language: s
         f"path model: {model}",
         ori_note + ("; the controller's interpolation of it is checked against the orientation tolerance too"
                     if vp.path.quat is not None else ""),
-        f"speed: {opts.speed:g} m/s constant along the path (the demonstration's timing is not reproduced)",
+        segment_speeds(traj, opts, vp.points, vp.index).note() if opts.follow_demo else
+        f"speed: {opts.speed:g} m/s constant along the path (the demonstration's timing is not reproduced; speed=demo "
+        "follows it segment by segment)",
     ]
     if opts.name_from is not None:
         lines.append(name_note(opts))

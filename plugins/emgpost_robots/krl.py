@@ -146,6 +146,9 @@ class Krl:
         tool = _int_option(options, "tool", 1, 1, 16)
         base = _int_option(options, "base", 0, 0, 32)
         st = _status_turn(options)
+        if opts.follow_demo and motion != "lin":
+            raise UsageError("krl: speed=demo needs motion=lin (a $VEL.CP per LIN); inside a SPLINE block the per-segment "
+                             "velocity takes WITH $VEL syntax that differs between KSS versions, so emgpost does not write it")
         model = "interpolating" if motion == "spl" else "linear"
         vp = common.via_points(trajectory, opts, model)
         quat, ori_note = common.orientations(trajectory, vp.index, opts)
@@ -185,7 +188,10 @@ class Krl:
                     src += ["ENDSPLINE", "SPLINE"]
             src.append("ENDSPLINE")
         else:
+            speeds = common.segment_speeds(trajectory, opts, vp.points, vp.index).speed
             for i in range(1, vp.kept):
+                if opts.follow_demo:
+                    src.append(f"$VEL.CP = {fmt(float(speeds[i]), 4)}")
                 cdis = floor_to(float(vp.blend[i]) * 1e3, 1)
                 if i < vp.kept - 1 and cdis > 0:
                     src += [f"$APO.CDIS = {fmt(cdis, 1)}", f"LIN {names[i]} C_DIS"]

@@ -51,7 +51,7 @@ def _ident(options: Mapping[str, Any], key: str, default: str) -> str:
     return v
 
 
-_GENERATED = re.compile(r"(?i)(vEmg|pEmg\d+|zR[0-9_]+)")  # the module's own data names
+_GENERATED = re.compile(r"(?i)(vEmg\d*|pEmg\d+|zR[0-9_]+)")  # the module's own data names
 
 
 def _proc(options: Mapping[str, Any], module: str, taken: tuple[str, ...]) -> str:
@@ -144,8 +144,15 @@ class Rapid:
             zones.append("fine" if i == vp.kept - 1 or mm <= 0 else zone_name(mm))
         lines = [f"MODULE {opts.name}"]
         lines += [escape.rapid_comment(h, "    ") for h in head]  # input text reaches the module only here
-        v = opts.speed * 1e3
-        lines.append(f"    CONST speeddata vEmg := [{fmt(v, 1)},500,5000,1000];")
+        speeds = common.segment_speeds(trajectory, opts, vp.points, vp.index).speed
+        if opts.follow_demo:  # one speeddata per distinct segment speed, to 1 mm/s
+            mm_s = [max(1, int(round(float(v) * 1e3))) for v in speeds]
+            speed_names = [f"vEmg{v}" for v in mm_s]
+            for v in sorted(set(mm_s[1:])):
+                lines.append(f"    CONST speeddata vEmg{v} := [{v},500,5000,1000];")
+        else:
+            speed_names = ["vEmg"] * vp.kept
+            lines.append(f"    CONST speeddata vEmg := [{fmt(opts.speed * 1e3, 1)},500,5000,1000];")
         for z in sorted({z for z in zones if z != "fine"}, key=lambda s: float(s[2:].replace("_", "."))):
             lines.append(f"    CONST zonedata {z} := {zone_value(float(z[2:].replace('_', '.')))};")
         for i in range(vp.kept):
@@ -153,7 +160,7 @@ class Rapid:
         lines += ["", f"    PROC {proc}()", "        ConfL \\Off;"]
         lines.append(f"        MoveJ pEmg1, v100, fine, {tool}\\WObj:={wobj};")
         for i in range(1, vp.kept):
-            lines.append(f"        MoveL pEmg{i + 1}, vEmg, {zones[i]}, {tool}\\WObj:={wobj};")
+            lines.append(f"        MoveL pEmg{i + 1}, {speed_names[i]}, {zones[i]}, {tool}\\WObj:={wobj};")
         lines += ["        ConfL \\On;", "    ENDPROC", "ENDMODULE"]
         return common.write_certified(
             trajectory, out_dir, {f"{opts.name}.mod": "\n".join(lines) + "\n"}, self.name, opts.name,

@@ -178,10 +178,11 @@ class UrScript:
         # UR's overlap rule holds for the segments as printed (1 µm rounding), not only for the unrounded chords
         printed = np.array([[float(fmt(float(v), 6)) for v in p] for p in vp.points])
         seg = np.linalg.norm(np.diff(printed, axis=0), axis=1)
+        speeds = common.segment_speeds(trajectory, opts, vp.points, vp.index).speed
         for i in range(1, vp.kept):
             r = 0.0 if i == vp.kept - 1 else min(floor_to(float(vp.blend[i]), 6),
                                                   floor_to(BLEND_SHARE * min(seg[i - 1], seg[i]), 6))
-            body.append(f"  movep({pose(vp.points[i], rv[i])}, a={fmt(acc, 3)}, v={fmt(opts.speed, 4)}, r={fmt(r, 6)})")
+            body.append(f"  movep({pose(vp.points[i], rv[i])}, a={fmt(acc, 3)}, v={fmt(float(speeds[i]), 4)}, r={fmt(r, 6)})")
         body += ["end", f"{opts.name}()"]
         return common.write_certified(
             trajectory, out_dir, {f"{opts.name}.script": _lines(body)}, self.name, opts.name,
