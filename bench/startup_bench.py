@@ -107,6 +107,24 @@ def imports_beyond_floor(cmd_args: list[str], cwd: Path, top: int) -> list[tuple
     return rows if top <= 0 else rows[:top]
 
 
+def measure_startup(repeat: int, cwd: Path) -> dict[str, float]:
+    """Best wall time [s] of the floor and of each command in COMMANDS, interleaved round by round, warm-up first.
+
+    For other benchmarks (bench/bench.py's start-up row): the ratio to the floor is ``best[cmd] / best["floor"]``;
+    the CPU times of the same runs are in ``CPU``.
+    """
+    emg = emgpost_command()
+    floor_cmd = [sys.executable, "-c", FLOOR]
+    for cmd in [floor_cmd, *([*emg, *a] for a in COMMANDS.values())]:
+        wall(cmd, cwd)  # warm-up: byte code written, files in the page cache
+    best = {k: float("inf") for k in ("floor", *COMMANDS)}
+    for _ in range(repeat):
+        best["floor"] = min(best["floor"], wall(floor_cmd, cwd, "floor"))
+        for name, a in COMMANDS.items():
+            best[name] = min(best[name], wall([*emg, *a], cwd, name))
+    return best
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=9, help="rounds; the best counts (default 9)")
@@ -126,13 +144,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{os.cpu_count()} CPUs, load average {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
         say(f"command: {' '.join(emg)}; best of {args.repeat} rounds, wall time of a new process each")
         floor_cmd = [sys.executable, "-c", FLOOR]
-        for cmd in [floor_cmd, *([*emg, *a] for a in COMMANDS.values())]:
-            wall(cmd, tmp)  # warm-up: byte code written, files in the page cache
-        best = {k: float("inf") for k in ("floor", *COMMANDS)}
-        for _ in range(args.repeat):
-            best["floor"] = min(best["floor"], wall(floor_cmd, tmp, "floor"))
-            for name, a in COMMANDS.items():
-                best[name] = min(best[name], wall([*emg, *a], tmp, name))
+        best = measure_startup(args.repeat, tmp)
         floor = best["floor"]
         say()
         say(f"{'':<22}{'wall s':>8}{'ratio':>8}  {'target':<14}{'CPU s':>8}{'ratio':>8}")
