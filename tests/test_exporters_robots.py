@@ -180,7 +180,7 @@ def parse_rapid(mod: str) -> dict:
 UR_SIGNATURES = {  # function: (positional arity, allowed keywords) from the URScript manual
     "movej": (1, {"a", "v", "t", "r"}), "movep": (1, {"a", "v", "r"}), "set_tcp": (1, set()),
     "get_inverse_kin": (1, {"qnear"}), "servoj": (1, {"a", "v", "t", "lookahead_time", "gain"}),
-    "stopj": (1, set()), "get_actual_joint_positions": (0, set()),
+    "stopj": (1, set()), "get_actual_joint_positions": (0, set()), "pose_trans": (2, set()),
 }
 
 
@@ -720,3 +720,23 @@ def test_speed_demo_follows_the_demonstration_segment_by_segment(rhost: plugins.
     assert len(vel) == len(moves) and np.allclose(vel, want, atol=6e-5)
     with pytest.raises(UsageError, match="speed=demo needs motion=lin"):
         run(rhost, oriented_csv, tmp_path / "s", ("krl",), krl={"speed": "demo"})
+
+
+def test_urscript_feature_frame(rhost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:
+    """option feature: the poses stay in the demonstration's frame, each placed by pose_trans(emg_feature, …)."""
+    res = run(rhost, oriented_csv, tmp_path / "f", ("urscript",), urscript={"feature": [0.5, -0.2, 0.1, 0.0, 0.0, 1.5707963]})
+    plain = run(rhost, oriented_csv, tmp_path / "p", ("urscript",))
+    prog = parse_urscript((tmp_path / "f" / "oriented.script").read_text())
+    base = parse_urscript((tmp_path / "p" / "oriented.script").read_text())
+    assert prog["calls"][0] == ("assign", "emg_feature", ("pose", pytest.approx(np.array([0.5, -0.2, 0.1, 0.0, 0.0, 1.570796]))))
+    moves = [c for c in prog["calls"] if c[0] in ("movej", "movep")]
+    for c, b in zip(moves, [c for c in base["calls"] if c[0] in ("movej", "movep")], strict=True):
+        inner = c[1][0][1][0] if c[0] == "movej" else c[1][0]
+        assert inner[0] == "pose_trans" and inner[1][0] == ("var", "emg_feature")
+        want = b[1][0][1][0][1] if b[0] == "movej" else b[1][0][1]
+        np.testing.assert_array_equal(inner[1][1][1], want)  # the same demonstration-frame pose
+    assert any(h.startswith("frame: poses in the demonstration's frame") for h in prog["header"])
+    assert res.manifest["programs"]["certificates"]["urscript"]["passed"]
+    for bad in ([1, 2, 3], "p[0,0,0,0,0,0]", [0, 0, 0, 0, 0, float("nan")], [True, 0, 0, 0, 0, 0]):
+        with pytest.raises(UsageError, match="feature must be 6 numbers"):
+            run(rhost, oriented_csv, tmp_path / "b", ("urscript",), urscript={"feature": bad})

@@ -8,7 +8,10 @@ shorter adjacent segment (UR's overlapping-blends rule), 0 at the last point.
 
 ``urscript`` (movep, constant tool speed with circular blends): options
 ``acceleration`` (m/s², default 0.5), ``tcp`` ([x, y, z, rx, ry, rz]; default:
-the installation's TCP is kept) and the common ones.
+the installation's TCP is kept), ``feature`` ([x, y, z, rx, ry, rz], m and rad:
+where the demonstration's frame sits in the robot base; every pose is then
+``pose_trans(emg_feature, p[…])``, the printed poses staying in the
+demonstration's frame; default: the poses are base-frame poses) and the common ones.
 
 ``urscript-servoj``: one ``servoj`` per control cycle at ``servo_rate`` Hz
 (default 500, e-Series; 125 for CB3), poses from the fitted spline at each
@@ -86,6 +89,18 @@ def _tcp_line(options: Mapping[str, Any], who: str) -> list[str]:
     return [f"  set_tcp(p[{','.join(fmt(float(v), 6) for v in tcp)}])"]
 
 
+def _feature(options: Mapping[str, Any], who: str) -> str | None:
+    """``p[…]`` of the demonstration frame in the robot base (option ``feature``), or None."""
+    f = options.get("feature")
+    if f is None:
+        return None
+    if not isinstance(f, list | tuple) or len(f) != 6 or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in f):
+        raise UsageError(f"{who}: option feature must be 6 numbers [x, y, z, rx, ry, rz] (m, rad): the demonstration "
+                         f"frame in the robot base, got {f!r}")
+    return "p[" + ",".join(fmt(float(v), 6) for v in f) + "]"
+
+
 def _lines(text: list[str]) -> str:
     return "\n".join(text) + "\n"
 
@@ -98,6 +113,7 @@ SERVOJ_ASSUMPTIONS = (
     "servoj targets are reached one per control cycle; between two targets the tool moves along the straight line "
     "joining them (in joint space for a joint demonstration)"
 )
+_MOTION = re.compile(r"(movej\(get_inverse_kin\(|movep\()(pose_trans\(emg_feature, )?p\[")
 _P = re.compile(r"p\[(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[\d.]+)\]")
 
 
@@ -114,7 +130,8 @@ def parse_movep(texts: Mapping[str, str], index: Any) -> ProgramPath:
     pts, quats, blend = [], [], []
     for line in text.split("\n"):
         line = line.strip()
-        if line.startswith("movej(get_inverse_kin(p[") or line.startswith("movep(p["):
+        # poses as printed, in the demonstration's frame (a feature frame is rigid: distances, hence margins, are kept)
+        if _MOTION.match(line):
             m = _P.search(line)
             r = re.search(r", r=(-?[\d.]+)\)$", line)
             if m is None:
@@ -163,6 +180,7 @@ class UrScript:
         opts = common.program_options(trajectory, options, self.name, max_name=40)
         acc = _num(options, "acceleration", 0.5, 1e-3, 5.0, self.name, "m/s^2")
         tcp = _tcp_line(options, self.name)
+        feature = _feature(options, self.name)
         vp = common.via_points(trajectory, opts, "linear")
         quat, ori_note = common.orientations(trajectory, vp.index, opts)
         rv = rotvecs(quat)
@@ -173,8 +191,16 @@ class UrScript:
             model="movep: straight segments at constant tool speed, circular blends of radius r (rounded down to 1 um)",
         )
         head.append("tcp: " + ("set by this program" if tcp else "the installation's TCP (option tcp not given)"))
+        head.append("frame: poses in the demonstration's frame, placed in the base by emg_feature (option feature)"
+                    if feature else "frame: the poses are base-frame poses (option feature places a demonstration frame)")
         body = [f"def {opts.name}():", *(escape.urscript_comment(h, "  ") for h in head), *tcp]
-        body.append(f"  movej(get_inverse_kin({pose(vp.points[0], rv[0])}), a=0.5, v=0.25)")
+        if feature:
+            body.append(f"  emg_feature = {feature}")
+
+        def placed(p: str) -> str:
+            return f"pose_trans(emg_feature, {p})" if feature else p
+
+        body.append(f"  movej(get_inverse_kin({placed(pose(vp.points[0], rv[0]))}), a=0.5, v=0.25)")
         # UR's overlap rule holds for the segments as printed (1 µm rounding), not only for the unrounded chords
         printed = np.array([[float(fmt(float(v), 6)) for v in p] for p in vp.points])
         seg = np.linalg.norm(np.diff(printed, axis=0), axis=1)
@@ -182,7 +208,7 @@ class UrScript:
         for i in range(1, vp.kept):
             r = 0.0 if i == vp.kept - 1 else min(floor_to(float(vp.blend[i]), 6),
                                                   floor_to(BLEND_SHARE * min(seg[i - 1], seg[i]), 6))
-            body.append(f"  movep({pose(vp.points[i], rv[i])}, a={fmt(acc, 3)}, v={fmt(float(speeds[i]), 4)}, r={fmt(r, 6)})")
+            body.append(f"  movep({placed(pose(vp.points[i], rv[i]))}, a={fmt(acc, 3)}, v={fmt(float(speeds[i]), 4)}, r={fmt(r, 6)})")
         body += ["end", f"{opts.name}()"]
         return common.write_certified(
             trajectory, out_dir, {f"{opts.name}.script": _lines(body)}, self.name, opts.name,
