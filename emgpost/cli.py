@@ -231,10 +231,12 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
     if as_json:
         click.echo(json.dumps(_run_summary(m, out), allow_nan=False))
     else:
+        from emgpost.manifest import margin_text  # mm, or mrad for a joint demonstration
+
         v = m["verification"]
         click.echo(
             f"{m['input']['name']}: N={m['search']['N']} {m['constraints']['set']}/{m['solver']['name']} "
-            f"J1={m['cost']['J1']:.4g} J2={m['cost']['J2']:.4g} worst margin {v['worst_margin'] * 1e3:.4f} mm "
+            f"J1={m['cost']['J1']:.4g} J2={m['cost']['J2']:.4g} worst margin {margin_text(v['worst_margin'], m['input']['kind'])} "
             f"({'verified' if v['passed'] else 'FAILED'}) -> {out}"
         )
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -152,4 +153,7 @@ def test_joint_margins_are_radians_not_mm(tmp_path: Path, capsys: pytest.Capture
     assert rc == 0, out + err
     (row,) = [ln for ln in out.splitlines() if ln.startswith("arm_bag")]
     assert row.split()[1] == "done" and row.split()[-3] == "mrad" and " mm" not in row
+    rc, out, err = _run(capsys, ["run", str(src / "arm_bag"), "--out", str(tmp_path / "one"), "--reader-option",
+                                 "constant_sigma=0.5"])
+    assert rc == 0 and re.search(r"worst margin \d+\.\d{4} mrad \(verified\)", out) and " mm " not in out, out
     assert manifest.margin_text(0.0012, "joint") == "1.2000 mrad" and manifest.margin_text(0.0012, "cartesian") == "1.2000 mm"
