@@ -667,7 +667,12 @@ def run_all(
         raise UsageError("two inputs were planned into the same output folder (use batch.plan_outputs)")
     back = {Path(os.path.abspath(i)): (i, o) for i, o in targets.items()}
     top = Path(os.path.abspath(root)) if root is not None else None
-    work = [(Path(os.path.abspath(i)), Path(os.path.abspath(o)), cfg, force, top) for i, o in targets.items()]
+
+    def own(i: Path) -> config.JobConfig:  # the input's [[inputs]] section of the job file, if one matches
+        rel = os.path.relpath(os.path.abspath(i), top) if top is not None else Path(i).name
+        return cfg.for_input(rel, host=host)
+
+    work = [(Path(os.path.abspath(i)), Path(os.path.abspath(o)), own(i), force, top) for i, o in targets.items()]
 
     def restore(rec: Record) -> Record:
         orig = back.get(Path(rec.input))

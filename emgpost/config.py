@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import fnmatch
 import hashlib
 import json
 import math
@@ -41,10 +42,31 @@ class JobConfig:
     options: pipeline.JobOptions = pipeline.JobOptions()  # noqa: RUF009 - frozen, as Job.options
     report: bool = True
     source: str = "defaults"  # the file it came from (and "+ command line")
+    # [[inputs]] sections: (glob, keys) in file order, over ``base`` (the file without them), under ``overrides``
+    sections: tuple[tuple[str, Mapping[str, Any]], ...] = ()
+    base: Mapping[str, Any] = dataclasses.field(default_factory=dict, compare=False)
+    overrides: Mapping[str, Any] = dataclasses.field(default_factory=dict, compare=False)
 
     def digest(self) -> str:
         """sha256 of everything that changes the outputs (options and report)."""
         return config_hash(self.options, report=self.report)
+
+    def section_for(self, relpath: str | Path) -> tuple[int, str] | None:
+        """(index, glob) of the first [[inputs]] section whose glob matches ``relpath`` (or its file name)."""
+        rel = Path(relpath).as_posix()
+        for i, (glob, _) in enumerate(self.sections):
+            if fnmatch.fnmatchcase(rel, glob) or fnmatch.fnmatchcase(Path(rel).name, glob):
+                return i, glob
+        return None
+
+    def for_input(self, relpath: str | Path, *, host: Any = None) -> JobConfig:
+        """The configuration of one input: the first matching [[inputs]] section over the file, the command line over both."""
+        hit = self.section_for(relpath)
+        if hit is None:
+            return self
+        i, glob = hit
+        doc = merge(merge(self.base, self.sections[i][1]), self.overrides)
+        return from_mapping(doc, host=host, source=f"{self.source} [[inputs]] #{i + 1} ({glob})")
 
 
 def schema() -> dict[str, Any]:
@@ -216,8 +238,50 @@ def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def from_mapping(doc: Mapping[str, Any], *, host: Any = None, source: str = "job file") -> JobConfig:
-    """Validate ``doc`` (schema, then plugin names if ``host`` is given) and build the ``JobConfig``."""
+def _sections(doc: Mapping[str, Any], source: str) -> tuple[tuple[str, Mapping[str, Any]], ...]:
+    """The [[inputs]] tables of a job file: each a ``glob`` and the keys it sets for the inputs it matches."""
+    raw = doc.get("inputs", [])
+    if not isinstance(raw, list) or not all(isinstance(s, Mapping) for s in raw):
+        raise ConfigError(f"{source}: key 'inputs' must be [[inputs]] tables, each with a glob and the keys it sets")
+    if len(raw) > MAX_SECTIONS:
+        raise ConfigError(f"{source}: at most {MAX_SECTIONS} [[inputs]] sections, got {len(raw)}")
+    out = []
+    for i, s in enumerate(raw):
+        glob = s.get("glob")
+        if not isinstance(glob, str) or not glob.strip() or len(glob) > 1000:
+            raise ConfigError(f"{source}: [[inputs]] #{i + 1} needs glob = \"PATTERN\" (e.g. \"*.bag\" or \"cell2/*.mcap\"), "
+                              f"got {glob!r}")
+        keys = {k: v for k, v in s.items() if k != "glob"}
+        for bad in ("inputs", "report"):
+            if bad in keys:
+                raise ConfigError(f"{source}: [[inputs]] #{i + 1} ({glob}): key {bad!r} belongs at the top level of the job file")
+        out.append((glob, keys))
+    return tuple(out)
+
+
+MAX_SECTIONS = 64
+
+
+def from_mapping(doc: Mapping[str, Any], *, host: Any = None, source: str = "job file",
+                 overrides: Mapping[str, Any] | None = None) -> JobConfig:
+    """Validate ``doc`` (schema, then plugin names if ``host`` is given) and build the ``JobConfig``.
+
+    ``doc`` may hold [[inputs]] sections; each is validated now, merged over the rest of ``doc`` and
+    under ``overrides`` (the command line), so a bad section fails before any input is read.
+    """
+    if "inputs" in doc:
+        sections = _sections(doc, source)
+        base = {k: v for k, v in doc.items() if k != "inputs"}
+        top = from_mapping(merge(base, overrides or {}), host=host, source=source)
+        cfg = dataclasses.replace(top, sections=sections, base=base, overrides=dict(overrides or {}))
+        for i in range(len(sections)):  # each section's whole job must be valid too
+            try:
+                from_mapping(merge(merge(base, sections[i][1]), overrides or {}), host=host, source=source)
+            except ConfigError as exc:
+                raise ConfigError(f"[[inputs]] #{i + 1} ({sections[i][0]}): {exc}") from None
+        return cfg
+    if overrides:
+        doc = merge(doc, overrides)
     try:
         check_no_executables(doc)
         validate(dict(doc), schema())
@@ -292,9 +356,11 @@ def load(path: Path | None, overrides: Mapping[str, Any] | None = None, *, host:
         for a, b in (("lambda", "smoothing"), ("smoothing", "lambda")):
             if a in overrides and b not in overrides:
                 doc.pop(b, None)  # λ and μ exclude each other: the command line's choice wins
-        doc = merge(doc, overrides)
+                for s in doc.get("inputs", []) if isinstance(doc.get("inputs"), list) else []:
+                    if isinstance(s, dict):
+                        s.pop(b, None)
         source += " + command line"
-    return from_mapping(doc, host=host, source=source)
+    return from_mapping(doc, host=host, source=source, overrides=overrides)
 
 
 def to_mapping(cfg: JobConfig) -> dict[str, Any]:
@@ -338,4 +404,6 @@ def to_mapping(cfg: JobConfig) -> dict[str, Any]:
     if e.mvc_window is not None:
         emg["mvc_window"] = list(e.mvc_window)
     doc["emg"] = emg
+    if cfg.sections:
+        doc["inputs"] = [{"glob": g, **dict(keys)} for g, keys in cfg.sections]
     return doc

@@ -455,17 +455,20 @@ class Service:
         self.log("claimed", input=name, companions=[p.name for p in claimed[1:]])
         sha = None
         claim_sig = signature(item)
+        cfg, chash = self.cfg, self.cfg_hash
         try:
+            cfg = self.cfg.for_input(name, host=self.host)  # its [[inputs]] section of the job file, if one matches
+            chash = cfg.digest()
             why = batch.group_refusal(item)  # replaced between the scan and the claim?
             if why:
                 raise batch.Refused(f"{name}: refused, {why}")
             sha = batch.content_sha(item)
-            key = f"{sha}:{self.cfg_hash}"
+            key = f"{sha}:{chash}"
             seen = self._index.get(key)
             out_name = Path(name).stem if item.is_file() else name
             recovered = name in self._recovered
             self._recovered.discard(name)
-            if seen and seen.get("status") == "done" and batch.is_current(self.outbox / seen["out"], sha, self.cfg_hash) and recovered:
+            if seen and seen.get("status") == "done" and batch.is_current(self.outbox / seen["out"], sha, chash) and recovered:
                 # a crash came after the output was renamed into place: file it, do not call it a duplicate
                 filed = self._move_group(claimed, self.area("done"))
                 self.counts["done"] += 1
@@ -473,7 +476,7 @@ class Service:
                 rec = batch.Record(input=filed[0], out=self.outbox / seen["out"], status="done", input_sha256=sha,
                                    seconds=time.perf_counter() - start)
                 return self._finish("done", name, rec)
-            if seen and seen.get("status") == "done" and batch.is_current(self.outbox / seen["out"], sha, self.cfg_hash):
+            if seen and seen.get("status") == "done" and batch.is_current(self.outbox / seen["out"], sha, chash):
                 self.counts["duplicates"] += 1
                 filed = self._move_group(claimed, self.area("done"))
                 self.log("duplicate", input=name, sha256=sha, same_as=seen.get("input"), out=seen["out"], filed=filed[0].name)
@@ -487,7 +490,7 @@ class Service:
             existing = batch.read_record(out)
             if out.exists() and (not existing or existing.get("input_sha256") != sha):
                 out = self.outbox / f"{out_name}-{sha[:8]}"
-            if batch.is_current(out, sha, self.cfg_hash):
+            if batch.is_current(out, sha, chash):
                 self.log("already-converted", input=name, out=out.name)
                 rec = batch.Record(input=item, out=out, status="done", input_sha256=sha)
             else:
@@ -495,7 +498,7 @@ class Service:
                 old = self._supersedes.get(name)
                 if old:
                     extra["supersedes"] = old
-                rec = self._convert(item, out, sha, extra)
+                rec = self._convert(item, out, sha, extra, cfg)
             self._index[key] = {"status": "done", "out": out.name, "input": name, "unix": time.time()}
             self._save_index()
             filed = self._move_group(claimed, self.area("done"))
@@ -512,32 +515,33 @@ class Service:
             self._requeue(name, claimed)
             raise
         except batch.JobFailed as jf:  # raised in the worker process: its error_info
-            return self._failed(name, claimed, jf.info, sha, start)
+            return self._failed(name, claimed, jf.info, sha, start, chash)
         except Exception as exc:  # the input (or a plugin) is bad: file it with its reason, keep serving
             if self.abandon:  # the interruption surfaced as another error (a solver wrapped it): not the input's fault
                 self._requeue(name, claimed)
                 raise Requeue() from exc
-            return self._failed(name, claimed, batch.error_info(exc, self.host), sha, start)
+            return self._failed(name, claimed, batch.error_info(exc, self.host), sha, start, chash)
         finally:
             self._running = None
 
-    def _convert(self, item: Path, out: Path, sha: str, extra: dict[str, Any]) -> batch.Record:
+    def _convert(self, item: Path, out: Path, sha: str, extra: dict[str, Any], cfg: config.JobConfig) -> batch.Record:
         """``batch.convert`` here, or, with a time limit, in the worker process (killed past ``timeout``)."""
         if self.timeout is None:
-            return batch.convert(item, out, self.cfg, self.host, input_sha=sha, extra=extra)
+            return batch.convert(item, out, cfg, self.host, input_sha=sha, extra=extra)
         if self._worker is None:
             self._worker = batch.Worker()
         try:
-            return self._worker.run(batch.convert_job, (item.absolute(), out.absolute(), self.cfg, sha, extra), self.timeout)
+            return self._worker.run(batch.convert_job, (item.absolute(), out.absolute(), cfg, sha, extra), self.timeout)
         except (batch.JobTimeout, batch.WorkerLost):
             batch.clean_stale(self.outbox)  # the killed worker's staging folder
             raise
 
-    def _failed(self, name: str, claimed: list[Path], err: dict[str, Any], sha: str | None, start: float) -> batch.Record | None:
+    def _failed(self, name: str, claimed: list[Path], err: dict[str, Any], sha: str | None, start: float,
+                chash: str | None = None) -> batch.Record | None:
         """A deterministic failure is filed (and remembered); a transient one is retried with backoff."""
         if not err.get("transient"):
             self._retry.pop(name, None)
-            return self._fail(name, claimed, err, sha, start, f"{sha}:{self.cfg_hash}" if sha else None)
+            return self._fail(name, claimed, err, sha, start, f"{sha}:{chash or self.cfg_hash}" if sha else None)
         attempts = self._retry.get(name, (0, 0.0, {}))[0] + 1
         if attempts > self.retries:  # give up for now; not remembered, so the same content dropped again is tried again
             self._retry.pop(name, None)

@@ -59,3 +59,77 @@ def test_batch_json_summary(tmp_path: Path, capsys) -> None:  # noqa: ANN001 - p
     rc = cli.main(["batch", str(src), "--out", str(tmp_path / "out"), "--no-report", "--json", "-q"])
     again = json.loads(capsys.readouterr().out)
     assert again["counts"]["skipped"] == 1 and again["counts"]["done"] == 0
+
+
+def _mixed(tmp_path: Path) -> Path:
+    from emgpost.bagfixtures import write_demo
+    from emgpost.synth import experiment1_demo
+
+    src = tmp_path / "in"
+    (src / "cell2").mkdir(parents=True)
+    (src / "a.csv").write_bytes(EXAMPLE.read_bytes())
+    write_demo(experiment1_demo(duration=3.0, rate=50.0, seed=3), src / "cell2" / "b.bag", "ros1", sigma_type="none")
+    return src
+
+
+JOB = """
+rho_min = 0.004
+[[inputs]]
+glob = "cell2/*.bag"
+constraints = "box"
+[inputs.reader_options]
+pose_topic = "robot/pose"
+constant_sigma = 0.5
+"""
+
+
+def test_job_file_sections_fit_a_mixed_folder(tmp_path: Path, capsys) -> None:  # noqa: ANN001 - pytest fixture
+    src = _mixed(tmp_path)
+    job = tmp_path / "job.toml"
+    job.write_text(JOB)
+    rc = cli.main(["batch", str(src), "--out", str(tmp_path / "out"), "--no-report", "--config", str(job), "--json", "-q",
+                   "--set", "rho_max=0.03"])
+    doc = json.loads(capsys.readouterr().out)
+    assert rc == 0 and doc["counts"] == {"done": 2, "skipped": 0, "failed": 0}, doc
+    bag = json.loads((tmp_path / "out" / "cell2" / "b" / "manifest.json").read_text())
+    csv = json.loads((tmp_path / "out" / "a" / "manifest.json").read_text())
+    assert bag["options"]["reader_options"] == {"pose_topic": "robot/pose", "constant_sigma": 0.5}
+    assert bag["constraints"]["set"] == "box" and csv["constraints"]["set"] != "box" and not csv["options"].get("reader_options")
+    for m in (bag, csv):  # the file's top level and the command line hold for every input
+        assert m["options"]["rho_min"] == 0.004 and m["options"]["rho_max"] == 0.03
+    # the same reader options for every input (no section) fail the CSV, as the issue found
+    flat = tmp_path / "flat.toml"
+    flat.write_text("[reader_options]\npose_topic = \"robot/pose\"\nconstant_sigma = 0.5\n")
+    rc = cli.main(["batch", str(src), "--out", str(tmp_path / "out2"), "--no-report", "--config", str(flat), "--json", "-q"])
+    assert rc == 1 and json.loads(capsys.readouterr().out)["counts"]["failed"] == 1
+    # a bad key in a section is refused before anything is read
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[inputs]]\nglob = "*.bag"\nrho_mn = 0.002\n')
+    rc = cli.main(["batch", str(src), "--out", str(tmp_path / "out3"), "--no-report", "--config", str(bad)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "[[inputs]] #1 (*.bag)" in err and "did you mean 'rho_min'" in err and not (tmp_path / "out3").exists()
+
+
+def test_watch_applies_the_matching_section(tmp_path: Path) -> None:
+    from emgpost import config, service
+    from emgpost.plugins import load
+
+    job = tmp_path / "job.toml"
+    job.write_text(JOB.replace("cell2/*.bag", "*.bag"))
+    host = load()
+    log = (tmp_path / "log.jsonl").open("w", encoding="utf-8")
+    s = service.Service(tmp_path / "inbox", tmp_path / "outbox", config.load(job, {"report": False}, host=host), host,
+                        settle=0.0, log=log, timeout=None)
+    try:
+        s.start()
+        src = _mixed(tmp_path)
+        for p in (src / "a.csv", src / "cell2" / "b.bag"):
+            p.rename(s.inbox / p.name)
+        s.poll_once()
+        recs = s.poll_once()
+    finally:
+        s.close()
+        log.close()
+    assert sorted(r.status for r in recs) == ["done", "done"], [r.error for r in recs]
+    bag = json.loads((s.outbox / "b" / "manifest.json").read_text())
+    assert bag["options"]["reader_options"]["pose_topic"] == "robot/pose" and bag["constraints"]["set"] == "box"
