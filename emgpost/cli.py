@@ -326,9 +326,36 @@ def _table(rows: list[tuple[str, ...]]) -> None:
         click.echo("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)) + "  " + r[-1])
 
 
+def _set_verbosity(ctx: click.Context, param: click.Parameter, value: Any) -> None:
+    """-v: emgpost's INFO messages (-vv: DEBUG); -q: errors only. The command's own output is not affected."""
+    if not value:
+        return
+    level = logging.ERROR if param.name == "quiet_logs" or param.name == "quiet" else (logging.INFO if value == 1 else logging.DEBUG)
+    logging.getLogger("emgpost").setLevel(level)
+
+
+def add_verbosity(group: click.Group) -> None:
+    """-v/--verbose and -q/--quiet on every command, plugin commands included (those that have -q keep theirs)."""
+    for cmd in list(group.commands.values()):
+        if isinstance(cmd, click.Group):
+            add_verbosity(cmd)
+        names = {o for p in cmd.params for o in getattr(p, "opts", [])}
+        if "-v" not in names and "--verbose" not in names:
+            cmd.params.append(click.Option(["--verbose", "-v"], count=True, expose_value=False, is_eager=True,
+                                           callback=_set_verbosity, help="More messages: -v info, -vv debug."))
+        if "-q" not in names and "--quiet" not in names:
+            cmd.params.append(click.Option(["--quiet", "-q", "quiet_logs"], is_flag=True, expose_value=False, is_eager=True,
+                                           callback=_set_verbosity, help="Errors only: no warnings or notes on stderr."))
+        else:  # the command's own -q (progress) also lowers the log level
+            for p in cmd.params:
+                if "-q" in getattr(p, "opts", []) and isinstance(p, click.Option) and p.callback is None:
+                    p.callback = lambda ctx, param, value: (_set_verbosity(ctx, param, value), value)[1]
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point: runs the CLI and turns every error into a message and an exit status."""
     logging.basicConfig(level=logging.WARNING, format="emgpost: %(message)s")
+    logging.getLogger("emgpost").setLevel(logging.NOTSET)  # -v/-q of an earlier call in this process do not stick
     args = list(argv if argv is not None else sys.argv[1:])
     debug = "--debug" in args
     global _HOST, _LOAD
@@ -341,6 +368,7 @@ def main(argv: list[str] | None = None) -> int:
             h.hook.register_commands(cli=cli)
         except Exception as exc:  # a plugin's command must not break the CLI
             click.echo(f"warning: a plugin's register_commands failed: {exc}", err=True)
+        add_verbosity(cli)
         rv = cli.main(args=argv, prog_name="emgpost", standalone_mode=False)
         return int(rv) if isinstance(rv, int) else 0
     except click.exceptions.Exit as exc:

@@ -157,3 +157,52 @@ def test_joint_margins_are_radians_not_mm(tmp_path: Path, capsys: pytest.Capture
                                  "constant_sigma=0.5"])
     assert rc == 0 and re.search(r"worst margin \d+\.\d{4} mrad \(verified\)", out) and " mm " not in out, out
     assert manifest.margin_text(0.0012, "joint") == "1.2000 mrad" and manifest.margin_text(0.0012, "cartesian") == "1.2000 mm"
+
+
+def _commands() -> list[list[str]]:
+    import click
+
+    from emgpost import cli
+
+    cli.main(["--help"])  # registers plugin commands and the verbosity options, as every invocation does
+    out = []
+
+    def walk(group: click.Group, path: list[str]) -> None:
+        for name, cmd in group.commands.items():
+            out.append([*path, name])
+            if isinstance(cmd, click.Group):
+                walk(cmd, [*path, name])
+
+    walk(cli.cli, [])
+    return out
+
+
+def test_every_command_takes_verbose_and_quiet(capsys: pytest.CaptureFixture[str]) -> None:
+    from emgpost import cli
+
+    cmds = _commands()
+    assert {"run", "batch", "watch", "plugins", "backends", "config"} <= {c[0] for c in cmds}
+    for cmd in cmds:
+        for flag in ("-v", "-vv", "-q", "--verbose", "--quiet"):
+            assert cli.main([*cmd, flag, "--help"]) == 0, (cmd, flag, capsys.readouterr())
+    capsys.readouterr()
+
+
+def test_verbosity_changes_what_is_logged(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A bag with no σ: -q hides the note lines of the stiffness stage and the progress; -v adds emgpost's INFO messages."""
+    import logging
+
+    from emgpost import cli
+
+    bag = write_demo(experiment1_demo(duration=3.0, rate=50.0, seed=1), tmp_path / "n.bag", "ros1", sigma_type="none")
+    args = ["run", str(bag), "--reader-option", "constant_sigma=0.5"]
+    assert cli.main([*args, "--out", str(tmp_path / "a"), "-q"]) == 0
+    quiet = capsys.readouterr()
+    assert quiet.err == "" and "(verified)" in quiet.out
+    logging.getLogger("emgpost.test").info("an info line")  # nothing shown at the default level
+    assert capsys.readouterr().err == ""
+    assert cli.main(["plugins", "-v"]) == 0
+    assert logging.getLogger("emgpost").getEffectiveLevel() == logging.INFO
+    assert cli.main(["plugins", "-vv"]) == 0 and logging.getLogger("emgpost").getEffectiveLevel() == logging.DEBUG
+    assert cli.main(["plugins"]) == 0 and logging.getLogger("emgpost").getEffectiveLevel() == logging.WARNING
+    capsys.readouterr()
