@@ -58,6 +58,13 @@ Options (all optional; CLI ``--reader-option KEY=VALUE``):
     A separate file with the MVC calibration (path, relative to the
     recording's folder): an EMG CSV (``t,emg0,..``) or a bag / MCAP file whose
     ``mvc_topic`` (or single MVC / EMG topic) holds it.
+``frame_id``
+    The frame the pose is in, for exporters that write one (``ros2-mcap``):
+    default the pose's own ``header.frame_id`` (``frame_id`` of a Foxglove
+    pose, the parent frame of a TF), recorded as ``meta["frame_id"]``.
+
+The demonstration's ``meta["t0_ns"]`` is the first pose stamp (ns, on the
+clock ``time_source`` chose): t = 0 there.
 """
 
 from __future__ import annotations
@@ -87,7 +94,7 @@ OPTION_KEYS = frozenset({
     "pose_topic", "pose_field", "tf_child_frame", "tf_parent_frame", "joints", "time_source",
     "sigma_topic", "sigma_field", "constant_sigma", "sigma_bridge",
     "emg_topic", "emg_field", "emg_channels", "emg_samples_per_message", "emg_rate", "emg_layout",
-    "emg_stamp", "emg_scale", "emg_time_source", "mvc_topic", "mvc",
+    "emg_stamp", "emg_scale", "emg_time_source", "mvc_topic", "mvc", "frame_id",
 })
 
 # Pose types: (stamp path or None, position path, orientation path).
@@ -500,6 +507,7 @@ class Options:
     mvc_topic: str | None = None
     mvc_file: str | None = None
     emg_time_source: str | None = None
+    frame_id: str | None = None
 
 
 def parse_options(path: Path, options: Mapping[str, Any]) -> Options:
@@ -548,6 +556,7 @@ def parse_options(path: Path, options: Mapping[str, Any]) -> Options:
         o.sigma_bridge = bridge
     o.emg_topic, o.mvc_topic = optional_topic("emg_topic"), optional_topic("mvc_topic")
     o.mvc_file = text("mvc") or None
+    o.frame_id = text("frame_id") or None
     o.emg_time_source = text("emg_time_source")
     if o.emg_time_source is not None and o.emg_time_source not in ("header", "log"):
         raise InputError(f"{path}: reader option emg_time_source={o.emg_time_source!r}; valid: header, log")
@@ -631,6 +640,7 @@ class PoseSeries:
     quat: np.ndarray | None
     time_source: str
     notes: list[str]
+    frame_id: str | None = None  # the frame the pose is in, when the message says
 
 
 def _times(path: Path, cols: Columns, stamp: str | None, o: Options, what: str) -> tuple[np.ndarray, str, list[str]]:
@@ -793,7 +803,8 @@ def _tf(path: Path, cols: Columns, o: Options) -> PoseSeries:
     v = np.array([r[2] for r in data], dtype=np.float64)
     src = "log" if o.time_source == "log" or np.all(header == 0) else "header"
     notes = [f"pose from TF {chosen[0][0]} -> {chosen[0][1]} on {ms.topic} (that transform only; no chain is composed)"]
-    return PoseSeries(header if src == "header" else log, v[:, :3], ("x", "y", "z"), "cartesian", v[:, 3:], src, notes)
+    return PoseSeries(header if src == "header" else log, v[:, :3], ("x", "y", "z"), "cartesian", v[:, 3:], src, notes,
+                      frame_id=chosen[0][0] or None)
 
 
 def _joint(path: Path, cols: Columns, o: Options, stamp: str | None, prefix: str) -> PoseSeries:
@@ -817,6 +828,25 @@ def _joint(path: Path, cols: Columns, o: Options, stamp: str | None, prefix: str
         q[i] = pos[[idx[n] for n in want]]
     notes.append(f"joint demonstration from {ms.topic}: {len(want)} joints ({', '.join(want)}), radians/metres as recorded")
     return PoseSeries(t, q, tuple(want), "joint", None, src, notes)
+
+
+def pose_frame(cols: Columns, pose: PoseSeries, o: Options) -> tuple[str | None, str]:
+    """The pose's frame id (input text: kept as data) and where it came from."""
+    if o.frame_id:
+        return o.frame_id, "reader option frame_id"
+    if pose.frame_id:
+        return pose.frame_id, f"TF parent frame on {cols.ms.topic}"
+    pf = f"{o.pose_field}." if o.pose_field else ""
+    for p in (f"{pf}header.frame_id", "header.frame_id", f"{pf}frame_id", "frame_id"):
+        try:
+            value = resolve(cols.first, p)
+        except (AttributeError, KeyError, IndexError, TypeError, InputError):
+            continue
+        if isinstance(value, bytes):
+            value = value.decode("utf-8", "replace")
+        if isinstance(value, str) and value.strip():
+            return value.strip(), f"{p} of the first message on {cols.ms.topic}"
+    return None, ""
 
 
 def stamp_path(cols: Columns) -> str | None:
@@ -1020,6 +1050,9 @@ def build(source: Source, options: Mapping[str, Any], reader: str,
     meta["topics"]["pose"] = {"topic": pose_topic, "type": pose_ms.msgtype, "time_source": pose.time_source,
                               "messages": len(pose_ms.raws), "decoder": pcols.decoder}
     meta["t0_ns"] = t0
+    frame, frame_src = pose_frame(pcols, pose, o)
+    if frame:
+        meta["frame_id"], meta["frame_id_source"] = frame, frame_src
 
     sigma = None
     if o.constant_sigma is not None:

@@ -20,7 +20,9 @@ and the manifest's ``stiffness.unknown_intervals`` name the rows' times and
 the reason (``inf`` is an error). The column is on the pose clock, so there
 are no σ gaps to bridge.
 Columns may come in any order; extra columns are ignored and listed in the
-manifest.
+manifest. The reader option ``frame_id`` names the frame the positions are in
+(``meta["frame_id"]``, for exporters that write one, e.g. ``ros2-mcap``); a
+CSV has no clock, so there is no ``meta["t0_ns"]``.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ POSITION = ("x", "y", "z")
 QUATERNION = ("qx", "qy", "qz", "qw")
 EMG_RE = re.compile(r"^emg(\d+)$")
 MIN_SAMPLES = 4  # a cubic B-spline with N >= 3 needs N + 1 <= n + 1 samples
-OPTIONS = ("emg", "mvc", "emg_scale")
+OPTIONS = ("emg", "mvc", "emg_scale", "frame_id")
 
 
 def emg_columns(header: list[str]) -> list[str]:
@@ -91,6 +93,9 @@ class CsvReader:
         if unknown:
             raise UsageError(f"csv reader: unknown option(s) {', '.join(unknown)}; valid: {', '.join(OPTIONS)}")
         scale = float(options.get("emg_scale", 1.0))
+        frame = options.get("frame_id")
+        if frame is not None and (not isinstance(frame, str) or not frame.strip() or not frame.isprintable()):
+            raise UsageError(f"csv reader: frame_id must be a non-empty printable string, got {frame!r}")
         lines, header, header_at = read_header(path, "t,x,y,z,sigma")
         missing = [c for c in ("t", *POSITION) if c not in header]
         if missing:
@@ -159,6 +164,7 @@ class CsvReader:
                 "emg_file": str(emg_path) if emg_path else None,
                 "mvc_file": str(mvc_path) if mvc_path else None,
                 "units": {"t": "s", "x": "m", "y": "m", "z": "m", "sigma": "1", "emg": f"mV (x {scale:g})"},
+                **({"frame_id": frame.strip(), "frame_id_source": "reader option frame_id"} if frame is not None else {}),
             },
         )
 

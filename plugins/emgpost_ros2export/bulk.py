@@ -1,0 +1,179 @@
+"""Many messages into a rosbags rosbag2 Writer at once, in time order.
+
+``Writer.write`` costs about 20 µs a message (a BytesIO record per message in
+MCAP, one ``INSERT`` per message in sqlite3): a minute for 3 million messages.
+Here the time series go in as rows: at every sample time one message per
+topic, all with the same stamp, topics in a fixed order. For MCAP the chunk
+records (message records and message indexes) are built with numpy, one chunk
+of about 1 MiB at a time; for sqlite3 the rows go in with one
+``executemany``. Both feed the writer's own storage object, so the schemas,
+channels, summary, statistics and ``metadata.yaml`` are rosbags' own. The
+storage internals used are rosbags 0.11's (pinned in pyproject); when they
+are not there, every message goes through ``Writer.write``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from io import BytesIO
+from typing import Any
+
+import numpy as np
+
+CHUNK_BYTES = 1 << 20  # as rosbags: a chunk is closed after 1 MiB
+
+
+def _mcap_ready(storage: Any) -> bool:
+    chunk = getattr(storage, "chunk", None)
+    return all(hasattr(storage, a) for a in ("close_chunk", "channel_stats", "message_start_time", "message_end_time", "chunks",
+                                              "compressor", "compression", "bio")) and \
+        all(hasattr(chunk, a) for a in ("bio", "msgs", "message_start_time", "message_end_time"))
+
+
+def _sqlite_ready(storage: Any) -> bool:
+    return hasattr(storage, "cursor") and hasattr(storage, "conn")
+
+
+def write_rows(writer: Any, conns: Sequence[Any], stamps: np.ndarray, payloads: Sequence[np.ndarray]) -> str:
+    """Write message ``k`` of row ``i`` (``payloads[k][i]``) on ``conns[k]`` at ``stamps[i]`` ns, row by row.
+
+    Returns how: "mcap-chunks", "sqlite-executemany" or "per-message".
+    """
+    stamps = np.asarray(stamps, dtype=np.int64)
+    n = int(stamps.size)
+    if n == 0:
+        return "none"
+    if n > 1 and np.any(np.diff(stamps) < 0):
+        raise ValueError("stamps must not decrease")
+    storage = getattr(writer, "storage", None)
+    name = type(storage).__name__
+    bookkeeping = all(hasattr(writer, a) for a in ("counts", "min_timestamp", "max_timestamp"))
+    if bookkeeping and name == "McapWriter" and _mcap_ready(storage):
+        _mcap(storage, conns, stamps, payloads)
+        how = "mcap-chunks"
+    elif bookkeeping and name == "Sqlite3Writer" and _sqlite_ready(storage) and \
+            getattr(writer, "compression_mode", None) is not None and writer.compression_mode.name != "MESSAGE":
+        _sqlite(storage, conns, stamps, payloads)
+        how = "sqlite-executemany"
+    else:
+        for i in range(n):
+            for conn, p in zip(conns, payloads, strict=True):
+                writer.write(conn, int(stamps[i]), p[i].tobytes())
+        return "per-message"
+    for conn in conns:
+        writer.counts[conn.id] += n
+    writer.min_timestamp = min(writer.min_timestamp, int(stamps[0]))
+    writer.max_timestamp = max(writer.max_timestamp, int(stamps[-1]))
+    return how
+
+
+def _sqlite(storage: Any, conns: Sequence[Any], stamps: np.ndarray, payloads: Sequence[np.ndarray]) -> None:
+    ids = [c.id for c in conns]
+    ts = stamps.tolist()
+
+    def rows() -> Any:
+        for i, t in enumerate(ts):
+            for cid, p in zip(ids, payloads, strict=True):
+                yield cid, t, p[i].tobytes()
+
+    storage.cursor.executemany("INSERT INTO messages (topic_id, timestamp, data) VALUES(?, ?, ?)", rows())
+
+
+def _u64(x: int) -> bytes:
+    return int(x).to_bytes(8, "little")
+
+
+def _mcap(st: Any, conns: Sequence[Any], stamps: np.ndarray, payloads: Sequence[np.ndarray]) -> None:
+    n = stamps.size
+    # one row = one Message record (opcode 0x05) per topic: u8 op, u64 len, u16 channel, u32 sequence,
+    # u64 log time, u64 publish time, payload
+    sizes = [31 + p.shape[1] for p in payloads]
+    row = sum(sizes)
+    offs = np.cumsum([0, *sizes[:-1]])
+    tpl = np.zeros(row, dtype=np.uint8)
+    for conn, p, off in zip(conns, payloads, offs, strict=True):
+        tpl[off] = 0x05
+        tpl[off + 1 : off + 9] = np.frombuffer(_u64(22 + p.shape[1]), dtype=np.uint8)
+        tpl[off + 9 : off + 11] = np.frombuffer(int(conn.id).to_bytes(2, "little"), dtype=np.uint8)
+    per_chunk = max(1, CHUNK_BYTES // row)
+    for b0 in range(0, n, per_chunk):
+        b1 = min(n, b0 + per_chunk)
+        m = b1 - b0
+        arr = np.empty((m, row), dtype=np.uint8)
+        arr[:] = tpl
+        t8 = np.ascontiguousarray(stamps[b0:b1], dtype="<u8").view(np.uint8).reshape(m, 8)
+        for p, off in zip(payloads, offs, strict=True):
+            arr[:, off + 15 : off + 23] = t8
+            arr[:, off + 23 : off + 31] = t8
+            arr[:, off + 31 : off + 31 + p.shape[1]] = p[b0:b1]
+        ch = st.chunk
+        base = ch.bio.tell()
+        ch.bio.write(arr.data)
+        ch.message_start_time = min(ch.message_start_time, int(stamps[b0]))
+        ch.message_end_time = max(ch.message_end_time, int(stamps[b1 - 1]))
+        st.message_start_time = min(st.message_start_time, int(stamps[b0]))
+        st.message_end_time = max(st.message_end_time, int(stamps[b1 - 1]))
+        rel = base + np.arange(m, dtype=np.int64) * row
+        for conn, off in zip(conns, offs, strict=True):
+            st.channel_stats[conn.id] += m
+            # the message index of the chunk: (log time, offset) pairs, kept as one array per channel
+            idx = np.empty((m, 2), dtype="<u8")
+            idx[:, 0] = stamps[b0:b1]
+            idx[:, 1] = rel + off
+            ch.msgs[conn.id].append(_Index(idx))
+        _close_chunk(st)
+
+
+class _Index:
+    """A block of (log time, offset) pairs of one channel in the pending chunk."""
+
+    __slots__ = ("pairs",)
+
+    def __init__(self, pairs: np.ndarray) -> None:
+        self.pairs = pairs
+
+
+def _close_chunk(st: Any) -> None:
+    """rosbags' ``McapWriter.close_chunk`` with the message index written from arrays (same records)."""
+    from rosbags.rosbag2.storage_mcap import PendingChunk, write_record, write_string, write_uint16, write_uint32, write_uint64
+
+    ch = st.chunk
+    rec = BytesIO()
+    write_uint64(rec, ch.message_start_time)
+    write_uint64(rec, ch.message_end_time)
+    write_uint64(rec, ch.bio.tell())
+    write_uint32(rec, 0)
+    compressed = st.compressor(ch.bio.getvalue())
+    write_string(rec, st.compression)
+    write_uint64(rec, len(compressed))
+    rec.write(compressed)
+    chunk_start = st.bio.tell()
+    write_record(st.bio, 0x06, rec)
+    chunk_end = st.bio.tell()
+
+    offsets: list[tuple[int, int]] = []
+    for cid, entries in ch.msgs.items():
+        offsets.append((cid, st.bio.tell()))
+        blocks = [e.pairs if isinstance(e, _Index) else np.array([e], dtype="<u8") for e in entries]
+        pairs = np.concatenate(blocks) if blocks else np.zeros((0, 2), dtype="<u8")
+        rec = BytesIO()
+        write_uint16(rec, cid)
+        write_uint32(rec, pairs.shape[0] * 16)
+        rec.write(np.ascontiguousarray(pairs, dtype="<u8").tobytes())
+        write_record(st.bio, 0x07, rec)
+
+    rec = BytesIO()
+    write_uint64(rec, ch.message_start_time)
+    write_uint64(rec, ch.message_end_time)
+    write_uint64(rec, chunk_start)
+    write_uint64(rec, chunk_end - chunk_start)
+    write_uint32(rec, len(offsets) * 10)
+    for cid, offset in offsets:
+        write_uint16(rec, cid)
+        write_uint64(rec, offset)
+    write_uint64(rec, st.bio.tell() - chunk_end)
+    write_string(rec, st.compression)
+    write_uint64(rec, len(compressed))
+    write_uint64(rec, ch.bio.tell())
+    st.chunks.append(rec)
+    st.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), type(ch.msgs)(list))
