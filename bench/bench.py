@@ -285,19 +285,23 @@ def bench_run(repeat: int, long: float = 0.0, bag: Path | None = None) -> dict[s
         res: dict[str, Any] = {
             "wall_s": statistics.median(walls), "startup_imports_s": statistics.median(startup),
             "beyond_startup_s": statistics.median(walls) - statistics.median(startup), "stages_s": stage,
-            "job_s_min": min(s["total"] for s in stages), "peak_rss_mb": max(peaks),
+            "job_s_min": min(s["total"] for s in stages), "peak_rss_mb": max(peaks), "wall_s_min": min(walls),
             "modules_imported": len(json.loads(mods.read_text())),
             "samples": 60_001, "emg_channels": 8, "exports": ["spline-json", "samples-csv"],
         }
         if long > 0:
             lbag = _demo_bag(long, Path(tmp))
-            runs = [_timed_run(lbag, Path(tmp) / f"long{i}", []) for i in range(max(1, repeat // 2))]
+            runs = [_timed_run(lbag, Path(tmp) / f"long{i}", []) for i in range(2)]
             best = min(runs, key=lambda r: r[2]["total"])
             paper = _timed_run(lbag, Path(tmp) / "long-paper", ["--lambda", "1e-5"])
             res["long"] = {
                 "duration_s": long, "wall_s": min(r[0] for r in runs), "job_s_min": best[2]["total"], "stages_s": best[2],
                 "peak_rss_mb": max(r[1] for r in runs), "N": best[3]["search"]["N"], "lambda": best[3]["smoothing"]["lambda"],
                 "mu_s4": best[3]["smoothing"]["mu_s4"], "ratio_to_60s": best[2]["total"] / res["job_s_min"],
+                # the same work without the imports a stage makes on first use (scipy.signal, a solver, …): both runs'
+                # wall time beyond the start-up-and-imports floor
+                "beyond_startup_s": min(r[0] for r in runs) - res["startup_imports_s"],
+                "ratio_beyond_startup": (min(r[0] for r in runs) - res["startup_imports_s"]) / (min(walls) - res["startup_imports_s"]),
                 "paper_lambda": {"wall_s": paper[0], "job_s": paper[2]["total"], "stages_s": paper[2], "peak_rss_mb": paper[1]},
             }
         return res
@@ -407,10 +411,11 @@ def main() -> None:
         has_cvxpy = False
     print(f"allocator: {'glibc thresholds raised (emgpost.allocator)' if tuned else 'system default'}; "
           f"cvxpy baseline: {'yes' if has_cvxpy else 'not installed (pip install -e .[bench])'}")
-    print("times in ms (median); fit = search + solve + verify; full = every sample's rows handed to the same backend;")
-    print("cvxpy = the same problem in cvxpy on Clarabel (clarabel rows); ΔN = default N - linear N;")
-    print("rnd/it = working-set rounds / solver iterations in all; J1, J2 and peak memory per case are in --json")
-    print(HEADER, flush=True)
+    if not args.no_fit:
+        print("times in ms (median); fit = search + solve + verify; full = every sample's rows handed to the same backend;")
+        print("cvxpy = the same problem in cvxpy on Clarabel (clarabel rows); ΔN = default N - linear N;")
+        print("rnd/it = working-set rounds / solver iterations in all; J1, J2 and peak memory per case are in --json")
+        print(HEADER, flush=True)
     rows: list[dict[str, Any]] = []
     base = _strip(_strip(_strip(sys.argv[1:], "--json"), "--constraints"), "--solvers")
     for d in ([] if args.no_fit else args.durations):
@@ -440,6 +445,9 @@ def main() -> None:
                   f"(target < 10x) for {lg['duration_s'] / 60:g}x the samples; {lg['wall_s']:.2f} s wall; "
                   f"peak {lg['peak_rss_mb']:.0f} MB (target < 500 MB; 60 s: {run['peak_rss_mb']:.0f} MB)")
             print(f"  stages (ms, best run): {stages}")
+            print(f"  wall beyond start-up and imports (both runs' lazy imports taken out): {lg['beyond_startup_s']:.2f} s "
+                  f"against {run['wall_s_min'] - run['startup_imports_s']:.2f} s at 60 s (best walls): "
+                  f"{lg['ratio_beyond_startup']:.1f}x")
             print(f"  baseline, same demo with the paper's fixed λ = 1e-5 (the old default): job {pp['job_s']:.2f} s "
                   f"(solve {pp['stages_s']['solve']:.2f} s against {lg['stages_s']['solve']:.2f} s), peak {pp['peak_rss_mb']:.0f} MB")
     if not (args.no_exporters or args.no_run):
