@@ -201,6 +201,21 @@ def test_ros1_bag_default_rate_and_frame_options(rhost: plugins.Host, tmp_path: 
         np.testing.assert_array_equal([xyz(m.pose.position) for _, m in per["/emgpost/pose"]], traj.position(t))
 
 
+def test_cli_run_bag_to_both_bags(tmp_path: Path) -> None:
+    """``emgpost run BAG -e ros2-mcap,ros2-bag --reader-option frame_id=...`` as a user types it."""
+    from emgpost import cli
+
+    demo = experiment1_demo(duration=2.0, rate=200.0, seed=1)
+    src = bagfixtures.write_demo(demo, tmp_path / "demo.bag", "ros1")
+    out = tmp_path / "out"
+    assert cli.main(["run", str(src), "--out", str(out), "-e", "ros2-mcap,ros2-bag", "--reader-option", "frame_id=panda_link0", "-q"]) == 0
+    stamps = bagfixtures.START_NS + np.round(demo.t * 1e9).astype(np.int64)  # at the demo's own rate: its own sample times
+    for per, order in (read_mcap(out / "demo_ros2_mcap" / "demo_ros2_mcap.mcap"), read_rosbags(out / "demo_ros2_bag")):
+        check_clock(per, order, SERIES_CART, stamps)
+        assert {m.header.frame_id for _, m in per["/emgpost/twist"]} == {"panda_link0"}
+        assert len(per["/emgpost/path"][0][1].poses) == demo.t.size == 400
+
+
 def test_csv_has_no_clock_and_start_time(rhost: plugins.Host, tmp_path: Path) -> None:
     out = tmp_path / "o"
     run(rhost, EXAMPLE, out, ("ros2-mcap",), **{"*": {"rate": 50.0}})

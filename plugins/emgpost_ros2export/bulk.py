@@ -6,8 +6,9 @@ Here the time series go in as rows: at every sample time one message per
 topic, all with the same stamp, topics in a fixed order. For MCAP the chunk
 records (message records and message indexes) are built with numpy, one chunk
 of about 1 MiB at a time; for sqlite3 the rows go in with one
-``executemany``. Both feed the writer's own storage object, so the schemas,
-channels, summary, statistics and ``metadata.yaml`` are rosbags' own. The
+``executemany`` of multi-row ``INSERT`` statements, in the same order. Both
+feed the writer's own storage object, so the schemas, channels, summary,
+statistics and ``metadata.yaml`` are rosbags' own. The
 storage internals used are rosbags 0.11's (pinned in pyproject); when they
 are not there, every message goes through ``Writer.write``.
 """
@@ -67,16 +68,29 @@ def write_rows(writer: Any, conns: Sequence[Any], stamps: np.ndarray, payloads: 
     return how
 
 
+SQLITE_ROWS = 64  # rows per INSERT statement: about 1.5 times faster than one row per statement
+
+
 def _sqlite(storage: Any, conns: Sequence[Any], stamps: np.ndarray, payloads: Sequence[np.ndarray]) -> None:
     ids = [c.id for c in conns]
     ts = stamps.tolist()
+    k = len(ids)
 
-    def rows() -> Any:
-        for i, t in enumerate(ts):
+    def params(i0: int, i1: int) -> list[Any]:
+        out: list[Any] = []
+        for i in range(i0, i1):
+            t = ts[i]
             for cid, p in zip(ids, payloads, strict=True):
-                yield cid, t, p[i].tobytes()
+                out += (cid, t, p[i].tobytes())
+        return out
 
-    storage.cursor.executemany("INSERT INTO messages (topic_id, timestamp, data) VALUES(?, ?, ?)", rows())
+    per = max(1, SQLITE_ROWS // k)  # sample rows per statement (k messages each)
+    full = (len(ts) // per) * per
+    many = "INSERT INTO messages (topic_id, timestamp, data) VALUES" + ",".join(["(?, ?, ?)"] * (per * k))
+    storage.cursor.executemany(many, (params(i, i + per) for i in range(0, full, per)))
+    if full < len(ts):
+        one = "INSERT INTO messages (topic_id, timestamp, data) VALUES" + ",".join(["(?, ?, ?)"] * ((len(ts) - full) * k))
+        storage.cursor.execute(one, params(full, len(ts)))
 
 
 def _u64(x: int) -> bytes:
