@@ -386,6 +386,18 @@ def test_bad_frame_id(rhost: plugins.Host, tmp_path: Path, frame: object) -> Non
         run(rhost, EXAMPLE, tmp_path / "o", ("ros2-mcap",), **{"ros2-mcap": {"frame_id": frame}})
 
 
+@pytest.mark.parametrize(("given", "frame"), [("/odom", "odom"), ("tool0 ", "tool0 "), ("a\nb", "base"), ("x" * 300, "base"), (7, "base")])
+def test_frame_from_the_input(given: object, frame: str) -> None:
+    """The input's frame id is data: a ROS 1 leading slash goes, an unprintable or overlong one falls back to base."""
+    import dataclasses
+
+    traj = joint_trajectory()
+    traj = dataclasses.replace(traj, demo=dataclasses.replace(traj.demo, meta={"frame_id": given, "frame_id_source": "test"}))
+    got, why = emgpost_ros2export.frame_of(traj, {}, "ros2-mcap")
+    assert got == frame
+    assert (why == "test") == (frame != "base") and (frame != "base" or "frame" in why)
+
+
 def test_missing_output_and_clash(tmp_path: Path) -> None:
     traj = joint_trajectory()
     with pytest.raises(ExportError, match="does not exist"):

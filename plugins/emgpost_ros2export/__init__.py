@@ -120,13 +120,15 @@ def frame_of(traj: Trajectory, options: Mapping[str, Any], who: str) -> tuple[st
         if not _good_frame(frame):
             raise UsageError(f"{who}: frame_id must be a non-empty printable string of at most {MAX_FRAME} characters, "
                              f"got {frame!r}")
-        return str(frame), f"exporter option frame_id"
+        return str(frame), "exporter option frame_id"
     meta = traj.demo.meta if isinstance(traj.demo.meta, dict) else {}
     given = meta.get("frame_id")
     if isinstance(given, str):
         given = given.lstrip("/")  # tf2 in ROS 2 refuses frame ids with a leading slash (ROS 1 style)
         if _good_frame(given):
             return given, str(meta.get("frame_id_source") or "the input")
+        return DEFAULT_FRAME, (f"default: the input's frame id is not a printable string of 1 to {MAX_FRAME} "
+                               "characters; set the option frame_id")
     return DEFAULT_FRAME, "default (the input names no frame)"
 
 
