@@ -80,8 +80,6 @@ def test_every_plugin_is_registered_without_its_heavy_imports() -> None:
     assert {"krl", "rapid", "urscript", "fmu2", "ros2-mcap", "poses-csv", "spline-json"} <= set(host.registry.exporters)
 
 
-@pytest.mark.xfail(reason="plugins/emgpost_constraints/cylinder.py imports scipy.ndimage at the top (owned elsewhere)",
-                   strict=False)
 def test_constraint_sets_register_without_scipy_ndimage() -> None:
     assert loaded([["plugins"]], names=ELSEWHERE) == []
 

@@ -17,7 +17,6 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from scipy.ndimage import uniform_filter1d
 
 from emgpost.bounds import ToleranceBound, cylinder_bound
 from emgpost.errors import UsageError
@@ -31,6 +30,8 @@ def robust_tangent(t: FloatArray, q: FloatArray, window: float) -> tuple[FloatAr
     """Unit tangent (n, 3) and smoothed speed (n,) [m/s] of the demonstrated path."""
     dt = float(np.median(np.diff(t)))
     size = max(1, int(round(window / dt)))
+    from scipy.ndimage import uniform_filter1d  # when the rows are built, not when the plugin registers (start-up)
+
     smooth = uniform_filter1d(uniform_filter1d(q, size, axis=0, mode="nearest"), size, axis=0, mode="nearest")
     vel = np.gradient(smooth, t, axis=0)
     speed = np.linalg.norm(vel, axis=1)

@@ -34,7 +34,10 @@ class ProxsuiteSolver:
         a_eq, b_eq, g, h = linear_rows(problem)
         n = problem.n_var
         qp = proxsuite.proxqp.sparse.QP(n, a_eq.shape[0], g.shape[0])
-        apply_settings(qp.settings, {**DEFAULT_OPTIONS, **options}, "proxsuite")
+        # Its "Automatic" backend picks the matrix-free one on these problems, ~10x slower per solve here than the
+        # sparse Cholesky factorisation (54 s against 23 s for the tight-rho 60 s ball fit's cut rounds)
+        backend = {"sparse_backend": proxsuite.proxqp.SparseBackend.SparseCholesky}
+        apply_settings(qp.settings, {**DEFAULT_OPTIONS, **backend, **options}, "proxsuite")
         warm = x0 is not None
         if warm:
             qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
