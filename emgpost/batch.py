@@ -19,6 +19,7 @@ process that dies with its parent and is killed past ``timeout`` seconds.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import hashlib
 import json
@@ -456,12 +457,27 @@ def die_with_parent() -> None:
             pass
 
 
+# What a job imports on first use (the CLI and the plugins defer them for start-up): a worker imports them
+# before it says it is ready, so a job's time limit measures the job, not the interpreter's imports.
+WARM_UP = ("emgpost.fit", "emgpost.verify", "emgpost.timelaw", "emgpost.metrics", "emgpost.emg", "emgpost.export.program",
+           "scipy.signal", "scipy.interpolate", "scipy.spatial", "clarabel")
+
+
+def _warm_up() -> None:
+    import importlib
+
+    for name in WARM_UP:
+        with contextlib.suppress(ImportError):
+            importlib.import_module(name)
+
+
 def _worker_main(rx: Any, tx: Any, parent: int) -> None:
     die_with_parent()
     if os.getppid() != parent:  # the parent died before the death signal was armed
         os._exit(0)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what a Ctrl-C means
     _worker_host()  # plugins loaded before the first job's clock starts
+    _warm_up()
     try:
         tx.send(("ready", os.getpid()))
     except (OSError, ValueError):
