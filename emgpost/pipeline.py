@@ -626,6 +626,7 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
         q_ref=q_ref if ori else None, orientation_tolerance=otol.rho if ori else None,
         constraints=exact_rows, safety=opts.safety, orientation_constraints=ori_exact if ori else (),
         orientation_target=rpy if ori else None, program_share=share,
+        sigma=np.where(sig.known, sig.sigma, np.nan),  # from a column, a topic or the sEMG chain alike
     )
     rate = (demo.n - 1) / demo.duration
     _update(say, None, "metrics before and after")

@@ -45,9 +45,10 @@ class Trajectory:
     orientation_constraints: tuple[ConeBlock, ...] = ()  # box rows of the local RPY, against orientation_target
     orientation_target: FloatArray | None = None  # (n, 3) the demonstration's local roll-pitch-yaw [rad]
     program_share: float = 0.0  # β: the fit was held to (1 - β) of every tolerance, the programs get the rest
+    sigma: FloatArray | None = None  # (n,) the stiffness σ of each demonstration sample the job used, NaN where unknown
 
     def __post_init__(self) -> None:
-        freeze(self, "u", "q_ref", "orientation_tolerance", "orientation_target")
+        freeze(self, "u", "q_ref", "orientation_tolerance", "orientation_target", "sigma")
         if self.law is None:
             object.__setattr__(self, "law", demo_law(self.t1 - self.t0))
 

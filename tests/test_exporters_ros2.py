@@ -407,3 +407,21 @@ def test_missing_output_and_clash(tmp_path: Path) -> None:
     with pytest.raises(ExportError, match="joints_ros2_bag already exists"):
         emgpost_ros2export.Ros2Bag().export(traj, tmp_path, {})
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+
+
+def test_sigma_from_raw_emg_is_a_time_series(rhost: plugins.Host, tmp_path: Path) -> None:
+    """σ computed by the sEMG chain (no σ column) is written on /emgpost/sigma, equal to the job's σ at each sample."""
+    from emgpost.synth_emg import write_demo_with_emg
+
+    (tmp_path / "d").mkdir()
+    files = write_demo_with_emg(tmp_path / "d", duration=8.0)
+    out = tmp_path / "o"
+    res = run(rhost, files["pose"], out, ("ros2-mcap",), **{"*": {"rate": 50.0}})
+    traj = res.trajectory
+    assert traj.demo.sigma is None and traj.sigma is not None  # the chain's σ, not the input's
+    per, _order = read_mcap(out / "demo_emg_ros2_mcap" / "demo_emg_ros2_mcap.mcap")
+    got = np.array([m.data for _, m in per["/emgpost/sigma"]])
+    t = traj.times(50.0)
+    want = np.interp(traj._u(t)[0], traj.u, traj.sigma)
+    assert len(got) == len(t) and np.nanmax(np.abs(got - want)) < 1e-12 and np.nanmax(got) > 0.5
+    assert res.manifest["stiffness"]["source"] == "sEMG chain"
