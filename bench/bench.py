@@ -394,6 +394,8 @@ def main() -> None:
                     help="also time `emgpost run` end to end with default options on an S s demo against the 60 s one (0: skip)")
     ap.add_argument("--no-exporters", action="store_true", help="skip timing each exporter on the 60 s demo")
     ap.add_argument("--no-fit", action="store_true", help="skip the fit table (demo × constraint set × solver)")
+    ap.add_argument("--no-startup", action="store_true", help="skip the start-up row (bench/startup_bench.py's measure)")
+    ap.add_argument("--no-cones", action="store_true", help="skip the QP-only backends on the tight-rho demo (bench/cones_bench.py)")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--worker", type=float, help=argparse.SUPPRESS)  # one demo, in this process; rows as JSON on stdout
     args = ap.parse_args()
@@ -459,6 +461,20 @@ def main() -> None:
         for name, e in ex["exporters"].items():
             print(f"  {name:<16}" + (f"{e['seconds'] * 1e3:8.0f} ms  {e['seconds'] / ex['fit_s']:6.1f}x the fit"
                                     if e["seconds"] is not None else f"  not run: {e['error']}"))
+    if not args.no_startup:
+        from startup_bench import measure_startup
+
+        best = measure_startup(max(3, args.repeat), Path(__file__).resolve().parents[1])
+        report["startup_s"] = best
+        print("start-up (best wall of interleaved rounds), beside its baseline `python -c \"import numpy, scipy.sparse, "
+              f"scipy.linalg, click, pluggy\"` {best['floor'] * 1e3:.0f} ms (target within 1.3x):")
+        for name, v in best.items():
+            if name != "floor":
+                print(f"  emgpost {name:<14}{v * 1e3:8.0f} ms  {v / best['floor']:5.2f}x the floor")
+    if not args.no_cones:  # the QP-only backends with exact cones beside Clarabel and the inscribed polytope, same run
+        cmd = [sys.executable, str(Path(__file__).with_name("cones_bench.py")), "--repeat", "1"]
+        proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=False)
+        print(proc.stdout.rstrip() or f"cones_bench failed (exit {proc.returncode})")
     shared.cleanup()
     if args.json:
         atomic.write_text(args.json, json.dumps(report, indent=1))
