@@ -206,3 +206,12 @@ def test_verbosity_changes_what_is_logged(tmp_path: Path, capsys: pytest.Capture
     assert cli.main(["plugins", "-vv"]) == 0 and logging.getLogger("emgpost").getEffectiveLevel() == logging.DEBUG
     assert cli.main(["plugins"]) == 0 and logging.getLogger("emgpost").getEffectiveLevel() == logging.WARNING
     capsys.readouterr()
+
+
+@pytest.mark.parametrize("fmt,name", [("ros1", "d.bag"), ("ros2-mcap", "d2")])
+def test_stiffness_source_names_the_bag_topic(tmp_path: Path, capsys: pytest.CaptureFixture[str], fmt: str, name: str) -> None:
+    bag = write_demo(experiment1_demo(duration=3.0, rate=50.0, seed=4), tmp_path / name, fmt)
+    rc, out, err = _run(capsys, ["run", str(bag), "--out", str(tmp_path / "o")])
+    assert rc == 0, err
+    source = json.loads((tmp_path / "o" / "manifest.json").read_text())["stiffness"]["source"]
+    assert source == "sigma topic /emg/sigma" and "column" not in source
