@@ -20,6 +20,7 @@ process that dies with its parent and is killed past ``timeout`` seconds.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import errno
 import hashlib
 import json
@@ -374,12 +375,11 @@ def convert(
     job_dir = Path(tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.", suffix=".job", dir=out.parent))
     try:
         staged = job_dir / "result"
-        result = pipeline.run(pipeline.Job(input=input_path, out=staged, options=cfg.options), host,
+        opts = cfg.options
+        if cfg.report and "report" not in opts.exporters:  # report.html is the report exporter's, as in `run --report`
+            opts = dataclasses.replace(opts, exporters=(*opts.exporters, "report"))
+        result = pipeline.run(pipeline.Job(input=input_path, out=staged, options=opts), host,
                               progress=progress or (lambda _m: None))
-        if cfg.report:
-            from emgpost import report  # the plotting code is only needed when reports are on
-
-            report.write_report(result, staged / "report.html", host=host)
         files = []
         for p in sorted(staged.rglob("*")):
             if p.is_file():

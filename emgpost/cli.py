@@ -152,6 +152,7 @@ def cli(ctx: click.Context, debug: bool, no_plugin_autoload: bool, only_plugins:
 @click.option("--facets", type=int, help="Facets of the inscribed polytope with --cones inscribed (default 16 in 2-D, 48 in 3-D).")
 @click.option("--exact", is_flag=True, help="Refuse any approximation of the cones (so --cones inscribed is refused).")
 @click.option("--export", "-e", "exporters", multiple=True, help="Exporters, comma-separated or repeated (default spline-json,samples-csv).")
+@click.option("--report", "with_report", is_flag=True, help="Also write report.html (the report exporter: same as adding -e report).")
 @click.option("--rate", type=float, help="Sample rate [Hz] of sampled exports (default: the demonstration's).")
 @click.option("--export-option", multiple=True, metavar="EXPORTER.KEY=VALUE",
               help="Exporter option, e.g. krl.motion=lin or fmu2.timing=demo ('*.KEY' for all).")
@@ -192,7 +193,7 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
         mapper_option: tuple[str, ...], e_max: float | None, calibration: str, mvc_window: str | None, mains: str,
         causal_emg: bool, emg_channels: int, time_law: str, speed: float, accel: float, vmax: str, amax: str,
         no_orientation: bool, orientation_tol_deg: str, joint_tol: str, axis_scale: str | None, allow_loosen: bool, program_share: float | None, force: bool, as_json: bool,
-        quiet: bool) -> None:
+        quiet: bool, with_report: bool) -> None:
     """Fit one demonstration INPUT and write its trajectory and manifest.json to --out."""
     from emgpost import pipeline
     from emgpost.stiffness import StiffnessOptions
@@ -203,7 +204,8 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
     opts = pipeline.JobOptions(
         reader=reader, mapper=mapper, constraints=constraints, solver=solver, lam=lam, smoothing=smoothing,
         rho_min=rho_min, rho_max=rho_max, n_start=n_start, n_ratio=n_ratio, search=search, strategy=strategy, cones=cones, facets=facets,
-        exact=exact, exporters=tuple(e.strip() for x in exporters for e in x.split(",") if e.strip()) or pipeline.JobOptions().exporters,
+        exact=exact, exporters=_with_report(tuple(e.strip() for x in exporters for e in x.split(",") if e.strip())
+                                            or pipeline.JobOptions().exporters, with_report),
         export_options=_export_options(export_option, rate),
         constraint_options=_kv(constraint_option, "--constraint-option"),
         solver_options=_kv(solver_option, "--solver-option"),
@@ -239,6 +241,11 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
             f"J1={m['cost']['J1']:.4g} J2={m['cost']['J2']:.4g} worst margin {margin_text(v['worst_margin'], m['input']['kind'])} "
             f"({'verified' if v['passed'] else 'FAILED'}) -> {out}"
         )
+
+
+def _with_report(exporters: tuple[str, ...], report: bool) -> tuple[str, ...]:
+    """``--report`` is a shorthand for ``-e report`` on top of the exporters asked for (or the default ones)."""
+    return (*exporters, "report") if report and "report" not in exporters else exporters
 
 
 def _run_summary(m: dict[str, Any], out: Path) -> dict[str, Any]:

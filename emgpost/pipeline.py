@@ -29,7 +29,7 @@ from emgpost import atomic, bounds, fit, manifest, metrics, orientation, problem
 from emgpost.errors import CapabilityError, EmgpostError, InputError, PluginError, UsageError
 from emgpost.export import program as export_program
 from emgpost.plugins import Host
-from emgpost.trajectory import Trajectory
+from emgpost.trajectory import JobRecord, Trajectory
 from emgpost.types import ConstraintRows, Demonstration, ToleranceProfile
 from emgpost.verify import verify
 
@@ -703,7 +703,19 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
         "environment": env.result(),
         "outputs": [],
     }
-    outputs = _write_outputs(job, host, traj, doc, say)
+
+    def refit(factor: float) -> dict[str, Any]:
+        """The job's own fit (N search, constrained solve, verification) with every tolerance scaled by ``factor``."""
+        f = _fit("position", demo, u, w, _scaled(tolerance, factor * (1.0 - share)), cname, lam, opts, host,
+                 lambda _m: None, lambda _n: None)
+        return {"rho_scale": factor, "N": f.search.N, "J1": f.constrained.J1, "J2": f.constrained.J2, "J": f.constrained.J,
+                "worst_margin": f.check.worst_margin, "solver": f.solver.name}
+
+    def record() -> JobRecord:
+        return JobRecord(manifest=doc, margins=check.per_sample, orientation_margins=ori.check.per_sample if ori else (),
+                         refit=refit)
+
+    outputs = _write_outputs(job, host, traj, doc, say, record)
     return JobResult(manifest=doc, outputs=outputs, trajectory=traj)
 
 
@@ -762,7 +774,8 @@ def _install(staging: Path, out: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
-def _write_outputs(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], say: Callable[[str], None]) -> tuple[Path, ...]:
+def _write_outputs(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], say: Callable[[str], None],
+                   record: Callable[[], JobRecord] | None = None) -> tuple[Path, ...]:
     out = job.out
     _check_out(job)
     try:
@@ -773,13 +786,16 @@ def _write_outputs(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], 
     t_export = time.perf_counter()
     try:
         written: list[Path] = []
-        for name in job.options.exporters:
+        # Exporters that read the job (the report) run last, so they see every program certificate.
+        reads_job = {n: bool(getattr(host.registry.get("exporter", n).capabilities, "reads_job", False)) for n in job.options.exporters}
+        for name in sorted(job.options.exporters, key=lambda n: reads_job[n]):
             exporter = host.registry.get("exporter", name)
             opts = {**job.options.export_options.get("*", {}), **job.options.export_options.get(name, {})}
             _update(say, None, f"exporting {name}")
             token = export_program.PROGRESS.set(lambda m, name=name: _export_said(say, f"{name}: {m}"))
             try:
-                paths = exporter.export(traj, staging, opts)
+                seen = dataclasses.replace(traj, job=record()) if reads_job[name] and record is not None else traj
+                paths = exporter.export(seen, staging, opts)
             finally:
                 export_program.PROGRESS.reset(token)
             written.extend(Path(p) for p in paths)

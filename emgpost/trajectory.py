@@ -3,6 +3,7 @@ and (for 6-D demonstrations) the fitted orientation."""
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -12,6 +13,26 @@ from emgpost.orientation import quaternion_from_local
 from emgpost.spline import BSpline
 from emgpost.timelaw import TimeLaw, demo_law
 from emgpost.types import ConeBlock, Demonstration, FloatArray, ToleranceProfile, freeze
+
+
+Margins = tuple[tuple[str, FloatArray, FloatArray], ...]  # (constraint label, sample indices, margin) per block
+
+
+@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
+class JobRecord:
+    """What the job knows, handed to exporters whose capabilities say ``reads_job`` (they run after every other one).
+
+    ``manifest`` is the job's manifest as it stands then: everything but ``outputs`` and the export timing, with
+    every program exporter's certificate in ``manifest["programs"]["certificates"]``. ``margins`` and
+    ``orientation_margins`` are the verification's own per-sample margins (the rows it checked, in the units of q).
+    ``refit(factor)`` reruns the job's fit (N search, constrained solve, verification) with every tolerance
+    scaled by ``factor`` and returns its N, J1, J2, J and worst margin (Table III's ρ*/2 and 2ρ* rows).
+    """
+
+    manifest: Mapping[str, Any]
+    margins: Margins = ()
+    orientation_margins: Margins = ()
+    refit: Callable[[float], dict[str, Any]] | None = None
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
@@ -46,6 +67,7 @@ class Trajectory:
     orientation_target: FloatArray | None = None  # (n, 3) the demonstration's local roll-pitch-yaw [rad]
     program_share: float = 0.0  # β: the fit was held to (1 - β) of every tolerance, the programs get the rest
     sigma: FloatArray | None = None  # (n,) the stiffness σ of each demonstration sample the job used, NaN where unknown
+    job: JobRecord | None = None  # set only for exporters that declare ``reads_job`` (emgpost.types.ExporterCapabilities)
 
     def __post_init__(self) -> None:
         freeze(self, "u", "q_ref", "orientation_tolerance", "orientation_target", "sigma")

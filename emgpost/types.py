@@ -466,3 +466,6 @@ class ExporterCapabilities:
     # Writes a program the controller interpolates itself (points, blends): the job then keeps a share of
     # each tolerance for that path (JobOptions.program_share) and the exporter certifies its file.
     controller_path: bool = False
+    # Reads what the job knows (``Trajectory.job``: the manifest with the program certificates, the verification's
+    # per-sample margins, a refit at a scaled tolerance): such an exporter runs after every other one (the report).
+    reads_job: bool = False

@@ -29,6 +29,9 @@ class Verification:
     endpoint_error: float  # max |s(u) - q| at the two interpolated ends
     max_error: float  # max ||e_j|| over all samples
     passed: bool
+    # (label, sample indices, margin) per constraint block: every margin this check computed, for the report
+    # (not in the manifest: one float per sample and block)
+    per_sample: tuple[tuple[str, np.ndarray, np.ndarray], ...] = ()
 
     def as_dict(self) -> dict[str, object]:
         """JSON-ready form for the manifest."""
@@ -84,10 +87,12 @@ def verify(
         raise VerificationError("the fitted spline is not finite at every sample")
     worst: dict[str, dict[str, float]] = {}
     overall = math.inf
+    per_sample: list[tuple[str, np.ndarray, np.ndarray]] = []
     for blk in blocks:
         if not len(blk.samples):
             continue
         m = plain_margin(blk, e)
+        per_sample.append((blk.label, np.asarray(blk.samples), m))
         i = int(np.argmin(m))
         entry = {"margin": float(m[i]), "sample": int(blk.samples[i]), "t": float(t[blk.samples[i]])}
         if blk.label not in worst or entry["margin"] < worst[blk.label]["margin"]:
@@ -101,6 +106,7 @@ def verify(
         endpoint_error=end_err,
         max_error=float(np.linalg.norm(e, axis=1).max()),
         passed=overall >= -tolerance and end_err <= 1e-9 * max(1.0, float(np.abs(q).max())),
+        per_sample=tuple(per_sample),
     )
     if not result.passed:
         bad = min(worst.items(), key=lambda kv: kv[1]["margin"]) if worst else ("endpoints", {"margin": -end_err, "t": 0.0})

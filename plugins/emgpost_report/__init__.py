@@ -1,0 +1,42 @@
+"""The ``report`` exporter: ``report.html``, one static page with matplotlib figures inline as SVG and the metrics.
+
+Registering costs nothing: matplotlib and the page code (``emgpost_report.page``) are imported inside
+``export``, so ``emgpost --help`` and every job without a report stay at the import floor.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from emgpost.hookspecs import hookimpl
+from emgpost.types import ExporterCapabilities
+
+if TYPE_CHECKING:  # annotations only
+    from emgpost.trajectory import Trajectory
+
+
+class ReportExporter:
+    """``report.html``: the path in its tube coloured by σ, speed/acceleration before and after, σ and ρ, margins,
+    orientation, Tables II and III and the program certificates.
+
+    Options: ``sensitivity`` (bool, default false): rerun the job's fit at ρ*/2 and 2ρ* for Table III's extra
+    columns (two more fits). ``title``: the page heading (default: the input's name and the fit).
+    """
+
+    name = "report"
+    capabilities = ExporterCapabilities(outputs=("report.html",), reads_job=True,
+                                        description="static HTML report: figures (matplotlib, inline SVG) and Tables II/III")
+
+    def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
+        """Write report.html."""
+        from emgpost_report import page  # matplotlib: only when a report is written
+
+        return [page.write(trajectory, Path(out_dir) / "report.html", options)]
+
+
+@hookimpl
+def register_exporters(register: Any) -> None:
+    """Register the report exporter."""
+    register(ReportExporter())
