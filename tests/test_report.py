@@ -39,6 +39,7 @@ def check_page(text: str, *, with_job: bool = True) -> None:
     assert text.startswith("<!DOCTYPE html>") and text.rstrip().endswith("</html>")
     assert not re.search(r"<(script|link|img|iframe|object|embed)\b", text), "nothing active or fetched"
     assert not re.search(r"\s(src|href)\s*=", text)
+    assert not re.search(r'href="(?!#)', text), "references stay inside the page (no data: images either)"
     svgs = re.findall(r"<svg .*?</svg>", text, re.DOTALL)
     assert [re.search(r'id="fig-(\w+)"', s).group(1) for s in svgs][:4] == list(FIGURES)
     ids: list[str] = []

@@ -19,7 +19,7 @@ from xml.etree import ElementTree
 import numpy as np
 import pytest
 
-from emgpost import batch, cli, config, manifest, pipeline, report, service
+from emgpost import batch, cli, config, manifest, pipeline, service
 from emgpost.bagfixtures import write_demo
 from emgpost.errors import UsageError
 from emgpost.plugins import Host
@@ -53,21 +53,6 @@ def complete(out: Path) -> bool:
 # ------------------------------------------------------------------ reports
 
 
-def check_figure_png(fig: report.Figure, tmp_path: Path) -> None:
-    """The figure rasterises to a valid PNG with real content: not blank, colour where the data is."""
-    path = tmp_path / f"{fig.name}.png"
-    path.write_bytes(fig.png())
-    img = report.decode_png(path.read_bytes())
-    assert img.shape == (fig.height, fig.width, 3)
-    ink = (img < 200).any(axis=2)
-    assert ink.mean() > 0.005, f"{fig.name}: almost blank"
-    coloured = (img.max(axis=2).astype(int) - img.min(axis=2)) > 60
-    assert coloured.mean() > 0.001, f"{fig.name}: no coloured data"
-    for p in fig.panels:  # every panel has something drawn inside its frame
-        inner = img[int(p.y0) + 2:int(p.y0 + p.h) - 2, int(p.x0) + 2:int(p.x0 + p.w) - 2]
-        assert (np.abs(inner.astype(int) - 252).max(axis=2) > 30).mean() > 0.002, f"{fig.name}/{p.title}: empty panel"
-
-
 def check_report_html(path: Path) -> str:
     text = path.read_text(encoding="utf-8")
     assert text.startswith("<!DOCTYPE html>") and text.rstrip().endswith("</html>")
@@ -75,12 +60,13 @@ def check_report_html(path: Path) -> str:
         assert f'id="fig-{fig}"' in text
     # static: nothing is fetched from anywhere
     assert not re.search(r"<(script|link|img|iframe)\b", text)
-    assert not re.search(r"(src|href)\s*=", text)
-    assert re.findall(r"https?://[^\"' ]+", text) == ["http://www.w3.org/2000/svg"] * text.count("<svg ")
-    assert "Verification" in text and "worst margin" in text
+    assert not re.search(r"\s(src|href)\s*=", text)  # matplotlib's markers are xlink:href="#…" inside the same figure
+    assert not re.search(r'href="(?!#)', text)
+    assert set(re.findall(r"https?://[^\"' ]+", text)) <= {"http://www.w3.org/2000/svg", "http://www.w3.org/1999/xlink"}
+    assert '<table id="table-ii">' in text and '<table id="table-iii">' in text and "worst margin" in text
     for svg in re.findall(r"<svg .*?</svg>", text, re.DOTALL):  # every figure is well-formed SVG
         root = ElementTree.fromstring(svg)
-        assert root.tag == "{http://www.w3.org/2000/svg}svg" and len(root) > 5
+        assert root.tag == "{http://www.w3.org/2000/svg}svg" and len(list(root.iter())) > 50
     return text
 
 
@@ -125,30 +111,20 @@ def test_batch_bundled_example_in_several_formats(formats_dir: Path, host: Host,
         check_report_html(o / "report.html")
     assert len(ns) == 1  # the same demonstration in every format gives the same fit
     assert not (out / "broken").exists() and not [p for p in out.iterdir() if p.name.startswith(".")]
-    # every figure of every format's report renders to a PNG
-    for fmt, name in FORMATS.items():
-        res = pipeline.run(pipeline.Job(input=formats_dir / name, out=tmp_path / "single" / fmt), host, progress=lambda _m: None)
-        figs = report.figures(res, host)
-        names = [f.name for f in figs]
-        assert names[:4] == ["path", "kinematics", "stiffness", "margins"]
-        assert names[4:] == (["orientation"] if res.trajectory.demo.quat is not None else [])
-        (tmp_path / "png" / fmt).mkdir(parents=True)
-        for f in figs:
-            check_figure_png(f, tmp_path / "png" / fmt)
+    # batch's report.html is the report exporter's: listed in the manifest like any output
+    m = json.loads((out / "demo" / "manifest.json").read_text())
+    assert "report" in m["options"]["exporters"] and "report.html" in [o["path"] for o in m["outputs"]]
 
 
-def test_report_api_orientation_and_margin_fallback(host: Host, tmp_path: Path) -> None:
+def test_report_orientation_and_the_constraint_blocks(host: Host, tmp_path: Path) -> None:
     src = tmp_path / "quat.bag"  # the bag fixtures carry an orientation
     write_demo(experiment1_demo(duration=4.0, rate=50.0, seed=5), src, "ros1")
-    res = pipeline.run(pipeline.Job(input=src, out=tmp_path / "o"), host, progress=lambda _m: None)
-    path = report.write_report(res, tmp_path / "o" / "report.html", png_dir=tmp_path / "png")
-    text = check_report_html(path)
-    assert 'id="fig-orientation"' in text and "ρ − |error|" in text  # no host: the distance margin
-    assert sorted(p.name for p in (tmp_path / "png").iterdir()) == ["kinematics.png", "margins.png", "orientation.png", "path.png", "stiffness.png"]
-    for f in report.figures(res, host):
-        check_figure_png(f, tmp_path)
-    with_host = report.render(res, host)
-    assert "cylinder-radial" in with_host and "stop-ball" in with_host
+    res = pipeline.run(pipeline.Job(input=src, out=tmp_path / "o", options=pipeline.JobOptions(exporters=("report",))), host,
+                       progress=lambda _m: None)
+    assert res.manifest["orientation"]["fitted"]
+    text = check_report_html(tmp_path / "o" / "report.html")
+    assert 'id="fig-orientation"' in text and "orientation margins" in text
+    assert "cylinder-radial" in text and "stop-ball" in text  # every block of the job's rows, by its label
 
 
 # ------------------------------------------------------------------ batch

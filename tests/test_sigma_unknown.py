@@ -258,9 +258,9 @@ def test_csv_nan_empty_and_out_of_range_sigma_give_rho_min_exactly_there(host: H
     rho_csv = samples_rho(tmp_path / "out")
     if rho_csv.shape == bad.shape:
         np.testing.assert_allclose(rho_csv[bad], RHO_MIN, rtol=1e-8)
-    from emgpost import report
+    from emgpost_report import page
 
-    assert "<svg" in report.render(res, host)  # plots σ as used: 1 where unknown, not NaN
+    assert "<svg" in page.render(res.trajectory, {})  # plots σ as used: 1 where unknown, not NaN
 
 
 def test_cli_says_out_of_range_sigma_is_unknown(demo: SyntheticDemo, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -82,6 +82,7 @@ class _Figures:
         self.plt.close(fig)
         svg = buf.getvalue()
         svg = svg[svg.index("<svg"):]  # no XML prolog or DOCTYPE inside HTML
+        svg = re.sub(r"\s*<metadata>.*?</metadata>", "", svg, count=1, flags=re.DOTALL)  # RDF boilerplate
         # matplotlib numbers its elements per figure (figure_1, axes_1, …): prefix every id and reference with the
         # figure's name, so ids are unique on the page and no figure's clip path or marker points into another
         svg = re.sub(r'(\sid=")([^"]+)"', rf'\1{name}-\2"', svg)
@@ -151,7 +152,8 @@ def _path_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su:
 
             handles, labels = p.get_legend_handles_labels()
             p.legend([Patch(color=TUBE), *handles], ["tolerance tube (ρ)", *labels], loc="best", fontsize="small")
-    fig.colorbar(line, ax=ax[0, :].tolist(), label="stiffness σ", shrink=0.9)
+    cb = fig.colorbar(line, ax=ax[0, :].tolist(), label="stiffness σ", shrink=0.9)
+    cb.solids.set_rasterized(False)  # vector, not an embedded PNG
     figs.add("path", fig, "The fitted path coloured by stiffness σ, the demonstration (grey) and its tolerance tube (discs of "
              "radius ρ around the demonstrated samples: the exact projection of the ball tube; at most "
              f"{MAX_DISCS} discs drawn).")
