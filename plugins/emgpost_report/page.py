@@ -62,16 +62,16 @@ class _Figures:
     """matplotlib figures rendered to inline SVG, each with its own id salt (ids stay unique on the page)."""
 
     def __init__(self) -> None:
-        import matplotlib
-
-        matplotlib.use("Agg", force=False)  # no display; SVG output below
-        import matplotlib.pyplot as plt
-
-        self.plt = plt
         self.items: list[tuple[str, str, str]] = []  # (name, svg, caption)
 
     def figure(self, nrows: int, ncols: int, size: tuple[float, float], **kw: Any) -> tuple[Any, Any]:
-        return self.plt.subplots(nrows, ncols, figsize=size, layout="constrained", squeeze=False, **kw)
+        # matplotlib.figure.Figure with the Agg canvas, not pyplot: no global backend or figure registry is touched
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=size, layout="constrained")
+        FigureCanvasAgg(fig)
+        return fig, fig.subplots(nrows, ncols, squeeze=False, **kw)
 
     def add(self, name: str, fig: Any, caption: str) -> None:
         import matplotlib
@@ -79,7 +79,6 @@ class _Figures:
         buf = io.StringIO()
         with matplotlib.rc_context({"svg.hashsalt": f"emgpost-report-{name}", "svg.fonttype": "none"}):
             fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": None})
-        self.plt.close(fig)
         svg = buf.getvalue()
         svg = svg[svg.index("<svg"):]  # no XML prolog or DOCTYPE inside HTML
         svg = re.sub(r"\s*<metadata>.*?</metadata>", "", svg, count=1, flags=re.DOTALL)  # RDF boilerplate
