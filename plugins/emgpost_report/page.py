@@ -94,7 +94,9 @@ def _sigma_used(traj: Any, m: Mapping[str, Any] | None) -> np.ndarray:
     """σ as the tolerance used it: the demonstration's, or (from sEMG, or unknown) recovered from ρ."""
     demo = traj.demo
     rho = np.asarray(traj.tolerance.rho)
-    sigma = np.asarray(demo.sigma, dtype=float) if demo.sigma is not None else None
+    job_sigma = getattr(traj, "sigma", None)  # the σ the job used, from sEMG too (NaN where unknown)
+    sigma = np.asarray(job_sigma if job_sigma is not None else demo.sigma, dtype=float) \
+        if (job_sigma is not None or demo.sigma is not None) else None
     if sigma is None or np.isnan(sigma).any():
         lo, hi = float(rho.min()), float(rho.max())
         if m is not None:
