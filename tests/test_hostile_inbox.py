@@ -200,11 +200,14 @@ def test_batch_into_its_own_folder_and_time_limit(tmp_path: Path) -> None:
     src.mkdir()
     short_csv(src / "a.csv", 1)
     shutil.copy(long_csv(tmp_path), src / "long.csv")  # a job of several seconds
-    r = run(["batch", str(src), "--out", str(src), "--no-report", "--timeout", "1", "-e", "spline-json,samples-csv"], 120)
+    # the paper's fixed λ makes the long demo's solve take seconds whatever the machine (the default μ is far quicker)
+    r = run(["batch", str(src), "--out", str(src), "--no-report", "--timeout", "1", "--lambda", "1e-5", "-e",
+             "spline-json,samples-csv"], 120)
     assert "1 converted, 0 current (skipped), 1 failed" in r.stdout, r.stdout + r.stderr
     assert "long.csv: JobTimeout" in r.stderr and complete(src / "a")
     assert not [p for p in src.iterdir() if p.name.startswith(".") and p.name.endswith(".job")]  # the killed job's staging is gone
-    r = run(["batch", str(src), "--out", str(src), "--no-report", "--timeout", "1"], 120)
+    r = run(["batch", str(src), "--out", str(src), "--no-report", "--timeout", "1", "--lambda", "1e-5", "-e",
+             "spline-json,samples-csv"], 120)
     assert "0 converted, 1 current (skipped), 1 failed" in r.stdout, r.stdout  # its own outputs are not read back
 
 
@@ -475,7 +478,7 @@ def test_watch_content_changed_after_it_was_taken(tmp_path: Path, host: Host) ->
 def test_watch_time_limit_is_transient(tmp_path: Path) -> None:
     inbox, outbox, log = tmp_path / "inbox", tmp_path / "outbox", tmp_path / "watch.log"
     inbox.mkdir()
-    with watching(inbox, outbox, log, "--settle", "0.1", "--timeout", "1", "--retries", "0"):
+    with watching(inbox, outbox, log, "--settle", "0.1", "--timeout", "1", "--retries", "0", "--lambda", "1e-5"):
         shutil.copy(long_csv(tmp_path), inbox / "long.part")
         os.rename(inbox / "long.part", inbox / "long.csv")
         short_csv(inbox / "a.csv", 1)
