@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import sys
 import time
 from pathlib import Path
@@ -40,6 +39,8 @@ from emgpost import allocator, atomic, fit, plugins, problem  # noqa: E402
 from emgpost.synth import experiment1_demo  # noqa: E402
 from emgpost.types import Demonstration, ToleranceProfile  # noqa: E402
 from emgpost.verify import verify  # noqa: E402
+
+from bench import in_child  # noqa: E402 - bench/bench.py's: fn() in a forked child, killed past a timeout
 
 
 def demo_case(host: plugins.Host, rho_min: float, rho_max: float, smoothing: float, duration: float = 60.0) -> dict[str, Any]:
@@ -75,20 +76,6 @@ def best_of(fn: Any, repeat: int) -> dict[str, Any]:
     for k in ("search_s", "solve_s", "verify_s", "fit_s", "fit_cpu_s"):
         out[k] = min(r[k] for r in runs)
     return out
-
-
-def in_child(fn: Any, timeout: float) -> Any:
-    """``fn()`` in a forked process, or None if it is still running after ``timeout`` s (it is then killed)."""
-    ctx = multiprocessing.get_context("fork")
-    queue = ctx.SimpleQueue()
-    proc = ctx.Process(target=lambda: queue.put(fn()), daemon=True)
-    proc.start()
-    proc.join(timeout)
-    if proc.is_alive():
-        proc.kill()
-        proc.join()
-        return None
-    return queue.get() if not queue.empty() else None
 
 
 def tight_rows(host: plugins.Host, args: argparse.Namespace) -> list[dict[str, Any]]:

@@ -337,8 +337,14 @@ def _set_verbosity(ctx: click.Context, param: click.Parameter, value: Any) -> No
     """-v: emgpost's INFO messages (-vv: DEBUG); -q: errors only. The command's own output is not affected."""
     if not value:
         return
-    level = logging.ERROR if param.name == "quiet_logs" or param.name == "quiet" else (logging.INFO if value == 1 else logging.DEBUG)
+    level = logging.ERROR if param.name in ("quiet_logs", "quiet") else (logging.INFO if value == 1 else logging.DEBUG)
     logging.getLogger("emgpost").setLevel(level)
+
+
+def _quiet_too(ctx: click.Context, param: click.Parameter, value: Any) -> Any:
+    """A command's own -q flag: lowers the log level as well, and keeps its value for the command."""
+    _set_verbosity(ctx, param, value)
+    return value
 
 
 def add_verbosity(group: click.Group) -> None:
@@ -356,7 +362,7 @@ def add_verbosity(group: click.Group) -> None:
         else:  # the command's own -q (progress) also lowers the log level
             for p in cmd.params:
                 if "-q" in getattr(p, "opts", []) and isinstance(p, click.Option) and p.callback is None:
-                    p.callback = lambda ctx, param, value: (_set_verbosity(ctx, param, value), value)[1]
+                    p.callback = _quiet_too
 
 
 def main(argv: list[str] | None = None) -> int:
