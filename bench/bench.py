@@ -13,7 +13,7 @@ same problem written in cvxpy (solved by Clarabel), the ratios of their time
 to the fit's, and the relative J differences, all measured in the same run.
 Each demo × set × solver runs in its own process, so the peak resident
 memory reported is that combination's (demo, rows, search, solve, baselines). The smoothing is emgpost's default, duration-invariant (``--smoothing``
-μ in s⁴, λ = μ n / T⁴ as ``emgpost.pipeline.smoothing_lambda``: the same
+μ in s⁴, λ = μ n / T⁴ as ``emgpost.run.pipeline.smoothing_lambda``: the same
 trade-off per second of motion; μ = 2.16e-3 is λ = 1e-5 at 60 s, 1 kHz);
 ``--lam`` fixes the paper's λ instead.
 
@@ -49,11 +49,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import math  # noqa: E402
 
-from emgpost import allocator, atomic, fit, pipeline, plugins, problem  # noqa: E402
+from emgpost import atomic, problem
+from emgpost.app import allocator
+from emgpost.fit import search as fit
+from emgpost.run import pipeline
+from emgpost.run import plugins# noqa: E402
 from emgpost import spline as bs  # noqa: E402
-from emgpost.synth import experiment1_demo  # noqa: E402
+from emgpost.testing.synth import experiment1_demo  # noqa: E402
 from emgpost.types import ConeBlock, Demonstration, ToleranceProfile  # noqa: E402
-from emgpost.verify import verify  # noqa: E402
+from emgpost.fit.verify import verify  # noqa: E402
 
 
 def median_time(fn: Any, repeat: int) -> tuple[float, Any]:
@@ -199,12 +203,12 @@ def format_row(r: dict[str, Any]) -> str:
 
 def emgpost_command() -> list[str]:
     script = Path(sys.executable).with_name("emgpost")
-    return [str(script)] if script.exists() else [sys.executable, "-c", "from emgpost.cli import console; console()"]
+    return [str(script)] if script.exists() else [sys.executable, "-c", "from emgpost.app.cli import console; console()"]
 
 
 _MODULES_OF_A_RUN = """
 import json, sys
-from emgpost.cli import main
+from emgpost.app.cli import main
 try:
     main(sys.argv[2:])
 except SystemExit:
@@ -219,7 +223,7 @@ for name in json.load(open(sys.argv[1])):
         importlib.import_module(name)
     except Exception:
         pass
-from emgpost import plugins
+from emgpost.run import plugins
 plugins.load()
 """
 
@@ -234,7 +238,7 @@ sys.exit(rc)
 
 def _demo_bag(duration: float, folder: Path) -> Path:
     """The benchmark's demo as a ROS 2 MCAP bag with 8-channel raw EMG and an MVC recording, no σ topic."""
-    from emgpost import bagfixtures
+    from emgpost.testing import bagfixtures
 
     demo = experiment1_demo(duration=duration, rate=1000.0, seed=11)
     emg = bagfixtures.synthetic_emg(demo, rate=1000.0, channels=8, seed=11)
@@ -411,7 +415,7 @@ def main() -> None:
         has_cvxpy = True
     except ImportError:
         has_cvxpy = False
-    print(f"allocator: {'glibc thresholds raised (emgpost.allocator)' if tuned else 'system default'}; "
+    print(f"allocator: {'glibc thresholds raised (emgpost.app.allocator)' if tuned else 'system default'}; "
           f"cvxpy baseline: {'yes' if has_cvxpy else 'not installed (pip install -e .[bench])'}")
     if not args.no_fit:
         print("times in ms (median); fit = search + solve + verify; full = every sample's rows handed to the same backend;")

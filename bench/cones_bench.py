@@ -35,10 +35,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from emgpost import allocator, atomic, fit, plugins, problem  # noqa: E402
-from emgpost.synth import experiment1_demo  # noqa: E402
+from emgpost import atomic, problem
+from emgpost.app import allocator
+from emgpost.fit import search as fit
+from emgpost.run import plugins# noqa: E402
+from emgpost.testing.synth import experiment1_demo  # noqa: E402
 from emgpost.types import Demonstration, ToleranceProfile  # noqa: E402
-from emgpost.verify import verify  # noqa: E402
+from emgpost.fit.verify import verify  # noqa: E402
 
 from bench import in_child  # noqa: E402 - bench/bench.py's: fn() in a forked child, killed past a timeout
 

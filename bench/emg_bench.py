@@ -14,7 +14,8 @@ import time
 
 import numpy as np
 
-from emgpost import allocator, emg
+from emgpost.app import allocator
+from emgpost.semg import chain as emg
 
 
 def main() -> None:

@@ -27,10 +27,12 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from emgpost import atomic, pipeline, plugins  # noqa: E402
+from emgpost import atomic
+from emgpost.run import pipeline
+from emgpost.run import plugins# noqa: E402
 from emgpost.errors import ExportError  # noqa: E402
 from emgpost.export import program  # noqa: E402
-from emgpost.synth import experiment1_demo, write_csv  # noqa: E402
+from emgpost.testing.synth import experiment1_demo, write_csv  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 EXPORTS = [("krl", {"motion": "spl"}), ("krl", {"motion": "lin"}), ("rapid", {}), ("urscript", {}), ("urscript-servoj", {})]

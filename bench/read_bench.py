@@ -2,7 +2,7 @@
 
 Writes a 60 s demonstration with the pose at 1 kHz (geometry_msgs/PoseStamped)
 and 8-channel raw sEMG at 1 kHz (std_msgs/Float32MultiArray, one sample per
-message): 120 000 messages, in every format of ``emgpost.bagfixtures``, then
+message): 120 000 messages, in every format of ``emgpost.testing.bagfixtures``, then
 times ``reader.read(path, {})`` end to end (open, index, read, decode,
 assemble the Demonstration) with the numpy fast path and with per-message
 deserialisation, best of ``--repeat`` runs. Not a test: run it by hand::
@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from emgpost import bagfixtures
-from emgpost.synth import experiment1_demo
+from emgpost.testing import bagfixtures
+from emgpost.testing.synth import experiment1_demo
 
 SUFFIX = {"ros1": ".bag", "ros2-sqlite3": "", "ros2-mcap": "", "mcap-json": ".mcap", "mcap-ros1": ".mcap", "mcap-protobuf": ".mcap"}
 
@@ -35,9 +35,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep", type=Path, help="write the files here (and reuse them) instead of a temporary folder")
     args = ap.parse_args(argv)
 
-    import emgpost.recording as extract
-    from emgpost_mcap import McapReader
-    from emgpost_rosbag import RosbagReader
+    import emgpost_ros.recording as extract
+    from emgpost_ros.mcap import McapReader
+    from emgpost_ros.rosbag import RosbagReader
 
     demo = experiment1_demo(duration=args.duration, rate=args.rate, seed=7)
     emg = bagfixtures.synthetic_emg(demo, rate=args.rate, channels=8, seed=7)

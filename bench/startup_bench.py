@@ -54,7 +54,7 @@ def _env() -> dict[str, str]:
 def emgpost_command() -> list[str]:
     """The console script beside this interpreter (as users run it), else the same entry point by -c."""
     script = Path(sys.executable).with_name("emgpost")
-    return [str(script)] if script.exists() else [sys.executable, "-c", "from emgpost.cli import console; console()"]
+    return [str(script)] if script.exists() else [sys.executable, "-c", "from emgpost.app.cli import console; console()"]
 
 
 CPU: dict[str, float] = {}  # best CPU time (user + sys) of each command, beside the wall time
@@ -81,8 +81,8 @@ def wall(cmd: list[str], cwd: Path, key: str | None = None) -> float:
 
 def write_demo(folder: Path) -> tuple[Path, int]:
     """bench/bench.py's 60 s demo: rosbag2 MCAP, 1 kHz pose, 8-channel sEMG + MVC, no σ topic."""
-    from emgpost import bagfixtures
-    from emgpost.synth import experiment1_demo
+    from emgpost.testing import bagfixtures
+    from emgpost.testing.synth import experiment1_demo
 
     demo = experiment1_demo(duration=60.0, rate=1000.0, seed=11)
     emg = bagfixtures.synthetic_emg(demo, rate=1000.0, channels=8, seed=11)
@@ -95,7 +95,7 @@ def imports_beyond_floor(cmd_args: list[str], cwd: Path, top: int) -> list[tuple
     """(self ms, module) of what ``emgpost ARGS`` imports beyond the floor, the costliest ``top``."""
     floor_mods = subprocess.run([sys.executable, "-c", f"import sys; {FLOOR}; print('\\n'.join(sys.modules))"],
                                 cwd=cwd, env=_env(), capture_output=True, text=True, check=True).stdout.split()
-    code = "import sys\nfrom emgpost.cli import main\nsys.exit(main(sys.argv[1:]))"
+    code = "import sys\nfrom emgpost.app.cli import main\nsys.exit(main(sys.argv[1:]))"
     proc = subprocess.run([sys.executable, "-X", "importtime", "-c", code, *cmd_args], cwd=cwd, env=_env(),
                           capture_output=True, text=True, check=False)
     rows = []

@@ -20,7 +20,7 @@ if TYPE_CHECKING:
     import click
 
     from emgpost.contracts import ConstraintSet, Exporter, Reader, SolverBackend, StiffnessMapper
-    from emgpost.pipeline import Job, JobResult
+    from emgpost.job import Job, JobResult
 
 hookspec = pluggy.HookspecMarker("emgpost")
 hookimpl = pluggy.HookimplMarker("emgpost")

@@ -1,7 +1,7 @@
 """σ handed over by a reader, on the pose clock; where it is unknown, and why.
 
 A σ signal from a CSV ``sigma`` column or a σ topic of a bag / MCAP file
-follows the rule of the raw-sEMG path (:mod:`emgpost.stiffness`): σ is
+follows the rule of the raw-sEMG path (:mod:`emgpost.semg.stage`): σ is
 *unknown* at pose samples
 
 - before the first or after the last σ sample (``before-stream``,

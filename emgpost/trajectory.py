@@ -11,11 +11,49 @@ import numpy as np
 
 from emgpost.orientation import quaternion_from_local
 from emgpost.spline import BSpline
-from emgpost.timelaw import TimeLaw, demo_law
 from emgpost.types import ConeBlock, Demonstration, FloatArray, ToleranceProfile, freeze
 
 
 Margins = tuple[tuple[str, FloatArray, FloatArray], ...]  # (constraint label, sample indices, margin) per block
+
+
+
+@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
+class TimeLaw:
+    """Piecewise-constant-ü u(t) on a grid; t from 0 (the first sample) to ``duration``."""
+
+    name: str
+    t: FloatArray  # (m,) s, grid times, t[0] = 0
+    u: FloatArray  # (m,) path parameter at the grid
+    ud: FloatArray  # (m,) du/dt at the grid [1/s]
+    udd: FloatArray  # (m-1,) constant d²u/dt² on each interval [1/s²]
+    info: dict[str, Any] = field(default_factory=dict)
+    exact: Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]] | None = None  # overrides the grid
+
+    def __post_init__(self) -> None:
+        freeze(self, "t", "u", "ud", "udd")
+
+    @property
+    def duration(self) -> float:
+        """Total time [s]."""
+        return float(self.t[-1])
+
+    def __call__(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(u, u̇, ü) at times ``t`` [s from the start], clipped to the law's span."""
+        tt = np.clip(np.asarray(t, dtype=np.float64), 0.0, self.duration)
+        if self.exact is not None:
+            return self.exact(tt)
+        i = np.clip(np.searchsorted(self.t, tt, side="right") - 1, 0, len(self.t) - 2)
+        tau = tt - self.t[i]
+        a = self.udd[i]
+        u = self.u[i] + self.ud[i] * tau + 0.5 * a * tau * tau
+        return np.clip(u, 0.0, 1.0), self.ud[i] + a * tau, a
+
+
+def demo_law(duration: float) -> TimeLaw:
+    """u = t/T."""
+    return TimeLaw(name="demo", t=np.array([0.0, duration]), u=np.array([0.0, 1.0]),
+                   ud=np.full(2, 1.0 / duration), udd=np.zeros(1), info={"duration_s": duration})
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)

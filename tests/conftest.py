@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from emgpost import plugins
-from emgpost.synth import experiment1_demo, write_csv
+from emgpost.run import plugins
+from emgpost.testing.synth import experiment1_demo, write_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "fixtures" / "demo_small.csv"

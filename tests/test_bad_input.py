@@ -9,7 +9,7 @@ Each failing run must
     ``.staging`` directory or ``.part`` file,
   * leave the input file byte-for-byte unchanged.
 
-The CLI runs in-process through ``emgpost.cli.main``; one test runs the
+The CLI runs in-process through ``emgpost.app.cli.main``; one test runs the
 installed ``emgpost`` console script to show a real terminal sees no traceback.
 """
 
@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from emgpost import cli, pipeline
+from emgpost.app import cli
+from emgpost.run import pipeline
 from emgpost.errors import UsageError
 
 ROOT = Path(__file__).resolve().parents[1]

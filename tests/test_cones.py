@@ -13,12 +13,14 @@ import math
 import numpy as np
 import pytest
 
-from emgpost import fit, pipeline, problem
+from emgpost import problem
+from emgpost.fit import search as fit
+from emgpost.run import pipeline
 from emgpost.errors import SolverError
-from emgpost.plugins import Host
-from emgpost.synth import experiment1_demo, write_csv
+from emgpost.run.plugins import Host
+from emgpost.testing.synth import experiment1_demo, write_csv
 from emgpost.types import Demonstration, ToleranceProfile
-from emgpost.verify import verify
+from emgpost.fit.verify import verify
 
 # (duration s, rate Hz, seed, rho_min, rho_max): the last two are tight (2.5-12.5 mm)
 DEMOS = [(8.0, 200.0, 1, 0.005, 0.025), (10.0, 100.0, 2, 0.0025, 0.0125), (6.0, 500.0, 5, 0.0025, 0.0125)]
@@ -106,7 +108,7 @@ def test_job_manifest_says_which_cones(host: Host, tmp_path, cset: str) -> None:
 
 
 def test_job_file_key() -> None:
-    from emgpost import config
+    from emgpost.run import config
     from emgpost.errors import ConfigError
 
     assert config.from_mapping({}).options.cones == "exact"

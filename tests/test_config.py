@@ -8,10 +8,12 @@ from pathlib import Path
 import jsonschema
 import pytest
 
-from emgpost import cli, config, pipeline
+from emgpost.app import cli
+from emgpost.run import config
+from emgpost.run import pipeline
 from emgpost.errors import ConfigError
-from emgpost.plugins import Host
-from emgpost.stiffness import StiffnessOptions
+from emgpost.run.plugins import Host
+from emgpost.semg.stage import StiffnessOptions
 
 from .conftest import ROOT
 

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from emgpost.bagfixtures import write_demo
-from emgpost.synth import experiment1_demo, write_csv
+from emgpost.testing.bagfixtures import write_demo
+from emgpost.testing.synth import experiment1_demo, write_csv
 from emgpost.testing import ConstraintSetContract, ExporterContract, MapperContract, ReaderContract, SolverContract
 
 from .conftest import live_host

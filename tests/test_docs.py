@@ -10,7 +10,8 @@ import types
 
 import numpy as np
 
-from emgpost import hookspecs, plugins
+from emgpost import hookspecs
+from emgpost.run import plugins
 
 from .conftest import ROOT
 

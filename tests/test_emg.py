@@ -1,4 +1,4 @@
-"""The sEMG chain (emgpost.emg) on synthetic (emgpost.synth_emg) and real recordings.
+"""The sEMG chain (emgpost.semg.chain) on synthetic (emgpost.testing.synth_emg) and real recordings.
 
 Real recordings are read in place from shared/fixtures/third_party/semg (never
 copied: the LibEMG files are for internal use only); those tests skip when the
@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from emgpost import emg
-from emgpost import synth_emg as se
+from emgpost.semg import chain as emg
+from emgpost.testing import synth_emg as se
 from emgpost.errors import InputError, UsageError
-from emgpost.synth import experiment1_demo
+from emgpost.testing.synth import experiment1_demo
 
 SEMG = Path(__file__).resolve().parents[1].parent / "shared" / "fixtures" / "third_party" / "semg"
 LIBEMG = SEMG / "libemg_contraction_intensity"

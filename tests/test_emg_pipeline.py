@@ -8,9 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from emgpost import cli, pipeline, stiffness
-from emgpost.plugins import Host
-from emgpost.synth_emg import write_demo_with_emg, write_emg_csv
+from emgpost.app import cli
+from emgpost.run import pipeline
+from emgpost.semg import stage as stiffness
+from emgpost.run.plugins import Host
+from emgpost.testing.synth_emg import write_demo_with_emg, write_emg_csv
 from emgpost_csv import CsvReader
 
 

@@ -39,7 +39,7 @@ from emgpost_fmu import csource
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from emgpost import pipeline
+from emgpost.run import pipeline
 from emgpost.errors import EmgpostWarning, UsageError
 from emgpost.export import escape
 from emgpost.trajectory import Trajectory

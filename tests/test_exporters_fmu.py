@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import BSpline as ScipyBSpline
 
-from emgpost import pipeline
+from emgpost.run import pipeline
 from emgpost.errors import EmgpostWarning, ExportError
 from emgpost.trajectory import Trajectory
 
@@ -166,7 +166,7 @@ def test_joint_trajectory_fmu_in_radians(tmp_path: Path) -> None:
 
 def grid_law(duration: float) -> object:
     """A time law on a grid (constant ü per interval) that slows down in the middle of the path."""
-    timelaw = pytest.importorskip("emgpost.timelaw")
+    timelaw = pytest.importorskip("emgpost.fit.timelaw")
     u = np.linspace(0.0, 1.0, 41)
     sd = (1.0 + 0.6 * np.cos(2 * np.pi * u)) / duration  # du/dt
     dt = 2 * np.diff(u) / (sd[:-1] + sd[1:])
@@ -201,7 +201,7 @@ def test_fmu_plays_the_time_law(fmus: tuple, tmp_path: Path) -> None:
 
 @needs_gcc
 def test_fmu_refuses_a_law_it_cannot_embed_exactly(fmus: tuple, tmp_path: Path) -> None:
-    timelaw = pytest.importorskip("emgpost.timelaw")
+    timelaw = pytest.importorskip("emgpost.fit.timelaw")
     traj = fmus[0].trajectory
     law = timelaw.constant_speed(traj.spline, 0.2, 1.0)
     if getattr(law, "exact", None) is None:
@@ -242,7 +242,7 @@ def test_fmu_outputs_the_fitted_orientation(version: int, tmp_path: Path) -> Non
     from emgpost.orientation import quat_to_rpy
 
     from .test_exporters_robots import known_rotation
-    from emgpost.synth import experiment1_demo
+    from emgpost.testing.synth import experiment1_demo
 
     demo = experiment1_demo(duration=6.0, rate=100.0, seed=5)
     src = tmp_path / "oriented.csv"

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from emgpost import pipeline, plugins
+from emgpost.run import pipeline
+from emgpost.run import plugins
 from emgpost.errors import ExportError, UsageError
 
 from .conftest import EXAMPLE

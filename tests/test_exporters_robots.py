@@ -25,13 +25,14 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation, Slerp
 
-from emgpost import pipeline, plugins
+from emgpost.run import pipeline
+from emgpost.run import plugins
 from emgpost.errors import ExportError, UsageError
 from emgpost.spline import BSpline
-from emgpost.synth import experiment1_demo
+from emgpost.testing.synth import experiment1_demo
 from emgpost.trajectory import Trajectory
 from emgpost.types import Demonstration, ToleranceProfile
-from emgpost.verify import plain_margin
+from emgpost.fit.verify import plain_margin
 
 from .conftest import EXAMPLE
 
@@ -278,7 +279,7 @@ def check_path(traj: Trajectory, path: np.ndarray, k: int = 64) -> float:
     """Every demonstrated sample has a point of the rebuilt path inside its own constraint; returns the worst best margin.
 
     The constraint is the job's exact rows (``traj.constraints``, against the
-    demonstrated q_j), evaluated plainly with ``emgpost.verify.plain_margin``
+    demonstrated q_j), evaluated plainly with ``emgpost.fit.verify.plain_margin``
     at the ``k`` path points nearest to each sample.
     """
     q = np.asarray(traj.demo.q)
@@ -342,8 +343,8 @@ def test_viapoint_reduction_keeps_every_demonstrated_sample(oriented: tuple) -> 
     assert spl.check.passed and not spl.notes
     rep = vp.report()
     assert rep["kept"] == vp.kept and rep["samples"] == traj.demo.n
-    opts = emgpost_robots.common.program_options(traj, {}, "test")
-    with_ori = emgpost_robots.common.via_points(traj, opts, "linear")
+    opts = emgpost.export.robot.program_options(traj, {}, "test")
+    with_ori = emgpost.export.robot.via_points(traj, opts, "linear")
     # orientation fitted: the controller's slerp along each chord keeps the demonstrated orientation's box too
     assert with_ori.check.worst_orientation is not None and with_ori.check.worst_orientation >= 0
     assert with_ori.kept >= vp.kept
@@ -594,7 +595,7 @@ def test_cli_run_exports_everything_for_the_bundled_example(tmp_path: Path, caps
     """`emgpost run DEMO --export krl,rapid,urscript,fmu2,fmu3,ros2-mcap`, names listed by `emgpost backends`."""
     import json
 
-    from emgpost import cli
+    from emgpost.app import cli
 
     assert cli.main(["backends", "--json"]) == 0
     listed = {it["name"] for it in json.loads(capsys.readouterr().out)["backends"] if it["kind"] == "exporter"}
@@ -682,7 +683,7 @@ def test_rapid_routine_is_named_and_never_main(rhost: plugins.Host, oriented_csv
 def test_speed_demo_follows_the_demonstration_segment_by_segment(rhost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:
     """speed=demo: each segment at chord / demonstrated time between its via samples (clipped to the limits), the same
     path (and certificate) as constant speed; KRL SPLINE refuses it."""
-    from emgpost_robots.common import MAX_SPEED, MIN_SPEED
+    from emgpost.export.robot import MAX_SPEED, MIN_SPEED
 
     res = run(rhost, oriented_csv, tmp_path / "d", ("urscript", "rapid", "krl"), **{"*": {"speed": "demo"}, "krl": {"motion": "lin"}})
     traj = res.trajectory

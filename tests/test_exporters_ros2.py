@@ -11,9 +11,11 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from emgpost import bagfixtures, pipeline, plugins
+from emgpost.testing import bagfixtures
+from emgpost.run import pipeline
+from emgpost.run import plugins
 from emgpost.errors import ExportError, UsageError
-from emgpost.synth import experiment1_demo
+from emgpost.testing.synth import experiment1_demo
 
 from .conftest import EXAMPLE
 
@@ -203,7 +205,7 @@ def test_ros1_bag_default_rate_and_frame_options(rhost: plugins.Host, tmp_path: 
 
 def test_cli_run_bag_to_both_bags(tmp_path: Path) -> None:
     """``emgpost run BAG -e ros2-mcap,ros2-bag --reader-option frame_id=...`` as a user types it."""
-    from emgpost import cli
+    from emgpost.app import cli
 
     demo = experiment1_demo(duration=2.0, rate=200.0, seed=1)
     src = bagfixtures.write_demo(demo, tmp_path / "demo.bag", "ros1")
@@ -411,7 +413,7 @@ def test_missing_output_and_clash(tmp_path: Path) -> None:
 
 def test_sigma_from_raw_emg_is_a_time_series(rhost: plugins.Host, tmp_path: Path) -> None:
     """σ computed by the sEMG chain (no σ column) is written on /emgpost/sigma, equal to the job's σ at each sample."""
-    from emgpost.synth_emg import write_demo_with_emg
+    from emgpost.testing.synth_emg import write_demo_with_emg
 
     (tmp_path / "d").mkdir()
     files = write_demo_with_emg(tmp_path / "d", duration=8.0)

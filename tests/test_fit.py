@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from emgpost import fit, problem
+from emgpost import problem
+from emgpost.fit import search as fit
 from emgpost.errors import InfeasibleError, SolverError
-from emgpost.plugins import Host
+from emgpost.run.plugins import Host
 from emgpost.types import ConeBlock, Solution, SolverCapabilities, Status
 from emgpost_csv import CsvReader
 
@@ -119,7 +120,7 @@ def test_inscribed_polytope_is_inside_the_ball() -> None:
 @pytest.mark.parametrize("cset", ["box", "ball", "cylinder"])
 def test_working_set_finds_the_full_problems_optimum(host: Host, cset: str, seed: int, solver_name: str) -> None:
     """The working-set solve and the full formulation reach the same optimum (issue 5)."""
-    from emgpost.synth import experiment1_demo
+    from emgpost.testing.synth import experiment1_demo
     from emgpost.types import ToleranceProfile
 
     synth = experiment1_demo(duration=8.0, rate=200.0, seed=seed)

@@ -20,14 +20,18 @@ from pathlib import Path
 
 import pytest
 
-from emgpost import batch, config, inputs, pipeline, service
-from emgpost.bagfixtures import write_demo
-from emgpost.plugins import Host
-from emgpost.synth import experiment1_demo, write_csv
+from emgpost.app import batch
+from emgpost.run import config
+from emgpost.run import inputs
+from emgpost.run import pipeline
+from emgpost.app import service
+from emgpost.testing.bagfixtures import write_demo
+from emgpost.run.plugins import Host
+from emgpost.testing.synth import experiment1_demo, write_csv
 
 from .conftest import EXAMPLE
 
-CLI = [sys.executable, "-c", "from emgpost.cli import console; console()"]
+CLI = [sys.executable, "-c", "from emgpost.app.cli import console; console()"]
 SECRET = "TOP-SECRET-FIRST-LINE"
 FIGURES = {"hangs": 0, "leaks": 0, "lost": 0, "stale": 0, "code": 0}
 DISK_FULL: list[str] = []  # how the full disk was made, once its test passed

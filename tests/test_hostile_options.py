@@ -23,7 +23,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from emgpost import atomic, cli, config, pipeline, recording
+from emgpost import atomic
+from emgpost.app import cli
+from emgpost.run import config
+from emgpost.run import pipeline
+from emgpost_ros import recording
 from emgpost.errors import ConfigError, InputError, UsageError
 
 FAST = ["--constraints", "box", "--solver", "piqp", "-q"]

@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from emgpost import fit, lsq, problem
+from emgpost import problem
+from emgpost.fit import search as fit
+from emgpost.fit import lsq
 from emgpost import spline as bs
-from emgpost.plugins import Host
-from emgpost.synth import experiment1_demo
+from emgpost.run.plugins import Host
+from emgpost.testing.synth import experiment1_demo
 from emgpost.types import ConeBlock, Demonstration, ToleranceProfile
 
 

@@ -9,10 +9,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from emgpost import cli, hookimpl, orientation, pipeline, plugins
+from emgpost import hookimpl, orientation
+from emgpost.app import cli
+from emgpost.run import pipeline
+from emgpost.run import plugins
 from emgpost.errors import InputError
-from emgpost.plugins import Host
-from emgpost.synth6d import experiment2_demo, write_csv
+from emgpost.run.plugins import Host
+from emgpost.testing.synth6d import experiment2_demo, write_csv
 from emgpost.types import Demonstration, ReaderCapabilities
 
 from .conftest import EXAMPLE
@@ -89,7 +92,7 @@ def test_time_optimal_respects_limits_and_is_faster(host: Host, tmp_path: Path) 
     traj = res.trajectory
     assert traj.duration < traj.demo.duration
     t = np.arange(traj.t0, traj.t1, 1e-3)
-    assert np.all(np.abs(traj.velocity(t)) <= np.array(vmax))  # no allowance (emgpost.timelaw)
+    assert np.all(np.abs(traj.velocity(t)) <= np.array(vmax))  # no allowance (emgpost.fit.timelaw)
     assert np.all(np.abs(traj.acceleration(t)) <= np.array(amax))
     # some limit is reached: it is time-optimal, not just slow
     assert max(np.max(np.abs(traj.velocity(t)) / vmax), np.max(np.abs(traj.acceleration(t)) / amax)) > 0.98

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from emgpost import cli
+from emgpost.app import cli
 
 from .conftest import EXAMPLE
 
@@ -78,7 +78,7 @@ def test_run_on_a_fifo_or_device_fails_at_once(kind: str, tmp_path: Path) -> Non
         os.mkfifo(src)
     else:
         src.symlink_to("/dev/zero")
-    r = subprocess.run([sys.executable, "-m", "emgpost.cli", "run", str(src), "-o", str(tmp_path / "o"), "-q"],
+    r = subprocess.run([sys.executable, "-m", "emgpost.app.cli", "run", str(src), "-o", str(tmp_path / "o"), "-q"],
                        capture_output=True, text=True, timeout=60)  # a hang fails the test instead of CI
     assert r.returncode == 2 and "not a file" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "o").exists()

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from emgpost import cli
+from emgpost.app import cli
 
 from .conftest import EXAMPLE
 
@@ -62,8 +62,8 @@ def test_batch_json_summary(tmp_path: Path, capsys) -> None:  # noqa: ANN001 - p
 
 
 def _mixed(tmp_path: Path) -> Path:
-    from emgpost.bagfixtures import write_demo
-    from emgpost.synth import experiment1_demo
+    from emgpost.testing.bagfixtures import write_demo
+    from emgpost.testing.synth import experiment1_demo
 
     src = tmp_path / "in"
     (src / "cell2").mkdir(parents=True)
@@ -111,8 +111,9 @@ def test_job_file_sections_fit_a_mixed_folder(tmp_path: Path, capsys) -> None:  
 
 
 def test_watch_applies_the_matching_section(tmp_path: Path) -> None:
-    from emgpost import config, service
-    from emgpost.plugins import load
+    from emgpost.run import config
+    from emgpost.app import service
+    from emgpost.run.plugins import load
 
     job = tmp_path / "job.toml"
     job.write_text(JOB.replace("cell2/*.bag", "*.bag"))

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from scipy.interpolate import BSpline as ScipyBSpline
 
-from emgpost import pipeline
+from emgpost.run import pipeline
 from emgpost.errors import UsageError
-from emgpost.fit import sample_parameters
-from emgpost.plugins import Host
+from emgpost.fit.search import sample_parameters
+from emgpost.run.plugins import Host
 
 from .conftest import EXAMPLE, ROOT
 
@@ -170,8 +170,8 @@ def test_default_smoothing_and_the_papers_lambda(host: Host, tmp_path: Path) -> 
 
 def test_default_smoothing_is_duration_invariant() -> None:
     """The same motion for 4x as long is smoothed the same (RMS error of the smoothing fit); a fixed λ over-smooths it."""
-    from emgpost import fit
-    from emgpost.synth import experiment1_demo
+    from emgpost.fit import search as fit
+    from emgpost.testing.synth import experiment1_demo
 
     rms = {}
     for dur in (30.0, 120.0):

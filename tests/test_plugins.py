@@ -11,7 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from emgpost import cli, hookimpl, hookspecs, pipeline, plugins
+from emgpost import hookimpl, hookspecs
+from emgpost.app import cli
+from emgpost.run import pipeline
+from emgpost.run import plugins
 from emgpost.types import SolverCapabilities
 
 from .conftest import EXAMPLE

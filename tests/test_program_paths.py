@@ -6,7 +6,7 @@ numbers with a concrete blend curve (parabolic corner for KRL C_DIS, RAPID zones
 and Fanuc CR; UR's circular arc for movep; the chord-length cubic per SPLINE block
 for KRL SPL; straight lines between servoj targets), and every demonstrated
 sample must have a point of that path inside its own constraint: the job's exact
-rows against q_j, evaluated with ``emgpost.verify.plain_margin``. The manifest's
+rows against q_j, evaluated with ``emgpost.fit.verify.plain_margin``. The manifest's
 certificate for the same file must agree.
 """
 
@@ -21,9 +21,10 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from emgpost import pipeline, plugins
+from emgpost.run import pipeline
+from emgpost.run import plugins
 from emgpost.errors import ExportError
-from emgpost.synth import experiment1_demo, write_csv
+from emgpost.testing.synth import experiment1_demo, write_csv
 
 from .conftest import EXAMPLE
 from .test_pipeline import SCHEMA
@@ -194,7 +195,7 @@ def test_a_violating_program_is_refused_and_leaves_nothing(tmp_path: Path, monke
 
 @pytest.mark.parametrize("program", ["krl", "rapid", "urscript"])
 def test_a_point_budget_too_small_is_refused(program: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from emgpost import cli
+    from emgpost.app import cli
 
     code = cli.main(["run", str(EXAMPLE), "-o", str(tmp_path / "o"), "-q", "-e", program, "--export-option", f"{program}.max_points=4"])
     err = capsys.readouterr().err

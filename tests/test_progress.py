@@ -12,13 +12,13 @@ import sys
 import time
 from pathlib import Path
 
-from emgpost import progress
+from emgpost.app import progress
 
 from .conftest import EXAMPLE, ROOT
 
 
 def emgpost_cmd() -> list[str]:
-    return [sys.executable, "-c", "from emgpost.cli import console; console()"]
+    return [sys.executable, "-c", "from emgpost.app.cli import console; console()"]
 
 
 def through_pty(cmd: list[str], *, timeout: float = 300.0) -> tuple[int, bytes, bytes]:
@@ -48,7 +48,7 @@ def through_pty(cmd: list[str], *, timeout: float = 300.0) -> tuple[int, bytes, 
 
 DRIVER = """
 import sys, time
-from emgpost import progress
+from emgpost.app import progress
 with progress.Line(sys.stderr, delay=0.2, interval=0.05) as say:
     assert say.tty
     say("position: searching N")

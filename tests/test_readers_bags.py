@@ -1,6 +1,6 @@
 """The rosbag and mcap readers: round trips, real third-party files, bad input, fuzzing.
 
-* Every format ``emgpost.bagfixtures`` writes reads back to the arrays it was
+* Every format ``emgpost.testing.bagfixtures`` writes reads back to the arrays it was
   written from (t and q exactly, sigma and EMG to float32), with the numpy
   fast path and with per-message decoding giving identical arrays.
 * Every file in ``../shared/fixtures/third_party/{ros-bags,mcap-conformance}``
@@ -25,17 +25,17 @@ from typing import Any
 import numpy as np
 import pytest
 
-from emgpost import bagfixtures as bf
+from emgpost.testing import bagfixtures as bf
 from emgpost.contracts import Reader
 from emgpost.errors import InputError
-from emgpost.synth import SyntheticDemo, experiment1_demo
+from emgpost.testing.synth import SyntheticDemo, experiment1_demo
 from emgpost.types import Demonstration, EmgStream
 
 from .conftest import SHARED
 
-import emgpost_mcap  # noqa: E402
-import emgpost_rosbag  # noqa: E402
-import emgpost.recording as extract  # noqa: E402
+import emgpost_ros.mcap  # noqa: E402
+import emgpost_ros.rosbag  # noqa: E402
+import emgpost_ros.recording as extract  # noqa: E402
 
 THIRD = SHARED / "fixtures" / "third_party"
 ROSBAGS = THIRD / "ros-bags"
@@ -44,8 +44,8 @@ needs_shared = pytest.mark.skipif(not (ROSBAGS.is_dir() and CONFORMANCE.is_dir()
                                   reason="../shared/fixtures/third_party is absent")
 
 SUFFIX = {"ros1": ".bag", "ros2-sqlite3": "", "ros2-mcap": "", "mcap-json": ".mcap", "mcap-ros1": ".mcap", "mcap-protobuf": ".mcap"}
-ROSBAG = emgpost_rosbag.RosbagReader()
-MCAP = emgpost_mcap.McapReader()
+ROSBAG = emgpost_ros.rosbag.RosbagReader()
+MCAP = emgpost_ros.mcap.McapReader()
 
 
 def reader_for(fmt: str) -> Any:
@@ -118,10 +118,10 @@ def test_fast_path_gives_the_arrays_per_message_decoding_gives(fmt: str, files: 
 
 
 def _collected(path: Path, bulk: bool, monkeypatch: pytest.MonkeyPatch) -> dict[str, Any] | str:
-    """What RosbagSource.collect gives for every topic (or the error), with or without emgpost_rosbag.bulk."""
-    monkeypatch.setattr(emgpost_rosbag, "FAST_READ", bulk)
+    """What RosbagSource.collect gives for every topic (or the error), with or without emgpost_ros.bulk."""
+    monkeypatch.setattr(emgpost_ros.rosbag, "FAST_READ", bulk)
     try:
-        with emgpost_rosbag.RosbagSource(path) as source:
+        with emgpost_ros.rosbag.RosbagSource(path) as source:
             topics = sorted(source.topics())
             sets = source.collect(topics)
             notes = list(source.notes)
@@ -139,8 +139,8 @@ def test_bulk_mcap_read_gives_what_rosbags_iterator_gives(compression: str | Non
     assert isinstance(fast, dict) and fast == slow
     storage = next(path.glob("*.mcap"))
     assert _collected(storage, True, monkeypatch) == _collected(storage, False, monkeypatch)
-    monkeypatch.setattr(emgpost_rosbag, "FAST_READ", True)
-    with emgpost_rosbag.RosbagSource(path) as source:
+    monkeypatch.setattr(emgpost_ros.rosbag, "FAST_READ", True)
+    with emgpost_ros.rosbag.RosbagSource(path) as source:
         assert isinstance(source.collect([bf.POSE_TOPIC])[bf.POSE_TOPIC].raws, extract.PackedRaws)
 
 
@@ -279,7 +279,7 @@ def test_mvc_from_a_separate_file(tmp_path: Path, files: dict[str, Path], demo: 
 
 
 def test_every_format_fits_the_same_trajectory(files: dict[str, Path], tmp_path: Path) -> None:
-    from emgpost import cli
+    from emgpost.app import cli
 
     fitted = {}
     for fmt, path in files.items():
@@ -294,7 +294,7 @@ def test_every_format_fits_the_same_trajectory(files: dict[str, Path], tmp_path:
 
 @needs_shared
 def test_cli_runs_the_turtlesim_recording(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from emgpost import cli
+    from emgpost.app import cli
 
     bag = ROSBAGS / "rosbag.js/fixtures/example.bag"
     args = ["run", str(bag), "-q", "-c", "box", "-s", "piqp", "--reader-option", "pose_topic=/turtle1/pose"]
@@ -385,7 +385,7 @@ def test_every_real_bag_is_accounted_for() -> None:
 def test_real_bag(name: str) -> None:
     want, path = ROS_BAGS[name], ROSBAGS / name
     assert ROSBAG.can_read(path) and not MCAP.can_read(path)
-    survey = emgpost_rosbag.survey(path)
+    survey = emgpost_ros.rosbag.survey(path)
     for topic, s in survey.items():
         assert s.read == s.declared, f"{topic}: read {s.read} of {s.declared}"
         assert (s.decoded == s.read) == (topic not in want["undecodable"]), (topic, s)
@@ -409,7 +409,7 @@ def test_bulk_mcap_read_of_real_bags(name: str, monkeypatch: pytest.MonkeyPatch)
 
 @needs_shared
 def test_talker_fallback_to_the_storage_files_is_noted() -> None:
-    source = emgpost_rosbag.RosbagSource(ROSBAGS / "rosbag2/rosbag2_py/test/resources/mcap/talker")
+    source = emgpost_ros.rosbag.RosbagSource(ROSBAGS / "rosbag2/rosbag2_py/test/resources/mcap/talker")
     with source:
         got = source.collect(["/topic"])["/topic"]
     assert len(got.raws) == 10 and "read the storage files" in " ".join(source.notes)
@@ -473,7 +473,7 @@ def test_every_conformance_file_is_accounted_for() -> None:
 def test_conformance_records(path: Path) -> None:
     want = _expected_records(path)
     assert MCAP.can_read(path) and not ROSBAG.can_read(path)
-    got = emgpost_mcap.scan(path)
+    got = emgpost_ros.mcap.scan(path)
     assert sorted((m.log_time, m.channel_id, m.sequence, m.publish_time, bytes(m.data)) for m in got.messages) \
         == want["messages"]
     if got.method == "indexed":  # an indexed reader's order: by log time
@@ -501,14 +501,14 @@ def test_seeking_reader_failure_falls_back_to_streaming() -> None:
 
     with open(path, "rb") as fh, pytest.raises(KeyError):  # the upstream bug the fallback is for
         list(make_reader(fh).iter_messages())
-    got = emgpost_mcap.scan(path)
+    got = emgpost_ros.mcap.scan(path)
     assert got.method == "stream" and len(got.messages) == 1
 
 
 @needs_shared
 def test_real_ros1_mcap_with_zstd_chunks() -> None:
     path = CONFORMANCE / "rust-crate-testdata/compressed.mcap"
-    survey = emgpost_mcap.survey(path)
+    survey = emgpost_ros.mcap.survey(path)
     assert {t: (s.read, s.decoded) for t, s in survey.items()} == {"/diagnostics": (52, 52), "/tf": (774, 774)}
     d = MCAP.read(path, {"constant_sigma": 0.5})
     assert d.n == 774 and d.axes == ("x", "y", "z") and d.quat is not None
@@ -518,7 +518,7 @@ def test_real_ros1_mcap_with_zstd_chunks() -> None:
 @needs_shared
 def test_truncated_real_mcap_is_refused() -> None:
     path = CONFORMANCE / "rust-crate-testdata/chunk_not_closed.mcap"
-    for call in (lambda: emgpost_mcap.scan(path), lambda: MCAP.read(path, {})):
+    for call in (lambda: emgpost_ros.mcap.scan(path), lambda: MCAP.read(path, {})):
         with pytest.raises(InputError, match=r"chunk_not_closed\.mcap: .*(RecordLengthLimitExceeded|length)"):
             call()
 
@@ -671,8 +671,8 @@ FUZZ_WORKER = textwrap.dedent(r'''
     resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
     from emgpost.errors import InputError
     from emgpost.types import Demonstration
-    import emgpost_mcap, emgpost_rosbag
-    READERS = {"rosbag": emgpost_rosbag.RosbagReader(), "mcap": emgpost_mcap.McapReader()}
+    import emgpost_ros.mcap, emgpost_ros.rosbag
+    READERS = {"rosbag": emgpost_ros.rosbag.RosbagReader(), "mcap": emgpost_ros.mcap.McapReader()}
 
     class Timeout(BaseException):
         pass
@@ -710,7 +710,7 @@ FUZZ_WORKER = textwrap.dedent(r'''
         target.write_bytes(bytes(data))
         signal.alarm(c["limit"])
         try:
-            survey = emgpost_mcap.survey if c["reader"] == "mcap" else emgpost_rosbag.survey
+            survey = emgpost_ros.mcap.survey if c["reader"] == "mcap" else emgpost_ros.rosbag.survey
             try:  # every message of every topic, read and decoded (decode errors are recorded in the survey)
                 survey(dst)
             except InputError:

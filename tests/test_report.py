@@ -13,10 +13,11 @@ from xml.etree import ElementTree
 
 import pytest
 
-from emgpost import cli, pipeline
+from emgpost.app import cli
+from emgpost.run import pipeline
 from emgpost.errors import UsageError
-from emgpost.plugins import Host
-from emgpost.synth import experiment1_demo, write_csv
+from emgpost.run.plugins import Host
+from emgpost.testing.synth import experiment1_demo, write_csv
 
 HOSTILE = "a<b>&$x$'\"</svg><script>alert(1)</script>"  # input text: a file name the page must escape
 FIGURES = ("path", "kinematics", "stiffness", "margins")

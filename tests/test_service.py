@@ -19,11 +19,16 @@ from xml.etree import ElementTree
 import numpy as np
 import pytest
 
-from emgpost import batch, cli, config, manifest, pipeline, service
-from emgpost.bagfixtures import write_demo
+from emgpost.app import batch
+from emgpost.app import cli
+from emgpost.run import config
+from emgpost.run import manifest
+from emgpost.run import pipeline
+from emgpost.app import service
+from emgpost.testing.bagfixtures import write_demo
 from emgpost.errors import UsageError
-from emgpost.plugins import Host
-from emgpost.synth import SyntheticDemo, experiment1_demo, write_csv
+from emgpost.run.plugins import Host
+from emgpost.testing.synth import SyntheticDemo, experiment1_demo, write_csv
 
 from .conftest import EXAMPLE
 
@@ -319,7 +324,7 @@ def test_service_rosbag2_directory_waits_for_metadata(svc: service.Service, tmp_
 
 
 def test_service_companions_travel_with_their_pose_file(svc: service.Service, tmp_path: Path) -> None:
-    from emgpost.synth_emg import write_demo_with_emg
+    from emgpost.testing.synth_emg import write_demo_with_emg
 
     svc.start()
     src = tmp_path / "emgset"
@@ -408,7 +413,7 @@ def test_service_run_stops_on_event(tmp_path: Path, host: Host) -> None:
 
 # ------------------------------------------------------------------ watch, as a process
 
-WATCH = [sys.executable, "-c", "from emgpost.cli import console; console()", "watch"]
+WATCH = [sys.executable, "-c", "from emgpost.app.cli import console; console()", "watch"]
 
 
 def start_watch(inbox: Path, outbox: Path, *extra: str) -> subprocess.Popen[bytes]:

@@ -18,17 +18,17 @@ import jsonschema
 import numpy as np
 import pytest
 
-from emgpost import bagfixtures as bf
-from emgpost import pipeline
+from emgpost.testing import bagfixtures as bf
+from emgpost.run import pipeline
 from emgpost.errors import InputError
-from emgpost.plugins import Host
-from emgpost.synth import SyntheticDemo, experiment1_demo
+from emgpost.run.plugins import Host
+from emgpost.testing.synth import SyntheticDemo, experiment1_demo
 
 from .conftest import ROOT
 
 import emgpost_csv  # noqa: E402
-import emgpost_mcap  # noqa: E402
-import emgpost_rosbag  # noqa: E402
+import emgpost_ros.mcap  # noqa: E402
+import emgpost_ros.rosbag  # noqa: E402
 
 SCHEMA = json.loads((ROOT / "emgpost" / "schemas" / "manifest.schema.json").read_text())
 SUFFIX = {"ros1": ".bag", "ros2-sqlite3": "", "ros2-mcap": "", "mcap-json": ".mcap", "mcap-ros1": ".mcap", "mcap-protobuf": ".mcap"}
@@ -43,7 +43,7 @@ def demo() -> SyntheticDemo:
 
 
 def reader(fmt: str) -> object:
-    return emgpost_mcap.McapReader() if fmt.startswith("mcap") else emgpost_rosbag.RosbagReader()
+    return emgpost_ros.mcap.McapReader() if fmt.startswith("mcap") else emgpost_ros.rosbag.RosbagReader()
 
 
 def level(t: np.ndarray) -> np.ndarray:
@@ -264,7 +264,7 @@ def test_csv_nan_empty_and_out_of_range_sigma_give_rho_min_exactly_there(host: H
 
 
 def test_cli_says_out_of_range_sigma_is_unknown(demo: SyntheticDemo, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from emgpost import cli
+    from emgpost.app import cli
 
     path = write_csv(tmp_path / "oor.csv", demo, csv_sigma(demo))
     assert cli.main(["run", str(path), "-o", str(tmp_path / "out"), "-c", "box"]) == 0
@@ -288,7 +288,7 @@ def test_sigma_bridge_option_is_checked(demo: SyntheticDemo, tmp_path: Path) -> 
 
 
 def test_source_wording(demo: SyntheticDemo, tmp_path: Path) -> None:
-    from emgpost import stiffness
+    from emgpost.semg import stage as stiffness
 
     path = bf.write_demo(demo, tmp_path / "ok.bag", "ros1")
     topic = reader("ros1").read(path, {})

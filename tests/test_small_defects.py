@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from emgpost import metrics
-from emgpost.bagfixtures import write_demo
-from emgpost.synth import experiment1_demo, write_csv
-from emgpost.synth_emg import write_demo_with_emg
+from emgpost.fit import metrics
+from emgpost.testing.bagfixtures import write_demo
+from emgpost.testing.synth import experiment1_demo, write_csv
+from emgpost.testing.synth_emg import write_demo_with_emg
 
 from .test_bad_input import _run
 
@@ -69,7 +69,7 @@ def test_an_e_max_that_pins_sigma_warns(tmp_path: Path, capsys: pytest.CaptureFi
 
 @pytest.mark.parametrize("kind,article", [("exporter", "an exporter"), ("reader", "a reader"), ("solver", "a solver")])
 def test_registration_error_reads_as_english(kind: str, article: str) -> None:
-    from emgpost import plugins
+    from emgpost.run import plugins
     from emgpost.errors import PluginError
 
     class Nameless:
@@ -80,8 +80,9 @@ def test_registration_error_reads_as_english(kind: str, article: str) -> None:
 
 
 def _service(tmp_path: Path) -> tuple:
-    from emgpost import config, service
-    from emgpost.plugins import load
+    from emgpost.run import config
+    from emgpost.app import service
+    from emgpost.run.plugins import load
 
     log = (tmp_path / "log.jsonl").open("w", encoding="utf-8")
     s = service.Service(tmp_path / "inbox", tmp_path / "outbox", config.JobConfig(report=False), load(), settle=0.0, log=log,
@@ -93,7 +94,7 @@ def _service(tmp_path: Path) -> tuple:
 
 
 def test_status_never_lists_a_job_as_running_and_queued(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from emgpost import batch
+    from emgpost.app import batch
 
     s, log = _service(tmp_path)
     seen: list[dict] = []
@@ -117,7 +118,8 @@ def test_status_never_lists_a_job_as_running_and_queued(tmp_path: Path, monkeypa
 
 
 def test_requeue_log_says_what_happened_not_the_internals(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from emgpost import batch, service
+    from emgpost.app import batch
+    from emgpost.app import service
     from emgpost.errors import SolverError
 
     s, log = _service(tmp_path)
@@ -141,7 +143,7 @@ def test_requeue_log_says_what_happened_not_the_internals(tmp_path: Path, monkey
 
 
 def test_joint_margins_are_radians_not_mm(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from emgpost import manifest
+    from emgpost.run import manifest
 
     from .test_program_paths import joint_bag
 
@@ -162,7 +164,7 @@ def test_joint_margins_are_radians_not_mm(tmp_path: Path, capsys: pytest.Capture
 def _commands() -> list[list[str]]:
     import click
 
-    from emgpost import cli
+    from emgpost.app import cli
 
     cli.main(["--help"])  # registers plugin commands and the verbosity options, as every invocation does
     out = []
@@ -178,7 +180,7 @@ def _commands() -> list[list[str]]:
 
 
 def test_every_command_takes_verbose_and_quiet(capsys: pytest.CaptureFixture[str]) -> None:
-    from emgpost import cli
+    from emgpost.app import cli
 
     cmds = _commands()
     assert {"run", "batch", "watch", "plugins", "backends", "config"} <= {c[0] for c in cmds}
@@ -192,7 +194,7 @@ def test_verbosity_changes_what_is_logged(tmp_path: Path, capsys: pytest.Capture
     """A bag with no σ: -q hides the note lines of the stiffness stage and the progress; -v adds emgpost's INFO messages."""
     import logging
 
-    from emgpost import cli
+    from emgpost.app import cli
 
     bag = write_demo(experiment1_demo(duration=3.0, rate=50.0, seed=1), tmp_path / "n.bag", "ros1", sigma_type="none")
     args = ["run", str(bag), "--reader-option", "constant_sigma=0.5"]

@@ -8,7 +8,9 @@ import scipy.sparse as sp
 
 from pathlib import Path
 
-from emgpost import hookimpl, pipeline, plugins
+from emgpost import hookimpl
+from emgpost.run import pipeline
+from emgpost.run import plugins
 from emgpost.errors import UsageError, VerificationError
 from emgpost.types import ConeSpec, ConicProblem, Solution, SolverCapabilities, Status
 

@@ -9,7 +9,7 @@ from scipy.integrate import quad
 from scipy.interpolate import BSpline as ScipyBSpline
 
 from emgpost import spline as bs
-from emgpost.fit import System, sample_parameters
+from emgpost.fit.search import System, sample_parameters
 
 
 @pytest.mark.parametrize("n", [3, 4, 5, 9, 40, 257])

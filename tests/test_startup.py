@@ -24,14 +24,14 @@ HEAVY = (
     "scipy.fft", "scipy.special", "rosbags", "mcap", "mcap_ros2", "mcap_protobuf", "google.protobuf", "ruamel",
     "toppra", "matplotlib", "fmpy", "clarabel", "piqp", "proxsuite", "dask", "distributed", "ray", "hypothesis",
     "jsonschema", "pandas", "xml.etree",
-    "emgpost.pipeline", "emgpost.fit", "emgpost.emg", "emgpost.verify", "emgpost.timelaw", "emgpost.export.program",
+    "emgpost.run.pipeline", "emgpost.fit.search", "emgpost.semg.chain", "emgpost.fit.verify", "emgpost.fit.timelaw", "emgpost.export.program",
 )
 # Imported at registration by a module another part of issue 15 owns (plugins/emgpost_constraints/cylinder.py).
 ELSEWHERE = ("scipy.ndimage",)
 
 PROBE = """
 import contextlib, io, json, sys
-from emgpost import cli
+from emgpost.app import cli
 names = json.loads(sys.argv[1])
 for args in json.loads(sys.argv[2]):
     with contextlib.redirect_stdout(io.StringIO()):
@@ -70,7 +70,7 @@ def test_start_up_imports_nothing_heavy(args: list[str]) -> None:
 def test_every_plugin_is_registered_without_its_heavy_imports() -> None:
     """The registry (names, capabilities as data) is complete while nothing heavy is imported."""
     assert not_elsewhere(loaded([["plugins", "--json"]])) == []
-    from emgpost import plugins
+    from emgpost.run import plugins
 
     host = plugins.load()
     for kind in ("reader", "mapper", "constraint", "solver", "exporter"):
@@ -86,7 +86,7 @@ def test_constraint_sets_register_without_scipy_ndimage() -> None:
 
 def test_job_machinery_imports_the_sEMG_chain_only_when_it_runs(tmp_path: Path) -> None:
     """Importing the pipeline (batch, watch, config check do) leaves scipy.signal out; a CSV with σ never needs it."""
-    code = "import sys, emgpost.pipeline, emgpost.config, emgpost.batch; print(sorted(m for m in sys.modules if m.startswith('scipy.signal')))"
+    code = "import sys, emgpost.run.pipeline, emgpost.run.config, emgpost.app.batch; print(sorted(m for m in sys.modules if m.startswith('scipy.signal')))"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True, cwd=ROOT)
     assert proc.stdout.strip() == "[]"
     out = tmp_path / "out"

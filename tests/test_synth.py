@@ -1,4 +1,4 @@
-"""Tests of the synthetic experiment-1 demonstration generator (emgpost.synth)."""
+"""Tests of the synthetic experiment-1 demonstration generator (emgpost.testing.synth)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from emgpost import synth
-from emgpost.synth import SyntheticDemo, experiment1_demo, write_csv
+from emgpost.testing import synth
+from emgpost.testing.synth import SyntheticDemo, experiment1_demo, write_csv
 
 FIELDS = ("t", "q", "q_ref", "sigma", "welding_times")
 SEEDS = range(8)

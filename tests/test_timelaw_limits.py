@@ -1,4 +1,4 @@
-"""Time laws meet their limits at every output sample, with no allowance (emgpost.timelaw).
+"""Time laws meet their limits at every output sample, with no allowance (emgpost.fit.timelaw).
 
 Real pipeline, real TOPP-RA, no mocks. Every check reads samples.csv written
 at 1 kHz by ``emgpost run ... --rate 1000``: once from its own velocity and
@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from emgpost import cli, timelaw
+from emgpost.app import cli
+from emgpost.fit import timelaw
 from emgpost.errors import UsageError
 
 from .conftest import EXAMPLE
@@ -212,7 +213,8 @@ def test_a_speed_the_path_cannot_reach(tmp_path: Path, capsys: pytest.CaptureFix
 
 
 def test_time_optimal_law_is_a_table_the_fmu_can_embed(tmp_path: Path) -> None:
-    from emgpost import pipeline, plugins
+    from emgpost.run import pipeline
+    from emgpost.run import plugins
 
     res = pipeline.run(pipeline.Job(input=EXAMPLE, out=tmp_path / "o", options=pipeline.JobOptions(
         time_law="time-optimal", exporters=("spline-json",))), plugins.load(environ={}), progress=lambda _m: None)

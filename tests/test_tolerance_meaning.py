@@ -12,9 +12,12 @@ import jsonschema
 import numpy as np
 import pytest
 
-from emgpost import bounds, cli, config, pipeline
+from emgpost import bounds
+from emgpost.app import cli
+from emgpost.run import config
+from emgpost.run import pipeline
 from emgpost.errors import PluginError, UsageError
-from emgpost.plugins import Host
+from emgpost.run.plugins import Host
 from emgpost.types import ToleranceProfile
 
 from .conftest import ROOT
@@ -65,8 +68,8 @@ def test_cylinder_bound_is_the_hypotenuse_of_epsilon_and_delta() -> None:
 
 def test_the_cylinder_corner_is_feasible_and_as_far_as_stated(host: Host) -> None:
     """The bound is tight: e = ε t + δ n meets a moving sample's axial and radial rows, and ||e|| = √(ε²+δ²)."""
-    from emgpost.fit import sample_parameters
-    from emgpost.synth import experiment1_demo
+    from emgpost.fit.search import sample_parameters
+    from emgpost.testing.synth import experiment1_demo
     from emgpost.types import Demonstration
 
     d = experiment1_demo(duration=6.0, rate=100.0, seed=3)

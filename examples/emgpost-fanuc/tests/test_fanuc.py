@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from emgpost import cli, pipeline
+from emgpost.app import cli
+from emgpost.run import pipeline
 from emgpost.testing import ExporterContract, MapperContract
 from emgpost_fanuc import FanucLsExporter, ThreeLevelMapper
 
@@ -33,7 +34,7 @@ def test_plugin_is_listed_with_its_version(emgpost_host: object) -> None:
     info = emgpost_host.registry.plugins["fanuc"]
     assert info.distribution == "emgpost-fanuc" and info.version == "0.1.0" and info.status == "loaded"
     assert emgpost_host.registry.origin[("exporter", "fanuc-ls")] == "fanuc"
-    out = subprocess.run([sys.executable, "-m", "emgpost.cli", "plugins"], capture_output=True, text=True, check=True).stdout
+    out = subprocess.run([sys.executable, "-m", "emgpost.app.cli", "plugins"], capture_output=True, text=True, check=True).stdout
     assert re.search(r"fanuc \(emgpost-fanuc\)\s+0\.1\.0\s+loaded\s+.*exporter:fanuc-ls", out)
 
 

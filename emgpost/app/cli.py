@@ -1,0 +1,431 @@
+"""The ``emgpost`` command line.
+
+Errors a user can fix exit with status 2 and one message naming the file,
+option or plugin and what to do; no traceback ever reaches the terminal
+unless ``--debug`` asks for it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from emgpost.app import allocator
+from emgpost.run import plugins
+from emgpost.errors import EmgpostError, UsageError
+
+# The job machinery (emgpost.run.pipeline: fit, verification, the sEMG chain, exporters' shared code) is imported
+# by the commands that run a job, never at start-up: `emgpost --help`, `--version` and `plugins` stay at the
+# import floor of numpy, scipy.sparse, scipy.linalg, click and pluggy (issue 15; tests/test_startup.py).
+
+_HOST: plugins.Host | None = None
+_LOAD: dict[str, Any] = {}  # plugin-control options of this invocation (see _plugin_options)
+
+
+def host() -> plugins.Host:
+    """The process-wide plugin host, loaded on first use."""
+    global _HOST
+    if _HOST is None:
+        _HOST = plugins.load(**_LOAD)
+    return _HOST
+
+
+PLUGIN_FLAGS = ("--no-plugin-autoload", "--plugins", "--block-plugin", "--require-plugin")
+
+
+def _plugin_options(argv: list[str]) -> dict[str, Any]:
+    """The plugin-control options, read before click parses (plugins add commands)."""
+    out: dict[str, Any] = {}
+    blocked, required = [], []
+    it = iter(argv)
+    for arg in it:
+        if not arg.startswith("-"):
+            break  # global options come before the command
+        name, eq, value = arg.partition("=")
+        if name == "--no-plugin-autoload":
+            out["entry_points"] = False
+        elif name in ("--plugins", "--block-plugin", "--require-plugin"):
+            value = value if eq else next(it, "")
+            items = [v.strip() for v in value.split(",") if v.strip()]
+            if name == "--plugins":
+                out["only"] = items
+            elif name == "--block-plugin":
+                blocked += items
+            else:
+                required += items
+    if blocked:
+        out["blocked"] = blocked
+    if required:
+        out["required"] = required
+    return out
+
+
+def _window(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    a, sep, b = text.partition(":")
+    try:
+        return float(a), float(b)
+    except ValueError:
+        raise UsageError(f"--mvc-window must look like START:END in seconds, e.g. 2:30, got {text!r}") from None
+
+
+def _floats(text: str | None, what: str) -> tuple[float, ...] | None:
+    if text is None:
+        return None
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise UsageError(f"{what} must be comma-separated numbers, e.g. 1,1,0.5, got {text!r}") from None
+
+
+def _export_options(pairs: tuple[str, ...], rate: float | None) -> dict[str, dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {"*": {"rate": rate}} if rate is not None else {}
+    for key, value in _kv(pairs, "--export-option").items():
+        name, dot, opt = key.partition(".")
+        if not dot or not name or not opt:
+            raise UsageError(f"--export-option must look like EXPORTER.KEY=VALUE, e.g. krl.motion=lin, got {key!r}")
+        out.setdefault(name, {})[opt] = value
+    return out
+
+
+def _pair(text: str, what: str) -> tuple[float, float]:
+    vals = _floats(text, what) or ()
+    if len(vals) != 2:
+        raise UsageError(f"{what} must be two numbers MIN,MAX, got {text!r}")
+    return vals[0], vals[1]
+
+
+def _kv(pairs: tuple[str, ...], what: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, raw = pair.partition("=")
+        if not sep or not key:
+            raise UsageError(f"{what} must look like KEY=VALUE, got {pair!r}")
+        try:
+            out[key.strip()] = json.loads(raw)
+        except json.JSONDecodeError:
+            out[key.strip()] = raw
+    return out
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="emgpost")
+@click.option("--debug", is_flag=True, help="Show Python tracebacks for errors.")
+@click.option("--no-plugin-autoload", is_flag=True, help="Load no plugin entry points but those named with --plugins.")
+@click.option("--plugins", "only_plugins", metavar="NAMES", help="Load only these plugins (entry-point or distribution names).")
+@click.option("--block-plugin", multiple=True, metavar="NAME", help="Never load this plugin (repeatable).")
+@click.option("--require-plugin", multiple=True, metavar="NAME", help="Fail at start unless this plugin is loaded (repeatable).")
+@click.pass_context
+def cli(ctx: click.Context, debug: bool, no_plugin_autoload: bool, only_plugins: str | None,
+        block_plugin: tuple[str, ...], require_plugin: tuple[str, ...]) -> None:
+    """emgpost: smooth, verified robot trajectories from an sEMG-annotated demonstration."""
+    ctx.ensure_object(dict)
+    ctx.obj["debug"] = debug
+
+
+@cli.command()
+@click.argument("input_path", metavar="INPUT", type=click.Path(path_type=Path))
+@click.option("--out", "-o", "out", required=True, type=click.Path(path_type=Path), help="Output directory (created).")
+@click.option("--reader", help="Reader plugin name (default: chosen by the file).")
+@click.option("--constraints", "-c", help="Constraint set: box, ball, cylinder, ... (default: cylinder for 3-D, else box).")
+@click.option("--solver", "-s", help="Solver backend (default: one that takes the cones natively).")
+@click.option("--mapper", default="linear", show_default=True, help="Stiffness-to-tolerance mapper.")
+@click.option("--lambda", "lam", type=float, help="The paper's fixed λ of eq. (5) on u in [0, 1] (paper: 1e-5). Exclusive with --smoothing.")
+@click.option("--smoothing", type=float, metavar="MU",
+              help="Duration-invariant μ [s⁴]: λ = μ·n/T⁴ for n samples over T s (default 2.16e-3: λ = 1e-5 at 60 s, 1 kHz).")
+@click.option("--rho-min", type=float, default=0.005, show_default=True, help="Tolerance at full stiffness σ = 1 [m].")
+@click.option("--rho-max", type=float, default=0.025, show_default=True, help="Tolerance when relaxed σ = 0 [m].")
+@click.option("--n-start", type=int, help="First N tried (N+1 control points; default 3).")
+@click.option("--n-ratio", type=float, help="Start at N = ceil(samples / ratio).")
+@click.option("--search", type=click.Choice(["fast", "linear"]), default="fast", show_default=True, help="N search: doubling+bisection, or the paper's N+1 steps.")
+@click.option("--strategy", type=click.Choice(["working-set", "full"]), default="working-set", show_default=True,
+              help="Hand the solver a working set of samples (re-solving until every sample holds) or every row at once.")
+@click.option("--cones", "cones", type=click.Choice(["exact", "inscribed"]), default="exact", show_default=True,
+              help="Second-order cones on a QP-only solver: exact (tangent-plane cuts until every sample meets the true cone) "
+                   "or inscribed (a polytope inside each cone: conservative, more control points).")
+@click.option("--facets", type=int, help="Facets of the inscribed polytope with --cones inscribed (default 16 in 2-D, 48 in 3-D).")
+@click.option("--exact", is_flag=True, help="Refuse any approximation of the cones (so --cones inscribed is refused).")
+@click.option("--export", "-e", "exporters", multiple=True, help="Exporters, comma-separated or repeated (default spline-json,samples-csv).")
+@click.option("--report", "with_report", is_flag=True, help="Also write report.html (the report exporter: same as adding -e report).")
+@click.option("--rate", type=float, help="Sample rate [Hz] of sampled exports (default: the demonstration's).")
+@click.option("--export-option", multiple=True, metavar="EXPORTER.KEY=VALUE",
+              help="Exporter option, e.g. krl.motion=lin or fmu2.timing=demo ('*.KEY' for all).")
+@click.option("--constraint-option", multiple=True, metavar="KEY=VALUE", help="Constraint-set option, e.g. stop_speed=0.01.")
+@click.option("--solver-option", multiple=True, metavar="KEY=VALUE", help="Backend setting, e.g. max_iter=500.")
+@click.option("--time-law", type=click.Choice(["demo", "constant-speed", "time-optimal"]), default="demo", show_default=True,
+              help="Timing along the path: the demonstration's, constant speed, or time-optimal under limits.")
+@click.option("--speed", type=float, default=0.1, show_default=True, help="constant-speed: path speed [m/s].")
+@click.option("--accel", type=float, default=0.5, show_default=True, help="constant-speed: ramp acceleration [m/s²].")
+@click.option("--vmax", default="0.25", show_default=True, metavar="V[,V..]", help="time-optimal: velocity limit per axis [m/s or rad/s].")
+@click.option("--amax", default="1.0", show_default=True, metavar="A[,A..]", help="time-optimal: acceleration limit per axis [m/s² or rad/s²].")
+@click.option("--no-orientation", is_flag=True, help="Do not fit the orientation even if the input has quaternions.")
+@click.option("--orientation-tol-deg", default="0.1,1.0", show_default=True, metavar="MIN,MAX", help="Orientation tolerance at σ = 1 and σ = 0 [degrees].")
+@click.option("--joint-tol", default="0.005,0.02", show_default=True, metavar="MIN,MAX", help="Joint demonstrations: tolerance at σ = 1 and σ = 0 [rad].")
+@click.option("--axis-scale", metavar="SX,SY,SZ", help="Box constraints: per-axis tolerance = ρ × factor, e.g. 1,1,0.5.")
+@click.option("--allow-loosen", is_flag=True,
+              help="Accept --axis-scale / epsilon_scale / delta_scale factors > 1, which widen a tolerance past ρ_max.")
+@click.option("--program-share", type=float, metavar="BETA",
+              help="With a program exporter (krl, rapid, urscript, ...): the fit keeps (1 - BETA) of each tolerance and the "
+                   "program's controller path gets the rest [0..1), default 0.1.")
+@click.option("--e-max", type=float, help="Known e_max [mV, summed RMS envelope] instead of an MVC recording.")
+@click.option("--calibration", type=click.Choice(["robust", "max"]), default="robust", show_default=True,
+              help="e_max from the MVC: a high percentile of the squeeze plateaus, or the paper's maximum.")
+@click.option("--mvc-window", metavar="START:END", help="The MVC squeezes are this time window [s] of the EMG recording.")
+@click.option("--mains", type=click.Choice(["50", "60", "none"]), default="50", show_default=True, help="Powerline notch [Hz].")
+@click.option("--causal-emg", is_flag=True, help="Causal sEMG chain (as a live loop sees it) instead of zero-phase.")
+@click.option("--emg-channels", type=int, default=8, show_default=True, help="Expected sEMG channel count (0: any).")
+@click.option("--reader-option", multiple=True, metavar="KEY=VALUE", help="Reader option, e.g. pose_topic=/robot/pose.")
+@click.option("--mapper-option", multiple=True, metavar="KEY=VALUE", help="Mapper option, e.g. gamma=2.")
+@click.option("--force", is_flag=True, help="Replace an --out folder that emgpost did not write (a job replaces its folder whole).")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the summary (input, N, J, worst margin, outputs, out folder, timings) as one JSON object on stdout.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress line or messages on stderr.")
+def run(input_path: Path, out: Path, reader: str | None, constraints: str | None, solver: str | None, mapper: str,
+        lam: float | None, smoothing: float | None, rho_min: float, rho_max: float, n_start: int | None,
+        n_ratio: float | None, search: str, strategy: str, cones: str, facets: int | None, exact: bool, exporters: tuple[str, ...],
+        rate: float | None, export_option: tuple[str, ...], constraint_option: tuple[str, ...], solver_option: tuple[str, ...], reader_option: tuple[str, ...],
+        mapper_option: tuple[str, ...], e_max: float | None, calibration: str, mvc_window: str | None, mains: str,
+        causal_emg: bool, emg_channels: int, time_law: str, speed: float, accel: float, vmax: str, amax: str,
+        no_orientation: bool, orientation_tol_deg: str, joint_tol: str, axis_scale: str | None, allow_loosen: bool, program_share: float | None, force: bool, as_json: bool,
+        quiet: bool, with_report: bool) -> None:
+    """Fit one demonstration INPUT and write its trajectory and manifest.json to --out."""
+    from emgpost.run import pipeline
+    from emgpost.semg.stage import StiffnessOptions
+
+    h = host()
+    for info in h.registry.failures():
+        click.echo(f"warning: plugin {info.name!r}: {'; '.join(info.errors)}", err=True)
+    opts = pipeline.JobOptions(
+        reader=reader, mapper=mapper, constraints=constraints, solver=solver, lam=lam, smoothing=smoothing,
+        rho_min=rho_min, rho_max=rho_max, n_start=n_start, n_ratio=n_ratio, search=search, strategy=strategy, cones=cones, facets=facets,
+        exact=exact, exporters=_with_report(tuple(e.strip() for x in exporters for e in x.split(",") if e.strip())
+                                            or pipeline.JobOptions().exporters, with_report),
+        export_options=_export_options(export_option, rate),
+        constraint_options=_kv(constraint_option, "--constraint-option"),
+        solver_options=_kv(solver_option, "--solver-option"),
+        reader_options=_kv(reader_option, "--reader-option"),
+        mapper_options=_kv(mapper_option, "--mapper-option"),
+        axis_scale=_floats(axis_scale, "--axis-scale"),
+        allow_loosen=allow_loosen, program_share=program_share,
+        time_law=time_law, speed=speed, accel=accel,
+        vmax=_floats(vmax, "--vmax") or (), amax=_floats(amax, "--amax") or (),
+        orientation=not no_orientation,
+        orientation_rho_min=math.radians(_pair(orientation_tol_deg, "--orientation-tol-deg")[0]),
+        orientation_rho_max=math.radians(_pair(orientation_tol_deg, "--orientation-tol-deg")[1]),
+        joint_rho_min=_pair(joint_tol, "--joint-tol")[0], joint_rho_max=_pair(joint_tol, "--joint-tol")[1],
+        emg=StiffnessOptions(
+            calibration=calibration, e_max=e_max, mvc_window=_window(mvc_window), mains_hz=None if mains == "none" else float(mains),
+            causal=causal_emg, channels=emg_channels or None,
+        ),
+    )
+    from emgpost.app import progress
+
+    # a redrawn line with an ETA on a terminal, one line per stage elsewhere (emgpost.app.progress)
+    with progress.Line(sys.stderr, quiet=quiet) as say:
+        result = pipeline.run(pipeline.Job(input=input_path, out=out, options=opts, force=force), h, progress=say)
+    m = result.manifest
+    if as_json:
+        click.echo(json.dumps(_run_summary(m, out), allow_nan=False))
+    else:
+        from emgpost.run.manifest import margin_text  # mm, or mrad for a joint demonstration
+
+        v = m["verification"]
+        click.echo(
+            f"{m['input']['name']}: N={m['search']['N']} {m['constraints']['set']}/{m['solver']['name']} "
+            f"J1={m['cost']['J1']:.4g} J2={m['cost']['J2']:.4g} worst margin {margin_text(v['worst_margin'], m['input']['kind'])} "
+            f"({'verified' if v['passed'] else 'FAILED'}) -> {out}"
+        )
+
+
+def _with_report(exporters: tuple[str, ...], report: bool) -> tuple[str, ...]:
+    """``--report`` is a shorthand for ``-e report`` on top of the exporters asked for (or the default ones)."""
+    return (*exporters, "report") if report and "report" not in exporters else exporters
+
+
+def _run_summary(m: dict[str, Any], out: Path) -> dict[str, Any]:
+    """What ``run --json`` prints: the figures of the one-line summary, the outputs and the stage times."""
+    v, c, sm = m["verification"], m["cost"], m["smoothing"]
+    finite = lambda x: x if isinstance(x, (int, float)) and math.isfinite(x) else None  # noqa: E731 - JSON has no inf
+    return {
+        "input": m["input"]["path"], "samples": m["input"]["samples"], "duration_s": m["input"]["duration_s"],
+        "out": str(out), "manifest": str(out / "manifest.json"),
+        "N": m["search"]["N"], "constraints": m["constraints"]["set"], "solver": m["solver"]["name"],
+        "J": c["J"], "J1": c["J1"], "J2": c["J2"], "lambda": sm["lambda"], "mu_s4": sm["mu_s4"], "smoothing_source": sm["source"],
+        "worst_margin_m": finite(v["worst_margin"]), "verified": bool(v["passed"]),
+        "outputs": [o["path"] for o in m["outputs"]] + ["manifest.json"],
+        "timing_s": m["timing_s"],
+    }
+
+
+@cli.command("plugins")
+@click.option("--json", "as_json", is_flag=True, help="JSON instead of a table.")
+def plugins_cmd(as_json: bool) -> None:
+    """List the plugins found through the 'emgpost' entry points and their status."""
+    infos = sorted(host().registry.plugins.values(), key=lambda p: p.name)
+    if as_json:
+        click.echo(json.dumps([p.as_dict() for p in infos], indent=1))
+        return
+    rows = [("name", "version", "status", "provides")]
+    for p in infos:
+        origin = "" if p.distribution in (None, "emgpost") else f" ({p.distribution})"
+        provides = ", ".join(p.provides) or "; ".join(p.errors)
+        rows.append((p.name + origin, p.version or "-", p.status, provides))
+    _table(rows)
+
+
+def _caps(obj: Any) -> dict[str, Any]:
+    caps = obj.capabilities
+    out = {}
+    for field in caps.__dataclass_fields__:
+        value = getattr(caps, field)
+        out[field] = sorted(value) if isinstance(value, frozenset) else (list(value) if isinstance(value, tuple) else value)
+    return out
+
+
+@cli.command()
+@click.option("--json", "as_json", is_flag=True, help="JSON instead of a table.")
+def backends(as_json: bool) -> None:
+    """List every registered reader, mapper, constraint set, solver and exporter with its capabilities."""
+    reg = host().registry
+    items = []
+    for kind in ("reader", "mapper", "constraint", "solver", "exporter"):
+        for name, obj in sorted(reg.objects[kind].items()):
+            plugin = reg.origin[(kind, name)]
+            info = reg.plugins.get(plugin)
+            items.append({"kind": kind, "name": name, "capabilities": _caps(obj), "plugin": plugin,
+                          "distribution": info.distribution if info else None, "version": info.version if info else None})
+    defaults = []
+    h = host()
+    for cname, cset in sorted(reg.constraint_sets.items()):
+        for exact in (False, True):
+            chosen = h.hook.select_solver(cones=cset.capabilities.emits, solvers=dict(reg.solvers),
+                                          options={"exact": exact, "cones": "exact"})
+            if chosen is None:
+                why = "no installed solver takes these cones" + (" exactly" if exact else "")
+            elif cset.capabilities.emits <= chosen.capabilities.cones:
+                why = "takes every cone natively (" + ",".join(sorted(cset.capabilities.emits)) + "): exact, no approximation"
+            else:
+                why = "QP only: second-order cones as tangent-plane cuts, exact (--cones inscribed: inscribed polytopes)"
+            defaults.append({"constraints": cname, "exact": exact, "solver": chosen.name if chosen else None, "why": why})
+            break  # cuts make every backend exact: the --exact choice is the same
+    if as_json:
+        click.echo(json.dumps({"backends": items, "defaults": defaults}, indent=1))
+        return
+    rows = [("kind", "name", "capabilities", "from")]
+    for it in items:
+        caps = " ".join(f"{k}={','.join(map(str, v)) if isinstance(v, list) else v}" for k, v in it["capabilities"].items() if v not in ("", None))
+        rows.append((it["kind"], it["name"], caps, f"{it['distribution'] or it['plugin']} {it['version'] or ''}".strip()))
+    _table(rows)
+    click.echo("\ndefault solver per constraint set (select_solver; --solver overrides):")
+    _table([("constraints", "solver", "why")] + [
+        (d["constraints"] + (" --exact" if d["exact"] else ""), d["solver"] or "-", d["why"]) for d in defaults])
+
+
+def _table(rows: list[tuple[str, ...]]) -> None:
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
+    for r in rows:
+        click.echo("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)) + "  " + r[-1])
+
+
+def _set_verbosity(ctx: click.Context, param: click.Parameter, value: Any) -> None:
+    """-v: emgpost's INFO messages (-vv: DEBUG); -q: errors only. The command's own output is not affected."""
+    if not value:
+        return
+    level = logging.ERROR if param.name in ("quiet_logs", "quiet") else (logging.INFO if value == 1 else logging.DEBUG)
+    logging.getLogger("emgpost").setLevel(level)
+
+
+def _quiet_too(ctx: click.Context, param: click.Parameter, value: Any) -> Any:
+    """A command's own -q flag: lowers the log level as well, and keeps its value for the command."""
+    _set_verbosity(ctx, param, value)
+    return value
+
+
+def add_verbosity(group: click.Group) -> None:
+    """-v/--verbose and -q/--quiet on every command, plugin commands included (those that have -q keep theirs)."""
+    for cmd in list(group.commands.values()):
+        if isinstance(cmd, click.Group):
+            add_verbosity(cmd)
+        names = {o for p in cmd.params for o in getattr(p, "opts", [])}
+        if "-v" not in names and "--verbose" not in names:
+            cmd.params.append(click.Option(["--verbose", "-v"], count=True, expose_value=False, is_eager=True,
+                                           callback=_set_verbosity, help="More messages: -v info, -vv debug."))
+        if "-q" not in names and "--quiet" not in names:
+            cmd.params.append(click.Option(["--quiet", "-q", "quiet_logs"], is_flag=True, expose_value=False, is_eager=True,
+                                           callback=_set_verbosity, help="Errors only: no warnings or notes on stderr."))
+        else:  # the command's own -q (progress) also lowers the log level
+            for p in cmd.params:
+                if "-q" in getattr(p, "opts", []) and isinstance(p, click.Option) and p.callback is None:
+                    p.callback = _quiet_too
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point: runs the CLI and turns every error into a message and an exit status."""
+    logging.basicConfig(level=logging.WARNING, format="emgpost: %(message)s")
+    logging.getLogger("emgpost").setLevel(logging.NOTSET)  # -v/-q of an earlier call in this process do not stick
+    args = list(argv if argv is not None else sys.argv[1:])
+    debug = "--debug" in args
+    global _HOST, _LOAD
+    new = _plugin_options(args)
+    if new != _LOAD:
+        _HOST, _LOAD = None, new
+    try:
+        h = host()  # a required plugin that is missing stops here, with its reason
+        try:
+            h.hook.register_commands(cli=cli)
+        except Exception as exc:  # a plugin's command must not break the CLI
+            click.echo(f"warning: a plugin's register_commands failed: {exc}", err=True)
+        add_verbosity(cli)
+        rv = cli.main(args=argv, prog_name="emgpost", standalone_mode=False)
+        return int(rv) if isinstance(rv, int) else 0
+    except click.exceptions.Exit as exc:
+        return int(exc.exit_code)
+    except click.Abort:
+        click.echo("Aborted.", err=True)
+        return 130
+    except click.ClickException as exc:
+        exc.show()
+        return int(exc.exit_code)
+    except EmgpostError as exc:
+        if debug:
+            raise
+        click.echo(f"Error: {exc}", err=True)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        click.echo("Interrupted.", err=True)
+        return 130
+    except MemoryError:
+        if debug:
+            raise
+        # Not a bug and not "Internal error": the job (within the option bounds) needed more memory than there is.
+        click.echo("Error: out of memory; reduce --rate (sampled exports), --facets, --n-start or the length of the input "
+                   "(split the recording), or run on a machine with more memory", err=True)
+        return 1
+    except Exception as exc:
+        if debug:
+            raise
+        click.echo(f"Internal error: {type(exc).__name__}: {exc} (a bug in emgpost; rerun with --debug and report it)", err=True)
+        return 1
+
+
+def console() -> None:
+    """setuptools console-script wrapper around ``main``."""
+    allocator.tune()
+    sys.exit(main())
+
+
+# Service, batch and config commands live in emgpost.app.commands (kept out of this file).
+from emgpost.app import commands as _commands# noqa: E402
+
+_commands.add_commands(cli)
+
+
+if __name__ == "__main__":
+    console()

@@ -1,0 +1,213 @@
+"""Commands beyond ``run``, ``plugins`` and ``backends`` (service, batch, config).
+
+``add_commands(cli)`` is called once by ``emgpost.app.cli``; keep each command's
+logic in its own module and only the click wiring here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import click
+
+from emgpost.errors import UsageError
+
+
+def _host() -> Any:
+    from emgpost.app import cli# the process-wide host; cli is imported before any command runs
+
+    return cli.host()
+
+
+def _job_options(f: Callable[..., Any]) -> Callable[..., Any]:
+    """--config FILE and the command-line overrides shared by batch and watch."""
+    opts = [
+        click.option("--config", "config_path", type=click.Path(path_type=Path, dir_okay=False), help="TOML job file (`emgpost config --schema`)."),
+        click.option("--set", "assignments", multiple=True, metavar="KEY=VALUE", help="Override a job-file key, e.g. rho_min=0.004 or emg.mains=60."),
+        click.option("--constraints", "-c", help="Constraint set (overrides the file)."),
+        click.option("--solver", "-s", help="Solver backend (overrides the file)."),
+        click.option("--mapper", help="Stiffness-to-tolerance mapper (overrides the file)."),
+        click.option("--lambda", "lam", type=float, help="λ on u in [0, 1] (overrides the file)."),
+        click.option("--smoothing", type=float, help="Duration-invariant μ [s⁴], λ = μ·n/T⁴ (overrides the file)."),
+        click.option("--rho-min", type=float, help="Tolerance at σ = 1 [m] (overrides the file)."),
+        click.option("--rho-max", type=float, help="Tolerance at σ = 0 [m] (overrides the file)."),
+        click.option("--export", "-e", "exporters", multiple=True, help="Exporters, comma-separated or repeated (overrides the file)."),
+        click.option("--rate", type=float, help="Sample rate [Hz] of sampled exports (overrides the file)."),
+        click.option("--report/--no-report", default=None, help="Write report.html per job (default: yes)."),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
+def _load_config(config_path: Path | None, assignments: tuple[str, ...], host: Any, **cli_values: Any) -> Any:
+    from emgpost.run import config
+
+    over = config.parse_assignments(assignments)
+    names = {"constraints": "constraints", "solver": "solver", "mapper": "mapper", "lam": "lambda", "smoothing": "smoothing",
+             "rho_min": "rho_min", "rho_max": "rho_max", "rate": "rate", "report": "report"}
+    for arg, key in names.items():
+        if cli_values.get(arg) is not None:
+            over[key] = cli_values[arg]
+    exporters = [e.strip() for x in cli_values.get("exporters") or () for e in x.split(",") if e.strip()]
+    if exporters:
+        over["exporters"] = exporters
+    return config.load(config_path, over, host=host)
+
+
+def add_commands(cli: click.Group) -> None:
+    """Attach the extra commands to the ``emgpost`` group."""
+
+    @cli.group("config", invoke_without_command=True)
+    @click.option("--schema", is_flag=True, help="Print the job-file JSON Schema (emgpost/schemas/job.schema.json).")
+    @click.pass_context
+    def config_group(ctx: click.Context, schema: bool) -> None:
+        """Job files (TOML): print the schema, or check a file."""
+        from emgpost.run import config
+
+        if schema:
+            click.echo(json.dumps(config.schema(), indent=1))
+        elif ctx.invoked_subcommand is None:
+            click.echo(ctx.get_help())
+
+    @config_group.command("check")
+    @click.argument("file", type=click.Path(path_type=Path, dir_okay=False))
+    @click.option("--set", "assignments", multiple=True, metavar="KEY=VALUE", help="Override a key, as batch and watch would.")
+    @click.option("--json", "as_json", is_flag=True, help="Print the effective job (every key) as JSON.")
+    def config_check(file: Path, assignments: tuple[str, ...], as_json: bool) -> None:
+        """Validate FILE against the schema and the installed plugins; print the effective job."""
+        from emgpost.run import config
+
+        cfg = _load_config(file, assignments, _host())
+        doc = config.to_mapping(cfg)
+        if as_json:
+            click.echo(json.dumps(doc, indent=1))
+        else:
+            click.echo(f"{file}: OK (config sha256 {cfg.digest()[:12]})")
+            for k, v in doc.items():
+                click.echo(f"  {k} = {json.dumps(v)}")
+
+    @cli.command("batch")
+    @click.argument("directory", metavar="DIR", type=click.Path(path_type=Path, file_okay=False))
+    @click.option("--out", "-o", "out", required=True, type=click.Path(path_type=Path, file_okay=False), help="Output folder: OUT/<input stem>/.")
+    @click.option("--jobs", "-j", type=int, default=1, show_default=True, help="Parallel worker processes.")
+    @click.option("--executor", type=click.Choice(["process", "dask", "ray"]), default="process", show_default=True,
+                  help="Where jobs run: local processes, or an installed Dask distributed / Ray cluster.")
+    @click.option("--address", help="Scheduler address for --executor dask|ray (default: a local cluster). The cluster must be trusted.")
+    @click.option("--tls-ca-file", type=click.Path(path_type=Path, dir_okay=False), help="CA (PEM) of a tls:// Dask scheduler.")
+    @click.option("--tls-cert", type=click.Path(path_type=Path, dir_okay=False), help="This client's certificate (PEM) for a tls:// Dask scheduler.")
+    @click.option("--tls-key", type=click.Path(path_type=Path, dir_okay=False), help="The private key (PEM) of --tls-cert.")
+    @click.option("--force", is_flag=True, help="Convert again even when the outputs are current.")
+    @click.option("--timeout", type=float, default=600.0, show_default=True, help="Seconds a job may run before it is killed (a timeout).")
+    @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object on stdout (every input's record, the counts).")
+    @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
+    @_job_options
+    @click.pass_context
+    def batch_cmd(ctx: click.Context, directory: Path, out: Path, jobs: int, executor: str, address: str | None,
+                  tls_ca_file: Path | None, tls_cert: Path | None, tls_key: Path | None, force: bool,
+                  timeout: float, as_json: bool, quiet: bool, config_path: Path | None, assignments: tuple[str, ...],
+                  **values: Any) -> None:
+        """Convert every recording in DIR (files and rosbag2 folders) into OUT/<stem>/, skipping current outputs."""
+        from emgpost.app import batch
+
+        tls = None
+        if tls_ca_file is not None or tls_cert is not None or tls_key is not None:
+            if tls_ca_file is None:
+                raise UsageError("--tls-cert/--tls-key need --tls-ca-file: the CA that signed the scheduler's certificate")
+            tls = batch.DaskTLS(tls_ca_file, tls_cert, tls_key)
+            tls.check(executor, address)  # before any input is read
+        elif address and executor != "process":
+            click.echo(f"batch: jobs go to the {executor} cluster at {address} without TLS; it runs what it is sent, so it "
+                       "must be trusted (docs/service.md)", err=True)
+        h = _host()
+        cfg = _load_config(config_path, assignments, h, **values)
+        inputs = batch.discover(directory, h, exclude=[out])
+        if not inputs:
+            suffixes, _ = batch.input_kinds(h)
+            raise UsageError(f"{directory}: no inputs found (files ending in {', '.join(sorted(suffixes))}, or rosbag2 folders with metadata.yaml)")
+        targets = batch.plan_outputs(inputs, directory, out)
+        out.mkdir(parents=True, exist_ok=True)
+        batch.clean_stale(out)
+        records = []
+        err = open(os.devnull, "w", encoding="utf-8") if quiet else sys.stderr  # noqa: SIM115 - closed below
+        try:
+            with click.progressbar(length=len(targets), label=f"batch: {len(targets)} input(s), -j {jobs}", file=err,
+                                   show_pos=True, item_show_func=lambda r: r.input.name if r else "") as bar:
+                for rec in batch.run_all(targets, cfg, h, jobs=jobs, executor=executor, address=address, force=force,
+                                         timeout=timeout, root=directory, tls=tls):
+                    records.append(rec)
+                    bar.update(1, rec)
+        finally:
+            if quiet:
+                err.close()
+        counts = {s: sum(r.status == s for r in records) for s in ("done", "skipped", "failed")}
+        if as_json:
+            doc = {"directory": str(directory), "out": str(out), "config_sha256": cfg.digest(), "counts": counts,
+                   "inputs": [r.as_dict() for r in sorted(records, key=lambda r: str(r.input))]}
+            click.echo(json.dumps(doc, indent=1))
+        else:
+            click.echo(batch.format_table(batch.summary_rows(records, directory)))
+            click.echo(f"{len(records)} input(s): {counts['done']} converted, {counts['skipped']} current (skipped), "
+                       f"{counts['failed']} failed -> {out}")
+        failed = [r for r in records if r.status == "failed"]
+        for r in failed:
+            e = r.error or {}
+            plugin = f" [plugin {e['plugin']}]" if e.get("plugin") else ""
+            click.echo(f"failed: {r.input}: {e.get('type')}: {e.get('message')}{plugin}", err=True)
+        if failed:
+            ctx.exit(1)
+
+    @cli.command("watch")
+    @click.argument("inbox", metavar="INBOX", type=click.Path(path_type=Path, file_okay=False))
+    @click.option("--out", "-o", "outbox", required=True, type=click.Path(path_type=Path, file_okay=False), help="OUTBOX: outputs and status.json.")
+    @click.option("--settle", type=float, default=2.0, show_default=True, help="Seconds an input must stay unchanged before it is taken.")
+    @click.option("--poll", "poll_interval", type=float, default=0.5, show_default=True, help="Seconds between scans of INBOX.")
+    @click.option("--log", "log_path", type=click.Path(path_type=Path, dir_okay=False), help="Append JSON-line logs here (default: stderr).")
+    @click.option("--timeout", type=float, default=600.0, show_default=True, help="Seconds a job may run before it is killed and retried.")
+    @click.option("--retries", type=int, default=3, show_default=True, help="Retries (with backoff) of a transient failure: disk full, out of memory, kill, timeout.")
+    @_job_options
+    def watch_cmd(inbox: Path, outbox: Path, settle: float, poll_interval: float, log_path: Path | None, timeout: float, retries: int,
+                  config_path: Path | None, assignments: tuple[str, ...], **values: Any) -> None:
+        """Serve a drop folder: convert each complete input in INBOX into OUTBOX until SIGTERM/SIGINT."""
+        from emgpost.app import service
+
+        if not settle >= 0 or not poll_interval > 0:
+            raise UsageError(f"--settle must be >= 0 and --poll > 0 seconds, got {settle} and {poll_interval}")
+        if not timeout > 0 or retries < 0:
+            raise UsageError(f"--timeout must be > 0 seconds and --retries >= 0, got {timeout} and {retries}")
+        h = _host()
+        cfg = _load_config(config_path, assignments, h, **values)
+        if log_path is not None:
+            log_path.parent.mkdir(parents=True, exist_ok=True)
+        log = log_path.open("a", encoding="utf-8", buffering=1) if log_path is not None else sys.stderr
+        try:
+            svc = service.Service(inbox, outbox, cfg, h, settle=settle, poll_interval=poll_interval, log=log,
+                                  timeout=timeout, retries=retries)
+            stop = threading.Event()
+
+            def on_signal(signum: int, _frame: Any) -> None:
+                name = signal.Signals(signum).name
+                if stop.is_set():
+                    svc.log("signal", signal=name, action="requeue the job in hand and exit")
+                    svc.interrupt()
+                svc.log("signal", signal=name, action="finish the job in hand and exit")
+                stop.set()
+
+            old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+            try:
+                svc.run(stop)
+            except service.Requeue:
+                pass
+            finally:
+                for s, h_old in old.items():
+                    signal.signal(s, h_old)
+        finally:
+            if log is not sys.stderr:
+                log.close()

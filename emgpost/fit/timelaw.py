@@ -1,0 +1,517 @@
+"""Time laws: how the fitted geometric path s(u), u in [0, 1], is run in time.
+
+The geometry never changes with the time law (paper sec. III-C): a law is a
+monotone u(t) with its first two derivatives, and the robot's position,
+velocity and acceleration are s(u), s'(u) u̇ and s''(u) u̇² + s'(u) ü.
+
+- ``demo``: the demonstration's own timing, u = (t - t0)/T (the default);
+- ``constant-speed``: the path run at the cruise speed ``--speed`` wherever
+  the WHOLE acceleration vector allows it: tangential and centripetal
+  together, ‖a‖ = sqrt(a_t² + (κV²)²) <= ``--accel`` everywhere, so the law
+  ramps up and down at the ends and slows down (to a crawl at near-cusps,
+  where the hand stopped and turned back) wherever the path curves. Classic
+  velocity-profile planning in arc length S: the speed cap
+  V <= sqrt(accel/κ) from the path's curvature κ(S) (its maximum over each
+  planning interval, sharp peaks located by golden-section search), then a
+  forward and a backward pass with constant tangential acceleration per
+  interval and the allowance sqrt(accel² - (κV²)²). Planned at 98 % of
+  ``--accel``; u(t) solves arc(u) = S(t) exactly (Newton), so the position is
+  exact;
+- ``time-optimal``: the fastest timing under per-axis ``--vmax`` and
+  ``--amax``, by TOPP-RA (the ``toppra`` library, Pham & Pham 2018); TOPP-RA
+  has no jerk limit, so none is offered. TOPP-RA is given the path
+  parameterised by ARC LENGTH (ds/dS = s'/‖s'‖ has unit length, so recordings
+  whose hand stops mid-way, where ds/du vanishes, stay well-conditioned), on a
+  grid refined where the path turns, with 1 % headroom on every limit; the
+  result is mapped back to u(t) (u̇ = Ṡ/‖s'‖) on a grid fine enough that the
+  constant-ü law tracks it.
+
+Guarantees: every law is verified after planning, at 1 kHz AND at its grid
+points (both one-sided accelerations) and grid-interval midpoints, with the
+velocity and acceleration computed exactly as :mod:`emgpost.trajectory` does
+and with NO allowance: ‖a‖ <= accel (and speed <= --speed) for
+constant-speed, |v_k| <= vmax_k and |a_k| <= amax_k on every axis for
+time-optimal. If the check fails the law is re-planned with the limits
+tightened by the excess; ``info["worst_limit_ratio"]`` (the largest measured
+value over limit) is never above 1, or an :class:`InfeasibleError` says where
+along the path (arc length, u, demonstration time) and why.
+
+Time-optimal laws have constant ü between grid points, so u(t) is exact
+piecewise-quadratic and exporters (FMU) embed the table exactly; the
+constant-speed law overrides its table with the exact function ``exact``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from emgpost.errors import InfeasibleError, UsageError
+from emgpost.spline import BSpline
+from emgpost.trajectory import TimeLaw, demo_law
+from emgpost.types import FloatArray
+
+LAWS = ("demo", "constant-speed", "time-optimal")
+CHECK_RATE = 1000.0  # Hz, the verification rate (plus every grid point and interval midpoint)
+TABLE = 2**17  # u intervals of the arc-length / curvature table
+_GX, _GW = np.polynomial.legendre.leggauss(5)
+
+
+def _from_grid(name: str, u: FloatArray, sd: FloatArray, info: dict[str, Any]) -> TimeLaw:
+    """Integrate a u̇(u) profile on a grid with constant ü per interval."""
+    du = np.diff(u)
+    vsum = sd[:-1] + sd[1:]
+    if np.any(vsum <= 0):
+        k = int(np.argmax(vsum <= 0))
+        raise InfeasibleError(f"{name}: the path speed is zero on an interval near u = {u[k]:.4f}; cannot reach the end")
+    dt = 2 * du / vsum
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    udd = (sd[1:] ** 2 - sd[:-1] ** 2) / (2 * du)
+    return TimeLaw(name=name, t=t, u=u, ud=sd, udd=udd, info={**info, "duration_s": float(t[-1])})
+
+
+def arc_length(spline: BSpline, samples: int) -> tuple[FloatArray, FloatArray]:
+    """(u grid, cumulative arc length [units of s]) by Gauss-Legendre per grid interval."""
+    u = np.linspace(0.0, 1.0, samples + 1)
+    a, b = u[:-1], u[1:]
+    nodes = (0.5 * (b - a)[:, None] * _GX[None, :] + 0.5 * (a + b)[:, None]).ravel()
+    speed = np.linalg.norm(spline(nodes, 1), axis=1).reshape(-1, 5)
+    seg = 0.5 * (b - a) * (speed @ _GW)
+    return u, np.concatenate([[0.0], np.cumsum(seg)])
+
+
+def curvature(spline: BSpline, u: FloatArray) -> FloatArray:
+    """κ(u) = ‖s'' - (s'·s''/‖s'‖²) s'‖ / ‖s'‖² of the geometric path (inf where s' = 0)."""
+    d1, d2 = spline(u, 1), spline(u, 2)
+    n2 = np.einsum("ij,ij->i", d1, d1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        perp = d2 - (np.einsum("ij,ij->i", d1, d2) / n2)[:, None] * d1
+        k = np.linalg.norm(perp, axis=1) / n2
+    return np.where(n2 > 0, k, np.inf)
+
+
+class ArcPath:
+    """The geometric path by arc length S in [0, length]: S -> u by exact inversion, and ds/dS, d²s/dS².
+
+    The inversion is Newton on each interval of a fine arc-length table, the
+    arc length inside it by 5-point Gauss-Legendre, so u(S) is exact to
+    rounding even where the operator nearly stopped and ‖s'(u)‖ dips by orders
+    of magnitude. The same table gives the path's curvature κ(S) (the table
+    nodes, with every local maximum refined by golden-section search), its
+    turning angle and the variation of log ‖s'‖, from which the planning grids
+    are built.
+    """
+
+    def __init__(self, spline: BSpline, samples: int = TABLE) -> None:
+        self.spline = spline
+        self.u_tab, self.s_tab = arc_length(spline, samples)
+        self.length = float(self.s_tab[-1])
+        if not self.length > 0:
+            raise InfeasibleError("the fitted path has zero length; there is nothing to time")
+        d1 = spline(self.u_tab, 1)
+        n = np.linalg.norm(d1, axis=1)
+        self.kappa_tab = curvature(spline, self.u_tab)
+        tang = d1 / np.maximum(n, 1e-300)[:, None]
+        turn = 2 * np.arcsin(np.clip(0.5 * np.linalg.norm(np.diff(tang, axis=0), axis=1), 0.0, 1.0))
+        self.turning = np.concatenate([[0.0], np.cumsum(turn)])  # rad, cumulative
+        logn = np.log(np.maximum(n, 1e-300 + 1e-12 * float(n.max())))
+        self.log_variation = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(logn)))])
+        d2 = spline(self.u_tab, 2)
+        g = np.einsum("ij,ij->i", d1, d2) / np.maximum(n**3, 1e-300)  # d log‖s'‖ / dS
+        self.log_slope = g
+        self.peak_u, self.peak_kappa = self._refine_peaks()
+        self.peak_s = np.interp(self.peak_u, self.u_tab, self.s_tab)
+
+    def _refine_peaks(self, iterations: int = 40) -> tuple[FloatArray, FloatArray]:
+        k = self.kappa_tab
+        j = np.flatnonzero((k[1:-1] >= k[:-2]) & (k[1:-1] >= k[2:]) & np.isfinite(k[1:-1])) + 1
+        if j.size > 4000:  # keep the sharpest; the table nodes bound the rest
+            j = j[np.argsort(k[j])[-4000:]]
+        lo, hi = self.u_tab[j - 1].copy(), self.u_tab[j + 1].copy()
+        best_u, best = self.u_tab[j].copy(), k[j].copy()
+        g = (math.sqrt(5.0) - 1) / 2
+        a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+        fa, fb = curvature(self.spline, a), curvature(self.spline, b)
+        for _ in range(iterations):
+            for x, f in ((a, fa), (b, fb)):
+                better = f > best
+                best_u, best = np.where(better, x, best_u), np.where(better, f, best)
+            left = fa > fb  # the maximum is in [lo, b]
+            hi, lo = np.where(left, b, hi), np.where(left, lo, a)
+            na = np.where(left, hi - g * (hi - lo), b)
+            nb = np.where(left, a, lo + g * (hi - lo))
+            fn = curvature(self.spline, np.where(left, na, nb))
+            a, b, fa, fb = na, nb, np.where(left, fn, fb), np.where(left, fa, fn)
+        return best_u, best
+
+    def invert(self, S: FloatArray) -> FloatArray:
+        """u with arc(u) = S (S clipped to [0, length])."""
+        S = np.clip(np.atleast_1d(np.asarray(S, dtype=np.float64)), 0.0, self.length)
+        k = np.clip(np.searchsorted(self.s_tab, S, side="right") - 1, 0, len(self.u_tab) - 2)
+        lo, hi = self.u_tab[k], self.u_tab[k + 1]
+        base = self.s_tab[k]
+        span = np.maximum(self.s_tab[k + 1] - base, 1e-300)
+        u = lo + (hi - lo) * np.clip((S - base) / span, 0, 1)
+        for _ in range(8):
+            half = 0.5 * (u - lo)
+            nodes = (lo + half)[:, None] + half[:, None] * _GX[None, :]
+            inner = (np.linalg.norm(self.spline(nodes.ravel(), 1), axis=1).reshape(nodes.shape) @ _GW) * half
+            f = base + inner - S
+            d = np.maximum(np.linalg.norm(self.spline(u, 1), axis=1), 1e-12)
+            u = np.clip(u - f / d, lo, hi)
+            if not np.any(np.abs(f) > 1e-15 * self.length):
+                break
+        return u
+
+    def geometric(self, S: FloatArray, order: int) -> FloatArray:
+        """d^order s / dS^order at arc lengths S (order 0, 1 or 2)."""
+        u = self.invert(S)
+        if order == 0:
+            return self.spline(u)
+        d1 = self.spline(u, 1)
+        n2 = np.maximum(np.einsum("ij,ij->i", d1, d1), 1e-300)
+        if order == 1:
+            return d1 / np.sqrt(n2)[:, None]
+        if order == 2:
+            d2 = self.spline(u, 2)
+            return (d2 - (np.einsum("ij,ij->i", d1, d2) / n2)[:, None] * d1) / n2[:, None]
+        raise ValueError(f"order must be 0, 1 or 2, got {order}")
+
+    def grid(self, base: int, theta: float) -> FloatArray:
+        """Arc lengths from 0 to length: ``base`` uniform intervals, refined to turn at most ~``theta`` rad each."""
+        cost = self.s_tab * (base / self.length) + self.turning / theta
+        m = max(2, int(math.ceil(cost[-1])))
+        S = np.interp(np.linspace(0.0, cost[-1], m + 1), cost, self.s_tab)
+        S[0], S[-1] = 0.0, self.length
+        keep = np.concatenate([[True], np.diff(S) > 1e-12 * self.length])
+        S = S[keep]
+        S[-1] = self.length
+        return S
+
+    def interval_max_curvature(self, S: FloatArray) -> FloatArray:
+        """The largest κ on each [S_i, S_i+1]: its ends, the table nodes and refined peaks inside."""
+        kap = curvature(self.spline, self.invert(S))
+        out = np.maximum(kap[:-1], kap[1:])
+        m = len(S) - 1
+        for s, k in ((self.s_tab, self.kappa_tab), (self.peak_s, self.peak_kappa)):
+            for side in ("left", "right"):
+                idx = np.clip(np.searchsorted(S, s, side=side) - 1, 0, m - 1)
+                np.maximum.at(out, idx, k)
+        return out
+
+    def where(self, S: float, demo_time: tuple[float, float] | None) -> str:
+        """'arc length 0.412 m (u = 0.3652, demonstration t = 7.30 s)'."""
+        u = float(self.invert(np.array([S]))[0])
+        at = f"arc length {S:.4g} of {self.length:.4g} (u = {u:.4f}"
+        if demo_time is not None:
+            at += f", demonstration t = {demo_time[0] + u * demo_time[1]:.2f} s"
+        return at + ")"
+
+
+def _limit(name: str, value: Any, what: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise UsageError(f"{name} must be a positive {what}, got {value!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise UsageError(f"{name} must be a positive {what}, got {value}")
+    return v
+
+
+def _check_times(duration: float, rate: float, extra: FloatArray) -> FloatArray:
+    n = int(math.floor(duration * rate + 1e-9)) + 1
+    return np.unique(np.concatenate([np.arange(n) / rate, [0.0, duration], extra]).clip(0.0, duration))
+
+
+# ---------------------------------------------------------------------------- constant speed
+
+
+def _pass(w: list[float], ds: list[float], kap: list[float], A: float, steps: Any) -> None:
+    """One sweep of velocity-profile planning on V², in place: for (i, j, k) in ``steps``, cap w[j] by
+    the largest V² reachable from w[i] over interval k with V² - w[i] <= 2 ΔS sqrt(A² - κ² V⁴)."""
+    for i, j, k in steps:
+        v2 = w[i]
+        if w[j] <= v2:
+            continue  # not speeding up in this direction: the other sweep limits it
+        c = 4 * ds[k] * ds[k] * kap[k] * kap[k]
+        disc = max(0.0, (1 + c) * 4 * ds[k] * ds[k] * A * A - c * v2 * v2)
+        reach = (v2 + math.sqrt(disc)) / (1 + c)
+        if reach < w[j]:
+            w[j] = max(reach, v2)
+
+
+def _profile(S: FloatArray, kap: FloatArray, speed: float, A: float) -> FloatArray:
+    """V at the grid S, V(0) = V(L) = 0, with a_t constant per interval and a_t² + (κ V²)² <= A² on it."""
+    node = np.concatenate([[kap[0]], np.maximum(kap[:-1], kap[1:]), [kap[-1]]])
+    with np.errstate(divide="ignore"):
+        cap = np.minimum(speed * speed, np.where(node > 0, A / node, np.inf))
+    cap[0] = cap[-1] = 0.0
+    w = cap.tolist()
+    ds, kl = np.diff(S).tolist(), kap.tolist()
+    m = len(ds)
+    _pass(w, ds, kl, A, zip(range(m), range(1, m + 1), range(m)))  # forward: accelerating
+    _pass(w, ds, kl, A, zip(range(m, 0, -1), range(m - 1, -1, -1), range(m - 1, -1, -1)))  # backward: braking
+    return np.sqrt(np.maximum(np.array(w), 0.0))
+
+
+def constant_speed(
+    spline: BSpline, speed: float, accel: float, *, samples: int = 4000, check_rate: float = CHECK_RATE,
+    headroom: float = 0.98, max_rounds: int = 4, demo_time: tuple[float, float] | None = None,
+) -> TimeLaw:
+    """The path at cruise ``speed`` [units/s] with ‖a‖ <= ``accel`` [units/s²], centripetal included.
+
+    ``demo_time`` = (t0, T) of the demonstration only names places in messages.
+    """
+    speed = _limit("--speed", speed, "path speed in m/s (rad/s for joints)")
+    accel = _limit("--accel", accel, "path acceleration in m/s² (rad/s² for joints)")
+    path = ArcPath(spline)
+    length = path.length
+    S = path.grid(samples, 0.01)
+    kap = path.interval_max_curvature(S)
+    uS = path.invert(S)
+    plan = headroom * accel
+    for rounds in range(1, max_rounds + 1):
+        V = _profile(S, kap, speed * (1 - 1e-9), plan)  # 1e-9: ‖s'‖ ud rounds back to V within it
+        ds = np.diff(S)
+        vsum = V[:-1] + V[1:]
+        if np.any(vsum <= 0):
+            k = int(np.argmax(vsum <= 0))
+            raise InfeasibleError(
+                f"constant-speed: the path has a cusp at {path.where(float(S[k]), demo_time)} (s' = 0 where it "
+                "turns back, unbounded curvature): the speed cap sqrt(accel/κ) is zero on a whole planning interval "
+                "there; smooth the fit more (--lambda / --smoothing)")
+        dt = 2 * ds / vsum
+        tk = np.concatenate([[0.0], np.cumsum(dt)])
+        at = (V[1:] ** 2 - V[:-1] ** 2) / (2 * ds)
+        total = float(tk[-1])
+
+        def arc(tt: FloatArray, tk: FloatArray = tk, V: FloatArray = V, at: FloatArray = at) -> tuple[FloatArray, FloatArray, FloatArray]:
+            tt = np.asarray(tt, dtype=np.float64)
+            i = np.clip(np.searchsorted(tk, tt, side="right") - 1, 0, len(at) - 1)
+            tau = np.clip(tt - tk[i], 0.0, dt[i])
+            s = np.clip(S[i] + V[i] * tau + 0.5 * at[i] * tau * tau, S[i], S[i + 1])
+            return s, np.maximum(V[i] + at[i] * tau, 0.0), at[i]
+
+        def kinematics(s: FloatArray, v: FloatArray, a: FloatArray, u: FloatArray | None = None) -> tuple[FloatArray, ...]:
+            u = path.invert(s) if u is None else u
+            d1, d2 = spline(u, 1), spline(u, 2)
+            norm = np.maximum(np.linalg.norm(d1, axis=1), 1e-300)
+            ud = v / norm
+            udd = (a - ud * ud * np.einsum("ij,ij->i", d1, d2) / norm) / norm
+            return u, ud, udd, d1, d2
+
+        def exact(tt: FloatArray, arc: Callable[..., Any] = arc) -> tuple[FloatArray, FloatArray, FloatArray]:
+            u, ud, udd, _d1, _d2 = kinematics(*arc(tt))
+            return u, ud, udd
+
+        # verify as emgpost.trajectory evaluates it: 1 kHz, midpoints, and both sides of every grid time
+        tc = _check_times(total, check_rate, 0.5 * (tk[:-1] + tk[1:]))
+        pts = [kinematics(*arc(tc))]
+        pts.append(kinematics(S[1:], V[1:], at, uS[1:]))  # arriving at each grid point
+        pts.append(kinematics(S[:-1], V[:-1], at, uS[:-1]))  # leaving it
+        acc = np.concatenate([d2 * (ud * ud)[:, None] + d1 * udd[:, None] for _u, ud, udd, d1, d2 in pts])
+        vel = np.concatenate([d1 * ud[:, None] for _u, ud, _udd, d1, _d2 in pts])
+        anorm = np.linalg.norm(acc, axis=1)
+        accel_ratio = float(anorm.max()) / accel
+        speed_ratio = float(np.linalg.norm(vel, axis=1).max()) / speed
+        if accel_ratio <= 1.0 and speed_ratio <= 1.0:
+            break
+        plan *= 0.999 / max(accel_ratio, 1.0)
+    else:
+        raise InfeasibleError(
+            f"constant-speed: after {max_rounds} plans the law still reaches ‖a‖ = {accel_ratio:.4f} x --accel; "
+            "the path's curvature varies too sharply to plan (raise --accel or smooth the fit more)")
+
+    grid_t = np.linspace(0.0, total, samples + 1)
+    gu, gud, _ = exact(grid_t)
+    capped = np.concatenate([[np.inf], np.sqrt(plan / np.maximum(np.maximum(kap[:-1], kap[1:]), 1e-300)), [np.inf]])
+    limited = capped < speed
+    slow = np.flatnonzero((V[1:-1] <= V[:-2]) & (V[1:-1] < V[2:]) & (V[1:-1] < 0.95 * speed)) + 1
+    slow = slow[np.argsort(V[slow])][:10]
+    slowdowns = [
+        {"arc_length": float(S[i]), "t_s": float(tk[i]), "u": float(uS[i]), "speed": float(V[i]),
+         "curvature": float(max(kap[i - 1], kap[i])),
+         **({"demo_t_s": float(demo_time[0] + uS[i] * demo_time[1])} if demo_time is not None else {})}
+        for i in sorted(slow.tolist())
+    ]
+    peak = float(V.max())
+    info: dict[str, Any] = {
+        "speed": speed, "accel": accel, "length": length, "peak_speed": peak, "duration_s": total,
+        "peak_accel": float(anorm.max()), "accel_ratio": accel_ratio, "speed_ratio": speed_ratio,
+        "worst_limit_ratio": max(accel_ratio, speed_ratio), "checked_at_hz": check_rate,
+        "checked": "1 kHz, every planning-interval midpoint and both sides of every grid point; no allowance",
+        "bound": "‖a‖ = sqrt(a_t² + (κ V²)²) <= accel (tangential and centripetal)",
+        "planned_at": plan / accel, "rounds": rounds, "planning_intervals": len(S) - 1,
+        "speed_limited_fraction": float(np.sum(np.diff(S)[(limited[:-1] | limited[1:])]) / length),
+        "slowdowns": slowdowns,
+        "grid": "the t/u/ud/udd tables sample the exact arc-length law",
+    }
+    if peak < speed * (1 - 1e-6):
+        # Asked for a speed the path never reaches: the operator's number would be a promise the robot breaks.
+        where = int(np.argmax(V))
+        raise UsageError(
+            f"constant-speed: --speed {speed:g} is never reached on this path within --accel {accel:g} "
+            f"(path length {length:.4g}, curvature included): the fastest it allows is {peak:.4g}, at arc length "
+            f"{S[where]:.4g}; lower --speed to at most {math.floor(peak * 1e4) / 1e4:g} or raise --accel"
+        )
+    return TimeLaw(
+        name="constant-speed", t=grid_t, u=gu, ud=gud, udd=np.diff(gud) / np.diff(grid_t), exact=exact, info=info,
+    )
+
+
+# ---------------------------------------------------------------------------- time-optimal
+
+
+def _axis_limits(name: str, lim: Any, d: int) -> FloatArray:
+    try:
+        arr = np.asarray(lim, dtype=np.float64).ravel()
+        out = np.broadcast_to(arr if arr.size != 1 else arr[0], (d,)).copy()
+    except (TypeError, ValueError):
+        raise UsageError(f"{name} must be one positive limit or one per axis ({d}), got {lim!r}") from None
+    if not np.all(np.isfinite(out)) or np.any(out <= 0):
+        raise UsageError(f"{name} must be positive for every axis, got {np.asarray(lim).tolist()}")
+    return out
+
+
+MAX_TABLE = 500_000  # rows of a time-optimal u(t) table
+SUBTOL = (0.05, 0.1, 0.01)  # per u-table step: turning [rad], change of log‖s'‖, change of apparent accel / amax
+
+
+def _subdivide(path: ArcPath, grid: FloatArray, x: FloatArray, amin: float, tol: tuple[float, float, float],
+               demo_time: tuple[float, float] | None = None) -> tuple[FloatArray, ...]:
+    """The u table: each TOPP-RA interval cut so that the constant-ü law through exact (u, u̇) samples tracks
+    TOPP-RA's constant-S̈ law: the path turns by <= tol[0] rad, log ‖s'‖ changes by <= tol[1], and the
+    apparent acceleration (d log‖s'‖/dS) Ṡ² that ü carries changes by <= tol[2] x amax per step."""
+    spline, length = path.spline, path.length
+    xt = np.interp(path.s_tab, grid, x)  # Ṡ² (linear in S per interval)
+    h = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(path.log_slope * xt)))])
+    cost = path.turning / tol[0] + path.log_variation / tol[1] + h / (tol[2] * amin)
+    if not cost[-1] <= MAX_TABLE:
+        worst = float(path.s_tab[int(np.nanargmax(np.diff(np.nan_to_num(cost, nan=np.inf))))])
+        raise InfeasibleError(
+            f"time-optimal: the path has a cusp at {path.where(worst, demo_time)} (‖s'‖ vanishes where it turns "
+            f"back): u(t) would need more than {MAX_TABLE} table rows to follow it; smooth the fit more")
+    levels = np.arange(1.0, cost[-1])
+    extra = np.interp(levels, cost, path.s_tab)
+    fine_S = np.unique(np.concatenate([grid, extra]))
+    fine_S = fine_S[np.concatenate([[True], np.diff(fine_S) > 1e-12 * length])]
+    fine_S[-1] = length
+    owner = np.clip(np.searchsorted(grid, fine_S, side="right") - 1, 0, len(grid) - 2)
+    fine_u = path.invert(fine_S)
+    fine_u[0], fine_u[-1] = 0.0, 1.0
+    fine_norm = np.linalg.norm(spline(fine_u, 1), axis=1)
+    return fine_S, fine_u, fine_norm, owner
+
+
+def time_optimal(
+    spline: BSpline, vmax: FloatArray, amax: FloatArray, *, gridpoints: int = 1000, check_rate: float = CHECK_RATE,
+    headroom: float = 0.99, max_rounds: int = 5, demo_time: tuple[float, float] | None = None,
+) -> TimeLaw:
+    """TOPP-RA on the arc-length path under per-axis |v| <= vmax and |a| <= amax, verified with no allowance.
+
+    ``gridpoints`` uniform arc-length intervals, refined wherever the path
+    turns by more than ~0.05 rad per interval. ``demo_time`` = (t0, T) of the
+    demonstration only names places in messages.
+    """
+    try:
+        import toppra
+        import toppra.algorithm as algo
+        import toppra.constraint as constraint
+    except ImportError as exc:  # a declared dependency; say how to get it back
+        raise UsageError("the time-optimal law needs the toppra package: pip install toppra") from exc
+    d = spline.coef.shape[1]
+    vmax = _axis_limits("--vmax", vmax, d)
+    amax = _axis_limits("--amax", amax, d)
+    toppra.setup_logging(level="ERROR")
+    path = ArcPath(spline)
+    length = path.length
+
+    class Path(toppra.interpolator.AbstractGeometricPath):  # type: ignore[misc]
+        """s(S), S the arc length: ds/dS = s'/‖s'‖ never vanishes, even where the hand stopped."""
+
+        def __call__(self, ss: Any, order: int = 0) -> np.ndarray:
+            scalar = np.ndim(ss) == 0
+            out = path.geometric(np.atleast_1d(ss), order)
+            return out[0] if scalar else out
+
+        @property
+        def dof(self) -> int:
+            return d
+
+        @property
+        def path_interval(self) -> np.ndarray:
+            return np.array([0.0, length])
+
+    grid = path.grid(gridpoints, 0.05)
+    scale = np.array([headroom, headroom])  # of vmax, amax
+    base_info = {"vmax": vmax.tolist(), "amax": amax.tolist(), "gridpoints": len(grid) - 1, "parameter": "arc length"}
+    for rounds in range(1, max_rounds + 1):
+        cons = [
+            constraint.JointVelocityConstraint(np.column_stack([-vmax * scale[0], vmax * scale[0]])),
+            constraint.JointAccelerationConstraint(np.column_stack([-amax * scale[1], amax * scale[1]])),
+        ]
+        inst = algo.TOPPRA(cons, Path(), gridpoints=grid, parametrizer="ParametrizeConstAccel")
+        try:
+            _sdd, sd, _v, K = inst.compute_parameterization(0, 0, return_data=True)
+        except Exception as exc:  # toppra raises bare exceptions on numerical trouble
+            raise InfeasibleError(f"time-optimal: TOPP-RA failed ({type(exc).__name__}: {exc})") from exc
+        if sd is None or not np.all(np.isfinite(sd)):
+            bad = ~np.all(np.isfinite(K), axis=1) | (K[:, 1] < K[:, 0]) if K is not None else np.ones(len(grid), bool)
+            i = int(np.flatnonzero(bad)[-1]) if np.any(bad) else 0
+            kap = float(curvature(spline, path.invert(grid[i : i + 1]))[0])
+            raise InfeasibleError(
+                f"time-optimal: no timing meets |v| <= {vmax.tolist()} and |a| <= {amax.tolist()} at "
+                f"{path.where(float(grid[i]), demo_time)}: TOPP-RA found no controllable path velocity there "
+                f"(path curvature {kap:.4g} per unit length); raise --amax or smooth the fit more")
+        x = np.maximum(np.asarray(sd, dtype=np.float64), 0.0) ** 2  # Ṡ² at the grid
+        sdd = np.diff(x) / (2 * np.diff(grid))  # TOPP-RA's constant S̈ per interval
+        fine_S, fine_u, fine_norm, owner = _subdivide(path, grid, x, float(amax.min()), SUBTOL, demo_time)
+        fine_x = np.maximum(x[owner] + 2 * sdd[owner] * (fine_S - grid[owner]), 0.0)
+        fine_x[-1] = x[-1]
+        fine_ud = np.sqrt(fine_x) / np.maximum(fine_norm, 1e-300)
+        stuck = (fine_ud[:-1] + fine_ud[1:]) <= 0
+        if np.any(stuck):
+            i = int(np.argmax(stuck))
+            raise InfeasibleError(
+                f"time-optimal: the path velocity is zero at {path.where(float(fine_S[i]), demo_time)}: the limits "
+                "allow no motion through it (a cusp of the path, or limits too small); raise --vmax/--amax")
+        law = _from_grid("time-optimal", fine_u, fine_ud, base_info)
+        # verify exactly as emgpost.trajectory evaluates it, with no allowance
+        tc = _check_times(law.duration, check_rate, 0.5 * (law.t[:-1] + law.t[1:]))
+        u, ud, udd = law(tc)
+        ug = law.u
+        d1c, d2c, d1g, d2g = spline(u, 1), spline(u, 2), spline(ug, 1), spline(ug, 2)
+        vel = np.concatenate([d1c * ud[:, None], d1g * law.ud[:, None]])
+        acc = np.concatenate([
+            d2c * (ud * ud)[:, None] + d1c * udd[:, None],
+            d2g[1:] * (law.ud[1:] ** 2)[:, None] + d1g[1:] * law.udd[:, None],  # arriving at each grid point
+            d2g[:-1] * (law.ud[:-1] ** 2)[:, None] + d1g[:-1] * law.udd[:, None],  # leaving it
+        ])
+        vr, ar = np.abs(vel) / vmax, np.abs(acc) / amax
+        ratios = np.array([vr.max(), ar.max()])
+        if np.all(ratios <= 1.0):
+            break
+        scale = np.where(ratios > 1.0, scale * 0.999 / ratios, scale)
+    else:
+        raise InfeasibleError(
+            f"time-optimal: after {max_rounds} TOPP-RA solves the law still reaches {ratios.max():.4f} x the limits "
+            "between grid points; the path's curvature varies too sharply (smooth the fit more)")
+    which = int(np.argmax(ratios))
+    flat = (vr if which == 0 else ar)
+    k, axis = np.unravel_index(int(np.argmax(flat)), flat.shape)
+    tt = (np.concatenate([tc, law.t]) if which == 0 else np.concatenate([tc, law.t[1:], law.t[:-1]]))[k]
+    info = {
+        **law.info, "limit_scale": scale.tolist(), "worst_limit_ratio": float(ratios.max()),
+        "velocity_ratio": float(ratios[0]), "acceleration_ratio": float(ratios[1]),
+        "worst_at": {"t_s": float(tt), "axis_index": int(axis), "limit": "velocity" if which == 0 else "acceleration"},
+        "checked_at_hz": check_rate,
+        "checked": "1 kHz, every grid-interval midpoint and both sides of every grid point; no allowance",
+        "rounds": rounds, "law_grid": len(law.t),
+        "jerk": "not limited: TOPP-RA has no jerk constraint",
+        "method": "TOPP-RA (toppra) on the arc-length parameterised path, ParametrizeConstAccel",
+    }
+    return TimeLaw(name=law.name, t=law.t, u=law.u, ud=law.ud, udd=law.udd, info=info)

@@ -1,0 +1,181 @@
+"""The stiffness stage of a job: σ on the pose clock, from a σ column or raw sEMG.
+
+Missing data never loosens a tolerance: where σ is unknown (long EMG gaps,
+pose samples outside the EMG recording) the caller gets ``known = False``
+and uses the tightest tolerance there; the manifest says where and why.
+
+The same rule holds for a σ signal a reader hands over (a CSV ``sigma``
+column, a σ topic of a bag / MCAP file; :func:`sigma_on_pose_clock`): σ is
+unknown at pose samples outside the σ stream's time span, inside a gap of
+the σ stream longer than the bridge (:data:`SIGMA_BRIDGE_S`, reader option
+``sigma_bridge``), and where σ is NaN (an empty CSV field) or outside
+[0, 1]. Nothing is held, interpolated over a long gap or clipped into range:
+a bad value means "unknown", and unknown means ρ_min.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from emgpost.semg import chain as emg
+from emgpost.sigma import interval_notes, unknown_intervals
+from emgpost.errors import InputError, UsageError
+from emgpost.job import StiffnessOptions
+from emgpost.types import Demonstration, EmgStream, FloatArray
+
+
+@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
+class Stiffness:
+    """σ at each pose sample and where it can be trusted."""
+
+    sigma: FloatArray  # (n,) in [0, 1]
+    known: np.ndarray  # (n,) bool
+    report: dict[str, Any] = field(default_factory=dict)  # for the manifest
+
+
+def _window(stream: EmgStream, window: tuple[float, float]) -> EmgStream:
+    t0, t1 = window
+    if not t1 > t0:
+        raise UsageError(f"--mvc-window must be START:END with END > START, got {t0}:{t1}")
+    keep = (stream.t >= t0) & (stream.t <= t1)
+    if keep.sum() < 2:
+        raise InputError(
+            f"{stream.source}: the MVC window {t0}-{t1} s holds no EMG samples "
+            f"(the recording spans {stream.t[0]:.3f}-{stream.t[-1]:.3f} s)"
+        )
+    return EmgStream(t=stream.t[keep], x=stream.x[keep], channels=stream.channels, source=f"{stream.source} [{t0}-{t1} s]")
+
+
+def compute(demo: Demonstration, opts: StiffnessOptions) -> Stiffness:
+    """σ for ``demo``: its σ column if it has one, else the sEMG chain (paper eqs. 1-2)."""
+    if demo.sigma is not None:
+        return _from_sigma(demo)
+    if demo.emg is None:
+        if isinstance(demo.meta.get("topics"), dict):  # a bag or MCAP recording: topics, and the reader's constant σ
+            raise InputError(
+                f"{demo.source}: no stiffness signal: no σ topic and no EMG topic was found; name one with "
+                f"--reader-option sigma_topic=/TOPIC or --reader-option emg_topic=/TOPIC, or give a constant stiffness "
+                f"with --reader-option constant_sigma=0.5 (σ in [0, 1]: 1 keeps ρ_min everywhere, 0 ρ_max)"
+            )
+        raise InputError(
+            f"{demo.source}: no stiffness signal: give a sigma column (σ in [0, 1]) or raw sEMG "
+            f"(emg0..emg7 columns, a <name>.emg.csv file, or an EMG topic)"
+        )
+    chain = emg.EmgChainOptions(mains_hz=opts.mains_hz, causal=opts.causal)
+    if opts.calibration not in ("robust", "max"):
+        raise UsageError(f"unknown calibration {opts.calibration!r}; valid: robust, max")
+    source: str
+    if opts.e_max is not None:
+        if not (math.isfinite(opts.e_max) and opts.e_max > 0):
+            raise UsageError(f"--e-max must be a positive number (mV of summed RMS envelope), got {opts.e_max}")
+        cal = emg.calibrate(float(opts.e_max))
+        source = "given e_max"
+    else:
+        mvc = demo.mvc
+        if opts.mvc_window is not None:
+            mvc = _window(demo.emg, opts.mvc_window)
+        if mvc is None:
+            raise InputError(
+                f"{demo.source}: raw sEMG but no MVC calibration; give the calibration recording "
+                f"(<name>.mvc.csv beside the input, --reader-option mvc=PATH), the part of this recording "
+                f"that holds the squeezes (--mvc-window START:END), or a known --e-max"
+            )
+        try:
+            cal = emg.calibrate(
+                np.asarray(mvc.x), mvc.rate, method=opts.calibration, options=chain,  # type: ignore[arg-type]
+                expected_squeezes=opts.expected_squeezes,
+            )
+        except InputError as exc:
+            raise InputError(f"{mvc.source}: {exc}") from None
+        source = f"MVC {mvc.source} ({opts.calibration})"
+    stream = demo.emg
+    try:
+        res = emg.stiffness(np.asarray(stream.x), stream.t, demo.t, cal, options=chain, expected_channels=opts.channels)
+    except InputError as exc:
+        raise InputError(f"{stream.source}: {exc}") from None
+    known = np.asarray(res.known, dtype=bool)
+    notes = list(res.notes) + _saturation_notes(np.asarray(res.sigma)[known], cal.e_max, source)
+    tp = np.asarray(demo.t)
+    inside = (tp >= stream.t[0]) & (tp <= stream.t[-1])
+    why = np.where(known, "", np.where(inside, "emg-missing", "outside-emg")).astype(object)
+    report: dict[str, Any] = {
+        "source": "sEMG chain",
+        "emg": stream.source,
+        "channels": list(stream.channels),
+        "emg_rate_hz": res.fs_emg,
+        "calibration": {
+            "source": source,
+            "method": cal.method,
+            "e_max": cal.e_max,
+            "plain_max": cal.envelope_max,
+            "squeezes": [{"start_s": s.start, "end_s": s.end, "peak": s.peak, "plateau": s.plateau} for s in cal.squeezes],
+            "notes": list(cal.notes),
+        },
+        "chain": {
+            "mains_hz": chain.mains_hz, "highpass_hz": chain.highpass_hz, "rms_window_s": chain.rms_window_s,
+            "causal": chain.causal, "latency_s": emg.causal_latency(res.fs_emg, chain) if chain.causal else 0.0,
+        },
+        "unknown_samples": int((~known).sum()),
+        "unknown_intervals": unknown_intervals(tp, why),
+        "channel_flags": [{"channel": f.channel, "kind": f.kind, "start_s": f.start, "end_s": f.end, "samples": f.samples} for f in res.channel_flags],
+        "notes": notes,
+        "sigma_median": float(np.median(res.sigma[known])) if known.any() else None,
+    }
+    return Stiffness(sigma=np.asarray(res.sigma), known=known, report=report)
+
+
+SATURATED_SHARE = 0.5  # σ pinned at 1 (or near 0) over more than this share of the known samples is worth a warning
+LOW_SIGMA = 0.01  # "near 0": the tolerance within 1 % of ρ_max
+
+
+def _saturation_notes(sigma: FloatArray, e_max: float, source: str) -> list[str]:
+    """A calibration that leaves σ at 1 (every envelope above e_max) or at 0 teaches no stiffness at all."""
+    if sigma.size == 0:
+        return []
+    high, low = float(np.mean(sigma >= 1.0)), float(np.mean(sigma < LOW_SIGMA))
+    fix = "give a larger --e-max" if source == "given e_max" else "check the MVC recording (--mvc-window, --calibration)"
+    if high > SATURATED_SHARE:
+        return [f"warning: σ is saturated at 1 over {100 * high:.0f} % of the samples: e_max {e_max:.4g} ({source}) is below "
+                f"the demonstration's own envelope, so the tolerance is ρ_min nearly everywhere; {fix}"]
+    if low > SATURATED_SHARE:
+        fix = "give a smaller --e-max" if source == "given e_max" else "check the MVC recording (--mvc-window, --calibration)"
+        return [f"warning: σ is below {LOW_SIGMA:g} over {100 * low:.0f} % of the samples: e_max {e_max:.4g} ({source}) dwarfs the "
+                f"demonstration's envelope, so the tolerance is ρ_max nearly everywhere; {fix}"]
+    return []
+
+
+def _from_sigma(demo: Demonstration) -> Stiffness:
+    """σ handed over by the reader (a column, a topic, a constant): unknown where the reader says or the value is bad."""
+    assert demo.sigma is not None
+    t = np.asarray(demo.t)
+    s = np.asarray(demo.sigma, dtype=np.float64)
+    info = demo.meta.get("sigma") if isinstance(demo.meta.get("sigma"), dict) else {}
+    source = str(info.get("source") or "sigma column")
+    reason = np.full(demo.n, "", dtype=object)
+    for iv in info.get("unknown_intervals") or ():  # the reader's reasons: outside the stream, long gaps, bad values
+        reason[int(iv["start_sample"]): int(iv["end_sample"]) + 1] = str(iv["reason"])
+    # A reader that did not check: NaN and values outside [0, 1] are unknown too, never clipped.
+    reason[(reason == "") & np.isnan(s)] = "nan"
+    reason[(reason == "") & ~np.isnan(s) & ((s < 0) | (s > 1))] = "out-of-range"
+    known = reason == ""
+    given = {(iv["start_sample"], iv["end_sample"], iv["reason"]): iv for iv in info.get("unknown_intervals") or ()}
+    intervals = [{**given.get((iv["start_sample"], iv["end_sample"], iv["reason"]), {}), **iv}
+                 for iv in unknown_intervals(t, reason)]  # keeps what the reader added (e.g. CSV lines)
+    notes = interval_notes(intervals, source) + [str(n) for n in info.get("notes") or ()]
+    if demo.emg is not None:
+        notes.append(f"the input has both a {source} and raw sEMG; the {source} was used")
+    report: dict[str, Any] = {
+        "source": source,
+        "unknown_samples": int((~known).sum()),
+        "unknown_intervals": intervals,
+        "bridge_s": info.get("bridge_s"),
+        "bridged_gaps": int(info.get("bridged_gaps") or 0),
+        "notes": notes,
+        "sigma_median": float(np.median(s[known])) if known.any() else None,
+    }
+    return Stiffness(sigma=np.where(known, s, 1.0), known=np.asarray(known, dtype=bool), report=report)
+

@@ -1,0 +1,144 @@
+"""Sampled trajectories for streaming controllers: ``poses-csv`` and ``poses-json``.
+
+Time, pose (metres and unit quaternion x, y, z, w), velocity, acceleration
+and the tolerance ρ at ``rate`` Hz (default 1000, a Franka's control rate),
+sampled from the fitted spline on the demonstration's own timing. The
+orientation is the demonstration's quaternion at the nearest sample, or
+constant (option ``orientation``, as for the robot programs; tool-down when
+not taught, and the header says so). Joint demonstrations give joint
+positions (rad) and no quaternion.
+
+The header/JSON also give the largest speed, acceleration and jerk; with
+``limits="panda"`` they are checked against the Franka Panda's Cartesian
+translational limits (libfranka <= 0.8 datasheet: 1.7 m/s, 13 m/s²,
+6500 m/s³; later libfranka versions and the FR3 differ, so check
+``rate_limiting.h``) and an excess is an error naming the time.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from emgpost.errors import ExportError, UsageError
+from emgpost.export import escape
+from emgpost.hookspecs import hookimpl
+from emgpost.types import ExporterCapabilities, FloatArray
+from emgpost.export import files
+from emgpost.export import robot as common
+
+if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
+    from emgpost.trajectory import Trajectory
+
+FORMAT = "emgpost-poses/1"
+PANDA = {"speed": 1.7, "acceleration": 13.0, "jerk": 6500.0}  # m/s, m/s², m/s³ (translational)
+MAX_RATE = 100_000.0
+
+
+def sample(traj: Trajectory, options: Mapping[str, Any], who: str) -> dict[str, Any]:
+    """Everything both formats write."""
+    rate = options.get("rate", 1000.0)
+    if rate is None:
+        rate = 1000.0
+    if isinstance(rate, bool) or not isinstance(rate, int | float) or not math.isfinite(rate) or not 0 < rate <= MAX_RATE:
+        raise UsageError(f"{who}: rate must be a positive number of Hz (at most {MAX_RATE:g}), got {rate!r}")
+    t = traj.times(float(rate))
+    pos, vel, acc = traj.position(t), traj.velocity(t), traj.acceleration(t)
+    u = common.u_of_t(traj, t)
+    # with a time law the trajectory knows its jerk and the tolerance at each time; the demo timing is the fallback
+    jerk = traj.jerk(t) if hasattr(traj, "jerk") else traj.spline(u, 3) / traj.duration**3
+    rho = np.interp(u, traj.u, traj.tolerance.rho)
+    quat: FloatArray | None = None
+    note = "joint positions; no orientation"
+    if traj.kind == "cartesian":
+        common.require_cartesian(traj, who)
+        opts = common.program_options(traj, options, who, max_name=64)
+        quat, note = common.orientations_at_times(traj, t, opts)
+    peaks = {
+        "speed": float(np.linalg.norm(vel, axis=1).max()),
+        "acceleration": float(np.linalg.norm(acc, axis=1).max()),
+        "jerk": float(np.linalg.norm(jerk, axis=1).max()),
+    }
+    limits = options.get("limits")
+    if limits not in (None, "panda"):
+        raise UsageError(f"{who}: limits must be 'panda' or not given, got {limits!r}")
+    if limits == "panda":
+        if traj.kind != "cartesian":
+            raise UsageError(f"{who}: limits=panda are Cartesian limits; this is a {traj.kind} demonstration")
+        for key, series in (("speed", vel), ("acceleration", acc), ("jerk", jerk)):
+            mag = np.linalg.norm(series, axis=1)
+            if mag.max() > PANDA[key]:
+                i = int(np.argmax(mag))
+                raise ExportError(
+                    f"{who}: the trajectory's {key} {mag[i]:.4g} exceeds the Panda limit {PANDA[key]:g} (SI) at t = {t[i]:.3f} s; "
+                    "slow the playback down or smooth more"
+                )
+    name = files.identifier(options.get("name"), what=who, max_len=64, default=str(traj.info.get("job", "emgpost")))
+    return {"t": t, "pos": pos, "quat": quat, "vel": vel, "acc": acc, "rho": rho, "rate": float(rate), "note": note,
+            "peaks": peaks, "name": name}
+
+
+class PosesCsv:
+    """``<name>_poses.csv``."""
+
+    name = "poses-csv"
+    capabilities = ExporterCapabilities(outputs=("<name>_poses.csv",), description="time, pose (m, quaternion), velocity, acceleration, rho at 1 kHz (CSV)")
+
+    def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
+        """Write the CSV."""
+        files.check_out_dir(out_dir, self.name)
+        s = sample(trajectory, options, self.name)
+        names = escape.axis_names(trajectory.axes)  # input text: column names are identifiers, the rest comments
+        ax = names.names
+        cols = ["t", *ax, *(["qx", "qy", "qz", "qw"] if s["quat"] is not None else []), *(f"v{a}" for a in ax), *(f"a{a}" for a in ax), "rho"]
+        u = trajectory.units
+        buf = io.StringIO()
+        preamble = [
+            f"emgpost {trajectory.info.get('emgpost_version', 'unknown')} poses of {trajectory.info.get('source', '?')} at {s['rate']:g} Hz",
+            f"units: t s; position {u}; quaternion x y z w; velocity {u}/s; acceleration {u}/s^2; rho {u}",
+            str(s["note"]),
+            "peaks: " + ", ".join(f"{k} {v:.6g}" for k, v in s["peaks"].items()) + f" ({u}/s, {u}/s^2, {u}/s^3)",
+            *names.notes("column"),
+        ]
+        buf.writelines(escape.csv_comment(line) + "\n" for line in preamble)
+        buf.write(",".join(map(escape.csv_cell, cols)) + "\n")
+        parts = [s["t"][:, None], s["pos"], *([s["quat"]] if s["quat"] is not None else []), s["vel"], s["acc"], s["rho"][:, None]]
+        np.savetxt(buf, np.hstack(parts), delimiter=",", fmt="%.17g")
+        return files.write_all(out_dir, {f"{s['name']}_poses.csv": buf.getvalue()}, self.name)
+
+
+class PosesJson:
+    """``<name>_poses.json``."""
+
+    name = "poses-json"
+    capabilities = ExporterCapabilities(outputs=("<name>_poses.json",), description="time, pose (m, quaternion), velocity, acceleration, rho at 1 kHz (JSON)")
+
+    def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
+        """Write the JSON."""
+        files.check_out_dir(out_dir, self.name)
+        s = sample(trajectory, options, self.name)
+        u = trajectory.units
+        doc = {
+            "format": FORMAT, "source": trajectory.info.get("source"), "emgpost_version": trajectory.info.get("emgpost_version"),
+            "kind": trajectory.kind, "axes": list(trajectory.axes), "frame": options.get("frame_id", "base"),
+            "rate_hz": s["rate"], "sample_period_s": 1.0 / s["rate"], "orientation": s["note"],
+            "units": {"t": "s", "position": u, "quaternion": "x y z w", "velocity": f"{u}/s", "acceleration": f"{u}/s^2", "rho": u},
+            "peaks": s["peaks"],
+            "t": s["t"].tolist(), "position": s["pos"].tolist(),
+            "quaternion": s["quat"].tolist() if s["quat"] is not None else None,
+            "velocity": s["vel"].tolist(), "acceleration": s["acc"].tolist(), "rho": s["rho"].tolist(),
+        }
+        return files.write_all(out_dir, {f"{s['name']}_poses.json": json.dumps(doc) + "\n"}, self.name)
+
+
+@hookimpl
+def register_exporters(register: Any) -> None:
+    """Register poses-csv and poses-json."""
+    register(PosesCsv())
+    register(PosesJson())

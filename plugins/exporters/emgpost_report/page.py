@@ -1,0 +1,432 @@
+"""report.html: matplotlib figures (Agg, SVG output, inline) and the metrics tables (the paper's Tables II and III).
+
+Everything numeric comes from what the job already has (``Trajectory.job``): the manifest's metrics and costs,
+the verification's per-sample margins, the program certificates. Without a job record (an exporter called on
+its own, e.g. by the contract tests) the margins are computed once from the constraint rows the trajectory
+carries and the metrics from ``emgpost.fit.metrics``; the page says which.
+
+Every text that comes from the input (file, axis and topic names, notes) is HTML-escaped, and ``$`` is
+escaped before matplotlib sees it (no mathtext from the input).
+"""
+
+from __future__ import annotations
+
+import html
+import io
+import math
+import re
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from emgpost import atomic
+from emgpost.errors import UsageError
+
+MAX_POINTS = 2000  # per plotted line
+MAX_DISCS = 250  # tolerance discs per projection
+DEMO = "#8a8a8a"
+TUBE = "#cfe3f5"
+
+
+def _mpl(text: Any) -> str:
+    """Input text as a matplotlib label: no mathtext, one line."""
+    return re.sub(r"[\x00-\x1f\x7f]", " ", str(text)).replace("$", r"\$")
+
+
+def _e(text: Any) -> str:
+    return html.escape(str(text), quote=True)
+
+
+def _keep(n: int, most: int = MAX_POINTS) -> np.ndarray:
+    return np.arange(n) if n <= most else np.unique(np.linspace(0, n - 1, most).round().astype(int))
+
+
+def _flag(options: Mapping[str, Any], key: str) -> bool:
+    v = options.get(key, False)
+    if isinstance(v, str):
+        if v.lower() in ("1", "true", "yes", "on"):
+            return True
+        if v.lower() in ("0", "false", "no", "off", ""):
+            return False
+    elif isinstance(v, bool | int):
+        return bool(v)
+    raise UsageError(f"report: {key} must be true or false, got {v!r}")
+
+
+# ------------------------------------------------------------------ figures
+
+
+class _Figures:
+    """matplotlib figures rendered to inline SVG, each with its own id salt (ids stay unique on the page)."""
+
+    def __init__(self) -> None:
+        self.items: list[tuple[str, str, str]] = []  # (name, svg, caption)
+
+    def figure(self, nrows: int, ncols: int, size: tuple[float, float], **kw: Any) -> tuple[Any, Any]:
+        # matplotlib.figure.Figure with the Agg canvas, not pyplot: no global backend or figure registry is touched
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=size, layout="constrained")
+        FigureCanvasAgg(fig)
+        return fig, fig.subplots(nrows, ncols, squeeze=False, **kw)
+
+    def add(self, name: str, fig: Any, caption: str) -> None:
+        import matplotlib
+
+        buf = io.StringIO()
+        with matplotlib.rc_context({"svg.hashsalt": f"emgpost-report-{name}", "svg.fonttype": "none"}):
+            fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": None})
+        svg = buf.getvalue()
+        svg = svg[svg.index("<svg"):]  # no XML prolog or DOCTYPE inside HTML
+        svg = re.sub(r"\s*<metadata>.*?</metadata>", "", svg, count=1, flags=re.DOTALL)  # RDF boilerplate
+        # matplotlib numbers its elements per figure (figure_1, axes_1, …): prefix every id and reference with the
+        # figure's name, so ids are unique on the page and no figure's clip path or marker points into another
+        svg = re.sub(r'(\sid=")([^"]+)"', rf'\1{name}-\2"', svg)
+        svg = re.sub(r'(url\(#|href="#)([^")]+)', rf'\1{name}-\2', svg)
+        svg = svg.replace("<svg ", f'<svg id="fig-{name}" class="fig" role="img" ', 1)
+        self.items.append((name, svg, caption))
+
+
+def _sigma_used(traj: Any, m: Mapping[str, Any] | None) -> np.ndarray:
+    """σ as the tolerance used it: the demonstration's, or (from sEMG, or unknown) recovered from ρ."""
+    demo = traj.demo
+    rho = np.asarray(traj.tolerance.rho)
+    job_sigma = getattr(traj, "sigma", None)  # the σ the job used, from sEMG too (NaN where unknown)
+    sigma = np.asarray(job_sigma if job_sigma is not None else demo.sigma, dtype=float) \
+        if (job_sigma is not None or demo.sigma is not None) else None
+    if sigma is None or np.isnan(sigma).any():
+        lo, hi = float(rho.min()), float(rho.max())
+        if m is not None:
+            lo, hi = m["tolerance"]["rho_min_m"], m["tolerance"]["rho_max_m"]
+            if traj.kind == "joint":
+                lo, hi = m["options"].get("joint_rho_min", lo), m["options"].get("joint_rho_max", hi)
+        used = np.clip((hi - rho) / (hi - lo), 0, 1) if hi > lo else np.zeros_like(rho)
+        sigma = used if sigma is None else np.where(np.isnan(sigma), used, sigma)
+    return sigma
+
+
+def _path_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su: str) -> None:
+    from matplotlib.collections import EllipseCollection, LineCollection
+
+    axes = list(traj.axes)
+    pairs = [(0, 1), (0, 2)] if len(axes) >= 3 else [(0, 1)] if len(axes) == 2 else []
+    if not pairs:
+        return
+    q = np.asarray(traj.demo.q) * scale
+    rho = np.asarray(traj.tolerance.rho) * scale
+    ug = np.linspace(0.0, 1.0, MAX_POINTS)
+    s = np.asarray(traj.spline(ug)) * scale
+    sig = np.interp(ug, np.asarray(traj.u), sigma)
+    fig, ax = figs.figure(1, len(pairs), (5.2 * len(pairs) + 0.8, 5.0))
+    sub = _keep(len(q), MAX_DISCS)
+    line = None
+    for k, (a, b) in enumerate(pairs):
+        p = ax[0, k]
+        discs = EllipseCollection(2 * rho[sub], 2 * rho[sub], np.zeros(len(sub)), units="xy", offsets=np.column_stack([q[sub, a], q[sub, b]]),
+                                  offset_transform=p.transData, facecolors=TUBE, edgecolors="none")
+        p.add_collection(discs)
+        keep = _keep(len(q))
+        p.plot(q[keep, a], q[keep, b], color=DEMO, lw=0.8, label="demonstration")
+        pts = np.column_stack([s[:, a], s[:, b]])
+        # one polyline per run of equal colour (σ in 32 levels): a few dozen SVG paths instead of one per segment
+        level = np.round(np.clip(np.nan_to_num(0.5 * (sig[:-1] + sig[1:])), 0, 1) * 31).astype(int)
+        cuts = np.flatnonzero(np.diff(level)) + 1
+        starts, ends = np.concatenate([[0], cuts]), np.concatenate([cuts, [len(level)]])
+        runs = [pts[i:j + 1] for i, j in zip(starts, ends, strict=True)]
+        line = LineCollection(runs, array=level[starts] / 31.0, cmap="viridis", linewidths=2.0, label="fitted (colour: σ)",
+                              capstyle="round", joinstyle="round")
+        line.set_clim(0.0, 1.0)
+        p.add_collection(line)
+        pad = float(rho.max())
+        p.set_xlim(min(q[:, a].min(), s[:, a].min()) - pad, max(q[:, a].max(), s[:, a].max()) + pad)
+        p.set_ylim(min(q[:, b].min(), s[:, b].min()) - pad, max(q[:, b].max(), s[:, b].max()) + pad)
+        p.set_aspect("equal", adjustable="box")
+        p.set_title(_mpl(f"{axes[a]}–{axes[b]} projection"))
+        p.set_xlabel(_mpl(f"{axes[a]} [{su}]"))
+        p.set_ylabel(_mpl(f"{axes[b]} [{su}]"))
+        p.grid(True, lw=0.4, alpha=0.5)
+        if k == 0:
+            from matplotlib.patches import Patch
+
+            handles, labels = p.get_legend_handles_labels()
+            p.legend([Patch(color=TUBE), *handles], ["tolerance tube (ρ)", *labels], loc="best", fontsize="small")
+    cb = fig.colorbar(line, ax=ax[0, :].tolist(), label="stiffness σ", shrink=0.9)
+    cb.solids.set_rasterized(False)  # vector, not an embedded PNG
+    figs.add("path", fig, "The fitted path coloured by stiffness σ, the demonstration (grey) and its tolerance tube (discs of "
+             "radius ρ around the demonstrated samples: the exact projection of the ball tube; at most "
+             f"{MAX_DISCS} discs drawn).")
+
+
+def _kinematics_figure(figs: _Figures, traj: Any, scale: float, su: str) -> None:
+    demo = traj.demo
+    t, q = np.asarray(demo.t), np.asarray(demo.q)
+    v_demo = np.gradient(q, t, axis=0)
+    a_demo = np.gradient(v_demo, t, axis=0)
+    tt = traj.times((demo.n - 1) / demo.duration)
+    before = (np.linalg.norm(v_demo, axis=1), np.linalg.norm(a_demo, axis=1))
+    after = (np.linalg.norm(np.asarray(traj.velocity(tt)), axis=1), np.linalg.norm(np.asarray(traj.acceleration(tt)), axis=1))
+    law = traj.time_law.name
+    fig, ax = figs.figure(2, 2, (11.0, 6.2), sharey="row", sharex=law == "demo")
+    kb, ka = _keep(len(t)), _keep(len(tt))
+    for r, (what, unit) in enumerate((("speed", f"{su}/s"), ("acceleration", f"{su}/s²"))):
+        ax[r, 0].plot(t[kb], before[r][kb] * scale, color=DEMO, lw=0.7)
+        ax[r, 1].plot(tt[ka], after[r][ka] * scale, color="#1f77b4", lw=1.2)
+        ax[r, 0].set_title(f"{what} before (demonstration, numerical derivative)", fontsize="medium")
+        ax[r, 1].set_title(f"{what} after (fitted spline{'' if law == 'demo' else ', ' + _mpl(law) + ' time law'})", fontsize="medium")
+        ax[r, 0].set_ylabel(_mpl(f"|{what}| [{unit}]"))
+        for c in (0, 1):
+            ax[r, c].grid(True, lw=0.4, alpha=0.5)
+            ax[r, c].set_ylim(bottom=0.0)
+    ax[1, 0].set_xlabel("t [s]")
+    ax[1, 1].set_xlabel("t [s]")
+    figs.add("kinematics", fig, "Norm of velocity and acceleration, before (the demonstration by numerical differentiation, "
+             "unclipped) and after (the fit); each row shares its y scale.")
+
+
+def _stiffness_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su: str, mapper: str) -> None:
+    t = np.asarray(traj.demo.t)
+    k = _keep(len(t))
+    fig, ax = figs.figure(2, 1, (11.0, 4.6), sharex=True)
+    ax[0, 0].plot(t[k], sigma[k], color="#1f77b4", lw=1.0)
+    ax[0, 0].set_ylim(-0.05, 1.05)
+    ax[0, 0].set_ylabel("σ")
+    ax[0, 0].set_title("stiffness σ", fontsize="medium")
+    ax[1, 0].plot(t[k], np.asarray(traj.tolerance.rho)[k] * scale, color="#d62728", lw=1.0)
+    ax[1, 0].set_ylabel(f"ρ [{su}]")
+    ax[1, 0].set_title(_mpl(f"tolerance ρ (mapper {mapper})"), fontsize="medium")
+    ax[1, 0].set_xlabel("t [s]")
+    for a in ax[:, 0]:
+        a.grid(True, lw=0.4, alpha=0.5)
+    figs.add("stiffness", fig, "Stiffness σ over time and the tolerance ρ it maps to.")
+
+
+def _margin_blocks(traj: Any) -> tuple[list[tuple[str, np.ndarray, np.ndarray]], list[tuple[str, np.ndarray, np.ndarray]], str]:
+    """(position blocks, orientation blocks, where they come from): the verification's own, else computed once."""
+    job = traj.job
+    if job is not None and job.margins:
+        share = float(getattr(traj, "program_share", 0.0) or 0.0)
+        held = f", held to {100 * (1 - share):g} % of each tolerance (program share)" if share > 0 else ""
+        return list(job.margins), list(job.orientation_margins), ("the verification's own per-sample margins: the rows the "
+                                                                  f"fit was checked against{held}")
+    from emgpost.fit.verify import errors_of, plain_margin
+
+    e = errors_of(traj.spline, np.asarray(traj.u), np.asarray(traj.demo.q))
+    pos = [(b.label, np.asarray(b.samples), plain_margin(b, e)) for b in traj.constraints if len(b.samples)]
+    ori: list[tuple[str, np.ndarray, np.ndarray]] = []
+    if traj.orientation is not None and traj.orientation_target is not None:
+        eo = errors_of(traj.orientation, np.asarray(traj.u), np.asarray(traj.orientation_target))
+        ori = [(b.label, np.asarray(b.samples), plain_margin(b, eo)) for b in traj.orientation_constraints if len(b.samples)]
+    return pos, ori, "computed once from the trajectory's exact constraint rows (no job record)"
+
+
+def _margins_figure(figs: _Figures, traj: Any, scale: float, su: str) -> str:
+    pos, ori, how = _margin_blocks(traj)
+    t = np.asarray(traj.demo.t)
+    panels = [("constraint margins", f"margin [{su}]", pos, scale)]
+    if ori:
+        panels.append(("orientation margins", "margin [°]", ori, 180 / math.pi))
+    fig, ax = figs.figure(len(panels), 1, (11.0, 3.0 * len(panels) + 0.6), sharex=True)
+    for j, (title, ylabel, blocks, factor) in enumerate(panels):
+        p = ax[j, 0]
+        p.axhline(0.0, color="#d62728", lw=0.9, ls="--")
+        for label, idx, m in blocks:
+            order = np.argsort(idx, kind="stable")
+            k = _keep(len(order))
+            si, sm = np.asarray(idx)[order][k], np.asarray(m, dtype=float)[order][k] * factor
+            gap = np.flatnonzero(np.diff(si) > max(1, len(t) // MAX_POINTS + 1)) + 1  # a block that skips samples: no line across
+            p.plot(np.insert(t[si], gap, np.nan), np.insert(sm, gap, np.nan), lw=0.9, label=_mpl(label))
+        p.set_title(title, fontsize="medium")
+        p.set_ylabel(ylabel)
+        p.grid(True, lw=0.4, alpha=0.5)
+        if blocks:
+            p.legend(loc="best", fontsize="small")
+    ax[-1, 0].set_xlabel("t [s]")
+    figs.add("margins", fig, f"Margin of every constraint over time ({how}); ≥ 0 is inside, the dashed line is 0.")
+    return how
+
+
+def _orientation_figure(figs: _Figures, traj: Any) -> None:
+    if traj.orientation is None or traj.orientation_target is None:
+        return
+    t = np.asarray(traj.demo.t)
+    k = _keep(len(t))
+    demo = np.degrees(np.asarray(traj.orientation_target))
+    fitted = np.degrees(np.asarray(traj.orientation(np.asarray(traj.u))))
+    band = np.degrees(np.asarray(traj.orientation_tolerance)) if traj.orientation_tolerance is not None else None
+    fig, ax = figs.figure(3, 1, (11.0, 6.6), sharex=True)
+    for i, name in enumerate(("roll", "pitch", "yaw")):
+        p = ax[i, 0]
+        p.plot(t[k], demo[k, i], color=DEMO, lw=0.8, label="demonstration")
+        if band is not None:
+            p.fill_between(t[k], demo[k, i] - band[k], demo[k, i] + band[k], color=TUBE, lw=0, label="± ρ_orientation")
+        p.plot(t[k], fitted[k, i], lw=1.2, label="fitted")
+        p.set_ylabel(f"{name} [°]")
+        p.grid(True, lw=0.4, alpha=0.5)
+        if i == 0:
+            p.legend(loc="best", fontsize="small")
+    ax[-1, 0].set_xlabel("t [s]")
+    figs.add("orientation", fig, "Orientation as fitted (local roll, pitch, yaw about the mean orientation): the demonstration, "
+             "its bounds ± ρ_orientation and the fit.")
+
+
+# ------------------------------------------------------------------ tables
+
+
+def _num(v: Any, fmt: str = "{:.6g}") -> str:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        return "—"
+    return fmt.format(v)
+
+
+def _pct(v: Any) -> str:
+    return _num(v * 100 if isinstance(v, int | float) and not isinstance(v, bool) else None, "{:+.2f} %")
+
+
+def _table(caption: str, head: list[str], rows: list[list[str]], table_id: str) -> str:
+    """Cells are already escaped."""
+    th = "".join(f'<th scope="col">{h}</th>' for h in head)
+    body = "".join("<tr>" + "".join(f'<th scope="row">{c}</th>' if i == 0 else f"<td>{c}</td>" for i, c in enumerate(r)) + "</tr>"
+                   for r in rows)
+    return f'<table id="{table_id}"><caption>{caption}</caption><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>'
+
+
+def _metrics(traj: Any, m: Mapping[str, Any] | None) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any], str]:
+    if m is not None:
+        mm = m["metrics"]
+        return mm["before"], mm["after"], mm.get("change", {}), "the job's manifest"
+    from emgpost.fit import metrics
+
+    demo = traj.demo
+    ts = traj.times((demo.n - 1) / demo.duration)
+    before = metrics.demonstration(np.asarray(demo.t), np.asarray(demo.q), tuple(traj.axes))
+    after = metrics.profile(ts, traj.position(ts), traj.velocity(ts), traj.acceleration(ts), traj.jerk(ts), tuple(traj.axes))
+    return before, after, metrics.reduction(before, after), "emgpost.fit.metrics (no job record)"
+
+
+def table_ii(traj: Any, m: Mapping[str, Any] | None) -> str:
+    before, after, change, src = _metrics(traj, m)
+    u = _e(traj.units)
+    rows = [("peak speed", f"{u}/s", "peak_speed"), ("mean speed", f"{u}/s", "mean_speed"),
+            ("peak acceleration", f"{u}/s²", "peak_acceleration"), ("mean acceleration", f"{u}/s²", "mean_acceleration"),
+            ("jerk MAV", f"{u}/s³", "jerk_MAV"), ("jerk MHAV", f"{u}/s³", "jerk_MHAV"),
+            ("path length", u, "path_length"), ("duration", "s", "duration_s")]
+    body = []
+    for label, unit, key in rows:
+        b, a = before.get(key), after.get(key)
+        c = change.get(key)
+        if c is None and isinstance(a, int | float) and isinstance(b, int | float) and b:
+            c = a / b - 1.0
+        body.append([f"{label} [{unit}]", _num(b), _num(a), _pct(c)])
+    return _table(f"Table II: peak and mean speed and acceleration, jerk, before and after (from {src}; MHAV is “—” when "
+                  "the jerk has no upper outliers)", ["metric", "before (demonstration)", "after (fit)", "change"], body, "table-ii")
+
+
+def table_iii(m: Mapping[str, Any] | None, sensitivity: list[dict[str, Any]] | None) -> str:
+    if m is None:
+        return "<p>Table III needs the job's record (the costs are in the manifest); this report was written without one.</p>"
+    c, n = m["cost"], m["search"]["N"]
+    lam = c.get("lambda")
+    cols = [("least squares (λ = 0)", c.get("least_squares_J1"), c.get("least_squares_J2"), c.get("least_squares_J"), n, None),
+            (f"smoothing (λ = {_num(lam, '{:.3g}')})", c.get("smoothing_J1"), c.get("smoothing_J2"), c.get("smoothing_J"), n, None),
+            ("constrained smoothing, ρ = ρ*", c.get("J1"), c.get("J2"), c.get("J"), n, m["verification"].get("worst_margin"))]
+    for s in sensitivity or []:
+        name = "fit at ρ*/2" if s["rho_scale"] == 0.5 else "fit at 2ρ*" if s["rho_scale"] == 2.0 else f"fit at {s['rho_scale']:g}ρ*"
+        cols.append((name, s.get("J1"), s.get("J2"), s.get("J"), s.get("N"), s.get("worst_margin")))
+    head = ["", *(_e(col[0]) for col in cols)]
+    mscale, munit = (1e3, "mm") if m["metrics"].get("units", "m") == "m" else (1.0, _e(m["metrics"].get("units")))
+    rows = [["J1 = Σ w‖s(u*) − q‖²"] + [_num(col[1]) for col in cols],
+            ["J2 = ∫‖s″(u)‖² du"] + [_num(col[2]) for col in cols],
+            ["J = J1 + λ J2"] + [_num(col[3]) for col in cols],
+            ["N (control points − 1)"] + [_num(col[4], "{:d}") if isinstance(col[4], int) else "—" for col in cols],
+            [f"worst margin [{munit}]"] + [_num(col[5] * mscale if isinstance(col[5], int | float) else None, "{:.4g}")
+                                            for col in cols]]
+    notes = [s for s in sensitivity or [] if s.get("error")]
+    extra = "".join(f"<p class=\"note\">{_e(s['label'])}: {_e(s['error'])}</p>" for s in notes)
+    return _table("Table III: the cost terms J1 and J2 of the least-squares, smoothing and constrained smoothing fits"
+                  + (" and the constrained fit rerun at half and double the tolerance (N searched again)" if sensitivity else ""),
+                  head, rows, "table-iii") + extra
+
+
+def certificates_table(m: Mapping[str, Any] | None) -> str:
+    certs = (m or {}).get("programs", {}).get("certificates", {}) if m is not None else {}
+    if not certs:
+        return ""
+    unit = "mm" if (m or {}).get("input", {}).get("kind", "cartesian") == "cartesian" else "mrad"
+    rows = []
+    for name, cert in certs.items():
+        rows.append([_e(name), _num(cert.get("points_kept"), "{:d}") if isinstance(cert.get("points_kept"), int) else "—",
+                     _num(cert.get("samples_checked"), "{:d}") if isinstance(cert.get("samples_checked"), int) else "—",
+                     _num(cert["worst_margin"] * 1e3 if isinstance(cert.get("worst_margin"), int | float) else None, "{:.4f}"),
+                     _e(cert.get("path_model", "—")), "yes" if cert.get("passed") else "NO",
+                     _e(", ".join(str(f) for f in cert.get("files", [])))])
+    return _table("Program certificates: each program re-read from its file and checked on every demonstrated sample",
+                  ["exporter", "points kept", "samples checked", f"worst margin [{unit}]", "path model", "passed", "files"],
+                  rows, "certificates")
+
+
+def _sensitivity(traj: Any) -> list[dict[str, Any]]:
+    job = traj.job
+    if job is None or job.refit is None:
+        raise UsageError("report: sensitivity=true reruns the job's fit, which needs a job (emgpost run/batch/watch)")
+    out = []
+    for factor, label in ((0.5, "fit at ρ*/2"), (2.0, "fit at 2ρ*")):
+        try:
+            out.append({**job.refit(factor), "label": label})
+        except Exception as exc:  # noqa: BLE001 - an infeasible what-if is a table cell, not a failed job
+            out.append({"rho_scale": factor, "label": label, "error": f"{type(exc).__name__}: {exc}"})
+    return out
+
+
+# ------------------------------------------------------------------ the page
+
+CSS = """body{font-family:sans-serif;margin:1.5em;color:#222;max-width:1400px}h1{font-size:1.4em}h2{font-size:1.15em;margin-top:1.4em}
+figure{margin:1em 0}figcaption{color:#555;font-size:.9em;max-width:900px}table{border-collapse:collapse;font-size:.9em;margin:1em 0}
+caption{text-align:left;font-weight:bold;padding:4px 0}th,td{border:1px solid #ddd;padding:3px 8px;text-align:right;vertical-align:top}
+th[scope=row],thead th{background:#f4f4f4;font-weight:normal;text-align:left}svg{max-width:100%;height:auto}.note{color:#a33}"""
+
+
+def render(traj: Any, options: Mapping[str, Any]) -> str:
+    """The report page as HTML text."""
+    job = traj.job
+    m = job.manifest if job is not None else None
+    sensitivity = _sensitivity(traj) if _flag(options, "sensitivity") else None
+    unit = traj.units
+    scale, su = (1e3, "mm") if unit == "m" else (1.0, unit)
+    sigma = _sigma_used(traj, m)
+    figs = _Figures()
+    _path_figure(figs, traj, sigma, scale, su)
+    _kinematics_figure(figs, traj, scale, su)
+    _stiffness_figure(figs, traj, sigma, scale, su, traj.tolerance.mapper)
+    how = _margins_figure(figs, traj, scale, su)
+    _orientation_figure(figs, traj)
+    src = traj.info.get("source", "demonstration")
+    if m is not None:
+        v = m["verification"]
+        head = (f"{src}: N = {m['search']['N']}, {m['constraints']['set']}/{m['solver']['name']}, worst margin "
+                f"{v['worst_margin'] * scale:.4f} {su} ({'verified' if v['passed'] else 'FAILED'})")
+    else:
+        head = f"{src}: {traj.kind} trajectory, {traj.duration:.3f} s"
+    title = options.get("title") or head
+    body = "\n".join(f'<figure>{svg}<figcaption>{_e(cap)}</figcaption></figure>' for _n, svg, cap in figs.items)
+    notes = []
+    if m is not None:
+        notes = [*m["constraints"].get("notes", []), *m["tolerance"].get("notes", []), *m["stiffness"].get("notes", []),
+                 *m["solver"].get("approximation", []), *m["solver"].get("notes", [])]
+    tables = [table_ii(traj, m), table_iii(m, sensitivity), certificates_table(m)]
+    version = traj.info.get("emgpost_version", "unknown")
+    return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>emgpost report: {_e(src)}</title>'
+            f"<style>{CSS}</style></head><body><h1>{_e(title)}</h1>\n"
+            f'<section id="figures"><h2>Figures</h2>\n{body}\n</section>\n'
+            f'<section id="metrics"><h2>Metrics</h2>\n{"".join(tables)}\n'
+            f"<p>Margins: {_e(how)}.</p></section>\n"
+            + (f'<section id="notes"><h2>Notes</h2><ul>{"".join(f"<li>{_e(n)}</li>" for n in notes)}</ul></section>\n' if notes else "")
+            + f"<p><small>emgpost {_e(version)}; static page: no script, no network.</small></p></body></html>\n")
+
+
+def write(traj: Any, path: Path, options: Mapping[str, Any]) -> Path:
+    """Write report.html atomically."""
+    atomic.write_text(path, render(traj, options))
+    return path

@@ -1,0 +1,283 @@
+"""Universal Robots URScript: ``<name>.script`` (movep) and ``<name>_servoj.script`` (500 Hz stream).
+
+Poses are ``p[x, y, z, rx, ry, rz]`` in metres and a rotation vector
+(axis·angle, rad) in the base frame; the rotation vector is kept continuous
+along the path (near 180° it has two equivalent forms). Blend radii are
+metres, rounded down to 1 µm, at most the tolerance and at most 0.45 of the
+shorter adjacent segment (UR's overlapping-blends rule), 0 at the last point.
+
+``urscript`` (movep, constant tool speed with circular blends): options
+``acceleration`` (m/s², default 0.5), ``tcp`` ([x, y, z, rx, ry, rz]; default:
+the installation's TCP is kept), ``feature`` ([x, y, z, rx, ry, rz], m and rad:
+where the demonstration's frame sits in the robot base; every pose is then
+``pose_trans(emg_feature, p[…])``, the printed poses staying in the
+demonstration's frame; default: the poses are base-frame poses) and the common ones.
+
+``urscript-servoj``: one ``servoj`` per control cycle at ``servo_rate`` Hz
+(default 500, e-Series; 125 for CB3), poses from the fitted spline at each
+cycle through ``get_inverse_kin`` with the previous solution as ``qnear``;
+for a 6-axis joint demonstration the joint positions (rad) go to servoj
+directly. ``lookahead_time`` (0.03..0.2 s, default 0.1) and ``gain``
+(100..2000, default 300). The CLI's ``rate`` is not used here: UR controllers
+servo at 125 or 500 Hz whatever the other exports are sampled at.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from emgpost.errors import ExportError, UsageError
+from emgpost.export import escape
+from emgpost.export.paths import ProgramPath
+from emgpost.orientation import make_continuous
+from emgpost.types import ExporterCapabilities, FloatArray
+from emgpost.export import files
+from emgpost.export import robot as common
+from emgpost.export.viapoints import BLEND_SHARE
+from emgpost.export.robot import floor_to, fmt
+
+if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
+    from emgpost.trajectory import Trajectory
+
+
+def rotvecs(quat: FloatArray) -> FloatArray:
+    """Rotation vectors, continuous along the path.
+
+    Near 180° a rotation has two rotation vectors (θ n and (θ - 2π) n); taken
+    from quaternions kept in one hemisphere, without folding w >= 0, the
+    vector 2 atan2(|v|, w) v/|v| varies continuously (its angle may pass π),
+    which is the form closest to the previous one that URScript interpolates.
+    """
+    q, _ = make_continuous(np.asarray(quat, dtype=np.float64))
+    if len(q) and q[0, 3] < 0:
+        q = -q
+    v = q[:, :3]
+    s = np.linalg.norm(v, axis=1)
+    ang = 2.0 * np.arctan2(s, q[:, 3])
+    scale = np.where(s > 1e-12, ang / np.where(s > 1e-12, s, 1.0), 2.0 / np.where(np.abs(q[:, 3]) > 0, q[:, 3], 1.0))
+    return v * scale[:, None]
+
+
+def poses(p_m: FloatArray, rv: FloatArray) -> list[str]:
+    """``p[x,y,z,rx,ry,rz]`` for every row, 6 decimals, no negative zero."""
+    return ["p[" + r + "]" for r in common.fmt_rows(np.column_stack([p_m, rv]), 6)]
+
+
+def pose(p_m: FloatArray, rv: FloatArray) -> str:
+    """``p[x,y,z,rx,ry,rz]``."""
+    return "p[" + ",".join(fmt(v, 6) for v in (*p_m, *rv)) + "]"
+
+
+def _num(options: Mapping[str, Any], key: str, default: float, lo: float, hi: float, who: str, unit: str) -> float:
+    v = options.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or not lo <= v <= hi:
+        raise UsageError(f"{who}: option {key} must be a number in [{lo:g}, {hi:g}] {unit}, got {v!r}")
+    return float(v)
+
+
+def _tcp_line(options: Mapping[str, Any], who: str) -> list[str]:
+    tcp = options.get("tcp")
+    if tcp is None:
+        return []
+    if not isinstance(tcp, list | tuple) or len(tcp) != 6 or not all(isinstance(v, int | float) and math.isfinite(v) for v in tcp):
+        raise UsageError(f"{who}: option tcp must be 6 numbers [x, y, z, rx, ry, rz] (m, rad), got {tcp!r}")
+    return [f"  set_tcp(p[{','.join(fmt(float(v), 6) for v in tcp)}])"]
+
+
+def _feature(options: Mapping[str, Any], who: str) -> str | None:
+    """``p[…]`` of the demonstration frame in the robot base (option ``feature``), or None."""
+    f = options.get("feature")
+    if f is None:
+        return None
+    if not isinstance(f, list | tuple) or len(f) != 6 or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in f):
+        raise UsageError(f"{who}: option feature must be 6 numbers [x, y, z, rx, ry, rz] (m, rad): the demonstration "
+                         f"frame in the robot base, got {f!r}")
+    return "p[" + ",".join(fmt(float(v), 6) for v in f) + "]"
+
+
+def _lines(text: list[str]) -> str:
+    return "\n".join(text) + "\n"
+
+
+MOVEP_ASSUMPTIONS = (
+    "movep runs straight segments at constant tool speed; a blend of radius r is a circular arc tangent to both "
+    "segments, from r before the point to r after it, inside the triangle of those two points and the corner"
+)
+SERVOJ_ASSUMPTIONS = (
+    "servoj targets are reached one per control cycle; between two targets the tool moves along the straight line "
+    "joining them (in joint space for a joint demonstration)"
+)
+_MOTION = re.compile(r"(movej\(get_inverse_kin\(|movep\()(pose_trans\(emg_feature, )?p\[")
+_P = re.compile(r"p\[(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[\d.]+)\]")
+
+
+def _pose_of(m: re.Match[str]) -> tuple[FloatArray, FloatArray]:
+    from scipy.spatial.transform import Rotation  # at export (read-back), not when the plugin registers
+
+    v = np.array([float(x) for x in m.groups()])
+    return v[:3], Rotation.from_rotvec(v[3:]).as_quat()
+
+
+def parse_movep(texts: Mapping[str, str], index: Any) -> ProgramPath:
+    """The path of an emgpost movep program, from the numbers as printed (m, quaternions x y z w)."""
+    text = next(iter(texts.values()))
+    pts, quats, blend = [], [], []
+    for line in text.split("\n"):
+        line = line.strip()
+        # poses as printed, in the demonstration's frame (a feature frame is rigid: distances, hence margins, are kept)
+        if _MOTION.match(line):
+            m = _P.search(line)
+            r = re.search(r", r=(-?[\d.]+)\)$", line)
+            if m is None:
+                raise ExportError("urscript: the written program could not be read back")
+            p, q = _pose_of(m)
+            pts.append(p)
+            quats.append(q)
+            blend.append(float(r.group(1)) if r else 0.0)
+    if not pts:
+        raise ExportError("urscript: the written program has no motion")
+    return ProgramPath(model="blended-lines", points=np.array(pts), index=np.asarray(index), blend=np.array(blend), quat=np.array(quats))
+
+
+def parse_servoj(texts: Mapping[str, str], u: FloatArray, joint: bool) -> ProgramPath:
+    """The targets of an emgpost servoj stream, in order, at the path parameters they were sampled at."""
+    text = next(iter(texts.values()))
+    if joint:
+        rows = re.findall(r"^  servoj\(\[([^\]]*)\]", text, flags=re.M)
+    else:
+        rows = re.findall(r"^  q = get_inverse_kin\(p\[([^\]]*)\]", text, flags=re.M)
+    if len(rows) != len(u):
+        raise ExportError(f"urscript-servoj: the written program holds {len(rows)} targets, {len(u)} were written")
+    vals = np.fromstring(",".join(rows), dtype=np.float64, sep=",").reshape(len(rows), -1) if rows else np.zeros((0, 6))
+    if joint:
+        return ProgramPath(model="polyline", points=vals, index=np.zeros(0, np.int64), u=np.asarray(u))
+    from scipy.spatial.transform import Rotation
+
+    return ProgramPath(model="polyline", points=vals[:, :3], index=np.zeros(0, np.int64), u=np.asarray(u),
+                       quat=Rotation.from_rotvec(vals[:, 3:]).as_quat())
+
+
+class UrScript:
+    """``movep`` program with blends from the tolerance."""
+
+    name = "urscript"
+    capabilities = ExporterCapabilities(
+        outputs=("<name>.script", "<name>.urscript.certificate.json"), kinds=("cartesian",),
+        description="Universal Robots URScript, movep with blend radius from the tolerance (m, rotation vectors)",
+        controller_path=True,
+    )
+
+    def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
+        """Write ``<name>.script``."""
+        files.check_out_dir(out_dir, self.name)
+        common.require_cartesian(trajectory, self.name, "use urscript-servoj for a 6-axis joint demonstration")
+        opts = common.program_options(trajectory, options, self.name, max_name=40)
+        acc = _num(options, "acceleration", 0.5, 1e-3, 5.0, self.name, "m/s^2")
+        tcp = _tcp_line(options, self.name)
+        feature = _feature(options, self.name)
+        vp = common.via_points(trajectory, opts, "linear")
+        quat, ori_note = common.orientations(trajectory, vp.index, opts)
+        rv = rotvecs(quat)
+        head = common.header(
+            trajectory, vp, opts, language="Universal Robots URScript (movep)",
+            units="poses m and rotation vector rad (base frame), a m/s^2, v m/s, blend r m",
+            certificate=f"{opts.name}.{self.name}.certificate.json", ori_note=ori_note,
+            model="movep: straight segments at constant tool speed, circular blends of radius r (rounded down to 1 um)",
+        )
+        head.append("tcp: " + ("set by this program" if tcp else "the installation's TCP (option tcp not given)"))
+        head.append("frame: poses in the demonstration's frame, placed in the base by emg_feature (option feature)"
+                    if feature else "frame: the poses are base-frame poses (option feature places a demonstration frame)")
+        body = [f"def {opts.name}():", *(escape.urscript_comment(h, "  ") for h in head), *tcp]
+        if feature:
+            body.append(f"  emg_feature = {feature}")
+
+        def placed(p: str) -> str:
+            return f"pose_trans(emg_feature, {p})" if feature else p
+
+        body.append(f"  movej(get_inverse_kin({placed(pose(vp.points[0], rv[0]))}), a=0.5, v=0.25)")
+        # UR's overlap rule holds for the segments as printed (1 µm rounding), not only for the unrounded chords
+        printed = np.array([[float(fmt(float(v), 6)) for v in p] for p in vp.points])
+        seg = np.linalg.norm(np.diff(printed, axis=0), axis=1)
+        speeds = common.segment_speeds(trajectory, opts, vp.points, vp.index).speed
+        for i in range(1, vp.kept):
+            r = 0.0 if i == vp.kept - 1 else min(floor_to(float(vp.blend[i]), 6),
+                                                  floor_to(BLEND_SHARE * min(seg[i - 1], seg[i]), 6))
+            body.append(f"  movep({placed(pose(vp.points[i], rv[i]))}, a={fmt(acc, 3)}, v={fmt(float(speeds[i]), 4)}, r={fmt(r, 6)})")
+        body += ["end", f"{opts.name}()"]
+        return common.write_certified(
+            trajectory, out_dir, {f"{opts.name}.script": _lines(body)}, self.name, opts.name,
+            parse=lambda texts: parse_movep(texts, vp.index), assumptions=MOVEP_ASSUMPTIONS,
+            check_orientation=vp.path.quat is not None, extra=common.name_record(opts),
+        )
+
+
+class UrServoj:
+    """``servoj`` stream at the controller rate."""
+
+    name = "urscript-servoj"
+    capabilities = ExporterCapabilities(
+        outputs=("<name>_servoj.script", "<name>.urscript-servoj.certificate.json"), kinds=("cartesian", "joint"),
+        description="Universal Robots URScript, servoj stream at 500 Hz (poses via get_inverse_kin, or 6 joints)",
+        controller_path=True,
+    )
+
+    def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
+        """Write ``<name>_servoj.script``."""
+        who = self.name
+        files.check_out_dir(out_dir, who)
+        rate = _num(options, "servo_rate", 500.0, 0.0, 500.0, who, "Hz (125 on CB3, 500 on e-Series)")
+        if rate <= 0:
+            raise UsageError(f"{who}: option servo_rate must be > 0 Hz (125 on CB3, 500 on e-Series), got {rate:g}")
+        look = _num(options, "lookahead_time", 0.1, 0.03, 0.2, who, "s")
+        gain = _num(options, "gain", 300.0, 100.0, 2000.0, who, "")
+        joint = trajectory.kind == "joint"
+        if joint and len(trajectory.axes) != 6:
+            raise UsageError(f"{who}: a UR arm has 6 joints, this joint demonstration has {len(trajectory.axes)} ({', '.join(trajectory.axes)})")
+        if not joint:
+            common.require_cartesian(trajectory, who)
+        opts = common.program_options(trajectory, options, who, max_name=40)
+        t = trajectory.times(rate)
+        pos = trajectory.position(t)
+        dt = 1.0 / rate
+        servo = f"t={fmt(dt, 6)}, lookahead_time={fmt(look, 3)}, gain={fmt(gain, 0)}"
+        head = [
+            f"Universal Robots URScript (servoj stream) written by emgpost {trajectory.info.get('emgpost_version', 'unknown')}",
+            f"demonstration: {trajectory.info.get('source', '?')} ({trajectory.demo.n} samples, {trajectory.duration:.3f} s, kind {trajectory.kind})",
+            f"stream: {len(t)} cycles at {rate:g} Hz of the fitted spline, time law "
+            f"{getattr(getattr(trajectory, 'time_law', None), 'name', 'demo')!r} ({trajectory.duration:.3f} s)",
+        ]
+        if opts.name_from is not None:
+            head.append(common.name_note(opts))
+        body: list[str]
+        if joint:
+            head.append("units: joint positions rad, t s")
+            body = [f"def {opts.name}_servoj():", *(escape.urscript_comment(h, "  ") for h in head)]
+            rows = common.fmt_rows(pos, 6)
+            body.append(f"  movej([{rows[0]}], a=0.5, v=0.25)")
+            body += [f"  servoj([{r}], {servo})" for r in rows]
+        else:
+            quat, ori_note = common.orientations_at_times(trajectory, t, opts)
+            rv = rotvecs(quat)
+            head += ["units: poses m and rotation vector rad (base frame), t s", ori_note]
+            body = [f"def {opts.name}_servoj():", *(escape.urscript_comment(h, "  ") for h in head), *_tcp_line(options, who)]
+            vals = np.column_stack([pos, rv])
+            body.append(f"  movej(get_inverse_kin(p[{common.fmt_rows(vals[:1], 6)[0]}]), a=0.5, v=0.25)")
+            body.append("  q = get_actual_joint_positions()")
+            # one formatting call for the whole stream (30 000 cycles a minute at 500 Hz)
+            cycle = "  q = get_inverse_kin(p[" + ",".join(["%.6f"] * 6) + f"], qnear=q)\n  servoj(q, {servo})"
+            body.append("\n".join([cycle] * len(vals)) % tuple((np.round(vals, 6) + 0.0).ravel().tolist()))
+        body += ["  stopj(2.0)", "end", f"{opts.name}_servoj()"]
+        u = common.u_of_t(trajectory, t)
+        fitted = not joint and common.fitted_orientation(trajectory, u[:1]) is not None and opts.orientation in ("auto", "demo")
+        return common.write_certified(
+            trajectory, out_dir, {f"{opts.name}_servoj.script": _lines(body)}, who, opts.name,
+            parse=lambda texts: parse_servoj(texts, u, joint), assumptions=SERVOJ_ASSUMPTIONS, check_orientation=fitted,
+            extra={"servo_rate_hz": rate, **common.name_record(opts)},
+        )

@@ -1,0 +1,160 @@
+"""CSV reader: one demonstration per file, one sample per line, SI units.
+
+Pose file (``#`` lines are comments; the first other line is the header)::
+
+    t,x,y,z,sigma                 # t [s], x y z [m], sigma in [0, 1] (empty/nan: unknown)
+    t,x,y,z,qx,qy,qz,qw,sigma     # optional unit quaternion (x, y, z, w)
+    t,x,y,z,emg0,...,emg7         # raw sEMG [mV] on the pose clock instead of sigma
+
+Raw sEMG at its own rate goes in a second file ``t,emg0,...,emgK`` [s, mV]:
+``<stem>.emg.csv`` beside the pose file is picked up automatically, or name
+it with the reader option ``emg=PATH``. The MVC calibration recording (three
+squeezes) is ``<stem>.mvc.csv`` or ``mvc=PATH`` in the same format. Option
+``emg_scale`` multiplies the EMG values into millivolts (e.g. ADC codes).
+An empty or ``nan`` EMG value is a lost sample: short runs are bridged, long
+ones make σ unknown there (the tightest tolerance is used and the manifest
+says where).
+A ``sigma`` value that is empty, ``nan`` or outside [0, 1] is not clipped:
+σ is unknown at that sample, the tolerance there is the tightest (ρ_min),
+and the manifest's ``stiffness.unknown_intervals`` name the rows' times and
+the reason (``inf`` is an error). The column is on the pose clock, so there
+are no σ gaps to bridge.
+Columns may come in any order; extra columns are ignored and listed in the
+manifest. The reader option ``frame_id`` names the frame the positions are in
+(``meta["frame_id"]``, for exporters that write one, e.g. ``ros2-mcap``); a
+CSV has no clock, so there is no ``meta["t0_ns"]``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from emgpost.errors import InputError, UsageError
+from emgpost.hookspecs import hookimpl
+from emgpost.companions import EMG_RE, emg_columns, inside_input_folder, option_file, read_emg_file
+from emgpost.sigma import reader_meta, sigma_on_pose_clock
+from emgpost.types import Demonstration, EmgStream, ReaderCapabilities
+from emgpost.csvtable import read_header, read_table
+
+POSITION = ("x", "y", "z")
+QUATERNION = ("qx", "qy", "qz", "qw")
+MIN_SAMPLES = 4  # a cubic B-spline with N >= 3 needs N + 1 <= n + 1 samples
+OPTIONS = ("emg", "mvc", "emg_scale", "frame_id")
+
+
+class CsvReader:
+    """Reads pose CSV files with a stiffness column or raw sEMG (SI units)."""
+
+    name = "csv"
+    capabilities = ReaderCapabilities(
+        suffixes=(".csv",),
+        description="CSV: t [s], x y z [m], optional qx qy qz qw, sigma in [0, 1] or emg0.. [mV]; <stem>.emg.csv, <stem>.mvc.csv",
+    )
+
+    def can_read(self, path: Path) -> bool:
+        """True for ``*.csv`` files."""
+        return path.is_file() and path.suffix.lower() == ".csv"
+
+    def read(self, path: Path, options: Mapping[str, Any]) -> Demonstration:
+        """Parse, validate and return the demonstration; errors name the line and column."""
+        unknown = sorted(set(options) - set(OPTIONS))
+        if unknown:
+            raise UsageError(f"csv reader: unknown option(s) {', '.join(unknown)}; valid: {', '.join(OPTIONS)}")
+        scale = float(options.get("emg_scale", 1.0))
+        frame = options.get("frame_id")
+        if frame is not None and (not isinstance(frame, str) or not frame.strip() or not frame.isprintable()):
+            raise UsageError(f"csv reader: frame_id must be a non-empty printable string, got {frame!r}")
+        lines, header, header_at = read_header(path, "t,x,y,z,sigma")
+        missing = [c for c in ("t", *POSITION) if c not in header]
+        if missing:
+            raise InputError(
+                f"{path}, line {header_at + 1}: missing column(s) {', '.join(missing)}; "
+                f"expected t [s], x y z [m] and sigma (found: {', '.join(header)})"
+            )
+        quat_cols = [c for c in QUATERNION if c in header]
+        if quat_cols and len(quat_cols) != 4:
+            raise InputError(f"{path}, line {header_at + 1}: quaternion needs all of qx,qy,qz,qw (found {', '.join(quat_cols)})")
+        inline_emg = emg_columns(header)
+        emg_path = self._companion(path, options.get("emg"), "emg")
+        mvc_path = self._companion(path, options.get("mvc"), "mvc")
+        has_sigma = "sigma" in header
+        if not has_sigma and not inline_emg and emg_path is None:
+            raise InputError(
+                f"{path}, line {header_at + 1}: missing column sigma (stiffness in [0, 1]); add a sigma column, "
+                f"raw sEMG columns emg0..emg7 [mV], or a {path.stem}.emg.csv file beside it"
+            )
+        used = ["t", *POSITION, *quat_cols, *(["sigma"] if has_sigma else []), *inline_emg]
+        nan_ok = (*(["sigma"] if has_sigma else []), *inline_emg)  # missing values: σ unknown / a lost EMG sample
+        table = read_table(path, lines, header, header_at, used, empty_ok=nan_ok)
+        if len(table) < MIN_SAMPLES:
+            raise InputError(f"{path}: {len(table)} data row(s); a cubic B-spline needs at least {MIN_SAMPLES} samples")
+        table.check_finite(nan_ok=nan_ok)
+        table.check_increasing("t")
+        cols = table.columns
+        t = cols["t"]
+        quat = np.column_stack([cols[c] for c in QUATERNION]) if quat_cols else None
+        if quat is not None:
+            norm = np.linalg.norm(quat, axis=1)
+            off = np.abs(norm - 1) > 1e-3
+            if off.any():
+                r = int(np.argmax(off))
+                raise InputError(f"{path}, line {table.line_no[r]}: quaternion norm is {norm[r]:.6g}, expected 1")
+        sigma = None
+        sigma_meta: dict[str, Any] | None = None
+        if has_sigma:
+            # Per row, on the pose clock: NaN / empty and values outside [0, 1] are unknown (ρ_min), not clipped.
+            on = sigma_on_pose_clock(t, cols["sigma"], None, what="sigma column")
+            sigma, sigma_meta = on.sigma, reader_meta(on, "sigma column")
+            for iv in sigma_meta["unknown_intervals"]:
+                iv["lines"] = [int(table.line_no[iv["start_sample"]]), int(table.line_no[iv["end_sample"]])]
+        emg = None
+        if inline_emg:
+            emg = EmgStream(t=t, x=np.column_stack([cols[c] for c in inline_emg]) * scale, channels=tuple(inline_emg), source=f"{path.name} columns")
+        elif emg_path is not None:
+            emg = read_emg_file(emg_path, scale, "sEMG")
+        mvc = read_emg_file(mvc_path, scale, "MVC calibration") if mvc_path is not None else None
+        return Demonstration(
+            t=t,
+            q=np.column_stack([cols[c] for c in POSITION]),
+            axes=POSITION,
+            kind="cartesian",
+            quat=quat,
+            sigma=sigma,
+            emg=emg,
+            mvc=mvc,
+            source=path,
+            meta={
+                "reader": self.name,
+                "rows": len(table),
+                "columns": header,
+                "ignored_columns": [h for h in header if h not in used],
+                **({"sigma": sigma_meta} if sigma_meta is not None else {}),
+                "emg_file": str(emg_path) if emg_path else None,
+                "mvc_file": str(mvc_path) if mvc_path else None,
+                "units": {"t": "s", "x": "m", "y": "m", "z": "m", "sigma": "1", "emg": f"mV (x {scale:g})"},
+                **({"frame_id": frame.strip(), "frame_id_source": "reader option frame_id"} if frame is not None else {}),
+            },
+        )
+
+    @staticmethod
+    def _companion(path: Path, given: object, kind: str) -> Path | None:
+        """The ``emg=`` / ``mvc=`` file, or ``<stem>.<kind>.csv`` beside the input: always inside the input's folder."""
+        if given is not None:
+            return option_file(path, given, kind)  # UsageError (exit 2) when it leaves the folder
+        sibling = path.with_name(f"{path.stem}.{kind}.csv")
+        if not sibling.is_file():
+            return None
+        if not inside_input_folder(path, sibling):  # a symlink out of the folder is not a companion
+            raise UsageError(f"{sibling.name}: the {kind} companion of {path.name} is a symlink to a file outside the "
+                             f"input's folder; copy the file in, or remove the link")
+        return sibling
+
+
+@hookimpl
+def register_readers(register: Any) -> None:
+    """Register the CSV reader."""
+    register(CsvReader())

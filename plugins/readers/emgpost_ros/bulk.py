@@ -1,0 +1,258 @@
+"""Bulk read of rosbag2 MCAP storage: the messages of the wanted channels in a few numpy passes.
+
+rosbags' ``McapReader`` takes every record through ``BytesIO`` and ``struct``
+and merges the chunks with a heap: about 7 µs a message, half a second for a
+60 s recording of pose + EMG at 1 kHz. Here the same chunks are read, with the
+same selection, decompression and CRC check (rosbags' own ``decompress``),
+into one buffer; record boundaries come from the chunks' message indexes, and
+the chain of record lengths is checked to tile each chunk, so a record the
+index does not list is never missed (gaps are walked record by record, as
+rosbags walks the whole chunk; a chunk whose index does not fit is walked
+whole). Messages come out in the order rosbags yields them: log time, ties by
+chunk offset, then by position in the chunk; storage files one after another.
+
+Anything else (message-level compression, sqlite3 storage, files without
+chunk indexes, a record too short or truncated, log times beyond int64, any
+read or decompression error) returns None: the caller then takes rosbags'
+iterator, which gives the same messages or raises the error it always did.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from emgpost_ros.recording import PackedRaws
+
+_U64 = struct.Struct("<Q")
+_U32 = struct.Struct("<I")
+_INDEX_HEAD = struct.Struct("<BQHI")  # op, record length, channel id, byte length of the entries
+_MSG_HEAD = 31  # op (1) + length (8) + channel (2) + sequence (4) + log time (8) + publish time (8)
+_HEAD = np.dtype({"names": ["op", "len", "channel", "log"], "formats": ["u1", "<u8", "<u2", "<u8"],
+                  "offsets": [0, 1, 9, 15], "itemsize": _MSG_HEAD})
+
+
+class _Unfit(Exception):
+    """The file is not one this module reads exactly like rosbags; use rosbags."""
+
+
+def _plans(readers: Sequence[Any], topics: Sequence[str]) -> list[tuple[Any, dict[int, Any]]]:
+    """(McapReader storage, {storage channel id: connection the caller sees}) in the order rosbags reads them."""
+    from rosbags.rosbag2.reader import DirectoryReader
+    from rosbags.rosbag2.storage_mcap import McapReader
+
+    plans = []
+    for r in readers:
+        conns = [c for c in r.connections if c.topic in topics]
+        if not conns:
+            continue
+        st = r.storage
+        if isinstance(st, DirectoryReader):
+            if st.metadata.compression_mode == "message":
+                raise _Unfit
+            for storage in st.storages:
+                # Same matching as DirectoryReader.messages (topic, type, QoS, digest).
+                connmap = {
+                    x.id: conn for x in storage.connections
+                    if (conn := next((y for y in conns if y.topic == x.topic and y.msgtype == x.msgtype and y.ext == x.ext
+                                      and (not x.digest or not y.digest or y.digest == x.digest)), None)) is not None
+                }
+                if connmap:
+                    plans.append((storage, connmap))
+        elif isinstance(st, McapReader):
+            plans.append((st, {c.id: c for c in conns}))
+        else:
+            raise _Unfit
+    for storage, _ in plans:
+        if not isinstance(storage, McapReader) or not storage.chunks or storage.bio is None:
+            raise _Unfit
+    return plans
+
+
+def _read_chunk(bio: Any, chunk: Any, out: np.ndarray) -> None:
+    """Decompressed records of ``chunk`` into ``out``, exactly as rosbags' msgsrc reads them."""
+    from rosbags.rosbag2.storage_mcap import decompress
+
+    bio.seek(chunk.chunk_start_offset + 9 + 24)
+    crc_b = bio.read(4)
+    if len(crc_b) != 4:
+        raise _Unfit
+    crc = _U32.unpack(crc_b)[0]
+    bio.seek(chunk.chunk_start_offset + 9 + 40 + len(chunk.compression))
+    if chunk.compression == "" and chunk.compressed_size == out.size:
+        if bio.readinto(memoryview(out)) != out.size:
+            raise _Unfit
+        decompress(memoryview(out), "", out.size, crc)  # size and CRC checks, no copy
+        return
+    data = bio.read(chunk.compressed_size)
+    if len(data) != chunk.compressed_size:
+        raise _Unfit
+    raw = decompress(data, chunk.compression, chunk.uncompressed_size, crc)
+    out[:] = np.frombuffer(raw, dtype=np.uint8)
+
+
+def _walk(buf: np.ndarray, a: int, b: int) -> list[int]:
+    """Offsets of the message records in buf[a:b], following record lengths as rosbags does."""
+    mv = memoryview(buf)
+    found = []
+    pos = a
+    while pos < b:
+        if pos + 9 > b:
+            raise _Unfit
+        nxt = pos + 9 + _U64.unpack_from(mv, pos + 1)[0]
+        if nxt > b:
+            raise _Unfit
+        if mv[pos] == 0x05:
+            found.append(pos)
+        pos = nxt
+    return found
+
+
+def _index_offsets(bio: Any, chunk: Any) -> np.ndarray | None:
+    """Record offsets (in the decompressed chunk) that its message indexes list, sorted; None if unreadable."""
+    parts = []
+    for _cid, off in sorted(chunk.message_index_offsets.items(), key=lambda kv: kv[1]):
+        bio.seek(off)
+        head = bio.read(_INDEX_HEAD.size)
+        if len(head) != _INDEX_HEAD.size:
+            return None
+        op, length, _ch, nbytes = _INDEX_HEAD.unpack(head)
+        if op != 0x07 or nbytes % 16 or length != 2 + 4 + nbytes:
+            return None
+        body = bio.read(nbytes)
+        if len(body) != nbytes:
+            return None
+        parts.append(np.frombuffer(body, dtype="<u8").reshape(-1, 2)[:, 1])
+    if not parts:
+        return np.zeros(0, dtype=np.int64)
+    offs = np.sort(np.concatenate(parts)) if len(parts) > 1 else parts[0]
+    if offs.size and (offs[-1] >= np.uint64(2**62) or np.any(offs[1:] <= offs[:-1])):
+        return None  # unsorted or listed twice: walk the chunk
+    return offs.astype(np.int64)
+
+
+def _heads(buf: np.ndarray, off: np.ndarray) -> np.ndarray:
+    """The fixed part of the message records at ``off`` (each must have 31 bytes in ``buf``), as a structured array."""
+    if not off.size:
+        return np.zeros(0, dtype=_HEAD)
+    return np.lib.stride_tricks.sliding_window_view(buf, _MSG_HEAD)[off].view(_HEAD)[:, 0]
+
+
+def _records(buf: np.ndarray, base: int, size: int, offs: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Offsets (into ``buf``) and heads of every message record of the chunk at buf[base:base + size]."""
+    end = base + size
+    if offs is not None and offs.size:
+        g = offs + base
+        if g[-1] + _MSG_HEAD > end:
+            offs = None
+        else:
+            head = _heads(buf, g)
+            ends = g + 9 + head["len"].astype(np.int64)
+            if np.any(head["op"] != 0x05) or np.any(head["len"] > np.uint64(size)) or np.any(ends > end) \
+                    or np.any(ends[:-1] > g[1:]):
+                offs = None
+    if offs is None or not offs.size:
+        g = np.asarray(_walk(buf, base, end), dtype=np.int64)
+        return g, _heads(buf, _short_checked(buf, g, end))
+    # The indexed records tile the chunk except where a gap is: walk the gaps.
+    starts = np.concatenate([[base], ends])
+    stops = np.concatenate([g, [end]])
+    gaps = np.flatnonzero(starts != stops)
+    if not gaps.size:
+        return g, head
+    extra: list[int] = []
+    for k in gaps.tolist():
+        extra += _walk(buf, int(starts[k]), int(stops[k]))
+    xo = np.asarray(extra, dtype=np.int64)
+    allo = np.concatenate([g, xo])
+    order = np.argsort(allo, kind="stable")
+    return allo[order], np.concatenate([head, _heads(buf, _short_checked(buf, xo, end))])[order]
+
+
+def _short_checked(buf: np.ndarray, off: np.ndarray, end: int) -> np.ndarray:
+    """``off`` unchanged if every record there is long enough for a message head, else _Unfit."""
+    if off.size and int(off.max()) + _MSG_HEAD > end:
+        raise _Unfit
+    return off
+
+
+def collect(readers: Sequence[Any], topics: Sequence[str]) -> dict[str, tuple[np.ndarray, PackedRaws, np.ndarray, list[Any]]] | None:
+    """Per topic: (log times int64, payloads, index into conns per message, conns), or None (use rosbags).
+
+    Every topic of ``topics`` is in the result (empty arrays when it has no messages).
+    """
+    try:
+        return _collect(readers, topics)
+    except _Unfit:
+        return None
+    except Exception:  # noqa: BLE001 - rosbags' own read of the same file raises the error that names it
+        return None
+
+
+def _collect(readers: Sequence[Any], topics: Sequence[str]) -> dict[str, tuple[np.ndarray, PackedRaws, np.ndarray, list[Any]]]:
+    plans = _plans(readers, topics)
+    picked = []  # (storage index, chunk) in reading order
+    for si, (storage, connmap) in enumerate(plans):
+        chunks = [x for x in storage.chunks if any(x.channel_count.get(cid, 0) for cid in connmap)]
+        offsets = [x.chunk_start_offset for x in chunks]
+        if len(set(offsets)) != len(offsets):
+            raise _Unfit  # the heap merge would compare connections and payloads: not worth mimicking
+        picked += [(si, x) for x in sorted(chunks, key=lambda x: x.chunk_start_offset)]
+    sizes = [int(x.uncompressed_size) for _si, x in picked]
+    buf = np.empty(sum(sizes), dtype=np.uint8)
+    bases = np.concatenate([[0], np.cumsum(sizes, dtype=np.int64)]).tolist()
+
+    recs, heads, rec_chunk = [], [], []
+    for k, (si, chunk) in enumerate(picked):
+        bio = plans[si][0].bio
+        a, b = bases[k], bases[k + 1]
+        _read_chunk(bio, chunk, buf[a:b])
+        r, h = _records(buf, a, b - a, _index_offsets(bio, chunk))
+        recs.append(r)
+        heads.append(h)
+        rec_chunk.append(np.full(r.size, k, dtype=np.int64))
+    off = np.concatenate(recs) if recs else np.zeros(0, dtype=np.int64)
+    head = np.concatenate(heads) if heads else np.zeros(0, dtype=_HEAD)
+    ck = np.concatenate(rec_chunk) if rec_chunk else np.zeros(0, dtype=np.int64)
+    length = head["len"]
+    if np.any(length < 22):
+        raise _Unfit  # rosbags fails to unpack such a record
+    channel = head["channel"].astype(np.int64)
+    log = head["log"]
+    # msgsrc keeps a chunk's messages within its index's time range, on the wanted channels.
+    t_lo = np.array([c.message_start_time for _si, c in picked], dtype=np.uint64)
+    t_hi = np.array([c.message_end_time for _si, c in picked], dtype=np.uint64)
+    storage_of = np.array([si for si, _c in picked], dtype=np.int64)
+    keep = (log >= t_lo[ck]) & (log <= t_hi[ck])
+
+    conns: list[Any] = []
+    conn_of = np.full(off.size, -1, dtype=np.int64)
+    for si, (_storage, connmap) in enumerate(plans):
+        mine = storage_of[ck] == si
+        for cid, conn in connmap.items():
+            sel = mine & (channel == cid)
+            if sel.any():
+                if not any(c is conn for c in conns):
+                    conns.append(conn)
+                conn_of[sel] = next(i for i, c in enumerate(conns) if c is conn)
+    keep &= conn_of >= 0
+    if np.any(log[keep] >= np.uint64(2**63)):
+        raise _Unfit  # rosbags' path reports the damaged log time
+    # Each storage yields its messages by log time (stable: chunk order, then position); storages in turn.
+    order_parts = []
+    for si in range(len(plans)):
+        idx = np.flatnonzero(keep & (storage_of[ck] == si))
+        order_parts.append(idx[np.argsort(log[idx], kind="stable")])
+    order = np.concatenate(order_parts) if order_parts else np.zeros(0, dtype=np.int64)
+    topic_index = {t: i for i, t in enumerate(topics)}
+    topic_of_conn = np.array([topic_index[c.topic] for c in conns], dtype=np.int64)
+    topic_of = topic_of_conn[conn_of[order]] if conns else np.zeros(order.size, dtype=np.int64)
+    out = {}
+    for ti, topic in enumerate(topics):
+        sel = order[topic_of == ti]
+        out[topic] = (log[sel].astype(np.int64), PackedRaws(buf, off[sel] + _MSG_HEAD, length[sel].astype(np.int64) - 22),
+                      conn_of[sel], conns)
+    return out
