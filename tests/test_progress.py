@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from emgpost.app import progress
+from emgpost.run import progress
 
 from .conftest import EXAMPLE, ROOT
 
@@ -48,7 +48,7 @@ def through_pty(cmd: list[str], *, timeout: float = 300.0) -> tuple[int, bytes, 
 
 DRIVER = """
 import sys, time
-from emgpost.app import progress
+from emgpost.run import progress
 with progress.Line(sys.stderr, delay=0.2, interval=0.05) as say:
     assert say.tty
     say("position: searching N")

@@ -225,9 +225,9 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
             causal=causal_emg, channels=emg_channels or None,
         ),
     )
-    from emgpost.app import progress
+    from emgpost.run import progress
 
-    # a redrawn line with an ETA on a terminal, one line per stage elsewhere (emgpost.app.progress)
+    # a redrawn line with an ETA on a terminal, one line per stage elsewhere (emgpost.run.progress)
     with progress.Line(sys.stderr, quiet=quiet) as say:
         result = pipeline.run(pipeline.Job(input=input_path, out=out, options=opts, force=force), h, progress=say)
     m = result.manifest

@@ -29,7 +29,7 @@ from emgpost import atomic, bounds, orientation, problem
 from emgpost.fit import search as fit
 from emgpost.run import manifest
 from emgpost.fit import metrics
-from emgpost.app import progress
+from emgpost.run import progress
 from emgpost.semg import stage as stiffness
 from emgpost.fit import timelaw
 from emgpost.errors import CapabilityError, EmgpostError, InputError, PluginError, UsageError
@@ -428,7 +428,7 @@ def _fit(
 
 
 def _update(say: Callable[[str], None], fraction: float | None, text: str | None = None) -> None:
-    """Tell a progress line (emgpost.app.progress.Line) how far the current stage is; plain callbacks take no fractions."""
+    """Tell a progress line (emgpost.run.progress.Line) how far the current stage is; plain callbacks take no fractions."""
     update = getattr(say, "update", None)
     if update is not None:
         update(fraction, text)
