@@ -39,6 +39,7 @@ from .conftest import EXAMPLE
 import emgpost_robots  # noqa: E402
 from emgpost.export import files as robot_files  # noqa: E402
 from emgpost_robots import viapoints  # noqa: E402
+from emgpost.export import robot as export_robot  # noqa: E402
 
 ALL = ("krl", "rapid", "urscript", "urscript-servoj")
 
@@ -343,8 +344,8 @@ def test_viapoint_reduction_keeps_every_demonstrated_sample(oriented: tuple) -> 
     assert spl.check.passed and not spl.notes
     rep = vp.report()
     assert rep["kept"] == vp.kept and rep["samples"] == traj.demo.n
-    opts = emgpost.export.robot.program_options(traj, {}, "test")
-    with_ori = emgpost.export.robot.via_points(traj, opts, "linear")
+    opts = export_robot.program_options(traj, {}, "test")
+    with_ori = export_robot.via_points(traj, opts, "linear")
     # orientation fitted: the controller's slerp along each chord keeps the demonstrated orientation's box too
     assert with_ori.check.worst_orientation is not None and with_ori.check.worst_orientation >= 0
     assert with_ori.kept >= vp.kept
