@@ -181,7 +181,7 @@ def test_outputs_honour_the_umask(mask: int, mode: int, tmp_path: Path) -> None:
 
 def test_a_run_writes_files_the_umask_allows(tmp_path: Path) -> None:
     src = _demo(tmp_path)
-    code = "import os, sys; os.umask(0o022); from emgpost import cli; sys.exit(cli.main(sys.argv[1:]))"
+    code = "import os, sys; os.umask(0o022); from emgpost.app import cli; sys.exit(cli.main(sys.argv[1:]))"
     subprocess.run([sys.executable, "-c", code, "run", str(src), "--out", str(tmp_path / "out"), *FAST], check=True)
     files = [p for p in (tmp_path / "out").rglob("*") if p.is_file()]
     assert files
