@@ -1,0 +1,41 @@
+"""The layout of issue 16: small modules, and the old import paths third parties used still work."""
+
+from __future__ import annotations
+
+import importlib
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+MAX_LINES = 600
+
+
+def _modules() -> list[Path]:
+    return sorted(p for base in ("emgpost", "plugins") for p in (ROOT / base).rglob("*.py") if "__pycache__" not in p.parts)
+
+
+def test_every_module_is_under_600_lines() -> None:
+    sizes = {p.relative_to(ROOT).as_posix(): len(p.read_text().splitlines()) for p in _modules()}
+    assert len(sizes) > 50  # the walk found the tree
+    big = {k: v for k, v in sizes.items() if v >= MAX_LINES}
+    assert not big, f"modules of {MAX_LINES} lines or more: {big}; split them by concern"
+
+
+@pytest.mark.parametrize(("old", "new"), [
+    ("emgpost.cli", "emgpost.app.cli"),
+    ("emgpost.pipeline", "emgpost.run.pipeline"),
+    ("emgpost.service", "emgpost.app.service"),
+    ("emgpost.synth", "emgpost.testing.synth"),
+])
+def test_an_old_path_is_the_moved_module_itself(old: str, new: str) -> None:
+    assert importlib.import_module(old) is importlib.import_module(new)
+
+
+def test_python_m_old_and_new_cli_paths_run_the_command_line() -> None:
+    for mod in ("emgpost", "emgpost.cli", "emgpost.app.cli"):
+        out = subprocess.run([sys.executable, "-m", mod, "plugins"], capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, (mod, out.stderr)
+        assert "reader:csv" in out.stdout and "solver:clarabel" in out.stdout, mod
