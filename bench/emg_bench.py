@@ -4,7 +4,7 @@
 
 Prints the median of 7 runs of the envelope alone, of an MVC calibration
 (32 s, with its mains check) and of the σ step (envelope, checks, mains,
-resampling). The job's stiffness stage is the calibration plus the σ step.
+resampling). The job's σ stage (emgpost.semg.stage) is the calibration plus the σ step.
 """
 
 from __future__ import annotations
@@ -15,7 +15,9 @@ import time
 import numpy as np
 
 from emgpost.app import allocator
-from emgpost.semg import chain as emg
+from emgpost.semg.calibration import calibrate
+from emgpost.semg.chain import envelope
+from emgpost.semg.sigma import sigma_from_emg
 
 
 def main() -> None:
@@ -24,18 +26,18 @@ def main() -> None:
     x = rng.normal(scale=0.05, size=(60_000, 8))
     t = np.arange(60_000) / 1000.0
     tp = np.arange(6000) / 100.0
-    emg.stiffness(x[:2000], t[:2000], tp[:200], 1.0)  # warm-up
+    sigma_from_emg(x[:2000], t[:2000], tp[:200], 1.0)  # warm-up
     mvc = x[:32_000] * (1.0 + 4.0 * (np.sin(np.arange(32_000) / 32_000 * 6 * np.pi) > 0.5))[:, None]
     env, cal, full = [], [], []
     for _ in range(7):
         t0 = time.perf_counter()
-        emg.envelope(x, 1000.0)
+        envelope(x, 1000.0)
         env.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        emg.calibrate(mvc, 1000.0)
+        calibrate(mvc, 1000.0)
         cal.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        emg.stiffness(x, t, tp, 10.0)
+        sigma_from_emg(x, t, tp, 10.0)
         full.append(time.perf_counter() - t0)
     print(f"{'stage':<28}{'median [ms]':>12}")
     print(f"{'envelope (8 ch, 60 s)':<28}{statistics.median(env) * 1e3:>12.1f}")

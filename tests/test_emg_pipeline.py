@@ -10,7 +10,7 @@ import pytest
 
 from emgpost.app import cli
 from emgpost.run import pipeline
-from emgpost.semg import stage as stiffness
+from emgpost.semg import stage
 from emgpost.run.plugins import Host
 from emgpost.testing.synth_emg import write_demo_with_emg, write_emg_csv
 from emgpost_csv import CsvReader
@@ -33,13 +33,13 @@ def test_sigma_from_raw_emg_tracks_the_intended_stiffness(emg_demo: dict[str, Pa
     demo = CsvReader().read(emg_demo["pose"], {})
     assert demo.sigma is None and demo.emg is not None and demo.mvc is not None
     assert demo.emg.x.shape[1] == 8 and abs(demo.emg.rate - 1000.3) < 0.01
-    sig = stiffness.compute(demo, stiffness.StiffnessOptions())
+    sig = stage.compute(demo, stage.StiffnessOptions())
     err = sig.sigma - truth(emg_demo["pose"])
     rms = float(np.sqrt(np.mean(err**2)))
     print(f"σ RMS error vs the generator's intended stiffness: {rms:.4f}")
     assert rms < 0.05 and sig.known.all()
     assert sig.report["calibration"]["method"] == "robust" and len(sig.report["calibration"]["squeezes"]) == 3
-    plain = stiffness.compute(demo, stiffness.StiffnessOptions(calibration="max"))
+    plain = stage.compute(demo, stage.StiffnessOptions(calibration="max"))
     assert np.median(plain.sigma) < np.median(sig.sigma)  # the paper's max reads σ low
 
 

@@ -288,14 +288,14 @@ def test_sigma_bridge_option_is_checked(demo: SyntheticDemo, tmp_path: Path) -> 
 
 
 def test_source_wording(demo: SyntheticDemo, tmp_path: Path) -> None:
-    from emgpost.semg import stage as stiffness
+    from emgpost.semg import stage
 
     path = bf.write_demo(demo, tmp_path / "ok.bag", "ros1")
     topic = reader("ros1").read(path, {})
     const = reader("ros1").read(path, {"constant_sigma": 0.25})
     col = emgpost_csv.CsvReader().read(write_csv(tmp_path / "ok.csv", demo, [f"{x:.6f}" for x in level(demo.t)]), {})
-    opts = stiffness.StiffnessOptions()
-    assert stiffness.compute(topic, opts).report["source"] == f"sigma topic {bf.SIGMA_TOPIC}"
-    assert stiffness.compute(const, opts).report["source"] == "constant sigma 0.25 (reader option constant_sigma)"
-    rep = stiffness.compute(col, opts).report
+    opts = stage.StiffnessOptions()
+    assert stage.compute(topic, opts).report["source"] == f"sigma topic {bf.SIGMA_TOPIC}"
+    assert stage.compute(const, opts).report["source"] == "constant sigma 0.25 (reader option constant_sigma)"
+    rep = stage.compute(col, opts).report
     assert rep["source"] == "sigma column" and rep["unknown_samples"] == 0 and rep["unknown_intervals"] == []

@@ -1,13 +1,18 @@
-"""The stiffness stage of a job: σ on the pose clock, from a σ column or raw sEMG.
+"""The σ stage of a job: σ at every pose sample, from a σ column or raw sEMG.
+
+The job's options for it are :class:`emgpost.job.StiffnessOptions`; the
+result is a :class:`PoseSigma` whose ``report`` (a :data:`SigmaReport`) is the
+manifest's ``stiffness`` section. Raw sEMG goes through the calibration
+(:mod:`emgpost.semg.calibration`) and :func:`emgpost.semg.sigma.sigma_from_emg`.
 
 Missing data never loosens a tolerance: where σ is unknown (long EMG gaps,
 pose samples outside the EMG recording) the caller gets ``known = False``
 and uses the tightest tolerance there; the manifest says where and why.
 
 The same rule holds for a σ signal a reader hands over (a CSV ``sigma``
-column, a σ topic of a bag / MCAP file; :func:`sigma_on_pose_clock`): σ is
+column, a σ topic of a bag / MCAP file; :func:`emgpost.sigma.sigma_on_pose_clock`): σ is
 unknown at pose samples outside the σ stream's time span, inside a gap of
-the σ stream longer than the bridge (:data:`SIGMA_BRIDGE_S`, reader option
+the σ stream longer than the bridge (:data:`emgpost.sigma.SIGMA_BRIDGE_S`, reader option
 ``sigma_bridge``), and where σ is NaN (an empty CSV field) or outside
 [0, 1]. Nothing is held, interpolated over a long gap or clipped into range:
 a bad value means "unknown", and unknown means ρ_min.
@@ -17,24 +22,33 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeAlias
 
 import numpy as np
 
-from emgpost.semg import chain as emg
-from emgpost.sigma import interval_notes, unknown_intervals
 from emgpost.errors import InputError, UsageError
 from emgpost.job import StiffnessOptions
+from emgpost.semg.calibration import Calibration, calibrate
+from emgpost.semg.chain import EmgChainOptions, causal_latency
+from emgpost.semg.sigma import EmgSigma, sigma_from_emg
+from emgpost.sigma import interval_notes, unknown_intervals
 from emgpost.types import Demonstration, EmgStream, FloatArray
+
+__all__ = ["PoseSigma", "SigmaReport", "StiffnessOptions", "compute"]
+
+SigmaReport: TypeAlias = dict[str, Any]  # the manifest's "stiffness" section: where σ came from, where it is unknown and why
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
-class Stiffness:
+class PoseSigma:
     """σ at each pose sample and where it can be trusted."""
 
     sigma: FloatArray  # (n,) in [0, 1]
     known: np.ndarray  # (n,) bool
-    report: dict[str, Any] = field(default_factory=dict)  # for the manifest
+    report: SigmaReport = field(default_factory=dict)  # for the manifest
+
+
+Stiffness = PoseSigma  # the name emgpost/run/pipeline.py uses
 
 
 def _window(stream: EmgStream, window: tuple[float, float]) -> EmgStream:
@@ -50,7 +64,7 @@ def _window(stream: EmgStream, window: tuple[float, float]) -> EmgStream:
     return EmgStream(t=stream.t[keep], x=stream.x[keep], channels=stream.channels, source=f"{stream.source} [{t0}-{t1} s]")
 
 
-def compute(demo: Demonstration, opts: StiffnessOptions) -> Stiffness:
+def compute(demo: Demonstration, opts: StiffnessOptions) -> PoseSigma:
     """σ for ``demo``: its σ column if it has one, else the sEMG chain (paper eqs. 1-2)."""
     if demo.sigma is not None:
         return _from_sigma(demo)
@@ -65,44 +79,54 @@ def compute(demo: Demonstration, opts: StiffnessOptions) -> Stiffness:
             f"{demo.source}: no stiffness signal: give a sigma column (σ in [0, 1]) or raw sEMG "
             f"(emg0..emg7 columns, a <name>.emg.csv file, or an EMG topic)"
         )
-    chain = emg.EmgChainOptions(mains_hz=opts.mains_hz, causal=opts.causal)
+    chain = EmgChainOptions(mains_hz=opts.mains_hz, causal=opts.causal)
     if opts.calibration not in ("robust", "max"):
         raise UsageError(f"unknown calibration {opts.calibration!r}; valid: robust, max")
-    source: str
+    cal, source = _calibration(demo, opts, chain)
+    stream = demo.emg
+    try:
+        res = sigma_from_emg(np.asarray(stream.x), stream.t, demo.t, cal, options=chain, expected_channels=opts.channels)
+    except InputError as exc:
+        raise InputError(f"{stream.source}: {exc}") from None
+    return PoseSigma(sigma=np.asarray(res.sigma), known=np.asarray(res.known, dtype=bool),
+                     report=_emg_report(demo, stream, res, cal, source, chain))
+
+
+def _calibration(demo: Demonstration, opts: StiffnessOptions, chain: EmgChainOptions) -> tuple[Calibration, str]:
+    """e_max (given, or from the MVC recording or window) and where it came from, for the report."""
     if opts.e_max is not None:
         if not (math.isfinite(opts.e_max) and opts.e_max > 0):
             raise UsageError(f"--e-max must be a positive number (mV of summed RMS envelope), got {opts.e_max}")
-        cal = emg.calibrate(float(opts.e_max))
-        source = "given e_max"
-    else:
-        mvc = demo.mvc
-        if opts.mvc_window is not None:
-            mvc = _window(demo.emg, opts.mvc_window)
-        if mvc is None:
-            raise InputError(
-                f"{demo.source}: raw sEMG but no MVC calibration; give the calibration recording "
-                f"(<name>.mvc.csv beside the input, --reader-option mvc=PATH), the part of this recording "
-                f"that holds the squeezes (--mvc-window START:END), or a known --e-max"
-            )
-        try:
-            cal = emg.calibrate(
-                np.asarray(mvc.x), mvc.rate, method=opts.calibration, options=chain,  # type: ignore[arg-type]
-                expected_squeezes=opts.expected_squeezes,
-            )
-        except InputError as exc:
-            raise InputError(f"{mvc.source}: {exc}") from None
-        source = f"MVC {mvc.source} ({opts.calibration})"
-    stream = demo.emg
+        return calibrate(float(opts.e_max)), "given e_max"
+    mvc = demo.mvc
+    if opts.mvc_window is not None:
+        assert demo.emg is not None
+        mvc = _window(demo.emg, opts.mvc_window)
+    if mvc is None:
+        raise InputError(
+            f"{demo.source}: raw sEMG but no MVC calibration; give the calibration recording "
+            f"(<name>.mvc.csv beside the input, --reader-option mvc=PATH), the part of this recording "
+            f"that holds the squeezes (--mvc-window START:END), or a known --e-max"
+        )
     try:
-        res = emg.stiffness(np.asarray(stream.x), stream.t, demo.t, cal, options=chain, expected_channels=opts.channels)
+        cal = calibrate(
+            np.asarray(mvc.x), mvc.rate, method=opts.calibration, options=chain,  # type: ignore[arg-type]
+            expected_squeezes=opts.expected_squeezes,
+        )
     except InputError as exc:
-        raise InputError(f"{stream.source}: {exc}") from None
+        raise InputError(f"{mvc.source}: {exc}") from None
+    return cal, f"MVC {mvc.source} ({opts.calibration})"
+
+
+def _emg_report(demo: Demonstration, stream: EmgStream, res: EmgSigma, cal: Calibration, source: str,
+                chain: EmgChainOptions) -> SigmaReport:
+    """The manifest's account of σ from raw sEMG: the calibration, the chain, and where σ is unknown."""
     known = np.asarray(res.known, dtype=bool)
     notes = list(res.notes) + _saturation_notes(np.asarray(res.sigma)[known], cal.e_max, source)
     tp = np.asarray(demo.t)
     inside = (tp >= stream.t[0]) & (tp <= stream.t[-1])
     why = np.where(known, "", np.where(inside, "emg-missing", "outside-emg")).astype(object)
-    report: dict[str, Any] = {
+    return {
         "source": "sEMG chain",
         "emg": stream.source,
         "channels": list(stream.channels),
@@ -117,7 +141,7 @@ def compute(demo: Demonstration, opts: StiffnessOptions) -> Stiffness:
         },
         "chain": {
             "mains_hz": chain.mains_hz, "highpass_hz": chain.highpass_hz, "rms_window_s": chain.rms_window_s,
-            "causal": chain.causal, "latency_s": emg.causal_latency(res.fs_emg, chain) if chain.causal else 0.0,
+            "causal": chain.causal, "latency_s": causal_latency(res.fs_emg, chain) if chain.causal else 0.0,
         },
         "unknown_samples": int((~known).sum()),
         "unknown_intervals": unknown_intervals(tp, why),
@@ -125,7 +149,6 @@ def compute(demo: Demonstration, opts: StiffnessOptions) -> Stiffness:
         "notes": notes,
         "sigma_median": float(np.median(res.sigma[known])) if known.any() else None,
     }
-    return Stiffness(sigma=np.asarray(res.sigma), known=known, report=report)
 
 
 SATURATED_SHARE = 0.5  # σ pinned at 1 (or near 0) over more than this share of the known samples is worth a warning
@@ -148,12 +171,13 @@ def _saturation_notes(sigma: FloatArray, e_max: float, source: str) -> list[str]
     return []
 
 
-def _from_sigma(demo: Demonstration) -> Stiffness:
+def _from_sigma(demo: Demonstration) -> PoseSigma:
     """σ handed over by the reader (a column, a topic, a constant): unknown where the reader says or the value is bad."""
     assert demo.sigma is not None
     t = np.asarray(demo.t)
     s = np.asarray(demo.sigma, dtype=np.float64)
-    info = demo.meta.get("sigma") if isinstance(demo.meta.get("sigma"), dict) else {}
+    given_info = demo.meta.get("sigma")
+    info: dict[str, Any] = given_info if isinstance(given_info, dict) else {}
     source = str(info.get("source") or "sigma column")
     reason = np.full(demo.n, "", dtype=object)
     for iv in info.get("unknown_intervals") or ():  # the reader's reasons: outside the stream, long gaps, bad values
@@ -168,7 +192,7 @@ def _from_sigma(demo: Demonstration) -> Stiffness:
     notes = interval_notes(intervals, source) + [str(n) for n in info.get("notes") or ()]
     if demo.emg is not None:
         notes.append(f"the input has both a {source} and raw sEMG; the {source} was used")
-    report: dict[str, Any] = {
+    report: SigmaReport = {
         "source": source,
         "unknown_samples": int((~known).sum()),
         "unknown_intervals": intervals,
@@ -177,5 +201,5 @@ def _from_sigma(demo: Demonstration) -> Stiffness:
         "notes": notes,
         "sigma_median": float(np.median(s[known])) if known.any() else None,
     }
-    return Stiffness(sigma=np.where(known, s, 1.0), known=np.asarray(known, dtype=bool), report=report)
+    return PoseSigma(sigma=np.where(known, s, 1.0), known=np.asarray(known, dtype=bool), report=report)
 

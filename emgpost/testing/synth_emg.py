@@ -28,7 +28,7 @@ brackets are its ranges). Per channel c, in mV at ~1 kHz:
 Σ_m g_m a_m^γ with g_m = A_m Σ_c W[c, m], because each channel's RMS is its
 amplitude. σ_true(t) is that sum over its value at the MVC reference: the 95th
 percentile over the squeeze holds of the calibration recording, the noise-free
-counterpart of ``emgpost.semg.chain.calibrate(method="robust")``. :func:`synth_emg`
+counterpart of ``emgpost.semg.calibration.calibrate(method="robust")``. :func:`synth_emg`
 inverts this: given the intended σ it sets a_flex = (σ·D / (g_f + κ^γ g_e))^(1/γ).
 The "subject" (amplitudes, W, spectrum, noise levels) is drawn from its own
 seed, so a calibration and a demonstration from different seeds share an arm.
