@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep", type=Path, help="write the files here (and reuse them) instead of a temporary folder")
     args = ap.parse_args(argv)
 
-    import emgpost_ros.recording as extract
+    import emgpost_ros.columns as columns  # FAST_PATH lives where Columns reads it
     from emgpost_ros.mcap import McapReader
     from emgpost_ros.rosbag import RosbagReader
 
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         rates, decoders = [], ""
         first = None
         for fast in (True, False):
-            extract.FAST_PATH = fast
+            columns.FAST_PATH = fast
             best = np.inf
             for _ in range(args.repeat if fast else max(1, args.repeat - 1)):
                 t1 = time.perf_counter()
@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"{fmt}: fast and per-message paths differ!", file=sys.stderr)
                     return 1
             rates.append(n_msgs / best)
-        extract.FAST_PATH = True
+        columns.FAST_PATH = True
         print(f"{fmt:<14}{wrote:>9.1f}{size:>9.1f}{rates[0]:>14,.0f}{rates[1]:>15,.0f}{rates[0] / rates[1]:>9.1f}x  {decoders}")
     return 0
 

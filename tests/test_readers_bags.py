@@ -35,6 +35,7 @@ from .conftest import SHARED
 
 import emgpost_ros.mcap  # noqa: E402
 import emgpost_ros.rosbag  # noqa: E402
+import emgpost_ros.columns as columns  # noqa: E402
 import emgpost_ros.recording as extract  # noqa: E402
 
 THIRD = SHARED / "fixtures" / "third_party"
@@ -107,7 +108,7 @@ def test_every_format_reads_back_the_synthetic_demo(fmt: str, files: dict[str, P
 def test_fast_path_gives_the_arrays_per_message_decoding_gives(fmt: str, files: dict[str, Path],
                                                                monkeypatch: pytest.MonkeyPatch) -> None:
     fast = reader_for(fmt).read(files[fmt], {})
-    monkeypatch.setattr(extract, "FAST_PATH", False)
+    monkeypatch.setattr(columns, "FAST_PATH", False)
     slow = reader_for(fmt).read(files[fmt], {})
     assert all(v["decoder"] != "numpy" for v in slow.meta["topics"].values())
     for name in ("t", "q", "quat", "sigma"):

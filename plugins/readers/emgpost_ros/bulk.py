@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from emgpost_ros.recording import PackedRaws
+from emgpost_ros.sources import PackedRaws
 
 _U64 = struct.Struct("<Q")
 _U32 = struct.Struct("<I")

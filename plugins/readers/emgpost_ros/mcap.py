@@ -15,7 +15,7 @@ sequentially with the streaming reader. Record lengths are bounded by the
 file size so a corrupt length cannot make it allocate or wait for gigabytes.
 
 Topic/field selection and the options are those of the rosbag reader
-(:mod:`emgpost_ros.recording`).
+(:mod:`emgpost_ros.options`).
 """
 
 from __future__ import annotations
@@ -31,10 +31,10 @@ import numpy as np
 from emgpost.errors import InputError
 from emgpost.hookspecs import hookimpl
 from emgpost.types import Demonstration, ReaderCapabilities
-from emgpost_ros.recording import (
+from emgpost_ros.recording import build
+from emgpost_ros.sources import (
     MessageSet,
     TopicInfo,
-    build,
     canonical_type,
     failing_decoder,
     library_errors,
@@ -288,7 +288,7 @@ class McapSource:
                          f"({', '.join(ENCODINGS)})")
 
 
-def _json_batch(raws: list[bytes]) -> list[Any]:
+def _json_batch(raws: Sequence[bytes]) -> list[Any]:
     """Decode many JSON messages in one parser call (the per-message path finds the culprit on failure)."""
     out = json.loads(b"[" + b",".join(raws) + b"]")
     if len(out) != len(raws) or not all(isinstance(o, dict) for o in out):

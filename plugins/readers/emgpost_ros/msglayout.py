@@ -14,7 +14,7 @@ field definitions) with the wire rules of ROS 1 (packed little-endian) or CDR
 relative to the end of that header) and returns ``{dotted.path: array}`` for
 every leaf, or ``None`` when the topic is not fixed-layout. The caller checks
 a few messages against the per-message deserialiser before trusting it
-(``emgpost_ros.recording.Columns``), so a definition this walker misreads
+(``emgpost_ros.columns.Columns``), so a definition this walker misreads
 costs speed, never correctness.
 """
 
@@ -48,7 +48,7 @@ def fixed_columns(raws: Sequence[bytes], msgtype: str, typestore: Any,
     n = len(raws)
     if n == 0:
         return None
-    stacked = getattr(raws, "stacked", None)  # emgpost_ros.recording.PackedRaws: no per-message bytes
+    stacked = getattr(raws, "stacked", None)  # emgpost_ros.sources.PackedRaws: no per-message bytes
     if stacked is not None:
         buf = stacked()
         if buf is None:

@@ -12,7 +12,7 @@ Checks the messages it got against the counts the bag's index or
 ``metadata.yaml`` declares: rosbag2 matches storage connections to metadata
 topics by QoS too, and when they differ it silently yields nothing; the reader
 then opens the storage files directly. Topic/field selection and the options
-are described in :mod:`emgpost_ros.recording`.
+are described in :mod:`emgpost_ros.options`.
 """
 
 from __future__ import annotations
@@ -29,11 +29,11 @@ from emgpost.errors import InputError
 from emgpost.hookspecs import hookimpl
 from emgpost.types import Demonstration, ReaderCapabilities
 
-from emgpost_ros.recording import (
+from emgpost_ros.recording import build
+from emgpost_ros.sources import (
     MessageSet,
     PackedRaws,
     TopicInfo,
-    build,
     canonical_type,
     failing_decoder,
     library_errors,
@@ -357,7 +357,7 @@ def register_readers(register: Any) -> None:
 
 
 def survey(path: Path) -> dict[str, Any]:
-    """Per topic: declared / read / decoded message counts and the first error (see ``extract.survey``)."""
+    """Per topic: declared / read / decoded message counts and the first error (see ``emgpost_ros.recording.survey``)."""
     from emgpost_ros.recording import survey as _survey
 
     with RosbagSource(Path(path)) as source:
