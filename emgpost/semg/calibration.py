@@ -63,7 +63,6 @@ class Calibration:
     notes: tuple[str, ...] = ()
 
 
-
 def calibrate(
     mvc: npt.ArrayLike | float,
     fs: float | None = None,

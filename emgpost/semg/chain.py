@@ -307,7 +307,6 @@ def envelope(x: npt.ArrayLike, fs: float, options: EmgChainOptions = _DEFAULT, *
     return _time_major(e)
 
 
-
 def _channel_sum(e: FloatArray) -> FloatArray:
     """Σ over channels of a channel-major (c, n) envelope, bit for bit the row sums of its (n, c) form.
 
@@ -383,4 +382,3 @@ def causal_latency(fs: float, options: EmgChainOptions = _DEFAULT) -> float:
     wgt = h2 * psd
     filt = float(np.sum(tau * wgt) / np.sum(wgt))
     return (options.window_samples(fs) - 1) / 2.0 / fs + filt
-

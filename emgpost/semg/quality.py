@@ -63,7 +63,6 @@ class MainsReport:
     channel_60: int
 
 
-
 def detect_mains(x: npt.ArrayLike, fs: float, *, threshold: float = 5.0) -> MainsReport:
     """Report whether 50 or 60 Hz powerline interference dominates ``x`` ((n,) or (n, c)).
 
@@ -77,8 +76,6 @@ def detect_mains(x: npt.ArrayLike, fs: float, *, threshold: float = 5.0) -> Main
     if x.ndim != 2 or not np.all(np.isfinite(x)):
         raise InputError(f"detect_mains needs a finite (n,) or (n, c) array, got shape {x.shape}")
     return _mains(_channel_major(x), fs, threshold)
-
-
 
 
 def mains_mismatch(rep: MainsReport, mains_hz: float | None) -> tuple[float, float, int] | None:
@@ -159,7 +156,6 @@ def _mains(xT: FloatArray, fs: float, threshold: float = 5.0) -> MainsReport:
     return MainsReport(frequency=freq, ratio_50=r50, ratio_60=r60, channel_50=c50, channel_60=c60)
 
 
-
 # --------------------------------------------------------------------------- intervals and medians
 
 
@@ -167,7 +163,6 @@ def _runs(flag: npt.NDArray[np.bool_]) -> list[tuple[int, int]]:
     """[start, end) index pairs of the True runs of a 1-D bool array."""
     d = np.diff(np.concatenate([[0], flag.astype(np.int8), [0]]))
     return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
-
 
 
 def _fmt(iv: Sequence[tuple[float, float]], limit: int = 6) -> str:
@@ -198,8 +193,6 @@ def _median_sorted(v: FloatArray) -> float:
     """``np.median`` of an already sorted, finite 1-D array."""
     h = v.size // 2
     return float(v[h]) if v.size % 2 else float(np.mean(v[h - 1:h + 1]))
-
-
 
 
 # --------------------------------------------------------------------------- NaN, flat, clipped
@@ -259,8 +252,6 @@ def _edge_counts(v: FloatArray, edge: float, inward: float, tol: float, step: fl
     near = int(np.count_nonzero((d >= -tol) & (d <= 1.5 * step)))
     inner = int(np.count_nonzero((d > 1.5 * step) & (d <= 5.5 * step)))
     return at, near, inner
-
-
 
 
 def _flag_channels(xT: FloatArray, presT: BoolArray | None, tg: FloatArray, fs: float,
@@ -440,5 +431,3 @@ def _clip_flags(xT: FloatArray, presT: BoolArray | None, vals: list[FloatArray],
             flags.append(ChannelFlag(channel=ch, kind="clipped", start=float(tg[idx[0]]),
                                      end=float(tg[idx[-1]]), samples=int(idx.size)))
     return flags
-
-

@@ -82,7 +82,6 @@ class EmgSigma:
         return tuple(sorted({f.channel for f in self.channel_flags if f.kind == kind}))
 
 
-
 @dataclass(frozen=True, eq=False, slots=True)
 class _Grid:
     """The EMG samples on a uniform grid of their own rate, time-major and channel-major."""
@@ -210,7 +209,6 @@ def _check_times(t: npt.ArrayLike, n: int | None, what: str) -> FloatArray:
         raise InputError(f"{what} timestamps must increase strictly; t[{i + 1}] = {t[i + 1]!r} "
                          f"follows t[{i}] = {t[i]!r}")
     return t
-
 
 
 def _chain_notes(calibrated: EmgChainOptions | None, options: EmgChainOptions | None) -> list[str]:
@@ -377,5 +375,3 @@ def _grid_index(tg: FloatArray, fs: float, t: FloatArray) -> IntArray:
         bad = ~ok
         i[bad] = np.searchsorted(tg, t[bad], side="right") - 1
     return i
-
-

@@ -202,4 +202,3 @@ def _from_sigma(demo: Demonstration) -> PoseSigma:
         "sigma_median": float(np.median(s[known])) if known.any() else None,
     }
     return PoseSigma(sigma=np.where(known, s, 1.0), known=np.asarray(known, dtype=bool), report=report)
-
