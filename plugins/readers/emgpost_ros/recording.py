@@ -9,7 +9,9 @@ which documents every option), turns messages into columns
 :func:`survey` reads every message of every topic, for inventories and tests.
 
 The names of those modules that readers, tests and benchmarks have always
-taken from here are re-exported (``import emgpost_ros.recording as extract``).
+taken from here are re-exported (``import emgpost_ros.recording as extract``),
+except the switch ``FAST_PATH``: it is :data:`emgpost_ros.columns.FAST_PATH`,
+where :class:`~emgpost_ros.columns.Columns` reads it.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from emgpost.companions import FILE_OPTIONS, option_file  # noqa: F401 - re-expo
 from emgpost.errors import InputError
 from emgpost.types import Demonstration
 
-from emgpost_ros.columns import Columns, check_increasing, children, leaves, resolve, stamp_path
+from emgpost_ros.columns import STAMP_PARTS, Columns, check_increasing, children, leaves, resolve, stamp_path
 from emgpost_ros.options import NONE_VALUES, OPTION_KEYS, Options, parse_options, select_optional, select_pose, select_topics
 from emgpost_ros.poses import MIN_SAMPLES, PoseSeries, pose_frame, pose_on_clock, pose_series
 from emgpost_ros.sources import (
@@ -55,7 +57,7 @@ __all__ = [
     "MessageSet", "PackedRaws", "Source", "TopicInfo", "canonical_type", "describe_topics", "failing_decoder",
     "library_errors", "log_times", "mcap_profile", "pose_rank",
     # columns, options, poses, streams
-    "Columns", "check_increasing", "children", "leaves", "resolve", "stamp_path",
+    "STAMP_PARTS", "Columns", "check_increasing", "children", "leaves", "resolve", "stamp_path",
     "NONE_VALUES", "OPTION_KEYS", "Options", "parse_options", "select_optional", "select_pose", "select_topics",
     "MIN_SAMPLES", "PoseSeries", "pose_frame", "pose_on_clock", "pose_series",
     "emg_stream", "emg_streams", "scalar_series", "sigma_series",
