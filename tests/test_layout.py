@@ -39,3 +39,11 @@ def test_python_m_old_and_new_cli_paths_run_the_command_line() -> None:
         out = subprocess.run([sys.executable, "-m", mod, "plugins"], capture_output=True, text=True, timeout=120)
         assert out.returncode == 0, (mod, out.stderr)
         assert "reader:csv" in out.stdout and "solver:clarabel" in out.stdout, mod
+
+
+def test_the_old_semg_names_still_answer() -> None:
+    from emgpost import emg
+    from emgpost.semg import sigma, streaming
+
+    assert emg.StreamingStiffness is streaming.StreamingSigma and emg.stiffness is sigma.sigma_from_emg
+    assert list(emg.feedback_level([0.0, 1.0])) == [streaming.FEEDBACK_MIN, streaming.FEEDBACK_MAX]
