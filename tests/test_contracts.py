@@ -21,6 +21,7 @@ SAMPLES = {  # reader name -> how to write a valid input of its format
     "rosbag": lambda d: write_demo(experiment1_demo(duration=4.0, rate=100.0, seed=2), d / "demo.bag", "ros1"),
     "mcap": lambda d: write_demo(experiment1_demo(duration=4.0, rate=100.0, seed=2), d / "demo.mcap", "mcap-json"),
 }
+CLOCKED = {"csv": False, "rosbag": True, "mcap": True}  # a CSV has no clock; bags stamp every message
 
 _reg = live_host().registry
 for _name, _obj in sorted(_reg.readers.items()):
@@ -29,7 +30,7 @@ for _name, _obj in sorted(_reg.readers.items()):
             return Path(_make(tmp_path))
 
         globals()[f"TestReader_{_name}"] = type(
-            f"TestReader_{_name}", (ReaderContract,), {"reader": _obj, "sample_input": pytest.fixture(_sample)}
+            f"TestReader_{_name}", (ReaderContract,), {"reader": _obj, "clocked": CLOCKED.get(_name), "sample_input": pytest.fixture(_sample)}
         )
 for _name, _obj in sorted(_reg.mappers.items()):
     globals()[f"TestMapper_{_name}"] = type(f"TestMapper_{_name}", (MapperContract,), {"mapper": _obj})
