@@ -26,7 +26,14 @@ import pytest
 from emgpost import contracts
 from emgpost.errors import EmgpostError, InputError
 from emgpost.job import CERTIFICATE_SUFFIX
-from emgpost.types import CONE_KINDS, ConeSpec, ConicProblem, Demonstration, Status, ToleranceProfile
+from emgpost.types import (
+    CONE_KINDS,
+    ConeSpec,
+    ConicProblem,
+    Demonstration,
+    Status,
+    ToleranceProfile,
+)
 
 __all__ = [
     "PARSERS", "ConstraintSetContract", "ExporterContract", "MapperContract", "ReaderContract", "SolverContract",
@@ -433,7 +440,9 @@ class ExporterContract:
         certs = [p for p in paths if p.name.endswith(f".{self.exporter.name}{CERTIFICATE_SUFFIX}")]
         assert len(certs) == 1, f"one certificate '<name>.{self.exporter.name}{CERTIFICATE_SUFFIX}' expected, got {[p.name for p in paths]}"
         doc = json.loads(certs[0].read_text(encoding="utf-8"))
-        assert doc["passed"] is True and doc["exporter"] == self.exporter.name
-        assert doc["worst_margin"] >= 0 and doc["samples_checked"] == reference_trajectory.demo.n
+        assert doc.get("passed") is True, f"{certs[0].name} says passed = {doc.get('passed')!r}"
+        assert doc.get("exporter") == self.exporter.name, f"{certs[0].name} is of exporter {doc.get('exporter')!r}"
+        assert doc["worst_margin"] >= 0, f"{certs[0].name}: worst margin {doc['worst_margin']} < 0 yet passed"
+        assert doc["samples_checked"] == reference_trajectory.demo.n, "a certificate checks every demonstrated sample"
         programs = {p.name for p in paths} - {certs[0].name}
         assert doc["files"] and set(doc["files"]) <= programs, f"the certificate names {doc['files']}, written: {sorted(programs)}"

@@ -18,6 +18,14 @@ from emgpost_fanuc import FanucLsExporter, ThreeLevelMapper
 class TestFanucContract(ExporterContract):
     exporter = FanucLsExporter()
 
+    def parse_back(self, path: Path) -> object:
+        """A .LS program reads back as a /POS point per motion line, first and last FINE."""
+        if path.suffix == ".LS":
+            pts, terms = parse_ls(path.read_text())
+            assert len(pts) == len(terms) >= 2 and terms[0] == terms[-1] == "FINE", f"{path.name}: {len(pts)} points"
+            return pts
+        return super().parse_back(path)
+
 
 class TestThreeLevelContract(MapperContract):
     mapper = ThreeLevelMapper()
