@@ -27,14 +27,21 @@ from emgpost.types import Demonstration, ExporterCapabilities, ReaderCapabilitie
 
 from .conftest import live_host
 
-SAMPLES = {  # reader name -> how to write a valid input of its format
-    "csv": lambda d: write_csv(experiment1_demo(duration=4.0, rate=100.0, seed=2), d / "demo.csv") or d / "demo.csv",
+
+def _csv_sample(d: Path) -> Path:
+    write_csv(experiment1_demo(duration=4.0, rate=100.0, seed=2), d / "demo.csv")
+    return d / "demo.csv"
+
+
+SAMPLES: dict[str, Callable[[Path], Path]] = {  # reader name -> how to write a valid input of its format
+    "csv": _csv_sample,
     "rosbag": lambda d: write_demo(experiment1_demo(duration=4.0, rate=100.0, seed=2), d / "demo.bag", "ros1"),
     "mcap": lambda d: write_demo(experiment1_demo(duration=4.0, rate=100.0, seed=2), d / "demo.mcap", "mcap-json"),
 }
 CLOCKED = {"csv": False, "rosbag": True, "mcap": True}  # a CSV has no clock; bags stamp every message
 
 _reg = live_host().registry
+_obj: Any
 for _name, _obj in sorted(_reg.readers.items()):
     if _name in SAMPLES:
         def _sample(self: object, tmp_path: Path, _make: Callable[[Path], Path] = SAMPLES[_name]) -> Path:

@@ -150,6 +150,7 @@ def test_one_entry_point_registers_every_kind(hello: ModuleType) -> None:
 
 def write_poses(src: pipeline.JobResult, path: Path) -> Path:
     d = src.trajectory.demo
+    assert d.sigma is not None
     stamps = T0_NS + np.round((d.t - d.t[0]) * 1e9).astype(np.int64)
     rows = [f"{s} {x:.6f} {y:.6f} {z:.6f} {sg:.4f}" for s, (x, y, z), sg in zip(stamps, d.q, d.sigma, strict=True)]
     path.write_text("# demo_small as stamped poses\n# stamp_ns x y z sigma\n" + "\n".join(rows) + "\n")
@@ -165,6 +166,7 @@ def test_reader_reads_its_format_in_a_job(hello_host: Host, csv_job: pipeline.Jo
     src = write_poses(csv_job, tmp_path / "demo.poses")
     res = run(hello_host, tmp_path / "out", src, constraints="box", solver="clarabel", exporters=("spline-json",))
     demo, ref = res.trajectory.demo, csv_job.trajectory.demo
+    assert demo.sigma is not None and ref.sigma is not None
     assert res.manifest["input"]["reader"] == "stamped" and res.manifest["input"]["samples"] == ref.n
     assert demo.meta["t0_ns"] == T0_NS and type(demo.meta["t0_ns"]) is int
     assert res.manifest["input"]["reader_notes"]["t0_ns"] == T0_NS
@@ -193,6 +195,7 @@ def test_reader_errors_name_the_file_and_line(hello: ModuleType, tmp_path: Path)
 def test_mapper_sets_the_jobs_tolerance(hello_host: Host, csv_job: pipeline.JobResult, tmp_path: Path) -> None:
     res = run(hello_host, tmp_path / "out", constraints="box", solver="clarabel", mapper="square")
     sigma = res.trajectory.demo.sigma
+    assert sigma is not None
     assert res.manifest["tolerance"]["mapper"] == "square" and res.trajectory.tolerance.mapper == "square"
     assert np.allclose(res.trajectory.tolerance.rho, 0.025 - 0.02 * sigma**2)
     assert np.all(res.trajectory.tolerance.rho >= csv_job.trajectory.tolerance.rho - 1e-15)  # σ² ≤ σ: never tighter

@@ -164,6 +164,12 @@ class ConstraintSetContract:
             pytest.skip(f"{self.constraint_set.name} takes d in {dims}; the reference demonstration is {reference_demo.dim}-D")
         return reference_demo
 
+    @staticmethod
+    def _tolerance(demo: Demonstration) -> ToleranceProfile:
+        """ρ from 25 mm (relaxed) to 5 mm (stiff), linear in the reference demonstration's σ."""
+        assert demo.sigma is not None
+        return ToleranceProfile(rho=0.025 - 0.02 * demo.sigma)
+
     def test_declares_itself(self) -> None:
         _check_registered(self.constraint_set, "constraint")
         assert self.constraint_set.capabilities.emits and self.constraint_set.capabilities.emits <= CONE_KINDS
@@ -172,8 +178,7 @@ class ConstraintSetContract:
         from emgpost.fit.search import sample_parameters
 
         demo = self._demo(reference_demo)
-        rho = 0.025 - 0.02 * demo.sigma
-        rows = self.constraint_set.rows(demo, sample_parameters(demo.t), ToleranceProfile(rho=rho), dict(self.options))
+        rows = self.constraint_set.rows(demo, sample_parameters(demo.t), self._tolerance(demo), dict(self.options))
         assert rows.cones <= self.constraint_set.capabilities.emits, "emitted cones not declared"
         covered = np.zeros(demo.n, bool)
         for blk in rows.blocks:
@@ -196,7 +201,7 @@ class ConstraintSetContract:
         if not callable(method):
             pytest.skip("the constraint set states no straight-line bound (optional)")
         demo = self._demo(reference_demo)
-        tol = ToleranceProfile(rho=0.025 - 0.02 * demo.sigma)
+        tol = self._tolerance(demo)
         bound = method(tol, demo.dim, dict(self.options))
         assert isinstance(bound, ToleranceBound) and bound.description
         if bound.bound is None:
