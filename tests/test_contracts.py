@@ -171,3 +171,10 @@ def test_reader_contract_takes_unknown_sigma_and_a_stamp(tmp_path: Path) -> None
     (tmp_path / "in.probe").write_text("x")
     contract.test_reads_a_valid_demonstration(tmp_path / "in.probe")
     contract.test_stamped_on_its_clock(tmp_path / "in.probe")
+
+
+def test_exporter_contract_reads_a_rosbag2_folder_as_a_whole(reference_trajectory: Any, tmp_path: Path) -> None:
+    """A ``metadata.yaml`` that parses as YAML but is no bag (no storage files) is caught."""
+    contract = _exporter_contract({"metadata.yaml": b"rosbag2_bagfile_information:\n  version: 8\n"}, outputs=("metadata.yaml",))
+    with pytest.raises(AssertionError, match=r"does not read back"):
+        contract.test_files_parse_back(reference_trajectory, tmp_path)

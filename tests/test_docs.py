@@ -309,6 +309,6 @@ def test_section_4_commands(package: Path, tmp_path: Path) -> None:
     assert "TestSquare::test_endpoints_and_monotone PASSED" in report
     for cls in ("TestStamped", "TestSquare", "TestEllipsoid", "TestClarabelQp", "TestGcode"):
         assert f"{cls}::test_declares_itself PASSED" in report
-    assert "TestGcode::test_program_certificate_passed PASSED" in report and "TestStamped::test_stamped_on_its_clock PASSED" in report
+    assert "TestGcode::test_program_certificate_passed[cartesian] PASSED" in report and "TestStamped::test_stamped_on_its_clock PASSED" in report
     summary = report.strip().splitlines()[-1]
     assert re.fullmatch(r"=+ \d+ passed(, \d+ skipped)? in .*", summary), summary

@@ -6,7 +6,9 @@ Fixtures:
 - ``reference_demo``: a small seeded synthetic demonstration (8 s, 100 Hz,
   3-D, stiffness high at welding points), as a ``Demonstration``;
 - ``reference_demo_csv``: the same written as a CSV file in ``tmp_path``;
-- ``reference_trajectory``: a verified ``Trajectory`` fitted to it.
+- ``reference_trajectory``: a verified ``Trajectory`` fitted to it;
+- ``reference_joint_demo`` and ``reference_joint_trajectory``: the same
+  for a 6-joint demonstration (8 s, 100 Hz, radians).
 
 Contract classes (defined in :mod:`emgpost.testing.contracts`, re-exported
 here): subclass one in your plugin's test module and set the object under
@@ -27,8 +29,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
+from emgpost.hookspecs import hookimpl
 from emgpost.testing.contracts import (
     PARSERS,
     ConstraintSetContract,
@@ -38,11 +42,12 @@ from emgpost.testing.contracts import (
     SolverContract,
     output_pattern_matches,
 )
-from emgpost.types import Demonstration
+from emgpost.types import Demonstration, ReaderCapabilities
 
 __all__ = [
     "PARSERS", "ConstraintSetContract", "ExporterContract", "MapperContract", "ReaderContract", "SolverContract",
-    "emgpost_host", "output_pattern_matches", "reference_demo", "reference_demo_csv", "reference_trajectory",
+    "emgpost_host", "output_pattern_matches", "reference_demo", "reference_demo_csv", "reference_joint_demo",
+    "reference_joint_trajectory", "reference_trajectory",
 ]
 
 
@@ -51,6 +56,32 @@ def _reference() -> Demonstration:
 
     d = experiment1_demo(duration=8.0, rate=100.0, seed=5)
     return Demonstration(t=d.t, q=d.q, axes=("x", "y", "z"), sigma=d.sigma)
+
+
+def _reference_joints(source: Path | None = None) -> Demonstration:
+    t = np.arange(800) / 100.0
+    q = np.column_stack([0.4 * np.sin(2 * np.pi * t / 8 + k) + 0.05 * np.sin(2 * np.pi * (k + 1) * t / 4) for k in range(6)])
+    return Demonstration(t=t, q=q, axes=tuple(f"joint_{k + 1}" for k in range(6)), kind="joint",
+                         sigma=0.5 + 0.4 * np.sin(2 * np.pi * t / 4), source=source)
+
+
+class _ReferenceJoints:
+    """A reader of the reference joint demonstration, for a job that fits it (any ``*.reference-joints`` path)."""
+
+    name = "reference-joints"
+    capabilities = ReaderCapabilities(suffixes=(".reference-joints",), description="emgpost.testing's 6-joint demonstration")
+
+    def can_read(self, path: Path) -> bool:
+        return path.suffix == ".reference-joints"
+
+    def read(self, path: Path, options: Any) -> Demonstration:
+        return _reference_joints(path)
+
+
+class _ReferenceJointsPlugin:
+    @hookimpl
+    def register_readers(self, register: Any) -> None:
+        register(_ReferenceJoints())
 
 
 @pytest.fixture(scope="session")
@@ -87,3 +118,21 @@ def reference_trajectory(emgpost_host: Any, tmp_path_factory: pytest.TempPathFac
     write_csv(experiment1_demo(duration=8.0, rate=100.0, seed=5), src)
     job = pipeline.Job(input=src, out=src.parent / "out", options=pipeline.JobOptions(constraints="box", exporters=()))
     return pipeline.run(job, emgpost_host, progress=lambda _m: None).trajectory
+
+
+@pytest.fixture(scope="session")
+def reference_joint_demo() -> Demonstration:
+    """6 joints [rad], 8 s at 100 Hz: offset sines with a faster ripple, σ oscillating in [0.1, 0.9]."""
+    return _reference_joints()
+
+
+@pytest.fixture(scope="session")
+def reference_joint_trajectory(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    """A verified trajectory of ``reference_joint_demo`` (box constraints, default solver, joint tolerances)."""
+    from emgpost.run import pipeline, plugins
+
+    host = plugins.load(modules=[_ReferenceJointsPlugin()])  # its own host: the session's registry stays as installed
+    src = tmp_path_factory.mktemp("emgpost-ref-joints") / "reference.reference-joints"
+    src.write_text("")
+    job = pipeline.Job(input=src, out=src.parent / "out", options=pipeline.JobOptions(exporters=()))
+    return pipeline.run(job, host, progress=lambda _m: None).trajectory

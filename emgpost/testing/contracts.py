@@ -366,6 +366,18 @@ def _html(path: Path) -> object:
     return text
 
 
+def _rosbag2(folder: Path) -> object:
+    """A rosbag2 folder (``metadata.yaml`` and its storage files) opens with rosbags and holds messages."""
+    from rosbags.rosbag2 import Reader
+
+    with Reader(folder) as bag:
+        count = bag.message_count
+        assert count > 0 and bag.connections, f"{folder.name}: a rosbag2 bag without messages"
+        first = next(iter(bag.messages()), None)
+    assert first is not None, f"{folder.name}: no message reads back"
+    return count
+
+
 #: How ``ExporterContract.parse_back`` reads a file back, by suffix (lower case). A file of any other
 #: suffix only has to be non-empty; a plugin with its own format overrides ``parse_back``.
 PARSERS: dict[str, Callable[[Path], object]] = {
@@ -386,7 +398,7 @@ def output_pattern_matches(relative: str, pattern: str) -> bool:
 
 
 class ExporterContract:
-    """Set ``exporter``; exports ``reference_trajectory`` into ``tmp_path`` and reads every file back.
+    """Set ``exporter``; exports the reference trajectory of each kind it takes into ``tmp_path`` and reads every file back.
 
     Override ``parse_back(path)`` to read your own format back (the default
     uses ``PARSERS`` by suffix and requires a non-empty file otherwise).
@@ -399,6 +411,13 @@ class ExporterContract:
         """Read one written file back; raise (or fail an assertion) when it does not parse."""
         parser = PARSERS.get(path.suffix.lower())
         return None if parser is None else parser(path)
+
+    @pytest.fixture(params=["cartesian", "joint"])
+    def trajectory(self, request: pytest.FixtureRequest) -> Any:
+        """The reference trajectory of each kind the exporter declares (``reference_trajectory``, ``reference_joint_trajectory``)."""
+        if request.param not in self.exporter.capabilities.kinds:
+            pytest.skip(f"{self.exporter.name} takes {', '.join(self.exporter.capabilities.kinds)} trajectories")
+        return request.getfixturevalue("reference_trajectory" if request.param == "cartesian" else "reference_joint_trajectory")
 
     def _export(self, trajectory: Any, out: Path) -> list[Path]:
         if trajectory.kind not in self.exporter.capabilities.kinds:
@@ -414,8 +433,8 @@ class ExporterContract:
             assert any(p.endswith(f".{self.exporter.name}{CERTIFICATE_SUFFIX}") for p in caps.outputs), (
                 f"a controller-path exporter declares its certificate '<name>.{self.exporter.name}{CERTIFICATE_SUFFIX}'")
 
-    def test_writes_whole_files_it_declares(self, reference_trajectory: Any, tmp_path: Path) -> None:
-        paths = self._export(reference_trajectory, tmp_path)
+    def test_writes_whole_files_it_declares(self, trajectory: Any, tmp_path: Path) -> None:
+        paths = self._export(trajectory, tmp_path)
         assert paths, "an exporter returns the paths it wrote"
         for p in paths:
             assert p.is_file() and tmp_path in p.parents and p.stat().st_size > 0, f"{p} is not a non-empty file in the output"
@@ -428,26 +447,28 @@ class ExporterContract:
         undeclared = sorted(r for r in returned if not any(output_pattern_matches(r, pat) for pat in patterns))
         assert not undeclared, f"{undeclared} match none of the declared outputs {patterns}"
 
-    def test_files_parse_back(self, reference_trajectory: Any, tmp_path: Path) -> None:
-        for p in self._export(reference_trajectory, tmp_path):
+    def test_files_parse_back(self, trajectory: Any, tmp_path: Path) -> None:
+        paths = self._export(trajectory, tmp_path)
+        bags = [p.parent for p in paths if p.name == "metadata.yaml"]  # a rosbag2 folder reads back as a whole too
+        for p, read in [*((p, self.parse_back) for p in paths), *((b, _rosbag2) for b in bags)]:
             try:
-                self.parse_back(p)
+                read(p)
             except AssertionError:
                 raise
             except Exception as exc:
                 raise AssertionError(f"{p.name} does not read back: {type(exc).__name__}: {exc}") from exc
 
-    def test_program_certificate_passed(self, reference_trajectory: Any, tmp_path: Path) -> None:
+    def test_program_certificate_passed(self, trajectory: Any, tmp_path: Path) -> None:
         """A controller-path exporter certifies its file: ``<name>.<exporter>.certificate.json`` says it passed."""
         if not self.exporter.capabilities.controller_path:
             pytest.skip(f"{self.exporter.name} writes no controller path")
-        paths = self._export(reference_trajectory, tmp_path)
+        paths = self._export(trajectory, tmp_path)
         certs = [p for p in paths if p.name.endswith(f".{self.exporter.name}{CERTIFICATE_SUFFIX}")]
         assert len(certs) == 1, f"one certificate '<name>.{self.exporter.name}{CERTIFICATE_SUFFIX}' expected, got {[p.name for p in paths]}"
         doc = json.loads(certs[0].read_text(encoding="utf-8"))
         assert doc.get("passed") is True, f"{certs[0].name} says passed = {doc.get('passed')!r}"
         assert doc.get("exporter") == self.exporter.name, f"{certs[0].name} is of exporter {doc.get('exporter')!r}"
         assert doc["worst_margin"] >= 0, f"{certs[0].name}: worst margin {doc['worst_margin']} < 0 yet passed"
-        assert doc["samples_checked"] == reference_trajectory.demo.n, "a certificate checks every demonstrated sample"
+        assert doc["samples_checked"] == trajectory.demo.n, "a certificate checks every demonstrated sample"
         programs = {p.name for p in paths} - {certs[0].name}
         assert doc["files"] and set(doc["files"]) <= programs, f"the certificate names {doc['files']}, written: {sorted(programs)}"
