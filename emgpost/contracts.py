@@ -8,6 +8,7 @@ data on the object, read by the host, the CLI and the tests.
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
@@ -53,14 +54,46 @@ class StiffnessMapper(Protocol):
 
     Must be monotone non-increasing in σ with ρ(1) = ρ_min and ρ(0) = ρ_max:
     a stiffer hand asks for more precision (DESIGN.md, direction of the mapping).
+
+    ``t`` is optional to declare: a mapper whose ``map`` takes a keyword ``t``
+    (or ``**kwargs``) gets the sample times in seconds, the pose clock σ is on
+    (a rate limit needs them); one without it is called with the four
+    positional arguments only. The host looks once, when the mapper is
+    registered (``takes_times``), and calls it through ``map_tolerance``.
     """
 
     name: str
     capabilities: MapperCapabilities
 
-    def map(self, sigma: FloatArray, rho_min: float, rho_max: float, options: Mapping[str, Any]) -> FloatArray:
-        """ρ for each σ, same shape, in the units of ρ_min/ρ_max."""
+    def map(
+        self, sigma: FloatArray, rho_min: float, rho_max: float, options: Mapping[str, Any], *, t: FloatArray | None = None
+    ) -> FloatArray:
+        """ρ for each σ, same shape, in the units of ρ_min/ρ_max; ``t`` (same shape) the sample times [s]."""
         ...
+
+
+def takes_times(mapper: object) -> bool:
+    """Whether ``mapper.map`` accepts the sample times as the keyword ``t`` (declared, or through ``**kwargs``)."""
+    try:
+        params = inspect.signature(mapper.map).parameters  # type: ignore[attr-defined]
+    except (AttributeError, TypeError, ValueError):  # no map, or a builtin without a signature
+        return False
+    p = params.get("t")
+    if p is not None:
+        return p.kind in (inspect.Parameter.KEYWORD_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
+    return any(q.kind is inspect.Parameter.VAR_KEYWORD for q in params.values())
+
+
+def map_tolerance(
+    mapper: StiffnessMapper, sigma: FloatArray, rho_min: float, rho_max: float, options: Mapping[str, Any],
+    t: FloatArray, *, with_times: bool | None = None,
+) -> FloatArray:
+    """ρ from ``mapper``, with the sample times ``t`` when it takes them (``with_times``: as found at registration)."""
+    if with_times is None:
+        with_times = takes_times(mapper)
+    if with_times:
+        return mapper.map(sigma, rho_min, rho_max, options, t=t)
+    return mapper.map(sigma, rho_min, rho_max, options)
 
 
 @runtime_checkable

@@ -44,6 +44,11 @@ def register_stiffness_mappers(register: Callable[[StiffnessMapper], None]) -> N
 
     Every mapper must be monotone non-increasing in σ with ρ(0) = ρ_max and
     ρ(1) = ρ_min; the test suite checks this for every registered mapper.
+    The host calls ``map(sigma, rho_min, rho_max, options)``, adding
+    ``t=`` (the sample times in seconds, the clock σ is on) when the
+    mapper's ``map`` accepts a keyword ``t``; it looks once, here, at
+    registration (``emgpost.contracts.takes_times``), so a mapper that does
+    not declare ``t`` keeps working unchanged.
     """
 
 
@@ -52,7 +57,9 @@ def register_constraint_sets(register: Callable[[ConstraintSet], None]) -> None:
     """Register constraint sets: call ``register(constraint_set)`` for each.
 
     ``capabilities.emits`` lists the cone kinds its ``rows`` may contain;
-    the host checks a solver can take them (natively or by inscribed polytopes).
+    the host checks a solver can take them: natively, second-order cones as
+    tangent-plane cuts on a QP-only solver, or as inscribed polytopes with
+    ``--cones inscribed`` (``emgpost.problem.plan_cones`` decides).
     Rows that are the same for every sample (a box's ±I, a ball's) are best
     given as ``np.broadcast_to`` of one (m, d) matrix: a read-only array is
     kept as given, not copied per sample, and is evaluated as one product.
@@ -63,8 +70,9 @@ def register_constraint_sets(register: Callable[[ConstraintSet], None]) -> None:
 def register_solvers(register: Callable[[SolverBackend], None]) -> None:
     """Register solver backends: call ``register(solver)`` for each.
 
-    ``capabilities.cones`` says which cones it takes natively; second-order
-    cones are replaced by inscribed polytopes for a QP-only backend.
+    ``capabilities.cones`` says which cones it takes natively; a QP-only
+    backend gets second-order cones as tangent-plane cuts, or as inscribed
+    polytopes with ``--cones inscribed`` (``emgpost.problem.plan_cones``).
     """
 
 
@@ -97,8 +105,10 @@ def select_solver(
     """Pick the solver for a problem with these cone kinds when none was named.
 
     Stops at the first non-None result. The host's default (trylast) prefers a
-    backend that takes every cone natively, then, unless ``options["exact"]``,
-    a QP-only backend with inscribed polytopes; ties go by name.
+    backend that takes every cone natively, then a QP-only backend for which
+    ``emgpost.problem.plan_cones`` finds a way (tangent-plane cuts, or
+    inscribed polytopes unless ``options["exact"]``); ties go by preference,
+    then name.
     """
 
 

@@ -10,7 +10,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from emgpost.trajectory import Trajectory
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class StiffnessOptions:
@@ -97,10 +96,6 @@ class Job:
     force: bool = False  # replace an --out folder that emgpost did not write
 
 
-@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
-class JobResult:
-    """What a finished job produced."""
-
-    manifest: dict[str, Any]
-    outputs: tuple[Path, ...]
-    trajectory: Trajectory
+# What a job produced is typed in emgpost.results; JobResult is re-exported here, next to Job, where the
+# lifecycle hooks name it.
+from emgpost.results import JobResult as JobResult  # noqa: E402

@@ -7,7 +7,11 @@ form that does not depend on N (``ConeBlock``). This module
   put the verified result outside the true set,
 - replaces second-order cones by inscribed polytopes for QP-only backends
   (a feasible QP point is then feasible for the true cone),
-- composes the rows with the B-spline design matrix into ``A x + s = b``.
+- composes the rows with the B-spline design matrix into ``A x + s = b``,
+- decides, once for the host, the fit and the CLI, how a constraint set's
+  cones reach a solver (``plan_cones``),
+- names each fitting problem of a job (``FitSpec``: position, joints,
+  orientation).
 """
 
 from __future__ import annotations
@@ -15,16 +19,127 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, Literal
 
 import numpy as np
 import scipy.sparse as sp
 
 from emgpost.errors import CapabilityError, UsageError
-from emgpost.types import ConeBlock, ConeSpec, ConicProblem, FloatArray, IntArray
+from emgpost.types import ConeBlock, ConeSpec, ConicProblem, Demonstration, FloatArray, IntArray
 
 DEFAULT_FACETS = {2: 16, 3: 48}
+
+
+# --------------------------------------------------------------------------- which problem, which cones
+
+
+@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
+class FitSpec:
+    """One fitting problem of a job: a target path, the tolerance its mapper spans, and the rows that hold it.
+
+    A job has one for the demonstration's own axes (``position`` for a Cartesian demonstration, ``joints`` for
+    a joint one) and, when the input has quaternions, one for the ``orientation`` as local roll-pitch-yaw
+    about the mean orientation (``emgpost.orientation.local_rpy``). ``demo`` is what the mapper's clock and
+    the constraint set see: the sample times, the target ``q`` (n, d) and its axis names; for the
+    orientation its ``kind`` is ``"joint"`` in the only sense a constraint set reads it, angles in radians
+    with no Cartesian geometry.
+    """
+
+    problem: Literal["position", "joints", "orientation"]
+    demo: Demonstration
+    rho_min: float  # tolerance at σ = 1, units of demo.q (m, rad)
+    rho_max: float  # tolerance at σ = 0
+    constraints: str  # the constraint set's name
+    constraint_options: Mapping[str, Any] = field(default_factory=dict)
+    axis_scale: tuple[float, ...] | None = None  # per-axis factors on ρ (box), position and joints only
+    safety: float = 0.0  # the rows handed to the solver are shrunk by this (units of q)
+
+    @property
+    def main(self) -> bool:
+        """The demonstration's own axes (position or joints), whose stages and manifest keys carry no prefix."""
+        return self.problem != "orientation"
+
+    def stage(self, step: str) -> str:
+        """The timing key of ``step`` (``"search"`` for the main problem, ``"orientation_search"`` …)."""
+        return step if self.main else f"{self.problem}_{step}"
+
+    @property
+    def units(self) -> str:
+        """Units of q: ``"m"`` for positions, ``"rad"`` for joints and orientation."""
+        return "m" if self.problem == "position" else "rad"
+
+    @property
+    def margin_unit(self) -> str:
+        """How margins are shown (x 1e3): mm or mrad."""
+        return "mm" if self.problem == "position" else "mrad"
+
+
+CONE_HANDLING = {
+    "native": "native second-order cones",
+    "none": "no second-order cones",
+    "cuts": "tangent-plane cuts (exact cones: added where the solution leaves a cone, until none does)",
+    "inscribed": "inscribed polytope (conservative: N and J above the exact cones')",
+}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ConePlan:
+    """How the cones of a constraint set reach one solver.
+
+    ``native``: the solver takes every cone; ``none``: there are no second-order cones; ``cuts``: a QP-only
+    solver gets each second-order cone as tangent planes, added where the solution leaves it (exact, see
+    ``emgpost.fit.solve``); ``inscribed``: each second-order cone is replaced by an inscribed polytope
+    (``inscribe``: conservative, N and J above the exact cones').
+    """
+
+    handling: Literal["native", "none", "cuts", "inscribed"]
+    facets: int | None = None  # polytope facets for ``inscribed`` (None: DEFAULT_FACETS)
+
+    @property
+    def exact(self) -> bool:
+        """Whether the solver is held to the exact cones."""
+        return self.handling != "inscribed"
+
+    @property
+    def cuts(self) -> bool:
+        """Whether the solve adds tangent-plane cuts for second-order cones."""
+        return self.handling == "cuts"
+
+    @property
+    def description(self) -> str:
+        """One line for people (the manifest's ``solver.cone_handling``)."""
+        return CONE_HANDLING[self.handling]
+
+    def apply(self, blocks: tuple[ConeBlock, ...]) -> tuple[tuple[ConeBlock, ...], list[str]]:
+        """The rows the solver (and the N search) get, and a note per cone approximated."""
+        return inscribe(blocks, self.facets) if self.handling == "inscribed" else (blocks, [])
+
+
+def plan_cones(
+    emits: frozenset[str], takes: frozenset[str], *, cones: str = "exact", facets: int | None = None,
+    exact: bool = False, solver: str = "the solver", source: str = "the constraint set",
+) -> ConePlan:
+    """The one decision of how cones ``emits`` reach a solver that takes ``takes`` natively.
+
+    ``cones`` is the job's ``--cones`` (``"exact"``: cuts on a QP-only solver; ``"inscribed"``: polytopes),
+    ``exact`` its ``--exact`` (polytopes refused). Raises ``CapabilityError`` when the solver lacks a cone
+    kind other than second-order cones, or when ``exact`` meets ``inscribed``.
+    """
+    missing = emits - takes
+    if missing - {"soc"}:
+        raise CapabilityError(f"solver {solver!r} cannot take {sorted(missing)} cones emitted by {source!r}; "
+                              "choose another --solver")
+    if "soc" not in emits:
+        return ConePlan(handling="none")
+    if "soc" in takes:
+        return ConePlan(handling="native")
+    if cones == "inscribed":
+        if exact:
+            raise CapabilityError("--exact refuses the inscribed-polytope approximation that --cones inscribed asks for; "
+                                  "drop one of them")
+        return ConePlan(handling="inscribed", facets=facets)
+    return ConePlan(handling="cuts")
 
 
 def shrink(blocks: tuple[ConeBlock, ...], distance: float) -> tuple[ConeBlock, ...]:

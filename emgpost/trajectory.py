@@ -3,18 +3,20 @@ and (for 6-D demonstrations) the fitted orientation."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from emgpost.orientation import quaternion_from_local
+
+# What a job hands the exporters that read it (``Trajectory.job``) is a result type; it is also
+# importable from here, where the trajectory names it.
+from emgpost.results import JobRecord as JobRecord
+from emgpost.results import Margins as Margins
 from emgpost.spline import BSpline
 from emgpost.types import ConeBlock, Demonstration, FloatArray, ToleranceProfile, freeze
-
-
-Margins = tuple[tuple[str, FloatArray, FloatArray], ...]  # (constraint label, sample indices, margin) per block
 
 
 
@@ -54,23 +56,6 @@ def demo_law(duration: float) -> TimeLaw:
     """u = t/T."""
     return TimeLaw(name="demo", t=np.array([0.0, duration]), u=np.array([0.0, 1.0]),
                    ud=np.full(2, 1.0 / duration), udd=np.zeros(1), info={"duration_s": duration})
-
-
-@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
-class JobRecord:
-    """What the job knows, handed to exporters whose capabilities say ``reads_job`` (they run after every other one).
-
-    ``manifest`` is the job's manifest as it stands then: everything but ``outputs`` and the export timing, with
-    every program exporter's certificate in ``manifest["programs"]["certificates"]``. ``margins`` and
-    ``orientation_margins`` are the verification's own per-sample margins (the rows it checked, in the units of q).
-    ``refit(factor)`` reruns the job's fit (N search, constrained solve, verification) with every tolerance
-    scaled by ``factor`` and returns its N, J1, J2, J and worst margin (Table III's ρ*/2 and 2ρ* rows).
-    """
-
-    manifest: Mapping[str, Any]
-    margins: Margins = ()
-    orientation_margins: Margins = ()
-    refit: Callable[[float], dict[str, Any]] | None = None
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)

@@ -15,6 +15,7 @@ import pytest
 
 from emgpost import problem
 from emgpost.fit import search as fit
+from emgpost.fit import solve
 from emgpost.run import pipeline
 from emgpost.errors import SolverError
 from emgpost.run.plugins import Host
@@ -43,10 +44,10 @@ def _case(host: Host, demo_args: tuple, cset: str):  # noqa: ANN202
 def test_qp_backends_reach_clarabels_n_and_j(host: Host, demo_args: tuple, cset: str) -> None:
     demo, u, w, exact, blocks, scale, lam = _case(host, demo_args, cset)
     n = fit.search_n(u, demo.q, w, blocks).N  # the same exact rows for every backend, so the same N
-    ref = fit.solve_constrained(u, demo.q, w, blocks, n, lam, host.registry.solvers["clarabel"], scale=scale)
+    ref = solve.solve_constrained(u, demo.q, w, blocks, n, lam, host.registry.solvers["clarabel"], scale=scale)
     assert ref.solution is not None  # the constraints are active: a real solve
     for name in QP_ONLY:
-        got = fit.solve_constrained(u, demo.q, w, blocks, n, lam, host.registry.solvers[name], scale=scale)
+        got = solve.solve_constrained(u, demo.q, w, blocks, n, lam, host.registry.solvers[name], scale=scale)
         assert got.J == pytest.approx(ref.J, rel=1e-6), name
         assert len(got.rounds) >= 1 and "worst_margin" in got.rounds[-1]
         assert got.rounds[-1]["worst_margin"] >= -1e-7 * scale  # the loop's own stop: the exact cone met
@@ -61,7 +62,7 @@ def test_cuts_never_cut_off_the_cone(host: Host) -> None:
     demo, u, w, exact, blocks, scale, lam = _case(host, DEMOS[1], "ball")
     blk = next(b for b in blocks if b.kind == "soc")
     rng = np.random.default_rng(0)
-    cs = fit._CutSet(blk, fan=0.5)
+    cs = solve._CutSet(blk, fan=0.5)
     e = rng.normal(scale=0.02, size=(3, blk.samples.shape[0]))  # mostly outside the ball
     cs.add(np.ones(blk.samples.shape[0], bool), e, -math.inf)
     assert cs.cut_count > blk.samples.shape[0]  # the fans added planes
@@ -80,7 +81,7 @@ def test_round_limit_is_a_clear_error(host: Host) -> None:
     demo, u, w, exact, blocks, scale, lam = _case(host, DEMOS[1], "ball")
     n = fit.search_n(u, demo.q, w, blocks).N
     with pytest.raises(SolverError, match=r"tangent-plane cuts .* did not converge in 1 rounds.*--cones inscribed"):
-        fit.solve_constrained(u, demo.q, w, blocks, n, lam, host.registry.solvers["piqp"], scale=scale, max_rounds=1)
+        solve.solve_constrained(u, demo.q, w, blocks, n, lam, host.registry.solvers["piqp"], scale=scale, max_rounds=1)
 
 
 @pytest.mark.parametrize("cset", ["ball", "cylinder"])

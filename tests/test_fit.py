@@ -7,11 +7,13 @@ import pytest
 
 from emgpost import problem
 from emgpost.fit import search as fit
+from emgpost.fit import solve
 from emgpost.errors import InfeasibleError, SolverError
 from emgpost.run.plugins import Host
 from emgpost.types import ConeBlock, Solution, SolverCapabilities, Status
 from emgpost_csv import CsvReader
 
+from . import fitref
 from .conftest import EXAMPLE
 
 
@@ -51,7 +53,7 @@ def test_error_is_not_monotone_in_n(host: Host, example) -> None:  # noqa: ANN00
     blocks = rows_for(host, "cylinder", example)
     margin = {}
     for n in range(30, 60):
-        s = fit.System(u, demo.q, w, n)
+        s = fitref.System(u, demo.q, w, n)
         margin[n] = problem.worst_margin(blocks, s.errors(s.solve(0.0)))
     signs = np.sign([margin[n] for n in sorted(margin)])
     assert np.count_nonzero(np.diff(signs)) >= 2, margin  # infeasible after feasible at least once
@@ -83,7 +85,7 @@ def test_backend_failures_become_solver_errors(host: Host, example, status: Stat
     demo, u, w, tol = example
     blocks = rows_for(host, "box", example)
     with pytest.raises(SolverError, match="solver 'broken'"):
-        fit.solve_constrained(u, demo.q, w, blocks, 41, 1e-3, _Broken(status), scale=0.01)
+        solve.solve_constrained(u, demo.q, w, blocks, 41, 1e-3, _Broken(status), scale=0.01)
 
 
 def test_real_backends_report_failures(host: Host, solver: object, example) -> None:  # noqa: ANN001
@@ -91,13 +93,13 @@ def test_real_backends_report_failures(host: Host, solver: object, example) -> N
     demo, u, w, _ = example
     blocks = rows_for(host, "box", example)
     with pytest.raises(SolverError, match=rf"solver '{solver.name}' stopped with status .*(max-iterations|numerical|failed)"):
-        fit.solve_constrained(u, demo.q, w, blocks, 41, 1e-3, solver, scale=0.01, options={"max_iter": 1})
+        solve.solve_constrained(u, demo.q, w, blocks, 41, 1e-3, solver, scale=0.01, options={"max_iter": 1})
 
 
 def test_warm_start_is_used_where_declared(host: Host, solver: object, example) -> None:  # noqa: ANN001
     demo, u, w, _ = example
     blocks = rows_for(host, "box", example)
-    res = fit.solve_constrained(u, demo.q, w, blocks, 41, 1e-3, solver, scale=0.01)
+    res = solve.solve_constrained(u, demo.q, w, blocks, 41, 1e-3, solver, scale=0.01)
     assert res.solution is not None and res.solution.warm_started == solver.capabilities.warm_start
 
 
@@ -132,8 +134,8 @@ def test_working_set_finds_the_full_problems_optimum(host: Host, cset: str, seed
     blocks = problem.shrink(host.registry.constraint_sets[cset].rows(demo, u, ToleranceProfile(rho=rho), {}).blocks, 1e-6)
     solver = host.registry.solvers[solver_name]  # QP-only backends: exact cones by cuts in both strategies
     n = fit.search_n(u, demo.q, w, blocks).N
-    ws = fit.solve_constrained(u, demo.q, w, blocks, n, 1e-2, solver, scale=0.01, strategy="working-set")
-    full = fit.solve_constrained(u, demo.q, w, blocks, n, 1e-2, solver, scale=0.01, strategy="full")
+    ws = solve.solve_constrained(u, demo.q, w, blocks, n, 1e-2, solver, scale=0.01, strategy="working-set")
+    full = solve.solve_constrained(u, demo.q, w, blocks, n, 1e-2, solver, scale=0.01, strategy="full")
     assert ws.solution is not None and full.solution is not None
     assert ws.J == pytest.approx(full.J, rel=1e-6)
     assert ws.rounds[0]["samples"] < demo.n  # it really worked on a subset
@@ -144,7 +146,7 @@ def test_working_set_finds_the_full_problems_optimum(host: Host, cset: str, seed
     e = ws.spline(u) - demo.q
     assert problem.worst_margin(blocks, e) >= -1e-9
     if "soc" in {b.kind for b in blocks}:
-        clar = fit.solve_constrained(u, demo.q, w, blocks, n, 1e-2, host.registry.solvers["clarabel"], scale=0.01)
+        clar = solve.solve_constrained(u, demo.q, w, blocks, n, 1e-2, host.registry.solvers["clarabel"], scale=0.01)
         assert ws.J == pytest.approx(clar.J, rel=1e-6)
 
 

@@ -13,6 +13,8 @@ from emgpost.run.plugins import Host
 from emgpost.testing.synth import experiment1_demo
 from emgpost.types import ConeBlock, Demonstration, ToleranceProfile
 
+from . import fitref
+
 
 @pytest.fixture(scope="module")
 def demo() -> Demonstration:
@@ -25,7 +27,7 @@ def demo() -> Demonstration:
 def test_moment_fit_matches_the_design_matrix_fit(demo: Demonstration, n: int, weighted: bool) -> None:
     u = fit.sample_parameters(demo.t)
     w = np.random.default_rng(n).uniform(0.5, 2.0, demo.n) if weighted else np.ones(demo.n)
-    ref = fit.System(u, demo.q, w, n)
+    ref = fitref.System(u, demo.q, w, n)
     p_ref = ref.solve(0.0)
     mf = lsq.MomentFit(u, demo.q, w)
     p, tau, bounds = mf.solve(n)

@@ -15,6 +15,7 @@ from emgpost.errors import UsageError
 from emgpost.fit.search import sample_parameters
 from emgpost.run.plugins import Host
 
+from . import fitref
 from .conftest import EXAMPLE, ROOT
 
 SCHEMA = json.loads((ROOT / "emgpost" / "schemas" / "manifest.schema.json").read_text())
@@ -170,14 +171,13 @@ def test_default_smoothing_and_the_papers_lambda(host: Host, tmp_path: Path) -> 
 
 def test_default_smoothing_is_duration_invariant() -> None:
     """The same motion for 4x as long is smoothed the same (RMS error of the smoothing fit); a fixed λ over-smooths it."""
-    from emgpost.fit import search as fit
     from emgpost.testing.synth import experiment1_demo
 
     rms = {}
     for dur in (30.0, 120.0):
         s = experiment1_demo(duration=dur, rate=200.0, seed=11)
         u, w = sample_parameters(s.t), np.ones(s.t.size)
-        system = fit.System(u, s.q, w, int(4 * dur))  # control points per second as the N search gives
+        system = fitref.System(u, s.q, w, int(4 * dur))  # control points per second as the N search gives
         for name, lam in (("mu", pipeline.smoothing_lambda(pipeline.DEFAULT_SMOOTHING, w.sum(), dur)), ("fixed", 1e-5)):
             rms[name, dur] = np.sqrt(system.costs(system.solve(lam))[0] / w.sum())
     assert rms["mu", 120.0] == pytest.approx(rms["mu", 30.0], rel=0.05)

@@ -9,7 +9,9 @@ from scipy.integrate import quad
 from scipy.interpolate import BSpline as ScipyBSpline
 
 from emgpost import spline as bs
-from emgpost.fit.search import System, sample_parameters
+from emgpost.fit.search import sample_parameters
+
+from . import fitref
 
 
 @pytest.mark.parametrize("n", [3, 4, 5, 9, 40, 257])
@@ -118,7 +120,7 @@ def test_closed_form_matches_dense_normal_equations(rng: np.random.Generator) ->
     u = sample_parameters(t)
     w = rng.uniform(0.5, 2.0, 400)
     for lam in (0.0, 1e-5, 1e-2):
-        system = System(u, q, w, 25)
+        system = fitref.System(u, q, w, 25)
         p = system.solve(lam)
         s = system.spline(p)
         # dense reference: minimise over interior points with everything explicit

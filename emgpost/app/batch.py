@@ -389,10 +389,9 @@ def convert(
         for p in sorted(staged.rglob("*")):
             if p.is_file():
                 files.append({"path": str(p.relative_to(staged)), "sha256": manifest.sha256_of(p), "bytes": p.stat().st_size})
-        m = result.manifest
         doc = {"input": str(input_path), "input_name": input_path.name, "input_sha256": sha, "config_sha256": cfg.digest(),
-               "config_source": cfg.source, "emgpost_version": m.get("emgpost_version"), "created_unix": time.time(),
-               "N": m["search"]["N"], "worst_margin": m["verification"]["worst_margin"], "kind": m["input"].get("kind"),
+               "config_source": cfg.source, "emgpost_version": result.trajectory.info.get("emgpost_version"), "created_unix": time.time(),
+               "N": result.search.N, "worst_margin": result.verification.worst_margin, "kind": result.input.kind,
                "files": files, **(extra or {})}
         atomic.write_text(staged / BATCH_FILE, json.dumps(doc, indent=1) + "\n")
         _swap_in(staged, out)

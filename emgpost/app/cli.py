@@ -12,13 +12,16 @@ import logging
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from emgpost.app import allocator
 from emgpost.run import plugins
 from emgpost.errors import EmgpostError, UsageError
+
+if TYPE_CHECKING:
+    from emgpost.job import JobResult
 
 # The job machinery (emgpost.run.pipeline: fit, verification, the sEMG chain, exporters' shared code) is imported
 # by the commands that run a job, never at start-up: `emgpost --help`, `--version` and `plugins` stay at the
@@ -230,17 +233,16 @@ def run(input_path: Path, out: Path, reader: str | None, constraints: str | None
     # a redrawn line with an ETA on a terminal, one line per stage elsewhere (emgpost.run.progress)
     with progress.Line(sys.stderr, quiet=quiet) as say:
         result = pipeline.run(pipeline.Job(input=input_path, out=out, options=opts, force=force), h, progress=say)
-    m = result.manifest
     if as_json:
-        click.echo(json.dumps(_run_summary(m, out), allow_nan=False))
+        click.echo(json.dumps(_run_summary(result, out), allow_nan=False))
     else:
         from emgpost.run.manifest import margin_text  # mm, or mrad for a joint demonstration
 
-        v = m["verification"]
+        v, fit = result.verification, result.fit
         click.echo(
-            f"{m['input']['name']}: N={m['search']['N']} {m['constraints']['set']}/{m['solver']['name']} "
-            f"J1={m['cost']['J1']:.4g} J2={m['cost']['J2']:.4g} worst margin {margin_text(v['worst_margin'], m['input']['kind'])} "
-            f"({'verified' if v['passed'] else 'FAILED'}) -> {out}"
+            f"{result.input.name}: N={result.search.N} {result.constraints.name}/{fit.solver} "
+            f"J1={fit.J1:.4g} J2={fit.J2:.4g} worst margin {margin_text(v.worst_margin, result.input.kind)} "
+            f"({'verified' if v.passed else 'FAILED'}) -> {out}"
         )
 
 
@@ -249,18 +251,18 @@ def _with_report(exporters: tuple[str, ...], report: bool) -> tuple[str, ...]:
     return (*exporters, "report") if report and "report" not in exporters else exporters
 
 
-def _run_summary(m: dict[str, Any], out: Path) -> dict[str, Any]:
+def _run_summary(result: JobResult, out: Path) -> dict[str, Any]:
     """What ``run --json`` prints: the figures of the one-line summary, the outputs and the stage times."""
-    v, c, sm = m["verification"], m["cost"], m["smoothing"]
+    v, c, sm, inp = result.verification, result.fit, result.smoothing, result.input
     finite = lambda x: x if isinstance(x, (int, float)) and math.isfinite(x) else None  # noqa: E731 - JSON has no inf
     return {
-        "input": m["input"]["path"], "samples": m["input"]["samples"], "duration_s": m["input"]["duration_s"],
+        "input": str(inp.path), "samples": inp.samples, "duration_s": inp.duration,
         "out": str(out), "manifest": str(out / "manifest.json"),
-        "N": m["search"]["N"], "constraints": m["constraints"]["set"], "solver": m["solver"]["name"],
-        "J": c["J"], "J1": c["J1"], "J2": c["J2"], "lambda": sm["lambda"], "mu_s4": sm["mu_s4"], "smoothing_source": sm["source"],
-        "worst_margin_m": finite(v["worst_margin"]), "verified": bool(v["passed"]),
-        "outputs": [o["path"] for o in m["outputs"]] + ["manifest.json"],
-        "timing_s": m["timing_s"],
+        "N": result.search.N, "constraints": result.constraints.name, "solver": c.solver,
+        "J": c.J, "J1": c.J1, "J2": c.J2, "lambda": sm.lam, "mu_s4": sm.mu, "smoothing_source": sm.source,
+        "worst_margin_m": finite(v.worst_margin), "verified": bool(v.passed),
+        "outputs": [p.relative_to(out).as_posix() for p in result.outputs],
+        "timing_s": {**result.timings.stages, "total": result.timings.total},
     }
 
 
@@ -301,6 +303,8 @@ def backends(as_json: bool) -> None:
             info = reg.plugins.get(plugin)
             items.append({"kind": kind, "name": name, "capabilities": _caps(obj), "plugin": plugin,
                           "distribution": info.distribution if info else None, "version": info.version if info else None})
+    from emgpost import problem  # the one cone decision (emgpost.problem.plan_cones), as a job makes it
+
     defaults = []
     h = host()
     for cname, cset in sorted(reg.constraint_sets.items()):
@@ -309,7 +313,8 @@ def backends(as_json: bool) -> None:
                                           options={"exact": exact, "cones": "exact"})
             if chosen is None:
                 why = "no installed solver takes these cones" + (" exactly" if exact else "")
-            elif cset.capabilities.emits <= chosen.capabilities.cones:
+            elif problem.plan_cones(cset.capabilities.emits, chosen.capabilities.cones, solver=chosen.name,
+                                    source=cname).handling in ("native", "none"):
                 why = "takes every cone natively (" + ",".join(sorted(cset.capabilities.emits)) + "): exact, no approximation"
             else:
                 why = "QP only: second-order cones as tangent-plane cuts, exact (--cones inscribed: inscribed polytopes)"

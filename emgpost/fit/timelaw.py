@@ -45,14 +45,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from emgpost.errors import InfeasibleError, UsageError
 from emgpost.spline import BSpline
-from emgpost.trajectory import TimeLaw, demo_law
+from emgpost.trajectory import TimeLaw
 from emgpost.types import FloatArray
 
 LAWS = ("demo", "constant-speed", "time-optimal")

@@ -10,40 +10,15 @@ the solver is trusted but the control points.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from emgpost.errors import VerificationError
+from emgpost.results import Margins, Verification, WorstMargin
 from emgpost.spline import BSpline
 from emgpost.types import ConeBlock, FloatArray
 
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class Verification:
-    """Worst margins (units of q; >= 0 is inside) per constraint label."""
-
-    samples_checked: int
-    worst_margin: float
-    worst: dict[str, dict[str, float]]  # label -> {"margin", "sample", "t"}
-    endpoint_error: float  # max |s(u) - q| at the two interpolated ends
-    max_error: float  # max ||e_j|| over all samples
-    passed: bool
-    # (label, sample indices, margin) per constraint block: every margin this check computed, for the report
-    # (not in the manifest: one float per sample and block)
-    per_sample: tuple[tuple[str, np.ndarray, np.ndarray], ...] = ()
-
-    def as_dict(self) -> dict[str, object]:
-        """JSON-ready form for the manifest."""
-        return {
-            "method": "scipy.interpolate.BSpline re-evaluation at every sample, exact cones, float64",
-            "samples_checked": self.samples_checked,
-            "passed": self.passed,
-            "worst_margin": self.worst_margin,
-            "worst_by_constraint": self.worst,
-            "endpoint_error": self.endpoint_error,
-            "max_error_norm": self.max_error,
-        }
+METHOD = "scipy.interpolate.BSpline re-evaluation at every sample, exact cones, float64"
 
 
 def errors_of(spline: BSpline, u: FloatArray, q: FloatArray) -> FloatArray:
@@ -85,34 +60,36 @@ def verify(
     e = errors_of(spline, u, q)
     if not np.all(np.isfinite(e)):
         raise VerificationError("the fitted spline is not finite at every sample")
-    worst: dict[str, dict[str, float]] = {}
+    worst: dict[str, WorstMargin] = {}
     overall = math.inf
-    per_sample: list[tuple[str, np.ndarray, np.ndarray]] = []
+    per_sample: list[tuple[str, FloatArray, FloatArray]] = []
     for blk in blocks:
         if not len(blk.samples):
             continue
         m = plain_margin(blk, e)
         per_sample.append((blk.label, np.asarray(blk.samples), m))
         i = int(np.argmin(m))
-        entry = {"margin": float(m[i]), "sample": int(blk.samples[i]), "t": float(t[blk.samples[i]])}
-        if blk.label not in worst or entry["margin"] < worst[blk.label]["margin"]:
+        entry = WorstMargin(label=blk.label, margin=float(m[i]), sample=int(blk.samples[i]), t=float(t[blk.samples[i]]))
+        if blk.label not in worst or entry.margin < worst[blk.label].margin:
             worst[blk.label] = entry
-        overall = min(overall, entry["margin"])
+        overall = min(overall, entry.margin)
     end_err = float(max(np.abs(e[0]).max(), np.abs(e[-1]).max()))
+    margins: Margins = tuple(per_sample)
     result = Verification(
+        method=METHOD,
         samples_checked=int(len(u)),
         worst_margin=float(overall) if math.isfinite(overall) else 0.0,
         worst=worst,
         endpoint_error=end_err,
         max_error=float(np.linalg.norm(e, axis=1).max()),
         passed=overall >= -tolerance and end_err <= 1e-9 * max(1.0, float(np.abs(q).max())),
-        per_sample=tuple(per_sample),
+        margins=margins,
     )
     if not result.passed:
-        bad = min(worst.items(), key=lambda kv: kv[1]["margin"]) if worst else ("endpoints", {"margin": -end_err, "t": 0.0})
+        bad = result.where or WorstMargin(label="endpoints", margin=-end_err, sample=0, t=0.0)
         raise VerificationError(
-            f"the fitted trajectory leaves its tolerance: {bad[0]} margin {bad[1]['margin']:.3g} "
-            f"at t = {bad[1]['t']:.3f} s (allowed {-tolerance:.3g}); endpoint error {end_err:.3g}. "
+            f"the fitted trajectory leaves its tolerance: {bad.label} margin {bad.margin:.3g} "
+            f"at t = {bad.t:.3f} s (allowed {-tolerance:.3g}); endpoint error {end_err:.3g}. "
             "This is a solver accuracy problem: try another --solver"
         )
     return result

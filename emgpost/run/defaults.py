@@ -6,7 +6,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from emgpost.errors import CapabilityError
 from emgpost.hookspecs import hookimpl
+from emgpost.problem import ConePlan, plan_cones
 
 
 @hookimpl(trylast=True)
@@ -24,10 +26,15 @@ def select_solver(cones: frozenset[str], solvers: Mapping[str, Any], options: Ma
     def rank(name: str) -> tuple[int, str]:
         return (getattr(solvers[name].capabilities, "preference", 100), name)
 
-    native = sorted((n for n in solvers if cones <= solvers[n].capabilities.cones), key=rank)
-    if native:
-        return solvers[native[0]]
-    if options.get("exact") and options.get("cones", "inscribed") == "inscribed":
-        return None  # --exact with polytopes is refused; with tangent-plane cuts (the default) QP backends are exact
-    qp = sorted((n for n in solvers if (cones - {"soc"}) <= solvers[n].capabilities.cones), key=rank)
-    return solvers[qp[0]] if qp else None
+    def plan(name: str) -> ConePlan | None:
+        # --exact with polytopes is refused; with tangent-plane cuts (the default) QP backends are exact
+        try:
+            return plan_cones(cones, solvers[name].capabilities.cones, cones=options.get("cones", "inscribed"),
+                              exact=bool(options.get("exact")), solver=name)
+        except CapabilityError:
+            return None
+
+    plans = {n: plan(n) for n in solvers}
+    native = sorted((n for n, p in plans.items() if p is not None and p.handling in ("native", "none")), key=rank)
+    fits = native or sorted((n for n, p in plans.items() if p is not None), key=rank)
+    return solvers[fits[0]] if fits else None

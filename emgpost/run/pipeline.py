@@ -1,44 +1,45 @@
 """One job, end to end: read → σ → ρ → cone rows → N search → constrained solve
 → independent verification → exporters → manifest.
 
-Outputs are written into a staging directory next to the output directory
-and moved in only after verification passed and every exporter finished, the
-manifest last; a failed job leaves nothing behind.
+Each problem of the job (``emgpost.problem.FitSpec``: the position or the
+joints, and the orientation when the input has quaternions) goes through the
+same stages; the results are typed (``emgpost.results``) and
+``emgpost.run.manifest`` writes them out. Outputs are staged and moved in
+whole only after verification passed and every exporter finished, the
+manifest last (``emgpost.run.outputs``); a failed job leaves nothing behind.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
 import logging
 import math
 import os
-import shutil
-import tempfile
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from emgpost import atomic, bounds, orientation, problem
-from emgpost.fit import search as fit
-from emgpost.run import manifest
-from emgpost.fit import metrics
-from emgpost.run import progress
-from emgpost.semg import stage as stiffness
-from emgpost.fit import timelaw
+from emgpost import bounds, contracts, orientation, problem
 from emgpost.errors import CapabilityError, EmgpostError, InputError, PluginError, UsageError
-from emgpost.export import program as export_program
-from emgpost.run.plugins import Host
-from emgpost.trajectory import JobRecord, Trajectory
-from emgpost.types import ConstraintRows, Demonstration, ToleranceProfile
+from emgpost.fit import search as fit
+from emgpost.fit import solve, timelaw
 from emgpost.fit.verify import verify
-from emgpost.job import (CERTIFICATE_SUFFIX, DEFAULT_SMOOTHING, PAPER_LAMBDA, PROGRAM_SHARE, SMOOTHING_FORMULA, Job, JobOptions, JobResult, smoothing_lambda, smoothing_mu)
+from emgpost.job import PAPER_LAMBDA as PAPER_LAMBDA  # re-exported: the tests and the bench name it pipeline.PAPER_LAMBDA
+from emgpost.job import DEFAULT_SMOOTHING, PROGRAM_SHARE, Job, JobOptions, JobResult, smoothing_lambda, smoothing_mu
+from emgpost.problem import FitSpec
+from emgpost.results import Constraints, Fit, InputSummary, JobRecord, Metrics, ProblemResult, Refit, Search, Smoothing, Timings
+from emgpost.run import manifest, outputs, progress
+from emgpost.run.plugins import Host
+from emgpost.semg import stage as stiffness
+from emgpost.spline import BSpline
+from emgpost.trajectory import TimeLaw, Trajectory
+from emgpost.types import ConeBlock, ConstraintRows, Demonstration, FloatArray, ToleranceProfile
 
 log = logging.getLogger("emgpost")
 
@@ -261,30 +262,48 @@ def _read(job: Job, host: Host) -> tuple[Demonstration, str]:
     return demo, reader.name
 
 
-def _tolerance(sig: stiffness.Stiffness, demo: Demonstration, opts: JobOptions, host: Host) -> ToleranceProfile:
+def _main_spec(demo: Demonstration, opts: JobOptions, cname: str) -> FitSpec:
+    """The demonstration's own axes: its position, or its joints (whose tolerances are --joint-tol)."""
+    joints = demo.kind == "joint"
+    return FitSpec(
+        problem="joints" if joints else "position", demo=demo, constraints=cname, constraint_options=opts.constraint_options,
+        rho_min=opts.joint_rho_min if joints else opts.rho_min, rho_max=opts.joint_rho_max if joints else opts.rho_max,
+        axis_scale=opts.axis_scale, safety=opts.safety,
+    )
+
+
+def _orientation_spec(demo: Demonstration, rpy: FloatArray, sigma: FloatArray, opts: JobOptions) -> FitSpec:
+    """The local roll-pitch-yaw (emgpost.orientation.local_rpy), held by a box of --orientation-tol-deg."""
+    target = Demonstration(t=demo.t, q=rpy, axes=("roll", "pitch", "yaw"), kind="joint", sigma=sigma, source=demo.source)
+    # The safety shrink is in radians here: a thousandth of the positional one (1e-6 m -> 1e-9 rad).
+    return FitSpec(problem="orientation", demo=target, constraints="box", rho_min=opts.orientation_rho_min,
+                   rho_max=opts.orientation_rho_max, safety=opts.safety * 1e-3)
+
+
+def _tolerance(sig: stiffness.Stiffness, spec: FitSpec, opts: JobOptions, host: Host) -> ToleranceProfile:
+    """ρ of every sample for ``spec`` from the job's mapper: within [ρ_min, ρ_max], ρ_min where σ is unknown."""
     mapper = host.registry.get("mapper", opts.mapper)
-    mopts = dict(opts.mapper_options)
-    ac = mopts.get("antichatter")
-    if isinstance(ac, dict) and "t" not in ac:
-        mopts["antichatter"] = {**ac, "t": np.asarray(demo.t)}  # rate limits need the pose clock
-    rho = np.asarray(mapper.map(sig.sigma, opts.rho_min, opts.rho_max, mopts), dtype=np.float64)
+    rho_min, rho_max, demo = spec.rho_min, spec.rho_max, spec.demo
+    with_times = host.registry.mapper_takes_times.get(opts.mapper)  # found once, at registration
+    rho = np.asarray(contracts.map_tolerance(mapper, sig.sigma, rho_min, rho_max, dict(opts.mapper_options), np.asarray(demo.t),
+                                             with_times=with_times), dtype=np.float64)
     if rho.shape != sig.sigma.shape or not np.all(np.isfinite(rho)):
         raise PluginError(f"mapper {mapper.name!r} returned {rho.shape} values (expected {sig.sigma.shape}, all finite)")
-    slack = 1e-12 * opts.rho_max
-    if rho.min() < opts.rho_min - slack or rho.max() > opts.rho_max + slack:
-        raise PluginError(f"mapper {mapper.name!r} returned ρ outside [ρ_min, ρ_max] = [{opts.rho_min}, {opts.rho_max}]")
-    rho = np.clip(rho, opts.rho_min, opts.rho_max)
+    slack = 1e-12 * rho_max
+    if rho.min() < rho_min - slack or rho.max() > rho_max + slack:
+        raise PluginError(f"mapper {mapper.name!r} returned ρ outside [ρ_min, ρ_max] = [{rho_min}, {rho_max}]")
+    rho = np.clip(rho, rho_min, rho_max)
     notes: tuple[str, ...] = ()
     if not sig.known.all():
         # Missing data never loosens a tolerance.
-        rho[~sig.known] = opts.rho_min
+        rho[~sig.known] = rho_min
         notes = (f"{int((~sig.known).sum())} samples with unknown stiffness use the tightest tolerance ρ_min",)
     rho_axis = None
-    if opts.axis_scale is not None:
-        scale = np.asarray(opts.axis_scale, dtype=np.float64)
+    if spec.axis_scale is not None:
+        scale = np.asarray(spec.axis_scale, dtype=np.float64)
         if scale.shape != (demo.dim,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
             raise UsageError(
-                f"--axis-scale needs {demo.dim} positive factors (one per axis {', '.join(demo.axes)}), got {list(opts.axis_scale)}"
+                f"--axis-scale needs {demo.dim} positive factors (one per axis {', '.join(demo.axes)}), got {list(spec.axis_scale)}"
             )
         rho_axis = rho[:, None] * scale[None, :]
     return ToleranceProfile(rho=rho, rho_axis=rho_axis, mapper=mapper.name, notes=notes)
@@ -305,17 +324,17 @@ def _scaled(tol: ToleranceProfile, factor: float) -> ToleranceProfile:
                             mapper=tol.mapper, notes=(*tol.notes, f"fit held to {factor:g} of each tolerance (program share)"))
 
 
-def _bound(cname: str, demo: Demonstration, tolerance: ToleranceProfile, opts: JobOptions, host: Host) -> bounds.ToleranceBound:
+def _bound(spec: FitSpec, tolerance: ToleranceProfile, opts: JobOptions, host: Host) -> bounds.ToleranceBound:
     """The straight-line meaning of the tolerance; widening past ρ_max needs ``allow_loosen``."""
+    cname = spec.constraints
     cset = host.registry.get("constraint", cname)
-    bound = bounds.straight_line_bound(cname, tolerance, opts.constraint_options, dim=demo.dim, constraint_set=cset)
-    rho_max = opts.joint_rho_max if demo.kind == "joint" else opts.rho_max
+    bound = bounds.straight_line_bound(cname, tolerance, spec.constraint_options, dim=spec.demo.dim, constraint_set=cset)
     top = bound.largest_max
-    above = top is not None and top > rho_max * (1 + 1e-9)
+    above = top is not None and top > spec.rho_max * (1 + 1e-9)
     if (bound.loosened or above) and not opts.allow_loosen:
         what = (f"{' and '.join(bound.loosened)} loosens the {cname} tolerance past ρ" if bound.loosened
                 else f"the {cname} tolerance goes past ρ")
-        used = f"largest tolerance used {top:.6g}, ρ_max = {rho_max:g}" if top is not None else f"ρ_max = {rho_max:g}"
+        used = f"largest tolerance used {top:.6g}, ρ_max = {spec.rho_max:g}" if top is not None else f"ρ_max = {spec.rho_max:g}"
         raise UsageError(f"{what} ({used}); pass --allow-loosen (job file: allow_loosen = true) to accept it, or use factors <= 1")
     return bound
 
@@ -335,41 +354,30 @@ def run(job: Job, host: Host, *, progress: Callable[[str], None] | None = None) 
 
 
 @dataclass(frozen=True, eq=False, slots=True)
-class _FitResult:
-    """One fitted problem (the position, or the orientation of a 6-D demonstration)."""
+class _Fitted:
+    """One fitted problem: its typed result, the spline, and the rows it was checked against."""
 
-    search: fit.SearchReport
-    constrained: fit.ConstrainedFit
-    check: Any  # emgpost.fit.verify.Verification
-    solver: Any
+    result: ProblemResult
+    spline: BSpline
     rows: ConstraintRows
-    approximations: list[str]
-    cone_handling: str = "native second-order cones"
-
-    def summary(self) -> dict[str, Any]:
-        sol = self.constrained.solution
-        return {
-            "N": self.search.N, "search_solves": self.search.solves, "solver": self.solver.name,
-            "status": sol.status.value if sol else "not-needed", "iterations": sol.iterations if sol else 0,
-            "J1": self.constrained.J1, "J2": self.constrained.J2, "verification": self.check.as_dict(),
-            "approximation": self.approximations, "cone_handling": self.cone_handling,
-        }
 
 
 def _fit(
-    label: str, demo: Demonstration, u: np.ndarray, w: np.ndarray, tolerance: ToleranceProfile, cname: str, lam: float,
-    opts: JobOptions, host: Host, say: Callable[[str], None], lap: Callable[[str], None],
-) -> _FitResult:
-    """Constraint rows → solver choice → N search → constrained solve → verification, for one problem."""
+    spec: FitSpec, u: FloatArray, w: FloatArray, tolerance: ToleranceProfile, lam: float, opts: JobOptions, host: Host,
+    say: Callable[[str], None], lap: Callable[[str], None],
+) -> _Fitted:
+    """Constraint rows → solver choice → cone plan → N search → constrained solve → verification, for one problem."""
+    demo, cname = spec.demo, spec.constraints
+    label = "position" if spec.main else spec.problem  # what the messages have always called the demonstration's own axes
     cset = host.registry.get("constraint", cname)
     if cset.capabilities.dims is not None and demo.dim not in cset.capabilities.dims:
         raise UsageError(
             f"constraint set {cname!r} supports {cset.capabilities.dims}-D data, the {label} has {demo.dim} axes; use box or ball"
         )
-    rows: ConstraintRows = cset.rows(demo, u, tolerance, opts.constraint_options)
+    rows: ConstraintRows = cset.rows(demo, u, tolerance, spec.constraint_options)
     if not rows.cones <= cset.capabilities.emits:
         raise PluginError(f"constraint set {cname!r} emitted cones {sorted(rows.cones)} but declares {sorted(cset.capabilities.emits)}")
-    lap(f"{label}_constraints" if label != "position" else "constraints")
+    lap(spec.stage("constraints"))
     if opts.solver:
         solver = host.registry.get("solver", opts.solver)
     else:
@@ -380,58 +388,57 @@ def _fit(
                 + (" exactly (--exact)" if opts.exact else "")
                 + f"; installed: {', '.join(sorted(host.registry.solvers)) or 'none'}"
             )
-    solver_rows = problem.shrink(rows.blocks, opts.safety * (1.0 if label == "position" else 1e-3))
-    approximations: list[str] = []
-    missing = rows.cones - solver.capabilities.cones
-    if missing - {"soc"}:
-        raise CapabilityError(f"solver {solver.name!r} cannot take {sorted(missing)} cones emitted by {cname!r}")
     # The N search always checks the rows the solve must meet: the exact cones, unless
     # --cones inscribed replaces them by polytopes for a QP-only backend (an N feasible
     # for the ball need not be for its polytope).
-    cone_handling = "native second-order cones" if "soc" in rows.cones else "no second-order cones"
-    if "soc" in missing:
-        if opts.cones == "inscribed":
-            solver_rows, approximations = problem.inscribe(solver_rows, opts.facets)
-            cone_handling = "inscribed polytope (conservative: N and J above the exact cones')"
-            for note in approximations:
-                say(f"approximation: {note}")
-        else:
-            cone_handling = "tangent-plane cuts (exact cones: added where the solution leaves a cone, until none does)"
+    plan = problem.plan_cones(rows.cones, solver.capabilities.cones, cones=opts.cones, facets=opts.facets, exact=opts.exact,
+                              solver=solver.name, source=cname)
+    solver_rows, approximations = plan.apply(problem.shrink(rows.blocks, spec.safety))
+    for note in approximations:
+        say(f"approximation: {note}")
     n_start = opts.n_start or (max(fit.MIN_N, math.ceil(demo.n / opts.n_ratio)) if opts.n_ratio else fit.MIN_N)
     say(f"{label}: searching N ({opts.search}) from N = {n_start} against {sum(len(b.samples) for b in rows.blocks)} constrained samples")
     tried: list[tuple[int, float]] = []
 
     def searched(n: int, margin: float) -> None:
         tried.append((n, margin))
-        _update(say, progress.search_fraction(tried), f"{label}: searching N ({opts.search}): {len(tried)} solves, N = {n} "
-                f"{'feasible' if margin >= 0 else 'infeasible'}")
+        outputs.update(say, progress.search_fraction(tried), f"{label}: searching N ({opts.search}): {len(tried)} solves, N = {n} "
+                       f"{'feasible' if margin >= 0 else 'infeasible'}")
 
-    search = fit.search_n(u, demo.q, w, solver_rows, n_start=n_start, method=opts.search, progress=searched)  # type: ignore[arg-type]
-    lap(f"{label}_search" if label != "position" else "search")
-    say(f"{label}: N = {search.N} ({search.N + 1} control points) after {search.solves} least-squares solves")
+    found = fit.search_n(u, demo.q, w, solver_rows, n_start=n_start, method=opts.search, progress=searched)  # type: ignore[arg-type]
+    lap(spec.stage("search"))
+    say(f"{label}: N = {found.N} ({found.N + 1} control points) after {found.solves} least-squares solves")
     scale = float(np.median(tolerance.rho))
-    _update(say, None, f"{label}: solving with {solver.name} at N = {search.N} (λ = {lam:.3g})")
-    constrained = fit.solve_constrained(
-        u, demo.q, w, solver_rows, search.N, lam, solver, scale=scale, options=opts.solver_options, strategy=opts.strategy,
+    outputs.update(say, None, f"{label}: solving with {solver.name} at N = {found.N} (λ = {lam:.3g})")
+    constrained = solve.solve_constrained(
+        u, demo.q, w, solver_rows, found.N, lam, solver, scale=scale, options=opts.solver_options, strategy=opts.strategy,
     )
-    lap(f"{label}_solve" if label != "position" else "solve")
+    lap(spec.stage("solve"))
     sol = constrained.solution
     if sol is not None:
         say(f"{label}: {solver.name}: {sol.status_text} in {sol.iterations} iterations, {sol.solve_time:.3f} s")
-    _update(say, None, f"{label}: verifying {demo.n} samples")
+    outputs.update(say, None, f"{label}: verifying {demo.n} samples")
     check = verify(constrained.spline, u, demo.t, demo.q, rows.blocks, tolerance=solver.capabilities.accuracy * scale)
-    lap(f"{label}_verify" if label != "position" else "verify")
-    unit = "mm" if demo.kind == "cartesian" else "mrad"
-    say(f"{label}: verified {check.samples_checked} samples: worst margin {check.worst_margin * 1e3:.4f} {unit}")
-    return _FitResult(search=search, constrained=constrained, check=check, solver=solver, rows=rows, approximations=approximations,
-                      cone_handling=cone_handling)
-
-
-def _update(say: Callable[[str], None], fraction: float | None, text: str | None = None) -> None:
-    """Tell a progress line (emgpost.run.progress.Line) how far the current stage is; plain callbacks take no fractions."""
-    update = getattr(say, "update", None)
-    if update is not None:
-        update(fraction, text)
+    lap(spec.stage("verify"))
+    say(f"{label}: verified {check.samples_checked} samples: worst margin {check.worst_margin * 1e3:.4f} {spec.margin_unit}")
+    result = ProblemResult(
+        problem=spec.problem,
+        search=Search(method=found.method, N=found.N, n_start=found.tried[0][0], tried=found.tried, solves=found.solves,
+                      coarse_solves=found.coarse_solves, seconds=found.seconds, lam=lam, strategy=constrained.strategy),
+        fit=Fit(
+            J1=constrained.J1, J2=constrained.J2, lam=lam, solver=solver.name, solver_plugin=host.registry.origin.get(("solver", solver.name)),
+            solver_cones=frozenset(solver.capabilities.cones), warm_start=bool(solver.capabilities.warm_start),
+            status=sol.status.value if sol else "not-needed", status_text=sol.status_text if sol else "",
+            iterations=sol.iterations if sol else 0, solve_time=sol.solve_time if sol else 0.0,
+            warm_started=sol.warm_started if sol else False, constraint_rows=constrained.n_constraint_rows,
+            strategy=constrained.strategy, rounds=constrained.rounds, cones=opts.cones, cone_handling=plan.description,
+            approximations=tuple(approximations), notes=constrained.notes, baseline=dict(constrained.baseline),
+        ),
+        verification=check,
+        constraints=Constraints(name=cname, cones=frozenset(rows.cones), rows_per_block={b.label: int(len(b.samples)) for b in rows.blocks},
+                                notes=tuple(rows.notes), meta=dict(rows.meta), safety=spec.safety),
+    )
+    return _Fitted(result=result, spline=constrained.spline, rows=rows)
 
 
 def _check_input(path: Path) -> None:
@@ -463,28 +470,9 @@ def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
         background.shutdown(wait=False, cancel_futures=True)
 
 
-def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future[str], env: Future[dict[str, Any]]) -> JobResult:
-    opts = job.options
-    clock: dict[str, float] = {}
-    _check_options(opts, host)
-    _check_out(job)
-    stamp = time.perf_counter()
-
-    def lap(name: str) -> None:
-        nonlocal stamp
-        now = time.perf_counter()
-        clock[name] = now - stamp
-        stamp = now
-
-    _update(say, None, f"reading {job.input.name}")
-    demo, reader_name = _read(job, host)
-    lap("read")
-    say(f"read {demo.n} samples over {demo.duration:.2f} s from {job.input.name} ({reader_name})")
-    _update(say, None, "stiffness σ" + (" from the sEMG" if demo.emg is not None else ""))
+def _stiffness(demo: Demonstration, opts: JobOptions, say: Callable[[str], None]) -> stiffness.Stiffness:
+    """σ of every pose sample, and what the job should tell about it."""
     sig = stiffness.compute(demo, opts.emg)
-    if demo.emg is not None or demo.mvc is not None:  # σ is all the rest needs: 77 MB of raw 8-channel sEMG on 10 min at 1 kHz
-        demo = dataclasses.replace(demo, emg=None, mvc=None)
-    lap("stiffness")
     bad = sum(iv["samples"] for iv in sig.report.get("unknown_intervals", []) if iv["reason"] == "out-of-range")
     if bad:
         say(f"note: {bad} stiffness values outside [0, 1] were treated as unknown (tolerance ρ_min there)")
@@ -494,51 +482,76 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
             f"median σ {sig.report['sigma_median'] or float('nan'):.3f}, {sig.report['unknown_samples']} samples unknown")
     for note in sig.report.get("notes", []):
         say(note if note.startswith("warning: ") else f"note: {note}")
-    if demo.kind == "joint":
-        tolerance = _tolerance(sig, demo, dataclasses.replace(opts, rho_min=opts.joint_rho_min, rho_max=opts.joint_rho_max), host)
-    else:
-        tolerance = _tolerance(sig, demo, opts, host)
+    return sig
+
+
+def _time_law(spline: BSpline, demo: Demonstration, opts: JobOptions) -> TimeLaw | None:
+    if opts.time_law == "demo":
+        return None
+    if opts.time_law == "constant-speed":
+        return timelaw.constant_speed(spline, opts.speed, opts.accel, demo_time=(float(demo.t[0]), demo.duration))
+    return timelaw.time_optimal(spline, opts.vmax, opts.amax, demo_time=(float(demo.t[0]), demo.duration))
+
+
+def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future[str], env: Future[dict[str, Any]]) -> JobResult:
+    opts = job.options
+    clock: dict[str, float] = {}
+    _check_options(opts, host)
+    outputs.check_out(job)
+    stamp = time.perf_counter()
+
+    def lap(name: str) -> None:
+        nonlocal stamp
+        now = time.perf_counter()
+        clock[name] = now - stamp
+        stamp = now
+
+    outputs.update(say, None, f"reading {job.input.name}")
+    demo, reader_name = _read(job, host)
+    lap("read")
+    say(f"read {demo.n} samples over {demo.duration:.2f} s from {job.input.name} ({reader_name})")
+    outputs.update(say, None, "stiffness σ" + (" from the sEMG" if demo.emg is not None else ""))
+    sig = _stiffness(demo, opts, say)
+    if demo.emg is not None or demo.mvc is not None:  # σ is all the rest needs: 77 MB of raw 8-channel sEMG on 10 min at 1 kHz
+        demo = dataclasses.replace(demo, emg=None, mvc=None)
+    lap("stiffness")
+    cname = opts.constraints or ("cylinder" if demo.kind == "cartesian" and demo.dim == 3 else "box")
+    main = _main_spec(demo, opts, cname)
+    tolerance = _tolerance(sig, main, opts, host)
     u = fit.sample_parameters(demo.t)
     w = np.ones(demo.n)
     mu = opts.smoothing if opts.smoothing is not None else DEFAULT_SMOOTHING
     lam = opts.lam if opts.lam is not None else smoothing_lambda(mu, float(w.sum()), demo.duration)
-    cname = opts.constraints or ("cylinder" if demo.kind == "cartesian" and demo.dim == 3 else "box")
-    bound = _bound(cname, demo, tolerance, opts, host)
+    smoothing = Smoothing(lam=lam, mu=smoothing_mu(lam, float(w.sum()), demo.duration), weight_sum=float(w.sum()), duration=demo.duration,
+                          source="lambda" if opts.lam is not None else ("smoothing" if opts.smoothing is not None else "default"))
+    bound = _bound(main, tolerance, opts, host)
     share = _program_share(opts, host)
     if share > 0:
         say(f"program exporters: the fit keeps {100 * (1 - share):g} % of every tolerance, their paths get the rest (--program-share)")
-    pos = _fit("position", demo, u, w, _scaled(tolerance, 1.0 - share), cname, lam, opts, host, say, lap)
+    pos = _fit(main, u, w, _scaled(tolerance, 1.0 - share), lam, opts, host, say, lap)
     # Programs are held to the job's exact rows at the full tolerance, against the demonstrated samples.
     exact_rows = pos.rows.blocks if share == 0 else host.registry.get("constraint", cname).rows(
         demo, u, tolerance, opts.constraint_options).blocks
-    search, constrained, check, solver, rows, approximations = pos.search, pos.constrained, pos.check, pos.solver, pos.rows, pos.approximations
-    scale = float(np.median(tolerance.rho))
-    sol = constrained.solution
 
-    ori: _FitResult | None = None
-    ori_exact: tuple[Any, ...] = ()
-    ori_doc: dict[str, Any] = {"fitted": False}
+    ori: _Fitted | None = None
+    ori_spec: FitSpec | None = None
+    otol: ToleranceProfile | None = None
+    ori_exact: tuple[ConeBlock, ...] = ()
+    ori_info: dict[str, Any] = {"fitted": False}
+    q_ref = None
     if demo.quat is not None and opts.orientation:
-        rpy, q_ref, ori_info = orientation.local_rpy(demo.quat, demo.t, str(job.input))
-        odemo = Demonstration(t=demo.t, q=rpy, axes=("roll", "pitch", "yaw"), kind="joint", sigma=sig.sigma, source=demo.source)
-        otol = _tolerance(sig, odemo, dataclasses.replace(opts, rho_min=opts.orientation_rho_min, rho_max=opts.orientation_rho_max,
-                                                          axis_scale=None), host)
-        ori = _fit("orientation", odemo, u, w, _scaled(otol, 1.0 - share), "box", lam, dataclasses.replace(opts, constraint_options={}),
-                   host, say, lap)
-        ori_exact = ori.rows.blocks if share == 0 else host.registry.get("constraint", "box").rows(odemo, u, otol, {}).blocks
-        ori_doc = {
-            "fitted": True, **ori_info, "constraints": "box", "rho_min_rad": opts.orientation_rho_min,
-            "rho_max_rad": opts.orientation_rho_max, **ori.summary(),
-        }
+        rpy, q_ref, info = orientation.local_rpy(demo.quat, demo.t, str(job.input))
+        ori_spec = _orientation_spec(demo, rpy, sig.sigma, opts)
+        otol = _tolerance(sig, ori_spec, opts, host)
+        ori = _fit(ori_spec, u, w, _scaled(otol, 1.0 - share), lam, opts, host, say, lap)
+        ori_exact = ori.rows.blocks if share == 0 else host.registry.get("constraint", ori_spec.constraints).rows(
+            ori_spec.demo, u, otol, ori_spec.constraint_options).blocks
+        ori_info = {**info, "constraints": ori_spec.constraints, "rho_min_rad": ori_spec.rho_min, "rho_max_rad": ori_spec.rho_max}
     elif demo.quat is not None:
-        ori_doc = {"fitted": False, "reason": "--no-orientation"}
+        ori_info = {"fitted": False, "reason": "--no-orientation"}
 
-    law = None
-    if opts.time_law != "demo":
-        if opts.time_law == "constant-speed":
-            law = timelaw.constant_speed(constrained.spline, opts.speed, opts.accel, demo_time=(float(demo.t[0]), demo.duration))
-        else:
-            law = timelaw.time_optimal(constrained.spline, opts.vmax, opts.amax, demo_time=(float(demo.t[0]), demo.duration))
+    law = _time_law(pos.spline, demo, opts)
+    if law is not None:
         lap("time_law")
         say(f"time law {law.name}: {law.duration:.3f} s (demonstration {demo.duration:.3f} s)")
 
@@ -546,227 +559,41 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
             "tolerance_meaning": bound.description, "straight_line_bound_max_m": bound.bound_max,
             "largest_tolerance_used_m": bound.largest_max}
     traj = Trajectory(
-        spline=constrained.spline, t0=float(demo.t[0]), t1=float(demo.t[0]) + (law.duration if law else demo.duration),
-        axes=demo.axes, units="m" if demo.kind == "cartesian" else "rad", kind=demo.kind, demo=demo, tolerance=tolerance,
-        u=u, info=info, law=law, orientation=ori.constrained.spline if ori else None,
-        q_ref=q_ref if ori else None, orientation_tolerance=otol.rho if ori else None,
-        constraints=exact_rows, safety=opts.safety, orientation_constraints=ori_exact if ori else (),
-        orientation_target=rpy if ori else None, program_share=share,
+        spline=pos.spline, t0=float(demo.t[0]), t1=float(demo.t[0]) + (law.duration if law else demo.duration),
+        axes=demo.axes, units=main.units, kind=demo.kind, demo=demo, tolerance=tolerance,
+        u=u, info=info, law=law, orientation=ori.spline if ori else None,
+        q_ref=q_ref if ori else None, orientation_tolerance=otol.rho if ori and otol else None,
+        constraints=exact_rows, safety=opts.safety, orientation_constraints=ori_exact,
+        orientation_target=ori_spec.demo.q if ori and ori_spec else None, program_share=share,
         sigma=np.where(sig.known, sig.sigma, np.nan),  # from a column, a topic or the sEMG chain alike
     )
-    rate = (demo.n - 1) / demo.duration
-    _update(say, None, "metrics before and after")
-    ts = traj.times(rate)
-    before = metrics.demonstration(demo.t, demo.q, demo.axes)
-    after = metrics.profile(ts, traj.position(ts), traj.velocity(ts), traj.acceleration(ts), traj.jerk(ts), demo.axes)
+    outputs.update(say, None, "metrics before and after")
+    measured = Metrics.measure(traj)
     lap("metrics")
-    doc: dict[str, Any] = {
-        "$schema": manifest.SCHEMA_ID,
-        "emgpost_version": info["emgpost_version"],
-        "created_unix": time.time(),
-        "input": {
-            "path": str(job.input), "name": job.input.name, "sha256": input_sha.result(),
-            "reader": reader_name, "samples": demo.n, "duration_s": demo.duration, "axes": list(demo.axes),
-            "kind": demo.kind, "reader_notes": _jsonable(demo.meta),
-        },
-        "options": _jsonable(dataclasses.asdict(opts)),
-        "smoothing": {
-            "lambda": lam,
-            "mu_s4": smoothing_mu(lam, float(w.sum()), demo.duration),
-            "source": "lambda" if opts.lam is not None else ("smoothing" if opts.smoothing is not None else "default"),
-            "default_mu_s4": DEFAULT_SMOOTHING,
-            "conversion": SMOOTHING_FORMULA,
-            "weight_sum": float(w.sum()), "duration_s": demo.duration,
-        },
-        "stiffness": sig.report,
-        "tolerance": {
-            "notes": list(tolerance.notes),
-            "mapper": tolerance.mapper, "rho_min_m": opts.rho_min, "rho_max_m": opts.rho_max,
-            "rho_used_min": float(tolerance.rho.min()), "rho_used_max": float(tolerance.rho.max()),
-            "rho_median": scale,
-            **bound.as_dict(), "allow_loosen": opts.allow_loosen,
-        },
-        "constraints": {
-            "set": cname, "cones": sorted(rows.cones), "rows_per_block": {b.label: int(len(b.samples)) for b in rows.blocks},
-            "notes": list(rows.notes), "meta": _jsonable(rows.meta), "safety_shrink": opts.safety,
-        },
-        "search": {
-            "method": search.method, "N": search.N, "control_points": search.N + 1, "n_start": search.tried[0][0],
-            "solves": search.solves, "coarse_solves": search.coarse_solves, "seconds": search.seconds, "tried": [[n, m if math.isfinite(m) else "singular"] for n, m in search.tried],
-        },
-        "solver": {
-            "name": solver.name,
-            "capabilities": {"cones": sorted(solver.capabilities.cones), "warm_start": solver.capabilities.warm_start},
-            "plugin": host.registry.origin.get(("solver", solver.name)),
-            "status": sol.status.value if sol else "not-needed",
-            "status_text": sol.status_text if sol else "",
-            "iterations": sol.iterations if sol else 0,
-            "solve_time_s": sol.solve_time if sol else 0.0,
-            "warm_started": sol.warm_started if sol else False,
-            "constraint_rows": constrained.n_constraint_rows,
-            "strategy": constrained.strategy,
-            "rounds": list(constrained.rounds),
-            "approximation": approximations,
-            "cones": opts.cones,
-            "cone_handling": pos.cone_handling,
-            "notes": list(constrained.notes),
-        },
-        "cost": {"J1": constrained.J1, "J2": constrained.J2, "J": constrained.J, "lambda": lam, **constrained.baseline},
-        "verification": check.as_dict(),
-        "programs": {
-            "program_share": share, "fit_tolerance_scale": 1.0 - share,
-            "rule": "every program's controller path, re-read from the written file, keeps every demonstrated sample "
-                    "inside its own constraint; the fit was held to (1 - program_share) of each tolerance",
-            "certificates": {},
-        },
-        "orientation": ori_doc,
-        "time_law": {"name": traj.time_law.name, "duration_s": traj.duration, **_jsonable(traj.time_law.info)},
-        "metrics": {
-            "units": traj.units, "sampled_at_hz": rate,
-            "before": before, "after": after, "change": metrics.reduction(before, after),
-        },
-        "timing_s": clock,
-        "environment": env.result(),
-        "outputs": [],
-    }
+    inp = InputSummary(path=job.input, sha256=input_sha.result(), reader=reader_name, samples=demo.n, duration=demo.duration,
+                       axes=tuple(demo.axes), kind=demo.kind)
+    doc = manifest.document(
+        inp=inp, reader_notes=demo.meta, options=opts, smoothing=smoothing, stiffness=sig.report, tolerance=tolerance, bound=bound,
+        position=pos.result, orientation=ori.result if ori else None, orientation_info=ori_info, program_share=share,
+        time_law=traj.time_law, duration=traj.duration, results=measured, timings=Timings(stages=dict(clock)), env=env.result(),
+    )
+    notes = (*pos.result.constraints.notes, *tolerance.notes, *sig.report.get("notes", []), *pos.result.fit.approximations,
+             *pos.result.fit.notes)
 
-    def refit(factor: float) -> dict[str, Any]:
+    def refit(factor: float) -> Refit:
         """The job's own fit (N search, constrained solve, verification) with every tolerance scaled by ``factor``."""
-        f = _fit("position", demo, u, w, _scaled(tolerance, factor * (1.0 - share)), cname, lam, opts, host,
-                 lambda _m: None, lambda _n: None)
-        return {"rho_scale": factor, "N": f.search.N, "J1": f.constrained.J1, "J2": f.constrained.J2, "J": f.constrained.J,
-                "worst_margin": f.check.worst_margin, "solver": f.solver.name}
+        f = _fit(main, u, w, _scaled(tolerance, factor * (1.0 - share)), lam, opts, host, lambda _m: None, lambda _n: None).result
+        return Refit(rho_scale=factor, N=f.search.N, J1=f.fit.J1, J2=f.fit.J2, J=f.fit.J, worst_margin=f.verification.worst_margin,
+                     solver=f.fit.solver)
 
-    def record() -> JobRecord:
-        return JobRecord(manifest=doc, margins=check.per_sample, orientation_margins=ori.check.per_sample if ori else (),
-                         refit=refit)
+    def record(certificates: outputs.Certificates) -> JobRecord:
+        return JobRecord(position=pos.result, orientation=ori.result if ori else None, metrics=measured, smoothing=smoothing,
+                         rho_range=(main.rho_min, main.rho_max), certificates=certificates, notes=notes, refit=refit,
+                         manifest=manifest.with_certificates(doc, certificates))
 
-    outputs = _write_outputs(job, host, traj, doc, say, record)
-    return JobResult(manifest=doc, outputs=outputs, trajectory=traj)
-
-
-_written_by_emgpost = manifest.written_by_emgpost
+    written, _certificates = outputs.write(job, host, traj, doc, say, record)
+    return JobResult(input=inp, position=pos.result, orientation=ori.result if ori else None, smoothing=smoothing, metrics=measured,
+                     timings=Timings(stages={k: v for k, v in doc["timing_s"].items() if k != "total"}), outputs=written, trajectory=traj, manifest=doc)
 
 
-def _check_out(job: Job) -> None:
-    """--out is new, empty, or emgpost's own earlier output (replaced whole); anything else needs ``force``."""
-    out = job.out
-    if out.is_symlink() or (out.exists() and not out.is_dir()):
-        raise UsageError(f"output {out} exists and is not a directory; choose another --out")
-    if not out.exists():
-        return
-    src, dst = job.input.resolve(), out.resolve()
-    if src == dst or dst in src.parents:
-        raise UsageError(f"the input {job.input} is inside the output folder {out}, which a job replaces whole; choose another --out")
-    try:
-        entries = next(iter(out.iterdir()), None)
-    except OSError as exc:
-        raise UsageError(f"cannot read the output folder {out}: {exc.strerror or exc}; choose another --out") from None
-    if entries is not None and not job.force and not _written_by_emgpost(out):
-        raise UsageError(
-            f"output folder {out} is not empty and holds no emgpost manifest.json, so emgpost did not write it; a job "
-            "replaces its --out folder whole: choose another --out, or pass --force to replace it"
-        )
-
-
-def _exchange(a: Path, b: Path) -> bool:
-    """Swap two directories in one step (Linux renameat2 RENAME_EXCHANGE); False where that is not available."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        fn = libc.renameat2
-    except (OSError, AttributeError):
-        return False
-    AT_FDCWD, RENAME_EXCHANGE = -100, 2
-    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
-    return fn(AT_FDCWD, os.fsencode(a), AT_FDCWD, os.fsencode(b), RENAME_EXCHANGE) == 0
-
-
-def _install(staging: Path, out: Path) -> None:
-    """Put the finished staging folder at ``out``: nothing of an earlier job there remains."""
-    if not out.exists():
-        os.rename(staging, out)
-        return
-    if _exchange(staging, out):  # staging now holds the earlier output; the caller removes it
-        return
-    old = out.with_name(f".{out.name}.{os.getpid()}.{time.monotonic_ns()}.old")
-    os.rename(out, old)
-    try:
-        os.rename(staging, out)
-    except OSError:
-        os.rename(old, out)
-        raise
-    shutil.rmtree(old, ignore_errors=True)
-
-
-def _write_outputs(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], say: Callable[[str], None],
-                   record: Callable[[], JobRecord] | None = None) -> tuple[Path, ...]:
-    out = job.out
-    _check_out(job)
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(atomic.mkdtemp(prefix=f".{out.name}.", suffix=".staging", dir=out.parent))
-    except OSError as exc:
-        raise UsageError(f"cannot write the output directory {out}: {exc.strerror or exc}; choose another --out") from None
-    t_export = time.perf_counter()
-    try:
-        written: list[Path] = []
-        # Exporters that read the job (the report) run last, so they see every program certificate.
-        reads_job = {n: bool(getattr(host.registry.get("exporter", n).capabilities, "reads_job", False)) for n in job.options.exporters}
-        for name in sorted(job.options.exporters, key=lambda n: reads_job[n]):
-            exporter = host.registry.get("exporter", name)
-            opts = {**job.options.export_options.get("*", {}), **job.options.export_options.get(name, {})}
-            _update(say, None, f"exporting {name}")
-            token = export_program.PROGRESS.set(lambda m, name=name: _export_said(say, f"{name}: {m}"))
-            try:
-                seen = dataclasses.replace(traj, job=record()) if reads_job[name] and record is not None else traj
-                paths = exporter.export(seen, staging, opts)
-            finally:
-                export_program.PROGRESS.reset(token)
-            written.extend(Path(p) for p in paths)
-            for p in paths:
-                if Path(p).name.endswith(CERTIFICATE_SUFFIX):
-                    doc["programs"]["certificates"][name] = json.loads(Path(p).read_text())
-            say(f"exported {name}: {', '.join(Path(p).name for p in paths)}")
-        finals = [out / p.relative_to(staging) for p in written] + [out / "manifest.json"]
-        src = job.input.resolve()
-        for f in finals:
-            if f.resolve() == src:
-                raise UsageError(f"output {f} would overwrite the input; choose another --out")
-        doc["outputs"] = [
-            {"path": str(p.relative_to(staging)), "sha256": manifest.sha256_of(p), "bytes": p.stat().st_size} for p in written
-        ]
-        doc["timing_s"]["export"] = time.perf_counter() - t_export
-        doc["timing_s"]["total"] = sum(doc["timing_s"].values())
-        atomic.write_text(staging / "manifest.json", json.dumps(doc, indent=1, default=_default) + "\n")
-        _check_out(job)  # again: the folder may have changed during the job
-        _install(staging, out)
-        return (*finals,)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
-
-
-def _export_said(say: Callable[[str], None], text: str) -> None:
-    """An exporter's progress: a stage message, or (``K of M …``) how far it is, drawn on a terminal only."""
-    f = progress.fraction_of(text)
-    if f is None:
-        say(text)
-    else:
-        _update(say, f, text)
-
-
-def _default(obj: Any) -> Any:
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.floating):
-        return float(obj)
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    return str(obj)
-
-
-def _jsonable(obj: Any) -> Any:
-    return json.loads(json.dumps(obj, default=_default))
+_jsonable = manifest.jsonable  # emgpost.run.config writes a job's options the way the manifest does

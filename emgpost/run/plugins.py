@@ -77,6 +77,7 @@ class Registry:
     objects: dict[str, dict[str, Any]] = field(default_factory=lambda: {k: {} for k in contracts.KINDS})
     origin: dict[tuple[str, str], str] = field(default_factory=dict)  # (kind, name) -> plugin name
     plugins: dict[str, PluginInfo] = field(default_factory=dict)
+    mapper_takes_times: dict[str, bool] = field(default_factory=dict)  # name -> map() accepts t= (contracts.takes_times)
 
     @property
     def readers(self) -> dict[str, contracts.Reader]:
@@ -191,6 +192,8 @@ class Host:
                 return
             self.registry.objects[kind][name] = obj
             self.registry.origin[(kind, name)] = info.name
+            if kind == "mapper":  # looked at once: the pipeline then passes t= only to mappers that take it
+                self.registry.mapper_takes_times[name] = contracts.takes_times(obj)
             info.provides.append(f"{kind}:{name}")
 
         try:

@@ -1,9 +1,10 @@
 """report.html: matplotlib figures (Agg, SVG output, inline) and the metrics tables (the paper's Tables II and III).
 
-Everything numeric comes from what the job already has (``Trajectory.job``): the manifest's metrics and costs,
-the verification's per-sample margins, the program certificates. Without a job record (an exporter called on
-its own, e.g. by the contract tests) the margins are computed once from the constraint rows the trajectory
-carries and the metrics from ``emgpost.fit.metrics``; the page says which.
+Everything numeric comes from what the job already has (``Trajectory.job``, an ``emgpost.results.JobRecord``):
+its metrics and costs, the verification's per-sample margins, the program certificates. Without a job record
+(an exporter called on its own, e.g. by the contract tests) the margins are computed once from the constraint
+rows the trajectory carries and the metrics with ``emgpost.results.Metrics``, the job's own code; the page
+says which. Like every plugin, it imports only emgpost's public face.
 
 Every text that comes from the input (file, axis and topic names, notes) is HTML-escaped, and ``$`` is
 escaped before matplotlib sees it (no mathtext from the input).
@@ -11,6 +12,7 @@ escaped before matplotlib sees it (no mathtext from the input).
 
 from __future__ import annotations
 
+import dataclasses
 import html
 import io
 import math
@@ -23,6 +25,7 @@ import numpy as np
 
 from emgpost import atomic
 from emgpost.errors import UsageError
+from emgpost.results import JobRecord, Metrics
 
 MAX_POINTS = 2000  # per plotted line
 MAX_DISCS = 250  # tolerance discs per projection
@@ -90,7 +93,7 @@ class _Figures:
         self.items.append((name, svg, caption))
 
 
-def _sigma_used(traj: Any, m: Mapping[str, Any] | None) -> np.ndarray:
+def _sigma_used(traj: Any, job: JobRecord | None) -> np.ndarray:
     """σ as the tolerance used it: the demonstration's, or (from sEMG, or unknown) recovered from ρ."""
     demo = traj.demo
     rho = np.asarray(traj.tolerance.rho)
@@ -99,10 +102,8 @@ def _sigma_used(traj: Any, m: Mapping[str, Any] | None) -> np.ndarray:
         if (job_sigma is not None or demo.sigma is not None) else None
     if sigma is None or np.isnan(sigma).any():
         lo, hi = float(rho.min()), float(rho.max())
-        if m is not None:
-            lo, hi = m["tolerance"]["rho_min_m"], m["tolerance"]["rho_max_m"]
-            if traj.kind == "joint":
-                lo, hi = m["options"].get("joint_rho_min", lo), m["options"].get("joint_rho_max", hi)
+        if job is not None:
+            lo, hi = job.rho_range
         used = np.clip((hi - rho) / (hi - lo), 0, 1) if hi > lo else np.zeros_like(rho)
         sigma = used if sigma is None else np.where(np.isnan(sigma), used, sigma)
     return sigma
@@ -205,20 +206,20 @@ def _stiffness_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float
 
 def _margin_blocks(traj: Any) -> tuple[list[tuple[str, np.ndarray, np.ndarray]], list[tuple[str, np.ndarray, np.ndarray]], str]:
     """(position blocks, orientation blocks, where they come from): the verification's own, else computed once."""
-    job = traj.job
-    if job is not None and job.margins:
+    job: JobRecord | None = traj.job
+    if job is not None and job.position.verification.margins:
         share = float(getattr(traj, "program_share", 0.0) or 0.0)
         held = f", held to {100 * (1 - share):g} % of each tolerance (program share)" if share > 0 else ""
-        return list(job.margins), list(job.orientation_margins), ("the verification's own per-sample margins: the rows the "
-                                                                  f"fit was checked against{held}")
-    from emgpost.fit.verify import errors_of, plain_margin
-
-    e = errors_of(traj.spline, np.asarray(traj.u), np.asarray(traj.demo.q))
-    pos = [(b.label, np.asarray(b.samples), plain_margin(b, e)) for b in traj.constraints if len(b.samples)]
+        ori_margins = list(job.orientation.verification.margins) if job.orientation is not None else []
+        return list(job.position.verification.margins), ori_margins, ("the verification's own per-sample margins: the rows "
+                                                                      f"the fit was checked against{held}")
+    u = np.asarray(traj.u)
+    e = np.asarray(traj.spline(u)) - np.asarray(traj.demo.q)
+    pos = [(b.label, np.asarray(b.samples), b.margin(e)) for b in traj.constraints if len(b.samples)]
     ori: list[tuple[str, np.ndarray, np.ndarray]] = []
     if traj.orientation is not None and traj.orientation_target is not None:
-        eo = errors_of(traj.orientation, np.asarray(traj.u), np.asarray(traj.orientation_target))
-        ori = [(b.label, np.asarray(b.samples), plain_margin(b, eo)) for b in traj.orientation_constraints if len(b.samples)]
+        eo = np.asarray(traj.orientation(u)) - np.asarray(traj.orientation_target)
+        ori = [(b.label, np.asarray(b.samples), b.margin(eo)) for b in traj.orientation_constraints if len(b.samples)]
     return pos, ori, "computed once from the trajectory's exact constraint rows (no job record)"
 
 
@@ -293,21 +294,15 @@ def _table(caption: str, head: list[str], rows: list[list[str]], table_id: str) 
     return f'<table id="{table_id}"><caption>{caption}</caption><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>'
 
 
-def _metrics(traj: Any, m: Mapping[str, Any] | None) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any], str]:
-    if m is not None:
-        mm = m["metrics"]
-        return mm["before"], mm["after"], mm.get("change", {}), "the job's manifest"
-    from emgpost.fit import metrics
-
-    demo = traj.demo
-    ts = traj.times((demo.n - 1) / demo.duration)
-    before = metrics.demonstration(np.asarray(demo.t), np.asarray(demo.q), tuple(traj.axes))
-    after = metrics.profile(ts, traj.position(ts), traj.velocity(ts), traj.acceleration(ts), traj.jerk(ts), tuple(traj.axes))
-    return before, after, metrics.reduction(before, after), "emgpost.fit.metrics (no job record)"
+def _metrics(traj: Any, job: JobRecord | None) -> tuple[Mapping[str, Any], Mapping[str, Any], Mapping[str, Any], str]:
+    if job is not None:
+        return job.metrics.before, job.metrics.after, job.metrics.change, "the job's record"
+    mm = Metrics.measure(traj)
+    return mm.before, mm.after, mm.change, "emgpost.results.Metrics (no job record)"
 
 
-def table_ii(traj: Any, m: Mapping[str, Any] | None) -> str:
-    before, after, change, src = _metrics(traj, m)
+def table_ii(traj: Any, job: JobRecord | None) -> str:
+    before, after, change, src = _metrics(traj, job)
     u = _e(traj.units)
     rows = [("peak speed", f"{u}/s", "peak_speed"), ("mean speed", f"{u}/s", "mean_speed"),
             ("peak acceleration", f"{u}/s²", "peak_acceleration"), ("mean acceleration", f"{u}/s²", "mean_acceleration"),
@@ -324,19 +319,18 @@ def table_ii(traj: Any, m: Mapping[str, Any] | None) -> str:
                   "the jerk has no upper outliers)", ["metric", "before (demonstration)", "after (fit)", "change"], body, "table-ii")
 
 
-def table_iii(m: Mapping[str, Any] | None, sensitivity: list[dict[str, Any]] | None) -> str:
-    if m is None:
-        return "<p>Table III needs the job's record (the costs are in the manifest); this report was written without one.</p>"
-    c, n = m["cost"], m["search"]["N"]
-    lam = c.get("lambda")
-    cols = [("least squares (λ = 0)", c.get("least_squares_J1"), c.get("least_squares_J2"), c.get("least_squares_J"), n, None),
-            (f"smoothing (λ = {_num(lam, '{:.3g}')})", c.get("smoothing_J1"), c.get("smoothing_J2"), c.get("smoothing_J"), n, None),
-            ("constrained smoothing, ρ = ρ*", c.get("J1"), c.get("J2"), c.get("J"), n, m["verification"].get("worst_margin"))]
+def table_iii(job: JobRecord | None, sensitivity: list[dict[str, Any]] | None) -> str:
+    if job is None:
+        return "<p>Table III needs the job's record (the costs are in it); this report was written without one.</p>"
+    fit, n, b = job.position.fit, job.position.search.N, job.position.fit.baseline
+    cols = [("least squares (λ = 0)", b.get("least_squares_J1"), b.get("least_squares_J2"), b.get("least_squares_J"), n, None),
+            (f"smoothing (λ = {_num(fit.lam, '{:.3g}')})", b.get("smoothing_J1"), b.get("smoothing_J2"), b.get("smoothing_J"), n, None),
+            ("constrained smoothing, ρ = ρ*", fit.J1, fit.J2, fit.J, n, job.position.verification.worst_margin)]
     for s in sensitivity or []:
         name = "fit at ρ*/2" if s["rho_scale"] == 0.5 else "fit at 2ρ*" if s["rho_scale"] == 2.0 else f"fit at {s['rho_scale']:g}ρ*"
         cols.append((name, s.get("J1"), s.get("J2"), s.get("J"), s.get("N"), s.get("worst_margin")))
     head = ["", *(_e(col[0]) for col in cols)]
-    mscale, munit = (1e3, "mm") if m["metrics"].get("units", "m") == "m" else (1.0, _e(m["metrics"].get("units")))
+    mscale, munit = (1e3, "mm") if job.metrics.units == "m" else (1.0, _e(job.metrics.units))
     rows = [["J1 = Σ w‖s(u*) − q‖²"] + [_num(col[1]) for col in cols],
             ["J2 = ∫‖s″(u)‖² du"] + [_num(col[2]) for col in cols],
             ["J = J1 + λ J2"] + [_num(col[3]) for col in cols],
@@ -350,11 +344,11 @@ def table_iii(m: Mapping[str, Any] | None, sensitivity: list[dict[str, Any]] | N
                   head, rows, "table-iii") + extra
 
 
-def certificates_table(m: Mapping[str, Any] | None) -> str:
-    certs = (m or {}).get("programs", {}).get("certificates", {}) if m is not None else {}
+def certificates_table(job: JobRecord | None, kind: str) -> str:
+    certs = job.certificates if job is not None else {}
     if not certs:
         return ""
-    unit = "mm" if (m or {}).get("input", {}).get("kind", "cartesian") == "cartesian" else "mrad"
+    unit = "mm" if kind == "cartesian" else "mrad"
     rows = []
     for name, cert in certs.items():
         rows.append([_e(name), _num(cert.get("points_kept"), "{:d}") if isinstance(cert.get("points_kept"), int) else "—",
@@ -374,7 +368,7 @@ def _sensitivity(traj: Any) -> list[dict[str, Any]]:
     out = []
     for factor, label in ((0.5, "fit at ρ*/2"), (2.0, "fit at 2ρ*")):
         try:
-            out.append({**job.refit(factor), "label": label})
+            out.append({**dataclasses.asdict(job.refit(factor)), "label": label})
         except Exception as exc:  # noqa: BLE001 - an infeasible what-if is a table cell, not a failed job
             out.append({"rho_scale": factor, "label": label, "error": f"{type(exc).__name__}: {exc}"})
     return out
@@ -390,12 +384,11 @@ th[scope=row],thead th{background:#f4f4f4;font-weight:normal;text-align:left}svg
 
 def render(traj: Any, options: Mapping[str, Any]) -> str:
     """The report page as HTML text."""
-    job = traj.job
-    m = job.manifest if job is not None else None
+    job: JobRecord | None = traj.job
     sensitivity = _sensitivity(traj) if _flag(options, "sensitivity") else None
     unit = traj.units
     scale, su = (1e3, "mm") if unit == "m" else (1.0, unit)
-    sigma = _sigma_used(traj, m)
+    sigma = _sigma_used(traj, job)
     figs = _Figures()
     _path_figure(figs, traj, sigma, scale, su)
     _kinematics_figure(figs, traj, scale, su)
@@ -403,19 +396,16 @@ def render(traj: Any, options: Mapping[str, Any]) -> str:
     how = _margins_figure(figs, traj, scale, su)
     _orientation_figure(figs, traj)
     src = traj.info.get("source", "demonstration")
-    if m is not None:
-        v = m["verification"]
-        head = (f"{src}: N = {m['search']['N']}, {m['constraints']['set']}/{m['solver']['name']}, worst margin "
-                f"{v['worst_margin'] * scale:.4f} {su} ({'verified' if v['passed'] else 'FAILED'})")
+    if job is not None:
+        v = job.position.verification
+        head = (f"{src}: N = {job.position.search.N}, {job.position.constraints.name}/{job.position.fit.solver}, worst margin "
+                f"{v.worst_margin * scale:.4f} {su} ({'verified' if v.passed else 'FAILED'})")
     else:
         head = f"{src}: {traj.kind} trajectory, {traj.duration:.3f} s"
     title = options.get("title") or head
     body = "\n".join(f'<figure>{svg}<figcaption>{_e(cap)}</figcaption></figure>' for _n, svg, cap in figs.items)
-    notes = []
-    if m is not None:
-        notes = [*m["constraints"].get("notes", []), *m["tolerance"].get("notes", []), *m["stiffness"].get("notes", []),
-                 *m["solver"].get("approximation", []), *m["solver"].get("notes", [])]
-    tables = [table_ii(traj, m), table_iii(m, sensitivity), certificates_table(m)]
+    notes = list(job.notes) if job is not None else []
+    tables = [table_ii(traj, job), table_iii(job, sensitivity), certificates_table(job, traj.kind)]
     version = traj.info.get("emgpost_version", "unknown")
     return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>emgpost report: {_e(src)}</title>'
             f"<style>{CSS}</style></head><body><h1>{_e(title)}</h1>\n"

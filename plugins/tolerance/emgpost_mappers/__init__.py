@@ -7,8 +7,9 @@ its own text; emgpost follows the text.
 Registered here: ``linear`` (the paper's map) and the nonlinear variants of
 notes A.4 in ``nonlinear.py`` (``exponential``, ``logistic``, ``power``,
 ``deadband``), all ρ = ρ_max − (ρ_max − ρ_min)·g(clip(σ, 0, 1)). Any of them
-takes ``options["antichatter"]``; ``antichatter.apply_antichatter`` does the
-same on a ρ series for a host that has the time stamps.
+takes ``options["antichatter"]``, and the sample times as ``map(..., t=...)``
+(the host passes them); ``antichatter.apply_antichatter`` does the same on a
+ρ series.
 """
 
 from __future__ import annotations

@@ -39,10 +39,10 @@ gap never loosens the tolerance beyond what either side of it allows. A
 series with no valid sample is a ``UsageError``.
 
 Mappers accept the same thing as ``options["antichatter"]``, a mapping with
-``"mode"`` plus that mode's parameters; ``"rate"`` also needs ``"t"`` (the
-sample times, same length as σ) there, ``"hysteresis"`` there is always on σ
-with ``"band"`` in σ units. The host may instead call ``apply_antichatter``
-itself once it has the time stamps.
+``"mode"`` plus that mode's parameters; ``"hysteresis"`` there is always on σ
+with ``"band"`` in σ units. ``"rate"`` needs the sample times: the host passes
+them to ``map`` as the keyword ``t`` (the pose clock, same length as σ); a
+caller of its own may instead put them in the mapping as ``"t"``.
 """
 
 from __future__ import annotations
@@ -95,8 +95,11 @@ def _hold(sigma: Any, band: Any, where: str) -> FloatArray:
 # --------------------------------------------------------------------------- options
 
 
-def check_spec(spec: Any, where: str) -> dict[str, Any] | None:
-    """Validate ``options["antichatter"]`` as a mapper sees it; ``None`` when absent or mode "none"."""
+def check_spec(spec: Any, where: str, t: Any = None) -> dict[str, Any] | None:
+    """Validate ``options["antichatter"]`` as a mapper sees it; ``None`` when absent or mode "none".
+
+    ``t`` is the sample times ``map`` was given; they stand for a ``"t"`` in the mapping (which wins when both are given).
+    """
     if spec is None:
         return None
     if not isinstance(spec, Mapping):
@@ -111,8 +114,11 @@ def check_spec(spec: Any, where: str) -> dict[str, Any] | None:
         raise UsageError(f"{where}: mode {mode!r} has no parameter {unknown[0]!r}; valid: mode, {', '.join(allowed)}")
     if mode == "none":
         return None
+    if spec.get("t") is None and t is not None:
+        spec["t"] = t
     if mode == "rate" and spec.get("t") is None:
-        raise UsageError(f"{where}: mode 'rate' needs 't', the sample times in seconds (same length as σ)")
+        raise UsageError(f"{where}: mode 'rate' needs 't', the sample times in seconds (same length as σ): "
+                         "map(..., t=times), as the host calls it")
     spec["mode"] = mode
     return spec
 

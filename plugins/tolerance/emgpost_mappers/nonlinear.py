@@ -66,11 +66,16 @@ class CurveMapper:
         p.validate(self.name)
         return p
 
-    def map(self, sigma: FloatArray, rho_min: float, rho_max: float, options: Mapping[str, Any]) -> FloatArray:
-        """ρ for each σ (same shape): ρ_max − (ρ_max − ρ_min)·g(clip(σ, 0, 1)), then anti-chatter if asked."""
+    def map(
+        self, sigma: FloatArray, rho_min: float, rho_max: float, options: Mapping[str, Any], *, t: FloatArray | None = None
+    ) -> FloatArray:
+        """ρ for each σ (same shape): ρ_max − (ρ_max − ρ_min)·g(clip(σ, 0, 1)), then anti-chatter if asked.
+
+        ``t`` are the sample times [s] (the host passes them); the anti-chatter rate limit needs them.
+        """
         p = self.params(options)
         where = f"mapper {self.name!r}: option {ANTICHATTER_KEY!r}"
-        spec = check_spec((options or {}).get(ANTICHATTER_KEY), where)
+        spec = check_spec((options or {}).get(ANTICHATTER_KEY), where, t)
         if not (math.isfinite(rho_min) and math.isfinite(rho_max)) or rho_min > rho_max:
             raise UsageError(f"mapper {self.name!r}: need finite rho_min <= rho_max, got {rho_min!r} and {rho_max!r}")
         s = np.clip(np.asarray(sigma, dtype=np.float64), 0.0, 1.0)
