@@ -12,7 +12,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from emgpost import hookspecs  # noqa: E402
+from emgpost import contracts, hookspecs  # noqa: E402
 
 DOC = Path(__file__).with_name("writing-a-plugin.md")
 BEGIN, END = "<!-- hook-reference:begin -->", "<!-- hook-reference:end -->"
@@ -27,6 +27,11 @@ def reference() -> str:
         flags = " (firstresult)" if opts.get("firstresult") else ""
         out += [f"### `{name}`{flags}", "", "```python", f"def {name}{inspect.signature(fn)}", "```", "",
                 inspect.cleandoc(fn.__doc__ or ""), ""]
+    out += ["### What the registered objects implement (`emgpost.contracts`)", ""]
+    for kind, (protocol, caps) in contracts.KINDS.items():
+        out += [f"`{protocol.__name__}` ({kind}; `capabilities: {caps.__name__}`):", "", "```python"]
+        out += [f"def {m}{inspect.signature(getattr(protocol, m))}" for m in contracts.METHODS[kind]]
+        out += ["```", ""]
     return "\n".join(out)
 
 

@@ -46,9 +46,9 @@ def register_stiffness_mappers(register: Callable[[StiffnessMapper], None]) -> N
     ρ(1) = ρ_min; the test suite checks this for every registered mapper.
     The host calls ``map(sigma, rho_min, rho_max, options)``, adding
     ``t=`` (the sample times in seconds, the clock σ is on) when the
-    mapper's ``map`` accepts a keyword ``t``; it looks once, here, at
-    registration (``emgpost.contracts.takes_times``), so a mapper that does
-    not declare ``t`` keeps working unchanged.
+    mapper's ``map`` accepts a keyword ``t``. It looks once, when the
+    mapper is registered (``emgpost.contracts.takes_times``), so a mapper
+    that does not declare ``t`` keeps working unchanged.
     """
 
 

@@ -183,7 +183,9 @@ def inscribed_normals(dim: int, facets: int) -> tuple[FloatArray, float]:
         r = np.sqrt(1 - z * z)
         phi = np.pi * (1 + 5**0.5) * i
         a = np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
-        from scipy.spatial import ConvexHull  # only for a 3-D inscribed polytope (QP-only solvers), not at start-up
+        from scipy.spatial import (
+            ConvexHull,  # only for a 3-D inscribed polytope (QP-only solvers), not at start-up
+        )
 
         hull = ConvexHull(a)
         offsets = -hull.equations[:, -1]

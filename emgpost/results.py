@@ -9,7 +9,6 @@ work them out from a trajectory with the same code the job used.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -324,7 +323,3 @@ def reduction(before: Mapping[str, Any], after: Mapping[str, Any]) -> dict[str, 
             out[key] = a / b - 1.0
     return out
 
-
-def finite_or(value: float, other: Any) -> Any:
-    """``value`` when finite, else ``other`` (JSON has no inf)."""
-    return value if math.isfinite(value) else other

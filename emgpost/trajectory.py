@@ -19,7 +19,6 @@ from emgpost.spline import BSpline
 from emgpost.types import ConeBlock, Demonstration, FloatArray, ToleranceProfile, freeze
 
 
-
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
 class TimeLaw:
     """Piecewise-constant-ü u(t) on a grid; t from 0 (the first sample) to ``duration``."""

@@ -116,3 +116,31 @@ def test_job_file_key() -> None:
     assert config.from_mapping({"cones": "inscribed", "facets": 24}).options.cones == "inscribed"
     with pytest.raises(ConfigError, match=r"key 'cones'.*valid choices: exact, inscribed"):
         config.from_mapping({"cones": "polytope"})
+
+
+def test_one_cone_plan_for_every_pairing() -> None:
+    """plan_cones is the one decision (issue 16): native, none, cuts, inscribed, and the refusals."""
+    from emgpost.errors import CapabilityError
+
+    socp, qp = frozenset({"zero", "nonneg", "soc"}), frozenset({"zero", "nonneg"})
+    ball, box = frozenset({"soc"}), frozenset({"nonneg"})
+    assert problem.plan_cones(ball, socp).handling == "native"
+    assert problem.plan_cones(box, qp).handling == "none" and problem.plan_cones(box, socp).handling == "none"
+    cuts = problem.plan_cones(ball, qp)
+    assert cuts.handling == "cuts" and cuts.cuts and cuts.exact and "tangent-plane cuts" in cuts.description
+    ins = problem.plan_cones(ball, qp, cones="inscribed", facets=12)
+    assert ins.handling == "inscribed" and not ins.exact and not ins.cuts and "inscribed polytope" in ins.description
+    assert problem.plan_cones(ball, socp, cones="inscribed").handling == "native"  # a cone solver is never approximated
+    with pytest.raises(CapabilityError, match=r"solver 'qp' cannot take \['zero'\] cones emitted by 'mine'"):
+        problem.plan_cones(frozenset({"zero", "nonneg"}), frozenset({"nonneg"}), solver="qp", source="mine")
+    with pytest.raises(CapabilityError, match="--exact refuses the inscribed-polytope approximation"):
+        problem.plan_cones(ball, qp, cones="inscribed", exact=True)
+    # applying the plan: only an inscribed one changes the rows, into non-negative ones with one note per cone
+    synth = experiment1_demo(duration=2.0, rate=50.0, seed=1)
+    demo = Demonstration(t=synth.t, q=synth.q, axes=("x", "y", "z"), sigma=synth.sigma)
+    from emgpost_constraints.ball import Ball
+
+    rows = Ball().rows(demo, fit.sample_parameters(demo.t), ToleranceProfile(rho=np.full(demo.n, 0.01)), {}).blocks
+    assert cuts.apply(rows) == (rows, [])
+    blocks, notes = ins.apply(rows)
+    assert {b.kind for b in blocks} == {"nonneg"} and len(notes) == len(rows) and "12 facets" in notes[0]

@@ -388,3 +388,48 @@ def test_antichatter_through_mapper_options(name: str, rng: np.random.Generator)
 def test_antichatter_bad_parameters(call: object, match: str) -> None:
     with pytest.raises(UsageError, match=match):
         call(np.linspace(0.005, 0.025, 10), np.arange(10) * 0.1)
+
+
+def test_takes_times_reads_the_signature() -> None:
+    """The host passes t= only to a map that accepts it (emgpost.contracts.takes_times), so older mappers keep working."""
+    from emgpost.contracts import map_tolerance, takes_times
+
+    class KeywordOnly:
+        def map(self, sigma, rho_min, rho_max, options, *, t=None):  # noqa: ANN001, ANN202
+            return np.full(np.shape(sigma), rho_max if t is None else rho_min)
+
+    class Positional:
+        def map(self, sigma, rho_min, rho_max, options, t=None):  # noqa: ANN001, ANN202
+            return np.full(np.shape(sigma), rho_max if t is None else rho_min)
+
+    class Catchall:
+        def map(self, sigma, rho_min, rho_max, options, **kw):  # noqa: ANN001, ANN003, ANN202
+            return np.full(np.shape(sigma), rho_min if "t" in kw else rho_max)
+
+    class Old:  # the Fanuc example's ThreeLevelMapper and docs/writing-a-plugin.md's SquareMapper look like this
+        def map(self, sigma, rho_min, rho_max, options):  # noqa: ANN001, ANN202
+            return np.full(np.shape(sigma), rho_max)
+
+    assert [takes_times(m()) for m in (KeywordOnly, Positional, Catchall, Old)] == [True, True, True, False]
+    assert takes_times(LinearMapper()) and not takes_times(object())
+    sigma, t = np.linspace(0, 1, 5), np.arange(5.0)
+    for cls in (KeywordOnly, Positional, Catchall):
+        np.testing.assert_array_equal(map_tolerance(cls(), sigma, 0.005, 0.025, {}, t), np.full(5, 0.005))
+    np.testing.assert_array_equal(map_tolerance(Old(), sigma, 0.005, 0.025, {}, t), np.full(5, 0.025))
+    from emgpost_fanuc import ThreeLevelMapper
+
+    assert not takes_times(ThreeLevelMapper())
+    assert map_tolerance(ThreeLevelMapper(), sigma, 0.005, 0.025, {}, t).shape == (5,)
+
+
+def test_rate_limit_takes_the_times_from_map() -> None:
+    """t= stands for the mapping's "t" (which still wins for a caller that gives it there)."""
+    sigma = np.r_[np.ones(5), np.zeros(5)]
+    t = np.arange(10) * 0.1
+    raw = LinearMapper().map(sigma, 0.005, 0.025, {})
+    spec = {"mode": "rate", "loosen_per_s": 0.01}
+    got = LinearMapper().map(sigma, 0.005, 0.025, {"antichatter": spec}, t=t)
+    np.testing.assert_array_equal(got, apply_antichatter(raw, t, mode="rate", loosen_per_s=0.01))
+    assert "t" not in spec  # the caller's mapping is not written to
+    slower = LinearMapper().map(sigma, 0.005, 0.025, {"antichatter": {**spec, "t": t * 2}}, t=t)
+    np.testing.assert_array_equal(slower, apply_antichatter(raw, t * 2, mode="rate", loosen_per_s=0.01))

@@ -50,6 +50,13 @@ def test_six_dof_demo_end_to_end(host: Host, six_dof: Path, tmp_path: Path, cset
     o = m["orientation"]
     assert o["fitted"] and o["verification"]["passed"] and o["verification"]["worst_margin"] >= 0
     assert o["sign_flips_fixed"] > 0 and "ZYX" in o["convention"]
+    ori = res.orientation  # the typed problem (a FitSpec of its own, not a disguised joint demo)
+    assert ori is not None and ori.problem == "orientation" and res.position.problem == "position"
+    assert (ori.search.N, ori.fit.J1, ori.verification.worst_margin, ori.constraints.name) == (
+        o["N"], o["J1"], o["verification"]["worst_margin"], "box")
+    assert ori.constraints.safety == pytest.approx(1e-3 * res.constraints.safety)  # radians: a thousandth of the metres'
+    assert {"orientation_constraints", "orientation_search", "orientation_solve", "orientation_verify"} <= set(res.timings.stages)
+    assert {label for label, _, _ in ori.verification.margins} == set(ori.constraints.rows_per_block)
     traj, demo = res.trajectory, res.trajectory.demo
     # every sample within its RPY box: the rotation between fit and demo is at most √3 ρ
     fitted = traj.quaternion(demo.t)
@@ -152,6 +159,7 @@ def test_joint_demo(tmp_path: Path) -> None:
     assert m["constraints"]["set"] == "box" and m["input"]["kind"] == "joint" and res.trajectory.units == "rad"
     assert m["tolerance"]["rho_used_min"] >= 0.002 and m["tolerance"]["rho_used_max"] <= 0.01
     assert m["verification"]["passed"]
+    assert res.position.problem == "joints" and res.orientation is None and res.search.N == m["search"]["N"]
     with pytest.raises(Exception, match="cylinder' supports \\(3,\\)-D data, the position has 7 axes; use box or ball"):
         run(host, path, tmp_path / "p", constraints="cylinder")
 

@@ -200,3 +200,80 @@ def test_antichatter_through_mapper_options(host: Host, tmp_path: Path) -> None:
     assert np.all(smooth <= plain + 1e-15)  # never looser than asked
     assert np.max(np.diff(smooth) / np.diff(t)) <= 0.005 + 1e-9  # loosens at most 5 mm/s
     assert np.any(smooth < plain - 1e-4)
+
+
+def test_typed_result_is_what_the_manifest_says(host: Host, tmp_path: Path) -> None:
+    """JobResult carries the search, fit, verification (per-sample margins), rows, metrics and timings; the manifest is their JSON."""
+    out = tmp_path / "o"
+    res = run(host, EXAMPLE, out, lam=1e-3, exporters=("spline-json",))
+    doc = check_manifest(out)
+    assert res.manifest == doc
+    s, f, v, c = res.search, res.fit, res.verification, res.constraints
+    assert (s.N, s.method, s.n_start, s.solves, s.lam, s.strategy) == (doc["search"]["N"], doc["search"]["method"],
+                                                                    doc["search"]["n_start"], doc["search"]["solves"],
+                                                                    doc["cost"]["lambda"], doc["solver"]["strategy"])
+    assert [list(x) for x in s.tried] == doc["search"]["tried"]
+    assert s.N in [n for n, margin in s.tried if margin >= 0]
+    assert (f.J1, f.J2, f.J, f.solver, f.iterations) == (doc["cost"]["J1"], doc["cost"]["J2"], doc["cost"]["J"],
+                                                          doc["solver"]["name"], doc["solver"]["iterations"])
+    assert f.status == doc["solver"]["status"] == "solved" and f.cone_handling == doc["solver"]["cone_handling"]
+    assert c.name == doc["constraints"]["set"] == "cylinder" and sorted(c.cones) == doc["constraints"]["cones"]
+    assert dict(c.rows_per_block) == doc["constraints"]["rows_per_block"]
+    # the verification: worst margin and where, and every per-sample margin it computed
+    assert v.passed and v.worst_margin == doc["verification"]["worst_margin"]
+    where = v.where
+    assert where is not None and where.margin == v.worst_margin
+    assert doc["verification"]["worst_by_constraint"][where.label] == {"margin": where.margin, "sample": where.sample, "t": where.t}
+    assert {label for label, _, _ in v.margins} == set(c.rows_per_block)
+    for label, idx, margin in v.margins:
+        assert len(idx) == len(margin) == c.rows_per_block[label] and margin.min() >= v.worst_margin
+    assert min(float(m.min()) for _, _, m in v.margins) == v.worst_margin
+    assert res.input.samples == doc["input"]["samples"] and res.input.kind == "cartesian" and res.input.name == EXAMPLE.name
+    assert res.metrics.after == doc["metrics"]["after"] and res.metrics.change == doc["metrics"]["change"]
+    assert res.smoothing.source == doc["smoothing"]["source"] == "lambda" and res.smoothing.mu == doc["smoothing"]["mu_s4"]
+    assert {**res.timings.stages, "total": res.timings.total} == doc["timing_s"] and "export" in res.timings.stages
+    assert res.outputs == (out / "trajectory.json", out / "manifest.json") and res.orientation is None
+    assert res.position.problem == "position"
+
+
+def test_mapper_gets_the_pose_clock_as_an_argument(tmp_path: Path) -> None:
+    """The host passes t= to a mapper whose map takes it and injects nothing into anybody's options."""
+    import types
+
+    from emgpost import hookimpl
+    from emgpost.run import plugins
+    from emgpost.types import MapperCapabilities
+
+    seen: dict[str, object] = {}
+
+    class Timed:
+        name = "timed"
+        capabilities = MapperCapabilities(description="records the times it is given")
+
+        def map(self, sigma, rho_min, rho_max, options, *, t=None):  # noqa: ANN001, ANN202
+            seen["timed"], seen["timed_options"] = t, dict(options)
+            return rho_max - (rho_max - rho_min) * np.clip(sigma, 0.0, 1.0)
+
+    class Plain:
+        name = "plain"
+        capabilities = MapperCapabilities(description="no t")
+
+        def map(self, sigma, rho_min, rho_max, options):  # noqa: ANN001, ANN202
+            seen["plain"] = dict(options)
+            return rho_max - (rho_max - rho_min) * np.clip(sigma, 0.0, 1.0)
+
+    @hookimpl
+    def register_stiffness_mappers(register):  # noqa: ANN001, ANN202
+        register(Timed())
+        register(Plain())
+
+    h = plugins.load(environ={}, modules=[types.SimpleNamespace(__name__="clock-mappers",
+                                                                 register_stiffness_mappers=register_stiffness_mappers)])
+    assert h.registry.mapper_takes_times["timed"] and not h.registry.mapper_takes_times["plain"]
+    assert h.registry.mapper_takes_times["linear"]
+    ac = {"antichatter": {"mode": "rate", "loosen_per_s": 0.005}}
+    res = run(h, EXAMPLE, tmp_path / "a", constraints="box", mapper="timed", mapper_options=ac, exporters=())
+    np.testing.assert_array_equal(seen["timed"], res.trajectory.demo.t)
+    assert seen["timed_options"] == ac  # no "t" put into the options
+    run(h, EXAMPLE, tmp_path / "b", constraints="box", mapper="plain", exporters=())
+    assert seen["plain"] == {}

@@ -170,3 +170,18 @@ def test_report_renders_in_headless_chromium(job: tuple[pipeline.JobResult, Path
     assert ink.mean() > 0.01, "the page renders with content"
     coloured = (img.max(axis=2) - img.min(axis=2)) > 0.25
     assert coloured.mean() > 0.002, "the figures render in colour"
+
+
+def test_report_imports_only_the_face() -> None:
+    """A plugin imports only emgpost's public face: the report reads the job record, it recomputes nothing with fit/run."""
+    import ast
+
+    from .conftest import ROOT
+
+    inner = ("emgpost.fit", "emgpost.run", "emgpost.app", "emgpost.semg", "emgpost.testing")
+    for path in sorted((ROOT / "plugins" / "exporters" / "emgpost_report").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            bad = [n for n in names if n.startswith(inner)]
+            assert not bad, f"{path.name}:{node.lineno} imports {bad}"

@@ -23,7 +23,15 @@ from emgpost.errors import SolverError, UsageError
 from emgpost.fit import lsq
 from emgpost.fit.search import MIN_N
 from emgpost.problem import BasisRows, assemble, gather_errors, plan_cones, sample_groups
-from emgpost.types import CONE_KINDS, ConeBlock, ConicProblem, FloatArray, IntArray, Solution, Status
+from emgpost.types import (
+    CONE_KINDS,
+    ConeBlock,
+    ConicProblem,
+    FloatArray,
+    IntArray,
+    Solution,
+    Status,
+)
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)

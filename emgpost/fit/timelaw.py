@@ -44,7 +44,7 @@ constant-speed law overrides its table with the exact function ``exact``.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -407,7 +407,7 @@ def _subdivide(path: ArcPath, grid: FloatArray, x: FloatArray, amin: float, tol:
 
 
 def time_optimal(
-    spline: BSpline, vmax: FloatArray, amax: FloatArray, *, gridpoints: int = 1000, check_rate: float = CHECK_RATE,
+    spline: BSpline, vmax: FloatArray | Sequence[float], amax: FloatArray | Sequence[float], *, gridpoints: int = 1000, check_rate: float = CHECK_RATE,
     headroom: float = 0.99, max_rounds: int = 5, demo_time: tuple[float, float] | None = None,
 ) -> TimeLaw:
     """TOPP-RA on the arc-length path under per-axis |v| <= vmax and |a| <= amax, verified with no allowance.

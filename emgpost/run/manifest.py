@@ -23,7 +23,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from emgpost.job import DEFAULT_SMOOTHING, SMOOTHING_FORMULA, JobOptions
-from emgpost.results import Fit, InputSummary, Metrics, ProblemResult, Search, Smoothing, Timings, Verification
+from emgpost.results import (
+    Fit,
+    InputSummary,
+    Metrics,
+    ProblemResult,
+    Search,
+    Smoothing,
+    Timings,
+    Verification,
+)
 
 if TYPE_CHECKING:
     from emgpost.bounds import ToleranceBound

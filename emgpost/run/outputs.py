@@ -9,6 +9,7 @@ the system allows it (``renameat2`` with ``RENAME_EXCHANGE``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import shutil
@@ -111,7 +112,7 @@ def write(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], say: Call
             exporter = host.registry.get("exporter", name)
             opts = {**job.options.export_options.get("*", {}), **job.options.export_options.get(name, {})}
             update(say, None, f"exporting {name}")
-            token = export_program.PROGRESS.set(lambda m, name=name: _export_said(say, f"{name}: {m}"))
+            token = export_program.PROGRESS.set(functools.partial(_export_said, say, f"{name}: "))
             try:
                 seen = dataclasses.replace(traj, job=record(dict(certificates))) if reads_job[name] and record is not None else traj
                 paths = exporter.export(seen, staging, opts)
@@ -137,8 +138,9 @@ def write(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], say: Call
         shutil.rmtree(staging, ignore_errors=True)
 
 
-def _export_said(say: Callable[[str], None], text: str) -> None:
+def _export_said(say: Callable[[str], None], prefix: str, message: str) -> None:
     """An exporter's progress: a stage message, or (``K of M …``) how far it is, drawn on a terminal only."""
+    text = prefix + message
     f = progress.fraction_of(text)
     if f is None:
         say(text)

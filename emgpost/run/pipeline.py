@@ -19,27 +19,42 @@ import os
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from emgpost import bounds, contracts, orientation, problem
-from emgpost.errors import CapabilityError, EmgpostError, InputError, PluginError, UsageError
+from emgpost import orientation
+from emgpost.errors import EmgpostError, InputError, PluginError, UsageError
 from emgpost.fit import search as fit
-from emgpost.fit import solve, timelaw
-from emgpost.fit.verify import verify
-from emgpost.job import PAPER_LAMBDA as PAPER_LAMBDA  # re-exported: the tests and the bench name it pipeline.PAPER_LAMBDA
-from emgpost.job import DEFAULT_SMOOTHING, PROGRAM_SHARE, Job, JobOptions, JobResult, smoothing_lambda, smoothing_mu
+from emgpost.fit import timelaw
+from emgpost.job import (
+    DEFAULT_SMOOTHING,
+    PROGRAM_SHARE,
+    Job,
+    JobOptions,
+    JobResult,
+    smoothing_lambda,
+    smoothing_mu,
+)
+from emgpost.job import (
+    PAPER_LAMBDA as PAPER_LAMBDA,  # re-exported: the tests and the bench name it pipeline.PAPER_LAMBDA
+)
 from emgpost.problem import FitSpec
-from emgpost.results import Constraints, Fit, InputSummary, JobRecord, Metrics, ProblemResult, Refit, Search, Smoothing, Timings
-from emgpost.run import manifest, outputs, progress
+from emgpost.results import (
+    InputSummary,
+    JobRecord,
+    Metrics,
+    Refit,
+    Smoothing,
+    Timings,
+)
+from emgpost.run import fitting, manifest, outputs
 from emgpost.run.plugins import Host
 from emgpost.semg import stage as stiffness
 from emgpost.spline import BSpline
 from emgpost.trajectory import TimeLaw, Trajectory
-from emgpost.types import ConeBlock, ConstraintRows, Demonstration, FloatArray, ToleranceProfile
+from emgpost.types import ConeBlock, Demonstration, ToleranceProfile
 
 log = logging.getLogger("emgpost")
 
@@ -262,81 +277,12 @@ def _read(job: Job, host: Host) -> tuple[Demonstration, str]:
     return demo, reader.name
 
 
-def _main_spec(demo: Demonstration, opts: JobOptions, cname: str) -> FitSpec:
-    """The demonstration's own axes: its position, or its joints (whose tolerances are --joint-tol)."""
-    joints = demo.kind == "joint"
-    return FitSpec(
-        problem="joints" if joints else "position", demo=demo, constraints=cname, constraint_options=opts.constraint_options,
-        rho_min=opts.joint_rho_min if joints else opts.rho_min, rho_max=opts.joint_rho_max if joints else opts.rho_max,
-        axis_scale=opts.axis_scale, safety=opts.safety,
-    )
-
-
-def _orientation_spec(demo: Demonstration, rpy: FloatArray, sigma: FloatArray, opts: JobOptions) -> FitSpec:
-    """The local roll-pitch-yaw (emgpost.orientation.local_rpy), held by a box of --orientation-tol-deg."""
-    target = Demonstration(t=demo.t, q=rpy, axes=("roll", "pitch", "yaw"), kind="joint", sigma=sigma, source=demo.source)
-    # The safety shrink is in radians here: a thousandth of the positional one (1e-6 m -> 1e-9 rad).
-    return FitSpec(problem="orientation", demo=target, constraints="box", rho_min=opts.orientation_rho_min,
-                   rho_max=opts.orientation_rho_max, safety=opts.safety * 1e-3)
-
-
-def _tolerance(sig: stiffness.Stiffness, spec: FitSpec, opts: JobOptions, host: Host) -> ToleranceProfile:
-    """ρ of every sample for ``spec`` from the job's mapper: within [ρ_min, ρ_max], ρ_min where σ is unknown."""
-    mapper = host.registry.get("mapper", opts.mapper)
-    rho_min, rho_max, demo = spec.rho_min, spec.rho_max, spec.demo
-    with_times = host.registry.mapper_takes_times.get(opts.mapper)  # found once, at registration
-    rho = np.asarray(contracts.map_tolerance(mapper, sig.sigma, rho_min, rho_max, dict(opts.mapper_options), np.asarray(demo.t),
-                                             with_times=with_times), dtype=np.float64)
-    if rho.shape != sig.sigma.shape or not np.all(np.isfinite(rho)):
-        raise PluginError(f"mapper {mapper.name!r} returned {rho.shape} values (expected {sig.sigma.shape}, all finite)")
-    slack = 1e-12 * rho_max
-    if rho.min() < rho_min - slack or rho.max() > rho_max + slack:
-        raise PluginError(f"mapper {mapper.name!r} returned ρ outside [ρ_min, ρ_max] = [{rho_min}, {rho_max}]")
-    rho = np.clip(rho, rho_min, rho_max)
-    notes: tuple[str, ...] = ()
-    if not sig.known.all():
-        # Missing data never loosens a tolerance.
-        rho[~sig.known] = rho_min
-        notes = (f"{int((~sig.known).sum())} samples with unknown stiffness use the tightest tolerance ρ_min",)
-    rho_axis = None
-    if spec.axis_scale is not None:
-        scale = np.asarray(spec.axis_scale, dtype=np.float64)
-        if scale.shape != (demo.dim,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
-            raise UsageError(
-                f"--axis-scale needs {demo.dim} positive factors (one per axis {', '.join(demo.axes)}), got {list(spec.axis_scale)}"
-            )
-        rho_axis = rho[:, None] * scale[None, :]
-    return ToleranceProfile(rho=rho, rho_axis=rho_axis, mapper=mapper.name, notes=notes)
-
-
 def _program_share(opts: JobOptions, host: Host) -> float:
     """β when a requested exporter writes a controller path, else 0 (the fit keeps the whole tolerance)."""
     programs = [n for n in opts.exporters if getattr(host.registry.get("exporter", n).capabilities, "controller_path", False)]
     if not programs:
         return 0.0
     return PROGRAM_SHARE if opts.program_share is None else float(opts.program_share)
-
-
-def _scaled(tol: ToleranceProfile, factor: float) -> ToleranceProfile:
-    if factor == 1.0:
-        return tol
-    return ToleranceProfile(rho=tol.rho * factor, rho_axis=None if tol.rho_axis is None else tol.rho_axis * factor,
-                            mapper=tol.mapper, notes=(*tol.notes, f"fit held to {factor:g} of each tolerance (program share)"))
-
-
-def _bound(spec: FitSpec, tolerance: ToleranceProfile, opts: JobOptions, host: Host) -> bounds.ToleranceBound:
-    """The straight-line meaning of the tolerance; widening past ρ_max needs ``allow_loosen``."""
-    cname = spec.constraints
-    cset = host.registry.get("constraint", cname)
-    bound = bounds.straight_line_bound(cname, tolerance, spec.constraint_options, dim=spec.demo.dim, constraint_set=cset)
-    top = bound.largest_max
-    above = top is not None and top > spec.rho_max * (1 + 1e-9)
-    if (bound.loosened or above) and not opts.allow_loosen:
-        what = (f"{' and '.join(bound.loosened)} loosens the {cname} tolerance past ρ" if bound.loosened
-                else f"the {cname} tolerance goes past ρ")
-        used = f"largest tolerance used {top:.6g}, ρ_max = {spec.rho_max:g}" if top is not None else f"ρ_max = {spec.rho_max:g}"
-        raise UsageError(f"{what} ({used}); pass --allow-loosen (job file: allow_loosen = true) to accept it, or use factors <= 1")
-    return bound
 
 
 def run(job: Job, host: Host, *, progress: Callable[[str], None] | None = None) -> JobResult:
@@ -351,94 +297,6 @@ def run(job: Job, host: Host, *, progress: Callable[[str], None] | None = None) 
         raise
     host.hook.job_finished(job=job, result=result)
     return result
-
-
-@dataclass(frozen=True, eq=False, slots=True)
-class _Fitted:
-    """One fitted problem: its typed result, the spline, and the rows it was checked against."""
-
-    result: ProblemResult
-    spline: BSpline
-    rows: ConstraintRows
-
-
-def _fit(
-    spec: FitSpec, u: FloatArray, w: FloatArray, tolerance: ToleranceProfile, lam: float, opts: JobOptions, host: Host,
-    say: Callable[[str], None], lap: Callable[[str], None],
-) -> _Fitted:
-    """Constraint rows → solver choice → cone plan → N search → constrained solve → verification, for one problem."""
-    demo, cname = spec.demo, spec.constraints
-    label = "position" if spec.main else spec.problem  # what the messages have always called the demonstration's own axes
-    cset = host.registry.get("constraint", cname)
-    if cset.capabilities.dims is not None and demo.dim not in cset.capabilities.dims:
-        raise UsageError(
-            f"constraint set {cname!r} supports {cset.capabilities.dims}-D data, the {label} has {demo.dim} axes; use box or ball"
-        )
-    rows: ConstraintRows = cset.rows(demo, u, tolerance, spec.constraint_options)
-    if not rows.cones <= cset.capabilities.emits:
-        raise PluginError(f"constraint set {cname!r} emitted cones {sorted(rows.cones)} but declares {sorted(cset.capabilities.emits)}")
-    lap(spec.stage("constraints"))
-    if opts.solver:
-        solver = host.registry.get("solver", opts.solver)
-    else:
-        solver = host.hook.select_solver(cones=rows.cones, solvers=dict(host.registry.solvers), options={"exact": opts.exact, "cones": opts.cones})
-        if solver is None:
-            raise CapabilityError(
-                f"no installed solver takes the {sorted(rows.cones)} cones of {cname!r}"
-                + (" exactly (--exact)" if opts.exact else "")
-                + f"; installed: {', '.join(sorted(host.registry.solvers)) or 'none'}"
-            )
-    # The N search always checks the rows the solve must meet: the exact cones, unless
-    # --cones inscribed replaces them by polytopes for a QP-only backend (an N feasible
-    # for the ball need not be for its polytope).
-    plan = problem.plan_cones(rows.cones, solver.capabilities.cones, cones=opts.cones, facets=opts.facets, exact=opts.exact,
-                              solver=solver.name, source=cname)
-    solver_rows, approximations = plan.apply(problem.shrink(rows.blocks, spec.safety))
-    for note in approximations:
-        say(f"approximation: {note}")
-    n_start = opts.n_start or (max(fit.MIN_N, math.ceil(demo.n / opts.n_ratio)) if opts.n_ratio else fit.MIN_N)
-    say(f"{label}: searching N ({opts.search}) from N = {n_start} against {sum(len(b.samples) for b in rows.blocks)} constrained samples")
-    tried: list[tuple[int, float]] = []
-
-    def searched(n: int, margin: float) -> None:
-        tried.append((n, margin))
-        outputs.update(say, progress.search_fraction(tried), f"{label}: searching N ({opts.search}): {len(tried)} solves, N = {n} "
-                       f"{'feasible' if margin >= 0 else 'infeasible'}")
-
-    found = fit.search_n(u, demo.q, w, solver_rows, n_start=n_start, method=opts.search, progress=searched)  # type: ignore[arg-type]
-    lap(spec.stage("search"))
-    say(f"{label}: N = {found.N} ({found.N + 1} control points) after {found.solves} least-squares solves")
-    scale = float(np.median(tolerance.rho))
-    outputs.update(say, None, f"{label}: solving with {solver.name} at N = {found.N} (λ = {lam:.3g})")
-    constrained = solve.solve_constrained(
-        u, demo.q, w, solver_rows, found.N, lam, solver, scale=scale, options=opts.solver_options, strategy=opts.strategy,
-    )
-    lap(spec.stage("solve"))
-    sol = constrained.solution
-    if sol is not None:
-        say(f"{label}: {solver.name}: {sol.status_text} in {sol.iterations} iterations, {sol.solve_time:.3f} s")
-    outputs.update(say, None, f"{label}: verifying {demo.n} samples")
-    check = verify(constrained.spline, u, demo.t, demo.q, rows.blocks, tolerance=solver.capabilities.accuracy * scale)
-    lap(spec.stage("verify"))
-    say(f"{label}: verified {check.samples_checked} samples: worst margin {check.worst_margin * 1e3:.4f} {spec.margin_unit}")
-    result = ProblemResult(
-        problem=spec.problem,
-        search=Search(method=found.method, N=found.N, n_start=found.tried[0][0], tried=found.tried, solves=found.solves,
-                      coarse_solves=found.coarse_solves, seconds=found.seconds, lam=lam, strategy=constrained.strategy),
-        fit=Fit(
-            J1=constrained.J1, J2=constrained.J2, lam=lam, solver=solver.name, solver_plugin=host.registry.origin.get(("solver", solver.name)),
-            solver_cones=frozenset(solver.capabilities.cones), warm_start=bool(solver.capabilities.warm_start),
-            status=sol.status.value if sol else "not-needed", status_text=sol.status_text if sol else "",
-            iterations=sol.iterations if sol else 0, solve_time=sol.solve_time if sol else 0.0,
-            warm_started=sol.warm_started if sol else False, constraint_rows=constrained.n_constraint_rows,
-            strategy=constrained.strategy, rounds=constrained.rounds, cones=opts.cones, cone_handling=plan.description,
-            approximations=tuple(approximations), notes=constrained.notes, baseline=dict(constrained.baseline),
-        ),
-        verification=check,
-        constraints=Constraints(name=cname, cones=frozenset(rows.cones), rows_per_block={b.label: int(len(b.samples)) for b in rows.blocks},
-                                notes=tuple(rows.notes), meta=dict(rows.meta), safety=spec.safety),
-    )
-    return _Fitted(result=result, spline=constrained.spline, rows=rows)
 
 
 def _check_input(path: Path) -> None:
@@ -516,24 +374,24 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
         demo = dataclasses.replace(demo, emg=None, mvc=None)
     lap("stiffness")
     cname = opts.constraints or ("cylinder" if demo.kind == "cartesian" and demo.dim == 3 else "box")
-    main = _main_spec(demo, opts, cname)
-    tolerance = _tolerance(sig, main, opts, host)
+    main = fitting.axes_spec(demo, opts, cname)
+    tolerance = fitting.tolerance_of(sig, main, opts, host)
     u = fit.sample_parameters(demo.t)
     w = np.ones(demo.n)
     mu = opts.smoothing if opts.smoothing is not None else DEFAULT_SMOOTHING
     lam = opts.lam if opts.lam is not None else smoothing_lambda(mu, float(w.sum()), demo.duration)
     smoothing = Smoothing(lam=lam, mu=smoothing_mu(lam, float(w.sum()), demo.duration), weight_sum=float(w.sum()), duration=demo.duration,
                           source="lambda" if opts.lam is not None else ("smoothing" if opts.smoothing is not None else "default"))
-    bound = _bound(main, tolerance, opts, host)
+    bound = fitting.tolerance_bound(main, tolerance, opts, host)
     share = _program_share(opts, host)
     if share > 0:
         say(f"program exporters: the fit keeps {100 * (1 - share):g} % of every tolerance, their paths get the rest (--program-share)")
-    pos = _fit(main, u, w, _scaled(tolerance, 1.0 - share), lam, opts, host, say, lap)
+    pos = fitting.fit_problem(main, u, w, fitting.scaled(tolerance, 1.0 - share), lam, opts, host, say, lap)
     # Programs are held to the job's exact rows at the full tolerance, against the demonstrated samples.
     exact_rows = pos.rows.blocks if share == 0 else host.registry.get("constraint", cname).rows(
         demo, u, tolerance, opts.constraint_options).blocks
 
-    ori: _Fitted | None = None
+    ori: fitting.Fitted | None = None
     ori_spec: FitSpec | None = None
     otol: ToleranceProfile | None = None
     ori_exact: tuple[ConeBlock, ...] = ()
@@ -541,9 +399,9 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
     q_ref = None
     if demo.quat is not None and opts.orientation:
         rpy, q_ref, info = orientation.local_rpy(demo.quat, demo.t, str(job.input))
-        ori_spec = _orientation_spec(demo, rpy, sig.sigma, opts)
-        otol = _tolerance(sig, ori_spec, opts, host)
-        ori = _fit(ori_spec, u, w, _scaled(otol, 1.0 - share), lam, opts, host, say, lap)
+        ori_spec = fitting.orientation_spec(demo, rpy, sig.sigma, opts)
+        otol = fitting.tolerance_of(sig, ori_spec, opts, host)
+        ori = fitting.fit_problem(ori_spec, u, w, fitting.scaled(otol, 1.0 - share), lam, opts, host, say, lap)
         ori_exact = ori.rows.blocks if share == 0 else host.registry.get("constraint", ori_spec.constraints).rows(
             ori_spec.demo, u, otol, ori_spec.constraint_options).blocks
         ori_info = {**info, "constraints": ori_spec.constraints, "rho_min_rad": ori_spec.rho_min, "rho_max_rad": ori_spec.rho_max}
@@ -582,7 +440,7 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
 
     def refit(factor: float) -> Refit:
         """The job's own fit (N search, constrained solve, verification) with every tolerance scaled by ``factor``."""
-        f = _fit(main, u, w, _scaled(tolerance, factor * (1.0 - share)), lam, opts, host, lambda _m: None, lambda _n: None).result
+        f = fitting.fit_problem(main, u, w, fitting.scaled(tolerance, factor * (1.0 - share)), lam, opts, host, lambda _m: None, lambda _n: None).result
         return Refit(rho_scale=factor, N=f.search.N, J1=f.fit.J1, J2=f.fit.J2, J=f.fit.J, worst_margin=f.verification.worst_margin,
                      solver=f.fit.solver)
 

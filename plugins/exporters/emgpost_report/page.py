@@ -323,7 +323,7 @@ def table_iii(job: JobRecord | None, sensitivity: list[dict[str, Any]] | None) -
     if job is None:
         return "<p>Table III needs the job's record (the costs are in it); this report was written without one.</p>"
     fit, n, b = job.position.fit, job.position.search.N, job.position.fit.baseline
-    cols = [("least squares (λ = 0)", b.get("least_squares_J1"), b.get("least_squares_J2"), b.get("least_squares_J"), n, None),
+    cols: list[tuple[str, Any, Any, Any, Any, Any]] = [("least squares (λ = 0)", b.get("least_squares_J1"), b.get("least_squares_J2"), b.get("least_squares_J"), n, None),
             (f"smoothing (λ = {_num(fit.lam, '{:.3g}')})", b.get("smoothing_J1"), b.get("smoothing_J2"), b.get("smoothing_J"), n, None),
             ("constrained smoothing, ρ = ρ*", fit.J1, fit.J2, fit.J, n, job.position.verification.worst_margin)]
     for s in sensitivity or []:
