@@ -52,6 +52,7 @@ import math  # noqa: E402
 from emgpost import atomic, problem
 from emgpost.app import allocator
 from emgpost.fit import search as fit
+from emgpost.fit import solve  # noqa: E402
 from emgpost.run import pipeline
 from emgpost.run import plugins# noqa: E402
 from emgpost import spline as bs  # noqa: E402
@@ -147,7 +148,7 @@ def bench_demo(duration: float, host: plugins.Host, args: argparse.Namespace) ->
             else:
                 t_lin, lin = None, None
             n = fast.N
-            t_ws, ws = median_time(lambda b=blocks, s=solver: fit.solve_constrained(u, demo.q, w, b, n, lam, s, scale=scale), args.repeat)
+            t_ws, ws = median_time(lambda b=blocks, s=solver: solve.solve_constrained(u, demo.q, w, b, n, lam, s, scale=scale), args.repeat)
             t_ver, check = median_time(lambda r=ws: verify(r.spline, u, demo.t, demo.q, exact, tolerance=1e-7 * scale), args.repeat)
             row: dict[str, Any] = {
                 "duration_s": duration, "samples": demo.n, "lambda": lam, "constraints": cname, "solver": sname,
@@ -160,7 +161,7 @@ def bench_demo(duration: float, host: plugins.Host, args: argparse.Namespace) ->
                 "verified": bool(check.passed), "fit_total_s": t_fast + t_ws + t_ver,
             }
             if duration <= args.full_max:
-                got = in_child(lambda b=blocks, s=solver: _timed_j(lambda: fit.solve_constrained(
+                got = in_child(lambda b=blocks, s=solver: _timed_j(lambda: solve.solve_constrained(
                     u, demo.q, w, b, n, lam, s, scale=scale, strategy="full")), args.full_timeout)
                 if got is None:  # still running at the time limit: the ratio is a lower bound
                     row.update(solve_full_s=None, full_timeout_s=args.full_timeout, speedup_vs_full=args.full_timeout / t_ws)

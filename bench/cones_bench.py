@@ -38,6 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from emgpost import atomic, problem
 from emgpost.app import allocator
 from emgpost.fit import search as fit
+from emgpost.fit import solve  # noqa: E402
 from emgpost.run import plugins# noqa: E402
 from emgpost.testing.synth import experiment1_demo  # noqa: E402
 from emgpost.types import Demonstration, ToleranceProfile  # noqa: E402
@@ -60,7 +61,7 @@ def fit_once(case: dict[str, Any], exact: tuple, blocks: tuple, solver: Any) -> 
     c0, t0 = time.process_time(), time.perf_counter()
     search = fit.search_n(u, demo.q, w, blocks)
     t1 = time.perf_counter()
-    res = fit.solve_constrained(u, demo.q, w, blocks, search.N, case["lam"], solver, scale=scale)
+    res = solve.solve_constrained(u, demo.q, w, blocks, search.N, case["lam"], solver, scale=scale)
     t2 = time.perf_counter()
     check = verify(res.spline, u, demo.t, demo.q, exact, tolerance=solver.capabilities.accuracy * scale)
     t3, c3 = time.perf_counter(), time.process_time()

@@ -463,7 +463,7 @@ def die_with_parent() -> None:
 
 # What a job imports on first use (the CLI and the plugins defer them for start-up): a worker imports them
 # before it says it is ready, so a job's time limit measures the job, not the interpreter's imports.
-WARM_UP = ("emgpost.fit.search", "emgpost.fit.verify", "emgpost.fit.timelaw", "emgpost.fit.metrics", "emgpost.semg.chain", "emgpost.export.program",
+WARM_UP = ("emgpost.fit.search", "emgpost.fit.solve", "emgpost.fit.verify", "emgpost.fit.timelaw", "emgpost.fit.metrics", "emgpost.semg.chain", "emgpost.export.program",
            "scipy.signal", "scipy.interpolate", "scipy.spatial", "clarabel",
            # the report exporter's matplotlib (batch and watch write report.html by default)
            "matplotlib.figure", "matplotlib.backends.backend_agg", "matplotlib.backends.backend_svg", "emgpost_report.page")

@@ -26,7 +26,7 @@ from emgpost.run import outputs, progress
 from emgpost.run.plugins import Host
 from emgpost.semg import stage as stiffness
 from emgpost.spline import BSpline
-from emgpost.types import ConstraintRows, Demonstration, FloatArray, ToleranceProfile
+from emgpost.types import ConeBlock, ConstraintRows, Demonstration, FloatArray, ToleranceProfile
 
 
 def axes_spec(demo: Demonstration, opts: JobOptions, cname: str) -> FitSpec:
@@ -102,6 +102,7 @@ def tolerance_bound(spec: FitSpec, tolerance: ToleranceProfile, opts: JobOptions
 class Fitted:
     """One fitted problem: its typed result, the spline, and the rows it was checked against."""
 
+    spec: FitSpec
     result: ProblemResult
     spline: BSpline
     rows: ConstraintRows
@@ -183,4 +184,16 @@ def fit_problem(
         constraints=Constraints(name=cname, cones=frozenset(rows.cones), rows_per_block={b.label: int(len(b.samples)) for b in rows.blocks},
                                 notes=tuple(rows.notes), meta=dict(rows.meta), safety=spec.safety),
     )
-    return Fitted(result=result, spline=constrained.spline, rows=rows)
+    return Fitted(spec=spec, result=result, spline=constrained.spline, rows=rows)
+
+
+def program_rows(spec: FitSpec, fitted: Fitted, tolerance: ToleranceProfile, u: FloatArray, share: float,
+                 host: Host) -> tuple[ConeBlock, ...]:
+    """What programs are held to: the exact rows at the full ``tolerance``, against the demonstrated samples.
+
+    The fit's own rows when it kept the whole tolerance (no program share), else the constraint set's rows again.
+    """
+    if share == 0:
+        return fitted.rows.blocks
+    cset = host.registry.get("constraint", spec.constraints)
+    return tuple(cset.rows(spec.demo, u, tolerance, spec.constraint_options).blocks)

@@ -90,11 +90,11 @@ Certificates = dict[str, Mapping[str, Any]]
 
 
 def write(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], say: Callable[[str], None],
-          record: Callable[[Certificates], JobRecord] | None = None) -> tuple[tuple[Path, ...], Certificates]:
+          record: Callable[[Certificates], JobRecord] | None = None) -> tuple[Path, ...]:
     """Run every exporter of ``job`` into staging, write the finished ``doc`` as manifest.json, move it all to --out.
 
     ``record(certificates)`` makes the job record for exporters that read the job (they run last, so they see
-    every program certificate). Returns the final paths (manifest.json last) and the certificates.
+    every program certificate). Returns the final paths, manifest.json last.
     """
     out = job.out
     check_out(job)
@@ -133,7 +133,7 @@ def write(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], say: Call
         atomic.write_text(staging / "manifest.json", manifest.dumps(doc))
         check_out(job)  # again: the folder may have changed during the job
         _install(staging, out)
-        return (*finals,), certificates
+        return (*finals,)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
 

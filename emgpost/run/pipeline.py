@@ -40,7 +40,6 @@ from emgpost.job import (
 from emgpost.job import (
     PAPER_LAMBDA as PAPER_LAMBDA,  # re-exported: the tests and the bench name it pipeline.PAPER_LAMBDA
 )
-from emgpost.problem import FitSpec
 from emgpost.results import (
     InputSummary,
     JobRecord,
@@ -54,7 +53,7 @@ from emgpost.run.plugins import Host
 from emgpost.semg import stage as stiffness
 from emgpost.spline import BSpline
 from emgpost.trajectory import TimeLaw, Trajectory
-from emgpost.types import ConeBlock, Demonstration, ToleranceProfile
+from emgpost.types import Demonstration, FloatArray, ToleranceProfile
 
 log = logging.getLogger("emgpost")
 
@@ -387,26 +386,18 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
     if share > 0:
         say(f"program exporters: the fit keeps {100 * (1 - share):g} % of every tolerance, their paths get the rest (--program-share)")
     pos = fitting.fit_problem(main, u, w, fitting.scaled(tolerance, 1.0 - share), lam, opts, host, say, lap)
-    # Programs are held to the job's exact rows at the full tolerance, against the demonstrated samples.
-    exact_rows = pos.rows.blocks if share == 0 else host.registry.get("constraint", cname).rows(
-        demo, u, tolerance, opts.constraint_options).blocks
+    exact_rows = fitting.program_rows(main, pos, tolerance, u, share, host)
 
-    ori: fitting.Fitted | None = None
-    ori_spec: FitSpec | None = None
-    otol: ToleranceProfile | None = None
-    ori_exact: tuple[ConeBlock, ...] = ()
-    ori_info: dict[str, Any] = {"fitted": False}
-    q_ref = None
+    ori: fitting.Fitted | None = None  # the orientation, a problem of its own (its FitSpec)
+    ori_parts: dict[str, Any] = {}  # the trajectory's orientation fields
+    ori_info: dict[str, Any] = {"fitted": False} if demo.quat is None else {"fitted": False, "reason": "--no-orientation"}
     if demo.quat is not None and opts.orientation:
         rpy, q_ref, info = orientation.local_rpy(demo.quat, demo.t, str(job.input))
-        ori_spec = fitting.orientation_spec(demo, rpy, sig.sigma, opts)
-        otol = fitting.tolerance_of(sig, ori_spec, opts, host)
-        ori = fitting.fit_problem(ori_spec, u, w, fitting.scaled(otol, 1.0 - share), lam, opts, host, say, lap)
-        ori_exact = ori.rows.blocks if share == 0 else host.registry.get("constraint", ori_spec.constraints).rows(
-            ori_spec.demo, u, otol, ori_spec.constraint_options).blocks
-        ori_info = {**info, "constraints": ori_spec.constraints, "rho_min_rad": ori_spec.rho_min, "rho_max_rad": ori_spec.rho_max}
-    elif demo.quat is not None:
-        ori_info = {"fitted": False, "reason": "--no-orientation"}
+        ospec = fitting.orientation_spec(demo, rpy, sig.sigma, opts)
+        otol = fitting.tolerance_of(sig, ospec, opts, host)
+        ori = fitting.fit_problem(ospec, u, w, fitting.scaled(otol, 1.0 - share), lam, opts, host, say, lap)
+        ori_info = {**info, "constraints": ospec.constraints, "rho_min_rad": ospec.rho_min, "rho_max_rad": ospec.rho_max}
+        ori_parts = _orientation_parts(ori, otol, q_ref, u, share, host)
 
     law = _time_law(pos.spline, demo, opts)
     if law is not None:
@@ -419,10 +410,8 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
     traj = Trajectory(
         spline=pos.spline, t0=float(demo.t[0]), t1=float(demo.t[0]) + (law.duration if law else demo.duration),
         axes=demo.axes, units=main.units, kind=demo.kind, demo=demo, tolerance=tolerance,
-        u=u, info=info, law=law, orientation=ori.spline if ori else None,
-        q_ref=q_ref if ori else None, orientation_tolerance=otol.rho if ori and otol else None,
-        constraints=exact_rows, safety=opts.safety, orientation_constraints=ori_exact,
-        orientation_target=ori_spec.demo.q if ori and ori_spec else None, program_share=share,
+        u=u, info=info, law=law, constraints=exact_rows, safety=opts.safety, program_share=share,
+        **ori_parts,
         sigma=np.where(sig.known, sig.sigma, np.nan),  # from a column, a topic or the sEMG chain alike
     )
     outputs.update(say, None, "metrics before and after")
@@ -449,9 +438,18 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
                          rho_range=(main.rho_min, main.rho_max), certificates=certificates, notes=notes, refit=refit,
                          manifest=manifest.with_certificates(doc, certificates))
 
-    written, _certificates = outputs.write(job, host, traj, doc, say, record)
+    written = outputs.write(job, host, traj, doc, say, record)
+    stages = {k: v for k, v in doc["timing_s"].items() if k != "total"}  # the total is Timings.total
     return JobResult(input=inp, position=pos.result, orientation=ori.result if ori else None, smoothing=smoothing, metrics=measured,
-                     timings=Timings(stages={k: v for k, v in doc["timing_s"].items() if k != "total"}), outputs=written, trajectory=traj, manifest=doc)
+                     timings=Timings(stages=stages), outputs=written, trajectory=traj, manifest=doc)
+
+
+def _orientation_parts(ori: fitting.Fitted, tolerance: ToleranceProfile, q_ref: FloatArray, u: FloatArray, share: float,
+                       host: Host) -> dict[str, Any]:
+    """The trajectory's orientation fields: the fitted local RPY, its reference, tolerance, target and exact rows."""
+    return {"orientation": ori.spline, "q_ref": q_ref, "orientation_tolerance": tolerance.rho,
+            "orientation_target": ori.spec.demo.q,
+            "orientation_constraints": fitting.program_rows(ori.spec, ori, tolerance, u, share, host)}
 
 
 _jsonable = manifest.jsonable  # emgpost.run.config writes a job's options the way the manifest does
