@@ -252,8 +252,8 @@ def _profile(S: FloatArray, kap: FloatArray, speed: float, A: float) -> FloatArr
     w = cap.tolist()
     ds, kl = np.diff(S).tolist(), kap.tolist()
     m = len(ds)
-    _pass(w, ds, kl, A, zip(range(m), range(1, m + 1), range(m)))  # forward: accelerating
-    _pass(w, ds, kl, A, zip(range(m, 0, -1), range(m - 1, -1, -1), range(m - 1, -1, -1)))  # backward: braking
+    _pass(w, ds, kl, A, zip(range(m), range(1, m + 1), range(m), strict=True))  # forward: accelerating
+    _pass(w, ds, kl, A, zip(range(m, 0, -1), range(m - 1, -1, -1), range(m - 1, -1, -1), strict=True))  # backward: braking
     return np.sqrt(np.maximum(np.array(w), 0.0))
 
 
@@ -288,7 +288,8 @@ def constant_speed(
         at = (V[1:] ** 2 - V[:-1] ** 2) / (2 * ds)
         total = float(tk[-1])
 
-        def arc(tt: FloatArray, tk: FloatArray = tk, V: FloatArray = V, at: FloatArray = at) -> tuple[FloatArray, FloatArray, FloatArray]:
+        def arc(tt: FloatArray, tk: FloatArray = tk, V: FloatArray = V, at: FloatArray = at,
+                dt: FloatArray = dt) -> tuple[FloatArray, FloatArray, FloatArray]:  # this round's plan, bound now
             tt = np.asarray(tt, dtype=np.float64)
             i = np.clip(np.searchsorted(tk, tt, side="right") - 1, 0, len(at) - 1)
             tau = np.clip(tt - tk[i], 0.0, dt[i])
