@@ -187,13 +187,13 @@ def fit_problem(
     return Fitted(spec=spec, result=result, spline=constrained.spline, rows=rows)
 
 
-def program_rows(spec: FitSpec, fitted: Fitted, tolerance: ToleranceProfile, u: FloatArray, share: float,
-                 host: Host) -> tuple[ConeBlock, ...]:
+def program_rows(fitted: Fitted, tolerance: ToleranceProfile, u: FloatArray, share: float, host: Host) -> tuple[ConeBlock, ...]:
     """What programs are held to: the exact rows at the full ``tolerance``, against the demonstrated samples.
 
     The fit's own rows when it kept the whole tolerance (no program share), else the constraint set's rows again.
     """
     if share == 0:
         return fitted.rows.blocks
+    spec = fitted.spec
     cset = host.registry.get("constraint", spec.constraints)
     return tuple(cset.rows(spec.demo, u, tolerance, spec.constraint_options).blocks)

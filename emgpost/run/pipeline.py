@@ -386,7 +386,7 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
     if share > 0:
         say(f"program exporters: the fit keeps {100 * (1 - share):g} % of every tolerance, their paths get the rest (--program-share)")
     pos = fitting.fit_problem(main, u, w, fitting.scaled(tolerance, 1.0 - share), lam, opts, host, say, lap)
-    exact_rows = fitting.program_rows(main, pos, tolerance, u, share, host)
+    exact_rows = fitting.program_rows(pos, tolerance, u, share, host)
 
     ori: fitting.Fitted | None = None  # the orientation, a problem of its own (its FitSpec)
     ori_parts: dict[str, Any] = {}  # the trajectory's orientation fields
@@ -449,7 +449,7 @@ def _orientation_parts(ori: fitting.Fitted, tolerance: ToleranceProfile, q_ref: 
     """The trajectory's orientation fields: the fitted local RPY, its reference, tolerance, target and exact rows."""
     return {"orientation": ori.spline, "q_ref": q_ref, "orientation_tolerance": tolerance.rho,
             "orientation_target": ori.spec.demo.q,
-            "orientation_constraints": fitting.program_rows(ori.spec, ori, tolerance, u, share, host)}
+            "orientation_constraints": fitting.program_rows(ori, tolerance, u, share, host)}
 
 
 _jsonable = manifest.jsonable  # emgpost.run.config writes a job's options the way the manifest does
