@@ -1,16 +1,19 @@
-"""The import walls in pyproject.toml's [tool.importlinter] catch what they promise to catch.
+"""The enforced tooling's configuration (pyproject.toml) checks what it promises to check.
 
-.ci/run runs ``lint-imports`` on the tree at zero broken contracts. These tests prove that a green run means
+.ci/run runs ``lint-imports`` on the tree at zero broken contracts. The wall tests prove that a green run means
 something: each one copies the packages into ``tmp_path``, adds one forbidden import (or one unlisted face module),
 runs the real ``lint-imports`` on the copy and expects it to fail, naming the contract and the offending import.
+The mypy test keeps the face's spelled-out strict flags equal to what ``mypy --strict`` means.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -18,8 +21,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PLUGIN_KINDS = ("readers", "tolerance", "solvers", "exporters")
 LINT_IMPORTS = Path(sys.executable).with_name("lint-imports")
+MYPY = Path(sys.executable).with_name("mypy")
 
-pytestmark = pytest.mark.skipif(
+needs_lint_imports = pytest.mark.skipif(
     not LINT_IMPORTS.exists(), reason="lint-imports is not installed (pip install -e '.[test]')"
 )
 
@@ -94,6 +98,7 @@ VIOLATIONS = {
 }
 
 
+@needs_lint_imports
 @pytest.mark.parametrize("case", sorted(VIOLATIONS))
 def test_one_forbidden_import_breaks_its_contract(tmp_path: Path, case: str) -> None:
     rel, line, contract, chain = VIOLATIONS[case]
@@ -107,6 +112,7 @@ def test_one_forbidden_import_breaks_its_contract(tmp_path: Path, case: str) -> 
     assert chain in done.stdout, done.stdout
 
 
+@needs_lint_imports
 def test_a_new_top_level_module_must_be_given_a_layer(tmp_path: Path) -> None:
     """The layers contract is exhaustive: a module added to the face and not listed in it fails."""
     _copy_tree(tmp_path)
@@ -114,3 +120,20 @@ def test_a_new_top_level_module_must_be_given_a_layer(tmp_path: Path) -> None:
     done = _lint_imports(tmp_path)
     assert done.returncode != 0, done.stdout + done.stderr
     assert "emgpost.newface" in done.stdout, done.stdout
+
+
+@pytest.mark.skipif(not MYPY.exists(), reason="mypy is not installed (pip install -e '.[test]')")
+def test_the_face_override_spells_out_every_strict_flag() -> None:
+    """`strict = true` in an override would make every module strict (mypy issue 11401), so the face lists the flags."""
+    text = subprocess.run([str(MYPY), "--help"], capture_output=True, text=True, timeout=120, check=True).stdout
+    block = re.search(r"--strict\s+Strict mode; enables the following flags:(.*?)\n  --", text, re.S)
+    assert block, "mypy --help no longer describes --strict's flags"
+    # argparse wraps the list at hyphens and spaces: drop the whitespace and the flag names come back whole
+    flags = {f.replace("-", "_") for f in re.findall(r"--([a-z-]+)", re.sub(r"\s+", "", block.group(1)))}
+    assert len(flags) >= 10, flags
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["mypy"]
+    face = next(o for o in config["overrides"] if "emgpost.spline" in o["module"])
+    global_only = {"warn_redundant_casts", "warn_unused_ignores"}
+    assert {f for f in flags - global_only if face.get(f) is not True} == set()
+    assert {f for f in global_only if config.get(f) is not True} == set()
+    assert "strict" not in face and "strict" not in config
