@@ -50,15 +50,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import math  # noqa: E402
 
 from emgpost import atomic, problem
+from emgpost import spline as bs  # noqa: E402
 from emgpost.app import allocator
 from emgpost.fit import search as fit
 from emgpost.fit import solve  # noqa: E402
-from emgpost.run import pipeline
-from emgpost.run import plugins# noqa: E402
-from emgpost import spline as bs  # noqa: E402
+from emgpost.fit.verify import verify  # noqa: E402
+from emgpost.run import (
+    pipeline,
+    plugins,  # noqa: E402
+)
 from emgpost.testing.synth import experiment1_demo  # noqa: E402
 from emgpost.types import ConeBlock, Demonstration, ToleranceProfile  # noqa: E402
-from emgpost.fit.verify import verify  # noqa: E402
 
 
 def median_time(fn: Any, repeat: int) -> tuple[float, Any]:
@@ -90,7 +92,9 @@ def in_child(fn: Any, timeout: float) -> Any:
     return queue.get() if not queue.empty() else None
 
 
-def cvxpy_solve(u: np.ndarray, q: np.ndarray, blocks: tuple[ConeBlock, ...], n: int, lam: float) -> tuple[float, float] | None:
+def cvxpy_solve(
+    u: np.ndarray, q: np.ndarray, blocks: tuple[ConeBlock, ...], n: int, lam: float
+) -> tuple[float, float] | None:
     """The problem as a user would write it in cvxpy (sparse B; exact J2 by 2-point Gauss per span); (seconds, J)."""
     try:
         import cvxpy as cp
@@ -144,45 +148,85 @@ def bench_demo(duration: float, host: plugins.Host, args: argparse.Namespace) ->
                 blocks, _ = problem.inscribe(blocks)
             t_fast, fast = median_time(lambda b=blocks: fit.search_n(u, demo.q, w, b, method="fast"), args.repeat)
             if args.linear_max >= duration:
-                t_lin, lin = median_time(lambda b=blocks: fit.search_n(u, demo.q, w, b, method="linear"), max(1, args.repeat // 2))
+                t_lin, lin = median_time(
+                    lambda b=blocks: fit.search_n(u, demo.q, w, b, method="linear"), max(1, args.repeat // 2)
+                )
             else:
                 t_lin, lin = None, None
             n = fast.N
-            t_ws, ws = median_time(lambda b=blocks, s=solver: solve.solve_constrained(u, demo.q, w, b, n, lam, s, scale=scale), args.repeat)
-            t_ver, check = median_time(lambda r=ws: verify(r.spline, u, demo.t, demo.q, exact, tolerance=1e-7 * scale), args.repeat)
+            t_ws, ws = median_time(
+                lambda b=blocks, s=solver: solve.solve_constrained(u, demo.q, w, b, n, lam, s, scale=scale), args.repeat
+            )
+            t_ver, check = median_time(
+                lambda r=ws: verify(r.spline, u, demo.t, demo.q, exact, tolerance=1e-7 * scale), args.repeat
+            )
             row: dict[str, Any] = {
-                "duration_s": duration, "samples": demo.n, "lambda": lam, "constraints": cname, "solver": sname,
-                "N_fast": fast.N, "solves_fast": fast.solves, "coarse_solves_fast": fast.coarse_solves, "search_fast_s": t_fast,
-                "N_linear": lin.N if lin else None, "solves_linear": lin.solves if lin else None, "search_linear_s": t_lin,
+                "duration_s": duration,
+                "samples": demo.n,
+                "lambda": lam,
+                "constraints": cname,
+                "solver": sname,
+                "N_fast": fast.N,
+                "solves_fast": fast.solves,
+                "coarse_solves_fast": fast.coarse_solves,
+                "search_fast_s": t_fast,
+                "N_linear": lin.N if lin else None,
+                "solves_linear": lin.solves if lin else None,
+                "search_linear_s": t_lin,
                 "N_diff": fast.N - lin.N if lin else None,
-                "solve_ws_s": t_ws, "rounds": len(ws.rounds), "iterations": ws.solution.iterations if ws.solution else 0,
+                "solve_ws_s": t_ws,
+                "rounds": len(ws.rounds),
+                "iterations": ws.solution.iterations if ws.solution else 0,
                 "working_set_samples": int(ws.rounds[-1]["samples"]) if ws.rounds else 0,
-                "verify_s": t_ver, "J1": ws.J1, "J2": ws.J2, "J": ws.J, "worst_margin_m": check.worst_margin,
-                "verified": bool(check.passed), "fit_total_s": t_fast + t_ws + t_ver,
+                "verify_s": t_ver,
+                "J1": ws.J1,
+                "J2": ws.J2,
+                "J": ws.J,
+                "worst_margin_m": check.worst_margin,
+                "verified": bool(check.passed),
+                "fit_total_s": t_fast + t_ws + t_ver,
             }
             if duration <= args.full_max:
-                got = in_child(lambda b=blocks, s=solver: _timed_j(lambda: solve.solve_constrained(
-                    u, demo.q, w, b, n, lam, s, scale=scale, strategy="full")), args.full_timeout)
+                got = in_child(
+                    lambda b=blocks, s=solver: _timed_j(
+                        lambda: solve.solve_constrained(u, demo.q, w, b, n, lam, s, scale=scale, strategy="full")
+                    ),
+                    args.full_timeout,
+                )
                 if got is None:  # still running at the time limit: the ratio is a lower bound
-                    row.update(solve_full_s=None, full_timeout_s=args.full_timeout, speedup_vs_full=args.full_timeout / t_ws)
+                    row.update(
+                        solve_full_s=None, full_timeout_s=args.full_timeout, speedup_vs_full=args.full_timeout / t_ws
+                    )
                 else:
-                    row.update(solve_full_s=got[0], speedup_vs_full=got[0] / t_ws, J_rel_diff=abs(got[1] - ws.J) / got[1])
+                    row.update(
+                        solve_full_s=got[0], speedup_vs_full=got[0] / t_ws, J_rel_diff=abs(got[1] - ws.J) / got[1]
+                    )
             if args.cvxpy_max >= duration and sname == "clarabel":
                 got = in_child(lambda: cvxpy_solve(u, demo.q, shrunk, n, lam), args.full_timeout)
                 if got is not None:
-                    row.update(cvxpy_s=got[0], speedup_vs_cvxpy=got[0] / row["fit_total_s"], J_rel_diff_cvxpy=abs(got[1] - ws.J) / got[1])
+                    row.update(
+                        cvxpy_s=got[0],
+                        speedup_vs_cvxpy=got[0] / row["fit_total_s"],
+                        J_rel_diff_cvxpy=abs(got[1] - ws.J) / got[1],
+                    )
             rows.append(row)
             print(format_row(row), file=sys.stderr, flush=True)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     for r in rows:
         r["peak_rss_mb"] = peak
-    print(f"        peak resident memory of this process ({duration:g} s demo, {', '.join(args.constraints)} on "
-          f"{', '.join(args.solvers)}): {peak:.0f} MB", file=sys.stderr, flush=True)
+    print(
+        f"        peak resident memory of this process ({duration:g} s demo, {', '.join(args.constraints)} on "
+        f"{', '.join(args.solvers)}): {peak:.0f} MB",
+        file=sys.stderr,
+        flush=True,
+    )
     return rows
 
 
-HEADER = (f"{'demo':>6} {'set':<9}{'solver':<10}{'N':>5}{'ΔN':>4}{'search':>8}{'linear':>8}{'solve':>8}{'rnd':>4}{'it':>4}"
-          f"{'verify':>8}{'fit':>8}{'full':>9}{'×full':>7}{'cvxpy':>9}{'×cvx':>6}{'J rel':>9}{'margin µm':>10}")
+HEADER = (
+    f"{'demo':>6} {'set':<9}{'solver':<10}{'N':>5}{'ΔN':>4}{'search':>8}{'linear':>8}{'solve':>8}{'rnd':>4}{'it':>4}"
+    f"{'verify':>8}{'fit':>8}{'full':>9}{'×full':>7}{'cvxpy':>9}{'×cvx':>6}{'J rel':>9}{'margin µm':>10}"
+)
 
 
 def format_row(r: dict[str, Any]) -> str:
@@ -190,21 +234,29 @@ def format_row(r: dict[str, Any]) -> str:
         return f"{x * 1e3:{width}.1f}" if x is not None else " " * (width - 1) + "-"
 
     full = r.get("solve_full_s")
-    ratio = f"{r['speedup_vs_full']:7.1f}" if full is not None else (f">{r['speedup_vs_full']:6.0f}" if "full_timeout_s" in r else "      -")
+    ratio = (
+        f"{r['speedup_vs_full']:7.1f}"
+        if full is not None
+        else (f">{r['speedup_vs_full']:6.0f}" if "full_timeout_s" in r else "      -")
+    )
     cvx = r.get("cvxpy_s")
     cratio = f"{r['speedup_vs_cvxpy']:6.0f}" if cvx is not None else "     -"
     jrel = max([r[k] for k in ("J_rel_diff", "J_rel_diff_cvxpy") if k in r], default=None)
     jrel_s = f"{jrel:9.1e}" if jrel is not None else "        -"
     dn = f"{r['N_diff']:>4}" if r["N_diff"] is not None else "   -"
-    return (f"{r['duration_s']:5.0f}s {r['constraints']:<9}{r['solver']:<10}{r['N_fast']:>5}{dn}"
-            f"{ms(r['search_fast_s'])}{ms(r['search_linear_s'])}{ms(r['solve_ws_s'])}{r['rounds']:>4}{r['iterations']:>4}"
-            f"{ms(r['verify_s'])}{ms(r['fit_total_s'])}{ms(full, 9)}{ratio}{ms(cvx, 9)}{cratio}{jrel_s}"
-            f"{r['worst_margin_m'] * 1e6:10.3f}")
+    return (
+        f"{r['duration_s']:5.0f}s {r['constraints']:<9}{r['solver']:<10}{r['N_fast']:>5}{dn}"
+        f"{ms(r['search_fast_s'])}{ms(r['search_linear_s'])}{ms(r['solve_ws_s'])}{r['rounds']:>4}{r['iterations']:>4}"
+        f"{ms(r['verify_s'])}{ms(r['fit_total_s'])}{ms(full, 9)}{ratio}{ms(cvx, 9)}{cratio}{jrel_s}"
+        f"{r['worst_margin_m'] * 1e6:10.3f}"
+    )
 
 
 def emgpost_command() -> list[str]:
     script = Path(sys.executable).with_name("emgpost")
-    return [str(script)] if script.exists() else [sys.executable, "-c", "from emgpost.app.cli import console; console()"]
+    return (
+        [str(script)] if script.exists() else [sys.executable, "-c", "from emgpost.app.cli import console; console()"]
+    )
 
 
 _MODULES_OF_A_RUN = """
@@ -251,8 +303,12 @@ def _demo_bag(duration: float, folder: Path) -> Path:
 def _timed_run(bag: Path, out: Path, extra: list[str]) -> tuple[float, float, dict[str, float], dict[str, Any]]:
     """One `emgpost run` in a new process: (wall s, peak resident MB of that process, manifest stage times, manifest)."""
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-c", _PEAK, *emgpost_command(), "run", "--quiet", str(bag), "--out", str(out), *extra],
-                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-c", _PEAK, *emgpost_command(), "run", "--quiet", str(bag), "--out", str(out), *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     wall = time.perf_counter() - t0
     if proc.returncode:
         raise RuntimeError(f"emgpost run {bag.name} failed: {proc.stderr[-2000:]}")
@@ -275,8 +331,11 @@ def bench_run(repeat: int, long: float = 0.0, bag: Path | None = None) -> dict[s
         bag = bag or _demo_bag(60.0, Path(tmp))
         args = ["run", "--quiet", str(bag)]
         mods = Path(tmp) / "modules.json"
-        subprocess.run([sys.executable, "-c", _MODULES_OF_A_RUN, str(mods), *args, "--out", str(Path(tmp) / "warm")],
-                       check=True, capture_output=True)
+        subprocess.run(
+            [sys.executable, "-c", _MODULES_OF_A_RUN, str(mods), *args, "--out", str(Path(tmp) / "warm")],
+            check=True,
+            capture_output=True,
+        )
         startup, walls, stages, peaks = [], [], [], []
         for i in range(repeat):
             t0 = time.perf_counter()
@@ -288,11 +347,17 @@ def bench_run(repeat: int, long: float = 0.0, bag: Path | None = None) -> dict[s
             stages.append(stage)
         stage = {k: statistics.median(s[k] for s in stages) for k in stages[0]}
         res: dict[str, Any] = {
-            "wall_s": statistics.median(walls), "startup_imports_s": statistics.median(startup),
-            "beyond_startup_s": statistics.median(walls) - statistics.median(startup), "stages_s": stage,
-            "job_s_min": min(s["total"] for s in stages), "peak_rss_mb": max(peaks), "wall_s_min": min(walls),
+            "wall_s": statistics.median(walls),
+            "startup_imports_s": statistics.median(startup),
+            "beyond_startup_s": statistics.median(walls) - statistics.median(startup),
+            "stages_s": stage,
+            "job_s_min": min(s["total"] for s in stages),
+            "peak_rss_mb": max(peaks),
+            "wall_s_min": min(walls),
             "modules_imported": len(json.loads(mods.read_text())),
-            "samples": 60_001, "emg_channels": 8, "exports": ["spline-json", "samples-csv"],
+            "samples": 60_001,
+            "emg_channels": 8,
+            "exports": ["spline-json", "samples-csv"],
         }
         if long > 0:
             lbag = _demo_bag(long, Path(tmp))
@@ -300,14 +365,26 @@ def bench_run(repeat: int, long: float = 0.0, bag: Path | None = None) -> dict[s
             best = min(runs, key=lambda r: r[2]["total"])
             paper = _timed_run(lbag, Path(tmp) / "long-paper", ["--lambda", "1e-5"])
             res["long"] = {
-                "duration_s": long, "wall_s": min(r[0] for r in runs), "job_s_min": best[2]["total"], "stages_s": best[2],
-                "peak_rss_mb": max(r[1] for r in runs), "N": best[3]["search"]["N"], "lambda": best[3]["smoothing"]["lambda"],
-                "mu_s4": best[3]["smoothing"]["mu_s4"], "ratio_to_60s": best[2]["total"] / res["job_s_min"],
+                "duration_s": long,
+                "wall_s": min(r[0] for r in runs),
+                "job_s_min": best[2]["total"],
+                "stages_s": best[2],
+                "peak_rss_mb": max(r[1] for r in runs),
+                "N": best[3]["search"]["N"],
+                "lambda": best[3]["smoothing"]["lambda"],
+                "mu_s4": best[3]["smoothing"]["mu_s4"],
+                "ratio_to_60s": best[2]["total"] / res["job_s_min"],
                 # the same work without the imports a stage makes on first use (scipy.signal, a solver, …): both runs'
                 # wall time beyond the start-up-and-imports floor
                 "beyond_startup_s": min(r[0] for r in runs) - res["startup_imports_s"],
-                "ratio_beyond_startup": (min(r[0] for r in runs) - res["startup_imports_s"]) / (min(walls) - res["startup_imports_s"]),
-                "paper_lambda": {"wall_s": paper[0], "job_s": paper[2]["total"], "stages_s": paper[2], "peak_rss_mb": paper[1]},
+                "ratio_beyond_startup": (min(r[0] for r in runs) - res["startup_imports_s"])
+                / (min(walls) - res["startup_imports_s"]),
+                "paper_lambda": {
+                    "wall_s": paper[0],
+                    "job_s": paper[2]["total"],
+                    "stages_s": paper[2],
+                    "peak_rss_mb": paper[1],
+                },
             }
         return res
 
@@ -343,10 +420,18 @@ def bench_exporters(repeat: int, bag: Path | None = None) -> dict[str, Any]:
                 times[name] = {"seconds": best}
             except Exception as exc:  # noqa: BLE001 - a missing compiler or library: say so, go on
                 times[name] = {"seconds": None, "error": f"{type(exc).__name__}: {exc}"[:200]}
-            print(f"        exporter {name}: " + (f"{best * 1e3:.0f} ms" if times[name]["seconds"] else times[name]["error"]),
-                  file=sys.stderr, flush=True)
-        return {"exporters": times, "fit_s": fit_s, "job_without_export_s": clock["total"] - clock.get("export", 0.0),
-                "samples": traj.demo.n}
+            print(
+                f"        exporter {name}: "
+                + (f"{best * 1e3:.0f} ms" if times[name]["seconds"] else times[name]["error"]),
+                file=sys.stderr,
+                flush=True,
+            )
+        return {
+            "exporters": times,
+            "fit_s": fit_s,
+            "job_without_export_s": clock["total"] - clock.get("export", 0.0),
+            "samples": traj.demo.n,
+        }
 
 
 def summary(rows: list[dict[str, Any]]) -> list[str]:
@@ -354,30 +439,41 @@ def summary(rows: list[dict[str, Any]]) -> list[str]:
     diffs = [r["N_diff"] for r in rows if r["N_diff"] is not None]
     if diffs:
         nz = [d for d in diffs if d]
-        out.append(f"fast vs linear N search: same N in {len(diffs) - len(nz)} of {len(diffs)} cases; "
-                   f"otherwise fast N is above by {min(nz)}..{max(nz)} (median {statistics.median(nz):g})" if nz
-                   else f"fast vs linear N search: same N in all {len(diffs)} cases")
+        out.append(
+            f"fast vs linear N search: same N in {len(diffs) - len(nz)} of {len(diffs)} cases; "
+            f"otherwise fast N is above by {min(nz)}..{max(nz)} (median {statistics.median(nz):g})"
+            if nz
+            else f"fast vs linear N search: same N in all {len(diffs)} cases"
+        )
     by = {(r["duration_s"], r["constraints"], r["solver"]): r for r in rows}
     durations = sorted({r["duration_s"] for r in rows})
     if 60.0 in durations and len(durations) > 1 and max(durations) > 60.0:
         long = max(durations)
         for (dur, c, s), r in sorted(by.items()):
             if dur == long and (60.0, c, s) in by:
-                out.append(f"{long:g} s / 60 s fit time, {c} on {s}: {r['fit_total_s'] / by[(60.0, c, s)]['fit_total_s']:.1f}x "
-                           f"for {long / 60:g}x the samples")
+                out.append(
+                    f"{long:g} s / 60 s fit time, {c} on {s}: {r['fit_total_s'] / by[(60.0, c, s)]['fit_total_s']:.1f}x "
+                    f"for {long / 60:g}x the samples"
+                )
     timed_out = [r for r in rows if "full_timeout_s" in r]
     for r in timed_out:
-        out.append(f"full formulation of {r['duration_s']:g} s {r['constraints']} on {r['solver']} still running after "
-                   f"{r['full_timeout_s']:g} s: speed-up > {r['speedup_vs_full']:.0f}x")
+        out.append(
+            f"full formulation of {r['duration_s']:g} s {r['constraints']} on {r['solver']} still running after "
+            f"{r['full_timeout_s']:g} s: speed-up > {r['speedup_vs_full']:.0f}x"
+        )
     jr = [r["J_rel_diff"] for r in rows if "J_rel_diff" in r]
     if jr:
-        out.append(f"working set vs full formulation: J within {max(jr):.1e} relative in {len(jr)} cases; "
-                   f"speed-up {min(r['speedup_vs_full'] for r in rows if 'speedup_vs_full' in r):.0f}x.."
-                   f"{max(r['speedup_vs_full'] for r in rows if 'J_rel_diff' in r):.0f}x")
+        out.append(
+            f"working set vs full formulation: J within {max(jr):.1e} relative in {len(jr)} cases; "
+            f"speed-up {min(r['speedup_vs_full'] for r in rows if 'speedup_vs_full' in r):.0f}x.."
+            f"{max(r['speedup_vs_full'] for r in rows if 'J_rel_diff' in r):.0f}x"
+        )
     jc = [r for r in rows if "J_rel_diff_cvxpy" in r]
     if jc:
-        out.append(f"fit vs cvxpy (Clarabel): J within {max(r['J_rel_diff_cvxpy'] for r in jc):.1e} relative; "
-                   f"speed-up {min(r['speedup_vs_cvxpy'] for r in jc):.0f}x..{max(r['speedup_vs_cvxpy'] for r in jc):.0f}x")
+        out.append(
+            f"fit vs cvxpy (Clarabel): J within {max(r['J_rel_diff_cvxpy'] for r in jc):.1e} relative; "
+            f"speed-up {min(r['speedup_vs_cvxpy'] for r in jc):.0f}x..{max(r['speedup_vs_cvxpy'] for r in jc):.0f}x"
+        )
     return out
 
 
@@ -387,20 +483,44 @@ def main() -> None:
     ap.add_argument("--constraints", nargs="+", default=["box", "ball", "cylinder"])
     ap.add_argument("--solvers", nargs="+", default=None)
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--smoothing", type=float, default=pipeline.DEFAULT_SMOOTHING,
-                    help="μ [s⁴]: λ = μ n / T⁴ (default emgpost's: λ = 1e-5 at 60 s, 1 kHz)")
+    ap.add_argument(
+        "--smoothing",
+        type=float,
+        default=pipeline.DEFAULT_SMOOTHING,
+        help="μ [s⁴]: λ = μ n / T⁴ (default emgpost's: λ = 1e-5 at 60 s, 1 kHz)",
+    )
     ap.add_argument("--lam", type=float, default=None, help="a fixed λ on u in [0, 1] instead of --smoothing")
     ap.add_argument("--full-max", type=float, default=60.0, help="run the full formulation up to this duration [s]")
-    ap.add_argument("--linear-max", type=float, default=60.0, help="run the paper's linear N search up to this duration [s]")
-    ap.add_argument("--full-timeout", type=float, default=120.0, help="stop a baseline solve after this long [s] (ratio then a lower bound)")
-    ap.add_argument("--cvxpy-max", type=float, default=60.0, help="run the cvxpy baseline (if installed) up to this duration [s]")
-    ap.add_argument("--no-run", action="store_true", help="skip timing `emgpost run` (60 s, --long-run) and the exporters")
-    ap.add_argument("--long-run", type=float, default=600.0, metavar="S",
-                    help="also time `emgpost run` end to end with default options on an S s demo against the 60 s one (0: skip)")
+    ap.add_argument(
+        "--linear-max", type=float, default=60.0, help="run the paper's linear N search up to this duration [s]"
+    )
+    ap.add_argument(
+        "--full-timeout",
+        type=float,
+        default=120.0,
+        help="stop a baseline solve after this long [s] (ratio then a lower bound)",
+    )
+    ap.add_argument(
+        "--cvxpy-max", type=float, default=60.0, help="run the cvxpy baseline (if installed) up to this duration [s]"
+    )
+    ap.add_argument(
+        "--no-run", action="store_true", help="skip timing `emgpost run` (60 s, --long-run) and the exporters"
+    )
+    ap.add_argument(
+        "--long-run",
+        type=float,
+        default=600.0,
+        metavar="S",
+        help="also time `emgpost run` end to end with default options on an S s demo against the 60 s one (0: skip)",
+    )
     ap.add_argument("--no-exporters", action="store_true", help="skip timing each exporter on the 60 s demo")
     ap.add_argument("--no-fit", action="store_true", help="skip the fit table (demo × constraint set × solver)")
-    ap.add_argument("--no-startup", action="store_true", help="skip the start-up row (bench/startup_bench.py's measure)")
-    ap.add_argument("--no-cones", action="store_true", help="skip the QP-only backends on the tight-rho demo (bench/cones_bench.py)")
+    ap.add_argument(
+        "--no-startup", action="store_true", help="skip the start-up row (bench/startup_bench.py's measure)"
+    )
+    ap.add_argument(
+        "--no-cones", action="store_true", help="skip the QP-only backends on the tight-rho demo (bench/cones_bench.py)"
+    )
     ap.add_argument("--json", type=Path)
     ap.add_argument("--worker", type=float, help=argparse.SUPPRESS)  # one demo, in this process; rows as JSON on stdout
     args = ap.parse_args()
@@ -416,16 +536,20 @@ def main() -> None:
         has_cvxpy = True
     except ImportError:
         has_cvxpy = False
-    print(f"allocator: {'glibc thresholds raised (emgpost.app.allocator)' if tuned else 'system default'}; "
-          f"cvxpy baseline: {'yes' if has_cvxpy else 'not installed (pip install -e .[bench])'}")
+    print(
+        f"allocator: {'glibc thresholds raised (emgpost.app.allocator)' if tuned else 'system default'}; "
+        f"cvxpy baseline: {'yes' if has_cvxpy else 'not installed (pip install -e .[bench])'}"
+    )
     if not args.no_fit:
-        print("times in ms (median); fit = search + solve + verify; full = every sample's rows handed to the same backend;")
+        print(
+            "times in ms (median); fit = search + solve + verify; full = every sample's rows handed to the same backend;"
+        )
         print("cvxpy = the same problem in cvxpy on Clarabel (clarabel rows); ΔN = default N - linear N;")
         print("rnd/it = working-set rounds / solver iterations in all; J1, J2 and peak memory per case are in --json")
         print(HEADER, flush=True)
     rows: list[dict[str, Any]] = []
     base = _strip(_strip(_strip(sys.argv[1:], "--json"), "--constraints"), "--solvers")
-    for d in ([] if args.no_fit else args.durations):
+    for d in [] if args.no_fit else args.durations:
         for c in args.constraints:
             for s in args.solvers:
                 cmd = [sys.executable, __file__, *base, "--constraints", c, "--solvers", s, "--worker", str(d)]
@@ -440,39 +564,57 @@ def main() -> None:
         run = bench_run(max(3, args.repeat // 2 + 1), args.long_run, bag60)
         report["emgpost_run"] = run
         stages = ", ".join(f"{k} {v * 1e3:.0f}" for k, v in run["stages_s"].items() if k != "total")
-        print(f"emgpost run, 60 s MCAP with 8-channel raw EMG, default options (-> spline JSON + CSV): {run['wall_s']:.2f} s wall, "
-              f"{run['startup_imports_s']:.2f} s start-up and imports, {run['beyond_startup_s']:.2f} s beyond; "
-              f"job {run['job_s_min']:.2f} s (min), peak {run['peak_rss_mb']:.0f} MB")
+        print(
+            f"emgpost run, 60 s MCAP with 8-channel raw EMG, default options (-> spline JSON + CSV): {run['wall_s']:.2f} s wall, "
+            f"{run['startup_imports_s']:.2f} s start-up and imports, {run['beyond_startup_s']:.2f} s beyond; "
+            f"job {run['job_s_min']:.2f} s (min), peak {run['peak_rss_mb']:.0f} MB"
+        )
         print(f"  stages (ms, median): {stages}; total {run['stages_s']['total'] * 1e3:.0f}")
         if "long" in run:
             lg, pp = run["long"], run["long"]["paper_lambda"]
             stages = ", ".join(f"{k} {v * 1e3:.0f}" for k, v in lg["stages_s"].items() if k != "total")
-            print(f"emgpost run, {lg['duration_s']:g} s MCAP with raw EMG, default options (μ = {lg['mu_s4']:.3g} s⁴: "
-                  f"λ = {lg['lambda']:.3g}, N = {lg['N']}): job {lg['job_s_min']:.2f} s = {lg['ratio_to_60s']:.1f}x the 60 s job "
-                  f"(target < 10x) for {lg['duration_s'] / 60:g}x the samples; {lg['wall_s']:.2f} s wall; "
-                  f"peak {lg['peak_rss_mb']:.0f} MB (target < 500 MB; 60 s: {run['peak_rss_mb']:.0f} MB)")
+            print(
+                f"emgpost run, {lg['duration_s']:g} s MCAP with raw EMG, default options (μ = {lg['mu_s4']:.3g} s⁴: "
+                f"λ = {lg['lambda']:.3g}, N = {lg['N']}): job {lg['job_s_min']:.2f} s = {lg['ratio_to_60s']:.1f}x the 60 s job "
+                f"(target < 10x) for {lg['duration_s'] / 60:g}x the samples; {lg['wall_s']:.2f} s wall; "
+                f"peak {lg['peak_rss_mb']:.0f} MB (target < 500 MB; 60 s: {run['peak_rss_mb']:.0f} MB)"
+            )
             print(f"  stages (ms, best run): {stages}")
-            print(f"  wall beyond start-up and imports (both runs' lazy imports taken out): {lg['beyond_startup_s']:.2f} s "
-                  f"against {run['wall_s_min'] - run['startup_imports_s']:.2f} s at 60 s (best walls): "
-                  f"{lg['ratio_beyond_startup']:.1f}x")
-            print(f"  baseline, same demo with the paper's fixed λ = 1e-5 (the old default): job {pp['job_s']:.2f} s "
-                  f"(solve {pp['stages_s']['solve']:.2f} s against {lg['stages_s']['solve']:.2f} s), peak {pp['peak_rss_mb']:.0f} MB")
+            print(
+                f"  wall beyond start-up and imports (both runs' lazy imports taken out): {lg['beyond_startup_s']:.2f} s "
+                f"against {run['wall_s_min'] - run['startup_imports_s']:.2f} s at 60 s (best walls): "
+                f"{lg['ratio_beyond_startup']:.1f}x"
+            )
+            print(
+                f"  baseline, same demo with the paper's fixed λ = 1e-5 (the old default): job {pp['job_s']:.2f} s "
+                f"(solve {pp['stages_s']['solve']:.2f} s against {lg['stages_s']['solve']:.2f} s), peak {pp['peak_rss_mb']:.0f} MB"
+            )
     if not (args.no_exporters or args.no_run):
         ex = bench_exporters(max(1, args.repeat // 2), bag60)
         report["exporters_60s"] = ex
-        print(f"each exporter's export on the 60 s demo ({ex['samples']} samples; fitted once with program share 0.1; "
-              f"best of {max(1, args.repeat // 2)}, cold), beside the same job's fit {ex['fit_s'] * 1e3:.0f} ms "
-              f"and its time without exporters {ex['job_without_export_s'] * 1e3:.0f} ms:")
+        print(
+            f"each exporter's export on the 60 s demo ({ex['samples']} samples; fitted once with program share 0.1; "
+            f"best of {max(1, args.repeat // 2)}, cold), beside the same job's fit {ex['fit_s'] * 1e3:.0f} ms "
+            f"and its time without exporters {ex['job_without_export_s'] * 1e3:.0f} ms:"
+        )
         for name, e in ex["exporters"].items():
-            print(f"  {name:<16}" + (f"{e['seconds'] * 1e3:8.0f} ms  {e['seconds'] / ex['fit_s']:6.1f}x the fit"
-                                    if e["seconds"] is not None else f"  not run: {e['error']}"))
+            print(
+                f"  {name:<16}"
+                + (
+                    f"{e['seconds'] * 1e3:8.0f} ms  {e['seconds'] / ex['fit_s']:6.1f}x the fit"
+                    if e["seconds"] is not None
+                    else f"  not run: {e['error']}"
+                )
+            )
     if not args.no_startup:
         from startup_bench import measure_startup
 
         best = measure_startup(max(3, args.repeat), Path(__file__).resolve().parents[1])
         report["startup_s"] = best
-        print("start-up (best wall of interleaved rounds), beside its baseline `python -c \"import numpy, scipy.sparse, "
-              f"scipy.linalg, click, pluggy\"` {best['floor'] * 1e3:.0f} ms (target within 1.3x):")
+        print(
+            'start-up (best wall of interleaved rounds), beside its baseline `python -c "import numpy, scipy.sparse, '
+            f'scipy.linalg, click, pluggy"` {best["floor"] * 1e3:.0f} ms (target within 1.3x):'
+        )
         for name, v in best.items():
             if name != "floor":
                 print(f"  emgpost {name:<14}{v * 1e3:8.0f} ms  {v / best['floor']:5.2f}x the floor")

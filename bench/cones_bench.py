@@ -35,25 +35,32 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench import in_child  # noqa: E402 - bench/bench.py's: fn() in a forked child, killed past a timeout
 from emgpost import atomic, problem
 from emgpost.app import allocator
 from emgpost.fit import search as fit
 from emgpost.fit import solve  # noqa: E402
-from emgpost.run import plugins# noqa: E402
+from emgpost.fit.verify import verify  # noqa: E402
+from emgpost.run import plugins  # noqa: E402
 from emgpost.testing.synth import experiment1_demo  # noqa: E402
 from emgpost.types import Demonstration, ToleranceProfile  # noqa: E402
-from emgpost.fit.verify import verify  # noqa: E402
-
-from bench import in_child  # noqa: E402 - bench/bench.py's: fn() in a forked child, killed past a timeout
 
 
-def demo_case(host: plugins.Host, rho_min: float, rho_max: float, smoothing: float, duration: float = 60.0) -> dict[str, Any]:
+def demo_case(
+    host: plugins.Host, rho_min: float, rho_max: float, smoothing: float, duration: float = 60.0
+) -> dict[str, Any]:
     synth = experiment1_demo(duration=duration, rate=1000.0, seed=11)
     demo = Demonstration(t=synth.t, q=synth.q, axes=("x", "y", "z"), sigma=synth.sigma)
     u, w = fit.sample_parameters(demo.t), np.ones(demo.n)
     rho = host.registry.mappers["linear"].map(demo.sigma, rho_min, rho_max, {})
-    return {"demo": demo, "u": u, "w": w, "tol": ToleranceProfile(rho=rho), "scale": float(np.median(rho)),
-            "lam": smoothing * demo.n / demo.duration**3}
+    return {
+        "demo": demo,
+        "u": u,
+        "w": w,
+        "tol": ToleranceProfile(rho=rho),
+        "scale": float(np.median(rho)),
+        "lam": smoothing * demo.n / demo.duration**3,
+    }
 
 
 def fit_once(case: dict[str, Any], exact: tuple, blocks: tuple, solver: Any) -> dict[str, Any]:
@@ -65,10 +72,19 @@ def fit_once(case: dict[str, Any], exact: tuple, blocks: tuple, solver: Any) -> 
     t2 = time.perf_counter()
     check = verify(res.spline, u, demo.t, demo.q, exact, tolerance=solver.capabilities.accuracy * scale)
     t3, c3 = time.perf_counter(), time.process_time()
-    return {"N": search.N, "J": res.J, "search_s": t1 - t0, "solve_s": t2 - t1, "verify_s": t3 - t2, "fit_s": t3 - t0,
-            "fit_cpu_s": c3 - c0,
-            "rounds": len(res.rounds), "rows_last_round": int(res.rounds[-1]["rows"]) if res.rounds else 0,
-            "verified": bool(check.passed), "worst_margin_m": check.worst_margin}
+    return {
+        "N": search.N,
+        "J": res.J,
+        "search_s": t1 - t0,
+        "solve_s": t2 - t1,
+        "verify_s": t3 - t2,
+        "fit_s": t3 - t0,
+        "fit_cpu_s": c3 - c0,
+        "rounds": len(res.rounds),
+        "rows_last_round": int(res.rounds[-1]["rows"]) if res.rounds else 0,
+        "verified": bool(check.passed),
+        "worst_margin_m": check.worst_margin,
+    }
 
 
 def best_of(fn: Any, repeat: int) -> dict[str, Any]:
@@ -84,10 +100,16 @@ def best_of(fn: Any, repeat: int) -> dict[str, Any]:
 
 def tight_rows(host: plugins.Host, args: argparse.Namespace) -> list[dict[str, Any]]:
     case = demo_case(host, 0.0025, 0.0125, args.smoothing, args.duration)
-    print(f"tight-rho demo: {args.duration:g} s at 1 kHz ({case['demo'].n} samples), rho 2.5-12.5 mm, mu = {args.smoothing:g} s^3 "
-          f"(lambda = {case['lam']:.3g}); fit = search + solve + verify, ms, minimum of {args.repeat}", flush=True)
-    print(f"{'set':<9}{'solver':<10}{'cones':<10}{'N':>6}{'J':>14}{'J rel':>10}{'search':>9}{'solve':>9}{'verify':>8}"
-          f"{'fit':>9}{'x clar':>8}{'rnd':>5}{'margin um':>10}", flush=True)
+    print(
+        f"tight-rho demo: {args.duration:g} s at 1 kHz ({case['demo'].n} samples), rho 2.5-12.5 mm, mu = {args.smoothing:g} s^3 "
+        f"(lambda = {case['lam']:.3g}); fit = search + solve + verify, ms, minimum of {args.repeat}",
+        flush=True,
+    )
+    print(
+        f"{'set':<9}{'solver':<10}{'cones':<10}{'N':>6}{'J':>14}{'J rel':>10}{'search':>9}{'solve':>9}{'verify':>8}"
+        f"{'fit':>9}{'x clar':>8}{'rnd':>5}{'margin um':>10}",
+        flush=True,
+    )
     out = []
     for cname in args.constraints:
         exact = host.registry.constraint_sets[cname].rows(case["demo"], case["u"], case["tol"], {}).blocks
@@ -95,8 +117,13 @@ def tight_rows(host: plugins.Host, args: argparse.Namespace) -> list[dict[str, A
         ref = None
         for sname in args.solvers:
             solver = host.registry.solvers[sname]
-            row = {"demo": "60 s tight rho", "constraints": cname, "solver": sname, "cones": "exact",
-                   **best_of(lambda s=solver: fit_once(case, exact, shrunk, s), args.repeat)}
+            row = {
+                "demo": "60 s tight rho",
+                "constraints": cname,
+                "solver": sname,
+                "cones": "exact",
+                **best_of(lambda s=solver: fit_once(case, exact, shrunk, s), args.repeat),
+            }
             ref = ref or row
             row["J_rel_vs_clarabel"] = (row["J"] - ref["J"]) / ref["J"]
             row["time_vs_clarabel"] = row["fit_s"] / ref["fit_s"]
@@ -119,10 +146,16 @@ def tight_rows(host: plugins.Host, args: argparse.Namespace) -> list[dict[str, A
 
 def fit_time_rows(host: plugins.Host, args: argparse.Namespace) -> list[dict[str, Any]]:
     case = demo_case(host, 0.005, 0.025, args.smoothing, args.duration)
-    print(f"\n{args.duration:g} s demo, rho 5-25 mm (bench/bench.py's): fit = search + solve + verify, ms, minimum of "
-          f"{args.fit_repeat} runs taken round-robin over every set and backend (so a burst of load hits them alike); "
-          f"target for cylinder <= 100 ms", flush=True)
-    print(f"{'set':<9}{'solver':<10}{'N':>6}{'search':>9}{'solve':>9}{'verify':>8}{'fit':>9}{'fit cpu':>9}{'rnd':>5}", flush=True)
+    print(
+        f"\n{args.duration:g} s demo, rho 5-25 mm (bench/bench.py's): fit = search + solve + verify, ms, minimum of "
+        f"{args.fit_repeat} runs taken round-robin over every set and backend (so a burst of load hits them alike); "
+        f"target for cylinder <= 100 ms",
+        flush=True,
+    )
+    print(
+        f"{'set':<9}{'solver':<10}{'N':>6}{'search':>9}{'solve':>9}{'verify':>8}{'fit':>9}{'fit cpu':>9}{'rnd':>5}",
+        flush=True,
+    )
     combos = []
     for cname in args.fit_constraints:
         exact = host.registry.constraint_sets[cname].rows(case["demo"], case["u"], case["tol"], {}).blocks
@@ -139,8 +172,11 @@ def fit_time_rows(host: plugins.Host, args: argparse.Namespace) -> list[dict[str
         for k in ("search_s", "solve_s", "verify_s", "fit_s", "fit_cpu_s"):
             row[k] = min(r[k] for r in rs)
         out.append(row)
-        print(f"{cname:<9}{sname:<10}{row['N']:>6}{ms(row['search_s'])}{ms(row['solve_s'])}{ms(row['verify_s'], 8)}"
-              f"{ms(row['fit_s'])}{ms(row['fit_cpu_s'])}{row['rounds']:>5}", flush=True)
+        print(
+            f"{cname:<9}{sname:<10}{row['N']:>6}{ms(row['search_s'])}{ms(row['solve_s'])}{ms(row['verify_s'], 8)}"
+            f"{ms(row['fit_s'])}{ms(row['fit_cpu_s'])}{row['rounds']:>5}",
+            flush=True,
+        )
     return out
 
 
@@ -150,12 +186,16 @@ def ms(x: float | None, width: int = 9) -> str:
 
 def fmt(r: dict[str, Any]) -> str:
     if "timed_out_s" in r:
-        return (f"{r['constraints']:<9}{r['solver']:<10}{r['cones']:<10}{'-':>6}{'-':>14}{'-':>10}{'':>9}{'':>9}{'':>8}"
-                f"{'>' + format(r['fit_s'] * 1e3, '.0f'):>9}{'>' + format(r['time_vs_clarabel'], '.0f'):>8}  (stopped)")
+        return (
+            f"{r['constraints']:<9}{r['solver']:<10}{r['cones']:<10}{'-':>6}{'-':>14}{'-':>10}{'':>9}{'':>9}{'':>8}"
+            f"{'>' + format(r['fit_s'] * 1e3, '.0f'):>9}{'>' + format(r['time_vs_clarabel'], '.0f'):>8}  (stopped)"
+        )
     jrel = f"{r['J_rel_vs_clarabel']:10.1e}"
-    return (f"{r['constraints']:<9}{r['solver']:<10}{r['cones']:<10}{r['N']:>6}{r['J']:14.8g}{jrel}{ms(r['search_s'])}"
-            f"{ms(r['solve_s'])}{ms(r['verify_s'], 8)}{ms(r['fit_s'])}{r['time_vs_clarabel']:8.2f}{r['rounds']:>5}"
-            f"{r['worst_margin_m'] * 1e6:10.3f}")
+    return (
+        f"{r['constraints']:<9}{r['solver']:<10}{r['cones']:<10}{r['N']:>6}{r['J']:14.8g}{jrel}{ms(r['search_s'])}"
+        f"{ms(r['solve_s'])}{ms(r['verify_s'], 8)}{ms(r['fit_s'])}{r['time_vs_clarabel']:8.2f}{r['rounds']:>5}"
+        f"{r['worst_margin_m'] * 1e6:10.3f}"
+    )
 
 
 def summary(tight: list[dict[str, Any]], fits: list[dict[str, Any]], duration: float) -> list[str]:
@@ -163,21 +203,37 @@ def summary(tight: list[dict[str, Any]], fits: list[dict[str, Any]], duration: f
     for r in tight:
         if r["cones"] == "exact" and r["solver"] != "clarabel":
             ref = next(x for x in tight if x["constraints"] == r["constraints"] and x["solver"] == "clarabel")
-            base = next((x for x in tight if x["constraints"] == r["constraints"] and x["solver"] == r["solver"]
-                         and x["cones"] == "inscribed"), None)
-            b = ("" if base is None else
-                 f"; inscribed baseline N {base.get('N', '-')}, {'>' if 'timed_out_s' in base else ''}{base['fit_s']:.2f} s "
-                 f"(baseline / exact time {'>' if 'timed_out_s' in base else ''}{base['exact_speedup']:.2f})")
-            lines.append(f"tight {r['constraints']} on {r['solver']}: N {r['N']} (clarabel {ref['N']}), J rel "
-                         f"{r['J_rel_vs_clarabel']:.1e}, time {r['time_vs_clarabel']:.2f}x clarabel's{b}")
+            base = next(
+                (
+                    x
+                    for x in tight
+                    if x["constraints"] == r["constraints"] and x["solver"] == r["solver"] and x["cones"] == "inscribed"
+                ),
+                None,
+            )
+            b = (
+                ""
+                if base is None
+                else f"; inscribed baseline N {base.get('N', '-')}, {'>' if 'timed_out_s' in base else ''}{base['fit_s']:.2f} s "
+                f"(baseline / exact time {'>' if 'timed_out_s' in base else ''}{base['exact_speedup']:.2f})"
+            )
+            lines.append(
+                f"tight {r['constraints']} on {r['solver']}: N {r['N']} (clarabel {ref['N']}), J rel "
+                f"{r['J_rel_vs_clarabel']:.1e}, time {r['time_vs_clarabel']:.2f}x clarabel's{b}"
+            )
     cyl = [r for r in fits if r["constraints"] == "cylinder"]
     if cyl:
-        lines.append(f"cylinder fit at {duration:g} s: " + ", ".join(
-            f"{r['solver']} {r['fit_s'] * 1e3:.0f} ms ({r['fit_cpu_s'] * 1e3:.0f} ms CPU)" for r in cyl) + " (target <= 100 ms)")
+        lines.append(
+            f"cylinder fit at {duration:g} s: "
+            + ", ".join(f"{r['solver']} {r['fit_s'] * 1e3:.0f} ms ({r['fit_cpu_s'] * 1e3:.0f} ms CPU)" for r in cyl)
+            + " (target <= 100 ms)"
+        )
         for cname in ("box", "ball"):
             other = {r["solver"]: r for r in fits if r["constraints"] == cname}
             if other:
-                lines.append(f"  same run, {cname}: " + ", ".join(f"{n} {r['fit_s'] * 1e3:.0f} ms" for n, r in other.items()))
+                lines.append(
+                    f"  same run, {cname}: " + ", ".join(f"{n} {r['fit_s'] * 1e3:.0f} ms" for n, r in other.items())
+                )
     return lines
 
 
@@ -186,13 +242,19 @@ def main() -> None:
     ap.add_argument("--constraints", nargs="+", default=["ball", "cylinder"])
     ap.add_argument("--fit-constraints", nargs="+", default=["box", "ball", "cylinder"])
     ap.add_argument("--solvers", nargs="+", default=None, help="default: every installed backend, clarabel first")
-    ap.add_argument("--duration", type=float, default=60.0, help="demo length [s] (the figures of issue 15 are at 60 s)")
+    ap.add_argument(
+        "--duration", type=float, default=60.0, help="demo length [s] (the figures of issue 15 are at 60 s)"
+    )
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--fit-repeat", type=int, default=7)
     ap.add_argument("--smoothing", type=float, default=3.6e-5, help="mu [s^3]: lambda = mu n / T^3 (bench/bench.py's)")
-    ap.add_argument("--baseline-timeout", type=float, default=300.0, help="stop an inscribed-polytope baseline after this long [s]")
+    ap.add_argument(
+        "--baseline-timeout", type=float, default=300.0, help="stop an inscribed-polytope baseline after this long [s]"
+    )
     ap.add_argument("--no-fit-times", action="store_true")
-    ap.add_argument("--no-tight", action="store_true", help="only the fit times (e.g. to time an older checkout the same way)")
+    ap.add_argument(
+        "--no-tight", action="store_true", help="only the fit times (e.g. to time an older checkout the same way)"
+    )
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
     tuned = allocator.tune()

@@ -28,21 +28,33 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from emgpost import atomic
-from emgpost.run import pipeline
-from emgpost.run import plugins# noqa: E402
 from emgpost.errors import ExportError  # noqa: E402
 from emgpost.export import program  # noqa: E402
+from emgpost.run import (
+    pipeline,
+    plugins,  # noqa: E402
+)
 from emgpost.testing.synth import experiment1_demo, write_csv  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-EXPORTS = [("krl", {"motion": "spl"}), ("krl", {"motion": "lin"}), ("rapid", {}), ("urscript", {}), ("urscript-servoj", {})]
+EXPORTS = [
+    ("krl", {"motion": "spl"}),
+    ("krl", {"motion": "lin"}),
+    ("rapid", {}),
+    ("urscript", {}),
+    ("urscript-servoj", {}),
+]
 
 
 def demos(durations: list[float], tmp: Path) -> list[tuple[str, Path, dict[str, Any]]]:
-    out: list[tuple[str, Path, dict[str, Any]]] = [("bundled example (20 s, 100 Hz)", ROOT / "fixtures" / "demo_small.csv", {})]
+    out: list[tuple[str, Path, dict[str, Any]]] = [
+        ("bundled example (20 s, 100 Hz)", ROOT / "fixtures" / "demo_small.csv", {})
+    ]
     tight = tmp / "tight20.csv"
     write_csv(experiment1_demo(duration=20.0, rate=100.0, seed=11), tight)
-    out.append(("20 s 100 Hz, rho 2.5-12.5 mm, ball", tight, {"constraints": "ball", "rho_min": 0.0025, "rho_max": 0.0125}))
+    out.append(
+        ("20 s 100 Hz, rho 2.5-12.5 mm, ball", tight, {"constraints": "ball", "rho_min": 0.0025, "rho_max": 0.0125})
+    )
     for d in durations:
         p = tmp / f"demo{int(d)}.csv"
         write_csv(experiment1_demo(duration=d, rate=1000.0, seed=3), p)
@@ -53,12 +65,22 @@ def demos(durations: list[float], tmp: Path) -> list[tuple[str, Path, dict[str, 
 def bench(label: str, path: Path, extra: dict[str, Any], share: float, host: plugins.Host) -> dict[str, Any]:
     opts = pipeline.JobOptions(exporters=("krl",), program_share=share, **extra)
     t0 = time.perf_counter()
-    res = pipeline.run(pipeline.Job(input=path, out=Path(tempfile.mkdtemp()) / "o", options=opts), host, progress=lambda _m: None)
+    res = pipeline.run(
+        pipeline.Job(input=path, out=Path(tempfile.mkdtemp()) / "o", options=opts), host, progress=lambda _m: None
+    )
     fit_s = time.perf_counter() - t0
     traj = res.trajectory
-    row: dict[str, Any] = {"demo": label, "share": share, "N": res.manifest["search"]["N"], "J": res.manifest["cost"]["J"],
-                           "J1": res.manifest["cost"]["J1"], "J2": res.manifest["cost"]["J2"], "samples": traj.demo.n,
-                           "job_s": fit_s, "exporters": {}}
+    row: dict[str, Any] = {
+        "demo": label,
+        "share": share,
+        "N": res.manifest["search"]["N"],
+        "J": res.manifest["cost"]["J"],
+        "J1": res.manifest["cost"]["J1"],
+        "J2": res.manifest["cost"]["J2"],
+        "samples": traj.demo.n,
+        "job_s": fit_s,
+        "exporters": {},
+    }
     program._PLANS.clear()
     for name, o in EXPORTS:
         key = name + ("-" + o["motion"] if "motion" in o else "")
@@ -99,9 +121,13 @@ def main() -> None:
                     if "refused" in e:
                         cells.append(f"{k}: refused")
                     else:
-                        cells.append(f"{k}: {e['kept']} pts, worst {e['worst_margin_m'] * 1e3:.4f} mm, "
-                                     f"{e['cold s']:.3f} s cold / {e['in a job s']:.3f} s in a job")
-                print(f"{label} | beta {share:g} | N {r['N']} J {r['J']:.6g} (J1 {r['J1']:.4g} J2 {r['J2']:.4g}) | job {r['job_s']:.2f} s")
+                        cells.append(
+                            f"{k}: {e['kept']} pts, worst {e['worst_margin_m'] * 1e3:.4f} mm, "
+                            f"{e['cold s']:.3f} s cold / {e['in a job s']:.3f} s in a job"
+                        )
+                print(
+                    f"{label} | beta {share:g} | N {r['N']} J {r['J']:.6g} (J1 {r['J1']:.4g} J2 {r['J2']:.4g}) | job {r['job_s']:.2f} s"
+                )
                 for c in cells:
                     print(f"    {c}")
                 sys.stdout.flush()

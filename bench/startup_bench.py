@@ -54,7 +54,9 @@ def _env() -> dict[str, str]:
 def emgpost_command() -> list[str]:
     """The console script beside this interpreter (as users run it), else the same entry point by -c."""
     script = Path(sys.executable).with_name("emgpost")
-    return [str(script)] if script.exists() else [sys.executable, "-c", "from emgpost.app.cli import console; console()"]
+    return (
+        [str(script)] if script.exists() else [sys.executable, "-c", "from emgpost.app.cli import console; console()"]
+    )
 
 
 CPU: dict[str, float] = {}  # best CPU time (user + sys) of each command, beside the wall time
@@ -93,11 +95,23 @@ def write_demo(folder: Path) -> tuple[Path, int]:
 
 def imports_beyond_floor(cmd_args: list[str], cwd: Path, top: int) -> list[tuple[float, str]]:
     """(self ms, module) of what ``emgpost ARGS`` imports beyond the floor, the costliest ``top``."""
-    floor_mods = subprocess.run([sys.executable, "-c", f"import sys; {FLOOR}; print('\\n'.join(sys.modules))"],
-                                cwd=cwd, env=_env(), capture_output=True, text=True, check=True).stdout.split()
+    floor_mods = subprocess.run(
+        [sys.executable, "-c", f"import sys; {FLOOR}; print('\\n'.join(sys.modules))"],
+        cwd=cwd,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
     code = "import sys\nfrom emgpost.app.cli import main\nsys.exit(main(sys.argv[1:]))"
-    proc = subprocess.run([sys.executable, "-X", "importtime", "-c", code, *cmd_args], cwd=cwd, env=_env(),
-                          capture_output=True, text=True, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-X", "importtime", "-c", code, *cmd_args],
+        cwd=cwd,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     rows = []
     for line in proc.stderr.splitlines():
         m = re.match(r"import time:\s+(\d+) \|\s+(\d+) \|\s*(\S+)", line)
@@ -140,8 +154,10 @@ def main(argv: list[str] | None = None) -> int:
     emg = emgpost_command()
     with tempfile.TemporaryDirectory(prefix="emgpost-startup-") as tmp_s:
         tmp = Path(tmp_s)  # every child runs here, outside the repository
-        say(f"emgpost start-up bench ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}); python {platform.python_version()}, "
-            f"{os.cpu_count()} CPUs, load average {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
+        say(
+            f"emgpost start-up bench ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}); python {platform.python_version()}, "
+            f"{os.cpu_count()} CPUs, load average {', '.join(f'{v:.2f}' for v in os.getloadavg())}"
+        )
         say(f"command: {' '.join(emg)}; best of {args.repeat} rounds, wall time of a new process each")
         floor_cmd = [sys.executable, "-c", FLOOR]
         best = measure_startup(args.repeat, tmp)
@@ -154,13 +170,17 @@ def main(argv: list[str] | None = None) -> int:
             r = best[name] / floor
             ok &= r <= TARGET_RATIO
             verdict = f"≤ {TARGET_RATIO} {'met' if r <= TARGET_RATIO else 'MISSED'}"
-            say(f"{'emgpost ' + name:<22}{best[name]:>8.3f}{r:>8.2f}  {verdict:<14}{CPU[name]:>8.3f}{CPU[name] / CPU['floor']:>8.2f}")
+            say(
+                f"{'emgpost ' + name:<22}{best[name]:>8.3f}{r:>8.2f}  {verdict:<14}{CPU[name]:>8.3f}{CPU[name] / CPU['floor']:>8.2f}"
+            )
 
         say()
         t0 = time.perf_counter()
         demo, n = write_demo(tmp)
-        say(f"emgpost run on the 60 s MCAP demo ({n} poses at 1 kHz, 8-channel sEMG + MVC at 1 kHz, no σ topic; "
-            f"written in {time.perf_counter() - t0:.1f} s), spline-json + samples-csv, best of {args.run_repeat}")
+        say(
+            f"emgpost run on the 60 s MCAP demo ({n} poses at 1 kHz, 8-channel sEMG + MVC at 1 kHz, no σ topic; "
+            f"written in {time.perf_counter() - t0:.1f} s), spline-json + samples-csv, best of {args.run_repeat}"
+        )
         run_args = ["run", "--quiet", str(demo), "--export", "spline-json,samples-csv"]
         wall([*emg, *run_args, "--out", str(tmp / "warm")], tmp)
         runs = []
@@ -174,31 +194,45 @@ def main(argv: list[str] | None = None) -> int:
         floor_run = min(floor, min(r[1] for r in runs))
         beyond = w - floor_run
         ok &= beyond <= TARGET_RUN_BEYOND_S
-        say(f"  wall {w:.3f} s (CPU {CPU['run']:.3f} s), floor {floor_run:.3f} s, beyond the floor {beyond:.3f} s "
-            f"(target ≤ {TARGET_RUN_BEYOND_S} s: {'met' if beyond <= TARGET_RUN_BEYOND_S else 'MISSED'}); N = {big_n}")
+        say(
+            f"  wall {w:.3f} s (CPU {CPU['run']:.3f} s), floor {floor_run:.3f} s, beyond the floor {beyond:.3f} s "
+            f"(target ≤ {TARGET_RUN_BEYOND_S} s: {'met' if beyond <= TARGET_RUN_BEYOND_S else 'MISSED'}); N = {big_n}"
+        )
         staged = stages.get("total", sum(v for k, v in stages.items() if k != "total"))
         say("  stages (manifest timing_s, the fastest run):")
         for k, v in stages.items():
             if k != "total":
                 say(f"    {k:<22}{v * 1e3:>8.1f} ms")
         say(f"    {'total of the stages':<22}{staged * 1e3:>8.1f} ms")
-        say(f"    {'outside the stages':<22}{(w - staged) * 1e3:>8.1f} ms  (interpreter, imports, plugins, option checks, "
-            f"staging swap); beyond the floor {(w - staged - floor_run) * 1e3:.1f} ms")
+        say(
+            f"    {'outside the stages':<22}{(w - staged) * 1e3:>8.1f} ms  (interpreter, imports, plugins, option checks, "
+            f"staging swap); beyond the floor {(w - staged - floor_run) * 1e3:.1f} ms"
+        )
 
         sig, flo, csv = float("inf"), float("inf"), float("inf")
         for i in range(args.run_repeat):  # interleaved with the floor, as above
             flo = min(flo, wall(floor_cmd, tmp))
             sig = min(sig, wall([sys.executable, "-c", f"{FLOOR}; import scipy.signal"], tmp))
-            csv = min(csv, wall([*emg, "run", "--quiet", str(ROOT / "fixtures" / "demo_small.csv"),
-                                 "--out", str(tmp / f"csv{i}")], tmp))
-        say(f"  of which importing scipy.signal (the sEMG chain, inside 'stiffness'): {sig - flo:.3f} s beyond the floor "
+            csv = min(
+                csv,
+                wall(
+                    [*emg, "run", "--quiet", str(ROOT / "fixtures" / "demo_small.csv"), "--out", str(tmp / f"csv{i}")],
+                    tmp,
+                ),
+            )
+        say(
+            f"  of which importing scipy.signal (the sEMG chain, inside 'stiffness'): {sig - flo:.3f} s beyond the floor "
             f"(floor {flo:.3f} s, floor + import scipy.signal {sig:.3f} s); for scale, the bundled 20 s CSV with σ "
-            f"(no sEMG chain, no scipy.signal): wall {csv:.3f} s, {csv - flo:.3f} s beyond the floor")
+            f"(no sEMG chain, no scipy.signal): wall {csv:.3f} s, {csv - flo:.3f} s beyond the floor"
+        )
 
         say()
         say("modules imported beyond the floor (self ms, -X importtime, one run; noisy):")
-        for name, a in (("--help", ["--help"]), ("plugins", ["plugins"]),
-                        ("run", [*run_args, "--out", str(tmp / "imports")])):
+        for name, a in (
+            ("--help", ["--help"]),
+            ("plugins", ["plugins"]),
+            ("run", [*run_args, "--out", str(tmp / "imports")]),
+        ):
             rows = imports_beyond_floor(a, tmp, top=0)
             head = ", ".join(f"{m} {ms:.1f}" for ms, m in rows[:8])
             say(f"  {name}: {len(rows)} modules, {sum(ms for ms, _ in rows):.0f} ms; costliest: {head}")

@@ -42,12 +42,16 @@ class ToleranceBound:
     description: str  # one line, e.g. "ball: straight-line deviation ≤ ρ"
     bound: FloatArray | None = None  # (n,) bound on ||e_j|| in units of q; None: unknown
     factor: float | None = None  # the largest bound_j / ρ_j (√2 for the default cylinder); None: unknown
-    largest: dict[str, float] = field(default_factory=dict)  # largest tolerance used per part after scales, e.g. {"epsilon": .., "delta": ..}
+    largest: dict[str, float] = field(
+        default_factory=dict
+    )  # largest tolerance used per part after scales, e.g. {"epsilon": .., "delta": ..}
     loosened: tuple[str, ...] = ()  # settings that widen a part past ρ, e.g. ("epsilon_scale = 1.5",)
 
     def __post_init__(self) -> None:
         freeze(self, "bound")
-        if self.bound is not None and (self.bound.ndim != 1 or not np.all(np.isfinite(self.bound)) or np.any(self.bound <= 0)):
+        if self.bound is not None and (
+            self.bound.ndim != 1 or not np.all(np.isfinite(self.bound)) or np.any(self.bound <= 0)
+        ):
             raise ValueError("a straight-line bound must be (n,) finite and > 0")
 
     @property
@@ -68,8 +72,12 @@ class ToleranceBound:
     def as_dict(self) -> dict[str, Any]:
         """For the manifest."""
         return {
-            "meaning": self.description, "straight_line_bound_max_m": self.bound_max, "straight_line_factor": self.factor,
-            "largest_tolerance_used_m": self.largest_max, "largest_tolerance_used": dict(self.largest), "loosened": list(self.loosened),
+            "meaning": self.description,
+            "straight_line_bound_max_m": self.bound_max,
+            "straight_line_factor": self.factor,
+            "largest_tolerance_used_m": self.largest_max,
+            "largest_tolerance_used": dict(self.largest),
+            "loosened": list(self.loosened),
         }
 
 
@@ -88,8 +96,13 @@ def _ratio(num: FloatArray, rho: FloatArray) -> float:
 def ball_bound(tolerance: ToleranceProfile, name: str = "ball") -> ToleranceBound:
     """A ball of radius ρ: the straight-line bound is ρ itself."""
     rho = np.asarray(tolerance.rho)
-    return ToleranceBound(name=name, description=f"{name}: straight-line deviation ≤ ρ", bound=rho, factor=1.0,
-                          largest={"rho": float(rho.max())})
+    return ToleranceBound(
+        name=name,
+        description=f"{name}: straight-line deviation ≤ ρ",
+        bound=rho,
+        factor=1.0,
+        largest={"rho": float(rho.max())},
+    )
 
 
 def box_bound(tolerance: ToleranceProfile, dim: int, name: str = "box") -> ToleranceBound:
@@ -101,24 +114,33 @@ def box_bound(tolerance: ToleranceProfile, dim: int, name: str = "box") -> Toler
     scale = axis / rho[:, None]
     const = bool(np.allclose(scale, scale[:1], rtol=1e-9, atol=0)) if len(rho) else True
     if const and np.allclose(scale[:1], 1.0, rtol=1e-12, atol=0):
-        desc = (f"{name}: |e| ≤ ρ on each of the {dim} axes (per axis, not a distance); "
-                f"straight-line deviation ≤ ρ·√{dim} = {_num(factor)} ρ")
+        desc = (
+            f"{name}: |e| ≤ ρ on each of the {dim} axes (per axis, not a distance); "
+            f"straight-line deviation ≤ ρ·√{dim} = {_num(factor)} ρ"
+        )
     elif const:
         s = scale[0] if len(rho) else np.ones(dim)
-        desc = (f"{name}: |e_k| ≤ ρ × ({', '.join(_num(v) for v in s)}) per axis (axis_scale); "
-                f"straight-line deviation ≤ ρ·‖axis_scale‖ = {_num(factor)} ρ")
+        desc = (
+            f"{name}: |e_k| ≤ ρ × ({', '.join(_num(v) for v in s)}) per axis (axis_scale); "
+            f"straight-line deviation ≤ ρ·‖axis_scale‖ = {_num(factor)} ρ"
+        )
     else:
-        desc = (f"{name}: |e_k| ≤ ρ_k per axis (per-sample half-widths); straight-line deviation ≤ ‖ρ_axis‖ "
-                f"≤ {_num(factor)} ρ")
+        desc = (
+            f"{name}: |e_k| ≤ ρ_k per axis (per-sample half-widths); straight-line deviation ≤ ‖ρ_axis‖ "
+            f"≤ {_num(factor)} ρ"
+        )
     loosened: tuple[str, ...] = ()
     top = float(np.max(scale)) if len(rho) else 1.0
     if top > 1 + 1e-12:
         loosened = (f"--axis-scale (axis_scale) factor {_num(top)} > 1",)
-    return ToleranceBound(name=name, description=desc, bound=bound, factor=factor, largest={"axis": float(axis.max())}, loosened=loosened)
+    return ToleranceBound(
+        name=name, description=desc, bound=bound, factor=factor, largest={"axis": float(axis.max())}, loosened=loosened
+    )
 
 
-def cylinder_bound(tolerance: ToleranceProfile, epsilon_scale: float = 1.0, delta_scale: float = 1.0,
-                   name: str = "cylinder") -> ToleranceBound:
+def cylinder_bound(
+    tolerance: ToleranceProfile, epsilon_scale: float = 1.0, delta_scale: float = 1.0, name: str = "cylinder"
+) -> ToleranceBound:
     """Axial |t·e| ≤ ε = epsilon_scale·ρ, radial ≤ δ = delta_scale·ρ: ||e|| ≤ √(ε² + δ²).
 
     Where the hand holds still the cylinder plugin uses a ball of radius
@@ -130,20 +152,40 @@ def cylinder_bound(tolerance: ToleranceProfile, epsilon_scale: float = 1.0, delt
     bound = np.hypot(eps, delta)
     factor = math.hypot(epsilon_scale, delta_scale)
     stop = min(epsilon_scale, delta_scale)
-    desc = (f"{name}: axial ε = {_times_rho(epsilon_scale)}, radial δ = {_times_rho(delta_scale)}; "
-            f"straight-line deviation ≤ √(ε²+δ²) = {_num(factor)} ρ (≤ min(ε, δ) = {_times_rho(stop)} where the hand holds still)")
-    loosened = tuple(f"constraint option {k} = {_num(v)} > 1" for k, v in (("epsilon_scale", epsilon_scale), ("delta_scale", delta_scale)) if v > 1)
-    return ToleranceBound(name=name, description=desc, bound=bound, factor=factor,
-                          largest={"epsilon": float(eps.max()), "delta": float(delta.max())}, loosened=loosened)
+    desc = (
+        f"{name}: axial ε = {_times_rho(epsilon_scale)}, radial δ = {_times_rho(delta_scale)}; "
+        f"straight-line deviation ≤ √(ε²+δ²) = {_num(factor)} ρ (≤ min(ε, δ) = {_times_rho(stop)} where the hand holds still)"
+    )
+    loosened = tuple(
+        f"constraint option {k} = {_num(v)} > 1"
+        for k, v in (("epsilon_scale", epsilon_scale), ("delta_scale", delta_scale))
+        if v > 1
+    )
+    return ToleranceBound(
+        name=name,
+        description=desc,
+        bound=bound,
+        factor=factor,
+        largest={"epsilon": float(eps.max()), "delta": float(delta.max())},
+        loosened=loosened,
+    )
 
 
 def unknown_bound(name: str) -> ToleranceBound:
     """A set that does not describe its straight-line bound."""
-    return ToleranceBound(name=name, description=f"{name}: straight-line bound unknown (the constraint set does not state one)")
+    return ToleranceBound(
+        name=name, description=f"{name}: straight-line bound unknown (the constraint set does not state one)"
+    )
 
 
-def straight_line_bound(name: str, tolerance: ToleranceProfile, options: Mapping[str, Any] | None = None, *, dim: int,
-                        constraint_set: Any = None) -> ToleranceBound:
+def straight_line_bound(
+    name: str,
+    tolerance: ToleranceProfile,
+    options: Mapping[str, Any] | None = None,
+    *,
+    dim: int,
+    constraint_set: Any = None,
+) -> ToleranceBound:
     """The straight-line bound of constraint set ``name`` for this tolerance profile and these options.
 
     With ``constraint_set`` given, its ``straight_line_bound`` method answers
@@ -160,11 +202,17 @@ def straight_line_bound(name: str, tolerance: ToleranceProfile, options: Mapping
         except EmgpostError:
             raise
         except Exception as exc:
-            raise PluginError(f"constraint set {name!r}: straight_line_bound failed: {type(exc).__name__}: {exc}") from exc
+            raise PluginError(
+                f"constraint set {name!r}: straight_line_bound failed: {type(exc).__name__}: {exc}"
+            ) from exc
         if not isinstance(got, ToleranceBound):
-            raise PluginError(f"constraint set {name!r}: straight_line_bound returned {type(got).__name__}, not a ToleranceBound")
+            raise PluginError(
+                f"constraint set {name!r}: straight_line_bound returned {type(got).__name__}, not a ToleranceBound"
+            )
         if got.bound is not None and got.bound.shape != tolerance.rho.shape:
-            raise PluginError(f"constraint set {name!r}: straight_line_bound gave {got.bound.shape} bounds for {tolerance.rho.shape} samples")
+            raise PluginError(
+                f"constraint set {name!r}: straight_line_bound gave {got.bound.shape} bounds for {tolerance.rho.shape} samples"
+            )
         return got
     if name == "box":
         return box_bound(tolerance, dim)

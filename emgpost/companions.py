@@ -58,7 +58,9 @@ def option_file(path: Path, given: object, key: str, *, must_exist: bool = True)
         )
     resolved = p.resolve()
     if must_exist and not resolved.is_file():
-        raise InputError(f"{path}: the {key.upper() if key == 'mvc' else key} file {p} given with --reader-option {key}= does not exist")
+        raise InputError(
+            f"{path}: the {key.upper() if key == 'mvc' else key} file {p} given with --reader-option {key}= does not exist"
+        )
     return resolved
 
 
@@ -77,8 +79,10 @@ def read_emg_file(path: Path, scale: float, what: str) -> EmgStream:
     chans = emg_columns(header)
     if "t" not in header or not chans:
         lacks = " and ".join(w for w, miss in (("t [s]", "t" not in header), ("emg0..emgK [mV]", not chans)) if miss)
-        raise InputError(f"{path}, line {header_at + 1}: {what} file needs columns t [s] and emg0..emgK [mV]; "
-                         f"its first non-comment line ({len(header)} field(s)) has no {lacks} column")
+        raise InputError(
+            f"{path}, line {header_at + 1}: {what} file needs columns t [s] and emg0..emgK [mV]; "
+            f"its first non-comment line ({len(header)} field(s)) has no {lacks} column"
+        )
     table = read_table(path, lines, header, header_at, ["t", *chans], empty_ok=tuple(chans), quote=False)
     if len(table) < 2:
         raise InputError(f"{path}: {len(table)} data row(s) of {what}; expected a recording")

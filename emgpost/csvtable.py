@@ -39,7 +39,9 @@ class Table:
                 r = int(np.argmax(bad))
                 total = sum(int(np.count_nonzero(~np.isfinite(c))) for n, c in self.columns.items() if n not in nan_ok)
                 if not self.quote:
-                    raise InputError(f"{self.path}, line {self.line_no[r]}, column {name!r}: a non-finite value; remove or repair that row")
+                    raise InputError(
+                        f"{self.path}, line {self.line_no[r]}, column {name!r}: a non-finite value; remove or repair that row"
+                    )
                 raise InputError(
                     f"{self.path}, line {self.line_no[r]}, column {name!r}: value is {col[r]} "
                     f"({total} non-finite value(s) in all); remove or repair those rows"
@@ -53,8 +55,10 @@ class Table:
             k = int(np.argmax(dt <= 0))
             what = "duplicated" if dt[k] == 0 else "decreasing"
             if not self.quote:
-                raise InputError(f"{self.path}, line {self.line_no[k + 1]}: {what} timestamp after line {self.line_no[k]}; "
-                                 "timestamps must strictly increase")
+                raise InputError(
+                    f"{self.path}, line {self.line_no[k + 1]}: {what} timestamp after line {self.line_no[k]}; "
+                    "timestamps must strictly increase"
+                )
             raise InputError(
                 f"{self.path}, line {self.line_no[k + 1]}: {what} timestamp t = {float(t[k + 1])} after "
                 f"t = {float(t[k])} on line {self.line_no[k]}; timestamps must strictly increase"
@@ -84,8 +88,15 @@ def read_header(path: Path, expected: str, quote: bool = True) -> tuple[list[str
     return lines, header, header_at
 
 
-def read_table(path: Path, lines: list[str], header: list[str], header_at: int, used: list[str],
-               empty_ok: tuple[str, ...] = (), quote: bool = True) -> Table:
+def read_table(
+    path: Path,
+    lines: list[str],
+    header: list[str],
+    header_at: int,
+    used: list[str],
+    empty_ok: tuple[str, ...] = (),
+    quote: bool = True,
+) -> Table:
     """Parse the columns ``used`` (which must all be in ``header``); others may hold anything.
 
     An empty field of a column in ``empty_ok`` reads as NaN (a missing value); elsewhere it is an error.
@@ -103,7 +114,9 @@ def read_table(path: Path, lines: list[str], header: list[str], header_at: int, 
     try:
         if all(ln.count(",") == width - 1 for _, ln in body):
             table = np.loadtxt(io.StringIO("\n".join(ln for _, ln in body)), delimiter=",", ndmin=2, usecols=idx)
-            return Table(path, header, header_at + 1, {u: table[:, k].copy() for k, u in enumerate(used)}, line_no, quote)
+            return Table(
+                path, header, header_at + 1, {u: table[:, k].copy() for k, u in enumerate(used)}, line_no, quote
+            )
     except ValueError:
         pass
     # Slow path: say exactly where the file is wrong, or read empty fields of ``empty_ok`` columns as NaN.

@@ -60,12 +60,15 @@ def quat_mul(a: FloatArray, b: FloatArray) -> FloatArray:
     """Hamilton product a ⊗ b for (..., 4) arrays in (x, y, z, w)."""
     ax, ay, az, aw = np.moveaxis(np.asarray(a), -1, 0)
     bx, by, bz, bw = np.moveaxis(np.asarray(b), -1, 0)
-    return np.stack([
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    ], axis=-1)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=-1,
+    )
 
 
 def quat_conj(q: FloatArray) -> FloatArray:
@@ -88,12 +91,15 @@ def rpy_to_quat(rpy: FloatArray) -> FloatArray:
     """Unit quaternions (x, y, z, w) of ZYX roll-pitch-yaw angles [rad]."""
     r, p, y = np.moveaxis(np.asarray(rpy, dtype=np.float64), -1, 0)
     cr, sr, cp, sp, cy, sy = np.cos(r / 2), np.sin(r / 2), np.cos(p / 2), np.sin(p / 2), np.cos(y / 2), np.sin(y / 2)
-    return np.stack([
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    ], axis=-1)
+    return np.stack(
+        [
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy,
+        ],
+        axis=-1,
+    )
 
 
 def local_rpy(quat: FloatArray, t: FloatArray, where: str) -> tuple[FloatArray, FloatArray, dict[str, object]]:

@@ -68,8 +68,16 @@ def unknown_intervals(t: FloatArray, reason: np.ndarray) -> list[dict[str, Any]]
         j = i
         while j + 1 < n and reason[j + 1] == reason[i]:
             j += 1
-        out.append({"start_s": float(t[i]), "end_s": float(t[j]), "start_sample": i, "end_sample": j,
-                    "samples": j - i + 1, "reason": str(reason[i])})
+        out.append(
+            {
+                "start_s": float(t[i]),
+                "end_s": float(t[j]),
+                "start_sample": i,
+                "end_sample": j,
+                "samples": j - i + 1,
+                "reason": str(reason[i]),
+            }
+        )
         i = j + 1
     return out
 
@@ -82,16 +90,26 @@ def interval_notes(intervals: list[dict[str, Any]], what: str) -> list[str]:
         if not runs:
             continue
         k = sum(iv["samples"] for iv in runs)
-        where = ", ".join((f"{_fmt_t(iv['start_s'])}–{_fmt_t(iv['end_s'])} s" if iv["samples"] > 1 else f"{_fmt_t(iv['start_s'])} s")
-                          for iv in runs[:8])
+        where = ", ".join(
+            (f"{_fmt_t(iv['start_s'])}–{_fmt_t(iv['end_s'])} s" if iv["samples"] > 1 else f"{_fmt_t(iv['start_s'])} s")
+            for iv in runs[:8]
+        )
         more = f" and {len(runs) - 8} more" if len(runs) > 8 else ""
-        notes.append(f"σ unknown at {k} pose sample(s) ({where}{more}): {REASONS[code]} ({what}); "
-                     "treated as unknown, tolerance ρ_min there")
+        notes.append(
+            f"σ unknown at {k} pose sample(s) ({where}{more}): {REASONS[code]} ({what}); "
+            "treated as unknown, tolerance ρ_min there"
+        )
     return notes
 
 
-def sigma_on_pose_clock(t: FloatArray, values: FloatArray, ts: FloatArray | None = None, *,
-                        bridge_s: float = SIGMA_BRIDGE_S, what: str = "sigma") -> SigmaOnClock:
+def sigma_on_pose_clock(
+    t: FloatArray,
+    values: FloatArray,
+    ts: FloatArray | None = None,
+    *,
+    bridge_s: float = SIGMA_BRIDGE_S,
+    what: str = "sigma",
+) -> SigmaOnClock:
     """σ at the pose times ``t`` from σ ``values`` at times ``ts`` (``None``: one value per pose sample).
 
     Linear between two σ samples at most ``bridge_s`` apart; unknown (NaN,
@@ -152,9 +170,11 @@ def sigma_on_pose_clock(t: FloatArray, values: FloatArray, ts: FloatArray | None
     intervals = unknown_intervals(t, reason)
     notes: list[str] = []
     if m > 1 and float(np.median(np.diff(ts))) > bridge_s:
-        notes.append(f"the {what} is sampled every {float(np.median(np.diff(ts))):.3f} s (median), more sparsely than "
-                     f"the {bridge_s:g} s bridge, so σ is unknown between its samples; set the reader option "
-                     "sigma_bridge=SECONDS if interpolating over that spacing is right")
+        notes.append(
+            f"the {what} is sampled every {float(np.median(np.diff(ts))):.3f} s (median), more sparsely than "
+            f"the {bridge_s:g} s bridge, so σ is unknown between its samples; set the reader option "
+            "sigma_bridge=SECONDS if interpolating over that spacing is right"
+        )
     if bridged:
         notes.append(f"{bridged} short gap(s) of the {what} (≤ {bridge_s:g} s bridge) interpolated over")
     return SigmaOnClock(sigma=sigma, intervals=intervals, notes=notes, bridged_gaps=bridged, bridge_s=bridge_s)
@@ -162,6 +182,10 @@ def sigma_on_pose_clock(t: FloatArray, values: FloatArray, ts: FloatArray | None
 
 def reader_meta(sig: SigmaOnClock, source: str) -> dict[str, Any]:
     """What a reader puts into ``Demonstration.meta["sigma"]`` so :func:`compute` reports the unknown intervals."""
-    return {"source": source, "bridge_s": sig.bridge_s, "bridged_gaps": sig.bridged_gaps,
-            "unknown_intervals": sig.intervals,
-            "notes": list(sig.notes)}
+    return {
+        "source": source,
+        "bridge_s": sig.bridge_s,
+        "bridged_gaps": sig.bridged_gaps,
+        "unknown_intervals": sig.intervals,
+        "notes": list(sig.notes),
+    }

@@ -190,7 +190,9 @@ class BSpline:
         spline: BSpline = self
         for _ in range(order):
             if spline.degree == 0:
-                return BSpline(knots=spline.knots[1:-1], coef=np.zeros((spline.n_ctrl - 1, self.coef.shape[1])), degree=0)
+                return BSpline(
+                    knots=spline.knots[1:-1], coef=np.zeros((spline.n_ctrl - 1, self.coef.shape[1])), degree=0
+                )
             d = derivative_operator(spline.knots, spline.degree)
             spline = BSpline(knots=spline.knots[1:-1], coef=d @ spline.coef, degree=spline.degree - 1)
         return spline

@@ -31,13 +31,45 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 __all__ = [
-    "IDENTIFIER", "RESERVED", "Names", "axis_names", "c_comment", "c_string", "csv_cell", "csv_comment", "identifier",
-    "is_identifier", "krl_comment", "printable", "rapid_comment", "rapid_string", "urscript_comment",
+    "IDENTIFIER",
+    "RESERVED",
+    "Names",
+    "axis_names",
+    "c_comment",
+    "c_string",
+    "csv_cell",
+    "csv_comment",
+    "identifier",
+    "is_identifier",
+    "krl_comment",
+    "printable",
+    "rapid_comment",
+    "rapid_string",
+    "urscript_comment",
 ]
 
-_ASCII = str.maketrans({"ρ": "rho", "ε": "eps", "δ": "delta", "σ": "sigma", "β": "beta", "λ": "lambda", "μ": "mu",
-                        "√": "sqrt", "≤": "<=", "≥": ">=", "²": "^2", "·": "*", "×": "x", "°": " deg", "–": "-", "—": "-",
-                        "…": "...", "µ": "u"})
+_ASCII = str.maketrans(
+    {
+        "ρ": "rho",
+        "ε": "eps",
+        "δ": "delta",
+        "σ": "sigma",
+        "β": "beta",
+        "λ": "lambda",
+        "μ": "mu",
+        "√": "sqrt",
+        "≤": "<=",
+        "≥": ">=",
+        "²": "^2",
+        "·": "*",
+        "×": "x",
+        "°": " deg",
+        "–": "-",
+        "—": "-",
+        "…": "...",
+        "µ": "u",
+    }
+)
 
 
 def printable(text: object, max_len: int | None = None) -> str:
@@ -66,6 +98,7 @@ def _strip_all(text: str, tokens: Iterable[str]) -> str:
 
 # ------------------------------------------------------------------ C
 
+
 def c_comment(text: object) -> str:
     """Text for inside a C block comment: printable, without ``*/`` or ``/*`` whatever the input."""
     return _strip_all(printable(text), ("*/", "/*"))
@@ -82,6 +115,7 @@ def c_string(text: object) -> str:
 
 
 # ------------------------------------------------------------------ robot languages (comments run to the end of the line)
+
 
 def krl_comment(text: object) -> str:
     """A KRL comment line ``; text``."""
@@ -106,6 +140,7 @@ def urscript_comment(text: object, indent: str = "") -> str:
 
 # ------------------------------------------------------------------ CSV
 
+
 def csv_comment(text: object) -> str:
     """A CSV preamble line ``# text`` (the readers skip ``#`` lines)."""
     return "# " + printable(text)
@@ -124,37 +159,53 @@ def csv_cell(text: object) -> str:
 
 IDENTIFIER = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 
+
 def _words(text: str, *, fold: bool) -> frozenset[str]:
     return frozenset(w.lower() if fold else w for w in text.split())
 
 
 RESERVED: Mapping[str, frozenset[str]] = {
     # KRL is case-insensitive; the words the language reserves and the names the emgpost programs use
-    "krl": _words((
-        "AND ANIN ANOUT AXIS B_AND B_EXOR B_NOT B_OR BAS BOOL BRAKE C_DIS C_ORI C_PTP C_SPL C_VEL CASE CAST_FROM CAST_TO "
-        "CHAR CIRC CIRC_REL CONST CONTINUE DECL DEF DEFAULT DEFDAT DEFFCT DELAY DIGIN DISTANCE DO E6AXIS E6POS ELSE END "
-        "ENDDAT ENDFCT ENDFOR ENDIF ENDLOOP ENDSPLINE ENDSWITCH ENDWHILE ENUM EXIT EXOR EXT EXTFCT FALSE FOR FRAME GLOBAL "
-        "GOTO HALT IF IMPORT INT INTERRUPT IS LIN LIN_REL LOOP MAXIMUM MINIMUM NOT OR POS PRIO PTP PTP_REL PUBLIC PULSE "
-        "REAL REPEAT RESUME RETURN SCIRC SEC SIGNAL SLIN SPL SPLINE SPTP STEP STRUC SWITCH THEN TO TRIGGER TRUE UNTIL "
-        "WAIT WHEN WHILE"), fold=True),
+    "krl": _words(
+        (
+            "AND ANIN ANOUT AXIS B_AND B_EXOR B_NOT B_OR BAS BOOL BRAKE C_DIS C_ORI C_PTP C_SPL C_VEL CASE CAST_FROM CAST_TO "
+            "CHAR CIRC CIRC_REL CONST CONTINUE DECL DEF DEFAULT DEFDAT DEFFCT DELAY DIGIN DISTANCE DO E6AXIS E6POS ELSE END "
+            "ENDDAT ENDFCT ENDFOR ENDIF ENDLOOP ENDSPLINE ENDSWITCH ENDWHILE ENUM EXIT EXOR EXT EXTFCT FALSE FOR FRAME GLOBAL "
+            "GOTO HALT IF IMPORT INT INTERRUPT IS LIN LIN_REL LOOP MAXIMUM MINIMUM NOT OR POS PRIO PTP PTP_REL PUBLIC PULSE "
+            "REAL REPEAT RESUME RETURN SCIRC SEC SIGNAL SLIN SPL SPLINE SPTP STEP STRUC SWITCH THEN TO TRIGGER TRUE UNTIL "
+            "WAIT WHEN WHILE"
+        ),
+        fold=True,
+    ),
     # RAPID is case-insensitive too
-    "rapid": _words((
-        "ALIAS AND BACKWARD CASE CONNECT CONST DEFAULT DIV DO ELSE ELSEIF ENDFOR ENDFUNC ENDIF ENDMODULE ENDPROC ENDRECORD "
-        "ENDTEST ENDTRAP ENDWHILE ERROR EXIT FALSE FOR FROM FUNC GOTO IF INOUT LOCAL MOD MODULE NOSTEPIN NOT NOVIEW OR "
-        "PERS PROC RAISE READONLY RECORD RETRY RETURN STEP SYSMODULE TEST THEN TO TRAP TRUE TRYNEXT UNDO VAR VIEWONLY "
-        "WHILE WITH XOR main MoveJ MoveL ConfL robtarget speeddata zonedata tooldata wobjdata tool0 wobj0 v100 fine vEmg"
-        ), fold=True),
+    "rapid": _words(
+        (
+            "ALIAS AND BACKWARD CASE CONNECT CONST DEFAULT DIV DO ELSE ELSEIF ENDFOR ENDFUNC ENDIF ENDMODULE ENDPROC ENDRECORD "
+            "ENDTEST ENDTRAP ENDWHILE ERROR EXIT FALSE FOR FROM FUNC GOTO IF INOUT LOCAL MOD MODULE NOSTEPIN NOT NOVIEW OR "
+            "PERS PROC RAISE READONLY RECORD RETRY RETURN STEP SYSMODULE TEST THEN TO TRAP TRUE TRYNEXT UNDO VAR VIEWONLY "
+            "WHILE WITH XOR main MoveJ MoveL ConfL robtarget speeddata zonedata tooldata wobjdata tool0 wobj0 v100 fine vEmg"
+        ),
+        fold=True,
+    ),
     # URScript is case-sensitive; its keywords and the built-ins the emgpost programs call (a program named
     # movep would call itself)
-    "urscript": _words((
-        "and def elif else end False for global halt if in local not or pass return run thread True while xor break "
-        "continue kill p q movej movel movep servoj stopj set_tcp get_inverse_kin get_actual_joint_positions textmsg "
-        "sleep sync popup"), fold=False),
+    "urscript": _words(
+        (
+            "and def elif else end False for global halt if in local not or pass return run thread True while xor break "
+            "continue kill p q movej movel movep servoj stopj set_tcp get_inverse_kin get_actual_joint_positions textmsg "
+            "sleep sync popup"
+        ),
+        fold=False,
+    ),
     # C keywords (the FMU's model identifier is a C prefix and a file name)
-    "c": _words((
-        "auto break case char const continue default do double else enum extern float for goto if inline int long "
-        "register restrict return short signed sizeof static struct switch typedef union unsigned void volatile while "
-        "main"), fold=False),
+    "c": _words(
+        (
+            "auto break case char const continue default do double else enum extern float for goto if inline int long "
+            "register restrict return short signed sizeof static struct switch typedef union unsigned void volatile while "
+            "main"
+        ),
+        fold=False,
+    ),
 }
 
 
@@ -169,8 +220,12 @@ def _reserved(name: str, lang: str | Iterable[str] | None) -> bool:
 
 def is_identifier(name: object, *, max_len: int, lang: str | Iterable[str] | None = None) -> bool:
     """``name`` matches ``[A-Za-z][A-Za-z0-9_]*``, has at most ``max_len`` characters and is not reserved in ``lang``."""
-    return (isinstance(name, str) and len(name) <= max_len and IDENTIFIER.fullmatch(name) is not None
-            and not _reserved(name, lang))
+    return (
+        isinstance(name, str)
+        and len(name) <= max_len
+        and IDENTIFIER.fullmatch(name) is not None
+        and not _reserved(name, lang)
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -185,7 +240,9 @@ class Names:
         return [printable(f"{what} {new} stands for {old!r}", 200) for old, new in self.renamed.items()]
 
 
-def identifier(text: object, *, max_len: int, lang: str | Iterable[str] | None = None, fallback: str = "emgpost") -> str:
+def identifier(
+    text: object, *, max_len: int, lang: str | Iterable[str] | None = None, fallback: str = "emgpost"
+) -> str:
     """An identifier derived from input ``text`` (a file or job name): valid as is, else generated from it.
 
     Characters outside ``[A-Za-z0-9_]`` become ``_``, a leading non-letter
@@ -203,8 +260,9 @@ def identifier(text: object, *, max_len: int, lang: str | Iterable[str] | None =
     return name
 
 
-def axis_names(axes: Iterable[object], *, max_len: int = 64, lang: str | Iterable[str] | None = None,
-               prefix: str = "axis") -> Names:
+def axis_names(
+    axes: Iterable[object], *, max_len: int = 64, lang: str | Iterable[str] | None = None, prefix: str = "axis"
+) -> Names:
     """Identifiers for axis (joint) names: each valid one kept, the others ``axis<i>`` (0-based position).
 
     If that leaves two equal names (an axis already called ``axis1``), every

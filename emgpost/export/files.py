@@ -34,7 +34,8 @@ def identifier(raw: object, *, what: str, max_len: int, default: str, lang: str 
         reserved = isinstance(raw, str) and escape.IDENTIFIER.fullmatch(raw) is not None and len(raw) <= max_len
         raise UsageError(
             f"{what}: option name must be a letter followed by letters, digits or '_', at most {max_len} characters"
-            + (", and not a reserved word of the language" if reserved else "") + f"; got {raw!r}"
+            + (", and not a reserved word of the language" if reserved else "")
+            + f"; got {raw!r}"
         )
     return str(raw)
 

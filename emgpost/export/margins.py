@@ -74,8 +74,13 @@ class SampleConstraints:
             ht = np.zeros((m, n))
             ht[:, s] = np.asarray(blk.h).T
             half = m // 2
-            pairs = (blk.kind == "nonneg" and m % 2 == 0 and m > 0 and np.array_equal(gt[:, :half], -gt[:, half:])
-                     and np.array_equal(ht[:half], ht[half:]))
+            pairs = (
+                blk.kind == "nonneg"
+                and m % 2 == 0
+                and m > 0
+                and np.array_equal(gt[:, :half], -gt[:, half:])
+                and np.array_equal(ht[:half], ht[half:])
+            )
             out.append(_Rows(kind=blk.kind, has=has, gt=gt, ht=ht, pairs=bool(pairs)))
         return cls(target, tuple(out), tuple(b.label for b in blocks))
 
@@ -156,7 +161,11 @@ class SampleConstraints:
                     r1 = np.where(A != 0, (-B - sq) / (2 * A), np.where(B != 0, -C / B, np.inf))
                     r2 = np.where(A != 0, (-B + sq) / (2 * A), np.inf)
                     roots = np.stack([r1, r2])
-                    roots = np.where((roots > 0) & np.isfinite(roots) & (disc >= 0)[None] | ((A == 0)[None] & (roots > 0)), roots, np.inf)
+                    roots = np.where(
+                        (roots > 0) & np.isfinite(roots) & (disc >= 0)[None] | ((A == 0)[None] & (roots > 0)),
+                        roots,
+                        np.inf,
+                    )
                     t = roots.min(axis=0)
                     t = np.minimum(t, np.where(b0 > 0, a0 / np.where(b0 > 0, b0, 1.0), np.inf))
             out = np.where(has & (out > -np.inf), np.minimum(out, np.maximum(t, 0.0)), out)

@@ -203,7 +203,9 @@ def block_cubic(path: ProgramPath, lo: int, hi: int) -> tuple[CubicSpline | None
     return CubicSpline(chord, pts, bc_type="natural"), chord
 
 
-def interpolating_images(path: ProgramPath, spline_pts: FloatArray, only: BoolArray | None = None) -> tuple[FloatArray, FloatArray, IntArray]:
+def interpolating_images(
+    path: ProgramPath, spline_pts: FloatArray, only: BoolArray | None = None
+) -> tuple[FloatArray, FloatArray, IntArray]:
     """Per sample: its image on the model (a point of the cubic), fraction along its segment's parameter, segment.
 
     The image is the point of its segment's cubic nearest to the sample's
@@ -318,11 +320,18 @@ class Certificate:
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready form for the manifest."""
         return {
-            "exporter": self.exporter, "files": list(self.files), "path_model": self.model, "assumptions": self.assumptions,
-            "points_kept": self.points_kept, "samples_checked": self.samples_checked,
-            "worst_margin": self.worst_margin_m, "worst_sample": self.worst_sample, "worst_t": self.worst_t,
-            "worst_orientation_margin_rad": self.worst_orientation_margin_rad, "passed": self.passed,
+            "exporter": self.exporter,
+            "files": list(self.files),
+            "path_model": self.model,
+            "assumptions": self.assumptions,
+            "points_kept": self.points_kept,
+            "samples_checked": self.samples_checked,
+            "worst_margin": self.worst_margin_m,
+            "worst_sample": self.worst_sample,
+            "worst_t": self.worst_t,
+            "worst_orientation_margin_rad": self.worst_orientation_margin_rad,
+            "passed": self.passed,
             "method": "re-read from the written file (numbers as printed), path model rebuilt, every demonstrated sample "
-                      "checked against its own exact constraint rows (plain h - G e)",
+            "checked against its own exact constraint rows (plain h - G e)",
             **self.extra,
         }

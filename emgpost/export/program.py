@@ -31,7 +31,9 @@ from emgpost.trajectory import Trajectory
 from emgpost.types import ConeBlock, FloatArray
 
 #: Where a long export says how far it is: the pipeline sets it around each exporter (a line on stderr in the CLI).
-PROGRESS: contextvars.ContextVar[Callable[[str], None] | None] = contextvars.ContextVar("emgpost_export_progress", default=None)
+PROGRESS: contextvars.ContextVar[Callable[[str], None] | None] = contextvars.ContextVar(
+    "emgpost_export_progress", default=None
+)
 LONG = 100_000  # samples: from here on an export reports its stages
 _PLANS: dict[tuple[Any, ...], tuple[Trajectory, ViaPoints]] = {}
 _CONSTRAINTS: dict[str, tuple[Trajectory, SampleConstraints]] = {}
@@ -70,7 +72,9 @@ def orientation_constraints(traj: Trajectory) -> OrientationConstraints | None:
     target = getattr(traj, "orientation_target", None)
     if not blocks or target is None or traj.q_ref is None:
         return None
-    return OrientationConstraints(constraints=SampleConstraints.of(blocks, np.asarray(target)), q_ref=np.asarray(traj.q_ref))
+    return OrientationConstraints(
+        constraints=SampleConstraints.of(blocks, np.asarray(target)), q_ref=np.asarray(traj.q_ref)
+    )
 
 
 def say(n: int, text: str) -> None:
@@ -91,8 +95,14 @@ def resolution_bound(step: float, dim: int) -> float:
 
 
 def plan(
-    traj: Trajectory, *, model: str, chord_share: float, blend_cap: float | None, resolution: float,
-    quat: FloatArray | None = None, orientation_resolution: float = 5e-6,
+    traj: Trajectory,
+    *,
+    model: str,
+    chord_share: float,
+    blend_cap: float | None,
+    resolution: float,
+    quat: FloatArray | None = None,
+    orientation_resolution: float = 5e-6,
 ) -> ViaPoints:
     """Points and blends (or SPLINE blocks) for ``model`` ("blended-lines" or "interpolating").
 
@@ -100,8 +110,14 @@ def plan(
     orientation printed at each sample (x y z w), checked against the fitted
     orientation's rows when the trajectory has them.
     """
-    key = (model, chord_share, blend_cap, resolution, orientation_resolution,
-           None if quat is None else hashlib.sha1(np.ascontiguousarray(quat, dtype=np.float64).tobytes()).hexdigest())
+    key = (
+        model,
+        chord_share,
+        blend_cap,
+        resolution,
+        orientation_resolution,
+        None if quat is None else hashlib.sha1(np.ascontiguousarray(quat, dtype=np.float64).tobytes()).hexdigest(),
+    )
     hit = _PLANS.get(key)
     if hit is not None and hit[0] is traj:
         return hit[1]
@@ -109,8 +125,15 @@ def plan(
     cons = sample_constraints(traj)
     ocons = orientation_constraints(traj) if quat is not None else None
     dm = demands(
-        pos, np.asarray(traj.u), cons, safety=safety(traj), resolution=resolution_bound(resolution, pos.shape[1]),
-        chord_share=chord_share, quat=quat, ocons=ocons, orientation_safety=safety(traj) * ORIENTATION_SAFETY_SHARE,
+        pos,
+        np.asarray(traj.u),
+        cons,
+        safety=safety(traj),
+        resolution=resolution_bound(resolution, pos.shape[1]),
+        chord_share=chord_share,
+        quat=quat,
+        ocons=ocons,
+        orientation_safety=safety(traj) * ORIENTATION_SAFETY_SHARE,
         orientation_resolution=orientation_resolution,
     )
     n = pos.shape[0]
@@ -124,8 +147,14 @@ def plan(
 
 
 def certify(
-    traj: Trajectory, path: ProgramPath, *, exporter: str, files: tuple[str, ...], assumptions: str,
-    check_orientation: bool = True, extra: dict[str, Any] | None = None,
+    traj: Trajectory,
+    path: ProgramPath,
+    *,
+    exporter: str,
+    files: tuple[str, ...],
+    assumptions: str,
+    check_orientation: bool = True,
+    extra: dict[str, Any] | None = None,
 ) -> Certificate:
     """Check every demonstrated sample on ``path`` (the numbers as printed); raise ExportError on a violation."""
     cons = sample_constraints(traj)
@@ -137,20 +166,32 @@ def certify(
     worst_j = int(np.flatnonzero(finite)[np.argmin(chk.position[finite])]) if finite.any() else 0
     t = np.asarray(traj.demo.t)
     cert = Certificate(
-        exporter=exporter, files=files, model=path.model, assumptions=assumptions, points_kept=path.kept,
-        samples_checked=cons.n, worst_margin_m=chk.worst if finite.any() else 0.0, worst_sample=worst_j,
-        worst_t=float(t[worst_j]), worst_orientation_margin_rad=chk.worst_orientation, passed=chk.passed,
+        exporter=exporter,
+        files=files,
+        model=path.model,
+        assumptions=assumptions,
+        points_kept=path.kept,
+        samples_checked=cons.n,
+        worst_margin_m=chk.worst if finite.any() else 0.0,
+        worst_sample=worst_j,
+        worst_t=float(t[worst_j]),
+        worst_orientation_margin_rad=chk.worst_orientation,
+        passed=chk.passed,
         extra={"safety": safety(traj), **(extra or {})},
     )
     if not chk.passed:
         unit = "mm" if traj.kind == "cartesian" else "mrad"
         if chk.worst < 0:
-            where = f"sample {worst_j} (t = {t[worst_j]:.3f} s) lies {-chk.worst * 1e3:.4f} {unit} outside its tolerance"
+            where = (
+                f"sample {worst_j} (t = {t[worst_j]:.3f} s) lies {-chk.worst * 1e3:.4f} {unit} outside its tolerance"
+            )
         else:
             o = chk.orientation
             assert o is not None
             k = int(np.nanargmin(np.where(np.isfinite(o), o, np.nan)))
-            where = f"the orientation at sample {k} (t = {t[k]:.3f} s) is {np.degrees(-o[k]):.4f} deg outside its tolerance"
+            where = (
+                f"the orientation at sample {k} (t = {t[k]:.3f} s) is {np.degrees(-o[k]):.4f} deg outside its tolerance"
+            )
         raise ExportError(
             f"{exporter}: the program as written leaves the demonstration's tolerance ({path.model} path model): {where}; "
             "no file was kept. Give the program more of the tolerance (--program-share, e.g. 0.2) or use "
@@ -160,8 +201,15 @@ def certify(
 
 
 def write_certified(
-    traj: Trajectory, out_dir: Path, texts: Mapping[str, str], who: str, name: str, *,
-    parse: Callable[[Mapping[str, str]], ProgramPath], assumptions: str, extra: Mapping[str, Any] | None = None,
+    traj: Trajectory,
+    out_dir: Path,
+    texts: Mapping[str, str],
+    who: str,
+    name: str,
+    *,
+    parse: Callable[[Mapping[str, str]], ProgramPath],
+    assumptions: str,
+    extra: Mapping[str, Any] | None = None,
     check_orientation: bool = True,
 ) -> list[Path]:
     """Write the program files, read them back, rebuild the path from the numbers as printed and check every sample.
@@ -176,8 +224,15 @@ def write_certified(
     try:
         back = {p.name: p.read_bytes().decode("utf-8") for p in written}
         path = parse(back)
-        cert: Certificate = certify(traj, path, exporter=who, files=tuple(p.name for p in written),
-                                            assumptions=assumptions, check_orientation=check_orientation, extra=dict(extra or {}))
+        cert: Certificate = certify(
+            traj,
+            path,
+            exporter=who,
+            files=tuple(p.name for p in written),
+            assumptions=assumptions,
+            check_orientation=check_orientation,
+            extra=dict(extra or {}),
+        )
         doc = cert.as_dict()
         atomic.write_text(out_dir / cert_name, json.dumps(doc, indent=1) + "\n")
     except BaseException:

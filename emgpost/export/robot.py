@@ -45,6 +45,7 @@ def write_certified(*args: Any, **kwargs: Any) -> Any:
 
     return write(*args, **kwargs)
 
+
 RESOLUTION = 1e-6  # m: every program here prints positions to 1 µm (0.001 mm, or 6 decimals of metres)
 
 TOOL_DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # x, y, z, w: 180° about x, tool z along -z of the base
@@ -88,7 +89,12 @@ def floor_to(value: float, decimals: int) -> float:
 
 def _number(options: Mapping[str, Any], key: str, default: float, who: str, lo: float, hi: float, unit: str) -> float:
     value = options.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or not lo < value <= hi:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not math.isfinite(value)
+        or not lo < value <= hi
+    ):
         raise UsageError(f"{who}: option {key} must be a number in ({lo:g}, {hi:g}] {unit}, got {value!r}")
     return float(value)
 
@@ -114,8 +120,15 @@ def program_options(traj: Trajectory, options: Mapping[str, Any], who: str, *, m
     # a constant-speed time law already says how fast the operator wants the path run
     default_speed = float(law.info.get("speed", 0.1)) if law is not None and law.name == "constant-speed" else 0.1
     follow_demo = options.get("speed") == "demo"
-    speed = _number({} if follow_demo else options, "speed", min(default_speed, MAX_SPEED), who, 0.0, MAX_SPEED,
-                    "m/s (or speed=demo)")
+    speed = _number(
+        {} if follow_demo else options,
+        "speed",
+        min(default_speed, MAX_SPEED),
+        who,
+        0.0,
+        MAX_SPEED,
+        "m/s (or speed=demo)",
+    )
     chord = _number(options, "chord_share", CHORD_SHARE, who, 0.0, 1.0, "(fraction of the tolerance)")
     approx = options.get("approximation", "tolerance")
     cap: float | None
@@ -126,7 +139,9 @@ def program_options(traj: Trajectory, options: Mapping[str, Any], who: str, *, m
     elif isinstance(approx, int | float) and not isinstance(approx, bool) and math.isfinite(approx) and approx >= 0:
         cap = float(approx)
     else:
-        raise UsageError(f"{who}: option approximation must be 'tolerance', 'none' or a blend radius >= 0 in metres, got {approx!r}")
+        raise UsageError(
+            f"{who}: option approximation must be 'tolerance', 'none' or a blend radius >= 0 in metres, got {approx!r}"
+        )
     ori = options.get("orientation", "auto")
     if isinstance(ori, str):
         if ori not in ("auto", "demo", "down"):
@@ -140,13 +155,25 @@ def program_options(traj: Trajectory, options: Mapping[str, Any], who: str, *, m
     else:
         q = np.asarray(ori, dtype=np.float64) if isinstance(ori, list | tuple) else np.array([np.nan])
         if q.shape != (4,) or not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1.0) > 1e-6:
-            raise UsageError(f"{who}: option orientation as a quaternion needs 4 numbers [qx, qy, qz, qw] of norm 1, got {ori!r}")
+            raise UsageError(
+                f"{who}: option orientation as a quaternion needs 4 numbers [qx, qy, qz, qw] of norm 1, got {ori!r}"
+            )
         orientation = q / np.linalg.norm(q)
     budget = options.get("max_points")
     if budget is not None and (isinstance(budget, bool) or not isinstance(budget, int) or budget < 2):
-        raise UsageError(f"{who}: option max_points must be an integer >= 2 (the most points the program may have), got {budget!r}")
-    return ProgramOptions(name=name, speed=speed, blend_cap=cap, chord_share=chord, orientation=orientation, max_points=budget,
-                          name_from=name_from, follow_demo=follow_demo)
+        raise UsageError(
+            f"{who}: option max_points must be an integer >= 2 (the most points the program may have), got {budget!r}"
+        )
+    return ProgramOptions(
+        name=name,
+        speed=speed,
+        blend_cap=cap,
+        chord_share=chord,
+        orientation=orientation,
+        max_points=budget,
+        name_from=name_from,
+        follow_demo=follow_demo,
+    )
 
 
 @dataclass(frozen=True)
@@ -158,10 +185,12 @@ class SegmentSpeeds:
     clipped_high: int
 
     def note(self) -> str:
-        return (f"speed: each segment at the demonstration's average speed over it (speed=demo), "
-                f"{float(self.speed[1:].min()):.4g}..{float(self.speed[1:].max()):.4g} m/s"
-                + (f"; {self.clipped_low} raised to {MIN_SPEED:g} m/s" if self.clipped_low else "")
-                + (f"; {self.clipped_high} lowered to {MAX_SPEED:g} m/s" if self.clipped_high else ""))
+        return (
+            f"speed: each segment at the demonstration's average speed over it (speed=demo), "
+            f"{float(self.speed[1:].min()):.4g}..{float(self.speed[1:].max()):.4g} m/s"
+            + (f"; {self.clipped_low} raised to {MIN_SPEED:g} m/s" if self.clipped_low else "")
+            + (f"; {self.clipped_high} lowered to {MAX_SPEED:g} m/s" if self.clipped_high else "")
+        )
 
 
 def segment_speeds(traj: Trajectory, opts: ProgramOptions, points: FloatArray, index: FloatArray) -> SegmentSpeeds:
@@ -175,8 +204,9 @@ def segment_speeds(traj: Trajectory, opts: ProgramOptions, points: FloatArray, i
     dt = np.maximum(np.diff(t), 1e-9)
     raw = length / dt
     v = np.clip(raw, MIN_SPEED, MAX_SPEED)
-    return SegmentSpeeds(np.concatenate([[v[0] if k > 1 else opts.speed], v]), int(np.sum(raw < MIN_SPEED)),
-                         int(np.sum(raw > MAX_SPEED)))
+    return SegmentSpeeds(
+        np.concatenate([[v[0] if k > 1 else opts.speed], v]), int(np.sum(raw < MIN_SPEED)), int(np.sum(raw > MAX_SPEED))
+    )
 
 
 def u_of_t(traj: Trajectory, t: FloatArray) -> FloatArray:
@@ -258,8 +288,14 @@ def via_points(traj: Trajectory, opts: ProgramOptions, model: str) -> ViaPoints:
     quat = fitted_orientation(traj, traj.u) if opts.orientation in ("auto", "demo") else None
     from emgpost.export import program
 
-    vp = program.plan(traj, model="blended-lines" if model == "linear" else model, chord_share=opts.chord_share,
-                      blend_cap=opts.blend_cap, resolution=RESOLUTION, quat=quat)
+    vp = program.plan(
+        traj,
+        model="blended-lines" if model == "linear" else model,
+        chord_share=opts.chord_share,
+        blend_cap=opts.blend_cap,
+        resolution=RESOLUTION,
+        quat=quat,
+    )
     if opts.max_points is not None and vp.kept > opts.max_points:
         raise UsageError(
             f"{opts.name}: keeping every demonstrated sample inside its tolerance needs {vp.kept} points, more than the "
@@ -273,8 +309,17 @@ def _q(q: FloatArray) -> str:
     return " ".join(f"{v:g}" for v in q)
 
 
-def header(traj: Trajectory, vp: ViaPoints, opts: ProgramOptions, *, language: str, units: str, ori_note: str, model: str,
-           certificate: str = "") -> list[str]:
+def header(
+    traj: Trajectory,
+    vp: ViaPoints,
+    opts: ProgramOptions,
+    *,
+    language: str,
+    units: str,
+    ori_note: str,
+    model: str,
+    certificate: str = "",
+) -> list[str]:
     """The lines every program starts with (without the comment marker); free text reduced to one printable line."""
     rep = vp.report()
     rho = np.asarray(traj.tolerance.rho)
@@ -293,10 +338,15 @@ def header(traj: Trajectory, vp: ViaPoints, opts: ProgramOptions, *, language: s
         f"program share: the fit kept {100 * (1 - share):g} % of each tolerance, this path may use the rest; largest blend "
         f"{rep['max_blend_m'] * 1e3:.3f} mm",
         f"path model: {model}",
-        ori_note + ("; the controller's interpolation of it is checked against the orientation tolerance too"
-                    if vp.path.quat is not None else ""),
-        segment_speeds(traj, opts, vp.points, vp.index).note() if opts.follow_demo else
-        f"speed: {opts.speed:g} m/s constant along the path (the demonstration's timing is not reproduced; speed=demo "
+        ori_note
+        + (
+            "; the controller's interpolation of it is checked against the orientation tolerance too"
+            if vp.path.quat is not None
+            else ""
+        ),
+        segment_speeds(traj, opts, vp.points, vp.index).note()
+        if opts.follow_demo
+        else f"speed: {opts.speed:g} m/s constant along the path (the demonstration's timing is not reproduced; speed=demo "
         "follows it segment by segment)",
     ]
     if opts.name_from is not None:
@@ -306,7 +356,9 @@ def header(traj: Trajectory, vp: ViaPoints, opts: ProgramOptions, *, language: s
 
 def name_record(opts: ProgramOptions) -> dict[str, Any]:
     """Certificate entry recording a generated program name and the input name it stands for (empty when none was generated)."""
-    return {} if opts.name_from is None else {"generated_names": {"program": {"name": opts.name, "input": opts.name_from}}}
+    return (
+        {} if opts.name_from is None else {"generated_names": {"program": {"name": opts.name, "input": opts.name_from}}}
+    )
 
 
 def name_note(opts: ProgramOptions) -> str:

@@ -103,7 +103,9 @@ class ViaPoints:
     def report(self) -> dict[str, Any]:
         """For program headers and tests."""
         return {
-            "kept": self.kept, "samples": int(self.demands.pos.shape[0]), "model": self.model,
+            "kept": self.kept,
+            "samples": int(self.demands.pos.shape[0]),
+            "model": self.model,
             "max_blend_m": float(self.blend.max()) if self.kept else 0.0,
         }
 
@@ -124,8 +126,16 @@ class Demands:
 
 
 def demands(
-    pos: FloatArray, u: FloatArray, cons: SampleConstraints, *, safety: float, resolution: float, chord_share: float,
-    quat: FloatArray | None = None, ocons: OrientationConstraints | None = None, orientation_safety: float = 0.0,
+    pos: FloatArray,
+    u: FloatArray,
+    cons: SampleConstraints,
+    *,
+    safety: float,
+    resolution: float,
+    chord_share: float,
+    quat: FloatArray | None = None,
+    ocons: OrientationConstraints | None = None,
+    orientation_safety: float = 0.0,
     orientation_resolution: float = 0.0,
 ) -> Demands:
     """Required margins: the safety margin plus the printing resolution, never more than the spline has."""
@@ -194,7 +204,9 @@ def _fits(dm: Demands, A: IntArray, B: IntArray, *, split: bool = True) -> tuple
     big = np.full(len(A), -np.inf)
     at = np.full(len(A), -1, dtype=np.int64)
     fail = np.zeros(len(A), bool)
-    for step in PRESCREEN if not split else PRESCREEN[-1:]:  # coarse to fine: a chord that fails on a few samples needs no more
+    for step in (
+        PRESCREEN if not split else PRESCREEN[-1:]
+    ):  # coarse to fine: a chord that fails on a few samples needs no more
         live = np.flatnonzero(~fail)
         if not len(live):
             break
@@ -371,8 +383,12 @@ def reduce(dm: Demands, *, model: str = "blended-lines", blend_cap: float | None
     quat = None if dm.quat is None else dm.quat
     chk: PathCheck | None = None  # blended-lines: computed when asked (the certificate of the file is what counts)
     if model == "blended-lines":
-        path = ProgramPath(model="blended-lines", points=dm.pos[keep], index=np.asarray(keep, dtype=np.int64),
-                           quat=None if quat is None else quat[keep])
+        path = ProgramPath(
+            model="blended-lines",
+            points=dm.pos[keep],
+            index=np.asarray(keep, dtype=np.int64),
+            quat=None if quat is None else quat[keep],
+        )
         r = blends(dm, path, blend_cap)
         path = ProgramPath(model="blended-lines", points=path.points, index=path.index, blend=r, quat=path.quat)
     else:
@@ -380,15 +396,23 @@ def reduce(dm: Demands, *, model: str = "blended-lines", blend_cap: float | None
         ends = np.array(sorted({keep[0], *breaks, keep[-1]}))  # block boundaries (samples): inserting never moves them
         only: npt.NDArray[np.bool_] | None = None
         for _ in range(200):
-            path = ProgramPath(model="interpolating", points=dm.pos[keep], index=np.asarray(keep, dtype=np.int64),
-                               stops=np.isin(keep, list(breaks)), quat=None if quat is None else quat[keep])
+            path = ProgramPath(
+                model="interpolating",
+                points=dm.pos[keep],
+                index=np.asarray(keep, dtype=np.int64),
+                stops=np.isin(keep, list(breaks)),
+                quat=None if quat is None else quat[keep],
+            )
             if only is None or chk is None:
                 chk = _check(dm, path)
             else:  # a block's cubic changes with any of its points: re-check the blocks that got one
                 part = paths.check(path, dm.cons, dm.pos, dm.u, dm.ocons, only=only)
                 pos_m = np.where(np.isnan(part.position), chk.position, part.position)
-                ori_m = None if chk.orientation is None or part.orientation is None else \
-                    np.where(np.isnan(part.orientation), chk.orientation, part.orientation)
+                ori_m = (
+                    None
+                    if chk.orientation is None or part.orientation is None
+                    else np.where(np.isnan(part.orientation), chk.orientation, part.orientation)
+                )
                 chk = PathCheck(position=pos_m, orientation=ori_m)
             bad = _failing(dm, chk)
             if not bad.any():

@@ -49,11 +49,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from emgpost.errors import EmgpostWarning, ExportError, UsageError
-from emgpost.export import escape
+from emgpost.export import escape, files
 from emgpost.hookspecs import hookimpl
 from emgpost.types import ExporterCapabilities
 from emgpost_fmu import csource
-from emgpost.export import files
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
     import xml.etree.ElementTree as ET  # noqa: N817 - imported by the functions that write XML
@@ -88,7 +87,9 @@ def _platform(version: int) -> tuple[str, str] | None:
     return None
 
 
-def time_law_grid(traj: Trajectory, timing: str = "trajectory") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def time_law_grid(
+    traj: Trajectory, timing: str = "trajectory"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(t, u, u̇, ü) of the time law the FMU plays.
 
     ``timing="demo"`` (or a trajectory without a time law) plays the
@@ -115,8 +116,15 @@ def _units(kind: str) -> tuple[str, str, str]:
     return ("m", "m/s", "m/s2") if kind == "cartesian" else ("rad", "rad/s", "rad/s2")
 
 
-UNIT_DEFS = {"m": {"m": "1"}, "m/s": {"m": "1", "s": "-1"}, "m/s2": {"m": "1", "s": "-2"}, "rad": {"rad": "1"},
-             "rad/s": {"rad": "1", "s": "-1"}, "rad/s2": {"rad": "1", "s": "-2"}, "s": {"s": "1"}}
+UNIT_DEFS = {
+    "m": {"m": "1"},
+    "m/s": {"m": "1", "s": "-1"},
+    "m/s2": {"m": "1", "s": "-2"},
+    "rad": {"rad": "1"},
+    "rad/s": {"rad": "1", "s": "-1"},
+    "rad/s2": {"rad": "1", "s": "-2"},
+    "s": {"s": "1"},
+}
 
 
 def _axis_names(traj: Trajectory) -> escape.Names:
@@ -137,8 +145,9 @@ def _sub(parent: ET.Element, tag: str, **attrs: str) -> ET.Element:
     return ET.SubElement(parent, tag, {k: str(v) for k, v in attrs.items()})
 
 
-def model_description(traj: Trajectory, ident: str, guid: str, version: int, sources: list[str],
-                      grid: tuple[np.ndarray, ...], timing: str) -> str:
+def model_description(
+    traj: Trajectory, ident: str, guid: str, version: int, sources: list[str], grid: tuple[np.ndarray, ...], timing: str
+) -> str:
     """modelDescription.xml for FMI 2.0 or 3.0, written with ElementTree: input text is attribute data, never markup.
 
     Axis names that are not identifiers get generated variable names; the
@@ -151,8 +160,10 @@ def model_description(traj: Trajectory, ident: str, guid: str, version: int, sou
     units = _units(traj.kind)
     used = {*units, "s"}
     version_text = str(traj.info.get("emgpost_version", "unknown"))
-    desc = (f"B-spline playback of {traj.info.get('source', 'a demonstration')} ({duration:.6g} s, {traj.kind} axes in {traj.units}), "
-            f"emgpost {version_text}; time law {law_name!r} run at time_scale*(time - start_time)")
+    desc = (
+        f"B-spline playback of {traj.info.get('source', 'a demonstration')} ({duration:.6g} s, {traj.kind} axes in {traj.units}), "
+        f"emgpost {version_text}; time law {law_name!r} run at time_scale*(time - start_time)"
+    )
     names = _axis_names(traj)
     outs: list[tuple[str, int, str | None, str]] = []
     for i, (a, raw) in enumerate(zip(names.names, traj.axes, strict=True)):
@@ -162,60 +173,139 @@ def model_description(traj: Trajectory, ident: str, guid: str, version: int, sou
     if _orientation(traj) is not None:
         first = csource.vr_orientation(len(traj.axes))
         for j, c in enumerate("xyzw"):
-            outs.append((f"orientation.q{c}", first + j, None, f"fitted orientation, unit quaternion component {c} (x, y, z, w)"))
+            outs.append(
+                (
+                    f"orientation.q{c}",
+                    first + j,
+                    None,
+                    f"fitted orientation, unit quaternion component {c} (x, y, z, w)",
+                )
+            )
         for j, c in enumerate(("roll", "pitch", "yaw")):
-            outs.append((f"orientation.{c}", first + 4 + j, "rad",
-                         f"fitted orientation, {c} [rad]: ZYX, R = Rz(yaw) Ry(pitch) Rx(roll)"))
+            outs.append(
+                (
+                    f"orientation.{c}",
+                    first + 4 + j,
+                    "rad",
+                    f"fitted orientation, {c} [rad]: ZYX, R = Rz(yaw) Ry(pitch) Rx(roll)",
+                )
+            )
         used.add("rad")
     ts_desc = "playback speed: 1 = the demonstration's own timing, 2 = twice as fast"
     st_desc = "time at which the playback starts"
     top = {"fmiVersion": f"{version}.0", "modelName": ident}
     top["guid" if version == 2 else "instantiationToken"] = guid
-    top.update(description=escape.printable(desc, 2000), generationTool=escape.printable(f"emgpost {version_text}", 200),
-               variableNamingConvention="structured")
+    top.update(
+        description=escape.printable(desc, 2000),
+        generationTool=escape.printable(f"emgpost {version_text}", 200),
+        variableNamingConvention="structured",
+    )
     if version == 2:
         top["numberOfEventIndicators"] = "0"
     root = ET.Element("fmiModelDescription", top)
     cs_attrs = {"modelIdentifier": ident, "canHandleVariableCommunicationStepSize": "true"}
     if version == 2:
-        cs_attrs.update(canNotUseMemoryManagementFunctions="true", canGetAndSetFMUstate="false", canSerializeFMUstate="false")
+        cs_attrs.update(
+            canNotUseMemoryManagementFunctions="true", canGetAndSetFMUstate="false", canSerializeFMUstate="false"
+        )
         cs = _sub(root, "CoSimulation", **cs_attrs)
         files_el = _sub(cs, "SourceFiles")
         for src in sources:
             _sub(files_el, "File", name=src)
     else:
-        cs_attrs.update(canGetAndSetFMUState="false", canSerializeFMUState="false", providesIntermediateUpdate="false",
-                        hasEventMode="false")
+        cs_attrs.update(
+            canGetAndSetFMUState="false",
+            canSerializeFMUState="false",
+            providesIntermediateUpdate="false",
+            hasEventMode="false",
+        )
         _sub(root, "CoSimulation", **cs_attrs)
     unit_defs = _sub(root, "UnitDefinitions")
     for u in sorted(used):
         _sub(_sub(unit_defs, "Unit", name=u), "BaseUnit", **UNIT_DEFS[u])
-    _sub(root, "DefaultExperiment", startTime="0", stopTime=f"{duration:.17g}", stepSize=f"{min(0.01, duration / 100):.6g}")
+    _sub(
+        root,
+        "DefaultExperiment",
+        startTime="0",
+        stopTime=f"{duration:.17g}",
+        stepSize=f"{min(0.01, duration / 100):.6g}",
+    )
     mv = _sub(root, "ModelVariables")
     ms = _sub(root, "ModelStructure")
     if version == 2:
+
         def scalar(name: str, vr: int, real: dict[str, str], **attrs: str) -> None:
             _sub(_sub(mv, "ScalarVariable", name=name, valueReference=str(vr), **attrs), "Real", **real)
 
-        scalar("time_scale", 1, {"start": "1"}, causality="parameter", variability="fixed", initial="exact", description=ts_desc)
-        scalar("start_time", 2, {"unit": "s", "start": "0"}, causality="parameter", variability="fixed", initial="exact",
-               description=st_desc)
+        scalar(
+            "time_scale",
+            1,
+            {"start": "1"},
+            causality="parameter",
+            variability="fixed",
+            initial="exact",
+            description=ts_desc,
+        )
+        scalar(
+            "start_time",
+            2,
+            {"unit": "s", "start": "0"},
+            causality="parameter",
+            variability="fixed",
+            initial="exact",
+            description=st_desc,
+        )
         for n, vr, u, txt in outs:
-            scalar(n, vr, {"unit": u} if u else {}, causality="output", variability="continuous", initial="calculated",
-                   description=txt)
+            scalar(
+                n,
+                vr,
+                {"unit": u} if u else {},
+                causality="output",
+                variability="continuous",
+                initial="calculated",
+                description=txt,
+            )
         for tag in ("Outputs", "InitialUnknowns"):
             el = _sub(ms, tag)
             for k in range(len(outs)):
                 _sub(el, "Unknown", index=str(3 + k), dependencies="")
     else:
-        _sub(mv, "Float64", name="time", valueReference="0", causality="independent", variability="continuous", unit="s")
-        _sub(mv, "Float64", name="time_scale", valueReference="1", causality="parameter", variability="fixed", start="1",
-             description=ts_desc)
-        _sub(mv, "Float64", name="start_time", valueReference="2", causality="parameter", variability="fixed", unit="s",
-             start="0", description=st_desc)
+        _sub(
+            mv, "Float64", name="time", valueReference="0", causality="independent", variability="continuous", unit="s"
+        )
+        _sub(
+            mv,
+            "Float64",
+            name="time_scale",
+            valueReference="1",
+            causality="parameter",
+            variability="fixed",
+            start="1",
+            description=ts_desc,
+        )
+        _sub(
+            mv,
+            "Float64",
+            name="start_time",
+            valueReference="2",
+            causality="parameter",
+            variability="fixed",
+            unit="s",
+            start="0",
+            description=st_desc,
+        )
         for n, vr, u, txt in outs:
-            _sub(mv, "Float64", name=n, valueReference=str(vr), causality="output", variability="continuous",
-                 initial="calculated", **({"unit": u} if u else {}), description=txt)
+            _sub(
+                mv,
+                "Float64",
+                name=n,
+                valueReference=str(vr),
+                causality="output",
+                variability="continuous",
+                initial="calculated",
+                **({"unit": u} if u else {}),
+                description=txt,
+            )
         for tag in ("Output", "InitialUnknown"):
             for _, vr, _, _ in outs:
                 _sub(ms, tag, valueReference=str(vr), dependencies="")
@@ -252,7 +342,9 @@ class _Fmu:
                 f"{self.name}: export option cc is refused (an export option, e.g. [export_options.{self.name}] in a job "
                 "file, must not choose a program to run); set $CC in the environment instead"
             )
-        stem = files.identifier(options.get("name"), what=self.name, max_len=48, default=str(trajectory.info.get("job", "emgpost")))
+        stem = files.identifier(
+            options.get("name"), what=self.name, max_len=48, default=str(trajectory.info.get("job", "emgpost"))
+        )
         ident = f"{stem}_fmi{self.version}"
         fname = f"{ident}.fmu"
         files.check_free(out_dir, [fname], self.name)
@@ -264,23 +356,32 @@ class _Fmu:
         grid = time_law_grid(trajectory, timing)
         ori = _orientation(trajectory)
         ori_arrays = () if ori is None else (ori[0].knots, ori[0].coef, ori[1])
-        digest = hashlib.sha256(b"".join(np.ascontiguousarray(x).tobytes() for x in (s.knots, s.coef, *grid, *ori_arrays))
-                                + repr((trajectory.axes, self.version)).encode())
+        digest = hashlib.sha256(
+            b"".join(np.ascontiguousarray(x).tobytes() for x in (s.knots, s.coef, *grid, *ori_arrays))
+            + repr((trajectory.axes, self.version)).encode()
+        )
         guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=5)) + "}"
         # no input text in the C sources: names, units and the source file are in modelDescription.xml (ElementTree)
-        comment = (f"emgpost {trajectory.info.get('emgpost_version', 'unknown')}: FMI {self.version}.0 CS playback of a "
-                   f"B-spline, {len(trajectory.axes)} axes; names, units and source in modelDescription.xml")
+        comment = (
+            f"emgpost {trajectory.info.get('emgpost_version', 'unknown')}: FMI {self.version}.0 CS playback of a "
+            f"B-spline, {len(trajectory.axes)} axes; names, units and source in modelDescription.xml"
+        )
         model_c = csource.model_source(s, grid, guid, self.version, comment, ori)
         types_h = (hdr / f"fmi{self.version}FunctionTypes.h").read_text()
-        stubs_c = f'#include <stddef.h>\n#include "fmi{self.version}Functions.h"\n' + csource.stubs(types_h, csource.implemented(model_c), self.version)
+        stubs_c = f'#include <stddef.h>\n#include "fmi{self.version}Functions.h"\n' + csource.stubs(
+            types_h, csource.implemented(model_c), self.version
+        )
         sources = {f"{ident}.c": model_c, f"{ident}_stubs.c": stubs_c}
         members: dict[str, bytes] = {f"sources/{k}": v.encode() for k, v in sources.items()}
         members["sources/README.txt"] = (
             f"Build: fmpy compile {fname}   (or: gcc {' '.join(CFLAGS)} -I<FMI {self.version}.0 headers> "
-            f"-o {ident}<.so|.dylib|.dll> {' '.join(sources)} -lm)\n").encode()
+            f"-o {ident}<.so|.dylib|.dll> {' '.join(sources)} -lm)\n"
+        ).encode()
         if self.version == 3:
             members["sources/buildDescription.xml"] = build_description(ident, list(sources)).encode()
-        members["modelDescription.xml"] = model_description(trajectory, ident, guid, self.version, list(sources), grid, timing).encode()
+        members["modelDescription.xml"] = model_description(
+            trajectory, ident, guid, self.version, list(sources), grid, timing
+        ).encode()
         binary = self._compile(ident, sources, hdr, options)
         if binary is not None:
             members[binary[0]] = binary[1]
@@ -293,13 +394,19 @@ class _Fmu:
                 z.writestr(info, members[arc])
         return files.write_all(out_dir, {fname: buf.getvalue()}, self.name)
 
-    def _compile(self, ident: str, sources: dict[str, str], hdr: Path, options: Mapping[str, Any]) -> tuple[str, bytes] | None:
+    def _compile(
+        self, ident: str, sources: dict[str, str], hdr: Path, options: Mapping[str, Any]
+    ) -> tuple[str, bytes] | None:
         """(zip member, shared library) or None (source-only FMU, with a warning saying why)."""
         plat = _platform(self.version)
         cc = os.environ.get("CC") or "gcc"  # never from an option: see the module docstring
         exe = shutil.which(str(cc))
         if plat is None or exe is None:
-            why = (f"no C compiler {cc!r} found" if exe is None else f"emgpost does not build binaries for {platform.system()} {platform.machine()}")
+            why = (
+                f"no C compiler {cc!r} found"
+                if exe is None
+                else f"emgpost does not build binaries for {platform.system()} {platform.machine()}"
+            )
             msg = f"{self.name}: {why}; writing a source-only FMU (build it with `fmpy compile {ident}.fmu`)"
             log.warning(msg)
             warnings.warn(msg, EmgpostWarning, stacklevel=2)
@@ -312,7 +419,9 @@ class _Fmu:
             cmd = [exe, *CFLAGS, f"-I{hdr}", "-o", str(lib), *sources, "-lm"]
             proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True, timeout=120, check=False)
             if proc.returncode != 0:
-                raise ExportError(f"{self.name}: compiling the FMU failed ({' '.join(cmd)}):\n{proc.stderr.strip()[:4000]}")
+                raise ExportError(
+                    f"{self.name}: compiling the FMU failed ({' '.join(cmd)}):\n{proc.stderr.strip()[:4000]}"
+                )
             if proc.stderr.strip():
                 log.info("%s: compiler said: %s", self.name, proc.stderr.strip())
             return f"binaries/{folder}/{ident}{suffix}", lib.read_bytes()
@@ -323,7 +432,10 @@ class Fmu2(_Fmu):
 
     name = "fmu2"
     version = 2
-    capabilities = ExporterCapabilities(outputs=("<name>_fmi2.fmu",), description="FMI 2.0 Co-Simulation FMU playing the spline back (C source + binary)")
+    capabilities = ExporterCapabilities(
+        outputs=("<name>_fmi2.fmu",),
+        description="FMI 2.0 Co-Simulation FMU playing the spline back (C source + binary)",
+    )
 
 
 class Fmu3(_Fmu):
@@ -331,7 +443,10 @@ class Fmu3(_Fmu):
 
     name = "fmu3"
     version = 3
-    capabilities = ExporterCapabilities(outputs=("<name>_fmi3.fmu",), description="FMI 3.0 Co-Simulation FMU playing the spline back (C source + binary)")
+    capabilities = ExporterCapabilities(
+        outputs=("<name>_fmi3.fmu",),
+        description="FMI 3.0 Co-Simulation FMU playing the spline back (C source + binary)",
+    )
 
 
 @hookimpl

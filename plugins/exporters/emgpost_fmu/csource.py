@@ -155,10 +155,13 @@ static int set_value(Instance *m, unsigned int vr, double v) {
 }
 """
 
-FMI2 = r"""
+FMI2 = (
+    r"""
 #define LOGGER fmi2CallbackLogger
 #define LOG(m, status, msg) do { if ((m)->logger) (m)->logger((m)->env, (m)->name, status, "logError", msg); } while (0)
-""" + EVAL + r"""
+"""
+    + EVAL
+    + r"""
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[]) { return fmi2OK; }
@@ -236,11 +239,15 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     return fmi2OK;
 }
 """
+)
 
-FMI3 = r"""
+FMI3 = (
+    r"""
 #define LOGGER fmi3LogMessageCallback
 #define LOG(m, status, msg) do { if ((m)->logger) (m)->logger((m)->env, status, "logError", msg); } while (0)
-""" + EVAL + r"""
+"""
+    + EVAL
+    + r"""
 const char *fmi3GetVersion(void) { return fmi3Version; }
 fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean on, size_t n, const fmi3String cats[]) { return fmi3OK; }
 
@@ -320,6 +327,7 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
     return fmi3OK;
 }
 """
+)
 
 _TYPEDEF = re.compile(r"typedef\s+([\w\s\*]+?)\s*\b(fmi[23]\w+)TYPE\s*\(([^;]*?)\)\s*;", re.S)
 
@@ -342,7 +350,11 @@ def stubs(function_types_h: str, done: set[str], version: int) -> str:
                 continue
             bare = arg.replace("[]", "").replace("const ", "").split()
             # an unnamed parameter (``fmi2Byte[]``) needs a name in a C99 definition
-            params.append(f"{arg.replace('[]', '')} arg{i}[]" if len(bare) == 1 and "[]" in arg else (f"{arg} arg{i}" if len(bare) == 1 else arg))
+            params.append(
+                f"{arg.replace('[]', '')} arg{i}[]"
+                if len(bare) == 1 and "[]" in arg
+                else (f"{arg} arg{i}" if len(bare) == 1 else arg)
+            )
         body = f"return fmi{version}Error;" if ret.endswith("Status") else ("return NULL;" if ret != "void" else "")
         out.append(f"{ret} {name}({', '.join(params) or 'void'}) {{ {body} }}")
     return "\n".join(out) + "\n"
@@ -358,8 +370,14 @@ def vr_orientation(n_axes: int) -> int:
     return 10 + 3 * n_axes
 
 
-def model_source(spline: BSpline, law: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], guid: str, version: int,
-                 header_comment: str, orientation: tuple[BSpline, np.ndarray] | None = None) -> str:
+def model_source(
+    spline: BSpline,
+    law: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    guid: str,
+    version: int,
+    header_comment: str,
+    orientation: tuple[BSpline, np.ndarray] | None = None,
+) -> str:
     """The model file: data arrays, evaluator and the FMI functions a playback implements.
 
     ``law`` is the time law's grid (t, u, u̇, ü per interval), m >= 2 points. ``orientation`` is the
@@ -367,32 +385,49 @@ def model_source(spline: BSpline, law: tuple[np.ndarray, np.ndarray, np.ndarray,
     """
     if spline.degree < 2 or spline.degree > 7:
         raise ValueError(f"the FMU evaluator takes degree 2..7 splines, got {spline.degree}")
-    if orientation is not None and not (1 <= orientation[0].degree <= 7 and np.asarray(orientation[0].coef).shape[1] == 3):
+    if orientation is not None and not (
+        1 <= orientation[0].degree <= 7 and np.asarray(orientation[0].coef).shape[1] == 3
+    ):
         raise ValueError("the FMU evaluator takes a 3-axis roll-pitch-yaw spline of degree 1..7")
     d0, d1, d2 = spline, spline.derivative(1), spline.derivative(2)
     dim = spline.coef.shape[1]
     parts = [
         f"/* {escape.c_comment(header_comment)} */",  # fixed text from the exporter; escaped all the same
-        "#include <math.h>", "#include <stdlib.h>", "#include <string.h>",
+        "#include <math.h>",
+        "#include <stdlib.h>",
+        "#include <string.h>",
         f'#include "fmi{version}Functions.h"',
         f'#define GUID "{guid}"',
-        f"#define N_AXES {dim}", f"#define DEGREE {spline.degree}",
+        f"#define N_AXES {dim}",
+        f"#define DEGREE {spline.degree}",
         f"#define LAW_N {len(law[0])}",
-        f"#define N_CTRL0 {d0.n_ctrl}", f"#define N_CTRL1 {d1.n_ctrl}", f"#define N_CTRL2 {d2.n_ctrl}",
-        f"#define N_ORI {0 if orientation is None else 1}", f"#define VR_ORI {vr_orientation(dim)}",
+        f"#define N_CTRL0 {d0.n_ctrl}",
+        f"#define N_CTRL1 {d1.n_ctrl}",
+        f"#define N_CTRL2 {d2.n_ctrl}",
+        f"#define N_ORI {0 if orientation is None else 1}",
+        f"#define VR_ORI {vr_orientation(dim)}",
         "/* knots over u in [0, 1]; control points axis-major: COEFk[a * N_CTRLk + i] */",
     ]
     if orientation is not None:
         o, q_ref = orientation
-        parts += [f"#define ODEGREE {o.degree}", f"#define ON_CTRL {o.n_ctrl}",
-                  "/* local roll, pitch, yaw [rad] over u, axis-major; reference quaternion x, y, z, w */",
-                  _array("OKNOTS", np.asarray(o.knots)), _array("OCOEF", np.asarray(o.coef).T.ravel()),
-                  _array("Q_REF", np.asarray(q_ref, dtype=np.float64))]
+        parts += [
+            f"#define ODEGREE {o.degree}",
+            f"#define ON_CTRL {o.n_ctrl}",
+            "/* local roll, pitch, yaw [rad] over u, axis-major; reference quaternion x, y, z, w */",
+            _array("OKNOTS", np.asarray(o.knots)),
+            _array("OCOEF", np.asarray(o.coef).T.ravel()),
+            _array("Q_REF", np.asarray(q_ref, dtype=np.float64)),
+        ]
     for k, s in enumerate((d0, d1, d2)):
         parts.append(_array(f"KNOTS{k}", np.asarray(s.knots)))
         parts.append(_array(f"COEF{k}", np.asarray(s.coef).T.ravel()))
     lt, lu, lud, ludd = (np.asarray(x, dtype=np.float64) for x in law)
     parts.append("/* time law grid: t [s], u, du/dt [1/s] at the grid, d2u/dt2 [1/s2] per interval (last repeated) */")
-    parts += [_array("LAW_T", lt), _array("LAW_U", lu), _array("LAW_UD", lud), _array("LAW_UDD", np.append(ludd, ludd[-1:]))]
+    parts += [
+        _array("LAW_T", lt),
+        _array("LAW_U", lu),
+        _array("LAW_UD", lud),
+        _array("LAW_UDD", np.append(ludd, ludd[-1:])),
+    ]
     parts.append(FMI2 if version == 2 else FMI3)
     return "\n".join(parts)

@@ -27,11 +27,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from emgpost.errors import ExportError, UsageError
-from emgpost.export import escape
+from emgpost.export import escape, files
+from emgpost.export import robot as common
 from emgpost.hookspecs import hookimpl
 from emgpost.types import ExporterCapabilities, FloatArray
-from emgpost.export import files
-from emgpost.export import robot as common
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
     from emgpost.trajectory import Trajectory
@@ -46,7 +45,12 @@ def sample(traj: Trajectory, options: Mapping[str, Any], who: str) -> dict[str, 
     rate = options.get("rate", 1000.0)
     if rate is None:
         rate = 1000.0
-    if isinstance(rate, bool) or not isinstance(rate, int | float) or not math.isfinite(rate) or not 0 < rate <= MAX_RATE:
+    if (
+        isinstance(rate, bool)
+        or not isinstance(rate, int | float)
+        or not math.isfinite(rate)
+        or not 0 < rate <= MAX_RATE
+    ):
         raise UsageError(f"{who}: rate must be a positive number of Hz (at most {MAX_RATE:g}), got {rate!r}")
     t = traj.times(float(rate))
     pos, vel, acc = traj.position(t), traj.velocity(t), traj.acceleration(t)
@@ -80,15 +84,28 @@ def sample(traj: Trajectory, options: Mapping[str, Any], who: str) -> dict[str, 
                     "slow the playback down or smooth more"
                 )
     name = files.identifier(options.get("name"), what=who, max_len=64, default=str(traj.info.get("job", "emgpost")))
-    return {"t": t, "pos": pos, "quat": quat, "vel": vel, "acc": acc, "rho": rho, "rate": float(rate), "note": note,
-            "peaks": peaks, "name": name}
+    return {
+        "t": t,
+        "pos": pos,
+        "quat": quat,
+        "vel": vel,
+        "acc": acc,
+        "rho": rho,
+        "rate": float(rate),
+        "note": note,
+        "peaks": peaks,
+        "name": name,
+    }
 
 
 class PosesCsv:
     """``<name>_poses.csv``."""
 
     name = "poses-csv"
-    capabilities = ExporterCapabilities(outputs=("<name>_poses.csv",), description="time, pose (m, quaternion), velocity, acceleration, rho at 1 kHz (CSV)")
+    capabilities = ExporterCapabilities(
+        outputs=("<name>_poses.csv",),
+        description="time, pose (m, quaternion), velocity, acceleration, rho at 1 kHz (CSV)",
+    )
 
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
         """Write the CSV."""
@@ -96,7 +113,14 @@ class PosesCsv:
         s = sample(trajectory, options, self.name)
         names = escape.axis_names(trajectory.axes)  # input text: column names are identifiers, the rest comments
         ax = names.names
-        cols = ["t", *ax, *(["qx", "qy", "qz", "qw"] if s["quat"] is not None else []), *(f"v{a}" for a in ax), *(f"a{a}" for a in ax), "rho"]
+        cols = [
+            "t",
+            *ax,
+            *(["qx", "qy", "qz", "qw"] if s["quat"] is not None else []),
+            *(f"v{a}" for a in ax),
+            *(f"a{a}" for a in ax),
+            "rho",
+        ]
         u = trajectory.units
         buf = io.StringIO()
         preamble = [
@@ -108,7 +132,14 @@ class PosesCsv:
         ]
         buf.writelines(escape.csv_comment(line) + "\n" for line in preamble)
         buf.write(",".join(map(escape.csv_cell, cols)) + "\n")
-        parts = [s["t"][:, None], s["pos"], *([s["quat"]] if s["quat"] is not None else []), s["vel"], s["acc"], s["rho"][:, None]]
+        parts = [
+            s["t"][:, None],
+            s["pos"],
+            *([s["quat"]] if s["quat"] is not None else []),
+            s["vel"],
+            s["acc"],
+            s["rho"][:, None],
+        ]
         np.savetxt(buf, np.hstack(parts), delimiter=",", fmt="%.17g")
         return files.write_all(out_dir, {f"{s['name']}_poses.csv": buf.getvalue()}, self.name)
 
@@ -117,7 +148,10 @@ class PosesJson:
     """``<name>_poses.json``."""
 
     name = "poses-json"
-    capabilities = ExporterCapabilities(outputs=("<name>_poses.json",), description="time, pose (m, quaternion), velocity, acceleration, rho at 1 kHz (JSON)")
+    capabilities = ExporterCapabilities(
+        outputs=("<name>_poses.json",),
+        description="time, pose (m, quaternion), velocity, acceleration, rho at 1 kHz (JSON)",
+    )
 
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
         """Write the JSON."""
@@ -125,14 +159,30 @@ class PosesJson:
         s = sample(trajectory, options, self.name)
         u = trajectory.units
         doc = {
-            "format": FORMAT, "source": trajectory.info.get("source"), "emgpost_version": trajectory.info.get("emgpost_version"),
-            "kind": trajectory.kind, "axes": list(trajectory.axes), "frame": options.get("frame_id", "base"),
-            "rate_hz": s["rate"], "sample_period_s": 1.0 / s["rate"], "orientation": s["note"],
-            "units": {"t": "s", "position": u, "quaternion": "x y z w", "velocity": f"{u}/s", "acceleration": f"{u}/s^2", "rho": u},
+            "format": FORMAT,
+            "source": trajectory.info.get("source"),
+            "emgpost_version": trajectory.info.get("emgpost_version"),
+            "kind": trajectory.kind,
+            "axes": list(trajectory.axes),
+            "frame": options.get("frame_id", "base"),
+            "rate_hz": s["rate"],
+            "sample_period_s": 1.0 / s["rate"],
+            "orientation": s["note"],
+            "units": {
+                "t": "s",
+                "position": u,
+                "quaternion": "x y z w",
+                "velocity": f"{u}/s",
+                "acceleration": f"{u}/s^2",
+                "rho": u,
+            },
             "peaks": s["peaks"],
-            "t": s["t"].tolist(), "position": s["pos"].tolist(),
+            "t": s["t"].tolist(),
+            "position": s["pos"].tolist(),
             "quaternion": s["quat"].tolist() if s["quat"] is not None else None,
-            "velocity": s["vel"].tolist(), "acceleration": s["acc"].tolist(), "rho": s["rho"].tolist(),
+            "velocity": s["vel"].tolist(),
+            "acceleration": s["acc"].tolist(),
+            "rho": s["rho"].tolist(),
         }
         return files.write_all(out_dir, {f"{s['name']}_poses.json": json.dumps(doc) + "\n"}, self.name)
 

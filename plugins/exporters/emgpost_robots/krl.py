@@ -38,12 +38,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from emgpost.errors import ExportError, UsageError
-from emgpost.export import escape
-from emgpost.export.paths import ProgramPath
-from emgpost.types import ExporterCapabilities, FloatArray
-from emgpost.export import files
+from emgpost.export import escape, files
 from emgpost.export import robot as common
+from emgpost.export.paths import ProgramPath
 from emgpost.export.robot import floor_to, fmt
+from emgpost.types import ExporterCapabilities, FloatArray
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
     from emgpost.trajectory import Trajectory
@@ -62,13 +61,17 @@ def e6pos(p_mm: FloatArray, abc: FloatArray, st: tuple[int, int] | None = None) 
     """``{X …,Y …,Z …,A …,B …,C …}``, with ``,S …,T …`` when a configuration is given."""
     return (
         f"{{X {fmt(p_mm[0], 3)},Y {fmt(p_mm[1], 3)},Z {fmt(p_mm[2], 3)},"
-        f"A {fmt(abc[0], 4)},B {fmt(abc[1], 4)},C {fmt(abc[2], 4)}" + ("" if st is None else f",S {st[0]},T {st[1]}") + "}"
+        f"A {fmt(abc[0], 4)},B {fmt(abc[1], 4)},C {fmt(abc[2], 4)}"
+        + ("" if st is None else f",S {st[0]},T {st[1]}")
+        + "}"
     )
 
 
 def _status_turn(options: Mapping[str, Any]) -> tuple[int, int] | None:
     if ("status" in options) != ("turn" in options):
-        raise UsageError("krl: give options status (S, 0..7) and turn (T, 0..63) together: the first point's configuration")
+        raise UsageError(
+            "krl: give options status (S, 0..7) and turn (T, 0..63) together: the first point's configuration"
+        )
     if "status" not in options:
         return None
     return _int_option(options, "status", 0, 0, 7), _int_option(options, "turn", 0, 0, 63)
@@ -82,14 +85,16 @@ def _int_option(options: Mapping[str, Any], key: str, default: int, lo: int, hi:
 
 
 NUM = r"-?\d+(?:\.\d+)?"
-_E6POS = re.compile(rf"DECL E6POS (XP\d+)=\{{X ({NUM}),Y ({NUM}),Z ({NUM}),A ({NUM}),B ({NUM}),C ({NUM})(?:,S \d+,T \d+)?\}}")
+_E6POS = re.compile(
+    rf"DECL E6POS (XP\d+)=\{{X ({NUM}),Y ({NUM}),Z ({NUM}),A ({NUM}),B ({NUM}),C ({NUM})(?:,S \d+,T \d+)?\}}"
+)
 ASSUMPTIONS = {
     "spl": "SPLINE blocks pass through every point; between points the path is modelled as the chord-length natural "
-           "cubic through the block's points (KUKA's planner is not published: verify on KUKA.OfficeLite); a block ends "
-           "with an exact stop",
+    "cubic through the block's points (KUKA's planner is not published: verify on KUKA.OfficeLite); a block ends "
+    "with an exact stop",
     "lin": "LIN segments are straight; with C_DIS the approximate positioning leaves the segment at most $APO.CDIS "
-           "before the point and joins the next one at most $APO.CDIS after it, inside the triangle of those two "
-           "points and the corner",
+    "before the point and joins the next one at most $APO.CDIS after it, inside the triangle of those two "
+    "points and the corner",
 }
 
 
@@ -122,8 +127,12 @@ def parse(texts: Mapping[str, str], index: Any) -> ProgramPath:
     from scipy.spatial.transform import Rotation
 
     return ProgramPath(
-        model=model, points=arr[:, :3] * 1e-3, index=np.asarray(index), quat=Rotation.from_euler("ZYX", arr[:, 3:], degrees=True).as_quat(),
-        blend=np.array(blend) if model == "blended-lines" else None, stops=np.array(stops) if model == "interpolating" else None,
+        model=model,
+        points=arr[:, :3] * 1e-3,
+        index=np.asarray(index),
+        quat=Rotation.from_euler("ZYX", arr[:, 3:], degrees=True).as_quat(),
+        blend=np.array(blend) if model == "blended-lines" else None,
+        stops=np.array(stops) if model == "interpolating" else None,
     )
 
 
@@ -132,8 +141,10 @@ class Krl:
 
     name = "krl"
     capabilities = ExporterCapabilities(
-        outputs=("<name>.src", "<name>.dat", "<name>.krl.certificate.json"), kinds=("cartesian",),
-        description="KUKA KRL program (SPLINE/SPL or LIN C_DIS; mm, A B C deg)", controller_path=True,
+        outputs=("<name>.src", "<name>.dat", "<name>.krl.certificate.json"),
+        kinds=("cartesian",),
+        description="KUKA KRL program (SPLINE/SPL or LIN C_DIS; mm, A B C deg)",
+        controller_path=True,
     )
 
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
@@ -148,8 +159,10 @@ class Krl:
         base = _int_option(options, "base", 0, 0, 32)
         st = _status_turn(options)
         if opts.follow_demo and motion != "lin":
-            raise UsageError("krl: speed=demo needs motion=lin (a $VEL.CP per LIN); inside a SPLINE block the per-segment "
-                             "velocity takes WITH $VEL syntax that differs between KSS versions, so emgpost does not write it")
+            raise UsageError(
+                "krl: speed=demo needs motion=lin (a $VEL.CP per LIN); inside a SPLINE block the per-segment "
+                "velocity takes WITH $VEL syntax that differs between KSS versions, so emgpost does not write it"
+            )
         model = "interpolating" if motion == "spl" else "linear"
         vp = common.via_points(trajectory, opts, model)
         quat, ori_note = common.orientations(trajectory, vp.index, opts)
@@ -159,18 +172,28 @@ class Krl:
             "SPLINE blocks of SPL points (pass through every point; a block ends with an exact stop where the path "
             "turns by more than 90 deg; checked against a chord-length cubic through each block's points, "
             "KUKA's planner is not published: verify on KUKA.OfficeLite)"
-            if motion == "spl" else
-            "LIN with C_DIS: straight segments, corners rounded within $APO.CDIS of each point"
+            if motion == "spl"
+            else "LIN with C_DIS: straight segments, corners rounded within $APO.CDIS of each point"
         )
         head = common.header(
-            trajectory, vp, opts, language="KUKA KRL (KSS 8.x)",
+            trajectory,
+            vp,
+            opts,
+            language="KUKA KRL (KSS 8.x)",
             units="positions mm, A B C degrees (R = Rz(A) Ry(B) Rx(C)), $VEL.CP m/s, $APO.CDIS mm",
-            certificate=f"{opts.name}.{self.name}.certificate.json", ori_note=ori_note, model=model_text,
+            certificate=f"{opts.name}.{self.name}.certificate.json",
+            ori_note=ori_note,
+            model=model_text,
         )
-        head.append(f"frames: $TOOL = TOOL_DATA[{tool}], $BASE = {'$NULLFRAME (robot base)' if base == 0 else f'BASE_DATA[{base}]'}")
-        head.append(f"first move: PTP XP1 with S {st[0]}, T {st[1]} (options status, turn)" if st is not None else
-                    "first move: BCO run to the current axis position (PTP $AXIS_ACT), then PTP XP1 keeps the robot's "
-                    "current configuration (XP1 has no S/T; give options status= and turn= to fix one)")
+        head.append(
+            f"frames: $TOOL = TOOL_DATA[{tool}], $BASE = {'$NULLFRAME (robot base)' if base == 0 else f'BASE_DATA[{base}]'}"
+        )
+        head.append(
+            f"first move: PTP XP1 with S {st[0]}, T {st[1]} (options status, turn)"
+            if st is not None
+            else "first move: BCO run to the current axis position (PTP $AXIS_ACT), then PTP XP1 keeps the robot's "
+            "current configuration (XP1 has no S/T; give options status= and turn= to fix one)"
+        )
         comments = [escape.krl_comment(line) for line in head]  # input text reaches the program only here
         names = [f"XP{i + 1}" for i in range(vp.kept)]
         dat = ["&ACCESS RVP", "&REL 1", f"DEFDAT {opts.name} PUBLIC", *comments]
@@ -201,6 +224,13 @@ class Krl:
         src.append("END")
         out = {f"{opts.name}.src": "\r\n".join(src) + "\r\n", f"{opts.name}.dat": "\r\n".join(dat) + "\r\n"}
         return common.write_certified(
-            trajectory, out_dir, out, self.name, opts.name, parse=lambda texts: parse(texts, vp.index),
-            assumptions=ASSUMPTIONS[motion], check_orientation=vp.path.quat is not None, extra={"motion": motion, **common.name_record(opts)},
+            trajectory,
+            out_dir,
+            out,
+            self.name,
+            opts.name,
+            parse=lambda texts: parse(texts, vp.index),
+            assumptions=ASSUMPTIONS[motion],
+            check_orientation=vp.path.quat is not None,
+            extra={"motion": motion, **common.name_record(opts)},
         )

@@ -30,12 +30,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from emgpost.errors import ExportError, UsageError
-from emgpost.export import escape
-from emgpost.export.paths import ProgramPath
-from emgpost.types import ExporterCapabilities
-from emgpost.export import files
+from emgpost.export import escape, files
 from emgpost.export import robot as common
+from emgpost.export.paths import ProgramPath
 from emgpost.export.robot import floor_to, fmt
+from emgpost.types import ExporterCapabilities
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
     from emgpost.trajectory import Trajectory
@@ -45,10 +44,15 @@ EAX = "[9E+09,9E+09,9E+09,9E+09,9E+09,9E+09]"  # no external axes
 
 def _ident(options: Mapping[str, Any], key: str, default: str) -> str:
     v = options.get(key, default)
-    if not isinstance(v, str) or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,31}", v) or (
-            v != default and not escape.is_identifier(v, max_len=32, lang="rapid")):
-        raise UsageError(f"rapid: option {key} must be a RAPID identifier (letter, then letters/digits/_; <= 32; not a RAPID "
-                         f"keyword or a name the module uses), got {v!r}")
+    if (
+        not isinstance(v, str)
+        or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,31}", v)
+        or (v != default and not escape.is_identifier(v, max_len=32, lang="rapid"))
+    ):
+        raise UsageError(
+            f"rapid: option {key} must be a RAPID identifier (letter, then letters/digits/_; <= 32; not a RAPID "
+            f"keyword or a name the module uses), got {v!r}"
+        )
     return v
 
 
@@ -59,8 +63,10 @@ def _proc(options: Mapping[str, Any], module: str, taken: tuple[str, ...]) -> st
     """The routine's name: option ``proc`` or ``<module>Path`` (cut to RAPID's 32 characters)."""
     proc = _ident(options, "proc", module[:28] + "Path")
     if proc.lower() in {n.lower() for n in (module, *taken)} or _GENERATED.fullmatch(proc):
-        raise UsageError(f"rapid: option proc={proc!r} is a name the module already uses (module {module}, its data "
-                         f"vEmg, pEmg<i>, zR<mm>, the tool and work object); choose another routine name")
+        raise UsageError(
+            f"rapid: option proc={proc!r} is a name the module already uses (module {module}, its data "
+            f"vEmg, pEmg<i>, zR<mm>, the tool and work object); choose another routine name"
+        )
     return proc
 
 
@@ -90,7 +96,9 @@ ASSUMPTIONS = (
     "the zone, as RAPID does when segments are short, stays inside it); fine = exact stop"
 )
 _NUM = r"-?\d+(?:\.\d+)?(?:E[+-]?\d+)?"
-_ROBT = re.compile(rf"CONST robtarget (pEmg\d+) := \[\[({_NUM}),({_NUM}),({_NUM})\],\[({_NUM}),({_NUM}),({_NUM}),({_NUM})\]")
+_ROBT = re.compile(
+    rf"CONST robtarget (pEmg\d+) := \[\[({_NUM}),({_NUM}),({_NUM})\],\[({_NUM}),({_NUM}),({_NUM}),({_NUM})\]"
+)
 _ZONE = re.compile(rf"CONST zonedata (zR[0-9_]+) := \[FALSE,({_NUM}),")
 _MOVE = re.compile(r"^\s*Move([LJ]) (pEmg\d+), \w+, (\w+), ")
 
@@ -110,7 +118,9 @@ def parse(texts: Mapping[str, str], index: Any) -> ProgramPath:
     arr = np.array([targets[n] for n in order])
     quat = np.column_stack([arr[:, 4:7], arr[:, 3]])  # [w, x, y, z] -> x y z w
     quat /= np.linalg.norm(quat, axis=1, keepdims=True)
-    return ProgramPath(model="blended-lines", points=arr[:, :3] * 1e-3, index=np.asarray(index), blend=np.array(blend), quat=quat)
+    return ProgramPath(
+        model="blended-lines", points=arr[:, :3] * 1e-3, index=np.asarray(index), blend=np.array(blend), quat=quat
+    )
 
 
 class Rapid:
@@ -118,8 +128,10 @@ class Rapid:
 
     name = "rapid"
     capabilities = ExporterCapabilities(
-        outputs=("<name>.mod", "<name>.rapid.certificate.json"), kinds=("cartesian",),
-        description="ABB RAPID module (MoveL, zonedata from the tolerance; mm, quaternions)", controller_path=True,
+        outputs=("<name>.mod", "<name>.rapid.certificate.json"),
+        kinds=("cartesian",),
+        description="ABB RAPID module (MoveL, zonedata from the tolerance; mm, quaternions)",
+        controller_path=True,
     )
 
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
@@ -132,9 +144,13 @@ class Rapid:
         vp = common.via_points(trajectory, opts, "linear")
         quat, ori_note = common.orientations(trajectory, vp.index, opts)
         head = common.header(
-            trajectory, vp, opts, language="ABB RAPID",
+            trajectory,
+            vp,
+            opts,
+            language="ABB RAPID",
             units="positions mm, orientation quaternion [w, x, y, z], speed mm/s, zones mm",
-            certificate=f"{opts.name}.{self.name}.certificate.json", ori_note=ori_note,
+            certificate=f"{opts.name}.{self.name}.certificate.json",
+            ori_note=ori_note,
             model="MoveL: straight segments, corners rounded within pzone_tcp of each point (rounded down to 0.1 mm)",
         )
         head.append(f"frames: tool {tool}, work object {wobj}; configuration unknown (ConfL \\Off)")
@@ -164,7 +180,13 @@ class Rapid:
             lines.append(f"        MoveL pEmg{i + 1}, {speed_names[i]}, {zones[i]}, {tool}\\WObj:={wobj};")
         lines += ["        ConfL \\On;", "    ENDPROC", "ENDMODULE"]
         return common.write_certified(
-            trajectory, out_dir, {f"{opts.name}.mod": "\n".join(lines) + "\n"}, self.name, opts.name,
-            parse=lambda texts: parse(texts, vp.index), assumptions=ASSUMPTIONS, check_orientation=vp.path.quat is not None,
+            trajectory,
+            out_dir,
+            {f"{opts.name}.mod": "\n".join(lines) + "\n"},
+            self.name,
+            opts.name,
+            parse=lambda texts: parse(texts, vp.index),
+            assumptions=ASSUMPTIONS,
+            check_orientation=vp.path.quat is not None,
             extra=common.name_record(opts),
         )

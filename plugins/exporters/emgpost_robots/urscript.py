@@ -33,14 +33,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from emgpost.errors import ExportError, UsageError
-from emgpost.export import escape
+from emgpost.export import escape, files
+from emgpost.export import robot as common
 from emgpost.export.paths import ProgramPath
+from emgpost.export.robot import floor_to, fmt
+from emgpost.export.viapoints import BLEND_SHARE
 from emgpost.orientation import make_continuous
 from emgpost.types import ExporterCapabilities, FloatArray
-from emgpost.export import files
-from emgpost.export import robot as common
-from emgpost.export.viapoints import BLEND_SHARE
-from emgpost.export.robot import floor_to, fmt
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
     from emgpost.trajectory import Trajectory
@@ -85,7 +84,11 @@ def _tcp_line(options: Mapping[str, Any], who: str) -> list[str]:
     tcp = options.get("tcp")
     if tcp is None:
         return []
-    if not isinstance(tcp, list | tuple) or len(tcp) != 6 or not all(isinstance(v, int | float) and math.isfinite(v) for v in tcp):
+    if (
+        not isinstance(tcp, list | tuple)
+        or len(tcp) != 6
+        or not all(isinstance(v, int | float) and math.isfinite(v) for v in tcp)
+    ):
         raise UsageError(f"{who}: option tcp must be 6 numbers [x, y, z, rx, ry, rz] (m, rad), got {tcp!r}")
     return [f"  set_tcp(p[{','.join(fmt(float(v), 6) for v in tcp)}])"]
 
@@ -95,10 +98,15 @@ def _feature(options: Mapping[str, Any], who: str) -> str | None:
     f = options.get("feature")
     if f is None:
         return None
-    if not isinstance(f, list | tuple) or len(f) != 6 or not all(
-            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in f):
-        raise UsageError(f"{who}: option feature must be 6 numbers [x, y, z, rx, ry, rz] (m, rad): the demonstration "
-                         f"frame in the robot base, got {f!r}")
+    if (
+        not isinstance(f, list | tuple)
+        or len(f) != 6
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in f)
+    ):
+        raise UsageError(
+            f"{who}: option feature must be 6 numbers [x, y, z, rx, ry, rz] (m, rad): the demonstration "
+            f"frame in the robot base, got {f!r}"
+        )
     return "p[" + ",".join(fmt(float(v), 6) for v in f) + "]"
 
 
@@ -143,7 +151,13 @@ def parse_movep(texts: Mapping[str, str], index: Any) -> ProgramPath:
             blend.append(float(r.group(1)) if r else 0.0)
     if not pts:
         raise ExportError("urscript: the written program has no motion")
-    return ProgramPath(model="blended-lines", points=np.array(pts), index=np.asarray(index), blend=np.array(blend), quat=np.array(quats))
+    return ProgramPath(
+        model="blended-lines",
+        points=np.array(pts),
+        index=np.asarray(index),
+        blend=np.array(blend),
+        quat=np.array(quats),
+    )
 
 
 def parse_servoj(texts: Mapping[str, str], u: FloatArray, joint: bool) -> ProgramPath:
@@ -160,8 +174,13 @@ def parse_servoj(texts: Mapping[str, str], u: FloatArray, joint: bool) -> Progra
         return ProgramPath(model="polyline", points=vals, index=np.zeros(0, np.int64), u=np.asarray(u))
     from scipy.spatial.transform import Rotation
 
-    return ProgramPath(model="polyline", points=vals[:, :3], index=np.zeros(0, np.int64), u=np.asarray(u),
-                       quat=Rotation.from_rotvec(vals[:, 3:]).as_quat())
+    return ProgramPath(
+        model="polyline",
+        points=vals[:, :3],
+        index=np.zeros(0, np.int64),
+        u=np.asarray(u),
+        quat=Rotation.from_rotvec(vals[:, 3:]).as_quat(),
+    )
 
 
 class UrScript:
@@ -169,7 +188,8 @@ class UrScript:
 
     name = "urscript"
     capabilities = ExporterCapabilities(
-        outputs=("<name>.script", "<name>.urscript.certificate.json"), kinds=("cartesian",),
+        outputs=("<name>.script", "<name>.urscript.certificate.json"),
+        kinds=("cartesian",),
         description="Universal Robots URScript, movep with blend radius from the tolerance (m, rotation vectors)",
         controller_path=True,
     )
@@ -186,14 +206,21 @@ class UrScript:
         quat, ori_note = common.orientations(trajectory, vp.index, opts)
         rv = rotvecs(quat)
         head = common.header(
-            trajectory, vp, opts, language="Universal Robots URScript (movep)",
+            trajectory,
+            vp,
+            opts,
+            language="Universal Robots URScript (movep)",
             units="poses m and rotation vector rad (base frame), a m/s^2, v m/s, blend r m",
-            certificate=f"{opts.name}.{self.name}.certificate.json", ori_note=ori_note,
+            certificate=f"{opts.name}.{self.name}.certificate.json",
+            ori_note=ori_note,
             model="movep: straight segments at constant tool speed, circular blends of radius r (rounded down to 1 um)",
         )
         head.append("tcp: " + ("set by this program" if tcp else "the installation's TCP (option tcp not given)"))
-        head.append("frame: poses in the demonstration's frame, placed in the base by emg_feature (option feature)"
-                    if feature else "frame: the poses are base-frame poses (option feature places a demonstration frame)")
+        head.append(
+            "frame: poses in the demonstration's frame, placed in the base by emg_feature (option feature)"
+            if feature
+            else "frame: the poses are base-frame poses (option feature places a demonstration frame)"
+        )
         body = [f"def {opts.name}():", *(escape.urscript_comment(h, "  ") for h in head), *tcp]
         if feature:
             body.append(f"  emg_feature = {feature}")
@@ -207,14 +234,25 @@ class UrScript:
         seg = np.linalg.norm(np.diff(printed, axis=0), axis=1)
         speeds = common.segment_speeds(trajectory, opts, vp.points, vp.index).speed
         for i in range(1, vp.kept):
-            r = 0.0 if i == vp.kept - 1 else min(floor_to(float(vp.blend[i]), 6),
-                                                  floor_to(BLEND_SHARE * min(seg[i - 1], seg[i]), 6))
-            body.append(f"  movep({placed(pose(vp.points[i], rv[i]))}, a={fmt(acc, 3)}, v={fmt(float(speeds[i]), 4)}, r={fmt(r, 6)})")
+            r = (
+                0.0
+                if i == vp.kept - 1
+                else min(floor_to(float(vp.blend[i]), 6), floor_to(BLEND_SHARE * min(seg[i - 1], seg[i]), 6))
+            )
+            body.append(
+                f"  movep({placed(pose(vp.points[i], rv[i]))}, a={fmt(acc, 3)}, v={fmt(float(speeds[i]), 4)}, r={fmt(r, 6)})"
+            )
         body += ["end", f"{opts.name}()"]
         return common.write_certified(
-            trajectory, out_dir, {f"{opts.name}.script": _lines(body)}, self.name, opts.name,
-            parse=lambda texts: parse_movep(texts, vp.index), assumptions=MOVEP_ASSUMPTIONS,
-            check_orientation=vp.path.quat is not None, extra=common.name_record(opts),
+            trajectory,
+            out_dir,
+            {f"{opts.name}.script": _lines(body)},
+            self.name,
+            opts.name,
+            parse=lambda texts: parse_movep(texts, vp.index),
+            assumptions=MOVEP_ASSUMPTIONS,
+            check_orientation=vp.path.quat is not None,
+            extra=common.name_record(opts),
         )
 
 
@@ -223,7 +261,8 @@ class UrServoj:
 
     name = "urscript-servoj"
     capabilities = ExporterCapabilities(
-        outputs=("<name>_servoj.script", "<name>.urscript-servoj.certificate.json"), kinds=("cartesian", "joint"),
+        outputs=("<name>_servoj.script", "<name>.urscript-servoj.certificate.json"),
+        kinds=("cartesian", "joint"),
         description="Universal Robots URScript, servoj stream at 500 Hz (poses via get_inverse_kin, or 6 joints)",
         controller_path=True,
     )
@@ -239,7 +278,9 @@ class UrServoj:
         gain = _num(options, "gain", 300.0, 100.0, 2000.0, who, "")
         joint = trajectory.kind == "joint"
         if joint and len(trajectory.axes) != 6:
-            raise UsageError(f"{who}: a UR arm has 6 joints, this joint demonstration has {len(trajectory.axes)} ({', '.join(trajectory.axes)})")
+            raise UsageError(
+                f"{who}: a UR arm has 6 joints, this joint demonstration has {len(trajectory.axes)} ({', '.join(trajectory.axes)})"
+            )
         if not joint:
             common.require_cartesian(trajectory, who)
         opts = common.program_options(trajectory, options, who, max_name=40)
@@ -266,7 +307,11 @@ class UrServoj:
             quat, ori_note = common.orientations_at_times(trajectory, t, opts)
             rv = rotvecs(quat)
             head += ["units: poses m and rotation vector rad (base frame), t s", ori_note]
-            body = [f"def {opts.name}_servoj():", *(escape.urscript_comment(h, "  ") for h in head), *_tcp_line(options, who)]
+            body = [
+                f"def {opts.name}_servoj():",
+                *(escape.urscript_comment(h, "  ") for h in head),
+                *_tcp_line(options, who),
+            ]
             vals = np.column_stack([pos, rv])
             body.append(f"  movej(get_inverse_kin(p[{common.fmt_rows(vals[:1], 6)[0]}]), a=0.5, v=0.25)")
             body.append("  q = get_actual_joint_positions()")
@@ -275,9 +320,19 @@ class UrServoj:
             body.append("\n".join([cycle] * len(vals)) % tuple((np.round(vals, 6) + 0.0).ravel().tolist()))
         body += ["  stopj(2.0)", "end", f"{opts.name}_servoj()"]
         u = common.u_of_t(trajectory, t)
-        fitted = not joint and common.fitted_orientation(trajectory, u[:1]) is not None and opts.orientation in ("auto", "demo")
+        fitted = (
+            not joint
+            and common.fitted_orientation(trajectory, u[:1]) is not None
+            and opts.orientation in ("auto", "demo")
+        )
         return common.write_certified(
-            trajectory, out_dir, {f"{opts.name}_servoj.script": _lines(body)}, who, opts.name,
-            parse=lambda texts: parse_servoj(texts, u, joint), assumptions=SERVOJ_ASSUMPTIONS, check_orientation=fitted,
+            trajectory,
+            out_dir,
+            {f"{opts.name}_servoj.script": _lines(body)},
+            who,
+            opts.name,
+            parse=lambda texts: parse_servoj(texts, u, joint),
+            assumptions=SERVOJ_ASSUMPTIONS,
+            check_orientation=fitted,
             extra={"servo_rate_hz": rate, **common.name_record(opts)},
         )

@@ -14,7 +14,14 @@ from emgpost.trajectory import Trajectory
 __all__ = ["BLEND_SHARE", "BREAK_ANGLE_DEG", "ViaPoints", "reduce"]
 
 
-def reduce(traj: Trajectory, *, model: str = "linear", chord_share: float = 0.5, blend_cap: float | None = None) -> ViaPoints:
+def reduce(
+    traj: Trajectory, *, model: str = "linear", chord_share: float = 0.5, blend_cap: float | None = None
+) -> ViaPoints:
     """Points and blends for ``traj`` (position only), printed to 1 µm; ``model`` "linear" or "interpolating"."""
-    return plan(traj, model="blended-lines" if model == "linear" else model, chord_share=chord_share, blend_cap=blend_cap,
-                resolution=1e-6)
+    return plan(
+        traj,
+        model="blended-lines" if model == "linear" else model,
+        chord_share=chord_share,
+        blend_cap=blend_cap,
+        resolution=1e-6,
+    )

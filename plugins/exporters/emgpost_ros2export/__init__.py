@@ -68,10 +68,10 @@ import numpy as np
 
 from emgpost import atomic
 from emgpost.errors import ExportError, UsageError
-from emgpost.hookspecs import hookimpl
-from emgpost.types import ExporterCapabilities
 from emgpost.export import files
 from emgpost.export import robot as common
+from emgpost.hookspecs import hookimpl
+from emgpost.types import ExporterCapabilities
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
     from emgpost.trajectory import Trajectory
@@ -105,7 +105,12 @@ def _rate(traj: Trajectory, options: Mapping[str, Any], who: str) -> float:
     rate = options.get("rate")
     if rate is None:
         return (traj.demo.n - 1) / traj.duration
-    if isinstance(rate, bool) or not isinstance(rate, int | float) or not math.isfinite(rate) or not 0 < rate <= MAX_RATE:
+    if (
+        isinstance(rate, bool)
+        or not isinstance(rate, int | float)
+        or not math.isfinite(rate)
+        or not 0 < rate <= MAX_RATE
+    ):
         raise UsageError(f"{who}: rate must be a positive number of Hz (at most {MAX_RATE:g}), got {rate!r}")
     return float(rate)
 
@@ -119,8 +124,9 @@ def frame_of(traj: Trajectory, options: Mapping[str, Any], who: str) -> tuple[st
     frame = options.get("frame_id")
     if frame is not None:
         if not _good_frame(frame):
-            raise UsageError(f"{who}: frame_id must be a non-empty printable string of at most {MAX_FRAME} characters, "
-                             f"got {frame!r}")
+            raise UsageError(
+                f"{who}: frame_id must be a non-empty printable string of at most {MAX_FRAME} characters, got {frame!r}"
+            )
         return str(frame), "exporter option frame_id"
     meta = traj.demo.meta if isinstance(traj.demo.meta, dict) else {}
     given = meta.get("frame_id")
@@ -128,8 +134,10 @@ def frame_of(traj: Trajectory, options: Mapping[str, Any], who: str) -> tuple[st
         given = given.lstrip("/")  # tf2 in ROS 2 refuses frame ids with a leading slash (ROS 1 style)
         if _good_frame(given):
             return given, str(meta.get("frame_id_source") or "the input")
-        return DEFAULT_FRAME, (f"default: the input's frame id is not a printable string of 1 to {MAX_FRAME} "
-                               "characters; set the option frame_id")
+        return DEFAULT_FRAME, (
+            f"default: the input's frame id is not a printable string of 1 to {MAX_FRAME} "
+            "characters; set the option frame_id"
+        )
     return DEFAULT_FRAME, "default (the input names no frame)"
 
 
@@ -137,7 +145,12 @@ def start_ns(traj: Trajectory, options: Mapping[str, Any], who: str) -> tuple[in
     """Stamp of t0 in ns and where it came from."""
     start = options.get("start_time")
     if start is not None:
-        if isinstance(start, bool) or not isinstance(start, int | float) or not math.isfinite(start) or not 0 <= start < 2**31 - 1e5:
+        if (
+            isinstance(start, bool)
+            or not isinstance(start, int | float)
+            or not math.isfinite(start)
+            or not 0 <= start < 2**31 - 1e5
+        ):
             raise UsageError(f"{who}: start_time must be a time >= 0 in seconds (before 2038), got {start!r}")
         return int(round(float(start) * 1e9)), f"start_time option ({float(start):.9f} s)"
     meta = traj.demo.meta if isinstance(traj.demo.meta, dict) else {}
@@ -187,11 +200,13 @@ def angular(traj: Trajectory, t: np.ndarray) -> tuple[np.ndarray, np.ndarray] | 
     w = yd[:, None] * ez + pd[:, None] * a + rd[:, None] * b
     al = ydd[:, None] * ez + pdd[:, None] * a + pd[:, None] * a_dot + rdd[:, None] * b + rd[:, None] * b_dot
     x, yq, z, wq = (float(v) for v in np.asarray(ref) / np.linalg.norm(ref))
-    rot = np.array([
-        [1 - 2 * (yq * yq + z * z), 2 * (x * yq - z * wq), 2 * (x * z + yq * wq)],
-        [2 * (x * yq + z * wq), 1 - 2 * (x * x + z * z), 2 * (yq * z - x * wq)],
-        [2 * (x * z - yq * wq), 2 * (yq * z + x * wq), 1 - 2 * (x * x + yq * yq)],
-    ])
+    rot = np.array(
+        [
+            [1 - 2 * (yq * yq + z * z), 2 * (x * yq - z * wq), 2 * (x * z + yq * wq)],
+            [2 * (x * yq + z * wq), 1 - 2 * (x * x + z * z), 2 * (yq * z - x * wq)],
+            [2 * (x * z - yq * wq), 2 * (yq * z + x * wq), 1 - 2 * (x * x + yq * yq)],
+        ]
+    )
     return w @ rot.T, al @ rot.T
 
 
@@ -245,25 +260,52 @@ def series(traj: Trajectory, options: Mapping[str, Any], who: str) -> Series:
             names = [str(a) for a in traj.axes]
             pos, vel, acc = traj.position(t), traj.velocity(t), traj.acceleration(t)
             d = pos.shape[1]
-            js = cdr.flat([*_header(frame), ("strs", names), ("f8s", "p", d), ("f8s", "v", d), ("u4c", 0)],
-                          {**stamp_cols, "p": pos, "v": vel}, n)
+            js = cdr.flat(
+                [*_header(frame), ("strs", names), ("f8s", "p", d), ("f8s", "v", d), ("u4c", 0)],
+                {**stamp_cols, "p": pos, "v": vel},
+                n,
+            )
             topics.append((JOINT_STATES_TOPIC, "sensor_msgs/msg/JointState"))
             payloads.append(js)
-            checks.append(("sensor_msgs/msg/JointState", T["sensor_msgs/msg/JointState"](
-                header=h0, name=names, position=pos[0].copy(), velocity=vel[0].copy(), effort=np.zeros(0)), js[0].tobytes()))
+            checks.append(
+                (
+                    "sensor_msgs/msg/JointState",
+                    T["sensor_msgs/msg/JointState"](
+                        header=h0, name=names, position=pos[0].copy(), velocity=vel[0].copy(), effort=np.zeros(0)
+                    ),
+                    js[0].tobytes(),
+                )
+            )
             tfs = stamps - stamps[0]
             point = [("f8s", "p", d), ("f8s", "v", d), ("f8s", "a", d), ("u4c", 0), ("i4", "ds"), ("u4", "dn")]
             jt_cols = {"p": pos, "v": vel, "a": acc, "ds": tfs // 1_000_000_000, "dn": tfs % 1_000_000_000}
             head = [*_header(frame), ("strs", names)]
             hv = {"sec": sec[:1], "nanosec": nsec[:1]}
-            once.append((JOINT_TOPIC, "trajectory_msgs/msg/JointTrajectory", cdr.with_sequence(head, hv, point, jt_cols, n)))
+            once.append(
+                (JOINT_TOPIC, "trajectory_msgs/msg/JointTrajectory", cdr.with_sequence(head, hv, point, jt_cols, n))
+            )
             k = min(n, 3)
             Point, Duration = T["trajectory_msgs/msg/JointTrajectoryPoint"], T["builtin_interfaces/msg/Duration"]
-            checks.append(("trajectory_msgs/msg/JointTrajectory", T["trajectory_msgs/msg/JointTrajectory"](
-                header=h0, joint_names=names, points=[
-                    Point(positions=pos[i].copy(), velocities=vel[i].copy(), accelerations=acc[i].copy(), effort=np.zeros(0),
-                          time_from_start=Duration(sec=int(tfs[i] // 10**9), nanosec=int(tfs[i] % 10**9))) for i in range(k)]),
-                cdr.with_sequence(head, hv, point, {key: v[:k] for key, v in jt_cols.items()}, k)))
+            checks.append(
+                (
+                    "trajectory_msgs/msg/JointTrajectory",
+                    T["trajectory_msgs/msg/JointTrajectory"](
+                        header=h0,
+                        joint_names=names,
+                        points=[
+                            Point(
+                                positions=pos[i].copy(),
+                                velocities=vel[i].copy(),
+                                accelerations=acc[i].copy(),
+                                effort=np.zeros(0),
+                                time_from_start=Duration(sec=int(tfs[i] // 10**9), nanosec=int(tfs[i] % 10**9)),
+                            )
+                            for i in range(k)
+                        ],
+                    ),
+                    cdr.with_sequence(head, hv, point, {key: v[:k] for key, v in jt_cols.items()}, k),
+                )
+            )
             notes["emgpost_units"] = f"{traj.units}, {traj.units}/s, {traj.units}/s^2, s"
         else:
             planar = tuple(traj.axes) == ("x", "y")
@@ -274,9 +316,16 @@ def series(traj: Trajectory, options: Mapping[str, Any], who: str) -> Series:
             vel, acc = traj.velocity(t), traj.acceleration(t)
             if planar:
                 pos, vel, acc = (np.column_stack([a, np.zeros(n)]) for a in (pos, vel, acc))
-                notes["emgpost_plane"] = (f"2-D demonstration (axes x, y): the path lies in the x-y plane of frame {frame}, "
-                                          "z = 0 in every pose, twist and acceleration")
-            if planar and traj.demo.quat is None and getattr(traj, "orientation", None) is None and options.get("orientation") in (None, "auto"):
+                notes["emgpost_plane"] = (
+                    f"2-D demonstration (axes x, y): the path lies in the x-y plane of frame {frame}, "
+                    "z = 0 in every pose, twist and acceleration"
+                )
+            if (
+                planar
+                and traj.demo.quat is None
+                and getattr(traj, "orientation", None) is None
+                and options.get("orientation") in (None, "auto")
+            ):
                 quat = np.repeat(IDENTITY[None], n, axis=0)
                 ori_note = "orientation: NOT TAUGHT (2-D position-only demonstration); identity"
             else:
@@ -295,47 +344,73 @@ def series(traj: Trajectory, options: Mapping[str, Any], who: str) -> Series:
             vec_f = [*_header(frame), *_xyz("l"), *_xyz("w")]
             twist = cdr.flat(vec_f, {**stamp_cols, **_cols("l", vel), **_cols("w", w)}, n)
             accel = cdr.flat(vec_f, {**stamp_cols, **_cols("l", acc), **_cols("w", al)}, n)
-            topics += [(POSE_TOPIC, "geometry_msgs/msg/PoseStamped"), (TWIST_TOPIC, "geometry_msgs/msg/TwistStamped"),
-                       (ACCEL_TOPIC, "geometry_msgs/msg/AccelStamped")]
+            topics += [
+                (POSE_TOPIC, "geometry_msgs/msg/PoseStamped"),
+                (TWIST_TOPIC, "geometry_msgs/msg/TwistStamped"),
+                (ACCEL_TOPIC, "geometry_msgs/msg/AccelStamped"),
+            ]
             payloads += [pose, twist, accel]
             P, Q, V = T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"], T["geometry_msgs/msg/Vector3"]
 
             def ps(i: int) -> Any:
                 return T["geometry_msgs/msg/PoseStamped"](
                     header=Header(stamp=Time(sec=int(sec[i]), nanosec=int(nsec[i])), frame_id=frame),
-                    pose=T["geometry_msgs/msg/Pose"](position=P(x=pos[i, 0], y=pos[i, 1], z=pos[i, 2]),
-                                                     orientation=Q(x=quat[i, 0], y=quat[i, 1], z=quat[i, 2], w=quat[i, 3])))
+                    pose=T["geometry_msgs/msg/Pose"](
+                        position=P(x=pos[i, 0], y=pos[i, 1], z=pos[i, 2]),
+                        orientation=Q(x=quat[i, 0], y=quat[i, 1], z=quat[i, 2], w=quat[i, 3]),
+                    ),
+                )
 
             def v3(a: np.ndarray) -> Any:
                 return V(x=float(a[0]), y=float(a[1]), z=float(a[2]))
 
             checks += [
                 ("geometry_msgs/msg/PoseStamped", ps(0), pose[0].tobytes()),
-                ("geometry_msgs/msg/TwistStamped", T["geometry_msgs/msg/TwistStamped"](
-                    header=h0, twist=T["geometry_msgs/msg/Twist"](linear=v3(vel[0]), angular=v3(w[0]))), twist[0].tobytes()),
-                ("geometry_msgs/msg/AccelStamped", T["geometry_msgs/msg/AccelStamped"](
-                    header=h0, accel=T["geometry_msgs/msg/Accel"](linear=v3(acc[0]), angular=v3(al[0]))), accel[0].tobytes()),
+                (
+                    "geometry_msgs/msg/TwistStamped",
+                    T["geometry_msgs/msg/TwistStamped"](
+                        header=h0, twist=T["geometry_msgs/msg/Twist"](linear=v3(vel[0]), angular=v3(w[0]))
+                    ),
+                    twist[0].tobytes(),
+                ),
+                (
+                    "geometry_msgs/msg/AccelStamped",
+                    T["geometry_msgs/msg/AccelStamped"](
+                        header=h0, accel=T["geometry_msgs/msg/Accel"](linear=v3(acc[0]), angular=v3(al[0]))
+                    ),
+                    accel[0].tobytes(),
+                ),
             ]
             elem = [("i4", "sec"), ("u4", "nanosec"), ("str", frame), *_xyz("p"), *[("f8", f"q.{c}") for c in "xyzw"]]
             hv = {"sec": sec[:1], "nanosec": nsec[:1]}
             once.append((PATH_TOPIC, "nav_msgs/msg/Path", cdr.with_sequence(_header(frame), hv, elem, pose_cols, n)))
             k = min(n, 3)
-            checks.append(("nav_msgs/msg/Path", T["nav_msgs/msg/Path"](header=h0, poses=[ps(i) for i in range(k)]),
-                           cdr.with_sequence(_header(frame), hv, elem, {key: v[:k] for key, v in pose_cols.items()}, k)))
+            checks.append(
+                (
+                    "nav_msgs/msg/Path",
+                    T["nav_msgs/msg/Path"](header=h0, poses=[ps(i) for i in range(k)]),
+                    cdr.with_sequence(_header(frame), hv, elem, {key: v[:k] for key, v in pose_cols.items()}, k),
+                )
+            )
             notes["emgpost_units"] = "m, m/s, m/s^2, rad/s, rad/s^2, s; quaternion x y z w"
         if sigma is not None:
             topics.append((SIGMA_TOPIC, "std_msgs/msg/Float64"))
             payloads.append(cdr.flat([("f8", "d")], {"d": sigma}, n))
         topics.append((RHO_TOPIC, "std_msgs/msg/Float64"))
         payloads.append(cdr.flat([("f8", "d")], {"d": rho}, n))
-        checks.append(("std_msgs/msg/Float64", T["std_msgs/msg/Float64"](data=float(rho[0])), payloads[-1][0].tobytes()))
+        checks.append(
+            ("std_msgs/msg/Float64", T["std_msgs/msg/Float64"](data=float(rho[0])), payloads[-1][0].tobytes())
+        )
     except ValueError as exc:  # a NUL in a joint name
         raise ExportError(f"{who}: {exc}") from None
     for msgtype, msg, raw in checks:
         if bytes(ts.serialize_cdr(msg, msgtype)) != raw:
             raise ExportError(f"{who}: internal error: the column-wise {msgtype} differs from rosbags' serialization")
-    notes["emgpost_topics"] = ", ".join(f"{tp} ({ty}, {n} messages)" for tp, ty in topics) + "; " + \
-        ", ".join(f"{tp} ({ty}, once at the first stamp)" for tp, ty, _ in once)
+    notes["emgpost_topics"] = (
+        ", ".join(f"{tp} ({ty}, {n} messages)" for tp, ty in topics)
+        + "; "
+        + ", ".join(f"{tp} ({ty}, once at the first stamp)" for tp, ty, _ in once)
+    )
     if sigma is None:
         notes["emgpost_sigma"] = "not written: sigma came from raw sEMG, which the trajectory does not carry"
     return Series(stamps=stamps, once=once, topics=topics, payloads=payloads, notes=notes)
@@ -356,7 +431,9 @@ class _Bag:
 
         who = self.name
         files.check_out_dir(out_dir, who)
-        stem = files.identifier(options.get("name"), what=who, max_len=64, default=str(trajectory.info.get("job", "emgpost")))
+        stem = files.identifier(
+            options.get("name"), what=who, max_len=64, default=str(trajectory.info.get("job", "emgpost"))
+        )
         storage = options.get("storage", self.storage)
         if storage not in ("mcap", "sqlite3"):
             raise UsageError(f"{who}: storage must be mcap or sqlite3, got {storage!r}")
@@ -364,7 +441,9 @@ class _Bag:
         files.check_free(out_dir, [dirname], who)
         s = series(trajectory, options, who)
         ts = get_typestore(Stores.ROS2_HUMBLE)
-        tmp = Path(atomic.mkdtemp(prefix=f".{dirname}.", suffix=".part", dir=out_dir))  # the bag folder honours the umask
+        tmp = Path(
+            atomic.mkdtemp(prefix=f".{dirname}.", suffix=".part", dir=out_dir)
+        )  # the bag folder honours the umask
         try:
             # rosbags names the storage file after the directory, so the final name is used inside the temp dir
             bag = tmp / dirname
@@ -391,8 +470,10 @@ class _Bag:
         return [out_dir / dirname / rel for rel in written]
 
 
-_WHAT = ("PoseStamped, TwistStamped, AccelStamped, sigma/rho Float64 series and one nav_msgs/Path (cartesian, 3-D or 2-D); "
-         "JointState series and one JointTrajectory (joint); stamped on the input's clock")
+_WHAT = (
+    "PoseStamped, TwistStamped, AccelStamped, sigma/rho Float64 series and one nav_msgs/Path (cartesian, 3-D or 2-D); "
+    "JointState series and one JointTrajectory (joint); stamped on the input's clock"
+)
 
 
 class Ros2Mcap(_Bag):

@@ -26,9 +26,19 @@ CHUNK_BYTES = 1 << 20  # as rosbags: a chunk is closed after 1 MiB
 
 def _mcap_ready(storage: Any) -> bool:
     chunk = getattr(storage, "chunk", None)
-    return all(hasattr(storage, a) for a in ("close_chunk", "channel_stats", "message_start_time", "message_end_time", "chunks",
-                                              "compressor", "compression", "bio")) and \
-        all(hasattr(chunk, a) for a in ("bio", "msgs", "message_start_time", "message_end_time"))
+    return all(
+        hasattr(storage, a)
+        for a in (
+            "close_chunk",
+            "channel_stats",
+            "message_start_time",
+            "message_end_time",
+            "chunks",
+            "compressor",
+            "compression",
+            "bio",
+        )
+    ) and all(hasattr(chunk, a) for a in ("bio", "msgs", "message_start_time", "message_end_time"))
 
 
 def _sqlite_ready(storage: Any) -> bool:
@@ -52,8 +62,13 @@ def write_rows(writer: Any, conns: Sequence[Any], stamps: np.ndarray, payloads: 
     if bookkeeping and name == "McapWriter" and _mcap_ready(storage):
         _mcap(storage, conns, stamps, payloads)
         how = "mcap-chunks"
-    elif bookkeeping and name == "Sqlite3Writer" and _sqlite_ready(storage) and \
-            getattr(writer, "compression_mode", None) is not None and writer.compression_mode.name != "MESSAGE":
+    elif (
+        bookkeeping
+        and name == "Sqlite3Writer"
+        and _sqlite_ready(storage)
+        and getattr(writer, "compression_mode", None) is not None
+        and writer.compression_mode.name != "MESSAGE"
+    ):
         _sqlite(storage, conns, stamps, payloads)
         how = "sqlite-executemany"
     else:
@@ -89,7 +104,9 @@ def _sqlite(storage: Any, conns: Sequence[Any], stamps: np.ndarray, payloads: Se
     many = "INSERT INTO messages (topic_id, timestamp, data) VALUES" + ",".join(["(?, ?, ?)"] * (per * k))
     storage.cursor.executemany(many, (params(i, i + per) for i in range(0, full, per)))
     if full < len(ts):
-        one = "INSERT INTO messages (topic_id, timestamp, data) VALUES" + ",".join(["(?, ?, ?)"] * ((len(ts) - full) * k))
+        one = "INSERT INTO messages (topic_id, timestamp, data) VALUES" + ",".join(
+            ["(?, ?, ?)"] * ((len(ts) - full) * k)
+        )
         storage.cursor.execute(one, params(full, len(ts)))
 
 
@@ -149,7 +166,14 @@ class _Index:
 
 def _close_chunk(st: Any) -> None:
     """rosbags' ``McapWriter.close_chunk`` with the message index written from arrays (same records)."""
-    from rosbags.rosbag2.storage_mcap import PendingChunk, write_record, write_string, write_uint16, write_uint32, write_uint64
+    from rosbags.rosbag2.storage_mcap import (
+        PendingChunk,
+        write_record,
+        write_string,
+        write_uint16,
+        write_uint32,
+        write_uint64,
+    )
 
     ch = st.chunk
     rec = BytesIO()

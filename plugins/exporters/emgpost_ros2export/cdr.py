@@ -97,7 +97,9 @@ def walk(fields: Sequence[Field], pos: int) -> tuple[bytes, list[Slot], int]:
     return bytes(buf), slots, pos
 
 
-def _fill(arr: np.ndarray, slots: list[Slot], columns: Mapping[str, np.ndarray], rows: np.ndarray | slice, shift: int = 0) -> None:
+def _fill(
+    arr: np.ndarray, slots: list[Slot], columns: Mapping[str, np.ndarray], rows: np.ndarray | slice, shift: int = 0
+) -> None:
     m = arr.shape[0]
     for key, off, kind, count in slots:
         col = np.asarray(columns[key])[rows]
@@ -116,8 +118,13 @@ def flat(fields: Sequence[Field], columns: Mapping[str, np.ndarray], n: int) -> 
     return arr
 
 
-def with_sequence(head: Sequence[Field], head_values: Mapping[str, np.ndarray], element: Sequence[Field],
-                  columns: Mapping[str, np.ndarray], n: int) -> bytes:
+def with_sequence(
+    head: Sequence[Field],
+    head_values: Mapping[str, np.ndarray],
+    element: Sequence[Field],
+    columns: Mapping[str, np.ndarray],
+    n: int,
+) -> bytes:
     """One message: ``head`` fields, then a sequence of ``n`` elements (the message's last field)."""
     hbody, hslots, pos = walk([*head, ("u4c", n)], 0)
     head_arr = np.frombuffer(HEADER + hbody, dtype=np.uint8).copy()[None, :]

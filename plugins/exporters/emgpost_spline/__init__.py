@@ -29,7 +29,9 @@ class SplineJson:
     """
 
     name = "spline-json"
-    capabilities = ExporterCapabilities(outputs=("trajectory.json",), description="B-spline knots, control points, time mapping (JSON)")
+    capabilities = ExporterCapabilities(
+        outputs=("trajectory.json",), description="B-spline knots, control points, time mapping (JSON)"
+    )
 
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
         """Write trajectory.json."""
@@ -72,8 +74,10 @@ class SamplesCsv:
     """
 
     name = "samples-csv"
-    capabilities = ExporterCapabilities(outputs=("samples.csv", "samples.meta.json"),
-                                        description="sampled position/velocity/acceleration (CSV, SI; units in samples.meta.json)")
+    capabilities = ExporterCapabilities(
+        outputs=("samples.csv", "samples.meta.json"),
+        description="sampled position/velocity/acceleration (CSV, SI; units in samples.meta.json)",
+    )
 
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
         """Write samples.csv at ``options['rate']`` Hz (default: the demonstration's mean rate), and its meta file."""
@@ -96,11 +100,12 @@ class SamplesCsv:
         columns += [(f"a{a}", f"{u}/s^2", f"acceleration d2{a}/dt2") for a in ax]
         columns += [("rho", u, "tolerance rho at t")]
         if trajectory.quaternion(t[:1]) is not None:
-            columns += [(c, "1", f"orientation quaternion {c[1]} (x y z w, unit norm)") for c in ("qx", "qy", "qz", "qw")]
+            columns += [
+                (c, "1", f"orientation quaternion {c[1]} (x y z w, unit norm)") for c in ("qx", "qy", "qz", "qw")
+            ]
         head = ",".join(escape.csv_cell(c[0]) for c in columns) + "\n"
-        from emgpost_spline.gformat import format_table  # its tables cost a few ms: not at plugin load
-
         from emgpost.export import program as export_program
+        from emgpost_spline.gformat import format_table  # its tables cost a few ms: not at plugin load
 
         # %.9g of every value, the bytes Python's % operator writes, formatted in numpy (see gformat);
         # in blocks of rows, so a long trajectory never holds its whole table and text at once
@@ -110,18 +115,28 @@ class SamplesCsv:
             for i in range(0, t.size, _BLOCK):
                 tb = t[i : i + _BLOCK]
                 quat = trajectory.quaternion(tb)
-                cells = [tb, trajectory.position(tb), trajectory.velocity(tb), trajectory.acceleration(tb), trajectory.tolerance_at(tb)]
+                cells = [
+                    tb,
+                    trajectory.position(tb),
+                    trajectory.velocity(tb),
+                    trajectory.acceleration(tb),
+                    trajectory.tolerance_at(tb),
+                ]
                 fh.write(format_table(np.column_stack(cells + ([quat] if quat is not None else [])), 9))
                 if i + _BLOCK < t.size:
-                    export_program.say(t.size, f"wrote {i + _BLOCK} of {t.size} rows ({100 * (i + _BLOCK) / t.size:.0f} %)")
+                    export_program.say(
+                        t.size, f"wrote {i + _BLOCK} of {t.size} rows ({100 * (i + _BLOCK) / t.size:.0f} %)"
+                    )
         meta = out_dir / "samples.meta.json"
-        atomic.write_text(meta, json.dumps(_samples_meta(trajectory, float(rate), columns, renamed), indent=1)
-                          + "\n")  # ASCII escapes: any input text, lone surrogates included, stays valid JSON
+        atomic.write_text(
+            meta, json.dumps(_samples_meta(trajectory, float(rate), columns, renamed), indent=1) + "\n"
+        )  # ASCII escapes: any input text, lone surrogates included, stays valid JSON
         return [path, meta]
 
 
-def _samples_meta(trajectory: Trajectory, rate: float, columns: list[tuple[str, str, str]],
-                  renamed: Mapping[str, str]) -> dict[str, Any]:
+def _samples_meta(
+    trajectory: Trajectory, rate: float, columns: list[tuple[str, str, str]], renamed: Mapping[str, str]
+) -> dict[str, Any]:
     """What the header row cannot say: units, provenance, time law, tolerance meaning (JSON: input text is data)."""
     info = trajectory.info
     tol: dict[str, Any] = {}
@@ -131,11 +146,17 @@ def _samples_meta(trajectory: Trajectory, rate: float, columns: list[tuple[str, 
             if isinstance(info.get(f"{key}_m"), int | float):
                 tol[key] = info[f"{key}_m"]
     return {
-        "format": "emgpost-samples/1", "file": "samples.csv", "emgpost_version": info.get("emgpost_version", ""),
-        "source": info.get("source", ""), "rate_hz": rate, "time_law": trajectory.time_law.name, "units": trajectory.units,
+        "format": "emgpost-samples/1",
+        "file": "samples.csv",
+        "emgpost_version": info.get("emgpost_version", ""),
+        "source": info.get("source", ""),
+        "rate_hz": rate,
+        "time_law": trajectory.time_law.name,
+        "units": trajectory.units,
         "columns": [{"name": n, "unit": unit, "meaning": m} for n, unit, m in columns],
         "axis_names": {"renamed": dict(renamed)} if renamed else {},
-        "tolerance": tol, "number_format": "%.9g",
+        "tolerance": tol,
+        "number_format": "%.9g",
     }
 
 
@@ -146,7 +167,10 @@ def _law(trajectory: Trajectory) -> dict[str, Any]:
     return {
         "name": law.name,
         "u_of_t": "piecewise quadratic: on [t[i], t[i+1]], u = u[i] + ud[i] (t - t0 - t[i]) + udd[i] (t - t0 - t[i])^2 / 2",
-        "t": law.t.tolist(), "u": law.u.tolist(), "ud": law.ud.tolist(), "udd": law.udd.tolist(),
+        "t": law.t.tolist(),
+        "u": law.u.tolist(),
+        "ud": law.ud.tolist(),
+        "udd": law.udd.tolist(),
         "info": {k: v for k, v in law.info.items() if isinstance(v, int | float | str | list)},
     }
 
@@ -158,8 +182,13 @@ def _orientation(trajectory: Trajectory) -> dict[str, Any] | None:
 
     o = trajectory.orientation
     return {
-        "degree": o.degree, "knots": o.knots.tolist(), "control_points": o.coef.tolist(), "axes": ["roll", "pitch", "yaw"],
-        "units": "rad", "convention": CONVENTION, "reference_quaternion_xyzw": trajectory.q_ref.tolist(),
+        "degree": o.degree,
+        "knots": o.knots.tolist(),
+        "control_points": o.coef.tolist(),
+        "axes": ["roll", "pitch", "yaw"],
+        "units": "rad",
+        "convention": CONVENTION,
+        "reference_quaternion_xyzw": trajectory.q_ref.tolist(),
     }
 
 

@@ -21,11 +21,21 @@ _KMAX = 300
 _POW10 = np.array([float(f"1e{k}") for k in range(-_KMAX, _KMAX + 1)])
 # Four digit characters of 0..9999 packed into one uint32 (memory order = text order), and their trailing zeros.
 _NUM4 = np.arange(10_000)
-_DIG4 = np.ascontiguousarray((np.stack([_NUM4 // 1000, _NUM4 // 100 % 10, _NUM4 // 10 % 10, _NUM4 % 10], axis=1)
-                              + ord("0")).astype(np.uint8)).view(np.uint32)[:, 0].copy()
+_DIG4 = (
+    np.ascontiguousarray(
+        (np.stack([_NUM4 // 1000, _NUM4 // 100 % 10, _NUM4 // 10 % 10, _NUM4 % 10], axis=1) + ord("0")).astype(np.uint8)
+    )
+    .view(np.uint32)[:, 0]
+    .copy()
+)
 _DIG1 = np.frombuffer("".join(f"\0\0\0{i}" for i in range(10)).encode(), dtype=np.uint32).copy()  # digit in byte 3
-_TZ4 = 4 - np.count_nonzero(np.cumprod(np.stack([_NUM4 % 10 == 0, _NUM4 // 10 % 10 == 0, _NUM4 // 100 % 10 == 0,
-                                                  _NUM4 // 1000 == 0], axis=1), axis=1) == 0, axis=1)
+_TZ4 = 4 - np.count_nonzero(
+    np.cumprod(
+        np.stack([_NUM4 % 10 == 0, _NUM4 // 10 % 10 == 0, _NUM4 // 100 % 10 == 0, _NUM4 // 1000 == 0], axis=1), axis=1
+    )
+    == 0,
+    axis=1,
+)
 
 
 def _scaled(a: np.ndarray, k: np.ndarray) -> np.ndarray:
@@ -99,7 +109,7 @@ def format_table(table: np.ndarray, precision: int = 9) -> bytes:
     shapes = []
     literal = {}
     for j, kk in enumerate(present.tolist()):
-        idx = order[bounds[j]:bounds[j + 1]]
+        idx = order[bounds[j] : bounds[j + 1]]
         negk, kindk, rest = (kk // 10240) % 2, kk // 20480, kk % 10240
         ek, ndk = rest // 10 - 512, rest % 10
         cols: list[int | str]
@@ -130,7 +140,7 @@ def format_table(table: np.ndarray, precision: int = 9) -> bytes:
     out[ends - 1] = np.tile(sep, n)
     pos = ends - length - 1
     for j, cols in shapes:
-        idx = order[bounds[j]:bounds[j + 1]]
+        idx = order[bounds[j] : bounds[j + 1]]
         L = len(cols)
         block = np.empty((idx.size, L), dtype=np.uint8)
         digits = None
@@ -149,5 +159,5 @@ def format_table(table: np.ndarray, precision: int = 9) -> bytes:
         view = np.ndarray((out.size - L + 1,), dtype=f"V{L}", buffer=out, strides=(1,))
         view[pos[idx]] = block.view(f"V{L}")[:, 0]
     for i, text in literal.items():
-        out[pos[i]:pos[i] + len(text)] = np.frombuffer(text, dtype=np.uint8)
+        out[pos[i] : pos[i] + len(text)] = np.frombuffer(text, dtype=np.uint8)
     return out.tobytes()

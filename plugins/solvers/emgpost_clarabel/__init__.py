@@ -21,7 +21,9 @@ class ClarabelSolver:
     """Zero, non-negative and second-order cones; no warm start (interior point)."""
 
     name = "clarabel"
-    capabilities = SolverCapabilities(cones=frozenset({"zero", "nonneg", "soc"}), warm_start=False, accuracy=1e-7, preference=20)  # the only native second-order-cone backend here: exact balls and cylinders
+    capabilities = SolverCapabilities(
+        cones=frozenset({"zero", "nonneg", "soc"}), warm_start=False, accuracy=1e-7, preference=20
+    )  # the only native second-order-cone backend here: exact balls and cylinders
 
     def solve(self, problem: ConicProblem, *, x0: FloatArray | None, options: Mapping[str, Any]) -> Solution:
         """Solve with clarabel.DefaultSolver; P is passed as its upper triangle."""
@@ -41,14 +43,20 @@ class ClarabelSolver:
         start = time.perf_counter()
         try:
             solver = clarabel.DefaultSolver(
-                sp.triu(problem.P, format="csc"), np.asarray(problem.c), sp.csc_matrix(problem.A),
-                np.asarray(problem.b), cones, settings,
+                sp.triu(problem.P, format="csc"),
+                np.asarray(problem.c),
+                sp.csc_matrix(problem.A),
+                np.asarray(problem.b),
+                cones,
+                settings,
             )
             result = solver.solve()
         except BaseException as exc:  # pyo3 raises PanicException, a BaseException, on a Rust panic
             if isinstance(exc, KeyboardInterrupt | SystemExit):
                 raise
-            raise SolverError(f"clarabel failed on a problem with {problem.n_var} unknowns: {type(exc).__name__}: {exc}") from exc
+            raise SolverError(
+                f"clarabel failed on a problem with {problem.n_var} unknowns: {type(exc).__name__}: {exc}"
+            ) from exc
         elapsed = time.perf_counter() - start
         text = str(result.status)
         status = {
@@ -64,7 +72,14 @@ class ClarabelSolver:
             "InsufficientProgress": Status.NUMERICAL,
         }.get(text, Status.FAILED)
         x = np.asarray(result.x) if status in (Status.SOLVED, Status.INACCURATE) else None
-        return Solution(x=x, status=status, backend=self.name, status_text=text, iterations=int(result.iterations), solve_time=elapsed)
+        return Solution(
+            x=x,
+            status=status,
+            backend=self.name,
+            status_text=text,
+            iterations=int(result.iterations),
+            solve_time=elapsed,
+        )
 
 
 @hookimpl

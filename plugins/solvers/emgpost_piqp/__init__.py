@@ -21,7 +21,9 @@ class PiqpSolver:
     """Linear equality and inequality rows; no warm start."""
 
     name = "piqp"
-    capabilities = SolverCapabilities(cones=frozenset({"zero", "nonneg"}), warm_start=False, accuracy=1e-7, preference=10)  # fastest on box rows in bench/bench.py (60 s at 1 kHz: 77 ms vs 111 clarabel, 136 proxsuite)
+    capabilities = SolverCapabilities(
+        cones=frozenset({"zero", "nonneg"}), warm_start=False, accuracy=1e-7, preference=10
+    )  # fastest on box rows in bench/bench.py (60 s at 1 kHz: 77 ms vs 111 clarabel, 136 proxsuite)
 
     def solve(self, problem: ConicProblem, *, x0: FloatArray | None, options: Mapping[str, Any]) -> Solution:
         """Solve with piqp.SparseSolver (P as its upper triangle)."""
@@ -33,15 +35,21 @@ class PiqpSolver:
         start = time.perf_counter()
         try:
             solver.setup(
-                sp.triu(problem.P, format="csc"), np.asarray(problem.c),
-                a_eq if a_eq.shape[0] else None, b_eq if a_eq.shape[0] else None,
-                g if g.shape[0] else None, None, h if g.shape[0] else None,
+                sp.triu(problem.P, format="csc"),
+                np.asarray(problem.c),
+                a_eq if a_eq.shape[0] else None,
+                b_eq if a_eq.shape[0] else None,
+                g if g.shape[0] else None,
+                None,
+                h if g.shape[0] else None,
             )
             status = solver.solve()
         except BaseException as exc:  # a native failure must name the backend
             if isinstance(exc, KeyboardInterrupt | SystemExit):
                 raise
-            raise SolverError(f"piqp failed on a problem with {problem.n_var} unknowns: {type(exc).__name__}: {exc}") from exc
+            raise SolverError(
+                f"piqp failed on a problem with {problem.n_var} unknowns: {type(exc).__name__}: {exc}"
+            ) from exc
         elapsed = time.perf_counter() - start
         mapped = {
             piqp.PIQP_SOLVED: Status.SOLVED,
@@ -51,8 +59,14 @@ class PiqpSolver:
             piqp.PIQP_NUMERICS: Status.NUMERICAL,
         }.get(status, Status.FAILED)
         x = np.array(solver.result.x) if mapped is Status.SOLVED else None
-        return Solution(x=x, status=mapped, backend=self.name, status_text=str(status).split(".")[-1],
-                        iterations=int(solver.result.info.iter), solve_time=elapsed)
+        return Solution(
+            x=x,
+            status=mapped,
+            backend=self.name,
+            status_text=str(status).split(".")[-1],
+            iterations=int(solver.result.info.iter),
+            solve_time=elapsed,
+        )
 
 
 @hookimpl

@@ -16,8 +16,14 @@ from emgpost.types import ConicProblem, FloatArray, Solution, SolverCapabilities
 
 # The duality-gap test matters: without it ProxQP stops ~1e-5 (relative) above the optimum.
 DEFAULT_OPTIONS = {
-    "eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 10000, "verbose": False,
-    "check_duality_gap": True, "eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 0.0, "eps_primal_inf": 1e-9,
+    "eps_abs": 1e-9,
+    "eps_rel": 0.0,
+    "max_iter": 10000,
+    "verbose": False,
+    "check_duality_gap": True,
+    "eps_duality_gap_abs": 1e-10,
+    "eps_duality_gap_rel": 0.0,
+    "eps_primal_inf": 1e-9,
 }
 
 
@@ -25,7 +31,9 @@ class ProxsuiteSolver:
     """Linear rows; starts from the least-squares fit (feasible) when given one."""
 
     name = "proxsuite"
-    capabilities = SolverCapabilities(cones=frozenset({"zero", "nonneg"}), warm_start=True, accuracy=1e-7, preference=30)  # slowest of the three on these problems; its strength is warm starts
+    capabilities = SolverCapabilities(
+        cones=frozenset({"zero", "nonneg"}), warm_start=True, accuracy=1e-7, preference=30
+    )  # slowest of the three on these problems; its strength is warm starts
 
     def solve(self, problem: ConicProblem, *, x0: FloatArray | None, options: Mapping[str, Any]) -> Solution:
         """Solve with proxsuite.proxqp.sparse.QP, warm-started from ``x0``."""
@@ -44,9 +52,13 @@ class ProxsuiteSolver:
         start = time.perf_counter()
         try:
             qp.init(
-                sp.csc_matrix(problem.P), np.asarray(problem.c),
-                a_eq if a_eq.shape[0] else None, b_eq if a_eq.shape[0] else None,
-                g if g.shape[0] else None, np.full(g.shape[0], -1e20) if g.shape[0] else None, h if g.shape[0] else None,
+                sp.csc_matrix(problem.P),
+                np.asarray(problem.c),
+                a_eq if a_eq.shape[0] else None,
+                b_eq if a_eq.shape[0] else None,
+                g if g.shape[0] else None,
+                np.full(g.shape[0], -1e20) if g.shape[0] else None,
+                h if g.shape[0] else None,
             )
             if warm:
                 qp.solve(np.asarray(x0, dtype=np.float64), None, None)
@@ -67,8 +79,15 @@ class ProxsuiteSolver:
             out.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE: Status.INFEASIBLE,
         }.get(st, Status.FAILED)
         x = np.array(qp.results.x) if mapped is Status.SOLVED else None
-        return Solution(x=x, status=mapped, backend=self.name, status_text=str(st).split(".")[-1],
-                        iterations=int(qp.results.info.iter), solve_time=elapsed, warm_started=warm)
+        return Solution(
+            x=x,
+            status=mapped,
+            backend=self.name,
+            status_text=str(st).split(".")[-1],
+            iterations=int(qp.results.info.iter),
+            solve_time=elapsed,
+            warm_started=warm,
+        )
 
 
 @hookimpl

@@ -30,7 +30,9 @@ class Ball:
         """||e|| ≤ ρ: the ball's radius is the straight-line bound."""
         return ball_bound(tolerance, self.name)
 
-    def rows(self, demo: Demonstration, u: FloatArray, tolerance: ToleranceProfile, options: Mapping[str, Any]) -> ConstraintRows:
+    def rows(
+        self, demo: Demonstration, u: FloatArray, tolerance: ToleranceProfile, options: Mapping[str, Any]
+    ) -> ConstraintRows:
         """d+1 rows per interior sample."""
         j = np.arange(1, demo.n - 1)
         return ConstraintRows(blocks=(ball_block(j, tolerance.rho[j], demo.dim, "ball"),))

@@ -21,7 +21,9 @@ class Box:
         """|e_k| ≤ ρ_k per axis, so ||e|| ≤ ||ρ_axis|| (ρ·√d when every axis has ρ)."""
         return box_bound(tolerance, dim, self.name)
 
-    def rows(self, demo: Demonstration, u: FloatArray, tolerance: ToleranceProfile, options: Mapping[str, Any]) -> ConstraintRows:
+    def rows(
+        self, demo: Demonstration, u: FloatArray, tolerance: ToleranceProfile, options: Mapping[str, Any]
+    ) -> ConstraintRows:
         """2d non-negative rows per interior sample: ρ - e >= 0 and ρ + e >= 0."""
         d = demo.dim
         j = np.arange(1, demo.n - 1)

@@ -60,13 +60,19 @@ class Cylinder:
         opts = _options(options)
         return cylinder_bound(tolerance, float(opts["epsilon_scale"]), float(opts["delta_scale"]), self.name)
 
-    def rows(self, demo: Demonstration, u: FloatArray, tolerance: ToleranceProfile, options: Mapping[str, Any]) -> ConstraintRows:
+    def rows(
+        self, demo: Demonstration, u: FloatArray, tolerance: ToleranceProfile, options: Mapping[str, Any]
+    ) -> ConstraintRows:
         """Axial (2 non-negative rows), radial (3-row SOC) or stop-ball (4-row SOC) per sample."""
         opts = _options(options)
         if demo.kind != "cartesian":
-            raise UsageError("the cylinder constraint is for Cartesian positions; joint and orientation data take box or ball")
+            raise UsageError(
+                "the cylinder constraint is for Cartesian positions; joint and orientation data take box or ball"
+            )
         if demo.dim != 3:
-            raise UsageError(f"the cylinder constraint needs 3-D positions, this demonstration has {demo.dim} axes; use box or ball")
+            raise UsageError(
+                f"the cylinder constraint needs 3-D positions, this demonstration has {demo.dim} axes; use box or ball"
+            )
         j = np.arange(1, demo.n - 1)
         tangent, speed = robust_tangent(demo.t, demo.q, float(opts["tangent_window"]))
         eps = opts["epsilon_scale"] * tolerance.rho
@@ -77,8 +83,11 @@ class Cylinder:
         t_hat = tangent[jm]
         n_hat, b_hat = normal_frame(t_hat)
         axial = ConeBlock(
-            kind="nonneg", label="cylinder-axial", samples=jm,
-            G=np.stack([t_hat, -t_hat], axis=1), h=np.column_stack([eps[jm], eps[jm]]),
+            kind="nonneg",
+            label="cylinder-axial",
+            samples=jm,
+            G=np.stack([t_hat, -t_hat], axis=1),
+            h=np.column_stack([eps[jm], eps[jm]]),
         )
         g = np.zeros((len(jm), 3, 3))
         g[:, 1], g[:, 2] = n_hat, b_hat
