@@ -155,10 +155,11 @@ def bench_demo(duration: float, host: plugins.Host, args: argparse.Namespace) ->
                 t_lin, lin = None, None
             n = fast.N
             t_ws, ws = median_time(
-                lambda b=blocks, s=solver: solve.solve_constrained(u, demo.q, w, b, n, lam, s, scale=scale), args.repeat
+                lambda b=blocks, s=solver, n=n: solve.solve_constrained(u, demo.q, w, b, n, lam, s, scale=scale),
+                args.repeat,
             )
             t_ver, check = median_time(
-                lambda r=ws: verify(r.spline, u, demo.t, demo.q, exact, tolerance=1e-7 * scale), args.repeat
+                lambda r=ws, e=exact: verify(r.spline, u, demo.t, demo.q, e, tolerance=1e-7 * scale), args.repeat
             )
             row: dict[str, Any] = {
                 "duration_s": duration,
@@ -188,7 +189,7 @@ def bench_demo(duration: float, host: plugins.Host, args: argparse.Namespace) ->
             }
             if duration <= args.full_max:
                 got = in_child(
-                    lambda b=blocks, s=solver: _timed_j(
+                    lambda b=blocks, s=solver, n=n: _timed_j(
                         lambda: solve.solve_constrained(u, demo.q, w, b, n, lam, s, scale=scale, strategy="full")
                     ),
                     args.full_timeout,
@@ -202,7 +203,7 @@ def bench_demo(duration: float, host: plugins.Host, args: argparse.Namespace) ->
                         solve_full_s=got[0], speedup_vs_full=got[0] / t_ws, J_rel_diff=abs(got[1] - ws.J) / got[1]
                     )
             if args.cvxpy_max >= duration and sname == "clarabel":
-                got = in_child(lambda: cvxpy_solve(u, demo.q, shrunk, n, lam), args.full_timeout)
+                got = in_child(lambda sh=shrunk, n=n: cvxpy_solve(u, demo.q, sh, n, lam), args.full_timeout)
                 if got is not None:
                     row.update(
                         cvxpy_s=got[0],
@@ -305,8 +306,7 @@ def _timed_run(bag: Path, out: Path, extra: list[str]) -> tuple[float, float, di
     t0 = time.perf_counter()
     proc = subprocess.run(
         [sys.executable, "-c", _PEAK, *emgpost_command(), "run", "--quiet", str(bag), "--out", str(out), *extra],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
+        capture_output=True,
         text=True,
     )
     wall = time.perf_counter() - t0

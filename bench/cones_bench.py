@@ -122,7 +122,7 @@ def tight_rows(host: plugins.Host, args: argparse.Namespace) -> list[dict[str, A
                 "constraints": cname,
                 "solver": sname,
                 "cones": "exact",
-                **best_of(lambda s=solver: fit_once(case, exact, shrunk, s), args.repeat),
+                **best_of(lambda s=solver, e=exact, sh=shrunk: fit_once(case, e, sh, s), args.repeat),
             }
             ref = ref or row
             row["J_rel_vs_clarabel"] = (row["J"] - ref["J"]) / ref["J"]
@@ -131,7 +131,7 @@ def tight_rows(host: plugins.Host, args: argparse.Namespace) -> list[dict[str, A
             print(fmt(row), flush=True)
             if not solver.capabilities.second_order_cones:
                 poly, _ = problem.inscribe(shrunk)
-                got = in_child(lambda s=solver, p=poly: fit_once(case, exact, p, s), args.baseline_timeout)
+                got = in_child(lambda s=solver, e=exact, p=poly: fit_once(case, e, p, s), args.baseline_timeout)
                 base = {"demo": "60 s tight rho", "constraints": cname, "solver": sname, "cones": "inscribed"}
                 if got is None:
                     base.update(timed_out_s=args.baseline_timeout, fit_s=args.baseline_timeout)

@@ -36,7 +36,8 @@ def check_quaternions(quat: FloatArray, t: FloatArray, where: str) -> FloatArray
             f"{where}: quaternion at sample {i} (t = {t[i]:.4f} s) is {what}; expected unit quaternions "
             f"({int(bad.sum())} bad sample(s) in all)"
         )
-    return q / norm[:, None]
+    unit: FloatArray = q / norm[:, None]
+    return unit
 
 
 def make_continuous(quat: FloatArray) -> tuple[FloatArray, int]:
@@ -130,10 +131,12 @@ def local_rpy(quat: FloatArray, t: FloatArray, where: str) -> tuple[FloatArray, 
 def quaternion_from_local(ref: FloatArray, rpy: FloatArray) -> FloatArray:
     """Absolute orientation R_ref R_local(rpy) as unit quaternions, (n, 4)."""
     q = quat_mul(np.asarray(ref)[None, :], rpy_to_quat(rpy))
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    unit: FloatArray = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return unit
 
 
 def angle_between(q1: FloatArray, q2: FloatArray) -> FloatArray:
     """Rotation angle [rad] between unit quaternions, sign-free."""
     d = np.abs(np.einsum("...i,...i->...", q1, q2))
-    return 2 * np.arccos(np.clip(d, -1.0, 1.0))
+    angle: FloatArray = 2 * np.arccos(np.clip(d, -1.0, 1.0))
+    return angle

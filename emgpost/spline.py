@@ -140,7 +140,7 @@ def gram_second_derivative(knots: FloatArray, degree: int = DEGREE) -> sp.csc_ma
     return sp.csc_matrix(d2.T @ mass @ d2)
 
 
-def band_of(matrix: sp.spmatrix, bandwidth: int) -> FloatArray:
+def band_of(matrix: sp.csc_matrix | sp.csr_matrix, bandwidth: int) -> FloatArray:
     """Upper band storage for ``scipy.linalg.solveh_banded`` (rows = bandwidth+1)."""
     n = matrix.shape[0]
     dia = sp.dia_matrix(matrix)
@@ -152,7 +152,7 @@ def band_of(matrix: sp.spmatrix, bandwidth: int) -> FloatArray:
     return band
 
 
-def solve_banded_spd(matrix: sp.spmatrix, rhs: FloatArray, bandwidth: int) -> FloatArray:
+def solve_banded_spd(matrix: sp.csc_matrix | sp.csr_matrix, rhs: FloatArray, bandwidth: int) -> FloatArray:
     """Solve ``matrix @ x = rhs`` by banded Cholesky (raises LinAlgError if not SPD)."""
     return sla.solveh_banded(band_of(matrix, bandwidth), rhs, lower=False, check_finite=False)
 

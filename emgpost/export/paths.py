@@ -131,7 +131,8 @@ def slerp(qa: FloatArray, qb: FloatArray, f: FloatArray) -> FloatArray:
     wa = np.where(small, 1.0 - f, np.sin((1.0 - f) * theta) / st)
     wb = np.where(small, f, np.sin(f * theta) / st)
     q = wa[:, None] * qa + wb[:, None] * qb
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
+    unit: FloatArray = q / np.linalg.norm(q, axis=1, keepdims=True)
+    return unit
 
 
 def segment_of(index: IntArray, j: IntArray) -> IntArray:

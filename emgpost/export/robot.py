@@ -193,7 +193,7 @@ class SegmentSpeeds:
         )
 
 
-def segment_speeds(traj: Trajectory, opts: ProgramOptions, points: FloatArray, index: FloatArray) -> SegmentSpeeds:
+def segment_speeds(traj: Trajectory, opts: ProgramOptions, points: FloatArray, index: IntArray) -> SegmentSpeeds:
     """Per-segment speeds: the constant ``speed``, or with speed=demo the chord over the demonstration's time between
     the two via samples, clipped to [MIN_SPEED, MAX_SPEED] (the path is the same either way; only the timing differs)."""
     k = len(points)

@@ -262,7 +262,8 @@ def chords(dm: Demands) -> list[int]:
                 removed += int(ok.sum())
         if removed <= MERGE_ENOUGH * before:  # another round would save a few points at the cost of a full pass
             break
-    return keep.tolist()
+    kept: list[int] = keep.tolist()
+    return kept
 
 
 def blends(dm: Demands, path: ProgramPath, cap: float | None, zone_slack: float = 1e-5) -> FloatArray:

@@ -221,8 +221,8 @@ def model_description(
         )
         _sub(root, "CoSimulation", **cs_attrs)
     unit_defs = _sub(root, "UnitDefinitions")
-    for u in sorted(used):
-        _sub(_sub(unit_defs, "Unit", name=u), "BaseUnit", **UNIT_DEFS[u])
+    for unit in sorted(used):
+        _sub(_sub(unit_defs, "Unit", name=unit), "BaseUnit", **UNIT_DEFS[unit])
     _sub(
         root,
         "DefaultExperiment",

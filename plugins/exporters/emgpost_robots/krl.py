@@ -40,7 +40,7 @@ import numpy as np
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import escape, files
 from emgpost.export import robot as common
-from emgpost.export.paths import ProgramPath
+from emgpost.export.paths import Model, ProgramPath
 from emgpost.export.robot import floor_to, fmt
 from emgpost.types import ExporterCapabilities, FloatArray
 
@@ -103,12 +103,13 @@ def parse(texts: Mapping[str, str], index: Any) -> ProgramPath:
     src = next(v for k, v in texts.items() if k.endswith(".src"))
     dat = next(v for k, v in texts.items() if k.endswith(".dat"))
     pts: dict[str, FloatArray] = {}
-    for m in _E6POS.finditer(dat):
-        pts[m.group(1)] = np.array([float(x) for x in m.groups()[1:]])
+    for pm in _E6POS.finditer(dat):
+        pts[pm.group(1)] = np.array([float(x) for x in pm.groups()[1:]])
     order: list[str] = []
     blend: list[float] = []
     stops: list[bool] = []
-    cdis, model = 0.0, "blended-lines"
+    cdis = 0.0
+    model: Model = "blended-lines"
     for line in src.split("\r\n"):
         if m := re.fullmatch(rf"\$APO\.CDIS = ({NUM})", line):
             cdis = float(m.group(1)) * 1e-3

@@ -163,10 +163,9 @@ def parse_movep(texts: Mapping[str, str], index: Any) -> ProgramPath:
 def parse_servoj(texts: Mapping[str, str], u: FloatArray, joint: bool) -> ProgramPath:
     """The targets of an emgpost servoj stream, in order, at the path parameters they were sampled at."""
     text = next(iter(texts.values()))
-    if joint:
-        rows = re.findall(r"^  servoj\(\[([^\]]*)\]", text, flags=re.M)
-    else:
-        rows = re.findall(r"^  q = get_inverse_kin\(p\[([^\]]*)\]", text, flags=re.M)
+    # a joint stream's targets are the servoj arguments; a Cartesian one's, the poses handed to the inverse kinematics
+    pattern = r"^  servoj\(\[([^\]]*)\]" if joint else r"^  q = get_inverse_kin\(p\[([^\]]*)\]"
+    rows = re.findall(pattern, text, flags=re.M)
     if len(rows) != len(u):
         raise ExportError(f"urscript-servoj: the written program holds {len(rows)} targets, {len(u)} were written")
     vals = np.fromstring(",".join(rows), dtype=np.float64, sep=",").reshape(len(rows), -1) if rows else np.zeros((0, 6))

@@ -157,7 +157,7 @@ def with_sequence(
         arr = np.empty((blocks, len(block)), dtype=np.uint8)
         arr[:] = np.frombuffer(block, dtype=np.uint8)
         shift = 0
-        for m, (tpl, slots, size) in enumerate(cycle):
+        for m, (_tpl, slots, size) in enumerate(cycle):
             idx = first + m + period * np.arange(blocks)
             _fill(arr, slots, columns, np.minimum(idx, n - 1), shift=shift)  # a partial last block is cut below
             shift += size

@@ -96,7 +96,7 @@ class Cylinder:
         radial = ConeBlock(kind="soc", label="cylinder-radial", samples=jm, G=g, h=h)
         stop = ball_block(js, np.minimum(eps, delta)[js], 3, "stop-ball")
         spans = _runs(js, demo.t)
-        notes = ()
+        notes: tuple[str, ...] = ()
         if len(js):
             notes = (
                 f"{len(js)} of {len(j)} samples fell back to a ball of radius min(ε, δ) because the "
