@@ -137,3 +137,37 @@ def test_the_face_override_spells_out_every_strict_flag() -> None:
     assert {f for f in flags - global_only if face.get(f) is not True} == set()
     assert {f for f in global_only if config.get(f) is not True} == set()
     assert "strict" not in face and "strict" not in config
+
+
+ARCHITECTURE = ROOT / "docs" / "architecture.md"
+
+
+def _face_layer() -> set[str]:
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["importlinter"]
+    layers = next(c for c in config["contracts"] if c["type"] == "layers" and c.get("containers") == ["emgpost"])
+    return {name.strip() for name in layers["layers"][-1].split(":")}
+
+
+def test_the_face_layer_is_every_top_level_module() -> None:
+    found = {p.stem for p in (ROOT / "emgpost").glob("*.py") if p.stem != "__init__"}
+    found |= {p.parent.name for p in (ROOT / "emgpost").glob("*/__init__.py")} - {
+        "app",
+        "run",
+        "fit",
+        "semg",
+        "testing",
+    }
+    assert _face_layer() == found
+
+
+def test_architecture_doc_links_resolve_and_name_the_whole_face() -> None:
+    text = ARCHITECTURE.read_text(encoding="utf-8")
+    links = [m for m in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text) if "://" not in m]
+    assert len(links) > 30, links
+    missing = [link for link in links if not (ARCHITECTURE.parent / link).exists()]
+    assert missing == [], f"docs/architecture.md links to paths that do not exist: {missing}"
+    face_paragraph = text[text.index("**The face**") : text.index("**The host imports no plugin**")]
+    named = set(re.findall(r"\[`(\w+)`\]", face_paragraph))
+    assert named == _face_layer()
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert "(docs/architecture.md)" in readme
