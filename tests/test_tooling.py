@@ -89,6 +89,18 @@ VIOLATIONS = {
         "plugins import the face only",
         "emgpost_piqp -> emgpost.testing.synth",
     ),
+    "two face modules import each other": (
+        "emgpost/errors.py",
+        "import emgpost.csvtable",
+        "no import cycles",
+        "No cycles are allowed in emgpost.\n",
+    ),
+    "a plugin's modules import each other": (
+        "plugins/tolerance/emgpost_constraints/ball.py",
+        "import emgpost_constraints.cylinder",
+        "no import cycles",
+        "No cycles are allowed in emgpost_constraints.",
+    ),
     "plugin imports another plugin": (
         "plugins/exporters/emgpost_fmu/__init__.py",
         "import emgpost_robots.krl",
@@ -107,7 +119,8 @@ def test_one_forbidden_import_breaks_its_contract(tmp_path: Path, case: str) -> 
         f.write(f"\n{line}  # added by tests/test_import_walls.py\n")
     done = _lint_imports(tmp_path)
     assert done.returncode != 0, done.stdout + done.stderr
-    broken = [ln for ln in done.stdout.splitlines() if ln.endswith(" BROKEN")]
+    # a contract's status line: "<name> BROKEN", or "<name> BROKEN (2 ignored imports)"
+    broken = [ln for ln in done.stdout.splitlines() if re.search(r" BROKEN( \(.*\))?$", ln)]
     assert any(ln.startswith(contract) for ln in broken), done.stdout
     assert chain in done.stdout, done.stdout
 
