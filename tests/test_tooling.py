@@ -161,16 +161,16 @@ def _face_layer() -> set[str]:
     return {name.strip() for name in layers["layers"][-1].split(":")}
 
 
-def test_the_face_layer_is_every_top_level_module() -> None:
+def test_the_face_layer_is_every_top_level_module_and_all_of_it_is_strict() -> None:
+    below = {"app", "run", "fit", "semg", "testing"}
     found = {p.stem for p in (ROOT / "emgpost").glob("*.py") if p.stem != "__init__"}
-    found |= {p.parent.name for p in (ROOT / "emgpost").glob("*/__init__.py")} - {
-        "app",
-        "run",
-        "fit",
-        "semg",
-        "testing",
-    }
+    found |= {p.parent.name for p in (ROOT / "emgpost").glob("*/__init__.py")} - below
     assert _face_layer() == found
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["mypy"]
+    strict = set(next(o for o in config["overrides"] if o.get("disallow_untyped_defs"))["module"])
+    subpackages = {name for name in found if (ROOT / "emgpost" / name / "__init__.py").exists()}
+    want = {"emgpost"} | {f"emgpost.{name}" for name in found} | {f"emgpost.{name}.*" for name in subpackages}
+    assert strict == want, "a face module must be strict in [tool.mypy] and a layer in [tool.importlinter]"
 
 
 def test_architecture_doc_links_resolve_and_name_the_whole_face() -> None:
