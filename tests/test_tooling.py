@@ -83,6 +83,18 @@ VIOLATIONS = {
         "plugins import the face only",
         "emgpost_csv -> emgpost.run.pipeline",
     ),
+    "plugin imports an old path": (
+        "plugins/readers/emgpost_csv/__init__.py",
+        "import emgpost.pipeline",
+        "plugins import the face only",
+        "emgpost_csv -> emgpost.pipeline",
+    ),
+    "face imports an old path": (
+        "emgpost/bounds.py",
+        "import emgpost.emg",
+        "emgpost's layers",
+        "emgpost.bounds -> emgpost.emg",
+    ),
     "plugin imports testing": (
         "plugins/solvers/emgpost_piqp/__init__.py",
         "import emgpost.testing.synth",
@@ -155,16 +167,24 @@ def test_the_face_override_spells_out_every_strict_flag() -> None:
 ARCHITECTURE = ROOT / "docs" / "architecture.md"
 
 
-def _face_layer() -> set[str]:
+def _layer(i: int) -> set[str]:
+    """The module names of layer ``i`` of the layers contract over ``emgpost``."""
     config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["importlinter"]
     layers = next(c for c in config["contracts"] if c["type"] == "layers" and c.get("containers") == ["emgpost"])
-    return {name.strip() for name in layers["layers"][-1].split(":")}
+    return {name.strip() for name in re.split(r"[:|]", layers["layers"][i])}
+
+
+def _face_layer() -> set[str]:
+    return _layer(-1)
 
 
 def test_the_face_layer_is_every_top_level_module_and_all_of_it_is_strict() -> None:
     below = {"app", "run", "fit", "semg", "testing"}
     found = {p.stem for p in (ROOT / "emgpost").glob("*.py") if p.stem != "__init__"}
     found |= {p.parent.name for p in (ROOT / "emgpost").glob("*/__init__.py")} - below
+    old_paths = _layer(0)  # the aliases of moved modules and __main__, on top of every layer
+    assert "cli" in old_paths and not old_paths & _face_layer()
+    found -= old_paths
     assert _face_layer() == found
     config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["mypy"]
     strict = set(next(o for o in config["overrides"] if o.get("disallow_untyped_defs"))["module"])
