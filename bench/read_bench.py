@@ -23,7 +23,14 @@ import numpy as np
 from emgpost.testing import bagfixtures
 from emgpost.testing.synth import experiment1_demo
 
-SUFFIX = {"ros1": ".bag", "ros2-sqlite3": "", "ros2-mcap": "", "mcap-json": ".mcap", "mcap-ros1": ".mcap", "mcap-protobuf": ".mcap"}
+SUFFIX = {
+    "ros1": ".bag",
+    "ros2-sqlite3": "",
+    "ros2-mcap": "",
+    "mcap-json": ".mcap",
+    "mcap-ros1": ".mcap",
+    "mcap-protobuf": ".mcap",
+}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -42,11 +49,15 @@ def main(argv: list[str] | None = None) -> int:
     demo = experiment1_demo(duration=args.duration, rate=args.rate, seed=7)
     emg = bagfixtures.synthetic_emg(demo, rate=args.rate, channels=8, seed=7)
     n_msgs = demo.t.size + emg.t.size
-    print(f"demo: {args.duration:g} s, pose {demo.t.size} msgs at {args.rate:g} Hz + EMG {emg.t.size} msgs x 8 ch "
-          f"= {n_msgs} messages")
+    print(
+        f"demo: {args.duration:g} s, pose {demo.t.size} msgs at {args.rate:g} Hz + EMG {emg.t.size} msgs x 8 ch "
+        f"= {n_msgs} messages"
+    )
     folder = args.keep or Path(tempfile.mkdtemp(prefix="emgpost-bench-"))
     folder.mkdir(parents=True, exist_ok=True)
-    print(f"{'format':<14}{'write s':>9}{'size MB':>9}{'numpy msg/s':>14}{'per-msg msg/s':>15}{'speed-up':>10}  decoders")
+    print(
+        f"{'format':<14}{'write s':>9}{'size MB':>9}{'numpy msg/s':>14}{'per-msg msg/s':>15}{'speed-up':>10}  decoders"
+    )
     for fmt in args.formats.split(","):
         path = folder / f"bench-{fmt}{SUFFIX[fmt]}"
         t0 = time.perf_counter()
@@ -69,15 +80,21 @@ def main(argv: list[str] | None = None) -> int:
                 decoders = ",".join(f"{k}={v['decoder']}" for k, v in d.meta["topics"].items())
             else:  # the fast path must give exactly what per-message decoding gives
                 assert first is not None
-                same = (np.array_equal(first.t, d.t) and np.array_equal(first.q, d.q)
-                        and np.array_equal(first.quat, d.quat) and np.array_equal(first.emg.x, d.emg.x)
-                        and np.array_equal(first.emg.t, d.emg.t))
+                same = (
+                    np.array_equal(first.t, d.t)
+                    and np.array_equal(first.q, d.q)
+                    and np.array_equal(first.quat, d.quat)
+                    and np.array_equal(first.emg.x, d.emg.x)
+                    and np.array_equal(first.emg.t, d.emg.t)
+                )
                 if not same:
                     print(f"{fmt}: fast and per-message paths differ!", file=sys.stderr)
                     return 1
             rates.append(n_msgs / best)
         columns.FAST_PATH = True
-        print(f"{fmt:<14}{wrote:>9.1f}{size:>9.1f}{rates[0]:>14,.0f}{rates[1]:>15,.0f}{rates[0] / rates[1]:>9.1f}x  {decoders}")
+        print(
+            f"{fmt:<14}{wrote:>9.1f}{size:>9.1f}{rates[0]:>14,.0f}{rates[1]:>15,.0f}{rates[0] / rates[1]:>9.1f}x  {decoders}"
+        )
     return 0
 
 

@@ -1,7 +1,7 @@
 """Regenerate the hook reference in docs/writing-a-plugin.md from emgpost.hookspecs.
 
-    python docs/hook_reference.py          # rewrite the section between the markers
-    python docs/hook_reference.py --check  # exit 1 if the doc is stale (the tests do this)
+python docs/hook_reference.py          # rewrite the section between the markers
+python docs/hook_reference.py --check  # exit 1 if the doc is stale (the tests do this)
 """
 
 from __future__ import annotations
@@ -25,8 +25,16 @@ def reference() -> str:
             continue
         opts = fn.emgpost_spec  # type: ignore[attr-defined]
         flags = " (firstresult)" if opts.get("firstresult") else ""
-        out += [f"### `{name}`{flags}", "", "```python", f"def {name}{inspect.signature(fn)}", "```", "",
-                inspect.cleandoc(fn.__doc__ or ""), ""]
+        out += [
+            f"### `{name}`{flags}",
+            "",
+            "```python",
+            f"def {name}{inspect.signature(fn)}",
+            "```",
+            "",
+            inspect.cleandoc(fn.__doc__ or ""),
+            "",
+        ]
     out += ["### What the registered objects implement (`emgpost.contracts`)", ""]
     for kind, (protocol, caps) in contracts.KINDS.items():
         out += [f"`{protocol.__name__}` ({kind}; `capabilities: {caps.__name__}`):", "", "```python"]

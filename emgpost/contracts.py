@@ -66,7 +66,13 @@ class StiffnessMapper(Protocol):
     capabilities: MapperCapabilities
 
     def map(
-        self, sigma: FloatArray, rho_min: float, rho_max: float, options: Mapping[str, Any], *, t: FloatArray | None = None
+        self,
+        sigma: FloatArray,
+        rho_min: float,
+        rho_max: float,
+        options: Mapping[str, Any],
+        *,
+        t: FloatArray | None = None,
     ) -> FloatArray:
         """ρ for each σ, same shape, in the units of ρ_min/ρ_max; ``t`` (same shape) the sample times [s]."""
         ...
@@ -85,8 +91,14 @@ def takes_times(mapper: object) -> bool:
 
 
 def map_tolerance(
-    mapper: StiffnessMapper, sigma: FloatArray, rho_min: float, rho_max: float, options: Mapping[str, Any],
-    t: FloatArray, *, with_times: bool | None = None,
+    mapper: StiffnessMapper,
+    sigma: FloatArray,
+    rho_min: float,
+    rho_max: float,
+    options: Mapping[str, Any],
+    t: FloatArray,
+    *,
+    with_times: bool | None = None,
 ) -> FloatArray:
     """ρ from ``mapper``, with the sample times ``t`` when it takes them (``with_times``: as found at registration)."""
     if with_times is None:
@@ -158,4 +170,10 @@ KINDS: dict[str, tuple[type, type]] = {
     "solver": (SolverBackend, SolverCapabilities),
     "exporter": (Exporter, ExporterCapabilities),
 }
-METHODS = {"reader": ("can_read", "read"), "mapper": ("map",), "constraint": ("rows",), "solver": ("solve",), "exporter": ("export",)}
+METHODS = {
+    "reader": ("can_read", "read"),
+    "mapper": ("map",),
+    "constraint": ("rows",),
+    "solver": ("solve",),
+    "exporter": ("export",),
+}

@@ -16,7 +16,23 @@ StiffnessResult = EmgSigma
 stiffness = sigma_from_emg
 
 __all__ = [
-    "FEEDBACK_MAX", "FEEDBACK_MIN", "Calibration", "ChannelFlag", "EmgChainOptions", "EmgSigma", "MainsReport",
-    "Squeeze", "StiffnessResult", "StreamingSigma", "StreamingStiffness", "calibrate", "causal_latency", "chain_sos",
-    "detect_mains", "feedback_level", "sigma_from_emg", "stiffness", "summed_envelope",
+    "FEEDBACK_MAX",
+    "FEEDBACK_MIN",
+    "Calibration",
+    "ChannelFlag",
+    "EmgChainOptions",
+    "EmgSigma",
+    "MainsReport",
+    "Squeeze",
+    "StiffnessResult",
+    "StreamingSigma",
+    "StreamingStiffness",
+    "calibrate",
+    "causal_latency",
+    "chain_sos",
+    "detect_mains",
+    "feedback_level",
+    "sigma_from_emg",
+    "stiffness",
+    "summed_envelope",
 ]

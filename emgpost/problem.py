@@ -117,8 +117,14 @@ class ConePlan:
 
 
 def plan_cones(
-    emits: frozenset[str], takes: frozenset[str], *, cones: str = "exact", facets: int | None = None,
-    exact: bool = False, solver: str = "the solver", source: str = "the constraint set",
+    emits: frozenset[str],
+    takes: frozenset[str],
+    *,
+    cones: str = "exact",
+    facets: int | None = None,
+    exact: bool = False,
+    solver: str = "the solver",
+    source: str = "the constraint set",
 ) -> ConePlan:
     """The one decision of how cones ``emits`` reach a solver that takes ``takes`` natively.
 
@@ -128,16 +134,18 @@ def plan_cones(
     """
     missing = emits - takes
     if missing - {"soc"}:
-        raise CapabilityError(f"solver {solver!r} cannot take {sorted(missing)} cones emitted by {source!r}; "
-                              "choose another --solver")
+        raise CapabilityError(
+            f"solver {solver!r} cannot take {sorted(missing)} cones emitted by {source!r}; choose another --solver"
+        )
     if "soc" not in emits:
         return ConePlan(handling="none")
     if "soc" in takes:
         return ConePlan(handling="native")
     if cones == "inscribed":
         if exact:
-            raise CapabilityError("--exact refuses the inscribed-polytope approximation that --cones inscribed asks for; "
-                                  "drop one of them")
+            raise CapabilityError(
+                "--exact refuses the inscribed-polytope approximation that --cones inscribed asks for; drop one of them"
+            )
         return ConePlan(handling="inscribed", facets=facets)
     return ConePlan(handling="cuts")
 
@@ -240,8 +248,16 @@ def _same_columns(cols: list[Any]) -> list[int]:
     for i, c in enumerate(cols):
         for j in range(i):
             d = cols[j]
-            same = c == d if isinstance(c, slice) and isinstance(d, slice) else (
-                not isinstance(c, slice) and not isinstance(d, slice) and c.shape == d.shape and bool(np.array_equal(c, d)))
+            same = (
+                c == d
+                if isinstance(c, slice) and isinstance(d, slice)
+                else (
+                    not isinstance(c, slice)
+                    and not isinstance(d, slice)
+                    and c.shape == d.shape
+                    and bool(np.array_equal(c, d))
+                )
+            )
             if same:
                 groups.append(groups[j])
                 break
@@ -366,9 +382,7 @@ def assemble(
     n_x = basis.n_int * d
     if not rows_i:
         return sp.csc_matrix((0, n_x)), np.zeros(0), ()
-    a = sp.csc_matrix(
-        (np.concatenate(vals_i), (np.concatenate(rows_i), np.concatenate(cols_i))), shape=(offset, n_x)
-    )
+    a = sp.csc_matrix((np.concatenate(vals_i), (np.concatenate(rows_i), np.concatenate(cols_i))), shape=(offset, n_x))
     return a, np.concatenate(rhs), tuple(cones)
 
 
@@ -387,7 +401,9 @@ def apply_settings(target: object, options: Mapping[str, Any], backend: str) -> 
     """Set each option as an attribute of a backend's settings object, with clear errors."""
     for key, value in options.items():
         if not hasattr(target, key):
-            raise UsageError(f"{backend} has no setting {key!r} (--solver-option); see the {backend} documentation for valid settings")
+            raise UsageError(
+                f"{backend} has no setting {key!r} (--solver-option); see the {backend} documentation for valid settings"
+            )
         try:
             setattr(target, key, value)
         except (TypeError, ValueError, OverflowError) as exc:

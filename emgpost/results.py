@@ -177,8 +177,14 @@ class Metrics:
         rate = (demo.n - 1) / demo.duration
         ts = trajectory.times(rate)
         before = demonstration(np.asarray(demo.t), np.asarray(demo.q), tuple(demo.axes))
-        after = profile(ts, trajectory.position(ts), trajectory.velocity(ts), trajectory.acceleration(ts),
-                        trajectory.jerk(ts), tuple(demo.axes))
+        after = profile(
+            ts,
+            trajectory.position(ts),
+            trajectory.velocity(ts),
+            trajectory.acceleration(ts),
+            trajectory.jerk(ts),
+            tuple(demo.axes),
+        )
         return cls(units=trajectory.units, rate=rate, before=before, after=after, change=reduction(before, after))
 
 
@@ -287,19 +293,25 @@ def _jerk_stats(jerk: FloatArray) -> dict[str, float | int | None]:
     q1, q3 = np.percentile(mag, [25, 75])
     high = mag[mag > q3 + 1.5 * (q3 - q1)]
     # No upper outliers: MHAV, a mean over none, is undefined (None, so no -100 % "reduction" is reported)
-    return {"jerk_MAV": float(mag.mean()), "jerk_MHAV": float(high.mean()) if len(high) else None,
-            "jerk_outliers": int(len(high))}
+    return {
+        "jerk_MAV": float(mag.mean()),
+        "jerk_MHAV": float(high.mean()) if len(high) else None,
+        "jerk_outliers": int(len(high)),
+    }
 
 
-def profile(t: FloatArray, pos: FloatArray, vel: FloatArray, acc: FloatArray, jerk: FloatArray,
-            axes: tuple[str, ...]) -> dict[str, Any]:
+def profile(
+    t: FloatArray, pos: FloatArray, vel: FloatArray, acc: FloatArray, jerk: FloatArray, axes: tuple[str, ...]
+) -> dict[str, Any]:
     """Metrics of one sampled trajectory: Table II's peaks and means, jerk MAV/MHAV, path length, per-axis peaks."""
     v, a = _norm(vel), _norm(acc)
     return {
         "duration_s": float(t[-1] - t[0]),
         "path_length": float(np.sum(_norm(np.diff(pos, axis=0)))),
-        "peak_speed": float(v.max()), "mean_speed": float(v.mean()),
-        "peak_acceleration": float(a.max()), "mean_acceleration": float(a.mean()),
+        "peak_speed": float(v.max()),
+        "mean_speed": float(v.mean()),
+        "peak_acceleration": float(a.max()),
+        "mean_acceleration": float(a.mean()),
         **_jerk_stats(jerk),
         "peak_velocity_per_axis": dict(zip(axes, _peaks(vel), strict=True)),
         "peak_acceleration_per_axis": dict(zip(axes, _peaks(acc), strict=True)),
@@ -322,4 +334,3 @@ def reduction(before: Mapping[str, Any], after: Mapping[str, Any]) -> dict[str, 
         if isinstance(b, float) and isinstance(a, float) and b != 0:
             out[key] = a / b - 1.0
     return out
-

@@ -53,8 +53,14 @@ class TimeLaw:
 
 def demo_law(duration: float) -> TimeLaw:
     """u = t/T."""
-    return TimeLaw(name="demo", t=np.array([0.0, duration]), u=np.array([0.0, 1.0]),
-                   ud=np.full(2, 1.0 / duration), udd=np.zeros(1), info={"duration_s": duration})
+    return TimeLaw(
+        name="demo",
+        t=np.array([0.0, duration]),
+        u=np.array([0.0, 1.0]),
+        ud=np.full(2, 1.0 / duration),
+        udd=np.zeros(1),
+        info={"duration_s": duration},
+    )
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
@@ -89,7 +95,9 @@ class Trajectory:
     orientation_target: FloatArray | None = None  # (n, 3) the demonstration's local roll-pitch-yaw [rad]
     program_share: float = 0.0  # β: the fit was held to (1 - β) of every tolerance, the programs get the rest
     sigma: FloatArray | None = None  # (n,) the stiffness σ of each demonstration sample the job used, NaN where unknown
-    job: JobRecord | None = None  # set only for exporters that declare ``reads_job`` (emgpost.types.ExporterCapabilities)
+    job: JobRecord | None = (
+        None  # set only for exporters that declare ``reads_job`` (emgpost.types.ExporterCapabilities)
+    )
 
     def __post_init__(self) -> None:
         freeze(self, "u", "q_ref", "orientation_tolerance", "orientation_target", "sigma")

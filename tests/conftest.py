@@ -21,7 +21,13 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "fixtures" / "demo_small.csv"
 SHARED = ROOT.parent / "shared"
 
-KIND_OF_ARG = {"solver": "solver", "constraint_set": "constraint", "mapper": "mapper", "reader": "reader", "exporter": "exporter"}
+KIND_OF_ARG = {
+    "solver": "solver",
+    "constraint_set": "constraint",
+    "mapper": "mapper",
+    "reader": "reader",
+    "exporter": "exporter",
+}
 
 
 @functools.cache

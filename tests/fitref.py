@@ -86,13 +86,15 @@ class System:
                     np.add.at(r_full, first[idx] + a, -np.outer(coef * vals[idx, a], point))  # indices repeat
         self.r0 = r_full[1:n]
         ni = n - 1
-        self.h0 = sp.csc_matrix(sp.diags(
-            [band[o, 1 : 1 + ni - o] for o in range(1, 4) if ni - o > 0][::-1]
-            + [band[0, 1:n]]
-            + [band[o, 1 : 1 + ni - o] for o in range(1, 4) if ni - o > 0],
-            [-o for o in range(1, 4) if ni - o > 0][::-1] + [0] + [o for o in range(1, 4) if ni - o > 0],
-            shape=(ni, ni),
-        ))
+        self.h0 = sp.csc_matrix(
+            sp.diags(
+                [band[o, 1 : 1 + ni - o] for o in range(1, 4) if ni - o > 0][::-1]
+                + [band[0, 1:n]]
+                + [band[o, 1 : 1 + ni - o] for o in range(1, 4) if ni - o > 0],
+                [-o for o in range(1, 4) if ni - o > 0][::-1] + [0] + [o for o in range(1, 4) if ni - o > 0],
+                shape=(ni, ni),
+            )
+        )
 
     @functools.cached_property
     def gram(self) -> sp.csc_matrix:
@@ -136,4 +138,3 @@ class System:
         e = self.errors(p_int)
         coef = np.vstack([self.q[0], p_int, self.q[-1]])
         return float(np.sum(self.w[:, None] * e * e)), float(np.einsum("id,id->", coef, self.gram @ coef))
-

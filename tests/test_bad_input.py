@@ -25,8 +25,8 @@ import numpy as np
 import pytest
 
 from emgpost.app import cli
-from emgpost.run import pipeline
 from emgpost.errors import UsageError
+from emgpost.run import pipeline
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "fixtures" / "demo_small.csv"
@@ -109,112 +109,208 @@ def _first_rows(n: int) -> str:
 
 # id -> (file content, patterns the message must match; "{path}" is the input path)
 CSV_CASES: dict[str, tuple[Callable[[], str], list[str]]] = {
-    "missing-z": (_no_z, [
-        r"{path}, line 2: missing column\(s\) z;",
-        r"expected t \[s\], x y z \[m\] and sigma",
-        r"found: t, x, y, sigma",
-    ]),
-    "missing-sigma": (_no_sigma, [
-        r"{path}, line 2: missing column sigma \(stiffness in \[0, 1\]\)",
-        r"add a sigma column",
-    ]),
-    "raw-emg-no-sigma": (_raw_emg, [
-        r"{path}: raw sEMG but no MVC calibration",
-        r"--mvc-window START:END",
-        r"a known --e-max",
-    ]),
-    "nan": (lambda: _set(10, "y", "nan"), [
-        rf"{{path}}, line {_line(10)}, column 'y': value is nan",
-        r"remove or repair those rows",
-    ]),
-    "inf": (lambda: _set(20, "sigma", "inf"), [
-        rf"{{path}}, line {_line(20)}, column 'sigma': value is inf",
-        r"remove or repair those rows",
-    ]),
-    "minus-inf": (lambda: _set(5, "z", "-inf"), [
-        rf"{{path}}, line {_line(5)}, column 'z': value is -inf",
-        r"remove or repair those rows",
-    ]),
-    "non-numeric": (lambda: _set(7, "x", "abc"), [
-        rf"{{path}}, line {_line(7)}, column 'x': 'abc' is not a number",
-    ]),
-    "empty-field": (lambda: _set(7, "t", ""), [
-        rf"{{path}}, line {_line(7)}, column 't': '' is not a number",
-    ]),
-    "too-few-fields": (lambda: _drop_field(12), [
-        rf"{{path}}, line {_line(12)}: 4 field\(s\), the header has 5 \(t,x,y,z,sigma\)",
-    ]),
-    "too-many-fields": (lambda: _extra_field(12), [
-        rf"{{path}}, line {_line(12)}: 6 field\(s\), the header has 5 \(t,x,y,z,sigma\)",
-    ]),
-    "decreasing-t": (lambda: _set(30, "t", "0.280000"), [
-        rf"{{path}}, line {_line(30)}: decreasing timestamp t = 0\.28 after t = 0\.29 on line {_line(29)}",
-        r"timestamps must strictly increase",
-    ]),
-    "duplicated-t": (lambda: _set(30, "t", "0.290000"), [
-        rf"{{path}}, line {_line(30)}: duplicated timestamp t = 0\.29 after t = 0\.29 on line {_line(29)}",
-        r"timestamps must strictly increase",
-    ]),
-    "three-rows": (lambda: _first_rows(3), [
-        r"{path}: 3 data row\(s\); a cubic B-spline needs at least 4 samples",
-    ]),
-    "empty-file": (lambda: "", [
-        r"{path}: no header line; expected columns t,x,y,z,sigma",
-    ]),
-    "comments-only": (lambda: "# nothing here\n\n# still nothing\n", [
-        r"{path}: no header line; expected columns t,x,y,z,sigma",
-    ]),
-    "header-only": (lambda: f"{COMMENT}\nt,x,y,z,sigma\n", [
-        r"{path}: 0 data row\(s\); a cubic B-spline needs at least 4 samples",
-    ]),
+    "missing-z": (
+        _no_z,
+        [
+            r"{path}, line 2: missing column\(s\) z;",
+            r"expected t \[s\], x y z \[m\] and sigma",
+            r"found: t, x, y, sigma",
+        ],
+    ),
+    "missing-sigma": (
+        _no_sigma,
+        [
+            r"{path}, line 2: missing column sigma \(stiffness in \[0, 1\]\)",
+            r"add a sigma column",
+        ],
+    ),
+    "raw-emg-no-sigma": (
+        _raw_emg,
+        [
+            r"{path}: raw sEMG but no MVC calibration",
+            r"--mvc-window START:END",
+            r"a known --e-max",
+        ],
+    ),
+    "nan": (
+        lambda: _set(10, "y", "nan"),
+        [
+            rf"{{path}}, line {_line(10)}, column 'y': value is nan",
+            r"remove or repair those rows",
+        ],
+    ),
+    "inf": (
+        lambda: _set(20, "sigma", "inf"),
+        [
+            rf"{{path}}, line {_line(20)}, column 'sigma': value is inf",
+            r"remove or repair those rows",
+        ],
+    ),
+    "minus-inf": (
+        lambda: _set(5, "z", "-inf"),
+        [
+            rf"{{path}}, line {_line(5)}, column 'z': value is -inf",
+            r"remove or repair those rows",
+        ],
+    ),
+    "non-numeric": (
+        lambda: _set(7, "x", "abc"),
+        [
+            rf"{{path}}, line {_line(7)}, column 'x': 'abc' is not a number",
+        ],
+    ),
+    "empty-field": (
+        lambda: _set(7, "t", ""),
+        [
+            rf"{{path}}, line {_line(7)}, column 't': '' is not a number",
+        ],
+    ),
+    "too-few-fields": (
+        lambda: _drop_field(12),
+        [
+            rf"{{path}}, line {_line(12)}: 4 field\(s\), the header has 5 \(t,x,y,z,sigma\)",
+        ],
+    ),
+    "too-many-fields": (
+        lambda: _extra_field(12),
+        [
+            rf"{{path}}, line {_line(12)}: 6 field\(s\), the header has 5 \(t,x,y,z,sigma\)",
+        ],
+    ),
+    "decreasing-t": (
+        lambda: _set(30, "t", "0.280000"),
+        [
+            rf"{{path}}, line {_line(30)}: decreasing timestamp t = 0\.28 after t = 0\.29 on line {_line(29)}",
+            r"timestamps must strictly increase",
+        ],
+    ),
+    "duplicated-t": (
+        lambda: _set(30, "t", "0.290000"),
+        [
+            rf"{{path}}, line {_line(30)}: duplicated timestamp t = 0\.29 after t = 0\.29 on line {_line(29)}",
+            r"timestamps must strictly increase",
+        ],
+    ),
+    "three-rows": (
+        lambda: _first_rows(3),
+        [
+            r"{path}: 3 data row\(s\); a cubic B-spline needs at least 4 samples",
+        ],
+    ),
+    "empty-file": (
+        lambda: "",
+        [
+            r"{path}: no header line; expected columns t,x,y,z,sigma",
+        ],
+    ),
+    "comments-only": (
+        lambda: "# nothing here\n\n# still nothing\n",
+        [
+            r"{path}: no header line; expected columns t,x,y,z,sigma",
+        ],
+    ),
+    "header-only": (
+        lambda: f"{COMMENT}\nt,x,y,z,sigma\n",
+        [
+            r"{path}: 0 data row\(s\); a cubic B-spline needs at least 4 samples",
+        ],
+    ),
 }
 
 # id -> (extra argv, patterns); the input is a valid CSV
 OPTION_CASES: dict[str, tuple[list[str], list[str]]] = {
-    "rho-min-above-rho-max": (["--rho-min", "0.03", "--rho-max", "0.01"], [
-        r"--rho-min \(0\.03 m\) is larger than --rho-max \(0\.01 m\); swap them",
-    ]),
-    "rho-min-zero": (["--rho-min", "0"], [r"--rho-min \(rho_min/rho_max\) must be a positive length in metres, got 0\.0"]),
-    "rho-min-negative": (["--rho-min", "-0.01"], [r"--rho-min \(rho_min/rho_max\) must be a positive length in metres, got -0\.01"]),
-    "rho-max-zero": (["--rho-max", "0"], [r"--rho-max \(rho_min/rho_max\) must be a positive length in metres, got 0\.0"]),
-    "rho-max-negative": (["--rho-max", "-1"], [r"--rho-max \(rho_min/rho_max\) must be a positive length in metres, got -1\.0"]),
-    "rho-max-nan": (["--rho-max", "nan"], [r"--rho-max \(rho_min/rho_max\) must be a positive length in metres, got nan"]),
+    "rho-min-above-rho-max": (
+        ["--rho-min", "0.03", "--rho-max", "0.01"],
+        [
+            r"--rho-min \(0\.03 m\) is larger than --rho-max \(0\.01 m\); swap them",
+        ],
+    ),
+    "rho-min-zero": (
+        ["--rho-min", "0"],
+        [r"--rho-min \(rho_min/rho_max\) must be a positive length in metres, got 0\.0"],
+    ),
+    "rho-min-negative": (
+        ["--rho-min", "-0.01"],
+        [r"--rho-min \(rho_min/rho_max\) must be a positive length in metres, got -0\.01"],
+    ),
+    "rho-max-zero": (
+        ["--rho-max", "0"],
+        [r"--rho-max \(rho_min/rho_max\) must be a positive length in metres, got 0\.0"],
+    ),
+    "rho-max-negative": (
+        ["--rho-max", "-1"],
+        [r"--rho-max \(rho_min/rho_max\) must be a positive length in metres, got -1\.0"],
+    ),
+    "rho-max-nan": (
+        ["--rho-max", "nan"],
+        [r"--rho-max \(rho_min/rho_max\) must be a positive length in metres, got nan"],
+    ),
     "lambda-negative": (["--lambda", "-1"], [r"λ \(--lambda\) must be >= 0, got -1\.0"]),
-    "lambda-and-smoothing": (["--lambda", "1e-5", "--smoothing", "0.1"], [
-        r"give either --lambda \(the paper's λ\) or --smoothing \(duration-invariant μ\), not both",
-    ]),
-    "unknown-solver": (["--solver", "nosuch"], [
-        r"no solver named 'nosuch' is installed \(valid choices: [^)]*\bclarabel\b",
-        r"\bpiqp\b",
-    ]),
-    "unknown-constraints": (["--constraints", "nosuch"], [
-        r"no constraint set named 'nosuch' is installed \(valid choices: [^)]*\bcylinder\b",
-        r"\bbox\b",
-    ]),
-    "unknown-mapper": (["--mapper", "nosuch"], [
-        r"no stiffness mapper named 'nosuch' is installed \(valid choices: [^)]*\blinear\b",
-    ]),
-    "unknown-exporter": (["--export", "nosuch"], [
-        r"no exporter named 'nosuch' is installed \(valid choices: [^)]*\bspline-json\b",
-        r"\bsamples-csv\b",
-    ]),
-    "unknown-reader": (["--reader", "nosuch"], [
-        r"no reader named 'nosuch' is installed \(valid choices: [^)]*\bcsv\b",
-    ]),
-    "exact-inscribed-ball-piqp": (["--exact", "--cones", "inscribed", "--constraints", "ball", "--solver", "piqp"], [
-        r"--exact refuses the inscribed-polytope approximation that --cones inscribed asks for",
-    ]),
-    "cylinder-n-start-2": (["--constraints", "cylinder", "--n-start", "2"], [
-        r"--n-start must be at least 3, got 2",
-    ]),
-    "epsilon-scale-above-1-needs-allow-loosen": (["--constraint-option", "epsilon_scale=1.5"], [
-        r"constraint option epsilon_scale = 1\.5 > 1 loosens the cylinder tolerance past ρ",
-        r"pass --allow-loosen \(job file: allow_loosen = true\)",
-    ]),
-    "axis-scale-above-1-needs-allow-loosen": (["--constraints", "box", "--axis-scale", "1,2,1"], [
-        r"--axis-scale \(axis_scale\) factor 2 > 1 loosens the box tolerance past ρ",
-        r"pass --allow-loosen",
-    ]),
+    "lambda-and-smoothing": (
+        ["--lambda", "1e-5", "--smoothing", "0.1"],
+        [
+            r"give either --lambda \(the paper's λ\) or --smoothing \(duration-invariant μ\), not both",
+        ],
+    ),
+    "unknown-solver": (
+        ["--solver", "nosuch"],
+        [
+            r"no solver named 'nosuch' is installed \(valid choices: [^)]*\bclarabel\b",
+            r"\bpiqp\b",
+        ],
+    ),
+    "unknown-constraints": (
+        ["--constraints", "nosuch"],
+        [
+            r"no constraint set named 'nosuch' is installed \(valid choices: [^)]*\bcylinder\b",
+            r"\bbox\b",
+        ],
+    ),
+    "unknown-mapper": (
+        ["--mapper", "nosuch"],
+        [
+            r"no stiffness mapper named 'nosuch' is installed \(valid choices: [^)]*\blinear\b",
+        ],
+    ),
+    "unknown-exporter": (
+        ["--export", "nosuch"],
+        [
+            r"no exporter named 'nosuch' is installed \(valid choices: [^)]*\bspline-json\b",
+            r"\bsamples-csv\b",
+        ],
+    ),
+    "unknown-reader": (
+        ["--reader", "nosuch"],
+        [
+            r"no reader named 'nosuch' is installed \(valid choices: [^)]*\bcsv\b",
+        ],
+    ),
+    "exact-inscribed-ball-piqp": (
+        ["--exact", "--cones", "inscribed", "--constraints", "ball", "--solver", "piqp"],
+        [
+            r"--exact refuses the inscribed-polytope approximation that --cones inscribed asks for",
+        ],
+    ),
+    "cylinder-n-start-2": (
+        ["--constraints", "cylinder", "--n-start", "2"],
+        [
+            r"--n-start must be at least 3, got 2",
+        ],
+    ),
+    "epsilon-scale-above-1-needs-allow-loosen": (
+        ["--constraint-option", "epsilon_scale=1.5"],
+        [
+            r"constraint option epsilon_scale = 1\.5 > 1 loosens the cylinder tolerance past ρ",
+            r"pass --allow-loosen \(job file: allow_loosen = true\)",
+        ],
+    ),
+    "axis-scale-above-1-needs-allow-loosen": (
+        ["--constraints", "box", "--axis-scale", "1,2,1"],
+        [
+            r"--axis-scale \(axis_scale\) factor 2 > 1 loosens the box tolerance past ρ",
+            r"pass --allow-loosen",
+        ],
+    ),
 }
 
 
@@ -228,8 +324,9 @@ def _strays(parent: Path) -> list[Path]:
     return [p for p in parent.iterdir() if ".staging" in p.name or p.name.endswith(".part")]
 
 
-def _assert_clean_failure(rc: int, out: str, err: str, *, patterns: list[str], path: Path, before: bytes | None,
-                          out_dir: Path) -> None:
+def _assert_clean_failure(
+    rc: int, out: str, err: str, *, patterns: list[str], path: Path, before: bytes | None, out_dir: Path
+) -> None:
     text = out + err
     assert rc == 2, text
     assert "Traceback" not in text
@@ -286,7 +383,9 @@ def test_exact_ball_piqp_is_exact_and_inscribed_is_refused(tmp_path: Path) -> No
         pipeline.run(job, cli.host(), progress=lambda _m: None)
     assert info.value.exit_code == 2
     assert not (tmp_path / "out").exists()
-    job = pipeline.Job(input=src, out=tmp_path / "out", options=pipeline.JobOptions(constraints="ball", solver="piqp", exact=True))
+    job = pipeline.Job(
+        input=src, out=tmp_path / "out", options=pipeline.JobOptions(constraints="ball", solver="piqp", exact=True)
+    )
     doc = pipeline.run(job, cli.host(), progress=lambda _m: None).manifest
     assert doc["solver"]["cones"] == "exact" and doc["solver"]["approximation"] == []
     assert "cuts" in doc["solver"]["cone_handling"] and doc["verification"]["passed"]
@@ -296,8 +395,9 @@ def test_missing_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     src = tmp_path / "nosuch.csv"
     out_dir = tmp_path / "out"
     rc, out, err = _run(capsys, ["run", str(src), "--out", str(out_dir), *FAST])
-    _assert_clean_failure(rc, out, err, patterns=[r"{path}: no such file or directory"], path=src, before=None,
-                          out_dir=out_dir)
+    _assert_clean_failure(
+        rc, out, err, patterns=[r"{path}: no such file or directory"], path=src, before=None, out_dir=out_dir
+    )
 
 
 def test_unknown_suffix(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -307,7 +407,12 @@ def test_unknown_suffix(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     out_dir = tmp_path / "out"
     rc, out, err = _run(capsys, ["run", str(src), "--out", str(out_dir), *FAST])
     _assert_clean_failure(
-        rc, out, err, path=src, before=before, out_dir=out_dir,
+        rc,
+        out,
+        err,
+        path=src,
+        before=before,
+        out_dir=out_dir,
         patterns=[r"{path}: no installed reader takes this input \([^)]*csv: \.csv", r"name one with --reader"],
     )
 
@@ -320,8 +425,14 @@ def test_console_script_prints_no_traceback(tmp_path: Path) -> None:
     src.write_text(f"{COMMENT}\nt,x,y,z,sigma\n", encoding="utf-8")
     before = src.read_bytes()
     out_dir = tmp_path / "out"
-    proc = subprocess.run([str(exe), "run", src.name, "--out", out_dir.name], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=60, check=False)
+    proc = subprocess.run(
+        [str(exe), "run", src.name, "--out", out_dir.name],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stdout + proc.stderr
     assert proc.stdout == ""

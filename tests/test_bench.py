@@ -13,9 +13,29 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_fit_benchmark_runs_and_writes_its_figures(tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "bench" / "bench.py"), "--durations", "2", "--repeat", "1", "--constraints", "box",
-         "cylinder", "--solvers", "piqp", "--no-run", "--no-cones", "--smoothing", "1e-9", "--json", str(out)],
-        capture_output=True, text=True, timeout=600, check=False,
+        [
+            sys.executable,
+            str(ROOT / "bench" / "bench.py"),
+            "--durations",
+            "2",
+            "--repeat",
+            "1",
+            "--constraints",
+            "box",
+            "cylinder",
+            "--solvers",
+            "piqp",
+            "--no-run",
+            "--no-cones",
+            "--smoothing",
+            "1e-9",
+            "--json",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = json.loads(out.read_text())["rows"]

@@ -14,14 +14,14 @@ import numpy as np
 import pytest
 
 from emgpost import problem
+from emgpost.errors import SolverError
 from emgpost.fit import search as fit
 from emgpost.fit import solve
+from emgpost.fit.verify import verify
 from emgpost.run import pipeline
-from emgpost.errors import SolverError
 from emgpost.run.plugins import Host
 from emgpost.testing.synth import experiment1_demo, write_csv
 from emgpost.types import Demonstration, ToleranceProfile
-from emgpost.fit.verify import verify
 
 # (duration s, rate Hz, seed, rho_min, rho_max): the last two are tight (2.5-12.5 mm)
 DEMOS = [(8.0, 200.0, 1, 0.005, 0.025), (10.0, 100.0, 2, 0.0025, 0.0125), (6.0, 500.0, 5, 0.0025, 0.0125)]
@@ -48,7 +48,7 @@ def test_qp_backends_reach_clarabels_n_and_j(host: Host, demo_args: tuple, cset:
     assert ref.solution is not None  # the constraints are active: a real solve
     for name in QP_ONLY:
         got = solve.solve_constrained(u, demo.q, w, blocks, n, lam, host.registry.solvers[name], scale=scale)
-        assert got.J == pytest.approx(ref.J, rel=1e-6), name
+        assert pytest.approx(ref.J, rel=1e-6) == got.J, name
         assert len(got.rounds) >= 1 and "worst_margin" in got.rounds[-1]
         assert got.rounds[-1]["worst_margin"] >= -1e-7 * scale  # the loop's own stop: the exact cone met
         check = verify(got.spline, u, demo.t, demo.q, exact, tolerance=1e-7 * scale)
@@ -109,8 +109,8 @@ def test_job_manifest_says_which_cones(host: Host, tmp_path, cset: str) -> None:
 
 
 def test_job_file_key() -> None:
-    from emgpost.run import config
     from emgpost.errors import ConfigError
+    from emgpost.run import config
 
     assert config.from_mapping({}).options.cones == "exact"
     assert config.from_mapping({"cones": "inscribed", "facets": 24}).options.cones == "inscribed"

@@ -26,7 +26,9 @@ def test_column_order_extra_text_columns_and_out_of_range_sigma(tmp_path: Path) 
     np.testing.assert_allclose(demo.sigma, [np.nan, 0.3, 0.5, np.nan, 0.9])
     assert demo.meta["ignored_columns"] == ["note"]
     assert [(iv["start_sample"], iv["reason"], iv["lines"]) for iv in demo.meta["sigma"]["unknown_intervals"]] == [
-        (0, "out-of-range", [3, 3]), (3, "out-of-range", [6, 6])]
+        (0, "out-of-range", [3, 3]),
+        (3, "out-of-range", [6, 6]),
+    ]
     assert demo.axes == ("x", "y", "z") and demo.kind == "cartesian"
 
 

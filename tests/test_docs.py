@@ -172,7 +172,10 @@ def test_reader_reads_its_format_in_a_job(hello_host: Host, csv_job: pipeline.Jo
     assert res.manifest["input"]["reader_notes"]["t0_ns"] == T0_NS
     assert demo.t[0] == 0.0 and np.allclose(demo.t, ref.t - ref.t[0], atol=1e-9)
     assert np.allclose(demo.q, ref.q, atol=5e-7) and np.allclose(demo.sigma, ref.sigma, atol=5e-5)
-    assert res.manifest["verification"]["passed"] and abs(res.manifest["search"]["N"] - csv_job.manifest["search"]["N"]) <= 1
+    assert (
+        res.manifest["verification"]["passed"]
+        and abs(res.manifest["search"]["N"] - csv_job.manifest["search"]["N"]) <= 1
+    )
 
 
 def test_reader_errors_name_the_file_and_line(hello: ModuleType, tmp_path: Path) -> None:
@@ -202,10 +205,14 @@ def test_mapper_sets_the_jobs_tolerance(hello_host: Host, csv_job: pipeline.JobR
     assert res.manifest["verification"]["passed"]
 
 
-def test_constraint_set_fit_is_verified_inside_the_ellipsoid(hello_host: Host, csv_job: pipeline.JobResult, tmp_path: Path) -> None:
+def test_constraint_set_fit_is_verified_inside_the_ellipsoid(
+    hello_host: Host, csv_job: pipeline.JobResult, tmp_path: Path
+) -> None:
     res = run(hello_host, tmp_path / "out", constraints="ellipsoid", constraint_options={"z_scale": 0.4})
     m, tr = res.manifest, res.trajectory
-    assert m["constraints"]["set"] == "ellipsoid" and m["constraints"]["cones"] == ["soc"] and m["verification"]["passed"]
+    assert (
+        m["constraints"]["set"] == "ellipsoid" and m["constraints"]["cones"] == ["soc"] and m["verification"]["passed"]
+    )
     assert m["tolerance"]["meaning"] == "ellipsoid: ≤ ρ across, ≤ 0.4 ρ in z; straight-line deviation ≤ ρ"
     e = (tr.spline(tr.u) - tr.demo.q)[1:-1]
     rho = tr.tolerance.rho[1:-1]
@@ -214,8 +221,9 @@ def test_constraint_set_fit_is_verified_inside_the_ellipsoid(hello_host: Host, c
     assert np.max(np.abs(e[:, 2]) / rho) <= 0.4 + 1e-9
     assert inside.max() > 0.9, "the ellipsoid binds somewhere"
     box = csv_job.trajectory
-    assert np.max(np.abs((box.spline(box.u) - box.demo.q)[1:-1, 2]) / box.tolerance.rho[1:-1]) > 0.4, \
+    assert np.max(np.abs((box.spline(box.u) - box.demo.q)[1:-1, 2]) / box.tolerance.rho[1:-1]) > 0.4, (
         "with a box the fit uses more than 0.4 ρ in z: the ellipsoid is what holds it"
+    )
 
 
 def test_solver_matches_clarabel(hello_host: Host, csv_job: pipeline.JobResult, tmp_path: Path) -> None:
@@ -264,8 +272,9 @@ def test_exporter_refuses_a_hostile_name(hello: ModuleType, hello_host: Host, tm
     (ngc,) = (tmp_path / "out").glob("*.ngc")
     assert re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*\.ngc", ngc.name)
     lines = ngc.read_text().splitlines()
-    assert lines[0].startswith("(emgpost ") and lines[0].endswith(")") and lines[0].count(")") == 1, \
+    assert lines[0].startswith("(emgpost ") and lines[0].endswith(")") and lines[0].count(")") == 1, (
         "the input's name stays inside one comment"
+    )
     program = r"\([^()]*\)|G21 G90 G17 G61|F\d+\.\d|G1 X-?\d+\.\d{3} Y-?\d+\.\d{3} Z-?\d+\.\d{3}|M2"
     assert all(re.fullmatch(program, ln) for ln in lines) and lines.count("M2") == 1 and lines[-1] == "M2"
 
@@ -289,26 +298,44 @@ def test_section_4_commands(package: Path, tmp_path: Path) -> None:
     env = _env(tmp_path / "emgpost-hello")
     out = {}
     for cmd in commands:
-        argv = [sys.executable, "-m", "emgpost.app.cli", *cmd[1:]] if cmd[0] == "emgpost" else \
-            [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-v", *cmd[1:]]
+        argv = (
+            [sys.executable, "-m", "emgpost.app.cli", *cmd[1:]]
+            if cmd[0] == "emgpost"
+            else [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-v", *cmd[1:]]
+        )
         proc = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600, check=False)
         assert proc.returncode == 0, f"{shlex.join(cmd)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
         out[cmd[1]] = proc.stdout
     line = next(ln for ln in out["plugins"].splitlines() if ln.startswith("hello "))
     (documented,) = [b for b in blocks("") if b.startswith("hello ")]
     assert line.split() == documented.split(), "the `emgpost plugins` line of section 4"
-    listed = json.loads(subprocess.run([sys.executable, "-m", "emgpost.app.cli", "plugins", "--json"], env=env,
-                                       capture_output=True, text=True, check=True).stdout)
+    listed = json.loads(
+        subprocess.run(
+            [sys.executable, "-m", "emgpost.app.cli", "plugins", "--json"],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+    )
     assert next(e for e in listed if e["name"] == "hello") == json.loads(blocks("json")[0])
     m = json.loads((tmp_path / "out" / "hello" / "manifest.json").read_text())
-    assert (m["tolerance"]["mapper"], m["constraints"]["set"], m["solver"]["name"]) == ("square", "ellipsoid", "clarabel-qp")
+    assert (m["tolerance"]["mapper"], m["constraints"]["set"], m["solver"]["name"]) == (
+        "square",
+        "ellipsoid",
+        "clarabel-qp",
+    )
     assert m["programs"]["certificates"]["gcode"]["passed"] is True and m["verification"]["passed"]
-    assert {"demo_small.ngc", "demo_small.gcode.certificate.json", "trajectory.json", "manifest.json"} <= \
-        {p.name for p in (tmp_path / "out" / "hello").iterdir()}
+    assert {"demo_small.ngc", "demo_small.gcode.certificate.json", "trajectory.json", "manifest.json"} <= {
+        p.name for p in (tmp_path / "out" / "hello").iterdir()
+    }
     report = out["emgpost-hello/tests"]
     assert "TestSquare::test_endpoints_and_monotone PASSED" in report
     for cls in ("TestStamped", "TestSquare", "TestEllipsoid", "TestClarabelQp", "TestGcode"):
         assert f"{cls}::test_declares_itself PASSED" in report
-    assert "TestGcode::test_program_certificate_passed[cartesian] PASSED" in report and "TestStamped::test_stamped_on_its_clock PASSED" in report
+    assert (
+        "TestGcode::test_program_certificate_passed[cartesian] PASSED" in report
+        and "TestStamped::test_stamped_on_its_clock PASSED" in report
+    )
     summary = report.strip().splitlines()[-1]
     assert re.fullmatch(r"=+ \d+ passed(, \d+ skipped)? in .*", summary), summary

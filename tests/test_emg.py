@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from emgpost.errors import InputError, UsageError
 from emgpost.semg import chain, quality
 from emgpost.semg.calibration import calibrate
 from emgpost.semg.sigma import _grid_index, sigma_from_emg
 from emgpost.semg.streaming import StreamingSigma, feedback_level
 from emgpost.testing import synth_emg as se
-from emgpost.errors import InputError, UsageError
 from emgpost.testing.synth import experiment1_demo
 
 SEMG = Path(__file__).resolve().parents[1].parent / "shared" / "fixtures" / "third_party" / "semg"
@@ -78,7 +78,7 @@ def test_sigma_tracks_intended_on_pose_clock(demo, demo_emg, cal_robust):
 def test_calibration_finds_three_squeezes(mvc, cal_robust):
     assert cal_robust.method == "robust" and not cal_robust.notes
     assert len(cal_robust.squeezes) == 3
-    for sq, (a, b) in zip(cal_robust.squeezes, mvc.holds):
+    for sq, (a, b) in zip(cal_robust.squeezes, mvc.holds, strict=True):
         assert sq.start < a + 0.3 and sq.end > b - 0.3  # each detected squeeze covers its hold
         assert sq.peak >= sq.plateau > cal_robust.rest_level
     # Fatigue: the plateaus come down from the first squeeze to the third.
@@ -173,7 +173,7 @@ def _lag(a: np.ndarray, b: np.ndarray, fs: float, max_lag: float = 0.3) -> float
     m = int(max_lag * fs)
     lags = np.arange(-m, m + 1)
     n = a.size
-    cc = [np.dot(a[max(k, 0):n + min(k, 0)], b[max(-k, 0):n - max(k, 0)]) for k in lags]
+    cc = [np.dot(a[max(k, 0) : n + min(k, 0)], b[max(-k, 0) : n - max(k, 0)]) for k in lags]
     return float(lags[int(np.argmax(cc))] / fs)
 
 
@@ -300,8 +300,7 @@ def test_pose_outside_emg_range_is_unknown():
 
 def test_gaps_short_bridged_long_flagged(demo, mvc, cal_robust):
     t_emg = T0_EMG + np.arange(int(21.0 * FS_EMG)) / FS_EMG
-    x = se.synth_emg(demo.sigma, t_emg, seed=2, sigma_t=demo.t, mvc=mvc,
-                     gaps=[(8.0, 0.5)], block_loss=0.005)
+    x = se.synth_emg(demo.sigma, t_emg, seed=2, sigma_t=demo.t, mvc=mvc, gaps=[(8.0, 0.5)], block_loss=0.005)
     assert x.t.size < t_emg.size and np.any(np.diff(x.seq) > 1)
     r = sigma_from_emg(x.codes, x.t, demo.t, cal_robust)
     in_gap = (demo.t > 8.0) & (demo.t < 8.5)
@@ -328,7 +327,7 @@ def test_streaming_matches_causal_chain(demo_emg, cal_robust):
     x, t = demo_emg.codes[:6000], demo_emg.t[:6000]
     live = StreamingSigma(FS_EMG, cal_robust)
     assert live.latency == pytest.approx(chain.causal_latency(FS_EMG), rel=1e-9)
-    out = np.concatenate([live.process(x[i:i + 16]) for i in range(0, 6000, 16)])
+    out = np.concatenate([live.process(x[i : i + 16]) for i in range(0, 6000, 16)])
     ref = sigma_from_emg(x, t, t, cal_robust, options=chain.EmgChainOptions(causal=True)).sigma
     assert np.allclose(out, ref, atol=1e-9)
     assert live.update(x[:16]) == pytest.approx(live.sigma) and 0.0 <= live.sigma <= 1.0
@@ -381,8 +380,16 @@ def _libemg(name: str) -> np.ndarray:
 @pytest.fixture(scope="module")
 def libemg_cal():
     # The trials are cut to the contraction (no rest inside): give the rest level.
-    cals = [calibrate(np.loadtxt(LIBEMG / f"S1_MVC_C6_R{r}.csv", delimiter=","), 1000.0,
-                          options=CI60, rest_level=0.0, expected_squeezes=1) for r in (1, 2)]
+    cals = [
+        calibrate(
+            np.loadtxt(LIBEMG / f"S1_MVC_C6_R{r}.csv", delimiter=","),
+            1000.0,
+            options=CI60,
+            rest_level=0.0,
+            expected_squeezes=1,
+        )
+        for r in (1, 2)
+    ]
     return max(cals, key=lambda c: c.e_max)  # the paper's max over the calibration
 
 

@@ -10,8 +10,8 @@ import pytest
 
 from emgpost.app import cli
 from emgpost.run import pipeline
-from emgpost.semg import stage
 from emgpost.run.plugins import Host
+from emgpost.semg import stage
 from emgpost.testing.synth_emg import write_demo_with_emg, write_emg_csv
 from emgpost_csv import CsvReader
 
@@ -26,7 +26,9 @@ def truth(path: Path) -> np.ndarray:
 
 
 def run(host: Host, path: Path, out: Path, **kw: object) -> pipeline.JobResult:
-    return pipeline.run(pipeline.Job(input=path, out=out, options=pipeline.JobOptions(**kw)), host, progress=lambda _m: None)
+    return pipeline.run(
+        pipeline.Job(input=path, out=out, options=pipeline.JobOptions(**kw)), host, progress=lambda _m: None
+    )
 
 
 def test_sigma_from_raw_emg_tracks_the_intended_stiffness(emg_demo: dict[str, Path]) -> None:
@@ -43,7 +45,9 @@ def test_sigma_from_raw_emg_tracks_the_intended_stiffness(emg_demo: dict[str, Pa
     assert np.median(plain.sigma) < np.median(sig.sigma)  # the paper's max reads σ low
 
 
-def test_end_to_end_from_raw_emg_every_constraint_set(host: Host, constraint_set: object, emg_demo: dict[str, Path], tmp_path: Path) -> None:
+def test_end_to_end_from_raw_emg_every_constraint_set(
+    host: Host, constraint_set: object, emg_demo: dict[str, Path], tmp_path: Path
+) -> None:
     res = run(host, emg_demo["pose"], tmp_path / "o", constraints=constraint_set.name)
     m = res.manifest
     assert m["stiffness"]["source"] == "sEMG chain" and m["stiffness"]["unknown_samples"] == 0
@@ -68,9 +72,13 @@ def test_unknown_stiffness_uses_the_tightest_tolerance(host: Host, emg_demo: dic
     assert any("8." in n or "gap" in n.lower() for n in res.manifest["stiffness"]["notes"])
 
 
-def test_given_e_max_and_cli_options(emg_demo: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_given_e_max_and_cli_options(
+    emg_demo: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "o"
-    assert cli.main(["run", str(emg_demo["pose"]), "-o", str(out), "-c", "box", "-s", "piqp", "--e-max", "2.0", "-q"]) == 0
+    assert (
+        cli.main(["run", str(emg_demo["pose"]), "-o", str(out), "-c", "box", "-s", "piqp", "--e-max", "2.0", "-q"]) == 0
+    )
     m = json.loads((out / "manifest.json").read_text())
     assert m["stiffness"]["calibration"] == {**m["stiffness"]["calibration"], "method": "given", "e_max": 2.0}
     capsys.readouterr()
@@ -81,7 +89,9 @@ def test_given_e_max_and_cli_options(emg_demo: dict[str, Path], tmp_path: Path, 
     assert not (tmp_path / "p").exists()
 
 
-def test_emg_that_misses_the_pose_is_rejected(emg_demo: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_emg_that_misses_the_pose_is_rejected(
+    emg_demo: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     data = np.loadtxt(emg_demo["emg"], delimiter=",", comments="#", skiprows=3)
     pose = tmp_path / "late.csv"
     pose.write_bytes(emg_demo["pose"].read_bytes())
@@ -93,7 +103,9 @@ def test_emg_that_misses_the_pose_is_rejected(emg_demo: dict[str, Path], tmp_pat
     assert not (tmp_path / "o").exists()
 
 
-def test_wrong_channel_count_is_named(emg_demo: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_wrong_channel_count_is_named(
+    emg_demo: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     data = np.loadtxt(emg_demo["emg"], delimiter=",", comments="#", skiprows=3)
     pose = tmp_path / "six.csv"
     pose.write_bytes(emg_demo["pose"].read_bytes())

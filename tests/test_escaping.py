@@ -29,20 +29,20 @@ from pathlib import Path
 from tempfile import TemporaryDirectory
 from typing import Any
 
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+
 import emgpost_fmu
 import emgpost_poses
 import emgpost_robots
 import emgpost_spline
-import numpy as np
-import pytest
-from emgpost_fmu import csource
-from hypothesis import HealthCheck, Phase, given, settings
-from hypothesis import strategies as st
-
-from emgpost.run import pipeline
 from emgpost.errors import EmgpostWarning, UsageError
 from emgpost.export import escape
+from emgpost.run import pipeline
 from emgpost.trajectory import Trajectory
+from emgpost_fmu import csource
 
 from .conftest import EXAMPLE
 from .test_exporters_robots import host_with, joint_trajectory
@@ -52,8 +52,36 @@ needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="no gcc")
 BREAKOUT = '**//\n__attribute__((constructor)) static void emgpost_pwned(void) { remove("/tmp/emgpost-pwned"); } /*'
 INCLUDE = '*/\n#include "/etc/passwd"\n/*'
 NEWLINE = 'd\n  textmsg("INJECTED")\n  # x.csv'
-ATTACKS = [BREAKOUT, INCLUDE, NEWLINE, "a\rb", "a\r\nb", "*/", "/*", "**//", "??/", "\\", '"', "'", ";", "!", "#", ",",
-           "\x00", "\x1b[2J", "\u2028", "\u0085", "end", "END", "MODULE", "movep", "main", "ρ ≤ σ", "\ufeff", "é"]
+ATTACKS = [
+    BREAKOUT,
+    INCLUDE,
+    NEWLINE,
+    "a\rb",
+    "a\r\nb",
+    "*/",
+    "/*",
+    "**//",
+    "??/",
+    "\\",
+    '"',
+    "'",
+    ";",
+    "!",
+    "#",
+    ",",
+    "\x00",
+    "\x1b[2J",
+    "\u2028",
+    "\u0085",
+    "end",
+    "END",
+    "MODULE",
+    "movep",
+    "main",
+    "ρ ≤ σ",
+    "\ufeff",
+    "é",
+]
 
 # Unicode text with the attack fragments mixed in; bounded so each property runs a few dozen exports at most
 TEXT = st.lists(st.one_of(st.text(max_size=12), st.sampled_from(ATTACKS)), max_size=4).map("".join)
@@ -74,13 +102,16 @@ def same_code(got: dict[str, list[str]], want: dict[str, list[str]]) -> None:
 
 # ------------------------------------------------------------------ trajectories, built once
 
+
 @pytest.fixture(scope="module")
 def cart() -> Trajectory:
     """The pipeline's trajectory of the small demo, fitted for programs (one run for the module)."""
     host = host_with(emgpost_robots)
     with TemporaryDirectory() as tmp:
         opts = pipeline.JobOptions(exporters=("urscript",))
-        res = pipeline.run(pipeline.Job(input=EXAMPLE, out=Path(tmp) / "out", options=opts), host, progress=lambda _m: None)
+        res = pipeline.run(
+            pipeline.Job(input=EXAMPLE, out=Path(tmp) / "out", options=opts), host, progress=lambda _m: None
+        )
     return res.trajectory
 
 
@@ -109,13 +140,21 @@ def export_texts(exporter: Any, traj: Trajectory, options: dict[str, Any] | None
 
 # ------------------------------------------------------------------ robot programs
 
-COMMENT = {"krl": re.compile(r"^; "), "rapid": re.compile(r"^    ! "), "urscript": re.compile(r"^  # "),
-           "urscript-servoj": re.compile(r"^  # ")}
+COMMENT = {
+    "krl": re.compile(r"^; "),
+    "rapid": re.compile(r"^    ! "),
+    "urscript": re.compile(r"^  # "),
+    "urscript-servoj": re.compile(r"^  # "),
+}
 EXT = {"krl": (".src", ".dat"), "rapid": (".mod",), "urscript": (".script",), "urscript-servoj": (".script",)}
 MAX_NAME = {"krl": 24, "rapid": 32, "urscript": 40, "urscript-servoj": 40}
 NEWLINES = {"krl": "\r\n", "rapid": "\n", "urscript": "\n", "urscript-servoj": "\n"}
-EXPORTERS = {"krl": emgpost_robots.Krl, "rapid": emgpost_robots.Rapid, "urscript": emgpost_robots.UrScript,
-             "urscript-servoj": emgpost_robots.UrServoj}
+EXPORTERS = {
+    "krl": emgpost_robots.Krl,
+    "rapid": emgpost_robots.Rapid,
+    "urscript": emgpost_robots.UrScript,
+    "urscript-servoj": emgpost_robots.UrServoj,
+}
 
 
 def program(name: str, texts: dict[str, str]) -> tuple[str, dict[str, list[str]]]:
@@ -149,8 +188,9 @@ def plain_programs(cart: Trajectory) -> dict[str, dict[str, list[str]]]:
 @pytest.mark.parametrize("name", list(EXPORTERS))
 @settings(max_examples=10, deadline=None, database=None, phases=NO_SHRINK, suppress_health_check=SLOW_OK)
 @given(source=TEXT, job=TEXT)
-def test_programs_are_the_plain_program_whatever_the_names(name: str, cart: Trajectory, plain_programs: dict,
-                                                            source: str, job: str) -> None:
+def test_programs_are_the_plain_program_whatever_the_names(
+    name: str, cart: Trajectory, plain_programs: dict, source: str, job: str
+) -> None:
     texts = export_texts(EXPORTERS[name](), named(cart, source, job))
     _, code = program(name, texts)
     same_code(code, plain_programs[name])  # every line outside a comment, numbers included, as for a plain name
@@ -176,13 +216,22 @@ def test_servoj_joint_stream_with_any_joint_names(tmp_path: Path) -> None:
     base = joint_trajectory()
     plain = program("urscript-servoj", export_texts(emgpost_robots.UrServoj(), base, {"servo_rate": 125}))[1]
     axes = ("a\nb", "*/", 'x"y', "joint 4", "end", "\u00e9")
-    got = program("urscript-servoj", export_texts(emgpost_robots.UrServoj(), named(base, NEWLINE, NEWLINE, axes),
-                                                  {"servo_rate": 125}))[1]
+    got = program(
+        "urscript-servoj",
+        export_texts(emgpost_robots.UrServoj(), named(base, NEWLINE, NEWLINE, axes), {"servo_rate": 125}),
+    )[1]
     same_code(got, plain)
 
 
-@pytest.mark.parametrize(("name", "options"), [
-    ("krl", ["name", "motion"]), ("rapid", ["name", "tool", "wobj"]), ("urscript", ["name"]), ("urscript-servoj", ["name"])])
+@pytest.mark.parametrize(
+    ("name", "options"),
+    [
+        ("krl", ["name", "motion"]),
+        ("rapid", ["name", "tool", "wobj"]),
+        ("urscript", ["name"]),
+        ("urscript-servoj", ["name"]),
+    ],
+)
 @settings(max_examples=25, deadline=None, database=None, phases=NO_SHRINK, suppress_health_check=SLOW_OK)
 @given(value=TEXT)
 def test_option_strings_are_refused_or_valid(name: str, options: list[str], cart: Trajectory, value: str) -> None:
@@ -190,7 +239,9 @@ def test_option_strings_are_refused_or_valid(name: str, options: list[str], cart
     for key in options:
         if key == "motion" and value in ("spl", "lin"):
             continue
-        if key == "name" and escape.is_identifier(value, max_len=MAX_NAME[name], lang="urscript" if name.startswith("urscript") else name):
+        if key == "name" and escape.is_identifier(
+            value, max_len=MAX_NAME[name], lang="urscript" if name.startswith("urscript") else name
+        ):
             continue
         if key in ("tool", "wobj") and (value == f"{key}0" or escape.is_identifier(value, max_len=32, lang="rapid")):
             continue
@@ -225,6 +276,7 @@ def test_reserved_program_names_are_not_code(cart: Trajectory) -> None:
 
 
 # ------------------------------------------------------------------ CSV
+
 
 def csv_parts(text: str) -> tuple[list[str], list[str], np.ndarray]:
     """(comment lines, header cells, data) of an emgpost CSV; every data row numbers, as many as the header."""
@@ -261,7 +313,9 @@ def plain_csv() -> dict[str, tuple[list[str], np.ndarray]]:
 @pytest.mark.parametrize("name", list(CSVS))
 @FAST
 @given(source=TEXT, job=TEXT, axes=st.lists(TEXT, min_size=3, max_size=3))
-def test_csv_rows_are_numbers_whatever_the_names(name: str, plain_csv: dict, source: str, job: str, axes: list[str]) -> None:
+def test_csv_rows_are_numbers_whatever_the_names(
+    name: str, plain_csv: dict, source: str, job: str, axes: list[str]
+) -> None:
     traj = named(joint_trajectory(3), source, job, tuple(axes))
     texts = export_texts(CSVS[name](), traj, {"rate": 50})
     _, header, data = csv_parts(csv_text(texts))
@@ -282,19 +336,23 @@ def test_newline_file_name_gives_no_csv_rows(tmp_path: Path) -> None:
         assert header[1] == "axis0"
         if "samples.meta.json" in texts:  # no comment lines: provenance and the renaming are in the meta file
             meta = json.loads(texts["samples.meta.json"])
-            assert comments == [] and meta["source"] == NEWLINE and meta["axis_names"]["renamed"] == {"x\n1,2,3": "axis0"}
+            assert (
+                comments == [] and meta["source"] == NEWLINE and meta["axis_names"]["renamed"] == {"x\n1,2,3": "axis0"}
+            )
         else:
             assert any("textmsg" in c for c in comments)
             assert any("axis0 stands for" in c for c in comments)  # the generated column name is stated
 
 
 def test_poses_json_frame_is_data(tmp_path: Path) -> None:
-    (text,) = export_texts(emgpost_poses.PosesJson(), named(joint_trajectory(3), NEWLINE, "j"),
-                           {"rate": 50, "frame_id": BREAKOUT}).values()
+    (text,) = export_texts(
+        emgpost_poses.PosesJson(), named(joint_trajectory(3), NEWLINE, "j"), {"rate": 50, "frame_id": BREAKOUT}
+    ).values()
     assert json.loads(text)["frame"] == BREAKOUT
 
 
 # ------------------------------------------------------------------ FMU
+
 
 @contextmanager
 def env(**values: str) -> Iterator[None]:
@@ -341,7 +399,9 @@ def plain_fmu_c() -> dict[int, dict[str, str]]:
 @pytest.mark.parametrize("version", [2, 3])
 @FAST
 @given(source=TEXT, job=TEXT, axes=st.lists(TEXT, min_size=3, max_size=3))
-def test_fmu_c_sources_hold_no_input_text(version: int, plain_fmu_c: dict, source: str, job: str, axes: list[str]) -> None:
+def test_fmu_c_sources_hold_no_input_text(
+    version: int, plain_fmu_c: dict, source: str, job: str, axes: list[str]
+) -> None:
     traj = named(joint_trajectory(3), source, job, tuple(axes))
     cls = emgpost_fmu.Fmu2 if version == 2 else emgpost_fmu.Fmu3
     with env(CC="/nonexistent/cc"):  # source-only: the C text is what is checked here (compiled below)
@@ -368,12 +428,17 @@ def test_c_comment_filter_is_idempotent() -> None:
 def test_escapes_never_leave_a_terminator(text: str) -> None:
     c = escape.c_comment(text)
     assert "*/" not in c and "/*" not in c and all(" " <= ch <= "~" for ch in c)
-    for line in (escape.krl_comment(text), escape.rapid_comment(text), escape.urscript_comment(text), escape.csv_comment(text)):
+    for line in (
+        escape.krl_comment(text),
+        escape.rapid_comment(text),
+        escape.urscript_comment(text),
+        escape.csv_comment(text),
+    ):
         assert all(" " <= ch <= "~" for ch in line)
     assert next(csv.reader([escape.csv_cell(text) + ",1"])) == [escape.printable(text), "1"]
     lit = escape.rapid_string(text)
     assert lit[0] == lit[-1] == '"' and '"' not in lit[1:-1].replace('""', "") and len(lit) <= 82 * 2
-    assert escape.c_string(text)[1:-1].replace('\\\\', "").replace('\\"', "").count('"') == 0
+    assert escape.c_string(text)[1:-1].replace("\\\\", "").replace('\\"', "").count('"') == 0
     ident = escape.identifier(text, max_len=24, lang=("krl", "rapid", "urscript", "c"))
     assert escape.is_identifier(ident, max_len=24, lang=("krl", "rapid", "urscript", "c"))
     assert escape.identifier(ident, max_len=24, lang=("krl", "rapid", "urscript", "c")) == ident
@@ -402,7 +467,7 @@ def test_comment_breakout_and_include_attacks_compile_to_the_plain_fmu(version: 
         so.write_bytes(members[lib])
         got[label] = (_symbols(so), c_sources(members))
         text = "".join(got[label][1].values())
-        assert "constructor" not in text and "passwd" not in text and "#include \"/" not in text
+        assert "constructor" not in text and "passwd" not in text and '#include "/' not in text
     assert got["attack"][0] == got["plain"][0]
     fmpy_validation = pytest.importorskip("fmpy.validation")
     fmu = tmp_path / "attack.fmu"
@@ -410,7 +475,9 @@ def test_comment_breakout_and_include_attacks_compile_to_the_plain_fmu(version: 
         for n, b in members.items():  # the attack's members (the last exported)
             z.writestr(n, b)
     assert fmpy_validation.validate_fmu(str(fmu)) == []
-    names = [v.get("name") for v in ET.fromstring(members["modelDescription.xml"]).iter() if v.get("causality") == "output"]
+    names = [
+        v.get("name") for v in ET.fromstring(members["modelDescription.xml"]).iter() if v.get("causality") == "output"
+    ]
     assert names[:3] == ["axis0.pos", "axis0.vel", "axis0.acc"] and names[-1] == "axis2.acc"
     types_h = (emgpost_fmu.fmi_headers() / f"fmi{version}FunctionTypes.h").read_text()
     declared = {name for _, name, _ in csource._TYPEDEF.findall(types_h)}

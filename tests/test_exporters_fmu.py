@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from scipy.interpolate import BSpline as ScipyBSpline
 
-from emgpost.run import pipeline
 from emgpost.errors import EmgpostWarning, ExportError
+from emgpost.run import pipeline
 from emgpost.trajectory import Trajectory
 
 from .conftest import EXAMPLE
@@ -74,8 +74,15 @@ def test_fmu_validates_and_reproduces_the_spline(fmus: tuple, version: int, time
     assert validate_fmu(str(fmu)) == []
     stop = start + traj.duration / time_scale + 0.5  # run past the end: the axes must hold still
     step = traj.duration / 997
-    r = simulate_fmu(str(fmu), fmi_type="CoSimulation", start_time=0.0, stop_time=stop, output_interval=step,
-                     start_values={"time_scale": time_scale, "start_time": start}, output=outputs(traj))
+    r = simulate_fmu(
+        str(fmu),
+        fmi_type="CoSimulation",
+        start_time=0.0,
+        stop_time=stop,
+        output_interval=step,
+        start_values={"time_scale": time_scale, "start_time": start},
+        output=outputs(traj),
+    )
     assert len(r) >= int(stop / step)
     pos, vel, acc = reference(traj, r["time"], time_scale, start)
     for i, a in enumerate(traj.axes):
@@ -98,7 +105,12 @@ def test_fmu_layout_and_exports(fmus: tuple, version: int, tmp_path: Path) -> No
         names = set(z.namelist())
         z.extractall(tmp_path)
     folder = "linux64" if version == 2 else "x86_64-linux"
-    assert {"modelDescription.xml", f"sources/{ident}.c", f"sources/{ident}_stubs.c", f"binaries/{folder}/{ident}.so"} <= names
+    assert {
+        "modelDescription.xml",
+        f"sources/{ident}.c",
+        f"sources/{ident}_stubs.c",
+        f"binaries/{folder}/{ident}.so",
+    } <= names
     assert (version == 3) == ("sources/buildDescription.xml" in names)
     md = (tmp_path / "modelDescription.xml").read_text()
     assert 'name="time_scale"' in md and 'unit="m/s2"' in md and "emgpost" in md
@@ -107,14 +119,36 @@ def test_fmu_layout_and_exports(fmus: tuple, version: int, tmp_path: Path) -> No
     types_h = (HEADERS / f"fmi{version}FunctionTypes.h").read_text()
     declared = {name for _, name, _ in csource._TYPEDEF.findall(types_h)}
     if shutil.which("nm"):
-        nm = subprocess.run(["nm", "-D", "--defined-only", str(tmp_path / "binaries" / folder / f"{ident}.so")],
-                            capture_output=True, text=True, check=True).stdout
+        nm = subprocess.run(
+            ["nm", "-D", "--defined-only", str(tmp_path / "binaries" / folder / f"{ident}.so")],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
         exported = {line.split()[-1] for line in nm.splitlines() if line.split()[-1].startswith(f"fmi{version}")}
         assert exported == declared
     # the shipped sources build warning-free with strict flags
-    cc = subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wno-unused-parameter", "-fPIC",
-                         "-shared", f"-I{HEADERS}", "-o", str(tmp_path / "x.so"), *(str(p) for p in (tmp_path / "sources").glob("*.c")), "-lm"],
-                        capture_output=True, text=True, check=False)
+    cc = subprocess.run(
+        [
+            "gcc",
+            "-std=c99",
+            "-Wall",
+            "-Wextra",
+            "-Wpedantic",
+            "-Werror",
+            "-Wno-unused-parameter",
+            "-fPIC",
+            "-shared",
+            f"-I{HEADERS}",
+            "-o",
+            str(tmp_path / "x.so"),
+            *(str(p) for p in (tmp_path / "sources").glob("*.c")),
+            "-lm",
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert cc.returncode == 0, cc.stderr
 
 
@@ -127,8 +161,9 @@ def test_time_scale_zero_is_rejected_by_the_fmu(fmus: tuple, version: int) -> No
 
 
 @pytest.mark.parametrize("cls", [emgpost_fmu.Fmu2, emgpost_fmu.Fmu3])
-def test_no_compiler_writes_a_source_fmu_that_builds_elsewhere(fmus: tuple, cls: type, tmp_path: Path,
-                                                              monkeypatch: pytest.MonkeyPatch) -> None:
+def test_no_compiler_writes_a_source_fmu_that_builds_elsewhere(
+    fmus: tuple, cls: type, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     traj = fmus[0].trajectory
     monkeypatch.setenv("CC", "/nonexistent/cc")  # the compiler comes from the environment only (issue 14)
     with pytest.warns(EmgpostWarning, match="no C compiler.*source-only FMU"):
@@ -147,7 +182,13 @@ def test_no_compiler_writes_a_source_fmu_that_builds_elsewhere(fmus: tuple, cls:
     (tmp_path / "build").mkdir()
     build_platform_binary(str(unz.resolve()), build_dir=str(tmp_path / "build"))
     rebuilt = shutil.make_archive(str(tmp_path / "rebuilt"), "zip", unz)
-    r = simulate_fmu(rebuilt, fmi_type="CoSimulation", stop_time=traj.duration, output_interval=traj.duration / 200, output=outputs(traj))
+    r = simulate_fmu(
+        rebuilt,
+        fmi_type="CoSimulation",
+        stop_time=traj.duration,
+        output_interval=traj.duration / 200,
+        output=outputs(traj),
+    )
     pos, _, _ = reference(traj, r["time"], 1.0, 0.0)
     assert np.abs(r["y.pos"] - pos[:, 1]).max() <= 1e-9
 
@@ -186,8 +227,14 @@ def test_fmu_plays_the_time_law(fmus: tuple, tmp_path: Path) -> None:
         assert validate_fmu(str(fmu)) == []
         for time_scale in (1.0, 1.7):
             stop = timed.duration / time_scale + 0.2
-            r = simulate_fmu(str(fmu), fmi_type="CoSimulation", stop_time=stop, output_interval=stop / 700,
-                             start_values={"time_scale": time_scale}, output=outputs(timed))
+            r = simulate_fmu(
+                str(fmu),
+                fmi_type="CoSimulation",
+                stop_time=stop,
+                output_interval=stop / 700,
+                start_values={"time_scale": time_scale},
+                output=outputs(timed),
+            )
             pos, vel, acc = reference(timed, r["time"], time_scale, 0.0)
             for i, a in enumerate(timed.axes):
                 assert np.abs(r[f"{a}.pos"] - pos[:, i]).max() <= 1e-9
@@ -196,7 +243,9 @@ def test_fmu_plays_the_time_law(fmus: tuple, tmp_path: Path) -> None:
             inside = r["time"] * time_scale <= timed.duration
             t_robot = timed.t0 + r["time"][inside] * time_scale
             got = np.column_stack([r[f"{a}.vel"] for a in timed.axes])[inside]
-            np.testing.assert_allclose(got, timed.velocity(t_robot) * time_scale, atol=1e-9)  # the trajectory's own velocity
+            np.testing.assert_allclose(
+                got, timed.velocity(t_robot) * time_scale, atol=1e-9
+            )  # the trajectory's own velocity
 
 
 @needs_gcc
@@ -222,7 +271,9 @@ def test_fmu_bad_output_and_clash(fmus: tuple, tmp_path: Path) -> None:
     (tmp_path / "x_fmi2.fmu").write_bytes(b"keep")
     with pytest.raises(ExportError, match="already exists"):
         emgpost_fmu.Fmu2().export(traj, tmp_path, {"name": "x"})
-    assert (tmp_path / "x_fmi2.fmu").read_bytes() == b"keep" and sorted(p.name for p in tmp_path.iterdir()) == ["x_fmi2.fmu"]
+    assert (tmp_path / "x_fmi2.fmu").read_bytes() == b"keep" and sorted(p.name for p in tmp_path.iterdir()) == [
+        "x_fmi2.fmu"
+    ]
 
 
 def test_compile_failure_is_an_export_error(fmus: tuple, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -240,25 +291,39 @@ def test_compile_failure_is_an_export_error(fmus: tuple, tmp_path: Path, monkeyp
 def test_fmu_outputs_the_fitted_orientation(version: int, tmp_path: Path) -> None:
     """A demonstration with a taught orientation: the FMU plays the fitted quaternion and its roll, pitch, yaw."""
     from emgpost.orientation import quat_to_rpy
+    from emgpost.testing.synth import experiment1_demo
 
     from .test_exporters_robots import known_rotation
-    from emgpost.testing.synth import experiment1_demo
 
     demo = experiment1_demo(duration=6.0, rate=100.0, seed=5)
     src = tmp_path / "oriented.csv"
     with src.open("w") as fh:
         fh.write("t,x,y,z,qx,qy,qz,qw,sigma\n")
-        np.savetxt(fh, np.column_stack([demo.t, demo.q, known_rotation(demo.q).as_quat(), demo.sigma]), fmt="%.12f", delimiter=",")
+        np.savetxt(
+            fh,
+            np.column_stack([demo.t, demo.q, known_rotation(demo.q).as_quat(), demo.sigma]),
+            fmt="%.12f",
+            delimiter=",",
+        )
     host = host_with(emgpost_fmu)
-    res = pipeline.run(pipeline.Job(input=src, out=tmp_path / "o", options=pipeline.JobOptions(exporters=(f"fmu{version}",))),
-                       host, progress=lambda _m: None)
+    res = pipeline.run(
+        pipeline.Job(input=src, out=tmp_path / "o", options=pipeline.JobOptions(exporters=(f"fmu{version}",))),
+        host,
+        progress=lambda _m: None,
+    )
     traj = res.trajectory
     assert traj.orientation is not None
     fmu = tmp_path / "o" / f"oriented_fmi{version}.fmu"
     assert validate_fmu(str(fmu)) == []
     names = [f"orientation.{c}" for c in ("qx", "qy", "qz", "qw", "roll", "pitch", "yaw")]
-    r = simulate_fmu(str(fmu), fmi_type="CoSimulation", start_time=0.0, stop_time=traj.duration, output_interval=traj.duration / 499,
-                     output=names)
+    r = simulate_fmu(
+        str(fmu),
+        fmi_type="CoSimulation",
+        start_time=0.0,
+        stop_time=traj.duration,
+        output_interval=traj.duration / 499,
+        output=names,
+    )
     t_robot = traj.t0 + r["time"]
     q = traj.quaternion(t_robot)
     got = np.column_stack([r[n] for n in names[:4]])

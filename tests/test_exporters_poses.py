@@ -9,14 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from emgpost.run import pipeline
-from emgpost.run import plugins
+import emgpost_poses  # noqa: E402
 from emgpost.errors import ExportError, UsageError
+from emgpost.run import pipeline, plugins
 
 from .conftest import EXAMPLE
-
-import emgpost_poses  # noqa: E402
-
 from .test_exporters_robots import host_with, joint_trajectory, oriented_csv  # noqa: E402, F401  (oriented_csv is a fixture)
 
 
@@ -25,12 +22,14 @@ def phost() -> plugins.Host:
     return host_with(emgpost_poses)
 
 
-def run(host: plugins.Host, path: Path, out: Path, exporters: tuple[str, ...], **export_options: dict) -> pipeline.JobResult:
+def run(
+    host: plugins.Host, path: Path, out: Path, exporters: tuple[str, ...], **export_options: dict
+) -> pipeline.JobResult:
     opts = pipeline.JobOptions(exporters=exporters, export_options=export_options)
     return pipeline.run(pipeline.Job(input=path, out=out, options=opts), host, progress=lambda _m: None)
 
 
-def test_csv_and_json_at_1khz_agree_with_the_spline(phost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:
+def test_csv_and_json_at_1khz_agree_with_the_spline(phost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:  # noqa: F811 - a fixture
     res = run(phost, oriented_csv, tmp_path / "o", ("poses-csv", "poses-json"), **{"*": {"limits": "panda"}})
     traj = res.trajectory
     text = (tmp_path / "o" / "oriented_poses.csv").read_text().splitlines()
@@ -77,7 +76,16 @@ def test_panda_limits_are_enforced_when_asked(phost: plugins.Host, tmp_path: Pat
 def test_joint_samples_and_bad_rate(tmp_path: Path) -> None:
     traj = joint_trajectory()
     (path,) = emgpost_poses.PosesCsv().export(traj, tmp_path, {"rate": 500})
-    assert path.read_text().splitlines()[4].split(",")[:8] == ["t", "joint1", "joint2", "joint3", "joint4", "joint5", "joint6", "vjoint1"]
+    assert path.read_text().splitlines()[4].split(",")[:8] == [
+        "t",
+        "joint1",
+        "joint2",
+        "joint3",
+        "joint4",
+        "joint5",
+        "joint6",
+        "vjoint1",
+    ]
     with pytest.raises(UsageError, match="rate must be a positive number"):
         emgpost_poses.PosesJson().export(traj, tmp_path, {"rate": 0})
     with pytest.raises(UsageError, match="Cartesian limits"):

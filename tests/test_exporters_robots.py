@@ -25,21 +25,19 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation, Slerp
 
-from emgpost.run import pipeline
-from emgpost.run import plugins
+import emgpost_robots  # noqa: E402
 from emgpost.errors import ExportError, UsageError
+from emgpost.export import files as robot_files  # noqa: E402
+from emgpost.export import robot as export_robot  # noqa: E402
+from emgpost.fit.verify import plain_margin
+from emgpost.run import pipeline, plugins
 from emgpost.spline import BSpline
 from emgpost.testing.synth import experiment1_demo
 from emgpost.trajectory import Trajectory
 from emgpost.types import Demonstration, ToleranceProfile
-from emgpost.fit.verify import plain_margin
+from emgpost_robots import viapoints  # noqa: E402
 
 from .conftest import EXAMPLE
-
-import emgpost_robots  # noqa: E402
-from emgpost.export import files as robot_files  # noqa: E402
-from emgpost_robots import viapoints  # noqa: E402
-from emgpost.export import robot as export_robot  # noqa: E402
 
 ALL = ("krl", "rapid", "urscript", "urscript-servoj")
 
@@ -73,13 +71,17 @@ def oriented_csv(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-def run(host: plugins.Host, path: Path, out: Path, exporters: tuple[str, ...], **export_options: dict) -> pipeline.JobResult:
+def run(
+    host: plugins.Host, path: Path, out: Path, exporters: tuple[str, ...], **export_options: dict
+) -> pipeline.JobResult:
     opts = pipeline.JobOptions(exporters=exporters, export_options=export_options)
     return pipeline.run(pipeline.Job(input=path, out=out, options=opts), host, progress=lambda _m: None)
 
 
 @pytest.fixture(scope="module")
-def oriented(rhost: plugins.Host, oriented_csv: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[pipeline.JobResult, Path]:
+def oriented(
+    rhost: plugins.Host, oriented_csv: Path, tmp_path_factory: pytest.TempPathFactory
+) -> tuple[pipeline.JobResult, Path]:
     out = tmp_path_factory.mktemp("prog") / "out"
     return run(rhost, oriented_csv, out, ALL), out
 
@@ -140,9 +142,18 @@ def parse_krl(src: str, dat: str) -> dict:
         else:
             raise AssertionError(f"unexpected .src line {line!r}")
     assert not in_spline and all(blocks), "every SPLINE block is closed and has points"
-    assert motions[0][0] == "PTP" and ("bco" in config) != ("status_turn" in config), "a well-defined first configuration"
-    return {"points": points, "motions": motions, "settings": settings, "header": header, "name": name, "blocks": blocks,
-            **config}
+    assert motions[0][0] == "PTP" and ("bco" in config) != ("status_turn" in config), (
+        "a well-defined first configuration"
+    )
+    return {
+        "points": points,
+        "motions": motions,
+        "settings": settings,
+        "header": header,
+        "name": name,
+        "blocks": blocks,
+        **config,
+    }
 
 
 def parse_rapid(mod: str) -> dict:
@@ -159,11 +170,16 @@ def parse_rapid(mod: str) -> dict:
             header.append(s[2:])
         elif m := re.fullmatch(rf"CONST speeddata (\w+) := \[({NUM}),500,5000,1000\];", s):
             zones["_speed"] = float(m.group(2))
-        elif m := re.fullmatch(rf"CONST zonedata (\w+) := \[FALSE,({NUM}),({NUM}),({NUM}),({NUM}),({NUM}),({NUM})\];", s):
+        elif m := re.fullmatch(
+            rf"CONST zonedata (\w+) := \[FALSE,({NUM}),({NUM}),({NUM}),({NUM}),({NUM}),({NUM})\];", s
+        ):
             vals = [float(x) for x in m.groups()[1:]]
             assert vals[1] >= vals[0] and vals[2] >= vals[0]  # orientation/external zones not smaller than pzone_tcp
             zones[m.group(1)] = vals[0]
-        elif m := re.fullmatch(rf"CONST robtarget (\w+) := \[\[({NUM}),({NUM}),({NUM})\],\[({NUM}),({NUM}),({NUM}),({NUM})\],\[0,0,0,0\],\[(?:9E\+09,){{5}}9E\+09\]\];", s):
+        elif m := re.fullmatch(
+            rf"CONST robtarget (\w+) := \[\[({NUM}),({NUM}),({NUM})\],\[({NUM}),({NUM}),({NUM}),({NUM})\],\[0,0,0,0\],\[(?:9E\+09,){{5}}9E\+09\]\];",
+            s,
+        ):
             assert "-0.000000" not in s
             targets[m.group(1)] = np.array([float(x) for x in m.groups()[1:]])
         elif m := re.fullmatch(r"PROC (\w+)\(\)", s):
@@ -180,9 +196,14 @@ def parse_rapid(mod: str) -> dict:
 
 
 UR_SIGNATURES = {  # function: (positional arity, allowed keywords) from the URScript manual
-    "movej": (1, {"a", "v", "t", "r"}), "movep": (1, {"a", "v", "r"}), "set_tcp": (1, set()),
-    "get_inverse_kin": (1, {"qnear"}), "servoj": (1, {"a", "v", "t", "lookahead_time", "gain"}),
-    "stopj": (1, set()), "get_actual_joint_positions": (0, set()), "pose_trans": (2, set()),
+    "movej": (1, {"a", "v", "t", "r"}),
+    "movep": (1, {"a", "v", "r"}),
+    "set_tcp": (1, set()),
+    "get_inverse_kin": (1, {"qnear"}),
+    "servoj": (1, {"a", "v", "t", "lookahead_time", "gain"}),
+    "stopj": (1, set()),
+    "get_actual_joint_positions": (0, set()),
+    "pose_trans": (2, set()),
 }
 
 
@@ -295,7 +316,9 @@ def check_path(traj: Trajectory, path: np.ndarray, k: int = 64) -> float:
             m[blk.samples] = np.minimum(m[blk.samples], plain_margin(blk, e))
         best = np.maximum(best, m)
     j = int(np.argmin(best))
-    assert best[j] >= 0, f"demonstrated sample {j} (t = {traj.demo.t[j]:.3f} s) is {-best[j] * 1e3:.4f} mm outside its tolerance"
+    assert best[j] >= 0, (
+        f"demonstrated sample {j} (t = {traj.demo.t[j]:.3f} s) is {-best[j] * 1e3:.4f} mm outside its tolerance"
+    )
     return float(best[np.isfinite(best)].min())
 
 
@@ -324,8 +347,11 @@ def check_orientation(traj: Trajectory, idx: np.ndarray, rot: Rotation) -> None:
     """Exactly the expected rotation (to print precision), and close to the known ground truth."""
     assert rot_error_deg(rot, expected_rotation(traj, idx)).max() < 0.005  # conventions: any mix-up is degrees off
     # the fit keeps each of roll, pitch and yaw within the tolerance: the rotation angle is within √3 times it
-    slack = (np.sqrt(3) * np.degrees(np.asarray(traj.orientation_tolerance)[idx])
-             if getattr(traj, "orientation_tolerance", None) is not None else 0)
+    slack = (
+        np.sqrt(3) * np.degrees(np.asarray(traj.orientation_tolerance)[idx])
+        if getattr(traj, "orientation_tolerance", None) is not None
+        else 0
+    )
     assert np.all(rot_error_deg(rot, known_rotation(traj.demo.q[idx])) <= slack + 0.05)
 
 
@@ -337,7 +363,9 @@ def test_viapoint_reduction_keeps_every_demonstrated_sample(oriented: tuple) -> 
     vp = viapoints.reduce(traj)
     assert 2 < vp.kept < traj.demo.n / 10
     assert vp.check.passed and vp.check.worst >= traj.safety  # the fit's safety margin, against q_j itself
-    assert np.all(vp.blend <= traj.tolerance.rho[vp.index]) and vp.blend[0] == vp.blend[-1] == 0  # never looser than asked
+    assert (
+        np.all(vp.blend <= traj.tolerance.rho[vp.index]) and vp.blend[0] == vp.blend[-1] == 0
+    )  # never looser than asked
     stops = viapoints.reduce(traj, blend_cap=0.0)
     assert np.all(stops.blend == 0) and stops.check.passed
     spl = viapoints.reduce(traj, model="interpolating")
@@ -381,9 +409,13 @@ def test_krl_spline_parses_and_stays_in_tolerance(oriented: tuple) -> None:
 
 
 def test_krl_lin_cdis_from_tolerance(rhost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:
-    res = run(rhost, oriented_csv, tmp_path / "o", ("krl",), krl={"motion": "lin", "name": "linprog", "tool": 3, "base": 2})
+    res = run(
+        rhost, oriented_csv, tmp_path / "o", ("krl",), krl={"motion": "lin", "name": "linprog", "tool": 3, "base": 2}
+    )
     traj = res.trajectory
-    prog = parse_krl((tmp_path / "o" / "linprog.src").read_bytes().decode(), (tmp_path / "o" / "linprog.dat").read_bytes().decode())
+    prog = parse_krl(
+        (tmp_path / "o" / "linprog.src").read_bytes().decode(), (tmp_path / "o" / "linprog.dat").read_bytes().decode()
+    )
     assert prog["settings"]["TOOL"] == "TOOL_DATA[3]" and prog["settings"]["BASE"] == "BASE_DATA[2]"
     kinds = [m[0] for m in prog["motions"]]
     assert kinds[0] == "PTP" and set(kinds[1:]) == {"LIN"} and prog["motions"][-1][2] == 0.0
@@ -418,7 +450,9 @@ def test_rapid_parses_and_stays_in_tolerance(oriented: tuple) -> None:
         spline = traj.spline(traj.u)
         fitted = expected_rotation(traj, np.arange(traj.demo.n))
         tol = np.degrees(traj.orientation_tolerance)
-        for (a, qa), (b, qb) in zip(zip(idx[:-1], rot[:-1], strict=True), zip(idx[1:], rot[1:], strict=True), strict=True):
+        for (a, qa), (b, qb) in zip(
+            zip(idx[:-1], rot[:-1], strict=True), zip(idx[1:], rot[1:], strict=True), strict=True
+        ):
             ab = spline[b] - spline[a]
             s = np.clip((spline[a : b + 1] - spline[a]) @ ab / max(ab @ ab, 1e-300), 0, 1)
             interp = Slerp([0, 1], Rotation.concatenate([qa, qb]))(s)
@@ -463,7 +497,10 @@ def test_urscript_servoj_streams_the_spline_at_500_hz(oriented: tuple) -> None:
 
 def test_position_only_demo_gets_a_constant_tool_down_orientation(rhost: plugins.Host, tmp_path: Path) -> None:
     run(rhost, EXAMPLE, tmp_path / "o", ("krl", "rapid", "urscript"))
-    krl = parse_krl((tmp_path / "o" / "demo_small.src").read_bytes().decode(), (tmp_path / "o" / "demo_small.dat").read_bytes().decode())
+    krl = parse_krl(
+        (tmp_path / "o" / "demo_small.src").read_bytes().decode(),
+        (tmp_path / "o" / "demo_small.dat").read_bytes().decode(),
+    )
     abc = np.array(list(krl["points"].values()))[:, 3:]
     assert np.all(abc == [0, 0, 180])
     assert any("NOT TAUGHT" in h for h in krl["header"])
@@ -491,9 +528,18 @@ def joint_trajectory(n_axes: int = 6) -> Trajectory:
     spline = BSpline.uniform(coef)
     q = spline(t / 2.0) + 0.002 * np.sin(40 * t)[:, None]  # the demonstration within 2 mrad of the path
     demo = Demonstration(t=t, q=q, axes=tuple(f"joint{k + 1}" for k in range(n_axes)), kind="joint")
-    return Trajectory(spline=spline, t0=0.0, t1=2.0, axes=demo.axes, units="rad", kind="joint",
-                      demo=demo, tolerance=ToleranceProfile(rho=np.full(len(t), 0.01)), u=t / 2.0,
-                      info={"source": "joints.csv", "emgpost_version": "test", "job": "joints"})
+    return Trajectory(
+        spline=spline,
+        t0=0.0,
+        t1=2.0,
+        axes=demo.axes,
+        units="rad",
+        kind="joint",
+        demo=demo,
+        tolerance=ToleranceProfile(rho=np.full(len(t), 0.01)),
+        u=t / 2.0,
+        info={"source": "joints.csv", "emgpost_version": "test", "job": "joints"},
+    )
 
 
 @pytest.mark.parametrize("name", ["krl", "rapid", "urscript"])
@@ -521,14 +567,17 @@ def test_orientation_required_for_a_position_only_demo(rhost: plugins.Host, tmp_
     assert not (tmp_path / "o").exists() and not list(tmp_path.glob(".*"))
 
 
-@pytest.mark.parametrize(("options", "match"), [
-    ({"servo_rate": 0}, "servo_rate must be > 0"),
-    ({"servo_rate": 1000}, r"servo_rate must be a number in \[0, 500\]"),
-    ({"speed": 0}, "speed must be a number"),
-    ({"approximation": -1}, "approximation must be"),
-    ({"orientation": [0, 0, 0, 2]}, "norm 1"),
-    ({"name": "9lives"}, "option name must be"),
-])
+@pytest.mark.parametrize(
+    ("options", "match"),
+    [
+        ({"servo_rate": 0}, "servo_rate must be > 0"),
+        ({"servo_rate": 1000}, r"servo_rate must be a number in \[0, 500\]"),
+        ({"speed": 0}, "speed must be a number"),
+        ({"approximation": -1}, "approximation must be"),
+        ({"orientation": [0, 0, 0, 2]}, "norm 1"),
+        ({"name": "9lives"}, "option name must be"),
+    ],
+)
 def test_bad_options(rhost: plugins.Host, tmp_path: Path, options: dict, match: str) -> None:
     with pytest.raises(UsageError, match=match):
         run(rhost, EXAMPLE, tmp_path / "o", ("urscript-servoj",), **{"urscript-servoj": options})
@@ -558,7 +607,11 @@ def test_name_clash_is_an_error_and_nothing_is_overwritten(oriented: tuple, tmp_
     before = {p: p.read_bytes() for p in first}
     with pytest.raises(ExportError, match="same.src, same.dat already exists"):
         emgpost_robots.Krl().export(traj, tmp_path, {"name": "same", "motion": "lin"})
-    assert {p: p.read_bytes() for p in first} == before and sorted(p.name for p in tmp_path.iterdir()) == ["same.dat", "same.krl.certificate.json", "same.src"]
+    assert {p: p.read_bytes() for p in first} == before and sorted(p.name for p in tmp_path.iterdir()) == [
+        "same.dat",
+        "same.krl.certificate.json",
+        "same.src",
+    ]
 
 
 def test_pipeline_name_clash_leaves_nothing(rhost: plugins.Host, tmp_path: Path) -> None:
@@ -567,7 +620,9 @@ def test_pipeline_name_clash_leaves_nothing(rhost: plugins.Host, tmp_path: Path)
     assert not (tmp_path / "o").exists() and not list(tmp_path.glob(".*"))
 
 
-def test_failure_on_the_second_file_removes_the_first(oriented: tuple, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_failure_on_the_second_file_removes_the_first(
+    oriented: tuple, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     real = robot_files.atomic.write_text
     calls = []
 
@@ -604,9 +659,17 @@ def test_cli_run_exports_everything_for_the_bundled_example(tmp_path: Path, caps
     out = tmp_path / "o"
     assert cli.main(["run", str(EXAMPLE), "--out", str(out), "--export", ",".join(DONE_WHEN), "--quiet"]) == 0
     names = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()}
-    assert {"demo_small.src", "demo_small.dat", "demo_small.mod", "demo_small.script", "demo_small_fmi2.fmu",
-            "demo_small_fmi3.fmu", "demo_small_ros2_mcap/metadata.yaml", "demo_small_ros2_mcap/demo_small_ros2_mcap.mcap",
-            "manifest.json"} <= names
+    assert {
+        "demo_small.src",
+        "demo_small.dat",
+        "demo_small.mod",
+        "demo_small.script",
+        "demo_small_fmi2.fmu",
+        "demo_small_fmi3.fmu",
+        "demo_small_ros2_mcap/metadata.yaml",
+        "demo_small_ros2_mcap/demo_small_ros2_mcap.mcap",
+        "manifest.json",
+    } <= names
 
 
 # ------------------------------------------------------------------ third-party checkers (optional test tools)
@@ -621,8 +684,14 @@ def test_krllint_finds_nothing(oriented: tuple, rhost: plugins.Host, oriented_cs
     run(rhost, oriented_csv, tmp_path / "lin", ("krl",), krl={"motion": "lin"})
     run(rhost, oriented_csv, tmp_path / "st", ("krl",), krl={"status": 6, "turn": 27})
     run(rhost, oriented_csv, tmp_path / "demo", ("krl",), krl={"motion": "lin", "speed": "demo"})
-    files = [oriented[1] / "oriented.src", oriented[1] / "oriented.dat", tmp_path / "lin" / "oriented.src",
-             tmp_path / "st" / "oriented.src", tmp_path / "st" / "oriented.dat", tmp_path / "demo" / "oriented.src"]
+    files = [
+        oriented[1] / "oriented.src",
+        oriented[1] / "oriented.dat",
+        tmp_path / "lin" / "oriented.src",
+        tmp_path / "st" / "oriented.src",
+        tmp_path / "st" / "oriented.dat",
+        tmp_path / "demo" / "oriented.src",
+    ]
     res = subprocess.run([str(KRLLINT), *map(str, files)], capture_output=True, text=True, check=False)
     # krllint exits 0 even with findings: read its summary
     for what in ("violated conventions", "possible refactorings", "found warnings", "found errors", "fatal errors"):
@@ -630,29 +699,43 @@ def test_krllint_finds_nothing(oriented: tuple, rhost: plugins.Host, oriented_cs
         assert counts and set(counts) == {"0"}, res.stdout
 
 
-def test_rapidchecker_accepts_the_module(oriented: tuple, rhost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:
+def test_rapidchecker_accepts_the_module(
+    oriented: tuple, rhost: plugins.Host, oriented_csv: Path, tmp_path: Path
+) -> None:
     """rapidchecker (a pyparsing RAPID grammar; AGPL, so only run as a CLI here)."""
     if importlib.util.find_spec("rapidchecker") is None:
         pytest.skip("rapidchecker not installed (pip install rapidchecker)")
     (tmp_path / "rapidchecker.toml").write_text("indentation_size = 4\n")  # read from the working directory
     shutil.copy(oriented[1] / "oriented.mod", tmp_path / "oriented.mod")
-    res = subprocess.run([sys.executable, "-m", "rapidchecker", "oriented.mod"], cwd=tmp_path, capture_output=True, text=True, check=False)
+    res = subprocess.run(
+        [sys.executable, "-m", "rapidchecker", "oriented.mod"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert res.returncode == 0, res.stdout + res.stderr
     run(rhost, oriented_csv, tmp_path / "demo", ("rapid",), rapid={"speed": "demo", "proc": "Weld1"})
     shutil.copy(tmp_path / "demo" / "oriented.mod", tmp_path / "speeds.mod")
-    res = subprocess.run([sys.executable, "-m", "rapidchecker", "speeds.mod"], cwd=tmp_path, capture_output=True, text=True, check=False)
+    res = subprocess.run(
+        [sys.executable, "-m", "rapidchecker", "speeds.mod"], cwd=tmp_path, capture_output=True, text=True, check=False
+    )
     assert res.returncode == 0, res.stdout + res.stderr
     assert "    PROC orientedPath()" in (tmp_path / "oriented.mod").read_text().splitlines()  # a named routine, no main
     broken = (tmp_path / "oriented.mod").read_text().replace("MoveL pEmg3, vEmg", "MoveL pEmg3 vEmg")
     (tmp_path / "broken.mod").write_text(broken)
-    res = subprocess.run([sys.executable, "-m", "rapidchecker", "broken.mod"], cwd=tmp_path, capture_output=True, text=True, check=False)
+    res = subprocess.run(
+        [sys.executable, "-m", "rapidchecker", "broken.mod"], cwd=tmp_path, capture_output=True, text=True, check=False
+    )
     assert res.returncode == 1 and "Expected ';'" in res.stdout  # the checker really checks
 
 
 # ------------------------------------------------------------------ programs that drop into a cell (issue 17)
 
 
-def test_krl_first_move_is_a_well_defined_configuration(rhost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:
+def test_krl_first_move_is_a_well_defined_configuration(
+    rhost: plugins.Host, oriented_csv: Path, tmp_path: Path
+) -> None:
     """Without S/T: a BCO move to where the robot stands, then PTP XP1; with status/turn: XP1 carries them."""
     plain = run(rhost, oriented_csv, tmp_path / "a", ("krl",))
     src, dat = ((tmp_path / "a" / f"oriented.{e}").read_bytes().decode() for e in ("src", "dat"))
@@ -663,10 +746,17 @@ def test_krl_first_move_is_a_well_defined_configuration(rhost: plugins.Host, ori
     src, dat = ((tmp_path / "b" / f"oriented.{e}").read_bytes().decode() for e in ("src", "dat"))
     st = parse_krl(src, dat)
     assert st["status_turn"] == (6, 27) and "bco" not in st and "PTP $AXIS_ACT" not in src
-    assert ",S 6,T 27}" in dat.split("\r\n")[next(i for i, ln in enumerate(dat.split("\r\n")) if ln.startswith("DECL E6POS XP1="))]
+    assert (
+        ",S 6,T 27}"
+        in dat.split("\r\n")[next(i for i, ln in enumerate(dat.split("\r\n")) if ln.startswith("DECL E6POS XP1="))]
+    )
     np.testing.assert_array_equal(np.array(list(st["points"].values())), np.array(list(prog["points"].values())))
     assert plain.manifest["programs"]["certificates"]["krl"]["passed"]
-    for bad, why in (({"status": 6}, "together"), ({"status": 8, "turn": 1}, "0..7"), ({"status": 1, "turn": 64}, "0..63")):
+    for bad, why in (
+        ({"status": 6}, "together"),
+        ({"status": 8, "turn": 1}, "0..7"),
+        ({"status": 1, "turn": 64}, "0..63"),
+    ):
         with pytest.raises(UsageError, match=why):
             run(rhost, oriented_csv, tmp_path / "c", ("krl",), krl=bad)
 
@@ -674,19 +764,29 @@ def test_krl_first_move_is_a_well_defined_configuration(rhost: plugins.Host, ori
 def test_rapid_routine_is_named_and_never_main(rhost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:
     run(rhost, oriented_csv, tmp_path / "a", ("rapid",), rapid={"proc": "Weld1"})
     mod = (tmp_path / "a" / "oriented.mod").read_text()
-    assert "    PROC Weld1()" in mod.splitlines() and "main" not in mod.replace("cell's own main", "").replace("no main", "")
+    assert "    PROC Weld1()" in mod.splitlines() and "main" not in mod.replace("cell's own main", "").replace(
+        "no main", ""
+    )
     assert parse_rapid(mod)["motions"]
     for bad in ("oriented", "pEmg3", "vEmg", "tool0", "1abc", "PROC"):
         with pytest.raises(UsageError, match="proc"):
             run(rhost, oriented_csv, tmp_path / "b", ("rapid",), rapid={"proc": bad})
 
 
-def test_speed_demo_follows_the_demonstration_segment_by_segment(rhost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:
+def test_speed_demo_follows_the_demonstration_segment_by_segment(
+    rhost: plugins.Host, oriented_csv: Path, tmp_path: Path
+) -> None:
     """speed=demo: each segment at chord / demonstrated time between its via samples (clipped to the limits), the same
     path (and certificate) as constant speed; KRL SPLINE refuses it."""
     from emgpost.export.robot import MAX_SPEED, MIN_SPEED
 
-    res = run(rhost, oriented_csv, tmp_path / "d", ("urscript", "rapid", "krl"), **{"*": {"speed": "demo"}, "krl": {"motion": "lin"}})
+    res = run(
+        rhost,
+        oriented_csv,
+        tmp_path / "d",
+        ("urscript", "rapid", "krl"),
+        **{"*": {"speed": "demo"}, "krl": {"motion": "lin"}},
+    )
     traj = res.trajectory
     for exporter in ("urscript", "rapid", "krl"):
         assert res.manifest["programs"]["certificates"][exporter]["passed"]
@@ -703,10 +803,16 @@ def test_speed_demo_follows_the_demonstration_segment_by_segment(rhost: plugins.
     same = parse_urscript((tmp_path / "c" / "oriented.script").read_text())
     # the same poses: only the timing differs
     assert repr([c[1] for c in same["calls"]]) == repr([c[1] for c in prog["calls"]])
-    assert {c[2]["v"] for c in same["calls"][1:]} == {0.1} and const.manifest["programs"]["certificates"]["urscript"]["passed"]
+    assert {c[2]["v"] for c in same["calls"][1:]} == {0.1} and const.manifest["programs"]["certificates"]["urscript"][
+        "passed"
+    ]
     # RAPID: one speeddata per distinct speed, each MoveL names its segment's
     rap = parse_rapid((tmp_path / "d" / "oriented.mod").read_text())
-    speeds = dict(re.findall(r"CONST speeddata (vEmg\d+) := \[(\d+),500,5000,1000\];", (tmp_path / "d" / "oriented.mod").read_text()))
+    speeds = dict(
+        re.findall(
+            r"CONST speeddata (vEmg\d+) := \[(\d+),500,5000,1000\];", (tmp_path / "d" / "oriented.mod").read_text()
+        )
+    )
     moved = [m for m in rap["motions"] if m[0] == "MoveL"]
     mm_s = np.array([float(speeds[m[2]]) for m in moved])
     np.testing.assert_allclose(mm_s, np.maximum(1, np.round(want * 1e3)), atol=0)
@@ -726,11 +832,17 @@ def test_speed_demo_follows_the_demonstration_segment_by_segment(rhost: plugins.
 
 def test_urscript_feature_frame(rhost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:
     """option feature: the poses stay in the demonstration's frame, each placed by pose_trans(emg_feature, …)."""
-    res = run(rhost, oriented_csv, tmp_path / "f", ("urscript",), urscript={"feature": [0.5, -0.2, 0.1, 0.0, 0.0, 1.5707963]})
-    plain = run(rhost, oriented_csv, tmp_path / "p", ("urscript",))
+    res = run(
+        rhost, oriented_csv, tmp_path / "f", ("urscript",), urscript={"feature": [0.5, -0.2, 0.1, 0.0, 0.0, 1.5707963]}
+    )
+    run(rhost, oriented_csv, tmp_path / "p", ("urscript",))  # the plain program, parsed below
     prog = parse_urscript((tmp_path / "f" / "oriented.script").read_text())
     base = parse_urscript((tmp_path / "p" / "oriented.script").read_text())
-    assert prog["calls"][0] == ("assign", "emg_feature", ("pose", pytest.approx(np.array([0.5, -0.2, 0.1, 0.0, 0.0, 1.570796]))))
+    assert prog["calls"][0] == (
+        "assign",
+        "emg_feature",
+        ("pose", pytest.approx(np.array([0.5, -0.2, 0.1, 0.0, 0.0, 1.570796]))),
+    )
     moves = [c for c in prog["calls"] if c[0] in ("movej", "movep")]
     for c, b in zip(moves, [c for c in base["calls"] if c[0] in ("movej", "movep")], strict=True):
         inner = c[1][0][1][0] if c[0] == "movej" else c[1][0]

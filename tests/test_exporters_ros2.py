@@ -11,29 +11,41 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from emgpost.testing import bagfixtures
-from emgpost.run import pipeline
-from emgpost.run import plugins
-from emgpost.errors import ExportError, UsageError
-from emgpost.testing.synth import experiment1_demo
-
-from .conftest import EXAMPLE
-
 import emgpost_ros2export  # noqa: E402
+from emgpost.errors import ExportError, UsageError
+from emgpost.run import pipeline, plugins
+from emgpost.testing import bagfixtures
+from emgpost.testing.synth import experiment1_demo
 from emgpost_ros2export import cdr  # noqa: E402
 
+from .conftest import EXAMPLE
 from .test_exporters_robots import host_with, joint_trajectory, known_rotation  # noqa: E402
 from .test_program_paths import joint_bag  # noqa: E402
 
 mcap_reader = pytest.importorskip("mcap.reader")
 mcap_ros2 = pytest.importorskip("mcap_ros2.decoder")
 
-TURTLE = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "third_party" / "ros-bags" / "rosbag.js" / "fixtures" / "example.bag"
+TURTLE = (
+    Path(__file__).resolve().parents[2]
+    / "shared"
+    / "fixtures"
+    / "third_party"
+    / "ros-bags"
+    / "rosbag.js"
+    / "fixtures"
+    / "example.bag"
+)
 SERIES_CART = ["/emgpost/pose", "/emgpost/twist", "/emgpost/accel", "/emgpost/sigma", "/emgpost/rho"]
-TYPES = {"/emgpost/pose": "geometry_msgs/PoseStamped", "/emgpost/twist": "geometry_msgs/TwistStamped",
-         "/emgpost/accel": "geometry_msgs/AccelStamped", "/emgpost/sigma": "std_msgs/Float64", "/emgpost/rho": "std_msgs/Float64",
-         "/emgpost/path": "nav_msgs/Path", "/emgpost/joint_states": "sensor_msgs/JointState",
-         "/emgpost/joint_trajectory": "trajectory_msgs/JointTrajectory"}
+TYPES = {
+    "/emgpost/pose": "geometry_msgs/PoseStamped",
+    "/emgpost/twist": "geometry_msgs/TwistStamped",
+    "/emgpost/accel": "geometry_msgs/AccelStamped",
+    "/emgpost/sigma": "std_msgs/Float64",
+    "/emgpost/rho": "std_msgs/Float64",
+    "/emgpost/path": "nav_msgs/Path",
+    "/emgpost/joint_states": "sensor_msgs/JointState",
+    "/emgpost/joint_trajectory": "trajectory_msgs/JointTrajectory",
+}
 
 
 @pytest.fixture(scope="module")
@@ -41,8 +53,14 @@ def rhost() -> plugins.Host:
     return host_with(emgpost_ros2export)
 
 
-def run(host: plugins.Host, path: Path, out: Path, exporters: tuple[str, ...], reader_options: dict | None = None,
-        **export_options: dict) -> pipeline.JobResult:
+def run(
+    host: plugins.Host,
+    path: Path,
+    out: Path,
+    exporters: tuple[str, ...],
+    reader_options: dict | None = None,
+    **export_options: dict,
+) -> pipeline.JobResult:
     opts = pipeline.JobOptions(exporters=exporters, export_options=export_options, reader_options=reader_options or {})
     return pipeline.run(pipeline.Job(input=path, out=out, options=opts), host, progress=lambda _m: None)
 
@@ -80,7 +98,9 @@ def custom_data(bag: Path) -> dict[str, str]:
     """metadata.yaml's custom_data (ruamel.yaml: rosbags' own YAML library)."""
     from ruamel.yaml import YAML
 
-    return dict(YAML(typ="safe").load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]["custom_data"])
+    return dict(
+        YAML(typ="safe").load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]["custom_data"]
+    )
 
 
 def ns(stamp: object) -> int:
@@ -95,7 +115,9 @@ def path_arrays(msg: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(stamps ns, positions, quaternions x y z w) of a nav_msgs/Path from either reader."""
     st = np.array([ns(p.header.stamp) for p in msg.poses])
     pos = np.array([xyz(p.pose.position) for p in msg.poses])
-    q = np.array([[p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z, p.pose.orientation.w] for p in msg.poses])
+    q = np.array(
+        [[p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z, p.pose.orientation.w] for p in msg.poses]
+    )
     return st, pos, q
 
 
@@ -119,7 +141,9 @@ def ros2_demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
     return path, demo
 
 
-def test_bag_demo_time_series_both_bags_both_readers(rhost: plugins.Host, ros2_demo: tuple[Path, object], tmp_path: Path) -> None:
+def test_bag_demo_time_series_both_bags_both_readers(
+    rhost: plugins.Host, ros2_demo: tuple[Path, object], tmp_path: Path
+) -> None:
     src, demo = ros2_demo
     out = tmp_path / "o"
     res = run(rhost, src, out, ("ros2-mcap", "ros2-bag"), **{"*": {"rate": 50.0}})
@@ -129,7 +153,9 @@ def test_bag_demo_time_series_both_bags_both_readers(rhost: plugins.Host, ros2_d
     t = traj.times(50.0)
     assert traj.duration == 3.99 and len(t) == 201  # floor(3.99 s × 50 Hz) + 1 samples, and t1 itself
     stamps = traj.demo.meta["t0_ns"] + np.round((t - traj.t0) * 1e9).astype(np.int64)
-    assert stamps[0] == bagfixtures.START_NS and stamps[-1] - stamps[0] == round(traj.duration * 1e9)  # the demo's own clock and span
+    assert stamps[0] == bagfixtures.START_NS and stamps[-1] - stamps[0] == round(
+        traj.duration * 1e9
+    )  # the demo's own clock and span
     mc, sq = out / "demo_ros2_ros2_mcap", out / "demo_ros2_ros2_bag"
     assert sorted(p.name for p in mc.iterdir()) == ["demo_ros2_ros2_mcap.mcap", "metadata.yaml"]
     assert sorted(p.name for p in sq.iterdir()) == ["demo_ros2_ros2_bag.db3", "metadata.yaml"]
@@ -146,7 +172,9 @@ def test_bag_demo_time_series_both_bags_both_readers(rhost: plugins.Host, ros2_d
         poses = [m for _, m in per["/emgpost/pose"]]
         assert {m.header.frame_id for m in poses} == {"base"}
         np.testing.assert_array_equal([xyz(m.pose.position) for m in poses], pos)  # float64 end to end
-        q = np.array([[m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w] for m in poses])
+        q = np.array(
+            [[m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w] for m in poses]
+        )
         assert np.all(np.abs(np.einsum("ij,ij->i", q, quat)) > 1 - 1e-12)
         tw = [m.twist for _, m in per["/emgpost/twist"]]
         np.testing.assert_array_equal([xyz(m.linear) for m in tw], vel)
@@ -161,8 +189,14 @@ def test_bag_demo_time_series_both_bags_both_readers(rhost: plugins.Host, ros2_d
         conj = q * [-1, -1, -1, 1]
         qx, qy, qz, qw = dq.T
         cx, cy, cz, cw = conj.T
-        w_num = 2 * np.stack([qw * cx + qx * cw + qy * cz - qz * cy, qw * cy - qx * cz + qy * cw + qz * cx,
-                              qw * cz + qx * cy - qy * cx + qz * cw], axis=1)
+        w_num = 2 * np.stack(
+            [
+                qw * cx + qx * cw + qy * cz - qz * cy,
+                qw * cy - qx * cz + qy * cw + qz * cx,
+                qw * cz + qx * cy - qy * cx + qz * cw,
+            ],
+            axis=1,
+        )
         assert np.abs(w).max() > 0.05
         np.testing.assert_allclose(w[2:-2], w_num[2:-2], atol=2e-3 * np.abs(w).max())
         np.testing.assert_allclose(al[2:-2], np.gradient(w, t, axis=0)[2:-2], atol=2e-2 * np.abs(al).max())
@@ -174,14 +208,19 @@ def test_bag_demo_time_series_both_bags_both_readers(rhost: plugins.Host, ros2_d
         assert path.header.frame_id == "base" and ns(path.header.stamp) == stamps[0]
     # σ and ρ are the manifest's
     doc = res.manifest
-    assert doc["tolerance"]["rho_used_min"] - 1e-15 <= rho.min() and rho.max() <= doc["tolerance"]["rho_used_max"] + 1e-15
+    assert (
+        doc["tolerance"]["rho_used_min"] - 1e-15 <= rho.min() and rho.max() <= doc["tolerance"]["rho_used_max"] + 1e-15
+    )
     assert abs(np.median(traj.demo.sigma) - doc["stiffness"]["sigma_median"]) < 1e-12
     meta = custom_data(mc)
     assert meta["emgpost_source"] == "demo_ros2" and "t0_ns = 1700000000000000000" in meta["emgpost_clock"]
     assert meta["emgpost_angular"].startswith("from the fitted orientation") and "emgpost_plane" not in meta
     assert {o["path"] for o in doc["outputs"]} == {
-        "demo_ros2_ros2_mcap/demo_ros2_ros2_mcap.mcap", "demo_ros2_ros2_mcap/metadata.yaml",
-        "demo_ros2_ros2_bag/demo_ros2_ros2_bag.db3", "demo_ros2_ros2_bag/metadata.yaml"}
+        "demo_ros2_ros2_mcap/demo_ros2_ros2_mcap.mcap",
+        "demo_ros2_ros2_mcap/metadata.yaml",
+        "demo_ros2_ros2_bag/demo_ros2_ros2_bag.db3",
+        "demo_ros2_ros2_bag/metadata.yaml",
+    }
     assert not list(out.glob(".*")) and not list(tmp_path.glob(".*"))
 
 
@@ -189,8 +228,14 @@ def test_ros1_bag_default_rate_and_frame_options(rhost: plugins.Host, tmp_path: 
     """A ROS 1 bag at its own rate; the reader option frame_id names the frame, the exporter option overrides it."""
     demo = experiment1_demo(duration=3.0, rate=100.0, seed=4)
     src = bagfixtures.write_demo(demo, tmp_path / "arm.bag", "ros1", start_ns=1_765_000_000_123_456_789)
-    res = run(rhost, src, tmp_path / "o", ("ros2-mcap", "ros2-bag"), reader_options={"frame_id": "panda_link0"},
-              **{"ros2-bag": {"frame_id": "world"}})
+    res = run(
+        rhost,
+        src,
+        tmp_path / "o",
+        ("ros2-mcap", "ros2-bag"),
+        reader_options={"frame_id": "panda_link0"},
+        **{"ros2-bag": {"frame_id": "world"}},
+    )
     traj = res.trajectory
     t = traj.times((traj.demo.n - 1) / traj.duration)
     stamps = 1_765_000_000_123_456_789 + np.round((t - traj.t0) * 1e9).astype(np.int64)
@@ -210,8 +255,25 @@ def test_cli_run_bag_to_both_bags(tmp_path: Path) -> None:
     demo = experiment1_demo(duration=2.0, rate=200.0, seed=1)
     src = bagfixtures.write_demo(demo, tmp_path / "demo.bag", "ros1")
     out = tmp_path / "out"
-    assert cli.main(["run", str(src), "--out", str(out), "-e", "ros2-mcap,ros2-bag", "--reader-option", "frame_id=panda_link0", "-q"]) == 0
-    stamps = bagfixtures.START_NS + np.round(demo.t * 1e9).astype(np.int64)  # at the demo's own rate: its own sample times
+    assert (
+        cli.main(
+            [
+                "run",
+                str(src),
+                "--out",
+                str(out),
+                "-e",
+                "ros2-mcap,ros2-bag",
+                "--reader-option",
+                "frame_id=panda_link0",
+                "-q",
+            ]
+        )
+        == 0
+    )
+    stamps = bagfixtures.START_NS + np.round(demo.t * 1e9).astype(
+        np.int64
+    )  # at the demo's own rate: its own sample times
     for per, order in (read_mcap(out / "demo_ros2_mcap" / "demo_ros2_mcap.mcap"), read_rosbags(out / "demo_ros2_bag")):
         check_clock(per, order, SERIES_CART, stamps)
         assert {m.header.frame_id for _, m in per["/emgpost/twist"]} == {"panda_link0"}
@@ -235,8 +297,19 @@ def test_taught_orientation_and_options(rhost: plugins.Host, tmp_path: Path) -> 
     csv = tmp_path / "ori.csv"
     with csv.open("w") as fh:
         fh.write("t,x,y,z,qx,qy,qz,qw,sigma\n")
-        np.savetxt(fh, np.column_stack([demo.t, demo.q, known_rotation(demo.q).as_quat(), demo.sigma]), fmt="%.12f", delimiter=",")
-    res = run(rhost, csv, tmp_path / "o", ("ros2-mcap",), **{"ros2-mcap": {"frame_id": "panda_link0", "start_time": 5.0, "name": "b"}})
+        np.savetxt(
+            fh,
+            np.column_stack([demo.t, demo.q, known_rotation(demo.q).as_quat(), demo.sigma]),
+            fmt="%.12f",
+            delimiter=",",
+        )
+    res = run(
+        rhost,
+        csv,
+        tmp_path / "o",
+        ("ros2-mcap",),
+        **{"ros2-mcap": {"frame_id": "panda_link0", "start_time": 5.0, "name": "b"}},
+    )
     per, _ = read_mcap(tmp_path / "o" / "b_ros2_mcap" / "b_ros2_mcap.mcap")
     ((log, msg),) = per["/emgpost/path"]
     assert msg.header.frame_id == "panda_link0"
@@ -252,7 +325,14 @@ def test_taught_orientation_and_options(rhost: plugins.Host, tmp_path: Path) -> 
 def test_joint_bag_joint_states_and_trajectory(rhost: plugins.Host, tmp_path: Path) -> None:
     """A real rosbag2 JointState bag gives a JointTrajectory plus a JointState series on its own clock."""
     src = joint_bag(tmp_path)
-    res = run(rhost, src, tmp_path / "o", ("ros2-mcap",), reader_options={"constant_sigma": 0.5}, **{"ros2-mcap": {"rate": 100.0}})
+    res = run(
+        rhost,
+        src,
+        tmp_path / "o",
+        ("ros2-mcap",),
+        reader_options={"constant_sigma": 0.5},
+        **{"ros2-mcap": {"rate": 100.0}},
+    )
     traj = res.trajectory
     t = traj.times(100.0)
     assert len(t) == 800
@@ -300,13 +380,22 @@ def check_planar(per: Messages, traj: object, t: np.ndarray) -> None:
     for topic, part in (("/emgpost/twist", "twist"), ("/emgpost/accel", "accel")):
         lin = np.array([xyz(getattr(m, part).linear) for _, m in per[topic]])
         assert np.all(lin[:, 2] == 0)
-    np.testing.assert_array_equal(np.array([xyz(m.twist.linear) for _, m in per["/emgpost/twist"]])[:, :2], traj.velocity(t))
+    np.testing.assert_array_equal(
+        np.array([xyz(m.twist.linear) for _, m in per["/emgpost/twist"]])[:, :2], traj.velocity(t)
+    )
     assert np.all(path_arrays(per["/emgpost/path"][0][1])[1][:, 2] == 0)
 
 
 def test_planar_demo_exports_with_z_zero(rhost: plugins.Host, tmp_path: Path) -> None:
     src = planar_bag(tmp_path / "planar", 1_700_000_100_000_000_000)
-    res = run(rhost, src, tmp_path / "o", ("ros2-mcap",), reader_options={"constant_sigma": 0.5}, **{"ros2-mcap": {"rate": 100.0}})
+    res = run(
+        rhost,
+        src,
+        tmp_path / "o",
+        ("ros2-mcap",),
+        reader_options={"constant_sigma": 0.5},
+        **{"ros2-mcap": {"rate": 100.0}},
+    )
     traj = res.trajectory
     assert traj.axes == ("x", "y")
     t = traj.times(100.0)
@@ -321,15 +410,23 @@ def test_planar_demo_exports_with_z_zero(rhost: plugins.Host, tmp_path: Path) ->
 @pytest.mark.skipif(not TURTLE.is_file(), reason="../shared/fixtures/third_party (the real turtlesim bag) is not here")
 def test_real_turtlesim_bag(rhost: plugins.Host, tmp_path: Path) -> None:
     """The real turtlesim recording (rosbag.js fixtures, read in place): 2-D, its own 2014 clock, theta fitted."""
-    res = run(rhost, TURTLE, tmp_path / "o", ("ros2-mcap", "ros2-bag"),
-              reader_options={"pose_topic": "/turtle1/pose", "constant_sigma": 0.5})
+    res = run(
+        rhost,
+        TURTLE,
+        tmp_path / "o",
+        ("ros2-mcap", "ros2-bag"),
+        reader_options={"pose_topic": "/turtle1/pose", "constant_sigma": 0.5},
+    )
     traj = res.trajectory
     t = traj.times((traj.demo.n - 1) / traj.duration)
     stamps = traj.demo.meta["t0_ns"] + np.round((t - traj.t0) * 1e9).astype(np.int64)
     with AnyReader([TURTLE]) as r:  # turtlesim/Pose has no header: the log time is the sample time
         first = min(t for c, t, _ in r.messages(connections=[c for c in r.connections if c.topic == "/turtle1/pose"]))
     assert stamps[0] == first == 1_396_293_888_056_045_055  # 2014-03-31
-    for per, order in (read_rosbags(tmp_path / "o" / "example_ros2_mcap"), read_rosbags(tmp_path / "o" / "example_ros2_bag")):
+    for per, order in (
+        read_rosbags(tmp_path / "o" / "example_ros2_mcap"),
+        read_rosbags(tmp_path / "o" / "example_ros2_bag"),
+    ):
         check_clock(per, order, SERIES_CART, stamps)
         check_planar(per, traj, t)
 
@@ -347,13 +444,27 @@ def test_cdr_matches_rosbags(d: int, frame: str) -> None:
         names = [f"j{k}" * (k + 1) for k in range(d)]
         head = [("i4", "sec"), ("u4", "nanosec"), ("str", frame), ("strs", names)]
         elem = [("f8s", "p", d), ("f8s", "v", d), ("f8s", "a", d), ("u4c", 0), ("i4", "ds"), ("u4", "dn")]
-        raw = cdr.with_sequence(head, {"sec": np.array([7]), "nanosec": np.array([9])}, elem,
-                                {"p": p, "v": v, "a": a, "ds": ds, "dn": dn}, n)
+        raw = cdr.with_sequence(
+            head,
+            {"sec": np.array([7]), "nanosec": np.array([9])},
+            elem,
+            {"p": p, "v": v, "a": a, "ds": ds, "dn": dn},
+            n,
+        )
         msg = T["trajectory_msgs/msg/JointTrajectory"](
             header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=7, nanosec=9), frame_id=frame),
-            joint_names=names, points=[T["trajectory_msgs/msg/JointTrajectoryPoint"](
-                positions=p[i], velocities=v[i], accelerations=a[i], effort=np.zeros(0),
-                time_from_start=T["builtin_interfaces/msg/Duration"](sec=int(ds[i]), nanosec=int(dn[i]))) for i in range(n)])
+            joint_names=names,
+            points=[
+                T["trajectory_msgs/msg/JointTrajectoryPoint"](
+                    positions=p[i],
+                    velocities=v[i],
+                    accelerations=a[i],
+                    effort=np.zeros(0),
+                    time_from_start=T["builtin_interfaces/msg/Duration"](sec=int(ds[i]), nanosec=int(dn[i])),
+                )
+                for i in range(n)
+            ],
+        )
         assert raw == bytes(ts.serialize_cdr(msg, "trajectory_msgs/msg/JointTrajectory"))
 
 
@@ -388,13 +499,17 @@ def test_bad_frame_id(rhost: plugins.Host, tmp_path: Path, frame: object) -> Non
         run(rhost, EXAMPLE, tmp_path / "o", ("ros2-mcap",), **{"ros2-mcap": {"frame_id": frame}})
 
 
-@pytest.mark.parametrize(("given", "frame"), [("/odom", "odom"), ("tool0 ", "tool0 "), ("a\nb", "base"), ("x" * 300, "base"), (7, "base")])
+@pytest.mark.parametrize(
+    ("given", "frame"), [("/odom", "odom"), ("tool0 ", "tool0 "), ("a\nb", "base"), ("x" * 300, "base"), (7, "base")]
+)
 def test_frame_from_the_input(given: object, frame: str) -> None:
     """The input's frame id is data: a ROS 1 leading slash goes, an unprintable or overlong one falls back to base."""
     import dataclasses
 
     traj = joint_trajectory()
-    traj = dataclasses.replace(traj, demo=dataclasses.replace(traj.demo, meta={"frame_id": given, "frame_id_source": "test"}))
+    traj = dataclasses.replace(
+        traj, demo=dataclasses.replace(traj.demo, meta={"frame_id": given, "frame_id_source": "test"})
+    )
     got, why = emgpost_ros2export.frame_of(traj, {}, "ros2-mcap")
     assert got == frame
     assert (why == "test") == (frame != "base") and (frame != "base" or "frame" in why)

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from emgpost import problem
+from emgpost.errors import InfeasibleError, SolverError
 from emgpost.fit import search as fit
 from emgpost.fit import solve
-from emgpost.errors import InfeasibleError, SolverError
 from emgpost.run.plugins import Host
 from emgpost.types import ConeBlock, Solution, SolverCapabilities, Status
 from emgpost_csv import CsvReader
@@ -62,7 +62,13 @@ def test_error_is_not_monotone_in_n(host: Host, example) -> None:  # noqa: ANN00
 def test_search_reports_infeasible_with_best_margin(example) -> None:  # noqa: ANN001
     demo, u, w, _ = example
     j = np.arange(1, demo.n - 1)
-    tiny = ConeBlock(kind="nonneg", label="box", samples=j, G=np.broadcast_to(np.vstack([np.eye(3), -np.eye(3)]), (len(j), 6, 3)), h=np.full((len(j), 6), 1e-9))
+    tiny = ConeBlock(
+        kind="nonneg",
+        label="box",
+        samples=j,
+        G=np.broadcast_to(np.vstack([np.eye(3), -np.eye(3)]), (len(j), 6, 3)),
+        h=np.full((len(j), 6), 1e-9),
+    )
     with pytest.raises(InfeasibleError, match=r"no N up to 40 .*\(best: N=\d+ with worst margin -"):
         fit.search_n(u, demo.q, w, (tiny,), method="fast", n_max=40)
 
@@ -77,7 +83,9 @@ class _Broken:
     def solve(self, problem, *, x0, options) -> Solution:  # noqa: ANN001
         if self.status is None:
             raise RuntimeError("native library exploded")
-        return Solution(x=None, status=self.status, backend=self.name, status_text="Whatever", iterations=7, solve_time=0.0)
+        return Solution(
+            x=None, status=self.status, backend=self.name, status_text="Whatever", iterations=7, solve_time=0.0
+        )
 
 
 @pytest.mark.parametrize("status", [Status.INFEASIBLE, Status.MAX_ITER, Status.NUMERICAL, None])
@@ -92,7 +100,9 @@ def test_real_backends_report_failures(host: Host, solver: object, example) -> N
     """An iteration cap of 1 must come back as a clear SolverError naming the backend and its status."""
     demo, u, w, _ = example
     blocks = rows_for(host, "box", example)
-    with pytest.raises(SolverError, match=rf"solver '{solver.name}' stopped with status .*(max-iterations|numerical|failed)"):
+    with pytest.raises(
+        SolverError, match=rf"solver '{solver.name}' stopped with status .*(max-iterations|numerical|failed)"
+    ):
         solve.solve_constrained(u, demo.q, w, blocks, 41, 1e-3, solver, scale=0.01, options={"max_iter": 1})
 
 
@@ -131,13 +141,15 @@ def test_working_set_finds_the_full_problems_optimum(host: Host, cset: str, seed
     demo = Demonstration(t=synth.t, q=synth.q, axes=("x", "y", "z"), sigma=synth.sigma)
     u, w = fit.sample_parameters(demo.t), np.ones(demo.n)
     rho = host.registry.mappers["linear"].map(demo.sigma, 0.005, 0.025, {})
-    blocks = problem.shrink(host.registry.constraint_sets[cset].rows(demo, u, ToleranceProfile(rho=rho), {}).blocks, 1e-6)
+    blocks = problem.shrink(
+        host.registry.constraint_sets[cset].rows(demo, u, ToleranceProfile(rho=rho), {}).blocks, 1e-6
+    )
     solver = host.registry.solvers[solver_name]  # QP-only backends: exact cones by cuts in both strategies
     n = fit.search_n(u, demo.q, w, blocks).N
     ws = solve.solve_constrained(u, demo.q, w, blocks, n, 1e-2, solver, scale=0.01, strategy="working-set")
     full = solve.solve_constrained(u, demo.q, w, blocks, n, 1e-2, solver, scale=0.01, strategy="full")
     assert ws.solution is not None and full.solution is not None
-    assert ws.J == pytest.approx(full.J, rel=1e-6)
+    assert pytest.approx(full.J, rel=1e-6) == ws.J
     assert ws.rounds[0]["samples"] < demo.n  # it really worked on a subset
     # cuts stop within the solver's accuracy of the cone, on a cost that is flat along the active
     # cones: the same J to 1e-6 can sit a few µm apart in the control points
@@ -147,7 +159,7 @@ def test_working_set_finds_the_full_problems_optimum(host: Host, cset: str, seed
     assert problem.worst_margin(blocks, e) >= -1e-9
     if "soc" in {b.kind for b in blocks}:
         clar = solve.solve_constrained(u, demo.q, w, blocks, n, 1e-2, host.registry.solvers["clarabel"], scale=0.01)
-        assert ws.J == pytest.approx(clar.J, rel=1e-6)
+        assert pytest.approx(clar.J, rel=1e-6) == ws.J
 
 
 def test_polytope_margin_screening_is_exact_in_sign() -> None:

@@ -17,14 +17,45 @@ def _hard_values() -> np.ndarray:
     rng = np.random.default_rng(5)
     p10 = np.array([10.0**k for k in range(-30, 31)])
     ties = rng.integers(10**8, 10**9, size=400).astype(np.float64) + 0.5  # exact halfway at the 9th digit
-    special = [0.0, -0.0, np.nan, np.inf, -np.inf, 5e-324, 2.2e-308, 1.7976931348623157e308, 1e-281, 1e281,
-               1 / 3, 2 / 3, 0.1, 0.2, 0.3, 99999999.95, 999999999.5, 9.9999999995e-5, -1.23456789e-100, 1.5e100]
-    return np.concatenate([p10, np.nextafter(p10, 0), np.nextafter(p10, np.inf), -p10 * 0.99999999995, ties,
-                           ties * 2.0**-20, -ties * 2.0**7, special,
-                           rng.normal(size=3000) * 10.0 ** rng.integers(-12, 14, size=3000),
-                           np.round(rng.normal(size=2000) * 10.0 ** rng.integers(0, 9, size=2000)) / 10.0 ** rng.integers(0, 9, size=2000),
-                           rng.normal(size=2000).astype(np.float32).astype(np.float64),
-                           np.arange(3000) / 1000.0])
+    special = [
+        0.0,
+        -0.0,
+        np.nan,
+        np.inf,
+        -np.inf,
+        5e-324,
+        2.2e-308,
+        1.7976931348623157e308,
+        1e-281,
+        1e281,
+        1 / 3,
+        2 / 3,
+        0.1,
+        0.2,
+        0.3,
+        99999999.95,
+        999999999.5,
+        9.9999999995e-5,
+        -1.23456789e-100,
+        1.5e100,
+    ]
+    return np.concatenate(
+        [
+            p10,
+            np.nextafter(p10, 0),
+            np.nextafter(p10, np.inf),
+            -p10 * 0.99999999995,
+            ties,
+            ties * 2.0**-20,
+            -ties * 2.0**7,
+            special,
+            rng.normal(size=3000) * 10.0 ** rng.integers(-12, 14, size=3000),
+            np.round(rng.normal(size=2000) * 10.0 ** rng.integers(0, 9, size=2000))
+            / 10.0 ** rng.integers(0, 9, size=2000),
+            rng.normal(size=2000).astype(np.float32).astype(np.float64),
+            np.arange(3000) / 1000.0,
+        ]
+    )
 
 
 @pytest.mark.parametrize("precision", [1, 3, 6, 9])

@@ -20,13 +20,10 @@ from pathlib import Path
 
 import pytest
 
-from emgpost.app import batch
-from emgpost.run import config
-from emgpost.run import inputs
-from emgpost.run import pipeline
-from emgpost.app import service
-from emgpost.testing.bagfixtures import write_demo
+from emgpost.app import batch, service
+from emgpost.run import config, inputs, pipeline
 from emgpost.run.plugins import Host
+from emgpost.testing.bagfixtures import write_demo
 from emgpost.testing.synth import experiment1_demo, write_csv
 
 from .conftest import EXAMPLE
@@ -90,8 +87,14 @@ def leaks(*roots: Path) -> list[Path]:
 
 def run(args: list[str], timeout: float, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     try:
-        return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout, check=False,
-                              env=None if env is None else {**os.environ, **env})
+        return subprocess.run(
+            [*CLI, *args],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
+            env=None if env is None else {**os.environ, **env},
+        )
     except subprocess.TimeoutExpired:
         FIGURES["hangs"] += 1
         raise
@@ -141,7 +144,9 @@ def test_inputs_refuse_without_opening(tmp_path: Path) -> None:
     assert "FIFO" in inputs.refusal(d / "f.csv")
     assert "symlink" in inputs.refusal(d / "zero.csv", d, follow_inside=True)
     assert "leading out" in inputs.refusal(d / "out.csv", d, follow_inside=True)
-    assert inputs.refusal(d / "alias.csv", d, follow_inside=True) is None and inputs.refusal(d / "alias.csv") is not None
+    assert (
+        inputs.refusal(d / "alias.csv", d, follow_inside=True) is None and inputs.refusal(d / "alias.csv") is not None
+    )
     with pytest.raises(OSError):
         inputs.open_regular(d / "f.csv")  # O_NONBLOCK: returns at once instead of waiting for a writer
     assert inputs.sha256_of(d / "a.csv") == batch.manifest.sha256_of(d / "a.csv")
@@ -152,12 +157,16 @@ def test_inputs_refuse_without_opening(tmp_path: Path) -> None:
     write_demo(demo, d / "m.mcap", "mcap-json")
     write_demo(demo, d / "r.bag", "ros1")
     write_demo(demo, d / "bag2", "ros2-sqlite3")
-    assert inputs.incomplete(d / "m.mcap") is None and inputs.incomplete(d / "r.bag") is None and inputs.incomplete(d / "bag2") is None
+    assert (
+        inputs.incomplete(d / "m.mcap") is None
+        and inputs.incomplete(d / "r.bag") is None
+        and inputs.incomplete(d / "bag2") is None
+    )
     (d / "m2.mcap").write_bytes((d / "m.mcap").read_bytes()[:-20])
     assert "footer" in inputs.incomplete(d / "m2.mcap")
     raw = bytearray((d / "r.bag").read_bytes())
     i = raw.index(b"index_pos=") + len(b"index_pos=")
-    raw[i:i + 8] = bytes(8)
+    raw[i : i + 8] = bytes(8)
     (d / "r2.bag").write_bytes(raw)
     assert "index" in inputs.incomplete(d / "r2.bag")
 
@@ -180,8 +189,14 @@ def test_batch_hostile_tree(tmp_path: Path) -> None:
     os.symlink(secret(tmp_path), src / "outside.csv")
     valid = {"a.csv", "a_csv.csv", "a.mcap", "sub/b.csv"}
     # relative paths on purpose (the dask executor once failed every job of a relative folder)
-    r = subprocess.run([*CLI, "batch", "in", "--out", "out", "-j", "2", "--no-report"], cwd=tmp_path, capture_output=True, check=False,
-                       text=True, timeout=120)
+    r = subprocess.run(
+        [*CLI, "batch", "in", "--out", "out", "-j", "2", "--no-report"],
+        cwd=tmp_path,
+        capture_output=True,
+        check=False,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 1, r.stderr
     assert "4 converted, 0 current (skipped), 3 failed" in r.stdout, r.stdout
     for name in ("fifo.csv", "zero.csv", "outside.csv"):
@@ -194,8 +209,14 @@ def test_batch_hostile_tree(tmp_path: Path) -> None:
     FIGURES["lost"] += len(valid - written)
     assert not leaks(out) and SECRET not in r.stdout + r.stderr
     # a re-run converts nothing
-    r = subprocess.run([*CLI, "batch", "in", "--out", "out", "-j", "2", "--no-report"], cwd=tmp_path, capture_output=True, check=False,
-                       text=True, timeout=120)
+    r = subprocess.run(
+        [*CLI, "batch", "in", "--out", "out", "-j", "2", "--no-report"],
+        cwd=tmp_path,
+        capture_output=True,
+        check=False,
+        text=True,
+        timeout=120,
+    )
     assert "0 converted, 4 current (skipped), 3 failed" in r.stdout, r.stdout
 
 
@@ -205,13 +226,43 @@ def test_batch_into_its_own_folder_and_time_limit(tmp_path: Path) -> None:
     short_csv(src / "a.csv", 1)
     shutil.copy(long_csv(tmp_path), src / "long.csv")  # a job of several seconds
     # the paper's fixed λ makes the long demo's solve take seconds whatever the machine (the default μ is far quicker)
-    r = run(["batch", str(src), "--out", str(src), "--no-report", "--timeout", "1", "--lambda", "1e-5", "-e",
-             "spline-json,samples-csv"], 120)
+    r = run(
+        [
+            "batch",
+            str(src),
+            "--out",
+            str(src),
+            "--no-report",
+            "--timeout",
+            "1",
+            "--lambda",
+            "1e-5",
+            "-e",
+            "spline-json,samples-csv",
+        ],
+        120,
+    )
     assert "1 converted, 0 current (skipped), 1 failed" in r.stdout, r.stdout + r.stderr
     assert "long.csv: JobTimeout" in r.stderr and complete(src / "a")
-    assert not [p for p in src.iterdir() if p.name.startswith(".") and p.name.endswith(".job")]  # the killed job's staging is gone
-    r = run(["batch", str(src), "--out", str(src), "--no-report", "--timeout", "1", "--lambda", "1e-5", "-e",
-             "spline-json,samples-csv"], 120)
+    assert not [
+        p for p in src.iterdir() if p.name.startswith(".") and p.name.endswith(".job")
+    ]  # the killed job's staging is gone
+    r = run(
+        [
+            "batch",
+            str(src),
+            "--out",
+            str(src),
+            "--no-report",
+            "--timeout",
+            "1",
+            "--lambda",
+            "1e-5",
+            "-e",
+            "spline-json,samples-csv",
+        ],
+        120,
+    )
     assert "0 converted, 1 current (skipped), 1 failed" in r.stdout, r.stdout  # its own outputs are not read back
 
 
@@ -220,8 +271,11 @@ def test_batch_workers_die_with_their_parent(tmp_path: Path) -> None:
     src.mkdir()
     for k in range(2):
         shutil.copy(long_csv(tmp_path), src / f"long{k}.csv")
-    proc = subprocess.Popen([*CLI, "batch", str(src), "--out", str(tmp_path / "out"), "-j", "2", "--no-report"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [*CLI, "batch", str(src), "--out", str(tmp_path / "out"), "-j", "2", "--no-report"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         wait_for(lambda: len(list((tmp_path / "out").glob(".long*.job"))) >= 2, 60, "two jobs to be running")
         workers = children(proc.pid)
@@ -237,8 +291,11 @@ def test_batch_workers_die_with_their_parent(tmp_path: Path) -> None:
 @contextlib.contextmanager
 def watching(inbox: Path, outbox: Path, log: Path, *args: str):  # noqa: ANN201 - a generator context manager
     """A ``watch`` subprocess; leaving the block sends SIGTERM, which must end it with 0; one still running is a hang."""
-    proc = subprocess.Popen([*CLI, "watch", str(inbox), "--out", str(outbox), "--poll", "0.05", "--no-report", "--log", str(log),
-                             *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [*CLI, "watch", str(inbox), "--out", str(outbox), "--poll", "0.05", "--no-report", "--log", str(log), *args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         yield proc
         proc.send_signal(signal.SIGTERM)  # the first SIGTERM is obeyed
@@ -263,8 +320,14 @@ def full_disk(where: Path):  # noqa: ANN201 - a generator context manager
     where.mkdir()
     mounted = False
     if os.geteuid() == 0 and shutil.which("mount") and not os.environ.get("EMGPOST_TEST_NO_TMPFS"):
-        mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m,mode=0755", "tmpfs", str(where)],
-                                 capture_output=True, check=False).returncode == 0
+        mounted = (
+            subprocess.run(
+                ["mount", "-t", "tmpfs", "-o", "size=8m,mode=0755", "tmpfs", str(where)],
+                capture_output=True,
+                check=False,
+            ).returncode
+            == 0
+        )
     state: dict[str, object] = {"mounted": mounted, "pid": None}
 
     def fill() -> None:
@@ -310,8 +373,25 @@ def test_watch_retries_a_full_disk(tmp_path: Path) -> None:
     with full_disk(tmp_path / "disk") as disk:
         outbox = tmp_path / "disk" / "outbox"
         with (tmp_path / "watch.err").open("wb") as err:
-            proc = subprocess.Popen([*CLI, "watch", str(inbox), "--out", str(outbox), "--poll", "0.05", "--no-report", "--log", str(log),
-                                     "--settle", "0.2"], stdout=subprocess.DEVNULL, stderr=err, preexec_fn=disk["limit"])
+            proc = subprocess.Popen(
+                [
+                    *CLI,
+                    "watch",
+                    str(inbox),
+                    "--out",
+                    str(outbox),
+                    "--poll",
+                    "0.05",
+                    "--no-report",
+                    "--log",
+                    str(log),
+                    "--settle",
+                    "0.2",
+                ],
+                stdout=subprocess.DEVNULL,
+                stderr=err,
+                preexec_fn=disk["limit"],
+            )
         disk["pid"] = proc.pid
         try:
             wait_for(lambda: log.exists() and '"started"' in log.read_text(), 30, "start")
@@ -368,13 +448,17 @@ def test_watch_hostile_inbox(tmp_path: Path) -> None:
         second = run(["watch", str(inbox), "--out", str(tmp_path / "outbox2"), "--settle", "0.1"], 30)
         assert second.returncode == 2 and "already served by another emgpost watch" in second.stderr
         done = inbox / "done"
-        wait_for(lambda: all((done / n).exists() for n in ("a.csv", "slow.csv", "b.csv", INJECTION)), 60, "the valid inputs")
+        wait_for(
+            lambda: all((done / n).exists() for n in ("a.csv", "slow.csv", "b.csv", INJECTION)), 60, "the valid inputs"
+        )
         refused = ("fifo.csv", "zero.csv", "outside.csv", "hardlink.csv")
         wait_for(lambda: all((inbox / "failed" / f"{n}.error.json").exists() for n in refused), 10, "the refusals")
     for n in refused:
         err = json.loads((inbox / "failed" / f"{n}.error.json").read_text())
         assert err["type"] == "Refused", err
-    assert not leaks(inbox / "failed", inbox / "done", outbox, log) and (Path(secret(tmp_path)).read_text().startswith(SECRET))
+    assert not leaks(inbox / "failed", inbox / "done", outbox, log) and (
+        Path(secret(tmp_path)).read_text().startswith(SECRET)
+    )
     recs = {}
     for d in outbox.iterdir():
         rec = batch.read_record(d)
@@ -389,18 +473,22 @@ def test_watch_hostile_inbox(tmp_path: Path) -> None:
             FIGURES["stale"] += len(extra)
             for f in d.iterdir():  # code: the hostile name anywhere outside a comment line of what was written
                 if f.suffix in (".csv", ".json", ".script", ".src", ".dat", ".mod"):
-                    FIGURES["code"] += sum('textmsg("INJECTED")' in ln and not ln.lstrip().startswith(("#", ";", "!"))
-                                           for ln in f.read_text(errors="replace").splitlines()
-                                           if not f.suffix == ".json")
+                    FIGURES["code"] += sum(
+                        'textmsg("INJECTED")' in ln and not ln.lstrip().startswith(("#", ";", "!"))
+                        for ln in f.read_text(errors="replace").splitlines()
+                        if f.suffix != ".json"
+                    )
     assert FIGURES["stale"] == 0 and FIGURES["code"] == 0
     assert recs["slow.csv"][0]["input_sha256"] == batch.content_sha(inbox / "done" / "slow.csv")  # the whole file, once
     assert complete(outbox / "slow") and not list((inbox / "processing").iterdir())
     evs = [json.loads(line) for line in log.read_text().splitlines()]
     # (whether the watcher looked during the writer's pause depends on what else it was doing; the hash above is what counts)
     assert sum(e["event"] == "done" for e in evs) == 4
-    print(f"\nhostile inbox: hangs {FIGURES['hangs']}, leaks {FIGURES['leaks']}, lost {FIGURES['lost']}, "
-          f"stale {FIGURES['stale']}, code executions {FIGURES['code']}, valid inputs converted once: {len(recs)}/4 (watch); "
-          f"disk full retried until freed: {', '.join(DISK_FULL) or 'not run'}")
+    print(
+        f"\nhostile inbox: hangs {FIGURES['hangs']}, leaks {FIGURES['leaks']}, lost {FIGURES['lost']}, "
+        f"stale {FIGURES['stale']}, code executions {FIGURES['code']}, valid inputs converted once: {len(recs)}/4 (watch); "
+        f"disk full retried until freed: {', '.join(DISK_FULL) or 'not run'}"
+    )
 
 
 class Clock:
@@ -413,8 +501,16 @@ class Clock:
 
 def test_watch_retries_transient_failures(tmp_path: Path, host: Host, monkeypatch: pytest.MonkeyPatch) -> None:
     log = (tmp_path / "log.jsonl").open("w", encoding="utf-8")
-    s = service.Service(tmp_path / "inbox", tmp_path / "outbox", config.JobConfig(report=False), host, settle=1.0, log=log,
-                        clock=Clock(), backoff=5.0)
+    s = service.Service(
+        tmp_path / "inbox",
+        tmp_path / "outbox",
+        config.JobConfig(report=False),
+        host,
+        settle=1.0,
+        log=log,
+        clock=Clock(),
+        backoff=5.0,
+    )
     try:
         s.start()
         short_csv(s.inbox / "a.csv", 1)
@@ -440,8 +536,11 @@ def test_watch_retries_transient_failures(tmp_path: Path, host: Host, monkeypatc
         s.poll_once()
         s.clock.now += 1.1
         assert [r.status for r in s.poll_once()] == ["skipped"]
-        assert not [v for v in json.loads((s.outbox / service.STATE_DIR / "index.json").read_text()).values()
-                    if v["status"] == "failed"]
+        assert not [
+            v
+            for v in json.loads((s.outbox / service.STATE_DIR / "index.json").read_text()).values()
+            if v["status"] == "failed"
+        ]
     finally:
         s.close()
         log.close()
@@ -451,8 +550,15 @@ def test_watch_retries_transient_failures(tmp_path: Path, host: Host, monkeypatc
 
 def test_watch_content_changed_after_it_was_taken(tmp_path: Path, host: Host) -> None:
     log = (tmp_path / "log.jsonl").open("w", encoding="utf-8")
-    s = service.Service(tmp_path / "inbox", tmp_path / "outbox", config.JobConfig(report=False), host, settle=1.0, log=log,
-                        clock=Clock())
+    s = service.Service(
+        tmp_path / "inbox",
+        tmp_path / "outbox",
+        config.JobConfig(report=False),
+        host,
+        settle=1.0,
+        log=log,
+        clock=Clock(),
+    )
     try:
         s.start()
         data = short_csv(tmp_path / "full.csv", 3, duration=3.0).read_bytes()
@@ -472,7 +578,9 @@ def test_watch_content_changed_after_it_was_taken(tmp_path: Path, host: Host) ->
                 break
         assert [r.status for r in recs] == ["done"]
         new = recs[0].out
-        assert new.name.startswith("w-") and batch.read_record(new)["input_sha256"] == batch.content_sha(tmp_path / "full.csv")
+        assert new.name.startswith("w-") and batch.read_record(new)["input_sha256"] == batch.content_sha(
+            tmp_path / "full.csv"
+        )
         assert batch.read_record(s.outbox / "w")["superseded_by"] == new.name and complete(new)
     finally:
         s.close()
@@ -486,8 +594,11 @@ def test_watch_time_limit_is_transient(tmp_path: Path) -> None:
         shutil.copy(long_csv(tmp_path), inbox / "long.part")
         os.rename(inbox / "long.part", inbox / "long.csv")
         short_csv(inbox / "a.csv", 1)
-        wait_for(lambda: (inbox / "failed" / "long.csv.error.json").exists() and (inbox / "done" / "a.csv").exists(), 60,
-                 "the timeout and the next job")
+        wait_for(
+            lambda: (inbox / "failed" / "long.csv.error.json").exists() and (inbox / "done" / "a.csv").exists(),
+            60,
+            "the timeout and the next job",
+        )
     err = json.loads((inbox / "failed" / "long.csv.error.json").read_text())
     assert err["type"] == "JobTimeout" and err["transient"] is True
     index = json.loads((outbox / service.STATE_DIR / "index.json").read_text())
@@ -499,8 +610,14 @@ def test_batch_dask_relative_folder(tmp_path: Path) -> None:
     pytest.importorskip("dask.distributed")
     (tmp_path / "in").mkdir()
     short_csv(tmp_path / "in" / "k.csv", 40)
-    r = subprocess.run([*CLI, "batch", "in", "--out", "out", "--executor", "dask", "--no-report"], cwd=tmp_path,
-                       capture_output=True, text=True, timeout=120, check=False)
+    r = subprocess.run(
+        [*CLI, "batch", "in", "--out", "out", "--executor", "dask", "--no-report"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert r.returncode == 0 and "1 converted" in r.stdout, r.stdout + r.stderr
     assert complete(tmp_path / "out" / "k")
 
@@ -528,7 +645,9 @@ def test_watch_killed_worker_is_retried(tmp_path: Path) -> None:
         assert workers
         for w in workers:
             os.kill(w, signal.SIGKILL)  # as the OOM killer would
-        wait_for(lambda: (inbox / "done" / "long.csv").exists() or (inbox / "failed" / "long.csv").exists(), 60, "the retry")
+        wait_for(
+            lambda: (inbox / "done" / "long.csv").exists() or (inbox / "failed" / "long.csv").exists(), 60, "the retry"
+        )
     evs = [json.loads(line) for line in log.read_text().splitlines()]
     assert [e["error"]["type"] for e in evs if e["event"] == "retry"] == ["WorkerLost"]
     assert (inbox / "done" / "long.csv").is_file() and complete(outbox / "long")
@@ -554,15 +673,59 @@ cluster.close()
 
 def _pki(d: Path) -> None:
     """A throwaway CA and one node certificate it signed (openssl), plus a CA that signed nothing here."""
+
     def ssl(*args: str) -> None:
         subprocess.run(["openssl", *args], cwd=d, capture_output=True, check=True, timeout=60)
 
-    ssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "1", "-subj", "/CN=emgpost-test-ca")
-    ssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "other.key", "-out", "other.pem", "-days", "1", "-subj", "/CN=other")
+    ssl(
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "ca.key",
+        "-out",
+        "ca.pem",
+        "-days",
+        "1",
+        "-subj",
+        "/CN=emgpost-test-ca",
+    )
+    ssl(
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "other.key",
+        "-out",
+        "other.pem",
+        "-days",
+        "1",
+        "-subj",
+        "/CN=other",
+    )
     ssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "node.key", "-out", "node.csr", "-subj", "/CN=localhost")
     (d / "san.ext").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
-    ssl("x509", "-req", "-in", "node.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-out", "node.pem", "-days", "1",
-        "-extfile", "san.ext")
+    ssl(
+        "x509",
+        "-req",
+        "-in",
+        "node.csr",
+        "-CA",
+        "ca.pem",
+        "-CAkey",
+        "ca.key",
+        "-CAcreateserial",
+        "-out",
+        "node.pem",
+        "-days",
+        "1",
+        "-extfile",
+        "san.ext",
+    )
 
 
 def test_batch_dask_over_tls(tmp_path: Path) -> None:
@@ -578,9 +741,16 @@ def test_batch_dask_over_tls(tmp_path: Path) -> None:
     short_csv(tmp_path / "in" / "t.csv", 41)
     base = ["batch", str(tmp_path / "in"), "--no-report"]
     r = run([*base, "--out", str(tmp_path / "o0"), "--tls-ca-file", str(pki / "ca.pem")], 60)
-    assert r.returncode == 2 and "--executor dask with --address tls://" in r.stderr and "Traceback" not in r.stderr, r.stderr
-    with subprocess.Popen([sys.executable, "-c", SCHEDULER, str(pki)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                          stderr=subprocess.DEVNULL, text=True) as sched:
+    assert r.returncode == 2 and "--executor dask with --address tls://" in r.stderr and "Traceback" not in r.stderr, (
+        r.stderr
+    )
+    with subprocess.Popen(
+        [sys.executable, "-c", SCHEDULER, str(pki)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    ) as sched:
         try:
             assert sched.stdout is not None
             address = sched.stdout.readline().strip()
@@ -588,13 +758,39 @@ def test_batch_dask_over_tls(tmp_path: Path) -> None:
             dask = ["--executor", "dask", "--address", address]
             r = run([*base, "--out", str(tmp_path / "o1"), *dask], 90)
             assert r.returncode == 2 and "needs --tls-ca-file" in r.stderr and "Traceback" not in r.stderr, r.stderr
-            r = run([*base, "--out", str(tmp_path / "o2"), *dask, "--tls-ca-file", str(pki / "other.pem"),
-                     "--tls-cert", str(pki / "other.pem"), "--tls-key", str(pki / "other.key")], 120,
-                    env={"DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "3s"})  # the handshake fails; do not wait 30 s
+            r = run(
+                [
+                    *base,
+                    "--out",
+                    str(tmp_path / "o2"),
+                    *dask,
+                    "--tls-ca-file",
+                    str(pki / "other.pem"),
+                    "--tls-cert",
+                    str(pki / "other.pem"),
+                    "--tls-key",
+                    str(pki / "other.key"),
+                ],
+                120,
+                env={"DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "3s"},
+            )  # the handshake fails; do not wait 30 s
             assert r.returncode == 2 and "could not connect" in r.stderr and "Traceback" not in r.stderr, r.stderr
             assert not (tmp_path / "o2" / "t").exists()
-            r = run([*base, "--out", str(tmp_path / "o3"), *dask, "--tls-ca-file", str(pki / "ca.pem"),
-                     "--tls-cert", str(pki / "node.pem"), "--tls-key", str(pki / "node.key")], 120)
+            r = run(
+                [
+                    *base,
+                    "--out",
+                    str(tmp_path / "o3"),
+                    *dask,
+                    "--tls-ca-file",
+                    str(pki / "ca.pem"),
+                    "--tls-cert",
+                    str(pki / "node.pem"),
+                    "--tls-key",
+                    str(pki / "node.key"),
+                ],
+                120,
+            )
             assert r.returncode == 0 and "1 converted" in r.stdout, r.stdout + r.stderr
             assert complete(tmp_path / "o3" / "t")
         finally:

@@ -25,10 +25,9 @@ import pytest
 
 from emgpost import atomic
 from emgpost.app import cli
-from emgpost.run import config
-from emgpost.run import pipeline
-from emgpost_ros import recording
 from emgpost.errors import ConfigError, InputError, UsageError
+from emgpost.run import config, pipeline
+from emgpost_ros import recording
 
 FAST = ["--constraints", "box", "--solver", "piqp", "-q"]
 SECRET = "TOPSECRET-do-not-echo"
@@ -36,8 +35,11 @@ SECRET = "TOPSECRET-do-not-echo"
 
 def _demo(folder: Path, name: str = "demo.csv", n: int = 50) -> Path:
     t = np.arange(n) / 100.0
-    rows = [f"{ti:.6f},{0.4 + 0.02 * math.sin(2 * math.pi * ti):.6f},{-0.1 + 0.02 * math.cos(2 * math.pi * ti):.6f},"
-            f"{0.3 + 0.01 * ti:.6f},0.5" for ti in t]
+    rows = [
+        f"{ti:.6f},{0.4 + 0.02 * math.sin(2 * math.pi * ti):.6f},{-0.1 + 0.02 * math.cos(2 * math.pi * ti):.6f},"
+        f"{0.3 + 0.01 * ti:.6f},0.5"
+        for ti in t
+    ]
     path = folder / name
     path.write_text("t,x,y,z,sigma\n" + "\n".join(rows) + "\n", encoding="utf-8")
     return path
@@ -49,8 +51,14 @@ def _run(capsys: pytest.CaptureFixture[str], argv: list[str]) -> tuple[int, str]
     return rc, cap.out + cap.err
 
 
-def _refused(capsys: pytest.CaptureFixture[str], tmp_path: Path, extra: list[str], *names: str, rc_want: int = 2,
-             src: Path | None = None) -> str:
+def _refused(
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+    extra: list[str],
+    *names: str,
+    rc_want: int = 2,
+    src: Path | None = None,
+) -> str:
     src = src or _demo(tmp_path)
     out = tmp_path / "out"
     rc, text = _run(capsys, ["run", str(src), "--out", str(out), *FAST, *extra])
@@ -77,16 +85,25 @@ def outside(tmp_path: Path) -> Path:
 
 @pytest.mark.parametrize("value", ["/etc/passwd", "../secret.csv", "{outside}", "sub/../../secret.csv"])
 @pytest.mark.parametrize("key", ["emg", "mvc"])
-def test_option_file_outside_the_input_folder_is_refused(key: str, value: str, outside: Path, tmp_path: Path,
-                                                        capsys: pytest.CaptureFixture[str]) -> None:
+def test_option_file_outside_the_input_folder_is_refused(
+    key: str, value: str, outside: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     src = _demo(tmp_path / "job")
     value = value.format(outside=outside)
-    text = _refused(capsys, tmp_path / "job", ["--reader-option", f"{key}={value}"], f"{key}=", "outside the input's folder",
-                    src=src)
+    text = _refused(
+        capsys,
+        tmp_path / "job",
+        ["--reader-option", f"{key}={value}"],
+        f"{key}=",
+        "outside the input's folder",
+        src=src,
+    )
     assert SECRET not in text and "root:" not in text
 
 
-def test_symlink_out_of_the_folder_is_refused(outside: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_symlink_out_of_the_folder_is_refused(
+    outside: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     job = tmp_path / "job"
     src = _demo(job)
     (job / "link.emg.csv").symlink_to(outside)
@@ -97,7 +114,9 @@ def test_symlink_out_of_the_folder_is_refused(outside: Path, tmp_path: Path, cap
     assert "root:" not in text
 
 
-def test_companion_symlink_out_of_the_folder_is_refused(outside: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_companion_symlink_out_of_the_folder_is_refused(
+    outside: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     job = tmp_path / "job"
     src = _demo(job)
     (job / "demo.emg.csv").symlink_to(outside)
@@ -109,10 +128,16 @@ def test_option_file_errors_do_not_quote_the_file(tmp_path: Path, capsys: pytest
     src = _demo(tmp_path)
     (tmp_path / "hdr.csv").write_text(f"{SECRET},also-{SECRET}\n1,2\n", encoding="utf-8")
     (tmp_path / "cell.csv").write_text("t,emg0\n0,1\n0.01," + SECRET + "\n0.02,3\n", encoding="utf-8")
-    (tmp_path / "width.csv").write_text("t,emg0\n0,1\n0.01,2,{SECRET}\n0.02,3\n".replace("{SECRET}", SECRET), encoding="utf-8")
+    (tmp_path / "width.csv").write_text(
+        "t,emg0\n0,1\n0.01,2,{SECRET}\n0.02,3\n".replace("{SECRET}", SECRET), encoding="utf-8"
+    )
     (tmp_path / "dup.csv").write_text(f"t,emg0,{SECRET},{SECRET}\n0,1,2,3\n", encoding="utf-8")
-    for name, what in (("hdr.csv", "needs columns t"), ("cell.csv", "not a number"), ("width.csv", "field(s)"),
-                       ("dup.csv", "duplicated")):
+    for name, what in (
+        ("hdr.csv", "needs columns t"),
+        ("cell.csv", "not a number"),
+        ("width.csv", "field(s)"),
+        ("dup.csv", "duplicated"),
+    ):
         for key in ("emg", "mvc"):
             text = _refused(capsys, tmp_path, ["--reader-option", f"{key}={name}"], name, what, src=src)
             assert SECRET not in text, text
@@ -135,13 +160,16 @@ def test_option_file_inside_the_folder_still_works(tmp_path: Path) -> None:
 # ------------------------------------------------------------------ job files choose no programs
 
 
-@pytest.mark.parametrize("doc, key", [
-    ({"export_options": {"fmu": {"cc": "/bin/sh"}}}, "export_options.fmu.cc"),
-    ({"export_options": {"*": {"compiler": "gcc"}}}, "export_options.*.compiler"),
-    ({"reader_options": {"exe": "x"}}, "reader_options.exe"),
-    ({"solver_options": {"command": "rm -rf /"}}, "solver_options.command"),
-    ({"export_options": {"fmu": {"CC": "tcc"}}}, "export_options.fmu.CC"),
-])
+@pytest.mark.parametrize(
+    "doc, key",
+    [
+        ({"export_options": {"fmu": {"cc": "/bin/sh"}}}, "export_options.fmu.cc"),
+        ({"export_options": {"*": {"compiler": "gcc"}}}, "export_options.*.compiler"),
+        ({"reader_options": {"exe": "x"}}, "reader_options.exe"),
+        ({"solver_options": {"command": "rm -rf /"}}, "solver_options.command"),
+        ({"export_options": {"fmu": {"CC": "tcc"}}}, "export_options.fmu.CC"),
+    ],
+)
 def test_job_files_name_no_executables(doc: dict, key: str, tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"\$CC") as exc:
         config.from_mapping(doc)
@@ -152,8 +180,16 @@ def test_job_files_name_no_executables(doc: dict, key: str, tmp_path: Path) -> N
         config.load(job)
 
 
-@pytest.mark.parametrize("doc, key", [({"rate": 1e7}, "rate"), ({"facets": 200000}, "facets"), ({"safety": 1.0}, "safety"),
-                                      ({"speed": 1e9}, "speed"), ({"n_start": 10**9}, "n_start")])
+@pytest.mark.parametrize(
+    "doc, key",
+    [
+        ({"rate": 1e7}, "rate"),
+        ({"facets": 200000}, "facets"),
+        ({"safety": 1.0}, "safety"),
+        ({"speed": 1e9}, "speed"),
+        ({"n_start": 10**9}, "n_start"),
+    ],
+)
 def test_job_file_bounds(doc: dict, key: str) -> None:
     with pytest.raises(ConfigError, match=rf"key '{key}': must be <="):
         config.from_mapping(doc)
@@ -203,35 +239,39 @@ def test_umask_is_read_without_changing_it() -> None:
 # ------------------------------------------------------------------ numeric bounds
 
 
-@pytest.mark.parametrize("extra, names", [
-    (["--rate", "1e7"], ["--rate", "100000"]),
-    (["--rate", "nan"], ["--rate", "finite"]),
-    (["--rate", "-5"], ["--rate"]),
-    (["--facets", "200000"], ["--facets", "4096"]),
-    (["--facets", "2"], ["--facets"]),
-    (["--n-start", "100"], ["--n-start", "number of samples (50)"]),
-    (["--n-start", "2000000000"], ["--n-start"]),
-    (["--n-ratio", "inf"], ["--n-ratio"]),
-    (["--lambda", "1e300"], ["--lambda"]),
-    (["--smoothing", "inf"], ["--smoothing"]),
-    (["--rho-max", "1e9"], ["--rho-max"]),
-    (["--speed", "inf"], ["--speed"]),
-    (["--accel", "nan"], ["--accel"]),
-    (["--accel", "0"], ["--accel"]),
-    (["--vmax", "1e12"], ["--vmax"]),
-    (["--amax", "0,1,1"], ["--amax"]),
-    (["--axis-scale", "1,1,1e9", "--allow-loosen"], ["--axis-scale"]),
-    (["--orientation-tol-deg", "0.1,1000"], ["--orientation-tol-deg"]),
-    (["--joint-tol", "0.01,100"], ["--joint-tol"]),
-    (["--program-share", "nan"], ["--program-share"]),
-    (["--export-option", "samples-csv.rate=1e9"], ["samples-csv.rate"]),
-])
+@pytest.mark.parametrize(
+    "extra, names",
+    [
+        (["--rate", "1e7"], ["--rate", "100000"]),
+        (["--rate", "nan"], ["--rate", "finite"]),
+        (["--rate", "-5"], ["--rate"]),
+        (["--facets", "200000"], ["--facets", "4096"]),
+        (["--facets", "2"], ["--facets"]),
+        (["--n-start", "100"], ["--n-start", "number of samples (50)"]),
+        (["--n-start", "2000000000"], ["--n-start"]),
+        (["--n-ratio", "inf"], ["--n-ratio"]),
+        (["--lambda", "1e300"], ["--lambda"]),
+        (["--smoothing", "inf"], ["--smoothing"]),
+        (["--rho-max", "1e9"], ["--rho-max"]),
+        (["--speed", "inf"], ["--speed"]),
+        (["--accel", "nan"], ["--accel"]),
+        (["--accel", "0"], ["--accel"]),
+        (["--vmax", "1e12"], ["--vmax"]),
+        (["--amax", "0,1,1"], ["--amax"]),
+        (["--axis-scale", "1,1,1e9", "--allow-loosen"], ["--axis-scale"]),
+        (["--orientation-tol-deg", "0.1,1000"], ["--orientation-tol-deg"]),
+        (["--joint-tol", "0.01,100"], ["--joint-tol"]),
+        (["--program-share", "nan"], ["--program-share"]),
+        (["--export-option", "samples-csv.rate=1e9"], ["samples-csv.rate"]),
+    ],
+)
 def test_numeric_bounds(extra: list[str], names: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     _refused(capsys, tmp_path, extra, *names)
 
 
-def test_memory_estimate_refuses_before_allocating(tmp_path: Path, capsys: pytest.CaptureFixture[str],
-                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+def test_memory_estimate_refuses_before_allocating(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setenv("EMGPOST_MEMORY_LIMIT_GB", "0.001")  # 1 MB: the 0.49 s demo at 10 kHz needs 2.5 MB
     text = _refused(capsys, tmp_path, ["--rate", "1e4"], "--rate", "GB", "EMGPOST_MEMORY_LIMIT_GB", "at most")
     assert "would need about 0.00251 GB" in text
@@ -259,7 +299,9 @@ def test_safety_bound_in_process(tmp_path: Path) -> None:
 # ------------------------------------------------------------------ MemoryError
 
 
-def test_memory_error_is_a_clean_error(tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+def test_memory_error_is_a_clean_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     def boom(*_a: object, **_k: object) -> None:
         raise MemoryError
 
@@ -271,8 +313,15 @@ def test_memory_error_is_a_clean_error(tmp_path: Path, capsys: pytest.CaptureFix
 
 def test_a_slow_time_law_is_estimated_too(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # 50 samples at 100 Hz over ~0.06 m of path: at 1 nm/s the constant-speed trajectory lasts ~6e7 s.
-    text = _refused(capsys, tmp_path, ["--time-law", "constant-speed", "--speed", "1e-9"], "--time-law constant-speed",
-                    "constant-speed trajectory (estimate)", "GB")
+    text = _refused(
+        capsys,
+        tmp_path,
+        ["--time-law", "constant-speed", "--speed", "1e-9"],
+        "--time-law constant-speed",
+        "constant-speed trajectory (estimate)",
+        "GB",
+    )
     assert "--speed" in text
-    text = _refused(capsys, tmp_path, ["--time-law", "constant-speed", "--speed", "1e-7", "--rate", "100"], "--rate",
-                    "at most")
+    text = _refused(
+        capsys, tmp_path, ["--time-law", "constant-speed", "--speed", "1e-7", "--rate", "100"], "--rate", "at most"
+    )

@@ -14,7 +14,9 @@ MAX_LINES = 600
 
 
 def _modules() -> list[Path]:
-    return sorted(p for base in ("emgpost", "plugins") for p in (ROOT / base).rglob("*.py") if "__pycache__" not in p.parts)
+    return sorted(
+        p for base in ("emgpost", "plugins") for p in (ROOT / base).rglob("*.py") if "__pycache__" not in p.parts
+    )
 
 
 def test_every_module_is_under_600_lines() -> None:
@@ -24,12 +26,15 @@ def test_every_module_is_under_600_lines() -> None:
     assert not big, f"modules of {MAX_LINES} lines or more: {big}; split them by concern"
 
 
-@pytest.mark.parametrize(("old", "new"), [
-    ("emgpost.cli", "emgpost.app.cli"),
-    ("emgpost.pipeline", "emgpost.run.pipeline"),
-    ("emgpost.service", "emgpost.app.service"),
-    ("emgpost.synth", "emgpost.testing.synth"),
-])
+@pytest.mark.parametrize(
+    ("old", "new"),
+    [
+        ("emgpost.cli", "emgpost.app.cli"),
+        ("emgpost.pipeline", "emgpost.run.pipeline"),
+        ("emgpost.service", "emgpost.app.service"),
+        ("emgpost.synth", "emgpost.testing.synth"),
+    ],
+)
 def test_an_old_path_is_the_moved_module_itself(old: str, new: str) -> None:
     assert importlib.import_module(old) is importlib.import_module(new)
 

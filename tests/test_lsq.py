@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from emgpost import problem
-from emgpost.fit import search as fit
-from emgpost.fit import lsq
 from emgpost import spline as bs
+from emgpost.fit import lsq
+from emgpost.fit import search as fit
 from emgpost.run.plugins import Host
 from emgpost.testing.synth import experiment1_demo
 from emgpost.types import ConeBlock, Demonstration, ToleranceProfile
@@ -81,7 +81,9 @@ def _slow_margin(blk: ConeBlock, e: np.ndarray) -> np.ndarray:
 def test_margin_check_matches_plain_evaluation(host: Host, demo: Demonstration, cset: str, inscribed: bool) -> None:
     u = fit.sample_parameters(demo.t)
     rho = np.full(demo.n, 0.004)
-    blocks = problem.shrink(host.registry.constraint_sets[cset].rows(demo, u, ToleranceProfile(rho=rho), {}).blocks, 1e-6)
+    blocks = problem.shrink(
+        host.registry.constraint_sets[cset].rows(demo, u, ToleranceProfile(rho=rho), {}).blocks, 1e-6
+    )
     if inscribed:
         blocks, _ = problem.inscribe(blocks)
     rng = np.random.default_rng(1)
@@ -98,8 +100,11 @@ def test_margin_check_matches_plain_evaluation(host: Host, demo: Demonstration, 
         for step in (3, 8):
             sub = problem.MarginCheck(blocks, step)(np.ascontiguousarray(e[::step].T))
             keep = [blk.take(np.flatnonzero(blk.samples % step == 0)) for blk in blocks]
-            ref = min(float(_slow_margin(b, e).min(initial=np.inf)) for b in keep) if not inscribed else \
-                min(float(b.slack(e).min(initial=np.inf)) for b in keep)
+            ref = (
+                min(float(_slow_margin(b, e).min(initial=np.inf)) for b in keep)
+                if not inscribed
+                else min(float(b.slack(e).min(initial=np.inf)) for b in keep)
+            )
             assert (sub >= 0) == (ref >= 0)
             if ref < 0:
                 assert sub == pytest.approx(ref, abs=1e-15)
@@ -110,27 +115,46 @@ def test_shared_rows_and_pairs_are_detected_and_exact() -> None:
     k, d = 500, 3
     eye = np.eye(d)
     rho = rng.uniform(0.001, 0.01, (k, d))
-    box = ConeBlock(kind="nonneg", label="box", samples=np.arange(1, k + 1),
-                    G=np.broadcast_to(np.vstack([eye, -eye]), (k, 2 * d, d)), h=np.hstack([rho, rho]))
+    box = ConeBlock(
+        kind="nonneg",
+        label="box",
+        samples=np.arange(1, k + 1),
+        G=np.broadcast_to(np.vstack([eye, -eye]), (k, 2 * d, d)),
+        h=np.hstack([rho, rho]),
+    )
     assert box._g0 is not None and box._pairs and box._span == (1, k + 1)
     assert box.G.base is not None  # the broadcast view was kept, not copied per sample
     g = rng.normal(size=(k, 4, d))
-    scattered = ConeBlock(kind="nonneg", label="scattered", samples=np.arange(0, 2 * k, 2), G=g, h=rng.uniform(size=(k, 4)))
+    scattered = ConeBlock(
+        kind="nonneg", label="scattered", samples=np.arange(0, 2 * k, 2), G=g, h=rng.uniform(size=(k, 4))
+    )
     assert scattered._g0 is None and not scattered._pairs and scattered._span is None
     t_hat = rng.normal(size=(k, d))
     t_hat /= np.linalg.norm(t_hat, axis=1)[:, None]
-    slab = ConeBlock(kind="nonneg", label="slab", samples=np.arange(0, 2 * k, 2), G=np.stack([t_hat, -t_hat], axis=1),
-                     h=np.column_stack([rho[:, 0], rho[:, 0]]))  # per-sample ± pairs, like a cylinder's axial rows
+    slab = ConeBlock(
+        kind="nonneg",
+        label="slab",
+        samples=np.arange(0, 2 * k, 2),
+        G=np.stack([t_hat, -t_hat], axis=1),
+        h=np.column_stack([rho[:, 0], rho[:, 0]]),
+    )  # per-sample ± pairs, like a cylinder's axial rows
     assert slab._g0 is None and slab._pairs
     disc_g = np.zeros((k, 3, d))
     disc_g[:, 1:] = rng.normal(size=(k, 2, d))
-    disc = ConeBlock(kind="soc", label="disc", samples=np.arange(1, k + 1), G=disc_g,
-                     h=np.column_stack([rho[:, 1], np.zeros((k, 2))]))  # t does not depend on e, like the radial rows
+    disc = ConeBlock(
+        kind="soc",
+        label="disc",
+        samples=np.arange(1, k + 1),
+        G=disc_g,
+        h=np.column_stack([rho[:, 1], np.zeros((k, 2))]),
+    )  # t does not depend on e, like the radial rows
     assert disc._zero_first
     e = rng.normal(scale=0.005, size=(2 * k + 2, d))
     for blk in (box, scattered, slab, disc):
         np.testing.assert_allclose(blk.margin(e), _slow_margin(blk, e), atol=1e-15)
         idx = np.array([3, 7, 100])
-        np.testing.assert_allclose(blk.slack_at(idx, e), (blk.h - np.einsum("kmd,kd->km", blk.G, e[blk.samples]))[idx], atol=1e-15)
+        np.testing.assert_allclose(
+            blk.slack_at(idx, e), (blk.h - np.einsum("kmd,kd->km", blk.G, e[blk.samples]))[idx], atol=1e-15
+        )
         sub = blk.take(idx)
         np.testing.assert_allclose(sub.margin(e), _slow_margin(blk, e)[idx], atol=1e-15)

@@ -26,17 +26,43 @@ from emgpost_mappers import (
 )
 
 PARAM_GRID: dict[str, list[dict[str, object]]] = {
-    "exponential": [{"k": -700.0}, {"k": -50.0}, {"k": -3.0}, {"k": -1e-12}, {"k": 0}, {"k": 1e-12}, {"k": 1e-6},
-                    {"k": 0.5}, {"k": 50.0}, {"k": 1e4}, {"k": "2.5"}],
-    "logistic": [{"slope": 1e-12}, {"slope": 1e-3}, {"slope": 12.0, "centre": 0.5}, {"slope": 200.0, "centre": 0.0},
-                 {"slope": 200.0, "centre": 1.0}, {"slope": 200.0, "centre": 0.5}],
+    "exponential": [
+        {"k": -700.0},
+        {"k": -50.0},
+        {"k": -3.0},
+        {"k": -1e-12},
+        {"k": 0},
+        {"k": 1e-12},
+        {"k": 1e-6},
+        {"k": 0.5},
+        {"k": 50.0},
+        {"k": 1e4},
+        {"k": "2.5"},
+    ],
+    "logistic": [
+        {"slope": 1e-12},
+        {"slope": 1e-3},
+        {"slope": 12.0, "centre": 0.5},
+        {"slope": 200.0, "centre": 0.0},
+        {"slope": 200.0, "centre": 1.0},
+        {"slope": 200.0, "centre": 0.5},
+    ],
     "power": [{"gamma": 1e-3}, {"gamma": 0.5}, {"gamma": 1}, {"gamma": 50.0}, {"gamma": 1e3}],
-    "deadband": [{"lower": 0.0, "upper": 1.0}, {"lower": 0.5, "upper": 0.5000001}, {"lower": 0.0, "upper": 1e-9},
-                 {"lower": 0.999, "upper": 1.0}],
+    "deadband": [
+        {"lower": 0.0, "upper": 1.0},
+        {"lower": 0.5, "upper": 0.5000001},
+        {"lower": 0.0, "upper": 1e-9},
+        {"lower": 0.999, "upper": 1.0},
+    ],
 }
 RANGES = [(0.005, 0.025), (5.0, 25.0), (0.001, 0.001), (1e-6, 1e3), (0.0, 1.0)]
-BUILTIN = {"linear": LinearMapper, "exponential": ExponentialMapper, "logistic": LogisticMapper,
-           "power": PowerMapper, "deadband": DeadbandMapper}
+BUILTIN = {
+    "linear": LinearMapper,
+    "exponential": ExponentialMapper,
+    "logistic": LogisticMapper,
+    "power": PowerMapper,
+    "deadband": DeadbandMapper,
+}
 
 
 def option_sets(mapper: object) -> list[dict[str, object]]:
@@ -113,7 +139,9 @@ def test_integer_and_list_input(mapper: object) -> None:
 
 @pytest.mark.parametrize("name", sorted(BUILTIN))
 def test_unknown_option_is_a_usage_error(name: str) -> None:
-    with pytest.raises(UsageError, match=rf"mapper '{name}' has no option 'no_such_option'; valid options: .*antichatter"):
+    with pytest.raises(
+        UsageError, match=rf"mapper '{name}' has no option 'no_such_option'; valid options: .*antichatter"
+    ):
         BUILTIN[name]().map(np.array([0.5]), 0.005, 0.025, {"no_such_option": 1})
 
 
@@ -150,7 +178,11 @@ def test_defaults_are_documented_and_frozen(name: str, rng: np.random.Generator)
         ("logistic", {"centre": -0.1}, r"mapper 'logistic': option 'centre' = -0\.1 .*0 <= centre <= 1"),
         ("deadband", {"lower": -0.1}, r"mapper 'deadband': option 'lower' = -0\.1 .*0 <= lower < upper <= 1"),
         ("deadband", {"upper": 1.2}, r"mapper 'deadband': option 'upper' = 1\.2 .*0 <= lower < upper <= 1"),
-        ("deadband", {"lower": 0.5, "upper": 0.5}, r"mapper 'deadband': options 'lower' = 0\.5 and 'upper' = 0\.5: need 0 <= lower < upper <= 1"),
+        (
+            "deadband",
+            {"lower": 0.5, "upper": 0.5},
+            r"mapper 'deadband': options 'lower' = 0\.5 and 'upper' = 0\.5: need 0 <= lower < upper <= 1",
+        ),
         ("deadband", {"lower": 0.6, "upper": 0.4}, r"mapper 'deadband': options 'lower' = 0\.6 and 'upper' = 0\.4"),
         ("deadband", {"upper": 0.05}, r"mapper 'deadband': options 'lower' = 0\.08 and 'upper' = 0\.05"),  # vs default
     ],
@@ -333,8 +365,11 @@ def test_hysteresis_suppresses_chatter_inside_the_band(mapper: object) -> None:
     first_peak = int(np.argmax(sigma))
     assert np.all(out[first_peak:] == out[first_peak]) and direction_changes(out) == 0
     assert np.all(out <= raw)
-    via_options = mapper.map(sigma, 0.005, 0.025, {"antichatter": {"mode": "hysteresis", "band": 0.07}}) \
-        if isinstance(mapper, BUILTIN.get(mapper.name, ())) else out
+    via_options = (
+        mapper.map(sigma, 0.005, 0.025, {"antichatter": {"mode": "hysteresis", "band": 0.07}})
+        if isinstance(mapper, BUILTIN.get(mapper.name, ()))
+        else out
+    )
     np.testing.assert_array_equal(via_options, out)
 
 
@@ -365,24 +400,63 @@ def test_antichatter_through_mapper_options(name: str, rng: np.random.Generator)
 @pytest.mark.parametrize(
     ("call", "match"),
     [
-        (lambda r, t: apply_antichatter(r, t, mode="smooth"), r"antichatter: unknown mode 'smooth'; valid modes: rate, hysteresis, none"),
-        (lambda r, t: apply_antichatter(r, t, mode="rate", loosen_per_s=-1), r"antichatter: 'loosen_per_s' = -1 is out of range; valid: loosen_per_s >= 0"),
-        (lambda r, t: apply_antichatter(r, t, mode="rate", tighten_per_s=math.nan), r"'tighten_per_s' = nan is out of range; valid: tighten_per_s >= 0"),
-        (lambda r, t: apply_antichatter(r, t, mode="rate", loosen=1), r"mode 'rate' has no parameter 'loosen'; valid: tighten_per_s, loosen_per_s"),
+        (
+            lambda r, t: apply_antichatter(r, t, mode="smooth"),
+            r"antichatter: unknown mode 'smooth'; valid modes: rate, hysteresis, none",
+        ),
+        (
+            lambda r, t: apply_antichatter(r, t, mode="rate", loosen_per_s=-1),
+            r"antichatter: 'loosen_per_s' = -1 is out of range; valid: loosen_per_s >= 0",
+        ),
+        (
+            lambda r, t: apply_antichatter(r, t, mode="rate", tighten_per_s=math.nan),
+            r"'tighten_per_s' = nan is out of range; valid: tighten_per_s >= 0",
+        ),
+        (
+            lambda r, t: apply_antichatter(r, t, mode="rate", loosen=1),
+            r"mode 'rate' has no parameter 'loosen'; valid: tighten_per_s, loosen_per_s",
+        ),
         (lambda r, t: apply_antichatter(r, None, mode="rate"), r"'t' .* is required"),
         (lambda r, t: apply_antichatter(r, t[:-1], mode="rate"), r"'t' has 9 samples, 'rho' has 10"),
         (lambda r, t: apply_antichatter(r, t[::-1], mode="rate"), r"'t' must be strictly increasing \(sample 1"),
-        (lambda r, t: apply_antichatter(r.reshape(2, 5), t, mode="rate"), r"'rho' must be 1-D \(a time series\), got shape \(2, 5\)"),
+        (
+            lambda r, t: apply_antichatter(r.reshape(2, 5), t, mode="rate"),
+            r"'rho' must be 1-D \(a time series\), got shape \(2, 5\)",
+        ),
         (lambda r, t: apply_antichatter(r, t, mode="hysteresis"), r"hysteresis on σ needs 'sigma' .* and 'remap'"),
-        (lambda r, t: apply_antichatter(r, t, mode="hysteresis", rho_band=-0.01), r"'rho_band' = -0.01 is out of range; valid: rho_band >= 0"),
-        (lambda r, t: apply_antichatter(r, t, mode="hysteresis", rho_band=0.01, band=0.1), r"either 'rho_band' .* not both"),
-        (lambda r, t: apply_antichatter(r, t, mode="hysteresis", band=1.5, sigma=np.ones(10), remap=lambda s: s), r"'band' = 1.5 is out of range; valid: 0 <= band <= 1"),
+        (
+            lambda r, t: apply_antichatter(r, t, mode="hysteresis", rho_band=-0.01),
+            r"'rho_band' = -0.01 is out of range; valid: rho_band >= 0",
+        ),
+        (
+            lambda r, t: apply_antichatter(r, t, mode="hysteresis", rho_band=0.01, band=0.1),
+            r"either 'rho_band' .* not both",
+        ),
+        (
+            lambda r, t: apply_antichatter(r, t, mode="hysteresis", band=1.5, sigma=np.ones(10), remap=lambda s: s),
+            r"'band' = 1.5 is out of range; valid: 0 <= band <= 1",
+        ),
         (lambda r, t: hold_sigma(np.ones(3), band=-0.1), r"antichatter: 'band' = -0.1 is out of range"),
-        (lambda r, t: LinearMapper().map(r, 0.005, 0.025, {"antichatter": {"mode": "rate"}}), r"mapper 'linear': option 'antichatter': mode 'rate' needs 't'"),
-        (lambda r, t: PowerMapper().map(r, 0.005, 0.025, {"antichatter": {"mode": "hysteresis", "band": 2}}), r"mapper 'power': option 'antichatter': 'band' = 2 is out of range"),
-        (lambda r, t: PowerMapper().map(r, 0.005, 0.025, {"antichatter": {"mode": "rate", "t": t, "bnd": 1}}), r"mapper 'power': option 'antichatter': mode 'rate' has no parameter 'bnd'"),
-        (lambda r, t: PowerMapper().map(r, 0.005, 0.025, {"antichatter": "rate"}), r"mapper 'power': option 'antichatter' must be a mapping"),
-        (lambda r, t: PowerMapper().map(r.reshape(2, 5), 0.005, 0.025, {"antichatter": {"mode": "rate", "t": t}}), r"needs a 1-D σ time series"),
+        (
+            lambda r, t: LinearMapper().map(r, 0.005, 0.025, {"antichatter": {"mode": "rate"}}),
+            r"mapper 'linear': option 'antichatter': mode 'rate' needs 't'",
+        ),
+        (
+            lambda r, t: PowerMapper().map(r, 0.005, 0.025, {"antichatter": {"mode": "hysteresis", "band": 2}}),
+            r"mapper 'power': option 'antichatter': 'band' = 2 is out of range",
+        ),
+        (
+            lambda r, t: PowerMapper().map(r, 0.005, 0.025, {"antichatter": {"mode": "rate", "t": t, "bnd": 1}}),
+            r"mapper 'power': option 'antichatter': mode 'rate' has no parameter 'bnd'",
+        ),
+        (
+            lambda r, t: PowerMapper().map(r, 0.005, 0.025, {"antichatter": "rate"}),
+            r"mapper 'power': option 'antichatter' must be a mapping",
+        ),
+        (
+            lambda r, t: PowerMapper().map(r.reshape(2, 5), 0.005, 0.025, {"antichatter": {"mode": "rate", "t": t}}),
+            r"needs a 1-D σ time series",
+        ),
     ],
 )
 def test_antichatter_bad_parameters(call: object, match: str) -> None:

@@ -11,9 +11,8 @@ import pytest
 
 from emgpost import hookimpl, orientation
 from emgpost.app import cli
-from emgpost.run import pipeline
-from emgpost.run import plugins
 from emgpost.errors import InputError
+from emgpost.run import pipeline, plugins
 from emgpost.run.plugins import Host
 from emgpost.testing.synth6d import experiment2_demo, write_csv
 from emgpost.types import Demonstration, ReaderCapabilities
@@ -22,7 +21,9 @@ from .conftest import EXAMPLE
 
 
 def run(host: Host, path: Path, out: Path, **kw: object) -> pipeline.JobResult:
-    return pipeline.run(pipeline.Job(input=path, out=out, options=pipeline.JobOptions(**kw)), host, progress=lambda _m: None)
+    return pipeline.run(
+        pipeline.Job(input=path, out=out, options=pipeline.JobOptions(**kw)), host, progress=lambda _m: None
+    )
 
 
 @pytest.fixture(scope="module")
@@ -53,9 +54,17 @@ def test_six_dof_demo_end_to_end(host: Host, six_dof: Path, tmp_path: Path, cset
     ori = res.orientation  # the typed problem (a FitSpec of its own, not a disguised joint demo)
     assert ori is not None and ori.problem == "orientation" and res.position.problem == "position"
     assert (ori.search.N, ori.fit.J1, ori.verification.worst_margin, ori.constraints.name) == (
-        o["N"], o["J1"], o["verification"]["worst_margin"], "box")
-    assert ori.constraints.safety == pytest.approx(1e-3 * res.constraints.safety)  # radians: a thousandth of the metres'
-    assert {"orientation_constraints", "orientation_search", "orientation_solve", "orientation_verify"} <= set(res.timings.stages)
+        o["N"],
+        o["J1"],
+        o["verification"]["worst_margin"],
+        "box",
+    )
+    assert ori.constraints.safety == pytest.approx(
+        1e-3 * res.constraints.safety
+    )  # radians: a thousandth of the metres'
+    assert {"orientation_constraints", "orientation_search", "orientation_solve", "orientation_verify"} <= set(
+        res.timings.stages
+    )
     assert {label for label, _, _ in ori.verification.margins} == set(ori.constraints.rows_per_block)
     traj, demo = res.trajectory, res.trajectory.demo
     # every sample within its RPY box: the rotation between fit and demo is at most √3 ρ
@@ -64,13 +73,18 @@ def test_six_dof_demo_end_to_end(host: Host, six_dof: Path, tmp_path: Path, cset
     assert np.all(ang <= math.sqrt(3) * traj.orientation_tolerance + 1e-9)
     # and the tilt the operator taught is there: ±30° at the two welding points
     roll = orientation.quat_to_rpy(orientation.quat_mul(np.array([[-1.0, 0, 0, 0]]), fitted))[:, 0]
-    assert np.degrees(roll).max() == pytest.approx(30, abs=1.5) and np.degrees(roll).min() == pytest.approx(-30, abs=1.5)
+    assert np.degrees(roll).max() == pytest.approx(30, abs=1.5) and np.degrees(roll).min() == pytest.approx(
+        -30, abs=1.5
+    )
     assert (tmp_path / "o" / "samples.csv").read_text().splitlines()[0].endswith("qx,qy,qz,qw")
 
 
 def test_orientation_can_be_skipped(host: Host, six_dof: Path, tmp_path: Path) -> None:
     res = run(host, six_dof, tmp_path / "o", constraints="box", orientation=False)
-    assert res.manifest["orientation"] == {"fitted": False, "reason": "--no-orientation"} and res.trajectory.quaternion([0.0]) is None
+    assert (
+        res.manifest["orientation"] == {"fitted": False, "reason": "--no-orientation"}
+        and res.trajectory.quaternion([0.0]) is None
+    )
 
 
 def test_bad_quaternions_are_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -82,14 +96,18 @@ def test_bad_quaternions_are_named(tmp_path: Path, capsys: pytest.CaptureFixture
     err = capsys.readouterr().err
     assert "zero.csv, line 8: quaternion norm is 0, expected 1" in err and not (tmp_path / "o").exists()
     with pytest.raises(InputError, match=r"quaternion at sample 2 \(t = 0.2000 s\) is zero"):
-        orientation.check_quaternions(np.array([[0, 0, 0, 1.0], [0, 0, 0, 1], [0, 0, 0, 0]]), np.array([0, 0.1, 0.2]), "x")
+        orientation.check_quaternions(
+            np.array([[0, 0, 0, 1.0], [0, 0, 0, 1], [0, 0, 0, 0]]), np.array([0, 0.1, 0.2]), "x"
+        )
 
 
 def test_gimbal_lock_is_refused_with_the_time() -> None:
     t = np.linspace(0, 10, 500)
     pitch = np.radians(87.0) * np.sin(2 * np.pi * t / 10)  # swings ±87° about the mean
     q = orientation.rpy_to_quat(np.column_stack([np.zeros_like(t), pitch, np.zeros_like(t)]))
-    with pytest.raises(InputError, match=r"within 10° of the roll-pitch-yaw singularity \(local pitch 8\d\.\d° at t = \d"):
+    with pytest.raises(
+        InputError, match=r"within 10° of the roll-pitch-yaw singularity \(local pitch 8\d\.\d° at t = \d"
+    ):
         orientation.local_rpy(q, t, "swing.csv")
 
 
@@ -139,9 +157,17 @@ class _JointReader:
     def read(self, path: Path, options: Any) -> Demonstration:
         t = np.arange(1500) / 100.0
         rng = np.random.default_rng(0)
-        q = np.column_stack([0.3 * np.sin(2 * np.pi * t / 15 + k) for k in range(7)]) + rng.normal(scale=2e-4, size=(1500, 7))
-        return Demonstration(t=t, q=q, axes=tuple(f"joint{k + 1}" for k in range(7)), kind="joint",
-                             sigma=0.5 + 0.4 * np.sin(t), source=path)
+        q = np.column_stack([0.3 * np.sin(2 * np.pi * t / 15 + k) for k in range(7)]) + rng.normal(
+            scale=2e-4, size=(1500, 7)
+        )
+        return Demonstration(
+            t=t,
+            q=q,
+            axes=tuple(f"joint{k + 1}" for k in range(7)),
+            kind="joint",
+            sigma=0.5 + 0.4 * np.sin(t),
+            source=path,
+        )
 
 
 def test_joint_demo(tmp_path: Path) -> None:
@@ -151,7 +177,9 @@ def test_joint_demo(tmp_path: Path) -> None:
 
     import types
 
-    host = plugins.load(environ={}, modules=[types.SimpleNamespace(__name__="joints-plugin", register_readers=register_readers)])
+    host = plugins.load(
+        environ={}, modules=[types.SimpleNamespace(__name__="joints-plugin", register_readers=register_readers)]
+    )
     path = tmp_path / "arm.joints"
     path.write_text("x")
     res = run(host, path, tmp_path / "o", lam=1e-3, joint_rho_min=0.002, joint_rho_max=0.01)
@@ -159,18 +187,21 @@ def test_joint_demo(tmp_path: Path) -> None:
     assert m["constraints"]["set"] == "box" and m["input"]["kind"] == "joint" and res.trajectory.units == "rad"
     assert m["tolerance"]["rho_used_min"] >= 0.002 and m["tolerance"]["rho_used_max"] <= 0.01
     assert m["verification"]["passed"]
-    assert res.position.problem == "joints" and res.orientation is None and res.search.N == m["search"]["N"]
+    assert res.position.problem == "joints" and res.orientation is None and m["search"]["N"] == res.search.N
     with pytest.raises(Exception, match="cylinder' supports \\(3,\\)-D data, the position has 7 axes; use box or ball"):
         run(host, path, tmp_path / "p", constraints="cylinder")
 
 
-@pytest.mark.parametrize("args,msg", [
-    (["--time-law", "time-optimal", "--vmax", "0"], "--vmax must be positive"),
-    (["--time-law", "time-optimal", "--amax", "-1,1,1"], "--amax must be positive"),
-    (["--time-law", "constant-speed", "--speed", "0"], "--speed must be a positive path speed"),
-    (["--orientation-tol-deg", "1,0.1"], "--orientation-tol-deg MIN,MAX must satisfy 0 < MIN <= MAX, got 1,0.1"),
-    (["--joint-tol", "0,0.1"], "--joint-tol MIN,MAX must satisfy"),
-])
+@pytest.mark.parametrize(
+    "args,msg",
+    [
+        (["--time-law", "time-optimal", "--vmax", "0"], "--vmax must be positive"),
+        (["--time-law", "time-optimal", "--amax", "-1,1,1"], "--amax must be positive"),
+        (["--time-law", "constant-speed", "--speed", "0"], "--speed must be a positive path speed"),
+        (["--orientation-tol-deg", "1,0.1"], "--orientation-tol-deg MIN,MAX must satisfy 0 < MIN <= MAX, got 1,0.1"),
+        (["--joint-tol", "0,0.1"], "--joint-tol MIN,MAX must satisfy"),
+    ],
+)
 def test_bad_limits(args: list[str], msg: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert cli.main(["run", str(EXAMPLE), "-o", str(tmp_path / "o"), "-c", "box", "-q", *args]) == 2
     err = capsys.readouterr().err

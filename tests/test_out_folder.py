@@ -32,7 +32,9 @@ def test_a_reused_out_keeps_nothing_of_the_earlier_job(tmp_path: Path) -> None:
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no staging or old folder left
 
 
-def test_a_folder_emgpost_did_not_write_is_refused_unless_forced(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_folder_emgpost_did_not_write_is_refused_unless_forced(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "mine"
     out.mkdir()
     (out / "notes.txt").write_text("the integrator's own file\n")
@@ -78,7 +80,11 @@ def test_run_on_a_fifo_or_device_fails_at_once(kind: str, tmp_path: Path) -> Non
         os.mkfifo(src)
     else:
         src.symlink_to("/dev/zero")
-    r = subprocess.run([sys.executable, "-m", "emgpost.app.cli", "run", str(src), "-o", str(tmp_path / "o"), "-q"],
-                       capture_output=True, text=True, timeout=60)  # a hang fails the test instead of CI
+    r = subprocess.run(
+        [sys.executable, "-m", "emgpost.app.cli", "run", str(src), "-o", str(tmp_path / "o"), "-q"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )  # a hang fails the test instead of CI
     assert r.returncode == 2 and "not a file" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "o").exists()

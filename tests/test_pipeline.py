@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy.interpolate import BSpline as ScipyBSpline
 
-from emgpost.run import pipeline
 from emgpost.errors import UsageError
 from emgpost.fit.search import sample_parameters
+from emgpost.run import pipeline
 from emgpost.run.plugins import Host
 
 from . import fitref
@@ -22,7 +22,9 @@ SCHEMA = json.loads((ROOT / "emgpost" / "schemas" / "manifest.schema.json").read
 
 
 def run(host: Host, path: Path, out: Path, **options: object) -> pipeline.JobResult:
-    return pipeline.run(pipeline.Job(input=path, out=out, options=pipeline.JobOptions(**options)), host, progress=lambda _m: None)
+    return pipeline.run(
+        pipeline.Job(input=path, out=out, options=pipeline.JobOptions(**options)), host, progress=lambda _m: None
+    )
 
 
 def check_manifest(out: Path) -> dict:
@@ -31,7 +33,9 @@ def check_manifest(out: Path) -> dict:
     return doc
 
 
-def test_bundled_example_every_constraint_and_solver(host: Host, constraint_set: object, solver: object, tmp_path: Path) -> None:
+def test_bundled_example_every_constraint_and_solver(
+    host: Host, constraint_set: object, solver: object, tmp_path: Path
+) -> None:
     """The issue's acceptance check, with the defaults (the default μ, ρ in [5, 25] mm)."""
     out = tmp_path / "out"
     res = run(host, EXAMPLE, out, constraints=constraint_set.name, solver=solver.name)
@@ -43,13 +47,24 @@ def test_bundled_example_every_constraint_and_solver(host: Host, constraint_set:
     needs_soc = "soc" in constraint_set.capabilities.emits
     assert doc["solver"]["approximation"] == [] and doc["solver"]["cones"] == "exact"  # cuts: exact on every backend
     assert ("cuts" in doc["solver"]["cone_handling"]) == (needs_soc and not solver.capabilities.second_order_cones)
-    assert doc["input"]["sha256"] and {o["path"] for o in doc["outputs"]} == {"trajectory.json", "samples.csv", "samples.meta.json"}
-    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "samples.csv", "samples.meta.json", "trajectory.json"]
+    assert doc["input"]["sha256"] and {o["path"] for o in doc["outputs"]} == {
+        "trajectory.json",
+        "samples.csv",
+        "samples.meta.json",
+    }
+    assert sorted(p.name for p in out.iterdir()) == [
+        "manifest.json",
+        "samples.csv",
+        "samples.meta.json",
+        "trajectory.json",
+    ]
     assert not list(tmp_path.glob(".*"))  # no staging or .part left over
 
 
 @pytest.mark.parametrize("constraints", ["box", "ball", "cylinder"])
-def test_active_constraints_every_solver(host: Host, solver: object, constraints: str, short_demo_csv: Path, tmp_path: Path) -> None:
+def test_active_constraints_every_solver(
+    host: Host, solver: object, constraints: str, short_demo_csv: Path, tmp_path: Path
+) -> None:
     """With λ = 1e-3 the smoothing fit leaves the tolerance, so every backend must really solve."""
     out = tmp_path / "o"
     run(host, short_demo_csv, out, constraints=constraints, solver=solver.name, lam=1e-3, facets=12)
@@ -68,9 +83,19 @@ def test_backends_agree_on_exact_problems(host: Host, short_demo_csv: Path, tmp_
     j = {}
     for name in host.registry.solvers:
         for cset in ("box", "ball"):
-            j[name, cset] = run(host, short_demo_csv, tmp_path / f"{name}-{cset}", constraints=cset, solver=name, lam=1e-3).manifest["cost"]["J"]
-        j[name, "inscribed"] = run(host, short_demo_csv, tmp_path / f"{name}-i", constraints="ball", solver=name, lam=1e-3,
-                                   cones="inscribed", facets=12).manifest["cost"]["J"]
+            j[name, cset] = run(
+                host, short_demo_csv, tmp_path / f"{name}-{cset}", constraints=cset, solver=name, lam=1e-3
+            ).manifest["cost"]["J"]
+        j[name, "inscribed"] = run(
+            host,
+            short_demo_csv,
+            tmp_path / f"{name}-i",
+            constraints="ball",
+            solver=name,
+            lam=1e-3,
+            cones="inscribed",
+            facets=12,
+        ).manifest["cost"]["J"]
     for cset in ("box", "ball"):
         js = [j[n, cset] for n in host.registry.solvers]
         assert max(js) - min(js) <= 1e-6 * min(js), cset
@@ -99,15 +124,22 @@ def test_spline_json_rebuilds_with_scipy(host: Host, tmp_path: Path) -> None:
 def test_samples_csv_is_consistent(host: Host, tmp_path: Path) -> None:
     out = tmp_path / "o"
     res = pipeline.run(
-        pipeline.Job(input=EXAMPLE, out=out, options=pipeline.JobOptions(constraints="box", solver="piqp", export_options={"*": {"rate": 500.0}})),
-        host, progress=lambda _m: None,
+        pipeline.Job(
+            input=EXAMPLE,
+            out=out,
+            options=pipeline.JobOptions(constraints="box", solver="piqp", export_options={"*": {"rate": 500.0}}),
+        ),
+        host,
+        progress=lambda _m: None,
     )
     text = (out / "samples.csv").read_text().splitlines()
     header = text[0].split(",")
     assert header == ["t", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "rho"]
     meta = json.loads((out / "samples.meta.json").read_text())
     assert [c["name"] for c in meta["columns"]] == header and meta["rate_hz"] == 500.0
-    assert [c["unit"] for c in meta["columns"]][:5] == ["s", "m", "m", "m", "m/s"] and meta["columns"][-1]["unit"] == "m"
+    assert [c["unit"] for c in meta["columns"]][:5] == ["s", "m", "m", "m", "m/s"] and meta["columns"][-1][
+        "unit"
+    ] == "m"
     assert meta["tolerance"]["meaning"].startswith("box: |e| ≤ ρ on each of the 3 axes")
     data = np.loadtxt(text[1:], delimiter=",")
     t = data[:, 0]
@@ -194,8 +226,13 @@ def test_per_axis_box_tolerance(host: Host, tmp_path: Path) -> None:
 
 def test_antichatter_through_mapper_options(host: Host, tmp_path: Path) -> None:
     plain = run(host, EXAMPLE, tmp_path / "a", constraints="box").trajectory.tolerance.rho
-    smooth = run(host, EXAMPLE, tmp_path / "b", constraints="box",
-                 mapper_options={"antichatter": {"mode": "rate", "loosen_per_s": 0.005}}).trajectory.tolerance.rho
+    smooth = run(
+        host,
+        EXAMPLE,
+        tmp_path / "b",
+        constraints="box",
+        mapper_options={"antichatter": {"mode": "rate", "loosen_per_s": 0.005}},
+    ).trajectory.tolerance.rho
     t = np.asarray(run(host, EXAMPLE, tmp_path / "c", constraints="box").trajectory.demo.t)
     assert np.all(smooth <= plain + 1e-15)  # never looser than asked
     assert np.max(np.diff(smooth) / np.diff(t)) <= 0.005 + 1e-9  # loosens at most 5 mm/s
@@ -209,13 +246,23 @@ def test_typed_result_is_what_the_manifest_says(host: Host, tmp_path: Path) -> N
     doc = check_manifest(out)
     assert res.manifest == doc
     s, f, v, c = res.search, res.fit, res.verification, res.constraints
-    assert (s.N, s.method, s.n_start, s.solves, s.lam, s.strategy) == (doc["search"]["N"], doc["search"]["method"],
-                                                                    doc["search"]["n_start"], doc["search"]["solves"],
-                                                                    doc["cost"]["lambda"], doc["solver"]["strategy"])
+    assert (s.N, s.method, s.n_start, s.solves, s.lam, s.strategy) == (
+        doc["search"]["N"],
+        doc["search"]["method"],
+        doc["search"]["n_start"],
+        doc["search"]["solves"],
+        doc["cost"]["lambda"],
+        doc["solver"]["strategy"],
+    )
     assert [list(x) for x in s.tried] == doc["search"]["tried"]
     assert s.N in [n for n, margin in s.tried if margin >= 0]
-    assert (f.J1, f.J2, f.J, f.solver, f.iterations) == (doc["cost"]["J1"], doc["cost"]["J2"], doc["cost"]["J"],
-                                                          doc["solver"]["name"], doc["solver"]["iterations"])
+    assert (f.J1, f.J2, f.J, f.solver, f.iterations) == (
+        doc["cost"]["J1"],
+        doc["cost"]["J2"],
+        doc["cost"]["J"],
+        doc["solver"]["name"],
+        doc["solver"]["iterations"],
+    )
     assert f.status == doc["solver"]["status"] == "solved" and f.cone_handling == doc["solver"]["cone_handling"]
     assert c.name == doc["constraints"]["set"] == "cylinder" and sorted(c.cones) == doc["constraints"]["cones"]
     assert dict(c.rows_per_block) == doc["constraints"]["rows_per_block"]
@@ -223,14 +270,24 @@ def test_typed_result_is_what_the_manifest_says(host: Host, tmp_path: Path) -> N
     assert v.passed and v.worst_margin == doc["verification"]["worst_margin"]
     where = v.where
     assert where is not None and where.margin == v.worst_margin
-    assert doc["verification"]["worst_by_constraint"][where.label] == {"margin": where.margin, "sample": where.sample, "t": where.t}
+    assert doc["verification"]["worst_by_constraint"][where.label] == {
+        "margin": where.margin,
+        "sample": where.sample,
+        "t": where.t,
+    }
     assert {label for label, _, _ in v.margins} == set(c.rows_per_block)
     for label, idx, margin in v.margins:
         assert len(idx) == len(margin) == c.rows_per_block[label] and margin.min() >= v.worst_margin
     assert min(float(m.min()) for _, _, m in v.margins) == v.worst_margin
-    assert res.input.samples == doc["input"]["samples"] and res.input.kind == "cartesian" and res.input.name == EXAMPLE.name
+    assert (
+        res.input.samples == doc["input"]["samples"]
+        and res.input.kind == "cartesian"
+        and res.input.name == EXAMPLE.name
+    )
     assert res.metrics.after == doc["metrics"]["after"] and res.metrics.change == doc["metrics"]["change"]
-    assert res.smoothing.source == doc["smoothing"]["source"] == "lambda" and res.smoothing.mu == doc["smoothing"]["mu_s4"]
+    assert (
+        res.smoothing.source == doc["smoothing"]["source"] == "lambda" and res.smoothing.mu == doc["smoothing"]["mu_s4"]
+    )
     assert {**res.timings.stages, "total": res.timings.total} == doc["timing_s"] and "export" in res.timings.stages
     assert res.outputs == (out / "trajectory.json", out / "manifest.json") and res.orientation is None
     assert res.position.problem == "position"
@@ -267,8 +324,12 @@ def test_mapper_gets_the_pose_clock_as_an_argument(tmp_path: Path) -> None:
         register(Timed())
         register(Plain())
 
-    h = plugins.load(environ={}, modules=[types.SimpleNamespace(__name__="clock-mappers",
-                                                                 register_stiffness_mappers=register_stiffness_mappers)])
+    h = plugins.load(
+        environ={},
+        modules=[
+            types.SimpleNamespace(__name__="clock-mappers", register_stiffness_mappers=register_stiffness_mappers)
+        ],
+    )
     assert h.registry.mapper_takes_times["timed"] and not h.registry.mapper_takes_times["plain"]
     assert h.registry.mapper_takes_times["linear"]
     ac = {"antichatter": {"mode": "rate", "loosen_per_s": 0.005}}

@@ -13,8 +13,7 @@ import pytest
 
 from emgpost import hookimpl, hookspecs
 from emgpost.app import cli
-from emgpost.run import pipeline
-from emgpost.run import plugins
+from emgpost.run import pipeline, plugins
 from emgpost.types import SolverCapabilities
 
 from .conftest import EXAMPLE
@@ -24,7 +23,7 @@ FIRST_PARTY = {"csv", "mappers", "constraints", "clarabel", "piqp", "proxsuite",
 
 def test_first_party_plugins_load_through_entry_points(host: plugins.Host) -> None:
     infos = host.registry.plugins
-    assert FIRST_PARTY <= set(infos)
+    assert set(infos) >= FIRST_PARTY
     for name in FIRST_PARTY:
         assert infos[name].status == "loaded" and not infos[name].errors
         assert infos[name].distribution == "emgpost" and infos[name].version
@@ -100,11 +99,13 @@ def test_broken_plugins_are_reported_and_the_rest_work(fake_entry_points: object
     assert "register_exporters raised RuntimeError: boom" in p["raises"].errors[0]
     assert {f.name for f in host.registry.failures()} == {"missing", "invalid", "duplicate", "typo", "raises"}
     assert "nosolve" not in host.registry.solvers
-    assert FIRST_PARTY <= {n for n, i in p.items() if i.status == "loaded"}
+    assert {n for n, i in p.items() if i.status == "loaded"} >= FIRST_PARTY
     assert host.registry.origin[("constraint", "box")] == "constraints"
 
 
-def test_broken_plugin_does_not_stop_the_cli(fake_entry_points: object, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+def test_broken_plugin_does_not_stop_the_cli(
+    fake_entry_points: object, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
     monkeypatch.setattr(cli, "_HOST", None)
     assert cli.main(["plugins", "--json"]) == 0
     listed = {p["name"]: p for p in json.loads(capsys.readouterr().out)}
@@ -168,7 +169,9 @@ def test_every_hook_is_documented_and_tested() -> None:
         if not hasattr(fn, "emgpost_spec"):
             continue
         assert fn.__doc__ and len(fn.__doc__) > 40, name
-        tested = f"def test_hook_{name}" in source or (name in plugins.REGISTRATION_HOOKS and "def test_hook_registration" in source)
+        tested = f"def test_hook_{name}" in source or (
+            name in plugins.REGISTRATION_HOOKS and "def test_hook_registration" in source
+        )
         assert tested, f"hook {name} has no test_hook_{name}"
 
 
@@ -200,7 +203,11 @@ def test_hook_select_solver(host: plugins.Host, tmp_path: Path) -> None:
 
     host.pm.register(Policy(), name="test-policy")
     try:
-        res = pipeline.run(pipeline.Job(input=EXAMPLE, out=tmp_path / "o", options=pipeline.JobOptions(constraints="box")), host, progress=lambda _m: None)
+        res = pipeline.run(
+            pipeline.Job(input=EXAMPLE, out=tmp_path / "o", options=pipeline.JobOptions(constraints="box")),
+            host,
+            progress=lambda _m: None,
+        )
         assert res.manifest["solver"]["name"] == "proxsuite"
     finally:
         host.pm.unregister(name="test-policy")
@@ -221,7 +228,11 @@ def test_hook_select_reader(host: plugins.Host, tmp_path: Path) -> None:
     renamed.write_bytes(EXAMPLE.read_bytes())
     host.pm.register(Policy(), name="test-reader-policy")
     try:
-        res = pipeline.run(pipeline.Job(input=renamed, out=tmp_path / "o", options=pipeline.JobOptions(constraints="box")), host, progress=lambda _m: None)
+        res = pipeline.run(
+            pipeline.Job(input=renamed, out=tmp_path / "o", options=pipeline.JobOptions(constraints="box")),
+            host,
+            progress=lambda _m: None,
+        )
     finally:
         host.pm.unregister(name="test-reader-policy")
     assert seen == [renamed] and res.manifest["input"]["reader"] == "csv"
@@ -252,7 +263,11 @@ def test_hook_job_finished(host: plugins.Host, tmp_path: Path) -> None:
     rec = _Recorder()
     host.pm.register(rec, name="test-recorder")
     try:
-        pipeline.run(pipeline.Job(input=EXAMPLE, out=tmp_path / "o", options=pipeline.JobOptions(constraints="box")), host, progress=lambda _m: None)
+        pipeline.run(
+            pipeline.Job(input=EXAMPLE, out=tmp_path / "o", options=pipeline.JobOptions(constraints="box")),
+            host,
+            progress=lambda _m: None,
+        )
     finally:
         host.pm.unregister(name="test-recorder")
     assert rec.events[0] == ("started", EXAMPLE) and rec.events[1][0] == "finished" and rec.events[1][1] >= 3
@@ -263,7 +278,11 @@ def test_hook_job_failed(host: plugins.Host, tmp_path: Path) -> None:
     host.pm.register(rec, name="test-recorder")
     try:
         with pytest.raises(Exception, match="--rho-min"):
-            pipeline.run(pipeline.Job(input=EXAMPLE, out=tmp_path / "o", options=pipeline.JobOptions(rho_min=0.05)), host, progress=lambda _m: None)
+            pipeline.run(
+                pipeline.Job(input=EXAMPLE, out=tmp_path / "o", options=pipeline.JobOptions(rho_min=0.05)),
+                host,
+                progress=lambda _m: None,
+            )
     finally:
         host.pm.unregister(name="test-recorder")
     assert [e[0] for e in rec.events] == ["started", "failed"] and rec.events[1][1] == "UsageError"

@@ -21,19 +21,22 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from emgpost.run import pipeline
-from emgpost.run import plugins
 from emgpost.errors import ExportError
+from emgpost.run import pipeline, plugins
 from emgpost.testing.synth import experiment1_demo, write_csv
 
 from .conftest import EXAMPLE
-from .test_pipeline import SCHEMA
 from .test_exporters_robots import blended_path, check_path, densify, parse_krl, parse_rapid, parse_urscript
+from .test_pipeline import SCHEMA
 
 HOST = plugins.load()
 PROGRAMS = sorted(n for n, e in HOST.registry.exporters.items() if getattr(e.capabilities, "controller_path", False))
-VARIANTS = [("krl", {"motion": "spl"}), ("krl", {"motion": "lin"}), ("krl", {"motion": "lin", "approximation": "none"}),
-            *[(n, {}) for n in PROGRAMS if n != "krl"]]
+VARIANTS = [
+    ("krl", {"motion": "spl"}),
+    ("krl", {"motion": "lin"}),
+    ("krl", {"motion": "lin", "approximation": "none"}),
+    *[(n, {}) for n in PROGRAMS if n != "krl"],
+]
 
 
 def test_every_program_exporter_is_covered() -> None:
@@ -55,7 +58,11 @@ def joint_bag(tmp: Path) -> Path:
     from rosbags.typesys import Stores, get_typestore
 
     ts = get_typestore(Stores.ROS2_HUMBLE)
-    JointState, Header, Time = ts.types["sensor_msgs/msg/JointState"], ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
+    JointState, Header, Time = (
+        ts.types["sensor_msgs/msg/JointState"],
+        ts.types["std_msgs/msg/Header"],
+        ts.types["builtin_interfaces/msg/Time"],
+    )
     path = tmp / "arm_bag"
     t = np.arange(800) / 100.0
     q = np.column_stack([0.4 * np.sin(2 * np.pi * t / 8.0 + k) + 0.05 * k for k in range(6)])
@@ -66,8 +73,13 @@ def joint_bag(tmp: Path) -> Path:
         c = w.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=ts)
         for ti, qi in zip(t, q, strict=True):
             ns = 1_700_000_000_000_000_000 + int(round(ti * 1e9))
-            msg = JointState(header=Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=""), name=names,
-                             position=qi.astype(np.float64), velocity=np.zeros(0), effort=np.zeros(0))
+            msg = JointState(
+                header=Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=""),
+                name=names,
+                position=qi.astype(np.float64),
+                velocity=np.zeros(0),
+                effort=np.zeros(0),
+            )
             w.write(c, ns, ts.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
     return path
 
@@ -97,8 +109,11 @@ def rebuild(exporter: str, options: dict, out: Path) -> np.ndarray:
             for block in prog["blocks"]:
                 bp = np.array([pts[n] for n in (start, *block)])
                 chord = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(bp, axis=0), axis=1))])
-                curves.append(CubicSpline(chord, bp, bc_type="natural")(np.linspace(0, chord[-1], 60 * len(bp)))
-                              if len(bp) > 2 else bp)
+                curves.append(
+                    CubicSpline(chord, bp, bc_type="natural")(np.linspace(0, chord[-1], 60 * len(bp)))
+                    if len(bp) > 2
+                    else bp
+                )
                 start = block[-1]
             return densify(np.concatenate(curves), 2e-4)
         xyz = np.array([pts[m[1]] for m in prog["motions"]])
@@ -110,7 +125,9 @@ def rebuild(exporter: str, options: dict, out: Path) -> np.ndarray:
         r = np.array([0.0] + [prog["zones"][m[3]] for m in prog["motions"][1:]]) / 1e3
         return blended_path(xyz, r, "parabolic")
     if exporter == "urscript":
-        calls = parse_urscript(next(p for p in out.glob("*.script") if not p.name.endswith("_servoj.script")).read_text())["calls"]
+        calls = parse_urscript(
+            next(p for p in out.glob("*.script") if not p.name.endswith("_servoj.script")).read_text()
+        )["calls"]
         poses = np.array([calls[0][1][0][1][0][1]] + [c[1][0][1] for c in calls[1:] if c[0] == "movep"])
         r = np.array([0.0] + [c[2]["r"] for c in calls[1:] if c[0] == "movep"])
         return blended_path(poses[:, :3], r, "circular")
@@ -121,14 +138,21 @@ def rebuild(exporter: str, options: dict, out: Path) -> np.ndarray:
         return densify(np.array(ik if ik else joints, dtype=float), 2e-4)
     if exporter == "fanuc-ls":
         text = next(out.glob("*.LS")).read_text()
-        xyz = np.array(re.findall(r"X =\s*(-?[\d.]+)\s+mm,\s*Y =\s*(-?[\d.]+)\s+mm,\s*Z =\s*(-?[\d.]+)\s+mm", text), float) / 1e3
+        xyz = (
+            np.array(
+                re.findall(r"X =\s*(-?[\d.]+)\s+mm,\s*Y =\s*(-?[\d.]+)\s+mm,\s*Z =\s*(-?[\d.]+)\s+mm", text), float
+            )
+            / 1e3
+        )
         terms = re.findall(r":\s+[JL] P\[\d+\] \S+ (FINE|CR([\d.]+)) ;", text)
         return blended_path(xyz, np.array([0.0 if t == "FINE" else float(v) / 1e3 for t, v in terms]), "parabolic")
     raise AssertionError(f"no parser for {exporter}")
 
 
 @pytest.mark.parametrize("case", ["bundled", "tight", "joint"])
-@pytest.mark.parametrize("program,popts", VARIANTS, ids=[f"{n}-{'-'.join(map(str, o.values())) or 'default'}" for n, o in VARIANTS])
+@pytest.mark.parametrize(
+    "program,popts", VARIANTS, ids=[f"{n}-{'-'.join(map(str, o.values())) or 'default'}" for n, o in VARIANTS]
+)
 def test_written_program_keeps_every_demonstrated_sample(case: str, program: str, popts: dict, tmp_path: Path) -> None:
     exporter, options = program, popts
     kinds = HOST.registry.get("exporter", exporter).capabilities.kinds
@@ -168,7 +192,9 @@ def test_without_a_share_the_certificate_still_decides(tmp_path: Path) -> None:
     """β = 0: the programs get only the spline's own slack; the written file is still checked, and kept only if it holds."""
     opts = pipeline.JobOptions(exporters=("rapid", "urscript"), program_share=0.0, constraints="ball")
     try:
-        res = pipeline.run(pipeline.Job(input=EXAMPLE, out=tmp_path / "o", options=opts), HOST, progress=lambda _m: None)
+        res = pipeline.run(
+            pipeline.Job(input=EXAMPLE, out=tmp_path / "o", options=opts), HOST, progress=lambda _m: None
+        )
     except ExportError as exc:  # a clear refusal, nothing left behind
         assert "leaves the demonstration's tolerance" in str(exc) and not (tmp_path / "o").exists()
         return
@@ -188,7 +214,10 @@ def test_a_violating_program_is_refused_and_leaves_nothing(tmp_path: Path, monke
 
     monkeypatch.setattr(rapid, "robtarget", shifted)
     opts = pipeline.JobOptions(exporters=("rapid",))
-    with pytest.raises(ExportError, match=r"rapid: the program as written leaves the demonstration's tolerance .* outside its tolerance"):
+    with pytest.raises(
+        ExportError,
+        match=r"rapid: the program as written leaves the demonstration's tolerance .* outside its tolerance",
+    ):
         pipeline.run(pipeline.Job(input=EXAMPLE, out=tmp_path / "o", options=opts), HOST, progress=lambda _m: None)
     assert not (tmp_path / "o").exists()
 
@@ -197,14 +226,40 @@ def test_a_violating_program_is_refused_and_leaves_nothing(tmp_path: Path, monke
 def test_a_point_budget_too_small_is_refused(program: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from emgpost.app import cli
 
-    code = cli.main(["run", str(EXAMPLE), "-o", str(tmp_path / "o"), "-q", "-e", program, "--export-option", f"{program}.max_points=4"])
+    code = cli.main(
+        [
+            "run",
+            str(EXAMPLE),
+            "-o",
+            str(tmp_path / "o"),
+            "-q",
+            "-e",
+            program,
+            "--export-option",
+            f"{program}.max_points=4",
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 2 and "Traceback" not in err and not (tmp_path / "o").exists()
     m = re.search(r"needs (\d+) points, more than the budget max_points = 4", err)
     assert m and int(m.group(1)) > 4 and "raise max_points" in err
     # the budget it asked for is enough
-    assert cli.main(["run", str(EXAMPLE), "-o", str(tmp_path / "p"), "-q", "-e", program,
-                     "--export-option", f"{program}.max_points={m.group(1)}"]) == 0
+    assert (
+        cli.main(
+            [
+                "run",
+                str(EXAMPLE),
+                "-o",
+                str(tmp_path / "p"),
+                "-q",
+                "-e",
+                program,
+                "--export-option",
+                f"{program}.max_points={m.group(1)}",
+            ]
+        )
+        == 0
+    )
 
 
 def test_program_header_states_the_tolerance_meaning(tmp_path: Path) -> None:
@@ -212,7 +267,10 @@ def test_program_header_states_the_tolerance_meaning(tmp_path: Path) -> None:
     head = [ln for ln in next((tmp_path / "out").glob("*.mod")).read_text().splitlines() if ln.strip().startswith("!")]
     text = "\n".join(head)
     assert "straight-line deviation <= sqrt(eps^2+delta^2) = 1.414 rho" in text  # the default cylinder's bound
-    assert f"largest straight-line deviation allowed {res.manifest['tolerance']['straight_line_bound_max_m'] * 1e3:.3f} mm" in text
+    assert (
+        f"largest straight-line deviation allowed {res.manifest['tolerance']['straight_line_bound_max_m'] * 1e3:.3f} mm"
+        in text
+    )
     assert "program share: the fit kept 90 % of each tolerance" in text
     assert all(" " <= ch <= "~" for ch in text.replace("\n", ""))  # printable ASCII only
 

@@ -66,7 +66,9 @@ def test_line_is_redrawn_with_an_eta_on_a_terminal_and_cleared() -> None:
     rc, out, term = through_pty([sys.executable, "-c", DRIVER])
     assert rc == 0 and out == b"done\n", term
     text = term.decode()
-    assert "\n" not in text.replace("\r\n", "\n").replace("emgpost: note: this one stays\n", ""), text  # one line, redrawn
+    assert "\n" not in text.replace("\r\n", "\n").replace("emgpost: note: this one stays\n", ""), (
+        text
+    )  # one line, redrawn
     frames = [f for f in text.replace("\r\n", "\n").split("\r") if f.strip()]
     with_eta = [f for f in frames if "position: searching N" in f and "ETA" in f]
     assert len(with_eta) >= 2 and any(" %" in f and "ETA 0 s" not in f for f in with_eta), frames

@@ -25,26 +25,33 @@ from typing import Any
 import numpy as np
 import pytest
 
-from emgpost.testing import bagfixtures as bf
+import emgpost_ros.columns as columns  # noqa: E402
+import emgpost_ros.mcap  # noqa: E402
+import emgpost_ros.recording as extract  # noqa: E402
+import emgpost_ros.rosbag  # noqa: E402
 from emgpost.contracts import Reader
 from emgpost.errors import InputError
+from emgpost.testing import bagfixtures as bf
 from emgpost.testing.synth import SyntheticDemo, experiment1_demo
 from emgpost.types import Demonstration, EmgStream
 
 from .conftest import SHARED
 
-import emgpost_ros.mcap  # noqa: E402
-import emgpost_ros.rosbag  # noqa: E402
-import emgpost_ros.columns as columns  # noqa: E402
-import emgpost_ros.recording as extract  # noqa: E402
-
 THIRD = SHARED / "fixtures" / "third_party"
 ROSBAGS = THIRD / "ros-bags"
 CONFORMANCE = THIRD / "mcap-conformance"
-needs_shared = pytest.mark.skipif(not (ROSBAGS.is_dir() and CONFORMANCE.is_dir()),
-                                  reason="../shared/fixtures/third_party is absent")
+needs_shared = pytest.mark.skipif(
+    not (ROSBAGS.is_dir() and CONFORMANCE.is_dir()), reason="../shared/fixtures/third_party is absent"
+)
 
-SUFFIX = {"ros1": ".bag", "ros2-sqlite3": "", "ros2-mcap": "", "mcap-json": ".mcap", "mcap-ros1": ".mcap", "mcap-protobuf": ".mcap"}
+SUFFIX = {
+    "ros1": ".bag",
+    "ros2-sqlite3": "",
+    "ros2-mcap": "",
+    "mcap-json": ".mcap",
+    "mcap-ros1": ".mcap",
+    "mcap-protobuf": ".mcap",
+}
 ROSBAG = emgpost_ros.rosbag.RosbagReader()
 MCAP = emgpost_ros.mcap.McapReader()
 
@@ -88,8 +95,9 @@ def assert_same_demo(d: Demonstration, demo: SyntheticDemo, emg: EmgStream | Non
 
 
 @pytest.mark.parametrize("fmt", bf.FORMATS)
-def test_every_format_reads_back_the_synthetic_demo(fmt: str, files: dict[str, Path], demo: SyntheticDemo,
-                                                    emg: EmgStream) -> None:
+def test_every_format_reads_back_the_synthetic_demo(
+    fmt: str, files: dict[str, Path], demo: SyntheticDemo, emg: EmgStream
+) -> None:
     path = files[fmt]
     chosen = [r for r in (MCAP, ROSBAG) if r.can_read(path)]
     assert chosen == [reader_for(fmt)], f"{fmt}: exactly one reader must claim {path.name}"
@@ -105,8 +113,9 @@ def test_every_format_reads_back_the_synthetic_demo(fmt: str, files: dict[str, P
 
 
 @pytest.mark.parametrize("fmt", ["ros1", "ros2-sqlite3", "ros2-mcap", "mcap-ros1", "mcap-json"])
-def test_fast_path_gives_the_arrays_per_message_decoding_gives(fmt: str, files: dict[str, Path],
-                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+def test_fast_path_gives_the_arrays_per_message_decoding_gives(
+    fmt: str, files: dict[str, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
     fast = reader_for(fmt).read(files[fmt], {})
     monkeypatch.setattr(columns, "FAST_PATH", False)
     slow = reader_for(fmt).read(files[fmt], {})
@@ -128,12 +137,16 @@ def _collected(path: Path, bulk: bool, monkeypatch: pytest.MonkeyPatch) -> dict[
             notes = list(source.notes)
     except InputError as exc:
         return str(exc)
-    return {"notes": notes, **{t: (ms.msgtype, ms.log_ns.tolist(), list(ms.raws), ms.wire, ms.typename) for t, ms in sets.items()}}
+    return {
+        "notes": notes,
+        **{t: (ms.msgtype, ms.log_ns.tolist(), list(ms.raws), ms.wire, ms.typename) for t, ms in sets.items()},
+    }
 
 
 @pytest.mark.parametrize("compression", [None, "zstd"])
-def test_bulk_mcap_read_gives_what_rosbags_iterator_gives(compression: str | None, tmp_path: Path, demo: SyntheticDemo,
-                                                          emg: EmgStream, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_bulk_mcap_read_gives_what_rosbags_iterator_gives(
+    compression: str | None, tmp_path: Path, demo: SyntheticDemo, emg: EmgStream, monkeypatch: pytest.MonkeyPatch
+) -> None:
     mvc = bf.synthetic_emg(demo, rate=500.0, channels=8, seed=12)
     path = bf.write_demo(demo, tmp_path / "b", "ros2-mcap", emg=emg, mvc=mvc, compression=compression)
     fast, slow = _collected(path, True, monkeypatch), _collected(path, False, monkeypatch)
@@ -145,10 +158,13 @@ def test_bulk_mcap_read_gives_what_rosbags_iterator_gives(compression: str | Non
         assert isinstance(source.collect([bf.POSE_TOPIC])[bf.POSE_TOPIC].raws, extract.PackedRaws)
 
 
-@pytest.mark.parametrize(("fmt", "compression"), [("ros1", "lz4"), ("ros1", "bz2"), ("ros2-mcap", "zstd"),
-                                                  ("mcap-json", "zstd"), ("mcap-ros1", "lz4")])
-def test_compressed_files_read_the_same(fmt: str, compression: str, tmp_path: Path, demo: SyntheticDemo,
-                                        emg: EmgStream) -> None:
+@pytest.mark.parametrize(
+    ("fmt", "compression"),
+    [("ros1", "lz4"), ("ros1", "bz2"), ("ros2-mcap", "zstd"), ("mcap-json", "zstd"), ("mcap-ros1", "lz4")],
+)
+def test_compressed_files_read_the_same(
+    fmt: str, compression: str, tmp_path: Path, demo: SyntheticDemo, emg: EmgStream
+) -> None:
     path = bf.write_demo(demo, tmp_path / f"c{SUFFIX[fmt]}", fmt, emg=emg, compression=compression)
     assert_same_demo(reader_for(fmt).read(path, {}), demo, emg)
 
@@ -170,11 +186,19 @@ def test_unstamped_sigma_and_batched_emg(fmt: str, tmp_path: Path, demo: Synthet
 def test_explicit_selection_log_time_and_constant_sigma(files: dict[str, Path], demo: SyntheticDemo) -> None:
     h = ROSBAG.read(files["ros1"], {"time_source": "header"})  # EMG (Float32MultiArray) has no stamp: log time
     assert h.meta["topics"]["emg"]["time_source"] == "log" and any("no header stamp" in n for n in h.meta["notes"])
-    with pytest.raises(InputError, match=r"topic /emg/raw \(std_msgs/msg/Float32MultiArray\) has no header stamp; "
-                                         r"use emg_time_source=log"):
+    with pytest.raises(
+        InputError,
+        match=r"topic /emg/raw \(std_msgs/msg/Float32MultiArray\) has no header stamp; "
+        r"use emg_time_source=log",
+    ):
         ROSBAG.read(files["ros1"], {"emg_time_source": "header"})
-    opts = {"pose_topic": bf.POSE_TOPIC, "sigma_topic": "none", "emg_topic": "none", "mvc_topic": "none",
-            "time_source": "log"}
+    opts = {
+        "pose_topic": bf.POSE_TOPIC,
+        "sigma_topic": "none",
+        "emg_topic": "none",
+        "mvc_topic": "none",
+        "time_source": "log",
+    }
     d = ROSBAG.read(files["ros2-sqlite3"], opts)
     assert d.sigma is None and d.emg is None and d.mvc is None
     assert d.meta["topics"]["pose"]["time_source"] == "log"
@@ -195,15 +219,26 @@ def test_sigma_on_its_own_clock_is_resampled_onto_the_pose(tmp_path: Path, demo:
     with Writer(path, version=9) as w:
         cp = w.add_connection("/pose", "geometry_msgs/msg/PoseStamped", typestore=ts)
         cs = w.add_connection("/stiffness", "std_msgs/msg/Float64", typestore=ts)
-        P, H, T = ts.types["geometry_msgs/msg/PoseStamped"], ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
-        Pose, Pt, Q = ts.types["geometry_msgs/msg/Pose"], ts.types["geometry_msgs/msg/Point"], ts.types["geometry_msgs/msg/Quaternion"]
-        events = [(int(ns), 0, i) for i, ns in enumerate(pose_ns)] + \
-                 [(bf.START_NS + int(round(t * 1e9)), 1, i) for i, t in enumerate(t_sig)]
+        P, H, T = (
+            ts.types["geometry_msgs/msg/PoseStamped"],
+            ts.types["std_msgs/msg/Header"],
+            ts.types["builtin_interfaces/msg/Time"],
+        )
+        Pose, Pt, Q = (
+            ts.types["geometry_msgs/msg/Pose"],
+            ts.types["geometry_msgs/msg/Point"],
+            ts.types["geometry_msgs/msg/Quaternion"],
+        )
+        events = [(int(ns), 0, i) for i, ns in enumerate(pose_ns)] + [
+            (bf.START_NS + int(round(t * 1e9)), 1, i) for i, t in enumerate(t_sig)
+        ]
         for ns, kind, i in sorted(events):
             if kind == 0:
                 p = demo.q[i]
-                msg = P(header=H(stamp=T(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="w"),
-                        pose=Pose(position=Pt(x=p[0], y=p[1], z=p[2]), orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0)))
+                msg = P(
+                    header=H(stamp=T(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="w"),
+                    pose=Pose(position=Pt(x=p[0], y=p[1], z=p[2]), orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0)),
+                )
                 w.write(cp, ns, ts.serialize_cdr(msg, "geometry_msgs/msg/PoseStamped"))
             else:
                 w.write(cs, ns, ts.serialize_cdr(ts.types["std_msgs/msg/Float64"](data=sig[i]), "std_msgs/msg/Float64"))
@@ -231,18 +266,30 @@ def test_joint_states_and_custom_emg_types(tmp_path: Path) -> None:
         cj = w.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=ts)
         cm = w.add_connection("/myo/emg", "ros_myo/msg/EmgArray", typestore=ts)
         ct = w.add_connection("/trigno/emg", "demo_emg_msgs/msg/EmgStamped", typestore=ts)
-        events = [(k * 10_000_000, 0, k) for k in range(n)] + [(k * 2_500_000 + 1, 1, k) for k in range(4 * n)] \
+        events = (
+            [(k * 10_000_000, 0, k) for k in range(n)]
+            + [(k * 2_500_000 + 1, 1, k) for k in range(4 * n)]
             + [(k * 10_000_000 + 2, 2, k) for k in range(n)]
+        )
         for ns, kind, k in sorted(events):
             t = bf.START_NS + ns
             hdr = H(seq=k, stamp=T(sec=t // 10**9, nanosec=t % 10**9), frame_id="")
             if kind == 0:
                 order = rng.permutation(3) if k else np.arange(3)  # the first message's order names the axes
-                msg = ts.types["sensor_msgs/msg/JointState"](header=hdr, name=[names[i] for i in order],
-                                                             position=q[k, order], velocity=np.zeros(0), effort=np.zeros(0))
+                msg = ts.types["sensor_msgs/msg/JointState"](
+                    header=hdr,
+                    name=[names[i] for i in order],
+                    position=q[k, order],
+                    velocity=np.zeros(0),
+                    effort=np.zeros(0),
+                )
                 w.write(cj, t, ts.serialize_ros1(msg, "sensor_msgs/msg/JointState"))
             elif kind == 1:
-                w.write(cm, t, ts.serialize_ros1(ts.types["ros_myo/msg/EmgArray"](data=myo[k], moving=0), "ros_myo/msg/EmgArray"))
+                w.write(
+                    cm,
+                    t,
+                    ts.serialize_ros1(ts.types["ros_myo/msg/EmgArray"](data=myo[k], moving=0), "ros_myo/msg/EmgArray"),
+                )
             else:
                 msg = ts.types["demo_emg_msgs/msg/EmgStamped"](header=hdr, emg=trig[k].reshape(-1))
                 w.write(ct, t, ts.serialize_ros1(msg, "demo_emg_msgs/msg/EmgStamped"))
@@ -331,37 +378,95 @@ def test_reader_protocol_and_clean_refusals(reader: Any, tmp_path: Path) -> None
 NO_POSE = r"no pose topic \(none of type"
 ROS_BAGS: dict[str, dict[str, Any]] = {
     "robot_calibration/robot_calibration/scripts/calibration_poses.bag": {
-        "total": 1, "undecodable": set(), "error": NO_POSE,
-        "also": ({"pose_topic": "calibration_joint_states", "pose_field": "joint_states"}, r"1 sample\(s\)")},
-    "rosbag.js/fixtures/example.bag": {"total": 8647, "undecodable": set(), "error": r"2 candidate pose topics: /turtle1/pose"},
+        "total": 1,
+        "undecodable": set(),
+        "error": NO_POSE,
+        "also": ({"pose_topic": "calibration_joint_states", "pose_field": "joint_states"}, r"1 sample\(s\)"),
+    },
+    "rosbag.js/fixtures/example.bag": {
+        "total": 8647,
+        "undecodable": set(),
+        "error": r"2 candidate pose topics: /turtle1/pose",
+    },
     "rosbag.js/fixtures/example-lz4.bag": {"total": 8647, "undecodable": set(), "error": r"2 candidate pose topics"},
     "rosbag.js/fixtures/example-bz2.bag": {"total": 8647, "undecodable": set(), "error": r"2 candidate pose topics"},
     "rosbag.js/fixtures/example-unsorted-chunks.bag": {"total": 3, "undecodable": set(), "error": NO_POSE},
     "rosbag.js/fixtures/no-messages.bag": {"total": 0, "undecodable": set(), "error": r"holds no messages"},
     "rosbag2/ros2bag/test/resources/empty_bag": {"total": 0, "undecodable": set(), "error": r"holds no messages"},
-    "rosbag2/ros2bag/test/resources/empty_bag/empty_bag_0.db3": {"total": 0, "undecodable": set(), "error": r"holds no messages"},
+    "rosbag2/ros2bag/test/resources/empty_bag/empty_bag_0.db3": {
+        "total": 0,
+        "undecodable": set(),
+        "error": r"holds no messages",
+    },
     # metadata.yaml QoS differs from the storage's: rosbags yields nothing; the reader reopens the storage files.
-    "rosbag2/rosbag2_py/test/resources/mcap/talker": {"total": 20, "undecodable": set(), "error": NO_POSE, "fallback": True},
+    "rosbag2/rosbag2_py/test/resources/mcap/talker": {
+        "total": 20,
+        "undecodable": set(),
+        "error": NO_POSE,
+        "fallback": True,
+    },
     "rosbag2/rosbag2_py/test/resources/mcap/talker/talker.mcap": {"total": 20, "undecodable": set(), "error": NO_POSE},
-    "rosbag2/rosbag2_py/test/resources/sqlite3/talker": {"total": 20, "undecodable": {"/rosout"}, "error": NO_POSE, "fallback": True},
-    "rosbag2/rosbag2_py/test/resources/sqlite3/talker/talker.db3": {"total": 20, "undecodable": {"/rosout"}, "error": NO_POSE},
+    "rosbag2/rosbag2_py/test/resources/sqlite3/talker": {
+        "total": 20,
+        "undecodable": {"/rosout"},
+        "error": NO_POSE,
+        "fallback": True,
+    },
+    "rosbag2/rosbag2_py/test/resources/sqlite3/talker/talker.db3": {
+        "total": 20,
+        "undecodable": {"/rosout"},
+        "error": NO_POSE,
+    },
     "rosbag2/rosbag2_py/test/resources/mcap/wbag": {"total": 6074, "undecodable": set(), "error": NO_POSE},
     "rosbag2/rosbag2_py/test/resources/sqlite3/wbag": {"total": 6074, "undecodable": set(), "error": NO_POSE},
-    **{f"rosbag2/rosbag2_py/test/resources/{s}/wbag/wbag_{i}.{e}": {"total": None, "undecodable": set(), "error": NO_POSE}
-       for s, e in (("mcap", "mcap"), ("sqlite3", "db3")) for i in range(5)},
+    **{
+        f"rosbag2/rosbag2_py/test/resources/{s}/wbag/wbag_{i}.{e}": {
+            "total": None,
+            "undecodable": set(),
+            "error": NO_POSE,
+        }
+        for s, e in (("mcap", "mcap"), ("sqlite3", "db3"))
+        for i in range(5)
+    },
     "rosbag2/rosbag2_tests/resources/mcap/cdr_test": {"total": 7, "undecodable": set(), "error": NO_POSE},
-    "rosbag2/rosbag2_tests/resources/mcap/cdr_test/cdr_test_0.mcap": {"total": 7, "undecodable": set(), "error": NO_POSE},
+    "rosbag2/rosbag2_tests/resources/mcap/cdr_test/cdr_test_0.mcap": {
+        "total": 7,
+        "undecodable": set(),
+        "error": NO_POSE,
+    },
     "rosbag2/rosbag2_tests/resources/sqlite3/cdr_test": {"total": 7, "undecodable": set(), "error": NO_POSE},
-    "rosbag2/rosbag2_tests/resources/sqlite3/cdr_test/cdr_test_0.db3": {"total": 7, "undecodable": set(), "error": NO_POSE},
-    **{f"rosbag2/rosbag2_tests/resources/{s}/bag_with_topics_and_service_events{f}": {
-        "total": 10, "undecodable": {"/test_service1/_service_event", "/test_service2/_service_event"}, "error": NO_POSE,
-        "also": ({"pose_topic": "/test_service1/_service_event"},
-                 r"cannot parse the definition|has no definition in the file")}
-       for s, f in (("mcap", ""), ("mcap", "/bag_with_topics_and_service_events.mcap"), ("sqlite3", ""),
-                    ("sqlite3", "/bag_with_topics_and_service_events.db3"))},
-    "rosbag2/rosbag2_transport/test/resources/mcap/test_bag_for_seek": {"total": 5, "undecodable": set(), "error": NO_POSE},
+    "rosbag2/rosbag2_tests/resources/sqlite3/cdr_test/cdr_test_0.db3": {
+        "total": 7,
+        "undecodable": set(),
+        "error": NO_POSE,
+    },
+    **{
+        f"rosbag2/rosbag2_tests/resources/{s}/bag_with_topics_and_service_events{f}": {
+            "total": 10,
+            "undecodable": {"/test_service1/_service_event", "/test_service2/_service_event"},
+            "error": NO_POSE,
+            "also": (
+                {"pose_topic": "/test_service1/_service_event"},
+                r"cannot parse the definition|has no definition in the file",
+            ),
+        }
+        for s, f in (
+            ("mcap", ""),
+            ("mcap", "/bag_with_topics_and_service_events.mcap"),
+            ("sqlite3", ""),
+            ("sqlite3", "/bag_with_topics_and_service_events.db3"),
+        )
+    },
+    "rosbag2/rosbag2_transport/test/resources/mcap/test_bag_for_seek": {
+        "total": 5,
+        "undecodable": set(),
+        "error": NO_POSE,
+    },
     "rosbag2/rosbag2_transport/test/resources/mcap/test_bag_for_seek/test_bag_for_seek_0.mcap": {
-        "total": 5, "undecodable": set(), "error": NO_POSE},
+        "total": 5,
+        "undecodable": set(),
+        "error": NO_POSE,
+    },
     "rosbag2/rosbag2_cpp/test/rosbag2_cpp/bags/only_topics.mcap": {"total": 7, "undecodable": set(), "error": NO_POSE},
 }
 
@@ -446,12 +551,24 @@ def _expected_records(path: Path) -> dict[str, Any]:
 
     msgs = [fields(r) for r in recs if r["type"] == "Message"]
     return {
-        "messages": sorted((int(m["log_time"]), int(m["channel_id"]), int(m["sequence"]), int(m["publish_time"]),
-                            bytes(int(b) for b in m["data"])) for m in msgs),
-        "channels": {int(f["id"]): (f["topic"], f["message_encoding"], int(f["schema_id"]), f["metadata"])
-                     for f in map(fields, (r for r in recs if r["type"] == "Channel"))},
-        "schemas": {int(f["id"]): (f["name"], f["encoding"], bytes(int(b) for b in f["data"]))
-                    for f in map(fields, (r for r in recs if r["type"] == "Schema"))},
+        "messages": sorted(
+            (
+                int(m["log_time"]),
+                int(m["channel_id"]),
+                int(m["sequence"]),
+                int(m["publish_time"]),
+                bytes(int(b) for b in m["data"]),
+            )
+            for m in msgs
+        ),
+        "channels": {
+            int(f["id"]): (f["topic"], f["message_encoding"], int(f["schema_id"]), f["metadata"])
+            for f in map(fields, (r for r in recs if r["type"] == "Channel"))
+        },
+        "schemas": {
+            int(f["id"]): (f["name"], f["encoding"], bytes(int(b) for b in f["data"]))
+            for f in map(fields, (r for r in recs if r["type"] == "Schema"))
+        },
         "attachments": sum(r["type"] == "Attachment" for r in recs),
         "metadata": sum(r["type"] == "Metadata" for r in recs),
     }
@@ -465,23 +582,31 @@ def test_every_conformance_file_is_accounted_for() -> None:
     assert files == jsons | mcaps
     assert {f[:-5] for f in jsons} == {f[:-5] for f in mcaps if f.startswith("conformance/")}
     assert {f for f in mcaps if not f.startswith("conformance/")} == {
-        "rust-crate-testdata/compressed.mcap", "rust-crate-testdata/chunk_not_closed.mcap"}
+        "rust-crate-testdata/compressed.mcap",
+        "rust-crate-testdata/chunk_not_closed.mcap",
+    }
 
 
 @needs_shared
-@pytest.mark.parametrize("path", [p for p in _conformance_files() if p.with_suffix(".json").exists()],
-                         ids=lambda p: p.stem)
+@pytest.mark.parametrize(
+    "path", [p for p in _conformance_files() if p.with_suffix(".json").exists()], ids=lambda p: p.stem
+)
 def test_conformance_records(path: Path) -> None:
     want = _expected_records(path)
     assert MCAP.can_read(path) and not ROSBAG.can_read(path)
     got = emgpost_ros.mcap.scan(path)
-    assert sorted((m.log_time, m.channel_id, m.sequence, m.publish_time, bytes(m.data)) for m in got.messages) \
+    assert (
+        sorted((m.log_time, m.channel_id, m.sequence, m.publish_time, bytes(m.data)) for m in got.messages)
         == want["messages"]
+    )
     if got.method == "indexed":  # an indexed reader's order: by log time
         assert [m.log_time for m in got.messages] == sorted(m.log_time for m in got.messages)
     used = {m[1] for m in want["messages"]}
-    assert {cid: (c.topic, c.message_encoding, c.schema_id, dict(c.metadata)) for cid, c in got.channels.items()
-            if cid in used} == {k: v for k, v in want["channels"].items() if k in used}
+    assert {
+        cid: (c.topic, c.message_encoding, c.schema_id, dict(c.metadata))
+        for cid, c in got.channels.items()
+        if cid in used
+    } == {k: v for k, v in want["channels"].items() if k in used}
     assert {sid: (s.name, s.encoding, bytes(s.data)) for sid, s in got.schemas.items()} == want["schemas"]
     if got.method == "stream":
         assert (got.attachments, got.metadata) == (want["attachments"], want["metadata"])
@@ -544,7 +669,9 @@ def _pose_bag(path: Path, topics: dict[str, np.ndarray], extra: dict[str, str] |
                     header=ts.types["std_msgs/msg/Header"](stamp=T(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="b"),
                     pose=ts.types["geometry_msgs/msg/Pose"](
                         position=ts.types["geometry_msgs/msg/Point"](x=0.1 * k, y=0.0, z=0.0),
-                        orientation=ts.types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)))
+                        orientation=ts.types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+                    ),
+                )
                 w.write(c, bf.START_NS + k * 10_000_000, ts.serialize_cdr(msg, "geometry_msgs/msg/PoseStamped"))
         for topic, typ in (extra or {}).items():
             c = w.add_connection(topic, typ, typestore=ts)
@@ -555,29 +682,45 @@ def _pose_bag(path: Path, topics: dict[str, np.ndarray], extra: dict[str, str] |
 
 def test_missing_and_ambiguous_topics_list_what_exists(tmp_path: Path) -> None:
     nopose = _pose_bag(tmp_path / "nopose", {}, {"/grip/force": "std_msgs/msg/Float32"})
-    with pytest.raises(InputError, match=r"nopose: no pose topic .*topics in the file: /grip/force \(std_msgs/msg/Float32, "
-                                         r"3 msgs\); set the reader option pose_topic=TOPIC"):
+    with pytest.raises(
+        InputError,
+        match=r"nopose: no pose topic .*topics in the file: /grip/force \(std_msgs/msg/Float32, "
+        r"3 msgs\); set the reader option pose_topic=TOPIC",
+    ):
         ROSBAG.read(nopose, {})
     two = _pose_bag(tmp_path / "two", {"/a/pose": np.arange(5) * 0.1, "/b/pose": np.arange(5) * 0.1})
-    with pytest.raises(InputError, match=r"two: 2 candidate pose topics: /a/pose \(geometry_msgs/msg/PoseStamped, 5 msgs\), "
-                                         r"/b/pose .*--reader-option pose_topic=/a/pose"):
+    with pytest.raises(
+        InputError,
+        match=r"two: 2 candidate pose topics: /a/pose \(geometry_msgs/msg/PoseStamped, 5 msgs\), "
+        r"/b/pose .*--reader-option pose_topic=/a/pose",
+    ):
         ROSBAG.read(two, {})
     assert ROSBAG.read(two, {"pose_topic": "/b/pose"}).n == 5
     with pytest.raises(InputError, match=r"pose_topic='/c/pose': no such topic; topics in the file: /a/pose"):
         ROSBAG.read(two, {"pose_topic": "/c/pose"})
     with pytest.raises(InputError, match=r"topic /grip/force has type std_msgs/msg/Float32, which is not a pose type"):
         ROSBAG.read(nopose, {"pose_topic": "/grip/force"})
-    sig2 = _pose_bag(tmp_path / "sig2", {"/p": np.arange(5) * 0.1},
-                     {"/sigma/left": "std_msgs/msg/Float32", "/sigma/right": "std_msgs/msg/Float32"})
-    with pytest.raises(InputError, match=r"2 candidate topics for sigma: /sigma/left .*sigma_topic=TOPIC \(or sigma_topic=none\)"):
+    sig2 = _pose_bag(
+        tmp_path / "sig2",
+        {"/p": np.arange(5) * 0.1},
+        {"/sigma/left": "std_msgs/msg/Float32", "/sigma/right": "std_msgs/msg/Float32"},
+    )
+    with pytest.raises(
+        InputError, match=r"2 candidate topics for sigma: /sigma/left .*sigma_topic=TOPIC \(or sigma_topic=none\)"
+    ):
         ROSBAG.read(sig2, {})
 
 
-@pytest.mark.parametrize(("stamps", "what"), [([0.0, 0.1, 0.1, 0.3, 0.4], "duplicated"), ([0.0, 0.2, 0.1, 0.3, 0.4], "decreasing")])
+@pytest.mark.parametrize(
+    ("stamps", "what"), [([0.0, 0.1, 0.1, 0.3, 0.4], "duplicated"), ([0.0, 0.2, 0.1, 0.3, 0.4], "decreasing")]
+)
 def test_non_monotonic_stamps_name_topic_and_time(tmp_path: Path, stamps: list[float], what: str) -> None:
     path = _pose_bag(tmp_path / "bad", {"/robot/pose": np.array(stamps)})
-    with pytest.raises(InputError, match=rf"bad: topic /robot/pose: {what} header timestamp at message 3: "
-                                         rf"t = 0\.1\d+ s after t = 0\.[12]\d+ s.*time_source=log"):
+    with pytest.raises(
+        InputError,
+        match=rf"bad: topic /robot/pose: {what} header timestamp at message 3: "
+        rf"t = 0\.1\d+ s after t = 0\.[12]\d+ s.*time_source=log",
+    ):
         ROSBAG.read(path, {})
     assert ROSBAG.read(path, {"time_source": "log"}).n == 5  # the recorder's clock is fine
 
@@ -650,14 +793,17 @@ def test_type_without_definition(tmp_path: Path, demo: SyntheticDemo) -> None:
         MCAP.read(path, {"pose_topic": "/tool"})
 
 
-@pytest.mark.parametrize(("opts", "pattern"), [
-    ({"pose_topc": "/x"}, r"unknown reader option\(s\) pose_topc; valid: constant_sigma, emg_channels"),
-    ({"constant_sigma": 1.5}, r"constant_sigma=1\.5 must be in \[0\.0, 1\.0\]"),
-    ({"constant_sigma": "high"}, r"constant_sigma='high' is not a number"),
-    ({"time_source": "gps"}, r"time_source='gps'; valid: header, log"),
-    ({"emg_channels": 3}, r"/emg/raw: 8 values per message is not a multiple of emg_channels=3"),
-    ({"emg_field": "nope"}, r"topic /emg/raw \(std_msgs/msg/Float32MultiArray\): message 1 has no field 'nope'"),
-])
+@pytest.mark.parametrize(
+    ("opts", "pattern"),
+    [
+        ({"pose_topc": "/x"}, r"unknown reader option\(s\) pose_topc; valid: constant_sigma, emg_channels"),
+        ({"constant_sigma": 1.5}, r"constant_sigma=1\.5 must be in \[0\.0, 1\.0\]"),
+        ({"constant_sigma": "high"}, r"constant_sigma='high' is not a number"),
+        ({"time_source": "gps"}, r"time_source='gps'; valid: header, log"),
+        ({"emg_channels": 3}, r"/emg/raw: 8 values per message is not a multiple of emg_channels=3"),
+        ({"emg_field": "nope"}, r"topic /emg/raw \(std_msgs/msg/Float32MultiArray\): message 1 has no field 'nope'"),
+    ],
+)
 def test_bad_options_name_the_option(opts: dict[str, Any], pattern: str, files: dict[str, Path]) -> None:
     with pytest.raises(InputError, match=pattern):
         ROSBAG.read(files["ros2-mcap"], opts)
@@ -665,7 +811,7 @@ def test_bad_options_name_the_option(opts: dict[str, Any], pattern: str, files: 
 
 # --------------------------------------------------------------------------- fuzzing
 
-FUZZ_WORKER = textwrap.dedent(r'''
+FUZZ_WORKER = textwrap.dedent(r"""
     import json, resource, shutil, signal, sys, tempfile, traceback
     from pathlib import Path
     import numpy as np
@@ -731,35 +877,62 @@ FUZZ_WORKER = textwrap.dedent(r'''
         message = ""
         shutil.rmtree(dst, ignore_errors=True) if dst.is_dir() else dst.unlink(missing_ok=True)
     shutil.rmtree(work, ignore_errors=True)
-''')
+""")
 
 
 def test_fuzzed_files_give_a_demonstration_or_an_input_error(tmp_path: Path, demo: SyntheticDemo) -> None:
     small = experiment1_demo(duration=1.5, rate=40.0, seed=5)
     semg = bf.synthetic_emg(small, rate=200.0, channels=4, seed=5)
     bases: list[tuple[Path, str, str, dict[str, Any]]] = []  # path, member of a directory, reader, options
-    for fmt, comp in (("ros1", None), ("ros1", "lz4"), ("ros2-sqlite3", None), ("ros2-mcap", None),
-                      ("mcap-json", None), ("mcap-ros1", "zstd"), ("mcap-protobuf", "lz4")):
+    for fmt, comp in (
+        ("ros1", None),
+        ("ros1", "lz4"),
+        ("ros2-sqlite3", None),
+        ("ros2-mcap", None),
+        ("mcap-json", None),
+        ("mcap-ros1", "zstd"),
+        ("mcap-protobuf", "lz4"),
+    ):
         p = bf.write_demo(small, tmp_path / f"f-{fmt}-{comp}{SUFFIX[fmt]}", fmt, emg=semg, compression=comp)
         member = next(x.name for x in p.iterdir() if x.suffix in (".db3", ".mcap")) if p.is_dir() else ""
         bases.append((p, member, "mcap" if fmt.startswith("mcap") else "rosbag", {}))
     if ROSBAGS.is_dir():
         bases += [
             (ROSBAGS / "rosbag.js/fixtures/example-unsorted-chunks.bag", "", "rosbag", {"pose_topic": "foo"}),
-            (ROSBAGS / "robot_calibration/robot_calibration/scripts/calibration_poses.bag", "", "rosbag",
-             {"pose_topic": "calibration_joint_states", "pose_field": "joint_states"}),
-            (ROSBAGS / "rosbag2/rosbag2_py/test/resources/mcap/talker", "talker.mcap", "rosbag", {"pose_topic": "/topic"}),
+            (
+                ROSBAGS / "robot_calibration/robot_calibration/scripts/calibration_poses.bag",
+                "",
+                "rosbag",
+                {"pose_topic": "calibration_joint_states", "pose_field": "joint_states"},
+            ),
+            (
+                ROSBAGS / "rosbag2/rosbag2_py/test/resources/mcap/talker",
+                "talker.mcap",
+                "rosbag",
+                {"pose_topic": "/topic"},
+            ),
             (ROSBAGS / "rosbag2/rosbag2_tests/resources/sqlite3/cdr_test/cdr_test_0.db3", "", "rosbag", {}),
             (CONFORMANCE / "conformance/TenMessages/TenMessages-ch-chx-mx-st-sum.mcap", "", "mcap", {}),
             (CONFORMANCE / "rust-crate-testdata/compressed.mcap", "", "mcap", {"constant_sigma": 0.5}),
         ]
     rng = np.random.default_rng(20261213)
     per_base = 200 // len(bases)
-    cases = [{"path": str(p), "member": m, "reader": r, "options": o, "kind": k, "seed": int(rng.integers(2**31)),
-              "limit": 10}
-             for p, m, r, o in bases for k in np.resize(["truncate", "flip", "ones", "zeros"], per_base)]
-    proc = subprocess.run([sys.executable, "-c", FUZZ_WORKER], input=json.dumps(cases), capture_output=True,
-                          text=True, timeout=120)
+    cases = [
+        {
+            "path": str(p),
+            "member": m,
+            "reader": r,
+            "options": o,
+            "kind": k,
+            "seed": int(rng.integers(2**31)),
+            "limit": 10,
+        }
+        for p, m, r, o in bases
+        for k in np.resize(["truncate", "flip", "ones", "zeros"], per_base)
+    ]
+    proc = subprocess.run(
+        [sys.executable, "-c", FUZZ_WORKER], input=json.dumps(cases), capture_output=True, text=True, timeout=120
+    )
     results = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
     assert len(results) == len(cases), f"worker died after {len(results)} of {len(cases)} cases:\n{proc.stderr[-3000:]}"
     bugs = [r for r in results if r["outcome"].startswith("bug")]

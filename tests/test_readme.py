@@ -42,7 +42,9 @@ def test_readme_has_both_commands_and_ci_runs_the_second() -> None:
 @pytest.mark.skipif(os.environ.get("EMGPOST_SKIP_README_INSTALL") == "1", reason="EMGPOST_SKIP_README_INSTALL=1")
 def test_readme_first_command_works_as_written(tmp_path: Path) -> None:
     copy = tmp_path / "emgpost"
-    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, capture_output=True, text=True, check=False)
+    files = subprocess.run(
+        ["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, capture_output=True, text=True, check=False
+    )
     names = files.stdout.split() if files.returncode == 0 and files.stdout else None
     if names is None:
         shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns(".venv", ".git", "out", "__pycache__", "*.egg-info"))

@@ -14,8 +14,8 @@ from xml.etree import ElementTree
 import pytest
 
 from emgpost.app import cli
-from emgpost.run import pipeline
 from emgpost.errors import UsageError
+from emgpost.run import pipeline
 from emgpost.run.plugins import Host
 from emgpost.testing.synth import experiment1_demo, write_csv
 
@@ -30,7 +30,9 @@ def job(host: Host, tmp_path_factory: pytest.TempPathFactory) -> tuple[pipeline.
     d = tmp_path_factory.mktemp("report")
     src = d / (HOSTILE.replace("/", "_") + ".csv")
     write_csv(experiment1_demo(duration=4.0, rate=50.0, seed=3), src)
-    opts = pipeline.JobOptions(exporters=("report", "spline-json", "krl"), export_options={"report": {"sensitivity": True}})
+    opts = pipeline.JobOptions(
+        exporters=("report", "spline-json", "krl"), export_options={"report": {"sensitivity": True}}
+    )
     res = pipeline.run(pipeline.Job(input=src, out=d / "out", options=opts), host, progress=lambda _m: None)
     return res, d / "out" / "report.html"
 
@@ -121,9 +123,21 @@ def test_run_report_flag(host: Host, tmp_path: Path, capsys: pytest.CaptureFixtu
 def _chromium(tmp: Path, *args: str) -> subprocess.CompletedProcess[str]:
     profile = tmp / "profile"
     profile.mkdir(exist_ok=True)
-    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-           "--disable-background-networking", "--disable-component-update", "--disable-sync", f"--user-data-dir={profile}",
-           "--enable-logging=stderr", "--v=0", *args]
+    cmd = [
+        CHROMIUM,
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        f"--user-data-dir={profile}",
+        "--enable-logging=stderr",
+        "--v=0",
+        *args,
+    ]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=180, check=False)
 
 
@@ -181,7 +195,12 @@ def test_report_imports_only_the_face() -> None:
     inner = ("emgpost.fit", "emgpost.run", "emgpost.app", "emgpost.semg", "emgpost.testing")
     for path in sorted((ROOT / "plugins" / "exporters" / "emgpost_report").glob("*.py")):
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
-                [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or ""]
+                if isinstance(node, ast.ImportFrom)
+                else []
+            )
             bad = [n for n in names if n.startswith(inner)]
             assert not bad, f"{path.name}:{node.lineno} imports {bad}"

@@ -19,15 +19,11 @@ from xml.etree import ElementTree
 import numpy as np
 import pytest
 
-from emgpost.app import batch
-from emgpost.app import cli
-from emgpost.run import config
-from emgpost.run import manifest
-from emgpost.run import pipeline
-from emgpost.app import service
-from emgpost.testing.bagfixtures import write_demo
+from emgpost.app import batch, cli, service
 from emgpost.errors import UsageError
+from emgpost.run import config, manifest, pipeline
 from emgpost.run.plugins import Host
+from emgpost.testing.bagfixtures import write_demo
 from emgpost.testing.synth import SyntheticDemo, experiment1_demo, write_csv
 
 from .conftest import EXAMPLE
@@ -75,8 +71,13 @@ def check_report_html(path: Path) -> str:
     return text
 
 
-FORMATS = {"csv": "demo.csv", "ros1": "demo_ros1.bag", "ros2-sqlite3": "demo_ros2", "ros2-mcap": "demo_ros2mcap",
-           "mcap-json": "demo_json.mcap"}
+FORMATS = {
+    "csv": "demo.csv",
+    "ros1": "demo_ros1.bag",
+    "ros2-sqlite3": "demo_ros2",
+    "ros2-mcap": "demo_ros2mcap",
+    "mcap-json": "demo_json.mcap",
+}
 
 
 @pytest.fixture(scope="module")
@@ -93,8 +94,9 @@ def formats_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return d
 
 
-def test_batch_bundled_example_in_several_formats(formats_dir: Path, host: Host, tmp_path: Path,
-                                                  capsys: pytest.CaptureFixture[str]) -> None:
+def test_batch_bundled_example_in_several_formats(
+    formats_dir: Path, host: Host, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "out"
     rc = cli.main(["batch", str(formats_dir), "--out", str(out)])
     cap = capsys.readouterr()
@@ -108,10 +110,18 @@ def test_batch_bundled_example_in_several_formats(formats_dir: Path, host: Host,
     for name in FORMATS.values():
         stem = Path(name).stem if Path(name).suffix else name
         o = out / stem
-        assert re.search(rf"^{re.escape(name)}\s+done\s+\d+\s+\d\.\d{{4}} mm\s+\d+\.\d\d s$", cap.out, re.MULTILINE), cap.out
+        assert re.search(rf"^{re.escape(name)}\s+done\s+\d+\s+\d\.\d{{4}} mm\s+\d+\.\d\d s$", cap.out, re.MULTILINE), (
+            cap.out
+        )
         assert complete(o)
-        assert {p.name for p in o.iterdir()} == {"manifest.json", "trajectory.json", "samples.csv", "samples.meta.json", "report.html",
-                                                 batch.BATCH_FILE}
+        assert {p.name for p in o.iterdir()} == {
+            "manifest.json",
+            "trajectory.json",
+            "samples.csv",
+            "samples.meta.json",
+            "report.html",
+            batch.BATCH_FILE,
+        }
         ns.add(json.loads((o / "manifest.json").read_text())["search"]["N"])
         check_report_html(o / "report.html")
     assert len(ns) == 1  # the same demonstration in every format gives the same fit
@@ -124,8 +134,11 @@ def test_batch_bundled_example_in_several_formats(formats_dir: Path, host: Host,
 def test_report_orientation_and_the_constraint_blocks(host: Host, tmp_path: Path) -> None:
     src = tmp_path / "quat.bag"  # the bag fixtures carry an orientation
     write_demo(experiment1_demo(duration=4.0, rate=50.0, seed=5), src, "ros1")
-    res = pipeline.run(pipeline.Job(input=src, out=tmp_path / "o", options=pipeline.JobOptions(exporters=("report",))), host,
-                       progress=lambda _m: None)
+    res = pipeline.run(
+        pipeline.Job(input=src, out=tmp_path / "o", options=pipeline.JobOptions(exporters=("report",))),
+        host,
+        progress=lambda _m: None,
+    )
     assert res.manifest["orientation"]["fitted"]
     text = check_report_html(tmp_path / "o" / "report.html")
     assert 'id="fig-orientation"' in text and "orientation margins" in text
@@ -135,7 +148,9 @@ def test_report_orientation_and_the_constraint_blocks(host: Host, tmp_path: Path
 # ------------------------------------------------------------------ batch
 
 
-def test_batch_rerun_skips_current_outputs_and_redoes_changed(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_batch_rerun_skips_current_outputs_and_redoes_changed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     src = tmp_path / "in"
     src.mkdir()
     for k in range(3):
@@ -202,7 +217,12 @@ def test_batch_discovery(tmp_path: Path, host: Host) -> None:
     assert [str(p.relative_to(src)) for p in found] == ["a.bag", "a.csv", "b.csv", "bag2", "sub/b.csv"]
     plan = batch.plan_outputs(found, src, src / "out")
     assert {str(k.relative_to(src)): str(v.relative_to(src)) for k, v in plan.items()} == {
-        "a.bag": "out/a_bag", "a.csv": "out/a_csv", "b.csv": "out/b", "bag2": "out/bag2", "sub/b.csv": "out/sub/b"}
+        "a.bag": "out/a_bag",
+        "a.csv": "out/a_csv",
+        "b.csv": "out/b",
+        "bag2": "out/bag2",
+        "sub/b.csv": "out/sub/b",
+    }
     assert batch.companions_of(src / "b.csv") == [src / "b.emg.csv"]
     before = batch.content_sha(src / "b.csv")
     (src / "b.emg.csv").write_text("t,emg0\n0,1\n")
@@ -244,8 +264,15 @@ class Clock:
 @pytest.fixture
 def svc(tmp_path: Path, host: Host) -> service.Service:
     log = (tmp_path / "log.jsonl").open("w", encoding="utf-8")
-    s = service.Service(tmp_path / "inbox", tmp_path / "outbox", config.JobConfig(report=False), host, settle=1.0, log=log,
-                        clock=Clock())
+    s = service.Service(
+        tmp_path / "inbox",
+        tmp_path / "outbox",
+        config.JobConfig(report=False),
+        host,
+        settle=1.0,
+        log=log,
+        clock=Clock(),
+    )
     yield s
     s.close()
     log.close()
@@ -333,12 +360,19 @@ def test_service_companions_travel_with_their_pose_file(svc: service.Service, tm
     for kind in ("emg", "mvc"):
         shutil.copy(paths[kind], svc.inbox / paths[kind].name)
     assert tick(svc) == [] and tick(svc) == []  # companions alone wait for their pose file
-    assert sorted(json.loads((svc.outbox / "status.json").read_text())["waiting"]) == ["demo_emg.emg.csv", "demo_emg.mvc.csv"]
+    assert sorted(json.loads((svc.outbox / "status.json").read_text())["waiting"]) == [
+        "demo_emg.emg.csv",
+        "demo_emg.mvc.csv",
+    ]
     shutil.copy(paths["pose"], svc.inbox / "demo_emg.csv")
     tick(svc)
     recs = tick(svc)
     assert [r.status for r in recs] == ["done"], recs[0].error if recs else None
-    assert sorted(p.name for p in (svc.inbox / "done").iterdir()) == ["demo_emg.csv", "demo_emg.emg.csv", "demo_emg.mvc.csv"]
+    assert sorted(p.name for p in (svc.inbox / "done").iterdir()) == [
+        "demo_emg.csv",
+        "demo_emg.emg.csv",
+        "demo_emg.mvc.csv",
+    ]
     m = json.loads((svc.outbox / "demo_emg" / "manifest.json").read_text())
     assert m["stiffness"]["source"] == "sEMG chain"
 
@@ -353,14 +387,19 @@ def test_service_recovers_after_a_crash(tmp_path: Path, host: Host) -> None:
     cfg = config.JobConfig(report=False)
     batch.convert(inbox / "processing" / "y.csv", outbox / "y", cfg, host)
     stamp = (outbox / "y" / "manifest.json").stat().st_mtime_ns
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True, check=True)
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True, check=True
+    )
     stale = outbox / f".x.{dead.stdout.strip()}.abc.job"
     (stale / "result").mkdir(parents=True)
     (stale / "result" / "trajectory.json").write_text("{partial")
     log = (tmp_path / "log.jsonl").open("w", encoding="utf-8")
     s = service.Service(inbox, outbox, cfg, host, settle=1.0, log=log, clock=Clock())
     s.start()
-    assert sorted(p.name for p in inbox.iterdir() if p.is_file()) == [".emgpost-watch.lock", "x.csv", "y.csv"] and not stale.exists()
+    assert (
+        sorted(p.name for p in inbox.iterdir() if p.is_file()) == [".emgpost-watch.lock", "x.csv", "y.csv"]
+        and not stale.exists()
+    )
     with pytest.raises(UsageError, match=r"already served by another emgpost watch \(pid \d+\)"):
         service.Service(inbox, outbox, cfg, host, log=log).start()
     tick(s)
@@ -395,7 +434,15 @@ def test_service_requeues_the_job_in_hand(svc: service.Service, monkeypatch: pyt
 
 def test_service_run_stops_on_event(tmp_path: Path, host: Host) -> None:
     log = (tmp_path / "log.jsonl").open("w", encoding="utf-8")
-    s = service.Service(tmp_path / "in", tmp_path / "out", config.JobConfig(report=False), host, settle=0.05, poll_interval=0.02, log=log)
+    s = service.Service(
+        tmp_path / "in",
+        tmp_path / "out",
+        config.JobConfig(report=False),
+        host,
+        settle=0.05,
+        poll_interval=0.02,
+        log=log,
+    )
     stop = threading.Event()
     (tmp_path / "in").mkdir()
     th = threading.Thread(target=s.run, args=(stop,), daemon=True)
@@ -418,8 +465,11 @@ WATCH = [sys.executable, "-c", "from emgpost.app.cli import console; console()",
 
 def start_watch(inbox: Path, outbox: Path, *extra: str) -> subprocess.Popen[bytes]:
     with (inbox.parent / "watch.stderr").open("ab") as err:
-        return subprocess.Popen([*WATCH, str(inbox), "--out", str(outbox), "--settle", "0.2", "--poll", "0.05", *extra],
-                                stdout=subprocess.DEVNULL, stderr=err)
+        return subprocess.Popen(
+            [*WATCH, str(inbox), "--out", str(outbox), "--settle", "0.2", "--poll", "0.05", *extra],
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+        )
 
 
 def wait_for(cond, timeout: float, what: str) -> None:
@@ -442,7 +492,7 @@ def test_watch_command_end_to_end(tmp_path: Path) -> None:
         wait_for(lambda: (inbox / "failed" / "bad.csv.error.json").exists(), 30, "bad.csv to fail")
         assert not (inbox / "done").exists() or not list((inbox / "done").iterdir())
         with (inbox / "a.csv.part").open("ab") as fh:
-            fh.write(data[len(data) // 2:])
+            fh.write(data[len(data) // 2 :])
         os.rename(inbox / "a.csv.part", inbox / "a.csv")
         wait_for(lambda: (inbox / "done" / "a.csv").exists(), 30, "a.csv to be done")
         shutil.copy(tmp_path / "a.csv", inbox / "again.csv")  # the same content twice
@@ -486,7 +536,11 @@ def test_soak_sigkill_restarts(tmp_path: Path, capsys: pytest.CaptureFixture[str
     for k in range(n_valid):
         short_csv(src / f"v{k}.csv", seed=100 + k, duration=1.5)
         payloads.append((f"v{k}.csv", (src / f"v{k}.csv").read_bytes(), "valid"))
-    corrupt = [BAD_CSV, "\x00\x01garbage\xff", "t,x,y,z,sigma\n0,0,0,0,0.5\n0,1,1,1,0.5\n0,2,2,2,0.5\n0,3,3,3,0.5\n0,3,3,3,nan\n"]
+    corrupt = [
+        BAD_CSV,
+        "\x00\x01garbage\xff",
+        "t,x,y,z,sigma\n0,0,0,0,0.5\n0,1,1,1,0.5\n0,2,2,2,0.5\n0,3,3,3,0.5\n0,3,3,3,nan\n",
+    ]
     for k, text in enumerate(corrupt):
         payloads.append((f"bad{k}.csv", text.encode("utf-8", "surrogateescape"), "bad"))
     for k in rng.sample(range(n_valid), 3):
@@ -503,7 +557,7 @@ def test_soak_sigkill_restarts(tmp_path: Path, capsys: pytest.CaptureFixture[str
             elif mode == 1:  # slowly, in place, in chunks closer together than the settle interval
                 with (inbox / name).open("wb") as fh:
                     for j in range(0, len(data), max(1, len(data) // 4)):
-                        fh.write(data[j:j + max(1, len(data) // 4)])
+                        fh.write(data[j : j + max(1, len(data) // 4)])
                         fh.flush()
                         time.sleep(0.03)
             else:
@@ -526,7 +580,9 @@ def test_soak_sigkill_restarts(tmp_path: Path, capsys: pytest.CaptureFixture[str
     proc = start_watch(inbox, outbox, "--no-report", "--log", str(log))
     try:
         while producer.is_alive() or kills < 4:
-            wait_for(lambda n=restarts: count("started") > n, 30, "the service to start")  # kill it at work, not while importing
+            wait_for(
+                lambda n=restarts: count("started") > n, 30, "the service to start"
+            )  # kill it at work, not while importing
             time.sleep(rng.uniform(0.05, 0.9))
             proc.kill()
             proc.wait()
@@ -539,8 +595,12 @@ def test_soak_sigkill_restarts(tmp_path: Path, capsys: pytest.CaptureFixture[str
 
         def settled() -> bool:
             left = [p for p in inbox.iterdir() if p.name not in ("processing", "done", "failed", service.LOCK_FILE)]
-            return not left and not list((inbox / "processing").iterdir()) and json.loads(
-                (outbox / "status.json").read_text() or "{}").get("running") is None
+            return (
+                not left
+                and not list((inbox / "processing").iterdir())
+                and json.loads((outbox / "status.json").read_text() or "{}").get("running") is None
+            )
+
         wait_for(settled, 120, "the service to drain the inbox")
         wait_for(lambda: count("started") > restarts, 30, "the last service to start")  # before that SIGTERM just kills
     finally:
@@ -566,9 +626,11 @@ def test_soak_sigkill_restarts(tmp_path: Path, capsys: pytest.CaptureFixture[str
         per_content[sha] = per_content.get(sha, 0) + 1
     duplicated = sum(c - 1 for c in per_content.values())
     with capsys.disabled():  # the figures appear in every run's output, CI's included
-        print(f"\nsoak: inputs {len(payloads)} ({n_valid} valid, {len(corrupt)} corrupt, 3 duplicated), kills {kills}, "
-              f"restarts {restarts}, jobs cut short and requeued {count('recovered')}, lost {len(lost)}, duplicated {duplicated}, "
-              f"partial {partial}, {time.monotonic() - t0:.1f} s")
+        print(
+            f"\nsoak: inputs {len(payloads)} ({n_valid} valid, {len(corrupt)} corrupt, 3 duplicated), kills {kills}, "
+            f"restarts {restarts}, jobs cut short and requeued {count('recovered')}, lost {len(lost)}, duplicated {duplicated}, "
+            f"partial {partial}, {time.monotonic() - t0:.1f} s"
+        )
     assert not lost and duplicated == 0 and partial == 0
     assert set(per_content) == valid_content  # every valid input has exactly one complete output set
     assert {n for n in failed} == {n for n, k in kinds.items() if k == "bad"} == errors
@@ -610,7 +672,9 @@ def test_watch_sigterm_finishes_and_second_signal_requeues(tmp_path: Path) -> No
     else:  # the job was already past its last step when the second signal came
         assert (inbox / "done" / "two.csv").is_file() and complete(outbox / "two")
     assert not list((inbox / "failed").iterdir())  # an interrupted job is never blamed on its input
-    assert not list((inbox / "processing").iterdir()) and not [p for p in outbox.iterdir() if p.name.startswith(".") and p.name != service.STATE_DIR]
+    assert not list((inbox / "processing").iterdir()) and not [
+        p for p in outbox.iterdir() if p.name.startswith(".") and p.name != service.STATE_DIR
+    ]
     assert json.loads((outbox / "status.json").read_text())["state"] == "stopped"
 
 
@@ -622,7 +686,10 @@ def test_batch_on_a_local_dask_cluster(tmp_path: Path, capsys: pytest.CaptureFix
     for k in range(3):
         short_csv(src / f"k{k}.csv", seed=40 + k)
     (src / "bad.csv").write_text(BAD_CSV)
-    assert cli.main(["batch", str(src), "--out", str(tmp_path / "out"), "--executor", "dask", "-j", "2", "--no-report"]) == 1
+    assert (
+        cli.main(["batch", str(src), "--out", str(tmp_path / "out"), "--executor", "dask", "-j", "2", "--no-report"])
+        == 1
+    )
     cap = capsys.readouterr()
     assert "3 converted, 0 current (skipped), 1 failed" in cap.out and "bad.csv: InputError" in cap.err
     assert all(complete(tmp_path / "out" / f"k{k}") for k in range(3))

@@ -18,20 +18,26 @@ import jsonschema
 import numpy as np
 import pytest
 
-from emgpost.testing import bagfixtures as bf
-from emgpost.run import pipeline
+import emgpost_csv  # noqa: E402
+import emgpost_ros.mcap  # noqa: E402
+import emgpost_ros.rosbag  # noqa: E402
 from emgpost.errors import InputError
+from emgpost.run import pipeline
 from emgpost.run.plugins import Host
+from emgpost.testing import bagfixtures as bf
 from emgpost.testing.synth import SyntheticDemo, experiment1_demo
 
 from .conftest import ROOT
 
-import emgpost_csv  # noqa: E402
-import emgpost_ros.mcap  # noqa: E402
-import emgpost_ros.rosbag  # noqa: E402
-
 SCHEMA = json.loads((ROOT / "emgpost" / "schemas" / "manifest.schema.json").read_text())
-SUFFIX = {"ros1": ".bag", "ros2-sqlite3": "", "ros2-mcap": "", "mcap-json": ".mcap", "mcap-ros1": ".mcap", "mcap-protobuf": ".mcap"}
+SUFFIX = {
+    "ros1": ".bag",
+    "ros2-sqlite3": "",
+    "ros2-mcap": "",
+    "mcap-json": ".mcap",
+    "mcap-ros1": ".mcap",
+    "mcap-protobuf": ".mcap",
+}
 BAG_FORMATS = ("ros1", "ros2-sqlite3", "mcap-ros1", "mcap-protobuf")  # written by rosbags (ROS 1/2) and mcap (MCAP)
 RHO_MIN, RHO_MAX = 0.005, 0.025
 SIG_DT = 0.004  # the σ topic's own clock: 250 Hz
@@ -96,7 +102,7 @@ def runs(mask: np.ndarray) -> list[tuple[int, int]]:
         return []
     cut = np.flatnonzero(np.diff(idx) > 1)
     starts, ends = np.r_[idx[0], idx[cut + 1]], np.r_[idx[cut], idx[-1]]
-    return [(int(a), int(b)) for a, b in zip(starts, ends)]
+    return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
 
 
 # --------------------------------------------------------------------------- σ topic with a 4 s hole
@@ -118,8 +124,9 @@ def test_sigma_gap_is_unknown_short_gap_bridged(fmt: str, demo: SyntheticDemo, t
     np.testing.assert_array_equal(np.isnan(d.sigma), unknown)
     info = d.meta["sigma"]
     assert info["source"] == f"sigma topic {bf.SIGMA_TOPIC}" and info["bridge_s"] == 0.1
-    assert [(iv["reason"], iv["start_sample"], iv["end_sample"]) for iv in info["unknown_intervals"]] == \
-        [("gap", a, b) for a, b in runs(unknown)]
+    assert [(iv["reason"], iv["start_sample"], iv["end_sample"]) for iv in info["unknown_intervals"]] == [
+        ("gap", a, b) for a, b in runs(unknown)
+    ]
     iv = info["unknown_intervals"][0]
     assert 2.0 < iv["start_s"] <= 2.02 and 5.98 <= iv["end_s"] < 6.0
     # The short hole is interpolated over: known, linear between its σ neighbours (float32 on the wire).
@@ -144,7 +151,10 @@ def test_sigma_gap_gives_rho_min_there_in_the_job(host: Host, demo: SyntheticDem
     assert st["bridge_s"] == 0.1 and st["bridged_gaps"] == 1
     assert any("longer than the bridge" in n and "ρ_min" in n for n in st["notes"])
     assert any("short gap" in n and "interpolated" in n for n in st["notes"])
-    assert any(f"{unknown.sum()} samples with unknown stiffness use the tightest tolerance" in n for n in doc["tolerance"]["notes"])
+    assert any(
+        f"{unknown.sum()} samples with unknown stiffness use the tightest tolerance" in n
+        for n in doc["tolerance"]["notes"]
+    )
     assert any("σ unknown" in s for s in said)
     rho_csv = samples_rho(tmp_path / "out")
     if rho_csv.shape == unknown.shape:  # samples.csv at the demo's own rate: the same instants
@@ -167,10 +177,12 @@ def test_sigma_that_stops_early_is_not_held(fmt: str, host: Host, demo: Syntheti
         return
     res, doc, _ = run_job(host, path, tmp_path / "out")
     np.testing.assert_array_equal(tight_at(res), after)
-    (a, b), = runs(after)
+    ((a, b),) = runs(after)
     assert intervals(doc) == [("after-stream", a, b)] and b == demo.t.size - 1
     iv = doc["stiffness"]["unknown_intervals"][0]
-    assert iv["start_s"] == pytest.approx(res.trajectory.demo.t[a]) and iv["end_s"] == pytest.approx(res.trajectory.demo.t[-1])
+    assert iv["start_s"] == pytest.approx(res.trajectory.demo.t[a]) and iv["end_s"] == pytest.approx(
+        res.trajectory.demo.t[-1]
+    )
     assert any("after the last sigma sample" in n for n in doc["stiffness"]["notes"])
 
 
@@ -226,7 +238,7 @@ def test_bad_values_on_its_own_clock_spoil_the_samples_made_from_them(demo: Synt
 
 def write_csv(path: Path, demo: SyntheticDemo, sigma: list[str]) -> Path:
     lines = ["# t [s], x y z [m], sigma", "t,x,y,z,sigma"]
-    lines += [f"{t:.6f},{q[0]:.9f},{q[1]:.9f},{q[2]:.9f},{s}" for t, q, s in zip(demo.t, demo.q, sigma)]
+    lines += [f"{t:.6f},{q[0]:.9f},{q[1]:.9f},{q[2]:.9f},{s}" for t, q, s in zip(demo.t, demo.q, sigma, strict=True)]
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
 
@@ -238,7 +250,9 @@ def csv_sigma(demo: SyntheticDemo) -> list[str]:
     return out
 
 
-def test_csv_nan_empty_and_out_of_range_sigma_give_rho_min_exactly_there(host: Host, demo: SyntheticDemo, tmp_path: Path) -> None:
+def test_csv_nan_empty_and_out_of_range_sigma_give_rho_min_exactly_there(
+    host: Host, demo: SyntheticDemo, tmp_path: Path
+) -> None:
     path = write_csv(tmp_path / "bad.csv", demo, csv_sigma(demo))
     d = emgpost_csv.CsvReader().read(path, {})
     bad = np.zeros(demo.t.size, bool)
@@ -263,7 +277,9 @@ def test_csv_nan_empty_and_out_of_range_sigma_give_rho_min_exactly_there(host: H
     assert "<svg" in page.render(res.trajectory, {})  # plots σ as used: 1 where unknown, not NaN
 
 
-def test_cli_says_out_of_range_sigma_is_unknown(demo: SyntheticDemo, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_says_out_of_range_sigma_is_unknown(
+    demo: SyntheticDemo, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from emgpost.app import cli
 
     path = write_csv(tmp_path / "oor.csv", demo, csv_sigma(demo))

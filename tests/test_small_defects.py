@@ -36,18 +36,34 @@ def test_bag_without_sigma_names_the_reader_fix(tmp_path: Path, capsys: pytest.C
     rc, out, err = _run(capsys, ["run", str(bag), "--out", str(tmp_path / "o")])
     assert rc == 2 and "no stiffness signal" in err and "constant_sigma=" in err and "sigma_topic=" in err, err
     assert "sigma column" not in err  # the CSV wording does not fit a bag
-    rc, out, err = _run(capsys, ["run", str(bag), "--out", str(tmp_path / "o"), "--reader-option", "constant_sigma=0.5"])
+    rc, out, err = _run(
+        capsys, ["run", str(bag), "--out", str(tmp_path / "o"), "--reader-option", "constant_sigma=0.5"]
+    )
     assert rc == 0 and "(verified)" in out, err
 
 
 @pytest.mark.parametrize("fmt,name", [("ros1", "d.bag"), ("ros2-mcap", "d2"), ("mcap-json", "d.mcap")])
-def test_a_relative_topic_name_resolves_in_the_root_namespace(tmp_path: Path, capsys: pytest.CaptureFixture[str], fmt: str,
-                                                               name: str) -> None:
+def test_a_relative_topic_name_resolves_in_the_root_namespace(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], fmt: str, name: str
+) -> None:
     bag = write_demo(experiment1_demo(duration=3.0, rate=50.0, seed=2), tmp_path / name, fmt)
-    rc, out, err = _run(capsys, ["run", str(bag), "--out", str(tmp_path / "o"), "--reader-option", "pose_topic=robot/pose",
-                                 "--reader-option", "sigma_topic=emg/sigma"])
+    rc, out, err = _run(
+        capsys,
+        [
+            "run",
+            str(bag),
+            "--out",
+            str(tmp_path / "o"),
+            "--reader-option",
+            "pose_topic=robot/pose",
+            "--reader-option",
+            "sigma_topic=emg/sigma",
+        ],
+    )
     assert rc == 0 and "(verified)" in out, err
-    rc, out, err = _run(capsys, ["run", str(bag), "--out", str(tmp_path / "o2"), "--reader-option", "pose_topic=robot/nothing"])
+    rc, out, err = _run(
+        capsys, ["run", str(bag), "--out", str(tmp_path / "o2"), "--reader-option", "pose_topic=robot/nothing"]
+    )
     assert rc == 2 and "no such topic" in err and "/robot/pose" in err
 
 
@@ -57,10 +73,15 @@ def test_an_e_max_that_pins_sigma_warns(tmp_path: Path, capsys: pytest.CaptureFi
     notes = {}
     for e_max in ("1e-6", "1e6", None):
         out = tmp_path / f"o{e_max}"
-        rc, _out, err = _run(capsys, ["run", str(pose), "-o", str(out), "-c", "box", *(["--e-max", e_max] if e_max else [])])
+        rc, _out, err = _run(
+            capsys, ["run", str(pose), "-o", str(out), "-c", "box", *(["--e-max", e_max] if e_max else [])]
+        )
         assert rc == 0, err
-        notes[e_max] = [n for n in json.loads((out / "manifest.json").read_text())["stiffness"]["notes"]
-                        if n.startswith("warning: σ")]
+        notes[e_max] = [
+            n
+            for n in json.loads((out / "manifest.json").read_text())["stiffness"]["notes"]
+            if n.startswith("warning: σ")
+        ]
         assert all(n in err for n in notes[e_max])
     assert "saturated at 1" in notes["1e-6"][0] and "larger --e-max" in notes["1e-6"][0]
     assert "σ is below 0.01" in notes["1e6"][0] and "smaller --e-max" in notes["1e6"][0]
@@ -69,8 +90,8 @@ def test_an_e_max_that_pins_sigma_warns(tmp_path: Path, capsys: pytest.CaptureFi
 
 @pytest.mark.parametrize("kind,article", [("exporter", "an exporter"), ("reader", "a reader"), ("solver", "a solver")])
 def test_registration_error_reads_as_english(kind: str, article: str) -> None:
-    from emgpost.run import plugins
     from emgpost.errors import PluginError
+    from emgpost.run import plugins
 
     class Nameless:
         name = "Not A Name"
@@ -80,13 +101,20 @@ def test_registration_error_reads_as_english(kind: str, article: str) -> None:
 
 
 def _service(tmp_path: Path) -> tuple:
-    from emgpost.run import config
     from emgpost.app import service
+    from emgpost.run import config
     from emgpost.run.plugins import load
 
     log = (tmp_path / "log.jsonl").open("w", encoding="utf-8")
-    s = service.Service(tmp_path / "inbox", tmp_path / "outbox", config.JobConfig(report=False), load(), settle=0.0, log=log,
-                        timeout=None)
+    s = service.Service(
+        tmp_path / "inbox",
+        tmp_path / "outbox",
+        config.JobConfig(report=False),
+        load(),
+        settle=0.0,
+        log=log,
+        timeout=None,
+    )
     s.start()
     for i in range(3):  # three contents: the same one twice would be a duplicate, not a job
         write_csv(experiment1_demo(duration=2.0, rate=50.0, seed=20 + i), s.inbox / f"d{i}.csv")
@@ -118,8 +146,7 @@ def test_status_never_lists_a_job_as_running_and_queued(tmp_path: Path, monkeypa
 
 
 def test_requeue_log_says_what_happened_not_the_internals(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from emgpost.app import batch
-    from emgpost.app import service
+    from emgpost.app import batch, service
     from emgpost.errors import SolverError
 
     s, log = _service(tmp_path)
@@ -138,7 +165,11 @@ def test_requeue_log_says_what_happened_not_the_internals(tmp_path: Path, monkey
         log.close()
     evs = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
     (req,) = [e for e in evs if e["event"] == "requeued"]
-    assert "second stop signal" in req["reason"] and "Requeue" not in json.dumps(req) and "SolverError" not in json.dumps(req)
+    assert (
+        "second stop signal" in req["reason"]
+        and "Requeue" not in json.dumps(req)
+        and "SolverError" not in json.dumps(req)
+    )
     assert (s.inbox / "d0.csv").is_file() and not list((s.inbox / "failed").iterdir())
 
 
@@ -150,15 +181,29 @@ def test_joint_margins_are_radians_not_mm(tmp_path: Path, capsys: pytest.Capture
     src = tmp_path / "in"
     src.mkdir()
     joint_bag(src)
-    rc, out, err = _run(capsys, ["batch", str(src), "--out", str(tmp_path / "out"), "--no-report", "--set",
-                                 "reader_options.constant_sigma=0.5"])
+    rc, out, err = _run(
+        capsys,
+        [
+            "batch",
+            str(src),
+            "--out",
+            str(tmp_path / "out"),
+            "--no-report",
+            "--set",
+            "reader_options.constant_sigma=0.5",
+        ],
+    )
     assert rc == 0, out + err
     (row,) = [ln for ln in out.splitlines() if ln.startswith("arm_bag")]
     assert row.split()[1] == "done" and row.split()[-3] == "mrad" and " mm" not in row
-    rc, out, err = _run(capsys, ["run", str(src / "arm_bag"), "--out", str(tmp_path / "one"), "--reader-option",
-                                 "constant_sigma=0.5"])
+    rc, out, err = _run(
+        capsys, ["run", str(src / "arm_bag"), "--out", str(tmp_path / "one"), "--reader-option", "constant_sigma=0.5"]
+    )
     assert rc == 0 and re.search(r"worst margin \d+\.\d{4} mrad \(verified\)", out) and " mm " not in out, out
-    assert manifest.margin_text(0.0012, "joint") == "1.2000 mrad" and manifest.margin_text(0.0012, "cartesian") == "1.2000 mm"
+    assert (
+        manifest.margin_text(0.0012, "joint") == "1.2000 mrad"
+        and manifest.margin_text(0.0012, "cartesian") == "1.2000 mm"
+    )
 
 
 def _commands() -> list[list[str]]:
@@ -211,7 +256,9 @@ def test_verbosity_changes_what_is_logged(tmp_path: Path, capsys: pytest.Capture
 
 
 @pytest.mark.parametrize("fmt,name", [("ros1", "d.bag"), ("ros2-mcap", "d2")])
-def test_stiffness_source_names_the_bag_topic(tmp_path: Path, capsys: pytest.CaptureFixture[str], fmt: str, name: str) -> None:
+def test_stiffness_source_names_the_bag_topic(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], fmt: str, name: str
+) -> None:
     bag = write_demo(experiment1_demo(duration=3.0, rate=50.0, seed=4), tmp_path / name, fmt)
     rc, out, err = _run(capsys, ["run", str(bag), "--out", str(tmp_path / "o")])
     assert rc == 0, err

@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from pathlib import Path
-
 from emgpost import hookimpl
-from emgpost.run import pipeline
-from emgpost.run import plugins
 from emgpost.errors import UsageError, VerificationError
+from emgpost.run import pipeline, plugins
 from emgpost.types import ConeSpec, ConicProblem, Solution, SolverCapabilities, Status
 
 from .conftest import EXAMPLE
@@ -20,7 +19,10 @@ from .conftest import EXAMPLE
 def qp(rows: np.ndarray, rhs: np.ndarray, n: int = 2) -> ConicProblem:
     """min ½||x||² - ... subject to rows x <= rhs (non-negative slack)."""
     return ConicProblem(
-        P=sp.csc_matrix(np.eye(n)), c=np.zeros(n), A=sp.csc_matrix(rows), b=rhs,
+        P=sp.csc_matrix(np.eye(n)),
+        c=np.zeros(n),
+        A=sp.csc_matrix(rows),
+        b=rhs,
         cones=(ConeSpec(kind="nonneg", dim=len(rhs)),),
     )
 
@@ -43,8 +45,13 @@ def test_warm_start_flag(solver: object) -> None:
 def test_second_order_cone(solver: object) -> None:
     # min ½||x - (3, 4)||² s.t. ||x|| <= 1  ->  x = (0.6, 0.8); rows: s = (1, -x) in SOC
     a = sp.csc_matrix(np.vstack([np.zeros((1, 2)), np.eye(2)]))
-    prob = ConicProblem(P=sp.csc_matrix(np.eye(2)), c=np.array([-3.0, -4.0]), A=a, b=np.array([1.0, 0.0, 0.0]),
-                        cones=(ConeSpec(kind="soc", dim=3),))
+    prob = ConicProblem(
+        P=sp.csc_matrix(np.eye(2)),
+        c=np.array([-3.0, -4.0]),
+        A=a,
+        b=np.array([1.0, 0.0, 0.0]),
+        cones=(ConeSpec(kind="soc", dim=3),),
+    )
     sol = solver.solve(prob, x0=None, options={})
     assert sol.status is Status.SOLVED
     np.testing.assert_allclose(sol.x, [0.6, 0.8], atol=1e-6)
@@ -59,8 +66,13 @@ def test_infeasible_is_reported(solver: object) -> None:
 def test_inconsistent_problem_never_reaches_native_code() -> None:
     # piqp and proxsuite abort the whole process on mismatched sizes, so the host refuses them
     with pytest.raises(ValueError, match="inconsistent sizes"):
-        ConicProblem(P=sp.csc_matrix(np.eye(3)), c=np.zeros(3), A=sp.csc_matrix(np.ones((1, 2))), b=np.ones(1),
-                     cones=(ConeSpec(kind="nonneg", dim=1),))
+        ConicProblem(
+            P=sp.csc_matrix(np.eye(3)),
+            c=np.zeros(3),
+            A=sp.csc_matrix(np.ones((1, 2))),
+            b=np.ones(1),
+            cones=(ConeSpec(kind="nonneg", dim=1),),
+        )
 
 
 class _Liar:
@@ -70,8 +82,14 @@ class _Liar:
     capabilities = SolverCapabilities(cones=frozenset({"zero", "nonneg", "soc"}))
 
     def solve(self, problem: ConicProblem, *, x0: object, options: object) -> Solution:
-        return Solution(x=np.full(problem.n_var, 5.0), status=Status.SOLVED, backend=self.name,
-                        status_text="Solved", iterations=1, solve_time=0.0)
+        return Solution(
+            x=np.full(problem.n_var, 5.0),
+            status=Status.SOLVED,
+            backend=self.name,
+            status_text="Solved",
+            iterations=1,
+            solve_time=0.0,
+        )
 
 
 def test_a_wrong_solution_is_never_a_silent_success(tmp_path: Path) -> None:
@@ -81,8 +99,12 @@ def test_a_wrong_solution_is_never_a_silent_success(tmp_path: Path) -> None:
 
     import types
 
-    host = plugins.load(environ={}, modules=[types.SimpleNamespace(__name__="liar-plugin", register_solvers=register_solvers)])
-    job = pipeline.Job(input=EXAMPLE, out=tmp_path / "o", options=pipeline.JobOptions(constraints="ball", solver="liar", lam=1e-3))
+    host = plugins.load(
+        environ={}, modules=[types.SimpleNamespace(__name__="liar-plugin", register_solvers=register_solvers)]
+    )
+    job = pipeline.Job(
+        input=EXAMPLE, out=tmp_path / "o", options=pipeline.JobOptions(constraints="ball", solver="liar", lam=1e-3)
+    )
     with pytest.raises(VerificationError, match=r"leaves its tolerance: ball margin -"):
         pipeline.run(job, host, progress=lambda _m: None)
     assert not (tmp_path / "o").exists() and not list(tmp_path.iterdir())

@@ -50,7 +50,10 @@ def test_gram_matches_numerical_integration(n: int, rng: np.random.Generator) ->
     s = bs.BSpline.uniform(coef)
     ref = ScipyBSpline(s.knots, coef, 3)
     breaks = np.unique(s.knots)
-    numeric = sum(quad(lambda x: float(np.sum(ref(x, 2) ** 2)), a, b, epsabs=0, epsrel=1e-13)[0] for a, b in zip(breaks[:-1], breaks[1:]))
+    numeric = sum(
+        quad(lambda x: float(np.sum(ref(x, 2) ** 2)), a, b, epsabs=0, epsrel=1e-13)[0]
+        for a, b in zip(breaks[:-1], breaks[1:], strict=True)
+    )
     assert s.curvature_cost() == pytest.approx(numeric, rel=1e-11)
     g = bs.gram_second_derivative(s.knots)
     assert abs(g - g.T).max() < 1e-9 * abs(g).max()

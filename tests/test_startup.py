@@ -20,11 +20,39 @@ from .conftest import ROOT
 
 # Heavy third-party modules, and emgpost's own job machinery, that no start-up path may import.
 HEAVY = (
-    "scipy.signal", "scipy.stats", "scipy.optimize", "scipy.interpolate", "scipy.spatial", "scipy.integrate",
-    "scipy.fft", "scipy.special", "rosbags", "mcap", "mcap_ros2", "mcap_protobuf", "google.protobuf", "ruamel",
-    "toppra", "matplotlib", "fmpy", "clarabel", "piqp", "proxsuite", "dask", "distributed", "ray", "hypothesis",
-    "jsonschema", "pandas", "xml.etree",
-    "emgpost.run.pipeline", "emgpost.fit.search", "emgpost.semg.chain", "emgpost.fit.verify", "emgpost.fit.timelaw", "emgpost.export.program",
+    "scipy.signal",
+    "scipy.stats",
+    "scipy.optimize",
+    "scipy.interpolate",
+    "scipy.spatial",
+    "scipy.integrate",
+    "scipy.fft",
+    "scipy.special",
+    "rosbags",
+    "mcap",
+    "mcap_ros2",
+    "mcap_protobuf",
+    "google.protobuf",
+    "ruamel",
+    "toppra",
+    "matplotlib",
+    "fmpy",
+    "clarabel",
+    "piqp",
+    "proxsuite",
+    "dask",
+    "distributed",
+    "ray",
+    "hypothesis",
+    "jsonschema",
+    "pandas",
+    "xml.etree",
+    "emgpost.run.pipeline",
+    "emgpost.fit.search",
+    "emgpost.semg.chain",
+    "emgpost.fit.verify",
+    "emgpost.fit.timelaw",
+    "emgpost.export.program",
 )
 # Imported at registration by a module another part of issue 15 owns (plugins/emgpost_constraints/cylinder.py).
 ELSEWHERE = ("scipy.ndimage",)
@@ -43,8 +71,14 @@ print(json.dumps(sorted(n for n in sys.modules if any(n == h or n.startswith(h +
 
 def loaded(commands: list[list[str]], names: tuple[str, ...] = HEAVY + ELSEWHERE, cwd: Path | None = None) -> list[str]:
     """The modules among ``names`` (and their submodules) a new interpreter holds after running ``commands``."""
-    proc = subprocess.run([sys.executable, "-c", PROBE, json.dumps(names), json.dumps(commands)],
-                          capture_output=True, text=True, timeout=300, check=False, cwd=cwd or ROOT)
+    proc = subprocess.run(
+        [sys.executable, "-c", PROBE, json.dumps(names), json.dumps(commands)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+        cwd=cwd or ROOT,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
@@ -53,15 +87,31 @@ def not_elsewhere(mods: list[str]) -> list[str]:
     """``mods`` less what the modules in ELSEWHERE import themselves (scipy.ndimage pulls in scipy.special)."""
     if not any(m.startswith(ELSEWHERE) for m in mods):
         return mods
-    code = f"import sys, numpy, scipy.sparse, scipy.linalg; before = set(sys.modules); import {', '.join(ELSEWHERE)}; " \
-           "print('\\n'.join(set(sys.modules) - before))"
-    pulled = set(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
-                                check=True).stdout.split())
+    code = (
+        f"import sys, numpy, scipy.sparse, scipy.linalg; before = set(sys.modules); import {', '.join(ELSEWHERE)}; "
+        "print('\\n'.join(set(sys.modules) - before))"
+    )
+    pulled = set(
+        subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True
+        ).stdout.split()
+    )
     return [m for m in mods if m not in pulled and not m.startswith(ELSEWHERE)]
 
 
-@pytest.mark.parametrize("args", [["--help"], ["--version"], ["plugins"], ["plugins", "--json"], ["run", "--help"],
-                                  ["batch", "--help"], ["watch", "--help"], ["config", "--help"]])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--help"],
+        ["--version"],
+        ["plugins"],
+        ["plugins", "--json"],
+        ["run", "--help"],
+        ["batch", "--help"],
+        ["watch", "--help"],
+        ["config", "--help"],
+    ],
+)
 def test_start_up_imports_nothing_heavy(args: list[str]) -> None:
     got = not_elsewhere(loaded([args]))
     assert got == [], f"emgpost {' '.join(args)} imports {got}; import them inside the function or stage that uses them"
@@ -87,10 +137,14 @@ def test_constraint_sets_register_without_scipy_ndimage() -> None:
 def test_job_machinery_imports_the_sEMG_chain_only_when_it_runs(tmp_path: Path) -> None:
     """Importing the pipeline (batch, watch, config check do) leaves scipy.signal out; a CSV with σ never needs it."""
     code = "import sys, emgpost.run.pipeline, emgpost.run.config, emgpost.app.batch; print(sorted(m for m in sys.modules if m.startswith('scipy.signal')))"
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True, cwd=ROOT
+    )
     assert proc.stdout.strip() == "[]"
     out = tmp_path / "out"
-    got = loaded([["run", "--quiet", str(ROOT / "fixtures" / "demo_small.csv"), "--out", str(out)]],
-                 names=("scipy.signal", "rosbags", "mcap", "toppra", "matplotlib", "fmpy", "piqp", "proxsuite"))
+    got = loaded(
+        [["run", "--quiet", str(ROOT / "fixtures" / "demo_small.csv"), "--out", str(out)]],
+        names=("scipy.signal", "rosbags", "mcap", "toppra", "matplotlib", "fmpy", "piqp", "proxsuite"),
+    )
     assert got == [], got
     assert (out / "manifest.json").is_file()

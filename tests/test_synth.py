@@ -26,9 +26,7 @@ def parts(request: pytest.FixtureRequest) -> dict[str, np.ndarray]:
     return synth._experiment1_parts(20.0, 100.0, request.param)
 
 
-def _band_fraction(
-    x: np.ndarray, rate: float, lo: float, hi: float, above: float = 0.0
-) -> np.ndarray:
+def _band_fraction(x: np.ndarray, rate: float, lo: float, hi: float, above: float = 0.0) -> np.ndarray:
     """Share of the Welch power above ``above`` Hz that lies in [lo, hi] Hz, per column."""
     f, p = signal.welch(x, fs=rate, nperseg=min(512, len(x)), axis=0)
     keep = f >= above
@@ -191,12 +189,15 @@ def test_ten_minutes_at_one_kilohertz() -> None:
     assert np.all(np.isfinite(d.q))
 
 
-@pytest.mark.parametrize(("kwargs", "match"), [
-    ({"duration": 0.5}, "duration"),
-    ({"duration": float("nan")}, "duration"),
-    ({"rate": 5.0}, "rate"),
-    ({"rate": float("inf")}, "rate"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"duration": 0.5}, "duration"),
+        ({"duration": float("nan")}, "duration"),
+        ({"rate": 5.0}, "rate"),
+        ({"rate": float("inf")}, "rate"),
+    ],
+)
 def test_too_short_or_too_slow_is_refused(kwargs: dict[str, float], match: str) -> None:
     with pytest.raises(ValueError, match=match):
         experiment1_demo(**kwargs)

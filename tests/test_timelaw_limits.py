@@ -18,16 +18,17 @@ import numpy as np
 import pytest
 
 from emgpost.app import cli
-from emgpost.fit import timelaw
 from emgpost.errors import UsageError
+from emgpost.fit import timelaw
 
 from .conftest import EXAMPLE
 
 RATE = 1000.0
 
 
-def stop_and_go_demo(duration: float = 60.0, rate: float = 25.0, hold: float = 1.0,
-                     seed: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def stop_and_go_demo(
+    duration: float = 60.0, rate: float = 25.0, hold: float = 1.0, seed: int = 3
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(t, q, sigma, hold_starts): a hand that runs a winding route and stops five times for ``hold`` s.
 
     Three stops are at the bottom of a 4 cm descent the hand then climbs back
@@ -38,11 +39,23 @@ def stop_and_go_demo(duration: float = 60.0, rate: float = 25.0, hold: float = 1
     """
     rng = np.random.default_rng(seed)
     c = np.array([0.5, 0.0, 0.3])
-    top = c + np.array([[-0.15, -0.10, 0], [-0.05, 0.08, 0], [0.08, 0.06, 0], [0.12, -0.08, 0], [-0.02, -0.12, 0],
-                        [-0.14, 0.02, 0]])
+    top = c + np.array(
+        [[-0.15, -0.10, 0], [-0.05, 0.08, 0], [0.08, 0.06, 0], [0.12, -0.08, 0], [-0.02, -0.12, 0], [-0.14, 0.02, 0]]
+    )
     down = np.array([0.0, 0.0, -0.04])
-    legs = [(top[1], False), (top[1] + down, True), (top[1], False), (top[2], True), (top[3], False),
-            (top[3] + down, True), (top[3], False), (top[4], True), (top[4] + down, True), (top[4], False), (top[5], False)]
+    legs = [
+        (top[1], False),
+        (top[1] + down, True),
+        (top[1], False),
+        (top[2], True),
+        (top[3], False),
+        (top[3] + down, True),
+        (top[3], False),
+        (top[4], True),
+        (top[4] + down, True),
+        (top[4], False),
+        (top[5], False),
+    ]
     n = int(round(duration * rate)) + 1
     t = np.arange(n) / rate
     starts = [top[0]] + [p for p, _ in legs[:-1]]
@@ -111,8 +124,10 @@ def kinematics(cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return {
         "v": np.column_stack([cols[f"v{a}"] for a in "xyz"]),
         "a": np.column_stack([cols[f"a{a}"] for a in "xyz"]),
-        "v_fd": np.diff(p, axis=0) / h, "v_fd_err": (e[1:] + e[:-1]) / h,
-        "a_fd": (p[2:] - 2 * p[1:-1] + p[:-2]) / h**2, "a_fd_err": (e[2:] + 2 * e[1:-1] + e[:-2]) / h**2,
+        "v_fd": np.diff(p, axis=0) / h,
+        "v_fd_err": (e[1:] + e[:-1]) / h,
+        "a_fd": (p[2:] - 2 * p[1:-1] + p[:-2]) / h**2,
+        "a_fd_err": (e[2:] + 2 * e[1:-1] + e[:-2]) / h**2,
     }
 
 
@@ -185,7 +200,9 @@ def test_limits_hold_on_a_25hz_demo_that_stops_five_times(stops_csv: Path, tmp_p
 
 @pytest.mark.parametrize("value", ["0", "-0.5", "nan"])
 @pytest.mark.parametrize("option", ["--speed", "--accel", "--vmax", "--amax"])
-def test_bad_limits_are_usage_errors(option: str, value: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_bad_limits_are_usage_errors(
+    option: str, value: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     spline = type("S", (), {"coef": np.zeros((5, 3))})()  # validation comes before any use of the path
     kw = {"--speed": (0.1, 0.5), "--accel": (0.1, 0.5), "--vmax": (0.25, 1.0), "--amax": (0.25, 1.0)}[option]
     args = list(kw)
@@ -195,29 +212,52 @@ def test_bad_limits_are_usage_errors(option: str, value: str, tmp_path: Path, ca
         fn(spline, *args)  # type: ignore[arg-type]
     if value == "0":  # and the CLI says so with exit status 2
         law = "constant-speed" if option in ("--speed", "--accel") else "time-optimal"
-        assert cli.main(["run", str(EXAMPLE), "--out", str(tmp_path / "o"), "--time-law", law, f"{option}={value}"]) == 2
+        assert (
+            cli.main(["run", str(EXAMPLE), "--out", str(tmp_path / "o"), "--time-law", law, f"{option}={value}"]) == 2
+        )
         assert option in capsys.readouterr().err
 
 
 def test_a_speed_the_path_cannot_reach(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """A cruise speed the path never reaches within --accel is refused (exit 2, no output), with the speed it allows."""
-    code = cli.main(["run", str(EXAMPLE), "--out", str(tmp_path / "o"), "-q", "--time-law", "constant-speed",
-                     "--speed", "50", "--accel", "0.5"])
+    code = cli.main(
+        [
+            "run",
+            str(EXAMPLE),
+            "--out",
+            str(tmp_path / "o"),
+            "-q",
+            "--time-law",
+            "constant-speed",
+            "--speed",
+            "50",
+            "--accel",
+            "0.5",
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 2 and "Traceback" not in err and not (tmp_path / "o").exists()
     assert "--speed 50 is never reached on this path within --accel 0.5" in err and "lower --speed to at most" in err
     allowed = float(re.search(r"lower --speed to at most ([\d.]+)", err).group(1))
-    m, cols = run_cli(EXAMPLE, tmp_path / "p", "--time-law", "constant-speed", "--speed", f"{allowed:g}", "--accel", "0.5")
+    m, cols = run_cli(
+        EXAMPLE, tmp_path / "p", "--time-law", "constant-speed", "--speed", f"{allowed:g}", "--accel", "0.5"
+    )
     law = assert_constant_speed_limits(m, cols, allowed, 0.5)
     assert law["accel_ratio"] > 0.97  # at that speed it is the acceleration that limits
 
 
 def test_time_optimal_law_is_a_table_the_fmu_can_embed(tmp_path: Path) -> None:
-    from emgpost.run import pipeline
-    from emgpost.run import plugins
+    from emgpost.run import pipeline, plugins
 
-    res = pipeline.run(pipeline.Job(input=EXAMPLE, out=tmp_path / "o", options=pipeline.JobOptions(
-        time_law="time-optimal", exporters=("spline-json",))), plugins.load(environ={}), progress=lambda _m: None)
+    res = pipeline.run(
+        pipeline.Job(
+            input=EXAMPLE,
+            out=tmp_path / "o",
+            options=pipeline.JobOptions(time_law="time-optimal", exporters=("spline-json",)),
+        ),
+        plugins.load(environ={}),
+        progress=lambda _m: None,
+    )
     law = res.trajectory.time_law
     assert law.exact is None and np.all(np.diff(law.t) > 0) and np.all(np.diff(law.u) > 0) and np.all(law.ud >= 0)
     assert law.u[0] == 0 and law.u[-1] == 1 and law.ud[0] == 0 and law.ud[-1] == 0
@@ -237,5 +277,8 @@ def test_an_exact_cusp_is_a_clear_error_naming_the_place(law: str) -> None:
     spline = BSpline(knots=clamped_uniform_knots(len(pts)), coef=pts.astype(float))
     fn = timelaw.constant_speed if law == "constant-speed" else timelaw.time_optimal
     args = (0.1, 0.5) if law == "constant-speed" else (0.25, 1.0)
-    with pytest.raises(InfeasibleError, match=rf"{law}: the path has a cusp at arc length 0.1009 .*u = 0.5000, demonstration t = 5.00 s"):
+    with pytest.raises(
+        InfeasibleError,
+        match=rf"{law}: the path has a cusp at arc length 0.1009 .*u = 0.5000, demonstration t = 5.00 s",
+    ):
         fn(spline, *args, demo_time=(0.0, 10.0))

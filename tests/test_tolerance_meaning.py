@@ -14,9 +14,8 @@ import pytest
 
 from emgpost import bounds
 from emgpost.app import cli
-from emgpost.run import config
-from emgpost.run import pipeline
 from emgpost.errors import PluginError, UsageError
+from emgpost.run import config, pipeline
 from emgpost.run.plugins import Host
 from emgpost.types import ToleranceProfile
 
@@ -27,7 +26,9 @@ MANIFEST_SCHEMA = json.loads((ROOT / "emgpost" / "schemas" / "manifest.schema.js
 
 
 def _run(host: Host, src: Path, out: Path, **kw: Any) -> pipeline.JobResult:
-    return pipeline.run(pipeline.Job(input=src, out=out, options=pipeline.JobOptions(**kw)), host, progress=lambda _m: None)
+    return pipeline.run(
+        pipeline.Job(input=src, out=out, options=pipeline.JobOptions(**kw)), host, progress=lambda _m: None
+    )
 
 
 # ------------------------------------------------------------------ the bound per set
@@ -58,10 +59,17 @@ def test_cylinder_bound_is_the_hypotenuse_of_epsilon_and_delta() -> None:
     assert b.factor == pytest.approx(math.sqrt(2)) and b.loosened == ()
     np.testing.assert_allclose(b.bound, RHO * math.sqrt(2))
     assert "axial ε = ρ, radial δ = ρ" in b.description and "√(ε²+δ²) = 1.414 ρ" in b.description
-    b = bounds.straight_line_bound("cylinder", ToleranceProfile(rho=RHO), {"epsilon_scale": 0.5, "delta_scale": 0.8}, dim=3)
-    assert b.factor == pytest.approx(math.hypot(0.5, 0.8)) and b.largest == {"epsilon": pytest.approx(0.0125), "delta": pytest.approx(0.02)}
+    b = bounds.straight_line_bound(
+        "cylinder", ToleranceProfile(rho=RHO), {"epsilon_scale": 0.5, "delta_scale": 0.8}, dim=3
+    )
+    assert b.factor == pytest.approx(math.hypot(0.5, 0.8)) and b.largest == {
+        "epsilon": pytest.approx(0.0125),
+        "delta": pytest.approx(0.02),
+    }
     b = bounds.straight_line_bound("cylinder", ToleranceProfile(rho=RHO), {"epsilon_scale": 1.5}, dim=3)
-    assert b.loosened == ("constraint option epsilon_scale = 1.5 > 1",) and b.largest["epsilon"] == pytest.approx(0.0375)
+    assert b.loosened == ("constraint option epsilon_scale = 1.5 > 1",) and b.largest["epsilon"] == pytest.approx(
+        0.0375
+    )
     with pytest.raises(UsageError, match="cylinder option delta_scale must be a positive number"):
         bounds.straight_line_bound("cylinder", ToleranceProfile(rho=RHO), {"delta_scale": -1}, dim=3)
 
@@ -112,8 +120,14 @@ def test_third_party_sets_unknown_or_self_described() -> None:
         name = "slab"
 
         def straight_line_bound(self, tolerance: ToleranceProfile, dim: int, options: Any) -> bounds.ToleranceBound:
-            return bounds.ToleranceBound(name="slab", description="slab: |z| ≤ 2ρ", bound=2 * tolerance.rho, factor=2.0,
-                                         largest={"z": float(2 * tolerance.rho.max())}, loosened=("z doubled",))
+            return bounds.ToleranceBound(
+                name="slab",
+                description="slab: |z| ≤ 2ρ",
+                bound=2 * tolerance.rho,
+                factor=2.0,
+                largest={"z": float(2 * tolerance.rho.max())},
+                loosened=("z doubled",),
+            )
 
     b = bounds.straight_line_bound("slab", tol, {}, dim=3, constraint_set=Slab())
     assert b.description == "slab: |z| ≤ 2ρ" and b.bound_max == pytest.approx(0.05)
@@ -129,8 +143,9 @@ def test_third_party_sets_unknown_or_self_described() -> None:
 
 
 @pytest.mark.parametrize(("cname", "factor"), [("cylinder", math.sqrt(2)), ("box", math.sqrt(3)), ("ball", 1.0)])
-def test_measured_deviation_is_within_the_stated_bound(host: Host, short_demo_csv: Path, tmp_path: Path, cname: str,
-                                                       factor: float) -> None:
+def test_measured_deviation_is_within_the_stated_bound(
+    host: Host, short_demo_csv: Path, tmp_path: Path, cname: str, factor: float
+) -> None:
     """Heavy smoothing pushes the spline to the edge of its set: ||e||/ρ reaches past 1 but never past the bound."""
     res = _run(host, short_demo_csv, tmp_path / "o", constraints=cname, lam=10.0, exporters=())
     traj = res.trajectory
@@ -155,13 +170,17 @@ def _cli(capsys: pytest.CaptureFixture[str], argv: list[str]) -> tuple[int, str]
     return rc, cap.err
 
 
-@pytest.mark.parametrize(("argv", "named"), [
-    (["--constraint-option", "epsilon_scale=1.5"], "epsilon_scale = 1.5"),
-    (["--constraint-option", "delta_scale=1.2"], "delta_scale = 1.2"),
-    (["-c", "box", "--axis-scale", "1,1,2"], "--axis-scale"),
-])
-def test_loosening_needs_the_flag(capsys: pytest.CaptureFixture[str], short_demo_csv: Path, tmp_path: Path, argv: list[str],
-                                  named: str) -> None:
+@pytest.mark.parametrize(
+    ("argv", "named"),
+    [
+        (["--constraint-option", "epsilon_scale=1.5"], "epsilon_scale = 1.5"),
+        (["--constraint-option", "delta_scale=1.2"], "delta_scale = 1.2"),
+        (["-c", "box", "--axis-scale", "1,1,2"], "--axis-scale"),
+    ],
+)
+def test_loosening_needs_the_flag(
+    capsys: pytest.CaptureFixture[str], short_demo_csv: Path, tmp_path: Path, argv: list[str], named: str
+) -> None:
     out = tmp_path / "o"
     rc, err = _cli(capsys, ["run", str(short_demo_csv), "--out", str(out), "-q", *argv])
     assert rc == 2 and err.startswith("Error: ") and "Traceback" not in err
@@ -169,10 +188,23 @@ def test_loosening_needs_the_flag(capsys: pytest.CaptureFixture[str], short_demo
     assert not out.exists()
 
 
-def test_loosening_with_the_flag_is_recorded(capsys: pytest.CaptureFixture[str], short_demo_csv: Path, tmp_path: Path) -> None:
+def test_loosening_with_the_flag_is_recorded(
+    capsys: pytest.CaptureFixture[str], short_demo_csv: Path, tmp_path: Path
+) -> None:
     out = tmp_path / "o"
-    rc, err = _cli(capsys, ["run", str(short_demo_csv), "--out", str(out), "-q", "--allow-loosen",
-                            "--constraint-option", "epsilon_scale=1.5"])
+    rc, err = _cli(
+        capsys,
+        [
+            "run",
+            str(short_demo_csv),
+            "--out",
+            str(out),
+            "-q",
+            "--allow-loosen",
+            "--constraint-option",
+            "epsilon_scale=1.5",
+        ],
+    )
     assert rc == 0, err
     doc = json.loads((out / "manifest.json").read_text())
     jsonschema.validate(doc, MANIFEST_SCHEMA)
@@ -187,15 +219,31 @@ def test_loosening_with_the_flag_is_recorded(capsys: pytest.CaptureFixture[str],
     assert meta["largest_tolerance_used"] == pytest.approx(1.5 * tol["rho_used_max"]) and meta["unit"] == "m"
 
 
-def test_axis_scale_with_the_flag_reports_the_scaled_tolerance(host: Host, short_demo_csv: Path, tmp_path: Path) -> None:
-    res = _run(host, short_demo_csv, tmp_path / "o", constraints="box", axis_scale=(1.0, 1.0, 2.0), allow_loosen=True, exporters=())
+def test_axis_scale_with_the_flag_reports_the_scaled_tolerance(
+    host: Host, short_demo_csv: Path, tmp_path: Path
+) -> None:
+    res = _run(
+        host,
+        short_demo_csv,
+        tmp_path / "o",
+        constraints="box",
+        axis_scale=(1.0, 1.0, 2.0),
+        allow_loosen=True,
+        exporters=(),
+    )
     tol = res.manifest["tolerance"]
     assert tol["largest_tolerance_used"] == {"axis": pytest.approx(2 * tol["rho_used_max"])}
     assert tol["straight_line_factor"] == pytest.approx(math.sqrt(6)) and tol["allow_loosen"] is True
 
 
 def test_tightening_needs_no_flag(host: Host, short_demo_csv: Path, tmp_path: Path) -> None:
-    res = _run(host, short_demo_csv, tmp_path / "o", constraint_options={"epsilon_scale": 0.5, "delta_scale": 0.8}, exporters=())
+    res = _run(
+        host,
+        short_demo_csv,
+        tmp_path / "o",
+        constraint_options={"epsilon_scale": 0.5, "delta_scale": 0.8},
+        exporters=(),
+    )
     tol = res.manifest["tolerance"]
     assert tol["loosened"] == [] and tol["allow_loosen"] is False
     assert tol["straight_line_factor"] == pytest.approx(math.hypot(0.5, 0.8))

@@ -47,8 +47,13 @@ def test_every_data_file_of_a_package_is_in_package_data() -> None:
 def test_no_package_reads_files_beside_the_source_tree() -> None:
     """Paths built from __file__ up into the repository (parents[1] / "schemas") break in a wheel."""
     bad = re.compile(r"__file__\)?(\.resolve\(\))?\.(parents\[\d\]|parent\.parent)")
-    hits = [f"{f.relative_to(ROOT)}:{n}" for pkg in PACKAGES for f in pkg.rglob("*.py")
-            for n, line in enumerate(f.read_text(encoding="utf-8").splitlines(), 1) if bad.search(line)]
+    hits = [
+        f"{f.relative_to(ROOT)}:{n}"
+        for pkg in PACKAGES
+        for f in pkg.rglob("*.py")
+        for n, line in enumerate(f.read_text(encoding="utf-8").splitlines(), 1)
+        if bad.search(line)
+    ]
     assert not hits, hits
 
 
@@ -56,6 +61,16 @@ def test_ci_runs_the_wheel_smoke_test_before_the_tests() -> None:
     run = (ROOT / ".ci" / "run").read_text()
     assert run.index(".ci/wheel-smoke") < run.index("eval")
     smoke = (ROOT / ".ci" / "wheel-smoke").read_text()
-    for step in ("pip wheel", "pip install", " plugins", " run ", "config --schema", "config check", " batch ", " watch ",
-                 "kill -TERM", "timeout"):
+    for step in (
+        "pip wheel",
+        "pip install",
+        " plugins",
+        " run ",
+        "config --schema",
+        "config check",
+        " batch ",
+        " watch ",
+        "kill -TERM",
+        "timeout",
+    ):
         assert step in smoke, step

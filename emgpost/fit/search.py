@@ -103,8 +103,7 @@ def search_n(
     n_start = max(MIN_N, n_start)
     if n_start > n_max:
         raise UsageError(
-            f"N start {n_start} is above the largest useful N {n_max} for {n_samples} samples; "
-            f"use a smaller --n-start"
+            f"N start {n_start} is above the largest useful N {n_max} for {n_samples} samples; use a smaller --n-start"
         )
     margin_of = _feasibility(u, q, w, blocks)
     tried: list[tuple[int, float]] = []

@@ -116,6 +116,7 @@ def solve_constrained(
     p_s = moments.pinned_solve(band_s, rhs)
     e_ls = moments.errors(p_ls, tau, bounds)  # (d, n)
     e_s = moments.errors(p_s, tau, bounds)
+
     def costs(p: FloatArray, e: FloatArray) -> tuple[float, float]:
         j1 = np.einsum("dk,dk->", e, e) if moments.w is None else np.einsum("dk,dk,k->", e, e, moments.w)
         return float(j1), lsq.band_quadratic(gram, p)
@@ -140,8 +141,15 @@ def solve_constrained(
             else "the unconstrained smoothing fit already meets every constraint; no solve needed"
         )
         return ConstrainedFit(
-            spline=bs.BSpline(knots=knots, coef=p_s), N=n, lam=lam, J1=j_s[0], J2=j_s[1], solution=None,
-            n_constraint_rows=n_rows, notes=(note,), baseline=baseline,
+            spline=bs.BSpline(knots=knots, coef=p_s),
+            N=n,
+            lam=lam,
+            J1=j_s[0],
+            J2=j_s[1],
+            solution=None,
+            n_constraint_rows=n_rows,
+            notes=(note,),
+            baseline=baseline,
         )
     p_quad = sp.kron(lsq.band_matrix(lsq.interior_band(band_s)), sp.identity(d), format="csc") * (2.0 * scale * scale)
     p_quad = sp.csc_matrix(p_quad / float(p_quad.diagonal().max()))
@@ -183,7 +191,9 @@ def solve_constrained(
         # (there: 49 s against 152 s with the fan).
         fan = 0.0 if getattr(caps, "warm_start", False) else 0.5
     emitted = frozenset(b.kind for b in blocks)
-    cuts = plan_cones(emitted, frozenset(getattr(caps, "cones", CONE_KINDS)), solver=getattr(solver, "name", "solver")).cuts
+    cuts = plan_cones(
+        emitted, frozenset(getattr(caps, "cones", CONE_KINDS)), solver=getattr(solver, "name", "solver")
+    ).cuts
     sets: list[_WorkingSet | _CutSet] = []
     spacing = 1
     if strategy == "full":
@@ -212,7 +222,11 @@ def solve_constrained(
         spacing = max(1, n_samples // max(1, 2 * n))
         els_b = gather_errors(blocks, e_ls, groups)
         for blk, m_s, es, els in zip(blocks, margins_s, es_b, els_b, strict=True):
-            ws = _CutSet(blk, fan, None if prune is None else prune * scale) if cuts and blk.kind == "soc" else _WorkingSet(blk)
+            ws = (
+                _CutSet(blk, fan, None if prune is None else prune * scale)
+                if cuts and blk.kind == "soc"
+                else _WorkingSet(blk)
+            )
             ws.add(_pick(m_s, 0.0, spacing), es, 0.0)
             ws.add(_pick(blk.margin_cols(els), near * scale, spacing), els, near * scale)
             ws.add(stride[blk.samples], es, -math.inf)
@@ -220,7 +234,14 @@ def solve_constrained(
     if strategy == "full" and not cuts:
         sub, samples = _restrict(blocks, sets)
         sol, p, rows_used = solve_on(sub, samples, x0)
-        rounds.append({"samples": float(n_samples), "rows": float(rows_used), "iterations": float(sol.iterations), "seconds": sol.solve_time})
+        rounds.append(
+            {
+                "samples": float(n_samples),
+                "rows": float(rows_used),
+                "iterations": float(sol.iterations),
+                "seconds": sol.solve_time,
+            }
+        )
     else:
         worst = math.inf
         for _ in range(max_rounds):
@@ -232,8 +253,15 @@ def solve_constrained(
                 mg = blk.margin_cols(eb)
                 worst = min(worst, float(mg.min(initial=math.inf)))
                 added += ws.refine(mg, eb, -tol, spacing)
-            rounds.append({"samples": float(len(samples)), "rows": float(rows_used), "iterations": float(sol.iterations),
-                           "seconds": sol.solve_time, "violated_after": float(added)})
+            rounds.append(
+                {
+                    "samples": float(len(samples)),
+                    "rows": float(rows_used),
+                    "iterations": float(sol.iterations),
+                    "seconds": sol.solve_time,
+                    "violated_after": float(added),
+                }
+            )
             if cuts:
                 rounds[-1]["worst_margin"] = worst if math.isfinite(worst) else 0.0
             if not added:
@@ -249,15 +277,33 @@ def solve_constrained(
             sub, samples = _restrict(blocks, [_WorkingSet.everything(blk) for blk in blocks])
             sol, p, rows_used = solve_on(sub, samples, x0)
             e = None
-            rounds.append({"samples": float(n_samples), "rows": float(rows_used), "iterations": float(sol.iterations), "seconds": sol.solve_time})
-    sol = dataclasses.replace(sol, iterations=int(sum(r["iterations"] for r in rounds)), solve_time=sum(r["seconds"] for r in rounds))
+            rounds.append(
+                {
+                    "samples": float(n_samples),
+                    "rows": float(rows_used),
+                    "iterations": float(sol.iterations),
+                    "seconds": sol.solve_time,
+                }
+            )
+    sol = dataclasses.replace(
+        sol, iterations=int(sum(r["iterations"] for r in rounds)), solve_time=sum(r["seconds"] for r in rounds)
+    )
     j1, j2 = costs(p, e if e is not None else moments.errors(p, tau, bounds))
     notes = []
     if sol.status is Status.INACCURATE:
         notes.append(f"{solver.name} reported {sol.status_text}; accepted only because verification passed")
     return ConstrainedFit(
-        spline=bs.BSpline(knots=knots, coef=p), N=n, lam=lam, J1=j1, J2=j2, solution=sol,
-        n_constraint_rows=n_rows, notes=tuple(notes), baseline=baseline, strategy=strategy, rounds=tuple(rounds),
+        spline=bs.BSpline(knots=knots, coef=p),
+        N=n,
+        lam=lam,
+        J1=j1,
+        J2=j2,
+        solution=sol,
+        n_constraint_rows=n_rows,
+        notes=tuple(notes),
+        baseline=baseline,
+        strategy=strategy,
+        rounds=tuple(rounds),
     )
 
 
@@ -347,9 +393,13 @@ class _CutSet:
             if len(far):
                 beta = np.minimum(np.sqrt(2.0 * eps[far]) * self.fan, math.pi / 4)
                 basis = _tangent_basis(g[far])  # (k, D-1, D)
-                ring = np.concatenate([
-                    np.cos(beta)[:, None, None] * g[far][:, None, :] + sgn * np.sin(beta)[:, None, None] * basis
-                    for sgn in (1.0, -1.0)], axis=1)  # (k, 2(D-1), D)
+                ring = np.concatenate(
+                    [
+                        np.cos(beta)[:, None, None] * g[far][:, None, :] + sgn * np.sin(beta)[:, None, None] * basis
+                        for sgn in (1.0, -1.0)
+                    ],
+                    axis=1,
+                )  # (k, 2(D-1), D)
                 new_ent.append(np.repeat(idx[ok][far], ring.shape[1]))
                 new_dirs.append(ring.reshape(-1, g.shape[1]))
         self.ent = np.concatenate([self.ent, *new_ent])
@@ -388,8 +438,13 @@ class _CutSet:
             rows = ga[:, 0, :] - np.einsum("cv,cvd->cd", g, ga[:, 1:, :])
         ha = blk.h[ent]
         h = ha[:, 0] - np.einsum("cv,cv->c", g, ha[:, 1:])
-        return ConeBlock(kind="nonneg", label=blk.label, samples=np.searchsorted(samples, blk.samples[ent]),
-                         G=rows[:, None, :], h=h[:, None])
+        return ConeBlock(
+            kind="nonneg",
+            label=blk.label,
+            samples=np.searchsorted(samples, blk.samples[ent]),
+            G=rows[:, None, :],
+            h=h[:, None],
+        )
 
 
 def _tangent_basis(g: FloatArray) -> FloatArray:
@@ -401,7 +456,9 @@ def _tangent_basis(g: FloatArray) -> FloatArray:
     return np.transpose(h[:, :, 1:], (0, 2, 1))
 
 
-def _restrict(blocks: tuple[ConeBlock, ...], sets: list[_WorkingSet | _CutSet]) -> tuple[tuple[ConeBlock, ...], IntArray]:
+def _restrict(
+    blocks: tuple[ConeBlock, ...], sets: list[_WorkingSet | _CutSet]
+) -> tuple[tuple[ConeBlock, ...], IntArray]:
     """The chosen rows as blocks over the chosen samples, renumbered 0.. in sample order."""
     used = []
     for blk, ws in zip(blocks, sets, strict=True):
@@ -417,8 +474,15 @@ def _restrict(blocks: tuple[ConeBlock, ...], sets: list[_WorkingSet | _CutSet]) 
         elif ws.rows:
             m = blk.rows_per_sample
             ent, row = ws.flat // m, ws.flat % m
-            out.append(ConeBlock(kind=blk.kind, label=blk.label, samples=np.searchsorted(samples, blk.samples[ent]),
-                                 G=blk.G[ent, row][:, None, :], h=blk.h[ent, row][:, None]))
+            out.append(
+                ConeBlock(
+                    kind=blk.kind,
+                    label=blk.label,
+                    samples=np.searchsorted(samples, blk.samples[ent]),
+                    G=blk.G[ent, row][:, None, :],
+                    h=blk.h[ent, row][:, None],
+                )
+            )
         else:
             idx = np.flatnonzero(ws.entries)
             out.append(blk.take(idx, np.searchsorted(samples, blk.samples[idx])))

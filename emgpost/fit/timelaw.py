@@ -66,7 +66,9 @@ def _from_grid(name: str, u: FloatArray, sd: FloatArray, info: dict[str, Any]) -
     vsum = sd[:-1] + sd[1:]
     if np.any(vsum <= 0):
         k = int(np.argmax(vsum <= 0))
-        raise InfeasibleError(f"{name}: the path speed is zero on an interval near u = {u[k]:.4f}; cannot reach the end")
+        raise InfeasibleError(
+            f"{name}: the path speed is zero on an interval near u = {u[k]:.4f}; cannot reach the end"
+        )
     dt = 2 * du / vsum
     t = np.concatenate([[0.0], np.cumsum(dt)])
     udd = (sd[1:] ** 2 - sd[:-1] ** 2) / (2 * du)
@@ -253,13 +255,22 @@ def _profile(S: FloatArray, kap: FloatArray, speed: float, A: float) -> FloatArr
     ds, kl = np.diff(S).tolist(), kap.tolist()
     m = len(ds)
     _pass(w, ds, kl, A, zip(range(m), range(1, m + 1), range(m), strict=True))  # forward: accelerating
-    _pass(w, ds, kl, A, zip(range(m, 0, -1), range(m - 1, -1, -1), range(m - 1, -1, -1), strict=True))  # backward: braking
+    _pass(
+        w, ds, kl, A, zip(range(m, 0, -1), range(m - 1, -1, -1), range(m - 1, -1, -1), strict=True)
+    )  # backward: braking
     return np.sqrt(np.maximum(np.array(w), 0.0))
 
 
 def constant_speed(
-    spline: BSpline, speed: float, accel: float, *, samples: int = 4000, check_rate: float = CHECK_RATE,
-    headroom: float = 0.98, max_rounds: int = 4, demo_time: tuple[float, float] | None = None,
+    spline: BSpline,
+    speed: float,
+    accel: float,
+    *,
+    samples: int = 4000,
+    check_rate: float = CHECK_RATE,
+    headroom: float = 0.98,
+    max_rounds: int = 4,
+    demo_time: tuple[float, float] | None = None,
 ) -> TimeLaw:
     """The path at cruise ``speed`` [units/s] with ‖a‖ <= ``accel`` [units/s²], centripetal included.
 
@@ -273,7 +284,7 @@ def constant_speed(
     kap = path.interval_max_curvature(S)
     uS = path.invert(S)
     plan = headroom * accel
-    for rounds in range(1, max_rounds + 1):
+    for rounds in range(1, max_rounds + 1):  # noqa: B007 - the round that passed is reported below
         V = _profile(S, kap, speed * (1 - 1e-9), plan)  # 1e-9: ‖s'‖ ud rounds back to V within it
         ds = np.diff(S)
         vsum = V[:-1] + V[1:]
@@ -282,21 +293,25 @@ def constant_speed(
             raise InfeasibleError(
                 f"constant-speed: the path has a cusp at {path.where(float(S[k]), demo_time)} (s' = 0 where it "
                 "turns back, unbounded curvature): the speed cap sqrt(accel/κ) is zero on a whole planning interval "
-                "there; smooth the fit more (--lambda / --smoothing)")
+                "there; smooth the fit more (--lambda / --smoothing)"
+            )
         dt = 2 * ds / vsum
         tk = np.concatenate([[0.0], np.cumsum(dt)])
         at = (V[1:] ** 2 - V[:-1] ** 2) / (2 * ds)
         total = float(tk[-1])
 
-        def arc(tt: FloatArray, tk: FloatArray = tk, V: FloatArray = V, at: FloatArray = at,
-                dt: FloatArray = dt) -> tuple[FloatArray, FloatArray, FloatArray]:  # this round's plan, bound now
+        def arc(
+            tt: FloatArray, tk: FloatArray = tk, V: FloatArray = V, at: FloatArray = at, dt: FloatArray = dt
+        ) -> tuple[FloatArray, FloatArray, FloatArray]:  # this round's plan, bound now
             tt = np.asarray(tt, dtype=np.float64)
             i = np.clip(np.searchsorted(tk, tt, side="right") - 1, 0, len(at) - 1)
             tau = np.clip(tt - tk[i], 0.0, dt[i])
             s = np.clip(S[i] + V[i] * tau + 0.5 * at[i] * tau * tau, S[i], S[i + 1])
             return s, np.maximum(V[i] + at[i] * tau, 0.0), at[i]
 
-        def kinematics(s: FloatArray, v: FloatArray, a: FloatArray, u: FloatArray | None = None) -> tuple[FloatArray, ...]:
+        def kinematics(
+            s: FloatArray, v: FloatArray, a: FloatArray, u: FloatArray | None = None
+        ) -> tuple[FloatArray, ...]:
             u = path.invert(s) if u is None else u
             d1, d2 = spline(u, 1), spline(u, 2)
             norm = np.maximum(np.linalg.norm(d1, axis=1), 1e-300)
@@ -324,7 +339,8 @@ def constant_speed(
     else:
         raise InfeasibleError(
             f"constant-speed: after {max_rounds} plans the law still reaches ‖a‖ = {accel_ratio:.4f} x --accel; "
-            "the path's curvature varies too sharply to plan (raise --accel or smooth the fit more)")
+            "the path's curvature varies too sharply to plan (raise --accel or smooth the fit more)"
+        )
 
     grid_t = np.linspace(0.0, total, samples + 1)
     gu, gud, _ = exact(grid_t)
@@ -333,19 +349,33 @@ def constant_speed(
     slow = np.flatnonzero((V[1:-1] <= V[:-2]) & (V[1:-1] < V[2:]) & (V[1:-1] < 0.95 * speed)) + 1
     slow = slow[np.argsort(V[slow])][:10]
     slowdowns = [
-        {"arc_length": float(S[i]), "t_s": float(tk[i]), "u": float(uS[i]), "speed": float(V[i]),
-         "curvature": float(max(kap[i - 1], kap[i])),
-         **({"demo_t_s": float(demo_time[0] + uS[i] * demo_time[1])} if demo_time is not None else {})}
+        {
+            "arc_length": float(S[i]),
+            "t_s": float(tk[i]),
+            "u": float(uS[i]),
+            "speed": float(V[i]),
+            "curvature": float(max(kap[i - 1], kap[i])),
+            **({"demo_t_s": float(demo_time[0] + uS[i] * demo_time[1])} if demo_time is not None else {}),
+        }
         for i in sorted(slow.tolist())
     ]
     peak = float(V.max())
     info: dict[str, Any] = {
-        "speed": speed, "accel": accel, "length": length, "peak_speed": peak, "duration_s": total,
-        "peak_accel": float(anorm.max()), "accel_ratio": accel_ratio, "speed_ratio": speed_ratio,
-        "worst_limit_ratio": max(accel_ratio, speed_ratio), "checked_at_hz": check_rate,
+        "speed": speed,
+        "accel": accel,
+        "length": length,
+        "peak_speed": peak,
+        "duration_s": total,
+        "peak_accel": float(anorm.max()),
+        "accel_ratio": accel_ratio,
+        "speed_ratio": speed_ratio,
+        "worst_limit_ratio": max(accel_ratio, speed_ratio),
+        "checked_at_hz": check_rate,
         "checked": "1 kHz, every planning-interval midpoint and both sides of every grid point; no allowance",
         "bound": "‖a‖ = sqrt(a_t² + (κ V²)²) <= accel (tangential and centripetal)",
-        "planned_at": plan / accel, "rounds": rounds, "planning_intervals": len(S) - 1,
+        "planned_at": plan / accel,
+        "rounds": rounds,
+        "planning_intervals": len(S) - 1,
         "speed_limited_fraction": float(np.sum(np.diff(S)[(limited[:-1] | limited[1:])]) / length),
         "slowdowns": slowdowns,
         "grid": "the t/u/ud/udd tables sample the exact arc-length law",
@@ -359,7 +389,13 @@ def constant_speed(
             f"{S[where]:.4g}; lower --speed to at most {math.floor(peak * 1e4) / 1e4:g} or raise --accel"
         )
     return TimeLaw(
-        name="constant-speed", t=grid_t, u=gu, ud=gud, udd=np.diff(gud) / np.diff(grid_t), exact=exact, info=info,
+        name="constant-speed",
+        t=grid_t,
+        u=gu,
+        ud=gud,
+        udd=np.diff(gud) / np.diff(grid_t),
+        exact=exact,
+        info=info,
     )
 
 
@@ -381,8 +417,14 @@ MAX_TABLE = 500_000  # rows of a time-optimal u(t) table
 SUBTOL = (0.05, 0.1, 0.01)  # per u-table step: turning [rad], change of log‖s'‖, change of apparent accel / amax
 
 
-def _subdivide(path: ArcPath, grid: FloatArray, x: FloatArray, amin: float, tol: tuple[float, float, float],
-               demo_time: tuple[float, float] | None = None) -> tuple[FloatArray, ...]:
+def _subdivide(
+    path: ArcPath,
+    grid: FloatArray,
+    x: FloatArray,
+    amin: float,
+    tol: tuple[float, float, float],
+    demo_time: tuple[float, float] | None = None,
+) -> tuple[FloatArray, ...]:
     """The u table: each TOPP-RA interval cut so that the constant-ü law through exact (u, u̇) samples tracks
     TOPP-RA's constant-S̈ law: the path turns by <= tol[0] rad, log ‖s'‖ changes by <= tol[1], and the
     apparent acceleration (d log‖s'‖/dS) Ṡ² that ü carries changes by <= tol[2] x amax per step."""
@@ -394,7 +436,8 @@ def _subdivide(path: ArcPath, grid: FloatArray, x: FloatArray, amin: float, tol:
         worst = float(path.s_tab[int(np.nanargmax(np.diff(np.nan_to_num(cost, nan=np.inf))))])
         raise InfeasibleError(
             f"time-optimal: the path has a cusp at {path.where(worst, demo_time)} (‖s'‖ vanishes where it turns "
-            f"back): u(t) would need more than {MAX_TABLE} table rows to follow it; smooth the fit more")
+            f"back): u(t) would need more than {MAX_TABLE} table rows to follow it; smooth the fit more"
+        )
     levels = np.arange(1.0, cost[-1])
     extra = np.interp(levels, cost, path.s_tab)
     fine_S = np.unique(np.concatenate([grid, extra]))
@@ -408,8 +451,15 @@ def _subdivide(path: ArcPath, grid: FloatArray, x: FloatArray, amin: float, tol:
 
 
 def time_optimal(
-    spline: BSpline, vmax: FloatArray | Sequence[float], amax: FloatArray | Sequence[float], *, gridpoints: int = 1000, check_rate: float = CHECK_RATE,
-    headroom: float = 0.99, max_rounds: int = 5, demo_time: tuple[float, float] | None = None,
+    spline: BSpline,
+    vmax: FloatArray | Sequence[float],
+    amax: FloatArray | Sequence[float],
+    *,
+    gridpoints: int = 1000,
+    check_rate: float = CHECK_RATE,
+    headroom: float = 0.99,
+    max_rounds: int = 5,
+    demo_time: tuple[float, float] | None = None,
 ) -> TimeLaw:
     """TOPP-RA on the arc-length path under per-axis |v| <= vmax and |a| <= amax, verified with no allowance.
 
@@ -449,7 +499,7 @@ def time_optimal(
     grid = path.grid(gridpoints, 0.05)
     scale = np.array([headroom, headroom])  # of vmax, amax
     base_info = {"vmax": vmax.tolist(), "amax": amax.tolist(), "gridpoints": len(grid) - 1, "parameter": "arc length"}
-    for rounds in range(1, max_rounds + 1):
+    for rounds in range(1, max_rounds + 1):  # noqa: B007 - the round that passed is reported below
         cons = [
             constraint.JointVelocityConstraint(np.column_stack([-vmax * scale[0], vmax * scale[0]])),
             constraint.JointAccelerationConstraint(np.column_stack([-amax * scale[1], amax * scale[1]])),
@@ -466,7 +516,8 @@ def time_optimal(
             raise InfeasibleError(
                 f"time-optimal: no timing meets |v| <= {vmax.tolist()} and |a| <= {amax.tolist()} at "
                 f"{path.where(float(grid[i]), demo_time)}: TOPP-RA found no controllable path velocity there "
-                f"(path curvature {kap:.4g} per unit length); raise --amax or smooth the fit more")
+                f"(path curvature {kap:.4g} per unit length); raise --amax or smooth the fit more"
+            )
         x = np.maximum(np.asarray(sd, dtype=np.float64), 0.0) ** 2  # Ṡ² at the grid
         sdd = np.diff(x) / (2 * np.diff(grid))  # TOPP-RA's constant S̈ per interval
         fine_S, fine_u, fine_norm, owner = _subdivide(path, grid, x, float(amax.min()), SUBTOL, demo_time)
@@ -478,7 +529,8 @@ def time_optimal(
             i = int(np.argmax(stuck))
             raise InfeasibleError(
                 f"time-optimal: the path velocity is zero at {path.where(float(fine_S[i]), demo_time)}: the limits "
-                "allow no motion through it (a cusp of the path, or limits too small); raise --vmax/--amax")
+                "allow no motion through it (a cusp of the path, or limits too small); raise --vmax/--amax"
+            )
         law = _from_grid("time-optimal", fine_u, fine_ud, base_info)
         # verify exactly as emgpost.trajectory evaluates it, with no allowance
         tc = _check_times(law.duration, check_rate, 0.5 * (law.t[:-1] + law.t[1:]))
@@ -486,11 +538,13 @@ def time_optimal(
         ug = law.u
         d1c, d2c, d1g, d2g = spline(u, 1), spline(u, 2), spline(ug, 1), spline(ug, 2)
         vel = np.concatenate([d1c * ud[:, None], d1g * law.ud[:, None]])
-        acc = np.concatenate([
-            d2c * (ud * ud)[:, None] + d1c * udd[:, None],
-            d2g[1:] * (law.ud[1:] ** 2)[:, None] + d1g[1:] * law.udd[:, None],  # arriving at each grid point
-            d2g[:-1] * (law.ud[:-1] ** 2)[:, None] + d1g[:-1] * law.udd[:, None],  # leaving it
-        ])
+        acc = np.concatenate(
+            [
+                d2c * (ud * ud)[:, None] + d1c * udd[:, None],
+                d2g[1:] * (law.ud[1:] ** 2)[:, None] + d1g[1:] * law.udd[:, None],  # arriving at each grid point
+                d2g[:-1] * (law.ud[:-1] ** 2)[:, None] + d1g[:-1] * law.udd[:, None],  # leaving it
+            ]
+        )
         vr, ar = np.abs(vel) / vmax, np.abs(acc) / amax
         ratios = np.array([vr.max(), ar.max()])
         if np.all(ratios <= 1.0):
@@ -499,18 +553,23 @@ def time_optimal(
     else:
         raise InfeasibleError(
             f"time-optimal: after {max_rounds} TOPP-RA solves the law still reaches {ratios.max():.4f} x the limits "
-            "between grid points; the path's curvature varies too sharply (smooth the fit more)")
+            "between grid points; the path's curvature varies too sharply (smooth the fit more)"
+        )
     which = int(np.argmax(ratios))
-    flat = (vr if which == 0 else ar)
+    flat = vr if which == 0 else ar
     k, axis = np.unravel_index(int(np.argmax(flat)), flat.shape)
     tt = (np.concatenate([tc, law.t]) if which == 0 else np.concatenate([tc, law.t[1:], law.t[:-1]]))[k]
     info = {
-        **law.info, "limit_scale": scale.tolist(), "worst_limit_ratio": float(ratios.max()),
-        "velocity_ratio": float(ratios[0]), "acceleration_ratio": float(ratios[1]),
+        **law.info,
+        "limit_scale": scale.tolist(),
+        "worst_limit_ratio": float(ratios.max()),
+        "velocity_ratio": float(ratios[0]),
+        "acceleration_ratio": float(ratios[1]),
         "worst_at": {"t_s": float(tt), "axis_index": int(axis), "limit": "velocity" if which == 0 else "acceleration"},
         "checked_at_hz": check_rate,
         "checked": "1 kHz, every grid-interval midpoint and both sides of every grid point; no allowance",
-        "rounds": rounds, "law_grid": len(law.t),
+        "rounds": rounds,
+        "law_grid": len(law.t),
         "jerk": "not limited: TOPP-RA has no jerk constraint",
         "method": "TOPP-RA (toppra) on the arc-length parameterised path, ParametrizeConstAccel",
     }

@@ -23,14 +23,20 @@ def select_reader(path: Path, readers: Mapping[str, Any], options: Mapping[str, 
 @hookimpl(trylast=True)
 def select_solver(cones: frozenset[str], solvers: Mapping[str, Any], options: Mapping[str, Any]) -> Any:
     """Native support first, then a QP-only backend (cones as cuts, or polytopes unless exact); then by preference, then name."""
+
     def rank(name: str) -> tuple[int, str]:
         return (getattr(solvers[name].capabilities, "preference", 100), name)
 
     def plan(name: str) -> ConePlan | None:
         # --exact with polytopes is refused; with tangent-plane cuts (the default) QP backends are exact
         try:
-            return plan_cones(cones, solvers[name].capabilities.cones, cones=options.get("cones", "inscribed"),
-                              exact=bool(options.get("exact")), solver=name)
+            return plan_cones(
+                cones,
+                solvers[name].capabilities.cones,
+                cones=options.get("cones", "inscribed"),
+                exact=bool(options.get("exact")),
+                solver=name,
+            )
         except CapabilityError:
             return None
 

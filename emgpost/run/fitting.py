@@ -33,18 +33,31 @@ def axes_spec(demo: Demonstration, opts: JobOptions, cname: str) -> FitSpec:
     """The demonstration's own axes: its position, or its joints (whose tolerances are --joint-tol)."""
     joints = demo.kind == "joint"
     return FitSpec(
-        problem="joints" if joints else "position", demo=demo, constraints=cname, constraint_options=opts.constraint_options,
-        rho_min=opts.joint_rho_min if joints else opts.rho_min, rho_max=opts.joint_rho_max if joints else opts.rho_max,
-        axis_scale=opts.axis_scale, safety=opts.safety,
+        problem="joints" if joints else "position",
+        demo=demo,
+        constraints=cname,
+        constraint_options=opts.constraint_options,
+        rho_min=opts.joint_rho_min if joints else opts.rho_min,
+        rho_max=opts.joint_rho_max if joints else opts.rho_max,
+        axis_scale=opts.axis_scale,
+        safety=opts.safety,
     )
 
 
 def orientation_spec(demo: Demonstration, rpy: FloatArray, sigma: FloatArray, opts: JobOptions) -> FitSpec:
     """The local roll-pitch-yaw (emgpost.orientation.local_rpy), held by a box of --orientation-tol-deg."""
-    target = Demonstration(t=demo.t, q=rpy, axes=("roll", "pitch", "yaw"), kind="joint", sigma=sigma, source=demo.source)
+    target = Demonstration(
+        t=demo.t, q=rpy, axes=("roll", "pitch", "yaw"), kind="joint", sigma=sigma, source=demo.source
+    )
     # The safety shrink is in radians here: a thousandth of the positional one (1e-6 m -> 1e-9 rad).
-    return FitSpec(problem="orientation", demo=target, constraints="box", rho_min=opts.orientation_rho_min,
-                   rho_max=opts.orientation_rho_max, safety=opts.safety * 1e-3)
+    return FitSpec(
+        problem="orientation",
+        demo=target,
+        constraints="box",
+        rho_min=opts.orientation_rho_min,
+        rho_max=opts.orientation_rho_max,
+        safety=opts.safety * 1e-3,
+    )
 
 
 def tolerance_of(sig: stiffness.Stiffness, spec: FitSpec, opts: JobOptions, host: Host) -> ToleranceProfile:
@@ -52,10 +65,16 @@ def tolerance_of(sig: stiffness.Stiffness, spec: FitSpec, opts: JobOptions, host
     mapper = host.registry.get("mapper", opts.mapper)
     rho_min, rho_max, demo = spec.rho_min, spec.rho_max, spec.demo
     with_times = host.registry.mapper_takes_times.get(opts.mapper)  # found once, at registration
-    rho = np.asarray(contracts.map_tolerance(mapper, sig.sigma, rho_min, rho_max, dict(opts.mapper_options), np.asarray(demo.t),
-                                             with_times=with_times), dtype=np.float64)
+    rho = np.asarray(
+        contracts.map_tolerance(
+            mapper, sig.sigma, rho_min, rho_max, dict(opts.mapper_options), np.asarray(demo.t), with_times=with_times
+        ),
+        dtype=np.float64,
+    )
     if rho.shape != sig.sigma.shape or not np.all(np.isfinite(rho)):
-        raise PluginError(f"mapper {mapper.name!r} returned {rho.shape} values (expected {sig.sigma.shape}, all finite)")
+        raise PluginError(
+            f"mapper {mapper.name!r} returned {rho.shape} values (expected {sig.sigma.shape}, all finite)"
+        )
     slack = 1e-12 * rho_max
     if rho.min() < rho_min - slack or rho.max() > rho_max + slack:
         raise PluginError(f"mapper {mapper.name!r} returned ρ outside [ρ_min, ρ_max] = [{rho_min}, {rho_max}]")
@@ -79,22 +98,37 @@ def tolerance_of(sig: stiffness.Stiffness, spec: FitSpec, opts: JobOptions, host
 def scaled(tol: ToleranceProfile, factor: float) -> ToleranceProfile:
     if factor == 1.0:
         return tol
-    return ToleranceProfile(rho=tol.rho * factor, rho_axis=None if tol.rho_axis is None else tol.rho_axis * factor,
-                            mapper=tol.mapper, notes=(*tol.notes, f"fit held to {factor:g} of each tolerance (program share)"))
+    return ToleranceProfile(
+        rho=tol.rho * factor,
+        rho_axis=None if tol.rho_axis is None else tol.rho_axis * factor,
+        mapper=tol.mapper,
+        notes=(*tol.notes, f"fit held to {factor:g} of each tolerance (program share)"),
+    )
 
 
 def tolerance_bound(spec: FitSpec, tolerance: ToleranceProfile, opts: JobOptions, host: Host) -> bounds.ToleranceBound:
     """The straight-line meaning of the tolerance; widening past ρ_max needs ``allow_loosen``."""
     cname = spec.constraints
     cset = host.registry.get("constraint", cname)
-    bound = bounds.straight_line_bound(cname, tolerance, spec.constraint_options, dim=spec.demo.dim, constraint_set=cset)
+    bound = bounds.straight_line_bound(
+        cname, tolerance, spec.constraint_options, dim=spec.demo.dim, constraint_set=cset
+    )
     top = bound.largest_max
     above = top is not None and top > spec.rho_max * (1 + 1e-9)
     if (bound.loosened or above) and not opts.allow_loosen:
-        what = (f"{' and '.join(bound.loosened)} loosens the {cname} tolerance past ρ" if bound.loosened
-                else f"the {cname} tolerance goes past ρ")
-        used = f"largest tolerance used {top:.6g}, ρ_max = {spec.rho_max:g}" if top is not None else f"ρ_max = {spec.rho_max:g}"
-        raise UsageError(f"{what} ({used}); pass --allow-loosen (job file: allow_loosen = true) to accept it, or use factors <= 1")
+        what = (
+            f"{' and '.join(bound.loosened)} loosens the {cname} tolerance past ρ"
+            if bound.loosened
+            else f"the {cname} tolerance goes past ρ"
+        )
+        used = (
+            f"largest tolerance used {top:.6g}, ρ_max = {spec.rho_max:g}"
+            if top is not None
+            else f"ρ_max = {spec.rho_max:g}"
+        )
+        raise UsageError(
+            f"{what} ({used}); pass --allow-loosen (job file: allow_loosen = true) to accept it, or use factors <= 1"
+        )
     return bound
 
 
@@ -109,12 +143,21 @@ class Fitted:
 
 
 def fit_problem(
-    spec: FitSpec, u: FloatArray, w: FloatArray, tolerance: ToleranceProfile, lam: float, opts: JobOptions, host: Host,
-    say: Callable[[str], None], lap: Callable[[str], None],
+    spec: FitSpec,
+    u: FloatArray,
+    w: FloatArray,
+    tolerance: ToleranceProfile,
+    lam: float,
+    opts: JobOptions,
+    host: Host,
+    say: Callable[[str], None],
+    lap: Callable[[str], None],
 ) -> Fitted:
     """Constraint rows → solver choice → cone plan → N search → constrained solve → verification, for one problem."""
     demo, cname = spec.demo, spec.constraints
-    label = "position" if spec.main else spec.problem  # what the messages have always called the demonstration's own axes
+    label = (
+        "position" if spec.main else spec.problem
+    )  # what the messages have always called the demonstration's own axes
     cset = host.registry.get("constraint", cname)
     if cset.capabilities.dims is not None and demo.dim not in cset.capabilities.dims:
         raise UsageError(
@@ -122,12 +165,16 @@ def fit_problem(
         )
     rows: ConstraintRows = cset.rows(demo, u, tolerance, spec.constraint_options)
     if not rows.cones <= cset.capabilities.emits:
-        raise PluginError(f"constraint set {cname!r} emitted cones {sorted(rows.cones)} but declares {sorted(cset.capabilities.emits)}")
+        raise PluginError(
+            f"constraint set {cname!r} emitted cones {sorted(rows.cones)} but declares {sorted(cset.capabilities.emits)}"
+        )
     lap(spec.stage("constraints"))
     if opts.solver:
         solver = host.registry.get("solver", opts.solver)
     else:
-        solver = host.hook.select_solver(cones=rows.cones, solvers=dict(host.registry.solvers), options={"exact": opts.exact, "cones": opts.cones})
+        solver = host.hook.select_solver(
+            cones=rows.cones, solvers=dict(host.registry.solvers), options={"exact": opts.exact, "cones": opts.cones}
+        )
         if solver is None:
             raise CapabilityError(
                 f"no installed solver takes the {sorted(rows.cones)} cones of {cname!r}"
@@ -137,19 +184,32 @@ def fit_problem(
     # The N search always checks the rows the solve must meet: the exact cones, unless
     # --cones inscribed replaces them by polytopes for a QP-only backend (an N feasible
     # for the ball need not be for its polytope).
-    plan = problem.plan_cones(rows.cones, solver.capabilities.cones, cones=opts.cones, facets=opts.facets, exact=opts.exact,
-                              solver=solver.name, source=cname)
+    plan = problem.plan_cones(
+        rows.cones,
+        solver.capabilities.cones,
+        cones=opts.cones,
+        facets=opts.facets,
+        exact=opts.exact,
+        solver=solver.name,
+        source=cname,
+    )
     solver_rows, approximations = plan.apply(problem.shrink(rows.blocks, spec.safety))
     for note in approximations:
         say(f"approximation: {note}")
     n_start = opts.n_start or (max(fit.MIN_N, math.ceil(demo.n / opts.n_ratio)) if opts.n_ratio else fit.MIN_N)
-    say(f"{label}: searching N ({opts.search}) from N = {n_start} against {sum(len(b.samples) for b in rows.blocks)} constrained samples")
+    say(
+        f"{label}: searching N ({opts.search}) from N = {n_start} against {sum(len(b.samples) for b in rows.blocks)} constrained samples"
+    )
     tried: list[tuple[int, float]] = []
 
     def searched(n: int, margin: float) -> None:
         tried.append((n, margin))
-        outputs.update(say, progress.search_fraction(tried), f"{label}: searching N ({opts.search}): {len(tried)} solves, N = {n} "
-                       f"{'feasible' if margin >= 0 else 'infeasible'}")
+        outputs.update(
+            say,
+            progress.search_fraction(tried),
+            f"{label}: searching N ({opts.search}): {len(tried)} solves, N = {n} "
+            f"{'feasible' if margin >= 0 else 'infeasible'}",
+        )
 
     found = fit.search_n(u, demo.q, w, solver_rows, n_start=n_start, method=opts.search, progress=searched)  # type: ignore[arg-type]
     lap(spec.stage("search"))
@@ -157,7 +217,16 @@ def fit_problem(
     scale = float(np.median(tolerance.rho))
     outputs.update(say, None, f"{label}: solving with {solver.name} at N = {found.N} (λ = {lam:.3g})")
     constrained = solve.solve_constrained(
-        u, demo.q, w, solver_rows, found.N, lam, solver, scale=scale, options=opts.solver_options, strategy=opts.strategy,
+        u,
+        demo.q,
+        w,
+        solver_rows,
+        found.N,
+        lam,
+        solver,
+        scale=scale,
+        options=opts.solver_options,
+        strategy=opts.strategy,
     )
     lap(spec.stage("solve"))
     sol = constrained.solution
@@ -166,28 +235,60 @@ def fit_problem(
     outputs.update(say, None, f"{label}: verifying {demo.n} samples")
     check = verify(constrained.spline, u, demo.t, demo.q, rows.blocks, tolerance=solver.capabilities.accuracy * scale)
     lap(spec.stage("verify"))
-    say(f"{label}: verified {check.samples_checked} samples: worst margin {check.worst_margin * 1e3:.4f} {spec.margin_unit}")
+    say(
+        f"{label}: verified {check.samples_checked} samples: worst margin {check.worst_margin * 1e3:.4f} {spec.margin_unit}"
+    )
     result = ProblemResult(
         problem=spec.problem,
-        search=Search(method=found.method, N=found.N, n_start=found.tried[0][0], tried=found.tried, solves=found.solves,
-                      coarse_solves=found.coarse_solves, seconds=found.seconds, lam=lam, strategy=constrained.strategy),
+        search=Search(
+            method=found.method,
+            N=found.N,
+            n_start=found.tried[0][0],
+            tried=found.tried,
+            solves=found.solves,
+            coarse_solves=found.coarse_solves,
+            seconds=found.seconds,
+            lam=lam,
+            strategy=constrained.strategy,
+        ),
         fit=Fit(
-            J1=constrained.J1, J2=constrained.J2, lam=lam, solver=solver.name, solver_plugin=host.registry.origin.get(("solver", solver.name)),
-            solver_cones=frozenset(solver.capabilities.cones), warm_start=bool(solver.capabilities.warm_start),
-            status=sol.status.value if sol else "not-needed", status_text=sol.status_text if sol else "",
-            iterations=sol.iterations if sol else 0, solve_time=sol.solve_time if sol else 0.0,
-            warm_started=sol.warm_started if sol else False, constraint_rows=constrained.n_constraint_rows,
-            strategy=constrained.strategy, rounds=constrained.rounds, cones=opts.cones, cone_handling=plan.description,
-            approximations=tuple(approximations), notes=constrained.notes, baseline=dict(constrained.baseline),
+            J1=constrained.J1,
+            J2=constrained.J2,
+            lam=lam,
+            solver=solver.name,
+            solver_plugin=host.registry.origin.get(("solver", solver.name)),
+            solver_cones=frozenset(solver.capabilities.cones),
+            warm_start=bool(solver.capabilities.warm_start),
+            status=sol.status.value if sol else "not-needed",
+            status_text=sol.status_text if sol else "",
+            iterations=sol.iterations if sol else 0,
+            solve_time=sol.solve_time if sol else 0.0,
+            warm_started=sol.warm_started if sol else False,
+            constraint_rows=constrained.n_constraint_rows,
+            strategy=constrained.strategy,
+            rounds=constrained.rounds,
+            cones=opts.cones,
+            cone_handling=plan.description,
+            approximations=tuple(approximations),
+            notes=constrained.notes,
+            baseline=dict(constrained.baseline),
         ),
         verification=check,
-        constraints=Constraints(name=cname, cones=frozenset(rows.cones), rows_per_block={b.label: int(len(b.samples)) for b in rows.blocks},
-                                notes=tuple(rows.notes), meta=dict(rows.meta), safety=spec.safety),
+        constraints=Constraints(
+            name=cname,
+            cones=frozenset(rows.cones),
+            rows_per_block={b.label: int(len(b.samples)) for b in rows.blocks},
+            notes=tuple(rows.notes),
+            meta=dict(rows.meta),
+            safety=spec.safety,
+        ),
     )
     return Fitted(spec=spec, result=result, spline=constrained.spline, rows=rows)
 
 
-def program_rows(fitted: Fitted, tolerance: ToleranceProfile, u: FloatArray, share: float, host: Host) -> tuple[ConeBlock, ...]:
+def program_rows(
+    fitted: Fitted, tolerance: ToleranceProfile, u: FloatArray, share: float, host: Host
+) -> tuple[ConeBlock, ...]:
     """What programs are held to: the exact rows at the full ``tolerance``, against the demonstrated samples.
 
     The fit's own rows when it kept the whole tolerance (no program share), else the constraint set's rows again.

@@ -21,9 +21,15 @@ ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
 _CHUNK = 1 << 20
 
 
-_KINDS = ((stat.S_ISREG, "regular file"), (stat.S_ISDIR, "directory"), (stat.S_ISLNK, "symlink"),
-          (stat.S_ISFIFO, "FIFO (named pipe)"), (stat.S_ISCHR, "character device"), (stat.S_ISBLK, "block device"),
-          (stat.S_ISSOCK, "socket"))
+_KINDS = (
+    (stat.S_ISREG, "regular file"),
+    (stat.S_ISDIR, "directory"),
+    (stat.S_ISLNK, "symlink"),
+    (stat.S_ISFIFO, "FIFO (named pipe)"),
+    (stat.S_ISCHR, "character device"),
+    (stat.S_ISBLK, "block device"),
+    (stat.S_ISSOCK, "socket"),
+)
 
 
 def kind_of(mode: int) -> str:
@@ -37,7 +43,9 @@ def within(path: str | os.PathLike[str], root: str | os.PathLike[str]) -> bool:
     return real == top or real.startswith(top.rstrip(os.sep) + os.sep)
 
 
-def refusal(path: Path, root: Path | None = None, *, follow_inside: bool = False, single_link: bool = False) -> str | None:
+def refusal(
+    path: Path, root: Path | None = None, *, follow_inside: bool = False, single_link: bool = False
+) -> str | None:
     """None when ``path`` may be read; otherwise why it is refused (never mentions what the entry points to).
 
     A regular file passes; a directory passes when everything in it is a regular file or a
@@ -159,8 +167,11 @@ def incomplete(path: Path) -> str | None:
             if suffix == ".mcap":
                 if os.pread(fd, len(MCAP_MAGIC), 0) != MCAP_MAGIC:
                     return None  # not MCAP at all: the reader says what it is
-                return None if _tail(fd, size, len(MCAP_MAGIC)) == MCAP_MAGIC and size > 2 * len(MCAP_MAGIC) \
+                return (
+                    None
+                    if _tail(fd, size, len(MCAP_MAGIC)) == MCAP_MAGIC and size > 2 * len(MCAP_MAGIC)
                     else "no MCAP footer magic at the end yet"
+                )
             return _rosbag1_incomplete(os.pread(fd, 4096, 0))
         finally:
             os.close(fd)
@@ -175,13 +186,13 @@ def _rosbag1_incomplete(head: bytes) -> str | None:
     if len(head) < pos + 4:
         return "bag header not written yet"
     (hlen,) = struct.unpack_from("<I", head, pos)
-    header = head[pos + 4: pos + 4 + hlen]
+    header = head[pos + 4 : pos + 4 + hlen]
     if len(header) < hlen:
         return "bag header not written yet"
     i = 0
     while i + 4 <= len(header):
         (flen,) = struct.unpack_from("<I", header, i)
-        field = header[i + 4: i + 4 + flen]
+        field = header[i + 4 : i + 4 + flen]
         i += 4 + flen
         name, eq, value = field.partition(b"=")
         if eq and name == b"index_pos" and len(value) == 8:

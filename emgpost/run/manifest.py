@@ -102,7 +102,9 @@ def verification(v: Verification) -> dict[str, Any]:
         "samples_checked": v.samples_checked,
         "passed": v.passed,
         "worst_margin": v.worst_margin,
-        "worst_by_constraint": {label: {"margin": w.margin, "sample": w.sample, "t": w.t} for label, w in v.worst.items()},
+        "worst_by_constraint": {
+            label: {"margin": w.margin, "sample": w.sample, "t": w.t} for label, w in v.worst.items()
+        },
         "endpoint_error": v.endpoint_error,
         "max_error_norm": v.max_error,
     }
@@ -111,8 +113,13 @@ def verification(v: Verification) -> dict[str, Any]:
 def search(s: Search) -> dict[str, Any]:
     """The manifest's ``search``; a singular N's margin is written ``"singular"`` (JSON has no inf)."""
     return {
-        "method": s.method, "N": s.N, "control_points": s.N + 1, "n_start": s.n_start, "solves": s.solves,
-        "coarse_solves": s.coarse_solves, "seconds": s.seconds,
+        "method": s.method,
+        "N": s.N,
+        "control_points": s.N + 1,
+        "n_start": s.n_start,
+        "solves": s.solves,
+        "coarse_solves": s.coarse_solves,
+        "seconds": s.seconds,
         "tried": [[n, m if math.isfinite(m) else "singular"] for n, m in s.tried],
     }
 
@@ -146,22 +153,48 @@ def cost(f: Fit) -> dict[str, Any]:
 def summary(p: ProblemResult) -> dict[str, Any]:
     """A fitted problem in one mapping (the manifest's ``orientation``)."""
     return {
-        "N": p.search.N, "search_solves": p.search.solves, "solver": p.fit.solver, "status": p.fit.status,
-        "iterations": p.fit.iterations, "J1": p.fit.J1, "J2": p.fit.J2, "verification": verification(p.verification),
-        "approximation": list(p.fit.approximations), "cone_handling": p.fit.cone_handling,
+        "N": p.search.N,
+        "search_solves": p.search.solves,
+        "solver": p.fit.solver,
+        "status": p.fit.status,
+        "iterations": p.fit.iterations,
+        "J1": p.fit.J1,
+        "J2": p.fit.J2,
+        "verification": verification(p.verification),
+        "approximation": list(p.fit.approximations),
+        "cone_handling": p.fit.cone_handling,
     }
 
 
 def metrics(m: Metrics) -> dict[str, Any]:
     """The manifest's ``metrics``."""
-    return {"units": m.units, "sampled_at_hz": m.rate, "before": dict(m.before), "after": dict(m.after), "change": dict(m.change)}
+    return {
+        "units": m.units,
+        "sampled_at_hz": m.rate,
+        "before": dict(m.before),
+        "after": dict(m.after),
+        "change": dict(m.change),
+    }
 
 
 def document(
-    *, inp: InputSummary, reader_notes: Mapping[str, Any], options: JobOptions, smoothing: Smoothing,
-    stiffness: Mapping[str, Any], tolerance: ToleranceProfile, bound: ToleranceBound, position: ProblemResult,
-    orientation: ProblemResult | None, orientation_info: Mapping[str, Any], program_share: float, time_law: TimeLaw,
-    duration: float, results: Metrics, timings: Timings, env: Mapping[str, Any],
+    *,
+    inp: InputSummary,
+    reader_notes: Mapping[str, Any],
+    options: JobOptions,
+    smoothing: Smoothing,
+    stiffness: Mapping[str, Any],
+    tolerance: ToleranceProfile,
+    bound: ToleranceBound,
+    position: ProblemResult,
+    orientation: ProblemResult | None,
+    orientation_info: Mapping[str, Any],
+    program_share: float,
+    time_law: TimeLaw,
+    duration: float,
+    results: Metrics,
+    timings: Timings,
+    env: Mapping[str, Any],
 ) -> dict[str, Any]:
     """The manifest of a job whose outputs are still to be written (``finish`` adds them)."""
     c = position.constraints
@@ -173,34 +206,55 @@ def document(
         "emgpost_version": version_of("emgpost") or "unknown",
         "created_unix": time.time(),
         "input": {
-            "path": str(inp.path), "name": inp.name, "sha256": inp.sha256, "reader": inp.reader, "samples": inp.samples,
-            "duration_s": inp.duration, "axes": list(inp.axes), "kind": inp.kind, "reader_notes": jsonable(reader_notes),
+            "path": str(inp.path),
+            "name": inp.name,
+            "sha256": inp.sha256,
+            "reader": inp.reader,
+            "samples": inp.samples,
+            "duration_s": inp.duration,
+            "axes": list(inp.axes),
+            "kind": inp.kind,
+            "reader_notes": jsonable(reader_notes),
         },
         "options": jsonable(dataclasses.asdict(options)),
         "smoothing": {
-            "lambda": smoothing.lam, "mu_s4": smoothing.mu, "source": smoothing.source, "default_mu_s4": DEFAULT_SMOOTHING,
-            "conversion": SMOOTHING_FORMULA, "weight_sum": smoothing.weight_sum, "duration_s": smoothing.duration,
+            "lambda": smoothing.lam,
+            "mu_s4": smoothing.mu,
+            "source": smoothing.source,
+            "default_mu_s4": DEFAULT_SMOOTHING,
+            "conversion": SMOOTHING_FORMULA,
+            "weight_sum": smoothing.weight_sum,
+            "duration_s": smoothing.duration,
         },
         "stiffness": stiffness,
         "tolerance": {
             "notes": list(tolerance.notes),
-            "mapper": tolerance.mapper, "rho_min_m": options.rho_min, "rho_max_m": options.rho_max,
-            "rho_used_min": float(tolerance.rho.min()), "rho_used_max": float(tolerance.rho.max()),
+            "mapper": tolerance.mapper,
+            "rho_min_m": options.rho_min,
+            "rho_max_m": options.rho_max,
+            "rho_used_min": float(tolerance.rho.min()),
+            "rho_used_max": float(tolerance.rho.max()),
             "rho_median": float(np.median(tolerance.rho)),
-            **bound.as_dict(), "allow_loosen": options.allow_loosen,
+            **bound.as_dict(),
+            "allow_loosen": options.allow_loosen,
         },
         "constraints": {
-            "set": c.name, "cones": sorted(c.cones), "rows_per_block": dict(c.rows_per_block),
-            "notes": list(c.notes), "meta": jsonable(c.meta), "safety_shrink": c.safety,
+            "set": c.name,
+            "cones": sorted(c.cones),
+            "rows_per_block": dict(c.rows_per_block),
+            "notes": list(c.notes),
+            "meta": jsonable(c.meta),
+            "safety_shrink": c.safety,
         },
         "search": search(position.search),
         "solver": solver(position.fit),
         "cost": cost(position.fit),
         "verification": verification(position.verification),
         "programs": {
-            "program_share": program_share, "fit_tolerance_scale": 1.0 - program_share,
+            "program_share": program_share,
+            "fit_tolerance_scale": 1.0 - program_share,
             "rule": "every program's controller path, re-read from the written file, keeps every demonstrated sample "
-                    "inside its own constraint; the fit was held to (1 - program_share) of each tolerance",
+            "inside its own constraint; the fit was held to (1 - program_share) of each tolerance",
             "certificates": {},
         },
         "orientation": ori,
@@ -219,8 +273,12 @@ def with_certificates(doc: Mapping[str, Any], certificates: Mapping[str, Mapping
     return out
 
 
-def finish(doc: dict[str, Any], certificates: Mapping[str, Mapping[str, Any]], outputs: Sequence[Mapping[str, Any]],
-           export_seconds: float) -> dict[str, Any]:
+def finish(
+    doc: dict[str, Any],
+    certificates: Mapping[str, Mapping[str, Any]],
+    outputs: Sequence[Mapping[str, Any]],
+    export_seconds: float,
+) -> dict[str, Any]:
     """Add what the exporters did to ``doc`` (in place) and return it: certificates, outputs, the export timing and the total."""
     doc["programs"]["certificates"] = dict(certificates)
     doc["outputs"] = [dict(o) for o in outputs]

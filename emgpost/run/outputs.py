@@ -43,7 +43,9 @@ def check_out(job: Job) -> None:
         return
     src, dst = job.input.resolve(), out.resolve()
     if src == dst or dst in src.parents:
-        raise UsageError(f"the input {job.input} is inside the output folder {out}, which a job replaces whole; choose another --out")
+        raise UsageError(
+            f"the input {job.input} is inside the output folder {out}, which a job replaces whole; choose another --out"
+        )
     try:
         entries = next(iter(out.iterdir()), None)
     except OSError as exc:
@@ -89,8 +91,14 @@ def _install(staging: Path, out: Path) -> None:
 Certificates = dict[str, Mapping[str, Any]]
 
 
-def write(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], say: Callable[[str], None],
-          record: Callable[[Certificates], JobRecord] | None = None) -> tuple[Path, ...]:
+def write(
+    job: Job,
+    host: Host,
+    traj: Trajectory,
+    doc: dict[str, Any],
+    say: Callable[[str], None],
+    record: Callable[[Certificates], JobRecord] | None = None,
+) -> tuple[Path, ...]:
     """Run every exporter of ``job`` into staging, write the finished ``doc`` as manifest.json, move it all to --out.
 
     ``record(certificates)`` makes the job record for exporters that read the job (they run last, so they see
@@ -102,19 +110,28 @@ def write(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], say: Call
         out.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(atomic.mkdtemp(prefix=f".{out.name}.", suffix=".staging", dir=out.parent))
     except OSError as exc:
-        raise UsageError(f"cannot write the output directory {out}: {exc.strerror or exc}; choose another --out") from None
+        raise UsageError(
+            f"cannot write the output directory {out}: {exc.strerror or exc}; choose another --out"
+        ) from None
     t_export = time.perf_counter()
     certificates: Certificates = {}
     try:
         written: list[Path] = []
-        reads_job = {n: bool(getattr(host.registry.get("exporter", n).capabilities, "reads_job", False)) for n in job.options.exporters}
+        reads_job = {
+            n: bool(getattr(host.registry.get("exporter", n).capabilities, "reads_job", False))
+            for n in job.options.exporters
+        }
         for name in sorted(job.options.exporters, key=lambda n: reads_job[n]):
             exporter = host.registry.get("exporter", name)
             opts = {**job.options.export_options.get("*", {}), **job.options.export_options.get(name, {})}
             update(say, None, f"exporting {name}")
             token = export_program.PROGRESS.set(functools.partial(_export_said, say, f"{name}: "))
             try:
-                seen = dataclasses.replace(traj, job=record(dict(certificates))) if reads_job[name] and record is not None else traj
+                seen = (
+                    dataclasses.replace(traj, job=record(dict(certificates)))
+                    if reads_job[name] and record is not None
+                    else traj
+                )
                 paths = exporter.export(seen, staging, opts)
             finally:
                 export_program.PROGRESS.reset(token)
@@ -128,7 +145,10 @@ def write(job: Job, host: Host, traj: Trajectory, doc: dict[str, Any], say: Call
         for f in finals:
             if f.resolve() == src:
                 raise UsageError(f"output {f} would overwrite the input; choose another --out")
-        files = [{"path": str(p.relative_to(staging)), "sha256": manifest.sha256_of(p), "bytes": p.stat().st_size} for p in written]
+        files = [
+            {"path": str(p.relative_to(staging)), "sha256": manifest.sha256_of(p), "bytes": p.stat().st_size}
+            for p in written
+        ]
         manifest.finish(doc, certificates, files, time.perf_counter() - t_export)
         atomic.write_text(staging / "manifest.json", manifest.dumps(doc))
         check_out(job)  # again: the folder may have changed during the job

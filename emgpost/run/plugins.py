@@ -31,8 +31,8 @@ from typing import Any
 import pluggy
 
 from emgpost import contracts, hookspecs
-from emgpost.run import defaults
 from emgpost.errors import BackendNotFound, PluginError
+from emgpost.run import defaults
 
 log = logging.getLogger("emgpost.run.plugins")
 
@@ -45,7 +45,13 @@ REGISTRATION_HOOKS = {
     "register_solvers": "solver",
     "register_exporters": "exporter",
 }
-KIND_TITLES = {"reader": "reader", "mapper": "stiffness mapper", "constraint": "constraint set", "solver": "solver", "exporter": "exporter"}
+KIND_TITLES = {
+    "reader": "reader",
+    "mapper": "stiffness mapper",
+    "constraint": "constraint set",
+    "solver": "solver",
+    "exporter": "exporter",
+}
 
 
 @dataclass(slots=True, kw_only=True)
@@ -64,9 +70,14 @@ class PluginInfo:
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
         return {
-            "name": self.name, "module": self.module, "distribution": self.distribution,
-            "version": self.version, "status": self.status, "errors": list(self.errors),
-            "hooks": list(self.hooks), "provides": list(self.provides),
+            "name": self.name,
+            "module": self.module,
+            "distribution": self.distribution,
+            "version": self.version,
+            "status": self.status,
+            "errors": list(self.errors),
+            "hooks": list(self.hooks),
+            "provides": list(self.provides),
         }
 
 
@@ -77,7 +88,9 @@ class Registry:
     objects: dict[str, dict[str, Any]] = field(default_factory=lambda: {k: {} for k in contracts.KINDS})
     origin: dict[tuple[str, str], str] = field(default_factory=dict)  # (kind, name) -> plugin name
     plugins: dict[str, PluginInfo] = field(default_factory=dict)
-    mapper_takes_times: dict[str, bool] = field(default_factory=dict)  # name -> map() accepts t= (contracts.takes_times)
+    mapper_takes_times: dict[str, bool] = field(
+        default_factory=dict
+    )  # name -> map() accepts t= (contracts.takes_times)
 
     @property
     def readers(self) -> dict[str, contracts.Reader]:
@@ -127,8 +140,10 @@ def _check(kind: str, obj: Any) -> str:
     name = getattr(obj, "name", None)
     if not isinstance(name, str) or not NAME_RE.match(name):
         article = "an" if title[0] in "aeiou" else "a"
-        raise PluginError(f"registered {article} {title} without a valid name (got {name!r}; use lower-case letters, digits, "
-                          "'-', '_')")
+        raise PluginError(
+            f"registered {article} {title} without a valid name (got {name!r}; use lower-case letters, digits, "
+            "'-', '_')"
+        )
     missing = [m for m in contracts.METHODS[kind] if not callable(getattr(obj, m, None))]
     if missing:
         raise PluginError(f"{title} {name!r} does not implement {protocol.__name__} (missing: {', '.join(missing)})")
@@ -160,12 +175,17 @@ class Host:
         """Register one plugin module/object and collect what it registers."""
         self.registry.plugins[info.name] = info
         unknown = [
-            attr for attr in dir(plugin)
-            if not hasattr(hookspecs, attr) and _marked(plugin, attr) and self.pm.parse_hookimpl_opts(plugin, attr) is not None
+            attr
+            for attr in dir(plugin)
+            if not hasattr(hookspecs, attr)
+            and _marked(plugin, attr)
+            and self.pm.parse_hookimpl_opts(plugin, attr) is not None
         ]
         if unknown:
             info.status = "failed"
-            info.errors.append(f"implements unknown hook(s) {', '.join(unknown)} (typo? valid: {', '.join(sorted(REGISTRATION_HOOKS))}, ...)")
+            info.errors.append(
+                f"implements unknown hook(s) {', '.join(unknown)} (typo? valid: {', '.join(sorted(REGISTRATION_HOOKS))}, ...)"
+            )
             return
         try:
             self.pm.register(plugin, name=info.name)
@@ -245,9 +265,13 @@ def check_required(host: Host, required: Iterable[str]) -> None:
         if not infos:
             problems.append(f"{name!r} is not installed")
         else:
-            problems.append(f"{name!r} is {infos[0].status}" + (f": {'; '.join(infos[0].errors)}" if infos[0].errors else ""))
+            problems.append(
+                f"{name!r} is {infos[0].status}" + (f": {'; '.join(infos[0].errors)}" if infos[0].errors else "")
+            )
     if problems:
-        err = PluginError("required plugin " + ", ".join(problems) + "; install it or drop it from the required plugins")
+        err = PluginError(
+            "required plugin " + ", ".join(problems) + "; install it or drop it from the required plugins"
+        )
         err.exit_code = 2
         raise err
 
@@ -284,7 +308,9 @@ def load(
             continue
         if ep.name in host.registry.plugins:
             info.status = "failed"
-            info.errors.append(f"entry point name {ep.name!r} is also used by {host.registry.plugins[ep.name].distribution}")
+            info.errors.append(
+                f"entry point name {ep.name!r} is also used by {host.registry.plugins[ep.name].distribution}"
+            )
             host.registry.plugins[f"{ep.name}@{dist}"] = info
             continue
         try:

@@ -54,9 +54,17 @@ def duration(seconds: float) -> str:
 class Line:
     """The progress line of one job (see the module docstring)."""
 
-    def __init__(self, stream: TextIO | None = None, *, quiet: bool = False, tty: bool | None = None,
-                 delay: float = DELAY_S, interval: float = INTERVAL_S, clock: Callable[[], float] = time.monotonic,
-                 width: int | None = None) -> None:
+    def __init__(
+        self,
+        stream: TextIO | None = None,
+        *,
+        quiet: bool = False,
+        tty: bool | None = None,
+        delay: float = DELAY_S,
+        interval: float = INTERVAL_S,
+        clock: Callable[[], float] = time.monotonic,
+        width: int | None = None,
+    ) -> None:
         self.stream = stream if stream is not None else sys.stderr
         self.quiet = quiet
         if tty is None:

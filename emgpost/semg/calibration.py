@@ -130,22 +130,41 @@ def calibrate(
     ws = max(1, int(round(smooth_s * fs)))
     sm = _moving_mean(s, None, ws | 1, False)
     rest, peak = _rest_and_peak(sm, rest_level, min_contrast, x.shape[0] / fs)
-    squeezes, plateau_idx = _squeezes(s, sm, fs, rest, peak, threshold=threshold, merge_s=merge_s,
-                                      min_squeeze_s=min_squeeze_s, plateau_frac=plateau_frac)
+    squeezes, plateau_idx = _squeezes(
+        s,
+        sm,
+        fs,
+        rest,
+        peak,
+        threshold=threshold,
+        merge_s=merge_s,
+        min_squeeze_s=min_squeeze_s,
+        plateau_frac=plateau_frac,
+    )
     notes = _count_notes(squeezes, expected_squeezes) + _mains_notes(xT, fs, options)
     e_max = env_max if method == "max" else float(np.percentile(s[np.concatenate(plateau_idx)], percentile))
     if not (math.isfinite(e_max) and e_max > 0):
-        raise InputError(f"e_max came out as {e_max!r} from the MVC recording; it must be > 0 "
-                         "(an all-zero or disconnected armband?)")
-    return Calibration(e_max=e_max, method=method, squeezes=tuple(squeezes), rest_level=rest,
-                       envelope_max=env_max, options=options, notes=tuple(notes))
+        raise InputError(
+            f"e_max came out as {e_max!r} from the MVC recording; it must be > 0 (an all-zero or disconnected armband?)"
+        )
+    return Calibration(
+        e_max=e_max,
+        method=method,
+        squeezes=tuple(squeezes),
+        rest_level=rest,
+        envelope_max=env_max,
+        options=options,
+        notes=tuple(notes),
+    )
 
 
 def _given(e: float) -> Calibration:
     """The calibration of an e_max the caller knows."""
     if not (math.isfinite(e) and e > 0):
-        raise InputError(f"e_max must be a finite number > 0, got {e!r}; it is the summed RMS "
-                         "envelope at maximum voluntary contraction, in the EMG's units")
+        raise InputError(
+            f"e_max must be a finite number > 0, got {e!r}; it is the summed RMS "
+            "envelope at maximum voluntary contraction, in the EMG's units"
+        )
     # The chain behind a number is unknown: options=None, so sigma_from_emg()
     # uses its own options without a false "different chain" note.
     return Calibration(e_max=e, method="given", options=None)
@@ -160,13 +179,16 @@ def _mvc_samples(mvc: npt.ArrayLike, fs: float) -> FloatArray:
         raise InputError(f"MVC recording must be (n, channels), got shape {x.shape}")
     if not np.all(np.isfinite(x)):
         bad = np.flatnonzero(~np.all(np.isfinite(x), axis=1))
-        raise InputError(f"MVC recording has {bad.size} samples with NaN/inf (first at "
-                         f"{bad[0] / fs:.3f} s); re-record or cut them out before calibrating")
+        raise InputError(
+            f"MVC recording has {bad.size} samples with NaN/inf (first at "
+            f"{bad[0] / fs:.3f} s); re-record or cut them out before calibrating"
+        )
     return x
 
 
-def _rest_and_peak(sm: FloatArray, rest_level: float | None, min_contrast: float,
-                   duration: float) -> tuple[float, float]:
+def _rest_and_peak(
+    sm: FloatArray, rest_level: float | None, min_contrast: float, duration: float
+) -> tuple[float, float]:
     """The rest and peak levels of the smoothed summed envelope ``sm``; an InputError if it holds no contraction."""
     rest = float(np.percentile(sm, 5.0)) if rest_level is None else float(rest_level)
     # The peak is the 95th percentile, not the max: one onset spike must not
@@ -177,12 +199,23 @@ def _rest_and_peak(sm: FloatArray, rest_level: float | None, min_contrast: float
             f"no contraction found in the MVC recording ({duration:.1f} s): the smoothed summed "
             f"envelope peaks at {peak:.4g} against a rest level of {rest:.4g} (needs {min_contrast}x). "
             "Record rest and three firm squeezes, or pass rest_level= if the trial holds no rest, "
-            "or give e_max as a number")
+            "or give e_max as a number"
+        )
     return rest, peak
 
 
-def _squeezes(s: FloatArray, sm: FloatArray, fs: float, rest: float, peak: float, *, threshold: float,
-              merge_s: float, min_squeeze_s: float, plateau_frac: float) -> tuple[list[Squeeze], list[IntArray]]:
+def _squeezes(
+    s: FloatArray,
+    sm: FloatArray,
+    fs: float,
+    rest: float,
+    peak: float,
+    *,
+    threshold: float,
+    merge_s: float,
+    min_squeeze_s: float,
+    plateau_frac: float,
+) -> tuple[list[Squeeze], list[IntArray]]:
     """The squeezes in the summed envelope ``s`` (``sm`` smoothed), each with the sample indices of its plateau."""
     # 30 % of the way up, not halfway: real squeezes start with a spike and then
     # sag (Myo fist file: 310 at onset, 110-200 held), and halfway would split them.
@@ -201,11 +234,12 @@ def _squeezes(s: FloatArray, sm: FloatArray, fs: float, rest: float, peak: float
         # at least 70 % of the way from rest to this squeeze's median level.
         keep = a + np.flatnonzero(seg >= rest + plateau_frac * (float(np.median(seg)) - rest))
         plateau_idx.append(keep)
-        squeezes.append(Squeeze(start=a / fs, end=b / fs, peak=float(s[a:b].max()),
-                                plateau=float(np.median(s[keep]))))
+        squeezes.append(Squeeze(start=a / fs, end=b / fs, peak=float(s[a:b].max()), plateau=float(np.median(s[keep]))))
     if not squeezes:
-        raise InputError(f"no contraction of at least {min_squeeze_s} s found in the MVC recording; "
-                         "hold each squeeze longer or lower min_squeeze_s")
+        raise InputError(
+            f"no contraction of at least {min_squeeze_s} s found in the MVC recording; "
+            "hold each squeeze longer or lower min_squeeze_s"
+        )
     return squeezes, plateau_idx
 
 
@@ -213,9 +247,10 @@ def _count_notes(squeezes: list[Squeeze], expected: int | None) -> list[str]:
     """A note if the protocol's count of squeezes was not found."""
     if expected is None or len(squeezes) == expected:
         return []
-    return [f"found {len(squeezes)} squeezes in the MVC recording, expected "
-            f"{expected} (at " + ", ".join(f"{q.start:.1f}–{q.end:.1f} s" for q in squeezes)
-            + "); check the recording"]
+    return [
+        f"found {len(squeezes)} squeezes in the MVC recording, expected "
+        f"{expected} (at " + ", ".join(f"{q.start:.1f}–{q.end:.1f} s" for q in squeezes) + "); check the recording"
+    ]
 
 
 def _mains_notes(xT: FloatArray, fs: float, options: EmgChainOptions) -> list[str]:
@@ -225,6 +260,8 @@ def _mains_notes(xT: FloatArray, fs: float, options: EmgChainOptions) -> list[st
     rep = _mains(xT, fs)
     if rep.frequency is None or rep.frequency == options.mains_hz:
         return []
-    return [f"the MVC recording carries {rep.frequency:.0f} Hz mains but the notch is at "
-            f"{options.mains_hz} Hz: e_max reads high; calibrate with "
-            f"EmgChainOptions(mains_hz={rep.frequency:.0f})"]
+    return [
+        f"the MVC recording carries {rep.frequency:.0f} Hz mains but the notch is at "
+        f"{options.mains_hz} Hz: e_max reads high; calibrate with "
+        f"EmgChainOptions(mains_hz={rep.frequency:.0f})"
+    ]

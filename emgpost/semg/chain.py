@@ -120,19 +120,25 @@ def _chain_sos(fs: float, options: EmgChainOptions) -> FloatArray:
     # scipy's filter design costs ~2 ms; one job designs the same chain for the MVC, the demo and the pad length.
     nyq = fs / 2.0
     if options.highpass_hz >= nyq:
-        raise UsageError(f"high-pass {options.highpass_hz} Hz is not below the Nyquist frequency "
-                         f"{nyq} Hz of a {fs} Hz recording; lower highpass_hz")
-    sections = [signal.butter(options.highpass_order, options.highpass_hz, btype="highpass",
-                              fs=fs, output="sos")]
+        raise UsageError(
+            f"high-pass {options.highpass_hz} Hz is not below the Nyquist frequency "
+            f"{nyq} Hz of a {fs} Hz recording; lower highpass_hz"
+        )
+    sections = [signal.butter(options.highpass_order, options.highpass_hz, btype="highpass", fs=fs, output="sos")]
     if options.mains_hz is not None:
         if options.mains_hz >= nyq:
-            raise UsageError(f"mains notch {options.mains_hz} Hz is not below the Nyquist frequency "
-                             f"{nyq} Hz; use mains_hz=None for a recording this slow")
+            raise UsageError(
+                f"mains notch {options.mains_hz} Hz is not below the Nyquist frequency "
+                f"{nyq} Hz; use mains_hz=None for a recording this slow"
+            )
         f0s = [options.mains_hz]
         if options.notch_harmonics:
             # Strictly below Nyquist: iirnotch needs 0 < w0 < 1 (normalised).
-            f0s = [options.mains_hz * k for k in range(1, int(nyq // options.mains_hz) + 1)
-                   if options.mains_hz * k < nyq * (1 - 1e-9)]
+            f0s = [
+                options.mains_hz * k
+                for k in range(1, int(nyq // options.mains_hz) + 1)
+                if options.mains_hz * k < nyq * (1 - 1e-9)
+            ]
         for f0 in f0s:
             # Same bandwidth at every harmonic (Q scaled by f0/f1): mains lines are
             # equally narrow, and a constant Q would cut 16 % of the EMG band at 1 kHz.
@@ -178,7 +184,7 @@ def _moving_mean(v: FloatArray, m: FloatArray | None, w: int, causal: bool) -> F
     i_end = np.concatenate([np.arange(a), np.arange(b, n)])
     lo_e, hi_e = np.maximum(i_end + lo_off, 0), np.minimum(i_end + hi_off, n)
     s = np.empty(lead + (n,))
-    np.subtract(c[..., a + hi_off:b + hi_off], c[..., a + lo_off:b + lo_off], out=s[..., a:b])
+    np.subtract(c[..., a + hi_off : b + hi_off], c[..., a + lo_off : b + lo_off], out=s[..., a:b])
     s[..., i_end] = c[..., hi_e] - c[..., lo_e]
     if m is None:
         k = np.empty(n)
@@ -188,7 +194,7 @@ def _moving_mean(v: FloatArray, m: FloatArray | None, w: int, causal: bool) -> F
     else:
         cm = _cumsum0(m)
         k = np.empty_like(s)
-        k[..., a:b] = cm[..., a + hi_off:b + hi_off] - cm[..., a + lo_off:b + lo_off]
+        k[..., a:b] = cm[..., a + hi_off : b + hi_off] - cm[..., a + lo_off : b + lo_off]
         k[..., i_end] = cm[..., hi_e] - cm[..., lo_e]
         with np.errstate(invalid="ignore", divide="ignore"):
             out = np.where(k > 0, s / np.where(k > 0, k, 1.0), np.nan)
@@ -206,8 +212,15 @@ def _filter(xT: FloatArray, sos: FloatArray, causal: bool) -> FloatArray:
     return signal.sosfiltfilt(sos, xT, axis=-1)
 
 
-def _envelope_cm(xT: FloatArray, fs: float, options: EmgChainOptions, x: FloatArray | None = None,
-                 mb: npt.NDArray[np.bool_] | None = None, *, finite: bool = False) -> FloatArray:
+def _envelope_cm(
+    xT: FloatArray,
+    fs: float,
+    options: EmgChainOptions,
+    x: FloatArray | None = None,
+    mb: npt.NDArray[np.bool_] | None = None,
+    *,
+    finite: bool = False,
+) -> FloatArray:
     """RMS envelope, channel-major (c, n), of the channel-major raw EMG ``xT``.
 
     With a mask ``mb`` ((n, c), False: missing) the time-major ``x`` it belongs to
@@ -226,13 +239,14 @@ def _envelope_cm(xT: FloatArray, fs: float, options: EmgChainOptions, x: FloatAr
         xs = np.ascontiguousarray(xs_t.T)
         m = np.ascontiguousarray(m.T)
     if not finite and not np.isfinite(xs).all():
-        raise InputError("EMG has NaN or infinite samples; pass them as missing through sigma_from_emg() "
-                         "or mask them")
+        raise InputError("EMG has NaN or infinite samples; pass them as missing through sigma_from_emg() or mask them")
     sos = _chain_sos(fs, options)
     pad_needed = 3 * (2 * len(sos) + 1)
     if not options.causal and xs.shape[-1] <= pad_needed:
-        raise InputError(f"EMG segment of {xs.shape[-1]} samples is too short for the zero-phase "
-                         f"filters (needs > {pad_needed}); record longer or use causal=True")
+        raise InputError(
+            f"EMG segment of {xs.shape[-1]} samples is too short for the zero-phase "
+            f"filters (needs > {pad_needed}); record longer or use causal=True"
+        )
     y = _filter(xs, sos, options.causal)
     y2 = np.multiply(y, y)
     e = _moving_mean(y2, m, options.window_samples(fs), options.causal)
@@ -251,7 +265,7 @@ def _channel_major(x: FloatArray) -> FloatArray:
     out = np.empty((c, n))
     step = 4096
     for a in range(0, n, step):
-        out[:, a:a + step] = x[a:a + step].T
+        out[:, a : a + step] = x[a : a + step].T
     return out
 
 
@@ -263,7 +277,7 @@ def _time_major(e: FloatArray) -> FloatArray:
     out = np.empty((n, c))
     step = 4096
     for a in range(0, n, step):
-        out[a:a + step] = e[:, a:a + step].T
+        out[a : a + step] = e[:, a : a + step].T
     return out
 
 
@@ -281,8 +295,9 @@ def _mask(mask: npt.ArrayLike | None, shape: tuple[int, ...]) -> npt.NDArray[np.
     return None if mb is None or mb.all() else mb  # nothing missing: the mask changes nothing
 
 
-def envelope(x: npt.ArrayLike, fs: float, options: EmgChainOptions = _DEFAULT, *,
-             mask: npt.ArrayLike | None = None) -> FloatArray:
+def envelope(
+    x: npt.ArrayLike, fs: float, options: EmgChainOptions = _DEFAULT, *, mask: npt.ArrayLike | None = None
+) -> FloatArray:
     """RMS envelope e_i per channel: notch, high-pass, RMS window (paper sec. IV-A).
 
     Parameters
@@ -328,7 +343,7 @@ def _channel_sum(e: FloatArray) -> FloatArray:
     if c >= 16:
         r = r + e[8:16]
         for i in range(16, c - c % 8, 8):
-            r += e[i:i + 8]
+            r += e[i : i + 8]
     s = (r[0] + r[1]) + (r[2] + r[3])
     s += (r[4] + r[5]) + (r[6] + r[7])
     for i in range(c - c % 8, c):

@@ -97,8 +97,9 @@ def _welch_window(nper: int, fs: float) -> tuple[FloatArray, FloatArray] | None:
     if not hasattr(signal, "ShortTimeFFT"):
         return None
     win = signal.get_window("hann_periodic", nper)
-    sft = signal.ShortTimeFFT(win, nper - nper // 2, fs, fft_mode="onesided", mfft=nper,
-                              scale_to="psd", phase_shift=None)
+    sft = signal.ShortTimeFFT(
+        win, nper - nper // 2, fs, fft_mode="onesided", mfft=nper, scale_to="psd", phase_shift=None
+    )
     return np.array(sft.win), np.array(sft.f)
 
 
@@ -120,13 +121,13 @@ def _welch_band(xT: FloatArray, fs: float, nper: int) -> tuple[FloatArray, Float
     win, f = w
     hop = nper - nper // 2
     n_seg = (n - nper // 2) // hop
-    seg = np.lib.stride_tricks.sliding_window_view(xT, nper, axis=-1)[..., :n_seg * hop:hop, :]
+    seg = np.lib.stride_tricks.sliding_window_view(xT, nper, axis=-1)[..., : n_seg * hop : hop, :]
     d = np.subtract(seg, np.mean(seg, axis=-1, keepdims=True))
     d *= win
     spec = _fft.rfft(d, n=nper, axis=-1)
     band = np.flatnonzero((f >= _FLOOR_BAND[0]) & (f <= _FLOOR_BAND[1]))
-    sb = spec[..., band[0]:band[-1] + 1] if band.size else spec[..., :0]
-    p = sb.real ** 2 + sb.imag ** 2
+    sb = spec[..., band[0] : band[-1] + 1] if band.size else spec[..., :0]
+    p = sb.real**2 + sb.imag**2
     interior = (band >= 1) & (band < (f.size - 1 if nper % 2 == 0 else f.size))
     p[..., interior] *= 2
     p = np.ascontiguousarray(np.swapaxes(p, -1, -2))  # (c, f, segments): scipy averages along a contiguous axis
@@ -192,7 +193,7 @@ def _median(v: FloatArray) -> float:
 def _median_sorted(v: FloatArray) -> float:
     """``np.median`` of an already sorted, finite 1-D array."""
     h = v.size // 2
-    return float(v[h]) if v.size % 2 else float(np.mean(v[h - 1:h + 1]))
+    return float(v[h]) if v.size % 2 else float(np.mean(v[h - 1 : h + 1]))
 
 
 # --------------------------------------------------------------------------- NaN, flat, clipped
@@ -204,10 +205,13 @@ def _nan_flags(finite: BoolArray, finite_ch: BoolArray, te: FloatArray) -> tuple
     notes: list[str] = []
     for ch in np.flatnonzero(~finite_ch).tolist():
         bad = np.flatnonzero(~finite[:, ch])
-        flags.append(ChannelFlag(channel=ch, kind="nan", start=float(te[bad[0]]),
-                                 end=float(te[bad[-1]]), samples=int(bad.size)))
-        notes.append(f"channel {ch}: {bad.size} NaN/inf samples between {te[bad[0]]:.3f} and "
-                     f"{te[bad[-1]]:.3f} s, treated as missing")
+        flags.append(
+            ChannelFlag(channel=ch, kind="nan", start=float(te[bad[0]]), end=float(te[bad[-1]]), samples=int(bad.size))
+        )
+        notes.append(
+            f"channel {ch}: {bad.size} NaN/inf samples between {te[bad[0]]:.3f} and "
+            f"{te[bad[-1]]:.3f} s, treated as missing"
+        )
     return flags, notes
 
 
@@ -219,12 +223,16 @@ def _flag_notes(flags: Sequence[ChannelFlag], presT: BoolArray | None, k: int) -
         n_flat = sum(f.samples for f in flags if f.kind == "flat" and f.channel == ch)
         n_present = k if presT is None else int(presT[ch].sum())
         what = "the whole recording" if n_flat >= 0.99 * n_present else _fmt(iv)
-        notes.append(f"channel {ch} is flat over {what} (disconnected or lifted electrode?): it adds "
-                     "nothing to Σe, so σ reads low there")
+        notes.append(
+            f"channel {ch} is flat over {what} (disconnected or lifted electrode?): it adds "
+            "nothing to Σe, so σ reads low there"
+        )
     for f in flags:
         if f.kind == "clipped":
-            notes.append(f"channel {f.channel} clips at its range limit ({f.samples} samples between "
-                         f"{f.start:.3f} and {f.end:.3f} s): its envelope, and σ, read low there")
+            notes.append(
+                f"channel {f.channel} clips at its range limit ({f.samples} samples between "
+                f"{f.start:.3f} and {f.end:.3f} s): its envelope, and σ, read low there"
+            )
     return notes
 
 
@@ -254,9 +262,17 @@ def _edge_counts(v: FloatArray, edge: float, inward: float, tol: float, step: fl
     return at, near, inner
 
 
-def _flag_channels(xT: FloatArray, presT: BoolArray | None, tg: FloatArray, fs: float,
-                   flat_s: float, flat_rel: float, clip_run: int, clip_count: int,
-                   full_scale: tuple[float, float] | None) -> list[ChannelFlag]:
+def _flag_channels(
+    xT: FloatArray,
+    presT: BoolArray | None,
+    tg: FloatArray,
+    fs: float,
+    flat_s: float,
+    flat_rel: float,
+    clip_run: int,
+    clip_count: int,
+    full_scale: tuple[float, float] | None,
+) -> list[ChannelFlag]:
     """Flat (near-zero variance over >= flat_s) and clipped (runs at the extreme code) channels.
 
     ``xT`` is the channel-major (c, k) grid, ``presT`` its presence mask (None: all present).
@@ -275,12 +291,14 @@ def _flag_channels(xT: FloatArray, presT: BoolArray | None, tg: FloatArray, fs: 
         assert presT is not None
         vals = [np.sort(xT[ch][presT[ch]]) for ch in range(nc)]
         off = np.array([_median_sorted(v) if v.size else 0.0 for v in vals])
-    return (_flat_flags(xT, presT, off, whole, tg, w, flat_rel)
-            + _clip_flags(xT, presT, vals, whole, tg, clip_run, clip_count, full_scale))
+    return _flat_flags(xT, presT, off, whole, tg, w, flat_rel) + _clip_flags(
+        xT, presT, vals, whole, tg, clip_run, clip_count, full_scale
+    )
 
 
-def _window_moments(xT: FloatArray, presT: BoolArray | None, off: FloatArray, whole: bool,
-                    w: int) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray | None]:
+def _window_moments(
+    xT: FloatArray, presT: BoolArray | None, off: FloatArray, whole: bool, w: int
+) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray | None]:
     """(offset-free samples, mean, variance, full) of every window of ``w`` present samples, per channel.
 
     ``full`` marks the (nearly) complete windows, the only ones judged; None if all are.
@@ -330,8 +348,9 @@ def _flat_threshold(xs: FloatArray, var: FloatArray, full: BoolArray | None, fla
     return (flat_rel * scale) ** 2 if np.isfinite(scale) else 0.0
 
 
-def _flat_flags(xT: FloatArray, presT: BoolArray | None, off: FloatArray, whole: bool, tg: FloatArray,
-                w: int, flat_rel: float) -> list[ChannelFlag]:
+def _flat_flags(
+    xT: FloatArray, presT: BoolArray | None, off: FloatArray, whole: bool, tg: FloatArray, w: int, flat_rel: float
+) -> list[ChannelFlag]:
     """Runs of samples covered by a window whose variance is near zero against the armband's typical spread."""
     xs, mu, var, full = _window_moments(xT, presT, off, whole, w)
     # A window is flat if var <= thr + 1e-30 (1 + mu²), thr from the median spread
@@ -367,14 +386,20 @@ def _flat_flags(xT: FloatArray, presT: BoolArray | None, off: FloatArray, whole:
     for ch in range(nc):
         cov = covered[ch] if presT is None else covered[ch] & presT[ch]
         for a, b in _runs(cov):
-            flags.append(ChannelFlag(channel=ch, kind="flat", start=float(tg[a]), end=float(tg[b - 1]),
-                                     samples=b - a))
+            flags.append(ChannelFlag(channel=ch, kind="flat", start=float(tg[a]), end=float(tg[b - 1]), samples=b - a))
     return flags
 
 
-def _clip_flags(xT: FloatArray, presT: BoolArray | None, vals: list[FloatArray], whole: bool,
-                tg: FloatArray, clip_run: int, clip_count: int,
-                full_scale: tuple[float, float] | None) -> list[ChannelFlag]:
+def _clip_flags(
+    xT: FloatArray,
+    presT: BoolArray | None,
+    vals: list[FloatArray],
+    whole: bool,
+    tg: FloatArray,
+    clip_run: int,
+    clip_count: int,
+    full_scale: tuple[float, float] | None,
+) -> list[ChannelFlag]:
     """Clipped channels: runs at an extreme code or a pile-up next to it (``vals``: sorted present samples)."""
     flags: list[ChannelFlag] = []
     nc, k = xT.shape
@@ -428,6 +453,9 @@ def _clip_flags(xT: FloatArray, presT: BoolArray | None, vals: list[FloatArray],
                 hit |= near
         if hit.any():
             idx = np.flatnonzero(hit)
-            flags.append(ChannelFlag(channel=ch, kind="clipped", start=float(tg[idx[0]]),
-                                     end=float(tg[idx[-1]]), samples=int(idx.size)))
+            flags.append(
+                ChannelFlag(
+                    channel=ch, kind="clipped", start=float(tg[idx[0]]), end=float(tg[idx[-1]]), samples=int(idx.size)
+                )
+            )
     return flags

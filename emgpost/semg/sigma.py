@@ -161,9 +161,11 @@ def sigma_from_emg(
     tp = _check_times(t_pose, None, "pose")
     notes = _chain_notes(cal.options, options)
     if tp[-1] < te[0] or tp[0] > te[-1]:
-        raise InputError(f"the EMG covers {te[0]:.3f}–{te[-1]:.3f} s and the pose "
-                         f"{tp[0]:.3f}–{tp[-1]:.3f} s: no overlap. Both clocks must share an epoch; "
-                         "check the timestamp source or offset of each stream")
+        raise InputError(
+            f"the EMG covers {te[0]:.3f}–{te[-1]:.3f} s and the pose "
+            f"{tp[0]:.3f}–{tp[-1]:.3f} s: no overlap. Both clocks must share an epoch; "
+            "check the timestamp source or offset of each stream"
+        )
     g = _on_grid(x, te)
     flags, nan_notes = _nan_flags(g.finite, g.finite_ch, te)
     notes += nan_notes
@@ -176,9 +178,16 @@ def sigma_from_emg(
     summed, short_notes = _summed_on_grid(g, segments, opts)
     notes += _mains_notes(g, segments, opts) + short_notes
     sigma, known, s_p, pose_notes = _at_pose_times(g, summed, te, tp, cal.e_max)
-    return EmgSigma(sigma=sigma, known=known, e_max=cal.e_max, notes=tuple(notes + pose_notes),
-                    channel_flags=tuple(flags), fs_emg=g.fs,
-                    summed=np.where(known, s_p, np.nan), calibration=cal)
+    return EmgSigma(
+        sigma=sigma,
+        known=known,
+        e_max=cal.e_max,
+        notes=tuple(notes + pose_notes),
+        channel_flags=tuple(flags),
+        fs_emg=g.fs,
+        summed=np.where(known, s_p, np.nan),
+        calibration=cal,
+    )
 
 
 def _emg_samples(emg: npt.ArrayLike, expected_channels: int | None) -> FloatArray:
@@ -189,9 +198,11 @@ def _emg_samples(emg: npt.ArrayLike, expected_channels: int | None) -> FloatArra
     if x.ndim != 2:
         raise InputError(f"EMG must be (n, channels), got shape {x.shape}")
     if expected_channels is not None and x.shape[1] != expected_channels:
-        raise InputError(f"EMG has {x.shape[1]} channels, expected {expected_channels}; check the "
-                         "armband's channel mask or the column selection of the reader, or pass "
-                         "expected_channels=")
+        raise InputError(
+            f"EMG has {x.shape[1]} channels, expected {expected_channels}; check the "
+            "armband's channel mask or the column selection of the reader, or pass "
+            "expected_channels="
+        )
     return x
 
 
@@ -206,18 +217,24 @@ def _check_times(t: npt.ArrayLike, n: int | None, what: str) -> FloatArray:
     d = np.diff(t)
     if np.any(d <= 0):
         i = int(np.flatnonzero(d <= 0)[0])
-        raise InputError(f"{what} timestamps must increase strictly; t[{i + 1}] = {t[i + 1]!r} "
-                         f"follows t[{i}] = {t[i]!r}")
+        raise InputError(
+            f"{what} timestamps must increase strictly; t[{i + 1}] = {t[i + 1]!r} follows t[{i}] = {t[i]!r}"
+        )
     return t
 
 
 def _chain_notes(calibrated: EmgChainOptions | None, options: EmgChainOptions | None) -> list[str]:
     """A note if the calibration went through another chain than the one ``options`` asks for."""
     # causal or not changes the delay, not the gain: only the filters and window must match.
-    if calibrated is not None and options is not None and \
-            dataclasses.replace(calibrated, causal=options.causal) != options:
-        return [f"the calibration used other chain options ({calibrated}) than this σ ({options}); "
-                "σ is a ratio of the two, so it may be off: recalibrate with the same options"]
+    if (
+        calibrated is not None
+        and options is not None
+        and dataclasses.replace(calibrated, causal=options.causal) != options
+    ):
+        return [
+            f"the calibration used other chain options ({calibrated}) than this σ ({options}); "
+            "σ is a ratio of the two, so it may be off: recalibrate with the same options"
+        ]
     return []
 
 
@@ -233,8 +250,10 @@ def _on_grid(x: FloatArray, te: FloatArray) -> _Grid:
     fs = float(k[-1] / (te[-1] - te[0])) if k[-1] > 0 else 1.0 / dt
     k = np.round((te - te[0]) * fs).astype(np.int64)
     if np.any(np.diff(k) <= 0):
-        raise InputError("EMG timestamps jitter by more than half a sample period; resample the "
-                         "stream to a regular clock before computing σ")
+        raise InputError(
+            "EMG timestamps jitter by more than half a sample period; resample the "
+            "stream to a regular clock before computing σ"
+        )
     n_grid = int(k[-1]) + 1
     tg = te[0] + np.arange(n_grid) / fs
     c = x.shape[1]
@@ -255,8 +274,7 @@ def _on_grid(x: FloatArray, te: FloatArray) -> _Grid:
     # One channel-major copy serves the checks, the mains test and the filters.
     xT = _channel_major(grid)
     presT = None if present is None else np.ascontiguousarray(present.T)
-    return _Grid(tg=tg, fs=fs, values=grid, present=present, xT=xT, presT=presT, finite=finite,
-                 finite_ch=finite_ch)
+    return _Grid(tg=tg, fs=fs, values=grid, present=present, xT=xT, presT=presT, finite=finite, finite_ch=finite_ch)
 
 
 def _missing(g: _Grid, max_bridge_s: float) -> tuple[BoolArray, list[str]]:
@@ -283,11 +301,14 @@ def _missing(g: _Grid, max_bridge_s: float) -> tuple[BoolArray, list[str]]:
     notes: list[str] = []
     if bridged:
         ms = sum(b - a for a, b in bridged) / fs * 1e3
-        notes.append(f"{len(bridged)} short EMG gaps (≤ {max_bridge_s * 1e3:.0f} ms, {ms:.0f} ms in all) "
-                     "bridged by the RMS window")
+        notes.append(
+            f"{len(bridged)} short EMG gaps (≤ {max_bridge_s * 1e3:.0f} ms, {ms:.0f} ms in all) "
+            "bridged by the RMS window"
+        )
     if long_iv:
-        notes.append(f"EMG missing for more than {max_bridge_s * 1e3:.0f} ms at {_fmt(long_iv)} "
-                     "(EMG clock): σ unknown there")
+        notes.append(
+            f"EMG missing for more than {max_bridge_s * 1e3:.0f} ms at {_fmt(long_iv)} (EMG clock): σ unknown there"
+        )
     return long_missing, notes
 
 
@@ -307,9 +328,11 @@ def _mains_notes(g: _Grid, segments: list[tuple[int, int]], opts: EmgChainOption
     if wrong is None:
         return []
     freq, ratio, chan = wrong
-    return [f"the EMG carries {freq:.0f} Hz mains ({ratio:.0f}x the floor on "
-            f"channel {chan}) but the notch is at {opts.mains_hz} Hz: σ reads high; set "
-            f"EmgChainOptions(mains_hz={freq:.0f}) for this recording and its MVC"]
+    return [
+        f"the EMG carries {freq:.0f} Hz mains ({ratio:.0f}x the floor on "
+        f"channel {chan}) but the notch is at {opts.mains_hz} Hz: σ reads high; set "
+        f"EmgChainOptions(mains_hz={freq:.0f}) for this recording and its MVC"
+    ]
 
 
 def _summed_on_grid(g: _Grid, segments: list[tuple[int, int]], opts: EmgChainOptions) -> tuple[FloatArray, list[str]]:
@@ -330,8 +353,9 @@ def _summed_on_grid(g: _Grid, segments: list[tuple[int, int]], opts: EmgChainOpt
     return summed, notes
 
 
-def _at_pose_times(g: _Grid, summed: FloatArray, te: FloatArray, tp: FloatArray,
-                   e_max: float) -> tuple[FloatArray, BoolArray, FloatArray, list[str]]:
+def _at_pose_times(
+    g: _Grid, summed: FloatArray, te: FloatArray, tp: FloatArray, e_max: float
+) -> tuple[FloatArray, BoolArray, FloatArray, list[str]]:
     """(σ, known, Σe) at the pose times ``tp``, linearly interpolated, known only if both neighbours are; notes."""
     tg, K = g.tg, g.tg.size
     known_g = np.isfinite(summed)
@@ -348,13 +372,17 @@ def _at_pose_times(g: _Grid, summed: FloatArray, te: FloatArray, tp: FloatArray,
     notes: list[str] = []
     out = _runs(~inside)
     if out:
-        notes.append(f"{int((~inside).sum())} pose samples lie outside the EMG range "
-                     f"{te[0]:.3f}–{te[-1]:.3f} s (pose {_fmt([(tp[a], tp[b - 1]) for a, b in out])}): "
-                     "σ unknown there")
+        notes.append(
+            f"{int((~inside).sum())} pose samples lie outside the EMG range "
+            f"{te[0]:.3f}–{te[-1]:.3f} s (pose {_fmt([(tp[a], tp[b - 1]) for a, b in out])}): "
+            "σ unknown there"
+        )
     gap_runs = _runs(inside & ~both)
     if gap_runs:
-        notes.append(f"σ unknown at {int((inside & ~both).sum())} pose samples inside the EMG range "
-                     f"(pose {_fmt([(tp[a], tp[b - 1]) for a, b in gap_runs])}): missing EMG")
+        notes.append(
+            f"σ unknown at {int((inside & ~both).sum())} pose samples inside the EMG range "
+            f"(pose {_fmt([(tp[a], tp[b - 1]) for a, b in gap_runs])}): missing EMG"
+        )
     return sigma, known, s_p, notes
 
 

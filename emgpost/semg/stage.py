@@ -36,7 +36,9 @@ from emgpost.types import Demonstration, EmgStream, FloatArray
 
 __all__ = ["PoseSigma", "SigmaReport", "StiffnessOptions", "compute"]
 
-SigmaReport: TypeAlias = dict[str, Any]  # the manifest's "stiffness" section: where σ came from, where it is unknown and why
+SigmaReport: TypeAlias = dict[
+    str, Any
+]  # the manifest's "stiffness" section: where σ came from, where it is unknown and why
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
@@ -61,7 +63,9 @@ def _window(stream: EmgStream, window: tuple[float, float]) -> EmgStream:
             f"{stream.source}: the MVC window {t0}-{t1} s holds no EMG samples "
             f"(the recording spans {stream.t[0]:.3f}-{stream.t[-1]:.3f} s)"
         )
-    return EmgStream(t=stream.t[keep], x=stream.x[keep], channels=stream.channels, source=f"{stream.source} [{t0}-{t1} s]")
+    return EmgStream(
+        t=stream.t[keep], x=stream.x[keep], channels=stream.channels, source=f"{stream.source} [{t0}-{t1} s]"
+    )
 
 
 def compute(demo: Demonstration, opts: StiffnessOptions) -> PoseSigma:
@@ -85,11 +89,16 @@ def compute(demo: Demonstration, opts: StiffnessOptions) -> PoseSigma:
     cal, source = _calibration(demo, opts, chain)
     stream = demo.emg
     try:
-        res = sigma_from_emg(np.asarray(stream.x), stream.t, demo.t, cal, options=chain, expected_channels=opts.channels)
+        res = sigma_from_emg(
+            np.asarray(stream.x), stream.t, demo.t, cal, options=chain, expected_channels=opts.channels
+        )
     except InputError as exc:
         raise InputError(f"{stream.source}: {exc}") from None
-    return PoseSigma(sigma=np.asarray(res.sigma), known=np.asarray(res.known, dtype=bool),
-                     report=_emg_report(demo, stream, res, cal, source, chain))
+    return PoseSigma(
+        sigma=np.asarray(res.sigma),
+        known=np.asarray(res.known, dtype=bool),
+        report=_emg_report(demo, stream, res, cal, source, chain),
+    )
 
 
 def _calibration(demo: Demonstration, opts: StiffnessOptions, chain: EmgChainOptions) -> tuple[Calibration, str]:
@@ -110,7 +119,10 @@ def _calibration(demo: Demonstration, opts: StiffnessOptions, chain: EmgChainOpt
         )
     try:
         cal = calibrate(
-            np.asarray(mvc.x), mvc.rate, method=opts.calibration, options=chain,  # type: ignore[arg-type]
+            np.asarray(mvc.x),
+            mvc.rate,
+            method=opts.calibration,
+            options=chain,  # type: ignore[arg-type]
             expected_squeezes=opts.expected_squeezes,
         )
     except InputError as exc:
@@ -118,8 +130,9 @@ def _calibration(demo: Demonstration, opts: StiffnessOptions, chain: EmgChainOpt
     return cal, f"MVC {mvc.source} ({opts.calibration})"
 
 
-def _emg_report(demo: Demonstration, stream: EmgStream, res: EmgSigma, cal: Calibration, source: str,
-                chain: EmgChainOptions) -> SigmaReport:
+def _emg_report(
+    demo: Demonstration, stream: EmgStream, res: EmgSigma, cal: Calibration, source: str, chain: EmgChainOptions
+) -> SigmaReport:
     """The manifest's account of σ from raw sEMG: the calibration, the chain, and where σ is unknown."""
     known = np.asarray(res.known, dtype=bool)
     notes = list(res.notes) + _saturation_notes(np.asarray(res.sigma)[known], cal.e_max, source)
@@ -136,16 +149,24 @@ def _emg_report(demo: Demonstration, stream: EmgStream, res: EmgSigma, cal: Cali
             "method": cal.method,
             "e_max": cal.e_max,
             "plain_max": cal.envelope_max,
-            "squeezes": [{"start_s": s.start, "end_s": s.end, "peak": s.peak, "plateau": s.plateau} for s in cal.squeezes],
+            "squeezes": [
+                {"start_s": s.start, "end_s": s.end, "peak": s.peak, "plateau": s.plateau} for s in cal.squeezes
+            ],
             "notes": list(cal.notes),
         },
         "chain": {
-            "mains_hz": chain.mains_hz, "highpass_hz": chain.highpass_hz, "rms_window_s": chain.rms_window_s,
-            "causal": chain.causal, "latency_s": causal_latency(res.fs_emg, chain) if chain.causal else 0.0,
+            "mains_hz": chain.mains_hz,
+            "highpass_hz": chain.highpass_hz,
+            "rms_window_s": chain.rms_window_s,
+            "causal": chain.causal,
+            "latency_s": causal_latency(res.fs_emg, chain) if chain.causal else 0.0,
         },
         "unknown_samples": int((~known).sum()),
         "unknown_intervals": unknown_intervals(tp, why),
-        "channel_flags": [{"channel": f.channel, "kind": f.kind, "start_s": f.start, "end_s": f.end, "samples": f.samples} for f in res.channel_flags],
+        "channel_flags": [
+            {"channel": f.channel, "kind": f.kind, "start_s": f.start, "end_s": f.end, "samples": f.samples}
+            for f in res.channel_flags
+        ],
         "notes": notes,
         "sigma_median": float(np.median(res.sigma[known])) if known.any() else None,
     }
@@ -160,14 +181,24 @@ def _saturation_notes(sigma: FloatArray, e_max: float, source: str) -> list[str]
     if sigma.size == 0:
         return []
     high, low = float(np.mean(sigma >= 1.0)), float(np.mean(sigma < LOW_SIGMA))
-    fix = "give a larger --e-max" if source == "given e_max" else "check the MVC recording (--mvc-window, --calibration)"
+    fix = (
+        "give a larger --e-max" if source == "given e_max" else "check the MVC recording (--mvc-window, --calibration)"
+    )
     if high > SATURATED_SHARE:
-        return [f"warning: σ is saturated at 1 over {100 * high:.0f} % of the samples: e_max {e_max:.4g} ({source}) is below "
-                f"the demonstration's own envelope, so the tolerance is ρ_min nearly everywhere; {fix}"]
+        return [
+            f"warning: σ is saturated at 1 over {100 * high:.0f} % of the samples: e_max {e_max:.4g} ({source}) is below "
+            f"the demonstration's own envelope, so the tolerance is ρ_min nearly everywhere; {fix}"
+        ]
     if low > SATURATED_SHARE:
-        fix = "give a smaller --e-max" if source == "given e_max" else "check the MVC recording (--mvc-window, --calibration)"
-        return [f"warning: σ is below {LOW_SIGMA:g} over {100 * low:.0f} % of the samples: e_max {e_max:.4g} ({source}) dwarfs the "
-                f"demonstration's envelope, so the tolerance is ρ_max nearly everywhere; {fix}"]
+        fix = (
+            "give a smaller --e-max"
+            if source == "given e_max"
+            else "check the MVC recording (--mvc-window, --calibration)"
+        )
+        return [
+            f"warning: σ is below {LOW_SIGMA:g} over {100 * low:.0f} % of the samples: e_max {e_max:.4g} ({source}) dwarfs the "
+            f"demonstration's envelope, so the tolerance is ρ_max nearly everywhere; {fix}"
+        ]
     return []
 
 
@@ -181,14 +212,16 @@ def _from_sigma(demo: Demonstration) -> PoseSigma:
     source = str(info.get("source") or "sigma column")
     reason = np.full(demo.n, "", dtype=object)
     for iv in info.get("unknown_intervals") or ():  # the reader's reasons: outside the stream, long gaps, bad values
-        reason[int(iv["start_sample"]): int(iv["end_sample"]) + 1] = str(iv["reason"])
+        reason[int(iv["start_sample"]) : int(iv["end_sample"]) + 1] = str(iv["reason"])
     # A reader that did not check: NaN and values outside [0, 1] are unknown too, never clipped.
     reason[(reason == "") & np.isnan(s)] = "nan"
     reason[(reason == "") & ~np.isnan(s) & ((s < 0) | (s > 1))] = "out-of-range"
     known = reason == ""
     given = {(iv["start_sample"], iv["end_sample"], iv["reason"]): iv for iv in info.get("unknown_intervals") or ()}
-    intervals = [{**given.get((iv["start_sample"], iv["end_sample"], iv["reason"]), {}), **iv}
-                 for iv in unknown_intervals(t, reason)]  # keeps what the reader added (e.g. CSV lines)
+    intervals = [
+        {**given.get((iv["start_sample"], iv["end_sample"], iv["reason"]), {}), **iv}
+        for iv in unknown_intervals(t, reason)
+    ]  # keeps what the reader added (e.g. CSV lines)
     notes = interval_notes(intervals, source) + [str(n) for n in info.get("notes") or ()]
     if demo.emg is not None:
         notes.append(f"the input has both a {source} and raw sEMG; the {source} was used")

@@ -41,15 +41,20 @@ class StreamingSigma:
     The first sample primes the filter state (no start-up ringing from a DC offset).
     """
 
-    def __init__(self, fs: float, e_max: float | Calibration, *, n_channels: int = 8,
-                 options: EmgChainOptions | None = None) -> None:
+    def __init__(
+        self, fs: float, e_max: float | Calibration, *, n_channels: int = 8, options: EmgChainOptions | None = None
+    ) -> None:
         cal = e_max if isinstance(e_max, Calibration) else calibrate(float(e_max))
         base = options if options is not None else (cal.options or _DEFAULT)
-        self.options = EmgChainOptions(mains_hz=base.mains_hz, notch_q=base.notch_q,
-                                       notch_harmonics=base.notch_harmonics,
-                                       highpass_hz=base.highpass_hz,
-                                       highpass_order=base.highpass_order,
-                                       rms_window_s=base.rms_window_s, causal=True)
+        self.options = EmgChainOptions(
+            mains_hz=base.mains_hz,
+            notch_q=base.notch_q,
+            notch_harmonics=base.notch_harmonics,
+            highpass_hz=base.highpass_hz,
+            highpass_order=base.highpass_order,
+            rms_window_s=base.rms_window_s,
+            causal=True,
+        )
         self.fs = _check_fs(fs)
         self.e_max = cal.e_max
         self.n_channels = int(n_channels)
@@ -85,7 +90,7 @@ class StreamingSigma:
         start = np.maximum(end - self._w, 0)
         ms = np.maximum((cs[end] - cs[start]) / (end - start)[:, None], 0.0)
         sig = np.clip(np.sqrt(ms).sum(axis=1) / self.e_max, 0.0, 1.0)
-        self._hist = sq[-(self._w - 1):] if self._w > 1 else sq[:0]
+        self._hist = sq[-(self._w - 1) :] if self._w > 1 else sq[:0]
         self.sigma = float(sig[-1])
         return sig
 

@@ -45,9 +45,19 @@ from emgpost.testing.contracts import (
 from emgpost.types import Demonstration, ReaderCapabilities
 
 __all__ = [
-    "PARSERS", "ConstraintSetContract", "ExporterContract", "MapperContract", "ReaderContract", "SolverContract",
-    "emgpost_host", "output_pattern_matches", "reference_demo", "reference_demo_csv", "reference_joint_demo",
-    "reference_joint_trajectory", "reference_trajectory",
+    "PARSERS",
+    "ConstraintSetContract",
+    "ExporterContract",
+    "MapperContract",
+    "ReaderContract",
+    "SolverContract",
+    "emgpost_host",
+    "output_pattern_matches",
+    "reference_demo",
+    "reference_demo_csv",
+    "reference_joint_demo",
+    "reference_joint_trajectory",
+    "reference_trajectory",
 ]
 
 
@@ -60,16 +70,26 @@ def _reference() -> Demonstration:
 
 def _reference_joints(source: Path | None = None) -> Demonstration:
     t = np.arange(800) / 100.0
-    q = np.column_stack([0.4 * np.sin(2 * np.pi * t / 8 + k) + 0.05 * np.sin(2 * np.pi * (k + 1) * t / 4) for k in range(6)])
-    return Demonstration(t=t, q=q, axes=tuple(f"joint_{k + 1}" for k in range(6)), kind="joint",
-                         sigma=0.5 + 0.4 * np.sin(2 * np.pi * t / 4), source=source)
+    q = np.column_stack(
+        [0.4 * np.sin(2 * np.pi * t / 8 + k) + 0.05 * np.sin(2 * np.pi * (k + 1) * t / 4) for k in range(6)]
+    )
+    return Demonstration(
+        t=t,
+        q=q,
+        axes=tuple(f"joint_{k + 1}" for k in range(6)),
+        kind="joint",
+        sigma=0.5 + 0.4 * np.sin(2 * np.pi * t / 4),
+        source=source,
+    )
 
 
 class _ReferenceJoints:
     """A reader of the reference joint demonstration, for a job that fits it (any ``*.reference-joints`` path)."""
 
     name = "reference-joints"
-    capabilities = ReaderCapabilities(suffixes=(".reference-joints",), description="emgpost.testing's 6-joint demonstration")
+    capabilities = ReaderCapabilities(
+        suffixes=(".reference-joints",), description="emgpost.testing's 6-joint demonstration"
+    )
 
     def can_read(self, path: Path) -> bool:
         return path.suffix == ".reference-joints"

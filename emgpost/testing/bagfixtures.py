@@ -148,14 +148,26 @@ def write_demo(
 # --------------------------------------------------------------------------- content
 
 
-def _streams(demo: SyntheticDemo, emg: EmgStream | None, mvc: EmgStream | None, sigma_type: str,
-             emg_batch: int, start_ns: int, sigma_t: np.ndarray | None = None,
-             sigma_values: np.ndarray | None = None) -> dict[str, dict[str, Any]]:
+def _streams(
+    demo: SyntheticDemo,
+    emg: EmgStream | None,
+    mvc: EmgStream | None,
+    sigma_type: str,
+    emg_batch: int,
+    start_ns: int,
+    sigma_t: np.ndarray | None = None,
+    sigma_values: np.ndarray | None = None,
+) -> dict[str, dict[str, Any]]:
     """Per topic: type and arrays (stamps in ns, values), independent of the format."""
     stamp = start_ns + np.round(demo.t * 1e9).astype(np.int64)
     out: dict[str, dict[str, Any]] = {
-        POSE_TOPIC: {"type": _POSE, "stamp": stamp, "log": stamp + LOG_LATENCY_NS,
-                     "q": np.asarray(demo.q, dtype=np.float64), "quat": demo_quaternion(demo.t)},
+        POSE_TOPIC: {
+            "type": _POSE,
+            "stamp": stamp,
+            "log": stamp + LOG_LATENCY_NS,
+            "q": np.asarray(demo.q, dtype=np.float64),
+            "quat": demo_quaternion(demo.t),
+        },
     }
     sigma = np.asarray(demo.sigma if sigma_values is None else sigma_values, dtype=np.float32)
     if sigma_t is not None:
@@ -199,14 +211,26 @@ def _messages(streams: dict[str, dict[str, Any]], ts: Any, ros: int) -> Iterator
 
     for topic, s in streams.items():
         if s["type"] == _POSE:
-            P, Pose, Point, Quat = (ts.types[n] for n in (_POSE, "geometry_msgs/msg/Pose", "geometry_msgs/msg/Point",
-                                                          "geometry_msgs/msg/Quaternion"))
-            gen = (P(header=header(i, int(ns)), pose=Pose(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
-                                                         orientation=Quat(x=float(o[0]), y=float(o[1]), z=float(o[2]), w=float(o[3]))))
-                   for i, (ns, p, o) in enumerate(zip(s["stamp"], s["q"], s["quat"])))
+            P, Pose, Point, Quat = (
+                ts.types[n]
+                for n in (_POSE, "geometry_msgs/msg/Pose", "geometry_msgs/msg/Point", "geometry_msgs/msg/Quaternion")
+            )
+            gen = (
+                P(
+                    header=header(i, int(ns)),
+                    pose=Pose(
+                        position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                        orientation=Quat(x=float(o[0]), y=float(o[1]), z=float(o[2]), w=float(o[3])),
+                    ),
+                )
+                for i, (ns, p, o) in enumerate(zip(s["stamp"], s["q"], s["quat"], strict=True))
+            )
         elif s["type"] == STIFFNESS_TYPE:
             S = ts.types[STIFFNESS_TYPE]
-            gen = (S(header=header(i, int(ns)), sigma=float(v)) for i, (ns, v) in enumerate(zip(s["stamp"], s["value"])))
+            gen = (
+                S(header=header(i, int(ns)), sigma=float(v))
+                for i, (ns, v) in enumerate(zip(s["stamp"], s["value"], strict=True))
+            )
         elif s["type"] == _F32:
             F = ts.types[_F32]
             gen = (F(data=float(v)) for v in s["value"])
@@ -276,8 +300,13 @@ def _write_mcap_ros1(path: Path, streams: dict[str, dict[str, Any]], compression
             sid = w.register_schema(name=s["type"].replace("/msg/", "/"), encoding="ros1msg", data=text.encode())
             chans[topic] = w.register_channel(topic=topic, message_encoding="ros1", schema_id=sid)
         for seq, (topic, log, msg) in enumerate(_messages(streams, ts, 1)):
-            w.add_message(chans[topic], log_time=log, publish_time=log, sequence=seq,
-                          data=bytes(ts.serialize_ros1(msg, streams[topic]["type"])))
+            w.add_message(
+                chans[topic],
+                log_time=log,
+                publish_time=log,
+                sequence=seq,
+                data=bytes(ts.serialize_ros1(msg, streams[topic]["type"])),
+            )
         w.finish()
 
 
@@ -296,13 +325,21 @@ def _json_records(streams: dict[str, dict[str, Any]]) -> Iterator[tuple[str, int
     per_topic: list[tuple[str, np.ndarray, Iterator[Any]]] = []
     for topic, s in streams.items():
         if s["type"] == _POSE:
-            gen = ({"header": {"stamp": stamp(int(ns)), "frame_id": FRAME_ID},
-                    "pose": {"position": dict(zip("xyz", map(float, p))),
-                             "orientation": dict(zip("xyzw", map(float, o)))}}
-                   for ns, p, o in zip(s["stamp"], s["q"], s["quat"]))
+            gen = (
+                {
+                    "header": {"stamp": stamp(int(ns)), "frame_id": FRAME_ID},
+                    "pose": {
+                        "position": dict(zip("xyz", map(float, p), strict=True)),
+                        "orientation": dict(zip("xyzw", map(float, o), strict=True)),
+                    },
+                }
+                for ns, p, o in zip(s["stamp"], s["q"], s["quat"], strict=True)
+            )
         elif s["type"] == STIFFNESS_TYPE:
-            gen = ({"header": {"stamp": stamp(int(ns)), "frame_id": FRAME_ID}, "sigma": float(v)}
-                   for ns, v in zip(s["stamp"], s["value"]))
+            gen = (
+                {"header": {"stamp": stamp(int(ns)), "frame_id": FRAME_ID}, "sigma": float(v)}
+                for ns, v in zip(s["stamp"], s["value"], strict=True)
+            )
         elif s["type"] == _F32:
             gen = ({"data": float(v)} for v in s["value"])
         else:
@@ -317,8 +354,9 @@ def _write_mcap_json(path: Path, streams: dict[str, dict[str, Any]], compression
         w = _mcap_writer(fh, compression, "")
         chans = {}
         for topic, s in streams.items():
-            sid = w.register_schema(name=s["type"], encoding="jsonschema",
-                                    data=json.dumps(_JSON_SCHEMAS[s["type"]]).encode())
+            sid = w.register_schema(
+                name=s["type"], encoding="jsonschema", data=json.dumps(_JSON_SCHEMAS[s["type"]]).encode()
+            )
             chans[topic] = w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
         for seq, (topic, log, data) in enumerate(_json_records(streams)):
             w.add_message(chans[topic], log_time=log, publish_time=log, sequence=seq, data=data)
@@ -336,10 +374,12 @@ def _protobuf_classes() -> dict[str, Any]:
     F = descriptor_pb2.FieldDescriptorProto
     one, many = F.LABEL_OPTIONAL, F.LABEL_REPEATED
     ts_file = "google/protobuf/timestamp.proto"
-    fox = descriptor_pb2.FileDescriptorProto(name="foxglove/PoseInFrame.proto", package="foxglove", syntax="proto3",
-                                             dependency=[ts_file])
-    own = descriptor_pb2.FileDescriptorProto(name="emgpost/demo.proto", package="emgpost", syntax="proto3",
-                                             dependency=[ts_file])
+    fox = descriptor_pb2.FileDescriptorProto(
+        name="foxglove/PoseInFrame.proto", package="foxglove", syntax="proto3", dependency=[ts_file]
+    )
+    own = descriptor_pb2.FileDescriptorProto(
+        name="emgpost/demo.proto", package="emgpost", syntax="proto3", dependency=[ts_file]
+    )
 
     def message(fdp: Any, name: str, *fields: tuple[str, int, str | None, int]) -> None:
         m = fdp.message_type.add(name=name)
@@ -350,20 +390,37 @@ def _protobuf_classes() -> dict[str, Any]:
 
     message(fox, "Vector3", *((c, F.TYPE_DOUBLE, None, one) for c in "xyz"))
     message(fox, "Quaternion", *((c, F.TYPE_DOUBLE, None, one) for c in "xyzw"))
-    message(fox, "Pose", ("position", F.TYPE_MESSAGE, ".foxglove.Vector3", one),
-            ("orientation", F.TYPE_MESSAGE, ".foxglove.Quaternion", one))
-    message(fox, "PoseInFrame", ("timestamp", F.TYPE_MESSAGE, ".google.protobuf.Timestamp", one),
-            ("frame_id", F.TYPE_STRING, None, one), ("pose", F.TYPE_MESSAGE, ".foxglove.Pose", one))
-    message(own, "Stiffness", ("timestamp", F.TYPE_MESSAGE, ".google.protobuf.Timestamp", one),
-            ("sigma", F.TYPE_FLOAT, None, one))
+    message(
+        fox,
+        "Pose",
+        ("position", F.TYPE_MESSAGE, ".foxglove.Vector3", one),
+        ("orientation", F.TYPE_MESSAGE, ".foxglove.Quaternion", one),
+    )
+    message(
+        fox,
+        "PoseInFrame",
+        ("timestamp", F.TYPE_MESSAGE, ".google.protobuf.Timestamp", one),
+        ("frame_id", F.TYPE_STRING, None, one),
+        ("pose", F.TYPE_MESSAGE, ".foxglove.Pose", one),
+    )
+    message(
+        own,
+        "Stiffness",
+        ("timestamp", F.TYPE_MESSAGE, ".google.protobuf.Timestamp", one),
+        ("sigma", F.TYPE_FLOAT, None, one),
+    )
     message(own, "Float32", ("data", F.TYPE_FLOAT, None, one))
     message(own, "EmgSamples", ("data", F.TYPE_FLOAT, None, many))
     pool = descriptor_pool.DescriptorPool()
     pool.Add(descriptor_pb2.FileDescriptorProto.FromString(timestamp_pb2.DESCRIPTOR.serialized_pb))
     pool.Add(fox)
     pool.Add(own)
-    names = {"PoseInFrame": "foxglove.PoseInFrame", "Stiffness": "emgpost.Stiffness", "Float32": "emgpost.Float32",
-             "EmgSamples": "emgpost.EmgSamples"}
+    names = {
+        "PoseInFrame": "foxglove.PoseInFrame",
+        "Stiffness": "emgpost.Stiffness",
+        "Float32": "emgpost.Float32",
+        "EmgSamples": "emgpost.EmgSamples",
+    }
     return {k: message_factory.GetMessageClass(pool.FindMessageTypeByName(v)) for k, v in names.items()}
 
 
@@ -378,16 +435,19 @@ def _write_mcap_protobuf(path: Path, streams: dict[str, dict[str, Any]], compres
 
     per_topic: list[tuple[str, np.ndarray, Iterator[Any]]] = []
     for topic, s in streams.items():
+
         def gen(s: dict[str, Any] = s) -> Iterator[Any]:
             if s["type"] == _POSE:
-                for ns, p, o in zip(s["stamp"], s["q"], s["quat"]):
+                for ns, p, o in zip(s["stamp"], s["q"], s["quat"], strict=True):
                     m = cls["PoseInFrame"](frame_id=FRAME_ID)
                     stamp(m, int(ns))
                     m.pose.position.x, m.pose.position.y, m.pose.position.z = map(float, p)
-                    m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = map(float, o)
+                    m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = map(
+                        float, o
+                    )
                     yield m
             elif s["type"] == STIFFNESS_TYPE:
-                for ns, v in zip(s["stamp"], s["value"]):
+                for ns, v in zip(s["stamp"], s["value"], strict=True):
                     m = cls["Stiffness"](sigma=float(v))
                     stamp(m, int(ns))
                     yield m
@@ -397,6 +457,7 @@ def _write_mcap_protobuf(path: Path, streams: dict[str, dict[str, Any]], compres
             else:
                 for row in s["data"]:
                     yield cls["EmgSamples"](data=[float(v) for v in row])
+
         per_topic.append((topic, s["log"], gen()))
     comp = {None: CompressionType.NONE, "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}[compression]
     with open(path, "xb") as fh:

@@ -36,7 +36,12 @@ from emgpost.types import (
 )
 
 __all__ = [
-    "PARSERS", "ConstraintSetContract", "ExporterContract", "MapperContract", "ReaderContract", "SolverContract",
+    "PARSERS",
+    "ConstraintSetContract",
+    "ExporterContract",
+    "MapperContract",
+    "ReaderContract",
+    "SolverContract",
     "output_pattern_matches",
 ]
 
@@ -80,13 +85,17 @@ class ReaderContract:
         demo = self.reader.read(sample_input, {})
         assert isinstance(demo, Demonstration), f"read returned {type(demo).__name__}, not a Demonstration"
         assert demo.n >= 4, "a cubic B-spline needs at least 4 samples: refuse shorter inputs with an InputError"
-        assert np.all(np.isfinite(demo.t)) and np.all(np.diff(demo.t) > 0), "time must be finite and strictly increasing"
+        assert np.all(np.isfinite(demo.t)) and np.all(np.diff(demo.t) > 0), (
+            "time must be finite and strictly increasing"
+        )
         assert np.all(np.isfinite(demo.q)), "positions must be finite"
         assert demo.kind in ("cartesian", "joint") and len(demo.axes) == demo.dim
         assert demo.q.flags.writeable is False and demo.t.flags.writeable is False
         if demo.sigma is not None:  # NaN is "unknown"; a known σ is in [0, 1]
             known = demo.sigma[np.isfinite(demo.sigma)]
-            assert not np.isinf(demo.sigma).any() and np.all((known >= 0) & (known <= 1)), "σ in [0, 1], NaN where unknown"
+            assert not np.isinf(demo.sigma).any() and np.all((known >= 0) & (known <= 1)), (
+                "σ in [0, 1], NaN where unknown"
+            )
         if demo.quat is not None:
             assert np.allclose(np.linalg.norm(demo.quat, axis=1), 1.0, atol=1e-6), "quaternions must be unit"
         assert demo.source is None or Path(demo.source) == sample_input, f"source is {demo.source}, not the file read"
@@ -102,7 +111,9 @@ class ReaderContract:
             assert not self.clocked, "a clocked input records its first stamp as meta['t0_ns'] (int, ns)"
             pytest.skip(f"{self.reader.name}: this input has no clock (set clocked = True or False to say so)")
         t0 = meta["t0_ns"]
-        assert isinstance(t0, int | np.integer) and not isinstance(t0, bool), f"meta['t0_ns'] must be an int, got {t0!r}"
+        assert isinstance(t0, int | np.integer) and not isinstance(t0, bool), (
+            f"meta['t0_ns'] must be an int, got {t0!r}"
+        )
         assert 0 <= int(t0) < _LATEST_STAMP_NS, f"meta['t0_ns'] = {t0} is not a stamp in ns since 1970 (before 2038)"
 
     def test_garbage_is_an_input_error(self, tmp_path: Path, sample_input: Path) -> None:
@@ -161,7 +172,9 @@ class ConstraintSetContract:
     def _demo(self, reference_demo: Demonstration) -> Demonstration:
         dims = self.constraint_set.capabilities.dims
         if dims is not None and reference_demo.dim not in dims:
-            pytest.skip(f"{self.constraint_set.name} takes d in {dims}; the reference demonstration is {reference_demo.dim}-D")
+            pytest.skip(
+                f"{self.constraint_set.name} takes d in {dims}; the reference demonstration is {reference_demo.dim}-D"
+            )
         return reference_demo
 
     @staticmethod
@@ -230,8 +243,13 @@ class SolverContract:
     def _qp(self) -> ConicProblem:
         import scipy.sparse as sp
 
-        return ConicProblem(P=sp.csc_matrix(np.eye(2)), c=np.zeros(2), A=sp.csc_matrix([[-1.0, 0.0], [-1.0, -1.0]]),
-                            b=np.array([-1.0, -3.0]), cones=(ConeSpec(kind="nonneg", dim=2),))
+        return ConicProblem(
+            P=sp.csc_matrix(np.eye(2)),
+            c=np.zeros(2),
+            A=sp.csc_matrix([[-1.0, 0.0], [-1.0, -1.0]]),
+            b=np.array([-1.0, -3.0]),
+            cones=(ConeSpec(kind="nonneg", dim=2),),
+        )
 
     def test_declares_itself(self) -> None:
         _check_registered(self.solver, "solver")
@@ -250,8 +268,13 @@ class SolverContract:
             pytest.skip(f"{self.solver.name}: no zero cone (equality rows) declared")
         import scipy.sparse as sp
 
-        prob = ConicProblem(P=sp.csc_matrix(np.eye(2)), c=np.zeros(2), A=sp.csc_matrix([[1.0, 1.0], [-1.0, 0.0]]),
-                            b=np.array([2.0, -0.5]), cones=(ConeSpec(kind="zero", dim=1), ConeSpec(kind="nonneg", dim=1)))
+        prob = ConicProblem(
+            P=sp.csc_matrix(np.eye(2)),
+            c=np.zeros(2),
+            A=sp.csc_matrix([[1.0, 1.0], [-1.0, 0.0]]),
+            b=np.array([2.0, -0.5]),
+            cones=(ConeSpec(kind="zero", dim=1), ConeSpec(kind="nonneg", dim=1)),
+        )
         sol = self.solver.solve(prob, x0=None, options={})
         assert sol.status is Status.SOLVED and np.allclose(sol.x, [1.0, 1.0], atol=1e-6)
 
@@ -260,17 +283,26 @@ class SolverContract:
             pytest.skip(f"{self.solver.name}: no second-order cones declared")
         import scipy.sparse as sp
 
-        prob = ConicProblem(P=sp.csc_matrix(np.eye(2)), c=np.array([-3.0, -4.0]),
-                            A=sp.csc_matrix(np.vstack([np.zeros((1, 2)), np.eye(2)])), b=np.array([1.0, 0.0, 0.0]),
-                            cones=(ConeSpec(kind="soc", dim=3),))
+        prob = ConicProblem(
+            P=sp.csc_matrix(np.eye(2)),
+            c=np.array([-3.0, -4.0]),
+            A=sp.csc_matrix(np.vstack([np.zeros((1, 2)), np.eye(2)])),
+            b=np.array([1.0, 0.0, 0.0]),
+            cones=(ConeSpec(kind="soc", dim=3),),
+        )
         sol = self.solver.solve(prob, x0=None, options={})
         assert sol.status is Status.SOLVED and np.allclose(sol.x, [0.6, 0.8], atol=1e-6)
 
     def test_infeasible_is_not_solved(self) -> None:
         import scipy.sparse as sp
 
-        prob = ConicProblem(P=sp.csc_matrix(np.eye(2)), c=np.zeros(2), A=sp.csc_matrix([[-1.0, 0.0], [1.0, 0.0]]),
-                            b=np.array([-1.0, -1.0]), cones=(ConeSpec(kind="nonneg", dim=2),))
+        prob = ConicProblem(
+            P=sp.csc_matrix(np.eye(2)),
+            c=np.zeros(2),
+            A=sp.csc_matrix([[-1.0, 0.0], [1.0, 0.0]]),
+            b=np.array([-1.0, -1.0]),
+            cones=(ConeSpec(kind="nonneg", dim=2),),
+        )
         sol = self.solver.solve(prob, x0=None, options={})
         assert sol.status is not Status.SOLVED and sol.x is None
 
@@ -381,10 +413,26 @@ def _rosbag2(folder: Path) -> object:
 #: How ``ExporterContract.parse_back`` reads a file back, by suffix (lower case). A file of any other
 #: suffix only has to be non-empty; a plugin with its own format overrides ``parse_back``.
 PARSERS: dict[str, Callable[[Path], object]] = {
-    ".json": _json, ".csv": _csv, ".yaml": _yaml, ".yml": _yaml, ".mcap": _mcap, ".db3": _sqlite, ".fmu": _zip,
-    ".zip": _zip, ".xml": _xml, ".svg": _xml, ".html": _html, ".htm": _html,
+    ".json": _json,
+    ".csv": _csv,
+    ".yaml": _yaml,
+    ".yml": _yaml,
+    ".mcap": _mcap,
+    ".db3": _sqlite,
+    ".fmu": _zip,
+    ".zip": _zip,
+    ".xml": _xml,
+    ".svg": _xml,
+    ".html": _html,
+    ".htm": _html,
     # robot programs are text (the escaping layer keeps them printable ASCII, emgpost.export.escape)
-    ".src": _text, ".dat": _text, ".mod": _text, ".script": _text, ".ls": _text, ".ngc": _text, ".txt": _text,
+    ".src": _text,
+    ".dat": _text,
+    ".mod": _text,
+    ".script": _text,
+    ".ls": _text,
+    ".ngc": _text,
+    ".txt": _text,
 }
 
 
@@ -417,7 +465,9 @@ class ExporterContract:
         """The reference trajectory of each kind the exporter declares (``reference_trajectory``, ``reference_joint_trajectory``)."""
         if request.param not in self.exporter.capabilities.kinds:
             pytest.skip(f"{self.exporter.name} takes {', '.join(self.exporter.capabilities.kinds)} trajectories")
-        return request.getfixturevalue("reference_trajectory" if request.param == "cartesian" else "reference_joint_trajectory")
+        return request.getfixturevalue(
+            "reference_trajectory" if request.param == "cartesian" else "reference_joint_trajectory"
+        )
 
     def _export(self, trajectory: Any, out: Path) -> list[Path]:
         if trajectory.kind not in self.exporter.capabilities.kinds:
@@ -431,18 +481,23 @@ class ExporterContract:
         assert set(caps.kinds) <= {"cartesian", "joint"} and caps.kinds
         if caps.controller_path:
             assert any(p.endswith(f".{self.exporter.name}{CERTIFICATE_SUFFIX}") for p in caps.outputs), (
-                f"a controller-path exporter declares its certificate '<name>.{self.exporter.name}{CERTIFICATE_SUFFIX}'")
+                f"a controller-path exporter declares its certificate '<name>.{self.exporter.name}{CERTIFICATE_SUFFIX}'"
+            )
 
     def test_writes_whole_files_it_declares(self, trajectory: Any, tmp_path: Path) -> None:
         paths = self._export(trajectory, tmp_path)
         assert paths, "an exporter returns the paths it wrote"
         for p in paths:
-            assert p.is_file() and tmp_path in p.parents and p.stat().st_size > 0, f"{p} is not a non-empty file in the output"
+            assert p.is_file() and tmp_path in p.parents and p.stat().st_size > 0, (
+                f"{p} is not a non-empty file in the output"
+            )
         leftovers = [p.name for p in tmp_path.rglob("*") if p.name.endswith(".part") or p.name.startswith(".")]
         assert not leftovers, f"temporary files left behind: {leftovers}"
         written = {p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*") if p.is_file()}
         returned = {p.relative_to(tmp_path).as_posix() for p in paths}
-        assert written == returned, f"written but not returned: {sorted(written - returned)}; returned but not written: {sorted(returned - written)}"
+        assert written == returned, (
+            f"written but not returned: {sorted(written - returned)}; returned but not written: {sorted(returned - written)}"
+        )
         patterns = self.exporter.capabilities.outputs
         undeclared = sorted(r for r in returned if not any(output_pattern_matches(r, pat) for pat in patterns))
         assert not undeclared, f"{undeclared} match none of the declared outputs {patterns}"
@@ -464,11 +519,15 @@ class ExporterContract:
             pytest.skip(f"{self.exporter.name} writes no controller path")
         paths = self._export(trajectory, tmp_path)
         certs = [p for p in paths if p.name.endswith(f".{self.exporter.name}{CERTIFICATE_SUFFIX}")]
-        assert len(certs) == 1, f"one certificate '<name>.{self.exporter.name}{CERTIFICATE_SUFFIX}' expected, got {[p.name for p in paths]}"
+        assert len(certs) == 1, (
+            f"one certificate '<name>.{self.exporter.name}{CERTIFICATE_SUFFIX}' expected, got {[p.name for p in paths]}"
+        )
         doc = json.loads(certs[0].read_text(encoding="utf-8"))
         assert doc.get("passed") is True, f"{certs[0].name} says passed = {doc.get('passed')!r}"
         assert doc.get("exporter") == self.exporter.name, f"{certs[0].name} is of exporter {doc.get('exporter')!r}"
         assert doc["worst_margin"] >= 0, f"{certs[0].name}: worst margin {doc['worst_margin']} < 0 yet passed"
         assert doc["samples_checked"] == trajectory.demo.n, "a certificate checks every demonstrated sample"
         programs = {p.name for p in paths} - {certs[0].name}
-        assert doc["files"] and set(doc["files"]) <= programs, f"the certificate names {doc['files']}, written: {sorted(programs)}"
+        assert doc["files"] and set(doc["files"]) <= programs, (
+            f"the certificate names {doc['files']}, written: {sorted(programs)}"
+        )

@@ -97,11 +97,14 @@ class SyntheticDemo:
             object.__setattr__(self, name, arr)
         n = self.t.shape[0]
         if self.t.ndim != 1 or self.q.shape != (n, 3) or self.q_ref.shape != (n, 3):
-            raise ValueError(f"inconsistent shapes: t {self.t.shape}, q {self.q.shape}, "
-                             f"q_ref {self.q_ref.shape}; expected (n,), (n, 3), (n, 3)")
+            raise ValueError(
+                f"inconsistent shapes: t {self.t.shape}, q {self.q.shape}, "
+                f"q_ref {self.q_ref.shape}; expected (n,), (n, 3), (n, 3)"
+            )
         if self.sigma.shape != (n,) or self.welding_times.ndim != 1:
-            raise ValueError(f"sigma must be ({n},) and welding_times 1-D, got "
-                             f"{self.sigma.shape} and {self.welding_times.shape}")
+            raise ValueError(
+                f"sigma must be ({n},) and welding_times 1-D, got {self.sigma.shape} and {self.welding_times.shape}"
+            )
 
 
 class _Seg(NamedTuple):
@@ -114,8 +117,15 @@ class _Seg(NamedTuple):
     m: int  # half-waves of the winding
 
 
-def _move(p0: FloatArray, p1: FloatArray, rng: np.random.Generator, speed: tuple[float, float],
-          cls: int, lateral: FloatArray | None = None, m: int = 0) -> _Seg:
+def _move(
+    p0: FloatArray,
+    p1: FloatArray,
+    rng: np.random.Generator,
+    speed: tuple[float, float],
+    cls: int,
+    lateral: FloatArray | None = None,
+    m: int = 0,
+) -> _Seg:
     lat = np.zeros(3) if lateral is None else lateral
     # Peak speed is max |dp/ds| ds/dτ over τ, divided by T; solve for T.
     tau = np.linspace(0.0, 1.0, 201)
@@ -151,8 +161,12 @@ def _features(rng: np.random.Generator) -> Iterator[list[_Seg]]:
                 pos = corner
             w = jit(welds[i])
             hold = _Seg("weld", w, w, float(rng.uniform(0.5, 1.5)), _HIGH, np.zeros(3), 0)
-            yield [_move(pos, w + up, rng, run, _LOW), _move(w + up, w, rng, slow, _HIGH),
-                   hold, _move(w, w + up, rng, slow, _HIGH)]
+            yield [
+                _move(pos, w + up, rng, run, _LOW),
+                _move(w + up, w, rng, slow, _HIGH),
+                hold,
+                _move(w, w + up, rng, slow, _HIGH),
+            ]
             pos = w + up
         home = jit(course["home"])
         yield [_move(pos, home, rng, run, _LOW)]
@@ -195,7 +209,7 @@ def _bandpassed_tremor(rng: np.random.Generator, n: int, rate: float) -> FloatAr
     lo = min(8.0, 0.8 * hi)
     sos = signal.butter(4, [lo, hi], btype="bandpass", fs=rate, output="sos")
     pad = int(np.ceil(2.0 * rate))  # filtfilt's own padding is too short for tiny n
-    x = signal.sosfiltfilt(sos, rng.standard_normal((n + 2 * pad, 3)), axis=0)[pad:pad + n]
+    x = signal.sosfiltfilt(sos, rng.standard_normal((n + 2 * pad, 3)), axis=0)[pad : pad + n]
     return x / np.sqrt(np.mean(x**2, axis=0))
 
 
@@ -217,7 +231,7 @@ def _experiment1_parts(duration: float, rate: float, seed: int) -> dict[str, np.
     idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(segs) - 1)
     sj = _min_jerk(np.clip((t - starts[idx]) / durs[idx], 0.0, 1.0))
     q_ref = p0[idx] + (p1 - p0)[idx] * sj[:, None] + lat[idx] * np.sin(np.pi * m[idx] * sj)[:, None]
-    welding = np.array([st for st, s in zip(starts, segs) if s.kind == "weld"])
+    welding = np.array([st for st, s in zip(starts, segs, strict=True) if s.kind == "weld"])
 
     # Stiffness: per-segment targets, led and low-passed like activation dynamics (A.2).
     cls = np.array([s.cls for s in segs])
@@ -226,8 +240,7 @@ def _experiment1_parts(duration: float, rate: float, seed: int) -> dict[str, np.
     target = level[lead]
     sos = signal.butter(2, _SIGMA_FC, fs=rate, output="sos")
     sigma, _ = signal.sosfilt(sos, target, zi=signal.sosfilt_zi(sos) * target[0])
-    wobble = signal.sosfilt(signal.butter(2, min(4.0, 0.4 * rate), fs=rate, output="sos"),
-                            rng.standard_normal(n))
+    wobble = signal.sosfilt(signal.butter(2, min(4.0, 0.4 * rate), fs=rate, output="sos"), rng.standard_normal(n))
     sigma = np.clip(sigma + 0.01 * wobble / wobble.std(), 0.0, 1.0)
 
     rms = rng.uniform(0.1e-3, 0.2e-3, 3)
@@ -245,7 +258,7 @@ def _experiment1_parts(duration: float, rate: float, seed: int) -> dict[str, np.
             shape = _min_jerk(np.minimum(2.0 * tau, 2.0 - 2.0 * tau))
             d = rng.standard_normal(3)
             amp = rng.uniform(1e-3, 4e-3) * d / np.linalg.norm(d)
-            bumps[i0:i0 + k] += shape[: n - i0, None] * amp
+            bumps[i0 : i0 + k] += shape[: n - i0, None] * amp
 
     # Stick-slip: static friction holds the robot, then it slips past the reference.
     stick = np.zeros((n, 3))
@@ -259,14 +272,21 @@ def _experiment1_parts(duration: float, rate: float, seed: int) -> dict[str, np.
 
     noise = rng.normal(0.0, 0.05e-3, (n, 3))
     q = q_ref + tremor + bumps + stick + noise
-    return {"t": t, "q": q, "q_ref": q_ref, "sigma": sigma, "welding_times": welding,
-            "tremor": tremor, "bumps": bumps, "stick": stick, "noise": noise,
-            "zone": cls[idx]}  # intended stiffness class per sample: 0 low, 1 winding, 2 welding
+    return {
+        "t": t,
+        "q": q,
+        "q_ref": q_ref,
+        "sigma": sigma,
+        "welding_times": welding,
+        "tremor": tremor,
+        "bumps": bumps,
+        "stick": stick,
+        "noise": noise,
+        "zone": cls[idx],
+    }  # intended stiffness class per sample: 0 low, 1 winding, 2 welding
 
 
-def experiment1_demo(
-    *, duration: float = 20.0, rate: float = 100.0, seed: int = 0
-) -> SyntheticDemo:
+def experiment1_demo(*, duration: float = 20.0, rate: float = 100.0, seed: int = 0) -> SyntheticDemo:
     """Synthesise a demonstration like the paper's experiment 1.
 
     Parameters
@@ -288,12 +308,12 @@ def experiment1_demo(
         If ``duration < 1`` s or ``rate < 20`` Hz (or either is not finite).
     """
     parts = _experiment1_parts(duration, rate, seed)
-    return SyntheticDemo(t=parts["t"], q=parts["q"], q_ref=parts["q_ref"],
-                         sigma=parts["sigma"], welding_times=parts["welding_times"])
+    return SyntheticDemo(
+        t=parts["t"], q=parts["q"], q_ref=parts["q_ref"], sigma=parts["sigma"], welding_times=parts["welding_times"]
+    )
 
 
-def write_csv(demo: SyntheticDemo, path: str | os.PathLike[str], *,
-              header_comment: str | None = None) -> None:
+def write_csv(demo: SyntheticDemo, path: str | os.PathLike[str], *, header_comment: str | None = None) -> None:
     """Write ``t,x,y,z,sigma`` rows to ``path`` atomically.
 
     The file starts with ``# `` comment lines (each line of ``header_comment``,

@@ -38,7 +38,9 @@ def _minjerk(x: FloatArray) -> FloatArray:
     return 10 * x**3 - 15 * x**4 + 6 * x**5
 
 
-def experiment2_demo(*, duration: float = 16.0, rate: float = 100.0, seed: int = 0, tilt_deg: float = 30.0) -> SixDofDemo:
+def experiment2_demo(
+    *, duration: float = 16.0, rate: float = 100.0, seed: int = 0, tilt_deg: float = 30.0
+) -> SixDofDemo:
     """The tilted-welding-points demonstration; ``duration`` >= 8 s."""
     if not duration >= 8.0 or not rate >= 50.0:
         raise ValueError(f"experiment2_demo needs duration >= 8 s and rate >= 50 Hz, got {duration} s at {rate} Hz")
@@ -50,8 +52,12 @@ def experiment2_demo(*, duration: float = 16.0, rate: float = 100.0, seed: int =
     b = home + np.array([0.0, -0.12, -0.15])  # down-right
     tilt = np.radians(tilt_deg)
     # (start time fraction, end time fraction, from, to, tilt from, tilt to); holds in between
-    legs = [(0.05, 0.22, home, a, 0.0, tilt), (0.30, 0.45, a, home, tilt, 0.0),
-            (0.52, 0.69, home, b, 0.0, -tilt), (0.77, 0.92, b, home, -tilt, 0.0)]
+    legs = [
+        (0.05, 0.22, home, a, 0.0, tilt),
+        (0.30, 0.45, a, home, tilt, 0.0),
+        (0.52, 0.69, home, b, 0.0, -tilt),
+        (0.77, 0.92, b, home, -tilt, 0.0),
+    ]
     x = np.tile(home, (n, 1))
     roll = np.zeros(n)
     tau = t / duration
@@ -83,5 +89,9 @@ def write_csv(demo: SixDofDemo, path: str) -> None:
     with atomic.atomic_open(path, "w", encoding="utf-8", newline="\n") as fh:
         fh.write("# emgpost.testing.synth6d.experiment2_demo\n# units: t s; x y z m; quaternion x y z w; sigma 1\n")
         fh.write("t,x,y,z,qx,qy,qz,qw,sigma\n")
-        np.savetxt(fh, np.column_stack([demo.t, demo.q, demo.quat, demo.sigma]), delimiter=",",
-                   fmt=["%.6f"] + ["%.9f"] * 3 + ["%.12f"] * 4 + ["%.6f"])
+        np.savetxt(
+            fh,
+            np.column_stack([demo.t, demo.q, demo.quat, demo.sigma]),
+            delimiter=",",
+            fmt=["%.6f"] + ["%.9f"] * 3 + ["%.12f"] * 4 + ["%.6f"],
+        )

@@ -49,8 +49,7 @@ from scipy import signal
 from emgpost import atomic
 from emgpost.types import freeze
 
-__all__ = ["Subject", "SyntheticEmg", "MvcRecording", "draw_subject", "synth_emg",
-           "mvc_calibration", "to_mv"]
+__all__ = ["Subject", "SyntheticEmg", "MvcRecording", "draw_subject", "synth_emg", "mvc_calibration", "to_mv"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -91,9 +90,14 @@ def draw_subject(seed: int = 0, *, rotation_deg: float | None = None) -> Subject
     phi = np.deg2rad([90.0, 270.0])
     W = np.maximum(0.0, np.cos(theta[:, None] - phi[None, :])) ** 2 + rng.uniform(0.1, 0.2, (1, 2))
     W /= W.max(axis=0) / (1.0 + W.min(axis=0))  # best electrode = 1 + its floor
-    return Subject(amplitude_mv=rng.uniform(0.2, 0.5, 2), W=W, f_l=float(rng.uniform(50.0, 60.0)),
-                   f_h=float(rng.uniform(110.0, 150.0)), noise_uv=rng.uniform(3.0, 10.0, N_CHANNELS),
-                   mains_uv=rng.uniform(5.0, 50.0, N_CHANNELS))
+    return Subject(
+        amplitude_mv=rng.uniform(0.2, 0.5, 2),
+        W=W,
+        f_l=float(rng.uniform(50.0, 60.0)),
+        f_h=float(rng.uniform(110.0, 150.0)),
+        noise_uv=rng.uniform(3.0, 10.0, N_CHANNELS),
+        mains_uv=rng.uniform(5.0, 50.0, N_CHANNELS),
+    )
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
@@ -142,8 +146,7 @@ def to_mv(codes: npt.ArrayLike, lsb_mv: float, midscale: int) -> FloatArray:
 # --------------------------------------------------------------------------- parts
 
 
-def _carrier(rng: np.random.Generator, n: int, fs: float, f_l: float, f_h: float,
-             scale: float = 1.0) -> FloatArray:
+def _carrier(rng: np.random.Generator, n: int, fs: float, f_l: float, f_h: float, scale: float = 1.0) -> FloatArray:
     """Unit-variance sEMG carrier per channel, (n, 8); ``scale`` < 1 lowers the spectrum (fatigue)."""
     white = rng.standard_normal((n, N_CHANNELS + 1))
     white = np.sqrt(1.0 - _SHARED) * white[:, :N_CHANNELS] + np.sqrt(_SHARED) * white[:, N_CHANNELS:]
@@ -166,8 +169,9 @@ def _mains(rng: np.random.Generator, t: FloatArray, amp_uv: FloatArray, f0: floa
         if k * (f0 + 0.2) >= fs / 2:
             continue
         r = 1.0 if rel is not None else rng.uniform(0.1, 0.3)
-        am = 1.0 + 0.2 * np.sin(2 * np.pi * rng.uniform(0.1, 1.0, N_CHANNELS) * t[:, None]
-                                + rng.uniform(0, 2 * np.pi, N_CHANNELS))
+        am = 1.0 + 0.2 * np.sin(
+            2 * np.pi * rng.uniform(0.1, 1.0, N_CHANNELS) * t[:, None] + rng.uniform(0, 2 * np.pi, N_CHANNELS)
+        )
         out += r * am * np.sin(k * phase0[:, None] + rng.uniform(0, 2 * np.pi, N_CHANNELS))
     return out * amp_uv * 1e-3
 
@@ -176,8 +180,9 @@ def _wander(rng: np.random.Generator, t: FloatArray) -> FloatArray:
     """Electrode drift: three 0.05–2 Hz sinusoids, 20–200 µV in all, mV, (n, 8)."""
     out = np.zeros((t.size, N_CHANNELS))
     for _ in range(3):
-        out += np.sin(2 * np.pi * rng.uniform(0.05, 2.0, N_CHANNELS) * t[:, None]
-                      + rng.uniform(0, 2 * np.pi, N_CHANNELS))
+        out += np.sin(
+            2 * np.pi * rng.uniform(0.05, 2.0, N_CHANNELS) * t[:, None] + rng.uniform(0, 2 * np.pi, N_CHANNELS)
+        )
     return out / 3.0 * rng.uniform(20.0, 200.0, N_CHANNELS) * 1e-3
 
 
@@ -203,13 +208,23 @@ def _activation_lowpass(target: FloatArray, fs: float, fc: float) -> FloatArray:
     return np.clip(y, 0.0, 1.0)
 
 
-def _render(rng: np.random.Generator, t: FloatArray, fs: float, act: FloatArray, subject: Subject,
-            *, carrier_scale: FloatArray | None, mains_hz: float, artefacts_per_min: float,
-            dropout: Sequence[tuple[int, float, float, str]], full_scale_mv: float, bits: int,
-            ) -> tuple[IntArray, float, int, FloatArray]:
+def _render(
+    rng: np.random.Generator,
+    t: FloatArray,
+    fs: float,
+    act: FloatArray,
+    subject: Subject,
+    *,
+    carrier_scale: FloatArray | None,
+    mains_hz: float,
+    artefacts_per_min: float,
+    dropout: Sequence[tuple[int, float, float, str]],
+    full_scale_mv: float,
+    bits: int,
+) -> tuple[IntArray, float, int, FloatArray]:
     """Everything but the ground truth: (codes, lsb_mv, midscale, artefact onsets)."""
     n = t.size
-    amp = (act ** subject.gamma * subject.amplitude_mv) @ subject.W.T  # (n, 8) RMS per channel, mV
+    amp = (act**subject.gamma * subject.amplitude_mv) @ subject.W.T  # (n, 8) RMS per channel, mV
     if carrier_scale is None:
         carrier = _carrier(rng, n, fs, subject.f_l, subject.f_h)
     else:  # fatigue: a lower spectrum per burst, switched while at rest
@@ -239,8 +254,9 @@ def _render(rng: np.random.Generator, t: FloatArray, fs: float, act: FloatArray,
     return codes, lsb, mid, onsets
 
 
-def _keep(rng: np.random.Generator, t: FloatArray, gaps: Sequence[tuple[float, float]],
-          block_loss: float) -> npt.NDArray[np.bool_]:
+def _keep(
+    rng: np.random.Generator, t: FloatArray, gaps: Sequence[tuple[float, float]], block_loss: float
+) -> npt.NDArray[np.bool_]:
     keep = np.ones(t.size, dtype=bool)
     for start, dur in gaps:
         keep &= ~((t >= start) & (t < start + dur))
@@ -285,8 +301,10 @@ def mvc_calibration(
     """
     rng = np.random.default_rng([seed, 0x3C])
     subject = subject or draw_subject(0)
-    pk = np.asarray(peaks if peaks is not None else
-                    np.clip(np.array([1.0, 0.95, 0.9]) * rng.uniform(0.98, 1.02, 3), 0, 1), dtype=float)
+    pk = np.asarray(
+        peaks if peaks is not None else np.clip(np.array([1.0, 0.95, 0.9]) * rng.uniform(0.98, 1.02, 3), 0, 1),
+        dtype=float,
+    )
     drop = rng.uniform(0.05, 0.10)
     knots_t, knots_a, holds, scale_edges = [0.0], [0.0], [], []
     tt = rng.uniform(2.0, 3.0)
@@ -309,17 +327,37 @@ def mvc_calibration(
     act = np.column_stack([a_flex, kappa * a_flex])
     j_of = np.clip(np.searchsorted(np.array(scale_edges), t - t0, side="right") - 1, 0, len(pk) - 1)
     carrier_scale = 1.0 - drop * j_of / max(len(pk) - 1, 1)
-    codes, lsb, mid, onsets = _render(rng, t, fs, act, subject, carrier_scale=carrier_scale,
-                                      mains_hz=mains_hz, artefacts_per_min=artefacts_per_min,
-                                      dropout=(), full_scale_mv=full_scale_mv, bits=bits)
-    level = (act ** subject.gamma) @ subject.gains  # noise-free summed envelope, mV
+    codes, lsb, mid, onsets = _render(
+        rng,
+        t,
+        fs,
+        act,
+        subject,
+        carrier_scale=carrier_scale,
+        mains_hz=mains_hz,
+        artefacts_per_min=artefacts_per_min,
+        dropout=(),
+        full_scale_mv=full_scale_mv,
+        bits=bits,
+    )
+    level = (act**subject.gamma) @ subject.gains  # noise-free summed envelope, mV
     in_hold = np.zeros(n, dtype=bool)
     for a, b in holds:
         in_hold |= (t - t0 >= a) & (t - t0 < b)
     reference = float(np.percentile(level[in_hold], 95.0)) if np.any(level[in_hold] > 0) else 0.0
     sigma = level / reference if reference > 0 else np.zeros(n)
-    emg = SyntheticEmg(t=t, codes=codes, seq=np.arange(n), sigma_true=sigma, activation=act, fs=fs,
-                       lsb_mv=lsb, midscale=mid, artefact_times=onsets, subject=subject)
+    emg = SyntheticEmg(
+        t=t,
+        codes=codes,
+        seq=np.arange(n),
+        sigma_true=sigma,
+        activation=act,
+        fs=fs,
+        lsb_mv=lsb,
+        midscale=mid,
+        artefact_times=onsets,
+        subject=subject,
+    )
     return MvcRecording(emg=emg, holds=np.array(holds) + t0, peaks=pk, reference=reference, kappa=kappa)
 
 
@@ -388,8 +426,9 @@ def synth_emg(
         elif s.shape == t.shape:
             sig = s
         else:
-            raise ValueError(f"sigma_target has shape {s.shape}; give sigma_t (its timestamps) "
-                             f"or samples at t_emg {t.shape}")
+            raise ValueError(
+                f"sigma_target has shape {s.shape}; give sigma_t (its timestamps) or samples at t_emg {t.shape}"
+            )
     sig = np.clip(np.broadcast_to(sig, t.shape).astype(np.float64), 0.0, 1.0)
     if activation_fc is not None:
         sig = _activation_lowpass(sig, fs, activation_fc)
@@ -397,16 +436,37 @@ def synth_emg(
     a_flex = np.minimum((sig * reference / (g[FLEX] + kappa**gam * g[EXT])) ** (1.0 / gam), 1.0)
     act = np.column_stack([a_flex, np.minimum(kappa * a_flex, 1.0)])
     truth = (act**gam) @ g / reference
-    codes, lsb, mid, onsets = _render(rng, t, fs, act, subject, carrier_scale=None, mains_hz=mains_hz,
-                                      artefacts_per_min=artefacts_per_min, dropout=dropout,
-                                      full_scale_mv=full_scale_mv, bits=bits)
+    codes, lsb, mid, onsets = _render(
+        rng,
+        t,
+        fs,
+        act,
+        subject,
+        carrier_scale=None,
+        mains_hz=mains_hz,
+        artefacts_per_min=artefacts_per_min,
+        dropout=dropout,
+        full_scale_mv=full_scale_mv,
+        bits=bits,
+    )
     keep = _keep(rng, t, gaps, block_loss)
-    return SyntheticEmg(t=t[keep], codes=codes[keep], seq=np.flatnonzero(keep), sigma_true=truth[keep],
-                        activation=act[keep], fs=fs, lsb_mv=lsb, midscale=mid, artefact_times=onsets,
-                        subject=subject)
+    return SyntheticEmg(
+        t=t[keep],
+        codes=codes[keep],
+        seq=np.flatnonzero(keep),
+        sigma_true=truth[keep],
+        activation=act[keep],
+        fs=fs,
+        lsb_mv=lsb,
+        midscale=mid,
+        artefact_times=onsets,
+        subject=subject,
+    )
 
 
-def write_emg_csv(path: str | os.PathLike[str], t: npt.ArrayLike, x_mv: npt.ArrayLike, *, header_comment: str | None = None) -> None:
+def write_emg_csv(
+    path: str | os.PathLike[str], t: npt.ArrayLike, x_mv: npt.ArrayLike, *, header_comment: str | None = None
+) -> None:
     """Write ``t,emg0..emgK`` [s, mV] atomically, the format of ``<stem>.emg.csv`` / ``<stem>.mvc.csv``."""
     x = np.asarray(x_mv, dtype=np.float64)
     lines = [f"# {line}".rstrip() for line in (header_comment or "").splitlines()]
@@ -414,11 +474,24 @@ def write_emg_csv(path: str | os.PathLike[str], t: npt.ArrayLike, x_mv: npt.Arra
     cols = ",".join(f"emg{i}" for i in range(x.shape[1]))
     with atomic.atomic_open(path, "w", encoding="utf-8", newline="\n") as fh:
         fh.write("\n".join(lines) + f"\nt,{cols}\n")
-        np.savetxt(fh, np.column_stack([np.asarray(t, dtype=np.float64), x]), fmt=["%.6f"] + ["%.5f"] * x.shape[1], delimiter=",")
+        np.savetxt(
+            fh,
+            np.column_stack([np.asarray(t, dtype=np.float64), x]),
+            fmt=["%.6f"] + ["%.5f"] * x.shape[1],
+            delimiter=",",
+        )
 
 
-def write_demo_with_emg(directory: str | os.PathLike[str], *, stem: str = "demo_emg", duration: float = 20.0,
-                        rate: float = 100.0, seed: int = 7, emg_rate: float = 1000.3, emg_offset: float = -0.5) -> dict[str, Path]:
+def write_demo_with_emg(
+    directory: str | os.PathLike[str],
+    *,
+    stem: str = "demo_emg",
+    duration: float = 20.0,
+    rate: float = 100.0,
+    seed: int = 7,
+    emg_rate: float = 1000.3,
+    emg_offset: float = -0.5,
+) -> dict[str, Path]:
     """The synthetic experiment-1 demo with raw 8-channel sEMG and an MVC recording, as three CSV files.
 
     ``<stem>.csv`` holds t, x, y, z and the intended stiffness as ``sigma_true``
@@ -436,9 +509,16 @@ def write_demo_with_emg(directory: str | os.PathLike[str], *, stem: str = "demo_
     paths = {"pose": out / f"{stem}.csv", "emg": out / f"{stem}.emg.csv", "mvc": out / f"{stem}.mvc.csv"}
     note = f"emgpost.testing.synth_emg.write_demo_with_emg(duration={duration}, rate={rate}, seed={seed})"
     with atomic.atomic_open(paths["pose"], "w", encoding="utf-8", newline="\n") as fh:
-        fh.write(f"# {note}\n# units: t in s; x, y, z in m; sigma_true is the generator's intended stiffness (ground truth)\n")
+        fh.write(
+            f"# {note}\n# units: t in s; x, y, z in m; sigma_true is the generator's intended stiffness (ground truth)\n"
+        )
         fh.write("t,x,y,z,sigma_true\n")
-        np.savetxt(fh, np.column_stack([demo.t, demo.q, demo.sigma]), fmt=["%.6f", "%.9f", "%.9f", "%.9f", "%.6f"], delimiter=",")
+        np.savetxt(
+            fh,
+            np.column_stack([demo.t, demo.q, demo.sigma]),
+            fmt=["%.6f", "%.9f", "%.9f", "%.9f", "%.6f"],
+            delimiter=",",
+        )
     write_emg_csv(paths["emg"], x.t, x.to_mv(), header_comment=note)
     write_emg_csv(paths["mvc"], mvc.emg.t, mvc.emg.to_mv(), header_comment=note + " MVC calibration")
     return paths

@@ -42,21 +42,47 @@ def test_plugin_is_listed_with_its_version(emgpost_host: object) -> None:
     info = emgpost_host.registry.plugins["fanuc"]
     assert info.distribution == "emgpost-fanuc" and info.version == "0.1.0" and info.status == "loaded"
     assert emgpost_host.registry.origin[("exporter", "fanuc-ls")] == "fanuc"
-    out = subprocess.run([sys.executable, "-m", "emgpost.app.cli", "plugins"], capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-m", "emgpost.app.cli", "plugins"], capture_output=True, text=True, check=True
+    ).stdout
     assert re.search(r"fanuc \(emgpost-fanuc\)\s+0\.1\.0\s+loaded\s+.*exporter:fanuc-ls", out)
 
 
 def test_job_end_to_end(reference_demo_csv: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    assert cli.main(["run", str(reference_demo_csv), "-o", str(out), "--mapper", "three-level", "-c", "ball", "-e", "fanuc-ls,spline-json", "-q"]) == 0
+    assert (
+        cli.main(
+            [
+                "run",
+                str(reference_demo_csv),
+                "-o",
+                str(out),
+                "--mapper",
+                "three-level",
+                "-c",
+                "ball",
+                "-e",
+                "fanuc-ls,spline-json",
+                "-q",
+            ]
+        )
+        == 0
+    )
     ls = next(out.glob("*.LS")).read_text()
     pts, terms = parse_ls(ls)
     assert terms[0] == "FINE" and terms[-1] == "FINE" and any(t.startswith("CR") for t in terms[1:-1])
     assert ls.startswith("/PROG") and "/POS" in ls and ls.rstrip().endswith("/END") and "units: mm, deg" in ls
     # the polyline through the via points stays within ρ (the ball) of the demonstration at every sample
     host = cli.host()
-    res = pipeline.run(pipeline.Job(input=reference_demo_csv, out=tmp_path / "again",
-                                    options=pipeline.JobOptions(mapper="three-level", constraints="ball", exporters=())), host, progress=lambda _m: None)
+    res = pipeline.run(
+        pipeline.Job(
+            input=reference_demo_csv,
+            out=tmp_path / "again",
+            options=pipeline.JobOptions(mapper="three-level", constraints="ball", exporters=()),
+        ),
+        host,
+        progress=lambda _m: None,
+    )
     q, rho = res.trajectory.demo.q * 1000, res.trajectory.tolerance.rho * 1000
     seg_a, seg_b = pts[:-1], pts[1:]
     d = seg_b - seg_a
@@ -84,7 +110,12 @@ def test_program_names_from_input_are_identifiers(reference_demo_csv: Path, tmp_
     text = ls.read_text()
     assert text.count("/MN") == 1 and all(" " <= ch <= "~" or ch in "\t\n" for ch in text)
     host = cli.host()
-    res = pipeline.run(pipeline.Job(input=reference_demo_csv, out=tmp_path / "p", options=pipeline.JobOptions(
-        constraints="ball", exporters=())), host, progress=lambda _m: None)
+    res = pipeline.run(
+        pipeline.Job(
+            input=reference_demo_csv, out=tmp_path / "p", options=pipeline.JobOptions(constraints="ball", exporters=())
+        ),
+        host,
+        progress=lambda _m: None,
+    )
     with pytest.raises(UsageError, match="option name must be a letter"):
         FanucLsExporter().export(res.trajectory, tmp_path, {"program": "../X"})

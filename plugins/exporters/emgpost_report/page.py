@@ -83,12 +83,12 @@ class _Figures:
         with matplotlib.rc_context({"svg.hashsalt": f"emgpost-report-{name}", "svg.fonttype": "none"}):
             fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": None})
         svg = buf.getvalue()
-        svg = svg[svg.index("<svg"):]  # no XML prolog or DOCTYPE inside HTML
+        svg = svg[svg.index("<svg") :]  # no XML prolog or DOCTYPE inside HTML
         svg = re.sub(r"\s*<metadata>.*?</metadata>", "", svg, count=1, flags=re.DOTALL)  # RDF boilerplate
         # matplotlib numbers its elements per figure (figure_1, axes_1, …): prefix every id and reference with the
         # figure's name, so ids are unique on the page and no figure's clip path or marker points into another
         svg = re.sub(r'(\sid=")([^"]+)"', rf'\1{name}-\2"', svg)
-        svg = re.sub(r'(url\(#|href="#)([^")]+)', rf'\1{name}-\2', svg)
+        svg = re.sub(r'(url\(#|href="#)([^")]+)', rf"\1{name}-\2", svg)
         svg = svg.replace("<svg ", f'<svg id="fig-{name}" class="fig" role="img" ', 1)
         self.items.append((name, svg, caption))
 
@@ -98,8 +98,11 @@ def _sigma_used(traj: Any, job: JobRecord | None) -> np.ndarray:
     demo = traj.demo
     rho = np.asarray(traj.tolerance.rho)
     job_sigma = getattr(traj, "sigma", None)  # the σ the job used, from sEMG too (NaN where unknown)
-    sigma = np.asarray(job_sigma if job_sigma is not None else demo.sigma, dtype=float) \
-        if (job_sigma is not None or demo.sigma is not None) else None
+    sigma = (
+        np.asarray(job_sigma if job_sigma is not None else demo.sigma, dtype=float)
+        if (job_sigma is not None or demo.sigma is not None)
+        else None
+    )
     if sigma is None or np.isnan(sigma).any():
         lo, hi = float(rho.min()), float(rho.max())
         if job is not None:
@@ -126,8 +129,16 @@ def _path_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su:
     line = None
     for k, (a, b) in enumerate(pairs):
         p = ax[0, k]
-        discs = EllipseCollection(2 * rho[sub], 2 * rho[sub], np.zeros(len(sub)), units="xy", offsets=np.column_stack([q[sub, a], q[sub, b]]),
-                                  offset_transform=p.transData, facecolors=TUBE, edgecolors="none")
+        discs = EllipseCollection(
+            2 * rho[sub],
+            2 * rho[sub],
+            np.zeros(len(sub)),
+            units="xy",
+            offsets=np.column_stack([q[sub, a], q[sub, b]]),
+            offset_transform=p.transData,
+            facecolors=TUBE,
+            edgecolors="none",
+        )
         p.add_collection(discs)
         keep = _keep(len(q))
         p.plot(q[keep, a], q[keep, b], color=DEMO, lw=0.8, label="demonstration")
@@ -136,9 +147,16 @@ def _path_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su:
         level = np.round(np.clip(np.nan_to_num(0.5 * (sig[:-1] + sig[1:])), 0, 1) * 31).astype(int)
         cuts = np.flatnonzero(np.diff(level)) + 1
         starts, ends = np.concatenate([[0], cuts]), np.concatenate([cuts, [len(level)]])
-        runs = [pts[i:j + 1] for i, j in zip(starts, ends, strict=True)]
-        line = LineCollection(runs, array=level[starts] / 31.0, cmap="viridis", linewidths=2.0, label="fitted (colour: σ)",
-                              capstyle="round", joinstyle="round")
+        runs = [pts[i : j + 1] for i, j in zip(starts, ends, strict=True)]
+        line = LineCollection(
+            runs,
+            array=level[starts] / 31.0,
+            cmap="viridis",
+            linewidths=2.0,
+            label="fitted (colour: σ)",
+            capstyle="round",
+            joinstyle="round",
+        )
         line.set_clim(0.0, 1.0)
         p.add_collection(line)
         pad = float(rho.max())
@@ -156,9 +174,13 @@ def _path_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su:
             p.legend([Patch(color=TUBE), *handles], ["tolerance tube (ρ)", *labels], loc="best", fontsize="small")
     cb = fig.colorbar(line, ax=ax[0, :].tolist(), label="stiffness σ", shrink=0.9)
     cb.solids.set_rasterized(False)  # vector, not an embedded PNG
-    figs.add("path", fig, "The fitted path coloured by stiffness σ, the demonstration (grey) and its tolerance tube (discs of "
-             "radius ρ around the demonstrated samples: the exact projection of the ball tube; at most "
-             f"{MAX_DISCS} discs drawn).")
+    figs.add(
+        "path",
+        fig,
+        "The fitted path coloured by stiffness σ, the demonstration (grey) and its tolerance tube (discs of "
+        "radius ρ around the demonstrated samples: the exact projection of the ball tube; at most "
+        f"{MAX_DISCS} discs drawn).",
+    )
 
 
 def _kinematics_figure(figs: _Figures, traj: Any, scale: float, su: str) -> None:
@@ -168,7 +190,10 @@ def _kinematics_figure(figs: _Figures, traj: Any, scale: float, su: str) -> None
     a_demo = np.gradient(v_demo, t, axis=0)
     tt = traj.times((demo.n - 1) / demo.duration)
     before = (np.linalg.norm(v_demo, axis=1), np.linalg.norm(a_demo, axis=1))
-    after = (np.linalg.norm(np.asarray(traj.velocity(tt)), axis=1), np.linalg.norm(np.asarray(traj.acceleration(tt)), axis=1))
+    after = (
+        np.linalg.norm(np.asarray(traj.velocity(tt)), axis=1),
+        np.linalg.norm(np.asarray(traj.acceleration(tt)), axis=1),
+    )
     law = traj.time_law.name
     fig, ax = figs.figure(2, 2, (11.0, 6.2), sharey="row", sharex=law == "demo")
     kb, ka = _keep(len(t)), _keep(len(tt))
@@ -176,15 +201,21 @@ def _kinematics_figure(figs: _Figures, traj: Any, scale: float, su: str) -> None
         ax[r, 0].plot(t[kb], before[r][kb] * scale, color=DEMO, lw=0.7)
         ax[r, 1].plot(tt[ka], after[r][ka] * scale, color="#1f77b4", lw=1.2)
         ax[r, 0].set_title(f"{what} before (demonstration, numerical derivative)", fontsize="medium")
-        ax[r, 1].set_title(f"{what} after (fitted spline{'' if law == 'demo' else ', ' + _mpl(law) + ' time law'})", fontsize="medium")
+        ax[r, 1].set_title(
+            f"{what} after (fitted spline{'' if law == 'demo' else ', ' + _mpl(law) + ' time law'})", fontsize="medium"
+        )
         ax[r, 0].set_ylabel(_mpl(f"|{what}| [{unit}]"))
         for c in (0, 1):
             ax[r, c].grid(True, lw=0.4, alpha=0.5)
             ax[r, c].set_ylim(bottom=0.0)
     ax[1, 0].set_xlabel("t [s]")
     ax[1, 1].set_xlabel("t [s]")
-    figs.add("kinematics", fig, "Norm of velocity and acceleration, before (the demonstration by numerical differentiation, "
-             "unclipped) and after (the fit); each row shares its y scale.")
+    figs.add(
+        "kinematics",
+        fig,
+        "Norm of velocity and acceleration, before (the demonstration by numerical differentiation, "
+        "unclipped) and after (the fit); each row shares its y scale.",
+    )
 
 
 def _stiffness_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su: str, mapper: str) -> None:
@@ -204,15 +235,20 @@ def _stiffness_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float
     figs.add("stiffness", fig, "Stiffness σ over time and the tolerance ρ it maps to.")
 
 
-def _margin_blocks(traj: Any) -> tuple[list[tuple[str, np.ndarray, np.ndarray]], list[tuple[str, np.ndarray, np.ndarray]], str]:
+def _margin_blocks(
+    traj: Any,
+) -> tuple[list[tuple[str, np.ndarray, np.ndarray]], list[tuple[str, np.ndarray, np.ndarray]], str]:
     """(position blocks, orientation blocks, where they come from): the verification's own, else computed once."""
     job: JobRecord | None = traj.job
     if job is not None and job.position.verification.margins:
         share = float(getattr(traj, "program_share", 0.0) or 0.0)
         held = f", held to {100 * (1 - share):g} % of each tolerance (program share)" if share > 0 else ""
         ori_margins = list(job.orientation.verification.margins) if job.orientation is not None else []
-        return list(job.position.verification.margins), ori_margins, ("the verification's own per-sample margins: the rows "
-                                                                      f"the fit was checked against{held}")
+        return (
+            list(job.position.verification.margins),
+            ori_margins,
+            (f"the verification's own per-sample margins: the rows the fit was checked against{held}"),
+        )
     u = np.asarray(traj.u)
     e = np.asarray(traj.spline(u)) - np.asarray(traj.demo.q)
     pos = [(b.label, np.asarray(b.samples), b.margin(e)) for b in traj.constraints if len(b.samples)]
@@ -237,7 +273,9 @@ def _margins_figure(figs: _Figures, traj: Any, scale: float, su: str) -> str:
             order = np.argsort(idx, kind="stable")
             k = _keep(len(order))
             si, sm = np.asarray(idx)[order][k], np.asarray(m, dtype=float)[order][k] * factor
-            gap = np.flatnonzero(np.diff(si) > max(1, len(t) // MAX_POINTS + 1)) + 1  # a block that skips samples: no line across
+            gap = (
+                np.flatnonzero(np.diff(si) > max(1, len(t) // MAX_POINTS + 1)) + 1
+            )  # a block that skips samples: no line across
             p.plot(np.insert(t[si], gap, np.nan), np.insert(sm, gap, np.nan), lw=0.9, label=_mpl(label))
         p.set_title(title, fontsize="medium")
         p.set_ylabel(ylabel)
@@ -269,8 +307,12 @@ def _orientation_figure(figs: _Figures, traj: Any) -> None:
         if i == 0:
             p.legend(loc="best", fontsize="small")
     ax[-1, 0].set_xlabel("t [s]")
-    figs.add("orientation", fig, "Orientation as fitted (local roll, pitch, yaw about the mean orientation): the demonstration, "
-             "its bounds ± ρ_orientation and the fit.")
+    figs.add(
+        "orientation",
+        fig,
+        "Orientation as fitted (local roll, pitch, yaw about the mean orientation): the demonstration, "
+        "its bounds ± ρ_orientation and the fit.",
+    )
 
 
 # ------------------------------------------------------------------ tables
@@ -289,9 +331,13 @@ def _pct(v: Any) -> str:
 def _table(caption: str, head: list[str], rows: list[list[str]], table_id: str) -> str:
     """Cells are already escaped."""
     th = "".join(f'<th scope="col">{h}</th>' for h in head)
-    body = "".join("<tr>" + "".join(f'<th scope="row">{c}</th>' if i == 0 else f"<td>{c}</td>" for i, c in enumerate(r)) + "</tr>"
-                   for r in rows)
-    return f'<table id="{table_id}"><caption>{caption}</caption><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>'
+    body = "".join(
+        "<tr>" + "".join(f'<th scope="row">{c}</th>' if i == 0 else f"<td>{c}</td>" for i, c in enumerate(r)) + "</tr>"
+        for r in rows
+    )
+    return (
+        f'<table id="{table_id}"><caption>{caption}</caption><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>'
+    )
 
 
 def _metrics(traj: Any, job: JobRecord | None) -> tuple[Mapping[str, Any], Mapping[str, Any], Mapping[str, Any], str]:
@@ -304,10 +350,16 @@ def _metrics(traj: Any, job: JobRecord | None) -> tuple[Mapping[str, Any], Mappi
 def table_ii(traj: Any, job: JobRecord | None) -> str:
     before, after, change, src = _metrics(traj, job)
     u = _e(traj.units)
-    rows = [("peak speed", f"{u}/s", "peak_speed"), ("mean speed", f"{u}/s", "mean_speed"),
-            ("peak acceleration", f"{u}/s²", "peak_acceleration"), ("mean acceleration", f"{u}/s²", "mean_acceleration"),
-            ("jerk MAV", f"{u}/s³", "jerk_MAV"), ("jerk MHAV", f"{u}/s³", "jerk_MHAV"),
-            ("path length", u, "path_length"), ("duration", "s", "duration_s")]
+    rows = [
+        ("peak speed", f"{u}/s", "peak_speed"),
+        ("mean speed", f"{u}/s", "mean_speed"),
+        ("peak acceleration", f"{u}/s²", "peak_acceleration"),
+        ("mean acceleration", f"{u}/s²", "mean_acceleration"),
+        ("jerk MAV", f"{u}/s³", "jerk_MAV"),
+        ("jerk MHAV", f"{u}/s³", "jerk_MHAV"),
+        ("path length", u, "path_length"),
+        ("duration", "s", "duration_s"),
+    ]
     body = []
     for label, unit, key in rows:
         b, a = before.get(key), after.get(key)
@@ -315,33 +367,73 @@ def table_ii(traj: Any, job: JobRecord | None) -> str:
         if c is None and isinstance(a, int | float) and isinstance(b, int | float) and b:
             c = a / b - 1.0
         body.append([f"{label} [{unit}]", _num(b), _num(a), _pct(c)])
-    return _table(f"Table II: peak and mean speed and acceleration, jerk, before and after (from {src}; MHAV is “—” when "
-                  "the jerk has no upper outliers)", ["metric", "before (demonstration)", "after (fit)", "change"], body, "table-ii")
+    return _table(
+        f"Table II: peak and mean speed and acceleration, jerk, before and after (from {src}; MHAV is “—” when "
+        "the jerk has no upper outliers)",
+        ["metric", "before (demonstration)", "after (fit)", "change"],
+        body,
+        "table-ii",
+    )
 
 
 def table_iii(job: JobRecord | None, sensitivity: list[dict[str, Any]] | None) -> str:
     if job is None:
         return "<p>Table III needs the job's record (the costs are in it); this report was written without one.</p>"
     fit, n, b = job.position.fit, job.position.search.N, job.position.fit.baseline
-    cols: list[tuple[str, Any, Any, Any, Any, Any]] = [("least squares (λ = 0)", b.get("least_squares_J1"), b.get("least_squares_J2"), b.get("least_squares_J"), n, None),
-            (f"smoothing (λ = {_num(fit.lam, '{:.3g}')})", b.get("smoothing_J1"), b.get("smoothing_J2"), b.get("smoothing_J"), n, None),
-            ("constrained smoothing, ρ = ρ*", fit.J1, fit.J2, fit.J, n, job.position.verification.worst_margin)]
+    cols: list[tuple[str, Any, Any, Any, Any, Any]] = [
+        (
+            "least squares (λ = 0)",
+            b.get("least_squares_J1"),
+            b.get("least_squares_J2"),
+            b.get("least_squares_J"),
+            n,
+            None,
+        ),
+        (
+            f"smoothing (λ = {_num(fit.lam, '{:.3g}')})",
+            b.get("smoothing_J1"),
+            b.get("smoothing_J2"),
+            b.get("smoothing_J"),
+            n,
+            None,
+        ),
+        ("constrained smoothing, ρ = ρ*", fit.J1, fit.J2, fit.J, n, job.position.verification.worst_margin),
+    ]
     for s in sensitivity or []:
-        name = "fit at ρ*/2" if s["rho_scale"] == 0.5 else "fit at 2ρ*" if s["rho_scale"] == 2.0 else f"fit at {s['rho_scale']:g}ρ*"
+        name = (
+            "fit at ρ*/2"
+            if s["rho_scale"] == 0.5
+            else "fit at 2ρ*"
+            if s["rho_scale"] == 2.0
+            else f"fit at {s['rho_scale']:g}ρ*"
+        )
         cols.append((name, s.get("J1"), s.get("J2"), s.get("J"), s.get("N"), s.get("worst_margin")))
     head = ["", *(_e(col[0]) for col in cols)]
     mscale, munit = (1e3, "mm") if job.metrics.units == "m" else (1.0, _e(job.metrics.units))
-    rows = [["J1 = Σ w‖s(u*) − q‖²"] + [_num(col[1]) for col in cols],
-            ["J2 = ∫‖s″(u)‖² du"] + [_num(col[2]) for col in cols],
-            ["J = J1 + λ J2"] + [_num(col[3]) for col in cols],
-            ["N (control points − 1)"] + [_num(col[4], "{:d}") if isinstance(col[4], int) else "—" for col in cols],
-            [f"worst margin [{munit}]"] + [_num(col[5] * mscale if isinstance(col[5], int | float) else None, "{:.4g}")
-                                            for col in cols]]
+    rows = [
+        ["J1 = Σ w‖s(u*) − q‖²"] + [_num(col[1]) for col in cols],
+        ["J2 = ∫‖s″(u)‖² du"] + [_num(col[2]) for col in cols],
+        ["J = J1 + λ J2"] + [_num(col[3]) for col in cols],
+        ["N (control points − 1)"] + [_num(col[4], "{:d}") if isinstance(col[4], int) else "—" for col in cols],
+        [f"worst margin [{munit}]"]
+        + [_num(col[5] * mscale if isinstance(col[5], int | float) else None, "{:.4g}") for col in cols],
+    ]
     notes = [s for s in sensitivity or [] if s.get("error")]
-    extra = "".join(f"<p class=\"note\">{_e(s['label'])}: {_e(s['error'])}</p>" for s in notes)
-    return _table("Table III: the cost terms J1 and J2 of the least-squares, smoothing and constrained smoothing fits"
-                  + (" and the constrained fit rerun at half and double the tolerance (N searched again)" if sensitivity else ""),
-                  head, rows, "table-iii") + extra
+    extra = "".join(f'<p class="note">{_e(s["label"])}: {_e(s["error"])}</p>' for s in notes)
+    return (
+        _table(
+            "Table III: the cost terms J1 and J2 of the least-squares, smoothing and constrained smoothing fits"
+            + (
+                " and the constrained fit rerun at half and double the tolerance (N searched again)"
+                if sensitivity
+                else ""
+            ),
+            head,
+            rows,
+            "table-iii",
+        )
+        + extra
+    )
 
 
 def certificates_table(job: JobRecord | None, kind: str) -> str:
@@ -351,14 +443,25 @@ def certificates_table(job: JobRecord | None, kind: str) -> str:
     unit = "mm" if kind == "cartesian" else "mrad"
     rows = []
     for name, cert in certs.items():
-        rows.append([_e(name), _num(cert.get("points_kept"), "{:d}") if isinstance(cert.get("points_kept"), int) else "—",
-                     _num(cert.get("samples_checked"), "{:d}") if isinstance(cert.get("samples_checked"), int) else "—",
-                     _num(cert["worst_margin"] * 1e3 if isinstance(cert.get("worst_margin"), int | float) else None, "{:.4f}"),
-                     _e(cert.get("path_model", "—")), "yes" if cert.get("passed") else "NO",
-                     _e(", ".join(str(f) for f in cert.get("files", [])))])
-    return _table("Program certificates: each program re-read from its file and checked on every demonstrated sample",
-                  ["exporter", "points kept", "samples checked", f"worst margin [{unit}]", "path model", "passed", "files"],
-                  rows, "certificates")
+        rows.append(
+            [
+                _e(name),
+                _num(cert.get("points_kept"), "{:d}") if isinstance(cert.get("points_kept"), int) else "—",
+                _num(cert.get("samples_checked"), "{:d}") if isinstance(cert.get("samples_checked"), int) else "—",
+                _num(
+                    cert["worst_margin"] * 1e3 if isinstance(cert.get("worst_margin"), int | float) else None, "{:.4f}"
+                ),
+                _e(cert.get("path_model", "—")),
+                "yes" if cert.get("passed") else "NO",
+                _e(", ".join(str(f) for f in cert.get("files", []))),
+            ]
+        )
+    return _table(
+        "Program certificates: each program re-read from its file and checked on every demonstrated sample",
+        ["exporter", "points kept", "samples checked", f"worst margin [{unit}]", "path model", "passed", "files"],
+        rows,
+        "certificates",
+    )
 
 
 def _sensitivity(traj: Any) -> list[dict[str, Any]]:
@@ -398,22 +501,30 @@ def render(traj: Any, options: Mapping[str, Any]) -> str:
     src = traj.info.get("source", "demonstration")
     if job is not None:
         v = job.position.verification
-        head = (f"{src}: N = {job.position.search.N}, {job.position.constraints.name}/{job.position.fit.solver}, worst margin "
-                f"{v.worst_margin * scale:.4f} {su} ({'verified' if v.passed else 'FAILED'})")
+        head = (
+            f"{src}: N = {job.position.search.N}, {job.position.constraints.name}/{job.position.fit.solver}, worst margin "
+            f"{v.worst_margin * scale:.4f} {su} ({'verified' if v.passed else 'FAILED'})"
+        )
     else:
         head = f"{src}: {traj.kind} trajectory, {traj.duration:.3f} s"
     title = options.get("title") or head
-    body = "\n".join(f'<figure>{svg}<figcaption>{_e(cap)}</figcaption></figure>' for _n, svg, cap in figs.items)
+    body = "\n".join(f"<figure>{svg}<figcaption>{_e(cap)}</figcaption></figure>" for _n, svg, cap in figs.items)
     notes = list(job.notes) if job is not None else []
     tables = [table_ii(traj, job), table_iii(job, sensitivity), certificates_table(job, traj.kind)]
     version = traj.info.get("emgpost_version", "unknown")
-    return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>emgpost report: {_e(src)}</title>'
-            f"<style>{CSS}</style></head><body><h1>{_e(title)}</h1>\n"
-            f'<section id="figures"><h2>Figures</h2>\n{body}\n</section>\n'
-            f'<section id="metrics"><h2>Metrics</h2>\n{"".join(tables)}\n'
-            f"<p>Margins: {_e(how)}.</p></section>\n"
-            + (f'<section id="notes"><h2>Notes</h2><ul>{"".join(f"<li>{_e(n)}</li>" for n in notes)}</ul></section>\n' if notes else "")
-            + f"<p><small>emgpost {_e(version)}; static page: no script, no network.</small></p></body></html>\n")
+    return (
+        f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>emgpost report: {_e(src)}</title>'
+        f"<style>{CSS}</style></head><body><h1>{_e(title)}</h1>\n"
+        f'<section id="figures"><h2>Figures</h2>\n{body}\n</section>\n'
+        f'<section id="metrics"><h2>Metrics</h2>\n{"".join(tables)}\n'
+        f"<p>Margins: {_e(how)}.</p></section>\n"
+        + (
+            f'<section id="notes"><h2>Notes</h2><ul>{"".join(f"<li>{_e(n)}</li>" for n in notes)}</ul></section>\n'
+            if notes
+            else ""
+        )
+        + f"<p><small>emgpost {_e(version)}; static page: no script, no network.</small></p></body></html>\n"
+    )
 
 
 def write(traj: Any, path: Path, options: Mapping[str, Any]) -> Path:

@@ -33,12 +33,12 @@ from typing import Any
 
 import numpy as np
 
+from emgpost.companions import emg_columns, inside_input_folder, option_file, read_emg_file
+from emgpost.csvtable import read_header, read_table
 from emgpost.errors import InputError, UsageError
 from emgpost.hookspecs import hookimpl
-from emgpost.companions import EMG_RE, emg_columns, inside_input_folder, option_file, read_emg_file
 from emgpost.sigma import reader_meta, sigma_on_pose_clock
 from emgpost.types import Demonstration, EmgStream, ReaderCapabilities
-from emgpost.csvtable import read_header, read_table
 
 POSITION = ("x", "y", "z")
 QUATERNION = ("qx", "qy", "qz", "qw")
@@ -77,7 +77,9 @@ class CsvReader:
             )
         quat_cols = [c for c in QUATERNION if c in header]
         if quat_cols and len(quat_cols) != 4:
-            raise InputError(f"{path}, line {header_at + 1}: quaternion needs all of qx,qy,qz,qw (found {', '.join(quat_cols)})")
+            raise InputError(
+                f"{path}, line {header_at + 1}: quaternion needs all of qx,qy,qz,qw (found {', '.join(quat_cols)})"
+            )
         inline_emg = emg_columns(header)
         emg_path = self._companion(path, options.get("emg"), "emg")
         mvc_path = self._companion(path, options.get("mvc"), "mvc")
@@ -113,7 +115,12 @@ class CsvReader:
                 iv["lines"] = [int(table.line_no[iv["start_sample"]]), int(table.line_no[iv["end_sample"]])]
         emg = None
         if inline_emg:
-            emg = EmgStream(t=t, x=np.column_stack([cols[c] for c in inline_emg]) * scale, channels=tuple(inline_emg), source=f"{path.name} columns")
+            emg = EmgStream(
+                t=t,
+                x=np.column_stack([cols[c] for c in inline_emg]) * scale,
+                channels=tuple(inline_emg),
+                source=f"{path.name} columns",
+            )
         elif emg_path is not None:
             emg = read_emg_file(emg_path, scale, "sEMG")
         mvc = read_emg_file(mvc_path, scale, "MVC calibration") if mvc_path is not None else None
@@ -136,7 +143,11 @@ class CsvReader:
                 "emg_file": str(emg_path) if emg_path else None,
                 "mvc_file": str(mvc_path) if mvc_path else None,
                 "units": {"t": "s", "x": "m", "y": "m", "z": "m", "sigma": "1", "emg": f"mV (x {scale:g})"},
-                **({"frame_id": frame.strip(), "frame_id_source": "reader option frame_id"} if frame is not None else {}),
+                **(
+                    {"frame_id": frame.strip(), "frame_id_source": "reader option frame_id"}
+                    if frame is not None
+                    else {}
+                ),
             },
         )
 
@@ -149,8 +160,10 @@ class CsvReader:
         if not sibling.is_file():
             return None
         if not inside_input_folder(path, sibling):  # a symlink out of the folder is not a companion
-            raise UsageError(f"{sibling.name}: the {kind} companion of {path.name} is a symlink to a file outside the "
-                             f"input's folder; copy the file in, or remove the link")
+            raise UsageError(
+                f"{sibling.name}: the {kind} companion of {path.name} is a symlink to a file outside the "
+                f"input's folder; copy the file in, or remove the link"
+            )
         return sibling
 
 

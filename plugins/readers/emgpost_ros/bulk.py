@@ -31,8 +31,14 @@ _U64 = struct.Struct("<Q")
 _U32 = struct.Struct("<I")
 _INDEX_HEAD = struct.Struct("<BQHI")  # op, record length, channel id, byte length of the entries
 _MSG_HEAD = 31  # op (1) + length (8) + channel (2) + sequence (4) + log time (8) + publish time (8)
-_HEAD = np.dtype({"names": ["op", "len", "channel", "log"], "formats": ["u1", "<u8", "<u2", "<u8"],
-                  "offsets": [0, 1, 9, 15], "itemsize": _MSG_HEAD})
+_HEAD = np.dtype(
+    {
+        "names": ["op", "len", "channel", "log"],
+        "formats": ["u1", "<u8", "<u2", "<u8"],
+        "offsets": [0, 1, 9, 15],
+        "itemsize": _MSG_HEAD,
+    }
+)
 
 
 class _Unfit(Exception):
@@ -56,9 +62,22 @@ def _plans(readers: Sequence[Any], topics: Sequence[str]) -> list[tuple[Any, dic
             for storage in st.storages:
                 # Same matching as DirectoryReader.messages (topic, type, QoS, digest).
                 connmap = {
-                    x.id: conn for x in storage.connections
-                    if (conn := next((y for y in conns if y.topic == x.topic and y.msgtype == x.msgtype and y.ext == x.ext
-                                      and (not x.digest or not y.digest or y.digest == x.digest)), None)) is not None
+                    x.id: conn
+                    for x in storage.connections
+                    if (
+                        conn := next(
+                            (
+                                y
+                                for y in conns
+                                if y.topic == x.topic
+                                and y.msgtype == x.msgtype
+                                and y.ext == x.ext
+                                and (not x.digest or not y.digest or y.digest == x.digest)
+                            ),
+                            None,
+                        )
+                    )
+                    is not None
                 }
                 if connmap:
                     plans.append((storage, connmap))
@@ -151,8 +170,12 @@ def _records(buf: np.ndarray, base: int, size: int, offs: np.ndarray | None) -> 
         else:
             head = _heads(buf, g)
             ends = g + 9 + head["len"].astype(np.int64)
-            if np.any(head["op"] != 0x05) or np.any(head["len"] > np.uint64(size)) or np.any(ends > end) \
-                    or np.any(ends[:-1] > g[1:]):
+            if (
+                np.any(head["op"] != 0x05)
+                or np.any(head["len"] > np.uint64(size))
+                or np.any(ends > end)
+                or np.any(ends[:-1] > g[1:])
+            ):
                 offs = None
     if offs is None or not offs.size:
         g = np.asarray(_walk(buf, base, end), dtype=np.int64)
@@ -179,7 +202,9 @@ def _short_checked(buf: np.ndarray, off: np.ndarray, end: int) -> np.ndarray:
     return off
 
 
-def collect(readers: Sequence[Any], topics: Sequence[str]) -> dict[str, tuple[np.ndarray, PackedRaws, np.ndarray, list[Any]]] | None:
+def collect(
+    readers: Sequence[Any], topics: Sequence[str]
+) -> dict[str, tuple[np.ndarray, PackedRaws, np.ndarray, list[Any]]] | None:
     """Per topic: (log times int64, payloads, index into conns per message, conns), or None (use rosbags).
 
     Every topic of ``topics`` is in the result (empty arrays when it has no messages).
@@ -192,7 +217,9 @@ def collect(readers: Sequence[Any], topics: Sequence[str]) -> dict[str, tuple[np
         return None
 
 
-def _collect(readers: Sequence[Any], topics: Sequence[str]) -> dict[str, tuple[np.ndarray, PackedRaws, np.ndarray, list[Any]]]:
+def _collect(
+    readers: Sequence[Any], topics: Sequence[str]
+) -> dict[str, tuple[np.ndarray, PackedRaws, np.ndarray, list[Any]]]:
     plans = _plans(readers, topics)
     picked = []  # (storage index, chunk) in reading order
     for si, (storage, connmap) in enumerate(plans):
@@ -253,6 +280,10 @@ def _collect(readers: Sequence[Any], topics: Sequence[str]) -> dict[str, tuple[n
     out = {}
     for ti, topic in enumerate(topics):
         sel = order[topic_of == ti]
-        out[topic] = (log[sel].astype(np.int64), PackedRaws(buf, off[sel] + _MSG_HEAD, length[sel].astype(np.int64) - 22),
-                      conn_of[sel], conns)
+        out[topic] = (
+            log[sel].astype(np.int64),
+            PackedRaws(buf, off[sel] + _MSG_HEAD, length[sel].astype(np.int64) - 22),
+            conn_of[sel],
+            conns,
+        )
     return out

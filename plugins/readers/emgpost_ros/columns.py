@@ -17,7 +17,6 @@ from typing import Any
 import numpy as np
 
 from emgpost.errors import InputError
-
 from emgpost_ros.msglayout import fixed_columns
 from emgpost_ros.options import Options
 from emgpost_ros.sources import MessageSet
@@ -119,8 +118,9 @@ class Columns:
                     want_b = want.encode() if isinstance(want, str) else bytes(want)
                     if got.rstrip(b"\0") != want_b.rstrip(b"\0"):
                         return False
-                elif not np.array_equal(np.asarray(got, dtype=np.float64), np.asarray(want, dtype=np.float64),
-                                        equal_nan=True):
+                elif not np.array_equal(
+                    np.asarray(got, dtype=np.float64), np.asarray(want, dtype=np.float64), equal_nan=True
+                ):
                     return False
         return True
 
@@ -211,7 +211,9 @@ def stamp_path(cols: Columns) -> str | None:
     return next((p for p in ("header.stamp", "timestamp") if cols.has(p)), None)
 
 
-def message_times(path: Path, cols: Columns, stamp: str | None, o: Options, what: str) -> tuple[np.ndarray, str, list[str]]:
+def message_times(
+    path: Path, cols: Columns, stamp: str | None, o: Options, what: str
+) -> tuple[np.ndarray, str, list[str]]:
     """Message times in ns (header stamp or log time) and which was used.
 
     ``time_source`` binds the pose; sigma and EMG follow it where their type
@@ -226,8 +228,10 @@ def message_times(path: Path, cols: Columns, stamp: str | None, o: Options, what
     strict = what == "pose" or option == "emg_time_source"
     if wanted == "header" and header is None:
         if strict:
-            raise InputError(f"{path}: topic {ms.topic} ({ms.msgtype}) has no header stamp; "
-                             f"use {option}=log (the recorder's receive time)")
+            raise InputError(
+                f"{path}: topic {ms.topic} ({ms.msgtype}) has no header stamp; "
+                f"use {option}=log (the recorder's receive time)"
+            )
         notes.append(f"{what} topic {ms.topic} has no header stamp; used the log time")
     if wanted == "header" and header is not None:
         return header, "header", notes

@@ -119,13 +119,17 @@ class McapSource:
             for rec in StreamReader(fh, record_size_limit=self.size).records:
                 if isinstance(rec, Message):
                     if rec.channel_id not in channels:
-                        raise InputError(f"{self.path}: a message at log time {rec.log_time} ns is on channel id "
-                                         f"{rec.channel_id}, which no Channel record defines before it")
+                        raise InputError(
+                            f"{self.path}: a message at log time {rec.log_time} ns is on channel id "
+                            f"{rec.channel_id}, which no Channel record defines before it"
+                        )
                     messages.append(rec)
                 elif isinstance(rec, Channel):
                     if rec.schema_id != 0 and rec.schema_id not in schemas:
-                        raise InputError(f"{self.path}: channel {rec.topic!r} refers to schema id {rec.schema_id}, "
-                                         f"which no Schema record defines before it")
+                        raise InputError(
+                            f"{self.path}: channel {rec.topic!r} refers to schema id {rec.schema_id}, "
+                            f"which no Schema record defines before it"
+                        )
                     channels[rec.id] = rec
                 elif isinstance(rec, Schema):
                     schemas[rec.id] = rec
@@ -139,9 +143,16 @@ class McapSource:
                     n_meta += 1
         order = np.argsort(np.array([m.log_time for m in messages], dtype=np.uint64), kind="stable")
         self._stream = McapContents(
-            profile=header.profile if header else self.profile, library=header.library if header else "",
-            schemas=schemas, channels=channels, messages=[messages[k] for k in order], counts=counts,
-            method="stream", attachments=n_att, metadata=n_meta)
+            profile=header.profile if header else self.profile,
+            library=header.library if header else "",
+            schemas=schemas,
+            channels=channels,
+            messages=[messages[k] for k in order],
+            counts=counts,
+            method="stream",
+            attachments=n_att,
+            metadata=n_meta,
+        )
         return self._stream
 
     def _indexed_messages(self, topics: Sequence[str] | None) -> list[Any]:
@@ -171,23 +182,42 @@ class McapSource:
                 if counts is not None:
                     short = [cid for cid in ids if got.get(cid, 0) < counts.get(cid, 0)]
                     if short:
-                        reason = (f"the indexed reader yielded fewer messages than the statistics list "
-                                  f"({', '.join(f'{channels[c].topic}: {got.get(c, 0)} of {counts[c]}' for c in short)})")
+                        reason = (
+                            f"the indexed reader yielded fewer messages than the statistics list "
+                            f"({', '.join(f'{channels[c].topic}: {got.get(c, 0)} of {counts[c]}' for c in short)})"
+                        )
                 elif ids and not any(got.values()):
                     reason = "the indexed reader yielded no messages"
                 if reason is None:
                     att = len(summary.attachment_indexes)
                     meta = len(summary.metadata_indexes)
-                    return McapContents(profile=self.profile, library="", schemas=schemas, channels=channels,
-                                        messages=msgs, counts=counts, method="indexed", attachments=att, metadata=meta)
+                    return McapContents(
+                        profile=self.profile,
+                        library="",
+                        schemas=schemas,
+                        channels=channels,
+                        messages=msgs,
+                        counts=counts,
+                        method="indexed",
+                        attachments=att,
+                        metadata=meta,
+                    )
             self.notes.append(f"{reason}; read the file sequentially")
         full = self.stream()
         if topics is None:
             return full
         ids = {cid for cid, ch in full.channels.items() if ch.topic in topics}
-        return McapContents(profile=full.profile, library=full.library, schemas=full.schemas, channels=full.channels,
-                            messages=[m for m in full.messages if m.channel_id in ids], counts=full.counts,
-                            method="stream", attachments=full.attachments, metadata=full.metadata)
+        return McapContents(
+            profile=full.profile,
+            library=full.library,
+            schemas=full.schemas,
+            channels=full.channels,
+            messages=[m for m in full.messages if m.channel_id in ids],
+            counts=full.counts,
+            method="stream",
+            attachments=full.attachments,
+            metadata=full.metadata,
+        )
 
     # -- Source protocol -----------------------------------------------------------
 
@@ -211,7 +241,9 @@ class McapSource:
                 prev = out[ch.topic]
                 prev.count = None if prev.count is None or n is None else prev.count + n
             else:
-                out[ch.topic] = TopicInfo(ch.topic, canonical_type(schema.name) if schema else "", n, ch.message_encoding)
+                out[ch.topic] = TopicInfo(
+                    ch.topic, canonical_type(schema.name) if schema else "", n, ch.message_encoding
+                )
         return out
 
     def collect(self, topics: Sequence[str]) -> dict[str, MessageSet]:
@@ -225,8 +257,10 @@ class McapSource:
             kinds = {(ch.message_encoding, ch.schema_id) for ch in chans}
             if len(kinds) > 1:
                 schemas = {got.schemas[s].name if s in got.schemas else "none" for _e, s in kinds}
-                raise InputError(f"{self.path}: topic {topic} is on {len(chans)} channels with different encodings or "
-                                 f"schemas ({', '.join(sorted(schemas))}); emgpost reads one type per topic")
+                raise InputError(
+                    f"{self.path}: topic {topic} is on {len(chans)} channels with different encodings or "
+                    f"schemas ({', '.join(sorted(schemas))}); emgpost reads one type per topic"
+                )
             ch = chans[0]
             schema = got.schemas.get(ch.schema_id)
             mt = canonical_type(schema.name) if schema else ""
@@ -247,19 +281,25 @@ class McapSource:
         enc = ch.message_encoding
         if enc in ("ros1", "cdr"):
             if schema is None:
-                raise InputError(f"{self.path}: topic {topic}: {enc} channel without a schema; the type has no definition")
+                raise InputError(
+                    f"{self.path}: topic {topic}: {enc} channel without a schema; the type has no definition"
+                )
             senc = schema.encoding
             want = ("ros1msg",) if enc == "ros1" else ("ros2msg", "ros2idl")
             if senc not in want:
-                raise InputError(f"{self.path}: topic {topic}: {enc} messages need a {' or '.join(want)} schema, "
-                                 f"the file has {senc!r}")
+                raise InputError(
+                    f"{self.path}: topic {topic}: {enc} messages need a {' or '.join(want)} schema, "
+                    f"the file has {senc!r}"
+                )
             from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
             typename = canonical_type(schema.name)
             with library_errors(self.path, f"topic {topic}: cannot parse the {senc} schema of {schema.name}"):
                 text = bytes(schema.data).decode("utf-8")
                 if not text.strip():
-                    raise InputError(f"{self.path}: topic {topic}: the schema of {schema.name} is empty (no type definition)")
+                    raise InputError(
+                        f"{self.path}: topic {topic}: the schema of {schema.name} is empty (no type definition)"
+                    )
                 types = get_types_from_idl(text) if senc == "ros2idl" else get_types_from_msg(text, typename)
                 ts = get_typestore(Stores.EMPTY)
                 ts.register(types)
@@ -268,11 +308,13 @@ class McapSource:
             deser = ts.deserialize_ros1 if enc == "ros1" else ts.deserialize_cdr
             return (lambda raw: deser(raw, typename)), enc, ts, typename
         if enc == "json":
+
             def decode_json(raw: bytes) -> Any:
                 obj = json.loads(raw)
                 if not isinstance(obj, dict):
                     raise ValueError(f"a JSON {type(obj).__name__}, not an object")
                 return obj
+
             return decode_json, None, None, ""
         if enc == "protobuf":
             if schema is None:
@@ -282,10 +324,13 @@ class McapSource:
 
                 fn = DecoderFactory().decoder_for("protobuf", schema)
             if fn is None:
-                raise InputError(f"{self.path}: topic {topic}: no protobuf decoder for schema encoding {schema.encoding!r}")
+                raise InputError(
+                    f"{self.path}: topic {topic}: no protobuf decoder for schema encoding {schema.encoding!r}"
+                )
             return fn, None, None, ""
-        raise InputError(f"{self.path}: topic {topic}: message encoding {enc!r} is not one emgpost decodes "
-                         f"({', '.join(ENCODINGS)})")
+        raise InputError(
+            f"{self.path}: topic {topic}: message encoding {enc!r} is not one emgpost decodes ({', '.join(ENCODINGS)})"
+        )
 
 
 def _json_batch(raws: Sequence[bytes]) -> list[Any]:
@@ -308,7 +353,7 @@ class McapReader:
     capabilities = ReaderCapabilities(
         suffixes=(".mcap",),
         description="MCAP files that are not ROS 2 bags (profile ros1 or none): ros1, cdr, json, protobuf channels; "
-                    "same topic options as the rosbag reader",
+        "same topic options as the rosbag reader",
     )
 
     def can_read(self, path: Path) -> bool:

@@ -26,9 +26,20 @@ from typing import Any, Literal
 import numpy as np
 
 _DTYPES = {
-    "bool": "u1", "byte": "u1", "char": "u1", "octet": "u1", "int8": "i1", "uint8": "u1",
-    "int16": "i2", "uint16": "u2", "int32": "i4", "uint32": "u4", "int64": "i8", "uint64": "u8",
-    "float32": "f4", "float64": "f8",
+    "bool": "u1",
+    "byte": "u1",
+    "char": "u1",
+    "octet": "u1",
+    "int8": "i1",
+    "uint8": "u1",
+    "int16": "i2",
+    "uint16": "u2",
+    "int32": "i4",
+    "uint32": "u4",
+    "int64": "i8",
+    "uint64": "u8",
+    "float32": "f4",
+    "float64": "f8",
 }
 _BASE, _NAME, _ARRAY, _SEQUENCE = 1, 2, 3, 4  # rosbags.typesys.base.Nodetype values
 
@@ -37,8 +48,9 @@ class _NotFixed(Exception):
     """The topic's messages do not share one layout."""
 
 
-def fixed_columns(raws: Sequence[bytes], msgtype: str, typestore: Any,
-                  wire: Literal["ros1", "cdr"]) -> dict[str, np.ndarray] | None:
+def fixed_columns(
+    raws: Sequence[bytes], msgtype: str, typestore: Any, wire: Literal["ros1", "cdr"]
+) -> dict[str, np.ndarray] | None:
     """Columns of every leaf field, or ``None`` if the messages are not fixed-layout.
 
     Numeric scalars give ``(n,)`` arrays, fixed arrays and uniform-length
@@ -99,8 +111,9 @@ class _Walker:
         buf = self.buf
         if k == 0:
             return np.zeros((buf.shape[0], 0), dtype=self.endian + code)
-        view = np.ndarray((buf.shape[0], k), dtype=self.endian + code, buffer=buf, offset=a,
-                          strides=(buf.strides[0], int(code[1])))
+        view = np.ndarray(
+            (buf.shape[0], k), dtype=self.endian + code, buffer=buf, offset=a, strides=(buf.strides[0], int(code[1]))
+        )
         return view.copy()
 
     def _uniform_u32(self) -> int:
@@ -130,8 +143,11 @@ class _Walker:
             if k == 0 or np.any(self.buf[:, b - 1] != 0):
                 raise _NotFixed
             b -= 1
-        self.out[path] = np.ascontiguousarray(self.buf[:, a:b]).view(f"S{max(b - a, 1)}")[:, 0] if b > a \
+        self.out[path] = (
+            np.ascontiguousarray(self.buf[:, a:b]).view(f"S{max(b - a, 1)}")[:, 0]
+            if b > a
             else np.zeros(self.buf.shape[0], dtype="S1")
+        )
 
     def walk(self, typename: str, prefix: str) -> None:
         _consts, fields = self.ts.fielddefs[typename]

@@ -69,17 +69,36 @@ from typing import Any
 
 from emgpost.errors import InputError
 from emgpost.sigma import SIGMA_BRIDGE_S
-
 from emgpost_ros.sources import TopicInfo, describe_topics, pose_rank
 
 NONE_VALUES = ("", "none", "off", "false")
 
-OPTION_KEYS = frozenset({
-    "pose_topic", "pose_field", "tf_child_frame", "tf_parent_frame", "joints", "time_source",
-    "sigma_topic", "sigma_field", "constant_sigma", "sigma_bridge",
-    "emg_topic", "emg_field", "emg_channels", "emg_samples_per_message", "emg_rate", "emg_layout",
-    "emg_stamp", "emg_scale", "emg_time_source", "mvc_topic", "mvc", "frame_id",
-})
+OPTION_KEYS = frozenset(
+    {
+        "pose_topic",
+        "pose_field",
+        "tf_child_frame",
+        "tf_parent_frame",
+        "joints",
+        "time_source",
+        "sigma_topic",
+        "sigma_field",
+        "constant_sigma",
+        "sigma_bridge",
+        "emg_topic",
+        "emg_field",
+        "emg_channels",
+        "emg_samples_per_message",
+        "emg_rate",
+        "emg_layout",
+        "emg_stamp",
+        "emg_scale",
+        "emg_time_source",
+        "mvc_topic",
+        "mvc",
+        "frame_id",
+    }
+)
 
 
 @dataclass
@@ -107,7 +126,9 @@ class Options:
 def parse_options(path: Path, options: Mapping[str, Any]) -> Options:
     unknown = sorted(set(options) - OPTION_KEYS)
     if unknown:
-        raise InputError(f"{path}: unknown reader option(s) {', '.join(unknown)}; valid: {', '.join(sorted(OPTION_KEYS))}")
+        raise InputError(
+            f"{path}: unknown reader option(s) {', '.join(unknown)}; valid: {', '.join(sorted(OPTION_KEYS))}"
+        )
     o = Options()
 
     def text(key: str) -> str | None:
@@ -129,8 +150,14 @@ def parse_options(path: Path, options: Mapping[str, Any]) -> Options:
             if kind is int and float(v) != x:
                 raise ValueError
         except (TypeError, ValueError):
-            raise InputError(f"{path}: reader option {key}={v!r} is not {'an integer' if kind is int else 'a number'}") from None
-        if not math.isfinite(x) or (lo is not None and (x <= lo if strict_lo else x < lo)) or (hi is not None and x > hi):
+            raise InputError(
+                f"{path}: reader option {key}={v!r} is not {'an integer' if kind is int else 'a number'}"
+            ) from None
+        if (
+            not math.isfinite(x)
+            or (lo is not None and (x <= lo if strict_lo else x < lo))
+            or (hi is not None and x > hi)
+        ):
             rng = f"{'(' if strict_lo else '['}{lo}, {hi if hi is not None else 'inf'}]"
             raise InputError(f"{path}: reader option {key}={v!r} must be in {rng}")
         return x
@@ -179,8 +206,9 @@ def _require_topic(path: Path, topics: Mapping[str, TopicInfo], name: str, optio
     # A relative name resolves in the root namespace, as ROS resolves it (robot/pose is /robot/pose)
     if not name.startswith("/") and "/" + name in topics:
         return "/" + name
-    raise InputError(f"{path}: reader option {option}={name!r}: no such topic; topics in the file: "
-                     f"{describe_topics(topics)}")
+    raise InputError(
+        f"{path}: reader option {option}={name!r}: no such topic; topics in the file: {describe_topics(topics)}"
+    )
 
 
 def select_pose(path: Path, topics: Mapping[str, TopicInfo], o: Options) -> str:
@@ -207,8 +235,14 @@ def select_pose(path: Path, topics: Mapping[str, TopicInfo], o: Options) -> str:
     return best[0]
 
 
-def select_optional(path: Path, topics: Mapping[str, TopicInfo], explicit: str | None, option: str,
-                    match: Callable[[str], bool], exclude: Sequence[str | None]) -> str | None:
+def select_optional(
+    path: Path,
+    topics: Mapping[str, TopicInfo],
+    explicit: str | None,
+    option: str,
+    match: Callable[[str], bool],
+    exclude: Sequence[str | None],
+) -> str | None:
     if explicit == "":
         return None
     if explicit:
@@ -241,12 +275,18 @@ def select_topics(path: Path, topics: Mapping[str, TopicInfo], o: Options) -> To
     taken: list[str | None] = [pose_topic]
     sigma_topic = None
     if o.constant_sigma is None:
-        sigma_topic = select_optional(path, topics, o.sigma_topic, "sigma_topic",
-                                      lambda t: "sigma" in t or "stiffness" in t, taken)
+        sigma_topic = select_optional(
+            path, topics, o.sigma_topic, "sigma_topic", lambda t: "sigma" in t or "stiffness" in t, taken
+        )
     taken.append(sigma_topic)
     mvc_topic = select_optional(path, topics, o.mvc_topic, "mvc_topic", lambda t: "mvc" in t, taken)
     taken.append(mvc_topic)
     emg_topic = select_optional(
-        path, topics, o.emg_topic, "emg_topic",
-        lambda t: "emg" in t and not any(w in t for w in ("mvc", "calib", "sigma", "stiffness")), taken)
+        path,
+        topics,
+        o.emg_topic,
+        "emg_topic",
+        lambda t: "emg" in t and not any(w in t for w in ("mvc", "calib", "sigma", "stiffness")),
+        taken,
+    )
     return Topics(pose=pose_topic, sigma=sigma_topic, emg=emg_topic, mvc=mvc_topic)

@@ -15,7 +15,6 @@ from typing import Any, Literal
 import numpy as np
 
 from emgpost.errors import InputError
-
 from emgpost_ros.columns import Columns, check_increasing, children, leaves, message_times, resolve
 from emgpost_ros.options import Options
 from emgpost_ros.sources import JOINT_TYPES, MAX_LISTED, PLANAR_TYPES, POSE_SPECS, TF_TYPES, MessageSet
@@ -42,7 +41,9 @@ def pose_on_clock(path: Path, topic: str, ms: MessageSet, o: Options) -> tuple[P
     cols = Columns(path, ms)
     pose = pose_series(path, cols, o)
     if pose.t_ns.size < MIN_SAMPLES:
-        raise InputError(f"{path}: pose topic {topic}: {pose.t_ns.size} sample(s); a cubic B-spline needs at least {MIN_SAMPLES}")
+        raise InputError(
+            f"{path}: pose topic {topic}: {pose.t_ns.size} sample(s); a cubic B-spline needs at least {MIN_SAMPLES}"
+        )
     t0 = int(pose.t_ns[0])
     check_increasing(path, topic, pose.t_ns, pose.time_source, t0)
     t = (pose.t_ns - t0) / 1e9
@@ -80,10 +81,16 @@ def pose_series(path: Path, cols: Columns, o: Options) -> PoseSeries:
             sub = resolve(cols.first, o.pose_field)
         except (AttributeError, KeyError, IndexError, TypeError):
             fields = ", ".join(p for p, _ in leaves(cols.first)[:40])
-            raise InputError(f"{path}: topic {ms.topic} ({mt}): no field {o.pose_field!r} (pose_field); fields: {fields}") from None
+            raise InputError(
+                f"{path}: topic {ms.topic} ({mt}): no field {o.pose_field!r} (pose_field); fields: {fields}"
+            ) from None
         kind = _structure_kind(sub)
         pf = o.pose_field
-        stamp = f"{pf}.header.stamp" if cols.has(f"{pf}.header.stamp") else ("header.stamp" if cols.has("header.stamp") else None)
+        stamp = (
+            f"{pf}.header.stamp"
+            if cols.has(f"{pf}.header.stamp")
+            else ("header.stamp" if cols.has("header.stamp") else None)
+        )
         if kind == "pose":
             return _cartesian(path, cols, o, stamp, f"{pf}.position", f"{pf}.orientation")
         if kind == "transform":
@@ -92,8 +99,10 @@ def pose_series(path: Path, cols: Columns, o: Options) -> PoseSeries:
             return _cartesian(path, cols, o, stamp, f"{pf}.pose.position", f"{pf}.pose.orientation")
         if kind == "joint":
             return _joint(path, cols, o, stamp, pf + ".")
-        raise InputError(f"{path}: topic {ms.topic}: field {o.pose_field!r} is not a pose, transform or joint state "
-                         f"(needs position+orientation, translation+rotation, or name+position)")
+        raise InputError(
+            f"{path}: topic {ms.topic}: field {o.pose_field!r} is not a pose, transform or joint state "
+            f"(needs position+orientation, translation+rotation, or name+position)"
+        )
     if mt in POSE_SPECS:
         stamp, pos, ori = POSE_SPECS[mt]
         return _cartesian(path, cols, o, stamp, pos, ori)
@@ -101,8 +110,10 @@ def pose_series(path: Path, cols: Columns, o: Options) -> PoseSeries:
         t, src, notes = message_times(path, cols, None, o, "pose")
         x, y, th = cols.get("x"), cols.get("y"), cols.get("theta")
         quat = np.column_stack([np.zeros_like(th), np.zeros_like(th), np.sin(th / 2), np.cos(th / 2)])
-        notes.append(f"pose topic {ms.topic} is planar ({mt.replace('/msg/', '/')}): a 2-axis cartesian demonstration "
-                     f"(x, y in the file's units, taken as metres; theta as a rotation about z in quat)")
+        notes.append(
+            f"pose topic {ms.topic} is planar ({mt.replace('/msg/', '/')}): a 2-axis cartesian demonstration "
+            f"(x, y in the file's units, taken as metres; theta as a rotation about z in quat)"
+        )
         return PoseSeries(t, np.column_stack([x, y]), ("x", "y"), "cartesian", quat, src, notes)
     if mt in TF_TYPES:
         return _tf(path, cols, o)
@@ -139,8 +150,10 @@ def _cartesian(path: Path, cols: Columns, o: Options, stamp: str | None, pos: st
             off = ~(np.abs(norm - 1) <= 1e-3)
             if off.any():
                 i = int(np.argmax(off))
-                raise InputError(f"{path}: topic {cols.ms.topic}: orientation quaternion norm is {norm[i]:.6g} "
-                                 f"at message {i + 1}, expected 1")
+                raise InputError(
+                    f"{path}: topic {cols.ms.topic}: orientation quaternion norm is {norm[i]:.6g} "
+                    f"at message {i + 1}, expected 1"
+                )
     return PoseSeries(t, q, ("x", "y", "z"), "cartesian", quat, src, notes)
 
 
@@ -165,16 +178,26 @@ def _tf(path: Path, cols: Columns, o: Options) -> PoseSeries:
     listing = ", ".join(f"{p} -> {c} ({len(rows[(p, c)])})" for p, c in pairs[:MAX_LISTED])
     if len(chosen) != 1:
         what = "no transform matches" if not chosen else f"{len(chosen)} transforms match"
-        raise InputError(f"{path}: TF topic {ms.topic}: {what}; transforms (parent -> child (count)): {listing or 'none'}; "
-                         f"set the reader options tf_child_frame=FRAME (and tf_parent_frame=FRAME)")
+        raise InputError(
+            f"{path}: TF topic {ms.topic}: {what}; transforms (parent -> child (count)): {listing or 'none'}; "
+            f"set the reader options tf_child_frame=FRAME (and tf_parent_frame=FRAME)"
+        )
     data = rows[chosen[0]]
     header = np.array([r[0] for r in data], dtype=np.int64)
     log = np.array([r[1] for r in data], dtype=np.int64)
     vals = np.array([r[2] for r in data], dtype=np.float64)
     src = "log" if o.time_source == "log" or np.all(header == 0) else "header"
     notes = [f"pose from TF {chosen[0][0]} -> {chosen[0][1]} on {ms.topic} (that transform only; no chain is composed)"]
-    return PoseSeries(header if src == "header" else log, vals[:, :3], ("x", "y", "z"), "cartesian", vals[:, 3:], src, notes,
-                      frame_id=chosen[0][0] or None)
+    return PoseSeries(
+        header if src == "header" else log,
+        vals[:, :3],
+        ("x", "y", "z"),
+        "cartesian",
+        vals[:, 3:],
+        src,
+        notes,
+        frame_id=chosen[0][0] or None,
+    )
 
 
 def _joint(path: Path, cols: Columns, o: Options, stamp: str | None, prefix: str) -> PoseSeries:
@@ -192,11 +215,15 @@ def _joint(path: Path, cols: Columns, o: Options, stamp: str | None, prefix: str
         idx = {n: k for k, n in enumerate(names)}
         missing = [n for n in want if n not in idx]
         if missing or len(pos) < len(names):
-            raise InputError(f"{path}: topic {ms.topic}: message {i + 1} lacks position(s) for joint(s) "
-                             f"{', '.join(missing) or '(positions shorter than names)'}; joints there: {', '.join(names)}; "
-                             f"set joints=NAME,NAME,... to the joints every message has")
+            raise InputError(
+                f"{path}: topic {ms.topic}: message {i + 1} lacks position(s) for joint(s) "
+                f"{', '.join(missing) or '(positions shorter than names)'}; joints there: {', '.join(names)}; "
+                f"set joints=NAME,NAME,... to the joints every message has"
+            )
         q[i] = pos[[idx[n] for n in want]]
-    notes.append(f"joint demonstration from {ms.topic}: {len(want)} joints ({', '.join(want)}), radians/metres as recorded")
+    notes.append(
+        f"joint demonstration from {ms.topic}: {len(want)} joints ({', '.join(want)}), radians/metres as recorded"
+    )
     return PoseSeries(t, q, tuple(want), "joint", None, src, notes)
 
 

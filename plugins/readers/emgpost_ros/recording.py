@@ -24,9 +24,16 @@ from typing import Any
 from emgpost.companions import FILE_OPTIONS, option_file  # noqa: F401 - re-exported (tests/test_hostile_options.py)
 from emgpost.errors import InputError
 from emgpost.types import Demonstration
-
 from emgpost_ros.columns import STAMP_PARTS, Columns, check_increasing, children, leaves, resolve, stamp_path
-from emgpost_ros.options import NONE_VALUES, OPTION_KEYS, Options, parse_options, select_optional, select_pose, select_topics
+from emgpost_ros.options import (
+    NONE_VALUES,
+    OPTION_KEYS,
+    Options,
+    parse_options,
+    select_optional,
+    select_pose,
+    select_topics,
+)
 from emgpost_ros.poses import MIN_SAMPLES, PoseSeries, pose_frame, pose_on_clock, pose_series
 from emgpost_ros.sources import (
     JOINT_TYPES,
@@ -53,16 +60,53 @@ from emgpost_ros.streams import emg_stream, emg_streams, scalar_series, sigma_se
 
 __all__ = [
     # sources
-    "JOINT_TYPES", "MAX_LISTED", "MCAP_MAGIC", "PLANAR_TYPES", "POSE_SPECS", "ROSBAG1_MAGIC", "SCALAR_TYPES", "TF_TYPES",
-    "MessageSet", "PackedRaws", "Source", "TopicInfo", "canonical_type", "describe_topics", "failing_decoder",
-    "library_errors", "log_times", "mcap_profile", "pose_rank",
+    "JOINT_TYPES",
+    "MAX_LISTED",
+    "MCAP_MAGIC",
+    "PLANAR_TYPES",
+    "POSE_SPECS",
+    "ROSBAG1_MAGIC",
+    "SCALAR_TYPES",
+    "TF_TYPES",
+    "MessageSet",
+    "PackedRaws",
+    "Source",
+    "TopicInfo",
+    "canonical_type",
+    "describe_topics",
+    "failing_decoder",
+    "library_errors",
+    "log_times",
+    "mcap_profile",
+    "pose_rank",
     # columns, options, poses, streams
-    "STAMP_PARTS", "Columns", "check_increasing", "children", "leaves", "resolve", "stamp_path",
-    "NONE_VALUES", "OPTION_KEYS", "Options", "parse_options", "select_optional", "select_pose", "select_topics",
-    "MIN_SAMPLES", "PoseSeries", "pose_frame", "pose_on_clock", "pose_series",
-    "emg_stream", "emg_streams", "scalar_series", "sigma_series",
+    "STAMP_PARTS",
+    "Columns",
+    "check_increasing",
+    "children",
+    "leaves",
+    "resolve",
+    "stamp_path",
+    "NONE_VALUES",
+    "OPTION_KEYS",
+    "Options",
+    "parse_options",
+    "select_optional",
+    "select_pose",
+    "select_topics",
+    "MIN_SAMPLES",
+    "PoseSeries",
+    "pose_frame",
+    "pose_on_clock",
+    "pose_series",
+    "emg_stream",
+    "emg_streams",
+    "scalar_series",
+    "sigma_series",
     # here
-    "TopicSurvey", "survey", "build",
+    "TopicSurvey",
+    "survey",
+    "build",
 ]
 
 
@@ -98,8 +142,9 @@ def survey(source: Source) -> dict[str, TopicSurvey]:
     return out
 
 
-def build(source: Source, options: Mapping[str, Any], reader: str,
-          opener: Callable[[Path], Any] | None = None) -> Demonstration:
+def build(
+    source: Source, options: Mapping[str, Any], reader: str, opener: Callable[[Path], Any] | None = None
+) -> Demonstration:
     """Select topics, read them and return the demonstration on the pose clock (t = 0 at the first pose).
 
     ``opener`` opens another recording as a Source (for ``mvc=PATH``).
@@ -108,7 +153,9 @@ def build(source: Source, options: Mapping[str, Any], reader: str,
     o = parse_options(path, options)
     topics = source.topics()
     if not topics or all(info.count == 0 for info in topics.values()):
-        raise InputError(f"{path}: the {source.label} holds no messages (empty recording); topics: {describe_topics(topics)}")
+        raise InputError(
+            f"{path}: the {source.label} holds no messages (empty recording); topics: {describe_topics(topics)}"
+        )
     chosen = select_topics(path, topics, o)
     sets = source.collect(chosen.wanted())
     notes = list(source.notes)
@@ -118,15 +165,22 @@ def build(source: Source, options: Mapping[str, Any], reader: str,
     pose, pcols, t = pose_on_clock(path, chosen.pose, pose_ms, o)
     notes += pose.notes
     t0 = int(pose.t_ns[0])
-    meta["topics"]["pose"] = {"topic": chosen.pose, "type": pose_ms.msgtype, "time_source": pose.time_source,
-                              "messages": len(pose_ms.raws), "decoder": pcols.decoder}
+    meta["topics"]["pose"] = {
+        "topic": chosen.pose,
+        "type": pose_ms.msgtype,
+        "time_source": pose.time_source,
+        "messages": len(pose_ms.raws),
+        "decoder": pcols.decoder,
+    }
     meta["t0_ns"] = t0
     frame, frame_src = pose_frame(pcols, pose, o)
     if frame:
         meta["frame_id"], meta["frame_id_source"] = frame, frame_src
 
     sms = sets[chosen.sigma] if chosen.sigma and o.constant_sigma is None else None
-    sigma, sigma_meta, sigma_topic_meta, sigma_notes = sigma_series(path, o, chosen.sigma, sms, t, pose.t_ns, chosen.pose)
+    sigma, sigma_meta, sigma_topic_meta, sigma_notes = sigma_series(
+        path, o, chosen.sigma, sms, t, pose.t_ns, chosen.pose
+    )
     notes += sigma_notes
     if sigma_meta is not None:
         meta["sigma"] = sigma_meta
@@ -137,10 +191,24 @@ def build(source: Source, options: Mapping[str, Any], reader: str,
     notes += emg_notes
     meta["topics"].update(emg_meta)
     meta["notes"] = notes
-    meta["units"] = {"t": "s", "q": "m" if pose.kind == "cartesian" else "rad (or m for prismatic joints)", "sigma": "1",
-                     "emg": "mV (times emg_scale)"}
+    meta["units"] = {
+        "t": "s",
+        "q": "m" if pose.kind == "cartesian" else "rad (or m for prismatic joints)",
+        "sigma": "1",
+        "emg": "mV (times emg_scale)",
+    }
     try:
-        return Demonstration(t=t, q=pose.q, axes=pose.axes, kind=pose.kind, quat=pose.quat, sigma=sigma,
-                             emg=streams["emg"], mvc=streams["mvc"], source=path, meta=meta)
+        return Demonstration(
+            t=t,
+            q=pose.q,
+            axes=pose.axes,
+            kind=pose.kind,
+            quat=pose.quat,
+            sigma=sigma,
+            emg=streams["emg"],
+            mvc=streams["mvc"],
+            source=path,
+            meta=meta,
+        )
     except ValueError as exc:
         raise InputError(f"{path}: {exc}") from None

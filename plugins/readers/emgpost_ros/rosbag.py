@@ -17,9 +17,10 @@ are described in :mod:`emgpost_ros.options`.
 
 from __future__ import annotations
 
+import contextlib
 import functools
-from dataclasses import dataclass
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +29,6 @@ import numpy as np
 from emgpost.errors import InputError
 from emgpost.hookspecs import hookimpl
 from emgpost.types import Demonstration, ReaderCapabilities
-
 from emgpost_ros.recording import build
 from emgpost_ros.sources import (
     MessageSet,
@@ -93,9 +93,13 @@ class RosbagSource:
                 self.mode, self.label = "dir", "rosbag2 bag"
             elif files := _storage_files(path):
                 self.mode, self.label = "files", "rosbag2 storage files"
-                self.notes.append(f"{path} has no metadata.yaml; read its storage files {', '.join(f.name for f in files)} directly")
+                self.notes.append(
+                    f"{path} has no metadata.yaml; read its storage files {', '.join(f.name for f in files)} directly"
+                )
             else:
-                raise InputError(f"{path}: directory is not a rosbag2 bag (no metadata.yaml and no .db3 or .mcap files in it)")
+                raise InputError(
+                    f"{path}: directory is not a rosbag2 bag (no metadata.yaml and no .db3 or .mcap files in it)"
+                )
         elif path.suffix == ".bag":
             self.mode, self.label = "ros1", "ROS 1 bag"
         elif path.suffix in STORAGE_SUFFIXES:
@@ -105,9 +109,13 @@ class RosbagSource:
                 if profile is None:
                     raise InputError(f"{path}: not an MCAP file (the MCAP magic bytes are missing)")
                 if profile not in ("ros2", ""):
-                    raise InputError(f"{path}: MCAP file with profile {profile!r}, not a ROS 2 bag; read it with --reader mcap")
+                    raise InputError(
+                        f"{path}: MCAP file with profile {profile!r}, not a ROS 2 bag; read it with --reader mcap"
+                    )
         else:
-            raise InputError(f"{path}: not a ROS bag (expected a .bag file, a rosbag2 directory, or a .db3 / .mcap file)")
+            raise InputError(
+                f"{path}: not a ROS bag (expected a .bag file, a rosbag2 directory, or a .db3 / .mcap file)"
+            )
         self.readers: list[Any] = []
         self._open()
 
@@ -142,8 +150,10 @@ class RosbagSource:
                 self.readers = self._make([self.path])
         except InputError as exc:
             if self.mode == "ros1" and "not indexed" in str(exc).lower():
-                raise InputError(f"{self.path}: the ROS 1 bag has no index (was the recording cut off?); "
-                                 f"run `rosbag reindex` on a copy, then read that") from exc
+                raise InputError(
+                    f"{self.path}: the ROS 1 bag has no index (was the recording cut off?); "
+                    f"run `rosbag reindex` on a copy, then read that"
+                ) from exc
             if self.mode == "dir" and (files := _storage_files(self.path)):
                 first = str(exc).removeprefix(f"{self.path}: ")
                 with library_errors(self.path, f"{first}; opening its storage files directly failed too"):
@@ -155,10 +165,8 @@ class RosbagSource:
 
     def close(self) -> None:
         for r in self.readers:
-            try:
+            with contextlib.suppress(Exception):  # closing a broken file must not hide the real error
                 r.close()
-            except Exception:  # noqa: BLE001, S110 - closing a broken file must not hide the real error
-                pass
         self.readers = []
 
     def __enter__(self) -> RosbagSource:
@@ -220,13 +228,17 @@ class RosbagSource:
                     r.close()
             if all(got2[t].n >= expected[t] for t in topics):
                 desc = ", ".join(f"{t}: {a} of {b}" for t, (a, b) in short.items())
-                self.notes.append(f"metadata.yaml yielded only ({desc}) messages (its QoS or connections differ from the "
-                                  f"storage files'); read the storage files {', '.join(f.name for f in files)} directly")
+                self.notes.append(
+                    f"metadata.yaml yielded only ({desc}) messages (its QoS or connections differ from the "
+                    f"storage files'); read the storage files {', '.join(f.name for f in files)} directly"
+                )
                 got, short = got2, {}
         if short:
             desc = ", ".join(f"{t}: {a} of {b}" for t, (a, b) in short.items())
-            raise InputError(f"{self.path}: the {self.label} index lists more messages than could be read ({desc}); "
-                             f"the file is truncated or damaged")
+            raise InputError(
+                f"{self.path}: the {self.label} index lists more messages than could be read ({desc}); "
+                f"the file is truncated or damaged"
+            )
         return {t: self._message_set(t, got[t]) for t in topics}
 
     def _message_set(self, topic: str, got: _Messages) -> MessageSet:
@@ -238,22 +250,35 @@ class RosbagSource:
         if np.any(np.diff(log) < 0):  # several storage files: merge by time, stable
             order = np.argsort(log, kind="stable")
             log, conn_of = log[order], conn_of[order]
-            raws = PackedRaws(raws.buf, raws.starts[order], raws.lengths[order]) if isinstance(raws, PackedRaws) \
+            raws = (
+                PackedRaws(raws.buf, raws.starts[order], raws.lengths[order])
+                if isinstance(raws, PackedRaws)
                 else [raws[k] for k in order]
+            )
         # Connections in the order their first message comes, as the per-message path met them.
         _u, first = np.unique(conn_of, return_index=True)
         conns = {id(c): c for c in (got.conns[int(conn_of[k])] for k in np.sort(first))}
         defs = {(canonical_type(c.msgtype), c.msgdef.data) for c in conns.values()}
         if len(defs) > 1:
-            raise InputError(f"{self.path}: topic {topic} mixes {len(defs)} message types/definitions across connections "
-                             f"({', '.join(sorted({d[0] for d in defs}))}); emgpost reads one type per topic")
+            raise InputError(
+                f"{self.path}: topic {topic} mixes {len(defs)} message types/definitions across connections "
+                f"({', '.join(sorted({d[0] for d in defs}))}); emgpost reads one type per topic"
+            )
         conn = next(iter(conns.values()))
         try:
             ts, deser, typename = self._decoder(topic, conn)
         except InputError as exc:  # the messages are there; decoding them fails when (if) they are needed
             return MessageSet(topic, canonical_type(conn.msgtype), log, raws, failing_decoder(exc))
-        return MessageSet(topic, canonical_type(conn.msgtype), log, raws,
-                          lambda raw: deser(raw, typename), "ros1" if self.mode == "ros1" else "cdr", ts, typename)
+        return MessageSet(
+            topic,
+            canonical_type(conn.msgtype),
+            log,
+            raws,
+            lambda raw: deser(raw, typename),
+            "ros1" if self.mode == "ros1" else "cdr",
+            ts,
+            typename,
+        )
 
     def _decoder(self, topic: str, conn: Any) -> tuple[Any, Any, str]:
         from rosbags.interfaces import MessageDefinitionFormat
@@ -261,21 +286,29 @@ class RosbagSource:
         ros2 = self.mode != "ros1"
         typename = canonical_type(conn.msgtype)
         if ros2 and str(getattr(conn.ext, "serialization_format", "cdr")) != "cdr":
-            raise InputError(f"{self.path}: topic {topic}: serialization format "
-                             f"{conn.ext.serialization_format!r} is not CDR; emgpost reads CDR only")
+            raise InputError(
+                f"{self.path}: topic {topic}: serialization format "
+                f"{conn.ext.serialization_format!r} is not CDR; emgpost reads CDR only"
+            )
         fmt, data = conn.msgdef.format, conn.msgdef.data
         if fmt == MessageDefinitionFormat.NONE or not (data or "").strip():
             ts = _bundled(ros2)
             if typename not in ts.fielddefs:
-                raise InputError(f"{self.path}: topic {topic}: type {typename} has no definition in the file and is not a "
-                                 f"standard ROS type emgpost knows; re-record with a rosbag2 that stores definitions")
-            self.notes.append(f"topic {topic}: no type definition in the file; used the standard "
-                              f"{'ROS 2 Humble' if ros2 else 'ROS 1 Noetic'} definition of {typename}")
+                raise InputError(
+                    f"{self.path}: topic {topic}: type {typename} has no definition in the file and is not a "
+                    f"standard ROS type emgpost knows; re-record with a rosbag2 that stores definitions"
+                )
+            self.notes.append(
+                f"topic {topic}: no type definition in the file; used the standard "
+                f"{'ROS 2 Humble' if ros2 else 'ROS 1 Noetic'} definition of {typename}"
+            )
         else:
             with library_errors(self.path, f"topic {topic}: cannot parse the definition of {typename}"):
                 ts = _typestore(fmt == MessageDefinitionFormat.MSG, data, typename)
             if typename not in ts.fielddefs:
-                raise InputError(f"{self.path}: topic {topic}: the definition stored in the file does not define {typename}")
+                raise InputError(
+                    f"{self.path}: topic {topic}: the definition stored in the file does not define {typename}"
+                )
         return ts, (ts.deserialize_ros1 if not ros2 else ts.deserialize_cdr), typename
 
 
@@ -326,8 +359,8 @@ class RosbagReader:
         suffixes=(".bag", ".db3", ".mcap"),
         directories=True,
         description="ROS 1 .bag (any compression), rosbag2 directories and bare .db3/.mcap (profile ros2) files; "
-                    "pose from PoseStamped/Pose/TransformStamped/TF/Odometry/JointState/turtlesim Pose, "
-                    "sigma and sEMG from their topics (options: pose_topic, sigma_topic, emg_topic, ...)",
+        "pose from PoseStamped/Pose/TransformStamped/TF/Odometry/JointState/turtlesim Pose, "
+        "sigma and sEMG from their topics (options: pose_topic, sigma_topic, emg_topic, ...)",
     )
 
     def can_read(self, path: Path) -> bool:

@@ -95,12 +95,12 @@ class PackedRaws(Sequence[bytes]):
         if isinstance(i, slice):
             return [self[k] for k in range(*i.indices(len(self)))]
         a = int(self.starts[i])
-        return self.buf[a:a + int(self.lengths[i])].tobytes()
+        return self.buf[a : a + int(self.lengths[i])].tobytes()
 
     def __iter__(self) -> Iterator[bytes]:
         buf = self.buf
         for a, n in zip(self.starts.tolist(), self.lengths.tolist(), strict=True):
-            yield buf[a:a + n].tobytes()
+            yield buf[a : a + n].tobytes()
 
     def stacked(self) -> np.ndarray | None:
         """(n, length) uint8 copy of the payloads, or None when their lengths differ."""
@@ -153,8 +153,10 @@ def log_times(path: Path, topic: str, values: Sequence[Any]) -> np.ndarray:
 
 def failing_decoder(error: InputError) -> Callable[[bytes], Any]:
     """A decoder that raises ``error``: the messages are there, their type cannot be decoded."""
+
     def decode(raw: bytes) -> Any:
         raise error
+
     return decode
 
 
@@ -200,4 +202,4 @@ def mcap_profile(path: Path) -> str | None:
     if len(head) < 21 or head[8] != 0x01:
         return ""
     n = int.from_bytes(head[17:21], "little")
-    return head[21:21 + n].decode("utf-8", "replace")
+    return head[21 : 21 + n].decode("utf-8", "replace")

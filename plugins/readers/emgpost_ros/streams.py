@@ -20,7 +20,6 @@ from emgpost.companions import option_file, read_emg_file
 from emgpost.errors import InputError
 from emgpost.sigma import reader_meta, sigma_on_pose_clock
 from emgpost.types import EmgStream
-
 from emgpost_ros.columns import (
     Columns,
     check_increasing,
@@ -34,7 +33,9 @@ from emgpost_ros.options import Options, Topics
 from emgpost_ros.sources import SCALAR_TYPES, MessageSet
 
 
-def scalar_series(path: Path, cols: Columns, field_name: str | None, o: Options, what: str) -> tuple[np.ndarray, np.ndarray, str, str, list[str]]:
+def scalar_series(
+    path: Path, cols: Columns, field_name: str | None, o: Options, what: str
+) -> tuple[np.ndarray, np.ndarray, str, str, list[str]]:
     ms = cols.ms
     stamp = stamp_path(cols)
     if field_name is None:
@@ -42,11 +43,18 @@ def scalar_series(path: Path, cols: Columns, field_name: str | None, o: Options,
             field_name = "data"
         else:
             skip = ("header.", *((stamp + ".",) if stamp else ()))
-            cands = [p for p, v in leaves(cols.first) if is_number(v) and not p.startswith(skip)
-                     and not p.split(".")[-1] in ("sec", "nanosec", "secs", "nsecs", "seq")]
+            cands = [
+                p
+                for p, v in leaves(cols.first)
+                if is_number(v)
+                and not p.startswith(skip)
+                and p.split(".")[-1] not in ("sec", "nanosec", "secs", "nsecs", "seq")
+            ]
             if len(cands) != 1:
-                raise InputError(f"{path}: topic {ms.topic} ({ms.msgtype}): cannot tell which field holds {what} "
-                                 f"(numeric fields: {', '.join(cands) or 'none'}); set the reader option sigma_field=FIELD")
+                raise InputError(
+                    f"{path}: topic {ms.topic} ({ms.msgtype}): cannot tell which field holds {what} "
+                    f"(numeric fields: {', '.join(cands) or 'none'}); set the reader option sigma_field=FIELD"
+                )
             field_name = cands[0]
     values = cols.get(field_name)
     if values.ndim != 1:
@@ -55,7 +63,9 @@ def scalar_series(path: Path, cols: Columns, field_name: str | None, o: Options,
     return t, values, field_name, src, notes
 
 
-def emg_stream(path: Path, cols: Columns, e: Mapping[str, Any], o: Options, t0_ns: int, label: str) -> tuple[EmgStream, dict[str, Any], list[str]]:
+def emg_stream(
+    path: Path, cols: Columns, e: Mapping[str, Any], o: Options, t0_ns: int, label: str
+) -> tuple[EmgStream, dict[str, Any], list[str]]:
     ms = cols.ms
     fname = e["field"]
     if fname is None:
@@ -64,8 +74,10 @@ def emg_stream(path: Path, cols: Columns, e: Mapping[str, Any], o: Options, t0_n
         else:
             cands = [p for p, v in leaves(cols.first) if is_numeric_array(v)]
             if len(cands) != 1:
-                raise InputError(f"{path}: topic {ms.topic} ({ms.msgtype}): cannot tell which field holds the EMG samples "
-                                 f"(numeric array fields: {', '.join(cands) or 'none'}); set the reader option emg_field=FIELD")
+                raise InputError(
+                    f"{path}: topic {ms.topic} ({ms.msgtype}): cannot tell which field holds the EMG samples "
+                    f"(numeric array fields: {', '.join(cands) or 'none'}); set the reader option emg_field=FIELD"
+                )
             fname = cands[0]
     X = cols.get(fname)
     if X.ndim == 1:
@@ -73,14 +85,18 @@ def emg_stream(path: Path, cols: Columns, e: Mapping[str, Any], o: Options, t0_n
     n, w = X.shape
     c, spm = e["channels"], e["spm"]
     if c and spm and c * spm != w:
-        raise InputError(f"{path}: topic {ms.topic}: {w} values per message, not emg_channels x emg_samples_per_message = {c} x {spm}")
+        raise InputError(
+            f"{path}: topic {ms.topic}: {w} values per message, not emg_channels x emg_samples_per_message = {c} x {spm}"
+        )
     if c and not spm:
         if w % c:
             raise InputError(f"{path}: topic {ms.topic}: {w} values per message is not a multiple of emg_channels={c}")
         spm = w // c
     if spm and not c:
         if w % spm:
-            raise InputError(f"{path}: topic {ms.topic}: {w} values per message is not a multiple of emg_samples_per_message={spm}")
+            raise InputError(
+                f"{path}: topic {ms.topic}: {w} values per message is not a multiple of emg_samples_per_message={spm}"
+            )
         c = w // spm
     if not c:
         c, spm = w, 1
@@ -106,18 +122,38 @@ def emg_stream(path: Path, cols: Columns, e: Mapping[str, Any], o: Options, t0_n
         t = (t_msg - t0_ns) / 1e9
     if np.any(np.diff(t) <= 0):
         i = int(np.argmax(np.diff(t) <= 0))
-        raise InputError(f"{path}: topic {ms.topic}: EMG sample times do not increase at t = {t[i + 1]:.9f} s "
-                         f"(batches overlap: check emg_rate, emg_samples_per_message, emg_stamp)")
-    stream = EmgStream(t=t, x=x * e["scale"], channels=tuple(f"emg{i}" for i in range(c)),
-                       source=f"{path.name}:{ms.topic}:{fname}")
-    info = {"topic": ms.topic, "type": ms.msgtype, "field": fname, "channels": c, "samples_per_message": spm,
-            "layout": e["layout"], "time_source": src, "messages": n, "samples": int(t.size),
-            "decoder": cols.decoder, "scale_to_mV": e["scale"]}
+        raise InputError(
+            f"{path}: topic {ms.topic}: EMG sample times do not increase at t = {t[i + 1]:.9f} s "
+            f"(batches overlap: check emg_rate, emg_samples_per_message, emg_stamp)"
+        )
+    stream = EmgStream(
+        t=t, x=x * e["scale"], channels=tuple(f"emg{i}" for i in range(c)), source=f"{path.name}:{ms.topic}:{fname}"
+    )
+    info = {
+        "topic": ms.topic,
+        "type": ms.msgtype,
+        "field": fname,
+        "channels": c,
+        "samples_per_message": spm,
+        "layout": e["layout"],
+        "time_source": src,
+        "messages": n,
+        "samples": int(t.size),
+        "decoder": cols.decoder,
+        "scale_to_mV": e["scale"],
+    }
     return stream, info, notes
 
 
-def sigma_series(path: Path, o: Options, topic: str | None, sms: MessageSet | None, t: np.ndarray, pose_t_ns: np.ndarray,
-                 pose_topic: str) -> tuple[np.ndarray | None, dict[str, Any] | None, dict[str, Any] | None, list[str]]:
+def sigma_series(
+    path: Path,
+    o: Options,
+    topic: str | None,
+    sms: MessageSet | None,
+    t: np.ndarray,
+    pose_t_ns: np.ndarray,
+    pose_topic: str,
+) -> tuple[np.ndarray | None, dict[str, Any] | None, dict[str, Any] | None, list[str]]:
     """σ at the pose times ``t`` (NaN where unknown), ``meta["sigma"]``, the σ topic's entry in ``meta["topics"]``, notes.
 
     From ``constant_sigma``, else from ``topic`` (messages ``sms``), else None.
@@ -127,7 +163,12 @@ def sigma_series(path: Path, o: Options, topic: str | None, sms: MessageSet | No
         notes = [f"sigma = {o.constant_sigma} at every sample (reader option constant_sigma)"]
         return sigma, {"source": f"constant sigma {o.constant_sigma:g} (reader option constant_sigma)"}, None, notes
     if not topic or sms is None:
-        return None, None, None, ["no sigma topic (name containing 'sigma' or 'stiffness'); set sigma_topic or constant_sigma"]
+        return (
+            None,
+            None,
+            None,
+            ["no sigma topic (name containing 'sigma' or 'stiffness'); set sigma_topic or constant_sigma"],
+        )
     if len(sms.raws) == 0:
         raise InputError(f"{path}: sigma topic {topic} has no messages; set sigma_topic=none or constant_sigma")
     t0 = int(pose_t_ns[0])
@@ -139,8 +180,10 @@ def sigma_series(path: Path, o: Options, topic: str | None, sms: MessageSet | No
         raise InputError(f"{path}: topic {topic}: infinite sigma at message {i + 1}")
     ts = (ts_ns - t0) / 1e9
     if ts[-1] < t[0] or ts[0] > t[-1]:
-        raise InputError(f"{path}: sigma topic {topic} ({ts[0]:.3f}..{ts[-1]:.3f} s) and pose topic "
-                         f"{pose_topic} (0..{t[-1]:.3f} s) do not overlap in time")
+        raise InputError(
+            f"{path}: sigma topic {topic} ({ts[0]:.3f}..{ts[-1]:.3f} s) and pose topic "
+            f"{pose_topic} (0..{t[-1]:.3f} s) do not overlap in time"
+        )
     same = ts.shape == t.shape and np.array_equal(ts_ns, pose_t_ns)
     what = f"sigma topic {topic}"
     on = sigma_on_pose_clock(t, sv, None if same else ts, bridge_s=o.sigma_bridge, what=what)
@@ -150,15 +193,31 @@ def sigma_series(path: Path, o: Options, topic: str | None, sms: MessageSet | No
         meta["stream_s"] = [float(ts[0]), float(ts[-1])]
     k = int(np.count_nonzero(np.isnan(sigma)))
     if k:
-        notes.append(f"sigma unknown at {k} pose samples (outside the sigma topic's {ts[0]:.3f}..{ts[-1]:.3f} s, "
-                     f"gaps longer than {o.sigma_bridge:g} s, NaN or outside [0, 1]): tolerance ρ_min there")
-    topic_meta = {"topic": topic, "type": sms.msgtype, "field": sfield, "time_source": ssrc,
-                  "messages": len(sms.raws), "resampled": not same, "decoder": scols.decoder}
+        notes.append(
+            f"sigma unknown at {k} pose samples (outside the sigma topic's {ts[0]:.3f}..{ts[-1]:.3f} s, "
+            f"gaps longer than {o.sigma_bridge:g} s, NaN or outside [0, 1]): tolerance ρ_min there"
+        )
+    topic_meta = {
+        "topic": topic,
+        "type": sms.msgtype,
+        "field": sfield,
+        "time_source": ssrc,
+        "messages": len(sms.raws),
+        "resampled": not same,
+        "decoder": scols.decoder,
+    }
     return sigma, meta, topic_meta, notes
 
 
-def emg_streams(path: Path, o: Options, chosen: Topics, sets: Mapping[str, MessageSet], t: np.ndarray, t0: int,
-                opener: Callable[[Path], Any] | None) -> tuple[dict[str, EmgStream | None], dict[str, Any], list[str]]:
+def emg_streams(
+    path: Path,
+    o: Options,
+    chosen: Topics,
+    sets: Mapping[str, MessageSet],
+    t: np.ndarray,
+    t0: int,
+    opener: Callable[[Path], Any] | None,
+) -> tuple[dict[str, EmgStream | None], dict[str, Any], list[str]]:
     """The EMG and MVC streams (topics of the file, or ``mvc=PATH``), their ``meta["topics"]`` entries, and notes."""
     streams: dict[str, EmgStream | None] = {"emg": None, "mvc": None}
     topics_meta: dict[str, Any] = {}
@@ -177,8 +236,10 @@ def emg_streams(path: Path, o: Options, chosen: Topics, sets: Mapping[str, Messa
             raise InputError(f"{path}: topic {topic}: {exc}") from None
         notes += enotes
         if key == "emg" and (stream.t[-1] < t[0] or stream.t[0] > t[-1]):
-            raise InputError(f"{path}: EMG topic {topic} ({stream.t[0]:.3f}..{stream.t[-1]:.3f} s) and pose topic "
-                             f"{chosen.pose} (0..{t[-1]:.3f} s) do not overlap in time")
+            raise InputError(
+                f"{path}: EMG topic {topic} ({stream.t[0]:.3f}..{stream.t[-1]:.3f} s) and pose topic "
+                f"{chosen.pose} (0..{t[-1]:.3f} s) do not overlap in time"
+            )
         streams[key] = stream
         topics_meta[key] = info
     if o.mvc_file:
@@ -200,13 +261,18 @@ def _mvc_from_file(path: Path, o: Options, opener: Callable[[Path], Any] | None)
     with contextlib.closing(opener(p)) as src:
         topics = src.topics()
         name = o.mvc_topic if o.mvc_topic and o.mvc_topic in topics else None
-        for option, match in (("mvc_topic", lambda t: "mvc" in t), ("emg_topic", lambda t: "emg" in t and "sigma" not in t)):
+        for option, match in (
+            ("mvc_topic", lambda t: "mvc" in t),
+            ("emg_topic", lambda t: "emg" in t and "sigma" not in t),
+        ):
             if name:
                 break
             found = sorted(t for t in topics if match(t.lower()))
             if len(found) > 1:  # the topic names of a file that is not the input are not listed
-                raise InputError(f"{p}: {len(found)} candidate topics for {option.removesuffix('_topic')} in the MVC file; "
-                                 "set the reader option mvc_topic=TOPIC")
+                raise InputError(
+                    f"{p}: {len(found)} candidate topics for {option.removesuffix('_topic')} in the MVC file; "
+                    "set the reader option mvc_topic=TOPIC"
+                )
             name = found[0] if found else None
         if not name:
             # Not the input: its topic names are not echoed (errors quote only the input's contents).

@@ -36,8 +36,18 @@ from .nonlinear import (
 )
 
 __all__ = [
-    "CurveMapper", "DeadbandMapper", "DeadbandParams", "ExponentialMapper", "ExponentialParams", "LinearMapper",
-    "LogisticMapper", "LogisticParams", "PowerMapper", "PowerParams", "apply_antichatter", "hold_sigma",
+    "CurveMapper",
+    "DeadbandMapper",
+    "DeadbandParams",
+    "ExponentialMapper",
+    "ExponentialParams",
+    "LinearMapper",
+    "LogisticMapper",
+    "LogisticParams",
+    "PowerMapper",
+    "PowerParams",
+    "apply_antichatter",
+    "hold_sigma",
 ]
 
 

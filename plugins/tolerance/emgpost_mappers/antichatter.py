@@ -86,8 +86,9 @@ def hold_sigma(sigma: Any, band: float = DEFAULT_BAND) -> FloatArray:
 
 
 def _hold(sigma: Any, band: Any, where: str) -> FloatArray:
-    b = _number(DEFAULT_BAND if band is None else band, f"{where}: 'band'", lo=0.0, hi=1.0,
-                valid="0 <= band <= 1 (σ units)")
+    b = _number(
+        DEFAULT_BAND if band is None else band, f"{where}: 'band'", lo=0.0, hi=1.0, valid="0 <= band <= 1 (σ units)"
+    )
     s = _fill(_series(sigma, f"{where}: 'sigma'"), tighter=np.fmax, what=f"{where}: 'sigma'")
     return _play_up(np.clip(s, 0.0, 1.0), b)
 
@@ -117,8 +118,10 @@ def check_spec(spec: Any, where: str, t: Any = None) -> dict[str, Any] | None:
     if spec.get("t") is None and t is not None:
         spec["t"] = t
     if mode == "rate" and spec.get("t") is None:
-        raise UsageError(f"{where}: mode 'rate' needs 't', the sample times in seconds (same length as σ): "
-                         "map(..., t=times), as the host calls it")
+        raise UsageError(
+            f"{where}: mode 'rate' needs 't', the sample times in seconds (same length as σ): "
+            "map(..., t=times), as the host calls it"
+        )
     spec["mode"] = mode
     return spec
 
@@ -140,21 +143,35 @@ def _apply(rho: Any, t: Any, mode: Any, params: Mapping[str, Any], where: str) -
     if mode == "none" or r.shape[0] == 0:
         return r
     if mode == "rate":
-        loosen = _number(params.get("loosen_per_s", DEFAULT_LOOSEN_PER_S), f"{where}: 'loosen_per_s'",
-                         lo=0.0, hi=math.inf, valid="loosen_per_s >= 0 (ρ units per second; inf = no limit)")
-        tighten = _number(params.get("tighten_per_s", DEFAULT_TIGHTEN_PER_S), f"{where}: 'tighten_per_s'",
-                          lo=0.0, hi=math.inf, valid="tighten_per_s >= 0 (ρ units per second; inf = at once)")
+        loosen = _number(
+            params.get("loosen_per_s", DEFAULT_LOOSEN_PER_S),
+            f"{where}: 'loosen_per_s'",
+            lo=0.0,
+            hi=math.inf,
+            valid="loosen_per_s >= 0 (ρ units per second; inf = no limit)",
+        )
+        tighten = _number(
+            params.get("tighten_per_s", DEFAULT_TIGHTEN_PER_S),
+            f"{where}: 'tighten_per_s'",
+            lo=0.0,
+            hi=math.inf,
+            valid="tighten_per_s >= 0 (ρ units per second; inf = at once)",
+        )
         return _rate_limit(r, dt, loosen, tighten)
     # hysteresis
     if params.get("rho_band") is not None:
         if any(params.get(k) is not None for k in ("band", "sigma", "remap")):
-            raise UsageError(f"{where}: hysteresis takes either 'rho_band' (on ρ) or 'band' with 'sigma' and 'remap' (on σ), not both")
+            raise UsageError(
+                f"{where}: hysteresis takes either 'rho_band' (on ρ) or 'band' with 'sigma' and 'remap' (on σ), not both"
+            )
         b = _number(params["rho_band"], f"{where}: 'rho_band'", lo=0.0, hi=math.inf, valid="rho_band >= 0 (ρ units)")
         return np.minimum(r, _play_down(r, b))
     sigma, remap = params.get("sigma"), params.get("remap")
     if sigma is None or not callable(remap):
-        raise UsageError(f"{where}: hysteresis on σ needs 'sigma' (the σ series) and 'remap' (a callable σ -> ρ); "
-                         "or pass 'rho_band' for hysteresis on ρ")
+        raise UsageError(
+            f"{where}: hysteresis on σ needs 'sigma' (the σ series) and 'remap' (a callable σ -> ρ); "
+            "or pass 'rho_band' for hysteresis on ρ"
+        )
     s = _series(sigma, f"{where}: 'sigma'")
     if s.shape != r.shape:
         raise UsageError(f"{where}: 'sigma' has shape {s.shape}, 'rho' has {r.shape}; they must match")

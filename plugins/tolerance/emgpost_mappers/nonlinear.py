@@ -61,13 +61,21 @@ class CurveMapper:
             raise UsageError(f"mapper {self.name!r} has no option {unknown[0]!r}; valid options: {valid}")
         if self.defaults is None:
             return None
-        values = {k: to_float(v, f"mapper {self.name!r}: option {k!r}", self.defaults.RANGES[k]) for k, v in opts.items()}
+        values = {
+            k: to_float(v, f"mapper {self.name!r}: option {k!r}", self.defaults.RANGES[k]) for k, v in opts.items()
+        }
         p = dataclasses.replace(self.defaults, **values)
         p.validate(self.name)
         return p
 
     def map(
-        self, sigma: FloatArray, rho_min: float, rho_max: float, options: Mapping[str, Any], *, t: FloatArray | None = None
+        self,
+        sigma: FloatArray,
+        rho_min: float,
+        rho_max: float,
+        options: Mapping[str, Any],
+        *,
+        t: FloatArray | None = None,
     ) -> FloatArray:
         """ρ for each σ (same shape): ρ_max − (ρ_max − ρ_min)·g(clip(σ, 0, 1)), then anti-chatter if asked.
 
@@ -128,7 +136,8 @@ class ExponentialMapper(CurveMapper):
 
     name = "exponential"
     capabilities = MapperCapabilities(
-        description="g = (1 - exp(-k s))/(1 - exp(-k)); option k (default 3: concave, tightens early; k<0 convex; 0 linear)")
+        description="g = (1 - exp(-k s))/(1 - exp(-k)); option k (default 3: concave, tightens early; k<0 convex; 0 linear)"
+    )
     defaults = ExponentialParams()
 
     def curve(self, s: FloatArray, p: ExponentialParams) -> FloatArray:
@@ -165,7 +174,8 @@ class LogisticMapper(CurveMapper):
 
     name = "logistic"
     capabilities = MapperCapabilities(
-        description="normalised sigmoid 1/(1+exp(-slope (s-centre))); options centre (0.4), slope (8)")
+        description="normalised sigmoid 1/(1+exp(-slope (s-centre))); options centre (0.4), slope (8)"
+    )
     defaults = LogisticParams()
 
     def curve(self, s: FloatArray, p: LogisticParams) -> FloatArray:
@@ -223,8 +233,10 @@ class DeadbandParams:
             if not 0.0 <= value <= 1.0:
                 raise _bad(mapper, option, value, self.RANGES[option])
         if self.lower >= self.upper:
-            raise UsageError(f"mapper {mapper!r}: options 'lower' = {_show(self.lower)} and 'upper' = {_show(self.upper)}: "
-                             "need 0 <= lower < upper <= 1")
+            raise UsageError(
+                f"mapper {mapper!r}: options 'lower' = {_show(self.lower)} and 'upper' = {_show(self.upper)}: "
+                "need 0 <= lower < upper <= 1"
+            )
 
 
 class DeadbandMapper(CurveMapper):
@@ -232,7 +244,8 @@ class DeadbandMapper(CurveMapper):
 
     name = "deadband"
     capabilities = MapperCapabilities(
-        description="rho_max below lower (0.08), rho_min above upper (0.75), linear in between")
+        description="rho_max below lower (0.08), rho_min above upper (0.75), linear in between"
+    )
     defaults = DeadbandParams()
 
     def curve(self, s: FloatArray, p: DeadbandParams) -> FloatArray:
