@@ -17,6 +17,7 @@ rounding (tests/test_lsq.py).
 from __future__ import annotations
 
 import functools
+from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
@@ -232,7 +233,7 @@ def band_matrix(ab: FloatArray) -> sp.csc_matrix:
     """The symmetric sparse matrix of an upper-form band ``ab`` (4, n)."""
     ni = ab.shape[1]
     offs = [o for o in range(4) if ni - o > 0]
-    diags = [ab[3 - o, o:] for o in offs]
+    diags: list[Any] = [ab[3 - o, o:] for o in offs]  # scipy-stubs types diags' bands narrower than numpy arrays
     return sp.csc_matrix(sp.diags(diags[:0:-1] + diags, [-o for o in offs[:0:-1]] + offs, shape=(ni, ni)))
 
 

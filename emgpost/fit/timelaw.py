@@ -480,7 +480,7 @@ def time_optimal(
     path = ArcPath(spline)
     length = path.length
 
-    class Path(toppra.interpolator.AbstractGeometricPath):  # type: ignore[misc]
+    class Path(toppra.interpolator.AbstractGeometricPath):
         """s(S), S the arc length: ds/dS = s'/‖s'‖ never vanishes, even where the hand stopped."""
 
         def __call__(self, ss: Any, order: int = 0) -> np.ndarray:

@@ -150,9 +150,10 @@ def _check(kind: str, obj: Any) -> str:
     caps = getattr(obj, "capabilities", None)
     if not isinstance(caps, caps_type):
         raise PluginError(f"{title} {name!r} has capabilities {type(caps).__name__}, expected {caps_type.__name__}")
-    if kind == "solver" and not caps.cones <= {"zero", "nonneg", "soc"}:
-        raise PluginError(f"solver {name!r} declares unknown cones {sorted(caps.cones)}")
-    if kind == "mapper" and not caps.monotone:
+    declared: Any = caps  # an instance of caps_type, which mypy cannot narrow to from a variable
+    if kind == "solver" and not declared.cones <= {"zero", "nonneg", "soc"}:
+        raise PluginError(f"solver {name!r} declares unknown cones {sorted(declared.cones)}")
+    if kind == "mapper" and not declared.monotone:
         raise PluginError(f"stiffness mapper {name!r} is not monotone non-increasing; emgpost requires that")
     return name
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, TypeAlias
+from typing import Any, Literal, TypeAlias, cast
 
 import numpy as np
 
@@ -34,11 +34,12 @@ from emgpost.semg.sigma import EmgSigma, sigma_from_emg
 from emgpost.sigma import interval_notes, unknown_intervals
 from emgpost.types import Demonstration, EmgStream, FloatArray
 
+CalibrationMethod: TypeAlias = Literal["max", "robust"]
+
 __all__ = ["PoseSigma", "SigmaReport", "StiffnessOptions", "compute"]
 
-SigmaReport: TypeAlias = dict[
-    str, Any
-]  # the manifest's "stiffness" section: where σ came from, where it is unknown and why
+# the manifest's "stiffness" section: where σ came from, where it is unknown and why
+SigmaReport: TypeAlias = dict[str, Any]
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
@@ -121,8 +122,8 @@ def _calibration(demo: Demonstration, opts: StiffnessOptions, chain: EmgChainOpt
         cal = calibrate(
             np.asarray(mvc.x),
             mvc.rate,
-            method=opts.calibration,
-            options=chain,  # type: ignore[arg-type]
+            method=cast(CalibrationMethod, opts.calibration),  # checked against the choices with the options
+            options=chain,
             expected_squeezes=opts.expected_squeezes,
         )
     except InputError as exc:

@@ -102,9 +102,9 @@ def _read_chunk(bio: Any, chunk: Any, out: np.ndarray) -> None:
     crc = _U32.unpack(crc_b)[0]
     bio.seek(chunk.chunk_start_offset + 9 + 40 + len(chunk.compression))
     if chunk.compression == "" and chunk.compressed_size == out.size:
-        if bio.readinto(memoryview(out)) != out.size:
+        if bio.readinto(out.data) != out.size:
             raise _Unfit
-        decompress(memoryview(out), "", out.size, crc)  # size and CRC checks, no copy
+        decompress(out.data, "", out.size, crc)  # type: ignore[arg-type]  # a view, not bytes: size and CRC checks, no copy
         return
     data = bio.read(chunk.compressed_size)
     if len(data) != chunk.compressed_size:
@@ -115,7 +115,7 @@ def _read_chunk(bio: Any, chunk: Any, out: np.ndarray) -> None:
 
 def _walk(buf: np.ndarray, a: int, b: int) -> list[int]:
     """Offsets of the message records in buf[a:b], following record lengths as rosbags does."""
-    mv = memoryview(buf)
+    mv = buf.data
     found = []
     pos = a
     while pos < b:

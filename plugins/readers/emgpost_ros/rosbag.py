@@ -122,12 +122,13 @@ class RosbagSource:
     # -- opening --------------------------------------------------------------------
 
     def _make(self, paths: Sequence[Path]) -> list[Any]:
+        reader: type[Any]
         if self.mode == "ros1":  # each rosbags reader module costs ~20 ms to import: only the one needed
-            from rosbags.rosbag1 import Reader
+            from rosbags.rosbag1 import Reader as reader
         else:
-            from rosbags.rosbag2 import Reader
+            from rosbags.rosbag2 import Reader as reader
 
-        readers = [Reader(p) for p in paths]
+        readers = [reader(p) for p in paths]
         opened = []
         try:
             for r in readers:
@@ -257,14 +258,14 @@ class RosbagSource:
             )
         # Connections in the order their first message comes, as the per-message path met them.
         _u, first = np.unique(conn_of, return_index=True)
-        conns = {id(c): c for c in (got.conns[int(conn_of[k])] for k in np.sort(first))}
-        defs = {(canonical_type(c.msgtype), c.msgdef.data) for c in conns.values()}
+        by_id = {id(c): c for c in (got.conns[int(conn_of[k])] for k in np.sort(first))}
+        defs = {(canonical_type(c.msgtype), c.msgdef.data) for c in by_id.values()}
         if len(defs) > 1:
             raise InputError(
                 f"{self.path}: topic {topic} mixes {len(defs)} message types/definitions across connections "
                 f"({', '.join(sorted({d[0] for d in defs}))}); emgpost reads one type per topic"
             )
-        conn = next(iter(conns.values()))
+        conn = next(iter(by_id.values()))
         try:
             ts, deser, typename = self._decoder(topic, conn)
         except InputError as exc:  # the messages are there; decoding them fails when (if) they are needed
