@@ -469,3 +469,9 @@ class ExporterCapabilities:
     # Reads what the job knows (``Trajectory.job``: the manifest with the program certificates, the verification's
     # per-sample margins, a refit at a scaled tolerance): such an exporter runs after every other one (the report).
     reads_job: bool = False
+    # The option keys it takes (export_options.NAME.KEY): others are refused before the read, with "did you
+    # mean". None: not declared, so not checked (exporters written before this field keep working).
+    options: tuple[str, ...] | None = None
+    # The axes a Cartesian demonstration must have (e.g. ("x", "y", "z") for a robot program); None: any. A demo
+    # of another kind (``kinds``) or with other axes is refused after the read, before the fit.
+    axes: tuple[str, ...] | None = None

@@ -45,8 +45,8 @@ stop_speed = 0.01
 [solver_options]
 max_iter = 500
 
-[export_options.spline-json]
-indent = 2
+[export_options.report]
+title = "cell 2"
 
 [emg]
 calibration = "max"
@@ -64,9 +64,10 @@ def write(tmp_path: Path, text: str, name: str = "job.toml") -> Path:
 
 
 def test_schema_file_is_a_valid_json_schema() -> None:
+    """The checked-in schema is a copy of the generated one: `emgpost config --schema > emgpost/schemas/job.schema.json`."""
     sch = json.loads((ROOT / "emgpost" / "schemas" / "job.schema.json").read_text())
     jsonschema.Draft202012Validator.check_schema(sch)
-    assert config.schema() == sch
+    assert config.schema() == sch, "regenerate it: emgpost config --schema > emgpost/schemas/job.schema.json"
 
 
 def test_full_file_maps_onto_job_options(tmp_path: Path, host: Host) -> None:
@@ -75,7 +76,7 @@ def test_full_file_maps_onto_job_options(tmp_path: Path, host: Host) -> None:
     assert (o.mapper, o.constraints, o.solver, o.lam, o.rho_min, o.rho_max) == ("linear", "ball", "clarabel", 2e-5, 0.004, 0.02)
     assert (o.n_start, o.search, o.strategy, o.facets, o.safety) == (5, "linear", "full", 24, 2e-6)
     assert o.exporters == ("spline-json",) and o.axis_scale == (1.0, 1.0, 0.5)
-    assert o.export_options == {"spline-json": {"indent": 2}, "*": {"rate": 50.0}}
+    assert o.export_options == {"report": {"title": "cell 2"}, "*": {"rate": 50.0}}
     assert o.reader_options == {"pose_topic": "/robot/pose"} and o.solver_options == {"max_iter": 500}
     assert o.emg == StiffnessOptions(calibration="max", mains_hz=60.0, causal=True, channels=None, mvc_window=(2.0, 30.0))
     assert cfg.report is False

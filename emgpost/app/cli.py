@@ -7,6 +7,7 @@ unless ``--debug`` asks for it.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -16,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from emgpost.app import allocator
+from emgpost.app import allocator, flags
 from emgpost.run import plugins
 from emgpost.errors import EmgpostError, UsageError
 
@@ -69,55 +70,6 @@ def _plugin_options(argv: list[str]) -> dict[str, Any]:
     return out
 
 
-def _window(text: str | None) -> tuple[float, float] | None:
-    if text is None:
-        return None
-    a, sep, b = text.partition(":")
-    try:
-        return float(a), float(b)
-    except ValueError:
-        raise UsageError(f"--mvc-window must look like START:END in seconds, e.g. 2:30, got {text!r}") from None
-
-
-def _floats(text: str | None, what: str) -> tuple[float, ...] | None:
-    if text is None:
-        return None
-    try:
-        return tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise UsageError(f"{what} must be comma-separated numbers, e.g. 1,1,0.5, got {text!r}") from None
-
-
-def _export_options(pairs: tuple[str, ...], rate: float | None) -> dict[str, dict[str, Any]]:
-    out: dict[str, dict[str, Any]] = {"*": {"rate": rate}} if rate is not None else {}
-    for key, value in _kv(pairs, "--export-option").items():
-        name, dot, opt = key.partition(".")
-        if not dot or not name or not opt:
-            raise UsageError(f"--export-option must look like EXPORTER.KEY=VALUE, e.g. krl.motion=lin, got {key!r}")
-        out.setdefault(name, {})[opt] = value
-    return out
-
-
-def _pair(text: str, what: str) -> tuple[float, float]:
-    vals = _floats(text, what) or ()
-    if len(vals) != 2:
-        raise UsageError(f"{what} must be two numbers MIN,MAX, got {text!r}")
-    return vals[0], vals[1]
-
-
-def _kv(pairs: tuple[str, ...], what: str) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for pair in pairs:
-        key, sep, raw = pair.partition("=")
-        if not sep or not key:
-            raise UsageError(f"{what} must look like KEY=VALUE, got {pair!r}")
-        try:
-            out[key.strip()] = json.loads(raw)
-        except json.JSONDecodeError:
-            out[key.strip()] = raw
-    return out
-
-
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="emgpost")
 @click.option("--debug", is_flag=True, help="Show Python tracebacks for errors.")
@@ -136,98 +88,27 @@ def cli(ctx: click.Context, debug: bool, no_plugin_autoload: bool, only_plugins:
 @cli.command()
 @click.argument("input_path", metavar="INPUT", type=click.Path(path_type=Path))
 @click.option("--out", "-o", "out", required=True, type=click.Path(path_type=Path), help="Output directory (created).")
-@click.option("--reader", help="Reader plugin name (default: chosen by the file).")
-@click.option("--constraints", "-c", help="Constraint set: box, ball, cylinder, ... (default: cylinder for 3-D, else box).")
-@click.option("--solver", "-s", help="Solver backend (default: one that takes the cones natively).")
-@click.option("--mapper", default="linear", show_default=True, help="Stiffness-to-tolerance mapper.")
-@click.option("--lambda", "lam", type=float, help="The paper's fixed λ of eq. (5) on u in [0, 1] (paper: 1e-5). Exclusive with --smoothing.")
-@click.option("--smoothing", type=float, metavar="MU",
-              help="Duration-invariant μ [s⁴]: λ = μ·n/T⁴ for n samples over T s (default 2.16e-3: λ = 1e-5 at 60 s, 1 kHz).")
-@click.option("--rho-min", type=float, default=0.005, show_default=True, help="Tolerance at full stiffness σ = 1 [m].")
-@click.option("--rho-max", type=float, default=0.025, show_default=True, help="Tolerance when relaxed σ = 0 [m].")
-@click.option("--n-start", type=int, help="First N tried (N+1 control points; default 3).")
-@click.option("--n-ratio", type=float, help="Start at N = ceil(samples / ratio).")
-@click.option("--search", type=click.Choice(["fast", "linear"]), default="fast", show_default=True, help="N search: doubling+bisection, or the paper's N+1 steps.")
-@click.option("--strategy", type=click.Choice(["working-set", "full"]), default="working-set", show_default=True,
-              help="Hand the solver a working set of samples (re-solving until every sample holds) or every row at once.")
-@click.option("--cones", "cones", type=click.Choice(["exact", "inscribed"]), default="exact", show_default=True,
-              help="Second-order cones on a QP-only solver: exact (tangent-plane cuts until every sample meets the true cone) "
-                   "or inscribed (a polytope inside each cone: conservative, more control points).")
-@click.option("--facets", type=int, help="Facets of the inscribed polytope with --cones inscribed (default 16 in 2-D, 48 in 3-D).")
-@click.option("--exact", is_flag=True, help="Refuse any approximation of the cones (so --cones inscribed is refused).")
-@click.option("--export", "-e", "exporters", multiple=True, help="Exporters, comma-separated or repeated (default spline-json,samples-csv).")
 @click.option("--report", "with_report", is_flag=True, help="Also write report.html (the report exporter: same as adding -e report).")
-@click.option("--rate", type=float, help="Sample rate [Hz] of sampled exports (default: the demonstration's).")
-@click.option("--export-option", multiple=True, metavar="EXPORTER.KEY=VALUE",
-              help="Exporter option, e.g. krl.motion=lin or fmu2.timing=demo ('*.KEY' for all).")
-@click.option("--constraint-option", multiple=True, metavar="KEY=VALUE", help="Constraint-set option, e.g. stop_speed=0.01.")
-@click.option("--solver-option", multiple=True, metavar="KEY=VALUE", help="Backend setting, e.g. max_iter=500.")
-@click.option("--time-law", type=click.Choice(["demo", "constant-speed", "time-optimal"]), default="demo", show_default=True,
-              help="Timing along the path: the demonstration's, constant speed, or time-optimal under limits.")
-@click.option("--speed", type=float, default=0.1, show_default=True, help="constant-speed: path speed [m/s].")
-@click.option("--accel", type=float, default=0.5, show_default=True, help="constant-speed: ramp acceleration [m/s²].")
-@click.option("--vmax", default="0.25", show_default=True, metavar="V[,V..]", help="time-optimal: velocity limit per axis [m/s or rad/s].")
-@click.option("--amax", default="1.0", show_default=True, metavar="A[,A..]", help="time-optimal: acceleration limit per axis [m/s² or rad/s²].")
-@click.option("--no-orientation", is_flag=True, help="Do not fit the orientation even if the input has quaternions.")
-@click.option("--orientation-tol-deg", default="0.1,1.0", show_default=True, metavar="MIN,MAX", help="Orientation tolerance at σ = 1 and σ = 0 [degrees].")
-@click.option("--joint-tol", default="0.005,0.02", show_default=True, metavar="MIN,MAX", help="Joint demonstrations: tolerance at σ = 1 and σ = 0 [rad].")
-@click.option("--axis-scale", metavar="SX,SY,SZ", help="Box constraints: per-axis tolerance = ρ × factor, e.g. 1,1,0.5.")
-@click.option("--allow-loosen", is_flag=True,
-              help="Accept --axis-scale / epsilon_scale / delta_scale factors > 1, which widen a tolerance past ρ_max.")
-@click.option("--program-share", type=float, metavar="BETA",
-              help="With a program exporter (krl, rapid, urscript, ...): the fit keeps (1 - BETA) of each tolerance and the "
-                   "program's controller path gets the rest [0..1), default 0.1.")
-@click.option("--e-max", type=float, help="Known e_max [mV, summed RMS envelope] instead of an MVC recording.")
-@click.option("--calibration", type=click.Choice(["robust", "max"]), default="robust", show_default=True,
-              help="e_max from the MVC: a high percentile of the squeeze plateaus, or the paper's maximum.")
-@click.option("--mvc-window", metavar="START:END", help="The MVC squeezes are this time window [s] of the EMG recording.")
-@click.option("--mains", type=click.Choice(["50", "60", "none"]), default="50", show_default=True, help="Powerline notch [Hz].")
-@click.option("--causal-emg", is_flag=True, help="Causal sEMG chain (as a live loop sees it) instead of zero-phase.")
-@click.option("--emg-channels", type=int, default=8, show_default=True, help="Expected sEMG channel count (0: any).")
-@click.option("--reader-option", multiple=True, metavar="KEY=VALUE", help="Reader option, e.g. pose_topic=/robot/pose.")
-@click.option("--mapper-option", multiple=True, metavar="KEY=VALUE", help="Mapper option, e.g. gamma=2.")
 @click.option("--force", is_flag=True, help="Replace an --out folder that emgpost did not write (a job replaces its folder whole).")
 @click.option("--json", "as_json", is_flag=True,
               help="Print the summary (input, N, J, worst margin, outputs, out folder, timings) as one JSON object on stdout.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress line or messages on stderr.")
-def run(input_path: Path, out: Path, reader: str | None, constraints: str | None, solver: str | None, mapper: str,
-        lam: float | None, smoothing: float | None, rho_min: float, rho_max: float, n_start: int | None,
-        n_ratio: float | None, search: str, strategy: str, cones: str, facets: int | None, exact: bool, exporters: tuple[str, ...],
-        rate: float | None, export_option: tuple[str, ...], constraint_option: tuple[str, ...], solver_option: tuple[str, ...], reader_option: tuple[str, ...],
-        mapper_option: tuple[str, ...], e_max: float | None, calibration: str, mvc_window: str | None, mains: str,
-        causal_emg: bool, emg_channels: int, time_law: str, speed: float, accel: float, vmax: str, amax: str,
-        no_orientation: bool, orientation_tol_deg: str, joint_tol: str, axis_scale: str | None, allow_loosen: bool, program_share: float | None, force: bool, as_json: bool,
-        quiet: bool, with_report: bool) -> None:
-    """Fit one demonstration INPUT and write its trajectory and manifest.json to --out."""
+@flags.job_options
+def run(input_path: Path, out: Path, with_report: bool, force: bool, as_json: bool, quiet: bool, config_path: Path | None,
+        assignments: tuple[str, ...], **values: Any) -> None:
+    """Fit one demonstration INPUT and write its trajectory and manifest.json to --out.
+
+    Options come from --config FILE (its [[inputs]] section matching INPUT's name, if any), then --set KEY=VALUE,
+    then the flags given here, each over the one before.
+    """
     from emgpost.run import pipeline
-    from emgpost.semg.stage import StiffnessOptions
 
     h = host()
     for info in h.registry.failures():
         click.echo(f"warning: plugin {info.name!r}: {'; '.join(info.errors)}", err=True)
-    opts = pipeline.JobOptions(
-        reader=reader, mapper=mapper, constraints=constraints, solver=solver, lam=lam, smoothing=smoothing,
-        rho_min=rho_min, rho_max=rho_max, n_start=n_start, n_ratio=n_ratio, search=search, strategy=strategy, cones=cones, facets=facets,
-        exact=exact, exporters=_with_report(tuple(e.strip() for x in exporters for e in x.split(",") if e.strip())
-                                            or pipeline.JobOptions().exporters, with_report),
-        export_options=_export_options(export_option, rate),
-        constraint_options=_kv(constraint_option, "--constraint-option"),
-        solver_options=_kv(solver_option, "--solver-option"),
-        reader_options=_kv(reader_option, "--reader-option"),
-        mapper_options=_kv(mapper_option, "--mapper-option"),
-        axis_scale=_floats(axis_scale, "--axis-scale"),
-        allow_loosen=allow_loosen, program_share=program_share,
-        time_law=time_law, speed=speed, accel=accel,
-        vmax=_floats(vmax, "--vmax") or (), amax=_floats(amax, "--amax") or (),
-        orientation=not no_orientation,
-        orientation_rho_min=math.radians(_pair(orientation_tol_deg, "--orientation-tol-deg")[0]),
-        orientation_rho_max=math.radians(_pair(orientation_tol_deg, "--orientation-tol-deg")[1]),
-        joint_rho_min=_pair(joint_tol, "--joint-tol")[0], joint_rho_max=_pair(joint_tol, "--joint-tol")[1],
-        emg=StiffnessOptions(
-            calibration=calibration, e_max=e_max, mvc_window=_window(mvc_window), mains_hz=None if mains == "none" else float(mains),
-            causal=causal_emg, channels=emg_channels or None,
-        ),
-    )
+    cfg = flags.load_config(config_path, assignments, h, flags.given_flags(values))
+    opts = cfg.for_input(input_path.name, host=h).options
+    opts = dataclasses.replace(opts, exporters=_with_report(opts.exporters, with_report))
     from emgpost.run import progress
 
     # a redrawn line with an ETA on a terminal, one line per stage elsewhere (emgpost.run.progress)

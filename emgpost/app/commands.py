@@ -11,12 +11,12 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import click
 
+from emgpost.app import flags
 from emgpost.errors import UsageError
 
 
@@ -26,47 +26,18 @@ def _host() -> Any:
     return cli.host()
 
 
-def _job_options(f: Callable[..., Any]) -> Callable[..., Any]:
-    """--config FILE and the command-line overrides shared by batch and watch."""
-    opts = [
-        click.option("--config", "config_path", type=click.Path(path_type=Path, dir_okay=False), help="TOML job file (`emgpost config --schema`)."),
-        click.option("--set", "assignments", multiple=True, metavar="KEY=VALUE", help="Override a job-file key, e.g. rho_min=0.004 or emg.mains=60."),
-        click.option("--constraints", "-c", help="Constraint set (overrides the file)."),
-        click.option("--solver", "-s", help="Solver backend (overrides the file)."),
-        click.option("--mapper", help="Stiffness-to-tolerance mapper (overrides the file)."),
-        click.option("--lambda", "lam", type=float, help="λ on u in [0, 1] (overrides the file)."),
-        click.option("--smoothing", type=float, help="Duration-invariant μ [s⁴], λ = μ·n/T⁴ (overrides the file)."),
-        click.option("--rho-min", type=float, help="Tolerance at σ = 1 [m] (overrides the file)."),
-        click.option("--rho-max", type=float, help="Tolerance at σ = 0 [m] (overrides the file)."),
-        click.option("--export", "-e", "exporters", multiple=True, help="Exporters, comma-separated or repeated (overrides the file)."),
-        click.option("--rate", type=float, help="Sample rate [Hz] of sampled exports (overrides the file)."),
-        click.option("--report/--no-report", default=None, help="Write report.html per job (default: yes)."),
-    ]
-    for o in reversed(opts):
-        f = o(f)
-    return f
-
-
-def _load_config(config_path: Path | None, assignments: tuple[str, ...], host: Any, **cli_values: Any) -> Any:
-    from emgpost.run import config
-
-    over = config.parse_assignments(assignments)
-    names = {"constraints": "constraints", "solver": "solver", "mapper": "mapper", "lam": "lambda", "smoothing": "smoothing",
-             "rho_min": "rho_min", "rho_max": "rho_max", "rate": "rate", "report": "report"}
-    for arg, key in names.items():
-        if cli_values.get(arg) is not None:
-            over[key] = cli_values[arg]
-    exporters = [e.strip() for x in cli_values.get("exporters") or () for e in x.split(",") if e.strip()]
-    if exporters:
-        over["exporters"] = exporters
-    return config.load(config_path, over, host=host)
+def _load_config(config_path: Path | None, assignments: tuple[str, ...], host: Any, values: dict[str, Any],
+                 report: bool | None = None) -> Any:
+    """The job file < --set < the explicit flags (``values``: the command's keyword arguments)."""
+    return flags.load_config(config_path, assignments, host, flags.given_flags(values),
+                             extra=None if report is None else {"report": report})
 
 
 def add_commands(cli: click.Group) -> None:
     """Attach the extra commands to the ``emgpost`` group."""
 
     @cli.group("config", invoke_without_command=True)
-    @click.option("--schema", is_flag=True, help="Print the job-file JSON Schema (emgpost/schemas/job.schema.json).")
+    @click.option("--schema", is_flag=True, help="Print the job-file JSON Schema (generated from the JobOptions fields; emgpost/schemas/job.schema.json is a copy).")
     @click.pass_context
     def config_group(ctx: click.Context, schema: bool) -> None:
         """Job files (TOML): print the schema, or check a file."""
@@ -85,7 +56,7 @@ def add_commands(cli: click.Group) -> None:
         """Validate FILE against the schema and the installed plugins; print the effective job."""
         from emgpost.run import config
 
-        cfg = _load_config(file, assignments, _host())
+        cfg = _load_config(file, assignments, _host(), {})
         doc = config.to_mapping(cfg)
         if as_json:
             click.echo(json.dumps(doc, indent=1))
@@ -108,12 +79,13 @@ def add_commands(cli: click.Group) -> None:
     @click.option("--timeout", type=float, default=600.0, show_default=True, help="Seconds a job may run before it is killed (a timeout).")
     @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object on stdout (every input's record, the counts).")
     @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
-    @_job_options
+    @click.option("--report/--no-report", default=None, help="Write report.html per job (default: yes; job-file key report).")
+    @flags.job_options
     @click.pass_context
     def batch_cmd(ctx: click.Context, directory: Path, out: Path, jobs: int, executor: str, address: str | None,
                   tls_ca_file: Path | None, tls_cert: Path | None, tls_key: Path | None, force: bool,
-                  timeout: float, as_json: bool, quiet: bool, config_path: Path | None, assignments: tuple[str, ...],
-                  **values: Any) -> None:
+                  timeout: float, as_json: bool, quiet: bool, report: bool | None, config_path: Path | None,
+                  assignments: tuple[str, ...], **values: Any) -> None:
         """Convert every recording in DIR (files and rosbag2 folders) into OUT/<stem>/, skipping current outputs."""
         from emgpost.app import batch
 
@@ -127,7 +99,7 @@ def add_commands(cli: click.Group) -> None:
             click.echo(f"batch: jobs go to the {executor} cluster at {address} without TLS; it runs what it is sent, so it "
                        "must be trusted (docs/service.md)", err=True)
         h = _host()
-        cfg = _load_config(config_path, assignments, h, **values)
+        cfg = _load_config(config_path, assignments, h, values, report)
         inputs = batch.discover(directory, h, exclude=[out])
         if not inputs:
             suffixes, _ = batch.input_kinds(h)
@@ -172,9 +144,10 @@ def add_commands(cli: click.Group) -> None:
     @click.option("--log", "log_path", type=click.Path(path_type=Path, dir_okay=False), help="Append JSON-line logs here (default: stderr).")
     @click.option("--timeout", type=float, default=600.0, show_default=True, help="Seconds a job may run before it is killed and retried.")
     @click.option("--retries", type=int, default=3, show_default=True, help="Retries (with backoff) of a transient failure: disk full, out of memory, kill, timeout.")
-    @_job_options
+    @click.option("--report/--no-report", default=None, help="Write report.html per job (default: yes; job-file key report).")
+    @flags.job_options
     def watch_cmd(inbox: Path, outbox: Path, settle: float, poll_interval: float, log_path: Path | None, timeout: float, retries: int,
-                  config_path: Path | None, assignments: tuple[str, ...], **values: Any) -> None:
+                  report: bool | None, config_path: Path | None, assignments: tuple[str, ...], **values: Any) -> None:
         """Serve a drop folder: convert each complete input in INBOX into OUTBOX until SIGTERM/SIGINT."""
         from emgpost.app import service
 
@@ -183,7 +156,7 @@ def add_commands(cli: click.Group) -> None:
         if not timeout > 0 or retries < 0:
             raise UsageError(f"--timeout must be > 0 seconds and --retries >= 0, got {timeout} and {retries}")
         h = _host()
-        cfg = _load_config(config_path, assignments, h, **values)
+        cfg = _load_config(config_path, assignments, h, values, report)
         if log_path is not None:
             log_path.parent.mkdir(parents=True, exist_ok=True)
         log = log_path.open("a", encoding="utf-8", buffering=1) if log_path is not None else sys.stderr

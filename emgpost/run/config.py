@@ -1,15 +1,11 @@
-"""Job files: a TOML file → ``JobOptions``, validated against ``emgpost/schemas/job.schema.json``.
+"""Job files: a TOML file → ``JobOptions``, validated with jsonschema against the schema generated from
+the ``JobOptions`` fields (``emgpost.options``; ``emgpost config --schema`` prints it).
 
-Every key is optional and mirrors an option of ``emgpost run`` (``lambda``
-for ``--lambda``, ``[emg]`` for the sEMG chain, ``[reader_options]`` …).
-Errors name the file, the key and the valid choices. Values given on the
-command line (``overrides``) replace the file's, key by key, and are
-validated the same way.
-
-The validator here implements the part of JSON Schema the job schema uses
-(type, enum, properties, additionalProperties, minimum, exclusiveMinimum,
-minItems, maxItems, items), so loading a job file needs no extra package;
-the tests check the schema itself with ``jsonschema``.
+Every key is optional and mirrors an option of ``emgpost run`` (``lambda`` for ``--lambda``, ``[emg]``
+for the sEMG chain, ``[reader_options]`` …). Errors name the file, the key, what was expected and the
+valid choices. Precedence, lowest first: the job file, its matching ``[[inputs]]`` section, ``--set``
+(``overrides``, validated like the file), the explicit command-line flags (``flags``: field values,
+checked like any ``JobOptions``).
 """
 
 from __future__ import annotations
@@ -19,19 +15,19 @@ import difflib
 import fnmatch
 import hashlib
 import json
-import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from emgpost.run import pipeline
-from emgpost.errors import ConfigError
-from emgpost.semg.stage import StiffnessOptions
+import jsonschema
 
-SCHEMA_RESOURCE = "schemas/job.schema.json"  # package data of emgpost, read with importlib.resources
+from emgpost import options as fields
+from emgpost.errors import ConfigError, UsageError
+from emgpost.job import JobOptions
+from emgpost.run import options as checks
+
 PLUGIN_KEYS = {"reader": "reader", "mapper": "mapper", "constraints": "constraint", "solver": "solver"}
 
 
@@ -39,13 +35,14 @@ PLUGIN_KEYS = {"reader": "reader", "mapper": "mapper", "constraints": "constrain
 class JobConfig:
     """A validated job file: the job's options plus what batch and watch do around it."""
 
-    options: pipeline.JobOptions = pipeline.JobOptions()  # noqa: RUF009 - frozen, as Job.options
+    options: JobOptions = JobOptions()  # noqa: RUF009 - frozen, as Job.options
     report: bool = True
     source: str = "defaults"  # the file it came from (and "+ command line")
     # [[inputs]] sections: (glob, keys) in file order, over ``base`` (the file without them), under ``overrides``
     sections: tuple[tuple[str, Mapping[str, Any]], ...] = ()
     base: Mapping[str, Any] = dataclasses.field(default_factory=dict, compare=False)
     overrides: Mapping[str, Any] = dataclasses.field(default_factory=dict, compare=False)
+    flags: Mapping[str, Any] = dataclasses.field(default_factory=dict, compare=False)  # explicit CLI flags: field values
 
     def digest(self) -> str:
         """sha256 of everything that changes the outputs (options and report)."""
@@ -66,88 +63,86 @@ class JobConfig:
             return self
         i, glob = hit
         doc = merge(merge(self.base, self.sections[i][1]), self.overrides)
-        return from_mapping(doc, host=host, source=f"{self.source} [[inputs]] #{i + 1} ({glob})")
+        return from_mapping(doc, host=host, source=f"{self.source} [[inputs]] #{i + 1} ({glob})", flags=self.flags)
 
 
-def schema() -> dict[str, Any]:
-    """The job schema (``emgpost/schemas/job.schema.json``, package data)."""
-    res = resources.files("emgpost").joinpath(SCHEMA_RESOURCE)
-    try:
-        return json.loads(res.read_text(encoding="utf-8"))
-    except OSError as exc:  # a broken install without the package data
-        raise ConfigError(f"the job schema {res} is missing ({exc}); reinstall emgpost") from None
+SCHEMA_ID = "https://emgpost.dev/schemas/job/1"
 
 
-def config_hash(opts: pipeline.JobOptions, *, report: bool = True) -> str:
+def schema(cls: type = JobOptions) -> dict[str, Any]:
+    """The job-file schema, generated from the fields of ``cls`` (and the keys batch and watch add)."""
+    sch = fields.job_schema(cls)
+    sch["properties"]["report"] = {"type": "boolean",
+                                   "description": "Write report.html beside the outputs (batch and watch; default true)."}
+    sch["properties"]["inputs"] = {
+        "type": "array", "maxItems": MAX_SECTIONS, "items": {"type": "object"},
+        "description": "[[inputs]] sections for mixed folders: each has glob = \"PATTERN\" (matched against the input's path "
+                       "relative to DIR, or its file name; the first matching section wins) and any job keys except inputs and "
+                       "report, e.g. reader, reader_options, mapper, export_options. A section's keys go over the rest of the "
+                       "file; --set and the command line go over both.",
+    }
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "$id": SCHEMA_ID,
+            "title": "emgpost job file (TOML)",
+            "description": "Everything a job can be told, as a TOML file for `emgpost run/batch/watch --config FILE`. Every key is "
+                           "optional; an absent key keeps the default of `emgpost run`. Plugin names and exporter options are "
+                           "checked against the installed plugins when the file is loaded (`emgpost config check FILE`).",
+            **sch}
+
+
+def config_hash(opts: JobOptions, *, report: bool = True) -> str:
     """A stable hash of a job's options, as recorded beside batch and watch outputs."""
-    doc = {"options": pipeline._jsonable(dataclasses.asdict(opts)), "report": report}
-    return hashlib.sha256(json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+    doc = {"options": dataclasses.asdict(opts), "report": report}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, separators=(",", ":"), default=str).encode()).hexdigest()
 
 
 # ------------------------------------------------------------------ validation
-
-_TYPES: dict[str, tuple[type, ...]] = {
-    "object": (dict,), "array": (list, tuple), "string": (str,), "boolean": (bool,), "integer": (int,), "number": (int, float),
-}
-
-
-def _is(value: Any, kind: str) -> bool:
-    if kind in ("integer", "number") and isinstance(value, bool):
-        return False
-    return isinstance(value, _TYPES[kind])
-
-
-def _same(a: Any, b: Any) -> bool:
-    if isinstance(a, bool) or isinstance(b, bool):
-        return a is b
-    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
-        return a == b
-    return type(a) is type(b) and a == b
 
 
 def _fmt(value: Any) -> str:
     return json.dumps(value) if isinstance(value, str) else repr(value)
 
 
-def validate(doc: Any, sch: Mapping[str, Any], where: str = "") -> None:
-    """Raise ``ConfigError`` naming the first key of ``doc`` that ``sch`` rejects."""
-    key = where or "(top level)"
-    if "enum" in sch and not any(_same(doc, c) for c in sch["enum"]):
-        raise ConfigError(f"key {key!r}: {_fmt(doc)} is not a valid choice; valid choices: {', '.join(str(c) for c in sch['enum'])}")
-    kind = sch.get("type")
-    if kind is not None:
-        kinds = [kind] if isinstance(kind, str) else list(kind)
-        if not any(_is(doc, k) for k in kinds):
-            raise ConfigError(f"key {key!r}: expected {' or '.join(kinds)}, got {_fmt(doc)} ({type(doc).__name__})")
-    if isinstance(doc, (int, float)) and not isinstance(doc, bool):
-        if "minimum" in sch and not doc >= sch["minimum"]:
-            raise ConfigError(f"key {key!r}: must be >= {sch['minimum']}, got {doc}")
-        if "exclusiveMinimum" in sch and not doc > sch["exclusiveMinimum"]:
-            raise ConfigError(f"key {key!r}: must be > {sch['exclusiveMinimum']}, got {doc}")
-        if "maximum" in sch and not doc <= sch["maximum"]:
-            raise ConfigError(f"key {key!r}: must be <= {sch['maximum']}, got {doc}")
-    if isinstance(doc, (list, tuple)):
-        if "minItems" in sch and len(doc) < sch["minItems"]:
-            raise ConfigError(f"key {key!r}: needs at least {sch['minItems']} item(s), got {len(doc)}")
-        if "maxItems" in sch and len(doc) > sch["maxItems"]:
-            raise ConfigError(f"key {key!r}: takes at most {sch['maxItems']} item(s), got {len(doc)}")
-        if "items" in sch:
-            for i, item in enumerate(doc):
-                validate(item, sch["items"], f"{key}[{i}]")
-    if isinstance(doc, dict):
-        props: Mapping[str, Any] = sch.get("properties", {})
-        extra = sch.get("additionalProperties", True)
-        for name, value in doc.items():
-            sub = f"{where}.{name}" if where else name
-            if name in props:
-                validate(value, props[name], sub)
-            elif extra is False:
-                close = difflib.get_close_matches(name, list(props), n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                where_txt = f" in [{where}]" if where else ""
-                raise ConfigError(f"unknown key {sub!r}{where_txt}{hint}; valid keys: {', '.join(props)}")
-            elif isinstance(extra, dict):
-                validate(value, extra, sub)
+def _where(path: Any) -> str:
+    out = ""
+    for p in path:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out
+
+
+def _message(err: jsonschema.ValidationError, name: Any) -> str:
+    """One clear sentence for a jsonschema error: the key as the user wrote it, what was expected, what was found."""
+    where = _where(err.absolute_path)
+    key = name(where)
+    v, x, kind = err.validator_value, err.instance, err.validator
+    if kind == "additionalProperties" and isinstance(x, Mapping):
+        props = list(err.schema.get("properties", {}))
+        extra = [k for k in x if k not in props][0]
+        sub = f"{where}.{extra}" if where else extra
+        close = difflib.get_close_matches(extra, props, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        inside = f" in [{where}]" if where else ""
+        return f"unknown key {sub!r}{inside}{hint}; valid keys: {', '.join(props)}"
+    if kind == "enum":
+        return f"{key}: {_fmt(x)} is not a valid choice; valid choices: {', '.join(str(c) for c in v)}"
+    if kind == "type":
+        kinds = [v] if isinstance(v, str) else list(v)
+        return f"{key}: expected {' or '.join(kinds)}, got {_fmt(x)} ({type(x).__name__})"
+    ops = {"minimum": ">=", "exclusiveMinimum": ">", "maximum": "<=", "exclusiveMaximum": "<"}
+    if kind in ops:
+        return f"{key}: must be {ops[kind]} {v:g}, got {x}"
+    if kind == "minItems":
+        return f"{key}: needs at least {v} item(s), got {len(x)}"
+    if kind == "maxItems":
+        return f"{key}: takes at most {v} item(s), got {len(x)}"
+    return f"{key}: {err.message}"
+
+
+def validate(doc: Any, sch: Mapping[str, Any], *, name: Any = None) -> None:
+    """Raise ``ConfigError`` naming the key of ``doc`` that ``sch`` rejects (``name``: how a key path is shown)."""
+    validator = jsonschema.Draft202012Validator(sch)
+    err = jsonschema.exceptions.best_match(validator.iter_errors(doc))
+    if err is not None:
+        raise ConfigError(_message(err, name or (lambda where: f"key {where or '(top level)'!r}")))
 
 
 # Keys that would name a program to run. A job file (or a service client's job
@@ -186,6 +181,12 @@ def check_plugins(doc: Mapping[str, Any], host: Any) -> None:
             close = difflib.get_close_matches(name, list(table), n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise ConfigError(f"key {key!r}: no {kind} named {name!r} is installed{hint}; valid choices: {', '.join(sorted(table)) or 'none'}")
+    if isinstance(doc.get("export_options"), Mapping):
+        exporters = doc.get("exporters") or list(JobOptions().exporters)
+        try:
+            checks.check_export_options(doc["export_options"], exporters, reg)
+        except UsageError as exc:
+            raise ConfigError(f"key 'export_options': {exc}") from None
 
 
 # ------------------------------------------------------------------ loading
@@ -216,7 +217,10 @@ def set_dotted(doc: dict[str, Any], dotted: str, value: Any) -> None:
 
 
 def parse_assignments(pairs: tuple[str, ...] | list[str]) -> dict[str, Any]:
-    """``KEY=VALUE`` strings (dotted keys, JSON or bare-string values) → a nested table."""
+    """``KEY=VALUE`` strings (dotted keys, JSON or bare-string values) → a nested table.
+
+    ``EXPORTER.KEY`` (a head that is no job-file key, e.g. ``krl.motion=lin``) is ``export_options.EXPORTER.KEY``.
+    """
     out: dict[str, Any] = {}
     for pair in pairs:
         key, sep, raw = pair.partition("=")
@@ -226,7 +230,11 @@ def parse_assignments(pairs: tuple[str, ...] | list[str]) -> dict[str, Any]:
             value = json.loads(raw)
         except json.JSONDecodeError:
             value = raw
-        set_dotted(out, key.strip(), value)
+        key = key.strip()
+        head, dot, _ = key.partition(".")
+        if dot and head not in schema()["properties"]:
+            key = f"export_options.{key}"  # krl.motion=lin: an exporter's option
+        set_dotted(out, key, value)
     return out
 
 
@@ -263,20 +271,22 @@ MAX_SECTIONS = 64
 
 
 def from_mapping(doc: Mapping[str, Any], *, host: Any = None, source: str = "job file",
-                 overrides: Mapping[str, Any] | None = None) -> JobConfig:
-    """Validate ``doc`` (schema, then plugin names if ``host`` is given) and build the ``JobConfig``.
+                 overrides: Mapping[str, Any] | None = None, flags: Mapping[str, Any] | None = None) -> JobConfig:
+    """Validate ``doc`` (schema, then plugin names and exporter options if ``host`` is given) and build the ``JobConfig``.
 
     ``doc`` may hold [[inputs]] sections; each is validated now, merged over the rest of ``doc`` and
-    under ``overrides`` (the command line), so a bad section fails before any input is read.
+    under ``overrides`` (``--set``) and ``flags`` (the explicit command-line flags: field values), so a
+    bad section fails before any input is read.
     """
+    flags = dict(flags or {})
     if "inputs" in doc:
         sections = _sections(doc, source)
         base = {k: v for k, v in doc.items() if k != "inputs"}
-        top = from_mapping(merge(base, overrides or {}), host=host, source=source)
+        top = from_mapping(merge(base, overrides or {}), host=host, source=source, flags=flags)
         cfg = dataclasses.replace(top, sections=sections, base=base, overrides=dict(overrides or {}))
         for i in range(len(sections)):  # each section's whole job must be valid too
             try:
-                from_mapping(merge(merge(base, sections[i][1]), overrides or {}), host=host, source=source)
+                from_mapping(merge(merge(base, sections[i][1]), overrides or {}), host=host, source=source, flags=flags)
             except ConfigError as exc:
                 raise ConfigError(f"[[inputs]] #{i + 1} ({sections[i][0]}): {exc}") from None
         return cfg
@@ -289,121 +299,43 @@ def from_mapping(doc: Mapping[str, Any], *, host: Any = None, source: str = "job
             check_plugins(doc, host)
         if "lambda" in doc and "smoothing" in doc:
             raise ConfigError("keys 'lambda' and 'smoothing' exclude each other; give one")
-        if doc.get("rho_min", 0.005) > doc.get("rho_max", 0.025):
-            raise ConfigError(f"key 'rho_min' ({doc.get('rho_min', 0.005)} m) is larger than 'rho_max' ({doc.get('rho_max', 0.025)} m); swap them")
+        lo, hi = doc.get("rho_min", JobOptions().rho_min), doc.get("rho_max", JobOptions().rho_max)
+        if lo > hi:
+            raise ConfigError(f"key 'rho_min' ({lo} m) is larger than 'rho_max' ({hi} m); swap them")
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None
-    kw: dict[str, Any] = {}
-    simple = ("reader", "mapper", "constraints", "solver", "smoothing", "rho_min", "rho_max", "n_start", "n_ratio", "search",
-              "strategy", "cones", "facets", "exact", "safety", "orientation", "time_law", "speed", "accel", "allow_loosen",
-              "program_share")
-    for k in simple:
-        if k in doc:
-            kw[k] = doc[k]
-    for k in ("smoothing", "rho_min", "rho_max", "n_ratio", "safety", "speed", "accel", "program_share"):
-        if k in kw:
-            kw[k] = float(kw[k])
-    if "lambda" in doc:
-        kw["lam"] = float(doc["lambda"])
-    if "exporters" in doc:
-        kw["exporters"] = tuple(doc["exporters"])
-    if "axis_scale" in doc:
-        kw["axis_scale"] = tuple(float(v) for v in doc["axis_scale"])
-    for k in ("vmax", "amax"):
-        if k in doc:
-            v = doc[k]
-            kw[k] = tuple(float(x) for x in v) if isinstance(v, (list, tuple)) else (float(v),)
-    if "orientation_tol_deg" in doc:
-        lo, hi = (math.radians(float(v)) for v in doc["orientation_tol_deg"])
-        kw["orientation_rho_min"], kw["orientation_rho_max"] = lo, hi
-    if "joint_tol" in doc:
-        kw["joint_rho_min"], kw["joint_rho_max"] = (float(v) for v in doc["joint_tol"])
-    for k in ("reader_options", "mapper_options", "constraint_options", "solver_options"):
-        if k in doc:
-            kw[k] = dict(doc[k])
-    export_options = {name: dict(v) for name, v in doc.get("export_options", {}).items()}
-    if "rate" in doc:
-        export_options.setdefault("*", {})["rate"] = float(doc["rate"])
-    if export_options:
-        kw["export_options"] = export_options
-    if "emg" in doc:
-        e = doc["emg"]
-        ekw: dict[str, Any] = {}
-        for k in ("calibration", "causal", "expected_squeezes"):
-            if k in e:
-                ekw[k] = e[k]
-        if "e_max" in e:
-            ekw["e_max"] = float(e["e_max"])
-        if "mvc_window" in e:
-            ekw["mvc_window"] = (float(e["mvc_window"][0]), float(e["mvc_window"][1]))
-        if "mains" in e:
-            ekw["mains_hz"] = None if e["mains"] == "none" else float(e["mains"])
-        if "channels" in e:
-            ekw["channels"] = e["channels"] or None
-        kw["emg"] = StiffnessOptions(**ekw)
-    known = {f.name for f in dataclasses.fields(pipeline.JobOptions)}
-    unsupported = sorted(k for k in kw if k not in known)
-    if unsupported:  # the schema is ahead of this build's JobOptions
-        raise ConfigError(f"{source}: this emgpost does not support {', '.join(unsupported)}; remove the key(s)")
-    return JobConfig(options=pipeline.JobOptions(**kw), report=bool(doc.get("report", True)), source=source)
+    opts = fields.replace(fields.from_doc({k: v for k, v in doc.items() if k != "report"}), flags)
+    try:
+        check_no_executables(fields.to_doc(opts))  # the command line's export options too
+        checks.check_options(opts, host)
+    except UsageError as exc:
+        if source in ("defaults", "command line"):
+            raise
+        raise type(exc)(f"{source}: {exc}") from None
+    return JobConfig(options=opts, report=bool(doc.get("report", True)), source=source, flags=flags)
 
 
-def load(path: Path | None, overrides: Mapping[str, Any] | None = None, *, host: Any = None) -> JobConfig:
-    """The job file at ``path`` (or the defaults when None) with ``overrides`` from the command line applied."""
+def load(path: Path | None, overrides: Mapping[str, Any] | None = None, *, host: Any = None,
+         flags: Mapping[str, Any] | None = None) -> JobConfig:
+    """The job file at ``path`` (or the defaults when None) under ``overrides`` (--set) and ``flags`` (explicit CLI flags)."""
     doc = read(path) if path is not None else {}
     source = str(path) if path is not None else "defaults"
-    if overrides:
-        for a, b in (("lambda", "smoothing"), ("smoothing", "lambda")):
-            if a in overrides and b not in overrides:
-                doc.pop(b, None)  # λ and μ exclude each other: the command line's choice wins
-                for s in doc.get("inputs", []) if isinstance(doc.get("inputs"), list) else []:
-                    if isinstance(s, dict):
-                        s.pop(b, None)
-        source += " + command line"
-    return from_mapping(doc, host=host, source=source, overrides=overrides)
+    given = set(overrides or {}) | {"lambda" if k == "lam" else k for k in flags or {}}
+    for a, b in (("lambda", "smoothing"), ("smoothing", "lambda")):
+        if a in given and b not in given:
+            doc.pop(b, None)  # λ and μ exclude each other: the command line's choice wins
+            for s in doc.get("inputs", []) if isinstance(doc.get("inputs"), list) else []:
+                if isinstance(s, dict):
+                    s.pop(b, None)
+    if overrides or flags:
+        source = "command line" if path is None else source + " + command line"
+    return from_mapping(doc, host=host, source=source, overrides=overrides, flags=flags)
 
 
 def to_mapping(cfg: JobConfig) -> dict[str, Any]:
     """The job file equivalent of ``cfg`` (every key, defaults included), for ``emgpost config check``."""
-    o = cfg.options
-    doc: dict[str, Any] = {}
-    for k in ("reader", "mapper", "constraints", "solver"):
-        if getattr(o, k) is not None:
-            doc[k] = getattr(o, k)
-    if o.lam is not None:
-        doc["lambda"] = o.lam
-    for k in ("smoothing", "rho_min", "rho_max", "n_start", "n_ratio", "search", "strategy", "cones", "facets", "exact", "safety"):
-        if getattr(o, k) is not None:
-            doc[k] = getattr(o, k)
-    doc["exporters"] = list(o.exporters)
-    if o.axis_scale is not None:
-        doc["axis_scale"] = list(o.axis_scale)
-    if getattr(o, "allow_loosen", False):
-        doc["allow_loosen"] = True
-    if getattr(o, "program_share", None) is not None:
-        doc["program_share"] = o.program_share
-    for k in ("orientation", "time_law", "speed", "accel"):
-        if hasattr(o, k):
-            doc[k] = getattr(o, k)
-    for k in ("vmax", "amax"):
-        if getattr(o, k, None):
-            doc[k] = list(getattr(o, k))
-    if hasattr(o, "orientation_rho_min"):
-        doc["orientation_tol_deg"] = [math.degrees(o.orientation_rho_min), math.degrees(o.orientation_rho_max)]
-    if hasattr(o, "joint_rho_min"):
-        doc["joint_tol"] = [o.joint_rho_min, o.joint_rho_max]
+    doc = fields.to_doc(cfg.options)
     doc["report"] = cfg.report
-    for k in ("reader_options", "mapper_options", "constraint_options", "solver_options", "export_options"):
-        if getattr(o, k):
-            doc[k] = getattr(o, k)
-    e = o.emg
-    emg: dict[str, Any] = {"calibration": e.calibration, "mains": "none" if e.mains_hz is None else e.mains_hz, "causal": e.causal,
-                           "channels": e.channels or 0, "expected_squeezes": e.expected_squeezes}
-    if e.e_max is not None:
-        emg["e_max"] = e.e_max
-    if e.mvc_window is not None:
-        emg["mvc_window"] = list(e.mvc_window)
-    doc["emg"] = emg
     if cfg.sections:
         doc["inputs"] = [{"glob": g, **dict(keys)} for g, keys in cfg.sections]
     return doc

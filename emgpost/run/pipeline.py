@@ -49,6 +49,7 @@ from emgpost.results import (
     Timings,
 )
 from emgpost.run import fitting, manifest, outputs
+from emgpost.run.options import check_demo, check_job
 from emgpost.run.plugins import Host
 from emgpost.semg import stage as stiffness
 from emgpost.spline import BSpline
@@ -57,193 +58,7 @@ from emgpost.types import Demonstration, FloatArray, ToleranceProfile
 
 log = logging.getLogger("emgpost")
 
-# Bounds on the numeric job options (README, "Options"; docs/limits.md). A value
-# outside them is a usage error (exit 2) naming the option, before anything is
-# read or allocated; the sizes that depend on the input (sampled exports,
-# inscribed polytopes) are estimated once the input is read and refused above
-# MEMORY_LIMIT bytes. $EMGPOST_MEMORY_LIMIT_GB raises or lowers the limit.
-MEMORY_LIMIT_GB = 2.0
-MAX_RATE_HZ = 100_000.0  # sampled exports
-MAX_FACETS = 4096  # inscribed polytope facets
-MAX_N_START = 10_000_000  # before the read; after it, at most the number of samples
-MAX_AXES = 64  # entries of --vmax/--amax/--axis-scale
-EXPORT_FLOATS_PER_SAMPLE = 64  # bytes/8 a sampled export holds per output sample (measured ~60: spline-json + samples-csv arrays and text)
-FACET_FLOATS = 4  # float64 values per (sample, facet) row of an inscribed polytope (G row entries and h)
-_BOUNDS: dict[str, tuple[str, float, float, bool]] = {
-    # JobOptions field: (option as the user names it, low, high, low is exclusive)
-    "rho_min": ("--rho-min (rho_min)", 0.0, 100.0, True),
-    "rho_max": ("--rho-max (rho_max)", 0.0, 100.0, True),
-    "lam": ("--lambda (lambda)", 0.0, 1e12, False),
-    "smoothing": ("--smoothing (smoothing)", 0.0, 1e12, False),
-    "n_ratio": ("--n-ratio (n_ratio)", 1.0, 1e9, False),
-    "safety": ("--safety (safety)", 0.0, 0.01, False),
-    "speed": ("--speed (speed)", 0.0, 1e3, True),
-    "accel": ("--accel (accel)", 0.0, 1e4, True),
-}
-
-
-def memory_limit() -> float:
-    """Bytes a job may plan to hold for one array family (default 2 GB)."""
-    raw = os.environ.get("EMGPOST_MEMORY_LIMIT_GB", "")
-    try:
-        gb = float(raw) if raw.strip() else MEMORY_LIMIT_GB
-    except ValueError:
-        raise UsageError(f"$EMGPOST_MEMORY_LIMIT_GB must be a number of gigabytes, got {raw!r}") from None
-    if not (math.isfinite(gb) and gb > 0):
-        raise UsageError(f"$EMGPOST_MEMORY_LIMIT_GB must be a positive number of gigabytes, got {raw!r}")
-    return gb * 1e9
-
-
-def _number(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise UsageError(f"{name} must be a number, got {value!r}")
-    return float(value)
-
-
-def _in_bounds(name: str, value: Any, lo: float, hi: float, lo_open: bool, unit: str = "") -> float:
-    x = _number(name, value)
-    if not math.isfinite(x):
-        raise UsageError(f"{name} must be a finite number, got {value}")
-    if (x <= lo if lo_open else x < lo) or x > hi:
-        raise UsageError(f"{name} must be in {'(' if lo_open else '['}{lo:g}, {hi:g}]{unit}, got {value}")
-    return x
-
-
-def _export_rates(opts: JobOptions) -> list[tuple[str, float]]:
-    """(option name, value) of every ``rate`` in the export options, checked finite, positive and <= MAX_RATE_HZ."""
-    out = []
-    for exporter, table in (opts.export_options or {}).items():
-        if not isinstance(table, dict) or table.get("rate") is None:
-            continue
-        name = "--rate (rate)" if exporter == "*" else f"export option {exporter}.rate"
-        try:
-            out.append((name, _in_bounds(name, table["rate"], 0.0, MAX_RATE_HZ, True, " Hz")))
-        except UsageError:
-            raise UsageError(f"{name}: rate must be a positive number of Hz (finite, at most {MAX_RATE_HZ:g}); "
-                             f"got {table['rate']!r}") from None
-    return out
-
-
-def _output_duration(opts: JobOptions, demo: Demonstration) -> tuple[float, str]:
-    """An estimate of the trajectory's duration (s) under its time law, and what it is."""
-    duration = max(float(demo.duration), 0.0)
-    if opts.time_law == "demo" or demo.n < 2:
-        return duration, "demonstration"
-    q = np.asarray(demo.q, dtype=np.float64)
-    length = float(np.sum(np.linalg.norm(np.diff(q, axis=0), axis=1)))  # the fit stays within ρ of this path
-    if opts.time_law == "constant-speed":
-        return length / opts.speed + opts.speed / opts.accel, "constant-speed trajectory (estimate)"
-    return max(length / min(opts.vmax), 2.0 * math.sqrt(length / min(opts.amax))), "time-optimal trajectory (estimate)"
-
-
-def _check_sizes(opts: JobOptions, demo: Demonstration) -> None:
-    """Refuse options whose arrays for this input would pass the memory limit (exit 2, with the estimate)."""
-    limit = memory_limit()
-
-    def refuse(name: str, need: float, what: str, fix: str) -> None:
-        raise UsageError(
-            f"{name}: {what} would need about {need / 1e9:.3g} GB, more than the {limit / 1e9:g} GB limit "
-            f"(set $EMGPOST_MEMORY_LIMIT_GB to change it); {fix}"
-        )
-
-    if opts.n_start is not None and opts.n_start > demo.n:
-        raise UsageError(f"--n-start (n_start) must be at most the number of samples ({demo.n}), got {opts.n_start}")
-    duration, span = _output_duration(opts, demo)
-    rates = _export_rates(opts)
-    if not rates and opts.time_law != "demo" and demo.duration > 0:  # sampled exports default to the demonstration's rate
-        rates = [(f"--time-law {opts.time_law} (--speed/--accel/--vmax/--amax)", (demo.n - 1) / float(demo.duration))]
-    for name, rate in rates:
-        need = duration * rate * EXPORT_FLOATS_PER_SAMPLE * 8.0
-        if need > limit:
-            most = limit / (max(duration, 1e-9) * EXPORT_FLOATS_PER_SAMPLE * 8.0)
-            fix = (f"use a rate of at most {most:.4g} Hz" if name.startswith(("--rate", "export option"))
-                   else "use faster limits or --rate to sample less often")
-            refuse(name, need, f"{rate:g} Hz over the {duration:.4g} s {span} ({duration * rate:.3g} samples)", fix)
-    if opts.facets is not None:
-        need = float(demo.n) * opts.facets * FACET_FLOATS * 8.0
-        if need > limit:
-            most = max(3, int(limit / (max(demo.n, 1) * FACET_FLOATS * 8.0)))
-            refuse("--facets (facets)", need, f"{opts.facets} facets for {demo.n} samples", f"use at most {most} facets")
-
-
-def _check_options(opts: JobOptions, host: Host) -> None:
-    for name, value in (("--rho-min", opts.rho_min), ("--rho-max", opts.rho_max)):
-        if not (math.isfinite(_number(name, value)) and value > 0):
-            raise UsageError(f"{name} (rho_min/rho_max) must be a positive length in metres, got {value}")
-    if opts.rho_min > opts.rho_max:
-        raise UsageError(f"--rho-min ({opts.rho_min} m) is larger than --rho-max ({opts.rho_max} m); swap them")
-    if opts.lam is not None and not (math.isfinite(_number("--lambda", opts.lam)) and opts.lam >= 0):
-        raise UsageError(f"λ (--lambda) must be >= 0, got {opts.lam}")
-    if opts.smoothing is not None:
-        if opts.lam is not None:
-            raise UsageError("give either --lambda (the paper's λ) or --smoothing (duration-invariant μ), not both")
-        if not (math.isfinite(_number("--smoothing", opts.smoothing)) and opts.smoothing >= 0):
-            raise UsageError(f"--smoothing must be >= 0, got {opts.smoothing}")
-    if opts.n_start is not None:
-        n = _number("--n-start (n_start)", opts.n_start)
-        if n < fit.MIN_N:
-            raise UsageError(f"--n-start must be at least {fit.MIN_N}, got {opts.n_start}")
-        if n != int(n) or n > MAX_N_START:
-            raise UsageError(f"--n-start (n_start) must be an integer in [{fit.MIN_N}, {MAX_N_START}] "
-                             f"(and at most the number of samples), got {opts.n_start}")
-    if opts.n_ratio is not None and not _number("--n-ratio", opts.n_ratio) >= 1:
-        raise UsageError(f"--n-ratio must be >= 1 sample per control point, got {opts.n_ratio}")
-    if not _number("--safety", opts.safety) >= 0:
-        raise UsageError(f"safety distance must be >= 0, got {opts.safety}")
-    for name, value, what in (("--speed", opts.speed, "path speed"), ("--accel", opts.accel, "acceleration")):
-        if not (math.isfinite(_number(name, value)) and value > 0):
-            raise UsageError(f"{name} must be a positive {what}, got {value}")
-    for field_name, (name, lo, hi, lo_open) in _BOUNDS.items():  # finite, and the upper bounds
-        value = getattr(opts, field_name)
-        if value is not None:
-            _in_bounds(name, value, lo, hi, lo_open)
-    if opts.time_law not in timelaw.LAWS:
-        raise UsageError(f"unknown time law {opts.time_law!r}; valid: {', '.join(timelaw.LAWS)}")
-    for name, lo, hi, k, top in (("--orientation-tol-deg", opts.orientation_rho_min, opts.orientation_rho_max, math.degrees(1), math.pi),
-                                 ("--joint-tol", opts.joint_rho_min, opts.joint_rho_max, 1.0, 2 * math.pi)):
-        lo, hi = _number(name, lo), _number(name, hi)
-        if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
-            raise UsageError(f"{name} MIN,MAX must satisfy 0 < MIN <= MAX, got {lo * k:g},{hi * k:g}")
-        if hi > top:
-            raise UsageError(f"{name} MAX must be at most {top * k:g}, got {hi * k:g}")
-    for name, lim, top in (("--vmax", opts.vmax, 1e4), ("--amax", opts.amax, 1e5)):
-        if not lim or len(lim) > MAX_AXES or not all(
-                not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in lim):
-            raise UsageError(f"{name} must be positive limits (one value, or one per axis), got {list(lim)[:MAX_AXES]}")
-        if max(lim) > top:
-            raise UsageError(f"{name} limits must be at most {top:g}, got {max(lim):g}")
-    if opts.axis_scale is not None and (len(opts.axis_scale) > MAX_AXES or not all(
-            not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= 1e3 for v in opts.axis_scale)):
-        raise UsageError(f"--axis-scale must be positive factors of at most 1000, one per axis, got {list(opts.axis_scale)[:MAX_AXES]}")
-    if opts.strategy not in ("working-set", "full"):
-        raise UsageError(f"unknown solve strategy {opts.strategy!r}; valid: working-set, full")
-    if opts.search not in ("fast", "linear"):
-        raise UsageError(f"unknown N search {opts.search!r}; valid: fast, linear")
-    if opts.cones not in ("exact", "inscribed"):
-        raise UsageError(f"unknown --cones {opts.cones!r}; valid: exact (tangent-plane cuts on QP-only solvers), inscribed (polytopes)")
-    if opts.exact and opts.cones == "inscribed":
-        raise UsageError("--exact refuses the inscribed-polytope approximation that --cones inscribed asks for; drop one of them")
-    if opts.facets is not None:
-        f = _number("--facets (facets)", opts.facets)
-        if f < 3:
-            raise UsageError(f"--facets must be at least 3, got {opts.facets}")
-        if f != int(f) or f > MAX_FACETS:
-            raise UsageError(f"--facets (facets) must be an integer in [3, {MAX_FACETS}], got {opts.facets}")
-    if opts.program_share is not None and not (math.isfinite(_number("--program-share", opts.program_share))
-                                               and 0 <= opts.program_share < 1):
-        raise UsageError(f"--program-share must be a share of the tolerance in [0, 1), got {opts.program_share}")
-    _export_rates(opts)
-    memory_limit()
-    reg = host.registry
-    if opts.reader:
-        reg.get("reader", opts.reader)
-    reg.get("mapper", opts.mapper)
-    if opts.constraints:
-        reg.get("constraint", opts.constraints)
-    if opts.solver:
-        reg.get("solver", opts.solver)
-    for name in opts.exporters:
-        reg.get("exporter", name)
+# The option checks (all before the read, the input-dependent sizes right after it) are in emgpost.run.options.
 
 
 def _read(job: Job, host: Host) -> tuple[Demonstration, str]:
@@ -272,7 +87,7 @@ def _read(job: Job, host: Host) -> tuple[Demonstration, str]:
         raise InputError(f"{path}: {exc}") from exc
     if not isinstance(demo, Demonstration):
         raise PluginError(f"reader {reader.name!r} returned {type(demo).__name__}, not a Demonstration")
-    _check_sizes(job.options, demo)
+    check_demo(job.options, demo, host)
     return demo, reader.name
 
 
@@ -353,7 +168,7 @@ def _time_law(spline: BSpline, demo: Demonstration, opts: JobOptions) -> TimeLaw
 def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future[str], env: Future[dict[str, Any]]) -> JobResult:
     opts = job.options
     clock: dict[str, float] = {}
-    _check_options(opts, host)
+    check_job(job, host)
     outputs.check_out(job)
     stamp = time.perf_counter()
 

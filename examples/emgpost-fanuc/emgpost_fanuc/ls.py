@@ -51,6 +51,7 @@ class FanucLsExporter:
 
     name = "fanuc-ls"
     capabilities = ExporterCapabilities(outputs=("*.LS", "*.fanuc-ls.certificate.json"), kinds=("cartesian",),
+                                        axes=("x", "y", "z"), options=("program", "speed", "chord", "uframe", "utool"),
                                         description="Fanuc TP ASCII program (mm, deg)", controller_path=True)
 
     def export(self, trajectory: Any, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:

@@ -434,6 +434,7 @@ class Fmu2(_Fmu):
     version = 2
     capabilities = ExporterCapabilities(
         outputs=("<name>_fmi2.fmu",),
+        options=("name", "timing"),
         description="FMI 2.0 Co-Simulation FMU playing the spline back (C source + binary)",
     )
 
@@ -445,6 +446,7 @@ class Fmu3(_Fmu):
     version = 3
     capabilities = ExporterCapabilities(
         outputs=("<name>_fmi3.fmu",),
+        options=("name", "timing"),
         description="FMI 3.0 Co-Simulation FMU playing the spline back (C source + binary)",
     )
 

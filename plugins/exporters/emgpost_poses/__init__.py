@@ -104,6 +104,8 @@ class PosesCsv:
     name = "poses-csv"
     capabilities = ExporterCapabilities(
         outputs=("<name>_poses.csv",),
+        axes=("x", "y", "z"),
+        options=("name", "speed", "chord_share", "approximation", "orientation", "max_points", "rate", "limits", "frame_id"),
         description="time, pose (m, quaternion), velocity, acceleration, rho at 1 kHz (CSV)",
     )
 
@@ -150,6 +152,8 @@ class PosesJson:
     name = "poses-json"
     capabilities = ExporterCapabilities(
         outputs=("<name>_poses.json",),
+        axes=("x", "y", "z"),
+        options=("name", "speed", "chord_share", "approximation", "orientation", "max_points", "rate", "limits", "frame_id"),
         description="time, pose (m, quaternion), velocity, acceleration, rho at 1 kHz (JSON)",
     )
 

@@ -144,6 +144,8 @@ class Krl:
     capabilities = ExporterCapabilities(
         outputs=("<name>.src", "<name>.dat", "<name>.krl.certificate.json"),
         kinds=("cartesian",),
+        axes=("x", "y", "z"),
+        options=("name", "speed", "chord_share", "approximation", "orientation", "max_points", "motion", "tool", "base", "status", "turn"),
         description="KUKA KRL program (SPLINE/SPL or LIN C_DIS; mm, A B C deg)",
         controller_path=True,
     )

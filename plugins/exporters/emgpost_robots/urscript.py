@@ -189,6 +189,8 @@ class UrScript:
     capabilities = ExporterCapabilities(
         outputs=("<name>.script", "<name>.urscript.certificate.json"),
         kinds=("cartesian",),
+        axes=("x", "y", "z"),
+        options=("name", "speed", "chord_share", "approximation", "orientation", "max_points", "acceleration", "tcp", "feature"),
         description="Universal Robots URScript, movep with blend radius from the tolerance (m, rotation vectors)",
         controller_path=True,
     )
@@ -262,6 +264,8 @@ class UrServoj:
     capabilities = ExporterCapabilities(
         outputs=("<name>_servoj.script", "<name>.urscript-servoj.certificate.json"),
         kinds=("cartesian", "joint"),
+        axes=("x", "y", "z"),
+        options=("name", "speed", "chord_share", "approximation", "orientation", "max_points", "servo_rate", "lookahead_time", "gain", "tcp"),
         description="Universal Robots URScript, servoj stream at 500 Hz (poses via get_inverse_kin, or 6 joints)",
         controller_path=True,
     )

@@ -30,7 +30,7 @@ class SplineJson:
 
     name = "spline-json"
     capabilities = ExporterCapabilities(
-        outputs=("trajectory.json",), description="B-spline knots, control points, time mapping (JSON)"
+        outputs=("trajectory.json",), options=(), description="B-spline knots, control points, time mapping (JSON)"
     )
 
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
@@ -76,6 +76,7 @@ class SamplesCsv:
     name = "samples-csv"
     capabilities = ExporterCapabilities(
         outputs=("samples.csv", "samples.meta.json"),
+        options=("rate",),
         description="sampled position/velocity/acceleration (CSV, SI; units in samples.meta.json)",
     )
 

@@ -1,0 +1,181 @@
+"""The job-option flags of ``run``, ``batch`` and ``watch``, generated from the ``JobOptions`` fields.
+
+``job_options`` is the shared decorator: ``--config FILE``, ``--set KEY=VALUE`` and one flag per field
+whose ``Opt`` has one (emgpost.options). Every generated flag defaults to None, so only the flags given
+on the command line override the job file and ``--set`` (``--help`` still shows the defaults).
+``load_config`` applies them in that order: job file < ``--set`` < explicit flags.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import click
+
+from emgpost import options as face
+from emgpost.errors import UsageError
+
+PREFIX = "opt__"  # click parameter names of the generated flags: opt__emg__mains_hz for emg.mains_hz
+
+
+def _param(attr: str) -> str:
+    return PREFIX + attr.replace(".", "__")
+
+
+def _floats(text: str, flag: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise UsageError(f"{flag} must be comma-separated numbers, e.g. 1,1,0.5, got {text!r}") from None
+
+
+def _value(raw: str) -> Any:
+    try:
+        return json.loads(raw)
+    except json.JSONDecodeError:
+        return raw
+
+
+def _kv(pairs: tuple[str, ...], flag: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, raw = pair.partition("=")
+        if not sep or not key.strip():
+            raise UsageError(f"{flag} must look like KEY=VALUE, got {pair!r}")
+        out[key.strip()] = _value(raw)
+    return out
+
+
+def _export_kv(pairs: tuple[str, ...], flag: str) -> dict[str, dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {}
+    for key, value in _kv(pairs, flag).items():
+        name, dot, opt = key.partition(".")
+        if not dot or not name or not opt:
+            raise UsageError(f"{flag} must look like EXPORTER.KEY=VALUE, e.g. krl.motion=lin, got {key!r}")
+        out.setdefault(name, {})[opt] = value
+    return out
+
+
+def _shown(item: face.Option, default_doc: dict[str, Any]) -> str | None:
+    node: Any = default_doc
+    for part in item.path.split("."):
+        node = node.get(part) if isinstance(node, dict) else None
+    if node is None or item.opt.kind in ("flag", "table", "exporter-tables"):
+        return None
+    return ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in node) if isinstance(node, list) else str(node)
+
+
+def _click_option(item: face.Option, default_doc: dict[str, Any]) -> Callable[[Any], Any]:
+    o = item.opt
+    assert o.flag is not None
+    decls = [o.flag, *([o.short] if o.short else []), _param(item.attr)]
+    kw: dict[str, Any] = {"default": None, "help": o.help}
+    shown = _shown(item, default_doc)
+    if shown is not None:  # the default of the field, shown as click shows one (the flag itself defaults to "not given")
+        kw["help"] = f"{o.help}  [default: {shown}]"
+    if o.kind == "flag":
+        kw.update(is_flag=True, flag_value=True)
+    elif o.kind == "choice":
+        kw["type"] = click.Choice([str(c) for c in o.choices])
+    elif o.kind == "number" and o.parse is None:
+        kw["type"] = float
+    elif o.kind == "integer":
+        kw["type"] = int
+    elif o.kind in ("names", "table", "exporter-tables"):
+        kw["multiple"] = True
+        kw["default"] = ()
+    if o.metavar:
+        kw["metavar"] = o.metavar
+    return click.option(*decls, **kw)
+
+
+def _field_values(item: face.Option, raw: Any) -> dict[str, Any]:
+    """The field values (attribute path → value) one given flag sets."""
+    o, flag = item.opt, item.opt.flag or item.path
+    if o.kind == "flag":
+        return {item.attr: not o.negate}
+    if o.kind == "names":
+        return {item.attr: tuple(e.strip() for x in raw for e in x.split(",") if e.strip())} if raw else {}
+    if o.kind == "table":
+        return {item.attr: _kv(raw, flag)} if raw else {}
+    if o.kind == "exporter-tables":
+        return {item.attr: _export_kv(raw, flag)} if raw else {}
+    doc_value: Any = o.parse(raw) if o.parse is not None else raw
+    if o.kind == "choice" and o.parse is None:
+        doc_value = next((c for c in o.choices if str(c) == raw), raw)
+    if o.kind == "numbers" and o.parse is None:
+        doc_value = list(_floats(raw, flag))
+    if o.kind == "pair":
+        vals = _floats(raw, flag)
+        if len(vals) != 2:
+            raise UsageError(f"{flag} must be two numbers MIN,MAX, got {raw!r}")
+        assert o.pair is not None
+        head = item.attr.rpartition(".")[0]
+        return {item.attr: vals[0] / o.scale, (f"{head}." if head else "") + o.pair: vals[1] / o.scale}
+    loaded = o.load(doc_value) if o.load is not None else (
+        tuple(float(v) for v in doc_value) if o.kind == "numbers" else doc_value / o.scale if o.kind == "number" and o.scale != 1
+        else doc_value)
+    return {item.attr: loaded}
+
+
+def job_options(f: Callable[..., Any]) -> Callable[..., Any]:
+    """--config, --set and every job-option flag (one per ``Opt`` with a flag), for run, batch and watch."""
+    return _decorate(f, None)
+
+
+def job_options_of(cls: type) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """``job_options`` for another options dataclass (tests: a subclass with one more field)."""
+    return lambda f: _decorate(f, cls)
+
+
+def _decorate(f: Callable[..., Any], cls: type | None) -> Callable[..., Any]:
+    from emgpost.job import JobOptions
+
+    cls = cls or JobOptions
+    default_doc = face.to_doc(cls())
+    decorators = [
+        click.option("--config", "config_path", type=click.Path(path_type=Path, dir_okay=False),
+                     help="TOML job file (`emgpost config --schema`); --set and the flags below override its keys."),
+        click.option("--set", "assignments", multiple=True, metavar="KEY=VALUE",
+                     help="Set a job-file key, e.g. rho_min=0.004 or krl.motion=lin or emg.mains=60 (repeatable; the "
+                          "flags below override it)."),
+    ]
+    decorators += [_click_option(item, default_doc) for item in face.options(cls) if item.opt.flag]
+    decorators.append(click.option(face.RATE.flag or "--rate", PREFIX + "rate", type=float, default=None, help=face.RATE.help))
+    for deco in reversed(decorators):
+        f = deco(f)
+    return f
+
+
+def given_flags(values: dict[str, Any], cls: type | None = None) -> dict[str, Any]:
+    """Pop the generated flags out of a command's keyword arguments: the field values of those given."""
+    from emgpost.job import JobOptions
+
+    out: dict[str, Any] = {}
+    for item in face.options(cls or JobOptions):
+        if not item.opt.flag:
+            continue
+        raw = values.pop(_param(item.attr), None)
+        if raw is None or raw == ():
+            continue
+        out.update(_field_values(item, raw))
+    rate = values.pop(PREFIX + "rate", None)
+    if rate is not None:  # --rate is export_options."*".rate (what every sampled export reads)
+        tables = dict(out.get("export_options", {}))
+        tables["*"] = {**tables.get("*", {}), "rate": rate}
+        out["export_options"] = tables
+    return out
+
+
+def load_config(config_path: Path | None, assignments: tuple[str, ...], host: Any, flags: dict[str, Any],
+                extra: dict[str, Any] | None = None) -> Any:
+    """The job file under --set under the explicit flags (``extra``: job-file keys such as ``report``)."""
+    from emgpost.run import config
+
+    over = config.parse_assignments(assignments)
+    if extra:
+        over = config.merge(over, extra)
+    return config.load(config_path, over, host=host, flags=flags)

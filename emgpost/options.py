@@ -1,0 +1,374 @@
+"""What a job option is: one ``Opt`` on each ``JobOptions`` field, and what is generated from it.
+
+A field of ``emgpost.job.JobOptions`` (or of a nested group such as ``StiffnessOptions``)
+carries its command-line flag, help, unit, bounds and job-file key as
+``dataclasses.field(metadata={"opt": Opt(...)})`` (``opt(default, ...)`` writes that). From
+the fields alone come:
+
+* the job-file JSON Schema (``job_schema``), which ``emgpost.run.config`` validates with jsonschema;
+* the mapping between a job file's keys and the fields (``from_doc``, ``to_doc``);
+* the bounds checks of a built ``JobOptions``, whatever made it (``check_bounds``);
+* the click options of ``run``, ``batch`` and ``watch`` (``emgpost.app.flags``).
+
+So adding a job option is one edit: a field with its ``Opt``. Every generator takes the
+dataclass as an argument (default ``JobOptions``), and tests pass a subclass with a new field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from emgpost.errors import UsageError
+
+Kind = Literal["text", "number", "integer", "flag", "choice", "numbers", "names", "table", "exporter-tables", "pair", "group"]
+
+MAX_AXES = 64  # entries of --vmax/--amax/--axis-scale
+MAX_RATE_HZ = 100_000.0  # sampled exports
+RATE_KEY = "rate"  # job-file key and --rate: export_options["*"]["rate"], every sampled export's rate
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Opt:
+    """How one field of a job's options is named, bounded and documented.
+
+    ``lo``/``hi`` bound a number (or each number of ``numbers``/``pair``), ``lo_open``/``hi_open``
+    make a bound exclusive. ``scale`` is the job file's and the command line's unit per field
+    unit (degrees for a field in radians). ``load``/``dump`` convert between the job file's value and
+    the field's where ``kind`` alone does not say how; ``parse`` turns the command line's text into
+    the job file's value.
+    """
+
+    help: str
+    kind: Kind
+    flag: str | None = None  # long command-line flag; None: job file and --set only
+    short: str | None = None
+    key: str | None = None  # job-file key; None: the field's name
+    unit: str = ""
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    choices: tuple[Any, ...] = ()
+    metavar: str | None = None
+    negate: bool = False  # a flag that sets the field False (--no-orientation)
+    scalar_ok: bool = False  # numbers: a single number stands for one value for every axis
+    pair: str | None = None  # pair: the field holding the second number
+    scale: float = 1.0
+    schema: Mapping[str, Any] | None = None  # merged over the generated schema fragment
+    load: Callable[[Any], Any] | None = None
+    dump: Callable[[Any], Any] | None = None
+    parse: Callable[[str], Any] | None = None
+    part_of: str | None = None  # the second field of a pair: named, bounded and mapped by the first
+
+    def bounds_text(self) -> str:
+        lo = "-inf" if self.lo is None else f"{self.lo:g}"
+        hi = "inf" if self.hi is None else f"{self.hi:g}"
+        unit = f" {self.unit}" if self.unit else ""
+        return f"{'(' if self.lo_open or self.lo is None else '['}{lo}, {hi}{')' if self.hi_open or self.hi is None else ']'}{unit}"
+
+
+def opt(default: Any = dataclasses.MISSING, *, factory: Callable[[], Any] | None = None, **meta: Any) -> Any:
+    """``dataclasses.field`` with its ``Opt`` (``help`` and ``kind`` are required)."""
+    md = {"opt": Opt(**meta)}
+    if factory is not None:
+        return dataclasses.field(default_factory=factory, metadata=md)
+    return dataclasses.field(default=default, metadata=md)
+
+
+@dataclass(frozen=True, slots=True)
+class Option:
+    """One field and its ``Opt``, with the dotted path of its job-file key (``emg.mains``)."""
+
+    field: dataclasses.Field[Any]
+    opt: Opt
+    path: str  # dotted job-file key
+    attr: str  # dotted attribute path (emg.mains_hz)
+    group: type | None = None  # a nested dataclass (kind "group")
+
+    @property
+    def key(self) -> str:
+        return self.path.rpartition(".")[2]
+
+    @property
+    def label(self) -> str:
+        """How the user names it: ``--rho-min (rho_min)``, or the job-file key when it has no flag."""
+        return f"{self.opt.flag} ({self.path})" if self.opt.flag else self.path
+
+    def default(self) -> Any:
+        f = self.field
+        if f.default is not dataclasses.MISSING:
+            return f.default
+        if f.default_factory is not dataclasses.MISSING:
+            return f.default_factory()
+        return None
+
+
+def options(cls: type, prefix: str = "", attr_prefix: str = "") -> Iterator[Option]:
+    """Every field of ``cls`` with an ``Opt``, groups included (a group, then its own fields)."""
+    for f in dataclasses.fields(cls):
+        o = f.metadata.get("opt")
+        if not isinstance(o, Opt) or o.part_of is not None:
+            continue
+        path = prefix + (o.key or f.name)
+        attr = attr_prefix + f.name
+        if o.kind == "group":
+            group = f.default.__class__ if f.default is not dataclasses.MISSING else None
+            if group is None or not dataclasses.is_dataclass(group):
+                raise TypeError(f"{cls.__name__}.{f.name}: a group option needs a dataclass default")
+            yield Option(f, o, path, attr, group)
+            yield from options(group, path + ".", attr + ".")
+        else:
+            yield Option(f, o, path, attr)
+
+
+# ------------------------------------------------------------------ the job-file schema
+
+
+def _plain(x: float) -> float | int:
+    return int(x) if float(x).is_integer() and abs(x) < 2**53 else x
+
+
+def _number_schema(o: Opt, integer: bool = False) -> dict[str, Any]:
+    out: dict[str, Any] = {"type": "integer" if integer else "number"}
+    if o.lo is not None:
+        out["exclusiveMinimum" if o.lo_open else "minimum"] = _plain(o.lo)
+    if o.hi is not None:
+        out["exclusiveMaximum" if o.hi_open else "maximum"] = _plain(o.hi)
+    return out
+
+
+def _fragment(item: Option, default: Any, cls_of_group: Callable[[type], dict[str, Any]]) -> dict[str, Any]:
+    o = item.opt
+    frag: dict[str, Any]
+    if o.kind == "text":
+        frag = {"type": "string"}
+    elif o.kind in ("number", "integer"):
+        frag = _number_schema(o, o.kind == "integer")
+    elif o.kind == "flag":
+        frag = {"type": "boolean"}
+    elif o.kind == "choice":
+        frag = {"enum": list(o.choices)}
+    elif o.kind == "numbers":
+        frag = {"type": "array", "minItems": 1, "maxItems": MAX_AXES, "items": _number_schema(o)}
+        if o.scalar_ok:
+            frag = {**_number_schema(o), **frag, "type": ["number", "array"]}
+    elif o.kind == "pair":
+        frag = {"type": "array", "minItems": 2, "maxItems": 2, "items": _number_schema(o)}
+    elif o.kind == "names":
+        frag = {"type": "array", "minItems": 1, "items": {"type": "string"}}
+    elif o.kind == "table":
+        frag = {"type": "object"}
+    elif o.kind == "exporter-tables":
+        frag = {"type": "object", "additionalProperties": {"type": "object"}}
+    else:  # group
+        assert item.group is not None
+        frag = cls_of_group(item.group)
+    text = o.help
+    if default is not None and "default" not in text:
+        text = text.rstrip(".") + f" (default {json.dumps(default, ensure_ascii=False)})."
+    frag["description"] = text
+    return {**frag, **(o.schema or {})}
+
+
+def group_schema(cls: type, prefix: str = "") -> dict[str, Any]:
+    """The JSON Schema of one options dataclass as a table: every key optional, no other key."""
+    props: dict[str, Any] = {}
+    doc = (cls.__doc__ or "").strip().splitlines()
+    defaults = to_doc(cls())
+    for item in options(cls, prefix):
+        if "." in item.path[len(prefix):]:
+            continue  # a group's own fields are in its fragment
+        default = None if item.opt.kind in ("group", "table", "exporter-tables") else defaults.get(item.key)
+        props[item.key] = _fragment(item, default, lambda g, p=item.path: group_schema(g, p + "."))
+        if item.opt.key is None and item.field.name == "export_options":
+            props[RATE_KEY] = {**_number_schema(RATE), "description": RATE.help}
+    out: dict[str, Any] = {"type": "object", "additionalProperties": False, "properties": props}
+    if doc and prefix:
+        out["description"] = doc[0]
+    return out
+
+
+RATE = Opt(help="Sample rate [Hz] of sampled exports (default: the demonstration's); the same as export_options.\"*\".rate",
+           kind="number", flag="--rate", unit="Hz", lo=0.0, hi=MAX_RATE_HZ, lo_open=True)
+
+
+def job_schema(cls: type | None = None) -> dict[str, Any]:
+    """The job-file schema of ``cls`` (default ``JobOptions``): its keys only (the config adds report, inputs)."""
+    from emgpost.job import JobOptions
+
+    return group_schema(cls or JobOptions)
+
+
+# ------------------------------------------------------------------ job file <-> fields
+
+
+def _load(item: Option, value: Any) -> Any:
+    o = item.opt
+    if o.load is not None:
+        return o.load(value)
+    if o.kind == "number":
+        return float(value) * (1.0 / o.scale if o.scale != 1.0 else 1.0)
+    if o.kind == "integer":
+        return int(value)
+    if o.kind in ("numbers",):
+        return tuple(float(v) for v in value) if isinstance(value, (list, tuple)) else (float(value),)
+    if o.kind == "pair":
+        return tuple(float(v) / o.scale for v in value)
+    if o.kind == "names":
+        return tuple(str(v) for v in value)
+    if o.kind == "table":
+        return dict(value)
+    if o.kind == "exporter-tables":
+        return {str(k): dict(v) for k, v in value.items()}
+    return value
+
+
+def _dump(item: Option, value: Any) -> Any:
+    o = item.opt
+    if o.dump is not None:  # it says what None is in the file (emg.channels = 0, emg.mains = "none")
+        return o.dump(value)
+    if value is None:
+        return None
+    if o.kind == "pair":
+        return [v * o.scale for v in value]
+    if o.kind == "number" and o.scale != 1.0:
+        return value * o.scale
+    if isinstance(value, tuple):
+        return list(value)
+    if isinstance(value, dict):
+        return {k: dict(v) if isinstance(v, dict) else v for k, v in value.items()}
+    return value
+
+
+def from_doc(doc: Mapping[str, Any], cls: type | None = None) -> Any:
+    """The options dataclass ``cls`` (default ``JobOptions``) from a job file already checked against its schema."""
+    from emgpost.job import JobOptions
+
+    cls = cls or JobOptions
+    kw: dict[str, Any] = {}
+    for item in options(cls):
+        if "." in item.path or item.key not in doc:
+            continue
+        value = doc[item.key]
+        if item.opt.kind == "group":
+            assert item.group is not None
+            kw[item.field.name] = from_doc(value, item.group)
+        elif item.opt.kind == "pair":
+            assert item.opt.pair is not None
+            kw[item.field.name], kw[item.opt.pair] = _load(item, value)
+        else:
+            kw[item.field.name] = _load(item, value)
+    if RATE_KEY in doc and "export_options" in {f.name for f in dataclasses.fields(cls)}:
+        tables = dict(kw.get("export_options", {}))
+        tables["*"] = {**tables.get("*", {}), "rate": float(doc[RATE_KEY])}
+        kw["export_options"] = tables
+    return cls(**kw)
+
+
+def to_doc(obj: Any) -> dict[str, Any]:
+    """The job-file table of an options dataclass: every key with a value (None is left out)."""
+    out: dict[str, Any] = {}
+    for item in options(type(obj)):
+        if "." in item.path:
+            continue
+        value = getattr(obj, item.field.name)
+        if item.opt.kind == "group":
+            out[item.key] = to_doc(value)
+            continue
+        if item.opt.kind == "pair":
+            assert item.opt.pair is not None
+            value = (value, getattr(obj, item.opt.pair))
+        if item.opt.kind in ("table", "exporter-tables") and not value:
+            continue
+        dumped = _dump(item, value)
+        if dumped is not None:
+            out[item.key] = dumped
+    return out
+
+
+# ------------------------------------------------------------------ bounds of built options
+
+
+def _number(label: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) and not hasattr(value, "__float__"):
+        raise UsageError(f"{label} must be a number, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise UsageError(f"{label} must be a number, got {value!r}") from None
+
+
+def in_bounds(label: str, value: Any, o: Opt, *, integer: bool = False) -> float:
+    """``value`` as a float, or a UsageError naming ``label``, the bounds and the unit."""
+    x = _number(label, value)
+    if not math.isfinite(x):
+        raise UsageError(f"{label} must be a finite number in {o.bounds_text()}, got {value}")
+    low = o.lo is not None and (x <= o.lo if o.lo_open else x < o.lo)
+    high = o.hi is not None and (x >= o.hi if o.hi_open else x > o.hi)
+    if low or high or (integer and x != int(x)):
+        what = "an integer" if integer else "a number"
+        raise UsageError(f"{label} must be {what} in {o.bounds_text()}, got {value}")
+    return x
+
+
+def check_bounds(obj: Any) -> None:
+    """Every bounded field of an options dataclass (groups included) is finite and within its ``Opt``'s bounds."""
+    for item in options(type(obj)):
+        target = obj
+        for part in item.attr.split(".")[:-1]:
+            target = getattr(target, part)
+        value = getattr(target, item.field.name)
+        o = item.opt
+        if value is None or o.kind not in ("number", "integer", "numbers", "pair", "choice"):
+            continue
+        if o.kind == "choice":
+            shown = o.dump(value) if o.dump is not None else value
+            if shown not in o.choices:
+                raise UsageError(f"{item.label} must be one of {', '.join(map(str, o.choices))}, got {shown!r}")
+            continue
+        if o.lo is None and o.hi is None:
+            continue
+        if o.kind == "pair":
+            assert o.pair is not None
+            values = [v * o.scale for v in (value, getattr(target, o.pair))]
+        elif o.kind == "numbers":
+            values = [v * o.scale for v in value]
+            if not values or len(values) > MAX_AXES:
+                raise UsageError(f"{item.label} takes 1 to {MAX_AXES} values, got {len(values)}")
+        else:
+            values = [value * o.scale]
+        for v in values:
+            in_bounds(item.label, v, o, integer=o.kind == "integer")
+
+
+def replace(obj: Any, values: Mapping[str, Any]) -> Any:
+    """``obj`` with fields set from ``values`` (dotted attribute paths: ``emg.mains_hz``); option tables are merged
+    key by key (per exporter for export options), so a flag adds to a job file's table instead of dropping it."""
+    if not values:
+        return obj
+    by_field: dict[str, Any] = {}
+    nested: dict[str, dict[str, Any]] = {}
+    for path, value in values.items():
+        head, dot, rest = path.partition(".")
+        if dot:
+            nested.setdefault(head, {})[rest] = value
+        else:
+            by_field[head] = value
+    kinds = {f.name: f.metadata["opt"].kind for f in dataclasses.fields(obj) if isinstance(f.metadata.get("opt"), Opt)}
+    for name, value in list(by_field.items()):
+        old = getattr(obj, name)
+        if kinds.get(name) == "table":
+            by_field[name] = {**old, **value}
+        elif kinds.get(name) == "exporter-tables":
+            merged = {k: dict(v) for k, v in old.items()}
+            for exporter, table in value.items():
+                merged[exporter] = {**merged.get(exporter, {}), **table}
+            by_field[name] = merged
+    for name, sub in nested.items():
+        by_field[name] = replace(getattr(obj, name), sub)
+    return dataclasses.replace(obj, **by_field)

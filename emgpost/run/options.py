@@ -1,0 +1,284 @@
+"""Every check of a job's options: the bounds generated from the ``JobOptions`` fields, the cross-field rules,
+the plugin names and exporter options, the output folder (all before the read), and what depends on the input
+(sizes, the exporters' demonstration kinds) right after it.
+
+A value outside its bounds is a usage error (exit 2) naming the option, before anything is read or
+allocated; the sizes that depend on the input (sampled exports, inscribed polytopes) are estimated once
+the input is read and refused above MEMORY_LIMIT bytes. $EMGPOST_MEMORY_LIMIT_GB raises or lowers the
+limit. docs/limits.md lists the bounds; they are the ``Opt`` bounds of emgpost/job.py.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from emgpost import options as face
+from emgpost.errors import UsageError
+from emgpost.fit import search as fit
+from emgpost.fit import timelaw
+from emgpost.job import Job, JobOptions
+from emgpost.types import Demonstration
+
+
+def _bound(name: str) -> face.Opt:
+    """The ``Opt`` of a JobOptions field (its bounds are the ones checked and documented)."""
+    return JobOptions.__dataclass_fields__[name].metadata["opt"]  # type: ignore[no-any-return]
+
+
+MEMORY_LIMIT_GB = 2.0
+MAX_RATE_HZ = face.MAX_RATE_HZ  # sampled exports
+MAX_FACETS = int(_bound("facets").hi or 0)  # inscribed polytope facets
+MAX_N_START = int(_bound("n_start").hi or 0)  # before the read; after it, at most the number of samples
+MAX_AXES = face.MAX_AXES  # entries of --vmax/--amax/--axis-scale
+EXPORT_FLOATS_PER_SAMPLE = 64  # bytes/8 a sampled export holds per output sample (measured ~60: spline-json + samples-csv arrays and text)
+FACET_FLOATS = 4  # float64 values per (sample, facet) row of an inscribed polytope (G row entries and h)
+
+
+def memory_limit() -> float:
+    """Bytes a job may plan to hold for one array family (default 2 GB)."""
+    raw = os.environ.get("EMGPOST_MEMORY_LIMIT_GB", "")
+    try:
+        gb = float(raw) if raw.strip() else MEMORY_LIMIT_GB
+    except ValueError:
+        raise UsageError(f"$EMGPOST_MEMORY_LIMIT_GB must be a number of gigabytes, got {raw!r}") from None
+    if not (math.isfinite(gb) and gb > 0):
+        raise UsageError(f"$EMGPOST_MEMORY_LIMIT_GB must be a positive number of gigabytes, got {raw!r}")
+    return gb * 1e9
+
+
+def _number(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise UsageError(f"{name} must be a number, got {value!r}")
+    return float(value)
+
+
+def _export_rates(opts: JobOptions) -> list[tuple[str, float]]:
+    """(option name, value) of every ``rate`` in the export options, checked finite, positive and <= MAX_RATE_HZ."""
+    out = []
+    for exporter, table in (opts.export_options or {}).items():
+        if not isinstance(table, dict) or table.get("rate") is None:
+            continue
+        name = "--rate (rate)" if exporter == "*" else f"export option {exporter}.rate"
+        try:
+            out.append((name, face.in_bounds(name, table["rate"], face.RATE)))
+        except UsageError:
+            raise UsageError(f"{name}: rate must be a positive number of Hz (finite, at most {MAX_RATE_HZ:g}); "
+                             f"got {table['rate']!r}") from None
+    return out
+
+
+def _output_duration(opts: JobOptions, demo: Demonstration) -> tuple[float, str]:
+    """An estimate of the trajectory's duration (s) under its time law, and what it is."""
+    duration = max(float(demo.duration), 0.0)
+    if opts.time_law == "demo" or demo.n < 2:
+        return duration, "demonstration"
+    q = np.asarray(demo.q, dtype=np.float64)
+    length = float(np.sum(np.linalg.norm(np.diff(q, axis=0), axis=1)))  # the fit stays within ρ of this path
+    if opts.time_law == "constant-speed":
+        return length / opts.speed + opts.speed / opts.accel, "constant-speed trajectory (estimate)"
+    return max(length / min(opts.vmax), 2.0 * math.sqrt(length / min(opts.amax))), "time-optimal trajectory (estimate)"
+
+
+def check_sizes(opts: JobOptions, demo: Demonstration) -> None:
+    """Refuse options whose arrays for this input would pass the memory limit (exit 2, with the estimate)."""
+    limit = memory_limit()
+
+    def refuse(name: str, need: float, what: str, fix: str) -> None:
+        raise UsageError(
+            f"{name}: {what} would need about {need / 1e9:.3g} GB, more than the {limit / 1e9:g} GB limit "
+            f"(set $EMGPOST_MEMORY_LIMIT_GB to change it); {fix}"
+        )
+
+    if opts.n_start is not None and opts.n_start > demo.n:
+        raise UsageError(f"--n-start (n_start) must be at most the number of samples ({demo.n}), got {opts.n_start}")
+    duration, span = _output_duration(opts, demo)
+    rates = _export_rates(opts)
+    if not rates and opts.time_law != "demo" and demo.duration > 0:  # sampled exports default to the demonstration's rate
+        rates = [(f"--time-law {opts.time_law} (--speed/--accel/--vmax/--amax)", (demo.n - 1) / float(demo.duration))]
+    for name, rate in rates:
+        need = duration * rate * EXPORT_FLOATS_PER_SAMPLE * 8.0
+        if need > limit:
+            most = limit / (max(duration, 1e-9) * EXPORT_FLOATS_PER_SAMPLE * 8.0)
+            fix = (f"use a rate of at most {most:.4g} Hz" if name.startswith(("--rate", "export option"))
+                   else "use faster limits or --rate to sample less often")
+            refuse(name, need, f"{rate:g} Hz over the {duration:.4g} s {span} ({duration * rate:.3g} samples)", fix)
+    if opts.facets is not None:
+        need = float(demo.n) * opts.facets * FACET_FLOATS * 8.0
+        if need > limit:
+            most = max(3, int(limit / (max(demo.n, 1) * FACET_FLOATS * 8.0)))
+            refuse("--facets (facets)", need, f"{opts.facets} facets for {demo.n} samples", f"use at most {most} facets")
+def check_values(opts: JobOptions) -> None:
+    """The option values alone: types, bounds (from each field's ``Opt``) and the rules between options."""
+    for name, value in (("--rho-min", opts.rho_min), ("--rho-max", opts.rho_max)):
+        if not (math.isfinite(_number(name, value)) and value > 0):
+            raise UsageError(f"{name} (rho_min/rho_max) must be a positive length in metres, got {value}")
+    if opts.rho_min > opts.rho_max:
+        raise UsageError(f"--rho-min ({opts.rho_min} m) is larger than --rho-max ({opts.rho_max} m); swap them")
+    if opts.lam is not None and not (math.isfinite(_number("--lambda", opts.lam)) and opts.lam >= 0):
+        raise UsageError(f"λ (--lambda) must be >= 0, got {opts.lam}")
+    if opts.smoothing is not None:
+        if opts.lam is not None:
+            raise UsageError("give either --lambda (the paper's λ) or --smoothing (duration-invariant μ), not both")
+        if not (math.isfinite(_number("--smoothing", opts.smoothing)) and opts.smoothing >= 0):
+            raise UsageError(f"--smoothing must be >= 0, got {opts.smoothing}")
+    if opts.n_start is not None:
+        n = _number("--n-start (n_start)", opts.n_start)
+        if n < fit.MIN_N:
+            raise UsageError(f"--n-start must be at least {fit.MIN_N}, got {opts.n_start}")
+        if n != int(n) or n > MAX_N_START:
+            raise UsageError(f"--n-start (n_start) must be an integer in [{fit.MIN_N}, {MAX_N_START}] "
+                             f"(and at most the number of samples), got {opts.n_start}")
+    if opts.n_ratio is not None and not _number("--n-ratio", opts.n_ratio) >= 1:
+        raise UsageError(f"--n-ratio must be >= 1 sample per control point, got {opts.n_ratio}")
+    if not _number("--safety", opts.safety) >= 0:
+        raise UsageError(f"safety distance must be >= 0, got {opts.safety}")
+    for name, value, what in (("--speed", opts.speed, "path speed"), ("--accel", opts.accel, "acceleration")):
+        if not (math.isfinite(_number(name, value)) and value > 0):
+            raise UsageError(f"{name} must be a positive {what}, got {value}")
+    if opts.time_law not in timelaw.LAWS:
+        raise UsageError(f"unknown time law {opts.time_law!r}; valid: {', '.join(timelaw.LAWS)}")
+    for name, lo, hi, k, top in (("--orientation-tol-deg", opts.orientation_rho_min, opts.orientation_rho_max, math.degrees(1),
+                                  math.radians(_bound("orientation_rho_min").hi or 180.0)),
+                                 ("--joint-tol", opts.joint_rho_min, opts.joint_rho_max, 1.0, _bound("joint_rho_min").hi or 2 * math.pi)):
+        lo, hi = _number(name, lo), _number(name, hi)
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+            raise UsageError(f"{name} MIN,MAX must satisfy 0 < MIN <= MAX, got {lo * k:g},{hi * k:g}")
+        if hi > top:
+            raise UsageError(f"{name} MAX must be at most {top * k:g}, got {hi * k:g}")
+    for name, lim, top in (("--vmax", opts.vmax, _bound("vmax").hi or 0.0), ("--amax", opts.amax, _bound("amax").hi or 0.0)):
+        if not lim or len(lim) > MAX_AXES or not all(
+                not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in lim):
+            raise UsageError(f"{name} must be positive limits (one value, or one per axis), got {list(lim)[:MAX_AXES]}")
+        if max(lim) > top:
+            raise UsageError(f"{name} limits must be at most {top:g}, got {max(lim):g}")
+    if opts.axis_scale is not None and (len(opts.axis_scale) > MAX_AXES or not all(
+            not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= AXIS_SCALE_MAX for v in opts.axis_scale)):
+        raise UsageError(f"--axis-scale must be positive factors of at most {AXIS_SCALE_MAX:g}, one per axis, got {list(opts.axis_scale)[:MAX_AXES]}")
+    if opts.strategy not in ("working-set", "full"):
+        raise UsageError(f"unknown solve strategy {opts.strategy!r}; valid: working-set, full")
+    if opts.search not in ("fast", "linear"):
+        raise UsageError(f"unknown N search {opts.search!r}; valid: fast, linear")
+    if opts.cones not in ("exact", "inscribed"):
+        raise UsageError(f"unknown --cones {opts.cones!r}; valid: exact (tangent-plane cuts on QP-only solvers), inscribed (polytopes)")
+    if opts.exact and opts.cones == "inscribed":
+        raise UsageError("--exact refuses the inscribed-polytope approximation that --cones inscribed asks for; drop one of them")
+    if opts.facets is not None:
+        f = _number("--facets (facets)", opts.facets)
+        if f < 3:
+            raise UsageError(f"--facets must be at least 3, got {opts.facets}")
+        if f != int(f) or f > MAX_FACETS:
+            raise UsageError(f"--facets (facets) must be an integer in [3, {MAX_FACETS}], got {opts.facets}")
+    if opts.program_share is not None and not (math.isfinite(_number("--program-share", opts.program_share))
+                                               and 0 <= opts.program_share < 1):
+        raise UsageError(f"--program-share must be a share of the tolerance in [0, 1), got {opts.program_share}")
+    face.check_bounds(opts)  # finite, and the bounds of every field's Opt (groups included); the messages above are the specific ones
+    _export_rates(opts)
+    memory_limit()
+
+
+AXIS_SCALE_MAX = _bound("axis_scale").hi or 1e3
+
+
+def _did_you_mean(name: str, choices: list[str]) -> str:
+    close = difflib.get_close_matches(name, choices, n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def check_export_options(export_options: Mapping[str, Any], exporters: tuple[str, ...] | list[str], registry: Any) -> None:
+    """Every export option is one its exporter declares (``ExporterCapabilities.options``; None: not checked).
+
+    ``*`` options go to every exporter of the job: each must be declared by at least one of them.
+    """
+    table = registry.objects["exporter"]
+    declared = {name: getattr(obj.capabilities, "options", None) for name, obj in table.items()}
+    for exporter, opts in export_options.items():
+        if not isinstance(opts, Mapping):
+            continue
+        if exporter == "*":
+            used = [declared.get(n) for n in exporters if n in declared]
+            if not used or any(d is None for d in used):
+                continue  # an exporter that declares nothing may take any key
+            known = sorted({k for d in used for k in d or ()})
+            for key in opts:
+                if key not in known and key != face.RATE_KEY:  # --rate is for whichever sampled exports the job has
+                    raise UsageError(
+                        f"export option *.{key}: none of the job's exporters ({', '.join(exporters)}) takes {key!r}"
+                        f"{_did_you_mean(key, known)}; their options: {', '.join(known) or 'none'}")
+            continue
+        if exporter not in table:
+            raise UsageError(f"export options for {exporter!r}: no exporter named {exporter!r} is installed"
+                             f"{_did_you_mean(exporter, sorted(table))}; installed: {', '.join(sorted(table)) or 'none'}")
+        known_keys = declared[exporter]
+        if known_keys is None:
+            continue
+        for key in opts:
+            if key not in known_keys:
+                raise UsageError(
+                    f"export option {exporter}.{key}: exporter {exporter!r} takes no option {key!r}"
+                    f"{_did_you_mean(key, list(known_keys))}; its options: {', '.join(known_keys) or 'none'} "
+                    "(`emgpost backends` lists them)")
+
+
+def check_plugins(opts: JobOptions, registry: Any) -> None:
+    """The plugins the options name are installed, and the exporter options are theirs."""
+    if opts.reader:
+        registry.get("reader", opts.reader)
+    registry.get("mapper", opts.mapper)
+    if opts.constraints:
+        registry.get("constraint", opts.constraints)
+    if opts.solver:
+        registry.get("solver", opts.solver)
+    for name in opts.exporters:
+        registry.get("exporter", name)
+    check_export_options(opts.export_options, opts.exporters, registry)
+
+
+def check_options(opts: JobOptions, host: Any = None) -> None:
+    """Everything about the options that can be known before the read (the plugins when ``host`` is given)."""
+    check_values(opts)
+    if host is not None:
+        check_plugins(opts, host.registry)
+
+
+def check_out(out: Path) -> None:
+    """--out can be made: its nearest existing ancestor is a folder emgpost may write in."""
+    parent = Path(os.path.abspath(out)).parent
+    while not os.path.lexists(parent) and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise UsageError(f"cannot make the output folder {out}: {parent} is a file, not a folder; choose another --out")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"cannot make the output folder {out}: {parent} is not writable; choose another --out")
+
+
+def check_job(job: Job, host: Any) -> None:
+    """What a job must pass before its input is opened: the options, the plugins and the output folder."""
+    check_options(job.options, host)
+    if not (job.out.exists() and job.out.is_dir()):
+        check_out(job.out)
+
+
+def check_demo(opts: JobOptions, demo: Demonstration, host: Any = None) -> None:
+    """Right after the read, before the fit: the sizes this input asks for, and every exporter takes its kind and axes."""
+    check_sizes(opts, demo)
+    if host is None:
+        return
+    for name in opts.exporters:
+        caps = host.registry.get("exporter", name).capabilities
+        kinds = tuple(getattr(caps, "kinds", ()) or ())
+        if kinds and demo.kind not in kinds:
+            raise UsageError(f"exporter {name!r} takes {' or '.join(kinds)} demonstrations, but {demo.source or 'the input'} is a "
+                             f"{demo.kind} demonstration (axes {', '.join(demo.axes)}); drop -e {name} or export with "
+                             "spline-json / samples-csv")
+        axes = getattr(caps, "axes", None)
+        if axes is not None and demo.kind == "cartesian" and tuple(demo.axes) != tuple(axes):
+            raise UsageError(f"exporter {name!r} needs a {len(axes)}-D Cartesian demonstration with axes {', '.join(axes)}, "
+                             f"but {demo.source or 'the input'} has axes {', '.join(demo.axes)}; drop -e {name} or export with "
+                             "spline-json / samples-csv")
