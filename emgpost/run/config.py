@@ -69,8 +69,9 @@ class JobConfig:
 SCHEMA_ID = "https://emgpost.dev/schemas/job/1"
 
 
-def schema(cls: type = JobOptions) -> dict[str, Any]:
-    """The job-file schema, generated from the fields of ``cls`` (and the keys batch and watch add)."""
+def schema(cls: type | None = None) -> dict[str, Any]:
+    """The job-file schema, generated from the fields of ``cls`` (default ``emgpost.job.JobOptions``) and the keys
+    batch and watch add."""
     sch = fields.job_schema(cls)
     sch["properties"]["report"] = {"type": "boolean",
                                    "description": "Write report.html beside the outputs (batch and watch; default true)."}
