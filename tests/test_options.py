@@ -255,3 +255,18 @@ def test_exporter_that_cannot_take_the_demo_fails_before_the_fit(stem: str, exp_
     with pytest.raises(UsageError, match=match):
         pipeline.run(job, host)
     assert read == [path] and not (tmp_path / "o").exists()
+
+
+def test_limits_doc_names_every_bounded_option() -> None:
+    """docs/limits.md stays true: each bounded option of JobOptions is in its table, with its bound."""
+    from .conftest import ROOT
+
+    text = (ROOT / "docs" / "limits.md").read_text(encoding="utf-8")
+    for item in fields.options(JobOptions):
+        o = item.opt
+        if o.lo is None and o.hi is None:
+            continue
+        assert f"`{item.path}`" in text or f"({item.path})" in text or f"(`{item.path}`" in text, item.path
+        if o.hi is not None and o.hi >= 1 and item.path not in ("joint_tol", "emg.expected_squeezes"):
+            grouped = f"{o.hi:,.0f}".replace(",", " ") if o.hi >= 1e4 else f"{o.hi:g}"
+            assert f"{o.hi:g}".replace("+", "").replace("e0", "e") in text or grouped in text, (item.path, o.hi)

@@ -19,16 +19,13 @@ process that dies with its parent and is killed past ``timeout`` seconds.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import errno
 import hashlib
 import json
 import os
 import shutil
-import signal
 import stat
-import sys
 import tempfile
 import time
 import traceback
@@ -426,240 +423,6 @@ def process(input_path: Path, out: Path, cfg: config.JobConfig, host: plugins.Ho
                       error=error_info(exc, host))
 
 
-# ------------------------------------------------------------------ executors
-
-_WORKER_HOST: plugins.Host | None = None
-
-
-def _worker_host() -> plugins.Host:
-    global _WORKER_HOST
-    if _WORKER_HOST is None:
-        _WORKER_HOST = plugins.load()
-    return _WORKER_HOST
-
-
-def _work(args: tuple[Path, Path, config.JobConfig, bool] | tuple[Path, Path, config.JobConfig, bool, Path | None]) -> Record:
-    input_path, out, cfg, force, *rest = args
-    return process(input_path, out, cfg, _worker_host(), force=force, root=rest[0] if rest else None)
-
-
-def convert_job(input_path: Path, out: Path, cfg: config.JobConfig, input_sha: str | None,
-                extra: dict[str, Any] | None) -> Record:
-    """``convert`` in a worker process (the watch service's jobs when they have a time limit)."""
-    return convert(input_path, out, cfg, _worker_host(), input_sha=input_sha, extra=extra)
-
-
-def die_with_parent() -> None:
-    """Worker initializer: the kernel kills this process when its parent dies (Linux ``PR_SET_PDEATHSIG``)."""
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
-        except (OSError, AttributeError):
-            pass
-
-
-# What a job imports on first use (the CLI and the plugins defer them for start-up): a worker imports them
-# before it says it is ready, so a job's time limit measures the job, not the interpreter's imports.
-WARM_UP = ("emgpost.fit.search", "emgpost.fit.solve", "emgpost.fit.verify", "emgpost.fit.timelaw", "emgpost.fit.metrics", "emgpost.semg.chain", "emgpost.export.program",
-           "scipy.signal", "scipy.interpolate", "scipy.spatial", "clarabel",
-           # the report exporter's matplotlib (batch and watch write report.html by default)
-           "matplotlib.figure", "matplotlib.backends.backend_agg", "matplotlib.backends.backend_svg", "emgpost_report.page")
-
-
-def _warm_up() -> None:
-    import importlib
-
-    for name in WARM_UP:
-        with contextlib.suppress(ImportError):
-            importlib.import_module(name)
-
-
-def _worker_main(rx: Any, tx: Any, parent: int) -> None:
-    die_with_parent()
-    if os.getppid() != parent:  # the parent died before the death signal was armed
-        os._exit(0)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what a Ctrl-C means
-    _worker_host()  # plugins loaded before the first job's clock starts
-    _warm_up()
-    try:
-        tx.send(("ready", os.getpid()))
-    except (OSError, ValueError):
-        os._exit(0)
-    while True:
-        try:
-            fn, args = rx.recv()
-        except (EOFError, OSError):  # the parent is gone: the pipe is the watchdog while idle
-            os._exit(0)
-        try:
-            reply: tuple[str, Any] = ("ok", fn(*args))
-        except BaseException as exc:  # noqa: BLE001 - reported to the parent, which decides
-            reply = ("error", error_info(exc, _WORKER_HOST))
-        try:
-            tx.send(reply)
-        except (OSError, ValueError):
-            os._exit(0)
-
-
-class Worker:
-    """One worker process, reused job after job; a job past its time limit kills it (the next job starts a fresh one)."""
-
-    def __init__(self) -> None:
-        self.proc: Any = None
-        self.conn: Any = None  # replies (what to wait on)
-        self.tx: Any = None  # jobs
-        self.deadline = float("inf")
-        self.item: Any = None
-        self.ready = False
-
-    def alive(self) -> bool:
-        return self.proc is not None and self.proc.is_alive()
-
-    def start(self) -> None:
-        """Start the process without waiting for it (its imports overlap whatever the caller does next)."""
-        if self.alive():
-            return
-        self.kill()
-        import multiprocessing
-
-        ctx = multiprocessing.get_context("spawn")  # no fork of a process that has loaded solvers and threads
-        # two one-way OS pipes, not a socketpair: the service opens no socket of any kind
-        job_rx, job_tx = ctx.Pipe(duplex=False)
-        reply_rx, reply_tx = ctx.Pipe(duplex=False)
-        self.proc = ctx.Process(target=_worker_main, args=(job_rx, reply_tx, os.getpid()), daemon=True, name="emgpost-worker")
-        self.proc.start()
-        job_rx.close()
-        reply_tx.close()
-        self.conn, self.tx = reply_rx, job_tx
-        self.ready = False
-
-    def _ready(self) -> None:
-        if self.ready:
-            return
-        if not self.conn.poll(STARTUP_TIMEOUT):
-            self.kill()
-            raise WorkerLost(f"the worker process did not start within {STARTUP_TIMEOUT:g} s")
-        try:
-            self.conn.recv()
-        except (EOFError, OSError):
-            self.kill()
-            raise WorkerLost("the worker process died while starting") from None
-        self.ready = True
-
-    def submit(self, fn: Callable[..., Any], args: tuple[Any, ...], timeout: float | None, item: Any = None) -> None:
-        self.start()
-        self._ready()
-        self.item = item
-        self.tx.send((fn, args))
-        self.deadline = time.monotonic() + timeout if timeout else float("inf")
-
-    def collect(self) -> tuple[str, Any]:
-        """The reply of the job in hand (call when ``conn`` is readable); ``WorkerLost`` when the worker died."""
-        try:
-            reply = self.conn.recv()
-        except (EOFError, OSError):
-            self.kill()
-            raise WorkerLost("the worker process died (killed or out of memory)") from None
-        self.deadline, self.item = float("inf"), None
-        return reply
-
-    def run(self, fn: Callable[..., Any], args: tuple[Any, ...], timeout: float | None) -> Any:
-        """Run one job and return its result; raises ``JobTimeout``, ``WorkerLost`` or ``JobFailed``.
-
-        Anything raised while waiting (a signal handler's exception) kills the worker first.
-        """
-        try:
-            self.submit(fn, args, timeout)
-            while True:
-                left = self.deadline - time.monotonic()
-                if left <= 0:
-                    self.kill()
-                    raise JobTimeout(f"the job ran past its time limit of {timeout:g} s and was killed")
-                if self.conn.poll(min(left, 1.0)):
-                    kind, value = self.collect()
-                    if kind == "ok":
-                        return value
-                    raise JobFailed(value)
-                if not self.alive():
-                    self.kill()
-                    raise WorkerLost("the worker process died (killed or out of memory)")
-        except (JobTimeout, WorkerLost, JobFailed):
-            raise
-        except BaseException:
-            self.kill()
-            raise
-
-    def kill(self) -> None:
-        if self.proc is not None:
-            if self.proc.is_alive():
-                self.proc.kill()
-            self.proc.join(5)
-            self.proc = None
-        for c in (self.conn, self.tx):
-            if c is not None:
-                c.close()
-        self.conn = self.tx = None
-        self.deadline, self.item, self.ready = float("inf"), None, False
-
-
-class JobFailed(Exception):
-    """A job raised in a worker process; ``info`` is its ``error_info``."""
-
-    def __init__(self, info: dict[str, Any]) -> None:
-        super().__init__(info.get("message"))
-        self.info = info
-
-
-def _run_workers(work: list[tuple[Any, ...]], jobs: int, timeout: float | None) -> Iterator[Record]:
-    """``process`` every item in up to ``jobs`` worker processes, each job killed past ``timeout`` seconds."""
-    from multiprocessing.connection import wait
-
-    workers = [Worker() for _ in range(max(1, min(jobs, len(work))))]
-    pending = list(work)
-    try:
-        for w in workers:  # all import at once
-            w.start()
-        while pending or any(w.item is not None for w in workers):
-            for w in workers:
-                if w.item is None and pending:
-                    item = pending.pop(0)
-                    try:
-                        w.submit(_work, (item,), timeout, item=item)
-                    except WorkerLost as exc:
-                        yield Record(input=item[0], out=item[1], status="failed", error=error_info(exc, None))
-            busy = [w for w in workers if w.item is not None]
-            if not busy:
-                continue
-            left = min(w.deadline for w in busy) - time.monotonic()
-            ready = wait([w.conn for w in busy], timeout=max(0.0, min(left, 1.0)))
-            now = time.monotonic()
-            for w in busy:
-                item = w.item
-                if w.conn in ready:
-                    try:
-                        kind, value = w.collect()
-                    except WorkerLost as exc:
-                        clean_stale(Path(item[1]).parent)  # its staging folder
-                        yield Record(input=item[0], out=item[1], status="failed", error=error_info(exc, None))
-                        continue
-                    yield value if kind == "ok" else Record(input=item[0], out=item[1], status="failed", error=value)
-                elif now >= w.deadline:
-                    w.kill()
-                    clean_stale(Path(item[1]).parent)  # the killed job's staging folder
-                    late = JobTimeout(f"the job ran past its time limit of {timeout:g} s and was killed")
-                    yield Record(input=item[0], out=item[1], status="failed", error=error_info(late, None))
-                elif not w.alive():
-                    w.kill()
-                    clean_stale(Path(item[1]).parent)
-                    yield Record(input=item[0], out=item[1], status="failed",
-                                 error=error_info(WorkerLost("the worker process died (killed or out of memory)"), None))
-    finally:
-        for w in workers:
-            w.kill()
-
-
 def run_all(
     targets: dict[Path, Path],
     cfg: config.JobConfig,
@@ -671,7 +434,7 @@ def run_all(
     force: bool = False,
     timeout: float | None = DEFAULT_TIMEOUT,
     root: Path | None = None,
-    tls: DaskTLS | None = None,
+    tls: Any = None,
 ) -> Iterator[Record]:
     """Process every (input, out) pair; yields records as jobs finish.
 
@@ -707,13 +470,15 @@ def run_all(
                                                    "plugin": None, "exit_code": 1, "expected": False, "transient": True}
         return rec
 
+    from emgpost.app import executors  # the worker-process and cluster machinery
+
     if tls is not None:
         tls.check(executor, address)
     if executor == "dask":
-        yield from map(restore, _run_dask(work, jobs, address, tls))
+        yield from map(restore, executors._run_dask(work, jobs, address, tls))
         return
     if executor == "ray":
-        yield from map(restore, _run_ray(work, jobs, address))
+        yield from map(restore, executors._run_ray(work, jobs, address))
         return
     if jobs < 1:
         raise UsageError(f"-j/--jobs must be at least 1, got {jobs}")
@@ -723,90 +488,9 @@ def run_all(
         for i, o, c, f, r in work:
             yield restore(process(i, o, c, host, force=f, root=r))
         return
-    yield from map(restore, _run_workers(work, jobs, timeout))
+    yield from map(restore, executors._run_workers(work, jobs, timeout))
 
 
-def _missing(executor: str, package: str, extra: str) -> UsageError:
-    return UsageError(f"--executor {executor} needs the {package!r} package, which is not installed; "
-                      f"install it (pip install {extra}) or use --executor process")
-
-
-@dataclass(frozen=True)
-class DaskTLS:
-    """TLS for a Dask scheduler given by ``--address tls://…``: the CA that signed the scheduler's
-    certificate, and this client's certificate and key (PEM files) when the cluster wants them."""
-
-    ca_file: Path
-    cert: Path | None = None
-    key: Path | None = None
-
-    def check(self, executor: str, address: str | None) -> None:
-        """Refuse combinations that would silently fall back to plain TCP or fail only after the fit."""
-        if executor != "dask" or not address:
-            raise UsageError("--tls-ca-file, --tls-cert and --tls-key are for --executor dask with --address tls://HOST:PORT")
-        if not address.startswith("tls://"):
-            raise UsageError(f"--address {address!r}: TLS options need a tls:// address (e.g. tls://{address.split('://')[-1]})")
-        if (self.cert is None) != (self.key is None):
-            raise UsageError("give --tls-cert and --tls-key together (this client's certificate and its private key, PEM)")
-        for flag, path in (("--tls-ca-file", self.ca_file), ("--tls-cert", self.cert), ("--tls-key", self.key)):
-            if path is not None and not Path(path).is_file():
-                raise UsageError(f"{flag} {path}: not a readable file (a PEM file is expected)")
-
-    def security(self) -> Any:
-        from distributed.security import Security  # type: ignore[import-not-found]
-
-        return Security(tls_ca_file=str(self.ca_file), tls_client_cert=None if self.cert is None else str(self.cert),
-                        tls_client_key=None if self.key is None else str(self.key), require_encryption=True)
-
-
-def _run_dask(work: list[tuple[Any, ...]], jobs: int, address: str | None, tls: DaskTLS | None = None) -> Iterator[Record]:
-    try:
-        import dask  # type: ignore[import-not-found]
-        from dask.distributed import Client, LocalCluster, as_completed  # type: ignore[import-not-found]
-    except ImportError:
-        raise _missing("dask", "distributed", "'dask[distributed]'") from None
-    dask.config.set({"distributed.logging.distributed": "warning"})  # its INFO lines would bury the summary
-    cluster = None
-    if address:
-        if address.startswith("tls://") and tls is None:
-            raise UsageError(f"--address {address}: a tls:// scheduler needs --tls-ca-file (and --tls-cert/--tls-key if it "
-                             "asks for a client certificate)")
-        try:
-            # Dask's own connect timeout (distributed.comm.timeouts.connect, 30 s unless configured)
-            client = Client(address, security=tls.security() if tls else None,
-                            timeout=dask.config.get("distributed.comm.timeouts.connect"))
-        except (OSError, TimeoutError) as exc:
-            hint = "check --tls-ca-file/--tls-cert/--tls-key" if tls else "check that the scheduler runs and is reachable"
-            raise UsageError(f"--address {address}: could not connect to the Dask scheduler ({exc}); {hint}") from None
-    else:  # a throwaway local cluster on loopback only
-        cluster = LocalCluster(n_workers=max(1, jobs), threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None)
-        client = Client(cluster)
-    try:
-        for fut in as_completed(client.map(_work, work, pure=False)):
-            yield fut.result()
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-
-
-def _run_ray(work: list[tuple[Any, ...]], jobs: int, address: str | None) -> Iterator[Record]:
-    try:
-        import ray  # type: ignore[import-not-found]
-    except ImportError:
-        raise _missing("ray", "ray", "ray") from None
-    started = not ray.is_initialized()
-    if started:
-        ray.init(address=address, num_cpus=None if address else max(1, jobs), include_dashboard=False)
-    try:
-        remote = ray.remote(_work)
-        pending = [remote.remote(w) for w in work]
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(ready[0])
-    finally:
-        if started:
-            ray.shutdown()
 
 
 # ------------------------------------------------------------------ summary

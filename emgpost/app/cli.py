@@ -19,7 +19,7 @@ import click
 
 from emgpost.app import allocator, flags
 from emgpost.run import plugins
-from emgpost.errors import EmgpostError, UsageError
+from emgpost.errors import EmgpostError
 
 if TYPE_CHECKING:
     from emgpost.job import JobResult

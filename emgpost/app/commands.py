@@ -93,7 +93,9 @@ def add_commands(cli: click.Group) -> None:
         if tls_ca_file is not None or tls_cert is not None or tls_key is not None:
             if tls_ca_file is None:
                 raise UsageError("--tls-cert/--tls-key need --tls-ca-file: the CA that signed the scheduler's certificate")
-            tls = batch.DaskTLS(tls_ca_file, tls_cert, tls_key)
+            from emgpost.app import executors
+
+            tls = executors.DaskTLS(tls_ca_file, tls_cert, tls_key)
             tls.check(executor, address)  # before any input is read
         elif address and executor != "process":
             click.echo(f"batch: jobs go to the {executor} cluster at {address} without TLS; it runs what it is sent, so it "

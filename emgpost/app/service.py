@@ -39,7 +39,6 @@ import contextlib
 import datetime as dt
 import json
 import os
-import stat
 import sys
 import threading
 import time
@@ -48,7 +47,8 @@ from pathlib import Path
 from typing import IO, Any
 
 from emgpost import atomic
-from emgpost.app import batch
+from emgpost.app import batch, executors
+from emgpost.app.inbox import _unique, _was_transient, companion_name, signature  # noqa: F401 - public here before
 from emgpost.run import config
 from emgpost.run import inputs
 from emgpost.run import plugins
@@ -67,52 +67,6 @@ class Requeue(BaseException):
 
 def _now_iso() -> str:
     return dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
-
-
-def companion_name(name: str) -> bool:
-    """``x.emg.csv`` / ``x.mvc.csv``: never an input on its own in the watched folder."""
-    p = Path(name)
-    return Path(p.stem).suffix in batch.COMPANIONS
-
-
-def _unique(directory: Path, name: str) -> Path:
-    """``directory/name``, or ``name-1``, ``name-2`` … (before the suffixes) when taken."""
-    target = directory / name
-    if not os.path.lexists(target):
-        return target
-    stem, dot, rest = name.partition(".")
-    suffix = dot + rest
-    k = 1
-    while os.path.lexists(directory / f"{stem}-{k}{suffix}"):
-        k += 1
-    return directory / f"{stem}-{k}{suffix}"
-
-
-def signature(path: Path) -> tuple[Any, ...] | None:
-    """What must stay the same over the settle interval; None when not ready at all (looked at with ``lstat``)."""
-    try:
-        st = os.lstat(path)
-        if stat.S_ISDIR(st.st_mode):
-            if not stat.S_ISREG(os.lstat(path / "metadata.yaml").st_mode):
-                return None
-            items = []
-            for top, _dirs, files in os.walk(path, followlinks=False):
-                for n in files:
-                    f = Path(top) / n
-                    fs = os.lstat(f)
-                    items.append((str(f.relative_to(path)), stat.S_IFMT(fs.st_mode), fs.st_size, fs.st_mtime_ns))
-            return ("dir", *sorted(items))
-        return ("file", st.st_size, st.st_mtime_ns)
-    except OSError:  # vanished or being replaced
-        return None
-
-
-def _was_transient(err: dict[str, Any]) -> bool:
-    """A remembered failure that said nothing about the content (also for index entries written before ``transient``)."""
-    if "transient" in err:
-        return bool(err["transient"])
-    msg = str(err.get("message", ""))
-    return err.get("type") in ("MemoryError", "JobTimeout", "WorkerLost") or "No space left" in msg or "[Errno 28]" in msg
 
 
 class Service:
@@ -160,7 +114,7 @@ class Service:
         self.timeout = None if timeout is None else float(timeout)  # s; None: jobs run in this process, unlimited
         self.retries = int(retries)  # transient failures (disk full, out of memory, kill, timeout) retried this often
         self.backoff = float(backoff)  # s before the first retry, doubled each time
-        self._worker: batch.Worker | None = None
+        self._worker: executors.Worker | None = None
         self._retry: dict[str, tuple[int, float, dict[str, Any]]] = {}  # name -> (attempts, not before, last error)
         self._incomplete: dict[str, str] = {}  # name -> why it is not taken yet (logged once per reason)
         # inputs filed in done/ are watched this long: content changed after it was taken is converted again
@@ -285,7 +239,7 @@ class Service:
             self.log("cleaned", path=str(p))
         self._load_index()
         if self.timeout is not None:  # the worker imports while the first inputs settle
-            self._worker = batch.Worker()
+            self._worker = executors.Worker()
             self._worker.start()
         self._started = True
         self.log("started", inbox=str(self.inbox), outbox=str(self.outbox), settle_s=self.settle, pid=os.getpid(),
@@ -518,7 +472,7 @@ class Service:
         except (Requeue, KeyboardInterrupt):
             self._requeue(name, claimed)
             raise
-        except batch.JobFailed as jf:  # raised in the worker process: its error_info
+        except executors.JobFailed as jf:  # raised in the worker process: its error_info
             return self._failed(name, claimed, jf.info, sha, start, chash)
         except Exception as exc:  # the input (or a plugin) is bad: file it with its reason, keep serving
             if self.abandon:  # the interruption surfaced as another error (a solver wrapped it): not the input's fault
@@ -533,9 +487,9 @@ class Service:
         if self.timeout is None:
             return batch.convert(item, out, cfg, self.host, input_sha=sha, extra=extra)
         if self._worker is None:
-            self._worker = batch.Worker()
+            self._worker = executors.Worker()
         try:
-            return self._worker.run(batch.convert_job, (item.absolute(), out.absolute(), cfg, sha, extra), self.timeout)
+            return self._worker.run(executors.convert_job, (item.absolute(), out.absolute(), cfg, sha, extra), self.timeout)
         except (batch.JobTimeout, batch.WorkerLost):
             batch.clean_stale(self.outbox)  # the killed worker's staging folder
             raise
