@@ -17,6 +17,7 @@ dataclass as an argument (default ``JobOptions``), and tests pass a subclass wit
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 from collections.abc import Callable, Iterator, Mapping
@@ -117,7 +118,7 @@ def options(cls: type, prefix: str = "", attr_prefix: str = "") -> Iterator[Opti
         path = prefix + (o.key or f.name)
         attr = attr_prefix + f.name
         if o.kind == "group":
-            group = f.default.__class__ if f.default is not dataclasses.MISSING else None
+            group: type | None = type(f.default) if f.default is not dataclasses.MISSING else None
             if group is None or not dataclasses.is_dataclass(group):
                 raise TypeError(f"{cls.__name__}.{f.name}: a group option needs a dataclass default")
             yield Option(f, o, path, attr, group)
@@ -175,6 +176,10 @@ def _fragment(item: Option, default: Any, cls_of_group: Callable[[type], dict[st
     return {**frag, **(o.schema or {})}
 
 
+def _nested_schema(path: str, cls: type) -> dict[str, Any]:
+    return group_schema(cls, path + ".")
+
+
 def group_schema(cls: type, prefix: str = "") -> dict[str, Any]:
     """The JSON Schema of one options dataclass as a table: every key optional, no other key."""
     props: dict[str, Any] = {}
@@ -184,7 +189,7 @@ def group_schema(cls: type, prefix: str = "") -> dict[str, Any]:
         if "." in item.path[len(prefix):]:
             continue  # a group's own fields are in its fragment
         default = None if item.opt.kind in ("group", "table", "exporter-tables") else defaults.get(item.key)
-        props[item.key] = _fragment(item, default, lambda g, p=item.path: group_schema(g, p + "."))
+        props[item.key] = _fragment(item, default, functools.partial(_nested_schema, item.path))
         if item.opt.key is None and item.field.name == "export_options":
             props[RATE_KEY] = {**_number_schema(RATE), "description": RATE.help}
     out: dict[str, Any] = {"type": "object", "additionalProperties": False, "properties": props}

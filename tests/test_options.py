@@ -270,3 +270,23 @@ def test_limits_doc_names_every_bounded_option() -> None:
         if o.hi is not None and o.hi >= 1 and item.path not in ("joint_tol", "emg.expected_squeezes"):
             grouped = f"{o.hi:,.0f}".replace(",", " ") if o.hi >= 1e4 else f"{o.hi:g}"
             assert f"{o.hi:g}".replace("+", "").replace("e0", "e") in text or grouped in text, (item.path, o.hi)
+
+
+@pytest.mark.parametrize("command", ["batch", "watch"])
+def test_batch_and_watch_take_the_same_flags_and_refuse_early(command: str, tmp_path: Path,
+                                                              capsys: pytest.CaptureFixture[str]) -> None:
+    inbox = tmp_path / "in"
+    inbox.mkdir()
+    _demo(inbox)
+    out = tmp_path / "out"
+    rc, text = _run(capsys, [command, str(inbox), "--out", str(out), "-e", "krl", "--set", "krl.moton=lin"])
+    assert rc == 2 and "did you mean 'motion'" in text, text
+    rc, text = _run(capsys, [command, str(inbox), "--out", str(out), "--rho-min", "0"])
+    assert rc == 2 and "--rho-min (rho_min/rho_max) must be a positive length" in text, text
+    rc, text = _run(capsys, [command, str(inbox), "--out", str(out), "--mains", "60", "--set", "emg.mainz=50"])
+    assert rc == 2 and "unknown key 'emg.mainz' in [emg] (did you mean 'mains'?)" in text, text
+    assert not out.exists() and sorted(p.name for p in inbox.iterdir()) == ["demo.csv"]  # nothing was taken or written
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    rc, text = _run(capsys, [command, str(inbox), "--out", str(blocker / "out")])
+    assert rc == 2 and "is a file, not a folder" in text, text

@@ -33,6 +33,14 @@ def _load_config(config_path: Path | None, assignments: tuple[str, ...], host: A
                              extra=None if report is None else {"report": report})
 
 
+def _check_out(out: Path) -> None:
+    """OUT can be made (before any input is looked at)."""
+    from emgpost.run import options
+
+    if not out.is_dir():
+        options.check_out(out)
+
+
 def add_commands(cli: click.Group) -> None:
     """Attach the extra commands to the ``emgpost`` group."""
 
@@ -102,6 +110,7 @@ def add_commands(cli: click.Group) -> None:
                        "must be trusted (docs/service.md)", err=True)
         h = _host()
         cfg = _load_config(config_path, assignments, h, values, report)
+        _check_out(out)
         inputs = batch.discover(directory, h, exclude=[out])
         if not inputs:
             suffixes, _ = batch.input_kinds(h)
@@ -159,6 +168,7 @@ def add_commands(cli: click.Group) -> None:
             raise UsageError(f"--timeout must be > 0 seconds and --retries >= 0, got {timeout} and {retries}")
         h = _host()
         cfg = _load_config(config_path, assignments, h, values, report)
+        _check_out(outbox)
         if log_path is not None:
             log_path.parent.mkdir(parents=True, exist_ok=True)
         log = log_path.open("a", encoding="utf-8", buffering=1) if log_path is not None else sys.stderr

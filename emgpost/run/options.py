@@ -248,7 +248,10 @@ def check_options(opts: JobOptions, host: Any = None) -> None:
 
 
 def check_out(out: Path) -> None:
-    """--out can be made: its nearest existing ancestor is a folder emgpost may write in."""
+    """--out can be made: it is a folder or does not exist, and its nearest existing ancestor is a folder emgpost may
+    write in (root may write anywhere: os.access says so)."""
+    if os.path.lexists(out) and (Path(out).is_symlink() or not Path(out).is_dir()):
+        raise UsageError(f"output {out} exists and is not a directory; choose another --out")
     parent = Path(os.path.abspath(out)).parent
     while not os.path.lexists(parent) and parent != parent.parent:
         parent = parent.parent
