@@ -122,19 +122,13 @@ def _field_values(item: face.Option, raw: Any) -> dict[str, Any]:
 
 
 def job_options(f: Callable[..., Any]) -> Callable[..., Any]:
-    """--config, --set and every job-option flag (one per ``Opt`` with a flag), for run, batch and watch."""
-    return _decorate(f, None)
+    """--config, --set and every job-option flag (one per ``Opt`` with a flag), for run, batch and watch.
 
-
-def job_options_of(cls: type) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    """``job_options`` for another options dataclass (tests: a subclass with one more field)."""
-    return lambda f: _decorate(f, cls)
-
-
-def _decorate(f: Callable[..., Any], cls: type | None) -> Callable[..., Any]:
+    The fields are those of ``emgpost.job.JobOptions`` when the command is decorated.
+    """
     from emgpost.job import JobOptions
 
-    cls = cls or JobOptions
+    cls = JobOptions
     default_doc = face.to_doc(cls())
     decorators = [
         click.option("--config", "config_path", type=click.Path(path_type=Path, dir_okay=False),

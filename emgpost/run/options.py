@@ -256,9 +256,9 @@ def check_out(out: Path) -> None:
     while not os.path.lexists(parent) and parent != parent.parent:
         parent = parent.parent
     if not parent.is_dir():
-        raise UsageError(f"cannot make the output folder {out}: {parent} is a file, not a folder; choose another --out")
+        raise UsageError(f"cannot write the output directory {out}: {parent} is a file, not a folder; choose another --out")
     if not os.access(parent, os.W_OK | os.X_OK):
-        raise UsageError(f"cannot make the output folder {out}: {parent} is not writable; choose another --out")
+        raise UsageError(f"cannot write the output directory {out}: {parent} is not writable; choose another --out")
 
 
 def check_job(job: Job, host: Any) -> None:
