@@ -206,7 +206,7 @@ def backends(as_json: bool) -> None:
         return
     rows = [("kind", "name", "capabilities", "from")]
     for it in items:
-        caps = " ".join(f"{k}={','.join(map(str, v)) if isinstance(v, list) else v}" for k, v in it["capabilities"].items() if v not in ("", None))
+        caps = " ".join(f"{k}={','.join(map(str, v)) if isinstance(v, list) else v}" for k, v in it["capabilities"].items() if v not in ("", None, []))
         rows.append((it["kind"], it["name"], caps, f"{it['distribution'] or it['plugin']} {it['version'] or ''}".strip()))
     _table(rows)
     click.echo("\ndefault solver per constraint set (select_solver; --solver overrides):")
