@@ -14,7 +14,9 @@ symlinks leading out of DIR are refused unopened); each real path is taken
 once; every input gets its own output folder; each job runs in a worker
 process that dies with its parent and is killed past ``timeout`` seconds.
 
-``convert`` is the one-job building block the watch service uses too.
+``convert`` is the one-job building block the watch service uses too; the
+worker processes and the Dask / Ray clusters that run jobs are in
+``emgpost.app.executors``.
 """
 
 from __future__ import annotations
@@ -374,6 +376,9 @@ def convert(
     start = time.perf_counter()
     sha = input_sha or content_sha(input_path)
     out.parent.mkdir(parents=True, exist_ok=True)
+    # A staging folder of batch's own over the pipeline's: emgpost-batch.json (what marks an output set current) goes
+    # into the same rename as the outputs, and the folder exists for the whole job with the worker's pid in its name,
+    # so the staging of a killed worker is found and removed (the pipeline's is made after the fit and names no owner).
     job_dir = Path(tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.", suffix=".job", dir=out.parent))
     try:
         staged = job_dir / "result"
