@@ -178,7 +178,7 @@ KEY_OF_FIELD = {"lam": "lambda", "orientation_rho_min": "orientation_tol_deg", "
 
 
 def test_every_job_option_has_a_job_file_key() -> None:
-    """A new JobOptions field needs its key in emgpost/schemas/job.schema.json and emgpost/config.py."""
+    """Every JobOptions field has a job-file key in the generated schema (its Opt; the second of a pair is named by the first)."""
     import dataclasses
 
     props = config.schema()["properties"]
