@@ -6,7 +6,7 @@ Defaults are the paper's experiment 1 (sec. V-A); units are SI (metres, radians,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -36,20 +36,59 @@ def _window(text: str) -> list[float]:
 class StiffnessOptions:
     """How σ is made from raw sEMG (ignored when the input has a σ column)."""
 
-    calibration: str = opt("robust", kind="choice", flag="--calibration", choices=("robust", "max"),
-                           help="e_max from the MVC: a high percentile of the squeeze plateaus, or the paper's maximum (eq. 2).")
-    e_max: float | None = opt(None, kind="number", flag="--e-max", unit="mV", lo=0.0, lo_open=True,
-                              help="Known e_max [mV, summed RMS envelope] instead of an MVC recording.")
-    mvc_window: tuple[float, float] | None = opt(None, kind="numbers", flag="--mvc-window", metavar="START:END", unit="s",
-                                                 schema={"minItems": 2, "maxItems": 2}, parse=_window,
-                                                 help="The MVC squeezes are this time window [s] of the EMG recording.")
-    mains_hz: float | None = opt(50.0, kind="choice", flag="--mains", key="mains", choices=(50, 60, "none"), unit="Hz",
-                                 load=_mains_load, dump=_mains_dump, parse=lambda t: t if t == "none" else int(t),
-                                 help="Powerline notch [Hz]: 50, 60 in the Americas, or none.")
-    causal: bool = opt(False, kind="flag", flag="--causal-emg",
-                       help="Causal sEMG chain (as a live loop sees it) instead of zero-phase.")
-    channels: int | None = opt(8, kind="integer", flag="--emg-channels", lo=0.0, load=lambda v: int(v) or None,
-                               dump=lambda v: v or 0, help="Expected sEMG channel count (0: any).")
+    calibration: str = opt(
+        "robust",
+        kind="choice",
+        flag="--calibration",
+        choices=("robust", "max"),
+        help="e_max from the MVC: a high percentile of the squeeze plateaus, or the paper's maximum (eq. 2).",
+    )
+    e_max: float | None = opt(
+        None,
+        kind="number",
+        flag="--e-max",
+        unit="mV",
+        lo=0.0,
+        lo_open=True,
+        help="Known e_max [mV, summed RMS envelope] instead of an MVC recording.",
+    )
+    mvc_window: tuple[float, float] | None = opt(
+        None,
+        kind="numbers",
+        flag="--mvc-window",
+        metavar="START:END",
+        unit="s",
+        schema={"minItems": 2, "maxItems": 2},
+        parse=_window,
+        help="The MVC squeezes are this time window [s] of the EMG recording.",
+    )
+    mains_hz: float | None = opt(
+        50.0,
+        kind="choice",
+        flag="--mains",
+        key="mains",
+        choices=(50, 60, "none"),
+        unit="Hz",
+        load=_mains_load,
+        dump=_mains_dump,
+        parse=lambda t: t if t == "none" else int(t),
+        help="Powerline notch [Hz]: 50, 60 in the Americas, or none.",
+    )
+    causal: bool = opt(
+        False,
+        kind="flag",
+        flag="--causal-emg",
+        help="Causal sEMG chain (as a live loop sees it) instead of zero-phase.",
+    )
+    channels: int | None = opt(
+        8,
+        kind="integer",
+        flag="--emg-channels",
+        lo=0.0,
+        load=lambda v: int(v) or None,
+        dump=lambda v: v or 0,
+        help="Expected sEMG channel count (0: any).",
+    )
     expected_squeezes: int = opt(3, kind="integer", lo=1.0, hi=1000.0, help="Squeezes in the MVC recording.")
 
 
@@ -69,6 +108,8 @@ def smoothing_lambda(mu: float, weight_sum: float, duration: float) -> float:
 def smoothing_mu(lam: float, weight_sum: float, duration: float) -> float:
     """The μ [s⁴] that a λ on u ∈ [0, 1] amounts to for this demonstration (inverse of smoothing_lambda)."""
     return lam * duration**4 / weight_sum
+
+
 CERTIFICATE_SUFFIX = ".certificate.json"  # a program exporter's check of its own file (emgpost.export)
 PROGRAM_SHARE = 0.1  # default β when a program exporter is asked for (docs/exporters.md, "Budget")
 
@@ -81,83 +122,281 @@ class JobOptions:
     key and schema, the bounds (docs/limits.md) and the help all come from it (emgpost.options).
     """
 
-    reader: str | None = opt(None, kind="text", flag="--reader", help="Reader plugin name (default: chosen by the file).")
+    reader: str | None = opt(
+        None, kind="text", flag="--reader", help="Reader plugin name (default: chosen by the file)."
+    )
     mapper: str = opt("linear", kind="text", flag="--mapper", help="Stiffness-to-tolerance mapper.")
-    constraints: str | None = opt(None, kind="text", flag="--constraints", short="-c",
-                                  help="Constraint set: box, ball, cylinder, ... (default: cylinder for 3-D, else box).")
-    solver: str | None = opt(None, kind="text", flag="--solver", short="-s",
-                             help="Solver backend (default: one that takes the cones natively).")
-    lam: float | None = opt(None, kind="number", flag="--lambda", key="lambda", lo=0.0, hi=1e12,
-                            help="The paper's fixed λ of eq. (5) on u in [0, 1] (paper: 1e-5). Exclusive with smoothing.")
-    smoothing: float | None = opt(None, kind="number", flag="--smoothing", metavar="MU", unit="s⁴", lo=0.0, hi=1e12,
-                                  help="Duration-invariant μ [s⁴]: λ = μ·n/T⁴ for n samples over T s "
-                                       "(default 2.16e-3: λ = 1e-5 at 60 s, 1 kHz). Exclusive with lambda.")
-    rho_min: float = opt(0.005, kind="number", flag="--rho-min", unit="m", lo=0.0, hi=100.0, lo_open=True,
-                         help="Tolerance at full stiffness σ = 1 [m].")
-    rho_max: float = opt(0.025, kind="number", flag="--rho-max", unit="m", lo=0.0, hi=100.0, lo_open=True,
-                         help="Tolerance when relaxed σ = 0 [m].")
+    constraints: str | None = opt(
+        None,
+        kind="text",
+        flag="--constraints",
+        short="-c",
+        help="Constraint set: box, ball, cylinder, ... (default: cylinder for 3-D, else box).",
+    )
+    solver: str | None = opt(
+        None,
+        kind="text",
+        flag="--solver",
+        short="-s",
+        help="Solver backend (default: one that takes the cones natively).",
+    )
+    lam: float | None = opt(
+        None,
+        kind="number",
+        flag="--lambda",
+        key="lambda",
+        lo=0.0,
+        hi=1e12,
+        help="The paper's fixed λ of eq. (5) on u in [0, 1] (paper: 1e-5). Exclusive with smoothing.",
+    )
+    smoothing: float | None = opt(
+        None,
+        kind="number",
+        flag="--smoothing",
+        metavar="MU",
+        unit="s⁴",
+        lo=0.0,
+        hi=1e12,
+        help="Duration-invariant μ [s⁴]: λ = μ·n/T⁴ for n samples over T s "
+        "(default 2.16e-3: λ = 1e-5 at 60 s, 1 kHz). Exclusive with lambda.",
+    )
+    rho_min: float = opt(
+        0.005,
+        kind="number",
+        flag="--rho-min",
+        unit="m",
+        lo=0.0,
+        hi=100.0,
+        lo_open=True,
+        help="Tolerance at full stiffness σ = 1 [m].",
+    )
+    rho_max: float = opt(
+        0.025,
+        kind="number",
+        flag="--rho-max",
+        unit="m",
+        lo=0.0,
+        hi=100.0,
+        lo_open=True,
+        help="Tolerance when relaxed σ = 0 [m].",
+    )
     # at least emgpost.fit.search.MIN_N; after the read also at most the number of samples
-    n_start: int | None = opt(None, kind="integer", flag="--n-start", lo=3.0, hi=10_000_000.0,
-                              help="First N tried (N+1 control points; default 3).")
-    n_ratio: float | None = opt(None, kind="number", flag="--n-ratio", lo=1.0, hi=1e9,
-                                help="Start at N = ceil(samples / ratio).")
-    search: str = opt("fast", kind="choice", flag="--search", choices=("fast", "linear"),
-                      help="N search: doubling+bisection, or the paper's N+1 steps.")
-    strategy: str = opt("working-set", kind="choice", flag="--strategy", choices=("working-set", "full"),
-                        help="Hand the solver a working set of samples (re-solving until every sample holds) or every row at once.")
-    cones: str = opt("exact", kind="choice", flag="--cones", choices=("exact", "inscribed"),
-                     help="Second-order cones on a QP-only solver: exact (tangent-plane cuts until every sample meets the "
-                          "true cone) or inscribed (a polytope inside each cone: conservative, more control points).")
-    facets: int | None = opt(None, kind="integer", flag="--facets", lo=3.0, hi=4096.0,
-                             help="Facets of the inscribed polytope with cones inscribed (default 16 in 2-D, 48 in 3-D); "
-                                  "samples × facets × 4 float64 values must fit the memory limit.")
-    exact: bool = opt(False, kind="flag", flag="--exact", help="Refuse any approximation of the cones (so cones inscribed is refused).")
-    safety: float = opt(1e-6, kind="number", unit="m", lo=0.0, hi=0.01,
-                        help="Rows are shrunk by this [m, or rad] so solver tolerance cannot leak out.")
-    exporters: tuple[str, ...] = opt(("spline-json", "samples-csv"), kind="names", flag="--export", short="-e",
-                                     help="Exporters, comma-separated or repeated.")
-    program_share: float | None = opt(None, kind="number", flag="--program-share", metavar="BETA", lo=0.0, hi=1.0, hi_open=True,
-                                      help="With a program exporter (krl, rapid, urscript, ...): the fit keeps (1 - BETA) of each "
-                                           "tolerance and the program's controller path gets the rest (default 0.1).")
-    export_options: dict[str, Any] = opt(kind="exporter-tables", factory=dict, flag="--export-option", metavar="EXPORTER.KEY=VALUE",
-                                         help="Exporter options per exporter name ('*' for all), e.g. krl.motion=lin or "
-                                              "fmu2.timing=demo. No key may name a program to run (cc, compiler, exe, ...): "
-                                              "set $CC in the environment instead.")
-    constraint_options: dict[str, Any] = opt(kind="table", factory=dict, flag="--constraint-option", metavar="KEY=VALUE",
-                                             help="Constraint-set option, e.g. stop_speed=0.01.")
-    solver_options: dict[str, Any] = opt(kind="table", factory=dict, flag="--solver-option", metavar="KEY=VALUE",
-                                         help="Backend setting, e.g. max_iter=500.")
-    reader_options: dict[str, Any] = opt(kind="table", factory=dict, flag="--reader-option", metavar="KEY=VALUE",
-                                         help="Reader option, e.g. pose_topic=/robot/pose.")
-    mapper_options: dict[str, Any] = opt(kind="table", factory=dict, flag="--mapper-option", metavar="KEY=VALUE",
-                                         help="Mapper option, e.g. gamma=2.")
+    n_start: int | None = opt(
+        None,
+        kind="integer",
+        flag="--n-start",
+        lo=3.0,
+        hi=10_000_000.0,
+        help="First N tried (N+1 control points; default 3).",
+    )
+    n_ratio: float | None = opt(
+        None, kind="number", flag="--n-ratio", lo=1.0, hi=1e9, help="Start at N = ceil(samples / ratio)."
+    )
+    search: str = opt(
+        "fast",
+        kind="choice",
+        flag="--search",
+        choices=("fast", "linear"),
+        help="N search: doubling+bisection, or the paper's N+1 steps.",
+    )
+    strategy: str = opt(
+        "working-set",
+        kind="choice",
+        flag="--strategy",
+        choices=("working-set", "full"),
+        help="Hand the solver a working set of samples (re-solving until every sample holds) or every row at once.",
+    )
+    cones: str = opt(
+        "exact",
+        kind="choice",
+        flag="--cones",
+        choices=("exact", "inscribed"),
+        help="Second-order cones on a QP-only solver: exact (tangent-plane cuts until every sample meets the "
+        "true cone) or inscribed (a polytope inside each cone: conservative, more control points).",
+    )
+    facets: int | None = opt(
+        None,
+        kind="integer",
+        flag="--facets",
+        lo=3.0,
+        hi=4096.0,
+        help="Facets of the inscribed polytope with cones inscribed (default 16 in 2-D, 48 in 3-D); "
+        "samples × facets × 4 float64 values must fit the memory limit.",
+    )
+    exact: bool = opt(
+        False,
+        kind="flag",
+        flag="--exact",
+        help="Refuse any approximation of the cones (so cones inscribed is refused).",
+    )
+    safety: float = opt(
+        1e-6,
+        kind="number",
+        unit="m",
+        lo=0.0,
+        hi=0.01,
+        help="Rows are shrunk by this [m, or rad] so solver tolerance cannot leak out.",
+    )
+    exporters: tuple[str, ...] = opt(
+        ("spline-json", "samples-csv"),
+        kind="names",
+        flag="--export",
+        short="-e",
+        help="Exporters, comma-separated or repeated.",
+    )
+    program_share: float | None = opt(
+        None,
+        kind="number",
+        flag="--program-share",
+        metavar="BETA",
+        lo=0.0,
+        hi=1.0,
+        hi_open=True,
+        help="With a program exporter (krl, rapid, urscript, ...): the fit keeps (1 - BETA) of each "
+        "tolerance and the program's controller path gets the rest (default 0.1).",
+    )
+    export_options: dict[str, Any] = opt(
+        kind="exporter-tables",
+        factory=dict,
+        flag="--export-option",
+        metavar="EXPORTER.KEY=VALUE",
+        help="Exporter options per exporter name ('*' for all), e.g. krl.motion=lin or "
+        "fmu2.timing=demo. No key may name a program to run (cc, compiler, exe, ...): "
+        "set $CC in the environment instead.",
+    )
+    constraint_options: dict[str, Any] = opt(
+        kind="table",
+        factory=dict,
+        flag="--constraint-option",
+        metavar="KEY=VALUE",
+        help="Constraint-set option, e.g. stop_speed=0.01.",
+    )
+    solver_options: dict[str, Any] = opt(
+        kind="table",
+        factory=dict,
+        flag="--solver-option",
+        metavar="KEY=VALUE",
+        help="Backend setting, e.g. max_iter=500.",
+    )
+    reader_options: dict[str, Any] = opt(
+        kind="table",
+        factory=dict,
+        flag="--reader-option",
+        metavar="KEY=VALUE",
+        help="Reader option, e.g. pose_topic=/robot/pose.",
+    )
+    mapper_options: dict[str, Any] = opt(
+        kind="table", factory=dict, flag="--mapper-option", metavar="KEY=VALUE", help="Mapper option, e.g. gamma=2."
+    )
     emg: StiffnessOptions = opt(StiffnessOptions(), kind="group", help="How σ is made from raw sEMG.")
-    axis_scale: tuple[float, ...] | None = opt(None, kind="numbers", flag="--axis-scale", metavar="SX,SY,SZ", lo=0.0, hi=1000.0,
-                                               lo_open=True, help="Box constraints: per-axis tolerance = ρ × factor, e.g. 1,1,0.5.")
-    allow_loosen: bool = opt(False, kind="flag", flag="--allow-loosen",
-                             help="Accept axis_scale / epsilon_scale / delta_scale factors > 1, which widen a tolerance past ρ_max.")
-    orientation: bool = opt(True, kind="flag", flag="--no-orientation", negate=True,
-                            help="Fit the orientation too when the input has quaternions (--no-orientation: do not).")
-    orientation_rho_min: float = opt(math.radians(0.1), kind="pair", flag="--orientation-tol-deg", key="orientation_tol_deg",
-                                     pair="orientation_rho_max", scale=math.degrees(1.0), unit="°", metavar="MIN,MAX",
-                                     lo=0.0, hi=180.0, lo_open=True,
-                                     help="Orientation tolerance at σ = 1 and σ = 0 [degrees] (paper: 0.1°, 1°).")
-    orientation_rho_max: float = opt(math.radians(1.0), kind="number", part_of="orientation_tol_deg",
-                                     help="rad, orientation tolerance at σ = 0 (orientation_tol_deg).")
-    joint_rho_min: float = opt(0.005, kind="pair", flag="--joint-tol", key="joint_tol", pair="joint_rho_max", unit="rad",
-                               metavar="MIN,MAX", lo=0.0, hi=2 * math.pi, lo_open=True,
-                               help="Joint demonstrations: tolerance at σ = 1 and σ = 0 [rad].")
-    joint_rho_max: float = opt(0.02, kind="number", part_of="joint_tol", help="rad, joint tolerance at σ = 0 (joint_tol).")
-    time_law: str = opt("demo", kind="choice", flag="--time-law", choices=("demo", "constant-speed", "time-optimal"),
-                        help="Timing along the path: the demonstration's, constant speed, or time-optimal under limits.")
-    speed: float = opt(0.1, kind="number", flag="--speed", unit="m/s", lo=0.0, hi=1e3, lo_open=True,
-                       help="constant-speed: path speed [m/s, rad/s for joints].")
-    accel: float = opt(0.5, kind="number", flag="--accel", unit="m/s²", lo=0.0, hi=1e4, lo_open=True,
-                       help="constant-speed: ramp acceleration [m/s²].")
-    vmax: tuple[float, ...] = opt((0.25,), kind="numbers", flag="--vmax", metavar="V[,V..]", scalar_ok=True, lo=0.0, hi=1e4,
-                                  lo_open=True, help="time-optimal: velocity limit, one for every axis or one per axis [m/s or rad/s].")
-    amax: tuple[float, ...] = opt((1.0,), kind="numbers", flag="--amax", metavar="A[,A..]", scalar_ok=True, lo=0.0, hi=1e5,
-                                  lo_open=True, help="time-optimal: acceleration limit, one or per axis [m/s² or rad/s²].")
+    axis_scale: tuple[float, ...] | None = opt(
+        None,
+        kind="numbers",
+        flag="--axis-scale",
+        metavar="SX,SY,SZ",
+        lo=0.0,
+        hi=1000.0,
+        lo_open=True,
+        help="Box constraints: per-axis tolerance = ρ × factor, e.g. 1,1,0.5.",
+    )
+    allow_loosen: bool = opt(
+        False,
+        kind="flag",
+        flag="--allow-loosen",
+        help="Accept axis_scale / epsilon_scale / delta_scale factors > 1, which widen a tolerance past ρ_max.",
+    )
+    orientation: bool = opt(
+        True,
+        kind="flag",
+        flag="--no-orientation",
+        negate=True,
+        help="Fit the orientation too when the input has quaternions (--no-orientation: do not).",
+    )
+    orientation_rho_min: float = opt(
+        math.radians(0.1),
+        kind="pair",
+        flag="--orientation-tol-deg",
+        key="orientation_tol_deg",
+        pair="orientation_rho_max",
+        scale=math.degrees(1.0),
+        unit="°",
+        metavar="MIN,MAX",
+        lo=0.0,
+        hi=180.0,
+        lo_open=True,
+        help="Orientation tolerance at σ = 1 and σ = 0 [degrees] (paper: 0.1°, 1°).",
+    )
+    orientation_rho_max: float = opt(
+        math.radians(1.0),
+        kind="number",
+        part_of="orientation_tol_deg",
+        help="rad, orientation tolerance at σ = 0 (orientation_tol_deg).",
+    )
+    joint_rho_min: float = opt(
+        0.005,
+        kind="pair",
+        flag="--joint-tol",
+        key="joint_tol",
+        pair="joint_rho_max",
+        unit="rad",
+        metavar="MIN,MAX",
+        lo=0.0,
+        hi=2 * math.pi,
+        lo_open=True,
+        help="Joint demonstrations: tolerance at σ = 1 and σ = 0 [rad].",
+    )
+    joint_rho_max: float = opt(
+        0.02, kind="number", part_of="joint_tol", help="rad, joint tolerance at σ = 0 (joint_tol)."
+    )
+    time_law: str = opt(
+        "demo",
+        kind="choice",
+        flag="--time-law",
+        choices=("demo", "constant-speed", "time-optimal"),
+        help="Timing along the path: the demonstration's, constant speed, or time-optimal under limits.",
+    )
+    speed: float = opt(
+        0.1,
+        kind="number",
+        flag="--speed",
+        unit="m/s",
+        lo=0.0,
+        hi=1e3,
+        lo_open=True,
+        help="constant-speed: path speed [m/s, rad/s for joints].",
+    )
+    accel: float = opt(
+        0.5,
+        kind="number",
+        flag="--accel",
+        unit="m/s²",
+        lo=0.0,
+        hi=1e4,
+        lo_open=True,
+        help="constant-speed: ramp acceleration [m/s²].",
+    )
+    vmax: tuple[float, ...] = opt(
+        (0.25,),
+        kind="numbers",
+        flag="--vmax",
+        metavar="V[,V..]",
+        scalar_ok=True,
+        lo=0.0,
+        hi=1e4,
+        lo_open=True,
+        help="time-optimal: velocity limit, one for every axis or one per axis [m/s or rad/s].",
+    )
+    amax: tuple[float, ...] = opt(
+        (1.0,),
+        kind="numbers",
+        flag="--amax",
+        metavar="A[,A..]",
+        scalar_ok=True,
+        lo=0.0,
+        hi=1e5,
+        lo_open=True,
+        help="time-optimal: acceleration limit, one or per axis [m/s² or rad/s²].",
+    )
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -11,7 +11,8 @@ the fields alone come:
 * the click options of ``run``, ``batch`` and ``watch`` (``emgpost.app.flags``).
 
 So adding a job option is one edit: a field with its ``Opt``. Every generator takes the
-dataclass as an argument (default ``JobOptions``), and tests pass a subclass with a new field.
+dataclass as an argument; the callers pass ``emgpost.job.JobOptions`` as it is when they run, so
+a test that puts a subclass with a new field there sees it everywhere.
 """
 
 from __future__ import annotations
@@ -26,7 +27,9 @@ from typing import Any, Literal
 
 from emgpost.errors import UsageError
 
-Kind = Literal["text", "number", "integer", "flag", "choice", "numbers", "names", "table", "exporter-tables", "pair", "group"]
+Kind = Literal[
+    "text", "number", "integer", "flag", "choice", "numbers", "names", "table", "exporter-tables", "pair", "group"
+]
 
 MAX_AXES = 64  # entries of --vmax/--amax/--axis-scale
 MAX_RATE_HZ = 100_000.0  # sampled exports
@@ -186,7 +189,7 @@ def group_schema(cls: type, prefix: str = "") -> dict[str, Any]:
     doc = (cls.__doc__ or "").strip().splitlines()
     defaults = to_doc(cls())
     for item in options(cls, prefix):
-        if "." in item.path[len(prefix):]:
+        if "." in item.path[len(prefix) :]:
             continue  # a group's own fields are in its fragment
         default = None if item.opt.kind in ("group", "table", "exporter-tables") else defaults.get(item.key)
         props[item.key] = _fragment(item, default, functools.partial(_nested_schema, item.path))
@@ -198,15 +201,20 @@ def group_schema(cls: type, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-RATE = Opt(help="Sample rate [Hz] of sampled exports (default: the demonstration's); the same as export_options.\"*\".rate",
-           kind="number", flag="--rate", unit="Hz", lo=0.0, hi=MAX_RATE_HZ, lo_open=True)
+RATE = Opt(
+    help='Sample rate [Hz] of sampled exports (default: the demonstration\'s); the same as export_options."*".rate',
+    kind="number",
+    flag="--rate",
+    unit="Hz",
+    lo=0.0,
+    hi=MAX_RATE_HZ,
+    lo_open=True,
+)
 
 
-def job_schema(cls: type | None = None) -> dict[str, Any]:
-    """The job-file schema of ``cls`` (default ``JobOptions``): its keys only (the config adds report, inputs)."""
-    from emgpost.job import JobOptions
-
-    return group_schema(cls or JobOptions)
+def job_schema(cls: type) -> dict[str, Any]:
+    """The job-file schema of the options dataclass ``cls``: its keys only (the config adds report, inputs)."""
+    return group_schema(cls)
 
 
 # ------------------------------------------------------------------ job file <-> fields
@@ -250,11 +258,8 @@ def _dump(item: Option, value: Any) -> Any:
     return value
 
 
-def from_doc(doc: Mapping[str, Any], cls: type | None = None) -> Any:
-    """The options dataclass ``cls`` (default ``JobOptions``) from a job file already checked against its schema."""
-    from emgpost.job import JobOptions
-
-    cls = cls or JobOptions
+def from_doc(doc: Mapping[str, Any], cls: type) -> Any:
+    """The options dataclass ``cls`` from a job file already checked against its schema."""
     kw: dict[str, Any] = {}
     for item in options(cls):
         if "." in item.path or item.key not in doc:

@@ -28,7 +28,7 @@ def freeze(obj: object, *names: str, dtype: type = np.float64) -> None:
         value = getattr(obj, name)
         if value is None:
             continue
-        arr = np.array(value, dtype=dtype, copy=True)
+        arr: np.ndarray[Any, Any] = np.array(value, dtype=dtype, copy=True)
         arr.setflags(write=False)
         object.__setattr__(obj, name, arr)
 
@@ -63,7 +63,6 @@ class EmgStream:
     def rate(self) -> float:
         """Mean sample rate in Hz (0 for fewer than two samples)."""
         return float((len(self.t) - 1) / (self.t[-1] - self.t[0])) if len(self.t) > 1 else 0.0
-
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
@@ -172,7 +171,9 @@ class ConeBlock:
     inscribed: float = 1.0  # c with {a_iᵀv <= c t} inside {||v|| <= t}, for ``parent``
     # Derived once, for the hot loops (the N search evaluates every sample's slack per N):
     _g0: FloatArray | None = field(init=False, repr=False, compare=False)  # (m, d) when every sample has the same G
-    _pairs: bool = field(init=False, repr=False, compare=False)  # rows m/2.. are minus rows ..m/2 with the same h: |g e| <= h
+    _pairs: bool = field(
+        init=False, repr=False, compare=False
+    )  # rows m/2.. are minus rows ..m/2 with the same h: |g e| <= h
     _span: tuple[int, int] | None = field(init=False, repr=False, compare=False)  # samples == range(a, b)
     _zero_first: bool = field(init=False, repr=False, compare=False)  # soc whose t row of G is 0 (t = h_0)
     _lazy: dict[str, Any] = field(init=False, repr=False, compare=False)  # transposed copies, made on first use
@@ -198,7 +199,7 @@ class ConeBlock:
         if self.kind == "soc" and self.G.shape[1] < 2:
             raise ValueError(f"{self.label}: a second-order cone needs m >= 2 rows")
         g0 = None
-        if k and (self.G.strides[0] == 0 or bool(np.all(self.G == self.G[:1]))):
+        if k and (self.G.strides[0] == 0 or bool(np.all(self.G[:1] == self.G))):
             g0 = np.array(self.G[0])
             g0.setflags(write=False)
         m = self.G.shape[1]
@@ -228,7 +229,8 @@ class ConeBlock:
         if name not in self._lazy:
             arr = self.h.T if name == "h" else np.transpose(self.G, (2, 1, 0))
             self._lazy[name] = arr if arr.flags.c_contiguous else np.ascontiguousarray(arr)
-        return self._lazy[name]
+        res: FloatArray = self._lazy[name]
+        return res
 
     def errors_of(self, et: FloatArray) -> FloatArray:
         """The block's samples' errors from errors of all samples in (d, n) layout, (d, k)."""
@@ -251,8 +253,10 @@ class ConeBlock:
             out = g[0] * e[0]
             for axis in range(1, g.shape[0]):
                 out += g[axis] * e[axis]
-            return out
-        return np.einsum("kmd,dk->mk", self.G[sel, rows], e)
+            res: FloatArray = out
+            return res
+        res = np.einsum("kmd,dk->mk", self.G[sel, rows], e)
+        return res
 
     def slack_cols(self, e: FloatArray, sel: Any = slice(None)) -> FloatArray:
         """(m, k') slacks h - G e of the entries ``sel`` (slice or indices), given their errors ``e`` (d, k')."""
@@ -278,18 +282,23 @@ class ConeBlock:
             if len(unsure):
                 idx = np.arange(self.samples.shape[0])[sel][unsure]
                 out[unsure] = np.min(self.slack_cols(e[:, unsure], idx), axis=0)
-            return out
+            res: FloatArray = out
+            return res
         if self.kind == "nonneg" and self._pairs:  # min(h - g e, h + g e) = h - |g e|: half the rows
             half = self.G.shape[1] // 2
             s = np.abs(self._ge(e, sel, slice(0, half)))
             np.subtract(self._h_cols(sel, slice(0, half)), s, out=s)
-            return np.minimum.reduce(s, axis=0) if half > 1 else s[0]
+            res = np.minimum.reduce(s, axis=0) if half > 1 else s[0]
+            return res
         s = self.slack_cols(e, sel)
         if self.kind == "nonneg":
-            return np.minimum.reduce(s, axis=0) if len(s) > 1 else s[0].copy()
+            res = np.minimum.reduce(s, axis=0) if len(s) > 1 else s[0].copy()
+            return res
         if self.kind == "zero":
-            return -np.maximum.reduce(np.abs(s), axis=0)
-        return s[0] - np.sqrt(np.einsum("mk,mk->k", s[1:], s[1:]))
+            res = -np.maximum.reduce(np.abs(s), axis=0)
+            return res
+        res = s[0] - np.sqrt(np.einsum("mk,mk->k", s[1:], s[1:]))
+        return res
 
     def take(self, idx: IntArray, samples: IntArray | None = None) -> ConeBlock:
         """The block restricted to entries ``idx`` (its parent too), optionally renumbering their samples."""
@@ -307,8 +316,12 @@ class ConeBlock:
             ht.setflags(write=False)
             h = ht.T
         return ConeBlock(
-            kind=self.kind, label=self.label, samples=self.samples[idx] if samples is None else samples,
-            G=g, h=h, parent=None if self.parent is None else self.parent.take(idx, samples),
+            kind=self.kind,
+            label=self.label,
+            samples=self.samples[idx] if samples is None else samples,
+            G=g,
+            h=h,
+            parent=None if self.parent is None else self.parent.take(idx, samples),
             inscribed=self.inscribed,
         )
 

@@ -9,9 +9,8 @@ import jsonschema
 import pytest
 
 from emgpost.app import cli
-from emgpost.run import config
-from emgpost.run import pipeline
 from emgpost.errors import ConfigError
+from emgpost.run import config, pipeline
 from emgpost.run.plugins import Host
 from emgpost.semg.stage import StiffnessOptions
 
@@ -73,12 +72,21 @@ def test_schema_file_is_a_valid_json_schema() -> None:
 def test_full_file_maps_onto_job_options(tmp_path: Path, host: Host) -> None:
     cfg = config.load(write(tmp_path, FULL), host=host)
     o = cfg.options
-    assert (o.mapper, o.constraints, o.solver, o.lam, o.rho_min, o.rho_max) == ("linear", "ball", "clarabel", 2e-5, 0.004, 0.02)
+    assert (o.mapper, o.constraints, o.solver, o.lam, o.rho_min, o.rho_max) == (
+        "linear",
+        "ball",
+        "clarabel",
+        2e-5,
+        0.004,
+        0.02,
+    )
     assert (o.n_start, o.search, o.strategy, o.facets, o.safety) == (5, "linear", "full", 24, 2e-6)
     assert o.exporters == ("spline-json",) and o.axis_scale == (1.0, 1.0, 0.5)
     assert o.export_options == {"report": {"title": "cell 2"}, "*": {"rate": 50.0}}
     assert o.reader_options == {"pose_topic": "/robot/pose"} and o.solver_options == {"max_iter": 500}
-    assert o.emg == StiffnessOptions(calibration="max", mains_hz=60.0, causal=True, channels=None, mvc_window=(2.0, 30.0))
+    assert o.emg == StiffnessOptions(
+        calibration="max", mains_hz=60.0, causal=True, channels=None, mvc_window=(2.0, 30.0)
+    )
     assert cfg.report is False
     # what `config check --json` prints is itself a valid job file that loads to the same options
     doc = config.to_mapping(cfg)
@@ -93,23 +101,26 @@ def test_empty_file_is_the_run_defaults(tmp_path: Path) -> None:
     assert config.load(write(tmp_path, "rho_min = 0.004\n", "b.toml")).digest() != cfg.digest()
 
 
-@pytest.mark.parametrize(("text", "match"), [
-    ("solvr = 'clarabel'", r"unknown key 'solvr' \(did you mean 'solver'\?\); valid keys: reader, mapper"),
-    ("search = 'slow'", r"key 'search': \"slow\" is not a valid choice; valid choices: fast, linear"),
-    ("strategy = 3", r"key 'strategy': 3 is not a valid choice; valid choices: working-set, full"),
-    ("rho_min = 'small'", r"key 'rho_min': expected number, got \"small\""),
-    ("rho_min = 0", r"key 'rho_min': must be > 0, got 0"),
-    ("n_start = 2.5", r"key 'n_start': expected integer"),
-    ("exact = 1", r"key 'exact': expected boolean"),
-    ("exporters = []", r"key 'exporters': needs at least 1 item"),
-    ("exporters = ['spline-json', 3]", r"key 'exporters\[1\]': expected string"),
-    ("[emg]\nmains = 55", r"key 'emg.mains': 55 is not a valid choice; valid choices: 50, 60, none"),
-    ("[emg]\nmain = 50", r"unknown key 'emg.main' in \[emg\] \(did you mean 'mains'\?\)"),
-    ("[emg]\nmvc_window = [1, 2, 3]", r"key 'emg.mvc_window': takes at most 2"),
-    ("lambda = 1e-5\nsmoothing = 1.0", r"'lambda' and 'smoothing' exclude each other"),
-    ("rho_min = 0.03\nrho_max = 0.02", r"'rho_min' \(0.03 m\) is larger than 'rho_max'"),
-    ("emg = 3", r"key 'emg': expected object"),
-])
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("solvr = 'clarabel'", r"unknown key 'solvr' \(did you mean 'solver'\?\); valid keys: reader, mapper"),
+        ("search = 'slow'", r"key 'search': \"slow\" is not a valid choice; valid choices: fast, linear"),
+        ("strategy = 3", r"key 'strategy': 3 is not a valid choice; valid choices: working-set, full"),
+        ("rho_min = 'small'", r"key 'rho_min': expected number, got \"small\""),
+        ("rho_min = 0", r"key 'rho_min': must be > 0, got 0"),
+        ("n_start = 2.5", r"key 'n_start': expected integer"),
+        ("exact = 1", r"key 'exact': expected boolean"),
+        ("exporters = []", r"key 'exporters': needs at least 1 item"),
+        ("exporters = ['spline-json', 3]", r"key 'exporters\[1\]': expected string"),
+        ("[emg]\nmains = 55", r"key 'emg.mains': 55 is not a valid choice; valid choices: 50, 60, none"),
+        ("[emg]\nmain = 50", r"unknown key 'emg.main' in \[emg\] \(did you mean 'mains'\?\)"),
+        ("[emg]\nmvc_window = [1, 2, 3]", r"key 'emg.mvc_window': takes at most 2"),
+        ("lambda = 1e-5\nsmoothing = 1.0", r"'lambda' and 'smoothing' exclude each other"),
+        ("rho_min = 0.03\nrho_max = 0.02", r"'rho_min' \(0.03 m\) is larger than 'rho_max'"),
+        ("emg = 3", r"key 'emg': expected object"),
+    ],
+)
 def test_errors_name_the_key_and_the_choices(tmp_path: Path, text: str, match: str) -> None:
     path = write(tmp_path, text + "\n")
     with pytest.raises(ConfigError, match=match) as info:
@@ -123,12 +134,21 @@ def test_errors_name_the_key_and_the_choices(tmp_path: Path, text: str, match: s
             jsonschema.validate(tomllib.loads(text), config.schema())
 
 
-@pytest.mark.parametrize(("text", "match"), [
-    ("solver = 'gurobi'", r"key 'solver': no solver named 'gurobi' is installed; valid choices: clarabel, piqp, proxsuite"),
-    ("constraints = 'cylindre'", r"key 'constraints': no constraint named 'cylindre' is installed \(did you mean 'cylinder'\?\)"),
-    ("exporters = ['spline-json', 'pdf']", r"key 'exporters\[1\]': no exporter named 'pdf'"),
-    ("mapper = 'linaer'", r"did you mean 'linear'"),
-])
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        (
+            "solver = 'gurobi'",
+            r"key 'solver': no solver named 'gurobi' is installed; valid choices: clarabel, piqp, proxsuite",
+        ),
+        (
+            "constraints = 'cylindre'",
+            r"key 'constraints': no constraint named 'cylindre' is installed \(did you mean 'cylinder'\?\)",
+        ),
+        ("exporters = ['spline-json', 'pdf']", r"key 'exporters\[1\]': no exporter named 'pdf'"),
+        ("mapper = 'linaer'", r"did you mean 'linear'"),
+    ],
+)
 def test_plugin_names_are_checked_against_the_registry(tmp_path: Path, host: Host, text: str, match: str) -> None:
     if "gurobi" in text and set(host.registry.solvers) != {"clarabel", "piqp", "proxsuite"}:
         match = r"key 'solver': no solver named 'gurobi' is installed; valid choices: "
@@ -170,11 +190,21 @@ def test_cli_config_schema_and_check(tmp_path: Path, capsys: pytest.CaptureFixtu
     bad = write(tmp_path, "[emg]\ncalibration = 'median'\n", "bad.toml")
     assert cli.main(["config", "check", str(bad)]) == 2
     err = capsys.readouterr().err
-    assert "bad.toml" in err and "emg.calibration" in err and "valid choices: robust, max" in err and "Traceback" not in err
+    assert (
+        "bad.toml" in err
+        and "emg.calibration" in err
+        and "valid choices: robust, max" in err
+        and "Traceback" not in err
+    )
 
 
-KEY_OF_FIELD = {"lam": "lambda", "orientation_rho_min": "orientation_tol_deg", "orientation_rho_max": "orientation_tol_deg",
-                "joint_rho_min": "joint_tol", "joint_rho_max": "joint_tol"}
+KEY_OF_FIELD = {
+    "lam": "lambda",
+    "orientation_rho_min": "orientation_tol_deg",
+    "orientation_rho_max": "orientation_tol_deg",
+    "joint_rho_min": "joint_tol",
+    "joint_rho_max": "joint_tol",
+}
 
 
 def test_every_job_option_has_a_job_file_key() -> None:
@@ -185,7 +215,11 @@ def test_every_job_option_has_a_job_file_key() -> None:
     missing = [f.name for f in dataclasses.fields(pipeline.JobOptions) if KEY_OF_FIELD.get(f.name, f.name) not in props]
     assert not missing, f"JobOptions fields without a job-file key: {missing}"
     emg_props = props["emg"]["properties"]
-    emg_missing = [f.name for f in dataclasses.fields(StiffnessOptions) if {"mains_hz": "mains"}.get(f.name, f.name) not in emg_props]
+    emg_missing = [
+        f.name
+        for f in dataclasses.fields(StiffnessOptions)
+        if {"mains_hz": "mains"}.get(f.name, f.name) not in emg_props
+    ]
     assert not emg_missing
 
 
@@ -195,12 +229,20 @@ def test_time_law_and_orientation_keys(tmp_path: Path) -> None:
     fields = {f for f in pipeline.JobOptions.__dataclass_fields__}
     if not {"time_law", "orientation_rho_min", "vmax"} <= fields:
         pytest.skip("this build has no time law / orientation options")
-    cfg = config.load(write(tmp_path, 'time_law = "time-optimal"\nvmax = 0.3\namax = [1, 2, 3]\norientation = false\n'
-                                      "orientation_tol_deg = [0.2, 2]\njoint_tol = [0.01, 0.03]\n"))
+    cfg = config.load(
+        write(
+            tmp_path,
+            'time_law = "time-optimal"\nvmax = 0.3\namax = [1, 2, 3]\norientation = false\n'
+            "orientation_tol_deg = [0.2, 2]\njoint_tol = [0.01, 0.03]\n",
+        )
+    )
     o = cfg.options
     assert (o.time_law, o.vmax, o.amax, o.orientation) == ("time-optimal", (0.3,), (1.0, 2.0, 3.0), False)
     assert o.orientation_rho_min == pytest.approx(math.radians(0.2)) and o.joint_rho_max == 0.03
-    with pytest.raises(ConfigError, match=r"key 'time_law': \"fast\" is not a valid choice; valid choices: demo, constant-speed, time-optimal"):
+    with pytest.raises(
+        ConfigError,
+        match=r"key 'time_law': \"fast\" is not a valid choice; valid choices: demo, constant-speed, time-optimal",
+    ):
         config.load(write(tmp_path, 'time_law = "fast"\n', "b.toml"))
     with pytest.raises(ConfigError, match=r"key 'vmax\[1\]': must be > 0"):
         config.load(write(tmp_path, "vmax = [1, 0]\n", "c.toml"))

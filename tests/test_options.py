@@ -38,8 +38,11 @@ FAST = ["--constraints", "box", "--solver", "piqp", "-q"]
 
 def _demo(folder: Path, name: str = "demo.csv", n: int = 50) -> Path:
     t = np.arange(n) / 100.0
-    rows = [f"{ti:.6f},{0.4 + 0.02 * math.sin(2 * math.pi * ti):.6f},{-0.1 + 0.02 * math.cos(2 * math.pi * ti):.6f},"
-            f"{0.3 + 0.01 * ti:.6f},0.5" for ti in t]
+    rows = [
+        f"{ti:.6f},{0.4 + 0.02 * math.sin(2 * math.pi * ti):.6f},{-0.1 + 0.02 * math.cos(2 * math.pi * ti):.6f},"
+        f"{0.3 + 0.01 * ti:.6f},0.5"
+        for ti in t
+    ]
     path = folder / name
     path.write_text("t,x,y,z,sigma\n" + "\n".join(rows) + "\n", encoding="utf-8")
     return path
@@ -59,9 +62,26 @@ def extended(monkeypatch: pytest.MonkeyPatch) -> type:
     """JobOptions with one more field, put where every generator looks for the options (emgpost.job.JobOptions)."""
     cls = dataclasses.make_dataclass(
         "JobOptions",
-        [("jerk_limit", float | None, fields.opt(None, kind="number", flag="--jerk-limit", unit="m/s³", lo=0.0, hi=1e6,
-                                                  lo_open=True, help="Largest path jerk [m/s³]."))],
-        bases=(JobOptions,), frozen=True, kw_only=True, slots=True,
+        [
+            (
+                "jerk_limit",
+                float | None,
+                fields.opt(
+                    None,
+                    kind="number",
+                    flag="--jerk-limit",
+                    unit="m/s³",
+                    lo=0.0,
+                    hi=1e6,
+                    lo_open=True,
+                    help="Largest path jerk [m/s³].",
+                ),
+            )
+        ],
+        bases=(JobOptions,),
+        frozen=True,
+        kw_only=True,
+        slots=True,
     )
     monkeypatch.setattr(emgpost.job, "JobOptions", cls)
     return cls
@@ -101,13 +121,15 @@ def test_a_new_field_reaches_schema_loader_and_cli(extended: type, tmp_path: Pat
     assert res.exit_code == 0, res.output
     assert seen["opts"].jerk_limit == 4.0 and seen["opts"].rho_min == JobOptions().rho_min
     res = runner.invoke(cmd, ["--jerk-limit", "1e9"])
-    assert isinstance(res.exception, UsageError) and "--jerk-limit (jerk_limit) must be a number in (0, 1e+06]" in str(res.exception)
+    assert isinstance(res.exception, UsageError) and "--jerk-limit (jerk_limit) must be a number in (0, 1e+06]" in str(
+        res.exception
+    )
 
 
 def test_generated_schema_is_the_checked_in_copy_and_round_trips() -> None:
     doc = fields.to_doc(JobOptions())
     jsonschema.validate(doc, config.schema())
-    assert fields.from_doc(doc) == JobOptions()
+    assert fields.from_doc(doc, JobOptions) == JobOptions()
     every = {f.name for f in dataclasses.fields(JobOptions)}
     mapped = {i.field.name for i in fields.options(JobOptions)} | {"orientation_rho_max", "joint_rho_max"}
     assert every <= mapped  # every field carries an Opt (the second of a pair is named by the first)
@@ -134,10 +156,15 @@ def test_precedence_file_then_set_then_flags(tmp_path: Path) -> None:
 def test_run_takes_a_job_file_with_an_inputs_section(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     src = _demo(tmp_path)
     job = tmp_path / "job.toml"
-    job.write_text('solver = "piqp"\nrho_min = 0.004\n[[inputs]]\nglob = "demo*.csv"\nconstraints = "ball"\n'
-                   "[[inputs]]\nglob = \"*\"\nconstraints = \"cylinder\"\n", encoding="utf-8")
-    rc, text = _run(capsys, ["run", str(src), "--out", str(tmp_path / "a"), "--config", str(job), "--set", "rho_max=0.02",
-                             "--json", "-q"])
+    job.write_text(
+        'solver = "piqp"\nrho_min = 0.004\n[[inputs]]\nglob = "demo*.csv"\nconstraints = "ball"\n'
+        '[[inputs]]\nglob = "*"\nconstraints = "cylinder"\n',
+        encoding="utf-8",
+    )
+    rc, text = _run(
+        capsys,
+        ["run", str(src), "--out", str(tmp_path / "a"), "--config", str(job), "--set", "rho_max=0.02", "--json", "-q"],
+    )
     assert rc == 0, text
     m = json.loads((tmp_path / "a" / "manifest.json").read_text())
     assert m["constraints"]["set"] == "ball" and m["solver"]["name"] == "piqp"
@@ -150,10 +177,13 @@ def test_run_takes_a_job_file_with_an_inputs_section(tmp_path: Path, capsys: pyt
 # ------------------------------------------------------------------ refused before the read
 
 
-@pytest.mark.parametrize("argv", [["--set", "krl.moton=lin"], ["--export-option", "krl.moton=lin"],
-                                  ["--set", "export_options.krl.moton=lin"]])
-def test_unknown_exporter_option_is_refused_before_the_read(argv: list[str], tmp_path: Path,
-                                                            capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize(
+    "argv",
+    [["--set", "krl.moton=lin"], ["--export-option", "krl.moton=lin"], ["--set", "export_options.krl.moton=lin"]],
+)
+def test_unknown_exporter_option_is_refused_before_the_read(
+    argv: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     missing = tmp_path / "not-there.csv"  # reading it would fail with "no such file"
     rc, text = _run(capsys, ["run", str(missing), "--out", str(tmp_path / "o"), "-e", "krl", *FAST, *argv])
     assert rc == 2, text
@@ -193,8 +223,9 @@ def test_unknown_job_key_from_set_gets_did_you_mean(tmp_path: Path, capsys: pyte
 
 
 @pytest.mark.parametrize("make", ["file", "inside-file"])
-def test_unwritable_out_is_refused_before_the_read(make: str, tmp_path: Path, capsys: pytest.CaptureFixture[str],
-                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+def test_unwritable_out_is_refused_before_the_read(
+    make: str, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     src = _demo(tmp_path)
     blocker = tmp_path / "blocker"
     blocker.write_text("a file", encoding="utf-8")
@@ -227,18 +258,24 @@ class _PlanarReader:
         return Demonstration(t=t, q=q, axes=axes, kind=kind, sigma=np.full(len(t), 0.5), source=path)
 
 
-@pytest.mark.parametrize("stem, exp_name, match", [
-    ("flat", "krl", r"exporter 'krl' needs a 3-D Cartesian demonstration with axes x, y, z, but .*has axes x, y"),
-    ("flat", "poses-csv", r"exporter 'poses-csv' needs a 3-D Cartesian demonstration"),
-    ("joint", "rapid", r"exporter 'rapid' takes cartesian demonstrations, but .* is a joint demonstration"),
-])
-def test_exporter_that_cannot_take_the_demo_fails_before_the_fit(stem: str, exp_name: str, match: str, tmp_path: Path,
-                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize(
+    "stem, exp_name, match",
+    [
+        ("flat", "krl", r"exporter 'krl' needs a 3-D Cartesian demonstration with axes x, y, z, but .*has axes x, y"),
+        ("flat", "poses-csv", r"exporter 'poses-csv' needs a 3-D Cartesian demonstration"),
+        ("joint", "rapid", r"exporter 'rapid' takes cartesian demonstrations, but .* is a joint demonstration"),
+    ],
+)
+def test_exporter_that_cannot_take_the_demo_fails_before_the_fit(
+    stem: str, exp_name: str, match: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     @hookimpl
     def register_readers(register):  # noqa: ANN001, ANN202
         register(_PlanarReader())
 
-    host = plugins.load(environ={}, modules=[types.SimpleNamespace(__name__="planar-plugin", register_readers=register_readers)])
+    host = plugins.load(
+        environ={}, modules=[types.SimpleNamespace(__name__="planar-plugin", register_readers=register_readers)]
+    )
     if exp_name not in host.registry.exporters:
         pytest.skip(f"{exp_name} is not installed")
     path = tmp_path / f"{stem}.planar"
@@ -273,8 +310,9 @@ def test_limits_doc_names_every_bounded_option() -> None:
 
 
 @pytest.mark.parametrize("command", ["batch", "watch"])
-def test_batch_and_watch_take_the_same_flags_and_refuse_early(command: str, tmp_path: Path,
-                                                              capsys: pytest.CaptureFixture[str]) -> None:
+def test_batch_and_watch_take_the_same_flags_and_refuse_early(
+    command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     inbox = tmp_path / "in"
     inbox.mkdir()
     _demo(inbox)

@@ -37,12 +37,8 @@ from pathlib import Path
 from typing import Any
 
 from emgpost import atomic
-from emgpost.run import config
-from emgpost.run import inputs
-from emgpost.run import manifest
-from emgpost.run import pipeline
-from emgpost.run import plugins
 from emgpost.errors import EmgpostError, UsageError
+from emgpost.run import config, inputs, manifest, pipeline, plugins
 
 BATCH_FILE = "emgpost-batch.json"
 COMPANIONS = (".emg", ".mvc")  # <stem>.emg.csv, <stem>.mvc.csv travel with <stem>.csv
@@ -50,7 +46,17 @@ TEMP_SUFFIXES = (".part", ".tmp", ".partial", ".crdownload", ".swp", "~")
 EXECUTORS = ("process", "dask", "ray")
 DEFAULT_TIMEOUT = 600.0  # s a job may run before it is killed and recorded as a timeout
 STARTUP_TIMEOUT = 120.0  # s a worker process may take to import emgpost and load the plugins (not part of a job's time)
-TRANSIENT_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.ENOMEM, errno.EAGAIN, errno.EINTR, errno.EMFILE, errno.ENFILE, errno.EIO}
+TRANSIENT_ERRNOS = {
+    errno.ENOSPC,
+    errno.EDQUOT,
+    errno.EFBIG,
+    errno.ENOMEM,
+    errno.EAGAIN,
+    errno.EINTR,
+    errno.EMFILE,
+    errno.ENFILE,
+    errno.EIO,
+}
 
 
 class Refused(EmgpostError):
@@ -84,10 +90,17 @@ class Record:
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready form (status files, logs)."""
-        return {"input": str(self.input), "out": str(self.out), "status": self.status, "N": self.N,
-                "worst_margin": self.worst_margin, "kind": self.kind, "seconds": round(self.seconds, 3),
-                "input_sha256": self.input_sha256,
-                "error": self.error}
+        return {
+            "input": str(self.input),
+            "out": str(self.out),
+            "status": self.status,
+            "N": self.N,
+            "worst_margin": self.worst_margin,
+            "kind": self.kind,
+            "seconds": round(self.seconds, 3),
+            "input_sha256": self.input_sha256,
+            "error": self.error,
+        }
 
 
 # ------------------------------------------------------------------ discovery
@@ -172,7 +185,9 @@ def discover(root: Path, host: plugins.Host, *, exclude: Iterable[Path] = ()) ->
     """
     root = Path(root)
     if not root.is_dir():
-        raise UsageError(f"{root}: not a directory; `emgpost batch` takes a folder of recordings (use `emgpost run` for one file)")
+        raise UsageError(
+            f"{root}: not a directory; `emgpost batch` takes a folder of recordings (use `emgpost run` for one file)"
+        )
     suffixes, dirs = input_kinds(host)
     skip = {os.path.realpath(p) for p in exclude}
     skip.discard(os.path.realpath(root))  # --out DIR itself: its output folders are recognised by their record
@@ -305,8 +320,14 @@ def blame(exc: BaseException, host: plugins.Host | None) -> str | None:
 
 def error_info(exc: BaseException, host: plugins.Host | None) -> dict[str, Any]:
     """type, message, plugin and exit code of a failure, for summaries and ``*.error.json``."""
-    return {"type": type(exc).__name__, "message": str(exc) or repr(exc), "plugin": blame(exc, host),
-            "exit_code": getattr(exc, "exit_code", 1), "expected": isinstance(exc, EmgpostError), "transient": transient(exc)}
+    return {
+        "type": type(exc).__name__,
+        "message": str(exc) or repr(exc),
+        "plugin": blame(exc, host),
+        "exit_code": getattr(exc, "exit_code", 1),
+        "expected": isinstance(exc, EmgpostError),
+        "transient": transient(exc),
+    }
 
 
 def transient(exc: BaseException) -> bool:
@@ -335,7 +356,7 @@ def _pid_alive(pid: int) -> bool:
 
 def clean_stale(out: Path) -> list[Path]:
     """Remove staging (``.*.job``) and swap (``.*.old``) directories left in ``out`` by dead processes."""
-    removed = []
+    removed: list[Path] = []
     if not out.is_dir():
         return removed
     for p in out.rglob(".*"):
@@ -385,26 +406,54 @@ def convert(
         opts = cfg.options
         if cfg.report and "report" not in opts.exporters:  # report.html is the report exporter's, as in `run --report`
             opts = dataclasses.replace(opts, exporters=(*opts.exporters, "report"))
-        result = pipeline.run(pipeline.Job(input=input_path, out=staged, options=opts), host,
-                              progress=progress or (lambda _m: None))
+        result = pipeline.run(
+            pipeline.Job(input=input_path, out=staged, options=opts), host, progress=progress or (lambda _m: None)
+        )
         files = []
         for p in sorted(staged.rglob("*")):
             if p.is_file():
-                files.append({"path": str(p.relative_to(staged)), "sha256": manifest.sha256_of(p), "bytes": p.stat().st_size})
-        doc = {"input": str(input_path), "input_name": input_path.name, "input_sha256": sha, "config_sha256": cfg.digest(),
-               "config_source": cfg.source, "emgpost_version": result.trajectory.info.get("emgpost_version"), "created_unix": time.time(),
-               "N": result.search.N, "worst_margin": result.verification.worst_margin, "kind": result.input.kind,
-               "files": files, **(extra or {})}
+                files.append(
+                    {"path": str(p.relative_to(staged)), "sha256": manifest.sha256_of(p), "bytes": p.stat().st_size}
+                )
+        doc = {
+            "input": str(input_path),
+            "input_name": input_path.name,
+            "input_sha256": sha,
+            "config_sha256": cfg.digest(),
+            "config_source": cfg.source,
+            "emgpost_version": result.trajectory.info.get("emgpost_version"),
+            "created_unix": time.time(),
+            "N": result.search.N,
+            "worst_margin": result.verification.worst_margin,
+            "kind": result.input.kind,
+            "files": files,
+            **(extra or {}),
+        }
         atomic.write_text(staged / BATCH_FILE, json.dumps(doc, indent=1) + "\n")
         _swap_in(staged, out)
     finally:
         shutil.rmtree(job_dir, ignore_errors=True)
-    return Record(input=input_path, out=out, status="done", N=doc["N"], worst_margin=doc["worst_margin"],
-                  seconds=time.perf_counter() - start, input_sha256=sha, kind=doc["kind"])
+    return Record(
+        input=input_path,
+        out=out,
+        status="done",
+        N=doc["N"],
+        worst_margin=doc["worst_margin"],
+        seconds=time.perf_counter() - start,
+        input_sha256=sha,
+        kind=doc["kind"],
+    )
 
 
-def process(input_path: Path, out: Path, cfg: config.JobConfig, host: plugins.Host, *, force: bool = False,
-            root: Path | None = None) -> Record:
+def process(
+    input_path: Path,
+    out: Path,
+    cfg: config.JobConfig,
+    host: plugins.Host,
+    *,
+    force: bool = False,
+    root: Path | None = None,
+) -> Record:
     """``convert`` unless the output set is already current; failures become a ``failed`` record, never an exception.
 
     An input that is not a regular file (``group_refusal``; symlinks staying inside ``root`` are
@@ -419,13 +468,26 @@ def process(input_path: Path, out: Path, cfg: config.JobConfig, host: plugins.Ho
         sha = content_sha(input_path)
         if not force and is_current(out, sha, cfg.digest()):
             rec = read_record(out) or {}
-            return Record(input=input_path, out=out, status="skipped", N=rec.get("N"), worst_margin=rec.get("worst_margin"),
-                          kind=rec.get("kind"),
-                          seconds=time.perf_counter() - start, input_sha256=sha)
+            return Record(
+                input=input_path,
+                out=out,
+                status="skipped",
+                N=rec.get("N"),
+                worst_margin=rec.get("worst_margin"),
+                kind=rec.get("kind"),
+                seconds=time.perf_counter() - start,
+                input_sha256=sha,
+            )
         return convert(input_path, out, cfg, host, input_sha=sha)
     except Exception as exc:  # noqa: BLE001 - every failure is reported per input; the batch goes on
-        return Record(input=input_path, out=out, status="failed", seconds=time.perf_counter() - start, input_sha256=sha,
-                      error=error_info(exc, host))
+        return Record(
+            input=input_path,
+            out=out,
+            status="failed",
+            seconds=time.perf_counter() - start,
+            input_sha256=sha,
+            error=error_info(exc, host),
+        )
 
 
 def run_all(
@@ -471,8 +533,17 @@ def run_all(
         if rec.status == "done":  # count only what was really written
             doc = read_record(Path(os.path.abspath(rec.out)))
             if not doc or doc.get("input_sha256") != rec.input_sha256:
-                rec.status, rec.error = "failed", {"type": "OutputMissing", "message": f"{rec.out}: the output set was not written",
-                                                   "plugin": None, "exit_code": 1, "expected": False, "transient": True}
+                rec.status, rec.error = (
+                    "failed",
+                    {
+                        "type": "OutputMissing",
+                        "message": f"{rec.out}: the output set was not written",
+                        "plugin": None,
+                        "exit_code": 1,
+                        "expected": False,
+                        "transient": True,
+                    },
+                )
         return rec
 
     from emgpost.app import executors  # the worker-process and cluster machinery
@@ -496,21 +567,26 @@ def run_all(
     yield from map(restore, executors._run_workers(work, jobs, timeout))
 
 
-
-
 # ------------------------------------------------------------------ summary
 
 
 def summary_rows(records: list[Record], root: Path) -> list[tuple[str, ...]]:
     """The summary table: input, status, N, worst margin (mm, or mrad for joint demonstrations), time [s]."""
-    rows = [("input", "status", "N", "worst margin", "time")]
+    rows: list[tuple[str, ...]] = [("input", "status", "N", "worst margin", "time")]
     for r in sorted(records, key=lambda r: str(r.input)):
         try:
             name = str(r.input.relative_to(root))
         except ValueError:
             name = str(r.input)
-        rows.append((name, r.status, "-" if r.N is None else str(r.N),
-                     manifest.margin_text(r.worst_margin, r.kind), f"{r.seconds:.2f} s"))
+        rows.append(
+            (
+                name,
+                r.status,
+                "-" if r.N is None else str(r.N),
+                manifest.margin_text(r.worst_margin, r.kind),
+                f"{r.seconds:.2f} s",
+            )
+        )
     return rows
 
 

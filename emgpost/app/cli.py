@@ -12,14 +12,15 @@ import json
 import logging
 import math
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import click
 
 from emgpost.app import allocator, flags
-from emgpost.run import plugins
 from emgpost.errors import EmgpostError
+from emgpost.run import plugins
 
 if TYPE_CHECKING:
     from emgpost.job import JobResult
@@ -74,12 +75,22 @@ def _plugin_options(argv: list[str]) -> dict[str, Any]:
 @click.version_option(package_name="emgpost")
 @click.option("--debug", is_flag=True, help="Show Python tracebacks for errors.")
 @click.option("--no-plugin-autoload", is_flag=True, help="Load no plugin entry points but those named with --plugins.")
-@click.option("--plugins", "only_plugins", metavar="NAMES", help="Load only these plugins (entry-point or distribution names).")
+@click.option(
+    "--plugins", "only_plugins", metavar="NAMES", help="Load only these plugins (entry-point or distribution names)."
+)
 @click.option("--block-plugin", multiple=True, metavar="NAME", help="Never load this plugin (repeatable).")
-@click.option("--require-plugin", multiple=True, metavar="NAME", help="Fail at start unless this plugin is loaded (repeatable).")
+@click.option(
+    "--require-plugin", multiple=True, metavar="NAME", help="Fail at start unless this plugin is loaded (repeatable)."
+)
 @click.pass_context
-def cli(ctx: click.Context, debug: bool, no_plugin_autoload: bool, only_plugins: str | None,
-        block_plugin: tuple[str, ...], require_plugin: tuple[str, ...]) -> None:
+def cli(
+    ctx: click.Context,
+    debug: bool,
+    no_plugin_autoload: bool,
+    only_plugins: str | None,
+    block_plugin: tuple[str, ...],
+    require_plugin: tuple[str, ...],
+) -> None:
     """emgpost: smooth, verified robot trajectories from an sEMG-annotated demonstration."""
     ctx.ensure_object(dict)
     ctx.obj["debug"] = debug
@@ -88,14 +99,36 @@ def cli(ctx: click.Context, debug: bool, no_plugin_autoload: bool, only_plugins:
 @cli.command()
 @click.argument("input_path", metavar="INPUT", type=click.Path(path_type=Path))
 @click.option("--out", "-o", "out", required=True, type=click.Path(path_type=Path), help="Output directory (created).")
-@click.option("--report", "with_report", is_flag=True, help="Also write report.html (the report exporter: same as adding -e report).")
-@click.option("--force", is_flag=True, help="Replace an --out folder that emgpost did not write (a job replaces its folder whole).")
-@click.option("--json", "as_json", is_flag=True,
-              help="Print the summary (input, N, J, worst margin, outputs, out folder, timings) as one JSON object on stdout.")
+@click.option(
+    "--report",
+    "with_report",
+    is_flag=True,
+    help="Also write report.html (the report exporter: same as adding -e report).",
+)
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Replace an --out folder that emgpost did not write (a job replaces its folder whole).",
+)
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help="Print the summary (input, N, J, worst margin, outputs, out folder, timings) as one JSON object on stdout.",
+)
 @click.option("--quiet", "-q", is_flag=True, help="No progress line or messages on stderr.")
 @flags.job_options
-def run(input_path: Path, out: Path, with_report: bool, force: bool, as_json: bool, quiet: bool, config_path: Path | None,
-        assignments: tuple[str, ...], **values: Any) -> None:
+def run(
+    input_path: Path,
+    out: Path,
+    with_report: bool,
+    force: bool,
+    as_json: bool,
+    quiet: bool,
+    config_path: Path | None,
+    assignments: tuple[str, ...],
+    **values: Any,
+) -> None:
     """Fit one demonstration INPUT and write its trajectory and manifest.json to --out.
 
     Options come from --config FILE (its [[inputs]] section matching INPUT's name, if any), then --set KEY=VALUE,
@@ -137,11 +170,22 @@ def _run_summary(result: JobResult, out: Path) -> dict[str, Any]:
     v, c, sm, inp = result.verification, result.fit, result.smoothing, result.input
     finite = lambda x: x if isinstance(x, (int, float)) and math.isfinite(x) else None  # noqa: E731 - JSON has no inf
     return {
-        "input": str(inp.path), "samples": inp.samples, "duration_s": inp.duration,
-        "out": str(out), "manifest": str(out / "manifest.json"),
-        "N": result.search.N, "constraints": result.constraints.name, "solver": c.solver,
-        "J": c.J, "J1": c.J1, "J2": c.J2, "lambda": sm.lam, "mu_s4": sm.mu, "smoothing_source": sm.source,
-        "worst_margin_m": finite(v.worst_margin), "verified": bool(v.passed),
+        "input": str(inp.path),
+        "samples": inp.samples,
+        "duration_s": inp.duration,
+        "out": str(out),
+        "manifest": str(out / "manifest.json"),
+        "N": result.search.N,
+        "constraints": result.constraints.name,
+        "solver": c.solver,
+        "J": c.J,
+        "J1": c.J1,
+        "J2": c.J2,
+        "lambda": sm.lam,
+        "mu_s4": sm.mu,
+        "smoothing_source": sm.source,
+        "worst_margin_m": finite(v.worst_margin),
+        "verified": bool(v.passed),
         "outputs": [p.relative_to(out).as_posix() for p in result.outputs],
         "timing_s": {**result.timings.stages, "total": result.timings.total},
     }
@@ -168,7 +212,9 @@ def _caps(obj: Any) -> dict[str, Any]:
     out = {}
     for field in caps.__dataclass_fields__:
         value = getattr(caps, field)
-        out[field] = sorted(value) if isinstance(value, frozenset) else (list(value) if isinstance(value, tuple) else value)
+        out[field] = (
+            sorted(value) if isinstance(value, frozenset) else (list(value) if isinstance(value, tuple) else value)
+        )
     return out
 
 
@@ -177,44 +223,70 @@ def _caps(obj: Any) -> dict[str, Any]:
 def backends(as_json: bool) -> None:
     """List every registered reader, mapper, constraint set, solver and exporter with its capabilities."""
     reg = host().registry
-    items = []
+    items: list[dict[str, Any]] = []
     for kind in ("reader", "mapper", "constraint", "solver", "exporter"):
         for name, obj in sorted(reg.objects[kind].items()):
             plugin = reg.origin[(kind, name)]
             info = reg.plugins.get(plugin)
-            items.append({"kind": kind, "name": name, "capabilities": _caps(obj), "plugin": plugin,
-                          "distribution": info.distribution if info else None, "version": info.version if info else None})
+            items.append(
+                {
+                    "kind": kind,
+                    "name": name,
+                    "capabilities": _caps(obj),
+                    "plugin": plugin,
+                    "distribution": info.distribution if info else None,
+                    "version": info.version if info else None,
+                }
+            )
     from emgpost import problem  # the one cone decision (emgpost.problem.plan_cones), as a job makes it
 
-    defaults = []
+    defaults: list[dict[str, Any]] = []
     h = host()
     for cname, cset in sorted(reg.constraint_sets.items()):
         for exact in (False, True):
-            chosen = h.hook.select_solver(cones=cset.capabilities.emits, solvers=dict(reg.solvers),
-                                          options={"exact": exact, "cones": "exact"})
+            chosen = h.hook.select_solver(
+                cones=cset.capabilities.emits, solvers=dict(reg.solvers), options={"exact": exact, "cones": "exact"}
+            )
             if chosen is None:
                 why = "no installed solver takes these cones" + (" exactly" if exact else "")
-            elif problem.plan_cones(cset.capabilities.emits, chosen.capabilities.cones, solver=chosen.name,
-                                    source=cname).handling in ("native", "none"):
-                why = "takes every cone natively (" + ",".join(sorted(cset.capabilities.emits)) + "): exact, no approximation"
+            elif problem.plan_cones(
+                cset.capabilities.emits, chosen.capabilities.cones, solver=chosen.name, source=cname
+            ).handling in ("native", "none"):
+                why = (
+                    "takes every cone natively ("
+                    + ",".join(sorted(cset.capabilities.emits))
+                    + "): exact, no approximation"
+                )
             else:
-                why = "QP only: second-order cones as tangent-plane cuts, exact (--cones inscribed: inscribed polytopes)"
-            defaults.append({"constraints": cname, "exact": exact, "solver": chosen.name if chosen else None, "why": why})
+                why = (
+                    "QP only: second-order cones as tangent-plane cuts, exact (--cones inscribed: inscribed polytopes)"
+                )
+            defaults.append(
+                {"constraints": cname, "exact": exact, "solver": chosen.name if chosen else None, "why": why}
+            )
             break  # cuts make every backend exact: the --exact choice is the same
     if as_json:
         click.echo(json.dumps({"backends": items, "defaults": defaults}, indent=1))
         return
-    rows = [("kind", "name", "capabilities", "from")]
+    rows: list[tuple[str, ...]] = [("kind", "name", "capabilities", "from")]
     for it in items:
-        caps = " ".join(f"{k}={','.join(map(str, v)) if isinstance(v, list) else v}" for k, v in it["capabilities"].items() if v not in ("", None, []))
-        rows.append((it["kind"], it["name"], caps, f"{it['distribution'] or it['plugin']} {it['version'] or ''}".strip()))
+        caps = " ".join(
+            f"{k}={','.join(map(str, v)) if isinstance(v, list) else v}"
+            for k, v in it["capabilities"].items()
+            if v not in ("", None, [])
+        )
+        rows.append(
+            (it["kind"], it["name"], caps, f"{it['distribution'] or it['plugin']} {it['version'] or ''}".strip())
+        )
     _table(rows)
     click.echo("\ndefault solver per constraint set (select_solver; --solver overrides):")
-    _table([("constraints", "solver", "why")] + [
-        (d["constraints"] + (" --exact" if d["exact"] else ""), d["solver"] or "-", d["why"]) for d in defaults])
+    _table(
+        [("constraints", "solver", "why")]
+        + [(d["constraints"] + (" --exact" if d["exact"] else ""), d["solver"] or "-", d["why"]) for d in defaults]
+    )
 
 
-def _table(rows: list[tuple[str, ...]]) -> None:
+def _table(rows: Sequence[tuple[str, ...]]) -> None:
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
     for r in rows:
         click.echo("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)) + "  " + r[-1])
@@ -241,11 +313,27 @@ def add_verbosity(group: click.Group) -> None:
             add_verbosity(cmd)
         names = {o for p in cmd.params for o in getattr(p, "opts", [])}
         if "-v" not in names and "--verbose" not in names:
-            cmd.params.append(click.Option(["--verbose", "-v"], count=True, expose_value=False, is_eager=True,
-                                           callback=_set_verbosity, help="More messages: -v info, -vv debug."))
+            cmd.params.append(
+                click.Option(
+                    ["--verbose", "-v"],
+                    count=True,
+                    expose_value=False,
+                    is_eager=True,
+                    callback=_set_verbosity,
+                    help="More messages: -v info, -vv debug.",
+                )
+            )
         if "-q" not in names and "--quiet" not in names:
-            cmd.params.append(click.Option(["--quiet", "-q", "quiet_logs"], is_flag=True, expose_value=False, is_eager=True,
-                                           callback=_set_verbosity, help="Errors only: no warnings or notes on stderr."))
+            cmd.params.append(
+                click.Option(
+                    ["--quiet", "-q", "quiet_logs"],
+                    is_flag=True,
+                    expose_value=False,
+                    is_eager=True,
+                    callback=_set_verbosity,
+                    help="Errors only: no warnings or notes on stderr.",
+                )
+            )
         else:  # the command's own -q (progress) also lowers the log level
             for p in cmd.params:
                 if "-q" in getattr(p, "opts", []) and isinstance(p, click.Option) and p.callback is None:
@@ -291,13 +379,19 @@ def main(argv: list[str] | None = None) -> int:
         if debug:
             raise
         # Not a bug and not "Internal error": the job (within the option bounds) needed more memory than there is.
-        click.echo("Error: out of memory; reduce --rate (sampled exports), --facets, --n-start or the length of the input "
-                   "(split the recording), or run on a machine with more memory", err=True)
+        click.echo(
+            "Error: out of memory; reduce --rate (sampled exports), --facets, --n-start or the length of the input "
+            "(split the recording), or run on a machine with more memory",
+            err=True,
+        )
         return 1
     except Exception as exc:
         if debug:
             raise
-        click.echo(f"Internal error: {type(exc).__name__}: {exc} (a bug in emgpost; rerun with --debug and report it)", err=True)
+        click.echo(
+            f"Internal error: {type(exc).__name__}: {exc} (a bug in emgpost; rerun with --debug and report it)",
+            err=True,
+        )
         return 1
 
 
@@ -308,7 +402,7 @@ def console() -> None:
 
 
 # Service, batch and config commands live in emgpost.app.commands (kept out of this file).
-from emgpost.app import commands as _commands# noqa: E402
+from emgpost.app import commands as _commands  # noqa: E402
 
 _commands.add_commands(cli)
 

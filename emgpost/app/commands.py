@@ -21,16 +21,22 @@ from emgpost.errors import UsageError
 
 
 def _host() -> Any:
-    from emgpost.app import cli# the process-wide host; cli is imported before any command runs
+    from emgpost.app import cli  # the process-wide host; cli is imported before any command runs
 
     return cli.host()
 
 
-def _load_config(config_path: Path | None, assignments: tuple[str, ...], host: Any, values: dict[str, Any],
-                 report: bool | None = None) -> Any:
+def _load_config(
+    config_path: Path | None,
+    assignments: tuple[str, ...],
+    host: Any,
+    values: dict[str, Any],
+    report: bool | None = None,
+) -> Any:
     """The job file < --set < the explicit flags (``values``: the command's keyword arguments)."""
-    return flags.load_config(config_path, assignments, host, flags.given_flags(values),
-                             extra=None if report is None else {"report": report})
+    return flags.load_config(
+        config_path, assignments, host, flags.given_flags(values), extra=None if report is None else {"report": report}
+    )
 
 
 def _check_out(out: Path) -> None:
@@ -45,7 +51,11 @@ def add_commands(cli: click.Group) -> None:
     """Attach the extra commands to the ``emgpost`` group."""
 
     @cli.group("config", invoke_without_command=True)
-    @click.option("--schema", is_flag=True, help="Print the job-file JSON Schema (generated from the JobOptions fields; emgpost/schemas/job.schema.json is a copy).")
+    @click.option(
+        "--schema",
+        is_flag=True,
+        help="Print the job-file JSON Schema (generated from the JobOptions fields; emgpost/schemas/job.schema.json is a copy).",
+    )
     @click.pass_context
     def config_group(ctx: click.Context, schema: bool) -> None:
         """Job files (TOML): print the schema, or check a file."""
@@ -58,7 +68,9 @@ def add_commands(cli: click.Group) -> None:
 
     @config_group.command("check")
     @click.argument("file", type=click.Path(path_type=Path, dir_okay=False))
-    @click.option("--set", "assignments", multiple=True, metavar="KEY=VALUE", help="Override a key, as batch and watch would.")
+    @click.option(
+        "--set", "assignments", multiple=True, metavar="KEY=VALUE", help="Override a key, as batch and watch would."
+    )
     @click.option("--json", "as_json", is_flag=True, help="Print the effective job (every key) as JSON.")
     def config_check(file: Path, assignments: tuple[str, ...], as_json: bool) -> None:
         """Validate FILE against the schema and the installed plugins; print the effective job."""
@@ -75,56 +87,129 @@ def add_commands(cli: click.Group) -> None:
 
     @cli.command("batch")
     @click.argument("directory", metavar="DIR", type=click.Path(path_type=Path, file_okay=False))
-    @click.option("--out", "-o", "out", required=True, type=click.Path(path_type=Path, file_okay=False), help="Output folder: OUT/<input stem>/.")
+    @click.option(
+        "--out",
+        "-o",
+        "out",
+        required=True,
+        type=click.Path(path_type=Path, file_okay=False),
+        help="Output folder: OUT/<input stem>/.",
+    )
     @click.option("--jobs", "-j", type=int, default=1, show_default=True, help="Parallel worker processes.")
-    @click.option("--executor", type=click.Choice(["process", "dask", "ray"]), default="process", show_default=True,
-                  help="Where jobs run: local processes, or an installed Dask distributed / Ray cluster.")
-    @click.option("--address", help="Scheduler address for --executor dask|ray (default: a local cluster). The cluster must be trusted.")
-    @click.option("--tls-ca-file", type=click.Path(path_type=Path, dir_okay=False), help="CA (PEM) of a tls:// Dask scheduler.")
-    @click.option("--tls-cert", type=click.Path(path_type=Path, dir_okay=False), help="This client's certificate (PEM) for a tls:// Dask scheduler.")
-    @click.option("--tls-key", type=click.Path(path_type=Path, dir_okay=False), help="The private key (PEM) of --tls-cert.")
+    @click.option(
+        "--executor",
+        type=click.Choice(["process", "dask", "ray"]),
+        default="process",
+        show_default=True,
+        help="Where jobs run: local processes, or an installed Dask distributed / Ray cluster.",
+    )
+    @click.option(
+        "--address",
+        help="Scheduler address for --executor dask|ray (default: a local cluster). The cluster must be trusted.",
+    )
+    @click.option(
+        "--tls-ca-file", type=click.Path(path_type=Path, dir_okay=False), help="CA (PEM) of a tls:// Dask scheduler."
+    )
+    @click.option(
+        "--tls-cert",
+        type=click.Path(path_type=Path, dir_okay=False),
+        help="This client's certificate (PEM) for a tls:// Dask scheduler.",
+    )
+    @click.option(
+        "--tls-key", type=click.Path(path_type=Path, dir_okay=False), help="The private key (PEM) of --tls-cert."
+    )
     @click.option("--force", is_flag=True, help="Convert again even when the outputs are current.")
-    @click.option("--timeout", type=float, default=600.0, show_default=True, help="Seconds a job may run before it is killed (a timeout).")
-    @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object on stdout (every input's record, the counts).")
+    @click.option(
+        "--timeout",
+        type=float,
+        default=600.0,
+        show_default=True,
+        help="Seconds a job may run before it is killed (a timeout).",
+    )
+    @click.option(
+        "--json",
+        "as_json",
+        is_flag=True,
+        help="Print the summary as one JSON object on stdout (every input's record, the counts).",
+    )
     @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
-    @click.option("--report/--no-report", default=None, help="Write report.html per job (default: yes; job-file key report).")
+    @click.option(
+        "--report/--no-report", default=None, help="Write report.html per job (default: yes; job-file key report)."
+    )
     @flags.job_options
     @click.pass_context
-    def batch_cmd(ctx: click.Context, directory: Path, out: Path, jobs: int, executor: str, address: str | None,
-                  tls_ca_file: Path | None, tls_cert: Path | None, tls_key: Path | None, force: bool,
-                  timeout: float, as_json: bool, quiet: bool, report: bool | None, config_path: Path | None,
-                  assignments: tuple[str, ...], **values: Any) -> None:
+    def batch_cmd(
+        ctx: click.Context,
+        directory: Path,
+        out: Path,
+        jobs: int,
+        executor: str,
+        address: str | None,
+        tls_ca_file: Path | None,
+        tls_cert: Path | None,
+        tls_key: Path | None,
+        force: bool,
+        timeout: float,
+        as_json: bool,
+        quiet: bool,
+        report: bool | None,
+        config_path: Path | None,
+        assignments: tuple[str, ...],
+        **values: Any,
+    ) -> None:
         """Convert every recording in DIR (files and rosbag2 folders) into OUT/<stem>/, skipping current outputs."""
         from emgpost.app import batch
 
         tls = None
         if tls_ca_file is not None or tls_cert is not None or tls_key is not None:
             if tls_ca_file is None:
-                raise UsageError("--tls-cert/--tls-key need --tls-ca-file: the CA that signed the scheduler's certificate")
+                raise UsageError(
+                    "--tls-cert/--tls-key need --tls-ca-file: the CA that signed the scheduler's certificate"
+                )
             from emgpost.app import executors
 
             tls = executors.DaskTLS(tls_ca_file, tls_cert, tls_key)
             tls.check(executor, address)  # before any input is read
         elif address and executor != "process":
-            click.echo(f"batch: jobs go to the {executor} cluster at {address} without TLS; it runs what it is sent, so it "
-                       "must be trusted (docs/service.md)", err=True)
+            click.echo(
+                f"batch: jobs go to the {executor} cluster at {address} without TLS; it runs what it is sent, so it "
+                "must be trusted (docs/service.md)",
+                err=True,
+            )
         h = _host()
         cfg = _load_config(config_path, assignments, h, values, report)
         _check_out(out)
         inputs = batch.discover(directory, h, exclude=[out])
         if not inputs:
             suffixes, _ = batch.input_kinds(h)
-            raise UsageError(f"{directory}: no inputs found (files ending in {', '.join(sorted(suffixes))}, or rosbag2 folders with metadata.yaml)")
+            raise UsageError(
+                f"{directory}: no inputs found (files ending in {', '.join(sorted(suffixes))}, or rosbag2 folders with metadata.yaml)"
+            )
         targets = batch.plan_outputs(inputs, directory, out)
         out.mkdir(parents=True, exist_ok=True)
         batch.clean_stale(out)
         records = []
         err = open(os.devnull, "w", encoding="utf-8") if quiet else sys.stderr  # noqa: SIM115 - closed below
         try:
-            with click.progressbar(length=len(targets), label=f"batch: {len(targets)} input(s), -j {jobs}", file=err,
-                                   show_pos=True, item_show_func=lambda r: r.input.name if r else "") as bar:
-                for rec in batch.run_all(targets, cfg, h, jobs=jobs, executor=executor, address=address, force=force,
-                                         timeout=timeout, root=directory, tls=tls):
+            with click.progressbar(  # type: ignore[var-annotated]
+                length=len(targets),
+                label=f"batch: {len(targets)} input(s), -j {jobs}",
+                file=err,
+                show_pos=True,
+                item_show_func=lambda r: r.input.name if r else "",
+            ) as bar:
+                for rec in batch.run_all(
+                    targets,
+                    cfg,
+                    h,
+                    jobs=jobs,
+                    executor=executor,
+                    address=address,
+                    force=force,
+                    timeout=timeout,
+                    root=directory,
+                    tls=tls,
+                ):
                     records.append(rec)
                     bar.update(1, rec)
         finally:
@@ -132,13 +217,20 @@ def add_commands(cli: click.Group) -> None:
                 err.close()
         counts = {s: sum(r.status == s for r in records) for s in ("done", "skipped", "failed")}
         if as_json:
-            doc = {"directory": str(directory), "out": str(out), "config_sha256": cfg.digest(), "counts": counts,
-                   "inputs": [r.as_dict() for r in sorted(records, key=lambda r: str(r.input))]}
+            doc = {
+                "directory": str(directory),
+                "out": str(out),
+                "config_sha256": cfg.digest(),
+                "counts": counts,
+                "inputs": [r.as_dict() for r in sorted(records, key=lambda r: str(r.input))],
+            }
             click.echo(json.dumps(doc, indent=1))
         else:
             click.echo(batch.format_table(batch.summary_rows(records, directory)))
-            click.echo(f"{len(records)} input(s): {counts['done']} converted, {counts['skipped']} current (skipped), "
-                       f"{counts['failed']} failed -> {out}")
+            click.echo(
+                f"{len(records)} input(s): {counts['done']} converted, {counts['skipped']} current (skipped), "
+                f"{counts['failed']} failed -> {out}"
+            )
         failed = [r for r in records if r.status == "failed"]
         for r in failed:
             e = r.error or {}
@@ -149,16 +241,61 @@ def add_commands(cli: click.Group) -> None:
 
     @cli.command("watch")
     @click.argument("inbox", metavar="INBOX", type=click.Path(path_type=Path, file_okay=False))
-    @click.option("--out", "-o", "outbox", required=True, type=click.Path(path_type=Path, file_okay=False), help="OUTBOX: outputs and status.json.")
-    @click.option("--settle", type=float, default=2.0, show_default=True, help="Seconds an input must stay unchanged before it is taken.")
-    @click.option("--poll", "poll_interval", type=float, default=0.5, show_default=True, help="Seconds between scans of INBOX.")
-    @click.option("--log", "log_path", type=click.Path(path_type=Path, dir_okay=False), help="Append JSON-line logs here (default: stderr).")
-    @click.option("--timeout", type=float, default=600.0, show_default=True, help="Seconds a job may run before it is killed and retried.")
-    @click.option("--retries", type=int, default=3, show_default=True, help="Retries (with backoff) of a transient failure: disk full, out of memory, kill, timeout.")
-    @click.option("--report/--no-report", default=None, help="Write report.html per job (default: yes; job-file key report).")
+    @click.option(
+        "--out",
+        "-o",
+        "outbox",
+        required=True,
+        type=click.Path(path_type=Path, file_okay=False),
+        help="OUTBOX: outputs and status.json.",
+    )
+    @click.option(
+        "--settle",
+        type=float,
+        default=2.0,
+        show_default=True,
+        help="Seconds an input must stay unchanged before it is taken.",
+    )
+    @click.option(
+        "--poll", "poll_interval", type=float, default=0.5, show_default=True, help="Seconds between scans of INBOX."
+    )
+    @click.option(
+        "--log",
+        "log_path",
+        type=click.Path(path_type=Path, dir_okay=False),
+        help="Append JSON-line logs here (default: stderr).",
+    )
+    @click.option(
+        "--timeout",
+        type=float,
+        default=600.0,
+        show_default=True,
+        help="Seconds a job may run before it is killed and retried.",
+    )
+    @click.option(
+        "--retries",
+        type=int,
+        default=3,
+        show_default=True,
+        help="Retries (with backoff) of a transient failure: disk full, out of memory, kill, timeout.",
+    )
+    @click.option(
+        "--report/--no-report", default=None, help="Write report.html per job (default: yes; job-file key report)."
+    )
     @flags.job_options
-    def watch_cmd(inbox: Path, outbox: Path, settle: float, poll_interval: float, log_path: Path | None, timeout: float, retries: int,
-                  report: bool | None, config_path: Path | None, assignments: tuple[str, ...], **values: Any) -> None:
+    def watch_cmd(
+        inbox: Path,
+        outbox: Path,
+        settle: float,
+        poll_interval: float,
+        log_path: Path | None,
+        timeout: float,
+        retries: int,
+        report: bool | None,
+        config_path: Path | None,
+        assignments: tuple[str, ...],
+        **values: Any,
+    ) -> None:
         """Serve a drop folder: convert each complete input in INBOX into OUTBOX until SIGTERM/SIGINT."""
         from emgpost.app import service
 
@@ -173,8 +310,17 @@ def add_commands(cli: click.Group) -> None:
             log_path.parent.mkdir(parents=True, exist_ok=True)
         log = log_path.open("a", encoding="utf-8", buffering=1) if log_path is not None else sys.stderr
         try:
-            svc = service.Service(inbox, outbox, cfg, h, settle=settle, poll_interval=poll_interval, log=log,
-                                  timeout=timeout, retries=retries)
+            svc = service.Service(
+                inbox,
+                outbox,
+                cfg,
+                h,
+                settle=settle,
+                poll_interval=poll_interval,
+                log=log,
+                timeout=timeout,
+                retries=retries,
+            )
             stop = threading.Event()
 
             def on_signal(signum: int, _frame: Any) -> None:

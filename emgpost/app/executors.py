@@ -30,13 +30,16 @@ def _worker_host() -> plugins.Host:
     return _WORKER_HOST
 
 
-def _work(args: tuple[Path, Path, config.JobConfig, bool] | tuple[Path, Path, config.JobConfig, bool, Path | None]) -> batch.Record:
+def _work(
+    args: tuple[Path, Path, config.JobConfig, bool] | tuple[Path, Path, config.JobConfig, bool, Path | None],
+) -> batch.Record:
     input_path, out, cfg, force, *rest = args
     return batch.process(input_path, out, cfg, _worker_host(), force=force, root=rest[0] if rest else None)
 
 
-def convert_job(input_path: Path, out: Path, cfg: config.JobConfig, input_sha: str | None,
-                extra: dict[str, Any] | None) -> batch.Record:
+def convert_job(
+    input_path: Path, out: Path, cfg: config.JobConfig, input_sha: str | None, extra: dict[str, Any] | None
+) -> batch.Record:
     """``convert`` in a worker process (the watch service's jobs when they have a time limit)."""
     return batch.convert(input_path, out, cfg, _worker_host(), input_sha=input_sha, extra=extra)
 
@@ -55,10 +58,24 @@ def die_with_parent() -> None:
 
 # What a job imports on first use (the CLI and the plugins defer them for start-up): a worker imports them
 # before it says it is ready, so a job's time limit measures the job, not the interpreter's imports.
-WARM_UP = ("emgpost.fit.search", "emgpost.fit.solve", "emgpost.fit.verify", "emgpost.fit.timelaw", "emgpost.fit.metrics", "emgpost.semg.chain", "emgpost.export.program",
-           "scipy.signal", "scipy.interpolate", "scipy.spatial", "clarabel",
-           # the report exporter's matplotlib (batch and watch write report.html by default)
-           "matplotlib.figure", "matplotlib.backends.backend_agg", "matplotlib.backends.backend_svg", "emgpost_report.page")
+WARM_UP = (
+    "emgpost.fit.search",
+    "emgpost.fit.solve",
+    "emgpost.fit.verify",
+    "emgpost.fit.timelaw",
+    "emgpost.fit.metrics",
+    "emgpost.semg.chain",
+    "emgpost.export.program",
+    "scipy.signal",
+    "scipy.interpolate",
+    "scipy.spatial",
+    "clarabel",
+    # the report exporter's matplotlib (batch and watch write report.html by default)
+    "matplotlib.figure",
+    "matplotlib.backends.backend_agg",
+    "matplotlib.backends.backend_svg",
+    "emgpost_report.page",
+)
 
 
 def _warm_up() -> None:
@@ -120,7 +137,9 @@ class Worker:
         # two one-way OS pipes, not a socketpair: the service opens no socket of any kind
         job_rx, job_tx = ctx.Pipe(duplex=False)
         reply_rx, reply_tx = ctx.Pipe(duplex=False)
-        self.proc = ctx.Process(target=_worker_main, args=(job_rx, reply_tx, os.getpid()), daemon=True, name="emgpost-worker")
+        self.proc = ctx.Process(
+            target=_worker_main, args=(job_rx, reply_tx, os.getpid()), daemon=True, name="emgpost-worker"
+        )
         self.proc.start()
         job_rx.close()
         reply_tx.close()
@@ -220,7 +239,9 @@ def _run_workers(work: list[tuple[Any, ...]], jobs: int, timeout: float | None) 
                     try:
                         w.submit(_work, (item,), timeout, item=item)
                     except batch.WorkerLost as exc:
-                        yield batch.Record(input=item[0], out=item[1], status="failed", error=batch.error_info(exc, None))
+                        yield batch.Record(
+                            input=item[0], out=item[1], status="failed", error=batch.error_info(exc, None)
+                        )
             busy = [w for w in workers if w.item is not None]
             if not busy:
                 continue
@@ -234,9 +255,15 @@ def _run_workers(work: list[tuple[Any, ...]], jobs: int, timeout: float | None) 
                         kind, value = w.collect()
                     except batch.WorkerLost as exc:
                         batch.clean_stale(Path(item[1]).parent)  # its staging folder
-                        yield batch.Record(input=item[0], out=item[1], status="failed", error=batch.error_info(exc, None))
+                        yield batch.Record(
+                            input=item[0], out=item[1], status="failed", error=batch.error_info(exc, None)
+                        )
                         continue
-                    yield value if kind == "ok" else batch.Record(input=item[0], out=item[1], status="failed", error=value)
+                    yield (
+                        value
+                        if kind == "ok"
+                        else batch.Record(input=item[0], out=item[1], status="failed", error=value)
+                    )
                 elif now >= w.deadline:
                     w.kill()
                     batch.clean_stale(Path(item[1]).parent)  # the killed job's staging folder
@@ -245,16 +272,24 @@ def _run_workers(work: list[tuple[Any, ...]], jobs: int, timeout: float | None) 
                 elif not w.alive():
                     w.kill()
                     batch.clean_stale(Path(item[1]).parent)
-                    yield batch.Record(input=item[0], out=item[1], status="failed",
-                                 error=batch.error_info(batch.WorkerLost("the worker process died (killed or out of memory)"), None))
+                    yield batch.Record(
+                        input=item[0],
+                        out=item[1],
+                        status="failed",
+                        error=batch.error_info(
+                            batch.WorkerLost("the worker process died (killed or out of memory)"), None
+                        ),
+                    )
     finally:
         for w in workers:
             w.kill()
 
 
 def _missing(executor: str, package: str, extra: str) -> UsageError:
-    return UsageError(f"--executor {executor} needs the {package!r} package, which is not installed; "
-                      f"install it (pip install {extra}) or use --executor process")
+    return UsageError(
+        f"--executor {executor} needs the {package!r} package, which is not installed; "
+        f"install it (pip install {extra}) or use --executor process"
+    )
 
 
 @dataclass(frozen=True)
@@ -269,43 +304,64 @@ class DaskTLS:
     def check(self, executor: str, address: str | None) -> None:
         """Refuse combinations that would silently fall back to plain TCP or fail only after the fit."""
         if executor != "dask" or not address:
-            raise UsageError("--tls-ca-file, --tls-cert and --tls-key are for --executor dask with --address tls://HOST:PORT")
+            raise UsageError(
+                "--tls-ca-file, --tls-cert and --tls-key are for --executor dask with --address tls://HOST:PORT"
+            )
         if not address.startswith("tls://"):
-            raise UsageError(f"--address {address!r}: TLS options need a tls:// address (e.g. tls://{address.split('://')[-1]})")
+            raise UsageError(
+                f"--address {address!r}: TLS options need a tls:// address (e.g. tls://{address.split('://')[-1]})"
+            )
         if (self.cert is None) != (self.key is None):
-            raise UsageError("give --tls-cert and --tls-key together (this client's certificate and its private key, PEM)")
+            raise UsageError(
+                "give --tls-cert and --tls-key together (this client's certificate and its private key, PEM)"
+            )
         for flag, path in (("--tls-ca-file", self.ca_file), ("--tls-cert", self.cert), ("--tls-key", self.key)):
             if path is not None and not Path(path).is_file():
                 raise UsageError(f"{flag} {path}: not a readable file (a PEM file is expected)")
 
     def security(self) -> Any:
-        from distributed.security import Security  # type: ignore[import-not-found]
+        from distributed.security import Security  # type: ignore[import-not-found, unused-ignore]
 
-        return Security(tls_ca_file=str(self.ca_file), tls_client_cert=None if self.cert is None else str(self.cert),
-                        tls_client_key=None if self.key is None else str(self.key), require_encryption=True)
+        return Security(
+            tls_ca_file=str(self.ca_file),
+            tls_client_cert=None if self.cert is None else str(self.cert),
+            tls_client_key=None if self.key is None else str(self.key),
+            require_encryption=True,
+        )
 
 
-def _run_dask(work: list[tuple[Any, ...]], jobs: int, address: str | None, tls: DaskTLS | None = None) -> Iterator[batch.Record]:
+def _run_dask(
+    work: list[tuple[Any, ...]], jobs: int, address: str | None, tls: DaskTLS | None = None
+) -> Iterator[batch.Record]:
     try:
-        import dask  # type: ignore[import-not-found]
-        from dask.distributed import Client, LocalCluster, as_completed  # type: ignore[import-not-found]
+        import dask  # type: ignore[import-not-found, unused-ignore]
+        from dask.distributed import Client, LocalCluster, as_completed  # type: ignore[import-not-found, unused-ignore]
     except ImportError:
         raise _missing("dask", "distributed", "'dask[distributed]'") from None
     dask.config.set({"distributed.logging.distributed": "warning"})  # its INFO lines would bury the summary
     cluster = None
     if address:
         if address.startswith("tls://") and tls is None:
-            raise UsageError(f"--address {address}: a tls:// scheduler needs --tls-ca-file (and --tls-cert/--tls-key if it "
-                             "asks for a client certificate)")
+            raise UsageError(
+                f"--address {address}: a tls:// scheduler needs --tls-ca-file (and --tls-cert/--tls-key if it "
+                "asks for a client certificate)"
+            )
         try:
             # Dask's own connect timeout (distributed.comm.timeouts.connect, 30 s unless configured)
-            client = Client(address, security=tls.security() if tls else None,
-                            timeout=dask.config.get("distributed.comm.timeouts.connect"))
+            client = Client(
+                address,
+                security=tls.security() if tls else None,
+                timeout=dask.config.get("distributed.comm.timeouts.connect"),
+            )
         except (OSError, TimeoutError) as exc:
-            hint = "check --tls-ca-file/--tls-cert/--tls-key" if tls else "check that the scheduler runs and is reachable"
+            hint = (
+                "check --tls-ca-file/--tls-cert/--tls-key" if tls else "check that the scheduler runs and is reachable"
+            )
             raise UsageError(f"--address {address}: could not connect to the Dask scheduler ({exc}); {hint}") from None
     else:  # a throwaway local cluster on loopback only
-        cluster = LocalCluster(n_workers=max(1, jobs), threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None)
+        cluster = LocalCluster(
+            n_workers=max(1, jobs), threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+        )
         client = Client(cluster)
     try:
         for fut in as_completed(client.map(_work, work, pure=False)):
@@ -318,7 +374,7 @@ def _run_dask(work: list[tuple[Any, ...]], jobs: int, address: str | None, tls: 
 
 def _run_ray(work: list[tuple[Any, ...]], jobs: int, address: str | None) -> Iterator[batch.Record]:
     try:
-        import ray  # type: ignore[import-not-found]
+        import ray  # type: ignore[import-not-found, unused-ignore]
     except ImportError:
         raise _missing("ray", "ray", "ray") from None
     started = not ray.is_initialized()

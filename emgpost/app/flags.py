@@ -74,7 +74,9 @@ def _click_option(item: face.Option, default_doc: dict[str, Any]) -> Callable[[A
     decls = [o.flag, *([o.short] if o.short else []), _param(item.attr)]
     kw: dict[str, Any] = {"default": None, "help": o.help}
     shown = _shown(item, default_doc)
-    if shown is not None:  # the default of the field, shown as click shows one (the flag itself defaults to "not given")
+    if (
+        shown is not None
+    ):  # the default of the field, shown as click shows one (the flag itself defaults to "not given")
         kw["help"] = f"{o.help}  [default: {shown}]"
     if o.kind == "flag":
         kw.update(is_flag=True, flag_value=True)
@@ -115,9 +117,17 @@ def _field_values(item: face.Option, raw: Any) -> dict[str, Any]:
         assert o.pair is not None
         head = item.attr.rpartition(".")[0]
         return {item.attr: vals[0] / o.scale, (f"{head}." if head else "") + o.pair: vals[1] / o.scale}
-    loaded = o.load(doc_value) if o.load is not None else (
-        tuple(float(v) for v in doc_value) if o.kind == "numbers" else doc_value / o.scale if o.kind == "number" and o.scale != 1
-        else doc_value)
+    loaded = (
+        o.load(doc_value)
+        if o.load is not None
+        else (
+            tuple(float(v) for v in doc_value)
+            if o.kind == "numbers"
+            else doc_value / o.scale
+            if o.kind == "number" and o.scale != 1
+            else doc_value
+        )
+    )
     return {item.attr: loaded}
 
 
@@ -131,14 +141,25 @@ def job_options(f: Callable[..., Any]) -> Callable[..., Any]:
     cls = JobOptions
     default_doc = face.to_doc(cls())
     decorators = [
-        click.option("--config", "config_path", type=click.Path(path_type=Path, dir_okay=False),
-                     help="TOML job file (`emgpost config --schema`); --set and the flags below override its keys."),
-        click.option("--set", "assignments", multiple=True, metavar="KEY=VALUE",
-                     help="Set a job-file key, e.g. rho_min=0.004 or krl.motion=lin or emg.mains=60 (repeatable; the "
-                          "flags below override it)."),
+        click.option(
+            "--config",
+            "config_path",
+            type=click.Path(path_type=Path, dir_okay=False),
+            help="TOML job file (`emgpost config --schema`); --set and the flags below override its keys.",
+        ),
+        click.option(
+            "--set",
+            "assignments",
+            multiple=True,
+            metavar="KEY=VALUE",
+            help="Set a job-file key, e.g. rho_min=0.004 or krl.motion=lin or emg.mains=60 (repeatable; the "
+            "flags below override it).",
+        ),
     ]
     decorators += [_click_option(item, default_doc) for item in face.options(cls) if item.opt.flag]
-    decorators.append(click.option(face.RATE.flag or "--rate", PREFIX + "rate", type=float, default=None, help=face.RATE.help))
+    decorators.append(
+        click.option(face.RATE.flag or "--rate", PREFIX + "rate", type=float, default=None, help=face.RATE.help)
+    )
     for deco in reversed(decorators):
         f = deco(f)
     return f
@@ -164,8 +185,13 @@ def given_flags(values: dict[str, Any], cls: type | None = None) -> dict[str, An
     return out
 
 
-def load_config(config_path: Path | None, assignments: tuple[str, ...], host: Any, flags: dict[str, Any],
-                extra: dict[str, Any] | None = None) -> Any:
+def load_config(
+    config_path: Path | None,
+    assignments: tuple[str, ...],
+    host: Any,
+    flags: dict[str, Any],
+    extra: dict[str, Any] | None = None,
+) -> Any:
     """The job file under --set under the explicit flags (``extra``: job-file keys such as ``report``)."""
     from emgpost.run import config
 

@@ -55,4 +55,6 @@ def _was_transient(err: dict[str, Any]) -> bool:
     if "transient" in err:
         return bool(err["transient"])
     msg = str(err.get("message", ""))
-    return err.get("type") in ("MemoryError", "JobTimeout", "WorkerLost") or "No space left" in msg or "[Errno 28]" in msg
+    return (
+        err.get("type") in ("MemoryError", "JobTimeout", "WorkerLost") or "No space left" in msg or "[Errno 28]" in msg
+    )

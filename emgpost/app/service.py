@@ -49,10 +49,8 @@ from typing import IO, Any
 from emgpost import atomic
 from emgpost.app import batch, executors
 from emgpost.app.inbox import _unique, _was_transient, companion_name, signature  # noqa: F401 - public here before
-from emgpost.run import config
-from emgpost.run import inputs
-from emgpost.run import plugins
 from emgpost.errors import UsageError
+from emgpost.run import config, inputs, plugins
 
 STATE_DIR = ".emgpost-watch"
 LOCK_FILE = ".emgpost-watch.lock"
@@ -158,8 +156,12 @@ class Service:
                 continue
             key = f"{rec['input_sha256']}:{rec['config_sha256']}"
             if self._index.get(key, {}).get("status") != "done":
-                self._index[key] = {"status": "done", "out": rec_path.parent.name, "input": rec.get("input_name"),
-                                    "unix": rec.get("created_unix")}
+                self._index[key] = {
+                    "status": "done",
+                    "out": rec_path.parent.name,
+                    "input": rec.get("input_name"),
+                    "unix": rec.get("created_unix"),
+                }
 
     def write_status(self, state: str = "running") -> None:
         """OUTBOX/status.json, atomically."""
@@ -172,12 +174,26 @@ class Service:
             return found[:STATUS_LIST_MAX]  # the totals say how many there are
 
         doc = {
-            "service": "emgpost watch", "pid": os.getpid(), "state": state, "started_unix": self._started_unix,
-            "updated_unix": time.time(), "updated": _now_iso(), "inbox": str(self.inbox), "outbox": str(self.outbox),
-            "settle_s": self.settle, "config": self.cfg.source, "config_sha256": self.cfg_hash,
-            "queued": list(self._queued), "waiting": list(self._waiting), "running": self._running,
-            "processing": names("processing"), "done": names("done"), "failed": names("failed"),
-            "recent": self._recent, "counts": dict(self.counts), "totals": totals,
+            "service": "emgpost watch",
+            "pid": os.getpid(),
+            "state": state,
+            "started_unix": self._started_unix,
+            "updated_unix": time.time(),
+            "updated": _now_iso(),
+            "inbox": str(self.inbox),
+            "outbox": str(self.outbox),
+            "settle_s": self.settle,
+            "config": self.cfg.source,
+            "config_sha256": self.cfg_hash,
+            "queued": list(self._queued),
+            "waiting": list(self._waiting),
+            "running": self._running,
+            "processing": names("processing"),
+            "done": names("done"),
+            "failed": names("failed"),
+            "recent": self._recent,
+            "counts": dict(self.counts),
+            "totals": totals,
         }
         with contextlib.suppress(OSError):
             atomic.write_text(self.outbox / "status.json", json.dumps(doc, indent=1) + "\n")
@@ -198,7 +214,9 @@ class Service:
                 other = (self.inbox / LOCK_FILE).read_text(encoding="utf-8").strip() or "?"
             except OSError:
                 other = "?"
-            raise UsageError(f"{self.inbox} is already served by another emgpost watch (pid {other}); stop it first") from None
+            raise UsageError(
+                f"{self.inbox} is already served by another emgpost watch (pid {other}); stop it first"
+            ) from None
         self._lock_fd = fd
         with contextlib.suppress(OSError):
             atomic.write_text(self.inbox / LOCK_FILE, f"{os.getpid()}\n")
@@ -242,8 +260,15 @@ class Service:
             self._worker = executors.Worker()
             self._worker.start()
         self._started = True
-        self.log("started", inbox=str(self.inbox), outbox=str(self.outbox), settle_s=self.settle, pid=os.getpid(),
-                 config=self.cfg.source, config_sha256=self.cfg_hash)
+        self.log(
+            "started",
+            inbox=str(self.inbox),
+            outbox=str(self.outbox),
+            settle_s=self.settle,
+            pid=os.getpid(),
+            config=self.cfg.source,
+            config_sha256=self.cfg_hash,
+        )
         self.write_status()
 
     # -------------------------------------------------------------- scanning
@@ -293,7 +318,9 @@ class Service:
             if retry is not None and now < retry[1]:
                 waiting.append(name)  # a transient failure: back off
                 continue
-            why = inputs.incomplete(p) or next((f"{c.name}: {w}" for c in batch.companions_of(p) if (w := inputs.incomplete(c))), None)
+            why = inputs.incomplete(p) or next(
+                (f"{c.name}: {w}" for c in batch.companions_of(p) if (w := inputs.incomplete(c))), None
+            )
             if why and now - prev[1] < self.grace:
                 if self._incomplete.get(name) != why:
                     self._incomplete[name] = why
@@ -317,8 +344,14 @@ class Service:
         src = self.inbox / name
         failed = self.area("failed")
         target = _unique(failed, name)
-        err = {"type": "Refused", "message": f"{name}: refused, {why}", "plugin": None, "exit_code": 2, "expected": True,
-               "transient": False}
+        err = {
+            "type": "Refused",
+            "message": f"{name}: refused, {why}",
+            "plugin": None,
+            "exit_code": 2,
+            "expected": True,
+            "transient": False,
+        }
         try:
             os.rename(src, target)
         except OSError:  # vanished
@@ -426,20 +459,41 @@ class Service:
             out_name = Path(name).stem if item.is_file() else name
             recovered = name in self._recovered
             self._recovered.discard(name)
-            if seen and seen.get("status") == "done" and batch.is_current(self.outbox / seen["out"], sha, chash) and recovered:
+            if (
+                seen
+                and seen.get("status") == "done"
+                and batch.is_current(self.outbox / seen["out"], sha, chash)
+                and recovered
+            ):
                 # a crash came after the output was renamed into place: file it, do not call it a duplicate
                 filed = self._move_group(claimed, self.area("done"))
                 self.counts["done"] += 1
                 self.log("already-converted", input=name, out=seen["out"], filed=filed[0].name)
-                rec = batch.Record(input=filed[0], out=self.outbox / seen["out"], status="done", input_sha256=sha,
-                                   seconds=time.perf_counter() - start)
+                rec = batch.Record(
+                    input=filed[0],
+                    out=self.outbox / seen["out"],
+                    status="done",
+                    input_sha256=sha,
+                    seconds=time.perf_counter() - start,
+                )
                 return self._finish("done", name, rec)
             if seen and seen.get("status") == "done" and batch.is_current(self.outbox / seen["out"], sha, chash):
                 self.counts["duplicates"] += 1
                 filed = self._move_group(claimed, self.area("done"))
-                self.log("duplicate", input=name, sha256=sha, same_as=seen.get("input"), out=seen["out"], filed=filed[0].name)
-                return self._finish("done", name, batch.Record(input=filed[0], out=self.outbox / seen["out"], status="skipped",
-                                                                 input_sha256=sha, seconds=time.perf_counter() - start))
+                self.log(
+                    "duplicate", input=name, sha256=sha, same_as=seen.get("input"), out=seen["out"], filed=filed[0].name
+                )
+                return self._finish(
+                    "done",
+                    name,
+                    batch.Record(
+                        input=filed[0],
+                        out=self.outbox / seen["out"],
+                        status="skipped",
+                        input_sha256=sha,
+                        seconds=time.perf_counter() - start,
+                    ),
+                )
             if seen and seen.get("status") == "failed" and not _was_transient(seen.get("error") or {}):
                 self.counts["duplicates"] += 1
                 err = {**seen["error"], "duplicate_of": seen.get("input")}
@@ -467,7 +521,15 @@ class Service:
             if old and old != out.name:
                 self._mark_superseded(old, out.name)
             self._taken[filed[0].name] = {"sig": claim_sig, "when": self.clock(), "out": out.name, "input": name}
-            self.log("done", input=name, out=out.name, N=rec.N, worst_margin=rec.worst_margin, seconds=round(rec.seconds, 3), sha256=sha)
+            self.log(
+                "done",
+                input=name,
+                out=out.name,
+                N=rec.N,
+                worst_margin=rec.worst_margin,
+                seconds=round(rec.seconds, 3),
+                sha256=sha,
+            )
             return self._finish("done", name, rec)
         except (Requeue, KeyboardInterrupt):
             self._requeue(name, claimed)
@@ -489,13 +551,22 @@ class Service:
         if self._worker is None:
             self._worker = executors.Worker()
         try:
-            return self._worker.run(executors.convert_job, (item.absolute(), out.absolute(), cfg, sha, extra), self.timeout)
+            return self._worker.run(
+                executors.convert_job, (item.absolute(), out.absolute(), cfg, sha, extra), self.timeout
+            )
         except (batch.JobTimeout, batch.WorkerLost):
             batch.clean_stale(self.outbox)  # the killed worker's staging folder
             raise
 
-    def _failed(self, name: str, claimed: list[Path], err: dict[str, Any], sha: str | None, start: float,
-                chash: str | None = None) -> batch.Record | None:
+    def _failed(
+        self,
+        name: str,
+        claimed: list[Path],
+        err: dict[str, Any],
+        sha: str | None,
+        start: float,
+        chash: str | None = None,
+    ) -> batch.Record | None:
         """A deterministic failure is filed (and remembered); a transient one is retried with backoff."""
         if not err.get("transient"):
             self._retry.pop(name, None)
@@ -547,10 +618,16 @@ class Service:
             batch.clean_stale(self.outbox)  # the killed worker's staging folder
         self.counts["requeued"] += 1
         # what the operator did, not how the interruption surfaced inside a plugin (that is no one's business here)
-        self.log("requeued", input=name, reason="a second stop signal interrupted the job; the input is back in the inbox "
-                 "and is converted when the service runs again")
+        self.log(
+            "requeued",
+            input=name,
+            reason="a second stop signal interrupted the job; the input is back in the inbox "
+            "and is converted when the service runs again",
+        )
 
-    def _fail(self, name: str, claimed: list[Path], err: dict[str, Any], sha: str | None, start: float, key: str | None) -> batch.Record:
+    def _fail(
+        self, name: str, claimed: list[Path], err: dict[str, Any], sha: str | None, start: float, key: str | None
+    ) -> batch.Record:
         failed = self.area("failed")
         target = _unique(failed, claimed[0].name)
         doc = {**err, "input": name, "sha256": sha, "failed": _now_iso(), "config": self.cfg.source}
@@ -562,12 +639,28 @@ class Service:
             self._save_index()
         self.counts["failed"] += 1
         self.log("failed", input=name, filed=target.name, error=err)
-        return self._finish("failed", name, batch.Record(input=target, out=self.outbox, status="failed", input_sha256=sha,
-                                                           error=err, seconds=time.perf_counter() - start))
+        return self._finish(
+            "failed",
+            name,
+            batch.Record(
+                input=target,
+                out=self.outbox,
+                status="failed",
+                input_sha256=sha,
+                error=err,
+                seconds=time.perf_counter() - start,
+            ),
+        )
 
     def _finish(self, kind: str, name: str, rec: batch.Record) -> batch.Record:
-        entry = {"input": name, "filed": rec.input.name, "out": rec.out.name if rec.status != "failed" else None,
-                 "status": rec.status, "N": rec.N, "seconds": round(rec.seconds, 3)}
+        entry = {
+            "input": name,
+            "filed": rec.input.name,
+            "out": rec.out.name if rec.status != "failed" else None,
+            "status": rec.status,
+            "N": rec.N,
+            "seconds": round(rec.seconds, 3),
+        }
         if rec.error:
             entry["error"] = rec.error.get("message")
         self._recent[kind] = (self._recent[kind] + [entry])[-RECENT:]

@@ -23,6 +23,7 @@ from typing import Any
 
 import jsonschema
 
+from emgpost import job as jobs
 from emgpost import options as fields
 from emgpost.errors import ConfigError, UsageError
 from emgpost.job import JobOptions
@@ -42,7 +43,9 @@ class JobConfig:
     sections: tuple[tuple[str, Mapping[str, Any]], ...] = ()
     base: Mapping[str, Any] = dataclasses.field(default_factory=dict, compare=False)
     overrides: Mapping[str, Any] = dataclasses.field(default_factory=dict, compare=False)
-    flags: Mapping[str, Any] = dataclasses.field(default_factory=dict, compare=False)  # explicit CLI flags: field values
+    flags: Mapping[str, Any] = dataclasses.field(
+        default_factory=dict, compare=False
+    )  # explicit CLI flags: field values
 
     def digest(self) -> str:
         """sha256 of everything that changes the outputs (options and report)."""
@@ -72,22 +75,29 @@ SCHEMA_ID = "https://emgpost.dev/schemas/job/1"
 def schema(cls: type | None = None) -> dict[str, Any]:
     """The job-file schema, generated from the fields of ``cls`` (default ``emgpost.job.JobOptions``) and the keys
     batch and watch add."""
-    sch = fields.job_schema(cls)
-    sch["properties"]["report"] = {"type": "boolean",
-                                   "description": "Write report.html beside the outputs (batch and watch; default true)."}
-    sch["properties"]["inputs"] = {
-        "type": "array", "maxItems": MAX_SECTIONS, "items": {"type": "object"},
-        "description": "[[inputs]] sections for mixed folders: each has glob = \"PATTERN\" (matched against the input's path "
-                       "relative to DIR, or its file name; the first matching section wins) and any job keys except inputs and "
-                       "report, e.g. reader, reader_options, mapper, export_options. A section's keys go over the rest of the "
-                       "file; --set and the command line go over both.",
+    sch = fields.job_schema(cls or jobs.JobOptions)  # looked up now: a test may put a subclass with a new field there
+    sch["properties"]["report"] = {
+        "type": "boolean",
+        "description": "Write report.html beside the outputs (batch and watch; default true).",
     }
-    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "$id": SCHEMA_ID,
-            "title": "emgpost job file (TOML)",
-            "description": "Everything a job can be told, as a TOML file for `emgpost run/batch/watch --config FILE`. Every key is "
-                           "optional; an absent key keeps the default of `emgpost run`. Plugin names and exporter options are "
-                           "checked against the installed plugins when the file is loaded (`emgpost config check FILE`).",
-            **sch}
+    sch["properties"]["inputs"] = {
+        "type": "array",
+        "maxItems": MAX_SECTIONS,
+        "items": {"type": "object"},
+        "description": '[[inputs]] sections for mixed folders: each has glob = "PATTERN" (matched against the input\'s path '
+        "relative to DIR, or its file name; the first matching section wins) and any job keys except inputs and "
+        "report, e.g. reader, reader_options, mapper, export_options. A section's keys go over the rest of the "
+        "file; --set and the command line go over both.",
+    }
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "$id": SCHEMA_ID,
+        "title": "emgpost job file (TOML)",
+        "description": "Everything a job can be told, as a TOML file for `emgpost run/batch/watch --config FILE`. Every key is "
+        "optional; an absent key keeps the default of `emgpost run`. Plugin names and exporter options are "
+        "checked against the installed plugins when the file is loaded (`emgpost config check FILE`).",
+        **sch,
+    }
 
 
 def config_hash(opts: JobOptions, *, report: bool = True) -> str:
@@ -149,10 +159,24 @@ def validate(doc: Any, sch: Mapping[str, Any], *, name: Any = None) -> None:
 # Keys that would name a program to run. A job file (or a service client's job
 # request) chooses options, never an executable: a C compiler comes from $CC
 # in the environment of whoever runs emgpost.
-EXECUTABLE_KEYS = frozenset({
-    "cc", "cxx", "compiler", "c_compiler", "cxx_compiler", "exe", "executable", "command", "cmd", "program_path",
-    "linker", "ld", "shell", "interpreter",
-})
+EXECUTABLE_KEYS = frozenset(
+    {
+        "cc",
+        "cxx",
+        "compiler",
+        "c_compiler",
+        "cxx_compiler",
+        "exe",
+        "executable",
+        "command",
+        "cmd",
+        "program_path",
+        "linker",
+        "ld",
+        "shell",
+        "interpreter",
+    }
+)
 
 
 def check_no_executables(doc: Any, where: str = "") -> None:
@@ -181,7 +205,9 @@ def check_plugins(doc: Mapping[str, Any], host: Any) -> None:
         if name not in table:
             close = difflib.get_close_matches(name, list(table), n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ConfigError(f"key {key!r}: no {kind} named {name!r} is installed{hint}; valid choices: {', '.join(sorted(table)) or 'none'}")
+            raise ConfigError(
+                f"key {key!r}: no {kind} named {name!r} is installed{hint}; valid choices: {', '.join(sorted(table)) or 'none'}"
+            )
     if isinstance(doc.get("export_options"), Mapping):
         exporters = doc.get("exporters") or list(JobOptions().exporters)
         try:
@@ -258,12 +284,15 @@ def _sections(doc: Mapping[str, Any], source: str) -> tuple[tuple[str, Mapping[s
     for i, s in enumerate(raw):
         glob = s.get("glob")
         if not isinstance(glob, str) or not glob.strip() or len(glob) > 1000:
-            raise ConfigError(f"{source}: [[inputs]] #{i + 1} needs glob = \"PATTERN\" (e.g. \"*.bag\" or \"cell2/*.mcap\"), "
-                              f"got {glob!r}")
+            raise ConfigError(
+                f'{source}: [[inputs]] #{i + 1} needs glob = "PATTERN" (e.g. "*.bag" or "cell2/*.mcap"), got {glob!r}'
+            )
         keys = {k: v for k, v in s.items() if k != "glob"}
         for bad in ("inputs", "report"):
             if bad in keys:
-                raise ConfigError(f"{source}: [[inputs]] #{i + 1} ({glob}): key {bad!r} belongs at the top level of the job file")
+                raise ConfigError(
+                    f"{source}: [[inputs]] #{i + 1} ({glob}): key {bad!r} belongs at the top level of the job file"
+                )
         out.append((glob, keys))
     return tuple(out)
 
@@ -271,8 +300,14 @@ def _sections(doc: Mapping[str, Any], source: str) -> tuple[tuple[str, Mapping[s
 MAX_SECTIONS = 64
 
 
-def from_mapping(doc: Mapping[str, Any], *, host: Any = None, source: str = "job file",
-                 overrides: Mapping[str, Any] | None = None, flags: Mapping[str, Any] | None = None) -> JobConfig:
+def from_mapping(
+    doc: Mapping[str, Any],
+    *,
+    host: Any = None,
+    source: str = "job file",
+    overrides: Mapping[str, Any] | None = None,
+    flags: Mapping[str, Any] | None = None,
+) -> JobConfig:
     """Validate ``doc`` (schema, then plugin names and exporter options if ``host`` is given) and build the ``JobConfig``.
 
     ``doc`` may hold [[inputs]] sections; each is validated now, merged over the rest of ``doc`` and
@@ -305,7 +340,7 @@ def from_mapping(doc: Mapping[str, Any], *, host: Any = None, source: str = "job
             raise ConfigError(f"key 'rho_min' ({lo} m) is larger than 'rho_max' ({hi} m); swap them")
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None
-    opts = fields.replace(fields.from_doc({k: v for k, v in doc.items() if k != "report"}), flags)
+    opts = fields.replace(fields.from_doc({k: v for k, v in doc.items() if k != "report"}, jobs.JobOptions), flags)
     try:
         check_no_executables(fields.to_doc(opts))  # the command line's export options too
         checks.check_options(opts, host)
@@ -316,8 +351,13 @@ def from_mapping(doc: Mapping[str, Any], *, host: Any = None, source: str = "job
     return JobConfig(options=opts, report=bool(doc.get("report", True)), source=source, flags=flags)
 
 
-def load(path: Path | None, overrides: Mapping[str, Any] | None = None, *, host: Any = None,
-         flags: Mapping[str, Any] | None = None) -> JobConfig:
+def load(
+    path: Path | None,
+    overrides: Mapping[str, Any] | None = None,
+    *,
+    host: Any = None,
+    flags: Mapping[str, Any] | None = None,
+) -> JobConfig:
     """The job file at ``path`` (or the defaults when None) under ``overrides`` (--set) and ``flags`` (explicit CLI flags)."""
     doc = read(path) if path is not None else {}
     source = str(path) if path is not None else "defaults"

@@ -29,7 +29,8 @@ from emgpost.types import Demonstration
 
 def _bound(name: str) -> face.Opt:
     """The ``Opt`` of a JobOptions field (its bounds are the ones checked and documented)."""
-    return JobOptions.__dataclass_fields__[name].metadata["opt"]  # type: ignore[no-any-return]
+    opt: face.Opt = JobOptions.__dataclass_fields__[name].metadata["opt"]
+    return opt
 
 
 MEMORY_LIMIT_GB = 2.0
@@ -37,7 +38,9 @@ MAX_RATE_HZ = face.MAX_RATE_HZ  # sampled exports
 MAX_FACETS = int(_bound("facets").hi or 0)  # inscribed polytope facets
 MAX_N_START = int(_bound("n_start").hi or 0)  # before the read; after it, at most the number of samples
 MAX_AXES = face.MAX_AXES  # entries of --vmax/--amax/--axis-scale
-EXPORT_FLOATS_PER_SAMPLE = 64  # bytes/8 a sampled export holds per output sample (measured ~60: spline-json + samples-csv arrays and text)
+EXPORT_FLOATS_PER_SAMPLE = (
+    64  # bytes/8 a sampled export holds per output sample (measured ~60: spline-json + samples-csv arrays and text)
+)
 FACET_FLOATS = 4  # float64 values per (sample, facet) row of an inscribed polytope (G row entries and h)
 
 
@@ -69,8 +72,9 @@ def _export_rates(opts: JobOptions) -> list[tuple[str, float]]:
         try:
             out.append((name, face.in_bounds(name, table["rate"], face.RATE)))
         except UsageError:
-            raise UsageError(f"{name}: rate must be a positive number of Hz (finite, at most {MAX_RATE_HZ:g}); "
-                             f"got {table['rate']!r}") from None
+            raise UsageError(
+                f"{name}: rate must be a positive number of Hz (finite, at most {MAX_RATE_HZ:g}); got {table['rate']!r}"
+            ) from None
     return out
 
 
@@ -100,20 +104,29 @@ def check_sizes(opts: JobOptions, demo: Demonstration) -> None:
         raise UsageError(f"--n-start (n_start) must be at most the number of samples ({demo.n}), got {opts.n_start}")
     duration, span = _output_duration(opts, demo)
     rates = _export_rates(opts)
-    if not rates and opts.time_law != "demo" and demo.duration > 0:  # sampled exports default to the demonstration's rate
+    if (
+        not rates and opts.time_law != "demo" and demo.duration > 0
+    ):  # sampled exports default to the demonstration's rate
         rates = [(f"--time-law {opts.time_law} (--speed/--accel/--vmax/--amax)", (demo.n - 1) / float(demo.duration))]
     for name, rate in rates:
         need = duration * rate * EXPORT_FLOATS_PER_SAMPLE * 8.0
         if need > limit:
             most = limit / (max(duration, 1e-9) * EXPORT_FLOATS_PER_SAMPLE * 8.0)
-            fix = (f"use a rate of at most {most:.4g} Hz" if name.startswith(("--rate", "export option"))
-                   else "use faster limits or --rate to sample less often")
+            fix = (
+                f"use a rate of at most {most:.4g} Hz"
+                if name.startswith(("--rate", "export option"))
+                else "use faster limits or --rate to sample less often"
+            )
             refuse(name, need, f"{rate:g} Hz over the {duration:.4g} s {span} ({duration * rate:.3g} samples)", fix)
     if opts.facets is not None:
         need = float(demo.n) * opts.facets * FACET_FLOATS * 8.0
         if need > limit:
             most = max(3, int(limit / (max(demo.n, 1) * FACET_FLOATS * 8.0)))
-            refuse("--facets (facets)", need, f"{opts.facets} facets for {demo.n} samples", f"use at most {most} facets")
+            refuse(
+                "--facets (facets)", need, f"{opts.facets} facets for {demo.n} samples", f"use at most {most} facets"
+            )
+
+
 def check_values(opts: JobOptions) -> None:
     """The option values alone: types, bounds (from each field's ``Opt``) and the rules between options."""
     for name, value in (("--rho-min", opts.rho_min), ("--rho-max", opts.rho_max)):
@@ -133,8 +146,10 @@ def check_values(opts: JobOptions) -> None:
         if n < fit.MIN_N:
             raise UsageError(f"--n-start must be at least {fit.MIN_N}, got {opts.n_start}")
         if n != int(n) or n > MAX_N_START:
-            raise UsageError(f"--n-start (n_start) must be an integer in [{fit.MIN_N}, {MAX_N_START}] "
-                             f"(and at most the number of samples), got {opts.n_start}")
+            raise UsageError(
+                f"--n-start (n_start) must be an integer in [{fit.MIN_N}, {MAX_N_START}] "
+                f"(and at most the number of samples), got {opts.n_start}"
+            )
     if opts.n_ratio is not None and not _number("--n-ratio", opts.n_ratio) >= 1:
         raise UsageError(f"--n-ratio must be >= 1 sample per control point, got {opts.n_ratio}")
     if not _number("--safety", opts.safety) >= 0:
@@ -144,41 +159,70 @@ def check_values(opts: JobOptions) -> None:
             raise UsageError(f"{name} must be a positive {what}, got {value}")
     if opts.time_law not in timelaw.LAWS:
         raise UsageError(f"unknown time law {opts.time_law!r}; valid: {', '.join(timelaw.LAWS)}")
-    for name, lo, hi, k, top in (("--orientation-tol-deg", opts.orientation_rho_min, opts.orientation_rho_max, math.degrees(1),
-                                  math.radians(_bound("orientation_rho_min").hi or 180.0)),
-                                 ("--joint-tol", opts.joint_rho_min, opts.joint_rho_max, 1.0, _bound("joint_rho_min").hi or 2 * math.pi)):
+    for name, lo, hi, k, top in (
+        (
+            "--orientation-tol-deg",
+            opts.orientation_rho_min,
+            opts.orientation_rho_max,
+            math.degrees(1),
+            math.radians(_bound("orientation_rho_min").hi or 180.0),
+        ),
+        ("--joint-tol", opts.joint_rho_min, opts.joint_rho_max, 1.0, _bound("joint_rho_min").hi or 2 * math.pi),
+    ):
         lo, hi = _number(name, lo), _number(name, hi)
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
             raise UsageError(f"{name} MIN,MAX must satisfy 0 < MIN <= MAX, got {lo * k:g},{hi * k:g}")
         if hi > top:
             raise UsageError(f"{name} MAX must be at most {top * k:g}, got {hi * k:g}")
-    for name, lim, top in (("--vmax", opts.vmax, _bound("vmax").hi or 0.0), ("--amax", opts.amax, _bound("amax").hi or 0.0)):
-        if not lim or len(lim) > MAX_AXES or not all(
-                not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in lim):
+    for name, lim, top in (
+        ("--vmax", opts.vmax, _bound("vmax").hi or 0.0),
+        ("--amax", opts.amax, _bound("amax").hi or 0.0),
+    ):
+        if (
+            not lim
+            or len(lim) > MAX_AXES
+            or not all(
+                not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in lim
+            )
+        ):
             raise UsageError(f"{name} must be positive limits (one value, or one per axis), got {list(lim)[:MAX_AXES]}")
         if max(lim) > top:
             raise UsageError(f"{name} limits must be at most {top:g}, got {max(lim):g}")
-    if opts.axis_scale is not None and (len(opts.axis_scale) > MAX_AXES or not all(
-            not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= AXIS_SCALE_MAX for v in opts.axis_scale)):
-        raise UsageError(f"--axis-scale must be positive factors of at most {AXIS_SCALE_MAX:g}, one per axis, got {list(opts.axis_scale)[:MAX_AXES]}")
+    if opts.axis_scale is not None and (
+        len(opts.axis_scale) > MAX_AXES
+        or not all(
+            not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= AXIS_SCALE_MAX
+            for v in opts.axis_scale
+        )
+    ):
+        raise UsageError(
+            f"--axis-scale must be positive factors of at most {AXIS_SCALE_MAX:g}, one per axis, got {list(opts.axis_scale)[:MAX_AXES]}"
+        )
     if opts.strategy not in ("working-set", "full"):
         raise UsageError(f"unknown solve strategy {opts.strategy!r}; valid: working-set, full")
     if opts.search not in ("fast", "linear"):
         raise UsageError(f"unknown N search {opts.search!r}; valid: fast, linear")
     if opts.cones not in ("exact", "inscribed"):
-        raise UsageError(f"unknown --cones {opts.cones!r}; valid: exact (tangent-plane cuts on QP-only solvers), inscribed (polytopes)")
+        raise UsageError(
+            f"unknown --cones {opts.cones!r}; valid: exact (tangent-plane cuts on QP-only solvers), inscribed (polytopes)"
+        )
     if opts.exact and opts.cones == "inscribed":
-        raise UsageError("--exact refuses the inscribed-polytope approximation that --cones inscribed asks for; drop one of them")
+        raise UsageError(
+            "--exact refuses the inscribed-polytope approximation that --cones inscribed asks for; drop one of them"
+        )
     if opts.facets is not None:
         f = _number("--facets (facets)", opts.facets)
         if f < 3:
             raise UsageError(f"--facets must be at least 3, got {opts.facets}")
         if f != int(f) or f > MAX_FACETS:
             raise UsageError(f"--facets (facets) must be an integer in [3, {MAX_FACETS}], got {opts.facets}")
-    if opts.program_share is not None and not (math.isfinite(_number("--program-share", opts.program_share))
-                                               and 0 <= opts.program_share < 1):
+    if opts.program_share is not None and not (
+        math.isfinite(_number("--program-share", opts.program_share)) and 0 <= opts.program_share < 1
+    ):
         raise UsageError(f"--program-share must be a share of the tolerance in [0, 1), got {opts.program_share}")
-    face.check_bounds(opts)  # finite, and the bounds of every field's Opt (groups included); the messages above are the specific ones
+    face.check_bounds(
+        opts
+    )  # finite, and the bounds of every field's Opt (groups included); the messages above are the specific ones
     _export_rates(opts)
     memory_limit()
 
@@ -191,7 +235,9 @@ def _did_you_mean(name: str, choices: list[str]) -> str:
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
-def check_export_options(export_options: Mapping[str, Any], exporters: tuple[str, ...] | list[str], registry: Any) -> None:
+def check_export_options(
+    export_options: Mapping[str, Any], exporters: tuple[str, ...] | list[str], registry: Any
+) -> None:
     """Every export option is one its exporter declares (``ExporterCapabilities.options``; None: not checked).
 
     ``*`` options go to every exporter of the job: each must be declared by at least one of them.
@@ -210,11 +256,14 @@ def check_export_options(export_options: Mapping[str, Any], exporters: tuple[str
                 if key not in known and key != face.RATE_KEY:  # --rate is for whichever sampled exports the job has
                     raise UsageError(
                         f"export option *.{key}: none of the job's exporters ({', '.join(exporters)}) takes {key!r}"
-                        f"{_did_you_mean(key, known)}; their options: {', '.join(known) or 'none'}")
+                        f"{_did_you_mean(key, known)}; their options: {', '.join(known) or 'none'}"
+                    )
             continue
         if exporter not in table:
-            raise UsageError(f"export options for {exporter!r}: no exporter named {exporter!r} is installed"
-                             f"{_did_you_mean(exporter, sorted(table))}; installed: {', '.join(sorted(table)) or 'none'}")
+            raise UsageError(
+                f"export options for {exporter!r}: no exporter named {exporter!r} is installed"
+                f"{_did_you_mean(exporter, sorted(table))}; installed: {', '.join(sorted(table)) or 'none'}"
+            )
         known_keys = declared[exporter]
         if known_keys is None:
             continue
@@ -223,7 +272,8 @@ def check_export_options(export_options: Mapping[str, Any], exporters: tuple[str
                 raise UsageError(
                     f"export option {exporter}.{key}: exporter {exporter!r} takes no option {key!r}"
                     f"{_did_you_mean(key, list(known_keys))}; its options: {', '.join(known_keys) or 'none'} "
-                    "(`emgpost backends` lists them)")
+                    "(`emgpost backends` lists them)"
+                )
 
 
 def check_plugins(opts: JobOptions, registry: Any) -> None:
@@ -256,7 +306,9 @@ def check_out(out: Path) -> None:
     while not os.path.lexists(parent) and parent != parent.parent:
         parent = parent.parent
     if not parent.is_dir():
-        raise UsageError(f"cannot write the output directory {out}: {parent} is a file, not a folder; choose another --out")
+        raise UsageError(
+            f"cannot write the output directory {out}: {parent} is a file, not a folder; choose another --out"
+        )
     if not os.access(parent, os.W_OK | os.X_OK):
         raise UsageError(f"cannot write the output directory {out}: {parent} is not writable; choose another --out")
 
@@ -277,11 +329,15 @@ def check_demo(opts: JobOptions, demo: Demonstration, host: Any = None) -> None:
         caps = host.registry.get("exporter", name).capabilities
         kinds = tuple(getattr(caps, "kinds", ()) or ())
         if kinds and demo.kind not in kinds:
-            raise UsageError(f"exporter {name!r} takes {' or '.join(kinds)} demonstrations, but {demo.source or 'the input'} is a "
-                             f"{demo.kind} demonstration (axes {', '.join(demo.axes)}); drop -e {name} or export with "
-                             "spline-json / samples-csv")
+            raise UsageError(
+                f"exporter {name!r} takes {' or '.join(kinds)} demonstrations, but {demo.source or 'the input'} is a "
+                f"{demo.kind} demonstration (axes {', '.join(demo.axes)}); drop -e {name} or export with "
+                "spline-json / samples-csv"
+            )
         axes = getattr(caps, "axes", None)
         if axes is not None and demo.kind == "cartesian" and tuple(demo.axes) != tuple(axes):
-            raise UsageError(f"exporter {name!r} needs a {len(axes)}-D Cartesian demonstration with axes {', '.join(axes)}, "
-                             f"but {demo.source or 'the input'} has axes {', '.join(demo.axes)}; drop -e {name} or export with "
-                             "spline-json / samples-csv")
+            raise UsageError(
+                f"exporter {name!r} needs a {len(axes)}-D Cartesian demonstration with axes {', '.join(axes)}, "
+                f"but {demo.source or 'the input'} has axes {', '.join(demo.axes)}; drop -e {name} or export with "
+                "spline-json / samples-csv"
+            )

@@ -14,7 +14,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
-import math
 import os
 import time
 from collections.abc import Callable
@@ -25,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from emgpost import orientation
-from emgpost.errors import EmgpostError, InputError, PluginError, UsageError
+from emgpost.errors import EmgpostError, InputError, PluginError
 from emgpost.fit import search as fit
 from emgpost.fit import timelaw
 from emgpost.job import (
@@ -72,7 +71,9 @@ def _read(job: Job, host: Host) -> tuple[Demonstration, str]:
         reader = host.hook.select_reader(path=path, readers=dict(reg.readers), options=job.options.reader_options)
         if reader is None:
             kinds = "; ".join(f"{n}: {', '.join(r.capabilities.suffixes)}" for n, r in sorted(reg.readers.items()))
-            raise InputError(f"{path}: no installed reader takes this input ({kinds or 'no readers installed'}); name one with --reader")
+            raise InputError(
+                f"{path}: no installed reader takes this input ({kinds or 'no readers installed'}); name one with --reader"
+            )
     # File-valued reader options name files inside the input's own folder (every reader, not only ours).
     from emgpost import companions as recording
 
@@ -93,7 +94,9 @@ def _read(job: Job, host: Host) -> tuple[Demonstration, str]:
 
 def _program_share(opts: JobOptions, host: Host) -> float:
     """β when a requested exporter writes a controller path, else 0 (the fit keeps the whole tolerance)."""
-    programs = [n for n in opts.exporters if getattr(host.registry.get("exporter", n).capabilities, "controller_path", False)]
+    programs = [
+        n for n in opts.exporters if getattr(host.registry.get("exporter", n).capabilities, "controller_path", False)
+    ]
     if not programs:
         return 0.0
     return PROGRAM_SHARE if opts.program_share is None else float(opts.program_share)
@@ -126,8 +129,10 @@ def _check_input(path: Path) -> None:
     except OSError as exc:
         raise InputError(f"{path}: cannot be read: {exc.strerror or exc}") from None
     if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
-        raise InputError(f"{path}: is a {kind_of(mode)}, not a file; emgpost reads regular files and rosbag2 folders "
-                         "(copy the recording into a file first)")
+        raise InputError(
+            f"{path}: is a {kind_of(mode)}, not a file; emgpost reads regular files and rosbag2 folders "
+            "(copy the recording into a file first)"
+        )
 
 
 def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
@@ -137,7 +142,9 @@ def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
     _check_input(job.input)  # before anything opens it: a FIFO or a device would block the hash thread for ever
     background = ThreadPoolExecutor(max_workers=1, thread_name_prefix="emgpost-manifest")
     try:
-        return _run_job(job, host, say, background.submit(manifest.sha256_of, job.input), background.submit(manifest.environment))
+        return _run_job(
+            job, host, say, background.submit(manifest.sha256_of, job.input), background.submit(manifest.environment)
+        )
     finally:
         background.shutdown(wait=False, cancel_futures=True)
 
@@ -150,8 +157,10 @@ def _stiffness(demo: Demonstration, opts: JobOptions, say: Callable[[str], None]
         say(f"note: {bad} stiffness values outside [0, 1] were treated as unknown (tolerance ρ_min there)")
     if sig.report["source"] == "sEMG chain":
         cal = sig.report["calibration"]
-        say(f"σ from {len(sig.report['channels'])}-channel sEMG, e_max {cal['e_max']:.4g} ({cal['source']}); "
-            f"median σ {sig.report['sigma_median'] or float('nan'):.3f}, {sig.report['unknown_samples']} samples unknown")
+        say(
+            f"σ from {len(sig.report['channels'])}-channel sEMG, e_max {cal['e_max']:.4g} ({cal['source']}); "
+            f"median σ {sig.report['sigma_median'] or float('nan'):.3f}, {sig.report['unknown_samples']} samples unknown"
+        )
     for note in sig.report.get("notes", []):
         say(note if note.startswith("warning: ") else f"note: {note}")
     return sig
@@ -165,7 +174,9 @@ def _time_law(spline: BSpline, demo: Demonstration, opts: JobOptions) -> TimeLaw
     return timelaw.time_optimal(spline, opts.vmax, opts.amax, demo_time=(float(demo.t[0]), demo.duration))
 
 
-def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future[str], env: Future[dict[str, Any]]) -> JobResult:
+def _run_job(
+    job: Job, host: Host, say: Callable[[str], None], input_sha: Future[str], env: Future[dict[str, Any]]
+) -> JobResult:
     opts = job.options
     clock: dict[str, float] = {}
     check_job(job, host)
@@ -184,7 +195,9 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
     say(f"read {demo.n} samples over {demo.duration:.2f} s from {job.input.name} ({reader_name})")
     outputs.update(say, None, "stiffness σ" + (" from the sEMG" if demo.emg is not None else ""))
     sig = _stiffness(demo, opts, say)
-    if demo.emg is not None or demo.mvc is not None:  # σ is all the rest needs: 77 MB of raw 8-channel sEMG on 10 min at 1 kHz
+    if (
+        demo.emg is not None or demo.mvc is not None
+    ):  # σ is all the rest needs: 77 MB of raw 8-channel sEMG on 10 min at 1 kHz
         demo = dataclasses.replace(demo, emg=None, mvc=None)
     lap("stiffness")
     cname = opts.constraints or ("cylinder" if demo.kind == "cartesian" and demo.dim == 3 else "box")
@@ -194,24 +207,38 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
     w = np.ones(demo.n)
     mu = opts.smoothing if opts.smoothing is not None else DEFAULT_SMOOTHING
     lam = opts.lam if opts.lam is not None else smoothing_lambda(mu, float(w.sum()), demo.duration)
-    smoothing = Smoothing(lam=lam, mu=smoothing_mu(lam, float(w.sum()), demo.duration), weight_sum=float(w.sum()), duration=demo.duration,
-                          source="lambda" if opts.lam is not None else ("smoothing" if opts.smoothing is not None else "default"))
+    smoothing = Smoothing(
+        lam=lam,
+        mu=smoothing_mu(lam, float(w.sum()), demo.duration),
+        weight_sum=float(w.sum()),
+        duration=demo.duration,
+        source="lambda" if opts.lam is not None else ("smoothing" if opts.smoothing is not None else "default"),
+    )
     bound = fitting.tolerance_bound(main, tolerance, opts, host)
     share = _program_share(opts, host)
     if share > 0:
-        say(f"program exporters: the fit keeps {100 * (1 - share):g} % of every tolerance, their paths get the rest (--program-share)")
+        say(
+            f"program exporters: the fit keeps {100 * (1 - share):g} % of every tolerance, their paths get the rest (--program-share)"
+        )
     pos = fitting.fit_problem(main, u, w, fitting.scaled(tolerance, 1.0 - share), lam, opts, host, say, lap)
     exact_rows = fitting.program_rows(pos, tolerance, u, share, host)
 
     ori: fitting.Fitted | None = None  # the orientation, a problem of its own (its FitSpec)
     ori_parts: dict[str, Any] = {}  # the trajectory's orientation fields
-    ori_info: dict[str, Any] = {"fitted": False} if demo.quat is None else {"fitted": False, "reason": "--no-orientation"}
+    ori_info: dict[str, Any] = (
+        {"fitted": False} if demo.quat is None else {"fitted": False, "reason": "--no-orientation"}
+    )
     if demo.quat is not None and opts.orientation:
         rpy, q_ref, info = orientation.local_rpy(demo.quat, demo.t, str(job.input))
         ospec = fitting.orientation_spec(demo, rpy, sig.sigma, opts)
         otol = fitting.tolerance_of(sig, ospec, opts, host)
         ori = fitting.fit_problem(ospec, u, w, fitting.scaled(otol, 1.0 - share), lam, opts, host, say, lap)
-        ori_info = {**info, "constraints": ospec.constraints, "rho_min_rad": ospec.rho_min, "rho_max_rad": ospec.rho_max}
+        ori_info = {
+            **info,
+            "constraints": ospec.constraints,
+            "rho_min_rad": ospec.rho_min,
+            "rho_max_rad": ospec.rho_max,
+        }
         ori_parts = _orientation_parts(ori, otol, q_ref, u, share, host)
 
     law = _time_law(pos.spline, demo, opts)
@@ -219,52 +246,132 @@ def _run_job(job: Job, host: Host, say: Callable[[str], None], input_sha: Future
         lap("time_law")
         say(f"time law {law.name}: {law.duration:.3f} s (demonstration {demo.duration:.3f} s)")
 
-    info = {"source": job.input.name, "emgpost_version": manifest.version_of("emgpost") or "unknown", "job": job.input.stem,
-            "tolerance_meaning": bound.description, "straight_line_bound_max_m": bound.bound_max,
-            "largest_tolerance_used_m": bound.largest_max}
+    info = {
+        "source": job.input.name,
+        "emgpost_version": manifest.version_of("emgpost") or "unknown",
+        "job": job.input.stem,
+        "tolerance_meaning": bound.description,
+        "straight_line_bound_max_m": bound.bound_max,
+        "largest_tolerance_used_m": bound.largest_max,
+    }
     traj = Trajectory(
-        spline=pos.spline, t0=float(demo.t[0]), t1=float(demo.t[0]) + (law.duration if law else demo.duration),
-        axes=demo.axes, units=main.units, kind=demo.kind, demo=demo, tolerance=tolerance,
-        u=u, info=info, law=law, constraints=exact_rows, safety=opts.safety, program_share=share,
+        spline=pos.spline,
+        t0=float(demo.t[0]),
+        t1=float(demo.t[0]) + (law.duration if law else demo.duration),
+        axes=demo.axes,
+        units=main.units,
+        kind=demo.kind,
+        demo=demo,
+        tolerance=tolerance,
+        u=u,
+        info=info,
+        law=law,
+        constraints=exact_rows,
+        safety=opts.safety,
+        program_share=share,
         **ori_parts,
         sigma=np.where(sig.known, sig.sigma, np.nan),  # from a column, a topic or the sEMG chain alike
     )
     outputs.update(say, None, "metrics before and after")
     measured = Metrics.measure(traj)
     lap("metrics")
-    inp = InputSummary(path=job.input, sha256=input_sha.result(), reader=reader_name, samples=demo.n, duration=demo.duration,
-                       axes=tuple(demo.axes), kind=demo.kind)
-    doc = manifest.document(
-        inp=inp, reader_notes=demo.meta, options=opts, smoothing=smoothing, stiffness=sig.report, tolerance=tolerance, bound=bound,
-        position=pos.result, orientation=ori.result if ori else None, orientation_info=ori_info, program_share=share,
-        time_law=traj.time_law, duration=traj.duration, results=measured, timings=Timings(stages=dict(clock)), env=env.result(),
+    inp = InputSummary(
+        path=job.input,
+        sha256=input_sha.result(),
+        reader=reader_name,
+        samples=demo.n,
+        duration=demo.duration,
+        axes=tuple(demo.axes),
+        kind=demo.kind,
     )
-    notes = (*pos.result.constraints.notes, *tolerance.notes, *sig.report.get("notes", []), *pos.result.fit.approximations,
-             *pos.result.fit.notes)
+    doc = manifest.document(
+        inp=inp,
+        reader_notes=demo.meta,
+        options=opts,
+        smoothing=smoothing,
+        stiffness=sig.report,
+        tolerance=tolerance,
+        bound=bound,
+        position=pos.result,
+        orientation=ori.result if ori else None,
+        orientation_info=ori_info,
+        program_share=share,
+        time_law=traj.time_law,
+        duration=traj.duration,
+        results=measured,
+        timings=Timings(stages=dict(clock)),
+        env=env.result(),
+    )
+    notes = (
+        *pos.result.constraints.notes,
+        *tolerance.notes,
+        *sig.report.get("notes", []),
+        *pos.result.fit.approximations,
+        *pos.result.fit.notes,
+    )
 
     def refit(factor: float) -> Refit:
         """The job's own fit (N search, constrained solve, verification) with every tolerance scaled by ``factor``."""
-        f = fitting.fit_problem(main, u, w, fitting.scaled(tolerance, factor * (1.0 - share)), lam, opts, host, lambda _m: None, lambda _n: None).result
-        return Refit(rho_scale=factor, N=f.search.N, J1=f.fit.J1, J2=f.fit.J2, J=f.fit.J, worst_margin=f.verification.worst_margin,
-                     solver=f.fit.solver)
+        f = fitting.fit_problem(
+            main,
+            u,
+            w,
+            fitting.scaled(tolerance, factor * (1.0 - share)),
+            lam,
+            opts,
+            host,
+            lambda _m: None,
+            lambda _n: None,
+        ).result
+        return Refit(
+            rho_scale=factor,
+            N=f.search.N,
+            J1=f.fit.J1,
+            J2=f.fit.J2,
+            J=f.fit.J,
+            worst_margin=f.verification.worst_margin,
+            solver=f.fit.solver,
+        )
 
     def record(certificates: outputs.Certificates) -> JobRecord:
-        return JobRecord(position=pos.result, orientation=ori.result if ori else None, metrics=measured, smoothing=smoothing,
-                         rho_range=(main.rho_min, main.rho_max), certificates=certificates, notes=notes, refit=refit,
-                         manifest=manifest.with_certificates(doc, certificates))
+        return JobRecord(
+            position=pos.result,
+            orientation=ori.result if ori else None,
+            metrics=measured,
+            smoothing=smoothing,
+            rho_range=(main.rho_min, main.rho_max),
+            certificates=certificates,
+            notes=notes,
+            refit=refit,
+            manifest=manifest.with_certificates(doc, certificates),
+        )
 
     written = outputs.write(job, host, traj, doc, say, record)
     stages = {k: v for k, v in doc["timing_s"].items() if k != "total"}  # the total is Timings.total
-    return JobResult(input=inp, position=pos.result, orientation=ori.result if ori else None, smoothing=smoothing, metrics=measured,
-                     timings=Timings(stages=stages), outputs=written, trajectory=traj, manifest=doc)
+    return JobResult(
+        input=inp,
+        position=pos.result,
+        orientation=ori.result if ori else None,
+        smoothing=smoothing,
+        metrics=measured,
+        timings=Timings(stages=stages),
+        outputs=written,
+        trajectory=traj,
+        manifest=doc,
+    )
 
 
-def _orientation_parts(ori: fitting.Fitted, tolerance: ToleranceProfile, q_ref: FloatArray, u: FloatArray, share: float,
-                       host: Host) -> dict[str, Any]:
+def _orientation_parts(
+    ori: fitting.Fitted, tolerance: ToleranceProfile, q_ref: FloatArray, u: FloatArray, share: float, host: Host
+) -> dict[str, Any]:
     """The trajectory's orientation fields: the fitted local RPY, its reference, tolerance, target and exact rows."""
-    return {"orientation": ori.spline, "q_ref": q_ref, "orientation_tolerance": tolerance.rho,
-            "orientation_target": ori.spec.demo.q,
-            "orientation_constraints": fitting.program_rows(ori, tolerance, u, share, host)}
+    return {
+        "orientation": ori.spline,
+        "q_ref": q_ref,
+        "orientation_tolerance": tolerance.rho,
+        "orientation_target": ori.spec.demo.q,
+        "orientation_constraints": fitting.program_rows(ori, tolerance, u, share, host),
+    }
 
 
 _jsonable = manifest.jsonable  # emgpost.run.config writes a job's options the way the manifest does

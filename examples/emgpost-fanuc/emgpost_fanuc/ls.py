@@ -28,10 +28,14 @@ from emgpost.orientation import quat_to_rpy, quaternion_from_local, rpy_to_quat
 from emgpost.types import ExporterCapabilities
 
 DOWN_WPR = (180.0, 0.0, 0.0)  # tool z down, when the demonstration taught no orientation
-ASSUMPTIONS = ("L segments are straight; CR<r> leaves a segment at most r mm before the point and joins the next one at most "
-               "r mm after it, inside the triangle of those two points and the corner; FINE = exact stop")
-_POS = re.compile(r"X =\s*(-?[\d.]+)\s+mm,\s*Y =\s*(-?[\d.]+)\s+mm,\s*Z =\s*(-?[\d.]+)\s+mm,\s*"
-                  r"W =\s*(-?[\d.]+) deg,\s*P =\s*(-?[\d.]+) deg,\s*R =\s*(-?[\d.]+) deg")
+ASSUMPTIONS = (
+    "L segments are straight; CR<r> leaves a segment at most r mm before the point and joins the next one at most "
+    "r mm after it, inside the triangle of those two points and the corner; FINE = exact stop"
+)
+_POS = re.compile(
+    r"X =\s*(-?[\d.]+)\s+mm,\s*Y =\s*(-?[\d.]+)\s+mm,\s*Z =\s*(-?[\d.]+)\s+mm,\s*"
+    r"W =\s*(-?[\d.]+) deg,\s*P =\s*(-?[\d.]+) deg,\s*R =\s*(-?[\d.]+) deg"
+)
 _TERM = re.compile(r":\s+[JL] P\[\d+\] \S+ (FINE|CR(\d+(?:\.\d+)?)) ;")
 
 
@@ -50,9 +54,14 @@ class FanucLsExporter:
     """``<name>.LS`` with one ``L P[i] <speed>mm/sec CR<r>`` line per via point."""
 
     name = "fanuc-ls"
-    capabilities = ExporterCapabilities(outputs=("*.LS", "*.fanuc-ls.certificate.json"), kinds=("cartesian",),
-                                        axes=("x", "y", "z"), options=("program", "speed", "chord", "uframe", "utool"),
-                                        description="Fanuc TP ASCII program (mm, deg)", controller_path=True)
+    capabilities = ExporterCapabilities(
+        outputs=("*.LS", "*.fanuc-ls.certificate.json"),
+        kinds=("cartesian",),
+        axes=("x", "y", "z"),
+        options=("program", "speed", "chord", "uframe", "utool"),
+        description="Fanuc TP ASCII program (mm, deg)",
+        controller_path=True,
+    )
 
     def export(self, trajectory: Any, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
         """Write the program; options: program (name), speed (mm/sec, 100), uframe (0), utool (1), chord (0.5)."""
@@ -60,37 +69,68 @@ class FanucLsExporter:
         from emgpost.export.program import plan, write_certified
 
         if trajectory.kind != "cartesian" or trajectory.spline.coef.shape[1] != 3:
-            raise ExportError("fanuc-ls writes Cartesian 3-D paths; this trajectory is "
-                              f"{trajectory.kind} with {trajectory.spline.coef.shape[1]} axes")
+            raise ExportError(
+                "fanuc-ls writes Cartesian 3-D paths; this trajectory is "
+                f"{trajectory.kind} with {trajectory.spline.coef.shape[1]} axes"
+            )
         # the program name is also the file name: an explicit one must be an identifier, the default is made one
-        prog = identifier(options.get("program"), what=self.name, max_len=36,
-                          default=str(trajectory.info.get("job", "EMGPOST"))).upper()
+        prog = identifier(
+            options.get("program"), what=self.name, max_len=36, default=str(trajectory.info.get("job", "EMGPOST"))
+        ).upper()
         speed = float(options.get("speed", 100.0))
         chord = float(options.get("chord", 0.5))
         uframe, utool = int(options.get("uframe", 0)), int(options.get("utool", 1))
         if not (math.isfinite(speed) and speed > 0) or not 0 < chord <= 1:
             raise UsageError(f"fanuc-ls: speed must be > 0 mm/sec and 0 < chord <= 1, got {speed}, {chord}")
-        quat_all = None if trajectory.orientation is None else quaternion_from_local(trajectory.q_ref, trajectory.orientation(trajectory.u))
+        quat_all = (
+            None
+            if trajectory.orientation is None
+            else quaternion_from_local(trajectory.q_ref, trajectory.orientation(trajectory.u))
+        )
         vp = plan(trajectory, model="blended-lines", chord_share=chord, blend_cap=None, resolution=1e-6, quat=quat_all)
         pos = vp.points * 1000.0  # m -> mm
         wpr = np.degrees(quat_to_rpy(quat_all[vp.index])) if quat_all is not None else np.tile(DOWN_WPR, (vp.kept, 1))
         version = printable(trajectory.info.get("emgpost_version", "")).replace(";", " ")
-        mn = [f"! emgpost {version} ;", "! units: mm, deg, mm/sec ; CR from the tolerance ;",
-              f"! {vp.kept} via points of {trajectory.demo.n} samples ;",
-              f"UFRAME_NUM={uframe} ;", f"UTOOL_NUM={utool} ;", "J P[1] 20% FINE ;"]
+        mn = [
+            f"! emgpost {version} ;",
+            "! units: mm, deg, mm/sec ; CR from the tolerance ;",
+            f"! {vp.kept} via points of {trajectory.demo.n} samples ;",
+            f"UFRAME_NUM={uframe} ;",
+            f"UTOOL_NUM={utool} ;",
+            "J P[1] 20% FINE ;",
+        ]
         for i in range(1, vp.kept):
             cr = math.floor(float(vp.blend[i]) * 1e4) / 10  # mm, rounded down to 0.1
             term = "FINE" if i == vp.kept - 1 or cr <= 0 else f"CR{cr:.1f}"
             mn.append(f"L P[{i + 1}] {speed:g}mm/sec {term} ;")
-        lines = [f"/PROG  {prog}", "/ATTR", "OWNER\t\t= MNEDITOR;", f'COMMENT\t\t= "emgpost {vp.kept} pts";',
-                 "PROTECT\t\t= READ_WRITE;", "DEFAULT_GROUP\t= 1,*,*,*,*;", "/MN"]
+        lines = [
+            f"/PROG  {prog}",
+            "/ATTR",
+            "OWNER\t\t= MNEDITOR;",
+            f'COMMENT\t\t= "emgpost {vp.kept} pts";',
+            "PROTECT\t\t= READ_WRITE;",
+            "DEFAULT_GROUP\t= 1,*,*,*,*;",
+            "/MN",
+        ]
         lines += [f"{k + 1:4d}:  {ln}" for k, ln in enumerate(mn)]
         lines.append("/POS")
         for i, (p, a) in enumerate(zip(pos, wpr, strict=True)):
-            lines += [f"P[{i + 1}]{{", "   GP1:", f"\tUF : {uframe}, UT : {utool},\t\tCONFIG : 'N U T, 0, 0, 0',",
-                      f"\tX = {p[0]:10.3f}  mm,\tY = {p[1]:10.3f}  mm,\tZ = {p[2]:10.3f}  mm,",
-                      f"\tW = {a[0]:10.4f} deg,\tP = {a[1]:10.4f} deg,\tR = {a[2]:10.4f} deg", "};"]
+            lines += [
+                f"P[{i + 1}]{{",
+                "   GP1:",
+                f"\tUF : {uframe}, UT : {utool},\t\tCONFIG : 'N U T, 0, 0, 0',",
+                f"\tX = {p[0]:10.3f}  mm,\tY = {p[1]:10.3f}  mm,\tZ = {p[2]:10.3f}  mm,",
+                f"\tW = {a[0]:10.4f} deg,\tP = {a[1]:10.4f} deg,\tR = {a[2]:10.4f} deg",
+                "};",
+            ]
         lines.append("/END")
-        return write_certified(trajectory, out_dir, {f"{prog}.LS": "\n".join(lines) + "\n"}, self.name, prog,
-                               parse=lambda texts: parse(next(iter(texts.values())), vp.index), assumptions=ASSUMPTIONS,
-                               check_orientation=quat_all is not None)
+        return write_certified(
+            trajectory,
+            out_dir,
+            {f"{prog}.LS": "\n".join(lines) + "\n"},
+            self.name,
+            prog,
+            parse=lambda texts: parse(next(iter(texts.values())), vp.index),
+            assumptions=ASSUMPTIONS,
+            check_orientation=quat_all is not None,
+        )

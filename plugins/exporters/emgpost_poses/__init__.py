@@ -105,7 +105,17 @@ class PosesCsv:
     capabilities = ExporterCapabilities(
         outputs=("<name>_poses.csv",),
         axes=("x", "y", "z"),
-        options=("name", "speed", "chord_share", "approximation", "orientation", "max_points", "rate", "limits", "frame_id"),
+        options=(
+            "name",
+            "speed",
+            "chord_share",
+            "approximation",
+            "orientation",
+            "max_points",
+            "rate",
+            "limits",
+            "frame_id",
+        ),
         description="time, pose (m, quaternion), velocity, acceleration, rho at 1 kHz (CSV)",
     )
 
@@ -153,7 +163,17 @@ class PosesJson:
     capabilities = ExporterCapabilities(
         outputs=("<name>_poses.json",),
         axes=("x", "y", "z"),
-        options=("name", "speed", "chord_share", "approximation", "orientation", "max_points", "rate", "limits", "frame_id"),
+        options=(
+            "name",
+            "speed",
+            "chord_share",
+            "approximation",
+            "orientation",
+            "max_points",
+            "rate",
+            "limits",
+            "frame_id",
+        ),
         description="time, pose (m, quaternion), velocity, acceleration, rho at 1 kHz (JSON)",
     )
 

@@ -26,8 +26,12 @@ class ReportExporter:
     """
 
     name = "report"
-    capabilities = ExporterCapabilities(outputs=("report.html",), reads_job=True, options=("title", "sensitivity"),
-                                        description="static HTML report: figures (matplotlib, inline SVG) and Tables II/III")
+    capabilities = ExporterCapabilities(
+        outputs=("report.html",),
+        reads_job=True,
+        options=("title", "sensitivity"),
+        description="static HTML report: figures (matplotlib, inline SVG) and Tables II/III",
+    )
 
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
         """Write report.html."""

@@ -484,7 +484,18 @@ class Ros2Mcap(_Bag):
     capabilities = ExporterCapabilities(
         outputs=("<name>_ros2_mcap/metadata.yaml", "<name>_ros2_mcap/<name>_ros2_mcap.mcap"),
         description=f"ROS 2 bag, MCAP storage: {_WHAT}",
-        options=("name", "speed", "chord_share", "approximation", "orientation", "max_points", "rate", "frame_id", "start_time", "storage"),
+        options=(
+            "name",
+            "speed",
+            "chord_share",
+            "approximation",
+            "orientation",
+            "max_points",
+            "rate",
+            "frame_id",
+            "start_time",
+            "storage",
+        ),
     )
 
 
@@ -496,7 +507,18 @@ class Ros2Bag(_Bag):
     capabilities = ExporterCapabilities(
         outputs=("<name>_ros2_bag/metadata.yaml", "<name>_ros2_bag/<name>_ros2_bag.db3"),
         description=f"ROS 2 bag, sqlite3 storage: {_WHAT}",
-        options=("name", "speed", "chord_share", "approximation", "orientation", "max_points", "rate", "frame_id", "start_time", "storage"),
+        options=(
+            "name",
+            "speed",
+            "chord_share",
+            "approximation",
+            "orientation",
+            "max_points",
+            "rate",
+            "frame_id",
+            "start_time",
+            "storage",
+        ),
     )
 
 
