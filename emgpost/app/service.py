@@ -36,7 +36,6 @@ done and failed; events are JSON lines. Nothing listens on any socket.
 from __future__ import annotations
 
 import contextlib
-import datetime as dt
 import json
 import os
 import sys
@@ -48,23 +47,18 @@ from typing import IO, Any
 
 from emgpost import atomic
 from emgpost.app import batch, executors
-from emgpost.app.inbox import _unique, _was_transient, companion_name, signature  # noqa: F401 - public here before
+from emgpost.app import inbox as inboxes
+from emgpost.app.inbox import LOCK_FILE, _now_iso, _unique, _was_transient, companion_name, signature  # noqa: F401
 from emgpost.errors import UsageError
 from emgpost.run import config, inputs, plugins
 
 STATE_DIR = ".emgpost-watch"
-LOCK_FILE = ".emgpost-watch.lock"
 AREAS = ("processing", "done", "failed")
 RECENT = 50
-STATUS_LIST_MAX = 1000
 
 
 class Requeue(BaseException):
     """Raised in the service thread to abandon the job in hand and put it back in INBOX."""
-
-
-def _now_iso() -> str:
-    return dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 
 class Service:
@@ -149,77 +143,17 @@ class Service:
             self._index = json.loads((self.state_dir / "index.json").read_text(encoding="utf-8"))
         except (OSError, ValueError):
             self._index = {}
-        # Outputs renamed into place just before a crash are not lost: their record says what they hold.
-        for rec_path in self.outbox.glob(f"*/{batch.BATCH_FILE}"):
-            rec = batch.read_record(rec_path.parent)
-            if not rec or "input_sha256" not in rec or "config_sha256" not in rec:
-                continue
-            key = f"{rec['input_sha256']}:{rec['config_sha256']}"
-            if self._index.get(key, {}).get("status") != "done":
-                self._index[key] = {
-                    "status": "done",
-                    "out": rec_path.parent.name,
-                    "input": rec.get("input_name"),
-                    "unix": rec.get("created_unix"),
-                }
+        inboxes.add_recorded_outputs(self.outbox, self._index)
 
     def write_status(self, state: str = "running") -> None:
         """OUTBOX/status.json, atomically."""
-        totals: dict[str, int] = {}
-
-        def names(area: str) -> list[str]:
-            d = self.area(area)
-            found = sorted(p.name for p in d.iterdir() if not p.name.endswith(".error.json")) if d.is_dir() else []
-            totals[area] = len(found)
-            return found[:STATUS_LIST_MAX]  # the totals say how many there are
-
-        doc = {
-            "service": "emgpost watch",
-            "pid": os.getpid(),
-            "state": state,
-            "started_unix": self._started_unix,
-            "updated_unix": time.time(),
-            "updated": _now_iso(),
-            "inbox": str(self.inbox),
-            "outbox": str(self.outbox),
-            "settle_s": self.settle,
-            "config": self.cfg.source,
-            "config_sha256": self.cfg_hash,
-            "queued": list(self._queued),
-            "waiting": list(self._waiting),
-            "running": self._running,
-            "processing": names("processing"),
-            "done": names("done"),
-            "failed": names("failed"),
-            "recent": self._recent,
-            "counts": dict(self.counts),
-            "totals": totals,
-        }
         with contextlib.suppress(OSError):
-            atomic.write_text(self.outbox / "status.json", json.dumps(doc, indent=1) + "\n")
+            atomic.write_text(self.outbox / "status.json", json.dumps(inboxes.status(self, state), indent=1) + "\n")
 
     # -------------------------------------------------------------- start
 
     def _lock(self) -> None:
-        """One service per INBOX: ``flock`` on a descriptor of the INBOX folder itself (released by the OS even on
-        SIGKILL; deleting a file cannot release it). INBOX/.emgpost-watch.lock only tells who holds it."""
-        import fcntl
-
-        fd = os.open(self.inbox, os.O_RDONLY | os.O_DIRECTORY | getattr(os, "O_CLOEXEC", 0))
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(fd)
-            try:
-                other = (self.inbox / LOCK_FILE).read_text(encoding="utf-8").strip() or "?"
-            except OSError:
-                other = "?"
-            raise UsageError(
-                f"{self.inbox} is already served by another emgpost watch (pid {other}); stop it first"
-            ) from None
-        self._lock_fd = fd
-        with contextlib.suppress(OSError):
-            atomic.write_text(self.inbox / LOCK_FILE, f"{os.getpid()}\n")
+        self._lock_fd = inboxes.lock(self.inbox)
 
     def close(self) -> None:
         """Stop the worker, release the INBOX lock."""
@@ -592,18 +526,9 @@ class Service:
 
     def _mark_superseded(self, old: str, new: str) -> None:
         """The earlier output of an input whose content changed after it was taken: its record says which replaced it."""
-        path = self.outbox / old
-        rec = batch.read_record(path)
-        if rec is None:
-            return
-        rec.update({"superseded_by": new, "superseded": _now_iso()})
-        with contextlib.suppress(OSError):
-            atomic.write_text(path / batch.BATCH_FILE, json.dumps(rec, indent=1) + "\n")
-        for entry in self._index.values():
-            if entry.get("out") == old:
-                entry["superseded_by"] = new
-        self._save_index()
-        self.log("superseded", out=old, by=new)
+        if inboxes.mark_superseded(self.outbox / old, new, self._index):
+            self._save_index()
+            self.log("superseded", out=old, by=new)
 
     def interrupt(self) -> None:
         """Abandon the job in hand (from a signal handler in the service's thread): it goes back to INBOX."""
