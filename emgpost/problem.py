@@ -42,8 +42,8 @@ class FitSpec:
     a joint one) and, when the input has quaternions, one for the ``orientation`` as local roll-pitch-yaw
     about the mean orientation (``emgpost.orientation.local_rpy``). ``demo`` is what the mapper's clock and
     the constraint set see: the sample times, the target ``q`` (n, d) and its axis names; for the
-    orientation its ``kind`` is ``"joint"`` in the only sense a constraint set reads it, angles in radians
-    with no Cartesian geometry.
+    orientation its ``kind`` is ``"orientation"``: angles in radians with no Cartesian geometry, so a
+    constraint set that needs a 3-D position (the cylinder) refuses it.
     """
 
     problem: Literal["position", "joints", "orientation"]

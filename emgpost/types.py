@@ -65,6 +65,9 @@ class EmgStream:
         return float((len(self.t) - 1) / (self.t[-1] - self.t[0])) if len(self.t) > 1 else 0.0
 
 
+DEMONSTRATION_KINDS = ("cartesian", "joint", "orientation")
+
+
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
 class Demonstration:
     """One recorded demonstration on the pose clock.
@@ -74,9 +77,11 @@ class Demonstration:
     """
 
     t: FloatArray  # (n,) seconds, strictly increasing
-    q: FloatArray  # (n, d) position in metres (cartesian) or radians (joint)
+    q: FloatArray  # (n, d) position in metres (cartesian) or radians (joint, orientation)
     axes: tuple[str, ...]  # (d,) names, e.g. ("x", "y", "z")
-    kind: Literal["cartesian", "joint"] = "cartesian"
+    # "orientation": local roll-pitch-yaw [rad] about the mean orientation, the target of the orientation problem that
+    # the host builds from a Cartesian demonstration's quaternions (emgpost.problem.FitSpec); readers never return it
+    kind: Literal["cartesian", "joint", "orientation"] = "cartesian"
     quat: FloatArray | None = None  # (n, 4) orientation quaternion (x, y, z, w), unit
     sigma: FloatArray | None = None  # (n,) stiffness index in [0, 1], if the file had one
     emg: EmgStream | None = None  # raw sEMG during the demonstration, if recorded
@@ -87,6 +92,10 @@ class Demonstration:
     def __post_init__(self) -> None:
         freeze(self, "t", "q", "quat", "sigma")
         where = f" in {self.source}" if self.source else ""
+        if self.kind not in DEMONSTRATION_KINDS:
+            raise ValueError(
+                f"unknown demonstration kind {self.kind!r}{where}; valid: {', '.join(DEMONSTRATION_KINDS)}"
+            )
         if self.t.ndim != 1:
             raise ValueError(f"time must be 1-D{where}, got shape {self.t.shape}")
         if self.q.ndim != 2 or self.q.shape[0] != self.t.shape[0]:

@@ -52,3 +52,25 @@ def test_the_old_semg_names_still_answer() -> None:
 
     assert emg.StreamingStiffness is streaming.StreamingSigma and emg.stiffness is sigma.sigma_from_emg
     assert list(emg.feedback_level([0.0, 1.0])) == [streaming.FEEDBACK_MIN, streaming.FEEDBACK_MAX]
+
+
+def test_the_orientation_problem_is_not_disguised_as_a_joint_demo() -> None:
+    import numpy as np
+
+    from emgpost.errors import UsageError
+    from emgpost.job import JobOptions
+    from emgpost.run import fitting
+    from emgpost.types import Demonstration, ToleranceProfile
+    from emgpost_constraints import Box, Cylinder
+
+    t = np.linspace(0.0, 1.0, 11)
+    demo = Demonstration(t=t, q=np.zeros((11, 3)), axes=("x", "y", "z"))
+    spec = fitting.orientation_spec(demo, np.zeros((11, 3)), np.full(11, 0.5), JobOptions())
+    assert spec.problem == "orientation" and spec.demo.kind == "orientation" and spec.margin_unit == "mrad"
+    tol = ToleranceProfile(rho=np.full(11, 0.01))
+    u = np.linspace(0.0, 1.0, 11)
+    assert Box().rows(spec.demo, u, tol, {}).blocks  # a box holds angles as it holds any axes
+    with pytest.raises(UsageError, match="Cartesian positions"):
+        Cylinder().rows(spec.demo, u, tol, {})
+    with pytest.raises(ValueError, match="unknown demonstration kind 'pose'"):
+        Demonstration(t=t, q=np.zeros((11, 3)), axes=("x", "y", "z"), kind="pose")  # type: ignore[arg-type]

@@ -47,7 +47,7 @@ def axes_spec(demo: Demonstration, opts: JobOptions, cname: str) -> FitSpec:
 def orientation_spec(demo: Demonstration, rpy: FloatArray, sigma: FloatArray, opts: JobOptions) -> FitSpec:
     """The local roll-pitch-yaw (emgpost.orientation.local_rpy), held by a box of --orientation-tol-deg."""
     target = Demonstration(
-        t=demo.t, q=rpy, axes=("roll", "pitch", "yaw"), kind="joint", sigma=sigma, source=demo.source
+        t=demo.t, q=rpy, axes=("roll", "pitch", "yaw"), kind="orientation", sigma=sigma, source=demo.source
     )
     # The safety shrink is in radians here: a thousandth of the positional one (1e-6 m -> 1e-9 rad).
     return FitSpec(

@@ -89,7 +89,7 @@ def margin_text(value: float | None, kind: str | None) -> str:
     """A worst margin as people read it: mm for Cartesian demonstrations, mrad for joint ones (whose q are radians)."""
     if value is None:
         return "-"
-    return f"{value * 1e3:.4f} mrad" if kind == "joint" else f"{value * 1e3:.4f} mm"
+    return f"{value * 1e3:.4f} mrad" if kind in ("joint", "orientation") else f"{value * 1e3:.4f} mm"
 
 
 # --------------------------------------------------------------------------- from the typed results
