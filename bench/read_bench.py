@@ -23,15 +23,6 @@ import numpy as np
 from emgpost.testing import bagfixtures
 from emgpost.testing.synth import experiment1_demo
 
-SUFFIX = {
-    "ros1": ".bag",
-    "ros2-sqlite3": "",
-    "ros2-mcap": "",
-    "mcap-json": ".mcap",
-    "mcap-ros1": ".mcap",
-    "mcap-protobuf": ".mcap",
-}
-
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -59,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{'format':<14}{'write s':>9}{'size MB':>9}{'numpy msg/s':>14}{'per-msg msg/s':>15}{'speed-up':>10}  decoders"
     )
     for fmt in args.formats.split(","):
-        path = folder / f"bench-{fmt}{SUFFIX[fmt]}"
+        path = folder / f"bench-{fmt}{bagfixtures.SUFFIX[fmt]}"
         t0 = time.perf_counter()
         if not path.exists():
             bagfixtures.write_demo(demo, path, fmt, emg=emg, sigma_type="none")

@@ -44,14 +44,6 @@ needs_shared = pytest.mark.skipif(
     not (ROSBAGS.is_dir() and CONFORMANCE.is_dir()), reason="../shared/fixtures/third_party is absent"
 )
 
-SUFFIX = {
-    "ros1": ".bag",
-    "ros2-sqlite3": "",
-    "ros2-mcap": "",
-    "mcap-json": ".mcap",
-    "mcap-ros1": ".mcap",
-    "mcap-protobuf": ".mcap",
-}
 ROSBAG = emgpost_ros.rosbag.RosbagReader()
 MCAP = emgpost_ros.mcap.McapReader()
 
@@ -75,7 +67,9 @@ def files(tmp_path_factory: pytest.TempPathFactory, demo: SyntheticDemo, emg: Em
     """The demo with raw EMG and an MVC recording in every format."""
     folder = tmp_path_factory.mktemp("bags")
     mvc = bf.synthetic_emg(demo, rate=500.0, channels=8, seed=12)
-    return {fmt: bf.write_demo(demo, folder / f"demo-{fmt}{SUFFIX[fmt]}", fmt, emg=emg, mvc=mvc) for fmt in bf.FORMATS}
+    return {
+        fmt: bf.write_demo(demo, folder / f"demo-{fmt}{bf.SUFFIX[fmt]}", fmt, emg=emg, mvc=mvc) for fmt in bf.FORMATS
+    }
 
 
 def assert_same_demo(d: Demonstration, demo: SyntheticDemo, emg: EmgStream | None) -> None:
@@ -165,13 +159,13 @@ def test_bulk_mcap_read_gives_what_rosbags_iterator_gives(
 def test_compressed_files_read_the_same(
     fmt: str, compression: str, tmp_path: Path, demo: SyntheticDemo, emg: EmgStream
 ) -> None:
-    path = bf.write_demo(demo, tmp_path / f"c{SUFFIX[fmt]}", fmt, emg=emg, compression=compression)
+    path = bf.write_demo(demo, tmp_path / f"c{bf.SUFFIX[fmt]}", fmt, emg=emg, compression=compression)
     assert_same_demo(reader_for(fmt).read(path, {}), demo, emg)
 
 
 @pytest.mark.parametrize("fmt", ["ros1", "ros2-sqlite3", "mcap-json"])
 def test_unstamped_sigma_and_batched_emg(fmt: str, tmp_path: Path, demo: SyntheticDemo, emg: EmgStream) -> None:
-    path = bf.write_demo(demo, tmp_path / f"b{SUFFIX[fmt]}", fmt, emg=emg, sigma_type="float32", emg_batch=10)
+    path = bf.write_demo(demo, tmp_path / f"b{bf.SUFFIX[fmt]}", fmt, emg=emg, sigma_type="float32", emg_batch=10)
     opts = {"emg_channels": 8, "emg_rate": 1000.0}
     d = reader_for(fmt).read(path, opts)
     assert d.meta["topics"]["sigma"]["time_source"] == "log"
@@ -893,7 +887,7 @@ def test_fuzzed_files_give_a_demonstration_or_an_input_error(tmp_path: Path, dem
         ("mcap-ros1", "zstd"),
         ("mcap-protobuf", "lz4"),
     ):
-        p = bf.write_demo(small, tmp_path / f"f-{fmt}-{comp}{SUFFIX[fmt]}", fmt, emg=semg, compression=comp)
+        p = bf.write_demo(small, tmp_path / f"f-{fmt}-{comp}{bf.SUFFIX[fmt]}", fmt, emg=semg, compression=comp)
         member = next(x.name for x in p.iterdir() if x.suffix in (".db3", ".mcap")) if p.is_dir() else ""
         bases.append((p, member, "mcap" if fmt.startswith("mcap") else "rosbag", {}))
     if ROSBAGS.is_dir():

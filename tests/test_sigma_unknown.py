@@ -30,14 +30,6 @@ from emgpost.testing.synth import SyntheticDemo, experiment1_demo
 from .conftest import ROOT
 
 SCHEMA = json.loads((ROOT / "emgpost" / "schemas" / "manifest.schema.json").read_text())
-SUFFIX = {
-    "ros1": ".bag",
-    "ros2-sqlite3": "",
-    "ros2-mcap": "",
-    "mcap-json": ".mcap",
-    "mcap-ros1": ".mcap",
-    "mcap-protobuf": ".mcap",
-}
 BAG_FORMATS = ("ros1", "ros2-sqlite3", "mcap-ros1", "mcap-protobuf")  # written by rosbags (ROS 1/2) and mcap (MCAP)
 RHO_MIN, RHO_MAX = 0.005, 0.025
 SIG_DT = 0.004  # the σ topic's own clock: 250 Hz
@@ -117,7 +109,7 @@ def gap_clock(demo: SyntheticDemo) -> np.ndarray:
 @pytest.mark.parametrize("fmt", BAG_FORMATS)
 def test_sigma_gap_is_unknown_short_gap_bridged(fmt: str, demo: SyntheticDemo, tmp_path: Path) -> None:
     ts = gap_clock(demo)
-    path = bf.write_demo(demo, tmp_path / f"gap{SUFFIX[fmt]}", fmt, sigma_t=ts, sigma_values=level(ts))
+    path = bf.write_demo(demo, tmp_path / f"gap{bf.SUFFIX[fmt]}", fmt, sigma_t=ts, sigma_values=level(ts))
     d = reader(fmt).read(path, {})
     unknown = in_gap(d.t, ts, 0.1)
     assert 190 <= unknown.sum() <= 200  # 4 s at 50 Hz
@@ -168,7 +160,7 @@ def test_sigma_gap_gives_rho_min_there_in_the_job(host: Host, demo: SyntheticDem
 @pytest.mark.parametrize("fmt", ["ros2-mcap", "mcap-protobuf"])
 def test_sigma_that_stops_early_is_not_held(fmt: str, host: Host, demo: SyntheticDemo, tmp_path: Path) -> None:
     ts = np.arange(0.0, demo.t[-1] / 2, SIG_DT)
-    path = bf.write_demo(demo, tmp_path / f"early{SUFFIX[fmt]}", fmt, sigma_t=ts, sigma_values=level(ts))
+    path = bf.write_demo(demo, tmp_path / f"early{bf.SUFFIX[fmt]}", fmt, sigma_t=ts, sigma_values=level(ts))
     d = reader(fmt).read(path, {})
     after = ns(d.t) > ns(ts)[-1]
     assert 245 <= after.sum() <= 255
@@ -215,7 +207,7 @@ def expected_intervals() -> list[tuple[str, int, int]]:
 
 @pytest.mark.parametrize("fmt", BAG_FORMATS)
 def test_nan_and_out_of_range_on_the_pose_clock_are_unknown(fmt: str, demo: SyntheticDemo, tmp_path: Path) -> None:
-    path = bf.write_demo(demo, tmp_path / f"bad{SUFFIX[fmt]}", fmt, sigma_values=bad_values(demo))
+    path = bf.write_demo(demo, tmp_path / f"bad{bf.SUFFIX[fmt]}", fmt, sigma_values=bad_values(demo))
     d = reader(fmt).read(path, {})
     bad = np.zeros(demo.t.size, bool)
     bad[list(BAD_AT)] = True

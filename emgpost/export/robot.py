@@ -110,8 +110,13 @@ def require_cartesian(traj: Trajectory, who: str, hint: str = "") -> None:
         raise UsageError(f"{who} needs x, y, z positions in metres; this demonstration has axes {', '.join(traj.axes)}")
 
 
+# The exporter options program_options reads: an exporter built on it declares these plus its own
+# (ExporterCapabilities.options), so a misspelt key is refused before the read.
+PROGRAM_OPTIONS = ("name", "speed", "chord_share", "approximation", "orientation", "max_points")
+
+
 def program_options(traj: Trajectory, options: Mapping[str, Any], who: str, *, max_name: int = 24) -> ProgramOptions:
-    """Parse and check the common options."""
+    """Parse and check the common options (:data:`PROGRAM_OPTIONS`)."""
     job = str(traj.info.get("job", "emgpost"))
     lang = "urscript" if who.startswith("urscript") else who if who in escape.RESERVED else None
     name = identifier(options.get("name"), what=who, max_len=max_name, default=job, lang=lang)

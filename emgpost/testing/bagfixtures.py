@@ -48,6 +48,7 @@ __all__ = [
     "LOG_LATENCY_NS",
     "MVC_TOPIC",
     "POSE_TOPIC",
+    "SUFFIX",
     "SIGMA_TOPIC",
     "START_NS",
     "STIFFNESS_MSGDEF",
@@ -58,6 +59,15 @@ __all__ = [
 ]
 
 FORMATS = ("ros1", "ros2-sqlite3", "ros2-mcap", "mcap-json", "mcap-ros1", "mcap-protobuf")
+# the path suffix a written demo of each format takes (rosbag2 formats are folders)
+SUFFIX = {
+    "ros1": ".bag",
+    "ros2-sqlite3": "",
+    "ros2-mcap": "",
+    "mcap-json": ".mcap",
+    "mcap-ros1": ".mcap",
+    "mcap-protobuf": ".mcap",
+}
 POSE_TOPIC = "/robot/pose"
 SIGMA_TOPIC = "/emg/sigma"
 EMG_TOPIC = "/emg/raw"

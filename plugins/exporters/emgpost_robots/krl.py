@@ -146,12 +146,7 @@ class Krl:
         kinds=("cartesian",),
         axes=("x", "y", "z"),
         options=(
-            "name",
-            "speed",
-            "chord_share",
-            "approximation",
-            "orientation",
-            "max_points",
+            *common.PROGRAM_OPTIONS,
             "motion",
             "tool",
             "base",

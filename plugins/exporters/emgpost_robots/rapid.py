@@ -131,7 +131,7 @@ class Rapid:
         outputs=("<name>.mod", "<name>.rapid.certificate.json"),
         kinds=("cartesian",),
         axes=("x", "y", "z"),
-        options=("name", "speed", "chord_share", "approximation", "orientation", "max_points", "tool", "wobj", "proc"),
+        options=(*common.PROGRAM_OPTIONS, "tool", "wobj", "proc"),
         description="ABB RAPID module (MoveL, zonedata from the tolerance; mm, quaternions)",
         controller_path=True,
     )
