@@ -141,6 +141,15 @@ def _sub(parent: ET.Element, tag: str, **attrs: str) -> ET.Element:
     return ET.SubElement(parent, tag, {k: str(v) for k, v in attrs.items()})
 
 
+def _generated_at() -> str:
+    """xs:dateTime in UTC; SOURCE_DATE_EPOCH (the reproducible-builds variable) fixes it for byte-identical FMUs."""
+    import datetime as dt
+
+    epoch = os.environ.get("SOURCE_DATE_EPOCH", "")
+    when = dt.datetime.fromtimestamp(int(epoch), dt.UTC) if epoch.isdigit() else dt.datetime.now(dt.UTC)
+    return when.strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
 def model_description(
     traj: Trajectory, ident: str, guid: str, version: int, sources: list[str], grid: tuple[np.ndarray, ...], timing: str
 ) -> str:
@@ -164,6 +173,7 @@ def model_description(
     top.update(
         description=escape.printable(desc, 2000),
         generationTool=escape.printable(f"emgpost {version_text}", 200),
+        generationDateAndTime=_generated_at(),
         variableNamingConvention="structured",
     )
     if version == 2:
@@ -177,7 +187,7 @@ def model_description(
         root,
         "DefaultExperiment",
         startTime="0",
-        stopTime=f"{duration:.17g}",
+        stopTime=f"{duration:.12g}",  # 19.99, not 19.989999999999998: the grid's sum of steps, read by people
         stepSize=f"{min(0.01, duration / 100):.6g}",
     )
     mv = _sub(root, "ModelVariables")

@@ -98,7 +98,8 @@ class SamplesCsv:
         """Write samples.csv at ``options['rate']`` Hz (default: the demonstration's mean rate), and its meta file."""
         rate = options.get("rate")
         if rate is None:  # the demonstration's own mean rate, whatever the time law's duration
-            rate = (trajectory.demo.n - 1) / trajectory.demo.duration
+            # 12 significant digits: 1999 samples over 19.99 s is 100 Hz, not 100.00000000000001
+            rate = float(f"{(trajectory.demo.n - 1) / trajectory.demo.duration:.12g}")
         if not (isinstance(rate, int | float) and rate > 0):
             raise UsageError(f"samples-csv: rate must be a positive number of Hz, got {rate!r}")
         t = trajectory.times(float(rate))
