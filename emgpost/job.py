@@ -317,7 +317,8 @@ class JobOptions:
         kind="flag",
         flag="--no-orientation",
         negate=True,
-        help="Fit the orientation too when the input has quaternions (--no-orientation: do not).",
+        help="Do not fit the orientation, even when the input has quaternions (job-file key orientation = false); "
+        "by default it is fitted.",
     )
     # Not the paper's 0.1°, 1°: 0.1° is below the peak orientation noise of real 25-100 Hz pose
     # recordings (docs/math.md, "The orientation tolerance").
@@ -474,8 +475,9 @@ class JobOptions:
         kind="flag",
         flag="--no-joint-time-law",
         negate=True,
-        help="With a robot, time-optimal is planned under its joint limits too (--no-joint-time-law: the "
-        "Cartesian limits only, and the certificate checks the joints).",
+        help="Do not plan the time-optimal law under the robot's joint limits, only the Cartesian ones, and let "
+        "the certificate check the joints (job-file key joint_time_law = false); by default it is planned under "
+        "the joint limits too.",
     )
     allow_uncertified: bool = opt(
         False,
