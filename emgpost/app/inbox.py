@@ -183,10 +183,27 @@ def file_failed(group: list[Path], failed: Path, doc: dict[str, Any], config_sou
         target = move_group(group[:1], failed)[0]
     except (Vanished, FileNotFoundError):
         return None
-    doc = {"sha256": None, **doc, "failed": now_iso(), "config": config_source}
+    # the job's message names the claimed paths in processing/ (a duplicate's, the first one's): a failed input and
+    # its companions now lie in failed/, and the file says so
+    moved = {os.path.join(group[0].parent, ""): os.path.join(failed, "")}
+    doc = {"sha256": None, **_relocated(doc, moved), "failed": now_iso(), "config": config_source}
+    doc["file"] = str(target)
     atomic.write_text(failed / f"{target.name}.error.json", json.dumps(doc, indent=1) + "\n")
     move_group(group[1:], failed, strict=False)
     return target
+
+
+def _relocated(value: Any, moved: dict[str, str]) -> Any:
+    """``value`` with the folders in its strings replaced by where their files now are."""
+    if isinstance(value, str):
+        for old, new in moved.items():
+            value = value.replace(old, new)
+        return value
+    if isinstance(value, dict):
+        return {k: _relocated(v, moved) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_relocated(v, moved) for v in value]
+    return value
 
 
 def lock(folder: Path, role: str = "INBOX", pidfile: Path | None = None) -> int:
