@@ -13,7 +13,7 @@ same problem written in cvxpy (solved by Clarabel), the ratios of their time
 to the fit's, and the relative J differences, all measured in the same run.
 Each demo × set × solver runs in its own process, so the peak resident
 memory reported is that combination's (demo, rows, search, solve, baselines). The smoothing is emgpost's default, duration-invariant (``--smoothing``
-μ in s⁴, λ = μ n / T⁴ as ``emgpost.run.pipeline.smoothing_lambda``: the same
+μ in s⁴, λ = μ n / T⁴ as ``emgpost.jobs.pipeline.smoothing_lambda``: the same
 trade-off per second of motion; μ = 2.16e-3 is λ = 1e-5 at 60 s, 1 kHz);
 ``--lam`` fixes the paper's λ instead.
 
@@ -52,10 +52,10 @@ from run_bench import bench_exporters, bench_run, demo_bag  # this folder's: the
 from emgpost import atomic, problem
 from emgpost import spline as bs
 from emgpost.app import allocator
-from emgpost.fit import search as fit
-from emgpost.fit import solve
-from emgpost.fit.verify import verify
-from emgpost.run import pipeline, plugins
+from emgpost.engine import search as fit
+from emgpost.engine import solve
+from emgpost.engine.verify import verify
+from emgpost.jobs import pipeline, plugins
 from emgpost.testing.synth import experiment1_demo
 from emgpost.types import ConeBlock, Demonstration, ToleranceProfile
 

@@ -38,10 +38,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench import in_child
 from emgpost import atomic, problem
 from emgpost.app import allocator
-from emgpost.fit import search as fit
-from emgpost.fit import solve
-from emgpost.fit.verify import verify
-from emgpost.run import plugins
+from emgpost.engine import search as fit
+from emgpost.engine import solve
+from emgpost.engine.verify import verify
+from emgpost.jobs import plugins
 from emgpost.testing.synth import experiment1_demo
 from emgpost.types import Demonstration, ToleranceProfile
 

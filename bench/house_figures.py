@@ -21,8 +21,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 LAYERS = [  # lowest first; a module's layer is the longest prefix it matches
     ("face", ["emgpost"]),
-    ("fit|semg", ["emgpost.fit", "emgpost.semg"]),
-    ("run", ["emgpost.run"]),
+    ("engine|semg", ["emgpost.engine", "emgpost.semg"]),
+    ("jobs", ["emgpost.jobs"]),
     ("app|testing", ["emgpost.app", "emgpost.testing"]),
     ("entry", ["emgpost.__main__"]),  # `python -m emgpost`, above everything (pyproject's layers)
 ]
@@ -175,7 +175,7 @@ def package_of(mod: str) -> str:
     parts = mod.split(".")
     if parts[0] != "emgpost":
         return parts[0]
-    if len(parts) > 1 and parts[1] in ("app", "run", "fit", "semg", "testing", "export"):
+    if len(parts) > 1 and parts[1] in ("app", "jobs", "engine", "semg", "testing", "export"):
         return f"emgpost.{parts[1]}"
     if len(parts) > 1 and parts[1] == "__main__":
         return "python -m emgpost"
@@ -185,8 +185,8 @@ def package_of(mod: str) -> str:
 ROWS = [  # top to bottom, as docs/architecture.md draws the layers
     ["python -m emgpost"],
     ["emgpost.app", "emgpost.testing"],
-    ["emgpost.run"],
-    ["emgpost.fit", "emgpost.semg"],
+    ["emgpost.jobs"],
+    ["emgpost.engine", "emgpost.semg"],
     ["emgpost (face)", "emgpost.export"],
 ]
 

@@ -29,8 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests.noisy_pose
 
 from emgpost import orientation
 from emgpost.app.cli import main
+from emgpost.engine import search
 from emgpost.errors import InfeasibleError
-from emgpost.fit import search
 from emgpost.job import JobOptions
 from emgpost.types import ConeBlock
 from tests.noisy_pose import recording, write_csv

@@ -142,7 +142,7 @@ def run_case(name: str, src: Path, extra: list[str], exporters: list[str], work:
 
 
 def collect(progress: Callable[[str], None]) -> dict[str, dict[str, Any]]:
-    from emgpost.run import plugins
+    from emgpost.jobs import plugins
 
     host = plugins.load()
     exporters = sorted(host.registry.exporters)

@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from emgpost import atomic
 from emgpost.errors import ExportError
 from emgpost.export import program
-from emgpost.run import (
+from emgpost.jobs import (
     pipeline,
     plugins,
 )

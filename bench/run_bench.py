@@ -20,7 +20,7 @@ from typing import Any
 
 from startup_bench import emgpost_command  # this folder's: the console script beside this interpreter
 
-from emgpost.run import pipeline, plugins
+from emgpost.jobs import pipeline, plugins
 from emgpost.testing.synth import experiment1_demo
 
 _MODULES_OF_A_RUN = """
@@ -40,7 +40,7 @@ for name in json.load(open(sys.argv[1])):
         importlib.import_module(name)
     except Exception:
         pass
-from emgpost.run import plugins
+from emgpost.jobs import plugins
 plugins.load()
 """
 

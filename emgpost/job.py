@@ -180,7 +180,7 @@ class JobOptions:
         lo_open=True,
         help="Tolerance when relaxed σ = 0 [m].",
     )
-    # at least emgpost.fit.search.MIN_N; after the read also at most the number of samples
+    # at least emgpost.engine.search.MIN_N; after the read also at most the number of samples
     n_start: int | None = opt(
         None,
         kind="integer",

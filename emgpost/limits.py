@@ -1,7 +1,7 @@
 """The memory limit, and the estimates made from an input's size before it is parsed or decompressed.
 
 One limit, ``$EMGPOST_MEMORY_LIMIT_GB`` (default 2 GB), bounds what a job may plan to hold: the option-driven
-array families checked after the read (:mod:`emgpost.run.options`), the rows or messages an input declares
+array families checked after the read (:mod:`emgpost.jobs.options`), the rows or messages an input declares
 before it is parsed (:func:`check_samples`), and every decompression a reader makes (:func:`check_inflate`:
 the size a compressed chunk declares, and the total of the chunks read). Readers, first-party or not, call
 these so every refusal reads the same: exit 2, naming the file, what would be held, the estimate and the limit.

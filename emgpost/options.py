@@ -5,7 +5,7 @@ carries its command-line flag, help, unit, bounds and job-file key as
 ``dataclasses.field(metadata={"opt": Opt(...)})`` (``opt(default, ...)`` writes that). From
 the fields alone come:
 
-* the job-file JSON Schema (``job_schema``), which ``emgpost.run.config`` validates with jsonschema;
+* the job-file JSON Schema (``job_schema``), which ``emgpost.jobs.config`` validates with jsonschema;
 * the mapping between a job file's keys and the fields (``from_doc``, ``to_doc``);
 * the bounds checks of a built ``JobOptions``, whatever made it (``check_bounds``);
 * the click options of ``run``, ``batch`` and ``watch`` (``emgpost.app.flags``).
@@ -428,7 +428,7 @@ def replace(obj: Any, values: Mapping[str, Any]) -> Any:
 # ------------------------------------------------------------------ exporter options (emgpost.types.ExportOption)
 #
 # The schemas an exporter declares for its options, built here so every exporter writes its bounds the same way;
-# emgpost.run.options validates the given values against them (jsonschema) before the read, and `emgpost backends`
+# emgpost.jobs.options validates the given values against them (jsonschema) before the read, and `emgpost backends`
 # shows them with ``describe``.
 
 IDENTIFIER_PATTERN = "^[A-Za-z][A-Za-z0-9_]*$"  # a program/module/data name in KRL, RAPID, URScript and C

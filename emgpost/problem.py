@@ -103,7 +103,7 @@ class ConePlan:
 
     ``native``: the solver takes every cone; ``none``: there are no second-order cones; ``cuts``: a QP-only
     solver gets each second-order cone as tangent planes, added where the solution leaves it (exact, see
-    ``emgpost.fit.solve``); ``inscribed``: each second-order cone is replaced by an inscribed polytope
+    ``emgpost.engine.solve``); ``inscribed``: each second-order cone is replaced by an inscribed polytope
     (``inscribe``: conservative, N and J above the exact cones').
     """
 

@@ -1,7 +1,7 @@
 """What a job found, as typed values: the N search, the constrained fit, the verification, the
 constraint rows, the metrics and the timings of each fitted problem.
 
-``emgpost.run.manifest`` alone turns these into ``manifest.json``; the CLI, batch and the
+``emgpost.jobs.manifest`` alone turns these into ``manifest.json``; the CLI, batch and the
 exporters that read the job (``Trajectory.job``) read their attributes. The one value that
 holds a trajectory, :class:`emgpost.trajectory.JobResult`, lives with it, so this module
 imports no trajectory. The metrics of the
@@ -101,7 +101,7 @@ class WorstMargin:
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
 class Verification:
-    """The independent check of the fit at every sample against the exact rows (emgpost.fit.verify)."""
+    """The independent check of the fit at every sample against the exact rows (emgpost.engine.verify)."""
 
     method: str
     samples_checked: int

@@ -52,7 +52,7 @@ class SigmaOnClock:
     bridged_gaps: int = 0  # gaps of the σ stream (longer than its usual spacing, <= bridge) interpolated over
     bridge_s: float | None = None  # None: σ was per pose sample, no time base of its own
     # the σ values as given (finite ones): how many, how many outside [0, 1], their range; what a unit check needs
-    # after the out-of-range ones became NaN (emgpost.run.plausible: all outside is σ in percent, not outliers)
+    # after the out-of-range ones became NaN (emgpost.jobs.plausible: all outside is σ in percent, not outliers)
     values: dict[str, float] | None = None
 
 

@@ -5,7 +5,7 @@ The paper's trajectory (sec. III-A, appendix A) is a cubic B-spline on
 the end knots repeated p+1 times. Everything here is vectorised over samples
 and returns sparse matrices; there is no per-sample Python loop.
 
-Paper cross-check (see docs/math.md and tests/fit/test_spline.py): appendix B's
+Paper cross-check (see docs/math.md and tests/engine/test_spline.py): appendix B's
 matrix A is 6x the exact mass matrix of the degree-1 basis of s'' and its C has
 a misprinted denominator, so ``gram_second_derivative`` is computed from first
 principles (2-point Gauss-Legendre per span, exact for the piecewise-linear

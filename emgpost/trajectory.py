@@ -204,7 +204,7 @@ class JobResult:
     timings: results.Timings
     outputs: tuple[Path, ...]  # every file written, manifest.json last
     trajectory: Trajectory
-    manifest: Mapping[str, Any] = field(default_factory=dict)  # manifest.json as written (emgpost.run.manifest)
+    manifest: Mapping[str, Any] = field(default_factory=dict)  # manifest.json as written (emgpost.jobs.manifest)
 
     @property
     def search(self) -> results.Search:

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from emgpost.run import plugins
+from emgpost.jobs import plugins
 from emgpost.testing.synth import experiment1_demo, write_csv
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,9 +1,9 @@
 """The reference formulation of the least-squares system, for the tests only.
 
 ``System`` builds the design and normal matrices of one demonstration and one N
-from the basis values; the fit itself uses ``emgpost.fit.lsq.MomentFit``, which
+from the basis values; the fit itself uses ``emgpost.engine.lsq.MomentFit``, which
 builds the same normal equations from span moments. The tests hold the two
-together (tests/fit/test_lsq.py, tests/fit/test_spline.py, tests/run/test_pipeline.py).
+together (tests/engine/test_lsq.py, tests/engine/test_spline.py, tests/jobs/test_pipeline.py).
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from emgpost import spline as bs
+from emgpost.engine.search import MIN_N
 from emgpost.errors import UsageError
-from emgpost.fit.search import MIN_N
 from emgpost.problem import BasisRows
 from emgpost.types import FloatArray
 

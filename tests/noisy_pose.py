@@ -4,7 +4,7 @@ The motion is the paper's experiment 2 in outline (sec. V-B): the tool, pointing
 back twice over 60 s and tilted by up to 20° each way on the way, with a slower roll and yaw. On top of it
 each sample gets white rotation noise of ``noise_deg`` rms about each axis (applied in the tool frame) and
 white position noise of ``pos_noise`` rms, the size of a cobot's ±0.1 mm repeatability. Used by
-tests/fit/test_infeasible.py and bench/orientation_noise.py (the table in docs/math.md).
+tests/engine/test_infeasible.py and bench/orientation_noise.py (the table in docs/math.md).
 """
 
 from __future__ import annotations

@@ -41,7 +41,7 @@ from emgpost.companions import could_exist
 from emgpost.errors import EmgpostError, UsageError
 from emgpost.export import escape
 from emgpost.job import Job
-from emgpost.run import config, inputs, manifest, pipeline, plugins
+from emgpost.jobs import config, inputs, manifest, pipeline, plugins
 
 BATCH_FILE = "emgpost-batch.json"
 COMPANIONS = (".emg", ".mvc")  # <stem>.emg.csv, <stem>.mvc.csv travel with <stem>.csv

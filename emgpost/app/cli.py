@@ -22,12 +22,12 @@ import click
 from emgpost.app import allocator, commands, flags, terminal
 from emgpost.errors import EmgpostError
 from emgpost.export import escape
-from emgpost.run import plugins
+from emgpost.jobs import plugins
 
 if TYPE_CHECKING:
     from emgpost.job import JobResult
 
-# The job machinery (emgpost.run.pipeline: fit, verification, the sEMG chain, exporters' shared code) is imported
+# The job machinery (emgpost.jobs.pipeline: fit, verification, the sEMG chain, exporters' shared code) is imported
 # by the commands that run a job, never at start-up: `emgpost --help`, `--version` and `plugins` stay at the
 # import floor of numpy, scipy.sparse, scipy.linalg, click and pluggy (tests/app/test_startup.py).
 
@@ -144,7 +144,7 @@ def run(
     then the flags given here, each over the one before.
     """
     from emgpost.job import Job
-    from emgpost.run import pipeline
+    from emgpost.jobs import pipeline
 
     h = host()
     for info in h.registry.failures():
@@ -152,15 +152,15 @@ def run(
     cfg = flags.load_config(config_path, assignments, h, flags.given_flags(values))
     opts = cfg.for_input(input_path.name, host=h).options
     opts = dataclasses.replace(opts, exporters=_with_report(opts.exporters, with_report))
-    from emgpost.run import progress
+    from emgpost.jobs import progress
 
-    # a redrawn line with an ETA on a terminal, one line per stage elsewhere (emgpost.run.progress)
+    # a redrawn line with an ETA on a terminal, one line per stage elsewhere (emgpost.jobs.progress)
     with progress.Line(sys.stderr, quiet=quiet) as say:
         result = pipeline.run(Job(input=input_path, out=out, options=opts, force=force), h, progress=say)
     if as_json:
         click.echo(json.dumps(_run_summary(result, out), allow_nan=False))
     else:
-        from emgpost.run.manifest import margin_text  # mm, or mrad for a joint demonstration
+        from emgpost.jobs.manifest import margin_text  # mm, or mrad for a joint demonstration
 
         v, fit = result.verification, result.fit
         click.echo(

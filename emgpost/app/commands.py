@@ -21,13 +21,13 @@ import click
 
 from emgpost.app import flags
 from emgpost.errors import UsageError
-from emgpost.run import plugins
+from emgpost.jobs import plugins
 
 if TYPE_CHECKING:
     from emgpost.app.batch import Record
     from emgpost.app.executors import DaskTLS
     from emgpost.app.service import Service
-    from emgpost.run.config import JobConfig
+    from emgpost.jobs.config import JobConfig
 
 
 HOST_KEY = "host"  # ctx.obj[HOST_KEY]: a callable returning the plugin host, set by the emgpost group
@@ -54,7 +54,7 @@ def _load_config(
 
 def _check_out(out: Path) -> None:
     """OUT can be made (before any input is looked at)."""
-    from emgpost.run import options
+    from emgpost.jobs import options
 
     if not os.path.isdir(out):  # os.path, as Path.is_dir raises on a name too long to be a file
         options.check_out(out)
@@ -69,7 +69,7 @@ def _check_out(out: Path) -> None:
 @click.pass_context
 def config_group(ctx: click.Context, schema: bool) -> None:
     """Job files (TOML): print the schema, or check a file."""
-    from emgpost.run import config
+    from emgpost.jobs import config
 
     if schema:
         click.echo(json.dumps(config.schema(), indent=1))
@@ -85,7 +85,7 @@ def config_group(ctx: click.Context, schema: bool) -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print the effective job (every key) as JSON.")
 def config_check(file: Path, assignments: tuple[str, ...], as_json: bool) -> None:
     """Validate FILE against the schema and the installed plugins; print the effective job."""
-    from emgpost.run import config
+    from emgpost.jobs import config
 
     cfg = _load_config(file, assignments, _host(), {})
     doc = config.to_mapping(cfg)

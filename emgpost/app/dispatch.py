@@ -14,7 +14,7 @@ from typing import Any
 from emgpost.app import batch, executors
 from emgpost.app.outplan import overlapping
 from emgpost.errors import UsageError
-from emgpost.run import config, plugins
+from emgpost.jobs import config, plugins
 
 
 def run_all(

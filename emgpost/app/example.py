@@ -1,7 +1,7 @@
 """``emgpost example [OUT.csv]``: the bundled demonstration, for a user with nothing but the wheel.
 
 The file is package data (``emgpost/data/demo_small.csv``), a byte-for-byte copy of the repository's
-``fixtures/demo_small.csv`` (tests/run/test_first_contact.py checks it), so the README's first command has a
+``fixtures/demo_small.csv`` (tests/jobs/test_first_contact.py checks it), so the README's first command has a
 variant that needs no checkout.
 """
 

@@ -18,7 +18,7 @@ from typing import Any
 
 from emgpost.app import batch
 from emgpost.errors import UsageError
-from emgpost.run import config, plugins
+from emgpost.jobs import config, plugins
 
 _WORKER_HOST: plugins.Host | None = None
 
@@ -59,11 +59,11 @@ def die_with_parent() -> None:
 # What a job imports on first use (the CLI and the plugins defer them for start-up): a worker imports them
 # before it says it is ready, so a job's time limit measures the job, not the interpreter's imports.
 WARM_UP = (
-    "emgpost.fit.search",
-    "emgpost.fit.solve",
-    "emgpost.fit.verify",
-    "emgpost.fit.timelaw",
-    "emgpost.fit.metrics",
+    "emgpost.engine.search",
+    "emgpost.engine.solve",
+    "emgpost.engine.verify",
+    "emgpost.engine.timelaw",
+    "emgpost.engine.metrics",
     "emgpost.semg.envelope",
     "emgpost.export.program",
     "scipy.signal",

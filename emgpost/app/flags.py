@@ -19,7 +19,7 @@ from emgpost import options as face
 from emgpost.errors import UsageError
 
 if TYPE_CHECKING:
-    from emgpost.run.config import JobConfig
+    from emgpost.jobs.config import JobConfig
 
 PREFIX = "opt__"  # click parameter names of the generated flags: opt__emg__mains_hz for emg.mains_hz
 
@@ -199,7 +199,7 @@ def load_config(
     extra: dict[str, Any] | None = None,
 ) -> JobConfig:
     """The job file under --set under the explicit flags (``extra``: job-file keys such as ``report``)."""
-    from emgpost.run import config
+    from emgpost.jobs import config
 
     over = config.parse_assignments(assignments)
     if extra:

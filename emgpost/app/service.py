@@ -51,7 +51,7 @@ from emgpost.app import inbox as inboxes
 from emgpost.app.inbox import companion_name, signature
 from emgpost.errors import UsageError
 from emgpost.export import escape
-from emgpost.run import config, inputs, plugins
+from emgpost.jobs import config, inputs, plugins
 
 STATE_DIR = ".emgpost-watch"
 AREAS = ("processing", "done", "failed")

@@ -6,7 +6,7 @@ against the demonstrated sample q_j. A robot program is held to the same
 rows: for sample j and a point p of the controller path, the margin is that
 of e = p - q_j in the exact rows (before the fit's safety shrink and before
 any inscribed polytope), computed plainly from h - G e as
-:mod:`emgpost.fit.verify` does. A margin >= 0 means p lies in sample j's
+:mod:`emgpost.engine.verify` does. A margin >= 0 means p lies in sample j's
 tolerance region; the rows are orthonormal, so a margin is a distance in
 the units of q (metres, radians).
 

@@ -189,7 +189,7 @@ class ConstraintSetContract:
         assert self.constraint_set.capabilities.emits and self.constraint_set.capabilities.emits <= CONE_KINDS
 
     def test_rows_match_the_declaration(self, reference_demo: Demonstration) -> None:
-        from emgpost.fit.search import sample_parameters
+        from emgpost.engine.search import sample_parameters
 
         demo = self._demo(reference_demo)
         rows = self.constraint_set.rows(demo, sample_parameters(demo.t), self._tolerance(demo), dict(self.options))
@@ -209,7 +209,7 @@ class ConstraintSetContract:
     def test_straight_line_bound_holds(self, reference_demo: Demonstration) -> None:
         """Optional ``straight_line_bound``: an error longer than the stated bound is outside the rows."""
         from emgpost.bounds import ToleranceBound
-        from emgpost.fit.search import sample_parameters
+        from emgpost.engine.search import sample_parameters
 
         method = getattr(self.constraint_set, "straight_line_bound", None)
         if not callable(method):
@@ -496,7 +496,7 @@ class ExporterContract:
             if isinstance(o, ExportOption):
                 assert not face.unbounded(o.schema, o.key), face.unbounded(o.schema, o.key)
         keys = {getattr(o, "key", o) for o in declared}
-        from emgpost.run import options as checks
+        from emgpost.jobs import options as checks
 
         class _One:
             objects: ClassVar[dict[str, Any]] = {"exporter": {self.exporter.name: self.exporter}}

@@ -62,7 +62,7 @@ class _ReferenceJointsPlugin:
 @pytest.fixture(scope="session")
 def emgpost_host() -> Any:
     """The plugin host from the installed entry points (as the CLI builds it)."""
-    from emgpost.run import plugins
+    from emgpost.jobs import plugins
 
     return plugins.load()
 
@@ -87,7 +87,7 @@ def reference_demo_csv(tmp_path: Path) -> Path:
 def reference_trajectory(emgpost_host: Any, tmp_path_factory: pytest.TempPathFactory) -> Any:
     """A verified trajectory of the reference demonstration (box constraints, default solver)."""
     from emgpost.job import Job, JobOptions
-    from emgpost.run import pipeline
+    from emgpost.jobs import pipeline
     from emgpost.testing.synth import experiment1_demo, write_csv
 
     src = tmp_path_factory.mktemp("emgpost-ref") / "reference.csv"
@@ -106,7 +106,7 @@ def reference_joint_demo() -> Demonstration:
 def reference_joint_trajectory(tmp_path_factory: pytest.TempPathFactory) -> Any:
     """A verified trajectory of ``reference_joint_demo`` (box constraints, default solver, joint tolerances)."""
     from emgpost.job import Job, JobOptions
-    from emgpost.run import pipeline, plugins
+    from emgpost.jobs import pipeline, plugins
 
     host = plugins.load(modules=[_ReferenceJointsPlugin()])  # its own host: the session's registry stays as installed
     src = tmp_path_factory.mktemp("emgpost-ref-joints") / "reference.reference-joints"

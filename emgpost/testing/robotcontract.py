@@ -22,7 +22,7 @@ class RobotModelContract:
     robot: ClassVar[Any]
 
     def _chain(self) -> Any:
-        from emgpost.fit import kinematics
+        from emgpost.engine import kinematics
 
         return kinematics.load(self.robot.describe())
 
@@ -42,7 +42,7 @@ class RobotModelContract:
             assert chain.amax is not None and np.all(chain.amax > 0), "accel_limits declared, none given"
 
     def test_fk_and_jacobian_agree_with_pinocchio(self) -> None:
-        from emgpost.fit import kinematics
+        from emgpost.engine import kinematics
 
         chain = self._chain()
         q = np.random.default_rng(0).uniform(chain.lower, chain.upper, (64, chain.dof))
@@ -52,7 +52,7 @@ class RobotModelContract:
         assert np.abs(p - pp).max() < 1e-12 and np.abs(r - rr).max() < 1e-12 and np.abs(j - jj).max() < 1e-12
 
     def test_home_is_not_singular_and_ik_returns_to_it(self) -> None:
-        from emgpost.fit import kinematics, robot
+        from emgpost.engine import kinematics, robot
 
         chain = self._chain()
         p, r, _ = kinematics.fk(chain, chain.home[None, :])

@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 
 from emgpost.app import cli
+from emgpost.jobs import config
 from emgpost.options import MAX_NAMES
-from emgpost.run import config
 from emgpost.testing.synth import experiment1_demo, write_csv
 
 CASES = {

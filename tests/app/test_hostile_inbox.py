@@ -23,8 +23,8 @@ import pytest
 from emgpost.app import batch, service
 from emgpost.app.inbox import LOCK_FILE
 from emgpost.job import JobOptions
-from emgpost.run import config, inputs, pipeline
-from emgpost.run.plugins import Host
+from emgpost.jobs import config, inputs, pipeline
+from emgpost.jobs.plugins import Host
 from emgpost.testing.bagfixtures import write_demo
 from emgpost.testing.synth import experiment1_demo, write_csv
 

@@ -20,8 +20,8 @@ import pytest
 from emgpost.app import batch, service
 from emgpost.errors import UsageError
 from emgpost.job import JobOptions
-from emgpost.run import config
-from emgpost.run.plugins import Host
+from emgpost.jobs import config
+from emgpost.jobs.plugins import Host
 
 from ..conftest import short_csv, wait_for
 from ..hostile_figures import FIGURES, NOTES

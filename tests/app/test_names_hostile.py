@@ -11,8 +11,8 @@ import pytest
 from emgpost import atomic
 from emgpost.app import cli, service
 from emgpost.job import JobOptions
-from emgpost.run import config
-from emgpost.run.plugins import Host
+from emgpost.jobs import config
+from emgpost.jobs.plugins import Host
 
 from ..conftest import EXAMPLE, short_csv
 

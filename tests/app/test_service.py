@@ -23,8 +23,8 @@ from emgpost.app import batch, cli, outplan, service
 from emgpost.app.inbox import LOCK_FILE
 from emgpost.errors import UsageError
 from emgpost.job import JobOptions
-from emgpost.run import config, manifest, pipeline
-from emgpost.run.plugins import Host
+from emgpost.jobs import config, manifest, pipeline
+from emgpost.jobs.plugins import Host
 from emgpost.testing.bagfixtures import write_demo
 from emgpost.testing.synth import SyntheticDemo, experiment1_demo, write_csv
 

@@ -47,12 +47,12 @@ HEAVY = (
     "jsonschema",
     "pandas",
     "xml.etree",
-    "emgpost.run.pipeline",
-    "emgpost.fit.search",
+    "emgpost.jobs.pipeline",
+    "emgpost.engine.search",
     "emgpost.semg.filters",
     "emgpost.semg.envelope",
-    "emgpost.fit.verify",
-    "emgpost.fit.timelaw",
+    "emgpost.engine.verify",
+    "emgpost.engine.timelaw",
     "emgpost.export.program",
 )
 # Imported at registration by another module (plugins/emgpost_constraints/cylinder.py).
@@ -121,7 +121,7 @@ def test_start_up_imports_nothing_heavy(args: list[str]) -> None:
 def test_every_plugin_is_registered_without_its_heavy_imports() -> None:
     """The registry (names, capabilities as data) is complete while nothing heavy is imported."""
     assert not_elsewhere(loaded([["plugins", "--json"]])) == []
-    from emgpost.run import plugins
+    from emgpost.jobs import plugins
 
     host = plugins.load()
     for kind in ("reader", "mapper", "constraint", "solver", "exporter"):
@@ -137,7 +137,7 @@ def test_constraint_sets_register_without_scipy_ndimage() -> None:
 
 def test_job_machinery_imports_the_sEMG_chain_only_when_it_runs(tmp_path: Path) -> None:
     """Importing the pipeline (batch, watch, config check do) leaves scipy.signal out; a CSV with σ never needs it."""
-    code = "import sys, emgpost.run.pipeline, emgpost.run.config, emgpost.app.batch; print(sorted(m for m in sys.modules if m.startswith('scipy.signal')))"
+    code = "import sys, emgpost.jobs.pipeline, emgpost.jobs.config, emgpost.app.batch; print(sorted(m for m in sys.modules if m.startswith('scipy.signal')))"
     proc = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True, cwd=ROOT
     )

@@ -10,8 +10,8 @@ import pytest
 from emgpost.app import cli, service
 from emgpost.export.escape import MAX_RUN, MAX_TEXT, cut, cut_runs, cut_strings
 from emgpost.job import JobOptions
-from emgpost.run import config
-from emgpost.run.plugins import Host
+from emgpost.jobs import config
+from emgpost.jobs.plugins import Host
 
 from ..conftest import EXAMPLE
 

@@ -30,8 +30,8 @@ import pytest
 
 from emgpost import hookspecs
 from emgpost.errors import InputError
-from emgpost.run import pipeline, plugins
-from emgpost.run.plugins import Host
+from emgpost.jobs import pipeline, plugins
+from emgpost.jobs.plugins import Host
 
 from ..conftest import EXAMPLE, ROOT
 

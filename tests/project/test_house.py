@@ -42,7 +42,7 @@ def test_the_rules_catch_what_they_forbid(tmp_path: Path) -> None:
         shutil.copytree(ROOT / part, copy / part, ignore=shutil.ignore_patterns("__pycache__"))
     (copy / "emgpost" / "spline.py").write_text(
         (copy / "emgpost" / "spline.py").read_text()
-        + "\n\ndef _late():\n    from emgpost.fit.search import _x  # noqa\n"
+        + "\n\ndef _late():\n    from emgpost.engine.search import _x  # noqa\n"
     )
     body = "\n".join(f"    x{k} = {k}" for k in range(MAX_FUNCTION_LINES + 1))
     (copy / "emgpost" / "atomic.py").write_text(
@@ -51,6 +51,6 @@ def test_the_rules_catch_what_they_forbid(tmp_path: Path) -> None:
     hf = _figures_module(copy)
     hf.ROOT = copy
     f = hf.figures()
-    assert any("_x from emgpost.fit.search" in p for p in f["private_imports"])
-    assert "emgpost.spline -> emgpost.fit.search" in f["back_edges"]
+    assert any("_x from emgpost.engine.search" in p for p in f["private_imports"])
+    assert "emgpost.spline -> emgpost.engine.search" in f["back_edges"]
     assert any("_long" in where and n > MAX_FUNCTION_LINES for n, where in hf.longest_functions(hf.modules(), most=5))

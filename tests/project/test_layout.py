@@ -56,7 +56,7 @@ def test_the_orientation_problem_is_not_disguised_as_a_joint_demo() -> None:
 
     from emgpost.errors import UsageError
     from emgpost.job import JobOptions
-    from emgpost.run import fitting
+    from emgpost.jobs import fitting
     from emgpost.types import Demonstration, ToleranceProfile
     from emgpost_constraints import Box, Cylinder
 

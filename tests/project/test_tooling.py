@@ -49,39 +49,39 @@ def _lint_imports(tree: Path) -> subprocess.CompletedProcess[str]:
 VIOLATIONS = {
     "face imports fit": (
         "emgpost/spline.py",
-        "import emgpost.fit.verify",
+        "import emgpost.engine.verify",
         "emgpost's layers",
-        "emgpost.spline -> emgpost.fit.verify",
+        "emgpost.spline -> emgpost.engine.verify",
     ),
     "face imports run": (
         "emgpost/lazy.py",
-        "import emgpost.run.manifest",
+        "import emgpost.jobs.manifest",
         "emgpost's layers",
-        "emgpost.lazy -> emgpost.run.manifest",
+        "emgpost.lazy -> emgpost.jobs.manifest",
     ),
     "fit imports semg": (
-        "emgpost/fit/verify.py",
+        "emgpost/engine/verify.py",
         "import emgpost.semg.stage",
         "emgpost's layers",
-        "emgpost.fit.verify -> emgpost.semg.stage",
+        "emgpost.engine.verify -> emgpost.semg.stage",
     ),
     "run imports app": (
-        "emgpost/run/manifest.py",
+        "emgpost/jobs/manifest.py",
         "import emgpost.app.cli",
         "emgpost's layers",
-        "emgpost.run.manifest -> emgpost.app.cli",
+        "emgpost.jobs.manifest -> emgpost.app.cli",
     ),
     "host imports a plugin": (
-        "emgpost/run/manifest.py",
+        "emgpost/jobs/manifest.py",
         "import emgpost_csv",
         "the host imports no plugin",
-        "emgpost.run.manifest -> emgpost_csv",
+        "emgpost.jobs.manifest -> emgpost_csv",
     ),
     "plugin imports run": (
         "plugins/readers/emgpost_csv/__init__.py",
-        "import emgpost.run.pipeline",
+        "import emgpost.jobs.pipeline",
         "plugins import the face only",
-        "emgpost_csv -> emgpost.run.pipeline",
+        "emgpost_csv -> emgpost.jobs.pipeline",
     ),
     "plugin imports python -m emgpost": (
         "plugins/readers/emgpost_csv/__init__.py",
@@ -173,7 +173,7 @@ def _face_layer() -> set[str]:
 
 
 def test_the_face_layer_is_every_top_level_module() -> None:
-    below = {"app", "run", "fit", "semg", "testing"}
+    below = {"app", "jobs", "engine", "semg", "testing"}
     found = {p.stem for p in (ROOT / "emgpost").glob("*.py") if p.stem != "__init__"}
     found |= {p.parent.name for p in (ROOT / "emgpost").glob("*/__init__.py")} - below
     top = _layer(0)  # `python -m emgpost`, on top of every layer

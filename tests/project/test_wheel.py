@@ -14,7 +14,7 @@ import re
 import tomllib
 from importlib import resources
 
-from emgpost.run import config
+from emgpost.jobs import config
 
 from ..conftest import ROOT
 

@@ -10,8 +10,8 @@ import pytest
 
 from emgpost.app import cli
 from emgpost.job import SigmaOptions
-from emgpost.run import pipeline
-from emgpost.run.plugins import Host
+from emgpost.jobs import pipeline
+from emgpost.jobs.plugins import Host
 from emgpost.semg import stage
 from emgpost.testing.synth_emg import write_demo_with_emg, write_emg_csv
 from emgpost_csv import CsvReader

@@ -23,8 +23,8 @@ import emgpost_ros.mcap
 import emgpost_ros.rosbag
 from emgpost.errors import InputError
 from emgpost.job import SigmaOptions
-from emgpost.run import pipeline
-from emgpost.run.plugins import Host
+from emgpost.jobs import pipeline
+from emgpost.jobs.plugins import Host
 from emgpost.testing import bagfixtures as bf
 from emgpost.testing.synth import SyntheticDemo, experiment1_demo
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from emgpost.app import cli
 from emgpost.job import Job, JobOptions
-from emgpost.run import pipeline
+from emgpost.jobs import pipeline
 from emgpost.testing import MapperContract, ProgramExporterContract
 from emgpost_fanuc import FanucLsExporter, ThreeLevelMapper
 

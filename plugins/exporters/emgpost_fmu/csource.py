@@ -7,7 +7,7 @@ evaluation reproduces the Python spline to rounding. The FMU is
 self-contained: no resources, no Python at run time.
 
 Playback: with FMU time τ the time law runs at t_law = k (τ − start_time),
-k = time_scale, giving u, u̇, ü exactly as ``emgpost.fit.timelaw.TimeLaw`` does
+k = time_scale, giving u, u̇, ü exactly as ``emgpost.engine.timelaw.TimeLaw`` does
 (piecewise-constant ü; the demonstration's own timing is u = t/T); then
 pos = s(u), vel = s'(u) u̇ k, acc = (s''(u) u̇² + s'(u) ü) k². Before the
 start and after the end the axes hold still (vel = acc = 0).
@@ -60,7 +60,7 @@ typedef struct {
     LOGGER logger;
 } Instance;
 
-/* the time law u(t): constant second derivative on each grid interval, clipped like emgpost.fit.timelaw.TimeLaw */
+/* the time law u(t): constant second derivative on each grid interval, clipped like emgpost.engine.timelaw.TimeLaw */
 static void time_law(double tl, double *u, double *ud, double *udd) {
     int lo = 0, hi = LAW_N - 1, i;
     double tau, a;

@@ -40,7 +40,7 @@ import emgpost_robots
 import emgpost_spline
 from emgpost.errors import EmgpostWarning, UsageError
 from emgpost.export import escape
-from emgpost.run import pipeline
+from emgpost.jobs import pipeline
 from emgpost.trajectory import Trajectory
 from emgpost_fmu import csource
 

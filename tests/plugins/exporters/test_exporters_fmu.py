@@ -13,7 +13,7 @@ import pytest
 from scipy.interpolate import BSpline as ScipyBSpline
 
 from emgpost.errors import EmgpostWarning, ExportError
-from emgpost.run import pipeline
+from emgpost.jobs import pipeline
 from emgpost.trajectory import Trajectory
 
 from ...conftest import EXAMPLE
@@ -207,7 +207,7 @@ def test_joint_trajectory_fmu_in_radians(tmp_path: Path) -> None:
 
 def grid_law(duration: float) -> object:
     """A time law on a grid (constant ü per interval) that slows down in the middle of the path."""
-    timelaw = pytest.importorskip("emgpost.fit.timelaw")
+    timelaw = pytest.importorskip("emgpost.engine.timelaw")
     u = np.linspace(0.0, 1.0, 41)
     sd = (1.0 + 0.6 * np.cos(2 * np.pi * u)) / duration  # du/dt
     dt = 2 * np.diff(u) / (sd[:-1] + sd[1:])
@@ -256,7 +256,7 @@ def test_fmu_plays_the_law_trajectory_json_describes(fmus: tuple, tmp_path: Path
 
     from ... import trajfile
 
-    timelaw = pytest.importorskip("emgpost.fit.timelaw")
+    timelaw = pytest.importorskip("emgpost.engine.timelaw")
     traj = fmus[0].trajectory
     if law_name == "constant-speed":
         law = timelaw.constant_speed(traj.spline, 0.2, 1.0)

@@ -11,7 +11,7 @@ import pytest
 
 import emgpost_poses
 from emgpost.errors import UsageError
-from emgpost.run import pipeline, plugins
+from emgpost.jobs import pipeline, plugins
 
 from ...conftest import EXAMPLE
 from ...plugins.exporters.test_exporters_robots import host_with, joint_trajectory, oriented_csv  # noqa: F401  (oriented_csv is a fixture)

@@ -26,11 +26,11 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation, Slerp
 
 import emgpost_robots
+from emgpost.engine.verify import plain_margin
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import files as robot_files
 from emgpost.export import robot as export_robot
-from emgpost.fit.verify import plain_margin
-from emgpost.run import pipeline, plugins
+from emgpost.jobs import pipeline, plugins
 from emgpost.spline import BSpline
 from emgpost.testing.synth import experiment1_demo
 from emgpost.trajectory import Trajectory
@@ -301,7 +301,7 @@ def check_path(traj: Trajectory, path: np.ndarray, k: int = 64) -> float:
     """Every demonstrated sample has a point of the rebuilt path inside its own constraint; returns the worst best margin.
 
     The constraint is the job's exact rows (``traj.constraints``, against the
-    demonstrated q_j), evaluated plainly with ``emgpost.fit.verify.plain_margin``
+    demonstrated q_j), evaluated plainly with ``emgpost.engine.verify.plain_margin``
     at the ``k`` path points nearest to each sample.
     """
     q = np.asarray(traj.demo.q)

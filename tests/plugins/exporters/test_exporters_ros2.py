@@ -13,7 +13,7 @@ from rosbags.typesys import Stores, get_typestore
 
 import emgpost_ros2export
 from emgpost.errors import ExportError, UsageError
-from emgpost.run import pipeline, plugins
+from emgpost.jobs import pipeline, plugins
 from emgpost.testing import bagfixtures
 from emgpost.testing.synth import experiment1_demo
 from emgpost_ros2export import cdr

@@ -143,8 +143,8 @@ def test_job_file_sections_fit_a_mixed_folder(tmp_path: Path, capsys) -> None:
 
 def test_watch_applies_the_matching_section(tmp_path: Path) -> None:
     from emgpost.app import service
-    from emgpost.run import config
-    from emgpost.run.plugins import load
+    from emgpost.jobs import config
+    from emgpost.jobs.plugins import load
 
     job = tmp_path / "job.toml"
     job.write_text(JOB.replace("cell2/*.bag", "*.bag"))

@@ -19,7 +19,7 @@ import pytest
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import KRL, RAPID, URSCRIPT, Language, Program, ProgramExporter
 from emgpost.export.paths import ProgramPath
-from emgpost.run import plugins
+from emgpost.jobs import plugins
 from emgpost.testing import ProgramExporterContract
 from emgpost_robots import Krl, Rapid, UrScript, UrServoj
 

@@ -6,7 +6,7 @@ numbers with a concrete blend curve (parabolic corner for KRL C_DIS, RAPID zones
 and Fanuc CR; UR's circular arc for movep; the chord-length cubic per SPLINE block
 for KRL SPL; straight lines between servoj targets), and every demonstrated
 sample must have a point of that path inside its own constraint: the job's exact
-rows against q_j, evaluated with ``emgpost.fit.verify.plain_margin``. The manifest's
+rows against q_j, evaluated with ``emgpost.engine.verify.plain_margin``. The manifest's
 certificate for the same file must agree.
 """
 
@@ -22,10 +22,11 @@ import pytest
 from scipy.interpolate import CubicSpline
 
 from emgpost.errors import ExportError
-from emgpost.run import pipeline, plugins
+from emgpost.jobs import pipeline, plugins
 from emgpost.testing.synth import experiment1_demo, write_csv
 
 from ...conftest import EXAMPLE
+from ...jobs.test_pipeline import SCHEMA
 from ...plugins.exporters.test_exporters_robots import (
     blended_path,
     check_path,
@@ -34,7 +35,6 @@ from ...plugins.exporters.test_exporters_robots import (
     parse_rapid,
     parse_urscript,
 )
-from ...run.test_pipeline import SCHEMA
 
 HOST = plugins.load()
 # The program exporters this file has a parser of its own for. An installed third party's program exporter is

@@ -15,8 +15,8 @@ import pytest
 
 from emgpost.app import cli
 from emgpost.errors import UsageError
-from emgpost.run import pipeline
-from emgpost.run.plugins import Host
+from emgpost.jobs import pipeline
+from emgpost.jobs.plugins import Host
 from emgpost.testing.synth import experiment1_demo, write_csv
 
 HOSTILE = "a<b>&$x$'\"</svg><script>alert(1)</script>"  # input text: a file name the page must escape
@@ -192,7 +192,7 @@ def test_report_imports_only_the_face() -> None:
 
     from ...conftest import ROOT
 
-    inner = ("emgpost.fit", "emgpost.run", "emgpost.app", "emgpost.semg", "emgpost.testing")
+    inner = ("emgpost.engine", "emgpost.jobs", "emgpost.app", "emgpost.semg", "emgpost.testing")
     for path in sorted((ROOT / "plugins" / "exporters" / "emgpost_report").glob("*.py")):
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             names = (

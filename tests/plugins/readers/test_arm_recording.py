@@ -25,8 +25,8 @@ import numpy as np
 import pytest
 
 from emgpost.app import cli
-from emgpost.run import pipeline
-from emgpost.run.plugins import Host
+from emgpost.jobs import pipeline
+from emgpost.jobs.plugins import Host
 from emgpost.testing import armbag
 from emgpost.testing.synth import experiment1_demo, write_csv
 

@@ -10,7 +10,7 @@ import scipy.sparse as sp
 
 from emgpost import hookimpl
 from emgpost.errors import UsageError, VerificationError
-from emgpost.run import pipeline, plugins
+from emgpost.jobs import pipeline, plugins
 from emgpost.types import ConeSpec, ConicProblem, Solution, SolverCapabilities, Status
 
 from ...conftest import EXAMPLE

@@ -1,0 +1,319 @@
+"""The first stage of Algorithm 1: the smallest N whose least-squares fit meets every row.
+
+The second stage, the constrained smoothing problem at that N, is ``emgpost.engine.solve``.
+Notation follows the paper: n+1 samples q_j at u*_j, N+1 control points of
+which p_0 = q_0 and p_N = q_n are fixed (appendix B), cost
+J = J1 + λ J2 with J1 = Σ w_j ||s(u*_j) - q_j||² and J2 = ∫₀¹ ||s''||² du.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal, cast
+
+import numpy as np
+import scipy.linalg as sla
+
+from emgpost.engine import lsq
+from emgpost.errors import InfeasibleError, InfeasibleFitError, UsageError
+from emgpost.problem import MarginCheck
+from emgpost.types import ConeBlock, FloatArray
+
+MIN_N = 3  # a clamped cubic needs N+1 >= 4 control points
+
+
+def sample_parameters(t: FloatArray) -> FloatArray:
+    """u*_j = (t_j - t_0)/(t_n - t_0): eq. (20), with the real timestamps so jitter is kept."""
+    t = np.asarray(t, dtype=np.float64)
+    return cast(FloatArray, (t - t[0]) / (t[-1] - t[0]))
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SearchReport:
+    """How N was found."""
+
+    method: str  # "linear" (the paper's) or "fast"
+    N: int  # the N found (N+1 control points)
+    solves: int  # least-squares solves done
+    seconds: float
+    # (N, worst margin) in the order tried; for an infeasible N the margin may be that of a
+    # prescreen of every 8th sample (no better than the true one)
+    tried: tuple[tuple[int, float], ...]
+    coarse_solves: int = 0  # least-squares solves on a subsample (fast search's bracketing)
+
+
+def _feasibility(
+    u: FloatArray, q: FloatArray, w: FloatArray, blocks: tuple[ConeBlock, ...], prescreen: int = 8
+) -> Callable[[int], float]:
+    """Worst margin of the least-squares fit for N, as a function of N.
+
+    Most N the search tries are infeasible, and a violation usually shows on
+    many neighbouring samples: every ``prescreen``-th sample is checked first
+    and, if one already fails, that (no better than the true) margin is
+    returned without evaluating the rest.
+    """
+    moments = lsq.MomentFit(u, q, w)
+    every = MarginCheck(blocks)
+    sparse = MarginCheck(blocks, prescreen) if prescreen > 1 and len(u) >= 40 * prescreen else None
+
+    def margin(n: int) -> float:
+        try:
+            p, tau, bounds = moments.solve(n)
+        except (np.linalg.LinAlgError, sla.LinAlgError):
+            return -math.inf  # too few samples per span: B has dependent columns
+        if sparse is not None:
+            worst = sparse(moments.errors(p, tau, bounds, prescreen))
+            if worst < 0:
+                return worst
+        return every(moments.errors(p, tau, bounds))
+
+    return margin
+
+
+def search_n(
+    u: FloatArray,
+    q: FloatArray,
+    w: FloatArray,
+    blocks: tuple[ConeBlock, ...],
+    *,
+    n_start: int = MIN_N,
+    method: Literal["linear", "fast"] = "fast",
+    n_max: int | None = None,
+    local: int = 4,
+    coarse: int = 8,
+    progress: Callable[[int, float], None] | None = None,
+) -> SearchReport:
+    """Smallest N (from ``n_start``) whose least-squares fit meets every row of ``blocks``.
+
+    ``linear`` is Algorithm 1: N, N+1, ... until feasible. ``fast`` doubles N
+    until feasible, bisects back to the first feasible N on the assumption of
+    monotonicity, then checks the ``local`` values below it, because J1 (and so
+    feasibility) is not monotone in N (paper, Fig. 5). It finds a feasible N
+    with O(log N) solves, possibly a little larger than the linear search's.
+    With ``coarse`` > 1 the doubling and bisection run on every ``coarse``-th
+    sample (a cheap guess), and only the guess and its neighbours are solved
+    on every sample; the N returned is always feasible on every sample.
+    """
+    n_samples = len(u)
+    n_max = min(n_max or n_samples - 1, n_samples - 1)
+    n_start = max(MIN_N, n_start)
+    if n_start > n_max:
+        raise UsageError(
+            f"N start {n_start} is above the largest useful N {n_max} for {n_samples} samples; use a smaller --n-start"
+        )
+    run = _Probes(_feasibility(u, q, w, blocks), method, n_max, progress)
+    if method == "linear":
+        for n in range(n_start, n_max + 1):
+            if run.feasible(n):
+                return run.done(n)
+        raise run.fail()
+    if method != "fast":
+        raise UsageError(f"unknown N search {method!r}; valid: fast, linear")
+    if run.feasible(n_start):
+        return run.done(n_start)
+    guess, coarse_probes = None, 0
+    if coarse > 1 and n_samples >= 40 * coarse:
+        guess, coarse_probes = _coarse_guess(u, q, w, blocks, coarse, n_start, run)
+    best = run.walk_up(guess) if guess is not None else run.bracket(run.feasible, n_start)
+    for n in range(best - 1, max(n_start, best - local) - 1, -1):
+        if run.feasible(n):
+            best = n
+    return dataclasses.replace(run.done(best), coarse_solves=coarse_probes)
+
+
+class _Probes:
+    """The N tried so far, each with its worst margin, in order: what the search reports."""
+
+    def __init__(
+        self,
+        margin_of: Callable[[int], float],
+        method: str,
+        n_max: int,
+        progress: Callable[[int, float], None] | None,
+    ) -> None:
+        self.margin_of, self.method, self.n_max, self.progress = margin_of, method, n_max, progress
+        self.tried: list[tuple[int, float]] = []
+        self.cache: dict[int, float] = {}
+        self.t0 = time.perf_counter()
+
+    def feasible(self, n: int) -> bool:
+        """Whether the least-squares fit at N meets every row (solved once per N)."""
+        if n not in self.cache:
+            self.cache[n] = self.margin_of(n)
+            self.tried.append((n, self.cache[n]))
+            if self.progress:
+                self.progress(n, self.cache[n])
+        return self.cache[n] >= 0
+
+    def done(self, n: int) -> SearchReport:
+        return SearchReport(
+            method=self.method,
+            N=n,
+            solves=len(self.tried),
+            seconds=time.perf_counter() - self.t0,
+            tried=tuple(self.tried),
+        )
+
+    def fail(self) -> InfeasibleFitError:
+        best = max(self.tried, key=lambda it: it[1])
+        return InfeasibleFitError(
+            f"no N up to {self.n_max} gives a least-squares fit within the tolerances "
+            f"(best: N={best[0]} with worst margin {best[1]:.3g} in the units of q); the tolerance is tighter "
+            "than the sample noise allows: loosen it, or check the input for jumps",
+            tried=tuple(self.tried),
+            n_max=self.n_max,
+        )
+
+    def bracket(self, test: Callable[[int], bool], start: int) -> int:
+        """Doubling from ``start`` (infeasible), then bisection: the first N that passes ``test``."""
+        n_max = self.n_max
+        lo, hi = start, start
+        while True:
+            hi = min(2 * hi, n_max)
+            if test(hi):
+                break
+            if hi == n_max:
+                # The largest N is often singular (a knot span without samples) though N a little
+                # below it fit: the linear search would find those, so try a few on the way up first.
+                rescue = [n for k in range(1, 6) if lo < (n := n_max - (n_max - lo) // 2**k) < n_max]
+                hi = next((n for n in dict.fromkeys(rescue) if test(n)), 0)
+                if not hi:
+                    raise self.fail()
+                break
+            lo = hi
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if test(mid):
+                hi = mid
+            else:
+                lo = mid
+        return hi
+
+    def walk_up(self, guess: int) -> int:
+        """The first feasible N from a subsample's ``guess``, in growing steps (the subsample can be optimistic)."""
+        hi = guess
+        step = max(1, guess // 32)
+        while not self.feasible(hi):
+            if hi >= self.n_max:
+                raise self.fail()
+            hi = min(self.n_max, hi + step)
+            step *= 2
+        return hi
+
+
+def _coarse_guess(
+    u: FloatArray,
+    q: FloatArray,
+    w: FloatArray,
+    blocks: tuple[ConeBlock, ...],
+    coarse: int,
+    n_start: int,
+    run: _Probes,
+) -> tuple[int | None, int]:
+    """A guess of N bracketed on every ``coarse``-th sample, and how many subsample solves it took.
+
+    Each probe costs 1/coarse of a full one. The guess is only a starting point;
+    every N reported is checked on every sample.
+    """
+    n_samples = len(u)
+    idx = np.unique(np.r_[np.arange(0, n_samples, coarse), n_samples - 1])
+    sub = subsample(blocks, idx, n_samples)
+    sub_margin = _feasibility(u[idx], q[idx], w[idx], sub)
+    sub_cache: dict[int, bool] = {}
+
+    def sub_test(n: int) -> bool:
+        if n not in sub_cache:
+            sub_cache[n] = n <= len(idx) - 1 and sub_margin(n) >= 0
+        return sub_cache[n]
+
+    try:
+        guess = run.bracket(sub_test, n_start)
+    except InfeasibleError:
+        return None, 0  # no guess: the search brackets on every sample, and reports no subsample solves
+    return guess, len(sub_cache)
+
+
+def subsample(blocks: tuple[ConeBlock, ...], idx: np.ndarray, n_samples: int) -> tuple[ConeBlock, ...]:
+    """The blocks' rows for the samples ``idx`` (sorted), renumbered to positions in ``idx``."""
+    pos = np.full(n_samples, -1)
+    pos[idx] = np.arange(len(idx))
+    out = []
+    for blk in blocks:
+        keep = np.flatnonzero(pos[blk.samples] >= 0)
+        out.append(blk.take(keep, pos[blk.samples[keep]]))
+    return tuple(out)
+
+
+def least_squares_errors(moments: lsq.MomentFit, n: int) -> FloatArray | None:
+    """e = s(u*_j) - q_j of the least-squares fit with N+1 control points, (d, samples); None if it is singular."""
+    try:
+        p, tau, bounds = moments.solve(n)
+    except (np.linalg.LinAlgError, sla.LinAlgError):
+        return None
+    return moments.errors(p, tau, bounds)
+
+
+def least_squares_margin(u: FloatArray, q: FloatArray, w: FloatArray, blocks: tuple[ConeBlock, ...], n: int) -> float:
+    """Worst margin of ``blocks`` on every sample for the least-squares fit with N+1 control points (-inf: singular)."""
+    e = least_squares_errors(lsq.MomentFit(u, q, w), n)
+    return -math.inf if e is None else MarginCheck(blocks)(e)
+
+
+@dataclass(frozen=True, slots=True)
+class Loosening:
+    """What an infeasible search knows: the true worst margin of each N it tried, and a factor that would do."""
+
+    margins: dict[int, float]  # N -> worst margin on every sample at the given tolerance (only solvable N)
+    N: int | None = None  # the N whose least-squares fit meets the tolerance times ``factor``
+    factor: float | None = None  # the smallest such factor (to ``rel``); None: none up to ``largest``
+
+
+def tolerance_factor(
+    u: FloatArray,
+    q: FloatArray,
+    w: FloatArray,
+    rows_at: Callable[[float], tuple[ConeBlock, ...]],
+    candidates: tuple[int, ...],
+    *,
+    largest: float = 1e6,
+    rel: float = 1e-4,
+) -> Loosening:
+    """The smallest factor s on every tolerance, and an N of ``candidates``, whose least-squares fit meets ``rows_at(s)``.
+
+    ``rows_at(s)`` are the rows of the tolerance times s. For rows h - G e in a cone with h proportional to
+    the tolerance (box, ball, cylinder), the fit that meets them at s meets them at any larger s, so s is
+    found by doubling and bisection (to ``rel``). This is what an infeasible search knows: the least-squares
+    fits of the N it tried, not of every N.
+    """
+    moments = lsq.MomentFit(u, q, w)
+    errs = {}
+    for n in sorted(set(candidates)):
+        e = least_squares_errors(moments, n)
+        if e is not None and np.all(np.isfinite(e)):
+            errs[n] = e
+    at_one = MarginCheck(rows_at(1.0))
+    margins = {n: at_one(e) for n, e in errs.items()}
+    if not errs:
+        return Loosening(margins)
+
+    def feasible_at(s: float) -> int | None:
+        check = MarginCheck(rows_at(s))
+        ok = [n for n, e in errs.items() if check(e) >= 0]
+        return min(ok) if ok else None
+
+    lo, hi = 1.0, 2.0
+    while (n_ok := feasible_at(hi)) is None:
+        if hi >= largest:
+            return Loosening(margins)
+        lo, hi = hi, min(2 * hi, largest)
+    while hi / lo > 1 + rel:
+        mid = math.sqrt(lo * hi)
+        if (n_mid := feasible_at(mid)) is None:
+            lo = mid
+        else:
+            hi, n_ok = mid, n_mid
+    return Loosening(margins, n_ok, hi)

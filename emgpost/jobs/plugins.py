@@ -1,0 +1,350 @@
+"""Plugin manager and registry.
+
+Entry points in the ``emgpost`` group are loaded one by one, so a plugin that
+fails to import, registers something invalid or repeats a name is reported
+with its reason and the rest keep working (pytest's ``skipped_plugins``).
+
+Control (environment, read at load time):
+
+- ``EMGPOST_DISABLE_PLUGIN_AUTOLOAD=1`` loads no entry points except those
+  named in ``EMGPOST_PLUGINS``;
+- ``EMGPOST_PLUGINS=csv,clarabel`` loads only these (entry-point or
+  distribution names);
+- ``EMGPOST_BLOCK_PLUGINS=piqp`` never loads these;
+- ``EMGPOST_REQUIRED_PLUGINS=emgpost-fanuc`` makes a missing or broken one fatal.
+
+The CLI's global options ``--no-plugin-autoload``, ``--plugins``,
+``--block-plugin`` and ``--require-plugin`` do the same per invocation.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib.metadata as md
+import logging
+import os
+import re
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from types import ModuleType
+from typing import Any
+
+import pluggy
+
+from emgpost import contracts, hookspecs
+from emgpost.errors import BackendNotFound, PluginError
+from emgpost.jobs import defaults
+from emgpost.types import ExportOption, option_key
+
+log = logging.getLogger("emgpost.jobs.plugins")
+
+GROUP = "emgpost"
+NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_.+-]*$")
+REGISTRATION_HOOKS = {
+    "register_readers": "reader",
+    "register_stiffness_mappers": "mapper",
+    "register_constraint_sets": "constraint",
+    "register_solvers": "solver",
+    "register_exporters": "exporter",
+    "register_robots": "robot",
+}
+KIND_TITLES = {
+    "reader": "reader",
+    "mapper": "stiffness mapper",
+    "constraint": "constraint set",
+    "solver": "solver",
+    "exporter": "exporter",
+    "robot": "robot model",
+}
+
+
+@dataclass(slots=True, kw_only=True)
+class PluginInfo:
+    """One plugin as loaded (or not)."""
+
+    name: str  # entry-point name, or the module name for explicit plugins
+    module: str
+    distribution: str | None = None
+    version: str | None = None
+    status: str = "loaded"  # loaded | failed | blocked | not-selected
+    errors: list[str] = field(default_factory=list)
+    hooks: list[str] = field(default_factory=list)
+    provides: list[str] = field(default_factory=list)  # "solver:piqp", ...
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        return {
+            "name": self.name,
+            "module": self.module,
+            "distribution": self.distribution,
+            "version": self.version,
+            "status": self.status,
+            "errors": list(self.errors),
+            "hooks": list(self.hooks),
+            "provides": list(self.provides),
+        }
+
+
+@dataclass(slots=True)
+class Registry:
+    """Everything the loaded plugins registered, by kind and name."""
+
+    objects: dict[str, dict[str, Any]] = field(default_factory=lambda: {k: {} for k in contracts.KINDS})
+    origin: dict[tuple[str, str], str] = field(default_factory=dict)  # (kind, name) -> plugin name
+    plugins: dict[str, PluginInfo] = field(default_factory=dict)
+    mapper_takes_times: dict[str, bool] = field(
+        default_factory=dict
+    )  # name -> map() accepts t= (contracts.takes_times)
+
+    @property
+    def readers(self) -> dict[str, contracts.Reader]:
+        """Registered readers by name."""
+        return self.objects["reader"]
+
+    @property
+    def mappers(self) -> dict[str, contracts.StiffnessMapper]:
+        """Registered stiffness mappers by name."""
+        return self.objects["mapper"]
+
+    @property
+    def constraint_sets(self) -> dict[str, contracts.ConstraintSet]:
+        """Registered constraint sets by name."""
+        return self.objects["constraint"]
+
+    @property
+    def solvers(self) -> dict[str, contracts.SolverBackend]:
+        """Registered solver backends by name."""
+        return self.objects["solver"]
+
+    @property
+    def exporters(self) -> dict[str, contracts.Exporter]:
+        """Registered exporters by name."""
+        return self.objects["exporter"]
+
+    @property
+    def robots(self) -> dict[str, contracts.RobotModel]:
+        """Registered robot models by name."""
+        return self.objects["robot"]
+
+    def get(self, kind: str, name: str) -> Any:
+        """The object of ``kind`` called ``name``, or ``BackendNotFound`` listing the choices."""
+        table = self.objects[kind]
+        if name in table:
+            return table[name]
+        choices = ", ".join(sorted(table)) or "none"
+        close = difflib.get_close_matches(str(name), sorted(table), n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise BackendNotFound(
+            f"no {KIND_TITLES[kind]} named {name!r} is installed{hint} (valid choices: {choices}); "
+            "`emgpost backends` lists them; for another one, install the plugin that provides it"
+        )
+
+    def failures(self) -> list[PluginInfo]:
+        """Plugins that failed to load or registered something invalid."""
+        return [p for p in self.plugins.values() if p.errors]
+
+
+def checked_name(kind: str, obj: Any) -> str:
+    """Validate a registered object; return its name or raise ``PluginError`` with the reason."""
+    protocol, caps_type = contracts.KINDS[kind]
+    title = KIND_TITLES[kind]
+    name = getattr(obj, "name", None)
+    if not isinstance(name, str) or not NAME_RE.match(name):
+        article = "an" if title[0] in "aeiou" else "a"
+        raise PluginError(
+            f"registered {article} {title} without a valid name (got {name!r}; use lower-case letters, digits, "
+            "'-', '_')"
+        )
+    missing = [m for m in contracts.METHODS[kind] if not callable(getattr(obj, m, None))]
+    if missing:
+        raise PluginError(f"{title} {name!r} does not implement {protocol.__name__} (missing: {', '.join(missing)})")
+    caps = getattr(obj, "capabilities", None)
+    if not isinstance(caps, caps_type):
+        raise PluginError(f"{title} {name!r} has capabilities {type(caps).__name__}, expected {caps_type.__name__}")
+    declared: Any = caps  # an instance of caps_type, which mypy cannot narrow to from a variable
+    if kind == "solver" and not declared.cones <= {"zero", "nonneg", "soc"}:
+        raise PluginError(f"solver {name!r} declares unknown cones {sorted(declared.cones)}")
+    if kind == "exporter" and declared.options is not None:
+        bad = [
+            o for o in declared.options if not isinstance(o, str | ExportOption) or not isinstance(option_key(o), str)
+        ]
+        if bad or not isinstance(declared.options, tuple):
+            raise PluginError(
+                f"exporter {name!r} declares options {bad or declared.options!r}: expected a tuple of keys or "
+                "emgpost.types.ExportOption"
+            )
+    if kind == "mapper" and not declared.monotone:
+        raise PluginError(f"stiffness mapper {name!r} is not monotone non-increasing; emgpost requires that")
+    return name
+
+
+class Host:
+    """The pluggy manager plus the validated registry built from it."""
+
+    def __init__(self) -> None:
+        self.pm = pluggy.PluginManager("emgpost")
+        self.pm.add_hookspecs(hookspecs)
+        self.pm.register(defaults, name="emgpost.jobs.defaults")
+        self.registry = Registry()
+
+    @property
+    def hook(self) -> Any:
+        """The hook relay (``host.hook.select_solver(...)``)."""
+        return self.pm.hook
+
+    def add(self, plugin: object, info: PluginInfo) -> None:
+        """Register one plugin module/object and collect what it registers."""
+        self.registry.plugins[info.name] = info
+        unknown = [
+            attr
+            for attr in dir(plugin)
+            if not hasattr(hookspecs, attr)
+            and _marked(plugin, attr)
+            and self.pm.parse_hookimpl_opts(plugin, attr) is not None
+        ]
+        if unknown:
+            info.status = "failed"
+            info.errors.append(
+                f"implements unknown hook(s) {', '.join(unknown)} (typo? valid: {', '.join(sorted(REGISTRATION_HOOKS))}, ...)"
+            )
+            return
+        try:
+            self.pm.register(plugin, name=info.name)
+        except Exception as exc:  # pluggy validation or a duplicate plugin name
+            info.status = "failed"
+            info.errors.append(f"{type(exc).__name__}: {exc}")
+            return
+        info.hooks = sorted(h.name for h in self.pm.get_hookcallers(plugin) or [])
+        for hook_name, kind in REGISTRATION_HOOKS.items():
+            for impl in getattr(self.pm.hook, hook_name).get_hookimpls():
+                if impl.plugin is plugin:
+                    self._collect(impl.function, kind, info)
+
+    def _collect(self, function: Callable[..., Any], kind: str, info: PluginInfo) -> None:
+        def register(obj: Any) -> None:
+            try:
+                name = checked_name(kind, obj)
+                if name in self.registry.objects[kind]:
+                    other = self.registry.origin[(kind, name)]
+                    raise PluginError(f"{KIND_TITLES[kind]} {name!r} is already registered by plugin {other!r}")
+            except PluginError as exc:
+                info.errors.append(str(exc))
+                log.warning("plugin %r: %s", info.name, exc)
+                return
+            self.registry.objects[kind][name] = obj
+            self.registry.origin[(kind, name)] = info.name
+            if kind == "mapper":  # looked at once: the pipeline then passes t= only to mappers that take it
+                self.registry.mapper_takes_times[name] = contracts.takes_times(obj)
+            info.provides.append(f"{kind}:{name}")
+
+        try:
+            function(register=register)
+        except Exception as exc:  # a plugin's bug must not stop the others
+            info.errors.append(f"{function.__name__} raised {type(exc).__name__}: {exc}")
+            log.warning("plugin %r: %s raised %s", info.name, function.__name__, exc)
+        if info.errors and not info.provides:
+            info.status = "failed"
+
+
+def _marked(plugin: object, attr: str) -> bool:
+    """Cheap pre-test for ``parse_hookimpl_opts``: a routine carrying the ``@hookimpl`` mark (pluggy's own test follows)."""
+    try:
+        obj = getattr(plugin, attr)
+    except Exception:  # pluggy skips what it cannot get, too
+        return False
+    return callable(obj) and hasattr(obj, f"{GROUP}_impl")
+
+
+def _dist_name_version(dist: Any, cache: dict[Any, tuple[str | None, str | None]]) -> tuple[str | None, str | None]:
+    """(name, version) of an entry point's distribution, its METADATA parsed once per distribution.
+
+    Every ``ep.dist`` is a new object and ``.name`` / ``.version`` parse METADATA
+    (emgpost's holds the README) each time: 13 first-party entry points would
+    parse it 26 times at every start-up.
+    """
+    if dist is None:
+        return None, None
+    key = getattr(dist, "_path", None) or id(dist)
+    if key not in cache:
+        meta = dist.metadata
+        cache[key] = (meta["Name"], meta["Version"])
+    return cache[key]
+
+
+def _split(value: str | None) -> set[str]:
+    return {v.strip() for v in (value or "").split(",") if v.strip()}
+
+
+def check_required(host: Host, required: Iterable[str]) -> None:
+    """PluginError (exit 2) naming each required plugin that is not loaded, and why."""
+    problems = []
+    for name in required:
+        infos = [p for p in host.registry.plugins.values() if name in (p.name, p.distribution)]
+        loaded = [p for p in infos if p.status == "loaded" and not p.errors]
+        if loaded:
+            continue
+        if not infos:
+            problems.append(f"{name!r} is not installed")
+        else:
+            problems.append(
+                f"{name!r} is {infos[0].status}" + (f": {'; '.join(infos[0].errors)}" if infos[0].errors else "")
+            )
+    if problems:
+        err = PluginError(
+            "required plugin " + ", ".join(problems) + "; install it or drop it from the required plugins"
+        )
+        err.exit_code = 2
+        raise err
+
+
+def load(
+    *,
+    entry_points: bool | None = None,
+    only: Iterable[str] | None = None,
+    blocked: Iterable[str] = (),
+    modules: Iterable[ModuleType | object] = (),
+    environ: Mapping[str, str] | None = None,
+    required: Iterable[str] = (),
+) -> Host:
+    """Build a host: entry points (subject to the environment), then ``modules``; check ``required``."""
+    env = os.environ if environ is None else environ
+    only_set = set(only) if only is not None else (_split(env.get("EMGPOST_PLUGINS")) or None)
+    blocked_set = set(blocked) | _split(env.get("EMGPOST_BLOCK_PLUGINS"))
+    if entry_points is None:
+        entry_points = env.get("EMGPOST_DISABLE_PLUGIN_AUTOLOAD", "") not in ("1", "true", "yes")
+    host = Host()
+    dists: dict[Any, tuple[str | None, str | None]] = {}
+    for ep in sorted(md.entry_points(group=GROUP), key=lambda e: e.name):
+        dist, version = _dist_name_version(ep.dist, dists)
+        info = PluginInfo(name=ep.name, module=ep.value, distribution=dist, version=version)
+        names = {ep.name, dist or ""}
+        if names & blocked_set:
+            info.status = "blocked"
+            host.registry.plugins[ep.name] = info
+            continue
+        selected = (only_set is None and entry_points) or bool(only_set and names & only_set)
+        if not selected:
+            info.status = "not-selected"
+            host.registry.plugins[ep.name] = info
+            continue
+        if ep.name in host.registry.plugins:
+            info.status = "failed"
+            info.errors.append(
+                f"entry point name {ep.name!r} is also used by {host.registry.plugins[ep.name].distribution}"
+            )
+            host.registry.plugins[f"{ep.name}@{dist}"] = info
+            continue
+        try:
+            plugin = ep.load()
+        except Exception as exc:  # ImportError, SyntaxError, anything at import time
+            info.status = "failed"
+            info.errors.append(f"could not import {ep.value}: {type(exc).__name__}: {exc}")
+            host.registry.plugins[ep.name] = info
+            log.warning("plugin %r failed to load: %s", ep.name, exc)
+            continue
+        host.add(plugin, info)
+    for module in modules:
+        mod_name = getattr(module, "__name__", type(module).__name__)
+        host.add(module, PluginInfo(name=mod_name, module=mod_name, distribution=None, version=None))
+    check_required(host, [*required, *_split(env.get("EMGPOST_REQUIRED_PLUGINS"))])
+    return host

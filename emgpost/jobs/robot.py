@@ -1,0 +1,592 @@
+"""The robot stage of a job: the fitted path on the robot that runs it (``--robot`` / ``--robot-urdf``).
+
+:func:`prepare` runs before the input is read (a wrong name, a URDF that
+does not parse, a missing frame or the missing extra stop the job at once);
+:func:`certify` runs after the time law: inverse kinematics of the fitted
+Cartesian path (or the fitted joint path itself, on a JointState demo) at
+every demonstrated sample and on a 1 kHz grid of robot time, and the
+certificate of reach, joint limits, joint speed and acceleration under the
+job's time law, manipulability and the smallest singular value. A failed
+certificate stops the job (exit 2: the path and the robot are the input's)
+unless ``--allow-uncertified``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from emgpost.engine import kinematics, robot
+from emgpost.engine.kinematics import Chain
+from emgpost.errors import InputError, UsageError
+from emgpost.job import JobOptions
+from emgpost.orientation import quaternion_from_local
+from emgpost.robots import SERIES_POINTS, JointPath, RobotDescription
+from emgpost.trajectory import Trajectory
+from emgpost.types import FloatArray
+
+RATE_HZ = 1000.0  # the grid the speeds and accelerations are checked on
+
+
+def wanted(opts: JobOptions) -> bool:
+    """Whether the job names a robot."""
+    return bool(opts.robot or opts.robot_urdf)
+
+
+def describe(opts: JobOptions, host: Any) -> RobotDescription:
+    """The robot the options name: a registered model (its frames overridable) or a URDF file."""
+    if opts.robot and opts.robot_urdf:
+        raise UsageError("give --robot NAME or --robot-urdf FILE, not both")
+    if opts.robot_base is not None and len(opts.robot_base) not in (3, 6):
+        raise UsageError(
+            f"--robot-base takes x,y,z or x,y,z,roll,pitch,yaw [m, rad], got {len(opts.robot_base)} values"
+        )
+    if opts.robot:
+        desc: RobotDescription = host.registry.get("robot", opts.robot).describe()
+    else:
+        assert opts.robot_urdf is not None
+        if not opts.tool_frame:
+            raise UsageError(
+                f"--robot-urdf {opts.robot_urdf} needs --tool-frame NAME: the URDF link that follows the path"
+            )
+        path = Path(opts.robot_urdf)
+        desc = RobotDescription(name=path.stem, urdf=path, tool_frame=opts.tool_frame, source=f"URDF {path}")
+    if opts.robot and opts.tool_frame:
+        desc = dataclasses.replace(desc, tool_frame=opts.tool_frame)
+    if opts.base_frame:
+        desc = dataclasses.replace(desc, base_frame=opts.base_frame)
+    return desc
+
+
+def prepare(opts: JobOptions, host: Any) -> tuple[RobotDescription, Chain] | None:
+    """The robot's chain, or None without one; InputError/UsageError (exit 2) for anything wrong with it."""
+    if not wanted(opts):
+        return None
+    kinematics.pinocchio()  # the missing extra first: one line that says what to install
+    desc = describe(opts, host)
+    return desc, kinematics.load(desc, base=opts.robot_base, vmax=opts.joint_vmax, amax=opts.joint_amax)
+
+
+def _grid(duration: float) -> FloatArray:
+    n = max(2, int(math.floor(duration * RATE_HZ + 1e-9)) + 1)
+    t = np.arange(n) / RATE_HZ
+    return t if t[-1] >= duration - 1e-12 else np.append(t, duration)
+
+
+def _rotations(traj: Trajectory, u: FloatArray) -> FloatArray | None:
+    if traj.orientation is None or traj.q_ref is None:
+        return None
+    return kinematics.quat_matrix(quaternion_from_local(traj.q_ref, traj.orientation(u)))
+
+
+def _joint_columns(chain: Chain, traj: Trajectory) -> list[int]:
+    axes = list(traj.axes)
+    missing = [j for j in chain.joints if j not in axes]
+    if missing:
+        src = traj.demo.source or "the input"
+        raise InputError(
+            f"{src}: no column for the robot's joint(s) {', '.join(missing)} (the demonstration has {', '.join(axes)}); "
+            "record every joint of the arm, or certify on the robot whose joints these are"
+        )
+    return [axes.index(j) for j in chain.joints]
+
+
+Solved = tuple[FloatArray, CubicSpline]  # IK at every demonstrated sample, and its interpolant q(u)
+
+
+def solve(chain: Chain, traj: Trajectory) -> Solved | None:
+    """IK of the fitted Cartesian path at every demonstrated sample, along the path from the home (None: joints)."""
+    if traj.kind != "cartesian" or len(traj.axes) != 3:
+        return None
+    u = np.asarray(traj.u)
+    return robot.along(chain, u, robot.Targets(np.asarray(traj.spline(u)), _rotations(traj, u)), chain.home)
+
+
+def retime(
+    chain: Chain, traj: Trajectory, opts: JobOptions, say: Callable[[str], None], solved: Solved | None
+) -> Trajectory:
+    """With --time-law time-optimal: the law planned under the robot's joint limits too (the path unchanged)."""
+    if opts.time_law != "time-optimal" or solved is None or not opts.joint_time_law:
+        return traj
+    from emgpost.engine import jointlaw
+
+    interp = solved[1]
+    law = jointlaw.time_optimal(
+        traj.spline,
+        lambda u, order: np.asarray(interp(u, nu=order)),
+        np.asarray(opts.vmax, dtype=np.float64),
+        np.asarray(opts.amax, dtype=np.float64),
+        chain.vmax,
+        chain.amax,
+        chain.joints,
+    )
+    w = law.info["worst_joint"]
+    say(
+        f"time law time-optimal with {chain.name}'s joint limits: {law.duration:.3f} s (Cartesian limits alone: "
+        f"{traj.time_law.duration:.3f} s); fastest joint {w['joint']} at {100 * law.info['joint_velocity_ratio']:.1f} % "
+        "of its limit"
+    )
+    return dataclasses.replace(traj, law=law, t1=traj.t0 + law.duration)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _OnGrid:
+    """The joint path on the certificate's time grid: joints, figures, the path at any time, and what the
+    demonstration's own samples reached (Cartesian only)."""
+
+    q: FloatArray
+    fig: Any
+    at: Callable[[FloatArray], FloatArray]
+    demo_res: tuple[FloatArray, FloatArray | None] | None = None
+    check_points: Any = None
+
+
+def certify(
+    desc: RobotDescription,
+    chain: Chain,
+    traj: Trajectory,
+    opts: JobOptions,
+    say: Callable[[str], None],
+    solved: Solved | None = None,
+) -> JointPath:
+    """The certified joint path of ``traj`` on ``chain``; InputError naming the first failing sample unless allowed."""
+    start = time.perf_counter()
+    law = traj.time_law
+    tg = _grid(law.duration)
+    ug, _, _ = law(tg)
+    orientation = traj.kind == "cartesian" and traj.orientation is not None
+    if traj.kind == "joint":
+        on = _joint_grid(chain, traj, tg)
+    elif traj.kind == "cartesian" and len(traj.axes) == 3:
+        on = _cartesian_grid(chain, traj, opts, tg, ug, solved, orientation)
+    else:
+        raise InputError(
+            f"{traj.demo.source or 'the input'}: a robot certificate takes a 3-D Cartesian or a joint demonstration, "
+            f"this one is {traj.kind} with axes {', '.join(traj.axes)}"
+        )
+    cert = _certificate(desc, chain, traj, opts, tg, ug, on.fig, on.demo_res, orientation)
+    cert["time_s"] = round(time.perf_counter() - start, 4)
+    keep = np.unique(np.linspace(0, len(tg) - 1, min(len(tg), SERIES_POINTS)).round().astype(np.int64))
+    series = {
+        "t": traj.t0 + tg[keep],
+        "q": on.q[keep],
+        "speed_ratio": on.fig.speed[keep],
+        "manipulability": on.fig.manipulability[keep],
+        "sigma_min": on.fig.sigma_min[keep],
+        "lower": chain.lower,
+        "upper": chain.upper,
+    }
+    path = JointPath(
+        robot=chain.name,
+        joints=chain.joints,
+        units=chain.units,
+        at=on.at,
+        certificate=cert,
+        check_points=on.check_points,
+        series=series,
+        fk=lambda q: _fk_pose(chain, q),
+    )
+    if cert["passed"]:
+        say(f"robot {chain.name}: certified ({_summary(cert)})")
+        return path
+    failure = cert["first_failure"]
+    if not opts.allow_uncertified:
+        raise InputError(
+            f"robot {chain.name}: the path is not certified: {failure['what']}; no file was written. Place the "
+            "demonstration in the robot's reach with --robot-base x,y,z, slow the time law, or pass "
+            "--allow-uncertified to write it anyway"
+        )
+    say(f"warning: robot {chain.name}: NOT certified ({failure['what']}); written anyway (--allow-uncertified)")
+    return path
+
+
+def _joint_grid(chain: Chain, traj: Trajectory, tg: FloatArray) -> _OnGrid:
+    """A joint demonstration: the fitted joints themselves, in the chain's order."""
+    cols = _joint_columns(chain, traj)
+    qg = np.asarray(traj.position(traj.t0 + tg))[:, cols]
+    qd = np.asarray(traj.velocity(traj.t0 + tg))[:, cols]
+    qdd = np.asarray(traj.acceleration(traj.t0 + tg))[:, cols]
+    fig = robot.figures(chain, robot.reached(chain, qg, None), qd, qdd)
+
+    def at(t: FloatArray) -> FloatArray:
+        return np.asarray(traj.position(np.asarray(t, dtype=np.float64)))[:, cols]
+
+    return _OnGrid(q=qg, fig=fig, at=at)
+
+
+def _cartesian_grid(
+    chain: Chain,
+    traj: Trajectory,
+    opts: JobOptions,
+    tg: FloatArray,
+    ug: FloatArray,
+    solved: Solved | None,
+    orientation: bool,
+) -> _OnGrid:
+    """A Cartesian demonstration: inverse kinematics along the demonstration, then on the grid from there."""
+    law = traj.time_law
+    u = np.asarray(traj.u)
+    targets = robot.Targets(np.asarray(traj.spline(u)), _rotations(traj, u))
+    q_demo, interp = solved if solved is not None else robot.along(chain, u, targets, chain.home)
+    demo_at = robot.reached(chain, q_demo, targets)
+    grid_targets = robot.Targets(np.asarray(traj.spline(ug)), _rotations(traj, ug))
+    grid_at = robot.converge(chain, interp(ug), grid_targets)
+    qg = grid_at.q
+    qd, qdd = robot.derivatives(qg, tg)
+    fig = robot.figures(chain, grid_at, qd, qdd)
+    seed = CubicSpline(tg, qg, axis=0)
+    check_points = _program_check(chain, traj, opts, q_demo, orientation, np.interp(u, ug, tg))
+
+    def at(t: FloatArray) -> FloatArray:
+        rel = np.clip(np.asarray(t, dtype=np.float64) - traj.t0, 0.0, law.duration)
+        uu = law(rel)[0]
+        return robot.converge(chain, seed(rel), robot.Targets(np.asarray(traj.spline(uu)), _rotations(traj, uu))).q
+
+    return _OnGrid(q=qg, fig=fig, at=at, demo_res=(demo_at.residual_m, demo_at.residual_rad), check_points=check_points)
+
+
+def _fk_pose(chain: Chain, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Tool positions and quaternions (x, y, z, w) of joint positions ``q``, in the demonstration's frame."""
+    from scipy.spatial.transform import Rotation
+
+    p, r, _ = kinematics.fk(chain, np.asarray(q, dtype=np.float64), jacobian=False)
+    return p, Rotation.from_matrix(r).as_quat()
+
+
+def _program_check(
+    chain: Chain, traj: Trajectory, opts: JobOptions, q_demo: FloatArray, orientation: bool, t_law: FloatArray
+) -> Callable[[FloatArray, FloatArray | None, str], dict[str, Any]]:
+    """The check of a program's path: IK at each demonstrated sample's image, seeded from that sample's solution,
+    and the joint speeds and accelerations of those images at the times the job's time law reaches them."""
+    t_demo = np.asarray(traj.demo.t)
+
+    def check(image: FloatArray, quat: FloatArray | None, exporter: str) -> dict[str, Any]:
+        start = time.perf_counter()
+        rot = kinematics.quat_matrix(quat) if (quat is not None and orientation) else None
+        tg = robot.Targets(np.asarray(image, dtype=np.float64), rot)
+        at = robot.converge(chain, q_demo, tg, iterations=12)
+        fig = robot.figures(chain, at, *_rates(at.q, t_law))
+        q = at.q
+        res_r = fig.residual_rad if fig.residual_rad is not None else np.zeros(len(q))
+        bad_reach = (fig.residual_m > robot.RESIDUAL_M) | (res_r > robot.RESIDUAL_M)
+        bad_limit = np.asarray((fig.margin < 0).any(axis=1))
+        bad_sing = fig.sigma_min < robot.SINGULAR_MIN
+        # rates are judged on a path the arm reaches: next to an unreached pose they measure the IK's miss
+        bad_speed = np.asarray((fig.speed > 1.0).any(axis=1)) & ~bad_reach.any()
+        bad = bad_reach | bad_limit | bad_sing | bad_speed
+        wm = _at(fig.margin, int(np.argmin(fig.margin)))
+        out: dict[str, Any] = {
+            "robot": chain.name,
+            "samples_checked": len(q),
+            "ik_residual_max_m": float(fig.residual_m.max()),
+            "ik_residual_max_rad": float(res_r.max()) if rot is not None else None,
+            "joint_limit_margin_min": {
+                "value": float(fig.margin[wm]),
+                "joint": chain.joints[wm[1]],
+                "t": float(t_demo[wm[0]]),
+            },
+            "manipulability_min": {
+                "value": float(fig.manipulability.min()),
+                "t": float(t_demo[int(np.argmin(fig.manipulability))]),
+            },
+            "sigma_min": {"value": float(fig.sigma_min.min()), "t": float(t_demo[int(np.argmin(fig.sigma_min))])},
+            **_rate_figures(chain, fig, t_demo),
+            "passed": not bad.any(),
+            "first_failure": None,
+            "time_s": round(time.perf_counter() - start, 4),
+        }
+        if not bad.any():
+            return out
+        j = int(np.flatnonzero(bad)[0])
+        where = f"at sample {j} (t = {t_demo[j]:.3f} s)"
+        if bad_reach[j]:
+            fail = {"figure": "reach", "joint": None, "value": float(fig.residual_m[j])}
+            what = f"{where} the program's point is outside the workspace ({fig.residual_m[j] * 1e3:.3g} mm away)"
+        elif bad_limit[j]:
+            k = int(np.argmin(fig.margin[j]))
+            fail = {"figure": "joint limit", "joint": chain.joints[k], "value": float(fig.margin[j, k])}
+            what = f"{where} joint {k + 1} ({chain.joints[k]}) is {-fig.margin[j, k]:.4g} {chain.units[k]} beyond its limit"
+        elif bad_sing[j]:
+            fail = {"figure": "singularity", "joint": None, "value": float(fig.sigma_min[j])}
+            what = f"{where} the arm is at a singularity (smallest singular value {fig.sigma_min[j]:.3g})"
+        else:
+            k = int(np.argmax(fig.speed[j]))
+            fail = {"figure": "joint speed", "joint": chain.joints[k], "value": float(fig.speed[j, k])}
+            what = f"{where} joint {k + 1} ({chain.joints[k]}) runs at {fig.speed[j, k]:.3g}x its speed limit"
+        out["first_failure"] = {**fail, "t": float(t_demo[j]), "sample": j, "what": what}
+        if not opts.allow_uncertified:
+            raise InputError(
+                f"robot {chain.name}: the {exporter} program is not certified: {what}; no file was written. Give the "
+                "program less of the tolerance (--program-share), place the demonstration with --robot-base, or pass "
+                "--allow-uncertified"
+            )
+        return out
+
+    return check
+
+
+def _rates(q: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """q̇, q̈ of a program's images at the times the job's time law reaches their samples; where the law holds
+    still (two samples at one time) the rate is not a motion and counts as zero."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        qd, qdd = robot.derivatives(q, np.asarray(t, dtype=np.float64))
+    return np.where(np.isfinite(qd), qd, 0.0), np.where(np.isfinite(qdd), qdd, 0.0)
+
+
+def _rate_figures(chain: Chain, fig: Any, t: FloatArray) -> dict[str, Any]:
+    """The largest joint speed (and acceleration, where the model publishes a limit) as a ratio of the limit."""
+    ws = _at(fig.speed, int(np.argmax(fig.speed)))
+    out: dict[str, Any] = {
+        "joint_speed_ratio_max": {"value": float(fig.speed[ws]), "joint": chain.joints[ws[1]], "t": float(t[ws[0]])}
+    }
+    if fig.accel is not None and np.isfinite(fig.accel).any():
+        acc = np.where(np.isfinite(fig.accel), fig.accel, 0.0)
+        wa = _at(acc, int(np.argmax(acc)))
+        out["joint_accel_ratio_max"] = {"value": float(acc[wa]), "joint": chain.joints[wa[1]], "t": float(t[wa[0]])}
+    return out
+
+
+def _at(values: FloatArray, worst: int) -> tuple[int, int]:
+    """(point, joint) of the entry ``worst`` of a flattened (n, k) array."""
+    return int(worst // values.shape[1]), int(worst % values.shape[1])
+
+
+def _summary(cert: dict[str, Any]) -> str:
+    s = cert["joint_speed_ratio_max"]
+    m = cert["joint_limit_margin_min"]
+    return (
+        f"IK residual {cert['ik_residual_max_m'] * 1e3:.2g} mm, limit margin {m['value']:.3g} ({m['joint']}), "
+        f"speed {100 * s['value']:.0f} % of the limit ({s['joint']}), smallest singular value {cert['sigma_min']['value']:.3g}"
+    )
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Times:
+    """The certificate's grid in time: absolute times, and the demonstration sample nearest a grid point."""
+
+    t_abs: FloatArray
+    u_demo: FloatArray
+    ug: FloatArray
+
+    def sample_of(self, i: int) -> int:
+        return int(np.clip(np.searchsorted(self.u_demo, self.ug[i]), 0, len(self.u_demo) - 1))
+
+    def where(self, i: int) -> str:
+        return f"at t = {self.t_abs[i]:.3f} s (sample {self.sample_of(i)})"
+
+
+def _residuals(fig: robot.Figures) -> tuple[FloatArray, FloatArray]:
+    res_m = fig.residual_m
+    return res_m, fig.residual_rad if fig.residual_rad is not None else np.zeros_like(res_m)
+
+
+def _certificate(
+    desc: RobotDescription,
+    chain: Chain,
+    traj: Trajectory,
+    opts: JobOptions,
+    tg: FloatArray,
+    ug: FloatArray,
+    fig: robot.Figures,
+    demo_res: tuple[FloatArray, FloatArray | None] | None,
+    orientation: bool,
+) -> dict[str, Any]:
+    times = _Times(traj.t0 + tg, np.asarray(traj.u), ug)
+    failures = _failures(chain, traj, tg, times, fig, demo_res)
+    res_m, res_r = _residuals(fig)
+    worst_res_m = float(res_m.max())
+    worst_res_r = float(res_r.max()) if orientation else None
+    if demo_res is not None:
+        worst_res_m = max(worst_res_m, float(demo_res[0].max()))
+        if demo_res[1] is not None and worst_res_r is not None:
+            worst_res_r = max(worst_res_r, float(demo_res[1].max()))
+    t_abs = times.t_abs
+    i_sig = int(np.argmin(fig.sigma_min))
+    i_man = int(np.argmin(fig.manipulability))
+    return {
+        "robot": chain.name,
+        "source": desc.source,
+        "urdf": str(chain.urdf),
+        "urdf_sha256": chain.sha256,
+        "tool_frame": chain.tool_frame,
+        "base_frame": chain.base_frame,
+        "robot_base": list(opts.robot_base) if opts.robot_base else None,
+        "joints": list(chain.joints),
+        "units": list(chain.units),
+        "limits": {
+            "lower": chain.lower.tolist(),
+            "upper": chain.upper.tolist(),
+            "velocity": chain.vmax.tolist(),
+            "acceleration": None if chain.amax is None else [None if not math.isfinite(a) else a for a in chain.amax],
+        },
+        "path": "joint" if traj.kind == "joint" else ("position and orientation" if orientation else "position"),
+        "time_law": traj.time_law.name,
+        "rate_hz": RATE_HZ,
+        "points_checked": len(tg),
+        "samples_checked": 0 if demo_res is None else len(demo_res[0]),
+        "ik_residual_max_m": worst_res_m,
+        "ik_residual_max_rad": worst_res_r,
+        **_worst_joints(chain, fig, t_abs),
+        "manipulability_min": {"value": float(fig.manipulability[i_man]), "t": float(t_abs[i_man])},
+        "sigma_min": {"value": float(fig.sigma_min[i_sig]), "t": float(t_abs[i_sig])},
+        "thresholds": {"ik_residual": robot.RESIDUAL_M, "sigma_min": robot.SINGULAR_MIN},
+        "passed": not failures,
+        "first_failure": failures[0][1] if failures else None,
+        "failures": [f for _, f in failures],  # the first failing sample of each figure that fails, in time order
+        "allow_uncertified": bool(opts.allow_uncertified),
+    }
+
+
+def _worst_joints(chain: Chain, fig: robot.Figures, t_abs: FloatArray) -> dict[str, Any]:
+    """The certificate's smallest joint-limit margin and largest speed and acceleration ratios, with joint and time."""
+
+    def entry(values: FloatArray, at: tuple[int, int]) -> dict[str, Any]:
+        return {"value": float(values[at]), "joint": chain.joints[at[1]], "t": float(t_abs[at[0]])}
+
+    accel = fig.accel
+    return {
+        "joint_limit_margin_min": entry(fig.margin, _at(fig.margin, int(np.argmin(fig.margin)))),
+        "joint_speed_ratio_max": entry(fig.speed, _at(fig.speed, int(np.argmax(fig.speed)))),
+        "joint_accel_ratio_max": None if accel is None else entry(accel, _at(accel, int(np.nanargmax(accel)))),
+    }
+
+
+def _failures(
+    chain: Chain,
+    traj: Trajectory,
+    tg: FloatArray,
+    times: _Times,
+    fig: robot.Figures,
+    demo_res: tuple[FloatArray, FloatArray | None] | None,
+) -> list[tuple[float, dict[str, Any]]]:
+    """The first failing sample of each figure that fails, in time order (reach, joint limits, speed,
+    acceleration, singularity)."""
+    failures = [] if demo_res is None else _demo_reach(traj, tg, times, demo_res)
+    t_abs, sample_of, where = times.t_abs, times.sample_of, times.where
+    res_m, res_r = _residuals(fig)
+
+    def first(mask: Any, make: Callable[[int], dict[str, Any]]) -> None:
+        hits = np.flatnonzero(mask)
+        if hits.size:
+            failures.append((float(t_abs[hits[0]]), make(int(hits[0]))))
+
+    first(
+        (res_m > robot.RESIDUAL_M) | (res_r > robot.RESIDUAL_M),
+        lambda i: {
+            "figure": "reach",
+            "t": float(t_abs[i]),
+            "sample": sample_of(i),
+            "joint": None,
+            "value": float(res_m[i]),
+            "what": f"{where(i)} the pose is outside the workspace: the closest the tool gets is {res_m[i] * 1e3:.3g} mm away",
+        },
+    )
+    for mask, make in _joint_checks(chain, fig, times):
+        first(mask, make)
+    first(
+        fig.sigma_min < robot.SINGULAR_MIN,
+        lambda i: {
+            "figure": "singularity",
+            "t": float(t_abs[i]),
+            "sample": sample_of(i),
+            "joint": None,
+            "value": float(fig.sigma_min[i]),
+            "what": f"{where(i)} the arm is at a singularity: the Jacobian's smallest singular value is "
+            f"{fig.sigma_min[i]:.3g} (< {robot.SINGULAR_MIN:g})",
+        },
+    )
+    failures.sort(key=lambda f: f[0])
+    return failures
+
+
+def _demo_reach(
+    traj: Trajectory, tg: FloatArray, times: _Times, demo_res: tuple[FloatArray, FloatArray | None]
+) -> list[tuple[float, dict[str, Any]]]:
+    """The first demonstration sample the tool cannot reach, if any (its time placed on the grid's clock)."""
+    u_demo, t_demo = times.u_demo, np.asarray(traj.demo.t)
+    bad = (demo_res[0] > robot.RESIDUAL_M) | (
+        demo_res[1] > robot.RESIDUAL_M if demo_res[1] is not None else np.zeros(len(demo_res[0]), bool)
+    )
+    hits = np.flatnonzero(bad)
+    if not hits.size:
+        return []
+    j = int(hits[0])
+    return [
+        (
+            float(traj.t0 + np.interp(u_demo[j], times.ug, tg)),
+            {
+                "figure": "reach",
+                "t": float(t_demo[j]),
+                "sample": j,
+                "joint": None,
+                "value": float(demo_res[0][j]),
+                "what": f"at sample {j} (t = {t_demo[j]:.3f} s) the pose is outside the workspace: the closest "
+                f"the tool gets is {demo_res[0][j] * 1e3:.3g} mm"
+                + (f" and {math.degrees(demo_res[1][j]):.3g}°" if demo_res[1] is not None else "")
+                + " away",
+            },
+        )
+    ]
+
+
+def _joint_checks(chain: Chain, fig: robot.Figures, times: _Times) -> list[tuple[Any, Callable[[int], dict[str, Any]]]]:
+    """(mask of failing grid points, the failure's record) of the joint limits, speeds and accelerations."""
+
+    def joint_fail(values: FloatArray, figure: str, text: Callable[[int, int], str]) -> Callable[[int], dict[str, Any]]:
+        def make(i: int) -> dict[str, Any]:
+            j = int(np.argmax(values[i]) if figure != "joint limit" else np.argmin(values[i]))
+            return {
+                "figure": figure,
+                "t": float(times.t_abs[i]),
+                "sample": times.sample_of(i),
+                "joint": chain.joints[j],
+                "value": float(values[i, j]),
+                "what": f"{times.where(i)} {text(i, j)}",
+            }
+
+        return make
+
+    checks: list[tuple[Any, Callable[[int], dict[str, Any]]]] = [
+        (
+            (fig.margin < 0).any(axis=1),
+            joint_fail(
+                fig.margin,
+                "joint limit",
+                lambda i, j: (
+                    f"joint {j + 1} ({chain.joints[j]}) is {-fig.margin[i, j]:.4g} {chain.units[j]} beyond its limit "
+                    f"[{chain.lower[j]:.4g}, {chain.upper[j]:.4g}]"
+                ),
+            ),
+        ),
+        (
+            (fig.speed > 1.0).any(axis=1),
+            joint_fail(
+                fig.speed,
+                "joint speed",
+                lambda i, j: (
+                    f"joint {j + 1} ({chain.joints[j]}) moves at {fig.speed[i, j] * chain.vmax[j]:.4g} "
+                    f"{chain.units[j]}/s, {fig.speed[i, j]:.3g} x its limit {chain.vmax[j]:.4g}"
+                ),
+            ),
+        ),
+    ]
+    accel = fig.accel
+    if accel is not None:
+        checks.append(
+            (
+                (accel > 1.0).any(axis=1),
+                joint_fail(
+                    accel,
+                    "joint acceleration",
+                    lambda i, j: f"joint {j + 1} ({chain.joints[j]}) accelerates at {accel[i, j]:.3g} x its limit",
+                ),
+            )
+        )
+    return checks
