@@ -23,7 +23,7 @@ LAYERS = [  # lowest first; a module's layer is the longest prefix it matches
     ("face", ["emgpost"]),
     ("engine|semg", ["emgpost.engine", "emgpost.semg"]),
     ("jobs", ["emgpost.jobs"]),
-    ("app|testing", ["emgpost.app", "emgpost.testing"]),
+    ("app|testing|api", ["emgpost.app", "emgpost.testing", "emgpost.api"]),
     ("entry", ["emgpost.__main__"]),  # `python -m emgpost`, above everything (pyproject's layers)
 ]
 

@@ -7,12 +7,30 @@ results in ``emgpost.job`` and ``emgpost.results``, the trajectory handed to exp
 ``emgpost.trajectory``, ``emgpost.spline``, ``emgpost.orientation``, ``emgpost.problem``,
 ``emgpost.bounds``, what readers share in ``emgpost.sigma``, ``emgpost.companions`` and
 ``emgpost.csvtable``, ``emgpost.atomic``, and what exporters share in ``emgpost.export``.
-The host's own layers (``semg``, ``fit``, ``run``, ``app``) and the pytest plugin
+The host's own layers (``semg``, ``engine``, ``jobs``, ``app``) and the pytest plugin
 (``testing``) sit above it; docs/architecture.md has the map and the import rules.
+
+For people, the package root is also the door to the Python API of
+:mod:`emgpost.api` (the top layer): ``emgpost.fit``, ``emgpost.run`` and
+``emgpost.Fit``, loaded by name on first use (PEP 562) so that a plugin's
+``from emgpost import hookimpl`` never loads the job machinery. Their types
+are declared in ``__init__.pyi``.
 """
 
 from __future__ import annotations
 
+import importlib
+from typing import Any
+
 from emgpost.hookspecs import hookimpl
 
-__all__ = ["hookimpl"]
+__all__ = ["Fit", "fit", "hookimpl", "run"]
+API = frozenset({"Fit", "fit", "run"})
+
+
+def __getattr__(name: str) -> Any:
+    if name in API:
+        value = getattr(importlib.import_module("emgpost.api"), name)
+        globals()[name] = value  # once: later lookups are plain attribute reads
+        return value
+    raise AttributeError(f"module 'emgpost' has no attribute {name!r}")

@@ -104,7 +104,7 @@ def read_demo(job: Job, host: Host) -> tuple[Demonstration, str, list[str]]:
     return demo, reader.name, notes
 
 
-def _program_share(opts: JobOptions, host: Host) -> float:
+def program_share(opts: JobOptions, host: Host) -> float:
     """β when a requested exporter writes a controller path, else 0 (the fit keeps the whole tolerance)."""
     programs = [
         n for n in opts.exporters if getattr(host.registry.get("exporter", n).capabilities, "controller_path", False)
@@ -243,7 +243,7 @@ class _Problem:
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class _Fits:
+class Fits:
     """What the fitting half of a job made, for the trajectory, the manifest and the refits."""
 
     demo: Demonstration
@@ -264,12 +264,39 @@ class _Fits:
 def _run_job(
     job: Job, host: Host, say: Callable[[str], None], input_sha: Future[str], env: Future[dict[str, Any]]
 ) -> JobResult:
-    opts = job.options
     check_job(job, host)
     outputs.check_out(job)
+    return write(compute(job, host, say, input_sha=input_sha.result, env=env.result), host, say)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Computed:
+    """A job's fits, trajectory, metrics and manifest, before anything is written (``write`` writes them)."""
+
+    job: Job
+    fits: Fits
+    trajectory: Trajectory
+    metrics: Metrics
+    input: InputSummary
+    doc: dict[str, Any]
+    stages: dict[str, float]
+    env: dict[str, Any]
+
+
+def compute(
+    job: Job,
+    host: Host,
+    say: Callable[[str], None],
+    *,
+    input_sha: Callable[[], str],
+    env: Callable[[], dict[str, Any]],
+    demo: Demonstration | None = None,
+) -> Computed:
+    """Everything of a job but its outputs: read (or take ``demo``) → σ → fits → time law → robot → metrics → manifest."""
+    opts = job.options
     arm = robot_stage.prepare(opts, host)  # before the read: a wrong robot, URDF or frame stops the job at once
     clock = _Clock()
-    f = _fit_all(job, host, say, clock)
+    f = _fit_all(job, host, say, clock, demo)
     traj = _trajectory(job, f)
     if arm is not None:
         traj = _robot_stage(arm, traj, opts, say)
@@ -277,19 +304,42 @@ def _run_job(
     outputs.update(say, None, "metrics before and after")
     measured = Metrics.measure(traj)
     clock.lap("metrics")
-    demo = f.demo
+    d = f.demo
     inp = InputSummary(
         path=job.input,
-        sha256=input_sha.result(),
+        sha256=input_sha(),
         reader=f.reader,
-        samples=demo.n,
-        duration=demo.duration,
-        axes=tuple(demo.axes),
-        kind=demo.kind,
+        samples=d.n,
+        duration=d.duration,
+        axes=tuple(d.axes),
+        kind=d.kind,
     )
+    stages, environment = dict(clock.stages), env()
+    doc = _document(opts, f, traj, measured, inp, stages, environment)
+    return Computed(
+        job=job, fits=f, trajectory=traj, metrics=measured, input=inp, doc=doc, stages=stages, env=environment
+    )
+
+
+def restate(c: Computed, job: Job) -> Computed:
+    """``c`` for another job of the same fit (other exporters, another folder): its manifest states that job."""
+    doc = _document(job.options, c.fits, c.trajectory, c.metrics, c.input, c.stages, c.env)
+    return dataclasses.replace(c, job=job, doc=doc)
+
+
+def _document(
+    opts: JobOptions,
+    f: Fits,
+    traj: Trajectory,
+    measured: Metrics,
+    inp: InputSummary,
+    stages: dict[str, float],
+    env: dict[str, Any],
+) -> dict[str, Any]:
+    """manifest.json of a job, before its outputs and certificates are added."""
     doc = manifest.document(
         inp=inp,
-        reader_notes=demo.meta,
+        reader_notes=f.demo.meta,
         options=opts,
         smoothing=f.smoothing,
         stiffness=f.sig.report.as_manifest(),
@@ -303,30 +353,36 @@ def _run_job(
         time_law=traj.time_law,
         duration=traj.duration,
         results=measured,
-        timings=Timings(stages=dict(clock.stages)),
-        env=env.result(),
+        timings=Timings(stages=dict(stages)),
+        env=env,
     )
     if traj.robot is not None:
         doc["robot"] = traj.robot.certificate
-    written = outputs.write(job, host, traj, doc, say, _recorder(f, measured, doc))
+    return doc
+
+
+def write(c: Computed, host: Host, say: Callable[[str], None], job: Job | None = None) -> JobResult:
+    """The exporters' outputs and the manifest of ``c``, into ``(job or c.job).out``, all or nothing."""
+    f, doc = c.fits, dict(c.doc)
+    written = outputs.write(job or c.job, host, c.trajectory, doc, say, _recorder(f, c.metrics, doc))
     stages = {k: v for k, v in doc["timing_s"].items() if k != "total"}  # the total is Timings.total
     return JobResult(
-        input=inp,
+        input=c.input,
         position=f.pos.result,
         orientation=f.ori.result if f.ori else None,
         smoothing=f.smoothing,
-        metrics=measured,
+        metrics=c.metrics,
         timings=Timings(stages=stages),
         outputs=written,
-        trajectory=traj,
+        trajectory=c.trajectory,
         manifest=doc,
     )
 
 
-def _fit_all(job: Job, host: Host, say: Callable[[str], None], clock: _Clock) -> _Fits:
-    """Read → σ → tolerance → the position fit → the orientation fit → the time law."""
+def _fit_all(job: Job, host: Host, say: Callable[[str], None], clock: _Clock, given: Demonstration | None) -> Fits:
+    """Read (or take ``given``) → σ → tolerance → the position fit → the orientation fit → the time law."""
     opts = job.options
-    demo, reader_name, sig = _read_and_sigma(job, host, say, clock.lap)
+    demo, reader_name, sig = _read_and_sigma(job, host, say, clock.lap, given)
     cname = opts.constraints or ("cylinder" if demo.kind == "cartesian" and demo.dim == 3 else "box")
     main = fitting.axes_spec(demo, opts, cname)
     tolerance = fitting.tolerance_of(sig, main, opts, host)
@@ -334,7 +390,7 @@ def _fit_all(job: Job, host: Host, say: Callable[[str], None], clock: _Clock) ->
     w = np.ones(demo.n)
     smoothing = _smoothing(job, demo, w)
     bound = fitting.tolerance_bound(main, tolerance, opts, host)
-    share = _program_share(opts, host)
+    share = program_share(opts, host)
     if share > 0:
         say(
             f"program exporters: the fit keeps {100 * (1 - share):g} % of every tolerance, their paths get the rest (--program-share)"
@@ -346,7 +402,7 @@ def _fit_all(job: Job, host: Host, say: Callable[[str], None], clock: _Clock) ->
     if law is not None:
         clock.lap("time_law")
         say(f"time law {law.name}: {law.duration:.3f} s (demonstration {demo.duration:.3f} s)")
-    return _Fits(
+    return Fits(
         demo=demo,
         reader=reader_name,
         sig=sig,
@@ -363,7 +419,7 @@ def _fit_all(job: Job, host: Host, say: Callable[[str], None], clock: _Clock) ->
     )
 
 
-def _trajectory(job: Job, f: _Fits) -> Trajectory:
+def _trajectory(job: Job, f: Fits) -> Trajectory:
     """The trajectory handed to the exporters: the fitted splines, the time law, and what they were held to."""
     demo, law, bound, problem = f.demo, f.law, f.bound, f.problem
     info = {
@@ -394,7 +450,7 @@ def _trajectory(job: Job, f: _Fits) -> Trajectory:
     )
 
 
-def _recorder(f: _Fits, measured: Metrics, doc: dict[str, Any]) -> Callable[[outputs.Certificates], JobRecord]:
+def _recorder(f: Fits, measured: Metrics, doc: dict[str, Any]) -> Callable[[outputs.Certificates], JobRecord]:
     """What the exporters' job_record hook is given, once the certificates are known."""
     pos, main, tolerance = f.pos, f.main, f.tolerance
     notes = (
@@ -426,11 +482,16 @@ def _recorder(f: _Fits, measured: Metrics, doc: dict[str, Any]) -> Callable[[out
 
 
 def _read_and_sigma(
-    job: Job, host: Host, say: Callable[[str], None], lap: Callable[[str], None]
+    job: Job, host: Host, say: Callable[[str], None], lap: Callable[[str], None], given: Demonstration | None
 ) -> tuple[Demonstration, str, sigma_stage.PoseSigma]:
     """The demonstration (without its raw sEMG once σ is known), the reader's name, and σ."""
     outputs.update(say, None, f"reading {job.input.name}")
-    demo, reader_name, implausible = read_demo(job, host)
+    if given is None:
+        demo, reader_name, implausible = read_demo(job, host)
+    else:  # arrays from Python (emgpost.fit): the checks a reader's demonstration gets, without a file
+        demo, reader_name = given, str(given.meta.get("reader", "python"))
+        implausible = plausible.check(job.input, job.options, demo)
+        check_demo(job.options, demo, host)
     for note in implausible:
         say(note)
     lap("read")

@@ -173,8 +173,8 @@ def _face_layer() -> set[str]:
 
 
 def test_the_face_layer_is_every_top_level_module() -> None:
-    below = {"app", "jobs", "engine", "semg", "testing"}
-    found = {p.stem for p in (ROOT / "emgpost").glob("*.py") if p.stem != "__init__"}
+    below = {"app", "jobs", "engine", "semg", "testing", "api"}  # api: the top layer, beside app
+    found = {p.stem for p in (ROOT / "emgpost").glob("*.py") if p.stem != "__init__"} - below
     found |= {p.parent.name for p in (ROOT / "emgpost").glob("*/__init__.py")} - below
     top = _layer(0)  # `python -m emgpost`, on top of every layer
     assert top == {"__main__"} and not top & _face_layer()
