@@ -26,6 +26,8 @@ from emgpost.fit import kinematics
 from emgpost.run import plugins
 from emgpost.testing import RobotModelContract
 
+from ..plugins.exporters.programs import rapidchecker
+
 ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "fixtures" / "demo_small.csv"
 FAST = ["-q", "--n-start", "8"]
@@ -532,15 +534,8 @@ def test_joint_space_krl_and_rapid_on_the_irb120(program: str, motion: str, patt
     assert nearest.max() < 5e-6, nearest.max()
     assert "robot certificate: certified on irb120" in text
     if program == "rapid" and importlib.util.find_spec("rapidchecker") is not None:
-        (tmp_path / "rapidchecker.toml").write_text("indentation_size = 4\n")
         shutil.copy(tmp_path / "out" / name, tmp_path / "absj.mod")
-        proc = subprocess.run(
-            [sys.executable, "-m", "rapidchecker", "absj.mod"],
-            cwd=tmp_path,
-            capture_output=True,
-            text=True,
-            check=False,
-        )
+        proc = rapidchecker(tmp_path, "absj.mod")
         assert proc.returncode == 0, proc.stdout
 
 

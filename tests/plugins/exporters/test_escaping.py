@@ -45,7 +45,7 @@ from emgpost.trajectory import Trajectory
 from emgpost_fmu import csource
 
 from ...conftest import EXAMPLE
-from ...plugins.exporters.test_exporters_robots import host_with, joint_trajectory
+from .programs import host_with, joint_trajectory
 
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="no gcc")
 

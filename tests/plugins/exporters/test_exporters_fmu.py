@@ -26,7 +26,7 @@ from fmpy.validation import validate_fmu  # noqa: E402
 import emgpost_fmu  # noqa: E402
 from emgpost_fmu import csource  # noqa: E402
 
-from ...plugins.exporters.test_exporters_robots import host_with, joint_trajectory  # noqa: E402
+from .programs import host_with, joint_trajectory  # noqa: E402
 
 HEADERS = Path(fmpy.__file__).parent / "c-code"
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="no gcc")
@@ -314,7 +314,7 @@ def test_fmu_outputs_the_fitted_orientation(version: int, tmp_path: Path) -> Non
     from emgpost.orientation import quat_to_rpy
     from emgpost.testing.synth import experiment1_demo
 
-    from ...plugins.exporters.test_exporters_robots import known_rotation
+    from .programs import known_rotation
 
     demo = experiment1_demo(duration=6.0, rate=100.0, seed=5)
     src = tmp_path / "oriented.csv"

@@ -14,7 +14,7 @@ from emgpost.errors import UsageError
 from emgpost.run import pipeline, plugins
 
 from ...conftest import EXAMPLE
-from ...plugins.exporters.test_exporters_robots import host_with, joint_trajectory, oriented_csv  # noqa: F401  (oriented_csv is a fixture)
+from .programs import host_with, joint_trajectory
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +29,7 @@ def run(
     return pipeline.run(pipeline.Job(input=path, out=out, options=opts), host, progress=lambda _m: None)
 
 
-def test_csv_and_json_at_1khz_agree_with_the_spline(phost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:  # noqa: F811 - a fixture
+def test_csv_and_json_at_1khz_agree_with_the_spline(phost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:
     res = run(phost, oriented_csv, tmp_path / "o", ("poses-csv", "poses-json"), **{"*": {"limits": "panda"}})
     traj = res.trajectory
     text = (tmp_path / "o" / "oriented_poses.csv").read_text().splitlines()

@@ -19,8 +19,8 @@ from emgpost.testing.synth import experiment1_demo
 from emgpost_ros2export import cdr
 
 from ...conftest import EXAMPLE
-from ...plugins.exporters.test_exporters_robots import host_with, joint_trajectory, known_rotation
 from ...plugins.exporters.test_program_paths import joint_bag
+from .programs import host_with, joint_trajectory, known_rotation
 
 mcap_reader = pytest.importorskip("mcap.reader")
 mcap_ros2 = pytest.importorskip("mcap_ros2.decoder")

@@ -1,6 +1,6 @@
 """Every program exporter × {bundled example, tight-ρ demo, joint demo}: the written file, parsed here, keeps every sample.
 
-The programs are parsed with the tests' own parsers (tests/plugins/exporters/test_exporters_robots.py,
+The programs are parsed with the tests' own parsers (tests/plugins/exporters/programs.py,
 and one for the Fanuc example), the controller path is rebuilt from the printed
 numbers with a concrete blend curve (parabolic corner for KRL C_DIS, RAPID zones
 and Fanuc CR; UR's circular arc for movep; the chord-length cubic per SPLINE block
@@ -26,7 +26,8 @@ from emgpost.run import pipeline, plugins
 from emgpost.testing.synth import experiment1_demo, write_csv
 
 from ...conftest import EXAMPLE
-from ...plugins.exporters.test_exporters_robots import (
+from ...run.test_pipeline import SCHEMA
+from .programs import (
     blended_path,
     check_path,
     densify,
@@ -34,7 +35,6 @@ from ...plugins.exporters.test_exporters_robots import (
     parse_rapid,
     parse_urscript,
 )
-from ...run.test_pipeline import SCHEMA
 
 HOST = plugins.load()
 # The program exporters this file has a parser of its own for. An installed third party's program exporter is
