@@ -1,8 +1,10 @@
-"""The layout: small modules, one way to start the command line, and no old import paths."""
+"""The layout: small modules and test files, tests named after what they test, one way to start the command line,
+and no old import paths."""
 
 from __future__ import annotations
 
 import importlib
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -24,6 +26,46 @@ def test_every_module_is_under_600_lines() -> None:
     assert len(sizes) > 50  # the walk found the tree
     big = {k: v for k, v in sizes.items() if v >= MAX_LINES}
     assert not big, f"modules of {MAX_LINES} lines or more: {big}; split them by concern"
+
+
+# a test file is named after the code it tests: not after an issue ("test_issue_17.py", "test_17.py") or a grab bag
+BAD_TEST_NAME = re.compile(r"issue|small_defects|defects|misc|(^|_)#?\d+(_|$)", re.IGNORECASE)
+
+
+def findings_in_tests(root: Path) -> list[str]:
+    """Every Python file under ``root/tests`` of 600 lines or more, and every test file named after an issue or a
+    grab bag of defects."""
+    found = []
+    for p in sorted((root / "tests").rglob("*.py")):
+        if "__pycache__" in p.parts:
+            continue
+        rel = p.relative_to(root).as_posix()
+        n = len(p.read_text(encoding="utf-8").splitlines())
+        if n >= MAX_LINES:
+            found.append(f"{rel}: {n} lines; split it along its sections")
+        if p.name.startswith("test_") and BAD_TEST_NAME.search(p.stem[len("test_") :]):
+            found.append(f"{rel}: named after an issue or a grab bag; name it after the code it tests")
+    return found
+
+
+def test_every_test_file_is_under_600_lines_and_named_after_what_it_tests() -> None:
+    assert len(list((ROOT / "tests").rglob("test_*.py"))) > 50  # the walk found the tests
+    assert findings_in_tests(ROOT) == []
+
+
+def test_the_test_file_rule_catches_what_it_forbids(tmp_path: Path) -> None:
+    (tmp_path / "tests" / "run").mkdir(parents=True)
+    (tmp_path / "tests" / "run" / "test_pipeline.py").write_text("x = 1\n" * (MAX_LINES - 1))  # 599 lines: fine
+    (tmp_path / "tests" / "helpers.py").write_text("x = 1\n" * MAX_LINES)  # a helper module too
+    for name in ("test_issue_24.py", "test_small_defects.py", "test_17.py", "test_misc.py"):
+        (tmp_path / "tests" / "run" / name).write_text("")
+    assert findings_in_tests(tmp_path) == [
+        "tests/helpers.py: 600 lines; split it along its sections",
+        *(
+            f"tests/run/{n}: named after an issue or a grab bag; name it after the code it tests"
+            for n in ("test_17.py", "test_issue_24.py", "test_misc.py", "test_small_defects.py")
+        ),
+    ]
 
 
 @pytest.mark.parametrize("old", ["emgpost.cli", "emgpost.pipeline", "emgpost.service", "emgpost.synth", "emgpost.emg"])
