@@ -9,6 +9,7 @@ skips the backends whose declared capabilities differ.
 from __future__ import annotations
 
 import functools
+import math
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -17,6 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from emgpost.app import cli
 from emgpost.run import plugins
 from emgpost.testing.synth import experiment1_demo, write_csv
 
@@ -47,6 +49,26 @@ def wait_for(cond: Any, timeout: float, what: str) -> None:
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out waiting for {what}")
         time.sleep(0.05)
+
+
+def cli_run(capsys: pytest.CaptureFixture[str], argv: list[str]) -> tuple[int, str, str]:
+    """The command line in this process: its exit status, stdout and stderr."""
+    rc = cli.main(argv)
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+def circle_csv(folder: Path, name: str = "demo.csv", n: int = 50) -> Path:
+    """``n`` samples at 100 Hz of a 2 cm circle, σ = 0.5, as a CSV file in ``folder``: the smallest valid input."""
+    t = np.arange(n) / 100.0
+    rows = [
+        f"{ti:.6f},{0.4 + 0.02 * math.sin(2 * math.pi * ti):.6f},{-0.1 + 0.02 * math.cos(2 * math.pi * ti):.6f},"
+        f"{0.3 + 0.01 * ti:.6f},0.5"
+        for ti in t
+    ]
+    path = folder / name
+    path.write_text("t,x,y,z,sigma\n" + "\n".join(rows) + "\n", encoding="utf-8")
+    return path
 
 
 def live_host() -> plugins.Host:

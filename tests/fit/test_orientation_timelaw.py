@@ -12,6 +12,7 @@ import pytest
 from emgpost import hookimpl, orientation
 from emgpost.app import cli
 from emgpost.errors import InputError
+from emgpost.fit import metrics
 from emgpost.run import pipeline, plugins
 from emgpost.run.plugins import Host
 from emgpost.testing.synth6d import experiment2_demo, write_csv
@@ -210,3 +211,17 @@ def test_bad_limits(args: list[str], msg: str, tmp_path: Path, capsys: pytest.Ca
     assert cli.main(["run", str(EXAMPLE), "-o", str(tmp_path / "o"), "-c", "box", "-q", *args]) == 2
     err = capsys.readouterr().err
     assert msg in err and "Traceback" not in err and not (tmp_path / "o").exists()
+
+
+def test_jerk_mhav_is_null_without_outliers() -> None:
+    t = np.linspace(0.0, 1.0, 201)
+    z = np.zeros_like(t)
+    pos, vel, acc = (np.column_stack([t**k, z, z]) for k in (4, 3, 2))
+    jerk = np.column_stack([24 * t, z, z])  # |jerk| uniform over [0, 24]: no upper outliers
+    m = metrics.profile(t, pos, vel, acc, jerk, ("x", "y", "z"))
+    assert m["jerk_outliers"] == 0 and m["jerk_MHAV"] is None
+    assert "jerk_MHAV" not in metrics.reduction(m, metrics.profile(t, pos, vel, acc, 2 * jerk, ("x", "y", "z")))
+    spiky = jerk.copy()
+    spiky[100, 0] = 100.0
+    s = metrics.profile(t, pos, vel, acc, spiky, ("x", "y", "z"))
+    assert s["jerk_outliers"] == 1 and s["jerk_MHAV"] == 100.0

@@ -28,6 +28,8 @@ from emgpost.app import cli
 from emgpost.errors import UsageError
 from emgpost.run import pipeline
 
+from ..conftest import cli_run
+
 ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "fixtures" / "demo_small.csv"
 
@@ -303,12 +305,6 @@ OPTION_CASES: dict[str, tuple[list[str], list[str]]] = {
 }
 
 
-def _run(capsys: pytest.CaptureFixture[str], argv: list[str]) -> tuple[int, str, str]:
-    rc = cli.main(argv)
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
-
-
 def _strays(parent: Path) -> list[Path]:
     return [p for p in parent.iterdir() if ".staging" in p.name or p.name.endswith(".part")]
 
@@ -339,7 +335,7 @@ def test_bad_csv(case: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     src.write_text(make(), encoding="utf-8")
     before = src.read_bytes()
     out_dir = tmp_path / "out"
-    rc, out, err = _run(capsys, ["run", str(src), "--out", str(out_dir), *FAST])
+    rc, out, err = cli_run(capsys, ["run", str(src), "--out", str(out_dir), *FAST])
     _assert_clean_failure(rc, out, err, patterns=patterns, path=src, before=before, out_dir=out_dir)
 
 
@@ -350,7 +346,7 @@ def test_bad_option(case: str, tmp_path: Path, capsys: pytest.CaptureFixture[str
     src.write_text(good_csv(), encoding="utf-8")
     before = src.read_bytes()
     out_dir = tmp_path / "out"
-    rc, out, err = _run(capsys, ["run", str(src), "--out", str(out_dir), "-q", *argv])
+    rc, out, err = cli_run(capsys, ["run", str(src), "--out", str(out_dir), "-q", *argv])
     text = out + err
     assert rc == 2, text
     assert "Traceback" not in text
@@ -383,7 +379,7 @@ def test_exact_ball_piqp_is_exact_and_inscribed_is_refused(tmp_path: Path) -> No
 def test_missing_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     src = tmp_path / "nosuch.csv"
     out_dir = tmp_path / "out"
-    rc, out, err = _run(capsys, ["run", str(src), "--out", str(out_dir), *FAST])
+    rc, out, err = cli_run(capsys, ["run", str(src), "--out", str(out_dir), *FAST])
     _assert_clean_failure(
         rc, out, err, patterns=[r"{path}: no such file or directory"], path=src, before=None, out_dir=out_dir
     )
@@ -394,7 +390,7 @@ def test_unknown_suffix(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     src.write_text(good_csv(), encoding="utf-8")
     before = src.read_bytes()
     out_dir = tmp_path / "out"
-    rc, out, err = _run(capsys, ["run", str(src), "--out", str(out_dir), *FAST])
+    rc, out, err = cli_run(capsys, ["run", str(src), "--out", str(out_dir), *FAST])
     _assert_clean_failure(
         rc,
         out,
@@ -437,7 +433,7 @@ def test_console_script_prints_no_traceback(tmp_path: Path) -> None:
 def test_bundled_example_runs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     before = DEMO.read_bytes()
     out_dir = tmp_path / "out"
-    rc, out, err = _run(capsys, ["run", str(DEMO), "--out", str(out_dir), *FAST])
+    rc, out, err = cli_run(capsys, ["run", str(DEMO), "--out", str(out_dir), *FAST])
     assert rc == 0, out + err
     assert "Traceback" not in out + err
     assert "(verified)" in out

@@ -20,7 +20,6 @@ import sys
 import textwrap
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from emgpost import atomic, companions
@@ -28,26 +27,10 @@ from emgpost.app import cli
 from emgpost.errors import ConfigError, InputError, UsageError
 from emgpost.run import config, pipeline
 
+from ..conftest import circle_csv, cli_run
+
 FAST = ["--constraints", "box", "--solver", "piqp", "-q"]
 SECRET = "TOPSECRET-do-not-echo"
-
-
-def _demo(folder: Path, name: str = "demo.csv", n: int = 50) -> Path:
-    t = np.arange(n) / 100.0
-    rows = [
-        f"{ti:.6f},{0.4 + 0.02 * math.sin(2 * math.pi * ti):.6f},{-0.1 + 0.02 * math.cos(2 * math.pi * ti):.6f},"
-        f"{0.3 + 0.01 * ti:.6f},0.5"
-        for ti in t
-    ]
-    path = folder / name
-    path.write_text("t,x,y,z,sigma\n" + "\n".join(rows) + "\n", encoding="utf-8")
-    return path
-
-
-def _run(capsys: pytest.CaptureFixture[str], argv: list[str]) -> tuple[int, str]:
-    rc = cli.main(argv)
-    cap = capsys.readouterr()
-    return rc, cap.out + cap.err
 
 
 def _refused(
@@ -58,7 +41,7 @@ def _refused(
     rc_want: int = 2,
     src: Path | None = None,
 ) -> str:
-    src = src or _demo(tmp_path)
+    src = src or circle_csv(tmp_path)
     out = tmp_path / "out"
     rc, text = _run(capsys, ["run", str(src), "--out", str(out), *FAST, *extra])
     assert rc == rc_want, text
@@ -87,7 +70,7 @@ def outside(tmp_path: Path) -> Path:
 def test_option_file_outside_the_input_folder_is_refused(
     key: str, value: str, outside: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    src = _demo(tmp_path / "job")
+    src = circle_csv(tmp_path / "job")
     value = value.format(outside=outside)
     text = _refused(
         capsys,
@@ -104,7 +87,7 @@ def test_symlink_out_of_the_folder_is_refused(
     outside: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     job = tmp_path / "job"
-    src = _demo(job)
+    src = circle_csv(job)
     (job / "link.emg.csv").symlink_to(outside)
     text = _refused(capsys, job, ["--reader-option", "emg=link.emg.csv"], "emg=", "outside the input's folder", src=src)
     assert SECRET not in text
@@ -117,14 +100,14 @@ def test_companion_symlink_out_of_the_folder_is_refused(
     outside: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     job = tmp_path / "job"
-    src = _demo(job)
+    src = circle_csv(job)
     (job / "demo.emg.csv").symlink_to(outside)
     text = _refused(capsys, job, [], "demo.emg.csv", "outside the input's folder", src=src)
     assert SECRET not in text
 
 
 def test_option_file_errors_do_not_quote_the_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    src = _demo(tmp_path)
+    src = circle_csv(tmp_path)
     (tmp_path / "hdr.csv").write_text(f"{SECRET},also-{SECRET}\n1,2\n", encoding="utf-8")
     (tmp_path / "cell.csv").write_text("t,emg0\n0,1\n0.01," + SECRET + "\n0.02,3\n", encoding="utf-8")
     (tmp_path / "width.csv").write_text(
@@ -143,7 +126,7 @@ def test_option_file_errors_do_not_quote_the_file(tmp_path: Path, capsys: pytest
 
 
 def test_option_file_inside_the_folder_still_works(tmp_path: Path) -> None:
-    src = _demo(tmp_path)
+    src = circle_csv(tmp_path)
     (tmp_path / "sub").mkdir()
     emg = tmp_path / "sub" / "e.csv"
     emg.write_text("t,emg0\n" + "".join(f"{i / 1000},{0.1}\n" for i in range(600)), encoding="utf-8")
@@ -215,7 +198,7 @@ def test_outputs_honour_the_umask(mask: int, mode: int, tmp_path: Path) -> None:
 
 
 def test_a_run_writes_files_the_umask_allows(tmp_path: Path) -> None:
-    src = _demo(tmp_path)
+    src = circle_csv(tmp_path)
     code = "import os, sys; os.umask(0o022); from emgpost.app import cli; sys.exit(cli.main(sys.argv[1:]))"
     subprocess.run([sys.executable, "-c", code, "run", str(src), "--out", str(tmp_path / "out"), *FAST], check=True)
     files = [p for p in (tmp_path / "out").rglob("*") if p.is_file()]
@@ -278,7 +261,7 @@ def test_memory_estimate_refuses_before_allocating(
 
 
 def test_default_limit_allows_ordinary_jobs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    src = _demo(tmp_path)
+    src = circle_csv(tmp_path)
     rc, text = _run(capsys, ["run", str(src), "--out", str(tmp_path / "out"), *FAST, "--rate", "1000"])
     assert rc == 0, text
     assert (tmp_path / "out" / "samples.csv").is_file()
@@ -286,7 +269,7 @@ def test_default_limit_allows_ordinary_jobs(tmp_path: Path, capsys: pytest.Captu
 
 def test_safety_bound_in_process(tmp_path: Path) -> None:
     host = cli.host()
-    src = _demo(tmp_path)
+    src = circle_csv(tmp_path)
     for bad in (1.0, math.inf, math.nan, -1.0):
         with pytest.raises(UsageError, match=r"safety"):
             pipeline.run(pipeline.Job(input=src, out=tmp_path / "o", options=pipeline.JobOptions(safety=bad)), host)
@@ -322,3 +305,8 @@ def test_a_slow_time_law_is_estimated_too(tmp_path: Path, capsys: pytest.Capture
     text = _refused(
         capsys, tmp_path, ["--time-law", "constant-speed", "--speed", "1e-7", "--rate", "100"], "--rate", "at most"
     )
+
+
+def _run(capsys: pytest.CaptureFixture[str], argv: list[str]) -> tuple[int, str]:
+    rc, out, err = cli_run(capsys, argv)
+    return rc, out + err

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import types
 from pathlib import Path
 from typing import Any
@@ -26,32 +25,16 @@ from click.testing import CliRunner
 import emgpost.job
 from emgpost import hookimpl
 from emgpost import options as fields
-from emgpost.app import cli, flags
+from emgpost.app import flags
 from emgpost.errors import ConfigError, UsageError
 from emgpost.job import JobOptions
 from emgpost.run import config, pipeline, plugins
 from emgpost.run import options as checks
 from emgpost.types import Demonstration, ReaderCapabilities
 
+from ..conftest import circle_csv, cli_run
+
 FAST = ["--constraints", "box", "--solver", "piqp", "-q"]
-
-
-def _demo(folder: Path, name: str = "demo.csv", n: int = 50) -> Path:
-    t = np.arange(n) / 100.0
-    rows = [
-        f"{ti:.6f},{0.4 + 0.02 * math.sin(2 * math.pi * ti):.6f},{-0.1 + 0.02 * math.cos(2 * math.pi * ti):.6f},"
-        f"{0.3 + 0.01 * ti:.6f},0.5"
-        for ti in t
-    ]
-    path = folder / name
-    path.write_text("t,x,y,z,sigma\n" + "\n".join(rows) + "\n", encoding="utf-8")
-    return path
-
-
-def _run(capsys: pytest.CaptureFixture[str], argv: list[str]) -> tuple[int, str]:
-    rc = cli.main(argv)
-    cap = capsys.readouterr()
-    return rc, cap.out + cap.err
 
 
 # ------------------------------------------------------------------ adding an option is one edit
@@ -154,7 +137,7 @@ def test_precedence_file_then_set_then_flags(tmp_path: Path) -> None:
 
 
 def test_run_takes_a_job_file_with_an_inputs_section(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    src = _demo(tmp_path)
+    src = circle_csv(tmp_path)
     job = tmp_path / "job.toml"
     job.write_text(
         'solver = "piqp"\nrho_min = 0.004\n[[inputs]]\nglob = "demo*.csv"\nconstraints = "ball"\n'
@@ -226,7 +209,7 @@ def test_unknown_job_key_from_set_gets_did_you_mean(tmp_path: Path, capsys: pyte
 def test_unwritable_out_is_refused_before_the_read(
     make: str, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    src = _demo(tmp_path)
+    src = circle_csv(tmp_path)
     blocker = tmp_path / "blocker"
     blocker.write_text("a file", encoding="utf-8")
     out = blocker / "o" if make == "file" else blocker / "deeper" / "o"
@@ -315,7 +298,7 @@ def test_batch_and_watch_take_the_same_flags_and_refuse_early(
 ) -> None:
     inbox = tmp_path / "in"
     inbox.mkdir()
-    _demo(inbox)
+    circle_csv(inbox)
     out = tmp_path / "out"
     rc, text = _run(capsys, [command, str(inbox), "--out", str(out), "-e", "krl", "--set", "krl.moton=lin"])
     assert rc == 2 and "did you mean 'motion'" in text, text
@@ -328,3 +311,8 @@ def test_batch_and_watch_take_the_same_flags_and_refuse_early(
     blocker.write_text("x")
     rc, text = _run(capsys, [command, str(inbox), "--out", str(blocker / "out")])
     assert rc == 2 and "is a file, not a folder" in text, text
+
+
+def _run(capsys: pytest.CaptureFixture[str], argv: list[str]) -> tuple[int, str]:
+    rc, out, err = cli_run(capsys, argv)
+    return rc, out + err

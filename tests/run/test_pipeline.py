@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import jsonschema
@@ -15,9 +16,10 @@ from emgpost.fit.search import sample_parameters
 from emgpost.job import PAPER_LAMBDA
 from emgpost.run import pipeline
 from emgpost.run.plugins import Host
+from emgpost.testing.synth import experiment1_demo
 
 from .. import fitref, trajfile
-from ..conftest import EXAMPLE, ROOT
+from ..conftest import EXAMPLE, ROOT, cli_run
 
 SCHEMA = json.loads((ROOT / "emgpost" / "schemas" / "manifest.schema.json").read_text())
 
@@ -209,7 +211,6 @@ def test_default_smoothing_and_the_papers_lambda(host: Host, tmp_path: Path) -> 
 
 def test_default_smoothing_is_duration_invariant() -> None:
     """The same motion for 4x as long is smoothed the same (RMS error of the smoothing fit); a fixed λ over-smooths it."""
-    from emgpost.testing.synth import experiment1_demo
 
     rms = {}
     for dur in (30.0, 120.0):
@@ -344,3 +345,36 @@ def test_mapper_gets_the_pose_clock_as_an_argument(tmp_path: Path) -> None:
     assert seen["timed_options"] == ac  # no "t" put into the options
     run(h, EXAMPLE, tmp_path / "b", constraints="box", mapper="plain", exporters=())
     assert seen["plain"] == {}
+
+
+def test_joint_margins_are_radians_not_mm(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from emgpost.run import manifest
+
+    from ..plugins.exporters.test_program_paths import joint_bag
+
+    src = tmp_path / "in"
+    src.mkdir()
+    joint_bag(src)
+    rc, out, err = cli_run(
+        capsys,
+        [
+            "batch",
+            str(src),
+            "--out",
+            str(tmp_path / "out"),
+            "--no-report",
+            "--set",
+            "reader_options.constant_sigma=0.5",
+        ],
+    )
+    assert rc == 0, out + err
+    (row,) = [ln for ln in out.splitlines() if ln.startswith("arm_bag")]
+    assert row.split()[1] == "done" and row.split()[-3] == "mrad" and " mm" not in row
+    rc, out, err = cli_run(
+        capsys, ["run", str(src / "arm_bag"), "--out", str(tmp_path / "one"), "--reader-option", "constant_sigma=0.5"]
+    )
+    assert rc == 0 and re.search(r"worst margin \d+\.\d{4} mrad \(verified\)", out) and " mm " not in out, out
+    assert (
+        manifest.margin_text(0.0012, "joint") == "1.2000 mrad"
+        and manifest.margin_text(0.0012, "cartesian") == "1.2000 mm"
+    )

@@ -327,3 +327,15 @@ def test_hook_registration(hook: str) -> None:
     assert host.registry.objects[kind][obj.name] is obj
     assert host.registry.origin[(kind, obj.name)] == f"test_{hook}"
     assert host.registry.plugins[f"test_{hook}"].provides == [f"{kind}:{obj.name}"]
+
+
+@pytest.mark.parametrize("kind,article", [("exporter", "an exporter"), ("reader", "a reader"), ("solver", "a solver")])
+def test_registration_error_reads_as_english(kind: str, article: str) -> None:
+    from emgpost.errors import PluginError
+    from emgpost.run import plugins
+
+    class Nameless:
+        name = "Not A Name"
+
+    with pytest.raises(PluginError, match=f"^registered {article} without a valid name"):
+        plugins.checked_name(kind, Nameless())

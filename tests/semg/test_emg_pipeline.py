@@ -16,6 +16,8 @@ from emgpost.semg import stage
 from emgpost.testing.synth_emg import write_demo_with_emg, write_emg_csv
 from emgpost_csv import CsvReader
 
+from ..conftest import cli_run
+
 
 @pytest.fixture(scope="module")
 def emg_demo(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
@@ -131,3 +133,24 @@ def test_nan_emg_samples_are_lost_samples_not_errors(host: Host, emg_demo: dict[
     lost = (t > data[9100, 0]) & (t < data[10900, 0])
     assert np.all(rho[lost] == 0.005) and res.manifest["stiffness"]["unknown_samples"] >= lost.sum()
     assert res.manifest["verification"]["passed"]
+
+
+def test_an_e_max_that_pins_sigma_warns(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "d").mkdir()
+    pose = write_demo_with_emg(tmp_path / "d", duration=10.0)["pose"]
+    notes = {}
+    for e_max in ("1e-6", "1e6", None):
+        out = tmp_path / f"o{e_max}"
+        rc, _out, err = cli_run(
+            capsys, ["run", str(pose), "-o", str(out), "-c", "box", *(["--e-max", e_max] if e_max else [])]
+        )
+        assert rc == 0, err
+        notes[e_max] = [
+            n
+            for n in json.loads((out / "manifest.json").read_text())["stiffness"]["notes"]
+            if n.startswith("warning: σ")
+        ]
+        assert all(n in err for n in notes[e_max])
+    assert "saturated at 1" in notes["1e-6"][0] and "larger --e-max" in notes["1e-6"][0]
+    assert "σ is below 0.01" in notes["1e6"][0] and "smaller --e-max" in notes["1e6"][0]
+    assert notes[None] == []

@@ -26,9 +26,10 @@ from emgpost.job import SigmaOptions
 from emgpost.run import pipeline
 from emgpost.run.plugins import Host
 from emgpost.testing import bagfixtures as bf
+from emgpost.testing.bagfixtures import write_demo
 from emgpost.testing.synth import SyntheticDemo, experiment1_demo
 
-from ..conftest import ROOT
+from ..conftest import ROOT, cli_run
 
 SCHEMA = json.loads((ROOT / "emgpost" / "schemas" / "manifest.schema.json").read_text())
 BAG_FORMATS = ("ros1", "ros2-sqlite3", "mcap-ros1", "mcap-protobuf")  # written by rosbags (ROS 1/2) and mcap (MCAP)
@@ -308,3 +309,34 @@ def test_source_wording(demo: SyntheticDemo, tmp_path: Path) -> None:
     assert stage.compute(const, opts).report.source == "constant sigma 0.25 (reader option constant_sigma)"
     rep = stage.compute(col, opts).report
     assert rep.source == "sigma column" and rep.unknown_samples == 0 and rep.unknown_intervals == ()
+
+
+def test_bag_without_sigma_runs_tight_and_names_the_reader_fix(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """No σ topic and no EMG: not an error, ρ_min everywhere, one note naming the bag's ways to give σ."""
+    bag = write_demo(experiment1_demo(duration=3.0, rate=50.0, seed=1), tmp_path / "n.bag", "ros1", sigma_type="none")
+    rc, out, err = cli_run(capsys, ["run", str(bag), "--out", str(tmp_path / "o")])
+    assert rc == 0 and "(verified)" in out, err
+    notes = [line for line in err.splitlines() if "no stiffness signal" in line]
+    assert len(notes) == 1 and "constant_sigma=" in notes[0] and "sigma_topic=" in notes[0], err
+    assert "sigma column" not in notes[0]  # the CSV wording does not fit a bag
+    m = json.loads((tmp_path / "o" / "manifest.json").read_text())
+    assert m["stiffness"]["source"] == "none" and m["tolerance"]["rho_used_max"] == m["tolerance"]["rho_min_m"]
+    rc, out, err = cli_run(
+        capsys, ["run", str(bag), "--out", str(tmp_path / "o"), "--reader-option", "constant_sigma=0.5"]
+    )
+    assert rc == 0 and "(verified)" in out and "no stiffness signal" not in err, err
+    rc, out, err = cli_run(capsys, ["run", str(bag), "--out", str(tmp_path / "q"), "-q"])
+    assert rc == 0 and err == "", err  # -q silences the note; the manifest still has it
+
+
+@pytest.mark.parametrize("fmt,name", [("ros1", "d.bag"), ("ros2-mcap", "d2")])
+def test_stiffness_source_names_the_bag_topic(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], fmt: str, name: str
+) -> None:
+    bag = write_demo(experiment1_demo(duration=3.0, rate=50.0, seed=4), tmp_path / name, fmt)
+    rc, out, err = cli_run(capsys, ["run", str(bag), "--out", str(tmp_path / "o")])
+    assert rc == 0, err
+    source = json.loads((tmp_path / "o" / "manifest.json").read_text())["stiffness"]["source"]
+    assert source == "sigma topic /emg/sigma" and "column" not in source

@@ -18,9 +18,11 @@ import emgpost_ros.recording as extract
 import emgpost_ros.rosbag
 from emgpost.errors import InputError
 from emgpost.testing import bagfixtures as bf
-from emgpost.testing.synth import SyntheticDemo
+from emgpost.testing.bagfixtures import write_demo
+from emgpost.testing.synth import SyntheticDemo, experiment1_demo
 from emgpost.types import EmgStream
 
+from ...conftest import cli_run
 from .bags import MCAP, ROSBAG, ROSBAGS, assert_same_demo, collected, needs_shared, reader_for
 
 
@@ -274,3 +276,28 @@ def test_cli_runs_the_turtlesim_recording(tmp_path: Path, capsys: pytest.Capture
     assert m["tolerance"]["rho_used_max"] == m["tolerance"]["rho_min_m"]
     assert cli.main(["run", str(bag), "-q", "-o", str(tmp_path / "c")]) == 2
     assert "2 candidate pose topics" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("fmt,name", [("ros1", "d.bag"), ("ros2-mcap", "d2"), ("mcap-json", "d.mcap")])
+def test_a_relative_topic_name_resolves_in_the_root_namespace(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], fmt: str, name: str
+) -> None:
+    bag = write_demo(experiment1_demo(duration=3.0, rate=50.0, seed=2), tmp_path / name, fmt)
+    rc, out, err = cli_run(
+        capsys,
+        [
+            "run",
+            str(bag),
+            "--out",
+            str(tmp_path / "o"),
+            "--reader-option",
+            "pose_topic=robot/pose",
+            "--reader-option",
+            "sigma_topic=emg/sigma",
+        ],
+    )
+    assert rc == 0 and "(verified)" in out, err
+    rc, out, err = cli_run(
+        capsys, ["run", str(bag), "--out", str(tmp_path / "o2"), "--reader-option", "pose_topic=robot/nothing"]
+    )
+    assert rc == 2 and "no such topic" in err and "/robot/pose" in err
