@@ -43,144 +43,48 @@ from .mistakes import (
     missing,
 )
 
+# a table, one mistake a row (two lines where it is long), left as written by the formatter
+# fmt: off
 ROWS: list[Row] = [
     # ---- plugin names and options
     Row("-e krll", csv(), [*RUN, "-e", "krll"], 2, ["no exporter named 'krll'", "did you mean 'krl'?"]),
-    Row(
-        "-c cylnder",
-        csv(),
-        [*RUN, "-c", "cylnder"],
-        2,
-        ["no constraint set named 'cylnder'", "did you mean 'cylinder'?"],
-    ),
-    Row(
-        "-s clarabell", csv(), [*RUN, "-s", "clarabell"], 2, ["no solver named 'clarabell'", "did you mean 'clarabel'?"]
-    ),
-    Row(
-        "--mapper lineer",
-        csv(),
-        [*RUN, "--mapper", "lineer"],
-        2,
-        ["no stiffness mapper named 'lineer'", "did you mean 'linear'?"],
-    ),
-    Row(
-        "--time-law constant_speed",
-        csv(),
-        [*RUN, "--time-law", "constant_speed"],
-        2,
-        ["'constant_speed' is not one of", "'constant-speed'"],
-    ),
-    Row(
-        "a typo'd --constraint-option",
-        csv(),
-        [*RUN, "--constraint-option", "stop_sped=0.01"],
-        2,
-        ["--constraint-option stop_sped", "did you mean 'stop_speed'?"],
-    ),
-    Row(
-        "a typo'd --solver-option",
-        csv(),
-        [*RUN, "-s", "clarabel", "--solver-option", "max_itr=50"],
-        2,
-        ["--solver-option max_itr", "did you mean 'max_iter'?"],
-    ),
-    Row(
-        "a typo'd --export-option",
-        csv(),
-        [*RUN, "-e", "krl", "--export-option", "krl.moton=lin"],
-        2,
-        ["export option krl.moton", "did you mean 'motion'?"],
-    ),
-    Row(
-        "a typo'd --mapper-option",
-        csv(),
-        [*RUN, "--mapper", "power", "--mapper-option", "gama=2"],
-        2,
-        ["'power' has no option 'gama'", "valid options: gamma"],
-    ),
-    Row(
-        "a bag's reader option on a CSV",
-        csv(),
-        [*RUN, "--reader-option", "pose_topic=/robot/pose"],
-        2,
-        ["{name}", "unknown reader option(s) pose_topic", "a CSV file has none"],
-    ),
-    Row(
-        "a typo'd CSV reader option",
-        csv(),
-        [*RUN, "--reader-option", "emg_scal=2"],
-        2,
-        ["{name}", "did you mean 'emg_scale'?"],
-    ),
-    Row(
-        "an unknown --set key",
-        csv(),
-        [*RUN, "--set", "rho_mn=0.004"],
-        2,
-        ["unknown key 'rho_mn'", "did you mean 'rho_min'?"],
-    ),
+    Row("-c cylnder", csv(), [*RUN, "-c", "cylnder"], 2, ["no constraint set named 'cylnder'", "did you mean 'cylinder'?"]),
+    Row("-s clarabell", csv(), [*RUN, "-s", "clarabell"], 2, ["no solver named 'clarabell'", "did you mean 'clarabel'?"]),
+    Row("--mapper lineer", csv(), [*RUN, "--mapper", "lineer"], 2, ["no stiffness mapper named 'lineer'", "did you mean 'linear'?"]),
+    Row("--time-law constant_speed", csv(), [*RUN, "--time-law", "constant_speed"], 2, ["'constant_speed' is not one of", "'constant-speed'"]),
+    Row("a typo'd --constraint-option", csv(),
+        [*RUN, "--constraint-option", "stop_sped=0.01"], 2, ["--constraint-option stop_sped", "did you mean 'stop_speed'?"]),
+    Row("a typo'd --solver-option", csv(),
+        [*RUN, "-s", "clarabel", "--solver-option", "max_itr=50"], 2, ["--solver-option max_itr", "did you mean 'max_iter'?"]),
+    Row("a typo'd --export-option", csv(), [*RUN, "-e", "krl", "--export-option", "krl.moton=lin"], 2, ["export option krl.moton", "did you mean 'motion'?"]),
+    Row("a typo'd --mapper-option", csv(),
+        [*RUN, "--mapper", "power", "--mapper-option", "gama=2"], 2, ["'power' has no option 'gama'", "valid options: gamma"]),
+    Row("a bag's reader option on a CSV", csv(),
+        [*RUN, "--reader-option", "pose_topic=/robot/pose"], 2, ["{name}", "unknown reader option(s) pose_topic", "a CSV file has none"]),
+    Row("a typo'd CSV reader option", csv(), [*RUN, "--reader-option", "emg_scal=2"], 2, ["{name}", "did you mean 'emg_scale'?"]),
+    Row("an unknown --set key", csv(), [*RUN, "--set", "rho_mn=0.004"], 2, ["unknown key 'rho_mn'", "did you mean 'rho_min'?"]),
     # ---- exporter options: bounded, and checked before the read
-    Row(
-        "urscript.feature=1e308",
-        csv(),
-        [*RUN, "-e", "urscript", "--export-option", "urscript.feature=[1e308,0,0,0,0,0]"],
-        2,
-        ["exporter 'urscript': option feature=[1e+308, 0, 0, 0, 0, 0]", "must be 6 values", "emgpost backends"],
-    ),
-    Row(
-        "krl.tool=99 with a misspelt input: the option is refused first",
-        missing,
-        [*RUN, "-e", "krl", "--export-option", "krl.tool=99"],
-        2,
-        ["exporter 'krl': option tool=99: must be an integer in 1..16"],
-    ),
-    Row(
-        "a NaN exporter option",
-        csv(),
-        [*RUN, "-e", "krl", "--export-option", "krl.speed=NaN"],
-        2,
-        ["exporter 'krl': option speed=NaN: must be demo or a number in (0, 2]"],
-    ),
-    Row(
-        "Fanuc uframe=99",
-        fanuc(csv()),
-        [*RUN, "-e", "fanuc-ls", "--set", "fanuc-ls.uframe=99"],
-        2,
-        ["exporter 'fanuc-ls': option uframe=99: must be an integer in 0..9"],
-    ),
-    Row(
-        "an exporter option out of bounds in the job file",
-        job_file('exporters = ["krl"]\n[export_options.krl]\nbase = 99\n'),
-        [*RUN, "--config", "{tmp}/job.toml"],
-        2,
-        ["job.toml", "option base=99: must be an integer in 0..32"],
-    ),
+    Row("urscript.feature=1e308", csv(),
+        [*RUN, "-e", "urscript", "--export-option", "urscript.feature=[1e308,0,0,0,0,0]"], 2,
+        ["exporter 'urscript': option feature=[1e+308, 0, 0, 0, 0, 0]", "must be 6 values", "emgpost backends"]),
+    Row("krl.tool=99 with a misspelt input: the option is refused first", missing,
+        [*RUN, "-e", "krl", "--export-option", "krl.tool=99"], 2, ["exporter 'krl': option tool=99: must be an integer in 1..16"]),
+    Row("a NaN exporter option", csv(),
+        [*RUN, "-e", "krl", "--export-option", "krl.speed=NaN"], 2, ["exporter 'krl': option speed=NaN: must be demo or a number in (0, 2]"]),
+    Row("Fanuc uframe=99", fanuc(csv()),
+        [*RUN, "-e", "fanuc-ls", "--set", "fanuc-ls.uframe=99"], 2, ["exporter 'fanuc-ls': option uframe=99: must be an integer in 0..9"]),
+    Row("an exporter option out of bounds in the job file", job_file('exporters = ["krl"]\n[export_options.krl]\nbase = 99\n'),
+        [*RUN, "--config", "{tmp}/job.toml"], 2, ["job.toml", "option base=99: must be an integer in 0..32"]),
     # ---- job files
-    Row(
-        "--config names a missing file",
-        csv(),
-        [*RUN, "--config", "{tmp}/nosuch.toml"],
-        2,
-        ["nosuch.toml: cannot read the job file"],
-    ),
+    Row("--config names a missing file", csv(), [*RUN, "--config", "{tmp}/nosuch.toml"], 2, ["nosuch.toml: cannot read the job file"]),
     Row("--config names the CSV", csv(), [*RUN, "--config", "{input}"], 2, ["demo.csv: not valid TOML"]),
-    Row(
-        "a typo'd key in the job file",
-        job_file('consraints = "box"\n'),
-        [*RUN, "--config", "{tmp}/job.toml"],
-        2,
-        ["job.toml: unknown key 'consraints'", "did you mean 'constraints'?"],
-    ),
+    Row("a typo'd key in the job file", job_file('consraints = "box"\n'),
+        [*RUN, "--config", "{tmp}/job.toml"], 2, ["job.toml: unknown key 'consraints'", "did you mean 'constraints'?"]),
     # ---- emgpost example
     Row("example over an existing file", example, ["example", "{input}"], 2, ["demo_small.csv exists; pass --force"]),
-    Row(
-        "example to a non-CSV name",
-        lambda tmp: None,
-        ["example", "{tmp}/demo.txt"],
-        2,
-        ["demo.txt: the example is a CSV file", "ending in .csv"],
-    ),
+    Row("example to a non-CSV name", lambda tmp: None, ["example", "{tmp}/demo.txt"], 2, ["demo.txt: the example is a CSV file", "ending in .csv"]),
 ]
+# fmt: on
 
 
 @pytest.mark.parametrize("row", ROWS, ids=ids(ROWS))
