@@ -293,7 +293,7 @@ def summary(rows: list[dict[str, Any]]) -> list[str]:
     return out
 
 
-def main() -> None:
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--durations", type=float, nargs="+", default=[1.0, 10.0, 60.0])
     ap.add_argument("--constraints", nargs="+", default=["box", "ball", "cylinder"])
@@ -339,30 +339,18 @@ def main() -> None:
     )
     ap.add_argument("--json", type=Path)
     ap.add_argument("--worker", type=float, help=argparse.SUPPRESS)  # one demo, in this process; rows as JSON on stdout
-    args = ap.parse_args()
-    tuned = allocator.tune()
-    host = plugins.load()
-    args.solvers = args.solvers or sorted(host.registry.solvers)
-    if args.worker is not None:
-        print(json.dumps(bench_demo(args.worker, host, args)))
-        return
-    try:
-        import cvxpy  # noqa: F401
+    return ap
 
-        has_cvxpy = True
-    except ImportError:
-        has_cvxpy = False
-    print(
-        f"allocator: {'glibc thresholds raised (emgpost.app.allocator)' if tuned else 'system default'}; "
-        f"cvxpy baseline: {'yes' if has_cvxpy else 'not installed (pip install -e .[bench])'}"
-    )
-    if not args.no_fit:
-        print(
-            "times in ms (median); fit = search + solve + verify; full = every sample's rows handed to the same backend;"
-        )
-        print("cvxpy = the same problem in cvxpy on Clarabel (clarabel rows); ΔN = default N - linear N;")
-        print("rnd/it = working-set rounds / solver iterations in all; J1, J2 and peak memory per case are in --json")
-        print(HEADER, flush=True)
+
+def _print_fit_header() -> None:
+    print("times in ms (median); fit = search + solve + verify; full = every sample's rows handed to the same backend;")
+    print("cvxpy = the same problem in cvxpy on Clarabel (clarabel rows); ΔN = default N - linear N;")
+    print("rnd/it = working-set rounds / solver iterations in all; J1, J2 and peak memory per case are in --json")
+    print(HEADER, flush=True)
+
+
+def _fit_rows(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """The fit table: one worker process per demo duration, constraint set and solver."""
     rows: list[dict[str, Any]] = []
     base = _strip(_strip(_strip(sys.argv[1:], "--json"), "--constraints"), "--solvers")
     for d in [] if args.no_fit else args.durations:
@@ -371,73 +359,119 @@ def main() -> None:
                 cmd = [sys.executable, __file__, *base, "--constraints", c, "--solvers", s, "--worker", str(d)]
                 proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=True)
                 rows += json.loads(proc.stdout)
+    return rows
+
+
+def _print_run(run: dict[str, Any]) -> None:
+    stages = ", ".join(f"{k} {v * 1e3:.0f}" for k, v in run["stages_s"].items() if k != "total")
+    print(
+        f"emgpost run, 60 s MCAP with 8-channel raw EMG, default options (-> spline JSON + CSV): {run['wall_s']:.2f} s wall, "
+        f"{run['startup_imports_s']:.2f} s start-up and imports, {run['beyond_startup_s']:.2f} s beyond; "
+        f"job {run['job_s_min']:.2f} s (min), peak {run['peak_rss_mb']:.0f} MB"
+    )
+    print(f"  stages (ms, median): {stages}; total {run['stages_s']['total'] * 1e3:.0f}")
+    if "long" in run:
+        _print_long_run(run)
+
+
+def _print_long_run(run: dict[str, Any]) -> None:
+    lg, pp = run["long"], run["long"]["paper_lambda"]
+    stages = ", ".join(f"{k} {v * 1e3:.0f}" for k, v in lg["stages_s"].items() if k != "total")
+    print(
+        f"emgpost run, {lg['duration_s']:g} s MCAP with raw EMG, default options (μ = {lg['mu_s4']:.3g} s⁴: "
+        f"λ = {lg['lambda']:.3g}, N = {lg['N']}): job {lg['job_s_min']:.2f} s = {lg['ratio_to_60s']:.1f}x the 60 s job "
+        f"(target < 10x) for {lg['duration_s'] / 60:g}x the samples; {lg['wall_s']:.2f} s wall; "
+        f"peak {lg['peak_rss_mb']:.0f} MB (target < 500 MB; 60 s: {run['peak_rss_mb']:.0f} MB)"
+    )
+    print(f"  stages (ms, best run): {stages}")
+    print(
+        f"  wall beyond start-up and imports (both runs' lazy imports taken out): {lg['beyond_startup_s']:.2f} s "
+        f"against {run['wall_s_min'] - run['startup_imports_s']:.2f} s at 60 s (best walls): "
+        f"{lg['ratio_beyond_startup']:.1f}x"
+    )
+    print(
+        f"  baseline, same demo with the paper's fixed λ = 1e-5 (the old default): job {pp['job_s']:.2f} s "
+        f"(solve {pp['stages_s']['solve']:.2f} s against {lg['stages_s']['solve']:.2f} s), peak {pp['peak_rss_mb']:.0f} MB"
+    )
+
+
+def _print_exporters(ex: dict[str, Any], repeat: int) -> None:
+    print(
+        f"each exporter's export on the 60 s demo ({ex['samples']} samples; fitted once with program share 0.1; "
+        f"best of {repeat}, cold), beside the same job's fit {ex['fit_s'] * 1e3:.0f} ms "
+        f"and its time without exporters {ex['job_without_export_s'] * 1e3:.0f} ms:"
+    )
+    for name, e in ex["exporters"].items():
+        print(
+            f"  {name:<16}"
+            + (
+                f"{e['seconds'] * 1e3:8.0f} ms  {e['seconds'] / ex['fit_s']:6.1f}x the fit"
+                if e["seconds"] is not None
+                else f"  not run: {e['error']}"
+            )
+        )
+
+
+def _startup(repeat: int) -> dict[str, float]:
+    from startup_bench import measure_startup
+
+    best = measure_startup(max(3, repeat), Path(__file__).resolve().parents[1])
+    print(
+        'start-up (best wall of interleaved rounds), beside its baseline `python -c "import numpy, scipy.sparse, '
+        f'scipy.linalg, click, pluggy"` {best["floor"] * 1e3:.0f} ms (target within 1.3x):'
+    )
+    for name, v in best.items():
+        if name != "floor":
+            print(f"  emgpost {name:<14}{v * 1e3:8.0f} ms  {v / best['floor']:5.2f}x the floor")
+    return best
+
+
+def _cones() -> None:
+    """The QP-only backends with exact cones beside Clarabel and the inscribed polytope, in the same run."""
+    cmd = [sys.executable, str(Path(__file__).with_name("cones_bench.py")), "--repeat", "1"]
+    proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=False)
+    print(proc.stdout.rstrip() or f"cones_bench failed (exit {proc.returncode})")
+
+
+def _has_cvxpy() -> bool:
+    try:
+        import cvxpy  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def main() -> None:
+    args = _parser().parse_args()
+    tuned = allocator.tune()
+    host = plugins.load()
+    args.solvers = args.solvers or sorted(host.registry.solvers)
+    if args.worker is not None:
+        print(json.dumps(bench_demo(args.worker, host, args)))
+        return
+    has_cvxpy = _has_cvxpy()
+    print(
+        f"allocator: {'glibc thresholds raised (emgpost.app.allocator)' if tuned else 'system default'}; "
+        f"cvxpy baseline: {'yes' if has_cvxpy else 'not installed (pip install -e .[bench])'}"
+    )
+    if not args.no_fit:
+        _print_fit_header()
+    rows = _fit_rows(args)
     for line in summary(rows):
         print(line)
     report: dict[str, Any] = {"rows": rows}
     shared = tempfile.TemporaryDirectory(prefix="emgpost-bench-")
     bag60 = demo_bag(60.0, Path(shared.name)) if not args.no_run else None
     if not args.no_run:
-        run = bench_run(max(3, args.repeat // 2 + 1), args.long_run, bag60)
-        report["emgpost_run"] = run
-        stages = ", ".join(f"{k} {v * 1e3:.0f}" for k, v in run["stages_s"].items() if k != "total")
-        print(
-            f"emgpost run, 60 s MCAP with 8-channel raw EMG, default options (-> spline JSON + CSV): {run['wall_s']:.2f} s wall, "
-            f"{run['startup_imports_s']:.2f} s start-up and imports, {run['beyond_startup_s']:.2f} s beyond; "
-            f"job {run['job_s_min']:.2f} s (min), peak {run['peak_rss_mb']:.0f} MB"
-        )
-        print(f"  stages (ms, median): {stages}; total {run['stages_s']['total'] * 1e3:.0f}")
-        if "long" in run:
-            lg, pp = run["long"], run["long"]["paper_lambda"]
-            stages = ", ".join(f"{k} {v * 1e3:.0f}" for k, v in lg["stages_s"].items() if k != "total")
-            print(
-                f"emgpost run, {lg['duration_s']:g} s MCAP with raw EMG, default options (μ = {lg['mu_s4']:.3g} s⁴: "
-                f"λ = {lg['lambda']:.3g}, N = {lg['N']}): job {lg['job_s_min']:.2f} s = {lg['ratio_to_60s']:.1f}x the 60 s job "
-                f"(target < 10x) for {lg['duration_s'] / 60:g}x the samples; {lg['wall_s']:.2f} s wall; "
-                f"peak {lg['peak_rss_mb']:.0f} MB (target < 500 MB; 60 s: {run['peak_rss_mb']:.0f} MB)"
-            )
-            print(f"  stages (ms, best run): {stages}")
-            print(
-                f"  wall beyond start-up and imports (both runs' lazy imports taken out): {lg['beyond_startup_s']:.2f} s "
-                f"against {run['wall_s_min'] - run['startup_imports_s']:.2f} s at 60 s (best walls): "
-                f"{lg['ratio_beyond_startup']:.1f}x"
-            )
-            print(
-                f"  baseline, same demo with the paper's fixed λ = 1e-5 (the old default): job {pp['job_s']:.2f} s "
-                f"(solve {pp['stages_s']['solve']:.2f} s against {lg['stages_s']['solve']:.2f} s), peak {pp['peak_rss_mb']:.0f} MB"
-            )
+        report["emgpost_run"] = bench_run(max(3, args.repeat // 2 + 1), args.long_run, bag60)
+        _print_run(report["emgpost_run"])
     if not (args.no_exporters or args.no_run):
-        ex = bench_exporters(max(1, args.repeat // 2), bag60)
-        report["exporters_60s"] = ex
-        print(
-            f"each exporter's export on the 60 s demo ({ex['samples']} samples; fitted once with program share 0.1; "
-            f"best of {max(1, args.repeat // 2)}, cold), beside the same job's fit {ex['fit_s'] * 1e3:.0f} ms "
-            f"and its time without exporters {ex['job_without_export_s'] * 1e3:.0f} ms:"
-        )
-        for name, e in ex["exporters"].items():
-            print(
-                f"  {name:<16}"
-                + (
-                    f"{e['seconds'] * 1e3:8.0f} ms  {e['seconds'] / ex['fit_s']:6.1f}x the fit"
-                    if e["seconds"] is not None
-                    else f"  not run: {e['error']}"
-                )
-            )
+        report["exporters_60s"] = bench_exporters(max(1, args.repeat // 2), bag60)
+        _print_exporters(report["exporters_60s"], max(1, args.repeat // 2))
     if not args.no_startup:
-        from startup_bench import measure_startup
-
-        best = measure_startup(max(3, args.repeat), Path(__file__).resolve().parents[1])
-        report["startup_s"] = best
-        print(
-            'start-up (best wall of interleaved rounds), beside its baseline `python -c "import numpy, scipy.sparse, '
-            f'scipy.linalg, click, pluggy"` {best["floor"] * 1e3:.0f} ms (target within 1.3x):'
-        )
-        for name, v in best.items():
-            if name != "floor":
-                print(f"  emgpost {name:<14}{v * 1e3:8.0f} ms  {v / best['floor']:5.2f}x the floor")
-    if not args.no_cones:  # the QP-only backends with exact cones beside Clarabel and the inscribed polytope, same run
-        cmd = [sys.executable, str(Path(__file__).with_name("cones_bench.py")), "--repeat", "1"]
-        proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=False)
-        print(proc.stdout.rstrip() or f"cones_bench failed (exit {proc.returncode})")
+        report["startup_s"] = _startup(args.repeat)
+    if not args.no_cones:
+        _cones()
     shared.cleanup()
     if args.json:
         atomic.write_text(args.json, json.dumps(report, indent=1))

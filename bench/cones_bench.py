@@ -98,6 +98,12 @@ def best_of(fn: Any, repeat: int) -> dict[str, Any]:
     return out
 
 
+def exact_and_shrunk(host: plugins.Host, cname: str, case: dict[str, Any]) -> tuple[Any, Any]:
+    """Constraint set ``cname``'s exact rows on the case, and the same rows shrunk by 1 µm (what the solver gets)."""
+    exact = host.registry.constraint_sets[cname].rows(case["demo"], case["u"], case["tol"], {}).blocks
+    return exact, problem.shrink(exact, 1e-6)
+
+
 def tight_rows(host: plugins.Host, args: argparse.Namespace) -> list[dict[str, Any]]:
     case = demo_case(host, 0.0025, 0.0125, args.smoothing, args.duration)
     print(
@@ -112,8 +118,7 @@ def tight_rows(host: plugins.Host, args: argparse.Namespace) -> list[dict[str, A
     )
     out = []
     for cname in args.constraints:
-        exact = host.registry.constraint_sets[cname].rows(case["demo"], case["u"], case["tol"], {}).blocks
-        shrunk = problem.shrink(exact, 1e-6)
+        exact, shrunk = exact_and_shrunk(host, cname, case)
         ref = None
         for sname in args.solvers:
             solver = host.registry.solvers[sname]
@@ -158,8 +163,7 @@ def fit_time_rows(host: plugins.Host, args: argparse.Namespace) -> list[dict[str
     )
     combos = []
     for cname in args.fit_constraints:
-        exact = host.registry.constraint_sets[cname].rows(case["demo"], case["u"], case["tol"], {}).blocks
-        shrunk = problem.shrink(exact, 1e-6)
+        exact, shrunk = exact_and_shrunk(host, cname, case)
         combos += [(cname, sname, exact, shrunk) for sname in args.solvers]
     runs: dict[tuple[str, str], list[dict[str, Any]]] = {(c, s): [] for c, s, _, _ in combos}
     for _ in range(args.fit_repeat):

@@ -68,6 +68,16 @@ def test_the_test_file_rule_catches_what_it_forbids(tmp_path: Path) -> None:
     ]
 
 
+def test_the_complexity_ceiling_has_no_exemption() -> None:
+    """C901 (at most 12 paths through a function) holds for the tests and benches as for the product."""
+    import tomllib
+
+    lint = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["ruff"]["lint"]
+    assert "C901" in lint["select"] and lint["mccabe"]["max-complexity"] == 12
+    exempt = {glob: codes for glob, codes in lint["per-file-ignores"].items() if "C901" in codes}
+    assert exempt == {}, f"split these functions into named steps instead: {exempt}"
+
+
 @pytest.mark.parametrize("old", ["emgpost.cli", "emgpost.pipeline", "emgpost.service", "emgpost.synth", "emgpost.emg"])
 def test_the_old_import_paths_are_gone(old: str) -> None:
     """0.1.0 had no users to keep: the paths from before the layered layout no longer import
