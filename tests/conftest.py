@@ -10,7 +10,11 @@ from __future__ import annotations
 
 import functools
 import math
+import os
+import select
+import subprocess
 import time
+import types
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -18,6 +22,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from emgpost import hookimpl
 from emgpost.app import cli
 from emgpost.run import plugins
 from emgpost.testing.synth import experiment1_demo, write_csv
@@ -71,9 +76,40 @@ def circle_csv(folder: Path, name: str = "demo.csv", n: int = 50) -> Path:
     return path
 
 
+def read_terminal(master: int, proc: subprocess.Popen[bytes], timeout: float) -> bytes:
+    """What ``proc`` wrote to the pseudo-terminal whose master end is ``master``, until it closed its end or ended, or
+    ``timeout`` seconds passed."""
+    seen = b""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([master], [], [], 0.1)
+        if ready:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:  # the child closed its end
+                break
+            if not chunk:
+                break
+            seen += chunk
+        elif proc.poll() is not None:
+            break
+    return seen
+
+
 def live_host() -> plugins.Host:
     """The registry built from the installed entry points, as the CLI sees it."""
     return plugins.load(environ={})
+
+
+def host_with_plugin(name: str, hook: str, obj: object) -> plugins.Host:
+    """The live host plus a one-off plugin module ``name`` whose ``hook`` (``register_readers``,
+    ``register_solvers``, …) registers ``obj``."""
+
+    def register_it(register: Any) -> None:
+        register(obj)
+
+    module = types.SimpleNamespace(__name__=name, **{hook: hookimpl(register_it)})
+    return plugins.load(environ={}, modules=[module])
 
 
 def pytest_terminal_summary(terminalreporter: Any) -> None:

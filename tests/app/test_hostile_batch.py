@@ -23,16 +23,7 @@ from emgpost.testing.synth import experiment1_demo
 
 from ..conftest import short_csv
 from ..hostile_figures import FIGURES
-from .hostile import (
-    SECRET,
-    alive,
-    children,
-    leaks,
-    long_csv,
-    run,
-    secret,
-    wait_for,
-)
+from .hostile import SECRET, alive, children, leaks, long_csv, run, secret, wait_for
 from .inboxes import CLI, complete
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="FIFOs, /dev/zero and prctl: Linux")

@@ -26,19 +26,7 @@ from emgpost.run.plugins import Host
 from .. import bombs
 from ..conftest import EXAMPLE, short_csv
 from ..hostile_figures import FIGURES, NOTES
-from .hostile import (
-    INJECTION,
-    SECRET,
-    FullDisk,
-    children,
-    leaks,
-    long_csv,
-    rss_mb,
-    run,
-    secret,
-    wait_for,
-    watching,
-)
+from .hostile import INJECTION, SECRET, FullDisk, children, leaks, long_csv, rss_mb, run, secret, wait_for, watching
 from .inboxes import CLI, complete, serving
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="FIFOs, /dev/zero and prctl: Linux")

@@ -7,14 +7,13 @@ import pty
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 from emgpost.app.terminal import Sanitised, printable
 
-from ..conftest import EXAMPLE
+from ..conftest import EXAMPLE, read_terminal
 
 CLI = [sys.executable, "-m", "emgpost"]
 # window title, clear screen, CSI in its C1 form, a right-to-left override, a carriage return that would
@@ -85,16 +84,7 @@ def test_the_progress_line_on_a_terminal(tmp_path: Path) -> None:
     master, slave = pty.openpty()
     proc = subprocess.Popen([*CLI, "run", str(src), "--out", str(tmp_path / "o")], stdout=slave, stderr=slave)
     os.close(slave)
-    seen = b""
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        try:
-            chunk = os.read(master, 65536)
-        except OSError:  # the child closed the terminal
-            break
-        if not chunk:
-            break
-        seen += chunk
+    seen = read_terminal(master, proc, 120)
     proc.wait(30)
     os.close(master)
     assert proc.returncode == 0, seen[-500:]

@@ -9,16 +9,16 @@ from typing import Any
 import numpy as np
 import pytest
 
-from emgpost import hookimpl, orientation
+from emgpost import orientation
 from emgpost.app import cli
 from emgpost.errors import InputError
 from emgpost.fit import metrics
-from emgpost.run import pipeline, plugins
+from emgpost.run import pipeline
 from emgpost.run.plugins import Host
 from emgpost.testing.synth6d import experiment2_demo, write_csv
 from emgpost.types import Demonstration, ReaderCapabilities
 
-from ..conftest import EXAMPLE
+from ..conftest import EXAMPLE, host_with_plugin
 
 
 def run(host: Host, path: Path, out: Path, **kw: object) -> pipeline.JobResult:
@@ -172,15 +172,7 @@ class _JointReader:
 
 
 def test_joint_demo(tmp_path: Path) -> None:
-    @hookimpl
-    def register_readers(register):
-        register(_JointReader())
-
-    import types
-
-    host = plugins.load(
-        environ={}, modules=[types.SimpleNamespace(__name__="joints-plugin", register_readers=register_readers)]
-    )
+    host = host_with_plugin("joints-plugin", "register_readers", _JointReader())
     path = tmp_path / "arm.joints"
     path.write_text("x")
     res = run(host, path, tmp_path / "o", lam=1e-3, joint_rho_min=0.002, joint_rho_max=0.01)

@@ -14,13 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from emgpost.testing import (
-    ConstraintSetContract,
-    ExporterContract,
-    MapperContract,
-    ReaderContract,
-    SolverContract,
-)
+from emgpost.testing import ConstraintSetContract, ExporterContract, MapperContract, ReaderContract, SolverContract
 from emgpost.testing.bagfixtures import write_demo
 from emgpost.testing.synth import experiment1_demo, write_csv
 from emgpost.types import Demonstration, ExporterCapabilities, ReaderCapabilities

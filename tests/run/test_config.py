@@ -99,6 +99,14 @@ def test_empty_file_is_the_run_defaults(tmp_path: Path) -> None:
     assert config.load(write(tmp_path, "rho_min = 0.004\n", "b.toml")).digest() != cfg.digest()
 
 
+def refused(tmp_path: Path, text: str, error: type[Exception], match: str) -> tuple[Path, Exception]:
+    """The job file ``text`` (job.toml), refused by config.load with ``error`` matching ``match``: the file, the error."""
+    path = write(tmp_path, text + "\n")
+    with pytest.raises(error, match=match) as info:
+        config.load(path)
+    return path, info.value
+
+
 @pytest.mark.parametrize(
     ("text", "match"),
     [
@@ -118,10 +126,8 @@ def test_empty_file_is_the_run_defaults(tmp_path: Path) -> None:
     ],
 )
 def test_errors_name_the_key_and_the_choices(tmp_path: Path, text: str, match: str) -> None:
-    path = write(tmp_path, text + "\n")
-    with pytest.raises(ConfigError, match=match) as info:
-        config.load(path)
-    assert str(info.value).startswith(str(path))
+    path, err = refused(tmp_path, text, ConfigError, match)
+    assert str(err).startswith(str(path))
     # jsonschema agrees with the built-in validator on everything the schema alone decides
     import tomllib
 
@@ -129,21 +135,20 @@ def test_errors_name_the_key_and_the_choices(tmp_path: Path, text: str, match: s
         jsonschema.validate(tomllib.loads(text), config.schema())
 
 
-@pytest.mark.parametrize(
-    ("text", "match"),
-    [
-        ("lambda = 1e-5\nsmoothing = 1.0", r"give either --lambda \(the paper's λ\) or --smoothing .*, not both"),
-        ("rho_min = 0.03\nrho_max = 0.02", r"--rho-min \(0.03 m\) is larger than --rho-max \(0.02 m\); swap them"),
-        ("exact = true\ncones = 'inscribed'", r"--exact refuses the inscribed-polytope approximation"),
-        ("joint_tol = [0.02, 0.01]", r"--joint-tol MIN,MAX must satisfy 0 < MIN <= MAX, got 0.02,0.01"),
-    ],
-)
+# a job file that breaks one of emgpost.job.RULES, and what the refusal says
+RULE_BREAKS = {
+    "lambda = 1e-5\nsmoothing = 1.0": r"give either --lambda \(the paper's λ\) or --smoothing .*, not both",
+    "rho_min = 0.03\nrho_max = 0.02": r"--rho-min \(0.03 m\) is larger than --rho-max \(0.02 m\); swap them",
+    "exact = true\ncones = 'inscribed'": r"--exact refuses the inscribed-polytope approximation",
+    "joint_tol = [0.02, 0.01]": r"--joint-tol MIN,MAX must satisfy 0 < MIN <= MAX, got 0.02,0.01",
+}
+
+
+@pytest.mark.parametrize(("text", "match"), list(RULE_BREAKS.items()))
 def test_a_rule_between_keys_is_checked_once_on_the_merged_job(tmp_path: Path, text: str, match: str) -> None:
     """The rules of emgpost.job.RULES, not the schema: the file is named, and the command line can mend it."""
-    path = write(tmp_path, text + "\n")
-    with pytest.raises(UsageError, match=match) as info:
-        config.load(path)
-    assert str(info.value).startswith(f"{path}: ")
+    path, err = refused(tmp_path, text, UsageError, match)
+    assert str(err).startswith(f"{path}: ")
     import tomllib
 
     jsonschema.validate(tomllib.loads(text), config.schema())  # each key alone is valid

@@ -29,19 +29,7 @@ import pytest
 from emgpost.app import cli
 
 from ..conftest import EXAMPLE, ROOT
-from .mistakes import (
-    FAST,
-    RUN,
-    Row,
-    check,
-    csv,
-    example,
-    fanuc,
-    ids,
-    job_file,
-    manifest_of,
-    missing,
-)
+from .mistakes import FAST, RUN, Row, check, csv, example, fanuc, ids, job_file, manifest_of, missing
 
 # a table, one mistake a row (two lines where it is long), left as written by the formatter
 # fmt: off

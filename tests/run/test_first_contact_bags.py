@@ -7,20 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from .mistakes import (
-    FAST,
-    LOUD,
-    RUN,
-    Row,
-    arm,
-    bag,
-    check,
-    csv,
-    ids,
-    read_as,
-    tight_everywhere,
-    turtles,
-)
+from .mistakes import FAST, LOUD, RUN, Row, arm, bag, check, csv, ids, read_as, tight_everywhere, turtles
 
 # a table, one mistake a row (two lines where it is long), left as written by the formatter
 # fmt: off

@@ -7,20 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from .mistakes import (
-    FAST,
-    RUN,
-    Row,
-    bag,
-    check,
-    csv,
-    example,
-    folder,
-    ids,
-    missing,
-    read_as,
-    set_field,
-)
+from .mistakes import FAST, RUN, Row, bag, check, csv, example, folder, ids, missing, read_as, set_field
 
 # a table, one mistake a row (two lines where it is long), left as written by the formatter
 # fmt: off

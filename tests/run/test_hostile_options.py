@@ -83,27 +83,38 @@ def test_option_file_outside_the_input_folder_is_refused(
     assert SECRET not in text and "root:" not in text
 
 
+@pytest.mark.parametrize(
+    ("link", "target", "extra", "names", "quoted"),
+    [
+        # a file-valued reader option naming a symlink out
+        (
+            "link.emg.csv",
+            "{outside}",
+            ["--reader-option", "emg=link.emg.csv"],
+            ["emg=", "outside the input's folder"],
+            SECRET,
+        ),
+        ("passwd.csv", "/etc/passwd", ["--reader-option", "mvc=passwd.csv"], ["mvc="], "root:"),
+        # a companion found by its name that is a symlink out
+        ("demo.emg.csv", "{outside}", [], ["demo.emg.csv", "outside the input's folder"], SECRET),
+    ],
+    ids=["reader-option", "reader-option-to-passwd", "companion"],
+)
 def test_symlink_out_of_the_folder_is_refused(
-    outside: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    link: str,
+    target: str,
+    extra: list[str],
+    names: list[str],
+    quoted: str,
+    outside: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
     job = tmp_path / "job"
     src = circle_csv(job)
-    (job / "link.emg.csv").symlink_to(outside)
-    text = _refused(capsys, job, ["--reader-option", "emg=link.emg.csv"], "emg=", "outside the input's folder", src=src)
-    assert SECRET not in text
-    (job / "passwd.csv").symlink_to("/etc/passwd")
-    text = _refused(capsys, job, ["--reader-option", "mvc=passwd.csv"], "mvc=", src=src)
-    assert "root:" not in text
-
-
-def test_companion_symlink_out_of_the_folder_is_refused(
-    outside: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    job = tmp_path / "job"
-    src = circle_csv(job)
-    (job / "demo.emg.csv").symlink_to(outside)
-    text = _refused(capsys, job, [], "demo.emg.csv", "outside the input's folder", src=src)
-    assert SECRET not in text
+    (job / link).symlink_to(target.format(outside=outside))
+    text = _refused(capsys, job, extra, *names, src=src)
+    assert quoted not in text
 
 
 def test_option_file_errors_do_not_quote_the_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -40,31 +40,16 @@ FAST = ["--constraints", "box", "--solver", "piqp", "-q"]
 # ------------------------------------------------------------------ adding an option is one edit
 
 
+# the one edit: a field with its Opt, whose flag, unit and bounds every generator reads
+JERK_LIMIT = {"kind": "number", "flag": "--jerk-limit", "unit": "m/s³", "lo": 0.0, "hi": 1e6, "lo_open": True}
+
+
 @pytest.fixture
 def extended(monkeypatch: pytest.MonkeyPatch) -> type:
     """JobOptions with one more field, put where every generator looks for the options (emgpost.job.JobOptions)."""
+    field = fields.opt(None, help="Largest path jerk [m/s³].", **JERK_LIMIT)
     cls = dataclasses.make_dataclass(
-        "JobOptions",
-        [
-            (
-                "jerk_limit",
-                float | None,
-                fields.opt(
-                    None,
-                    kind="number",
-                    flag="--jerk-limit",
-                    unit="m/s³",
-                    lo=0.0,
-                    hi=1e6,
-                    lo_open=True,
-                    help="Largest path jerk [m/s³].",
-                ),
-            )
-        ],
-        bases=(JobOptions,),
-        frozen=True,
-        kw_only=True,
-        slots=True,
+        "JobOptions", [("jerk_limit", float | None, field)], bases=(JobOptions,), frozen=True, kw_only=True, slots=True
     )
     monkeypatch.setattr(emgpost.job, "JobOptions", cls)
     return cls

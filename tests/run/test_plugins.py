@@ -195,22 +195,24 @@ def test_hook_register_commands(monkeypatch: pytest.MonkeyPatch, capsys: pytest.
         cli.cli.commands.pop("hello-test", None)
 
 
+def box_job_with(host: plugins.Host, policy: object, src: Path, out: Path) -> pipeline.JobResult:
+    """A box-constraint job on ``src`` with the hook implementations of ``policy`` registered for it alone."""
+    host.pm.register(policy, name="test-policy")
+    try:
+        job = pipeline.Job(input=src, out=out, options=pipeline.JobOptions(constraints="box"))
+        return pipeline.run(job, host, progress=lambda _m: None)
+    finally:
+        host.pm.unregister(name="test-policy")
+
+
 def test_hook_select_solver(host: plugins.Host, tmp_path: Path) -> None:
     class Policy:
         @hookimpl
         def select_solver(self, cones, solvers, options):
             return solvers["proxsuite"]
 
-    host.pm.register(Policy(), name="test-policy")
-    try:
-        res = pipeline.run(
-            pipeline.Job(input=EXAMPLE, out=tmp_path / "o", options=pipeline.JobOptions(constraints="box")),
-            host,
-            progress=lambda _m: None,
-        )
-        assert res.manifest["solver"]["name"] == "proxsuite"
-    finally:
-        host.pm.unregister(name="test-policy")
+    res = box_job_with(host, Policy(), EXAMPLE, tmp_path / "o")
+    assert res.manifest["solver"]["name"] == "proxsuite"
 
 
 def test_hook_select_reader(host: plugins.Host, tmp_path: Path) -> None:
@@ -226,15 +228,7 @@ def test_hook_select_reader(host: plugins.Host, tmp_path: Path) -> None:
 
     renamed = tmp_path / "demo.dat"
     renamed.write_bytes(EXAMPLE.read_bytes())
-    host.pm.register(Policy(), name="test-reader-policy")
-    try:
-        res = pipeline.run(
-            pipeline.Job(input=renamed, out=tmp_path / "o", options=pipeline.JobOptions(constraints="box")),
-            host,
-            progress=lambda _m: None,
-        )
-    finally:
-        host.pm.unregister(name="test-reader-policy")
+    res = box_job_with(host, Policy(), renamed, tmp_path / "o")
     assert seen == [renamed] and res.manifest["input"]["reader"] == "csv"
 
 

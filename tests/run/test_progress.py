@@ -6,15 +6,13 @@ import io
 import json
 import os
 import pty
-import select
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 from emgpost.run import progress
 
-from ..conftest import EXAMPLE, ROOT
+from ..conftest import EXAMPLE, ROOT, read_terminal
 
 
 def emgpost_cmd() -> list[str]:
@@ -27,20 +25,7 @@ def through_pty(cmd: list[str], *, timeout: float = 300.0) -> tuple[int, bytes, 
     env = {**os.environ, "TERM": "xterm", "COLUMNS": "200"}
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=slave, cwd=ROOT, env=env)
     os.close(slave)
-    term = b""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        ready, _, _ = select.select([master], [], [], 0.1)
-        if ready:
-            try:
-                chunk = os.read(master, 65536)
-            except OSError:  # the child closed its end
-                break
-            if not chunk:
-                break
-            term += chunk
-        elif proc.poll() is not None:
-            break
+    term = read_terminal(master, proc, timeout)
     os.close(master)
     out, _ = proc.communicate(timeout=60)
     return proc.returncode, out, term

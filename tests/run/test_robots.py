@@ -42,6 +42,13 @@ def chain_of(reg: plugins.Registry, name: str, **kw: object) -> kinematics.Chain
     return kinematics.load(reg.get("robot", name).describe(), **kw)  # type: ignore[arg-type]
 
 
+def standing(reg: plugins.Registry, name: str, duration: float) -> tuple[kinematics.Chain, np.ndarray, np.ndarray]:
+    """Robot ``name``'s chain, and ``duration`` seconds at 100 Hz of it standing at home: the times and the joints."""
+    c = chain_of(reg, name)
+    t = np.arange(0.0, duration, 0.01)
+    return c, t, np.tile(c.home, (len(t), 1))
+
+
 def run(capsys: pytest.CaptureFixture[str], argv: list[str]) -> tuple[int, str]:
     rc = cli.main(argv)
     return rc, capsys.readouterr().err
@@ -217,9 +224,7 @@ def test_demo_leaving_the_workspace_fails_at_its_sample(tmp_path: Path, capsys: 
 def test_demo_through_a_wrist_singularity_fails(
     reg: plugins.Registry, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    c = chain_of(reg, "ur5")
-    t = np.arange(0.0, 10.0, 0.01)
-    q = np.tile(c.home, (len(t), 1))
+    c, t, q = standing(reg, "ur5", 10.0)
     q[:, 4] = -0.6 + 1.2 * t / t[-1]  # wrist 2 through 0: wrist 1 and wrist 3 line up at t = 5 s
     q[:, 0] += 0.2 * t / t[-1]
     src = demo_from_joints(c, q, t, tmp_path / "wrist.csv")
@@ -232,9 +237,7 @@ def test_demo_through_a_wrist_singularity_fails(
 def test_demo_needing_joint_4_beyond_its_limit_fails(
     reg: plugins.Registry, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    c = chain_of(reg, "panda")
-    t = np.arange(0.0, 8.0, 0.01)
-    q = np.tile(c.home, (len(t), 1))
+    c, t, q = standing(reg, "panda", 8.0)
     # the elbow folds to -3.2 rad, past the lower limit -3.0718 at t = 7.36 s (its upper limit, -0.0698, is next
     # to the stretched-out singularity, which would fail first)
     q[:, 3] = -1.6 - 1.6 * t / t[-1]

@@ -28,6 +28,21 @@ def truth(path: Path) -> np.ndarray:
     return np.loadtxt(path, delimiter=",", comments="#", skiprows=3)[:, 4]
 
 
+def emg_samples(emg_demo: dict[str, Path]) -> np.ndarray:
+    """The demonstration's raw sEMG file as one array: t [s], then a column per channel."""
+    return np.loadtxt(emg_demo["emg"], delimiter=",", comments="#", skiprows=3)
+
+
+def with_emg(emg_demo: dict[str, Path], folder: Path, stem: str, emg: np.ndarray) -> Path:
+    """The demonstration's pose and MVC files as ``folder/stem.csv`` and its companion, beside ``emg`` (t, channels)
+    as ``stem.emg.csv``; the pose file's path."""
+    pose = folder / f"{stem}.csv"
+    pose.write_bytes(emg_demo["pose"].read_bytes())
+    write_emg_csv(folder / f"{stem}.emg.csv", emg[:, 0], emg[:, 1:])
+    (folder / f"{stem}.mvc.csv").write_bytes(emg_demo["mvc"].read_bytes())
+    return pose
+
+
 def run(host: Host, path: Path, out: Path, **kw: object) -> pipeline.JobResult:
     return pipeline.run(
         pipeline.Job(input=path, out=out, options=pipeline.JobOptions(**kw)), host, progress=lambda _m: None
@@ -96,11 +111,9 @@ def test_given_e_max_and_cli_options(
 def test_emg_that_misses_the_pose_is_rejected(
     emg_demo: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    data = np.loadtxt(emg_demo["emg"], delimiter=",", comments="#", skiprows=3)
-    pose = tmp_path / "late.csv"
-    pose.write_bytes(emg_demo["pose"].read_bytes())
-    write_emg_csv(tmp_path / "late.emg.csv", data[:, 0] + 100.0, data[:, 1:])
-    (tmp_path / "late.mvc.csv").write_bytes(emg_demo["mvc"].read_bytes())
+    data = emg_samples(emg_demo)
+    data[:, 0] += 100.0
+    pose = with_emg(emg_demo, tmp_path, "late", data)
     assert cli.main(["run", str(pose), "-o", str(tmp_path / "o"), "-q"]) == 2
     err = capsys.readouterr().err
     assert "late.emg.csv" in err and "no overlap" in err and "Traceback" not in err
@@ -110,24 +123,18 @@ def test_emg_that_misses_the_pose_is_rejected(
 def test_wrong_channel_count_is_named(
     emg_demo: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    data = np.loadtxt(emg_demo["emg"], delimiter=",", comments="#", skiprows=3)
-    pose = tmp_path / "six.csv"
-    pose.write_bytes(emg_demo["pose"].read_bytes())
-    write_emg_csv(tmp_path / "six.emg.csv", data[:, 0], data[:, 1:7])
-    (tmp_path / "six.mvc.csv").write_bytes(emg_demo["mvc"].read_bytes())
+    data = emg_samples(emg_demo)
+    pose = with_emg(emg_demo, tmp_path, "six", data[:, :7])
     assert cli.main(["run", str(pose), "-o", str(tmp_path / "o"), "-q"]) == 2
     err = capsys.readouterr().err
     assert "6" in err and "8" in err and "Traceback" not in err
 
 
 def test_nan_emg_samples_are_lost_samples_not_errors(host: Host, emg_demo: dict[str, Path], tmp_path: Path) -> None:
-    data = np.loadtxt(emg_demo["emg"], delimiter=",", comments="#", skiprows=3)
+    data = emg_samples(emg_demo)
     data[5000:5012, 3] = np.nan  # 12 ms of one channel lost: bridged
     data[9000:11000, 1:] = np.nan  # 2 s of everything lost: unknown
-    pose = tmp_path / "nan.csv"
-    pose.write_bytes(emg_demo["pose"].read_bytes())
-    write_emg_csv(tmp_path / "nan.emg.csv", data[:, 0], data[:, 1:])
-    (tmp_path / "nan.mvc.csv").write_bytes(emg_demo["mvc"].read_bytes())
+    pose = with_emg(emg_demo, tmp_path, "nan", data)
     res = run(host, pose, tmp_path / "o", constraints="box")
     t, rho = res.trajectory.demo.t, res.trajectory.tolerance.rho
     lost = (t > data[9100, 0]) & (t < data[10900, 0])

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 import emgpost_robots
 from emgpost.run import pipeline, plugins
 from emgpost.testing.synth import experiment1_demo
 
-from .programs import ALL, host_with, known_rotation, run
+from .programs import ALL, host_with, run, write_oriented_csv
 
 
 @pytest.fixture(scope="session")
@@ -22,13 +21,8 @@ def rhost() -> plugins.Host:
 @pytest.fixture(scope="session")
 def oriented_csv(tmp_path_factory: pytest.TempPathFactory) -> Path:
     demo = experiment1_demo(duration=8.0, rate=100.0, seed=5)
-    quat = known_rotation(demo.q).as_quat()
     path = tmp_path_factory.mktemp("ori") / "oriented.csv"
-    data = np.column_stack([demo.t, demo.q, quat, demo.sigma])
-    with path.open("w") as fh:
-        fh.write("# synthetic demo with a known orientation\nt,x,y,z,qx,qy,qz,qw,sigma\n")
-        np.savetxt(fh, data, fmt="%.12f", delimiter=",")
-    return path
+    return write_oriented_csv(demo, path, "synthetic demo with a known orientation")
 
 
 @pytest.fixture(scope="session")

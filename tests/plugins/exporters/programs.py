@@ -19,6 +19,7 @@ from scipy.spatial.transform import Rotation
 from emgpost.fit.verify import plain_margin
 from emgpost.run import pipeline, plugins
 from emgpost.spline import BSpline
+from emgpost.testing.synth import SyntheticDemo
 from emgpost.trajectory import Trajectory
 from emgpost.types import Demonstration, ToleranceProfile
 
@@ -29,6 +30,17 @@ def known_rotation(q: np.ndarray) -> Rotation:
     """Orientation as a function of position: A, B, C (ZYX, deg) linear in x, y, z; C crosses 180°."""
     abc = np.column_stack([300 * (q[:, 0] - 0.5), 150 * q[:, 1], 180 - 200 * (q[:, 2] - 0.3)])
     return Rotation.from_euler("ZYX", abc, degrees=True)
+
+
+def write_oriented_csv(demo: SyntheticDemo, path: Path, comment: str | None = None) -> Path:
+    """``demo`` as a CSV file whose orientation is ``known_rotation`` of its positions (quaternion columns)."""
+    with path.open("w") as fh:
+        if comment:
+            fh.write(f"# {comment}\n")
+        fh.write("t,x,y,z,qx,qy,qz,qw,sigma\n")
+        data = np.column_stack([demo.t, demo.q, known_rotation(demo.q).as_quat(), demo.sigma])
+        np.savetxt(fh, data, fmt="%.12f", delimiter=",")
+    return path
 
 
 def host_with(*modules: object) -> plugins.Host:

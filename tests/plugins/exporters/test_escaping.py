@@ -122,6 +122,15 @@ def named(traj: Trajectory, source: str, job: str, axes: tuple[str, ...] | None 
     return dataclasses.replace(traj, info=info, axes=axes, demo=dataclasses.replace(traj.demo, axes=axes))
 
 
+# a three-axis joint trajectory whose source, job and axis names are any text at all
+HOSTILE_JOINTS = st.builds(
+    lambda source, job, axes: named(joint_trajectory(3), source, job, tuple(axes)),
+    TEXT,
+    TEXT,
+    st.lists(TEXT, min_size=3, max_size=3),
+)
+
+
 def clean_text(text: str, newline: str = "\n") -> None:
     """Printable ASCII only, and line breaks only as the format's own ``newline``."""
     body = text.replace(newline, "")
@@ -312,17 +321,14 @@ def plain_csv() -> dict[str, tuple[list[str], np.ndarray]]:
 
 @pytest.mark.parametrize("name", list(CSVS))
 @FAST
-@given(source=TEXT, job=TEXT, axes=st.lists(TEXT, min_size=3, max_size=3))
-def test_csv_rows_are_numbers_whatever_the_names(
-    name: str, plain_csv: dict, source: str, job: str, axes: list[str]
-) -> None:
-    traj = named(joint_trajectory(3), source, job, tuple(axes))
+@given(traj=HOSTILE_JOINTS)
+def test_csv_rows_are_numbers_whatever_the_names(name: str, plain_csv: dict, traj: Trajectory) -> None:
     texts = export_texts(CSVS[name](), traj, {"rate": 50})
     _, header, data = csv_parts(csv_text(texts))
     plain_header, plain_data = plain_csv[name]
     if "samples.meta.json" in texts:  # the names and provenance are data there, whatever they hold
         meta = json.loads(texts["samples.meta.json"])
-        assert meta["source"] == source and [c["name"] for c in meta["columns"]] == header
+        assert meta["source"] == traj.info["source"] and [c["name"] for c in meta["columns"]] == header
     assert len(header) == len(plain_header)
     assert all(re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", h) for h in header)
     np.testing.assert_array_equal(data, plain_data)
@@ -398,11 +404,8 @@ def plain_fmu_c() -> dict[int, dict[str, str]]:
 
 @pytest.mark.parametrize("version", [2, 3])
 @FAST
-@given(source=TEXT, job=TEXT, axes=st.lists(TEXT, min_size=3, max_size=3))
-def test_fmu_c_sources_hold_no_input_text(
-    version: int, plain_fmu_c: dict, source: str, job: str, axes: list[str]
-) -> None:
-    traj = named(joint_trajectory(3), source, job, tuple(axes))
+@given(traj=HOSTILE_JOINTS)
+def test_fmu_c_sources_hold_no_input_text(version: int, plain_fmu_c: dict, traj: Trajectory) -> None:
     cls = emgpost_fmu.Fmu2 if version == 2 else emgpost_fmu.Fmu3
     with env(CC="/nonexistent/cc"):  # source-only: the C text is what is checked here (compiled below)
         members = fmu_members(cls, traj)

@@ -314,18 +314,9 @@ def test_fmu_outputs_the_fitted_orientation(version: int, tmp_path: Path) -> Non
     from emgpost.orientation import quat_to_rpy
     from emgpost.testing.synth import experiment1_demo
 
-    from .programs import known_rotation
+    from .programs import write_oriented_csv
 
-    demo = experiment1_demo(duration=6.0, rate=100.0, seed=5)
-    src = tmp_path / "oriented.csv"
-    with src.open("w") as fh:
-        fh.write("t,x,y,z,qx,qy,qz,qw,sigma\n")
-        np.savetxt(
-            fh,
-            np.column_stack([demo.t, demo.q, known_rotation(demo.q).as_quat(), demo.sigma]),
-            fmt="%.12f",
-            delimiter=",",
-        )
+    src = write_oriented_csv(experiment1_demo(duration=6.0, rate=100.0, seed=5), tmp_path / "oriented.csv")
     host = host_with(emgpost_fmu)
     res = pipeline.run(
         pipeline.Job(input=src, out=tmp_path / "o", options=pipeline.JobOptions(exporters=(f"fmu{version}",))),

@@ -20,7 +20,7 @@ from emgpost_ros2export import cdr
 
 from ...conftest import EXAMPLE
 from ...plugins.exporters.test_program_paths import joint_bag
-from .programs import host_with, joint_trajectory, known_rotation
+from .programs import host_with, joint_trajectory, write_oriented_csv
 
 mcap_reader = pytest.importorskip("mcap.reader")
 mcap_ros2 = pytest.importorskip("mcap_ros2.decoder")
@@ -139,6 +139,13 @@ def ros2_demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
     demo = experiment1_demo(duration=4.0, rate=100.0, seed=2)
     path = bagfixtures.write_demo(demo, tmp_path_factory.mktemp("bag") / "demo_ros2", "ros2-mcap")
     return path, demo
+
+
+def at_100_hz(rhost: plugins.Host, src: Path, out: Path) -> pipeline.JobResult:
+    """``src`` (a bag without σ: constant σ 0.5) to ros2-mcap at 100 Hz."""
+    return run(
+        rhost, src, out, ("ros2-mcap",), reader_options={"constant_sigma": 0.5}, **{"ros2-mcap": {"rate": 100.0}}
+    )
 
 
 def test_bag_demo_time_series_both_bags_both_readers(
@@ -293,16 +300,7 @@ def test_csv_has_no_clock_and_start_time(rhost: plugins.Host, tmp_path: Path) ->
 
 
 def test_taught_orientation_and_options(rhost: plugins.Host, tmp_path: Path) -> None:
-    demo = experiment1_demo(duration=4.0, rate=100.0, seed=2)
-    csv = tmp_path / "ori.csv"
-    with csv.open("w") as fh:
-        fh.write("t,x,y,z,qx,qy,qz,qw,sigma\n")
-        np.savetxt(
-            fh,
-            np.column_stack([demo.t, demo.q, known_rotation(demo.q).as_quat(), demo.sigma]),
-            fmt="%.12f",
-            delimiter=",",
-        )
+    csv = write_oriented_csv(experiment1_demo(duration=4.0, rate=100.0, seed=2), tmp_path / "ori.csv")
     res = run(
         rhost,
         csv,
@@ -325,14 +323,7 @@ def test_taught_orientation_and_options(rhost: plugins.Host, tmp_path: Path) -> 
 def test_joint_bag_joint_states_and_trajectory(rhost: plugins.Host, tmp_path: Path) -> None:
     """A real rosbag2 JointState bag gives a JointTrajectory plus a JointState series on its own clock."""
     src = joint_bag(tmp_path)
-    res = run(
-        rhost,
-        src,
-        tmp_path / "o",
-        ("ros2-mcap",),
-        reader_options={"constant_sigma": 0.5},
-        **{"ros2-mcap": {"rate": 100.0}},
-    )
+    res = at_100_hz(rhost, src, tmp_path / "o")
     traj = res.trajectory
     t = traj.times(100.0)
     assert len(t) == 800
@@ -388,14 +379,7 @@ def check_planar(per: Messages, traj: object, t: np.ndarray) -> None:
 
 def test_planar_demo_exports_with_z_zero(rhost: plugins.Host, tmp_path: Path) -> None:
     src = planar_bag(tmp_path / "planar", 1_700_000_100_000_000_000)
-    res = run(
-        rhost,
-        src,
-        tmp_path / "o",
-        ("ros2-mcap",),
-        reader_options={"constant_sigma": 0.5},
-        **{"ros2-mcap": {"rate": 100.0}},
-    )
+    res = at_100_hz(rhost, src, tmp_path / "o")
     traj = res.trajectory
     assert traj.axes == ("x", "y")
     t = traj.times(100.0)

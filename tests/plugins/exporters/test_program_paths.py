@@ -27,14 +27,7 @@ from emgpost.testing.synth import experiment1_demo, write_csv
 
 from ...conftest import EXAMPLE
 from ...run.test_pipeline import SCHEMA
-from .programs import (
-    blended_path,
-    check_path,
-    densify,
-    parse_krl,
-    parse_rapid,
-    parse_urscript,
-)
+from .programs import blended_path, check_path, densify, parse_krl, parse_rapid, parse_urscript
 
 HOST = plugins.load()
 # The program exporters this file has a parser of its own for. An installed third party's program exporter is

@@ -13,11 +13,7 @@ from emgpost.export import files as robot_files
 from emgpost.run import plugins
 
 from ...conftest import EXAMPLE
-from .programs import (
-    joint_trajectory,
-    parse_urscript,
-    run,
-)
+from .programs import joint_trajectory, parse_urscript, run
 
 
 @pytest.mark.parametrize("name", ["krl", "rapid", "urscript"])

@@ -8,12 +8,11 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from emgpost import hookimpl
 from emgpost.errors import UsageError, VerificationError
-from emgpost.run import pipeline, plugins
+from emgpost.run import pipeline
 from emgpost.types import ConeSpec, ConicProblem, Solution, SolverCapabilities, Status
 
-from ...conftest import EXAMPLE
+from ...conftest import EXAMPLE, host_with_plugin
 
 
 def qp(rows: np.ndarray, rhs: np.ndarray, n: int = 2) -> ConicProblem:
@@ -93,15 +92,7 @@ class _Liar:
 
 
 def test_a_wrong_solution_is_never_a_silent_success(tmp_path: Path) -> None:
-    @hookimpl
-    def register_solvers(register):
-        register(_Liar())
-
-    import types
-
-    host = plugins.load(
-        environ={}, modules=[types.SimpleNamespace(__name__="liar-plugin", register_solvers=register_solvers)]
-    )
+    host = host_with_plugin("liar-plugin", "register_solvers", _Liar())
     job = pipeline.Job(
         input=EXAMPLE, out=tmp_path / "o", options=pipeline.JobOptions(constraints="ball", solver="liar", lam=1e-3)
     )
