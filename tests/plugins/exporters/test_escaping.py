@@ -1,4 +1,4 @@
-"""Issue 14, part 1: nothing from the input becomes code.
+"""Nothing from the input becomes code.
 
 Arbitrary Unicode file names, job names, axis (joint) names and option
 strings go to every exporter that writes text; what comes out must be the
