@@ -30,19 +30,26 @@ def test_every_module_is_under_600_lines() -> None:
 
 # a test file is named after the code it tests: not after an issue ("test_issue_17.py", "test_17.py") or a grab bag
 BAD_TEST_NAME = re.compile(r"issue|small_defects|defects|misc|(^|_)#?\d+(_|$)", re.IGNORECASE)
+# a comment or docstring says its reason itself, not which issue asked for it
+CITES_AN_ISSUE = re.compile(r"\bissue\s+#?\d+", re.IGNORECASE)
 
 
 def findings_in_tests(root: Path) -> list[str]:
-    """Every Python file under ``root/tests`` of 600 lines or more, and every test file named after an issue or a
-    grab bag of defects."""
+    """Every Python file under ``root/tests`` of 600 lines or more or citing an issue number, and every test file
+    named after an issue or a grab bag of defects."""
     found = []
     for p in sorted((root / "tests").rglob("*.py")):
         if "__pycache__" in p.parts:
             continue
         rel = p.relative_to(root).as_posix()
-        n = len(p.read_text(encoding="utf-8").splitlines())
-        if n >= MAX_LINES:
-            found.append(f"{rel}: {n} lines; split it along its sections")
+        lines = p.read_text(encoding="utf-8").splitlines()
+        if len(lines) >= MAX_LINES:
+            found.append(f"{rel}: {len(lines)} lines; split it along its sections")
+        found += [
+            f"{rel}:{k}: cites an issue number; say the reason"
+            for k, ln in enumerate(lines, 1)
+            if CITES_AN_ISSUE.search(ln)
+        ]
         if p.name.startswith("test_") and BAD_TEST_NAME.search(p.stem[len("test_") :]):
             found.append(f"{rel}: named after an issue or a grab bag; name it after the code it tests")
     return found
@@ -57,14 +64,16 @@ def test_the_test_file_rule_catches_what_it_forbids(tmp_path: Path) -> None:
     (tmp_path / "tests" / "run").mkdir(parents=True)
     (tmp_path / "tests" / "run" / "test_pipeline.py").write_text("x = 1\n" * (MAX_LINES - 1))  # 599 lines: fine
     (tmp_path / "tests" / "helpers.py").write_text("x = 1\n" * MAX_LINES)  # a helper module too
+    citing = "X = 1  # " + "Issue" + " 17: the limit"  # (split, so that this file does not cite one itself)
+    (tmp_path / "tests" / "run" / "test_config.py").write_text(f'"""Job files."""\n\n{citing}\n')
     for name in ("test_issue_24.py", "test_small_defects.py", "test_17.py", "test_misc.py"):
         (tmp_path / "tests" / "run" / name).write_text("")
+    named = "named after an issue or a grab bag; name it after the code it tests"
     assert findings_in_tests(tmp_path) == [
         "tests/helpers.py: 600 lines; split it along its sections",
-        *(
-            f"tests/run/{n}: named after an issue or a grab bag; name it after the code it tests"
-            for n in ("test_17.py", "test_issue_24.py", "test_misc.py", "test_small_defects.py")
-        ),
+        f"tests/run/test_17.py: {named}",
+        "tests/run/test_config.py:3: cites an issue number; say the reason",
+        *(f"tests/run/{n}: {named}" for n in ("test_issue_24.py", "test_misc.py", "test_small_defects.py")),
     ]
 
 
