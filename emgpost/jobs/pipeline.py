@@ -488,7 +488,7 @@ def _read_and_sigma(
     outputs.update(say, None, f"reading {job.input.name}")
     if given is None:
         demo, reader_name, implausible = read_demo(job, host)
-    else:  # arrays from Python (emgpost.fit): the checks a reader's demonstration gets, without a file
+    else:  # arrays from Python (emgpost.engine): the checks a reader's demonstration gets, without a file
         demo, reader_name = given, str(given.meta.get("reader", "python"))
         implausible = plausible.check(job.input, job.options, demo)
         check_demo(job.options, demo, host)

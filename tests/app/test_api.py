@@ -1,4 +1,4 @@
-"""The Python API (emgpost.fit, emgpost.Fit, emgpost.run) gives what the CLI gives, in memory, typed."""
+"""The Python API (emgpost.engine, emgpost.Fit, emgpost.jobs) gives what the CLI gives, in memory, typed."""
 
 from __future__ import annotations
 
@@ -112,7 +112,7 @@ def test_errors_are_typed_with_the_clis_line(call: object, error: type[Exception
 def test_import_emgpost_loads_no_job_machinery_and_the_api_on_first_use() -> None:
     code = (
         "import sys, emgpost; a = 'emgpost.jobs' in sys.modules; emgpost.fit; "
-        "print(a, 'emgpost.jobs' in sys.modules, emgpost.fit is emgpost.api.fit)"
+        "print(a, 'emgpost.jobs' in sys.modules, emgpost.engine is emgpost.api.fit)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["False", "True", "True"]

@@ -9,15 +9,16 @@ from typing import Any
 import numpy as np
 import pytest
 
-from emgpost import hookimpl, orientation
+from emgpost import orientation
 from emgpost.app import cli
 from emgpost.errors import InputError
-from emgpost.jobs import pipeline, plugins
+from emgpost.engine import metrics
+from emgpost.jobs import pipeline
 from emgpost.jobs.plugins import Host
 from emgpost.testing.synth6d import experiment2_demo, write_csv
 from emgpost.types import Demonstration, ReaderCapabilities
 
-from ..conftest import EXAMPLE
+from ..conftest import EXAMPLE, host_with_plugin
 
 
 def run(host: Host, path: Path, out: Path, **kw: object) -> pipeline.JobResult:
@@ -171,15 +172,7 @@ class _JointReader:
 
 
 def test_joint_demo(tmp_path: Path) -> None:
-    @hookimpl
-    def register_readers(register):
-        register(_JointReader())
-
-    import types
-
-    host = plugins.load(
-        environ={}, modules=[types.SimpleNamespace(__name__="joints-plugin", register_readers=register_readers)]
-    )
+    host = host_with_plugin("joints-plugin", "register_readers", _JointReader())
     path = tmp_path / "arm.joints"
     path.write_text("x")
     res = run(host, path, tmp_path / "o", lam=1e-3, joint_rho_min=0.002, joint_rho_max=0.01)
@@ -210,3 +203,17 @@ def test_bad_limits(args: list[str], msg: str, tmp_path: Path, capsys: pytest.Ca
     assert cli.main(["run", str(EXAMPLE), "-o", str(tmp_path / "o"), "-c", "box", "-q", *args]) == 2
     err = capsys.readouterr().err
     assert msg in err and "Traceback" not in err and not (tmp_path / "o").exists()
+
+
+def test_jerk_mhav_is_null_without_outliers() -> None:
+    t = np.linspace(0.0, 1.0, 201)
+    z = np.zeros_like(t)
+    pos, vel, acc = (np.column_stack([t**k, z, z]) for k in (4, 3, 2))
+    jerk = np.column_stack([24 * t, z, z])  # |jerk| uniform over [0, 24]: no upper outliers
+    m = metrics.profile(t, pos, vel, acc, jerk, ("x", "y", "z"))
+    assert m["jerk_outliers"] == 0 and m["jerk_MHAV"] is None
+    assert "jerk_MHAV" not in metrics.reduction(m, metrics.profile(t, pos, vel, acc, 2 * jerk, ("x", "y", "z")))
+    spiky = jerk.copy()
+    spiky[100, 0] = 100.0
+    s = metrics.profile(t, pos, vel, acc, spiky, ("x", "y", "z"))
+    assert s["jerk_outliers"] == 1 and s["jerk_MHAV"] == 100.0
