@@ -11,7 +11,10 @@ form that does not depend on N (``ConeBlock``). This module
 - decides, once for the host, the fit and the CLI, how a constraint set's
   cones reach a solver (``plan_cones``),
 - names each fitting problem of a job (``FitSpec``: position, joints,
-  orientation).
+  orientation),
+- gives a solver backend what every backend shares: its settings applied
+  (``apply_settings``), the native call timed with a failure naming it
+  (``run_native``) and its status mapped into a ``Solution`` (``native_solution``).
 """
 
 from __future__ import annotations
@@ -19,15 +22,25 @@ from __future__ import annotations
 import difflib
 import functools
 import math
-from collections.abc import Mapping
+import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
 
-from emgpost.errors import CapabilityError, UsageError
-from emgpost.types import ConeBlock, ConeSpec, ConicProblem, Demonstration, FloatArray, IntArray
+from emgpost.errors import CapabilityError, SolverError, UsageError
+from emgpost.types import (
+    ConeBlock,
+    ConeSpec,
+    ConicProblem,
+    Demonstration,
+    FloatArray,
+    IntArray,
+    Solution,
+    Status,
+)
 
 DEFAULT_FACETS = {2: 16, 3: 48}
 
@@ -426,3 +439,51 @@ def apply_settings(target: object, options: Mapping[str, Any], backend: str) -> 
             setattr(target, key, value)
         except (TypeError, ValueError, OverflowError) as exc:
             raise UsageError(f"{backend} setting {key}={value!r} is invalid: {exc}") from None
+
+
+# --------------------------------------------------------------------------- what every solver backend shares
+
+T = TypeVar("T")
+
+
+def run_native(backend: str, n_var: int, call: Callable[[], T]) -> tuple[T, float]:
+    """``call()`` (a native solver's setup and solve) and its wall-clock seconds.
+
+    A native failure becomes a ``SolverError`` naming the backend: pyo3 raises ``PanicException``, a
+    ``BaseException``, on a Rust panic, so everything but an interrupt or an exit is caught.
+    """
+    start = time.perf_counter()
+    try:
+        value = call()
+    except BaseException as exc:
+        if isinstance(exc, KeyboardInterrupt | SystemExit):
+            raise
+        raise SolverError(f"{backend} failed on a problem with {n_var} unknowns: {type(exc).__name__}: {exc}") from exc
+    return value, time.perf_counter() - start
+
+
+def native_solution(
+    backend: str,
+    native: object,
+    statuses: Mapping[Status, tuple[str, ...]],
+    x: Any,
+    *,
+    iterations: int,
+    solve_time: float,
+    usable: frozenset[Status] = frozenset({Status.SOLVED}),
+    warm_started: bool = False,
+) -> Solution:
+    """A backend's ``Solution``: its native status by name (``str(native)``'s last dotted part, e.g.
+    ``PIQP_SOLVED`` of ``Status.PIQP_SOLVED``) found in ``statuses`` (our status -> the native names it
+    stands for; a name not listed is ``FAILED``), and the primal ``x`` only when the status is ``usable``."""
+    text = str(native).split(".")[-1]
+    status = next((ours for ours, names in statuses.items() if text in names), Status.FAILED)
+    return Solution(
+        x=np.array(x, dtype=np.float64) if status in usable else None,
+        status=status,
+        backend=backend,
+        status_text=text,
+        iterations=iterations,
+        solve_time=solve_time,
+        warm_started=warm_started,
+    )

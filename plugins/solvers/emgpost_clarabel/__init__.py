@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
@@ -10,8 +9,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from emgpost import hookimpl
-from emgpost.errors import SolverError
-from emgpost.problem import apply_settings
+from emgpost.problem import apply_settings, native_solution, run_native
 from emgpost.types import ConicProblem, FloatArray, Solution, SolverCapabilities, Status
 
 if TYPE_CHECKING:
@@ -20,6 +18,15 @@ if TYPE_CHECKING:
     from emgpost.contracts import SolverBackend
 
 DEFAULT_OPTIONS = {"max_iter": 200, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9, "verbose": False}
+
+# Clarabel's status names by ours (a name not listed is FAILED); AlmostSolved is kept, as INACCURATE
+STATUSES = {
+    Status.SOLVED: ("Solved",),
+    Status.INACCURATE: ("AlmostSolved",),
+    Status.INFEASIBLE: ("PrimalInfeasible", "AlmostPrimalInfeasible", "DualInfeasible", "AlmostDualInfeasible"),
+    Status.MAX_ITER: ("MaxIterations", "MaxTime"),
+    Status.NUMERICAL: ("NumericalError", "InsufficientProgress"),
+}
 
 
 class ClarabelSolver:
@@ -45,45 +52,26 @@ class ClarabelSolver:
                 cones.append(clarabel.NonnegativeConeT(c.dim * c.count))
             else:
                 cones.extend(clarabel.SecondOrderConeT(c.dim) for _ in range(c.count))
-        start = time.perf_counter()
-        try:
-            solver = clarabel.DefaultSolver(
+        result, elapsed = run_native(
+            "clarabel",
+            problem.n_var,
+            lambda: clarabel.DefaultSolver(
                 sp.triu(problem.P, format="csc"),
                 np.asarray(problem.c),
                 sp.csc_matrix(problem.A),
                 np.asarray(problem.b),
                 cones,
                 settings,
-            )
-            result = solver.solve()
-        except BaseException as exc:  # pyo3 raises PanicException, a BaseException, on a Rust panic
-            if isinstance(exc, KeyboardInterrupt | SystemExit):
-                raise
-            raise SolverError(
-                f"clarabel failed on a problem with {problem.n_var} unknowns: {type(exc).__name__}: {exc}"
-            ) from exc
-        elapsed = time.perf_counter() - start
-        text = str(result.status)
-        status = {
-            "Solved": Status.SOLVED,
-            "AlmostSolved": Status.INACCURATE,
-            "PrimalInfeasible": Status.INFEASIBLE,
-            "AlmostPrimalInfeasible": Status.INFEASIBLE,
-            "DualInfeasible": Status.INFEASIBLE,
-            "AlmostDualInfeasible": Status.INFEASIBLE,
-            "MaxIterations": Status.MAX_ITER,
-            "MaxTime": Status.MAX_ITER,
-            "NumericalError": Status.NUMERICAL,
-            "InsufficientProgress": Status.NUMERICAL,
-        }.get(text, Status.FAILED)
-        x = np.asarray(result.x) if status in (Status.SOLVED, Status.INACCURATE) else None
-        return Solution(
-            x=x,
-            status=status,
-            backend=self.name,
-            status_text=text,
+            ).solve(),
+        )
+        return native_solution(
+            self.name,
+            result.status,
+            STATUSES,
+            result.x,
             iterations=int(result.iterations),
             solve_time=elapsed,
+            usable=frozenset({Status.SOLVED, Status.INACCURATE}),
         )
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
@@ -10,8 +9,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from emgpost import hookimpl
-from emgpost.errors import SolverError
-from emgpost.problem import apply_settings, linear_rows
+from emgpost.problem import apply_settings, linear_rows, native_solution, run_native
 from emgpost.types import ConicProblem, FloatArray, Solution, SolverCapabilities, Status
 
 if TYPE_CHECKING:
@@ -20,6 +18,14 @@ if TYPE_CHECKING:
     from emgpost.contracts import SolverBackend
 
 DEFAULT_OPTIONS = {"eps_abs": 1e-9, "eps_rel": 1e-10, "max_iter": 250, "verbose": False}
+
+# piqp's status names by ours (a name not listed is FAILED)
+STATUSES = {
+    Status.SOLVED: ("PIQP_SOLVED",),
+    Status.MAX_ITER: ("PIQP_MAX_ITER_REACHED",),
+    Status.INFEASIBLE: ("PIQP_PRIMAL_INFEASIBLE", "PIQP_DUAL_INFEASIBLE"),
+    Status.NUMERICAL: ("PIQP_NUMERICS",),
+}
 
 
 class PiqpSolver:
@@ -37,8 +43,8 @@ class PiqpSolver:
         a_eq, b_eq, g, h = linear_rows(problem)
         solver = piqp.SparseSolver()
         apply_settings(solver.settings, {**DEFAULT_OPTIONS, **options}, "piqp")
-        start = time.perf_counter()
-        try:
+
+        def call() -> Any:
             solver.setup(
                 sp.triu(problem.P, format="csc"),
                 np.asarray(problem.c),
@@ -48,27 +54,14 @@ class PiqpSolver:
                 None,
                 h if g.shape[0] else None,
             )
-            status = solver.solve()
-        except BaseException as exc:  # a native failure must name the backend
-            if isinstance(exc, KeyboardInterrupt | SystemExit):
-                raise
-            raise SolverError(
-                f"piqp failed on a problem with {problem.n_var} unknowns: {type(exc).__name__}: {exc}"
-            ) from exc
-        elapsed = time.perf_counter() - start
-        mapped = {
-            piqp.PIQP_SOLVED: Status.SOLVED,
-            piqp.PIQP_MAX_ITER_REACHED: Status.MAX_ITER,
-            piqp.PIQP_PRIMAL_INFEASIBLE: Status.INFEASIBLE,
-            piqp.PIQP_DUAL_INFEASIBLE: Status.INFEASIBLE,
-            piqp.PIQP_NUMERICS: Status.NUMERICAL,
-        }.get(status, Status.FAILED)
-        x = np.array(solver.result.x) if mapped is Status.SOLVED else None
-        return Solution(
-            x=x,
-            status=mapped,
-            backend=self.name,
-            status_text=str(status).split(".")[-1],
+            return solver.solve()
+
+        status, elapsed = run_native("piqp", problem.n_var, call)
+        return native_solution(
+            self.name,
+            status,
+            STATUSES,
+            solver.result.x,
             iterations=int(solver.result.info.iter),
             solve_time=elapsed,
         )

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
@@ -10,8 +9,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from emgpost import hookimpl
-from emgpost.errors import SolverError
-from emgpost.problem import apply_settings, linear_rows
+from emgpost.problem import apply_settings, linear_rows, native_solution, run_native
 from emgpost.types import ConicProblem, FloatArray, Solution, SolverCapabilities, Status
 
 if TYPE_CHECKING:
@@ -29,6 +27,13 @@ DEFAULT_OPTIONS = {
     "eps_duality_gap_abs": 1e-10,
     "eps_duality_gap_rel": 0.0,
     "eps_primal_inf": 1e-9,
+}
+
+# ProxQP's status names by ours (a name not listed is FAILED); "closest primal feasible": the rows cannot all hold
+STATUSES = {
+    Status.SOLVED: ("PROXQP_SOLVED",),
+    Status.MAX_ITER: ("PROXQP_MAX_ITER_REACHED",),
+    Status.INFEASIBLE: ("PROXQP_PRIMAL_INFEASIBLE", "PROXQP_DUAL_INFEASIBLE", "PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE"),
 }
 
 
@@ -54,8 +59,8 @@ class ProxsuiteSolver:
         warm = x0 is not None
         if warm:
             qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
-        start = time.perf_counter()
-        try:
+
+        def call() -> None:
             qp.init(
                 sp.csc_matrix(problem.P),
                 np.asarray(problem.c),
@@ -69,26 +74,13 @@ class ProxsuiteSolver:
                 qp.solve(np.asarray(x0, dtype=np.float64), None, None)
             else:
                 qp.solve()
-        except BaseException as exc:  # a native failure must name the backend
-            if isinstance(exc, KeyboardInterrupt | SystemExit):
-                raise
-            raise SolverError(f"proxsuite failed on a problem with {n} unknowns: {type(exc).__name__}: {exc}") from exc
-        elapsed = time.perf_counter() - start
-        out = proxsuite.proxqp.QPSolverOutput
-        st = qp.results.info.status
-        mapped = {
-            out.PROXQP_SOLVED: Status.SOLVED,
-            out.PROXQP_MAX_ITER_REACHED: Status.MAX_ITER,
-            out.PROXQP_PRIMAL_INFEASIBLE: Status.INFEASIBLE,
-            out.PROXQP_DUAL_INFEASIBLE: Status.INFEASIBLE,
-            out.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE: Status.INFEASIBLE,
-        }.get(st, Status.FAILED)
-        x = np.array(qp.results.x) if mapped is Status.SOLVED else None
-        return Solution(
-            x=x,
-            status=mapped,
-            backend=self.name,
-            status_text=str(st).split(".")[-1],
+
+        _, elapsed = run_native("proxsuite", n, call)
+        return native_solution(
+            self.name,
+            qp.results.info.status,
+            STATUSES,
+            qp.results.x,
             iterations=int(qp.results.info.iter),
             solve_time=elapsed,
             warm_started=warm,
