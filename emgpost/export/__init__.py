@@ -23,30 +23,15 @@ zero, and a blend rounded down): the names below are imported on first use.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from emgpost import lazy
 
 if TYPE_CHECKING:  # for the type checker; at run time each name is imported on first use
     from emgpost.export.exporter import Program, ProgramExporter
     from emgpost.export.language import KRL, LANGUAGES, RAPID, URSCRIPT, Language
     from emgpost.export.paths import ProgramPath
     from emgpost.export.robot import ProgramOptions, floor_to, fmt, program_declarations
-
-# name -> the module that defines it, imported on first access (a plugin registering pays for what it uses)
-_LAZY = {
-    "KRL": "emgpost.export.language",
-    "LANGUAGES": "emgpost.export.language",
-    "Language": "emgpost.export.language",
-    "RAPID": "emgpost.export.language",
-    "URSCRIPT": "emgpost.export.language",
-    "Program": "emgpost.export.exporter",
-    "ProgramExporter": "emgpost.export.exporter",
-    "ProgramOptions": "emgpost.export.robot",
-    "ProgramPath": "emgpost.export.paths",
-    "floor_to": "emgpost.export.robot",
-    "fmt": "emgpost.export.robot",
-    "program_declarations": "emgpost.export.robot",
-}
 
 __all__ = [
     "KRL",
@@ -64,14 +49,8 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_LAZY})
+# each name above from the first of these that has it, imported on first access (a plugin registering pays for
+# what it uses)
+__getattr__, __dir__ = lazy.exports(
+    globals(), ("emgpost.export.language", "emgpost.export.paths", "emgpost.export.robot", "emgpost.export.exporter")
+)

@@ -31,8 +31,9 @@ The first-party plugins run the same classes in emgpost's own test suite.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from emgpost import lazy
 
 if TYPE_CHECKING:  # for the type checker; at run time each name is imported on first use (they import pytest)
     from emgpost.testing.contracts import (
@@ -55,35 +56,6 @@ if TYPE_CHECKING:  # for the type checker; at run time each name is imported on 
     from emgpost.testing.programcontract import ProgramExporterContract
     from emgpost.testing.robotcontract import RobotModelContract
 
-# name -> the module that defines it (imported on first access: both import pytest)
-_LAZY = {
-    **dict.fromkeys(
-        (
-            "PARSERS",
-            "ConstraintSetContract",
-            "ExporterContract",
-            "MapperContract",
-            "ReaderContract",
-            "SolverContract",
-            "output_pattern_matches",
-        ),
-        "emgpost.testing.contracts",
-    ),
-    "RobotModelContract": "emgpost.testing.robotcontract",
-    "ProgramExporterContract": "emgpost.testing.programcontract",
-    **dict.fromkeys(
-        (
-            "emgpost_host",
-            "reference_demo",
-            "reference_demo_csv",
-            "reference_joint_demo",
-            "reference_joint_trajectory",
-            "reference_trajectory",
-        ),
-        "emgpost.testing.plugin",
-    ),
-}
-
 __all__ = [
     "PARSERS",
     "ConstraintSetContract",
@@ -103,22 +75,23 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    try:
-        value = getattr(importlib.import_module(module), name)
-    except ModuleNotFoundError as exc:
-        if exc.name != "pytest":
-            raise
-        raise ImportError(
-            f"emgpost.testing.{name} needs pytest (pip install pytest); the demo generators "
-            "(emgpost.testing.synth, ...) do not"
-        ) from exc
-    globals()[name] = value
-    return value
+def _needs_pytest(name: str, exc: ModuleNotFoundError) -> Exception | None:
+    if exc.name != "pytest":
+        return None
+    return ImportError(
+        f"emgpost.testing.{name} needs pytest (pip install pytest); the demo generators "
+        "(emgpost.testing.synth, ...) do not"
+    )
 
 
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_LAZY})
+# each name above from the first of these that has it, imported on first access (all of them import pytest)
+__getattr__, __dir__ = lazy.exports(
+    globals(),
+    (
+        "emgpost.testing.plugin",
+        "emgpost.testing.contracts",
+        "emgpost.testing.robotcontract",
+        "emgpost.testing.programcontract",
+    ),
+    missing=_needs_pytest,
+)
