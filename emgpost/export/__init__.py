@@ -1,6 +1,7 @@
 """Shared code of the program exporters, public for third-party exporters.
 
-- :mod:`emgpost.export.exporter`: the program-exporter base (``ProgramExporter``, ``Program``): a
+- :mod:`emgpost.export.exporter`: the program-exporter base (``ProgramExporter``, ``Program``, and
+  ``program_capabilities``, what every program exporter declares): a
   program exporter writes its language's point and motion syntax and its read-back parser, and gets
   the options, the via points, the header, the escaping and the certificate from the base;
 - :mod:`emgpost.export.language`: a robot language as a value (``Language``: identifier rule,
@@ -17,7 +18,7 @@
   the written file.
 
 ``from emgpost.export import Language, ProgramExporter`` works too (and ``ProgramPath``, ``ProgramOptions``,
-``program_declarations``, and ``fmt`` / ``floor_to``: numbers as a program prints them, without a negative
+``program_capabilities``, ``program_declarations``, and ``fmt`` / ``floor_to``: numbers as a program prints them, without a negative
 zero, and a blend rounded down): the names below are imported on first use.
 """
 
@@ -28,7 +29,7 @@ from typing import TYPE_CHECKING
 from emgpost import lazy
 
 if TYPE_CHECKING:  # for the type checker; at run time each name is imported on first use
-    from emgpost.export.exporter import Program, ProgramExporter
+    from emgpost.export.exporter import Program, ProgramExporter, program_capabilities
     from emgpost.export.language import KRL, LANGUAGES, RAPID, URSCRIPT, Language
     from emgpost.export.paths import ProgramPath
     from emgpost.export.robot import ProgramOptions, floor_to, fmt, program_declarations
@@ -45,6 +46,7 @@ __all__ = [
     "ProgramPath",
     "floor_to",
     "fmt",
+    "program_capabilities",
     "program_declarations",
 ]
 

@@ -1,7 +1,7 @@
 """The program-exporter base: the skeleton every robot-program exporter shares, written once.
 
-A program exporter subclasses :class:`ProgramExporter`, sets ``name``, ``capabilities`` and
-``language`` (:class:`emgpost.export.language.Language`), and writes only what is its language's own:
+A program exporter subclasses :class:`ProgramExporter`, sets ``name``, ``capabilities`` (from
+:func:`program_capabilities`) and ``language`` (:class:`emgpost.export.language.Language`), and writes only what is its language's own:
 
 - ``write(program)``: the files' texts, from ``program.points`` (m), ``program.quat`` (x y z w),
   ``program.vp`` (blends, stops), ``program.header(...)`` and ``program.comments(...)``;
@@ -36,14 +36,34 @@ import numpy as np
 from emgpost.export import files
 from emgpost.export import robot as common
 from emgpost.export.language import Language
-from emgpost.types import ExporterCapabilities, FloatArray, IntArray
+from emgpost.types import ExporterCapabilities, ExportOption, FloatArray, IntArray
 
 if TYPE_CHECKING:
     from emgpost.export.paths import ProgramPath
     from emgpost.export.viapoints import ViaPoints
     from emgpost.trajectory import Trajectory
 
-__all__ = ["Program", "ProgramExporter"]
+__all__ = ["Program", "ProgramExporter", "program_capabilities"]
+
+
+def program_capabilities(
+    exporter: str,
+    *files: str,
+    options: tuple[str | ExportOption, ...],
+    description: str,
+    kinds: tuple[str, ...] = ("cartesian",),
+) -> ExporterCapabilities:
+    """What a program exporter declares: its ``files`` (patterns, ``<name>`` the program name) and then its
+    certificate ``<name>.<exporter>.certificate.json``, from a demonstration with the axes x, y, z (of ``kinds``),
+    on a path the controller interpolates itself (``controller_path``: the job keeps it a share of the tolerance)."""
+    return ExporterCapabilities(
+        outputs=(*files, f"<name>.{exporter}.certificate.json"),
+        kinds=kinds,
+        axes=("x", "y", "z"),
+        options=options,
+        description=description,
+        controller_path=True,
+    )
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -21,12 +21,12 @@ import numpy as np
 
 from emgpost import options as face
 from emgpost.errors import ExportError, UsageError
-from emgpost.export import Language, Program, ProgramExporter
+from emgpost.export import Language, Program, ProgramExporter, program_capabilities
 from emgpost.export.files import identifier
 from emgpost.export.paths import ProgramPath
 from emgpost.export.robot import ProgramOptions
 from emgpost.orientation import quat_to_rpy, quaternion_from_local, rpy_to_quat
-from emgpost.types import ExporterCapabilities, ExportOption, FloatArray
+from emgpost.types import ExportOption, FloatArray
 
 if TYPE_CHECKING:
     from emgpost.trajectory import Trajectory
@@ -95,13 +95,11 @@ class FanucLsExporter(ProgramExporter):
     name = "fanuc-ls"
     language = FANUC_TP
     assumptions = ASSUMPTIONS
-    capabilities = ExporterCapabilities(
-        outputs=("*.LS", "*.fanuc-ls.certificate.json"),
-        kinds=("cartesian",),
-        axes=("x", "y", "z"),
+    capabilities = program_capabilities(
+        "fanuc-ls",
+        "<name>.LS",
         options=OPTIONS,
         description="Fanuc TP ASCII program (mm, deg)",
-        controller_path=True,
     )
 
     def check(self, trajectory: Trajectory) -> None:

@@ -43,11 +43,11 @@ import numpy as np
 from emgpost import options as face
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import robot as common
-from emgpost.export.exporter import Program, ProgramExporter
+from emgpost.export.exporter import Program, ProgramExporter, program_capabilities
 from emgpost.export.language import KRL
 from emgpost.export.paths import Model, ProgramPath
 from emgpost.export.robot import floor_to, fmt
-from emgpost.types import ExporterCapabilities, ExportOption, FloatArray
+from emgpost.types import ExportOption, FloatArray
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
     from emgpost.trajectory import Trajectory
@@ -154,10 +154,10 @@ class Krl(ProgramExporter):
 
     name = "krl"
     language = KRL
-    capabilities = ExporterCapabilities(
-        outputs=("<name>.src", "<name>.dat", "<name>.krl.certificate.json"),
-        kinds=("cartesian",),
-        axes=("x", "y", "z"),
+    capabilities = program_capabilities(
+        "krl",
+        "<name>.src",
+        "<name>.dat",
         options=(
             *common.program_declarations(24),
             ExportOption(
@@ -171,7 +171,6 @@ class Krl(ProgramExporter):
             ExportOption("turn", face.integer(*TURN), "T of the first point (with status)"),
         ),
         description="KUKA KRL program (SPLINE/SPL or LIN C_DIS; mm, A B C deg; or PTP to E6AXIS with a robot)",
-        controller_path=True,
     )
 
     def write_other(

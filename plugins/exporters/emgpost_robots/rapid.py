@@ -34,11 +34,11 @@ from emgpost import options as face
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import escape
 from emgpost.export import robot as common
-from emgpost.export.exporter import Program, ProgramExporter
+from emgpost.export.exporter import Program, ProgramExporter, program_capabilities
 from emgpost.export.language import RAPID
 from emgpost.export.paths import ProgramPath
 from emgpost.export.robot import floor_to, fmt
-from emgpost.types import ExporterCapabilities, ExportOption
+from emgpost.types import ExportOption
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
     from emgpost.trajectory import Trajectory
@@ -136,10 +136,9 @@ class Rapid(ProgramExporter):
     name = "rapid"
     language = RAPID
     assumptions = ASSUMPTIONS
-    capabilities = ExporterCapabilities(
-        outputs=("<name>.mod", "<name>.rapid.certificate.json"),
-        kinds=("cartesian",),
-        axes=("x", "y", "z"),
+    capabilities = program_capabilities(
+        "rapid",
+        "<name>.mod",
         options=(
             *common.program_declarations(32),
             ExportOption("tool", face.identifier(32), "tooldata name (default tool0)"),
@@ -148,7 +147,6 @@ class Rapid(ProgramExporter):
             ExportOption("motion", face.choice("linear", "absj"), "MoveL (default) or MoveAbsJ to the robot's joints"),
         ),
         description="ABB RAPID module (MoveL, zonedata from the tolerance; mm, quaternions; or MoveAbsJ with a robot)",
-        controller_path=True,
     )
 
     def read_options(self, trajectory: Trajectory, options: Mapping[str, Any], opts: common.ProgramOptions) -> Any:

@@ -35,13 +35,13 @@ import numpy as np
 from emgpost import options as face
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import robot as common
-from emgpost.export.exporter import Program, ProgramExporter
+from emgpost.export.exporter import Program, ProgramExporter, program_capabilities
 from emgpost.export.language import URSCRIPT
 from emgpost.export.paths import ProgramPath
 from emgpost.export.robot import floor_to, fmt
 from emgpost.export.viapoints import BLEND_SHARE
 from emgpost.orientation import make_continuous
-from emgpost.types import ExporterCapabilities, ExportOption, FloatArray
+from emgpost.types import ExportOption, FloatArray
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
     from emgpost.trajectory import Trajectory
@@ -219,10 +219,9 @@ class UrScript(ProgramExporter):
     language = URSCRIPT
     assumptions = MOVEP_ASSUMPTIONS
     cartesian_hint = "use urscript-servoj for a 6-axis joint demonstration"
-    capabilities = ExporterCapabilities(
-        outputs=("<name>.script", "<name>.urscript.certificate.json"),
-        kinds=("cartesian",),
-        axes=("x", "y", "z"),
+    capabilities = program_capabilities(
+        "urscript",
+        "<name>.script",
         options=(
             *common.program_declarations(40),
             ExportOption("acceleration", face.number(*ACCELERATION), "tool acceleration a [m/s^2] (default 0.5)"),
@@ -230,7 +229,6 @@ class UrScript(ProgramExporter):
             ExportOption("feature", POSE, "the demonstration frame in the base [x, y, z (m), rx, ry, rz (rad)]"),
         ),
         description="Universal Robots URScript, movep with blend radius from the tolerance (m, rotation vectors)",
-        controller_path=True,
     )
 
     def read_options(self, trajectory: Trajectory, options: Mapping[str, Any], opts: common.ProgramOptions) -> Any:
@@ -289,10 +287,9 @@ class UrServoj(ProgramExporter):
     name = "urscript-servoj"
     language = URSCRIPT
     assumptions = SERVOJ_ASSUMPTIONS
-    capabilities = ExporterCapabilities(
-        outputs=("<name>_servoj.script", "<name>.urscript-servoj.certificate.json"),
-        kinds=("cartesian", "joint"),
-        axes=("x", "y", "z"),
+    capabilities = program_capabilities(
+        "urscript-servoj",
+        "<name>_servoj.script",
         options=(
             *common.program_declarations(40),
             ExportOption("servo_rate", face.number(*SERVO_RATE), "control rate [Hz] (500 e-Series, 125 CB3)"),
@@ -302,7 +299,7 @@ class UrServoj(ProgramExporter):
             ExportOption("space", face.choice("pose", "joint"), "pose (default) or joint: the robot's joint path"),
         ),
         description="Universal Robots URScript, servoj stream at 500 Hz (poses via get_inverse_kin, or 6 joints)",
-        controller_path=True,
+        kinds=("cartesian", "joint"),
     )
 
     def common_options(self, trajectory: Trajectory, options: Mapping[str, Any]) -> common.ProgramOptions:

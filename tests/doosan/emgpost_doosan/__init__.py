@@ -16,8 +16,16 @@ import numpy as np
 
 from emgpost import hookimpl
 from emgpost.errors import ExportError
-from emgpost.export import Language, Program, ProgramExporter, ProgramPath, floor_to, fmt, program_declarations
-from emgpost.types import ExporterCapabilities
+from emgpost.export import (
+    Language,
+    Program,
+    ProgramExporter,
+    ProgramPath,
+    floor_to,
+    fmt,
+    program_capabilities,
+    program_declarations,
+)
 
 # DRL is Python: its keywords, and the motion and pose calls a program named after them would shadow
 KEYWORDS = {"False", "None", "True", "and", "as", "def", "elif", "else", "for", "if", "import", "in", "is", "not", "or"}
@@ -39,13 +47,11 @@ class DrlExporter(ProgramExporter):
     name = "doosan-drl"
     language = DRL
     assumptions = "movel segments are straight; a radius r blend stays within r of the point, inside the corner"
-    capabilities = ExporterCapabilities(
-        outputs=("<name>.drl", "<name>.doosan-drl.certificate.json"),
-        kinds=("cartesian",),
-        axes=("x", "y", "z"),
+    capabilities = program_capabilities(
+        "doosan-drl",
+        "<name>.drl",
         options=program_declarations(40),
         description="Doosan DRL program (movel, posx mm and Z-Y-Z deg, blend radius mm)",
-        controller_path=True,
     )
 
     def write(self, program: Program) -> dict[str, str]:
