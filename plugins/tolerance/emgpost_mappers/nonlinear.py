@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
@@ -62,7 +62,8 @@ class CurveMapper:
         if self.defaults is None:
             return None
         values = {
-            k: to_float(v, f"mapper {self.name!r}: option {k!r}", self.defaults.RANGES[k]) for k, v in opts.items()
+            k: to_float(v, f"mapper {self.name!r}: option {k!r}", self.defaults.RANGES[k].valid)
+            for k, v in opts.items()
         }
         p = dataclasses.replace(self.defaults, **values)
         p.validate(self.name)
@@ -112,23 +113,40 @@ def _show(value: float) -> str:
     return repr(value)
 
 
-def _bad(mapper: str, option: str, value: float, valid: str) -> UsageError:
-    return UsageError(f"mapper {mapper!r}: option {option!r} = {_show(value)} is out of range; valid: {valid}")
+class Range(NamedTuple):
+    """The values an option takes: ``holds(value)``, and ``valid`` says which in the error."""
+
+    holds: Callable[[float], bool]
+    valid: str
+
+
+class Params:
+    """Base of the parameter dataclasses: ``RANGES`` declares each option's values, ``validate`` checks them."""
+
+    __slots__ = ()
+    RANGES: ClassVar[dict[str, Range]] = {}
+
+    def validate(self, mapper: str) -> None:
+        """``UsageError`` naming the mapper, the first option out of its range and the range."""
+        for option, rule in self.RANGES.items():
+            value = getattr(self, option)
+            if not rule.holds(value):
+                raise UsageError(
+                    f"mapper {mapper!r}: option {option!r} = {_show(value)} is out of range; valid: {rule.valid}"
+                )
 
 
 # --------------------------------------------------------------------------- exponential
 
 
 @dataclass(frozen=True, slots=True)
-class ExponentialParams:
+class ExponentialParams(Params):
     """g = (1 − e^{−kσ})/(1 − e^{−k}); k > 0 concave (tightens early), k < 0 convex, k = 0 linear."""
 
     k: float = 3.0
-    RANGES: ClassVar[dict[str, str]] = {"k": "any finite k (k > 0 tightens early, k < 0 late, k = 0 linear)"}
-
-    def validate(self, mapper: str) -> None:
-        if not math.isfinite(self.k):
-            raise _bad(mapper, "k", self.k, self.RANGES["k"])
+    RANGES: ClassVar[dict[str, Range]] = {
+        "k": Range(math.isfinite, "any finite k (k > 0 tightens early, k < 0 late, k = 0 linear)")
+    }
 
 
 class ExponentialMapper(CurveMapper):
@@ -154,19 +172,16 @@ class ExponentialMapper(CurveMapper):
 
 
 @dataclass(frozen=True, slots=True)
-class LogisticParams:
+class LogisticParams(Params):
     """L = 1/(1 + e^{−slope(σ − centre)}), g = (L(σ) − L(0))/(L(1) − L(0))."""
 
     centre: float = 0.4
     slope: float = 8.0
     MAX_SLOPE: ClassVar[float] = 200.0
-    RANGES: ClassVar[dict[str, str]] = {"centre": "0 <= centre <= 1", "slope": "0 < slope <= 200"}
-
-    def validate(self, mapper: str) -> None:
-        if not 0.0 <= self.centre <= 1.0:
-            raise _bad(mapper, "centre", self.centre, self.RANGES["centre"])
-        if not 0.0 < self.slope <= self.MAX_SLOPE:
-            raise _bad(mapper, "slope", self.slope, self.RANGES["slope"])
+    RANGES: ClassVar[dict[str, Range]] = {
+        "centre": Range(lambda v: 0.0 <= v <= 1.0, "0 <= centre <= 1"),
+        "slope": Range(lambda v: 0.0 < v <= LogisticParams.MAX_SLOPE, "0 < slope <= 200"),
+    }
 
 
 class LogisticMapper(CurveMapper):
@@ -194,15 +209,11 @@ class LogisticMapper(CurveMapper):
 
 
 @dataclass(frozen=True, slots=True)
-class PowerParams:
+class PowerParams(Params):
     """g = σ^gamma; gamma < 1 sensitive to light grips, gamma > 1 ignores them."""
 
     gamma: float = 2.0
-    RANGES: ClassVar[dict[str, str]] = {"gamma": "0 < gamma < inf"}
-
-    def validate(self, mapper: str) -> None:
-        if not 0.0 < self.gamma < math.inf:
-            raise _bad(mapper, "gamma", self.gamma, self.RANGES["gamma"])
+    RANGES: ClassVar[dict[str, Range]] = {"gamma": Range(lambda v: 0.0 < v < math.inf, "0 < gamma < inf")}
 
 
 class PowerMapper(CurveMapper):
@@ -220,18 +231,19 @@ class PowerMapper(CurveMapper):
 
 
 @dataclass(frozen=True, slots=True)
-class DeadbandParams:
+class DeadbandParams(Params):
     """g = clip((σ − lower)/(upper − lower), 0, 1): rest noise → ρ_max, near-MVC → ρ_min."""
 
     lower: float = 0.08
     upper: float = 0.75
-    RANGES: ClassVar[dict[str, str]] = {"lower": "0 <= lower < upper <= 1", "upper": "0 <= lower < upper <= 1"}
+    RANGES: ClassVar[dict[str, Range]] = {
+        "lower": Range(lambda v: 0.0 <= v <= 1.0, "0 <= lower < upper <= 1"),
+        "upper": Range(lambda v: 0.0 <= v <= 1.0, "0 <= lower < upper <= 1"),
+    }
 
     def validate(self, mapper: str) -> None:
-        for option in ("lower", "upper"):
-            value = getattr(self, option)
-            if not 0.0 <= value <= 1.0:
-                raise _bad(mapper, option, value, self.RANGES[option])
+        """Each option in [0, 1], and lower < upper."""
+        Params.validate(self, mapper)  # zero-argument super() fails in a slots dataclass
         if self.lower >= self.upper:
             raise UsageError(
                 f"mapper {mapper!r}: options 'lower' = {_show(self.lower)} and 'upper' = {_show(self.upper)}: "
