@@ -119,11 +119,8 @@ def cli(
     is_flag=True,
     help="Replace an --out folder that emgpost did not write (a job replaces its folder whole).",
 )
-@click.option(
-    "--json",
-    "as_json",
-    is_flag=True,
-    help="Print the summary (input, N, J, worst margin, outputs, out folder, timings) as one JSON object on stdout.",
+@flags.json_summary(
+    "Print the summary (input, N, J, worst margin, outputs, out folder, timings) as one JSON object on stdout."
 )
 @click.option("--quiet", "-q", is_flag=True, help="No progress line or messages on stderr.")
 @flags.job_options

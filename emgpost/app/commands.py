@@ -99,14 +99,7 @@ def config_check(file: Path, assignments: tuple[str, ...], as_json: bool) -> Non
 
 @click.command("batch")
 @click.argument("directory", metavar="DIR", type=click.Path(path_type=Path, file_okay=False))
-@click.option(
-    "--out",
-    "-o",
-    "out",
-    required=True,
-    type=click.Path(path_type=Path, file_okay=False),
-    help="Output folder: OUT/<input stem>/.",
-)
+@flags.out_folder("out", "Output folder: OUT/<input stem>/.")
 @click.option("--jobs", "-j", type=int, default=1, show_default=True, help="Parallel worker processes.")
 @click.option(
     "--executor",
@@ -129,23 +122,10 @@ def config_check(file: Path, assignments: tuple[str, ...], as_json: bool) -> Non
 )
 @click.option("--tls-key", type=click.Path(path_type=Path, dir_okay=False), help="The private key (PEM) of --tls-cert.")
 @click.option("--force", is_flag=True, help="Convert again even when the outputs are current.")
-@click.option(
-    "--timeout",
-    type=float,
-    default=600.0,
-    show_default=True,
-    help="Seconds a job may run before it is killed (a timeout).",
-)
-@click.option(
-    "--json",
-    "as_json",
-    is_flag=True,
-    help="Print the summary as one JSON object on stdout (every input's record, the counts).",
-)
+@flags.job_timeout("Seconds a job may run before it is killed (a timeout).")
+@flags.json_summary("Print the summary as one JSON object on stdout (every input's record, the counts).")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
-@click.option(
-    "--report/--no-report", default=None, help="Write report.html per job (default: yes; job-file key report)."
-)
+@flags.REPORT
 @flags.job_options
 @click.pass_context
 def batch_cmd(
@@ -292,14 +272,7 @@ def example_cmd(out: Path | None, force: bool) -> None:
 
 @click.command("watch")
 @click.argument("inbox", metavar="INBOX", type=click.Path(path_type=Path, file_okay=False))
-@click.option(
-    "--out",
-    "-o",
-    "outbox",
-    required=True,
-    type=click.Path(path_type=Path, file_okay=False),
-    help="OUTBOX: outputs and status.json.",
-)
+@flags.out_folder("outbox", "OUTBOX: outputs and status.json.")
 @click.option(
     "--settle",
     type=float,
@@ -316,13 +289,7 @@ def example_cmd(out: Path | None, force: bool) -> None:
     type=click.Path(path_type=Path, dir_okay=False),
     help="Append JSON-line logs here (default: stderr).",
 )
-@click.option(
-    "--timeout",
-    type=float,
-    default=600.0,
-    show_default=True,
-    help="Seconds a job may run before it is killed and retried.",
-)
+@flags.job_timeout("Seconds a job may run before it is killed and retried.")
 @click.option(
     "--retries",
     type=int,
@@ -330,9 +297,7 @@ def example_cmd(out: Path | None, force: bool) -> None:
     show_default=True,
     help="Retries (with backoff) of a transient failure: disk full, out of memory, kill, timeout.",
 )
-@click.option(
-    "--report/--no-report", default=None, help="Write report.html per job (default: yes; job-file key report)."
-)
+@flags.REPORT
 @flags.job_options
 def watch_cmd(
     inbox: Path,

@@ -171,6 +171,30 @@ def job_options(f: Callable[..., Any]) -> Callable[..., Any]:
     return f
 
 
+# --------------------------------------------------------------------------- flags of more than one command
+
+
+def out_folder(dest: str, help: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """``--out``/``-o``, the folder a command writes into (required), passed as ``dest``."""
+    return click.option("--out", "-o", dest, required=True, type=click.Path(path_type=Path, file_okay=False), help=help)
+
+
+def json_summary(help: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """``--json``: print what the command did as one JSON object on stdout (``as_json``)."""
+    return click.option("--json", "as_json", is_flag=True, help=help)
+
+
+def job_timeout(help: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """``--timeout`` [s] of one job of batch or watch."""
+    return click.option("--timeout", type=float, default=600.0, show_default=True, help=help)
+
+
+#: ``--report/--no-report`` of batch and watch (None: the job file's ``report``, else yes)
+REPORT = click.option(
+    "--report/--no-report", default=None, help="Write report.html per job (default: yes; job-file key report)."
+)
+
+
 def given_flags(values: dict[str, Any], cls: type | None = None) -> dict[str, Any]:
     """Pop the generated flags out of a command's keyword arguments: the field values of those given."""
     from emgpost.job import JobOptions
