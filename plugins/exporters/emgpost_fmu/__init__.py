@@ -417,16 +417,21 @@ class _Fmu:
             return f"binaries/{folder}/{ident}{suffix}", lib.read_bytes()
 
 
+def _capabilities(version: int) -> ExporterCapabilities:
+    """What the FMI ``version`` exporter declares."""
+    return ExporterCapabilities(
+        outputs=(f"<name>_fmi{version}.fmu",),
+        options=OPTIONS,
+        description=f"FMI {version}.0 Co-Simulation FMU playing the spline back (C source + binary)",
+    )
+
+
 class Fmu2(_Fmu):
     """FMI 2.0 Co-Simulation."""
 
     name = "fmu2"
     version = 2
-    capabilities = ExporterCapabilities(
-        outputs=("<name>_fmi2.fmu",),
-        options=OPTIONS,
-        description="FMI 2.0 Co-Simulation FMU playing the spline back (C source + binary)",
-    )
+    capabilities = _capabilities(2)
 
 
 class Fmu3(_Fmu):
@@ -434,11 +439,7 @@ class Fmu3(_Fmu):
 
     name = "fmu3"
     version = 3
-    capabilities = ExporterCapabilities(
-        outputs=("<name>_fmi3.fmu",),
-        options=OPTIONS,
-        description="FMI 3.0 Co-Simulation FMU playing the spline back (C source + binary)",
-    )
+    capabilities = _capabilities(3)
 
 
 @hookimpl

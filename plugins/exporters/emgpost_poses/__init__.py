@@ -103,16 +103,21 @@ def sample(traj: Trajectory, options: Mapping[str, Any], who: str) -> dict[str, 
     }
 
 
+def _capabilities(form: str) -> ExporterCapabilities:
+    """What the poses exporter of ``form`` (CSV, JSON) declares."""
+    return ExporterCapabilities(
+        outputs=(f"<name>_poses.{form.lower()}",),
+        axes=("x", "y", "z"),
+        options=OPTIONS,
+        description=f"time, pose (m, quaternion), velocity, acceleration, rho at 1 kHz ({form})",
+    )
+
+
 class PosesCsv:
     """``<name>_poses.csv``."""
 
     name = "poses-csv"
-    capabilities = ExporterCapabilities(
-        outputs=("<name>_poses.csv",),
-        axes=("x", "y", "z"),
-        options=OPTIONS,
-        description="time, pose (m, quaternion), velocity, acceleration, rho at 1 kHz (CSV)",
-    )
+    capabilities = _capabilities("CSV")
 
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
         """Write the CSV."""
@@ -155,12 +160,7 @@ class PosesJson:
     """``<name>_poses.json``."""
 
     name = "poses-json"
-    capabilities = ExporterCapabilities(
-        outputs=("<name>_poses.json",),
-        axes=("x", "y", "z"),
-        options=OPTIONS,
-        description="time, pose (m, quaternion), velocity, acceleration, rho at 1 kHz (JSON)",
-    )
+    capabilities = _capabilities("JSON")
 
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
         """Write the JSON."""

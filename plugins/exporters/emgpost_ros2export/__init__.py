@@ -532,16 +532,22 @@ _WHAT = (
 )
 
 
+def _capabilities(name: str, storage: str, suffix: str) -> ExporterCapabilities:
+    """What the bag exporter ``name`` declares: the folder ``export`` names after it, and its ``storage``."""
+    folder = f"<name>_{name.replace('-', '_')}"
+    return ExporterCapabilities(
+        outputs=(f"{folder}/metadata.yaml", f"{folder}/{folder}.{suffix}"),
+        description=f"ROS 2 bag, {storage} storage: {_WHAT}",
+        options=OPTIONS,
+    )
+
+
 class Ros2Mcap(_Bag):
     """rosbag2 directory with MCAP storage (rosbags, the mcap reader, Foxglove and PlotJuggler open it)."""
 
     name = "ros2-mcap"
     storage = "mcap"
-    capabilities = ExporterCapabilities(
-        outputs=("<name>_ros2_mcap/metadata.yaml", "<name>_ros2_mcap/<name>_ros2_mcap.mcap"),
-        description=f"ROS 2 bag, MCAP storage: {_WHAT}",
-        options=OPTIONS,
-    )
+    capabilities = _capabilities("ros2-mcap", "MCAP", "mcap")
 
 
 class Ros2Bag(_Bag):
@@ -549,11 +555,7 @@ class Ros2Bag(_Bag):
 
     name = "ros2-bag"
     storage = "sqlite3"
-    capabilities = ExporterCapabilities(
-        outputs=("<name>_ros2_bag/metadata.yaml", "<name>_ros2_bag/<name>_ros2_bag.db3"),
-        description=f"ROS 2 bag, sqlite3 storage: {_WHAT}",
-        options=OPTIONS,
-    )
+    capabilities = _capabilities("ros2-bag", "sqlite3", "db3")
 
 
 @hookimpl
