@@ -113,16 +113,34 @@ def _capabilities(form: str) -> ExporterCapabilities:
     )
 
 
-class PosesCsv:
+class _Poses:
+    """What both exporters of the sampled poses do; ``text`` writes one form of them."""
+
+    name = ""
+    suffix = ""
+    capabilities = ExporterCapabilities(outputs=())
+
+    def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
+        """Write ``<name>_poses.<suffix>``."""
+        files.check_out_dir(out_dir, self.name)
+        s = sample(trajectory, options, self.name)
+        text = self.text(trajectory, options, s)
+        return files.write_all(out_dir, {f"{s['name']}_poses.{self.suffix}": text}, self.name)
+
+    def text(self, trajectory: Trajectory, options: Mapping[str, Any], s: dict[str, Any]) -> str:
+        """The file's text, from the samples ``s`` (``sample``)."""
+        raise NotImplementedError
+
+
+class PosesCsv(_Poses):
     """``<name>_poses.csv``."""
 
     name = "poses-csv"
+    suffix = "csv"
     capabilities = _capabilities("CSV")
 
-    def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
-        """Write the CSV."""
-        files.check_out_dir(out_dir, self.name)
-        s = sample(trajectory, options, self.name)
+    def text(self, trajectory: Trajectory, options: Mapping[str, Any], s: dict[str, Any]) -> str:
+        """The CSV: commented preamble, header row, one row per sample."""
         names = escape.axis_names(trajectory.axes)  # input text: column names are identifiers, the rest comments
         ax = names.names
         cols = [
@@ -153,19 +171,18 @@ class PosesCsv:
             s["rho"][:, None],
         ]
         np.savetxt(buf, np.hstack(parts), delimiter=",", fmt="%.17g")
-        return files.write_all(out_dir, {f"{s['name']}_poses.csv": buf.getvalue()}, self.name)
+        return buf.getvalue()
 
 
-class PosesJson:
+class PosesJson(_Poses):
     """``<name>_poses.json``."""
 
     name = "poses-json"
+    suffix = "json"
     capabilities = _capabilities("JSON")
 
-    def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
-        """Write the JSON."""
-        files.check_out_dir(out_dir, self.name)
-        s = sample(trajectory, options, self.name)
+    def text(self, trajectory: Trajectory, options: Mapping[str, Any], s: dict[str, Any]) -> str:
+        """The JSON document (``FORMAT``), the frame from the option ``frame_id``."""
         u = trajectory.units
         frame = options.get("frame_id", "base")
         if not (isinstance(frame, str) and 0 < len(frame) <= MAX_FRAME):
@@ -196,7 +213,7 @@ class PosesJson:
             "acceleration": s["acc"].tolist(),
             "rho": s["rho"].tolist(),
         }
-        return files.write_all(out_dir, {f"{s['name']}_poses.json": json.dumps(doc) + "\n"}, self.name)
+        return json.dumps(doc) + "\n"
 
 
 @hookimpl
