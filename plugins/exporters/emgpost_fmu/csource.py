@@ -21,6 +21,7 @@ headers as stubs that return an error.
 from __future__ import annotations
 
 import re
+import string
 
 import numpy as np
 
@@ -155,6 +156,30 @@ static int set_value(Instance *m, unsigned int vr, double v) {
 }
 """
 
+# The same in FMI 2 and 3 but for the prefix and the instance type: the end of initialization checks the one
+# parameter that can make the playback meaningless, and a reset takes the instance back to its state at creation.
+EXIT_INITIALIZATION = string.Template(
+    r"""${fmi}Status ${fmi}ExitInitializationMode(${instance} c) {
+    Instance *m = (Instance *)c;
+    if (!(m->time_scale > 0.0)) {
+        LOG(m, ${fmi}Error, "time_scale must be > 0 (1 = the demonstration's speed)");
+        return ${fmi}Error;
+    }
+    m->initialized = 1;
+    return ${fmi}OK;
+}
+"""
+)
+
+RESET = string.Template(
+    r"""${fmi}Status ${fmi}Reset(${instance} c) {
+    Instance *m = (Instance *)c;
+    m->time = 0.0; m->time_scale = 1.0; m->start_time = 0.0; m->initialized = 0;
+    return ${fmi}OK;
+}
+"""
+)
+
 FMI2 = (
     r"""
 #define LOGGER fmi2CallbackLogger
@@ -192,24 +217,14 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return fmi2OK; }
 
-fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    Instance *m = (Instance *)c;
-    if (!(m->time_scale > 0.0)) {
-        LOG(m, fmi2Error, "time_scale must be > 0 (1 = the demonstration's speed)");
-        return fmi2Error;
-    }
-    m->initialized = 1;
-    return fmi2OK;
-}
-
+"""
+    + EXIT_INITIALIZATION.substitute(fmi="fmi2", instance="fmi2Component")
+    + r"""
 fmi2Status fmi2Terminate(fmi2Component c) { return fmi2OK; }
 
-fmi2Status fmi2Reset(fmi2Component c) {
-    Instance *m = (Instance *)c;
-    m->time = 0.0; m->time_scale = 1.0; m->start_time = 0.0; m->initialized = 0;
-    return fmi2OK;
-}
-
+"""
+    + RESET.substitute(fmi="fmi2", instance="fmi2Component")
+    + r"""
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
     size_t i;
     for (i = 0; i < nvr; i++) if (!get_value((Instance *)c, vr[i], &value[i])) return fmi2Error;
@@ -278,25 +293,15 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolDef, fmi3F
     return fmi3OK;
 }
 
-fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
-    Instance *m = (Instance *)c;
-    if (!(m->time_scale > 0.0)) {
-        LOG(m, fmi3Error, "time_scale must be > 0 (1 = the demonstration's speed)");
-        return fmi3Error;
-    }
-    m->initialized = 1;
-    return fmi3OK;
-}
-
+"""
+    + EXIT_INITIALIZATION.substitute(fmi="fmi3", instance="fmi3Instance")
+    + r"""
 fmi3Status fmi3EnterStepMode(fmi3Instance c) { return fmi3OK; }
 fmi3Status fmi3Terminate(fmi3Instance c) { return fmi3OK; }
 
-fmi3Status fmi3Reset(fmi3Instance c) {
-    Instance *m = (Instance *)c;
-    m->time = 0.0; m->time_scale = 1.0; m->start_time = 0.0; m->initialized = 0;
-    return fmi3OK;
-}
-
+"""
+    + RESET.substitute(fmi="fmi3", instance="fmi3Instance")
+    + r"""
 fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 values[], size_t nValues) {
     size_t i;
     if (nValues != nvr) return fmi3Error; /* scalars only */
