@@ -406,19 +406,15 @@ def _protobuf_classes() -> dict[str, Any]:
         ("position", F.TYPE_MESSAGE, ".foxglove.Vector3", one),
         ("orientation", F.TYPE_MESSAGE, ".foxglove.Quaternion", one),
     )
+    stamp = ("timestamp", F.TYPE_MESSAGE, ".google.protobuf.Timestamp", one)
     message(
         fox,
         "PoseInFrame",
-        ("timestamp", F.TYPE_MESSAGE, ".google.protobuf.Timestamp", one),
+        stamp,
         ("frame_id", F.TYPE_STRING, None, one),
         ("pose", F.TYPE_MESSAGE, ".foxglove.Pose", one),
     )
-    message(
-        own,
-        "Stiffness",
-        ("timestamp", F.TYPE_MESSAGE, ".google.protobuf.Timestamp", one),
-        ("sigma", F.TYPE_FLOAT, None, one),
-    )
+    message(own, "Stiffness", stamp, ("sigma", F.TYPE_FLOAT, None, one))
     message(own, "Float32", ("data", F.TYPE_FLOAT, None, one))
     message(own, "EmgSamples", ("data", F.TYPE_FLOAT, None, many))
     pool = descriptor_pool.DescriptorPool()
