@@ -67,28 +67,38 @@ def data_file(relative: str) -> Path:
     )
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Model:
-    """One of example-robot-data's arms."""
+    """One arm: its URDF, an installed file of example-robot-data or (``packaged``) one of this package's."""
 
     name: str
-    relative: str
+    relative: str  # under example-robot-data's robots folder, or under this package's urdf/ when packaged
     tool: str
     home: tuple[float, ...]
-    amax: tuple[float, ...] | None
     capabilities: RobotCapabilities
     source: str
+    amax: tuple[float, ...] | None = None
+    packaged: bool = False
 
     def describe(self) -> RobotDescription:
         """The URDF as installed, with the figures the URDF lacks."""
         return RobotDescription(
             name=self.name,
-            urdf=data_file(self.relative),
+            urdf=self.urdf(),
             tool_frame=self.tool,
             home=self.home,
             amax=self.amax,
             source=self.source,
         )
+
+    def urdf(self) -> Path:
+        """The URDF file."""
+        if not self.packaged:
+            return data_file(self.relative)
+        path = Path(str(importlib.resources.files(__name__).joinpath("urdf", self.relative)))
+        if not path.is_file():
+            raise InputError(f"{self.name}: {path} is missing from the emgpost installation; reinstall emgpost")
+        return path
 
 
 def _ur(size: str) -> Model:
@@ -103,28 +113,10 @@ def _ur(size: str) -> Model:
     )
 
 
-@dataclass(frozen=True, slots=True)
-class Packaged:
-    """A robot whose URDF ships in this package."""
-
-    name: str
-    filename: str
-    tool: str
-    home: tuple[float, ...]
-    capabilities: RobotCapabilities
-    source: str
-
-    def describe(self) -> RobotDescription:
-        """The packaged URDF."""
-        path = Path(str(importlib.resources.files(__name__).joinpath("urdf", self.filename)))
-        if not path.is_file():
-            raise InputError(f"{self.name}: {path} is missing from the emgpost installation; reinstall emgpost")
-        return RobotDescription(name=self.name, urdf=path, tool_frame=self.tool, home=self.home, source=self.source)
-
-
-IRB120 = Packaged(
+IRB120 = Model(
     name="irb120",
-    filename="abb_irb120.urdf",
+    relative="abb_irb120.urdf",
+    packaged=True,
     tool="tool0",
     home=(0.0, 0.0, 0.0, 0.0, math.pi / 6, 0.0),
     capabilities=RobotCapabilities(
@@ -134,7 +126,7 @@ IRB120 = Packaged(
     "(dimensions, working range, axis speeds); no published joint accelerations",
 )
 
-MODELS: tuple[Model | Packaged, ...] = (
+MODELS: tuple[Model, ...] = (
     Model(
         name="panda",
         relative="panda_description/urdf/panda.urdf",
