@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -27,6 +28,7 @@ import numpy as np
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import escape
 from emgpost.export import robot as common
+from emgpost.export.language import KRL, RAPID
 from emgpost.export.paths import ProgramPath
 from emgpost.types import FloatArray
 
@@ -101,9 +103,9 @@ _E6AXIS = re.compile(rf"DECL E6AXIS (XA\d+)=\{{A1 ({_NUM}),A2 ({_NUM}),A3 ({_NUM
 _JT = re.compile(rf"CONST jointtarget (jEmg\d+) := \[\[({_NUM}),({_NUM}),({_NUM}),({_NUM}),({_NUM}),({_NUM})\]")
 
 
-def krl_axis_texts(name: str, head: list[str], rows: list[list[str]], comment: Any) -> dict[str, str]:
+def krl_axis_texts(name: str, head: list[str], rows: list[list[str]]) -> dict[str, str]:
     """``<name>.src`` and ``<name>.dat`` with one ``PTP XAi`` per point to an ``E6AXIS``."""
-    comments = [comment(h) for h in head]
+    comments = [KRL.comment_line(h) for h in head]
     names = [f"XA{i + 1}" for i in range(len(rows))]
     dat = ["&ACCESS RVP", "&REL 1", f"DEFDAT {name} PUBLIC", *comments]
     dat += [
@@ -117,11 +119,11 @@ def krl_axis_texts(name: str, head: list[str], rows: list[list[str]], comment: A
     return {f"{name}.src": "\r\n".join(src) + "\r\n", f"{name}.dat": "\r\n".join(dat) + "\r\n"}
 
 
-def rapid_absj_text(name: str, proc: str, head: list[str], rows: list[list[str]], comment: Any, tool: str) -> str:
+def rapid_absj_texts(name: str, head: list[str], rows: list[list[str]], *, proc: str, tool: str) -> dict[str, str]:
     """``<name>.mod`` with one ``MoveAbsJ jEmgi, v, fine, tool`` per point to a ``jointtarget``."""
     lines = [
         f"MODULE {name}",
-        *(comment(h, "    ") for h in head),
+        *(RAPID.comment_line(h, "    ") for h in head),
         "    CONST speeddata vEmgAbsJ := [100,30,5000,1000];",
     ]
     lines += [
@@ -131,7 +133,22 @@ def rapid_absj_text(name: str, proc: str, head: list[str], rows: list[list[str]]
     lines += ["", f"    PROC {proc}()"]
     lines += [f"        MoveAbsJ jEmg{i + 1}, vEmgAbsJ, fine, {tool};" for i in range(len(rows))]
     lines += ["    ENDPROC", "ENDMODULE"]
-    return "\n".join(lines) + "\n"
+    return {f"{name}.mod": "\n".join(lines) + "\n"}
+
+
+@dataclass(frozen=True, slots=True)
+class Syntax:
+    """A language's joint-space program: the motion option that asks for it, its header and its texts."""
+
+    motion: str
+    title: tuple[str, str, str]  # the language, the units and the moves, as the header says them
+    texts: Callable[..., dict[str, str]]  # (name, header, rows of degrees, **the exporter's names) -> files
+
+
+SYNTAX = {
+    "krl": Syntax("ptp-axis", ("KUKA KRL (KSS 8.x)", "A1..A6 degrees", "PTP to E6AXIS"), krl_axis_texts),
+    "rapid": Syntax("absj", ("ABB RAPID", "joints degrees, speed mm/s", "MoveAbsJ fine"), rapid_absj_texts),
+}
 
 
 def parse(texts: Mapping[str, str], traj: Trajectory, robot: Any, kept: FloatArray, language: str) -> ProgramPath:
@@ -167,32 +184,22 @@ def header(traj: Trajectory, robot: Any, kept: int, language: str, units: str, m
     return [escape.printable(line) for line in lines]
 
 
-def write(
-    traj: Trajectory,
-    out_dir: Path,
-    opts: common.ProgramOptions,
-    *,
-    who: str,
-    motion: str,
-    title: tuple[str, str, str],
-    texts: Callable[[list[str], list[list[str]]], dict[str, str]],
-) -> list[Path]:
-    """Plan, write (``texts`` of the header and the rows of degrees), read back and certify a joint-space program.
-
-    ``title`` is the language, the units and the moves, as the header says them.
-    """
+def write(traj: Trajectory, out_dir: Path, opts: common.ProgramOptions, who: str, **names: str) -> list[Path]:
+    """Plan, write (``SYNTAX[who]``; ``names`` the exporter's own, e.g. RAPID's proc and tool), read back and
+    certify a joint-space program."""
+    syntax = SYNTAX[who]
     robot = robot_of(traj, who)
     fitted = traj.orientation is not None and opts.orientation in ("auto", "demo")
     kept, q = plan(traj, robot, orientation=fitted)
-    head = header(traj, robot, len(kept), *title)
+    head = header(traj, robot, len(kept), *syntax.title)
     return common.write_certified(
         traj,
         out_dir,
-        texts(head, degrees_rows(q)),
+        syntax.texts(opts.name, head, degrees_rows(q), **names),
         who,
         opts.name,
         parse=lambda t: parse(t, traj, robot, kept, who),
         assumptions=ASSUMPTIONS,
         check_orientation=fitted,
-        extra={"motion": motion, "space": "joint", "joint_points": len(kept), **common.name_record(opts)},
+        extra={"motion": syntax.motion, "space": "joint", "joint_points": len(kept), **common.name_record(opts)},
     )

@@ -48,6 +48,7 @@ from emgpost.export.language import KRL
 from emgpost.export.paths import Model, ProgramPath
 from emgpost.export.robot import floor_to, fmt
 from emgpost.types import ExportOption, FloatArray
+from emgpost_robots import jointprog
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
     from emgpost.trajectory import Trajectory
@@ -177,7 +178,7 @@ class Krl(ProgramExporter):
         self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any], opts: common.ProgramOptions
     ) -> list[Path] | None:
         """motion=ptp-axis: ``PTP`` to ``E6AXIS`` points of the certified joint path."""
-        return _ptp_axis(trajectory, out_dir, opts) if _motion(options) == "ptp-axis" else None
+        return jointprog.write(trajectory, out_dir, opts, "krl") if _motion(options) == "ptp-axis" else None
 
     def read_options(self, trajectory: Trajectory, options: Mapping[str, Any], opts: common.ProgramOptions) -> Any:
         motion = _motion(options)
@@ -293,18 +294,3 @@ def _lin_moves(program: Program, names: list[str]) -> list[str]:
         else:
             src.append(f"LIN {names[i]}")  # exact stop: the last point, or no room for a blend
     return src
-
-
-def _ptp_axis(trajectory: Trajectory, out_dir: Path, opts: common.ProgramOptions) -> list[Path]:
-    """``PTP`` to ``E6AXIS`` points of the certified joint path (motion=ptp-axis)."""
-    from emgpost_robots import jointprog
-
-    return jointprog.write(
-        trajectory,
-        out_dir,
-        opts,
-        who="krl",
-        motion="ptp-axis",
-        title=("KUKA KRL (KSS 8.x)", "A1..A6 degrees", "PTP to E6AXIS"),
-        texts=lambda head, rows: jointprog.krl_axis_texts(opts.name, head, rows, KRL.comment_line),
-    )

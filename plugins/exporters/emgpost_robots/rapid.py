@@ -39,6 +39,7 @@ from emgpost.export.language import RAPID
 from emgpost.export.paths import ProgramPath
 from emgpost.export.robot import floor_to, fmt
 from emgpost.types import ExportOption
+from emgpost_robots import jointprog
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
     from emgpost.trajectory import Trajectory
@@ -162,7 +163,11 @@ class Rapid(ProgramExporter):
     ) -> list[Path] | None:
         """motion=absj: ``MoveAbsJ`` to ``jointtarget``\\ s of the certified joint path."""
         s = self.read_options(trajectory, options, opts)
-        return _absj(trajectory, out_dir, opts, s.proc, s.tool) if s.motion == "absj" else None
+        return (
+            jointprog.write(trajectory, out_dir, opts, "rapid", proc=s.proc, tool=s.tool)
+            if s.motion == "absj"
+            else None
+        )
 
     def parse(self, texts: Mapping[str, str], program: Program) -> ProgramPath:
         return parse(texts, program.index)
@@ -219,20 +224,3 @@ def _speed_data(program: Program, lines: list[str]) -> list[str]:
         return [f"vEmg{v}" for v in mm_s]
     lines.append(f"    CONST speeddata vEmg := [{fmt(program.opts.speed * 1e3, 1)},500,5000,1000];")
     return ["vEmg"] * program.kept
-
-
-def _absj(trajectory: Trajectory, out_dir: Path, opts: common.ProgramOptions, proc: str, tool: str) -> list[Path]:
-    """``MoveAbsJ`` to ``jointtarget``\\ s of the certified joint path (motion=absj)."""
-    from emgpost_robots import jointprog
-
-    return jointprog.write(
-        trajectory,
-        out_dir,
-        opts,
-        who="rapid",
-        motion="absj",
-        title=("ABB RAPID", "joints degrees, speed mm/s", "MoveAbsJ fine"),
-        texts=lambda head, rows: {
-            f"{opts.name}.mod": jointprog.rapid_absj_text(opts.name, proc, head, rows, RAPID.comment_line, tool)
-        },
-    )
