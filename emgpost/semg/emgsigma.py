@@ -32,6 +32,7 @@ from emgpost.semg.envelope import channel_envelopes, channel_major, channel_sum
 from emgpost.semg.filters import DEFAULT_CHAIN, BoolArray, EmgChainOptions, FloatArray, IntArray, cached_sos
 from emgpost.semg.quality import (
     ChannelFlag,
+    ClipRule,
     flag_channels,
     flag_notes,
     flag_runs,
@@ -156,7 +157,7 @@ def sigma_from_emg(
     g = _on_grid(x, te)
     flags, nan_notes = nan_flags(g.finite, g.finite_ch, te)
     long_missing, gap_notes = _missing(g, max_bridge_s)
-    flags += flag_channels(g.xT, g.presT, g.tg, g.fs, flat_s, flat_rel, clip_run, clip_count, full_scale)
+    flags += flag_channels(g.xT, g.presT, g.tg, g.fs, flat_s, flat_rel, ClipRule(clip_run, clip_count, full_scale))
     notes += nan_notes + gap_notes + flag_notes(flags, g.presT, g.tg.size)
     segments = flag_runs(~long_missing)  # the envelope per segment: filters must not ring across long gaps
     summed, short_notes = _summed_on_grid(g, segments, opts)

@@ -33,6 +33,7 @@ signal = lazy.module("scipy.signal")
 
 __all__ = [
     "ChannelFlag",
+    "ClipRule",
     "MainsReport",
     "detect_mains",
     "flag_channels",
@@ -59,6 +60,16 @@ class ChannelFlag:
     start: float
     end: float
     samples: int  # how many samples are affected
+
+
+@dataclass(frozen=True, slots=True)
+class ClipRule:
+    """When a channel is clipped: ``run`` or more consecutive samples at an extreme code (its min/max, or
+    ``full_scale`` = (lo, hi) codes if given), or ``count`` or more piled up within one code of it."""
+
+    run: int = 3
+    count: int = 8
+    full_scale: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -284,11 +295,9 @@ def flag_channels(
     fs: float,
     flat_s: float,
     flat_rel: float,
-    clip_run: int,
-    clip_count: int,
-    full_scale: tuple[float, float] | None,
+    clip: ClipRule,
 ) -> list[ChannelFlag]:
-    """Flat (near-zero variance over >= flat_s) and clipped (runs at the extreme code) channels.
+    """Flat (near-zero variance over >= flat_s) and clipped (``clip``) channels.
 
     ``xT`` is the channel-major (c, k) grid, ``presT`` its presence mask (None: all present).
     """
@@ -306,9 +315,7 @@ def flag_channels(
         assert presT is not None
         vals = [np.sort(xT[ch][presT[ch]]) for ch in range(nc)]
         off = np.array([median_sorted(v) if v.size else 0.0 for v in vals])
-    return _flat_flags(xT, presT, off, whole, tg, w, flat_rel) + _clip_flags(
-        xT, presT, vals, whole, tg, clip_run, clip_count, full_scale
-    )
+    return _flat_flags(xT, presT, off, whole, tg, w, flat_rel) + _clip_flags(xT, presT, vals, whole, tg, clip)
 
 
 def _window_moments(
@@ -411,9 +418,7 @@ def _clip_flags(
     vals: list[FloatArray],
     whole: bool,
     tg: FloatArray,
-    clip_run: int,
-    clip_count: int,
-    full_scale: tuple[float, float] | None,
+    clip: ClipRule,
 ) -> list[ChannelFlag]:
     """Clipped channels: runs at an extreme code or a pile-up next to it (``vals``: sorted present samples)."""
     flags: list[ChannelFlag] = []
@@ -421,17 +426,17 @@ def _clip_flags(
         v = vals[ch]
         if v.size == 0:
             continue
-        lo, hi = (float(v[0]), float(v[-1])) if full_scale is None else full_scale
+        lo, hi = (float(v[0]), float(v[-1])) if clip.full_scale is None else clip.full_scale
         if lo == hi:
             continue  # constant: flat, not clipped
         tol = 1e-9 * max(abs(lo), abs(hi), 1.0)
-        if not _may_clip(v, lo, hi, tol, clip_run, clip_count):
+        if not _may_clip(v, lo, hi, tol, clip):
             continue
         dv = np.diff(v)
         dv = dv[dv > 0]
         step = float(dv.min()) if dv.size else 1.0
         col = xT[ch] if whole or presT is None else np.where(presT[ch], xT[ch], np.nan)
-        hit = _clipped(col, lo, hi, tol, step, clip_run, clip_count)
+        hit = _clipped(col, lo, hi, tol, step, clip)
         if hit.any():
             idx = np.flatnonzero(hit)
             flags.append(
@@ -442,7 +447,7 @@ def _clip_flags(
     return flags
 
 
-def _may_clip(v: FloatArray, lo: float, hi: float, tol: float, clip_run: int, clip_count: int) -> bool:
+def _may_clip(v: FloatArray, lo: float, hi: float, tol: float, clip: ClipRule) -> bool:
     """Whether a channel (``v``: its sorted present samples) can have a run or a pile-up at an extreme at all."""
     # The code step (LSB) is the smallest gap between distinct values. The
     # gaps next to the extremes bound it from above, and a larger step only
@@ -459,19 +464,17 @@ def _may_clip(v: FloatArray, lo: float, hi: float, tol: float, clip_run: int, cl
     maybe = False
     for edge, inward in ((hi, -1.0), (lo, 1.0)):
         n_at, n_near, _ = _edge_counts(v, edge, inward, tol, step_up)
-        if (n_at > 0 and n_at >= clip_run) or n_near >= clip_count:
+        if (n_at > 0 and n_at >= clip.run) or n_near >= clip.count:
             maybe = True
     return maybe
 
 
-def _clipped(
-    col: FloatArray, lo: float, hi: float, tol: float, step: float, clip_run: int, clip_count: int
-) -> BoolArray:
+def _clipped(col: FloatArray, lo: float, hi: float, tol: float, step: float, clip: ClipRule) -> BoolArray:
     """The samples of one channel (NaN: missing) in a run at an extreme code or in a pile-up next to it."""
     hit = np.zeros(col.shape[0], dtype=bool)
     for edge, inward in ((hi, -1.0), (lo, 1.0)):
         at = np.abs(col - edge) <= tol
-        runs = [(a, b) for a, b in flag_runs(at) if b - a >= clip_run]
+        runs = [(a, b) for a, b in flag_runs(at) if b - a >= clip.run]
         # A rail shows as a pile-up in the histogram: more samples within one
         # code of the extreme than in the four codes further in. A natural tail
         # thins out towards its extreme; real clipping (PLUX emg_fatigue) often
@@ -479,7 +482,7 @@ def _clipped(
         d = (col - edge) * inward  # >= 0 inside the range
         near = (d >= -tol) & (d <= 1.5 * step)
         inner = (d > 1.5 * step) & (d <= 5.5 * step)
-        pile = int(near.sum()) >= clip_count and near.sum() > 2 * inner.sum()
+        pile = int(near.sum()) >= clip.count and near.sum() > 2 * inner.sum()
         if runs:
             for a, b in runs:
                 hit[a:b] = True
