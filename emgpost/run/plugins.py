@@ -89,42 +89,30 @@ class PluginInfo:
 class Registry:
     """Everything the loaded plugins registered, by kind and name."""
 
-    objects: dict[str, dict[str, Any]] = field(default_factory=lambda: {k: {} for k in contracts.KINDS})
+    readers: dict[str, contracts.Reader] = field(default_factory=dict)
+    mappers: dict[str, contracts.StiffnessMapper] = field(default_factory=dict)
+    constraint_sets: dict[str, contracts.ConstraintSet] = field(default_factory=dict)
+    solvers: dict[str, contracts.SolverBackend] = field(default_factory=dict)
+    exporters: dict[str, contracts.Exporter] = field(default_factory=dict)
+    robots: dict[str, contracts.RobotModel] = field(default_factory=dict)
     origin: dict[tuple[str, str], str] = field(default_factory=dict)  # (kind, name) -> plugin name
     plugins: dict[str, PluginInfo] = field(default_factory=dict)
     mapper_takes_times: dict[str, bool] = field(
         default_factory=dict
     )  # name -> map() accepts t= (contracts.takes_times)
+    # the same tables by kind (contracts.KINDS), for the code that takes the kind as data
+    objects: dict[str, dict[str, Any]] = field(init=False)
 
-    @property
-    def readers(self) -> dict[str, contracts.Reader]:
-        """Registered readers by name."""
-        return self.objects["reader"]
-
-    @property
-    def mappers(self) -> dict[str, contracts.StiffnessMapper]:
-        """Registered stiffness mappers by name."""
-        return self.objects["mapper"]
-
-    @property
-    def constraint_sets(self) -> dict[str, contracts.ConstraintSet]:
-        """Registered constraint sets by name."""
-        return self.objects["constraint"]
-
-    @property
-    def solvers(self) -> dict[str, contracts.SolverBackend]:
-        """Registered solver backends by name."""
-        return self.objects["solver"]
-
-    @property
-    def exporters(self) -> dict[str, contracts.Exporter]:
-        """Registered exporters by name."""
-        return self.objects["exporter"]
-
-    @property
-    def robots(self) -> dict[str, contracts.RobotModel]:
-        """Registered robot models by name."""
-        return self.objects["robot"]
+    def __post_init__(self) -> None:
+        self.objects = {
+            "reader": self.readers,
+            "mapper": self.mappers,
+            "constraint": self.constraint_sets,
+            "solver": self.solvers,
+            "exporter": self.exporters,
+            "robot": self.robots,
+        }
+        assert list(self.objects) == list(contracts.KINDS), "one table per kind of contracts.KINDS"
 
     def get(self, kind: str, name: str) -> Any:
         """The object of ``kind`` called ``name``, or ``BackendNotFound`` listing the choices."""
