@@ -19,6 +19,7 @@ The CLI's global options ``--no-plugin-autoload``, ``--plugins``,
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import importlib.metadata as md
 import logging
@@ -72,17 +73,8 @@ class PluginInfo:
     provides: list[str] = field(default_factory=list)  # "solver:piqp", ...
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON-ready form."""
-        return {
-            "name": self.name,
-            "module": self.module,
-            "distribution": self.distribution,
-            "version": self.version,
-            "status": self.status,
-            "errors": list(self.errors),
-            "hooks": list(self.hooks),
-            "provides": list(self.provides),
-        }
+        """JSON-ready form: every field, the lists copied."""
+        return dataclasses.asdict(self)
 
 
 @dataclass(slots=True)
