@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +11,8 @@ import pytest
 import scipy.sparse as sp
 
 from emgpost import hookimpl
-from emgpost.errors import UsageError, VerificationError
+from emgpost.errors import SolverError, UsageError, VerificationError
+from emgpost.problem import native_solution, run_native
 from emgpost.run import pipeline, plugins
 from emgpost.types import ConeSpec, ConicProblem, Solution, SolverCapabilities, Status
 
@@ -123,3 +126,50 @@ def test_mapper_contract(mapper: object) -> None:
     assert np.all(np.diff(rho) <= 1e-15)
     assert rho[0] == pytest.approx(0.025) and rho[-1] == pytest.approx(0.005)
     assert mapper.map(np.array([-0.5, 1.5]), 0.005, 0.025, {}).tolist() == pytest.approx([0.025, 0.005])
+
+
+@pytest.mark.parametrize(
+    ("package", "native"),
+    [
+        ("emgpost_clarabel", lambda: __import__("clarabel").SolverStatus),
+        ("emgpost_piqp", lambda: __import__("piqp")),
+        ("emgpost_proxsuite", lambda: __import__("proxsuite").proxqp.QPSolverOutput),
+    ],
+)
+def test_status_tables_name_native_statuses(package: str, native: Callable[[], object]) -> None:
+    # the tables map by name: a misspelt name would turn that status into FAILED without a word
+    statuses, enum = importlib.import_module(package).STATUSES, native()
+    names = [n for group in statuses.values() for n in group]
+    assert names and not [n for n in names if not hasattr(enum, n)]
+    assert len(names) == len(set(names)), "a native status listed under two of ours"
+
+
+def test_native_solution_maps_by_name_and_keeps_x_only_when_usable() -> None:
+    table = {Status.SOLVED: ("OK",), Status.INACCURATE: ("ALMOST",)}
+    solved = native_solution("b", "Enum.OK", table, [1, 2], iterations=3, solve_time=0.5)
+    assert (solved.status, solved.status_text, solved.backend, solved.iterations) == (Status.SOLVED, "OK", "b", 3)
+    np.testing.assert_array_equal(solved.x, [1.0, 2.0])
+    almost = native_solution("b", "ALMOST", table, [1, 2], iterations=3, solve_time=0.5)
+    assert almost.status is Status.INACCURATE and almost.x is None  # usable is SOLVED only by default
+    unknown = native_solution("b", "Enum.WHAT", table, [1, 2], iterations=0, solve_time=0.0)
+    assert unknown.status is Status.FAILED and unknown.status_text == "WHAT" and unknown.x is None
+
+
+def test_run_native_times_the_call_and_names_the_backend_on_failure() -> None:
+    value, seconds = run_native("b", 7, lambda: 42)
+    assert value == 42 and seconds >= 0
+
+    class Panic(BaseException):  # what pyo3 raises on a Rust panic
+        pass
+
+    def panics() -> None:
+        raise Panic("boom")
+
+    with pytest.raises(SolverError, match=r"^b failed on a problem with 7 unknowns: Panic: boom$"):
+        run_native("b", 7, panics)
+
+    def interrupted() -> None:
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_native("b", 7, interrupted)
