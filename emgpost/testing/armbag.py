@@ -43,8 +43,6 @@ from typing import Any, cast
 
 import numpy as np
 
-from emgpost.orientation import quat_mul
-
 __all__ = [
     "ARM_FORMATS",
     "ARM_JOINTS",
@@ -117,6 +115,21 @@ def _profile(t: np.ndarray) -> np.ndarray:
     return out
 
 
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """emgpost.orientation.quat_mul, written again: this generator runs without emgpost (a standalone script)."""
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=-1,
+    )
+
+
 def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     half = 0.5 * np.asarray(angle)
     return np.concatenate([np.sin(half)[..., None] * axis, np.cos(half)[..., None]], axis=-1)
@@ -155,10 +168,10 @@ def arm_recording(
     down = np.array([1.0, 0.0, 0.0, 0.0])  # tool z axis along -z of the base: π about x
     yaw = _axis_angle(np.array([0.0, 0.0, 1.0]), prof[:, 3])
     tilt = _axis_angle(np.array([0.0, 1.0, 0.0]), prof[:, 4])
-    clean_q = quat_mul(quat_mul(yaw, np.broadcast_to(down, yaw.shape)), tilt)
+    clean_q = _qmul(_qmul(yaw, np.broadcast_to(down, yaw.shape)), tilt)
     p = clean_p + rng.normal(0.0, position_noise, clean_p.shape)
     jitter = rng.normal(0.0, np.radians(orientation_noise_deg) / np.sqrt(3.0), (len(t), 3))
-    q = quat_mul(clean_q, _rotvec(jitter))
+    q = _qmul(clean_q, _rotvec(jitter))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     log_ns = start_ns + np.round(t * 1e9).astype(np.int64) + rng.normal(3e5, 6e4, len(t)).clip(5e4).astype(np.int64)
 
