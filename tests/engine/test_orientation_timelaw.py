@@ -11,8 +11,8 @@ import pytest
 
 from emgpost import orientation
 from emgpost.app import cli
-from emgpost.errors import InputError
 from emgpost.engine import metrics
+from emgpost.errors import InputError
 from emgpost.jobs import pipeline
 from emgpost.jobs.plugins import Host
 from emgpost.testing.synth6d import experiment2_demo, write_csv

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy.interpolate import BSpline as ScipyBSpline
 
-from emgpost.errors import UsageError
 from emgpost.engine.search import sample_parameters
+from emgpost.errors import UsageError
 from emgpost.job import PAPER_LAMBDA
 from emgpost.jobs import pipeline
 from emgpost.jobs.plugins import Host
