@@ -193,11 +193,12 @@ class JobOptions:
         None, kind="number", flag="--n-ratio", lo=1.0, hi=1e9, help="Start at N = ceil(samples / ratio)."
     )
     search: str = opt(
-        "fast",
+        "minimal",
         kind="choice",
         flag="--search",
-        choices=("fast", "linear"),
-        help="N search: doubling+bisection, or the paper's N+1 steps.",
+        choices=("minimal", "fast", "linear"),
+        help="N search: the paper's (smallest feasible) N found quickly, doubling+bisection (may give a larger N), "
+        "or the paper's N+1 steps.",
     )
     strategy: str = opt(
         "working-set",

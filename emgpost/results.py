@@ -45,8 +45,9 @@ class Sampled(Protocol):
 class Search:
     """How N was found (Algorithm 1's first stage) and with which λ the constrained solve then ran."""
 
-    method: str  # "fast" | "linear" (the paper's)
+    method: str  # "minimal" | "fast" | "linear" (the paper's)
     N: int  # the N chosen: N + 1 control points
+    minimal: bool  # every N from n_start to N - 1 was tried and is infeasible: N is the paper's (the linear search's)
     n_start: int  # the first N tried
     # (N, worst margin) in the order tried; for an infeasible N the margin may be that of a prescreen of
     # every 8th sample (no better than the true one); -inf where the least-squares system was singular

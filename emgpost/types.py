@@ -276,8 +276,12 @@ class ConeBlock:
 
     def _ge(self, e: FloatArray, sel: Any, rows: slice = slice(None)) -> FloatArray:
         """G e of the entries ``sel`` and ``rows``, (m', k')."""
-        if self._g0 is not None:
-            return self._g0[rows] @ e
+        if self._g0 is not None:  # multiply-adds: a BLAS call this thin spends more on its threads than it computes
+            g0 = self._g0[rows]
+            acc: FloatArray = g0[:, :1] * e[0]
+            for axis in range(1, g0.shape[1]):
+                acc += g0[:, axis : axis + 1] * e[axis]
+            return acc
         if isinstance(sel, slice):  # one multiply-add per axis on contiguous rows: faster than einsum for small d
             g = self._t("G")[:, rows, sel]
             out = g[0] * e[0]

@@ -84,7 +84,7 @@ class MomentFit:
         self._fixed[1:] = self.qt * w[None, :]
         self._buf = np.empty((6 + 3 * d, 0))
 
-    def _spans(self, m: int) -> tuple[np.ndarray, np.ndarray]:
+    def spans(self, m: int) -> tuple[np.ndarray, np.ndarray]:
         """(τ per sample, first sample of each span (M+1 entries, the last = n))."""
         x = self.u * m
         bounds = np.searchsorted(x, np.arange(m + 1))  # floor(x) >= j  <=>  x >= j, for integer j
@@ -101,7 +101,7 @@ class MomentFit:
         (4, N+1), ``rhs`` (N+1, d), and τ and the span bounds for ``errors``.
         """
         m = n - bs.DEGREE + 1  # spans
-        tau, bounds = self._spans(m)
+        tau, bounds = self.spans(m)
         d = self.d
         nrow = 1 + d + 6 + 3 * d
         sums = np.zeros((nrow, m))
@@ -137,19 +137,10 @@ class MomentFit:
                 sums[:pw, cols] = np.add.reduceat(self._fixed[:, a:b], starts[ne], axis=1)
                 sums[pw:, cols] = np.add.reduceat(buf, starts[ne], axis=1)
         mom = np.concatenate([sums[:1], sums[pw:rq]]).T  # (M, 7): Σ w τ^p
-        hank = mom[:, np.arange(4)[:, None] + np.arange(4)[None, :]]  # (M, 4, 4): Σ w τ^(p+r)
         qmom = np.empty((m, 4, d))  # Σ w τ^p q
         qmom[:, 0] = sums[1:pw].T
         qmom[:, 1:] = sums[rq:].reshape(d, 3, m).transpose(2, 1, 0)
-        c = span_polynomials(m)
-        blocks = c @ hank @ c.transpose(0, 2, 1)  # (M, 4, 4): the span's block of BᵀWB
-        rhs_span = c @ qmom  # (M, 4, d): its part of BᵀWq
-        band = np.zeros((4, m + 3))
-        rhs = np.zeros((m + 3, d))
-        for a in range(4):
-            rhs[a : a + m] += rhs_span[:, a]
-            for o in range(4 - a):
-                band[o, a : a + m] += blocks[:, a, a + o]
+        band, rhs = span_system(mom, qmom)
         return band, rhs, tau, bounds
 
     def pinned_solve(self, band: FloatArray, rhs: FloatArray) -> FloatArray:
@@ -159,11 +150,7 @@ class MomentFit:
         smoothing fit). Raises ``LinAlgError`` when the interior block is not
         positive definite (too few samples for N).
         """
-        n = band.shape[1] - 1
-        rhs = rhs.copy()
-        for o in range(1, 4):  # move columns 0 and N to the right-hand side
-            rhs[o] -= band[o, 0] * self.q0
-            rhs[n - o] -= band[o, n - o] * self.qn
+        rhs = pinned_rhs(band, rhs, self.q0, self.qn)
         p = np.empty_like(rhs)
         p[0], p[-1] = self.q0, self.qn
         p[1:-1] = sla.solveh_banded(interior_band(band), rhs[1:-1], lower=False, check_finite=False)
@@ -200,6 +187,35 @@ class MomentFit:
                 _horner(out[i, a:b], [np.repeat(coef[k, i, j0:j1], cnt) for k in range(4)], t)
                 out[i, a:b] -= self.qt[i, a:b]
         return out
+
+
+def span_system(mom: FloatArray, qmom: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """BᵀWB as ``band[o, r] = (BᵀWB)[r, r + o]`` (4, N+1) and BᵀWq (N+1, d) from each span's moments.
+
+    ``mom[j, p]`` = Σ w τ^p (p <= 6) and ``qmom[j, p]`` = Σ w τ^p q (p <= 3, (d,)) over the samples of span j.
+    """
+    m, d = qmom.shape[0], qmom.shape[2]
+    hank = mom[:, np.arange(4)[:, None] + np.arange(4)[None, :]]  # (M, 4, 4): Σ w τ^(p+r)
+    c = span_polynomials(m)
+    blocks = c @ hank @ c.transpose(0, 2, 1)  # (M, 4, 4): the span's block of BᵀWB
+    rhs_span = c @ qmom  # (M, 4, d): its part of BᵀWq
+    band = np.zeros((4, m + 3))
+    rhs = np.zeros((m + 3, d))
+    for a in range(4):
+        rhs[a : a + m] += rhs_span[:, a]
+        for o in range(4 - a):
+            band[o, a : a + m] += blocks[:, a, a + o]
+    return band, rhs
+
+
+def pinned_rhs(band: FloatArray, rhs: FloatArray, q0: FloatArray, qn: FloatArray) -> FloatArray:
+    """``rhs`` with the fixed end control points' columns (0 and N) moved over (a copy)."""
+    n = band.shape[1] - 1
+    rhs = rhs.copy()
+    for o in range(1, 4):
+        rhs[o] -= band[o, 0] * q0
+        rhs[n - o] -= band[o, n - o] * qn
+    return rhs
 
 
 def _span_chunks(bounds: np.ndarray) -> list[tuple[int, int]]:

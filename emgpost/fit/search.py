@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Generator, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Literal, cast
 
@@ -20,10 +20,12 @@ import scipy.linalg as sla
 
 from emgpost.errors import InfeasibleError, InfeasibleFitError, UsageError
 from emgpost.fit import lsq
+from emgpost.fit.screen import Screen, reference_margin
 from emgpost.problem import MarginCheck
 from emgpost.types import ConeBlock, FloatArray
 
 MIN_N = 3  # a clamped cubic needs N+1 >= 4 control points
+METHODS = ("minimal", "fast", "linear")
 
 
 def sample_parameters(t: FloatArray) -> FloatArray:
@@ -36,42 +38,15 @@ def sample_parameters(t: FloatArray) -> FloatArray:
 class SearchReport:
     """How N was found."""
 
-    method: str  # "linear" (the paper's) or "fast"
+    method: str  # "minimal" (the paper's N, found fast), "linear" (the paper's search) or "fast"
     N: int  # the N found (N+1 control points)
     solves: int  # least-squares solves done
     seconds: float
-    # (N, worst margin) in the order tried; for an infeasible N the margin may be that of a
-    # prescreen of every 8th sample (no better than the true one)
+    # (N, worst margin) in the order tried; for an infeasible N the margin may be that of some of the
+    # samples only (negative, and no lower than the true one)
     tried: tuple[tuple[int, float], ...]
+    minimal: bool  # every N from the first tried up to N - 1 was tried and is infeasible: the paper's N
     coarse_solves: int = 0  # least-squares solves on a subsample (fast search's bracketing)
-
-
-def _feasibility(
-    u: FloatArray, q: FloatArray, w: FloatArray, blocks: tuple[ConeBlock, ...], prescreen: int = 8
-) -> Callable[[int], float]:
-    """Worst margin of the least-squares fit for N, as a function of N.
-
-    Most N the search tries are infeasible, and a violation usually shows on
-    many neighbouring samples: every ``prescreen``-th sample is checked first
-    and, if one already fails, that (no better than the true) margin is
-    returned without evaluating the rest.
-    """
-    moments = lsq.MomentFit(u, q, w)
-    every = MarginCheck(blocks)
-    sparse = MarginCheck(blocks, prescreen) if prescreen > 1 and len(u) >= 40 * prescreen else None
-
-    def margin(n: int) -> float:
-        try:
-            p, tau, bounds = moments.solve(n)
-        except (np.linalg.LinAlgError, sla.LinAlgError):
-            return -math.inf  # too few samples per span: B has dependent columns
-        if sparse is not None:
-            worst = sparse(moments.errors(p, tau, bounds, prescreen))
-            if worst < 0:
-                return worst
-        return every(moments.errors(p, tau, bounds))
-
-    return margin
 
 
 def search_n(
@@ -81,7 +56,7 @@ def search_n(
     blocks: tuple[ConeBlock, ...],
     *,
     n_start: int = MIN_N,
-    method: Literal["linear", "fast"] = "fast",
+    method: Literal["minimal", "linear", "fast"] = "minimal",
     n_max: int | None = None,
     local: int = 4,
     coarse: int = 8,
@@ -89,14 +64,20 @@ def search_n(
 ) -> SearchReport:
     """Smallest N (from ``n_start``) whose least-squares fit meets every row of ``blocks``.
 
-    ``linear`` is Algorithm 1: N, N+1, ... until feasible. ``fast`` doubles N
-    until feasible, bisects back to the first feasible N on the assumption of
-    monotonicity, then checks the ``local`` values below it, because J1 (and so
-    feasibility) is not monotone in N (paper, Fig. 5). It finds a feasible N
-    with O(log N) solves, possibly a little larger than the linear search's.
-    With ``coarse`` > 1 the doubling and bisection run on every ``coarse``-th
-    sample (a cheap guess), and only the guess and its neighbours are solved
-    on every sample; the N returned is always feasible on every sample.
+    ``linear`` is Algorithm 1: N, N+1, ... until feasible (up to the largest N).
+    ``minimal`` returns the same N: it doubles N until feasible, which bounds
+    the search, then tries every N from ``n_start`` up to that bound; where
+    doubling reaches the largest N and fails it tries a few N below it and
+    then gives up, as ``fast`` does. Both decide each N with a ``Screen``: an
+    O(N) fit that rules out most N on a few samples, and the plain fit
+    wherever an N might be feasible. ``fast`` doubles N until feasible,
+    bisects back to the first feasible N on the assumption of monotonicity,
+    then checks the ``local`` values below it, because J1 (and so
+    feasibility) is not monotone in N (paper, Fig. 5): O(log N) solves, and
+    an N possibly larger than the linear search's. With ``coarse`` > 1 its
+    doubling and bisection run on every ``coarse``-th sample (a cheap guess),
+    and only the guess and its neighbours are solved on every sample; the N
+    returned is always feasible on every sample.
     """
     n_samples = len(u)
     n_max = min(n_max or n_samples - 1, n_samples - 1)
@@ -105,18 +86,53 @@ def search_n(
         raise UsageError(
             f"N start {n_start} is above the largest useful N {n_max} for {n_samples} samples; use a smaller --n-start"
         )
-    run = _Probes(_feasibility(u, q, w, blocks), method, n_max, progress)
-    if method == "linear":
-        for n in range(n_start, n_max + 1):
-            if run.feasible(n):
-                return run.done(n)
+    if method not in METHODS:
+        raise UsageError(f"unknown N search {method!r}; valid: {', '.join(METHODS)}")
+    if method == "fast":
+        return _fast(u, q, w, blocks, n_start, n_max, local, coarse, progress)
+    screen = Screen(u, q, w, blocks)
+    run = _Probes(screen, method, n_max, progress)
+    top = n_max
+    if method == "minimal":
+        top = _upper(run, screen, n_start)
+    found = run.first_feasible(range(n_start, top + 1), screen.scan)
+    if found is None:
         raise run.fail()
-    if method != "fast":
-        raise UsageError(f"unknown N search {method!r}; valid: fast, linear")
+    return run.done(found)
+
+
+def _upper(run: _Probes, screen: Screen, n_start: int) -> int:
+    """A feasible N by doubling from ``n_start`` (all the probes fitted together), as ``_Probes.double`` finds it."""
+    probes = [n_start]
+    while probes[-1] < run.n_max:
+        probes.append(min(2 * probes[-1], run.n_max))
+    top = run.first_feasible(probes, screen.probe)
+    if top is None:
+        lo = probes[-2] if len(probes) > 1 else n_start
+        rescue = [n for k in range(1, 6) if lo < (n := run.n_max - (run.n_max - lo) // 2**k) < run.n_max]
+        top = run.first_feasible(list(dict.fromkeys(rescue)), screen.probe)
+    if top is None:
+        raise run.fail()
+    return top
+
+
+def _fast(
+    u: FloatArray,
+    q: FloatArray,
+    w: FloatArray,
+    blocks: tuple[ConeBlock, ...],
+    n_start: int,
+    n_max: int,
+    local: int,
+    coarse: int,
+    progress: Callable[[int, float], None] | None,
+) -> SearchReport:
+    """``search_n``'s ``fast``: doubling and bisection (on a subsample first), then ``local`` N below."""
+    run = _Probes(reference_margin(u, q, w, blocks), "fast", n_max, progress)
     if run.feasible(n_start):
         return run.done(n_start)
     guess, coarse_probes = None, 0
-    if coarse > 1 and n_samples >= 40 * coarse:
+    if coarse > 1 and len(u) >= 40 * coarse:
         guess, coarse_probes = _coarse_guess(u, q, w, blocks, coarse, n_start, run)
     best = run.walk_up(guess) if guess is not None else run.bracket(run.feasible, n_start)
     for n in range(best - 1, max(n_start, best - local) - 1, -1):
@@ -143,19 +159,39 @@ class _Probes:
     def feasible(self, n: int) -> bool:
         """Whether the least-squares fit at N meets every row (solved once per N)."""
         if n not in self.cache:
-            self.cache[n] = self.margin_of(n)
-            self.tried.append((n, self.cache[n]))
-            if self.progress:
-                self.progress(n, self.cache[n])
+            self._record(n, self.margin_of(n))
         return self.cache[n] >= 0
 
+    def first_feasible(
+        self, ns: Sequence[int], scan: Callable[[Iterable[int]], Generator[tuple[int, float]]]
+    ) -> int | None:
+        """The first N of ``ns`` whose fit meets every row, the N not tried yet fitted through ``scan``."""
+        todo = scan(n for n in ns if n not in self.cache)
+        for n in ns:
+            if n not in self.cache:
+                got, margin = next(todo)
+                assert got == n
+                self._record(n, margin)
+            if self.cache[n] >= 0:
+                todo.close()
+                return n
+        return None
+
+    def _record(self, n: int, margin: float) -> None:
+        self.cache[n] = margin
+        self.tried.append((n, margin))
+        if self.progress:
+            self.progress(n, margin)
+
     def done(self, n: int) -> SearchReport:
+        first = self.tried[0][0]
         return SearchReport(
             method=self.method,
             N=n,
             solves=len(self.tried),
             seconds=time.perf_counter() - self.t0,
             tried=tuple(self.tried),
+            minimal=all(self.cache.get(k, 0.0) < 0 for k in range(first, n)),
         )
 
     def fail(self) -> InfeasibleFitError:
@@ -170,6 +206,17 @@ class _Probes:
 
     def bracket(self, test: Callable[[int], bool], start: int) -> int:
         """Doubling from ``start`` (infeasible), then bisection: the first N that passes ``test``."""
+        lo, hi = self.double(test, start)
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if test(mid):
+                hi = mid
+            else:
+                lo = mid
+        return hi
+
+    def double(self, test: Callable[[int], bool], start: int) -> tuple[int, int]:
+        """Doubling from ``start`` (infeasible): (the last N that failed ``test``, the first that passed)."""
         n_max = self.n_max
         lo, hi = start, start
         while True:
@@ -185,13 +232,7 @@ class _Probes:
                     raise self.fail()
                 break
             lo = hi
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if test(mid):
-                hi = mid
-            else:
-                lo = mid
-        return hi
+        return lo, hi
 
     def walk_up(self, guess: int) -> int:
         """The first feasible N from a subsample's ``guess``, in growing steps (the subsample can be optimistic)."""
@@ -222,7 +263,7 @@ def _coarse_guess(
     n_samples = len(u)
     idx = np.unique(np.r_[np.arange(0, n_samples, coarse), n_samples - 1])
     sub = subsample(blocks, idx, n_samples)
-    sub_margin = _feasibility(u[idx], q[idx], w[idx], sub)
+    sub_margin = reference_margin(u[idx], q[idx], w[idx], sub)
     sub_cache: dict[int, bool] = {}
 
     def sub_test(n: int) -> bool:

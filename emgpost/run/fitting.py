@@ -269,6 +269,7 @@ def fit_problem(
         search=Search(
             method=found.method,
             N=found.N,
+            minimal=found.minimal,
             n_start=found.tried[0][0],
             tried=found.tried,
             solves=found.solves,

@@ -116,6 +116,7 @@ def search(s: Search) -> dict[str, Any]:
     return {
         "method": s.method,
         "N": s.N,
+        "minimal": s.minimal,
         "control_points": s.N + 1,
         "n_start": s.n_start,
         "solves": s.solves,

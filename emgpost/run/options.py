@@ -217,8 +217,8 @@ def _check_limits(opts: JobOptions) -> None:
 def _check_choices(opts: JobOptions) -> None:
     if opts.strategy not in ("working-set", "full"):
         raise UsageError(f"unknown solve strategy {opts.strategy!r}; valid: working-set, full")
-    if opts.search not in ("fast", "linear"):
-        raise UsageError(f"unknown N search {opts.search!r}; valid: fast, linear")
+    if opts.search not in ("minimal", "fast", "linear"):
+        raise UsageError(f"unknown N search {opts.search!r}; valid: minimal, fast, linear")
     if opts.cones not in ("exact", "inscribed"):
         raise UsageError(
             f"unknown --cones {opts.cones!r}; valid: exact (tangent-plane cuts on QP-only solvers), inscribed (polytopes)"

@@ -103,7 +103,7 @@ def test_empty_file_is_the_run_defaults(tmp_path: Path) -> None:
     ("text", "match"),
     [
         ("solvr = 'clarabel'", r"unknown key 'solvr' \(did you mean 'solver'\?\); valid keys: reader, mapper"),
-        ("search = 'slow'", r"key 'search': \"slow\" is not a valid choice; valid choices: fast, linear"),
+        ("search = 'slow'", r"key 'search': \"slow\" is not a valid choice; valid choices: minimal, fast, linear"),
         ("strategy = 3", r"key 'strategy': 3 is not a valid choice; valid choices: working-set, full"),
         ("rho_min = 'small'", r"key 'rho_min': expected number, got \"small\""),
         ("rho_min = 0", r"key 'rho_min': must be > 0, got 0"),

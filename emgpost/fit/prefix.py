@@ -1,0 +1,316 @@
+"""Least-squares fits for any N in O(N) each, from prefix sums of the samples' moments.
+
+``lsq.MomentFit`` builds each N's normal equations in a few passes over all n
+samples: the per-span moments Σ w τ^p and Σ w τ^p q depend on N through
+τ = u·M - j. Here the samples are cut once into K blocks of equal width in u
+and every block's moments about its own centre, y = u·K - b - ½ in [-½, ½],
+are summed as running (prefix) sums. A span of any N is then a run of whole
+blocks plus a part of a block at each end, and a part is the difference of
+two prefix sums of the same block. Moments in y turn into moments in τ
+exactly, through τ = (M/K)·y + s (s the block centre in the span's
+coordinate) and the binomial expansion, so one N costs O(K + M) arithmetic
+and no pass over the samples. Every term of the expansion is at most
+(1 + M/K)^p, so with M <= K the rounding stays within 64 times that of a
+direct sum; the blocks are rebuilt (one O(n) pass) with K = 4M to 8M
+when M outgrows them.
+
+The fit is the same least-squares fit as ``MomentFit``'s to rounding; the N
+search uses it to rule out N and decides every feasible N on
+``MomentFit`` itself (``emgpost.fit.minimal``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from math import comb
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from emgpost import spline as bs
+from emgpost.fit import lsq
+from emgpost.types import FloatArray
+
+# Spans per block at most: the expansion's terms are at most (1 + SPANS_PER_BLOCK)^6 = 729 times the moment they
+# add to, which keeps the fit within about 1e-12 of q's size of MomentFit's. Beyond it the blocks are rebuilt
+# with GROWTH times fewer spans per block, so N can grow that much before the next O(n) build.
+SPANS_PER_BLOCK = 2
+GROWTH = 8
+# The first build's blocks: about this many samples each (the paper's demonstrations need N near n/300).
+SAMPLES_PER_BLOCK = 512
+_P = np.arange(7)
+# BINOM[p, i] = C(p, i) for i <= p, else 0
+BINOM = np.array([[comb(p, i) if i <= p else 0 for i in range(7)] for p in range(7)], dtype=np.float64)
+
+
+def span_tables(ms: np.ndarray) -> FloatArray:
+    """``lsq.span_polynomials`` of every M in ``ms``, concatenated, (ΣM, 4, 4).
+
+    Beyond 8 spans only the two at each end differ from the uniform cubic, and in τ they do not depend on M.
+    """
+    out = np.empty((int(ms.sum()), 4, 4))
+    out[:] = lsq.UNIFORM
+    ends = lsq.span_polynomials(9)
+    start = 0
+    for m in ms.tolist():
+        if m <= 8:
+            out[start : start + m] = lsq.span_polynomials(m)
+        else:
+            out[start : start + 2], out[start + m - 2 : start + m] = ends[:2], ends[7:]
+        start += m
+    return out
+
+
+class PrefixMoments:
+    """Least-squares fits of one demonstration for any N from block prefix sums (O(N) per N).
+
+    ``u`` sorted in [0, 1], ``q`` (n, d), ``w`` (n,); the end control points are
+    pinned to q_0 and q_n as in ``lsq.MomentFit``.
+    """
+
+    def __init__(self, u: FloatArray, q: FloatArray, w: FloatArray) -> None:
+        self.u = np.ascontiguousarray(u, dtype=np.float64)
+        self.n, self.d = q.shape
+        self.q0, self.qn = q[0].copy(), q[-1].copy()
+        self.qt = np.ascontiguousarray(q.T)
+        self.w = np.asarray(w, dtype=np.float64)
+        self.k = 0  # blocks of the prefix sums built so far (0: none)
+        self._starts = np.empty(0, dtype=np.intp)  # first sample of each block, and n
+        self._block = np.empty(0, dtype=np.intp)  # each sample's block
+        self._pre = np.empty((0, 0))
+
+    def _build(self, k: int) -> None:
+        """Prefix sums in each of K blocks of [w y^p (p <= 6), w y^p q_i (p <= 3, then axis i)].
+
+        ``_pre`` holds, per block b, a zero row and then the sums up to each of its samples: sample i's in
+        row i + b + 1, so the sum over samples [lo, hi) of block b is ``_pre[hi + b] - _pre[lo + b]``. (Rows,
+        not columns: gathering whole rows is an order of magnitude faster than gathering columns.)
+        """
+        n, d, rows = self.n, self.d, 7 + 4 * self.d
+        starts = np.r_[np.searchsorted(self.u, np.arange(k) / k), n]  # equal for empty blocks
+        block = np.repeat(np.arange(k), np.diff(starts))
+        pre = np.zeros((n + k, rows))
+        # whole blocks of about lsq.CHUNK samples at a time, so the temporaries stay small
+        edges = np.unique(np.r_[0, np.searchsorted(starts, np.arange(lsq.CHUNK, n, lsq.CHUNK)), k])
+        for b0, b1 in zip(edges[:-1].tolist(), edges[1:].tolist(), strict=True):
+            a, z = int(starts[b0]), int(starts[b1])
+            if a == z:
+                continue
+            y = self.u[a:z] * k - (block[a:z] + 0.5)
+            vals = np.empty((rows, z - a))
+            np.copyto(vals[0], self.w[a:z])
+            for p in range(1, 7):
+                np.multiply(vals[p - 1], y, out=vals[p])
+            for p in range(4):
+                np.multiply(vals[p], self.qt[:, a:z], out=vals[7 + d * p : 7 + d * (p + 1)])
+            # Each block's first sample takes away the previous block's total: the running sum restarts at
+            # (about) zero in every block, so a difference of two sums in one block loses no digits to the
+            # blocks before it. What is left of the restart is that block's zero row.
+            first = np.unique(starts[b0:b1]) - a
+            first = first[first < z - a]
+            totals = np.add.reduceat(vals, first, axis=1)
+            vals[:, first[1:]] -= totals[:, :-1]
+            np.cumsum(vals, axis=1, out=vals)
+            zero = np.zeros((rows, len(first)))
+            zero[:, 1:] = vals[:, first[1:] - 1] - totals[:, :-1]
+            pre[np.arange(a, z) + block[a:z] + 1] = vals.T
+            pre[first + a + block[first + a]] = zero.T
+        self.k, self._starts, self._block, self._pre = k, starts, block, pre
+
+    @property
+    def reach(self) -> int:
+        """The largest M the blocks built so far serve (before any build: the first build's)."""
+        k = self.k or 1 << max(0, (self.n // SAMPLES_PER_BLOCK - 1).bit_length())
+        return SPANS_PER_BLOCK * k
+
+    def bounds(self, ms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Span bounds of every M in ``ms``, concatenated: (first sample of each span and n per M, M of each entry).
+
+        ``MomentFit``'s bounds: the first sample with u·M >= j, for j = 0..M (the last is n).
+        """
+        m_of = np.repeat(ms, ms + 1)
+        j = (np.arange(len(m_of)) - np.repeat(np.cumsum(ms + 1) - (ms + 1), ms + 1)).astype(np.float64)
+        b = np.searchsorted(self.u, j / m_of)
+        # j/M is rounded: move each bound to where u·M itself crosses j, as MomentFit's floor(u·M) does
+        for _ in range(2):
+            down = (b > 0) & (self.u[np.maximum(b - 1, 0)] * m_of >= j)
+            up = (b < self.n) & (self.u[np.minimum(b, self.n - 1)] * m_of < j)
+            if not (down.any() or up.any()):
+                break
+            b = b - down + up
+        b[np.cumsum(ms + 1) - 1] = self.n
+        return b, m_of
+
+    def span_moments(self, ms: np.ndarray) -> tuple[FloatArray, FloatArray]:
+        """Σ w τ^p (p <= 6) and Σ w τ^p q (p <= 3) per span of every M in ``ms``: (ΣM, 7) and (ΣM, 4, d).
+
+        The spans of the first M come first, then those of the next, and so on.
+        """
+        top = int(ms.max())
+        if self.k == 0 or top > self.reach:
+            k = (
+                max(self.n // SAMPLES_PER_BLOCK, top // SPANS_PER_BLOCK)
+                if self.k == 0
+                else GROWTH * top // SPANS_PER_BLOCK
+            )
+            self._build(min(1 << max(0, (k - 1).bit_length()), 1 << max(0, self.n.bit_length())))
+        k, d = self.k, self.d
+        bounds, _ = self.bounds(ms)
+        total = int(ms.sum())
+        which = np.repeat(np.arange(len(ms)), ms)  # each span's M
+        at = np.arange(total) + which  # each span's first bound in ``bounds``
+        a, z = bounds[at], bounds[at + 1]
+        spans = np.flatnonzero(z > a)
+        a, z = a[spans], z[spans]
+        # Each non-empty span is cut at the block starts inside it: one piece per block it meets.
+        b0 = self._block[a]
+        count = self._block[z - 1] - b0 + 1
+        first = np.cumsum(count) - count
+        owner = np.repeat(np.arange(len(spans)), count)
+        blk = b0[owner] + np.arange(len(owner)) - first[owner]
+        lo = np.maximum(self._starts[blk], a[owner])
+        hi = np.minimum(self._starts[blk + 1], z[owner])
+        gathered = np.take(self._pre, hi + blk, axis=0)
+        gathered -= np.take(self._pre, lo + blk, axis=0)
+        piece = np.ascontiguousarray(gathered.T)  # (rows, pieces): Σ w y^p, Σ w y^p q
+        # τ = r (y + s) on the piece's block, r = M/K: Σ w (y + s)^p from the Σ w y^i by the Pascal
+        # recurrence v_k <- s v_k + v_(k+1) (its row 0 after p steps), and the factor r^p once per span below.
+        span_of = spans[owner]
+        per = np.cumsum(ms) - ms
+        s = (blk + 0.5) - (span_of - per[which[span_of]]) * (k / ms[which[span_of]])
+        shifted = np.empty_like(piece)
+        v, qv = piece[:7], piece[7:].reshape(4, d, -1)
+        shifted[0], shifted[7 : 7 + d] = v[0], qv[0]
+        for p in range(1, 7):
+            v[: 7 - p] = v[: 7 - p] * s + v[1 : 8 - p]
+            shifted[p] = v[0]
+            if p < 4:
+                qv[: 4 - p] = qv[: 4 - p] * s + qv[1 : 5 - p]
+                shifted[7 + d * p : 7 + d * (p + 1)] = qv[0]
+        # the pieces of each span are consecutive: their sum is one sparse product
+        add = sp.csr_matrix(
+            (np.ones(len(s)), np.arange(len(s)), np.r_[0, np.cumsum(count)]), shape=(len(spans), len(s))
+        )
+        sums = np.asarray(add @ np.ascontiguousarray(shifted.T))  # (spans, rows)
+        rp = ((ms / k)[:, None] ** np.arange(7)[None, :])[which[spans]]  # r^p of each span's M
+        mom = np.zeros((total, 7))
+        qmom = np.zeros((total, 4, d))
+        mom[spans] = sums[:, :7] * rp
+        qmom[spans] = sums[:, 7:].reshape(-1, 4, d) * rp[:, :4, None]
+        return mom, qmom
+
+    def solve(self, ns: np.ndarray) -> Fits:
+        """The least-squares fits of every N in ``ns`` (each at least 3) with the ends pinned, in one banded solve.
+
+        The interior systems of all N are the diagonal blocks of one banded matrix. Where one of them is
+        not positive definite each N is solved on its own, and that one gets ``cond`` inf.
+        """
+        ns = np.asarray(ns, dtype=np.intp)
+        ms = ns - bs.DEGREE + 1
+        mom, qmom = self.span_moments(ms)
+        c = span_tables(ms)
+        hank = mom[:, np.arange(4)[:, None] + np.arange(4)[None, :]]
+        blocks = c @ hank @ c.transpose(0, 2, 1)
+        rhs_span = c @ qmom
+        width = ns + 1
+        off = np.cumsum(width) - width  # each N's first control point in the concatenation
+        span_off = np.cumsum(ms) - ms
+        which = np.repeat(np.arange(len(ns)), ms)
+        col = off[which] + np.arange(len(which)) - span_off[which]  # each span's first control point
+        band = np.zeros((4, int(width.sum())))
+        rhs = np.zeros((int(width.sum()), self.d))
+        for a in range(4):
+            rhs[col + a] += rhs_span[:, a]
+            for o in range(4 - a):
+                band[o, col + a] += blocks[:, a, a + o]
+        for o in range(1, 4):  # move each N's columns 0 and N to the right-hand side
+            rhs[off + o] -= band[o, off][:, None] * self.q0
+            rhs[off + ns - o] -= band[o, off + ns - o][:, None] * self.qn
+        p = np.empty((int(width.sum()), self.d))
+        p[off], p[off + ns] = self.q0, self.qn
+        cond = _interior_solve(band, rhs, p, off, ns)
+        return Fits(ns=ns, p=p, off=off, span_off=span_off, c=c, cond=cond)
+
+    def errors(self, fits: Fits, idx: np.ndarray) -> FloatArray:
+        """e = s(u*_j) - q_j of each fit at the samples ``idx``, (len(fits.ns), d, len(idx)).
+
+        Evaluated per span as ``MomentFit.errors`` does: span floor(u·M) (the last one for u = 1), τ = u·M - span.
+        """
+        ms = (fits.ns - bs.DEGREE + 1)[:, None]
+        x = self.u[idx][None, :] * ms
+        span = np.minimum(np.floor(x).astype(np.intp), ms - 1)
+        tau = x - span
+        c = fits.c[span + fits.span_off[:, None]]  # (B, k, 4 [a], 4 [power])
+        win = fits.p[(span + fits.off[:, None])[..., None] + np.arange(4)]  # (B, k, 4 [a], d)
+        coef = np.einsum("bkap,bkad->pbdk", c, win)
+        tau = tau[:, None, :]
+        out = coef[3] * tau
+        for power in (2, 1, 0):
+            out += coef[power]
+            if power:
+                out *= tau
+        out -= self.qt[None, :, idx]
+        res: FloatArray = out
+        return res
+
+
+def _interior_solve(band: FloatArray, rhs: FloatArray, p: FloatArray, off: np.ndarray, ns: np.ndarray) -> FloatArray:
+    """Fill the interior control points of every N into ``p``; a lower bound of each block's condition number.
+
+    The interior systems are the diagonal blocks of one banded matrix, factored at once; where one is not
+    positive definite each N is solved on its own and that one is left unfilled, with condition inf.
+    """
+    inner = ns - 1
+    first = np.repeat(off + 1, inner)
+    icol = first + np.arange(int(inner.sum())) - np.repeat(np.cumsum(inner) - inner, inner)
+    ab = np.empty((4, len(icol)))  # upper form: ab[3 - o, j] = H[j - o, j]
+    for o in range(4):
+        ab[3 - o] = band[o, icol - o]
+        ab[3 - o, icol - first < o] = 0.0  # no coupling between one N's block and the next
+    seg = np.cumsum(inner) - inner
+    try:
+        chol = sla.cholesky_banded(ab, lower=False, check_finite=False)
+    except (np.linalg.LinAlgError, sla.LinAlgError):
+        cond = np.full(len(ns), np.inf)
+        for i in range(len(ns)):
+            part = slice(int(seg[i]), int(seg[i] + inner[i]))
+            try:
+                one = sla.cholesky_banded(ab[:, part], lower=False, check_finite=False)
+            except (np.linalg.LinAlgError, sla.LinAlgError):
+                continue
+            p[icol[part]] = sla.cho_solve_banded((one, False), rhs[icol[part]], check_finite=False)
+            piv = np.abs(one[-1])
+            cond[i] = (piv.max() / piv.min()) ** 2
+        return cond
+    p[icol] = sla.cho_solve_banded((chol, False), rhs[icol], check_finite=False)
+    piv = np.abs(chol[-1])
+    out: FloatArray = (np.maximum.reduceat(piv, seg) / np.minimum.reduceat(piv, seg)) ** 2
+    return out
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Fits:
+    """Least-squares fits of several N, concatenated (``PrefixMoments.solve``)."""
+
+    ns: np.ndarray  # the N, (B,)
+    p: FloatArray  # control points of every N, (Σ(N+1), d)
+    off: np.ndarray  # the first row of each N's in ``p``
+    span_off: np.ndarray  # the first span of each N's in ``c``
+    c: FloatArray  # each span's basis cubics (lsq.span_polynomials), (Σ(N-2), 4, 4)
+    cond: FloatArray  # a lower bound of each interior block's condition number; inf: not positive definite
+
+    def of(self, i: int) -> FloatArray:
+        """The control points (N+1, d) of the i-th N."""
+        return self.p[int(self.off[i]) : int(self.off[i] + self.ns[i] + 1)]
+
+    def one(self, i: int) -> Fits:
+        """The i-th fit alone."""
+        return Fits(
+            ns=self.ns[i : i + 1],
+            p=self.p,
+            off=self.off[i : i + 1],
+            span_off=self.span_off[i : i + 1],
+            c=self.c,
+            cond=self.cond[i : i + 1],
+        )

@@ -1,0 +1,199 @@
+"""Whether the least-squares fit at N meets every row, decided cheaply for the N that clearly do not.
+
+The paper's search asks this of every N from the first up, and all but the
+last answer are no. A no needs one sample outside its tolerance, so each N is
+fitted in O(N) from prefix sums (``emgpost.fit.prefix``) and checked first at
+the samples that failed at the N before it (a violation rarely moves far when
+N grows by one), then at every 8th sample, then at every sample. Only an N
+that passes all of these, or fails by less than rounding could explain, is
+decided on ``lsq.MomentFit``'s fit and checked at every sample by
+``problem.MarginCheck``: what the search returns is decided exactly as the
+plain linear search decides it.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Generator, Iterable
+
+import numpy as np
+import scipy.linalg as sla
+
+from emgpost.fit import lsq, prefix
+from emgpost.problem import MarginCheck
+from emgpost.types import ConeBlock, FloatArray
+
+# Above this (a lower bound of) the interior block's condition number, rounding in the prefix sums could
+# move the fit by more than ``Screen.slack``: such an N is decided on MomentFit's fit.
+COND_MAX = 1e3
+WATCH = 256  # samples remembered from the N before
+LEARN = 16  # of the failing samples of one check, the worst this many are remembered
+STRIDE = 8
+FIRST_BATCH = 8  # N fitted together at first, doubling up to
+BATCH = 256  # N fitted together at most,
+BATCH_PIECES = 1 << 17  # and about this many pieces (blocks and spans) at most
+
+
+def reference_margin(
+    u: FloatArray, q: FloatArray, w: FloatArray, blocks: tuple[ConeBlock, ...], prescreen: int = 8
+) -> Callable[[int], float]:
+    """Worst margin of the least-squares fit for N (``lsq.MomentFit``'s), as a function of N.
+
+    Every ``prescreen``-th sample is checked first and, if one already fails, that (no lower than the
+    true) margin is returned without evaluating the rest; -inf where the system is singular.
+    """
+    moments = lsq.MomentFit(u, q, w)
+    every = MarginCheck(blocks)
+    sparse = MarginCheck(blocks, prescreen) if prescreen > 1 and len(u) >= 40 * prescreen else None
+
+    def margin(n: int) -> float:
+        try:
+            p, tau, bounds = moments.solve(n)
+        except (np.linalg.LinAlgError, sla.LinAlgError):
+            return -math.inf  # too few samples per span: B has dependent columns
+        if sparse is not None:
+            worst = sparse(moments.errors(p, tau, bounds, prescreen))
+            if worst < 0:
+                return worst
+        return every(moments.errors(p, tau, bounds))
+
+    return margin
+
+
+class SampleMargins:
+    """Each sample's worst margin over ``blocks`` (inf where no row holds it), at any samples."""
+
+    def __init__(self, blocks: tuple[ConeBlock, ...], n: int) -> None:
+        self.n = n
+        self._parts: list[tuple[ConeBlock, tuple[int, int] | None, np.ndarray | None]] = []
+        for blk in blocks:
+            k = blk.samples.shape[0]
+            if not k:
+                continue
+            span = blk.sample_span
+            pos = None
+            if span is None:  # entry of each sample in the block, -1 where it has none
+                pos = np.full(n, -1, dtype=np.int64)
+                pos[blk.samples] = np.arange(k)
+            self._parts.append((blk, span, pos))
+
+    def at(self, e: FloatArray, idx: np.ndarray) -> FloatArray:
+        """Margins of the samples ``idx`` (sorted, distinct) given their errors ``e`` (d, len(idx))."""
+        out = np.full(len(idx), math.inf)
+        for blk, span, pos in self._parts:
+            if span is not None:
+                ent = idx - span[0]
+                keep = np.flatnonzero((ent >= 0) & (ent < span[1] - span[0]))
+            else:
+                assert pos is not None
+                ent = pos[idx]
+                keep = np.flatnonzero(ent >= 0)
+            if len(keep):
+                out[keep] = np.minimum(out[keep], blk.margin_cols(e[:, keep], ent[keep]))
+        return out
+
+    def every(self, et: FloatArray) -> FloatArray:
+        """Margins of all n samples given their errors ``et`` (d, n)."""
+        out = np.full(self.n, math.inf)
+        for blk, span, _ in self._parts:
+            if span is not None:
+                np.minimum(
+                    out[span[0] : span[1]], blk.margin_cols(et[:, span[0] : span[1]]), out=out[span[0] : span[1]]
+                )
+            else:
+                out[blk.samples] = np.minimum(out[blk.samples], blk.margin_cols(blk.errors_of(et)))
+        return out
+
+
+class Screen:
+    """The worst margin of the least-squares fit at N, as ``reference_margin`` gives it where it matters.
+
+    For an N whose fit fails by more than ``slack`` at some sample, the margin returned is the worst of
+    the samples checked (negative, and no lower than the true worst margin); for any other N it is
+    ``reference_margin``'s, so feasibility is decided exactly as the plain search decides it.
+    """
+
+    def __init__(self, u: FloatArray, q: FloatArray, w: FloatArray, blocks: tuple[ConeBlock, ...]) -> None:
+        self.fit = prefix.PrefixMoments(u, q, w)
+        self.reference = reference_margin(u, q, w, blocks)
+        self.margins = SampleMargins(blocks, len(u))
+        self.moments = lsq.MomentFit(u, q, w)
+        # Rounding moves the two fits apart by about 1e-14 of q's size; a hundred thousand times that
+        # is still far below any tolerance, and an N failing by less goes to the reference.
+        self.slack = 1e-9 * (1.0 + float(np.max(np.abs(q))))
+        self.stride = np.arange(0, len(u), STRIDE)
+        self.watch = np.empty(0, dtype=np.intp)  # sorted
+        self._order = self.watch  # the same samples, oldest first
+        self.reference_solves = 0
+
+    def __call__(self, n: int) -> float:
+        return next(self.probe([n]))[1]
+
+    def probe(self, ns: Iterable[int]) -> Generator[tuple[int, float]]:
+        """``scan`` for a few N far apart (doubling): those beyond the blocks are not worth a finer build."""
+        ns = list(ns)
+        near = [n for n in ns if n - 2 <= self.fit.reach]
+        fitted = self.scan(near, size=len(near))
+        for n in ns:
+            yield next(fitted) if n - 2 <= self.fit.reach and near else (n, self._reference(n))
+
+    def scan(self, ns: Iterable[int], size: int = FIRST_BATCH) -> Generator[tuple[int, float]]:
+        """(N, margin) for each N of ``ns`` in turn, fitted ``size`` (then more) at a time; stop iterating when done."""
+        it = iter(ns)
+        while chunk := list(itertools.islice(it, size)):
+            fits = self.fit.solve(np.asarray(chunk, dtype=np.intp))
+            watched = self.watch
+            ahead = self._watched(fits, watched)
+            for j, n in enumerate(chunk):
+                yield n, self._decide(fits, j, float(ahead[j]), watched)
+            size = max(1, min(2 * size, BATCH, BATCH_PIECES // (max(self.fit.k, chunk[-1]) + chunk[-1])))
+
+    def _watched(self, fits: prefix.Fits, idx: np.ndarray) -> FloatArray:
+        """Each fit's worst margin at the samples ``idx`` (inf for none)."""
+        if not len(idx):
+            return np.full(len(fits.ns), math.inf)
+        e = self.fit.errors(fits, idx)  # (B, d, k)
+        b, d, k = e.shape
+        m = self.margins.at(e.transpose(1, 0, 2).reshape(d, b * k), np.tile(idx, b))
+        out: FloatArray = m.reshape(b, k).min(axis=1)
+        return out
+
+    def _decide(self, fits: prefix.Fits, j: int, ahead: float, watched: np.ndarray) -> float:
+        """The margin of the j-th fit, given its worst margin ``ahead`` at the samples ``watched``."""
+        n = int(fits.ns[j])
+        if not fits.cond[j] <= COND_MAX:
+            return self._reference(n)
+        if ahead < -self.slack:
+            return ahead
+        one = fits.one(j)
+        if self.watch is not watched:  # samples learnt since the batch was checked
+            worst = float(self._watched(one, self.watch)[0])
+            if worst < -self.slack:
+                return worst
+        worst = self._check(self.fit.errors(one, self.stride)[0], self.stride)
+        if worst < -self.slack:
+            return worst
+        tau, bounds = self.moments.spans(n - 2)
+        worst = self._check(self.moments.errors(fits.of(j), tau, bounds), None)
+        if worst < -self.slack:
+            return worst
+        return self._reference(n)
+
+    def _reference(self, n: int) -> float:
+        self.reference_solves += 1
+        return self.reference(n)
+
+    def _check(self, e: FloatArray, idx: np.ndarray | None) -> float:
+        """Worst margin at ``idx`` (None: every sample); the worst failing samples join the watch list."""
+        m = self.margins.every(e) if idx is None else self.margins.at(e, idx)
+        bad = np.flatnonzero(m < 0)
+        if not len(bad):
+            return float(m.min()) if len(m) else math.inf
+        if len(bad) > LEARN:
+            bad = bad[np.argpartition(m[bad], LEARN)[:LEARN]]
+        worst = float(m[bad].min())
+        new = bad if idx is None else idx[bad]
+        self._order = np.r_[self._order[~np.isin(self._order, new)], new][-WATCH:]
+        self.watch = np.sort(self._order)
+        return worst
