@@ -62,6 +62,27 @@ def span_tables(ms: np.ndarray) -> FloatArray:
     return out
 
 
+def _uniform_gram() -> FloatArray:
+    """G[a, b, k] with Σ_(p+r=k) U[a, p] U[b, r] for the uniform cubics U: a span's BᵀWB block from its moments."""
+    u = lsq.UNIFORM
+    g = np.zeros((4, 4, 7))
+    for p in range(4):
+        for r in range(4):
+            g[:, :, p + r] += np.outer(u[:, p], u[:, r])
+    return g
+
+
+_UNIFORM_GRAM = _uniform_gram()
+
+
+def _end_spans(ms: np.ndarray) -> np.ndarray:
+    """Which spans of the concatenation are not uniform: every span of an M <= 8, else two at each end."""
+    local = np.arange(int(ms.sum())) - np.repeat(np.cumsum(ms) - ms, ms)
+    m_of = np.repeat(ms, ms)
+    out: np.ndarray = (m_of <= 8) | (local < 2) | (local >= m_of - 2)
+    return out
+
+
 class PrefixMoments:
     """Least-squares fits of one demonstration for any N from block prefix sums (O(N) per N).
 
@@ -114,8 +135,11 @@ class PrefixMoments:
             np.cumsum(vals, axis=1, out=vals)
             zero = np.zeros((rows, len(first)))
             zero[:, 1:] = vals[:, first[1:] - 1] - totals[:, :-1]
-            pre[np.arange(a, z) + block[a:z] + 1] = vals.T
-            pre[first + a + block[first + a]] = zero.T
+            ends = np.r_[first[1:], z - a]
+            for i, (lo, hi) in enumerate(zip(first.tolist(), ends.tolist(), strict=True)):
+                b = int(block[a + lo])
+                pre[a + lo + b] = zero[:, i]
+                pre[a + lo + b + 1 : a + hi + b + 1] = vals[:, lo:hi].T
         self.k, self._starts, self._block, self._pre = k, starts, block, pre
 
     @property
@@ -142,13 +166,13 @@ class PrefixMoments:
         b[np.cumsum(ms + 1) - 1] = self.n
         return b, m_of
 
-    def span_moments(self, ms: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    def span_moments(self, ms: np.ndarray, stretch: int = 1) -> tuple[FloatArray, FloatArray]:
         """Σ w τ^p (p <= 6) and Σ w τ^p q (p <= 3) per span of every M in ``ms``: (ΣM, 7) and (ΣM, 4, d).
 
         The spans of the first M come first, then those of the next, and so on.
         """
         top = int(ms.max())
-        if self.k == 0 or top > self.reach:
+        if self.k == 0 or top > stretch * self.reach:
             k = (
                 max(self.n // SAMPLES_PER_BLOCK, top // SPANS_PER_BLOCK)
                 if self.k == 0
@@ -200,7 +224,7 @@ class PrefixMoments:
         qmom[spans] = sums[:, 7:].reshape(-1, 4, d) * rp[:, :4, None]
         return mom, qmom
 
-    def solve(self, ns: np.ndarray) -> Fits:
+    def solve(self, ns: np.ndarray, stretch: int = 1) -> Fits:
         """The least-squares fits of every N in ``ns`` (each at least 3) with the ends pinned, in one banded solve.
 
         The interior systems of all N are the diagonal blocks of one banded matrix. Where one of them is
@@ -208,22 +232,37 @@ class PrefixMoments:
         """
         ns = np.asarray(ns, dtype=np.intp)
         ms = ns - bs.DEGREE + 1
-        mom, qmom = self.span_moments(ms)
+        mom, qmom = self.span_moments(ms, stretch)
         c = span_tables(ms)
-        hank = mom[:, np.arange(4)[:, None] + np.arange(4)[None, :]]
-        blocks = c @ hank @ c.transpose(0, 2, 1)
-        rhs_span = c @ qmom
         width = ns + 1
         off = np.cumsum(width) - width  # each N's first control point in the concatenation
         span_off = np.cumsum(ms) - ms
+        # Interior spans share the uniform cubics: their blocks of BᵀWB and BᵀWq are fixed linear maps of
+        # the moments; the (up to) two spans at each end are worked out from their own cubics.
+        blocks = np.zeros((len(mom), 4, 4))
+        for a in range(4):
+            for b in range(a, 4):
+                for k in np.flatnonzero(_UNIFORM_GRAM[a, b]).tolist():
+                    blocks[:, a, b] += _UNIFORM_GRAM[a, b, k] * mom[:, k]
+        rhs_span = np.zeros_like(qmom)
+        for a in range(4):
+            for k in np.flatnonzero(lsq.UNIFORM[a]).tolist():
+                rhs_span[:, a] += lsq.UNIFORM[a, k] * qmom[:, k]
+        ends = np.flatnonzero(_end_spans(ms))
+        hank = mom[ends][:, np.arange(4)[:, None] + np.arange(4)[None, :]]
+        blocks[ends] = c[ends] @ hank @ c[ends].transpose(0, 2, 1)
+        rhs_span[ends] = c[ends] @ qmom[ends]
         which = np.repeat(np.arange(len(ns)), ms)
         col = off[which] + np.arange(len(which)) - span_off[which]  # each span's first control point
-        band = np.zeros((4, int(width.sum())))
-        rhs = np.zeros((int(width.sum()), self.d))
-        for a in range(4):
-            rhs[col + a] += rhs_span[:, a]
-            for o in range(4 - a):
-                band[o, col + a] += blocks[:, a, a + o]
+        size = int(width.sum())
+        at = (col[None, :] + np.arange(4)[:, None]).ravel()  # column of (a, span), a-major
+        band = np.empty((4, size))
+        for o in range(4):
+            sel = at[: (4 - o) * len(col)]
+            band[o] = np.bincount(sel, weights=blocks[:, np.arange(4 - o), np.arange(o, 4)].T.ravel(), minlength=size)
+        rhs = np.empty((size, self.d))
+        for i in range(self.d):
+            rhs[:, i] = np.bincount(at, weights=rhs_span[:, :, i].T.ravel(), minlength=size)
         for o in range(1, 4):  # move each N's columns 0 and N to the right-hand side
             rhs[off + o] -= band[o, off][:, None] * self.q0
             rhs[off + ns - o] -= band[o, off + ns - o][:, None] * self.qn
@@ -241,9 +280,7 @@ class PrefixMoments:
         x = self.u[idx][None, :] * ms
         span = np.minimum(np.floor(x).astype(np.intp), ms - 1)
         tau = x - span
-        c = fits.c[span + fits.span_off[:, None]]  # (B, k, 4 [a], 4 [power])
-        win = fits.p[(span + fits.off[:, None])[..., None] + np.arange(4)]  # (B, k, 4 [a], d)
-        coef = np.einsum("bkap,bkad->pbdk", c, win)
+        coef = np.moveaxis(fits.power()[span + fits.span_off[:, None]], (0, 1, 2, 3), (1, 3, 0, 2))  # (4, B, d, k)
         tau = tau[:, None, :]
         out = coef[3] * tau
         for power in (2, 1, 0):
@@ -299,6 +336,17 @@ class Fits:
     span_off: np.ndarray  # the first span of each N's in ``c``
     c: FloatArray  # each span's basis cubics (lsq.span_polynomials), (Σ(N-2), 4, 4)
     cond: FloatArray  # a lower bound of each interior block's condition number; inf: not positive definite
+    _power: FloatArray | None = None
+
+    def power(self) -> FloatArray:
+        """Each span's fit as a cubic in τ: ``[span, power, axis]``, (ΣM, 4, d); worked out once."""
+        if self._power is None:
+            which = np.repeat(np.arange(len(self.ns)), self.ns - bs.DEGREE + 1)
+            first = self.off[which] + np.arange(len(which)) - self.span_off[which]  # each span's first control point
+            win = self.p[first[:, None] + np.arange(4)[None, :]]  # (ΣM, 4 [a], d)
+            object.__setattr__(self, "_power", np.einsum("sap,sad->spd", self.c, win))
+        assert self._power is not None
+        return self._power
 
     def of(self, i: int) -> FloatArray:
         """The control points (N+1, d) of the i-th N."""
@@ -313,4 +361,5 @@ class Fits:
             span_off=self.span_off[i : i + 1],
             c=self.c,
             cond=self.cond[i : i + 1],
+            _power=self.power(),
         )

@@ -27,12 +27,13 @@ from emgpost.types import ConeBlock, FloatArray
 # Above this (a lower bound of) the interior block's condition number, rounding in the prefix sums could
 # move the fit by more than ``Screen.slack``: such an N is decided on MomentFit's fit.
 COND_MAX = 1e3
+STRETCH = 2  # doubling probes: up to this many times the blocks' reach (rounding still far below ``slack``)
 WATCH = 256  # samples remembered from the N before
 LEARN = 16  # of the failing samples of one check, the worst this many are remembered
-STRIDE = 8
+STRIDES = (64, 8)  # then every 64th sample, then every 8th
 FIRST_BATCH = 8  # N fitted together at first, doubling up to
 BATCH = 256  # N fitted together at most,
-BATCH_PIECES = 1 << 17  # and about this many pieces (blocks and spans) at most
+BATCH_PIECES = 1 << 13  # and about this many pieces (blocks and spans) at most
 
 
 def reference_margin(
@@ -122,31 +123,44 @@ class Screen:
         # Rounding moves the two fits apart by about 1e-14 of q's size; a hundred thousand times that
         # is still far below any tolerance, and an N failing by less goes to the reference.
         self.slack = 1e-9 * (1.0 + float(np.max(np.abs(q))))
-        self.stride = np.arange(0, len(u), STRIDE)
+        self.strides = [np.arange(0, len(u), s) for s in STRIDES if len(u) >= 8 * s]
         self.watch = np.empty(0, dtype=np.intp)  # sorted
         self._order = self.watch  # the same samples, oldest first
         self.reference_solves = 0
+        self.tentative: set[int] = set()  # N found feasible on the O(N) fit only (``probe``)
 
     def __call__(self, n: int) -> float:
         return next(self.probe([n]))[1]
 
     def probe(self, ns: Iterable[int]) -> Generator[tuple[int, float]]:
-        """``scan`` for a few N far apart (doubling): those beyond the blocks are not worth a finer build."""
-        ns = list(ns)
-        near = [n for n in ns if n - 2 <= self.fit.reach]
-        fitted = self.scan(near, size=len(near))
-        for n in ns:
-            yield next(fitted) if n - 2 <= self.fit.reach and near else (n, self._reference(n))
+        """``scan`` for a few N far apart (doubling), fitted together.
 
-    def scan(self, ns: Iterable[int], size: int = FIRST_BATCH) -> Generator[tuple[int, float]]:
+        They only bound the scan below them, so one that meets every row on the O(N) fit is not checked on
+        the plain fit (it joins ``tentative``, and ``confirm`` checks it if the scan ends there). Those beyond
+        twice the blocks' reach are not worth a finer build: the plain fit decides them.
+        """
+        ns = list(ns)
+        near = [n for n in ns if n - 2 <= STRETCH * self.fit.reach]
+        fitted = self.scan(near, size=len(near), stretch=STRETCH, confirm=False)
+        for n in ns:
+            yield next(fitted) if n in near else (n, self._reference(n))
+
+    def confirm(self, n: int) -> float:
+        """The plain fit's margin of a ``tentative`` N."""
+        self.tentative.discard(n)
+        return self._reference(n)
+
+    def scan(
+        self, ns: Iterable[int], size: int = FIRST_BATCH, stretch: int = 1, confirm: bool = True
+    ) -> Generator[tuple[int, float]]:
         """(N, margin) for each N of ``ns`` in turn, fitted ``size`` (then more) at a time; stop iterating when done."""
         it = iter(ns)
         while chunk := list(itertools.islice(it, size)):
-            fits = self.fit.solve(np.asarray(chunk, dtype=np.intp))
+            fits = self.fit.solve(np.asarray(chunk, dtype=np.intp), stretch)
             watched = self.watch
             ahead = self._watched(fits, watched)
             for j, n in enumerate(chunk):
-                yield n, self._decide(fits, j, float(ahead[j]), watched)
+                yield n, self._decide(fits, j, float(ahead[j]), watched, confirm)
             size = max(1, min(2 * size, BATCH, BATCH_PIECES // (max(self.fit.k, chunk[-1]) + chunk[-1])))
 
     def _watched(self, fits: prefix.Fits, idx: np.ndarray) -> FloatArray:
@@ -159,7 +173,7 @@ class Screen:
         out: FloatArray = m.reshape(b, k).min(axis=1)
         return out
 
-    def _decide(self, fits: prefix.Fits, j: int, ahead: float, watched: np.ndarray) -> float:
+    def _decide(self, fits: prefix.Fits, j: int, ahead: float, watched: np.ndarray, confirm: bool) -> float:
         """The margin of the j-th fit, given its worst margin ``ahead`` at the samples ``watched``."""
         n = int(fits.ns[j])
         if not fits.cond[j] <= COND_MAX:
@@ -171,12 +185,16 @@ class Screen:
             worst = float(self._watched(one, self.watch)[0])
             if worst < -self.slack:
                 return worst
-        worst = self._check(self.fit.errors(one, self.stride)[0], self.stride)
-        if worst < -self.slack:
-            return worst
+        for idx in self.strides:
+            worst = self._check(self.fit.errors(one, idx)[0], idx)
+            if worst < -self.slack:
+                return worst
         tau, bounds = self.moments.spans(n - 2)
         worst = self._check(self.moments.errors(fits.of(j), tau, bounds), None)
         if worst < -self.slack:
+            return worst
+        if worst >= 0 and not confirm:
+            self.tentative.add(n)
             return worst
         return self._reference(n)
 

@@ -96,6 +96,9 @@ def search_n(
     if method == "minimal":
         top = _upper(run, screen, n_start)
     found = run.first_feasible(range(n_start, top + 1), screen.scan)
+    while found is not None and found in screen.tentative:  # the scan ended on a doubling probe: check it plainly
+        run.revise(found, screen.confirm(found))
+        found = found if run.cache[found] >= 0 else run.first_feasible(range(found + 1, n_max + 1), screen.scan)
     if found is None:
         raise run.fail()
     return run.done(found)
@@ -176,6 +179,11 @@ class _Probes:
                 todo.close()
                 return n
         return None
+
+    def revise(self, n: int, margin: float) -> None:
+        """N's margin, known better now (a doubling probe checked on the plain fit)."""
+        self.cache[n] = margin
+        self.tried = [(k, margin if k == n else m) for k, m in self.tried]
 
     def _record(self, n: int, margin: float) -> None:
         self.cache[n] = margin

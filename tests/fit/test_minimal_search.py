@@ -66,7 +66,9 @@ CASES = [
 
 
 @pytest.mark.parametrize(("seed", "cset", "tol", "sigma"), CASES)
-def test_minimal_is_the_linear_search_n(host: Host, seed: int, cset: str, tol: tuple[float, float], sigma: bool) -> None:
+def test_minimal_is_the_linear_search_n(
+    host: Host, seed: int, cset: str, tol: tuple[float, float], sigma: bool
+) -> None:
     demo = demo_of(seed, sigma=sigma)
     u, w = fit.sample_parameters(demo.t), np.ones(demo.n)
     blocks = rows(host, demo, cset, *tol)
@@ -74,7 +76,7 @@ def test_minimal_is_the_linear_search_n(host: Host, seed: int, cset: str, tol: t
     want = exhaustive_n(u, demo.q, w, blocks, n_start)
     got = fit.search_n(u, demo.q, w, blocks, n_start=n_start)
     linear = fit.search_n(u, demo.q, w, blocks, n_start=n_start, method="linear")
-    assert (got.N, linear.N) == (want, want)
+    assert (want, want) == (got.N, linear.N)
     assert got.method == "minimal" and got.minimal and linear.minimal
     tried = dict(got.tried)
     assert set(range(n_start, want + 1)) <= set(tried)
@@ -91,7 +93,7 @@ def test_holes_in_the_clock(host: Host, seed: int) -> None:
     blocks = rows(host, demo, "ball", 0.002, 0.01)
     want = exhaustive_n(u, demo.q, w, blocks, 3)
     got = fit.search_n(u, demo.q, w, blocks)
-    assert got.N == want and got.minimal
+    assert want == got.N and got.minimal
 
 
 def test_the_fast_search_says_when_it_is_not_minimal(host: Host) -> None:
