@@ -32,6 +32,7 @@ WATCH = 256  # samples remembered from the N before
 LEARN = 16  # of the failing samples of one check, the worst this many are remembered
 STRIDES = (64, 8)  # then every 64th sample, then every 8th
 FIRST_BATCH = 8  # N fitted together at first, doubling up to
+MIN_BATCH = 8  # and never fewer (a batch costs about a hundred numpy calls),
 BATCH = 256  # N fitted together at most,
 BATCH_PIECES = 1 << 13  # and about this many pieces (blocks and spans) at most
 
@@ -161,7 +162,7 @@ class Screen:
             ahead = self._watched(fits, watched)
             for j, n in enumerate(chunk):
                 yield n, self._decide(fits, j, float(ahead[j]), watched, confirm)
-            size = max(1, min(2 * size, BATCH, BATCH_PIECES // (max(self.fit.k, chunk[-1]) + chunk[-1])))
+            size = max(MIN_BATCH, min(2 * size, BATCH, BATCH_PIECES // (max(self.fit.k, chunk[-1]) + chunk[-1])))
 
     def _watched(self, fits: prefix.Fits, idx: np.ndarray) -> FloatArray:
         """Each fit's worst margin at the samples ``idx`` (inf for none)."""
