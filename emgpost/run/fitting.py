@@ -396,12 +396,20 @@ def _search_n(
         tried.append((n, margin))
         outputs.update(
             say,
-            progress.search_fraction(tried),
+            progress.search_fraction(tried) if opts.search == "fast" else _scan_fraction(tried, n_start),
             f"{label}: searching N ({opts.search}): {len(tried)} solves, N = {n} "
             f"{'feasible' if margin >= 0 else 'infeasible'}",
         )
 
     return fit.search_n(u, demo.q, w, solver_rows, n_start=n_start, method=opts.search, progress=searched)  # type: ignore[arg-type]
+
+
+def _scan_fraction(tried: list[tuple[int, float]], n_start: int) -> float | None:
+    """How far an upward scan (``minimal``, ``linear``) is to the smallest feasible N tried so far (None: none yet)."""
+    feasible = [n for n, m in tried if m >= 0]
+    if not feasible:
+        return None
+    return min(1.0, (tried[-1][0] - n_start + 1) / (min(feasible) - n_start + 1))
 
 
 def _fit_record(

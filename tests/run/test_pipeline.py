@@ -261,6 +261,7 @@ def test_typed_result_is_what_the_manifest_says(host: Host, tmp_path: Path) -> N
         doc["solver"]["strategy"],
     )
     assert [list(x) for x in s.tried] == doc["search"]["tried"]
+    assert s.minimal is doc["search"]["minimal"] is True
     assert s.N in [n for n, margin in s.tried if margin >= 0]
     assert (f.J1, f.J2, f.J, f.solver, f.iterations) == (
         doc["cost"]["J1"],
