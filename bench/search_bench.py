@@ -3,6 +3,8 @@
     python bench/search_bench.py                 # the issue's cases and the set of generated demos
     python bench/search_bench.py --quick         # fewer generated demos
     python bench/search_bench.py --json out.json
+    python bench/search_bench.py --today DIR     # also today's fast search, from a checkout of the old commit in DIR
+                                                 # (git archive <commit> | tar -x -C DIR), in child processes
 
 1. The issue's cases: the 60 s demo at 1 kHz (``experiment1_demo``, seed 11) with ρ 2.5–12.5 mm, and with the
    bench's ρ 5–25 mm, for box, ball and cylinder: N found and time of ``--search minimal``, ``linear`` and
@@ -20,7 +22,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -74,6 +78,39 @@ def methods(u, q, w, blocks, repeat: int) -> dict[str, dict[str, Any]]:
     }
 
 
+TODAY = """
+import json, statistics, sys, time
+import numpy as np
+from emgpost import problem
+from emgpost.fit import search as fit
+from emgpost.run import plugins
+from emgpost.testing.synth import experiment1_demo
+from emgpost.types import Demonstration, ToleranceProfile
+cset, lo, hi, repeat = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
+host = plugins.load()
+s = experiment1_demo(duration=60.0, rate=1000.0, seed=11)
+demo = Demonstration(t=s.t, q=s.q, axes=("x", "y", "z"), sigma=s.sigma)
+u, w = fit.sample_parameters(demo.t), np.ones(demo.n)
+rho = host.registry.mappers["linear"].map(demo.sigma, lo, hi, {})
+blocks = problem.shrink(host.registry.constraint_sets[cset].rows(demo, u, ToleranceProfile(rho=rho), {}).blocks, 1e-6)
+runs = []
+for _ in range(repeat):
+    w0, c0 = time.perf_counter(), time.process_time()
+    n = fit.search_n(u, demo.q, w, blocks, method="fast").N
+    runs.append((time.perf_counter() - w0, time.process_time() - c0))
+print(json.dumps({"N": n, "wall_s": statistics.median(r[0] for r in runs), "cpu_s": statistics.median(r[1] for r in runs)}))
+"""
+
+
+def today_fast(tree: Path, cset: str, lo: float, hi: float, repeat: int) -> dict[str, Any]:
+    """The fast search of the code in ``tree`` (today's), on the issue's case, in a child process."""
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    cmd = [sys.executable, "-c", TODAY, cset, str(lo), str(hi), str(repeat)]
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+    got: dict[str, Any] = json.loads(out.stdout.strip().splitlines()[-1])
+    return got
+
+
 def independent_linear(u, q, w, blocks: tuple[ConeBlock, ...]) -> int:
     """The paper's search written plainly on tests/fitref.py: N, N+1, … until feasible."""
     check = problem.MarginCheck(blocks)
@@ -84,11 +121,13 @@ def independent_linear(u, q, w, blocks: tuple[ConeBlock, ...]) -> int:
     raise RuntimeError("no feasible N")
 
 
-def issue_rows(host: plugins.Host, repeat: int) -> list[dict[str, Any]]:
+def issue_rows(host: plugins.Host, repeat: int, today: Path | None) -> list[dict[str, Any]]:
     rows = []
     for lo, hi in ((0.0025, 0.0125), (0.005, 0.025)):
         for cset in SETS:
             got = methods(*case(host, 60.0, 1000.0, 11, cset, lo, hi), repeat)
+            if today is not None:
+                got["today_fast"] = today_fast(today, cset, lo, hi, repeat)
             rows.append({"rho_mm": [lo * 1e3, hi * 1e3], "constraints": cset, **got})
     return rows
 
@@ -140,9 +179,14 @@ def report(doc: dict[str, Any]) -> None:
         )
         ratio = r["minimal"]["cpu_s"] / r["fast"]["cpu_s"]
         rho = f"{r['rho_mm'][0]:g}-{r['rho_mm'][1]:g}"
-        print(
-            f"{rho:>10} {r['constraints']:<9}{r['minimal']['N']:>6}{r['linear']['N']:>6}{r['fast']['N']:>7}{cells}{ratio:7.2f}"
-        )
+        line = f"{rho:>10} {r['constraints']:<9}{r['minimal']['N']:>6}{r['linear']['N']:>6}{r['fast']['N']:>7}{cells}{ratio:7.2f}"
+        if "today_fast" in r:
+            t = r["today_fast"]
+            line += (
+                f"   today's fast: N {t['N']}, {t['wall_s'] * 1e3:.0f} ({t['cpu_s'] * 1e3:.0f}) ms; "
+                f"minimal / today's fast {r['minimal']['cpu_s'] / t['cpu_s']:.2f}x"
+            )
+        print(line)
     ind = doc["independent"]
     print(
         f"\n2. the paper's linear search (N = {ind['N']}) against an independent implementation on tests/fitref.py "
@@ -166,10 +210,11 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--quick", action="store_true", help="2 seeds per generated configuration instead of 4")
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--today", type=Path, help="a checkout of the old commit: its fast search beside, per issue case")
     args = ap.parse_args()
     host = plugins.load()
     doc = {
-        "issue": issue_rows(host, args.repeat),
+        "issue": issue_rows(host, args.repeat, args.today),
         "independent": independent_row(host, max(1, args.repeat // 2)),
         "generated": generated(host, args.quick),
     }
