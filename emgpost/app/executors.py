@@ -10,11 +10,12 @@ import contextlib
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from emgpost.app import batch
 from emgpost.errors import UsageError
@@ -86,7 +87,27 @@ def _warm_up() -> None:
             importlib.import_module(name)
 
 
+# The parent's ends of every worker's pipes. A forked worker closes its copies first thing: while it held the job
+# pipe's write end, the pipe would never reach EOF when the parent dies.
+_PARENT_ENDS: set[Any] = set()
+
+# Native modules whose threads or state a forked child must not inherit (the parent batch never loads them itself;
+# if something did, the workers are spawned as before).
+_NOT_FORKED_AFTER = ("clarabel", "piqp", "proxsuite")
+
+
+def start_method(fork: bool) -> Literal["fork", "spawn"]:
+    """``fork`` when asked for and safe (Linux, this process runs no other thread and has loaded no solver), else
+    ``spawn``. A forked worker starts with emgpost and the plugins imported: a new interpreter takes a second or
+    more to import them, which a batch of one file otherwise waits for."""
+    safe = sys.platform.startswith("linux") and threading.active_count() == 1
+    return "fork" if fork and safe and not any(m in sys.modules for m in _NOT_FORKED_AFTER) else "spawn"
+
+
 def _worker_main(rx: Any, tx: Any, parent: int) -> None:
+    for end in list(_PARENT_ENDS):
+        end.close()
+    _PARENT_ENDS.clear()
     die_with_parent()
     if os.getppid() != parent:  # the parent died before the death signal was armed
         os._exit(0)
@@ -115,7 +136,8 @@ def _worker_main(rx: Any, tx: Any, parent: int) -> None:
 class Worker:
     """One worker process, reused job after job; a job past its time limit kills it (the next job starts a fresh one)."""
 
-    def __init__(self) -> None:
+    def __init__(self, *, fork: bool = False) -> None:
+        self.fork = fork  # fork this process if that is safe (``start_method``), else spawn a new interpreter
         self.proc: Any = None
         self.conn: Any = None  # replies (what to wait on)
         self.tx: Any = None  # jobs
@@ -133,13 +155,15 @@ class Worker:
         self.kill()
         import multiprocessing
 
-        ctx = multiprocessing.get_context("spawn")  # no fork of a process that has loaded solvers and threads
+        how = start_method(self.fork)
+        ctx = multiprocessing.get_context("fork") if how == "fork" else multiprocessing.get_context("spawn")
         # two one-way OS pipes, not a socketpair: the service opens no socket of any kind
         job_rx, job_tx = ctx.Pipe(duplex=False)
         reply_rx, reply_tx = ctx.Pipe(duplex=False)
         self.proc = ctx.Process(
             target=_worker_main, args=(job_rx, reply_tx, os.getpid()), daemon=True, name="emgpost-worker"
         )
+        _PARENT_ENDS.update((reply_rx, job_tx))
         self.proc.start()
         job_rx.close()
         reply_tx.close()
@@ -210,6 +234,7 @@ class Worker:
             self.proc = None
         for c in (self.conn, self.tx):
             if c is not None:
+                _PARENT_ENDS.discard(c)
                 c.close()
         self.conn = self.tx = None
         self.deadline, self.item, self.ready = float("inf"), None, False
@@ -227,7 +252,7 @@ def run_workers(work: list[tuple[Any, ...]], jobs: int, timeout: float | None) -
     """``process`` every item in up to ``jobs`` worker processes, each job killed past ``timeout`` seconds."""
     from multiprocessing.connection import wait
 
-    workers = [Worker() for _ in range(max(1, min(jobs, len(work))))]
+    workers = [Worker(fork=True) for _ in range(max(1, min(jobs, len(work))))]
     pending = list(work)
     try:
         for w in workers:  # all import at once
