@@ -5,8 +5,11 @@ MCAP, one ``INSERT`` per message in sqlite3): a minute for 3 million messages.
 Here the time series go in as rows: at every sample time one message per
 topic, all with the same stamp, topics in a fixed order. For MCAP the chunk
 records (message records and message indexes) are built with numpy, one chunk
-of about 1 MiB at a time; for sqlite3 the rows go in with one
-``executemany`` of multi-row ``INSERT`` statements, in the same order. Both
+of about 1 MiB at a time; for sqlite3 one ``INSERT … SELECT`` per chunk of
+about 8 MiB cuts the messages out of one buffer (``substr`` of a blob, the
+stamps from ``json_each``, the row ids given), so no Python object is made
+per message (an sqlite without JSON gets one ``executemany`` of multi-row
+``INSERT`` statements, in the same order). Both
 feed the writer's own storage object, so the schemas, channels, summary,
 statistics and ``metadata.yaml`` are rosbags' own. The
 storage internals used are rosbags 0.11's (pinned in pyproject); when they
@@ -48,7 +51,7 @@ def _sqlite_ready(storage: Any) -> bool:
 def write_rows(writer: Any, conns: Sequence[Any], stamps: np.ndarray, payloads: Sequence[np.ndarray]) -> str:
     """Write message ``k`` of row ``i`` (``payloads[k][i]``) on ``conns[k]`` at ``stamps[i]`` ns, row by row.
 
-    Returns how: "mcap-chunks", "sqlite-executemany" or "per-message".
+    Returns how: "mcap-chunks", "sqlite-select", "sqlite-executemany" or "per-message".
     """
     stamps = np.asarray(stamps, dtype=np.int64)
     n = int(stamps.size)
@@ -69,8 +72,9 @@ def write_rows(writer: Any, conns: Sequence[Any], stamps: np.ndarray, payloads: 
         and getattr(writer, "compression_mode", None) is not None
         and writer.compression_mode.name != "MESSAGE"
     ):
-        _sqlite(storage, conns, stamps, payloads)
-        how = "sqlite-executemany"
+        how = "sqlite-select" if _sqlite_select(storage, conns, stamps, payloads) else "sqlite-executemany"
+        if how == "sqlite-executemany":
+            _sqlite(storage, conns, stamps, payloads)
     else:
         for i in range(n):
             for conn, p in zip(conns, payloads, strict=True):
@@ -84,6 +88,40 @@ def write_rows(writer: Any, conns: Sequence[Any], stamps: np.ndarray, payloads: 
 
 
 SQLITE_ROWS = 64  # rows per INSERT statement: about 1.5 times faster than one row per statement
+SQLITE_CHUNK = 8 << 20  # bytes of messages per INSERT … SELECT
+
+
+def _sqlite_select(storage: Any, conns: Sequence[Any], stamps: np.ndarray, payloads: Sequence[np.ndarray]) -> bool:
+    """Insert the rows chunk by chunk, each statement cutting its messages out of one blob. The row ids are given,
+    sample-major and topic-minor from the table's last id, so the table (and the order of equal stamps, which is
+    the ids') is that of one ``INSERT`` per message, whatever order sqlite inserts them in. False, with nothing
+    written, when this sqlite has no ``json_each``."""
+    import json
+    import sqlite3
+
+    try:
+        storage.cursor.execute("SELECT 1 FROM json_each('[]')")
+    except sqlite3.OperationalError:
+        return False
+    sizes = [int(p.shape[1]) for p in payloads]
+    row, k = sum(sizes), len(sizes)
+    starts = np.cumsum([0, *sizes[:-1]])
+    topics = " UNION ALL ".join(
+        f"SELECT {i} AS k, {int(c.id)} AS cid, {int(o) + 1} AS pos, {size} AS size"
+        for i, (c, o, size) in enumerate(zip(conns, starts, sizes, strict=True))
+    )
+    sql = (
+        "INSERT INTO messages (id, topic_id, timestamp, data) "
+        f"SELECT ?3 + j.key * {k} + t.k, t.cid, j.value, substr(?1, j.key * {row} + t.pos, t.size) "
+        f"FROM json_each(?2) AS j CROSS JOIN ({topics}) AS t"
+    )
+    first = int(storage.cursor.execute("SELECT COALESCE(MAX(id), 0) + 1 FROM messages").fetchone()[0])
+    per = max(1, SQLITE_CHUNK // max(row, 1))
+    for b0 in range(0, int(stamps.size), per):
+        b1 = min(int(stamps.size), b0 + per)
+        block = np.concatenate([p[b0:b1] for p in payloads], axis=1)
+        storage.cursor.execute(sql, (block.tobytes(), json.dumps(stamps[b0:b1].tolist()), first + b0 * k))
+    return True
 
 
 def _sqlite(storage: Any, conns: Sequence[Any], stamps: np.ndarray, payloads: Sequence[np.ndarray]) -> None:
