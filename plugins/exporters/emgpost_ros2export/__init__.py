@@ -56,6 +56,7 @@ name and renamed into place when complete.
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 import shutil
@@ -102,6 +103,15 @@ class Series:
     topics: list[tuple[str, str]]  # (topic, type) of the time series, in row order
     payloads: list[np.ndarray]  # (n, L_k) uint8 serialized messages
     notes: dict[str, str] = field(default_factory=dict)  # custom_data of metadata.yaml
+
+
+@functools.cache
+def typestore() -> Any:
+    """rosbags' Humble types, made once: a typestore generates each type's serializer on first use (a fresh one per
+    bag spent about 30 ms of a 60 s bag's export on that); only read here."""
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_HUMBLE)
 
 
 def _rate(traj: Trajectory, options: Mapping[str, Any], who: str) -> float:
@@ -262,8 +272,6 @@ class _Messages:
 
 def series(traj: Trajectory, options: Mapping[str, Any], who: str) -> Series:
     """The messages of the trajectory, serialized."""
-    from rosbags.typesys import Stores, get_typestore
-
     rate = _rate(traj, options, who)
     t0_ns, clock = start_ns(traj, options, who)
     frame, frame_src = frame_of(traj, options, who)
@@ -281,7 +289,7 @@ def series(traj: Trajectory, options: Mapping[str, Any], who: str) -> Series:
         "emgpost_clock": f"header stamps and log times = {clock} + (t - t0); {n} samples at {rate:.9g} Hz over {traj.duration:.9g} s",
         "emgpost_frame_id": f"{frame} ({frame_src})",
     }
-    m = _Messages(get_typestore(Stores.ROS2_HUMBLE), frame, stamps // 1_000_000_000, stamps % 1_000_000_000, notes)
+    m = _Messages(typestore(), frame, stamps // 1_000_000_000, stamps % 1_000_000_000, notes)
     try:
         if traj.kind == "joint":
             _joint_messages(m, traj, t, stamps)
@@ -472,7 +480,6 @@ class _Bag:
         """Write the rosbag2 directory; return the files in it."""
         from rosbags.rosbag2 import Writer
         from rosbags.rosbag2.enums import StoragePlugin
-        from rosbags.typesys import Stores, get_typestore
 
         from emgpost_ros2export import bulk
 
@@ -487,7 +494,7 @@ class _Bag:
         dirname = f"{stem}_{self.name.replace('-', '_')}"
         files.check_free(out_dir, [dirname], who)
         s = series(trajectory, options, who)
-        ts = get_typestore(Stores.ROS2_HUMBLE)
+        ts = typestore()
         tmp = Path(
             atomic.mkdtemp(prefix=f".{dirname}.", suffix=".part", dir=out_dir)
         )  # the bag folder honours the umask
