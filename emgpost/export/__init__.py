@@ -14,7 +14,9 @@
 - :mod:`emgpost.export.viapoints`: the via-point reduction;
 - :mod:`emgpost.export.program`: the one call an exporter makes, from a
   ``Trajectory`` to points, blends and orientations, and the certificate of
-  the written file.
+  the written file;
+- :mod:`emgpost.export.gformat`: ``'%.Pg'`` text of a whole float table
+  (``format_table``, P <= 17) in numpy, the bytes Python's ``%`` writes.
 
 ``from emgpost.export import Language, ProgramExporter`` works too (and ``ProgramPath``, ``ProgramOptions``,
 ``program_declarations``, and ``fmt`` / ``floor_to``: numbers as a program prints them, without a negative

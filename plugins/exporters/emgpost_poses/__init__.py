@@ -147,8 +147,11 @@ class PosesCsv:
             s["acc"],
             s["rho"][:, None],
         ]
-        np.savetxt(buf, np.hstack(parts), delimiter=",", fmt="%.17g")
-        return files.write_all(out_dir, {f"{s['name']}_poses.csv": buf.getvalue()}, self.name)
+        from emgpost.export.gformat import format_table  # its tables cost a few ms: not at plugin load
+
+        # %.17g of every value (each float64 exactly), the bytes Python's % operator writes, formatted in numpy
+        text = buf.getvalue().encode("utf-8", errors="replace") + format_table(np.hstack(parts), 17)
+        return files.write_all(out_dir, {f"{s['name']}_poses.csv": text}, self.name)
 
 
 class PosesJson:

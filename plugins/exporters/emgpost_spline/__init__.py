@@ -121,7 +121,7 @@ class SamplesCsv:
             ]
         head = ",".join(escape.csv_cell(c[0]) for c in columns) + "\n"
         from emgpost.export import program as export_program
-        from emgpost_spline.gformat import format_table  # its tables cost a few ms: not at plugin load
+        from emgpost.export.gformat import format_table  # its tables cost a few ms: not at plugin load
 
         # %.12g of every value, the bytes Python's % operator writes, formatted in numpy (see gformat); 12 digits
         # so that trajectory.json, evaluated as it says, is the CSV to 1e-9 m up to 100 m (docs/outputs.md);
@@ -155,7 +155,7 @@ class SamplesCsv:
 
 def _joints_csv(trajectory: Trajectory, t: Any, out_dir: Path) -> Path:
     """``joints.csv``: t, then each joint of the certified joint path [rad, or m for a prismatic joint]."""
-    from emgpost_spline.gformat import format_table
+    from emgpost.export.gformat import format_table
 
     robot = trajectory.robot
     assert robot is not None

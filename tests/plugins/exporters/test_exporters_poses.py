@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 from pathlib import Path
 
@@ -91,3 +92,15 @@ def test_joint_samples_and_bad_rate(tmp_path: Path) -> None:
         emgpost_poses.PosesJson().export(traj, tmp_path, {"rate": 0})
     with pytest.raises(UsageError, match="Cartesian limits"):
         emgpost_poses.PosesJson().export(traj, tmp_path, {"limits": "panda"})
+
+
+def test_csv_rows_are_the_bytes_savetxt_writes(phost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:  # noqa: F811 - a fixture
+    # the numpy formatter (emgpost.export.gformat, %.17g) in place of np.savetxt: the same file
+    res = run(phost, oriented_csv, tmp_path / "o", ("poses-csv",))
+    written = (tmp_path / "o" / "oriented_poses.csv").read_bytes()
+    s = emgpost_poses.sample(res.trajectory, {}, "poses-csv")
+    table = np.hstack([s["t"][:, None], s["pos"], s["quat"], s["vel"], s["acc"], s["rho"][:, None]])
+    buf = io.StringIO()
+    np.savetxt(buf, table, delimiter=",", fmt="%.17g")
+    body = buf.getvalue().encode()
+    assert written.endswith(body) and written[: -len(body)].count(b"\n") == 5  # preamble and header, then the rows

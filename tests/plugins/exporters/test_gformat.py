@@ -1,11 +1,12 @@
-"""samples-csv's numpy %.Pg formatter (P <= 12) writes exactly what Python's % operator writes."""
+"""The numpy %.Pg formatter of samples-csv (P = 12) and poses-csv (P = 17) writes exactly what Python's % operator
+writes, for every P up to 17."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from emgpost_spline.gformat import format_table
+from emgpost.export.gformat import format_table
 
 
 def _python(table: np.ndarray, p: int) -> bytes:
@@ -62,11 +63,15 @@ def _hard_values() -> np.ndarray:
             / 10.0 ** rng.integers(0, 9, size=2000),
             rng.normal(size=2000).astype(np.float32).astype(np.float64),
             np.arange(3000) / 1000.0,
+            # 17 digits: every float64 written exactly, in the range poses-csv writes (1e-12 .. 1e3) and beyond
+            rng.normal(size=3000) * 10.0 ** rng.integers(-30, 20, size=3000),
+            np.nextafter(rng.integers(10**15, 10**16, size=400).astype(np.float64), np.inf) / 10.0**16,
+            rng.integers(2**52, 2**53, size=400).astype(np.float64) * 2.0 ** rng.integers(-80, 4, size=400),
         ]
     )
 
 
-@pytest.mark.parametrize("precision", [1, 3, 6, 9, 10, 11, 12])
+@pytest.mark.parametrize("precision", [1, 3, 6, 9, 10, 11, 12, 13, 14, 15, 16, 17])
 def test_every_value_reads_as_python_writes_it(precision: int) -> None:
     v = _hard_values()
     v = v[: v.size // 7 * 7]
@@ -80,4 +85,4 @@ def test_shapes_and_limits() -> None:
     with pytest.raises(ValueError):
         format_table(np.zeros(3))
     with pytest.raises(ValueError):
-        format_table(np.zeros((2, 2)), 13)
+        format_table(np.zeros((2, 2)), 18)

@@ -1,13 +1,16 @@
-"""``'%.Pg'`` text (P <= 12) of a whole float table in numpy, byte for byte what Python's ``%`` operator writes.
+"""``'%.Pg'`` text (P <= 17) of a whole float table in numpy, byte for byte what Python's ``%`` operator writes.
 
 Python formats a float in about 250 ns; a 60 s table at 1 kHz has 840 000 of
-them (0.26 s). Here every value is rounded to ``P`` significant digits in
-float64 (``|x|·10^(P-1-e)``; the product is within 3e-16 relative of the exact
-value, so the nearest integer is the correctly rounded one unless the fraction
-is within ``_tie(P)`` of one half), its digits come from a 10000-entry table, and
-the values of one shape (sign, exponent, digits kept) are written as a block
-into their places in the output. Values this cannot do exactly (near a
-rounding tie, NaN, infinities, beyond 1e±280) are formatted by Python itself.
+them (0.26 s). Here every value is rounded to ``P`` significant digits: for P
+<= 12 in float64 (``|x|·10^(P-1-e)``; the product is within 3e-16 relative of
+the exact value, so the nearest integer is the correctly rounded one unless the
+fraction is within ``_tie(P)`` of one half), for 13 <= P <= 17 as an exact
+product in two float64s (Dekker's two-product, the powers of ten exact: the
+scaled value is then known to 1e-15 of a unit). Its digits come from a
+10000-entry table, and the values of one shape (sign, exponent, digits kept) are
+written as a block into their places in the output. Values this cannot do
+exactly (near a rounding tie, NaN, infinities, beyond 1e±280, and for P > 12
+below 1e-28 or from 10^(P-1) up) are formatted by Python itself.
 """
 
 from __future__ import annotations
@@ -15,7 +18,8 @@ from __future__ import annotations
 import numpy as np
 
 _ROWS = 8192
-PMAX = 12  # digits: the scaled value |x|·10^(P-1-e) < 10^P stays exact to 2.3e-16 · 10^P < 1e-3 of a unit
+PMAX = 17  # digits: %.17g is every float64 exactly
+PFLOAT = 12  # up to here the scaled value |x|·10^(P-1-e) < 10^P is exact to 2.3e-16 · 10^P < 1e-3 of a unit in float64
 
 
 def _tie(precision: int) -> float:
@@ -70,12 +74,12 @@ def format_table(table: np.ndarray, precision: int = 9) -> bytes:
     if x.size == 0:
         return b""
     P = precision
-    a, main, e, m = _decimal(x, P)
+    a, main, e, m = _decimal(x, P) if P <= PFLOAT else _decimal_exact(x, P)
     d0, groups, nd = _digits(m, P)
     # Shape of each value: kind 0 fixed, 1 exponent, 2 zero, 3 Python's own; sign; exponent; digits.
     fixed = (e >= -4) & (e < P)
     kind = np.where(main, 1 - fixed, np.where(a == 0, 2, 3))
-    key = (kind * 2 + np.signbit(x)) * 16384 + np.where(main, (e + 512) * 16 + nd, 0)
+    key = (kind * 2 + np.signbit(x)) * 32768 + np.where(main, (e + 512) * 32 + nd, 0)
     present, order, bounds = _group(key)
     length, shapes, literal = _layouts(x, P, present, order, bounds)
     out, pos = _separators(length, n, c)
@@ -108,18 +112,81 @@ def _decimal(x: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     return a, main, e, m
 
 
+_SPLIT = 134217729.0  # 2^27 + 1: Veltkamp's split of a float64 into two 26-bit halves
+_EXACT = 22  # 10^k is a float64 exactly up to here
+
+
+def _two_product(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """a·b = p + err exactly (Dekker; no overflow for |a|, |b| < 1e280)."""
+    p = a * b
+    c = _SPLIT * a
+    ah = c - (c - a)
+    al = a - ah
+    c = _SPLIT * b
+    bh = c - (c - b)
+    bl = b - bh
+    err = ((ah * bh - p) + ah * bl + al * bh) + al * bl
+    return p, err
+
+
+def _decimal_exact(x: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """As ``_decimal`` for 13 <= P <= 17: |x|·10^(P-1-e) as hi + lo, hi the product rounded and lo its error (one
+    exact power, or two with the second product's error carried over), so the scaled value is known to far better
+    than 1e-6 of a unit; hi >= 10^(P-1) > 2^40, so the nearest integer is hi's integer part and lo's rounding."""
+    lo_m, hi_m = 10 ** (P - 1), 10**P
+    a = np.abs(x)
+    main = (a >= 1e-28) & (a < float(lo_m))  # 10^k with 0 < k <= 2·22: every factor of ten exact
+    am = np.where(main, a, 1.0)
+    e = np.floor(np.log10(am)).astype(np.int32)
+    for _ in range(3):  # log10 can be one off next to a power of ten
+        k = (P - 1) - e
+        hi, lo = _scaled_exact(am, k)
+        # the exact value hi + lo against the bounds (hi alone may have rounded onto one)
+        low = (hi < lo_m) | ((hi == lo_m) & (lo < 0))
+        high = (hi > hi_m) | ((hi == hi_m) & (lo >= 0))
+        if not (low.any() or high.any()):
+            break
+        e = e - low + high
+    main &= ~(low | high) & (k > 0) & (k <= 2 * _EXACT)
+    whole = np.floor(hi)
+    frac = (hi - whole) + lo  # hi is an integer from 2^53 up; below, its fraction is exact
+    up = np.floor(frac + 0.5)
+    main &= np.abs(frac - np.floor(frac) - 0.5) >= 1e-6  # near a tie the exact binary value decides: Python's job
+    m = np.where(main, whole.astype(np.int64) + up.astype(np.int64), lo_m)
+    m[m < lo_m] = lo_m  # only where main is False
+    carry = np.flatnonzero(m == hi_m)
+    m[carry] = lo_m
+    e[carry] += 1
+    return a, main, e, m
+
+
+def _scaled_exact(a: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """a·10^k as (rounded product, its error) for 0 < k <= 44; elsewhere anything (not used)."""
+    kk = np.clip(k, 0, 2 * _EXACT)
+    first = np.minimum(kk, _EXACT)
+    hi, lo = _two_product(a, _POW10[first + _KMAX])
+    rest = kk - first
+    two = np.flatnonzero(rest > 0)
+    if two.size:
+        p10 = _POW10[rest[two] + _KMAX]
+        h2, l2 = _two_product(hi[two], p10)
+        hi[two], lo[two] = h2, l2 + lo[two] * p10
+    return hi, lo
+
+
 def _digits(m: np.ndarray, P: int) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
-    """Digits of m left-aligned in 13 places (P < 13 pads with zeros that are never written): d0, then 3 groups of
-    4; and how many are significant (trailing zeros of the fraction are dropped)."""
-    m13 = m * np.int64(10 ** (13 - P))
-    d0 = m13 // 10**12
-    groups = [(m13 // 10**8) % 10_000, (m13 // 10_000) % 10_000, m13 % 10_000]
-    tz = _TZ4[groups[2]]
-    z = np.flatnonzero(groups[2] == 0)
-    tz[z] += _TZ4[groups[1][z]]
-    z = z[groups[1][z] == 0]
-    tz[z] += _TZ4[groups[0][z]]  # d0 is never 0: at most 12 trailing zeros
-    return d0, groups, 13 - tz
+    """Digits of m left-aligned in 13 places (17 for P > 13; a short P pads with zeros that are never written): d0,
+    then groups of 4; and how many are significant (trailing zeros of the fraction are dropped)."""
+    places = 13 if P <= 13 else 17
+    m13 = m * np.int64(10 ** (places - P))
+    d0 = m13 // 10 ** (places - 1)
+    groups = [(m13 // 10 ** (4 * g)) % 10_000 for g in range((places - 1) // 4 - 1, -1, -1)]
+    tz = _TZ4[groups[-1]]
+    z = np.flatnonzero(groups[-1] == 0)
+    for group in groups[-2::-1]:
+        tz[z] += _TZ4[group[z]]
+        z = z[group[z] == 0]  # d0 is never 0: at most places - 1 trailing zeros
+    return d0, groups, places - tz
 
 
 def _group(key: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[int]]:
@@ -135,8 +202,8 @@ def _group(key: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[int]]:
 
 def _columns(kk: int) -> tuple[int, list[int | str]]:
     """The kind of a shape key and what its text is made of: digit positions of m (ints) and literal characters."""
-    negk, kindk, rest = (kk // 16384) % 2, kk // 32768, kk % 16384
-    ek, ndk = rest // 16 - 512, rest % 16
+    negk, kindk, rest = (kk // 32768) % 2, kk // 65536, kk % 32768
+    ek, ndk = rest // 32 - 512, rest % 32
     cols: list[int | str] = []
     if kindk == 2:
         cols = ["0"]
@@ -163,7 +230,7 @@ def _layouts(
     for j, kk in enumerate(present.tolist()):
         idx = order[bounds[j] : bounds[j + 1]]
         kindk, cols = _columns(kk)
-        if kindk == 3 or len(cols) > 24:  # NaN, inf, beyond 1e±280, near a tie (24: the longest %.12g is 19)
+        if kindk == 3 or len(cols) > 26:  # NaN, inf, beyond 1e±280, near a tie (26: the longest %.17g is 24)
             for i in idx.tolist():
                 literal[i] = (f"%.{P}g" % x[i]).encode()
                 length[i] = len(literal[i])
@@ -200,8 +267,8 @@ def _write_digits(
         digits = None
         for jj, col in enumerate(cols):
             if isinstance(col, int):
-                if digits is None:  # 16 bytes a value, digit j at byte 3 + j: four word stores, no byte loops
-                    words = np.empty((idx.size, 4), dtype=np.uint32)
+                if digits is None:  # 4 bytes a group, digit j at byte 3 + j: word stores, no byte loops
+                    words = np.empty((idx.size, 1 + len(groups)), dtype=np.uint32)
                     words[:, 0] = _DIG1[d0[idx]]
                     for g, group in enumerate(groups, 1):
                         words[:, g] = _DIG4[group[idx]]
