@@ -9,10 +9,12 @@ once each with a program share (``-e krl``), so every exporter writes the same t
 exporter's ``export`` is timed cold (no via points of an earlier program exporter), best of ``--repeat`` wall and
 CPU (this process's and its children's: gcc for the FMUs) after a first call, whose wall time (``first``, with the
 imports the exporter makes on first use, matplotlib's for the report) is printed too. The ratio is the 10 min time over the 60 s one (target ≤ 11 for 10× the
-samples). Baselines measured in the same run, interleaved round by round with the rows they stand beside:
+samples). Baselines measured in the same run, each the exporter with its previous code path put back:
 
 - ``ros2-bag (executemany)``: the sqlite3 bag with the previous writer (multi-row ``INSERT`` statements through
   ``executemany``) in place of the ``INSERT … SELECT`` of one buffer per chunk;
+- ``ros2-mcap (typestore per bag)``: a new rosbags typestore per bag, as before one per process;
+- ``poses-csv (np.savetxt)``: the table formatted by ``np.savetxt`` instead of ``emgpost.export.gformat``;
 - ``batch -j 1``: ``emgpost batch DIR --out OUT -j 1`` of a folder holding the bundled example, a new process,
   against ``emgpost run`` of the same file with the batch's exporters (spline-json, samples-csv, report), and against
   the same batch with its worker spawned as a new interpreter (the previous start-up). Target: ≤ 0.3 s beyond run.
@@ -23,6 +25,8 @@ The machine is shared and noisy: compare rows of one run, not runs of different 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import resource
 import shutil
@@ -30,8 +34,11 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -40,6 +47,7 @@ from startup_bench import emgpost_command  # this folder's: the console script b
 
 from emgpost import atomic
 from emgpost.export import program
+from emgpost.job import Job, JobOptions
 from emgpost.run import pipeline, plugins
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,7 +60,7 @@ SPAWNED_BATCH = (
 
 def fitted(duration: float, folder: Path, host: plugins.Host) -> Any:
     bag = demo_bag(duration, folder)
-    job = pipeline.Job(input=bag, out=folder / f"fit{duration:g}", options=pipeline.JobOptions(exporters=("krl",)))
+    job = Job(input=bag, out=folder / f"fit{duration:g}", options=JobOptions(exporters=("krl",)))
     return pipeline.run(job, host, progress=lambda _m: None).trajectory
 
 
@@ -74,30 +82,75 @@ def _timed_export(exporter: Any, traj: Any, folder: Path, options: dict[str, Any
     return took
 
 
-def _executemany(flag: bool) -> None:
+@contextlib.contextmanager
+def _executemany() -> Iterator[None]:
+    """The sqlite3 bag's previous writer: multi-row INSERT statements through executemany."""
     from emgpost_ros2export import bulk
 
-    if not hasattr(bulk, "_select"):
-        bulk._select = bulk._sqlite_select  # type: ignore[attr-defined]
-    bulk._sqlite_select = (lambda *_a: False) if flag else bulk._select  # type: ignore[attr-defined]
+    select = bulk._sqlite_select
+    bulk._sqlite_select = lambda *_a: False
+    try:
+        yield
+    finally:
+        bulk._sqlite_select = select
+
+
+@contextlib.contextmanager
+def _savetxt() -> Iterator[None]:
+    """poses-csv's previous formatting of its %.17g table: np.savetxt."""
+    from emgpost.export import gformat
+
+    fast = gformat.format_table
+
+    def old(table: np.ndarray, precision: int = 9) -> bytes:
+        if precision != 17:
+            return fast(table, precision)
+        buf = io.StringIO()
+        np.savetxt(buf, table, delimiter=",", fmt="%.17g")
+        return buf.getvalue().encode()
+
+    gformat.format_table = old
+    try:
+        yield
+    finally:
+        gformat.format_table = fast
+
+
+@contextlib.contextmanager
+def _fresh_typestore() -> Iterator[None]:
+    """The ROS 2 exporters' previous rosbags typestore: a new one per bag."""
+    from rosbags.typesys import Stores, get_typestore
+
+    import emgpost_ros2export as ros2
+
+    cached = ros2.typestore
+    ros2.typestore = lambda: get_typestore(Stores.ROS2_HUMBLE)  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        ros2.typestore = cached
+
+
+# baselines: (row label, exporter, the previous code path while it runs)
+BASELINES = (
+    ("ros2-bag (executemany)", "ros2-bag", _executemany),
+    ("ros2-mcap (typestore per bag)", "ros2-mcap", _fresh_typestore),
+    ("poses-csv (np.savetxt)", "poses-csv", _savetxt),
+)
 
 
 def bench_exporters(names: list[str], trajs: dict[float, Any], repeat: int, folder: Path) -> dict[str, Any]:
     host = plugins.load()
     rows: dict[str, dict[str, float]] = {}
-    cases = [(n, n, False) for n in names]
-    if "ros2-bag" in names:
-        cases.append(("ros2-bag (executemany)", "ros2-bag", True))
-    for label, name, old in cases:
+    cases: list[tuple[str, str, Any]] = [(n, n, contextlib.nullcontext) for n in names]
+    cases += [b for b in BASELINES if b[1] in names]
+    for label, name, path in cases:
         exporter = host.registry.get("exporter", name)
         row: dict[str, float] = {}
         for duration, traj in trajs.items():
-            _executemany(old)
-            try:
+            with path():
                 first = _timed_export(exporter, traj, folder, {})  # imports and the exporter's own caches included
                 runs = [_timed_export(exporter, traj, folder, {}) for _ in range(repeat)]
-            finally:
-                _executemany(False)
             key = f"{duration:g}s"
             row.update(
                 {f"{key} first": first[0], key: min(w for w, _c in runs), f"{key} cpu": min(c for _w, c in runs)}
@@ -110,7 +163,7 @@ def bench_exporters(names: list[str], trajs: dict[float, Any], repeat: int, fold
         cells = [f"{k} {v * 1e3:7.0f} ms" for k, v in row.items() if not k.startswith("ratio")]
         if "ratio" in row:
             cells.append(f"10 min / 60 s {row['ratio']:5.1f}x (cpu {row['ratio cpu']:5.1f}x)")
-        print(f"  {label:<24}" + "  ".join(cells), flush=True)
+        print(f"  {label:<30}" + "  ".join(cells), flush=True)
     return rows
 
 
