@@ -48,7 +48,7 @@ from startup_bench import emgpost_command  # this folder's: the console script b
 from emgpost import atomic
 from emgpost.export import program
 from emgpost.job import Job, JobOptions
-from emgpost.run import pipeline, plugins
+from emgpost.jobs import pipeline, plugins
 
 ROOT = Path(__file__).resolve().parents[1]
 SPAWNED_BATCH = (

@@ -15,7 +15,7 @@ from rosbags.typesys import Stores, get_typestore
 
 import emgpost_ros2export
 from emgpost.job import Job, JobOptions
-from emgpost.run import pipeline, plugins
+from emgpost.jobs import pipeline, plugins
 from emgpost_ros2export import bulk
 
 
