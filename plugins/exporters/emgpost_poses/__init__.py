@@ -25,9 +25,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from emgpost import hookimpl
+from emgpost import atomic, hookimpl
 from emgpost import options as face
-from emgpost.errors import UsageError
+from emgpost.errors import ExportError, UsageError
 from emgpost.export import escape, files
 from emgpost.export import robot as common
 from emgpost.types import ExporterCapabilities, ExportOption, FloatArray
@@ -42,6 +42,7 @@ FORMAT = "emgpost-poses/1"
 PANDA = {"speed": 1.7, "acceleration": 13.0, "jerk": 6500.0}  # m/s, m/s², m/s³ (translational)
 MAX_RATE = common.MAX_RATE
 MAX_FRAME = 256  # characters of the frame option (poses-json's "frame")
+BLOCK = 65_536  # poses-csv rows formatted and written at a time
 OPTIONS = (
     *common.program_declarations(64),
     ExportOption("rate", face.number(0.0, MAX_RATE, lo_open=True), "sample rate [Hz] (default 1000)"),
@@ -149,9 +150,19 @@ class PosesCsv:
         ]
         from emgpost.export.gformat import format_table  # its tables cost a few ms: not at plugin load
 
-        # %.17g of every value (each float64 exactly), the bytes Python's % operator writes, formatted in numpy
-        text = buf.getvalue().encode("utf-8", errors="replace") + format_table(np.hstack(parts), 17)
-        return files.write_all(out_dir, {f"{s['name']}_poses.csv": text}, self.name)
+        name = f"{s['name']}_poses.csv"
+        files.check_free(out_dir, [name], self.name)
+        path = out_dir / name
+        try:
+            with atomic.atomic_open(path, "wb") as fh:
+                fh.write(buf.getvalue().encode("utf-8", errors="replace"))  # as atomic.write_text would
+                # %.17g of every value (each float64 exactly), the bytes Python's % operator writes, formatted in
+                # numpy, in blocks of rows: a 10 min table is never held whole as text
+                for i in range(0, len(s["t"]), BLOCK):
+                    fh.write(format_table(np.hstack([p[i : i + BLOCK] for p in parts]), 17))
+        except OSError as exc:
+            raise ExportError(f"{self.name}: could not write {out_dir}: {exc.strerror or exc}") from exc
+        return [path]
 
 
 class PosesJson:

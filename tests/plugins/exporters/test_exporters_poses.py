@@ -94,8 +94,14 @@ def test_joint_samples_and_bad_rate(tmp_path: Path) -> None:
         emgpost_poses.PosesJson().export(traj, tmp_path, {"limits": "panda"})
 
 
-def test_csv_rows_are_the_bytes_savetxt_writes(phost: plugins.Host, oriented_csv: Path, tmp_path: Path) -> None:  # noqa: F811 - a fixture
-    # the numpy formatter (emgpost.export.gformat, %.17g) in place of np.savetxt: the same file
+def test_csv_rows_are_the_bytes_savetxt_writes(
+    phost: plugins.Host,
+    oriented_csv: Path,  # noqa: F811 - a fixture
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # the numpy formatter (emgpost.export.gformat, %.17g) in place of np.savetxt, in blocks of rows: the same file
+    monkeypatch.setattr(emgpost_poses, "BLOCK", 997)
     res = run(phost, oriented_csv, tmp_path / "o", ("poses-csv",))
     written = (tmp_path / "o" / "oriented_poses.csv").read_bytes()
     s = emgpost_poses.sample(res.trajectory, {}, "poses-csv")
@@ -104,3 +110,4 @@ def test_csv_rows_are_the_bytes_savetxt_writes(phost: plugins.Host, oriented_csv
     np.savetxt(buf, table, delimiter=",", fmt="%.17g")
     body = buf.getvalue().encode()
     assert written.endswith(body) and written[: -len(body)].count(b"\n") == 5  # preamble and header, then the rows
+    assert len(table) > 2 * 997 and len(table) % 997
