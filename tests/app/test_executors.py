@@ -4,10 +4,9 @@ the parent means a new interpreter instead of a fork)."""
 
 from __future__ import annotations
 
-import os
+import subprocess
 import sys
 import threading
-import time
 
 import pytest
 
@@ -16,31 +15,37 @@ from emgpost.app import executors
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="workers are forked on Linux only")
 
 
-def _pid() -> int:
-    return os.getpid()
+# In a new interpreter: the test process has loaded solvers and started threads, so it may not fork.
+FORKED = """
+import os, sys, time
+from emgpost.app import executors
+
+assert executors.start_method(True) == "fork", executors.start_method(True)
+first, second = executors.Worker(fork=True), executors.Worker(fork=True)
+try:
+    first.start()
+    second.start()  # forked while the first one's pipes are open in this process
+    pids = {first.run(os.getpid, (), 60.0), second.run(os.getpid, (), 60.0)}
+    assert len(pids) == 2 and os.getpid() not in pids, pids
+    # closing the job pipe ends the idle worker only if no other process (its sibling included) kept a copy
+    # of the pipe's write end
+    first.tx.close()
+    deadline = time.monotonic() + 30
+    while first.proc.is_alive() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not first.proc.is_alive() and first.proc.exitcode == 0, first.proc.exitcode
+    assert second.alive() and second.run(os.getpid, (), 60.0) in pids
+finally:
+    first.kill()
+    second.kill()
+assert not executors._PARENT_ENDS
+print("forked ok")
+"""
 
 
 def test_forked_workers_run_jobs_and_end_on_eof() -> None:
-    if executors.start_method(True) != "fork":
-        pytest.skip("this test process is not safe to fork (a thread or a solver is loaded)")
-    first, second = executors.Worker(fork=True), executors.Worker(fork=True)
-    try:
-        first.start()
-        second.start()  # forked while the first one's pipes are open in this process
-        pids = {first.run(_pid, (), 60.0), second.run(_pid, (), 60.0)}
-        assert len(pids) == 2 and os.getpid() not in pids
-        # closing the job pipe ends the idle worker only if no other process (its sibling included) kept a copy
-        # of the pipe's write end
-        first.tx.close()
-        deadline = time.monotonic() + 30
-        while first.proc.is_alive() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert not first.proc.is_alive() and first.proc.exitcode == 0
-        assert second.alive() and second.run(_pid, (), 60.0) in pids
-    finally:
-        first.kill()
-        second.kill()
-    assert not executors._PARENT_ENDS
+    res = subprocess.run([sys.executable, "-c", FORKED], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and res.stdout.strip() == "forked ok", res.stderr[-2000:]
 
 
 def test_a_thread_or_a_solver_means_spawn(monkeypatch: pytest.MonkeyPatch) -> None:
