@@ -23,7 +23,7 @@ from emgpost import spline as bs
 from emgpost.errors import SolverError, UsageError
 from emgpost.fit import lsq
 from emgpost.fit.search import MIN_N
-from emgpost.fit.workingset import CutSet, WorkingSet, pick, restrict
+from emgpost.fit.workingset import CutSet, WorkingSet, feasible_start, pick, restrict
 from emgpost.problem import BasisRows, assemble, gather_errors, plan_cones, sample_groups
 from emgpost.types import (
     CONE_KINDS,
@@ -272,6 +272,9 @@ class _Backend:
         self.p_quad = sp.csc_matrix(p_quad / float(p_quad.diagonal().max()))
         self.start, self.u, self.solver, self.options, self.scale = start, u, solver, options, scale
         self.tol = float(getattr(solver.capabilities, "accuracy", 1e-7)) * scale
+        self.warm = bool(getattr(solver.capabilities, "warm_start", False))
+        # The least-squares fit meets every row (the N search chose N so): the point a warm start falls back towards
+        self.x_inside = ((start.p_ls - start.p_s)[1:-1] / scale).ravel()
 
     def solve_on(
         self, sub: tuple[ConeBlock, ...], samples: IntArray, x0: FloatArray
@@ -282,6 +285,8 @@ class _Backend:
         rows = BasisRows(first=first - 1, vals=vals, n_int=n - 1)
         a, b, cones = assemble(sub, rows, start.e_s[:, samples].T, self.scale)
         problem = ConicProblem(P=self.p_quad, c=np.zeros(self.p_quad.shape[0]), A=a, b=b, cones=cones)
+        if self.warm:
+            x0 = feasible_start(problem, x0, self.x_inside)
         try:
             sol = solver.solve(problem, x0=x0, options=dict(self.options or {}))
         except (SolverError, UsageError):  # a bad --solver-option is the user's to fix (exit 2), not a backend bug
@@ -315,6 +320,7 @@ class _Picking:
     cuts: bool  # second-order cones go to the backend as tangent planes
     fan: float
     prune_above: float | None
+    row_prune_above: float | None  # rows are pruned too for an active-set backend (``WorkingSet.prune``)
     near: float
     stride_per_ctrl: float
     n_samples: int
@@ -344,6 +350,7 @@ class _Picking:
             cuts=bool(cuts),
             fan=_default_fan(caps) if fan is None else fan,
             prune_above=prune_above,
+            row_prune_above=prune_above if getattr(caps, "warm_start", False) else None,
             near=near,
             stride_per_ctrl=stride_per_ctrl,
             n_samples=n_samples,
@@ -390,7 +397,10 @@ def _initial_sets(
     spacing = max(1, n_samples // max(1, 2 * n))
     els_b = gather_errors(blocks, start.e_ls, groups)
     for blk, m_s, es, els in zip(blocks, margins_s, es_b, els_b, strict=True):
-        ws = CutSet(blk, how.fan, how.prune_above) if how.cuts and blk.kind == "soc" else WorkingSet(blk)
+        if how.cuts and blk.kind == "soc":
+            ws = CutSet(blk, how.fan, how.prune_above)
+        else:
+            ws = WorkingSet(blk, how.row_prune_above)
         ws.add(pick(m_s, 0.0, spacing), es, 0.0)
         ws.add(pick(blk.margin_cols(els), how.near, spacing), els, how.near)
         ws.add(stride[blk.samples], es, -math.inf)

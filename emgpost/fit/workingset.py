@@ -11,19 +11,20 @@ import math
 
 import numpy as np
 
-from emgpost.types import ConeBlock, FloatArray, IntArray
+from emgpost.types import ConeBlock, ConicProblem, FloatArray, IntArray
 
-__all__ = ["CutSet", "WorkingSet", "pick", "restrict"]
+__all__ = ["CutSet", "WorkingSet", "feasible_start", "pick", "restrict"]
 
 
 class WorkingSet:
     """The rows of one block handed to the solver: whole cones, or single non-negative rows."""
 
-    def __init__(self, blk: ConeBlock) -> None:
+    def __init__(self, blk: ConeBlock, prune_above: float | None = None) -> None:
         self.blk = blk
         self.rows = blk.kind == "nonneg" and blk.rows_per_sample > 1
         self.entries = np.zeros(blk.samples.shape[0], bool)  # cones (or any row of the entry) chosen
         self.flat = np.zeros(0, np.int64)  # chosen rows as entry * m + row (``rows`` only)
+        self.prune_above = prune_above if blk.kind == "nonneg" else None
 
     @classmethod
     def everything(cls, blk: ConeBlock) -> WorkingSet:
@@ -53,8 +54,34 @@ class WorkingSet:
         self.entries[idx] = True
         return len(self.flat) - before
 
+    def prune(self, e: FloatArray, above: float) -> None:
+        """Drop the non-negative rows with slack > ``above`` for the block's errors ``e`` (d, k).
+
+        As for cuts (``CutSet.prune``): a row inactive at the current optimum can go without moving it, so J
+        still only grows as rows are added. An active-set backend pays for every row it holds (ProxSuite
+        updates its factorisation for each row entering or leaving its active set, at a cost that grows with
+        the rows it holds), and of the rows a long demo's first rounds add few stay active (60 s box at tight
+        ρ: 430 of 7091).
+        """
+        if self.rows:
+            if not len(self.flat):
+                return
+            m = self.blk.rows_per_sample
+            ent, row = self.flat // m, self.flat % m
+            used, pos = np.unique(ent, return_inverse=True)
+            sl = self.blk.slack_cols(e[:, used], used)  # (m, len(used))
+            self.flat = self.flat[sl[row, pos] <= above]
+            self.entries[:] = False
+            self.entries[self.flat // m] = True
+            return
+        idx = np.flatnonzero(self.entries)
+        if len(idx):
+            self.entries[idx[self.blk.slack_cols(e[:, idx], idx).min(axis=0) > above]] = False
+
     def refine(self, margin: FloatArray, e: FloatArray, below: float, spacing: int) -> int:
-        """Add ``pick``'s choice of the entries with ``margin`` < ``below``."""
+        """Add ``pick``'s choice of the entries with ``margin`` < ``below`` (after pruning, if the set prunes)."""
+        if self.prune_above is not None:
+            self.prune(e, self.prune_above)
         return self.add(pick(margin, below, spacing), e, below)
 
 
@@ -208,3 +235,24 @@ def pick(score: FloatArray, below: float, spacing: int) -> np.ndarray:
     first = order[np.r_[True, np.diff(run[order]) > 0]]
     out[bad[first]] = True
     return out
+
+
+def feasible_start(problem: ConicProblem, x0: FloatArray, inside: FloatArray) -> FloatArray:
+    """``x0`` moved along the segment towards ``inside`` just far enough to meet every non-negative row of ``problem``.
+
+    The solution of the last round violates the rows just added; an active-set backend (ProxSuite) started there
+    activates each of them and drops most again, and every change is an update of its factorisation (60 s box at
+    tight ρ: 8 s against 1 s from the first point of the segment that meets them all). Rows are linear, so along
+    x0 + t (inside - x0) each meets its bound from one t on; the largest such t is where every row is met (1 at
+    worst: ``inside`` itself, which meets every row). Other cones are left to the backend.
+    """
+    if problem.A.shape[0] == 0:
+        return x0
+    kinds = np.concatenate([np.full(c.dim * c.count, c.kind == "nonneg") for c in problem.cones])
+    s0 = problem.b - problem.A @ x0
+    s1 = problem.b - problem.A @ inside
+    bad = kinds & (s0 < 0) & (s1 > s0)
+    if not bad.any():
+        return x0
+    t = min(1.0, float(np.max(-s0[bad] / (s1[bad] - s0[bad]))))
+    return np.asarray(x0 + t * (inside - x0))

@@ -1,9 +1,17 @@
-"""ProxSuite (ProxQP) backend: proximal augmented Lagrangian QP with warm start."""
+"""ProxSuite (ProxQP) backend: proximal augmented Lagrangian QP with warm start.
+
+ProxQP is an active-set method on a sparse LDLᵀ factorisation: every row that enters or leaves its
+active set is a row added to or deleted from the factorisation, at a cost that grows with the size of
+the whole system, rows not active included. So the problem it gets is made as small as it can be
+without changing its solution: no stored zeros, and each independent part (a box's axes do not meet)
+solved on its own.
+"""
 
 from __future__ import annotations
 
 import time
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -12,7 +20,7 @@ import scipy.sparse as sp
 from emgpost import hookimpl
 from emgpost.errors import SolverError
 from emgpost.problem import apply_settings, linear_rows
-from emgpost.types import ConicProblem, FloatArray, Solution, SolverCapabilities, Status
+from emgpost.types import ConicProblem, FloatArray, IntArray, Solution, SolverCapabilities, Status
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -30,69 +38,195 @@ DEFAULT_OPTIONS = {
     "eps_duality_gap_rel": 0.0,
     "eps_primal_inf": 1e-9,
 }
+# From a warm start near the optimum a stiff proximal term on the inequalities finds the active set in a few
+# iterations, where ProxQP's default (0.1) relaxes it and tightens it again: the 60 s tight-ρ ball's cut
+# rounds take 0.8 s of CPU against 2.6 s (bench/proxsuite_bench.py).
+WARM_OPTIONS = {"default_mu_in": 1e-6}
+INFINITE = 1e20  # ProxQP's "no bound"
+
+
+@dataclass(frozen=True, slots=True)
+class _Part:
+    """One independent part of a QP: its unknowns and the equality and inequality rows on them."""
+
+    cols: IntArray
+    eq: IntArray
+    ineq: IntArray
 
 
 class ProxsuiteSolver:
-    """Linear rows; starts from the least-squares fit (feasible) when given one."""
+    """Linear rows; starts from the point it is given (the least-squares fit, or a round's feasible start)."""
 
     name = "proxsuite"
     capabilities = SolverCapabilities(
         cones=frozenset({"zero", "nonneg"}), warm_start=True, accuracy=1e-7, preference=30
-    )  # slowest of the three on these problems; its strength is warm starts
+    )  # the slowest of the three on these problems; its strength is warm starts
 
     def solve(self, problem: ConicProblem, *, x0: FloatArray | None, options: Mapping[str, Any]) -> Solution:
-        """Solve with proxsuite.proxqp.sparse.QP, warm-started from ``x0``."""
-        import proxsuite
-
+        """Solve with proxsuite.proxqp.sparse.QP, warm-started from ``x0``, part by independent part."""
         a_eq, b_eq, g, h = linear_rows(problem)
-        n = problem.n_var
-        qp = proxsuite.proxqp.sparse.QP(n, a_eq.shape[0], g.shape[0])
-        # Its "Automatic" backend picks the matrix-free one on these problems, ~10x slower per solve here than the
-        # sparse Cholesky factorisation (54 s against 23 s for the tight-rho 60 s ball fit's cut rounds)
-        backend = {"sparse_backend": proxsuite.proxqp.SparseBackend.SparseCholesky}
-        apply_settings(qp.settings, {**DEFAULT_OPTIONS, **backend, **options}, "proxsuite")
-        warm = x0 is not None
-        if warm:
-            qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
+        a_eq, g = _without_zeros(a_eq), _without_zeros(g)
+        p = _without_zeros(sp.csc_matrix(problem.P))
+        c = np.asarray(problem.c, dtype=np.float64)
         start = time.perf_counter()
-        try:
-            qp.init(
-                sp.csc_matrix(problem.P),
-                np.asarray(problem.c),
-                a_eq if a_eq.shape[0] else None,
-                b_eq if a_eq.shape[0] else None,
-                g if g.shape[0] else None,
-                np.full(g.shape[0], -1e20) if g.shape[0] else None,
-                h if g.shape[0] else None,
+        if _empty_rows_infeasible(a_eq, b_eq, g, h):
+            return self._result(None, Status.INFEASIBLE, "empty row that cannot hold", 0, start, x0 is not None)
+        x = np.zeros(problem.n_var)
+        text, iterations = "", 0
+        for part in _parts(p, a_eq, g):
+            xp = None if x0 is None else np.asarray(x0, dtype=np.float64)[part.cols]
+            got, st, txt, its = self._solve_part(
+                _sub(p, part.cols, part.cols),
+                c[part.cols],
+                (_sub(a_eq, part.eq, part.cols), b_eq[part.eq]),
+                (_sub(g, part.ineq, part.cols), h[part.ineq]),
+                xp,
+                options,
             )
-            if warm:
-                qp.solve(np.asarray(x0, dtype=np.float64), None, None)
-            else:
-                qp.solve()
-        except BaseException as exc:  # a native failure must name the backend
-            if isinstance(exc, KeyboardInterrupt | SystemExit):
-                raise
-            raise SolverError(f"proxsuite failed on a problem with {n} unknowns: {type(exc).__name__}: {exc}") from exc
-        elapsed = time.perf_counter() - start
-        out = proxsuite.proxqp.QPSolverOutput
-        st = qp.results.info.status
-        mapped = {
-            out.PROXQP_SOLVED: Status.SOLVED,
-            out.PROXQP_MAX_ITER_REACHED: Status.MAX_ITER,
-            out.PROXQP_PRIMAL_INFEASIBLE: Status.INFEASIBLE,
-            out.PROXQP_DUAL_INFEASIBLE: Status.INFEASIBLE,
-            out.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE: Status.INFEASIBLE,
-        }.get(st, Status.FAILED)
-        x = np.array(qp.results.x) if mapped is Status.SOLVED else None
+            iterations, text = iterations + its, txt
+            if got is None:
+                return self._result(None, st, txt, iterations, start, x0 is not None)
+            x[part.cols] = got
+        return self._result(x, Status.SOLVED, text, iterations, start, x0 is not None)
+
+    def _solve_part(
+        self,
+        p: sp.csc_matrix,
+        c: FloatArray,
+        eq: tuple[sp.csc_matrix, FloatArray],
+        ineq: tuple[sp.csc_matrix, FloatArray],
+        x0: FloatArray | None,
+        options: Mapping[str, Any],
+    ) -> tuple[FloatArray | None, Status, str, int]:
+        """One part: with the warm settings first, and once more with ProxQP's own if those did not converge."""
+        qp = _qp(p, c, eq, ineq, x0, {**(WARM_OPTIONS if x0 is not None else {}), **options})
+        iterations = int(qp.results.info.iter)
+        st = _status(qp)
+        if st is Status.MAX_ITER and x0 is not None and not WARM_OPTIONS.keys() & options.keys():
+            qp = _qp(p, c, eq, ineq, x0, options)
+            iterations += int(qp.results.info.iter)
+            st = _status(qp)
+        text = str(qp.results.info.status).split(".")[-1]
+        return (np.array(qp.results.x) if st is Status.SOLVED else None), st, text, iterations
+
+    def _result(
+        self, x: FloatArray | None, status: Status, text: str, iterations: int, start: float, warm: bool
+    ) -> Solution:
         return Solution(
             x=x,
-            status=mapped,
+            status=status,
             backend=self.name,
-            status_text=str(st).split(".")[-1],
-            iterations=int(qp.results.info.iter),
-            solve_time=elapsed,
+            status_text=text or "PROXQP_SOLVED",
+            iterations=iterations,
+            solve_time=time.perf_counter() - start,
             warm_started=warm,
         )
+
+
+def _without_zeros(m: sp.spmatrix) -> sp.csc_matrix:
+    """The matrix without stored zeros: a box row is stored with its other axes' zeros (two thirds of it in 3-D),
+    and ProxQP's factorisation carries every stored entry (the 60 s tight-ρ box: 7.1 s a round against 1.6 s)."""
+    out = sp.csc_matrix(m, copy=True)
+    out.eliminate_zeros()
+    return out
+
+
+def _empty_rows_infeasible(a_eq: sp.csc_matrix, b_eq: FloatArray, g: sp.csc_matrix, h: FloatArray) -> bool:
+    """Whether a row with no entry left asks for the impossible (0 = b ≠ 0, or 0 <= h < 0)."""
+    eq_empty = np.diff(sp.csr_matrix(a_eq).indptr) == 0
+    in_empty = np.diff(sp.csr_matrix(g).indptr) == 0
+    return bool(np.any(np.abs(b_eq[eq_empty]) > 1e-12) or np.any(h[in_empty] < -1e-12))
+
+
+def _parts(p: sp.csc_matrix, a_eq: sp.csc_matrix, g: sp.csc_matrix) -> list[_Part]:
+    """The independent parts: unknowns joined by the cost or by a row, and the rows on each (empty rows in none)."""
+    from scipy.sparse.csgraph import connected_components
+
+    n = p.shape[0]
+    eq_r, in_r = sp.csr_matrix(a_eq), sp.csr_matrix(g)
+    if n == 0:
+        return []
+    link = (abs(p) + abs(eq_r.T) @ abs(eq_r) + abs(in_r.T) @ abs(in_r)).tocsr()
+    count, raw = connected_components(link, directed=False)
+    label = np.asarray(raw, dtype=np.int64)
+    if count == 1:
+        return [_Part(np.arange(n), _non_empty(eq_r), _non_empty(in_r))]
+    eq_label, in_label = _row_labels(eq_r, label), _row_labels(in_r, label)
+    return [
+        _Part(np.flatnonzero(label == k), np.flatnonzero(eq_label == k), np.flatnonzero(in_label == k))
+        for k in range(count)
+    ]
+
+
+def _non_empty(rows: sp.csr_matrix) -> IntArray:
+    return np.flatnonzero(np.diff(rows.indptr) > 0)
+
+
+def _row_labels(rows: sp.csr_matrix, label: IntArray) -> IntArray:
+    """The part of each row (that of its first entry: a row's entries are all in one part), -1 for an empty row."""
+    out = np.full(rows.shape[0], -1, dtype=np.int64)
+    full = _non_empty(rows)
+    out[full] = label[rows.indices[rows.indptr[full]]]
+    return out
+
+
+def _sub(m: sp.csc_matrix, rows: IntArray, cols: IntArray) -> sp.csc_matrix:
+    return sp.csc_matrix(sp.csr_matrix(m)[rows][:, cols])
+
+
+def _qp(
+    p: sp.csc_matrix,
+    c: FloatArray,
+    eq: tuple[sp.csc_matrix, FloatArray],
+    ineq: tuple[sp.csc_matrix, FloatArray],
+    x0: FloatArray | None,
+    options: Mapping[str, Any],
+) -> Any:
+    """A solved proxsuite.proxqp.sparse.QP (its results and status read by the caller)."""
+    import proxsuite
+
+    (a, b), (g, h) = eq, ineq
+    qp = proxsuite.proxqp.sparse.QP(p.shape[0], a.shape[0], g.shape[0])
+    # Its "Automatic" backend picks the matrix-free one on these problems, ~10x slower per solve here than the
+    # sparse Cholesky factorisation (54 s against 23 s for the tight-rho 60 s ball fit's cut rounds)
+    backend = {"sparse_backend": proxsuite.proxqp.SparseBackend.SparseCholesky}
+    apply_settings(qp.settings, {**DEFAULT_OPTIONS, **backend, **options}, "proxsuite")
+    if x0 is not None:
+        qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
+    try:
+        qp.init(
+            p,
+            c,
+            a if a.shape[0] else None,
+            b if a.shape[0] else None,
+            g if g.shape[0] else None,
+            np.full(g.shape[0], -INFINITE) if g.shape[0] else None,
+            h if g.shape[0] else None,
+        )
+        if x0 is not None:
+            qp.solve(x0, None, None)
+        else:
+            qp.solve()
+    except BaseException as exc:  # a native failure must name the backend
+        if isinstance(exc, KeyboardInterrupt | SystemExit):
+            raise
+        raise SolverError(
+            f"proxsuite failed on a problem with {p.shape[0]} unknowns: {type(exc).__name__}: {exc}"
+        ) from exc
+    return qp
+
+
+def _status(qp: Any) -> Status:
+    import proxsuite
+
+    out = proxsuite.proxqp.QPSolverOutput
+    return {
+        out.PROXQP_SOLVED: Status.SOLVED,
+        out.PROXQP_MAX_ITER_REACHED: Status.MAX_ITER,
+        out.PROXQP_PRIMAL_INFEASIBLE: Status.INFEASIBLE,
+        out.PROXQP_DUAL_INFEASIBLE: Status.INFEASIBLE,
+        out.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE: Status.INFEASIBLE,
+    }.get(qp.results.info.status, Status.FAILED)
 
 
 @hookimpl
