@@ -98,8 +98,10 @@ def solve_constrained(
     meets the exact cone within the solver's accuracy: the SOCP optimum,
     approached from outside. ``fan`` adds planes at ±(fan·√(2ε)) around each
     new one (ε: the relative violation) so the cuts close in faster (None:
-    0.5, or 0 for a warm-started backend); cuts
-    with slack above ``prune``·scale at the current solution are dropped.
+    0.5); cuts with slack above ``prune``·scale at the current solution are
+    dropped, and for a warm-started (active-set) backend so are the rows of
+    the working set (``WorkingSet.prune``), whose every round starts where
+    its rows all hold (``feasible_start``).
     ``max_rounds`` bounds the rounds (a ``SolverError`` for cuts).
     """
     _check_arguments(lam, strategy, n)
@@ -304,14 +306,6 @@ class _Backend:
         return sol, p, a.shape[0]
 
 
-def _default_fan(caps: Any) -> float:
-    # An interior-point backend (PIQP) pays a whole solve per round: the fan's extra planes
-    # save rounds (60 s tight ball: 10 rounds, not 23). A warm-started one (ProxSuite) resumes
-    # from the last solution but its time grows steeply with the rows: one plane per violation
-    # (there: 49 s against 152 s with the fan).
-    return 0.0 if getattr(caps, "warm_start", False) else 0.5
-
-
 @dataclass(frozen=True, slots=True, kw_only=True)
 class _Picking:
     """How the first working set is chosen (the arguments of :func:`solve_constrained`, in units of q)."""
@@ -348,7 +342,7 @@ class _Picking:
         return cls(
             strategy=strategy,
             cuts=bool(cuts),
-            fan=_default_fan(caps) if fan is None else fan,
+            fan=0.5 if fan is None else fan,  # fewer rounds: 60 s tight ball, 10 rounds, not 21
             prune_above=prune_above,
             row_prune_above=prune_above if getattr(caps, "warm_start", False) else None,
             near=near,

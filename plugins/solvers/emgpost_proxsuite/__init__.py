@@ -41,7 +41,7 @@ DEFAULT_OPTIONS = {
 # From a warm start near the optimum a stiff proximal term on the inequalities finds the active set in a few
 # iterations, where ProxQP's default (0.1) relaxes it and tightens it again: the 60 s tight-ρ ball's cut
 # rounds take 0.8 s of CPU against 2.6 s (bench/proxsuite_bench.py).
-WARM_OPTIONS = {"default_mu_in": 1e-6}
+WARM_OPTIONS = {"default_mu_in": 1e-7}
 INFINITE = 1e20  # ProxQP's "no bound"
 
 
