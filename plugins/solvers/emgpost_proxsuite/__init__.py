@@ -27,8 +27,12 @@ if TYPE_CHECKING:
 
     from emgpost.contracts import SolverBackend
 
-# The duality-gap test matters: without it ProxQP stops ~1e-5 (relative) above the optimum.
+# The duality-gap test matters: without it ProxQP stops ~1e-5 (relative) above the optimum. One step of
+# iterative refinement per linear solve, not up to 10: the LDLᵀ factorisation is exact to rounding here and the
+# iterations' own residual test still decides convergence (the same iterations, 45 % less CPU on the 60 s
+# tight-ρ box, 25 % on the ball; bench/proxsuite_bench.py).
 DEFAULT_OPTIONS = {
+    "nb_iterative_refinement": 1,
     "eps_abs": 1e-9,
     "eps_rel": 0.0,
     "max_iter": 10000,
@@ -146,15 +150,24 @@ def _parts(p: sp.csc_matrix, a_eq: sp.csc_matrix, g: sp.csc_matrix) -> list[_Par
     eq_r, in_r = sp.csr_matrix(a_eq), sp.csr_matrix(g)
     if n == 0:
         return []
-    link = (abs(p) + abs(eq_r.T) @ abs(eq_r) + abs(in_r.T) @ abs(in_r)).tocsr()
-    count, raw = connected_components(link, directed=False)
+    # One node per unknown and per row; an edge for each entry of P and of each row
+    pc = p.tocoo()
+    row_nodes = n + np.repeat(
+        np.arange(eq_r.shape[0] + in_r.shape[0]), np.r_[np.diff(eq_r.indptr), np.diff(in_r.indptr)]
+    )
+    src = np.concatenate([pc.row, row_nodes])
+    dst = np.concatenate([pc.col, eq_r.indices, in_r.indices])
+    size = n + eq_r.shape[0] + in_r.shape[0]
+    graph = sp.csr_matrix((np.ones(len(src), dtype=np.int8), (src, dst)), shape=(size, size))
+    count, raw = connected_components(graph, directed=False)
     label = np.asarray(raw, dtype=np.int64)
-    if count == 1:
-        return [_Part(np.arange(n), _non_empty(eq_r), _non_empty(in_r))]
     eq_label, in_label = _row_labels(eq_r, label), _row_labels(in_r, label)
+    parts = {int(k) for k in np.unique(label[:n])}
+    if count == 1 or len(parts) == 1:
+        return [_Part(np.arange(n), np.flatnonzero(eq_label >= 0), np.flatnonzero(in_label >= 0))]
     return [
-        _Part(np.flatnonzero(label == k), np.flatnonzero(eq_label == k), np.flatnonzero(in_label == k))
-        for k in range(count)
+        _Part(np.flatnonzero(label[:n] == k), np.flatnonzero(eq_label == k), np.flatnonzero(in_label == k))
+        for k in sorted(parts)
     ]
 
 
@@ -171,6 +184,8 @@ def _row_labels(rows: sp.csr_matrix, label: IntArray) -> IntArray:
 
 
 def _sub(m: sp.csc_matrix, rows: IntArray, cols: IntArray) -> sp.csc_matrix:
+    if len(rows) == m.shape[0] and len(cols) == m.shape[1]:  # the whole matrix (one part, no empty row)
+        return m
     return sp.csc_matrix(sp.csr_matrix(m)[rows][:, cols])
 
 
