@@ -57,6 +57,36 @@ def test_second_order_cone(solver: object) -> None:
     np.testing.assert_allclose(sol.x, [0.6, 0.8], atol=1e-6)
 
 
+def test_independent_parts_and_stored_zeros(solver: object) -> None:
+    # Two problems that share no unknown, as a box's axes do, with every row's other part stored as zeros:
+    # min ½||x||² s.t. x0 >= 1, x0 + x1 >= 3 (-> 1.5, 1.5) and x2 >= 2, with x3 in no row (-> 0)
+    rows = np.array([[-1.0, 0.0, 0.0, 0.0], [-1.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0]])
+    a = sp.csc_matrix(
+        (rows.ravel(), (np.repeat(np.arange(3), 4), np.tile(np.arange(4), 3))), shape=(3, 4)
+    )  # every zero stored
+    assert a.nnz == 12
+    prob = qp(rows, np.array([-1.0, -3.0, -2.0]), n=4)
+    prob = ConicProblem(P=prob.P, c=prob.c, A=a, b=prob.b, cones=prob.cones)
+    for x0 in (None, np.array([2.0, 2.0, 3.0, 1.0])):
+        sol = solver.solve(prob, x0=x0, options={})
+        assert sol.status is Status.SOLVED
+        np.testing.assert_allclose(sol.x, [1.5, 1.5, 2.0, 0.0], atol=1e-6)
+
+
+def test_a_row_of_stored_zeros_that_cannot_hold_is_infeasible(solver: object) -> None:
+    # 0 x0 + 0 x1 <= -1, stored as two zeros, beside a row that holds
+    a = sp.csc_matrix((np.array([0.0, 0.0, -1.0]), (np.array([0, 0, 1]), np.array([0, 1, 0]))), shape=(2, 2))
+    prob = ConicProblem(
+        P=sp.csc_matrix(np.eye(2)),
+        c=np.zeros(2),
+        A=a,
+        b=np.array([-1.0, -1.0]),
+        cones=(ConeSpec(kind="nonneg", dim=2),),
+    )
+    sol = solver.solve(prob, x0=None, options={})
+    assert sol.status is not Status.SOLVED and sol.x is None
+
+
 def test_infeasible_is_reported(solver: object) -> None:
     sol = solver.solve(qp(np.array([[-1.0, 0.0], [1.0, 0.0]]), np.array([-1.0, -1.0])), x0=None, options={})
     assert sol.status in (Status.INFEASIBLE, Status.NUMERICAL, Status.MAX_ITER, Status.FAILED)
