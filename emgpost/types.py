@@ -467,6 +467,7 @@ class SolverCapabilities:
     warm_start: bool = False  # uses an initial primal guess
     accuracy: float = 1e-7  # feasibility it promises on the scaled problem (dimensionless)
     preference: int = 100  # default-choice rank among backends that fit (lower first); from bench/bench.py
+    note: str = ""  # what to know before choosing it, e.g. where it is slow, with the figure (`emgpost backends`)
 
     @property
     def second_order_cones(self) -> bool:

@@ -63,8 +63,15 @@ class ProxsuiteSolver:
 
     name = "proxsuite"
     capabilities = SolverCapabilities(
-        cones=frozenset({"zero", "nonneg"}), warm_start=True, accuracy=1e-7, preference=30
-    )  # the slowest of the three on these problems; its strength is warm starts
+        cones=frozenset({"zero", "nonneg"}),
+        warm_start=True,
+        accuracy=1e-7,
+        preference=30,
+        note=(
+            "the slowest of the three on cones: a tight ball (60 s, rho 2.5-12.5 mm) fits in about 3x Clarabel's "
+            "time, a large N (60 s box, rho 0.5-2.5 mm, N 1252) in about 1.8x (bench/proxsuite_bench.py)"
+        ),
+    )
 
     def solve(self, problem: ConicProblem, *, x0: FloatArray | None, options: Mapping[str, Any]) -> Solution:
         """Solve with proxsuite.proxqp.sparse.QP, warm-started from ``x0``, part by independent part."""

@@ -140,6 +140,13 @@ def test_a_wrong_solution_is_never_a_silent_success(tmp_path: Path) -> None:
     assert not (tmp_path / "o").exists() and not list(tmp_path.iterdir())
 
 
+def test_a_slow_backend_says_so_with_its_figure(solver: object) -> None:
+    note = solver.capabilities.note
+    assert isinstance(note, str)
+    if solver.name == "proxsuite":  # the one measured slower than 1.5x Clarabel (bench/proxsuite_bench.py)
+        assert "x Clarabel" in note and "bench/proxsuite_bench.py" in note
+
+
 def test_unknown_setting_is_a_usage_error(solver: object) -> None:
     with pytest.raises(UsageError, match=rf"{solver.name} has no setting 'no_such_setting'"):
         solver.solve(qp(np.array([[-1.0, 0.0]]), np.array([-1.0])), x0=None, options={"no_such_setting": 1})
