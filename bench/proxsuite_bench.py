@@ -30,7 +30,7 @@ from cones_bench import demo_case, fit_once  # this folder's: the demo and one t
 
 from emgpost import atomic, problem
 from emgpost.app import allocator
-from emgpost.run import plugins
+from emgpost.jobs import plugins
 
 CASES = {
     "large-N box": (0.0005, 0.0025, "box"),

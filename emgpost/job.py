@@ -180,7 +180,7 @@ class JobOptions:
         lo_open=True,
         help="Tolerance when relaxed σ = 0 [m].",
     )
-    # at least emgpost.fit.search.MIN_N; after the read also at most the number of samples
+    # at least emgpost.engine.search.MIN_N; after the read also at most the number of samples
     n_start: int | None = opt(
         None,
         kind="integer",
@@ -193,11 +193,12 @@ class JobOptions:
         None, kind="number", flag="--n-ratio", lo=1.0, hi=1e9, help="Start at N = ceil(samples / ratio)."
     )
     search: str = opt(
-        "fast",
+        "minimal",
         kind="choice",
         flag="--search",
-        choices=("fast", "linear"),
-        help="N search: doubling+bisection, or the paper's N+1 steps.",
+        choices=("minimal", "fast", "linear"),
+        help="N search: the paper's (smallest feasible) N found quickly, doubling+bisection (may give a larger N), "
+        "or the paper's N+1 steps.",
     )
     strategy: str = opt(
         "working-set",
@@ -317,7 +318,8 @@ class JobOptions:
         kind="flag",
         flag="--no-orientation",
         negate=True,
-        help="Fit the orientation too when the input has quaternions (--no-orientation: do not).",
+        help="Do not fit the orientation, even when the input has quaternions (job-file key orientation = false); "
+        "by default it is fitted.",
     )
     # Not the paper's 0.1°, 1°: 0.1° is below the peak orientation noise of real 25-100 Hz pose
     # recordings (docs/math.md, "The orientation tolerance").
@@ -474,8 +476,9 @@ class JobOptions:
         kind="flag",
         flag="--no-joint-time-law",
         negate=True,
-        help="With a robot, time-optimal is planned under its joint limits too (--no-joint-time-law: the "
-        "Cartesian limits only, and the certificate checks the joints).",
+        help="Do not plan the time-optimal law under the robot's joint limits, only the Cartesian ones, and let "
+        "the certificate check the joints (job-file key joint_time_law = false); by default it is planned under "
+        "the joint limits too.",
     )
     allow_uncertified: bool = opt(
         False,

@@ -9,7 +9,12 @@ skips the backends whose declared capabilities differ.
 from __future__ import annotations
 
 import functools
+import math
+import os
+import select
+import subprocess
 import time
+import types
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -17,7 +22,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from emgpost.run import plugins
+from emgpost import hookimpl
+from emgpost.app import cli
+from emgpost.jobs import plugins
 from emgpost.testing.synth import experiment1_demo, write_csv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -49,9 +56,60 @@ def wait_for(cond: Any, timeout: float, what: str) -> None:
         time.sleep(0.05)
 
 
+def cli_run(capsys: pytest.CaptureFixture[str], argv: list[str]) -> tuple[int, str, str]:
+    """The command line in this process: its exit status, stdout and stderr."""
+    rc = cli.main(argv)
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+def circle_csv(folder: Path, name: str = "demo.csv", n: int = 50) -> Path:
+    """``n`` samples at 100 Hz of a 2 cm circle, σ = 0.5, as a CSV file in ``folder``: the smallest valid input."""
+    t = np.arange(n) / 100.0
+    rows = [
+        f"{ti:.6f},{0.4 + 0.02 * math.sin(2 * math.pi * ti):.6f},{-0.1 + 0.02 * math.cos(2 * math.pi * ti):.6f},"
+        f"{0.3 + 0.01 * ti:.6f},0.5"
+        for ti in t
+    ]
+    path = folder / name
+    path.write_text("t,x,y,z,sigma\n" + "\n".join(rows) + "\n", encoding="utf-8")
+    return path
+
+
+def read_terminal(master: int, proc: subprocess.Popen[bytes], timeout: float) -> bytes:
+    """What ``proc`` wrote to the pseudo-terminal whose master end is ``master``, until it closed its end or ended, or
+    ``timeout`` seconds passed."""
+    seen = b""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([master], [], [], 0.1)
+        if ready:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:  # the child closed its end
+                break
+            if not chunk:
+                break
+            seen += chunk
+        elif proc.poll() is not None:
+            break
+    return seen
+
+
 def live_host() -> plugins.Host:
     """The registry built from the installed entry points, as the CLI sees it."""
     return plugins.load(environ={})
+
+
+def host_with_plugin(name: str, hook: str, obj: object) -> plugins.Host:
+    """The live host plus a one-off plugin module ``name`` whose ``hook`` (``register_readers``,
+    ``register_solvers``, …) registers ``obj``."""
+
+    def register_it(register: Any) -> None:
+        register(obj)
+
+    module = types.SimpleNamespace(__name__=name, **{hook: hookimpl(register_it)})
+    return plugins.load(environ={}, modules=[module])
 
 
 def pytest_terminal_summary(terminalreporter: Any) -> None:

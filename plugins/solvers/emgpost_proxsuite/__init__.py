@@ -9,7 +9,7 @@ solved on its own.
 
 from __future__ import annotations
 
-import time
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -18,8 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from emgpost import hookimpl
-from emgpost.errors import SolverError
-from emgpost.problem import apply_settings, linear_rows
+from emgpost.problem import apply_settings, linear_rows, native_solution, run_native
 from emgpost.types import ConicProblem, FloatArray, IntArray, Solution, SolverCapabilities, Status
 
 if TYPE_CHECKING:
@@ -47,6 +46,13 @@ DEFAULT_OPTIONS = {
 # rounds take 0.8 s of CPU against 2.6 s (bench/proxsuite_bench.py).
 WARM_OPTIONS = {"default_mu_in": 1e-7}
 INFINITE = 1e20  # ProxQP's "no bound"
+
+# ProxQP's status names by ours (a name not listed is FAILED); "closest primal feasible": the rows cannot all hold
+STATUSES = {
+    Status.SOLVED: ("PROXQP_SOLVED",),
+    Status.MAX_ITER: ("PROXQP_MAX_ITER_REACHED",),
+    Status.INFEASIBLE: ("PROXQP_PRIMAL_INFEASIBLE", "PROXQP_DUAL_INFEASIBLE", "PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE"),
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,26 +86,39 @@ class ProxsuiteSolver:
         a_eq, g = _without_zeros(a_eq), _without_zeros(g)
         p = _without_zeros(sp.csc_matrix(problem.P))
         c = np.asarray(problem.c, dtype=np.float64)
-        start = time.perf_counter()
+        warm = x0 is not None
         if _empty_rows_infeasible(a_eq, b_eq, g, h):
-            return self._result(None, Status.INFEASIBLE, "empty row that cannot hold", 0, start, x0 is not None)
+            return Solution(
+                x=None,
+                status=Status.INFEASIBLE,
+                backend=self.name,
+                status_text="a row with no entry that cannot hold",
+                iterations=0,
+                solve_time=0.0,
+                warm_started=warm,
+            )
         x = np.zeros(problem.n_var)
-        text, iterations = "", 0
+        iterations, seconds, last = 0, 0.0, None
         for part in _parts(p, a_eq, g):
-            xp = None if x0 is None else np.asarray(x0, dtype=np.float64)[part.cols]
-            got, st, txt, its = self._solve_part(
+            last = self._solve_part(
                 _sub(p, part.cols, part.cols),
                 c[part.cols],
                 (_sub(a_eq, part.eq, part.cols), b_eq[part.eq]),
                 (_sub(g, part.ineq, part.cols), h[part.ineq]),
-                xp,
+                None if x0 is None else np.asarray(x0, dtype=np.float64)[part.cols],
                 options,
             )
-            iterations, text = iterations + its, txt
-            if got is None:
-                return self._result(None, st, txt, iterations, start, x0 is not None)
-            x[part.cols] = got
-        return self._result(x, Status.SOLVED, text, iterations, start, x0 is not None)
+            iterations, seconds = iterations + last.iterations, seconds + last.solve_time
+            if last.x is None:
+                break
+            x[part.cols] = last.x
+        if last is None:  # no unknown at all
+            return Solution(
+                x=x, status=Status.SOLVED, backend=self.name, status_text="PROXQP_SOLVED", iterations=0, solve_time=0.0
+            )
+        return dataclasses.replace(
+            last, x=x if last.x is not None else None, iterations=iterations, solve_time=seconds, warm_started=warm
+        )
 
     def _solve_part(
         self,
@@ -109,29 +128,61 @@ class ProxsuiteSolver:
         ineq: tuple[sp.csc_matrix, FloatArray],
         x0: FloatArray | None,
         options: Mapping[str, Any],
-    ) -> tuple[FloatArray | None, Status, str, int]:
-        """One part: with the warm settings first, and once more with ProxQP's own if those did not converge."""
-        qp = _qp(p, c, eq, ineq, x0, {**(WARM_OPTIONS if x0 is not None else {}), **options})
-        iterations = int(qp.results.info.iter)
-        st = _status(qp)
-        if st is Status.MAX_ITER and x0 is not None and not WARM_OPTIONS.keys() & options.keys():
-            qp = _qp(p, c, eq, ineq, x0, options)
-            iterations += int(qp.results.info.iter)
-            st = _status(qp)
-        text = str(qp.results.info.status).split(".")[-1]
-        return (np.array(qp.results.x) if st is Status.SOLVED else None), st, text, iterations
-
-    def _result(
-        self, x: FloatArray | None, status: Status, text: str, iterations: int, start: float, warm: bool
     ) -> Solution:
-        return Solution(
-            x=x,
-            status=status,
-            backend=self.name,
-            status_text=text or "PROXQP_SOLVED",
-            iterations=iterations,
-            solve_time=time.perf_counter() - start,
-            warm_started=warm,
+        """One part: with the warm settings first, and once more with ProxQP's own if those did not converge."""
+        sol = self._solve_qp(p, c, eq, ineq, x0, {**(WARM_OPTIONS if x0 is not None else {}), **options})
+        if sol.status is Status.MAX_ITER and x0 is not None and not WARM_OPTIONS.keys() & options.keys():
+            again = self._solve_qp(p, c, eq, ineq, x0, options)
+            sol = dataclasses.replace(
+                again, iterations=sol.iterations + again.iterations, solve_time=sol.solve_time + again.solve_time
+            )
+        return sol
+
+    def _solve_qp(
+        self,
+        p: sp.csc_matrix,
+        c: FloatArray,
+        eq: tuple[sp.csc_matrix, FloatArray],
+        ineq: tuple[sp.csc_matrix, FloatArray],
+        x0: FloatArray | None,
+        options: Mapping[str, Any],
+    ) -> Solution:
+        """One proxsuite.proxqp.sparse.QP, solved."""
+        import proxsuite
+
+        (a, b), (g, h) = eq, ineq
+        qp = proxsuite.proxqp.sparse.QP(p.shape[0], a.shape[0], g.shape[0])
+        # Its "Automatic" backend picks the matrix-free one on these problems, ~10x slower per solve here than the
+        # sparse Cholesky factorisation (54 s against 23 s for the tight-rho 60 s ball fit's cut rounds)
+        backend = {"sparse_backend": proxsuite.proxqp.SparseBackend.SparseCholesky}
+        apply_settings(qp.settings, {**DEFAULT_OPTIONS, **backend, **options}, "proxsuite")
+        if x0 is not None:
+            qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
+
+        def call() -> None:
+            qp.init(
+                p,
+                c,
+                a if a.shape[0] else None,
+                b if a.shape[0] else None,
+                g if g.shape[0] else None,
+                np.full(g.shape[0], -INFINITE) if g.shape[0] else None,
+                h if g.shape[0] else None,
+            )
+            if x0 is not None:
+                qp.solve(x0, None, None)
+            else:
+                qp.solve()
+
+        _, elapsed = run_native("proxsuite", p.shape[0], call)
+        return native_solution(
+            self.name,
+            qp.results.info.status,
+            STATUSES,
+            qp.results.x,
+            iterations=int(qp.results.info.iter),
+            solve_time=elapsed,
+            warm_started=x0 is not None,
         )
 
 
@@ -195,61 +246,6 @@ def _sub(m: sp.csc_matrix, rows: IntArray, cols: IntArray) -> sp.csc_matrix:
     if len(rows) == m.shape[0] and len(cols) == m.shape[1]:  # the whole matrix (one part, no empty row)
         return m
     return sp.csc_matrix(sp.csr_matrix(m)[rows][:, cols])
-
-
-def _qp(
-    p: sp.csc_matrix,
-    c: FloatArray,
-    eq: tuple[sp.csc_matrix, FloatArray],
-    ineq: tuple[sp.csc_matrix, FloatArray],
-    x0: FloatArray | None,
-    options: Mapping[str, Any],
-) -> Any:
-    """A solved proxsuite.proxqp.sparse.QP (its results and status read by the caller)."""
-    import proxsuite
-
-    (a, b), (g, h) = eq, ineq
-    qp = proxsuite.proxqp.sparse.QP(p.shape[0], a.shape[0], g.shape[0])
-    # Its "Automatic" backend picks the matrix-free one on these problems, ~10x slower per solve here than the
-    # sparse Cholesky factorisation (54 s against 23 s for the tight-rho 60 s ball fit's cut rounds)
-    backend = {"sparse_backend": proxsuite.proxqp.SparseBackend.SparseCholesky}
-    apply_settings(qp.settings, {**DEFAULT_OPTIONS, **backend, **options}, "proxsuite")
-    if x0 is not None:
-        qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
-    try:
-        qp.init(
-            p,
-            c,
-            a if a.shape[0] else None,
-            b if a.shape[0] else None,
-            g if g.shape[0] else None,
-            np.full(g.shape[0], -INFINITE) if g.shape[0] else None,
-            h if g.shape[0] else None,
-        )
-        if x0 is not None:
-            qp.solve(x0, None, None)
-        else:
-            qp.solve()
-    except BaseException as exc:  # a native failure must name the backend
-        if isinstance(exc, KeyboardInterrupt | SystemExit):
-            raise
-        raise SolverError(
-            f"proxsuite failed on a problem with {p.shape[0]} unknowns: {type(exc).__name__}: {exc}"
-        ) from exc
-    return qp
-
-
-def _status(qp: Any) -> Status:
-    import proxsuite
-
-    out = proxsuite.proxqp.QPSolverOutput
-    return {
-        out.PROXQP_SOLVED: Status.SOLVED,
-        out.PROXQP_MAX_ITER_REACHED: Status.MAX_ITER,
-        out.PROXQP_PRIMAL_INFEASIBLE: Status.INFEASIBLE,
-        out.PROXQP_DUAL_INFEASIBLE: Status.INFEASIBLE,
-        out.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE: Status.INFEASIBLE,
-    }.get(qp.results.info.status, Status.FAILED)
 
 
 @hookimpl

@@ -13,7 +13,7 @@ import pytest
 from scipy.interpolate import BSpline as ScipyBSpline
 
 from emgpost.errors import EmgpostWarning, ExportError
-from emgpost.run import pipeline
+from emgpost.jobs import pipeline
 from emgpost.trajectory import Trajectory
 
 from ...conftest import EXAMPLE
@@ -26,7 +26,7 @@ from fmpy.validation import validate_fmu  # noqa: E402
 import emgpost_fmu  # noqa: E402
 from emgpost_fmu import csource  # noqa: E402
 
-from ...plugins.exporters.test_exporters_robots import host_with, joint_trajectory  # noqa: E402
+from .programs import host_with, joint_trajectory  # noqa: E402
 
 HEADERS = Path(fmpy.__file__).parent / "c-code"
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="no gcc")
@@ -207,7 +207,7 @@ def test_joint_trajectory_fmu_in_radians(tmp_path: Path) -> None:
 
 def grid_law(duration: float) -> object:
     """A time law on a grid (constant ü per interval) that slows down in the middle of the path."""
-    timelaw = pytest.importorskip("emgpost.fit.timelaw")
+    timelaw = pytest.importorskip("emgpost.engine.timelaw")
     u = np.linspace(0.0, 1.0, 41)
     sd = (1.0 + 0.6 * np.cos(2 * np.pi * u)) / duration  # du/dt
     dt = 2 * np.diff(u) / (sd[:-1] + sd[1:])
@@ -256,7 +256,7 @@ def test_fmu_plays_the_law_trajectory_json_describes(fmus: tuple, tmp_path: Path
 
     from ... import trajfile
 
-    timelaw = pytest.importorskip("emgpost.fit.timelaw")
+    timelaw = pytest.importorskip("emgpost.engine.timelaw")
     traj = fmus[0].trajectory
     if law_name == "constant-speed":
         law = timelaw.constant_speed(traj.spline, 0.2, 1.0)
@@ -314,18 +314,9 @@ def test_fmu_outputs_the_fitted_orientation(version: int, tmp_path: Path) -> Non
     from emgpost.orientation import quat_to_rpy
     from emgpost.testing.synth import experiment1_demo
 
-    from ...plugins.exporters.test_exporters_robots import known_rotation
+    from .programs import write_oriented_csv
 
-    demo = experiment1_demo(duration=6.0, rate=100.0, seed=5)
-    src = tmp_path / "oriented.csv"
-    with src.open("w") as fh:
-        fh.write("t,x,y,z,qx,qy,qz,qw,sigma\n")
-        np.savetxt(
-            fh,
-            np.column_stack([demo.t, demo.q, known_rotation(demo.q).as_quat(), demo.sigma]),
-            fmt="%.12f",
-            delimiter=",",
-        )
+    src = write_oriented_csv(experiment1_demo(duration=6.0, rate=100.0, seed=5), tmp_path / "oriented.csv")
     host = host_with(emgpost_fmu)
     res = pipeline.run(
         pipeline.Job(input=src, out=tmp_path / "o", options=pipeline.JobOptions(exporters=(f"fmu{version}",))),
