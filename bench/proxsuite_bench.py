@@ -5,8 +5,8 @@
 
 The two cases of the 60 s demo at 1 kHz (``experiment1_demo(seed=11)``, bench/bench.py's, μ = 3.6e-5 s³):
 
-1. large N: ρ × 0.1 of the default (0.5-2.5 mm), box constraints: N ≈ 1250, about 5000 samples' rows in
-   the last working set;
+1. large N: ρ × 0.1 of the default (0.5-2.5 mm), box constraints: N ≈ 1130 with the minimal search,
+   about 5000 samples' rows in the last working set;
 2. tight ball: ρ 2.5-12.5 mm, ball constraints (tangent-plane cuts on the QP-only backends).
 
 For each backend: the default N search, the working-set solve and the verification of every sample (the

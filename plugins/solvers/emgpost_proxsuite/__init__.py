@@ -75,7 +75,7 @@ class ProxsuiteSolver:
         preference=30,
         note=(
             "the slowest of the three on cones: a tight ball (60 s, rho 2.5-12.5 mm) fits in 2.9-3.6x Clarabel's "
-            "time (10 rounds of cuts against 4), a large N (60 s box, rho 0.5-2.5 mm, N 1252) in 1.5-1.9x "
+            "time (9-10 rounds of cuts against 4), a large N (60 s box, rho 0.5-2.5 mm, N 1133-1252) in 1.3-1.9x "
             "(bench/proxsuite_bench.py)"
         ),
     )
