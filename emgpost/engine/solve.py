@@ -22,7 +22,7 @@ import scipy.sparse as sp
 from emgpost import spline as bs
 from emgpost.engine import lsq
 from emgpost.engine.search import MIN_N
-from emgpost.engine.workingset import CutSet, WorkingSet, pick, restrict
+from emgpost.engine.workingset import CutSet, WorkingSet, feasible_start, pick, restrict
 from emgpost.errors import SolverError, UsageError
 from emgpost.problem import BasisRows, assemble, gather_errors, plan_cones, sample_groups
 from emgpost.types import (
@@ -98,8 +98,10 @@ def solve_constrained(
     meets the exact cone within the solver's accuracy: the SOCP optimum,
     approached from outside. ``fan`` adds planes at ±(fan·√(2ε)) around each
     new one (ε: the relative violation) so the cuts close in faster (None:
-    0.5, or 0 for a warm-started backend); cuts
-    with slack above ``prune``·scale at the current solution are dropped.
+    0.5); cuts with slack above ``prune``·scale at the current solution are
+    dropped, and for a warm-started (active-set) backend so are the rows of
+    the working set (``WorkingSet.prune``), whose every round starts where
+    its rows all hold (``feasible_start``).
     ``max_rounds`` bounds the rounds (a ``SolverError`` for cuts).
     """
     _check_arguments(lam, strategy, n)
@@ -272,6 +274,9 @@ class _Backend:
         self.p_quad = sp.csc_matrix(p_quad / float(p_quad.diagonal().max()))
         self.start, self.u, self.solver, self.options, self.scale = start, u, solver, options, scale
         self.tol = float(getattr(solver.capabilities, "accuracy", 1e-7)) * scale
+        self.warm = bool(getattr(solver.capabilities, "warm_start", False))
+        # The least-squares fit meets every row (the N search chose N so): the point a warm start falls back towards
+        self.x_inside = ((start.p_ls - start.p_s)[1:-1] / scale).ravel()
 
     def solve_on(
         self, sub: tuple[ConeBlock, ...], samples: IntArray, x0: FloatArray
@@ -282,6 +287,8 @@ class _Backend:
         rows = BasisRows(first=first - 1, vals=vals, n_int=n - 1)
         a, b, cones = assemble(sub, rows, start.e_s[:, samples].T, self.scale)
         problem = ConicProblem(P=self.p_quad, c=np.zeros(self.p_quad.shape[0]), A=a, b=b, cones=cones)
+        if self.warm:
+            x0 = feasible_start(problem, x0, self.x_inside)
         try:
             sol = solver.solve(problem, x0=x0, options=dict(self.options or {}))
         except (SolverError, UsageError):  # a bad --solver-option is the user's to fix (exit 2), not a backend bug
@@ -299,14 +306,6 @@ class _Backend:
         return sol, p, a.shape[0]
 
 
-def _default_fan(caps: Any) -> float:
-    # An interior-point backend (PIQP) pays a whole solve per round: the fan's extra planes
-    # save rounds (60 s tight ball: 10 rounds, not 23). A warm-started one (ProxSuite) resumes
-    # from the last solution but its time grows steeply with the rows: one plane per violation
-    # (there: 49 s against 152 s with the fan).
-    return 0.0 if getattr(caps, "warm_start", False) else 0.5
-
-
 @dataclass(frozen=True, slots=True, kw_only=True)
 class _Picking:
     """How the first working set is chosen (the arguments of :func:`solve_constrained`, in units of q)."""
@@ -315,6 +314,7 @@ class _Picking:
     cuts: bool  # second-order cones go to the backend as tangent planes
     fan: float
     prune_above: float | None
+    row_prune_above: float | None  # rows are pruned too for an active-set backend (``WorkingSet.prune``)
     near: float
     stride_per_ctrl: float
     n_samples: int
@@ -342,8 +342,9 @@ class _Picking:
         return cls(
             strategy=strategy,
             cuts=bool(cuts),
-            fan=_default_fan(caps) if fan is None else fan,
+            fan=0.5 if fan is None else fan,  # fewer rounds: 60 s tight ball, 10 rounds, not 21
             prune_above=prune_above,
+            row_prune_above=prune_above if getattr(caps, "warm_start", False) else None,
             near=near,
             stride_per_ctrl=stride_per_ctrl,
             n_samples=n_samples,
@@ -390,7 +391,10 @@ def _initial_sets(
     spacing = max(1, n_samples // max(1, 2 * n))
     els_b = gather_errors(blocks, start.e_ls, groups)
     for blk, m_s, es, els in zip(blocks, margins_s, es_b, els_b, strict=True):
-        ws = CutSet(blk, how.fan, how.prune_above) if how.cuts and blk.kind == "soc" else WorkingSet(blk)
+        if how.cuts and blk.kind == "soc":
+            ws = CutSet(blk, how.fan, how.prune_above)
+        else:
+            ws = WorkingSet(blk, how.row_prune_above)
         ws.add(pick(m_s, 0.0, spacing), es, 0.0)
         ws.add(pick(blk.margin_cols(els), how.near, spacing), els, how.near)
         ws.add(stride[blk.samples], es, -math.inf)
