@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from emgpost.errors import UsageError
 from emgpost.options import Rule, opt
@@ -538,5 +538,15 @@ class Job:
 
 
 # What a job produced is typed in emgpost.results and emgpost.trajectory (JobResult holds the trajectory);
-# JobResult is re-exported here, next to Job, where the lifecycle hooks name it.
-from emgpost.trajectory import JobResult as JobResult  # noqa: E402
+# JobResult is re-exported here, next to Job, where the lifecycle hooks name it. On first use, not at import:
+# the CLI builds its flags from JobOptions at start-up, and the trajectory's modules are a third of its imports.
+if TYPE_CHECKING:
+    from emgpost.trajectory import JobResult as JobResult
+
+
+def __getattr__(name: str) -> Any:
+    if name == "JobResult":
+        from emgpost.trajectory import JobResult
+
+        return JobResult
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -21,13 +21,18 @@ import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-import scipy.sparse as sp
 
+from emgpost import lazy
 from emgpost.errors import CapabilityError, UsageError
 from emgpost.types import ConeBlock, ConeSpec, ConicProblem, Demonstration, FloatArray, IntArray
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
+else:  # imported when a problem is built, not when the solver plugins register
+    sp = lazy.module("scipy.sparse")
 
 DEFAULT_FACETS = {2: 16, 3: 48}
 

@@ -15,13 +15,19 @@ s'') rather than from the printed matrices.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import scipy.linalg as sla
-import scipy.sparse as sp
 
+from emgpost import lazy
 from emgpost.types import FloatArray, IntArray, freeze
+
+if TYPE_CHECKING:
+    import scipy.linalg as sla
+    import scipy.sparse as sp
+else:  # imported by the first fit or evaluation, not by the plugins and commands that only name a BSpline
+    sla = lazy.module("scipy.linalg")
+    sp = lazy.module("scipy.sparse")
 
 DEGREE = 3
 

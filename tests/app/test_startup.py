@@ -20,6 +20,8 @@ from ..conftest import ROOT
 
 # Heavy third-party modules, and emgpost's own job machinery, that no start-up path may import.
 HEAVY = (
+    "scipy.sparse",
+    "scipy.linalg",
     "scipy.signal",
     "scipy.stats",
     "scipy.optimize",
@@ -48,6 +50,7 @@ HEAVY = (
     "pandas",
     "xml.etree",
     "emgpost.run.pipeline",
+    "emgpost.trajectory",
     "emgpost.fit.search",
     "emgpost.semg.filters",
     "emgpost.semg.envelope",
@@ -89,7 +92,7 @@ def not_elsewhere(mods: list[str]) -> list[str]:
     if not any(m.startswith(ELSEWHERE) for m in mods):
         return mods
     code = (
-        f"import sys, numpy, scipy.sparse, scipy.linalg; before = set(sys.modules); import {', '.join(ELSEWHERE)}; "
+        f"import sys, numpy, scipy; before = set(sys.modules); import {', '.join(ELSEWHERE)}; "
         "print('\\n'.join(set(sys.modules) - before))"
     )
     pulled = set(

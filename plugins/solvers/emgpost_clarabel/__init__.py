@@ -7,7 +7,6 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import scipy.sparse as sp
 
 from emgpost import hookimpl
 from emgpost.errors import SolverError
@@ -33,6 +32,7 @@ class ClarabelSolver:
     def solve(self, problem: ConicProblem, *, x0: FloatArray | None, options: Mapping[str, Any]) -> Solution:
         """Solve with clarabel.DefaultSolver; P is passed as its upper triangle."""
         import clarabel
+        import scipy.sparse as sp  # here, not at registration: start-up stays at the import floor
 
         opts = {**DEFAULT_OPTIONS, **options}
         settings = clarabel.DefaultSettings()

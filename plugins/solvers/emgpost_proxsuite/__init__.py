@@ -7,7 +7,6 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import scipy.sparse as sp
 
 from emgpost import hookimpl
 from emgpost.errors import SolverError
@@ -43,6 +42,7 @@ class ProxsuiteSolver:
     def solve(self, problem: ConicProblem, *, x0: FloatArray | None, options: Mapping[str, Any]) -> Solution:
         """Solve with proxsuite.proxqp.sparse.QP, warm-started from ``x0``."""
         import proxsuite
+        import scipy.sparse as sp  # here, not at registration: start-up stays at the import floor
 
         a_eq, b_eq, g, h = linear_rows(problem)
         n = problem.n_var
