@@ -12,7 +12,6 @@ cannot read.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import os
 import tempfile
 import threading
@@ -66,6 +65,8 @@ def fit_name(name: str, room: int = 0) -> str:
     raw = os.fsencode(name)
     if len(raw) + room <= NAME_MAX:
         return name
+    import hashlib  # here: loading OpenSSL costs start-up more than click does, and long names are rare
+
     tail = "~" + hashlib.sha256(raw).hexdigest()[:10]
     head = raw[: max(0, NAME_MAX - room - len(tail))]
     return os.fsdecode(head).encode("utf-8", "surrogateescape").decode("utf-8", "ignore") + tail

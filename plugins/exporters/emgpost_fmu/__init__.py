@@ -31,7 +31,6 @@ the variable name ``axis<i>`` and the variable's description names the axis.
 
 from __future__ import annotations
 
-import hashlib
 import io
 import logging
 import os
@@ -346,6 +345,8 @@ class _Fmu:
         grid = time_law_grid(trajectory, timing)
         ori = _orientation(trajectory)
         ori_arrays = () if ori is None else (ori[0].knots, ori[0].coef, ori[1])
+        import hashlib  # here, not at registration: OpenSSL's load is start-up time
+
         digest = hashlib.sha256(
             b"".join(np.ascontiguousarray(x).tobytes() for x in (s.knots, s.coef, *grid, *ori_arrays))
             + repr((trajectory.axes, self.version)).encode()
