@@ -66,7 +66,6 @@ WARM_UP = (
     "emgpost.fit.metrics",
     "emgpost.semg.envelope",
     "emgpost.export.program",
-    "scipy.signal",
     "scipy.interpolate",
     "scipy.spatial",
     "clarabel",

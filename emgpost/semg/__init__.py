@@ -2,6 +2,8 @@
 
 By concern, in the order the data flows:
 
+- :mod:`~emgpost.semg.iir`: the IIR design (Butterworth high-pass, notch, second-order
+  sections) and the zero-phase and causal filtering, scipy.signal's bits without its import;
 - :mod:`~emgpost.semg.filters`: the per-channel filters (notch, high-pass), the
   chain's options and its causal latency;
 - :mod:`~emgpost.semg.envelope`: the RMS envelope of each filtered channel and their sum;
@@ -13,6 +15,6 @@ By concern, in the order the data flows:
   :class:`~emgpost.semg.stage.SigmaReport`).
 
 Each module imports only the ones above it in this list (and the face).
-Imports only the face. The scipy modules are imported when a function runs,
-not with the package (``emgpost --help`` stays light, tests/app/test_startup.py).
+Imports only the face, and never scipy.signal: its import would cost a job with raw
+sEMG more than the rest of its imports together (tests/semg/test_iir.py).
 """

@@ -25,10 +25,8 @@ from typing import cast
 import numpy as np
 import numpy.typing as npt
 
-from emgpost import lazy
 from emgpost.errors import UsageError
-
-signal = lazy.module("scipy.signal")  # imported when the chain runs, not with the module (tests/app/test_startup.py)
+from emgpost.semg import iir
 
 __all__ = [
     "DEFAULT_CHAIN",
@@ -128,14 +126,14 @@ def chain_sos(fs: float, options: EmgChainOptions = DEFAULT_CHAIN) -> FloatArray
 @functools.lru_cache(maxsize=32)
 def cached_sos(fs: float, options: EmgChainOptions) -> FloatArray:
     """:func:`chain_sos` for a checked ``fs``, shared between callers (read it, never write to it)."""
-    # scipy's filter design costs ~2 ms; one job designs the same chain for the MVC, the demo and the pad length.
+    # The design costs ~1 ms; one job designs the same chain for the MVC, the demo and the pad length.
     nyq = fs / 2.0
     if options.highpass_hz >= nyq:
         raise UsageError(
             f"high-pass {options.highpass_hz} Hz is not below the Nyquist frequency "
             f"{nyq} Hz of a {fs} Hz recording; lower highpass_hz"
         )
-    sections = [signal.butter(options.highpass_order, options.highpass_hz, btype="highpass", fs=fs, output="sos")]
+    sections = [iir.butter_highpass_sos(options.highpass_order, options.highpass_hz, fs)]
     if options.mains_hz is not None:
         if options.mains_hz >= nyq:
             raise UsageError(
@@ -153,8 +151,8 @@ def cached_sos(fs: float, options: EmgChainOptions) -> FloatArray:
         for f0 in f0s:
             # Same bandwidth at every harmonic (Q scaled by f0/f1): mains lines are
             # equally narrow, and a constant Q would cut 16 % of the EMG band at 1 kHz.
-            b, a = signal.iirnotch(f0, options.notch_q * f0 / options.mains_hz, fs=fs)
-            sections.append(signal.tf2sos(b, a))
+            b, a = iir.iirnotch(f0, options.notch_q * f0 / options.mains_hz, fs)
+            sections.append(iir.tf2sos(b, a))
     return np.vstack(sections)
 
 
@@ -163,10 +161,10 @@ def apply_filters(xT: FloatArray, sos: FloatArray, causal: bool) -> FloatArray:
     if causal:
         # Start from the steady state of the first sample: a raw code offset
         # (e.g. 2048) would otherwise ring through the high-pass for ~50 ms.
-        zi = signal.sosfilt_zi(sos)[:, None, :] * xT[:, 0][None, :, None]
-        y, _ = signal.sosfilt(sos, xT, axis=-1, zi=zi)
+        zi = iir.sosfilt_zi(sos)[:, None, :] * xT[:, 0][None, :, None]
+        y, _ = iir.sosfilt(sos, xT, axis=-1, zi=zi)
         return cast(FloatArray, y)
-    return cast(FloatArray, signal.sosfiltfilt(sos, xT, axis=-1))
+    return iir.sosfiltfilt(sos, xT)
 
 
 def _group_delay(sos: FloatArray, f: FloatArray, fs: float) -> tuple[FloatArray, FloatArray]:

@@ -18,18 +18,14 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 import numpy.typing as npt
 
-from emgpost import lazy
 from emgpost.errors import InputError, UsageError
 from emgpost.semg.envelope import channel_major, cumsum0
 from emgpost.semg.filters import BoolArray, FloatArray, check_fs
-
-_fft = lazy.module("scipy.fft")  # scipy.fft and scipy.signal: imported when a check runs, not with the module
-signal = lazy.module("scipy.signal")
 
 __all__ = [
     "ChannelFlag",
@@ -106,16 +102,20 @@ def mains_mismatch(rep: MainsReport, mains_hz: float | None) -> tuple[float, flo
 
 
 @functools.lru_cache(maxsize=8)
-def _welch_window(nper: int, fs: float) -> tuple[FloatArray, FloatArray] | None:
-    # scipy's welch (via ShortTimeFFT, scipy >= 1.12) windows each segment with
-    # the PSD-scaled periodic Hann window; taking it from ShortTimeFFT keeps its bits.
-    if not hasattr(signal, "ShortTimeFFT"):
-        return None
-    win = signal.get_window("hann_periodic", nper)
-    sft = signal.ShortTimeFFT(
-        win, nper - nper // 2, fs, fft_mode="onesided", mfft=nper, scale_to="psd", phase_shift=None
-    )
-    return np.array(sft.win), np.array(sft.f)
+def _welch_window(nper: int, fs: float) -> tuple[FloatArray, FloatArray]:
+    """The PSD-scaled periodic Hann window and the one-sided frequencies of scipy's welch (via ShortTimeFFT).
+
+    Computed in scipy's own steps (general_cosine on nper + 1 points less the last, the PSD factor
+    1/√(Σw²·T) summed left to right, rfftfreq), so the bits are its bits without importing scipy.signal
+    (tests/semg/test_iir.py compares them).
+    """
+    fac = np.linspace(-np.pi, np.pi, nper + 1, dtype=np.float64)
+    w = np.zeros(nper + 1)
+    w += 0.5 * np.cos(0 * fac)
+    w += 0.5 * np.cos(1 * fac)
+    w = w[:-1]
+    scale = 1 / np.sqrt(sum(w.real**2 + w.imag**2) / (1 / fs))
+    return cast(FloatArray, w * scale), cast(FloatArray, np.fft.rfftfreq(nper, 1 / fs))
 
 
 def welch_band(xT: FloatArray, fs: float, nper: int) -> tuple[FloatArray, FloatArray]:
@@ -130,16 +130,18 @@ def welch_band(xT: FloatArray, fs: float, nper: int) -> tuple[FloatArray, FloatA
     n = xT.shape[-1]
     w = _welch_window(nper, fs) if n >= 16 else None
     if w is None:
+        from scipy import signal  # a recording of under 16 samples only
+
         f, p = signal.welch(xT, fs=fs, nperseg=nper, axis=-1, detrend="constant")
-        band = (f >= _FLOOR_BAND[0]) & (f <= _FLOOR_BAND[1])
-        return f[band], p[:, band]
+        keep = (f >= _FLOOR_BAND[0]) & (f <= _FLOOR_BAND[1])
+        return f[keep], p[:, keep]
     win, f = w
     hop = nper - nper // 2
     n_seg = (n - nper // 2) // hop
     seg = np.lib.stride_tricks.sliding_window_view(xT, nper, axis=-1)[..., : n_seg * hop : hop, :]
     d = np.subtract(seg, np.mean(seg, axis=-1, keepdims=True))
     d *= win
-    spec = _fft.rfft(d, n=nper, axis=-1)
+    spec = np.fft.rfft(d, n=nper, axis=-1)  # pocketfft, as scipy.fft: the same bits (tests/semg/test_iir.py)
     band = np.flatnonzero((f >= _FLOOR_BAND[0]) & (f <= _FLOOR_BAND[1]))
     sb = spec[..., band[0] : band[-1] + 1] if band.size else spec[..., :0]
     p = sb.real**2 + sb.imag**2

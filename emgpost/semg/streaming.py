@@ -13,8 +13,8 @@ from typing import cast
 import numpy as np
 import numpy.typing as npt
 
-from emgpost import lazy
 from emgpost.errors import InputError
+from emgpost.semg import iir
 from emgpost.semg.calibration import Calibration, calibrate
 from emgpost.semg.filters import (
     DEFAULT_CHAIN,
@@ -25,8 +25,6 @@ from emgpost.semg.filters import (
     chain_sos,
     check_fs,
 )
-
-signal = lazy.module("scipy.signal")  # imported when a block is processed, not with the module
 
 __all__ = ["StreamingSigma", "feedback_level", "FEEDBACK_MIN", "FEEDBACK_MAX"]
 
@@ -91,8 +89,8 @@ class StreamingSigma:
         if not np.all(np.isfinite(b)):
             raise InputError("block has NaN/inf samples; drop or repeat them before streaming")
         if self._zi is None:
-            self._zi = signal.sosfilt_zi(self._sos)[:, :, None] * b[0][None, None, :]
-        y, self._zi = signal.sosfilt(self._sos, b, axis=0, zi=self._zi)
+            self._zi = iir.sosfilt_zi(self._sos)[:, :, None] * b[0][None, None, :]
+        y, self._zi = iir.sosfilt(self._sos, b, axis=0, zi=self._zi)
         sq = np.vstack([self._hist, y * y])
         cs = np.concatenate([np.zeros((1, self.n_channels)), np.cumsum(sq, axis=0)])
         h, m = self._hist.shape[0], b.shape[0]
