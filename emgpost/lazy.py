@@ -10,8 +10,11 @@ that needs it.
 from __future__ import annotations
 
 import importlib
+import importlib.machinery
+import importlib.util
 import sys
 import types
+from pathlib import Path
 from typing import Any
 
 
@@ -32,3 +35,29 @@ def module(name: str) -> Any:
     stub = _Lazy(name)
     stub.__dict__["_emgpost_target"] = name
     return stub
+
+
+def extension(name: str) -> types.ModuleType | None:
+    """The compiled module ``name`` (``scipy.signal._sosfilt``) loaded from its file alone, or None.
+
+    Importing ``scipy.signal._sosfilt`` the usual way runs ``scipy/signal/__init__.py`` first, which imports
+    most of scipy (0.5 s and more); the kernel itself needs none of it. Loaded from its file, it is the same
+    code and gives the same bits. None where the file is not where this scipy keeps it (the caller then
+    imports the public function instead); an already imported one is returned as it is.
+    """
+    if name in sys.modules:
+        return sys.modules[name]
+    package, _, leaf = name.rpartition(".")
+    top = importlib.import_module(name.partition(".")[0])  # scipy itself is light (the import floor)
+    folder = Path(top.__file__ or "").parent.joinpath(*package.split(".")[1:])
+    try:
+        for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+            path = folder / f"{leaf}{suffix}"
+            spec = importlib.util.spec_from_file_location(name, path) if path.is_file() else None
+            if spec is not None and spec.loader is not None:
+                module = importlib.util.module_from_spec(spec)
+                spec.loader.exec_module(module)
+                return module
+    except Exception:  # another layout or build: the caller's public fallback gives the same results
+        return None
+    return None

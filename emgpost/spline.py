@@ -14,8 +14,9 @@ s'') rather than from the printed matrices.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -163,6 +164,52 @@ def solve_banded_spd(matrix: sp.csc_matrix | sp.csr_matrix, rhs: FloatArray, ban
     return sla.solveh_banded(band_of(matrix, bandwidth), rhs, lower=False, check_finite=False)
 
 
+def scipy_evaluator() -> Callable[..., FloatArray] | None:
+    """scipy.interpolate.BSpline's compiled evaluator ``evaluate_spline(t, c, k, x, nu, extrapolate)``, or None.
+
+    Loaded from its file alone (:func:`emgpost.lazy.extension`): ``import scipy.interpolate`` brings in
+    scipy.special, scipy.optimize and more, a third of a short job's wall time, for this one function.
+    """
+    module = lazy.extension("scipy.interpolate._dierckx")
+    return None if module is None else cast(Callable[..., FloatArray], module.evaluate_spline)
+
+
+def compiled_spline(knots: FloatArray, coef: FloatArray, degree: int, nu: int = 0) -> Callable[[FloatArray], Any]:
+    """``scipy.interpolate.BSpline(knots, coef, degree, extrapolate=False).derivative(nu)`` as a function of u.
+
+    The same steps as scipy's (the coefficients padded to the knots, splder's differences, the compiled
+    de Boor), so the same bits, without importing scipy.interpolate; where its evaluator cannot be loaded
+    alone, scipy.interpolate.BSpline itself.
+    """
+    evaluate = scipy_evaluator()
+    if evaluate is None:
+        from scipy.interpolate import BSpline as ScipyBSpline
+
+        base = ScipyBSpline(knots, coef, degree, extrapolate=False)
+        return base.derivative(nu) if nu else base
+    t = np.ascontiguousarray(knots, dtype=np.float64)
+    c = np.ascontiguousarray(coef, dtype=np.float64)
+    k = int(degree)
+    if nu:
+        if t.shape[0] > c.shape[0]:
+            c = np.concatenate((c, np.zeros((t.shape[0] - c.shape[0],) + c.shape[1:])))
+        sh = (slice(None),) + (None,) * len(c.shape[1:])
+        with np.errstate(invalid="raise", divide="raise"):
+            for _ in range(nu):
+                dt = (t[k + 1 : -1] - t[1 : -k - 1])[sh]
+                c = (c[1 : -1 - k, ...] - c[: -2 - k, ...]) * k / dt
+                c = np.concatenate((c, np.zeros((k,) + c.shape[1:])))
+                t = t[1:-1]
+                k -= 1
+    flat = np.ascontiguousarray(c.reshape(c.shape[0], -1))
+
+    def at(u: FloatArray) -> FloatArray:
+        x = np.ascontiguousarray(np.asarray(u).ravel(), dtype=np.float64)
+        return evaluate(t, flat, k, x, 0, False).reshape(x.shape + c.shape[1:])
+
+    return at
+
+
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
 class BSpline:
     """A B-spline curve s(u) = Σ P_i B_i(u) on [0, 1]."""
@@ -204,7 +251,7 @@ class BSpline:
         return spline
 
     def __call__(self, u: FloatArray, nu: int = 0) -> FloatArray:
-        """s^(nu)(u), shape (len(u), d), evaluated by scipy's compiled de Boor.
+        """s^(nu)(u), shape (len(u), d), evaluated by scipy's compiled de Boor (:func:`compiled_spline`).
 
         Trajectories are sampled at the demonstration's rate several times per
         job (metrics, exports); scipy's evaluator is 4x faster than building
@@ -215,10 +262,7 @@ class BSpline:
         if nu > self.degree:
             return np.zeros((u.shape[0], self.coef.shape[1]))
         if nu not in self._compiled:
-            from scipy.interpolate import BSpline as ScipyBSpline
-
-            base = ScipyBSpline(self.knots, self.coef, self.degree, extrapolate=False)
-            self._compiled[nu] = base.derivative(nu) if nu else base
+            self._compiled[nu] = compiled_spline(self.knots, self.coef, self.degree, nu)
         out = self._compiled[nu](np.clip(u, 0.0, 1.0))
         return np.ascontiguousarray(out)
 

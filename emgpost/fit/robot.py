@@ -14,13 +14,15 @@ converges to the same branch in two or three undamped steps.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from emgpost.fit.kinematics import Chain, fk, pinocchio, rotvec
 from emgpost.types import FloatArray
+
+if TYPE_CHECKING:  # imported where a robot job interpolates, not by every job's pipeline import
+    from scipy.interpolate import CubicSpline
 
 MAX_KEYS = 2000  # samples solved one after the other; the rest converge from the keys' interpolation at once
 RESIDUAL_M = 1e-6  # an IK that leaves more than this [m] (or [rad]) did not reach the pose: outside the workspace
@@ -200,6 +202,8 @@ def along(chain: Chain, u: FloatArray, tg: Targets, seed: FloatArray) -> tuple[F
 
     Returns them and the keys' interpolant q(u), the seed of any other point of the same path.
     """
+    from scipy.interpolate import CubicSpline
+
     k = keys_of(len(u))
     qk = sequential(chain, tg.take(k), seed)
     if len(k) < 2:

@@ -16,18 +16,28 @@ import numpy as np
 
 from emgpost.errors import VerificationError
 from emgpost.results import Margins, Verification, WorstMargin
-from emgpost.spline import BSpline
+from emgpost.spline import BSpline, scipy_evaluator
 from emgpost.types import ConeBlock, FloatArray
 
 METHOD = "scipy.interpolate.BSpline re-evaluation at every sample, exact cones, float64"
 
 
 def errors_of(spline: BSpline, u: FloatArray, q: FloatArray) -> FloatArray:
-    """s(u*_j) - q_j evaluated by scipy, (n, d)."""
-    from scipy.interpolate import BSpline as ScipyBSpline  # the verification stage's own import
+    """s(u*_j) - q_j evaluated by scipy, (n, d): BSpline.__call__'s compiled de Boor, none of emgpost's basis code.
 
-    ref = ScipyBSpline(np.asarray(spline.knots), np.asarray(spline.coef), spline.degree, extrapolate=False)
-    return np.asarray(ref(u)) - q
+    The evaluator is loaded from its file alone (``import scipy.interpolate`` would cost more than the
+    whole check); where it cannot be, scipy.interpolate.BSpline itself. Both give the same bits.
+    """
+    evaluate = scipy_evaluator()
+    if evaluate is None:
+        from scipy.interpolate import BSpline as ScipyBSpline
+
+        ref = ScipyBSpline(np.asarray(spline.knots), np.asarray(spline.coef), spline.degree, extrapolate=False)
+        return np.asarray(ref(u)) - q
+    t = np.ascontiguousarray(spline.knots, dtype=np.float64)
+    c = np.ascontiguousarray(spline.coef, dtype=np.float64)
+    x = np.ascontiguousarray(np.asarray(u).ravel(), dtype=np.float64)
+    return evaluate(t, c, int(spline.degree), x, 0, False).reshape(x.shape + c.shape[1:]) - q
 
 
 def plain_margin(blk: ConeBlock, e: FloatArray) -> FloatArray:

@@ -18,10 +18,9 @@ import math
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from emgpost.errors import InputError, UsageError
 from emgpost.fit import kinematics, robot
@@ -31,6 +30,9 @@ from emgpost.orientation import quaternion_from_local
 from emgpost.robots import SERIES_POINTS, JointPath, RobotDescription
 from emgpost.trajectory import Trajectory
 from emgpost.types import FloatArray
+
+if TYPE_CHECKING:  # scipy.interpolate is imported by the robot stage when it runs, not with the pipeline
+    from scipy.interpolate import CubicSpline
 
 RATE_HZ = 1000.0  # the grid the speeds and accelerations are checked on
 
@@ -98,7 +100,7 @@ def _joint_columns(chain: Chain, traj: Trajectory) -> list[int]:
     return [axes.index(j) for j in chain.joints]
 
 
-Solved = tuple[FloatArray, CubicSpline]  # IK at every demonstrated sample, and its interpolant q(u)
+Solved = tuple[FloatArray, "CubicSpline"]  # IK at every demonstrated sample, and its interpolant q(u)
 
 
 def solve(chain: Chain, traj: Trajectory) -> Solved | None:
@@ -241,6 +243,8 @@ def _cartesian_grid(
     qg = grid_at.q
     qd, qdd = robot.derivatives(qg, tg)
     fig = robot.figures(chain, grid_at, qd, qdd)
+    from scipy.interpolate import CubicSpline
+
     seed = CubicSpline(tg, qg, axis=0)
     check_points = _program_check(chain, traj, opts, q_demo, orientation, np.interp(u, ug, tg))
 

@@ -24,16 +24,15 @@ for bit):
 from __future__ import annotations
 
 import functools
-import importlib.machinery
-import importlib.util
 import math
 import sys
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
+
+from emgpost import lazy
 
 __all__ = [
     "butter_highpass_sos",
@@ -57,25 +56,11 @@ Kernel = Callable[[FloatArray, FloatArray, FloatArray], None]
 @functools.lru_cache(maxsize=1)
 def _kernel() -> tuple[Kernel | None, str]:
     """scipy's compiled SOS recursion ``_sosfilt(sos, x, zi)`` (in place on x and zi), and where it came from."""
-    loaded = sys.modules.get("scipy.signal._sosfilt")
-    if loaded is not None:
-        return cast(Kernel, loaded._sosfilt), "scipy.signal._sosfilt"
-    try:
-        import scipy
-
-        folder = Path(scipy.__file__).parent / "signal"
-        for suffix in importlib.machinery.EXTENSION_SUFFIXES:
-            path = folder / f"_sosfilt{suffix}"
-            if path.is_file():
-                spec = importlib.util.spec_from_file_location("scipy.signal._sosfilt", path)
-                if spec is None or spec.loader is None:
-                    break
-                module = importlib.util.module_from_spec(spec)
-                spec.loader.exec_module(module)
-                return cast(Kernel, module._sosfilt), f"{path.name} (loaded alone)"
-    except Exception:  # another scipy layout or build: the public function below gives the same bits
-        pass
-    return None, "scipy.signal.sosfilt"
+    already = "scipy.signal._sosfilt" in sys.modules
+    module = lazy.extension("scipy.signal._sosfilt")
+    if module is None:
+        return None, "scipy.signal.sosfilt"
+    return cast(Kernel, module._sosfilt), "scipy.signal._sosfilt" + ("" if already else " (loaded alone)")
 
 
 def kernel_source() -> str:

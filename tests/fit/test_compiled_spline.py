@@ -1,0 +1,58 @@
+"""Trajectory evaluation and the verification's re-evaluation without importing scipy.interpolate.
+
+``emgpost.spline.compiled_spline`` and ``emgpost.fit.verify.errors_of`` call scipy's compiled de Boor
+loaded alone; they must give scipy.interpolate.BSpline's bits (values and derivatives), and a job
+must not import scipy.interpolate.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.interpolate import BSpline as ScipyBSpline
+
+from emgpost.fit import verify
+from emgpost.spline import BSpline, compiled_spline
+
+from ..conftest import ROOT
+
+
+@pytest.mark.parametrize("degree", [1, 2, 3, 5])
+@pytest.mark.parametrize("n_ctrl", [8, 41, 300])
+def test_values_and_derivatives_are_scipys_bits(degree: int, n_ctrl: int) -> None:
+    rng = np.random.default_rng(n_ctrl + degree)
+    s = BSpline.uniform(rng.normal(size=(n_ctrl, 3)), degree=degree)
+    u = np.concatenate([[0.0, 1.0], rng.uniform(0.0, 1.0, 5000), np.linspace(0.0, 1.0, 101)])
+    base = ScipyBSpline(s.knots, s.coef, s.degree, extrapolate=False)
+    for nu in range(degree + 1):
+        want = (base.derivative(nu) if nu else base)(u)
+        np.testing.assert_array_equal(compiled_spline(s.knots, s.coef, s.degree, nu)(u), want)
+        np.testing.assert_array_equal(s(u, nu), want)
+    np.testing.assert_array_equal(verify.errors_of(s, u, np.ones((u.size, 3))), base(u) - 1.0)
+
+
+def test_outside_the_parameter_range_is_nan_as_scipys() -> None:
+    s = BSpline.uniform(np.arange(12.0).reshape(6, 2))
+    u = np.array([-0.1, 0.5, 1.1])
+    got = verify.errors_of(s, u, np.zeros((3, 2)))
+    want = ScipyBSpline(s.knots, s.coef, s.degree, extrapolate=False)(u)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    np.testing.assert_array_equal(got[1], want[1])
+
+
+def test_a_job_imports_no_scipy_interpolate(tmp_path) -> None:
+    """The default job on a CSV (fit, verification, metrics, samples) in a new interpreter."""
+    code = (
+        "import json, sys\nfrom emgpost.app import cli\n"
+        f"rc = cli.main(['run', '-q', {str(ROOT / 'fixtures' / 'demo_small.csv')!r}, '--out', {str(tmp_path / 'o')!r}])\n"
+        "print(json.dumps([rc, sorted(m for m in sys.modules if m.startswith('scipy.interpolate'))]))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rc, mods = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert rc == 0
+    assert mods == ["scipy.interpolate._dierckx"], mods
