@@ -19,15 +19,16 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-import jsonschema
+from typing import TYPE_CHECKING, Any
 
 from emgpost import job as jobs
 from emgpost import options as fields
 from emgpost.errors import ConfigError, UsageError
 from emgpost.job import JobOptions
 from emgpost.run import options as checks
+
+if TYPE_CHECKING:  # imported where a document is validated: a run from flags alone never needs it
+    import jsonschema
 
 PLUGIN_KEYS = {"reader": "reader", "mapper": "mapper", "constraints": "constraint", "solver": "solver"}
 
@@ -147,6 +148,8 @@ def _message(err: jsonschema.ValidationError, name: Any) -> str:
 
 def validate(doc: Any, sch: Mapping[str, Any], *, name: Any = None) -> None:
     """Raise ``ConfigError`` naming the key of ``doc`` that ``sch`` rejects (``name``: how a key path is shown)."""
+    import jsonschema
+
     validator = jsonschema.Draft202012Validator(sch)
     err = jsonschema.exceptions.best_match(validator.iter_errors(doc))
     if err is not None:
@@ -358,7 +361,8 @@ def from_mapping(
         doc = merge(doc, overrides)
     try:
         check_no_executables(doc)
-        validate(dict(doc), schema())
+        if doc:  # the schema takes an empty document (a run from flags alone): no jsonschema import for it
+            validate(dict(doc), schema())
         if host is not None:
             check_plugins(doc, host)
     except ConfigError as exc:

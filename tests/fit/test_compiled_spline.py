@@ -49,10 +49,13 @@ def test_a_job_imports_no_scipy_interpolate(tmp_path) -> None:
     code = (
         "import json, sys\nfrom emgpost.app import cli\n"
         f"rc = cli.main(['run', '-q', {str(ROOT / 'fixtures' / 'demo_small.csv')!r}, '--out', {str(tmp_path / 'o')!r}])\n"
-        "print(json.dumps([rc, sorted(m for m in sys.modules if m.startswith('scipy.interpolate'))]))"
+        "print(json.dumps([rc, sorted(m for m in sys.modules if m.startswith('scipy.interpolate')),\n"
+        "  sorted({m.split('.')[1] for m in sys.modules if m.startswith('scipy.') and not m.split('.')[1][0] == '_'})]))"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=False)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    rc, mods = json.loads(proc.stdout.strip().splitlines()[-1])
+    rc, mods, packages = json.loads(proc.stdout.strip().splitlines()[-1])
     assert rc == 0
     assert mods == ["scipy.interpolate._dierckx"], mods
+    # the fit's own (sparse, banded solves), and the compiled kernels loaded alone; nothing else of scipy's
+    assert packages == ["interpolate", "linalg", "ndimage", "sparse", "version"], packages

@@ -15,10 +15,11 @@ from __future__ import annotations
 
 import difflib
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
+from emgpost import lazy
 from emgpost.bounds import ToleranceBound, cylinder_bound
 from emgpost.errors import UsageError
 from emgpost.types import ConeBlock, ConstraintCapabilities, ConstraintRows, Demonstration, FloatArray, ToleranceProfile
@@ -27,14 +28,33 @@ from emgpost_constraints.ball import ball_block
 DEFAULTS = {"epsilon_scale": 1.0, "delta_scale": 1.0, "stop_speed": 0.005, "tangent_window": 0.1}
 
 
+def _box_twice(q: FloatArray, size: int) -> FloatArray:
+    """``uniform_filter1d`` twice down the rows (mode "nearest"): scipy.ndimage's compiled filter, loaded alone.
+
+    ``import scipy.ndimage`` brings scipy.special and more with it (0.1 s of every cylinder job); its
+    C filter needs none of that and gives the same bits. Where it cannot be loaded alone, the public one.
+    """
+    nd = lazy.extension("scipy.ndimage._nd_image")
+    if nd is None:
+        from scipy.ndimage import uniform_filter1d
+
+        return cast(
+            FloatArray,
+            uniform_filter1d(uniform_filter1d(q, size, axis=0, mode="nearest"), size, axis=0, mode="nearest"),
+        )
+    out = q
+    for _ in range(2):
+        x, out = out, np.zeros(out.shape, dtype=out.dtype.name)
+        nd.uniform_filter1d(x, size, 0, out, 0, 0.0, 0)  # axis 0, mode "nearest" (code 0), cval 0, origin 0
+    return out
+
+
 def robust_tangent(t: FloatArray, q: FloatArray, window: float) -> tuple[FloatArray, FloatArray]:
     """Unit tangent (n, 3) and smoothed speed (n,) [m/s] of the demonstrated path."""
     dt = float(np.median(np.diff(t)))
     # clipped to the data: a window of 0.1 s over samples 0.3 ns apart would otherwise be 3e8 samples long
     size = max(1, min(len(t), int(round(min(window / dt, 1e12)))))
-    from scipy.ndimage import uniform_filter1d  # when the rows are built, not when the plugin registers (start-up)
-
-    smooth = uniform_filter1d(uniform_filter1d(q, size, axis=0, mode="nearest"), size, axis=0, mode="nearest")
+    smooth = _box_twice(np.asarray(q), size)
     vel = np.gradient(smooth, t, axis=0)
     speed = np.linalg.norm(vel, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
