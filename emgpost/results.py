@@ -203,7 +203,7 @@ class Metrics:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Timings:
-    """Seconds per stage, in the order they ran (read, stiffness, constraints, search, solve, verify, …, export)."""
+    """Seconds per stage, in the order they ran (read, stiffness, imports, constraints, search, solve, verify, …, export)."""
 
     stages: Mapping[str, float]
 

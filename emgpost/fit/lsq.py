@@ -17,14 +17,20 @@ rounding (tests/fit/test_lsq.py).
 from __future__ import annotations
 
 import functools
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
-import scipy.linalg as sla
-import scipy.sparse as sp
 
+from emgpost import lazy
 from emgpost import spline as bs
 from emgpost.types import FloatArray
+
+if TYPE_CHECKING:
+    import scipy.linalg as sla
+    import scipy.sparse as sp
+else:  # on first use: a job imports them ahead, overlapped with the read (emgpost.run.pipeline)
+    sla = lazy.module("scipy.linalg")
+    sp = lazy.module("scipy.sparse")
 
 # Samples per pass: the products of one pass (about 20 rows) stay in a core's L2
 # cache. At 600 000 samples this makes the normal equations 2-3x faster than one

@@ -13,15 +13,20 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal, cast
+from typing import TYPE_CHECKING, Literal, cast
 
 import numpy as np
-import scipy.linalg as sla
 
+from emgpost import lazy
 from emgpost.errors import InfeasibleError, InfeasibleFitError, UsageError
 from emgpost.fit import lsq
 from emgpost.problem import MarginCheck
 from emgpost.types import ConeBlock, FloatArray
+
+if TYPE_CHECKING:
+    import scipy.linalg as sla
+else:  # on first use: a job imports it ahead, overlapped with the read (emgpost.run.pipeline)
+    sla = lazy.module("scipy.linalg")
 
 MIN_N = 3  # a clamped cubic needs N+1 >= 4 control points
 

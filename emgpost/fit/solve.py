@@ -14,11 +14,11 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import scipy.sparse as sp
 
+from emgpost import lazy
 from emgpost import spline as bs
 from emgpost.errors import SolverError, UsageError
 from emgpost.fit import lsq
@@ -34,6 +34,11 @@ from emgpost.types import (
     Solution,
     Status,
 )
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
+else:  # on first use: a job imports it ahead, overlapped with the read (emgpost.run.pipeline)
+    sp = lazy.module("scipy.sparse")
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)

@@ -1,0 +1,50 @@
+"""The job's imports run in a thread beside the read; the manifest times the wait for them on its own line."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from emgpost.run import warm
+
+from ..conftest import ROOT
+
+JOB = """
+import json, sys
+from emgpost.app import cli
+before = sorted(m for m in ("scipy.linalg", "scipy.sparse", "emgpost.fit.lsq") if m in sys.modules)
+rc = cli.main(["run", "-q", sys.argv[1], "--out", sys.argv[2]])
+print(json.dumps({"rc": rc, "before": before}))
+"""
+
+
+def test_the_manifest_has_an_imports_line_between_the_read_and_the_fit(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [sys.executable, "-c", JOB, str(ROOT / "fixtures" / "demo_small.csv"), str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert got == {"rc": 0, "before": []}  # importing the CLI (plugins loaded) leaves the fit's imports to the job
+    timing = json.loads((out / "manifest.json").read_text())["timing_s"]
+    keys = list(timing)
+    assert keys[:3] == ["read", "stiffness", "imports"] and keys[3] == "constraints", keys
+    assert timing["imports"] >= 0 and abs(timing["total"] - sum(v for k, v in timing.items() if k != "total")) < 1e-9
+
+
+def test_a_module_that_fails_to_import_is_left_to_its_stage() -> None:
+    imports = warm.Imports(("emgpost_no_such_module_xyz", "json"))
+    assert imports.wait() >= 0.0
+    assert "json" in sys.modules and imports.seconds >= 0.0
+
+
+def test_every_job_import_exists() -> None:
+    import importlib.util
+
+    assert all(importlib.util.find_spec(name) is not None for name in warm.JOB_IMPORTS)
