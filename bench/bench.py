@@ -428,8 +428,8 @@ def main() -> None:
         best = measure_startup(max(3, args.repeat), Path(__file__).resolve().parents[1])
         report["startup_s"] = best
         print(
-            'start-up (best wall of interleaved rounds), beside its baseline `python -c "import numpy, scipy.sparse, '
-            f'scipy.linalg, click, pluggy"` {best["floor"] * 1e3:.0f} ms (target within 1.3x):'
+            'start-up (best wall of interleaved rounds), beside its baseline `python -c "import numpy, scipy, '
+            f'click, pluggy"` {best["floor"] * 1e3:.0f} ms (target within 1.3x):'
         )
         for name, v in best.items():
             if name != "floor":

@@ -28,7 +28,7 @@ from emgpost.types import FloatArray
 if TYPE_CHECKING:
     import scipy.linalg as sla
     import scipy.sparse as sp
-else:  # on first use: a job imports them ahead, overlapped with the read (emgpost.run.pipeline)
+else:  # on first use: a job imports them in its imports stage (emgpost.run.warm)
     sla = lazy.module("scipy.linalg")
     sp = lazy.module("scipy.sparse")
 

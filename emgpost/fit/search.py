@@ -25,7 +25,7 @@ from emgpost.types import ConeBlock, FloatArray
 
 if TYPE_CHECKING:
     import scipy.linalg as sla
-else:  # on first use: a job imports it ahead, overlapped with the read (emgpost.run.pipeline)
+else:  # on first use: a job imports it in its imports stage (emgpost.run.warm)
     sla = lazy.module("scipy.linalg")
 
 MIN_N = 3  # a clamped cubic needs N+1 >= 4 control points

@@ -37,7 +37,7 @@ from emgpost.types import (
 
 if TYPE_CHECKING:
     import scipy.sparse as sp
-else:  # on first use: a job imports it ahead, overlapped with the read (emgpost.run.pipeline)
+else:  # on first use: a job imports it in its imports stage (emgpost.run.warm)
     sp = lazy.module("scipy.sparse")
 
 

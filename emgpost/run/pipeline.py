@@ -265,12 +265,11 @@ def _run_job(
     job: Job, host: Host, say: Callable[[str], None], input_sha: Future[str], env: Future[dict[str, Any]]
 ) -> JobResult:
     opts = job.options
-    imports = warm.Imports()  # the fit's imports, overlapped with the checks and the read
     check_job(job, host)
     outputs.check_out(job)
     arm = robot_stage.prepare(opts, host)  # before the read: a wrong robot, URDF or frame stops the job at once
     clock = _Clock()
-    f = _fit_all(job, host, say, clock, imports)
+    f = _fit_all(job, host, say, clock)
     traj = _trajectory(job, f)
     if arm is not None:
         traj = _robot_stage(arm, traj, opts, say)
@@ -324,12 +323,12 @@ def _run_job(
     )
 
 
-def _fit_all(job: Job, host: Host, say: Callable[[str], None], clock: _Clock, imports: warm.Imports) -> _Fits:
-    """Read → σ → (what is left of the imports) → tolerance → the position fit → the orientation fit → the time law."""
+def _fit_all(job: Job, host: Host, say: Callable[[str], None], clock: _Clock) -> _Fits:
+    """Read → σ → the fit's imports → tolerance → the position fit → the orientation fit → the time law."""
     opts = job.options
     demo, reader_name, sig = _read_and_sigma(job, host, say, clock.lap)
-    imports.wait()
-    clock.lap("imports")  # the wait alone: the stages' figures below are their own work
+    warm.import_all()
+    clock.lap("imports")  # on their own line: the stages' figures below are their own work
     cname = opts.constraints or ("cylinder" if demo.kind == "cartesian" and demo.dim == 3 else "box")
     main = fitting.axes_spec(demo, opts, cname)
     tolerance = fitting.tolerance_of(sig, main, opts, host)

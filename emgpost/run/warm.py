@@ -1,12 +1,15 @@
-"""The job's imports, in a thread started before the read, and the time the job waited for them.
+"""The job's imports as a stage of their own, so every other stage's time is its own work.
 
 A job's stages import what they need on first use (scipy.linalg for the banded solves, scipy.sparse
 for the constraint rows, the fit and verification modules), so that ``emgpost --help`` and a job-file
-check stay at the import floor. Left to the stages, those imports would be timed as the stages' own
-work (the verification once read 0.4 s, all of it ``import scipy.interpolate``). :class:`Imports`
-starts them in a daemon thread before the input is read, so they overlap the read; the pipeline
-waits for them before the first stage that needs them and reports the wait as the manifest's
-``timing_s.imports``, so every other figure is the stage's own.
+check stay at the import floor. Left to the stages, those imports would be timed as the stages' work
+(the verification once read 0.4 s, all of it ``import scipy.interpolate``). :func:`import_all` does
+them in one go after the read, and the pipeline times it as the manifest's ``timing_s.imports``.
+
+After the read, not before: a bad input fails without paying for them. And not in a thread beside the
+read: the imports and the readers are both bound by the interpreter lock, so a thread saved no wall
+time and slowed the read it overlapped (60 s MCAP demo, median of 6: 3.02 s against 2.86 s in line;
+60 s CSV: 1.21 s against 1.16 s; ``bench/startup_bench.py`` prints the stages).
 
 A module that fails to import here is left to the stage that needs it, which raises the error where
 it belongs.
@@ -15,8 +18,6 @@ it belongs.
 from __future__ import annotations
 
 import importlib
-import threading
-import time
 
 # What every fitted problem imports on first use, costliest first (scipy.linalg is most of it).
 JOB_IMPORTS = (
@@ -31,26 +32,10 @@ JOB_IMPORTS = (
 )
 
 
-class Imports:
-    """``JOB_IMPORTS`` imported in a background thread; :meth:`wait` joins it and says how long it waited."""
-
-    def __init__(self, names: tuple[str, ...] = JOB_IMPORTS) -> None:
-        self.names = names
-        self.seconds = 0.0  # the thread's own time, start to end
-        self._thread = threading.Thread(target=self._run, name="emgpost-imports", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        t0 = time.perf_counter()
-        for name in self.names:
-            try:
-                importlib.import_module(name)
-            except Exception:  # the stage that needs it imports it again and reports the error in its place
-                continue
-        self.seconds = time.perf_counter() - t0
-
-    def wait(self) -> float:
-        """Block until every import is done; the seconds this call waited (0 when they finished during the read)."""
-        t0 = time.perf_counter()
-        self._thread.join()
-        return time.perf_counter() - t0
+def import_all(names: tuple[str, ...] = JOB_IMPORTS) -> None:
+    """Import ``names`` (those already imported cost nothing); one that fails is left to its stage."""
+    for name in names:
+        try:
+            importlib.import_module(name)
+        except Exception:  # the stage that needs it imports it again and reports the error in its place
+            continue

@@ -1,4 +1,4 @@
-"""The job's imports run in a thread beside the read; the manifest times the wait for them on its own line."""
+"""The job's imports are a stage of their own after the read: the manifest times them on their own line."""
 
 from __future__ import annotations
 
@@ -39,9 +39,8 @@ def test_the_manifest_has_an_imports_line_between_the_read_and_the_fit(tmp_path:
 
 
 def test_a_module_that_fails_to_import_is_left_to_its_stage() -> None:
-    imports = warm.Imports(("emgpost_no_such_module_xyz", "json"))
-    assert imports.wait() >= 0.0
-    assert "json" in sys.modules and imports.seconds >= 0.0
+    warm.import_all(("emgpost_no_such_module_xyz", "json"))
+    assert "json" in sys.modules and "emgpost_no_such_module_xyz" not in sys.modules
 
 
 def test_every_job_import_exists() -> None:
