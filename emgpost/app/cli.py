@@ -391,16 +391,22 @@ def _main(argv: list[str] | None) -> int:
     if new != _LOAD:
         _HOST, _LOAD = None, new
     try:
-        h = host()  # a required plugin that is missing stops here, with its reason
-        try:
-            h.hook.register_commands(cli=cli)
-        except Exception as exc:  # a plugin's command must not break the CLI
-            click.echo(f"warning: a plugin's register_commands failed: {exc}", err=True)
+        if not _version_only(args):
+            h = host()  # a required plugin that is missing stops here, with its reason
+            try:
+                h.hook.register_commands(cli=cli)
+            except Exception as exc:  # a plugin's command must not break the CLI
+                click.echo(f"warning: a plugin's register_commands failed: {exc}", err=True)
         add_verbosity(cli)
         rv = cli.main(args=argv, prog_name="emgpost", standalone_mode=False)
         return int(rv) if isinstance(rv, int) else 0
     except (Exception, KeyboardInterrupt) as exc:
         return _exit_status(exc, args, debug)
+
+
+def _version_only(args: list[str]) -> bool:
+    """``emgpost --version`` alone needs no plugin (none can change it), unless a required one must be checked."""
+    return args == ["--version"] and not _LOAD.get("required") and not os.environ.get("EMGPOST_REQUIRED_PLUGINS")
 
 
 def _exit_status(exc: BaseException, args: list[str], debug: bool) -> int:

@@ -152,3 +152,18 @@ def test_job_machinery_imports_the_sEMG_chain_only_when_it_runs(tmp_path: Path) 
     )
     assert got == [], got
     assert (out / "manifest.json").is_file()
+
+
+def test_version_loads_no_plugin_unless_one_is_required() -> None:
+    """``--version`` alone imports no plugin module; a required plugin is still checked first."""
+    assert loaded([["--version"]], names=("emgpost_csv", "emgpost_robots", "emgpost_ros")) == []
+    assert loaded([["--version"], ["plugins"]], names=("emgpost_csv",)) == ["emgpost_csv"]
+    proc = subprocess.run(
+        [sys.executable, "-m", "emgpost", "--require-plugin", "emgpost_no_such_plugin", "--version"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 2 and "emgpost_no_such_plugin" in proc.stderr, proc.stderr
