@@ -266,9 +266,31 @@ def _dist_name_version(dist: Any, cache: dict[Any, tuple[str | None, str | None]
         return None, None
     key = getattr(dist, "_path", None) or id(dist)
     if key not in cache:
-        meta = dist.metadata
-        cache[key] = (meta["Name"], meta["Version"])
+        cache[key] = _name_version(dist)
     return cache[key]
+
+
+def _name_version(dist: Any) -> tuple[str | None, str | None]:
+    """Name and Version from METADATA's header lines alone; the whole parse only where they are not both there.
+
+    METADATA is an email-style header block and then the description (emgpost's is its README):
+    ``dist.metadata`` parses all of it, 5 ms of every start-up for two fields of the first lines.
+    """
+    try:
+        text = dist.read_text("METADATA") or dist.read_text("PKG-INFO") or ""
+    except Exception:  # an unreadable distribution: the full parse says what it can
+        text = ""
+    found: dict[str, str] = {}
+    for line in text.splitlines():
+        if not line.strip():
+            break  # the end of the header block
+        name, sep, value = line.partition(":")
+        if sep and name in ("Name", "Version") and name not in found and not line[0].isspace():
+            found[name] = value.strip()
+    if len(found) == 2:
+        return found["Name"], found["Version"]
+    meta = dist.metadata
+    return meta["Name"], meta["Version"]
 
 
 def _split(value: str | None) -> set[str]:
