@@ -28,8 +28,8 @@ if TYPE_CHECKING:
     from emgpost.job import JobResult
 
 # The job machinery (emgpost.run.pipeline: fit, verification, the sEMG chain, exporters' shared code) is imported
-# by the commands that run a job, never at start-up: `emgpost --help`, `--version` and `plugins` stay at the
-# import floor of numpy, scipy.sparse, scipy.linalg, click and pluggy (tests/app/test_startup.py).
+# by the commands that run a job, never at start-up: `emgpost --help`, `--version` and `plugins` import nothing
+# of scipy beyond `import scipy` itself (the floor: numpy, scipy, click, pluggy; tests/app/test_startup.py).
 
 _HOST: plugins.Host | None = None
 _LOAD: dict[str, Any] = {}  # plugin-control options of this invocation (see _plugin_options)
