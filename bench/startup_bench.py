@@ -14,8 +14,8 @@ Then three jobs, each interleaved with the floor:
   records (``timing_s``, ``imports`` included) and the part of the wall time outside them;
 - ``emgpost run`` on a 60 s CSV at 1 kHz with ``-e spline-json``: wall against the floor (target:
   ≤ floor + 0.4 s);
-- the sEMG chain's import: ``import emgpost.semg.envelope`` (the chain as jobs import it, with scipy's
-  compiled SOS kernel loaded alone) beside ``import scipy.signal``, the import the chain used to need.
+- the sEMG chain's first call in a new interpreter (``summed_envelope`` of 1 s x 8 channels: its imports
+  and the filtering) beside ``import scipy.signal`` alone, the import the chain used to need.
 
 Finally the modules each command imports beyond the floor, by cost, with ``-X importtime``.
 
@@ -54,6 +54,11 @@ COMMANDS = {
 TARGET_RATIO = 1.3
 TARGET_RUN_BEYOND_S = 0.5  # the 60 s MCAP job with raw sEMG
 TARGET_CSV_BEYOND_S = 0.4  # the 60 s CSV job, -e spline-json
+# The sEMG chain's first call in a new interpreter: its imports (scipy.signal's before emgpost.semg.iir) and 1 s of work.
+CHAIN_RUN = (
+    "import numpy as np; from emgpost.semg.envelope import summed_envelope; "
+    "summed_envelope(np.random.default_rng(0).normal(size=(1000, 8)), 1000.0)"
+)
 
 
 def _env() -> dict[str, str]:
@@ -228,7 +233,7 @@ def _csv_rows(say: Callable[[str], None], args: argparse.Namespace, tmp: Path) -
     emg, floor_cmd = emgpost_command(), [sys.executable, "-c", FLOOR]
     csv = write_csv_demo(tmp)
     run = [*emg, "run", "--quiet", str(csv), "-e", "spline-json"]
-    chain = [sys.executable, "-c", f"{FLOOR}; import emgpost.semg.envelope, emgpost.semg.iir as i; i.kernel_source()"]
+    chain = [sys.executable, "-c", f"{FLOOR}; {CHAIN_RUN}"]
     sig = [sys.executable, "-c", f"{FLOOR}; import scipy.signal"]
     wall([*run, "--out", str(tmp / "csv-warm")], tmp)
     got: dict[str, list[float]] = {"floor": [], "run": [], "chain": [], "signal": []}
@@ -247,8 +252,8 @@ def _csv_rows(say: Callable[[str], None], args: argparse.Namespace, tmp: Path) -
     )
     say("  stages: " + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in doc.items()))
     say(
-        f"the sEMG chain's import beyond the floor: {med['chain'] - med['floor']:.3f} s (emgpost.semg.envelope, "
-        f"kernel loaded alone), against {med['signal'] - med['floor']:.3f} s for import scipy.signal (its baseline)"
+        f"the sEMG chain's first call beyond the floor (its imports and 1 s x 8 channels): "
+        f"{med['chain'] - med['floor']:.3f} s, against {med['signal'] - med['floor']:.3f} s for import scipy.signal alone"
     )
     return beyond <= TARGET_CSV_BEYOND_S
 
