@@ -161,7 +161,33 @@ def band_of(matrix: sp.csc_matrix | sp.csr_matrix, bandwidth: int) -> FloatArray
 
 def solve_banded_spd(matrix: sp.csc_matrix | sp.csr_matrix, rhs: FloatArray, bandwidth: int) -> FloatArray:
     """Solve ``matrix @ x = rhs`` by banded Cholesky (raises LinAlgError if not SPD)."""
-    return sla.solveh_banded(band_of(matrix, bandwidth), rhs, lower=False, check_finite=False)
+    return solveh_banded(band_of(matrix, bandwidth), rhs)
+
+
+def solveh_banded(ab: FloatArray, b: FloatArray) -> FloatArray:
+    """``scipy.linalg.solveh_banded(ab, b, lower=False, check_finite=False)`` for float64 (upper band storage).
+
+    The same LAPACK call (``?pbsv``, ``?ptsv`` for a tridiagonal band) through scipy's compiled wrapper
+    loaded alone (:func:`emgpost.lazy.extension`), so the same bits, without the 40 ms of importing
+    scipy.linalg; scipy.linalg's own function where the wrapper cannot be loaded. Raises
+    ``numpy.linalg.LinAlgError`` (scipy.linalg's is the same class) when the matrix is not positive definite.
+    """
+    lapack = lazy.extension("scipy.linalg._flapack")
+    a1, b1 = np.asarray(ab), np.asarray(b)
+    if lapack is None or a1.dtype != np.float64 or b1.dtype != np.float64 or a1.ndim != 2 or b1.size == 0:
+        return cast(FloatArray, sla.solveh_banded(ab, b, lower=False, check_finite=False))
+    if a1.shape[-1] != b1.shape[0]:
+        raise ValueError("shapes of ab and b are not compatible.")
+    if a1.shape[0] == 2:
+        d, e = a1[1, :].real, a1[0, 1:].conj()
+        _, _, x, info = lapack.dptsv(d, e, b1, False, False, False)
+    else:
+        _, x, info = lapack.dpbsv(a1, b1, lower=False, overwrite_ab=False, overwrite_b=False)
+    if info > 0:
+        raise np.linalg.LinAlgError(f"{info}th leading minor not positive definite")
+    if info < 0:
+        raise ValueError(f"illegal value in {-info}th argument of internal pbsv")
+    return cast(FloatArray, x)
 
 
 def scipy_evaluator() -> Callable[..., FloatArray] | None:

@@ -59,8 +59,7 @@ def die_with_parent() -> None:
 # What a job imports on first use (the CLI and the plugins defer them for start-up): a worker imports them
 # before it says it is ready, so a job's time limit measures the job, not the interpreter's imports.
 WARM_UP = (
-    "scipy.linalg",  # the fit's (emgpost.run.warm.JOB_IMPORTS): its modules import them on first use
-    "scipy.sparse",
+    "scipy.sparse",  # the fit's (emgpost.run.warm.JOB_IMPORTS): its modules import it on first use
     "emgpost.fit.search",
     "emgpost.fit.solve",
     "emgpost.fit.verify",

@@ -26,10 +26,8 @@ from emgpost import spline as bs
 from emgpost.types import FloatArray
 
 if TYPE_CHECKING:
-    import scipy.linalg as sla
     import scipy.sparse as sp
-else:  # on first use: a job imports them in its imports stage (emgpost.run.warm)
-    sla = lazy.module("scipy.linalg")
+else:  # on first use: a job imports it in its imports stage (emgpost.run.warm)
     sp = lazy.module("scipy.sparse")
 
 # Samples per pass: the products of one pass (about 20 rows) stay in a core's L2
@@ -172,7 +170,7 @@ class MomentFit:
             rhs[n - o] -= band[o, n - o] * self.qn
         p = np.empty_like(rhs)
         p[0], p[-1] = self.q0, self.qn
-        p[1:-1] = sla.solveh_banded(interior_band(band), rhs[1:-1], lower=False, check_finite=False)
+        p[1:-1] = bs.solveh_banded(interior_band(band), rhs[1:-1])
         return p
 
     def solve(self, n: int) -> tuple[FloatArray, FloatArray, np.ndarray]:

@@ -13,20 +13,14 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal, cast
+from typing import Literal, cast
 
 import numpy as np
 
-from emgpost import lazy
 from emgpost.errors import InfeasibleError, InfeasibleFitError, UsageError
 from emgpost.fit import lsq
 from emgpost.problem import MarginCheck
 from emgpost.types import ConeBlock, FloatArray
-
-if TYPE_CHECKING:
-    import scipy.linalg as sla
-else:  # on first use: a job imports it in its imports stage (emgpost.run.warm)
-    sla = lazy.module("scipy.linalg")
 
 MIN_N = 3  # a clamped cubic needs N+1 >= 4 control points
 
@@ -68,7 +62,7 @@ def _feasibility(
     def margin(n: int) -> float:
         try:
             p, tau, bounds = moments.solve(n)
-        except (np.linalg.LinAlgError, sla.LinAlgError):
+        except np.linalg.LinAlgError:  # scipy.linalg's LinAlgError is numpy's
             return -math.inf  # too few samples per span: B has dependent columns
         if sparse is not None:
             worst = sparse(moments.errors(p, tau, bounds, prescreen))
@@ -257,7 +251,7 @@ def least_squares_errors(moments: lsq.MomentFit, n: int) -> FloatArray | None:
     """e = s(u*_j) - q_j of the least-squares fit with N+1 control points, (d, samples); None if it is singular."""
     try:
         p, tau, bounds = moments.solve(n)
-    except (np.linalg.LinAlgError, sla.LinAlgError):
+    except np.linalg.LinAlgError:  # scipy.linalg's LinAlgError is numpy's
         return None
     return moments.errors(p, tau, bounds)
 

@@ -1,7 +1,7 @@
 """The job's imports as a stage of their own, so every other stage's time is its own work.
 
-A job's stages import what they need on first use (scipy.linalg for the banded solves, scipy.sparse
-for the constraint rows, the fit and verification modules), so that ``emgpost --help`` and a job-file
+A job's stages import what they need on first use (scipy.sparse for the constraint rows and the normal
+equations, the fit and verification modules), so that ``emgpost --help`` and a job-file
 check stay at the import floor. Left to the stages, those imports would be timed as the stages' work
 (the verification once read 0.4 s, all of it ``import scipy.interpolate``). :func:`import_all` does
 them in one go after the read, and the pipeline times it as the manifest's ``timing_s.imports``.
@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import importlib
 
-# What every fitted problem imports on first use, costliest first (scipy.linalg is most of it).
+# What every fitted problem imports on first use, costliest first (scipy.sparse is most of it; the banded
+# solves call LAPACK through scipy.linalg's compiled wrapper loaded alone, emgpost.spline.solveh_banded).
 JOB_IMPORTS = (
-    "scipy.linalg",
     "scipy.sparse",
     "emgpost.fit.lsq",
     "emgpost.fit.search",

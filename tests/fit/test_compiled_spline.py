@@ -1,8 +1,8 @@
-"""Trajectory evaluation and the verification's re-evaluation without importing scipy.interpolate.
+"""Trajectory evaluation, the verification's re-evaluation and the banded solves without scipy.interpolate and scipy.linalg.
 
 ``emgpost.spline.compiled_spline`` and ``emgpost.fit.verify.errors_of`` call scipy's compiled de Boor
-loaded alone; they must give scipy.interpolate.BSpline's bits (values and derivatives), and a job
-must not import scipy.interpolate.
+loaded alone, ``emgpost.spline.solveh_banded`` LAPACK through scipy.linalg's compiled wrapper loaded
+alone; they must give scipy's bits, and a job must import neither package.
 """
 
 from __future__ import annotations
@@ -44,18 +44,44 @@ def test_outside_the_parameter_range_is_nan_as_scipys() -> None:
     np.testing.assert_array_equal(got[1], want[1])
 
 
-def test_a_job_imports_no_scipy_interpolate(tmp_path) -> None:
+def test_a_job_imports_of_scipy_only_scipy_sparse(tmp_path) -> None:
     """The default job on a CSV (fit, verification, metrics, samples) in a new interpreter."""
     code = (
         "import json, sys\nfrom emgpost.app import cli\n"
         f"rc = cli.main(['run', '-q', {str(ROOT / 'fixtures' / 'demo_small.csv')!r}, '--out', {str(tmp_path / 'o')!r}])\n"
         "print(json.dumps([rc, sorted(m for m in sys.modules if m.startswith('scipy.interpolate')),\n"
-        "  sorted({m.split('.')[1] for m in sys.modules if m.startswith('scipy.') and not m.split('.')[1][0] == '_'})]))"
+        "  sorted({m.split('.')[1] for m in sys.modules if m.startswith('scipy.') and not m.split('.')[1][0] == '_'}),\n"
+        "  [p for p in ('scipy.interpolate', 'scipy.linalg', 'scipy.ndimage', 'scipy.signal') if p in sys.modules]]))"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=False)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    rc, mods, packages = json.loads(proc.stdout.strip().splitlines()[-1])
+    rc, mods, packages, packages_imported = json.loads(proc.stdout.strip().splitlines()[-1])
     assert rc == 0
     assert mods == ["scipy.interpolate._dierckx"], mods
-    # the fit's own (sparse, banded solves), and the compiled kernels loaded alone; nothing else of scipy's
+    # scipy.sparse (the fit's rows), and compiled modules loaded alone (de Boor, LAPACK, the box filter)
     assert packages == ["interpolate", "linalg", "ndimage", "sparse", "version"], packages
+    assert not packages_imported, packages_imported  # of those, only the compiled modules loaded alone
+
+
+@pytest.mark.parametrize(("bandwidth", "n"), [(1, 2), (1, 50), (3, 4), (3, 500), (5, 40)])
+def test_banded_solve_is_scipys_bits(bandwidth: int, n: int) -> None:
+    from scipy.linalg import solveh_banded as scipy_solveh
+
+    from emgpost.spline import solveh_banded
+
+    rng = np.random.default_rng(n + bandwidth)
+    ab = rng.uniform(-1, 1, (bandwidth + 1, n))
+    ab[-1] = 2.0 * (bandwidth + 1) + rng.uniform(0, 1, n)  # diagonally dominant: positive definite
+    for b in (rng.normal(size=n), rng.normal(size=(n, 3))):
+        np.testing.assert_array_equal(solveh_banded(ab, b), scipy_solveh(ab, b, lower=False, check_finite=False))
+
+
+def test_banded_solve_of_a_matrix_not_positive_definite_raises_linalgerror() -> None:
+    from emgpost.spline import solveh_banded
+
+    ab = np.array([[0.0, 1.0, 1.0], [1.0, -1.0, 1.0]])
+    with pytest.raises(np.linalg.LinAlgError, match="leading minor"):
+        solveh_banded(ab, np.ones(3))
+    ab = np.array([[0.0, 0.0, 3.0, 1.0], [0.0, 2.0, 0.0, 1.0], [1.0, 1.0, -5.0, 1.0]])
+    with pytest.raises(np.linalg.LinAlgError, match="leading minor"):
+        solveh_banded(ab, np.ones(4))
