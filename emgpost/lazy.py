@@ -56,7 +56,12 @@ def extension(name: str) -> types.ModuleType | None:
             spec = importlib.util.spec_from_file_location(name, path) if path.is_file() else None
             if spec is not None and spec.loader is not None:
                 module = importlib.util.module_from_spec(spec)
-                spec.loader.exec_module(module)
+                sys.modules[name] = module  # as an import does: loaded once, found by a later import of its package
+                try:
+                    spec.loader.exec_module(module)
+                except BaseException:
+                    sys.modules.pop(name, None)
+                    raise
                 return module
     except Exception:  # another layout or build: the caller's public fallback gives the same results
         return None
