@@ -14,9 +14,12 @@ them in ``__all__`` and import each from its module on first use.
 from __future__ import annotations
 
 import importlib
+import importlib.machinery
+import importlib.util
 import sys
 import types
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 
@@ -75,3 +78,34 @@ def exports(
         return sorted({*namespace, *names})
 
     return __getattr__, __dir__
+
+
+def extension(name: str) -> types.ModuleType | None:
+    """The compiled module ``name`` (``scipy.signal._sosfilt``) loaded from its file alone, or None.
+
+    Importing ``scipy.signal._sosfilt`` the usual way runs ``scipy/signal/__init__.py`` first, which imports
+    most of scipy (0.5 s and more); the kernel itself needs none of it. Loaded from its file, it is the same
+    code and gives the same bits. None where the file is not where this scipy keeps it (the caller then
+    imports the public function instead); an already imported one is returned as it is.
+    """
+    if name in sys.modules:
+        return sys.modules[name]
+    package, _, leaf = name.rpartition(".")
+    top = importlib.import_module(name.partition(".")[0])  # scipy itself is light (the import floor)
+    folder = Path(top.__file__ or "").parent.joinpath(*package.split(".")[1:])
+    try:
+        for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+            path = folder / f"{leaf}{suffix}"
+            spec = importlib.util.spec_from_file_location(name, path) if path.is_file() else None
+            if spec is not None and spec.loader is not None:
+                module = importlib.util.module_from_spec(spec)
+                sys.modules[name] = module  # as an import does: loaded once, found by a later import of its package
+                try:
+                    spec.loader.exec_module(module)
+                except BaseException:
+                    sys.modules.pop(name, None)
+                    raise
+                return module
+    except Exception:  # another layout or build: the caller's public fallback gives the same results
+        return None
+    return None

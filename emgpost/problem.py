@@ -25,11 +25,11 @@ import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 import numpy as np
-import scipy.sparse as sp
 
+from emgpost import lazy
 from emgpost.errors import CapabilityError, SolverError, UsageError
 from emgpost.types import (
     ConeBlock,
@@ -41,6 +41,11 @@ from emgpost.types import (
     Solution,
     Status,
 )
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
+else:  # imported when a problem is built, not when the solver plugins register
+    sp = lazy.module("scipy.sparse")
 
 DEFAULT_FACETS = {2: 16, 3: 48}
 

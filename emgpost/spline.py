@@ -14,14 +14,21 @@ s'') rather than from the printed matrices.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
-import scipy.linalg as sla
-import scipy.sparse as sp
 
+from emgpost import lazy
 from emgpost.types import FloatArray, IntArray, freeze
+
+if TYPE_CHECKING:
+    import scipy.linalg as sla
+    import scipy.sparse as sp
+else:  # imported by the first fit or evaluation, not by the plugins and commands that only name a BSpline
+    sla = lazy.module("scipy.linalg")
+    sp = lazy.module("scipy.sparse")
 
 DEGREE = 3
 
@@ -154,7 +161,110 @@ def band_of(matrix: sp.csc_matrix | sp.csr_matrix, bandwidth: int) -> FloatArray
 
 def solve_banded_spd(matrix: sp.csc_matrix | sp.csr_matrix, rhs: FloatArray, bandwidth: int) -> FloatArray:
     """Solve ``matrix @ x = rhs`` by banded Cholesky (raises LinAlgError if not SPD)."""
-    return sla.solveh_banded(band_of(matrix, bandwidth), rhs, lower=False, check_finite=False)
+    return solveh_banded(band_of(matrix, bandwidth), rhs)
+
+
+def solveh_banded(ab: FloatArray, b: FloatArray) -> FloatArray:
+    """``scipy.linalg.solveh_banded(ab, b, lower=False, check_finite=False)`` for float64 (upper band storage).
+
+    The same LAPACK call (``?pbsv``, ``?ptsv`` for a tridiagonal band) through scipy's compiled wrapper
+    loaded alone (:func:`emgpost.lazy.extension`), so the same bits, without the 40 ms of importing
+    scipy.linalg; scipy.linalg's own function where the wrapper cannot be loaded. Raises
+    ``numpy.linalg.LinAlgError`` (scipy.linalg's is the same class) when the matrix is not positive definite.
+    """
+    lapack = lazy.extension("scipy.linalg._flapack")
+    a1, b1 = np.asarray(ab), np.asarray(b)
+    if lapack is None or a1.dtype != np.float64 or b1.dtype != np.float64 or a1.ndim != 2 or b1.size == 0:
+        return cast(FloatArray, sla.solveh_banded(ab, b, lower=False, check_finite=False))
+    if a1.shape[-1] != b1.shape[0]:
+        raise ValueError("shapes of ab and b are not compatible.")
+    if a1.shape[0] == 2:
+        d, e = a1[1, :].real, a1[0, 1:].conj()
+        _, _, x, info = lapack.dptsv(d, e, b1, False, False, False)
+    else:
+        _, x, info = lapack.dpbsv(a1, b1, lower=False, overwrite_ab=False, overwrite_b=False)
+    if info > 0:
+        raise np.linalg.LinAlgError(f"{info}th leading minor not positive definite")
+    if info < 0:
+        raise ValueError(f"illegal value in {-info}th argument of internal pbsv")
+    return cast(FloatArray, x)
+
+
+def cholesky_banded(ab: FloatArray) -> FloatArray:
+    """``scipy.linalg.cholesky_banded(ab, lower=False, check_finite=False)`` for float64 (upper band storage): the
+    same LAPACK ``?pbtrf`` through the wrapper loaded alone, as :func:`solveh_banded`. Raises LinAlgError when the
+    matrix is not positive definite."""
+    lapack = lazy.extension("scipy.linalg._flapack")
+    a1 = np.asarray(ab)
+    if lapack is None or a1.dtype != np.float64 or a1.ndim != 2:
+        return cast(FloatArray, sla.cholesky_banded(ab, lower=False, check_finite=False))
+    c, info = lapack.dpbtrf(a1, lower=0, overwrite_ab=0)
+    if info > 0:
+        raise np.linalg.LinAlgError(f"{info}-th leading minor not positive definite")
+    if info < 0:
+        raise ValueError(f"illegal value in {-info}-th argument of internal pbtrf")
+    return cast(FloatArray, c)
+
+
+def cho_solve_banded(c: FloatArray, b: FloatArray) -> FloatArray:
+    """``scipy.linalg.cho_solve_banded((c, False), b, check_finite=False)``: LAPACK ``?pbtrs`` on the factor of
+    :func:`cholesky_banded`, through the same wrapper."""
+    lapack = lazy.extension("scipy.linalg._flapack")
+    c1, b1 = np.asarray(c), np.asarray(b)
+    if lapack is None or c1.dtype != np.float64 or b1.dtype != np.float64 or b1.size == 0:
+        return sla.cho_solve_banded((c, False), b, check_finite=False)
+    if c1.shape[-1] != b1.shape[0]:
+        raise ValueError("shapes of cb and b are not compatible.")
+    x, info = lapack.dpbtrs(c1, b1, lower=0, overwrite_b=0)
+    if info < 0:
+        raise ValueError(f"illegal value in {-info}-th argument of internal pbtrs")
+    return cast(FloatArray, x)
+
+
+def scipy_evaluator() -> Callable[..., FloatArray] | None:
+    """scipy.interpolate.BSpline's compiled evaluator ``evaluate_spline(t, c, k, x, nu, extrapolate)``, or None.
+
+    Loaded from its file alone (:func:`emgpost.lazy.extension`): ``import scipy.interpolate`` brings in
+    scipy.special, scipy.optimize and more, a third of a short job's wall time, for this one function.
+    """
+    module = lazy.extension("scipy.interpolate._dierckx")
+    return None if module is None else cast(Callable[..., FloatArray], module.evaluate_spline)
+
+
+def compiled_spline(knots: FloatArray, coef: FloatArray, degree: int, nu: int = 0) -> Callable[[FloatArray], Any]:
+    """``scipy.interpolate.BSpline(knots, coef, degree, extrapolate=False).derivative(nu)`` as a function of u.
+
+    The same steps as scipy's (the coefficients padded to the knots, splder's differences, the compiled
+    de Boor), so the same bits, without importing scipy.interpolate; where its evaluator cannot be loaded
+    alone, scipy.interpolate.BSpline itself.
+    """
+    evaluate = scipy_evaluator()
+    if evaluate is None:
+        from scipy.interpolate import BSpline as ScipyBSpline
+
+        base = ScipyBSpline(knots, coef, degree, extrapolate=False)
+        return base.derivative(nu) if nu else base
+    t = np.ascontiguousarray(knots, dtype=np.float64)
+    c = np.ascontiguousarray(coef, dtype=np.float64)
+    k = int(degree)
+    if nu:
+        if t.shape[0] > c.shape[0]:
+            c = np.concatenate((c, np.zeros((t.shape[0] - c.shape[0],) + c.shape[1:])))
+        sh = (slice(None),) + (None,) * len(c.shape[1:])
+        with np.errstate(invalid="raise", divide="raise"):
+            for _ in range(nu):
+                dt = (t[k + 1 : -1] - t[1 : -k - 1])[sh]
+                c = (c[1 : -1 - k, ...] - c[: -2 - k, ...]) * k / dt
+                c = np.concatenate((c, np.zeros((k,) + c.shape[1:])))
+                t = t[1:-1]
+                k -= 1
+    flat = np.ascontiguousarray(c.reshape(c.shape[0], -1))
+
+    def at(u: FloatArray) -> FloatArray:
+        x = np.ascontiguousarray(np.asarray(u).ravel(), dtype=np.float64)
+        return evaluate(t, flat, k, x, 0, False).reshape(x.shape + c.shape[1:])
+
+    return at
 
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
@@ -198,7 +308,7 @@ class BSpline:
         return spline
 
     def __call__(self, u: FloatArray, nu: int = 0) -> FloatArray:
-        """s^(nu)(u), shape (len(u), d), evaluated by scipy's compiled de Boor.
+        """s^(nu)(u), shape (len(u), d), evaluated by scipy's compiled de Boor (:func:`compiled_spline`).
 
         Trajectories are sampled at the demonstration's rate several times per
         job (metrics, exports); scipy's evaluator is 4x faster than building
@@ -209,10 +319,7 @@ class BSpline:
         if nu > self.degree:
             return np.zeros((u.shape[0], self.coef.shape[1]))
         if nu not in self._compiled:
-            from scipy.interpolate import BSpline as ScipyBSpline
-
-            base = ScipyBSpline(self.knots, self.coef, self.degree, extrapolate=False)
-            self._compiled[nu] = base.derivative(nu) if nu else base
+            self._compiled[nu] = compiled_spline(self.knots, self.coef, self.degree, nu)
         out = self._compiled[nu](np.clip(u, 0.0, 1.0))
         return np.ascontiguousarray(out)
 

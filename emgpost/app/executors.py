@@ -60,6 +60,7 @@ def die_with_parent() -> None:
 # What a job imports on first use (the CLI and the plugins defer them for start-up): a worker imports them
 # before it says it is ready, so a job's time limit measures the job, not the interpreter's imports.
 WARM_UP = (
+    "scipy.sparse",  # the fit's (emgpost.jobs.warm.JOB_IMPORTS): its modules import it on first use
     "emgpost.engine.search",
     "emgpost.engine.solve",
     "emgpost.engine.verify",
@@ -67,7 +68,6 @@ WARM_UP = (
     "emgpost.engine.metrics",
     "emgpost.semg.envelope",
     "emgpost.export.program",
-    "scipy.signal",
     "scipy.interpolate",
     "scipy.spatial",
     "clarabel",

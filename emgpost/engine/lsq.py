@@ -17,14 +17,18 @@ rounding (tests/engine/test_lsq.py).
 from __future__ import annotations
 
 import functools
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
-import scipy.linalg as sla
-import scipy.sparse as sp
 
+from emgpost import lazy
 from emgpost import spline as bs
 from emgpost.types import FloatArray
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
+else:  # on first use: a job imports it in its imports stage (emgpost.jobs.warm)
+    sp = lazy.module("scipy.sparse")
 
 # Samples per pass: the products of one pass (about 20 rows) stay in a core's L2
 # cache. At 600 000 samples this makes the normal equations 2-3x faster than one
@@ -153,7 +157,7 @@ class MomentFit:
         rhs = pinned_rhs(band, rhs, self.q0, self.qn)
         p = np.empty_like(rhs)
         p[0], p[-1] = self.q0, self.qn
-        p[1:-1] = sla.solveh_banded(interior_band(band), rhs[1:-1], lower=False, check_finite=False)
+        p[1:-1] = bs.solveh_banded(interior_band(band), rhs[1:-1])
         return p
 
     def solve(self, n: int) -> tuple[FloatArray, FloatArray, np.ndarray]:

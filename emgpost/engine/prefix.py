@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from math import comb
 
 import numpy as np
-import scipy.linalg as sla
 import scipy.sparse as sp
 
 from emgpost import spline as bs
@@ -307,20 +306,20 @@ def _interior_solve(band: FloatArray, rhs: FloatArray, p: FloatArray, off: np.nd
         ab[3 - o, icol - first < o] = 0.0  # no coupling between one N's block and the next
     seg = np.cumsum(inner) - inner
     try:
-        chol = sla.cholesky_banded(ab, lower=False, check_finite=False)
-    except (np.linalg.LinAlgError, sla.LinAlgError):
+        chol = bs.cholesky_banded(ab)
+    except np.linalg.LinAlgError:
         cond = np.full(len(ns), np.inf)
         for i in range(len(ns)):
             part = slice(int(seg[i]), int(seg[i] + inner[i]))
             try:
-                one = sla.cholesky_banded(ab[:, part], lower=False, check_finite=False)
-            except (np.linalg.LinAlgError, sla.LinAlgError):
+                one = bs.cholesky_banded(ab[:, part])
+            except np.linalg.LinAlgError:
                 continue
-            p[icol[part]] = sla.cho_solve_banded((one, False), rhs[icol[part]], check_finite=False)
+            p[icol[part]] = bs.cho_solve_banded(one, rhs[icol[part]])
             piv = np.abs(one[-1])
             cond[i] = (piv.max() / piv.min()) ** 2
         return cond
-    p[icol] = sla.cho_solve_banded((chol, False), rhs[icol], check_finite=False)
+    p[icol] = bs.cho_solve_banded(chol, rhs[icol])
     piv = np.abs(chol[-1])
     out: FloatArray = (np.maximum.reduceat(piv, seg) / np.minimum.reduceat(piv, seg)) ** 2
     return out

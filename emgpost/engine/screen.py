@@ -18,7 +18,6 @@ import math
 from collections.abc import Callable, Generator, Iterable
 
 import numpy as np
-import scipy.linalg as sla
 
 from emgpost.engine import lsq, prefix
 from emgpost.problem import MarginCheck
@@ -52,7 +51,7 @@ def reference_margin(
     def margin(n: int) -> float:
         try:
             p, tau, bounds = moments.solve(n)
-        except (np.linalg.LinAlgError, sla.LinAlgError):
+        except np.linalg.LinAlgError:
             return -math.inf  # too few samples per span: B has dependent columns
         if sparse is not None:
             worst = sparse(moments.errors(p, tau, bounds, prescreen))

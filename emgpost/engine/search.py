@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from typing import Literal, cast
 
 import numpy as np
-import scipy.linalg as sla
 
 from emgpost.engine import lsq
 from emgpost.engine.screen import Screen, reference_margin
@@ -301,7 +300,7 @@ def least_squares_errors(moments: lsq.MomentFit, n: int) -> FloatArray | None:
     """e = s(u*_j) - q_j of the least-squares fit with N+1 control points, (d, samples); None if it is singular."""
     try:
         p, tau, bounds = moments.solve(n)
-    except (np.linalg.LinAlgError, sla.LinAlgError):
+    except np.linalg.LinAlgError:  # scipy.linalg's LinAlgError is numpy's
         return None
     return moments.errors(p, tau, bounds)
 

@@ -38,7 +38,7 @@ from emgpost.job import (
     smoothing_lambda,
     smoothing_mu,
 )
-from emgpost.jobs import fitting, manifest, outputs, plausible
+from emgpost.jobs import fitting, manifest, outputs, plausible, warm
 from emgpost.jobs import robot as robot_stage
 from emgpost.jobs.options import check_demo, check_job
 from emgpost.jobs.plugins import Host
@@ -380,9 +380,12 @@ def write(c: Computed, host: Host, say: Callable[[str], None], job: Job | None =
 
 
 def _fit_all(job: Job, host: Host, say: Callable[[str], None], clock: _Clock, given: Demonstration | None) -> Fits:
-    """Read (or take ``given``) → σ → tolerance → the position fit → the orientation fit → the time law."""
+    """Read (or take ``given``) → σ → the fit's imports → tolerance → the position fit → the orientation fit → the
+    time law."""
     opts = job.options
     demo, reader_name, sig = _read_and_sigma(job, host, say, clock.lap, given)
+    warm.import_all()
+    clock.lap("imports")  # on their own line: the stages' figures below are their own work
     cname = opts.constraints or ("cylinder" if demo.kind == "cartesian" and demo.dim == 3 else "box")
     main = fitting.axes_spec(demo, opts, cname)
     tolerance = fitting.tolerance_of(sig, main, opts, host)

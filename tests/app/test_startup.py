@@ -20,6 +20,8 @@ from ..conftest import ROOT
 
 # Heavy third-party modules, and emgpost's own job machinery, that no start-up path may import.
 HEAVY = (
+    "scipy.sparse",
+    "scipy.linalg",
     "scipy.signal",
     "scipy.stats",
     "scipy.optimize",
@@ -48,6 +50,7 @@ HEAVY = (
     "pandas",
     "xml.etree",
     "emgpost.jobs.pipeline",
+    "emgpost.trajectory",
     "emgpost.engine.search",
     "emgpost.semg.filters",
     "emgpost.semg.envelope",
@@ -89,7 +92,7 @@ def not_elsewhere(mods: list[str]) -> list[str]:
     if not any(m.startswith(ELSEWHERE) for m in mods):
         return mods
     code = (
-        f"import sys, numpy, scipy.sparse, scipy.linalg; before = set(sys.modules); import {', '.join(ELSEWHERE)}; "
+        f"import sys, numpy, scipy; before = set(sys.modules); import {', '.join(ELSEWHERE)}; "
         "print('\\n'.join(set(sys.modules) - before))"
     )
     pulled = set(
@@ -149,3 +152,18 @@ def test_job_machinery_imports_the_sEMG_chain_only_when_it_runs(tmp_path: Path) 
     )
     assert got == [], got
     assert (out / "manifest.json").is_file()
+
+
+def test_version_loads_no_plugin_unless_one_is_required() -> None:
+    """``--version`` alone imports no plugin module; a required plugin is still checked first."""
+    assert loaded([["--version"]], names=("emgpost_csv", "emgpost_robots", "emgpost_ros")) == []
+    assert loaded([["--version"], ["plugins"]], names=("emgpost_csv",)) == ["emgpost_csv"]
+    proc = subprocess.run(
+        [sys.executable, "-m", "emgpost", "--require-plugin", "emgpost_no_such_plugin", "--version"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 2 and "emgpost_no_such_plugin" in proc.stderr, proc.stderr

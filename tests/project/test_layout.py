@@ -61,13 +61,13 @@ def test_every_test_file_is_under_600_lines_and_named_after_what_it_tests() -> N
 
 
 def test_the_test_file_rule_catches_what_it_forbids(tmp_path: Path) -> None:
-    (tmp_path / "tests" / "run").mkdir(parents=True)
-    (tmp_path / "tests" / "run" / "test_pipeline.py").write_text("x = 1\n" * (MAX_LINES - 1))  # 599 lines: fine
+    (tmp_path / "tests" / "jobs").mkdir(parents=True)
+    (tmp_path / "tests" / "jobs" / "test_pipeline.py").write_text("x = 1\n" * (MAX_LINES - 1))  # 599 lines: fine
     (tmp_path / "tests" / "helpers.py").write_text("x = 1\n" * MAX_LINES)  # a helper module too
     citing = "X = 1  # " + "Issue" + " 17: the limit"  # (split, so that this file does not cite one itself)
-    (tmp_path / "tests" / "run" / "test_config.py").write_text(f'"""Job files."""\n\n{citing}\n')
+    (tmp_path / "tests" / "jobs" / "test_config.py").write_text(f'"""Job files."""\n\n{citing}\n')
     for name in ("test_issue_24.py", "test_small_defects.py", "test_17.py", "test_misc.py"):
-        (tmp_path / "tests" / "run" / name).write_text("")
+        (tmp_path / "tests" / "jobs" / name).write_text("")
     named = "named after an issue or a grab bag; name it after the code it tests"
     assert findings_in_tests(tmp_path) == [
         "tests/helpers.py: 600 lines; split it along its sections",

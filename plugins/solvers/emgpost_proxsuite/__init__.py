@@ -15,16 +15,19 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import scipy.sparse as sp
 
-from emgpost import hookimpl
+from emgpost import hookimpl, lazy
 from emgpost.problem import apply_settings, linear_rows, native_solution, run_native
 from emgpost.types import ConicProblem, FloatArray, IntArray, Solution, SolverCapabilities, Status
 
 if TYPE_CHECKING:
     from collections.abc import Callable
 
+    import scipy.sparse as sp
+
     from emgpost.contracts import SolverBackend
+else:  # imported on first use, not at registration: start-up stays at the import floor
+    sp = lazy.module("scipy.sparse")
 
 # The duality-gap test matters: without it ProxQP stops ~1e-5 (relative) above the optimum. One step of
 # iterative refinement per linear solve, not up to 10: the LDLᵀ factorisation is exact to rounding here and the
