@@ -7,6 +7,8 @@ traceback; anything else reaching the CLI is a bug.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 
 class EmgpostError(Exception):
     """Base class of every error emgpost reports to a user.
@@ -86,3 +88,24 @@ class ExportError(EmgpostError):
 
 class EmgpostWarning(UserWarning):
     """Something worth knowing that does not stop the job."""
+
+
+def close_names(name: str, choices: Iterable[str], *, n: int = 1, cutoff: float = 0.6) -> list[str]:
+    """The names a user most likely meant by ``name``: every message's "did you mean" comes from here.
+
+    A choice that begins with what was typed comes first (``export`` → ``exporters``, which difflib alone would
+    rank below ``report``), then difflib's nearest by similarity.
+    """
+    pool = list(dict.fromkeys(str(c) for c in choices))
+    typed = str(name)
+    first = [c for c in pool if len(typed) >= 3 and c != typed and c.startswith(typed)]
+    import difflib
+
+    near = [c for c in difflib.get_close_matches(typed, pool, n=n + len(first), cutoff=cutoff) if c not in first]
+    return (sorted(first, key=len) + near)[:n]
+
+
+def did_you_mean(name: str, choices: Iterable[str], *, n: int = 1, cutoff: float = 0.6) -> str:
+    """`` (did you mean 'x'?)`` (or `` (did you mean 'x' or 'y'?)``) for ``name`` among ``choices``, or ``""``."""
+    close = close_names(name, choices, n=n, cutoff=cutoff)
+    return f" (did you mean {' or '.join(map(repr, close))}?)" if close else ""

@@ -488,10 +488,11 @@ class JobOptions:
     )
     # batch and watch only: `run` writes report.html when asked (--report, i.e. -e report). Kept out of the
     # manifest's options, which record what the fit and the exporters were told (the exporters list names report).
-    report: bool = opt(
-        True,
+    report: bool | None = opt(
+        None,
         kind="flag",
-        help="Write report.html beside the outputs (batch and watch; default true).",
+        help="Write report.html beside the outputs (true or false; unset: the command's default, which is no for "
+        "run and yes for batch and watch).",
     )
 
 

@@ -19,7 +19,6 @@ form that does not depend on N (``ConeBlock``). This module
 
 from __future__ import annotations
 
-import difflib
 import functools
 import math
 import time
@@ -30,7 +29,7 @@ from typing import TYPE_CHECKING, Any, Literal, TypeVar
 import numpy as np
 
 from emgpost import lazy
-from emgpost.errors import CapabilityError, SolverError, UsageError
+from emgpost.errors import CapabilityError, SolverError, UsageError, did_you_mean
 from emgpost.types import (
     ConeBlock,
     ConeSpec,
@@ -434,8 +433,7 @@ def apply_settings(target: object, options: Mapping[str, Any], backend: str) -> 
     for key, value in options.items():
         if not hasattr(target, key):
             names = [n for n in dir(target) if not n.startswith("_")]
-            close = difflib.get_close_matches(key, names, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            hint = did_you_mean(key, names)
             raise UsageError(
                 f"--solver-option {key}: {backend} has no setting {key!r}{hint}; see the {backend} documentation "
                 "for valid settings"

@@ -9,12 +9,12 @@ names a robot (the ``emgpost[robots]`` extra), so nothing here imports it.
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from emgpost import errors
 from emgpost.types import FloatArray
 
 SERIES_POINTS = 4000  # rows of JointPath.series
@@ -96,5 +96,4 @@ class JointPath:
 
 def did_you_mean(name: str, choices: list[str]) -> str:
     """`` (did you mean 'panda'?)`` for the closest of ``choices``, or an empty string."""
-    close = difflib.get_close_matches(name, choices, n=1, cutoff=0.5)
-    return f" (did you mean {close[0]!r}?)" if close else ""
+    return errors.did_you_mean(name, choices, cutoff=0.5)

@@ -405,7 +405,7 @@ def convert(
     try:
         staged = job_dir / "result"
         opts = cfg.options
-        if opts.report and "report" not in opts.exporters:  # report.html is the report exporter's, as in `run --report`
+        if opts.report is not False and "report" not in opts.exporters:  # unset: yes in batch and watch
             opts = dataclasses.replace(opts, exporters=(*opts.exporters, "report"))
         result = pipeline.run(
             Job(input=input_path, out=staged, options=opts), host, progress=progress or (lambda _m: None)

@@ -148,7 +148,7 @@ def run(
         click.echo(f"warning: plugin {info.name!r}: {'; '.join(info.errors)}", err=True)
     cfg = flags.load_config(config_path, assignments, h, flags.given_flags(values))
     opts = cfg.for_input(input_path.name, host=h).options
-    opts = dataclasses.replace(opts, exporters=_with_report(opts.exporters, with_report))
+    opts = dataclasses.replace(opts, exporters=_with_report(opts.exporters, with_report or bool(opts.report)))
     from emgpost.jobs import progress
 
     # a redrawn line with an ETA on a terminal, one line per stage elsewhere (emgpost.jobs.progress)

@@ -11,7 +11,6 @@ checked like any ``JobOptions``).
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import fnmatch
 import hashlib
 import json
@@ -23,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 from emgpost import job as jobs
 from emgpost import options as fields
-from emgpost.errors import ConfigError, UsageError
+from emgpost.errors import ConfigError, UsageError, did_you_mean
 from emgpost.job import JobOptions
 from emgpost.jobs import options as checks
 
@@ -100,7 +99,7 @@ def config_hash(opts: JobOptions) -> str:
     """A stable hash of a job's options, as recorded beside batch and watch outputs (``report`` beside the other
     options, where it was before it became one: the hashes of existing outputs stay current)."""
     options = dataclasses.asdict(opts)
-    doc = {"options": options, "report": options.pop("report")}
+    doc = {"options": options, "report": options.pop("report") is not False}  # unset is batch's and watch's yes
     return hashlib.sha256(json.dumps(doc, sort_keys=True, separators=(",", ":"), default=str).encode()).hexdigest()
 
 
@@ -124,13 +123,7 @@ def _message(err: jsonschema.ValidationError, name: Any) -> str:
     key = name(where)
     v, x, kind = err.validator_value, err.instance, err.validator
     if kind == "additionalProperties" and isinstance(x, Mapping):
-        props = list(err.schema.get("properties", {}))
-        extra = [k for k in x if k not in props][0]
-        sub = f"{where}.{extra}" if where else extra
-        close = difflib.get_close_matches(extra, props, n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
-        inside = f" in [{where}]" if where else ""
-        return f"unknown key {sub!r}{inside}{hint}; valid keys: {', '.join(props)}"
+        return _unknown_keys([err])
     if kind == "enum":
         return f"{key}: {_fmt(x)} is not a valid choice; valid choices: {', '.join(str(c) for c in v)}"
     if kind == "type":
@@ -146,12 +139,35 @@ def _message(err: jsonschema.ValidationError, name: Any) -> str:
     return f"{key}: {err.message}"
 
 
+def _unknown_keys(errs: list[jsonschema.ValidationError]) -> str:
+    """Every unknown key of a job file in one line, each with its "did you mean", then the valid keys of each table."""
+    parts: list[str] = []
+    valid: dict[str, list[str]] = {}
+    for err in errs:
+        where, x = _where(err.absolute_path), err.instance
+        props = list(err.schema.get("properties", {}))
+        valid[where] = props
+        for extra in (k for k in x if k not in props):
+            sub = f"{where}.{extra}" if where else extra
+            inside = f" in [{where}]" if where else ""
+            parts.append(f"unknown key {sub!r}{inside}{did_you_mean(extra, props)}")
+    tables = "; ".join(
+        f"valid keys{f' in [{where}]' if where else ''}: {', '.join(props)}" for where, props in valid.items()
+    )
+    return f"{', '.join(parts)}; {tables}"
+
+
 def validate(doc: Any, sch: Mapping[str, Any], *, name: Any = None) -> None:
-    """Raise ``ConfigError`` naming the key of ``doc`` that ``sch`` rejects (``name``: how a key path is shown)."""
+    """Raise ``ConfigError`` naming the key of ``doc`` that ``sch`` rejects (``name``: how a key path is shown);
+    every unknown key at once, so one run shows them all."""
     import jsonschema
 
     validator = jsonschema.Draft202012Validator(sch)
-    err = jsonschema.exceptions.best_match(validator.iter_errors(doc))
+    errors = list(validator.iter_errors(doc))
+    unknown = [e for e in errors if e.validator == "additionalProperties" and isinstance(e.instance, Mapping)]
+    if unknown:
+        raise ConfigError(_unknown_keys(unknown))
+    err = jsonschema.exceptions.best_match(errors)
     if err is not None:
         raise ConfigError(_message(err, name or (lambda where: f"key {where or '(top level)'!r}")))
 
@@ -203,8 +219,7 @@ def check_plugins(doc: Mapping[str, Any], host: Any) -> None:
     for key, kind, name in named:
         table = reg.objects[kind]
         if name not in table:
-            close = difflib.get_close_matches(name, list(table), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            hint = did_you_mean(name, list(table))
             raise ConfigError(
                 f"key {key!r}: no {kind} named {name!r} is installed{hint}; valid choices: {', '.join(sorted(table)) or 'none'}"
             )

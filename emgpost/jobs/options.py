@@ -11,7 +11,6 @@ bounds; they are the ``Opt`` bounds of emgpost/job.py.
 
 from __future__ import annotations
 
-import difflib
 import json
 import math
 import os
@@ -25,7 +24,7 @@ from emgpost import atomic
 from emgpost import options as face
 from emgpost.engine import search as fit
 from emgpost.engine import timelaw
-from emgpost.errors import PluginError, UsageError
+from emgpost.errors import PluginError, UsageError, did_you_mean
 from emgpost.job import RULES, Job, JobOptions
 from emgpost.limits import memory_limit  # the limit readers share
 from emgpost.types import Demonstration, ExportOption, option_key
@@ -244,8 +243,7 @@ AXIS_SCALE_MAX = _bound("axis_scale").hi or 1e3
 
 
 def _did_you_mean(name: str, choices: list[str]) -> str:
-    close = difflib.get_close_matches(name, choices, n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
+    return did_you_mean(name, choices)
 
 
 def _declared(caps: Any) -> tuple[tuple[str, ...] | None, dict[str, ExportOption]]:

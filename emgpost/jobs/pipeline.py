@@ -28,7 +28,7 @@ from emgpost.bounds import ToleranceBound
 from emgpost.engine import search as fit
 from emgpost.engine import timelaw
 from emgpost.engine.kinematics import Chain
-from emgpost.errors import EmgpostError, InfeasibleError, InputError, PluginError
+from emgpost.errors import EmgpostError, InfeasibleError, InputError, PluginError, close_names
 from emgpost.job import (
     DEFAULT_SMOOTHING,
     PROGRAM_SHARE,
@@ -133,13 +133,11 @@ SPREADSHEETS = (".xlsx", ".xls", ".ods", ".numbers")
 
 def _nearby(path: Path) -> str:
     """`` (did you mean demo_small.csv?)`` for a missing input with a near namesake in its folder."""
-    import difflib
-
     try:
         names = [p.name for p in path.parent.iterdir()] if path.parent.is_dir() else []
     except OSError:
         return ""
-    close = difflib.get_close_matches(path.name, names, n=1, cutoff=0.75)
+    close = close_names(path.name, names, cutoff=0.75)
     return f" (did you mean {path.with_name(close[0])}?)" if close else ""
 
 

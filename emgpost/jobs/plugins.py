@@ -20,7 +20,6 @@ The CLI's global options ``--no-plugin-autoload``, ``--plugins``,
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import importlib.metadata as md
 import logging
 import os
@@ -33,7 +32,7 @@ from typing import Any
 import pluggy
 
 from emgpost import contracts, hookspecs
-from emgpost.errors import BackendNotFound, PluginError
+from emgpost.errors import BackendNotFound, PluginError, did_you_mean
 from emgpost.jobs import defaults
 from emgpost.types import ExportOption, option_key
 
@@ -112,8 +111,7 @@ class Registry:
         if name in table:
             return table[name]
         choices = ", ".join(sorted(table)) or "none"
-        close = difflib.get_close_matches(str(name), sorted(table), n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        hint = did_you_mean(str(name), sorted(table))
         raise BackendNotFound(
             f"no {KIND_TITLES[kind]} named {name!r} is installed{hint} (valid choices: {choices}); "
             "`emgpost backends` lists them; for another one, install the plugin that provides it"

@@ -94,7 +94,7 @@ def test_full_file_maps_onto_job_options(tmp_path: Path, host: Host) -> None:
 
 def test_empty_file_is_the_run_defaults(tmp_path: Path) -> None:
     cfg = config.load(write(tmp_path, "# nothing\n"))
-    assert cfg.options == pipeline.JobOptions() and cfg.options.report is True
+    assert cfg.options == pipeline.JobOptions() and cfg.options.report is None  # unset: the command decides
     assert cfg.digest() == config.JobConfig().digest()
     assert config.load(write(tmp_path, "rho_min = 0.004\n", "b.toml")).digest() != cfg.digest()
 

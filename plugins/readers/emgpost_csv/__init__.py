@@ -36,7 +36,6 @@ CSV has no clock, so there is no ``meta["t0_ns"]``.
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -46,7 +45,7 @@ import numpy as np
 from emgpost import hookimpl
 from emgpost.companions import could_exist, emg_columns, inside_input_folder, option_file, read_emg_file
 from emgpost.csvtable import Table, read_header, read_table
-from emgpost.errors import InputError, UsageError
+from emgpost.errors import InputError, UsageError, close_names
 from emgpost.sigma import reader_meta, sigma_on_pose_clock
 from emgpost.types import Demonstration, EmgStream, FloatArray, ReaderCapabilities
 
@@ -65,7 +64,7 @@ def _check_options(path: Path, options: Mapping[str, Any]) -> None:
     """Refuse an option the reader does not have, naming the close ones (and the bag readers' topics)."""
     unknown = sorted(set(options) - set(OPTIONS))
     if unknown:
-        close = [c for k in unknown for c in difflib.get_close_matches(k, OPTIONS, n=1)]
+        close = [c for k in unknown for c in close_names(k, OPTIONS)]
         hint = f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
         bags = any(k.endswith("_topic") for k in unknown)
         raise UsageError(

@@ -102,7 +102,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from emgpost.errors import InputError
+from emgpost.errors import InputError, close_names
 from emgpost.sigma import SIGMA_BRIDGE_S
 from emgpost_ros.sources import SORTS, TopicInfo, describe_topics, pose_rank
 
@@ -170,7 +170,7 @@ class Options:
 def parse_options(path: Path, options: Mapping[str, Any]) -> Options:
     unknown = sorted(set(options) - OPTION_KEYS)
     if unknown:
-        close = [c for k in unknown for c in difflib.get_close_matches(k, sorted(OPTION_KEYS), n=1)]
+        close = [c for k in unknown for c in close_names(k, sorted(OPTION_KEYS))]
         hint = f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
         raise InputError(
             f"{path}: unknown reader option(s) {', '.join(unknown)}{hint}; valid: {', '.join(sorted(OPTION_KEYS))}"
@@ -307,7 +307,7 @@ def _require_topic(path: Path, topics: Mapping[str, TopicInfo], name: str, optio
     # A relative name resolves in the root namespace, as ROS resolves it (robot/pose is /robot/pose)
     if not name.startswith("/") and "/" + name in topics:
         return "/" + name
-    close = difflib.get_close_matches(name if name.startswith("/") else "/" + name, list(topics), n=2, cutoff=0.6)
+    close = close_names(name if name.startswith("/") else "/" + name, list(topics), n=2, cutoff=0.6)
     ratio = [difflib.SequenceMatcher(None, name, c).ratio() for c in close]
     # one clear best match only: /c/pose among /a/pose and /b/pose is a guess, not a typo
     hint = (

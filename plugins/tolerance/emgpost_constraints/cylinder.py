@@ -13,7 +13,6 @@ nothing, and the sample gets a ball of radius min(ε, δ) instead (the
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Mapping
 from typing import Any, cast
 
@@ -21,7 +20,7 @@ import numpy as np
 
 from emgpost import lazy
 from emgpost.bounds import ToleranceBound, cylinder_bound
-from emgpost.errors import UsageError
+from emgpost.errors import UsageError, close_names
 from emgpost.types import ConeBlock, ConstraintCapabilities, ConstraintRows, Demonstration, FloatArray, ToleranceProfile
 from emgpost_constraints.ball import ball_block
 
@@ -137,7 +136,7 @@ def _options(options: Mapping[str, Any]) -> dict[str, Any]:
     """The cylinder's options over its defaults, checked: ε = epsilon_scale·ρ, δ = delta_scale·ρ."""
     unknown = sorted(k for k in options if k not in DEFAULTS)
     if unknown:  # a typo would otherwise run with the default silently
-        close = [c for k in unknown for c in difflib.get_close_matches(k, list(DEFAULTS), n=1)]
+        close = [c for k in unknown for c in close_names(k, list(DEFAULTS))]
         hint = f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
         raise UsageError(
             f"--constraint-option {unknown[0]}: the cylinder constraint takes no option {', '.join(map(repr, unknown))}"
