@@ -105,7 +105,18 @@ def cli(
     ctx.obj.setdefault(commands.HOST_KEY, host)  # how the commands of emgpost.app.commands reach the host
 
 
-@cli.command()
+@cli.command(
+    cls=flags.SectionedCommand,
+    epilog="""Examples:
+
+\b
+  emgpost run demo.csv --out out/demo                         # spline JSON, samples CSV, manifest
+  emgpost run demo.bag --out out/demo -e krl -e urscript      # robot programs, certified
+  emgpost run demo.mcap --out out/demo --reader-option pose_topic=/arm/pose --rho-min 0.001
+  emgpost run demo.bag --out out/demo --robot panda --time-law time-optimal
+  emgpost run demo.csv --out out/demo --config job.toml --set emg.mains=60
+""",
+)
 @click.argument("input_path", metavar="INPUT", type=click.Path(path_type=Path))
 @click.option("--out", "-o", "out", required=True, type=click.Path(path_type=Path), help="Output directory (created).")
 @click.option(

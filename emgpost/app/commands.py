@@ -97,7 +97,17 @@ def config_check(file: Path, assignments: tuple[str, ...], as_json: bool) -> Non
             click.echo(f"  {k} = {json.dumps(v)}")
 
 
-@click.command("batch")
+@click.command(
+    "batch",
+    cls=flags.SectionedCommand,
+    epilog="""Examples:
+
+\b
+  emgpost batch demos/ --out results/ -j 2
+  emgpost batch demos/ --out results/ --config job.toml -e krl --export-option krl.name=PICK
+  emgpost batch demos/ --out results/ --executor dask --address tcp://scheduler:8786 --timeout 300
+""",
+)
 @click.argument("directory", metavar="DIR", type=click.Path(path_type=Path, file_okay=False))
 @flags.out_folder("out", "Output folder: OUT/<input stem>/.")
 @click.option("--jobs", "-j", type=int, default=1, show_default=True, help="Parallel worker processes.")
@@ -270,7 +280,17 @@ def example_cmd(out: Path | None, force: bool) -> None:
     click.echo(example.write(out, force=force))
 
 
-@click.command("watch")
+@click.command(
+    "watch",
+    cls=flags.SectionedCommand,
+    epilog="""Examples:
+
+\b
+  emgpost watch inbox/ --out outbox/                   # drop recordings into inbox/, results appear in outbox/
+  emgpost watch inbox/ --out outbox/ --timeout 300 --retries 2
+  emgpost watch inbox/ --out outbox/ --config job.toml --robot panda
+""",
+)
 @click.argument("inbox", metavar="INBOX", type=click.Path(path_type=Path, file_okay=False))
 @flags.out_folder("outbox", "OUTBOX: outputs and status.json.")
 @click.option(

@@ -229,3 +229,126 @@ def load_config(
     if extra:
         over = config.merge(over, extra)
     return config.load(config_path, over, host=host, flags=flags)
+
+
+# ------------------------------------------------------------------ --help in sections
+#
+# The options of run, batch and watch by what they are about, so --help reads as a form and not as 55 lines in a
+# row. A table of data, keyed by click parameter name (the generated job-option flags by their field, as
+# ``_param`` names them); a parameter in no section is listed under "Other options". Grouped by a click.Command
+# subclass of a few lines rather than cloup or rich-click: measured here, cloup's import adds 20-25 ms to every
+# start and rich-click imports rich to draw --help, against the start-up ceiling of 1.3x the import floor.
+HELP_SECTIONS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("Job file", ("config_path", "assignments")),
+    ("Input", tuple(map(_param, ("reader", "reader_options", "axis_scale", "allow_implausible")))),
+    (
+        "sEMG and stiffness",
+        tuple(
+            map(
+                _param,
+                (
+                    "mapper",
+                    "mapper_options",
+                    "emg.calibration",
+                    "emg.e_max",
+                    "emg.mvc_window",
+                    "emg.mains_hz",
+                    "emg.causal",
+                    "emg.channels",
+                ),
+            )
+        ),
+    ),
+    (
+        "Tolerance",
+        tuple(
+            map(
+                _param,
+                (
+                    "rho_min",
+                    "rho_max",
+                    "constraints",
+                    "constraint_options",
+                    "orientation",
+                    "orientation_rho_min",
+                    "joint_rho_min",
+                    "allow_loosen",
+                ),
+            )
+        ),
+    ),
+    (
+        "Fit",
+        tuple(
+            map(
+                _param,
+                (
+                    "solver",
+                    "solver_options",
+                    "lam",
+                    "smoothing",
+                    "n_start",
+                    "n_ratio",
+                    "search",
+                    "strategy",
+                    "cones",
+                    "facets",
+                    "exact",
+                ),
+            )
+        ),
+    ),
+    ("Time law", tuple(map(_param, ("time_law", "speed", "accel", "vmax", "amax")))),
+    (
+        "Robot",
+        tuple(
+            map(
+                _param,
+                (
+                    "robot",
+                    "robot_urdf",
+                    "tool_frame",
+                    "base_frame",
+                    "robot_base",
+                    "joint_vmax",
+                    "joint_amax",
+                    "joint_time_law",
+                    "allow_uncertified",
+                ),
+            )
+        ),
+    ),
+    (
+        "Outputs",
+        (
+            "out",
+            "outbox",
+            *map(_param, ("exporters", "program_share", "export_options", "rate")),
+            "with_report",
+            "report",
+            "force",
+            "as_json",
+            "quiet",
+        ),
+    ),
+    ("Service", ("jobs", "timeout", "settle", "poll_interval", "retries", "log_path")),
+    ("Cluster", ("executor", "address", "tls_ca_file", "tls_cert", "tls_key")),
+)
+
+
+class SectionedCommand(click.Command):
+    """A command whose --help lists its options in :data:`HELP_SECTIONS`, then the rest, then its examples."""
+
+    def format_options(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        records = {p.name: p.get_help_record(ctx) for p in self.get_params(ctx) if isinstance(p, click.Option)}
+        shown: set[str | None] = set()
+        for title, names in HELP_SECTIONS:
+            rows = [records[n] for n in names if records.get(n) is not None]
+            if rows:
+                with formatter.section(title):
+                    formatter.write_dl([r for r in rows if r is not None])
+                shown.update(names)
+        rest = [r for n, r in records.items() if n not in shown and r is not None]
+        if rest:
+            with formatter.section("Other options"):
+                formatter.write_dl(rest)
