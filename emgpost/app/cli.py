@@ -12,6 +12,7 @@ import json
 import logging
 import math
 import os
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -418,50 +419,63 @@ def _version_only(args: list[str]) -> bool:
 
 
 def _exit_status(exc: BaseException, args: list[str], debug: bool) -> int:
-    """The one line (or, with --debug, the traceback) and the exit status of an error that ended the command."""
+    """The one line (or, with --debug, the traceback) and the exit status of an error that ended the command; with
+    --json also one JSON object on stdout (``error``, ``type``, ``exit_code``, ``file`` and ``line`` when the
+    message names them), so a script reading stdout gets a record instead of nothing."""
     if isinstance(exc, click.exceptions.Exit):
         return int(exc.exit_code)
+    if debug and not isinstance(exc, click.ClickException | click.Abort | KeyboardInterrupt):
+        raise exc
+    message, code = _error_line(exc, args)
+    click.echo(f"Error: {message}" if code not in (130,) else message, err=True)
+    if "--json" in args:
+        click.echo(json.dumps(_error_record(message, type(exc).__name__, code), allow_nan=False))
+    return code
+
+
+def _error_line(exc: BaseException, args: list[str]) -> tuple[str, int]:
+    """What the error says, on one line, and its exit status."""
     if isinstance(exc, click.Abort):
-        click.echo("Aborted.", err=True)
-        return 130
+        return "Aborted.", 130
+    if isinstance(exc, KeyboardInterrupt):
+        return "Interrupted.", 130
     if isinstance(exc, click.UsageError):
         return _usage_error(exc, args)
     if isinstance(exc, click.ClickException):
-        exc.show()
-        return int(exc.exit_code)
-    if isinstance(exc, KeyboardInterrupt):
-        click.echo("Interrupted.", err=True)
-        return 130
-    if debug:
-        raise exc
+        return exc.format_message(), int(exc.exit_code)
     if isinstance(exc, EmgpostError):
-        click.echo(f"Error: {terminal.printable(escape.cut_runs(str(exc)), one_line=True)}", err=True)
-        return exc.exit_code
+        return terminal.printable(escape.cut_runs(str(exc)), one_line=True), exc.exit_code
     if isinstance(exc, MemoryError):
         # Not a bug and not "Internal error": the job (within the option bounds) needed more memory than there is.
-        click.echo(
-            "Error: out of memory; reduce --rate (sampled exports), --facets, --n-start or the length of the input "
-            "(split the recording), or run on a machine with more memory",
-            err=True,
-        )
-        return 1
-    click.echo(
-        f"Internal error: {type(exc).__name__}: {terminal.printable(escape.cut_runs(str(exc)), one_line=True)} "
-        "(a bug in emgpost; rerun with --debug and report it)",
-        err=True,
-    )
-    return 1
+        return (
+            "out of memory; reduce --rate (sampled exports), --facets, --n-start or the length of the input "
+            "(split the recording), or run on a machine with more memory"
+        ), 1
+    text = terminal.printable(escape.cut_runs(str(exc)), one_line=True)
+    return f"Internal error: {type(exc).__name__}: {text} (a bug in emgpost; rerun with --debug and report it)", 1
 
 
-def _usage_error(exc: click.UsageError, args: list[str]) -> int:
+FILE_AT_START = re.compile(r"^(?P<file>[^:\n]+?)(?:, line (?P<line>\d+))?: ")
+
+
+def _error_record(message: str, kind: str, code: int) -> dict[str, Any]:
+    """``--json``'s error object: the message, its type and exit status, and the file (and line) it starts with."""
+    record: dict[str, Any] = {"error": message, "type": kind, "exit_code": code, "file": None}
+    m = FILE_AT_START.match(message)
+    if m and ("/" in m["file"] or "." in m["file"]) and " " not in m["file"].strip():
+        record["file"] = m["file"]
+        if m["line"]:
+            record["line"] = int(m["line"])
+    return record
+
+
+def _usage_error(exc: click.UsageError, args: list[str]) -> tuple[str, int]:
     """One line, like every other error (click's own adds a usage block); an input given as a command says so."""
     where = exc.ctx.command_path if exc.ctx is not None else "emgpost"
     first = next((a for a in args if not a.startswith("-")), "")
     if exc.format_message().startswith("No such command") and first and os.path.exists(first):
-        click.echo(f"Error: {first} is an input, not a command; run it with: emgpost run {first} --out OUT", err=True)
-        return int(exc.exit_code)
-    click.echo(f"Error: {exc.format_message()} (see '{where} --help')", err=True)
-    return int(exc.exit_code)
+        return f"{first} is an input, not a command; run it with: emgpost run {first} --out OUT", int(exc.exit_code)
+    return f"{exc.format_message()} (see '{where} --help')", int(exc.exit_code)
 
 
 def console() -> None:

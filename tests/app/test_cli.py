@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
 
+from emgpost.app import cli
 from emgpost.testing.bagfixtures import write_demo
 from emgpost.testing.synth import experiment1_demo
 
@@ -57,3 +59,27 @@ def test_verbosity_changes_what_is_logged(tmp_path: Path, capsys: pytest.Capture
     assert cli.main(["plugins", "-vv"]) == 0 and logging.getLogger("emgpost").getEffectiveLevel() == logging.DEBUG
     assert cli.main(["plugins"]) == 0 and logging.getLogger("emgpost").getEffectiveLevel() == logging.WARNING
     capsys.readouterr()
+
+
+@pytest.mark.parametrize(
+    ("args", "kind", "file", "line"),
+    [
+        (["run", "{tmp}/nosuch.csv", "--out", "{tmp}/o"], "InputError", "{tmp}/nosuch.csv", None),
+        (["run", "{tmp}/semi.csv", "--out", "{tmp}/o"], "InputError", "{tmp}/semi.csv", 2),
+        (["run", "{tmp}/semi.csv", "--out", "{tmp}/o", "-e", "krll"], "BackendNotFound", None, None),
+        (["batch", "{tmp}", "--out", "{tmp}/b", "--bogus"], "NoSuchOption", None, None),
+    ],
+)
+def test_json_errors_are_one_object_on_stdout(
+    args: list[str], kind: str, file: str | None, line: int | None, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "semi.csv").write_text("t;x;y;z\n0;0,1;0;0\n")
+    given = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    rc = cli.main([*given, "--json"])
+    out, err = capsys.readouterr()
+    (record,) = [json.loads(x) for x in out.splitlines()]  # one object, and nothing else on stdout
+    assert rc == 2 and record["exit_code"] == 2 and record["type"] == kind
+    assert record["file"] == (file.replace("{tmp}", str(tmp_path)) if file else None)
+    assert record.get("line") == line
+    assert err.strip() == f"Error: {record['error']}"  # the same line a person reads
+    assert not (tmp_path / "o").exists()
