@@ -28,7 +28,7 @@ from emgpost.problem import FitSpec
 from emgpost.results import Constraints, Fit, ProblemResult, Search, Verification
 from emgpost.semg import stage as sigma_stage
 from emgpost.spline import BSpline
-from emgpost.types import ConeBlock, ConstraintRows, Demonstration, FloatArray, ToleranceProfile
+from emgpost.types import ConeBlock, ConstraintRows, Demonstration, FloatArray, Status, ToleranceProfile
 
 
 def axes_spec(demo: Demonstration, opts: JobOptions, cname: str) -> FitSpec:
@@ -325,12 +325,15 @@ def _solve_and_verify(
     lap(spec.stage("solve"))
     sol = constrained.solution
     if sol is not None:
-        say(f"{label}: {solver.name}: {sol.status_text} in {sol.iterations} iterations, {sol.solve_time:.3f} s")
+        said = "solved" if sol.status is Status.SOLVED else f"{sol.status_text} ({sol.status.value}: checked next)"
+        say(f"{label}: {solver.name}: {said} in {sol.iterations} iterations, {sol.solve_time:.3f} s")
     outputs.update(say, None, f"{label}: verifying {demo.n} samples")
     check = verify(constrained.spline, u, demo.t, demo.q, rows.blocks, tolerance=solver.capabilities.accuracy * scale)
     lap(spec.stage("verify"))
+    accepted = sol is not None and sol.status is not Status.SOLVED and check.passed
     say(
         f"{label}: verified {check.samples_checked} samples: worst margin {check.worst_margin * 1e3:.4f} {spec.margin_unit}"
+        + (f"; {sol.status_text if sol else ''} accepted: verified at every sample" if accepted else "")
     )
     return constrained, check
 

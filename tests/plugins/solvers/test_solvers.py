@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from collections.abc import Callable
 from pathlib import Path
@@ -11,7 +12,7 @@ import pytest
 import scipy.sparse as sp
 
 from emgpost.errors import SolverError, UsageError, VerificationError
-from emgpost.jobs import pipeline
+from emgpost.jobs import pipeline, plugins
 from emgpost.problem import native_solution, run_native
 from emgpost.types import ConeSpec, ConicProblem, Solution, SolverCapabilities, Status
 
@@ -201,3 +202,30 @@ def test_run_native_times_the_call_and_names_the_backend_on_failure() -> None:
 
     with pytest.raises(KeyboardInterrupt):
         run_native("b", 7, interrupted)
+
+
+class _Unsure:
+    """Clarabel's own answer, reported as its AlmostSolved: a backend that is not sure of a solution that is right."""
+
+    name = "unsure"
+
+    def __init__(self, real: object) -> None:
+        self.real = real
+        self.capabilities = real.capabilities  # type: ignore[attr-defined]
+
+    def solve(self, problem: ConicProblem, *, x0: object, options: object) -> Solution:
+        sol = self.real.solve(problem, x0=x0, options=options)  # type: ignore[attr-defined]
+        return dataclasses.replace(sol, status=Status.INACCURATE, status_text="AlmostSolved", backend=self.name)
+
+
+def test_an_almost_solved_answer_is_said_as_what_it_is(tmp_path: Path) -> None:
+    real = plugins.load(environ={}).registry.get("solver", "clarabel")
+    host = host_with_plugin("unsure-plugin", "register_solvers", _Unsure(real))
+    said: list[str] = []
+    opts = pipeline.JobOptions(constraints="ball", solver="unsure", solver_options={}, exporters=("spline-json",))
+    result = pipeline.run(pipeline.Job(input=EXAMPLE, out=tmp_path / "o", options=opts), host, progress=said.append)
+    assert result.verification.passed
+    solved = [m for m in said if ": unsure: " in m]
+    assert solved and all("AlmostSolved (solved-inaccurate: checked next)" in m for m in solved), solved
+    verified = [m for m in said if "verified" in m and "samples" in m]
+    assert any(m.endswith("AlmostSolved accepted: verified at every sample") for m in verified), verified
