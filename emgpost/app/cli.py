@@ -306,7 +306,7 @@ def backends(as_json: bool) -> None:
     if as_json:
         click.echo(json.dumps({"backends": items, "defaults": defaults}, indent=1))
         return
-    rows: list[tuple[str, ...]] = [("kind", "name", "capabilities", "from")]
+    rows: list[tuple[str, ...]] = [("kind", "name", "from", "capabilities")]
     for it in items:
         caps = " ".join(
             f"{k}={','.join(map(str, v)) if isinstance(v, list) else v}"
@@ -314,10 +314,10 @@ def backends(as_json: bool) -> None:
             if v not in ("", None, [])
         )
         rows.append(
-            (it["kind"], it["name"], caps, f"{it['distribution'] or it['plugin']} {it['version'] or ''}".strip())
+            (it["kind"], it["name"], f"{it['distribution'] or it['plugin']} {it['version'] or ''}".strip(), caps)
         )
     _table(rows)
-    click.echo("\nexporter options (--export-option EXPORTER.KEY=VALUE; every value is checked before the read):")
+    click.echo("\nexporter options (--export-option EXPORTER.KEY=VALUE, checked before the read):")
     _table(
         [("exporter", "option", "accepts", "meaning")]
         + [(it["name"], o["key"], o["accepts"], o["help"]) for it in items for o in it.get("options", [])]
@@ -329,10 +329,26 @@ def backends(as_json: bool) -> None:
     )
 
 
-def _table(rows: Sequence[tuple[str, ...]]) -> None:
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
+def _table(rows: Sequence[tuple[str, ...]], width: int | None = None) -> None:
+    """Rows in columns that fit the terminal (``$COLUMNS`` or 100 off a terminal): each column as wide as its
+    widest cell up to a share of the width, the last one taking the rest; longer cells wrap within their column."""
+    import shutil
+    import textwrap
+
+    total = width or shutil.get_terminal_size((100, 24)).columns
+    n = len(rows[0])
+    natural = [max(len(r[i]) for r in rows) for i in range(n)]
+    cap = max(10, (total - 2 * (n - 1)) // (n + 1))  # no column but the last takes more than its share
+    widths = [min(w, cap) for w in natural[:-1]]
+    widths.append(max(20, total - sum(widths) - 2 * (n - 1)))
     for r in rows:
-        click.echo("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)) + "  " + r[-1])
+        cells = [
+            textwrap.wrap(c, w, break_long_words=True, break_on_hyphens=False) or [""]
+            for c, w in zip(r, widths, strict=True)
+        ]
+        for k in range(max(map(len, cells))):
+            line = "  ".join((c[k] if k < len(c) else "").ljust(w) for c, w in zip(cells, widths, strict=True))
+            click.echo(line.rstrip())
 
 
 def _set_verbosity(ctx: click.Context, param: click.Parameter, value: Any) -> None:

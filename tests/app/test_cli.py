@@ -83,3 +83,18 @@ def test_json_errors_are_one_object_on_stdout(
     assert record.get("line") == line
     assert err.strip() == f"Error: {record['error']}"  # the same line a person reads
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("columns", [80, 100, 160])
+def test_backends_is_a_table_that_fits_the_terminal(
+    columns: int, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setenv("COLUMNS", str(columns))
+    assert cli.main(["backends"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert max(map(len, lines)) <= columns
+    header = lines[0].split()
+    assert header == ["kind", "name", "from", "capabilities"]
+    text = " ".join(" ".join(line.split()) for line in lines)
+    for name in ("csv", "clarabel", "piqp", "proxsuite", "krl", "panda"):  # nothing cut off by the wrapping
+        assert f" {name} " in text

@@ -189,7 +189,8 @@ def test_unbounded_finds_what_is_missing() -> None:
     assert not face.unbounded(face.numbers(face.number(0, 1), face.text(3)))
 
 
-def test_backends_lists_the_declarations(capsys: pytest.CaptureFixture[str]) -> None:
+def test_backends_lists_the_declarations(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("COLUMNS", "200")  # a wide terminal: each declaration on one line
     assert cli.main(["backends"]) == 0
     out = capsys.readouterr().out
     assert "exporter options" in out
