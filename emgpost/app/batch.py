@@ -335,7 +335,8 @@ def transient(exc: BaseException) -> bool:
     return False
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs on this machine (a zombie does not)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -357,7 +358,7 @@ def clean_stale(out: Path) -> list[Path]:
     for p in out.rglob(".*"):
         parts = p.name.split(".")
         ours = p.is_dir() and len(parts) >= 4 and parts[-1] in ("job", "old") and parts[-3].isdigit()
-        if ours and not _pid_alive(int(parts[-3])):
+        if ours and not pid_alive(int(parts[-3])):
             shutil.rmtree(p, ignore_errors=True)
             removed.append(p)
     return removed

@@ -11,7 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from emgpost.app import batch, executors
+from emgpost.app import batch, cluster, executors
 from emgpost.app.outplan import overlapping
 from emgpost.errors import UsageError
 from emgpost.run import config, plugins
@@ -34,8 +34,9 @@ def run_all(
 
     Paths are made absolute before they are handed to a worker (a Dask or Ray worker does not
     share this process's working directory); records come back with the paths as given.
-    With the process executor each job runs in a worker process that dies with this one and
-    is killed past ``timeout`` seconds (None: no limit, and ``jobs=1`` runs in this process).
+    Each job runs in a worker process that dies with this one and is killed past ``timeout``
+    seconds (None: no limit, and ``jobs=1`` runs in this process), or on a Dask / Ray cluster
+    in a subprocess of the cluster's worker, killed there past ``timeout``.
     Two inputs are never given the same output folder. ``tls`` secures the connection to a
     ``tls://`` Dask scheduler; a cluster runs whatever it is sent, so it must be trusted either way.
     """
@@ -55,16 +56,16 @@ def run_all(
 
     if tls is not None:
         tls.check(executor, address)
-    if executor == "dask":
-        yield from map(restore, executors.run_dask(work, jobs, address, tls))
-        return
-    if executor == "ray":
-        yield from map(restore, executors.run_ray(work, jobs, address))
-        return
     if jobs < 1:
         raise UsageError(f"-j/--jobs must be at least 1, got {jobs}")
     if timeout is not None and not timeout > 0:
         raise UsageError(f"--timeout must be > 0 seconds, got {timeout}")
+    if executor == "dask":
+        yield from map(restore, cluster.run_dask(work, jobs, address, tls, timeout))
+        return
+    if executor == "ray":
+        yield from map(restore, cluster.run_ray(work, jobs, address, timeout))
+        return
     if timeout is None and (jobs == 1 or len(work) <= 1):
         for i, o, c, f, r in work:
             yield restore(batch.process(i, o, c, host, force=f, root=r))

@@ -1,7 +1,8 @@
 """Where batch and watch jobs run: worker processes (one per job slot, reused, killed past a job's time limit,
-dying with their parent), or a Dask / Ray cluster.
+dying with their parent).
 
-``emgpost.app.dispatch.run_all`` hands a batch's work here; the watch service runs one job at a time through a ``Worker``.
+``emgpost.app.dispatch.run_all`` hands a batch's work here; the watch service runs one job at a time through a
+``Worker``, and a Dask or Ray worker runs each of its jobs through one too (``emgpost.app.cluster``).
 """
 
 from __future__ import annotations
@@ -9,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -30,9 +32,10 @@ def _worker_host() -> plugins.Host:
     return _WORKER_HOST
 
 
-def _work(
+def work(
     args: tuple[Path, Path, config.JobConfig, bool] | tuple[Path, Path, config.JobConfig, bool, Path | None],
 ) -> batch.Record:
+    """``process`` one (input, out, job, force[, root]) item in a worker process."""
     input_path, out, cfg, force, *rest = args
     return batch.process(input_path, out, cfg, _worker_host(), force=force, root=rest[0] if rest else None)
 
@@ -112,10 +115,40 @@ def _worker_main(rx: Any, tx: Any, parent: int) -> None:
             os._exit(0)
 
 
-class Worker:
-    """One worker process, reused job after job; a job past its time limit kills it (the next job starts a fresh one)."""
+def serve(job_fd: int, reply_fd: int, parent: int) -> None:
+    """The worker loop of a process started by ``Worker(popen=True)``, on the two pipe ends it was handed."""
+    from multiprocessing.connection import Connection
 
-    def __init__(self) -> None:
+    _worker_main(Connection(job_fd, writable=False), Connection(reply_fd, readable=False), parent)
+
+
+class _Child:
+    """A ``subprocess.Popen`` seen as a ``multiprocessing.Process`` (what ``Worker`` calls of it)."""
+
+    def __init__(self, popen: subprocess.Popen[bytes]) -> None:
+        self.popen = popen
+        self.pid = popen.pid
+
+    def is_alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def kill(self) -> None:
+        self.popen.kill()
+
+    def join(self, timeout: float) -> None:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.popen.wait(timeout)
+
+
+class Worker:
+    """One worker process, reused job after job; a job past its time limit kills it (the next job starts a fresh one).
+
+    ``popen``: started with ``subprocess`` rather than ``multiprocessing``, for a caller that is itself a daemonic
+    multiprocessing child (a Dask worker), which ``multiprocessing`` does not let have children.
+    """
+
+    def __init__(self, *, popen: bool = False) -> None:
+        self.popen = popen
         self.proc: Any = None
         self.conn: Any = None  # replies (what to wait on)
         self.tx: Any = None  # jobs
@@ -131,6 +164,9 @@ class Worker:
         if self.alive():
             return
         self.kill()
+        if self.popen:
+            self._start_popen()
+            return
         import multiprocessing
 
         ctx = multiprocessing.get_context("spawn")  # no fork of a process that has loaded solvers and threads
@@ -144,6 +180,26 @@ class Worker:
         job_rx.close()
         reply_tx.close()
         self.conn, self.tx = reply_rx, job_tx
+        self.ready = False
+
+    def _start_popen(self) -> None:
+        from multiprocessing.connection import Connection
+
+        job_rx, job_tx = os.pipe()
+        reply_rx, reply_tx = os.pipe()
+        try:
+            code = f"from emgpost.app import executors; executors.serve({job_rx}, {reply_tx}, {os.getpid()})"
+            popen = subprocess.Popen(
+                [sys.executable, "-c", code], pass_fds=(job_rx, reply_tx), stdin=subprocess.DEVNULL, close_fds=True
+            )
+        except BaseException:
+            for fd in (job_rx, job_tx, reply_rx, reply_tx):
+                os.close(fd)
+            raise
+        os.close(job_rx)
+        os.close(reply_tx)
+        self.proc = _Child(popen)
+        self.conn, self.tx = Connection(reply_rx, writable=False), Connection(job_tx, readable=False)
         self.ready = False
 
     def _ready(self) -> None:
@@ -259,7 +315,7 @@ def _hand_out(workers: list[Worker], pending: list[tuple[Any, ...]], timeout: fl
         if w.item is None and pending:
             item = pending.pop(0)
             try:
-                w.submit(_work, (item,), timeout, item=item)
+                w.submit(work, (item,), timeout, item=item)
             except batch.WorkerLost as exc:
                 yield _failed(item, exc)
 
@@ -283,13 +339,6 @@ def _outcome(w: Worker, ready: bool, now: float, timeout: float | None) -> batch
         batch.clean_stale(Path(item[1]).parent)
         return _failed(item, batch.WorkerLost("the worker process died (killed or out of memory)"))
     return None
-
-
-def _missing(executor: str, package: str, extra: str) -> UsageError:
-    return UsageError(
-        f"--executor {executor} needs the {package!r} package, which is not installed; "
-        f"install it (pip install {extra}) or use --executor process"
-    )
 
 
 @dataclass(frozen=True)
@@ -329,65 +378,3 @@ class DaskTLS:
             tls_client_key=None if self.key is None else str(self.key),
             require_encryption=True,
         )
-
-
-def run_dask(
-    work: list[tuple[Any, ...]], jobs: int, address: str | None, tls: DaskTLS | None = None
-) -> Iterator[batch.Record]:
-    try:
-        import dask  # type: ignore[import-not-found, unused-ignore]
-        from dask import distributed as typed  # type: ignore[import-not-found, unused-ignore]
-    except ImportError:
-        raise _missing("dask", "distributed", "'dask[distributed]'") from None
-    dask.config.set({"distributed.logging.distributed": "warning"})  # its INFO lines would bury the summary
-    distributed: Any = typed  # its calls carry no annotations
-    cluster: Any = None
-    if address:
-        if address.startswith("tls://") and tls is None:
-            raise UsageError(
-                f"--address {address}: a tls:// scheduler needs --tls-ca-file (and --tls-cert/--tls-key if it "
-                "asks for a client certificate)"
-            )
-        try:
-            # Dask's own connect timeout (distributed.comm.timeouts.connect, 30 s unless configured)
-            client = distributed.Client(
-                address,
-                security=tls.security() if tls else None,
-                timeout=dask.config.get("distributed.comm.timeouts.connect"),
-            )
-        except (OSError, TimeoutError) as exc:
-            hint = (
-                "check --tls-ca-file/--tls-cert/--tls-key" if tls else "check that the scheduler runs and is reachable"
-            )
-            raise UsageError(f"--address {address}: could not connect to the Dask scheduler ({exc}); {hint}") from None
-    else:  # a throwaway local cluster on loopback only
-        cluster = distributed.LocalCluster(
-            n_workers=max(1, jobs), threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
-        )
-        client = distributed.Client(cluster)
-    try:
-        for fut in distributed.as_completed(client.map(_work, work, pure=False)):
-            yield fut.result()
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-
-
-def run_ray(work: list[tuple[Any, ...]], jobs: int, address: str | None) -> Iterator[batch.Record]:
-    try:
-        import ray  # type: ignore[import-not-found, unused-ignore]
-    except ImportError:
-        raise _missing("ray", "ray", "ray") from None
-    started = not ray.is_initialized()
-    if started:
-        ray.init(address=address, num_cpus=None if address else max(1, jobs), include_dashboard=False)
-    try:
-        remote = ray.remote(_work)
-        pending = [remote.remote(w) for w in work]
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(ready[0])
-    finally:
-        if started:
-            ray.shutdown()
