@@ -121,19 +121,19 @@ class _Tally:
 
     def gone(self, what: str, exc: BaseException) -> ClusterLost:
         return ClusterLost(
-            f"{what} went away mid-batch ({type(exc).__name__}: {exc}); {len(self.seen)} of {len(self.work)} input(s) "
+            f"{what} went away mid-batch ({type(exc).__name__}); {len(self.seen)} of {len(self.work)} input(s) "
             "finished and are kept whole, no partial output is left; run the same command again to convert the rest"
         )
 
 
-def _quiet_dask(dask: Any) -> None:
+def _quiet_dask() -> None:
     """Dask's own log lines off this client's stderr and a local cluster's: its INFO lines (and, when a scheduler goes
     away, its tracebacks) would bury the per-job lines and the summary, which report every outcome."""
     import logging
 
-    dask.config.set({"distributed.logging.distributed": "critical"})  # read when distributed is first imported
     os.environ.setdefault("DASK_DISTRIBUTED__LOGGING__DISTRIBUTED", "critical")  # the local cluster's worker processes
-    logging.getLogger("distributed").setLevel(logging.CRITICAL)  # when distributed was imported before
+    for name in ("distributed", "distributed.client"):  # the client's has a level of its own in Dask's config
+        logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
 def _dask_client(distributed: Any, dask: Any, address: str, tls: executors.DaskTLS | None) -> Any:
@@ -166,11 +166,12 @@ def run_dask(
         import dask  # type: ignore[import-not-found, unused-ignore]
     except ImportError:
         raise _missing("dask", "distributed", "'dask[distributed]'") from None
-    _quiet_dask(dask)
+    dask.config.set({"distributed.logging.distributed": "critical"})  # read when distributed is first imported
     try:
         from dask import distributed as typed  # type: ignore[import-not-found, unused-ignore]
     except ImportError:
         raise _missing("dask", "distributed", "'dask[distributed]'") from None
+    _quiet_dask()
     distributed: Any = typed  # its calls carry no annotations
     cluster: Any = None
     if address:
