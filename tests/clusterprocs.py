@@ -8,6 +8,7 @@ folder that is not whole (partial), or one replaced by a second conversion (dupl
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -89,20 +90,16 @@ class Procs:
         """SIGTERM to every process of ``p``'s session, SIGKILL to what is left after ``grace`` seconds."""
         for sig, wait in ((signal.SIGTERM, grace), (signal.SIGKILL, 10.0)):
             for pid in members({p.pid}):
-                try:
+                with contextlib.suppress(ProcessLookupError):
                     os.kill(pid, sig)
-                except ProcessLookupError:
-                    pass
             deadline = time.monotonic() + wait
             while members({p.pid}) and time.monotonic() < deadline:
                 p.poll()
                 time.sleep(0.05)
             if not members({p.pid}):
                 break
-        try:
+        with contextlib.suppress(subprocess.TimeoutExpired):
             p.wait(5)
-        except subprocess.TimeoutExpired:
-            pass
 
     def stop(self) -> list[str]:
         """End every session; what is still alive afterwards (pid and command line: should be nothing)."""
