@@ -48,6 +48,11 @@ def members(sessions: set[int]) -> list[int]:
     return found
 
 
+def live(pid: int) -> bool:
+    st = _stat(str(pid))
+    return st is not None and st[0] != "Z"
+
+
 def parent_of(pid: int) -> int | None:
     st = _stat(str(pid))
     return None if st is None else st[1]

@@ -12,8 +12,10 @@ one ``ClusterLost`` line (exit 1); a re-run converts only what is missing.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
+import sys
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -207,41 +209,53 @@ def _dask_outcome(distributed: Any, fut: Any, k: int, tally: _Tally, address: st
 def run_ray(
     work: list[tuple[Any, ...]], jobs: int, address: str | None, timeout: float | None = None
 ) -> Iterator[batch.Record]:
-    """Every item on a Ray cluster (``address``, or a throwaway local one of ``jobs`` CPUs)."""
+    """Every item on a Ray cluster (``address``, or a throwaway local one of ``jobs`` CPUs).
+
+    While it runs, ``sys.stdout`` is ``sys.stderr``: Ray's driver prints what its raylets report (a worker that
+    died) on stdout from a thread of its own, and the table or the ``--json`` object must stay alone there.
+    """
     try:
         import ray  # type: ignore[import-not-found, unused-ignore]
-        from ray import exceptions as ray_errors  # type: ignore[import-not-found, unused-ignore]
     except ImportError:
         raise _missing("ray", "ray", "ray") from None
     import logging
 
-    started = not ray.is_initialized()
-    if started:
-        ray.init(
-            address=address,
-            num_cpus=None if address else max(1, jobs),
-            include_dashboard=False,
-            logging_level=logging.ERROR,
-            log_to_driver=False,
-            configure_logging=True,
-        )
-    tally = _Tally(work)
-    try:
-        remote = ray.remote(max_retries=3)(cluster_job)
-        refs = [remote.remote((w, timeout)) for w in work]
-        index = {r: k for k, r in enumerate(refs)}
-        pending = list(refs)
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            k = index[ready[0]]
-            try:
-                rec = tally.record(k, ray.get(ready[0]))
-            except ray_errors.WorkerCrashedError as exc:
-                rec = tally.lost(k, f"every worker that ran it died ({exc})")
-            except (ray_errors.RaySystemError, ConnectionError) as exc:
-                raise tally.gone(f"the Ray cluster at {address or 'this machine'}", exc) from None
-            if rec is not None:
-                yield rec
-    finally:
+    with contextlib.redirect_stdout(sys.stderr):
+        started = not ray.is_initialized()
         if started:
-            ray.shutdown()
+            ray.init(
+                address=address,
+                num_cpus=None if address else max(1, jobs),
+                include_dashboard=False,
+                logging_level=logging.ERROR,
+                log_to_driver=False,
+                configure_logging=True,
+            )
+        try:
+            yield from _ray_records(ray, work, timeout, address)
+        finally:
+            if started:
+                ray.shutdown()
+
+
+def _ray_records(
+    ray: Any, work: list[tuple[Any, ...]], timeout: float | None, address: str | None
+) -> Iterator[batch.Record]:
+    from ray import exceptions as ray_errors  # type: ignore[import-not-found, unused-ignore]
+
+    tally = _Tally(work)
+    remote = ray.remote(max_retries=3)(cluster_job)  # a task whose worker died runs again, up to 3 times
+    refs = [remote.remote((w, timeout)) for w in work]
+    index = {r: k for k, r in enumerate(refs)}
+    pending = list(refs)
+    while pending:
+        ready, pending = ray.wait(pending, num_returns=1)
+        k = index[ready[0]]
+        try:
+            rec = tally.record(k, ray.get(ready[0]))
+        except ray_errors.WorkerCrashedError as exc:
+            rec = tally.lost(k, f"every worker that ran it died ({exc})")
+        except (ray_errors.RaySystemError, ConnectionError) as exc:
+            raise tally.gone(f"the Ray cluster at {address or 'this machine'}", exc) from None
+        if rec is not None:
+            yield rec
