@@ -36,7 +36,7 @@ def test_readme_has_both_commands_and_ci_runs_the_second() -> None:
     assert "pip install" in cmds["main"] and "emgpost run fixtures/" in cmds["main"]
     assert (
         "pytest" in cmds["tests"]
-        and ".[test,dask,robots]" in cmds["tests"]
+        and ".[test,dask,ray,robots]" in cmds["tests"]
         and "examples/emgpost-fanuc" in cmds["tests"]
     )
     ci = (ROOT / ".ci" / "run").read_text()
