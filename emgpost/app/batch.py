@@ -15,8 +15,8 @@ once; every input gets its own output folder; each job runs in a worker
 process that dies with its parent and is killed past ``timeout`` seconds.
 
 ``convert`` and ``process`` are the one-job building blocks that the worker
-processes and the Dask / Ray clusters (``emgpost.app.executors``) and the watch
-service run; ``emgpost.app.dispatch.run_all`` hands a batch's jobs to them.
+processes (``emgpost.app.executors``), the Dask / Ray clusters
+(``emgpost.app.cluster``) and the watch service run; ``emgpost.app.dispatch.run_all`` hands a batch's jobs to them.
 """
 
 from __future__ import annotations

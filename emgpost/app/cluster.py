@@ -95,7 +95,7 @@ def _stamp(out: Path) -> tuple[int, int, int] | None:
     return st.st_ino, st.st_mtime_ns, st.st_size
 
 
-class _Tally:
+class Tally:
     """The client's view of one cluster batch: what each output record was before it, and every item's outcome once."""
 
     def __init__(self, work: list[tuple[Any, ...]]) -> None:
@@ -183,7 +183,7 @@ def run_dask(
             n_workers=max(1, jobs), threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
         )
         client = distributed.Client(cluster)
-    tally = _Tally(work)
+    tally = Tally(work)
     try:
         futures = client.map(cluster_job, [(w, timeout) for w in work], pure=False)
         index = {f.key: k for k, f in enumerate(futures)}
@@ -197,7 +197,7 @@ def run_dask(
             cluster.close()
 
 
-def _dask_outcome(distributed: Any, fut: Any, k: int, tally: _Tally, address: str | None) -> batch.Record | None:
+def _dask_outcome(distributed: Any, fut: Any, k: int, tally: Tally, address: str | None) -> batch.Record | None:
     try:
         return tally.record(k, fut.result())
     except distributed.KilledWorker as exc:  # the scheduler gave up on it after its worker died, again and again
@@ -243,7 +243,7 @@ def _ray_records(
 ) -> Iterator[batch.Record]:
     from ray import exceptions as ray_errors  # type: ignore[import-not-found, unused-ignore]
 
-    tally = _Tally(work)
+    tally = Tally(work)
     remote = ray.remote(max_retries=3)(cluster_job)  # a task whose worker died runs again, up to 3 times
     refs = [remote.remote((w, timeout)) for w in work]
     index = {r: k for k, r in enumerate(refs)}

@@ -12,6 +12,7 @@ import json
 import os
 import random
 import signal
+import subprocess
 import sys
 import time
 from collections.abc import Iterator
@@ -164,3 +165,48 @@ def test_dask_timeout_kills_the_job_not_the_worker(tmp_path: Path, procs: Procs,
     _, took = timeout_batch(tmp_path, procs, long_demo, "--executor", "dask", "--address", cluster.address)
     print(f"\ndask --timeout 2: the batch of 3 took {took:.1f} s")
     assert len(cluster.worker_pids()) == 1  # the same worker process, still there
+
+
+def test_a_retry_removes_only_its_own_dead_attempts(tmp_path: Path) -> None:
+    """The staging and swap folders of one output, left by a process that is gone, and nothing else: not a live
+    process's, not a neighbour's whose name starts alike, not one of a long name's that was cut to fit."""
+    from emgpost import atomic
+    from emgpost.app import cluster
+
+    dead = _dead_pid()
+    live = os.getpid()
+    long_name = "x" * 250
+    made = {}
+    for name in ("d1", "d10", long_name):
+        for pid, suffix in ((dead, ".job"), (live, ".job"), (dead, ".old")):
+            p = tmp_path / (atomic.temp_prefix(name, suffix, str(pid)) + "abcdefgh" + suffix)
+            p.mkdir()
+            made[name, pid, suffix] = p
+    removed = set(cluster.clear_attempts(tmp_path / "d1")) | set(cluster.clear_attempts(tmp_path / long_name))
+    assert removed == {made[n, dead, s] for n in ("d1", long_name) for s in (".job", ".old")}
+    assert all(p.exists() for k, p in made.items() if p not in removed)
+
+
+def _dead_pid() -> int:
+    p = subprocess.Popen(["true"])
+    p.wait()
+    return p.pid
+
+
+def test_an_output_written_during_the_batch_counts_as_converted(tmp_path: Path) -> None:
+    """A worker that died after its job renamed the output into place, before it answered: the task's next attempt
+    finds the output current ("skipped"), and the client counts it as converted, once."""
+    from emgpost.app import batch, cluster
+
+    src = short_csv(tmp_path / "a.csv", 3)
+    out, kept = tmp_path / "out" / "a", tmp_path / "out" / "kept"
+    kept.mkdir(parents=True)
+    (kept / batch.BATCH_FILE).write_text("{}")
+    tally = cluster.Tally([(src, out), (src, kept)])
+    out.mkdir()
+    (out / batch.BATCH_FILE).write_text("{}")
+    first = tally.record(0, batch.Record(input=src, out=out, status="skipped"))
+    assert first is not None and first.status == "done"
+    assert tally.record(0, batch.Record(input=src, out=out, status="done")) is None  # reported once
+    again = tally.record(1, batch.Record(input=src, out=kept, status="skipped"))
+    assert again is not None and again.status == "skipped"  # current before the batch: skipped
