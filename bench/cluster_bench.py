@@ -147,7 +147,7 @@ def main() -> None:
         f"cluster_bench: {args.inputs} demos of {args.duration:g} s at 1 kHz, 2 workers, --no-report; "
         f"{platform.node()} {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}, best of {args.rounds}"
     ]
-    print(lines[0], flush=True)
+    print(lines[0], file=sys.stderr, flush=True)
     with tempfile.TemporaryDirectory(prefix="emgpost-cluster-bench-") as tmp:
         work = Path(tmp)
         write_inputs(work / "in", args.inputs, args.duration)
@@ -165,13 +165,20 @@ def main() -> None:
                     wall, jobs = run_batch(work / "in", work / "out", how)
                     if name not in best or wall < best[name][0]:
                         best[name] = (wall, jobs)
-    base = best["process -j 2"][0]
-    lines.append(f"{'executor':28s} {'wall':>8s} {'jobs':>8s} {'ratio':>6s} {'overhead/job':>13s}")
+    base, base_jobs = best["process -j 2"]
+    lines.append(
+        f"{'executor':28s} {'wall':>8s} {'jobs':>8s} {'ratio':>6s} {'overhead/job':>13s} {'outside jobs/job':>17s}"
+    )
     for name, (wall, jobs) in best.items():
         over = (wall - base) / args.inputs
-        mark = "" if name.startswith("process") else ("  ok" if over <= TARGET else f"  over {TARGET:g} s")
-        lines.append(f"{name:28s} {wall:7.1f}s {jobs:7.1f}s {wall / base:6.2f} {over:+12.3f}s{mark}")
-    lines.append("wall: the command from start to exit; jobs: the sum of the jobs' own times (--json seconds)")
+        outside = ((wall - jobs / 2) - (base - base_jobs / 2)) / args.inputs
+        mark = "" if name.startswith("process") else ("  ok" if outside <= TARGET else f"  over {TARGET:g} s")
+        lines.append(f"{name:28s} {wall:7.1f}s {jobs:7.1f}s {wall / base:6.2f} {over:+12.3f}s {outside:+16.3f}s{mark}")
+    lines += [
+        "wall: the command from start to exit; jobs: the sum of the jobs' own times (--json seconds);",
+        "overhead/job: (wall - the local wall) / inputs; outside jobs/job: the same for the wall time not spent in a",
+        f"job (wall - jobs / 2 workers), which a shared machine's load moves less; target <= {TARGET:g} s",
+    ]
     text = "\n".join(lines)
     print(text)
     if args.out:

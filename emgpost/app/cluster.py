@@ -169,6 +169,8 @@ def run_dask(
     except ImportError:
         raise _missing("dask", "distributed", "'dask[distributed]'") from None
     dask.config.set({"distributed.logging.distributed": "critical"})  # read when distributed is first imported
+    # a local cluster's workers only wait on their job subprocess: sampling that thread's stack every 10 ms is waste
+    dask.config.set({"distributed.worker.profile.enabled": False})
     try:
         from dask import distributed as typed  # type: ignore[import-not-found, unused-ignore]
     except ImportError:
@@ -222,15 +224,10 @@ def run_ray(
 
     with contextlib.redirect_stdout(sys.stderr):
         started = not ray.is_initialized()
-        if started:
-            ray.init(
-                address=address,
-                num_cpus=None if address else max(1, jobs),
-                include_dashboard=False,
-                logging_level=logging.ERROR,
-                log_to_driver=False,
-                configure_logging=True,
-            )
+        if started and address:
+            ray.init(address=address, logging_level=logging.ERROR, log_to_driver=False)
+        elif started:  # a throwaway local cluster, no dashboard
+            ray.init(num_cpus=max(1, jobs), include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
         try:
             yield from _ray_records(ray, work, timeout, address)
         finally:
