@@ -189,8 +189,15 @@ class Worker:
         reply_rx, reply_tx = os.pipe()
         try:
             code = f"from emgpost.app import executors; executors.serve({job_rx}, {reply_tx}, {os.getpid()})"
+            # A Dask nanny sets MALLOC_TRIM_THRESHOLD_ for its workers; any such variable turns off glibc's dynamic mmap
+            # threshold, so every large numpy temporary is a fresh mmap (jobs measured 2-2.7x slower): not for the job.
+            env = {k: v for k, v in os.environ.items() if k != "MALLOC_TRIM_THRESHOLD_"}
             popen = subprocess.Popen(
-                [sys.executable, "-c", code], pass_fds=(job_rx, reply_tx), stdin=subprocess.DEVNULL, close_fds=True
+                [sys.executable, "-c", code],
+                pass_fds=(job_rx, reply_tx),
+                stdin=subprocess.DEVNULL,
+                close_fds=True,
+                env=env,
             )
         except BaseException:
             for fd in (job_rx, job_tx, reply_rx, reply_tx):
