@@ -1,7 +1,7 @@
 """What a job found, as typed values: the N search, the constrained fit, the verification, the
 constraint rows, the metrics and the timings of each fitted problem.
 
-``emgpost.run.manifest`` alone turns these into ``manifest.json``; the CLI, batch and the
+``emgpost.jobs.manifest`` alone turns these into ``manifest.json``; the CLI, batch and the
 exporters that read the job (``Trajectory.job``) read their attributes. The one value that
 holds a trajectory, :class:`emgpost.trajectory.JobResult`, lives with it, so this module
 imports no trajectory. The metrics of the
@@ -45,8 +45,9 @@ class Sampled(Protocol):
 class Search:
     """How N was found (Algorithm 1's first stage) and with which λ the constrained solve then ran."""
 
-    method: str  # "fast" | "linear" (the paper's)
+    method: str  # "minimal" | "fast" | "linear" (the paper's)
     N: int  # the N chosen: N + 1 control points
+    minimal: bool  # every N from n_start to N - 1 was tried and is infeasible: N is the paper's (the linear search's)
     n_start: int  # the first N tried
     # (N, worst margin) in the order tried; for an infeasible N the margin may be that of a prescreen of
     # every 8th sample (no better than the true one); -inf where the least-squares system was singular
@@ -101,7 +102,7 @@ class WorstMargin:
 
 @dataclass(frozen=True, eq=False, slots=True, kw_only=True)
 class Verification:
-    """The independent check of the fit at every sample against the exact rows (emgpost.fit.verify)."""
+    """The independent check of the fit at every sample against the exact rows (emgpost.engine.verify)."""
 
     method: str
     samples_checked: int

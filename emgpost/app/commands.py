@@ -21,13 +21,13 @@ import click
 
 from emgpost.app import flags
 from emgpost.errors import UsageError
-from emgpost.run import plugins
+from emgpost.jobs import plugins
 
 if TYPE_CHECKING:
     from emgpost.app.batch import Record
     from emgpost.app.executors import DaskTLS
     from emgpost.app.service import Service
-    from emgpost.run.config import JobConfig
+    from emgpost.jobs.config import JobConfig
 
 
 HOST_KEY = "host"  # ctx.obj[HOST_KEY]: a callable returning the plugin host, set by the emgpost group
@@ -54,7 +54,7 @@ def _load_config(
 
 def _check_out(out: Path) -> None:
     """OUT can be made (before any input is looked at)."""
-    from emgpost.run import options
+    from emgpost.jobs import options
 
     if not os.path.isdir(out):  # os.path, as Path.is_dir raises on a name too long to be a file
         options.check_out(out)
@@ -69,7 +69,7 @@ def _check_out(out: Path) -> None:
 @click.pass_context
 def config_group(ctx: click.Context, schema: bool) -> None:
     """Job files (TOML): print the schema, or check a file."""
-    from emgpost.run import config
+    from emgpost.jobs import config
 
     if schema:
         click.echo(json.dumps(config.schema(), indent=1))
@@ -85,7 +85,7 @@ def config_group(ctx: click.Context, schema: bool) -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print the effective job (every key) as JSON.")
 def config_check(file: Path, assignments: tuple[str, ...], as_json: bool) -> None:
     """Validate FILE against the schema and the installed plugins; print the effective job."""
-    from emgpost.run import config
+    from emgpost.jobs import config
 
     cfg = _load_config(file, assignments, _host(), {})
     doc = config.to_mapping(cfg)
@@ -99,14 +99,7 @@ def config_check(file: Path, assignments: tuple[str, ...], as_json: bool) -> Non
 
 @click.command("batch")
 @click.argument("directory", metavar="DIR", type=click.Path(path_type=Path, file_okay=False))
-@click.option(
-    "--out",
-    "-o",
-    "out",
-    required=True,
-    type=click.Path(path_type=Path, file_okay=False),
-    help="Output folder: OUT/<input stem>/.",
-)
+@flags.out_folder("out", "Output folder: OUT/<input stem>/.")
 @click.option("--jobs", "-j", type=int, default=1, show_default=True, help="Parallel worker processes.")
 @click.option(
     "--executor",
@@ -129,23 +122,10 @@ def config_check(file: Path, assignments: tuple[str, ...], as_json: bool) -> Non
 )
 @click.option("--tls-key", type=click.Path(path_type=Path, dir_okay=False), help="The private key (PEM) of --tls-cert.")
 @click.option("--force", is_flag=True, help="Convert again even when the outputs are current.")
-@click.option(
-    "--timeout",
-    type=float,
-    default=600.0,
-    show_default=True,
-    help="Seconds a job may run before it is killed (a timeout).",
-)
-@click.option(
-    "--json",
-    "as_json",
-    is_flag=True,
-    help="Print the summary as one JSON object on stdout (every input's record, the counts).",
-)
+@flags.job_timeout("Seconds a job may run before it is killed (a timeout).")
+@flags.json_summary("Print the summary as one JSON object on stdout (every input's record, the counts).")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
-@click.option(
-    "--report/--no-report", default=None, help="Write report.html per job (default: yes; job-file key report)."
-)
+@flags.REPORT
 @flags.job_options
 @click.pass_context
 def batch_cmd(
@@ -292,14 +272,7 @@ def example_cmd(out: Path | None, force: bool) -> None:
 
 @click.command("watch")
 @click.argument("inbox", metavar="INBOX", type=click.Path(path_type=Path, file_okay=False))
-@click.option(
-    "--out",
-    "-o",
-    "outbox",
-    required=True,
-    type=click.Path(path_type=Path, file_okay=False),
-    help="OUTBOX: outputs and status.json.",
-)
+@flags.out_folder("outbox", "OUTBOX: outputs and status.json.")
 @click.option(
     "--settle",
     type=float,
@@ -316,13 +289,7 @@ def example_cmd(out: Path | None, force: bool) -> None:
     type=click.Path(path_type=Path, dir_okay=False),
     help="Append JSON-line logs here (default: stderr).",
 )
-@click.option(
-    "--timeout",
-    type=float,
-    default=600.0,
-    show_default=True,
-    help="Seconds a job may run before it is killed and retried.",
-)
+@flags.job_timeout("Seconds a job may run before it is killed and retried.")
 @click.option(
     "--retries",
     type=int,
@@ -330,9 +297,7 @@ def example_cmd(out: Path | None, force: bool) -> None:
     show_default=True,
     help="Retries (with backoff) of a transient failure: disk full, out of memory, kill, timeout.",
 )
-@click.option(
-    "--report/--no-report", default=None, help="Write report.html per job (default: yes; job-file key report)."
-)
+@flags.REPORT
 @flags.job_options
 def watch_cmd(
     inbox: Path,

@@ -43,11 +43,12 @@ import numpy as np
 from emgpost import options as face
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import robot as common
-from emgpost.export.exporter import Program, ProgramExporter
+from emgpost.export.exporter import Program, ProgramExporter, program_capabilities
 from emgpost.export.language import KRL
 from emgpost.export.paths import Model, ProgramPath
 from emgpost.export.robot import floor_to, fmt
-from emgpost.types import ExporterCapabilities, ExportOption, FloatArray
+from emgpost.types import ExportOption, FloatArray
+from emgpost_robots import jointprog
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
     from emgpost.trajectory import Trajectory
@@ -154,10 +155,10 @@ class Krl(ProgramExporter):
 
     name = "krl"
     language = KRL
-    capabilities = ExporterCapabilities(
-        outputs=("<name>.src", "<name>.dat", "<name>.krl.certificate.json"),
-        kinds=("cartesian",),
-        axes=("x", "y", "z"),
+    capabilities = program_capabilities(
+        "krl",
+        "<name>.src",
+        "<name>.dat",
         options=(
             *common.program_declarations(24),
             ExportOption(
@@ -171,14 +172,13 @@ class Krl(ProgramExporter):
             ExportOption("turn", face.integer(*TURN), "T of the first point (with status)"),
         ),
         description="KUKA KRL program (SPLINE/SPL or LIN C_DIS; mm, A B C deg; or PTP to E6AXIS with a robot)",
-        controller_path=True,
     )
 
     def write_other(
         self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any], opts: common.ProgramOptions
     ) -> list[Path] | None:
         """motion=ptp-axis: ``PTP`` to ``E6AXIS`` points of the certified joint path."""
-        return _ptp_axis(trajectory, out_dir, opts) if _motion(options) == "ptp-axis" else None
+        return jointprog.write(trajectory, out_dir, opts, "krl") if _motion(options) == "ptp-axis" else None
 
     def read_options(self, trajectory: Trajectory, options: Mapping[str, Any], opts: common.ProgramOptions) -> Any:
         motion = _motion(options)
@@ -294,18 +294,3 @@ def _lin_moves(program: Program, names: list[str]) -> list[str]:
         else:
             src.append(f"LIN {names[i]}")  # exact stop: the last point, or no room for a blend
     return src
-
-
-def _ptp_axis(trajectory: Trajectory, out_dir: Path, opts: common.ProgramOptions) -> list[Path]:
-    """``PTP`` to ``E6AXIS`` points of the certified joint path (motion=ptp-axis)."""
-    from emgpost_robots import jointprog
-
-    return jointprog.write(
-        trajectory,
-        out_dir,
-        opts,
-        who="krl",
-        motion="ptp-axis",
-        title=("KUKA KRL (KSS 8.x)", "A1..A6 degrees", "PTP to E6AXIS"),
-        texts=lambda head, rows: jointprog.krl_axis_texts(opts.name, head, rows, KRL.comment_line),
-    )

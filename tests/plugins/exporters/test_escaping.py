@@ -1,4 +1,4 @@
-"""Issue 14, part 1: nothing from the input becomes code.
+"""Nothing from the input becomes code.
 
 Arbitrary Unicode file names, job names, axis (joint) names and option
 strings go to every exporter that writes text; what comes out must be the
@@ -40,12 +40,12 @@ import emgpost_robots
 import emgpost_spline
 from emgpost.errors import EmgpostWarning, UsageError
 from emgpost.export import escape
-from emgpost.run import pipeline
+from emgpost.jobs import pipeline
 from emgpost.trajectory import Trajectory
 from emgpost_fmu import csource
 
 from ...conftest import EXAMPLE
-from ...plugins.exporters.test_exporters_robots import host_with, joint_trajectory
+from .programs import host_with, joint_trajectory
 
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="no gcc")
 
@@ -120,6 +120,15 @@ def named(traj: Trajectory, source: str, job: str, axes: tuple[str, ...] | None 
     if axes is None:
         return dataclasses.replace(traj, info=info)
     return dataclasses.replace(traj, info=info, axes=axes, demo=dataclasses.replace(traj.demo, axes=axes))
+
+
+# a three-axis joint trajectory whose source, job and axis names are any text at all
+HOSTILE_JOINTS = st.builds(
+    lambda source, job, axes: named(joint_trajectory(3), source, job, tuple(axes)),
+    TEXT,
+    TEXT,
+    st.lists(TEXT, min_size=3, max_size=3),
+)
 
 
 def clean_text(text: str, newline: str = "\n") -> None:
@@ -312,17 +321,14 @@ def plain_csv() -> dict[str, tuple[list[str], np.ndarray]]:
 
 @pytest.mark.parametrize("name", list(CSVS))
 @FAST
-@given(source=TEXT, job=TEXT, axes=st.lists(TEXT, min_size=3, max_size=3))
-def test_csv_rows_are_numbers_whatever_the_names(
-    name: str, plain_csv: dict, source: str, job: str, axes: list[str]
-) -> None:
-    traj = named(joint_trajectory(3), source, job, tuple(axes))
+@given(traj=HOSTILE_JOINTS)
+def test_csv_rows_are_numbers_whatever_the_names(name: str, plain_csv: dict, traj: Trajectory) -> None:
     texts = export_texts(CSVS[name](), traj, {"rate": 50})
     _, header, data = csv_parts(csv_text(texts))
     plain_header, plain_data = plain_csv[name]
     if "samples.meta.json" in texts:  # the names and provenance are data there, whatever they hold
         meta = json.loads(texts["samples.meta.json"])
-        assert meta["source"] == source and [c["name"] for c in meta["columns"]] == header
+        assert meta["source"] == traj.info["source"] and [c["name"] for c in meta["columns"]] == header
     assert len(header) == len(plain_header)
     assert all(re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", h) for h in header)
     np.testing.assert_array_equal(data, plain_data)
@@ -398,11 +404,8 @@ def plain_fmu_c() -> dict[int, dict[str, str]]:
 
 @pytest.mark.parametrize("version", [2, 3])
 @FAST
-@given(source=TEXT, job=TEXT, axes=st.lists(TEXT, min_size=3, max_size=3))
-def test_fmu_c_sources_hold_no_input_text(
-    version: int, plain_fmu_c: dict, source: str, job: str, axes: list[str]
-) -> None:
-    traj = named(joint_trajectory(3), source, job, tuple(axes))
+@given(traj=HOSTILE_JOINTS)
+def test_fmu_c_sources_hold_no_input_text(version: int, plain_fmu_c: dict, traj: Trajectory) -> None:
     cls = emgpost_fmu.Fmu2 if version == 2 else emgpost_fmu.Fmu3
     with env(CC="/nonexistent/cc"):  # source-only: the C text is what is checked here (compiled below)
         members = fmu_members(cls, traj)
