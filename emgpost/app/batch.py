@@ -15,8 +15,8 @@ once; every input gets its own output folder; each job runs in a worker
 process that dies with its parent and is killed past ``timeout`` seconds.
 
 ``convert`` and ``process`` are the one-job building blocks that the worker
-processes and the Dask / Ray clusters (``emgpost.app.executors``) and the watch
-service run; ``emgpost.app.dispatch.run_all`` hands a batch's jobs to them.
+processes (``emgpost.app.executors``), the Dask / Ray clusters
+(``emgpost.app.cluster``) and the watch service run; ``emgpost.app.dispatch.run_all`` hands a batch's jobs to them.
 """
 
 from __future__ import annotations
@@ -335,7 +335,8 @@ def transient(exc: BaseException) -> bool:
     return False
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs on this machine (a zombie does not)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -357,7 +358,7 @@ def clean_stale(out: Path) -> list[Path]:
     for p in out.rglob(".*"):
         parts = p.name.split(".")
         ours = p.is_dir() and len(parts) >= 4 and parts[-1] in ("job", "old") and parts[-3].isdigit()
-        if ours and not _pid_alive(int(parts[-3])):
+        if ours and not pid_alive(int(parts[-3])):
             shutil.rmtree(p, ignore_errors=True)
             removed.append(p)
     return removed

@@ -226,7 +226,7 @@ def plugins_cmd(as_json: bool) -> None:
         origin = "" if p.distribution in (None, "emgpost") else f" ({p.distribution})"
         provides = ", ".join(p.provides) or "; ".join(p.errors)
         rows.append((p.name + origin, p.version or "-", p.status, provides))
-    _table(rows)
+    _table(rows, width=sys.maxsize)  # one line a plugin, as scripts and the docs read it
 
 
 def _caps(obj: Any) -> dict[str, Any]:
@@ -338,8 +338,10 @@ def _table(rows: Sequence[tuple[str, ...]], width: int | None = None) -> None:
     total = width or shutil.get_terminal_size((100, 24)).columns
     n = len(rows[0])
     natural = [max(len(r[i]) for r in rows) for i in range(n)]
-    cap = max(10, (total - 2 * (n - 1)) // (n + 1))  # no column but the last takes more than its share
-    widths = [min(w, cap) for w in natural[:-1]]
+    widths = natural[:-1]
+    if total - sum(widths) - 2 * (n - 1) < min(natural[-1], 30):  # the first columns crowd out the last: cap them
+        cap = max(10, (total - 2 * (n - 1)) // (n + 1))
+        widths = [min(w, cap) for w in widths]
     widths.append(max(20, total - sum(widths) - 2 * (n - 1)))
     for r in rows:
         cells = [
