@@ -226,7 +226,7 @@ def plugins_cmd(as_json: bool) -> None:
         origin = "" if p.distribution in (None, "emgpost") else f" ({p.distribution})"
         provides = ", ".join(p.provides) or "; ".join(p.errors)
         rows.append((p.name + origin, p.version or "-", p.status, provides))
-    _table(rows, width=sys.maxsize)  # one line a plugin, as scripts and the docs read it
+    _table(rows, width=0)  # 0: no wrapping, one line a plugin, as scripts and the docs read it
 
 
 def _caps(obj: Any) -> dict[str, Any]:
@@ -330,14 +330,15 @@ def backends(as_json: bool) -> None:
 
 
 def _table(rows: Sequence[tuple[str, ...]], width: int | None = None) -> None:
-    """Rows in columns that fit the terminal (``$COLUMNS`` or 100 off a terminal): each column as wide as its
-    widest cell up to a share of the width, the last one taking the rest; longer cells wrap within their column."""
+    """Rows in columns that fit the terminal (``$COLUMNS`` or 100 off a terminal; ``width=0``: as wide as the
+    cells, nothing wrapped): each column as wide as its widest cell, capped to a share of the width when the
+    first ones would crowd out the last; longer cells wrap within their column."""
     import shutil
     import textwrap
 
-    total = width or shutil.get_terminal_size((100, 24)).columns
     n = len(rows[0])
     natural = [max(len(r[i]) for r in rows) for i in range(n)]
+    total = sum(natural) + 2 * (n - 1) if width == 0 else width or shutil.get_terminal_size((100, 24)).columns
     widths = natural[:-1]
     if total - sum(widths) - 2 * (n - 1) < min(natural[-1], 30):  # the first columns crowd out the last: cap them
         cap = max(10, (total - 2 * (n - 1)) // (n + 1))
