@@ -26,24 +26,16 @@ import numpy as np
 from emgpost import atomic
 from emgpost.errors import UsageError
 from emgpost.results import JobRecord, Metrics
+from emgpost_report import profiles
+from emgpost_report.draw import DEMO, FIT, LIMIT, MAX_POINTS, TUBE, envelope
+from emgpost_report.draw import keep as _keep
+from emgpost_report.draw import label as _mpl
 
-MAX_POINTS = 2000  # per plotted line
 MAX_DISCS = 250  # tolerance discs per projection
-DEMO = "#8a8a8a"
-TUBE = "#cfe3f5"
-
-
-def _mpl(text: Any) -> str:
-    """Input text as a matplotlib label: no mathtext, one line."""
-    return re.sub(r"[\x00-\x1f\x7f]", " ", str(text)).replace("$", r"\$")
 
 
 def _e(text: Any) -> str:
     return html.escape(str(text), quote=True)
-
-
-def _keep(n: int, most: int = MAX_POINTS) -> np.ndarray:
-    return np.arange(n) if n <= most else np.unique(np.linspace(0, n - 1, most).round().astype(int))
 
 
 def _flag(options: Mapping[str, Any], key: str) -> bool:
@@ -116,7 +108,7 @@ def _path_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su:
     from matplotlib.collections import EllipseCollection, LineCollection
 
     axes = list(traj.axes)
-    pairs = [(0, 1), (0, 2)] if len(axes) >= 3 else [(0, 1)] if len(axes) == 2 else []
+    pairs = [(0, 1), (0, 2), (1, 2)] if len(axes) >= 3 else [(0, 1)] if len(axes) == 2 else []
     if not pairs:
         return
     q = np.asarray(traj.demo.q) * scale
@@ -124,7 +116,7 @@ def _path_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su:
     ug = np.linspace(0.0, 1.0, MAX_POINTS)
     s = np.asarray(traj.spline(ug)) * scale
     sig = np.interp(ug, np.asarray(traj.u), sigma)
-    fig, ax = figs.figure(1, len(pairs), (5.2 * len(pairs) + 0.8, 5.0))
+    fig, ax = figs.figure(1, len(pairs), (4.6 * len(pairs) + 0.9, 4.6))
     sub = _keep(len(q), MAX_DISCS)
     line = None
     for k, (a, b) in enumerate(pairs):
@@ -195,17 +187,22 @@ def _kinematics_figure(figs: _Figures, traj: Any, scale: float, su: str) -> None
         np.linalg.norm(np.asarray(traj.acceleration(tt)), axis=1),
     )
     law = traj.time_law.name
-    fig, ax = figs.figure(2, 2, (11.0, 6.2), sharey="row", sharex=law == "demo")
-    kb, ka = _keep(len(t)), _keep(len(tt))
+    # no shared y scale: at 1 kHz the demonstration's second difference is mostly sensor noise (≈100 m/s² against
+    # the fit's few m/s²), and on a shared axis the fit's panel would be a flat line at 0; the peaks are in the titles
+    fig, ax = figs.figure(2, 2, (11.0, 6.2), sharex=law == "demo")
+    ka = _keep(len(tt))
+    clock = "" if law == "demo" else ", " + _mpl(law) + " time law"
     for r, (what, unit) in enumerate((("speed", f"{su}/s"), ("acceleration", f"{su}/s²"))):
-        ax[r, 0].plot(t[kb], before[r][kb] * scale, color=DEMO, lw=0.7)
-        ax[r, 1].plot(tt[ka], after[r][ka] * scale, color="#1f77b4", lw=1.2)
-        ax[r, 0].set_title(f"{what} before (demonstration, numerical derivative)", fontsize="medium")
-        ax[r, 1].set_title(
-            f"{what} after (fitted spline{'' if law == 'demo' else ', ' + _mpl(law) + ' time law'})", fontsize="medium"
+        tb, lo, hi = envelope(t, before[r] * scale)
+        ax[r, 0].fill_between(tb, lo, hi, color=DEMO, lw=0.4, edgecolor=DEMO)
+        ax[r, 1].plot(tt[ka], after[r][ka] * scale, color=FIT, lw=1.2)
+        peak_b, peak_a = float(before[r].max()) * scale, float(after[r].max()) * scale
+        ax[r, 0].set_title(
+            f"{what} before (demonstration, numerical derivative)\npeak {peak_b:.4g} {unit}", fontsize="medium"
         )
-        ax[r, 0].set_ylabel(_mpl(f"|{what}| [{unit}]"))
+        ax[r, 1].set_title(f"{what} after (fitted spline{clock})\npeak {peak_a:.4g} {unit}", fontsize="medium")
         for c in (0, 1):
+            ax[r, c].set_ylabel(_mpl(f"|{what}| [{unit}]"))
             ax[r, c].grid(True, lw=0.4, alpha=0.5)
             ax[r, c].set_ylim(bottom=0.0)
     ax[1, 0].set_xlabel("t [s]")
@@ -214,7 +211,9 @@ def _kinematics_figure(figs: _Figures, traj: Any, scale: float, su: str) -> None
         "kinematics",
         fig,
         "Norm of velocity and acceleration, before (the demonstration by numerical differentiation, "
-        "unclipped) and after (the fit); each row shares its y scale.",
+        "unfiltered; drawn as the band from its smallest to its largest value in each of 1000 time bins, so its "
+        "peaks show) and after (the fit). Each panel has its own y scale: compare the peaks in the titles "
+        "(and Table II), not the heights of the curves.",
     )
 
 
@@ -236,7 +235,7 @@ def _stiffness_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float
 
 
 def _margin_blocks(
-    traj: Any,
+    traj: Any, fitted: np.ndarray
 ) -> tuple[list[tuple[str, np.ndarray, np.ndarray]], list[tuple[str, np.ndarray, np.ndarray]], str]:
     """(position blocks, orientation blocks, where they come from): the verification's own, else computed once."""
     job: JobRecord | None = traj.job
@@ -250,7 +249,7 @@ def _margin_blocks(
             (f"the verification's own per-sample margins: the rows the fit was checked against{held}"),
         )
     u = np.asarray(traj.u)
-    e = np.asarray(traj.spline(u)) - np.asarray(traj.demo.q)
+    e = fitted - np.asarray(traj.demo.q)
     pos = [(b.label, np.asarray(b.samples), b.margin(e)) for b in traj.constraints if len(b.samples)]
     ori: list[tuple[str, np.ndarray, np.ndarray]] = []
     if traj.orientation is not None and traj.orientation_target is not None:
@@ -259,8 +258,8 @@ def _margin_blocks(
     return pos, ori, "computed once from the trajectory's exact constraint rows (no job record)"
 
 
-def _margins_figure(figs: _Figures, traj: Any, scale: float, su: str) -> str:
-    pos, ori, how = _margin_blocks(traj)
+def _margins_figure(figs: _Figures, traj: Any, fitted: np.ndarray, scale: float, su: str) -> str:
+    pos, ori, how = _margin_blocks(traj, fitted)
     t = np.asarray(traj.demo.t)
     panels = [("constraint margins", f"margin [{su}]", pos, scale)]
     if ori:
@@ -268,7 +267,7 @@ def _margins_figure(figs: _Figures, traj: Any, scale: float, su: str) -> str:
     fig, ax = figs.figure(len(panels), 1, (11.0, 3.0 * len(panels) + 0.6), sharex=True)
     for j, (title, ylabel, blocks, factor) in enumerate(panels):
         p = ax[j, 0]
-        p.axhline(0.0, color="#d62728", lw=0.9, ls="--")
+        p.axhline(0.0, color=LIMIT, lw=0.9, ls="--")
         for label, idx, m in blocks:
             order = np.argsort(idx, kind="stable")
             k = _keep(len(order))
@@ -336,7 +335,8 @@ def _table(caption: str, head: list[str], rows: list[list[str]], table_id: str) 
         for r in rows
     )
     return (
-        f'<table id="{table_id}"><caption>{caption}</caption><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>'
+        f'<div class="table"><table id="{table_id}"><caption>{caption}</caption><thead><tr>{th}</tr></thead>'
+        f"<tbody>{body}</tbody></table></div>"
     )
 
 
@@ -479,10 +479,15 @@ def _sensitivity(traj: Any) -> list[dict[str, Any]]:
 
 # ------------------------------------------------------------------ the page
 
-CSS = """body{font-family:sans-serif;margin:1.5em;color:#222;max-width:1400px}h1{font-size:1.4em}h2{font-size:1.15em;margin-top:1.4em}
-figure{margin:1em 0}figcaption{color:#555;font-size:.9em;max-width:900px}table{border-collapse:collapse;font-size:.9em;margin:1em 0}
-caption{text-align:left;font-weight:bold;padding:4px 0}th,td{border:1px solid #ddd;padding:3px 8px;text-align:right;vertical-align:top}
-th[scope=row],thead th{background:#f4f4f4;font-weight:normal;text-align:left}svg{max-width:100%;height:auto}.note{color:#a33}"""
+# The page fits its window: each figure scales down to the text column (its viewBox keeps the aspect), long
+# input names break anywhere, and a table wider than the window scrolls inside its own box, not the page.
+CSS = """*{box-sizing:border-box}body{font-family:sans-serif;margin:1.5em auto;padding:0 1.5em;color:#222;max-width:1400px}
+h1{font-size:1.4em}h2{font-size:1.15em;margin-top:1.4em}h1,caption,figcaption,th,td,li,p{overflow-wrap:anywhere}
+figure{margin:1em 0}figcaption{color:#555;font-size:.9em;max-width:900px}.table{overflow-x:auto;max-width:100%}
+table{border-collapse:collapse;font-size:.9em;margin:1em 0}caption{text-align:left;font-weight:bold;padding:4px 0}
+th,td{border:1px solid #ddd;padding:3px 8px;text-align:right;vertical-align:top}
+th[scope=row],thead th{background:#f4f4f4;font-weight:normal;text-align:left}svg.fig{display:block;max-width:100%;height:auto}
+.note{color:#a33}"""
 
 
 def render(traj: Any, options: Mapping[str, Any]) -> str:
@@ -493,10 +498,13 @@ def render(traj: Any, options: Mapping[str, Any]) -> str:
     scale, su = (1e3, "mm") if unit == "m" else (1.0, unit)
     sigma = _sigma_used(traj, job)
     figs = _Figures()
+    fitted = np.asarray(traj.spline(np.asarray(traj.u)))  # s(u_j) at every demonstrated sample, evaluated once
     _path_figure(figs, traj, sigma, scale, su)
+    profiles.position_figure(figs, traj, fitted, scale, su)
     _kinematics_figure(figs, traj, scale, su)
     _stiffness_figure(figs, traj, sigma, scale, su, traj.tolerance.mapper)
-    how = _margins_figure(figs, traj, scale, su)
+    profiles.deviation_figure(figs, traj, fitted)
+    how = _margins_figure(figs, traj, fitted, scale, su)
     _orientation_figure(figs, traj)
     from emgpost_report.robotpanel import robot_figure
 
@@ -519,7 +527,8 @@ def render(traj: Any, options: Mapping[str, Any]) -> str:
     tables = [table_ii(traj, job), table_iii(job, sensitivity), certificates_table(job, traj.kind)]
     version = traj.info.get("emgpost_version", "unknown")
     return (
-        f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>emgpost report: {_e(src)}</title>'
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f'<meta name="viewport" content="width=device-width, initial-scale=1"><title>emgpost report: {_e(src)}</title>'
         f"<style>{CSS}</style></head><body><h1>{_e(title)}</h1>\n"
         f'<section id="figures"><h2>Figures</h2>\n{body}\n</section>\n'
         f'<section id="metrics"><h2>Metrics</h2>\n{"".join(tables)}\n'

@@ -1,16 +1,14 @@
-"""The report exporter: report.html with matplotlib figures inline as SVG and Tables II and III,
-checked as text and rendered in a real headless Chromium (skipped where chromium is not installed; .ci/run
-installs Debian's)."""
+"""The report exporter: report.html with matplotlib figures inline as SVG and Tables II and III, checked as text
+(test_report_chromium.py renders it in headless Chromium)."""
 
 from __future__ import annotations
 
 import json
 import re
-import shutil
-import subprocess
 from pathlib import Path
 from xml.etree import ElementTree
 
+import numpy as np
 import pytest
 
 from emgpost.app import cli
@@ -20,8 +18,7 @@ from emgpost.jobs.plugins import Host
 from emgpost.testing.synth import experiment1_demo, write_csv
 
 HOSTILE = "a<b>&$x$'\"</svg><script>alert(1)</script>"  # input text: a file name the page must escape
-FIGURES = ("path", "kinematics", "stiffness", "margins")
-CHROMIUM = shutil.which("chromium") or (("/usr/bin/chromium") if Path("/usr/bin/chromium").exists() else None)
+FIGURES = ("path", "position", "kinematics", "stiffness", "deviation", "margins")
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +41,7 @@ def check_page(text: str, *, with_job: bool = True) -> None:
     assert not re.search(r"\s(src|href)\s*=", text)
     assert not re.search(r'href="(?!#)', text), "references stay inside the page (no data: images either)"
     svgs = re.findall(r"<svg .*?</svg>", text, re.DOTALL)
-    assert [re.search(r'id="fig-(\w+)"', s).group(1) for s in svgs][:4] == list(FIGURES)
+    assert [re.search(r'id="fig-(\w+)"', s).group(1) for s in svgs][: len(FIGURES)] == list(FIGURES)
     ids: list[str] = []
     for svg in svgs:  # each figure is well-formed SVG with drawing in it
         root = ElementTree.fromstring(svg)
@@ -90,6 +87,57 @@ def test_report_page(job: tuple[pipeline.JobResult, Path]) -> None:
     assert html_escaped(HOSTILE.replace("/", "_")) in text
 
 
+def svg_of(text: str, name: str) -> str:
+    found = re.search(rf'<svg id="fig-{name}".*?</svg>', text, re.DOTALL)
+    assert found, name
+    return found.group(0)
+
+
+def deviation_share(traj: object) -> np.ndarray:
+    """|s(u_j) − q_j| / ρ_j, computed here from the trajectory, not by the report."""
+    fitted = np.asarray(traj.spline(np.asarray(traj.u)))  # type: ignore[attr-defined]
+    return np.linalg.norm(fitted - np.asarray(traj.demo.q), axis=1) / np.asarray(traj.tolerance.rho)  # type: ignore[attr-defined]
+
+
+def test_report_shows_what_the_paper_shows(job: tuple[pipeline.JobResult, Path]) -> None:
+    """The x–y, x–z and y–z views; position per axis with the ± ρ band; the deviation as a share of ρ; speed and
+    acceleration on their own scales, each panel titled with its peak, which is Table II's."""
+    res, path = job
+    text = path.read_text(encoding="utf-8")
+    path_svg = svg_of(text, "path")
+    for view in ("x–y", "x–z", "y–z"):
+        assert f">{view} projection<" in path_svg
+    position = svg_of(text, "position")
+    for axis in "xyz":
+        assert f">{axis} [mm]<" in position
+    assert ">demonstration ± ρ<" in position and ">fitted<" in position
+    assert len(re.findall(r'<g id="position-axes_\d+"', position)) == 3
+    share = deviation_share(res.trajectory)
+    worst = int(np.argmax(share))
+    t = np.asarray(res.trajectory.demo.t)
+    assert (
+        f">|deviation| / ρ: largest {share[worst]:.3f} at t = {t[worst]:.3f} s, median {np.median(share):.3f}<" in text
+    )
+    assert "β = 0.1: the fit's own bound" in svg_of(text, "deviation")  # a program exporter: the fit's (1 − β) ρ
+    kin = svg_of(text, "kinematics")
+    m = res.manifest["metrics"]
+    for key, unit in (("peak_speed", "mm/s"), ("peak_acceleration", "mm/s²")):
+        for when in ("before", "after"):
+            assert f">peak {m[when][key] * 1e3:.4g} {unit}<" in kin, (key, when)
+
+
+def test_deviation_share_stays_under_the_fits_bound_in_a_ball(host: Host, tmp_path: Path) -> None:
+    """In a ball the share is the whole test: the fit was held to (1 − β) ρ, so no sample's share exceeds 1 − β."""
+    src = tmp_path / "demo.csv"
+    write_csv(experiment1_demo(duration=3.0, rate=50.0, seed=6), src)
+    opts = pipeline.JobOptions(exporters=("report", "krl"), constraints="ball", rho_min=0.001, rho_max=0.003)
+    res = pipeline.run(pipeline.Job(input=src, out=tmp_path / "out", options=opts), host, progress=lambda _m: None)
+    share = deviation_share(res.trajectory)
+    assert 0.5 < share.max() <= 0.9  # β = 0.1; the fit uses its tolerance somewhere
+    shown = re.search(r"largest ([0-9.]+) at t", (tmp_path / "out" / "report.html").read_text(encoding="utf-8"))
+    assert shown and float(shown.group(1)) == round(float(share.max()), 3)
+
+
 def html_escaped(s: str) -> str:
     import html
 
@@ -118,72 +166,6 @@ def test_run_report_flag(host: Host, tmp_path: Path, capsys: pytest.CaptureFixtu
     assert cli.main(["run", str(src), "-o", str(tmp_path / "e"), "-e", "report", "-q"]) == 0
     assert sorted(p.name for p in (tmp_path / "e").iterdir()) == ["manifest.json", "report.html"]
     capsys.readouterr()
-
-
-def _chromium(tmp: Path, *args: str) -> subprocess.CompletedProcess[str]:
-    profile = tmp / "profile"
-    profile.mkdir(exist_ok=True)
-    cmd = [
-        CHROMIUM,
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--disable-quic",
-        "--no-first-run",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        f"--user-data-dir={profile}",
-        "--enable-logging=stderr",
-        "--v=0",
-        *args,
-    ]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=180, check=False)
-
-
-CONSOLE = re.compile(r"CONSOLE[^\]]*\]\s*(.*)")
-
-
-def console_messages(stderr: str) -> list[str]:
-    """What the page logged to the console (Chromium prints each as ``…:CONSOLE(line)] "text", source: …``)."""
-    return [m.group(1) for m in CONSOLE.finditer(stderr)]
-
-
-@pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (.ci/run installs it with apt-get)")
-def test_report_renders_in_headless_chromium(job: tuple[pipeline.JobResult, Path], tmp_path: Path) -> None:
-    _, path = job
-    page = tmp_path / "report.html"  # a plain name for the URL; the content is the same
-    shutil.copy(path, page)
-    # the console check itself works: a page that logs an error is caught
-    bad = tmp_path / "bad.html"
-    bad.write_text('<!DOCTYPE html><html><body><script>console.error("emgpost-probe")</script></body></html>')
-    probe = _chromium(tmp_path, "--dump-dom", bad.as_uri())
-    assert probe.returncode == 0, probe.stderr[-2000:]
-    assert any("emgpost-probe" in m for m in console_messages(probe.stderr)), probe.stderr[-2000:]
-
-    done = _chromium(tmp_path, "--dump-dom", page.as_uri())
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert console_messages(done.stderr) == [], "the report logs nothing to the console"
-    dom = done.stdout
-    for name in FIGURES:  # every figure is in the rendered DOM, as an svg element
-        assert re.search(rf'<svg [^>]*id="fig-{name}"', dom), name
-    assert len(re.findall(r"<svg ", dom)) == len(re.findall(r"<svg ", page.read_text(encoding="utf-8")))
-    table = re.search(r'<table id="table-ii">.*?</table>', dom, re.DOTALL)
-    assert table and len(re.findall(r"<tr>", table.group(0))) == 1 + 8  # header and the eight metrics
-    iii = re.search(r'<table id="table-iii">.*?</table>', dom, re.DOTALL)
-    assert iii and "fit at ρ*/2" in iii.group(0) and len(re.findall(r"<tr>", iii.group(0))) == 1 + 5
-    assert "<script>alert(1)" not in dom  # the hostile name stayed text
-
-    shot = tmp_path / "shot.png"
-    done = _chromium(tmp_path, "--window-size=1400,5000", f"--screenshot={shot}", page.as_uri())
-    assert done.returncode == 0 and shot.stat().st_size > 0, done.stderr[-2000:]
-    import matplotlib.image
-
-    img = matplotlib.image.imread(shot)[..., :3]
-    ink = (img < 0.8).any(axis=2)
-    assert ink.mean() > 0.01, "the page renders with content"
-    coloured = (img.max(axis=2) - img.min(axis=2)) > 0.25
-    assert coloured.mean() > 0.002, "the figures render in colour"
 
 
 def test_report_imports_only_the_face() -> None:
