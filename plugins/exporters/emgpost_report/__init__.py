@@ -26,8 +26,9 @@ FLAG_WORDS = ("true", "false", "yes", "no", "on", "off", "1", "0", "")  # the wo
 
 
 class ReportExporter:
-    """``report.html``: the path in its tube coloured by σ, speed/acceleration before and after, σ and ρ, margins,
-    orientation, Tables II and III and the program certificates.
+    """``report.html``: the path in its tube coloured by σ, position per axis with the ± ρ band, speed/acceleration
+    before and after, σ and ρ, the deviation as a share of ρ, margins, orientation, Tables II and III and the
+    program certificates.
 
     Options: ``sensitivity`` (bool, default false): rerun the job's fit at ρ*/2 and 2ρ* for Table III's extra
     columns (two more fits). ``title``: the page heading (default: the input's name and the fit).

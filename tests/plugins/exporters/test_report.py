@@ -16,6 +16,9 @@ from emgpost.errors import UsageError
 from emgpost.jobs import pipeline
 from emgpost.jobs.plugins import Host
 from emgpost.testing.synth import experiment1_demo, write_csv
+from emgpost.types import Demonstration, ReaderCapabilities
+
+from ...conftest import host_with_plugin
 
 HOSTILE = "a<b>&$x$'\"</svg><script>alert(1)</script>"  # input text: a file name the page must escape
 FIGURES = ("path", "position", "kinematics", "stiffness", "deviation", "margins")
@@ -136,6 +139,45 @@ def test_deviation_share_stays_under_the_fits_bound_in_a_ball(host: Host, tmp_pa
     assert 0.5 < share.max() <= 0.9  # β = 0.1; the fit uses its tolerance somewhere
     shown = re.search(r"largest ([0-9.]+) at t", (tmp_path / "out" / "report.html").read_text(encoding="utf-8"))
     assert shown and float(shown.group(1)) == round(float(share.max()), 3)
+
+
+class PlaneReader:
+    """A 2-D Cartesian demonstration (``*.plane``) or a 4-joint one (``*joint*.plane``)."""
+
+    name = "plane"
+    capabilities = ReaderCapabilities(suffixes=(".plane",), description="test: a 2-D or joint demonstration")
+
+    def can_read(self, path: Path) -> bool:
+        return path.suffix == ".plane"
+
+    def read(self, path: Path, options: object) -> Demonstration:
+        t = np.arange(300) / 100.0
+        rng = np.random.default_rng(7)
+        joint = "joint" in path.stem
+        q = np.column_stack([0.3 * np.sin(t + k) for k in range(4 if joint else 2)]) + rng.normal(0, 1e-4, (300, 1))
+        axes = tuple(f"joint{k + 1}" for k in range(4)) if joint else ("x", "y")
+        return Demonstration(
+            t=t, q=q, axes=axes, kind="joint" if joint else "cartesian", sigma=np.full(len(t), 0.5), source=path
+        )
+
+
+@pytest.mark.parametrize(
+    "stem, rows, views, unit",
+    [("flat", 2, ["x–y"], "mm"), ("joint", 4, ["joint1–joint2", "joint1–joint3", "joint2–joint3"], "rad")],
+)
+def test_report_of_a_2d_and_a_joint_demo(stem: str, rows: int, views: list[str], unit: str, tmp_path: Path) -> None:
+    """One position panel per axis, in the demonstration's units; the projections of the first three axes."""
+    host = host_with_plugin("plane-plugin", "register_readers", PlaneReader())
+    src = tmp_path / f"{stem}.plane"
+    src.write_text("x")
+    opts = pipeline.JobOptions(exporters=("report",))
+    pipeline.run(pipeline.Job(input=src, out=tmp_path / "o", options=opts), host, progress=lambda _m: None)
+    text = (tmp_path / "o" / "report.html").read_text(encoding="utf-8")
+    position = svg_of(text, "position")
+    assert len(re.findall(r'<g id="position-axes_\d+"', position)) == rows
+    assert f">{'joint4' if stem == 'joint' else 'y'} [{unit}]<" in position
+    assert re.findall(r">(\S+) projection<", text) == views
+    assert 'id="fig-deviation"' in text and 'id="fig-kinematics"' in text
 
 
 def html_escaped(s: str) -> str:
