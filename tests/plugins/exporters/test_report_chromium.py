@@ -29,7 +29,7 @@ CHROMIUM = shutil.which("chromium") or ("/usr/bin/chromium" if Path("/usr/bin/ch
 pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (.ci/run installs it with apt-get)")
 
 # an input name with markup and no space to break at: the heading and the certificates' files column must wrap
-LONG_HOSTILE = "a<b>&$x$'\"_svg><script>alert(1)<_script>-" + "no-space-to-break-at-" * 6
+LONG_HOSTILE = "a<b>&$x$'\"_svg><script>alert(1)<_script>" + "_no_space_or_hyphen_to_break_at" * 5
 FIGURES = ("path", "position", "kinematics", "stiffness", "deviation", "margins")
 PANELS = {"path": 4, "position": 3, "kinematics": 4, "stiffness": 2, "deviation": 1, "margins": 1}  # path: + colorbar
 WIDTHS = (1280, 800)
