@@ -23,6 +23,7 @@ import pytest
 
 from emgpost.jobs import pipeline
 from emgpost.jobs.plugins import Host
+from emgpost.testing.bagfixtures import write_demo
 from emgpost.testing.synth import experiment1_demo, write_csv
 
 CHROMIUM = shutil.which("chromium") or ("/usr/bin/chromium" if Path("/usr/bin/chromium").exists() else None)
@@ -68,6 +69,18 @@ def page(host: Host, tmp_path_factory: pytest.TempPathFactory) -> Path:
     plain = d / "report.html"  # a plain name for the URL; the content is the same
     shutil.copy(d / "out" / "report.html", plain)
     return plain
+
+
+@pytest.fixture(scope="module")
+def oriented_page(host: Host, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """report.html of a 4 s bag with an orientation: the orientation figure and its margins panel too."""
+    d = tmp_path_factory.mktemp("report-orientation")
+    src = d / "quat.bag"  # the bag fixtures carry an orientation
+    write_demo(experiment1_demo(duration=4.0, rate=250.0, seed=5), src, "ros1")
+    opts = pipeline.JobOptions(exporters=("report",))
+    res = pipeline.run(pipeline.Job(input=src, out=d / "out", options=opts), host, progress=lambda _m: None)
+    assert res.manifest["orientation"]["fitted"]
+    return d / "out" / "report.html"
 
 
 def chromium(tmp: Path, *args: str) -> subprocess.CompletedProcess[str]:
@@ -124,9 +137,14 @@ def screenshot(tmp: Path, page: Path, width: int, height: int) -> np.ndarray:
     return img
 
 
-def data_pixels(img: np.ndarray) -> np.ndarray:
+def curve_pixels(img: np.ndarray) -> np.ndarray:
     """Curves and filled data: dark or coloured. Not the white background, the light grey grid or the pale tube."""
     return (img.min(axis=2) < 0.7) | (img.max(axis=2) - img.min(axis=2) > 0.2)
+
+
+def tube_pixels(img: np.ndarray) -> np.ndarray:
+    """The tolerance tube's and the ± ρ band's pale blue (emgpost_report.draw.TUBE, #cfe3f5)."""
+    return (np.abs(img - np.array([0xCF, 0xE3, 0xF5]) / 255.0) < 0.06).all(axis=2)
 
 
 def crop(mask: np.ndarray, b: list[float], inset: int = 0) -> np.ndarray:
@@ -135,19 +153,24 @@ def crop(mask: np.ndarray, b: list[float], inset: int = 0) -> np.ndarray:
 
 
 def check_drawn(img: np.ndarray, figs: list[dict[str, Any]], width: int) -> None:
-    data = data_pixels(img)
+    """Every figure has ink; in every panel the data (curves, and the tube or band they lie in) cover more than a
+    fifth of its height and half its width, and the curves a tenth of its width."""
+    curves, tube = curve_pixels(img), tube_pixels(img)
     for fig in figs:
         name = fig["id"].removeprefix("fig-")
-        whole = crop(data, fig["box"])
+        whole = crop(curves, fig["box"])
         assert whole.size and whole.mean() > 0.01, f"{name} at {width} px: the figure's box has ink"
-        for legend in fig["legends"]:  # a legend's coloured keys are not the panel's data
-            crop(data, legend)[...] = False
+        for legend in fig["legends"]:  # a legend's keys are not the panel's data
+            crop(curves, legend)[...] = False
+            crop(tube, legend)[...] = False
         assert len(fig["axes"]) >= PANELS.get(name, 1), name
         for k, axes in enumerate(fig["axes"]):
-            inner = crop(data, axes, inset=3)  # inside the spines
-            rows, cols = inner.any(axis=1).mean(), inner.any(axis=0).mean()
-            assert rows > 0.2 and cols > 0.5, (
-                f"{name} panel {k} at {width} px: data over {rows:.0%} of its height and {cols:.0%} of its width"
+            c, t = crop(curves, axes, inset=3), crop(tube, axes, inset=3)  # inside the spines
+            rows, cols = (c | t).any(axis=1).mean(), (c | t).any(axis=0).mean()
+            drawn = c.any(axis=0).mean()
+            assert rows > 0.2 and cols > 0.5 and drawn > 0.1, (
+                f"{name} panel {k} at {width} px: data over {rows:.0%} of its height and {cols:.0%} of its width, "
+                f"curves over {drawn:.0%} of its width"
             )
 
 
@@ -179,6 +202,15 @@ def test_report_fits_and_every_figure_is_drawn(page: Path, tmp_path: Path, width
     assert '<table id="certificates">' in dom
     assert "<script>alert(1)" not in dom
     check_drawn(screenshot(tmp_path, page, width, round(boxes["height"])), boxes["figs"], width)
+
+
+def test_the_orientation_figures_are_drawn(oriented_page: Path, tmp_path: Path) -> None:
+    boxes, _dom, console = layout(tmp_path, oriented_page, 1280)
+    assert console == [] and boxes["scroll_width"] <= 1280
+    figs = {f["id"]: f for f in boxes["figs"]}
+    assert list(figs) == [f"fig-{n}" for n in (*FIGURES, "orientation")]
+    assert len(figs["fig-margins"]["axes"]) == 2 and len(figs["fig-orientation"]["axes"]) == 3
+    check_drawn(screenshot(tmp_path, oriented_page, 1280, round(boxes["height"])), boxes["figs"], 1280)
 
 
 def test_a_flattened_panel_is_caught(page: Path, tmp_path: Path) -> None:
