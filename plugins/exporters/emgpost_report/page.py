@@ -480,9 +480,10 @@ def _sensitivity(traj: Any) -> list[dict[str, Any]]:
 # ------------------------------------------------------------------ the page
 
 # The page fits its window: each figure scales down to the text column (its viewBox keeps the aspect), long
-# input names break anywhere, and a table wider than the window scrolls inside its own box, not the page.
+# input names break anywhere, and a table wider than the window scrolls inside its own box, not the page. Table
+# cells only break a word that cannot fit otherwise ("anywhere" there would size columns to single letters).
 CSS = """*{box-sizing:border-box}body{font-family:sans-serif;margin:1.5em auto;padding:0 1.5em;color:#222;max-width:1400px}
-h1{font-size:1.4em}h2{font-size:1.15em;margin-top:1.4em}h1,caption,figcaption,th,td,li,p{overflow-wrap:anywhere}
+h1{font-size:1.4em}h2{font-size:1.15em;margin-top:1.4em}h1,caption,figcaption,li,p{overflow-wrap:anywhere}th,td{overflow-wrap:break-word}
 figure{margin:1em 0}figcaption{color:#555;font-size:.9em;max-width:900px}.table{overflow-x:auto;max-width:100%}
 table{border-collapse:collapse;font-size:.9em;margin:1em 0}caption{text-align:left;font-weight:bold;padding:4px 0}
 th,td{border:1px solid #ddd;padding:3px 8px;text-align:right;vertical-align:top}
