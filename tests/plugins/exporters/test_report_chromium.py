@@ -35,7 +35,8 @@ FIGURES = ("path", "position", "kinematics", "stiffness", "deviation", "margins"
 PANELS = {"path": 4, "position": 3, "kinematics": 4, "stiffness": 2, "deviation": 1, "margins": 1}  # path: + colorbar
 WIDTHS = (1280, 800)
 
-# writes {scroll_width, client_width, height, wide, figs: [{id, box, axes, legends}]} into <pre id="probe">;
+# writes {scroll_width, client_width, height, wide, split, figs: [{id, box, axes, legends}]} into <pre id="probe">
+# (wide: elements past the right edge; split: table numbers over two lines);
 # a box is [left, top (page), width, height] in CSS px, an axes box is its background patch's
 PROBE = """<script>addEventListener("load", () => {
   const d = document.documentElement;
@@ -50,10 +51,13 @@ PROBE = """<script>addEventListener("load", () => {
   });
   const wide = [...document.body.querySelectorAll("*")]
     .filter((e) => e.getBoundingClientRect().right > d.clientWidth + 0.5).map((e) => e.tagName + "#" + e.id);
+  const lines = (e) => { const r = document.createRange(); r.selectNodeContents(e); return r.getClientRects().length; };
+  const split = [...document.querySelectorAll("td")]
+    .filter((td) => /^[-+0-9.e %]+$/.test(td.textContent.trim()) && lines(td) > 1).map((td) => td.textContent);
   const p = document.createElement("pre");
   p.id = "probe";
   p.textContent = JSON.stringify({scroll_width: d.scrollWidth, client_width: d.clientWidth, height: d.scrollHeight,
-                                  wide: wide.slice(0, 10), figs});
+                                  wide: wide.slice(0, 10), split: split.slice(0, 10), figs});
   document.body.appendChild(p);
 });</script>"""
 
@@ -190,6 +194,7 @@ def test_report_fits_and_every_figure_is_drawn(page: Path, tmp_path: Path, width
     # the page fits the window: nothing reaches past its right edge, so there is no sideways scroll
     assert boxes["scroll_width"] <= boxes["client_width"] == width, boxes
     assert boxes["wide"] == [], boxes["wide"]
+    assert boxes["split"] == [], "no number in the tables is broken over two lines"
     assert [f["id"] for f in boxes["figs"]] == [f"fig-{n}" for n in FIGURES]
     for fig in boxes["figs"]:
         left, _top, w, h = fig["box"]
