@@ -94,7 +94,69 @@ def _click_option(item: face.Option, default_doc: dict[str, Any]) -> Callable[[A
         kw["default"] = ()
     if o.metavar:
         kw["metavar"] = o.metavar
+    if item.attr in COMPLETES:
+        kw["shell_complete"] = _complete_names(COMPLETES[item.attr])
     return click.option(*decls, **kw)
+
+
+# The flags that name a plugin object (or a robot model) complete to the installed names (`emgpost --help`:
+# shell completion; docs/service.md); reader options complete their keys, a topic key the input's topics.
+COMPLETES = {
+    "reader": "reader",
+    "mapper": "mapper",
+    "constraints": "constraint",
+    "solver": "solver",
+    "exporters": "exporter",
+    "robot": "robot",
+    "reader_options": "reader-option",
+}
+
+
+def _complete_names(kind: str) -> Callable[[click.Context, click.Parameter, str], list[Any]]:
+    """A click ``shell_complete`` callback: the registered names of ``kind`` that begin with what was typed."""
+
+    def complete(ctx: click.Context, param: click.Parameter, incomplete: str) -> list[Any]:
+        from click.shell_completion import CompletionItem
+
+        try:
+            names = _completion_names(kind, ctx, incomplete)
+        except Exception:  # completion must never print a traceback into the user's shell
+            return []
+        return [CompletionItem(n) for n in names if n.startswith(incomplete)]
+
+    return complete
+
+
+def _completion_names(kind: str, ctx: click.Context, incomplete: str) -> list[str]:
+    from emgpost.app.cli import host
+
+    reg = host().registry
+    if kind != "reader-option":
+        head, _, _last = incomplete.rpartition(",")  # -e krl,ra<TAB>: the names after the comma
+        prefix = head + "," if head else ""
+        return [prefix + n for n in sorted(reg.objects[kind])]
+    key, eq, _value = incomplete.partition("=")
+    if not eq:
+        return [f"{k}=" for k in ("pose_topic", "sigma_topic", "emg_topic", "fingers", "emg", "mvc", "frame_id")]
+    # while completing, click leaves the positional INPUT in ctx.args rather than ctx.params
+    given = ctx.params.get("input_path") or next((a for a in ctx.args if not a.startswith("-")), None)
+    if not key.endswith("_topic") or given is None:
+        return []
+    return [f"{key}={t}" for t in _topics(Path(given))]
+
+
+def _topics(path: Path) -> list[str]:
+    """The topics of a bag or MCAP file, from its index (nothing is decoded): ROS 1, rosbag2 and plain MCAP."""
+    if path.suffix == ".mcap" and path.is_file():
+        from mcap.reader import make_reader
+
+        with path.open("rb") as fh:
+            summary = make_reader(fh).get_summary()
+            return sorted({c.topic for c in summary.channels.values()}) if summary else []
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([path]) as reader:
+        return sorted({c.topic for c in reader.connections})
 
 
 def _field_values(item: face.Option, raw: Any) -> dict[str, Any]:
