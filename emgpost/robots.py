@@ -22,6 +22,11 @@ SERIES_POINTS = 4000  # rows of JointPath.series
 #: The one line a job without the extra prints (exit 2): the kinematics need Pinocchio.
 MISSING_EXTRA = "robot models need Pinocchio: pip install 'emgpost[robots]'"
 
+#: What the refusal of a Cartesian program on a joint demonstration without a robot adds: how to make it possible.
+ROBOT_HINT = (
+    "--robot NAME (or --robot-urdf FILE) makes it possible: FK of the certified joint path gives the tool poses"
+)
+
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class RobotCapabilities:
@@ -76,6 +81,11 @@ class JointPath:
     # FK of joint positions (m, k) -> tool positions (m, 3) [m] and orientations (m, 4) (x, y, z, w) in the
     # demonstration's frame: how a joint-space program is certified from the joint values it prints
     fk: Callable[[FloatArray], tuple[FloatArray, FloatArray]] | None = None
+    # on a joint demonstration: the trajectory of its tool poses (an emgpost.trajectory.Trajectory of kind
+    # "cartesian"), FK of this joint path against FK of the demonstrated joints, made on first call, for the
+    # Cartesian programs (emgpost.export.robot.tool_path); InputError naming the sample where FK of the fitted
+    # joints already leaves the Cartesian tolerance
+    cartesian: Callable[[], Any] | None = None
 
     @property
     def passed(self) -> bool:

@@ -9,7 +9,8 @@ A program exporter subclasses :class:`ProgramExporter`, sets ``name``, ``capabil
   :class:`~emgpost.export.paths.ProgramPath` of the numbers as printed.
 
 From the base it gets, in :meth:`ProgramExporter.export`: the output folder checked, a Cartesian
-x, y, z trajectory required, the common options checked (``name``, ``speed``, ``approximation``,
+x, y, z trajectory required (on a joint demonstration with ``--robot``: the tool path FK of its certified
+joint path gives, ``tool_path``), the common options checked (``name``, ``speed``, ``approximation``,
 ``chord_share``, ``orientation``, ``max_points``: :data:`emgpost.export.robot.PROGRAM_OPTIONS`,
 declared by :func:`emgpost.export.robot.program_declarations`), a program name that is an identifier
 of its language and not a reserved word (generated from the input's name by default), the via points
@@ -127,6 +128,7 @@ class ProgramExporter:
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
         """Check, plan, write, read back and certify (the steps below); the paths written, certificate last."""
         files.check_out_dir(out_dir, self.name)
+        trajectory = self.tool_path(trajectory, options)
         opts = self.common_options(trajectory, options)
         other = self.write_other(trajectory, out_dir, options, opts)
         if other is not None:
@@ -135,6 +137,11 @@ class ProgramExporter:
         return self.certify(program, out_dir, self.write(program))
 
     # ---------------------------------------------------------------- the steps, each one a method to override
+
+    def tool_path(self, trajectory: Trajectory, options: Mapping[str, Any]) -> Trajectory:
+        """The trajectory the program writes: itself, or on a joint demonstration with a robot the tool path FK
+        of its certified joint path gives (:func:`emgpost.export.robot.tool_path`); UsageError without a robot."""
+        return common.tool_path(trajectory, self.name, self.cartesian_hint)
 
     def check(self, trajectory: Trajectory) -> None:
         """Refuse what the language cannot express (default: anything but a Cartesian x, y, z demonstration)."""

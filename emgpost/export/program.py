@@ -177,7 +177,7 @@ def certify(
         worst_t=float(t[worst_j]),
         worst_orientation_margin_rad=chk.worst_orientation,
         passed=chk.passed,
-        extra={"safety": safety(traj), **(extra or {}), **_robot_check(traj, path, pos, exporter)},
+        extra={"safety": safety(traj), **(extra or {}), **_tool_path(traj), **_robot_check(traj, path, pos, exporter)},
     )
     if not chk.passed:
         unit = "mm" if traj.kind == "cartesian" else "mrad"
@@ -198,6 +198,12 @@ def certify(
             "approximation=none"
         )
     return cert
+
+
+def _tool_path(traj: Trajectory) -> dict[str, Any]:
+    """On a joint demonstration's tool path (--robot): what the program's path was held to, as {"tool_path": ...}."""
+    record = traj.info.get("tool_path")
+    return {"tool_path": record} if isinstance(record, dict) else {}
 
 
 def _robot_check(traj: Trajectory, path: ProgramPath, pos: FloatArray, exporter: str) -> dict[str, Any]:

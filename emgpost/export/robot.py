@@ -34,6 +34,7 @@ from emgpost.errors import UsageError
 from emgpost.export import escape
 from emgpost.export.files import identifier
 from emgpost.orientation import make_continuous
+from emgpost.robots import ROBOT_HINT
 from emgpost.types import ExportOption, FloatArray, IntArray
 
 if TYPE_CHECKING:  # the program machinery (via points, path checks) is imported when a program is written
@@ -125,6 +126,22 @@ def require_cartesian(traj: Trajectory, who: str, hint: str = "") -> None:
         )
     if tuple(traj.axes[:3]) != ("x", "y", "z") or len(traj.axes) != 3:
         raise UsageError(f"{who} needs x, y, z positions in metres; this demonstration has axes {', '.join(traj.axes)}")
+
+
+def tool_path(traj: Trajectory, who: str, hint: str = "") -> Trajectory:
+    """The trajectory as Cartesian tool poses: itself, or on a joint demonstration with a robot (``--robot``) the
+    tool path FK of its certified joint path gives (``JointPath.cartesian``); UsageError for anything else."""
+    robot = getattr(traj, "robot", None)
+    if traj.kind == "joint" and robot is not None and robot.cartesian is not None:
+        view: Trajectory = robot.cartesian()
+        require_cartesian(view, who)
+        return view
+    if traj.kind == "joint":
+        require_cartesian(
+            traj, who, f"{ROBOT_HINT}; {hint or 'or use ros2-mcap / ros2-bag (JointTrajectory) or spline-json'}"
+        )
+    require_cartesian(traj, who, hint)
+    return traj
 
 
 # The exporter options program_options reads: an exporter built on it declares these plus its own
@@ -408,15 +425,16 @@ def header(
     unit = "mm" if traj.kind == "cartesian" else "mrad"
     lines = [
         f"{language} program written by emgpost {traj.info.get('emgpost_version', 'unknown')}",
-        f"demonstration: {src} ({traj.demo.n} samples, {traj.duration:.3f} s, kind {traj.kind})",
+        f"demonstration: {src} ({traj.demo.n} samples, {traj.duration:.3f} s, kind "
+        + ("joint, written as its tool path" if "tool_path" in traj.info else traj.kind)
+        + ")",
         f"units: {units}",
         f"via points: {rep['kept']} of {rep['samples']} samples; every demonstrated sample is checked against its own "
         f"tolerance on the controller path of this file as printed ({certificate or 'the certificate'} beside it, and the manifest)",
         f"tolerance rho: {rho.min() * 1e3:.3f} .. {rho.max() * 1e3:.3f} {unit}; "
         + str(traj.info.get("tolerance_meaning", "straight-line bound: see the manifest")),
         _largest(traj, unit),
-        f"program share: the fit kept {100 * (1 - share):g} % of each tolerance, this path may use the rest; largest blend "
-        f"{rep['max_blend_m'] * 1e3:.3f} mm",
+        _share_line(traj, share) + f"; largest blend {rep['max_blend_m'] * 1e3:.3f} mm",
         f"path model: {model}",
         ori_note
         + (
@@ -431,9 +449,41 @@ def header(
     ]
     if opts.name_from is not None:
         lines.append(name_note(opts))
+    lines += tool_path_lines(traj)
     if traj.robot is not None:
         lines.append(traj.robot.header_line())
     return [printable(line) for line in lines]
+
+
+def _share_line(traj: Trajectory, share: float) -> str:
+    if "tool_path" in traj.info:
+        return (
+            f"program share: the joint fit kept {100 * (1 - share):g} % of each joint tolerance; this path may use what "
+            "FK of that fit leaves of each position and orientation tolerance"
+        )
+    return f"program share: the fit kept {100 * (1 - share):g} % of each tolerance, this path may use the rest"
+
+
+def tool_path_lines(traj: Trajectory) -> list[str]:
+    """What a program of a joint demonstration's tool path (``--robot``) says it holds, for its header."""
+    record = traj.info.get("tool_path")
+    if not isinstance(record, dict):
+        return []
+    pos, ori = record["position"], record.get("orientation")
+    held = (
+        f"position within --rho-min/--rho-max ({pos['rho_min_m'] * 1e3:g}..{pos['rho_max_m'] * 1e3:g} mm by stiffness, "
+        f"{pos['constraints']})"
+        + (
+            f", orientation within --orientation-tol-deg ({ori['rho_min_deg']:g}..{ori['rho_max_deg']:g} deg)"
+            if isinstance(ori, dict)
+            else ""
+        )
+    )
+    return [
+        f"tool path: {record['from']}; every demonstrated sample is held to {record['held_against']}: {held}",
+        "joint images: IK of each sample's image from the fitted joints, reported against --joint-tol in the "
+        "certificate, not held (a Cartesian program leaves the joints to the controller's IK)",
+    ]
 
 
 def name_record(opts: ProgramOptions) -> dict[str, Any]:

@@ -28,6 +28,7 @@ from emgpost.fit import search as fit
 from emgpost.fit import timelaw
 from emgpost.job import RULES, Job, JobOptions
 from emgpost.limits import memory_limit  # the limit readers share
+from emgpost.robots import ROBOT_HINT
 from emgpost.types import Demonstration, ExportOption, option_key
 
 
@@ -487,11 +488,14 @@ def check_demo(opts: JobOptions, demo: Demonstration, host: Any = None) -> None:
     for name in opts.exporters:
         caps = host.registry.get("exporter", name).capabilities
         kinds = tuple(getattr(caps, "kinds", ()) or ())
-        if kinds and demo.kind not in kinds:
+        # a program of Cartesian tool poses takes a joint demonstration on a robot: FK of its joint path
+        program = getattr(caps, "controller_path", False) and "cartesian" in kinds and demo.kind == "joint"
+        if kinds and demo.kind not in kinds and not (program and (opts.robot or opts.robot_urdf)):
             raise UsageError(
                 f"exporter {name!r} takes {' or '.join(kinds)} demonstrations, but {demo.source or 'the input'} is a "
-                f"{demo.kind} demonstration (axes {', '.join(demo.axes)}); drop -e {name} or export with "
-                "spline-json / samples-csv"
+                f"{demo.kind} demonstration (axes {', '.join(demo.axes)}); "
+                + (f"{ROBOT_HINT}; or " if program else "")
+                + f"drop -e {name} or export with spline-json / samples-csv"
             )
         axes = getattr(caps, "axes", None)
         if axes is not None and demo.kind == "cartesian" and tuple(demo.axes) != tuple(axes):

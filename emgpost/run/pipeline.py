@@ -272,7 +272,7 @@ def _run_job(
     f = _fit_all(job, host, say, clock)
     traj = _trajectory(job, f)
     if arm is not None:
-        traj = _robot_stage(arm, traj, opts, say)
+        traj = _robot_stage(arm, traj, opts, say, host)
         clock.lap("robot")
     outputs.update(say, None, "metrics before and after")
     measured = Metrics.measure(traj)
@@ -498,13 +498,14 @@ def _robot_stage(
     traj: Trajectory,
     opts: JobOptions,
     say: Callable[[str], None],
+    host: Host,
 ) -> Trajectory:
     """The trajectory on the robot: joint solution, retimed to the joint limits if asked, and its certificate."""
     desc, chain = arm
     outputs.update(say, None, f"robot certificate on {chain.name}")
     solved = robot_stage.solve(chain, traj)
     traj = robot_stage.retime(chain, traj, opts, say, solved)  # time-optimal: the joint limits too
-    return dataclasses.replace(traj, robot=robot_stage.certify(desc, chain, traj, opts, say, solved))
+    return dataclasses.replace(traj, robot=robot_stage.certify(desc, chain, traj, opts, say, solved, host))
 
 
 def _refit(f: fitting.Fitted, factor: float) -> Refit:

@@ -29,6 +29,8 @@ from emgpost.fit.kinematics import Chain
 from emgpost.job import JobOptions
 from emgpost.orientation import quaternion_from_local
 from emgpost.robots import SERIES_POINTS, JointPath, RobotDescription
+from emgpost.run import robotprog, toolpath
+from emgpost.run.robotprog import worst_at
 from emgpost.trajectory import Trajectory
 from emgpost.types import FloatArray
 
@@ -155,8 +157,13 @@ def certify(
     opts: JobOptions,
     say: Callable[[str], None],
     solved: Solved | None = None,
+    host: Any = None,
 ) -> JointPath:
-    """The certified joint path of ``traj`` on ``chain``; InputError naming the first failing sample unless allowed."""
+    """The certified joint path of ``traj`` on ``chain``; InputError naming the first failing sample unless allowed.
+
+    On a joint demonstration (and given the plugin ``host``, whose mapper and constraint set make the Cartesian
+    tolerance) the path also carries its tool poses for the Cartesian programs (``JointPath.cartesian``).
+    """
     start = time.perf_counter()
     law = traj.time_law
     tg = _grid(law.duration)
@@ -193,6 +200,10 @@ def certify(
         series=series,
         fk=lambda q: _fk_pose(chain, q),
     )
+    if traj.kind == "joint" and host is not None:
+        cols = _joint_columns(chain, traj)
+        t_law = np.interp(np.asarray(traj.u), ug, tg)
+        path = dataclasses.replace(path, cartesian=toolpath.builder(chain, traj, cols, opts, host, path, t_law))
     if cert["passed"]:
         say(f"robot {chain.name}: certified ({_summary(cert)})")
         return path
@@ -242,7 +253,9 @@ def _cartesian_grid(
     qd, qdd = robot.derivatives(qg, tg)
     fig = robot.figures(chain, grid_at, qd, qdd)
     seed = CubicSpline(tg, qg, axis=0)
-    check_points = _program_check(chain, traj, opts, q_demo, orientation, np.interp(u, ug, tg))
+    check_points = robotprog.program_check(
+        chain, opts, np.asarray(traj.demo.t), q_demo, orientation, np.interp(u, ug, tg)
+    )
 
     def at(t: FloatArray) -> FloatArray:
         rel = np.clip(np.asarray(t, dtype=np.float64) - traj.t0, 0.0, law.duration)
@@ -258,104 +271,6 @@ def _fk_pose(chain: Chain, q: FloatArray) -> tuple[FloatArray, FloatArray]:
 
     p, r, _ = kinematics.fk(chain, np.asarray(q, dtype=np.float64), jacobian=False)
     return p, Rotation.from_matrix(r).as_quat()
-
-
-def _program_check(
-    chain: Chain, traj: Trajectory, opts: JobOptions, q_demo: FloatArray, orientation: bool, t_law: FloatArray
-) -> Callable[[FloatArray, FloatArray | None, str], dict[str, Any]]:
-    """The check of a program's path: IK at each demonstrated sample's image, seeded from that sample's solution,
-    and the joint speeds and accelerations of those images at the times the job's time law reaches them."""
-    t_demo = np.asarray(traj.demo.t)
-
-    def check(image: FloatArray, quat: FloatArray | None, exporter: str) -> dict[str, Any]:
-        start = time.perf_counter()
-        rot = kinematics.quat_matrix(quat) if (quat is not None and orientation) else None
-        tg = robot.Targets(np.asarray(image, dtype=np.float64), rot)
-        at = robot.converge(chain, q_demo, tg, iterations=12)
-        fig = robot.figures(chain, at, *_rates(at.q, t_law))
-        q = at.q
-        res_r = fig.residual_rad if fig.residual_rad is not None else np.zeros(len(q))
-        bad_reach = (fig.residual_m > robot.RESIDUAL_M) | (res_r > robot.RESIDUAL_M)
-        bad_limit = np.asarray((fig.margin < 0).any(axis=1))
-        bad_sing = fig.sigma_min < robot.SINGULAR_MIN
-        # rates are judged on a path the arm reaches: next to an unreached pose they measure the IK's miss
-        bad_speed = np.asarray((fig.speed > 1.0).any(axis=1)) & ~bad_reach.any()
-        bad = bad_reach | bad_limit | bad_sing | bad_speed
-        wm = _at(fig.margin, int(np.argmin(fig.margin)))
-        out: dict[str, Any] = {
-            "robot": chain.name,
-            "samples_checked": len(q),
-            "ik_residual_max_m": float(fig.residual_m.max()),
-            "ik_residual_max_rad": float(res_r.max()) if rot is not None else None,
-            "joint_limit_margin_min": {
-                "value": float(fig.margin[wm]),
-                "joint": chain.joints[wm[1]],
-                "t": float(t_demo[wm[0]]),
-            },
-            "manipulability_min": {
-                "value": float(fig.manipulability.min()),
-                "t": float(t_demo[int(np.argmin(fig.manipulability))]),
-            },
-            "sigma_min": {"value": float(fig.sigma_min.min()), "t": float(t_demo[int(np.argmin(fig.sigma_min))])},
-            **_rate_figures(chain, fig, t_demo),
-            "passed": not bad.any(),
-            "first_failure": None,
-            "time_s": round(time.perf_counter() - start, 4),
-        }
-        if not bad.any():
-            return out
-        j = int(np.flatnonzero(bad)[0])
-        where = f"at sample {j} (t = {t_demo[j]:.3f} s)"
-        if bad_reach[j]:
-            fail = {"figure": "reach", "joint": None, "value": float(fig.residual_m[j])}
-            what = f"{where} the program's point is outside the workspace ({fig.residual_m[j] * 1e3:.3g} mm away)"
-        elif bad_limit[j]:
-            k = int(np.argmin(fig.margin[j]))
-            fail = {"figure": "joint limit", "joint": chain.joints[k], "value": float(fig.margin[j, k])}
-            what = f"{where} joint {k + 1} ({chain.joints[k]}) is {-fig.margin[j, k]:.4g} {chain.units[k]} beyond its limit"
-        elif bad_sing[j]:
-            fail = {"figure": "singularity", "joint": None, "value": float(fig.sigma_min[j])}
-            what = f"{where} the arm is at a singularity (smallest singular value {fig.sigma_min[j]:.3g})"
-        else:
-            k = int(np.argmax(fig.speed[j]))
-            fail = {"figure": "joint speed", "joint": chain.joints[k], "value": float(fig.speed[j, k])}
-            what = f"{where} joint {k + 1} ({chain.joints[k]}) runs at {fig.speed[j, k]:.3g}x its speed limit"
-        out["first_failure"] = {**fail, "t": float(t_demo[j]), "sample": j, "what": what}
-        if not opts.allow_uncertified:
-            raise InputError(
-                f"robot {chain.name}: the {exporter} program is not certified: {what}; no file was written. Give the "
-                "program less of the tolerance (--program-share), place the demonstration with --robot-base, or pass "
-                "--allow-uncertified"
-            )
-        return out
-
-    return check
-
-
-def _rates(q: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """q̇, q̈ of a program's images at the times the job's time law reaches their samples; where the law holds
-    still (two samples at one time) the rate is not a motion and counts as zero."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        qd, qdd = robot.derivatives(q, np.asarray(t, dtype=np.float64))
-    return np.where(np.isfinite(qd), qd, 0.0), np.where(np.isfinite(qdd), qdd, 0.0)
-
-
-def _rate_figures(chain: Chain, fig: Any, t: FloatArray) -> dict[str, Any]:
-    """The largest joint speed (and acceleration, where the model publishes a limit) as a ratio of the limit."""
-    ws = _at(fig.speed, int(np.argmax(fig.speed)))
-    out: dict[str, Any] = {
-        "joint_speed_ratio_max": {"value": float(fig.speed[ws]), "joint": chain.joints[ws[1]], "t": float(t[ws[0]])}
-    }
-    if fig.accel is not None and np.isfinite(fig.accel).any():
-        acc = np.where(np.isfinite(fig.accel), fig.accel, 0.0)
-        wa = _at(acc, int(np.argmax(acc)))
-        out["joint_accel_ratio_max"] = {"value": float(acc[wa]), "joint": chain.joints[wa[1]], "t": float(t[wa[0]])}
-    return out
-
-
-def _at(values: FloatArray, worst: int) -> tuple[int, int]:
-    """(point, joint) of the entry ``worst`` of a flattened (n, k) array."""
-    return int(worst // values.shape[1]), int(worst % values.shape[1])
 
 
 def _summary(cert: dict[str, Any]) -> str:
@@ -452,9 +367,9 @@ def _worst_joints(chain: Chain, fig: robot.Figures, t_abs: FloatArray) -> dict[s
 
     accel = fig.accel
     return {
-        "joint_limit_margin_min": entry(fig.margin, _at(fig.margin, int(np.argmin(fig.margin)))),
-        "joint_speed_ratio_max": entry(fig.speed, _at(fig.speed, int(np.argmax(fig.speed)))),
-        "joint_accel_ratio_max": None if accel is None else entry(accel, _at(accel, int(np.nanargmax(accel)))),
+        "joint_limit_margin_min": entry(fig.margin, worst_at(fig.margin, int(np.argmin(fig.margin)))),
+        "joint_speed_ratio_max": entry(fig.speed, worst_at(fig.speed, int(np.argmax(fig.speed)))),
+        "joint_accel_ratio_max": None if accel is None else entry(accel, worst_at(accel, int(np.nanargmax(accel)))),
     }
 
 

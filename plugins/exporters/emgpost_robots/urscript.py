@@ -305,6 +305,12 @@ class UrServoj(ProgramExporter):
         controller_path=True,
     )
 
+    def tool_path(self, trajectory: Trajectory, options: Mapping[str, Any]) -> Trajectory:
+        """A joint demonstration streams its joints, or with space=pose and a robot the tool poses FK of them gives."""
+        if trajectory.kind == "joint" and options.get("space") == "pose":
+            return common.tool_path(trajectory, self.name)
+        return trajectory
+
     def common_options(self, trajectory: Trajectory, options: Mapping[str, Any]) -> common.ProgramOptions:
         s = _servo_settings(trajectory, options, self.name)
         if not s.joint:
@@ -351,6 +357,7 @@ class UrServoj(ProgramExporter):
         ]
         if opts.name_from is not None:
             head.append(common.name_note(opts))
+        head += common.tool_path_lines(trajectory)
         if s.joint_targets or s.joint:
             rows = common.fmt_rows(s.robot.at(t) if s.joint_targets else program.points, 6)
             if s.joint_targets:
@@ -410,6 +417,7 @@ def _servo_settings(trajectory: Trajectory, options: Mapping[str, Any], who: str
         )
     if joint and len(trajectory.axes) != 6:
         raise UsageError(
-            f"{who}: a UR arm has 6 joints, this joint demonstration has {len(trajectory.axes)} ({', '.join(trajectory.axes)})"
+            f"{who}: a UR arm has 6 joints, this joint demonstration has {len(trajectory.axes)} ({', '.join(trajectory.axes)}); "
+            "with --robot NAME, space=pose streams the tool poses FK of its joint path gives"
         )
     return ServoSettings(rate=rate, look=look, gain=gain, joint=joint, joint_targets=joint_targets, robot=robot)
