@@ -5,9 +5,11 @@ The IK is damped least squares (Levenberg-Marquardt on the pose error):
 orientation was fitted, the rotation vector of R* Rᵀ. It is solved one
 sample after the other along the path ("keys", at most ``MAX_KEYS``), each
 seeded from the one before (the first from the robot's home), so the path
-stays on one branch; every other point (each demonstrated sample, each point
-of the 1 kHz grid) is then seeded from the keys' cubic interpolation in the
-path parameter and converged with all points at once. A seed that close
+stays on one branch; on a long path a second level of keys, one every
+``KEY_STEP`` samples, is converged at once from their interpolation; every
+other point (each demonstrated sample, each point of the 1 kHz grid) is then
+seeded from the keys' cubic interpolation in the path parameter and converged
+with all points at once. A seed that close
 converges to the same branch in two or three undamped steps.
 """
 
@@ -23,6 +25,7 @@ from emgpost.fit.kinematics import Chain, fk, pinocchio, rotvec
 from emgpost.types import FloatArray
 
 MAX_KEYS = 2000  # samples solved one after the other; the rest converge from the keys' interpolation at once
+KEY_STEP = 30  # samples between the keys that seed the rest, at most (30 ms at 1 kHz): see along
 RESIDUAL_M = 1e-6  # an IK that leaves more than this [m] (or [rad]) did not reach the pose: outside the workspace
 SINGULAR_MIN = 1e-2  # smallest singular value of the held rows of J below which a sample is called singular
 STEP_MAX = 0.2  # rad (or m) per iteration at most, so a damped step cannot jump to another branch
@@ -188,25 +191,34 @@ def sequential(chain: Chain, tg: Targets, seed: FloatArray) -> FloatArray:
     return out
 
 
-def keys_of(n: int) -> Any:
-    """Indices of the samples solved in sequence: all of them up to MAX_KEYS, else evenly spread, ends included."""
-    if n <= MAX_KEYS:
+def keys_of(n: int, count: int = MAX_KEYS) -> Any:
+    """Indices of ``count`` samples evenly spread over ``n`` (all of them if there are fewer), ends included."""
+    if n <= count:
         return np.arange(n)
-    return np.unique(np.linspace(0, n - 1, MAX_KEYS).round().astype(np.int64))
+    return np.unique(np.linspace(0, n - 1, count).round().astype(np.int64))
 
 
 def along(chain: Chain, u: FloatArray, tg: Targets, seed: FloatArray) -> tuple[FloatArray, CubicSpline]:
     """Joint positions at path parameters ``u`` (increasing) reaching ``tg``, on the branch of ``seed``.
 
-    Returns them and the keys' interpolant q(u), the seed of any other point of the same path.
+    Returns them and the keys' interpolant q(u), the seed of any other point of the same path. Past
+    ``MAX_KEYS * KEY_STEP`` samples the keys solved in sequence are more than ``KEY_STEP`` samples apart; a second
+    level of keys, one every ``KEY_STEP`` samples, is then converged at once from their interpolation, and seeds
+    everything else: every point starts as close to its solution as on a short demonstration, so the time per
+    sample does not grow with the length.
     """
+    u = np.asarray(u)
     k = keys_of(len(u))
     qk = sequential(chain, tg.take(k), seed)
     if len(k) < 2:
         return qk, CubicSpline(np.array([u[0], u[0] + 1.0]), np.vstack([qk, qk]), axis=0)
-    interp = CubicSpline(np.asarray(u)[k], qk, axis=0)
-    q = qk if len(k) == len(u) else converge(chain, interp(u), tg).q
-    return q, interp
+    interp = CubicSpline(u[k], qk, axis=0)
+    if len(k) == len(u):
+        return qk, interp
+    fine = keys_of(len(u), max(len(k), -(-len(u) // KEY_STEP)))
+    if len(fine) > len(k):
+        interp = CubicSpline(u[fine], converge(chain, interp(u[fine]), tg.take(fine)).q, axis=0)
+    return converge(chain, interp(u), tg).q, interp
 
 
 @dataclass(frozen=True, slots=True)
