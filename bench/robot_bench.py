@@ -8,7 +8,8 @@ Each demo (emgpost.testing.synth.experiment1_demo, the paper's experiment 1 at 1
 manifest (``timing_s.robot``: IK at every demonstrated sample and on the 1 kHz grid of the time law, and
 the figures) plus each program's own check (IK at every sample's image on its path, ``time_s`` in its
 certificate), next to the job's total and the points checked. The issue's bar: ≤ 1.5 s at 60 s, and
-growing linearly (10 min ≤ 12x the 60 s figure).
+growing linearly (10 min ≤ 12x the 60 s figure). ``--repeat N`` runs the durations N times in turn and keeps
+each one's fastest certificate: on a machine shared with other jobs the slowest runs measure the others.
 """
 
 from __future__ import annotations
@@ -28,12 +29,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--durations", default="60,600", help="demo lengths [s], comma-separated")
     ap.add_argument("--robot", default="panda")
     ap.add_argument("--robot-base", default=None, help="x,y,z[,r,p,y] as for emgpost run")
+    ap.add_argument("--repeat", type=int, default=1, help="runs of each duration; the fastest certificate is kept")
     args = ap.parse_args(argv)
-    rows = []
+    rows: list[tuple[float, float, float, float, int, bool]] = []
+    durations = [float(x) for x in args.durations.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
-        for d in (float(x) for x in args.durations.split(",")):
+        for d in durations * max(1, args.repeat):
             src = Path(tmp) / f"demo{d:g}.csv"
-            write_csv(experiment1_demo(duration=d, rate=1000.0, seed=1), src)
+            if not src.exists():
+                write_csv(experiment1_demo(duration=d, rate=1000.0, seed=1), src)
             out = Path(tmp) / f"out{d:g}"
             argv_run = ["run", str(src), "--out", str(out), "-q", "--robot", args.robot, "-e", "krl,rapid,urscript"]
             if args.robot_base:
@@ -54,6 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"{'demo':>8} {'spline':>8} {'programs':>9} {'certificate':>12} {'job total':>10} {'points':>8} {'passed':>7} {'x 60 s':>7}"
     )
+    best = {d: min((r for r in rows if r[0] == d), key=lambda r: r[1] + r[2]) for d in durations}
+    rows = [best[d] for d in durations]
     base = next((r[1] + r[2] for r in rows if r[0] == 60.0), rows[0][1] + rows[0][2])
     for d, robot_s, program_s, total_s, points, passed in rows:
         both = robot_s + program_s

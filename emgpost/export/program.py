@@ -192,10 +192,14 @@ def certify(
             where = (
                 f"the orientation at sample {k} (t = {t[k]:.3f} s) is {np.degrees(-o[k]):.4f} deg outside its tolerance"
             )
+        fix = (
+            "tighten --joint-tol (FK of the joint fit leaves the program what it keeps of the Cartesian tolerance)"
+            if "tool_path" in traj.info
+            else "give the program more of the tolerance (--program-share, e.g. 0.2)"
+        )
         raise ExportError(
             f"{exporter}: the program as written leaves the demonstration's tolerance ({path.model} path model): {where}; "
-            "no file was kept. Give the program more of the tolerance (--program-share, e.g. 0.2) or use "
-            "approximation=none"
+            f"no file was kept. {fix[0].upper()}{fix[1:]} or use approximation=none"
         )
     return cert
 

@@ -208,7 +208,7 @@ def along(chain: Chain, u: FloatArray, tg: Targets, seed: FloatArray) -> tuple[F
     sample does not grow with the length.
     """
     u = np.asarray(u)
-    k = keys_of(len(u))
+    k = keys_of(len(u), MAX_KEYS)
     qk = sequential(chain, tg.take(k), seed)
     if len(k) < 2:
         return qk, CubicSpline(np.array([u[0], u[0] + 1.0]), np.vstack([qk, qk]), axis=0)
