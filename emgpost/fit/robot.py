@@ -235,26 +235,55 @@ class Figures:
 
 
 def figures(chain: Chain, at: Reached, qd: FloatArray, qdd: FloatArray) -> Figures:
-    """Residuals, limit margins, speed and acceleration ratios, manipulability of the joint path ``at``."""
+    """Residuals, limit margins, speed and acceleration ratios, manipulability of the joint path ``at``.
+
+    Block by block, as :func:`converge`: on a long path the (n, k) arrays outgrow the cache, and one pass over
+    each block costs the same per point whatever the length.
+    """
+    q, n = at.q, len(at.q)
     acc = None
     if chain.amax is not None and np.isfinite(chain.amax).any():
-        acc = np.abs(qdd) / chain.amax
+        acc = np.empty_like(qdd)
+    margin, speed = np.empty_like(q), np.empty_like(qd)
+    for b in _blocks(n):
+        np.minimum(q[b] - chain.lower, chain.upper - q[b], out=margin[b])
+        np.divide(np.abs(qd[b]), chain.vmax, out=speed[b])
+        if acc is not None and chain.amax is not None:
+            np.divide(np.abs(qdd[b]), chain.amax, out=acc[b])
     return Figures(
         residual_m=at.residual_m,
         residual_rad=at.residual_rad,
-        margin=np.minimum(at.q - chain.lower, chain.upper - at.q),
-        speed=np.abs(qd) / chain.vmax,
+        margin=margin,
+        speed=speed,
         accel=acc,
         manipulability=at.manipulability,
         sigma_min=at.sigma_min,
     )
 
 
-def derivatives(q: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """q̇ and q̈ of a densely sampled path (second-order differences on its own, possibly uneven, grid)."""
-    if len(t) < 3:
+def derivatives(q: FloatArray, t: FloatArray, *, still_zero: bool = False) -> tuple[FloatArray, FloatArray]:
+    """q̇ and q̈ of a densely sampled path (second-order differences on its own, possibly uneven, grid).
+
+    Block by block, each with the three neighbours on either side that a second difference of a first one reads
+    (at an end of the path, three one-sided), so every figure is that of one pass over the whole path, bit for
+    bit, at a cost per point that does not grow with its length.
+    ``still_zero``: where two samples share a time (the law holds still) a rate is not a motion and counts as
+    zero instead of an infinity or NaN.
+    """
+    n = len(t)
+    if n < 3:
         z = np.zeros_like(q)
         return z, z
-    qd = np.gradient(q, t, axis=0, edge_order=2)
-    qdd = np.gradient(qd, t, axis=0, edge_order=2)
+    q, t = np.asarray(q, dtype=np.float64), np.asarray(t, dtype=np.float64)
+    qd, qdd = np.empty_like(q), np.empty_like(q)
+    for b in _blocks(n):
+        lo, hi = max(0, b.start - 3), min(n, b.stop + 3)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d1 = np.gradient(q[lo:hi], t[lo:hi], axis=0, edge_order=2)
+            d2 = np.gradient(d1, t[lo:hi], axis=0, edge_order=2)
+        inner = slice(b.start - lo, b.stop - lo)
+        qd[b], qdd[b] = d1[inner], d2[inner]
+        if still_zero:
+            for part in (qd[b], qdd[b]):
+                part[~np.isfinite(part)] = 0.0
     return qd, qdd

@@ -152,9 +152,7 @@ def joint_deviation(chain: Chain, q: FloatArray, ref: JointReference, t_demo: Fl
 def rates(q: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
     """q̇, q̈ of a program's images at the times the job's time law reaches their samples; where the law holds
     still (two samples at one time) the rate is not a motion and counts as zero."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        qd, qdd = robot.derivatives(q, np.asarray(t, dtype=np.float64))
-    return np.where(np.isfinite(qd), qd, 0.0), np.where(np.isfinite(qdd), qdd, 0.0)
+    return robot.derivatives(q, np.asarray(t, dtype=np.float64), still_zero=True)
 
 
 def rate_figures(chain: Chain, fig: Any, t: FloatArray) -> dict[str, Any]:

@@ -73,3 +73,24 @@ def test_a_short_path_keeps_its_keys(panda: kinematics.Chain) -> None:
     assert len(robot.keys_of(n)) == robot.MAX_KEYS
     assert len(robot.keys_of(n, max(robot.MAX_KEYS, -(-n // robot.KEY_STEP)))) == robot.MAX_KEYS
     assert len(robot.keys_of(10 * n, -(-10 * n // robot.KEY_STEP))) == 10 * robot.MAX_KEYS
+
+
+@pytest.mark.parametrize("n", [3, 4, 100, robot.BLOCK - 1, robot.BLOCK + 1, robot.BLOCK + 2, 2 * robot.BLOCK + 3])
+def test_blocked_rates_are_those_of_one_pass(n: int) -> None:
+    """q̇ and q̈ block by block equal numpy's second-order differences over the whole path, bit for bit, on an
+    uneven clock; with ``still_zero`` a held instant (two samples at one time) gives zero, not inf or NaN."""
+    rng = np.random.default_rng(n)
+    t = np.cumsum(rng.uniform(0.5, 1.5, n)) * 1e-3
+    q = rng.normal(size=(n, 7))
+    qd = np.gradient(q, t, axis=0, edge_order=2)
+    qdd = np.gradient(qd, t, axis=0, edge_order=2)
+    got = robot.derivatives(q, t)
+    assert np.array_equal(got[0], qd) and np.array_equal(got[1], qdd)
+    t[n // 2] = t[n // 2 - 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        qd = np.gradient(q, t, axis=0, edge_order=2)
+        qdd = np.gradient(qd, t, axis=0, edge_order=2)
+    assert not np.isfinite(qdd).all()
+    got = robot.derivatives(q, t, still_zero=True)
+    assert np.array_equal(got[0], np.where(np.isfinite(qd), qd, 0.0))
+    assert np.array_equal(got[1], np.where(np.isfinite(qdd), qdd, 0.0))
