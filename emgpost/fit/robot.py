@@ -15,6 +15,7 @@ converges to the same branch in two or three undamped steps.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -22,7 +23,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from emgpost.fit.kinematics import Chain, fk, pinocchio, rotvec
-from emgpost.types import FloatArray
+from emgpost.types import FloatArray, IntArray
 
 MAX_KEYS = 2000  # samples solved one after the other; the rest converge from the keys' interpolation at once
 KEY_STEP = 30  # samples between the keys that seed the rest, at most (30 ms at 1 kHz): see along
@@ -261,29 +262,91 @@ def figures(chain: Chain, at: Reached, qd: FloatArray, qdd: FloatArray) -> Figur
     )
 
 
-def derivatives(q: FloatArray, t: FloatArray, *, still_zero: bool = False) -> tuple[FloatArray, FloatArray]:
-    """q̇ and q̈ of a densely sampled path (second-order differences on its own, possibly uneven, grid).
+def rate_blocks(
+    q: FloatArray, t: FloatArray, *, still_zero: bool = False
+) -> Iterator[tuple[slice, FloatArray, FloatArray]]:
+    """(block, q̇, q̈ of its points) of a densely sampled path, block by block: second-order differences on its
+    own, possibly uneven, grid.
 
-    Block by block, each with the three neighbours on either side that a second difference of a first one reads
-    (at an end of the path, three one-sided), so every figure is that of one pass over the whole path, bit for
-    bit, at a cost per point that does not grow with its length.
+    Each block is differenced with the three neighbours on either side that a second difference of a first one
+    reads (at an end of the path, three one-sided), so every figure is that of one pass over the whole path, bit
+    for bit, at a cost per point that does not grow with its length (whole (n, k) passes outgrow the cache).
     ``still_zero``: where two samples share a time (the law holds still) a rate is not a motion and counts as
     zero instead of an infinity or NaN.
     """
     n = len(t)
     if n < 3:
         z = np.zeros_like(q)
-        return z, z
+        yield slice(0, n), z, z
+        return
     q, t = np.asarray(q, dtype=np.float64), np.asarray(t, dtype=np.float64)
-    qd, qdd = np.empty_like(q), np.empty_like(q)
     for b in _blocks(n):
         lo, hi = max(0, b.start - 3), min(n, b.stop + 3)
         with np.errstate(divide="ignore", invalid="ignore"):
             d1 = np.gradient(q[lo:hi], t[lo:hi], axis=0, edge_order=2)
             d2 = np.gradient(d1, t[lo:hi], axis=0, edge_order=2)
         inner = slice(b.start - lo, b.stop - lo)
-        qd[b], qdd[b] = d1[inner], d2[inner]
+        qd, qdd = d1[inner], d2[inner]
         if still_zero:
-            for part in (qd[b], qdd[b]):
+            for part in (qd, qdd):
                 part[~np.isfinite(part)] = 0.0
+        yield b, qd, qdd
+
+
+def derivatives(q: FloatArray, t: FloatArray, *, still_zero: bool = False) -> tuple[FloatArray, FloatArray]:
+    """q̇ and q̈ of a densely sampled path, the whole of them (:func:`rate_blocks`)."""
+    if len(t) < 3:
+        z = np.zeros_like(q)
+        return z, z
+    q = np.asarray(q, dtype=np.float64)
+    qd, qdd = np.empty_like(q), np.empty_like(q)
+    for b, d1, d2 in rate_blocks(q, t, still_zero=still_zero):
+        qd[b], qdd[b] = d1, d2
     return qd, qdd
+
+
+@dataclass(frozen=True, slots=True)
+class Worst:
+    """One (n, k) figure reduced per point: the worst joint's value and index at each point, (n,) each."""
+
+    value: FloatArray
+    joint: IntArray
+
+    @classmethod
+    def empty(cls, n: int) -> Worst:
+        return cls(np.empty(n), np.empty(n, dtype=np.int64))
+
+    def put(self, b: slice, values: FloatArray, *, smallest: bool) -> None:
+        j = np.argmin(values, axis=1) if smallest else np.argmax(values, axis=1)
+        self.joint[b] = j
+        self.value[b] = np.take_along_axis(values, j[:, None], axis=1)[:, 0]
+
+    def worst(self, *, smallest: bool) -> tuple[int, int]:
+        """(point, joint) of the worst entry, the first in row-major order as numpy's argmin/argmax of the whole."""
+        i = int(np.argmin(self.value) if smallest else np.argmax(self.value))
+        return i, int(self.joint[i])
+
+
+@dataclass(frozen=True, slots=True)
+class Scan:
+    """A joint path's limit margin, speed and acceleration ratios, reduced per point block by block (no (n, k)
+    figure is kept): what a program's check needs of :class:`Figures`."""
+
+    margin: Worst  # the smallest distance to a position limit [rad or m]
+    speed: Worst  # the largest |q̇| / limit
+    accel: Worst | None  # the largest |q̈| / limit (non-finite counted 0), None where no limit is published
+
+
+def scan(chain: Chain, q: FloatArray, t: FloatArray, *, still_zero: bool = False) -> Scan:
+    """The :class:`Scan` of joint positions ``q`` at times ``t``: the numbers of :func:`figures`, per point."""
+    n = len(q)
+    margin, speed = Worst.empty(n), Worst.empty(n)
+    accel = Worst.empty(n) if chain.amax is not None and np.isfinite(chain.amax).any() else None
+    for b, qd, qdd in rate_blocks(q, t, still_zero=still_zero):
+        qb = q[b]
+        margin.put(b, np.minimum(qb - chain.lower, chain.upper - qb), smallest=True)
+        speed.put(b, np.abs(qd) / chain.vmax, smallest=False)
+        if accel is not None and chain.amax is not None:
+            a = np.abs(qdd) / chain.amax
+            accel.put(b, np.where(np.isfinite(a), a, 0.0), smallest=False)
+    return Scan(margin=margin, speed=speed, accel=accel)

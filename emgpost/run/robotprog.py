@@ -55,15 +55,15 @@ def program_check(
         rot = kinematics.quat_matrix(quat) if (quat is not None and orientation) else None
         tg = robot.Targets(np.asarray(image, dtype=np.float64), rot)
         at = robot.converge(chain, q_seed, tg, iterations=12)
-        fig = robot.figures(chain, at, *rates(at.q, t_law))
-        res_r = fig.residual_rad if fig.residual_rad is not None else np.zeros(len(at.q))
-        bad_reach = (fig.residual_m > robot.RESIDUAL_M) | (res_r > robot.RESIDUAL_M)
-        bad_limit = np.asarray((fig.margin < 0).any(axis=1))
-        bad_sing = fig.sigma_min < robot.SINGULAR_MIN
+        sc = robot.scan(chain, at.q, np.asarray(t_law, dtype=np.float64), still_zero=True)
+        res_r = at.residual_rad if at.residual_rad is not None else np.zeros(len(at.q))
+        bad_reach = (at.residual_m > robot.RESIDUAL_M) | (res_r > robot.RESIDUAL_M)
+        bad_limit = sc.margin.value < 0
+        bad_sing = at.sigma_min < robot.SINGULAR_MIN
         # rates are judged on a path the arm reaches: next to an unreached pose they measure the IK's miss
-        bad_speed = np.asarray((fig.speed > 1.0).any(axis=1)) & ~bad_reach.any()
+        bad_speed = (sc.speed.value > 1.0) & ~bad_reach.any()
         bad = bad_reach | bad_limit | bad_sing | bad_speed
-        out = _figures(chain, fig, res_r, rot is not None, t_demo)
+        out = _figures(chain, at, sc, res_r, rot is not None, t_demo)
         if joints is not None:
             out["joint_images"] = joint_deviation(chain, at.q, joints, t_demo)
         out.update(passed=not bad.any(), first_failure=None, time_s=round(time.perf_counter() - start, 4))
@@ -71,7 +71,7 @@ def program_check(
             return out
         j = int(np.flatnonzero(bad)[0])
         out["first_failure"] = _failure(
-            chain, fig, j, t_demo, bool(bad_reach[j]), bool(bad_limit[j]), bool(bad_sing[j])
+            chain, at, sc, j, t_demo, bool(bad_reach[j]), bool(bad_limit[j]), bool(bad_sing[j])
         )
         if not opts.allow_uncertified:
             raise InputError(
@@ -84,47 +84,59 @@ def program_check(
     return check
 
 
-def _figures(chain: Chain, fig: robot.Figures, res_r: FloatArray, rot: bool, t_demo: FloatArray) -> dict[str, Any]:
-    """A program's robot figures: IK residuals, the smallest limit margin, manipulability and singular value."""
-    wm = worst_at(fig.margin, int(np.argmin(fig.margin)))
-    return {
+def _figures(
+    chain: Chain, at: robot.Reached, sc: robot.Scan, res_r: FloatArray, rot: bool, t_demo: FloatArray
+) -> dict[str, Any]:
+    """A program's robot figures: IK residuals, the smallest limit margin, manipulability, singular value, rates."""
+
+    def entry(w: robot.Worst, smallest: bool) -> dict[str, Any]:
+        i, k = w.worst(smallest=smallest)
+        return {"value": float(w.value[i]), "joint": chain.joints[k], "t": float(t_demo[i])}
+
+    out: dict[str, Any] = {
         "robot": chain.name,
-        "samples_checked": len(fig.residual_m),
-        "ik_residual_max_m": float(fig.residual_m.max()),
+        "samples_checked": len(at.residual_m),
+        "ik_residual_max_m": float(at.residual_m.max()),
         "ik_residual_max_rad": float(res_r.max()) if rot else None,
-        "joint_limit_margin_min": {
-            "value": float(fig.margin[wm]),
-            "joint": chain.joints[wm[1]],
-            "t": float(t_demo[wm[0]]),
-        },
+        "joint_limit_margin_min": entry(sc.margin, True),
         "manipulability_min": {
-            "value": float(fig.manipulability.min()),
-            "t": float(t_demo[int(np.argmin(fig.manipulability))]),
+            "value": float(at.manipulability.min()),
+            "t": float(t_demo[int(np.argmin(at.manipulability))]),
         },
-        "sigma_min": {"value": float(fig.sigma_min.min()), "t": float(t_demo[int(np.argmin(fig.sigma_min))])},
-        **rate_figures(chain, fig, t_demo),
+        "sigma_min": {"value": float(at.sigma_min.min()), "t": float(t_demo[int(np.argmin(at.sigma_min))])},
+        "joint_speed_ratio_max": entry(sc.speed, False),
     }
+    if sc.accel is not None:
+        out["joint_accel_ratio_max"] = entry(sc.accel, False)
+    return out
 
 
 def _failure(
-    chain: Chain, fig: robot.Figures, j: int, t_demo: FloatArray, reach: bool, limit: bool, singular: bool
+    chain: Chain,
+    at: robot.Reached,
+    sc: robot.Scan,
+    j: int,
+    t_demo: FloatArray,
+    reach: bool,
+    limit: bool,
+    singular: bool,
 ) -> dict[str, Any]:
     """The record of the first failing sample ``j``: its figure, joint, value and the sentence saying it."""
     where = f"at sample {j} (t = {t_demo[j]:.3f} s)"
     if reach:
-        fail = {"figure": "reach", "joint": None, "value": float(fig.residual_m[j])}
-        what = f"{where} the program's point is outside the workspace ({fig.residual_m[j] * 1e3:.3g} mm away)"
+        fail = {"figure": "reach", "joint": None, "value": float(at.residual_m[j])}
+        what = f"{where} the program's point is outside the workspace ({at.residual_m[j] * 1e3:.3g} mm away)"
     elif limit:
-        k = int(np.argmin(fig.margin[j]))
-        fail = {"figure": "joint limit", "joint": chain.joints[k], "value": float(fig.margin[j, k])}
-        what = f"{where} joint {k + 1} ({chain.joints[k]}) is {-fig.margin[j, k]:.4g} {chain.units[k]} beyond its limit"
+        k, v = int(sc.margin.joint[j]), float(sc.margin.value[j])
+        fail = {"figure": "joint limit", "joint": chain.joints[k], "value": v}
+        what = f"{where} joint {k + 1} ({chain.joints[k]}) is {-v:.4g} {chain.units[k]} beyond its limit"
     elif singular:
-        fail = {"figure": "singularity", "joint": None, "value": float(fig.sigma_min[j])}
-        what = f"{where} the arm is at a singularity (smallest singular value {fig.sigma_min[j]:.3g})"
+        fail = {"figure": "singularity", "joint": None, "value": float(at.sigma_min[j])}
+        what = f"{where} the arm is at a singularity (smallest singular value {at.sigma_min[j]:.3g})"
     else:
-        k = int(np.argmax(fig.speed[j]))
-        fail = {"figure": "joint speed", "joint": chain.joints[k], "value": float(fig.speed[j, k])}
-        what = f"{where} joint {k + 1} ({chain.joints[k]}) runs at {fig.speed[j, k]:.3g}x its speed limit"
+        k, v = int(sc.speed.joint[j]), float(sc.speed.value[j])
+        fail = {"figure": "joint speed", "joint": chain.joints[k], "value": v}
+        what = f"{where} joint {k + 1} ({chain.joints[k]}) runs at {v:.3g}x its speed limit"
     return {**fail, "t": float(t_demo[j]), "sample": j, "what": what}
 
 
@@ -147,25 +159,6 @@ def joint_deviation(chain: Chain, q: FloatArray, ref: JointReference, t_demo: Fl
             "tolerance": float(ref.tolerance[w]),
         },
     }
-
-
-def rates(q: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """q̇, q̈ of a program's images at the times the job's time law reaches their samples; where the law holds
-    still (two samples at one time) the rate is not a motion and counts as zero."""
-    return robot.derivatives(q, np.asarray(t, dtype=np.float64), still_zero=True)
-
-
-def rate_figures(chain: Chain, fig: Any, t: FloatArray) -> dict[str, Any]:
-    """The largest joint speed (and acceleration, where the model publishes a limit) as a ratio of the limit."""
-    ws = worst_at(fig.speed, int(np.argmax(fig.speed)))
-    out: dict[str, Any] = {
-        "joint_speed_ratio_max": {"value": float(fig.speed[ws]), "joint": chain.joints[ws[1]], "t": float(t[ws[0]])}
-    }
-    if fig.accel is not None and np.isfinite(fig.accel).any():
-        acc = np.where(np.isfinite(fig.accel), fig.accel, 0.0)
-        wa = worst_at(acc, int(np.argmax(acc)))
-        out["joint_accel_ratio_max"] = {"value": float(acc[wa]), "joint": chain.joints[wa[1]], "t": float(t[wa[0]])}
-    return out
 
 
 def worst_at(values: FloatArray, worst: int) -> tuple[int, int]:
