@@ -15,7 +15,7 @@ converges to the same branch in two or three undamped steps.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -95,7 +95,8 @@ def _summary(pose: Pose, tg: Targets | None, n: int) -> tuple[FloatArray, FloatA
     return res_m, res_r, np.prod(sv, axis=1), np.asarray(sv[:, -1], dtype=np.float64)
 
 
-def _blocks(n: int) -> list[slice]:
+def blocks(n: int) -> list[slice]:
+    """The slices of ``n`` points taken ``BLOCK`` at a time."""
     return [slice(i, min(n, i + BLOCK)) for i in range(0, max(n, 1), BLOCK)]
 
 
@@ -120,7 +121,7 @@ def converge(chain: Chain, q: FloatArray, tg: Targets, *, iterations: int = 8, d
     n = len(q)
     res_m, res_r = np.empty(n), (None if tg.r is None else np.empty(n))
     manip, smin = np.empty(n), np.empty(n)
-    for b in _blocks(n):
+    for b in blocks(n):
         active = np.arange(b.start, b.stop)
         for it in range(iterations + 1):
             sub = tg.take(active)
@@ -145,7 +146,7 @@ def reached(chain: Chain, q: FloatArray, tg: Targets | None) -> Reached:
     """The same figures at given joint positions (a joint demo's fitted path: ``tg`` None, nothing to reach)."""
     q = np.asarray(q, dtype=np.float64)
     parts = []
-    for b in _blocks(len(q)):
+    for b in blocks(len(q)):
         p, r, jac = fk(chain, q[b])
         assert jac is not None
         parts.append(_summary((p, r, jac), None if tg is None else tg.take(b), len(q[b])))
@@ -246,7 +247,7 @@ def figures(chain: Chain, at: Reached, qd: FloatArray, qdd: FloatArray) -> Figur
     if chain.amax is not None and np.isfinite(chain.amax).any():
         acc = np.empty_like(qdd)
     margin, speed = np.empty_like(q), np.empty_like(qd)
-    for b in _blocks(n):
+    for b in blocks(n):
         np.minimum(q[b] - chain.lower, chain.upper - q[b], out=margin[b])
         np.divide(np.abs(qd[b]), chain.vmax, out=speed[b])
         if acc is not None and chain.amax is not None:
@@ -280,7 +281,7 @@ def rate_blocks(
         yield slice(0, n), z, z
         return
     q, t = np.asarray(q, dtype=np.float64), np.asarray(t, dtype=np.float64)
-    for b in _blocks(n):
+    for b in blocks(n):
         lo, hi = max(0, b.start - 3), min(n, b.stop + 3)
         with np.errstate(divide="ignore", invalid="ignore"):
             d1 = np.gradient(q[lo:hi], t[lo:hi], axis=0, edge_order=2)
@@ -330,23 +331,33 @@ class Worst:
 @dataclass(frozen=True, slots=True)
 class Scan:
     """A joint path's limit margin, speed and acceleration ratios, reduced per point block by block (no (n, k)
-    figure is kept): what a program's check needs of :class:`Figures`."""
+    figure is kept): what the certificate needs of :class:`Figures`, and the speed ratios of a few rows."""
 
     margin: Worst  # the smallest distance to a position limit [rad or m]
     speed: Worst  # the largest |q̇| / limit
     accel: Worst | None  # the largest |q̈| / limit (non-finite counted 0), None where no limit is published
+    speed_rows: FloatArray | None = None  # (len(keep), k) |q̇| / limit at the rows asked for (plots)
 
 
-def scan(chain: Chain, q: FloatArray, t: FloatArray, *, still_zero: bool = False) -> Scan:
-    """The :class:`Scan` of joint positions ``q`` at times ``t``: the numbers of :func:`figures`, per point."""
+Rates = Iterable[tuple[slice, FloatArray, FloatArray]]  # (block, q̇, q̈ of its points), as rate_blocks yields them
+
+
+def scan(chain: Chain, q: FloatArray, rates: Rates, keep: IntArray | None = None) -> Scan:
+    """The :class:`Scan` of joint positions ``q`` with their ``rates``: the numbers of :func:`figures`, per point;
+    ``keep``: the (increasing) rows whose speed ratios are kept whole."""
     n = len(q)
     margin, speed = Worst.empty(n), Worst.empty(n)
     accel = Worst.empty(n) if chain.amax is not None and np.isfinite(chain.amax).any() else None
-    for b, qd, qdd in rate_blocks(q, t, still_zero=still_zero):
+    rows = None if keep is None else np.empty((len(keep), q.shape[1]))
+    for b, qd, qdd in rates:
         qb = q[b]
         margin.put(b, np.minimum(qb - chain.lower, chain.upper - qb), smallest=True)
-        speed.put(b, np.abs(qd) / chain.vmax, smallest=False)
+        s = np.abs(qd) / chain.vmax
+        speed.put(b, s, smallest=False)
+        if rows is not None and keep is not None:
+            lo, hi = np.searchsorted(keep, [b.start, b.stop])
+            rows[lo:hi] = s[keep[lo:hi] - b.start]
         if accel is not None and chain.amax is not None:
             a = np.abs(qdd) / chain.amax
             accel.put(b, np.where(np.isfinite(a), a, 0.0), smallest=False)
-    return Scan(margin=margin, speed=speed, accel=accel)
+    return Scan(margin=margin, speed=speed, accel=accel, speed_rows=rows)

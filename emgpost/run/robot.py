@@ -30,9 +30,8 @@ from emgpost.job import JobOptions
 from emgpost.orientation import quaternion_from_local
 from emgpost.robots import SERIES_POINTS, JointPath, RobotDescription
 from emgpost.run import robotprog, toolpath
-from emgpost.run.robotprog import worst_at
 from emgpost.trajectory import Trajectory
-from emgpost.types import FloatArray
+from emgpost.types import FloatArray, IntArray
 
 RATE_HZ = 1000.0  # the grid the speeds and accelerations are checked on
 
@@ -144,7 +143,8 @@ class _OnGrid:
     demonstration's own samples reached (Cartesian only)."""
 
     q: FloatArray
-    fig: Any
+    reached: robot.Reached  # residuals, manipulability and the smallest singular value at each grid point
+    scan: robot.Scan  # limit margins, speed and acceleration ratios, reduced per point
     at: Callable[[FloatArray], FloatArray]
     demo_res: tuple[FloatArray, FloatArray | None] | None = None
     check_points: Any = None
@@ -169,24 +169,24 @@ def certify(
     tg = _grid(law.duration)
     ug, _, _ = law(tg)
     orientation = traj.kind == "cartesian" and traj.orientation is not None
+    keep = np.unique(np.linspace(0, len(tg) - 1, min(len(tg), SERIES_POINTS)).round().astype(np.int64))
     if traj.kind == "joint":
-        on = _joint_grid(chain, traj, tg)
+        on = _joint_grid(chain, traj, tg, keep)
     elif traj.kind == "cartesian" and len(traj.axes) == 3:
-        on = _cartesian_grid(chain, traj, opts, tg, ug, solved, orientation)
+        on = _cartesian_grid(chain, traj, opts, tg, ug, solved, orientation, keep)
     else:
         raise InputError(
             f"{traj.demo.source or 'the input'}: a robot certificate takes a 3-D Cartesian or a joint demonstration, "
             f"this one is {traj.kind} with axes {', '.join(traj.axes)}"
         )
-    cert = _certificate(desc, chain, traj, opts, tg, ug, on.fig, on.demo_res, orientation)
+    cert = _certificate(desc, chain, traj, opts, tg, ug, on, orientation)
     cert["time_s"] = round(time.perf_counter() - start, 4)
-    keep = np.unique(np.linspace(0, len(tg) - 1, min(len(tg), SERIES_POINTS)).round().astype(np.int64))
     series = {
         "t": traj.t0 + tg[keep],
         "q": on.q[keep],
-        "speed_ratio": on.fig.speed[keep],
-        "manipulability": on.fig.manipulability[keep],
-        "sigma_min": on.fig.sigma_min[keep],
+        "speed_ratio": on.scan.speed_rows if on.scan.speed_rows is not None else np.zeros((0, chain.dof)),
+        "manipulability": on.reached.manipulability[keep],
+        "sigma_min": on.reached.sigma_min[keep],
         "lower": chain.lower,
         "upper": chain.upper,
     }
@@ -218,18 +218,23 @@ def certify(
     return path
 
 
-def _joint_grid(chain: Chain, traj: Trajectory, tg: FloatArray) -> _OnGrid:
-    """A joint demonstration: the fitted joints themselves, in the chain's order."""
+def _joint_grid(chain: Chain, traj: Trajectory, tg: FloatArray, keep: IntArray) -> _OnGrid:
+    """A joint demonstration: the fitted joints themselves, in the chain's order (their rates the spline's own)."""
     cols = _joint_columns(chain, traj)
     qg = np.asarray(traj.position(traj.t0 + tg))[:, cols]
-    qd = np.asarray(traj.velocity(traj.t0 + tg))[:, cols]
-    qdd = np.asarray(traj.acceleration(traj.t0 + tg))[:, cols]
-    fig = robot.figures(chain, robot.reached(chain, qg, None), qd, qdd)
+    rates = (
+        (
+            b,
+            np.asarray(traj.velocity(traj.t0 + tg[b]))[:, cols],
+            np.asarray(traj.acceleration(traj.t0 + tg[b]))[:, cols],
+        )
+        for b in robot.blocks(len(tg))
+    )
 
     def at(t: FloatArray) -> FloatArray:
         return np.asarray(traj.position(np.asarray(t, dtype=np.float64)))[:, cols]
 
-    return _OnGrid(q=qg, fig=fig, at=at)
+    return _OnGrid(q=qg, reached=robot.reached(chain, qg, None), scan=robot.scan(chain, qg, rates, keep), at=at)
 
 
 def _cartesian_grid(
@@ -240,6 +245,7 @@ def _cartesian_grid(
     ug: FloatArray,
     solved: Solved | None,
     orientation: bool,
+    keep: IntArray,
 ) -> _OnGrid:
     """A Cartesian demonstration: inverse kinematics along the demonstration, then on the grid from there."""
     law = traj.time_law
@@ -250,9 +256,8 @@ def _cartesian_grid(
     grid_targets = robot.Targets(np.asarray(traj.spline(ug)), _rotations(traj, ug))
     grid_at = robot.converge(chain, interp(ug), grid_targets)
     qg = grid_at.q
-    qd, qdd = robot.derivatives(qg, tg)
-    fig = robot.figures(chain, grid_at, qd, qdd)
-    seed = CubicSpline(tg, qg, axis=0)
+    sc = robot.scan(chain, qg, robot.rate_blocks(qg, tg), keep)
+    seeds: list[CubicSpline] = []  # the grid's interpolant, made when a joint path is asked for (joints.csv)
     check_points = robotprog.program_check(
         chain, opts, np.asarray(traj.demo.t), q_demo, orientation, np.interp(u, ug, tg)
     )
@@ -260,9 +265,18 @@ def _cartesian_grid(
     def at(t: FloatArray) -> FloatArray:
         rel = np.clip(np.asarray(t, dtype=np.float64) - traj.t0, 0.0, law.duration)
         uu = law(rel)[0]
-        return robot.converge(chain, seed(rel), robot.Targets(np.asarray(traj.spline(uu)), _rotations(traj, uu))).q
+        if not seeds:
+            seeds.append(CubicSpline(tg, qg, axis=0))
+        return robot.converge(chain, seeds[0](rel), robot.Targets(np.asarray(traj.spline(uu)), _rotations(traj, uu))).q
 
-    return _OnGrid(q=qg, fig=fig, at=at, demo_res=(demo_at.residual_m, demo_at.residual_rad), check_points=check_points)
+    return _OnGrid(
+        q=qg,
+        reached=grid_at,
+        scan=sc,
+        at=at,
+        demo_res=(demo_at.residual_m, demo_at.residual_rad),
+        check_points=check_points,
+    )
 
 
 def _fk_pose(chain: Chain, q: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -297,7 +311,7 @@ class _Times:
         return f"at t = {self.t_abs[i]:.3f} s (sample {self.sample_of(i)})"
 
 
-def _residuals(fig: robot.Figures) -> tuple[FloatArray, FloatArray]:
+def _residuals(fig: robot.Reached) -> tuple[FloatArray, FloatArray]:
     res_m = fig.residual_m
     return res_m, fig.residual_rad if fig.residual_rad is not None else np.zeros_like(res_m)
 
@@ -309,12 +323,12 @@ def _certificate(
     opts: JobOptions,
     tg: FloatArray,
     ug: FloatArray,
-    fig: robot.Figures,
-    demo_res: tuple[FloatArray, FloatArray | None] | None,
+    on: _OnGrid,
     orientation: bool,
 ) -> dict[str, Any]:
+    fig, demo_res = on.reached, on.demo_res
     times = _Times(traj.t0 + tg, np.asarray(traj.u), ug)
-    failures = _failures(chain, traj, tg, times, fig, demo_res)
+    failures = _failures(chain, traj, tg, times, on)
     res_m, res_r = _residuals(fig)
     worst_res_m = float(res_m.max())
     worst_res_r = float(res_r.max()) if orientation else None
@@ -348,7 +362,7 @@ def _certificate(
         "samples_checked": 0 if demo_res is None else len(demo_res[0]),
         "ik_residual_max_m": worst_res_m,
         "ik_residual_max_rad": worst_res_r,
-        **_worst_joints(chain, fig, t_abs),
+        **_worst_joints(chain, on.scan, t_abs),
         "manipulability_min": {"value": float(fig.manipulability[i_man]), "t": float(t_abs[i_man])},
         "sigma_min": {"value": float(fig.sigma_min[i_sig]), "t": float(t_abs[i_sig])},
         "thresholds": {"ik_residual": robot.RESIDUAL_M, "sigma_min": robot.SINGULAR_MIN},
@@ -359,17 +373,17 @@ def _certificate(
     }
 
 
-def _worst_joints(chain: Chain, fig: robot.Figures, t_abs: FloatArray) -> dict[str, Any]:
+def _worst_joints(chain: Chain, sc: robot.Scan, t_abs: FloatArray) -> dict[str, Any]:
     """The certificate's smallest joint-limit margin and largest speed and acceleration ratios, with joint and time."""
 
-    def entry(values: FloatArray, at: tuple[int, int]) -> dict[str, Any]:
-        return {"value": float(values[at]), "joint": chain.joints[at[1]], "t": float(t_abs[at[0]])}
+    def entry(w: robot.Worst, smallest: bool) -> dict[str, Any]:
+        i, k = w.worst(smallest=smallest)
+        return {"value": float(w.value[i]), "joint": chain.joints[k], "t": float(t_abs[i])}
 
-    accel = fig.accel
     return {
-        "joint_limit_margin_min": entry(fig.margin, worst_at(fig.margin, int(np.argmin(fig.margin)))),
-        "joint_speed_ratio_max": entry(fig.speed, worst_at(fig.speed, int(np.argmax(fig.speed)))),
-        "joint_accel_ratio_max": None if accel is None else entry(accel, worst_at(accel, int(np.nanargmax(accel)))),
+        "joint_limit_margin_min": entry(sc.margin, True),
+        "joint_speed_ratio_max": entry(sc.speed, False),
+        "joint_accel_ratio_max": None if sc.accel is None else entry(sc.accel, False),
     }
 
 
@@ -378,11 +392,11 @@ def _failures(
     traj: Trajectory,
     tg: FloatArray,
     times: _Times,
-    fig: robot.Figures,
-    demo_res: tuple[FloatArray, FloatArray | None] | None,
+    on: _OnGrid,
 ) -> list[tuple[float, dict[str, Any]]]:
     """The first failing sample of each figure that fails, in time order (reach, joint limits, speed,
     acceleration, singularity)."""
+    fig, demo_res = on.reached, on.demo_res
     failures = [] if demo_res is None else _demo_reach(traj, tg, times, demo_res)
     t_abs, sample_of, where = times.t_abs, times.sample_of, times.where
     res_m, res_r = _residuals(fig)
@@ -403,7 +417,7 @@ def _failures(
             "what": f"{where(i)} the pose is outside the workspace: the closest the tool gets is {res_m[i] * 1e3:.3g} mm away",
         },
     )
-    for mask, make in _joint_checks(chain, fig, times):
+    for mask, make in _joint_checks(chain, on.scan, times):
         first(mask, make)
     first(
         fig.sigma_min < robot.SINGULAR_MIN,
@@ -451,56 +465,57 @@ def _demo_reach(
     ]
 
 
-def _joint_checks(chain: Chain, fig: robot.Figures, times: _Times) -> list[tuple[Any, Callable[[int], dict[str, Any]]]]:
+def _joint_checks(chain: Chain, sc: robot.Scan, times: _Times) -> list[tuple[Any, Callable[[int], dict[str, Any]]]]:
     """(mask of failing grid points, the failure's record) of the joint limits, speeds and accelerations."""
 
-    def joint_fail(values: FloatArray, figure: str, text: Callable[[int, int], str]) -> Callable[[int], dict[str, Any]]:
+    def joint_fail(w: robot.Worst, figure: str, text: Callable[[int, int], str]) -> Callable[[int], dict[str, Any]]:
         def make(i: int) -> dict[str, Any]:
-            j = int(np.argmax(values[i]) if figure != "joint limit" else np.argmin(values[i]))
+            j = int(w.joint[i])
             return {
                 "figure": figure,
                 "t": float(times.t_abs[i]),
                 "sample": times.sample_of(i),
                 "joint": chain.joints[j],
-                "value": float(values[i, j]),
+                "value": float(w.value[i]),
                 "what": f"{times.where(i)} {text(i, j)}",
             }
 
         return make
 
+    margin, speed = sc.margin, sc.speed
     checks: list[tuple[Any, Callable[[int], dict[str, Any]]]] = [
         (
-            (fig.margin < 0).any(axis=1),
+            margin.value < 0,
             joint_fail(
-                fig.margin,
+                margin,
                 "joint limit",
                 lambda i, j: (
-                    f"joint {j + 1} ({chain.joints[j]}) is {-fig.margin[i, j]:.4g} {chain.units[j]} beyond its limit "
+                    f"joint {j + 1} ({chain.joints[j]}) is {-margin.value[i]:.4g} {chain.units[j]} beyond its limit "
                     f"[{chain.lower[j]:.4g}, {chain.upper[j]:.4g}]"
                 ),
             ),
         ),
         (
-            (fig.speed > 1.0).any(axis=1),
+            speed.value > 1.0,
             joint_fail(
-                fig.speed,
+                speed,
                 "joint speed",
                 lambda i, j: (
-                    f"joint {j + 1} ({chain.joints[j]}) moves at {fig.speed[i, j] * chain.vmax[j]:.4g} "
-                    f"{chain.units[j]}/s, {fig.speed[i, j]:.3g} x its limit {chain.vmax[j]:.4g}"
+                    f"joint {j + 1} ({chain.joints[j]}) moves at {speed.value[i] * chain.vmax[j]:.4g} "
+                    f"{chain.units[j]}/s, {speed.value[i]:.3g} x its limit {chain.vmax[j]:.4g}"
                 ),
             ),
         ),
     ]
-    accel = fig.accel
+    accel = sc.accel
     if accel is not None:
         checks.append(
             (
-                (accel > 1.0).any(axis=1),
+                accel.value > 1.0,
                 joint_fail(
                     accel,
                     "joint acceleration",
-                    lambda i, j: f"joint {j + 1} ({chain.joints[j]}) accelerates at {accel[i, j]:.3g} x its limit",
+                    lambda i, j: f"joint {j + 1} ({chain.joints[j]}) accelerates at {accel.value[i]:.3g} x its limit",
                 ),
             )
         )

@@ -55,7 +55,7 @@ def program_check(
         rot = kinematics.quat_matrix(quat) if (quat is not None and orientation) else None
         tg = robot.Targets(np.asarray(image, dtype=np.float64), rot)
         at = robot.converge(chain, q_seed, tg, iterations=12)
-        sc = robot.scan(chain, at.q, np.asarray(t_law, dtype=np.float64), still_zero=True)
+        sc = robot.scan(chain, at.q, robot.rate_blocks(at.q, np.asarray(t_law, dtype=np.float64), still_zero=True))
         res_r = at.residual_rad if at.residual_rad is not None else np.zeros(len(at.q))
         bad_reach = (at.residual_m > robot.RESIDUAL_M) | (res_r > robot.RESIDUAL_M)
         bad_limit = sc.margin.value < 0
