@@ -171,12 +171,14 @@ def _orientation(
     return _Held(tolerance=otol, rows=tuple(rows.blocks), record=record)
 
 
-def _refuse_outside(chain: Chain, traj: Trajectory, margin: FloatArray, held: _Held, what: str, unit: str) -> float:
-    """The smallest margin FK of the fitted joints keeps; InputError naming the first sample it leaves."""
+def _refuse_outside(
+    chain: Chain, traj: Trajectory, margin: FloatArray, held: _Held, what: str, unit: str
+) -> float | None:
+    """The smallest margin FK of the fitted joints keeps (None: no sample is constrained); InputError naming the
+    first sample it leaves."""
     finite = margin[np.isfinite(margin)]
-    worst = float(finite.min()) if finite.size else math.inf
-    if worst >= 0:
-        return worst
+    if not finite.size or float(finite.min()) >= 0:
+        return float(finite.min()) if finite.size else None
     j = int(np.flatnonzero(margin < 0)[0])
     scale, name = (1e3, "mm") if unit == "m" else (180 / math.pi, "°")
     rho = float(held.tolerance.rho[j]) * scale
