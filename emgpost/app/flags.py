@@ -128,9 +128,9 @@ def _complete_names(kind: str) -> Callable[[click.Context, click.Parameter, str]
 
 
 def _completion_names(kind: str, ctx: click.Context, incomplete: str) -> list[str]:
-    from emgpost.app.cli import host
+    from emgpost.jobs import plugins  # the installed plugins, as a command sees them without --plugins options
 
-    reg = host().registry
+    reg = plugins.load().registry
     if kind != "reader-option":
         head, _, _last = incomplete.rpartition(",")  # -e krl,ra<TAB>: the names after the comma
         prefix = head + "," if head else ""
