@@ -339,3 +339,12 @@ def test_section_4_commands(package: Path, tmp_path: Path) -> None:
     )
     summary = report.strip().splitlines()[-1]
     assert re.fullmatch(r"=+ \d+ passed(, \d+ skipped)? in .*", summary), summary
+
+
+def test_tutorial_is_what_its_commands_print() -> None:
+    """docs/tutorial.md's command outputs are what the commands print now (docs/make_tutorial.py --check)."""
+    proc = subprocess.run([sys.executable, str(ROOT / "docs" / "make_tutorial.py"), "--check"], check=False)
+    assert proc.returncode == 0, "run: python docs/make_tutorial.py"
+    page = (ROOT / "docs" / "tutorial.md").read_text()
+    for picture in ("tutorial/report-top.png", "tutorial/report-full.png"):
+        assert picture in page and (ROOT / "docs" / picture).stat().st_size > 10_000
