@@ -9,6 +9,7 @@ A job runs it for each of its problems (``emgpost.problem.FitSpec``): the demons
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -29,6 +30,8 @@ from emgpost.results import Constraints, Fit, ProblemResult, Search, Verificatio
 from emgpost.semg import stage as sigma_stage
 from emgpost.spline import BSpline
 from emgpost.types import ConeBlock, ConstraintRows, Demonstration, FloatArray, Status, ToleranceProfile
+
+log = logging.getLogger("emgpost")
 
 
 def axes_spec(demo: Demonstration, opts: JobOptions, cname: str) -> FitSpec:
@@ -264,6 +267,7 @@ def fit_problem(
     constrained, check = _solve_and_verify(
         spec, u, w, tolerance, lam, opts, solver, solver_rows, rows, found.N, say, lap
     )
+    _tell(label, found.tried, found.minimal, constrained, spec.margin_unit)
     result = ProblemResult(
         problem=spec.problem,
         search=Search(
@@ -290,6 +294,36 @@ def fit_problem(
         ),
     )
     return Fitted(spec=spec, result=result, spline=constrained.spline, rows=rows)
+
+
+def _tell(label: str, tried: Sequence[tuple[int, float]], minimal: bool, constrained: Any, unit: str) -> None:
+    """-v: the N search and the solve in detail; -vv: every working-set round (emgpost's logger; off by default)."""
+    if not log.isEnabledFor(logging.INFO):
+        return
+    shown = [*tried[:8], *([(-1, math.nan)] if len(tried) > 16 else []), *tried[max(8, len(tried) - 8) :]]
+    steps = ", ".join("…" if n < 0 else f"{n} ({m * 1e3:+.4g})" for n, m in shown)
+    log.info("%s: N tried (worst margin %s): %s; minimal: %s", label, unit, steps, "yes" if minimal else "no")
+    rounds = list(constrained.rounds)
+    rows = sum(int(r.get("rows", 0)) for r in rounds)
+    log.info(
+        "%s: %s solve: %d round(s), %d rows handed to the solver in all, %.3f s in the solver",
+        label,
+        constrained.strategy,
+        len(rounds),
+        rows,
+        sum(float(r.get("seconds", 0.0)) for r in rounds),
+    )
+    for i, r in enumerate(rounds, 1):
+        log.debug(
+            "%s: round %d: %d samples, %d rows, %d iterations, %.4f s, %d violated after",
+            label,
+            i,
+            int(r.get("samples", 0)),
+            int(r.get("rows", 0)),
+            int(r.get("iterations", 0)),
+            float(r.get("seconds", 0.0)),
+            int(r.get("violated_after", 0)),
+        )
 
 
 def _solve_and_verify(

@@ -98,3 +98,26 @@ def test_backends_is_a_table_that_fits_the_terminal(
     text = " ".join(" ".join(line.split()) for line in lines)
     for name in ("csv", "clarabel", "piqp", "proxsuite", "krl", "panda"):  # nothing cut off by the wrapping
         assert f" {name} " in text
+
+
+@pytest.mark.parametrize(
+    ("flags", "search", "rounds"), [([], False, False), (["-v"], True, False), (["-vv"], True, True)]
+)
+def test_verbosity_adds_the_search_and_solver_details_on_a_pipe(
+    flags: list[str], search: bool, rounds: bool, tmp_path: Path
+) -> None:
+    import subprocess
+    import sys
+
+    from ..conftest import EXAMPLE
+
+    res = subprocess.run(
+        [sys.executable, "-m", "emgpost", "run", str(EXAMPLE), "--out", str(tmp_path / "o"), "-c", "ball", *flags],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    assert ("N tried (worst margin mm):" in res.stderr) is search
+    assert ("working-set solve:" in res.stderr) is search
+    assert ("round 1:" in res.stderr) is rounds
