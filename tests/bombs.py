@@ -14,6 +14,7 @@ import json
 import struct
 import zlib
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -271,12 +272,7 @@ def ros1_bomb(
     values = _pose_values(poses)
     if stamps_ns is not None:
         values = [(ns, v) for ns, (_o, v) in zip(stamps_ns, values, strict=True)]
-    PoseStamped, Header, Time = (
-        ts.types[pose_t],
-        ts.types["std_msgs/msg/Header"],
-        ts.types["builtin_interfaces/msg/Time"],
-    )
-    Pose, Point, Quat = (ts.types[f"geometry_msgs/msg/{k}"] for k in ("Pose", "Point", "Quaternion"))
+    PoseStamped, Header, Time, Pose, Point, Quat = _pose_types(ts)
     conn0 = _conn1(0, POSE_TOPIC, "geometry_msgs/PoseStamped", md5, msgdef)
     conn1 = _conn1(1, JUNK_TOPIC, "std_msgs/String", "992ce8a1687cec8c8bd883ec73ca41d1", "string data\n")
     body = bytearray(conn0)
@@ -359,12 +355,7 @@ def ros2_compressed(path: Path, mode: str, *, bomb: int = 0) -> Path:
 
     ts = get_typestore(Stores.ROS2_HUMBLE)
     pose_t = "geometry_msgs/msg/PoseStamped"
-    PoseStamped, Header, Time = (
-        ts.types[pose_t],
-        ts.types["std_msgs/msg/Header"],
-        ts.types["builtin_interfaces/msg/Time"],
-    )
-    Pose, Point, Quat = (ts.types[f"geometry_msgs/msg/{k}"] for k in ("Pose", "Point", "Quaternion"))
+    PoseStamped, Header, Time, Pose, Point, Quat = _pose_types(ts)
     marker = b"\x00\x01\x00\x00BOMB"
     real = writer_module.zstd
 
@@ -398,3 +389,10 @@ def ros2_compressed(path: Path, mode: str, *, bomb: int = 0) -> Path:
         original = zstandard.ZstdDecompressor().decompressobj().decompress(file.read_bytes())
         file.write_bytes(compress_stream("zstd", ((original, bomb),)))
     return path
+
+
+def _pose_types(ts: Any) -> tuple[Any, ...]:
+    """PoseStamped, Header, Time, Pose, Point and Quaternion of a rosbags typestore."""
+    names = ("geometry_msgs/msg/PoseStamped", "std_msgs/msg/Header", "builtin_interfaces/msg/Time")
+    parts = ("Pose", "Point", "Quaternion")
+    return (*(ts.types[n] for n in names), *(ts.types[f"geometry_msgs/msg/{k}"] for k in parts))

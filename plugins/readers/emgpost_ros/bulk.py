@@ -35,7 +35,7 @@ import numpy as np
 from emgpost.errors import InputError
 from emgpost.limits import check_inflate, memory_limit
 from emgpost_ros.inflate import inflate
-from emgpost_ros.sources import PackedRaws, recorded_order
+from emgpost_ros.sources import PackedRaws, connection_map, recorded_order
 
 _U64 = struct.Struct("<Q")
 _U32 = struct.Struct("<I")
@@ -70,25 +70,7 @@ def _plans(readers: Sequence[Any], topics: Sequence[str]) -> list[tuple[Any, dic
             if st.metadata.compression_mode == "message":
                 raise _Unfit
             for storage in st.storages:
-                # Same matching as DirectoryReader.messages (topic, type, QoS, digest).
-                connmap = {
-                    x.id: conn
-                    for x in storage.connections
-                    if (
-                        conn := next(
-                            (
-                                y
-                                for y in conns
-                                if y.topic == x.topic
-                                and y.msgtype == x.msgtype
-                                and y.ext == x.ext
-                                and (not x.digest or not y.digest or y.digest == x.digest)
-                            ),
-                            None,
-                        )
-                    )
-                    is not None
-                }
+                connmap = connection_map(storage.connections, conns)
                 if connmap:
                     plans.append((storage, connmap))
         elif isinstance(st, McapReader):

@@ -35,7 +35,7 @@ import numpy as np
 
 from emgpost.limits import BYTES_PER_MESSAGE, MAX_RATIO, RATIO_FLOOR, check_inflate, memory_limit
 from emgpost_ros.inflate import drain, drain_file, inflate, inflate_at_most
-from emgpost_ros.sources import recorded_order
+from emgpost_ros.sources import connection_map, recorded_order
 
 KEEP_CHUNKS = 4  # decompressed ROS 1 chunks kept for rosbags' returns to a chunk ...
 CACHE_MAX = 64 * 2**20  # ... of at most this size each (rosbag's default chunk is 768 KiB)
@@ -138,19 +138,7 @@ def compressed_messages(path: Path, reader: Any, conns: Sequence[Any]) -> Iterat
     most MAX_RATIO times its compressed size (RATIO_FLOOR at least)."""
     left = int(memory_limit())
     for storage in reader.storage.storages:
-        # the matching of DirectoryReader.messages: topic, type, QoS, digest
-        connmap = {}
-        for x in storage.connections:
-            same = (
-                y
-                for y in conns
-                if y.topic == x.topic
-                and y.msgtype == x.msgtype
-                and y.ext == x.ext
-                and (not x.digest or not y.digest or y.digest == x.digest)
-            )
-            if (conn := next(same, None)) is not None:
-                connmap[x.id] = conn
+        connmap = connection_map(storage.connections, conns)
         mine = [x for x in storage.connections if x.id in connmap]
         if not mine:
             continue

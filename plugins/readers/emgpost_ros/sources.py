@@ -265,3 +265,21 @@ def open_source(path: Path) -> Any:
     if not _FALLBACK:
         raise InputError(f"{path}: no ROS reader is loaded to open this recording (import emgpost_ros)")
     return _FALLBACK[0](path)
+
+
+def connection_map(stored: Sequence[Any], conns: Sequence[Any]) -> dict[int, Any]:
+    """rosbag2 storage connection id -> the reader's connection, matched as rosbags' DirectoryReader.messages
+    matches them (topic, type, QoS, digest); a stored connection with no match is left out."""
+    out: dict[int, Any] = {}
+    for x in stored:
+        same = (
+            y
+            for y in conns
+            if y.topic == x.topic
+            and y.msgtype == x.msgtype
+            and y.ext == x.ext
+            and (not x.digest or not y.digest or y.digest == x.digest)
+        )
+        if (conn := next(same, None)) is not None:
+            out[x.id] = conn
+    return out
