@@ -44,8 +44,18 @@ def work(
 def convert_job(
     input_path: Path, out: Path, cfg: config.JobConfig, input_sha: str | None, extra: dict[str, Any] | None
 ) -> batch.Record:
-    """``convert`` in a worker process (the watch service's jobs when they have a time limit)."""
-    return batch.convert(input_path, out, cfg, _worker_host(), input_sha=input_sha, extra=extra)
+    """``convert`` in a worker process (the watch service's jobs when they have a time limit); its progress
+    messages go to the parent as ``("stage", text)`` replies before the job's own (``Worker.run``'s ``on_stage``)."""
+    return batch.convert(input_path, out, cfg, _worker_host(), input_sha=input_sha, extra=extra, progress=_send_stage)
+
+
+_REPLIES: Any = None  # in a worker process: its reply pipe (for the stage messages of the job in hand)
+_REPLIES_LOCK = threading.Lock()
+
+
+def _send_stage(text: str) -> None:
+    with _REPLIES_LOCK, contextlib.suppress(OSError, ValueError, AttributeError):
+        _REPLIES.send(("stage", str(text)))
 
 
 def die_with_parent() -> None:
@@ -115,6 +125,8 @@ def _worker_main(rx: Any, tx: Any, parent: int) -> None:
     if os.getppid() != parent:  # the parent died before the death signal was armed
         os._exit(0)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what a Ctrl-C means
+    global _REPLIES
+    _REPLIES = tx
     _worker_host()  # plugins loaded before the first job's clock starts
     _warm_up()
     try:
@@ -131,7 +143,8 @@ def _worker_main(rx: Any, tx: Any, parent: int) -> None:
         except BaseException as exc:  # reported to the parent, which decides
             reply = ("error", batch.error_info(exc, _WORKER_HOST))
         try:
-            tx.send(reply)
+            with _REPLIES_LOCK:
+                tx.send(reply)
         except (OSError, ValueError):
             os._exit(0)
 
@@ -260,13 +273,21 @@ class Worker:
         except (EOFError, OSError):
             self.kill()
             raise batch.WorkerLost("the worker process died (killed or out of memory)") from None
-        self.deadline, self.item = float("inf"), None
+        if reply[0] != "stage":  # a progress message of the job in hand, which goes on
+            self.deadline, self.item = float("inf"), None
         return reply
 
-    def run(self, fn: Callable[..., Any], args: tuple[Any, ...], timeout: float | None) -> Any:
+    def run(
+        self,
+        fn: Callable[..., Any],
+        args: tuple[Any, ...],
+        timeout: float | None,
+        on_stage: Callable[[str], None] | None = None,
+    ) -> Any:
         """Run one job and return its result; raises ``JobTimeout``, ``WorkerLost`` or ``JobFailed``.
 
-        Anything raised while waiting (a signal handler's exception) kills the worker first.
+        ``on_stage`` is called with each progress message the job sends (``convert_job`` does). Anything raised
+        while waiting (a signal handler's exception) kills the worker first.
         """
         try:
             self.submit(fn, args, timeout)
@@ -277,6 +298,10 @@ class Worker:
                     raise batch.JobTimeout(f"the job ran past its time limit of {timeout:g} s and was killed")
                 if self.conn.poll(min(left, 1.0)):
                     kind, value = self.collect()
+                    if kind == "stage":
+                        if on_stage is not None:
+                            on_stage(value)
+                        continue
                     if kind == "ok":
                         return value
                     raise JobFailed(value)

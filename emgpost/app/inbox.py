@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime as dt
+import functools
 import json
 import os
 import stat
@@ -17,6 +18,7 @@ from typing import Any
 from emgpost import atomic
 from emgpost.app import batch
 from emgpost.errors import UsageError
+from emgpost.jobs import manifest
 
 LOCK_FILE = ".emgpost-watch.lock"
 STATUS_LIST_MAX = 1000
@@ -97,6 +99,30 @@ def add_recorded_outputs(outbox: Path, index: dict[str, dict[str, Any]]) -> None
             }
 
 
+@functools.cache
+def version() -> str:
+    """The installed emgpost's version (read once: status.json is rewritten every poll)."""
+    return manifest.version_of("emgpost") or "unknown"
+
+
+def recent_entry(name: str, rec: batch.Record) -> dict[str, Any]:
+    """What status.json's ``recent`` (and the status page) says of one finished input."""
+    entry = {
+        "input": name,
+        "filed": rec.input.name,
+        "out": rec.out.name if rec.status != "failed" else None,
+        "status": rec.status,
+        "N": rec.N,
+        "worst_margin": rec.worst_margin,
+        "kind": rec.kind,
+        "seconds": round(rec.seconds, 3),
+        "finished": now_iso(),
+    }
+    if rec.error:
+        entry["error"] = rec.error.get("message")
+    return entry
+
+
 def status(svc: Any, state: str) -> dict[str, Any]:
     """What OUTBOX/status.json says of the service ``svc`` (an ``emgpost.app.service.Service``)."""
     totals: dict[str, int] = {}
@@ -109,6 +135,7 @@ def status(svc: Any, state: str) -> dict[str, Any]:
 
     return {
         "service": "emgpost watch",
+        "version": version(),
         "pid": os.getpid(),
         "state": state,
         "started_unix": svc._started_unix,

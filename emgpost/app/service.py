@@ -29,8 +29,8 @@ Life of an input dropped into INBOX:
 
 Content that changes after it was taken goes back to INBOX and is converted
 again as a new version; the earlier output is marked ``superseded_by``.
-``OUTBOX/status.json`` (rewritten atomically) says what is queued, running,
-done and failed; events are JSON lines. Nothing listens on any socket.
+``OUTBOX/status.json`` (rewritten atomically) says what is queued, running (at which stage), done and failed,
+and ``OUTBOX/index.html`` shows it (``statuspage``); events are JSON lines. Nothing listens on any socket.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from emgpost import atomic
-from emgpost.app import batch, executors
+from emgpost.app import batch, executors, statuspage
 from emgpost.app import inbox as inboxes
 from emgpost.app.inbox import companion_name, signature
 from emgpost.errors import UsageError
@@ -103,6 +103,7 @@ class Service:
         self._lock_fh: IO[str] | None = None
         self.abandon = False  # set by ``interrupt``: whatever the job in hand raises now, it is requeued
         self._started_unix = time.time()
+        self._staged = 0.0  # time.monotonic() of the last status write for a stage of the job in hand
         self._log_lock = threading.Lock()
         self.timeout = None if timeout is None else float(timeout)  # s; None: jobs run in this process, unlimited
         self.retries = int(retries)  # transient failures (disk full, out of memory, kill, timeout) retried this often
@@ -148,9 +149,11 @@ class Service:
         inboxes.add_recorded_outputs(self.outbox, self._index)
 
     def write_status(self, state: str = "running") -> None:
-        """OUTBOX/status.json, atomically."""
+        """OUTBOX/status.json and the status page made from it (OUTBOX/index.html), atomically."""
+        doc = inboxes.status(self, state)
         with contextlib.suppress(OSError):
-            atomic.write_text(self.outbox / "status.json", json.dumps(inboxes.status(self, state), indent=1) + "\n")
+            atomic.write_text(self.outbox / "status.json", json.dumps(doc, indent=1) + "\n")
+        statuspage.write(self.outbox, doc)
 
     # -------------------------------------------------------------- start
 
@@ -492,12 +495,12 @@ class Service:
     def _convert(self, item: Path, out: Path, sha: str, extra: dict[str, Any], cfg: config.JobConfig) -> batch.Record:
         """``batch.convert`` here, or, with a time limit, in the worker process (killed past ``timeout``)."""
         if self.timeout is None:
-            return batch.convert(item, out, cfg, self.host, input_sha=sha, extra=extra)
+            return batch.convert(item, out, cfg, self.host, input_sha=sha, extra=extra, progress=self.stage)
         if self._worker is None:
             self._worker = executors.Worker()
         try:
             rec: batch.Record = self._worker.run(
-                executors.convert_job, (item.absolute(), out.absolute(), cfg, sha, extra), self.timeout
+                executors.convert_job, (item.absolute(), out.absolute(), cfg, sha, extra), self.timeout, self.stage
             )
             return rec
         except (batch.JobTimeout, batch.WorkerLost):
@@ -583,15 +586,13 @@ class Service:
         )
 
     def _finish(self, kind: str, name: str, rec: batch.Record) -> batch.Record:
-        entry = {
-            "input": name,
-            "filed": rec.input.name,
-            "out": rec.out.name if rec.status != "failed" else None,
-            "status": rec.status,
-            "N": rec.N,
-            "seconds": round(rec.seconds, 3),
-        }
-        if rec.error:
-            entry["error"] = rec.error.get("message")
-        self._recent[kind] = (self._recent[kind] + [entry])[-RECENT:]
+        self._recent[kind] = (self._recent[kind] + [inboxes.recent_entry(name, rec)])[-RECENT:]
         return rec
+
+    def stage(self, text: str) -> None:
+        """The job in hand's progress message: its stage, in status.json and on the status page (every 0.5 s at most)."""
+        if self._running is not None:
+            self._running["stage"] = text
+            if time.monotonic() - self._staged > 0.5:
+                self._staged = time.monotonic()
+                self.write_status()
