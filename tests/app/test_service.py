@@ -169,7 +169,7 @@ def test_service_recovers_after_a_crash(tmp_path: Path, host: Host) -> None:
     evs = events(tmp_path)
     assert [e["input"] for e in evs if e["event"] == "recovered"] == ["x.csv", "y.csv"]
     assert [e["input"] for e in evs if e["event"] == "already-converted"] == ["y.csv"]
-    assert sorted(p.name for p in outbox.iterdir()) == [".emgpost-watch", "status.json", "x", "y"]
+    assert sorted(p.name for p in outbox.iterdir()) == [".emgpost-watch", "index.html", "status.json", "x", "y"]
 
 
 def test_service_requeues_the_job_in_hand(svc: service.Service, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -184,7 +184,7 @@ def test_service_requeues_the_job_in_hand(svc: service.Service, monkeypatch: pyt
     with pytest.raises(service.Requeue):
         tick(svc)
     assert (svc.inbox / "a.csv").is_file() and not list((svc.inbox / "processing").iterdir())
-    assert sorted(p.name for p in svc.outbox.iterdir()) == [".emgpost-watch", "status.json"]
+    assert sorted(p.name for p in svc.outbox.iterdir()) == [".emgpost-watch", "index.html", "status.json"]
     monkeypatch.undo()
     tick(svc)
     assert [r.status for r in tick(svc)] == ["done"]

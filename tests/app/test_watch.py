@@ -56,7 +56,7 @@ def test_watch_command_end_to_end(tmp_path: Path) -> None:
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=30)
     assert proc.returncode == 0, (tmp_path / "watch.stderr").read_text()
-    assert sorted(p.name for p in outbox.iterdir()) == [".emgpost-watch", "a", "c", "status.json"]
+    assert sorted(p.name for p in outbox.iterdir()) == [".emgpost-watch", "a", "c", "index.html", "status.json"]
     assert complete(outbox / "a") and complete(outbox / "c")
     status = json.loads((outbox / "status.json").read_text())
     assert status["state"] == "stopped" and status["running"] is None and status["queued"] == []
@@ -167,7 +167,7 @@ class Soak:
         per_content: dict[str, int] = {}
         partial = 0
         for d in self.outbox.iterdir():
-            if d.name in (service.STATE_DIR, "status.json"):
+            if d.name in (service.STATE_DIR, "status.json", "index.html"):
                 continue
             if d.name.startswith(".") or not complete(d):
                 print(f"partial output: {d.name}: {sorted(p.name for p in d.rglob('*'))}")
