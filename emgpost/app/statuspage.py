@@ -170,7 +170,7 @@ def last_jobs(status: dict[str, Any], outbox: Path) -> str:
             )
         )
     return (
-        f'<h2>Last jobs ({len(done)})</h2>\n<table id="done"><tr><th>input</th><th>N</th><th>worst margin</th>'
+        f'<h2>Last {len(done)} jobs</h2>\n<table id="done"><tr><th>input</th><th>N</th><th>worst margin</th>'
         f"<th>finished</th><th>time</th><th></th></tr>\n{_rows(rows)}</table>\n"
     )
 
@@ -193,7 +193,7 @@ def failures(status: dict[str, Any], outbox: Path) -> str:
             )
         )
     return (
-        f'<h2>Failures ({len(failed)})</h2>\n<table id="failed"><tr><th>input</th><th>error</th><th>when</th>'
+        f'<h2>Last {len(failed)} failures</h2>\n<table id="failed"><tr><th>input</th><th>error</th><th>when</th>'
         f"<th></th></tr>\n{_rows(rows, 'failed')}</table>\n"
     )
 
