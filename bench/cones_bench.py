@@ -241,6 +241,17 @@ def summary(tight: list[dict[str, Any]], fits: list[dict[str, Any]], duration: f
     return lines
 
 
+def load_host(args: argparse.Namespace) -> plugins.Host:
+    """The tuned allocator and the plugin host; ``args.solvers`` defaults to every installed backend, clarabel
+    first. Prints which."""
+    tuned = allocator.tune()
+    host = plugins.load()
+    names = sorted(host.registry.solvers)
+    args.solvers = args.solvers or (["clarabel"] if "clarabel" in names else []) + [n for n in names if n != "clarabel"]
+    print(f"allocator: {'glibc thresholds raised' if tuned else 'system default'}; solvers: {', '.join(args.solvers)}")
+    return host
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--constraints", nargs="+", default=["ball", "cylinder"])
@@ -259,11 +270,7 @@ def main() -> None:
     )
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
-    tuned = allocator.tune()
-    host = plugins.load()
-    names = sorted(host.registry.solvers)
-    args.solvers = args.solvers or (["clarabel"] if "clarabel" in names else []) + [n for n in names if n != "clarabel"]
-    print(f"allocator: {'glibc thresholds raised' if tuned else 'system default'}; solvers: {', '.join(args.solvers)}")
+    host = load_host(args)
     tight = [] if args.no_tight else tight_rows(host, args)
     fits = [] if args.no_fit_times else fit_time_rows(host, args)
     print()

@@ -26,10 +26,9 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from cones_bench import demo_case, fit_once  # this folder's: the demo and one timed fit
+from cones_bench import demo_case, fit_once, load_host  # this folder's: the demo, one timed fit, the host
 
 from emgpost import atomic, problem
-from emgpost.app import allocator
 from emgpost.jobs import plugins
 
 CASES = {
@@ -80,11 +79,7 @@ def main() -> None:
     ap.add_argument("--smoothing", type=float, default=3.6e-5, help="mu [s^3]: lambda = mu n / T^3")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
-    tuned = allocator.tune()
-    host = plugins.load()
-    names = sorted(host.registry.solvers)
-    args.solvers = args.solvers or (["clarabel"] if "clarabel" in names else []) + [n for n in names if n != "clarabel"]
-    print(f"allocator: {'glibc thresholds raised' if tuned else 'system default'}; solvers: {', '.join(args.solvers)}")
+    host = load_host(args)
     print(
         f"{args.duration:g} s demo at 1 kHz; fit = search + solve + verify [s], minimum of {args.repeat} round-robin "
         f"runs; ratios against {args.solvers[0]} in this run (wall, CPU)",

@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -67,6 +67,15 @@ class _Part:
     ineq: IntArray
 
 
+class _Data(NamedTuple):
+    """A part's QP: cost P and c, equality rows A x = b, inequality rows G x <= h."""
+
+    p: sp.csc_matrix
+    c: FloatArray
+    eq: tuple[sp.csc_matrix, FloatArray]
+    ineq: tuple[sp.csc_matrix, FloatArray]
+
+
 class ProxsuiteSolver:
     """Linear rows; starts from the point it is given (the least-squares fit, or a round's feasible start)."""
 
@@ -104,10 +113,12 @@ class ProxsuiteSolver:
         iterations, seconds, last = 0, 0.0, None
         for part in _parts(p, a_eq, g):
             last = self._solve_part(
-                _sub(p, part.cols, part.cols),
-                c[part.cols],
-                (_sub(a_eq, part.eq, part.cols), b_eq[part.eq]),
-                (_sub(g, part.ineq, part.cols), h[part.ineq]),
+                _Data(
+                    _sub(p, part.cols, part.cols),
+                    c[part.cols],
+                    (_sub(a_eq, part.eq, part.cols), b_eq[part.eq]),
+                    (_sub(g, part.ineq, part.cols), h[part.ineq]),
+                ),
                 None if x0 is None else np.asarray(x0, dtype=np.float64)[part.cols],
                 options,
             )
@@ -123,37 +134,21 @@ class ProxsuiteSolver:
             last, x=x if last.x is not None else None, iterations=iterations, solve_time=seconds, warm_started=warm
         )
 
-    def _solve_part(
-        self,
-        p: sp.csc_matrix,
-        c: FloatArray,
-        eq: tuple[sp.csc_matrix, FloatArray],
-        ineq: tuple[sp.csc_matrix, FloatArray],
-        x0: FloatArray | None,
-        options: Mapping[str, Any],
-    ) -> Solution:
+    def _solve_part(self, data: _Data, x0: FloatArray | None, options: Mapping[str, Any]) -> Solution:
         """One part: with the warm settings first, and once more with ProxQP's own if those did not converge."""
-        sol = self._solve_qp(p, c, eq, ineq, x0, {**(WARM_OPTIONS if x0 is not None else {}), **options})
+        sol = self._solve_qp(data, x0, {**(WARM_OPTIONS if x0 is not None else {}), **options})
         if sol.status is Status.MAX_ITER and x0 is not None and not WARM_OPTIONS.keys() & options.keys():
-            again = self._solve_qp(p, c, eq, ineq, x0, options)
+            again = self._solve_qp(data, x0, options)
             sol = dataclasses.replace(
                 again, iterations=sol.iterations + again.iterations, solve_time=sol.solve_time + again.solve_time
             )
         return sol
 
-    def _solve_qp(
-        self,
-        p: sp.csc_matrix,
-        c: FloatArray,
-        eq: tuple[sp.csc_matrix, FloatArray],
-        ineq: tuple[sp.csc_matrix, FloatArray],
-        x0: FloatArray | None,
-        options: Mapping[str, Any],
-    ) -> Solution:
+    def _solve_qp(self, data: _Data, x0: FloatArray | None, options: Mapping[str, Any]) -> Solution:
         """One proxsuite.proxqp.sparse.QP, solved."""
         import proxsuite
 
-        (a, b), (g, h) = eq, ineq
+        p, c, (a, b), (g, h) = data
         qp = proxsuite.proxqp.sparse.QP(p.shape[0], a.shape[0], g.shape[0])
         # Its "Automatic" backend picks the matrix-free one on these problems, ~10x slower per solve here than the
         # sparse Cholesky factorisation (54 s against 23 s for the tight-rho 60 s ball fit's cut rounds)
