@@ -20,8 +20,9 @@ import numpy.typing as npt
 
 from emgpost.errors import InputError, UsageError
 from emgpost.semg.envelope import channel_envelopes, channel_major, channel_sum, moving_mean
-from emgpost.semg.filters import DEFAULT_CHAIN, EmgChainOptions, FloatArray, IntArray, check_fs
+from emgpost.semg.filters import DEFAULT_CHAIN, EmgChainOptions, check_fs
 from emgpost.semg.quality import flag_runs, mains_channel_major
+from emgpost.types import FloatArray, IntArray
 
 __all__ = ["Squeeze", "Calibration", "calibrate"]
 

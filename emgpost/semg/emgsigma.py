@@ -29,7 +29,7 @@ import numpy.typing as npt
 from emgpost.errors import InputError
 from emgpost.semg.calibration import Calibration, calibrate
 from emgpost.semg.envelope import channel_envelopes, channel_major, channel_sum
-from emgpost.semg.filters import DEFAULT_CHAIN, BoolArray, EmgChainOptions, FloatArray, IntArray, cached_sos
+from emgpost.semg.filters import DEFAULT_CHAIN, BoolArray, EmgChainOptions, cached_sos
 from emgpost.semg.quality import (
     ChannelFlag,
     ClipRule,
@@ -42,7 +42,7 @@ from emgpost.semg.quality import (
     median,
     nan_flags,
 )
-from emgpost.types import freeze
+from emgpost.types import FloatArray, IntArray, freeze
 
 __all__ = ["EmgSigma", "sigma_from_emg"]
 

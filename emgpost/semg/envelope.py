@@ -19,7 +19,8 @@ import numpy as np
 import numpy.typing as npt
 
 from emgpost.errors import InputError
-from emgpost.semg.filters import DEFAULT_CHAIN, EmgChainOptions, FloatArray, apply_filters, cached_sos, check_fs
+from emgpost.semg.filters import DEFAULT_CHAIN, EmgChainOptions, apply_filters, cached_sos, check_fs
+from emgpost.types import FloatArray
 
 __all__ = [
     "channel_envelopes",

@@ -27,6 +27,7 @@ import numpy.typing as npt
 
 from emgpost.errors import UsageError
 from emgpost.semg import iir
+from emgpost.types import FloatArray
 
 __all__ = [
     "DEFAULT_CHAIN",
@@ -38,8 +39,6 @@ __all__ = [
     "check_fs",
 ]
 
-FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
 # Nominal sEMG spectrum P(f) ∝ f_h⁴ f² / ((f² + f_l²)(f² + f_h²)²) (shared/notes A.2, item 1):

@@ -33,6 +33,7 @@ import numpy as np
 import numpy.typing as npt
 
 from emgpost import lazy
+from emgpost.types import FloatArray
 
 __all__ = [
     "butter_highpass_sos",
@@ -45,7 +46,6 @@ __all__ = [
     "zpk2sos",
 ]
 
-FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
 Kernel = Callable[[FloatArray, FloatArray, FloatArray], None]
 

@@ -25,7 +25,8 @@ import numpy.typing as npt
 
 from emgpost.errors import InputError, UsageError
 from emgpost.semg.envelope import channel_major, cumsum0
-from emgpost.semg.filters import BoolArray, FloatArray, check_fs
+from emgpost.semg.filters import BoolArray, check_fs
+from emgpost.types import FloatArray
 
 __all__ = [
     "ChannelFlag",

@@ -8,6 +8,7 @@ never ahead. :func:`feedback_level` maps σ to the vibration intensity.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import cast
 
 import numpy as np
@@ -19,12 +20,11 @@ from emgpost.semg.calibration import Calibration, calibrate
 from emgpost.semg.filters import (
     DEFAULT_CHAIN,
     EmgChainOptions,
-    FloatArray,
-    IntArray,
     causal_latency,
     chain_sos,
     check_fs,
 )
+from emgpost.types import FloatArray, IntArray
 
 __all__ = ["StreamingSigma", "feedback_level", "FEEDBACK_MIN", "FEEDBACK_MAX"]
 
@@ -54,15 +54,7 @@ class StreamingSigma:
     ) -> None:
         cal = e_max if isinstance(e_max, Calibration) else calibrate(float(e_max))
         base = options if options is not None else (cal.options or DEFAULT_CHAIN)
-        self.options = EmgChainOptions(
-            mains_hz=base.mains_hz,
-            notch_q=base.notch_q,
-            notch_harmonics=base.notch_harmonics,
-            highpass_hz=base.highpass_hz,
-            highpass_order=base.highpass_order,
-            rms_window_s=base.rms_window_s,
-            causal=True,
-        )
+        self.options = dataclasses.replace(base, causal=True)
         self.fs = check_fs(fs)
         self.e_max = cal.e_max
         self.n_channels = int(n_channels)
