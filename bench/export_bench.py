@@ -83,20 +83,24 @@ def _timed_export(exporter: Any, traj: Any, folder: Path, options: dict[str, Any
 
 
 @contextlib.contextmanager
-def _executemany() -> Iterator[None]:
-    """The sqlite3 bag's previous writer: multi-row INSERT statements through executemany."""
-    from emgpost_ros2export import bulk
-
-    select = bulk._sqlite_select
-    bulk._sqlite_select = lambda *_a: False
+def _patched(owner: Any, name: str, value: Any) -> Iterator[None]:
+    """``owner.name`` is ``value`` while the block runs: a previous code path, for a baseline row."""
+    kept = getattr(owner, name)
+    setattr(owner, name, value)
     try:
         yield
     finally:
-        bulk._sqlite_select = select
+        setattr(owner, name, kept)
 
 
-@contextlib.contextmanager
-def _savetxt() -> Iterator[None]:
+def _executemany() -> contextlib.AbstractContextManager[None]:
+    """The sqlite3 bag's previous writer: multi-row INSERT statements through executemany."""
+    from emgpost_ros2export import bulk
+
+    return _patched(bulk, "_sqlite_select", lambda *_a: False)
+
+
+def _savetxt() -> contextlib.AbstractContextManager[None]:
     """poses-csv's previous formatting of its %.17g table: np.savetxt."""
     from emgpost.export import gformat
 
@@ -109,26 +113,16 @@ def _savetxt() -> Iterator[None]:
         np.savetxt(buf, table, delimiter=",", fmt="%.17g")
         return buf.getvalue().encode()
 
-    gformat.format_table = old
-    try:
-        yield
-    finally:
-        gformat.format_table = fast
+    return _patched(gformat, "format_table", old)
 
 
-@contextlib.contextmanager
-def _fresh_typestore() -> Iterator[None]:
+def _fresh_typestore() -> contextlib.AbstractContextManager[None]:
     """The ROS 2 exporters' previous rosbags typestore: a new one per bag."""
     from rosbags.typesys import Stores, get_typestore
 
     import emgpost_ros2export as ros2
 
-    cached = ros2.typestore
-    ros2.typestore = lambda: get_typestore(Stores.ROS2_HUMBLE)  # type: ignore[assignment]
-    try:
-        yield
-    finally:
-        ros2.typestore = cached
+    return _patched(ros2, "typestore", lambda: get_typestore(Stores.ROS2_HUMBLE))
 
 
 # baselines: (row label, exporter, the previous code path while it runs)

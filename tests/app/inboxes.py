@@ -15,8 +15,19 @@ from emgpost.job import JobOptions
 from emgpost.jobs import config
 from emgpost.jobs.plugins import Host
 
+from ..conftest import short_csv
+
 CLI = [sys.executable, "-c", "from emgpost.app.cli import console; console()"]
 BAD_CSV = "t,x,z\n0,1,2\n0.1,1,2\n"  # no y column: an InputError from the csv reader
+
+
+def good_and_bad(src: Path, seed: int = 40, prefix: str = "k") -> Path:
+    """``src`` made with three short good CSVs (``{prefix}0.csv``.., seeds ``seed``..) and ``bad.csv``."""
+    src.mkdir()
+    for k in range(3):
+        short_csv(src / f"{prefix}{k}.csv", seed=seed + k)
+    (src / "bad.csv").write_text(BAD_CSV)
+    return src
 
 
 def complete(out: Path) -> bool:

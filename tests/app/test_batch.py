@@ -18,7 +18,7 @@ from emgpost.testing.bagfixtures import write_demo
 from emgpost.testing.synth import SyntheticDemo, experiment1_demo
 
 from ..conftest import EXAMPLE, short_csv
-from .inboxes import BAD_CSV, complete
+from .inboxes import BAD_CSV, complete, good_and_bad
 
 
 def bundled_demo() -> SyntheticDemo:
@@ -163,11 +163,7 @@ def test_batch_rerun_skips_current_outputs_and_redoes_changed(
 
 
 def test_batch_parallel_workers(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    src = tmp_path / "in"
-    src.mkdir()
-    for k in range(3):
-        short_csv(src / f"p{k}.csv", seed=20 + k)
-    (src / "bad.csv").write_text(BAD_CSV)
+    src = good_and_bad(tmp_path / "in", seed=20, prefix="p")
     assert cli.main(["batch", str(src), "--out", str(tmp_path / "a"), "-j", "3"]) == 1
     cap = capsys.readouterr()
     assert "3 converted, 0 current (skipped), 1 failed" in cap.out and "bad.csv: InputError" in cap.err
@@ -233,11 +229,7 @@ def test_batch_usage_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
 def test_batch_on_a_local_dask_cluster(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """--executor dask (optional extra: dask[distributed]) on a local cluster; skipped when it is not installed."""
     pytest.importorskip("dask.distributed")
-    src = tmp_path / "in"
-    src.mkdir()
-    for k in range(3):
-        short_csv(src / f"k{k}.csv", seed=40 + k)
-    (src / "bad.csv").write_text(BAD_CSV)
+    src = good_and_bad(tmp_path / "in")
     assert (
         cli.main(["batch", str(src), "--out", str(tmp_path / "out"), "--executor", "dask", "-j", "2", "--no-report"])
         == 1

@@ -21,9 +21,9 @@ from emgpost.testing.synth import experiment1_demo, write_csv
 
 from ..clusterprocs import CLI, OutWatch, Procs, cmdline, complete, live, parent_of, staging
 from ..conftest import short_csv, wait_for
+from .inboxes import good_and_bad
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc and PR_SET_PDEATHSIG: Linux")
-BAD_CSV = "t,x,z\n0,1,2\n0.1,1,2\n"
 RAY_PARTS = ("raylet", "gcs_server", "ray::", "default_worker.py", "ray/_private", "ray/dashboard")
 
 
@@ -77,11 +77,7 @@ def test_every_executor_reports_as_the_local_batch(tmp_path: Path, procs: Procs)
     status, the same --json (statuses, N, margins, errors), the same table and per-job lines, a re-run the same."""
     needs_ray()
     pytest.importorskip("dask.distributed")
-    src = tmp_path / "in"
-    src.mkdir()
-    for k in range(3):
-        short_csv(src / f"k{k}.csv", seed=40 + k)
-    (src / "bad.csv").write_text(BAD_CSV)
+    src = good_and_bad(tmp_path / "in")
     seen: dict[str, Any] = {}
     for ex in ("process", "dask", "ray"):
         out = tmp_path / f"out-{ex}"
