@@ -14,6 +14,7 @@ unless ``--allow-uncertified``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -205,7 +206,9 @@ def certify(
     if traj.kind == "joint" and host is not None:
         cols = _joint_columns(chain, traj)
         t_law = np.interp(np.asarray(traj.u), ug, tg)
-        path = dataclasses.replace(path, cartesian=toolpath.builder(chain, traj, cols, opts, host, path, t_law))
+        # made on the first call and kept: a job's Cartesian programs share it
+        make = functools.partial(toolpath.tool_trajectory, chain, traj, cols, opts, host, path, t_law)
+        path = dataclasses.replace(path, cartesian=functools.cache(make))
     if cert["passed"]:
         say(f"robot {chain.name}: certified ({_summary(cert)})")
         return path

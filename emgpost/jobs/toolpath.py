@@ -90,27 +90,6 @@ class ToolCurve(BSpline):
         raise TypeError(f"the tool path of a joint demonstration is FK of its joint spline: it has no {what}")
 
 
-def builder(
-    chain: Chain,
-    traj: Trajectory,
-    cols: list[int],
-    opts: JobOptions,
-    host: Any,
-    path: JointPath,
-    t_law: FloatArray,
-) -> Callable[[], Trajectory]:
-    """The tool-path trajectory of the joint trajectory ``traj`` (its arm joints at columns ``cols``), made on the
-    first call and kept: a job's Cartesian programs share it."""
-    made: list[Trajectory] = []
-
-    def make() -> Trajectory:
-        if not made:
-            made.append(_tool_trajectory(chain, traj, cols, opts, host, path, t_law))
-        return made[0]
-
-    return make
-
-
 def _sigma(traj: Trajectory) -> PoseSigma:
     """The job's σ at each sample (unknown where it was NaN: the tightest tolerance there)."""
     n = traj.demo.n
@@ -190,7 +169,7 @@ def _refuse_outside(
     )
 
 
-def _tool_trajectory(
+def tool_trajectory(
     chain: Chain,
     traj: Trajectory,
     cols: list[int],
@@ -199,6 +178,7 @@ def _tool_trajectory(
     path: JointPath,
     t_law: FloatArray,
 ) -> Trajectory:
+    """The tool-path trajectory of the joint trajectory ``traj`` (its arm joints at columns ``cols``)."""
     demo, u = traj.demo, np.asarray(traj.u)
     q_demo = np.asarray(demo.q)[:, cols]
     q_fit = np.asarray(traj.spline(u))[:, cols]
