@@ -264,24 +264,13 @@ def fit_problem(
         raise infeasible.explain(spec, exc, u, w, tolerance, rows, plan, cset) from None
     lap(spec.stage("search"))
     say(f"{label}: N = {found.N} ({found.N + 1} control points) after {found.solves} least-squares solves")
-    constrained, check = _solve_and_verify(
-        spec, u, w, tolerance, lam, opts, solver, solver_rows, rows, found.N, say, lap
-    )
+    given = _Given(spec=spec, u=u, w=w, tolerance=tolerance, lam=lam, opts=opts, say=say, lap=lap)
+    constrained, check = _solve_and_verify(given, solver, solver_rows, rows, found.N)
     _tell(label, found.tried, found.minimal, constrained, spec.margin_unit)
     result = ProblemResult(
         problem=spec.problem,
-        search=Search(
-            method=found.method,
-            N=found.N,
-            minimal=found.minimal,
-            n_start=found.tried[0][0],
-            tried=found.tried,
-            solves=found.solves,
-            coarse_solves=found.coarse_solves,
-            seconds=found.seconds,
-            lam=lam,
-            strategy=constrained.strategy,
-        ),
+        # the search's own report, and what the job adds to it
+        search=Search(**dataclasses.asdict(found), n_start=found.tried[0][0], lam=lam, strategy=constrained.strategy),
         fit=_fit_record(constrained, lam, solver, host, opts, plan.description, approximations),
         verification=check,
         constraints=Constraints(
@@ -326,44 +315,50 @@ def _tell(label: str, tried: Sequence[tuple[int, float]], minimal: bool, constra
         )
 
 
+@dataclass(frozen=True, eq=False, slots=True, kw_only=True)
+class _Given:
+    """What :func:`fit_problem` was given that its solve-and-verify step uses too."""
+
+    spec: FitSpec
+    u: FloatArray
+    w: FloatArray
+    tolerance: ToleranceProfile
+    lam: float
+    opts: JobOptions
+    say: Callable[[str], None]
+    lap: Callable[[str], None]
+
+
 def _solve_and_verify(
-    spec: FitSpec,
-    u: FloatArray,
-    w: FloatArray,
-    tolerance: ToleranceProfile,
-    lam: float,
-    opts: JobOptions,
-    solver: contracts.SolverBackend,
-    solver_rows: Any,
-    rows: ConstraintRows,
-    n: int,
-    say: Callable[[str], None],
-    lap: Callable[[str], None],
+    given: _Given, solver: contracts.SolverBackend, solver_rows: Any, rows: ConstraintRows, n: int
 ) -> tuple[solve.ConstrainedFit, Verification]:
     """The constrained solve at N = ``n``, then the independent verification against the exact rows."""
+    spec, say = given.spec, given.say
     demo, label = spec.demo, _label(spec)
-    scale = float(np.median(tolerance.rho))
-    outputs.update(say, None, f"{label}: solving with {solver.name} at N = {n} (λ = {lam:.3g})")
+    scale = float(np.median(given.tolerance.rho))
+    outputs.update(say, None, f"{label}: solving with {solver.name} at N = {n} (λ = {given.lam:.3g})")
     constrained = solve.solve_constrained(
-        u,
+        given.u,
         demo.q,
-        w,
+        given.w,
         solver_rows,
         n,
-        lam,
+        given.lam,
         solver,
         scale=scale,
-        options=opts.solver_options,
-        strategy=opts.strategy,
+        options=given.opts.solver_options,
+        strategy=given.opts.strategy,
     )
-    lap(spec.stage("solve"))
+    given.lap(spec.stage("solve"))
     sol = constrained.solution
     if sol is not None:
         said = "solved" if sol.status is Status.SOLVED else f"{sol.status_text} ({sol.status.value}: checked next)"
         say(f"{label}: {solver.name}: {said} in {sol.iterations} iterations, {sol.solve_time:.3f} s")
     outputs.update(say, None, f"{label}: verifying {demo.n} samples")
-    check = verify(constrained.spline, u, demo.t, demo.q, rows.blocks, tolerance=solver.capabilities.accuracy * scale)
-    lap(spec.stage("verify"))
+    check = verify(
+        constrained.spline, given.u, demo.t, demo.q, rows.blocks, tolerance=solver.capabilities.accuracy * scale
+    )
+    given.lap(spec.stage("verify"))
     accepted = sol is not None and sol.status is not Status.SOLVED and check.passed
     say(
         f"{label}: verified {check.samples_checked} samples: worst margin {check.worst_margin * 1e3:.4f} {spec.margin_unit}"
