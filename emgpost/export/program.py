@@ -177,7 +177,7 @@ def certify(
         worst_t=float(t[worst_j]),
         worst_orientation_margin_rad=chk.worst_orientation,
         passed=chk.passed,
-        extra={"safety": safety(traj), **(extra or {}), **_robot_check(traj, path, pos, exporter)},
+        extra={"safety": safety(traj), **(extra or {}), **_tool_path(traj), **_robot_check(traj, path, pos, exporter)},
     )
     if not chk.passed:
         unit = "mm" if traj.kind == "cartesian" else "mrad"
@@ -192,12 +192,22 @@ def certify(
             where = (
                 f"the orientation at sample {k} (t = {t[k]:.3f} s) is {np.degrees(-o[k]):.4f} deg outside its tolerance"
             )
+        fix = (
+            "tighten --joint-tol (FK of the joint fit leaves the program what it keeps of the Cartesian tolerance)"
+            if "tool_path" in traj.info
+            else "give the program more of the tolerance (--program-share, e.g. 0.2)"
+        )
         raise ExportError(
             f"{exporter}: the program as written leaves the demonstration's tolerance ({path.model} path model): {where}; "
-            "no file was kept. Give the program more of the tolerance (--program-share, e.g. 0.2) or use "
-            "approximation=none"
+            f"no file was kept. {fix[0].upper()}{fix[1:]} or use approximation=none"
         )
     return cert
+
+
+def _tool_path(traj: Trajectory) -> dict[str, Any]:
+    """On a joint demonstration's tool path (--robot): what the program's path was held to, as {"tool_path": ...}."""
+    record = traj.info.get("tool_path")
+    return {"tool_path": record} if isinstance(record, dict) else {}
 
 
 def _robot_check(traj: Trajectory, path: ProgramPath, pos: FloatArray, exporter: str) -> dict[str, Any]:

@@ -14,6 +14,7 @@ unless ``--allow-uncertified``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -26,10 +27,11 @@ from emgpost.engine import kinematics, robot
 from emgpost.engine.kinematics import Chain
 from emgpost.errors import InputError, UsageError
 from emgpost.job import JobOptions
+from emgpost.jobs import robotprog, toolpath
 from emgpost.orientation import quaternion_from_local
 from emgpost.robots import SERIES_POINTS, JointPath, RobotDescription
 from emgpost.trajectory import Trajectory
-from emgpost.types import FloatArray
+from emgpost.types import FloatArray, IntArray
 
 if TYPE_CHECKING:  # scipy.interpolate is imported by the robot stage when it runs, not with the pipeline
     from scipy.interpolate import CubicSpline
@@ -144,7 +146,8 @@ class _OnGrid:
     demonstration's own samples reached (Cartesian only)."""
 
     q: FloatArray
-    fig: Any
+    reached: robot.Reached  # residuals, manipulability and the smallest singular value at each grid point
+    scan: robot.Scan  # limit margins, speed and acceleration ratios, reduced per point
     at: Callable[[FloatArray], FloatArray]
     demo_res: tuple[FloatArray, FloatArray | None] | None = None
     check_points: Any = None
@@ -157,31 +160,36 @@ def certify(
     opts: JobOptions,
     say: Callable[[str], None],
     solved: Solved | None = None,
+    host: Any = None,
 ) -> JointPath:
-    """The certified joint path of ``traj`` on ``chain``; InputError naming the first failing sample unless allowed."""
+    """The certified joint path of ``traj`` on ``chain``; InputError naming the first failing sample unless allowed.
+
+    On a joint demonstration (and given the plugin ``host``, whose mapper and constraint set make the Cartesian
+    tolerance) the path also carries its tool poses for the Cartesian programs (``JointPath.cartesian``).
+    """
     start = time.perf_counter()
     law = traj.time_law
     tg = _grid(law.duration)
     ug, _, _ = law(tg)
     orientation = traj.kind == "cartesian" and traj.orientation is not None
+    keep = np.unique(np.linspace(0, len(tg) - 1, min(len(tg), SERIES_POINTS)).round().astype(np.int64))
     if traj.kind == "joint":
-        on = _joint_grid(chain, traj, tg)
+        on = _joint_grid(chain, traj, tg, keep)
     elif traj.kind == "cartesian" and len(traj.axes) == 3:
-        on = _cartesian_grid(chain, traj, opts, tg, ug, solved, orientation)
+        on = _cartesian_grid(chain, traj, opts, tg, ug, solved, orientation, keep)
     else:
         raise InputError(
             f"{traj.demo.source or 'the input'}: a robot certificate takes a 3-D Cartesian or a joint demonstration, "
             f"this one is {traj.kind} with axes {', '.join(traj.axes)}"
         )
-    cert = _certificate(desc, chain, traj, opts, tg, ug, on.fig, on.demo_res, orientation)
+    cert = _certificate(desc, chain, traj, opts, tg, ug, on, orientation)
     cert["time_s"] = round(time.perf_counter() - start, 4)
-    keep = np.unique(np.linspace(0, len(tg) - 1, min(len(tg), SERIES_POINTS)).round().astype(np.int64))
     series = {
         "t": traj.t0 + tg[keep],
         "q": on.q[keep],
-        "speed_ratio": on.fig.speed[keep],
-        "manipulability": on.fig.manipulability[keep],
-        "sigma_min": on.fig.sigma_min[keep],
+        "speed_ratio": on.scan.speed_rows if on.scan.speed_rows is not None else np.zeros((0, chain.dof)),
+        "manipulability": on.reached.manipulability[keep],
+        "sigma_min": on.reached.sigma_min[keep],
         "lower": chain.lower,
         "upper": chain.upper,
     }
@@ -195,6 +203,12 @@ def certify(
         series=series,
         fk=lambda q: _fk_pose(chain, q),
     )
+    if traj.kind == "joint" and host is not None:
+        cols = _joint_columns(chain, traj)
+        t_law = np.interp(np.asarray(traj.u), ug, tg)
+        # made on the first call and kept: a job's Cartesian programs share it
+        make = functools.partial(toolpath.tool_trajectory, chain, traj, cols, opts, host, path, t_law)
+        path = dataclasses.replace(path, cartesian=functools.cache(make))
     if cert["passed"]:
         say(f"robot {chain.name}: certified ({_summary(cert)})")
         return path
@@ -209,18 +223,23 @@ def certify(
     return path
 
 
-def _joint_grid(chain: Chain, traj: Trajectory, tg: FloatArray) -> _OnGrid:
-    """A joint demonstration: the fitted joints themselves, in the chain's order."""
+def _joint_grid(chain: Chain, traj: Trajectory, tg: FloatArray, keep: IntArray) -> _OnGrid:
+    """A joint demonstration: the fitted joints themselves, in the chain's order (their rates the spline's own)."""
     cols = _joint_columns(chain, traj)
     qg = np.asarray(traj.position(traj.t0 + tg))[:, cols]
-    qd = np.asarray(traj.velocity(traj.t0 + tg))[:, cols]
-    qdd = np.asarray(traj.acceleration(traj.t0 + tg))[:, cols]
-    fig = robot.figures(chain, robot.reached(chain, qg, None), qd, qdd)
+    rates = (
+        (
+            b,
+            np.asarray(traj.velocity(traj.t0 + tg[b]))[:, cols],
+            np.asarray(traj.acceleration(traj.t0 + tg[b]))[:, cols],
+        )
+        for b in robot.blocks(len(tg))
+    )
 
     def at(t: FloatArray) -> FloatArray:
         return np.asarray(traj.position(np.asarray(t, dtype=np.float64)))[:, cols]
 
-    return _OnGrid(q=qg, fig=fig, at=at)
+    return _OnGrid(q=qg, reached=robot.reached(chain, qg, None), scan=robot.scan(chain, qg, rates, keep), at=at)
 
 
 def _cartesian_grid(
@@ -231,6 +250,7 @@ def _cartesian_grid(
     ug: FloatArray,
     solved: Solved | None,
     orientation: bool,
+    keep: IntArray,
 ) -> _OnGrid:
     """A Cartesian demonstration: inverse kinematics along the demonstration, then on the grid from there."""
     law = traj.time_law
@@ -241,19 +261,29 @@ def _cartesian_grid(
     grid_targets = robot.Targets(np.asarray(traj.spline(ug)), _rotations(traj, ug))
     grid_at = robot.converge(chain, interp(ug), grid_targets)
     qg = grid_at.q
-    qd, qdd = robot.derivatives(qg, tg)
-    fig = robot.figures(chain, grid_at, qd, qdd)
     from scipy.interpolate import CubicSpline
 
-    seed = CubicSpline(tg, qg, axis=0)
-    check_points = _program_check(chain, traj, opts, q_demo, orientation, np.interp(u, ug, tg))
+    sc = robot.scan(chain, qg, robot.rate_blocks(qg, tg), keep)
+    seeds: list[CubicSpline] = []  # the grid's interpolant, made when a joint path is asked for (joints.csv)
+    check_points = robotprog.program_check(
+        chain, opts, np.asarray(traj.demo.t), q_demo, orientation, np.interp(u, ug, tg)
+    )
 
     def at(t: FloatArray) -> FloatArray:
         rel = np.clip(np.asarray(t, dtype=np.float64) - traj.t0, 0.0, law.duration)
         uu = law(rel)[0]
-        return robot.converge(chain, seed(rel), robot.Targets(np.asarray(traj.spline(uu)), _rotations(traj, uu))).q
+        if not seeds:
+            seeds.append(CubicSpline(tg, qg, axis=0))
+        return robot.converge(chain, seeds[0](rel), robot.Targets(np.asarray(traj.spline(uu)), _rotations(traj, uu))).q
 
-    return _OnGrid(q=qg, fig=fig, at=at, demo_res=(demo_at.residual_m, demo_at.residual_rad), check_points=check_points)
+    return _OnGrid(
+        q=qg,
+        reached=grid_at,
+        scan=sc,
+        at=at,
+        demo_res=(demo_at.residual_m, demo_at.residual_rad),
+        check_points=check_points,
+    )
 
 
 def _fk_pose(chain: Chain, q: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -262,104 +292,6 @@ def _fk_pose(chain: Chain, q: FloatArray) -> tuple[FloatArray, FloatArray]:
 
     p, r, _ = kinematics.fk(chain, np.asarray(q, dtype=np.float64), jacobian=False)
     return p, Rotation.from_matrix(r).as_quat()
-
-
-def _program_check(
-    chain: Chain, traj: Trajectory, opts: JobOptions, q_demo: FloatArray, orientation: bool, t_law: FloatArray
-) -> Callable[[FloatArray, FloatArray | None, str], dict[str, Any]]:
-    """The check of a program's path: IK at each demonstrated sample's image, seeded from that sample's solution,
-    and the joint speeds and accelerations of those images at the times the job's time law reaches them."""
-    t_demo = np.asarray(traj.demo.t)
-
-    def check(image: FloatArray, quat: FloatArray | None, exporter: str) -> dict[str, Any]:
-        start = time.perf_counter()
-        rot = kinematics.quat_matrix(quat) if (quat is not None and orientation) else None
-        tg = robot.Targets(np.asarray(image, dtype=np.float64), rot)
-        at = robot.converge(chain, q_demo, tg, iterations=12)
-        fig = robot.figures(chain, at, *_rates(at.q, t_law))
-        q = at.q
-        res_r = fig.residual_rad if fig.residual_rad is not None else np.zeros(len(q))
-        bad_reach = (fig.residual_m > robot.RESIDUAL_M) | (res_r > robot.RESIDUAL_M)
-        bad_limit = np.asarray((fig.margin < 0).any(axis=1))
-        bad_sing = fig.sigma_min < robot.SINGULAR_MIN
-        # rates are judged on a path the arm reaches: next to an unreached pose they measure the IK's miss
-        bad_speed = np.asarray((fig.speed > 1.0).any(axis=1)) & ~bad_reach.any()
-        bad = bad_reach | bad_limit | bad_sing | bad_speed
-        wm = _at(fig.margin, int(np.argmin(fig.margin)))
-        out: dict[str, Any] = {
-            "robot": chain.name,
-            "samples_checked": len(q),
-            "ik_residual_max_m": float(fig.residual_m.max()),
-            "ik_residual_max_rad": float(res_r.max()) if rot is not None else None,
-            "joint_limit_margin_min": {
-                "value": float(fig.margin[wm]),
-                "joint": chain.joints[wm[1]],
-                "t": float(t_demo[wm[0]]),
-            },
-            "manipulability_min": {
-                "value": float(fig.manipulability.min()),
-                "t": float(t_demo[int(np.argmin(fig.manipulability))]),
-            },
-            "sigma_min": {"value": float(fig.sigma_min.min()), "t": float(t_demo[int(np.argmin(fig.sigma_min))])},
-            **_rate_figures(chain, fig, t_demo),
-            "passed": not bad.any(),
-            "first_failure": None,
-            "time_s": round(time.perf_counter() - start, 4),
-        }
-        if not bad.any():
-            return out
-        j = int(np.flatnonzero(bad)[0])
-        where = f"at sample {j} (t = {t_demo[j]:.3f} s)"
-        if bad_reach[j]:
-            fail = {"figure": "reach", "joint": None, "value": float(fig.residual_m[j])}
-            what = f"{where} the program's point is outside the workspace ({fig.residual_m[j] * 1e3:.3g} mm away)"
-        elif bad_limit[j]:
-            k = int(np.argmin(fig.margin[j]))
-            fail = {"figure": "joint limit", "joint": chain.joints[k], "value": float(fig.margin[j, k])}
-            what = f"{where} joint {k + 1} ({chain.joints[k]}) is {-fig.margin[j, k]:.4g} {chain.units[k]} beyond its limit"
-        elif bad_sing[j]:
-            fail = {"figure": "singularity", "joint": None, "value": float(fig.sigma_min[j])}
-            what = f"{where} the arm is at a singularity (smallest singular value {fig.sigma_min[j]:.3g})"
-        else:
-            k = int(np.argmax(fig.speed[j]))
-            fail = {"figure": "joint speed", "joint": chain.joints[k], "value": float(fig.speed[j, k])}
-            what = f"{where} joint {k + 1} ({chain.joints[k]}) runs at {fig.speed[j, k]:.3g}x its speed limit"
-        out["first_failure"] = {**fail, "t": float(t_demo[j]), "sample": j, "what": what}
-        if not opts.allow_uncertified:
-            raise InputError(
-                f"robot {chain.name}: the {exporter} program is not certified: {what}; no file was written. Give the "
-                "program less of the tolerance (--program-share), place the demonstration with --robot-base, or pass "
-                "--allow-uncertified"
-            )
-        return out
-
-    return check
-
-
-def _rates(q: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """q̇, q̈ of a program's images at the times the job's time law reaches their samples; where the law holds
-    still (two samples at one time) the rate is not a motion and counts as zero."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        qd, qdd = robot.derivatives(q, np.asarray(t, dtype=np.float64))
-    return np.where(np.isfinite(qd), qd, 0.0), np.where(np.isfinite(qdd), qdd, 0.0)
-
-
-def _rate_figures(chain: Chain, fig: Any, t: FloatArray) -> dict[str, Any]:
-    """The largest joint speed (and acceleration, where the model publishes a limit) as a ratio of the limit."""
-    ws = _at(fig.speed, int(np.argmax(fig.speed)))
-    out: dict[str, Any] = {
-        "joint_speed_ratio_max": {"value": float(fig.speed[ws]), "joint": chain.joints[ws[1]], "t": float(t[ws[0]])}
-    }
-    if fig.accel is not None and np.isfinite(fig.accel).any():
-        acc = np.where(np.isfinite(fig.accel), fig.accel, 0.0)
-        wa = _at(acc, int(np.argmax(acc)))
-        out["joint_accel_ratio_max"] = {"value": float(acc[wa]), "joint": chain.joints[wa[1]], "t": float(t[wa[0]])}
-    return out
-
-
-def _at(values: FloatArray, worst: int) -> tuple[int, int]:
-    """(point, joint) of the entry ``worst`` of a flattened (n, k) array."""
-    return int(worst // values.shape[1]), int(worst % values.shape[1])
 
 
 def _summary(cert: dict[str, Any]) -> str:
@@ -386,7 +318,7 @@ class _Times:
         return f"at t = {self.t_abs[i]:.3f} s (sample {self.sample_of(i)})"
 
 
-def _residuals(fig: robot.Figures) -> tuple[FloatArray, FloatArray]:
+def _residuals(fig: robot.Reached) -> tuple[FloatArray, FloatArray]:
     res_m = fig.residual_m
     return res_m, fig.residual_rad if fig.residual_rad is not None else np.zeros_like(res_m)
 
@@ -398,12 +330,12 @@ def _certificate(
     opts: JobOptions,
     tg: FloatArray,
     ug: FloatArray,
-    fig: robot.Figures,
-    demo_res: tuple[FloatArray, FloatArray | None] | None,
+    on: _OnGrid,
     orientation: bool,
 ) -> dict[str, Any]:
+    fig, demo_res = on.reached, on.demo_res
     times = _Times(traj.t0 + tg, np.asarray(traj.u), ug)
-    failures = _failures(chain, traj, tg, times, fig, demo_res)
+    failures = _failures(chain, traj, tg, times, on)
     res_m, res_r = _residuals(fig)
     worst_res_m = float(res_m.max())
     worst_res_r = float(res_r.max()) if orientation else None
@@ -437,7 +369,7 @@ def _certificate(
         "samples_checked": 0 if demo_res is None else len(demo_res[0]),
         "ik_residual_max_m": worst_res_m,
         "ik_residual_max_rad": worst_res_r,
-        **_worst_joints(chain, fig, t_abs),
+        **_worst_joints(chain, on.scan, t_abs),
         "manipulability_min": {"value": float(fig.manipulability[i_man]), "t": float(t_abs[i_man])},
         "sigma_min": {"value": float(fig.sigma_min[i_sig]), "t": float(t_abs[i_sig])},
         "thresholds": {"ik_residual": robot.RESIDUAL_M, "sigma_min": robot.SINGULAR_MIN},
@@ -448,17 +380,17 @@ def _certificate(
     }
 
 
-def _worst_joints(chain: Chain, fig: robot.Figures, t_abs: FloatArray) -> dict[str, Any]:
+def _worst_joints(chain: Chain, sc: robot.Scan, t_abs: FloatArray) -> dict[str, Any]:
     """The certificate's smallest joint-limit margin and largest speed and acceleration ratios, with joint and time."""
 
-    def entry(values: FloatArray, at: tuple[int, int]) -> dict[str, Any]:
-        return {"value": float(values[at]), "joint": chain.joints[at[1]], "t": float(t_abs[at[0]])}
+    def entry(w: robot.Worst, smallest: bool) -> dict[str, Any]:
+        i, k = w.worst(smallest=smallest)
+        return {"value": float(w.value[i]), "joint": chain.joints[k], "t": float(t_abs[i])}
 
-    accel = fig.accel
     return {
-        "joint_limit_margin_min": entry(fig.margin, _at(fig.margin, int(np.argmin(fig.margin)))),
-        "joint_speed_ratio_max": entry(fig.speed, _at(fig.speed, int(np.argmax(fig.speed)))),
-        "joint_accel_ratio_max": None if accel is None else entry(accel, _at(accel, int(np.nanargmax(accel)))),
+        "joint_limit_margin_min": entry(sc.margin, True),
+        "joint_speed_ratio_max": entry(sc.speed, False),
+        "joint_accel_ratio_max": None if sc.accel is None else entry(sc.accel, False),
     }
 
 
@@ -467,11 +399,11 @@ def _failures(
     traj: Trajectory,
     tg: FloatArray,
     times: _Times,
-    fig: robot.Figures,
-    demo_res: tuple[FloatArray, FloatArray | None] | None,
+    on: _OnGrid,
 ) -> list[tuple[float, dict[str, Any]]]:
     """The first failing sample of each figure that fails, in time order (reach, joint limits, speed,
     acceleration, singularity)."""
+    fig, demo_res = on.reached, on.demo_res
     failures = [] if demo_res is None else _demo_reach(traj, tg, times, demo_res)
     t_abs, sample_of, where = times.t_abs, times.sample_of, times.where
     res_m, res_r = _residuals(fig)
@@ -492,7 +424,7 @@ def _failures(
             "what": f"{where(i)} the pose is outside the workspace: the closest the tool gets is {res_m[i] * 1e3:.3g} mm away",
         },
     )
-    for mask, make in _joint_checks(chain, fig, times):
+    for mask, make in _joint_checks(chain, on.scan, times):
         first(mask, make)
     first(
         fig.sigma_min < robot.SINGULAR_MIN,
@@ -540,56 +472,57 @@ def _demo_reach(
     ]
 
 
-def _joint_checks(chain: Chain, fig: robot.Figures, times: _Times) -> list[tuple[Any, Callable[[int], dict[str, Any]]]]:
+def _joint_checks(chain: Chain, sc: robot.Scan, times: _Times) -> list[tuple[Any, Callable[[int], dict[str, Any]]]]:
     """(mask of failing grid points, the failure's record) of the joint limits, speeds and accelerations."""
 
-    def joint_fail(values: FloatArray, figure: str, text: Callable[[int, int], str]) -> Callable[[int], dict[str, Any]]:
+    def joint_fail(w: robot.Worst, figure: str, text: Callable[[int, int], str]) -> Callable[[int], dict[str, Any]]:
         def make(i: int) -> dict[str, Any]:
-            j = int(np.argmax(values[i]) if figure != "joint limit" else np.argmin(values[i]))
+            j = int(w.joint[i])
             return {
                 "figure": figure,
                 "t": float(times.t_abs[i]),
                 "sample": times.sample_of(i),
                 "joint": chain.joints[j],
-                "value": float(values[i, j]),
+                "value": float(w.value[i]),
                 "what": f"{times.where(i)} {text(i, j)}",
             }
 
         return make
 
+    margin, speed = sc.margin, sc.speed
     checks: list[tuple[Any, Callable[[int], dict[str, Any]]]] = [
         (
-            (fig.margin < 0).any(axis=1),
+            margin.value < 0,
             joint_fail(
-                fig.margin,
+                margin,
                 "joint limit",
                 lambda i, j: (
-                    f"joint {j + 1} ({chain.joints[j]}) is {-fig.margin[i, j]:.4g} {chain.units[j]} beyond its limit "
+                    f"joint {j + 1} ({chain.joints[j]}) is {-margin.value[i]:.4g} {chain.units[j]} beyond its limit "
                     f"[{chain.lower[j]:.4g}, {chain.upper[j]:.4g}]"
                 ),
             ),
         ),
         (
-            (fig.speed > 1.0).any(axis=1),
+            speed.value > 1.0,
             joint_fail(
-                fig.speed,
+                speed,
                 "joint speed",
                 lambda i, j: (
-                    f"joint {j + 1} ({chain.joints[j]}) moves at {fig.speed[i, j] * chain.vmax[j]:.4g} "
-                    f"{chain.units[j]}/s, {fig.speed[i, j]:.3g} x its limit {chain.vmax[j]:.4g}"
+                    f"joint {j + 1} ({chain.joints[j]}) moves at {speed.value[i] * chain.vmax[j]:.4g} "
+                    f"{chain.units[j]}/s, {speed.value[i]:.3g} x its limit {chain.vmax[j]:.4g}"
                 ),
             ),
         ),
     ]
-    accel = fig.accel
+    accel = sc.accel
     if accel is not None:
         checks.append(
             (
-                (accel > 1.0).any(axis=1),
+                accel.value > 1.0,
                 joint_fail(
                     accel,
                     "joint acceleration",
-                    lambda i, j: f"joint {j + 1} ({chain.joints[j]}) accelerates at {accel[i, j]:.3g} x its limit",
+                    lambda i, j: f"joint {j + 1} ({chain.joints[j]}) accelerates at {accel.value[i]:.3g} x its limit",
                 ),
             )
         )
