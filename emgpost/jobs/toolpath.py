@@ -43,7 +43,6 @@ from collections.abc import Callable
 from typing import Any, NoReturn, cast
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from emgpost import orientation as ori
 from emgpost.engine import kinematics
@@ -183,6 +182,8 @@ def tool_trajectory(
     q_demo = np.asarray(demo.q)[:, cols]
     q_fit = np.asarray(traj.spline(u))[:, cols]
     p_demo, r_demo, _ = kinematics.fk(chain, q_demo, jacobian=False)
+    from scipy.spatial.transform import Rotation  # a robot job's only: not at the import of every job
+
     quat_demo, _ = ori.make_continuous(Rotation.from_matrix(r_demo).as_quat())
     cart = Demonstration(
         t=demo.t, q=p_demo, axes=AXES, kind="cartesian", quat=quat_demo, sigma=demo.sigma, source=demo.source
@@ -275,6 +276,8 @@ def _orientation_fields(
             raise TypeError("the tool orientation of a joint demonstration has no derivative here")
         r = kinematics.fk(chain, np.asarray(traj.spline(uu))[:, cols], jacobian=False)[1]
         near = np.column_stack([np.interp(uu, u, rpy[:, i]) for i in range(3)])
+        from scipy.spatial.transform import Rotation
+
         return local_rpy_near(q_ref, Rotation.from_matrix(r).as_quat(), near)
 
     margin = SampleConstraints.of(held.rows, rpy).all_margins(local(u, 0))
