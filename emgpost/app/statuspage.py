@@ -148,11 +148,21 @@ def queue(status: dict[str, Any]) -> str:
     )
 
 
+def newest(status: dict[str, Any], kind: str) -> list[dict[str, Any]]:
+    """The last SHOWN entries of ``status["recent"][kind]``, newest first."""
+    return [e for e in ((status.get("recent") or {}).get(kind) or []) if isinstance(e, dict)][-SHOWN:][::-1]
+
+
+def nothing(title: str, ident: str, text: str) -> str:
+    """A section with nothing in it yet."""
+    return f'<h2>{title}</h2>\n<p id="{ident}" class="muted">{text}</p>\n'
+
+
 def last_jobs(status: dict[str, Any], outbox: Path) -> str:
     """The last jobs done, newest first: N, worst margin, when, how long, a link to each report."""
-    done = [e for e in ((status.get("recent") or {}).get("done") or []) if isinstance(e, dict)][-SHOWN:][::-1]
+    done = newest(status, "done")
     if not done:
-        return '<h2>Last jobs</h2>\n<p id="done" class="muted">none yet</p>\n'
+        return nothing("Last jobs", "done", "none yet")
     rows = []
     for e in done:
         out = outbox / str(e.get("out") or "")
@@ -177,9 +187,9 @@ def last_jobs(status: dict[str, Any], outbox: Path) -> str:
 
 def failures(status: dict[str, Any], outbox: Path) -> str:
     """The last failures, newest first: the one-line error and a link to the error.json beside the filed input."""
-    failed = [e for e in ((status.get("recent") or {}).get("failed") or []) if isinstance(e, dict)][-SHOWN:][::-1]
+    failed = newest(status, "failed")
     if not failed:
-        return '<h2>Failures</h2>\n<p id="failed" class="muted">none</p>\n'
+        return nothing("Failures", "failed", "none")
     folder = Path(str(status.get("inbox") or ".")) / "failed"
     rows = []
     for e in failed:
