@@ -35,7 +35,8 @@ SVG_ID = re.compile(r'(id="|url\(#|href="#)[^")]+')
 
 
 def _text(data: str, tmp: str) -> str:
-    data = data.replace(tmp, "<tmp>")
+    # the checkout's and the environment's folders too: a baseline checks from any worktree and any venv
+    data = data.replace(tmp, "<tmp>").replace(str(ROOT), "<root>").replace(sys.prefix, "<venv>")
     data = ISO.sub("<date>", data)
     data = GUID.sub("<guid>", data)
     return SVG_ID.sub(r"\1<id>", data)
