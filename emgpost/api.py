@@ -157,7 +157,7 @@ class Fit:
         say = progress or (lambda m: log.info("%s", m))
         job = Job(input=CALLER, out=Path("."), options=opts)
         host = _host()
-        check_job(dataclasses.replace(job, out=Path(".")), host)
+        check_job(job, host)
         computed = pipeline.compute(job, host, say, input_sha=lambda: sha, env=manifest.environment, demo=demo)
         return cls(computed=computed, demo=demo, progress=progress)
 
@@ -251,9 +251,9 @@ class Fit:
         check_job(job, host)
         outputs.check_out(job)
         say = self.progress or (lambda m: log.info("%s", m))
-        again = pipeline.program_share(opts, host) != self.computed.fits.problem.share
-        if again:
-            say(f"{name}: fitting again with {pipeline.program_share(opts, host):g} of the tolerance for its path")
+        share = pipeline.program_share(opts, host)
+        if share != self.computed.fits.problem.share:
+            say(f"{name}: fitting again with {share:g} of the tolerance for its path")
             computed = pipeline.compute(
                 job, host, say, input_sha=lambda: self.computed.input.sha256, env=manifest.environment, demo=self.demo
             )

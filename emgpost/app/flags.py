@@ -300,84 +300,69 @@ def load_config(
 # ``_param`` names them); a parameter in no section is listed under "Other options". Grouped by a click.Command
 # subclass of a few lines rather than cloup or rich-click: measured here, cloup's import adds 20-25 ms to every
 # start and rich-click imports rich to draw --help, against the start-up ceiling of 1.3x the import floor.
+def _fields(*attrs: str) -> tuple[str, ...]:
+    """The click parameter names of the generated flags of these JobOptions fields."""
+    return tuple(map(_param, attrs))
+
+
 HELP_SECTIONS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("Job file", ("config_path", "assignments")),
-    ("Input", tuple(map(_param, ("reader", "reader_options", "axis_scale", "allow_implausible")))),
+    ("Input", _fields("reader", "reader_options", "axis_scale", "allow_implausible")),
     (
         "sEMG and stiffness",
-        tuple(
-            map(
-                _param,
-                (
-                    "mapper",
-                    "mapper_options",
-                    "emg.calibration",
-                    "emg.e_max",
-                    "emg.mvc_window",
-                    "emg.mains_hz",
-                    "emg.causal",
-                    "emg.channels",
-                ),
-            )
+        _fields(
+            "mapper",
+            "mapper_options",
+            "emg.calibration",
+            "emg.e_max",
+            "emg.mvc_window",
+            "emg.mains_hz",
+            "emg.causal",
+            "emg.channels",
         ),
     ),
     (
         "Tolerance",
-        tuple(
-            map(
-                _param,
-                (
-                    "rho_min",
-                    "rho_max",
-                    "constraints",
-                    "constraint_options",
-                    "orientation",
-                    "orientation_rho_min",
-                    "joint_rho_min",
-                    "allow_loosen",
-                ),
-            )
+        _fields(
+            "rho_min",
+            "rho_max",
+            "constraints",
+            "constraint_options",
+            "orientation",
+            "orientation_rho_min",
+            "joint_rho_min",
+            "allow_loosen",
         ),
     ),
     (
         "Fit",
-        tuple(
-            map(
-                _param,
-                (
-                    "solver",
-                    "solver_options",
-                    "lam",
-                    "smoothing",
-                    "n_start",
-                    "n_ratio",
-                    "search",
-                    "strategy",
-                    "cones",
-                    "facets",
-                    "exact",
-                ),
-            )
+        _fields(
+            "solver",
+            "solver_options",
+            "lam",
+            "smoothing",
+            "n_start",
+            "n_ratio",
+            "search",
+            "strategy",
+            "cones",
+            "facets",
+            "exact",
         ),
     ),
-    ("Time law", tuple(map(_param, ("time_law", "speed", "accel", "vmax", "amax")))),
+    ("Time law", _fields("time_law", "speed", "accel", "vmax", "amax")),
     (
         "Robot",
-        tuple(
-            map(
-                _param,
-                (
-                    "robot",
-                    "robot_urdf",
-                    "tool_frame",
-                    "base_frame",
-                    "robot_base",
-                    "joint_vmax",
-                    "joint_amax",
-                    "joint_time_law",
-                    "allow_uncertified",
-                ),
-            )
+        _fields(
+            "robot",
+            "robot_urdf",
+            "tool_frame",
+            "base_frame",
+            "robot_base",
+            "joint_vmax",
+            "joint_amax",
+            "joint_time_law",
+            "allow_uncertified",
         ),
     ),
     (
@@ -385,7 +370,7 @@ HELP_SECTIONS: tuple[tuple[str, tuple[str, ...]], ...] = (
         (
             "out",
             "outbox",
-            *map(_param, ("exporters", "program_share", "export_options", "rate")),
+            *_fields("exporters", "program_share", "export_options", "rate"),
             "with_report",
             "report",
             "force",

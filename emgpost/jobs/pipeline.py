@@ -359,10 +359,10 @@ def _document(
     return doc
 
 
-def write(c: Computed, host: Host, say: Callable[[str], None], job: Job | None = None) -> JobResult:
-    """The exporters' outputs and the manifest of ``c``, into ``(job or c.job).out``, all or nothing."""
+def write(c: Computed, host: Host, say: Callable[[str], None]) -> JobResult:
+    """The exporters' outputs and the manifest of ``c``, into ``c.job.out``, all or nothing."""
     f, doc = c.fits, dict(c.doc)
-    written = outputs.write(job or c.job, host, c.trajectory, doc, say, _recorder(f, c.metrics, doc))
+    written = outputs.write(c.job, host, c.trajectory, doc, say, _recorder(f, c.metrics, doc))
     stages = {k: v for k, v in doc["timing_s"].items() if k != "total"}  # the total is Timings.total
     return JobResult(
         input=c.input,

@@ -54,8 +54,10 @@ def pairs(root: Path, files: list[str]) -> dict[tuple[str, str], tuple[int, int]
                 seen[window].append((name, lines[k][0]))
     found: dict[tuple[str, str], tuple[int, int]] = {}
     for places in seen.values():
-        (a, la), (b, lb) = places[0], places[1] if len(places) > 1 else (None, 0)
-        if b is None or (a == b and abs(la - lb) < WINDOW):
+        if len(places) < 2:
+            continue
+        (a, la), (b, lb) = places[0], places[1]
+        if a == b and abs(la - lb) < WINDOW:
             continue
         found.setdefault((a, b), (la, lb))
     return found
