@@ -159,7 +159,7 @@ def rng() -> np.random.Generator:
 @pytest.fixture(scope="session", autouse=True)
 def every_trajectory_json_meets_its_schema(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
     """At the end of the session: every trajectory.json a job of it wrote (listed with its sha256 in that
-    job's manifest.json, so a test's own broken stand-in is not one) is what emgpost/schemas/
+    job's manifest.json, so a test's own broken stand-in is not one) is what schemas/
     trajectory.schema.json says."""
     yield
     import hashlib

@@ -1,6 +1,6 @@
 """trajectory.json read and evaluated exactly as the file says, with numpy and scipy only (no emgpost).
 
-What a user of the file writes: the schema (emgpost/schemas/trajectory.schema.json, package data) is
+What a user of the file writes: the schema (schemas/trajectory.schema.json, package data) is
 checked first, then ``time_mapping`` gives u(t) and its derivatives by the formulas it prints, and
 ``scipy.interpolate.BSpline(knots, control_points, degree)`` gives s(u) and its derivatives.
 """
@@ -16,7 +16,7 @@ import jsonschema
 import numpy as np
 from scipy.interpolate import BSpline
 
-SCHEMA = json.loads(resources.files("emgpost").joinpath("schemas", "trajectory.schema.json").read_text("utf-8"))
+SCHEMA = json.loads(resources.files("emgpost.schemas").joinpath("trajectory.schema.json").read_text("utf-8"))
 
 
 def load(path: Path) -> dict[str, Any]:

@@ -64,7 +64,7 @@ def _check_out(out: Path) -> None:
 @click.option(
     "--schema",
     is_flag=True,
-    help="Print the job-file JSON Schema (generated from the JobOptions fields; emgpost/schemas/job.schema.json is a copy).",
+    help="Print the job-file JSON Schema (generated from the JobOptions fields; schemas/job.schema.json is a copy).",
 )
 @click.pass_context
 def config_group(ctx: click.Context, schema: bool) -> None:

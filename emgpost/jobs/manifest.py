@@ -2,7 +2,7 @@
 
 The one place that turns a job's typed results (``emgpost.results``) into the manifest's JSON
 (``document``, then ``finish`` once the exporters have run). The schema is
-``emgpost/schemas/manifest.schema.json`` (package data); tests validate every manifest they
+``schemas/manifest.schema.json`` (package data); tests validate every manifest they
 produce against it.
 """
 

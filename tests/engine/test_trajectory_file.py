@@ -37,7 +37,7 @@ LIMITS = {
 RATE = 1000.0
 TURTLE = SHARED / "fixtures" / "third_party" / "ros-bags" / "rosbag.js" / "fixtures" / "example.bag"
 TURTLE_ARGS = ["--reader-option", "pose_topic=/turtle1/pose", "--reader-option", "constant_sigma=0.5", "-c", "box"]
-MANIFEST_SCHEMA = json.loads((ROOT / "emgpost" / "schemas" / "manifest.schema.json").read_text())
+MANIFEST_SCHEMA = json.loads((ROOT / "schemas" / "manifest.schema.json").read_text())
 needs_turtle = pytest.mark.skipif(not TURTLE.is_file(), reason="../shared/fixtures/third_party is absent")
 
 

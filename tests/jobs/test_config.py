@@ -63,10 +63,10 @@ def write(tmp_path: Path, text: str, name: str = "job.toml") -> Path:
 
 
 def test_schema_file_is_a_valid_json_schema() -> None:
-    """The checked-in schema is a copy of the generated one: `emgpost config --schema > emgpost/schemas/job.schema.json`."""
-    sch = json.loads((ROOT / "emgpost" / "schemas" / "job.schema.json").read_text())
+    """The checked-in schema is a copy of the generated one: `emgpost config --schema > schemas/job.schema.json`."""
+    sch = json.loads((ROOT / "schemas" / "job.schema.json").read_text())
     jsonschema.Draft202012Validator.check_schema(sch)
-    assert config.schema() == sch, "regenerate it: emgpost config --schema > emgpost/schemas/job.schema.json"
+    assert config.schema() == sch, "regenerate it: emgpost config --schema > schemas/job.schema.json"
 
 
 def test_full_file_maps_onto_job_options(tmp_path: Path, host: Host) -> None:

@@ -21,7 +21,7 @@ from emgpost.testing.synth import experiment1_demo
 from .. import fitref, trajfile
 from ..conftest import EXAMPLE, ROOT, cli_run
 
-SCHEMA = json.loads((ROOT / "emgpost" / "schemas" / "manifest.schema.json").read_text())
+SCHEMA = json.loads((ROOT / "schemas" / "manifest.schema.json").read_text())
 
 
 def run(host: Host, path: Path, out: Path, **options: object) -> pipeline.JobResult:
@@ -111,7 +111,7 @@ def test_backends_agree_on_exact_problems(host: Host, short_demo_csv: Path, tmp_
 def test_spline_json_rebuilds_with_scipy(host: Host, tmp_path: Path) -> None:
     out = tmp_path / "o"
     res = run(host, EXAMPLE, out, constraints="box", solver="piqp")
-    doc = trajfile.load(out / "trajectory.json")  # checked against emgpost/schemas/trajectory.schema.json
+    doc = trajfile.load(out / "trajectory.json")  # checked against schemas/trajectory.schema.json
     ref = ScipyBSpline(np.array(doc["knots"]), np.array(doc["control_points"]), doc["degree"])
     demo = res.trajectory.demo
     tm = doc["time_mapping"]

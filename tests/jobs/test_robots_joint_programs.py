@@ -82,7 +82,7 @@ def test_joint_demo_programs_hold_fk_of_the_demonstrated_joints(job: pipeline.Jo
         assert "robot certificate: certified on panda" in text
         assert json.loads((out / f"arm.{name}.certificate.json").read_text()) == cert
     jsonschema = pytest.importorskip("jsonschema")
-    schema = json.loads((Path(__file__).parents[2] / "emgpost" / "schemas" / "manifest.schema.json").read_text())
+    schema = json.loads((Path(__file__).parents[2] / "schemas" / "manifest.schema.json").read_text())
     jsonschema.validate(json.loads((out / "manifest.json").read_text()), schema)
 
 

@@ -22,7 +22,7 @@ from emgpost.types import ToleranceProfile
 from ..conftest import ROOT
 
 RHO = np.array([0.005, 0.01, 0.025])
-MANIFEST_SCHEMA = json.loads((ROOT / "emgpost" / "schemas" / "manifest.schema.json").read_text())
+MANIFEST_SCHEMA = json.loads((ROOT / "schemas" / "manifest.schema.json").read_text())
 
 
 def _run(host: Host, src: Path, out: Path, **kw: Any) -> pipeline.JobResult:

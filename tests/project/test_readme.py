@@ -64,6 +64,6 @@ def test_readme_first_command_works_as_written(tmp_path: Path) -> None:
     assert "(verified)" in proc.stdout
     out = copy / "out" / "demo"
     manifest = json.loads((out / "manifest.json").read_text())
-    jsonschema.validate(manifest, json.loads((ROOT / "emgpost" / "schemas" / "manifest.schema.json").read_text()))
+    jsonschema.validate(manifest, json.loads((ROOT / "schemas" / "manifest.schema.json").read_text()))
     assert manifest["verification"]["passed"] and manifest["verification"]["worst_margin"] >= 0
     assert (out / "trajectory.json").is_file() and (out / "samples.csv").is_file()

@@ -18,29 +18,47 @@ from emgpost.jobs import config
 
 from ..conftest import ROOT
 
-PACKAGES = [ROOT / "emgpost", *sorted((ROOT / "plugins").glob("emgpost_*"))]
+PACKAGES = {"emgpost": ROOT / "emgpost", "emgpost.schemas": ROOT / "schemas"} | {
+    p.name: p for p in sorted(ROOT.glob("plugins/*/emgpost_*"))
+}
 
 
 def test_schemas_are_package_data_read_through_importlib_resources() -> None:
+    """One copy: the top-level schemas/ folder is the package emgpost.schemas, in editable and wheel installs."""
     for name in ("job.schema.json", "manifest.schema.json", "trajectory.schema.json"):
-        res = resources.files("emgpost").joinpath("schemas", name)
+        res = resources.files("emgpost.schemas").joinpath(name)
         assert res.is_file(), name
         assert json.loads(res.read_text(encoding="utf-8"))["$schema"]
-    assert config.schema() == json.loads((ROOT / "emgpost" / "schemas" / "job.schema.json").read_text())
-    assert not (ROOT / "schemas").exists(), "schemas/ moved into emgpost/schemas/ (package data)"
+        assert res.read_bytes() == (ROOT / "schemas" / name).read_bytes(), name
+    assert config.schema() == json.loads((ROOT / "schemas" / "job.schema.json").read_text())
+    assert not (ROOT / "emgpost" / "schemas").exists(), "the schemas live once, in the top-level schemas/"
+
+
+def test_the_listed_packages_are_every_package_in_the_tree() -> None:
+    """pyproject lists the packages (schemas/ lives outside emgpost/); a new subpackage must not miss the wheel."""
+    st = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    where = {"emgpost": ROOT / "emgpost", **{name: ROOT / path for name, path in st["package-dir"].items()}}
+    found = {"emgpost.schemas"}
+    for top, path in where.items():
+        if top == "emgpost.schemas":
+            continue
+        found.add(top)
+        found |= {f"{top}.{'.'.join(p.parent.relative_to(path).parts)}" for p in path.rglob("*/__init__.py")}
+    assert sorted(st["packages"]) == sorted(found)
+    assert all((ROOT / path / "__init__.py").is_file() for path in st["package-dir"].values())
 
 
 def test_every_data_file_of_a_package_is_in_package_data() -> None:
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
     missing = []
-    for pkg in PACKAGES:
-        patterns = data.get(pkg.name, []) + data.get("*", [])
+    for name, pkg in PACKAGES.items():
+        patterns = data.get(name, []) + data.get("*", [])
         for f in pkg.rglob("*"):
             if f.is_dir() or f.suffix in (".py", ".pyc") or "__pycache__" in f.parts:
                 continue
             rel = f.relative_to(pkg).as_posix()
             if not any(fnmatch.fnmatch(rel, p) for p in patterns):
-                missing.append(f"{pkg.name}/{rel}")
+                missing.append(f"{name}/{rel}")
     assert not missing, f"not in [tool.setuptools.package-data]: {missing}"
 
 
@@ -49,7 +67,7 @@ def test_no_package_reads_files_beside_the_source_tree() -> None:
     bad = re.compile(r"__file__\)?(\.resolve\(\))?\.(parents\[\d\]|parent\.parent)")
     hits = [
         f"{f.relative_to(ROOT)}:{n}"
-        for pkg in PACKAGES
+        for pkg in PACKAGES.values()
         for f in pkg.rglob("*.py")
         for n, line in enumerate(f.read_text(encoding="utf-8").splitlines(), 1)
         if bad.search(line)

@@ -31,7 +31,7 @@ from emgpost.testing.synth import SyntheticDemo, experiment1_demo
 
 from ..conftest import ROOT, cli_run
 
-SCHEMA = json.loads((ROOT / "emgpost" / "schemas" / "manifest.schema.json").read_text())
+SCHEMA = json.loads((ROOT / "schemas" / "manifest.schema.json").read_text())
 BAG_FORMATS = ("ros1", "ros2-sqlite3", "mcap-ros1", "mcap-protobuf")  # written by rosbags (ROS 1/2) and mcap (MCAP)
 RHO_MIN, RHO_MAX = 0.005, 0.025
 SIG_DT = 0.004  # the σ topic's own clock: 250 Hz

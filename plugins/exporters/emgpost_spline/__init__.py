@@ -22,7 +22,7 @@ if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by t
 
 # 2: ``time_mapping`` is the one time -> u mapping of every law (kind linear or piecewise-quadratic, with its
 # tables); ``time_law`` keeps the law's name and record only. Format and fields: docs/outputs.md, the schema:
-# emgpost/schemas/trajectory.schema.json.
+# schemas/trajectory.schema.json.
 FORMAT = "emgpost-spline/2"
 
 _LINEAR = {

@@ -32,7 +32,7 @@ from emgpost.testing.synth import experiment1_demo, write_csv
 
 from ...conftest import ROOT, SHARED
 
-SCHEMA = json.loads((ROOT / "emgpost" / "schemas" / "manifest.schema.json").read_text())
+SCHEMA = json.loads((ROOT / "schemas" / "manifest.schema.json").read_text())
 TURTLES = SHARED / "fixtures" / "third_party" / "ros-bags" / "rosbag.js" / "fixtures"
 needs_turtles = pytest.mark.skipif(not TURTLES.is_dir(), reason="../shared/fixtures/third_party is absent")
 NOTE = "no stiffness signal"
