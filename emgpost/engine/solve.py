@@ -104,7 +104,8 @@ def solve_constrained(
     approached from outside. ``fan`` adds planes at ±(fan·√(2ε)) around each
     new one (ε: the relative violation) so the cuts close in faster (None:
     0.5); cuts with slack above ``prune``·scale at the current solution are
-    dropped, and for a warm-started (active-set) backend so are the rows of
+    dropped (for a warm-started, active-set backend: above its accuracy, if
+    that is less), and for such a backend so are the rows of
     the working set (``WorkingSet.prune``), whose every round starts where
     its rows all hold (``feasible_start``).
     ``max_rounds`` bounds the rounds (a ``SolverError`` for cuts).
@@ -124,6 +125,7 @@ def solve_constrained(
         solver,
         fan=fan,
         prune_above=None if prune is None else prune * scale,
+        tol=backend.tol,
         near=near * scale,
         stride_per_ctrl=stride_per_ctrl,
         n_samples=len(u),
@@ -333,6 +335,7 @@ class _Picking:
         *,
         fan: float | None,
         prune_above: float | None,
+        tol: float,
         near: float,
         stride_per_ctrl: float,
         n_samples: int,
@@ -344,12 +347,17 @@ class _Picking:
             frozenset(getattr(caps, "cones", CONE_KINDS)),
             solver=getattr(solver, "name", "solver"),
         ).cuts
+        warm = bool(getattr(caps, "warm_start", False))
+        # An active-set backend pays for every cut it holds, and the cuts around an active one keep slacks far
+        # below ``prune_above`` (their planes meet near the point): so its cuts go once their slack exceeds what
+        # it resolves (60 s tight ball: 178 rows in the last round, not 1450; 20 % less CPU).
+        cut_prune = min(prune_above, tol) if warm and prune_above is not None else prune_above
         return cls(
             strategy=strategy,
             cuts=bool(cuts),
             fan=0.5 if fan is None else fan,  # fewer rounds: 60 s tight ball, 10 rounds, not 21
-            prune_above=prune_above,
-            row_prune_above=prune_above if getattr(caps, "warm_start", False) else None,
+            prune_above=cut_prune,
+            row_prune_above=prune_above if warm else None,
             near=near,
             stride_per_ctrl=stride_per_ctrl,
             n_samples=n_samples,

@@ -77,6 +77,23 @@ def test_cuts_never_cut_off_the_cone(host: Host) -> None:
         assert slack.min() >= -1e-15
 
 
+def test_an_active_set_backend_holds_only_the_cuts_it_can_tell_from_active(host: Host) -> None:
+    """ProxSuite (warm-started, active-set) drops cuts once their slack exceeds its accuracy; PIQP, on the same
+    cut rule, keeps them up to the default prune: far fewer rows in the last round, the same optimum."""
+    demo, u, w, exact, blocks, scale, lam = _case(host, DEMOS[0], "ball")
+    n = fit.search_n(u, demo.q, w, blocks).N
+    fits = {
+        name: solve.solve_constrained(u, demo.q, w, blocks, n, lam, host.registry.solvers[name], scale=scale)
+        for name in ("clarabel", "piqp", "proxsuite")
+    }
+    assert host.registry.solvers["proxsuite"].capabilities.warm_start
+    assert not host.registry.solvers["piqp"].capabilities.warm_start
+    assert fits["proxsuite"].rounds[-1]["rows"] * 2 <= fits["piqp"].rounds[-1]["rows"]
+    for name in ("piqp", "proxsuite"):
+        assert pytest.approx(fits["clarabel"].J, rel=1e-7) == fits[name].J, name
+        assert verify(fits[name].spline, u, demo.t, demo.q, exact, tolerance=1e-7 * scale).passed, name
+
+
 def test_round_limit_is_a_clear_error(host: Host) -> None:
     demo, u, w, exact, blocks, scale, lam = _case(host, DEMOS[1], "ball")
     n = fit.search_n(u, demo.q, w, blocks).N
