@@ -46,8 +46,9 @@ DEFAULT_OPTIONS = {
 }
 # From a warm start near the optimum a stiff proximal term on the inequalities finds the active set in a few
 # iterations, where ProxQP's default (0.1) relaxes it and tightens it again: the 60 s tight-ρ ball's cut
-# rounds take 0.8 s of CPU against 2.6 s (bench/proxsuite_bench.py).
-WARM_OPTIONS = {"default_mu_in": 1e-7}
+# rounds take 0.8 s of CPU against 2.6 s (bench/proxsuite_bench.py). Started at its floor (mu_min_in, 1e-8)
+# it never updates it, and each update refactorises: 8-10 % less CPU there than from 1e-7, the box the same.
+WARM_OPTIONS = {"default_mu_in": 1e-8}
 INFINITE = 1e20  # ProxQP's "no bound"
 
 # ProxQP's status names by ours (a name not listed is FAILED); "closest primal feasible": the rows cannot all hold
