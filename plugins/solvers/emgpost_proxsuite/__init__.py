@@ -87,8 +87,8 @@ class ProxsuiteSolver:
         accuracy=1e-7,
         preference=30,
         note=(
-            "the slowest of the three on cones: a tight ball (60 s, rho 2.5-12.5 mm) fits in 2.9-3.6x Clarabel's "
-            "time (9-10 rounds of cuts against 4), a large N (60 s box, rho 0.5-2.5 mm, N 1133-1252) in 1.3-1.9x "
+            "the slowest of the three on cones: a tight ball (60 s, rho 2.5-12.5 mm) fits in 2.3-2.6x Clarabel's "
+            "time (9 rounds of cuts against 4), a large N (60 s box, rho 0.5-2.5 mm, N 1133) in 1.1-1.3x "
             "(bench/proxsuite_bench.py)"
         ),
     )
