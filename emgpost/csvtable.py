@@ -9,12 +9,14 @@ text or values, only line numbers, column positions and counts.
 from __future__ import annotations
 
 import io
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from emgpost import events
 from emgpost.errors import InputError
 from emgpost.limits import BYTES_PER_MESSAGE, BYTES_PER_SAMPLE, COUNT_PAST, check_samples, count_lines, memory_limit
 
@@ -102,6 +104,22 @@ def check_length(path: Path, quote: bool = True) -> None:
         check_samples(path, 0, "rows (lines)", messages=rows, payload=size, at_least=rows > stop)
 
 
+READ_CHUNK = 1 << 22  # bytes read at a time: between two, the reader reports how far it is (emgpost.events)
+
+
+def _read_text(path: Path) -> str:
+    """The file as text (UTF-8, a BOM dropped), read in chunks with the bytes read reported of its size."""
+    parts: list[bytes] = []
+    done = 0
+    with path.open("rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        while chunk := fh.read(READ_CHUNK):
+            parts.append(chunk)
+            done += len(chunk)
+            events.report(done, max(size, done), "bytes")
+    return b"".join(parts).decode("utf-8-sig")  # splitlines() then reads "\r\n" as read_text's "\n"
+
+
 def _is_number(text: str) -> bool:
     return is_number(text)
 
@@ -150,7 +168,7 @@ def read_header(path: Path, expected: str, quote: bool = True) -> tuple[list[str
     """(lines, header names, header index) or InputError (quoting nothing of the file unless ``quote``)."""
     check_length(path, quote)
     try:
-        text = path.read_text(encoding="utf-8-sig")
+        text = _read_text(path)
     except FileNotFoundError:
         raise InputError(f"{path}: no such file") from None
     except IsADirectoryError:

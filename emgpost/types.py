@@ -496,6 +496,8 @@ class ReaderCapabilities:
     suffixes: tuple[str, ...]  # e.g. (".csv",)
     directories: bool = False  # reads a directory (rosbag2)
     description: str = ""
+    # The units it reports while reading (emgpost.events.report), e.g. ("bytes",): read of the input's size.
+    reports: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -549,6 +551,8 @@ class ExporterCapabilities:
     # The axes a Cartesian demonstration must have (e.g. ("x", "y", "z") for a robot program); None: any. A demo
     # of another kind (``kinds``) or with other axes is refused after the read, before the fit.
     axes: tuple[str, ...] | None = None
+    # The units it reports while writing (emgpost.events.report), e.g. ("rows",): written of all of them.
+    reports: tuple[str, ...] = ()
 
     def option_keys(self) -> tuple[str, ...] | None:
         """The declared option keys (None: not declared)."""

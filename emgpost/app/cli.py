@@ -161,10 +161,10 @@ def run(
     cfg = flags.load_config(config_path, assignments, h, flags.given_flags(values))
     opts = cfg.for_input(input_path.name, host=h).options
     opts = dataclasses.replace(opts, exporters=_with_report(opts.exporters, with_report or bool(opts.report)))
-    from emgpost.jobs import progress
+    from emgpost.app import display
 
-    # a redrawn line with an ETA on a terminal, one line per stage elsewhere (emgpost.jobs.progress)
-    with progress.Line(sys.stderr, quiet=quiet) as say:
+    # a live display on a terminal, one line per stage elsewhere
+    with display.progress(sys.stderr, quiet=quiet) as say:
         result = pipeline.run(Job(input=input_path, out=out, options=opts, force=force), h, progress=say)
     if as_json:
         click.echo(json.dumps(_run_summary(result, out), allow_nan=False))

@@ -227,9 +227,12 @@ def _progress_stream(quiet: bool) -> Iterator[TextIO]:
 def _run_batch(targets: dict[Path, Path], cfg: JobConfig, h: plugins.Host, err: TextIO, **how: Any) -> list[Record]:
     """Every target's record, in the order they finish, with a progress bar on ``err``."""
     from emgpost.app import dispatch
+    from emgpost.jobs import progress
 
     records: list[Record] = []
     jobs = how["jobs"]
+    if progress.is_terminal(err):  # rich's live display: files done of all, the last one's name
+        return _run_batch_live(targets, cfg, h, err, **how)
     with click.progressbar(  # type: ignore[var-annotated]
         length=len(targets),
         label=f"batch: {len(targets)} input(s), -j {jobs}",
@@ -240,6 +243,24 @@ def _run_batch(targets: dict[Path, Path], cfg: JobConfig, h: plugins.Host, err: 
         for rec in dispatch.run_all(targets, cfg, h, **how):
             records.append(rec)
             bar.update(1, rec)
+    return records
+
+
+def _run_batch_live(
+    targets: dict[Path, Path], cfg: JobConfig, h: plugins.Host, err: TextIO, **how: Any
+) -> list[Record]:
+    """``_run_batch`` on a terminal."""
+    from emgpost import events
+    from emgpost.app import dispatch, live
+
+    records: list[Record] = []
+    label = f"batch: {len(targets)} input(s), -j {how['jobs']}"
+    with live.Display(err) as shown:
+        shown.update(None, label)
+        shown.event(events.Progress(0, len(targets), "files"))
+        for rec in dispatch.run_all(targets, cfg, h, **how):
+            records.append(rec)
+            shown.event(events.Progress(len(records), len(targets), "files"), f"{label}: {rec.input.name}")
     return records
 
 

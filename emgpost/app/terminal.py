@@ -3,10 +3,12 @@
 File names, topics, frame ids and option values come from whoever made the input, and a name can hold
 terminal control sequences (ESC ] 0; sets the window title, ESC [ 2 J clears the screen, bidirectional
 overrides reorder what is shown). While a command runs, ``sys.stdout`` and ``sys.stderr`` are wrapped so
-that every such character is printed as its escape (``\\x1b``), whoever writes: click, the progress line,
+that every such character is printed as its escape (``\\x1b``), whoever writes: click, the progress lines,
 the log handler, a plugin. Newlines and tabs pass; a carriage return passes only at the start or end of a
-write, which is how the progress line redraws itself, so a name cannot overwrite what was printed before
-it. The watch service's JSON lines are escaped by ``json.dumps`` already.
+write, which is how a line redraws itself, so a name cannot overwrite what was printed before it. The live
+progress display on a terminal (emgpost.app.live) writes its own cursor sequences to the stream underneath,
+and gives rich only text that went through ``printable``. The watch service's JSON lines are escaped by
+``json.dumps`` already.
 """
 
 from __future__ import annotations

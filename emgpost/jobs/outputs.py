@@ -22,7 +22,7 @@ from emgpost import atomic
 from emgpost.errors import UsageError
 from emgpost.export import program as export_program
 from emgpost.job import CERTIFICATE_SUFFIX, Job
-from emgpost.jobs import manifest, progress
+from emgpost.jobs import manifest
 from emgpost.jobs.plugins import Host
 from emgpost.trajectory import JobRecord, Trajectory
 
@@ -162,10 +162,5 @@ def write(
 
 
 def _export_said(say: Callable[[str], None], prefix: str, message: str) -> None:
-    """An exporter's progress: a stage message, or (``K of M …``) how far it is, drawn on a terminal only."""
-    text = prefix + message
-    f = progress.fraction_of(text)
-    if f is None:
-        say(text)
-    else:
-        update(say, f, text)
+    """An exporter's stage message (how far it is comes as emgpost.events reports, drawn on a terminal only)."""
+    say(prefix + message)

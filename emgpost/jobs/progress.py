@@ -1,44 +1,32 @@
-"""What ``emgpost run`` says while it works, on stderr.
+"""What ``emgpost run`` says while it works, on stderr, where stderr is not a terminal (and with ``-q``).
 
-On a terminal: one line, redrawn in place with ``\\r``, holding the current
-stage; once a stage has run for about a second (``delay``) the line also
-shows its elapsed time and, where the stage knows how far it is (the N
-search, an exporter's rows), a bar and an ETA. Notes and warnings are printed
-above the line and stay. The line is cleared at the end, so the summary
-starts on a clean line.
+Here (a pipe, a log file, the tests): one ``emgpost: …`` line per stage message, and nothing of how far a
+stage is: that is drawn on a terminal only, by the live display (emgpost.app.live), which takes the same calls.
+``quiet`` prints nothing at all.
 
-Anywhere else (a pipe, a log file, the tests): today's plain output, one
-``emgpost: …`` line per stage message and no fractions. ``quiet`` prints
-nothing at all.
-
-``Line`` is the ``progress`` callback of ``emgpost.jobs.pipeline.run``: calling it
-with a message starts a stage; ``update(fraction)`` says how far the stage is.
+``Line`` is the ``progress`` callback of ``emgpost.jobs.pipeline.run``: calling it with a message starts a stage;
+``update(fraction, text)`` says how far the stage is; ``event`` takes what a plugin reports (emgpost.events),
+which only the live display listens to.
 """
 
 from __future__ import annotations
 
 import os
-import re
-import shutil
 import sys
-import threading
-import time
-from collections.abc import Callable
 from typing import TextIO
 
+from emgpost import events
+
 PREFIX = "emgpost: "
-DELAY_S = 1.0  # a stage this old gets its elapsed time and ETA on the line
-INTERVAL_S = 0.25  # redraw period of the line on a terminal
-_LASTING = ("note:", "warning:", "approximation:")  # messages that stay above the line
-_OF = re.compile(r"\b(\d+) of (\d+)\b")
+LASTING = ("note:", "warning:", "approximation:")  # messages that stay above a live display
 
 
-def fraction_of(text: str) -> float | None:
-    """The fraction a message such as ``wrote 65536 of 600000 rows`` states (``K of M``), or None."""
-    m = _OF.search(text)
-    if not m or int(m.group(2)) <= 0:
-        return None
-    return min(1.0, int(m.group(1)) / int(m.group(2)))
+def is_terminal(stream: TextIO) -> bool:
+    """``stream`` is a terminal that can redraw a line (not a pipe, a file or ``TERM=dumb``)."""
+    try:
+        return bool(stream.isatty()) and os.environ.get("TERM") != "dumb"
+    except (AttributeError, ValueError):
+        return False
 
 
 def duration(seconds: float) -> str:
@@ -52,128 +40,33 @@ def duration(seconds: float) -> str:
 
 
 class Line:
-    """The progress line of one job (see the module docstring)."""
+    """The plain progress of one job: a line per stage message (see the module docstring)."""
 
-    def __init__(
-        self,
-        stream: TextIO | None = None,
-        *,
-        quiet: bool = False,
-        tty: bool | None = None,
-        delay: float = DELAY_S,
-        interval: float = INTERVAL_S,
-        clock: Callable[[], float] = time.monotonic,
-        width: int | None = None,
-    ) -> None:
+    def __init__(self, stream: TextIO | None = None, *, quiet: bool = False) -> None:
         self.stream = stream if stream is not None else sys.stderr
         self.quiet = quiet
-        if tty is None:
-            try:
-                tty = self.stream.isatty() and os.environ.get("TERM") != "dumb"
-            except (AttributeError, ValueError):
-                tty = False
-        self.tty = bool(tty)
-        self.delay, self.interval, self.clock = delay, interval, clock
-        self._width = width
-        self._lock = threading.Lock()
-        self._stage = ""
-        self._start = clock()
-        self._fraction: float | None = None
-        self._drawn = 0  # characters of the line on screen now
-        self._stop = threading.Event()
-        self._ticker: threading.Thread | None = None
-
-    # -- the pipeline's interface
 
     def __call__(self, text: str) -> None:
-        """A stage message: starts a new stage (on a terminal) or prints one line (elsewhere)."""
+        """A stage message: one line."""
         if self.quiet:
             return
-        if not self.tty:
-            self.stream.write(PREFIX + text + "\n")
-            self.stream.flush()
-            return
-        with self._lock:
-            if text.startswith(_LASTING):
-                self._clear()
-                self.stream.write(PREFIX + text + "\n")
-                self._draw()
-                return
-            self._stage, self._start, self._fraction = text, self.clock(), None
-            self._draw()
-        self._tick()
+        self.stream.write(PREFIX + text + "\n")
+        self.stream.flush()
 
     def update(self, fraction: float | None, text: str | None = None) -> None:
-        """On a terminal only: how far the current stage is (0..1, never going back), with a new text for it;
-        no fraction but a text starts a new stage (its clock from now) without a line of its own elsewhere."""
-        if self.quiet or not self.tty:
-            return
-        with self._lock:
-            if fraction is None and text is not None:
-                self._start, self._fraction = self.clock(), None
-            elif fraction is not None:
-                self._fraction = max(self._fraction or 0.0, min(1.0, max(0.0, float(fraction))))
-            if text is not None:
-                self._stage = text
-            self._draw()
-        self._tick()
+        """How far the current stage is: drawn on a terminal only, so nothing here."""
+
+    def event(self, report: events.Progress) -> None:
+        """What a plugin reports (bytes read, rows written): drawn on a terminal only, so nothing here."""
 
     def close(self) -> None:
-        """Stop redrawing and clear the line (a terminal); nothing elsewhere."""
-        self._stop.set()
-        if self._ticker is not None:
-            self._ticker.join(timeout=1.0)
-        with self._lock:
-            self._clear()
+        """Nothing to clear here."""
 
     def __enter__(self) -> Line:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-    # -- drawing
-
-    def text(self) -> str:
-        """The line as it would be drawn now (without ``\\r``), cut to the terminal width."""
-        elapsed = self.clock() - self._start
-        line = PREFIX + self._stage
-        if elapsed >= self.delay:
-            f = self._fraction
-            if f is not None and f > 0:
-                bar = "#" * int(round(20 * f))
-                eta = elapsed * (1.0 - f) / f
-                line += f"  [{bar:<20}] {100 * f:3.0f} %  {duration(elapsed)}, ETA {duration(eta)}"
-            else:
-                line += f"  {duration(elapsed)}, ETA unknown"
-        width = self._width or shutil.get_terminal_size((100, 24)).columns
-        return line if len(line) < width else line[: max(1, width - 2)] + "…"
-
-    def _draw(self) -> None:
-        new = self.text()
-        pad = max(0, self._drawn - len(new))
-        self.stream.write("\r" + new + " " * pad)
-        self.stream.flush()
-        self._drawn = len(new) + pad
-
-    def _clear(self) -> None:
-        if self._drawn:
-            self.stream.write("\r" + " " * self._drawn + "\r")
-            self.stream.flush()
-            self._drawn = 0
-
-    def _tick(self) -> None:
-        if self._ticker is not None or self.interval <= 0:
-            return
-
-        def run() -> None:
-            while not self._stop.wait(self.interval):
-                with self._lock:
-                    if self._drawn and self.clock() - self._start >= self.delay:
-                        self._draw()
-
-        self._ticker = threading.Thread(target=run, name="emgpost-progress", daemon=True)
-        self._ticker.start()
 
 
 def search_fraction(tried: list[tuple[int, float]], local: int = 4) -> float | None:

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from emgpost import atomic, hookimpl
+from emgpost import atomic, events, hookimpl
 from emgpost.errors import UsageError
 from emgpost.export import escape
 from emgpost.types import ExporterCapabilities, ExportOption
@@ -90,6 +90,7 @@ class SamplesCsv:
     name = "samples-csv"
     capabilities = ExporterCapabilities(
         outputs=("samples.csv", "samples.meta.json", "joints.csv"),  # joints.csv with a robot (--robot) only
+        reports=("rows",),
         options=(ExportOption("rate", {"type": "number", "exclusiveMinimum": 0, "maximum": 100_000}, "rate [Hz]"),),
         description="sampled position/velocity/acceleration (CSV, SI; units in samples.meta.json)",
     )
@@ -120,7 +121,6 @@ class SamplesCsv:
                 (c, "1", f"orientation quaternion {c[1]} (x y z w, unit norm)") for c in ("qx", "qy", "qz", "qw")
             ]
         head = ",".join(escape.csv_cell(c[0]) for c in columns) + "\n"
-        from emgpost.export import program as export_program
         from emgpost.export.gformat import format_table  # its tables cost a few ms: not at plugin load
 
         # %.12g of every value, the bytes Python's % operator writes, formatted in numpy (see gformat); 12 digits
@@ -140,10 +140,7 @@ class SamplesCsv:
                     trajectory.tolerance_at(tb),
                 ]
                 fh.write(format_table(np.column_stack(cells + ([quat] if quat is not None else [])), DIGITS))
-                if i + _BLOCK < t.size:
-                    export_program.say(
-                        t.size, f"wrote {i + _BLOCK} of {t.size} rows ({100 * (i + _BLOCK) / t.size:.0f} %)"
-                    )
+                events.report(min(i + _BLOCK, t.size), t.size, "rows")
         meta = out_dir / "samples.meta.json"
         atomic.write_text(
             meta, json.dumps(_samples_meta(trajectory, float(rate), columns, renamed, t.size), indent=1) + "\n"

@@ -117,6 +117,7 @@ class CsvReader:
     name = "csv"
     capabilities = ReaderCapabilities(
         suffixes=(".csv",),
+        reports=("bytes",),
         description="CSV: t [s], x y z [m], optional qx qy qz qw, sigma in [0, 1] or emg0.. [mV]; <stem>.emg.csv, <stem>.mvc.csv",
     )
 
