@@ -69,16 +69,14 @@ def _columns(width: int) -> list[ProgressColumn]:
     stage = _Stage(table_column=Column(ratio=1, no_wrap=True, overflow="ellipsis", min_width=12))
     if width < 60:
         return [stage, _Amount(compact=True, table_column=Column(no_wrap=True, min_width=5))]
-    fixed = Column(no_wrap=True)
-    if width < 100:
-        return [stage, BarColumn(bar_width=10), _Amount(compact=False, table_column=fixed), TimeElapsedColumn()]
-    return [
+    wide = width >= 120  # room for a steady layout: the amount's column as wide as its longest text
+    shown: list[ProgressColumn] = [
         stage,
-        BarColumn(bar_width=20),
-        _Amount(compact=False, table_column=Column(no_wrap=True, min_width=24)),
+        BarColumn(bar_width=20 if wide else 10),
+        _Amount(compact=False, table_column=Column(no_wrap=True, min_width=24 if wide else 0)),
         TimeElapsedColumn(table_column=Column(no_wrap=True)),
-        TimeRemainingColumn(table_column=Column(no_wrap=True)),
     ]
+    return [*shown, TimeRemainingColumn(table_column=Column(no_wrap=True))] if width >= 100 else shown
 
 
 class _Above(io.TextIOBase):

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import os
 import pty
+import re
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
+import pyte
 import pytest
 
 from emgpost.app.terminal import Sanitised, printable
@@ -79,14 +81,50 @@ def test_no_control_character_reaches_stdout_or_stderr(tmp_path: Path, args: lis
     assert b"\\x1b" in proc.stdout + proc.stderr  # the name is shown, escaped
 
 
-def test_the_progress_line_on_a_terminal(tmp_path: Path) -> None:
-    src = _hostile_input(tmp_path)
+# what rich itself sends to draw the live display: colours, erase line, cursor up, cursor hidden and shown
+RICH_OWN = re.compile(rb"\x1b\[[0-9;]*m|\x1b\[2K|\x1b\[1A|\x1b\[\?25[lh]")
+BRACKETS = "[bold red]b[blink] :smile:"  # rich markup and an emoji code: shown as typed
+
+
+def _on_a_terminal(argv: list[str]) -> tuple[int, bytes]:
     master, slave = pty.openpty()
-    proc = subprocess.Popen([*CLI, "run", str(src), "--out", str(tmp_path / "o")], stdout=slave, stderr=slave)
+    env = {**os.environ, "TERM": "xterm", "COLUMNS": "200"}
+    proc = subprocess.Popen([*CLI, *argv], stdout=slave, stderr=slave, stdin=subprocess.DEVNULL, env=env)
     os.close(slave)
     seen = read_terminal(master, proc, 120)
     proc.wait(30)
     os.close(master)
-    assert proc.returncode == 0, seen[-500:]
-    _clean(seen)
-    assert b"\\x1b]0;PWNED\\x07" in seen
+    return proc.returncode, seen
+
+
+def _shown_safely(seen: bytes) -> pyte.Screen:
+    """Only rich's own sequences reach the terminal; it shows no title and what it was sent stays on it."""
+    _clean(RICH_OWN.sub(b"", seen))
+    screen = pyte.Screen(400, 40)
+    pyte.ByteStream(screen).feed(seen)
+    assert screen.title == "" and any(line.strip() for line in screen.display)
+    return screen
+
+
+def test_the_live_display_on_a_terminal(tmp_path: Path) -> None:
+    src = _hostile_input(tmp_path)
+    rc, seen = _on_a_terminal(["run", str(src), "--out", str(tmp_path / "o")])
+    assert rc == 0, seen[-500:]
+    assert RICH_OWN.search(seen) is not None  # the live display, not the plain lines
+    screen = _shown_safely(seen)
+    assert b"\\x1b]0;PWNED\\x07" in seen and "PWNED" in "".join(screen.display)  # the name, escaped
+    marked = tmp_path / "m" / f"{BRACKETS}.csv"
+    marked.parent.mkdir()
+    shutil.copy(EXAMPLE, marked)
+    rc, seen = _on_a_terminal(["run", str(marked), "--out", str(tmp_path / "o2"), "-e", "spline-json"])
+    assert rc == 0 and f"reading {BRACKETS}.csv".encode() in RICH_OWN.sub(b"", seen), seen[-800:]
+
+
+def test_the_batch_display_on_a_terminal(tmp_path: Path) -> None:
+    _hostile_input(tmp_path)
+    shutil.copy(EXAMPLE, tmp_path / "plain.csv")
+    rc, seen = _on_a_terminal(["batch", str(tmp_path), "--out", str(tmp_path / "b"), "-j", "1", "-e", "spline-json"])
+    assert rc == 0, seen[-500:]
+    drawn = RICH_OWN.sub(b"", seen).decode()
+    assert "batch: 2 input(s), -j 1" in drawn and "2 of 2 files" in drawn, drawn[-800:]
+    _shown_safely(seen)
