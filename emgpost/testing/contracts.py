@@ -23,7 +23,7 @@ from typing import Any, ClassVar
 import numpy as np
 import pytest
 
-from emgpost import contracts
+from emgpost import contracts, events
 from emgpost.errors import EmgpostError, InputError
 from emgpost.job import CERTIFICATE_SUFFIX
 from emgpost.types import (
@@ -101,6 +101,20 @@ class ReaderContract:
             assert np.allclose(np.linalg.norm(demo.quat, axis=1), 1.0, atol=1e-6), "quaternions must be unit"
         assert demo.source is None or Path(demo.source) == sample_input, f"source is {demo.source}, not the file read"
         assert isinstance(demo.meta, dict)
+
+    def test_reports_only_what_it_declares(self, sample_input: Path) -> None:
+        """Progress (emgpost.events) in the units of ``capabilities.reports`` only, never going back or past its total."""
+        declared = set(self.reader.capabilities.reports)
+        assert declared <= set(events.UNITS), f"capabilities.reports: units are {events.UNITS}, got {sorted(declared)}"
+        got: list[events.Progress] = []
+        with events.listening(got.append):
+            self.reader.read(sample_input, {})
+        units = {p.unit for p in got}
+        assert units <= declared, f"reports {sorted(units - declared)}: declare them in capabilities.reports"
+        for unit, total in {(p.unit, p.total) for p in got}:
+            done = [p.done for p in got if (p.unit, p.total) == (unit, total)]
+            assert done == sorted(done), f"{unit} reported going back: {done}"
+            assert total is None or done[-1] <= total, f"{done[-1]} {unit} reported of {total}"
 
     def test_stamped_on_its_clock(self, sample_input: Path) -> None:
         """``meta["t0_ns"]``: the first sample's stamp in integer ns, for inputs that have a clock."""

@@ -48,6 +48,7 @@ HEAVY = (
     "hypothesis",
     "jsonschema",
     "pandas",
+    "rich",
     "xml.etree",
     "emgpost.jobs.pipeline",
     "emgpost.trajectory",

@@ -14,9 +14,12 @@ from pathlib import Path
 
 import numpy as np
 import pyte
+import pytest
 
 from emgpost import events
 from emgpost.jobs import progress
+from emgpost.testing.bagfixtures import write_demo
+from emgpost.testing.synth import experiment1_demo
 
 from ..conftest import EXAMPLE, ROOT, live_host, read_terminal
 
@@ -152,6 +155,27 @@ def test_the_csv_reader_reports_the_bytes_it_has_read(tmp_path: Path) -> None:
     size = src.stat().st_size
     assert len(got) >= 2 and all(p.unit == "bytes" and p.total == size for p in got), got
     assert [p.done for p in got] == sorted(p.done for p in got) and got[-1].done == size
+
+
+@pytest.mark.parametrize(
+    ("reader_name", "fmt", "name", "unit"),
+    [
+        ("rosbag", "ros1", "demo.bag", "messages"),  # rosbags' iterator: messages of the index's count
+        ("rosbag", "ros2-mcap", "demo", "bytes"),  # the bulk read: the wanted chunks' bytes
+        ("mcap", "mcap-ros1", "demo.mcap", "bytes"),  # the indexed read: how far into the file
+    ],
+)
+def test_the_ros_readers_report_how_far_they_are(
+    tmp_path: Path, reader_name: str, fmt: str, name: str, unit: str
+) -> None:
+    path = write_demo(experiment1_demo(duration=4.0, rate=100.0, seed=2), tmp_path / name, fmt)
+    got: list[events.Progress] = []
+    with events.listening(got.append):
+        live_host().registry.get("reader", reader_name).read(path, {})
+    mine = [p for p in got if p.unit == unit]
+    assert mine and mine[-1].done == mine[-1].total and [p.done for p in mine] == sorted(p.done for p in mine), got
+    if fmt == "mcap-ros1":
+        assert mine[-1].total == path.stat().st_size
 
 
 def test_run_on_a_pipe_is_one_line_per_stage(tmp_path: Path) -> None:

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from emgpost import events
 from emgpost.errors import InputError
 from emgpost.limits import check_inflate, memory_limit
 from emgpost_ros.inflate import inflate
@@ -282,10 +283,13 @@ def _read_all(
     buf = np.empty(sum(sizes), dtype=np.uint8)
     bases = np.concatenate([[0], np.cumsum(sizes, dtype=np.int64)]).tolist()
     recs, heads, rec_chunk = [], [], []
+    done, total = 0, sum(int(x.compressed_size) for _si, x in picked)
     for k, (si, chunk) in enumerate(picked):
         bio = plans[si][0].bio
         a, b = bases[k], bases[k + 1]
         _read_chunk(bio, chunk, buf[a:b], path, whats[k])
+        done += int(chunk.compressed_size)
+        events.report(done, total, "bytes")  # of the chunks that hold the wanted topics
         r, h = _records(buf, a, b - a, _index_offsets(bio, chunk))
         recs.append(r)
         heads.append(h)

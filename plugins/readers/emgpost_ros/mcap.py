@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from emgpost import hookimpl
+from emgpost import events, hookimpl
 from emgpost.errors import InputError
 from emgpost.limits import BYTES_PER_MESSAGE, check_inflate
 from emgpost.types import Demonstration, ReaderCapabilities
@@ -220,6 +220,7 @@ class McapSource:
         msgs: list[Any] = []
         held = 0
         with open(self.path, "rb") as fh:
+            size = self.path.stat().st_size
             for ci in summary.chunk_indexes:
                 listed = ci.message_index_offsets
                 if want is not None and listed and not any(cid in want for cid in listed):
@@ -240,6 +241,8 @@ class McapSource:
                         if want is None or rec.channel_id in want:
                             msgs.append(rec)
                             held += len(rec.data) + BYTES_PER_MESSAGE  # what is kept; the chunk is dropped
+                events.report(fh.tell(), size, "bytes")  # how far into the file
+        events.report(size, size, "bytes")  # the rest is the summary, read already
         return msgs
 
     def _chunk_at(self, fh: Any, offset: int, what: str) -> Any:
@@ -470,6 +473,7 @@ class McapReader:
     name = "mcap"
     capabilities = ReaderCapabilities(
         suffixes=(".mcap",),
+        reports=("bytes",),
         description="MCAP files that are not ROS 2 bags (profile ros1 or none): ros1, cdr, json, protobuf channels; "
         "same topic options as the rosbag reader",
     )

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from emgpost import hookimpl
+from emgpost import events, hookimpl
 from emgpost.errors import InputError
 from emgpost.types import Demonstration, ReaderCapabilities
 from emgpost_ros import chunks, sources
@@ -223,11 +223,12 @@ class RosbagSource:
                     return {t: _Messages(*packed[t]) for t in topics}, expected
             got: dict[str, list[Any]] = {t: [] for t in topics}
             for r in readers:
-                self._read_one(r, got, sort)
+                self._read_one(r, got, sort, sum(expected.values()))
         return {t: _Messages.of(self.path, t, items) for t, items in got.items()}, expected
 
-    def _read_one(self, r: Any, got: dict[str, list[Any]], sort: str) -> None:
-        """The messages of one reader on the topics of ``got``, appended there as (log time, raw, connection)."""
+    def _read_one(self, r: Any, got: dict[str, list[Any]], sort: str, total: int | None = None) -> None:
+        """The messages of one reader on the topics of ``got``, appended there as (log time, raw, connection);
+        how many of the ``total`` the index lists are read so far is reported every 4096 (emgpost.events)."""
         conns = [c for c in r.connections if c.topic in got]
         if not conns:
             return
@@ -244,8 +245,13 @@ class RosbagSource:
         else:
             chunks.check_mcap2(self.path, r, conns)
             messages = r.messages(connections=conns)
+        done = sum(len(v) for v in got.values())
         for conn, t, raw in messages:
             got[conn.topic].append((t, raw, conn))
+            done += 1
+            if not done & 4095:
+                events.report(done, total, "messages")
+        events.report(done, total, "messages")
         for topic, rank in ranks.items():  # sort=keep: the order recorded
             if rank is not None and len(rank) == len(got[topic]):
                 got[topic] = [got[topic][k] for k in rank]
@@ -384,6 +390,7 @@ class RosbagReader:
     capabilities = ReaderCapabilities(
         suffixes=(".bag", ".db3", ".mcap"),
         directories=True,
+        reports=("bytes", "messages"),
         description="ROS 1 .bag (any compression), rosbag2 directories and bare .db3/.mcap (profile ros2) files; "
         "pose from PoseStamped/Pose/TransformStamped/TF/Odometry/JointState/turtlesim Pose, "
         "sigma and sEMG from their topics (options: pose_topic, sigma_topic, emg_topic, ...)",
