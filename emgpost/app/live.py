@@ -23,7 +23,7 @@ import time
 from collections.abc import Iterator
 from typing import Any, TextIO
 
-from rich.console import Console
+from rich.console import Console, RenderableType
 from rich.filesize import decimal
 from rich.progress import BarColumn, Progress, ProgressColumn, Task, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Column
@@ -33,7 +33,7 @@ from emgpost import events
 from emgpost.app.terminal import Sanitised, printable
 from emgpost.jobs.progress import LASTING, PREFIX, duration
 
-REFRESH_HZ = 8.0
+REFRESH_HZ = 4.0  # enough for stages of a second and more; each redraw costs about 1 ms of the job's time
 SHARE = 1000  # a stage's fraction (the N search) as a count of this many
 
 
@@ -42,6 +42,18 @@ class _Stage(ProgressColumn):
 
     def render(self, task: Task) -> Text:
         return Text(task.description, no_wrap=True, overflow="ellipsis")
+
+
+class _Bar(ProgressColumn):
+    """rich's bar where the stage knows its total; blank where it does not (a pulsing bar costs a redraw of every
+    cell at each refresh, and says nothing the elapsed time does not)."""
+
+    def __init__(self, width: int) -> None:
+        super().__init__()
+        self.width, self.bar = width, BarColumn(bar_width=width)
+
+    def render(self, task: Task) -> RenderableType:
+        return Text(" " * self.width) if task.total is None else self.bar.render(task)
 
 
 class _Amount(ProgressColumn):
@@ -72,7 +84,7 @@ def _columns(width: int) -> list[ProgressColumn]:
     wide = width >= 120  # room for a steady layout: the amount's column as wide as its longest text
     shown: list[ProgressColumn] = [
         stage,
-        BarColumn(bar_width=20 if wide else 10),
+        _Bar(20 if wide else 10),
         _Amount(compact=False, table_column=Column(no_wrap=True, min_width=24 if wide else 0)),
         TimeElapsedColumn(table_column=Column(no_wrap=True)),
     ]
@@ -121,7 +133,9 @@ class Display:
         self.task = self.bar.add_task(PREFIX, total=None, unit="")
         self.stage = ""
         self._start = time.monotonic()
-        self._drawn = 0.0  # when an event last redrew the display
+        self._drawn = 0.0  # when a call last redrew the display
+        self._period = 1.0 / refresh_hz
+        self._first = True  # no report of the stage in hand drawn yet
         self._stack = contextlib.ExitStack()
 
     # -- the calls of emgpost.jobs.progress.Line
@@ -144,22 +158,36 @@ class Display:
         current = self.bar.tasks[-1]
         if current.fields.get("unit") == "share":
             done = max(done, int(current.completed))
-        self.bar.update(self.task, total=SHARE, completed=done, unit="share", **self._text(text))
+        self.bar.update(
+            self.task, total=SHARE, completed=done, unit="share", refresh=self._due(done >= SHARE), **self._text(text)
+        )
 
     def event(self, report: events.Progress, text: str | None = None) -> None:
         """What a plugin reports: ``done`` of ``total`` bytes, rows, messages or files of the stage in hand."""
-        now = time.monotonic()
-        drawn = report.total is not None and report.done >= report.total or now - self._drawn >= 1 / REFRESH_HZ
-        if drawn:  # the first report and the last are seen, however fast the stage (but not a redraw per row)
-            self._drawn = now
+        last = report.total is not None and report.done >= report.total
         self.bar.update(
-            self.task, total=report.total, completed=report.done, unit=report.unit, refresh=drawn, **self._text(text)
+            self.task,
+            total=report.total,
+            completed=report.done,
+            unit=report.unit,
+            refresh=self._due(last),
+            **self._text(text),
         )
+
+    def _due(self, last: bool) -> bool:
+        """Whether to redraw now rather than at the next refresh: a stage's first report and its last, and any
+        once a refresh period has passed since the last redraw, so a fast stage is seen but not redrawn per row."""
+        now = time.monotonic()
+        if last or self._first or now - self._drawn >= self._period:
+            self._drawn, self._first = now, False
+            return True
+        return False
 
     def _begin(self, text: str) -> None:
         self.stage = text
         self.bar.remove_task(self.task)  # a new task: its own clock, and no total (reset keeps the old one)
-        self.task = self.bar.add_task(self._shown(text), total=None, unit="")
+        self.task = self.bar.add_task(self._shown(text), total=None, unit="")  # drawn at once
+        self._drawn, self._first = time.monotonic(), True
 
     def _text(self, text: str | None) -> dict[str, Any]:
         return {} if text is None else {"description": self._shown(text)}

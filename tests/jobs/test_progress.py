@@ -75,16 +75,16 @@ with terminal.sanitised_std(), display.progress(sys.stderr) as say:
     say("reading big.csv")
     for k in range(1, 5):
         events.report(k * 1_500_000, 6_000_000, "bytes")
-        time.sleep(0.15)
+        time.sleep(0.3)  # more than a refresh period: each report is drawn
     say("note: this one stays")
     say("position: searching N")
     for k in range(1, 4):
         say.update(k / 4, f"position: searching N: {k} solves")
-        time.sleep(0.15)
+        time.sleep(0.3)  # more than a refresh period: each report is drawn
     say("exporting samples-csv")
     for k in (65_536, 131_072, 150_000):
         events.report(k, 150_000, "rows")
-        time.sleep(0.15)
+        time.sleep(0.3)  # more than a refresh period: each report is drawn
 print("done")
 """
 
