@@ -28,7 +28,8 @@ from emgpost.trajectory import JobRecord, Trajectory
 
 
 def update(say: Callable[[str], None], fraction: float | None, text: str | None = None) -> None:
-    """Tell a progress line (emgpost.jobs.progress.Line) how far the current stage is; plain callbacks take no fractions."""
+    """Tell the progress (emgpost.jobs.progress.Line, emgpost.app.live.Display) how far the current stage is; plain
+    callbacks take no fractions."""
     line_update = getattr(say, "update", None)
     if line_update is not None:
         line_update(fraction, text)
