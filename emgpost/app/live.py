@@ -105,6 +105,10 @@ class _Above(io.TextIOBase):
         return len(text)
 
     def flush(self) -> None:
+        """A line is printed once it is whole (click flushes after every write)."""
+
+    def finish(self) -> None:
+        """Print what is left of a last line without its newline."""
         if self._part:
             self.write("\n")
 
@@ -137,6 +141,7 @@ class Display:
         self._period = 1.0 / refresh_hz
         self._first = True  # no report of the stage in hand drawn yet
         self._stack = contextlib.ExitStack()
+        self._closed = False
 
     # -- the calls of emgpost.jobs.progress.Line
 
@@ -209,6 +214,9 @@ class Display:
 
     def close(self, *, failed: bool = False) -> None:
         """Erase the live lines and say how long it took (or where it stopped)."""
+        if self._closed:
+            return
+        self._closed = True
         self._stack.close()
         self.bar.stop()
         took = duration(time.monotonic() - self._start)
@@ -220,7 +228,8 @@ class Display:
 def _stderr_above(console: Console) -> Iterator[None]:
     """Meanwhile, what is written to stderr (``sys.stderr``, the log's stream handlers on it) goes above the display,
     sanitised first."""
-    above = Sanitised(_Above(console))  # type: ignore[arg-type]
+    lines = _Above(console)
+    above = Sanitised(lines)  # type: ignore[arg-type]
     old = sys.stderr
     raw = old.raw if isinstance(old, Sanitised) else old
     handlers = [
@@ -234,7 +243,7 @@ def _stderr_above(console: Console) -> Iterator[None]:
     try:
         yield
     finally:
-        above.flush()
+        lines.finish()
         sys.stderr = old
         for h, stream in handlers:
             h.setStream(stream)

@@ -23,6 +23,7 @@ from emgpost.testing.synth import experiment1_demo
 
 from ..conftest import EXAMPLE, ROOT, live_host, read_terminal
 
+PREFIX = progress.PREFIX
 CSI = re.compile(rb"\x1b\[[0-9;?]*[A-Za-z]")
 COLOUR = re.compile(rb"\x1b\[[0-9;]*(3[0-9]|9[0-7]|38;)[0-9;]*m")
 
@@ -77,6 +78,7 @@ with terminal.sanitised_std(), display.progress(sys.stderr) as say:
         events.report(k * 1_500_000, 6_000_000, "bytes")
         time.sleep(0.3)  # more than a refresh period: each report is drawn
     say("note: this one stays")
+    print("a plugin's own line, \x1b[2J with a sequence", file=sys.stderr)  # above the display, escaped
     say("position: searching N")
     for k in range(1, 4):
         say.update(k / 4, f"position: searching N: {k} solves")
@@ -97,11 +99,11 @@ def test_the_live_display_shows_the_stage_the_bytes_and_the_rows_and_ends_cleanl
     assert any("searching N: 2" in f and "50 %" in f for f in drawn), drawn
     assert any("exporting samples-csv" in f and "65,536 of 150,000 rows" in f for f in drawn), drawn
     assert any("150,000 of 150,000 rows" in f for f in drawn), drawn
-    assert max(len(f) for f in drawn) <= 100  # fits COLUMNS
+    assert max(len(f) for f in drawn if f.startswith(PREFIX)) <= 100  # the live lines fit COLUMNS
     # what stays on the screen: the note and the final line, no leftover live line
     shown = screen_of(term, 100)
-    assert len(shown) == 2 and shown[0] == "emgpost: note: this one stays", shown
-    assert re.fullmatch(r"emgpost: done in \d+ s", shown[1]), shown
+    assert shown[:2] == ["emgpost: note: this one stays", "a plugin's own line, \\x1b[2J with a sequence"], shown
+    assert len(shown) == 3 and re.fullmatch(r"emgpost: done in \d+ s", shown[2]), shown
     assert COLOUR.search(term) is not None  # colours, where NO_COLOR is not set
 
 
@@ -111,13 +113,14 @@ def test_no_color_dumb_terminal_and_a_narrow_one() -> None:
     assert any("65,536 of 150,000 rows" in f for f in frames(term))  # still the live display, without colour
     rc, _, term = through_pty([sys.executable, "-c", DRIVER], COLUMNS="40")
     drawn = frames(term)
-    assert rc == 0 and max(len(f) for f in drawn) <= 40, drawn
+    assert rc == 0 and max(len(f) for f in drawn if f.startswith(PREFIX)) <= 40, drawn
     assert any(f.startswith("emgpost: exporting samples-csv") and f.endswith("44 %") for f in drawn), drawn
     rc, _, term = through_pty([sys.executable, "-c", DRIVER], TERM="dumb")
     assert rc == 0 and b"\x1b" not in term and b"\r" not in term.replace(b"\r\n", b"\n"), term[:300]
     assert term.replace(b"\r\n", b"\n").decode().splitlines() == [  # TERM=dumb: the plain lines, no fractions
         "emgpost: reading big.csv",
         "emgpost: note: this one stays",
+        "a plugin's own line, \\x1b[2J with a sequence",
         "emgpost: position: searching N",
         "emgpost: exporting samples-csv",
     ]
