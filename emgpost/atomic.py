@@ -7,11 +7,18 @@ Files are created ``0666 & ~umask`` (directories from :func:`mkdtemp`
 ``0777 & ~umask``), like ``open()`` and ``mkdir`` would make them: ``mkstemp``
 alone makes every output 0600, which a web server or a colleague's account
 cannot read.
+
+Each file is flushed to disk (fsync) before it is renamed into place. Inside
+:func:`synced_together` (a job's staging folder, moved into place only after
+it), the flushes run in background threads instead and the block waits for
+them all at its end: the disk waits of the files overlap each other and the
+work that follows, and every file is on disk before the folder moves.
 """
 
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import os
 import tempfile
 import threading
@@ -85,6 +92,62 @@ def mkdtemp(prefix: str, suffix: str, dir: str | os.PathLike[str]) -> str:
     return path
 
 
+class _Syncs:
+    """fsyncs running in threads (each on its own duplicate of the file's descriptor), waited for together."""
+
+    def __init__(self) -> None:
+        self.threads: list[threading.Thread] = []
+        self.errors: list[OSError] = []
+
+    def start(self, fd: int) -> None:
+        dup = os.dup(fd)  # the file is closed and renamed meanwhile; the duplicate keeps it open for the fsync
+        t = threading.Thread(target=self._sync, args=(dup,), name="emgpost-fsync", daemon=True)
+        t.start()
+        self.threads.append(t)
+
+    def _sync(self, fd: int) -> None:
+        try:
+            os.fsync(fd)
+        except OSError as exc:
+            self.errors.append(exc)
+        finally:
+            os.close(fd)
+
+    def wait(self) -> None:
+        for t in self.threads:
+            t.join()
+        if self.errors:
+            raise self.errors[0]
+
+
+_SYNCS: contextvars.ContextVar[_Syncs | None] = contextvars.ContextVar("emgpost_atomic_syncs", default=None)
+
+
+@contextlib.contextmanager
+def synced_together() -> Iterator[None]:
+    """Within the block, :func:`atomic_open` flushes files to disk in background threads; the block ends when they
+    are all on disk (the first failure raised then, unless the block itself raised)."""
+    syncs = _Syncs()
+    token = _SYNCS.set(syncs)
+    try:
+        yield
+    except BaseException:
+        with contextlib.suppress(OSError):  # the block's own error is the one to report
+            syncs.wait()
+        raise
+    finally:
+        _SYNCS.reset(token)
+    syncs.wait()
+
+
+def _fsync(fd: int) -> None:
+    syncs = _SYNCS.get()
+    if syncs is None:
+        os.fsync(fd)
+    else:
+        syncs.start(fd)
+
+
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike[str], mode: str = "w", **kwargs: object) -> Iterator[IO[Any]]:
     """Open a temporary sibling of ``path`` for writing; rename it over ``path`` on success."""
@@ -95,7 +158,7 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "w", **kwargs: object)
             os.fchmod(fh.fileno(), file_mode())
             yield fh
             fh.flush()
-            os.fsync(fh.fileno())
+            _fsync(fh.fileno())
         os.replace(tmp, target)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

@@ -176,41 +176,31 @@ def read_header(path: Path, expected: str, quote: bool = True) -> tuple[list[str
     return lines, header, header_at
 
 
-def read_table(
-    path: Path,
-    lines: list[str],
-    header: list[str],
-    header_at: int,
-    used: list[str],
-    empty_ok: tuple[str, ...] = (),
-    quote: bool = True,
-) -> Table:
-    """Parse the columns ``used`` (which must all be in ``header``); others may hold anything.
+def _every_line_a_row(rest: list[str], width: int) -> np.ndarray | None:
+    """Every line after the header as one row of ``width`` numbers, parsed by loadtxt in one call, or None.
 
-    An empty field of a column in ``empty_ok`` reads as NaN (a missing value); elsewhere it is an error.
+    The common file (no comment or blank line below the header, every field a number) without a Python pass over
+    its lines; anything else is None and goes the line-by-line way of :func:`read_table`. loadtxt skips blank lines
+    (then it has fewer rows than lines), refuses a '#' line with comments off, and a row of another width (all columns
+    read); on ASCII text its number grammar is NUMBER's.
     """
-    body = [
-        (i + 1, ln)
-        for i, ln in enumerate(lines[header_at + 1 :], start=header_at + 1)
-        if ln.strip() and not ln.lstrip().startswith("#")
-    ]
-    width = len(header)
-    idx = [header.index(u) for u in used]
-    line_no = np.array([n for n, _ in body], dtype=np.int64)
-    if not body:  # header only: loadtxt would warn "input contained no data"
-        return Table(path, header, header_at + 1, {u: np.zeros(0) for u in used}, line_no, quote)
+    if not rest:
+        return None
+    text = "\n".join(rest)
+    if not text.isascii():
+        return None
     try:
-        text = "\n".join(ln for _, ln in body)
-        # loadtxt's own grammar, on ASCII text, is NUMBER's: anything else (Unicode digits, a no-break space, or
-        # text in a column not read) goes the field-by-field way below, which holds the used fields to NUMBER
-        if text.isascii() and all(ln.count(",") == width - 1 for _, ln in body):
-            table = np.loadtxt(io.StringIO(text), delimiter=",", ndmin=2, usecols=idx)
-            return Table(
-                path, header, header_at + 1, {u: table[:, k].copy() for k, u in enumerate(used)}, line_no, quote
-            )
+        table = np.loadtxt(io.StringIO(text), delimiter=",", ndmin=2, comments=None)
     except ValueError:
-        pass
-    # Slow path: say exactly where the file is wrong, or read empty fields of ``empty_ok`` columns as NaN.
+        return None
+    return table if table.shape == (len(rest), width) else None
+
+
+def _field_by_field(
+    path: Path, body: list[tuple[int, str]], header: list[str], idx: list[int], empty_ok: tuple[str, ...], quote: bool
+) -> np.ndarray:
+    """The ``idx`` fields of every (line number, line) of ``body``, each checked: InputError at the first bad one."""
+    width = len(header)
     out = np.empty((len(body), len(idx)))
     for r, (n, ln) in enumerate(body):
         fields = ln.split(",")
@@ -236,4 +226,48 @@ def read_table(
                 raise InputError(
                     f"{path}, line {n}, column {header[i]!r}: {shown!r} is not a number; write {GRAMMAR}"
                 ) from None
+    return out
+
+
+def read_table(
+    path: Path,
+    lines: list[str],
+    header: list[str],
+    header_at: int,
+    used: list[str],
+    empty_ok: tuple[str, ...] = (),
+    quote: bool = True,
+) -> Table:
+    """Parse the columns ``used`` (which must all be in ``header``); others may hold anything.
+
+    An empty field of a column in ``empty_ok`` reads as NaN (a missing value); elsewhere it is an error.
+    """
+    whole = _every_line_a_row(lines[header_at + 1 :], len(header))
+    if whole is not None:
+        line_no = np.arange(header_at + 2, header_at + 2 + whole.shape[0], dtype=np.int64)
+        cols = {u: whole[:, header.index(u)].copy() for u in used}
+        return Table(path, header, header_at + 1, cols, line_no, quote)
+    body = [
+        (i + 1, ln)
+        for i, ln in enumerate(lines[header_at + 1 :], start=header_at + 1)
+        if ln.strip() and not ln.lstrip().startswith("#")
+    ]
+    width = len(header)
+    idx = [header.index(u) for u in used]
+    line_no = np.array([n for n, _ in body], dtype=np.int64)
+    if not body:  # header only: loadtxt would warn "input contained no data"
+        return Table(path, header, header_at + 1, {u: np.zeros(0) for u in used}, line_no, quote)
+    try:
+        text = "\n".join(ln for _, ln in body)
+        # loadtxt's own grammar, on ASCII text, is NUMBER's: anything else (Unicode digits, a no-break space, or
+        # text in a column not read) goes the field-by-field way below, which holds the used fields to NUMBER
+        if text.isascii() and all(ln.count(",") == width - 1 for _, ln in body):
+            table = np.loadtxt(io.StringIO(text), delimiter=",", ndmin=2, usecols=idx)
+            return Table(
+                path, header, header_at + 1, {u: table[:, k].copy() for k, u in enumerate(used)}, line_no, quote
+            )
+    except ValueError:
+        pass
+    # Slow path: say exactly where the file is wrong, or read empty fields of ``empty_ok`` columns as NaN.
+    out = _field_by_field(path, body, header, idx, empty_ok, quote)
     return Table(path, header, header_at + 1, {u: out[:, k].copy() for k, u in enumerate(used)}, line_no, quote)

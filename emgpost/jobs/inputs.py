@@ -16,6 +16,8 @@ import struct
 from pathlib import Path
 from typing import Any
 
+from emgpost.errors import InputError, close_names
+
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
 _CHUNK = 1 << 20
@@ -35,6 +37,31 @@ _KINDS = (
 def kind_of(mode: int) -> str:
     """A human name for a file type (what a refusal says)."""
     return next((name for test, name in _KINDS if test(mode)), "special file")
+
+
+def _nearby(path: Path) -> str:
+    """`` (did you mean demo_small.csv?)`` for a missing input with a near namesake in its folder."""
+    try:
+        names = [p.name for p in path.parent.iterdir()] if path.parent.is_dir() else []
+    except OSError:
+        return ""
+    close = close_names(path.name, names, cutoff=0.75)
+    return f" (did you mean {path.with_name(close[0])}?)" if close else ""
+
+
+def check_input(path: Path) -> None:
+    """A regular file or a folder (rosbag2), after symlinks; FIFOs, devices and sockets are refused unopened."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file or directory{_nearby(path)}") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot be read: {exc.strerror or exc}") from None
+    if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+        raise InputError(
+            f"{path}: is a {kind_of(mode)}, not a file; emgpost reads regular files and rosbag2 folders "
+            "(copy the recording into a file first)"
+        )
 
 
 def within(path: str | os.PathLike[str], root: str | os.PathLike[str]) -> bool:

@@ -119,41 +119,42 @@ def write(
     t_export = time.perf_counter()
     certificates: Certificates = {}
     try:
-        written: list[Path] = []
-        reads_job = {
-            n: bool(getattr(host.registry.get("exporter", n).capabilities, "reads_job", False))
-            for n in job.options.exporters
-        }
-        for name in sorted(job.options.exporters, key=lambda n: reads_job[n]):
-            exporter = host.registry.get("exporter", name)
-            opts = {**job.options.export_options.get("*", {}), **job.options.export_options.get(name, {})}
-            update(say, None, f"exporting {name}")
-            token = export_program.PROGRESS.set(functools.partial(_export_said, say, f"{name}: "))
-            try:
-                seen = (
-                    dataclasses.replace(traj, job=record(dict(certificates)))
-                    if reads_job[name] and record is not None
-                    else traj
-                )
-                paths = exporter.export(seen, staging, opts)
-            finally:
-                export_program.PROGRESS.reset(token)
-            written.extend(Path(p) for p in paths)
-            for p in paths:
-                if Path(p).name.endswith(CERTIFICATE_SUFFIX):
-                    certificates[name] = json.loads(Path(p).read_text())
-            say(f"exported {name}: {', '.join(Path(p).name for p in paths)}")
-        finals = [out / p.relative_to(staging) for p in written] + [out / "manifest.json"]
-        src = job.input.resolve()
-        for f in finals:
-            if f.resolve() == src:
-                raise UsageError(f"output {f} would overwrite the input; choose another --out")
-        files = [
-            {"path": str(p.relative_to(staging)), "sha256": manifest.sha256_of(p), "bytes": p.stat().st_size}
-            for p in written
-        ]
-        manifest.finish(doc, certificates, files, time.perf_counter() - t_export)
-        atomic.write_text(staging / "manifest.json", manifest.dumps(doc))
+        with atomic.synced_together():  # the files flushed to disk side by side, all there before the folder moves
+            written: list[Path] = []
+            reads_job = {
+                n: bool(getattr(host.registry.get("exporter", n).capabilities, "reads_job", False))
+                for n in job.options.exporters
+            }
+            for name in sorted(job.options.exporters, key=lambda n: reads_job[n]):
+                exporter = host.registry.get("exporter", name)
+                opts = {**job.options.export_options.get("*", {}), **job.options.export_options.get(name, {})}
+                update(say, None, f"exporting {name}")
+                token = export_program.PROGRESS.set(functools.partial(_export_said, say, f"{name}: "))
+                try:
+                    seen = (
+                        dataclasses.replace(traj, job=record(dict(certificates)))
+                        if reads_job[name] and record is not None
+                        else traj
+                    )
+                    paths = exporter.export(seen, staging, opts)
+                finally:
+                    export_program.PROGRESS.reset(token)
+                written.extend(Path(p) for p in paths)
+                for p in paths:
+                    if Path(p).name.endswith(CERTIFICATE_SUFFIX):
+                        certificates[name] = json.loads(Path(p).read_text())
+                say(f"exported {name}: {', '.join(Path(p).name for p in paths)}")
+            finals = [out / p.relative_to(staging) for p in written] + [out / "manifest.json"]
+            src = job.input.resolve()
+            for f in finals:
+                if f.resolve() == src:
+                    raise UsageError(f"output {f} would overwrite the input; choose another --out")
+            files = [
+                {"path": str(p.relative_to(staging)), "sha256": manifest.sha256_of(p), "bytes": p.stat().st_size}
+                for p in written
+            ]
+            manifest.finish(doc, certificates, files, time.perf_counter() - t_export)
+            atomic.write_text(staging / "manifest.json", manifest.dumps(doc))
         check_out(job)  # again: the folder may have changed during the job
         _install(staging, out)
         return (*finals,)

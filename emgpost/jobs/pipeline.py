@@ -14,12 +14,10 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
-import os
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -27,8 +25,7 @@ from emgpost import orientation
 from emgpost.bounds import ToleranceBound
 from emgpost.engine import search as fit
 from emgpost.engine import timelaw
-from emgpost.engine.kinematics import Chain
-from emgpost.errors import EmgpostError, InfeasibleError, InputError, PluginError, close_names
+from emgpost.errors import EmgpostError, InfeasibleError, InputError, PluginError
 from emgpost.job import (
     DEFAULT_SMOOTHING,
     PROGRAM_SHARE,
@@ -38,8 +35,7 @@ from emgpost.job import (
     smoothing_lambda,
     smoothing_mu,
 )
-from emgpost.jobs import fitting, manifest, outputs, plausible, warm
-from emgpost.jobs import robot as robot_stage
+from emgpost.jobs import fitting, inputs, manifest, outputs, plausible, warm
 from emgpost.jobs.options import check_demo, check_job
 from emgpost.jobs.plugins import Host
 from emgpost.problem import FitSpec
@@ -56,6 +52,9 @@ from emgpost.semg import stage as sigma_stage
 from emgpost.spline import BSpline
 from emgpost.trajectory import TimeLaw, Trajectory
 from emgpost.types import Demonstration, FloatArray, ToleranceProfile
+
+if TYPE_CHECKING:  # the robot stage's modules (kinematics, tool paths) are imported by a job with a robot only
+    from emgpost.engine.kinematics import Chain
 
 log = logging.getLogger("emgpost")
 
@@ -131,40 +130,11 @@ def run(job: Job, host: Host, *, progress: Callable[[str], None] | None = None) 
 SPREADSHEETS = (".xlsx", ".xls", ".ods", ".numbers")
 
 
-def _nearby(path: Path) -> str:
-    """`` (did you mean demo_small.csv?)`` for a missing input with a near namesake in its folder."""
-    try:
-        names = [p.name for p in path.parent.iterdir()] if path.parent.is_dir() else []
-    except OSError:
-        return ""
-    close = close_names(path.name, names, cutoff=0.75)
-    return f" (did you mean {path.with_name(close[0])}?)" if close else ""
-
-
-def _check_input(path: Path) -> None:
-    """A regular file or a folder (rosbag2), after symlinks; FIFOs, devices and sockets are refused unopened."""
-    import stat
-
-    from emgpost.jobs.inputs import kind_of
-
-    try:
-        mode = os.stat(path).st_mode
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file or directory{_nearby(path)}") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot be read: {exc.strerror or exc}") from None
-    if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
-        raise InputError(
-            f"{path}: is a {kind_of(mode)}, not a file; emgpost reads regular files and rosbag2 folders "
-            "(copy the recording into a file first)"
-        )
-
-
 def _run(job: Job, host: Host, say: Callable[[str], None]) -> JobResult:
     # The input's hash and the environment's versions go in the manifest but do not
     # depend on the fit: a worker thread works them out meanwhile (hashlib and file
     # reads release the GIL), about 25 ms off a one-minute demo.
-    _check_input(job.input)  # before anything opens it: a FIFO or a device would block the hash thread for ever
+    inputs.check_input(job.input)  # before anything opens it: a FIFO or a device would block the hash thread for ever
     background = ThreadPoolExecutor(max_workers=1, thread_name_prefix="emgpost-manifest")
     try:
         return _run_job(
@@ -292,7 +262,7 @@ def compute(
 ) -> Computed:
     """Everything of a job but its outputs: read (or take ``demo``) → σ → fits → time law → robot → metrics → manifest."""
     opts = job.options
-    arm = robot_stage.prepare(opts, host)  # before the read: a wrong robot, URDF or frame stops the job at once
+    arm = _prepare_robot(opts, host)  # before the read: a wrong robot, URDF or frame stops the job at once
     clock = _Clock()
     f = _fit_all(job, host, say, clock, demo)
     traj = _trajectory(job, f)
@@ -555,6 +525,14 @@ def _fit_orientation(
     return ori, _orientation_parts(ori, otol, q_ref, problem.u, problem.share, problem.host), ori_info
 
 
+def _prepare_robot(opts: JobOptions, host: Host) -> tuple[RobotDescription, Chain] | None:
+    if not (opts.robot or opts.robot_urdf):
+        return None
+    from emgpost.jobs import robot as robot_stage
+
+    return robot_stage.prepare(opts, host)
+
+
 def _robot_stage(
     arm: tuple[RobotDescription, Chain],
     traj: Trajectory,
@@ -563,6 +541,8 @@ def _robot_stage(
     host: Host,
 ) -> Trajectory:
     """The trajectory on the robot: joint solution, retimed to the joint limits if asked, and its certificate."""
+    from emgpost.jobs import robot as robot_stage
+
     desc, chain = arm
     outputs.update(say, None, f"robot certificate on {chain.name}")
     solved = robot_stage.solve(chain, traj)

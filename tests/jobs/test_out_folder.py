@@ -88,3 +88,29 @@ def test_run_on_a_fifo_or_device_fails_at_once(kind: str, tmp_path: Path) -> Non
     )  # a hang fails the test instead of CI
     assert r.returncode == 2 and "not a file" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_files_flushed_together_are_complete_when_the_block_ends(tmp_path: Path) -> None:
+    """Inside synced_together the fsyncs run in threads; when the block ends every file is there, whole, under
+    its own name, and no temporary file is left."""
+    from emgpost import atomic
+
+    data = {f"f{i}.bin": bytes([i]) * (1000 + 250_000 * i) for i in range(4)}
+    with atomic.synced_together():
+        for name, blob in data.items():
+            atomic.write_bytes(tmp_path / name, blob)
+        atomic.write_text(tmp_path / "t.json", "{}\n")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([*data, "t.json"])
+    for name, blob in data.items():
+        assert (tmp_path / name).read_bytes() == blob
+
+
+def test_an_error_inside_synced_together_is_the_one_raised(tmp_path: Path) -> None:
+    from emgpost import atomic
+
+    with pytest.raises(ZeroDivisionError), atomic.synced_together():
+        atomic.write_text(tmp_path / "a.txt", "a")
+        with atomic.atomic_open(tmp_path / "b.txt") as fh:
+            fh.write("partial")
+            _ = 1 / 0
+    assert [p.name for p in tmp_path.iterdir()] == ["a.txt"]  # b.txt's temporary file removed, never renamed

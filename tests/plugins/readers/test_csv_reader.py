@@ -117,3 +117,45 @@ def test_text_in_a_column_not_read_does_not_matter(tmp_path: Path) -> None:
     rows = [f"{i / 10},0,0,0,Übergang_{i}" for i in range(5)]
     demo = CsvReader().read(write(tmp_path, "t,x,y,z,note", rows), {})
     assert demo.n == 5 and demo.meta["ignored_columns"] == ["note"]
+
+
+@pytest.mark.parametrize(
+    "insert",
+    [
+        "# a comment between rows",
+        "",
+        "   ",
+    ],
+)
+def test_one_loadtxt_call_reads_what_the_line_by_line_way_reads(tmp_path: Path, insert: str) -> None:
+    """A file with nothing but numbers below its header is read in one loadtxt call; a comment or blank line sends
+    it the line-by-line way: both give the same columns, and the line numbers of the file."""
+    from emgpost.csvtable import read_header, read_table
+
+    rng = np.random.default_rng(4)
+    rows = [",".join(f"{v:.9g}" for v in (i / 100, *rng.normal(size=3), rng.uniform())) for i in range(200)]
+    plain = tmp_path / "plain.csv"
+    plain.write_text("t,x,y,z,sigma\n" + "\n".join(rows) + "\n", encoding="utf-8")
+    mixed = tmp_path / "mixed.csv"
+    mixed.write_text("t,x,y,z,sigma\n" + "\n".join([*rows[:50], insert, *rows[50:]]) + "\n", encoding="utf-8")
+    used = ["t", "x", "z", "sigma"]
+    a = read_table(plain, *read_header(plain, "t,x,y,z,sigma"), used)
+    b = read_table(mixed, *read_header(mixed, "t,x,y,z,sigma"), used)
+    for name in used:
+        assert np.array_equal(a.columns[name], b.columns[name])
+        assert a.columns[name].dtype == np.float64 and a.columns[name].shape == (200,)
+    assert a.line_no.tolist() == list(range(2, 202))
+    assert b.line_no.tolist() == [*range(2, 52), *range(53, 203)]
+    np.testing.assert_array_equal(a.columns["t"], np.array([float(r.split(",")[0]) for r in rows]))
+
+
+@pytest.mark.parametrize("bad_row", ["0.5,1,2,3", "0.5,1,2,3,0.5,9", "0.5,1,,3,0.5"])
+def test_a_row_of_another_width_or_an_empty_field_is_still_refused_by_line(tmp_path: Path, bad_row: str) -> None:
+    from emgpost.csvtable import read_header, read_table
+    from emgpost.errors import InputError
+
+    rows = [f"{i / 10},{i},0,0,0.5" for i in range(5)]
+    path = tmp_path / "d.csv"
+    path.write_text("t,x,y,z,sigma\n" + "\n".join([*rows, bad_row]) + "\n", encoding="utf-8")
+    with pytest.raises(InputError, match=r"line 7"):
+        read_table(path, *read_header(path, "t,x,y,z,sigma"), ["t", "x", "y", "z", "sigma"])
