@@ -149,15 +149,54 @@ def compressed_messages(path: Path, reader: Any, conns: Sequence[Any]) -> Iterat
             yield connmap[sc.id], stamp, raw
 
 
+_FOOTER = b"\x02\x14" + bytes(7)  # op 0x02, record length 20
+_SUMMARY_WALK_MAX = 1 << 26  # bytes of a summary section walked here; a bigger one is left to the mcap library
+
+
+def _indexed(fh: Any, size: int) -> bool:
+    """True when the walk rosbags' ``McapReader.read_index`` makes of the summary section (from the footer's
+    summary start to the footer or the summary offsets) finds chunk indexes and schemas, or chunk indexes and no
+    statistics: rosbags then reads the chunks asked for and scans nothing. False when unsure (the mcap library
+    decides). Record heads only: no ``import mcap`` and no parse of the records."""
+    if size < 8 + 37:
+        return False
+    fh.seek(size - 37)
+    tail = fh.read(37)
+    if len(tail) != 37 or tail[:9] != _FOOTER or tail[-8:] != b"\x89MCAP0\r\n":
+        return False
+    start, end = int.from_bytes(tail[9:17], "little"), size - 37
+    if not 8 < start <= end or end - start > _SUMMARY_WALK_MAX:
+        return False
+    fh.seek(start)
+    data = fh.read(end - start)  # the summary section and its offsets
+    if len(data) != end - start:
+        return False
+    # rosbags counts up to the first summary offset (0x0E); the walk goes on to the footer, whose place the record
+    # lengths must reach exactly (else the summary is damaged: unsure)
+    pos, seen, offsets = 0, {0x03: 0, 0x08: 0, 0x0B: 0}, False  # schemas, chunk indexes, statistics
+    while pos < end - start:
+        op = data[pos]
+        offsets |= op == 0x0E
+        if op == 0x02 or pos + 9 > end - start:
+            return False
+        if op in seen and not offsets:
+            seen[op] += 1
+        pos += 9 + int.from_bytes(data[pos + 1 : pos + 9], "little")
+    return pos == end - start and seen[0x08] > 0 and (seen[0x03] > 0 or seen[0x0B] == 0)
+
+
 def check_mcap_scan(path: Path, file: Path) -> None:
     """A rosbag2 MCAP storage file that rosbags will scan whole when it opens it (no summary, no chunk indexes,
     statistics without schemas: ``McapReader.meta_scan``, ``messages_scan``): every chunk is checked first."""
     import struct
 
-    from mcap.reader import SeekingReader
-
     size = file.stat().st_size
     with open(file, "rb") as fh:
+        if _indexed(fh, size):
+            return
+        from mcap.reader import SeekingReader
+
+        fh.seek(0)  # the reader takes the stream from where it is
         try:
             summary = SeekingReader(fh, record_size_limit=size).get_summary()
         except Exception:

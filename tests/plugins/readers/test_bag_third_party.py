@@ -293,3 +293,38 @@ def test_truncated_real_mcap_is_refused() -> None:
     for call in (lambda: emgpost_ros.mcap.scan(path), lambda: MCAP.read(path, {})):
         with pytest.raises(InputError, match=r"chunk_not_closed\.mcap: .*(RecordLengthLimitExceeded|length)"):
             call()
+
+
+@needs_shared
+def test_the_summary_walk_says_indexed_only_where_the_mcap_library_does(tmp_path: Path) -> None:
+    """The check of what rosbags scans when it opens an MCAP file walks the summary's record heads without the mcap
+    library; it may only skip the scan check where the library's summary has chunk indexes and (schemas or no
+    statistics). On every third-party MCAP file, and on them cut short or with a damaged summary start."""
+    from mcap.reader import SeekingReader
+
+    from emgpost_ros.chunks import _indexed
+
+    def library(path: Path) -> bool:
+        with open(path, "rb") as fh:
+            try:
+                s = SeekingReader(fh, record_size_limit=path.stat().st_size).get_summary()
+            except Exception:
+                return False
+        return bool(s is not None and s.chunk_indexes and (s.schemas or s.statistics is None))
+
+    def walk(path: Path) -> bool:
+        with open(path, "rb") as fh:
+            return _indexed(fh, path.stat().st_size)
+
+    files = sorted([*ROSBAGS.rglob("*.mcap"), *CONFORMANCE.rglob("*.mcap")])
+    damaged = []
+    for i, f in enumerate(files):
+        data = f.read_bytes()
+        cut = tmp_path / f"cut{i}.mcap"
+        cut.write_bytes(data[: len(data) - 60] + data[-37:])  # the footer kept, the summary's last record cut
+        bad = tmp_path / f"bad{i}.mcap"
+        bad.write_bytes(data[:-28] + (len(data) - 40).to_bytes(8, "little") + data[-20:])  # summary start moved
+        damaged += [cut, bad]
+    verdicts = [(walk(f), library(f), f.name) for f in [*files, *damaged]]
+    assert not [name for fast, lib, name in verdicts if fast and not lib]
+    assert sum(fast for fast, _lib, _name in verdicts[: len(files)]) >= 10  # the indexed files are recognised
