@@ -22,7 +22,6 @@ import numpy as np
 
 from emgpost import atomic
 from emgpost import options as face
-from emgpost.engine import search as fit
 from emgpost.engine import timelaw
 from emgpost.errors import PluginError, UsageError, did_you_mean
 from emgpost.job import RULES, Job, JobOptions
@@ -169,7 +168,9 @@ def _check_integer(flag: str, value: Any, least: int, most: int) -> None:
 
 def _check_search(opts: JobOptions) -> None:
     if opts.n_start is not None:
-        _check_integer("--n-start", opts.n_start, fit.MIN_N, MAX_N_START)
+        from emgpost.engine.search import MIN_N  # here: the search's module imports scipy.sparse, after the read
+
+        _check_integer("--n-start", opts.n_start, MIN_N, MAX_N_START)
     if opts.n_ratio is not None and not _number("--n-ratio", opts.n_ratio) >= 1:
         raise UsageError(f"--n-ratio must be >= 1 sample per control point, got {opts.n_ratio}")
     if opts.facets is not None:

@@ -21,9 +21,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from emgpost import orientation
+from emgpost import lazy, orientation
 from emgpost.bounds import ToleranceBound
-from emgpost.engine import search as fit
 from emgpost.engine import timelaw
 from emgpost.errors import EmgpostError, InfeasibleError, InputError, PluginError
 from emgpost.job import (
@@ -35,7 +34,7 @@ from emgpost.job import (
     smoothing_lambda,
     smoothing_mu,
 )
-from emgpost.jobs import fitting, inputs, manifest, outputs, plausible, warm
+from emgpost.jobs import inputs, manifest, outputs, plausible, warm
 from emgpost.jobs.options import check_demo, check_job
 from emgpost.jobs.plugins import Host
 from emgpost.problem import FitSpec
@@ -54,7 +53,12 @@ from emgpost.trajectory import TimeLaw, Trajectory
 from emgpost.types import Demonstration, FloatArray, ToleranceProfile
 
 if TYPE_CHECKING:  # the robot stage's modules (kinematics, tool paths) are imported by a job with a robot only
+    from emgpost.engine import search as fit
     from emgpost.engine.kinematics import Chain
+    from emgpost.jobs import fitting
+else:  # the fit's modules (scipy.sparse) on first use: after the read, in the imports stage (emgpost.jobs.warm)
+    fit = lazy.module("emgpost.engine.search")
+    fitting = lazy.module("emgpost.jobs.fitting")
 
 log = logging.getLogger("emgpost")
 

@@ -47,3 +47,26 @@ def test_every_job_import_exists() -> None:
     import importlib.util
 
     assert all(importlib.util.find_spec(name) is not None for name in warm.JOB_IMPORTS)
+
+
+BAD_JOB = """
+import json, sys
+from emgpost.app import cli
+rc = cli.main(["run", "-q", sys.argv[1], "--out", sys.argv[2]])
+print(json.dumps({"rc": rc, "after": sorted(m for m in ("scipy.sparse", "emgpost.jobs.fitting") if m in sys.modules)}))
+"""
+
+
+def test_an_input_refused_at_the_read_never_pays_for_the_fits_imports(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,x,y,z,sigma\n" + "".join(f"{i / 100},0,0,0,0.5\n" for i in range(20)) + "0.2,zero,0,0,0.5\n")
+    proc = subprocess.run(
+        [sys.executable, "-c", BAD_JOB, str(bad), str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert got == {"rc": 2, "after": []}, proc.stderr[-2000:]
+    assert "line 22" in proc.stderr and "'zero' is not a number" in proc.stderr
