@@ -67,12 +67,11 @@ def _env() -> dict[str, str]:
     return env
 
 
-def emgpost_command() -> list[str]:
-    """The console script beside this interpreter (as users run it), else the same entry point by -c."""
-    script = Path(sys.executable).with_name("emgpost")
-    return (
-        [str(script)] if script.exists() else [sys.executable, "-c", "from emgpost.app.cli import console; console()"]
-    )
+def emgpost_command(python: str | None = None) -> list[str]:
+    """The console script beside ``python`` (this interpreter by default), as users run it, else its entry point by -c."""
+    python = python or sys.executable
+    script = Path(python).with_name("emgpost")
+    return [str(script)] if script.exists() else [python, "-c", "from emgpost.app.cli import console; console()"]
 
 
 CPU: dict[str, list[float]] = {}  # CPU time (user + sys) of each run of each command, beside the wall time
@@ -188,6 +187,18 @@ def _startup_rows(say: Callable[[str], None], repeat: int, cwd: Path) -> bool:
     return ok
 
 
+def _against_row(
+    say: Callable[[str], None], python: str, other: float, mine: float, floor: float, k: str, m: str
+) -> None:
+    """The same job by another checkout (``--against``), timed in the same rounds: its wall and this one's beside it."""
+    cpu_o, cpu_m = statistics.median(CPU[k]), statistics.median(CPU[m])
+    say(
+        f"  against {python}: wall {other:.3f} s, beyond the floor {other - floor:.3f} s (CPU {cpu_o:.3f} s); "
+        f"this checkout / that one: wall {mine / other:.2f}, beyond the floor "
+        f"{(mine - floor) / max(other - floor, 1e-9):.2f}, CPU {cpu_m / cpu_o:.2f}"
+    )
+
+
 def _run_rows(say: Callable[[str], None], args: argparse.Namespace, tmp: Path) -> bool:
     """The 60 s MCAP job with raw sEMG, beside the floor: wall, beyond the floor, its stages."""
     emg, floor_cmd = emgpost_command(), [sys.executable, "-c", FLOOR]
@@ -198,14 +209,19 @@ def _run_rows(say: Callable[[str], None], args: argparse.Namespace, tmp: Path) -
         f"written in {time.perf_counter() - t0:.1f} s), spline-json + samples-csv, median of {args.run_repeat}"
     )
     run_args = ["run", "--quiet", str(demo), "--export", "spline-json,samples-csv"]
+    other = emgpost_command(args.against) if args.against else None
     wall([*emg, *run_args, "--out", str(tmp / "warm")], tmp)
-    runs = []
+    if other:
+        wall([*other, *run_args, "--out", str(tmp / "warm-against")], tmp)
+    runs, against = [], []
     for i in range(args.run_repeat):
         f = wall(floor_cmd, tmp)
         out = tmp / f"out{i}"
         w = wall([*emg, *run_args, "--out", str(out)], tmp, "run")
         doc = json.loads((out / "manifest.json").read_text())
         runs.append((w, f, doc["timing_s"], doc["search"]["N"]))
+        if other:
+            against.append(wall([*other, *run_args, "--out", str(tmp / f"against{i}")], tmp, "run-against"))
     runs.sort(key=lambda r: r[0])
     w, _, stages, big_n = runs[len(runs) // 2]
     floor_run = statistics.median(r[1] for r in runs)
@@ -215,6 +231,8 @@ def _run_rows(say: Callable[[str], None], args: argparse.Namespace, tmp: Path) -
         f"{beyond:.3f} s (target ≤ {TARGET_RUN_BEYOND_S} s: {'met' if beyond <= TARGET_RUN_BEYOND_S else 'MISSED'}); "
         f"N = {big_n}; fastest run {runs[0][0]:.3f} s against the fastest floor {min(r[1] for r in runs):.3f} s"
     )
+    if against:
+        _against_row(say, args.against, statistics.median(against), w, floor_run, "run-against", "run")
     staged = stages.get("total", sum(v for k, v in stages.items() if k != "total"))
     say("  stages (manifest timing_s, the median run):")
     for k, v in stages.items():
@@ -233,16 +251,21 @@ def _csv_rows(say: Callable[[str], None], args: argparse.Namespace, tmp: Path) -
     emg, floor_cmd = emgpost_command(), [sys.executable, "-c", FLOOR]
     csv = write_csv_demo(tmp)
     run = [*emg, "run", "--quiet", str(csv), "-e", "spline-json"]
+    other = [*emgpost_command(args.against), *run[len(emg) :]] if args.against else None
     chain = [sys.executable, "-c", f"{FLOOR}; {CHAIN_RUN}"]
     sig = [sys.executable, "-c", f"{FLOOR}; import scipy.signal"]
     wall([*run, "--out", str(tmp / "csv-warm")], tmp)
-    got: dict[str, list[float]] = {"floor": [], "run": [], "chain": [], "signal": []}
+    if other:
+        wall([*other, "--out", str(tmp / "csv-warm-against")], tmp)
+    got: dict[str, list[float]] = {"floor": [], "run": [], "chain": [], "signal": [], "against": []}
     for i in range(args.run_repeat):  # interleaved with the floor, as above
         got["floor"].append(wall(floor_cmd, tmp))
-        got["run"].append(wall([*run, "--out", str(tmp / f"csv{i}")], tmp))
+        got["run"].append(wall([*run, "--out", str(tmp / f"csv{i}")], tmp, "csv"))
+        if other:
+            got["against"].append(wall([*other, "--out", str(tmp / f"csv-against{i}")], tmp, "csv-against"))
         got["chain"].append(wall(chain, tmp))
         got["signal"].append(wall(sig, tmp))
-    med = {k: statistics.median(v) for k, v in got.items()}
+    med = {k: statistics.median(v) for k, v in got.items() if v}
     beyond = med["run"] - med["floor"]
     doc = json.loads((tmp / "csv0" / "manifest.json").read_text())["timing_s"]
     say(
@@ -250,6 +273,8 @@ def _csv_rows(say: Callable[[str], None], args: argparse.Namespace, tmp: Path) -
         f"floor {med['floor']:.3f} s, beyond {beyond:.3f} s (target ≤ {TARGET_CSV_BEYOND_S} s: "
         f"{'met' if beyond <= TARGET_CSV_BEYOND_S else 'MISSED'})"
     )
+    if other:
+        _against_row(say, args.against, med["against"], med["run"], med["floor"], "csv-against", "csv")
     say("  stages: " + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in doc.items()))
     say(
         f"the sEMG chain's first call beyond the floor (its imports and 1 s x 8 channels): "
@@ -263,6 +288,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=15, help="start-up rounds; the median counts (default 15)")
     ap.add_argument("--run-repeat", type=int, default=7, help="timed runs of each job (default 7)")
     ap.add_argument("--out", type=Path, help="also write the printout here")
+    ap.add_argument(
+        "--against",
+        metavar="PYTHON",
+        help="the interpreter of another checkout (its venv's python, e.g. main's): its emgpost runs the two jobs in "
+        "the same rounds, printed beside this one's",
+    )
+    ap.add_argument("--jobs-only", action="store_true", help="the two jobs only (no start-up rows, no import lists)")
     args = ap.parse_args(argv)
     buf = io.StringIO()
 
@@ -278,17 +310,20 @@ def main(argv: list[str] | None = None) -> int:
         )
         say(f"command: {' '.join(emgpost_command())}; wall time of a new process each, interleaved with the floor")
         say()
-        ok = _startup_rows(say, args.repeat, tmp)
-        say()
+        ok = True
+        if not args.jobs_only:
+            ok &= _startup_rows(say, args.repeat, tmp)
+            say()
         ok &= _run_rows(say, args, tmp)
         say()
         ok &= _csv_rows(say, args, tmp)
         say()
-        say("modules imported beyond the floor (self ms, -X importtime, one run; noisy):")
-        for name, a in (("--help", ["--help"]), ("plugins", ["plugins"])):
-            rows = imports_beyond_floor(a, tmp, top=0)
-            head = ", ".join(f"{m} {ms:.1f}" for ms, m in rows[:8])
-            say(f"  {name}: {len(rows)} modules, {sum(ms for ms, _ in rows):.0f} ms; costliest: {head}")
+        if not args.jobs_only:
+            say("modules imported beyond the floor (self ms, -X importtime, one run; noisy):")
+            for name, a in (("--help", ["--help"]), ("plugins", ["plugins"])):
+                rows = imports_beyond_floor(a, tmp, top=0)
+                head = ", ".join(f"{m} {ms:.1f}" for ms, m in rows[:8])
+                say(f"  {name}: {len(rows)} modules, {sum(ms for ms, _ in rows):.0f} ms; costliest: {head}")
         say(f"load average at the end {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
         say(f"all targets {'met' if ok else 'NOT met'}")
     if args.out:
