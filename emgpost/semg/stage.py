@@ -27,18 +27,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal, TypeAlias, cast
+from typing import TYPE_CHECKING, Any, Literal, TypeAlias, cast
 
 import numpy as np
 
 from emgpost.errors import InputError, UsageError
 from emgpost.job import SigmaOptions
-from emgpost.semg.calibration import Calibration, calibrate
-from emgpost.semg.emgsigma import EmgSigma, sigma_from_emg
-from emgpost.semg.filters import EmgChainOptions, causal_latency
-from emgpost.semg.quality import ChannelFlag
 from emgpost.sigma import interval_notes, unknown_intervals
 from emgpost.types import Demonstration, EmgStream, FloatArray
+
+if TYPE_CHECKING:  # the chain's modules are imported where raw sEMG is filtered: a σ column or topic needs none
+    from emgpost.semg.calibration import Calibration
+    from emgpost.semg.emgsigma import EmgSigma
+    from emgpost.semg.filters import EmgChainOptions
+    from emgpost.semg.quality import ChannelFlag
 
 CalibrationMethod: TypeAlias = Literal["max", "robust"]
 
@@ -152,6 +154,9 @@ def compute(demo: Demonstration, opts: SigmaOptions) -> PoseSigma:
         return _from_sigma(demo)
     if demo.emg is None:
         return _no_source(demo)
+    from emgpost.semg.emgsigma import sigma_from_emg
+    from emgpost.semg.filters import EmgChainOptions
+
     chain = EmgChainOptions(mains_hz=opts.mains_hz, causal=opts.causal)
     if opts.calibration not in ("robust", "max"):
         raise UsageError(f"unknown calibration {opts.calibration!r}; valid: robust, max")
@@ -204,6 +209,8 @@ def _no_source(demo: Demonstration) -> PoseSigma:
 
 def _calibration(demo: Demonstration, opts: SigmaOptions, chain: EmgChainOptions) -> tuple[Calibration, str]:
     """e_max (given, or from the MVC recording or window) and where it came from, for the report."""
+    from emgpost.semg.calibration import calibrate
+
     if opts.e_max is not None:
         if not (math.isfinite(opts.e_max) and opts.e_max > 0):
             raise UsageError(f"--e-max must be a positive number (mV of summed RMS envelope), got {opts.e_max}")
@@ -235,6 +242,8 @@ def _emg_report(
     demo: Demonstration, stream: EmgStream, res: EmgSigma, cal: Calibration, source: str, chain: EmgChainOptions
 ) -> SigmaReport:
     """The manifest's account of σ from raw sEMG: the calibration, the chain, and where σ is unknown."""
+    from emgpost.semg.filters import causal_latency
+
     known = np.asarray(res.known, dtype=bool)
     notes = list(res.notes) + _saturation_notes(np.asarray(res.sigma)[known], cal.e_max, source)
     tp = np.asarray(demo.t)

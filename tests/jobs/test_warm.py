@@ -70,3 +70,25 @@ def test_an_input_refused_at_the_read_never_pays_for_the_fits_imports(tmp_path: 
     got = json.loads(proc.stdout.strip().splitlines()[-1])
     assert got == {"rc": 2, "after": []}, proc.stderr[-2000:]
     assert "line 22" in proc.stderr and "'zero' is not a number" in proc.stderr
+
+
+SIGMA_JOB = """
+import json, sys
+from emgpost.app import cli
+rc = cli.main(["run", "-q", sys.argv[1], "--out", sys.argv[2]])
+chain = ("emgpost.semg.calibration", "emgpost.semg.emgsigma", "emgpost.semg.filters", "emgpost.semg.quality")
+print(json.dumps({"rc": rc, "chain": sorted(m for m in chain if m in sys.modules)}))
+"""
+
+
+def test_a_sigma_column_job_never_imports_the_semg_chain(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-c", SIGMA_JOB, str(ROOT / "fixtures" / "demo_small.csv"), str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert json.loads(proc.stdout.strip().splitlines()[-1]) == {"rc": 0, "chain": []}, proc.stderr[-2000:]
+    stiffness = json.loads((tmp_path / "out" / "manifest.json").read_text())["stiffness"]
+    assert stiffness["source"] == "sigma column"
