@@ -35,7 +35,6 @@ from emgpost.limits import BYTES_PER_MESSAGE, check_inflate
 from emgpost.types import Demonstration, ReaderCapabilities
 from emgpost_ros import sources
 from emgpost_ros.inflate import inflate
-from emgpost_ros.recording import build
 from emgpost_ros.sources import (
     MessageSet,
     TopicInfo,
@@ -483,6 +482,8 @@ class McapReader:
 
     def read(self, path: Path, options: Mapping[str, Any]) -> Demonstration:
         """Read the demonstration; every failure is an InputError naming the file and the reason."""
+        from emgpost_ros.recording import build  # the message semantics: with the read, not at plugin load
+
         return build(McapSource(Path(path)), options, self.name, sources.open_source)
 
 

@@ -30,7 +30,6 @@ from emgpost import hookimpl
 from emgpost.errors import InputError
 from emgpost.types import Demonstration, ReaderCapabilities
 from emgpost_ros import chunks, sources
-from emgpost_ros.recording import build
 from emgpost_ros.sources import (
     MessageSet,
     PackedRaws,
@@ -405,6 +404,8 @@ class RosbagReader:
     def read(self, path: Path, options: Mapping[str, Any]) -> Demonstration:
         """Read the demonstration; every failure is an InputError naming the file and the reason."""
         path = Path(path)
+        from emgpost_ros.recording import build  # the message semantics: with the read, not at plugin load
+
         with RosbagSource(path) as source:
             return build(source, options, self.name, sources.open_source)
 
