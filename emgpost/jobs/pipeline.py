@@ -52,7 +52,7 @@ from emgpost.spline import BSpline
 from emgpost.trajectory import TimeLaw, Trajectory
 from emgpost.types import Demonstration, FloatArray, ToleranceProfile
 
-if TYPE_CHECKING:  # the robot stage's modules (kinematics, tool paths) are imported by a job with a robot only
+if TYPE_CHECKING:  # the robot stage's modules (kinematics, tool paths): imported by a job with a robot only
     from emgpost.engine import search as fit
     from emgpost.engine.kinematics import Chain
     from emgpost.jobs import fitting

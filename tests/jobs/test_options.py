@@ -255,7 +255,7 @@ def test_exporter_that_cannot_take_the_demo_fails_before_the_fit(
     def no_fit(*_a: object, **_k: object) -> None:
         raise AssertionError("the fit ran")
 
-    monkeypatch.setattr(pipeline.fit, "search_n", no_fit)
+    monkeypatch.setattr("emgpost.engine.search.search_n", no_fit)  # the real module (the pipeline imports it lazily)
     job = pipeline.Job(input=path, out=tmp_path / "o", options=JobOptions(exporters=(exp_name,), solver="piqp"))
     with pytest.raises(UsageError, match=match):
         pipeline.run(job, host)
