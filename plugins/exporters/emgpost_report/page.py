@@ -26,7 +26,7 @@ import numpy as np
 from emgpost import atomic
 from emgpost.errors import UsageError
 from emgpost.results import JobRecord, Metrics
-from emgpost_report import profiles
+from emgpost_report import layout, profiles
 from emgpost_report.draw import DEMO, FIT, LIMIT, MAX_POINTS, TUBE, envelope
 from emgpost_report.draw import keep as _keep
 from emgpost_report.draw import label as _mpl
@@ -58,19 +58,31 @@ class _Figures:
 
     def __init__(self) -> None:
         self.items: list[tuple[str, str, str]] = []  # (name, svg, caption)
+        self.grids: dict[int, tuple[Any, float]] = {}  # id(figure): (its panels, inches kept free on the right)
 
-    def figure(self, nrows: int, ncols: int, size: tuple[float, float], **kw: Any) -> tuple[Any, Any]:
+    def figure(
+        self, nrows: int, ncols: int, size: tuple[float, float], *, right: float = 0.0, **kw: Any
+    ) -> tuple[Any, Any]:
         # matplotlib.figure.Figure with the Agg canvas, not pyplot: no global backend or figure registry is touched
+        import matplotlib
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
-        fig = Figure(figsize=size, layout="constrained")
+        fig = Figure(figsize=size)
         FigureCanvasAgg(fig)
-        return fig, fig.subplots(nrows, ncols, squeeze=False, **kw)
+        # titles at the top of their panels: left to matplotlib, each title's place is worked out at the draw from
+        # every panel's tick labels; the margins (emgpost_report.layout) leave them room instead
+        with matplotlib.rc_context({"axes.titley": 1.0}):
+            grid = fig.subplots(nrows, ncols, squeeze=False, **kw)
+        self.grids[id(fig)] = (grid, right)
+        return fig, grid
 
-    def add(self, name: str, fig: Any, caption: str) -> None:
+    def add(self, name: str, fig: Any, caption: str, side: Any = None) -> None:
+        """Lay ``fig`` out (``side``: a colorbar's axes, beside the panels) and keep it as inline SVG."""
         import matplotlib
 
+        grid, right = self.grids.pop(id(fig))
+        layout.arrange(fig, grid, right=right, side=side)
         buf = io.StringIO()
         with matplotlib.rc_context({"svg.hashsalt": f"emgpost-report-{name}", "svg.fonttype": "none"}):
             fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": None})
@@ -105,7 +117,9 @@ def _sigma_used(traj: Any, job: JobRecord | None) -> np.ndarray:
 
 
 def _path_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su: str) -> None:
-    from matplotlib.collections import EllipseCollection, LineCollection
+    from matplotlib.collections import LineCollection
+    from matplotlib.patches import PathPatch
+    from matplotlib.path import Path as Outline
 
     axes = list(traj.axes)
     pairs = [(0, 1), (0, 2), (1, 2)] if len(axes) >= 3 else [(0, 1)] if len(axes) == 2 else []
@@ -116,22 +130,18 @@ def _path_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su:
     ug = np.linspace(0.0, 1.0, MAX_POINTS)
     s = np.asarray(traj.spline(ug)) * scale
     sig = np.interp(ug, np.asarray(traj.u), sigma)
-    fig, ax = figs.figure(1, len(pairs), (4.6 * len(pairs) + 0.9, 4.6))
+    fig, ax = figs.figure(1, len(pairs), (4.6 * len(pairs) + 0.9, 4.6), right=1.0)
     sub = _keep(len(q), MAX_DISCS)
     line = None
     for k, (a, b) in enumerate(pairs):
         p = ax[0, k]
-        discs = EllipseCollection(
-            2 * rho[sub],
-            2 * rho[sub],
-            np.zeros(len(sub)),
-            units="xy",
-            offsets=np.column_stack([q[sub, a], q[sub, b]]),
-            offset_transform=p.transData,
-            facecolors=TUBE,
-            edgecolors="none",
-        )
-        p.add_collection(discs)
+        # the discs as one outline (their union: each circle runs the same way round, the fill rule is nonzero),
+        # drawn as one SVG path instead of a path and a transform per disc
+        circle = Outline.unit_circle()
+        verts = circle.vertices[None, :, :] * rho[sub, None, None] + np.column_stack([q[sub, a], q[sub, b]])[:, None]
+        codes = np.tile(circle.codes, len(sub))
+        # add_artist, not add_patch: the limits are set below, and add_patch's would walk every curve in Python
+        p.add_artist(PathPatch(Outline(verts.reshape(-1, 2), codes), facecolor=TUBE, edgecolor="none", lw=0))
         keep = _keep(len(q))
         p.plot(q[keep, a], q[keep, b], color=DEMO, lw=0.8, label="demonstration")
         pts = np.column_stack([s[:, a], s[:, b]])
@@ -164,7 +174,7 @@ def _path_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su:
 
             handles, labels = p.get_legend_handles_labels()
             p.legend([Patch(color=TUBE), *handles], ["tolerance tube (ρ)", *labels], loc="best", fontsize="small")
-    cb = fig.colorbar(line, ax=ax[0, :].tolist(), label="stiffness σ", shrink=0.9)
+    cb = fig.colorbar(line, cax=fig.add_axes((0.9, 0.1, 0.02, 0.8)), label="stiffness σ")
     cb.solids.set_rasterized(False)  # vector, not an embedded PNG
     figs.add(
         "path",
@@ -172,6 +182,7 @@ def _path_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su:
         "The fitted path coloured by stiffness σ, the demonstration (grey) and its tolerance tube (discs of "
         "radius ρ around the demonstrated samples: the exact projection of the ball tube; at most "
         f"{MAX_DISCS} discs drawn).",
+        side=cb.ax,
     )
 
 

@@ -32,8 +32,8 @@ def position_figure(figs: Any, traj: Any, fitted: np.ndarray, scale: float, su: 
         p.plot(t[k], fitted[k, i] * scale, color=FIT, lw=1.2, label="fitted")
         p.set_ylabel(label(f"{name} [{su}]"))
         p.grid(True, lw=0.4, alpha=0.5)
-    # above the panels: inside one it would hide the curves, which fill every panel
-    fig.legend(*ax[0, 0].get_legend_handles_labels(), loc="outside upper center", fontsize="small", ncol=3)
+    # above the panels (emgpost_report.layout keeps a row for it): inside one it would hide the curves
+    fig.legend(*ax[0, 0].get_legend_handles_labels(), loc="upper center", fontsize="small", ncol=3)
     ax[-1, 0].set_xlabel("t [s] (the demonstration's clock)")
     figs.add(
         "position",
@@ -67,7 +67,7 @@ def deviation_figure(figs: Any, traj: Any, fitted: np.ndarray) -> None:
     p.set_ylabel("|s(u_j) − q_j| / ρ_j")
     p.set_xlabel("t [s] (the demonstration's clock)")
     p.grid(True, lw=0.4, alpha=0.5)
-    fig.legend(*p.get_legend_handles_labels(), loc="outside upper center", fontsize="small", ncol=3)
+    fig.legend(*p.get_legend_handles_labels(), loc="upper center", fontsize="small", ncol=3)
     figs.add(
         "deviation",
         fig,
