@@ -17,6 +17,7 @@ run of consecutive samples read slices, not gathered copies.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +40,29 @@ class _Rows:
         if not has.any():
             return None
         return has, self.ht[:, j], self.gt if self.gt.shape[2] == 1 else self.gt[:, :, j]
+
+
+# Samples per pass of margin and reach: their temporaries (a few arrays of this many points per row) stay in the
+# core's cache, so that the time per sample is the same at 600 000 samples as at 60 000 (it grew 1.6-2.5 times
+# over whole arrays). Every step is per sample, so the results are the same bits.
+CHUNK = 8192
+
+
+def _slice_if_run(j: IntArray | range) -> IntArray | slice:
+    """A run of consecutive samples as a slice (views, not gathered copies); any other index array as it is."""
+    if isinstance(j, range):
+        return slice(j.start, j.stop)
+    if j.size and j.ndim == 1 and int(j[-1]) - int(j[0]) == j.size - 1 and np.all(np.diff(j) == 1):
+        return slice(int(j[0]), int(j[-1]) + 1)
+    return j
+
+
+def by_chunks(fn: Callable[..., FloatArray], *rows: FloatArray) -> FloatArray:
+    """``fn(*rows)`` for a function of each row alone, CHUNK rows at a time (the same bits, in cache)."""
+    n = len(rows[0]) if rows[0].ndim else 0
+    if n <= CHUNK or any(r.ndim == 0 or len(r) != n for r in rows):
+        return fn(*rows)
+    return np.concatenate([fn(*(r[a : a + CHUNK] for r in rows)) for a in range(0, n, CHUNK)])
 
 
 def _products(gt: FloatArray, x: FloatArray) -> list[FloatArray]:
@@ -95,11 +119,22 @@ class SampleConstraints:
         ``j`` is an index array or a slice of consecutive samples; ``p`` may
         have leading batch axes: (..., len(j), d) gives (..., len(j)).
         """
-        if not isinstance(j, slice):
+        if isinstance(j, slice):
+            j = range(self.n)[j]
+            if j.step != 1:
+                j = np.asarray(j, dtype=np.int64)
+        else:
             j = np.asarray(j, dtype=np.int64)
-            if j.size and j.ndim == 1 and int(j[-1]) - int(j[0]) == j.size - 1 and np.all(np.diff(j) == 1):
-                j = slice(int(j[0]), int(j[-1]) + 1)
         p = np.asarray(p, dtype=np.float64)
+        count = len(j) if isinstance(j, range) or j.ndim == 1 else 0
+        if count <= CHUNK:
+            return self._margin(_slice_if_run(j), p)
+        out = np.empty(p.shape[:-1])
+        for a in range(0, count, CHUNK):
+            out[..., a : a + CHUNK] = self._margin(_slice_if_run(j[a : a + CHUNK]), p[..., a : a + CHUNK, :])
+        return out
+
+    def _margin(self, j: IntArray | slice, p: FloatArray) -> FloatArray:
         e = p - self.target[j]
         out = np.full(e.shape[:-1], np.inf)
         for r in self.rows:
@@ -132,9 +167,19 @@ class SampleConstraints:
         the (convex) feasible interval that starts at t = 0.
         """
         j = np.asarray(j, dtype=np.int64)
-        o = np.asarray(origin, dtype=np.float64) - self.target[j]
+        origin = np.asarray(origin, dtype=np.float64)
         u = np.asarray(direction, dtype=np.float64)
-        req = np.asarray(req, dtype=np.float64)
+        req = np.broadcast_to(np.asarray(req, dtype=np.float64), j.shape)
+        if len(j) <= CHUNK:
+            return self._reach(j, origin, u, req)
+        out = np.empty(u.shape[:-1])
+        for a in range(0, len(j), CHUNK):
+            c = slice(a, a + CHUNK)
+            out[..., c] = self._reach(j[c], origin[c], u[..., c, :], req[c])
+        return out
+
+    def _reach(self, j: IntArray, origin: FloatArray, u: FloatArray, req: FloatArray) -> FloatArray:
+        o = origin - self.target[j]
         out = np.full(u.shape[:-1], np.inf)
         out[..., self.margin(j, np.asarray(origin)) < req] = -np.inf
         for r in self.rows:

@@ -44,7 +44,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from emgpost.export.margins import SampleConstraints
+from emgpost.export.margins import CHUNK, SampleConstraints, by_chunks
 from emgpost.orientation import quat_conj, quat_mul, quat_to_rpy
 from emgpost.types import FloatArray, IntArray
 
@@ -114,13 +114,22 @@ class OrientationConstraints:
 
 def local_rpy_near(q_ref: FloatArray, quat: FloatArray, near: FloatArray) -> FloatArray:
     """Local RPY of ``quat`` relative to ``q_ref``, each angle moved by 2π to lie nearest ``near``."""
-    local = quat_mul(quat_conj(np.asarray(q_ref))[None, :], np.asarray(quat))
-    rpy = quat_to_rpy(local)
-    return rpy + 2 * np.pi * np.round((near - rpy) / (2 * np.pi))
+    quat, near = np.asarray(quat), np.asarray(near)
+    inverse = quat_conj(np.asarray(q_ref))[None, :]
+
+    def rows(quat: FloatArray, near: FloatArray) -> FloatArray:
+        rpy = quat_to_rpy(quat_mul(inverse, quat))
+        return rpy + 2 * np.pi * np.round((near - rpy) / (2 * np.pi))
+
+    return by_chunks(rows, quat, near) if quat.ndim == near.ndim == 2 else rows(quat, near)
 
 
 def slerp(qa: FloatArray, qb: FloatArray, f: FloatArray) -> FloatArray:
     """Row-wise slerp from qa[i] to qb[i] by f[i] (the short way)."""
+    return by_chunks(_slerp, np.asarray(qa, dtype=np.float64), np.asarray(qb, dtype=np.float64), np.asarray(f))
+
+
+def _slerp(qa: FloatArray, qb: FloatArray, f: FloatArray) -> FloatArray:
     qa, qb = np.asarray(qa, dtype=np.float64), np.array(qb, dtype=np.float64)
     dot = np.einsum("ij,ij->i", qa, qb)
     qb[dot < 0] *= -1
@@ -159,7 +168,19 @@ def _orientation_margin(ocons: OrientationConstraints | None, j: IntArray, q: Fl
 def blended_images(path: ProgramPath, spline_pts: FloatArray) -> tuple[FloatArray, FloatArray, IntArray, IntArray]:
     """Per sample: foot on its segment, fraction along it, segment, and the blend zone it falls in (-1: none)."""
     n = spline_pts.shape[0]
-    j = np.arange(n)
+    if n <= CHUNK:
+        return _blended_images(path, spline_pts, 0)
+    parts = [_blended_images(path, spline_pts[a : a + CHUNK], a) for a in range(0, n, CHUNK)]
+    foot, f, c, zone = (np.concatenate(column) for column in zip(*parts, strict=True))
+    return foot, f, c, zone
+
+
+def _blended_images(
+    path: ProgramPath, spline_pts: FloatArray, first: int
+) -> tuple[FloatArray, FloatArray, IntArray, IntArray]:
+    """blended_images of the samples first, first + 1, … (``spline_pts`` holds theirs)."""
+    n = spline_pts.shape[0]
+    j = np.arange(first, first + n)
     c = segment_of(path.index, j)
     f, foot = feet(path.points[c], path.points[c + 1], spline_pts)
     L = np.linalg.norm(path.points[c + 1] - path.points[c], axis=1)
@@ -246,6 +267,15 @@ def interpolating_images(
 
 def polyline_images(path: ProgramPath, u: FloatArray) -> tuple[FloatArray, FloatArray, IntArray]:
     """Per sample at path parameter u_j: the point between the targets around it, the fraction, the segment."""
+    u = np.asarray(u)
+    if u.ndim != 1 or len(u) <= CHUNK:
+        return _polyline_images(path, u)
+    parts = [_polyline_images(path, u[a : a + CHUNK]) for a in range(0, len(u), CHUNK)]
+    image, f, c = (np.concatenate(column) for column in zip(*parts, strict=True))
+    return image, f, c
+
+
+def _polyline_images(path: ProgramPath, u: FloatArray) -> tuple[FloatArray, FloatArray, IntArray]:
     assert path.u is not None
     tu = np.asarray(path.u)
     c = np.clip(np.searchsorted(tu, u, side="right") - 1, 0, len(tu) - 2)
