@@ -61,7 +61,9 @@ SPAWNED_BATCH = (
 def fitted(duration: float, folder: Path, host: plugins.Host) -> Any:
     bag = demo_bag(duration, folder)
     job = Job(input=bag, out=folder / f"fit{duration:g}", options=JobOptions(exporters=("krl",)))
-    return pipeline.run(job, host, progress=lambda _m: None).trajectory
+    # the job's fit and trajectory without its outputs: the krl program is not written (nor certified) here, each
+    # exporter below writes its own
+    return pipeline.compute(job, host, lambda _m: None, input_sha=lambda: "", env=dict).trajectory
 
 
 def _cpu() -> float:
