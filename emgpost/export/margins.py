@@ -119,19 +119,17 @@ class SampleConstraints:
         ``j`` is an index array or a slice of consecutive samples; ``p`` may
         have leading batch axes: (..., len(j), d) gives (..., len(j)).
         """
-        if isinstance(j, slice):
-            j = range(self.n)[j]
-            if j.step != 1:
-                j = np.asarray(j, dtype=np.int64)
-        else:
-            j = np.asarray(j, dtype=np.int64)
+        run = range(self.n)[j] if isinstance(j, slice) else None
+        js: IntArray | range = (
+            run if run is not None and run.step == 1 else np.asarray(j if run is None else run, dtype=np.int64)
+        )
         p = np.asarray(p, dtype=np.float64)
-        count = len(j) if isinstance(j, range) or j.ndim == 1 else 0
+        count = len(js) if isinstance(js, range) or js.ndim == 1 else 0
         if count <= CHUNK:
-            return self._margin(_slice_if_run(j), p)
+            return self._margin(_slice_if_run(js), p)
         out = np.empty(p.shape[:-1])
         for a in range(0, count, CHUNK):
-            out[..., a : a + CHUNK] = self._margin(_slice_if_run(j[a : a + CHUNK]), p[..., a : a + CHUNK, :])
+            out[..., a : a + CHUNK] = self._margin(_slice_if_run(js[a : a + CHUNK]), p[..., a : a + CHUNK, :])
         return out
 
     def _margin(self, j: IntArray | slice, p: FloatArray) -> FloatArray:

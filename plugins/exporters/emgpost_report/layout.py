@@ -38,7 +38,8 @@ def _tick_size(axis: str) -> float:
     import matplotlib
     from matplotlib.font_manager import FontProperties
 
-    return float(FontProperties(size=matplotlib.rcParams[f"{axis}tick.labelsize"]).get_size_in_points())
+    size = matplotlib.rcParams["xtick.labelsize" if axis == "x" else "ytick.labelsize"]
+    return float(FontProperties(size=size).get_size_in_points())
 
 
 def _tick_labels(axis: Any) -> list[str]:

@@ -138,8 +138,8 @@ def _path_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su:
         # the discs as one outline (their union: each circle runs the same way round, the fill rule is nonzero),
         # drawn as one SVG path instead of a path and a transform per disc
         circle = Outline.unit_circle()
-        verts = circle.vertices[None, :, :] * rho[sub, None, None] + np.column_stack([q[sub, a], q[sub, b]])[:, None]
-        codes = np.tile(circle.codes, len(sub))
+        unit, codes = np.asarray(circle.vertices), np.tile(np.asarray(circle.codes), len(sub))
+        verts = unit[None, :, :] * rho[sub, None, None] + np.column_stack([q[sub, a], q[sub, b]])[:, None]
         # add_artist, not add_patch: the limits are set below, and add_patch's would walk every curve in Python
         p.add_artist(PathPatch(Outline(verts.reshape(-1, 2), codes), facecolor=TUBE, edgecolor="none", lw=0))
         keep = _keep(len(q))
