@@ -5,7 +5,8 @@
     python bench/export_bench.py --json out.json
 
 The demos are bench/bench.py's (a ROS 2 MCAP bag at 1 kHz with 8-channel raw sEMG, σ from the sEMG chain), fitted
-once each with a program share (``-e krl``), so every exporter writes the same trajectory a job hands it. Each
+once each with a program share (``-e krl``, through ``pipeline.compute``: the fit without writing the krl program),
+so every exporter writes the same trajectory a job hands it. Each
 exporter's ``export`` is timed cold (no via points of an earlier program exporter), best of ``--repeat`` wall and
 CPU (this process's and its children's: gcc for the FMUs) after a first call, whose wall time (``first``, with the
 imports the exporter makes on first use, matplotlib's for the report) is printed too. The ratio is the 10 min time over the 60 s one (target ≤ 11 for 10× the
