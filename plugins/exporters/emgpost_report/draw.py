@@ -44,3 +44,18 @@ def envelope(t: np.ndarray, y: np.ndarray, most: int = MAX_POINTS // 2) -> tuple
         return t, y, y
     starts = np.linspace(0, n, most + 1).round().astype(int)[:-1]
     return t[starts], np.minimum.reduceat(y, starts), np.maximum.reduceat(y, starts)
+
+
+def extremes(y: np.ndarray, most: int = MAX_POINTS // 2) -> np.ndarray:
+    """Indices, in time order, of the smallest and the largest sample of each of ``most`` runs of consecutive
+    samples, the first and last sample included: a line through them has the curve's envelope at every pixel (its
+    peaks and dips), in about 2 ``most`` points whatever the number of samples."""
+    n = len(y)
+    if n <= 2 * most:
+        return np.arange(n)
+    size = -(-n // most)
+    runs = -(-n // size)
+    padded = np.concatenate([y, np.full(runs * size - n, y[-1])]).reshape(runs, size)
+    base = np.arange(runs) * size
+    found = np.concatenate([base + padded.argmin(axis=1), base + padded.argmax(axis=1), [0, n - 1]])
+    return np.unique(np.minimum(found, n - 1))

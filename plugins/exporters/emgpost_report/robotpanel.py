@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from emgpost_report.draw import extremes
+
 
 def robot_figure(figs: Any, traj: Any) -> None:
     """Three stacked plots sharing the time axis; nothing without a robot."""
@@ -19,9 +21,12 @@ def robot_figure(figs: Any, traj: Any) -> None:
     cert = robot.certificate
     fig, ax = figs.figure(3, 1, (11.0, 8.4), sharex=True)
     where = (q - lo) / np.where(hi > lo, hi - lo, 1.0)  # 0 at the lower limit, 1 at the upper one
-    for j, name in enumerate(robot.joints):
-        ax[0, 0].plot(t, where[:, j], lw=1.0, label=name)
-        ax[1, 0].plot(t, np.asarray(s["speed_ratio"])[:, j], lw=1.0, label=name)
+    speed = np.asarray(s["speed_ratio"])
+    for j, name in enumerate(robot.joints):  # each line through its envelope's samples: about one per pixel
+        k = extremes(where[:, j])
+        ax[0, 0].plot(t[k], where[k, j], lw=1.0, label=name)
+        k = extremes(speed[:, j])
+        ax[1, 0].plot(t[k], speed[k, j], lw=1.0, label=name)
     for y in (0.0, 1.0):
         ax[0, 0].axhline(y, color="#d62728", lw=0.9, ls="--")
     ax[1, 0].axhline(1.0, color="#d62728", lw=0.9, ls="--")
@@ -38,8 +43,13 @@ def robot_figure(figs: Any, traj: Any) -> None:
         fontsize="medium",
     )
     ax[0, 0].legend(fontsize="x-small", ncol=min(len(robot.joints), 7), loc="upper right")
-    ax[2, 0].plot(t, np.asarray(s["manipulability"]), color="#1f77b4", lw=1.0, label="manipulability (Yoshikawa)")
-    ax[2, 0].plot(t, np.asarray(s["sigma_min"]), color="#ff7f0e", lw=1.0, label="smallest singular value of J")
+    for key, colour, what in (
+        ("manipulability", "#1f77b4", "manipulability (Yoshikawa)"),
+        ("sigma_min", "#ff7f0e", "smallest singular value of J"),
+    ):
+        values = np.asarray(s[key])
+        k = extremes(values)
+        ax[2, 0].plot(t[k], values[k], color=colour, lw=1.0, label=what)
     ax[2, 0].axhline(float(cert["thresholds"]["sigma_min"]), color="#d62728", lw=0.9, ls="--", label="singular below")
     ax[2, 0].set_ylabel("of the held rows of J")
     ax[2, 0].set_xlabel("t [s]")

@@ -228,3 +228,18 @@ def test_report_imports_only_the_face() -> None:
             )
             bad = [n for n in names if n.startswith(inner)]
             assert not bad, f"{path.name}:{node.lineno} imports {bad}"
+
+
+def test_extremes_keep_every_runs_peak_and_dip() -> None:
+    """The robot panel's lines: about 2 points a run of samples, each run's smallest and largest among them."""
+    from emgpost_report.draw import extremes
+
+    rng = np.random.default_rng(4)
+    y = np.sin(np.linspace(0.0, 40.0, 60_001)) + rng.normal(0.0, 0.2, 60_001)
+    k = extremes(y, 500)
+    assert k[0] == 0 and k[-1] == len(y) - 1 and np.all(np.diff(k) > 0) and len(k) <= 2 * 500 + 2
+    size = -(-len(y) // 500)
+    for a in range(0, len(y), size):  # every run's extremes are drawn
+        run = y[a : a + size]
+        assert a + int(np.argmin(run)) in k and a + int(np.argmax(run)) in k
+    assert np.array_equal(extremes(y[:900], 500), np.arange(900))  # few samples: all of them
