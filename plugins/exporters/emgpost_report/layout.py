@@ -109,9 +109,10 @@ def arrange(fig: Any, grid: np.ndarray, *, right: float = 0.0, side: Any = None)
             grid[r, c].set_position([x / width, y / height, w / width, h / height])
             x += w
         y -= bottoms[r]
-    if side is not None:
-        top, bottom = height - legend - tops[0], y + bottoms[-1]
-        span = 0.9 * (top - bottom)
-        side.set_position([(x + 0.25) / width, (bottom + 0.05 * (top - bottom)) / height, 0.18 / width, span / height])
+    if side is not None:  # beside the last panel as drawn (an equal-aspect panel is narrower than its slot)
+        last = grid[-1, -1]
+        last.apply_aspect()
+        box = last.get_position()
+        side.set_position([box.x1 + 0.25 / width, box.y0, 0.18 / width, box.height])
     for g in fig.legends:
         g.set_bbox_to_anchor((0.5, 1.0 - 2 * PT / height), transform=fig.transFigure)
