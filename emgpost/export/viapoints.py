@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from emgpost.export import paths
+from emgpost.export import margins, paths
 from emgpost.export.margins import SampleConstraints
 from emgpost.export.paths import OrientationConstraints, PathCheck, ProgramPath
 from emgpost.orientation import make_continuous
@@ -167,6 +167,14 @@ def _shortfall(dm: Demands, A: IntArray, B: IntArray, j: IntArray, seg: IntArray
     """How far each listed sample's foot on its segment's chord falls short of its margin (> 0: too far)."""
     if not len(j):
         return np.zeros(0)
+    if len(j) <= margins.CHUNK:
+        return _shortfall_of(dm, A, B, j, seg)
+    # a chunk at a time, the gathered points and rotations with it: every step is per sample (the same bits)
+    size = margins.CHUNK
+    return np.concatenate([_shortfall_of(dm, A, B, j[a : a + size], seg[a : a + size]) for a in range(0, len(j), size)])
+
+
+def _shortfall_of(dm: Demands, A: IntArray, B: IntArray, j: IntArray, seg: IntArray) -> FloatArray:
     pa, pb = dm.pos[A[seg]], dm.pos[B[seg]]
     f, foot = paths.feet(pa, pb, dm.pos[j])
     short = dm.need[j] - dm.cons.margin(j, foot)
