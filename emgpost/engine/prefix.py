@@ -82,6 +82,29 @@ def _end_spans(ms: np.ndarray) -> np.ndarray:
     return out
 
 
+def span_blocks(
+    mom: FloatArray, qmom: FloatArray, ends: np.ndarray, c_ends: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Each span's block of BᵀWB (upper triangle, (S, 4, 4)) and part of BᵀWq ((S, 4, d)) from its moments.
+
+    Interior spans share the uniform cubics: their blocks are fixed linear maps of the moments; the spans
+    ``ends`` are worked out from their own cubics ``c_ends``.
+    """
+    blocks = np.zeros((len(mom), 4, 4))
+    for a in range(4):
+        for b in range(a, 4):
+            for k in np.flatnonzero(_UNIFORM_GRAM[a, b]).tolist():
+                blocks[:, a, b] += _UNIFORM_GRAM[a, b, k] * mom[:, k]
+    rhs_span = np.zeros_like(qmom)
+    for a in range(4):
+        for k in np.flatnonzero(lsq.UNIFORM[a]).tolist():
+            rhs_span[:, a] += lsq.UNIFORM[a, k] * qmom[:, k]
+    hank = mom[ends][:, np.arange(4)[:, None] + np.arange(4)[None, :]]
+    blocks[ends] = c_ends @ hank @ c_ends.transpose(0, 2, 1)
+    rhs_span[ends] = c_ends @ qmom[ends]
+    return blocks, rhs_span
+
+
 class PrefixMoments:
     """Least-squares fits of one demonstration for any N from block prefix sums (O(N) per N).
 
@@ -153,24 +176,25 @@ class PrefixMoments:
         ``MomentFit``'s bounds: the first sample with u·M >= j, for j = 0..M (the last is n).
         """
         m_of = np.repeat(ms, ms + 1)
-        j = (np.arange(len(m_of)) - np.repeat(np.cumsum(ms + 1) - (ms + 1), ms + 1)).astype(np.float64)
-        b = np.searchsorted(self.u, j / m_of)
+        j = np.arange(len(m_of)) - np.repeat(np.cumsum(ms + 1) - (ms + 1), ms + 1)
+        return self.starts(m_of, j), m_of
+
+    def starts(self, m_of: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """The first sample with u·M >= j of each (M, j), 0 <= j <= M (n for j = M): ``MomentFit``'s span bounds."""
+        jf = j.astype(np.float64)
+        b = np.searchsorted(self.u, jf / m_of)
         # j/M is rounded: move each bound to where u·M itself crosses j, as MomentFit's floor(u·M) does
         for _ in range(2):
-            down = (b > 0) & (self.u[np.maximum(b - 1, 0)] * m_of >= j)
-            up = (b < self.n) & (self.u[np.minimum(b, self.n - 1)] * m_of < j)
+            down = (b > 0) & (self.u[np.maximum(b - 1, 0)] * m_of >= jf)
+            up = (b < self.n) & (self.u[np.minimum(b, self.n - 1)] * m_of < jf)
             if not (down.any() or up.any()):
                 break
             b = b - down + up
-        b[np.cumsum(ms + 1) - 1] = self.n
-        return b, m_of
+        b[j == m_of] = self.n
+        return b
 
-    def span_moments(self, ms: np.ndarray, stretch: int = 1) -> tuple[FloatArray, FloatArray]:
-        """Σ w τ^p (p <= 6) and Σ w τ^p q (p <= 3) per span of every M in ``ms``: (ΣM, 7) and (ΣM, 4, d).
-
-        The spans of the first M come first, then those of the next, and so on.
-        """
-        top = int(ms.max())
+    def ensure(self, top: int, stretch: int = 1) -> None:
+        """Blocks fine enough for M up to ``top`` (``stretch`` times the reach allowed), rebuilt if not."""
         if self.k == 0 or top > stretch * self.reach:
             k = (
                 max(self.n // SAMPLES_PER_BLOCK, top // SPANS_PER_BLOCK)
@@ -178,12 +202,26 @@ class PrefixMoments:
                 else GROWTH * top // SPANS_PER_BLOCK
             )
             self._build(min(1 << max(0, (k - 1).bit_length()), 1 << max(0, self.n.bit_length())))
-        k, d = self.k, self.d
+
+    def span_moments(self, ms: np.ndarray, stretch: int = 1) -> tuple[FloatArray, FloatArray]:
+        """Σ w τ^p (p <= 6) and Σ w τ^p q (p <= 3) per span of every M in ``ms``: (ΣM, 7) and (ΣM, 4, d).
+
+        The spans of the first M come first, then those of the next, and so on.
+        """
+        self.ensure(int(ms.max()), stretch)
         bounds, _ = self.bounds(ms)
         total = int(ms.sum())
         which = np.repeat(np.arange(len(ms)), ms)  # each span's M
         at = np.arange(total) + which  # each span's first bound in ``bounds``
-        a, z = bounds[at], bounds[at + 1]
+        per = np.cumsum(ms) - ms
+        return self.moments(bounds[at], bounds[at + 1], ms[which], np.arange(total) - per[which])
+
+    def moments(
+        self, a: np.ndarray, z: np.ndarray, m_of: np.ndarray, j_of: np.ndarray
+    ) -> tuple[FloatArray, FloatArray]:
+        """``span_moments`` of the spans j_of of M m_of holding the samples [a, z) each (blocks built for them)."""
+        k, d = self.k, self.d
+        total = len(a)
         spans = np.flatnonzero(z > a)
         a, z = a[spans], z[spans]
         # Each non-empty span is cut at the block starts inside it: one piece per block it meets.
@@ -200,8 +238,7 @@ class PrefixMoments:
         # τ = r (y + s) on the piece's block, r = M/K: Σ w (y + s)^p from the Σ w y^i by the Pascal
         # recurrence v_k <- s v_k + v_(k+1) (its row 0 after p steps), and the factor r^p once per span below.
         span_of = spans[owner]
-        per = np.cumsum(ms) - ms
-        s = (blk + 0.5) - (span_of - per[which[span_of]]) * (k / ms[which[span_of]])
+        s = (blk + 0.5) - j_of[span_of] * (k / m_of[span_of])
         shifted = np.empty_like(piece)
         v, qv = piece[:7], piece[7:].reshape(4, d, -1)
         shifted[0], shifted[7 : 7 + d] = v[0], qv[0]
@@ -216,7 +253,7 @@ class PrefixMoments:
             (np.ones(len(s)), np.arange(len(s)), np.r_[0, np.cumsum(count)]), shape=(len(spans), len(s))
         )
         sums = np.asarray(add @ np.ascontiguousarray(shifted.T))  # (spans, rows)
-        rp = ((ms / k)[:, None] ** np.arange(7)[None, :])[which[spans]]  # r^p of each span's M
+        rp = (m_of[spans] / k)[:, None] ** np.arange(7)[None, :]  # r^p of each span's M
         mom = np.zeros((total, 7))
         qmom = np.zeros((total, 4, d))
         mom[spans] = sums[:, :7] * rp
@@ -236,21 +273,7 @@ class PrefixMoments:
         width = ns + 1
         off = np.cumsum(width) - width  # each N's first control point in the concatenation
         span_off = np.cumsum(ms) - ms
-        # Interior spans share the uniform cubics: their blocks of BᵀWB and BᵀWq are fixed linear maps of
-        # the moments; the (up to) two spans at each end are worked out from their own cubics.
-        blocks = np.zeros((len(mom), 4, 4))
-        for a in range(4):
-            for b in range(a, 4):
-                for k in np.flatnonzero(_UNIFORM_GRAM[a, b]).tolist():
-                    blocks[:, a, b] += _UNIFORM_GRAM[a, b, k] * mom[:, k]
-        rhs_span = np.zeros_like(qmom)
-        for a in range(4):
-            for k in np.flatnonzero(lsq.UNIFORM[a]).tolist():
-                rhs_span[:, a] += lsq.UNIFORM[a, k] * qmom[:, k]
-        ends = np.flatnonzero(_end_spans(ms))
-        hank = mom[ends][:, np.arange(4)[:, None] + np.arange(4)[None, :]]
-        blocks[ends] = c[ends] @ hank @ c[ends].transpose(0, 2, 1)
-        rhs_span[ends] = c[ends] @ qmom[ends]
+        blocks, rhs_span = span_blocks(mom, qmom, (ends := np.flatnonzero(_end_spans(ms))), c[ends])
         which = np.repeat(np.arange(len(ns)), ms)
         col = off[which] + np.arange(len(which)) - span_off[which]  # each span's first control point
         size = int(width.sum())

@@ -19,7 +19,7 @@ from collections.abc import Callable, Generator, Iterable
 
 import numpy as np
 
-from emgpost.engine import lsq, prefix
+from emgpost.engine import local, lsq, prefix
 from emgpost.problem import MarginCheck
 from emgpost.types import ConeBlock, FloatArray
 
@@ -34,6 +34,7 @@ FIRST_BATCH = 8  # N fitted together at first, doubling up to
 MIN_BATCH = 8  # and never fewer (a batch costs about a hundred numpy calls),
 BATCH = 256  # N fitted together at most,
 BATCH_PIECES = 1 << 13  # and about this many pieces (blocks and spans) at most
+HOT = 2  # the samples that failed last, tried in a window (``local``) before N's whole fit
 
 
 def reference_margin(
@@ -127,6 +128,9 @@ class Screen:
         self.watch = np.empty(0, dtype=np.intp)  # sorted
         self._order = self.watch  # the same samples, oldest first
         self.reference_solves = 0
+        self.local = local.LocalCheck(self.fit, self.margins.at, blocks, self.slack)
+        self.hot: list[int] = []  # the samples that failed most recently, the latest first
+        self.local_decided = 0  # N found infeasible from a window alone
         self.tentative: set[int] = set()  # N found feasible on the O(N) fit only (``probe``)
 
     def __call__(self, n: int) -> float:
@@ -156,12 +160,33 @@ class Screen:
         """(N, margin) for each N of ``ns`` in turn, fitted ``size`` (then more) at a time; stop iterating when done."""
         it = iter(ns)
         while chunk := list(itertools.islice(it, size)):
-            fits = self.fit.solve(np.asarray(chunk, dtype=np.intp), stretch)
+            known = self._windows(np.asarray(chunk, dtype=np.intp))
+            rest = [n for n, m in zip(chunk, known.tolist(), strict=True) if not m < -self.slack]
+            fits = self.fit.solve(np.asarray(rest, dtype=np.intp), stretch) if rest else None
             watched = self.watch
-            ahead = self._watched(fits, watched)
-            for j, n in enumerate(chunk):
-                yield n, self._decide(fits, j, float(ahead[j]), watched, confirm)
+            ahead = self._watched(fits, watched) if fits is not None else None
+            j = 0
+            for n, m in zip(chunk, known.tolist(), strict=True):
+                if not m < -self.slack:
+                    assert fits is not None and ahead is not None
+                    m = self._decide(fits, j, float(ahead[j]), watched, confirm)
+                    j += 1
+                yield n, m
             size = max(MIN_BATCH, min(2 * size, BATCH, BATCH_PIECES // (max(self.fit.k, chunk[-1]) + chunk[-1])))
+
+    def _windows(self, ns: np.ndarray) -> FloatArray:
+        """Each N's margin where a window about a recently failing sample shows it below -slack, else nan."""
+        out = np.full(len(ns), np.nan)
+        todo = np.arange(len(ns))
+        for j in self.hot[:HOT]:
+            if not len(todo):
+                break
+            got = self.local.margins(ns[todo], np.full(len(todo), j))
+            hit = got < -self.slack
+            out[todo[hit]] = got[hit]
+            todo = todo[~hit]
+        self.local_decided += len(ns) - len(todo)
+        return out
 
     def _watched(self, fits: prefix.Fits, idx: np.ndarray) -> FloatArray:
         """Each fit's worst margin at the samples ``idx`` (inf for none)."""
@@ -212,6 +237,8 @@ class Screen:
             bad = bad[np.argpartition(m[bad], LEARN)[:LEARN]]
         worst = float(m[bad].min())
         new = bad if idx is None else idx[bad]
+        at = int(new[np.argmin(m[bad])])
+        self.hot = [at, *(h for h in self.hot if h != at)][:HOT]
         self._order = np.r_[self._order[~np.isin(self._order, new)], new][-WATCH:]
         self.watch = np.sort(self._order)
         return worst
