@@ -36,7 +36,8 @@ from emgpost.types import ConeBlock, FloatArray
 
 HALF = 24  # spans of the window either side of the sample's: the edges' weight is about 0.54^24 ~ 4e-7
 EDGE = 3  # spans either side of an edge whose samples bound the edge's control points
-MIN_SPANS = 2 * HALF + 1 + 2 * EDGE  # below this, N's whole fit is about as cheap as a window's
+WINDOW = 2 * HALF + 1 + 2 * EDGE  # spans whose moments a window needs
+MIN_SPANS = 4 * WINDOW  # below this, N's whole fit costs little more than the windows tried on it
 PAIRS = 512  # (N, sample) pairs worked out at once
 SAFETY = 2.0  # the bound's own rounding (the inverses of small Gram matrices) is far below this factor
 

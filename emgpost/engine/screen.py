@@ -34,7 +34,8 @@ FIRST_BATCH = 8  # N fitted together at first, doubling up to
 MIN_BATCH = 8  # and never fewer (a batch costs about a hundred numpy calls),
 BATCH = 256  # N fitted together at most,
 BATCH_PIECES = 1 << 13  # and about this many pieces (blocks and spans) at most
-HOT = 2  # the samples that failed last, tried in a window (``local``) before N's whole fit
+LOCAL_GROUP = 64  # N tried in windows together at most
+HOT = 6  # the samples that failed last, tried in a window (``local``) before N's whole fit
 
 
 def reference_margin(
@@ -128,7 +129,8 @@ class Screen:
         self.watch = np.empty(0, dtype=np.intp)  # sorted
         self._order = self.watch  # the same samples, oldest first
         self.reference_solves = 0
-        self.local = local.LocalCheck(self.fit, self.margins.at, blocks, self.slack)
+        self._blocks = blocks
+        self._local: local.LocalCheck | None = None  # made on first use: an O(n) pass small N never need
         self.hot: list[int] = []  # the samples that failed most recently, the latest first
         self.local_decided = 0  # N found infeasible from a window alone
         self.tentative: set[int] = set()  # N found feasible on the O(N) fit only (``probe``)
@@ -145,7 +147,7 @@ class Screen:
         """
         ns = list(ns)
         near = [n for n in ns if n - 2 <= STRETCH * self.fit.reach]
-        fitted = self.scan(near, size=len(near), stretch=STRETCH, confirm=False)
+        fitted = self.scan(near, size=len(near), stretch=STRETCH, confirm=False, windows=False)
         for n in ns:
             yield next(fitted) if n in near else (n, self._reference(n))
 
@@ -155,59 +157,99 @@ class Screen:
         return self._reference(n)
 
     def scan(
-        self, ns: Iterable[int], size: int = FIRST_BATCH, stretch: int = 1, confirm: bool = True
+        self,
+        ns: Iterable[int],
+        size: int = FIRST_BATCH,
+        stretch: int = 1,
+        confirm: bool = True,
+        windows: bool = True,
     ) -> Generator[tuple[int, float]]:
         """(N, margin) for each N of ``ns`` in turn, fitted ``size`` (then more) at a time; stop iterating when done."""
         it = iter(ns)
-        while chunk := list(itertools.islice(it, size)):
-            known = self._windows(np.asarray(chunk, dtype=np.intp))
-            rest = [n for n, m in zip(chunk, known.tolist(), strict=True) if not m < -self.slack]
-            fits = self.fit.solve(np.asarray(rest, dtype=np.intp), stretch) if rest else None
-            watched = self.watch
-            ahead = self._watched(fits, watched) if fits is not None else None
-            j = 0
-            for n, m in zip(chunk, known.tolist(), strict=True):
-                if not m < -self.slack:
-                    assert fits is not None and ahead is not None
-                    m = self._decide(fits, j, float(ahead[j]), watched, confirm)
-                    j += 1
-                yield n, m
-            size = max(MIN_BATCH, min(2 * size, BATCH, BATCH_PIECES // (max(self.fit.k, chunk[-1]) + chunk[-1])))
+        while chunk := list(itertools.islice(it, max(size, LOCAL_GROUP) if windows else size)):
+            arr = np.asarray(chunk, dtype=np.intp)
+            got = np.full(len(chunk), np.nan)  # margins from windows, nan where none is known
+            tried: dict[int, list[int]] = {}  # the samples tried in windows on each N
+            fitted: dict[int, tuple[prefix.Fits, int, tuple[float, int], np.ndarray]] = {}
+            for i, n in enumerate(chunk):
+                if windows and i not in fitted and not got[i] < -self.slack:
+                    self._try_windows(arr, i, got, tried, fitted)
+                if not got[i] < -self.slack and i not in fitted:
+                    group = np.flatnonzero(~(got[i:] < -self.slack))[:size] + i
+                    fits = self.fit.solve(arr[group], stretch)
+                    watched = self.watch
+                    ahead, where = self._watched(fits, watched)
+                    fitted.update(
+                        {int(g): (fits, j, (float(ahead[j]), int(where[j])), watched) for j, g in enumerate(group)}
+                    )
+                    size = max(MIN_BATCH, min(2 * size, BATCH, BATCH_PIECES // (max(self.fit.k, n) + n)))
+                if got[i] < -self.slack:
+                    yield n, float(got[i])
+                else:
+                    fits, j, ahead_at, watched = fitted.pop(i)
+                    yield n, self._decide(fits, j, ahead_at, watched, confirm)
 
-    def _windows(self, ns: np.ndarray) -> FloatArray:
-        """Each N's margin where a window about a recently failing sample shows it below -slack, else nan."""
+    def _try_windows(
+        self, arr: np.ndarray, i: int, got: FloatArray, tried: dict[int, list[int]], fitted: dict[int, object]
+    ) -> None:
+        """Windows about the samples that failed last, not tried on the i-th N yet, for it and the N after it."""
+        new = [h for h in self.hot[:HOT] if h not in tried.get(i, ())]
+        if not new:
+            return
+        group = np.flatnonzero(~(got[i : i + LOCAL_GROUP] < -self.slack)) + i
+        group = np.array([g for g in group.tolist() if g not in fitted], dtype=np.intp)
+        got[group] = self._windows(arr[group], new)
+        for g in group.tolist():
+            tried[g] = [*tried.get(g, ()), *new]
+
+    def _windows(self, ns: np.ndarray, samples: list[int]) -> FloatArray:
+        """Each N's margin where a window about one of ``samples`` shows it below -slack, else nan."""
         out = np.full(len(ns), np.nan)
-        todo = np.arange(len(ns))
-        for j in self.hot[:HOT]:
+        todo = np.flatnonzero(ns - 2 >= local.MIN_SPANS)
+        for j in samples:
             if not len(todo):
                 break
-            got = self.local.margins(ns[todo], np.full(len(todo), j))
+            if self._local is None:
+                self._local = local.LocalCheck(self.fit, self.margins.at, self._blocks, self.slack)
+            got = self._local.margins(ns[todo], np.full(len(todo), j))
             hit = got < -self.slack
             out[todo[hit]] = got[hit]
             todo = todo[~hit]
-        self.local_decided += len(ns) - len(todo)
+        self.local_decided += int(np.count_nonzero(out < -self.slack))
         return out
 
-    def _watched(self, fits: prefix.Fits, idx: np.ndarray) -> FloatArray:
-        """Each fit's worst margin at the samples ``idx`` (inf for none)."""
+    def _watched(self, fits: prefix.Fits, idx: np.ndarray) -> tuple[FloatArray, np.ndarray]:
+        """Each fit's worst margin at the samples ``idx`` (inf for none), and the sample where it is."""
         if not len(idx):
-            return np.full(len(fits.ns), math.inf)
+            return np.full(len(fits.ns), math.inf), np.zeros(len(fits.ns), dtype=np.intp)
         e = self.fit.errors(fits, idx)  # (B, d, k)
         b, d, k = e.shape
-        m = self.margins.at(e.transpose(1, 0, 2).reshape(d, b * k), np.tile(idx, b))
-        out: FloatArray = m.reshape(b, k).min(axis=1)
-        return out
+        m = self.margins.at(e.transpose(1, 0, 2).reshape(d, b * k), np.tile(idx, b)).reshape(b, k)
+        worst = np.argmin(m, axis=1)
+        out: FloatArray = m[np.arange(b), worst]
+        return out, idx[worst]
 
-    def _decide(self, fits: prefix.Fits, j: int, ahead: float, watched: np.ndarray, confirm: bool) -> float:
-        """The margin of the j-th fit, given its worst margin ``ahead`` at the samples ``watched``."""
+    def _failed_at(self, sample: int) -> None:
+        """``sample`` failed last: windows about it are tried first."""
+        self.hot = [sample, *(h for h in self.hot if h != sample)][:HOT]
+
+    def _decide(
+        self, fits: prefix.Fits, j: int, ahead_at: tuple[float, int], watched: np.ndarray, confirm: bool
+    ) -> float:
+        """The margin of the j-th fit, given its worst margin ``ahead`` at the samples ``watched`` and where it is."""
+        ahead, at = ahead_at
         n = int(fits.ns[j])
         if not fits.cond[j] <= COND_MAX:
             return self._reference(n)
         if ahead < -self.slack:
+            self._failed_at(at)
             return ahead
         one = fits.one(j)
         if self.watch is not watched:  # samples learnt since the batch was checked
-            worst = float(self._watched(one, self.watch)[0])
+            worst_of, where = self._watched(one, self.watch)
+            worst = float(worst_of[0])
+            if worst < -self.slack:
+                self._failed_at(int(where[0]))
             if worst < -self.slack:
                 return worst
         for idx in self.strides:
@@ -237,8 +279,7 @@ class Screen:
             bad = bad[np.argpartition(m[bad], LEARN)[:LEARN]]
         worst = float(m[bad].min())
         new = bad if idx is None else idx[bad]
-        at = int(new[np.argmin(m[bad])])
-        self.hot = [at, *(h for h in self.hot if h != at)][:HOT]
+        self._failed_at(int(new[np.argmin(m[bad])]))
         self._order = np.r_[self._order[~np.isin(self._order, new)], new][-WATCH:]
         self.watch = np.sort(self._order)
         return worst
