@@ -191,7 +191,8 @@ class PrefixMoments:
                 break
             b = b - down + up
         b[j == m_of] = self.n
-        return b
+        out: np.ndarray = b
+        return out
 
     def ensure(self, top: int, stretch: int = 1) -> None:
         """Blocks fine enough for M up to ``top`` (``stretch`` times the reach allowed), rebuilt if not."""

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable, Generator, Iterable
+from collections.abc import Callable, Container, Generator, Iterable
 
 import numpy as np
 
@@ -190,7 +190,7 @@ class Screen:
                     yield n, self._decide(fits, j, ahead_at, watched, confirm)
 
     def _try_windows(
-        self, arr: np.ndarray, i: int, got: FloatArray, tried: dict[int, list[int]], fitted: dict[int, object]
+        self, arr: np.ndarray, i: int, got: FloatArray, tried: dict[int, list[int]], fitted: Container[int]
     ) -> None:
         """Windows about the samples that failed last, not tried on the i-th N yet, for it and the N after it."""
         new = [h for h in self.hot[:HOT] if h not in tried.get(i, ())]
