@@ -16,6 +16,8 @@
 3. Generated demos in the style of the hidden runs: durations 10–60 s, rates 100 Hz–1 kHz, seeds, the three
    sets and three tolerance scales. For each, the N of minimal, linear and fast: how many runs the fast search
    ends above the minimum, that minimal never does, and the total time of each search.
+4. The 10 min demo at 1 kHz (ρ 2.5–12.5 mm, ball; N near 2300, where most N are ruled out from windows of
+   spans, ``emgpost/engine/local.py``): minimal against fast, N and time (``--no-long`` leaves it out).
 """
 
 from __future__ import annotations
@@ -168,6 +170,20 @@ def generated(host: plugins.Host, quick: bool) -> list[dict[str, Any]]:
     return out
 
 
+def long_row(host: plugins.Host, repeat: int) -> dict[str, Any]:
+    """Minimal against fast on the 10 min demo, interleaved, the median of ``repeat`` runs each."""
+    u, q, w, blocks = case(host, 600.0, 1000.0, 11, "ball", 0.0025, 0.0125)
+    runs: dict[str, list[tuple[float, float, int]]] = {"minimal": [], "fast": []}
+    for _ in range(repeat):
+        for m in runs:
+            wall, cpu, rep = timed(lambda m=m: fit.search_n(u, q, w, blocks, method=m))
+            runs[m].append((wall, cpu, rep.N))
+    return {
+        m: {"N": r[0][2], "wall_s": statistics.median(x[0] for x in r), "cpu_s": statistics.median(x[1] for x in r)}
+        for m, r in runs.items()
+    }
+
+
 def report(doc: dict[str, Any]) -> None:
     print("1. the issue's cases: 60 s demo at 1 kHz; ms median (CPU ms); ratio = minimal / fast, CPU")
     print(
@@ -203,6 +219,14 @@ def report(doc: dict[str, Any]) -> None:
         f"minimum in {above}, minimal in {wrong} (against linear); CPU total minimal {tot['minimal']:.2f} s, "
         f"linear {tot['linear']:.2f} s, fast {tot['fast']:.2f} s (minimal / fast {tot['minimal'] / tot['fast']:.2f}x)"
     )
+    if "long" in doc:
+        lg = doc["long"]
+        mi, fa = lg["minimal"], lg["fast"]
+        print(
+            f"\n4. 10 min demo at 1 kHz (ρ 2.5-12.5 mm, ball): minimal N {mi['N']}, {mi['wall_s']:.2f} s "
+            f"({mi['cpu_s']:.2f} CPU); fast N {fa['N']}, {fa['wall_s']:.2f} s ({fa['cpu_s']:.2f} CPU); "
+            f"minimal / fast {mi['cpu_s'] / fa['cpu_s']:.2f}x (CPU)"
+        )
 
 
 def main() -> int:
@@ -211,6 +235,7 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="2 seeds per generated configuration instead of 4")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--today", type=Path, help="a checkout of the old commit: its fast search beside, per issue case")
+    ap.add_argument("--no-long", action="store_true", help="leave out the 10 min demo")
     args = ap.parse_args()
     host = plugins.load()
     doc = {
@@ -218,6 +243,8 @@ def main() -> int:
         "independent": independent_row(host, max(1, args.repeat // 2)),
         "generated": generated(host, args.quick),
     }
+    if not args.no_long:
+        doc["long"] = long_row(host, max(1, args.repeat // 2))
     report(doc)
     if args.json:
         args.json.write_text(json.dumps(doc, indent=1))
