@@ -181,12 +181,7 @@ class LocalCheck:
         for t in range(2 * EDGE):
             gram[:, t : t + 4, t : t + 4] += upper[:, t] + np.triu(upper[:, t], 1).transpose(0, 2, 1)
         gram[~on] = np.eye(3 + 2 * EDGE)
-        # diag(G⁻¹) from the eigenvectors: accurate where the smallest eigenvalue is not lost to rounding, nan where
-        # it may be (an edge whose spans hold too few samples)
-        lam, vec = np.linalg.eigh(gram)
-        small = lam[:, 0] <= 1e-9 * lam[:, -1]
-        lam[small] = np.nan
-        inv_diag = np.einsum("pki,pi->pk", vec**2, 1.0 / lam)
+        inv_diag = _inverse_diagonal(gram)
         s0 = self.c0[hi] - self.c0[lo]
         s1 = (self.c1[:, hi] - self.c1[:, lo]).T
         s2 = self.c2[hi] - self.c2[lo]
@@ -219,6 +214,26 @@ class _Window:
     end: np.ndarray  # and one past its last
     blocks: FloatArray  # their blocks of BᵀWB (upper triangle), (P, ne, 4, 4)
     rhs_span: FloatArray  # and parts of BᵀWq, (P, ne, 4, d)
+
+
+def _inverse_diagonal(gram: FloatArray) -> FloatArray:
+    """diag(G⁻¹) of each symmetric G, where G is well enough conditioned for it to be accurate, else nan.
+
+    The inverse by LU where the 1-norm condition number is below 1e9 (its relative error is then below about
+    1e-7); from the eigenvectors where LU meets a singular matrix, nan where the smallest eigenvalue may be lost
+    to rounding (an edge whose spans hold too few samples).
+    """
+    try:
+        inv = np.linalg.inv(gram)
+    except np.linalg.LinAlgError:
+        lam, vec = np.linalg.eigh(gram)
+        lam[lam[:, 0] <= 1e-9 * lam[:, -1]] = np.nan
+        out: FloatArray = np.einsum("pki,pi->pk", vec**2, 1.0 / lam)
+        return out
+    cond = np.abs(gram).sum(axis=1).max(axis=1) * np.abs(inv).sum(axis=1).max(axis=1)
+    diag: FloatArray = np.einsum("pii->pi", inv).copy()
+    diag[~(cond <= 1e9)] = np.nan
+    return diag
 
 
 def _system(blocks: FloatArray, rhs_span: FloatArray, d: int) -> tuple[FloatArray, FloatArray]:
