@@ -193,6 +193,8 @@ class Screen:
         self, arr: np.ndarray, i: int, got: FloatArray, tried: dict[int, list[int]], fitted: Container[int]
     ) -> None:
         """Windows about the samples that failed last, not tried on the i-th N yet, for it and the N after it."""
+        if arr[i] - 2 < local.MIN_SPANS:
+            return  # a window would cost about as much as this N's whole fit
         new = [h for h in self.hot[:HOT] if h not in tried.get(i, ())]
         if not new:
             return
