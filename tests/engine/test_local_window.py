@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from emgpost import problem
 from emgpost.engine import local, lsq, prefix, screen
 from emgpost.engine import search as fit
 from emgpost.jobs.plugins import Host
@@ -48,14 +49,21 @@ def check_pairs(
     return got, want
 
 
-@pytest.mark.parametrize(("seed", "cset", "gaps"), [(1, "box", False), (2, "ball", True), (3, "cylinder", False)])
+@pytest.mark.parametrize(
+    ("seed", "cset", "gaps", "polytope"),
+    [(1, "box", False, False), (2, "ball", True, False), (3, "cylinder", False, False), (4, "ball", False, True)],
+)
 def test_window_margin_is_never_below_the_fits(
-    host: Host, monkeypatch: pytest.MonkeyPatch, seed: int, cset: str, gaps: bool
+    host: Host, monkeypatch: pytest.MonkeyPatch, seed: int, cset: str, gaps: bool, polytope: bool
 ) -> None:
+    """Also on the polytope inscribed in the ball, the rows a QP-only backend's search runs on."""
     monkeypatch.setattr(local, "MIN_SPANS", local.WINDOW)  # windows on every N they fit
     demo = long_demo(seed, gaps=gaps)
     u, w = fit.sample_parameters(demo.t), 0.5 + np.random.default_rng(seed).random(demo.n)
     blocks = rows(host, demo, cset, 0.0006, 0.0025)
+    if polytope:
+        blocks = problem.inscribe(blocks)[0]
+        assert any(b.parent is not None for b in blocks)
     rng = np.random.default_rng(seed)
     ns = rng.integers(local.WINDOW + 2, 400, 60)
     js = np.r_[rng.integers(0, demo.n, 54), 0, 1, 2, demo.n - 3, demo.n - 2, demo.n - 1]  # and the pinned ends
@@ -95,15 +103,19 @@ def test_window_margin_holds_against_a_far_excursion(host: Host, monkeypatch: py
     assert bound.max() > 1e-4  # the excursion does loosen the bound (the test would not notice otherwise)
 
 
-@pytest.mark.parametrize(("seed", "cset"), [(0, "box"), (1, "ball"), (2, "cylinder")])
+@pytest.mark.parametrize(
+    ("seed", "cset", "polytope"), [(0, "box", False), (1, "ball", False), (2, "cylinder", False), (3, "ball", True)]
+)
 def test_search_with_windows_is_the_linear_search(
-    host: Host, monkeypatch: pytest.MonkeyPatch, seed: int, cset: str
+    host: Host, monkeypatch: pytest.MonkeyPatch, seed: int, cset: str, polytope: bool
 ) -> None:
     """With windows on every N they fit (not only from 4 windows' spans up), the N is still the exhaustive one."""
     monkeypatch.setattr(local, "MIN_SPANS", local.WINDOW)
     demo = long_demo(seed, duration=30.0, rate=200.0)
     u, w = fit.sample_parameters(demo.t), np.ones(demo.n)
     blocks = rows(host, demo, cset, 0.0006, 0.0025)
+    if polytope:
+        blocks = problem.inscribe(blocks)[0]
     made: list[screen.Screen] = []
     original = screen.Screen.__init__
 
