@@ -39,14 +39,20 @@ HOT = 6  # the samples that failed last, tried in a window (``local``) before N'
 
 
 def reference_margin(
-    u: FloatArray, q: FloatArray, w: FloatArray, blocks: tuple[ConeBlock, ...], prescreen: int = 8
+    u: FloatArray,
+    q: FloatArray,
+    w: FloatArray,
+    blocks: tuple[ConeBlock, ...],
+    prescreen: int = 8,
+    moments: lsq.MomentFit | None = None,
 ) -> Callable[[int], float]:
     """Worst margin of the least-squares fit for N (``lsq.MomentFit``'s), as a function of N.
 
     Every ``prescreen``-th sample is checked first and, if one already fails, that (no lower than the
-    true) margin is returned without evaluating the rest; -inf where the system is singular.
+    true) margin is returned without evaluating the rest; -inf where the system is singular. ``moments``:
+    the demonstration's ``lsq.MomentFit`` if one is made already (its per-sample rows are an O(n) pass).
     """
-    moments = lsq.MomentFit(u, q, w)
+    moments = moments or lsq.MomentFit(u, q, w)
     every = MarginCheck(blocks)
     sparse = MarginCheck(blocks, prescreen) if prescreen > 1 and len(u) >= 40 * prescreen else None
 
@@ -119,9 +125,9 @@ class Screen:
 
     def __init__(self, u: FloatArray, q: FloatArray, w: FloatArray, blocks: tuple[ConeBlock, ...]) -> None:
         self.fit = prefix.PrefixMoments(u, q, w)
-        self.reference = reference_margin(u, q, w, blocks)
-        self.margins = SampleMargins(blocks, len(u))
         self.moments = lsq.MomentFit(u, q, w)
+        self.reference = reference_margin(u, q, w, blocks, moments=self.moments)
+        self.margins = SampleMargins(blocks, len(u))
         # Rounding moves the two fits apart by about 1e-14 of q's size; a hundred thousand times that
         # is still far below any tolerance, and an N failing by less goes to the reference.
         self.slack = 1e-9 * (1.0 + float(np.max(np.abs(q))))
