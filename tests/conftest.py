@@ -112,6 +112,23 @@ def host_with_plugin(name: str, hook: str, obj: object) -> plugins.Host:
     return plugins.load(environ={}, modules=[module])
 
 
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    """In a pytest-xdist worker: hand this worker's hostile-inbox figures to the controller, which prints them."""
+    out = getattr(session.config, "workeroutput", None)
+    if out is not None:
+        from .hostile_figures import snapshot
+
+        out["hostile_figures"] = snapshot()
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node: Any, error: Any) -> None:
+    """In the pytest-xdist controller: add up each worker's hostile-inbox figures as it ends."""
+    from .hostile_figures import merge
+
+    merge(getattr(node, "workeroutput", {}).get("hostile_figures", {}))
+
+
 def pytest_terminal_summary(terminalreporter: Any) -> None:
     """The hostile-inbox figures (tests/hostile_figures.py), once, whenever a test that feeds them ran."""
     from .hostile_figures import line
@@ -119,6 +136,28 @@ def pytest_terminal_summary(terminalreporter: Any) -> None:
     text = line()
     if text:
         terminalreporter.write_line(text)
+
+
+# The files whose tests take the longest (a venv built, clusters started, a browser, the benchmark), longest first.
+# They run first, so that under pytest-xdist no worker is still in one of them when the other has nothing left to do.
+SLOW_FIRST = (
+    "tests/project/test_readme.py",
+    "tests/app/test_cluster_ray.py",
+    "tests/app/test_batch.py",
+    "tests/app/test_cluster.py",
+    "tests/plugins/exporters/test_report_chromium.py",
+    "tests/app/test_outplan.py",
+    "tests/app/test_hostile_batch.py",
+    "tests/app/test_hostile_watch.py",
+    "tests/project/test_bench.py",
+)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The files of SLOW_FIRST first, in that order; each file's tests stay together and in their order (a
+    module-scoped fixture is built once)."""
+    rank = {name: i for i, name in enumerate(SLOW_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::", 1)[0], len(rank)))
 
 
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:

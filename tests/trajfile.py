@@ -17,12 +17,18 @@ import numpy as np
 from scipy.interpolate import BSpline
 
 SCHEMA = json.loads(resources.files("emgpost").joinpath("schemas", "trajectory.schema.json").read_text("utf-8"))
+# One validator for every file: jsonschema.validate checks the schema itself and builds a validator on each call, 30x
+# the validation's own cost, and the session's last check reads every trajectory.json the tests wrote.
+_CLS = jsonschema.validators.validator_for(SCHEMA)
+_CLS.check_schema(SCHEMA)  # what jsonschema.validate checks first, once
+_VALIDATOR = _CLS(SCHEMA)
 
 
 def load(path: Path) -> dict[str, Any]:
-    """trajectory.json, validated against the shipped schema."""
+    """trajectory.json, validated against the shipped schema (the error jsonschema.validate would raise)."""
     doc = json.loads(path.read_text(encoding="utf-8"))
-    jsonschema.validate(doc, SCHEMA)
+    if (error := jsonschema.exceptions.best_match(_VALIDATOR.iter_errors(doc))) is not None:
+        raise error
     return doc
 
 

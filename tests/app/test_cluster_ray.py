@@ -5,6 +5,8 @@ mid-job. Every process is started in a session of its own and checked gone at th
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
 import re
@@ -39,7 +41,28 @@ def ray_processes() -> list[str]:
 
 
 @pytest.fixture
-def procs(tmp_path: Path) -> Iterator[Procs]:
+def procs(tmp_path: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Procs]:
+    with one_ray_at_a_time(tmp_path_factory):
+        yield from _procs(tmp_path)
+
+
+@contextlib.contextmanager
+def one_ray_at_a_time(factory: pytest.TempPathFactory) -> Iterator[None]:
+    """Under pytest-xdist, hold a lock shared by this run's workers: a Ray test counts every Ray process on the
+    machine as its own, so two never overlap (the lock file is in the run's base temporary folder, above each
+    worker's own)."""
+    if "PYTEST_XDIST_WORKER" not in os.environ:
+        yield
+        return
+    with (factory.getbasetemp().parent / "ray.lock").open("a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _procs(tmp_path: Path) -> Iterator[Procs]:
     p = Procs(tmp_path)
     yield p
     left = p.stop()

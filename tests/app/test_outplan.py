@@ -23,14 +23,14 @@ def test_a_file_beside_a_folder_of_its_stem_keeps_both_outputs(tmp_path: Path) -
     (src / "a").mkdir(parents=True)
     write_csv(experiment1_demo(duration=2.0, rate=50.0, seed=1), src / "a.csv")
     write_csv(experiment1_demo(duration=2.0, rate=50.0, seed=2), src / "a" / "b.csv")
-    assert cli.main(["batch", str(src), "--out", str(out), "-j", "1", "-q", "-e", "spline-json"]) == 0
+    assert cli.main(["batch", str(src), "--out", str(out), "-j", "1", "-q", "-e", "spline-json", "--no-report"]) == 0
     sources = {}
     for m in out.rglob("manifest.json"):
         sources[m.parent.relative_to(out).as_posix()] = json.loads(m.read_text())["input"]["path"]
     assert sorted(sources) == ["a/b", "a_csv"], sources
     assert Path(sources["a_csv"]).name == "a.csv" and Path(sources["a/b"]).name == "b.csv"
     # a second run finds both current and converts nothing again, so the plan is stable
-    assert cli.main(["batch", str(src), "--out", str(out), "-j", "1", "-q", "-e", "spline-json"]) == 0
+    assert cli.main(["batch", str(src), "--out", str(out), "-j", "1", "-q", "-e", "spline-json", "--no-report"]) == 0
     assert sorted(m.parent.relative_to(out).as_posix() for m in out.rglob("manifest.json")) == ["a/b", "a_csv"]
 
 
@@ -140,7 +140,7 @@ def test_batch_over_random_trees_on_disk(
         files.append(path)
     if not files:
         return
-    assert cli.main(["batch", str(src), "--out", str(out), "-q", "-j", "1", "-e", "spline-json"]) == 0
+    assert cli.main(["batch", str(src), "--out", str(out), "-q", "-j", "1", "-e", "spline-json", "--no-report"]) == 0
     made = {m.parent: json.loads(m.read_text())["input"]["path"] for m in out.rglob("manifest.json")}
     assert sorted(Path(p).resolve() for p in made.values()) == sorted(f.resolve() for f in files)
     assert outplan.overlapping([str(d) for d in made]) is None
