@@ -181,8 +181,10 @@ def run_dask(
     if address:
         client = _dask_client(distributed, dask, address, tls)
     else:  # a throwaway local cluster on loopback only
+        # ":0": its scheduler's HTTP server on a free port; None means dask's 8787, and a second batch running at
+        # the same time then gets a port-in-use warning (a failure where warnings are errors)
         cluster = distributed.LocalCluster(
-            n_workers=max(1, jobs), threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+            n_workers=max(1, jobs), threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0"
         )
         client = distributed.Client(cluster)
     tally = Tally(work)

@@ -175,7 +175,7 @@ pem, key = f"{d}/node.pem", f"{d}/node.key"
 sec = Security(tls_ca_file=f"{d}/ca.pem", tls_scheduler_cert=pem, tls_scheduler_key=key, tls_worker_cert=pem, tls_worker_key=key,
                tls_client_cert=pem, tls_client_key=key, require_encryption=True)
 cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True, protocol="tls", host="127.0.0.1", security=sec,
-                       dashboard_address=None)
+                       dashboard_address=":0")
 print(cluster.scheduler_address, flush=True)
 sys.stdin.read()
 cluster.close()
