@@ -7,10 +7,8 @@ unless ``--debug`` asks for it.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
-import math
 import os
 import re
 import sys
@@ -22,15 +20,16 @@ import click
 
 from emgpost.app import allocator, commands, flags, terminal
 from emgpost.errors import EmgpostError
-from emgpost.export import escape
-from emgpost.jobs import plugins
 
 if TYPE_CHECKING:
     from emgpost.job import JobResult
+    from emgpost.jobs import plugins
 
 # The job machinery (emgpost.jobs.pipeline: fit, verification, the sEMG chain, exporters' shared code) is imported
 # by the commands that run a job, never at start-up: `emgpost --help`, `--version` and `plugins` import nothing
-# of scipy beyond `import scipy` itself (the floor: numpy, scipy, click, pluggy; tests/app/test_startup.py).
+# of scipy beyond `import scipy` itself (the floor: numpy, scipy, click, pluggy; tests/app/test_startup.py). The
+# plugin host, the job options and what the commands need are imported when used as well: start-up is measured
+# against that floor (bench/startup_bench.py), and `--version` imports no more than this module.
 
 _HOST: plugins.Host | None = None
 _LOAD: dict[str, Any] = {}  # plugin-control options of this invocation (see _plugin_options)
@@ -40,6 +39,8 @@ def host() -> plugins.Host:
     """The process-wide plugin host, loaded on first use."""
     global _HOST
     if _HOST is None:
+        from emgpost.jobs import plugins
+
         _HOST = plugins.load(**_LOAD)
     return _HOST
 
@@ -80,8 +81,25 @@ def _plugin_options(argv: list[str]) -> dict[str, Any]:
     return out
 
 
+def _print_version(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+    """click's ``version_option(package_name="emgpost")``, with the version read without importlib.metadata."""
+    if not value or ctx.resilient_parsing:
+        return
+    from emgpost.jobs import entrypoints
+
+    click.echo(f"{ctx.find_root().info_name}, version {entrypoints.version('emgpost')}", color=ctx.color)
+    ctx.exit()
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(package_name="emgpost")
+@click.option(
+    "--version",
+    is_flag=True,
+    expose_value=False,
+    is_eager=True,
+    callback=_print_version,
+    help="Show the version and exit.",
+)
 @click.option("--debug", is_flag=True, help="Show Python tracebacks for errors.")
 @click.option("--no-plugin-autoload", is_flag=True, help="Load no plugin entry points but those named with --plugins.")
 @click.option(
@@ -107,7 +125,7 @@ def cli(
 
 
 @cli.command(
-    cls=flags.SectionedCommand,
+    cls=flags.JobCommand,
     epilog="""Examples:
 
 \b
@@ -135,7 +153,6 @@ def cli(
     "Print the summary (input, N, J, worst margin, outputs, out folder, timings) as one JSON object on stdout."
 )
 @click.option("--quiet", "-q", is_flag=True, help="No progress line or messages on stderr.")
-@flags.job_options
 def run(
     input_path: Path,
     out: Path,
@@ -152,6 +169,8 @@ def run(
     Options come from --config FILE (its [[inputs]] section matching INPUT's name, if any), then --set KEY=VALUE,
     then the flags given here, each over the one before.
     """
+    import dataclasses
+
     from emgpost.job import Job
     from emgpost.jobs import pipeline
 
@@ -186,6 +205,8 @@ def _with_report(exporters: tuple[str, ...], report: bool) -> tuple[str, ...]:
 
 def _run_summary(result: JobResult, out: Path) -> dict[str, Any]:
     """What ``run --json`` prints: the figures of the one-line summary, the outputs and the stage times."""
+    import math
+
     v, c, sm, inp = result.verification, result.fit, result.smoothing, result.input
 
     def finite(x: Any) -> Any:  # JSON has no inf
@@ -369,37 +390,42 @@ def _quiet_too(ctx: click.Context, param: click.Parameter, value: Any) -> Any:
 
 
 def add_verbosity(group: click.Group) -> None:
-    """-v/--verbose and -q/--quiet on every command, plugin commands included (those that have -q keep theirs)."""
+    """-v/--verbose and -q/--quiet on every command, plugin commands included (those that have -q keep theirs);
+    on run, batch and watch once their job options are made (flags.JobCommand)."""
     for cmd in list(group.commands.values()):
         if isinstance(cmd, click.Group):
             add_verbosity(cmd)
-        names = {o for p in cmd.params for o in getattr(p, "opts", [])}
-        if "-v" not in names and "--verbose" not in names:
-            cmd.params.append(
-                click.Option(
-                    ["--verbose", "-v"],
-                    count=True,
-                    expose_value=False,
-                    is_eager=True,
-                    callback=_set_verbosity,
-                    help="More messages: -v info, -vv debug.",
-                )
+        flags.when_built(cmd, _add_verbosity)
+
+
+def _add_verbosity(params: list[click.Parameter]) -> None:
+    names = {o for p in params for o in getattr(p, "opts", [])}
+    if "-v" not in names and "--verbose" not in names:
+        params.append(
+            click.Option(
+                ["--verbose", "-v"],
+                count=True,
+                expose_value=False,
+                is_eager=True,
+                callback=_set_verbosity,
+                help="More messages: -v info, -vv debug.",
             )
-        if "-q" not in names and "--quiet" not in names:
-            cmd.params.append(
-                click.Option(
-                    ["--quiet", "-q", "quiet_logs"],
-                    is_flag=True,
-                    expose_value=False,
-                    is_eager=True,
-                    callback=_set_verbosity,
-                    help="Errors only: no warnings or notes on stderr.",
-                )
+        )
+    if "-q" not in names and "--quiet" not in names:
+        params.append(
+            click.Option(
+                ["--quiet", "-q", "quiet_logs"],
+                is_flag=True,
+                expose_value=False,
+                is_eager=True,
+                callback=_set_verbosity,
+                help="Errors only: no warnings or notes on stderr.",
             )
-        else:  # the command's own -q (progress) also lowers the log level
-            for p in cmd.params:
-                if "-q" in getattr(p, "opts", []) and isinstance(p, click.Option) and p.callback is None:
-                    p.callback = _quiet_too
+        )
+    else:  # the command's own -q (progress) also lowers the log level
+        for p in params:
+            if "-q" in getattr(p, "opts", []) and isinstance(p, click.Option) and p.callback is None:
+                p.callback = _quiet_too
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -462,6 +488,8 @@ def _error_line(exc: BaseException, args: list[str]) -> tuple[str, int]:
         return _usage_error(exc, args)
     if isinstance(exc, click.ClickException):
         return exc.format_message(), int(exc.exit_code)
+    from emgpost.export import escape
+
     if isinstance(exc, EmgpostError):
         return terminal.printable(escape.cut_runs(str(exc)), one_line=True), exc.exit_code
     if isinstance(exc, MemoryError):

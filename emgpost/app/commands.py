@@ -21,12 +21,12 @@ import click
 
 from emgpost.app import flags
 from emgpost.errors import UsageError
-from emgpost.jobs import plugins
 
 if TYPE_CHECKING:
     from emgpost.app.batch import Record
     from emgpost.app.executors import DaskTLS
     from emgpost.app.service import Service
+    from emgpost.jobs import plugins
     from emgpost.jobs.config import JobConfig
 
 
@@ -99,7 +99,7 @@ def config_check(file: Path, assignments: tuple[str, ...], as_json: bool) -> Non
 
 @click.command(
     "batch",
-    cls=flags.SectionedCommand,
+    cls=flags.JobCommand,
     epilog="""Examples:
 
 \b
@@ -136,7 +136,6 @@ def config_check(file: Path, assignments: tuple[str, ...], as_json: bool) -> Non
 @flags.json_summary("Print the summary as one JSON object on stdout (every input's record, the counts).")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
 @flags.REPORT
-@flags.job_options
 @click.pass_context
 def batch_cmd(
     ctx: click.Context,
@@ -282,7 +281,7 @@ def example_cmd(out: Path | None, force: bool) -> None:
 
 @click.command(
     "watch",
-    cls=flags.SectionedCommand,
+    cls=flags.JobCommand,
     epilog="""Examples:
 
 \b
@@ -318,7 +317,6 @@ def example_cmd(out: Path | None, force: bool) -> None:
     help="Retries (with backoff) of a transient failure: disk full, out of memory, kill, timeout.",
 )
 @flags.REPORT
-@flags.job_options
 def watch_cmd(
     inbox: Path,
     outbox: Path,

@@ -1,9 +1,11 @@
 """The job-option flags of ``run``, ``batch`` and ``watch``, generated from the ``JobOptions`` fields.
 
-``job_options`` is the shared decorator: ``--config FILE``, ``--set KEY=VALUE`` and one flag per field
-whose ``Opt`` has one (emgpost.options). Every generated flag defaults to None, so only the flags given
-on the command line override the job file and ``--set`` (``--help`` still shows the defaults).
-``load_config`` applies them in that order: job file < ``--set`` < explicit flags.
+``--config FILE``, ``--set KEY=VALUE`` and one flag per field whose ``Opt`` has one (emgpost.options):
+``JobCommand`` (run, batch, watch) adds them when its parameters are first read, so that ``emgpost --help``
+and another command never import ``emgpost.job``; ``job_options`` is the same as a decorator. Every
+generated flag defaults to None, so only the flags given on the command line override the job file and
+``--set`` (``--help`` still shows the defaults). ``load_config`` applies them in that order: job file <
+``--set`` < explicit flags.
 """
 
 from __future__ import annotations
@@ -15,10 +17,10 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from emgpost import options as face
 from emgpost.errors import UsageError
 
 if TYPE_CHECKING:
+    from emgpost import options as face
     from emgpost.jobs.config import JobConfig
 
 PREFIX = "opt__"  # click parameter names of the generated flags: opt__emg__mains_hz for emg.mains_hz
@@ -71,7 +73,10 @@ def _shown(item: face.Option, default_doc: dict[str, Any]) -> str | None:
     return ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in node) if isinstance(node, list) else str(node)
 
 
-def _click_option(item: face.Option, default_doc: dict[str, Any]) -> Callable[[Any], Any]:
+Spec = tuple[list[str], dict[str, Any]]  # a click.Option's declarations and keyword arguments
+
+
+def _click_option(item: face.Option, default_doc: dict[str, Any]) -> Spec:
     o = item.opt
     assert o.flag is not None
     decls = [o.flag, *([o.short] if o.short else []), _param(item.attr)]
@@ -96,7 +101,7 @@ def _click_option(item: face.Option, default_doc: dict[str, Any]) -> Callable[[A
         kw["metavar"] = o.metavar
     if item.attr in COMPLETES:
         kw["shell_complete"] = _complete_names(COMPLETES[item.attr])
-    return click.option(*decls, **kw)
+    return decls, kw
 
 
 # The flags that name a plugin object (or a robot model) complete to the installed names (`emgpost --help`:
@@ -161,6 +166,8 @@ def _topics(path: Path) -> list[str]:
 
 def _field_values(item: face.Option, raw: Any) -> dict[str, Any]:
     """The field values (attribute path → value) one given flag sets."""
+    from emgpost import options as face
+
     o, flag = item.opt, item.opt.flag or item.path
     if o.kind == "flag":
         return {item.attr: not o.negate}
@@ -199,37 +206,45 @@ def _field_values(item: face.Option, raw: Any) -> dict[str, Any]:
     return {item.attr: loaded}
 
 
-def job_options(f: Callable[..., Any]) -> Callable[..., Any]:
-    """--config, --set and every job-option flag (one per ``Opt`` with a flag), for run, batch and watch.
+def job_option_specs() -> list[Spec]:
+    """--config, --set and every job-option flag (one per ``Opt`` with a flag), in their --help order.
 
-    The fields are those of ``emgpost.job.JobOptions`` when the command is decorated.
+    The fields are those of ``emgpost.job.JobOptions`` when this is called.
     """
+    from emgpost import options as face
     from emgpost.job import JobOptions
 
     cls = JobOptions
     default_doc = face.to_doc(cls())
-    decorators = [
-        click.option(
-            "--config",
-            "config_path",
-            type=click.Path(path_type=Path, dir_okay=False),
-            help="TOML job file (`emgpost config --schema`); --set and the flags below override its keys.",
+    specs: list[Spec] = [
+        (
+            ["--config", "config_path"],
+            {
+                "type": click.Path(path_type=Path, dir_okay=False),
+                "help": "TOML job file (`emgpost config --schema`); --set and the flags below override its keys.",
+            },
         ),
-        click.option(
-            "--set",
-            "assignments",
-            multiple=True,
-            metavar="KEY=VALUE",
-            help="Set a job-file key, e.g. rho_min=0.004 or krl.motion=lin or emg.mains=60 (repeatable; the "
-            "flags below override it).",
+        (
+            ["--set", "assignments"],
+            {
+                "multiple": True,
+                "metavar": "KEY=VALUE",
+                "help": "Set a job-file key, e.g. rho_min=0.004 or krl.motion=lin or emg.mains=60 (repeatable; the "
+                "flags below override it).",
+            },
         ),
     ]
-    decorators += [_click_option(item, default_doc) for item in face.options(cls) if item.opt.flag]
-    decorators.append(
-        click.option(face.RATE.flag or "--rate", PREFIX + "rate", type=float, default=None, help=face.RATE.help)
+    specs += [_click_option(item, default_doc) for item in face.options(cls) if item.opt.flag]
+    specs.append(
+        ([face.RATE.flag or "--rate", PREFIX + "rate"], {"type": float, "default": None, "help": face.RATE.help})
     )
-    for deco in reversed(decorators):
-        f = deco(f)
+    return specs
+
+
+def job_options(f: Callable[..., Any]) -> Callable[..., Any]:
+    """--config, --set and every job-option flag, as a decorator (``JobCommand`` adds them when first read)."""
+    for decls, kw in reversed(job_option_specs()):
+        f = click.option(*decls, **kw)(f)
     return f
 
 
@@ -259,6 +274,7 @@ REPORT = click.option(
 
 def given_flags(values: dict[str, Any], cls: type | None = None) -> dict[str, Any]:
     """Pop the generated flags out of a command's keyword arguments: the field values of those given."""
+    from emgpost import options as face
     from emgpost.job import JobOptions
 
     out: dict[str, Any] = {}
@@ -399,3 +415,44 @@ class SectionedCommand(click.Command):
         if rest:
             with formatter.section("Other options"):
                 formatter.write_dl(rest)
+
+
+class JobCommand(SectionedCommand):
+    """run, batch and watch: their own parameters, then the job options (:func:`job_option_specs`), made when
+    the parameters are first read (the command is run, or its help or completion asked for), so that every
+    other command starts without building ~60 options from ``JobOptions``."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self._pending: list[Callable[[list[click.Parameter]], None]] = [_add_job_options]
+        super().__init__(*args, **kwargs)
+
+    @property
+    def params(self) -> list[click.Parameter]:
+        if self._pending:
+            pending, self._pending = self._pending, []
+            for add in pending:
+                add(self._params)
+        return self._params
+
+    @params.setter
+    def params(self, value: list[click.Parameter]) -> None:
+        self._params = value
+
+    def when_built(self, add: Callable[[list[click.Parameter]], None]) -> None:
+        """Run ``add`` on the parameters once they are made (now, if they are)."""
+        if self._pending:
+            self._pending.append(add)
+        else:
+            add(self._params)
+
+
+def _add_job_options(params: list[click.Parameter]) -> None:
+    params.extend(click.Option(decls, **kw) for decls, kw in job_option_specs())
+
+
+def when_built(cmd: click.Command, add: Callable[[list[click.Parameter]], None]) -> None:
+    """Run ``add`` on ``cmd``'s parameters: once a :class:`JobCommand`'s are made, at once for any other command."""
+    if isinstance(cmd, JobCommand):
+        cmd.when_built(add)
+    else:
+        add(cmd.params)

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from emgpost.errors import CapabilityError
 from emgpost.hookspecs import hookimpl
-from emgpost.problem import ConePlan, plan_cones
+
+if TYPE_CHECKING:
+    from emgpost.problem import ConePlan
 
 
 @hookimpl(trylast=True)
@@ -23,6 +25,8 @@ def select_reader(path: Path, readers: Mapping[str, Any], options: Mapping[str, 
 @hookimpl(trylast=True)
 def select_solver(cones: frozenset[str], solvers: Mapping[str, Any], options: Mapping[str, Any]) -> Any:
     """Native support first, then a QP-only backend (cones as cuts, or polytopes unless exact); then by preference, then name."""
+
+    from emgpost.problem import plan_cones  # when a solver is chosen, not when the host starts
 
     def rank(name: str) -> tuple[int, str]:
         return (getattr(solvers[name].capabilities, "preference", 100), name)

@@ -20,21 +20,22 @@ The CLI's global options ``--no-plugin-autoload``, ``--plugins``,
 from __future__ import annotations
 
 import dataclasses
-import importlib.metadata as md
 import logging
 import os
 import re
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from types import ModuleType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pluggy
 
-from emgpost import contracts, hookspecs
+from emgpost import hookspecs
 from emgpost.errors import BackendNotFound, PluginError, did_you_mean
-from emgpost.jobs import defaults
-from emgpost.types import ExportOption, option_key
+from emgpost.jobs import defaults, entrypoints
+
+if TYPE_CHECKING:
+    from emgpost import contracts
 
 log = logging.getLogger("emgpost.jobs.plugins")
 
@@ -95,7 +96,7 @@ class Registry:
     objects: dict[str, dict[str, Any]] = field(init=False)
 
     def __post_init__(self) -> None:
-        self.objects = {
+        self.objects = {  # in the order of contracts.KINDS (tests/jobs/test_plugins.py holds it)
             "reader": self.readers,
             "mapper": self.mappers,
             "constraint": self.constraint_sets,
@@ -103,7 +104,6 @@ class Registry:
             "exporter": self.exporters,
             "robot": self.robots,
         }
-        assert list(self.objects) == list(contracts.KINDS), "one table per kind of contracts.KINDS"
 
     def get(self, kind: str, name: str) -> Any:
         """The object of ``kind`` called ``name``, or ``BackendNotFound`` listing the choices."""
@@ -124,6 +124,9 @@ class Registry:
 
 def checked_name(kind: str, obj: Any) -> str:
     """Validate a registered object; return its name or raise ``PluginError`` with the reason."""
+    from emgpost import contracts
+    from emgpost.types import ExportOption, option_key
+
     protocol, caps_type = contracts.KINDS[kind]
     title = KIND_TITLES[kind]
     name = getattr(obj, "name", None)
@@ -157,13 +160,27 @@ def checked_name(kind: str, obj: Any) -> str:
 
 
 class Host:
-    """The pluggy manager plus the validated registry built from it."""
+    """The pluggy manager plus the validated registry built from it.
+
+    A plugin's registration hooks run when the registry is first read, not when the plugin is added: the
+    objects they register (and the modules defining them) are not needed for ``--help`` or for a plugin's
+    ``register_commands``.
+    """
 
     def __init__(self) -> None:
         self.pm = pluggy.PluginManager("emgpost")
         self.pm.add_hookspecs(hookspecs)
         self.pm.register(defaults, name="emgpost.jobs.defaults")
-        self.registry = Registry()
+        self._registry = Registry()
+        self._pending: list[tuple[object, PluginInfo]] = []  # added, their registration hooks not yet called
+
+    @property
+    def registry(self) -> Registry:
+        """Everything the plugins registered (their registration hooks called now if they were not yet)."""
+        while self._pending:
+            plugin, info = self._pending.pop(0)
+            self._register_objects(plugin, info)
+        return self._registry
 
     @property
     def hook(self) -> Any:
@@ -171,8 +188,8 @@ class Host:
         return self.pm.hook
 
     def add(self, plugin: object, info: PluginInfo) -> None:
-        """Register one plugin module/object and collect what it registers."""
-        self.registry.plugins[info.name] = info
+        """Register one plugin module/object; what it registers is collected when the registry is read."""
+        self._registry.plugins[info.name] = info
         unknown = [
             attr
             for attr in dir(plugin)
@@ -193,6 +210,9 @@ class Host:
             info.errors.append(f"{type(exc).__name__}: {exc}")
             return
         info.hooks = sorted(h.name for h in self.pm.get_hookcallers(plugin) or [])
+        self._pending.append((plugin, info))
+
+    def _register_objects(self, plugin: object, info: PluginInfo) -> None:
         for hook_name, kind in REGISTRATION_HOOKS.items():
             for impl in getattr(self.pm.hook, hook_name).get_hookimpls():
                 if impl.plugin is plugin:
@@ -202,17 +222,19 @@ class Host:
         def register(obj: Any) -> None:
             try:
                 name = checked_name(kind, obj)
-                if name in self.registry.objects[kind]:
-                    other = self.registry.origin[(kind, name)]
+                if name in self._registry.objects[kind]:
+                    other = self._registry.origin[(kind, name)]
                     raise PluginError(f"{KIND_TITLES[kind]} {name!r} is already registered by plugin {other!r}")
             except PluginError as exc:
                 info.errors.append(str(exc))
                 log.warning("plugin %r: %s", info.name, exc)
                 return
-            self.registry.objects[kind][name] = obj
-            self.registry.origin[(kind, name)] = info.name
+            self._registry.objects[kind][name] = obj
+            self._registry.origin[(kind, name)] = info.name
             if kind == "mapper":  # looked at once: the pipeline then passes t= only to mappers that take it
-                self.registry.mapper_takes_times[name] = contracts.takes_times(obj)
+                from emgpost import contracts
+
+                self._registry.mapper_takes_times[name] = contracts.takes_times(obj)
             info.provides.append(f"{kind}:{name}")
 
         try:
@@ -277,6 +299,9 @@ def _split(value: str | None) -> set[str]:
 
 def check_required(host: Host, required: Iterable[str]) -> None:
     """PluginError (exit 2) naming each required plugin that is not loaded, and why."""
+    required = list(required)
+    if not required:
+        return  # the registry (every plugin's registration hooks) is read only when a plugin is required
     problems = []
     for name in required:
         infos = [p for p in host.registry.plugins.values() if name in (p.name, p.distribution)]
@@ -314,32 +339,32 @@ def load(
         entry_points = env.get("EMGPOST_DISABLE_PLUGIN_AUTOLOAD", "") not in ("1", "true", "yes")
     host = Host()
     dists: dict[Any, tuple[str | None, str | None]] = {}
-    for ep in sorted(md.entry_points(group=GROUP), key=lambda e: e.name):
+    for ep in sorted(entrypoints.select(GROUP), key=lambda e: e.name):
         dist, version = _dist_name_version(ep.dist, dists)
         info = PluginInfo(name=ep.name, module=ep.value, distribution=dist, version=version)
         names = {ep.name, dist or ""}
         if names & blocked_set:
             info.status = "blocked"
-            host.registry.plugins[ep.name] = info
+            host._registry.plugins[ep.name] = info
             continue
         selected = (only_set is None and entry_points) or bool(only_set and names & only_set)
         if not selected:
             info.status = "not-selected"
-            host.registry.plugins[ep.name] = info
+            host._registry.plugins[ep.name] = info
             continue
-        if ep.name in host.registry.plugins:
+        if ep.name in host._registry.plugins:
             info.status = "failed"
             info.errors.append(
-                f"entry point name {ep.name!r} is also used by {host.registry.plugins[ep.name].distribution}"
+                f"entry point name {ep.name!r} is also used by {host._registry.plugins[ep.name].distribution}"
             )
-            host.registry.plugins[f"{ep.name}@{dist}"] = info
+            host._registry.plugins[f"{ep.name}@{dist}"] = info
             continue
         try:
             plugin = ep.load()
         except Exception as exc:  # ImportError, SyntaxError, anything at import time
             info.status = "failed"
             info.errors.append(f"could not import {ep.value}: {type(exc).__name__}: {exc}")
-            host.registry.plugins[ep.name] = info
+            host._registry.plugins[ep.name] = info
             log.warning("plugin %r failed to load: %s", ep.name, exc)
             continue
         host.add(plugin, info)

@@ -81,11 +81,11 @@ def fake_entry_points(monkeypatch: pytest.MonkeyPatch):
     fakes = [md.EntryPoint(name=n.removeprefix("fake_"), value=n, group=plugins.GROUP) for n in mods]
     fakes.append(md.EntryPoint(name="missing", value="emgpost_no_such_module_xyz", group=plugins.GROUP))
 
-    def entry_points(**kw: object) -> list[md.EntryPoint]:
-        assert kw == {"group": plugins.GROUP}
+    def select(group: str) -> list[md.EntryPoint]:
+        assert group == plugins.GROUP
         return real + fakes
 
-    monkeypatch.setattr(plugins.md, "entry_points", entry_points)
+    monkeypatch.setattr(plugins.entrypoints, "select", select)
     return fakes
 
 

@@ -1,0 +1,73 @@
+"""The entry points and versions read without importlib.metadata are importlib.metadata's, in its order."""
+
+from __future__ import annotations
+
+import importlib.metadata as md
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from emgpost import contracts
+from emgpost.jobs import entrypoints, plugins
+
+
+def _rows(eps: list[object]) -> list[tuple[str, str, str, str | None]]:
+    def where(ep: object) -> str | None:
+        dist = getattr(ep, "dist", None)
+        path = getattr(dist, "_path", None)
+        return None if path is None else str(Path(path).resolve())
+
+    return [(ep.name, ep.value, ep.group, where(ep)) for ep in eps]  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("group", [plugins.GROUP, "console_scripts", "pytest11", "no-such-group"])
+def test_a_group_reads_as_importlib_metadata_reads_it(group: str) -> None:
+    assert _rows(entrypoints.select(group)) == _rows(list(md.entry_points(group=group)))
+
+
+def test_versions_are_importlib_metadata_versions() -> None:
+    for name in ("emgpost", "click", "numpy", "emgpost-fanuc", "EMGPOST_FANUC"):
+        assert entrypoints.version(name) == md.version(name), name
+    with pytest.raises(md.PackageNotFoundError):
+        entrypoints.version("emgpost-no-such-distribution")
+
+
+def _dist(folder: Path, name: str, version: str, eps: str) -> Path:
+    info = folder / f"{name.replace('-', '_')}-{version}.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: {version}\n\nabout\n", "utf-8")
+    (info / "entry_points.txt").write_text(eps, encoding="utf-8")
+    return info
+
+
+def test_the_first_distribution_of_a_name_on_sys_path_wins(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    text = "# a comment\n[emgpost]\n one = pkg_one : thing.attr \n\n[other]\nx = y\n"
+    _dist(tmp_path / "a", "emgpost-probe", "2.0", text)
+    _dist(tmp_path / "b", "emgpost_probe", "1.0", "[emgpost]\nold = pkg_old\n")
+    monkeypatch.setattr(sys, "path", [str(tmp_path / "a"), str(tmp_path / "b"), *sys.path])
+    got = [(e.name, e.value) for e in entrypoints.select(plugins.GROUP) if e.name in ("one", "old")]
+    assert got == [("one", "pkg_one : thing.attr")]
+    assert _rows(entrypoints.select(plugins.GROUP)) == _rows(list(md.entry_points(group=plugins.GROUP)))
+    assert entrypoints.version("emgpost.probe") == md.version("emgpost.probe") == "2.0"
+
+
+def test_a_zip_on_sys_path_is_left_to_importlib_metadata(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    archive = tmp_path / "plugins.zip"
+    with zipfile.ZipFile(archive, "w") as zf:
+        zf.writestr("zipped_probe-3.0.dist-info/METADATA", "Metadata-Version: 2.1\nName: zipped-probe\nVersion: 3.0\n")
+        zf.writestr("zipped_probe-3.0.dist-info/entry_points.txt", "[emgpost]\nzipped = zipped_probe\n")
+    monkeypatch.setattr(sys, "path", [*sys.path, str(archive)])
+    assert ("zipped", "zipped_probe") in [(e.name, e.value) for e in entrypoints.select(plugins.GROUP)]
+    assert entrypoints.version("zipped-probe") == "3.0"
+
+
+def test_an_entry_point_loads_its_module_or_attribute() -> None:
+    ep = entrypoints.EntryPoint(name="x", value="emgpost.jobs.plugins:Registry.get", group=plugins.GROUP)
+    assert ep.load() is plugins.Registry.get
+    assert entrypoints.EntryPoint(name="y", value="emgpost.jobs.plugins", group=plugins.GROUP).load() is plugins
+
+
+def test_the_registry_has_one_table_per_kind_in_the_contracts_order() -> None:
+    assert list(plugins.Registry().objects) == list(contracts.KINDS)
