@@ -14,13 +14,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-import numpy.typing as npt
 
 if TYPE_CHECKING:  # annotations only: scipy.sparse costs start-up more than numpy, click and pluggy together
+    import numpy.typing as npt
     import scipy.sparse as sp
 
-FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
+    FloatArray = npt.NDArray[np.float64]
+    IntArray = npt.NDArray[np.int64]
+else:  # the same aliases (numpy.typing.NDArray is this), without importing numpy.typing at start-up
+    FloatArray = np.ndarray[tuple[Any, ...], np.dtype[np.float64]]
+    IntArray = np.ndarray[tuple[Any, ...], np.dtype[np.int64]]
 
 CONE_KINDS = frozenset({"zero", "nonneg", "soc"})
 

@@ -445,10 +445,12 @@ def _main(argv: list[str] | None) -> int:
     if new != _LOAD:
         _HOST, _LOAD = None, new
     try:
-        if not _version_only(args):
+        commands_too = _plugin_commands_needed(args)
+        if commands_too or _required_plugins():
             h = host()  # a required plugin that is missing stops here, with its reason
             try:
-                h.hook.register_commands(cli=cli)
+                if commands_too:
+                    h.hook.register_commands(cli=cli)
             except Exception as exc:  # a plugin's command must not break the CLI
                 click.echo(f"warning: a plugin's register_commands failed: {exc}", err=True)
         add_verbosity(cli)
@@ -458,9 +460,23 @@ def _main(argv: list[str] | None) -> int:
         return _exit_status(exc, args, debug)
 
 
-def _version_only(args: list[str]) -> bool:
-    """``emgpost --version`` alone needs no plugin (none can change it), unless a required one must be checked."""
-    return args == ["--version"] and not _LOAD.get("required") and not os.environ.get("EMGPOST_REQUIRED_PLUGINS")
+def _required_plugins() -> bool:
+    return bool(_LOAD.get("required") or os.environ.get("EMGPOST_REQUIRED_PLUGINS"))
+
+
+def _plugin_commands_needed(args: list[str]) -> bool:
+    """Whether the plugins' commands must be added first: for the command list (``emgpost``, ``--help``,
+    completion) and for a command that is not built in. A built-in command, its ``--help`` and ``--version``
+    import no plugin here; the host is loaded by a command that uses it."""
+    if args == ["--version"]:
+        return False
+    it = iter(args)
+    for arg in it:
+        if arg in ("--plugins", "--block-plugin", "--require-plugin"):
+            next(it, None)  # the option's value
+        elif not arg.startswith("-"):
+            return arg not in BUILT_IN
+    return True
 
 
 def _exit_status(exc: BaseException, args: list[str], debug: bool) -> int:
@@ -533,6 +549,7 @@ def console() -> None:
 
 for _command in (commands.config_group, commands.batch_cmd, commands.example_cmd, commands.watch_cmd):
     cli.add_command(_command)
+BUILT_IN = frozenset(cli.commands)  # the commands a plugin's register_commands is not needed for
 
 
 if __name__ == "__main__":

@@ -167,3 +167,25 @@ def test_version_loads_no_plugin_unless_one_is_required() -> None:
         cwd=ROOT,
     )
     assert proc.returncode == 2 and "emgpost_no_such_plugin" in proc.stderr, proc.stderr
+
+
+def test_a_built_in_command_and_its_help_import_no_plugin() -> None:
+    """A built-in command needs no plugin's register_commands: ``run --help`` imports no plugin module."""
+    plugin_modules = ("emgpost_csv", "emgpost_robots", "emgpost_ros", "emgpost_fanuc", "emgpost_clarabel")
+    for args in (["run", "--help"], ["batch", "--help"], ["config", "--help"], ["example", "--help"]):
+        assert loaded([args], names=plugin_modules) == [], args
+
+
+def test_help_and_version_import_neither_the_job_options_nor_importlib_metadata() -> None:
+    """The command list needs the commands' one-line help, not their options; the version needs no metadata parser."""
+    assert loaded([["--help"]], names=("emgpost.job", "importlib.metadata")) == []
+    assert loaded([["--version"]], names=("numpy", "emgpost.types", "importlib.metadata", "pluggy")) == []
+    assert "emgpost.job" in loaded([["run", "--help"]], names=("emgpost.job",))
+
+
+def test_plugins_are_imported_for_the_command_list_and_their_objects_when_the_registry_is_read() -> None:
+    """``--help`` imports each plugin's entry module (for its commands); the exporters it registers, only ``plugins``."""
+    registered = ("emgpost_fanuc.ls", "emgpost_robots.krl", "emgpost_constraints.ball")
+    assert loaded([["--help"]], names=registered) == []
+    assert loaded([["plugins"]], names=registered) == sorted(registered)
+    assert "emgpost_fanuc" in loaded([["--help"]], names=("emgpost_fanuc",))

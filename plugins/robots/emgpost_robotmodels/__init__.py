@@ -26,8 +26,6 @@ with its source:
 
 from __future__ import annotations
 
-import importlib.metadata as md
-import importlib.resources
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,6 +50,8 @@ UR_HOME = (0.0, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0)
 
 def data_file(relative: str) -> Path:
     """An installed file of example-robot-data, e.g. ``panda_description/urdf/panda.urdf``."""
+    import importlib.metadata as md  # when a job names a robot: 10-20 ms of every start-up otherwise
+
     try:
         dist = md.distribution(DISTRIBUTION)
     except md.PackageNotFoundError:
@@ -95,6 +95,8 @@ class Model:
         """The URDF file."""
         if not self.packaged:
             return data_file(self.relative)
+        import importlib.resources
+
         path = Path(str(importlib.resources.files(__name__).joinpath("urdf", self.relative)))
         if not path.is_file():
             raise InputError(f"{self.name}: {path} is missing from the emgpost installation; reinstall emgpost")
