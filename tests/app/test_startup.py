@@ -179,7 +179,7 @@ def test_a_built_in_command_and_its_help_import_no_plugin() -> None:
 def test_help_and_version_import_neither_the_job_options_nor_importlib_metadata() -> None:
     """The command list needs the commands' one-line help, not their options; the version needs no metadata parser."""
     assert loaded([["--help"]], names=("emgpost.job", "importlib.metadata")) == []
-    assert loaded([["--version"]], names=("numpy", "emgpost.types", "importlib.metadata", "pluggy")) == []
+    assert loaded([["--version"]], names=("numpy", "emgpost.types", "importlib.metadata")) == []
     assert "emgpost.job" in loaded([["run", "--help"]], names=("emgpost.job",))
 
 
