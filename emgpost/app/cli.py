@@ -7,6 +7,7 @@ unless ``--debug`` asks for it.
 
 from __future__ import annotations
 
+import gc
 import json
 import logging
 import os
@@ -122,6 +123,8 @@ def cli(
     ctx.ensure_object(dict)
     ctx.obj["debug"] = debug
     ctx.obj.setdefault(commands.HOST_KEY, host)  # how the commands of emgpost.app.commands reach the host
+    if ctx.invoked_subcommand not in LISTINGS:
+        _collect_garbage(True)  # a job, a service or a plugin's command collects as usual
 
 
 @cli.command(
@@ -428,11 +431,37 @@ def _add_verbosity(params: list[click.Parameter]) -> None:
                 p.callback = _quiet_too
 
 
+# Commands that list what is installed and exit: the garbage collector stays paused to their end (below).
+LISTINGS = frozenset({"plugins", "backends"})
+_GC_PAUSED = False
+
+
+def _collect_garbage(on: bool) -> None:
+    """Pause the cyclic garbage collector (``on=False``), or resume it if this module paused it."""
+    global _GC_PAUSED
+    if not on and gc.isenabled():
+        gc.disable()
+        _GC_PAUSED = True
+    elif on and _GC_PAUSED:
+        gc.enable()
+        _GC_PAUSED = False
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Console entry point: runs the CLI and turns every error into a message and an exit status."""
+    """Console entry point: runs the CLI and turns every error into a message and an exit status.
+
+    The garbage collector is paused while the plugins are imported and the command line is parsed: start-up
+    allocates many objects and frees few, and the collections this triggers over numpy's and the plugins'
+    objects cost 10-20 ms of every ``--help``. It runs again before a command's work starts (the group's
+    callback), or when ``main`` returns.
+    """
     logging.basicConfig(level=logging.WARNING, format="emgpost: %(message)s")
-    with terminal.sanitised_std():  # names from the input never reach the terminal raw
-        return _main(argv)
+    _collect_garbage(False)
+    try:
+        with terminal.sanitised_std():  # names from the input never reach the terminal raw
+            return _main(argv)
+    finally:
+        _collect_garbage(True)
 
 
 def _main(argv: list[str] | None) -> int:

@@ -189,3 +189,32 @@ def test_plugins_are_imported_for_the_command_list_and_their_objects_when_the_re
     assert loaded([["--help"]], names=registered) == []
     assert loaded([["plugins"]], names=registered) == sorted(registered)
     assert "emgpost_fanuc" in loaded([["--help"]], names=("emgpost_fanuc",))
+
+
+def test_the_garbage_collector_is_paused_for_start_up_only() -> None:
+    """Paused while plugins load and the line is parsed; on again when a command's work starts and after main."""
+    import gc
+
+    import click
+
+    from emgpost.app import cli
+
+    seen: dict[str, bool] = {}
+
+    @click.command("gc-probe-test")
+    def probe() -> None:
+        seen["on"] = gc.isenabled()
+
+    assert gc.isenabled()
+    cli.cli.add_command(probe)
+    try:
+        assert cli.main(["gc-probe-test"]) == 0
+    finally:
+        cli.cli.commands.pop("gc-probe-test", None)
+    assert seen == {"on": True} and gc.isenabled()
+    assert cli.main(["--version"]) == 0 and gc.isenabled()
+    gc.disable()  # a caller's own choice is left alone
+    try:
+        assert cli.main(["--version"]) == 0 and not gc.isenabled()
+    finally:
+        gc.enable()

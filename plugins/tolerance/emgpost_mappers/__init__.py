@@ -14,31 +14,28 @@ takes ``options["antichatter"]``, and the sample times as ``map(..., t=...)``
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from emgpost import hookimpl
-from emgpost.types import FloatArray, MapperCapabilities
-
-from .antichatter import apply_antichatter, hold_sigma
-from .nonlinear import (
-    NONLINEAR_MAPPERS,
-    CurveMapper,
-    DeadbandMapper,
-    DeadbandParams,
-    ExponentialMapper,
-    ExponentialParams,
-    LogisticMapper,
-    LogisticParams,
-    PowerMapper,
-    PowerParams,
-)
+from emgpost import hookimpl, lazy
 
 if TYPE_CHECKING:
     from collections.abc import Callable
 
     from emgpost.contracts import StiffnessMapper
+
+    from .antichatter import apply_antichatter, hold_sigma
+    from .linear import LinearMapper
+    from .nonlinear import (
+        CurveMapper,
+        DeadbandMapper,
+        DeadbandParams,
+        ExponentialMapper,
+        ExponentialParams,
+        LogisticMapper,
+        LogisticParams,
+        PowerMapper,
+        PowerParams,
+    )
 
 __all__ = [
     "CurveMapper",
@@ -55,21 +52,19 @@ __all__ = [
     "hold_sigma",
 ]
 
-
-class LinearMapper(CurveMapper):
-    """ρ = ρ_max - (ρ_max - ρ_min) σ (eq. 3 with the direction of sec. II-A's text)."""
-
-    name = "linear"
-    capabilities = MapperCapabilities(description="the paper's linear scaling, stiff hand = tight tolerance")
-
-    def curve(self, s: FloatArray, params: Any) -> FloatArray:
-        """g(σ) = σ."""
-        return np.asarray(s)
+# the mappers imported on first use: `emgpost --help` imports this module (for its commands, if any) and not them;
+# no __dir__, as pluggy reads every attribute dir() lists when the plugin is registered
+__getattr__ = lazy.exports(
+    globals(), ("emgpost_mappers.linear", "emgpost_mappers.nonlinear", "emgpost_mappers.antichatter")
+)[0]
 
 
 @hookimpl
 def register_stiffness_mappers(register: Callable[[StiffnessMapper], None]) -> None:
     """Register the built-in mappers."""
+    from .linear import LinearMapper
+    from .nonlinear import NONLINEAR_MAPPERS
+
     register(LinearMapper())
     for cls in NONLINEAR_MAPPERS:
         register(cls())
