@@ -39,7 +39,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("emgpost.jobs.plugins")
 
-GROUP = "emgpost"
+GROUP = "emgpost"  # the entry-point group, and pluggy's project name
+IMPL = GROUP + "_impl"  # the attribute @hookimpl sets on a hook implementation
 NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_.+-]*$")
 REGISTRATION_HOOKS = {
     "register_readers": "reader",
@@ -159,6 +160,24 @@ def checked_name(kind: str, obj: Any) -> str:
     return name
 
 
+class Manager(pluggy.PluginManager):
+    """pluggy's manager, with a quick answer for a module's attributes that carry no ``@hookimpl`` mark.
+
+    pluggy looks at every attribute of a registered plugin with ``inspect.getattr_static`` (descriptors are
+    not run), ~15 µs each: 600 attributes over the first-party plugins, 5-10 ms of every start-up. A module's
+    attributes are its ``__dict__``, where a function, classmethod or staticmethod carries the mark itself or
+    under ``__func__``; one without it cannot be a hook, and everything else goes to pluggy as before.
+    """
+
+    def parse_hookimpl_opts(self, plugin: Any, name: str) -> Any:
+        """None for a module attribute without the mark; pluggy's own answer otherwise."""
+        if isinstance(plugin, ModuleType):
+            value = vars(plugin).get(name)
+            if getattr(value, IMPL, None) is None and getattr(getattr(value, "__func__", None), IMPL, None) is None:
+                return None
+        return super().parse_hookimpl_opts(plugin, name)
+
+
 class Host:
     """The pluggy manager plus the validated registry built from it.
 
@@ -168,7 +187,7 @@ class Host:
     """
 
     def __init__(self) -> None:
-        self.pm = pluggy.PluginManager("emgpost")
+        self.pm = Manager(GROUP)
         self.pm.add_hookspecs(hookspecs)
         self.pm.register(defaults, name="emgpost.jobs.defaults")
         self._registry = Registry()
@@ -252,7 +271,7 @@ def _marked(plugin: object, attr: str) -> bool:
         obj = getattr(plugin, attr)
     except Exception:  # pluggy skips what it cannot get, too
         return False
-    return callable(obj) and hasattr(obj, f"{GROUP}_impl")
+    return callable(obj) and hasattr(obj, IMPL)
 
 
 def _dist_name_version(dist: Any, cache: dict[Any, tuple[str | None, str | None]]) -> tuple[str | None, str | None]:

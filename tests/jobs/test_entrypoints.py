@@ -71,3 +71,27 @@ def test_an_entry_point_loads_its_module_or_attribute() -> None:
 
 def test_the_registry_has_one_table_per_kind_in_the_contracts_order() -> None:
     assert list(plugins.Registry().objects) == list(contracts.KINDS)
+
+
+def test_the_manager_finds_the_hooks_pluggy_finds_on_every_plugin_module() -> None:
+    """Its quick answer for a module's unmarked attributes changes nothing pluggy would find."""
+    import types
+
+    import pluggy
+
+    from emgpost import hookimpl
+
+    @hookimpl(specname="register_solvers")
+    def named_otherwise(register: object) -> None:
+        pass
+
+    extra = types.ModuleType("emgpost_probe_hooks")
+    extra.named_otherwise = named_otherwise  # type: ignore[attr-defined]
+    extra.as_static = staticmethod(hookimpl(lambda register: None))  # type: ignore[attr-defined]
+    extra.plain = lambda register: None  # type: ignore[attr-defined]
+    ours, theirs = plugins.Manager(plugins.GROUP), pluggy.PluginManager(plugins.GROUP)
+    modules = [ep.load() for ep in entrypoints.select(plugins.GROUP)] + [extra]
+    for mod in modules:
+        for name in dir(mod):
+            assert ours.parse_hookimpl_opts(mod, name) == theirs.parse_hookimpl_opts(mod, name), (mod, name)
+    assert ours.parse_hookimpl_opts(extra, "named_otherwise") is not None
