@@ -32,7 +32,8 @@ hookimpl = pluggy.HookimplMarker("emgpost")
 def register_readers(register: Callable[[Reader], None]) -> None:
     """Register input readers: call ``register(reader)`` for each.
 
-    Called once when the plugin manager loads. Each reader has a unique
+    Called once, when the host first reads its registry (a job, ``plugins``,
+    ``backends``; not ``--help``). Each reader has a unique
     ``name``, ``capabilities: ReaderCapabilities``, ``can_read(path)`` and
     ``read(path, options) -> Demonstration``.
     """
@@ -93,7 +94,11 @@ def register_robots(register: Callable[[RobotModel], None]) -> None:
 
 @hookspec
 def register_commands(cli: click.Group) -> None:
-    """Add click commands to the ``emgpost`` CLI group (called when the CLI starts)."""
+    """Add click commands to the ``emgpost`` CLI group.
+
+    Called when the CLI starts, unless the command line names a built-in
+    command (``emgpost run --help`` loads no plugin).
+    """
 
 
 # ----------------------------------------------------------------- decisions
