@@ -25,7 +25,7 @@ import os
 import re
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
-from types import ModuleType
+from types import FunctionType, MethodType, ModuleType
 from typing import TYPE_CHECKING, Any
 
 import pluggy
@@ -41,6 +41,7 @@ log = logging.getLogger("emgpost.jobs.plugins")
 
 GROUP = "emgpost"  # the entry-point group, and pluggy's project name
 IMPL = GROUP + "_impl"  # the attribute @hookimpl sets on a hook implementation
+HOOKABLE = (FunctionType, MethodType, staticmethod, classmethod)  # what pluggy takes from a module as a hook
 NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_.+-]*$")
 REGISTRATION_HOOKS = {
     "register_readers": "reader",
@@ -161,20 +162,19 @@ def checked_name(kind: str, obj: Any) -> str:
 
 
 class Manager(pluggy.PluginManager):
-    """pluggy's manager, with a quick answer for a module's attributes that carry no ``@hookimpl`` mark.
+    """pluggy's manager, with a quick answer for a module's attributes that cannot be hooks.
 
     pluggy looks at every attribute of a registered plugin with ``inspect.getattr_static`` (descriptors are
     not run), ~15 µs each: 600 attributes over the first-party plugins, 5-10 ms of every start-up. A module's
-    attributes are its ``__dict__``, where a function, classmethod or staticmethod carries the mark itself or
-    under ``__func__``; one without it cannot be a hook, and everything else goes to pluggy as before.
+    attributes are its ``__dict__``, and pluggy takes only a function, a bound method, a staticmethod or a
+    classmethod from there; anything else (a class, a constant, an ``emgpost.lazy`` stand-in, which must not
+    be touched) is not a hook, and the rest go to pluggy as before. Nothing is read off the values.
     """
 
     def parse_hookimpl_opts(self, plugin: Any, name: str) -> Any:
-        """None for a module attribute without the mark; pluggy's own answer otherwise."""
-        if isinstance(plugin, ModuleType):
-            value = vars(plugin).get(name)
-            if getattr(value, IMPL, None) is None and getattr(getattr(value, "__func__", None), IMPL, None) is None:
-                return None
+        """None for a module attribute pluggy would not take; pluggy's own answer otherwise."""
+        if isinstance(plugin, ModuleType) and not isinstance(vars(plugin).get(name), HOOKABLE):
+            return None
         return super().parse_hookimpl_opts(plugin, name)
 
 

@@ -79,7 +79,7 @@ def test_the_manager_finds_the_hooks_pluggy_finds_on_every_plugin_module() -> No
 
     import pluggy
 
-    from emgpost import hookimpl
+    from emgpost import hookimpl, lazy
 
     @hookimpl(specname="register_solvers")
     def named_otherwise(register: object) -> None:
@@ -89,9 +89,11 @@ def test_the_manager_finds_the_hooks_pluggy_finds_on_every_plugin_module() -> No
     extra.named_otherwise = named_otherwise  # type: ignore[attr-defined]
     extra.as_static = staticmethod(hookimpl(lambda register: None))  # type: ignore[attr-defined]
     extra.plain = lambda register: None  # type: ignore[attr-defined]
+    extra.stub = lazy.module("emgpost_no_such_module_probe")  # type: ignore[attr-defined]  # touched, it would raise
     ours, theirs = plugins.Manager(plugins.GROUP), pluggy.PluginManager(plugins.GROUP)
     modules = [ep.load() for ep in entrypoints.select(plugins.GROUP)] + [extra]
     for mod in modules:
         for name in dir(mod):
             assert ours.parse_hookimpl_opts(mod, name) == theirs.parse_hookimpl_opts(mod, name), (mod, name)
     assert ours.parse_hookimpl_opts(extra, "named_otherwise") is not None
+    assert ours.parse_hookimpl_opts(extra, "stub") is None and "emgpost_no_such_module_probe" not in sys.modules
