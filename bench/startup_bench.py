@@ -17,7 +17,9 @@ Then three jobs, each interleaved with the floor:
 - the sEMG chain's first call in a new interpreter (``summed_envelope`` of 1 s x 8 channels: its imports
   and the filtering) beside ``import scipy.signal`` alone, the import the chain used to need.
 
-Finally the modules each command imports beyond the floor, by cost, with ``-X importtime``.
+Finally the modules each command imports beyond the floor, by cost, with ``-X importtime``: ``--help``
+imports every plugin's entry module (for their commands), ``plugins`` also what they register, while
+``--version`` and a built-in command's ``--help`` import no plugin.
 
 Byte-code caching is on for every child (``PYTHONDONTWRITEBYTECODE`` is removed from its environment,
 as an installed wheel has its ``.pyc`` files), and one warm-up run of each command comes first. Not a
@@ -285,7 +287,12 @@ def main(argv: list[str] | None = None) -> int:
         ok &= _csv_rows(say, args, tmp)
         say()
         say("modules imported beyond the floor (self ms, -X importtime, one run; noisy):")
-        for name, a in (("--help", ["--help"]), ("plugins", ["plugins"])):
+        for name, a in (
+            ("--help", ["--help"]),
+            ("--version", ["--version"]),
+            ("plugins", ["plugins"]),
+            ("run --help", ["run", "--help"]),
+        ):
             rows = imports_beyond_floor(a, tmp, top=0)
             head = ", ".join(f"{m} {ms:.1f}" for ms, m in rows[:8])
             say(f"  {name}: {len(rows)} modules, {sum(ms for ms, _ in rows):.0f} ms; costliest: {head}")
