@@ -97,7 +97,9 @@ def register_commands(cli: click.Group) -> None:
     """Add click commands to the ``emgpost`` CLI group.
 
     Called when the CLI starts, unless the command line names a built-in
-    command (``emgpost run --help`` loads no plugin).
+    command (``emgpost run --help`` loads no plugin). A plugin of emgpost's
+    own distribution that implements it is listed in
+    ``emgpost.jobs.plugins.FIRST_PARTY_COMMANDS``.
     """
 
 

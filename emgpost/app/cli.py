@@ -474,12 +474,12 @@ def _main(argv: list[str] | None) -> int:
     if new != _LOAD:
         _HOST, _LOAD = None, new
     try:
-        commands_too = _plugin_commands_needed(args)
-        if commands_too or _required_plugins():
-            h = host()  # a required plugin that is missing stops here, with its reason
+        if _required_plugins():
+            host()  # a required plugin that is missing stops here, with its reason
+        if _plugin_commands_needed(args):
+            hook = _command_host().hook
             try:
-                if commands_too:
-                    h.hook.register_commands(cli=cli)
+                hook.register_commands(cli=cli)
             except Exception as exc:  # a plugin's command must not break the CLI
                 click.echo(f"warning: a plugin's register_commands failed: {exc}", err=True)
         add_verbosity(cli)
@@ -487,6 +487,16 @@ def _main(argv: list[str] | None) -> int:
         return int(rv) if isinstance(rv, int) else 0
     except (Exception, KeyboardInterrupt) as exc:
         return _exit_status(exc, args, debug)
+
+
+def _command_host() -> plugins.Host:
+    """The loaded host, else one of the plugins that may add commands (the host's own add none): the command
+    list imports no plugin it does not need, and a command that needs the host loads it whole (``host()``)."""
+    if _HOST is not None:
+        return _HOST
+    from emgpost.jobs import plugins
+
+    return plugins.load(**_LOAD, commands_only=True)
 
 
 def _required_plugins() -> bool:

@@ -42,6 +42,10 @@ log = logging.getLogger("emgpost.jobs.plugins")
 GROUP = "emgpost"  # the entry-point group, and pluggy's project name
 IMPL = GROUP + "_impl"  # the attribute @hookimpl sets on a hook implementation
 HOOKABLE = (FunctionType, MethodType, staticmethod, classmethod)  # what pluggy takes from a module as a hook
+HOST_DISTRIBUTION = "emgpost"  # the distribution of the host and its first-party plugins
+# The first-party plugins (entry points of HOST_DISTRIBUTION) that implement register_commands: none. The CLI's
+# command list imports only these and the third-party plugins (tests/jobs/test_entrypoints.py holds the list).
+FIRST_PARTY_COMMANDS: frozenset[str] = frozenset()
 NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_.+-]*$")
 REGISTRATION_HOOKS = {
     "register_readers": "reader",
@@ -349,8 +353,13 @@ def load(
     modules: Iterable[ModuleType | object] = (),
     environ: Mapping[str, str] | None = None,
     required: Iterable[str] = (),
+    commands_only: bool = False,
 ) -> Host:
-    """Build a host: entry points (subject to the environment), then ``modules``; check ``required``."""
+    """Build a host: entry points (subject to the environment), then ``modules``; check ``required``.
+
+    ``commands_only``: a host for ``register_commands`` alone (the CLI's command list), which skips the
+    host's own plugins that add no command (:data:`FIRST_PARTY_COMMANDS`) and checks no required plugin.
+    """
     env = os.environ if environ is None else environ
     only_set = set(only) if only is not None else (_split(env.get("EMGPOST_PLUGINS")) or None)
     blocked_set = set(blocked) | _split(env.get("EMGPOST_BLOCK_PLUGINS"))
@@ -367,6 +376,9 @@ def load(
             host._registry.plugins[ep.name] = info
             continue
         selected = (only_set is None and entry_points) or bool(only_set and names & only_set)
+        selected = selected and not (
+            commands_only and dist == HOST_DISTRIBUTION and ep.name not in FIRST_PARTY_COMMANDS
+        )
         if not selected:
             info.status = "not-selected"
             host._registry.plugins[ep.name] = info
@@ -390,5 +402,6 @@ def load(
     for module in modules:
         mod_name = getattr(module, "__name__", type(module).__name__)
         host.add(module, PluginInfo(name=mod_name, module=mod_name, distribution=None, version=None))
-    check_required(host, [*required, *_split(env.get("EMGPOST_REQUIRED_PLUGINS"))])
+    if not commands_only:
+        check_required(host, [*required, *_split(env.get("EMGPOST_REQUIRED_PLUGINS"))])
     return host

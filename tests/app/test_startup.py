@@ -183,12 +183,15 @@ def test_help_and_version_import_neither_the_job_options_nor_importlib_metadata(
     assert "emgpost.job" in loaded([["run", "--help"]], names=("emgpost.job",))
 
 
-def test_plugins_are_imported_for_the_command_list_and_their_objects_when_the_registry_is_read() -> None:
-    """``--help`` imports each plugin's entry module (for its commands); the exporters it registers, only ``plugins``."""
+def test_the_command_list_imports_the_third_party_entry_modules_and_plugins_what_they_register() -> None:
+    """``--help`` imports a third-party plugin's entry module (for its commands) and none of the host's own (they
+    add none: plugins.FIRST_PARTY_COMMANDS), nor numpy; ``plugins`` imports what every plugin registers."""
     registered = ("emgpost_fanuc.ls", "emgpost_robots.krl", "emgpost_constraints.ball")
     assert loaded([["--help"]], names=registered) == []
     assert loaded([["plugins"]], names=registered) == sorted(registered)
-    assert "emgpost_fanuc" in loaded([["--help"]], names=("emgpost_fanuc",))
+    assert loaded([["--help"]], names=("emgpost_fanuc", "emgpost_csv", "emgpost_clarabel", "numpy")) == [
+        "emgpost_fanuc"
+    ]
 
 
 def test_the_garbage_collector_is_paused_for_start_up_only() -> None:

@@ -97,3 +97,52 @@ def test_the_manager_finds_the_hooks_pluggy_finds_on_every_plugin_module() -> No
             assert ours.parse_hookimpl_opts(mod, name) == theirs.parse_hookimpl_opts(mod, name), (mod, name)
     assert ours.parse_hookimpl_opts(extra, "named_otherwise") is not None
     assert ours.parse_hookimpl_opts(extra, "stub") is None and "emgpost_no_such_module_probe" not in sys.modules
+
+
+def test_first_party_commands_lists_the_host_plugins_that_add_commands() -> None:
+    """The command list skips the host's own plugins but those listed: the list must be the truth."""
+    manager = plugins.Manager(plugins.GROUP)
+    found = set()
+    for ep in entrypoints.select(plugins.GROUP):
+        if ep.dist is not None and plugins._name_version(ep.dist)[0] == plugins.HOST_DISTRIBUTION:
+            module = ep.load()
+            if any(
+                (manager.parse_hookimpl_opts(module, n) or {}).get("specname", n) == "register_commands"
+                for n in dir(module)
+            ):
+                found.add(ep.name)
+    assert found == set(plugins.FIRST_PARTY_COMMANDS)
+
+
+def test_a_third_party_command_is_listed_and_runs(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import types
+
+    import click
+
+    from emgpost import hookimpl
+    from emgpost.app import cli
+
+    @hookimpl
+    def register_commands(cli: click.Group) -> None:
+        @cli.command(name="hello-ep-test")
+        def hello() -> None:
+            """Say hello from a plugin found by its entry point."""
+            click.echo("hello from an entry point")
+
+    module = types.ModuleType("emgpost_probe_commands")
+    module.register_commands = register_commands  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "emgpost_probe_commands", module)
+    real = entrypoints.select(plugins.GROUP)
+    probe = entrypoints.EntryPoint(name="probe-commands", value="emgpost_probe_commands", group=plugins.GROUP)
+    monkeypatch.setattr(plugins.entrypoints, "select", lambda group: [*real, probe])
+    cli.reset_host()
+    try:
+        assert cli.main(["--help"]) == 0
+        assert "hello-ep-test" in capsys.readouterr().out
+        assert cli.main(["hello-ep-test"]) == 0
+        assert "hello from an entry point" in capsys.readouterr().out
+    finally:
+        cli.cli.commands.pop("hello-ep-test", None)
+        cli.reset_host()
