@@ -7,7 +7,6 @@ unless ``--debug`` asks for it.
 
 from __future__ import annotations
 
-import gc
 import json
 import logging
 import os
@@ -124,7 +123,7 @@ def cli(
     ctx.obj["debug"] = debug
     ctx.obj.setdefault(commands.HOST_KEY, host)  # how the commands of emgpost.app.commands reach the host
     if ctx.invoked_subcommand not in LISTINGS:
-        _collect_garbage(True)  # a job, a service or a plugin's command collects as usual
+        allocator.collect_garbage(True)  # a job, a service or a plugin's command collects as usual
 
 
 @cli.command(
@@ -431,20 +430,8 @@ def _add_verbosity(params: list[click.Parameter]) -> None:
                 p.callback = _quiet_too
 
 
-# Commands that list what is installed and exit: the garbage collector stays paused to their end (below).
+# Commands that list what is installed and exit: the garbage collector stays paused to their end (main).
 LISTINGS = frozenset({"plugins", "backends"})
-_GC_PAUSED = False
-
-
-def _collect_garbage(on: bool) -> None:
-    """Pause the cyclic garbage collector (``on=False``), or resume it if this module paused it."""
-    global _GC_PAUSED
-    if not on and gc.isenabled():
-        gc.disable()
-        _GC_PAUSED = True
-    elif on and _GC_PAUSED:
-        gc.enable()
-        _GC_PAUSED = False
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -456,12 +443,12 @@ def main(argv: list[str] | None = None) -> int:
     callback), or when ``main`` returns.
     """
     logging.basicConfig(level=logging.WARNING, format="emgpost: %(message)s")
-    _collect_garbage(False)
+    allocator.collect_garbage(False)
     try:
         with terminal.sanitised_std():  # names from the input never reach the terminal raw
             return _main(argv)
     finally:
-        _collect_garbage(True)
+        allocator.collect_garbage(True)
 
 
 def _main(argv: list[str] | None) -> int:
