@@ -18,11 +18,14 @@ run of consecutive samples read slices, not gathered copies.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import numpy.typing as npt
 
 from emgpost.types import ConeBlock, FloatArray, IntArray
+
+if TYPE_CHECKING:  # annotations only: numpy.typing is not imported when the exporters register
+    import numpy.typing as npt
 
 
 @dataclass(frozen=True, eq=False, slots=True)

@@ -42,16 +42,18 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-import numpy.typing as npt
 
 from emgpost.export.margins import SampleConstraints
 from emgpost.orientation import quat_conj, quat_mul, quat_to_rpy
 from emgpost.types import FloatArray, IntArray
 
 if TYPE_CHECKING:
+    import numpy.typing as npt
     from scipy.interpolate import CubicSpline  # imported where a program path is checked, not when exporters register
 
-BoolArray = npt.NDArray[np.bool_]
+    BoolArray = npt.NDArray[np.bool_]
+else:  # the same alias as in emgpost.types, without importing numpy.typing when the exporters register
+    BoolArray = np.ndarray[tuple[Any, ...], np.dtype[np.bool_]]
 
 Model = Literal["blended-lines", "interpolating", "polyline"]
 MODELS: tuple[str, ...] = ("blended-lines", "interpolating", "polyline")

@@ -31,16 +31,18 @@ path can do and the certificate of the printed program decides.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import numpy.typing as npt
 
 from emgpost.export import paths
 from emgpost.export.margins import SampleConstraints
 from emgpost.export.paths import OrientationConstraints, PathCheck, ProgramPath
 from emgpost.orientation import make_continuous
 from emgpost.types import FloatArray, IntArray
+
+if TYPE_CHECKING:  # annotations only: numpy.typing is not imported when the exporters register
+    import numpy.typing as npt
 
 BLEND_SHARE = 0.45  # r <= 0.45 x the shorter adjacent segment (UR's overlap rule, RoboDK uses 0.4)
 BREAK_ANGLE_DEG = 90.0  # a turn sharper than this ends an interpolating spline block

@@ -36,17 +36,18 @@ ASSUMPTIONS = (
     "L segments are straight; CR<r> leaves a segment at most r mm before the point and joins the next one at most "
     "r mm after it, inside the triangle of those two points and the corner; FINE = exact stop"
 )
-_POS = re.compile(
+# patterns compiled on first use (re caches them), not when the plugin registers: half of this module's import
+_POS = (
     r"X =\s*(-?[\d.]+)\s+mm,\s*Y =\s*(-?[\d.]+)\s+mm,\s*Z =\s*(-?[\d.]+)\s+mm,\s*"
     r"W =\s*(-?[\d.]+) deg,\s*P =\s*(-?[\d.]+) deg,\s*R =\s*(-?[\d.]+) deg"
 )
-_TERM = re.compile(r":\s+[JL] P\[\d+\] \S+ (FINE|CR(\d+(?:\.\d+)?)) ;")
+_TERM = r":\s+[JL] P\[\d+\] \S+ (FINE|CR(\d+(?:\.\d+)?)) ;"
 
 
 def parse(text: str, index: Any) -> ProgramPath:
     """The path of a fanuc-ls program from its printed numbers (m, quaternions x y z w)."""
-    pos = np.array(_POS.findall(text), dtype=float)
-    terms = _TERM.findall(text)
+    pos = np.array(re.findall(_POS, text), dtype=float)
+    terms = re.findall(_TERM, text)
     if len(pos) != len(terms) or not len(pos):
         raise ExportError("fanuc-ls: the written program could not be read back")
     blend = np.array([0.0 if t == "FINE" else float(r) * 1e-3 for t, r in terms])
