@@ -7,10 +7,8 @@ unless ``--debug`` asks for it.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
-import math
 import os
 import re
 import sys
@@ -22,15 +20,16 @@ import click
 
 from emgpost.app import allocator, commands, flags, terminal
 from emgpost.errors import EmgpostError
-from emgpost.export import escape
-from emgpost.jobs import plugins
 
 if TYPE_CHECKING:
     from emgpost.job import JobResult
+    from emgpost.jobs import plugins
 
 # The job machinery (emgpost.jobs.pipeline: fit, verification, the sEMG chain, exporters' shared code) is imported
 # by the commands that run a job, never at start-up: `emgpost --help`, `--version` and `plugins` import nothing
-# of scipy beyond `import scipy` itself (the floor: numpy, scipy, click, pluggy; tests/app/test_startup.py).
+# of scipy beyond `import scipy` itself (the floor: numpy, scipy, click, pluggy; tests/app/test_startup.py). The
+# plugin host, the job options and what the commands need are imported when used as well: start-up is measured
+# against that floor (bench/startup_bench.py), and `--version` imports no more than this module.
 
 _HOST: plugins.Host | None = None
 _LOAD: dict[str, Any] = {}  # plugin-control options of this invocation (see _plugin_options)
@@ -40,6 +39,8 @@ def host() -> plugins.Host:
     """The process-wide plugin host, loaded on first use."""
     global _HOST
     if _HOST is None:
+        from emgpost.jobs import plugins
+
         _HOST = plugins.load(**_LOAD)
     return _HOST
 
@@ -80,8 +81,25 @@ def _plugin_options(argv: list[str]) -> dict[str, Any]:
     return out
 
 
+def _print_version(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+    """click's ``version_option(package_name="emgpost")``, with the version read without importlib.metadata."""
+    if not value or ctx.resilient_parsing:
+        return
+    from emgpost.jobs import entrypoints
+
+    click.echo(f"{ctx.find_root().info_name}, version {entrypoints.version('emgpost')}", color=ctx.color)
+    ctx.exit()
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(package_name="emgpost")
+@click.option(
+    "--version",
+    is_flag=True,
+    expose_value=False,
+    is_eager=True,
+    callback=_print_version,
+    help="Show the version and exit.",
+)
 @click.option("--debug", is_flag=True, help="Show Python tracebacks for errors.")
 @click.option("--no-plugin-autoload", is_flag=True, help="Load no plugin entry points but those named with --plugins.")
 @click.option(
@@ -104,10 +122,12 @@ def cli(
     ctx.ensure_object(dict)
     ctx.obj["debug"] = debug
     ctx.obj.setdefault(commands.HOST_KEY, host)  # how the commands of emgpost.app.commands reach the host
+    if ctx.invoked_subcommand not in LISTINGS:
+        allocator.collect_garbage(True)  # a job, a service or a plugin's command collects as usual
 
 
 @cli.command(
-    cls=flags.SectionedCommand,
+    cls=flags.JobCommand,
     epilog="""Examples:
 
 \b
@@ -135,7 +155,6 @@ def cli(
     "Print the summary (input, N, J, worst margin, outputs, out folder, timings) as one JSON object on stdout."
 )
 @click.option("--quiet", "-q", is_flag=True, help="No progress line or messages on stderr.")
-@flags.job_options
 def run(
     input_path: Path,
     out: Path,
@@ -152,6 +171,8 @@ def run(
     Options come from --config FILE (its [[inputs]] section matching INPUT's name, if any), then --set KEY=VALUE,
     then the flags given here, each over the one before.
     """
+    import dataclasses
+
     from emgpost.job import Job
     from emgpost.jobs import pipeline
 
@@ -186,6 +207,8 @@ def _with_report(exporters: tuple[str, ...], report: bool) -> tuple[str, ...]:
 
 def _run_summary(result: JobResult, out: Path) -> dict[str, Any]:
     """What ``run --json`` prints: the figures of the one-line summary, the outputs and the stage times."""
+    import math
+
     v, c, sm, inp = result.verification, result.fit, result.smoothing, result.input
 
     def finite(x: Any) -> Any:  # JSON has no inf
@@ -369,44 +392,63 @@ def _quiet_too(ctx: click.Context, param: click.Parameter, value: Any) -> Any:
 
 
 def add_verbosity(group: click.Group) -> None:
-    """-v/--verbose and -q/--quiet on every command, plugin commands included (those that have -q keep theirs)."""
+    """-v/--verbose and -q/--quiet on every command, plugin commands included (those that have -q keep theirs);
+    on run, batch and watch once their job options are made (flags.JobCommand)."""
     for cmd in list(group.commands.values()):
         if isinstance(cmd, click.Group):
             add_verbosity(cmd)
-        names = {o for p in cmd.params for o in getattr(p, "opts", [])}
-        if "-v" not in names and "--verbose" not in names:
-            cmd.params.append(
-                click.Option(
-                    ["--verbose", "-v"],
-                    count=True,
-                    expose_value=False,
-                    is_eager=True,
-                    callback=_set_verbosity,
-                    help="More messages: -v info, -vv debug.",
-                )
+        flags.when_built(cmd, _add_verbosity)
+
+
+def _add_verbosity(params: list[click.Parameter]) -> None:
+    names = {o for p in params for o in getattr(p, "opts", [])}
+    if "-v" not in names and "--verbose" not in names:
+        params.append(
+            click.Option(
+                ["--verbose", "-v"],
+                count=True,
+                expose_value=False,
+                is_eager=True,
+                callback=_set_verbosity,
+                help="More messages: -v info, -vv debug.",
             )
-        if "-q" not in names and "--quiet" not in names:
-            cmd.params.append(
-                click.Option(
-                    ["--quiet", "-q", "quiet_logs"],
-                    is_flag=True,
-                    expose_value=False,
-                    is_eager=True,
-                    callback=_set_verbosity,
-                    help="Errors only: no warnings or notes on stderr.",
-                )
+        )
+    if "-q" not in names and "--quiet" not in names:
+        params.append(
+            click.Option(
+                ["--quiet", "-q", "quiet_logs"],
+                is_flag=True,
+                expose_value=False,
+                is_eager=True,
+                callback=_set_verbosity,
+                help="Errors only: no warnings or notes on stderr.",
             )
-        else:  # the command's own -q (progress) also lowers the log level
-            for p in cmd.params:
-                if "-q" in getattr(p, "opts", []) and isinstance(p, click.Option) and p.callback is None:
-                    p.callback = _quiet_too
+        )
+    else:  # the command's own -q (progress) also lowers the log level
+        for p in params:
+            if "-q" in getattr(p, "opts", []) and isinstance(p, click.Option) and p.callback is None:
+                p.callback = _quiet_too
+
+
+# Commands that list what is installed and exit: the garbage collector stays paused to their end (main).
+LISTINGS = frozenset({"plugins", "backends"})
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Console entry point: runs the CLI and turns every error into a message and an exit status."""
+    """Console entry point: runs the CLI and turns every error into a message and an exit status.
+
+    The garbage collector is paused while the plugins are imported and the command line is parsed: start-up
+    allocates many objects and frees few, and the collections this triggers over numpy's and the plugins'
+    objects cost 10-20 ms of every ``--help``. It runs again before a command's work starts (the group's
+    callback), or when ``main`` returns.
+    """
     logging.basicConfig(level=logging.WARNING, format="emgpost: %(message)s")
-    with terminal.sanitised_std():  # names from the input never reach the terminal raw
-        return _main(argv)
+    allocator.collect_garbage(False)
+    try:
+        with terminal.sanitised_std():  # names from the input never reach the terminal raw
+            return _main(argv)
+    finally:
+        allocator.collect_garbage(True)
 
 
 def _main(argv: list[str] | None) -> int:
@@ -419,10 +461,12 @@ def _main(argv: list[str] | None) -> int:
     if new != _LOAD:
         _HOST, _LOAD = None, new
     try:
-        if not _version_only(args):
-            h = host()  # a required plugin that is missing stops here, with its reason
+        if _required_plugins():
+            host()  # a required plugin that is missing stops here, with its reason
+        if _plugin_commands_needed(args):
+            hook = _command_host().hook
             try:
-                h.hook.register_commands(cli=cli)
+                hook.register_commands(cli=cli)
             except Exception as exc:  # a plugin's command must not break the CLI
                 click.echo(f"warning: a plugin's register_commands failed: {exc}", err=True)
         add_verbosity(cli)
@@ -432,9 +476,33 @@ def _main(argv: list[str] | None) -> int:
         return _exit_status(exc, args, debug)
 
 
-def _version_only(args: list[str]) -> bool:
-    """``emgpost --version`` alone needs no plugin (none can change it), unless a required one must be checked."""
-    return args == ["--version"] and not _LOAD.get("required") and not os.environ.get("EMGPOST_REQUIRED_PLUGINS")
+def _command_host() -> plugins.Host:
+    """The loaded host, else one of the plugins that may add commands (the host's own add none): the command
+    list imports no plugin it does not need, and a command that needs the host loads it whole (``host()``)."""
+    if _HOST is not None:
+        return _HOST
+    from emgpost.jobs import plugins
+
+    return plugins.load(**_LOAD, commands_only=True)
+
+
+def _required_plugins() -> bool:
+    return bool(_LOAD.get("required") or os.environ.get("EMGPOST_REQUIRED_PLUGINS"))
+
+
+def _plugin_commands_needed(args: list[str]) -> bool:
+    """Whether the plugins' commands must be added first: for the command list (``emgpost``, ``--help``,
+    completion) and for a command that is not built in. A built-in command, its ``--help`` and ``--version``
+    import no plugin here; the host is loaded by a command that uses it."""
+    if args == ["--version"]:
+        return False
+    it = iter(args)
+    for arg in it:
+        if arg in ("--plugins", "--block-plugin", "--require-plugin"):
+            next(it, None)  # the option's value
+        elif not arg.startswith("-"):
+            return arg not in BUILT_IN
+    return True
 
 
 def _exit_status(exc: BaseException, args: list[str], debug: bool) -> int:
@@ -462,6 +530,8 @@ def _error_line(exc: BaseException, args: list[str]) -> tuple[str, int]:
         return _usage_error(exc, args)
     if isinstance(exc, click.ClickException):
         return exc.format_message(), int(exc.exit_code)
+    from emgpost.export import escape
+
     if isinstance(exc, EmgpostError):
         return terminal.printable(escape.cut_runs(str(exc)), one_line=True), exc.exit_code
     if isinstance(exc, MemoryError):
@@ -505,6 +575,7 @@ def console() -> None:
 
 for _command in (commands.config_group, commands.batch_cmd, commands.example_cmd, commands.watch_cmd):
     cli.add_command(_command)
+BUILT_IN = frozenset(cli.commands)  # the commands a plugin's register_commands is not needed for
 
 
 if __name__ == "__main__":

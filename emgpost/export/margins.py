@@ -19,11 +19,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import numpy.typing as npt
 
 from emgpost.types import ConeBlock, FloatArray, IntArray
+
+if TYPE_CHECKING:  # annotations only: numpy.typing is not imported when the exporters register
+    import numpy.typing as npt
 
 
 @dataclass(frozen=True, eq=False, slots=True)

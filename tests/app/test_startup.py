@@ -168,3 +168,57 @@ def test_version_loads_no_plugin_unless_one_is_required() -> None:
         cwd=ROOT,
     )
     assert proc.returncode == 2 and "emgpost_no_such_plugin" in proc.stderr, proc.stderr
+
+
+def test_a_built_in_command_and_its_help_import_no_plugin() -> None:
+    """A built-in command needs no plugin's register_commands: ``run --help`` imports no plugin module."""
+    plugin_modules = ("emgpost_csv", "emgpost_robots", "emgpost_ros", "emgpost_fanuc", "emgpost_clarabel")
+    for args in (["run", "--help"], ["batch", "--help"], ["config", "--help"], ["example", "--help"]):
+        assert loaded([args], names=plugin_modules) == [], args
+
+
+def test_help_and_version_import_neither_the_job_options_nor_importlib_metadata() -> None:
+    """The command list needs the commands' one-line help, not their options; the version needs no metadata parser."""
+    assert loaded([["--help"]], names=("emgpost.job", "importlib.metadata")) == []
+    assert loaded([["--version"]], names=("numpy", "emgpost.types", "importlib.metadata")) == []
+    assert "emgpost.job" in loaded([["run", "--help"]], names=("emgpost.job",))
+
+
+def test_the_command_list_imports_the_third_party_entry_modules_and_plugins_what_they_register() -> None:
+    """``--help`` imports a third-party plugin's entry module (for its commands) and none of the host's own (they
+    add none: plugins.FIRST_PARTY_COMMANDS), nor numpy; ``plugins`` imports what every plugin registers."""
+    registered = ("emgpost_fanuc.ls", "emgpost_robots.krl", "emgpost_constraints.ball")
+    assert loaded([["--help"]], names=registered) == []
+    assert loaded([["plugins"]], names=registered) == sorted(registered)
+    assert loaded([["--help"]], names=("emgpost_fanuc", "emgpost_csv", "emgpost_clarabel", "numpy")) == [
+        "emgpost_fanuc"
+    ]
+
+
+def test_the_garbage_collector_is_paused_for_start_up_only() -> None:
+    """Paused while plugins load and the line is parsed; on again when a command's work starts and after main."""
+    import gc
+
+    import click
+
+    from emgpost.app import cli
+
+    seen: dict[str, bool] = {}
+
+    @click.command("gc-probe-test")
+    def probe() -> None:
+        seen["on"] = gc.isenabled()
+
+    assert gc.isenabled()
+    cli.cli.add_command(probe)
+    try:
+        assert cli.main(["gc-probe-test"]) == 0
+    finally:
+        cli.cli.commands.pop("gc-probe-test", None)
+    assert seen == {"on": True} and gc.isenabled()
+    assert cli.main(["--version"]) == 0 and gc.isenabled()
+    gc.disable()  # a caller's own choice is left alone
+    try:
+        assert cli.main(["--version"]) == 0 and not gc.isenabled()
+    finally:
+        gc.enable()
