@@ -135,6 +135,7 @@ def plan(
         ocons=ocons,
         orientation_safety=safety(traj) * ORIENTATION_SAFETY_SHARE,
         orientation_resolution=orientation_resolution,
+        grid=resolution,
     )
     n = pos.shape[0]
     say(n, f"choosing {model} via points for {n} samples")

@@ -30,6 +30,7 @@ path can do and the certificate of the printed program decides.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -123,6 +124,8 @@ class Demands:
     ocons: OrientationConstraints | None = None
     need_o: FloatArray | None = None
     req_o: FloatArray | None = None
+    grid: float = 0.0  # m: the step the program prints positions to (0: the unrounded path is checked)
+    res: float = 0.0  # m: the most a point moves when printed (the resolution term of req)
 
 
 def demands(
@@ -137,6 +140,7 @@ def demands(
     ocons: OrientationConstraints | None = None,
     orientation_safety: float = 0.0,
     orientation_resolution: float = 0.0,
+    grid: float = 0.0,
 ) -> Demands:
     """Required margins: the safety margin plus the printing resolution, never more than the spline has."""
     m0 = cons.all_margins(pos)
@@ -151,7 +155,19 @@ def demands(
         need_o = req_o + (1.0 - chord_share) * np.maximum(np.where(np.isfinite(m0o), m0o, 0.0) - req_o, 0.0)
     else:
         quat, ocons = None, None
-    return Demands(pos=pos, u=u, cons=cons, need=need, req=req, quat=quat, ocons=ocons, need_o=need_o, req_o=req_o)
+    return Demands(
+        pos=pos,
+        u=u,
+        cons=cons,
+        need=need,
+        req=req,
+        quat=quat,
+        ocons=ocons,
+        need_o=need_o,
+        req_o=req_o,
+        grid=grid,
+        res=resolution,
+    )
 
 
 def _ranges(A: IntArray, B: IntArray, step: int = 1) -> tuple[IntArray, IntArray]:
@@ -376,73 +392,141 @@ def _check(dm: Demands, path: ProgramPath) -> PathCheck:
     return paths.check(path, dm.cons, dm.pos, dm.u, dm.ocons)
 
 
-def _failing(dm: Demands, chk: PathCheck) -> npt.NDArray[np.bool_]:
-    bad = chk.position < dm.req
+def printed(path: ProgramPath, grid: float) -> ProgramPath:
+    """``path`` with its positions on the print grid (``grid`` m; 0: as they are), the points a program reads back."""
+    if grid <= 0:
+        return path
+    return dataclasses.replace(path, points=np.round(path.points / grid) * grid)
+
+
+def _short(dm: Demands, chk: PathCheck) -> FloatArray:
+    """How far each sample's image falls short of its required margins (> 0: fails)."""
+    short = dm.req - chk.position
     if chk.orientation is not None and dm.req_o is not None:
-        bad |= chk.orientation < dm.req_o
-    return bad
+        short = np.maximum(short, dm.req_o - chk.orientation)
+    return short
 
 
-def reduce(dm: Demands, *, model: str = "blended-lines", blend_cap: float | None = None) -> ViaPoints:
-    """Choose the points, blends or SPLINE blocks for ``model``; the result is checked on the unrounded points."""
-    if model not in ("blended-lines", "interpolating"):
-        raise ValueError(f"unknown via-point model {model!r}")
-    keep = chords(dm)
-    notes: list[str] = []
-    quat = None if dm.quat is None else dm.quat
-    chk: PathCheck | None = None  # blended-lines: computed when asked (the certificate of the file is what counts)
-    if model == "blended-lines":
+def _short_printed(dm: Demands, chk: PathCheck) -> FloatArray:
+    """``_short`` on the printed path, whose position rounding is the one the resolution term already allows for."""
+    short = (dm.req - dm.res) - chk.position
+    if chk.orientation is not None and dm.req_o is not None:
+        short = np.maximum(short, dm.req_o - chk.orientation)
+    return short
+
+
+def _worst_inner(keep: list[int], short: FloatArray) -> list[int]:
+    """Where to add points: the worst interior sample of every segment holding a failing one.
+
+    A failing via sample (on the printed path its image is no longer its own
+    point: on a short segment rounding moves it along, and the orientation
+    interpolated there with it) gets the sample after it, so that its segment
+    turns only as far as the fitted orientation does in one sample.
+    """
+    at = np.asarray(keep, dtype=np.int64)
+    bad = np.flatnonzero(short > 0)
+    seg = paths.segment_of(at, bad)
+    add = set()
+    for s in np.unique(seg[at[seg] != bad]):
+        a, b = keep[s], keep[s + 1]
+        if b - a >= 2:
+            add.add(a + 1 + int(np.argmax(short[a + 1 : b])))
+    for s in seg[at[seg] == bad]:
+        if keep[s + 1] - keep[s] >= 2:
+            add.add(keep[s] + 1)
+    return sorted(add)
+
+
+def _merged(old: PathCheck | None, part: PathCheck) -> PathCheck:
+    """A partial re-check (NaN where not evaluated) over the previous full one."""
+    if old is None:
+        return part
+    ori = (
+        None
+        if old.orientation is None or part.orientation is None
+        else np.where(np.isnan(part.orientation), old.orientation, part.orientation)
+    )
+    return PathCheck(position=np.where(np.isnan(part.position), old.position, part.position), orientation=ori)
+
+
+PRINTED_ROUNDS = 50  # blended lines: rounds of points added where the printed path leaves a sample
+
+
+def _blended(dm: Demands, keep: list[int], cap: float | None) -> tuple[ProgramPath, list[str]]:
+    """Chords and blends, then points added where the path as printed leaves a sample."""
+    for _ in range(PRINTED_ROUNDS):
         path = ProgramPath(
             model="blended-lines",
             points=dm.pos[keep],
             index=np.asarray(keep, dtype=np.int64),
-            quat=None if quat is None else quat[keep],
+            quat=None if dm.quat is None else dm.quat[keep],
         )
-        r = blends(dm, path, blend_cap)
-        path = ProgramPath(model="blended-lines", points=path.points, index=path.index, blend=r, quat=path.quat)
-    else:
-        breaks = set(_breaks(dm.pos, keep))
-        ends = np.array(sorted({keep[0], *breaks, keep[-1]}))  # block boundaries (samples): inserting never moves them
-        only: npt.NDArray[np.bool_] | None = None
-        for _ in range(200):
-            path = ProgramPath(
-                model="interpolating",
-                points=dm.pos[keep],
-                index=np.asarray(keep, dtype=np.int64),
-                stops=np.isin(keep, list(breaks)),
-                quat=None if quat is None else quat[keep],
-            )
-            if only is None or chk is None:
-                chk = _check(dm, path)
-            else:  # a block's cubic changes with any of its points: re-check the blocks that got one
-                part = paths.check(path, dm.cons, dm.pos, dm.u, dm.ocons, only=only)
-                pos_m = np.where(np.isnan(part.position), chk.position, part.position)
-                ori_m = (
-                    None
-                    if chk.orientation is None or part.orientation is None
-                    else np.where(np.isnan(part.orientation), chk.orientation, part.orientation)
-                )
-                chk = PathCheck(position=pos_m, orientation=ori_m)
-            bad = _failing(dm, chk)
-            if not bad.any():
+        path = dataclasses.replace(path, blend=blends(dm, path, cap))
+        if dm.grid <= 0:
+            break
+        short = _short_printed(dm, _check(dm, printed(path, dm.grid)))
+        add = _worst_inner(keep, short) if (short > 0).any() else []
+        if not add:
+            break
+        keep = sorted({*keep, *add})
+    return path, []
+
+
+def _interpolating(dm: Demands, keep: list[int]) -> tuple[ProgramPath, PathCheck, list[str]]:
+    """SPLINE blocks: the worst sample of every failing segment added until every sample holds, unrounded and printed.
+
+    The unrounded path first (only the blocks that got a point re-checked),
+    then the printed one: rounding the positions moves where an image falls
+    on a short segment, and so the orientation interpolated there.
+    """
+    breaks = set(_breaks(dm.pos, keep))
+    ends = np.array(sorted({keep[0], *breaks, keep[-1]}))  # block boundaries (samples): inserting never moves them
+    n = len(dm.pos)
+    only: npt.NDArray[np.bool_] | None = None  # blocks to re-check on the unrounded path (None: all)
+    stale: npt.NDArray[np.bool_] | None = None  # blocks changed since the printed path was checked (None: all)
+    chk = pchk = None
+    notes: list[str] = []
+    for _ in range(200):
+        path = ProgramPath(
+            model="interpolating",
+            points=dm.pos[keep],
+            index=np.asarray(keep, dtype=np.int64),
+            stops=np.isin(keep, list(breaks)),
+            quat=None if dm.quat is None else dm.quat[keep],
+        )
+        chk = _merged(chk, paths.check(path, dm.cons, dm.pos, dm.u, dm.ocons, only=only))
+        short = _short(dm, chk)
+        if not (short > 0).any():
+            if dm.grid <= 0:
                 break
-            seg = paths.segment_of(path.index, np.flatnonzero(bad))
-            add = []
-            for s in np.unique(seg):
-                a, b = keep[s], keep[s + 1]
-                if b - a < 2:
-                    continue
-                inner = np.arange(a + 1, b)
-                short = dm.req[inner] - chk.position[inner]
-                if chk.orientation is not None and dm.req_o is not None:
-                    short = np.maximum(short, dm.req_o[inner] - chk.orientation[inner])
-                add.append(int(inner[np.argmax(short)]))
-            if not add:
-                notes.append("the interpolating model leaves the tolerance between adjacent samples; use motion=lin")
+            pchk = _merged(pchk, paths.check(printed(path, dm.grid), dm.cons, dm.pos, dm.u, dm.ocons, only=stale))
+            stale = np.zeros(n, bool)
+            short = _short_printed(dm, pchk)
+            if not (short > 0).any():
                 break
-            keep = sorted({*keep, *add})
-            only = np.zeros(len(dm.pos), bool)
-            for a in add:
-                k = int(np.searchsorted(ends, a, side="right"))
-                only[ends[max(k - 1, 0)] : ends[min(k, len(ends) - 1)] + 1] = True
+        add = _worst_inner(keep, short)
+        if not add:
+            notes.append("the interpolating model leaves the tolerance between adjacent samples; use motion=lin")
+            break
+        keep = sorted({*keep, *add})
+        only = np.zeros(n, bool)
+        for a in add:
+            k = int(np.searchsorted(ends, a, side="right"))
+            only[ends[max(k - 1, 0)] : ends[min(k, len(ends) - 1)] + 1] = True
+        if stale is not None:
+            stale |= only
+    assert chk is not None
+    return path, chk, notes
+
+
+def reduce(dm: Demands, *, model: str = "blended-lines", blend_cap: float | None = None) -> ViaPoints:
+    """Choose the points, blends or SPLINE blocks for ``model``, held to every sample's margins as printed."""
+    if model not in ("blended-lines", "interpolating"):
+        raise ValueError(f"unknown via-point model {model!r}")
+    keep = chords(dm)
+    if model == "blended-lines":
+        # the unrounded check is computed when asked (the certificate of the file is what counts)
+        path, notes = _blended(dm, keep, blend_cap)
+        return ViaPoints(path=path, demands=dm, notes=tuple(notes))
+    path, chk, notes = _interpolating(dm, keep)
     return ViaPoints(path=path, demands=dm, notes=tuple(notes), _check=chk)
