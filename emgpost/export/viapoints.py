@@ -21,6 +21,15 @@ the printing resolution:
 3. Interpolating model (KRL SPL): chords as above start it; then the worst
    sample of every segment whose image leaves its region is added as a
    point until every sample holds.
+4. The path as printed (positions on the print grid, ``grid``), both
+   models: where the tool stands still and turns, segments are a few µm
+   long, and rounding the points moves where an image falls along one by a
+   good part of it, and the orientation interpolated there with it. Every
+   sample is checked on the printed points too (the position against the
+   required margin less the resolution term, which was kept for this very
+   rounding), and points are added as in 3 until it holds; a failing via
+   sample gets the sample after it. A plan that holds on the printed points
+   is the plan of the unrounded ones, unchanged.
 
 The requirement never goes below what the spline itself has: where the fit
 left less than the safety margin plus the printing resolution (possible
