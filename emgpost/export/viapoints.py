@@ -458,7 +458,11 @@ def _merged(old: PathCheck | None, part: PathCheck) -> PathCheck:
     return PathCheck(position=np.where(np.isnan(part.position), old.position, part.position), orientation=ori)
 
 
-PRINTED_ROUNDS = 50  # blended lines: rounds of points added where the printed path leaves a sample
+PRINTED_ROUNDS = 16  # blended lines: rounds of points added where the printed path leaves a sample (2-3 do)
+CREEPING = (
+    "the printed points leave a sample where the tool creeps while it turns (its image moves along a segment of a "
+    "few µm as the points are rounded); the certificate decides"
+)
 
 
 def _blended(dm: Demands, keep: list[int], cap: float | None) -> tuple[ProgramPath, list[str]]:
@@ -472,13 +476,15 @@ def _blended(dm: Demands, keep: list[int], cap: float | None) -> tuple[ProgramPa
         )
         path = dataclasses.replace(path, blend=blends(dm, path, cap))
         if dm.grid <= 0:
-            break
+            return path, []
         short = _short_printed(dm, _check(dm, printed(path, dm.grid)))
-        add = _worst_inner(keep, short) if (short > 0).any() else []
+        if not (short > 0).any():
+            return path, []
+        add = _worst_inner(keep, short)
         if not add:
-            break
+            return path, [CREEPING]
         keep = sorted({*keep, *add})
-    return path, []
+    return path, [CREEPING]
 
 
 def _interpolating(dm: Demands, keep: list[int]) -> tuple[ProgramPath, PathCheck, list[str]]:
@@ -495,6 +501,7 @@ def _interpolating(dm: Demands, keep: list[int]) -> tuple[ProgramPath, PathCheck
     stale: npt.NDArray[np.bool_] | None = None  # blocks changed since the printed path was checked (None: all)
     chk = pchk = None
     notes: list[str] = []
+    on_grid = False  # whether the failures are the printed path's
     for _ in range(200):
         path = ProgramPath(
             model="interpolating",
@@ -510,14 +517,18 @@ def _interpolating(dm: Demands, keep: list[int]) -> tuple[ProgramPath, PathCheck
                 break
             pchk = _merged(pchk, paths.check(printed(path, dm.grid), dm.cons, dm.pos, dm.u, dm.ocons, only=stale))
             stale = np.zeros(n, bool)
-            short = _short_printed(dm, pchk)
+            short, on_grid = _short_printed(dm, pchk), True
             if not (short > 0).any():
                 break
         add = _worst_inner(keep, short)
         if not add:
-            notes.append("the interpolating model leaves the tolerance between adjacent samples; use motion=lin")
+            notes.append(
+                CREEPING
+                if on_grid
+                else "the interpolating model leaves the tolerance between adjacent samples; use motion=lin"
+            )
             break
-        keep = sorted({*keep, *add})
+        keep, on_grid = sorted({*keep, *add}), False
         only = np.zeros(n, bool)
         for a in add:
             k = int(np.searchsorted(ends, a, side="right"))
