@@ -170,6 +170,13 @@ class PrefixMoments:
         k = self.k or 1 << max(0, (self.n // SAMPLES_PER_BLOCK - 1).bit_length())
         return SPANS_PER_BLOCK * k
 
+    def with_blocks(self, k: int) -> PrefixMoments:
+        """The same demonstration with K blocks built (one O(n) pass): a coarser level for small M."""
+        out = PrefixMoments.__new__(PrefixMoments)
+        out.u, out.n, out.d, out.q0, out.qn, out.qt, out.w = self.u, self.n, self.d, self.q0, self.qn, self.qt, self.w
+        out._build(k)
+        return out
+
     def bounds(self, ms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Span bounds of every M in ``ms``, concatenated: (first sample of each span and n per M, M of each entry).
 
