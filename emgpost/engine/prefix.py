@@ -36,6 +36,12 @@ from emgpost.types import FloatArray
 # with GROWTH times fewer spans per block, so N can grow that much before the next O(n) build.
 SPANS_PER_BLOCK = 2
 GROWTH = 8
+# With this many blocks or more, whole blocks inside a span are summed as aligned runs of 2^L blocks (a tree of
+# their totals, O(K) to build): a span then costs O(log K) pieces instead of one per block. Fewer blocks are
+# cheap enough one by one, and so are spans of a few blocks each: the tree is used where they meet more than
+# TREE_GAIN blocks on average.
+TREE_MIN_K = 128
+TREE_GAIN = 6
 # The first build's blocks: about this many samples each (the paper's demonstrations need N near n/300).
 SAMPLES_PER_BLOCK = 512
 _P = np.arange(7)
@@ -122,6 +128,8 @@ class PrefixMoments:
         self._starts = np.empty(0, dtype=np.intp)  # first sample of each block, and n
         self._block = np.empty(0, dtype=np.intp)  # each sample's block
         self._pre = np.empty((0, 0))
+        self._tree: FloatArray | None = None  # totals of aligned runs of 2^L blocks (``_block_tree``)
+        self._tree_offsets: np.ndarray | None = None
 
     def _build(self, k: int) -> None:
         """Prefix sums in each of K blocks of [w y^p (p <= 6), w y^p q_i (p <= 3, then axis i)].
@@ -163,19 +171,17 @@ class PrefixMoments:
                 pre[a + lo + b] = zero[:, i]
                 pre[a + lo + b + 1 : a + hi + b + 1] = vals[:, lo:hi].T
         self.k, self._starts, self._block, self._pre = k, starts, block, pre
+        self._tree = self._tree_offsets = None
+        if k >= TREE_MIN_K and k & (k - 1) == 0:
+            self._tree, self._tree_offsets = _block_tree(
+                pre[starts[1:] + np.arange(k)] - pre[starts[:-1] + np.arange(k)], d
+            )
 
     @property
     def reach(self) -> int:
         """The largest M the blocks built so far serve (before any build: the first build's)."""
         k = self.k or 1 << max(0, (self.n // SAMPLES_PER_BLOCK - 1).bit_length())
         return SPANS_PER_BLOCK * k
-
-    def with_blocks(self, k: int) -> PrefixMoments:
-        """The same demonstration with K blocks built (one O(n) pass): a coarser level for small M."""
-        out = PrefixMoments.__new__(PrefixMoments)
-        out.u, out.n, out.d, out.q0, out.qn, out.qt, out.w = self.u, self.n, self.d, self.q0, self.qn, self.qt, self.w
-        out._build(k)
-        return out
 
     def bounds(self, ms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Span bounds of every M in ``ms``, concatenated: (first sample of each span and n per M, M of each entry).
@@ -232,21 +238,25 @@ class PrefixMoments:
         total = len(a)
         spans = np.flatnonzero(z > a)
         a, z = a[spans], z[spans]
-        # Each non-empty span is cut at the block starts inside it: one piece per block it meets.
         b0 = self._block[a]
         count = self._block[z - 1] - b0 + 1
-        first = np.cumsum(count) - count
-        owner = np.repeat(np.arange(len(spans)), count)
-        blk = b0[owner] + np.arange(len(owner)) - first[owner]
-        lo = np.maximum(self._starts[blk], a[owner])
-        hi = np.minimum(self._starts[blk + 1], z[owner])
-        gathered = np.take(self._pre, hi + blk, axis=0)
-        gathered -= np.take(self._pre, lo + blk, axis=0)
+        if self._tree is not None and int(count.sum()) > TREE_GAIN * len(spans):
+            gathered, owner, s, width = self._tree_pieces(a, z, m_of[spans], j_of[spans])
+        else:
+            # Each non-empty span is cut at the block starts inside it: one piece per block it meets.
+            first = np.cumsum(count) - count
+            owner = np.repeat(np.arange(len(spans)), count)
+            blk = b0[owner] + np.arange(len(owner)) - first[owner]
+            lo = np.maximum(self._starts[blk], a[owner])
+            hi = np.minimum(self._starts[blk + 1], z[owner])
+            gathered = np.take(self._pre, hi + blk, axis=0)
+            gathered -= np.take(self._pre, lo + blk, axis=0)
+            # τ = r (y + s) on the piece's block, r = M/K: Σ w (y + s)^p from the Σ w y^i by the Pascal
+            # recurrence v_k <- s v_k + v_(k+1) (its row 0 after p steps), and the factor r^p once per span below.
+            span_of = spans[owner]
+            s = (blk + 0.5) - j_of[span_of] * (k / m_of[span_of])
+            width = None
         piece = np.ascontiguousarray(gathered.T)  # (rows, pieces): Σ w y^p, Σ w y^p q
-        # τ = r (y + s) on the piece's block, r = M/K: Σ w (y + s)^p from the Σ w y^i by the Pascal
-        # recurrence v_k <- s v_k + v_(k+1) (its row 0 after p steps), and the factor r^p once per span below.
-        span_of = spans[owner]
-        s = (blk + 0.5) - j_of[span_of] * (k / m_of[span_of])
         shifted = np.empty_like(piece)
         v, qv = piece[:7], piece[7:].reshape(4, d, -1)
         shifted[0], shifted[7 : 7 + d] = v[0], qv[0]
@@ -256,7 +266,11 @@ class PrefixMoments:
             if p < 4:
                 qv[: 4 - p] = qv[: 4 - p] * s + qv[1 : 5 - p]
                 shifted[7 + d * p : 7 + d * (p + 1)] = qv[0]
+        if width is not None:  # a tree node W blocks wide: τ = r W (y + s) in its own y
+            shifted[:7] *= width[None, :] ** _P[:, None]
+            shifted[7:] *= np.repeat(width[None, :] ** _P[:4, None], d, axis=0)
         # the pieces of each span are consecutive: their sum is one sparse product
+        count = np.bincount(owner, minlength=len(spans))
         add = sp.csr_matrix(
             (np.ones(len(s)), np.arange(len(s)), np.r_[0, np.cumsum(count)]), shape=(len(spans), len(s))
         )
@@ -267,6 +281,44 @@ class PrefixMoments:
         mom[spans] = sums[:, :7] * rp
         qmom[spans] = sums[:, 7:].reshape(-1, 4, d) * rp[:, :4, None]
         return mom, qmom
+
+    def _tree_pieces(
+        self, a: np.ndarray, z: np.ndarray, m_of: np.ndarray, j_of: np.ndarray
+    ) -> tuple[FloatArray, np.ndarray, FloatArray, FloatArray]:
+        """``moments``' pieces with the tree: each span's parts of its end blocks, and its whole blocks between as
+        O(log K) aligned runs. Rows (pieces, rows) about each piece's centre, its span, shift s and width in blocks.
+        """
+        assert self._tree is not None and self._tree_offsets is not None
+        k = self.k
+        b0, b1 = self._block[a], self._block[z - 1]
+        two = b1 > b0
+        ends_span = np.r_[np.arange(len(a)), np.flatnonzero(two)]
+        ends_blk = np.r_[b0, b1[two]]
+        lo = np.maximum(self._starts[ends_blk], a[ends_span])
+        hi = np.minimum(self._starts[ends_blk + 1], z[ends_span])
+        rows = [np.take(self._pre, hi + ends_blk, axis=0) - np.take(self._pre, lo + ends_blk, axis=0)]
+        owner, centre, width = [ends_span], [ends_blk + 0.5], [np.ones(len(ends_span))]
+        # the whole blocks b0 + 1 .. b1 - 1: the largest aligned run at the front, until none is left
+        run_span = np.flatnonzero(b1 - b0 > 1)
+        at, stop = b0[run_span] + 1, b1[run_span]
+        while len(run_span):  # at >= 1: its lowest set bit is the widest run aligned there
+            level = np.minimum(np.frexp(at & -at)[1] - 1, np.frexp(stop - at)[1] - 1)
+            idx = at >> level
+            rows.append(self._tree[self._tree_offsets[level] + idx])
+            wide = (1 << level).astype(np.float64)
+            owner.append(run_span)
+            centre.append((idx + 0.5) * wide)
+            width.append(wide)
+            at = at + (1 << level)
+            left = at < stop
+            run_span, at, stop = run_span[left], at[left], stop[left]
+        own = np.concatenate(owner)
+        order = np.argsort(own, kind="stable")
+        own = own[order]
+        w = np.concatenate(width)[order]
+        # τ = (M/K)(x - j K/M) in blocks x from 0; a piece's own y is (x - centre)/W: τ = (M/K) W (y + s)
+        s = (np.concatenate(centre)[order] - j_of[own] * (k / m_of[own])) / w
+        return np.concatenate(rows)[order], own, s, w
 
     def solve(self, ns: np.ndarray, stretch: int = 1) -> Fits:
         """The least-squares fits of every N in ``ns`` (each at least 3) with the ends pinned, in one banded solve.
@@ -320,6 +372,30 @@ class PrefixMoments:
         out -= self.qt[None, :, idx]
         res: FloatArray = out
         return res
+
+
+def _shift_matrix(c: float, d: int) -> FloatArray:
+    """The map of a child's rows (moments in its y) to its parent's, twice as wide, whose y is (y + c) / 2."""
+    one = np.array([[comb(p, i) * c ** (p - i) / 2.0**p if i <= p else 0.0 for i in range(7)] for p in range(7)])
+    out = np.zeros((7 + 4 * d, 7 + 4 * d))
+    out[:7, :7] = one
+    out[7:, 7:] = np.kron(one[:4, :4], np.eye(d))
+    return out
+
+
+def _block_tree(totals: FloatArray, d: int) -> tuple[FloatArray, np.ndarray]:
+    """Totals of every aligned run of 2^L of the K blocks (K a power of two) about its own centre, level by level.
+
+    Level 0 is the blocks' own totals; a run's is its two halves' moved to its centre (O(K) in all). Each term
+    of the move is at most 1/2^p of the moment it adds to, so no digits are lost.
+    """
+    left, right = _shift_matrix(-0.5, d).T, _shift_matrix(0.5, d).T
+    levels = [totals]
+    while len(levels[-1]) > 1:
+        lv = levels[-1]
+        levels.append(lv[0::2] @ left + lv[1::2] @ right)
+    offsets = np.cumsum([0, *(len(lv) for lv in levels[:-1])])
+    return np.concatenate(levels), offsets
 
 
 def _interior_solve(band: FloatArray, rhs: FloatArray, p: FloatArray, off: np.ndarray, ns: np.ndarray) -> FloatArray:

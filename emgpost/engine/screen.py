@@ -34,10 +34,6 @@ FIRST_BATCH = 8  # N fitted together at first, doubling up to
 MIN_BATCH = 8  # and never fewer (a batch costs about a hundred numpy calls),
 BATCH = 256  # N fitted together at most,
 BATCH_PIECES = 1 << 13  # and about this many pieces (blocks and spans) at most
-# With this many blocks or more, the N below the windows' reach are fitted on LEVEL_K blocks (built once, an O(n)
-# pass): a fit costs O(M + K), and on the fine blocks the scan's first few hundred N pay K each for nothing.
-LEVEL_MIN_K = 1024
-LEVEL_K = 128
 LOCAL_GROUP = 64  # N tried in windows together at most
 HOT = 6  # the samples that failed last, tried in a window (``local``) before N's whole fit
 
@@ -144,7 +140,6 @@ class Screen:
         self.hot: list[int] = []  # the samples that failed most recently, the latest first
         self.local_decided = 0  # N found infeasible from a window alone
         self.tentative: set[int] = set()  # N found feasible on the O(N) fit only (``probe``)
-        self._coarse: prefix.PrefixMoments | None = None  # LEVEL_K blocks for small N (``_level``)
 
     def __call__(self, n: int) -> float:
         return next(self.probe([n]))[1]
@@ -187,8 +182,7 @@ class Screen:
                     self._try_windows(arr, i, got, tried, fitted)
                 if not got[i] < -self.slack and i not in fitted:
                     group = np.flatnonzero(~(got[i:] < -self.slack))[:size] + i
-                    fitter = self._level(int(arr[group].max()) - 2)
-                    fits = fitter.solve(arr[group], stretch)
+                    fits = self.fit.solve(arr[group], stretch)
                     watched = self.watch
                     ahead, where = self._watched(fits, watched)
                     fitted.update(
@@ -200,14 +194,6 @@ class Screen:
                 else:
                     fits, j, ahead_at, watched = fitted.pop(i)
                     yield n, self._decide(fits, j, ahead_at, watched, confirm)
-
-    def _level(self, top: int) -> prefix.PrefixMoments:
-        """The blocks a batch of M up to ``top`` is fitted on: ``LEVEL_K`` of them (built on first use) or the fine ones."""
-        if self.fit.k < LEVEL_MIN_K or top > prefix.SPANS_PER_BLOCK * LEVEL_K:
-            return self.fit
-        if self._coarse is None:
-            self._coarse = self.fit.with_blocks(LEVEL_K)
-        return self._coarse
 
     def _try_windows(
         self, arr: np.ndarray, i: int, got: FloatArray, tried: dict[int, list[int]], fitted: Container[int]
