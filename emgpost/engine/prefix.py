@@ -38,10 +38,11 @@ SPANS_PER_BLOCK = 2
 GROWTH = 8
 # With this many blocks or more, whole blocks inside a span are summed as aligned runs of 2^L blocks (a tree of
 # their totals, O(K) to build): a span then costs O(log K) pieces instead of one per block. Fewer blocks are
-# cheap enough one by one, and so are spans of a few blocks each: the tree is used where they meet more than
-# TREE_GAIN blocks on average.
-TREE_MIN_K = 128
-TREE_GAIN = 6
+# cheap enough one by one (the paper's demonstrations up to a few minutes build fewer), and so are spans of a
+# few blocks each: the tree is used where a batch's spans meet more than TREE_GAIN blocks on average. (It sums
+# in another order: the fits move by rounding, and the margins the search reports for infeasible N with them.)
+TREE_MIN_K = 1024
+TREE_GAIN = 8
 # The first build's blocks: about this many samples each (the paper's demonstrations need N near n/300).
 SAMPLES_PER_BLOCK = 512
 _P = np.arange(7)

@@ -18,7 +18,7 @@ from .test_minimal_search import demo_of, exhaustive_n, rows
 
 
 @pytest.mark.parametrize("gaps", [False, True])
-@pytest.mark.parametrize("top", [256, 2048, 8192])
+@pytest.mark.parametrize("top", [2048, 8192])
 def test_tree_fits_are_the_moment_fits(gaps: bool, top: int) -> None:
     """Small N (spans of hundreds of blocks), N near the blocks' reach, weights, and empty blocks (gaps)."""
     demo = demo_of(2, sigma=True, gaps=gaps)
@@ -49,14 +49,14 @@ def test_tree_fits_are_the_moment_fits(gaps: bool, top: int) -> None:
 
 
 def test_tree_totals_are_the_sums_of_their_blocks() -> None:
-    """Each run's totals, moved back to its first block's centre level by level, are what the blocks add up to."""
+    """Span moments from the tree's runs are those summed block by block on blocks twice as wide."""
     demo = demo_of(1, sigma=True, gaps=True)
     u = fit.sample_parameters(demo.t)
     fast = prefix.PrefixMoments(u, demo.q, np.ones(demo.n))
-    fast.ensure(1024)
+    fast.ensure(2048)
     ref = prefix.PrefixMoments(u, demo.q, np.ones(demo.n))
-    ref.ensure(512)  # half as many blocks: each one a run of two of ``fast``'s
-    assert (fast.k, ref.k) == (2 * ref.k, ref.k)
+    ref.ensure(1024)  # half as many blocks (each a run of two of ``fast``'s), summed one by one
+    assert (fast.k, ref.k) == (prefix.TREE_MIN_K, prefix.TREE_MIN_K // 2)
     ms = np.array([1, 2, 5, 17, 100])
     got, want = fast.span_moments(ms), ref.span_moments(ms)
     for g, r in zip(got, want, strict=True):
@@ -69,7 +69,8 @@ def test_tree_totals_are_the_sums_of_their_blocks() -> None:
 def test_search_with_the_tree_is_the_linear_search(
     host: Host, monkeypatch: pytest.MonkeyPatch, seed: int, gaps: bool, cset: str
 ) -> None:
-    monkeypatch.setattr(prefix, "TREE_MIN_K", 2)  # these demonstrations' 8 to 64 blocks summed as runs too
+    monkeypatch.setattr(prefix, "TREE_MIN_K", 2)  # these demonstrations' 8 to 64 blocks summed as runs too,
+    monkeypatch.setattr(prefix, "TREE_GAIN", 0)  # every batch's spans, however few blocks they meet
     demo = demo_of(seed, sigma=True, gaps=gaps)
     u, w = fit.sample_parameters(demo.t), np.ones(demo.n)
     blocks = rows(host, demo, cset, 0.0006, 0.0025)
