@@ -12,7 +12,10 @@ coordinate) and the binomial expansion, so one N costs O(K + M) arithmetic
 and no pass over the samples. Every term of the expansion is at most
 (1 + M/K)^p, so with M <= K the rounding stays within 64 times that of a
 direct sum; the blocks are rebuilt (one O(n) pass) with K = 4M to 8M
-when M outgrows them.
+when M outgrows them. With thousands of blocks a small M's span meets
+hundreds of them; their totals are then kept in a tree of aligned runs of
+2^L blocks (each about its own centre, built in O(K)), so a span costs its
+two end pieces and O(log K) runs.
 
 The fit is the same least-squares fit as ``MomentFit``'s to rounding; the N
 search uses it to rule out N and decides every feasible N on
@@ -211,11 +214,12 @@ class PrefixMoments:
     def ensure(self, top: int, stretch: int = 1) -> None:
         """Blocks fine enough for M up to ``top`` (``stretch`` times the reach allowed), rebuilt if not."""
         if self.k == 0 or top > stretch * self.reach:
-            k = (
-                max(self.n // SAMPLES_PER_BLOCK, top // SPANS_PER_BLOCK)
-                if self.k == 0
-                else GROWTH * top // SPANS_PER_BLOCK
-            )
+            k = GROWTH * top // SPANS_PER_BLOCK
+            if self.k == 0:
+                k = top // SPANS_PER_BLOCK
+                if k >= TREE_MIN_K:  # thousands of blocks cost every later fit: take ``stretch`` at its word
+                    k = max(TREE_MIN_K, top // (SPANS_PER_BLOCK * stretch))
+                k = max(self.n // SAMPLES_PER_BLOCK, k)
             self._build(min(1 << max(0, (k - 1).bit_length()), 1 << max(0, self.n.bit_length())))
 
     def span_moments(self, ms: np.ndarray, stretch: int = 1) -> tuple[FloatArray, FloatArray]:
