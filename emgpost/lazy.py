@@ -109,3 +109,34 @@ def extension(name: str) -> types.ModuleType | None:
     except Exception:  # another layout or build: the caller's public fallback gives the same results
         return None
     return None
+
+
+class _Deferred:
+    """A meta path finder: the modules ``names`` found as usual, but handed out unexecuted (importlib's LazyLoader)."""
+
+    def __init__(self, names: frozenset[str]) -> None:
+        self.names = names
+
+    def find_spec(self, fullname: str, path: Any, target: Any = None) -> importlib.machinery.ModuleSpec | None:
+        if fullname not in self.names:
+            return None
+        spec = importlib.machinery.PathFinder.find_spec(fullname, path)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        spec.loader = importlib.util.LazyLoader(spec.loader)
+        return spec
+
+
+def defer(names: tuple[str, ...]) -> None:
+    """Import the modules ``names`` on their first attribute read from now on, wherever the import comes from.
+
+    For modules that a library imports but this process never uses: scipy's array-API layer clones the whole
+    numpy namespace (``from numpy import *``) the first time any scipy subpackage is imported, which imports
+    ``numpy.f2py`` and ``numpy.testing`` (about 45 ms of every job, measured by bench/startup_bench.py) though
+    nothing reads them. Deferred, each is a module object whose code runs when it is first used, so a later user
+    sees the real module. Modules already imported are left as they are. The command line calls this for its
+    own process only; importing emgpost as a library changes nothing.
+    """
+    wanted = frozenset(n for n in names if n not in sys.modules)
+    if wanted and not any(isinstance(f, _Deferred) and f.names >= wanted for f in sys.meta_path):
+        sys.meta_path.insert(0, _Deferred(wanted))

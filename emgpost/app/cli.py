@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
+from emgpost import lazy
 from emgpost.app import allocator, commands, flags, terminal
 from emgpost.errors import EmgpostError
 
@@ -434,6 +435,10 @@ def _add_verbosity(params: list[click.Parameter]) -> None:
 LISTINGS = frozenset({"plugins", "backends"})
 
 
+# Imported by scipy on the way to what a job uses, read by nothing the command line runs (emgpost.lazy.defer).
+UNUSED_MODULES = ("numpy.f2py", "numpy.testing")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point: runs the CLI and turns every error into a message and an exit status.
 
@@ -444,6 +449,7 @@ def main(argv: list[str] | None = None) -> int:
     """
     logging.basicConfig(level=logging.WARNING, format="emgpost: %(message)s")
     allocator.collect_garbage(False)
+    lazy.defer(UNUSED_MODULES)
     try:
         with terminal.sanitised_std():  # names from the input never reach the terminal raw
             return _main(argv)

@@ -222,3 +222,37 @@ def test_the_garbage_collector_is_paused_for_start_up_only() -> None:
         assert cli.main(["--version"]) == 0 and not gc.isenabled()
     finally:
         gc.enable()
+
+
+def test_a_job_leaves_what_scipy_imports_unused_unexecuted_and_usable(tmp_path: Path) -> None:
+    """numpy.f2py and numpy.testing (imported by scipy's array-API layer) are deferred: not run by a job, real on use."""
+    out = tmp_path / "out"
+    code = (
+        "import sys\nfrom emgpost.app import cli\n"
+        f"assert cli.main(['run', '--quiet', {str(ROOT / 'fixtures' / 'demo_small.csv')!r}, '--out', {str(out)!r}]) == 0\n"
+        "import scipy.sparse\n"
+        "ran = {n: type(sys.modules[n]).__name__ != '_LazyModule' for n in cli.UNUSED_MODULES if n in sys.modules}\n"
+        "print(sorted(ran.items()))\n"
+        "import numpy.testing\nnumpy.testing.assert_allclose([1.0], [1.0])\n"
+        "from numpy.testing import assert_array_equal\n"
+        "print(type(sys.modules['numpy.testing']).__name__, assert_array_equal.__module__)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    ran, used = proc.stdout.strip().splitlines()[-2:]
+    assert ran == "[('numpy.f2py', False), ('numpy.testing', False)]", ran  # imported by scipy, never executed
+    assert used == "module numpy.testing._private.utils", used  # the real module once read
+    assert (out / "manifest.json").is_file()
+
+
+def test_a_deferred_module_already_imported_is_left_alone() -> None:
+    code = (
+        "import sys, json.tool\nfrom emgpost import lazy\n"
+        "before = list(sys.meta_path)\nlazy.defer(('json.tool',))\n"
+        "assert sys.meta_path == before and type(sys.modules['json.tool']).__name__ == 'module'\n"
+        "lazy.defer(('xml.dom.minidom',)); lazy.defer(('xml.dom.minidom',))\n"
+        "assert len(sys.meta_path) == len(before) + 1\n"
+        "import xml.dom.minidom as m\nassert type(m).__name__ == '_LazyModule'\n"
+        "assert m.parseString('<a/>').documentElement.tagName == 'a' and type(m).__name__ == 'module'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120, cwd=ROOT)
