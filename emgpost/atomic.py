@@ -20,11 +20,17 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import os
-import tempfile
 import threading
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
+
+from emgpost import lazy
+
+if TYPE_CHECKING:
+    import tempfile
+else:  # on first write: importing the exporters and readers that write (`emgpost plugins`) costs none of it
+    tempfile = lazy.module("tempfile")
 
 _UMASK: int | None = None
 _UMASK_LOCK = threading.Lock()

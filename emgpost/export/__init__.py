@@ -56,5 +56,5 @@ __all__ = [
 # each name above from the first of these that has it, imported on first access (a plugin registering pays for
 # what it uses)
 __getattr__, __dir__ = lazy.exports(
-    globals(), ("emgpost.export.language", "emgpost.export.paths", "emgpost.export.robot", "emgpost.export.exporter")
+    globals(), ("emgpost.export.language", "emgpost.export.robot", "emgpost.export.exporter", "emgpost.export.paths")
 )

@@ -23,12 +23,12 @@ from emgpost import options as face
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import Language, Program, ProgramExporter, program_capabilities
 from emgpost.export.files import identifier
-from emgpost.export.paths import ProgramPath
 from emgpost.export.robot import ProgramOptions
 from emgpost.orientation import quat_to_rpy, quaternion_from_local, rpy_to_quat
 from emgpost.types import ExportOption, FloatArray
 
 if TYPE_CHECKING:
+    from emgpost.export.paths import ProgramPath
     from emgpost.trajectory import Trajectory
 
 DOWN_WPR = (180.0, 0.0, 0.0)  # tool z down, when the demonstration taught no orientation
@@ -46,6 +46,8 @@ _TERM = r":\s+[JL] P\[\d+\] \S+ (FINE|CR(\d+(?:\.\d+)?)) ;"
 
 def parse(text: str, index: Any) -> ProgramPath:
     """The path of a fanuc-ls program from its printed numbers (m, quaternions x y z w)."""
+    from emgpost.export.paths import ProgramPath  # at export (read-back), not when the plugin registers
+
     pos = np.array(re.findall(_POS, text), dtype=float)
     terms = re.findall(_TERM, text)
     if len(pos) != len(terms) or not len(pos):

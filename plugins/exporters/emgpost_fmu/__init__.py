@@ -34,32 +34,40 @@ from __future__ import annotations
 import io
 import logging
 import os
-import platform
-import shutil
-import subprocess
-import tempfile
-import uuid
 import warnings
-import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from emgpost import hookimpl
+from emgpost import hookimpl, lazy
 from emgpost import options as face
 from emgpost.errors import EmgpostWarning, ExportError, UsageError
 from emgpost.export import escape, files
 from emgpost.types import ExporterCapabilities, ExportOption
-from emgpost_fmu import csource
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
+    import platform
+    import shutil
+    import subprocess
+    import tempfile
+    import uuid
     import xml.etree.ElementTree as ET
+    import zipfile
     from collections.abc import Callable
 
     from emgpost.contracts import Exporter
     from emgpost.trajectory import Trajectory
+    from emgpost_fmu import csource
+else:  # what writing an FMU needs, imported when one is written: `emgpost plugins` registers the exporters only
+    csource = lazy.module("emgpost_fmu.csource")
+    platform = lazy.module("platform")
+    shutil = lazy.module("shutil")
+    subprocess = lazy.module("subprocess")
+    tempfile = lazy.module("tempfile")
+    uuid = lazy.module("uuid")
+    zipfile = lazy.module("zipfile")
 
 log = logging.getLogger("emgpost.fmu")
 

@@ -29,10 +29,10 @@ from emgpost.errors import ExportError, UsageError
 from emgpost.export import escape
 from emgpost.export import robot as common
 from emgpost.export.language import KRL, RAPID
-from emgpost.export.paths import ProgramPath
 from emgpost.types import FloatArray
 
 if TYPE_CHECKING:
+    from emgpost.export.paths import ProgramPath
     from emgpost.trajectory import Trajectory
 
 DECIMALS = 4  # degrees printed: 1e-4 deg = 1.7 µrad, about 2 µm at a metre of reach
@@ -58,6 +58,8 @@ def robot_of(traj: Trajectory, who: str) -> Any:
 
 def _images(traj: Trajectory, robot: Any, kept: FloatArray, q_kept: FloatArray) -> ProgramPath:
     """FK of the joint-space polyline through ``q_kept`` (at the samples ``kept``) at every demonstrated sample."""
+    from emgpost.export.paths import ProgramPath  # at export (read-back), not when the plugin registers
+
     u = np.asarray(traj.u)
     uk = u[kept]
     q = np.column_stack([np.interp(u, uk, q_kept[:, j]) for j in range(q_kept.shape[1])])

@@ -45,12 +45,12 @@ from emgpost.errors import ExportError, UsageError
 from emgpost.export import robot as common
 from emgpost.export.exporter import Program, ProgramExporter, program_capabilities
 from emgpost.export.language import KRL
-from emgpost.export.paths import Model, ProgramPath
 from emgpost.export.robot import floor_to, fmt
 from emgpost.types import ExportOption, FloatArray
 from emgpost_robots import jointprog
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
+    from emgpost.export.paths import Model, ProgramPath
     from emgpost.trajectory import Trajectory
 
 
@@ -113,6 +113,8 @@ ASSUMPTIONS = {
 
 def parse(texts: Mapping[str, str], index: Any) -> ProgramPath:
     """The path of an emgpost ``.src``/``.dat`` pair, from the numbers as printed (m, quaternions x y z w)."""
+    from emgpost.export.paths import ProgramPath  # at export (read-back), not when the plugin registers
+
     src = next(v for k, v in texts.items() if k.endswith(".src"))
     dat = next(v for k, v in texts.items() if k.endswith(".dat"))
     pts: dict[str, FloatArray] = {}

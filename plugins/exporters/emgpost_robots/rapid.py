@@ -36,12 +36,12 @@ from emgpost.export import escape
 from emgpost.export import robot as common
 from emgpost.export.exporter import Program, ProgramExporter, program_capabilities
 from emgpost.export.language import RAPID
-from emgpost.export.paths import ProgramPath
 from emgpost.export.robot import floor_to, fmt
 from emgpost.types import ExportOption
 from emgpost_robots import jointprog
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
+    from emgpost.export.paths import ProgramPath
     from emgpost.trajectory import Trajectory
 
 EAX = "[9E+09,9E+09,9E+09,9E+09,9E+09,9E+09]"  # no external axes
@@ -113,6 +113,8 @@ _MOVE = re.compile(r"^\s*Move([LJ]) (pEmg\d+), \w+, (\w+), ")
 
 def parse(texts: Mapping[str, str], index: Any) -> ProgramPath:
     """The path of an emgpost ``.mod``, from the numbers as printed (m, quaternions x y z w)."""
+    from emgpost.export.paths import ProgramPath  # at export (read-back), not when the plugin registers
+
     mod = next(iter(texts.values()))
     targets = {m.group(1): np.array([float(x) for x in m.groups()[1:]]) for m in _ROBT.finditer(mod)}
     zones = {m.group(1): float(m.group(2)) * 1e-3 for m in _ZONE.finditer(mod)}

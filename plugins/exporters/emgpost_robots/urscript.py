@@ -37,13 +37,12 @@ from emgpost.errors import ExportError, UsageError
 from emgpost.export import robot as common
 from emgpost.export.exporter import Program, ProgramExporter, program_capabilities
 from emgpost.export.language import URSCRIPT
-from emgpost.export.paths import ProgramPath
 from emgpost.export.robot import floor_to, fmt
-from emgpost.export.viapoints import BLEND_SHARE
 from emgpost.orientation import make_continuous
 from emgpost.types import ExportOption, FloatArray
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
+    from emgpost.export.paths import ProgramPath
     from emgpost.trajectory import Trajectory
 
 
@@ -156,6 +155,8 @@ def _pose_of(m: re.Match[str]) -> tuple[FloatArray, FloatArray]:
 
 def parse_movep(texts: Mapping[str, str], index: Any) -> ProgramPath:
     """The path of an emgpost movep program, from the numbers as printed (m, quaternions x y z w)."""
+    from emgpost.export.paths import ProgramPath  # at export (read-back), not when the plugin registers
+
     text = next(iter(texts.values()))
     pts, quats, blend = [], [], []
     for line in text.split("\n"):
@@ -183,6 +184,8 @@ def parse_movep(texts: Mapping[str, str], index: Any) -> ProgramPath:
 
 def parse_servoj_joints(texts: Mapping[str, str], u: FloatArray, fk: Any) -> ProgramPath:
     """A joint-space stream of a Cartesian demonstration: FK of the joint values as printed (``space=joint``)."""
+    from emgpost.export.paths import ProgramPath  # at export (read-back), not when the plugin registers
+
     joints = parse_servoj(texts, u, True).points
     pos, quat = fk(joints)
     return ProgramPath(
@@ -192,6 +195,8 @@ def parse_servoj_joints(texts: Mapping[str, str], u: FloatArray, fk: Any) -> Pro
 
 def parse_servoj(texts: Mapping[str, str], u: FloatArray, joint: bool) -> ProgramPath:
     """The targets of an emgpost servoj stream, in order, at the path parameters they were sampled at."""
+    from emgpost.export.paths import ProgramPath  # at export (read-back), not when the plugin registers
+
     text = next(iter(texts.values()))
     # a joint stream's targets are the servoj arguments; a Cartesian one's, the poses handed to the inverse kinematics
     pattern = r"^  servoj\(\[([^\]]*)\]" if joint else r"^  q = get_inverse_kin\(p\[([^\]]*)\]"
@@ -240,6 +245,8 @@ class UrScript(ProgramExporter):
 
     def write(self, program: Program) -> dict[str, str]:
         """``<name>.script``."""
+        from emgpost.export.viapoints import BLEND_SHARE  # at export: the via-point machinery is not needed to register
+
         acc, tcp, feature = program.settings
         vp, name = program.via(), program.name
         assert program.quat is not None

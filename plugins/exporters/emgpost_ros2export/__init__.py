@@ -59,7 +59,6 @@ import contextlib
 import functools
 import math
 import os
-import shutil
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -67,7 +66,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from emgpost import atomic, hookimpl
+from emgpost import atomic, hookimpl, lazy
 from emgpost import options as face
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import files
@@ -75,10 +74,13 @@ from emgpost.export import robot as common
 from emgpost.types import ExporterCapabilities, ExportOption
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
+    import shutil
     from collections.abc import Callable
 
     from emgpost.contracts import Exporter
     from emgpost.trajectory import Trajectory
+else:  # to clear a failed bag folder, not needed to register the exporters
+    shutil = lazy.module("shutil")
 
 PATH_TOPIC = "/emgpost/path"
 JOINT_TOPIC = "/emgpost/joint_trajectory"

@@ -95,7 +95,6 @@ clock ``time_source`` chose): t = 0 there.
 from __future__ import annotations
 
 import contextlib
-import difflib
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -308,6 +307,8 @@ def _require_topic(path: Path, topics: Mapping[str, TopicInfo], name: str, optio
     if not name.startswith("/") and "/" + name in topics:
         return "/" + name
     close = close_names(name if name.startswith("/") else "/" + name, list(topics), n=2, cutoff=0.6)
+    import difflib  # only to rank close topic names, when one is misspelt
+
     ratio = [difflib.SequenceMatcher(None, name, c).ratio() for c in close]
     # one clear best match only: /c/pose among /a/pose and /b/pose is a guess, not a typo
     hint = (
