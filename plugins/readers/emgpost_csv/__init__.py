@@ -43,16 +43,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from emgpost import hookimpl
-from emgpost.companions import could_exist, emg_columns, inside_input_folder, option_file, read_emg_file
-from emgpost.csvtable import Table, read_header, read_table
 from emgpost.errors import InputError, UsageError, close_names
-from emgpost.sigma import reader_meta, sigma_on_pose_clock
 from emgpost.types import Demonstration, EmgStream, FloatArray, ReaderCapabilities
 
 if TYPE_CHECKING:
     from collections.abc import Callable
 
     from emgpost.contracts import Reader
+    from emgpost.csvtable import Table
 
 POSITION = ("x", "y", "z")
 QUATERNION = ("qx", "qy", "qz", "qw")
@@ -104,6 +102,8 @@ def _quaternions(path: Path, table: Table) -> FloatArray:
 
 def _sigma(table: Table) -> tuple[FloatArray, dict[str, Any]]:
     """σ per row, on the pose clock: NaN / empty and values outside [0, 1] are unknown (ρ_min), not clipped."""
+    from emgpost.sigma import reader_meta, sigma_on_pose_clock
+
     on = sigma_on_pose_clock(table.columns["t"], table.columns["sigma"], None, what="sigma column")
     sigma_meta = reader_meta(on, "sigma column")
     for iv in sigma_meta["unknown_intervals"]:
@@ -127,6 +127,10 @@ class CsvReader:
 
     def read(self, path: Path, options: Mapping[str, Any]) -> Demonstration:
         """Parse, validate and return the demonstration; errors name the line and column."""
+        # the readers' shared code, imported by a read: registering the reader (`emgpost plugins`) needs none of it
+        from emgpost.companions import emg_columns, read_emg_file
+        from emgpost.csvtable import read_header, read_table
+
         _check_options(path, options)
         scale = float(options.get("emg_scale", 1.0))
         frame = options.get("frame_id")
@@ -192,6 +196,8 @@ class CsvReader:
     @staticmethod
     def _companion(path: Path, given: object, kind: str) -> Path | None:
         """The ``emg=`` / ``mvc=`` file, or ``<stem>.<kind>.csv`` beside the input: always inside the input's folder."""
+        from emgpost.companions import could_exist, inside_input_folder, option_file
+
         if given is not None:
             return option_file(path, given, kind)  # UsageError (exit 2) when it leaves the folder
         sibling = path.with_name(f"{path.stem}.{kind}.csv")

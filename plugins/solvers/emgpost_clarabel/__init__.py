@@ -8,7 +8,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from emgpost import hookimpl
-from emgpost.problem import apply_settings, native_solution, run_native
 from emgpost.types import ConicProblem, FloatArray, Solution, SolverCapabilities, Status
 
 if TYPE_CHECKING:
@@ -40,6 +39,8 @@ class ClarabelSolver:
         """Solve with clarabel.DefaultSolver; P is passed as its upper triangle."""
         import clarabel
         import scipy.sparse as sp  # here, not at registration: start-up stays at the import floor
+
+        from emgpost.problem import apply_settings, native_solution, run_native
 
         opts = {**DEFAULT_OPTIONS, **options}
         settings = clarabel.DefaultSettings()

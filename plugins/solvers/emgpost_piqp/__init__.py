@@ -8,7 +8,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from emgpost import hookimpl
-from emgpost.problem import apply_settings, linear_rows, native_solution, run_native
 from emgpost.types import ConicProblem, FloatArray, Solution, SolverCapabilities, Status
 
 if TYPE_CHECKING:
@@ -39,6 +38,8 @@ class PiqpSolver:
         """Solve with piqp.SparseSolver (P as its upper triangle)."""
         import piqp
         import scipy.sparse as sp  # here, not at registration: start-up stays at the import floor
+
+        from emgpost.problem import apply_settings, linear_rows, native_solution, run_native
 
         a_eq, b_eq, g, h = linear_rows(problem)
         solver = piqp.SparseSolver()

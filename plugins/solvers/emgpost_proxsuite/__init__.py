@@ -17,7 +17,6 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 
 from emgpost import hookimpl, lazy
-from emgpost.problem import apply_settings, linear_rows, native_solution, run_native
 from emgpost.types import ConicProblem, FloatArray, IntArray, Solution, SolverCapabilities, Status
 
 if TYPE_CHECKING:
@@ -95,6 +94,8 @@ class ProxsuiteSolver:
 
     def solve(self, problem: ConicProblem, *, x0: FloatArray | None, options: Mapping[str, Any]) -> Solution:
         """Solve with proxsuite.proxqp.sparse.QP, warm-started from ``x0``, part by independent part."""
+        from emgpost.problem import linear_rows  # at solve time: registering the backend needs none of it
+
         a_eq, b_eq, g, h = linear_rows(problem)
         a_eq, g = _without_zeros(a_eq), _without_zeros(g)
         p = _without_zeros(sp.csc_matrix(problem.P))
@@ -148,6 +149,8 @@ class ProxsuiteSolver:
     def _solve_qp(self, data: _Data, x0: FloatArray | None, options: Mapping[str, Any]) -> Solution:
         """One proxsuite.proxqp.sparse.QP, solved."""
         import proxsuite
+
+        from emgpost.problem import apply_settings, native_solution, run_native
 
         p, c, (a, b), (g, h) = data
         qp = proxsuite.proxqp.sparse.QP(p.shape[0], a.shape[0], g.shape[0])
