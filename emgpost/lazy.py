@@ -16,11 +16,12 @@ from __future__ import annotations
 import importlib
 import importlib.machinery
 import importlib.util
+import re
 import sys
 import types
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 
 class _Lazy(types.ModuleType):
@@ -78,6 +79,29 @@ def exports(
         return sorted({*namespace, *names})
 
     return __getattr__, __dir__
+
+
+class _Pattern:
+    __slots__ = ("_args", "_compiled")
+
+    def __init__(self, source: str, flags: int) -> None:
+        self._args = (source, flags)
+        self._compiled: re.Pattern[str] | None = None
+
+    def __getattr__(self, attr: str) -> Any:
+        if self._compiled is None:
+            self._compiled = re.compile(*self._args)
+        return getattr(self._compiled, attr)
+
+
+def pattern(source: str, flags: int = 0) -> re.Pattern[str]:
+    """``re.compile(source, flags)`` when first used (``.finditer``, ``.match``, ...), not when its module is imported.
+
+    A program exporter's read-back patterns are compiled by the first export, not by ``emgpost plugins``, which
+    imports every exporter. Only for patterns used through their methods: ``re.findall(p, ...)`` and
+    ``isinstance(p, re.Pattern)`` want the compiled object.
+    """
+    return cast("re.Pattern[str]", _Pattern(source, flags))
 
 
 def extension(name: str) -> types.ModuleType | None:

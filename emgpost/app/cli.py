@@ -364,11 +364,13 @@ def _table(rows: Sequence[tuple[str, ...]], width: int | None = None) -> None:
         cap = max(10, (total - 2 * (n - 1)) // (n + 1))
         widths = [min(w, cap) for w in widths]
     widths.append(max(20, total - sum(widths) - 2 * (n - 1)))
+    lines = []
     for r in rows:
         cells = [_wrap(c, w) for c, w in zip(r, widths, strict=True)]
         for k in range(max(map(len, cells))):
             line = "  ".join((c[k] if k < len(c) else "").ljust(w) for c, w in zip(cells, widths, strict=True))
-            click.echo(line.rstrip())
+            lines.append(line.rstrip())
+    click.echo("\n".join(lines))  # one write: click.echo checks the stream (colour, encoding) at every call
 
 
 def _terminal_columns() -> int:

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from emgpost import lazy
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import escape
 from emgpost.export import robot as common
@@ -101,8 +102,10 @@ def degrees_rows(q: FloatArray) -> list[list[str]]:
 
 
 _NUM = r"-?\d+(?:\.\d+)?"
-_E6AXIS = re.compile(rf"DECL E6AXIS (XA\d+)=\{{A1 ({_NUM}),A2 ({_NUM}),A3 ({_NUM}),A4 ({_NUM}),A5 ({_NUM}),A6 ({_NUM})")
-_JT = re.compile(rf"CONST jointtarget (jEmg\d+) := \[\[({_NUM}),({_NUM}),({_NUM}),({_NUM}),({_NUM}),({_NUM})\]")
+_E6AXIS = lazy.pattern(
+    rf"DECL E6AXIS (XA\d+)=\{{A1 ({_NUM}),A2 ({_NUM}),A3 ({_NUM}),A4 ({_NUM}),A5 ({_NUM}),A6 ({_NUM})"
+)
+_JT = lazy.pattern(rf"CONST jointtarget (jEmg\d+) := \[\[({_NUM}),({_NUM}),({_NUM}),({_NUM}),({_NUM}),({_NUM})\]")
 
 
 def krl_axis_texts(name: str, head: list[str], rows: list[list[str]]) -> dict[str, str]:

@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from emgpost import lazy
 from emgpost import options as face
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import robot as common
@@ -98,7 +99,7 @@ def _int_option(options: Mapping[str, Any], key: str, default: int, lo: int, hi:
 
 
 NUM = r"-?\d+(?:\.\d+)?"
-_E6POS = re.compile(
+_E6POS = lazy.pattern(
     rf"DECL E6POS (XP\d+)=\{{X ({NUM}),Y ({NUM}),Z ({NUM}),A ({NUM}),B ({NUM}),C ({NUM})(?:,S \d+,T \d+)?\}}"
 )
 ASSUMPTIONS = {

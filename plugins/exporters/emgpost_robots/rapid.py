@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from emgpost import lazy
 from emgpost import options as face
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import escape
@@ -64,7 +65,7 @@ def _ident(options: Mapping[str, Any], key: str, default: str) -> str:
     return v
 
 
-_GENERATED = re.compile(r"(?i)(vEmg\d*|pEmg\d+|zR[0-9_]+)")  # the module's own data names
+_GENERATED = lazy.pattern(r"(?i)(vEmg\d*|pEmg\d+|zR[0-9_]+)")  # the module's own data names
 
 
 def _proc(options: Mapping[str, Any], module: str, taken: tuple[str, ...]) -> str:
@@ -104,11 +105,11 @@ ASSUMPTIONS = (
     "the zone, as RAPID does when segments are short, stays inside it); fine = exact stop"
 )
 _NUM = r"-?\d+(?:\.\d+)?(?:E[+-]?\d+)?"
-_ROBT = re.compile(
+_ROBT = lazy.pattern(
     rf"CONST robtarget (pEmg\d+) := \[\[({_NUM}),({_NUM}),({_NUM})\],\[({_NUM}),({_NUM}),({_NUM}),({_NUM})\]"
 )
-_ZONE = re.compile(rf"CONST zonedata (zR[0-9_]+) := \[FALSE,({_NUM}),")
-_MOVE = re.compile(r"^\s*Move([LJ]) (pEmg\d+), \w+, (\w+), ")
+_ZONE = lazy.pattern(rf"CONST zonedata (zR[0-9_]+) := \[FALSE,({_NUM}),")
+_MOVE = lazy.pattern(r"^\s*Move([LJ]) (pEmg\d+), \w+, (\w+), ")
 
 
 def parse(texts: Mapping[str, str], index: Any) -> ProgramPath:

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from emgpost import lazy
 from emgpost import options as face
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import robot as common
@@ -142,8 +143,8 @@ SERVOJ_ASSUMPTIONS = (
     "servoj targets are reached one per control cycle; between two targets the tool moves along the straight line "
     "joining them (in joint space for a joint demonstration)"
 )
-_MOTION = re.compile(r"(movej\(get_inverse_kin\(|movep\()(pose_trans\(emg_feature, )?p\[")
-_P = re.compile(r"p\[(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[\d.]+)\]")
+_MOTION = lazy.pattern(r"(movej\(get_inverse_kin\(|movep\()(pose_trans\(emg_feature, )?p\[")
+_P = lazy.pattern(r"p\[(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[\d.]+),(-?[\d.]+)\]")
 
 
 def _pose_of(m: re.Match[str]) -> tuple[FloatArray, FloatArray]:
