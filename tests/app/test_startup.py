@@ -135,6 +135,29 @@ def test_every_plugin_is_registered_without_its_heavy_imports() -> None:
     assert {"krl", "rapid", "urscript", "fmu2", "ros2-mcap", "poses-csv", "spline-json"} <= set(host.registry.exporters)
 
 
+# What only a read, a solve or an export uses, which the modules defining the registered classes import there:
+# `emgpost plugins` imports every such module, so none of these (`emgpost backends` takes emgpost.problem's cone plan).
+AT_WORK = (
+    "tempfile",
+    "zipfile",
+    "subprocess",
+    "difflib",
+    "emgpost.problem",
+    "emgpost.companions",
+    "emgpost.csvtable",
+    "emgpost.sigma",
+    "emgpost.export.paths",
+    "emgpost.export.margins",
+    "emgpost.export.viapoints",
+    "emgpost_fmu.csource",
+)
+
+
+def test_listing_the_plugins_imports_only_what_registration_needs() -> None:
+    assert loaded([["plugins"], ["plugins", "--json"]], names=AT_WORK) == []
+    assert loaded([["backends"]], names=AT_WORK) == ["emgpost.problem"]
+
+
 def test_constraint_sets_register_without_scipy_ndimage() -> None:
     assert loaded([["plugins"]], names=ELSEWHERE) == []
 
