@@ -333,3 +333,18 @@ def test_registration_error_reads_as_english(kind: str, article: str) -> None:
 
     with pytest.raises(PluginError, match=f"^registered {article} without a valid name"):
         plugins.checked_name(kind, Nameless())
+
+
+def test_a_pattern_compiled_on_first_use_matches_as_the_compiled_one() -> None:
+    """The program exporters' read-back patterns (emgpost.lazy.pattern) find what re.compile's find."""
+    import re
+
+    from emgpost import lazy
+
+    source, text = r"(?P<name>pEmg\d+) := \[(-?[\d.]+)\]( fine)?", "pemg1 := [-1.5] FINE\npEmg22 := [3]\nzR1 := [2]"
+    for flags in (0, re.I | re.M):
+        got, want = lazy.pattern(source, flags), re.compile(source, flags)
+        assert [m.groups() for m in got.finditer(text)] == [m.groups() for m in want.finditer(text)]
+        assert (got.pattern, got.flags, got.groups) == (want.pattern, want.flags, want.groups)
+        assert bool(got.match(text)) == bool(want.match(text)) == bool(flags)
+    assert len([*lazy.pattern(source, re.I).finditer(text)]) == 2
