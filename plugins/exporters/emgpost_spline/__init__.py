@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from emgpost import atomic, events, hookimpl
+from emgpost import atomic, hookimpl, lazy
 from emgpost.errors import UsageError
 from emgpost.export import escape
 from emgpost.types import ExporterCapabilities, ExportOption
@@ -17,8 +17,11 @@ from emgpost.types import ExporterCapabilities, ExportOption
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
     from collections.abc import Callable
 
+    from emgpost import events
     from emgpost.contracts import Exporter
     from emgpost.trajectory import Trajectory
+else:  # progress reports, made by an export
+    events = lazy.module("emgpost.events")
 
 # 2: ``time_mapping`` is the one time -> u mapping of every law (kind linear or piecewise-quadratic, with its
 # tables); ``time_law`` keeps the law's name and record only. Format and fields: docs/outputs.md, the schema:

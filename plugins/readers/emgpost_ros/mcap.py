@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from emgpost import events, hookimpl
+from emgpost import hookimpl, lazy
 from emgpost.errors import InputError
 from emgpost.limits import BYTES_PER_MESSAGE, check_inflate
 from emgpost.types import Demonstration, ReaderCapabilities
@@ -49,7 +49,10 @@ from emgpost_ros.sources import (
 if TYPE_CHECKING:
     from collections.abc import Callable
 
+    from emgpost import events
     from emgpost.contracts import Reader
+else:  # progress reports, made by a read: registering the reader needs no more than the class
+    events = lazy.module("emgpost.events")
 
 ENCODINGS = ("ros1", "cdr", "json", "protobuf")
 

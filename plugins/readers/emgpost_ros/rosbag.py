@@ -26,10 +26,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from emgpost import events, hookimpl
+from emgpost import hookimpl, lazy
 from emgpost.errors import InputError
 from emgpost.types import Demonstration, ReaderCapabilities
-from emgpost_ros import chunks, sources
+from emgpost_ros import sources
 from emgpost_ros.sources import (
     MessageSet,
     PackedRaws,
@@ -44,7 +44,12 @@ from emgpost_ros.sources import (
 if TYPE_CHECKING:
     from collections.abc import Callable
 
+    from emgpost import events
     from emgpost.contracts import Reader
+    from emgpost_ros import chunks
+else:  # what a read uses (progress reports, the chunk checks): registering the reader needs no more than the class
+    chunks = lazy.module("emgpost_ros.chunks")
+    events = lazy.module("emgpost.events")
 
 STORAGE_SUFFIXES = (".db3", ".mcap")
 FAST_READ = True  # emgpost_ros.bulk for MCAP storage; tests switch it off to compare with rosbags' iterator
