@@ -51,9 +51,11 @@ COMMANDS = {
     "--help": ["--help"],
     "--version": ["--version"],
     "plugins": ["plugins"],
+    "backends": ["backends"],
     **{f"{c} --help": [c, "--help"] for c in ("run", "batch", "watch", "config", "example", "plugins", "backends")},
 }
 TARGET_RATIO = 1.3
+AGAINST = ("plugins", "backends")  # with --against: the other checkout's listings, in the same rounds
 TARGET_RUN_BEYOND_S = 0.5  # the 60 s MCAP job with raw sEMG
 TARGET_CSV_BEYOND_S = 0.4  # the 60 s CSV job, -e spline-json
 # The sEMG chain's first call in a new interpreter: its imports (scipy.signal's before emgpost.semg.iir) and 1 s of work.
@@ -146,17 +148,23 @@ def imports_beyond_floor(cmd_args: list[str], cwd: Path, top: int) -> list[tuple
     return rows if top <= 0 else rows[:top]
 
 
-def startup_runs(repeat: int, cwd: Path) -> dict[str, list[float]]:
-    """Wall times [s] of the floor and of each command in COMMANDS, interleaved round by round, warm-up first."""
+def startup_runs(repeat: int, cwd: Path, against: str | None = None) -> dict[str, list[float]]:
+    """Wall times [s] of the floor and of each command in COMMANDS, interleaved round by round, warm-up first.
+
+    ``against``: another checkout's interpreter, whose AGAINST commands run in the same rounds (``against <name>``).
+    """
     emg = emgpost_command()
     floor_cmd = [sys.executable, "-c", FLOOR]
-    for cmd in [floor_cmd, *([*emg, *a] for a in COMMANDS.values())]:
+    others = {f"against {n}": [*emgpost_command(against), *COMMANDS[n]] for n in AGAINST} if against else {}
+    for cmd in [floor_cmd, *([*emg, *a] for a in COMMANDS.values()), *others.values()]:
         wall(cmd, cwd)  # warm-up: byte code written, files in the page cache
-    runs: dict[str, list[float]] = {k: [] for k in ("floor", *COMMANDS)}
+    runs: dict[str, list[float]] = {k: [] for k in ("floor", *COMMANDS, *others)}
     for _ in range(repeat):
         runs["floor"].append(wall(floor_cmd, cwd, "floor"))
         for name, a in COMMANDS.items():
             runs[name].append(wall([*emg, *a], cwd, name))
+        for name, cmd in others.items():
+            runs[name].append(wall(cmd, cwd, name))
     return runs
 
 
@@ -165,8 +173,8 @@ def measure_startup(repeat: int, cwd: Path) -> dict[str, float]:
     return {k: min(v) for k, v in startup_runs(repeat, cwd).items()}
 
 
-def _startup_rows(say: Callable[[str], None], repeat: int, cwd: Path) -> bool:
-    runs = startup_runs(repeat, cwd)
+def _startup_rows(say: Callable[[str], None], repeat: int, cwd: Path, against: str | None = None) -> bool:
+    runs = startup_runs(repeat, cwd, against)
     med = {k: statistics.median(v) for k, v in runs.items()}
     floor, cpu_floor = med["floor"], statistics.median(CPU["floor"])
     say(
@@ -185,6 +193,12 @@ def _startup_rows(say: Callable[[str], None], repeat: int, cwd: Path) -> bool:
         say(
             f"{'emgpost ' + name:<26}{med[name]:>8.3f}{r:>8.2f}  {verdict:<14}{min(runs[name]):>8.3f}{cpu:>8.3f}"
             f"{cpu / cpu_floor:>7.2f}"
+        )
+    for name in (f"against {n}" for n in AGAINST if against):
+        cpu = statistics.median(CPU[name])
+        say(
+            f"{name:<26}{med[name]:>8.3f}{med[name] / floor:>8.2f}  {'(--against)':<14}{min(runs[name]):>8.3f}"
+            f"{cpu:>8.3f}{cpu / cpu_floor:>7.2f}"
         )
     return ok
 
@@ -293,8 +307,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--against",
         metavar="PYTHON",
-        help="the interpreter of another checkout (its venv's python, e.g. main's): its emgpost runs the two jobs in "
-        "the same rounds, printed beside this one's",
+        help="the interpreter of another checkout (its venv's python, e.g. main's): its emgpost runs the two jobs, "
+        "plugins and backends in the same rounds, printed beside this one's",
     )
     ap.add_argument("--jobs-only", action="store_true", help="the two jobs only (no start-up rows, no import lists)")
     args = ap.parse_args(argv)
@@ -314,7 +328,7 @@ def main(argv: list[str] | None = None) -> int:
         say()
         ok = True
         if not args.jobs_only:
-            ok &= _startup_rows(say, args.repeat, tmp)
+            ok &= _startup_rows(say, args.repeat, tmp, args.against)
             say()
         ok &= _run_rows(say, args, tmp)
         say()
