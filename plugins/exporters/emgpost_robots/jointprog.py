@@ -25,14 +25,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from emgpost import lazy
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import escape
 from emgpost.export import robot as common
 from emgpost.export.language import KRL, RAPID
-from emgpost.export.paths import ProgramPath
 from emgpost.types import FloatArray
 
 if TYPE_CHECKING:
+    from emgpost.export.paths import ProgramPath
     from emgpost.trajectory import Trajectory
 
 DECIMALS = 4  # degrees printed: 1e-4 deg = 1.7 µrad, about 2 µm at a metre of reach
@@ -58,6 +59,8 @@ def robot_of(traj: Trajectory, who: str) -> Any:
 
 def _images(traj: Trajectory, robot: Any, kept: FloatArray, q_kept: FloatArray) -> ProgramPath:
     """FK of the joint-space polyline through ``q_kept`` (at the samples ``kept``) at every demonstrated sample."""
+    from emgpost.export.paths import ProgramPath  # at export (read-back), not when the plugin registers
+
     u = np.asarray(traj.u)
     uk = u[kept]
     q = np.column_stack([np.interp(u, uk, q_kept[:, j]) for j in range(q_kept.shape[1])])
@@ -99,8 +102,10 @@ def degrees_rows(q: FloatArray) -> list[list[str]]:
 
 
 _NUM = r"-?\d+(?:\.\d+)?"
-_E6AXIS = re.compile(rf"DECL E6AXIS (XA\d+)=\{{A1 ({_NUM}),A2 ({_NUM}),A3 ({_NUM}),A4 ({_NUM}),A5 ({_NUM}),A6 ({_NUM})")
-_JT = re.compile(rf"CONST jointtarget (jEmg\d+) := \[\[({_NUM}),({_NUM}),({_NUM}),({_NUM}),({_NUM}),({_NUM})\]")
+_E6AXIS = lazy.pattern(
+    rf"DECL E6AXIS (XA\d+)=\{{A1 ({_NUM}),A2 ({_NUM}),A3 ({_NUM}),A4 ({_NUM}),A5 ({_NUM}),A6 ({_NUM})"
+)
+_JT = lazy.pattern(rf"CONST jointtarget (jEmg\d+) := \[\[({_NUM}),({_NUM}),({_NUM}),({_NUM}),({_NUM}),({_NUM})\]")
 
 
 def krl_axis_texts(name: str, head: list[str], rows: list[list[str]]) -> dict[str, str]:

@@ -40,17 +40,18 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from emgpost import lazy
 from emgpost import options as face
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import robot as common
 from emgpost.export.exporter import Program, ProgramExporter, program_capabilities
 from emgpost.export.language import KRL
-from emgpost.export.paths import Model, ProgramPath
 from emgpost.export.robot import floor_to, fmt
 from emgpost.types import ExportOption, FloatArray
 from emgpost_robots import jointprog
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
+    from emgpost.export.paths import Model, ProgramPath
     from emgpost.trajectory import Trajectory
 
 
@@ -98,7 +99,7 @@ def _int_option(options: Mapping[str, Any], key: str, default: int, lo: int, hi:
 
 
 NUM = r"-?\d+(?:\.\d+)?"
-_E6POS = re.compile(
+_E6POS = lazy.pattern(
     rf"DECL E6POS (XP\d+)=\{{X ({NUM}),Y ({NUM}),Z ({NUM}),A ({NUM}),B ({NUM}),C ({NUM})(?:,S \d+,T \d+)?\}}"
 )
 ASSUMPTIONS = {
@@ -113,6 +114,8 @@ ASSUMPTIONS = {
 
 def parse(texts: Mapping[str, str], index: Any) -> ProgramPath:
     """The path of an emgpost ``.src``/``.dat`` pair, from the numbers as printed (m, quaternions x y z w)."""
+    from emgpost.export.paths import ProgramPath  # at export (read-back), not when the plugin registers
+
     src = next(v for k, v in texts.items() if k.endswith(".src"))
     dat = next(v for k, v in texts.items() if k.endswith(".dat"))
     pts: dict[str, FloatArray] = {}

@@ -30,18 +30,19 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from emgpost import lazy
 from emgpost import options as face
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import escape
 from emgpost.export import robot as common
 from emgpost.export.exporter import Program, ProgramExporter, program_capabilities
 from emgpost.export.language import RAPID
-from emgpost.export.paths import ProgramPath
 from emgpost.export.robot import floor_to, fmt
 from emgpost.types import ExportOption
 from emgpost_robots import jointprog
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
+    from emgpost.export.paths import ProgramPath
     from emgpost.trajectory import Trajectory
 
 EAX = "[9E+09,9E+09,9E+09,9E+09,9E+09,9E+09]"  # no external axes
@@ -64,7 +65,7 @@ def _ident(options: Mapping[str, Any], key: str, default: str) -> str:
     return v
 
 
-_GENERATED = re.compile(r"(?i)(vEmg\d*|pEmg\d+|zR[0-9_]+)")  # the module's own data names
+_GENERATED = lazy.pattern(r"(?i)(vEmg\d*|pEmg\d+|zR[0-9_]+)")  # the module's own data names
 
 
 def _proc(options: Mapping[str, Any], module: str, taken: tuple[str, ...]) -> str:
@@ -104,15 +105,17 @@ ASSUMPTIONS = (
     "the zone, as RAPID does when segments are short, stays inside it); fine = exact stop"
 )
 _NUM = r"-?\d+(?:\.\d+)?(?:E[+-]?\d+)?"
-_ROBT = re.compile(
+_ROBT = lazy.pattern(
     rf"CONST robtarget (pEmg\d+) := \[\[({_NUM}),({_NUM}),({_NUM})\],\[({_NUM}),({_NUM}),({_NUM}),({_NUM})\]"
 )
-_ZONE = re.compile(rf"CONST zonedata (zR[0-9_]+) := \[FALSE,({_NUM}),")
-_MOVE = re.compile(r"^\s*Move([LJ]) (pEmg\d+), \w+, (\w+), ")
+_ZONE = lazy.pattern(rf"CONST zonedata (zR[0-9_]+) := \[FALSE,({_NUM}),")
+_MOVE = lazy.pattern(r"^\s*Move([LJ]) (pEmg\d+), \w+, (\w+), ")
 
 
 def parse(texts: Mapping[str, str], index: Any) -> ProgramPath:
     """The path of an emgpost ``.mod``, from the numbers as printed (m, quaternions x y z w)."""
+    from emgpost.export.paths import ProgramPath  # at export (read-back), not when the plugin registers
+
     mod = next(iter(texts.values()))
     targets = {m.group(1): np.array([float(x) for x in m.groups()[1:]]) for m in _ROBT.finditer(mod)}
     zones = {m.group(1): float(m.group(2)) * 1e-3 for m in _ZONE.finditer(mod)}
