@@ -215,9 +215,25 @@ def file_failed(group: list[Path], failed: Path, doc: dict[str, Any], config_sou
     moved = {os.path.join(group[0].parent, ""): os.path.join(failed, "")}
     doc = {"sha256": None, **_relocated(doc, moved), "failed": now_iso(), "config": config_source}
     doc["file"] = str(target)
-    atomic.write_text(failed / f"{target.name}.error.json", json.dumps(doc, indent=1) + "\n")
+    _write_beside(failed / f"{target.name}.error.json", json.dumps(doc, indent=1) + "\n")
     move_group(group[1:], failed, strict=False)
     return target
+
+
+def _write_beside(path: Path, text: str, tries: int = 5) -> bool:
+    """``text`` written whole to ``path``; False if a neighbour took each temporary away before it was renamed.
+
+    On a shared folder anyone may delete or rename a file they see, our temporary included: each try starts a new
+    one, and a neighbour who wins every time costs the input its error.json, not the service its life (the
+    service's log keeps the error either way).
+    """
+    for _ in range(tries):
+        try:
+            atomic.write_text(path, text)
+            return True
+        except FileNotFoundError:
+            path.parent.mkdir(parents=True, exist_ok=True)  # the folder itself may have gone
+    return False
 
 
 def _relocated(value: Any, moved: dict[str, str]) -> Any:

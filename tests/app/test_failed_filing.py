@@ -5,6 +5,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
+from emgpost import atomic
 from emgpost.app import inbox
 
 
@@ -30,3 +33,41 @@ def test_a_vanished_input_files_nothing(tmp_path: Path) -> None:
     gone = tmp_path / "processing" / "gone.csv"
     assert inbox.file_failed([gone], tmp_path / "failed", {"message": str(gone)}, None) is None
     assert not list((tmp_path / "failed").iterdir())
+
+
+def _neighbour_takes_the_temporary(monkeypatch: pytest.MonkeyPatch, times: int) -> list[Path]:
+    """atomic.write_text as it fails when a neighbour deletes its temporary before the rename, ``times`` times."""
+    real, calls = atomic.write_text, []
+
+    def write_text(path: Path, text: str) -> None:
+        calls.append(path)
+        if len(calls) <= times:
+            raise FileNotFoundError(2, "No such file or directory", f"{path}.part")
+        real(path, text)
+
+    monkeypatch.setattr(atomic, "write_text", write_text)
+    return calls
+
+
+@pytest.mark.parametrize("times", [1, 4])
+def test_error_json_is_written_again_when_a_neighbour_takes_its_temporary(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, times: int
+) -> None:
+    (tmp_path / "processing").mkdir()
+    bad = tmp_path / "processing" / "bad.csv"
+    bad.write_text("t,x\n")
+    calls = _neighbour_takes_the_temporary(monkeypatch, times)
+    target = inbox.file_failed([bad], tmp_path / "failed", {"message": "bad"}, None)
+    assert target == tmp_path / "failed" / "bad.csv" and len(calls) == times + 1
+    assert json.loads((tmp_path / "failed" / "bad.csv.error.json").read_text())["message"] == "bad"
+
+
+def test_a_neighbour_who_always_wins_costs_the_error_json_not_the_service(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "processing").mkdir()
+    bad = tmp_path / "processing" / "bad.csv"
+    bad.write_text("t,x\n")
+    _neighbour_takes_the_temporary(monkeypatch, 99)
+    assert inbox.file_failed([bad], tmp_path / "failed", {"message": "bad"}, None) == tmp_path / "failed" / "bad.csv"
+    assert not (tmp_path / "failed" / "bad.csv.error.json").exists()
