@@ -24,12 +24,16 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
+from emgpost import lazy
 from emgpost.errors import EmgpostError, PluginError, UsageError
 from emgpost.types import FloatArray, ToleranceProfile, freeze
+
+if TYPE_CHECKING:
+    import numpy as np
+else:  # on first use: registration (`emgpost plugins`, `emgpost backends`) imports no numpy
+    np = lazy.module("numpy")
 
 __all__ = ["ToleranceBound", "ball_bound", "box_bound", "cylinder_bound", "straight_line_bound", "unknown_bound"]
 

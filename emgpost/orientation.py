@@ -15,10 +15,16 @@ convention and the reference quaternion.
 
 from __future__ import annotations
 
-import numpy as np
+from typing import TYPE_CHECKING
 
+from emgpost import lazy
 from emgpost.errors import InputError
 from emgpost.types import FloatArray
+
+if TYPE_CHECKING:
+    import numpy as np
+else:  # on first use: registration (`emgpost plugins`, `emgpost backends`) imports no numpy
+    np = lazy.module("numpy")
 
 GIMBAL_MARGIN_DEG = 10.0
 CONVENTION = "ZYX intrinsic (R = Rz(yaw) Ry(pitch) Rx(roll)), relative to the mean orientation R_ref: R = R_ref R_local"

@@ -26,8 +26,6 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
-import numpy as np
-
 from emgpost import lazy
 from emgpost.errors import CapabilityError, SolverError, UsageError, did_you_mean
 from emgpost.types import (
@@ -42,8 +40,10 @@ from emgpost.types import (
 )
 
 if TYPE_CHECKING:
+    import numpy as np
     import scipy.sparse as sp
 else:  # imported when a problem is built, not when the solver plugins register
+    np = lazy.module("numpy")
     sp = lazy.module("scipy.sparse")
 
 DEFAULT_FACETS = {2: 16, 3: 48}

@@ -13,23 +13,29 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
-import numpy as np
+from emgpost import lazy
 
 if TYPE_CHECKING:  # annotations only: scipy.sparse costs start-up more than numpy, click and pluggy together
+    import numpy as np
     import numpy.typing as npt
     import scipy.sparse as sp
 
     FloatArray = npt.NDArray[np.float64]
     IntArray = npt.NDArray[np.int64]
-else:  # the same aliases (numpy.typing.NDArray is this), without importing numpy.typing at start-up
-    FloatArray = np.ndarray[tuple[Any, ...], np.dtype[np.float64]]
-    IntArray = np.ndarray[tuple[Any, ...], np.dtype[np.int64]]
+else:  # numpy on first use: registering the plugins (`emgpost plugins`, `emgpost backends`) imports none of it
+    np = lazy.module("numpy")
+    # At run time the aliases serve only ``cast`` and generic subscripts (annotations are never evaluated), which
+    # take any type: Any, so naming them imports no numpy.
+    FloatArray = Any
+    IntArray = Any
 
 CONE_KINDS = frozenset({"zero", "nonneg", "soc"})
 
 
-def freeze(obj: object, *names: str, dtype: type = np.float64) -> None:
-    """Replace array fields of a frozen dataclass by read-only copies."""
+def freeze(obj: object, *names: str, dtype: type | None = None) -> None:
+    """Replace array fields of a frozen dataclass by read-only copies (float64 unless ``dtype`` says otherwise)."""
+    if dtype is None:
+        dtype = np.float64
     for name in names:
         value = getattr(obj, name)
         if value is None:

@@ -32,17 +32,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
-import numpy as np
-
+from emgpost import lazy
 from emgpost.export import files
 from emgpost.export import robot as common
 from emgpost.export.language import Language
 from emgpost.types import ExporterCapabilities, ExportOption, FloatArray, IntArray
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from emgpost.export.paths import ProgramPath
     from emgpost.export.viapoints import ViaPoints
     from emgpost.trajectory import Trajectory
+else:  # on first use: registration (`emgpost plugins`, `emgpost backends`) imports no numpy
+    np = lazy.module("numpy")
 
 __all__ = ["Program", "ProgramExporter", "program_capabilities"]
 

@@ -27,8 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
+from emgpost import lazy
 from emgpost import options as face
 from emgpost.errors import UsageError
 from emgpost.export import escape
@@ -38,8 +37,12 @@ from emgpost.robots import ROBOT_HINT
 from emgpost.types import ExportOption, FloatArray, IntArray
 
 if TYPE_CHECKING:  # the program machinery (via points, path checks) is imported when a program is written
+    import numpy as np
+
     from emgpost.export.viapoints import ViaPoints
     from emgpost.trajectory import Trajectory
+else:  # on first use: registration (`emgpost plugins`, `emgpost backends`) imports no numpy
+    np = lazy.module("numpy")
 
 
 def write_certified(*args: Any, **kwargs: Any) -> list[Path]:
@@ -51,7 +54,7 @@ def write_certified(*args: Any, **kwargs: Any) -> list[Path]:
 
 RESOLUTION = 1e-6  # m: every program here prints positions to 1 µm (0.001 mm, or 6 decimals of metres)
 
-TOOL_DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # x, y, z, w: 180° about x, tool z along -z of the base
+TOOL_DOWN = (1.0, 0.0, 0.0, 0.0)  # x, y, z, w: 180° about x, tool z along -z of the base
 CHORD_SHARE = 0.5  # share of each sample's slack the straight chords may use; blends get the rest
 MAX_SPEED = 2.0  # m/s: above any collaborative or industrial teach-mode path speed
 MIN_SPEED = 0.001  # m/s: speed=demo never asks for less (a pause in the demonstration is not a crawl)
@@ -358,8 +361,9 @@ def orientations_at(traj: Trajectory, u: FloatArray, opts: ProgramOptions) -> tu
         q = q / np.linalg.norm(q, axis=1, keepdims=True)
         note = "orientation: taught, the demonstration's quaternion at the nearest sample (not smoothed)"
     else:
-        q = np.repeat(TOOL_DOWN[None], len(u), axis=0)
-        note = f"orientation: NOT TAUGHT (position-only demonstration); constant tool-down, x y z w = {_q(TOOL_DOWN)}"
+        down = np.array(TOOL_DOWN)
+        q = np.repeat(down[None], len(u), axis=0)
+        note = f"orientation: NOT TAUGHT (position-only demonstration); constant tool-down, x y z w = {_q(down)}"
     # one hemisphere along the path: the same rotations, but no sign flips in plots and round trips
     q, _ = make_continuous(np.array(q))
     return q, note

@@ -158,6 +158,26 @@ def test_listing_the_plugins_imports_only_what_registration_needs() -> None:
     assert loaded([["backends"]], names=AT_WORK) == ["emgpost.problem"]
 
 
+@pytest.mark.parametrize("args", [["plugins"], ["plugins", "--json"], ["backends"], ["backends", "--json"]])
+def test_listing_the_plugins_and_backends_imports_no_numpy(args: list[str]) -> None:
+    """Registration is classes and capabilities as data: numpy (its import and its BLAS threads) waits for a job."""
+    got = loaded([args], names=("numpy",))
+    assert got == [], f"emgpost {' '.join(args)} imports {got[:5]}; defer numpy to the functions that use it"
+
+
+def test_loading_the_registry_for_a_job_imports_no_numpy() -> None:
+    """A job's registry load (every plugin imported, hooks called) leaves numpy to the stages that compute."""
+    code = (
+        "import sys; from emgpost.jobs import plugins; host = plugins.load(); "
+        "print(len(host.registry.exporters), 'numpy' in sys.modules)"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True, cwd=ROOT
+    )
+    count, numpy_loaded = proc.stdout.split()
+    assert int(count) > 0 and numpy_loaded == "False", proc.stdout
+
+
 def test_constraint_sets_register_without_scipy_ndimage() -> None:
     assert loaded([["plugins"]], names=ELSEWHERE) == []
 

@@ -17,8 +17,7 @@ import re
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
+from emgpost import lazy
 from emgpost import options as face
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import Language, Program, ProgramExporter, program_capabilities
@@ -28,8 +27,12 @@ from emgpost.orientation import quat_to_rpy, quaternion_from_local, rpy_to_quat
 from emgpost.types import ExportOption, FloatArray
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from emgpost.export.paths import ProgramPath
     from emgpost.trajectory import Trajectory
+else:  # on first use: registration (`emgpost plugins`, `emgpost backends`) imports no numpy
+    np = lazy.module("numpy")
 
 DOWN_WPR = (180.0, 0.0, 0.0)  # tool z down, when the demonstration taught no orientation
 ASSUMPTIONS = (

@@ -7,12 +7,16 @@ the two: a monotone non-increasing step function with exact endpoints.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
+from emgpost import lazy
 from emgpost.errors import UsageError
 from emgpost.types import FloatArray, MapperCapabilities
+
+if TYPE_CHECKING:
+    import numpy as np
+else:  # on first use: registration (`emgpost plugins`, `emgpost backends`) imports no numpy
+    np = lazy.module("numpy")
 
 
 class ThreeLevelMapper:

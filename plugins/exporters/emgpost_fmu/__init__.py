@@ -39,8 +39,6 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from emgpost import hookimpl, lazy
 from emgpost import options as face
 from emgpost.errors import EmgpostWarning, ExportError, UsageError
@@ -57,10 +55,13 @@ if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by t
     import zipfile
     from collections.abc import Callable
 
+    import numpy as np
+
     from emgpost.contracts import Exporter
     from emgpost.trajectory import Trajectory
     from emgpost_fmu import csource
 else:  # what writing an FMU needs, imported when one is written: `emgpost plugins` registers the exporters only
+    np = lazy.module("numpy")
     csource = lazy.module("emgpost_fmu.csource")
     platform = lazy.module("platform")
     shutil = lazy.module("shutil")

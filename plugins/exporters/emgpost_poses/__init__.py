@@ -23,9 +23,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from emgpost import atomic, hookimpl
+from emgpost import atomic, hookimpl, lazy
 from emgpost import options as face
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import escape, files
@@ -35,8 +33,12 @@ from emgpost.types import ExporterCapabilities, ExportOption, FloatArray
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
     from collections.abc import Callable
 
+    import numpy as np
+
     from emgpost.contracts import Exporter
     from emgpost.trajectory import Trajectory
+else:  # on first use: registration (`emgpost plugins`, `emgpost backends`) imports no numpy
+    np = lazy.module("numpy")
 
 FORMAT = "emgpost-poses/1"
 PANDA = {"speed": 1.7, "acceleration": 13.0, "jerk": 6500.0}  # m/s, m/s², m/s³ (translational)

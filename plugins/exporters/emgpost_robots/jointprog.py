@@ -23,8 +23,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from emgpost import lazy
 from emgpost.errors import ExportError, UsageError
 from emgpost.export import escape
@@ -33,8 +31,12 @@ from emgpost.export.language import KRL, RAPID
 from emgpost.types import FloatArray
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from emgpost.export.paths import ProgramPath
     from emgpost.trajectory import Trajectory
+else:  # on first use: registration (`emgpost plugins`, `emgpost backends`) imports no numpy
+    np = lazy.module("numpy")
 
 DECIMALS = 4  # degrees printed: 1e-4 deg = 1.7 µrad, about 2 µm at a metre of reach
 ASSUMPTIONS = (

@@ -28,8 +28,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from emgpost import lazy
 from emgpost import options as face
 from emgpost.errors import ExportError, UsageError
@@ -42,8 +40,12 @@ from emgpost.types import ExportOption
 from emgpost_robots import jointprog
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
+    import numpy as np
+
     from emgpost.export.paths import ProgramPath
     from emgpost.trajectory import Trajectory
+else:  # on first use: registration (`emgpost plugins`, `emgpost backends`) imports no numpy
+    np = lazy.module("numpy")
 
 EAX = "[9E+09,9E+09,9E+09,9E+09,9E+09,9E+09]"  # no external axes
 

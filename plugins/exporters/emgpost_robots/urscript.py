@@ -30,8 +30,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from emgpost import lazy
 from emgpost import options as face
 from emgpost.errors import ExportError, UsageError
@@ -43,8 +41,12 @@ from emgpost.orientation import make_continuous
 from emgpost.types import ExportOption, FloatArray
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
+    import numpy as np
+
     from emgpost.export.paths import ProgramPath
     from emgpost.trajectory import Trajectory
+else:  # on first use: registration (`emgpost plugins`, `emgpost backends`) imports no numpy
+    np = lazy.module("numpy")
 
 
 def rotvecs(quat: FloatArray) -> FloatArray:

@@ -64,8 +64,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from emgpost import atomic, hookimpl, lazy
 from emgpost import options as face
 from emgpost.errors import ExportError, UsageError
@@ -77,9 +75,12 @@ if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by t
     import shutil
     from collections.abc import Callable
 
+    import numpy as np
+
     from emgpost.contracts import Exporter
     from emgpost.trajectory import Trajectory
 else:  # to clear a failed bag folder, not needed to register the exporters
+    np = lazy.module("numpy")
     shutil = lazy.module("shutil")
 
 PATH_TOPIC = "/emgpost/path"
@@ -93,7 +94,7 @@ RHO_TOPIC = "/emgpost/rho"
 MAX_RATE = common.MAX_RATE  # Hz: beyond any controller; guards against a typo making a gigabyte message
 MAX_FRAME = 256  # characters of a frame id
 DEFAULT_FRAME = "base"
-IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+IDENTITY = (0.0, 0.0, 0.0, 1.0)  # x, y, z, w
 
 
 @dataclass
@@ -385,7 +386,7 @@ def _motion(
         and getattr(traj, "orientation", None) is None
         and options.get("orientation") in (None, "auto")
     ):
-        quat = np.repeat(IDENTITY[None], n, axis=0)
+        quat = np.repeat(np.array([IDENTITY]), n, axis=0)
         ori_note = "orientation: NOT TAUGHT (2-D position-only demonstration); identity"
     else:
         quat, ori_note = common.orientations_at_times(traj, t, opts)

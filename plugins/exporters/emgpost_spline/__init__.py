@@ -7,8 +7,6 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from emgpost import atomic, hookimpl, lazy
 from emgpost.errors import UsageError
 from emgpost.export import escape
@@ -17,10 +15,13 @@ from emgpost.types import ExporterCapabilities, ExportOption
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
     from collections.abc import Callable
 
+    import numpy as np
+
     from emgpost import events
     from emgpost.contracts import Exporter
     from emgpost.trajectory import Trajectory
 else:  # progress reports, made by an export
+    np = lazy.module("numpy")
     events = lazy.module("emgpost.events")
 
 # 2: ``time_mapping`` is the one time -> u mapping of every law (kind linear or piecewise-quadratic, with its

@@ -40,17 +40,19 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from emgpost import hookimpl
+from emgpost import hookimpl, lazy
 from emgpost.errors import InputError, UsageError, close_names
 from emgpost.types import Demonstration, EmgStream, FloatArray, ReaderCapabilities
 
 if TYPE_CHECKING:
     from collections.abc import Callable
 
+    import numpy as np
+
     from emgpost.contracts import Reader
     from emgpost.csvtable import Table
+else:  # on first use: registration (`emgpost plugins`, `emgpost backends`) imports no numpy
+    np = lazy.module("numpy")
 
 POSITION = ("x", "y", "z")
 QUATERNION = ("qx", "qy", "qz", "qw")

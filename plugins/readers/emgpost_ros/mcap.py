@@ -27,8 +27,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from emgpost import hookimpl, lazy
 from emgpost.errors import InputError
 from emgpost.limits import BYTES_PER_MESSAGE, check_inflate
@@ -49,9 +47,12 @@ from emgpost_ros.sources import (
 if TYPE_CHECKING:
     from collections.abc import Callable
 
+    import numpy as np
+
     from emgpost import events
     from emgpost.contracts import Reader
 else:  # progress reports, made by a read: registering the reader needs no more than the class
+    np = lazy.module("numpy")
     events = lazy.module("emgpost.events")
 
 ENCODINGS = ("ros1", "cdr", "json", "protobuf")

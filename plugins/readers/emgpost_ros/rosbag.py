@@ -24,8 +24,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from emgpost import hookimpl, lazy
 from emgpost.errors import InputError
 from emgpost.types import Demonstration, ReaderCapabilities
@@ -44,10 +42,13 @@ from emgpost_ros.sources import (
 if TYPE_CHECKING:
     from collections.abc import Callable
 
+    import numpy as np
+
     from emgpost import events
     from emgpost.contracts import Reader
     from emgpost_ros import chunks
 else:  # what a read uses (progress reports, the chunk checks): registering the reader needs no more than the class
+    np = lazy.module("numpy")
     chunks = lazy.module("emgpost_ros.chunks")
     events = lazy.module("emgpost.events")
 

@@ -14,11 +14,15 @@ import contextlib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
-import numpy as np
-
+from emgpost import lazy
 from emgpost.errors import InputError
+
+if TYPE_CHECKING:
+    import numpy as np
+else:  # on first use: registration (`emgpost plugins`, `emgpost backends`) imports no numpy
+    np = lazy.module("numpy")
 
 MAX_LISTED = 25  # topics (or transforms) named in an error message, at most
 

@@ -5,15 +5,17 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from emgpost import hookimpl
+from emgpost import hookimpl, lazy
 from emgpost.types import ConicProblem, FloatArray, Solution, SolverCapabilities, Status
 
 if TYPE_CHECKING:
     from collections.abc import Callable
 
+    import numpy as np
+
     from emgpost.contracts import SolverBackend
+else:  # on first use: registration (`emgpost plugins`, `emgpost backends`) imports no numpy
+    np = lazy.module("numpy")
 
 DEFAULT_OPTIONS = {"max_iter": 200, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9, "verbose": False}
 

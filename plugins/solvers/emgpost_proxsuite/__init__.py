@@ -14,18 +14,18 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple
 
-import numpy as np
-
 from emgpost import hookimpl, lazy
 from emgpost.types import ConicProblem, FloatArray, IntArray, Solution, SolverCapabilities, Status
 
 if TYPE_CHECKING:
     from collections.abc import Callable
 
+    import numpy as np
     import scipy.sparse as sp
 
     from emgpost.contracts import SolverBackend
 else:  # imported on first use, not at registration: start-up stays at the import floor
+    np = lazy.module("numpy")
     sp = lazy.module("scipy.sparse")
 
 # The duality-gap test matters: without it ProxQP stops ~1e-5 (relative) above the optimum. One step of

@@ -14,15 +14,18 @@ nothing, and the sample gets a ball of radius min(ε, δ) instead (the
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, cast
-
-import numpy as np
+from typing import TYPE_CHECKING, Any, cast
 
 from emgpost import lazy
 from emgpost.bounds import ToleranceBound, cylinder_bound
 from emgpost.errors import UsageError, close_names
 from emgpost.types import ConeBlock, ConstraintCapabilities, ConstraintRows, Demonstration, FloatArray, ToleranceProfile
 from emgpost_constraints.ball import ball_block
+
+if TYPE_CHECKING:
+    import numpy as np
+else:  # on first use: registration (`emgpost plugins`, `emgpost backends`) imports no numpy
+    np = lazy.module("numpy")
 
 DEFAULTS = {"epsilon_scale": 1.0, "delta_scale": 1.0, "stop_speed": 0.005, "tangent_window": 0.1}
 

@@ -50,12 +50,16 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from numbers import Real
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
+from emgpost import lazy
 from emgpost.errors import UsageError
 from emgpost.types import FloatArray
+
+if TYPE_CHECKING:
+    import numpy as np
+else:  # on first use: registration (`emgpost plugins`, `emgpost backends`) imports no numpy
+    np = lazy.module("numpy")
 
 ANTICHATTER_KEY = "antichatter"
 MODES = ("rate", "hysteresis", "none")

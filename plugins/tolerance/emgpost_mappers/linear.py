@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
+from emgpost import lazy
 from emgpost.types import FloatArray, MapperCapabilities
 
 from .nonlinear import CurveMapper
+
+if TYPE_CHECKING:
+    import numpy as np
+else:  # on first use: registration (`emgpost plugins`, `emgpost backends`) imports no numpy
+    np = lazy.module("numpy")
 
 
 class LinearMapper(CurveMapper):

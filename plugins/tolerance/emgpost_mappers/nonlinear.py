@@ -18,14 +18,18 @@ import dataclasses
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, NamedTuple
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
 
-import numpy as np
-
+from emgpost import lazy
 from emgpost.errors import UsageError
 from emgpost.types import FloatArray, MapperCapabilities
 
 from .antichatter import ANTICHATTER_KEY, apply_checked, check_spec, hold_checked, to_float
+
+if TYPE_CHECKING:
+    import numpy as np
+else:  # on first use: registration (`emgpost plugins`, `emgpost backends`) imports no numpy
+    np = lazy.module("numpy")
 
 # Below this |k| (exponential) or slope (logistic) the curve is the linear map to
 # within |k|/8 resp. slope²/96 in g; the closed forms lose digits or divide 0 by 0 there.
