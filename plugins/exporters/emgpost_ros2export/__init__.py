@@ -79,7 +79,7 @@ if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by t
 
     from emgpost.contracts import Exporter
     from emgpost.trajectory import Trajectory
-else:  # to clear a failed bag folder, not needed to register the exporters
+else:  # numpy, and what clears a failed bag folder: neither is needed to register the exporters
     np = lazy.module("numpy")
     shutil = lazy.module("shutil")
 

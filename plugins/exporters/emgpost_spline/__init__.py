@@ -20,7 +20,7 @@ if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by t
     from emgpost import events
     from emgpost.contracts import Exporter
     from emgpost.trajectory import Trajectory
-else:  # progress reports, made by an export
+else:  # numpy and the progress reports, used by an export: not by registration
     np = lazy.module("numpy")
     events = lazy.module("emgpost.events")
 

@@ -51,7 +51,7 @@ if TYPE_CHECKING:
 
     from emgpost import events
     from emgpost.contracts import Reader
-else:  # progress reports, made by a read: registering the reader needs no more than the class
+else:  # numpy and the progress reports, used by a read: registering the reader needs no more than the class
     np = lazy.module("numpy")
     events = lazy.module("emgpost.events")
 
