@@ -91,15 +91,19 @@ def _products(gt: FloatArray, x: FloatArray) -> list[FloatArray]:
 
 def _block_margin(r: _Rows, ht: FloatArray, gt: FloatArray, e: FloatArray) -> FloatArray:
     """The worst margin of errors ``e`` (..., L, d) in one block's rows h (m, L), G (d, m, L or 1)."""
+    mm: FloatArray
     if r.pairs:  # rows k and k + m/2 are g and -g with the same h: their worse one is h - |g e|
         half = [ht[i] - np.abs(x) for i, x in enumerate(_products(gt[:, : ht.shape[0] // 2], e))]
-        return half[0] if len(half) == 1 else np.minimum.reduce(half)
+        mm = half[0] if len(half) == 1 else np.minimum.reduce(half)
+        return mm
     s = [ht[i] - x for i, x in enumerate(_products(gt, e))]
     if r.kind == "nonneg":
-        return s[0] if len(s) == 1 else np.minimum.reduce(s)
-    if r.kind == "zero":
-        return -np.maximum.reduce([np.abs(x) for x in s])
-    return s[0] - np.sqrt(sum(x * x for x in s[1:]))
+        mm = s[0] if len(s) == 1 else np.minimum.reduce(s)
+    elif r.kind == "zero":
+        mm = -np.maximum.reduce([np.abs(x) for x in s])
+    else:
+        mm = s[0] - np.sqrt(sum(x * x for x in s[1:]))
+    return mm
 
 
 @dataclass(frozen=True, eq=False, slots=True)

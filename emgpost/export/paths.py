@@ -170,22 +170,33 @@ def _orientation_margin(ocons: OrientationConstraints | None, j: IntArray, q: Fl
 def blended_images(path: ProgramPath, spline_pts: FloatArray) -> tuple[FloatArray, FloatArray, IntArray, IntArray]:
     """Per sample: foot on its segment, fraction along it, segment, and the blend zone it falls in (-1: none)."""
     n = spline_pts.shape[0]
+    # the segment of every sample and each segment's length once, not a search and a norm per sample: a search
+    # over 10x the points at 10x the samples made this grow faster than the samples (the same values)
+    c = _segments(path.index, n)
+    L = np.linalg.norm(np.diff(path.points, axis=0), axis=1)
     if n <= CHUNK:
-        return _blended_images(path, spline_pts, 0)
-    parts = [_blended_images(path, spline_pts[a : a + CHUNK], a) for a in range(0, n, CHUNK)]
-    foot, f, c, zone = (np.concatenate(column) for column in zip(*parts, strict=True))
-    return foot, f, c, zone
+        return _blended_images(path, spline_pts, c, L)
+    parts = [_blended_images(path, spline_pts[a : a + CHUNK], c[a : a + CHUNK], L) for a in range(0, n, CHUNK)]
+    foot, f, cc, zone = (np.concatenate(column) for column in zip(*parts, strict=True))
+    return foot, f, cc, zone
+
+
+def _segments(index: IntArray, n: int) -> IntArray:
+    """``segment_of(index, arange(n))``, by repeating each segment's number over its samples when index runs 0..n-1."""
+    index = np.asarray(index)
+    k = len(index)
+    if k < 2 or index[0] != 0 or index[-1] != n - 1 or np.any(np.diff(index) <= 0):
+        return segment_of(index, np.arange(n))
+    return np.concatenate([np.repeat(np.arange(k - 1), np.diff(index)), [k - 2]])
 
 
 def _blended_images(
-    path: ProgramPath, spline_pts: FloatArray, first: int
+    path: ProgramPath, spline_pts: FloatArray, c: IntArray, L: FloatArray
 ) -> tuple[FloatArray, FloatArray, IntArray, IntArray]:
-    """blended_images of the samples first, first + 1, … (``spline_pts`` holds theirs)."""
+    """blended_images of the samples of segments ``c`` (``spline_pts`` holds theirs), segments of lengths ``L``."""
     n = spline_pts.shape[0]
-    j = np.arange(first, first + n)
-    c = segment_of(path.index, j)
     f, foot = feet(path.points[c], path.points[c + 1], spline_pts)
-    L = np.linalg.norm(path.points[c + 1] - path.points[c], axis=1)
+    L = L[c]
     r = np.zeros(path.kept) if path.blend is None else np.asarray(path.blend)
     zone = np.full(n, -1, dtype=np.int64)
     near_end = (1.0 - f) * L <= r[c + 1]
