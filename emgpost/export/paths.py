@@ -251,7 +251,7 @@ def interpolating_images(
     """
     n = spline_pts.shape[0]
     idx = np.asarray(path.index)
-    c = segment_of(idx, np.arange(n))
+    c = _segments(idx, n)
     f, image = feet(path.points[c], path.points[c + 1], spline_pts)  # straight pieces: the foot is the image
     frac = f.copy()
     for lo, hi in _blocks(path):
