@@ -12,7 +12,9 @@ the units of q (metres, radians).
 
 The rows are stored over every sample, sample-minor ((d, m, n) and (m, n),
 zero where a block has no row for a sample), so the reduction's checks of a
-run of consecutive samples read slices, not gathered copies.
+run of consecutive samples read slices, not gathered copies; scattered
+samples are gathered from a sample-major copy made on first use, and each
+block is evaluated on the samples it constrains only.
 """
 
 from __future__ import annotations
