@@ -12,15 +12,13 @@ the units of q (metres, radians).
 
 The rows are stored over every sample, sample-minor ((d, m, n) and (m, n),
 zero where a block has no row for a sample), so the reduction's checks of a
-run of consecutive samples read slices, not gathered copies; scattered
-samples are gathered from a sample-major copy made on first use, and each
-block is evaluated on the samples it constrains only.
+run of consecutive samples read slices, not gathered copies.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -38,29 +36,13 @@ class _Rows:
     gt: FloatArray  # (d, m, n), or (d, m, 1) when every sample has the same rows
     ht: FloatArray  # (m, n)
     pairs: bool  # nonneg rows k and k + m/2 are g and -g with the same h (a slab: |g e| <= h)
-    major: list[FloatArray] = field(default_factory=list, repr=False)  # [(n, m + d m)]: h, G by sample
 
     def at(self, j: IntArray | slice) -> tuple[npt.NDArray[np.bool_], FloatArray, FloatArray] | None:
         """(which of samples j the block constrains, h (m, L), G (d, m, L or 1)) there; None if it constrains none."""
         has = self.has[j]
         if not has.any():
             return None
-        return (has, *self.hg(j))
-
-    def hg(self, j: IntArray | slice) -> tuple[FloatArray, FloatArray]:
-        """h (m, L) and G (d, m, L or 1) of samples j: views of a run, rows of the sample-major copy otherwise."""
-        shared = self.gt.shape[2] == 1
-        if isinstance(j, slice):
-            return self.ht[:, j], self.gt if shared else self.gt[:, :, j]
-        # Gathering from the sample-minor rows reads a cache line per row and sample (d m + m of them); the samples
-        # of a chord checked every 16th are that far apart, so at 600 000 samples the gathers were a fifth of the
-        # reduction. A sample-major copy, made on the first gather, puts a sample's rows on one or two lines.
-        if not self.major:
-            parts = [self.ht.T] + ([] if shared else [self.gt.reshape(-1, self.gt.shape[2]).T])
-            self.major.append(np.ascontiguousarray(np.concatenate(parts, axis=1)))
-        rows = self.major[0][j]
-        m = self.ht.shape[0]
-        return rows[:, :m].T, self.gt if shared else rows[:, m:].T.reshape(self.gt.shape[0], m, -1)
+        return has, self.ht[:, j], self.gt if self.gt.shape[2] == 1 else self.gt[:, :, j]
 
 
 # Samples per pass of margin and reach: their temporaries (a few arrays of this many points per row) stay in the
@@ -89,23 +71,6 @@ def by_chunks(fn: Callable[..., FloatArray], *rows: FloatArray) -> FloatArray:
 def _products(gt: FloatArray, x: FloatArray) -> list[FloatArray]:
     """Row i of G x for every row, x (..., L, d) against G (d, m, L): a multiply-add per axis (d and m are tiny)."""
     return [sum(gt[k, i] * x[..., k] for k in range(gt.shape[0])) for i in range(gt.shape[1])]
-
-
-def _block_margin(r: _Rows, ht: FloatArray, gt: FloatArray, e: FloatArray) -> FloatArray:
-    """The worst margin of errors ``e`` (..., L, d) in one block's rows h (m, L), G (d, m, L or 1)."""
-    mm: FloatArray
-    if r.pairs:  # rows k and k + m/2 are g and -g with the same h: their worse one is h - |g e|
-        half = [ht[i] - np.abs(x) for i, x in enumerate(_products(gt[:, : ht.shape[0] // 2], e))]
-        mm = half[0] if len(half) == 1 else np.minimum.reduce(half)
-        return mm
-    s = [ht[i] - x for i, x in enumerate(_products(gt, e))]
-    if r.kind == "nonneg":
-        mm = s[0] if len(s) == 1 else np.minimum.reduce(s)
-    elif r.kind == "zero":
-        mm = -np.maximum.reduce([np.abs(x) for x in s])
-    else:
-        mm = s[0] - np.sqrt(sum(x * x for x in s[1:]))
-    return mm
 
 
 @dataclass(frozen=True, eq=False, slots=True)
@@ -174,15 +139,22 @@ class SampleConstraints:
         e = p - self.target[j]
         out = np.full(e.shape[:-1], np.inf)
         for r in self.rows:
-            has = r.has[j]
-            if has.all():
-                out = np.minimum(out, _block_margin(r, *r.hg(j), e))
-            elif has.any():
-                # only the samples the block constrains: the blocks split the samples between them, so computing
-                # every block for every sample did each sample's work two or three times (per sample, the same bits)
-                sub = np.flatnonzero(has)
-                js = (np.arange(j.start, j.stop) if isinstance(j, slice) else j)[sub]
-                out[..., sub] = np.minimum(out[..., sub], _block_margin(r, *r.hg(js), e[..., sub, :]))
+            at = r.at(j)
+            if at is None:
+                continue
+            has, ht, gt = at
+            if r.pairs:  # rows k and k + m/2 are g and -g with the same h: their worse one is h - |g e|
+                half = [ht[i] - np.abs(x) for i, x in enumerate(_products(gt[:, : ht.shape[0] // 2], e))]
+                mm = half[0] if len(half) == 1 else np.minimum.reduce(half)
+            else:
+                s = [ht[i] - x for i, x in enumerate(_products(gt, e))]
+                if r.kind == "nonneg":
+                    mm = s[0] if len(s) == 1 else np.minimum.reduce(s)
+                elif r.kind == "zero":
+                    mm = -np.maximum.reduce([np.abs(x) for x in s])
+                else:
+                    mm = s[0] - np.sqrt(sum(x * x for x in s[1:]))
+            out = np.minimum(out, mm) if has.all() else np.where(has, np.minimum(out, mm), out)
         return out
 
     def reach(self, j: IntArray, origin: FloatArray, direction: FloatArray, req: FloatArray) -> FloatArray:
