@@ -23,6 +23,9 @@ TITLE_PAD = 6.0  # title above its axes [pt]
 SPARE = 4.0  # beside every margin [pt]
 RIGHT = 0.22  # right of the last column: half the last x tick label [in]
 LEGEND_ROW = 0.3  # one row of a figure legend above the panels [in]
+# at most this many intervals between major ticks: matplotlib makes each tick (two lines, two texts and their
+# transforms) at the draw, and at its default (a tick every ~3 label heights) they were a third of the export
+TICKS = 5
 
 
 def _lines(text: str) -> int:
@@ -92,6 +95,13 @@ def arrange(fig: Any, grid: np.ndarray, *, right: float = 0.0, side: Any = None)
     previous as its y labels need, each row as far below the previous as its title and the row above's x labels
     need; a figure legend gets a row above the panels, ``right`` inches are kept free on the right, where
     ``side`` (a colorbar's axes) goes beside the panels."""
+    from matplotlib.ticker import MaxNLocator
+
+    for ax in grid.flat:  # before the margins, which read the tick labels
+        for axis in (ax.xaxis, ax.yaxis):
+            locator = axis.get_major_locator()
+            if isinstance(locator, MaxNLocator):  # AutoLocator's; a fixed or log locator keeps its ticks
+                locator.set_params(nbins=TICKS)
     width, height = fig.get_size_inches()
     rows, cols = grid.shape
     lefts = [max(left_of(grid[r, c]) for r in range(rows)) for c in range(cols)]

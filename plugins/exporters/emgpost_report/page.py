@@ -116,6 +116,20 @@ def _sigma_used(traj: Any, job: JobRecord | None) -> np.ndarray:
     return sigma
 
 
+def _runs_by_level(pts: np.ndarray, level: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+    """(one polyline per level, the levels): segment i (``pts[i]`` to ``pts[i + 1]``) has ``level[i]``; the runs of
+    equal level are the polyline's pieces, NaN rows between them."""
+    cuts = np.flatnonzero(np.diff(level)) + 1
+    starts, ends = np.concatenate([[0], cuts]), np.concatenate([cuts, [len(level)]])
+    gap = np.full((1, pts.shape[1]), np.nan)
+    levels = np.unique(level[starts])
+    lines = []
+    for v in levels:
+        pieces = [pts[i : j + 1] for i, j in zip(starts, ends, strict=True) if level[i] == v]
+        lines.append(np.concatenate([x for piece in pieces for x in (piece, gap)][:-1]))
+    return lines, levels
+
+
 def _path_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su: str) -> None:
     from matplotlib.collections import LineCollection
     from matplotlib.patches import PathPatch
@@ -145,14 +159,13 @@ def _path_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su:
         keep = _keep(len(q))
         p.plot(q[keep, a], q[keep, b], color=DEMO, lw=0.8, label="demonstration")
         pts = np.column_stack([s[:, a], s[:, b]])
-        # one polyline per run of equal colour (σ in 32 levels): a few dozen SVG paths instead of one per segment
+        # one SVG path per colour (σ in 32 levels), its runs of consecutive segments as subpaths (NaN breaks the
+        # line): at most 32 paths instead of one per run (hundreds) or per segment
         level = np.round(np.clip(np.nan_to_num(0.5 * (sig[:-1] + sig[1:])), 0, 1) * 31).astype(int)
-        cuts = np.flatnonzero(np.diff(level)) + 1
-        starts, ends = np.concatenate([[0], cuts]), np.concatenate([cuts, [len(level)]])
-        runs = [pts[i : j + 1] for i, j in zip(starts, ends, strict=True)]
+        runs, colours = _runs_by_level(pts, level)
         line = LineCollection(
             runs,
-            array=level[starts] / 31.0,
+            array=colours / 31.0,
             cmap="viridis",
             linewidths=2.0,
             label="fitted (colour: σ)",
