@@ -116,18 +116,17 @@ def _sigma_used(traj: Any, job: JobRecord | None) -> np.ndarray:
     return sigma
 
 
-def _runs_by_level(pts: np.ndarray, level: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+def runs_by_level(pts: np.ndarray, level: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
     """(one polyline per level, the levels): segment i (``pts[i]`` to ``pts[i + 1]``) has ``level[i]``; the runs of
     equal level are the polyline's pieces, NaN rows between them."""
     cuts = np.flatnonzero(np.diff(level)) + 1
     starts, ends = np.concatenate([[0], cuts]), np.concatenate([cuts, [len(level)]])
     gap = np.full((1, pts.shape[1]), np.nan)
-    levels = np.unique(level[starts])
-    lines = []
-    for v in levels:
-        pieces = [pts[i : j + 1] for i, j in zip(starts, ends, strict=True) if level[i] == v]
-        lines.append(np.concatenate([x for piece in pieces for x in (piece, gap)][:-1]))
-    return lines, levels
+    pieces: dict[int, list[np.ndarray]] = {}
+    for i, j in zip(starts.tolist(), ends.tolist(), strict=True):
+        pieces.setdefault(int(level[i]), []).extend((pts[i : j + 1], gap))
+    levels = sorted(pieces)
+    return [np.concatenate(pieces[v][:-1]) for v in levels], np.array(levels, dtype=int)
 
 
 def _path_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su: str) -> None:
@@ -162,7 +161,7 @@ def _path_figure(figs: _Figures, traj: Any, sigma: np.ndarray, scale: float, su:
         # one SVG path per colour (σ in 32 levels), its runs of consecutive segments as subpaths (NaN breaks the
         # line): at most 32 paths instead of one per run (hundreds) or per segment
         level = np.round(np.clip(np.nan_to_num(0.5 * (sig[:-1] + sig[1:])), 0, 1) * 31).astype(int)
-        runs, colours = _runs_by_level(pts, level)
+        runs, colours = runs_by_level(pts, level)
         line = LineCollection(
             runs,
             array=colours / 31.0,

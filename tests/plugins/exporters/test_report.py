@@ -243,3 +243,22 @@ def test_extremes_keep_every_runs_peak_and_dip() -> None:
         run = y[a : a + size]
         assert a + int(np.argmin(run)) in k and a + int(np.argmax(run)) in k
     assert np.array_equal(extremes(y[:900], 500), np.arange(900))  # few samples: all of them
+
+
+def test_runs_by_level_draw_every_segment_once_in_its_colour() -> None:
+    """The path figure's σ colours: one polyline per level, its runs of segments split by NaN rows, each segment
+    (sample i to i + 1) in the polyline of its own level, none lost or joined across a gap."""
+    from emgpost_report.page import runs_by_level
+
+    rng = np.random.default_rng(7)
+    pts = rng.normal(size=(400, 2))
+    level = np.repeat(rng.integers(0, 32, 60), rng.integers(1, 12, 60))[: len(pts) - 1]
+    level = np.concatenate([level, np.full(len(pts) - 1 - len(level), 5)])
+    lines, levels = runs_by_level(pts, level)
+    assert levels.tolist() == sorted(set(level.tolist())) and len(lines) == len(levels)
+    drawn = {}
+    for line, v in zip(lines, levels.tolist(), strict=True):
+        for a, b in zip(line[:-1], line[1:], strict=True):
+            if not (np.isnan(a).any() or np.isnan(b).any()):
+                drawn[(*a.tolist(), *b.tolist())] = v
+    assert drawn == {(*pts[i].tolist(), *pts[i + 1].tolist()): int(level[i]) for i in range(len(pts) - 1)}
