@@ -11,7 +11,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import hashlib
-import importlib.metadata as md
 import json
 import math
 import platform
@@ -24,6 +23,7 @@ import numpy as np
 
 from emgpost.export import escape
 from emgpost.job import DEFAULT_SMOOTHING, SMOOTHING_FORMULA, JobOptions
+from emgpost.jobs import entrypoints
 from emgpost.results import (
     Fit,
     InputSummary,
@@ -60,8 +60,9 @@ def sha256_of(path: Path) -> str:
 def version_of(dist: str) -> str | None:
     """Installed version of a distribution, or None."""
     try:
-        return md.version(dist)
-    except md.PackageNotFoundError:
+        # entrypoints reads the metadata folders without importing importlib.metadata (15-25 ms of every job)
+        return entrypoints.version(dist)
+    except ModuleNotFoundError:  # importlib.metadata.PackageNotFoundError, its subclass
         return None
 
 
