@@ -11,7 +11,6 @@ removes what it wrote).
 from __future__ import annotations
 
 import contextlib
-import contextvars
 import hashlib
 import json
 import math
@@ -26,14 +25,11 @@ from emgpost.errors import ExportError
 from emgpost.export import files, paths
 from emgpost.export.margins import SampleConstraints
 from emgpost.export.paths import Certificate, OrientationConstraints, ProgramPath
+from emgpost.export.progress import PROGRESS
 from emgpost.export.viapoints import ViaPoints, demands, reduce
 from emgpost.trajectory import Trajectory
 from emgpost.types import ConeBlock, FloatArray
 
-#: Where a long export says how far it is: the pipeline sets it around each exporter (a line on stderr in the CLI).
-PROGRESS: contextvars.ContextVar[Callable[[str], None] | None] = contextvars.ContextVar(
-    "emgpost_export_progress", default=None
-)
 LONG = 100_000  # samples: from here on an export reports its stages
 _PLANS: dict[tuple[Any, ...], tuple[Trajectory, ViaPoints]] = {}
 _CONSTRAINTS: dict[str, tuple[Trajectory, SampleConstraints]] = {}

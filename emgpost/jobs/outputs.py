@@ -20,7 +20,7 @@ from typing import Any
 
 from emgpost import atomic
 from emgpost.errors import UsageError
-from emgpost.export import program as export_program
+from emgpost.export.progress import PROGRESS
 from emgpost.job import CERTIFICATE_SUFFIX, Job
 from emgpost.jobs import manifest
 from emgpost.jobs.plugins import Host
@@ -130,7 +130,7 @@ def write(
                 exporter = host.registry.get("exporter", name)
                 opts = {**job.options.export_options.get("*", {}), **job.options.export_options.get(name, {})}
                 update(say, None, f"exporting {name}")
-                token = export_program.PROGRESS.set(functools.partial(_export_said, say, f"{name}: "))
+                token = PROGRESS.set(functools.partial(_export_said, say, f"{name}: "))
                 try:
                     seen = (
                         dataclasses.replace(traj, job=record(dict(certificates)))
@@ -139,7 +139,7 @@ def write(
                     )
                     paths = exporter.export(seen, staging, opts)
                 finally:
-                    export_program.PROGRESS.reset(token)
+                    PROGRESS.reset(token)
                 written.extend(Path(p) for p in paths)
                 for p in paths:
                     if Path(p).name.endswith(CERTIFICATE_SUFFIX):

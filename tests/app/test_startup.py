@@ -267,6 +267,19 @@ def test_the_garbage_collector_is_paused_for_start_up_only() -> None:
         gc.enable()
 
 
+def test_a_job_without_programs_imports_neither_the_program_machinery_nor_importlib_metadata(tmp_path: Path) -> None:
+    """The exporters' progress and the manifest's versions come from light modules (export.progress, entrypoints)."""
+    out = tmp_path / "out"
+    args = ["run", "--quiet", str(ROOT / "fixtures" / "demo_small.csv"), "--out", str(out)]
+    got = loaded(
+        [[*args, "-e", "spline-json", "-e", "samples-csv"]],
+        names=("importlib.metadata", "emgpost.export.program", "emgpost.export.viapoints", "emgpost.export.paths"),
+    )
+    assert got == [], got
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["environment"]["dependencies"]["numpy"], manifest["environment"]
+
+
 def test_a_job_leaves_what_scipy_imports_unused_unexecuted_and_usable(tmp_path: Path) -> None:
     """numpy.f2py and numpy.testing (imported by scipy's array-API layer) are deferred: not run by a job, real on use."""
     out = tmp_path / "out"
