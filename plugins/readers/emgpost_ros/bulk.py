@@ -3,7 +3,7 @@
 rosbags' ``McapReader`` takes every record through ``BytesIO`` and ``struct``
 and merges the chunks with a heap: about 7 µs a message, half a second for a
 60 s recording of pose + EMG at 1 kHz. Here the same chunks are read, with the
-same selection, decompression and CRC check (rosbags' own ``decompress``),
+same selection, decompression and CRC check as rosbags' ``decompress``,
 into one buffer; record boundaries come from the chunks' message indexes, and
 the chain of record lengths is checked to tile each chunk, so a record the
 index does not list is never missed (gaps are walked record by record, as
@@ -35,6 +35,7 @@ import numpy as np
 from emgpost import events
 from emgpost.errors import InputError
 from emgpost.limits import check_inflate, memory_limit
+from emgpost_ros import bag2
 from emgpost_ros.inflate import inflate
 from emgpost_ros.sources import PackedRaws, connection_map, recorded_order
 
@@ -57,37 +58,46 @@ class _Unfit(Exception):
 
 
 def _plans(readers: Sequence[Any], topics: Sequence[str]) -> list[tuple[Any, dict[int, Any]]]:
-    """(McapReader storage, {storage channel id: connection the caller sees}) in the order rosbags reads them."""
-    from rosbags.rosbag2.reader import DirectoryReader
-    from rosbags.rosbag2.storage_mcap import McapReader
-
+    """(MCAP storage, {storage channel id: connection the caller sees}) in the order rosbags reads them."""
     plans = []
     for r in readers:
         conns = [c for c in r.connections if c.topic in topics]
         if not conns:
             continue
-        st = r.storage
-        if isinstance(st, DirectoryReader):
-            if st.metadata.compression_mode == "message":
+        for storage, connmap in _storages(r.storage, conns):
+            if not isinstance(storage, bag2.McapStorage) and not _rosbags_mcap(storage):
                 raise _Unfit
-            for storage in st.storages:
-                connmap = connection_map(storage.connections, conns)
-                if connmap:
-                    plans.append((storage, connmap))
-        elif isinstance(st, McapReader):
-            plans.append((st, {c.id: c for c in conns}))
-        else:
-            raise _Unfit
-    for storage, _ in plans:
-        if not isinstance(storage, McapReader) or not storage.chunks or storage.bio is None:
-            raise _Unfit
+            if not storage.chunks or storage.bio is None:
+                raise _Unfit
+            plans.append((storage, connmap))
     return plans
+
+
+def _storages(st: Any, conns: list[Any]) -> list[tuple[Any, dict[int, Any]]]:
+    """The storage files of one reader, each with its connection map; rosbags' classes imported only if in use."""
+    if isinstance(st, bag2.BagDirectory):  # uncompressed: emgpost_ros.bag2 opens no other
+        return [(s, m) for s in st.storages if (m := connection_map(s.connections, conns))]
+    if isinstance(st, bag2.McapStorage):
+        return [(st, {c.id: c for c in conns})]
+    from rosbags.rosbag2.reader import DirectoryReader
+
+    if isinstance(st, DirectoryReader):
+        if st.metadata.compression_mode == "message":
+            raise _Unfit
+        return [(s, m) for s in st.storages if (m := connection_map(s.connections, conns))]
+    if _rosbags_mcap(st):
+        return [(st, {c.id: c for c in conns})]
+    raise _Unfit
+
+
+def _rosbags_mcap(storage: Any) -> bool:
+    from rosbags.rosbag2.storage_mcap import McapReader
+
+    return isinstance(storage, McapReader)
 
 
 def _read_chunk(bio: Any, chunk: Any, out: np.ndarray, path: Path, what: str) -> None:
     """Decompressed records of ``chunk`` into ``out``, as rosbags' msgsrc reads them, but bounded (inflate)."""
-    from rosbags.rosbag2.storage_mcap import decompress
-
     bio.seek(chunk.chunk_start_offset + 9 + 24)
     crc_b = bio.read(4)
     if len(crc_b) != 4:
@@ -95,9 +105,8 @@ def _read_chunk(bio: Any, chunk: Any, out: np.ndarray, path: Path, what: str) ->
     crc = _U32.unpack(crc_b)[0]
     bio.seek(chunk.chunk_start_offset + 9 + 40 + len(chunk.compression))
     if chunk.compression == "" and chunk.compressed_size == out.size:
-        if bio.readinto(out.data) != out.size:
-            raise _Unfit
-        decompress(out.data, "", out.size, crc)  # type: ignore[arg-type]  # a view, not bytes: size and CRC checks, no copy
+        if bio.readinto(out.data) != out.size or (crc and zlib.crc32(out.data) != crc):
+            raise _Unfit  # short, or rosbags' read says "Chunk checksum mismatch"
         return
     data = bio.read(chunk.compressed_size)
     if len(data) != chunk.compressed_size:

@@ -86,6 +86,21 @@ def _typestore(msg: bool, data: str, typename: str) -> Any:
     return ts
 
 
+def _light(mode: str, paths: Sequence[Path]) -> list[Any] | None:
+    """rosbag2 MCAP storage opened by emgpost_ros.bag2, without importing rosbags.rosbag2; None: use rosbags."""
+    from emgpost_ros import bag2
+
+    readers: list[Any] = []
+    for p in paths:
+        r = bag2.open_dir(p) if mode == "dir" else bag2.open_file(p) if p.suffix == ".mcap" else None
+        if r is None:
+            for done in readers:
+                done.close()
+            return None
+        readers.append(r)
+    return readers
+
+
 def _storage_files(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix in STORAGE_SUFFIXES)
 
@@ -132,8 +147,10 @@ class RosbagSource:
 
     # -- opening --------------------------------------------------------------------
 
-    def _make(self, paths: Sequence[Path]) -> list[Any]:
+    def _make(self, paths: Sequence[Path], light: bool = True) -> list[Any]:
         reader: type[Any]
+        if self.mode != "ros1" and light and (fast := _light(self.mode, paths)) is not None:
+            return fast
         if self.mode == "ros1":  # each rosbags reader module costs ~20 ms to import: only the one needed
             from rosbags.rosbag1 import Reader as reader
         else:
@@ -150,6 +167,12 @@ class RosbagSource:
                 r.close()
             raise
         return readers
+
+    def _heavy(self) -> None:
+        """The bag reopened with rosbags' readers, which have the message iterator the light ones lack."""
+        paths = [r.path for r in self.readers]
+        self.close()
+        self.readers = self._make(paths, light=False)
 
     def _open(self) -> None:
         what = f"cannot open the {self.label}"
@@ -226,6 +249,9 @@ class RosbagSource:
                 packed = bulk.collect(readers, topics, self.path, sort, self.notes)
                 if packed is not None:
                     return {t: _Messages(*packed[t]) for t in topics}, expected
+            if readers is self.readers and self.mode != "ros1" and not all(hasattr(r, "messages") for r in readers):
+                self._heavy()  # light readers (emgpost_ros.bag2) have no iterator
+                readers = self.readers
             got: dict[str, list[Any]] = {t: [] for t in topics}
             for r in readers:
                 self._read_one(r, got, sort, sum(expected.values()))
@@ -267,7 +293,7 @@ class RosbagSource:
         if short and self.mode == "dir" and (files := _storage_files(self.path)):
             readers = []
             with library_errors(self.path, "cannot open the storage files directly"):
-                readers = self._make(files)
+                readers = self._make(files, light=False)
             try:
                 got2, _ = self._gather(readers, topics, sort)
             finally:
