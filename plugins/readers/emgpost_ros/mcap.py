@@ -31,7 +31,7 @@ from emgpost import hookimpl, lazy
 from emgpost.errors import InputError
 from emgpost.limits import BYTES_PER_MESSAGE, check_inflate
 from emgpost.types import Demonstration, ReaderCapabilities
-from emgpost_ros import sources
+from emgpost_ros import lazydefs, sources
 from emgpost_ros.inflate import inflate
 from emgpost_ros.sources import (
     MessageSet,
@@ -427,6 +427,7 @@ class McapSource:
                 types = get_types_from_idl(text) if senc == "ros2idl" else get_types_from_msg(text, typename)
                 ts = get_typestore(Stores.EMPTY)
                 ts.register(types)
+                lazydefs.install(ts)  # only the deserialiser compiled, not all thirteen functions a type
             if typename not in ts.fielddefs:
                 raise InputError(f"{self.path}: topic {topic}: the schema does not define {typename}")
             deser = ts.deserialize_ros1 if enc == "ros1" else ts.deserialize_cdr

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 from emgpost import hookimpl, lazy
 from emgpost.errors import InputError
 from emgpost.types import Demonstration, ReaderCapabilities
-from emgpost_ros import sources
+from emgpost_ros import lazydefs, sources
 from emgpost_ros.sources import (
     MessageSet,
     PackedRaws,
@@ -60,7 +60,7 @@ FAST_READ = True  # emgpost_ros.bulk for MCAP storage; tests switch it off to co
 def _bundled(ros2: bool) -> Any:
     from rosbags.typesys import Stores, get_typestore
 
-    return get_typestore(Stores.ROS2_HUMBLE if ros2 else Stores.ROS1_NOETIC)
+    return lazydefs.install(get_typestore(Stores.ROS2_HUMBLE if ros2 else Stores.ROS1_NOETIC))
 
 
 @functools.lru_cache(maxsize=64)
@@ -83,7 +83,7 @@ def _typestore(msg: bool, data: str, typename: str) -> Any:
             types.update(get_types_from_idl(idl))
     ts = get_typestore(Stores.EMPTY)
     ts.register(types)
-    return ts
+    return lazydefs.install(ts)  # only the deserialiser compiled, not all thirteen functions a type
 
 
 def _light(mode: str, paths: Sequence[Path]) -> list[Any] | None:
