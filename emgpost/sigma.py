@@ -62,16 +62,17 @@ def _fmt_t(x: float) -> str:
 
 def unknown_intervals(t: FloatArray, reason: np.ndarray) -> list[dict[str, Any]]:
     """Runs of equal non-empty ``reason`` (one string per pose sample, "" = known) as manifest intervals."""
+    codes = np.asarray(reason, dtype=object)
+    n = codes.size
+    if n == 0:
+        return []
+    # run boundaries in one pass (a per-sample loop costs ~5 ms at 60 000 samples), then one entry per run
+    starts = np.flatnonzero(np.concatenate(([True], codes[1:] != codes[:-1])))
+    ends = np.append(starts[1:], n) - 1
     out: list[dict[str, Any]] = []
-    n = len(reason)
-    i = 0
-    while i < n:
-        if not reason[i]:
-            i += 1
+    for i, j in zip(starts.tolist(), ends.tolist(), strict=True):
+        if not codes[i]:
             continue
-        j = i
-        while j + 1 < n and reason[j + 1] == reason[i]:
-            j += 1
         out.append(
             {
                 "start_s": float(t[i]),
@@ -79,10 +80,9 @@ def unknown_intervals(t: FloatArray, reason: np.ndarray) -> list[dict[str, Any]]
                 "start_sample": i,
                 "end_sample": j,
                 "samples": j - i + 1,
-                "reason": str(reason[i]),
+                "reason": str(codes[i]),
             }
         )
-        i = j + 1
     return out
 
 

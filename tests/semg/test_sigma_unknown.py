@@ -340,3 +340,36 @@ def test_stiffness_source_names_the_bag_topic(
     assert rc == 0, err
     source = json.loads((tmp_path / "o" / "manifest.json").read_text())["stiffness"]["source"]
     assert source == "sigma topic /emg/sigma" and "column" not in source
+
+
+def _runs_one_by_one(t: np.ndarray, reason: np.ndarray) -> list[tuple[str, int, int, float, float]]:
+    """The intervals sample by sample: each run of one non-empty reason, as the manifest lists them."""
+    out, i, n = [], 0, len(reason)
+    while i < n:
+        if not reason[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < n and reason[j + 1] == reason[i]:
+            j += 1
+        out.append((str(reason[i]), i, j, float(t[i]), float(t[j])))
+        i = j + 1
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_unknown_intervals_are_the_runs_of_each_reason(seed: int) -> None:
+    from emgpost.sigma import unknown_intervals
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(0, 400))
+    # long and one-sample runs, reasons next to each other, known samples between
+    reason = np.repeat(rng.choice(["", "", "emg-missing", "outside-emg", "gap"], size=n), rng.integers(1, 9, n))
+    reason = reason.astype(object)
+    t = np.cumsum(rng.uniform(0.001, 0.01, reason.size))
+    got = [
+        (iv["reason"], iv["start_sample"], iv["end_sample"], iv["start_s"], iv["end_s"])
+        for iv in unknown_intervals(t, reason)
+    ]
+    assert got == _runs_one_by_one(t, reason)
+    assert all(iv["samples"] == iv["end_sample"] - iv["start_sample"] + 1 for iv in unknown_intervals(t, reason))
