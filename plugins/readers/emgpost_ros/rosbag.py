@@ -1,7 +1,10 @@
 """rosbag reader: ROS 1 ``.bag``, rosbag2 directories and bare ``.db3`` / ``.mcap`` ROS 2 files.
 
 Reads with rosbags (Ternaris) at the storage level (``rosbags.rosbag1`` /
-``rosbags.rosbag2`` readers, as ``AnyReader`` does), but parses message
+``rosbags.rosbag2`` readers, as ``AnyReader`` does; an uncompressed rosbag2
+bag or file in MCAP storage is opened by :mod:`emgpost_ros.bag2` into the same
+objects without importing ``rosbags.rosbag2``, and reopened with rosbags if the
+bulk read declines it), but parses message
 definitions only for the topics it needs, one typestore per connection, so
 one unparseable definition elsewhere in the bag (rosbag2 service events)
 does not stop the read. Type definitions come from the file; a bag without
