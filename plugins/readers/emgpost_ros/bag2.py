@@ -302,11 +302,15 @@ def _metadata(path: Path) -> dict[str, Any]:
     version = meta["version"]
     if not isinstance(version, int) or not 1 <= version <= MAX_VERSION or meta["storage_identifier"] != "mcap":
         raise Unsupported
-    mode = str(meta.get("compression_mode", "") or "").lower()
-    if mode not in ("", "none"):
+    mode = meta.get("compression_mode", "")
+    if not isinstance(mode, str) or mode.lower() not in ("", "none"):
         raise Unsupported
-    if any(key not in meta for key in ("duration", "starting_time", "message_count")):
-        raise Unsupported  # rosbags reads them too: a missing one is its error to report
+    # what rosbags computes from the rest, so that metadata it refuses (a missing key, a value of the wrong kind)
+    # is refused by rosbags, with its message, and not read here
+    duration, start = meta["duration"]["nanoseconds"], meta["starting_time"]["nanoseconds_since_epoch"]
+    if meta["message_count"]:
+        _ = (duration + 1, start + duration + 1)
+    _ = meta.get("files", [])[:]
     return meta
 
 

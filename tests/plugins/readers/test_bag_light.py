@@ -183,3 +183,26 @@ def test_a_damaged_file_reads_or_fails_as_with_rosbags(
     assert collected(path, True, monkeypatch) == light
     if isinstance(light, str):
         assert light.startswith(str(path)) and "\n" not in light
+
+
+@pytest.mark.parametrize(
+    ("old", "new"),
+    [
+        ("compression_mode: ''", "compression_mode: ~"),  # rosbags: invalid metadata
+        ("compression_mode: ''", "compression_mode: 'zstd'"),  # a compressed bag: rosbags' own reader
+        ("storage_identifier: mcap", "storage_identifier: sqlite3"),
+        ("serialization_format: cdr", "serialization_format: json"),
+        ("  duration:\n    nanoseconds: ", "  duration: 5\n  old_duration:\n    nanoseconds: "),
+        ("  message_count: ", "  messages: "),  # the bag's message count key missing
+        ("relative_file_paths:\n  - ", "relative_file_paths:\n  - missing.mcap\n  - "),
+    ],
+)
+def test_metadata_rosbags_refuses_is_refused_by_rosbags(
+    tmp_path: Path, demo: SyntheticDemo, monkeypatch: pytest.MonkeyPatch, old: str, new: str
+) -> None:
+    path = _bag(tmp_path, demo)
+    _rewrite(path, old, new)
+    assert bag2.open_dir(path) is None
+    light = collected(path, True, monkeypatch)
+    monkeypatch.setattr(emgpost_ros.rosbag, "_light", lambda mode, paths: None)
+    assert collected(path, True, monkeypatch) == light
