@@ -11,7 +11,8 @@ Then three jobs, each interleaved with the floor:
 - ``emgpost run`` on the 60 s demo of ``bench/bench.py`` (a rosbag2 MCAP folder: pose at 1 kHz,
   8-channel raw sEMG at 1 kHz plus an MVC recording, no σ topic, so σ comes from the sEMG chain;
   spline-json and samples-csv out): the time beyond the floor (target: ≤ 0.5 s), the stages the manifest
-  records (``timing_s``, ``imports`` included) and the part of the wall time outside them;
+  records (``timing_s``, ``imports`` included; with ``--against``, each stage's median over the runs of both
+  checkouts beside each other) and the part of the wall time outside them;
 - ``emgpost run`` on a 60 s CSV at 1 kHz with ``-e spline-json``: wall against the floor (target:
   ≤ floor + 0.4 s);
 - the sEMG chain's first call in a new interpreter (``summed_envelope`` of 1 s x 8 channels: its imports
@@ -229,7 +230,7 @@ def _run_rows(say: Callable[[str], None], args: argparse.Namespace, tmp: Path) -
     wall([*emg, *run_args, "--out", str(tmp / "warm")], tmp)
     if other:
         wall([*other, *run_args, "--out", str(tmp / "warm-against")], tmp)
-    runs, against = [], []
+    runs, against, against_stages = [], [], []
     for i in range(args.run_repeat):
         f = wall(floor_cmd, tmp)
         out = tmp / f"out{i}"
@@ -238,6 +239,7 @@ def _run_rows(say: Callable[[str], None], args: argparse.Namespace, tmp: Path) -
         runs.append((w, f, doc["timing_s"], doc["search"]["N"]))
         if other:
             against.append(wall([*other, *run_args, "--out", str(tmp / f"against{i}")], tmp, "run-against"))
+            against_stages.append(json.loads((tmp / f"against{i}" / "manifest.json").read_text())["timing_s"])
     runs.sort(key=lambda r: r[0])
     w, _, stages, big_n = runs[len(runs) // 2]
     floor_run = statistics.median(r[1] for r in runs)
@@ -250,16 +252,39 @@ def _run_rows(say: Callable[[str], None], args: argparse.Namespace, tmp: Path) -
     if against:
         _against_row(say, args.against, statistics.median(against), w, floor_run, "run-against", "run")
     staged = stages.get("total", sum(v for k, v in stages.items() if k != "total"))
-    say("  stages (manifest timing_s, the median run):")
-    for k, v in stages.items():
-        if k != "total":
-            say(f"    {k:<24}{v * 1e3:>8.1f} ms")
+    _stage_rows(say, stages, [r[2] for r in runs], against_stages)
     say(f"    {'total of the stages':<24}{staged * 1e3:>8.1f} ms")
     say(
         f"    {'outside the stages':<24}{(w - staged) * 1e3:>8.1f} ms  (interpreter, imports, plugins, option checks, "
         f"staging swap); beyond the floor {(w - staged - floor_run) * 1e3:.1f} ms"
     )
     return beyond <= TARGET_RUN_BEYOND_S
+
+
+def _stage_rows(
+    say: Callable[[str], None],
+    median_run: dict[str, float],
+    mine: list[dict[str, float]],
+    other: list[dict[str, float]],
+) -> None:
+    """The median run's stages; with ``--against``, each stage's median over the runs of both checkouts beside them."""
+    say(
+        "  stages (manifest timing_s, the median run"
+        + (
+            "; then each stage's median over the runs, this checkout and the other one, and their ratio):"
+            if other
+            else "):"
+        )
+    )
+    for k, v in median_run.items():
+        if k == "total":
+            continue
+        row = f"    {k:<24}{v * 1e3:>8.1f} ms"
+        if other:
+            a = statistics.median(d.get(k, 0.0) for d in mine)
+            b = statistics.median(d.get(k, 0.0) for d in other)
+            row += f"   {a * 1e3:>7.1f} ms against {b * 1e3:>7.1f} ms ({a / b if b else float('nan'):.2f})"
+        say(row)
 
 
 def _csv_rows(say: Callable[[str], None], args: argparse.Namespace, tmp: Path) -> bool:
