@@ -12,8 +12,8 @@ rosbags' ``DirectoryReader`` and ``McapReader`` build them.
 Only the common case is taken: metadata version 1-9, MCAP storage, no
 compression, every storage file present with a summary that holds its
 schemas, channels and chunk indexes. Anything else (sqlite3 storage, a
-compressed bag, a file rosbags would scan, a YAML document or a record this
-module does not read, any error at all) makes :func:`open_dir` /
+compressed bag, a file rosbags would scan, a YAML document, a metadata key or
+a record this module does not read, any error at all) makes :func:`open_dir` /
 :func:`open_file` return None, and the caller opens the bag with rosbags,
 which reads it or reports what is wrong, as before. The light readers have no
 message iterator: when the bulk read declines a file, the caller reopens it
@@ -37,6 +37,24 @@ _U64 = struct.Struct("<Q")
 _CHUNK_HEAD = struct.Struct("<QQQQ")
 _STATS = struct.Struct("<QHIIIIQQ")
 _FORMATS = {"ros2msg": "MSG", "ros2idl": "IDL", "omgidl": "IDL", "": "NONE"}
+# The keys of metadata.yaml up to version 9 (rosbag2's writer, rosbags' writer); any other goes to rosbags.
+BAG_KEYS = frozenset(
+    {
+        "version",
+        "storage_identifier",
+        "relative_file_paths",
+        "duration",
+        "starting_time",
+        "message_count",
+        "topics_with_message_count",
+        "compression_format",
+        "compression_mode",
+        "files",
+        "custom_data",
+        "ros_distro",
+    }
+)
+TOPIC_KEYS = frozenset({"name", "type", "serialization_format", "offered_qos_profiles", "type_description_hash"})
 
 
 class Unsupported(Exception):
@@ -258,6 +276,8 @@ class BagDirectory:
         self.connections = []
         for idx, x in enumerate(meta["topics_with_message_count"]):
             tm = x["topic_metadata"]
+            if not set(tm) <= TOPIC_KEYS or set(x) != {"topic_metadata", "message_count"}:
+                raise Unsupported  # a key this module does not know: rosbags reads the bag
             if tm["serialization_format"] != "cdr":
                 raise Unsupported
             ext = ConnectionExtRosbag2(tm["serialization_format"], _qos(tm.get("offered_qos_profiles", [])))
@@ -299,6 +319,8 @@ def _metadata(path: Path) -> dict[str, Any]:
     meta = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
     if not isinstance(meta, dict):
         raise Unsupported
+    if not set(meta) <= BAG_KEYS:
+        raise Unsupported  # a key this module does not know: rosbags reads the bag
     version = meta["version"]
     if not isinstance(version, int) or not 1 <= version <= MAX_VERSION or meta["storage_identifier"] != "mcap":
         raise Unsupported

@@ -195,9 +195,11 @@ def test_a_damaged_file_reads_or_fails_as_with_rosbags(
         ("  duration:\n    nanoseconds: ", "  duration: 5\n  old_duration:\n    nanoseconds: "),
         ("  message_count: ", "  messages: "),  # the bag's message count key missing
         ("relative_file_paths:\n  - ", "relative_file_paths:\n  - missing.mcap\n  - "),
+        ("  version: 9", "  version: 9\n  snapshot_mode: true"),  # a key it does not know (rosbags reads the bag)
+        ("      name: /robot/pose", "      name: /robot/pose\n      qos_hint: 3"),  # a topic key it does not know
     ],
 )
-def test_metadata_rosbags_refuses_is_refused_by_rosbags(
+def test_metadata_it_does_not_know_or_rosbags_refuses_goes_to_rosbags(
     tmp_path: Path, demo: SyntheticDemo, monkeypatch: pytest.MonkeyPatch, old: str, new: str
 ) -> None:
     path = _bag(tmp_path, demo)
