@@ -1,7 +1,10 @@
 """rosbag reader: ROS 1 ``.bag``, rosbag2 directories and bare ``.db3`` / ``.mcap`` ROS 2 files.
 
 Reads with rosbags (Ternaris) at the storage level (``rosbags.rosbag1`` /
-``rosbags.rosbag2`` readers, as ``AnyReader`` does), but parses message
+``rosbags.rosbag2`` readers, as ``AnyReader`` does; an uncompressed rosbag2
+bag or file in MCAP storage is opened by :mod:`emgpost_ros.bag2` into the same
+objects without importing ``rosbags.rosbag2``, and reopened with rosbags if the
+bulk read declines it), but parses message
 definitions only for the topics it needs, one typestore per connection, so
 one unparseable definition elsewhere in the bag (rosbag2 service events)
 does not stop the read. Type definitions come from the file; a bag without
@@ -27,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 from emgpost import hookimpl, lazy
 from emgpost.errors import InputError
 from emgpost.types import Demonstration, ReaderCapabilities
-from emgpost_ros import sources
+from emgpost_ros import lazydefs, sources
 from emgpost_ros.sources import (
     MessageSet,
     PackedRaws,
@@ -60,7 +63,7 @@ FAST_READ = True  # emgpost_ros.bulk for MCAP storage; tests switch it off to co
 def _bundled(ros2: bool) -> Any:
     from rosbags.typesys import Stores, get_typestore
 
-    return get_typestore(Stores.ROS2_HUMBLE if ros2 else Stores.ROS1_NOETIC)
+    return lazydefs.install(get_typestore(Stores.ROS2_HUMBLE if ros2 else Stores.ROS1_NOETIC))
 
 
 @functools.lru_cache(maxsize=64)
@@ -83,7 +86,22 @@ def _typestore(msg: bool, data: str, typename: str) -> Any:
             types.update(get_types_from_idl(idl))
     ts = get_typestore(Stores.EMPTY)
     ts.register(types)
-    return ts
+    return lazydefs.install(ts)  # only the deserialiser compiled, not all thirteen functions a type
+
+
+def _light(mode: str, paths: Sequence[Path]) -> list[Any] | None:
+    """rosbag2 MCAP storage opened by emgpost_ros.bag2, without importing rosbags.rosbag2; None: use rosbags."""
+    from emgpost_ros import bag2
+
+    readers: list[Any] = []
+    for p in paths:
+        r = bag2.open_dir(p) if mode == "dir" else bag2.open_file(p) if p.suffix == ".mcap" else None
+        if r is None:
+            for done in readers:
+                done.close()
+            return None
+        readers.append(r)
+    return readers
 
 
 def _storage_files(folder: Path) -> list[Path]:
@@ -132,8 +150,10 @@ class RosbagSource:
 
     # -- opening --------------------------------------------------------------------
 
-    def _make(self, paths: Sequence[Path]) -> list[Any]:
+    def _make(self, paths: Sequence[Path], light: bool = True) -> list[Any]:
         reader: type[Any]
+        if self.mode != "ros1" and light and (fast := _light(self.mode, paths)) is not None:
+            return fast
         if self.mode == "ros1":  # each rosbags reader module costs ~20 ms to import: only the one needed
             from rosbags.rosbag1 import Reader as reader
         else:
@@ -150,6 +170,12 @@ class RosbagSource:
                 r.close()
             raise
         return readers
+
+    def _heavy(self) -> None:
+        """The bag reopened with rosbags' readers, which have the message iterator the light ones lack."""
+        paths = [r.path for r in self.readers]
+        self.close()
+        self.readers = self._make(paths, light=False)
 
     def _open(self) -> None:
         what = f"cannot open the {self.label}"
@@ -226,6 +252,9 @@ class RosbagSource:
                 packed = bulk.collect(readers, topics, self.path, sort, self.notes)
                 if packed is not None:
                     return {t: _Messages(*packed[t]) for t in topics}, expected
+            if readers is self.readers and self.mode != "ros1" and not all(hasattr(r, "messages") for r in readers):
+                self._heavy()  # light readers (emgpost_ros.bag2) have no iterator
+                readers = self.readers
             got: dict[str, list[Any]] = {t: [] for t in topics}
             for r in readers:
                 self._read_one(r, got, sort, sum(expected.values()))
@@ -267,7 +296,7 @@ class RosbagSource:
         if short and self.mode == "dir" and (files := _storage_files(self.path)):
             readers = []
             with library_errors(self.path, "cannot open the storage files directly"):
-                readers = self._make(files)
+                readers = self._make(files, light=False)
             try:
                 got2, _ = self._gather(readers, topics, sort)
             finally:
