@@ -139,7 +139,7 @@ class LocalCheck:
         flat_m = np.broadcast_to(m[:, None], span.shape).ravel()
         mom, qmom = fit.moments(a.ravel(), z.ravel(), flat_m, flat_j)
         ends = np.flatnonzero((flat_j < 2) | (flat_j >= flat_m - 2))
-        blocks, rhs_span = _span_blocks(mom, qmom, ends, self._tables(flat_m[ends], flat_j[ends]))
+        blocks, rhs_span = prefix.full_span_blocks(mom, qmom, self._tables(flat_m[ends], flat_j[ends]), ends)
         return _Window(
             m=m,
             sigma=sigma,
@@ -216,24 +216,6 @@ class _Window:
     end: np.ndarray  # and one past its last
     blocks: FloatArray  # their blocks of BᵀWB (upper triangle), (P, ne, 4, 4)
     rhs_span: FloatArray  # and parts of BᵀWq, (P, ne, 4, d)
-
-
-# A uniform span's block of BᵀWB, flattened, is its moments Σ w τ^k (k <= 6) times this (7, 16) map: the sum of
-# U[a, p] U[b, r] over p + r = k, for the uniform cubics U
-_POWERS = (np.arange(4)[:, None] + np.arange(4)[None, :])[None, :, :] == np.arange(7)[:, None, None]
-_UNIFORM_GRAM_FLAT = np.einsum("ap,br,kpr->kab", lsq.UNIFORM, lsq.UNIFORM, _POWERS).reshape(7, 16)
-
-
-def _span_blocks(
-    mom: FloatArray, qmom: FloatArray, ends: np.ndarray, c_ends: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """``prefix.span_blocks`` as two products (full blocks), for the windows' many short spans."""
-    blocks = (mom @ _UNIFORM_GRAM_FLAT).reshape(-1, 4, 4)
-    rhs_span = lsq.UNIFORM[None, :, :] @ qmom
-    hank = mom[ends][:, np.arange(4)[:, None] + np.arange(4)[None, :]]
-    blocks[ends] = c_ends @ hank @ c_ends.transpose(0, 2, 1)
-    rhs_span[ends] = c_ends @ qmom[ends]
-    return blocks, rhs_span
 
 
 def _inverse_diagonal(gram: FloatArray) -> FloatArray:

@@ -92,26 +92,25 @@ def _end_spans(ms: np.ndarray) -> np.ndarray:
     return out
 
 
-def span_blocks(
-    mom: FloatArray, qmom: FloatArray, ends: np.ndarray, c_ends: FloatArray
+# A uniform span's block of BᵀWB, flattened, is its moments Σ w τ^k (k <= 6) times this (7, 16) map: the sum of
+# U[a, p] U[b, r] over p + r = k, for the uniform cubics U
+_UNIFORM_GRAM_FLAT = _UNIFORM_GRAM.transpose(2, 0, 1).reshape(7, 16)
+
+
+def full_span_blocks(
+    mom: FloatArray, qmom: FloatArray, c: FloatArray, ends: np.ndarray | None = None
 ) -> tuple[FloatArray, FloatArray]:
-    """Each span's block of BᵀWB (upper triangle, (S, 4, 4)) and part of BᵀWq ((S, 4, d)) from its moments.
+    """Each span's block of BᵀWB ((S, 4, 4)) and part of BᵀWq ((S, 4, d)) from its moments, in two products.
 
     Interior spans share the uniform cubics: their blocks are fixed linear maps of the moments; the spans
-    ``ends`` are worked out from their own cubics ``c_ends``.
+    ``ends`` (all, for None) are worked out from their own cubics ``c`` (one table per entry of ``ends``).
     """
-    blocks = np.zeros((len(mom), 4, 4))
-    for a in range(4):
-        for b in range(a, 4):
-            for k in np.flatnonzero(_UNIFORM_GRAM[a, b]).tolist():
-                blocks[:, a, b] += _UNIFORM_GRAM[a, b, k] * mom[:, k]
-    rhs_span = np.zeros_like(qmom)
-    for a in range(4):
-        for k in np.flatnonzero(lsq.UNIFORM[a]).tolist():
-            rhs_span[:, a] += lsq.UNIFORM[a, k] * qmom[:, k]
-    hank = mom[ends][:, np.arange(4)[:, None] + np.arange(4)[None, :]]
-    blocks[ends] = c_ends @ hank @ c_ends.transpose(0, 2, 1)
-    rhs_span[ends] = c_ends @ qmom[ends]
+    blocks = (mom @ _UNIFORM_GRAM_FLAT).reshape(-1, 4, 4)
+    rhs_span = lsq.UNIFORM[None, :, :] @ qmom
+    sel = slice(None) if ends is None else ends
+    hank = mom[sel][:, np.arange(4)[:, None] + np.arange(4)[None, :]]
+    blocks[sel] = c @ hank @ c.transpose(0, 2, 1)
+    rhs_span[sel] = c @ qmom[sel]
     return blocks, rhs_span
 
 
@@ -338,7 +337,8 @@ class PrefixMoments:
         width = ns + 1
         off = np.cumsum(width) - width  # each N's first control point in the concatenation
         span_off = np.cumsum(ms) - ms
-        blocks, rhs_span = span_blocks(mom, qmom, (ends := np.flatnonzero(_end_spans(ms))), c[ends])
+        ends = np.flatnonzero(_end_spans(ms))
+        blocks, rhs_span = full_span_blocks(mom, qmom, c[ends], ends)
         which = np.repeat(np.arange(len(ns)), ms)
         col = off[which] + np.arange(len(which)) - span_off[which]  # each span's first control point
         size = int(width.sum())
