@@ -367,15 +367,14 @@ class PrefixMoments:
         x = self.u[idx][None, :] * ms
         span = np.minimum(np.floor(x).astype(np.intp), ms - 1)
         tau = x - span
-        coef = np.moveaxis(fits.power()[span + fits.span_off[:, None]], (0, 1, 2, 3), (1, 3, 0, 2))  # (4, B, d, k)
-        tau = tau[:, None, :]
+        coef = fits.power_rows()[:, :, span + fits.span_off[:, None]]  # (4, d, B, k)
         out = coef[3] * tau
         for power in (2, 1, 0):
             out += coef[power]
             if power:
                 out *= tau
-        out -= self.qt[None, :, idx]
-        res: FloatArray = out
+        out -= self.qt[:, None, idx]
+        res: FloatArray = out.transpose(1, 0, 2)  # (d, B, k) underneath: the batch's samples side by side per axis
         return res
 
 
@@ -448,6 +447,7 @@ class Fits:
     c: FloatArray  # each span's basis cubics (lsq.span_polynomials), (Σ(N-2), 4, 4)
     cond: FloatArray  # a lower bound of each interior block's condition number; inf: not positive definite
     _power: FloatArray | None = None
+    _rows: FloatArray | None = None
 
     def power(self) -> FloatArray:
         """Each span's fit as a cubic in τ: ``[span, power, axis]``, (ΣM, 4, d); worked out once."""
@@ -455,9 +455,21 @@ class Fits:
             which = np.repeat(np.arange(len(self.ns)), self.ns - bs.DEGREE + 1)
             first = self.off[which] + np.arange(len(which)) - self.span_off[which]  # each span's first control point
             win = self.p[first[:, None] + np.arange(4)[None, :]]  # (ΣM, 4 [a], d)
-            object.__setattr__(self, "_power", np.einsum("sap,sad->spd", self.c, win))
+            s, d = win.shape[0], win.shape[2]
+            # interior spans share the uniform cubics: one (ΣM·d, 4) @ (4, 4) product; the end spans on their own
+            out = (win.transpose(0, 2, 1).reshape(s * d, 4) @ lsq.UNIFORM).reshape(s, d, 4).transpose(0, 2, 1)
+            ends = np.flatnonzero(_end_spans(self.ns - bs.DEGREE + 1))
+            out[ends] = self.c[ends].transpose(0, 2, 1) @ win[ends]
+            object.__setattr__(self, "_power", out)
         assert self._power is not None
         return self._power
+
+    def power_rows(self) -> FloatArray:
+        """``power`` as ``[power, axis, span]`` (4, d, ΣM), contiguous: what evaluating at many samples gathers from."""
+        if self._rows is None:
+            object.__setattr__(self, "_rows", np.ascontiguousarray(self.power().transpose(1, 2, 0)))
+        assert self._rows is not None
+        return self._rows
 
     def of(self, i: int) -> FloatArray:
         """The control points (N+1, d) of the i-th N."""
@@ -473,4 +485,5 @@ class Fits:
             c=self.c,
             cond=self.cond[i : i + 1],
             _power=self.power(),
+            _rows=self.power_rows(),
         )
