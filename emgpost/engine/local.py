@@ -69,8 +69,9 @@ class LocalCheck:
         margin_at: Callable[[FloatArray, np.ndarray], FloatArray],
         blocks: tuple[ConeBlock, ...],
         slack: float,
+        stretch: int = 1,
     ) -> None:
-        self.fit, self.slack = fit, slack
+        self.fit, self.slack, self.stretch = fit, slack, stretch  # windows up to ``stretch`` times the blocks' reach
         self.margin_at = margin_at
         self.L = lipschitz(blocks)
         u, qt, w = fit.u, fit.qt, fit.w
@@ -122,7 +123,7 @@ class LocalCheck:
         """Each pair's window about its sample's span, and the blocks of the spans from EDGE before it to EDGE after."""
         fit = self.fit
         m = ns - bs.DEGREE + 1
-        fit.ensure(int(m.max()))
+        fit.ensure(int(m.max()), self.stretch)
         x = fit.u[js] * m
         sigma = np.minimum(np.floor(x).astype(np.intp), m - 1)
         j0 = np.clip(sigma - HALF, 0, m - COUNT)

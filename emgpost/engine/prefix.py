@@ -11,8 +11,11 @@ exactly, through τ = (M/K)·y + s (s the block centre in the span's
 coordinate) and the binomial expansion, so one N costs O(K + M) arithmetic
 and no pass over the samples. Every term of the expansion is at most
 (1 + M/K)^p, so with M <= K the rounding stays within 64 times that of a
-direct sum; the blocks are rebuilt (one O(n) pass) with K = 4M to 8M
-when M outgrows them. With thousands of blocks a small M's span meets
+direct sum; a caller may ask for ``stretch`` times that (the N search asks
+for 2: 4096 times, still far below what it can tell apart), and the first
+build is as coarse as that allows, since every fit costs a piece per block.
+The blocks are rebuilt (one O(n) pass) with K = 4M to 8M when M outgrows
+them. With thousands of blocks a small M's span meets
 hundreds of them; their totals are then kept in a tree of aligned runs of
 2^L blocks (each about its own centre, built in O(K)), so a span costs its
 two end pieces and O(log K) runs.
@@ -97,6 +100,17 @@ def _end_spans(ms: np.ndarray) -> np.ndarray:
 _UNIFORM_GRAM_FLAT = _UNIFORM_GRAM.transpose(2, 0, 1).reshape(7, 16)
 
 
+ROWS_PER_PRODUCT = 2048  # a thin product of more rows than this goes to BLAS's threads, 10-100 times slower here
+
+
+def _times(a: FloatArray, b: FloatArray) -> FloatArray:
+    """a @ b for a tall thin ``a`` (rows, k) and a small ``b`` (k, m), a few thousand rows at a time."""
+    out = np.empty((a.shape[0], b.shape[1]))
+    for start in range(0, a.shape[0], ROWS_PER_PRODUCT):
+        np.matmul(a[start : start + ROWS_PER_PRODUCT], b, out=out[start : start + ROWS_PER_PRODUCT])
+    return out
+
+
 def full_span_blocks(
     mom: FloatArray, qmom: FloatArray, c: FloatArray, ends: np.ndarray | None = None
 ) -> tuple[FloatArray, FloatArray]:
@@ -105,8 +119,9 @@ def full_span_blocks(
     Interior spans share the uniform cubics: their blocks are fixed linear maps of the moments; the spans
     ``ends`` (all, for None) are worked out from their own cubics ``c`` (one table per entry of ``ends``).
     """
-    blocks = (mom @ _UNIFORM_GRAM_FLAT).reshape(-1, 4, 4)
-    rhs_span = lsq.UNIFORM[None, :, :] @ qmom
+    blocks = _times(mom, _UNIFORM_GRAM_FLAT).reshape(-1, 4, 4)
+    s, d = qmom.shape[0], qmom.shape[2]
+    rhs_span = _times(qmom.transpose(0, 2, 1).reshape(s * d, 4), lsq.UNIFORM.T).reshape(s, d, 4).transpose(0, 2, 1)
     sel = slice(None) if ends is None else ends
     hank = mom[sel][:, np.arange(4)[:, None] + np.arange(4)[None, :]]
     blocks[sel] = c @ hank @ c.transpose(0, 2, 1)
@@ -214,10 +229,10 @@ class PrefixMoments:
         """Blocks fine enough for M up to ``top`` (``stretch`` times the reach allowed), rebuilt if not."""
         if self.k == 0 or top > stretch * self.reach:
             k = GROWTH * top // SPANS_PER_BLOCK
-            if self.k == 0:
-                k = top // SPANS_PER_BLOCK
-                if k >= TREE_MIN_K:  # thousands of blocks cost every later fit: take ``stretch`` at its word
-                    k = max(TREE_MIN_K, top // (SPANS_PER_BLOCK * stretch))
+            if self.k == 0:  # every later fit costs a piece per block: take ``stretch`` at its word
+                k = top // (SPANS_PER_BLOCK * stretch)
+                if top // SPANS_PER_BLOCK >= TREE_MIN_K:
+                    k = max(TREE_MIN_K, k)
                 k = max(self.n // SAMPLES_PER_BLOCK, k)
             self._build(min(1 << max(0, (k - 1).bit_length()), 1 << max(0, self.n.bit_length())))
 
@@ -457,7 +472,7 @@ class Fits:
             win = self.p[first[:, None] + np.arange(4)[None, :]]  # (ΣM, 4 [a], d)
             s, d = win.shape[0], win.shape[2]
             # interior spans share the uniform cubics: one (ΣM·d, 4) @ (4, 4) product; the end spans on their own
-            out = (win.transpose(0, 2, 1).reshape(s * d, 4) @ lsq.UNIFORM).reshape(s, d, 4).transpose(0, 2, 1)
+            out = _times(win.transpose(0, 2, 1).reshape(s * d, 4), lsq.UNIFORM).reshape(s, d, 4).transpose(0, 2, 1)
             ends = np.flatnonzero(_end_spans(self.ns - bs.DEGREE + 1))
             out[ends] = self.c[ends].transpose(0, 2, 1) @ win[ends]
             object.__setattr__(self, "_power", out)

@@ -26,7 +26,7 @@ from emgpost.types import ConeBlock, FloatArray
 # Above this (a lower bound of) the interior block's condition number, rounding in the prefix sums could
 # move the fit by more than ``Screen.slack``: such an N is decided on MomentFit's fit.
 COND_MAX = 1e3
-STRETCH = 2  # doubling probes: up to this many times the blocks' reach (rounding still far below ``slack``)
+STRETCH = 2  # fits up to this many times the blocks' reach (rounding still far below ``slack``): half the blocks
 WATCH = 256  # samples remembered from the N before
 LEARN = 16  # of the failing samples of one check, the worst this many are remembered
 STRIDES = (64, 8)  # then every 64th sample, then every 8th
@@ -166,7 +166,7 @@ class Screen:
         self,
         ns: Iterable[int],
         size: int = FIRST_BATCH,
-        stretch: int = 1,
+        stretch: int = STRETCH,
         confirm: bool = True,
         windows: bool = True,
     ) -> Generator[tuple[int, float]]:
@@ -218,7 +218,7 @@ class Screen:
             if not len(todo):
                 break
             if self._local is None:
-                self._local = local.LocalCheck(self.fit, self.margins.at, self._blocks, self.slack)
+                self._local = local.LocalCheck(self.fit, self.margins.at, self._blocks, self.slack, STRETCH)
             got = self._local.margins(ns[todo], np.full(len(todo), j))
             hit = got < -self.slack
             out[todo[hit]] = got[hit]

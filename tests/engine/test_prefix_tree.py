@@ -84,19 +84,24 @@ def test_search_with_the_tree_is_the_linear_search(
         assert margin >= true - 1e-12 or np.isinf(true), n
 
 
-def test_the_first_build_takes_the_probes_stretch_only_when_the_blocks_are_many() -> None:
-    """Doubling probes up to twice the reach: thousands of blocks are halved for them, a few dozen are not."""
+def test_the_first_build_takes_the_probes_stretch() -> None:
+    """Doubling probes up to twice the reach: the blocks are halved for them, and fits up to there are not rebuilt."""
     demo = demo_of(2, sigma=True)
     u, w = fit.sample_parameters(demo.t), np.ones(demo.n)
     few, many = prefix.PrefixMoments(u, demo.q, w), prefix.PrefixMoments(u, demo.q, w)
     few.ensure(94, screen.STRETCH)
     many.ensure(4094, screen.STRETCH)
-    assert (few.k, many.k) == (64, prefix.TREE_MIN_K)  # not 2048 blocks: 4094 spans is within twice their reach
+    assert (few.k, many.k) == (32, prefix.TREE_MIN_K)  # not 64 nor 2048 blocks: within twice their reach
     ref = lsq.MomentFit(u, demo.q, w)
     scale = float(np.abs(demo.q).max())
-    ns = np.array([3, 6, 12, 24, 48, 96, 192, 384, 768, 1536])
-    ns = ns[ns < demo.n // 2]
-    fits = many.solve(ns, screen.STRETCH)
-    for i, n in enumerate(ns.tolist()):
-        if fits.cond[i] <= screen.COND_MAX:
-            np.testing.assert_allclose(fits.of(i), ref.solve(n)[0], rtol=0, atol=1e-12 * scale)
+    for fast, ns in (
+        (few, np.arange(3, 2 * few.reach + 3, 5)),
+        (many, np.array([3, 6, 12, 24, 48, 96, 192, 384, 768, 1536])),
+    ):
+        ns = ns[ns < demo.n // 2]
+        k = fast.k
+        fits = fast.solve(ns, screen.STRETCH)
+        assert fast.k == k  # no rebuild
+        for i, n in enumerate(ns.tolist()):
+            if fits.cond[i] <= screen.COND_MAX:
+                np.testing.assert_allclose(fits.of(i), ref.solve(n)[0], rtol=0, atol=1e-12 * scale)
