@@ -276,24 +276,28 @@ class PrefixMoments:
             s = (blk + 0.5) - j_of[span_of] * (k / m_of[span_of])
             width = None
         piece = np.ascontiguousarray(gathered.T)  # (rows, pieces): Σ w y^p, Σ w y^p q
-        shifted = np.empty_like(piece)
         v, qv = piece[:7], piece[7:].reshape(4, d, -1)
-        shifted[0], shifted[7 : 7 + d] = v[0], qv[0]
+        shifted = np.empty((len(s), 7 + 4 * d))  # (pieces, rows), as the sum below takes them
+        buf = np.empty((6 + 3 * d, len(s)))  # scratch: no temporaries in the loop
+        vbuf, qbuf = buf[:6], buf[6:].reshape(3, d, -1)
+        shifted[:, 0], shifted[:, 7 : 7 + d] = v[0], qv[0].T
         for p in range(1, 7):
-            v[: 7 - p] = v[: 7 - p] * s + v[1 : 8 - p]
-            shifted[p] = v[0]
+            np.multiply(v[: 7 - p], s, out=vbuf[: 7 - p])
+            np.add(vbuf[: 7 - p], v[1 : 8 - p], out=v[: 7 - p])
+            shifted[:, p] = v[0]
             if p < 4:
-                qv[: 4 - p] = qv[: 4 - p] * s + qv[1 : 5 - p]
-                shifted[7 + d * p : 7 + d * (p + 1)] = qv[0]
+                np.multiply(qv[: 4 - p], s, out=qbuf[: 4 - p])
+                np.add(qbuf[: 4 - p], qv[1 : 5 - p], out=qv[: 4 - p])
+                shifted[:, 7 + d * p : 7 + d * (p + 1)] = qv[0].T
         if width is not None:  # a tree node W blocks wide: τ = r W (y + s) in its own y
-            shifted[:7] *= width[None, :] ** _P[:, None]
-            shifted[7:] *= np.repeat(width[None, :] ** _P[:4, None], d, axis=0)
+            shifted[:, :7] *= width[:, None] ** _P[None, :]
+            shifted[:, 7:] *= np.repeat(width[:, None] ** _P[None, :4], d, axis=1)
         # the pieces of each span are consecutive: their sum is one sparse product
         count = np.bincount(owner, minlength=len(spans))
         add = sp.csr_matrix(
             (np.ones(len(s)), np.arange(len(s)), np.r_[0, np.cumsum(count)]), shape=(len(spans), len(s))
         )
-        sums = np.asarray(add @ np.ascontiguousarray(shifted.T))  # (spans, rows)
+        sums = np.asarray(add @ shifted)  # (spans, rows)
         rp = (m_of[spans] / k)[:, None] ** np.arange(7)[None, :]  # r^p of each span's M
         mom = np.zeros((total, 7))
         qmom = np.zeros((total, 4, d))
