@@ -11,9 +11,11 @@ exactly, through τ = (M/K)·y + s (s the block centre in the span's
 coordinate) and the binomial expansion, so one N costs O(K + M) arithmetic
 and no pass over the samples. Every term of the expansion is at most
 (1 + M/K)^p, so with M <= K the rounding stays within 64 times that of a
-direct sum; a caller may ask for ``stretch`` times that (the N search asks
-for 2: 4096 times, still far below what it can tell apart), and the first
-build is as coarse as that allows, since every fit costs a piece per block.
+direct sum; a caller may ask for ``stretch`` times that reach (the N search
+asks for 2: terms up to 5^6 times a moment, and the fits still within 1e-12
+of q's size of MomentFit's, tests/engine/test_prefix_tree.py, a thousand
+times below what the search tells apart), and the first build is as coarse
+as that allows, since every fit costs a piece per block.
 The blocks are rebuilt (one O(n) pass) with K = 4M to 8M when M outgrows
 them. With thousands of blocks a small M's span meets
 hundreds of them; their totals are then kept in a tree of aligned runs of
