@@ -11,8 +11,13 @@ exactly, through τ = (M/K)·y + s (s the block centre in the span's
 coordinate) and the binomial expansion, so one N costs O(K + M) arithmetic
 and no pass over the samples. Every term of the expansion is at most
 (1 + M/K)^p, so with M <= K the rounding stays within 64 times that of a
-direct sum; the blocks are rebuilt (one O(n) pass) with K = 4M to 8M
-when M outgrows them. With thousands of blocks a small M's span meets
+direct sum; a caller may ask for ``stretch`` times that reach (the N search
+asks for 2: terms up to 5^6 times a moment, and the fits still within 1e-12
+of q's size of MomentFit's, tests/engine/test_prefix_tree.py, a thousand
+times below what the search tells apart), and the first build is as coarse
+as that allows, since every fit costs a piece per block.
+The blocks are rebuilt (one O(n) pass) with K = 4M to 8M when M outgrows
+them. With thousands of blocks a small M's span meets
 hundreds of them; their totals are then kept in a tree of aligned runs of
 2^L blocks (each about its own centre, built in O(K)), so a span costs its
 two end pieces and O(log K) runs.
@@ -92,26 +97,37 @@ def _end_spans(ms: np.ndarray) -> np.ndarray:
     return out
 
 
-def span_blocks(
-    mom: FloatArray, qmom: FloatArray, ends: np.ndarray, c_ends: FloatArray
+# A uniform span's block of BᵀWB, flattened, is its moments Σ w τ^k (k <= 6) times this (7, 16) map: the sum of
+# U[a, p] U[b, r] over p + r = k, for the uniform cubics U
+_UNIFORM_GRAM_FLAT = _UNIFORM_GRAM.transpose(2, 0, 1).reshape(7, 16)
+
+
+ROWS_PER_PRODUCT = 2048  # a thin product of more rows than this goes to BLAS's threads, 10-100 times slower here
+
+
+def _times(a: FloatArray, b: FloatArray) -> FloatArray:
+    """a @ b for a tall thin ``a`` (rows, k) and a small ``b`` (k, m), a few thousand rows at a time."""
+    out = np.empty((a.shape[0], b.shape[1]))
+    for start in range(0, a.shape[0], ROWS_PER_PRODUCT):
+        np.matmul(a[start : start + ROWS_PER_PRODUCT], b, out=out[start : start + ROWS_PER_PRODUCT])
+    return out
+
+
+def full_span_blocks(
+    mom: FloatArray, qmom: FloatArray, c: FloatArray, ends: np.ndarray | None = None
 ) -> tuple[FloatArray, FloatArray]:
-    """Each span's block of BᵀWB (upper triangle, (S, 4, 4)) and part of BᵀWq ((S, 4, d)) from its moments.
+    """Each span's block of BᵀWB ((S, 4, 4)) and part of BᵀWq ((S, 4, d)) from its moments, in two products.
 
     Interior spans share the uniform cubics: their blocks are fixed linear maps of the moments; the spans
-    ``ends`` are worked out from their own cubics ``c_ends``.
+    ``ends`` (all, for None) are worked out from their own cubics ``c`` (one table per entry of ``ends``).
     """
-    blocks = np.zeros((len(mom), 4, 4))
-    for a in range(4):
-        for b in range(a, 4):
-            for k in np.flatnonzero(_UNIFORM_GRAM[a, b]).tolist():
-                blocks[:, a, b] += _UNIFORM_GRAM[a, b, k] * mom[:, k]
-    rhs_span = np.zeros_like(qmom)
-    for a in range(4):
-        for k in np.flatnonzero(lsq.UNIFORM[a]).tolist():
-            rhs_span[:, a] += lsq.UNIFORM[a, k] * qmom[:, k]
-    hank = mom[ends][:, np.arange(4)[:, None] + np.arange(4)[None, :]]
-    blocks[ends] = c_ends @ hank @ c_ends.transpose(0, 2, 1)
-    rhs_span[ends] = c_ends @ qmom[ends]
+    blocks = _times(mom, _UNIFORM_GRAM_FLAT).reshape(-1, 4, 4)
+    s, d = qmom.shape[0], qmom.shape[2]
+    rhs_span = _times(qmom.transpose(0, 2, 1).reshape(s * d, 4), lsq.UNIFORM.T).reshape(s, d, 4).transpose(0, 2, 1)
+    sel = slice(None) if ends is None else ends
+    hank = mom[sel][:, np.arange(4)[:, None] + np.arange(4)[None, :]]
+    blocks[sel] = c @ hank @ c.transpose(0, 2, 1)
+    rhs_span[sel] = c @ qmom[sel]
     return blocks, rhs_span
 
 
@@ -215,10 +231,10 @@ class PrefixMoments:
         """Blocks fine enough for M up to ``top`` (``stretch`` times the reach allowed), rebuilt if not."""
         if self.k == 0 or top > stretch * self.reach:
             k = GROWTH * top // SPANS_PER_BLOCK
-            if self.k == 0:
-                k = top // SPANS_PER_BLOCK
-                if k >= TREE_MIN_K:  # thousands of blocks cost every later fit: take ``stretch`` at its word
-                    k = max(TREE_MIN_K, top // (SPANS_PER_BLOCK * stretch))
+            if self.k == 0:  # every later fit costs a piece per block: take ``stretch`` at its word
+                k = top // (SPANS_PER_BLOCK * stretch)
+                if top // SPANS_PER_BLOCK >= TREE_MIN_K:
+                    k = max(TREE_MIN_K, k)
                 k = max(self.n // SAMPLES_PER_BLOCK, k)
             self._build(min(1 << max(0, (k - 1).bit_length()), 1 << max(0, self.n.bit_length())))
 
@@ -262,24 +278,28 @@ class PrefixMoments:
             s = (blk + 0.5) - j_of[span_of] * (k / m_of[span_of])
             width = None
         piece = np.ascontiguousarray(gathered.T)  # (rows, pieces): Σ w y^p, Σ w y^p q
-        shifted = np.empty_like(piece)
         v, qv = piece[:7], piece[7:].reshape(4, d, -1)
-        shifted[0], shifted[7 : 7 + d] = v[0], qv[0]
+        shifted = np.empty((len(s), 7 + 4 * d))  # (pieces, rows), as the sum below takes them
+        buf = np.empty((6 + 3 * d, len(s)))  # scratch: no temporaries in the loop
+        vbuf, qbuf = buf[:6], buf[6:].reshape(3, d, -1)
+        shifted[:, 0], shifted[:, 7 : 7 + d] = v[0], qv[0].T
         for p in range(1, 7):
-            v[: 7 - p] = v[: 7 - p] * s + v[1 : 8 - p]
-            shifted[p] = v[0]
+            np.multiply(v[: 7 - p], s, out=vbuf[: 7 - p])
+            np.add(vbuf[: 7 - p], v[1 : 8 - p], out=v[: 7 - p])
+            shifted[:, p] = v[0]
             if p < 4:
-                qv[: 4 - p] = qv[: 4 - p] * s + qv[1 : 5 - p]
-                shifted[7 + d * p : 7 + d * (p + 1)] = qv[0]
+                np.multiply(qv[: 4 - p], s, out=qbuf[: 4 - p])
+                np.add(qbuf[: 4 - p], qv[1 : 5 - p], out=qv[: 4 - p])
+                shifted[:, 7 + d * p : 7 + d * (p + 1)] = qv[0].T
         if width is not None:  # a tree node W blocks wide: τ = r W (y + s) in its own y
-            shifted[:7] *= width[None, :] ** _P[:, None]
-            shifted[7:] *= np.repeat(width[None, :] ** _P[:4, None], d, axis=0)
+            shifted[:, :7] *= width[:, None] ** _P[None, :]
+            shifted[:, 7:] *= np.repeat(width[:, None] ** _P[None, :4], d, axis=1)
         # the pieces of each span are consecutive: their sum is one sparse product
         count = np.bincount(owner, minlength=len(spans))
         add = sp.csr_matrix(
             (np.ones(len(s)), np.arange(len(s)), np.r_[0, np.cumsum(count)]), shape=(len(spans), len(s))
         )
-        sums = np.asarray(add @ np.ascontiguousarray(shifted.T))  # (spans, rows)
+        sums = np.asarray(add @ shifted)  # (spans, rows)
         rp = (m_of[spans] / k)[:, None] ** np.arange(7)[None, :]  # r^p of each span's M
         mom = np.zeros((total, 7))
         qmom = np.zeros((total, 4, d))
@@ -338,7 +358,8 @@ class PrefixMoments:
         width = ns + 1
         off = np.cumsum(width) - width  # each N's first control point in the concatenation
         span_off = np.cumsum(ms) - ms
-        blocks, rhs_span = span_blocks(mom, qmom, (ends := np.flatnonzero(_end_spans(ms))), c[ends])
+        ends = np.flatnonzero(_end_spans(ms))
+        blocks, rhs_span = full_span_blocks(mom, qmom, c[ends], ends)
         which = np.repeat(np.arange(len(ns)), ms)
         col = off[which] + np.arange(len(which)) - span_off[which]  # each span's first control point
         size = int(width.sum())
@@ -367,15 +388,14 @@ class PrefixMoments:
         x = self.u[idx][None, :] * ms
         span = np.minimum(np.floor(x).astype(np.intp), ms - 1)
         tau = x - span
-        coef = np.moveaxis(fits.power()[span + fits.span_off[:, None]], (0, 1, 2, 3), (1, 3, 0, 2))  # (4, B, d, k)
-        tau = tau[:, None, :]
+        coef = fits.power_rows()[:, :, span + fits.span_off[:, None]]  # (4, d, B, k)
         out = coef[3] * tau
         for power in (2, 1, 0):
             out += coef[power]
             if power:
                 out *= tau
-        out -= self.qt[None, :, idx]
-        res: FloatArray = out
+        out -= self.qt[:, None, idx]
+        res: FloatArray = out.transpose(1, 0, 2)  # (d, B, k) underneath: the batch's samples side by side per axis
         return res
 
 
@@ -448,6 +468,7 @@ class Fits:
     c: FloatArray  # each span's basis cubics (lsq.span_polynomials), (Σ(N-2), 4, 4)
     cond: FloatArray  # a lower bound of each interior block's condition number; inf: not positive definite
     _power: FloatArray | None = None
+    _rows: FloatArray | None = None
 
     def power(self) -> FloatArray:
         """Each span's fit as a cubic in τ: ``[span, power, axis]``, (ΣM, 4, d); worked out once."""
@@ -455,9 +476,21 @@ class Fits:
             which = np.repeat(np.arange(len(self.ns)), self.ns - bs.DEGREE + 1)
             first = self.off[which] + np.arange(len(which)) - self.span_off[which]  # each span's first control point
             win = self.p[first[:, None] + np.arange(4)[None, :]]  # (ΣM, 4 [a], d)
-            object.__setattr__(self, "_power", np.einsum("sap,sad->spd", self.c, win))
+            s, d = win.shape[0], win.shape[2]
+            # interior spans share the uniform cubics: one (ΣM·d, 4) @ (4, 4) product; the end spans on their own
+            out = _times(win.transpose(0, 2, 1).reshape(s * d, 4), lsq.UNIFORM).reshape(s, d, 4).transpose(0, 2, 1)
+            ends = np.flatnonzero(_end_spans(self.ns - bs.DEGREE + 1))
+            out[ends] = self.c[ends].transpose(0, 2, 1) @ win[ends]
+            object.__setattr__(self, "_power", out)
         assert self._power is not None
         return self._power
+
+    def power_rows(self) -> FloatArray:
+        """``power`` as ``[power, axis, span]`` (4, d, ΣM), contiguous: what evaluating at many samples gathers from."""
+        if self._rows is None:
+            object.__setattr__(self, "_rows", np.ascontiguousarray(self.power().transpose(1, 2, 0)))
+        assert self._rows is not None
+        return self._rows
 
     def of(self, i: int) -> FloatArray:
         """The control points (N+1, d) of the i-th N."""
@@ -473,4 +506,5 @@ class Fits:
             c=self.c,
             cond=self.cond[i : i + 1],
             _power=self.power(),
+            _rows=self.power_rows(),
         )
