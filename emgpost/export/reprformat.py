@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import functools
 import json
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -56,6 +57,8 @@ _DIG4 = (
     .copy()
 )
 _DIG1 = np.frombuffer("".join(f"\0\0\0{i}" for i in range(10)).encode(), dtype=np.uint32).copy()  # digit in byte 3
+_ROW = 32  # bytes of a value's characters: 7 free, its 17 digits (digit j at 7 + j), 8 free
+_D0 = 7
 _TZ4 = np.array([4 if i == 0 else len(str(i)) - len(str(i).rstrip("0")) for i in range(10_000)], dtype=np.int64)
 _FIXED, _EXP, _ZERO, _PYTHON = 0, 1, 2, 3  # kinds of layout
 _SPECIAL = {"nan": "NaN", "inf": "Infinity", "-inf": "-Infinity"}  # json.dumps' names (allow_nan)
@@ -63,14 +66,25 @@ _SPECIAL = {"nan": "NaN", "inf": "Infinity", "-inf": "-Infinity"}  # json.dumps'
 
 def dumps(values: Any) -> bytes:
     """``json.dumps(values.tolist()).encode()`` for a 1-D or 2-D float array; anything else through json itself."""
+    return b"".join(chunks(values))
+
+
+def chunks(values: Any) -> Iterator[bytes | memoryview]:
+    """``dumps(values)`` in pieces of about ``BLOCK`` values, to be written one after the other."""
     a = np.asarray(values)
     if a.dtype.kind != "f" or a.ndim not in (1, 2) or 0 in a.shape:
-        return json.dumps(a.tolist()).encode()
+        yield json.dumps(a.tolist()).encode()
+        return
     a = a.astype(np.float64, copy=False)
     bare = a.ndim == 1
     table = a.reshape(a.shape[0], -1)
     rows = max(1, BLOCK // table.shape[1])
-    return b"[" + b", ".join(_rows(table[i : i + rows], bare) for i in range(0, table.shape[0], rows)) + b"]"
+    yield b"["
+    for i in range(0, table.shape[0], rows):
+        if i:
+            yield b", "
+        yield _rows(table[i : i + rows], bare).data
+    yield b"]"
 
 
 def reprs(values: Any) -> list[str]:
@@ -78,39 +92,44 @@ def reprs(values: Any) -> list[str]:
     x = np.asarray(values, dtype=np.float64).ravel()
     if x.size == 0:
         return []
-    return _rows(x[:, None], True).decode().split(", ")
+    return _rows(x[:, None], True).tobytes().decode().split(", ")
 
 
-def _rows(table: np.ndarray, bare: bool) -> bytes:
+def python_share(values: Any) -> float:
+    """The share of ``values`` (floats) whose repr this module leaves to Python."""
+    x = np.asarray(values, dtype=np.float64).ravel()
+    return float(np.count_nonzero(_shortest(x)[0] == _PYTHON) / max(x.size, 1))
+
+
+def _rows(table: np.ndarray, bare: bool) -> np.ndarray:
     """The rows of ``table`` as JSON arrays joined by ``", "`` (``bare``: its one column's values joined)."""
     n, c = table.shape
     x = np.ascontiguousarray(table).ravel()
-    kind, neg, e, m = _shortest(x)
-    nd, words = _digits(m)
+    kind, neg, e, m, nd = _shortest(x)
     key = ((kind * 2 + neg) * 64 + (e + 32)) * 32 + nd  # the layout of each value
     present, dense, order, bounds = _group(key)
-    length, literal = _lengths(x, present, dense, order, bounds)
+    layouts = [_layout(k) for k in present.tolist()]
+    length = np.array([lay[2] for lay in layouts], dtype=np.int64)[dense]
+    literal = _python(x, layouts, order, bounds, length)
     # each value is followed by ", ", by "], [" at the end of a row, by "]" (nothing if bare) at the end of the block
     mid, row_end, last = (b", ", b", ", b"") if bare else (b", ", b"], [", b"]")
-    lead = 0 if bare else 1
     seps = np.full(c, len(mid), dtype=np.int64)
     seps[-1] = len(row_end)
     seplen = np.tile(seps, n)
     seplen[-1] = len(last)
-    ends = lead + np.cumsum(length + seplen)
+    ends = (0 if bare else 1) + np.cumsum(length + seplen)
     start = ends - seplen - length
     out = np.empty(int(ends[-1]), dtype=np.uint8)
-    if not bare:
-        out[0] = ord("[")
+    out[:1] = ord("[")  # or the first value's, written over it
     after = start + length
     for j in range(c - 1):
-        _scatter(out, after[j::c], np.frombuffer(mid, dtype=np.uint8)[None, :])
-    _scatter(out, after[c - 1 :: c][:-1], np.frombuffer(row_end, dtype=np.uint8)[None, :])
+        _fill(out, after[j::c], mid)
+    _fill(out, after[c - 1 :: c][:-1], row_end)
     out[int(after[-1]) :] = np.frombuffer(last, dtype=np.uint8)
-    _write(out, start, present, order, bounds, words)
+    _write(out, start[order], layouts, bounds, _chars(m[order]))
     for i, text in literal.items():
         out[start[i] : start[i] + len(text)] = np.frombuffer(text, dtype=np.uint8)
-    return out.tobytes()
+    return out
 
 
 def _two_product(a: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -136,85 +155,99 @@ def _scaled(a: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return hi, lo
 
 
-def _exponent(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """floor(log10 a) as e, k = 16 - e, and a·10^k as hi + lo in [10^16, 10^17), for 1e-28 <= a < 1e17; where that
-    fails (log10 is at most one off; e may leave the range) the last array is False."""
+def _exponent(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """floor(log10 a) as e, and a·10^(16 - e) as hi + lo in [10^16, 10^17), for 1e-28 <= a < 1e17; where that fails
+    (log10 is at most one off, but e may leave the range) the last array is False."""
     e = np.floor(np.log10(a)).astype(np.int64)
     hi, lo = _scaled(a, 16 - e)
     ok = np.ones(a.size, dtype=bool)
-    for _ in range(3):  # log10 may be one off next to a power of ten
-        low = (hi < 1e16) | ((hi == 1e16) & (lo < 0))
-        high = (hi > 1e17) | ((hi == 1e17) & (lo >= 0))
-        i = np.flatnonzero(low | high)
+    i = np.flatnonzero((hi <= 1e16) | (hi >= 1e17))  # the few where log10 may be one off, next to a power of ten
+    for _ in range(3):
+        hs, ls = hi[i], lo[i]
+        low = (hs < 1e16) | ((hs == 1e16) & (ls < 0))
+        high = (hs > 1e17) | ((hs == 1e17) & (ls >= 0))
+        i = i[low | high]
         if not i.size:
             break
-        e[i] += high[i].astype(np.int64) - low[i]
-        ok[i] = (e[i] >= 16 - _KMAX) & (e[i] <= 16)
-        hi[i], lo[i] = _scaled(a[i], np.clip(16 - e[i], 0, _KMAX))
+        e[i] += high[low | high].astype(np.int64) - low[low | high]
+        inside = (e[i] >= 16 - _KMAX) & (e[i] <= 16)
+        ok[i] = inside
+        e[i] = np.where(inside, e[i], 0)  # and 1.0 in their place: finite numbers that are not used
+        hi[i], lo[i] = _scaled(np.where(inside, a[i], 1.0), 16 - e[i])
     else:
-        ok[i] = False
-    return e, 16 - e, hi, lo, ok
+        ok[i], e[i], hi[i], lo[i] = False, 0, 1e16, 0.0
+    return e, hi, lo, ok
 
 
-def _nearest(big: np.ndarray, lo: np.ndarray, step: int) -> tuple[np.ndarray, np.ndarray]:
-    """The multiple of ``step`` nearest to big + lo (big an int64, lo a small float) and its distance."""
-    r = big - (big // step) * step
-    t = r + lo
-    q = np.rint(t * (1.0 / step))
-    return big - r + (q.astype(np.int64) * step), np.abs(t - q * step)
-
-
-def _shortest(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Each value's layout kind, sign, decimal exponent and repr's digits as a 17-digit integer (zeros appended)."""
+def _shortest(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each value's layout kind, sign, decimal exponent, repr's digits as a 17-digit integer (zeros appended) and
+    how many of them it writes."""
     a = np.abs(x)
     main = (a >= _LOW) & (a < _HIGH)  # False for 0, NaN and the infinities
-    am = np.where(main, a, 1.0)
-    e, k, hi, lo, ok = _exponent(am)
-    main &= ok
+    am = a if main.all() else np.where(main, a, 1.0)
+    e, hi, lo, ok = _exponent(am)
     bits = am.view(np.uint64)
-    ulp = ((bits & _EXPONENT) - _ULP_SHIFT).view(np.float64)
-    h = ulp * _HALF[np.clip(k, 0, _KMAX)]
+    h = ((bits & _EXPONENT) - _ULP_SHIFT).view(np.float64) * _HALF[16 - e]
     pow2 = (bits & _MANTISSA) == 0
     h[pow2] *= 0.5  # below a power of two the interval is half as wide: used on both sides, and 15 digits only
-    H = hi.astype(np.int64)
-    m15, d15 = _nearest(H, lo, 100)
-    m16, d16 = _nearest(H, lo, 10)
     n17 = np.rint(lo)
-    ok15 = d15 < h - _TOL
-    ok16 = d16 < h - _TOL
-    unsure = (np.abs(d16 - h) <= _TOL) | (np.abs(d16 - 5.0) <= _TOL) | pow2  # within 1e-9: Python decides
-    unsure |= ~ok16 & (np.abs(lo - n17) >= 0.5 - _TOL)
-    unsure = (np.abs(d15 - h) <= _TOL) | (~ok15 & unsure)
-    main &= ~unsure
-    m = np.where(ok15, m15, np.where(ok16, m16, H + n17.astype(np.int64)))
-    carry = m >= _E17
-    m[carry] //= 10
+    f = lo - n17  # s = m17 + f exactly
+    m17 = hi.astype(np.int64) + n17.astype(np.int64)
+    r10 = m17 - (m17 // 10) * 10
+    r100 = m17 - (m17 // 100) * 100
+    t16, t15 = r10 + f, r100 + f  # s less the multiple of 10 (100) at or below m17
+    d16 = np.minimum(np.abs(t16), 10.0 - t16)  # from s to the nearest multiple
+    d15 = np.minimum(np.abs(t15), 100.0 - t15)
+    below, above = h - _TOL, h + _TOL
+    ok15, ok16 = d15 < below, d16 < below
+    # Python decides: d within 1e-9 of h, two nearest decimals that both read back, a power of two
+    unsure = ((d16 >= below) & (d16 <= above)) | (ok16 & (np.abs(d16 - 5.0) <= _TOL)) | pow2
+    unsure |= ~ok16 & (np.abs(f) >= 0.5 - _TOL)
+    unsure = ((d15 >= below) & (d15 <= above)) | (~ok15 & unsure)
+    main &= ok & ~unsure
+    m = np.where(ok15, m17 - r100 + (t15 > 50.0) * 100, np.where(ok16, m17 - r10 + (t16 > 5.0) * 10, m17))
+    carry = m >= _E17  # rounded up to the next power of ten
+    m[carry] = _E16
     e += carry
-    m[~main] = _E16
-    kind = np.where(main, np.where((e >= -4) & (e <= 15), _FIXED, _EXP), np.where(a == 0, _ZERO, _PYTHON))
-    e[~main] = 0
-    return kind, np.signbit(x).astype(np.int64), e, m
+    nd = np.where(ok15, 15, np.where(ok16, 16, 17))
+    short = np.flatnonzero(ok15)
+    nd[short] = 17 - _zeros(m[short])
+    kind = ((e < -4) | (e > 15)).astype(np.int64)  # _FIXED or _EXP
+    odd = np.flatnonzero(~main)
+    if odd.size:
+        kind[odd] = np.where(a[odd] == 0, _ZERO, _PYTHON)
+        e[odd], m[odd], nd[odd] = 0, _E16, 1
+    return kind, np.signbit(x).astype(np.int64), e, m, nd
 
 
-def _digits(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """How many significant digits each 17-digit m has (trailing zeros dropped), and its digit characters: (n, 20)
-    uint8, digit j at column 3 + j."""
+def _zeros(m: np.ndarray) -> np.ndarray:
+    """Trailing zeros of each 17-digit m."""
+    tz = np.zeros(m.size, dtype=np.int64)
+    z = np.arange(m.size)
+    rest = m
+    for _ in range(4):
+        group = rest - (rest // 10_000) * 10_000
+        tz[z] += _TZ4[group]
+        zero = group == 0
+        z, rest = z[zero], rest[zero] // 10_000
+        if not z.size:
+            break
+    return tz
+
+
+def _chars(m: np.ndarray) -> np.ndarray:
+    """(n, _ROW) uint8: digit j of each 17-digit m at column 7 + j; the rest to be written over."""
     top = m // 10**8  # 9 digits, then 8: each part fits 32 bits
     low = (m - top * 10**8).astype(np.uint32)
     top = top.astype(np.uint32)
     a5 = top // 10_000
     d0 = a5 // 10_000
-    groups = [a5 - d0 * 10_000, top - a5 * 10_000, low // 10_000, low % 10_000]
-    tz = _TZ4[groups[-1]]
-    z = np.flatnonzero(groups[-1] == 0)
-    for group in groups[-2::-1]:
-        tz[z] += _TZ4[group[z]]
-        z = z[group[z] == 0]  # d0 is never 0
-    words = np.empty((m.size, 5), dtype=np.uint32)
-    words[:, 0] = _DIG1[d0]
-    for g, group in enumerate(groups, 1):
+    low4 = low // 10_000
+    words = np.empty((m.size, _ROW // 4), dtype=np.uint32)
+    words[:, 1] = _DIG1[d0]
+    for g, group in enumerate((a5 - d0 * 10_000, top - a5 * 10_000, low4, low - low4 * 10_000), 2):
         words[:, g] = _DIG4[group]
-    return 17 - tz, words.view(np.uint8)
+    return words.view(np.uint8)
 
 
 def _group(key: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
@@ -230,83 +263,83 @@ def _group(key: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[in
     return present, dense, order, bounds
 
 
-Piece = bytes | tuple[int, int]  # literal characters, or digits j0 up to j1 of m
-
-
-def _pieces(key: int) -> tuple[int, list[Piece]]:
-    """The kind of a layout key and its text: literal characters and runs of digits."""
-    nd, e, neg, kind = key % 32, (key // 32) % 64 - 32, (key // 2048) % 2, key // 4096
-    pieces: list[Piece]
-    if kind == _ZERO:
-        pieces = [b"0.0"]
-    elif kind == _FIXED and e >= 0:
-        pieces = [(0, e + 1), b".", (e + 1, nd)] if nd > e + 1 else [(0, e + 1), b".0"]
-    elif kind == _FIXED:
-        pieces = [b"0." + b"0" * (-e - 1), (0, nd)]
-    elif kind == _EXP:
-        pieces = [(0, 1), *([b".", (1, nd)] if nd > 1 else []), f"e{'-' if e < 0 else '+'}{abs(e):02d}".encode()]
-    else:
-        pieces = []
-    return kind, ([b"-", *pieces] if neg and kind != _PYTHON else pieces)
+Layout = tuple[int, int, int, tuple[tuple[int, int, Any], ...], tuple[int, int, int]]
 
 
 @functools.cache
-def _layout(key: int) -> tuple[int, np.ndarray, tuple[tuple[int, int, int], ...]]:
-    """A layout's kind, its text with blanks for the digits, and where its runs of digits go (column, j0, j1)."""
-    kind, pieces = _pieces(key)
-    text = bytearray()
-    runs = []
-    for p in pieces:
-        if isinstance(p, bytes):
-            text += p
-        else:
-            runs.append((len(text), 3 + p[0], 3 + p[1]))  # digit j is at byte 3 + j of a value's digit characters
-            text += b"0" * (p[1] - p[0])
-    return kind, np.frombuffer(bytes(text), dtype=np.uint8), tuple(runs)
+def _layout(key: int) -> Layout:
+    """How a layout key's text is made in a row of ``_chars``: (kind, first column, length, characters written at
+    columns, a run of digits moved one column left (to, from, count) or (0, 0, 0))."""
+    nd, e, neg, kind = key % 32, (key // 32) % 64 - 32, (key // 2048) % 2, key // 4096
+    d0 = _D0
+    move = (0, 0, 0)
+    if kind == _ZERO:
+        first, put = d0 - 3, [(d0 - 3, b"0.0")]
+        end = d0
+    elif kind == _FIXED and e < 0:
+        prefix = b"0." + b"0" * (-e - 1)
+        first, put, end = d0 - len(prefix), [(d0 - len(prefix), prefix)], d0 + nd
+    elif kind == _FIXED:  # the integer digits one column left, then the point: "12.5", "3.0"
+        move = (d0 - 1, d0, e + 1)
+        first, put, end = d0 - 1, [(d0 + e, b".")], d0 + max(nd, e + 2)
+    elif kind == _EXP:
+        mark = f"e{'-' if e < 0 else '+'}{abs(e):02d}".encode()
+        if nd > 1:  # "1.5e-05"
+            move = (d0 - 1, d0, 1)
+            first, put, end = d0 - 1, [(d0, b"."), (d0 + nd, mark)], d0 + nd + len(mark)
+        else:  # "1e-05"
+            first, put, end = d0, [(d0 + 1, mark)], d0 + 1 + len(mark)
+    else:
+        return kind, 0, 0, (), move
+    if neg:
+        first -= 1
+        put.append((first, b"-"))
+    # (column, width, the characters as one numpy void, or a single one as its code)
+    cells = tuple((col, len(t), t[0] if len(t) == 1 else np.frombuffer(t, dtype=f"V{len(t)}")[0]) for col, t in put)
+    return kind, first, end - first, cells, move
 
 
-def _python(v: float) -> bytes:
-    """What json.dumps writes for one float."""
-    text = float.__repr__(v)
-    return _SPECIAL.get(text, text).encode()
-
-
-def _lengths(
-    x: np.ndarray, present: np.ndarray, dense: np.ndarray, order: np.ndarray, bounds: list[int]
-) -> tuple[np.ndarray, dict[int, bytes]]:
-    """Each value's length, and the texts of the values Python formats itself."""
-    layouts = [_layout(key) for key in present.tolist()]
-    length = np.array([tpl.size for _kind, tpl, _runs in layouts], dtype=np.int64)[dense]
+def _python(
+    x: np.ndarray, layouts: list[Layout], order: np.ndarray, bounds: list[int], length: np.ndarray
+) -> dict[int, bytes]:
+    """What json.dumps writes for each value left to Python, with its length set."""
     literal = {}
-    for j, (kind, _tpl, _runs) in enumerate(layouts):
-        if kind == _PYTHON:
+    for j, lay in enumerate(layouts):
+        if lay[0] == _PYTHON:
             for i in order[bounds[j] : bounds[j + 1]].tolist():
-                literal[i] = _python(float(x[i]))
+                text = float.__repr__(float(x[i]))
+                literal[i] = _SPECIAL.get(text, text).encode()
                 length[i] = len(literal[i])
-    return length, literal
+    return literal
 
 
-def _scatter(out: np.ndarray, pos: np.ndarray, block: np.ndarray) -> None:
-    """out[pos[i] : pos[i] + L] = block[i] (or block[0] for every i), one L-byte copy a value."""
-    L = block.shape[1]
-    view = np.ndarray((out.size - L + 1,), dtype=f"V{L}", buffer=out, strides=(1,))
-    view[pos] = np.ascontiguousarray(block).view(f"V{L}")[:, 0]
+def _cells(buf: np.ndarray, offset: int, width: int, count: int, stride: int) -> np.ndarray:
+    """``count`` items of ``width`` bytes of ``buf``, the first at ``offset``, ``stride`` bytes apart."""
+    return np.ndarray((count,), dtype=f"V{width}", buffer=buf, offset=offset, strides=(stride,))
 
 
-def _write(
-    out: np.ndarray, start: np.ndarray, present: np.ndarray, order: np.ndarray, bounds: list[int], digits: np.ndarray
-) -> None:
-    """Every value of each layout written at once: its template and digits side by side in a block, then one copy a
-    value into its place."""
-    ordered = digits.view("V20")[order][:, 0].view(np.uint8).reshape(-1, 20)  # sorted by layout: runs are slices
-    where = start[order]
-    for j, key in enumerate(present.tolist()):
-        kind, tpl, runs = _layout(key)
-        if kind == _PYTHON:
-            continue
+def _fill(out: np.ndarray, pos: np.ndarray, text: bytes) -> None:
+    """out[p : p + len(text)] = text for every p of pos."""
+    if pos.size:
+        _cells(out, 0, len(text), out.size - len(text) + 1, 1)[pos] = np.frombuffer(text, dtype=f"V{len(text)}")[0]
+
+
+def _write(out: np.ndarray, where: np.ndarray, layouts: list[Layout], bounds: list[int], chars: np.ndarray) -> None:
+    """Every value of each layout at once, in sorted order (``where`` and ``chars`` are): its characters written
+    into its rows of ``chars`` around the digits, then one copy a value into its place."""
+    places: dict[int, np.ndarray] = {}  # out seen as items of each length, one a byte
+    for j, (kind, first, length, put, (to, frm, count)) in enumerate(layouts):
         b0, b1 = bounds[j], bounds[j + 1]
-        block = np.empty((b1 - b0, tpl.size), dtype=np.uint8)
-        block[:] = tpl
-        for col, j0, j1 in runs:
-            block[:, col : col + j1 - j0] = ordered[b0:b1, j0:j1]
-        _scatter(out, where[b0:b1], block)
+        if kind == _PYTHON or b1 == b0:
+            continue
+        rows = chars[b0:b1]
+        if count:
+            rows[:, to : to + count] = rows[:, frm : frm + count].copy()
+        for col, width, text in put:
+            if width == 1:
+                rows[:, col] = text
+            else:
+                _cells(rows, col, width, b1 - b0, _ROW)[...] = text
+        if length not in places:
+            places[length] = _cells(out, 0, length, out.size - length + 1, 1)
+        places[length][where[b0:b1]] = _cells(rows, first, length, b1 - b0, _ROW)

@@ -31,7 +31,7 @@ from emgpost.export import robot as common
 from emgpost.types import ExporterCapabilities, ExportOption, FloatArray
 
 if TYPE_CHECKING:  # annotations only: the trajectory machinery is imported by the job, not when exporters register
-    from collections.abc import Callable
+    from collections.abc import Callable, Iterable, Iterator
 
     import numpy as np
 
@@ -117,22 +117,24 @@ def _capabilities(form: str) -> ExporterCapabilities:
 
 
 class _Poses:
-    """What both exporters of the sampled poses do; ``text`` writes one form of them."""
+    """What both exporters of the sampled poses share: they write ``<name>_poses.<suffix>``."""
 
     name = ""
     suffix = ""
     capabilities = ExporterCapabilities(outputs=())
 
-    def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
-        """Write ``<name>_poses.<suffix>``."""
-        files.check_out_dir(out_dir, self.name)
-        s = sample(trajectory, options, self.name)
-        text = self.text(trajectory, options, s)
-        return files.write_all(out_dir, {f"{s['name']}_poses.{self.suffix}": text}, self.name)
-
-    def text(self, trajectory: Trajectory, options: Mapping[str, Any], s: dict[str, Any]) -> str:
-        """The file's text, from the samples ``s`` (``sample``)."""
-        raise NotImplementedError
+    def write(self, out_dir: Path, name: str, pieces: Iterable[bytes | memoryview]) -> list[Path]:
+        """Write ``pieces`` one after the other as ``out_dir / name`` (atomically): a 10 min file is never held whole
+        as text."""
+        files.check_free(out_dir, [name], self.name)
+        path = out_dir / name
+        try:
+            with atomic.atomic_open(path, "wb") as fh:
+                for piece in pieces:
+                    fh.write(piece)
+        except OSError as exc:
+            raise ExportError(f"{self.name}: could not write {out_dir}: {exc.strerror or exc}") from exc
+        return [path]
 
 
 class PosesCsv(_Poses):
@@ -176,25 +178,21 @@ class PosesCsv(_Poses):
         return buf.getvalue(), parts
 
     def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
-        """Write ``<name>_poses.csv``, streamed: a 10 min table is never held whole as text."""
+        """Write ``<name>_poses.csv``, streamed."""
         from emgpost.export.gformat import format_table  # its tables cost a few ms: not at plugin load
 
         files.check_out_dir(out_dir, self.name)
         s = sample(trajectory, options, self.name)
         head, parts = self.table(trajectory, s)
-        name = f"{s['name']}_poses.csv"
-        files.check_free(out_dir, [name], self.name)
-        path = out_dir / name
-        try:
-            with atomic.atomic_open(path, "wb") as fh:
-                fh.write(head.encode("utf-8", errors="replace"))  # as atomic.write_text would
-                # %.17g of every value (each float64 exactly), the bytes Python's % operator writes, formatted in
-                # numpy, in blocks of rows
-                for i in range(0, len(s["t"]), BLOCK):
-                    fh.write(format_table(np.hstack([p[i : i + BLOCK] for p in parts]), 17))
-        except OSError as exc:
-            raise ExportError(f"{self.name}: could not write {out_dir}: {exc.strerror or exc}") from exc
-        return [path]
+
+        def pieces() -> Iterator[bytes]:
+            yield head.encode("utf-8", errors="replace")  # as atomic.write_text would
+            # %.17g of every value (each float64 exactly), the bytes Python's % operator writes, formatted in numpy, in
+            # blocks of rows
+            for i in range(0, len(s["t"]), BLOCK):
+                yield format_table(np.hstack([p[i : i + BLOCK] for p in parts]), 17)
+
+        return self.write(out_dir, f"{s['name']}_poses.csv", pieces())
 
 
 class PosesJson(_Poses):
@@ -204,8 +202,17 @@ class PosesJson(_Poses):
     suffix = "json"
     capabilities = _capabilities("JSON")
 
-    def text(self, trajectory: Trajectory, options: Mapping[str, Any], s: dict[str, Any]) -> str:
-        """The JSON document (``FORMAT``), the frame from the option ``frame_id``."""
+    def export(self, trajectory: Trajectory, out_dir: Path, options: Mapping[str, Any]) -> list[Path]:
+        """Write ``<name>_poses.json``, streamed."""
+        files.check_out_dir(out_dir, self.name)
+        s = sample(trajectory, options, self.name)
+        return self.write(out_dir, f"{s['name']}_poses.json", _json_pieces(*self.document(trajectory, options, s)))
+
+    def document(
+        self, trajectory: Trajectory, options: Mapping[str, Any], s: dict[str, Any]
+    ) -> tuple[dict[str, Any], dict[str, FloatArray | None]]:
+        """The JSON document (``FORMAT``), the frame from the option ``frame_id``: its members, then its sampled
+        arrays (the last members)."""
         u = trajectory.units
         frame = options.get("frame_id", "base")
         if not (isinstance(frame, str) and 0 < len(frame) <= MAX_FRAME):
@@ -229,14 +236,28 @@ class PosesJson(_Poses):
                 "rho": u,
             },
             "peaks": s["peaks"],
-            "t": s["t"].tolist(),
-            "position": s["pos"].tolist(),
-            "quaternion": s["quat"].tolist() if s["quat"] is not None else None,
-            "velocity": s["vel"].tolist(),
-            "acceleration": s["acc"].tolist(),
-            "rho": s["rho"].tolist(),
         }
-        return json.dumps(doc) + "\n"
+        arrays = {
+            "t": s["t"],
+            "position": s["pos"],
+            "quaternion": s["quat"],
+            "velocity": s["vel"],
+            "acceleration": s["acc"],
+            "rho": s["rho"],
+        }
+        return doc, arrays
+
+
+def _json_pieces(doc: dict[str, Any], arrays: dict[str, FloatArray | None]) -> Iterator[bytes | memoryview]:
+    """``json.dumps(doc | {k: a.tolist() for k, a in arrays.items()}) + "\\n"`` in pieces, the arrays' floats written
+    by :mod:`emgpost.export.reprformat` (the same bytes, in numpy)."""
+    from emgpost.export import reprformat  # its tables cost a few ms: not at plugin load
+
+    yield json.dumps(doc)[:-1].encode()  # ASCII (ensure_ascii); without its closing brace
+    for key, a in arrays.items():
+        yield b", " + json.dumps(key).encode() + b": "
+        yield from (b"null",) if a is None else reprformat.chunks(a)
+    yield b"}\n"
 
 
 @hookimpl

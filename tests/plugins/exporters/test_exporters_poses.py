@@ -111,3 +111,27 @@ def test_csv_rows_are_the_bytes_savetxt_writes(
     body = buf.getvalue().encode()
     assert written.endswith(body) and written[: -len(body)].count(b"\n") == 5  # preamble and header, then the rows
     assert len(table) > 2 * 997 and len(table) % 997
+
+
+def _json_dumps(exporter: emgpost_poses.PosesJson, traj: object, options: dict) -> bytes:
+    """poses-json as it was written before emgpost.export.reprformat: json.dumps of the lists."""
+    s = emgpost_poses.sample(traj, options, exporter.name)  # type: ignore[arg-type]
+    doc, arrays = exporter.document(traj, options, s)  # type: ignore[arg-type]
+    lists = {k: None if a is None else a.tolist() for k, a in arrays.items()}
+    return (json.dumps(doc | lists) + "\n").encode()
+
+
+def test_json_is_the_bytes_json_dumps_writes(
+    phost: plugins.Host, oriented_csv: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from emgpost.export import reprformat
+
+    res = run(phost, oriented_csv, tmp_path / "o", ("poses-json",))
+    written = (tmp_path / "o" / "oriented_poses.json").read_bytes()
+    exporter = emgpost_poses.PosesJson()
+    assert written == _json_dumps(exporter, res.trajectory, {})
+    monkeypatch.setattr(reprformat, "BLOCK", 1000)  # many blocks, the joint case (no quaternion), another rate
+    traj = joint_trajectory()
+    (path,) = exporter.export(traj, tmp_path, {"rate": 333, "frame_id": 'a "frame" \u00e9'})
+    assert path.read_bytes() == _json_dumps(exporter, traj, {"rate": 333, "frame_id": 'a "frame" \u00e9'})
+    assert json.loads(path.read_bytes())["quaternion"] is None
