@@ -217,7 +217,13 @@ def angular(traj: Trajectory, t: np.ndarray) -> tuple[np.ndarray, np.ndarray] | 
             [2 * (x * z - yq * wq), 2 * (yq * z + x * wq), 1 - 2 * (x * x + yq * yq)],
         ]
     )
-    return w @ rot.T, al @ rot.T
+    return _times(w, rot.T), _times(al, rot.T)
+
+
+def _times(a: np.ndarray, m: np.ndarray, rows: int = 8192) -> np.ndarray:
+    """``a @ m`` for a tall a, by blocks of rows: OpenBLAS runs a product of more than 2^18 multiply-adds on all its
+    threads, whose wake-up spins ~10 ms of CPU on a busy machine, and one of these blocks on one; the same numbers."""
+    return np.concatenate([a[i : i + rows] @ m for i in range(0, max(len(a), 1), rows)])
 
 
 def _header(frame: str) -> list[tuple[Any, ...]]:
@@ -506,6 +512,7 @@ class _Bag:
             bag = tmp / dirname
             plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
             with Writer(bag, version=8, storage_plugin=plugin) as w:
+                bulk.tune(w)
                 # where it came from, in metadata.yaml (custom_data): the bag has no other header
                 for key, value in s.notes.items():
                     w.set_custom_data(key, value)

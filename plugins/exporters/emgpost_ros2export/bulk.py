@@ -87,15 +87,32 @@ def write_rows(writer: Any, conns: Sequence[Any], stamps: np.ndarray, payloads: 
     return how
 
 
+def tune(writer: Any) -> None:
+    """Set up a new sqlite3 bag for one large transaction, before anything is written to it: pages of 64 KiB (a
+    fifth less work a row than 4 KiB), a 64 MiB cache, no syncs and the rollback journal in memory. The exporter
+    writes the bag under a temporary name, syncs its files and renames it into place: durable all the same."""
+    storage = getattr(writer, "storage", None)
+    conn = getattr(storage, "conn", None)
+    if type(storage).__name__ != "Sqlite3Writer" or conn is None:
+        return
+    if not conn.in_transaction:  # the page size of a database that holds only its schema: VACUUM is instant
+        conn.execute("PRAGMA page_size = 65536")
+        conn.execute("VACUUM")
+    for pragma in ("cache_size = -65536", "synchronous = OFF", "journal_mode = MEMORY"):
+        conn.execute(f"PRAGMA {pragma}")
+
+
 SQLITE_ROWS = 64  # rows per INSERT statement: about 1.5 times faster than one row per statement
 SQLITE_CHUNK = 8 << 20  # bytes of messages per INSERT … SELECT
 
 
 def _sqlite_select(storage: Any, conns: Sequence[Any], stamps: np.ndarray, payloads: Sequence[np.ndarray]) -> bool:
-    """Insert the rows chunk by chunk, each statement cutting its messages out of one blob. The row ids are given,
-    sample-major and topic-minor from the table's last id, so the table (and the order of equal stamps, which is
-    the ids') is that of one ``INSERT`` per message, whatever order sqlite inserts them in. False, with nothing
-    written, when this sqlite has no ``json_each``."""
+    """Insert the rows chunk by chunk, each statement cutting its messages out of one blob, sample-major and
+    topic-minor, so the table (and the order of equal stamps, which is the ids') is that of one ``INSERT`` per
+    message. sqlite numbers the rows as they come (a fifth faster than given ids), and the loops of a ``CROSS JOIN``
+    nest in the order written; the first and last sample of each chunk are read back to show it, and a chunk that
+    came out in another order is written again with the ids given. False, with nothing written, when this sqlite
+    has no ``json_each``."""
     import json
     import sqlite3
 
@@ -110,18 +127,50 @@ def _sqlite_select(storage: Any, conns: Sequence[Any], stamps: np.ndarray, paylo
         f"SELECT {i} AS k, {int(c.id)} AS cid, {int(o) + 1} AS pos, {size} AS size"
         for i, (c, o, size) in enumerate(zip(conns, starts, sizes, strict=True))
     )
-    sql = (
+    source = f"FROM json_each(?2) AS j CROSS JOIN ({topics}) AS t"
+    numbered = (
+        f"INSERT INTO messages (topic_id, timestamp, data) SELECT t.cid, j.value, {_CUT.format(row=row)} {source}"
+    )
+    given = (
         "INSERT INTO messages (id, topic_id, timestamp, data) "
-        f"SELECT ?3 + j.key * {k} + t.k, t.cid, j.value, substr(?1, j.key * {row} + t.pos, t.size) "
-        f"FROM json_each(?2) AS j CROSS JOIN ({topics}) AS t"
+        f"SELECT ?3 + j.key * {k} + t.k, t.cid, j.value, {_CUT.format(row=row)} {source}"
     )
     first = int(storage.cursor.execute("SELECT COALESCE(MAX(id), 0) + 1 FROM messages").fetchone()[0])
+    ids = [int(c.id) for c in conns]
     per = max(1, SQLITE_CHUNK // max(row, 1))
+    cur, with_ids = storage.cursor, False
     for b0 in range(0, int(stamps.size), per):
         b1 = min(int(stamps.size), b0 + per)
         block = np.concatenate([p[b0:b1] for p in payloads], axis=1)
-        storage.cursor.execute(sql, (block.tobytes(), json.dumps(stamps[b0:b1].tolist()), first + b0 * k))
+        data, start = (block.tobytes(), json.dumps(stamps[b0:b1].tolist())), first + b0 * k
+        if with_ids:
+            cur.execute(given, (*data, start))
+            continue
+        cur.execute(numbered, data)
+        if not _in_order(cur, start, ids, (int(stamps[b0]), int(stamps[b1 - 1])), b1 - b0):
+            cur.execute("DELETE FROM messages WHERE id >= ?", (start,))
+            cur.execute(given, (*data, start))
+            with_ids = True  # and so on, in this bag
     return True
+
+
+_CUT = "substr(?1, j.key * {row} + t.pos, t.size)"  # message k of sample j out of the chunk's blob
+
+
+def _in_order(cursor: Any, start: int, ids: list[int], stamps: tuple[int, int], n: int) -> bool:
+    """Whether the n samples just inserted from row id ``start`` end where they should and begin and end as one
+    INSERT per message would have them."""
+    k = len(ids)
+    last = start + n * k - k
+    if cursor.lastrowid != last + k - 1:
+        return False
+    got = cursor.execute(
+        "SELECT topic_id, timestamp FROM messages WHERE id BETWEEN ?1 AND ?1 + ?3 - 1 OR id BETWEEN ?2 AND ?2 + ?3 - 1 "
+        "ORDER BY id",
+        (start, last, k),
+    ).fetchall()
+    want = [(c, stamps[0]) for c in ids] + ([(c, stamps[1]) for c in ids] if n > 1 else [])
+    return [tuple(r) for r in got] == want
 
 
 def _sqlite(storage: Any, conns: Sequence[Any], stamps: np.ndarray, payloads: Sequence[np.ndarray]) -> None:

@@ -100,12 +100,13 @@ def walk(fields: Sequence[Field], pos: int) -> tuple[bytes, list[Slot], int]:
 def _fill(
     arr: np.ndarray, slots: list[Slot], columns: Mapping[str, np.ndarray], rows: np.ndarray | slice, shift: int = 0
 ) -> None:
-    m = arr.shape[0]
+    m, L = arr.shape
     for key, off, kind, count in slots:
         col = np.asarray(columns[key])[rows]
-        vals = np.ascontiguousarray(col, dtype=_DTYPE[kind]).reshape(m, count)
-        width = _SIZE[kind] * count
-        arr[:, shift + off : shift + off + width] = vals.view(np.uint8).reshape(m, width)
+        # the slot's numbers in every row at once, as numbers (a byte-wise copy of a few bytes a row is 5x slower)
+        size = _SIZE[kind]
+        cells = np.ndarray((m, count), dtype=_DTYPE[kind], buffer=arr, offset=shift + off, strides=(L, size))
+        cells[...] = col.reshape(m, count)
 
 
 def flat(fields: Sequence[Field], columns: Mapping[str, np.ndarray], n: int) -> np.ndarray:

@@ -35,6 +35,7 @@ def write(folder: Path, s: emgpost_ros2export.Series, storage: str, how: str) ->
     bag = folder / f"{storage}-{how}"
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     with Writer(bag, version=8, storage_plugin=plugin) as w:
+        bulk.tune(w)  # as the exporter sets a new bag up
         for topic, msgtype, raw in s.once:
             w.write(w.add_connection(topic, msgtype, typestore=ts), int(s.stamps[0]), raw)
         conns = [w.add_connection(topic, msgtype, typestore=ts) for topic, msgtype in s.topics]
@@ -66,6 +67,20 @@ def test_sqlite_rows_are_those_of_one_insert_per_message(
     want = rows(write(tmp_path, series, "sqlite3", "per-message"))
     assert len(want) == len(series.once) + series.stamps.size * len(series.topics)
     assert rows(write(tmp_path, series, "sqlite3", "sqlite-select")) == want
+    with sqlite3.connect(next((tmp_path / "sqlite3-sqlite-select").glob("*.db3"))) as db:
+        assert db.execute("PRAGMA page_size").fetchone()[0] == 65536
+    # a chunk that came out of sqlite in another order than the one written: written again with the ids given
+    checked = bulk._in_order
+    calls: list[int] = []
+
+    def shuffled(*args: object) -> bool:
+        calls.append(1)
+        return len(calls) != 3 and checked(*args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(bulk, "_in_order", shuffled)
+    assert rows(write(tmp_path / "again", series, "sqlite3", "sqlite-select")) == want
+    assert len(calls) == 3 < series.stamps.size // 7  # the chunks after it are not checked
+    monkeypatch.setattr(bulk, "_in_order", checked)
     monkeypatch.setattr(bulk, "_sqlite_select", lambda *_a: False)  # an sqlite without json_each
     assert rows(write(tmp_path, series, "sqlite3", "sqlite-executemany")) == want
     ties = [(r[2], r[0]) for r in want]
