@@ -16,6 +16,10 @@ samples). Baselines measured in the same run, each the exporter with its previou
   ``executemany``) in place of the ``INSERT … SELECT`` of one buffer per chunk;
 - ``ros2-mcap (typestore per bag)``: a new rosbags typestore per bag, as before one per process;
 - ``poses-csv (np.savetxt)``: the table formatted by ``np.savetxt`` instead of ``emgpost.export.gformat``;
+- ``poses-json (json.dumps)``: the arrays written by ``json.dumps`` of their lists instead of
+  ``emgpost.export.reprformat``;
+- ``ros2-bag (sqlite defaults)``: the sqlite3 bag as rosbags sets it up (4 KiB pages, syncs, the journal on disk),
+  not tuned for one large transaction;
 - ``batch -j 1``: ``emgpost batch DIR --out OUT -j 1`` of a folder holding the bundled example, a new process,
   against ``emgpost run`` of the same file with the batch's exporters (spline-json, samples-csv, report), and against
   the same batch with its worker spawned as a new interpreter (the previous start-up). Target: ≤ 0.3 s beyond run.
@@ -119,6 +123,20 @@ def _savetxt() -> contextlib.AbstractContextManager[None]:
     return _patched(gformat, "format_table", old)
 
 
+def _json_dumps() -> contextlib.AbstractContextManager[None]:
+    """poses-json's previous formatting of its arrays: json.dumps of their lists."""
+    from emgpost.export import reprformat
+
+    return _patched(reprformat, "chunks", lambda a: iter([json.dumps(np.asarray(a).tolist()).encode()]))
+
+
+def _sqlite_defaults() -> contextlib.AbstractContextManager[None]:
+    """The sqlite3 bag as rosbags sets it up (4 KiB pages, syncs, the journal on disk)."""
+    from emgpost_ros2export import bulk
+
+    return _patched(bulk, "tune", lambda _w: None)
+
+
 def _fresh_typestore() -> contextlib.AbstractContextManager[None]:
     """The ROS 2 exporters' previous rosbags typestore: a new one per bag."""
     from rosbags.typesys import Stores, get_typestore
@@ -133,6 +151,8 @@ BASELINES = (
     ("ros2-bag (executemany)", "ros2-bag", _executemany),
     ("ros2-mcap (typestore per bag)", "ros2-mcap", _fresh_typestore),
     ("poses-csv (np.savetxt)", "poses-csv", _savetxt),
+    ("poses-json (json.dumps)", "poses-json", _json_dumps),
+    ("ros2-bag (sqlite defaults)", "ros2-bag", _sqlite_defaults),
 )
 
 

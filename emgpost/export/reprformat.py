@@ -2,10 +2,11 @@
 
 ``json.dumps`` writes a float as ``float.__repr__``: the shortest decimal that reads back as the same float64, the
 nearest one to it among those of that length (David Gay's ``dtoa``, mode 0). Python spends about 500 ns a value on
-``tolist`` and ``dumps``; a 60 s poses-json at 1 kHz has 900 000. Here, for ``1e-28 <= |x| < 1e17``:
+``tolist`` and ``dumps``; a 60 s poses-json at 1 kHz has 900 000 (here about 70 ns each). For
+``1e-28 <= |x| < 1e17``:
 
 1. ``s = |x|·10^k`` with ``k = 16 - floor(log10|x|)``, so ``10^16 <= s < 10^17``, as ``hi + lo`` (Dekker's two-
-   product: exact for ``k <= 22``, where ``10^k`` is a float64; within 1e-15 of a unit for ``22 < k <= 44``, two
+   product: exact for ``k <= 22``, where ``10^k`` is a float64; within 1e-14 of a unit for ``22 < k <= 44``, two
    products). ``hi > 2^53`` is an integer.
 2. The float64's rounding interval in the same units is ``s ± h``, ``h = ulp(x)/2·10^k``, ``0.55 < h <= 11.1``
    (``s`` over twice the 53-bit significand); below a power of two only ``h/2``.
