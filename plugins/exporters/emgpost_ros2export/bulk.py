@@ -113,7 +113,6 @@ def _sqlite_select(storage: Any, conns: Sequence[Any], stamps: np.ndarray, paylo
     nest in the order written; the first and last sample of each chunk are read back to show it, and a chunk that
     came out in another order is written again with the ids given. False, with nothing written, when this sqlite
     has no ``json_each``."""
-    import json
     import sqlite3
 
     try:
@@ -142,7 +141,7 @@ def _sqlite_select(storage: Any, conns: Sequence[Any], stamps: np.ndarray, paylo
     for b0 in range(0, int(stamps.size), per):
         b1 = min(int(stamps.size), b0 + per)
         block = np.concatenate([p[b0:b1] for p in payloads], axis=1)
-        data, start = (block.tobytes(), json.dumps(stamps[b0:b1].tolist())), first + b0 * k
+        data, start = (block.tobytes(), _json_ints(stamps[b0:b1])), first + b0 * k
         if with_ids:
             cur.execute(given, (*data, start))
             continue
@@ -152,6 +151,34 @@ def _sqlite_select(storage: Any, conns: Sequence[Any], stamps: np.ndarray, paylo
             cur.execute(given, (*data, start))
             with_ids = True  # and so on, in this bag
     return True
+
+
+_DIGITS4 = np.array([f"{i:04d}" for i in range(10_000)], dtype="S4").view(np.uint32)  # "0000".."9999" as words
+
+
+def _json_ints(values: np.ndarray) -> str:
+    """``json.dumps(values.tolist())`` of non-negative integers, each right-aligned in the width of the longest
+    (JSON allows the spaces): the digits of all at once, a fifth of json.dumps' time when all have as many."""
+    if not values.size or int(values.min()) < 0:
+        import json
+
+        return json.dumps(values.tolist())
+    width = len(str(int(values.max())))
+    rest = values.astype(np.int64)
+    words = np.empty((values.size, 5), dtype=np.uint32)  # 20 digit characters, zeros in front
+    for g in range(4, -1, -1):
+        q = rest // 10_000
+        words[:, g] = _DIGITS4[rest - q * 10_000]
+        rest = q
+    text = np.empty((values.size, width + 1), dtype=np.uint8)
+    text[:, :width] = words.view(np.uint8)[:, 20 - width :]
+    text[:, width] = ord(",")
+    short = np.flatnonzero(values < 10 ** (width - 1))  # fewer digits than the longest: spaces for their zeros
+    for col in range(width - 1):
+        lead = short[values[short] < 10 ** (width - 1 - col)]
+        text[lead, col] = ord(" ")
+        short = lead
+    return "[" + text.tobytes()[:-1].decode("ascii") + "]"
 
 
 _CUT = "substr(?1, j.key * {row} + t.pos, t.size)"  # message k of sample j out of the chunk's blob

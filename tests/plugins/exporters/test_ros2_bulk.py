@@ -3,6 +3,7 @@ the sqlite3 ``messages`` table (ids, topics, stamps, bytes) whichever way they w
 
 from __future__ import annotations
 
+import json
 import sqlite3
 from pathlib import Path
 
@@ -94,3 +95,24 @@ def test_mcap_chunks_hold_the_messages_of_one_write_per_message(
     assert messages(write(tmp_path, series, "mcap", "mcap-chunks")) == want
     assert len(want) == len(series.once) + series.stamps.size * len(series.topics)
     assert np.all(np.diff([t for _topic, t, _raw in want]) >= 0)
+
+
+@pytest.mark.parametrize(
+    "values",
+    [
+        [0],
+        [5, 10, 0, 123],
+        [1_700_000_000_000_000_000 + i * 1_000_000 for i in range(9)],
+        [2**63 - 1, 1, 0],
+        [10**18, 99],
+    ],
+)
+def test_stamps_as_json_read_back(values: list[int]) -> None:
+    # the stamps of a chunk go to sqlite as a JSON array, right-aligned: json_each reads back the same integers
+    text = bulk._json_ints(np.array(values, dtype=np.int64))
+    with sqlite3.connect(":memory:") as db:
+        assert [r[0] for r in db.execute("SELECT value FROM json_each(?) ORDER BY key", (text,))] == values
+    rng = np.random.default_rng(len(values))
+    many = rng.integers(0, 10 ** rng.integers(1, 19), 5000)
+    assert json.loads(bulk._json_ints(many)) == many.tolist()
+    assert bulk._json_ints(np.array([-1, 2])) == "[-1, 2]"  # json.dumps' own
