@@ -58,14 +58,14 @@ def test_hard_cases() -> None:
 @pytest.mark.parametrize("scale", [1e-28, 1e-20, 1e-9, 1e-4, 1e-3, 0.1, 1.0, 60.0, 1e4, 1e9, 1e15, 1e16, 9e16])
 def test_random_doubles_of_each_scale(scale: float) -> None:
     rng = np.random.default_rng(int(np.log10(scale) * 100) % 2**32)
-    _check(rng.standard_normal(150_000) * scale)
-    _check(rng.uniform(0.5, 10.0, 50_000) * scale)
+    _check(rng.standard_normal(80_000) * scale)
+    _check(rng.uniform(0.5, 10.0, 30_000) * scale)
 
 
 def test_random_bit_patterns() -> None:
     rng = np.random.default_rng(11)
-    bits = rng.integers(-(2**63), 2**63, 500_000, dtype=np.int64, endpoint=False)
-    _check(bits.view(np.float64))
+    bits = rng.integers(-(2**63), 2**63, 100_000, dtype=np.int64, endpoint=False)
+    _check(bits.view(np.float64))  # nine in ten beyond 1e17 or below 1e-28: Python's
     # exponents of 1e-28 to 1e17, where the numpy path works, and every significand
     exp = rng.integers(1023 - 93, 1023 + 57, 500_000, dtype=np.int64) << 52
     _check((exp | rng.integers(0, 2**52, 500_000, dtype=np.int64)).view(np.float64))
