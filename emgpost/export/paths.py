@@ -247,16 +247,23 @@ def interpolating_images(
     spline point, by Newton on the squared distance from the chord foot's
     parameter, kept inside the segment: whatever the iteration converges to,
     it is a point of the model, which is all the check needs. With ``only``
-    (a sample mask) blocks holding none of those samples are skipped.
+    (a sample mask) the rows are those of the samples it holds, in order,
+    and the other samples are not evaluated at all (every step is per
+    sample: the same bits as their rows of the whole).
     """
     n = spline_pts.shape[0]
     idx = np.asarray(path.index)
     c = _segments(idx, n)
+    sel = None if only is None else np.flatnonzero(only)
+    if sel is not None:  # a re-check of a few blocks: nothing of the others, not even their chord feet
+        c, spline_pts = c[sel], spline_pts[sel]
     f, image = feet(path.points[c], path.points[c + 1], spline_pts)  # straight pieces: the foot is the image
     frac = f.copy()
     for lo, hi in _blocks(path):
         a_j, b_j = int(idx[lo]), (int(idx[hi]) if hi < path.kept - 1 else n)
-        if only is not None and not np.any(only[a_j:b_j]):
+        if sel is not None:  # the block's samples among the rows
+            a_j, b_j = (int(x) for x in np.searchsorted(sel, [a_j, b_j]))
+        if a_j >= b_j:
             continue
         cs, chord = block_cubic(path, lo, hi)
         if cs is None:
@@ -308,7 +315,7 @@ def check(
 ) -> PathCheck:
     """Margins of every demonstrated sample's image on ``path`` (position, and orientation when both are given).
 
-    ``only`` (interpolating model): a sample mask; blocks without any of them are not evaluated (NaN).
+    ``only`` (interpolating model): a sample mask; the other samples are not evaluated (NaN).
     """
     n = cons.n
     j = np.arange(n)
@@ -321,23 +328,23 @@ def check(
             tri = blend_triangle(path, zone[z])
             pos[z] = np.minimum(pos[z], cons.margin(j[z], tri).min(axis=0))
     elif path.model == "interpolating":
-        image, f, c = interpolating_images(path, spline_pts, only)
+        image, f, c = interpolating_images(path, spline_pts, only)  # with only: the rows of its samples
         if only is None:
             pos = cons.margin(j, image)
         else:  # a re-check of the blocks that changed: the other samples are left NaN
+            j = np.flatnonzero(only)
             pos = np.full(n, np.nan)
-            pos[only] = cons.margin(j[only], image[only])
+            pos[j] = cons.margin(j, image)
     else:
         image, f, c = polyline_images(path, u)
         pos = cons.margin(j, image)
     if path.quat is not None and ocons is not None:
         q = np.array(path.quat)
-        sel = j if only is None else j[only]
-        quat = slerp(q[c[sel]], q[c[sel] + 1], f[sel])
-        ori = _orientation_margin(ocons, sel, quat)
-        if only is not None and ori is not None:
+        quat = slerp(q[c], q[c + 1], f)
+        ori = _orientation_margin(ocons, j, quat)
+        if len(j) < n and ori is not None:
             full = np.full(n, np.nan)
-            full[only] = ori
+            full[j] = ori
             ori = full
     else:
         ori = None
