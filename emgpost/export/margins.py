@@ -39,10 +39,16 @@ class _Rows:
 
     def at(self, j: IntArray | slice) -> tuple[npt.NDArray[np.bool_], FloatArray, FloatArray] | None:
         """(which of samples j the block constrains, h (m, L), G (d, m, L or 1)) there; None if it constrains none."""
-        has = self.has[j]
+        if isinstance(j, slice):
+            has = self.has[j]
+            if not has.any():
+                return None
+            return has, self.ht[:, j], self.gt if self.gt.shape[2] == 1 else self.gt[:, :, j]
+        # np.take: the same copies as fancy indexing, two to four times faster on these layouts
+        has = np.take(self.has, j)
         if not has.any():
             return None
-        return has, self.ht[:, j], self.gt if self.gt.shape[2] == 1 else self.gt[:, :, j]
+        return has, np.take(self.ht, j, axis=1), self.gt if self.gt.shape[2] == 1 else np.take(self.gt, j, axis=2)
 
 
 # Samples per pass of margin and reach: their temporaries (a few arrays of this many points per row) stay in the
@@ -136,7 +142,7 @@ class SampleConstraints:
         return out
 
     def _margin(self, j: IntArray | slice, p: FloatArray) -> FloatArray:
-        e = p - self.target[j]
+        e = p - self._target(j)
         out = np.full(e.shape[:-1], np.inf)
         for r in self.rows:
             at = r.at(j)
@@ -179,8 +185,12 @@ class SampleConstraints:
             out[..., c] = self._reach(j[c], origin[c], u[..., c, :], req[c])
         return out
 
+    def _target(self, j: IntArray | slice) -> FloatArray:
+        """q_j of samples j (rows gathered by np.take: the same copy as fancy indexing, faster)."""
+        return self.target[j] if isinstance(j, slice) else np.take(self.target, j, axis=0)
+
     def _reach(self, j: IntArray, origin: FloatArray, u: FloatArray, req: FloatArray) -> FloatArray:
-        o = origin - self.target[j]
+        o = origin - self._target(j)
         out = np.full(u.shape[:-1], np.inf)
         out[..., self.margin(j, np.asarray(origin)) < req] = -np.inf
         for r in self.rows:

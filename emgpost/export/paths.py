@@ -131,7 +131,18 @@ def slerp(qa: FloatArray, qb: FloatArray, f: FloatArray) -> FloatArray:
     return by_chunks(_slerp, np.asarray(qa, dtype=np.float64), np.asarray(qb, dtype=np.float64), np.asarray(f))
 
 
+def slerp_of_segments(qa: FloatArray, qb: FloatArray, seg: IntArray, f: FloatArray) -> FloatArray:
+    """``slerp(qa[seg], qb[seg], f)``, each segment's arc found once rather than once per row (the same bits)."""
+    arc = _arcs(qa, qb)
+    return by_chunks(lambda s, f: _along(*(np.take(x, s, axis=0) for x in arc), f), np.asarray(seg), np.asarray(f))
+
+
 def _slerp(qa: FloatArray, qb: FloatArray, f: FloatArray) -> FloatArray:
+    return _along(*_arcs(qa, qb), f)
+
+
+def _arcs(qa: FloatArray, qb: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, BoolArray]:
+    """Per row: qa, qb on qa's hemisphere, the angle between them, its sine (1 where tiny), and whether it is tiny."""
     qa, qb = np.asarray(qa, dtype=np.float64), np.array(qb, dtype=np.float64)
     dot = np.einsum("ij,ij->i", qa, qb)
     qb[dot < 0] *= -1
@@ -139,6 +150,13 @@ def _slerp(qa: FloatArray, qb: FloatArray, f: FloatArray) -> FloatArray:
     theta = np.arccos(np.clip(dot, -1.0, 1.0))
     small = theta < 1e-9
     st = np.where(small, 1.0, np.sin(theta))
+    return qa, qb, theta, st, small
+
+
+def _along(
+    qa: FloatArray, qb: FloatArray, theta: FloatArray, st: FloatArray, small: BoolArray, f: FloatArray
+) -> FloatArray:
+    """The unit quaternion a fraction f along each row's arc."""
     wa = np.where(small, 1.0 - f, np.sin((1.0 - f) * theta) / st)
     wb = np.where(small, f, np.sin(f * theta) / st)
     q = wa[:, None] * qa + wb[:, None] * qb

@@ -191,23 +191,47 @@ def _ranges(A: IntArray, B: IntArray, step: int = 1) -> tuple[IntArray, IntArray
 
 
 def _shortfall(dm: Demands, A: IntArray, B: IntArray, j: IntArray, seg: IntArray) -> FloatArray:
-    """How far each listed sample's foot on its segment's chord falls short of its margin (> 0: too far)."""
+    """How far each listed sample's foot on its segment's chord falls short of its margin (> 0: too far).
+
+    Samples listed in increasing order with few gaps (the interiors of
+    adjacent chords) are evaluated as one run of consecutive samples, the
+    gaps too and then dropped: the rows are read as slices, not gathered.
+    """
     if not len(j):
         return np.zeros(0)
-    if len(j) <= margins.CHUNK:
-        return _shortfall_of(dm, A, B, j, seg)
-    # a chunk at a time, the gathered points and rotations with it: every step is per sample (the same bits)
+    lo, hi = int(j[0]), int(j[-1]) + 1
+    if hi - lo <= RUN_SPAN * len(j) and bool(np.all(j[1:] > j[:-1])):
+        run = np.zeros(hi - lo, dtype=np.int64)  # a gap's sample on the first segment: any segment does
+        run[j - lo] = seg
+        return _shortfall_in(dm, A, B, range(lo, hi), run)[j - lo]
+    return _shortfall_in(dm, A, B, j, seg)
+
+
+RUN_SPAN = 1.25  # listed samples evaluated as one run when it is at most this many times as long
+
+
+def _shortfall_in(dm: Demands, A: IntArray, B: IntArray, j: IntArray | range, seg: IntArray) -> FloatArray:
+    """``_shortfall`` of samples ``j`` (a range: a run of them), a chunk at a time (every step is per sample)."""
     size = margins.CHUNK
-    return np.concatenate([_shortfall_of(dm, A, B, j[a : a + size], seg[a : a + size]) for a in range(0, len(j), size)])
+    if len(j) <= size:
+        return _shortfall_of(dm, A, B, _rows(j), seg)
+    return np.concatenate(
+        [_shortfall_of(dm, A, B, _rows(j[a : a + size]), seg[a : a + size]) for a in range(0, len(j), size)]
+    )
 
 
-def _shortfall_of(dm: Demands, A: IntArray, B: IntArray, j: IntArray, seg: IntArray) -> FloatArray:
-    pa, pb = dm.pos[A[seg]], dm.pos[B[seg]]
-    f, foot = paths.feet(pa, pb, dm.pos[j])
+def _rows(j: IntArray | range) -> IntArray | slice:
+    return slice(j.start, j.stop) if isinstance(j, range) else j
+
+
+def _shortfall_of(dm: Demands, A: IntArray, B: IntArray, j: IntArray | slice, seg: IntArray) -> FloatArray:
+    pa, pb = np.take(dm.pos, A[seg], axis=0), np.take(dm.pos, B[seg], axis=0)  # np.take: faster than pos[...]
+    f, foot = paths.feet(pa, pb, dm.pos[j] if isinstance(j, slice) else np.take(dm.pos, j, axis=0))
     short = dm.need[j] - dm.cons.margin(j, foot)
     if dm.quat is not None and dm.ocons is not None and dm.need_o is not None:
-        q = paths.slerp(dm.quat[A[seg]], dm.quat[B[seg]], f)
-        rpy = paths.local_rpy_near(dm.ocons.q_ref, q, dm.ocons.constraints.target[j])
+        q = paths.slerp_of_segments(dm.quat[A], dm.quat[B], seg, f)
+        target = dm.ocons.constraints.target
+        rpy = paths.local_rpy_near(dm.ocons.q_ref, q, target[j] if isinstance(j, slice) else np.take(target, j, axis=0))
         short = np.maximum(short, dm.need_o[j] - dm.ocons.constraints.margin(j, rpy))
     return short
 
