@@ -74,6 +74,11 @@ def by_chunks(fn: Callable[..., FloatArray], *rows: FloatArray) -> FloatArray:
     return np.concatenate([fn(*(r[a : a + CHUNK] for r in rows)) for a in range(0, n, CHUNK)])
 
 
+def take_rows(a: FloatArray, index: IntArray) -> FloatArray:
+    """``a[index]`` along the first axis: np.take makes the same copy, two to four times faster than fancy indexing."""
+    return np.take(a, index, axis=0)
+
+
 def _products(gt: FloatArray, x: FloatArray) -> list[FloatArray]:
     """Row i of G x for every row, x (..., L, d) against G (d, m, L): a multiply-add per axis (d and m are tiny)."""
     return [sum(gt[k, i] * x[..., k] for k in range(gt.shape[0])) for i in range(gt.shape[1])]
@@ -187,7 +192,7 @@ class SampleConstraints:
 
     def _target(self, j: IntArray | slice) -> FloatArray:
         """q_j of samples j (rows gathered by np.take: the same copy as fancy indexing, faster)."""
-        return self.target[j] if isinstance(j, slice) else np.take(self.target, j, axis=0)
+        return self.target[j] if isinstance(j, slice) else take_rows(self.target, j)
 
     def _reach(self, j: IntArray, origin: FloatArray, u: FloatArray, req: FloatArray) -> FloatArray:
         o = origin - self._target(j)

@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from emgpost.export.margins import CHUNK, SampleConstraints, by_chunks
+from emgpost.export.margins import CHUNK, SampleConstraints, by_chunks, take_rows
 from emgpost.orientation import quat_conj, quat_mul, quat_to_rpy
 from emgpost.types import FloatArray, IntArray
 
@@ -134,7 +134,7 @@ def slerp(qa: FloatArray, qb: FloatArray, f: FloatArray) -> FloatArray:
 def slerp_of_segments(qa: FloatArray, qb: FloatArray, seg: IntArray, f: FloatArray) -> FloatArray:
     """``slerp(qa[seg], qb[seg], f)``, each segment's arc found once rather than once per row (the same bits)."""
     arc = _arcs(qa, qb)
-    return by_chunks(lambda s, f: _along(*(np.take(x, s, axis=0) for x in arc), f), np.asarray(seg), np.asarray(f))
+    return by_chunks(lambda s, f: _along(*(take_rows(x, s) for x in arc), f), np.asarray(seg), np.asarray(f))
 
 
 def _slerp(qa: FloatArray, qb: FloatArray, f: FloatArray) -> FloatArray:
@@ -181,7 +181,7 @@ def feet(a: FloatArray, b: FloatArray, p: FloatArray) -> tuple[FloatArray, Float
 def _orientation_margin(ocons: OrientationConstraints | None, j: IntArray, q: FloatArray | None) -> FloatArray | None:
     if ocons is None or q is None:
         return None
-    rpy = local_rpy_near(ocons.q_ref, q, ocons.constraints.target[j])
+    rpy = local_rpy_near(ocons.q_ref, q, take_rows(ocons.constraints.target, j))
     return ocons.constraints.margin(j, rpy)
 
 
@@ -213,7 +213,7 @@ def _blended_images(
 ) -> tuple[FloatArray, FloatArray, IntArray, IntArray]:
     """blended_images of the samples of segments ``c`` (``spline_pts`` holds theirs), segments of lengths ``L``."""
     n = spline_pts.shape[0]
-    f, foot = feet(path.points[c], path.points[c + 1], spline_pts)
+    f, foot = feet(take_rows(path.points, c), take_rows(path.points, c + 1), spline_pts)
     L = L[c]
     r = np.zeros(path.kept) if path.blend is None else np.asarray(path.blend)
     zone = np.full(n, -1, dtype=np.int64)
@@ -275,7 +275,9 @@ def interpolating_images(
     sel = None if only is None else np.flatnonzero(only)
     if sel is not None:  # a re-check of a few blocks: nothing of the others, not even their chord feet
         c, spline_pts = c[sel], spline_pts[sel]
-    f, image = feet(path.points[c], path.points[c + 1], spline_pts)  # straight pieces: the foot is the image
+    f, image = feet(
+        take_rows(path.points, c), take_rows(path.points, c + 1), spline_pts
+    )  # straight pieces: the foot is the image
     frac = f.copy()
     for lo, hi in _blocks(path):
         a_j, b_j = int(idx[lo]), (int(idx[hi]) if hi < path.kept - 1 else n)
@@ -319,7 +321,8 @@ def _polyline_images(path: ProgramPath, u: FloatArray) -> tuple[FloatArray, Floa
     c = np.clip(np.searchsorted(tu, u, side="right") - 1, 0, len(tu) - 2)
     span = tu[c + 1] - tu[c]
     f = np.clip(np.where(span > 0, (u - tu[c]) / np.where(span > 0, span, 1.0), 0.0), 0.0, 1.0)
-    return path.points[c] + f[:, None] * (path.points[c + 1] - path.points[c]), f, c
+    a, b = take_rows(path.points, c), take_rows(path.points, c + 1)
+    return a + f[:, None] * (b - a), f, c
 
 
 def check(
@@ -342,8 +345,9 @@ def check(
         foot, f, c, zone = blended_images(path, spline_pts)
         pos = cons.margin(j, foot)
         z = zone >= 0
-        if z.any():
-            tri = blend_triangle(path, zone[z])
+        if z.any():  # each blend's triangle once, then a copy per sample in its zone (the same rows)
+            inner = np.arange(1, path.kept - 1)
+            tri = np.take(blend_triangle(path, inner), zone[z] - 1, axis=1)
             pos[z] = np.minimum(pos[z], cons.margin(j[z], tri).min(axis=0))
     elif path.model == "interpolating":
         image, f, c = interpolating_images(path, spline_pts, only)  # with only: the rows of its samples
@@ -358,7 +362,7 @@ def check(
         pos = cons.margin(j, image)
     if path.quat is not None and ocons is not None:
         q = np.array(path.quat)
-        quat = slerp(q[c], q[c + 1], f)
+        quat = slerp_of_segments(q[:-1], q[1:], c, f)
         ori = _orientation_margin(ocons, j, quat)
         if len(j) < n and ori is not None:
             full = np.full(n, np.nan)
@@ -381,7 +385,7 @@ def images(path: ProgramPath, spline_pts: FloatArray, u: FloatArray) -> tuple[Fl
     quat = None
     if path.quat is not None:
         q = np.array(path.quat)
-        quat = slerp(q[c], q[c + 1], f)
+        quat = slerp_of_segments(q[:-1], q[1:], c, f)
     return np.asarray(image, dtype=np.float64), quat
 
 

@@ -46,7 +46,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from emgpost.export import margins, paths
-from emgpost.export.margins import SampleConstraints
+from emgpost.export.margins import SampleConstraints, take_rows
 from emgpost.export.paths import OrientationConstraints, PathCheck, ProgramPath
 from emgpost.orientation import make_continuous
 from emgpost.types import FloatArray, IntArray
@@ -225,13 +225,13 @@ def _rows(j: IntArray | range) -> IntArray | slice:
 
 
 def _shortfall_of(dm: Demands, A: IntArray, B: IntArray, j: IntArray | slice, seg: IntArray) -> FloatArray:
-    pa, pb = np.take(dm.pos, A[seg], axis=0), np.take(dm.pos, B[seg], axis=0)  # np.take: faster than pos[...]
-    f, foot = paths.feet(pa, pb, dm.pos[j] if isinstance(j, slice) else np.take(dm.pos, j, axis=0))
+    pa, pb = take_rows(dm.pos, A[seg]), take_rows(dm.pos, B[seg])
+    f, foot = paths.feet(pa, pb, dm.pos[j] if isinstance(j, slice) else take_rows(dm.pos, j))
     short = dm.need[j] - dm.cons.margin(j, foot)
     if dm.quat is not None and dm.ocons is not None and dm.need_o is not None:
         q = paths.slerp_of_segments(dm.quat[A], dm.quat[B], seg, f)
         target = dm.ocons.constraints.target
-        rpy = paths.local_rpy_near(dm.ocons.q_ref, q, target[j] if isinstance(j, slice) else np.take(target, j, axis=0))
+        rpy = paths.local_rpy_near(dm.ocons.q_ref, q, target[j] if isinstance(j, slice) else take_rows(target, j))
         short = np.maximum(short, dm.need_o[j] - dm.ocons.constraints.margin(j, rpy))
     return short
 
@@ -376,9 +376,9 @@ def blends(dm: Demands, path: ProgramPath, cap: float | None, zone_slack: float 
     # r_sub (plus the slack) along its chord cannot bound r below r_sub, so only the nearer ones are needed.
     def bounds(sel: IntArray) -> FloatArray:
         bb = b[sel]
-        v = pts[i][bb]
-        din = v - pts[i - 1][bb]
-        dout = pts[i + 1][bb] - v
+        v = take_rows(pts[i], bb)
+        din = v - take_rows(pts[i - 1], bb)
+        dout = take_rows(pts[i + 1], bb) - v
         din /= np.maximum(np.linalg.norm(din, axis=1, keepdims=True), 1e-300)
         dout /= np.maximum(np.linalg.norm(dout, axis=1, keepdims=True), 1e-300)
         c = dm.cons.reach(j[sel], v, np.stack([-din, dout]), dm.req[j[sel]]).min(axis=0)
