@@ -326,9 +326,12 @@ def fitted_orientation(traj: Trajectory, u: FloatArray) -> FloatArray | None:
     spline, ref = getattr(traj, "orientation", None), getattr(traj, "q_ref", None)
     if spline is None or ref is None:
         return None
+    from emgpost.export.margins import by_chunks
     from emgpost.orientation import quaternion_from_local
 
-    return np.asarray(quaternion_from_local(np.asarray(ref), spline(np.asarray(u, dtype=np.float64))))
+    ref = np.asarray(ref)
+    # a chunk of samples at a time, in cache: per sample, so the same bits (a 10 min demo is 600 000 of them)
+    return by_chunks(lambda u: np.asarray(quaternion_from_local(ref, spline(u))), np.asarray(u, dtype=np.float64))
 
 
 def orientation_tolerance(traj: Trajectory) -> FloatArray | None:
