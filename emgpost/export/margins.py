@@ -18,7 +18,7 @@ run of consecutive samples read slices, not gathered copies.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -55,6 +55,7 @@ class _Rows:
 # core's cache, so that the time per sample is the same at 600 000 samples as at 60 000 (it grew 1.6-2.5 times
 # over whole arrays). Every step is per sample, so the results are the same bits.
 CHUNK = 8192
+PACKED_FROM = 256  # scattered samples from this many on are read from the packed record (fewer: the arrays)
 
 
 def _slice_if_run(j: IntArray | range) -> IntArray | slice:
@@ -91,6 +92,8 @@ class SampleConstraints:
     target: FloatArray  # (n, d) q_j the errors are taken against
     rows: tuple[_Rows, ...]
     labels: tuple[str, ...]
+    # (n, K) every sample's target and rows in one record, built on the first scattered read (see _packed)
+    _pack: list[FloatArray] = field(default_factory=list, repr=False)
 
     @classmethod
     def of(cls, blocks: tuple[ConeBlock, ...], target: FloatArray) -> SampleConstraints:
@@ -146,11 +149,55 @@ class SampleConstraints:
             out[..., a : a + CHUNK] = self._margin(_slice_if_run(js[a : a + CHUNK]), p[..., a : a + CHUNK, :])
         return out
 
-    def _margin(self, j: IntArray | slice, p: FloatArray) -> FloatArray:
-        e = p - self._target(j)
-        out = np.full(e.shape[:-1], np.inf)
+    def _packed(self) -> FloatArray:
+        """Every sample's target and per-sample rows side by side, sample-major: (n, K), built once.
+
+        Scattered samples (every 16th of a chord, the samples a blend can
+        reach) read one record of a few cache lines each instead of a line
+        from each of some 30 sample-minor arrays: on a 10 min demonstration
+        those reads, not the arithmetic, were the margin's cost.
+        """
+        if not self._pack:
+            cols = [self.target.T]
+            for r in self.rows:
+                cols += [r.has[None].astype(np.float64), r.ht]
+                if r.gt.shape[2] != 1:
+                    cols.append(r.gt.reshape(-1, r.gt.shape[2]))
+            pack = np.empty((self.n, sum(len(c) for c in cols)))
+            at = 0
+            for c in cols:
+                pack[:, at : at + len(c)] = c.T
+                at += len(c)
+            self._pack.append(pack)
+        return self._pack[0]
+
+    def _gathered(
+        self, j: IntArray | slice
+    ) -> tuple[FloatArray, list[tuple[npt.NDArray[np.bool_], FloatArray, FloatArray] | None]]:
+        """q_j and every block's ``at(j)``: for scattered samples read from the packed record (the same values)."""
+        if isinstance(j, slice) or len(j) < PACKED_FROM:
+            return self._target(j), [r.at(j) for r in self.rows]
+        rec = np.ascontiguousarray(take_rows(self._packed(), j).T)  # (K, L): each column of the record a row
+        d = self.target.shape[1]
+        out: list[tuple[npt.NDArray[np.bool_], FloatArray, FloatArray] | None] = []
+        at = d
         for r in self.rows:
-            at = r.at(j)
+            m = r.ht.shape[0]
+            has = rec[at] != 0.0
+            ht = rec[at + 1 : at + 1 + m]
+            at += 1 + m
+            gt = r.gt
+            if gt.shape[2] != 1:
+                gt = rec[at : at + gt.shape[0] * m].reshape(gt.shape[0], m, -1)
+                at += gt.shape[0] * m
+            out.append((has, ht, gt) if has.any() else None)
+        return rec[:d].T, out
+
+    def _margin(self, j: IntArray | slice, p: FloatArray) -> FloatArray:
+        target, blocks = self._gathered(j)
+        e = p - target
+        out = np.full(e.shape[:-1], np.inf)
+        for r, at in zip(self.rows, blocks, strict=True):
             if at is None:
                 continue
             has, ht, gt = at
@@ -195,11 +242,11 @@ class SampleConstraints:
         return self.target[j] if isinstance(j, slice) else take_rows(self.target, j)
 
     def _reach(self, j: IntArray, origin: FloatArray, u: FloatArray, req: FloatArray) -> FloatArray:
-        o = origin - self._target(j)
+        target, blocks = self._gathered(j)
+        o = origin - target
         out = np.full(u.shape[:-1], np.inf)
         out[..., self.margin(j, np.asarray(origin)) < req] = -np.inf
-        for r in self.rows:
-            at = r.at(j)
+        for r, at in zip(self.rows, blocks, strict=True):
             if at is None:
                 continue
             has, ht, gt = at

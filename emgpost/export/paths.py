@@ -133,8 +133,12 @@ def slerp(qa: FloatArray, qb: FloatArray, f: FloatArray) -> FloatArray:
 
 def slerp_of_segments(qa: FloatArray, qb: FloatArray, seg: IntArray, f: FloatArray) -> FloatArray:
     """``slerp(qa[seg], qb[seg], f)``, each segment's arc found once rather than once per row (the same bits)."""
-    arc = _arcs(qa, qb)
-    return by_chunks(lambda s, f: _along(*(take_rows(x, s) for x in arc), f), np.asarray(seg), np.asarray(f))
+    qa, qb, theta, st, small = _arcs(qa, qb)
+
+    def rows(s: IntArray, f: FloatArray) -> FloatArray:
+        return _along(take_rows(qa, s), take_rows(qb, s), take_rows(theta, s), take_rows(st, s), np.take(small, s), f)
+
+    return by_chunks(rows, np.asarray(seg), np.asarray(f))
 
 
 def _slerp(qa: FloatArray, qb: FloatArray, f: FloatArray) -> FloatArray:
