@@ -164,10 +164,11 @@ class SampleConstraints:
                 if r.gt.shape[2] != 1:
                     cols.append(r.gt.reshape(-1, r.gt.shape[2]))
             pack = np.empty((self.n, sum(len(c) for c in cols)))
-            at = 0
-            for c in cols:
-                pack[:, at : at + len(c)] = c.T
-                at += len(c)
+            for a in range(0, self.n, CHUNK):  # a block of samples at a time: the writes stay in cache
+                at = 0
+                for c in cols:
+                    pack[a : a + CHUNK, at : at + len(c)] = c[:, a : a + CHUNK].T
+                    at += len(c)
             self._pack.append(pack)
         return self._pack[0]
 

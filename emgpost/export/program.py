@@ -32,7 +32,7 @@ from emgpost.types import ConeBlock, FloatArray
 
 LONG = 100_000  # samples: from here on an export reports its stages
 _PLANS: dict[tuple[Any, ...], tuple[Trajectory, ViaPoints]] = {}
-_CONSTRAINTS: dict[str, tuple[Trajectory, SampleConstraints]] = {}
+_CONSTRAINTS: dict[str, tuple[Trajectory, SampleConstraints | OrientationConstraints | None]] = {}
 CERTIFICATE_SUFFIX = ".certificate.json"  # the pipeline reads these into manifest["programs"]["certificates"]
 ORIENTATION_SAFETY_SHARE = 1e-3  # the fit shrinks orientation rows by safety x 1e-3 (rad per m)
 
@@ -54,7 +54,7 @@ def _ball_rows(traj: Trajectory) -> tuple[ConeBlock, ...]:
 def sample_constraints(traj: Trajectory) -> SampleConstraints:
     """The job's exact position rows against the demonstrated samples (a ball of ρ if the trajectory has none)."""
     hit = _CONSTRAINTS.get("position")
-    if hit is not None and hit[0] is traj:
+    if hit is not None and hit[0] is traj and isinstance(hit[1], SampleConstraints):
         return hit[1]
     blocks = tuple(getattr(traj, "constraints", ()) or ()) or _ball_rows(traj)
     cons = SampleConstraints.of(blocks, np.asarray(traj.demo.q, dtype=np.float64))
@@ -64,13 +64,18 @@ def sample_constraints(traj: Trajectory) -> SampleConstraints:
 
 def orientation_constraints(traj: Trajectory) -> OrientationConstraints | None:
     """The fitted orientation's exact rows against the demonstration's local RPY, if there are any."""
+    hit = _CONSTRAINTS.get("orientation")
+    if hit is not None and hit[0] is traj and not isinstance(hit[1], SampleConstraints):
+        return hit[1]
     blocks = tuple(getattr(traj, "orientation_constraints", ()) or ())
     target = getattr(traj, "orientation_target", None)
-    if not blocks or target is None or traj.q_ref is None:
-        return None
-    return OrientationConstraints(
-        constraints=SampleConstraints.of(blocks, np.asarray(target)), q_ref=np.asarray(traj.q_ref)
-    )
+    ocons = None
+    if blocks and target is not None and traj.q_ref is not None:
+        ocons = OrientationConstraints(
+            constraints=SampleConstraints.of(blocks, np.asarray(target)), q_ref=np.asarray(traj.q_ref)
+        )
+    _CONSTRAINTS["orientation"] = (traj, ocons)  # the plan and the certificate of one trajectory share them
+    return ocons
 
 
 def say(n: int, text: str) -> None:
