@@ -76,8 +76,11 @@ def by_chunks(fn: Callable[..., FloatArray], *rows: FloatArray) -> FloatArray:
 
 
 def take_rows(a: FloatArray, index: IntArray) -> FloatArray:
-    """``a[index]`` along the first axis: np.take makes the same copy, two to four times faster than fancy indexing."""
-    return np.take(a, index, axis=0)
+    """``a[index]`` along the first axis: np.take makes the same copy, two to four times faster than fancy indexing.
+
+    Only of a C-contiguous array: np.take first copies any other whole, which per chunk would be quadratic.
+    """
+    return np.take(a, index, axis=0) if a.flags.c_contiguous else a[index]
 
 
 def _products(gt: FloatArray, x: FloatArray) -> list[FloatArray]:
