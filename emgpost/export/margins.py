@@ -179,7 +179,7 @@ class SampleConstraints:
         self, j: IntArray | slice
     ) -> tuple[FloatArray, list[tuple[npt.NDArray[np.bool_], FloatArray, FloatArray] | None]]:
         """q_j and every block's ``at(j)``: for scattered samples read from the packed record (the same values)."""
-        if isinstance(j, slice) or len(j) < PACKED_FROM:
+        if isinstance(j, slice) or j.ndim != 1 or len(j) < PACKED_FROM:
             return self._target(j), [r.at(j) for r in self.rows]
         rec = np.ascontiguousarray(take_rows(self._packed(), j).T)  # (K, L): each column of the record a row
         d = self.target.shape[1]
