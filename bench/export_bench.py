@@ -76,7 +76,7 @@ def _cpu() -> float:
 def _timed_export(exporter: Any, traj: Any, folder: Path, options: dict[str, Any]) -> tuple[float, float]:
     """(wall s, CPU s) of one cold export."""
     program._PLANS.clear()  # cold: no via points of an earlier program exporter
-    program._CONSTRAINTS.clear()
+    program._CONSTRAINTS.clear()  # nor its constraint rows (and their packed sample-major record)
     out = Path(tempfile.mkdtemp(dir=folder))
     c0, t0 = _cpu(), time.perf_counter()
     exporter.export(traj, out, options)
