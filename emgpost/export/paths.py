@@ -38,7 +38,7 @@ of orientation is not modelled).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -329,6 +329,13 @@ def _polyline_images(path: ProgramPath, u: FloatArray) -> tuple[FloatArray, Floa
     return a + f[:, None] * (b - a), f, c
 
 
+def _contiguous(path: ProgramPath) -> ProgramPath:
+    """``path`` with C-contiguous points (a parsed program's may be a strided view): its rows are gathered fast."""
+    if path.points.flags.c_contiguous:
+        return path
+    return replace(path, points=np.ascontiguousarray(path.points))
+
+
 def check(
     path: ProgramPath,
     cons: SampleConstraints,
@@ -345,6 +352,7 @@ def check(
     n = cons.n
     j = np.arange(n)
     quat = None
+    path = _contiguous(path)
     if path.model == "blended-lines":
         foot, f, c, zone = blended_images(path, spline_pts)
         pos = cons.margin(j, foot)
@@ -380,6 +388,7 @@ def check(
 def images(path: ProgramPath, spline_pts: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray | None]:
     """Each demonstrated sample's image on ``path`` (the point :func:`check` holds to its tolerance) and the
     orientation printed there (slerped between the printed quaternions), for the robot certificate of a program."""
+    path = _contiguous(path)
     if path.model == "blended-lines":
         image, f, c, _ = blended_images(path, spline_pts)
     elif path.model == "interpolating":
