@@ -18,7 +18,7 @@ run of consecutive samples read slices, not gathered copies.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -39,16 +39,23 @@ class _Rows:
 
     def at(self, j: IntArray | slice) -> tuple[npt.NDArray[np.bool_], FloatArray, FloatArray] | None:
         """(which of samples j the block constrains, h (m, L), G (d, m, L or 1)) there; None if it constrains none."""
-        has = self.has[j]
+        if isinstance(j, slice):
+            has = self.has[j]
+            if not has.any():
+                return None
+            return has, self.ht[:, j], self.gt if self.gt.shape[2] == 1 else self.gt[:, :, j]
+        # np.take: the same copies as fancy indexing, two to four times faster on these layouts
+        has = np.take(self.has, j)
         if not has.any():
             return None
-        return has, self.ht[:, j], self.gt if self.gt.shape[2] == 1 else self.gt[:, :, j]
+        return has, np.take(self.ht, j, axis=1), self.gt if self.gt.shape[2] == 1 else np.take(self.gt, j, axis=2)
 
 
 # Samples per pass of margin and reach: their temporaries (a few arrays of this many points per row) stay in the
 # core's cache, so that the time per sample is the same at 600 000 samples as at 60 000 (it grew 1.6-2.5 times
 # over whole arrays). Every step is per sample, so the results are the same bits.
 CHUNK = 8192
+PACKED_FROM = 256  # scattered samples from this many on are read from the packed record (fewer: the arrays)
 
 
 def _slice_if_run(j: IntArray | range) -> IntArray | slice:
@@ -68,6 +75,14 @@ def by_chunks(fn: Callable[..., FloatArray], *rows: FloatArray) -> FloatArray:
     return np.concatenate([fn(*(r[a : a + CHUNK] for r in rows)) for a in range(0, n, CHUNK)])
 
 
+def take_rows(a: FloatArray, index: IntArray) -> FloatArray:
+    """``a[index]`` along the first axis: np.take makes the same copy, two to four times faster than fancy indexing.
+
+    Only of a C-contiguous array: np.take first copies any other whole, which per chunk would be quadratic.
+    """
+    return np.take(a, index, axis=0) if a.flags.c_contiguous else a[index]
+
+
 def _products(gt: FloatArray, x: FloatArray) -> list[FloatArray]:
     """Row i of G x for every row, x (..., L, d) against G (d, m, L): a multiply-add per axis (d and m are tiny)."""
     return [sum(gt[k, i] * x[..., k] for k in range(gt.shape[0])) for i in range(gt.shape[1])]
@@ -80,6 +95,8 @@ class SampleConstraints:
     target: FloatArray  # (n, d) q_j the errors are taken against
     rows: tuple[_Rows, ...]
     labels: tuple[str, ...]
+    # (n, K) every sample's target and rows in one record, built on the first scattered read (see _packed)
+    _pack: list[FloatArray] = field(default_factory=list, repr=False)
 
     @classmethod
     def of(cls, blocks: tuple[ConeBlock, ...], target: FloatArray) -> SampleConstraints:
@@ -135,11 +152,56 @@ class SampleConstraints:
             out[..., a : a + CHUNK] = self._margin(_slice_if_run(js[a : a + CHUNK]), p[..., a : a + CHUNK, :])
         return out
 
-    def _margin(self, j: IntArray | slice, p: FloatArray) -> FloatArray:
-        e = p - self.target[j]
-        out = np.full(e.shape[:-1], np.inf)
+    def _packed(self) -> FloatArray:
+        """Every sample's target and per-sample rows side by side, sample-major: (n, K), built once.
+
+        Scattered samples (every 16th of a chord, the samples a blend can
+        reach) read one record of a few cache lines each instead of a line
+        from each of some 30 sample-minor arrays: on a 10 min demonstration
+        those reads, not the arithmetic, were the margin's cost.
+        """
+        if not self._pack:
+            cols = [self.target.T]
+            for r in self.rows:
+                cols += [r.has[None].astype(np.float64), r.ht]
+                if r.gt.shape[2] != 1:
+                    cols.append(r.gt.reshape(-1, r.gt.shape[2]))
+            pack = np.empty((self.n, sum(len(c) for c in cols)))
+            for a in range(0, self.n, CHUNK):  # a block of samples at a time: the writes stay in cache
+                at = 0
+                for c in cols:
+                    pack[a : a + CHUNK, at : at + len(c)] = c[:, a : a + CHUNK].T
+                    at += len(c)
+            self._pack.append(pack)
+        return self._pack[0]
+
+    def _gathered(
+        self, j: IntArray | slice
+    ) -> tuple[FloatArray, list[tuple[npt.NDArray[np.bool_], FloatArray, FloatArray] | None]]:
+        """q_j and every block's ``at(j)``: for scattered samples read from the packed record (the same values)."""
+        if isinstance(j, slice) or j.ndim != 1 or len(j) < PACKED_FROM:
+            return self._target(j), [r.at(j) for r in self.rows]
+        rec = np.ascontiguousarray(take_rows(self._packed(), j).T)  # (K, L): each column of the record a row
+        d = self.target.shape[1]
+        out: list[tuple[npt.NDArray[np.bool_], FloatArray, FloatArray] | None] = []
+        at = d
         for r in self.rows:
-            at = r.at(j)
+            m = r.ht.shape[0]
+            has = rec[at] != 0.0
+            ht = rec[at + 1 : at + 1 + m]
+            at += 1 + m
+            gt = r.gt
+            if gt.shape[2] != 1:
+                gt = rec[at : at + gt.shape[0] * m].reshape(gt.shape[0], m, -1)
+                at += gt.shape[0] * m
+            out.append((has, ht, gt) if has.any() else None)
+        return rec[:d].T, out
+
+    def _margin(self, j: IntArray | slice, p: FloatArray) -> FloatArray:
+        target, blocks = self._gathered(j)
+        e = p - target
+        out = np.full(e.shape[:-1], np.inf)
+        for r, at in zip(self.rows, blocks, strict=True):
             if at is None:
                 continue
             has, ht, gt = at
@@ -179,12 +241,16 @@ class SampleConstraints:
             out[..., c] = self._reach(j[c], origin[c], u[..., c, :], req[c])
         return out
 
+    def _target(self, j: IntArray | slice) -> FloatArray:
+        """q_j of samples j (rows gathered by np.take: the same copy as fancy indexing, faster)."""
+        return self.target[j] if isinstance(j, slice) else take_rows(self.target, j)
+
     def _reach(self, j: IntArray, origin: FloatArray, u: FloatArray, req: FloatArray) -> FloatArray:
-        o = origin - self.target[j]
+        target, blocks = self._gathered(j)
+        o = origin - target
         out = np.full(u.shape[:-1], np.inf)
         out[..., self.margin(j, np.asarray(origin)) < req] = -np.inf
-        for r in self.rows:
-            at = r.at(j)
+        for r, at in zip(self.rows, blocks, strict=True):
             if at is None:
                 continue
             has, ht, gt = at

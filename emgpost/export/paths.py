@@ -38,12 +38,12 @@ of orientation is not modelled).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from emgpost.export.margins import CHUNK, SampleConstraints, by_chunks
+from emgpost.export.margins import CHUNK, SampleConstraints, by_chunks, take_rows
 from emgpost.orientation import quat_conj, quat_mul, quat_to_rpy
 from emgpost.types import FloatArray, IntArray
 
@@ -131,7 +131,22 @@ def slerp(qa: FloatArray, qb: FloatArray, f: FloatArray) -> FloatArray:
     return by_chunks(_slerp, np.asarray(qa, dtype=np.float64), np.asarray(qb, dtype=np.float64), np.asarray(f))
 
 
+def slerp_of_segments(qa: FloatArray, qb: FloatArray, seg: IntArray, f: FloatArray) -> FloatArray:
+    """``slerp(qa[seg], qb[seg], f)``, each segment's arc found once rather than once per row (the same bits)."""
+    qa, qb, theta, st, small = _arcs(qa, qb)
+
+    def rows(s: IntArray, f: FloatArray) -> FloatArray:
+        return _along(take_rows(qa, s), take_rows(qb, s), take_rows(theta, s), take_rows(st, s), np.take(small, s), f)
+
+    return by_chunks(rows, np.asarray(seg), np.asarray(f))
+
+
 def _slerp(qa: FloatArray, qb: FloatArray, f: FloatArray) -> FloatArray:
+    return _along(*_arcs(qa, qb), f)
+
+
+def _arcs(qa: FloatArray, qb: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, BoolArray]:
+    """Per row: qa, qb on qa's hemisphere, the angle between them, its sine (1 where tiny), and whether it is tiny."""
     qa, qb = np.asarray(qa, dtype=np.float64), np.array(qb, dtype=np.float64)
     dot = np.einsum("ij,ij->i", qa, qb)
     qb[dot < 0] *= -1
@@ -139,6 +154,13 @@ def _slerp(qa: FloatArray, qb: FloatArray, f: FloatArray) -> FloatArray:
     theta = np.arccos(np.clip(dot, -1.0, 1.0))
     small = theta < 1e-9
     st = np.where(small, 1.0, np.sin(theta))
+    return qa, qb, theta, st, small
+
+
+def _along(
+    qa: FloatArray, qb: FloatArray, theta: FloatArray, st: FloatArray, small: BoolArray, f: FloatArray
+) -> FloatArray:
+    """The unit quaternion a fraction f along each row's arc."""
     wa = np.where(small, 1.0 - f, np.sin((1.0 - f) * theta) / st)
     wb = np.where(small, f, np.sin(f * theta) / st)
     q = wa[:, None] * qa + wb[:, None] * qb
@@ -163,7 +185,7 @@ def feet(a: FloatArray, b: FloatArray, p: FloatArray) -> tuple[FloatArray, Float
 def _orientation_margin(ocons: OrientationConstraints | None, j: IntArray, q: FloatArray | None) -> FloatArray | None:
     if ocons is None or q is None:
         return None
-    rpy = local_rpy_near(ocons.q_ref, q, ocons.constraints.target[j])
+    rpy = local_rpy_near(ocons.q_ref, q, take_rows(ocons.constraints.target, j))
     return ocons.constraints.margin(j, rpy)
 
 
@@ -195,7 +217,7 @@ def _blended_images(
 ) -> tuple[FloatArray, FloatArray, IntArray, IntArray]:
     """blended_images of the samples of segments ``c`` (``spline_pts`` holds theirs), segments of lengths ``L``."""
     n = spline_pts.shape[0]
-    f, foot = feet(path.points[c], path.points[c + 1], spline_pts)
+    f, foot = feet(take_rows(path.points, c), take_rows(path.points, c + 1), spline_pts)
     L = L[c]
     r = np.zeros(path.kept) if path.blend is None else np.asarray(path.blend)
     zone = np.full(n, -1, dtype=np.int64)
@@ -247,16 +269,25 @@ def interpolating_images(
     spline point, by Newton on the squared distance from the chord foot's
     parameter, kept inside the segment: whatever the iteration converges to,
     it is a point of the model, which is all the check needs. With ``only``
-    (a sample mask) blocks holding none of those samples are skipped.
+    (a sample mask) the rows are those of the samples it holds, in order,
+    and the other samples are not evaluated at all (every step is per
+    sample: the same bits as their rows of the whole).
     """
     n = spline_pts.shape[0]
     idx = np.asarray(path.index)
     c = _segments(idx, n)
-    f, image = feet(path.points[c], path.points[c + 1], spline_pts)  # straight pieces: the foot is the image
+    sel = None if only is None else np.flatnonzero(only)
+    if sel is not None:  # a re-check of a few blocks: nothing of the others, not even their chord feet
+        c, spline_pts = c[sel], spline_pts[sel]
+    f, image = feet(
+        take_rows(path.points, c), take_rows(path.points, c + 1), spline_pts
+    )  # straight pieces: the foot is the image
     frac = f.copy()
     for lo, hi in _blocks(path):
         a_j, b_j = int(idx[lo]), (int(idx[hi]) if hi < path.kept - 1 else n)
-        if only is not None and not np.any(only[a_j:b_j]):
+        if sel is not None:  # the block's samples among the rows
+            a_j, b_j = (int(x) for x in np.searchsorted(sel, [a_j, b_j]))
+        if a_j >= b_j:
             continue
         cs, chord = block_cubic(path, lo, hi)
         if cs is None:
@@ -294,7 +325,15 @@ def _polyline_images(path: ProgramPath, u: FloatArray) -> tuple[FloatArray, Floa
     c = np.clip(np.searchsorted(tu, u, side="right") - 1, 0, len(tu) - 2)
     span = tu[c + 1] - tu[c]
     f = np.clip(np.where(span > 0, (u - tu[c]) / np.where(span > 0, span, 1.0), 0.0), 0.0, 1.0)
-    return path.points[c] + f[:, None] * (path.points[c + 1] - path.points[c]), f, c
+    a, b = take_rows(path.points, c), take_rows(path.points, c + 1)
+    return a + f[:, None] * (b - a), f, c
+
+
+def _contiguous(path: ProgramPath) -> ProgramPath:
+    """``path`` with C-contiguous points (a parsed program's may be a strided view): its rows are gathered fast."""
+    if path.points.flags.c_contiguous:
+        return path
+    return replace(path, points=np.ascontiguousarray(path.points))
 
 
 def check(
@@ -308,36 +347,38 @@ def check(
 ) -> PathCheck:
     """Margins of every demonstrated sample's image on ``path`` (position, and orientation when both are given).
 
-    ``only`` (interpolating model): a sample mask; blocks without any of them are not evaluated (NaN).
+    ``only`` (interpolating model): a sample mask; the other samples are not evaluated (NaN).
     """
     n = cons.n
     j = np.arange(n)
     quat = None
+    path = _contiguous(path)
     if path.model == "blended-lines":
         foot, f, c, zone = blended_images(path, spline_pts)
         pos = cons.margin(j, foot)
         z = zone >= 0
-        if z.any():
-            tri = blend_triangle(path, zone[z])
+        if z.any():  # each blend's triangle once, then a copy per sample in its zone (the same rows)
+            inner = np.arange(1, path.kept - 1)
+            tri = np.take(blend_triangle(path, inner), zone[z] - 1, axis=1)
             pos[z] = np.minimum(pos[z], cons.margin(j[z], tri).min(axis=0))
     elif path.model == "interpolating":
-        image, f, c = interpolating_images(path, spline_pts, only)
+        image, f, c = interpolating_images(path, spline_pts, only)  # with only: the rows of its samples
         if only is None:
             pos = cons.margin(j, image)
         else:  # a re-check of the blocks that changed: the other samples are left NaN
+            j = np.flatnonzero(only)
             pos = np.full(n, np.nan)
-            pos[only] = cons.margin(j[only], image[only])
+            pos[j] = cons.margin(j, image)
     else:
         image, f, c = polyline_images(path, u)
         pos = cons.margin(j, image)
     if path.quat is not None and ocons is not None:
         q = np.array(path.quat)
-        sel = j if only is None else j[only]
-        quat = slerp(q[c[sel]], q[c[sel] + 1], f[sel])
-        ori = _orientation_margin(ocons, sel, quat)
-        if only is not None and ori is not None:
+        quat = slerp_of_segments(q[:-1], q[1:], c, f)
+        ori = _orientation_margin(ocons, j, quat)
+        if len(j) < n and ori is not None:
             full = np.full(n, np.nan)
-            full[only] = ori
+            full[j] = ori
             ori = full
     else:
         ori = None
@@ -347,6 +388,7 @@ def check(
 def images(path: ProgramPath, spline_pts: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray | None]:
     """Each demonstrated sample's image on ``path`` (the point :func:`check` holds to its tolerance) and the
     orientation printed there (slerped between the printed quaternions), for the robot certificate of a program."""
+    path = _contiguous(path)
     if path.model == "blended-lines":
         image, f, c, _ = blended_images(path, spline_pts)
     elif path.model == "interpolating":
@@ -356,7 +398,7 @@ def images(path: ProgramPath, spline_pts: FloatArray, u: FloatArray) -> tuple[Fl
     quat = None
     if path.quat is not None:
         q = np.array(path.quat)
-        quat = slerp(q[c], q[c + 1], f)
+        quat = slerp_of_segments(q[:-1], q[1:], c, f)
     return np.asarray(image, dtype=np.float64), quat
 
 
