@@ -250,6 +250,22 @@ def _separators(length: np.ndarray, n: int, c: int) -> tuple[np.ndarray, np.ndar
     return out, ends - length - 1
 
 
+def _pieces(cols: list[int | str]) -> list[tuple[int, int | bytes, int]]:
+    """A shape's columns as runs: (offset in the text, its first digit or its literal bytes, length)."""
+    runs: list[tuple[int, int | bytes, int]] = []
+    for jj, col in enumerate(cols):
+        if runs:
+            off, what, ln = runs[-1]
+            if isinstance(col, int) and isinstance(what, int) and what + ln == col:
+                runs[-1] = (off, what, ln + 1)
+                continue
+            if isinstance(col, str) and isinstance(what, bytes):
+                runs[-1] = (off, what + col.encode(), ln + 1)
+                continue
+        runs.append((jj, col if isinstance(col, int) else col.encode(), 1))
+    return runs
+
+
 def _write_digits(
     out: np.ndarray,
     pos: np.ndarray,
@@ -259,23 +275,21 @@ def _write_digits(
     d0: np.ndarray,
     groups: list[np.ndarray],
 ) -> None:
-    """Every value of each shape written at once: its columns of digits and characters, one L-byte copy a value."""
+    """Every value of each shape written at once, run by run: a run of its digits is one copy a value from the
+    digit text of all values, a run of characters one store (a shape has at most 4 runs, against 12-24 bytes)."""
+    words = np.empty((d0.size, 1 + len(groups)), dtype=np.uint32)  # digit j of value i at byte 3 + j of row i
+    words[:, 0] = _DIG1[d0]
+    for g, group in enumerate(groups, 1):
+        words[:, g] = _DIG4[group]
+    row = words.shape[1] * 4
     for j, cols in shapes:
         idx = order[bounds[j] : bounds[j + 1]]
-        L = len(cols)
-        block = np.empty((idx.size, L), dtype=np.uint8)
-        digits = None
-        for jj, col in enumerate(cols):
-            if isinstance(col, int):
-                if digits is None:  # 4 bytes a group, digit j at byte 3 + j: word stores, no byte loops
-                    words = np.empty((idx.size, 1 + len(groups)), dtype=np.uint32)
-                    words[:, 0] = _DIG1[d0[idx]]
-                    for g, group in enumerate(groups, 1):
-                        words[:, g] = _DIG4[group[idx]]
-                    digits = words.view(np.uint8)
-                block[:, jj] = digits[:, 3 + col]
+        at = pos[idx]
+        for off, what, ln in _pieces(cols):
+            # Item p of this view is the ln bytes out[p:p + ln]: one ln-byte copy per value.
+            dst = np.ndarray((out.size - ln + 1,), dtype=f"V{ln}", buffer=out, strides=(1,))
+            if isinstance(what, bytes):
+                dst[at + off] = np.frombuffer(what, dtype=f"V{ln}")[0]
             else:
-                block[:, jj] = ord(col)
-        # Item p of this view is the L bytes out[p:p + L]: one L-byte copy per value.
-        view = np.ndarray((out.size - L + 1,), dtype=f"V{L}", buffer=out, strides=(1,))
-        view[pos[idx]] = block.view(f"V{L}")[:, 0]
+                src = np.ndarray((d0.size,), dtype=f"V{ln}", buffer=words, offset=3 + what, strides=(row,))
+                dst[at + off] = src[idx]
