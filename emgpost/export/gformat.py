@@ -179,8 +179,13 @@ def _digits(m: np.ndarray, P: int) -> tuple[np.ndarray, list[np.ndarray], np.nda
     then groups of 4; and how many are significant (trailing zeros of the fraction are dropped)."""
     places = 13 if P <= 13 else 17
     m13 = m * np.int64(10 ** (places - P))
-    d0 = m13 // 10 ** (places - 1)
-    groups = [(m13 // 10 ** (4 * g)) % 10_000 for g in range((places - 1) // 4 - 1, -1, -1)]
+    groups = []
+    q = m13
+    for _ in range((places - 1) // 4):  # a division by a constant is a multiply (numpy's libdivide); % is not
+        q, low = q // 10_000, q
+        low -= q * 10_000
+        groups.insert(0, low)
+    d0 = q
     tz = _TZ4[groups[-1]]
     z = np.flatnonzero(groups[-1] == 0)
     for group in groups[-2::-1]:
