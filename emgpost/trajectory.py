@@ -161,6 +161,18 @@ class Trajectory:
         u, ud, udd = self._u(t)
         return self.spline(u, 3) * (ud**3)[:, None] + 3 * self.spline(u, 2) * (ud * udd)[:, None]
 
+    def sampled(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray | None]:
+        """(position, velocity, acceleration, ``tolerance_at``, quaternion or None) at t, the values of each
+        method bit for bit, with the time law and each derivative of the spline evaluated once."""
+        u, ud, udd = self._u(t)
+        s1 = self.spline(u, 1)
+        acceleration = self.spline(u, 2) * (ud * ud)[:, None] + s1 * udd[:, None]
+        rho = np.interp(u, self.u, self.tolerance.rho)
+        quat = None
+        if self.orientation is not None and self.q_ref is not None:
+            quat = quaternion_from_local(self.q_ref, self.orientation(u))
+        return self.spline(u), s1 * ud[:, None], acceleration, rho, quat
+
     def rpy(self, t: FloatArray) -> FloatArray | None:
         """Fitted local roll-pitch-yaw [rad] at t, or None for a position-only demonstration."""
         if self.orientation is None:

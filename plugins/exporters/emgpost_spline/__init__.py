@@ -135,14 +135,8 @@ class SamplesCsv:
             fh.write(head.encode("ascii"))
             for i in range(0, t.size, _BLOCK):
                 tb = t[i : i + _BLOCK]
-                quat = trajectory.quaternion(tb)
-                cells = [
-                    tb,
-                    trajectory.position(tb),
-                    trajectory.velocity(tb),
-                    trajectory.acceleration(tb),
-                    trajectory.tolerance_at(tb),
-                ]
+                position, velocity, acceleration, rho, quat = trajectory.sampled(tb)
+                cells = [tb, position, velocity, acceleration, rho]
                 fh.write(format_table(np.column_stack(cells + ([quat] if quat is not None else [])), DIGITS))
                 events.report(min(i + _BLOCK, t.size), t.size, "rows")
         meta = out_dir / "samples.meta.json"
