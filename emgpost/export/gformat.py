@@ -15,6 +15,8 @@ below 1e-28 or from 10^(P-1) up) are formatted by Python itself.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 _ROWS = 8192
@@ -271,6 +273,21 @@ def _pieces(cols: list[int | str]) -> list[tuple[int, int | bytes, int]]:
     return runs
 
 
+_D0 = 11  # byte of a row where digit 0 of m is: the bytes before it hold a text's sign, "0." and zeros
+
+
+@functools.lru_cache(maxsize=4096)
+def _plan(cols: tuple[int | str, ...]) -> tuple[int, list[tuple[int, int, int]], list[tuple[int, bytes]]]:
+    """How a shape's text is made inside its rows: where it starts (its last run of digits stays in place), the
+    runs of digits moved there (to, from, length; always leftwards, in text order), the characters stored (at)."""
+    runs = _pieces(list(cols))
+    digit_runs = [(off, what, ln) for off, what, ln in runs if isinstance(what, int)]
+    start = _D0 + digit_runs[-1][1] - digit_runs[-1][0] if digit_runs else _D0
+    moves = [(start + off, _D0 + what, ln) for off, what, ln in digit_runs if start + off != _D0 + what]
+    chars = [(start + off, what) for off, what, _ in runs if isinstance(what, bytes)]
+    return start, moves, chars
+
+
 def _write_digits(
     out: np.ndarray,
     pos: np.ndarray,
@@ -280,21 +297,29 @@ def _write_digits(
     d0: np.ndarray,
     groups: list[np.ndarray],
 ) -> None:
-    """Every value of each shape written at once, run by run: a run of its digits is one copy a value from the
-    digit text of all values, a run of characters one store (a shape has at most 4 runs, against 12-24 bytes)."""
-    words = np.empty((d0.size, 1 + len(groups)), dtype=np.uint32)  # digit j of value i at byte 3 + j of row i
-    words[:, 0] = _DIG1[d0]
-    for g, group in enumerate(groups, 1):
+    """Every value of each shape written at once: the digits of all values as rows of text in shape order, each
+    shape's text made in its rows (a few slice copies) and copied to its places, one L-byte copy a value."""
+    width = 2 + len(groups) + 3  # words: the sign and prefix, d0's word, the groups, room for an exponent
+    words = np.empty((d0.size, width), dtype=np.uint32)  # digit j of value i at byte _D0 + j of row i
+    words[:, 2] = _DIG1[d0]
+    for g, group in enumerate(groups, 3):
         words[:, g] = _DIG4[group]
-    row = words.shape[1] * 4
+    # take: a row gather, 10x faster than words[order]; each shape's rows are then one slice
+    rows, starts = np.take(words, order, axis=0), pos[order]
+    row = width * 4
+
+    def column(b0: int, b1: int, at: int, ln: int) -> np.ndarray:
+        """Bytes at..at + ln of rows b0..b1 as one ln-byte item a row."""
+        return np.ndarray((b1 - b0,), dtype=f"V{ln}", buffer=rows, offset=b0 * row + at, strides=(row,))
+
     for j, cols in shapes:
-        idx = order[bounds[j] : bounds[j + 1]]
-        at = pos[idx]
-        for off, what, ln in _pieces(cols):
-            # Item p of this view is the ln bytes out[p:p + ln]: one ln-byte copy per value.
-            dst = np.ndarray((out.size - ln + 1,), dtype=f"V{ln}", buffer=out, strides=(1,))
-            if isinstance(what, bytes):
-                dst[at + off] = np.frombuffer(what, dtype=f"V{ln}")[0]
-            else:
-                src = np.ndarray((d0.size,), dtype=f"V{ln}", buffer=words, offset=3 + what, strides=(row,))
-                dst[at + off] = src[idx]
+        b0, b1 = bounds[j], bounds[j + 1]
+        start, moves, chars = _plan(tuple(cols))
+        for to, frm, ln in moves:  # overlapping views of one buffer: numpy copies through a temporary
+            column(b0, b1, to, ln)[...] = column(b0, b1, frm, ln)
+        for at, text in chars:
+            column(b0, b1, at, len(text))[...] = np.frombuffer(text, dtype=f"V{len(text)}")[0]
+        L = len(cols)
+        # Item p of this view is the L bytes out[p:p + L]: one L-byte copy per value.
+        dst = np.ndarray((out.size - L + 1,), dtype=f"V{L}", buffer=out, strides=(1,))
+        dst[starts[b0:b1]] = column(b0, b1, start, L)
