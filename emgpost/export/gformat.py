@@ -181,7 +181,7 @@ def _digits(m: np.ndarray, P: int) -> tuple[np.ndarray, list[np.ndarray], np.nda
     then groups of 4; and how many are significant (trailing zeros of the fraction are dropped)."""
     places = 13 if P <= 13 else 17
     m13 = m * np.int64(10 ** (places - P))
-    groups = []
+    groups: list[np.ndarray] = []
     q = m13
     for _ in range((places - 1) // 4):  # a division by a constant is a multiply (numpy's libdivide); % is not
         q, low = q // 10_000, q
