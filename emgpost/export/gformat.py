@@ -81,9 +81,13 @@ def format_table(table: np.ndarray, precision: int = 9) -> bytes:
     # Shape of each value: kind 0 fixed, 1 exponent, 2 zero, 3 Python's own; sign; exponent; digits.
     fixed = (e >= -4) & (e < P)
     kind = np.where(main, 1 - fixed, np.where(a == 0, 2, 3))
-    key = (kind * 2 + np.signbit(x)) * 32768 + np.where(main, (e + 512) * 32 + nd, 0)
+    # The exponents of one block span a few dozen values: keys from the least make a short count (not 2^18 bins).
+    e_lo = int(e.min())
+    span = (int(e.max()) - e_lo + 1) * 32
+    key = (kind * 2 + np.signbit(x)) * span + np.where(main, (e - e_lo) * 32 + nd, 0)
     present, order, bounds = _group(key)
-    length, shapes, literal = _layouts(x, P, present, order, bounds)
+    shape_keys = present // span * 32768 + (present % span // 32 + e_lo + 512) * 32 + present % 32  # _columns' keys
+    length, shapes, literal = _layouts(x, P, shape_keys, order, bounds)
     out, pos = _separators(length, n, c)
     _write_digits(out, pos, shapes, order, bounds, d0, groups)
     for i, text in literal.items():
