@@ -110,11 +110,15 @@ def _decimal(x: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray, np.ndarray,
             e[i] += fix
             s[i] = _scaled(am[i], (P - 1) - e[i])
     main &= (s >= lo) & (s < hi)
-    main &= np.abs(s - np.floor(s) - 0.5) >= _tie(P)  # near a tie the exact binary value decides: Python's job
+    tie = np.abs(s - np.floor(s) - 0.5) < _tie(P)  # near a tie the exact binary value decides
+    near = np.flatnonzero(main & tie)
+    main &= ~tie
     m = np.rint(np.where(main, s, lo)).astype(np.int64)
     up = np.flatnonzero(m == hi)
     m[up] = lo
     e[up] += 1
+    if near.size:  # the exact product settles all but true ties (those are Python's job), ~0.2% of values
+        _, main[near], e[near], m[near] = _decimal_exact(x[near], P)
     return a, main, e, m
 
 
@@ -136,7 +140,7 @@ def _two_product(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _decimal_exact(x: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """As ``_decimal`` for 13 <= P <= 17: |x|·10^(P-1-e) as hi + lo, hi the product rounded and lo its error (one
+    """As ``_decimal`` for 13 <= P <= 17 (and any P near a rounding tie): |x|·10^(P-1-e) as hi + lo, hi the product rounded and lo its error (one
     exact power, or two with the second product's error carried over), so the scaled value is known to far better
     than 1e-6 of a unit; hi >= 10^(P-1) > 2^40, so the nearest integer is hi's integer part and lo's rounding."""
     lo_m, hi_m = 10 ** (P - 1), 10**P

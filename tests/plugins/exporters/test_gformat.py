@@ -86,3 +86,15 @@ def test_shapes_and_limits() -> None:
         format_table(np.zeros(3))
     with pytest.raises(ValueError):
         format_table(np.zeros((2, 2)), 18)
+
+
+@pytest.mark.parametrize("precision", [3, 9, 12])
+def test_values_a_hair_from_a_rounding_tie_round_as_python_rounds_them(precision: int) -> None:
+    """Next to a tie float64 cannot tell the side; the exact product must (and exact ties are Python's)."""
+    rng = np.random.default_rng(precision)
+    digits = rng.integers(10 ** (precision - 1), 10**precision, size=600).astype(np.float64) + 0.5
+    scale = 10.0 ** rng.integers(-14, 3, size=600).astype(np.float64) / 10.0 ** (precision - 1)
+    ties = digits * scale
+    v = np.concatenate([ties, np.nextafter(ties, 0), np.nextafter(ties, np.inf), -np.nextafter(ties, np.inf)])
+    table = v.reshape(-1, 4)
+    assert format_table(table, precision) == _python(table, precision)
