@@ -19,7 +19,7 @@ import functools
 
 import numpy as np
 
-_ROWS = 8192
+_ROWS = 4096
 PMAX = 17  # digits: %.17g is every float64 exactly
 PFLOAT = 12  # up to here the scaled value |x|·10^(P-1-e) < 10^P is exact to 2.3e-16 · 10^P < 1e-3 of a unit in float64
 
@@ -70,7 +70,7 @@ def format_table(table: np.ndarray, precision: int = 9) -> bytes:
     if table.ndim != 2:
         raise ValueError(f"expected an (n, c) table, got shape {table.shape}")
     n, c = table.shape
-    if n > _ROWS:  # in row blocks: the temporaries of one block stay in cache and are reused (2x faster at 60 000 rows)
+    if n > _ROWS:  # in row blocks: the temporaries of one block stay in cache and are reused (4096 rows measured best)
         return b"".join(format_table(table[i : i + _ROWS], precision) for i in range(0, n, _ROWS))
     x = table.ravel()
     if x.size == 0:
