@@ -64,18 +64,24 @@ def _scaled(a: np.ndarray, k: np.ndarray) -> np.ndarray:
 
 def format_table(table: np.ndarray, precision: int = 9) -> bytes:
     """``((",".join(["%.Pg"] * c) + "\\n") * n) % tuple(table.ravel())`` for an (n, c) float array, encoded."""
+    return b"".join([chunk.data for chunk in format_chunks(table, precision)])
+
+
+def format_chunks(table: np.ndarray, precision: int = 9) -> list[np.ndarray]:
+    """``format_table``'s bytes as uint8 arrays, to be written one after the other (no copy into one bytes)."""
     if not 1 <= precision <= PMAX:
         raise ValueError(f"precision must be 1..{PMAX}, got {precision}")
     table = np.asarray(table, dtype=np.float64)
     if table.ndim != 2:
         raise ValueError(f"expected an (n, c) table, got shape {table.shape}")
+    # in row blocks: the temporaries of one block stay in cache and are reused (4096 rows measured best)
+    return [_block(table[i : i + _ROWS], precision) for i in range(0, table.shape[0], _ROWS) if table.shape[1]]
+
+
+def _block(table: np.ndarray, P: int) -> np.ndarray:
+    """The text of up to _ROWS rows."""
     n, c = table.shape
-    if n > _ROWS:  # in row blocks: the temporaries of one block stay in cache and are reused (4096 rows measured best)
-        return b"".join(format_table(table[i : i + _ROWS], precision) for i in range(0, n, _ROWS))
     x = table.ravel()
-    if x.size == 0:
-        return b""
-    P = precision
     a, main, e, m = _decimal(x, P) if P <= PFLOAT else _decimal_exact(x, P)
     d0, groups, nd = _digits(m, P)
     # Shape of each value: kind 0 fixed, 1 exponent, 2 zero, 3 Python's own; sign; exponent; digits.
@@ -92,7 +98,7 @@ def format_table(table: np.ndarray, precision: int = 9) -> bytes:
     _write_digits(out, pos, shapes, order, bounds, d0, groups)
     for i, text in literal.items():
         out[pos[i] : pos[i] + len(text)] = np.frombuffer(text, dtype=np.uint8)
-    return out.tobytes()
+    return out
 
 
 def _decimal(x: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

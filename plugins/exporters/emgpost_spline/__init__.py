@@ -125,7 +125,7 @@ class SamplesCsv:
                 (c, "1", f"orientation quaternion {c[1]} (x y z w, unit norm)") for c in ("qx", "qy", "qz", "qw")
             ]
         head = ",".join(escape.csv_cell(c[0]) for c in columns) + "\n"
-        from emgpost.export.gformat import format_table  # its tables cost a few ms: not at plugin load
+        from emgpost.export.gformat import format_chunks  # its tables cost a few ms: not at plugin load
 
         # %.12g of every value, the bytes Python's % operator writes, formatted in numpy (see gformat); 12 digits
         # so that trajectory.json, evaluated as it says, is the CSV to 1e-9 m up to 100 m (docs/outputs.md);
@@ -137,7 +137,8 @@ class SamplesCsv:
                 tb = t[i : i + _BLOCK]
                 position, velocity, acceleration, rho, quat = trajectory.sampled(tb)
                 cells = [tb, position, velocity, acceleration, rho]
-                fh.write(format_table(np.column_stack(cells + ([quat] if quat is not None else [])), DIGITS))
+                for chunk in format_chunks(np.column_stack(cells + ([quat] if quat is not None else [])), DIGITS):
+                    fh.write(chunk)
                 events.report(min(i + _BLOCK, t.size), t.size, "rows")
         meta = out_dir / "samples.meta.json"
         atomic.write_text(
