@@ -15,9 +15,11 @@ below 1e-28 or from 10^(P-1) up) are formatted by Python itself.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-_ROWS = 8192
+_ROWS = 4096
 PMAX = 17  # digits: %.17g is every float64 exactly
 PFLOAT = 12  # up to here the scaled value |x|·10^(P-1-e) < 10^P is exact to 2.3e-16 · 10^P < 1e-3 of a unit in float64
 
@@ -62,31 +64,41 @@ def _scaled(a: np.ndarray, k: np.ndarray) -> np.ndarray:
 
 def format_table(table: np.ndarray, precision: int = 9) -> bytes:
     """``((",".join(["%.Pg"] * c) + "\\n") * n) % tuple(table.ravel())`` for an (n, c) float array, encoded."""
+    return b"".join([chunk.data for chunk in format_chunks(table, precision)])
+
+
+def format_chunks(table: np.ndarray, precision: int = 9) -> list[np.ndarray]:
+    """``format_table``'s bytes as uint8 arrays, to be written one after the other (no copy into one bytes)."""
     if not 1 <= precision <= PMAX:
         raise ValueError(f"precision must be 1..{PMAX}, got {precision}")
     table = np.asarray(table, dtype=np.float64)
     if table.ndim != 2:
         raise ValueError(f"expected an (n, c) table, got shape {table.shape}")
+    # in row blocks: the temporaries of one block stay in cache and are reused (4096 rows measured best)
+    return [_block(table[i : i + _ROWS], precision) for i in range(0, table.shape[0], _ROWS) if table.shape[1]]
+
+
+def _block(table: np.ndarray, P: int) -> np.ndarray:
+    """The text of up to _ROWS rows."""
     n, c = table.shape
-    if n > _ROWS:  # in row blocks: the temporaries of one block stay in cache and are reused (2x faster at 60 000 rows)
-        return b"".join(format_table(table[i : i + _ROWS], precision) for i in range(0, n, _ROWS))
     x = table.ravel()
-    if x.size == 0:
-        return b""
-    P = precision
     a, main, e, m = _decimal(x, P) if P <= PFLOAT else _decimal_exact(x, P)
     d0, groups, nd = _digits(m, P)
     # Shape of each value: kind 0 fixed, 1 exponent, 2 zero, 3 Python's own; sign; exponent; digits.
     fixed = (e >= -4) & (e < P)
     kind = np.where(main, 1 - fixed, np.where(a == 0, 2, 3))
-    key = (kind * 2 + np.signbit(x)) * 32768 + np.where(main, (e + 512) * 32 + nd, 0)
+    # The exponents of one block span a few dozen values: keys from the least make a short count (not 2^18 bins).
+    e_lo = int(e.min())
+    span = (int(e.max()) - e_lo + 1) * 32
+    key = (kind * 2 + np.signbit(x)) * span + np.where(main, (e - e_lo) * 32 + nd, 0)
     present, order, bounds = _group(key)
-    length, shapes, literal = _layouts(x, P, present, order, bounds)
+    shape_keys = present // span * 32768 + (present % span // 32 + e_lo + 512) * 32 + present % 32  # _columns' keys
+    length, shapes, literal = _layouts(x, P, shape_keys, order, bounds)
     out, pos = _separators(length, n, c)
     _write_digits(out, pos, shapes, order, bounds, d0, groups)
     for i, text in literal.items():
         out[pos[i] : pos[i] + len(text)] = np.frombuffer(text, dtype=np.uint8)
-    return out.tobytes()
+    return out
 
 
 def _decimal(x: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -104,11 +116,15 @@ def _decimal(x: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray, np.ndarray,
             e[i] += fix
             s[i] = _scaled(am[i], (P - 1) - e[i])
     main &= (s >= lo) & (s < hi)
-    main &= np.abs(s - np.floor(s) - 0.5) >= _tie(P)  # near a tie the exact binary value decides: Python's job
+    tie = np.abs(s - np.floor(s) - 0.5) < _tie(P)  # near a tie the exact binary value decides
+    near = np.flatnonzero(main & tie)
+    main &= ~tie
     m = np.rint(np.where(main, s, lo)).astype(np.int64)
     up = np.flatnonzero(m == hi)
     m[up] = lo
     e[up] += 1
+    if near.size:  # the exact product settles all but true ties (those are Python's job), ~0.2% of values
+        _, main[near], e[near], m[near] = _decimal_exact(x[near], P)
     return a, main, e, m
 
 
@@ -130,7 +146,7 @@ def _two_product(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _decimal_exact(x: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """As ``_decimal`` for 13 <= P <= 17: |x|·10^(P-1-e) as hi + lo, hi the product rounded and lo its error (one
+    """As ``_decimal`` for 13 <= P <= 17 (and any P near a rounding tie): |x|·10^(P-1-e) as hi + lo, hi the product rounded and lo its error (one
     exact power, or two with the second product's error carried over), so the scaled value is known to far better
     than 1e-6 of a unit; hi >= 10^(P-1) > 2^40, so the nearest integer is hi's integer part and lo's rounding."""
     lo_m, hi_m = 10 ** (P - 1), 10**P
@@ -179,8 +195,13 @@ def _digits(m: np.ndarray, P: int) -> tuple[np.ndarray, list[np.ndarray], np.nda
     then groups of 4; and how many are significant (trailing zeros of the fraction are dropped)."""
     places = 13 if P <= 13 else 17
     m13 = m * np.int64(10 ** (places - P))
-    d0 = m13 // 10 ** (places - 1)
-    groups = [(m13 // 10 ** (4 * g)) % 10_000 for g in range((places - 1) // 4 - 1, -1, -1)]
+    groups: list[np.ndarray] = []
+    q = m13
+    for _ in range((places - 1) // 4):  # a division by a constant is a multiply (numpy's libdivide); % is not
+        q, low = q // 10_000, q
+        low -= q * 10_000
+        groups.insert(0, low)
+    d0 = q
     tz = _TZ4[groups[-1]]
     z = np.flatnonzero(groups[-1] == 0)
     for group in groups[-2::-1]:
@@ -250,6 +271,37 @@ def _separators(length: np.ndarray, n: int, c: int) -> tuple[np.ndarray, np.ndar
     return out, ends - length - 1
 
 
+def _pieces(cols: list[int | str]) -> list[tuple[int, int | bytes, int]]:
+    """A shape's columns as runs: (offset in the text, its first digit or its literal bytes, length)."""
+    runs: list[tuple[int, int | bytes, int]] = []
+    for jj, col in enumerate(cols):
+        if runs:
+            off, what, ln = runs[-1]
+            if isinstance(col, int) and isinstance(what, int) and what + ln == col:
+                runs[-1] = (off, what, ln + 1)
+                continue
+            if isinstance(col, str) and isinstance(what, bytes):
+                runs[-1] = (off, what + col.encode(), ln + 1)
+                continue
+        runs.append((jj, col if isinstance(col, int) else col.encode(), 1))
+    return runs
+
+
+_D0 = 11  # byte of a row where digit 0 of m is: the bytes before it hold a text's sign, "0." and zeros
+
+
+@functools.lru_cache(maxsize=4096)
+def _plan(cols: tuple[int | str, ...]) -> tuple[int, list[tuple[int, int, int]], list[tuple[int, bytes]]]:
+    """How a shape's text is made inside its rows: where it starts (its last run of digits stays in place), the
+    runs of digits moved there (to, from, length; always leftwards, in text order), the characters stored (at)."""
+    runs = _pieces(list(cols))
+    digit_runs = [(off, what, ln) for off, what, ln in runs if isinstance(what, int)]
+    start = _D0 + digit_runs[-1][1] - digit_runs[-1][0] if digit_runs else _D0
+    moves = [(start + off, _D0 + what, ln) for off, what, ln in digit_runs if start + off != _D0 + what]
+    chars = [(start + off, what) for off, what, _ in runs if isinstance(what, bytes)]
+    return start, moves, chars
+
+
 def _write_digits(
     out: np.ndarray,
     pos: np.ndarray,
@@ -259,23 +311,29 @@ def _write_digits(
     d0: np.ndarray,
     groups: list[np.ndarray],
 ) -> None:
-    """Every value of each shape written at once: its columns of digits and characters, one L-byte copy a value."""
+    """Every value of each shape written at once: the digits of all values as rows of text in shape order, each
+    shape's text made in its rows (a few slice copies) and copied to its places, one L-byte copy a value."""
+    width = 2 + len(groups) + 3  # words: the sign and prefix, d0's word, the groups, room for an exponent
+    words = np.empty((d0.size, width), dtype=np.uint32)  # digit j of value i at byte _D0 + j of row i
+    words[:, 2] = _DIG1[d0]
+    for g, group in enumerate(groups, 3):
+        words[:, g] = _DIG4[group]
+    # take: a row gather, 10x faster than words[order]; each shape's rows are then one slice
+    rows, starts = np.take(words, order, axis=0), pos[order]
+    row = width * 4
+
+    def column(b0: int, b1: int, at: int, ln: int) -> np.ndarray:
+        """Bytes at..at + ln of rows b0..b1 as one ln-byte item a row."""
+        return np.ndarray((b1 - b0,), dtype=f"V{ln}", buffer=rows, offset=b0 * row + at, strides=(row,))
+
     for j, cols in shapes:
-        idx = order[bounds[j] : bounds[j + 1]]
+        b0, b1 = bounds[j], bounds[j + 1]
+        start, moves, chars = _plan(tuple(cols))
+        for to, frm, ln in moves:  # overlapping views of one buffer: numpy copies through a temporary
+            column(b0, b1, to, ln)[...] = column(b0, b1, frm, ln)
+        for at, text in chars:
+            column(b0, b1, at, len(text))[...] = np.frombuffer(text, dtype=f"V{len(text)}")[0]
         L = len(cols)
-        block = np.empty((idx.size, L), dtype=np.uint8)
-        digits = None
-        for jj, col in enumerate(cols):
-            if isinstance(col, int):
-                if digits is None:  # 4 bytes a group, digit j at byte 3 + j: word stores, no byte loops
-                    words = np.empty((idx.size, 1 + len(groups)), dtype=np.uint32)
-                    words[:, 0] = _DIG1[d0[idx]]
-                    for g, group in enumerate(groups, 1):
-                        words[:, g] = _DIG4[group[idx]]
-                    digits = words.view(np.uint8)
-                block[:, jj] = digits[:, 3 + col]
-            else:
-                block[:, jj] = ord(col)
         # Item p of this view is the L bytes out[p:p + L]: one L-byte copy per value.
-        view = np.ndarray((out.size - L + 1,), dtype=f"V{L}", buffer=out, strides=(1,))
-        view[pos[idx]] = block.view(f"V{L}")[:, 0]
+        dst = np.ndarray((out.size - L + 1,), dtype=f"V{L}", buffer=out, strides=(1,))
+        dst[starts[b0:b1]] = column(b0, b1, start, L)
