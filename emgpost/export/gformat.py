@@ -19,6 +19,8 @@ import functools
 
 import numpy as np
 
+from emgpost.export.digits import DIG1, DIG4, TZ4
+
 _ROWS = 4096
 PMAX = 17  # digits: %.17g is every float64 exactly
 PFLOAT = 12  # up to here the scaled value |x|·10^(P-1-e) < 10^P is exact to 2.3e-16 · 10^P < 1e-3 of a unit in float64
@@ -32,23 +34,6 @@ def _tie(precision: int) -> float:
 _KMAX = 300
 # Correctly rounded powers (10.0 ** k is not, for large k); below 1e-22 a division by 10^-k is inexact anyway.
 _POW10 = np.array([float(f"1e{k}") for k in range(-_KMAX, _KMAX + 1)])
-# Four digit characters of 0..9999 packed into one uint32 (memory order = text order), and their trailing zeros.
-_NUM4 = np.arange(10_000)
-_DIG4 = (
-    np.ascontiguousarray(
-        (np.stack([_NUM4 // 1000, _NUM4 // 100 % 10, _NUM4 // 10 % 10, _NUM4 % 10], axis=1) + ord("0")).astype(np.uint8)
-    )
-    .view(np.uint32)[:, 0]
-    .copy()
-)
-_DIG1 = np.frombuffer("".join(f"\0\0\0{i}" for i in range(10)).encode(), dtype=np.uint32).copy()  # digit in byte 3
-_TZ4 = 4 - np.count_nonzero(
-    np.cumprod(
-        np.stack([_NUM4 % 10 == 0, _NUM4 // 10 % 10 == 0, _NUM4 // 100 % 10 == 0, _NUM4 // 1000 == 0], axis=1), axis=1
-    )
-    == 0,
-    axis=1,
-)
 
 
 def _scaled(a: np.ndarray, k: np.ndarray) -> np.ndarray:
@@ -202,10 +187,10 @@ def _digits(m: np.ndarray, P: int) -> tuple[np.ndarray, list[np.ndarray], np.nda
         low -= q * 10_000
         groups.insert(0, low)
     d0 = q
-    tz = _TZ4[groups[-1]]
+    tz = TZ4[groups[-1]]
     z = np.flatnonzero(groups[-1] == 0)
     for group in groups[-2::-1]:
-        tz[z] += _TZ4[group[z]]
+        tz[z] += TZ4[group[z]]
         z = z[group[z] == 0]  # d0 is never 0: at most places - 1 trailing zeros
     return d0, groups, places - tz
 
@@ -315,9 +300,9 @@ def _write_digits(
     shape's text made in its rows (a few slice copies) and copied to its places, one L-byte copy a value."""
     width = 2 + len(groups) + 3  # words: the sign and prefix, d0's word, the groups, room for an exponent
     words = np.empty((d0.size, width), dtype=np.uint32)  # digit j of value i at byte _D0 + j of row i
-    words[:, 2] = _DIG1[d0]
+    words[:, 2] = DIG1[d0]
     for g, group in enumerate(groups, 3):
-        words[:, g] = _DIG4[group]
+        words[:, g] = DIG4[group]
     # take: a row gather, 10x faster than words[order]; each shape's rows are then one slice
     rows, starts = np.take(words, order, axis=0), pos[order]
     row = width * 4

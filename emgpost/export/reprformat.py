@@ -34,6 +34,8 @@ from typing import Any
 
 import numpy as np
 
+from emgpost.export.digits import DIG1, DIG4, TZ4
+
 BLOCK = 32_768  # values formatted at a time: their temporaries stay in cache
 _TOL = 1e-9  # units of the 17th digit: every rounding error of step 1-3 is below 1e-13 of one
 _SPLIT = 134217729.0  # 2^27 + 1: Veltkamp's split of a float64 into two 26-bit halves
@@ -48,19 +50,9 @@ _MANTISSA = np.uint64((1 << 52) - 1)
 _EXPONENT = np.uint64(0x7FF << 52)
 _ULP_SHIFT = np.uint64(52 << 52)  # an exponent field less 52: the value of the last significand bit
 _E16, _E17 = 10**16, 10**17
-# Four digit characters of 0..9999 packed into one uint32 (memory order = text order), and their trailing zeros.
-_NUM4 = np.arange(10_000)
-_DIG4 = (
-    np.ascontiguousarray(
-        (np.stack([_NUM4 // 1000, _NUM4 // 100 % 10, _NUM4 // 10 % 10, _NUM4 % 10], axis=1) + ord("0")).astype(np.uint8)
-    )
-    .view(np.uint32)[:, 0]
-    .copy()
-)
-_DIG1 = np.frombuffer("".join(f"\0\0\0{i}" for i in range(10)).encode(), dtype=np.uint32).copy()  # digit in byte 3
+
 _ROW = 32  # bytes of a value's characters: 7 free, its 17 digits (digit j at 7 + j), 8 free
 _D0 = 7
-_TZ4 = np.array([4 if i == 0 else len(str(i)) - len(str(i).rstrip("0")) for i in range(10_000)], dtype=np.int64)
 _FIXED, _EXP, _ZERO, _PYTHON = 0, 1, 2, 3  # kinds of layout
 _SPECIAL = {"nan": "NaN", "inf": "Infinity", "-inf": "-Infinity"}  # json.dumps' names (allow_nan)
 
@@ -228,7 +220,7 @@ def _zeros(m: np.ndarray) -> np.ndarray:
     rest = m
     for _ in range(4):
         group = rest - (rest // 10_000) * 10_000
-        tz[z] += _TZ4[group]
+        tz[z] += TZ4[group]
         zero = group == 0
         z, rest = z[zero], rest[zero] // 10_000
         if not z.size:
@@ -245,9 +237,9 @@ def _chars(m: np.ndarray) -> np.ndarray:
     d0 = a5 // 10_000
     low4 = low // 10_000
     words = np.empty((m.size, _ROW // 4), dtype=np.uint32)
-    words[:, 1] = _DIG1[d0]
+    words[:, 1] = DIG1[d0]
     for g, group in enumerate((a5 - d0 * 10_000, top - a5 * 10_000, low4, low - low4 * 10_000), 2):
-        words[:, g] = _DIG4[group]
+        words[:, g] = DIG4[group]
     return words.view(np.uint8)
 
 

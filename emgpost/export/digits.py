@@ -1,0 +1,18 @@
+"""Digit tables the numpy float formatters (``gformat``, ``reprformat``) share: four digits written at a time."""
+
+from __future__ import annotations
+
+import numpy as np
+
+_NUM = np.arange(10_000)
+# Four digit characters of 0..9999 packed into one uint32 (memory order = text order).
+DIG4 = (
+    np.ascontiguousarray(
+        (np.stack([_NUM // 1000, _NUM // 100 % 10, _NUM // 10 % 10, _NUM % 10], axis=1) + ord("0")).astype(np.uint8)
+    )
+    .view(np.uint32)[:, 0]
+    .copy()
+)
+DIG1 = np.frombuffer("".join(f"\0\0\0{i}" for i in range(10)).encode(), dtype=np.uint32).copy()  # digit in byte 3
+# Trailing zeros of each four-digit group (0000 has four).
+TZ4 = np.array([4 if i == 0 else len(str(i)) - len(str(i).rstrip("0")) for i in range(10_000)], dtype=np.int64)
