@@ -14,5 +14,5 @@ DIG4 = (
     .copy()
 )
 DIG1 = np.frombuffer("".join(f"\0\0\0{i}" for i in range(10)).encode(), dtype=np.uint32).copy()  # digit in byte 3
-# Trailing zeros of each four-digit group (0000 has four).
-TZ4 = np.array([4 if i == 0 else len(str(i)) - len(str(i).rstrip("0")) for i in range(10_000)], dtype=np.int64)
+# Trailing zeros of each four-digit group (0000 has four): the number of its last digits that are all zero.
+TZ4 = np.cumprod(np.stack([_NUM % 10 ** (j + 1) == 0 for j in range(4)], axis=1), axis=1).sum(axis=1).astype(np.int64)
