@@ -19,7 +19,7 @@ import functools
 
 import numpy as np
 
-from emgpost.export.digits import DIG1, DIG4, TZ4
+from emgpost.export.digits import DIG1, DIG4, KMAX, TZ4, scaled_exact
 
 _ROWS = 4096
 PMAX = 17  # digits: %.17g is every float64 exactly
@@ -113,23 +113,6 @@ def _decimal(x: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     return a, main, e, m
 
 
-_SPLIT = 134217729.0  # 2^27 + 1: Veltkamp's split of a float64 into two 26-bit halves
-_EXACT = 22  # 10^k is a float64 exactly up to here
-
-
-def _two_product(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """a·b = p + err exactly (Dekker; no overflow for |a|, |b| < 1e280)."""
-    p = a * b
-    c = _SPLIT * a
-    ah = c - (c - a)
-    al = a - ah
-    c = _SPLIT * b
-    bh = c - (c - b)
-    bl = b - bh
-    err = ((ah * bh - p) + ah * bl + al * bh) + al * bl
-    return p, err
-
-
 def _decimal_exact(x: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """As ``_decimal`` for 13 <= P <= 17 (and any P near a rounding tie): |x|·10^(P-1-e) as hi + lo, hi the product rounded and lo its error (one
     exact power, or two with the second product's error carried over), so the scaled value is known to far better
@@ -141,14 +124,14 @@ def _decimal_exact(x: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray, np.nd
     e = np.floor(np.log10(am)).astype(np.int32)
     for _ in range(3):  # log10 can be one off next to a power of ten
         k = (P - 1) - e
-        hi, lo = _scaled_exact(am, k)
+        hi, lo = scaled_exact(am, np.clip(k, 0, KMAX))  # k outside 1..44 only where main is False
         # the exact value hi + lo against the bounds (hi alone may have rounded onto one)
         low = (hi < lo_m) | ((hi == lo_m) & (lo < 0))
         high = (hi > hi_m) | ((hi == hi_m) & (lo >= 0))
         if not (low.any() or high.any()):
             break
         e = e - low + high
-    main &= ~(low | high) & (k > 0) & (k <= 2 * _EXACT)
+    main &= ~(low | high) & (k > 0) & (k <= KMAX)
     whole = np.floor(hi)
     frac = (hi - whole) + lo  # hi is an integer from 2^53 up; below, its fraction is exact
     up = np.floor(frac + 0.5)
@@ -159,20 +142,6 @@ def _decimal_exact(x: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray, np.nd
     m[carry] = lo_m
     e[carry] += 1
     return a, main, e, m
-
-
-def _scaled_exact(a: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """a·10^k as (rounded product, its error) for 0 < k <= 44; elsewhere anything (not used)."""
-    kk = np.clip(k, 0, 2 * _EXACT)
-    first = np.minimum(kk, _EXACT)
-    hi, lo = _two_product(a, _POW10[first + _KMAX])
-    rest = kk - first
-    two = np.flatnonzero(rest > 0)
-    if two.size:
-        p10 = _POW10[rest[two] + _KMAX]
-        h2, l2 = _two_product(hi[two], p10)
-        hi[two], lo[two] = h2, l2 + lo[two] * p10
-    return hi, lo
 
 
 def _digits(m: np.ndarray, P: int) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:

@@ -34,18 +34,12 @@ from typing import Any
 
 import numpy as np
 
-from emgpost.export.digits import DIG1, DIG4, TZ4
+from emgpost.export.digits import DIG1, DIG4, KMAX, POW, TZ4, scaled_exact
 
 BLOCK = 32_768  # values formatted at a time: their temporaries stay in cache
 _TOL = 1e-9  # units of the 17th digit: every rounding error of step 1-3 is below 1e-13 of one
-_SPLIT = 134217729.0  # 2^27 + 1: Veltkamp's split of a float64 into two 26-bit halves
-_EXACT = 22  # 10^k is a float64 exactly up to here
-_KMAX = 2 * _EXACT
 _LOW, _HIGH = 1e-28, 1e17  # the range done here: 0 <= k <= 44
-_POW = np.array([float(f"1e{k}") for k in range(_KMAX + 1)])  # correctly rounded; exact up to 1e22
-_POW_HI = _SPLIT * _POW - (_SPLIT * _POW - _POW)
-_POW_LO = _POW - _POW_HI
-_HALF = 0.5 * _POW
+_HALF = 0.5 * POW
 _MANTISSA = np.uint64((1 << 52) - 1)
 _EXPONENT = np.uint64(0x7FF << 52)
 _ULP_SHIFT = np.uint64(52 << 52)  # an exponent field less 52: the value of the last significand bit
@@ -125,34 +119,11 @@ def _rows(table: np.ndarray, bare: bool) -> np.ndarray:
     return out
 
 
-def _two_product(a: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """a·10^k = p + err exactly, 0 <= k <= 22 (Dekker; 10^k's halves from a table)."""
-    b, bh, bl = _POW[k], _POW_HI[k], _POW_LO[k]
-    p = a * b
-    c = _SPLIT * a
-    ah = c - (c - a)
-    al = a - ah
-    err = ((ah * bh - p) + ah * bl + al * bh) + al * bl
-    return p, err
-
-
-def _scaled(a: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """a·10^k as hi + lo for 0 <= k <= 44: exact to 22, beyond that (a second product) to about 2^-106 of it."""
-    first = np.minimum(k, _EXACT)
-    hi, lo = _two_product(a, first)
-    two = np.flatnonzero(k > _EXACT)
-    if two.size:
-        rest = k[two] - _EXACT
-        h2, l2 = _two_product(hi[two], rest)
-        hi[two], lo[two] = h2, l2 + lo[two] * _POW[rest]
-    return hi, lo
-
-
 def _exponent(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """floor(log10 a) as e, and a·10^(16 - e) as hi + lo in [10^16, 10^17), for 1e-28 <= a < 1e17; where that fails
     (log10 is at most one off, but e may leave the range) the last array is False."""
     e = np.floor(np.log10(a)).astype(np.int64)
-    hi, lo = _scaled(a, 16 - e)
+    hi, lo = scaled_exact(a, 16 - e)
     ok = np.ones(a.size, dtype=bool)
     i = np.flatnonzero((hi <= 1e16) | (hi >= 1e17))  # the few where log10 may be one off, next to a power of ten
     for _ in range(3):
@@ -163,10 +134,10 @@ def _exponent(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
         if not i.size:
             break
         e[i] += high[low | high].astype(np.int64) - low[low | high]
-        inside = (e[i] >= 16 - _KMAX) & (e[i] <= 16)
+        inside = (e[i] >= 16 - KMAX) & (e[i] <= 16)
         ok[i] = inside
         e[i] = np.where(inside, e[i], 0)  # and 1.0 in their place: finite numbers that are not used
-        hi[i], lo[i] = _scaled(np.where(inside, a[i], 1.0), 16 - e[i])
+        hi[i], lo[i] = scaled_exact(np.where(inside, a[i], 1.0), 16 - e[i])
     else:
         ok[i], e[i], hi[i], lo[i] = False, 0, 1e16, 0.0
     return e, hi, lo, ok
