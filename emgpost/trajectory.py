@@ -154,7 +154,10 @@ class Trajectory:
     def acceleration(self, t: FloatArray) -> FloatArray:
         """d²s/dt² = s''(u) u̇² + s'(u) ü, (len(t), d) in ``units``/s²."""
         u, ud, udd = self._u(t)
-        return self.spline(u, 2) * (ud * ud)[:, None] + self.spline(u, 1) * udd[:, None]
+        return self._acceleration(u, ud, udd, self.spline(u, 1))
+
+    def _acceleration(self, u: FloatArray, ud: FloatArray, udd: FloatArray, s1: FloatArray) -> FloatArray:
+        return self.spline(u, 2) * (ud * ud)[:, None] + s1 * udd[:, None]
 
     def jerk(self, t: FloatArray) -> FloatArray:
         """d³s/dt³ = s''' u̇³ + 3 s'' u̇ ü (ü piecewise constant), in ``units``/s³."""
@@ -166,12 +169,8 @@ class Trajectory:
         method bit for bit, with the time law and each derivative of the spline evaluated once."""
         u, ud, udd = self._u(t)
         s1 = self.spline(u, 1)
-        acceleration = self.spline(u, 2) * (ud * ud)[:, None] + s1 * udd[:, None]
-        rho = np.interp(u, self.u, self.tolerance.rho)
-        quat = None
-        if self.orientation is not None and self.q_ref is not None:
-            quat = quaternion_from_local(self.q_ref, self.orientation(u))
-        return self.spline(u), s1 * ud[:, None], acceleration, rho, quat
+        acceleration = self._acceleration(u, ud, udd, s1)
+        return self.spline(u), s1 * ud[:, None], acceleration, self._rho(u), self._quaternion(u)
 
     def rpy(self, t: FloatArray) -> FloatArray | None:
         """Fitted local roll-pitch-yaw [rad] at t, or None for a position-only demonstration."""
@@ -181,14 +180,19 @@ class Trajectory:
 
     def quaternion(self, t: FloatArray) -> FloatArray | None:
         """Fitted orientation (x, y, z, w) at t, or None for a position-only demonstration."""
-        rpy = self.rpy(t)
-        if rpy is None or self.q_ref is None:
+        return self._quaternion(self._u(t)[0])
+
+    def _quaternion(self, u: FloatArray) -> FloatArray | None:
+        if self.orientation is None or self.q_ref is None:
             return None
-        return quaternion_from_local(self.q_ref, rpy)
+        return quaternion_from_local(self.q_ref, self.orientation(u))
 
     def tolerance_at(self, t: FloatArray) -> FloatArray:
         """The position tolerance ρ of the demonstration sample at the same path parameter."""
-        return np.interp(self._u(t)[0], self.u, self.tolerance.rho)
+        return self._rho(self._u(t)[0])
+
+    def _rho(self, u: FloatArray) -> FloatArray:
+        return np.interp(u, self.u, self.tolerance.rho)
 
     def times(self, rate: float | None) -> FloatArray:
         """Sample times at ``rate`` Hz from t0 to t1 inclusive, or the demo's own times (demo law)."""
