@@ -31,6 +31,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from math import comb
+from types import ModuleType
 
 import numpy as np
 import scipy.sparse as sp
@@ -38,6 +39,12 @@ import scipy.sparse as sp
 from emgpost import spline as bs
 from emgpost.engine import lsq
 from emgpost.types import FloatArray
+
+kernel: ModuleType | None  # the compiled fit loop (setup.py builds it where a C compiler is found); else numpy's
+try:
+    from emgpost.engine import prefixkernel as kernel
+except ImportError:  # pragma: no cover - an install without a C compiler
+    kernel = None
 
 # Spans per block at most: the expansion's terms are at most (1 + SPANS_PER_BLOCK)^6 = 729 times the moment they
 # add to, which keeps the fit within about 1e-12 of q's size of MomentFit's. Beyond it the blocks are rebuilt
@@ -102,6 +109,13 @@ def _end_spans(ms: np.ndarray) -> np.ndarray:
 _UNIFORM_GRAM_FLAT = _UNIFORM_GRAM.transpose(2, 0, 1).reshape(7, 16)
 
 
+KERNEL_MAX_AXES = 8  # the compiled loop's fixed scratch; more axes take the numpy path
+# what the compiled loop reads its basis from: span_polynomials(m) for m = 1..9, then the uniform cubics and their
+# moment-to-block map
+_KERNEL_BASIS = np.concatenate(
+    [*(lsq.span_polynomials(m).ravel() for m in range(1, 10)), lsq.UNIFORM.ravel(), _UNIFORM_GRAM_FLAT.ravel()]
+)
+
 ROWS_PER_PRODUCT = 2048  # a thin product of more rows than this goes to BLAS's threads, 10-100 times slower here
 
 
@@ -138,12 +152,14 @@ class PrefixMoments:
     pinned to q_0 and q_n as in ``lsq.MomentFit``.
     """
 
-    def __init__(self, u: FloatArray, q: FloatArray, w: FloatArray) -> None:
+    def __init__(self, u: FloatArray, q: FloatArray, w: FloatArray, *, compiled: bool = True) -> None:
         self.u = np.ascontiguousarray(u, dtype=np.float64)
         self.n, self.d = q.shape
+        # the compiled fit loop where it is built (False: numpy's, which it agrees with to rounding)
+        self.compiled = compiled and kernel is not None and self.d <= KERNEL_MAX_AXES
         self.q0, self.qn = q[0].copy(), q[-1].copy()
         self.qt = np.ascontiguousarray(q.T)
-        self.w = np.asarray(w, dtype=np.float64)
+        self.w = np.ascontiguousarray(w, dtype=np.float64)
         self.k = 0  # blocks of the prefix sums built so far (0: none)
         self._starts = np.empty(0, dtype=np.intp)  # first sample of each block, and n
         self._block = np.empty(0, dtype=np.intp)  # each sample's block
@@ -161,6 +177,12 @@ class PrefixMoments:
         n, d, rows = self.n, self.d, 7 + 4 * self.d
         starts = np.r_[np.searchsorted(self.u, np.arange(k) / k), n]  # equal for empty blocks
         block = np.repeat(np.arange(k), np.diff(starts))
+        if self.compiled:
+            assert kernel is not None
+            pre = np.empty((n + k, rows))
+            kernel.build(self.u, self.w, self.qt, starts, k, pre)  # zero rows exactly zero: the same differences
+            self._built(k, starts, block, pre)
+            return
         pre = np.zeros((n + k, rows))
         # whole blocks of about lsq.CHUNK samples at a time, so the temporaries stay small
         edges = np.unique(np.r_[0, np.searchsorted(starts, np.arange(lsq.CHUNK, n, lsq.CHUNK)), k])
@@ -190,11 +212,14 @@ class PrefixMoments:
                 b = int(block[a + lo])
                 pre[a + lo + b] = zero[:, i]
                 pre[a + lo + b + 1 : a + hi + b + 1] = vals[:, lo:hi].T
+        self._built(k, starts, block, pre)
+
+    def _built(self, k: int, starts: np.ndarray, block: np.ndarray, pre: FloatArray) -> None:
         self.k, self._starts, self._block, self._pre = k, starts, block, pre
         self._tree = self._tree_offsets = None
         if k >= TREE_MIN_K and k & (k - 1) == 0:
             self._tree, self._tree_offsets = _block_tree(
-                pre[starts[1:] + np.arange(k)] - pre[starts[:-1] + np.arange(k)], d
+                pre[starts[1:] + np.arange(k)] - pre[starts[:-1] + np.arange(k)], self.d
             )
 
     @property
@@ -353,6 +378,8 @@ class PrefixMoments:
         """
         ns = np.asarray(ns, dtype=np.intp)
         ms = ns - bs.DEGREE + 1
+        if self.compiled:
+            return self._compiled_solve(ns, ms, stretch)
         mom, qmom = self.span_moments(ms, stretch)
         c = span_tables(ms)
         width = ns + 1
@@ -379,11 +406,28 @@ class PrefixMoments:
         cond = _interior_solve(band, rhs, p, off, ns)
         return Fits(ns=ns, p=p, off=off, span_off=span_off, c=c, cond=cond)
 
+    def _compiled_solve(self, ns: np.ndarray, ms: np.ndarray, stretch: int) -> Fits:
+        """``solve`` through the compiled loop: each N's span moments, banded system and Cholesky solve in one pass."""
+        assert kernel is not None
+        self.ensure(int(ms.max()), stretch)
+        width = ns + 1
+        p = np.empty((int(width.sum()), self.d))
+        cond = np.empty(len(ns))
+        kernel.fit_batch(
+            self._pre, self._starts, self._block, self.u, self.q0, self.qn, ns, _KERNEL_BASIS, self.k, p, cond,
+        )  # fmt: skip
+        return Fits(ns=ns, p=p, off=np.cumsum(width) - width, span_off=np.cumsum(ms) - ms, c=span_tables(ms), cond=cond)
+
     def errors(self, fits: Fits, idx: np.ndarray) -> FloatArray:
         """e = s(u*_j) - q_j of each fit at the samples ``idx``, (len(fits.ns), d, len(idx)).
 
         Evaluated per span as ``MomentFit.errors`` does: span floor(u·M) (the last one for u = 1), τ = u·M - span.
         """
+        if self.compiled:
+            assert kernel is not None
+            got = np.empty((self.d, len(fits.ns), len(idx)))
+            kernel.errors(self.u, self.qt, fits.p, fits.off, fits.ns, _KERNEL_BASIS, np.asarray(idx, np.intp), got)
+            return got.transpose(1, 0, 2)
         ms = (fits.ns - bs.DEGREE + 1)[:, None]
         x = self.u[idx][None, :] * ms
         span = np.minimum(np.floor(x).astype(np.intp), ms - 1)
@@ -469,9 +513,12 @@ class Fits:
     cond: FloatArray  # a lower bound of each interior block's condition number; inf: not positive definite
     _power: FloatArray | None = None
     _rows: FloatArray | None = None
+    _whole: Fits | None = None  # the batch a fit of ``one`` belongs to: its spans are numbered in the batch's
 
     def power(self) -> FloatArray:
         """Each span's fit as a cubic in τ: ``[span, power, axis]``, (ΣM, 4, d); worked out once."""
+        if self._whole is not None:
+            return self._whole.power()
         if self._power is None:
             which = np.repeat(np.arange(len(self.ns)), self.ns - bs.DEGREE + 1)
             first = self.off[which] + np.arange(len(which)) - self.span_off[which]  # each span's first control point
@@ -487,6 +534,8 @@ class Fits:
 
     def power_rows(self) -> FloatArray:
         """``power`` as ``[power, axis, span]`` (4, d, ΣM), contiguous: what evaluating at many samples gathers from."""
+        if self._whole is not None:
+            return self._whole.power_rows()
         if self._rows is None:
             object.__setattr__(self, "_rows", np.ascontiguousarray(self.power().transpose(1, 2, 0)))
         assert self._rows is not None
@@ -505,6 +554,5 @@ class Fits:
             span_off=self.span_off[i : i + 1],
             c=self.c,
             cond=self.cond[i : i + 1],
-            _power=self.power(),
-            _rows=self.power_rows(),
+            _whole=self._whole or self,  # the batch's coefficients, worked out only if asked for
         )

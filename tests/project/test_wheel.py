@@ -21,6 +21,9 @@ from ..conftest import ROOT
 PACKAGES = {"emgpost": ROOT / "emgpost", "emgpost.schemas": ROOT / "schemas"} | {
     p.name: p for p in sorted(ROOT.glob("plugins/*/emgpost_*"))
 }
+# C sources of extension modules (setup.py): compiled into the wheel, not shipped as data; and what they build to
+EXTENSION_SOURCES = {"emgpost/engine/prefixkernel.c"}
+BUILT = (".so", ".pyd")
 
 
 def test_schemas_are_package_data_read_through_importlib_resources() -> None:
@@ -54,12 +57,25 @@ def test_every_data_file_of_a_package_is_in_package_data() -> None:
     for name, pkg in PACKAGES.items():
         patterns = data.get(name, []) + data.get("*", [])
         for f in pkg.rglob("*"):
-            if f.is_dir() or f.suffix in (".py", ".pyc") or "__pycache__" in f.parts:
+            if f.is_dir() or f.suffix in (".py", ".pyc", *BUILT) or "__pycache__" in f.parts:
                 continue
             rel = f.relative_to(pkg).as_posix()
+            if f"{name}/{rel}" in EXTENSION_SOURCES:
+                continue
             if not any(fnmatch.fnmatch(rel, p) for p in patterns):
                 missing.append(f"{name}/{rel}")
     assert not missing, f"not in [tool.setuptools.package-data]: {missing}"
+
+
+def test_every_extension_source_is_built_by_setup_py() -> None:
+    setup = (ROOT / "setup.py").read_text()
+    for src in EXTENSION_SOURCES:
+        assert f'"{src}"' in setup, src
+        assert (ROOT / src).is_file(), src
+        stub = (ROOT / src).with_suffix(".pyi")
+        assert stub.is_file(), f"{src} has no type stub beside it"
+    data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
+    assert "*.pyi" in data["emgpost.engine"], "the compiled modules' stubs must ship in the wheel"
 
 
 def test_no_package_reads_files_beside_the_source_tree() -> None:

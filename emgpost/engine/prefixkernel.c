@@ -1,0 +1,469 @@
+/* The least-squares fits of many N from block prefix sums, compiled: emgpost.engine.prefix's fit loop.
+ *
+ * ``PrefixMoments.solve`` does this in numpy, a batch of N at a time. The work per N is small (a few hundred
+ * pieces of 7 + 4d moments, a banded system of N - 1 rows with three off-diagonals), so numpy spends most of
+ * it on temporaries and call overhead: here it is one pass per N, with the same formulas in the same order
+ * where the order matters for rounding (the Pascal shift of each piece, the pieces of a span summed in turn,
+ * r^p by pow). The banded Cholesky factor is the textbook one and not LAPACK's, so the fits agree with the numpy
+ * path's to rounding, not bit for bit (tests/engine/test_prefix_kernel.py).
+ *
+ * Only the Python C API and the buffer protocol are used (no numpy headers): the caller passes C-contiguous
+ * float64 and int64 buffers and preallocated outputs, and checks their shapes (emgpost.engine.prefix).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define MAXD 8 /* axes at most (positions: 3; the caller falls back to numpy above this) */
+/* the basis: span_polynomials(m) for m = 1..9 (45 spans), the uniform cubics, their moment-to-block map */
+#define BASIS (45 * 16 + 16 + 7 * 16)
+#define PREFETCH 8 /* spans ahead whose memory is asked for before it is read: the loop waits on memory, not arithmetic */
+
+typedef struct {
+    const double *pre; /* (n + k, rows): per block, a zero row and the running sums (prefix.PrefixMoments._build) */
+    const int64_t *starts; /* (k + 1,) first sample of each block, then n */
+    const int64_t *block;  /* (n,) each sample's block */
+    const double *u;       /* (n,) sample parameters, sorted */
+    const double *q0, *qn; /* (d,) the pinned end points */
+    const double *tables;  /* span_polynomials(m) for m = 1..9, concatenated: (45, 4, 4) [span][a][p] */
+    const double *uniform; /* (4, 4) the uniform cubic's table [a][p] */
+    const double *gram;    /* (7, 16) a uniform span's block of BᵀWB from its moments */
+    int64_t n, k, d, rows;
+} Data;
+
+static const double *table_of(const Data *g, int64_t m, int64_t j) {
+    /* the 4x4 table [a][p] of span j of m spans, or NULL where it is the uniform one */
+    if (m <= 8) return g->tables + 16 * (m * (m - 1) / 2 + j);
+    const double *nine = g->tables + 16 * 36; /* span_polynomials(9) */
+    if (j < 2) return nine + 16 * j;
+    if (j >= m - 2) return nine + 16 * (j - (m - 2) + 7);
+    return NULL;
+}
+
+static int64_t first_at_or_above(const Data *g, int64_t guess, double x) {
+    /* np.searchsorted(u, x, side="left"), searched outward from ``guess`` then by bisection: the answer is usually
+       a sample or two from an interpolated guess, so this touches a cache line or two of u instead of a bisection's
+       dozen across the array */
+    int64_t n = g->n, lo, hi, step = 1;
+    guess = guess < 0 ? 0 : (guess > n ? n : guess);
+    if (guess < n && g->u[guess] < x) { /* the answer is above guess: u[< lo] < x throughout */
+        lo = hi = guess + 1;
+        while (hi < n && g->u[hi] < x) {
+            lo = hi + 1;
+            hi = hi + step > n ? n : hi + step;
+            step *= 2;
+        }
+    } else { /* the answer is at most guess: u[>= hi] >= x throughout */
+        lo = hi = guess;
+        while (lo > 0 && g->u[lo - 1] >= x) {
+            hi = lo - 1;
+            lo = lo - step < 0 ? 0 : lo - step;
+            step *= 2;
+        }
+    }
+    while (lo < hi) { /* the answer lies in [lo, hi] */
+        int64_t mid = lo + (hi - lo) / 2;
+        if (g->u[mid] < x) lo = mid + 1;
+        else hi = mid;
+    }
+    return lo;
+}
+
+static int64_t guess_of(const Data *g, double x) {
+    /* where u crosses x, interpolated in the block that holds x (blocks are equal widths of u) */
+    double at = x * (double)g->k;
+    int64_t b = (int64_t)at;
+    b = b < 0 ? 0 : (b >= g->k ? g->k - 1 : b);
+    return g->starts[b] + (int64_t)((at - (double)b) * (double)(g->starts[b + 1] - g->starts[b]));
+}
+
+static void span_bounds(const Data *g, int64_t m, int64_t *b) {
+    /* PrefixMoments.starts: the first sample with u*M >= j for j = 0..M, n for j = M */
+    double mf = (double)m;
+    for (int64_t j = 0; j <= m; j++) {
+        double jf = (double)j;
+        if (j + PREFETCH <= m) __builtin_prefetch(g->u + guess_of(g, (double)(j + PREFETCH) / mf));
+        int64_t at = first_at_or_above(g, guess_of(g, jf / mf), jf / mf);
+        for (int pass = 0; pass < 2; pass++) {
+            int down = at > 0 && g->u[at - 1] * mf >= jf;
+            int up = at < g->n && g->u[at < g->n ? at : g->n - 1] * mf < jf;
+            if (!down && !up) break;
+            at = at - down + up;
+        }
+        if (j == m) at = g->n;
+        b[j] = at;
+    }
+}
+
+static void prefetch_rows(const Data *g, int64_t a) {
+    /* the prefix row a span starting at sample a reads first (its block's row at a), and the block index */
+    if (a >= g->n) return;
+    const double *row = g->pre + (a + g->block[a]) * g->rows;
+    for (int64_t r = 0; r < g->rows; r += 8) __builtin_prefetch(row + r);
+    __builtin_prefetch(row + g->rows - 1);
+}
+
+#define INLINE static inline __attribute__((always_inline))
+
+INLINE void span_moments(const Data *g, const int64_t d, int64_t m, int64_t j, int64_t a, int64_t z, const double *rp,
+                         double *mom, double *qmom) {
+    /* Σ w τ^p (p <= 6) into mom[7], Σ w τ^p q_i (p <= 3) into qmom[4 * d] ([p][i]), over the samples [a, z) */
+    const int64_t rows = 7 + 4 * d, k = g->k;
+    double sums[7 + 4 * MAXD], v[7], qv[4 * MAXD];
+    memset(sums, 0, sizeof(double) * (size_t)rows);
+    if (z > a) {
+        double step = (double)k / (double)m;
+        for (int64_t blk = g->block[a]; blk <= g->block[z - 1]; blk++) {
+            int64_t lo = g->starts[blk] > a ? g->starts[blk] : a;
+            int64_t hi = g->starts[blk + 1] < z ? g->starts[blk + 1] : z;
+            const double *top = g->pre + (hi + blk) * rows, *bot = g->pre + (lo + blk) * rows;
+            double s = ((double)blk + 0.5) - (double)j * step;
+            for (int r = 0; r < 7; r++) v[r] = top[r] - bot[r];
+            for (int64_t r = 0; r < 4 * d; r++) qv[r] = top[7 + r] - bot[7 + r];
+            sums[0] += v[0];
+            for (int64_t i = 0; i < d; i++) sums[7 + i] += qv[i];
+            /* the Pascal recurrence v_i <- s v_i + v_(i+1): after p steps v_0 = Σ w (y + s)^p */
+            for (int p = 1; p < 7; p++) {
+                for (int i = 0; i < 7 - p; i++) v[i] = v[i] * s + v[i + 1];
+                sums[p] += v[0];
+                if (p < 4) {
+                    for (int i = 0; i < 4 - p; i++)
+                        for (int64_t x = 0; x < d; x++) qv[i * d + x] = qv[i * d + x] * s + qv[(i + 1) * d + x];
+                    for (int64_t x = 0; x < d; x++) sums[7 + d * p + x] += qv[x];
+                }
+            }
+        }
+    }
+    for (int p = 0; p < 7; p++) mom[p] = sums[p] * rp[p];
+    for (int p = 0; p < 4; p++)
+        for (int64_t x = 0; x < d; x++) qmom[p * d + x] = sums[7 + d * p + x] * rp[p];
+}
+
+INLINE void add_span(const Data *g, const int64_t d, const double *tab, const double *mom, const double *qmom,
+                     double *h[4], double *rhs, int64_t col) {
+    /* span's block of BᵀWB into the band h[o][i] = H(i, i + o) and its part of BᵀWq into rhs, at control point col */
+    double blk[16];
+    const double *c = tab ? tab : g->uniform;
+    if (tab) {
+        for (int a = 0; a < 4; a++)
+            for (int b = 0; b < 4; b++) {
+                double acc = 0.0;
+                for (int p = 0; p < 4; p++) {
+                    double row = 0.0;
+                    for (int q = 0; q < 4; q++) row += mom[p + q] * c[b * 4 + q];
+                    acc += c[a * 4 + p] * row;
+                }
+                blk[a * 4 + b] = acc;
+            }
+    } else {
+        for (int e = 0; e < 16; e++) {
+            double acc = 0.0;
+            for (int p = 0; p < 7; p++) acc += mom[p] * g->gram[p * 16 + e];
+            blk[e] = acc;
+        }
+    }
+    for (int a = 0; a < 4; a++) {
+        for (int b = a; b < 4; b++) h[b - a][col + a] += blk[a * 4 + b];
+        for (int64_t x = 0; x < d; x++) {
+            double acc = 0.0;
+            for (int p = 0; p < 4; p++) acc += c[a * 4 + p] * qmom[p * d + x];
+            rhs[(col + a) * d + x] += acc;
+        }
+    }
+}
+
+INLINE double interior_solve(int64_t size, double *h[4], double *rhs, const int64_t d, double *inv, double *out) {
+    /* Cholesky H = UᵀU of the interior rows 1..N-1 (bandwidth 3), then x into out; the condition bound, inf if not
+       positive definite. U(i, i + o) is kept in h[o][i + 1] (overwriting H as it goes), 1 / U(i, i) in inv[i]. */
+    double pmax = 0.0, pmin = INFINITY;
+    for (int64_t j = 0; j < size; j++) {
+        int64_t first = j >= 3 ? j - 3 : 0;
+        for (int64_t i = first; i < j; i++) {
+            double s = h[j - i][i + 1];
+            for (int64_t l = first; l < i; l++) s -= h[i - l][l + 1] * h[j - l][l + 1];
+            h[j - i][i + 1] = s * inv[i];
+        }
+        double s = h[0][j + 1];
+        for (int64_t l = first; l < j; l++) s -= h[j - l][l + 1] * h[j - l][l + 1];
+        if (!(s > 0.0)) return INFINITY;
+        double piv = sqrt(s);
+        inv[j] = 1.0 / piv;
+        if (piv > pmax) pmax = piv;
+        if (piv < pmin) pmin = piv;
+    }
+    /* the axes side by side, so that their substitutions overlap */
+    for (int64_t j = 0; j < size; j++) { /* Uᵀ y = b */
+        int64_t first = j >= 3 ? j - 3 : 0;
+        for (int64_t x = 0; x < d; x++) {
+            double s = rhs[(j + 1) * d + x];
+            for (int64_t l = first; l < j; l++) s -= h[j - l][l + 1] * out[l * d + x];
+            out[j * d + x] = s * inv[j];
+        }
+    }
+    for (int64_t j = size - 1; j >= 0; j--) { /* U x = y */
+        int64_t last = j + 3 < size ? j + 3 : size - 1;
+        for (int64_t x = 0; x < d; x++) {
+            double s = out[j * d + x];
+            for (int64_t l = j + 1; l <= last; l++) s -= h[l - j][j + 1] * out[l * d + x];
+            out[j * d + x] = s * inv[j];
+        }
+    }
+    double ratio = pmax / pmin;
+    return ratio * ratio;
+}
+
+INLINE double fit_one_d(const Data *g, const int64_t d, int64_t big_n, double *work, double *p) {
+    /* the fit with N + 1 control points into p ((N + 1) x d); its condition bound */
+    int64_t m = big_n - 2, width = big_n + 1;
+    int64_t *bounds = (int64_t *)work;
+    double *h[4];
+    double *base = work + (m + 1);
+    for (int o = 0; o < 4; o++) h[o] = base + o * width;
+    double *rhs = base + 4 * width, *mom = rhs + width * d, *qmom = mom + 7, *inv = qmom + 4 * d;
+    memset(base, 0, sizeof(double) * (size_t)(width * (4 + d)));
+    span_bounds(g, m, bounds);
+    double rp[7]; /* r^p, r = M/K: the span moments' scale, by pow as numpy's power takes it */
+    for (int p = 0; p < 7; p++) rp[p] = pow((double)m / (double)g->k, (double)p);
+    for (int64_t j = 0; j < PREFETCH && j < m; j++) __builtin_prefetch(g->block + bounds[j]);
+    for (int64_t j = 0; j < m; j++) {
+        if (j + PREFETCH < m) prefetch_rows(g, bounds[j + PREFETCH]);
+        if (j + 2 * PREFETCH < m) __builtin_prefetch(g->block + bounds[j + 2 * PREFETCH]);
+        span_moments(g, d, m, j, bounds[j], bounds[j + 1], rp, mom, qmom);
+        add_span(g, d, table_of(g, m, j), mom, qmom, h, rhs, j);
+    }
+    for (int64_t o = 1; o < 4; o++)
+        for (int64_t x = 0; x < d; x++) {
+            rhs[o * d + x] -= h[o][0] * g->q0[x];
+            rhs[(big_n - o) * d + x] -= h[o][big_n - o] * g->qn[x];
+        }
+    for (int64_t x = 0; x < d; x++) {
+        p[x] = g->q0[x];
+        p[big_n * d + x] = g->qn[x];
+    }
+    double cond = interior_solve(big_n - 1, h, rhs, d, inv, p + d);
+    if (isinf(cond))
+        for (int64_t i = d; i < big_n * d; i++) p[i] = NAN;
+    return cond;
+}
+
+static double fit_one(const Data *g, int64_t big_n, double *work, double *p) {
+    /* positions (three axes) get a copy of the loop with d fixed, which the compiler unrolls */
+    return g->d == 3 ? fit_one_d(g, 3, big_n, work, p) : fit_one_d(g, g->d, big_n, work, p);
+}
+
+typedef struct {
+    Py_buffer view;
+    int held;
+} Buf;
+
+static int take(PyObject *obj, Buf *b, const char *format, Py_ssize_t count, int writable, const char *name) {
+    /* a C-contiguous buffer of ``count`` items of ``format`` ("d" or "q") */
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, &b->view, flags) < 0) return -1;
+    b->held = 1;
+    const char *f = b->view.format ? b->view.format : "B";
+    if (f[0] == '<' || f[0] == '=' || f[0] == '@') f++;
+    int ok = b->view.itemsize == 8 && (f[0] == format[0] || (format[0] == 'q' && f[0] == 'l')) && f[1] == 0;
+    if (!ok || (count >= 0 && b->view.len != count * 8)) {
+        PyErr_Format(PyExc_ValueError, "prefixkernel: %s must be %zd C-contiguous %s", name, count,
+                     format[0] == 'd' ? "float64" : "int64");
+        return -1;
+    }
+    return 0;
+}
+
+static PyObject *fit_batch(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *o[11];
+    long long k;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOLOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &o[7], &k, &o[9],
+                          &o[10]))
+        return NULL;
+    Buf b[11] = {0};
+    PyObject *result = NULL;
+    double *work = NULL;
+    Data g;
+    if (take(o[3], &b[3], "d", -1, 0, "u") < 0 || take(o[4], &b[4], "d", -1, 0, "q0") < 0) goto done;
+    g.n = b[3].view.len / 8;
+    g.d = b[4].view.len / 8;
+    g.k = k;
+    g.rows = 7 + 4 * g.d;
+    if (g.d < 1 || g.d > MAXD || g.k < 1 || g.n < 2) {
+        PyErr_SetString(PyExc_ValueError, "prefixkernel: 1 to 8 axes, at least one block and two samples");
+        goto done;
+    }
+    if (take(o[0], &b[0], "d", (g.n + g.k) * g.rows, 0, "pre") < 0 || take(o[1], &b[1], "q", g.k + 1, 0, "starts") < 0 ||
+        take(o[2], &b[2], "q", g.n, 0, "block") < 0 || take(o[5], &b[5], "d", g.d, 0, "qn") < 0 ||
+        take(o[6], &b[6], "q", -1, 0, "ns") < 0 || take(o[7], &b[7], "d", BASIS, 0, "basis") < 0)
+        goto done;
+    Py_ssize_t count = b[6].view.len / 8;
+    const int64_t *ns = (const int64_t *)b[6].view.buf;
+    int64_t total = 0, top = 0;
+    for (Py_ssize_t i = 0; i < count; i++) {
+        if (ns[i] < 3 || ns[i] - 2 > g.n) {
+            PyErr_SetString(PyExc_ValueError, "prefixkernel: every N must be at least 3 and at most n + 1");
+            goto done;
+        }
+        total += ns[i] + 1;
+        if (ns[i] > top) top = ns[i];
+    }
+    if (take(o[9], &b[9], "d", total * g.d, 1, "p") < 0 || take(o[10], &b[10], "d", count, 1, "cond") < 0) goto done;
+    g.pre = b[0].view.buf;
+    g.starts = b[1].view.buf;
+    g.block = b[2].view.buf;
+    g.u = b[3].view.buf;
+    g.q0 = b[4].view.buf;
+    g.qn = b[5].view.buf;
+    g.tables = b[7].view.buf;
+    g.uniform = g.tables + 45 * 16;
+    g.gram = g.uniform + 16;
+    work = malloc(sizeof(double) * (size_t)((top + 1) * (6 + g.d) + 7 + 4 * g.d + 8));
+    if (!work) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *p = b[9].view.buf, *cond = b[10].view.buf;
+    Py_BEGIN_ALLOW_THREADS;
+    int64_t off = 0;
+    for (Py_ssize_t i = 0; i < count; i++) {
+        cond[i] = fit_one(&g, ns[i], work, p + off * g.d);
+        off += ns[i] + 1;
+    }
+    Py_END_ALLOW_THREADS;
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    free(work);
+    for (int i = 0; i < 11; i++)
+        if (b[i].held) PyBuffer_Release(&b[i].view);
+    return result;
+}
+
+static PyObject *build(PyObject *self, PyObject *args) {
+    /* PrefixMoments._build's prefix sums: per block b, a zero row at starts[b] + b, then the running sums of
+       [w y^p (p <= 6), w y^p q_i (p <= 3, then axis i)] up to each sample, y = u K - b - 1/2 */
+    (void)self;
+    PyObject *o[5];
+    long long k;
+    if (!PyArg_ParseTuple(args, "OOOOLO", &o[0], &o[1], &o[2], &o[3], &k, &o[4])) return NULL;
+    Buf b[5] = {0};
+    PyObject *result = NULL;
+    if (take(o[0], &b[0], "d", -1, 0, "u") < 0) goto done;
+    int64_t n = b[0].view.len / 8;
+    if (take(o[1], &b[1], "d", n, 0, "w") < 0 || take(o[2], &b[2], "d", -1, 0, "qt") < 0) goto done;
+    int64_t d = n ? b[2].view.len / 8 / n : 0, rows = 7 + 4 * d;
+    if (k < 1 || n < 1 || d < 1 || d > MAXD || d * n * 8 != b[2].view.len) {
+        PyErr_SetString(PyExc_ValueError, "prefixkernel: qt must be (d, n) with 1 <= d <= 8, and at least one block");
+        goto done;
+    }
+    if (take(o[3], &b[3], "q", k + 1, 0, "starts") < 0 || take(o[4], &b[4], "d", (n + k) * rows, 1, "pre") < 0)
+        goto done;
+    const double *u = b[0].view.buf, *w = b[1].view.buf, *qt = b[2].view.buf;
+    const int64_t *starts = b[3].view.buf;
+    double *pre = b[4].view.buf;
+    Py_BEGIN_ALLOW_THREADS;
+    double acc[7 + 4 * MAXD], val[7];
+    for (int64_t blk = 0; blk < k; blk++) {
+        double *row = pre + (starts[blk] + blk) * rows;
+        memset(acc, 0, sizeof(double) * (size_t)rows);
+        memset(row, 0, sizeof(double) * (size_t)rows);
+        for (int64_t i = starts[blk]; i < starts[blk + 1]; i++) {
+            double y = u[i] * (double)k - ((double)blk + 0.5);
+            val[0] = w[i];
+            for (int p = 1; p < 7; p++) val[p] = val[p - 1] * y;
+            for (int p = 0; p < 7; p++) acc[p] += val[p];
+            for (int p = 0; p < 4; p++)
+                for (int64_t x = 0; x < d; x++) acc[7 + d * p + x] += val[p] * qt[x * n + i];
+            row += rows;
+            memcpy(row, acc, sizeof(double) * (size_t)rows);
+        }
+    }
+    Py_END_ALLOW_THREADS;
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    for (int i = 0; i < 5; i++)
+        if (b[i].held) PyBuffer_Release(&b[i].view);
+    return result;
+}
+
+static PyObject *errors(PyObject *self, PyObject *args) {
+    /* PrefixMoments.errors: e = s(u_i) - q_i of each fit at the samples idx, into out (d, B, len(idx)) */
+    (void)self;
+    PyObject *o[8];
+    if (!PyArg_ParseTuple(args, "OOOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &o[7])) return NULL;
+    Buf b[8] = {0};
+    PyObject *result = NULL;
+    if (take(o[0], &b[0], "d", -1, 0, "u") < 0 || take(o[1], &b[1], "d", -1, 0, "qt") < 0 ||
+        take(o[2], &b[2], "d", -1, 0, "p") < 0 || take(o[3], &b[3], "q", -1, 0, "off") < 0)
+        goto done;
+    int64_t n = b[0].view.len / 8, d = n ? b[1].view.len / 8 / n : 0, count = b[3].view.len / 8;
+    if (d < 1 || d * n * 8 != b[1].view.len) {
+        PyErr_SetString(PyExc_ValueError, "prefixkernel: qt must be (d, n)");
+        goto done;
+    }
+    if (take(o[4], &b[4], "q", count, 0, "ns") < 0 || take(o[5], &b[5], "d", BASIS, 0, "basis") < 0 ||
+        take(o[6], &b[6], "q", -1, 0, "idx") < 0)
+        goto done;
+    int64_t many = b[6].view.len / 8, rowsp = b[2].view.len / 8 / d;
+    if (take(o[7], &b[7], "d", d * count * many, 1, "out") < 0) goto done;
+    const double *u = b[0].view.buf, *qt = b[1].view.buf, *pts = b[2].view.buf, *tables = b[5].view.buf;
+    const int64_t *off = b[3].view.buf, *ns = b[4].view.buf, *idx = b[6].view.buf;
+    double *out = b[7].view.buf;
+    for (int64_t f = 0; f < count; f++)
+        if (ns[f] < 3 || off[f] < 0 || off[f] + ns[f] + 1 > rowsp) {
+            PyErr_SetString(PyExc_ValueError, "prefixkernel: a fit's control points lie outside p");
+            goto done;
+        }
+    for (int64_t i = 0; i < many; i++)
+        if (idx[i] < 0 || idx[i] >= n) {
+            PyErr_SetString(PyExc_IndexError, "prefixkernel: a sample index is out of range");
+            goto done;
+        }
+    Data g = {.tables = tables, .uniform = tables + 45 * 16};
+    Py_BEGIN_ALLOW_THREADS;
+    for (int64_t f = 0; f < count; f++) {
+        int64_t m = ns[f] - 2;
+        const double *pf = pts + off[f] * d;
+        for (int64_t i = 0; i < many; i++) {
+            double x = u[idx[i]] * (double)m;
+            int64_t span = (int64_t)floor(x);
+            span = span < m - 1 ? span : m - 1;
+            double tau = x - (double)span;
+            const double *c = table_of(&g, m, span);
+            c = c ? c : g.uniform;
+            for (int64_t ax = 0; ax < d; ax++) {
+                double coef[4];
+                for (int pw = 0; pw < 4; pw++) {
+                    double acc = 0.0;
+                    for (int a = 0; a < 4; a++) acc += c[a * 4 + pw] * pf[(span + a) * d + ax];
+                    coef[pw] = acc;
+                }
+                double v = ((coef[3] * tau + coef[2]) * tau + coef[1]) * tau + coef[0];
+                out[(ax * count + f) * many + i] = v - qt[ax * n + idx[i]];
+            }
+        }
+    }
+    Py_END_ALLOW_THREADS;
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    for (int i = 0; i < 8; i++)
+        if (b[i].held) PyBuffer_Release(&b[i].view);
+    return result;
+}
+
+static PyMethodDef methods[] = {
+    {"fit_batch", fit_batch, METH_VARARGS,
+     "fit_batch(pre, starts, block, u, q0, qn, ns, basis, k, p, cond): every N's fit into p and cond."},
+    {"build", build, METH_VARARGS, "build(u, w, qt, starts, k, pre): the blocks' prefix sums into pre."},
+    {"errors", errors, METH_VARARGS, "errors(u, qt, p, off, ns, basis, idx, out): each fit's errors at idx into out."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "prefixkernel", NULL, -1, methods, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit_prefixkernel(void) { return PyModule_Create(&module); }

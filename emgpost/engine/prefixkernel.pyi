@@ -1,0 +1,30 @@
+"""The compiled fit loop of ``emgpost.engine.prefix`` (prefixkernel.c). Every array is C-contiguous float64 or int64."""
+
+import numpy as np
+
+def fit_batch(
+    pre: np.ndarray,
+    starts: np.ndarray,
+    block: np.ndarray,
+    u: np.ndarray,
+    q0: np.ndarray,
+    qn: np.ndarray,
+    ns: np.ndarray,
+    basis: np.ndarray,
+    k: int,
+    p: np.ndarray,
+    cond: np.ndarray,
+    /,
+) -> None: ...
+def build(u: np.ndarray, w: np.ndarray, qt: np.ndarray, starts: np.ndarray, k: int, pre: np.ndarray, /) -> None: ...
+def errors(
+    u: np.ndarray,
+    qt: np.ndarray,
+    p: np.ndarray,
+    off: np.ndarray,
+    ns: np.ndarray,
+    basis: np.ndarray,
+    idx: np.ndarray,
+    out: np.ndarray,
+    /,
+) -> None: ...

@@ -1,0 +1,105 @@
+"""The compiled fit loop (emgpost/engine/prefixkernel.c) against the numpy path it replaces.
+
+``PrefixMoments`` builds its prefix sums, fits every N of a batch and evaluates the fits at samples either in
+numpy or through the compiled loop. The two sum in other orders (and the loop factors the banded system itself
+instead of calling LAPACK), so they agree to rounding: fits within 1e-12 of q's size, errors likewise, the
+same singular N. On top of them the N search must return the same N after trying the same N in the same order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from emgpost.engine import prefix
+from emgpost.engine import search as fit
+from emgpost.jobs.plugins import Host
+
+from .test_minimal_search import demo_of, rows
+
+pytestmark = pytest.mark.skipif(prefix.kernel is None, reason="the compiled loop is not built in this install")
+
+
+def _pair(u: np.ndarray, q: np.ndarray, w: np.ndarray) -> tuple[prefix.PrefixMoments, prefix.PrefixMoments]:
+    compiled, plain = prefix.PrefixMoments(u, q, w), prefix.PrefixMoments(u, q, w, compiled=False)
+    assert compiled.compiled and not plain.compiled
+    return compiled, plain
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("gaps", [False, True])
+def test_fits_and_errors_agree_with_numpy(seed: int, gaps: bool) -> None:
+    demo = demo_of(seed, sigma=True, gaps=gaps)
+    u = fit.sample_parameters(demo.t)
+    w = np.random.default_rng(seed).uniform(0.5, 2.0, demo.n)  # weights other than one reach every moment
+    compiled, plain = _pair(u, demo.q, w)
+    scale = float(np.abs(demo.q).max())
+    ns = np.r_[3:12, 20, 31, 64, 97, 150, demo.n // 4, demo.n // 2]
+    a, b = compiled.solve(ns, 2), plain.solve(ns, 2)
+    assert compiled.k == plain.k
+    np.testing.assert_array_equal(a.off, b.off)
+    np.testing.assert_array_equal(a.span_off, b.span_off)
+    ok = np.isfinite(b.cond)
+    np.testing.assert_array_equal(np.isfinite(a.cond), ok)  # the same N are singular
+    # rounding grows with the condition number; the search trusts the prefix fits only up to screen.COND_MAX
+    trusted = np.repeat(ok & (b.cond <= 1e3), ns + 1)
+    np.testing.assert_allclose(a.p[trusted], b.p[trusted], rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(a.cond[ok], b.cond[ok], rtol=1e-9)
+    idx = np.unique(np.r_[0, np.random.default_rng(seed).integers(0, demo.n, 200), demo.n - 1])
+    good = np.flatnonzero(ok)
+    for fits in (b, b.one(int(good[0])), b.one(int(good[-1]))):
+        got, want = compiled.errors(fits, idx), plain.errors(fits, idx)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * scale * max(1.0, float(np.abs(b.p).max())))
+
+
+def test_prefix_sums_agree_within_each_block() -> None:
+    demo = demo_of(4, sigma=True)
+    u = fit.sample_parameters(demo.t)
+    compiled, plain = _pair(u, demo.q, np.ones(demo.n))
+    compiled.ensure(40), plain.ensure(40)
+    np.testing.assert_array_equal(compiled._starts, plain._starts)
+    # what a piece reads is a difference of two rows of one block: those must agree, not the rows themselves
+    rng = np.random.default_rng(0)
+    for blk in rng.integers(0, compiled.k, 20).tolist():
+        lo, hi = int(compiled._starts[blk]), int(compiled._starts[blk + 1])
+        if hi == lo:
+            continue
+        a, z = sorted(rng.integers(lo, hi + 1, 2).tolist())
+        diff_c = compiled._pre[z + blk] - compiled._pre[a + blk]
+        diff_p = plain._pre[z + blk] - plain._pre[a + blk]
+        np.testing.assert_allclose(diff_c, diff_p, rtol=1e-12, atol=1e-12 * float(np.abs(diff_p).max() + 1))
+
+
+@pytest.mark.parametrize("cset", ["box", "ball", "cylinder"])
+def test_the_search_tries_and_returns_the_same_n(host: Host, monkeypatch: pytest.MonkeyPatch, cset: str) -> None:
+    demo = demo_of(2, sigma=True, gaps=True)
+    u, w = fit.sample_parameters(demo.t), np.ones(demo.n)
+    blocks = rows(host, demo, cset, 2e-3, 10e-3)
+    compiled = fit.search_n(u, demo.q, w, blocks)
+    monkeypatch.setattr(prefix, "kernel", None)  # the numpy path, as an install without a C compiler runs it
+    plain = fit.search_n(u, demo.q, w, blocks)
+    assert compiled.N == plain.N and compiled.minimal and plain.minimal
+    assert [n for n, _ in compiled.tried] == [n for n, _ in plain.tried]
+    for (_, m1), (_, m2) in zip(compiled.tried, plain.tried, strict=True):
+        assert m1 == pytest.approx(m2, rel=1e-9, abs=1e-12)
+
+
+def test_bad_buffers_are_refused() -> None:
+    assert prefix.kernel is not None
+    demo = demo_of(0, sigma=False)
+    u = fit.sample_parameters(demo.t)
+    compiled = prefix.PrefixMoments(u, demo.q, np.ones(demo.n))
+    fits = compiled.solve(np.array([5, 9]))
+    idx = np.arange(0, demo.n, 7)
+    out = np.empty((3, 2, len(idx)))
+    basis = prefix._KERNEL_BASIS
+    with pytest.raises(ValueError, match="idx must be"):
+        prefix.kernel.errors(u, compiled.qt, fits.p, fits.off, fits.ns, basis, idx.astype(np.float64), out)
+    with pytest.raises(IndexError, match="out of range"):
+        prefix.kernel.errors(u, compiled.qt, fits.p, fits.off, fits.ns, basis, idx + demo.n, out)
+    with pytest.raises(ValueError, match="outside p"):
+        prefix.kernel.errors(u, compiled.qt, fits.p[:5], fits.off, fits.ns, basis, idx, out)
+    with pytest.raises(ValueError, match="out must be"):
+        prefix.kernel.errors(u, compiled.qt, fits.p, fits.off, fits.ns, basis, idx, np.empty((3, 1, len(idx))))
+    with pytest.raises(ValueError, match="not C-contiguous"):
+        prefix.kernel.errors(u, compiled.qt, fits.p, fits.off, fits.ns, basis, idx, out[:, :1])
