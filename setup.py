@@ -12,7 +12,7 @@ setup(
             "emgpost.engine.prefixkernel",
             ["emgpost/engine/prefixkernel.c"],
             # no fused multiply-adds: the fits keep the numpy path's rounding wherever the order allows
-            extra_compile_args=["-O2", "-ffp-contract=off"],
+            extra_compile_args=["-O3", "-ffp-contract=off"],
             optional=True,
         )
     ]

@@ -545,14 +545,18 @@ class Fits:
         """The control points (N+1, d) of the i-th N."""
         return self.p[int(self.off[i]) : int(self.off[i] + self.ns[i] + 1)]
 
-    def one(self, i: int) -> Fits:
-        """The i-th fit alone."""
+    def some(self, which: np.ndarray | slice) -> Fits:
+        """The fits ``which`` (indices into ``ns``) of the batch, sharing its control points and coefficients."""
         return Fits(
-            ns=self.ns[i : i + 1],
+            ns=self.ns[which],
             p=self.p,
-            off=self.off[i : i + 1],
-            span_off=self.span_off[i : i + 1],
+            off=self.off[which],
+            span_off=self.span_off[which],
             c=self.c,
-            cond=self.cond[i : i + 1],
+            cond=self.cond[which],
             _whole=self._whole or self,  # the batch's coefficients, worked out only if asked for
         )
+
+    def one(self, i: int) -> Fits:
+        """The i-th fit alone."""
+        return self.some(slice(i, i + 1))

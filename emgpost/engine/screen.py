@@ -227,9 +227,25 @@ class Screen:
         return out
 
     def _watched(self, fits: prefix.Fits, idx: np.ndarray) -> tuple[FloatArray, np.ndarray]:
-        """Each fit's worst margin at the samples ``idx`` (inf for none), and the sample where it is."""
+        """Each fit's worst margin at the samples ``idx`` (inf for none), and the sample where it is.
+
+        The samples that failed last are tried first: a fit failing there by more than the slack is decided on
+        them (its margin is theirs, no lower than the true one), and only the others are checked at all of ``idx``.
+        """
+        b = len(fits.ns)
         if not len(idx):
-            return np.full(len(fits.ns), math.inf), np.zeros(len(fits.ns), dtype=np.intp)
+            return np.full(b, math.inf), np.zeros(b, dtype=np.intp)
+        hot = np.intersect1d(np.asarray(self.hot[:HOT], dtype=np.intp), idx)
+        out, at = self._worst_at(fits, hot) if len(hot) < len(idx) else (np.full(b, math.inf), np.zeros(b, np.intp))
+        rest = np.flatnonzero(~(out < -self.slack))
+        if len(rest) == b:
+            return self._worst_at(fits, idx)
+        if len(rest):
+            out[rest], at[rest] = self._worst_at(fits.some(rest), idx)
+        return out, at
+
+    def _worst_at(self, fits: prefix.Fits, idx: np.ndarray) -> tuple[FloatArray, np.ndarray]:
+        """Each fit's worst margin at the samples ``idx`` (at least one), and the sample where it is."""
         e = self.fit.errors(fits, idx)  # (B, d, k)
         b, d, k = e.shape
         m = self.margins.at(e.transpose(1, 0, 2).reshape(d, b * k), np.tile(idx, b)).reshape(b, k)
