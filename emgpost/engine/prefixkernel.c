@@ -158,12 +158,13 @@ INLINE void add_span(const Data *g, const int64_t d, const double *tab, const do
                 }
                 blk[a * 4 + b] = acc;
             }
-    } else {
-        for (int e = 0; e < 16; e++) {
-            double acc = 0.0;
-            for (int p = 0; p < 7; p++) acc += mom[p] * g->gram[p * 16 + e];
-            blk[e] = acc;
-        }
+    } else { /* the upper triangle only: the band takes b >= a */
+        for (int a = 0; a < 4; a++)
+            for (int b = a; b < 4; b++) {
+                double acc = 0.0;
+                for (int p = 0; p < 7; p++) acc += mom[p] * g->gram[p * 16 + a * 4 + b];
+                blk[a * 4 + b] = acc;
+            }
     }
     for (int a = 0; a < 4; a++) {
         for (int b = a; b < 4; b++) h[b - a][col + a] += blk[a * 4 + b];
@@ -342,6 +343,25 @@ done:
     return result;
 }
 
+INLINE void build_blocks(const double *u, const double *w, const double *qt, const int64_t *starts, int64_t k,
+                         int64_t n, const int64_t d, double *pre) {
+    const int64_t rows = 7 + 4 * d;
+    for (int64_t blk = 0; blk < k; blk++) {
+        double *row = pre + (starts[blk] + blk) * rows;
+        double acc[7 + 4 * MAXD];
+        for (int64_t r = 0; r < rows; r++) acc[r] = row[r] = 0.0;
+        for (int64_t i = starts[blk]; i < starts[blk + 1]; i++) {
+            double y = u[i] * (double)k - ((double)blk + 0.5), val[7];
+            val[0] = w[i];
+            for (int p = 1; p < 7; p++) val[p] = val[p - 1] * y;
+            row += rows;
+            for (int p = 0; p < 7; p++) row[p] = acc[p] += val[p];
+            for (int p = 0; p < 4; p++)
+                for (int64_t x = 0; x < d; x++) row[7 + d * p + x] = acc[7 + d * p + x] += val[p] * qt[x * n + i];
+        }
+    }
+}
+
 static PyObject *build(PyObject *self, PyObject *args) {
     /* PrefixMoments._build's prefix sums: per block b, a zero row at starts[b] + b, then the running sums of
        [w y^p (p <= 6), w y^p q_i (p <= 3, then axis i)] up to each sample, y = u K - b - 1/2 */
@@ -365,22 +385,10 @@ static PyObject *build(PyObject *self, PyObject *args) {
     const int64_t *starts = b[3].view.buf;
     double *pre = b[4].view.buf;
     Py_BEGIN_ALLOW_THREADS;
-    double acc[7 + 4 * MAXD], val[7];
-    for (int64_t blk = 0; blk < k; blk++) {
-        double *row = pre + (starts[blk] + blk) * rows;
-        memset(acc, 0, sizeof(double) * (size_t)rows);
-        memset(row, 0, sizeof(double) * (size_t)rows);
-        for (int64_t i = starts[blk]; i < starts[blk + 1]; i++) {
-            double y = u[i] * (double)k - ((double)blk + 0.5);
-            val[0] = w[i];
-            for (int p = 1; p < 7; p++) val[p] = val[p - 1] * y;
-            for (int p = 0; p < 7; p++) acc[p] += val[p];
-            for (int p = 0; p < 4; p++)
-                for (int64_t x = 0; x < d; x++) acc[7 + d * p + x] += val[p] * qt[x * n + i];
-            row += rows;
-            memcpy(row, acc, sizeof(double) * (size_t)rows);
-        }
-    }
+    if (d == 3)
+        build_blocks(u, w, qt, starts, k, n, 3, pre);
+    else
+        build_blocks(u, w, qt, starts, k, n, d, pre);
     Py_END_ALLOW_THREADS;
     result = Py_None;
     Py_INCREF(result);
