@@ -24,6 +24,10 @@ from emgpost.problem import MarginCheck
 from emgpost.types import ConeBlock, FloatArray
 
 MIN_N = 3  # a clamped cubic needs N+1 >= 4 control points
+# The minimal search scans this far before it bounds itself by doubling: below it the scan costs less than the
+# doubling's probes would (a probe that fits costs a check at every sample), and above it the bound stops a
+# search that no N satisfies as early as the fast search stops.
+PROBE_FROM = 256
 METHODS = ("minimal", "fast", "linear")
 
 
@@ -64,10 +68,11 @@ def search_n(
     """Smallest N (from ``n_start``) whose least-squares fit meets every row of ``blocks``.
 
     ``linear`` is Algorithm 1: N, N+1, ... until feasible (up to the largest N).
-    ``minimal`` returns the same N: it doubles N until feasible, which bounds
-    the search, then tries every N from ``n_start`` up to that bound; where
-    doubling reaches the largest N and fails it tries a few N below it and
-    then gives up, as ``fast`` does. Both decide each N with a ``Screen``: an
+    ``minimal`` returns the same N: it tries every N from ``n_start`` up to
+    ``PROBE_FROM``; beyond it, it doubles N until feasible, which bounds the
+    search, then tries every N up to that bound; where doubling reaches the
+    largest N and fails it tries a few N below it and then gives up, as
+    ``fast`` does. Both decide each N with a ``Screen``: an
     O(N) fit that rules out most N on a few samples, and the plain fit
     wherever an N might be feasible. ``fast`` doubles N until feasible,
     bisects back to the first feasible N on the assumption of monotonicity,
@@ -91,10 +96,10 @@ def search_n(
         return _fast(u, q, w, blocks, n_start, n_max, local, coarse, progress)
     screen = Screen(u, q, w, blocks)
     run = _Probes(screen, method, n_max, progress)
-    top = n_max
-    if method == "minimal":
-        top = _upper(run, screen, n_start)
-    found = run.first_feasible(range(n_start, top + 1), screen.scan)
+    first = min(n_max, max(n_start, PROBE_FROM)) if method == "minimal" else n_max
+    found = run.first_feasible(range(n_start, first + 1), screen.scan)
+    if found is None and first < n_max:
+        found = run.first_feasible(range(first + 1, _upper(run, screen, first) + 1), screen.scan)
     while found is not None and found in screen.tentative:  # the scan ended on a doubling probe: check it plainly
         run.revise(found, screen.confirm(found))
         found = found if run.cache[found] >= 0 else run.first_feasible(range(found + 1, n_max + 1), screen.scan)
