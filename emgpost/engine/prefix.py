@@ -217,7 +217,7 @@ class PrefixMoments:
     def _built(self, k: int, starts: np.ndarray, block: np.ndarray, pre: FloatArray) -> None:
         self.k, self._starts, self._block, self._pre = k, starts, block, pre
         self._tree = self._tree_offsets = None
-        if k >= TREE_MIN_K and k & (k - 1) == 0:
+        if not self.compiled and k >= TREE_MIN_K and k & (k - 1) == 0:  # the compiled loop sums blocks one by one
             self._tree, self._tree_offsets = _block_tree(
                 pre[starts[1:] + np.arange(k)] - pre[starts[:-1] + np.arange(k)], self.d
             )
@@ -280,6 +280,12 @@ class PrefixMoments:
         self, a: np.ndarray, z: np.ndarray, m_of: np.ndarray, j_of: np.ndarray
     ) -> tuple[FloatArray, FloatArray]:
         """``span_moments`` of the spans j_of of M m_of holding the samples [a, z) each (blocks built for them)."""
+        if self.compiled:
+            assert kernel is not None
+            mom, qmom = np.empty((len(a), 7)), np.empty((len(a), 4, self.d))
+            a, z, m_of, j_of = (np.ascontiguousarray(x, dtype=np.intp) for x in (a, z, m_of, j_of))
+            kernel.moments(self._pre, self._starts, self._block, self.u, self.q0, a, z, m_of, j_of, self.k, mom, qmom)
+            return mom, qmom
         k, d = self.k, self.d
         total = len(a)
         spans = np.flatnonzero(z > a)

@@ -343,6 +343,68 @@ done:
     return result;
 }
 
+static PyObject *moments(PyObject *self, PyObject *args) {
+    /* PrefixMoments.moments: Σ w τ^p (p <= 6) and Σ w τ^p q (p <= 3) of the spans j_of of M m_of holding the
+       samples [a, z), into mom (S, 7) and qmom (S, 4, d) */
+    (void)self;
+    PyObject *o[12];
+    long long k;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOLOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &o[7], &o[8], &k,
+                          &o[10], &o[11]))
+        return NULL;
+    Buf b[12] = {0};
+    PyObject *result = NULL;
+    Data g;
+    if (take(o[3], &b[3], "d", -1, 0, "u") < 0 || take(o[4], &b[4], "d", -1, 0, "q0") < 0) goto done;
+    g.n = b[3].view.len / 8;
+    g.d = b[4].view.len / 8;
+    g.k = k;
+    g.rows = 7 + 4 * g.d;
+    if (g.d < 1 || g.d > MAXD || g.k < 1 || g.n < 1) {
+        PyErr_SetString(PyExc_ValueError, "prefixkernel: 1 to 8 axes, at least one block and one sample");
+        goto done;
+    }
+    if (take(o[0], &b[0], "d", (g.n + g.k) * g.rows, 0, "pre") < 0 || take(o[1], &b[1], "q", g.k + 1, 0, "starts") < 0 ||
+        take(o[2], &b[2], "q", g.n, 0, "block") < 0 || take(o[5], &b[5], "q", -1, 0, "a") < 0)
+        goto done;
+    Py_ssize_t count = b[5].view.len / 8;
+    if (take(o[6], &b[6], "q", count, 0, "z") < 0 || take(o[7], &b[7], "q", count, 0, "m_of") < 0 ||
+        take(o[8], &b[8], "q", count, 0, "j_of") < 0 || take(o[10], &b[10], "d", count * 7, 1, "mom") < 0 ||
+        take(o[11], &b[11], "d", count * 4 * g.d, 1, "qmom") < 0)
+        goto done;
+    const int64_t *a = b[5].view.buf, *z = b[6].view.buf, *m_of = b[7].view.buf, *j_of = b[8].view.buf;
+    for (Py_ssize_t i = 0; i < count; i++)
+        if (a[i] < 0 || z[i] > g.n || m_of[i] < 1 || (z[i] > a[i] && (a[i] >= g.n || z[i] < 1))) {
+            PyErr_SetString(PyExc_ValueError, "prefixkernel: a span's samples lie outside the demonstration");
+            goto done;
+        }
+    g.pre = b[0].view.buf;
+    g.starts = b[1].view.buf;
+    g.block = b[2].view.buf;
+    g.u = b[3].view.buf;
+    double *mom = b[10].view.buf, *qmom = b[11].view.buf;
+    Py_BEGIN_ALLOW_THREADS;
+    int64_t last = -1;
+    double rp[7];
+    for (Py_ssize_t i = 0; i < count; i++) {
+        if (m_of[i] != last) { /* r^p of the span's M (pairs of one M come together) */
+            last = m_of[i];
+            for (int p = 0; p < 7; p++) rp[p] = pow((double)last / (double)g.k, (double)p);
+        }
+        if (g.d == 3)
+            span_moments(&g, 3, m_of[i], j_of[i], a[i], z[i], rp, mom + 7 * i, qmom + 12 * i);
+        else
+            span_moments(&g, g.d, m_of[i], j_of[i], a[i], z[i], rp, mom + 7 * i, qmom + 4 * g.d * i);
+    }
+    Py_END_ALLOW_THREADS;
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    for (int i = 0; i < 12; i++)
+        if (b[i].held) PyBuffer_Release(&b[i].view);
+    return result;
+}
+
 INLINE void build_blocks(const double *u, const double *w, const double *qt, const int64_t *starts, int64_t k,
                          int64_t n, const int64_t d, double *pre) {
     const int64_t rows = 7 + 4 * d;
@@ -467,6 +529,8 @@ done:
 static PyMethodDef methods[] = {
     {"fit_batch", fit_batch, METH_VARARGS,
      "fit_batch(pre, starts, block, u, q0, qn, ns, basis, k, p, cond): every N's fit into p and cond."},
+    {"moments", moments, METH_VARARGS,
+     "moments(pre, starts, block, u, q0, a, z, m_of, j_of, k, mom, qmom): span moments into mom and qmom."},
     {"build", build, METH_VARARGS, "build(u, w, qt, starts, k, pre): the blocks' prefix sums into pre."},
     {"errors", errors, METH_VARARGS, "errors(u, qt, p, off, ns, basis, idx, out): each fit's errors at idx into out."},
     {NULL, NULL, 0, NULL},

@@ -28,3 +28,18 @@ def errors(
     out: np.ndarray,
     /,
 ) -> None: ...
+def moments(
+    pre: np.ndarray,
+    starts: np.ndarray,
+    block: np.ndarray,
+    u: np.ndarray,
+    q0: np.ndarray,
+    a: np.ndarray,
+    z: np.ndarray,
+    m_of: np.ndarray,
+    j_of: np.ndarray,
+    k: int,
+    mom: np.ndarray,
+    qmom: np.ndarray,
+    /,
+) -> None: ...

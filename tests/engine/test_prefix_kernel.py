@@ -103,3 +103,22 @@ def test_bad_buffers_are_refused() -> None:
         prefix.kernel.errors(u, compiled.qt, fits.p, fits.off, fits.ns, basis, idx, np.empty((3, 1, len(idx))))
     with pytest.raises(ValueError, match="not C-contiguous"):
         prefix.kernel.errors(u, compiled.qt, fits.p, fits.off, fits.ns, basis, idx, out[:, :1])
+
+
+@pytest.mark.parametrize("k_blocks", [64, 2048])
+def test_span_moments_agree_with_numpy_and_its_block_tree(k_blocks: int) -> None:
+    """Any spans' moments (what the windows of ``local`` read) as numpy's, whose tree sums runs of blocks."""
+    demo = demo_of(5, sigma=True, gaps=True)
+    u = fit.sample_parameters(demo.t)
+    compiled, plain = _pair(u, demo.q, np.ones(demo.n))
+    compiled._build(k_blocks), plain._build(k_blocks)
+    assert (plain._tree is not None) == (k_blocks >= prefix.TREE_MIN_K) and compiled._tree is None
+    rng = np.random.default_rng(k_blocks)
+    m_of = rng.integers(1, 400, 300)
+    j_of = (rng.random(300) * m_of).astype(np.intp)
+    a, z = plain.starts(m_of, j_of), plain.starts(m_of, j_of + 1)
+    z[:5] = a[:5]  # and spans that hold no sample
+    got, want = compiled.moments(a, z, m_of, j_of), plain.moments(a, z, m_of, j_of)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose(g, w, rtol=1e-11, atol=1e-11 * float(np.abs(w).max()))
+        assert not np.any(g[z <= a])
