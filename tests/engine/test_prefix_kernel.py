@@ -52,6 +52,24 @@ def test_fits_and_errors_agree_with_numpy(seed: int, gaps: bool) -> None:
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * scale * max(1.0, float(np.abs(b.p).max())))
 
 
+@pytest.mark.parametrize("d", [1, 2, 7, 9])
+def test_any_number_of_axes(d: int) -> None:
+    """Joints (a Panda's 7) take the loop's general path; above 8 axes the numpy path runs."""
+    demo = demo_of(3, sigma=False)
+    u = fit.sample_parameters(demo.t)
+    rng = np.random.default_rng(d)
+    q = demo.q[:, rng.integers(0, 3, d)] * rng.uniform(0.5, 2.0, d) + rng.normal(0.0, 1e-3, (demo.n, d))
+    compiled = prefix.PrefixMoments(u, q, np.ones(demo.n))
+    plain = prefix.PrefixMoments(u, q, np.ones(demo.n), compiled=False)
+    assert compiled.compiled == (d <= prefix.KERNEL_MAX_AXES)
+    ns = np.array([3, 4, 17, 60, demo.n // 3])
+    a, b = compiled.solve(ns), plain.solve(ns)
+    scale = float(np.abs(q).max())
+    np.testing.assert_allclose(a.p, b.p, rtol=0, atol=1e-12 * scale)
+    idx = np.arange(0, demo.n, 3)
+    np.testing.assert_allclose(compiled.errors(a, idx), plain.errors(b, idx), rtol=0, atol=1e-12 * scale)
+
+
 def test_prefix_sums_agree_within_each_block() -> None:
     demo = demo_of(4, sigma=True)
     u = fit.sample_parameters(demo.t)
