@@ -95,6 +95,11 @@ class LocalCheck:
         return out
 
     def _margins(self, ns: np.ndarray, js: np.ndarray) -> FloatArray:
+        if self.fit.compiled:
+            e, err, cond = self.fit.windows(ns, js, self, self.stretch)
+            est = np.asarray(self.margin_at(e, js), dtype=np.float64)
+            out: FloatArray = np.where(cond <= COND_MAX, est + SAFETY * self.L * err, np.nan)
+            return out
         fit, d = self.fit, self.fit.d
         w = self._window(ns, js)
         band, rhs = _system(w.blocks, w.rhs_span, d)

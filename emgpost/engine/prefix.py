@@ -32,6 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from math import comb
 from types import ModuleType
+from typing import Protocol
 
 import numpy as np
 import scipy.sparse as sp
@@ -143,6 +144,16 @@ def full_span_blocks(
     blocks[sel] = c @ hank @ c.transpose(0, 2, 1)
     rhs_span[sel] = c @ qmom[sel]
     return blocks, rhs_span
+
+
+class WindowEdges(Protocol):
+    """What a window needs of the demonstration beyond the prefix sums (``engine.local.LocalCheck`` holds it)."""
+
+    c0: FloatArray  # running sums of w, (n + 1,)
+    c1: FloatArray  # of w (q - centre), (d, n + 1)
+    c2: FloatArray  # of w |q - centre|², (n + 1,)
+    centre: FloatArray  # (d,)
+    root_e: float  # √J1 of the straight line between the pinned ends
 
 
 class PrefixMoments:
@@ -423,6 +434,21 @@ class PrefixMoments:
             self._pre, self._starts, self._block, self.u, self.q0, self.qn, ns, _KERNEL_BASIS, self.k, p, cond,
         )  # fmt: skip
         return Fits(ns=ns, p=p, off=np.cumsum(width) - width, span_off=np.cumsum(ms) - ms, c=span_tables(ms), cond=cond)
+
+    def windows(
+        self, ns: np.ndarray, js: np.ndarray, edges: WindowEdges, stretch: int = 1
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``engine.local``'s window fits through the compiled loop, for the pairs (N, sample j): the error at j
+        (d, P), the bound of the edges' pull on it (P,) and each window system's condition bound (P,)."""
+        assert kernel is not None
+        ns, js = np.ascontiguousarray(ns, dtype=np.intp), np.ascontiguousarray(js, dtype=np.intp)
+        self.ensure(int(ns.max()) - bs.DEGREE + 1, stretch)
+        e, err, cond = np.empty((self.d, len(ns))), np.empty(len(ns)), np.empty(len(ns))
+        kernel.windows(
+            self._pre, self._starts, self._block, self.u, self.q0, self.qn, _KERNEL_BASIS, self.k,
+            self.qt, edges.c0, edges.c1, edges.c2, edges.centre, edges.root_e, ns, js, e, err, cond,
+        )  # fmt: skip
+        return e, err, cond
 
     def errors(self, fits: Fits, idx: np.ndarray) -> FloatArray:
         """e = s(u*_j) - q_j of each fit at the samples ``idx``, (len(fits.ns), d, len(idx)).

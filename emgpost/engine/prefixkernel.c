@@ -7,6 +7,9 @@
  * r^p by pow). The banded Cholesky factor is the textbook one and not LAPACK's, so the fits agree with the numpy
  * path's to rounding, not bit for bit (tests/engine/test_prefix_kernel.py).
  *
+ * engine/local's windows (a fit of 49 spans about one sample, with bounds on its edges) are here too, for the same
+ * reason: each is a few thousand flops behind a hundred numpy calls.
+ *
  * Only the Python C API and the buffer protocol are used (no numpy headers): the caller passes C-contiguous
  * float64 and int64 buffers and preallocated outputs, and checks their shapes (emgpost.engine.prefix).
  */
@@ -80,21 +83,24 @@ static int64_t guess_of(const Data *g, double x) {
     return g->starts[b] + (int64_t)((at - (double)b) * (double)(g->starts[b + 1] - g->starts[b]));
 }
 
+static int64_t bound_of(const Data *g, int64_t m, int64_t j) {
+    /* PrefixMoments.starts: the first sample with u*M >= j (0 <= j <= M), n for j = M */
+    if (j == m) return g->n;
+    double mf = (double)m, jf = (double)j;
+    int64_t at = first_at_or_above(g, guess_of(g, jf / mf), jf / mf);
+    for (int pass = 0; pass < 2; pass++) { /* j/M is rounded: where u*M itself crosses j, as floor(u*M) does */
+        int down = at > 0 && g->u[at - 1] * mf >= jf;
+        int up = at < g->n && g->u[at < g->n ? at : g->n - 1] * mf < jf;
+        if (!down && !up) break;
+        at = at - down + up;
+    }
+    return at;
+}
+
 static void span_bounds(const Data *g, int64_t m, int64_t *b) {
-    /* PrefixMoments.starts: the first sample with u*M >= j for j = 0..M, n for j = M */
-    double mf = (double)m;
     for (int64_t j = 0; j <= m; j++) {
-        double jf = (double)j;
-        if (j + PREFETCH <= m) __builtin_prefetch(g->u + guess_of(g, (double)(j + PREFETCH) / mf));
-        int64_t at = first_at_or_above(g, guess_of(g, jf / mf), jf / mf);
-        for (int pass = 0; pass < 2; pass++) {
-            int down = at > 0 && g->u[at - 1] * mf >= jf;
-            int up = at < g->n && g->u[at < g->n ? at : g->n - 1] * mf < jf;
-            if (!down && !up) break;
-            at = at - down + up;
-        }
-        if (j == m) at = g->n;
-        b[j] = at;
+        if (j + PREFETCH <= m) __builtin_prefetch(g->u + guess_of(g, (double)(j + PREFETCH) / (double)m));
+        b[j] = bound_of(g, m, j);
     }
 }
 
@@ -142,37 +148,40 @@ INLINE void span_moments(const Data *g, const int64_t d, int64_t m, int64_t j, i
         for (int64_t x = 0; x < d; x++) qmom[p * d + x] = sums[7 + d * p + x] * rp[p];
 }
 
-INLINE void add_span(const Data *g, const int64_t d, const double *tab, const double *mom, const double *qmom,
-                     double *h[4], double *rhs, int64_t col) {
-    /* span's block of BᵀWB into the band h[o][i] = H(i, i + o) and its part of BᵀWq into rhs, at control point col */
-    double blk[16];
+INLINE void span_block(const Data *g, const int64_t d, const double *tab, const double *mom, const double *qmom,
+                       double *blk, double *rhs) {
+    /* a span's block of BᵀWB (its upper triangle, blk[a * 4 + b] for b >= a) and its part of BᵀWq (rhs[a * d + x]) */
     const double *c = tab ? tab : g->uniform;
-    if (tab) {
-        for (int a = 0; a < 4; a++)
-            for (int b = 0; b < 4; b++) {
-                double acc = 0.0;
+    for (int a = 0; a < 4; a++)
+        for (int b = a; b < 4; b++) {
+            double acc = 0.0;
+            if (tab) {
                 for (int p = 0; p < 4; p++) {
                     double row = 0.0;
                     for (int q = 0; q < 4; q++) row += mom[p + q] * c[b * 4 + q];
                     acc += c[a * 4 + p] * row;
                 }
-                blk[a * 4 + b] = acc;
-            }
-    } else { /* the upper triangle only: the band takes b >= a */
-        for (int a = 0; a < 4; a++)
-            for (int b = a; b < 4; b++) {
-                double acc = 0.0;
+            } else {
                 for (int p = 0; p < 7; p++) acc += mom[p] * g->gram[p * 16 + a * 4 + b];
-                blk[a * 4 + b] = acc;
             }
-    }
-    for (int a = 0; a < 4; a++) {
-        for (int b = a; b < 4; b++) h[b - a][col + a] += blk[a * 4 + b];
+            blk[a * 4 + b] = acc;
+        }
+    for (int a = 0; a < 4; a++)
         for (int64_t x = 0; x < d; x++) {
             double acc = 0.0;
             for (int p = 0; p < 4; p++) acc += c[a * 4 + p] * qmom[p * d + x];
-            rhs[(col + a) * d + x] += acc;
+            rhs[a * d + x] = acc;
         }
+}
+
+INLINE void add_span(const Data *g, const int64_t d, const double *tab, const double *mom, const double *qmom,
+                     double *h[4], double *rhs, int64_t col) {
+    /* span's block of BᵀWB into the band h[o][i] = H(i, i + o) and its part of BᵀWq into rhs, at control point col */
+    double blk[16], part[4 * MAXD];
+    span_block(g, d, tab, mom, qmom, blk, part);
+    for (int a = 0; a < 4; a++) {
+        for (int b = a; b < 4; b++) h[b - a][col + a] += blk[a * 4 + b];
+        for (int64_t x = 0; x < d; x++) rhs[(col + a) * d + x] += part[a * d + x];
     }
 }
 
@@ -405,6 +414,293 @@ done:
     return result;
 }
 
+/* engine/local's windows: HALF spans either side of the sample's, EDGE spans beyond each edge */
+#define HALF 24
+#define EDGE 3
+#define COUNT (2 * HALF + 1)
+#define NE (COUNT + 2 * EDGE)
+#define YW (COUNT + 3)
+#define GN (3 + 2 * EDGE)
+
+static double inverse_diagonal(double gram[GN][GN], double *diag) {
+    /* diag(G⁻¹) of the symmetric G (local._inverse_diagonal's rule): nan where G is not positive definite or its
+       1-norm condition number is above 1e9. Returns that condition number (inf where not positive definite). */
+    double l[GN][GN] = {{0}}, inv[GN][GN];
+    for (int j = 0; j < GN; j++) {
+        double s = gram[j][j];
+        for (int k = 0; k < j; k++) s -= l[j][k] * l[j][k];
+        if (!(s > 0.0)) {
+            for (int i = 0; i < GN; i++) diag[i] = NAN;
+            return INFINITY;
+        }
+        l[j][j] = sqrt(s);
+        for (int i = j + 1; i < GN; i++) {
+            double t = gram[i][j];
+            for (int k = 0; k < j; k++) t -= l[i][k] * l[j][k];
+            l[i][j] = t / l[j][j];
+        }
+    }
+    for (int c = 0; c < GN; c++) { /* column c of G⁻¹: L Lᵀ x = e_c */
+        double y[GN];
+        for (int i = 0; i < GN; i++) {
+            double t = i == c ? 1.0 : 0.0;
+            for (int k = 0; k < i; k++) t -= l[i][k] * y[k];
+            y[i] = t / l[i][i];
+        }
+        for (int i = GN - 1; i >= 0; i--) {
+            double t = y[i];
+            for (int k = i + 1; k < GN; k++) t -= l[k][i] * inv[k][c];
+            inv[i][c] = t / l[i][i];
+        }
+    }
+    double ng = 0.0, ni = 0.0;
+    for (int i = 0; i < GN; i++) {
+        double rg = 0.0, ri = 0.0;
+        for (int c = 0; c < GN; c++) {
+            rg += fabs(gram[i][c]);
+            ri += fabs(inv[i][c]);
+        }
+        ng = rg > ng ? rg : ng;
+        ni = ri > ni ? ri : ni;
+    }
+    double cond = ng * ni;
+    for (int i = 0; i < GN; i++) diag[i] = cond <= 1e9 ? inv[i][i] : NAN;
+    return cond;
+}
+
+typedef struct {
+    const double *qt, *c0, *c1, *c2, *centre; /* q (d, n); running sums of w, w (q - centre), w |q - centre|² */
+    double root_e;                             /* √J1 of the straight line between the pinned ends */
+} Edges;
+
+INLINE void band_times(double band[4][YW], const double *x, int64_t cols, double *out) {
+    /* out = H x for the symmetric H of the upper band band[o][r] = H(r, r + o), x and out (YW, cols) */
+    for (int r = 0; r < YW; r++)
+        for (int64_t c = 0; c < cols; c++) out[r * cols + c] = band[0][r] * x[r * cols + c];
+    for (int o = 1; o < 4; o++)
+        for (int r = 0; r + o < YW; r++)
+            for (int64_t c = 0; c < cols; c++) {
+                out[r * cols + c] += band[o][r] * x[(r + o) * cols + c];
+                out[(r + o) * cols + c] += band[o][r] * x[r * cols + c];
+            }
+}
+
+INLINE double window_one(const Data *g, const Edges *ed, const int64_t d, int64_t big_n, int64_t j, double *e) {
+    /* local.LocalCheck._margins for one (N, sample j), up to the margin itself: the window fit's error at j into
+       e[0..d-1], the bound of the edge control points' pull on it (before SAFETY L) into e[d]; returns the window
+       system's condition bound (inf, and nan errors, where it is not positive definite) */
+    int64_t m = big_n - 2;
+    double x = g->u[j] * (double)m;
+    int64_t sigma = (int64_t)floor(x);
+    sigma = sigma < m - 1 ? sigma : m - 1;
+    double tau = x - (double)sigma;
+    int64_t j0 = sigma - HALF;
+    j0 = j0 < 0 ? 0 : (j0 > m - COUNT ? m - COUNT : j0);
+    if (j0 < EDGE) j0 = 0; /* an edge needs EDGE spans beyond it, else the window starts at the pinned end */
+    if (j0 + COUNT > m - EDGE) j0 = m - COUNT;
+    double blk[NE][16], part[NE][4 * MAXD], mom[7], qmom[4 * MAXD], rp[7];
+    int64_t first[NE], end[NE];
+    for (int p = 0; p < 7; p++) rp[p] = pow((double)m / (double)g->k, (double)p);
+    int64_t next = bound_of(g, m, j0 - EDGE < 0 ? 0 : (j0 - EDGE > m ? m : j0 - EDGE));
+    for (int t = 0; t < NE; t++) {
+        int64_t sp = j0 - EDGE + t, hi_j = sp + 1 < 0 ? 0 : (sp + 1 > m ? m : sp + 1);
+        int64_t lo = next, hi = bound_of(g, m, hi_j);
+        next = hi;
+        int valid = sp >= 0 && sp < m;
+        first[t] = valid ? lo : 0;
+        end[t] = valid ? hi : 0;
+        span_moments(g, d, m, valid ? sp : 0, first[t], end[t], rp, mom, qmom);
+        span_block(g, d, valid ? table_of(g, m, sp) : NULL, mom, qmom, blk[t], part[t]);
+    }
+    double band[4][YW] = {{0}}, rhs[YW * (MAXD + 1)] = {0};
+    const int64_t cols = d + 1;
+    for (int t = EDGE; t < EDGE + COUNT; t++) { /* the window's normal equations over its YW control points */
+        int s0 = t - EDGE;
+        for (int a = 0; a < 4; a++) {
+            for (int b = a; b < 4; b++) band[b - a][s0 + a] += blk[t][a * 4 + b];
+            for (int64_t xx = 0; xx < d; xx++) rhs[(s0 + a) * cols + xx] += part[t][a * d + xx];
+        }
+    }
+    int known[YW] = {0};
+    double value[YW * (MAXD + 1)] = {0}, bound[YW] = {0};
+    int left = j0 > 0, right = j0 + COUNT < m;
+    for (int side = 0; side < 2; side++) {
+        if (!(side ? right : left)) continue;
+        int t0 = side ? COUNT : 0, c0 = side ? COUNT : 0; /* the edge's spans and its three control points */
+        double gram[GN][GN] = {{0}}, diag[GN];
+        for (int t = 0; t < 2 * EDGE; t++)
+            for (int a = 0; a < 4; a++)
+                for (int b = a; b < 4; b++) {
+                    gram[t + a][t + b] += blk[t0 + t][a * 4 + b];
+                    if (b > a) gram[t + b][t + a] += blk[t0 + t][a * 4 + b];
+                }
+        inverse_diagonal(gram, diag);
+        int64_t lo = first[t0], hi = end[t0 + 2 * EDGE - 1];
+        double s0 = ed->c0[hi] - ed->c0[lo], s2 = ed->c2[hi] - ed->c2[lo], dot = 0.0, mean[MAXD];
+        for (int64_t xx = 0; xx < d; xx++) {
+            double s1 = ed->c1[xx * (g->n + 1) + hi] - ed->c1[xx * (g->n + 1) + lo];
+            mean[xx] = s1 / s0;
+            dot += s1 * mean[xx];
+        }
+        double spread = (s2 - dot > 0.0 ? s2 - dot : 0.0) + 1e-12 * (1.0 + fabs(s2));
+        if (isnan(s2 - dot)) spread = NAN;
+        double radius = ed->root_e + sqrt(spread);
+        for (int i = 0; i < 3; i++) {
+            known[c0 + i] = 1;
+            for (int64_t xx = 0; xx < d; xx++) value[(c0 + i) * cols + xx] = ed->centre[xx] + mean[xx];
+            bound[c0 + i] = radius * sqrt(fabs(diag[3 + i]));
+        }
+    }
+    if (!left) {
+        known[0] = 1;
+        for (int64_t xx = 0; xx < d; xx++) value[xx] = g->q0[xx];
+    }
+    if (!right) {
+        known[YW - 1] = 1;
+        for (int64_t xx = 0; xx < d; xx++) value[(YW - 1) * cols + xx] = g->qn[xx];
+    }
+    double pull[YW * (MAXD + 1)];
+    band_times(band, value, cols, pull); /* the known control points' part, to the right-hand side */
+    for (int r = 0; r < YW; r++)
+        for (int64_t xx = 0; xx < d; xx++) rhs[r * cols + xx] -= pull[r * cols + xx];
+    const double *tab = table_of(g, m, sigma);
+    tab = tab ? tab : g->uniform;
+    int at0 = (int)(sigma - j0);
+    double beta[YW] = {0};
+    for (int a = 0; a < 4; a++) beta[at0 + a] = ((tab[a * 4 + 3] * tau + tab[a * 4 + 2]) * tau + tab[a * 4 + 1]) * tau +
+                                                 tab[a * 4 + 0];
+    /* the masked system: the known control points' rows and columns as identity, then solved for the free ones
+       (d columns) and for the sample's basis row (one more column) */
+    double h0[4][YW], mk[4][YW], inv[YW], sol[YW * (MAXD + 1)];
+    for (int o = 0; o < 4; o++)
+        for (int r = 0; r < YW; r++) h0[o][r] = band[o][r];
+    for (int r = 0; r < YW; r++) {
+        mk[0][r] = known[r] ? 1.0 : band[0][r];
+        for (int o = 1; o < 4; o++) mk[o][r] = r + o < YW && !known[r] && !known[r + o] ? band[o][r] : 0.0;
+        for (int64_t xx = 0; xx < d; xx++)
+            if (known[r]) rhs[r * cols + xx] = value[r * cols + xx];
+        rhs[r * cols + d] = known[r] ? 0.0 : beta[r];
+    }
+    /* banded Cholesky, upper: U(i, i + o) into mk[o][i] */
+    double pmax = 0.0, pmin = INFINITY;
+    for (int jj = 0; jj < YW; jj++) {
+        int f = jj >= 3 ? jj - 3 : 0;
+        for (int i = f; i < jj; i++) {
+            double t = mk[jj - i][i];
+            for (int l = f; l < i; l++) t -= mk[i - l][l] * mk[jj - l][l];
+            mk[jj - i][i] = t * inv[i];
+        }
+        double t = mk[0][jj];
+        for (int l = f; l < jj; l++) t -= mk[jj - l][l] * mk[jj - l][l];
+        if (!(t > 0.0)) {
+            for (int64_t xx = 0; xx <= d; xx++) e[xx] = NAN;
+            return INFINITY;
+        }
+        double piv = sqrt(t);
+        inv[jj] = 1.0 / piv;
+        mk[0][jj] = piv;
+        if (!known[jj]) {
+            pmax = piv > pmax ? piv : pmax;
+            pmin = piv < pmin ? piv : pmin;
+        }
+    }
+    for (int jj = 0; jj < YW; jj++) {
+        int f = jj >= 3 ? jj - 3 : 0;
+        for (int64_t c = 0; c < cols; c++) {
+            double t = rhs[jj * cols + c];
+            for (int l = f; l < jj; l++) t -= mk[jj - l][l] * sol[l * cols + c];
+            sol[jj * cols + c] = t * inv[jj];
+        }
+    }
+    for (int jj = YW - 1; jj >= 0; jj--) {
+        int last = jj + 3 < YW ? jj + 3 : YW - 1;
+        for (int64_t c = 0; c < cols; c++) {
+            double t = sol[jj * cols + c];
+            for (int l = jj + 1; l <= last; l++) t -= mk[l - jj][jj] * sol[l * cols + c];
+            sol[jj * cols + c] = t * inv[jj];
+        }
+    }
+    double yy[YW], gp[YW], err = 0.0;
+    for (int r = 0; r < YW; r++) yy[r] = known[r] ? 0.0 : sol[r * cols + d];
+    band_times(h0, yy, 1, gp); /* each edge control point's pull on the sample */
+    for (int r = 0; r < YW; r++)
+        if (known[r]) err += fabs(gp[r]) * bound[r];
+    for (int64_t xx = 0; xx < d; xx++) {
+        double acc = 0.0;
+        for (int r = 0; r < YW; r++) acc += beta[r] * sol[r * cols + xx];
+        e[xx] = acc - ed->qt[xx * g->n + j];
+    }
+    e[d] = err;
+    double ratio = pmax / pmin;
+    return ratio * ratio;
+}
+
+static PyObject *windows(PyObject *self, PyObject *args) {
+    /* windows(pre, starts, block, u, q0, qn, basis, k, qt, c0, c1, c2, centre, root_e, ns, js, e, err, cond) */
+    (void)self;
+    PyObject *o[19];
+    long long k;
+    double root_e;
+    if (!PyArg_ParseTuple(args, "OOOOOOOLOOOOOdOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &k, &o[8],
+                          &o[9], &o[10], &o[11], &o[12], &root_e, &o[14], &o[15], &o[16], &o[17], &o[18]))
+        return NULL;
+    Buf b[19] = {0};
+    PyObject *result = NULL;
+    Data g;
+    if (take(o[3], &b[3], "d", -1, 0, "u") < 0 || take(o[4], &b[4], "d", -1, 0, "q0") < 0) goto done;
+    g.n = b[3].view.len / 8;
+    g.d = b[4].view.len / 8;
+    g.k = k;
+    g.rows = 7 + 4 * g.d;
+    if (g.d < 1 || g.d > MAXD || g.k < 1 || g.n < 2) {
+        PyErr_SetString(PyExc_ValueError, "prefixkernel: 1 to 8 axes, at least one block and two samples");
+        goto done;
+    }
+    if (take(o[0], &b[0], "d", (g.n + g.k) * g.rows, 0, "pre") < 0 || take(o[1], &b[1], "q", g.k + 1, 0, "starts") < 0 ||
+        take(o[2], &b[2], "q", g.n, 0, "block") < 0 || take(o[5], &b[5], "d", g.d, 0, "qn") < 0 ||
+        take(o[6], &b[6], "d", BASIS, 0, "basis") < 0 || take(o[8], &b[8], "d", g.d * g.n, 0, "qt") < 0 ||
+        take(o[9], &b[9], "d", g.n + 1, 0, "c0") < 0 || take(o[10], &b[10], "d", g.d * (g.n + 1), 0, "c1") < 0 ||
+        take(o[11], &b[11], "d", g.n + 1, 0, "c2") < 0 || take(o[12], &b[12], "d", g.d, 0, "centre") < 0 ||
+        take(o[14], &b[14], "q", -1, 0, "ns") < 0)
+        goto done;
+    Py_ssize_t count = b[14].view.len / 8;
+    if (take(o[15], &b[15], "q", count, 0, "js") < 0 || take(o[16], &b[16], "d", g.d * count, 1, "e") < 0 ||
+        take(o[17], &b[17], "d", count, 1, "err") < 0 || take(o[18], &b[18], "d", count, 1, "cond") < 0)
+        goto done;
+    const int64_t *ns = b[14].view.buf, *js = b[15].view.buf;
+    for (Py_ssize_t i = 0; i < count; i++)
+        if (ns[i] - 2 < COUNT + 2 * EDGE || ns[i] - 2 > g.n || js[i] < 0 || js[i] >= g.n) {
+            PyErr_SetString(PyExc_ValueError, "prefixkernel: a window needs N - 2 >= 55 spans and a sample index");
+            goto done;
+        }
+    g.pre = b[0].view.buf;
+    g.starts = b[1].view.buf;
+    g.block = b[2].view.buf;
+    g.u = b[3].view.buf;
+    g.q0 = b[4].view.buf;
+    g.qn = b[5].view.buf;
+    g.tables = b[6].view.buf;
+    g.uniform = g.tables + 45 * 16;
+    g.gram = g.uniform + 16;
+    Edges ed = {.qt = b[8].view.buf, .c0 = b[9].view.buf, .c1 = b[10].view.buf, .c2 = b[11].view.buf,
+                .centre = b[12].view.buf, .root_e = root_e};
+    double *e = b[16].view.buf, *err = b[17].view.buf, *cond = b[18].view.buf;
+    Py_BEGIN_ALLOW_THREADS;
+    for (Py_ssize_t i = 0; i < count; i++) {
+        double one[MAXD + 1];
+        cond[i] = g.d == 3 ? window_one(&g, &ed, 3, ns[i], js[i], one) : window_one(&g, &ed, g.d, ns[i], js[i], one);
+        for (int64_t xx = 0; xx < g.d; xx++) e[xx * count + i] = one[xx];
+        err[i] = one[g.d];
+    }
+    Py_END_ALLOW_THREADS;
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    for (int i = 0; i < 19; i++)
+        if (b[i].held) PyBuffer_Release(&b[i].view);
+    return result;
+}
+
 INLINE void build_blocks(const double *u, const double *w, const double *qt, const int64_t *starts, int64_t k,
                          int64_t n, const int64_t d, double *pre) {
     const int64_t rows = 7 + 4 * d;
@@ -531,6 +827,9 @@ static PyMethodDef methods[] = {
      "fit_batch(pre, starts, block, u, q0, qn, ns, basis, k, p, cond): every N's fit into p and cond."},
     {"moments", moments, METH_VARARGS,
      "moments(pre, starts, block, u, q0, a, z, m_of, j_of, k, mom, qmom): span moments into mom and qmom."},
+    {"windows", windows, METH_VARARGS,
+     "windows(pre, starts, block, u, q0, qn, basis, k, qt, c0, c1, c2, centre, root_e, ns, js, e, err, cond): "
+     "engine/local's window fits."},
     {"build", build, METH_VARARGS, "build(u, w, qt, starts, k, pre): the blocks' prefix sums into pre."},
     {"errors", errors, METH_VARARGS, "errors(u, qt, p, off, ns, basis, idx, out): each fit's errors at idx into out."},
     {NULL, NULL, 0, NULL},

@@ -140,3 +140,41 @@ def test_span_moments_agree_with_numpy_and_its_block_tree(k_blocks: int) -> None
     for g, w in zip(got, want, strict=True):
         np.testing.assert_allclose(g, w, rtol=1e-11, atol=1e-11 * float(np.abs(w).max()))
         assert not np.any(g[z <= a])
+
+
+@pytest.mark.parametrize(("cset", "gaps"), [("box", False), ("ball", True), ("cylinder", True)])
+def test_window_certificates_agree_with_numpy(host: Host, cset: str, gaps: bool) -> None:
+    """engine/local's windows (fit, edges' bounds, condition) through the compiled loop, as numpy works them out."""
+    from emgpost.engine import local, screen
+
+    from .test_local_window import long_demo
+
+    demo = long_demo(7, gaps=gaps)
+    u, w = fit.sample_parameters(demo.t), np.ones(demo.n)
+    blocks = rows(host, demo, cset, 2e-3, 10e-3)
+    margins = screen.SampleMargins(blocks, demo.n)
+    rng = np.random.default_rng(3)
+    ns = rng.integers(local.WINDOW + 2, demo.n // 3, 400)
+    js = rng.integers(0, demo.n, 400)
+    js[:20] = 0  # windows at the pinned ends
+    js[20:40] = demo.n - 1
+    got = [
+        local.LocalCheck(prefix.PrefixMoments(u, demo.q, w, compiled=c), margins.at, blocks, 1e-9, 2)
+        for c in (True, False)
+    ]
+    for check in got:
+        check.fit.ensure(int(ns.max()), 2)
+    monkey = local.MIN_SPANS
+    try:
+        local.MIN_SPANS = local.WINDOW  # windows on every N they fit
+        a, b = (check.margins(ns, js) for check in got)
+    finally:
+        local.MIN_SPANS = monkey
+    assert got[0].fit.compiled and not got[1].fit.compiled
+    # nan: no certificate (an edge too thin to bound, an ill-conditioned window); inf: a sample no row holds
+    assert np.count_nonzero(np.isnan(a) != np.isnan(b)) <= 4  # a threshold met to rounding may fall either way
+    np.testing.assert_array_equal(np.isinf(a), np.isinf(b))
+    both = np.isfinite(a) & np.isfinite(b)
+    assert both.mean() > 0.5
+    scale = float(np.abs(demo.q).max())
+    np.testing.assert_allclose(a[both], b[both], rtol=0, atol=1e-12 * scale)
