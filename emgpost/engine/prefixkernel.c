@@ -501,11 +501,21 @@ INLINE double window_one(const Data *g, const Edges *ed, const int64_t d, int64_
     double blk[NE][16], part[NE][4 * MAXD], mom[7], qmom[4 * MAXD], rp[7];
     int64_t first[NE], end[NE];
     for (int p = 0; p < 7; p++) rp[p] = pow((double)m / (double)g->k, (double)p);
-    int64_t next = bound_of(g, m, j0 - EDGE < 0 ? 0 : (j0 - EDGE > m ? m : j0 - EDGE));
+    /* The window's memory (its spans' bounds in u, their blocks, their prefix rows) lies far apart in arrays of
+       the demonstration's size: each level is asked for at once before it is read, so the misses overlap. */
+    int64_t at[NE + 1];
+    for (int t = 0; t <= NE; t++) {
+        int64_t sp = j0 - EDGE + t;
+        sp = sp < 0 ? 0 : (sp > m ? m : sp);
+        at[t] = sp; /* the span index for now */
+        if (sp < m) __builtin_prefetch(g->u + guess_of(g, (double)sp / (double)m));
+    }
+    for (int t = 0; t <= NE; t++) at[t] = bound_of(g, m, at[t]);
+    for (int t = 0; t <= NE; t++)
+        if (at[t] < g->n) __builtin_prefetch(g->block + at[t]);
+    for (int t = 0; t <= NE; t++) prefetch_rows(g, at[t]);
     for (int t = 0; t < NE; t++) {
-        int64_t sp = j0 - EDGE + t, hi_j = sp + 1 < 0 ? 0 : (sp + 1 > m ? m : sp + 1);
-        int64_t lo = next, hi = bound_of(g, m, hi_j);
-        next = hi;
+        int64_t sp = j0 - EDGE + t, lo = at[t], hi = at[t + 1];
         int valid = sp >= 0 && sp < m;
         first[t] = valid ? lo : 0;
         end[t] = valid ? hi : 0;
