@@ -9,7 +9,8 @@
 1. The issue's cases: the 60 s demo at 1 kHz (``experiment1_demo``, seed 11) with ρ 2.5–12.5 mm, and with the
    bench's ρ 5–25 mm, for box, ball and cylinder: N found and time of ``--search minimal``, ``linear`` and
    ``fast``, each the median of ``--repeat`` runs interleaved, with CPU time beside wall time (the machine is
-   shared: compare ratios within a row).
+   shared: compare ratios within a row), and the minimal search with the fit loop in numpy (an install
+   without a C compiler).
 2. The paper's linear search against an independent implementation of it: N, N+1, … on
    ``tests/fitref.py``'s design-matrix least squares (basis values, sparse normal equations, banded Cholesky)
    checked by ``problem.MarginCheck``, on a case whose N lies near 100–140.
@@ -39,6 +40,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from emgpost import problem  # noqa: E402  (after the path: bench runs from a checkout)
+from emgpost.engine import prefix  # noqa: E402
 from emgpost.engine import search as fit  # noqa: E402
 from emgpost.jobs import plugins  # noqa: E402
 from emgpost.testing.synth import experiment1_demo  # noqa: E402
@@ -63,12 +65,25 @@ def timed(fn: Callable[[], Any]) -> tuple[float, float, Any]:
     return time.perf_counter() - w0, time.process_time() - c0, out
 
 
-def methods(u, q, w, blocks, repeat: int) -> dict[str, dict[str, Any]]:
+def numpy_minimal(u, q, w, blocks) -> fit.SearchReport:
+    """The minimal search with the fit loop in numpy (as an install without a C compiler runs it)."""
+    compiled, prefix.kernel = prefix.kernel, None
+    try:
+        return fit.search_n(u, q, w, blocks)
+    finally:
+        prefix.kernel = compiled
+
+
+def methods(u, q, w, blocks, repeat: int, numpy_path: bool = False) -> dict[str, dict[str, Any]]:
     """Median wall and CPU seconds and the N of each search, the runs interleaved."""
-    runs: dict[str, list[tuple[float, float, int]]] = {m: [] for m in ("minimal", "linear", "fast")}
+    names = ("minimal", "linear", "fast", *(("minimal_numpy",) if numpy_path else ()))
+    runs: dict[str, list[tuple[float, float, int]]] = {m: [] for m in names}
     for _ in range(repeat):
         for m in runs:
-            wall, cpu, rep = timed(lambda m=m: fit.search_n(u, q, w, blocks, method=m))
+            if m == "minimal_numpy":
+                wall, cpu, rep = timed(lambda: numpy_minimal(u, q, w, blocks))
+            else:
+                wall, cpu, rep = timed(lambda m=m: fit.search_n(u, q, w, blocks, method=m))
             runs[m].append((wall, cpu, rep.N))
     return {
         m: {
@@ -127,7 +142,7 @@ def issue_rows(host: plugins.Host, repeat: int, today: Path | None) -> list[dict
     rows = []
     for lo, hi in ((0.0025, 0.0125), (0.005, 0.025)):
         for cset in SETS:
-            got = methods(*case(host, 60.0, 1000.0, 11, cset, lo, hi), repeat)
+            got = methods(*case(host, 60.0, 1000.0, 11, cset, lo, hi), repeat, numpy_path=True)
             if today is not None:
                 got["today_fast"] = today_fast(today, cset, lo, hi, repeat)
             rows.append({"rho_mm": [lo * 1e3, hi * 1e3], "constraints": cset, **got})
@@ -196,6 +211,8 @@ def report(doc: dict[str, Any]) -> None:
         ratio = r["minimal"]["cpu_s"] / r["fast"]["cpu_s"]
         rho = f"{r['rho_mm'][0]:g}-{r['rho_mm'][1]:g}"
         line = f"{rho:>10} {r['constraints']:<9}{r['minimal']['N']:>6}{r['linear']['N']:>6}{r['fast']['N']:>7}{cells}{ratio:7.2f}"
+        if "minimal_numpy" in r:
+            line += f"   numpy path: {r['minimal_numpy']['cpu_s'] * 1e3:.0f} CPU ms"
         if "today_fast" in r:
             t = r["today_fast"]
             line += (
