@@ -16,6 +16,8 @@ from pathlib import Path
 
 import pytest
 
+from emgpost.engine import prefix
+
 from ..conftest import ROOT
 
 # Heavy third-party modules, and emgpost's own job machinery, that no start-up path may import.
@@ -278,6 +280,7 @@ def test_a_job_without_programs_imports_neither_the_program_machinery_nor_import
     assert got == [], got
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["environment"]["dependencies"]["numpy"], manifest["environment"]
+    assert manifest["environment"]["search_fit_loop"] == ("numpy" if prefix.kernel is None else "compiled")
 
 
 def test_a_job_leaves_what_scipy_imports_unused_unexecuted_and_usable(tmp_path: Path) -> None:
