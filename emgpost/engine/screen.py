@@ -20,7 +20,7 @@ from collections.abc import Callable, Container, Generator, Iterable
 import numpy as np
 
 from emgpost.engine import local, lsq, prefix
-from emgpost.problem import MarginCheck
+from emgpost.problem import MarginCheck, sample_groups
 from emgpost.types import ConeBlock, FloatArray
 
 # Above this (a lower bound of) the interior block's condition number, rounding in the prefix sums could
@@ -75,43 +75,50 @@ class SampleMargins:
 
     def __init__(self, blocks: tuple[ConeBlock, ...], n: int) -> None:
         self.n = n
-        self._parts: list[tuple[ConeBlock, tuple[int, int] | None, np.ndarray | None]] = []
-        for blk in blocks:
-            k = blk.samples.shape[0]
-            if not k:
-                continue
+        # (block, its span or None, each sample's entry in it or None, its group: blocks on the same samples, a
+        # cylinder's slab and disc, share one gather of their errors)
+        self._parts: list[tuple[ConeBlock, tuple[int, int] | None, np.ndarray | None, int]] = []
+        held = [blk for blk in blocks if blk.samples.shape[0]]
+        for blk, group in zip(held, sample_groups(tuple(held)), strict=True):
             span = blk.sample_span
             pos = None
             if span is None:  # entry of each sample in the block, -1 where it has none
                 pos = np.full(n, -1, dtype=np.int64)
-                pos[blk.samples] = np.arange(k)
-            self._parts.append((blk, span, pos))
+                pos[blk.samples] = np.arange(blk.samples.shape[0])
+            self._parts.append((blk, span, pos, group))
 
     def at(self, e: FloatArray, idx: np.ndarray) -> FloatArray:
         """Margins of the samples ``idx`` (sorted, distinct) given their errors ``e`` (d, len(idx))."""
         out = np.full(len(idx), math.inf)
-        for blk, span, pos in self._parts:
-            if span is not None:
-                ent = idx - span[0]
-                keep = np.flatnonzero((ent >= 0) & (ent < span[1] - span[0]))
-            else:
-                assert pos is not None
-                ent = pos[idx]
-                keep = np.flatnonzero(ent >= 0)
+        seen: dict[int, tuple[np.ndarray, np.ndarray, FloatArray]] = {}
+        for blk, span, pos, group in self._parts:
+            if group not in seen:
+                if span is not None:
+                    ent = idx - span[0]
+                    keep = np.flatnonzero((ent >= 0) & (ent < span[1] - span[0]))
+                else:
+                    assert pos is not None
+                    ent = pos[idx]
+                    keep = np.flatnonzero(ent >= 0)
+                seen[group] = keep, ent[keep], e[:, keep]
+            keep, ent, sub = seen[group]
             if len(keep):
-                out[keep] = np.minimum(out[keep], blk.margin_cols(e[:, keep], ent[keep]))
+                out[keep] = np.minimum(out[keep], blk.margin_cols(sub, ent))
         return out
 
     def every(self, et: FloatArray) -> FloatArray:
         """Margins of all n samples given their errors ``et`` (d, n)."""
         out = np.full(self.n, math.inf)
-        for blk, span, _ in self._parts:
+        seen: dict[int, FloatArray] = {}
+        for blk, span, _, group in self._parts:
             if span is not None:
                 np.minimum(
                     out[span[0] : span[1]], blk.margin_cols(et[:, span[0] : span[1]]), out=out[span[0] : span[1]]
                 )
             else:
-                out[blk.samples] = np.minimum(out[blk.samples], blk.margin_cols(blk.errors_of(et)))
+                if group not in seen:
+                    seen[group] = blk.errors_of(et)
+                out[blk.samples] = np.minimum(out[blk.samples], blk.margin_cols(seen[group]))
         return out
 
 
