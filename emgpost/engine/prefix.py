@@ -24,7 +24,11 @@ two end pieces and O(log K) runs.
 
 The fit is the same least-squares fit as ``MomentFit``'s to rounding; the N
 search uses it to rule out N and decides every feasible N on
-``MomentFit`` itself (``emgpost.engine.minimal``).
+``MomentFit`` itself (``emgpost.engine.screen``).
+
+The prefix sums, the fits, their errors at samples, span moments and the windows of ``engine.local`` run in a
+compiled loop (``prefixkernel.c``) where setup.py could build it: the numpy code here is the path of an install
+without a C compiler, and what the compiled loop is tested against (tests/engine/test_prefix_kernel.py).
 """
 
 from __future__ import annotations
