@@ -44,6 +44,7 @@ def tune() -> bool:
 
 
 _gc_paused = False
+_gc_frozen = False
 
 
 def collect_garbage(on: bool) -> None:
@@ -51,12 +52,17 @@ def collect_garbage(on: bool) -> None:
 
     The CLI pauses it while the plugins are imported and the command line is parsed: start-up allocates many
     objects and frees few, and the collections that triggers over numpy's and the plugins' objects cost 10-20 ms
-    of ``--help``. A collector the caller had switched off stays off.
+    of ``--help``. A collector the caller had switched off stays off. The first resume freezes what start-up
+    made (``gc.freeze``): modules, classes and the plugins live as long as the process, and each collection of
+    the job would otherwise scan them again (the first one after start-up alone 5-15 ms).
     """
-    global _gc_paused
+    global _gc_paused, _gc_frozen
     if not on and gc.isenabled():
         gc.disable()
         _gc_paused = True
     elif on and _gc_paused:
+        if not _gc_frozen:  # once: a process calling main again (tests) keeps its later garbage collectable
+            gc.freeze()
+            _gc_frozen = True
         gc.enable()
         _gc_paused = False

@@ -122,7 +122,7 @@ def cli(
     ctx.ensure_object(dict)
     ctx.obj["debug"] = debug
     ctx.obj.setdefault(commands.HOST_KEY, host)  # how the commands of emgpost.app.commands reach the host
-    if ctx.invoked_subcommand not in LISTINGS:
+    if ctx.invoked_subcommand not in LISTINGS | IMPORTS_FIRST:
         allocator.collect_garbage(True)  # a job, a service or a plugin's command collects as usual
 
 
@@ -184,6 +184,7 @@ def run(
     opts = dataclasses.replace(opts, exporters=_with_report(opts.exporters, with_report or bool(opts.report)))
     from emgpost.app import display
 
+    allocator.collect_garbage(True)  # the job's modules are imported: its work collects as usual
     # a live display on a terminal, one line per stage elsewhere
     with display.progress(sys.stderr, quiet=quiet) as say:
         result = pipeline.run(Job(input=input_path, out=out, options=opts, force=force), h, progress=say)
@@ -407,6 +408,9 @@ def _add_verbosity(params: list[click.Parameter]) -> None:
 
 # Commands that list what is installed and exit: the garbage collector stays paused to their end (main).
 LISTINGS = frozenset({"plugins", "backends"})
+# Commands that import their job's modules first, the collector still paused, and resume it themselves: collections
+# during those imports scan the long-lived objects every import makes, 10-20 ms of a job.
+IMPORTS_FIRST = frozenset({"run"})
 
 
 # Imported by scipy on the way to what a job uses, read by nothing the command line runs (emgpost.lazy.defer).

@@ -17,7 +17,9 @@ it belongs.
 
 from __future__ import annotations
 
+import gc
 import importlib
+import sys
 
 # What every fitted problem imports on first use, costliest first (scipy.sparse is most of it; the banded
 # solves call LAPACK through scipy.linalg's compiled wrapper loaded alone, emgpost.spline.solveh_banded).
@@ -33,9 +35,24 @@ JOB_IMPORTS = (
 
 
 def import_all(names: tuple[str, ...] = JOB_IMPORTS) -> None:
-    """Import ``names`` (those already imported cost nothing); one that fails is left to its stage."""
-    for name in names:
-        try:
-            importlib.import_module(name)
-        except Exception:  # the stage that needs it imports it again and reports the error in its place
-            continue
+    """Import ``names`` (those already imported cost nothing); one that fails is left to its stage.
+
+    The cyclic collector is paused meanwhile, and what the imports made is frozen (``gc.freeze``): modules,
+    classes and functions live as long as the process, and every later collection would scan them again for
+    nothing (10-15 ms of a 60 s job, the first collection after the imports and each older-generation one).
+    Only the first job of a process imports anything, so a long-running service freezes once.
+    """
+    before = len(sys.modules)
+    was_on = gc.isenabled()
+    gc.disable()
+    try:
+        for name in names:
+            try:
+                importlib.import_module(name)
+            except Exception:  # the stage that needs it imports it again and reports the error in its place
+                continue
+    finally:
+        if len(sys.modules) > before:
+            gc.freeze()
+        if was_on:
+            gc.enable()

@@ -92,3 +92,46 @@ def test_a_sigma_column_job_never_imports_the_semg_chain(tmp_path: Path) -> None
     assert json.loads(proc.stdout.strip().splitlines()[-1]) == {"rc": 0, "chain": []}, proc.stderr[-2000:]
     stiffness = json.loads((tmp_path / "out" / "manifest.json").read_text())["stiffness"]
     assert stiffness["source"] == "sigma column"
+
+
+GC_JOB = """
+import gc, json, sys
+from emgpost.app import cli
+seen = []
+def probe(phase, info):
+    if phase == "start":  # a collection begins: were the fit's modules being imported?
+        seen.append({"fit": "emgpost.jobs.fitting" in sys.modules, "sparse": "scipy.sparse" in sys.modules})
+gc.callbacks.append(probe)
+rc = cli.main(["run", "-q", sys.argv[1], "--out", sys.argv[2]])
+print(json.dumps({"rc": rc, "on": gc.isenabled(), "frozen": gc.get_freeze_count(), "seen": seen}))
+"""
+
+
+def test_a_job_collects_garbage_but_not_over_the_modules_it_imported(tmp_path: Path) -> None:
+    """The collector runs during the job; the imports' objects are frozen, not scanned by every collection."""
+    proc = subprocess.run(
+        [sys.executable, "-c", GC_JOB, str(ROOT / "fixtures" / "demo_small.csv"), str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert got["rc"] == 0 and got["on"]
+    assert got["frozen"] > 10_000  # start-up's and the fit's modules, classes and functions
+    assert any(s["fit"] for s in got["seen"])  # the job's work collects as usual
+
+
+def test_the_imports_pause_the_collector_and_restore_it() -> None:
+    import gc
+
+    assert gc.isenabled()
+    warm.import_all(("json",))
+    assert gc.isenabled()
+    gc.disable()  # a caller's own choice is left alone
+    try:
+        warm.import_all(("json",))
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
