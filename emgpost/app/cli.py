@@ -413,8 +413,20 @@ LISTINGS = frozenset({"plugins", "backends"})
 IMPORTS_FIRST = frozenset({"run"})
 
 
-# Imported by scipy on the way to what a job uses, read by nothing the command line runs (emgpost.lazy.defer).
-UNUSED_MODULES = ("numpy.f2py", "numpy.testing")
+# Imported by scipy on the way to what a job uses, read by nothing the command line runs (emgpost.lazy.defer):
+# scipy's clone of the numpy namespace imports every numpy submodule, its docstring parser pydoc. A job that reads
+# one (a time law's numpy.polynomial) runs it then.
+UNUSED_MODULES = (
+    "numpy.f2py",
+    "numpy.testing",
+    "numpy.polynomial",
+    "numpy.char",
+    "numpy.strings",
+    "numpy.rec",
+    "numpy.core",
+    "numpy.ctypeslib",
+    "pydoc",
+)
 
 
 def main(argv: list[str] | None = None) -> int:

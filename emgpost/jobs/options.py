@@ -22,7 +22,6 @@ import numpy as np
 
 from emgpost import atomic
 from emgpost import options as face
-from emgpost.engine import timelaw
 from emgpost.errors import PluginError, UsageError, did_you_mean
 from emgpost.job import RULES, Job, JobOptions
 from emgpost.limits import memory_limit  # the limit readers share
@@ -181,8 +180,11 @@ def _check_motion(opts: JobOptions) -> None:
     for name, value, what in (("--speed", opts.speed, "path speed"), ("--accel", opts.accel, "acceleration")):
         if not _positive(name, value):
             raise UsageError(f"{name} must be a positive {what}, got {value}")
-    if opts.time_law not in timelaw.LAWS:
-        raise UsageError(f"unknown time law {opts.time_law!r}; valid: {', '.join(timelaw.LAWS)}")
+    if opts.time_law != "demo":  # the time laws' module (numpy.polynomial with it) for a job that plans one only
+        from emgpost.engine import timelaw
+
+        if opts.time_law not in timelaw.LAWS:
+            raise UsageError(f"unknown time law {opts.time_law!r}; valid: {', '.join(timelaw.LAWS)}")
     for name, value in (
         ("--orientation-tol-deg", opts.orientation_rho_min),
         ("--orientation-tol-deg", opts.orientation_rho_max),

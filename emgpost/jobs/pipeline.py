@@ -23,7 +23,6 @@ import numpy as np
 
 from emgpost import lazy, orientation
 from emgpost.bounds import ToleranceBound
-from emgpost.engine import timelaw
 from emgpost.errors import EmgpostError, InfeasibleError, InputError, PluginError
 from emgpost.job import (
     DEFAULT_SMOOTHING,
@@ -54,11 +53,13 @@ from emgpost.types import Demonstration, FloatArray, ToleranceProfile
 
 if TYPE_CHECKING:  # the robot stage's modules (kinematics, tool paths): imported by a job with a robot only
     from emgpost.engine import search as fit
+    from emgpost.engine import timelaw
     from emgpost.engine.kinematics import Chain
     from emgpost.jobs import fitting
 else:  # the fit's modules (scipy.sparse) on first use: after the read, in the imports stage (emgpost.jobs.warm)
     fit = lazy.module("emgpost.engine.search")
     fitting = lazy.module("emgpost.jobs.fitting")
+    timelaw = lazy.module("emgpost.engine.timelaw")  # a job with --time-law only
 
 log = logging.getLogger("emgpost")
 

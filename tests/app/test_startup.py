@@ -9,6 +9,7 @@ Timings are in ``bench/startup_bench.py``, not here.
 
 from __future__ import annotations
 
+import ast
 import json
 import subprocess
 import sys
@@ -281,7 +282,7 @@ def test_a_job_without_programs_imports_neither_the_program_machinery_nor_import
 
 
 def test_a_job_leaves_what_scipy_imports_unused_unexecuted_and_usable(tmp_path: Path) -> None:
-    """numpy.f2py and numpy.testing (imported by scipy's array-API layer) are deferred: not run by a job, real on use."""
+    """numpy's submodules and pydoc (imported by scipy's array-API layer) are deferred: not run by a job, real on use."""
     out = tmp_path / "out"
     code = (
         "import sys\nfrom emgpost.app import cli\n"
@@ -291,13 +292,16 @@ def test_a_job_leaves_what_scipy_imports_unused_unexecuted_and_usable(tmp_path: 
         "print(sorted(ran.items()))\n"
         "import numpy.testing\nnumpy.testing.assert_allclose([1.0], [1.0])\n"
         "from numpy.testing import assert_array_equal\n"
-        "print(type(sys.modules['numpy.testing']).__name__, assert_array_equal.__module__)\n"
+        "import numpy as np\nx, w = np.polynomial.legendre.leggauss(2)\n"
+        "print(type(sys.modules['numpy.testing']).__name__, assert_array_equal.__module__, round(float(w.sum()), 12))\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-3000:]
     ran, used = proc.stdout.strip().splitlines()[-2:]
-    assert ran == "[('numpy.f2py', False), ('numpy.testing', False)]", ran  # imported by scipy, never executed
-    assert used == "module numpy.testing._private.utils", used  # the real module once read
+    got = dict(ast.literal_eval(ran))
+    assert {"numpy.char", "numpy.f2py", "numpy.polynomial", "numpy.rec", "numpy.testing", "pydoc"} <= set(got), ran
+    assert not any(got.values()), ran  # imported by scipy, never executed
+    assert used == "module numpy.testing._private.utils 2.0", used  # the real modules once read
     assert (out / "manifest.json").is_file()
 
 
