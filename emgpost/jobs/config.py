@@ -14,7 +14,6 @@ import dataclasses
 import fnmatch
 import hashlib
 import json
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -255,6 +254,8 @@ def read(path: Path) -> dict[str, Any]:
             f"{path}: line {line}: byte 0x{data[exc.start]:02x} is not UTF-8; TOML job files are UTF-8 "
             "(comments too): save the file as UTF-8"
         ) from None
+    import tomllib  # a job file's only: a run from flags alone never parses TOML
+
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

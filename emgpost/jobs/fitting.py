@@ -23,7 +23,7 @@ from emgpost.engine import solve
 from emgpost.engine.verify import verify
 from emgpost.errors import CapabilityError, InfeasibleFitError, PluginError, UsageError
 from emgpost.job import JobOptions
-from emgpost.jobs import infeasible, outputs, progress
+from emgpost.jobs import outputs, progress
 from emgpost.jobs.plugins import Host
 from emgpost.problem import FitSpec
 from emgpost.results import Constraints, Fit, ProblemResult, Search, Verification
@@ -261,6 +261,8 @@ def fit_problem(
     try:
         found = _search_n(spec, u, w, solver_rows, rows, opts, say)
     except InfeasibleFitError as exc:
+        from emgpost.jobs import infeasible  # what an infeasible fit needs to explain itself, imported then
+
         raise infeasible.explain(spec, exc, u, w, tolerance, rows, plan, cset) from None
     lap(spec.stage("search"))
     say(f"{label}: N = {found.N} ({found.N + 1} control points) after {found.solves} least-squares solves")
