@@ -112,14 +112,48 @@ def _check_finders() -> None:
 def distributions() -> Iterator[tuple[str, Dist]]:
     """(normalised name, distribution) of every installed distribution, the first of each name only."""
     _check_finders()
-    seen: set[str] = set()
-    for entry in sys.path:
-        if not isinstance(entry, str):
-            continue
-        for name, path in _folders(entry):
-            if name not in seen:
-                seen.add(name)
-                yield name, Dist(path)
+    found, stop = _walk()
+    yield from found
+    if stop is not None:  # where the walk met what importlib.metadata reads and this module does not
+        raise _Elsewhere(*stop.args)
+
+
+_WALKS: dict[tuple[tuple[str, int | None], ...], tuple[list[tuple[str, Dist]], _Elsewhere | None]] = {}
+
+
+def _walk() -> tuple[list[tuple[str, Dist]], _Elsewhere | None]:
+    """The metadata folders of ``sys.path`` in order, the first of each name, and the error that ended the walk early.
+
+    Walked once while ``sys.path`` and its directories are unchanged (each directory's path and modification
+    time: installing or removing a distribution changes them): the plugin host's entry points and the
+    manifest's versions (emgpost's and each dependency's) each read the same listing, 1-2 ms a walk.
+    """
+    entries = [e for e in sys.path if isinstance(e, str)]
+    key = tuple((os.path.abspath(e or "."), _mtime(e or ".")) for e in entries)
+    walked = _WALKS.get(key)
+    if walked is None:
+        found: list[tuple[str, Dist]] = []
+        seen: set[str] = set()
+        stop = None
+        try:
+            for entry in entries:
+                for name, path in _folders(entry):
+                    if name not in seen:
+                        seen.add(name)
+                        found.append((name, Dist(path)))
+        except _Elsewhere as exc:
+            stop = exc
+        walked = (found, stop)
+        _WALKS.clear()  # the latest listing only
+        _WALKS[key] = walked
+    return walked
+
+
+def _mtime(path: str) -> int | None:
+    try:
+        return os.stat(path).st_mtime_ns
+    except OSError:
+        return None
 
 
 def _parse(text: str, group: str, dist: Dist) -> Iterator[EntryPoint]:

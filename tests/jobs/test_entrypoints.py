@@ -146,3 +146,23 @@ def test_a_third_party_command_is_listed_and_runs(
     finally:
         cli.cli.commands.pop("hello-ep-test", None)
         cli.reset_host()
+
+
+def test_sys_path_is_walked_once_until_a_distribution_comes_or_goes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The host's entry points and the manifest's versions share one listing; an install or removal is seen."""
+    monkeypatch.setattr(sys, "path", [str(tmp_path), *sys.path])
+    first = entrypoints._walk()
+    assert entrypoints.version("emgpost") == md.version("emgpost")
+    assert entrypoints._walk() is first  # the same listing, not walked again
+    with pytest.raises(md.PackageNotFoundError):
+        entrypoints.version("emgpost-late-probe")
+    info = _dist(tmp_path, "emgpost-late-probe", "4.0", "[emgpost]\nlate = late_probe\n")
+    assert entrypoints.version("emgpost-late-probe") == md.version("emgpost-late-probe") == "4.0"
+    assert ("late", "late_probe") in [(e.name, e.value) for e in entrypoints.select(plugins.GROUP)]
+    for f in info.iterdir():
+        f.unlink()
+    info.rmdir()
+    with pytest.raises(md.PackageNotFoundError):
+        entrypoints.version("emgpost-late-probe")
