@@ -191,14 +191,14 @@ class Metrics:
         rate = (demo.n - 1) / demo.duration
         ts = trajectory.times(rate)
         before = demonstration(np.asarray(demo.t), np.asarray(demo.q), tuple(demo.axes))
-        after = profile(
-            ts,
-            trajectory.position(ts),
-            trajectory.velocity(ts),
-            trajectory.acceleration(ts),
-            trajectory.jerk(ts),
-            tuple(demo.axes),
+        # a Trajectory gives the four at once: the same values, with a third fewer spline evaluations
+        motion = getattr(trajectory, "motion", None)
+        pos, vel, acc, jerk = (
+            motion(ts)
+            if motion is not None
+            else (trajectory.position(ts), trajectory.velocity(ts), trajectory.acceleration(ts), trajectory.jerk(ts))
         )
+        after = profile(ts, pos, vel, acc, jerk, tuple(demo.axes))
         return cls(units=trajectory.units, rate=rate, before=before, after=after, change=reduction(before, after))
 
 

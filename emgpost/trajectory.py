@@ -154,22 +154,33 @@ class Trajectory:
     def acceleration(self, t: FloatArray) -> FloatArray:
         """d²s/dt² = s''(u) u̇² + s'(u) ü, (len(t), d) in ``units``/s²."""
         u, ud, udd = self._u(t)
-        return self._acceleration(u, ud, udd, self.spline(u, 1))
+        return self._acceleration(ud, udd, self.spline(u, 1), self.spline(u, 2))
 
-    def _acceleration(self, u: FloatArray, ud: FloatArray, udd: FloatArray, s1: FloatArray) -> FloatArray:
-        return self.spline(u, 2) * (ud * ud)[:, None] + s1 * udd[:, None]
+    def _acceleration(self, ud: FloatArray, udd: FloatArray, s1: FloatArray, s2: FloatArray) -> FloatArray:
+        return s2 * (ud * ud)[:, None] + s1 * udd[:, None]
 
     def jerk(self, t: FloatArray) -> FloatArray:
         """d³s/dt³ = s''' u̇³ + 3 s'' u̇ ü (ü piecewise constant), in ``units``/s³."""
         u, ud, udd = self._u(t)
-        return self.spline(u, 3) * (ud**3)[:, None] + 3 * self.spline(u, 2) * (ud * udd)[:, None]
+        return self._jerk(ud, udd, self.spline(u, 2), self.spline(u, 3))
+
+    def _jerk(self, ud: FloatArray, udd: FloatArray, s2: FloatArray, s3: FloatArray) -> FloatArray:
+        return s3 * (ud**3)[:, None] + 3 * s2 * (ud * udd)[:, None]
+
+    def motion(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(position, velocity, acceleration, jerk) at t, the values of each method bit for bit, with the time law
+        and each derivative of the spline evaluated once (the metrics read all four at the demonstration's rate)."""
+        u, ud, udd = self._u(t)
+        s1, s2 = self.spline(u, 1), self.spline(u, 2)
+        acceleration = self._acceleration(ud, udd, s1, s2)
+        return self.spline(u), s1 * ud[:, None], acceleration, self._jerk(ud, udd, s2, self.spline(u, 3))
 
     def sampled(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray | None]:
         """(position, velocity, acceleration, ``tolerance_at``, quaternion or None) at t, the values of each
         method bit for bit, with the time law and each derivative of the spline evaluated once."""
         u, ud, udd = self._u(t)
         s1 = self.spline(u, 1)
-        acceleration = self._acceleration(u, ud, udd, s1)
+        acceleration = self._acceleration(ud, udd, s1, self.spline(u, 2))
         return self.spline(u), s1 * ud[:, None], acceleration, self._rho(u), self._quaternion(u)
 
     def rpy(self, t: FloatArray) -> FloatArray | None:

@@ -1,4 +1,5 @@
-"""Trajectory.sampled, what samples-csv writes, is each of the trajectory's own methods bit for bit."""
+"""Trajectory.sampled (what samples-csv writes) and Trajectory.motion (what the metrics read) are each of the
+trajectory's own methods bit for bit."""
 
 from __future__ import annotations
 
@@ -31,6 +32,10 @@ def test_sampled_is_every_method_bit_for_bit(law: dict[str, object]) -> None:
     assert np.array_equal(rho, traj.tolerance_at(t))
     assert quat is not None and np.array_equal(quat, traj.quaternion(t))
     assert np.abs(acceleration).max() > 0  # a motion, not a constant
+    moved = traj.motion(t)
+    own = (traj.position(t), traj.velocity(t), traj.acceleration(t), traj.jerk(t))
+    assert all(np.array_equal(a, b) for a, b in zip(moved, own, strict=True))
+    assert np.abs(moved[3]).max() > 0
 
 
 def test_sampled_without_orientation_has_no_quaternion() -> None:
