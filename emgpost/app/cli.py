@@ -413,6 +413,8 @@ LISTINGS = frozenset({"plugins", "backends"})
 IMPORTS_FIRST = frozenset({"run"})
 
 
+# scipy.sparse's deprecated namespaces (scipy.sparse.csr, …), imported by scipy.sparse for old code
+SPARSE_SHIMS = "base bsr compressed construct coo csc csr data dia dok extract lil sparsetools sputils"
 # Imported by scipy on the way to what a job uses, read by nothing the command line runs (emgpost.lazy.defer):
 # scipy's clone of the numpy namespace imports every numpy submodule, its docstring parser pydoc. A job that reads
 # one (a time law's numpy.polynomial) runs it then.
@@ -426,6 +428,8 @@ UNUSED_MODULES = (
     "numpy.core",
     "numpy.ctypeslib",
     "pydoc",
+    "scipy._lib.array_api_compat.numpy.fft",  # scipy's array-API clone of numpy.fft (the sEMG chain calls numpy's)
+    *(f"scipy.sparse.{m}" for m in SPARSE_SHIMS.split()),
 )
 
 

@@ -299,7 +299,9 @@ def test_a_job_leaves_what_scipy_imports_unused_unexecuted_and_usable(tmp_path: 
     assert proc.returncode == 0, proc.stderr[-3000:]
     ran, used = proc.stdout.strip().splitlines()[-2:]
     got = dict(ast.literal_eval(ran))
-    assert {"numpy.char", "numpy.f2py", "numpy.polynomial", "numpy.rec", "numpy.testing", "pydoc"} <= set(got), ran
+    assert {"numpy.char", "numpy.f2py", "numpy.polynomial", "numpy.testing", "pydoc", "scipy.sparse.csr"} <= set(got), (
+        ran
+    )
     assert not any(got.values()), ran  # imported by scipy, never executed
     assert used == "module numpy.testing._private.utils 2.0", used  # the real modules once read
     assert (out / "manifest.json").is_file()
