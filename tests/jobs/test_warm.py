@@ -20,17 +20,23 @@ print(json.dumps({"rc": rc, "before": before}))
 """
 
 
-def test_the_manifest_has_an_imports_line_between_the_read_and_the_fit(tmp_path: Path) -> None:
-    out = tmp_path / "out"
+def _small_job(code: str, out: Path) -> dict[str, object]:
+    """What ``code`` prints last (JSON) after running ``emgpost run`` on the small demo into ``out``."""
     proc = subprocess.run(
-        [sys.executable, "-c", JOB, str(ROOT / "fixtures" / "demo_small.csv"), str(out)],
+        [sys.executable, "-c", code, str(ROOT / "fixtures" / "demo_small.csv"), str(out)],
         capture_output=True,
         text=True,
         timeout=300,
         check=False,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    got: dict[str, object] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return got
+
+
+def test_the_manifest_has_an_imports_line_between_the_read_and_the_fit(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    got = _small_job(JOB, out)
     assert got == {"rc": 0, "before": []}  # importing the CLI (plugins loaded) leaves the fit's imports to the job
     timing = json.loads((out / "manifest.json").read_text())["timing_s"]
     keys = list(timing)
@@ -109,18 +115,11 @@ print(json.dumps({"rc": rc, "on": gc.isenabled(), "frozen": gc.get_freeze_count(
 
 def test_a_job_collects_garbage_but_not_over_the_modules_it_imported(tmp_path: Path) -> None:
     """The collector runs during the job; the imports' objects are frozen, not scanned by every collection."""
-    proc = subprocess.run(
-        [sys.executable, "-c", GC_JOB, str(ROOT / "fixtures" / "demo_small.csv"), str(tmp_path / "out")],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    got = _small_job(GC_JOB, tmp_path / "out")
     assert got["rc"] == 0 and got["on"]
-    assert got["frozen"] > 10_000  # start-up's and the fit's modules, classes and functions
-    assert any(s["fit"] for s in got["seen"])  # the job's work collects as usual
+    assert isinstance(got["frozen"], int) and got["frozen"] > 10_000  # start-up's and the fit's modules and classes
+    seen = got["seen"]
+    assert isinstance(seen, list) and any(s["fit"] for s in seen)  # the job's work collects as usual
 
 
 def test_the_imports_pause_the_collector_and_restore_it() -> None:
