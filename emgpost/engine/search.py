@@ -17,7 +17,7 @@ from typing import Literal, cast
 
 import numpy as np
 
-from emgpost.engine import lsq
+from emgpost.engine import lsq, prefix
 from emgpost.engine.screen import Screen, reference_margin
 from emgpost.errors import InfeasibleError, InfeasibleFitError, UsageError
 from emgpost.problem import MarginCheck
@@ -29,6 +29,11 @@ MIN_N = 3  # a clamped cubic needs N+1 >= 4 control points
 # search that no N satisfies as early as the fast search stops.
 PROBE_FROM = 256
 METHODS = ("minimal", "fast", "linear")
+
+
+def fit_loop() -> str:
+    """Where ``Screen``'s fits run: "compiled" (prefixkernel.c, built at install) or "numpy" (no C compiler then)."""
+    return "numpy" if prefix.kernel is None else "compiled"
 
 
 def sample_parameters(t: FloatArray) -> FloatArray:

@@ -287,6 +287,11 @@ def fit_problem(
     return Fitted(spec=spec, result=result, spline=constrained.spline, rows=rows)
 
 
+def search_fit_loop() -> str:
+    """Where the N search's fits ran: "compiled" (emgpost/engine/prefixkernel.c) or "numpy" (built without it)."""
+    return fit.fit_loop()
+
+
 def _tell(label: str, tried: Sequence[tuple[int, float]], minimal: bool, constrained: Any, unit: str) -> None:
     """-v: the N search and the solve in detail; -vv: every working-set round (emgpost's logger; off by default)."""
     if not log.isEnabledFor(logging.INFO):

@@ -67,16 +67,12 @@ def version_of(dist: str) -> str | None:
 
 
 def environment() -> dict[str, Any]:
-    """emgpost, Python and dependency versions, and whether the N search's fit loop ran compiled."""
-    from emgpost.engine import prefix  # the job imported it already for its search
-
+    """emgpost, Python and dependency versions (the job adds ``search_fit_loop`` once it has searched)."""
     return {
         "emgpost": version_of("emgpost") or "unknown",
         "python": platform.python_version(),
         "platform": platform.platform(),
         "dependencies": {d: version_of(d) for d in DEPENDENCIES},
-        # the same N either way; the margins the search reports for infeasible N differ by rounding
-        "search_fit_loop": "numpy" if prefix.kernel is None else "compiled",
     }
 
 

@@ -287,7 +287,8 @@ def compute(
         axes=tuple(d.axes),
         kind=d.kind,
     )
-    stages, environment = dict(clock.stages), env()
+    # the same N either way; the margins the search reports for infeasible N differ by rounding
+    stages, environment = dict(clock.stages), {**env(), "search_fit_loop": fitting.search_fit_loop()}
     doc = _document(opts, f, traj, measured, inp, stages, environment)
     return Computed(
         job=job, fits=f, trajectory=traj, metrics=measured, input=inp, doc=doc, stages=stages, env=environment
