@@ -104,8 +104,9 @@ from emgpost.jobs import plugins
 from emgpost.testing.synth import experiment1_demo
 from emgpost.types import Demonstration, ToleranceProfile
 cset, lo, hi, repeat = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
+duration = float(sys.argv[5])
 host = plugins.load()
-s = experiment1_demo(duration=60.0, rate=1000.0, seed=11)
+s = experiment1_demo(duration=duration, rate=1000.0, seed=11)
 demo = Demonstration(t=s.t, q=s.q, axes=("x", "y", "z"), sigma=s.sigma)
 u, w = fit.sample_parameters(demo.t), np.ones(demo.n)
 rho = host.registry.mappers["linear"].map(demo.sigma, lo, hi, {})
@@ -119,10 +120,10 @@ print(json.dumps({"N": n, "wall_s": statistics.median(r[0] for r in runs), "cpu_
 """
 
 
-def today_fast(tree: Path, cset: str, lo: float, hi: float, repeat: int) -> dict[str, Any]:
+def today_fast(tree: Path, cset: str, lo: float, hi: float, repeat: int, duration: float = 60.0) -> dict[str, Any]:
     """The fast search of the code in ``tree`` (today's), on the issue's case, in a child process."""
     env = {**os.environ, "PYTHONPATH": str(tree)}
-    cmd = [sys.executable, "-c", TODAY, cset, str(lo), str(hi), str(repeat)]
+    cmd = [sys.executable, "-c", TODAY, cset, str(lo), str(hi), str(repeat), str(duration)]
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     got: dict[str, Any] = json.loads(out.stdout.strip().splitlines()[-1])
     return got
@@ -185,18 +186,21 @@ def generated(host: plugins.Host, quick: bool) -> list[dict[str, Any]]:
     return out
 
 
-def long_row(host: plugins.Host, repeat: int) -> dict[str, Any]:
-    """Minimal against fast on the 10 min demo, interleaved, the median of ``repeat`` runs each."""
+def long_row(host: plugins.Host, repeat: int, today: Path | None) -> dict[str, Any]:
+    """Minimal against fast on the 10 min demo, interleaved, the median of ``repeat`` runs each (and today's fast)."""
     u, q, w, blocks = case(host, 600.0, 1000.0, 11, "ball", 0.0025, 0.0125)
     runs: dict[str, list[tuple[float, float, int]]] = {"minimal": [], "fast": []}
     for _ in range(repeat):
         for m in runs:
             wall, cpu, rep = timed(lambda m=m: fit.search_n(u, q, w, blocks, method=m))
             runs[m].append((wall, cpu, rep.N))
-    return {
+    got: dict[str, Any] = {
         m: {"N": r[0][2], "wall_s": statistics.median(x[0] for x in r), "cpu_s": statistics.median(x[1] for x in r)}
         for m, r in runs.items()
     }
+    if today is not None:
+        got["today_fast"] = today_fast(today, "ball", 0.0025, 0.0125, repeat, duration=600.0)
+    return got
 
 
 def report(doc: dict[str, Any]) -> None:
@@ -244,6 +248,12 @@ def report(doc: dict[str, Any]) -> None:
             f"({mi['cpu_s']:.2f} CPU); fast N {fa['N']}, {fa['wall_s']:.2f} s ({fa['cpu_s']:.2f} CPU); "
             f"minimal / fast {mi['cpu_s'] / fa['cpu_s']:.2f}x (CPU)"
         )
+        if "today_fast" in lg:
+            t = lg["today_fast"]
+            print(
+                f"   today's fast: N {t['N']}, {t['wall_s']:.2f} s ({t['cpu_s']:.2f} CPU); "
+                f"minimal / today's fast {mi['cpu_s'] / t['cpu_s']:.2f}x (CPU)"
+            )
 
 
 def main() -> int:
@@ -261,7 +271,7 @@ def main() -> int:
         "generated": generated(host, args.quick),
     }
     if not args.no_long:
-        doc["long"] = long_row(host, max(1, args.repeat // 2))
+        doc["long"] = long_row(host, max(1, args.repeat // 2), args.today)
     report(doc)
     if args.json:
         args.json.write_text(json.dumps(doc, indent=1))

@@ -90,9 +90,18 @@ def same_json(doc: dict[str, Any]) -> dict[str, Any]:
     return keep
 
 
+# Ray (2.61 on) starts a throwaway cluster with token authentication and, the first time on a machine, writes
+# ~/.ray/auth_token and says so from its C++ core, straight to fd 2: a notice of Ray's own, once per home folder.
+RAY_FIRST_USE = re.compile(r"^\[[^]]*\] authentication_token_loader\.cc:\d+: Generated new authentication token")
+
+
 def same_text(text: str, out: Path) -> list[str]:
-    """The table and the lines on stderr without the times and with OUT named alike."""
-    return [re.sub(r"\d+\.\d\d s$", "T s", line.rstrip()).replace(str(out), "OUT") for line in text.splitlines()]
+    """The table and the lines on stderr without the times, with OUT named alike and without Ray's first-use notice."""
+    return [
+        re.sub(r"\d+\.\d\d s$", "T s", line.rstrip()).replace(str(out), "OUT")
+        for line in text.splitlines()
+        if not RAY_FIRST_USE.match(line)
+    ]
 
 
 def test_every_executor_reports_as_the_local_batch(tmp_path: Path, procs: Procs) -> None:
