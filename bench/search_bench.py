@@ -112,6 +112,7 @@ u, w = fit.sample_parameters(demo.t), np.ones(demo.n)
 rho = host.registry.mappers["linear"].map(demo.sigma, lo, hi, {})
 blocks = problem.shrink(host.registry.constraint_sets[cset].rows(demo, u, ToleranceProfile(rho=rho), {}).blocks, 1e-6)
 runs = []
+fit.search_n(u, demo.q, w, blocks, method="fast")  # a first call untimed, as for this checkout's searches
 for _ in range(repeat):
     w0, c0 = time.perf_counter(), time.process_time()
     n = fit.search_n(u, demo.q, w, blocks, method="fast").N
@@ -187,9 +188,12 @@ def generated(host: plugins.Host, quick: bool) -> list[dict[str, Any]]:
 
 
 def long_row(host: plugins.Host, repeat: int, today: Path | None) -> dict[str, Any]:
-    """Minimal against fast on the 10 min demo, interleaved, the median of ``repeat`` runs each (and today's fast)."""
+    """Minimal against fast on the 10 min demo, interleaved, the median of ``repeat`` runs each after an untimed
+    first call of each (its page faults and first allocations went to whichever search ran first); today's fast too."""
     u, q, w, blocks = case(host, 600.0, 1000.0, 11, "ball", 0.0025, 0.0125)
     runs: dict[str, list[tuple[float, float, int]]] = {"minimal": [], "fast": []}
+    for m in runs:
+        fit.search_n(u, q, w, blocks, method=m)
     for _ in range(repeat):
         for m in runs:
             wall, cpu, rep = timed(lambda m=m: fit.search_n(u, q, w, blocks, method=m))
@@ -271,7 +275,7 @@ def main() -> int:
         "generated": generated(host, args.quick),
     }
     if not args.no_long:
-        doc["long"] = long_row(host, max(1, args.repeat // 2), args.today)
+        doc["long"] = long_row(host, args.repeat, args.today)
     report(doc)
     if args.json:
         args.json.write_text(json.dumps(doc, indent=1))

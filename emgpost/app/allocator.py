@@ -8,6 +8,14 @@ mmap and trim thresholds lets freed buffers be reused. Only the command-line
 entry points and the benchmarks call ``tune``; importing emgpost as a library
 leaves the process's allocator alone. ``EMGPOST_MALLOC=system`` opts out.
 
+``tune`` also stops numpy asking for transparent huge pages (``NUMPY_MADVISE_HUGEPAGE=0``, numpy's own switch,
+unless it is set already). numpy madvises every array of 4 MiB and more; where the kernel's THP ``defrag`` is
+``madvise`` or ``defer+madvise`` (Ubuntu's default, and this machine's) and no huge page is free, the first touch
+of each such page waits for a synchronous compaction (numpy/numpy#31590; Go dropped the advice for the same
+stalls, golang/go#61718), and with the heap kept (above) the advice outlives the array. On the 10 min demo at
+1 kHz the job's N search took 0.70 s with it and 0.38 s without, its constraints 0.25-0.35 s and 0.09 s, the
+whole run 3.4-3.6 s and 3.0 s (bench/results/README.md).
+
 ``collect_garbage`` pauses and resumes Python's cyclic collector around the CLI's start-up.
 """
 
@@ -34,6 +42,7 @@ def tune() -> bool:
     _tuned = False
     if os.environ.get("EMGPOST_MALLOC", "").lower() == "system" or not sys.platform.startswith("linux"):
         return False
+    _no_huge_page_advice()
     try:
         mallopt = ctypes.CDLL("libc.so.6").mallopt
     except (OSError, AttributeError):  # musl or another libc: nothing to tune
@@ -41,6 +50,18 @@ def tune() -> bool:
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
     _tuned = bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD))
     return _tuned
+
+
+def _no_huge_page_advice() -> None:
+    """NUMPY_MADVISE_HUGEPAGE=0 for this process and its workers, unless the user chose; numpy reads it at import."""
+    if "NUMPY_MADVISE_HUGEPAGE" in os.environ:
+        return
+    os.environ["NUMPY_MADVISE_HUGEPAGE"] = "0"
+    numpy = sys.modules.get("numpy")
+    if numpy is not None:  # imported already (a benchmark): numpy's switch for it at run time
+        switch = getattr(getattr(getattr(numpy, "_core", None), "multiarray", None), "_set_madvise_hugepage", None)
+        if switch is not None:
+            switch(False)
 
 
 _gc_paused = False
