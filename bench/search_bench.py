@@ -40,6 +40,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from emgpost import problem  # noqa: E402  (after the path: bench runs from a checkout)
+from emgpost.app import allocator  # noqa: E402
 from emgpost.engine import prefix  # noqa: E402
 from emgpost.engine import search as fit  # noqa: E402
 from emgpost.jobs import plugins  # noqa: E402
@@ -97,6 +98,8 @@ def methods(u, q, w, blocks, repeat: int, numpy_path: bool = False) -> dict[str,
 
 TODAY = """
 import json, statistics, sys, time
+from emgpost.app import allocator
+allocator.tune()  # as its command line ran (the environment's NUMPY_MADVISE_HUGEPAGE is this run's)
 import numpy as np
 from emgpost import problem
 from emgpost.engine import search as fit
@@ -268,6 +271,7 @@ def main() -> int:
     ap.add_argument("--today", type=Path, help="a checkout of the old commit: its fast search beside, per issue case")
     ap.add_argument("--no-long", action="store_true", help="leave out the 10 min demo")
     args = ap.parse_args()
+    allocator.tune()  # as the command line runs the search: glibc's thresholds, no huge-page advice from numpy
     host = plugins.load()
     doc = {
         "issue": issue_rows(host, args.repeat, args.today),
