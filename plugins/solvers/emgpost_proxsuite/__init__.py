@@ -86,9 +86,10 @@ class ProxsuiteSolver:
         accuracy=1e-7,
         preference=30,
         note=(
-            "the slowest of the three on cones: a tight ball (60 s, rho 2.5-12.5 mm) fits in 2.3-2.6x Clarabel's "
-            "time (9 rounds of cuts against 4), a large N (60 s box, rho 0.5-2.5 mm, N 1133) in 1.1-1.3x "
-            "(bench/proxsuite_bench.py)"
+            "slow on tight second-order cones, which it gets as tangent-plane cuts: a tight ball (60 s, rho "
+            "2.5-12.5 mm) fits in about 3x Clarabel's time (2.6-3.9x over runs; 9 rounds of cuts against 4), a "
+            "large N (60 s box, rho 0.5-2.5 mm, N 1133) in 1.5-1.9x (bench/proxsuite_bench.py); prefer clarabel "
+            "or piqp for balls and cylinders"
         ),
     )
 
