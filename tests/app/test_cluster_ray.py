@@ -161,7 +161,11 @@ def test_ray_worker_killed_mid_job_loses_and_repeats_nothing(tmp_path: Path, pro
     needs_ray()
     src, out = tmp_path / "in", tmp_path / "out"
     src.mkdir()
-    names = {short_csv(src / f"d{k:02d}.csv", seed=100 + k, duration=3.0).stem for k in range(12)}
+    # jobs of about 0.1 s, which the 50 ms poll below finds running (3 s at 50 Hz took 40 ms: one run in six
+    # ended before its second kill)
+    for k in range(12):
+        write_csv(experiment1_demo(duration=60.0, rate=500.0, seed=100 + k), src / f"d{k:02d}.csv")
+    names = {f"d{k:02d}" for k in range(12)}
     watch = OutWatch(out)
     client = procs.start(
         [*CLI, "batch", str(src), "--out", str(out), "--no-report", "--json", "--executor", "ray", "-j", "2"],
