@@ -153,8 +153,14 @@ def _address(sched_file: Path) -> str | None:
 
 
 def staging(out: Path) -> list[Path]:
-    """Staging and swap folders of jobs in ``out``."""
-    return [p for p in out.rglob(".*") if p.is_dir() and p.name.endswith((".job", ".old"))] if out.is_dir() else []
+    """Staging and swap folders of jobs in ``out``, while jobs rename them into place: os.walk skips a folder that
+    is gone by the time it is listed (``Path.rglob`` raised FileNotFoundError then, about one run in twenty)."""
+    return [
+        Path(root) / d
+        for root, dirs, _files in os.walk(out)
+        for d in dirs
+        if d.startswith(".") and d.endswith((".job", ".old"))
+    ]
 
 
 def complete(out: Path) -> bool:
