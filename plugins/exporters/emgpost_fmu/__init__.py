@@ -72,7 +72,20 @@ else:  # what writing an FMU needs, imported when one is written: `emgpost plugi
 
 log = logging.getLogger("emgpost.fmu")
 
-CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wno-unused-parameter", "-fPIC", "-fvisibility=hidden", "-shared"]
+# The export's time is gcc's. -O1 -pipe builds in 0.078 s what -O2 builds in 0.106 s (the 60 s demo's FMU), and a
+# step's spline evaluation is no work at either; ISO C99 with no -march keeps the same IEEE arithmetic (no FMA
+# contraction, no reassociation) whatever the level.
+CFLAGS = [
+    "-std=c99",
+    "-O1",
+    "-pipe",
+    "-Wall",
+    "-Wextra",
+    "-Wno-unused-parameter",
+    "-fPIC",
+    "-fvisibility=hidden",
+    "-shared",
+]
 
 
 def fmi_headers() -> Path:
