@@ -185,40 +185,46 @@ INLINE void add_span(const Data *g, const int64_t d, const double *tab, const do
     }
 }
 
-INLINE double interior_solve(int64_t size, double *h[4], double *rhs, const int64_t d, double *inv, double *out) {
-    /* Cholesky H = UᵀU of the interior rows 1..N-1 (bandwidth 3), then x into out; the condition bound, inf if not
-       positive definite. U(i, i + o) is kept in h[o][i + 1] (overwriting H as it goes), 1 / U(i, i) in inv[i]. */
+INLINE double band_solve(int64_t size, double *u[4], const double *rhs, const int64_t cols, const int *known,
+                         double *inv, double *out) {
+    /* Cholesky H = UᵀU of a symmetric band of width 3 (H(r, r + o) in u[o][r], overwritten by U(r, r + o)), then
+       UᵀU x = rhs for ``cols`` right-hand sides side by side (rows of ``cols``), into out; 1 / U(i, i) into inv[i].
+       Returns the condition bound from the pivots of the rows not ``known`` (every row where known is NULL), inf if
+       H is not positive definite. */
     double pmax = 0.0, pmin = INFINITY;
     for (int64_t j = 0; j < size; j++) {
         int64_t first = j >= 3 ? j - 3 : 0;
         for (int64_t i = first; i < j; i++) {
-            double s = h[j - i][i + 1];
-            for (int64_t l = first; l < i; l++) s -= h[i - l][l + 1] * h[j - l][l + 1];
-            h[j - i][i + 1] = s * inv[i];
+            double s = u[j - i][i];
+            for (int64_t l = first; l < i; l++) s -= u[i - l][l] * u[j - l][l];
+            u[j - i][i] = s * inv[i];
         }
-        double s = h[0][j + 1];
-        for (int64_t l = first; l < j; l++) s -= h[j - l][l + 1] * h[j - l][l + 1];
+        double s = u[0][j];
+        for (int64_t l = first; l < j; l++) s -= u[j - l][l] * u[j - l][l];
         if (!(s > 0.0)) return INFINITY;
         double piv = sqrt(s);
         inv[j] = 1.0 / piv;
-        if (piv > pmax) pmax = piv;
-        if (piv < pmin) pmin = piv;
+        u[0][j] = piv;
+        if (!known || !known[j]) {
+            if (piv > pmax) pmax = piv;
+            if (piv < pmin) pmin = piv;
+        }
     }
-    /* the axes side by side, so that their substitutions overlap */
+    /* the right-hand sides side by side, so that their substitutions overlap */
     for (int64_t j = 0; j < size; j++) { /* Uᵀ y = b */
         int64_t first = j >= 3 ? j - 3 : 0;
-        for (int64_t x = 0; x < d; x++) {
-            double s = rhs[(j + 1) * d + x];
-            for (int64_t l = first; l < j; l++) s -= h[j - l][l + 1] * out[l * d + x];
-            out[j * d + x] = s * inv[j];
+        for (int64_t c = 0; c < cols; c++) {
+            double s = rhs[j * cols + c];
+            for (int64_t l = first; l < j; l++) s -= u[j - l][l] * out[l * cols + c];
+            out[j * cols + c] = s * inv[j];
         }
     }
     for (int64_t j = size - 1; j >= 0; j--) { /* U x = y */
         int64_t last = j + 3 < size ? j + 3 : size - 1;
-        for (int64_t x = 0; x < d; x++) {
-            double s = out[j * d + x];
-            for (int64_t l = j + 1; l <= last; l++) s -= h[l - j][j + 1] * out[l * d + x];
-            out[j * d + x] = s * inv[j];
+        for (int64_t c = 0; c < cols; c++) {
+            double s = out[j * cols + c];
+            for (int64_t l = j + 1; l <= last; l++) s -= u[l - j][j] * out[l * cols + c];
+            out[j * cols + c] = s * inv[j];
         }
     }
     double ratio = pmax / pmin;
@@ -253,7 +259,8 @@ INLINE double fit_one_d(const Data *g, const int64_t d, int64_t big_n, double *w
         p[x] = g->q0[x];
         p[big_n * d + x] = g->qn[x];
     }
-    double cond = interior_solve(big_n - 1, h, rhs, d, inv, p + d);
+    double *interior[4] = {h[0] + 1, h[1] + 1, h[2] + 1, h[3] + 1}; /* rows 1..N-1: the end points are pinned */
+    double cond = band_solve(big_n - 1, interior, rhs + d, d, NULL, inv, p + d);
     if (isinf(cond))
         for (int64_t i = d; i < big_n * d; i++) p[i] = NAN;
     return cond;
@@ -285,6 +292,36 @@ static int take(PyObject *obj, Buf *b, const char *format, Py_ssize_t count, int
     return 0;
 }
 
+static int take_prefix(PyObject *const *o, Buf *b, long long k, int64_t min_n, Data *g) {
+    /* what every fit reads, o[0..4] = pre, starts, block, u, q0, into b[0..4] and g (the sizes and those pointers) */
+    if (take(o[3], &b[3], "d", -1, 0, "u") < 0 || take(o[4], &b[4], "d", -1, 0, "q0") < 0) return -1;
+    g->n = b[3].view.len / 8;
+    g->d = b[4].view.len / 8;
+    g->k = k;
+    g->rows = 7 + 4 * g->d;
+    if (g->d < 1 || g->d > MAXD || g->k < 1 || g->n < min_n) {
+        PyErr_SetString(PyExc_ValueError, min_n < 2 ? "prefixkernel: 1 to 8 axes, at least one block and one sample"
+                                                    : "prefixkernel: 1 to 8 axes, at least one block and two samples");
+        return -1;
+    }
+    if (take(o[0], &b[0], "d", (g->n + g->k) * g->rows, 0, "pre") < 0 ||
+        take(o[1], &b[1], "q", g->k + 1, 0, "starts") < 0 || take(o[2], &b[2], "q", g->n, 0, "block") < 0)
+        return -1;
+    g->pre = b[0].view.buf;
+    g->starts = b[1].view.buf;
+    g->block = b[2].view.buf;
+    g->u = b[3].view.buf;
+    g->q0 = b[4].view.buf;
+    return 0;
+}
+
+static void use_basis(Data *g, const Buf *basis) {
+    /* the tables, the uniform cubic and its Gram map, as one buffer (BASIS doubles) */
+    g->tables = basis->view.buf;
+    g->uniform = g->tables + 45 * 16;
+    g->gram = g->uniform + 16;
+}
+
 static PyObject *fit_batch(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *o[11];
@@ -296,17 +333,7 @@ static PyObject *fit_batch(PyObject *self, PyObject *args) {
     PyObject *result = NULL;
     double *work = NULL;
     Data g;
-    if (take(o[3], &b[3], "d", -1, 0, "u") < 0 || take(o[4], &b[4], "d", -1, 0, "q0") < 0) goto done;
-    g.n = b[3].view.len / 8;
-    g.d = b[4].view.len / 8;
-    g.k = k;
-    g.rows = 7 + 4 * g.d;
-    if (g.d < 1 || g.d > MAXD || g.k < 1 || g.n < 2) {
-        PyErr_SetString(PyExc_ValueError, "prefixkernel: 1 to 8 axes, at least one block and two samples");
-        goto done;
-    }
-    if (take(o[0], &b[0], "d", (g.n + g.k) * g.rows, 0, "pre") < 0 || take(o[1], &b[1], "q", g.k + 1, 0, "starts") < 0 ||
-        take(o[2], &b[2], "q", g.n, 0, "block") < 0 || take(o[5], &b[5], "d", g.d, 0, "qn") < 0 ||
+    if (take_prefix(o, b, k, 2, &g) < 0 || take(o[5], &b[5], "d", g.d, 0, "qn") < 0 ||
         take(o[6], &b[6], "q", -1, 0, "ns") < 0 || take(o[7], &b[7], "d", BASIS, 0, "basis") < 0)
         goto done;
     Py_ssize_t count = b[6].view.len / 8;
@@ -321,15 +348,8 @@ static PyObject *fit_batch(PyObject *self, PyObject *args) {
         if (ns[i] > top) top = ns[i];
     }
     if (take(o[9], &b[9], "d", total * g.d, 1, "p") < 0 || take(o[10], &b[10], "d", count, 1, "cond") < 0) goto done;
-    g.pre = b[0].view.buf;
-    g.starts = b[1].view.buf;
-    g.block = b[2].view.buf;
-    g.u = b[3].view.buf;
-    g.q0 = b[4].view.buf;
     g.qn = b[5].view.buf;
-    g.tables = b[7].view.buf;
-    g.uniform = g.tables + 45 * 16;
-    g.gram = g.uniform + 16;
+    use_basis(&g, &b[7]);
     work = malloc(sizeof(double) * (size_t)((top + 1) * (6 + g.d) + 7 + 4 * g.d + 8));
     if (!work) {
         PyErr_NoMemory();
@@ -364,18 +384,7 @@ static PyObject *moments(PyObject *self, PyObject *args) {
     Buf b[12] = {0};
     PyObject *result = NULL;
     Data g;
-    if (take(o[3], &b[3], "d", -1, 0, "u") < 0 || take(o[4], &b[4], "d", -1, 0, "q0") < 0) goto done;
-    g.n = b[3].view.len / 8;
-    g.d = b[4].view.len / 8;
-    g.k = k;
-    g.rows = 7 + 4 * g.d;
-    if (g.d < 1 || g.d > MAXD || g.k < 1 || g.n < 1) {
-        PyErr_SetString(PyExc_ValueError, "prefixkernel: 1 to 8 axes, at least one block and one sample");
-        goto done;
-    }
-    if (take(o[0], &b[0], "d", (g.n + g.k) * g.rows, 0, "pre") < 0 || take(o[1], &b[1], "q", g.k + 1, 0, "starts") < 0 ||
-        take(o[2], &b[2], "q", g.n, 0, "block") < 0 || take(o[5], &b[5], "q", -1, 0, "a") < 0)
-        goto done;
+    if (take_prefix(o, b, k, 1, &g) < 0 || take(o[5], &b[5], "q", -1, 0, "a") < 0) goto done;
     Py_ssize_t count = b[5].view.len / 8;
     if (take(o[6], &b[6], "q", count, 0, "z") < 0 || take(o[7], &b[7], "q", count, 0, "m_of") < 0 ||
         take(o[8], &b[8], "q", count, 0, "j_of") < 0 || take(o[10], &b[10], "d", count * 7, 1, "mom") < 0 ||
@@ -387,10 +396,6 @@ static PyObject *moments(PyObject *self, PyObject *args) {
             PyErr_SetString(PyExc_ValueError, "prefixkernel: a span's samples lie outside the demonstration");
             goto done;
         }
-    g.pre = b[0].view.buf;
-    g.starts = b[1].view.buf;
-    g.block = b[2].view.buf;
-    g.u = b[3].view.buf;
     double *mom = b[10].view.buf, *qmom = b[11].view.buf;
     Py_BEGIN_ALLOW_THREADS;
     int64_t last = -1;
@@ -485,21 +490,11 @@ INLINE void band_times(double band[4][YW], const double *x, int64_t cols, double
             }
 }
 
-INLINE double window_one(const Data *g, const Edges *ed, const int64_t d, int64_t big_n, int64_t j, double *e) {
-    /* local.LocalCheck._margins for one (N, sample j), up to the margin itself: the window fit's error at j into
-       e[0..d-1], the bound of the edge control points' pull on it (before SAFETY L) into e[d]; returns the window
-       system's condition bound (inf, and nan errors, where it is not positive definite) */
-    int64_t m = big_n - 2;
-    double x = g->u[j] * (double)m;
-    int64_t sigma = (int64_t)floor(x);
-    sigma = sigma < m - 1 ? sigma : m - 1;
-    double tau = x - (double)sigma;
-    int64_t j0 = sigma - HALF;
-    j0 = j0 < 0 ? 0 : (j0 > m - COUNT ? m - COUNT : j0);
-    if (j0 < EDGE) j0 = 0; /* an edge needs EDGE spans beyond it, else the window starts at the pinned end */
-    if (j0 + COUNT > m - EDGE) j0 = m - COUNT;
-    double blk[NE][16], part[NE][4 * MAXD], mom[7], qmom[4 * MAXD], rp[7];
-    int64_t first[NE], end[NE];
+INLINE void window_spans(const Data *g, const int64_t d, int64_t m, int64_t j0, double blk[NE][16],
+                         double part[NE][4 * MAXD], int64_t *first, int64_t *end) {
+    /* each span of the window and of its edges (j0 - EDGE ..): its normal-equation block and right-hand side, and
+       its samples [first, end) (none for a span beyond the demonstration's) */
+    double mom[7], qmom[4 * MAXD], rp[7];
     for (int p = 0; p < 7; p++) rp[p] = pow((double)m / (double)g->k, (double)p);
     /* The window's memory (its spans' bounds in u, their blocks, their prefix rows) lies far apart in arrays of
        the demonstration's size: each level is asked for at once before it is read, so the misses overlap. */
@@ -522,6 +517,55 @@ INLINE double window_one(const Data *g, const Edges *ed, const int64_t d, int64_
         span_moments(g, d, m, valid ? sp : 0, first[t], end[t], rp, mom, qmom);
         span_block(g, d, valid ? table_of(g, m, sp) : NULL, mom, qmom, blk[t], part[t]);
     }
+}
+
+INLINE void edge_points(const Data *g, const Edges *ed, const int64_t d, double blk[NE][16], const int64_t *first,
+                        const int64_t *end, int side, int *known, double *value, double *bound) {
+    /* one edge's three control points (side 0: the window's first, 1: its last), known: the mean of the samples
+       of the edge's 2 EDGE spans, within radius √|(Gram⁻¹)ii| of it */
+    const int64_t cols = d + 1;
+    int t0 = side ? COUNT : 0, c0 = side ? COUNT : 0; /* the edge's spans and its three control points */
+    double gram[GN][GN] = {{0}}, diag[GN];
+    for (int t = 0; t < 2 * EDGE; t++)
+        for (int a = 0; a < 4; a++)
+            for (int b = a; b < 4; b++) {
+                gram[t + a][t + b] += blk[t0 + t][a * 4 + b];
+                if (b > a) gram[t + b][t + a] += blk[t0 + t][a * 4 + b];
+            }
+    inverse_diagonal(gram, diag);
+    int64_t lo = first[t0], hi = end[t0 + 2 * EDGE - 1];
+    double s0 = ed->c0[hi] - ed->c0[lo], s2 = ed->c2[hi] - ed->c2[lo], dot = 0.0, mean[MAXD];
+    for (int64_t xx = 0; xx < d; xx++) {
+        double s1 = ed->c1[xx * (g->n + 1) + hi] - ed->c1[xx * (g->n + 1) + lo];
+        mean[xx] = s1 / s0;
+        dot += s1 * mean[xx];
+    }
+    double spread = (s2 - dot > 0.0 ? s2 - dot : 0.0) + 1e-12 * (1.0 + fabs(s2));
+    if (isnan(s2 - dot)) spread = NAN;
+    double radius = ed->root_e + sqrt(spread);
+    for (int i = 0; i < 3; i++) {
+        known[c0 + i] = 1;
+        for (int64_t xx = 0; xx < d; xx++) value[(c0 + i) * cols + xx] = ed->centre[xx] + mean[xx];
+        bound[c0 + i] = radius * sqrt(fabs(diag[3 + i]));
+    }
+}
+
+INLINE double window_one(const Data *g, const Edges *ed, const int64_t d, int64_t big_n, int64_t j, double *e) {
+    /* local.LocalCheck._margins for one (N, sample j), up to the margin itself: the window fit's error at j into
+       e[0..d-1], the bound of the edge control points' pull on it (before SAFETY L) into e[d]; returns the window
+       system's condition bound (inf, and nan errors, where it is not positive definite) */
+    int64_t m = big_n - 2;
+    double x = g->u[j] * (double)m;
+    int64_t sigma = (int64_t)floor(x);
+    sigma = sigma < m - 1 ? sigma : m - 1;
+    double tau = x - (double)sigma;
+    int64_t j0 = sigma - HALF;
+    j0 = j0 < 0 ? 0 : (j0 > m - COUNT ? m - COUNT : j0);
+    if (j0 < EDGE) j0 = 0; /* an edge needs EDGE spans beyond it, else the window starts at the pinned end */
+    if (j0 + COUNT > m - EDGE) j0 = m - COUNT;
+    double blk[NE][16], part[NE][4 * MAXD];
+    int64_t first[NE], end[NE];
+    window_spans(g, d, m, j0, blk, part, first, end);
     double band[4][YW] = {{0}}, rhs[YW * (MAXD + 1)] = {0};
     const int64_t cols = d + 1;
     for (int t = EDGE; t < EDGE + COUNT; t++) { /* the window's normal equations over its YW control points */
@@ -534,33 +578,8 @@ INLINE double window_one(const Data *g, const Edges *ed, const int64_t d, int64_
     int known[YW] = {0};
     double value[YW * (MAXD + 1)] = {0}, bound[YW] = {0};
     int left = j0 > 0, right = j0 + COUNT < m;
-    for (int side = 0; side < 2; side++) {
-        if (!(side ? right : left)) continue;
-        int t0 = side ? COUNT : 0, c0 = side ? COUNT : 0; /* the edge's spans and its three control points */
-        double gram[GN][GN] = {{0}}, diag[GN];
-        for (int t = 0; t < 2 * EDGE; t++)
-            for (int a = 0; a < 4; a++)
-                for (int b = a; b < 4; b++) {
-                    gram[t + a][t + b] += blk[t0 + t][a * 4 + b];
-                    if (b > a) gram[t + b][t + a] += blk[t0 + t][a * 4 + b];
-                }
-        inverse_diagonal(gram, diag);
-        int64_t lo = first[t0], hi = end[t0 + 2 * EDGE - 1];
-        double s0 = ed->c0[hi] - ed->c0[lo], s2 = ed->c2[hi] - ed->c2[lo], dot = 0.0, mean[MAXD];
-        for (int64_t xx = 0; xx < d; xx++) {
-            double s1 = ed->c1[xx * (g->n + 1) + hi] - ed->c1[xx * (g->n + 1) + lo];
-            mean[xx] = s1 / s0;
-            dot += s1 * mean[xx];
-        }
-        double spread = (s2 - dot > 0.0 ? s2 - dot : 0.0) + 1e-12 * (1.0 + fabs(s2));
-        if (isnan(s2 - dot)) spread = NAN;
-        double radius = ed->root_e + sqrt(spread);
-        for (int i = 0; i < 3; i++) {
-            known[c0 + i] = 1;
-            for (int64_t xx = 0; xx < d; xx++) value[(c0 + i) * cols + xx] = ed->centre[xx] + mean[xx];
-            bound[c0 + i] = radius * sqrt(fabs(diag[3 + i]));
-        }
-    }
+    for (int side = 0; side < 2; side++)
+        if (side ? right : left) edge_points(g, ed, d, blk, first, end, side, known, value, bound);
     if (!left) {
         known[0] = 1;
         for (int64_t xx = 0; xx < d; xx++) value[xx] = g->q0[xx];
@@ -591,44 +610,11 @@ INLINE double window_one(const Data *g, const Edges *ed, const int64_t d, int64_
             if (known[r]) rhs[r * cols + xx] = value[r * cols + xx];
         rhs[r * cols + d] = known[r] ? 0.0 : beta[r];
     }
-    /* banded Cholesky, upper: U(i, i + o) into mk[o][i] */
-    double pmax = 0.0, pmin = INFINITY;
-    for (int jj = 0; jj < YW; jj++) {
-        int f = jj >= 3 ? jj - 3 : 0;
-        for (int i = f; i < jj; i++) {
-            double t = mk[jj - i][i];
-            for (int l = f; l < i; l++) t -= mk[i - l][l] * mk[jj - l][l];
-            mk[jj - i][i] = t * inv[i];
-        }
-        double t = mk[0][jj];
-        for (int l = f; l < jj; l++) t -= mk[jj - l][l] * mk[jj - l][l];
-        if (!(t > 0.0)) {
-            for (int64_t xx = 0; xx <= d; xx++) e[xx] = NAN;
-            return INFINITY;
-        }
-        double piv = sqrt(t);
-        inv[jj] = 1.0 / piv;
-        mk[0][jj] = piv;
-        if (!known[jj]) {
-            pmax = piv > pmax ? piv : pmax;
-            pmin = piv < pmin ? piv : pmin;
-        }
-    }
-    for (int jj = 0; jj < YW; jj++) {
-        int f = jj >= 3 ? jj - 3 : 0;
-        for (int64_t c = 0; c < cols; c++) {
-            double t = rhs[jj * cols + c];
-            for (int l = f; l < jj; l++) t -= mk[jj - l][l] * sol[l * cols + c];
-            sol[jj * cols + c] = t * inv[jj];
-        }
-    }
-    for (int jj = YW - 1; jj >= 0; jj--) {
-        int last = jj + 3 < YW ? jj + 3 : YW - 1;
-        for (int64_t c = 0; c < cols; c++) {
-            double t = sol[jj * cols + c];
-            for (int l = jj + 1; l <= last; l++) t -= mk[l - jj][jj] * sol[l * cols + c];
-            sol[jj * cols + c] = t * inv[jj];
-        }
+    double *band_of[4] = {mk[0], mk[1], mk[2], mk[3]};
+    double cond = band_solve(YW, band_of, rhs, cols, known, inv, sol);
+    if (isinf(cond)) {
+        for (int64_t xx = 0; xx <= d; xx++) e[xx] = NAN;
+        return INFINITY;
     }
     double yy[YW], gp[YW], err = 0.0;
     for (int r = 0; r < YW; r++) yy[r] = known[r] ? 0.0 : sol[r * cols + d];
@@ -641,8 +627,7 @@ INLINE double window_one(const Data *g, const Edges *ed, const int64_t d, int64_
         e[xx] = acc - ed->qt[xx * g->n + j];
     }
     e[d] = err;
-    double ratio = pmax / pmin;
-    return ratio * ratio;
+    return cond;
 }
 
 static PyObject *windows(PyObject *self, PyObject *args) {
@@ -657,17 +642,7 @@ static PyObject *windows(PyObject *self, PyObject *args) {
     Buf b[19] = {0};
     PyObject *result = NULL;
     Data g;
-    if (take(o[3], &b[3], "d", -1, 0, "u") < 0 || take(o[4], &b[4], "d", -1, 0, "q0") < 0) goto done;
-    g.n = b[3].view.len / 8;
-    g.d = b[4].view.len / 8;
-    g.k = k;
-    g.rows = 7 + 4 * g.d;
-    if (g.d < 1 || g.d > MAXD || g.k < 1 || g.n < 2) {
-        PyErr_SetString(PyExc_ValueError, "prefixkernel: 1 to 8 axes, at least one block and two samples");
-        goto done;
-    }
-    if (take(o[0], &b[0], "d", (g.n + g.k) * g.rows, 0, "pre") < 0 || take(o[1], &b[1], "q", g.k + 1, 0, "starts") < 0 ||
-        take(o[2], &b[2], "q", g.n, 0, "block") < 0 || take(o[5], &b[5], "d", g.d, 0, "qn") < 0 ||
+    if (take_prefix(o, b, k, 2, &g) < 0 || take(o[5], &b[5], "d", g.d, 0, "qn") < 0 ||
         take(o[6], &b[6], "d", BASIS, 0, "basis") < 0 || take(o[8], &b[8], "d", g.d * g.n, 0, "qt") < 0 ||
         take(o[9], &b[9], "d", g.n + 1, 0, "c0") < 0 || take(o[10], &b[10], "d", g.d * (g.n + 1), 0, "c1") < 0 ||
         take(o[11], &b[11], "d", g.n + 1, 0, "c2") < 0 || take(o[12], &b[12], "d", g.d, 0, "centre") < 0 ||
@@ -683,15 +658,8 @@ static PyObject *windows(PyObject *self, PyObject *args) {
             PyErr_SetString(PyExc_ValueError, "prefixkernel: a window needs N - 2 >= 55 spans and a sample index");
             goto done;
         }
-    g.pre = b[0].view.buf;
-    g.starts = b[1].view.buf;
-    g.block = b[2].view.buf;
-    g.u = b[3].view.buf;
-    g.q0 = b[4].view.buf;
     g.qn = b[5].view.buf;
-    g.tables = b[6].view.buf;
-    g.uniform = g.tables + 45 * 16;
-    g.gram = g.uniform + 16;
+    use_basis(&g, &b[6]);
     Edges ed = {.qt = b[8].view.buf, .c0 = b[9].view.buf, .c1 = b[10].view.buf, .c2 = b[11].view.buf,
                 .centre = b[12].view.buf, .root_e = root_e};
     double *e = b[16].view.buf, *err = b[17].view.buf, *cond = b[18].view.buf;
